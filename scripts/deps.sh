@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Provision what cassette needs, idempotently: MuJoCo 3.17.0 (from the PyPI wheel), libhdf5 (Debian),
+# and a Python venv with the interop peers. Everything lands in .deps/ (git-ignored).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DEPS="$PWD/.deps"
+MJ_VERSION=3.17.0
+MJ_LIB="$DEPS/mujoco/lib"
+mkdir -p "$DEPS"
+
+say() { echo "deps: $*" >&2; }
+
+# 1. MuJoCo shared library, taken out of the official Python wheel.
+if [ ! -f "$MJ_LIB/libmujoco.so.$MJ_VERSION" ]; then
+  say "fetching mujoco==$MJ_VERSION wheel from PyPI"
+  tmp=$(mktemp -d)
+  python3 -m pip download --quiet --no-deps --only-binary=:all: "mujoco==$MJ_VERSION" -d "$tmp"
+  mkdir -p "$MJ_LIB"
+  python3 - "$tmp"/mujoco-*.whl "$MJ_LIB" "$MJ_VERSION" <<'PY'
+import sys, zipfile, shutil, os
+whl, out, ver = sys.argv[1], sys.argv[2], sys.argv[3]
+name = f"mujoco/libmujoco.so.{ver}"
+with zipfile.ZipFile(whl) as z, z.open(name) as src, open(os.path.join(out, f"libmujoco.so.{ver}.tmp"), "wb") as dst:
+    shutil.copyfileobj(src, dst)
+os.rename(os.path.join(out, f"libmujoco.so.{ver}.tmp"), os.path.join(out, f"libmujoco.so.{ver}"))
+PY
+  ln -sf "libmujoco.so.$MJ_VERSION" "$MJ_LIB/libmujoco.so"
+  cp "$tmp"/mujoco-*.whl "$DEPS/" 2>/dev/null || true
+  rm -rf "$tmp"
+fi
+
+# 2. libhdf5 + pkg-config from Debian (for the HDF5 interop).
+if ! (command -v pkg-config >/dev/null && pkg-config --exists hdf5 2>/dev/null); then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    say "installing libhdf5-dev from Debian"
+    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libhdf5-dev pkg-config >/dev/null
+  else
+    say "libhdf5 not found: install libhdf5-dev and pkg-config (Debian) and re-run"; exit 1
+  fi
+fi
+
+# 3. Python peers for interop tests (pyarrow, h5py, minari, mcap readers, mujoco for the reference loop).
+VENV="$DEPS/venv"
+STAMP="$VENV/.cassette-peers-v1"
+if [ ! -f "$STAMP" ]; then
+  say "creating the Python venv for interop tests"
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install --quiet --upgrade pip
+  "$VENV/bin/pip" install --quiet numpy pyarrow polars "mujoco==$MJ_VERSION" \
+    h5py minari pillow mcap mcap-ros2-support rosbags
+  touch "$STAMP"
+fi
+say "ok ($MJ_LIB, $(pkg-config --modversion hdf5 2>/dev/null || echo hdf5), $VENV)"

@@ -1,0 +1,94 @@
+//! The record types every source produces and every sink consumes: one `Episode` of transitions,
+//! stored column-wise (flat buffers), and the `DatasetSpec` that names its columns.
+//! The Arrow schema built from these lives in `dataset/schema.rs` and is mirrored by
+//! `schemas/transition.json`.
+use serde::{Deserialize, Serialize};
+
+/// A named, unit-carrying dimension of an observation or action vector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Dim {
+    pub name: String,
+    pub unit: String,
+}
+
+impl Dim {
+    pub fn new(name: impl Into<String>, unit: impl Into<String>) -> Self {
+        Dim { name: name.into(), unit: unit.into() }
+    }
+}
+
+/// Where a transition came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    Sim,
+    Hardware,
+}
+
+impl Source {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Source::Sim => "sim",
+            Source::Hardware => "hardware",
+        }
+    }
+}
+
+/// The shape of a dataset: what each vector column means. Two datasets can be merged only when
+/// their specs agree on observations and actions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetSpec {
+    /// Name of the observation function (e.g. "apex49"); the evaluator rebuilds it by this name.
+    pub observation_layout: String,
+    pub observations: Vec<Dim>,
+    pub actions: Vec<Dim>,
+    /// Names of the reward terms, in the order of `Episode::reward_terms`.
+    pub reward_terms: Vec<String>,
+    /// Ground-truth state widths (MuJoCo nq, nv); `None` for hardware data.
+    pub qpos_dim: Option<usize>,
+    pub qvel_dim: Option<usize>,
+    /// Policy (transition) rate and, for sim data, the physics rate.
+    pub control_hz: f64,
+    pub sim_hz: Option<f64>,
+}
+
+impl DatasetSpec {
+    pub fn obs_dim(&self) -> usize {
+        self.observations.len()
+    }
+    pub fn act_dim(&self) -> usize {
+        self.actions.len()
+    }
+}
+
+/// One episode of `len()` transitions, column-wise. Vector columns are flat and row-major:
+/// `observations[t * obs_dim .. (t + 1) * obs_dim]` is the observation of step `t`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Episode {
+    pub episode_id: u64,
+    pub source: Option<Source>,
+    pub time: Vec<f64>,
+    pub observations: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub next_observations: Vec<f32>,
+    pub rewards: Vec<f32>,
+    /// One column per reward term, each of length `len()`.
+    pub reward_terms: Vec<Vec<f32>>,
+    pub terminals: Vec<bool>,
+    pub timeouts: Vec<bool>,
+    pub command_speed: Vec<f32>,
+    pub command_turn_rate: Vec<f32>,
+    pub perturbed: Vec<bool>,
+    /// Ground truth, sim only: flat `len() * qpos_dim` / `len() * qvel_dim`.
+    pub qpos: Option<Vec<f64>>,
+    pub qvel: Option<Vec<f64>>,
+}
+
+impl Episode {
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+}

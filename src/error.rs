@@ -1,0 +1,58 @@
+//! The library's one error type. Each variant carries the context a user needs to fix the input:
+//! the file, the field (or episode/row) and the reason. `anyhow` is used only in `commands/`.
+use std::path::{Path, PathBuf};
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+
+    #[error("{path}: {field}: {reason}")]
+    Invalid { path: PathBuf, field: String, reason: String },
+
+    #[error("{path}: episode {episode}, row {row}: {reason}")]
+    BadRow { path: PathBuf, episode: u64, row: u64, reason: String },
+
+    #[error("{path} already exists; pass --force to overwrite it or --resume to continue it")]
+    Exists { path: PathBuf },
+
+    #[error("asset {name} not found in {dir}: {hint}")]
+    MissingAsset { name: String, dir: PathBuf, hint: String },
+
+    #[error("asset {name}: sha256 is {got}, expected {want} (file {path})")]
+    AssetHash { name: String, path: PathBuf, got: String, want: String },
+
+    #[error("simulation: {0}")]
+    Sim(String),
+
+    #[error("{path}: parquet: {source}")]
+    Parquet { path: PathBuf, source: parquet::errors::ParquetError },
+
+    #[error("{path}: arrow: {source}")]
+    Arrow { path: PathBuf, source: arrow::error::ArrowError },
+
+    #[error("{0}")]
+    Other(String),
+}
+
+impl Error {
+    pub fn invalid(path: impl AsRef<Path>, field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Invalid { path: path.as_ref().to_path_buf(), field: field.into(), reason: reason.into() }
+    }
+    pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
+        Error::Io { path: path.as_ref().to_path_buf(), source }
+    }
+}
+
+/// `.at(path)` on io results, so call sites read `fs::read(p).at(p)?`.
+pub trait IoContext<T> {
+    fn at(self, path: impl AsRef<Path>) -> Result<T>;
+}
+
+impl<T> IoContext<T> for std::result::Result<T, std::io::Error> {
+    fn at(self, path: impl AsRef<Path>) -> Result<T> {
+        self.map_err(|e| Error::io(path, e))
+    }
+}

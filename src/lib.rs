@@ -1,0 +1,11 @@
+//! cassette: offline-RL datasets for the Cassie biped.
+//! Data flow: recipe → collect (sim + policy + reward) → dataset → convert/merge → train → report.
+pub mod dataset;
+pub mod error;
+pub mod policy;
+
+pub use error::{Error, Result};
+
+/// Tool version and git commit, recorded in every manifest.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+pub const GIT_COMMIT: &str = env!("CASSETTE_GIT_COMMIT");
