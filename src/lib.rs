@@ -9,3 +9,7 @@ pub use error::{Error, Result};
 /// Tool version and git commit, recorded in every manifest.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 pub const GIT_COMMIT: &str = env!("CASSETTE_GIT_COMMIT");
+pub mod sim;
+pub mod assets;
+pub mod reward;
+pub mod rng;

@@ -1,1 +1,21 @@
-fn main() {}
+//! The `cassette` command: parse flags, hand the subcommand to its module, map the result to an
+//! exit code (0 ok, 1 error, 2 usage, 3 finished but some data was dropped).
+mod cli;
+mod commands;
+
+use clap::Parser;
+
+fn main() {
+    let cli = cli::Cli::parse();
+    let code = match commands::dispatch(&cli) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("error: {err}");
+            for cause in err.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            1
+        }
+    };
+    std::process::exit(code);
+}

@@ -2,6 +2,8 @@
 //! Loaders read PyTorch files directly (no Python): the legacy pickled-module format (apex) and
 //! the zip state-dict format (roadrunner), plus safetensors checkpoints written by our trainer.
 
+pub mod control;
+
 /// A deterministic policy that may keep recurrent state between calls.
 pub trait Policy: Send {
     fn obs_dim(&self) -> usize;

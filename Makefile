@@ -1,0 +1,34 @@
+# cassette: the two commands are `make demo` and `make test`. Both provision what is missing first.
+SHELL := /bin/bash
+CARGO ?= cargo
+DEPS := .deps
+export MUJOCO_DYNAMIC_LINK_DIR := $(CURDIR)/$(DEPS)/mujoco/lib
+BIN := target/release/cassette
+DEMO := datasets/demo
+WORKERS ?= 2
+
+.PHONY: deps build test demo bench clean-demo
+
+deps:
+	@./scripts/deps.sh
+
+build: deps
+	$(CARGO) build --release
+
+test: deps
+	$(CARGO) test --release -- --test-threads=2
+
+# The main job end to end: collect small speed-only and turn-only sets with the apex expert,
+# then inspect them.
+demo: build
+	$(BIN) collect collectors/speed-only.toml --out $(DEMO)/speed-only --workers $(WORKERS) --force
+	$(BIN) collect collectors/turn-only.toml --out $(DEMO)/turn-only --workers $(WORKERS) --force
+	$(BIN) inspect $(DEMO)/speed-only
+	$(BIN) inspect $(DEMO)/turn-only
+	@echo "demo datasets: $(DEMO)/speed-only $(DEMO)/turn-only"
+
+bench: build
+	$(CARGO) bench --bench collect
+
+clean-demo:
+	rm -rf $(DEMO)

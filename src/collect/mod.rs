@@ -1,0 +1,275 @@
+//! Collectors: recipe → command grid → episodes run by an expert in MuJoCo → dataset.
+//! Workers run in parallel threads, each with its own simulator and policy; every episode is a
+//! pure function of (recipe, seed, episode id), so the result does not depend on the number of
+//! workers, on sharding (`--shard I/N`) or on resuming an interrupted run.
+pub mod plan;
+pub mod recipe;
+pub mod rollout;
+
+use crate::assets;
+use crate::dataset::writer::{DatasetWriter, WriteMode};
+use crate::dataset::{DatasetSpec, Dim, ManifestMeta};
+use crate::error::{Error, IoContext, Result};
+use crate::policy::control::ControlSpec;
+use crate::reward::TERM_NAMES;
+use crate::sim::CassieSim;
+use crate::sim::cassie::{MOTOR_NAMES, NQ, NV};
+use crate::sim::observe::Layout;
+use plan::{EpisodePlan, Timing};
+use recipe::Recipe;
+use rollout::{Expert, Outcome};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Everything `collect` needs, resolved from flags and the recipe.
+#[derive(Debug, Clone)]
+pub struct CollectOptions {
+    pub recipe: Recipe,
+    pub recipe_text: String,
+    pub recipe_path: PathBuf,
+    pub out: PathBuf,
+    pub assets: PathBuf,
+    pub workers: usize,
+    pub max_episodes: Option<usize>,
+    pub shard: Option<(usize, usize)>,
+    pub mode: WriteMode,
+}
+
+/// Progress callbacks; the command draws them (indicatif), the library never prints.
+pub trait Reporter: Sync {
+    fn start(&self, _episodes_to_run: usize) {}
+    fn episode_done(&self, _episode_id: u64, _steps: usize) {}
+}
+
+pub struct NoReport;
+impl Reporter for NoReport {}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CollectSummary {
+    pub out: PathBuf,
+    pub planned_episodes: usize,
+    pub shard_episodes: usize,
+    pub skipped_existing: usize,
+    pub collected_episodes: usize,
+    pub collected_steps: usize,
+    pub fallen_episodes: usize,
+    /// Episodes whose physics diverged (NaN / instability): counted, reported, never written.
+    pub diverged_episodes: Vec<u64>,
+    /// True when every planned episode is on disk and manifest.json was written.
+    pub complete: bool,
+    pub seconds: f64,
+    pub sim_steps_per_second: f64,
+}
+
+/// Resolves the expert policy named by a recipe against the asset directory.
+pub fn policy_path(recipe: &Recipe, assets_dir: &Path) -> Result<PathBuf> {
+    let p = Path::new(&recipe.expert.policy);
+    if p.is_absolute() || p.exists() { Ok(p.to_path_buf()) } else { assets::require(assets_dir, &recipe.expert.policy) }
+}
+
+/// Loads the expert of a recipe: its policy and the control loop of its family.
+pub fn load_expert(recipe: &Recipe, assets_dir: &Path) -> Result<Expert> {
+    let path = policy_path(recipe, assets_dir)?;
+    let policy = crate::policy::load_policy(&path)?;
+    let control = ControlSpec::for_obs_dim(policy.obs_dim()).ok_or_else(|| {
+        Error::invalid(&path, "observation", format!("no control loop known for a {}-value observation", policy.obs_dim()))
+    })?;
+    let phase_add = recipe.expert.phase_add.unwrap_or(control.phase_add);
+    Ok(Expert { policy, control, phase_add })
+}
+
+/// The dataset spec a recipe produces.
+pub fn dataset_spec(layout: Layout, control: &ControlSpec, sim_dt: f64) -> DatasetSpec {
+    DatasetSpec {
+        observation_layout: layout.name().into(),
+        observations: layout.dims(),
+        actions: MOTOR_NAMES.iter().map(|m| Dim::new(format!("{m}_target"), "rad (PD target minus motor offset)")).collect(),
+        reward_terms: TERM_NAMES.iter().map(|s| s.to_string()).collect(),
+        qpos_dim: Some(NQ),
+        qvel_dim: Some(NV),
+        control_hz: control.control_hz(sim_dt),
+        sim_hz: Some(1.0 / sim_dt),
+    }
+}
+
+/// The episode plans of a recipe, for the loaded expert.
+pub fn recipe_plans(recipe: &Recipe, control: &ControlSpec, phase_add: f64, sim_dt: f64) -> Vec<EpisodePlan> {
+    let timing = Timing {
+        control_dt: sim_dt * control.sim_steps as f64,
+        sim_dt,
+        cycle_steps: (control.phase_period / phase_add).round().max(1.0) as usize,
+    };
+    plan::plans(recipe, timing)
+}
+
+pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<CollectSummary> {
+    let started = std::time::Instant::now();
+    let recipe = &opts.recipe;
+    let layout = Layout::parse(&recipe.observation.layout)
+        .map_err(|e| Error::invalid(&opts.recipe_path, "observation.layout", e.to_string()))?;
+    let model_dir = opts.assets.join(assets::MODEL_DIR);
+    let probe_sim = CassieSim::load(&model_dir)?;
+    let sim_dt = probe_sim.timestep();
+    drop(probe_sim);
+    let probe = load_expert(recipe, &opts.assets)?;
+    let spec = dataset_spec(layout, &probe.control, sim_dt);
+    let mut all = recipe_plans(recipe, &probe.control, probe.phase_add, sim_dt);
+    if let Some(k) = opts.max_episodes {
+        all.truncate(k);
+    }
+    let planned_episodes = all.len();
+    let mine: Vec<EpisodePlan> = match opts.shard {
+        Some((i, n)) => all.iter().filter(|p| p.episode_id as usize % n == i).cloned().collect(),
+        None => all.clone(),
+    };
+
+    // Shards share one output folder, so a shard run continues whatever the folder holds.
+    let mode = if opts.shard.is_some() && opts.out.exists() && opts.mode == WriteMode::New { WriteMode::Resume } else { opts.mode };
+    let state = RunState::new(opts, planned_episodes);
+    if mode == WriteMode::Resume {
+        state.check_matches(&opts.out)?;
+    }
+    let writer = DatasetWriter::create(&opts.out, spec, mode)?;
+    state.write(&opts.out)?;
+    let done = writer.finished_episodes();
+    let todo: Vec<&EpisodePlan> = mine.iter().filter(|p| !done.contains(&p.episode_id)).collect();
+    reporter.start(todo.len());
+
+    let next = AtomicUsize::new(0);
+    let results: Mutex<(usize, usize, usize, Vec<u64>)> = Mutex::new((0, 0, 0, Vec::new()));
+    let first_error: Mutex<Option<Error>> = Mutex::new(None);
+    let workers = opts.workers.max(1).min(todo.len().max(1));
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                let run = || -> Result<()> {
+                    let mut sim = CassieSim::load(&model_dir)?;
+                    let mut expert = load_expert(recipe, &opts.assets)?;
+                    loop {
+                        if first_error.lock().unwrap().is_some() {
+                            return Ok(());
+                        }
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(plan) = todo.get(i) else { return Ok(()) };
+                        match rollout::run_episode(&mut sim, &mut expert, plan, layout) {
+                            Outcome::Done(ep) => {
+                                let fell = ep.terminals.last().copied().unwrap_or(false);
+                                writer.write_episode(&ep)?;
+                                let mut r = results.lock().unwrap();
+                                r.0 += 1;
+                                r.1 += ep.len();
+                                r.2 += fell as usize;
+                                drop(r);
+                                reporter.episode_done(plan.episode_id, ep.len());
+                            }
+                            Outcome::Diverged { .. } => {
+                                results.lock().unwrap().3.push(plan.episode_id);
+                                reporter.episode_done(plan.episode_id, 0);
+                            }
+                        }
+                    }
+                };
+                if let Err(e) = run() {
+                    first_error.lock().unwrap().get_or_insert(e);
+                }
+            });
+        }
+    });
+    if let Some(e) = first_error.into_inner().unwrap() {
+        return Err(e);
+    }
+    let (collected_episodes, collected_steps, fallen_episodes, mut diverged) = results.into_inner().unwrap();
+    diverged.sort_unstable();
+
+    let on_disk = writer.finished_episodes();
+    let complete = all.iter().all(|p| on_disk.contains(&p.episode_id));
+    if complete {
+        let meta = manifest_meta(opts, &probe, planned_episodes, &diverged)?;
+        writer.finish(meta)?;
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    let sim_steps = collected_steps as f64 * probe.control.sim_steps as f64;
+    Ok(CollectSummary {
+        out: opts.out.clone(),
+        planned_episodes,
+        shard_episodes: mine.len(),
+        skipped_existing: mine.len() - todo.len(),
+        collected_episodes,
+        collected_steps,
+        fallen_episodes,
+        diverged_episodes: diverged,
+        complete,
+        seconds,
+        sim_steps_per_second: sim_steps / seconds.max(1e-9),
+    })
+}
+
+fn manifest_meta(opts: &CollectOptions, expert: &Expert, planned: usize, diverged: &[u64]) -> Result<ManifestMeta> {
+    let model_dir = opts.assets.join(assets::MODEL_DIR);
+    let policy = policy_path(&opts.recipe, &opts.assets)?;
+    let mut files: Vec<PathBuf> = vec![model_dir.join("scene.xml"), model_dir.join("cassie.xml"), policy];
+    files.retain(|f| f.exists());
+    let refs: Vec<&Path> = files.iter().map(|p| p.as_path()).collect();
+    Ok(ManifestMeta {
+        name: opts.recipe.name.clone(),
+        recipe: opts.recipe.to_json(),
+        recipe_text: opts.recipe_text.clone(),
+        seeds: serde_json::json!({
+            "recipe_seed": opts.recipe.seed,
+            "episode_stream": "xoshiro256++ seeded from (seed, episode_id) via splitmix64",
+        }),
+        assets: assets::hashes(&opts.assets, &refs)?,
+        extra: serde_json::json!({
+            "expert": { "family": expert.control.family, "policy": opts.recipe.expert.policy, "phase_add": expert.phase_add,
+                        "kp": expert.control.kp, "kd": expert.control.kd, "sim_steps_per_action": expert.control.sim_steps },
+            "planned_episodes": planned,
+            "diverged_episodes": diverged,
+            "mujoco_version": "3.17.0",
+        }),
+    })
+}
+
+/// `collect-state.json`: what a run in this folder was started with, so `--resume` and shards
+/// refuse to mix recipes or seeds.
+#[derive(Debug, Serialize, serde::Deserialize, PartialEq)]
+struct RunState {
+    recipe_sha256: String,
+    seed: u64,
+    planned_episodes: usize,
+}
+
+const STATE_FILE: &str = "collect-state.json";
+
+impl RunState {
+    fn new(opts: &CollectOptions, planned_episodes: usize) -> Self {
+        use sha2::Digest;
+        let hash = format!("{:x}", sha2::Sha256::digest(serde_json::to_vec(&opts.recipe).unwrap()));
+        RunState { recipe_sha256: hash, seed: opts.recipe.seed, planned_episodes }
+    }
+
+    fn check_matches(&self, dir: &Path) -> Result<()> {
+        let path = dir.join(STATE_FILE);
+        let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
+        let old: RunState = serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "state", e.to_string()))?;
+        if old != *self {
+            return Err(Error::invalid(
+                &path,
+                "recipe",
+                format!(
+                    "this folder was collected with another recipe, seed or episode count ({} episodes, seed {}); use a new --out or --force",
+                    old.planned_episodes, old.seed
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn write(&self, dir: &Path) -> Result<()> {
+        let path = dir.join(STATE_FILE);
+        let tmp = dir.join(format!("{STATE_FILE}.tmp"));
+        std::fs::write(&tmp, serde_json::to_vec_pretty(self).unwrap()).at(&tmp)?;
+        std::fs::rename(&tmp, &path).at(&path)
+    }
+}

@@ -1,0 +1,122 @@
+//! Expands a recipe into one `EpisodePlan` per episode. Each plan depends only on the recipe,
+//! the seed and its episode id, so workers, shards and resumed runs produce the same episodes.
+use super::recipe::Recipe;
+use crate::rng::Rng;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Push {
+    /// Policy step at which the push starts.
+    pub start_step: usize,
+    /// World-frame force on the pelvis (N).
+    pub force: [f64; 3],
+    /// Physics steps it lasts.
+    pub sim_steps: usize,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodePlan {
+    pub episode_id: u64,
+    pub command_speed: f64,
+    pub command_turn_rate: f64,
+    pub policy_steps: usize,
+    pub push: Option<Push>,
+}
+
+/// Timing of the control loop, which turns seconds and gait cycles into steps.
+#[derive(Debug, Clone, Copy)]
+pub struct Timing {
+    pub control_dt: f64,
+    pub sim_dt: f64,
+    /// Policy steps per gait cycle.
+    pub cycle_steps: usize,
+}
+
+pub fn plans(recipe: &Recipe, timing: Timing) -> Vec<EpisodePlan> {
+    let speeds = recipe.grid.speeds.expand();
+    let turns = recipe.grid.turn_rates.expand();
+    let warmup = (recipe.episode.warmup_seconds / timing.control_dt).round() as usize;
+    let policy_steps = warmup + recipe.episode.gait_cycles * timing.cycle_steps;
+    let mut out = Vec::new();
+    for &speed in &speeds {
+        for &turn in &turns {
+            for _ in 0..recipe.grid.episodes_per_command {
+                let episode_id = out.len() as u64;
+                let mut rng = Rng::for_item(recipe.seed, episode_id);
+                let push = draw_push(recipe, timing, &mut rng, policy_steps);
+                out.push(EpisodePlan { episode_id, command_speed: speed, command_turn_rate: turn, policy_steps, push });
+            }
+        }
+    }
+    out
+}
+
+fn draw_push(recipe: &Recipe, timing: Timing, rng: &mut Rng, policy_steps: usize) -> Option<Push> {
+    let p = &recipe.push;
+    // Always draw the same numbers so a change of probability does not reshuffle the pushes.
+    let (u, mag, angle, start) = (rng.uniform(), rng.range(p.force[0], p.force[1]), rng.range(0.0, std::f64::consts::TAU), rng.range(p.start[0], p.start[1]));
+    if u >= p.probability || p.force[1] <= 0.0 {
+        return None;
+    }
+    let start_step = ((start / timing.control_dt).round() as usize).min(policy_steps.saturating_sub(1));
+    Some(Push {
+        start_step,
+        force: [mag * angle.cos(), mag * angle.sin(), 0.0],
+        sim_steps: (p.duration / timing.sim_dt).round() as usize,
+    })
+}
+
+/// Parses `I/N` (a shard of a sweep, 0-based).
+pub fn parse_shard(s: &str) -> Option<(usize, usize)> {
+    let (i, n) = s.split_once('/')?;
+    let (i, n) = (i.trim().parse().ok()?, n.trim().parse().ok()?);
+    (n > 0 && i < n).then_some((i, n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::collect::recipe::*;
+
+    fn recipe(prob: f64) -> Recipe {
+        Recipe {
+            name: "t".into(),
+            description: String::new(),
+            seed: 5,
+            expert: ExpertSpec { policy: "p".into(), phase_add: None },
+            observation: ObservationSpec { layout: "apex49".into() },
+            grid: Grid { speeds: Values::List(vec![0.0, 1.0]), turn_rates: Values::List(vec![0.0, 0.2]), episodes_per_command: 2 },
+            episode: EpisodeSpec { warmup_seconds: 1.0, gait_cycles: 5 },
+            push: PushSpec { probability: prob, force: [40.0, 80.0], duration: 0.2, start: [0.5, 1.0] },
+        }
+    }
+    const T: Timing = Timing { control_dt: 0.03, sim_dt: 0.0005, cycle_steps: 18 };
+
+    #[test]
+    fn grid_ids_and_lengths() {
+        let p = plans(&recipe(0.5), T);
+        assert_eq!(p.len(), 8);
+        assert!(p.iter().enumerate().all(|(i, e)| e.episode_id == i as u64));
+        assert_eq!(p[0].policy_steps, 33 + 90);
+        assert_eq!((p[2].command_speed, p[2].command_turn_rate), (0.0, 0.2));
+    }
+
+    #[test]
+    fn pushes_are_deterministic_and_bounded() {
+        let a = plans(&recipe(1.0), T);
+        assert_eq!(a, plans(&recipe(1.0), T));
+        for e in &a {
+            let push = e.push.as_ref().unwrap();
+            let mag = push.force[0].hypot(push.force[1]);
+            assert!((40.0..=80.0).contains(&mag));
+            assert_eq!(push.sim_steps, 400);
+        }
+        assert!(plans(&recipe(0.0), T).iter().all(|e| e.push.is_none()));
+    }
+
+    #[test]
+    fn shard_syntax() {
+        assert_eq!(parse_shard("1/4"), Some((1, 4)));
+        assert_eq!(parse_shard("4/4"), None);
+        assert_eq!(parse_shard("x"), None);
+    }
+}

@@ -1,0 +1,217 @@
+//! Collector recipes (`collectors/*.toml`): which expert, which command grid, which pushes,
+//! which seed and observation layout. Unknown keys and out-of-range values are errors that name
+//! the file and the field.
+use crate::error::{Error, IoContext, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Recipe {
+    /// Dataset name, recorded in the manifest.
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Master seed; each episode draws its own stream from (seed, episode_id).
+    pub seed: u64,
+    pub expert: ExpertSpec,
+    pub observation: ObservationSpec,
+    pub grid: Grid,
+    pub episode: EpisodeSpec,
+    #[serde(default)]
+    pub push: PushSpec,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ExpertSpec {
+    /// Policy file, relative to the asset directory (or an absolute path / a cassette checkpoint).
+    pub policy: String,
+    /// Gait clock advance per policy step (apex: between 1 and 2).
+    #[serde(default)]
+    pub phase_add: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ObservationSpec {
+    /// Observation layout stored in the dataset (e.g. "apex49").
+    pub layout: String,
+}
+
+/// Values as an explicit list or as an evenly spaced range.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum Values {
+    List(Vec<f64>),
+    Range { start: f64, stop: f64, count: usize },
+}
+
+impl Values {
+    pub fn expand(&self) -> Vec<f64> {
+        match self {
+            Values::List(v) => v.clone(),
+            Values::Range { start, stop, count } => match count {
+                0 => vec![],
+                1 => vec![*start],
+                n => (0..*n).map(|i| start + (stop - start) * i as f64 / (n - 1) as f64).collect(),
+            },
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    /// Forward speed commands (m/s), 0 to 3.0.
+    pub speeds: Values,
+    /// Turn-rate commands (rad/s), 0 to π/8.
+    pub turn_rates: Values,
+    /// Episodes collected per (speed, turn) command.
+    #[serde(default = "one")]
+    pub episodes_per_command: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeSpec {
+    /// Seconds from standing before the recorded gait cycles are counted (recorded too).
+    pub warmup_seconds: f64,
+    /// Gait cycles recorded per command after the warm-up.
+    pub gait_cycles: usize,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PushSpec {
+    /// Share of episodes that get one push.
+    pub probability: f64,
+    /// Force magnitude range (N), drawn uniformly; the direction is uniform in the horizontal plane.
+    pub force: [f64; 2],
+    /// Push duration (s).
+    pub duration: f64,
+    /// Push start time range (s from the episode start).
+    pub start: [f64; 2],
+}
+
+impl Default for PushSpec {
+    fn default() -> Self {
+        PushSpec { probability: 0.0, force: [0.0, 0.0], duration: 0.2, start: [1.0, 2.0] }
+    }
+}
+
+pub const MAX_SPEED: f64 = 3.0;
+pub const MAX_TURN_RATE: f64 = std::f64::consts::PI / 8.0 + 1e-9;
+
+impl Recipe {
+    /// Reads and validates a recipe file; the original text is kept for the manifest.
+    pub fn load(path: &Path) -> Result<(Recipe, String)> {
+        let text = std::fs::read_to_string(path).at(path)?;
+        let recipe = Recipe::parse(&text, path)?;
+        Ok((recipe, text))
+    }
+
+    pub fn parse(text: &str, path: &Path) -> Result<Recipe> {
+        let recipe: Recipe = toml::from_str(text).map_err(|e| {
+            let field = e.span().map(|s| format!("byte {}", s.start)).unwrap_or_else(|| "recipe".into());
+            Error::invalid(path, field, e.message().to_string())
+        })?;
+        recipe.validate(path)?;
+        Ok(recipe)
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
+        let speeds = self.grid.speeds.expand();
+        let turns = self.grid.turn_rates.expand();
+        if speeds.is_empty() {
+            return bad("grid.speeds", "needs at least one speed".into());
+        }
+        if turns.is_empty() {
+            return bad("grid.turn_rates", "needs at least one turn rate".into());
+        }
+        if let Some(v) = speeds.iter().find(|v| !(0.0..=MAX_SPEED).contains(*v)) {
+            return bad("grid.speeds", format!("{v} m/s is outside 0..{MAX_SPEED} m/s (the expert's range)"));
+        }
+        if let Some(v) = turns.iter().find(|v| !(0.0..=MAX_TURN_RATE).contains(*v)) {
+            return bad("grid.turn_rates", format!("{v} rad/s is outside 0..π/8 rad/s"));
+        }
+        if self.grid.episodes_per_command == 0 {
+            return bad("grid.episodes_per_command", "must be at least 1".into());
+        }
+        if !(self.episode.warmup_seconds >= 0.0 && self.episode.warmup_seconds.is_finite()) {
+            return bad("episode.warmup_seconds", "must be a non-negative number of seconds".into());
+        }
+        if self.episode.gait_cycles == 0 {
+            return bad("episode.gait_cycles", "must be at least 1".into());
+        }
+        let p = &self.push;
+        if !(0.0..=1.0).contains(&p.probability) {
+            return bad("push.probability", format!("{} is not a share in 0..1", p.probability));
+        }
+        if p.force[0] < 0.0 || p.force[1] < p.force[0] {
+            return bad("push.force", format!("{:?} is not a range [low, high] of non-negative newtons", p.force));
+        }
+        if p.duration < 0.0 || p.start[0] < 0.0 || p.start[1] < p.start[0] {
+            return bad("push", "duration must be ≥ 0 and start a range [low, high] of seconds ≥ 0".into());
+        }
+        if let Some(a) = self.expert.phase_add {
+            if !(a > 0.0 && a.is_finite()) {
+                return bad("expert.phase_add", format!("{a} must be positive"));
+            }
+        }
+        crate::sim::observe::Layout::parse(&self.observation.layout)
+            .map_err(|e| Error::invalid(path, "observation.layout", e.to_string()))?;
+        Ok(())
+    }
+
+    /// The recipe as JSON, for the manifest.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("recipes serialise")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+name = "t"
+seed = 1
+[expert]
+policy = "policies/apex/x.pt"
+[observation]
+layout = "apex49"
+[grid]
+speeds = { start = 0.0, stop = 3.0, count = 7 }
+turn_rates = [0.0]
+[episode]
+warmup_seconds = 1.0
+gait_cycles = 5
+"#;
+
+    #[test]
+    fn parses_and_expands() {
+        let r = Recipe::parse(GOOD, Path::new("t.toml")).unwrap();
+        assert_eq!(r.grid.speeds.expand(), vec![0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0]);
+        assert_eq!(r.push.probability, 0.0);
+    }
+
+    #[test]
+    fn unknown_key_names_file_and_key() {
+        let text = GOOD.replace("gait_cycles = 5", "gait_cycles = 5\ngait_cylces = 4");
+        let e = Recipe::parse(&text, Path::new("bad.toml")).unwrap_err().to_string();
+        assert!(e.contains("bad.toml") && e.contains("gait_cylces"), "{e}");
+    }
+
+    #[test]
+    fn negative_speed_is_refused() {
+        let text = GOOD.replace("start = 0.0, stop = 3.0", "start = -1.0, stop = 3.0");
+        let e = Recipe::parse(&text, Path::new("neg.toml")).unwrap_err().to_string();
+        assert!(e.contains("neg.toml") && e.contains("grid.speeds") && e.contains("-1"), "{e}");
+    }
+}

@@ -1,0 +1,139 @@
+//! Runs one episode: the expert drives the simulator at its control rate, and every transition
+//! is recorded with its reward terms and ground truth.
+use super::plan::EpisodePlan;
+use crate::dataset::{Episode, Source};
+use crate::policy::Policy;
+use crate::policy::control::ControlSpec;
+use crate::reward::{self, RobotState};
+use crate::sim::cassie::{ACTION_OFFSET, NQ, NV};
+use crate::sim::math::{roll_pitch_of, rotate_by, rotate_into_yaw};
+use crate::sim::observe::{Layout, ObsContext};
+use crate::sim::{CassieSim, Health};
+
+/// An expert: a policy and the control loop it was trained with.
+pub struct Expert {
+    pub policy: Box<dyn Policy>,
+    pub control: ControlSpec,
+    pub phase_add: f64,
+}
+
+/// What became of an episode.
+pub enum Outcome {
+    /// Complete (ended by the time limit or by a fall).
+    Done(Episode),
+    /// The physics diverged (NaN or MuJoCo instability) at this policy step; nothing is written.
+    Diverged { step: usize },
+}
+
+/// Truth-side robot state for the reward, from the simulator after `sim.forward()`.
+pub fn robot_state(sim: &CassieSim, ctx: &ObsContext, phase_period: f64) -> RobotState {
+    let (q, v) = (sim.qpos(), sim.qvel());
+    let quat = [q[3], q[4], q[5], q[6]];
+    let (roll, pitch) = roll_pitch_of(quat);
+    let feet = sim.feet();
+    let speed = |f: &crate::sim::FootTruth| f.velocity.iter().map(|x| x * x).sum::<f64>().sqrt();
+    RobotState {
+        pelvis_velocity: rotate_into_yaw([v[0], v[1], v[2]], ctx.heading),
+        yaw_rate: rotate_by(quat, [v[3], v[4], v[5]])[2],
+        roll,
+        pitch,
+        foot_force: [feet[0].force, feet[1].force],
+        foot_speed: [speed(&feet[0]), speed(&feet[1])],
+        gait_phase: ctx.phase / phase_period,
+        command_speed: ctx.speed,
+        command_turn_rate: ctx.turn_rate,
+    }
+}
+
+/// Runs `plan` from the standing pose, recording observations in `layout`.
+pub fn run_episode(sim: &mut CassieSim, expert: &mut Expert, plan: &EpisodePlan, layout: Layout) -> Outcome {
+    let c = expert.control.clone();
+    let control_dt = sim.timestep() * c.sim_steps as f64;
+    sim.reset_standing();
+    expert.policy.reset();
+    let mut ctx = ObsContext::new(c.phase_period, control_dt);
+    ctx.speed = plan.command_speed;
+    ctx.turn_rate = plan.command_turn_rate;
+    // The dataset's observation may differ from the expert's; it keeps its own context.
+    let mut data_ctx = ctx.clone();
+
+    let (obs_dim, act_dim) = (layout.dim(), expert.policy.act_dim());
+    let n = plan.policy_steps;
+    let mut ep = Episode { episode_id: plan.episode_id, source: Some(Source::Sim), ..Default::default() };
+    ep.observations.reserve(n * obs_dim);
+    ep.next_observations.reserve(n * obs_dim);
+    ep.actions.reserve(n * act_dim);
+    ep.reward_terms = vec![Vec::with_capacity(n); reward::TERM_NAMES.len()];
+    let (mut qpos, mut qvel) = (Vec::with_capacity(n * NQ), Vec::with_capacity(n * NV));
+
+    let mut expert_obs = vec![0f32; c.layout.dim()];
+    let mut obs = vec![0f32; obs_dim];
+    let mut action = vec![0f32; act_dim];
+    let mut prev_action = vec![0f32; act_dim];
+    c.layout.observe(sim, &mut ctx, &mut expert_obs);
+    if layout == c.layout {
+        obs.copy_from_slice(&expert_obs);
+    } else {
+        layout.observe(sim, &mut data_ctx, &mut obs);
+    }
+
+    for t in 0..n {
+        expert.policy.act(&expert_obs, &mut action);
+        if t == 0 {
+            prev_action.copy_from_slice(&action);
+        }
+        let mut target = [0.0; 10];
+        for i in 0..10 {
+            target[i] = action[i] as f64 + ACTION_OFFSET[i];
+        }
+        if let Some(p) = plan.push.as_ref().filter(|p| p.start_step == t) {
+            sim.start_push(p.force, p.sim_steps);
+        }
+        let perturbed = sim.pushing();
+        let time = sim.time();
+        // Ground truth of the state the observation describes (D4RL's infos/qpos convention).
+        qpos.extend_from_slice(sim.qpos());
+        qvel.extend_from_slice(sim.qvel());
+        sim.step_pd(&target, &c.kp, &c.kd, c.sim_steps);
+
+        // Advance the clock and heading, then observe the new state.
+        ctx.phase = c.advance_phase(ctx.phase, expert.phase_add);
+        ctx.heading += ctx.turn_rate * control_dt;
+        data_ctx.phase = ctx.phase;
+        data_ctx.heading = ctx.heading;
+        sim.forward();
+        let health = sim.health();
+        if health == Health::Diverged {
+            return Outcome::Diverged { step: t };
+        }
+        let r = reward::reward(&robot_state(sim, &ctx, c.phase_period), &action, &prev_action);
+
+        ep.time.push(time);
+        ep.observations.extend_from_slice(&obs);
+        ep.actions.extend_from_slice(&action);
+        c.layout.observe(sim, &mut ctx, &mut expert_obs);
+        if layout == c.layout {
+            obs.copy_from_slice(&expert_obs);
+        } else {
+            layout.observe(sim, &mut data_ctx, &mut obs);
+        }
+        ep.next_observations.extend_from_slice(&obs);
+        ep.rewards.push(r.total as f32);
+        for (col, term) in ep.reward_terms.iter_mut().zip(r.terms) {
+            col.push(term as f32);
+        }
+        let fallen = health == Health::Fallen;
+        ep.terminals.push(fallen);
+        ep.timeouts.push(!fallen && t + 1 == n);
+        ep.command_speed.push(plan.command_speed as f32);
+        ep.command_turn_rate.push(plan.command_turn_rate as f32);
+        ep.perturbed.push(perturbed);
+        prev_action.copy_from_slice(&action);
+        if fallen {
+            break;
+        }
+    }
+    ep.qpos = Some(qpos);
+    ep.qvel = Some(qvel);
+    Outcome::Done(ep)
+}

@@ -1,0 +1,34 @@
+use crate::cli::{AssetsAction, AssetsArgs, Cli};
+use crate::commands::print_json;
+use cassette::assets;
+
+pub fn run(cli: &Cli, args: &AssetsArgs) -> anyhow::Result<i32> {
+    let dir = assets::resolve_dir(cli.assets.as_deref());
+    match args.action {
+        AssetsAction::Path => println!("{}", dir.display()),
+        AssetsAction::Check => {
+            let rows = assets::check(&dir);
+            let bad = rows.iter().filter(|r| r.status != "ok").count();
+            if cli.json {
+                print_json(&serde_json::json!({ "dir": dir, "files": rows, "ok": bad == 0 }))?;
+            } else {
+                for r in &rows {
+                    println!("{:14} {}", r.status, r.path);
+                }
+                println!("{}: {} of {} files ok", dir.display(), rows.len() - bad, rows.len());
+            }
+            if bad > 0 {
+                return Ok(1);
+            }
+        }
+        AssetsAction::Fetch => {
+            let fetched = assets::fetch(&dir)?;
+            if cli.json {
+                print_json(&serde_json::json!({ "dir": dir, "fetched": fetched }))?;
+            } else {
+                println!("{}: fetched {} file(s), all pinned files present and verified", dir.display(), fetched.len());
+            }
+        }
+    }
+    Ok(0)
+}

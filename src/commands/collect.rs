@@ -1,0 +1,61 @@
+use crate::cli::{Cli, CollectArgs};
+use crate::commands::{print_json, progress::Bar};
+use anyhow::Context;
+use cassette::collect::{self, CollectOptions, recipe::Recipe};
+use cassette::dataset::writer::WriteMode;
+
+pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
+    let (mut recipe, recipe_text) = Recipe::load(&args.recipe)?;
+    if let Some(seed) = args.seed {
+        recipe.seed = seed;
+    }
+    let shard = match &args.shard {
+        Some(s) => Some(collect::plan::parse_shard(s).with_context(|| format!("--shard {s}: expected I/N with 0 <= I < N, e.g. 0/4"))?),
+        None => None,
+    };
+    let mode = if args.force { WriteMode::Force } else if args.resume { WriteMode::Resume } else { WriteMode::New };
+    let opts = CollectOptions {
+        recipe,
+        recipe_text,
+        recipe_path: args.recipe.clone(),
+        out: args.out.clone(),
+        assets: cassette::assets::resolve_dir(cli.assets.as_deref()),
+        workers: args.workers,
+        max_episodes: args.max_episodes,
+        shard,
+        mode,
+    };
+    let bar = Bar::new(cli.quiet || cli.json, "collect");
+    let summary = collect::collect(&opts, &bar)?;
+    bar.finish();
+    if cli.json {
+        print_json(&summary)?;
+    } else {
+        println!(
+            "collected {} episodes ({} steps, {} fell) into {} in {:.1} s ({:.0} sim steps/s)",
+            summary.collected_episodes,
+            summary.collected_steps,
+            summary.fallen_episodes,
+            summary.out.display(),
+            summary.seconds,
+            summary.sim_steps_per_second
+        );
+        if summary.skipped_existing > 0 {
+            println!("kept {} episodes already on disk", summary.skipped_existing);
+        }
+        if summary.complete {
+            println!("dataset complete: {} episodes; manifest written", summary.planned_episodes);
+        } else {
+            println!("shard done; the dataset completes when every shard has run (then manifest.json is written)");
+        }
+    }
+    if !summary.diverged_episodes.is_empty() {
+        eprintln!(
+            "warning: {} episode(s) diverged in the physics and were not written: {:?}",
+            summary.diverged_episodes.len(),
+            summary.diverged_episodes
+        );
+        return Ok(3);
+    }
+    Ok(0)
+}

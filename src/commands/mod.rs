@@ -1,0 +1,21 @@
+//! One module per subcommand: flags → options → library call → printed summary.
+mod assets;
+mod collect;
+mod inspect;
+pub mod progress;
+
+use crate::cli::{Cli, Command};
+
+pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
+    match &cli.command {
+        Command::Collect(args) => collect::run(cli, args),
+        Command::Inspect(args) => inspect::run(cli, args),
+        Command::Assets(args) => assets::run(cli, args),
+    }
+}
+
+/// Prints a serialisable value as one JSON line on stdout.
+pub fn print_json<T: serde::Serialize>(value: &T) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string(value)?);
+    Ok(())
+}

@@ -1,0 +1,123 @@
+//! The speed/turn-tracking reward for Cassie, built from named terms.
+//!
+//! Every input comes from a [`RobotState`], so the same function runs on simulator truth
+//! (collectors) and on estimated state (converters relabelling hardware logs). Each term is in
+//! [0, 1]; the reward is their weighted sum with weights that add to 1, so the reward is in [0, 1].
+//!
+//! | term | formula | weight |
+//! |---|---|---|
+//! | `forward_velocity` | exp(−2·\|vx − v_cmd\|), vx in the commanded-heading frame | 0.25 |
+//! | `lateral_velocity` | exp(−2·\|vy\|) | 0.10 |
+//! | `yaw_rate` | exp(−4·\|ω_z − ω_cmd\|) | 0.15 |
+//! | `orientation` | exp(−20·(roll² + pitch²)) | 0.10 |
+//! | `foot_force` | mean over feet of exp(−s·F/75), s = swing weight of that foot | 0.15 |
+//! | `foot_speed` | mean over feet of exp(−2·(1−s)·\|v_foot\|) | 0.15 |
+//! | `smoothness` | exp(−8·mean((a_t − a_{t−1})²)) | 0.10 |
+//!
+//! The swing weight of a foot comes from the gait clock: s_left = ½(1 + tanh(4·sin 2πφ)),
+//! s_right = 1 − s_left, with φ in [0, 1) the policy's gait phase. Swing feet should carry no
+//! force; stance feet should not slide.
+
+/// Robot state a reward needs. Velocities are in the commanded-heading frame unless noted.
+#[derive(Debug, Clone, Default)]
+pub struct RobotState {
+    /// Pelvis linear velocity in the commanded-heading frame (m/s).
+    pub pelvis_velocity: [f64; 3],
+    /// Pelvis yaw rate about world z (rad/s).
+    pub yaw_rate: f64,
+    /// Pelvis roll and pitch (rad).
+    pub roll: f64,
+    pub pitch: f64,
+    /// Ground-reaction force magnitude per foot (left, right), N.
+    pub foot_force: [f64; 2],
+    /// Foot linear speed per foot, world frame (m/s).
+    pub foot_speed: [f64; 2],
+    /// Gait phase in [0, 1).
+    pub gait_phase: f64,
+    /// Commanded forward speed (m/s) and turn rate (rad/s).
+    pub command_speed: f64,
+    pub command_turn_rate: f64,
+}
+
+pub const TERM_NAMES: [&str; 7] =
+    ["forward_velocity", "lateral_velocity", "yaw_rate", "orientation", "foot_force", "foot_speed", "smoothness"];
+pub const TERM_WEIGHTS: [f64; 7] = [0.25, 0.10, 0.15, 0.10, 0.15, 0.15, 0.10];
+
+/// The reward and its terms (in `TERM_NAMES` order, unweighted).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reward {
+    pub total: f64,
+    pub terms: [f64; 7],
+}
+
+/// Swing weight of the left foot for a gait phase in [0, 1); the right foot's is 1 − this.
+pub fn left_swing_weight(phase: f64) -> f64 {
+    0.5 * (1.0 + (4.0 * (2.0 * std::f64::consts::PI * phase).sin()).tanh())
+}
+
+/// Computes the reward for one transition. `action` and `prev_action` are the policy outputs
+/// of this step and the previous one (equal at the first step).
+pub fn reward(s: &RobotState, action: &[f32], prev_action: &[f32]) -> Reward {
+    let swing_l = left_swing_weight(s.gait_phase);
+    let swing = [swing_l, 1.0 - swing_l];
+    let foot_force = (0..2).map(|i| (-swing[i] * s.foot_force[i] / 75.0).exp()).sum::<f64>() / 2.0;
+    let foot_speed = (0..2).map(|i| (-2.0 * (1.0 - swing[i]) * s.foot_speed[i]).exp()).sum::<f64>() / 2.0;
+    let change = if action.is_empty() {
+        0.0
+    } else {
+        action.iter().zip(prev_action).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / action.len() as f64
+    };
+    let terms = [
+        (-2.0 * (s.pelvis_velocity[0] - s.command_speed).abs()).exp(),
+        (-2.0 * s.pelvis_velocity[1].abs()).exp(),
+        (-4.0 * (s.yaw_rate - s.command_turn_rate).abs()).exp(),
+        (-20.0 * (s.roll * s.roll + s.pitch * s.pitch)).exp(),
+        foot_force,
+        foot_speed,
+        (-8.0 * change).exp(),
+    ];
+    let total = terms.iter().zip(TERM_WEIGHTS).map(|(t, w)| t * w).sum();
+    Reward { total, terms }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weights_sum_to_one() {
+        assert!((TERM_WEIGHTS.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn perfect_tracking_scores_one() {
+        // Left foot in mid swing (phase 0.25) with no force; right foot in stance, not sliding.
+        let s = RobotState {
+            pelvis_velocity: [1.0, 0.0, 0.0],
+            yaw_rate: 0.2,
+            foot_force: [0.0, 300.0],
+            foot_speed: [1.5, 0.0],
+            gait_phase: 0.25,
+            command_speed: 1.0,
+            command_turn_rate: 0.2,
+            ..Default::default()
+        };
+        let r = reward(&s, &[0.1; 10], &[0.1; 10]);
+        assert!(r.total > 0.99, "{r:?}");
+    }
+
+    #[test]
+    fn each_error_lowers_its_term() {
+        let base = RobotState { command_speed: 1.0, pelvis_velocity: [1.0, 0.0, 0.0], ..Default::default() };
+        let r0 = reward(&base, &[], &[]);
+        let slow = RobotState { pelvis_velocity: [0.5, 0.0, 0.0], ..base.clone() };
+        assert!(reward(&slow, &[], &[]).terms[0] < r0.terms[0]);
+        let tilted = RobotState { roll: 0.2, ..base.clone() };
+        assert!(reward(&tilted, &[], &[]).terms[3] < r0.terms[3]);
+        let jerky = reward(&base, &[0.5; 10], &[0.0; 10]);
+        assert!(jerky.terms[6] < 0.2);
+        // A loaded swing foot is penalised.
+        let loaded = RobotState { gait_phase: 0.25, foot_force: [300.0, 0.0], ..base.clone() };
+        assert!(reward(&loaded, &[], &[]).terms[4] < 0.6);
+    }
+}

@@ -1,0 +1,285 @@
+//! The MuJoCo Cassie simulator: load the Menagerie model, reset to standing, step a PD loop,
+//! push the pelvis, and read ground truth. This module holds the crate's only `unsafe` code.
+pub mod cassie;
+pub mod math;
+pub mod observe;
+
+use crate::error::{Error, Result};
+use cassie::*;
+use mujoco_rs::mujoco_c;
+use mujoco_rs::prelude::*;
+use std::path::Path;
+
+/// A foot's contact force and velocity, from the simulator (ground truth).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FootTruth {
+    /// Magnitude of the total contact force on the foot (N).
+    pub force: f64,
+    /// World-frame linear velocity of the foot body origin (m/s).
+    pub velocity: [f64; 3],
+    /// World-frame height of the foot body origin (m).
+    pub height: f64,
+}
+
+/// Why a simulation could not continue.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Health {
+    Ok,
+    /// Pelvis below `FALL_HEIGHT`: a real fall, recorded as terminal.
+    Fallen,
+    /// NaN/inf in the state or a MuJoCo instability warning: never written to a dataset.
+    Diverged,
+}
+
+pub struct CassieSim {
+    data: MjData<Box<MjModel>>,
+    gear: [f64; NU],
+    ctrl_limit: [f64; NU],
+    pelvis_body: usize,
+    foot_bodies: [usize; 2],
+    /// Push force applied to the pelvis (world frame, N) while `push_steps_left > 0`.
+    push: [f64; 3],
+    push_steps_left: usize,
+}
+
+impl CassieSim {
+    /// Loads `scene.xml` from the agility_cassie folder of an asset directory.
+    pub fn load(model_dir: &Path) -> Result<Self> {
+        let scene = model_dir.join("scene.xml");
+        if !scene.exists() {
+            return Err(Error::MissingAsset {
+                name: "agility_cassie/scene.xml".into(),
+                dir: model_dir.to_path_buf(),
+                hint: "pass --assets DIR or run `cassette assets fetch`".into(),
+            });
+        }
+        let model = MjModel::from_xml(&scene).map_err(|e| Error::invalid(&scene, "model", e.to_string()))?;
+        let body = |name: &str| {
+            model
+                .name_to_id(MjtObjBase::mjOBJ_BODY, name)
+                .ok_or_else(|| Error::invalid(&scene, "body", format!("no body named {name}")))
+        };
+        let pelvis_body = body("cassie-pelvis")?;
+        let foot_bodies = [body("left-foot")?, body("right-foot")?];
+        let (nq, nv, nu) = (model.ffi().nq as usize, model.ffi().nv as usize, model.ffi().nu as usize);
+        if (nq, nv, nu) != (NQ, NV, NU) {
+            return Err(Error::invalid(&scene, "dimensions", format!("nq/nv/nu = {nq}/{nv}/{nu}, expected {NQ}/{NV}/{NU}")));
+        }
+        let mut gear = [0.0; NU];
+        let mut ctrl_limit = [0.0; NU];
+        for i in 0..NU {
+            gear[i] = model.actuator_gear()[i][0];
+            ctrl_limit[i] = model.actuator_ctrlrange()[i][1];
+        }
+        let data = MjData::new(Box::new(model));
+        let mut sim = CassieSim { data, gear, ctrl_limit, pelvis_body, foot_bodies, push: [0.0; 3], push_steps_left: 0 };
+        sim.reset_standing();
+        Ok(sim)
+    }
+
+    /// Physics timestep (s).
+    pub fn timestep(&self) -> f64 {
+        self.data.model().ffi().opt.timestep
+    }
+
+    pub fn time(&self) -> f64 {
+        self.data.ffi().time
+    }
+
+    pub fn qpos(&self) -> &[f64] {
+        self.data.qpos()
+    }
+
+    pub fn qvel(&self) -> &[f64] {
+        self.data.qvel()
+    }
+
+    pub fn reset_standing(&mut self) {
+        self.data.reset();
+        self.data.qpos_mut().copy_from_slice(&STANDING_QPOS);
+        self.clear_push();
+        self.data.forward();
+    }
+
+    /// Sets the full state (e.g. from a recorded dataset) and recomputes derived quantities.
+    pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) {
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.data.forward();
+    }
+
+    /// Starts a push on the pelvis: `force` (world frame, N) for `steps` physics steps.
+    pub fn start_push(&mut self, force: [f64; 3], steps: usize) {
+        self.push = force;
+        self.push_steps_left = steps;
+    }
+
+    pub fn pushing(&self) -> bool {
+        self.push_steps_left > 0
+    }
+
+    fn clear_push(&mut self) {
+        self.push = [0.0; 3];
+        self.push_steps_left = 0;
+        for f in self.data.xfrc_applied_mut().iter_mut() {
+            *f = [0.0; 6];
+        }
+    }
+
+    /// Runs `steps` physics steps holding PD targets on the motors:
+    /// torque = kp·(target − q) − kd·q̇, divided by the gear and clipped to the control range.
+    pub fn step_pd(&mut self, target: &[f64; NU], kp: &[f64; NU], kd: &[f64; NU], steps: usize) {
+        for _ in 0..steps {
+            let push = if self.push_steps_left > 0 {
+                self.push_steps_left -= 1;
+                self.push
+            } else {
+                [0.0; 3]
+            };
+            self.data.xfrc_applied_mut()[self.pelvis_body] = [push[0], push[1], push[2], 0.0, 0.0, 0.0];
+            let mut ctrl = [0.0; NU];
+            {
+                let (q, v) = (self.data.qpos(), self.data.qvel());
+                for i in 0..NU {
+                    let tau = kp[i] * (target[i] - q[MOTOR_QPOS[i]]) - kd[i] * v[MOTOR_QVEL[i]];
+                    ctrl[i] = (tau / self.gear[i]).clamp(-self.ctrl_limit[i], self.ctrl_limit[i]);
+                }
+            }
+            self.data.ctrl_mut().copy_from_slice(&ctrl);
+            self.data.step();
+        }
+    }
+
+    /// Raw stepping with a fixed control, the physics-only baseline for benchmarks.
+    pub fn step_raw(&mut self, steps: usize) {
+        for _ in 0..steps {
+            self.data.step();
+        }
+    }
+
+    /// Recomputes positions, contacts and sensors for the current state. `mj_step` leaves them
+    /// describing the state before integration, so call this before reading feet or sensors.
+    pub fn forward(&mut self) {
+        self.data.forward();
+    }
+
+    /// Fall / divergence check on the current state.
+    pub fn health(&self) -> Health {
+        let d = self.data.ffi();
+        let unstable = d.warning[MjtWarning::mjWARN_BADQACC as usize].number > 0
+            || d.warning[MjtWarning::mjWARN_BADQPOS as usize].number > 0
+            || d.warning[MjtWarning::mjWARN_BADQVEL as usize].number > 0;
+        if unstable || !self.qpos().iter().chain(self.qvel()).all(|x| x.is_finite()) {
+            Health::Diverged
+        } else if self.qpos()[2] < FALL_HEIGHT {
+            Health::Fallen
+        } else {
+            Health::Ok
+        }
+    }
+
+    /// Foot contact forces, velocities and heights (call `forward` first).
+    pub fn feet(&self) -> [FootTruth; 2] {
+        let m = self.data.model();
+        let d = &self.data;
+        let geom_body = m.geom_bodyid();
+        let mut out = [FootTruth::default(); 2];
+        let mut force = [[0.0f64; 3]; 2];
+        for (c, contact) in d.contact().iter().enumerate() {
+            for (side, &foot) in self.foot_bodies.iter().enumerate() {
+                let g1 = geom_body[contact.geom[0] as usize] as usize;
+                let g2 = geom_body[contact.geom[1] as usize] as usize;
+                if g1 == foot || g2 == foot {
+                    let mut f = [0.0f64; 6];
+                    // SAFETY: model and data are valid and `c < ncon`.
+                    unsafe { mujoco_c::mj_contactForce(m.ffi(), d.ffi(), c as i32, &mut f) };
+                    // Contact frame rows are the normal and two tangents; rotate into the world.
+                    let fr = &contact.frame;
+                    for k in 0..3 {
+                        force[side][k] += fr[k] * f[0] + fr[3 + k] * f[1] + fr[6 + k] * f[2];
+                    }
+                }
+            }
+        }
+        for side in 0..2 {
+            let mut vel = [0.0f64; 6];
+            // SAFETY: valid model/data and an existing body id.
+            unsafe {
+                mujoco_c::mj_objectVelocity(m.ffi(), d.ffi(), MjtObjBase::mjOBJ_BODY as i32, self.foot_bodies[side] as i32, &mut vel, 0)
+            };
+            let f = force[side];
+            out[side] = FootTruth {
+                force: (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt(),
+                velocity: [vel[3], vel[4], vel[5]],
+                height: d.xpos()[self.foot_bodies[side]][2],
+            };
+        }
+        out
+    }
+
+    /// The model's sensor array (IMU quaternion, gyro, accelerometer, ... ; call `forward` first).
+    pub fn sensordata(&self) -> &[f64] {
+        self.data.sensordata()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn test_sim() -> CassieSim {
+        let dir = std::env::var_os("CASSETTE_ASSETS")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into());
+        CassieSim::load(&dir.join(crate::assets::MODEL_DIR)).unwrap()
+    }
+
+    #[test]
+    fn loads_at_2khz_and_stands_on_both_feet() {
+        let sim = test_sim();
+        assert_eq!(sim.timestep(), 0.0005);
+        assert_eq!(sim.qpos()[2], 1.01);
+        assert_eq!(sim.health(), Health::Ok);
+    }
+
+    #[test]
+    fn without_control_it_falls_and_the_fall_is_detected() {
+        let mut sim = test_sim();
+        let zero = [0.0; NU];
+        let mut fell_at = None;
+        for i in 0..4000 {
+            sim.step_pd(&zero, &zero, &zero, 1);
+            if sim.health() == Health::Fallen {
+                fell_at = Some(i);
+                break;
+            }
+        }
+        assert!(fell_at.is_some(), "an uncontrolled Cassie must fall within 2 s");
+    }
+
+    #[test]
+    fn feet_carry_the_weight_when_standing() {
+        let mut sim = test_sim();
+        // Hold the standing pose with PD for 0.5 s, then the feet should carry ~ m·g = 327 N.
+        let mut target = [0.0; NU];
+        for i in 0..NU {
+            target[i] = STANDING_QPOS[MOTOR_QPOS[i]];
+        }
+        let kp = [100.0, 100.0, 88.0, 96.0, 50.0, 100.0, 100.0, 88.0, 96.0, 50.0];
+        let kd = [10.0, 10.0, 8.0, 9.6, 5.0, 10.0, 10.0, 8.0, 9.6, 5.0];
+        sim.step_pd(&target, &kp, &kd, 200);
+        sim.forward();
+        let feet = sim.feet();
+        let total = feet[0].force + feet[1].force;
+        assert!(total > 150.0 && total < 700.0, "foot forces {feet:?}");
+    }
+
+    #[test]
+    fn nan_state_is_diverged_not_fallen() {
+        let mut sim = test_sim();
+        let mut q = STANDING_QPOS;
+        q[10] = f64::NAN;
+        sim.set_state(&q, &[0.0; NV]);
+        assert_eq!(sim.health(), Health::Diverged);
+    }
+}
