@@ -1,0 +1,555 @@
+//! A small pickle virtual machine: enough of protocols 0-4 to read what `torch.save` writes.
+//!
+//! Nothing is executed. Globals stay names (`Value::Global`), calls stay descriptions
+//! (`Value::Reduce`, `Value::NewObj`), `BUILD` stays `Value::Build`, and persistent ids stay
+//! `Value::Persistent`; the torch layer decides what a tensor is. The one interpretation made here is
+//! `collections.OrderedDict()` → `Value::Dict`, because torch fills state dicts with SETITEMS.
+//!
+//! The machine works on an arena so that memo references share one object, as in Python (an object
+//! that is memoised, then filled by SETITEMS or BUILD, is seen filled through the memo). The result is
+//! expanded into a tree at STOP, with a nesting limit (it also stops self-referencing objects) and a
+//! size budget (it stops memo fan-out bombs). Bad input is an `Err`, never a panic.
+use std::collections::HashMap;
+
+/// A decoded pickle object.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Value {
+    None,
+    Bool(bool),
+    Int(i64),
+    /// An integer wider than i64: little-endian two's-complement bytes, as LONG1/LONG4 store it.
+    BigInt(Vec<u8>),
+    Float(f64),
+    Str(String),
+    Bytes(Vec<u8>),
+    Tuple(Vec<Value>),
+    List(Vec<Value>),
+    /// Key/value pairs in insertion order (dict and OrderedDict).
+    Dict(Vec<(Value, Value)>),
+    /// set or frozenset.
+    Set(Vec<Value>),
+    /// A class or function named by GLOBAL / STACK_GLOBAL / INST, never imported.
+    Global { module: String, name: String },
+    /// `func(*args)` (REDUCE, INST, OBJ).
+    Reduce { func: Box<Value>, args: Box<Value> },
+    /// `cls.__new__(cls, *args, **kwargs)` (NEWOBJ, NEWOBJ_EX; kwargs is an empty Dict for NEWOBJ).
+    NewObj { cls: Box<Value>, args: Box<Value>, kwargs: Box<Value> },
+    /// `obj.__setstate__(state)` or `obj.__dict__.update(state)`.
+    Build { obj: Box<Value>, state: Box<Value> },
+    /// The object the unpickler's `persistent_load(pid)` would return.
+    Persistent(Box<Value>),
+    /// SETITEM(S) applied to something that is not a dict (e.g. a dict subclass built by REDUCE).
+    SetItems { obj: Box<Value>, items: Vec<(Value, Value)> },
+    /// APPEND(S) applied to something that is not a list.
+    Appends { obj: Box<Value>, items: Vec<Value> },
+}
+
+impl Value {
+    pub fn as_str(&self) -> Option<&str> {
+        if let Value::Str(s) = self { Some(s) } else { None }
+    }
+    pub fn as_int(&self) -> Option<i64> {
+        match self {
+            Value::Int(i) => Some(*i),
+            Value::Bool(b) => Some(*b as i64),
+            _ => None,
+        }
+    }
+    pub fn as_float(&self) -> Option<f64> {
+        match self {
+            Value::Float(f) => Some(*f),
+            Value::Int(i) => Some(*i as f64),
+            _ => None,
+        }
+    }
+    /// Items of a tuple or list.
+    pub fn as_seq(&self) -> Option<&[Value]> {
+        match self {
+            Value::Tuple(v) | Value::List(v) => Some(v),
+            _ => None,
+        }
+    }
+    /// The pairs of a dict, looking through a BUILD on it (torch's OrderedDict carries `_metadata`).
+    pub fn as_dict(&self) -> Option<&[(Value, Value)]> {
+        match self {
+            Value::Dict(d) => Some(d),
+            Value::Build { obj, .. } => obj.as_dict(),
+            _ => None,
+        }
+    }
+    /// The value stored under a string key, if this is a dict.
+    pub fn get(&self, key: &str) -> Option<&Value> {
+        self.as_dict()?.iter().find(|(k, _)| k.as_str() == Some(key)).map(|(_, v)| v)
+    }
+    pub fn is_global(&self, module: &str, name: &str) -> bool {
+        matches!(self, Value::Global { module: m, name: n } if m == module && n == name)
+    }
+    /// (module, name) of a global.
+    pub fn global(&self) -> Option<(&str, &str)> {
+        if let Value::Global { module, name } = self { Some((module, name)) } else { None }
+    }
+}
+
+/// Where and why a pickle could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("pickle byte {offset}: {reason}")]
+pub struct PickleError {
+    /// Byte offset (from the start of this pickle) of the opcode that failed.
+    pub offset: usize,
+    pub reason: String,
+}
+
+/// Reads one pickle from the start of `data`; returns the object and the bytes consumed (through STOP),
+/// so several pickles written back to back (the legacy torch format) can be read in turn.
+pub fn load(data: &[u8]) -> Result<(Value, usize), PickleError> {
+    let mut vm = Vm { data, pos: 0, op_at: 0, arena: Vec::new(), stack: Vec::new(), marks: Vec::new(), memo: HashMap::new() };
+    let root = vm.run()?;
+    let mut budget = BUDGET_BASE + 4 * data.len();
+    let value = vm.expand(root, 0, &mut budget).map_err(|reason| PickleError { offset: vm.op_at, reason })?;
+    Ok((value, vm.pos))
+}
+
+/// Deepest nesting accepted in the result (torch module pickles need a few dozen levels).
+const MAX_DEPTH: usize = 200;
+/// Size budget of the expanded tree, in nodes plus leaf bytes, on top of 4 per input byte.
+const BUDGET_BASE: usize = 1 << 20;
+
+type Id = usize;
+
+/// Arena node: like `Value`, with children as arena ids.
+enum Node {
+    Leaf(Value),
+    Tuple(Vec<Id>),
+    List(Vec<Id>),
+    Dict(Vec<(Id, Id)>),
+    Set(Vec<Id>),
+    Reduce(Id, Id),
+    NewObj(Id, Id, Id),
+    Build(Id, Id),
+    Persistent(Id),
+    SetItems(Id, Vec<(Id, Id)>),
+    Appends(Id, Vec<Id>),
+}
+
+struct Vm<'a> {
+    data: &'a [u8],
+    pos: usize,
+    op_at: usize,
+    arena: Vec<Node>,
+    stack: Vec<Id>,
+    /// Stacks saved by MARK (Python's metastack), so nothing below a mark can be popped by mistake.
+    marks: Vec<Vec<Id>>,
+    memo: HashMap<u64, Id>,
+}
+
+type R<T> = Result<T, String>;
+
+impl<'a> Vm<'a> {
+    fn run(&mut self) -> Result<Id, PickleError> {
+        loop {
+            self.op_at = self.pos;
+            match self.step() {
+                Ok(Some(root)) => return Ok(root),
+                Ok(None) => {}
+                Err(reason) => return Err(PickleError { offset: self.op_at, reason }),
+            }
+        }
+    }
+
+    fn take(&mut self, n: usize) -> R<&'a [u8]> {
+        let data: &'a [u8] = self.data;
+        let end = self.pos.checked_add(n).filter(|&e| e <= data.len());
+        let Some(end) = end else {
+            return Err(format!("truncated: needs {n} more bytes, {} left", data.len() - self.pos));
+        };
+        let s = &data[self.pos..end];
+        self.pos = end;
+        Ok(s)
+    }
+    fn u8(&mut self) -> R<u8> {
+        Ok(self.take(1)?[0])
+    }
+    fn le<const N: usize>(&mut self) -> R<[u8; N]> {
+        let mut a = [0u8; N];
+        a.copy_from_slice(self.take(N)?);
+        Ok(a)
+    }
+    fn len_u32(&mut self) -> R<usize> {
+        Ok(u32::from_le_bytes(self.le()?) as usize)
+    }
+    fn len_u64(&mut self) -> R<usize> {
+        let n = u64::from_le_bytes(self.le()?);
+        usize::try_from(n).map_err(|_| format!("length {n} does not fit in memory"))
+    }
+    /// A text argument of the protocol-0 opcodes, up to the newline.
+    fn line(&mut self) -> R<&'a str> {
+        let rest = &self.data[self.pos..];
+        let Some(n) = rest.iter().position(|&b| b == b'\n') else {
+            return Err("truncated: text argument has no newline".into());
+        };
+        let s = std::str::from_utf8(&rest[..n]).map_err(|_| "text argument is not UTF-8".to_string())?;
+        self.pos += n + 1;
+        Ok(s)
+    }
+
+    fn node(&mut self, n: Node) -> Id {
+        self.arena.push(n);
+        self.arena.len() - 1
+    }
+    fn push(&mut self, n: Node) {
+        let id = self.node(n);
+        self.stack.push(id);
+    }
+    fn push_leaf(&mut self, v: Value) {
+        self.push(Node::Leaf(v));
+    }
+    fn pop(&mut self) -> R<Id> {
+        self.stack.pop().ok_or_else(|| "stack underflow".to_string())
+    }
+    fn top(&self) -> R<Id> {
+        self.stack.last().copied().ok_or_else(|| "stack underflow".to_string())
+    }
+    fn pop_mark(&mut self) -> R<Vec<Id>> {
+        let saved = self.marks.pop().ok_or_else(|| "no MARK on the stack".to_string())?;
+        Ok(std::mem::replace(&mut self.stack, saved))
+    }
+    fn leaf(&self, id: Id) -> Option<&Value> {
+        if let Node::Leaf(v) = &self.arena[id] { Some(v) } else { None }
+    }
+    fn string_arg(&self, id: Id, what: &str) -> R<String> {
+        match self.leaf(id) {
+            Some(Value::Str(s)) => Ok(s.clone()),
+            _ => Err(format!("{what} must be a string")),
+        }
+    }
+    /// Moves the node at `id` into a fresh slot and puts `wrap(fresh)` in its place, so memo entries and
+    /// stack slots pointing at `id` now see the wrapped (mutated) object.
+    fn wrap(&mut self, id: Id, wrap: impl FnOnce(Id) -> Node) {
+        let inner = std::mem::replace(&mut self.arena[id], Node::Leaf(Value::None));
+        let fresh = self.node(inner);
+        self.arena[id] = wrap(fresh);
+    }
+    fn append(&mut self, target: Id, items: Vec<Id>) {
+        match &mut self.arena[target] {
+            Node::List(v) | Node::Appends(_, v) => v.extend(items),
+            _ => self.wrap(target, |inner| Node::Appends(inner, items)),
+        }
+    }
+    fn set_items(&mut self, target: Id, pairs: Vec<(Id, Id)>) {
+        match &mut self.arena[target] {
+            Node::Dict(d) | Node::SetItems(_, d) => d.extend(pairs),
+            _ => self.wrap(target, |inner| Node::SetItems(inner, pairs)),
+        }
+    }
+    fn pairs(items: Vec<Id>) -> R<Vec<(Id, Id)>> {
+        if items.len() % 2 != 0 {
+            return Err("odd number of items for a dict".into());
+        }
+        Ok(items.chunks_exact(2).map(|c| (c[0], c[1])).collect())
+    }
+    fn int(&mut self, bytes: &[u8]) {
+        let v = if bytes.is_empty() {
+            Value::Int(0)
+        } else if bytes.len() <= 8 {
+            let fill = if bytes[bytes.len() - 1] & 0x80 != 0 { 0xff } else { 0 };
+            let mut a = [fill; 8];
+            a[..bytes.len()].copy_from_slice(bytes);
+            Value::Int(i64::from_le_bytes(a))
+        } else {
+            Value::BigInt(bytes.to_vec())
+        };
+        self.push_leaf(v);
+    }
+    fn reduce(&mut self, func: Id, args: Id) {
+        let is_odict = matches!(self.leaf(func), Some(v) if v.is_global("collections", "OrderedDict"));
+        let empty_args = matches!(&self.arena[args], Node::Tuple(a) if a.is_empty());
+        if is_odict && empty_args { self.push(Node::Dict(Vec::new())) } else { self.push(Node::Reduce(func, args)) }
+    }
+    fn utf8(bytes: &[u8]) -> R<String> {
+        String::from_utf8(bytes.to_vec()).map_err(|_| "string is not valid UTF-8".to_string())
+    }
+
+    /// Executes one opcode; returns the root id at STOP.
+    fn step(&mut self) -> R<Option<Id>> {
+        let op = self.u8()?;
+        match op {
+            0x80 => {
+                let p = self.u8()?;
+                if p > 5 {
+                    return Err(format!("unsupported pickle protocol {p}"));
+                }
+            }
+            0x95 => {
+                // FRAME: only a read-ahead hint; check it is plausible and go on.
+                let n = self.len_u64()?;
+                if n > self.data.len() - self.pos {
+                    return Err(format!("frame of {n} bytes runs past the end"));
+                }
+            }
+            b'.' => return self.pop().map(Some),
+            b'(' => self.marks.push(std::mem::take(&mut self.stack)),
+            b'0' => {
+                if self.stack.pop().is_none() {
+                    self.pop_mark()?;
+                }
+            }
+            b'1' => {
+                self.pop_mark()?;
+            }
+            b'2' => {
+                let t = self.top()?;
+                self.stack.push(t);
+            }
+            b'N' => self.push_leaf(Value::None),
+            0x88 => self.push_leaf(Value::Bool(true)),
+            0x89 => self.push_leaf(Value::Bool(false)),
+            b'J' => {
+                let b = self.le::<4>()?;
+                self.push_leaf(Value::Int(i32::from_le_bytes(b) as i64));
+            }
+            b'K' => {
+                let b = self.u8()?;
+                self.push_leaf(Value::Int(b as i64));
+            }
+            b'M' => {
+                let b = self.le::<2>()?;
+                self.push_leaf(Value::Int(u16::from_le_bytes(b) as i64));
+            }
+            0x8a => {
+                let n = self.u8()? as usize;
+                let b = self.take(n)?;
+                self.int(b);
+            }
+            0x8b => {
+                let n = i32::from_le_bytes(self.le()?);
+                let n = usize::try_from(n).map_err(|_| "LONG4 with a negative length".to_string())?;
+                let b = self.take(n)?;
+                self.int(b);
+            }
+            b'I' => {
+                let v = match self.line()? {
+                    "00" => Value::Bool(false),
+                    "01" => Value::Bool(true),
+                    s => Value::Int(s.trim().parse().map_err(|_| format!("bad INT {s:?}"))?),
+                };
+                self.push_leaf(v);
+            }
+            b'L' => {
+                let s = self.line()?;
+                let t = s.trim().trim_end_matches('L');
+                self.push_leaf(Value::Int(t.parse().map_err(|_| format!("LONG {s:?} is not a 64-bit integer"))?));
+            }
+            b'F' => {
+                let s = self.line()?;
+                self.push_leaf(Value::Float(s.trim().parse().map_err(|_| format!("bad FLOAT {s:?}"))?));
+            }
+            b'G' => {
+                let b = self.le::<8>()?;
+                self.push_leaf(Value::Float(f64::from_be_bytes(b)));
+            }
+            b'X' | 0x8c | 0x8d => {
+                let n = match op {
+                    b'X' => self.len_u32()?,
+                    0x8c => self.u8()? as usize,
+                    _ => self.len_u64()?,
+                };
+                let s = Self::utf8(self.take(n)?)?;
+                self.push_leaf(Value::Str(s));
+            }
+            b'T' | b'U' => {
+                // BINSTRING / SHORT_BINSTRING (Python 2 str): text if it is UTF-8, else bytes.
+                let n = if op == b'T' { self.len_u32()? } else { self.u8()? as usize };
+                let b = self.take(n)?;
+                let v = std::str::from_utf8(b).map(|s| Value::Str(s.to_string())).unwrap_or_else(|_| Value::Bytes(b.to_vec()));
+                self.push_leaf(v);
+            }
+            b'B' | b'C' | 0x8e | 0x96 => {
+                let n = match op {
+                    b'B' => self.len_u32()?,
+                    b'C' => self.u8()? as usize,
+                    _ => self.len_u64()?,
+                };
+                let b = self.take(n)?.to_vec();
+                self.push_leaf(Value::Bytes(b));
+            }
+            b')' => self.push(Node::Tuple(Vec::new())),
+            b't' => {
+                let items = self.pop_mark()?;
+                self.push(Node::Tuple(items));
+            }
+            0x85..=0x87 => {
+                let n = (op - 0x84) as usize;
+                if self.stack.len() < n {
+                    return Err("stack underflow".into());
+                }
+                let items = self.stack.split_off(self.stack.len() - n);
+                self.push(Node::Tuple(items));
+            }
+            b']' => self.push(Node::List(Vec::new())),
+            b'l' => {
+                let items = self.pop_mark()?;
+                self.push(Node::List(items));
+            }
+            b'a' => {
+                let v = self.pop()?;
+                let t = self.top()?;
+                self.append(t, vec![v]);
+            }
+            b'e' => {
+                let items = self.pop_mark()?;
+                let t = self.top()?;
+                self.append(t, items);
+            }
+            b'}' => self.push(Node::Dict(Vec::new())),
+            b'd' => {
+                let items = self.pop_mark()?;
+                let pairs = Self::pairs(items)?;
+                self.push(Node::Dict(pairs));
+            }
+            b's' => {
+                let v = self.pop()?;
+                let k = self.pop()?;
+                let t = self.top()?;
+                self.set_items(t, vec![(k, v)]);
+            }
+            b'u' => {
+                let items = self.pop_mark()?;
+                let pairs = Self::pairs(items)?;
+                let t = self.top()?;
+                self.set_items(t, pairs);
+            }
+            0x8f => self.push(Node::Set(Vec::new())),
+            0x90 => {
+                let items = self.pop_mark()?;
+                let t = self.top()?;
+                match &mut self.arena[t] {
+                    Node::Set(s) => s.extend(items),
+                    _ => return Err("ADDITEMS on something that is not a set".into()),
+                }
+            }
+            0x91 => {
+                let items = self.pop_mark()?;
+                self.push(Node::Set(items));
+            }
+            b'c' => {
+                let module = self.line()?.to_string();
+                let name = self.line()?.to_string();
+                self.push_leaf(Value::Global { module, name });
+            }
+            0x93 => {
+                let name = self.pop()?;
+                let module = self.pop()?;
+                let name = self.string_arg(name, "STACK_GLOBAL name")?;
+                let module = self.string_arg(module, "STACK_GLOBAL module")?;
+                self.push_leaf(Value::Global { module, name });
+            }
+            b'R' => {
+                let args = self.pop()?;
+                let func = self.pop()?;
+                self.reduce(func, args);
+            }
+            b'i' => {
+                let module = self.line()?.to_string();
+                let name = self.line()?.to_string();
+                let args = self.pop_mark()?;
+                let func = self.node(Node::Leaf(Value::Global { module, name }));
+                let args = self.node(Node::Tuple(args));
+                self.reduce(func, args);
+            }
+            b'o' => {
+                let mut items = self.pop_mark()?;
+                if items.is_empty() {
+                    return Err("OBJ without a class".into());
+                }
+                let func = items.remove(0);
+                let args = self.node(Node::Tuple(items));
+                self.reduce(func, args);
+            }
+            0x81 => {
+                let args = self.pop()?;
+                let cls = self.pop()?;
+                let kwargs = self.node(Node::Dict(Vec::new()));
+                self.push(Node::NewObj(cls, args, kwargs));
+            }
+            0x92 => {
+                let kwargs = self.pop()?;
+                let args = self.pop()?;
+                let cls = self.pop()?;
+                self.push(Node::NewObj(cls, args, kwargs));
+            }
+            b'b' => {
+                let state = self.pop()?;
+                let t = self.top()?;
+                self.wrap(t, |inner| Node::Build(inner, state));
+            }
+            b'P' => {
+                let pid = self.line()?.to_string();
+                let pid = self.node(Node::Leaf(Value::Str(pid)));
+                self.push(Node::Persistent(pid));
+            }
+            b'Q' => {
+                let pid = self.pop()?;
+                self.push(Node::Persistent(pid));
+            }
+            b'p' | b'q' | b'r' | 0x94 => {
+                let key = match op {
+                    b'p' => self.line()?.trim().parse::<u64>().map_err(|_| "bad PUT index".to_string())?,
+                    b'q' => self.u8()? as u64,
+                    b'r' => self.len_u32()? as u64,
+                    _ => self.memo.len() as u64,
+                };
+                let t = self.top()?;
+                self.memo.insert(key, t);
+            }
+            b'g' | b'h' | b'j' => {
+                let key = match op {
+                    b'g' => self.line()?.trim().parse::<u64>().map_err(|_| "bad GET index".to_string())?,
+                    b'h' => self.u8()? as u64,
+                    _ => self.len_u32()? as u64,
+                };
+                let id = *self.memo.get(&key).ok_or_else(|| format!("memo key {key} was never stored"))?;
+                self.stack.push(id);
+            }
+            b'S' | b'V' => return Err("text STRING/UNICODE opcodes (protocol 0) are not supported".into()),
+            0x82..=0x84 => return Err("extension registry codes (EXT1/2/4) are not supported".into()),
+            0x97 | 0x98 => return Err("out-of-band buffers (protocol 5) are not supported".into()),
+            _ => return Err(format!("unknown opcode 0x{op:02x}")),
+        }
+        Ok(None)
+    }
+
+    fn expand(&self, id: Id, depth: usize, budget: &mut usize) -> R<Value> {
+        if depth > MAX_DEPTH {
+            return Err(format!("objects nested deeper than {MAX_DEPTH} levels (or an object that contains itself)"));
+        }
+        let cost = match &self.arena[id] {
+            Node::Leaf(Value::Str(s)) => 1 + s.len(),
+            Node::Leaf(Value::Bytes(b) | Value::BigInt(b)) => 1 + b.len(),
+            _ => 1,
+        };
+        *budget = budget.checked_sub(cost).ok_or_else(|| "object graph expands too far (shared references fan out)".to_string())?;
+        let d = depth + 1;
+        let boxed = |i: Id, b: &mut usize| self.expand(i, d, b).map(Box::new);
+        let seq = |v: &[Id], b: &mut usize| v.iter().map(|&i| self.expand(i, d, b)).collect::<R<Vec<_>>>();
+        let pairs = |v: &[(Id, Id)], b: &mut usize| {
+            v.iter().map(|&(k, x)| Ok((self.expand(k, d, b)?, self.expand(x, d, b)?))).collect::<R<Vec<_>>>()
+        };
+        Ok(match &self.arena[id] {
+            Node::Leaf(v) => v.clone(),
+            Node::Tuple(v) => Value::Tuple(seq(v, budget)?),
+            Node::List(v) => Value::List(seq(v, budget)?),
+            Node::Set(v) => Value::Set(seq(v, budget)?),
+            Node::Dict(v) => Value::Dict(pairs(v, budget)?),
+            Node::Reduce(f, a) => Value::Reduce { func: boxed(*f, budget)?, args: boxed(*a, budget)? },
+            Node::NewObj(c, a, k) => Value::NewObj { cls: boxed(*c, budget)?, args: boxed(*a, budget)?, kwargs: boxed(*k, budget)? },
+            Node::Build(o, s) => Value::Build { obj: boxed(*o, budget)?, state: boxed(*s, budget)? },
+            Node::Persistent(p) => Value::Persistent(boxed(*p, budget)?),
+            Node::SetItems(o, v) => Value::SetItems { obj: boxed(*o, budget)?, items: pairs(v, budget)? },
+            Node::Appends(o, v) => Value::Appends { obj: boxed(*o, budget)?, items: seq(v, budget)? },
+        })
+    }
+}
+
+#[cfg(test)]
+#[path = "pickle_tests.rs"]
+mod tests;
