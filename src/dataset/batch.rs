@@ -1,0 +1,233 @@
+//! Episode <-> Arrow RecordBatch. Arrays are built straight from the episode's flat buffers (one
+//! copy per column, no per-row allocation) and read back the same way.
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow::array::{
+    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, RecordBatch, StringArray,
+    StructArray, UInt32Array, UInt64Array,
+};
+use arrow::datatypes::{DataType, Field, Fields, SchemaRef};
+
+use super::record::{DatasetSpec, Episode, Source};
+use super::schema::{LIST_ITEM, col};
+use crate::error::{Error, Result};
+
+/// Checks that every buffer of `ep` has the length its row count and the spec imply.
+pub(crate) fn check_shape(spec: &DatasetSpec, ep: &Episode, path: &Path) -> Result<()> {
+    let n = ep.len();
+    let bad = |field: &str, got: usize, want: usize, per: usize| {
+        let reason = if per == 1 {
+            format!("has {got} values, but the episode has {n} rows (rewards)")
+        } else {
+            format!("has {got} values, expected {n} rows x {per} = {want}")
+        };
+        Error::invalid(path, format!("episode {}: {field}", ep.episode_id), reason)
+    };
+    let check = |field: &str, got: usize, per: usize| {
+        if got != n * per { Err(bad(field, got, n * per, per)) } else { Ok(()) }
+    };
+    check(col::TIME, ep.time.len(), 1)?;
+    check(col::OBSERVATIONS, ep.observations.len(), spec.obs_dim())?;
+    check(col::ACTIONS, ep.actions.len(), spec.act_dim())?;
+    check(col::NEXT_OBSERVATIONS, ep.next_observations.len(), spec.obs_dim())?;
+    check(col::TERMINALS, ep.terminals.len(), 1)?;
+    check(col::TIMEOUTS, ep.timeouts.len(), 1)?;
+    check(col::COMMAND_SPEED, ep.command_speed.len(), 1)?;
+    check(col::COMMAND_TURN_RATE, ep.command_turn_rate.len(), 1)?;
+    check(col::PERTURBED, ep.perturbed.len(), 1)?;
+    if ep.reward_terms.len() != spec.reward_terms.len() {
+        return Err(Error::invalid(
+            path,
+            format!("episode {}: reward_terms", ep.episode_id),
+            format!("has {} columns, the spec names {}", ep.reward_terms.len(), spec.reward_terms.len()),
+        ));
+    }
+    for (name, c) in spec.reward_terms.iter().zip(&ep.reward_terms) {
+        check(&format!("reward_terms.{name}"), c.len(), 1)?;
+    }
+    for (field, dim, buf) in [(col::QPOS, spec.qpos_dim, &ep.qpos), (col::QVEL, spec.qvel_dim, &ep.qvel)] {
+        match (dim, buf) {
+            (Some(d), Some(b)) => check(field, b.len(), d)?,
+            (None, None) => {}
+            (Some(_), None) => {
+                return Err(Error::invalid(path, format!("episode {}: {field}", ep.episode_id), "is missing, but the spec has it"));
+            }
+            (None, Some(_)) => {
+                return Err(Error::invalid(path, format!("episode {}: {field}", ep.episode_id), "is set, but the spec has no such column"));
+            }
+        }
+    }
+    if ep.source.is_none() {
+        return Err(Error::invalid(path, format!("episode {}: source", ep.episode_id), "is not set (sim or hardware)"));
+    }
+    Ok(())
+}
+
+fn vector<T: Array + 'static>(values: T, size: usize) -> ArrayRef {
+    let item = Arc::new(Field::new(LIST_ITEM, values.data_type().clone(), false));
+    Arc::new(FixedSizeListArray::new(item, size as i32, Arc::new(values), None))
+}
+
+/// Builds the record batch of one episode. `path` is only for error messages.
+pub(crate) fn encode(spec: &DatasetSpec, schema: &SchemaRef, ep: &Episode, path: &Path) -> Result<RecordBatch> {
+    check_shape(spec, ep, path)?;
+    let n = ep.len();
+    let (od, ad) = (spec.obs_dim(), spec.act_dim());
+    let term_fields: Fields = spec.reward_terms.iter().map(|t| Field::new(t, DataType::Float32, false)).collect();
+    let term_arrays: Vec<ArrayRef> =
+        ep.reward_terms.iter().map(|c| Arc::new(Float32Array::from(c.clone())) as ArrayRef).collect();
+    let source = ep.source.map(Source::as_str).unwrap_or("sim");
+    let mut columns: Vec<ArrayRef> = vec![
+        Arc::new(UInt64Array::from(vec![ep.episode_id; n])),
+        Arc::new(UInt32Array::from_iter_values(0..n as u32)),
+        Arc::new(Float64Array::from(ep.time.clone())),
+        vector(Float32Array::from(ep.observations.clone()), od),
+        vector(Float32Array::from(ep.actions.clone()), ad),
+        vector(Float32Array::from(ep.next_observations.clone()), od),
+        Arc::new(Float32Array::from(ep.rewards.clone())),
+        Arc::new(StructArray::new(term_fields, term_arrays, None)),
+        Arc::new(BooleanArray::from(ep.terminals.clone())),
+        Arc::new(BooleanArray::from(ep.timeouts.clone())),
+        Arc::new(Float32Array::from(ep.command_speed.clone())),
+        Arc::new(Float32Array::from(ep.command_turn_rate.clone())),
+        Arc::new(BooleanArray::from(ep.perturbed.clone())),
+        Arc::new(StringArray::from_iter_values(std::iter::repeat_n(source, n))),
+    ];
+    if let (Some(d), Some(q)) = (spec.qpos_dim, &ep.qpos) {
+        columns.push(vector(Float64Array::from(q.clone()), d));
+    }
+    if let (Some(d), Some(q)) = (spec.qvel_dim, &ep.qvel) {
+        columns.push(vector(Float64Array::from(q.clone()), d));
+    }
+    RecordBatch::try_new(schema.clone(), columns).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })
+}
+
+/// One episode read back from a part, with its `step` column (which `Episode` does not carry).
+#[derive(Debug, Clone)]
+pub(crate) struct PartEpisode {
+    pub episode: Episode,
+    pub steps: Vec<u32>,
+}
+
+fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str, path: &Path) -> Result<&'a T> {
+    batch
+        .column_by_name(name)
+        .and_then(|c| c.as_any().downcast_ref::<T>())
+        .ok_or_else(|| Error::invalid(path, name, "column is missing or has an unexpected type"))
+}
+
+/// The flat values of a fixed-size list column (already sliced to the batch).
+fn flat<'a, T: 'static>(batch: &'a RecordBatch, name: &str, path: &Path) -> Result<&'a T> {
+    let list: &FixedSizeListArray = column(batch, name, path)?;
+    list.values()
+        .as_any()
+        .downcast_ref::<T>()
+        .ok_or_else(|| Error::invalid(path, name, "list items have an unexpected type"))
+}
+
+/// Appends the rows of `batch` to `out`, starting a new episode wherever `episode_id` changes.
+/// Rows continuing the last episode of the previous batch are appended to it.
+pub(crate) fn decode_into(spec: &DatasetSpec, batch: &RecordBatch, path: &Path, out: &mut Vec<PartEpisode>) -> Result<()> {
+    let (od, ad) = (spec.obs_dim(), spec.act_dim());
+    let ids = column::<UInt64Array>(batch, col::EPISODE_ID, path)?.values();
+    let steps = column::<UInt32Array>(batch, col::STEP, path)?.values();
+    let time = column::<Float64Array>(batch, col::TIME, path)?.values();
+    let obs = flat::<Float32Array>(batch, col::OBSERVATIONS, path)?.values();
+    let act = flat::<Float32Array>(batch, col::ACTIONS, path)?.values();
+    let next = flat::<Float32Array>(batch, col::NEXT_OBSERVATIONS, path)?.values();
+    let rewards = column::<Float32Array>(batch, col::REWARDS, path)?.values();
+    let terms_col: &StructArray = column(batch, col::REWARD_TERMS, path)?;
+    let mut terms = Vec::with_capacity(spec.reward_terms.len());
+    for name in &spec.reward_terms {
+        let c = terms_col
+            .column_by_name(name)
+            .and_then(|c| c.as_any().downcast_ref::<Float32Array>())
+            .ok_or_else(|| Error::invalid(path, format!("reward_terms.{name}"), "field is missing or not float32"))?;
+        terms.push(c.values());
+    }
+    let terminals = column::<BooleanArray>(batch, col::TERMINALS, path)?.values();
+    let timeouts = column::<BooleanArray>(batch, col::TIMEOUTS, path)?.values();
+    let speed = column::<Float32Array>(batch, col::COMMAND_SPEED, path)?.values();
+    let turn = column::<Float32Array>(batch, col::COMMAND_TURN_RATE, path)?.values();
+    let perturbed = column::<BooleanArray>(batch, col::PERTURBED, path)?.values();
+    let source = column::<StringArray>(batch, col::SOURCE, path)?;
+    let qpos = match spec.qpos_dim {
+        Some(d) => Some((flat::<Float64Array>(batch, col::QPOS, path)?.values(), d)),
+        None => None,
+    };
+    let qvel = match spec.qvel_dim {
+        Some(d) => Some((flat::<Float64Array>(batch, col::QVEL, path)?.values(), d)),
+        None => None,
+    };
+
+    let n = batch.num_rows();
+    let mut a = 0;
+    while a < n {
+        let id = ids[a];
+        let mut b = a + 1;
+        while b < n && ids[b] == id {
+            b += 1;
+        }
+        let base = out.last().filter(|p| p.episode.episode_id == id).map_or(0, |p| p.steps.len());
+        let src = parse_source(source, a, b, id, base, path)?;
+        if out.last().is_none_or(|p| p.episode.episode_id != id) {
+            out.push(PartEpisode {
+                episode: Episode {
+                    episode_id: id,
+                    source: Some(src),
+                    reward_terms: vec![Vec::new(); terms.len()],
+                    qpos: qpos.map(|_| Vec::new()),
+                    qvel: qvel.map(|_| Vec::new()),
+                    ..Episode::default()
+                },
+                steps: Vec::new(),
+            });
+        }
+        let pe = out.last_mut().expect("pushed above");
+        let ep = &mut pe.episode;
+        if ep.source != Some(src) {
+            return Err(bad_row(path, id, base as u64, "source changes inside the episode"));
+        }
+        pe.steps.extend_from_slice(&steps[a..b]);
+        ep.time.extend_from_slice(&time[a..b]);
+        ep.observations.extend_from_slice(&obs[a * od..b * od]);
+        ep.actions.extend_from_slice(&act[a * ad..b * ad]);
+        ep.next_observations.extend_from_slice(&next[a * od..b * od]);
+        ep.rewards.extend_from_slice(&rewards[a..b]);
+        for (dst, src) in ep.reward_terms.iter_mut().zip(&terms) {
+            dst.extend_from_slice(&src[a..b]);
+        }
+        ep.terminals.extend((a..b).map(|i| terminals.value(i)));
+        ep.timeouts.extend((a..b).map(|i| timeouts.value(i)));
+        ep.command_speed.extend_from_slice(&speed[a..b]);
+        ep.command_turn_rate.extend_from_slice(&turn[a..b]);
+        ep.perturbed.extend((a..b).map(|i| perturbed.value(i)));
+        if let (Some(dst), Some((q, d))) = (ep.qpos.as_mut(), qpos) {
+            dst.extend_from_slice(&q[a * d..b * d]);
+        }
+        if let (Some(dst), Some((q, d))) = (ep.qvel.as_mut(), qvel) {
+            dst.extend_from_slice(&q[a * d..b * d]);
+        }
+        a = b;
+    }
+    Ok(())
+}
+
+fn bad_row(path: &Path, episode: u64, row: u64, reason: impl Into<String>) -> Error {
+    Error::BadRow { path: path.to_path_buf(), episode, row, reason: reason.into() }
+}
+
+/// The one source of batch rows `a..b` (all of one episode, whose row `base` is batch row `a`).
+fn parse_source(col: &StringArray, a: usize, b: usize, id: u64, base: usize, path: &Path) -> Result<Source> {
+    let first = col.value(a);
+    let src = match first {
+        "sim" => Source::Sim,
+        "hardware" => Source::Hardware,
+        other => return Err(bad_row(path, id, base as u64, format!("source is {other:?}, expected \"sim\" or \"hardware\""))),
+    };
+    if let Some(i) = (a..b).find(|&i| col.value(i) != first) {
+        return Err(bad_row(path, id, (base + i - a) as u64, "source changes inside the episode"));
+    }
+    Ok(src)
+}

@@ -1,0 +1,138 @@
+//! Reading a dataset: the manifest, then the parts one at a time. Every part is checked against the
+//! manifest's spec before its rows are decoded, so a wrong or damaged file fails with its name.
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+use super::batch::{PartEpisode, decode_into};
+use super::manifest::Manifest;
+use super::record::{DatasetSpec, Episode};
+use super::schema::{META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION, arrow_schema, schema_mismatch};
+use crate::error::{Error, IoContext, Result};
+
+pub const DATA_DIR: &str = "data";
+const BATCH_ROWS: usize = 64 * 1024;
+
+/// An opened dataset directory. Opening reads only the manifest.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+}
+
+impl Dataset {
+    pub fn open(dir: &Path) -> Result<Dataset> {
+        let manifest = Manifest::read(dir)?;
+        Ok(Dataset { dir: dir.to_path_buf(), manifest })
+    }
+
+    /// The part files on disk, in episode-id order.
+    pub fn parts(&self) -> Result<Vec<PathBuf>> {
+        list_parts(&self.dir)
+    }
+
+    /// All episodes, part by part; only the current part is held in memory. A part that cannot be
+    /// read yields one `Err` and the iteration goes on with the next part.
+    pub fn episodes(&self) -> impl Iterator<Item = Result<Episode>> + '_ {
+        let (parts, listing_error) = match self.parts() {
+            Ok(p) => (p, None),
+            Err(e) => (Vec::new(), Some(e)),
+        };
+        listing_error.map(Err).into_iter().chain(parts.into_iter().flat_map(move |p| {
+            match read_part(&p, &self.manifest.spec) {
+                Ok(eps) => eps.into_iter().map(Ok).collect::<Vec<_>>(),
+                Err(e) => vec![Err(e)],
+            }
+        }))
+    }
+}
+
+/// `dir/data/part-{episode_id:05}.parquet`.
+pub fn part_path(dir: &Path, episode_id: u64) -> PathBuf {
+    dir.join(DATA_DIR).join(format!("part-{episode_id:05}.parquet"))
+}
+
+/// The number in `part-NNNNN.parquet`, if the name has that form.
+pub(crate) fn part_number(path: &Path) -> Option<u64> {
+    let name = path.file_name()?.to_str()?;
+    name.strip_prefix("part-")?.strip_suffix(".parquet")?.parse().ok()
+}
+
+/// `dir/data/part-*.parquet` (not temp files), sorted by number then name. A missing `data/` is empty.
+pub fn list_parts(dir: &Path) -> Result<Vec<PathBuf>> {
+    let data = dir.join(DATA_DIR);
+    if !data.exists() {
+        return Ok(Vec::new());
+    }
+    let mut parts = Vec::new();
+    for entry in std::fs::read_dir(&data).at(&data)? {
+        let path = entry.at(&data)?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if name.starts_with("part-") && name.ends_with(".parquet") {
+            parts.push(path);
+        }
+    }
+    parts.sort_by_key(|p| (part_number(p).unwrap_or(u64::MAX), p.clone()));
+    Ok(parts)
+}
+
+/// Opens a part and checks its footer, Arrow schema and cassette metadata against `spec`.
+pub(crate) fn open_part(path: &Path, spec: &DatasetSpec) -> Result<ParquetRecordBatchReaderBuilder<File>> {
+    let file = File::open(path).at(path)?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+        .map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
+    if let Some((column, reason)) = schema_mismatch(&arrow_schema(spec), builder.schema()) {
+        return Err(Error::invalid(path, column, reason));
+    }
+    let kv = builder.metadata().file_metadata().key_value_metadata();
+    let get = |key: &str| kv.and_then(|kv| kv.iter().find(|e| e.key == key)).and_then(|e| e.value.clone());
+    let version = get(META_SCHEMA_VERSION);
+    if version.as_deref() != Some(SCHEMA_VERSION.to_string().as_str()) {
+        return Err(Error::invalid(
+            path,
+            META_SCHEMA_VERSION,
+            format!("is {}, but this build reads schema_version {SCHEMA_VERSION}", version.as_deref().unwrap_or("missing")),
+        ));
+    }
+    let part_spec: DatasetSpec = get(META_SPEC)
+        .ok_or_else(|| Error::invalid(path, META_SPEC, "key-value metadata is missing"))
+        .and_then(|s| serde_json::from_str(&s).map_err(|e| Error::invalid(path, META_SPEC, e.to_string())))?;
+    if let Some(field) = spec_difference(spec, &part_spec) {
+        return Err(Error::invalid(path, format!("{META_SPEC}.{field}"), "differs from the manifest spec"));
+    }
+    Ok(builder.with_batch_size(BATCH_ROWS))
+}
+
+/// The first spec field in which `a` and `b` differ.
+pub(crate) fn spec_difference(a: &DatasetSpec, b: &DatasetSpec) -> Option<&'static str> {
+    [
+        ("observation_layout", a.observation_layout == b.observation_layout),
+        ("observations", a.observations == b.observations),
+        ("actions", a.actions == b.actions),
+        ("reward_terms", a.reward_terms == b.reward_terms),
+        ("qpos_dim", a.qpos_dim == b.qpos_dim),
+        ("qvel_dim", a.qvel_dim == b.qvel_dim),
+        ("control_hz", a.control_hz == b.control_hz),
+        ("sim_hz", a.sim_hz == b.sim_hz),
+    ]
+    .into_iter()
+    .find(|(_, same)| !same)
+    .map(|(f, _)| f)
+}
+
+/// Reads a whole part (one or more episodes, rows of an episode contiguous) with its `step` column.
+pub(crate) fn read_part_steps(path: &Path, spec: &DatasetSpec) -> Result<Vec<PartEpisode>> {
+    let reader = open_part(path, spec)?.build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
+    let mut out = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
+        decode_into(spec, &batch, path, &mut out)?;
+    }
+    Ok(out)
+}
+
+/// Reads the episodes of one part file, checked against `spec`.
+pub fn read_part(path: &Path, spec: &DatasetSpec) -> Result<Vec<Episode>> {
+    Ok(read_part_steps(path, spec)?.into_iter().map(|p| p.episode).collect())
+}

@@ -1,0 +1,181 @@
+//! The Arrow schema of a transition row, built from a `DatasetSpec`. This is the one place the column
+//! names, types and order are defined; `schemas/transition.json` mirrors it (a test keeps them equal).
+use std::sync::Arc;
+
+use arrow::datatypes::{DataType, Field, Fields, Schema, SchemaRef};
+
+use super::record::DatasetSpec;
+
+/// Version of the on-disk layout (columns, manifest). Bump it when either changes incompatibly.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Parquet key-value metadata keys written into every part.
+pub const META_SCHEMA_VERSION: &str = "cassette.schema_version";
+pub const META_SPEC: &str = "cassette.spec";
+
+/// Column names, in schema order.
+pub mod col {
+    pub const EPISODE_ID: &str = "episode_id";
+    pub const STEP: &str = "step";
+    pub const TIME: &str = "time";
+    pub const OBSERVATIONS: &str = "observations";
+    pub const ACTIONS: &str = "actions";
+    pub const NEXT_OBSERVATIONS: &str = "next_observations";
+    pub const REWARDS: &str = "rewards";
+    pub const REWARD_TERMS: &str = "reward_terms";
+    pub const TERMINALS: &str = "terminals";
+    pub const TIMEOUTS: &str = "timeouts";
+    pub const COMMAND_SPEED: &str = "command_speed";
+    pub const COMMAND_TURN_RATE: &str = "command_turn_rate";
+    pub const PERTURBED: &str = "perturbed";
+    pub const SOURCE: &str = "source";
+    pub const QPOS: &str = "qpos";
+    pub const QVEL: &str = "qvel";
+}
+
+/// Name of the child field of every fixed-size list column (Arrow's conventional "item").
+pub const LIST_ITEM: &str = "item";
+
+/// The fixed-size list type used for vector columns. Items are non-nullable: every value is present.
+pub fn vector_type(item: DataType, size: usize) -> DataType {
+    DataType::FixedSizeList(Arc::new(Field::new(LIST_ITEM, item, false)), size as i32)
+}
+
+/// The struct type of the `reward_terms` column: one non-nullable f32 field per term, in spec order.
+pub fn reward_terms_type(spec: &DatasetSpec) -> DataType {
+    let fields: Fields = spec.reward_terms.iter().map(|n| Field::new(n, DataType::Float32, false)).collect();
+    DataType::Struct(fields)
+}
+
+/// The Arrow schema of one transition row for `spec`. No column is nullable. `qpos`/`qvel` exist
+/// only when the spec gives their widths (sim data).
+pub fn arrow_schema(spec: &DatasetSpec) -> SchemaRef {
+    let f = |name: &str, dt: DataType| Field::new(name, dt, false);
+    let mut fields = vec![
+        f(col::EPISODE_ID, DataType::UInt64),
+        f(col::STEP, DataType::UInt32),
+        f(col::TIME, DataType::Float64),
+        f(col::OBSERVATIONS, vector_type(DataType::Float32, spec.obs_dim())),
+        f(col::ACTIONS, vector_type(DataType::Float32, spec.act_dim())),
+        f(col::NEXT_OBSERVATIONS, vector_type(DataType::Float32, spec.obs_dim())),
+        f(col::REWARDS, DataType::Float32),
+        f(col::REWARD_TERMS, reward_terms_type(spec)),
+        f(col::TERMINALS, DataType::Boolean),
+        f(col::TIMEOUTS, DataType::Boolean),
+        f(col::COMMAND_SPEED, DataType::Float32),
+        f(col::COMMAND_TURN_RATE, DataType::Float32),
+        f(col::PERTURBED, DataType::Boolean),
+        f(col::SOURCE, DataType::Utf8),
+    ];
+    if let Some(n) = spec.qpos_dim {
+        fields.push(f(col::QPOS, vector_type(DataType::Float64, n)));
+    }
+    if let Some(n) = spec.qvel_dim {
+        fields.push(f(col::QVEL, vector_type(DataType::Float64, n)));
+    }
+    Arc::new(Schema::new(fields))
+}
+
+/// The first difference between a file's schema and the expected one, as (column, reason).
+/// Columns are matched by name so the message names the column that differs.
+pub fn schema_mismatch(expected: &Schema, found: &Schema) -> Option<(String, String)> {
+    for want in expected.fields() {
+        let Ok(got) = found.field_with_name(want.name()) else {
+            return Some((want.name().clone(), format!("column is missing (expected {})", want.data_type())));
+        };
+        if got.data_type() != want.data_type() {
+            return Some((
+                want.name().clone(),
+                format!("has type {}, the manifest spec says {}", got.data_type(), want.data_type()),
+            ));
+        }
+        if got.is_nullable() != want.is_nullable() {
+            return Some((want.name().clone(), format!("nullable is {}, expected {}", got.is_nullable(), want.is_nullable())));
+        }
+    }
+    for got in found.fields() {
+        if expected.field_with_name(got.name()).is_err() {
+            return Some((got.name().clone(), "column is not in the manifest spec".into()));
+        }
+    }
+    let order_ok = expected.fields().iter().zip(found.fields()).all(|(a, b)| a.name() == b.name());
+    if !order_ok {
+        return Some(("columns".into(), "columns are not in the schema order".into()));
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::synthetic::synthetic_spec;
+    use serde_json::Value;
+
+    /// Builds the Arrow schema that `schemas/transition.json` describes for `spec`.
+    fn schema_from_json(doc: &Value, spec: &DatasetSpec) -> Schema {
+        let prim = |s: &str| match s {
+            "uint64" => DataType::UInt64,
+            "uint32" => DataType::UInt32,
+            "float64" => DataType::Float64,
+            "float32" => DataType::Float32,
+            "bool" => DataType::Boolean,
+            "string" => DataType::Utf8,
+            other => panic!("unknown type {other} in schemas/transition.json"),
+        };
+        let size = |s: &str| match s {
+            "obs_dim" => Some(spec.obs_dim()),
+            "act_dim" => Some(spec.act_dim()),
+            "qpos_dim" => spec.qpos_dim,
+            "qvel_dim" => spec.qvel_dim,
+            other => panic!("unknown size {other}"),
+        };
+        let mut fields = vec![];
+        for c in doc["columns"].as_array().unwrap() {
+            let name = c["name"].as_str().unwrap();
+            if let Some(key) = c.get("present_when").and_then(Value::as_str) {
+                if size(key).is_none() {
+                    continue;
+                }
+            }
+            let ty = &c["type"];
+            let dt = match ty {
+                Value::String(s) => prim(s),
+                Value::Object(o) if o.contains_key("fixed_size_list") => {
+                    let item = prim(o["fixed_size_list"].as_str().unwrap());
+                    vector_type(item, size(o["size"].as_str().unwrap()).unwrap())
+                }
+                Value::Object(o) if o.contains_key("struct") => {
+                    assert_eq!(o["fields"], "reward_terms");
+                    let item = prim(o["struct"].as_str().unwrap());
+                    DataType::Struct(spec.reward_terms.iter().map(|n| Field::new(n, item.clone(), false)).collect())
+                }
+                other => panic!("bad type {other}"),
+            };
+            fields.push(Field::new(name, dt, c["nullable"].as_bool().unwrap()));
+        }
+        Schema::new(fields)
+    }
+
+    #[test]
+    fn json_schema_file_matches_arrow_schema() {
+        let doc: Value = serde_json::from_str(include_str!("../../schemas/transition.json")).unwrap();
+        assert_eq!(doc["schema_version"], SCHEMA_VERSION);
+        for with_q in [false, true] {
+            let spec = synthetic_spec(49, 10, with_q);
+            assert_eq!(schema_from_json(&doc, &spec), *arrow_schema(&spec), "qpos/qvel present: {with_q}");
+        }
+    }
+
+    #[test]
+    fn mismatch_names_the_column() {
+        let a = arrow_schema(&synthetic_spec(49, 10, false));
+        let b = arrow_schema(&synthetic_spec(48, 10, false));
+        let (col, reason) = schema_mismatch(&a, &b).unwrap();
+        assert_eq!(col, "observations");
+        assert!(reason.contains("48"), "{reason}");
+        let c = arrow_schema(&synthetic_spec(49, 10, true));
+        assert_eq!(schema_mismatch(&a, &c).unwrap().0, "qpos");
+        assert_eq!(schema_mismatch(&c, &a).unwrap().0, "qpos");
+        assert!(schema_mismatch(&a, &a).is_none());
+    }
+}
