@@ -11,7 +11,8 @@ fn main() {
         Ok(code) => code,
         Err(err) => {
             eprintln!("error: {err}");
-            for cause in err.chain().skip(1) {
+            let top = err.to_string();
+            for cause in err.chain().skip(1).map(|c| c.to_string()).filter(|c| !top.contains(c.as_str())) {
                 eprintln!("  caused by: {cause}");
             }
             1

@@ -183,7 +183,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     let (collected_episodes, collected_steps, fallen_episodes, mut diverged) = results.into_inner().unwrap();
     diverged.sort_unstable();
 
-    let on_disk = writer.finished_episodes();
+    let on_disk = writer.episodes_on_disk()?;
     let complete = all.iter().all(|p| on_disk.contains(&p.episode_id));
     if complete {
         let meta = manifest_meta(opts, &probe, planned_episodes, &diverged)?;

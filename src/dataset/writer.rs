@@ -139,6 +139,11 @@ impl DatasetWriter {
         self.finished.clone()
     }
 
+    /// Episode ids with a complete part on disk now, including parts other shards wrote since.
+    pub fn episodes_on_disk(&self) -> Result<BTreeSet<u64>> {
+        Ok(super::reader::list_parts(&self.dir)?.iter().filter_map(|p| super::reader::part_number(p)).collect())
+    }
+
     /// Parts found on resume that failed to open (the caller should report them).
     pub fn damaged_parts(&self) -> &[DamagedPart] {
         &self.damaged
