@@ -5,7 +5,7 @@ use cassette::collect::rollout::{Expert, Outcome, run_episode};
 use cassette::dataset::Episode;
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
-use cassette::sim::math::yaw_of;
+use cassette::sim::math::{rotate_into_yaw, yaw_of};
 use std::path::PathBuf;
 
 fn assets() -> PathBuf {
@@ -26,31 +26,33 @@ fn walk(speed: f64, turn: f64, seconds: f64, phase_add: f64) -> Episode {
     }
 }
 
-/// Mean forward speed (heading frame) and yaw rate after `after` seconds.
+/// Mean forward speed in the commanded-heading frame, and mean yaw rate, after `after` seconds.
 fn mean_motion(ep: &Episode, after: f64) -> (f64, f64) {
-    let qpos = ep.qpos.as_ref().unwrap();
+    let (qpos, qvel) = (ep.qpos.as_ref().unwrap(), ep.qvel.as_ref().unwrap());
     let rows: Vec<usize> = (0..ep.len()).filter(|&t| ep.time[t] > after).collect();
-    let (first, last) = (rows[0], *rows.last().unwrap());
-    let q = |t: usize| &qpos[t * 35..(t + 1) * 35];
-    let dt = ep.time[last] - ep.time[first];
-    // Distance along the path: sum of planar steps, so turning does not shorten it.
-    let mut dist = 0.0;
-    let mut yaw = 0.0;
+    let turn = ep.command_turn_rate[0] as f64;
+    let speed = rows
+        .iter()
+        .map(|&t| {
+            let v = &qvel[t * 32..t * 32 + 3];
+            rotate_into_yaw([v[0], v[1], v[2]], turn * 0.03 * t as f64)[0]
+        })
+        .sum::<f64>()
+        / rows.len() as f64;
+    // Yaw rate from the unwrapped heading change over the window.
+    let yaw = |t: usize| yaw_of([qpos[t * 35 + 3], qpos[t * 35 + 4], qpos[t * 35 + 5], qpos[t * 35 + 6]]);
+    let mut total = 0.0;
     for w in rows.windows(2) {
-        let (a, b) = (q(w[0]), q(w[1]));
-        let heading = yaw_of([a[3], a[4], a[5], a[6]]);
-        dist += (b[0] - a[0]) * heading.cos() + (b[1] - a[1]) * heading.sin();
-        let mut d = yaw_of([b[3], b[4], b[5], b[6]]) - heading;
-        d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-        yaw += d;
+        total += (yaw(w[1]) - yaw(w[0]) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
     }
-    (dist / dt, yaw / dt)
+    let dt = ep.time[*rows.last().unwrap()] - ep.time[rows[0]];
+    (speed, total / dt)
 }
 
 #[test]
 fn apex_tracks_speed_commands() {
     for (cmd, lo, hi) in [(0.0, -0.15, 0.15), (0.5, 0.35, 0.65), (1.0, 0.85, 1.15), (1.5, 1.35, 1.65), (2.0, 1.85, 2.15), (2.5, 2.35, 2.65), (3.0, 2.7, 3.3)] {
-        let ep = walk(cmd, 0.0, 10.0, 1.5);
+        let ep = walk(cmd, 0.0, 10.0, 2.0);
         assert!(!ep.terminals.iter().any(|&t| t), "fell at {cmd} m/s");
         let (v, _) = mean_motion(&ep, 3.0);
         eprintln!("command {cmd} m/s -> {v:.3} m/s");
@@ -61,8 +63,8 @@ fn apex_tracks_speed_commands() {
 #[test]
 fn apex_tracks_turn_commands() {
     let turn = std::f64::consts::PI / 8.0;
-    for speed in [0.0, 1.0] {
-        let ep = walk(speed, turn, 10.0, 1.5);
+    for speed in [0.0, 1.0, 2.5] {
+        let ep = walk(speed, turn, 10.0, 2.0);
         assert!(!ep.terminals.iter().any(|&t| t), "fell turning at {speed} m/s");
         let (_, w) = mean_motion(&ep, 3.0);
         eprintln!("turn command {turn:.3} rad/s at {speed} m/s -> {w:.3} rad/s");

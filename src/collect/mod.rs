@@ -99,7 +99,7 @@ pub fn recipe_plans(recipe: &Recipe, control: &ControlSpec, phase_add: f64, sim_
     let timing = Timing {
         control_dt: sim_dt * control.sim_steps as f64,
         sim_dt,
-        cycle_steps: (control.phase_period / phase_add).round().max(1.0) as usize,
+        cycle_steps: control.cycle_steps(phase_add),
     };
     plan::plans(recipe, timing)
 }

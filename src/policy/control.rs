@@ -24,7 +24,8 @@ impl ControlSpec {
             kp: [100.0, 100.0, 88.0, 96.0, 50.0, 100.0, 100.0, 88.0, 96.0, 50.0],
             kd: [10.0, 10.0, 8.0, 9.6, 5.0, 10.0, 10.0, 8.0, 9.6, 5.0],
             phase_period: 27.0,
-            phase_add: 1.5,
+            // 2.0 reproduces the published tracking (2.05 m/s at 2, 2.91 at 3); 1.5 falls short above 2 m/s.
+            phase_add: 2.0,
         }
     }
 
@@ -38,6 +39,11 @@ impl ControlSpec {
 
     pub fn control_hz(&self, timestep: f64) -> f64 {
         1.0 / (timestep * self.sim_steps as f64)
+    }
+
+    /// Policy steps in one gait cycle: the clock runs 0, add, 2·add, … up to the period, then restarts.
+    pub fn cycle_steps(&self, phase_add: f64) -> usize {
+        (self.phase_period / phase_add + 1e-9).floor() as usize + 1
     }
 
     /// Advances the clock the way apex does: past the period it restarts at 0.

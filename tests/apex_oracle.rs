@@ -1,0 +1,58 @@
+//! Value-by-value comparison of cassette's apex control loop with the Python reference loop
+//! (../shared/reference/apex_loop.py), run with the test venv's numpy + mujoco.
+use cassette::collect::plan::EpisodePlan;
+use cassette::collect::rollout::{Expert, Outcome, run_episode};
+use cassette::policy::control::ControlSpec;
+use cassette::sim::CassieSim;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn assets() -> PathBuf {
+    std::env::var_os("CASSETTE_ASSETS").map(PathBuf::from).unwrap_or_else(|| format!("{ROOT}/../shared/assets").into())
+}
+
+#[test]
+fn apex_loop_matches_the_python_reference() {
+    let (steps, speed, phase_add) = (40usize, 1.0, 1.5);
+    let python = Path::new(ROOT).join(".deps/venv/bin/python");
+    let out = Command::new(&python)
+        .arg(format!("{ROOT}/tests/py/apex_oracle.py"))
+        .arg(format!("{ROOT}/../shared/reference"))
+        .arg(assets())
+        .args([steps.to_string(), speed.to_string(), phase_add.to_string()])
+        .output()
+        .expect("run `make deps` to create the test venv");
+    assert!(out.status.success(), "oracle failed: {}", String::from_utf8_lossy(&out.stderr));
+    let oracle: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = |k: &str| -> Vec<Vec<f64>> { serde_json::from_value(oracle[k].clone()).unwrap() };
+    let (obs, act, qpos) = (rows("obs"), rows("action"), rows("qpos"));
+
+    let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
+    let policy = cassette::policy::load_policy(assets().join(cassette::assets::APEX_POLICY)).unwrap();
+    let mut expert = Expert { policy, control: ControlSpec::apex(), phase_add };
+    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: 0.0, policy_steps: steps, push: None };
+    let Outcome::Done(ep) = run_episode(&mut sim, &mut expert, &plan, ControlSpec::apex().layout) else { panic!("diverged") };
+    assert_eq!(ep.len(), steps);
+
+    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    for t in 0..steps {
+        for i in 0..49 {
+            let d = (ep.observations[t * 49 + i] as f64 - obs[t][i]).abs() / obs[t][i].abs().max(1.0);
+            worst.0 = worst.0.max(d);
+            assert!(d < 2e-3, "step {t}, observation {i}: cassette {} vs reference {}", ep.observations[t * 49 + i], obs[t][i]);
+        }
+        for i in 0..10 {
+            let d = (ep.actions[t * 10 + i] as f64 - act[t][i]).abs();
+            worst.1 = worst.1.max(d);
+            assert!(d < 2e-3, "step {t}, action {i}: cassette {} vs reference {}", ep.actions[t * 10 + i], act[t][i]);
+        }
+        for i in 0..35 {
+            let d = (ep.qpos.as_ref().unwrap()[t * 35 + i] - qpos[t][i]).abs();
+            worst.2 = worst.2.max(d);
+            assert!(d < 1e-3, "step {t}, qpos {i}");
+        }
+    }
+    eprintln!("worst differences over {steps} policy steps: obs {:.2e} (relative), action {:.2e}, qpos {:.2e}", worst.0, worst.1, worst.2);
+}
