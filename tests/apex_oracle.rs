@@ -4,20 +4,15 @@ use cassette::collect::plan::EpisodePlan;
 use cassette::collect::rollout::{Expert, Outcome, run_episode};
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
-use std::path::{Path, PathBuf};
+use common::{ROOT, assets};
 use std::process::Command;
 
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-fn assets() -> PathBuf {
-    std::env::var_os("CASSETTE_ASSETS").map(PathBuf::from).unwrap_or_else(|| format!("{ROOT}/../shared/assets").into())
-}
+mod common;
 
 #[test]
 fn apex_loop_matches_the_python_reference() {
     let (steps, speed, phase_add) = (40usize, 1.0, 1.5);
-    let python = Path::new(ROOT).join(".deps/venv/bin/python");
-    let out = Command::new(&python)
+    let out = Command::new(common::python())
         .arg(format!("{ROOT}/tests/py/apex_oracle.py"))
         .arg(format!("{ROOT}/../shared/reference"))
         .arg(assets())

@@ -5,12 +5,11 @@ use cassette::collect::rollout::{Expert, Outcome, run_episode};
 use cassette::dataset::Episode;
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
-use cassette::sim::math::{rotate_into_yaw, yaw_of};
-use std::path::PathBuf;
+use common::assets;
 
-fn assets() -> PathBuf {
-    std::env::var_os("CASSETTE_ASSETS").map(PathBuf::from).unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into())
-}
+mod common;
+use cassette::sim::math::{rotate_into_yaw, yaw_of};
+
 
 fn expert(phase_add: f64) -> Expert {
     let policy = cassette::policy::load_policy(assets().join(cassette::assets::APEX_POLICY)).unwrap();

@@ -1,0 +1,78 @@
+//! Helpers shared by the process-level tests.
+#![allow(dead_code)]
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+/// The asset directory the tests read: $CASSETTE_ASSETS, else ../shared/assets.
+pub fn assets() -> PathBuf {
+    std::env::var_os("CASSETTE_ASSETS").map(PathBuf::from).unwrap_or_else(|| format!("{ROOT}/../shared/assets").into())
+}
+
+/// The test venv's Python (created by `make deps`).
+pub fn python() -> PathBuf {
+    Path::new(ROOT).join(".deps/venv/bin/python")
+}
+
+/// Runs the cassette binary with the test asset directory.
+pub fn cassette(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cassette"))
+        .arg("--assets")
+        .arg(assets())
+        .args(args)
+        .output()
+        .expect("cassette binary runs")
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// A small recipe: 3 speeds × 2 turn rates, short episodes, half of them pushed.
+pub fn small_recipe(dir: &Path, seed: u64) -> PathBuf {
+    let path = dir.join("small.toml");
+    std::fs::write(
+        &path,
+        format!(
+            r#"name = "small"
+seed = {seed}
+[expert]
+policy = "policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt"
+phase_add = 2.0
+[observation]
+layout = "apex49"
+[grid]
+speeds = [0.0, 1.0, 2.0]
+turn_rates = [0.0, 0.2]
+episodes_per_command = 1
+[episode]
+warmup_seconds = 0.5
+gait_cycles = 2
+[push]
+probability = 0.5
+force = [40.0, 90.0]
+duration = 0.2
+start = [0.3, 0.6]
+"#
+        ),
+    )
+    .unwrap();
+    path
+}
+
+/// The bytes of every part file of a dataset, by file name.
+pub fn parts(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir.join("data"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
+        .collect();
+    v.sort();
+    v
+}
