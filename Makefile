@@ -3,7 +3,7 @@ SHELL := /bin/bash
 CARGO ?= cargo
 DEPS := .deps
 export MUJOCO_DYNAMIC_LINK_DIR := $(CURDIR)/$(DEPS)/mujoco/lib
-BIN := target/release/cassette
+BIN := $(or $(CARGO_TARGET_DIR),target)/release/cassette
 DEMO := datasets/demo
 WORKERS ?= 2
 

@@ -6,7 +6,7 @@ use crate::policy::Policy;
 use crate::policy::control::ControlSpec;
 use crate::reward::{self, RobotState};
 use crate::sim::cassie::{ACTION_OFFSET, NQ, NV};
-use crate::sim::math::{roll_pitch_of, rotate_by, rotate_into_yaw};
+use crate::sim::math::{roll_pitch_of, rotate_into_yaw, yaw_of};
 use crate::sim::observe::{Layout, ObsContext};
 use crate::sim::{CassieSim, Health};
 
@@ -34,7 +34,8 @@ pub fn robot_state(sim: &CassieSim, ctx: &ObsContext, phase_period: f64) -> Robo
     let speed = |f: &crate::sim::FootTruth| f.velocity.iter().map(|x| x * x).sum::<f64>().sqrt();
     RobotState {
         pelvis_velocity: rotate_into_yaw([v[0], v[1], v[2]], ctx.heading),
-        yaw_rate: rotate_by(quat, [v[3], v[4], v[5]])[2],
+        yaw: yaw_of(quat),
+        command_heading: ctx.heading,
         roll,
         pitch,
         foot_force: [feet[0].force, feet[1].force],

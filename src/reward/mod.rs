@@ -8,7 +8,7 @@
 //! |---|---|---|
 //! | `forward_velocity` | exp(−2·\|vx − v_cmd\|), vx in the commanded-heading frame | 0.25 |
 //! | `lateral_velocity` | exp(−2·\|vy\|) | 0.10 |
-//! | `yaw_rate` | exp(−4·\|ω_z − ω_cmd\|) | 0.15 |
+//! | `heading` | exp(−4·\|wrap(ψ − ψ_cmd)\|), ψ the pelvis yaw, ψ_cmd the commanded heading (∫ turn rate) | 0.15 |
 //! | `orientation` | exp(−20·(roll² + pitch²)) | 0.10 |
 //! | `foot_force` | mean over feet of exp(−s·F/75), s = swing weight of that foot | 0.15 |
 //! | `foot_speed` | mean over feet of exp(−2·(1−s)·\|v_foot\|) | 0.15 |
@@ -23,8 +23,10 @@
 pub struct RobotState {
     /// Pelvis linear velocity in the commanded-heading frame (m/s).
     pub pelvis_velocity: [f64; 3],
-    /// Pelvis yaw rate about world z (rad/s).
-    pub yaw_rate: f64,
+    /// Pelvis yaw (rad) and the commanded heading, the integral of the turn-rate command (rad).
+    /// The instantaneous yaw rate sways with every step, so turning is scored by heading.
+    pub yaw: f64,
+    pub command_heading: f64,
     /// Pelvis roll and pitch (rad).
     pub roll: f64,
     pub pitch: f64,
@@ -40,7 +42,7 @@ pub struct RobotState {
 }
 
 pub const TERM_NAMES: [&str; 7] =
-    ["forward_velocity", "lateral_velocity", "yaw_rate", "orientation", "foot_force", "foot_speed", "smoothness"];
+    ["forward_velocity", "lateral_velocity", "heading", "orientation", "foot_force", "foot_speed", "smoothness"];
 pub const TERM_WEIGHTS: [f64; 7] = [0.25, 0.10, 0.15, 0.10, 0.15, 0.15, 0.10];
 
 /// The reward and its terms (in `TERM_NAMES` order, unweighted).
@@ -53,6 +55,11 @@ pub struct Reward {
 /// Swing weight of the left foot for a gait phase in [0, 1); the right foot's is 1 − this.
 pub fn left_swing_weight(phase: f64) -> f64 {
     0.5 * (1.0 + (4.0 * (2.0 * std::f64::consts::PI * phase).sin()).tanh())
+}
+
+/// An angle folded into [−π, π).
+pub fn wrap_angle(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
 /// Computes the reward for one transition. `action` and `prev_action` are the policy outputs
@@ -70,7 +77,7 @@ pub fn reward(s: &RobotState, action: &[f32], prev_action: &[f32]) -> Reward {
     let terms = [
         (-2.0 * (s.pelvis_velocity[0] - s.command_speed).abs()).exp(),
         (-2.0 * s.pelvis_velocity[1].abs()).exp(),
-        (-4.0 * (s.yaw_rate - s.command_turn_rate).abs()).exp(),
+        (-4.0 * wrap_angle(s.yaw - s.command_heading).abs()).exp(),
         (-20.0 * (s.roll * s.roll + s.pitch * s.pitch)).exp(),
         foot_force,
         foot_speed,
@@ -94,7 +101,8 @@ mod tests {
         // Left foot in mid swing (phase 0.25) with no force; right foot in stance, not sliding.
         let s = RobotState {
             pelvis_velocity: [1.0, 0.0, 0.0],
-            yaw_rate: 0.2,
+            yaw: 3.1,
+            command_heading: 3.1 - std::f64::consts::TAU,
             foot_force: [0.0, 300.0],
             foot_speed: [1.5, 0.0],
             gait_phase: 0.25,
@@ -113,6 +121,8 @@ mod tests {
         let slow = RobotState { pelvis_velocity: [0.5, 0.0, 0.0], ..base.clone() };
         assert!(reward(&slow, &[], &[]).terms[0] < r0.terms[0]);
         let tilted = RobotState { roll: 0.2, ..base.clone() };
+        let off_heading = RobotState { yaw: 0.3, ..base.clone() };
+        assert!(reward(&off_heading, &[], &[]).terms[2] < 0.31);
         assert!(reward(&tilted, &[], &[]).terms[3] < r0.terms[3]);
         let jerky = reward(&base, &[0.5; 10], &[0.0; 10]);
         assert!(jerky.terms[6] < 0.2);
