@@ -33,6 +33,18 @@ pub enum Error {
     #[error("{path}: arrow: {source}")]
     Arrow { path: PathBuf, source: arrow::error::ArrowError },
 
+    /// An MCAP file that cannot be read further (truncated, bad CRC, not MCAP).
+    #[error("{path}: {reason}")]
+    Mcap { path: PathBuf, reason: String },
+
+    /// One message that could not be decoded.
+    #[error("{path}: topic {topic}: message {index} (log time {log_time_ns} ns): {reason}")]
+    BadMessage { path: PathBuf, topic: String, index: u64, log_time_ns: u64, reason: String },
+
+    /// A channel whose encoding or schema cassette cannot decode.
+    #[error("{path}: topic {topic}: {what} is not supported: {hint}")]
+    Unsupported { path: PathBuf, topic: String, what: String, hint: String },
+
     #[error("{0}")]
     Other(String),
 }

@@ -2,6 +2,7 @@
 //! Data flow: recipe → collect (sim + policy + reward) → dataset → convert/merge → train → report.
 pub mod dataset;
 pub mod error;
+pub mod mcap;
 pub mod policy;
 
 pub use error::{Error, Result};

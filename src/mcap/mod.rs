@@ -1,0 +1,46 @@
+//! MCAP log I/O for ROS 2 recordings: schema parsing ("ros2msg"), dynamic CDR and JSON decoding,
+//! a fast field extractor for conversion, CDR encoding of the messages cassette records, and a
+//! log reader and writer.
+//!
+//! Reading (streams one chunk at a time; bad input is an error naming file, topic and message):
+//! ```no_run
+//! use cassette::mcap::LogReader;
+//! let mut log = LogReader::open("run.mcap")?;
+//! for topic in log.info()?.topics {
+//!     println!("{} {} {}", topic.topic, topic.message_type, topic.messages);
+//! }
+//! for item in log.decoded() {
+//!     let (msg, value) = item?;
+//!     println!("{} {:?}", msg.channel.topic, value.get("header.stamp"));
+//! }
+//! # Ok::<(), cassette::Error>(())
+//! ```
+//! Writing (profile "ros2", CDR messages, zstd chunks, renamed into place by `finish`):
+//! ```no_run
+//! use cassette::mcap::{LogWriter, encode::{Command, Header}};
+//! let mut w = LogWriter::create("run.mcap")?;
+//! let cmd = Command { header: Header::new(1_000, "pelvis"), speed: 0.5, turn_rate: 0.0 };
+//! w.write_msg("/command", 1_000, &cmd)?;
+//! let summary = w.finish()?;
+//! # Ok::<(), cassette::Error>(())
+//! ```
+//! Not supported: ROS 1 ("ros1"/"ros1msg"), protobuf and other encodings (listed as unsupported
+//! with a reason), XCDR parameter lists (mutable/appendable types), ".idl" schemas.
+pub mod cdr;
+pub mod decoder;
+pub mod encode;
+pub mod extract;
+pub mod json;
+pub mod msgdef;
+pub mod reader;
+pub mod schemas;
+pub mod value;
+pub mod writer;
+
+pub use cdr::DecodeError;
+pub use decoder::{FieldReader, MessageDecoder};
+pub use extract::Extractor;
+pub use msgdef::{MsgSchema, SchemaError};
+pub use reader::{ChannelInfo, LogInfo, LogMessage, LogReader, ReadOptions, ReadSummary, TopicInfo};
+pub use value::Value;
+pub use writer::{Compression, LogWriter, LogWriterOptions, WriteSummary};

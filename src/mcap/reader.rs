@@ -1,0 +1,575 @@
+//! Reading MCAP logs: [`LogReader`] streams the data section record by record from the file
+//! (memory holds one chunk at a time, whatever the file size), in file order. The summary, when
+//! the file has one, gives the channels and counts up front ([`LogReader::info`] needs no scan)
+//! and is checked against what the stream held at the end, so nothing is dropped silently.
+//!
+//! Bad input never panics. By default the first problem is an [`Error`] naming the file, the
+//! topic, the message and the reason. With [`ReadOptions::skip_bad`], a corrupt chunk, an
+//! undecodable message or an unsupported channel is skipped and counted in [`ReadSummary`], and a
+//! truncated file ends the stream with the reason recorded there.
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::fs::File;
+use std::io::{Read, Seek};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use mcap::records::{Record, op};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions, SummaryReadEvent, SummaryReader};
+
+use super::decoder::{ChannelError, MessageDecoder};
+use super::value::Value;
+use crate::error::{Error, IoContext, Result};
+
+/// A channel with its schema, as the file declares them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChannelInfo {
+    pub id: u16,
+    pub topic: String,
+    pub message_encoding: String,
+    /// Schema name (the message type, `pkg/msg/Type`); empty without a schema.
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub schema_data: Arc<[u8]>,
+}
+
+/// One message as stored.
+#[derive(Debug, Clone)]
+pub struct LogMessage {
+    pub channel: Arc<ChannelInfo>,
+    /// 0-based position among this topic's messages in the file.
+    pub index: u64,
+    pub sequence: u32,
+    pub log_time_ns: u64,
+    pub publish_time_ns: u64,
+    pub data: Vec<u8>,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    skip_bad: bool,
+}
+
+impl ReadOptions {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Skip and count bad chunks, undecodable messages and unsupported channels instead of
+    /// failing; a truncated file then ends the stream early (see [`ReadSummary::truncated`]).
+    pub fn skip_bad(mut self, yes: bool) -> Self {
+        self.skip_bad = yes;
+        self
+    }
+    pub fn open(self, path: impl AsRef<Path>) -> Result<LogReader> {
+        LogReader::open_with(path.as_ref(), self)
+    }
+}
+
+/// Per-topic line of [`LogInfo`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopicInfo {
+    pub topic: String,
+    pub message_type: String,
+    pub schema_encoding: String,
+    pub message_encoding: String,
+    pub messages: u64,
+    /// Why cassette cannot decode this topic, if it cannot.
+    pub unsupported: Option<String>,
+}
+
+/// What a log holds, from its summary (or from a scan when it has none).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogInfo {
+    pub profile: String,
+    pub library: String,
+    pub has_summary: bool,
+    pub messages: u64,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub topics: Vec<TopicInfo>,
+    /// For a scanned file that ended early: why.
+    pub truncated: Option<String>,
+}
+
+/// What a pass over the messages read and skipped.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ReadSummary {
+    pub messages: u64,
+    pub bytes: u64,
+    /// Messages skipped (bad chunk, failed decode, unsupported channel).
+    pub skipped: u64,
+    pub bad_chunks: u64,
+    /// Why the stream ended before the end of the data section.
+    pub truncated: Option<String>,
+    /// Per topic: (read, skipped).
+    pub topics: BTreeMap<String, (u64, u64)>,
+    /// The first reasons for skips, one line each (at most [`MAX_PROBLEMS`]).
+    pub problems: Vec<String>,
+}
+
+pub const MAX_PROBLEMS: usize = 20;
+
+/// Reads messages from one MCAP file. See the module docs.
+pub struct LogReader {
+    path: PathBuf,
+    opts: ReadOptions,
+    profile: String,
+    library: String,
+    summary: Option<mcap::Summary>,
+    file: File,
+    linear: LinearReader,
+    schemas: HashMap<u16, (String, String, Arc<[u8]>)>,
+    channels: HashMap<u16, Arc<ChannelInfo>>,
+    decoders: HashMap<u16, std::result::Result<MessageDecoder, ChannelError>>,
+    /// Per channel: messages seen so far (the next message's index).
+    seen: HashMap<u16, u64>,
+    pending: VecDeque<LogMessage>,
+    stats: ReadSummary,
+    read_bytes: u64,
+    done: bool,
+}
+
+/// Reads the header record right after the magic: (profile, library).
+fn read_header(path: &Path, file: &mut File) -> Result<(String, String)> {
+    let mut head = [0u8; 17];
+    file.read_exact(&mut head).map_err(|_| mcap_err(path, "shorter than an MCAP header; not an MCAP file"))?;
+    if &head[..8] != mcap::MAGIC {
+        return Err(mcap_err(path, "does not start with the MCAP magic bytes; not an MCAP file"));
+    }
+    let len = u64::from_le_bytes(head[9..17].try_into().expect("8 bytes"));
+    if head[8] != op::HEADER || len > 1 << 20 {
+        return Err(mcap_err(path, "the first record is not an MCAP header"));
+    }
+    let mut body = vec![0u8; len as usize];
+    file.read_exact(&mut body).map_err(|_| mcap_err(path, "the file ends inside its header record (truncated)"))?;
+    match mcap::parse_record(op::HEADER, &body) {
+        Ok(Record::Header(h)) => Ok((h.profile, h.library)),
+        _ => Err(mcap_err(path, "the header record is malformed")),
+    }
+}
+
+fn mcap_err(path: &Path, reason: impl Into<String>) -> Error {
+    Error::Mcap { path: path.to_path_buf(), reason: reason.into() }
+}
+
+/// The summary section, or None when the file has none (or it cannot be read: truncated files).
+fn read_summary(file: &mut File) -> Option<mcap::Summary> {
+    let mut reader = SummaryReader::new();
+    while let Some(event) = reader.next_event() {
+        match event.ok()? {
+            SummaryReadEvent::ReadRequest(need) => {
+                let n = file.read(reader.insert(need)).ok()?;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(file.seek(to).ok()?),
+        }
+    }
+    reader.finish()
+}
+
+fn channel_info(ch: &mcap::Channel<'_>) -> ChannelInfo {
+    let (name, enc, data) = match &ch.schema {
+        Some(s) => (s.name.clone(), s.encoding.clone(), Arc::from(&*s.data)),
+        None => (String::new(), String::new(), Arc::from(&[][..])),
+    };
+    ChannelInfo {
+        id: ch.id,
+        topic: ch.topic.clone(),
+        message_encoding: ch.message_encoding.clone(),
+        schema_name: name,
+        schema_encoding: enc,
+        schema_data: data,
+    }
+}
+
+impl LogReader {
+    pub fn open(path: impl AsRef<Path>) -> Result<LogReader> {
+        Self::open_with(path.as_ref(), ReadOptions::default())
+    }
+
+    fn open_with(path: &Path, opts: ReadOptions) -> Result<LogReader> {
+        let mut file = File::open(path).at(path)?;
+        let size = file.metadata().at(path)?.len();
+        let (profile, library) = read_header(path, &mut file)?;
+        let summary = read_summary(&mut file);
+        let file = File::open(path).at(path)?;
+        // No record can be longer than the file: this stops a corrupt length from reserving memory.
+        let limit = usize::try_from(size).unwrap_or(usize::MAX);
+        let linear = LinearReader::new_with_options(LinearReaderOptions::default().with_emit_chunks(true).with_record_length_limit(limit));
+        let mut r = LogReader {
+            path: path.to_path_buf(),
+            opts,
+            profile,
+            library,
+            summary: None,
+            file,
+            linear,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            decoders: HashMap::new(),
+            seen: HashMap::new(),
+            pending: VecDeque::new(),
+            stats: ReadSummary::default(),
+            read_bytes: 0,
+            done: false,
+        };
+        if let Some(s) = summary {
+            for (id, ch) in &s.channels {
+                r.channels.insert(*id, Arc::new(channel_info(ch)));
+            }
+            r.summary = Some(s);
+        }
+        Ok(r)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+    pub fn profile(&self) -> &str {
+        &self.profile
+    }
+    pub fn has_summary(&self) -> bool {
+        self.summary.is_some()
+    }
+    /// Channels known so far (all of them when the file has a summary).
+    pub fn channels(&self) -> impl Iterator<Item = &Arc<ChannelInfo>> {
+        self.channels.values()
+    }
+    /// Counts of what has been read and skipped so far.
+    pub fn summary(&self) -> &ReadSummary {
+        &self.stats
+    }
+
+    /// Topics, types and counts: from the summary, or by scanning the file (skipping bad parts)
+    /// when it has none.
+    pub fn info(&self) -> Result<LogInfo> {
+        let mut topics: BTreeMap<(String, u16), TopicInfo> = BTreeMap::new();
+        let topic_info = |ch: &ChannelInfo, n: u64| TopicInfo {
+            topic: ch.topic.clone(),
+            message_type: ch.schema_name.clone(),
+            schema_encoding: ch.schema_encoding.clone(),
+            message_encoding: ch.message_encoding.clone(),
+            messages: n,
+            unsupported: decoder_for(ch).err().map(|e| describe(&e)),
+        };
+        let (has_summary, messages, start_ns, end_ns, truncated);
+        match self.summary.as_ref().and_then(|s| s.stats.as_ref().map(|st| (s, st))) {
+            Some((_, st)) => {
+                for ch in self.channels.values() {
+                    let n = st.channel_message_counts.get(&ch.id).copied().unwrap_or(0);
+                    topics.insert((ch.topic.clone(), ch.id), topic_info(ch, n));
+                }
+                (has_summary, messages, start_ns, end_ns, truncated) =
+                    (true, st.message_count, st.message_start_time, st.message_end_time, None);
+            }
+            None => {
+                let mut scan = ReadOptions::new().skip_bad(true).open(&self.path)?;
+                let (mut counts, mut lo, mut hi) = (HashMap::<u16, u64>::new(), u64::MAX, 0);
+                while let Some(m) = scan.next_message() {
+                    let m = m?;
+                    *counts.entry(m.channel.id).or_default() += 1;
+                    (lo, hi) = (lo.min(m.log_time_ns), hi.max(m.log_time_ns));
+                }
+                for ch in scan.channels.values() {
+                    let n = counts.get(&ch.id).copied().unwrap_or(0);
+                    topics.insert((ch.topic.clone(), ch.id), topic_info(ch, n));
+                }
+                let total: u64 = counts.values().sum();
+                (has_summary, messages, start_ns, end_ns, truncated) =
+                    (self.summary.is_some(), total, if total > 0 { lo } else { 0 }, hi, scan.stats.truncated.clone());
+            }
+        }
+        Ok(LogInfo {
+            profile: self.profile.clone(),
+            library: self.library.clone(),
+            has_summary,
+            messages,
+            start_ns,
+            end_ns,
+            topics: topics.into_values().collect(),
+            truncated,
+        })
+    }
+
+    /// Messages in file order, as stored (no decoding).
+    pub fn messages(&mut self) -> impl Iterator<Item = Result<LogMessage>> + '_ {
+        std::iter::from_fn(move || self.next_message())
+    }
+
+    /// Messages decoded into [`Value`] trees.
+    pub fn decoded(&mut self) -> impl Iterator<Item = Result<(LogMessage, Value)>> + '_ {
+        std::iter::from_fn(move || self.next_decoded())
+    }
+
+    /// The decoder for a channel (cached), or the reason there is none as an [`Error`].
+    pub fn decoder(&mut self, channel: &ChannelInfo) -> Result<&MessageDecoder> {
+        let path = self.path.clone();
+        let entry = self.decoders.entry(channel.id).or_insert_with(|| decoder_for(channel));
+        entry.as_ref().map_err(|e| channel_error(&path, &channel.topic, e))
+    }
+
+    pub fn next_decoded(&mut self) -> Option<Result<(LogMessage, Value)>> {
+        loop {
+            let m = match self.next_message()? {
+                Ok(m) => m,
+                Err(e) => return Some(Err(e)),
+            };
+            // Err(Ok(e)): no decoder; Err(Err(reason)): this message failed to decode.
+            let outcome = match self.decoder(&m.channel) {
+                Ok(d) => d.decode(&m.data).map_err(|e| Err(e.to_string())),
+                Err(e) => Err(Ok(e)),
+            };
+            let value = outcome.map_err(|e| match e {
+                Ok(err) => err,
+                Err(reason) => self.bad_message(&m, reason),
+            });
+            match value {
+                Ok(v) => return Some(Ok((m, v))),
+                Err(e) if self.opts.skip_bad => {
+                    self.count_skip(&m.channel.topic, 1, e.to_string());
+                    let t = self.stats.topics.entry(m.channel.topic.clone()).or_default();
+                    t.0 -= 1; // it was counted as read by next_message
+                    self.stats.messages -= 1;
+                    self.stats.bytes -= m.data.len() as u64;
+                }
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(e));
+                }
+            }
+        }
+    }
+
+    /// An [`Error::BadMessage`] for `m`, for callers that decode messages themselves.
+    pub fn bad_message(&self, m: &LogMessage, reason: String) -> Error {
+        Error::BadMessage {
+            path: self.path.clone(),
+            topic: m.channel.topic.clone(),
+            index: m.index,
+            log_time_ns: m.log_time_ns,
+            reason,
+        }
+    }
+
+    fn count_skip(&mut self, topic: &str, n: u64, reason: String) {
+        self.stats.skipped += n;
+        self.stats.topics.entry(topic.to_string()).or_default().1 += n;
+        if self.stats.problems.len() < MAX_PROBLEMS {
+            self.stats.problems.push(reason);
+        }
+    }
+
+    /// The next stored message, or the error that ends the stream.
+    pub fn next_message(&mut self) -> Option<Result<LogMessage>> {
+        loop {
+            if let Some(m) = self.pending.pop_front() {
+                self.stats.messages += 1;
+                self.stats.bytes += m.data.len() as u64;
+                self.stats.topics.entry(m.channel.topic.clone()).or_default().0 += 1;
+                return Some(Ok(m));
+            }
+            if self.done {
+                return None;
+            }
+            if let Err(e) = self.advance() {
+                self.done = true;
+                return match e {
+                    Ended::Clean => None,
+                    Ended::Err(e) => Some(Err(e)),
+                };
+            }
+        }
+    }
+
+    /// Reads records until at least one message is pending or the stream ends.
+    fn advance(&mut self) -> std::result::Result<(), Ended> {
+        while self.pending.is_empty() {
+            let event = match self.linear.next_event() {
+                None => return Err(self.end_of_data()),
+                Some(Ok(ev)) => ev,
+                Some(Err(e)) => return Err(self.truncated(e.to_string())),
+            };
+            let (opcode, data) = match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let buf = self.linear.insert(need);
+                    let n = self.file.read(buf).map_err(|e| Ended::Err(Error::io(&self.path, e)))?;
+                    self.read_bytes += n as u64;
+                    self.linear.notify_read(n);
+                    continue;
+                }
+                LinearReadEvent::Record { opcode, data } => (opcode, data.to_vec()),
+            };
+            match opcode {
+                op::DATA_END => return Err(self.end_of_data()),
+                op::SCHEMA | op::CHANNEL | op::MESSAGE => {
+                    let rec = mcap::parse_record(opcode, &data).map_err(|e| self.truncated(format!("malformed record: {e}")))?;
+                    self.take_record(rec)?;
+                }
+                op::CHUNK => self.read_chunk(&data)?,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// Decompresses one chunk and queues its messages; a bad chunk is an error or a counted skip.
+    fn read_chunk(&mut self, data: &[u8]) -> std::result::Result<(), Ended> {
+        let (header, body) = match mcap::parse_record(op::CHUNK, data) {
+            Ok(Record::Chunk { header, data }) => (header, data),
+            Ok(_) | Err(_) => return Err(self.truncated("malformed chunk record".into())),
+        };
+        let where_ = format!(
+            "chunk ending near byte {} (log times {}..{} ns, {} compression)",
+            self.read_bytes,
+            header.message_start_time,
+            header.message_end_time,
+            if header.compression.is_empty() { "no" } else { &header.compression }
+        );
+        let before = self.pending.len();
+        let mut records = match mcap::read::ChunkReader::new(header, &body) {
+            Ok(r) => r,
+            Err(e) => return self.bad_chunk(before, format!("{where_}: {e}")),
+        };
+        for rec in records.by_ref() {
+            match rec {
+                Ok(rec) => self.take_record(rec)?,
+                Err(e) => return self.bad_chunk(before, format!("{where_}: {e}")),
+            }
+        }
+        Ok(())
+    }
+
+    fn bad_chunk(&mut self, keep: usize, reason: String) -> std::result::Result<(), Ended> {
+        let dropped: Vec<LogMessage> = self.pending.drain(keep..).collect();
+        // Those messages were never yielded: give their indexes back.
+        for m in dropped.iter().rev() {
+            self.seen.insert(m.channel.id, m.index);
+        }
+        if !self.opts.skip_bad {
+            return Err(Ended::Err(mcap_err(&self.path, format!("{reason}; pass --skip-bad to skip the chunk"))));
+        }
+        self.stats.bad_chunks += 1;
+        let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
+        dropped.iter().for_each(|m| *per_topic.entry(m.channel.topic.clone()).or_default() += 1);
+        self.stats.skipped += dropped.len() as u64;
+        for (t, n) in per_topic {
+            self.stats.topics.entry(t).or_default().1 += n;
+        }
+        if self.stats.problems.len() < MAX_PROBLEMS {
+            self.stats.problems.push(format!("{reason} ({} messages lost)", dropped.len()));
+        }
+        Ok(())
+    }
+
+    fn take_record(&mut self, rec: Record<'_>) -> std::result::Result<(), Ended> {
+        match rec {
+            Record::Schema { header, data } => {
+                self.schemas.insert(header.id, (header.name, header.encoding, Arc::from(&*data)));
+            }
+            Record::Channel(ch) => {
+                if self.channels.get(&ch.id).is_some_and(|c| c.topic == ch.topic) {
+                    return Ok(()); // already known from the summary or a repeat
+                }
+                let (name, enc, data) = match ch.schema_id {
+                    0 => (String::new(), String::new(), Arc::from(&[][..])),
+                    id => match self.schemas.get(&id) {
+                        Some(s) => s.clone(),
+                        None => {
+                            return Err(Ended::Err(mcap_err(
+                                &self.path,
+                                format!("channel {} ({}) uses schema {id}, which the file has not defined", ch.id, ch.topic),
+                            )));
+                        }
+                    },
+                };
+                let info = ChannelInfo {
+                    id: ch.id,
+                    topic: ch.topic,
+                    message_encoding: ch.message_encoding,
+                    schema_name: name,
+                    schema_encoding: enc,
+                    schema_data: data,
+                };
+                self.channels.insert(ch.id, Arc::new(info));
+            }
+            Record::Message { header, data } => {
+                let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
+                    let reason = format!("a message at log time {} ns uses channel {}, which the file has not defined", header.log_time, header.channel_id);
+                    if self.opts.skip_bad {
+                        self.count_skip("?", 1, reason);
+                        return Ok(());
+                    }
+                    return Err(Ended::Err(mcap_err(&self.path, reason)));
+                };
+                let seen = self.seen.entry(channel.id).or_default();
+                let index = *seen;
+                *seen += 1;
+                self.pending.push_back(LogMessage {
+                    channel,
+                    index,
+                    sequence: header.sequence,
+                    log_time_ns: header.log_time,
+                    publish_time_ns: header.publish_time,
+                    data: data.into_owned(),
+                });
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// The data section ended: check the count against the summary.
+    fn end_of_data(&mut self) -> Ended {
+        let Some(stats) = self.summary.as_ref().and_then(|s| s.stats.as_ref()) else { return Ended::Clean };
+        let got = self.stats.messages + self.stats.skipped + self.pending.len() as u64;
+        if got >= stats.message_count || self.stats.bad_chunks > 0 {
+            return Ended::Clean;
+        }
+        let reason = format!("the summary lists {} messages but the data section holds {got}", stats.message_count);
+        if self.opts.skip_bad {
+            self.stats.truncated = Some(reason);
+            return Ended::Clean;
+        }
+        Ended::Err(mcap_err(&self.path, reason))
+    }
+
+    fn truncated(&mut self, why: String) -> Ended {
+        let reason = format!(
+            "{why} after byte {} ({} messages read); the file is truncated or corrupt{}",
+            self.read_bytes,
+            self.stats.messages + self.pending.len() as u64,
+            if self.opts.skip_bad { "" } else { "; pass --skip-bad to keep the messages before this point" }
+        );
+        if self.opts.skip_bad {
+            self.stats.truncated = Some(reason);
+            return Ended::Clean;
+        }
+        Ended::Err(mcap_err(&self.path, reason))
+    }
+}
+
+enum Ended {
+    Clean,
+    Err(Error),
+}
+
+pub(crate) fn decoder_for(ch: &ChannelInfo) -> std::result::Result<MessageDecoder, ChannelError> {
+    let schema = (!ch.schema_name.is_empty() || !ch.schema_encoding.is_empty())
+        .then(|| (ch.schema_name.as_str(), ch.schema_encoding.as_str(), &*ch.schema_data));
+    MessageDecoder::for_channel(&ch.message_encoding, schema)
+}
+
+fn describe(e: &ChannelError) -> String {
+    match e {
+        ChannelError::Unsupported { what, hint } => format!("{what} is not supported: {hint}"),
+        ChannelError::Schema(s) => s.clone(),
+    }
+}
+
+fn channel_error(path: &Path, topic: &str, e: &ChannelError) -> Error {
+    match e {
+        ChannelError::Unsupported { what, hint } => {
+            Error::Unsupported { path: path.to_path_buf(), topic: topic.into(), what: what.clone(), hint: hint.clone() }
+        }
+        ChannelError::Schema(s) => Error::invalid(path, format!("topic {topic}: schema"), s.clone()),
+    }
+}

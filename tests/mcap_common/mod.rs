@@ -1,0 +1,92 @@
+//! Shared by the MCAP tests: where the real files and the Python peers are, and JSON comparison.
+#![allow(dead_code)]
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// ../shared/testdata/rosbag2 (or $CASSETTE_TESTDATA/rosbag2).
+pub fn rosbag2_dir() -> PathBuf {
+    std::env::var_os("CASSETTE_TESTDATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo().join("../shared/testdata"))
+        .join("rosbag2")
+}
+
+pub fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "mcap") {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The mcap crate's own test files in cargo's registry, if present.
+pub fn mcap_crate_data() -> Option<PathBuf> {
+    let home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))?;
+    let src = home.join("registry/src");
+    for idx in std::fs::read_dir(src).ok()? {
+        let p = idx.ok()?.path().join("mcap-0.26.0/tests/data");
+        if p.join("compressed.mcap").exists() {
+            return Some(p);
+        }
+    }
+    None
+}
+
+pub fn python() -> PathBuf {
+    repo().join(".deps/venv/bin/python")
+}
+
+/// Runs a script under tests/py with the venv's Python; returns stdout.
+pub fn run_py(script: &str, args: &[&Path]) -> String {
+    let py = python();
+    assert!(py.exists(), "the Python venv is missing at {} (run `make deps`)", py.display());
+    let out = Command::new(&py).arg(repo().join("tests/py").join(script)).args(args).output().unwrap();
+    assert!(out.status.success(), "{script} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Structural equality with numbers compared as f64 (Python widens float32 the same way).
+pub fn json_eq(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Result<(), String> {
+    use serde_json::Value as J;
+    match (a, b) {
+        (J::Number(x), J::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            if x == y { Ok(()) } else { Err(format!("{at}: {x} != {y}")) }
+        }
+        (J::Bool(x), J::Number(y)) | (J::Number(y), J::Bool(x)) => {
+            if (*x as u8 as f64) == y.as_f64().unwrap() { Ok(()) } else { Err(format!("{at}: {x} != {y}")) }
+        }
+        (J::Array(x), J::Array(y)) => {
+            if x.len() != y.len() {
+                return Err(format!("{at}: {} elements != {}", x.len(), y.len()));
+            }
+            x.iter().zip(y).enumerate().try_for_each(|(i, (x, y))| json_eq(x, y, &format!("{at}[{i}]")))
+        }
+        (J::Object(x), J::Object(y)) => {
+            if x.len() != y.len() {
+                return Err(format!("{at}: fields {:?} != {:?}", x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>()));
+            }
+            x.iter().try_for_each(|(k, v)| match y.get(k) {
+                Some(w) => json_eq(v, w, &format!("{at}.{k}")),
+                None => Err(format!("{at}: no field {k}")),
+            })
+        }
+        _ if a == b => Ok(()),
+        _ => Err(format!("{at}: {a} != {b}")),
+    }
+}
