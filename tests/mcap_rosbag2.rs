@@ -52,7 +52,7 @@ fn every_rosbag2_bag_decodes_with_summary_counts() {
         }
         total += counts.values().sum::<u64>();
     }
-    assert!(total > 14_000, "{total}");
+    assert_eq!(total, 9775, "messages in all bags but wrong_rmw_test");
 }
 
 #[test]
@@ -65,7 +65,7 @@ fn known_types_and_values() {
     let (_, values) = decode_all(&dir.join("rosbag2_py/test/resources/mcap/talker/talker.mcap"));
     let topic: Vec<&str> = values.iter().filter(|(t, _, _)| t == "/topic").map(|(_, _, v)| v.get("data").unwrap().as_str().unwrap()).collect();
     assert_eq!(topic.len(), 10);
-    assert!(topic[0].starts_with("Hello World"), "{:?}", topic[0]);
+    assert_eq!(topic[0], "Hello, world! 0");
 
     // Service events (Python's decoder cannot read these): every response's sum is a + b of the
     // request with the same sequence number.
@@ -105,5 +105,6 @@ fn decoded_values_equal_the_python_decoder() {
             compared += 1;
         }
     }
-    assert!(compared > 14_000, "{compared}");
+    // All but the 26 service events, which Python cannot decode.
+    assert_eq!(compared, 9749);
 }
