@@ -406,4 +406,37 @@ mod tests {
         let v = decode(&s, &data).unwrap();
         assert_eq!(v.get("b"), Some(&Value::F64(1.5)));
     }
+
+    /// A deterministic stand-in for the fuzz target that runs in every test pass: mutated and
+    /// cut payloads of real schemas decode to errors, never panics.
+    #[test]
+    fn mutated_payloads_never_panic() {
+        use super::super::encode::{Header, JointState, Odometry, RosMessage};
+        use super::super::extract::Extractor;
+        let cases = [
+            ("sensor_msgs/msg/JointState", JointState { header: Header::new(5, "x"), name: vec!["a".into(); 3], position: vec![1.0; 3], ..Default::default() }.to_cdr()),
+            ("nav_msgs/msg/Odometry", Odometry::default().to_cdr()),
+        ];
+        let mut seed = 0x9e3779b97f4a7c15u64;
+        let mut rand = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for (name, good) in cases {
+            let s = MsgSchema::parse(name, &super::super::schemas::ros2msg(name).unwrap()).unwrap();
+            let x = Extractor::new(&s, &["header.stamp", "header"]).unwrap();
+            for _ in 0..3000 {
+                let mut data = good.clone();
+                for _ in 0..1 + rand() % 4 {
+                    let i = rand() as usize % data.len();
+                    data[i] = rand() as u8;
+                }
+                data.truncate(rand() as usize % (good.len() + 1) + 2);
+                let _ = decode(&s, &data);
+                let _ = x.extract(&data, &mut [Vec::new(), Vec::new()]);
+            }
+        }
+    }
 }

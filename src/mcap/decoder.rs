@@ -37,6 +37,10 @@ impl MessageDecoder {
             ),
             ("cdr", None) => unsupported("CDR without a schema".into(), "the file does not say how to decode it"),
             ("json", _) => Ok(MessageDecoder::Json),
+            ("", None) => unsupported(
+                "a channel with no Channel record".into(),
+                "the file never declares this channel's topic or encoding; its messages can be read but not decoded",
+            ),
             ("ros1", _) => unsupported(
                 "ROS 1 message encoding \"ros1\" (schema \"ros1msg\")".into(),
                 "convert the recording to ROS 2 CDR first (rosbags-convert does this for ROS 1 .bag files)",

@@ -439,11 +439,8 @@ impl LogReader {
     }
 
     fn bad_chunk(&mut self, keep: usize, reason: String) -> std::result::Result<(), Ended> {
+        // Lost messages keep their indexes, so later indexes still count positions in the file.
         let dropped: Vec<LogMessage> = self.pending.drain(keep..).collect();
-        // Those messages were never yielded: give their indexes back.
-        for m in dropped.iter().rev() {
-            self.seen.insert(m.channel.id, m.index);
-        }
         if !self.opts.skip_bad {
             return Err(Ended::Err(mcap_err(&self.path, format!("{reason}; pass --skip-bad to skip the chunk"))));
         }
@@ -492,14 +489,19 @@ impl LogReader {
                 self.channels.insert(ch.id, Arc::new(info));
             }
             Record::Message { header, data } => {
-                let Some(channel) = self.channels.get(&header.channel_id).cloned() else {
-                    let reason = format!("a message at log time {} ns uses channel {}, which the file has not defined", header.log_time, header.channel_id);
-                    if self.opts.skip_bad {
-                        self.count_skip("?", 1, reason);
-                        return Ok(());
-                    }
-                    return Err(Ended::Err(mcap_err(&self.path, reason)));
-                };
+                // Some writers omit Channel records: keep the messages under a placeholder
+                // channel whose decoder explains why it cannot decode them.
+                let channel = self.channels.entry(header.channel_id).or_insert_with(|| {
+                    Arc::new(ChannelInfo {
+                        id: header.channel_id,
+                        topic: format!("<undeclared channel {}>", header.channel_id),
+                        message_encoding: String::new(),
+                        schema_name: String::new(),
+                        schema_encoding: String::new(),
+                        schema_data: Arc::from(&[][..]),
+                    })
+                });
+                let channel = channel.clone();
                 let seen = self.seen.entry(channel.id).or_default();
                 let index = *seen;
                 *seen += 1;
