@@ -33,6 +33,12 @@ pub enum Error {
     #[error("{path}: arrow: {source}")]
     Arrow { path: PathBuf, source: arrow::error::ArrowError },
 
+    #[error("episode {episode}, row {row}: {field} is not finite ({value}); repair or drop that row before training")]
+    NonFinite { field: &'static str, episode: u64, row: u64, value: f32 },
+
+    #[error("episode {episode}: {field} has {got} values, expected {want} (steps × width)")]
+    ColumnLength { field: &'static str, episode: u64, got: usize, want: usize },
+
     #[error("{0}")]
     Other(String),
 }

@@ -3,6 +3,7 @@
 pub mod dataset;
 pub mod error;
 pub mod policy;
+pub mod train;
 
 pub use error::{Error, Result};
 

@@ -1,0 +1,184 @@
+//! train/td3bc/b256-o40-a10: TD3+BC updates per second, fused kernels vs the candle oracle vs a
+//! PyTorch peer (benches/peers/td3bc_torch.py, 2 threads), and GFLOP/s against the f32 peak.
+//!
+//! The PyTorch peer runs in `.deps/bench-venv`. The bench creates that venv (`pip install torch`,
+//! about 5 GB) only when `CASSETTE_BENCH_TORCH=1`; if the venv already exists it is used;
+//! otherwise the peer is skipped and says so. Env: `BENCH_SECONDS` (default 3) per measurement.
+use cassette::dataset::Episode;
+use cassette::train::buffer::{Batch, ReplayBuffer};
+use cassette::train::candle_ref::CandleTd3Bc;
+use cassette::train::rng::Rng;
+use cassette::train::td3_bc::{Td3Bc, Td3BcConfig};
+use cassette::train::Learner;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const OBS: usize = 40;
+const ACT: usize = 10;
+const BATCH: usize = 256;
+
+fn buffer() -> ReplayBuffer {
+    let mut rng = Rng::new(0);
+    let n = 20_000;
+    let mut ep = Episode::default();
+    ep.observations = (0..n * OBS).map(|_| rng.normal()).collect();
+    ep.next_observations = (0..n * OBS).map(|_| rng.normal()).collect();
+    ep.actions = (0..n * ACT).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    ep.rewards = (0..n).map(|_| rng.normal()).collect();
+    ep.terminals = (0..n).map(|_| rng.below(100) == 0).collect();
+    ep.timeouts = vec![false; n];
+    ReplayBuffer::from_episodes(OBS, ACT, [&ep]).expect("synthetic buffer")
+}
+
+/// Runs `f` for about `secs` seconds (after a warm-up) and returns calls per second.
+fn rate(secs: f64, warmup: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..warmup {
+        f();
+    }
+    let (t0, mut n) = (Instant::now(), 0u64);
+    while t0.elapsed() < Duration::from_secs_f64(secs) || n < 10 {
+        for _ in 0..10 {
+            f();
+        }
+        n += 10;
+    }
+    n as f64 / t0.elapsed().as_secs_f64()
+}
+
+/// Measured single-core f32 FMA throughput (GFLOP/s): 12 independent 16-lane FMA chains.
+#[cfg(target_arch = "x86_64")]
+fn measured_core_peak() -> Option<f64> {
+    use std::arch::x86_64::*;
+    if !is_x86_feature_detected!("avx512f") {
+        return None;
+    }
+    #[target_feature(enable = "avx512f")]
+    unsafe fn kernel(iters: u64) -> f32 {
+        let (a, b) = (_mm512_set1_ps(0.999_999), _mm512_set1_ps(1e-7));
+        let mut acc = [_mm512_set1_ps(1.0); 12];
+        for _ in 0..iters {
+            for r in acc.iter_mut() {
+                *r = _mm512_fmadd_ps(*r, a, b);
+            }
+        }
+        acc.iter().map(|&r| _mm512_reduce_add_ps(r)).sum()
+    }
+    let iters = 20_000_000u64;
+    let t0 = Instant::now();
+    let sink = unsafe { kernel(iters) };
+    let dt = t0.elapsed().as_secs_f64();
+    std::hint::black_box(sink);
+    Some((iters * 12 * 16 * 2) as f64 / dt / 1e9)
+}
+#[cfg(not(target_arch = "x86_64"))]
+fn measured_core_peak() -> Option<f64> {
+    None
+}
+
+/// Nominal peak from lscpu: cores × AVX-512 FMA units (2 on Xeon server cores) × 16 lanes × 2
+/// flops × GHz (max MHz if reported, else the current clock).
+fn nominal_peak() -> Option<(f64, String)> {
+    let out = String::from_utf8(Command::new("lscpu").output().ok()?.stdout).ok()?;
+    let field = |k: &str| out.lines().find(|l| l.starts_with(k)).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string());
+    let cores: f64 = field("CPU(s)")?.parse().ok()?;
+    let mhz: f64 = field("CPU max MHz")
+        .and_then(|s| s.parse().ok())
+        .or_else(|| {
+            let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+            info.lines().find(|l| l.starts_with("cpu MHz"))?.split(':').nth(1)?.trim().parse().ok()
+        })?;
+    let avx512 = field("Flags").is_some_and(|f| f.contains("avx512f"));
+    let (lanes, units) = if avx512 { (16.0, 2.0) } else { (8.0, 2.0) };
+    let model = field("Model name").unwrap_or_default();
+    let peak = cores * units * lanes * 2.0 * mhz / 1000.0;
+    Some((peak, format!("{model}: {cores} cores × {units} FMA units × {lanes} f32 lanes × 2 × {:.2} GHz", mhz / 1000.0)))
+}
+
+fn torch_peer(repo: &Path) -> Result<f64, String> {
+    let venv = repo.join(".deps/bench-venv");
+    let python = venv.join("bin/python");
+    if !python.exists() {
+        if std::env::var("CASSETTE_BENCH_TORCH").as_deref() != Ok("1") {
+            return Err(format!("skipped: {} does not exist; set CASSETTE_BENCH_TORCH=1 to create it (pip install torch, ~5 GB)", venv.display()));
+        }
+        eprintln!("creating {} and installing torch (several minutes)...", venv.display());
+        let ok = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().map_err(|e| e.to_string())?.success()
+            && Command::new(&python).args(["-m", "pip", "install", "--quiet", "torch", "numpy"]).status().map_err(|e| e.to_string())?.success();
+        if !ok {
+            return Err("venv creation or pip install torch failed".into());
+        }
+    }
+    let script = repo.join("benches/peers/td3bc_torch.py");
+    let secs: f64 = std::env::var("BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
+    let out = Command::new(&python)
+        .arg(&script)
+        .args(["--threads", "2", "--updates", &format!("{}", (secs * 200.0).max(100.0) as u64)])
+        .output()
+        .map_err(|e| format!("running {}: {e}", script.display()))?;
+    if !out.status.success() {
+        return Err(format!("peer failed: {}", String::from_utf8_lossy(&out.stderr)));
+    }
+    let line = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value = serde_json::from_str(line.trim()).map_err(|e| format!("peer output {line:?}: {e}"))?;
+    v["updates_per_s"].as_f64().ok_or_else(|| "peer printed no updates_per_s".into())
+}
+
+fn main() {
+    // candle's gemm reads these per call; 1 thread is its fastest setting on a 2-core box.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: set before any other thread exists.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+    let secs: f64 = std::env::var("BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let buf = buffer();
+    println!("train/td3bc/b{BATCH}-o{OBS}-a{ACT}");
+
+    let mut results = vec![];
+    for threads in [1, 2] {
+        let mut l = Td3Bc::new(OBS, ACT, Td3BcConfig { threads, ..Default::default() });
+        let (c, ca) = l.macs_per_update();
+        let flops = (c + ca) as f64; // two updates = one critic-only + one with the actor: 2·MACs/2
+        let ups = rate(secs, 20, || {
+            std::hint::black_box(l.train_step(&buf));
+        });
+        results.push((threads, ups, ups * flops / 1e9));
+    }
+
+    let mut fused = Td3Bc::new(OBS, ACT, Td3BcConfig::default());
+    let mut oracle = CandleTd3Bc::from_fused(&fused).expect("candle oracle");
+    let (mut rng, mut batch, noise) = (Rng::new(1), Batch::new(BATCH, OBS, ACT), vec![0.05f32; BATCH * ACT]);
+    let candle_ups = rate(secs.min(3.0), 3, || {
+        buf.sample(&mut rng, &mut batch);
+        std::hint::black_box(oracle.update(&batch, &noise).expect("candle update"));
+    });
+    let _ = fused.train_step(&buf);
+
+    let peak = nominal_peak();
+    let core_peak = measured_core_peak();
+    for &(threads, ups, gflops) in &results {
+        let mut line = format!("  fused  {threads} thread{}: {ups:8.1} updates/s  {gflops:6.1} GFLOP/s", if threads > 1 { "s" } else { " " });
+        if let Some(p) = core_peak {
+            line += &format!("  ({:.0}% of measured {:.0} GFLOP/s × {threads} core)", 100.0 * gflops / (p * threads as f64), p * threads as f64);
+        }
+        println!("{line}");
+    }
+    println!("  candle 1 thread : {candle_ups:8.1} updates/s  (op by op, RAYON_NUM_THREADS={})", std::env::var("RAYON_NUM_THREADS").unwrap_or_default());
+    match &peak {
+        Some((p, how)) => println!("  f32 peak (nominal): {p:.0} GFLOP/s = {how}"),
+        None => println!("  f32 peak (nominal): unknown (lscpu unavailable)"),
+    }
+    if let Some(p) = core_peak {
+        println!("  f32 peak (measured FMA loop): {p:.0} GFLOP/s per core");
+    }
+    match torch_peer(&repo) {
+        Ok(torch) => {
+            println!("  pytorch 2 threads: {torch:8.1} updates/s");
+            for &(threads, ups, _) in &results {
+                println!("  ratio fused({threads}t)/pytorch(2t): {:.2}x (target ≥ 2x)", ups / torch);
+            }
+        }
+        Err(why) => println!("  pytorch peer {why}"),
+    }
+}

@@ -1,0 +1,339 @@
+//! TD3+BC (Fujimoto & Gu, 2021, "A Minimalist Approach to Offline Reinforcement Learning"),
+//! following the authors' reference implementation step for step. With `alpha: None` the BC
+//! term is off and this is offline TD3 (see `td3.rs`).
+//!
+//! One update, in the paper's order:
+//! 1. critic target  y = r + γ·not_done·min(Q1', Q2')(s', clip(π'(s') + clip(ε, ±c), ±1)),
+//!    ε ~ N(0, σ²); no gradient flows through y.
+//! 2. critic loss    mean (Q1(s,a) − y)² + mean (Q2(s,a) − y)²; one Adam step on both critics.
+//! 3. every `policy_freq` updates: λ = α / mean|Q1(s, π(s))| (detached), actor loss
+//!    −λ·mean Q1(s, π(s)) + mean (π(s) − a)², using the critic *just updated* in step 2;
+//!    one Adam step on the actor; then Polyak-average the critic targets and the actor target.
+//!
+//! Traps, named: timeouts are not terminal (the buffer builds not_done from terminals only);
+//! target networks move only on delayed steps; max_action is 1 because actions are scaled to
+//! [-1, 1] by the buffer; the critic gradient computed in step 3 is discarded (only the actor
+//! moves), so it is never computed here.
+use crate::train::buffer::{Batch, ReplayBuffer};
+use crate::train::nn::{soft_update, Adam, Mlp, Output, Tape};
+use crate::train::rng::Rng;
+use crate::train::{concat_rows, Learner, Metrics};
+use serde::{Deserialize, Serialize};
+
+/// Hyperparameters; the defaults are the paper's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Td3BcConfig {
+    /// Hidden layer widths of the actor and of each critic (ReLU between layers).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate of the actor.
+    pub actor_lr: f32,
+    /// Adam learning rate of the critics.
+    pub critic_lr: f32,
+    /// Transitions per minibatch.
+    pub batch_size: usize,
+    /// Discount γ.
+    pub discount: f32,
+    /// Polyak coefficient τ of the target networks.
+    pub tau: f32,
+    /// Std of the Gaussian noise added to the target policy's action (target policy smoothing).
+    pub policy_noise: f32,
+    /// That noise is clipped to ±noise_clip.
+    pub noise_clip: f32,
+    /// The actor and the targets update once every `policy_freq` critic updates.
+    pub policy_freq: u64,
+    /// BC weight α in λ = α / mean|Q|; `None` turns the BC term off (plain TD3).
+    pub alpha: Option<f32>,
+    /// Seeds initialisation, minibatch sampling and target noise.
+    pub seed: u64,
+    /// Threads for the matrix products; 1 runs without a thread pool.
+    pub threads: usize,
+}
+
+impl Default for Td3BcConfig {
+    fn default() -> Self {
+        Td3BcConfig {
+            hidden: vec![256, 256],
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            batch_size: 256,
+            discount: 0.99,
+            tau: 0.005,
+            policy_noise: 0.2,
+            noise_clip: 0.5,
+            policy_freq: 2,
+            alpha: Some(2.5),
+            seed: 0,
+            threads: 1,
+        }
+    }
+}
+
+/// Builds `[input, hidden.., output]`.
+pub(crate) fn widths(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
+    std::iter::once(input).chain(hidden.iter().copied()).chain(std::iter::once(output)).collect()
+}
+
+/// A TD3+BC learner with every buffer it needs preallocated.
+pub struct Td3Bc {
+    pub cfg: Td3BcConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    step: u64,
+    pub actor: Mlp,
+    pub actor_target: Mlp,
+    pub critic1: Mlp,
+    pub critic2: Mlp,
+    pub critic1_target: Mlp,
+    pub critic2_target: Mlp,
+    actor_adam: Adam,
+    critic1_adam: Adam,
+    critic2_adam: Adam,
+    sample_rng: Rng,
+    noise_rng: Rng,
+    batch: Batch,
+    noise: Vec<f32>,
+    w: Work,
+}
+
+/// Tapes, gradients and small per-batch vectors.
+struct Work {
+    actor: Tape,
+    actor_target: Tape,
+    c1: Tape,
+    c2: Tape,
+    c1_target: Tape,
+    c2_target: Tape,
+    g_actor: Vec<f32>,
+    g_c1: Vec<f32>,
+    g_c2: Vec<f32>,
+    target: Vec<f32>,
+    d_q1: Vec<f32>,
+    d_q2: Vec<f32>,
+    d_critic_in: Vec<f32>,
+    d_pi: Vec<f32>,
+}
+
+impl Td3Bc {
+    pub fn new(obs_dim: usize, act_dim: usize, cfg: Td3BcConfig) -> Self {
+        let mut rng = Rng::new(cfg.seed);
+        let actor = Mlp::new(&widths(obs_dim, &cfg.hidden, act_dim), Output::Tanh, &mut rng.fork(1));
+        let cw = widths(obs_dim + act_dim, &cfg.hidden, 1);
+        let critic1 = Mlp::new(&cw, Output::Linear, &mut rng.fork(2));
+        let critic2 = Mlp::new(&cw, Output::Linear, &mut rng.fork(3));
+        let (sample_rng, noise_rng) = (rng.fork(4), rng.fork(5));
+        let b = cfg.batch_size;
+        let tape = |m: &Mlp| {
+            let mut t = Tape::new(m, b);
+            t.threads = cfg.threads.max(1);
+            t
+        };
+        let w = Work {
+            actor: tape(&actor),
+            actor_target: tape(&actor),
+            c1: tape(&critic1),
+            c2: tape(&critic2),
+            c1_target: tape(&critic1),
+            c2_target: tape(&critic2),
+            g_actor: vec![0.0; actor.params.len()],
+            g_c1: vec![0.0; critic1.params.len()],
+            g_c2: vec![0.0; critic2.params.len()],
+            target: vec![0.0; b],
+            d_q1: vec![0.0; b],
+            d_q2: vec![0.0; b],
+            d_critic_in: vec![0.0; b * (obs_dim + act_dim)],
+            d_pi: vec![0.0; b * act_dim],
+        };
+        Td3Bc {
+            actor_adam: Adam::new(actor.params.len(), cfg.actor_lr),
+            critic1_adam: Adam::new(critic1.params.len(), cfg.critic_lr),
+            critic2_adam: Adam::new(critic2.params.len(), cfg.critic_lr),
+            actor_target: actor.clone(),
+            critic1_target: critic1.clone(),
+            critic2_target: critic2.clone(),
+            actor,
+            critic1,
+            critic2,
+            sample_rng,
+            noise_rng,
+            batch: Batch::new(b, obs_dim, act_dim),
+            noise: vec![0.0; b * act_dim],
+            obs_dim,
+            act_dim,
+            step: 0,
+            w,
+            cfg,
+        }
+    }
+
+    /// Updates done so far.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// Multiply-adds of one critic-only update and of one update with the delayed actor step
+    /// (what this implementation computes; for GFLOP/s).
+    pub fn macs_per_update(&self) -> (u64, u64) {
+        let b = self.cfg.batch_size as u64;
+        let (a, c) = (self.actor.macs() as u64, self.critic1.macs() as u64);
+        let c_in = (self.obs_dim + self.act_dim) as u64 * self.cfg.hidden[0] as u64;
+        let critic = a + 2 * c + 2 * c + 2 * (2 * c - c_in); // π'(s'), targets, fwd, bwd
+        let a_in = self.obs_dim as u64 * self.cfg.hidden[0] as u64;
+        let actor = a + c + c + (2 * a - a_in); // π(s), Q1 fwd, Q1 bwd to input, actor bwd
+        (b * critic, b * (critic + actor))
+    }
+
+    /// Draws the clipped target-policy noise for the current batch.
+    fn draw_noise(&mut self) {
+        let (s, c) = (self.cfg.policy_noise, self.cfg.noise_clip);
+        for n in &mut self.noise {
+            *n = (self.noise_rng.normal() * s).clamp(-c, c);
+        }
+    }
+
+    /// One update on a given batch and given (already clipped) target noise. `train_step` is
+    /// `sample + draw noise + update`; tests call this directly to feed two implementations.
+    pub fn update(&mut self, batch: &Batch, noise: &[f32]) -> Metrics {
+        self.step += 1;
+        let mut m = Metrics { step: self.step, ..Default::default() };
+        self.critic_grads(batch, noise, &mut m);
+        self.critic1_adam.step(&mut self.critic1.params, &self.w.g_c1);
+        self.critic2_adam.step(&mut self.critic2.params, &self.w.g_c2);
+        if self.step % self.cfg.policy_freq != 0 {
+            return m;
+        }
+        // The actor sees the critic *after* this update's critic step, as in the reference.
+        self.actor_grads(batch, &mut m);
+        self.actor_adam.step(&mut self.actor.params, &self.w.g_actor);
+        let tau = self.cfg.tau;
+        soft_update(&mut self.critic1_target.params, &self.critic1.params, tau);
+        soft_update(&mut self.critic2_target.params, &self.critic2.params, tau);
+        soft_update(&mut self.actor_target.params, &self.actor.params, tau);
+        m
+    }
+
+    /// Steps 1–2: the Bellman target and the gradients of the twin-critic loss.
+    fn critic_grads(&mut self, batch: &Batch, noise: &[f32], m: &mut Metrics) {
+        let (od, ad, b) = (self.obs_dim, self.act_dim, self.cfg.batch_size);
+        let (bf, discount, w) = (b as f32, self.cfg.discount, &mut self.w);
+
+        // 1. Critic target (no gradients): smoothed target action, twin-min, masked bootstrap.
+        w.actor_target.input_mut().copy_from_slice(&batch.next_obs);
+        self.actor_target.forward(&mut w.actor_target);
+        let next_act = &mut w.d_pi; // scratch until the actor step
+        for ((a, &p), &n) in next_act.iter_mut().zip(w.actor_target.output()).zip(noise) {
+            *a = (p + n).clamp(-1.0, 1.0);
+        }
+        concat_rows(w.c1_target.input_mut(), &batch.next_obs, od, next_act, ad);
+        w.c2_target.input_mut().copy_from_slice(w.c1_target.input());
+        self.critic1_target.forward(&mut w.c1_target);
+        self.critic2_target.forward(&mut w.c2_target);
+        let (q1t, q2t) = (w.c1_target.output(), w.c2_target.output());
+        for i in 0..b {
+            w.target[i] = batch.reward[i] + batch.not_done[i] * discount * q1t[i].min(q2t[i]);
+        }
+
+        // 2. Critic regression on the dataset action; the MSE gradient is 2(Q − y)/B per critic.
+        concat_rows(w.c1.input_mut(), &batch.obs, od, &batch.act, ad);
+        w.c2.input_mut().copy_from_slice(w.c1.input());
+        self.critic1.forward(&mut w.c1);
+        self.critic2.forward(&mut w.c2);
+        let (mut l1, mut l2, mut qsum) = (0.0f32, 0.0f32, 0.0f32);
+        for i in 0..b {
+            let (e1, e2) = (w.c1.output()[i] - w.target[i], w.c2.output()[i] - w.target[i]);
+            l1 += e1 * e1;
+            l2 += e2 * e2;
+            qsum += w.c1.output()[i];
+            w.d_q1[i] = 2.0 * e1 / bf;
+            w.d_q2[i] = 2.0 * e2 / bf;
+        }
+        m.critic_loss = Some(l1 / bf + l2 / bf);
+        m.q_mean = Some(qsum / bf);
+        m.target_q_mean = Some(w.target.iter().sum::<f32>() / bf);
+        self.critic1.backward(&mut w.c1, &w.d_q1, Some(&mut w.g_c1), None);
+        self.critic2.backward(&mut w.c2, &w.d_q2, Some(&mut w.g_c2), None);
+    }
+
+    /// Step 3: λ and the gradient of the actor loss through Q1 (critic gradients not needed).
+    fn actor_grads(&mut self, batch: &Batch, m: &mut Metrics) {
+        let (od, ad, b) = (self.obs_dim, self.act_dim, self.cfg.batch_size);
+        let (bf, alpha, w) = (b as f32, self.cfg.alpha, &mut self.w);
+        w.actor.input_mut().copy_from_slice(&batch.obs);
+        self.actor.forward(&mut w.actor);
+        concat_rows(w.c1.input_mut(), &batch.obs, od, w.actor.output(), ad);
+        self.critic1.forward(&mut w.c1);
+        let q = w.c1.output();
+        let q_mean = q.iter().sum::<f32>() / bf;
+        // λ is a constant of the loss (detached): no gradient flows through mean|Q|.
+        let (lambda, bc_weight) = match alpha {
+            Some(alpha) => (alpha / (q.iter().map(|v| v.abs()).sum::<f32>() / bf), 1.0),
+            None => (1.0, 0.0),
+        };
+        w.d_q1.fill(-lambda / bf);
+        self.critic1.backward(&mut w.c1, &w.d_q1, None, Some(&mut w.d_critic_in));
+        let pi = w.actor.output();
+        let n_act = (b * ad) as f32;
+        let mut mse = 0.0f32;
+        for i in 0..b {
+            for j in 0..ad {
+                let k = i * ad + j;
+                let e = pi[k] - batch.act[k];
+                mse += e * e;
+                // ∂/∂π of −λ·mean Q (the action columns of ∂Q/∂input) plus the BC term.
+                w.d_pi[k] = w.d_critic_in[i * (od + ad) + od + j] + bc_weight * 2.0 * e / n_act;
+            }
+        }
+        let mse = mse / n_act;
+        m.actor_loss = Some(-lambda * q_mean + bc_weight * mse);
+        m.bc_loss = Some(mse);
+        m.lambda = alpha.map(|_| lambda);
+        self.actor.backward(&mut w.actor, &w.d_pi, Some(&mut w.g_actor), None);
+    }
+
+    /// Gradients left by the last loss evaluation: (actor, critic1, critic2). For tests.
+    #[cfg(test)]
+    pub(crate) fn grads(&self) -> (&[f32], &[f32], &[f32]) {
+        (&self.w.g_actor, &self.w.g_c1, &self.w.g_c2)
+    }
+
+    /// Evaluates the losses and their gradients without stepping anything. For tests.
+    #[cfg(test)]
+    pub(crate) fn loss_grads(&mut self, batch: &Batch, noise: &[f32]) -> Metrics {
+        let mut m = Metrics::default();
+        self.critic_grads(batch, noise, &mut m);
+        self.actor_grads(batch, &mut m);
+        m
+    }
+
+    /// Samples a minibatch and target noise from the learner's seeded streams, then updates.
+    pub fn sample_and_update(&mut self, buffer: &ReplayBuffer) -> Metrics {
+        let mut batch = std::mem::replace(&mut self.batch, Batch::new(0, 0, 0));
+        buffer.sample(&mut self.sample_rng, &mut batch);
+        self.draw_noise();
+        let noise = std::mem::take(&mut self.noise);
+        let m = self.update(&batch, &noise);
+        self.noise = noise;
+        self.batch = batch;
+        m
+    }
+}
+
+impl Learner for Td3Bc {
+    fn algo(&self) -> &'static str {
+        if self.cfg.alpha.is_some() { "td3bc" } else { "td3" }
+    }
+    fn seed(&self) -> u64 {
+        self.cfg.seed
+    }
+    fn config_json(&self) -> String {
+        serde_json::to_string(&self.cfg).unwrap_or_default()
+    }
+    fn train_step(&mut self, buffer: &ReplayBuffer) -> Metrics {
+        self.sample_and_update(buffer)
+    }
+    fn actor(&self) -> &Mlp {
+        &self.actor
+    }
+    fn critics(&self) -> Option<[&Mlp; 2]> {
+        Some([&self.critic1, &self.critic2])
+    }
+}
