@@ -9,6 +9,7 @@ pub mod policy;
 pub mod reward;
 pub mod rng;
 pub mod sim;
+pub mod train;
 
 pub use error::{Error, Result};
 
