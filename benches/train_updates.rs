@@ -95,7 +95,7 @@ fn nominal_peak() -> Option<(f64, String)> {
     Some((peak, format!("{model}: {cores} cores × {units} FMA units × {lanes} f32 lanes × 2 × {:.2} GHz", mhz / 1000.0)))
 }
 
-fn torch_peer(repo: &Path) -> Result<f64, String> {
+fn torch_peer(repo: &Path, threads: usize) -> Result<f64, String> {
     let venv = repo.join(".deps/bench-venv");
     let python = venv.join("bin/python");
     if !python.exists() {
@@ -113,7 +113,7 @@ fn torch_peer(repo: &Path) -> Result<f64, String> {
     let secs: f64 = std::env::var("BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
     let out = Command::new(&python)
         .arg(&script)
-        .args(["--threads", "2", "--updates", &format!("{}", (secs * 200.0).max(100.0) as u64)])
+        .args(["--threads", &threads.to_string(), "--updates", &format!("{}", (secs * 100.0).max(100.0) as u64)])
         .output()
         .map_err(|e| format!("running {}: {e}", script.display()))?;
     if !out.status.success() {
@@ -172,13 +172,23 @@ fn main() {
     if let Some(p) = core_peak {
         println!("  f32 peak (measured FMA loop): {p:.0} GFLOP/s per core");
     }
-    match torch_peer(&repo) {
-        Ok(torch) => {
-            println!("  pytorch 2 threads: {torch:8.1} updates/s");
-            for &(threads, ups, _) in &results {
-                println!("  ratio fused({threads}t)/pytorch(2t): {:.2}x (target ≥ 2x)", ups / torch);
+    // 2 threads is the reference setting; 1 thread is the like-for-like comparison
+    // (and the fair one when other processes load the box: spinning pools collapse then).
+    for peer_threads in [2, 1] {
+        match torch_peer(&repo, peer_threads) {
+            Ok(torch) => {
+                println!("  pytorch {peer_threads} thread{}: {torch:8.1} updates/s", if peer_threads > 1 { "s" } else { "" });
+                for &(threads, ups, _) in &results {
+                    println!("    ratio fused({threads}t)/pytorch({peer_threads}t): {:.2}x (target ≥ 2x vs 2t)", ups / torch);
+                }
+            }
+            Err(why) => {
+                println!("  pytorch peer {why}");
+                break;
             }
         }
-        Err(why) => println!("  pytorch peer {why}"),
+    }
+    if let Ok(load) = std::fs::read_to_string("/proc/loadavg") {
+        println!("  load average during the run: {}", load.split_whitespace().take(3).collect::<Vec<_>>().join(" "));
     }
 }
