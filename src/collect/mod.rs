@@ -72,12 +72,10 @@ pub fn policy_path(recipe: &Recipe, assets_dir: &Path) -> Result<PathBuf> {
 /// Loads the expert of a recipe: its policy and the control loop of its family.
 pub fn load_expert(recipe: &Recipe, assets_dir: &Path) -> Result<Expert> {
     let path = policy_path(recipe, assets_dir)?;
-    let policy = crate::policy::load_policy(&path)?;
-    let control = ControlSpec::for_obs_dim(policy.obs_dim()).ok_or_else(|| {
-        Error::invalid(&path, "observation", format!("no control loop known for a {}-value observation", policy.obs_dim()))
-    })?;
+    let loaded = crate::policy::load(&path)?;
+    let control = ControlSpec::for_policy(&loaded.info)?;
     let phase_add = recipe.expert.phase_add.unwrap_or(control.phase_add);
-    Ok(Expert { policy, control, phase_add })
+    Ok(Expert { policy: loaded.policy, control, phase_add })
 }
 
 /// The dataset spec a recipe produces.

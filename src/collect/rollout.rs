@@ -3,7 +3,7 @@
 use super::plan::EpisodePlan;
 use crate::dataset::{Episode, Source};
 use crate::policy::Policy;
-use crate::policy::control::ControlSpec;
+use crate::policy::control::{Actuation, ControlSpec};
 use crate::reward::{self, RobotState};
 use crate::sim::cassie::{ACTION_OFFSET, NQ, NV};
 use crate::sim::math::{roll_pitch_of, rotate_by, rotate_into_yaw};
@@ -50,6 +50,10 @@ pub fn run_episode(sim: &mut CassieSim, expert: &mut Expert, plan: &EpisodePlan,
     let c = expert.control.clone();
     let control_dt = sim.timestep() * c.sim_steps as f64;
     sim.reset_standing();
+    sim.set_motor_damping(match c.actuation {
+        Actuation::ExplicitPd => None,
+        Actuation::DampedPdDelayed { .. } => Some(&c.kd),
+    });
     expert.policy.reset();
     let mut ctx = ObsContext::new(c.phase_period, control_dt);
     ctx.speed = plan.command_speed;
@@ -94,7 +98,10 @@ pub fn run_episode(sim: &mut CassieSim, expert: &mut Expert, plan: &EpisodePlan,
         // Ground truth of the state the observation describes (D4RL's infos/qpos convention).
         qpos.extend_from_slice(sim.qpos());
         qvel.extend_from_slice(sim.qvel());
-        sim.step_pd(&target, &c.kp, &c.kd, c.sim_steps);
+        match c.actuation {
+            Actuation::ExplicitPd => sim.step_pd(&target, &c.kp, &c.kd, c.sim_steps),
+            Actuation::DampedPdDelayed { delay } => sim.step_pd_delayed(&target, &c.kp, delay, c.sim_steps),
+        }
 
         // Advance the clock and heading, then observe the new state.
         ctx.phase = c.advance_phase(ctx.phase, expert.phase_add);

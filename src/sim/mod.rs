@@ -40,6 +40,14 @@ pub struct CassieSim {
     /// Push force applied to the pelvis (world frame, N) while `push_steps_left > 0`.
     push: [f64; 3],
     push_steps_left: usize,
+    /// The model's own dof damping, restored when a family does not replace it.
+    default_damping: Vec<f64>,
+    /// Motor-speed torque slope (ctrl units per rad/s of motor speed), from the actuator's
+    /// no-load speed in `actuator_user[0]` (RPM): 2·ctrlmax / (rpm · 2π/60).
+    torque_speed_slope: [f64; NU],
+    /// Ring buffer of motor torques for the delayed loop; `delay_at` is the next slot.
+    delay_buffer: Vec<[f64; NU]>,
+    delay_at: usize,
 }
 
 impl CassieSim {
@@ -71,8 +79,32 @@ impl CassieSim {
             gear[i] = model.actuator_gear()[i][0];
             ctrl_limit[i] = model.actuator_ctrlrange()[i][1];
         }
+        let mut torque_speed_slope = [0.0; NU];
+        if model.ffi().nuser_actuator < 1 {
+            return Err(Error::invalid(&scene, "actuator user", "no motor speed limit (user=\"RPM\") on the actuators".to_string()));
+        }
+        for i in 0..NU {
+            let rpm = model.actuator_user()[i * model.ffi().nuser_actuator as usize];
+            if !(rpm > 0.0) {
+                return Err(Error::invalid(&scene, "actuator user", format!("actuator {i}: motor speed limit {rpm} RPM, want > 0")));
+            }
+            torque_speed_slope[i] = 2.0 * ctrl_limit[i] / (rpm * 2.0 * std::f64::consts::PI / 60.0);
+        }
+        let default_damping = model.dof_damping().to_vec();
         let data = MjData::new(Box::new(model));
-        let mut sim = CassieSim { data, gear, ctrl_limit, pelvis_body, foot_bodies, push: [0.0; 3], push_steps_left: 0 };
+        let mut sim = CassieSim {
+            data,
+            gear,
+            ctrl_limit,
+            pelvis_body,
+            foot_bodies,
+            push: [0.0; 3],
+            push_steps_left: 0,
+            default_damping,
+            torque_speed_slope,
+            delay_buffer: Vec::new(),
+            delay_at: 0,
+        };
         sim.reset_standing();
         Ok(sim)
     }
@@ -98,7 +130,33 @@ impl CassieSim {
         self.data.reset();
         self.data.qpos_mut().copy_from_slice(&STANDING_QPOS);
         self.clear_push();
+        self.clear_torque_delay();
         self.data.forward();
+    }
+
+    /// Sets the damping of the 10 motor dofs in the model (roadrunner's implicit D term), or with
+    /// `None` restores the model's own damping. Call it before an episode of a family.
+    pub fn set_motor_damping(&mut self, kd: Option<&[f64; NU]>) {
+        // SAFETY: only damping values change; sizes, addresses and ids stay as compiled.
+        let damping = unsafe { self.data.model_mut() }.dof_damping_mut();
+        match kd {
+            Some(kd) => {
+                for i in 0..NU {
+                    damping[MOTOR_QVEL[i]] = kd[i];
+                }
+            }
+            None => damping.copy_from_slice(&self.default_damping),
+        }
+    }
+
+    /// Damping of each dof in the model now.
+    pub fn dof_damping(&self) -> &[f64] {
+        self.data.model().dof_damping()
+    }
+
+    fn clear_torque_delay(&mut self) {
+        self.delay_buffer.iter_mut().for_each(|t| *t = [0.0; NU]);
+        self.delay_at = 0;
     }
 
     /// Sets the full state (e.g. from a recorded dataset) and recomputes derived quantities.
@@ -130,13 +188,7 @@ impl CassieSim {
     /// torque = kp·(target − q) − kd·q̇, divided by the gear and clipped to the control range.
     pub fn step_pd(&mut self, target: &[f64; NU], kp: &[f64; NU], kd: &[f64; NU], steps: usize) {
         for _ in 0..steps {
-            let push = if self.push_steps_left > 0 {
-                self.push_steps_left -= 1;
-                self.push
-            } else {
-                [0.0; 3]
-            };
-            self.data.xfrc_applied_mut()[self.pelvis_body] = [push[0], push[1], push[2], 0.0, 0.0, 0.0];
+            self.apply_push_force();
             let mut ctrl = [0.0; NU];
             {
                 let (q, v) = (self.data.qpos(), self.data.qvel());
@@ -148,6 +200,47 @@ impl CassieSim {
             self.data.ctrl_mut().copy_from_slice(&ctrl);
             self.data.step();
         }
+    }
+
+    /// Runs `steps` physics steps of roadrunner's motor loop: torque = kp·(target − q) (the D term
+    /// is the model's motor damping, see `set_motor_damping`), divided by the gear, capped by the
+    /// motor's speed-dependent limit clip(2·ctrlmax − slope·|ω_motor|, 0, ctrlmax) and by
+    /// −ctrlmax below. Torques pass through roadrunner's ring buffer of `delay + 1` slots: the torque
+    /// computed at physics step k drives step k + delay + 1 (zero torque before the buffer fills).
+    pub fn step_pd_delayed(&mut self, target: &[f64; NU], kp: &[f64; NU], delay: usize, steps: usize) {
+        if self.delay_buffer.len() != delay + 1 {
+            self.delay_buffer = vec![[0.0; NU]; delay + 1];
+            self.delay_at = 0;
+        }
+        for _ in 0..steps {
+            self.apply_push_force();
+            let mut torque = [0.0; NU];
+            {
+                let q = self.data.qpos();
+                // Motor-side speed as MuJoCo last computed it (the state before the previous step),
+                // as the roadrunner loop reads it.
+                let w = self.data.actuator_velocity();
+                for i in 0..NU {
+                    let limit = (2.0 * self.ctrl_limit[i] - self.torque_speed_slope[i] * w[i].abs()).clamp(0.0, self.ctrl_limit[i]);
+                    let tau = kp[i] * (target[i] - q[MOTOR_QPOS[i]]) / self.gear[i];
+                    torque[i] = tau.min(limit).max(-self.ctrl_limit[i]);
+                }
+            }
+            let applied = std::mem::replace(&mut self.delay_buffer[self.delay_at], torque);
+            self.delay_at = (self.delay_at + 1) % self.delay_buffer.len();
+            self.data.ctrl_mut().copy_from_slice(&applied);
+            self.data.step();
+        }
+    }
+
+    fn apply_push_force(&mut self) {
+        let push = if self.push_steps_left > 0 {
+            self.push_steps_left -= 1;
+            self.push
+        } else {
+            [0.0; 3]
+        };
+        self.data.xfrc_applied_mut()[self.pelvis_body] = [push[0], push[1], push[2], 0.0, 0.0, 0.0];
     }
 
     /// Raw stepping with a fixed control, the physics-only baseline for benchmarks.
@@ -272,6 +365,43 @@ mod tests {
         let feet = sim.feet();
         let total = feet[0].force + feet[1].force;
         assert!(total > 150.0 && total < 700.0, "foot forces {feet:?}");
+    }
+
+    #[test]
+    fn motor_damping_is_set_and_restored() {
+        let mut sim = test_sim();
+        let before = sim.dof_damping().to_vec();
+        let kd = [8.0, 8.0, 10.0, 10.0, 5.0, 8.0, 8.0, 10.0, 10.0, 5.0];
+        sim.set_motor_damping(Some(&kd));
+        for i in 0..NV {
+            let want = MOTOR_QVEL.iter().position(|&m| m == i).map_or(before[i], |k| kd[k]);
+            assert_eq!(sim.dof_damping()[i], want, "dof {i}");
+        }
+        sim.set_motor_damping(None);
+        assert_eq!(sim.dof_damping(), &before[..]);
+    }
+
+    #[test]
+    fn delayed_torque_arrives_after_the_buffer_and_respects_limits() {
+        let mut sim = test_sim();
+        // Targets far above the pose saturate every motor positively.
+        let target = [3.0; NU];
+        let kp = [80.0, 80.0, 110.0, 110.0, 50.0, 80.0, 80.0, 110.0, 110.0, 50.0];
+        for step in 0..10 {
+            sim.step_pd_delayed(&target, &kp, 6, 1);
+            let ctrl = sim.data.ctrl();
+            if step < 7 {
+                assert!(ctrl.iter().all(|&c| c == 0.0), "step {step}: {ctrl:?}");
+            } else {
+                for i in 0..NU {
+                    assert!(ctrl[i] > 0.0 && ctrl[i] <= sim.ctrl_limit[i], "step {step} motor {i}: {}", ctrl[i]);
+                }
+            }
+        }
+        // A new episode starts with an empty buffer.
+        sim.reset_standing();
+        sim.step_pd_delayed(&target, &kp, 6, 1);
+        assert!(sim.data.ctrl().iter().all(|&c| c == 0.0));
     }
 
     #[test]

@@ -37,6 +37,9 @@ pub enum Layout {
     Apex49,
     /// The roadrunner LocomotionEnv's 38 values (no clock; commands vx, vy, yaw rate).
     Roadrunner38,
+    /// The roadrunner LocomotionClockEnv's 44 values: the 38, then swing ratios [0.5, 0.5],
+    /// period shifts [0, 0.5], and sin, cos of 2π·phase/period (phase in seconds).
+    RoadrunnerClock44,
 }
 
 impl Layout {
@@ -44,8 +47,9 @@ impl Layout {
         match name {
             "apex49" => Ok(Layout::Apex49),
             "roadrunner38" => Ok(Layout::Roadrunner38),
+            "roadrunner-clock44" => Ok(Layout::RoadrunnerClock44),
             _ => Err(Error::Other(format!(
-                "unknown observation layout {name:?}; known layouts: apex49, roadrunner38"
+                "unknown observation layout {name:?}; known layouts: apex49, roadrunner38, roadrunner-clock44"
             ))),
         }
     }
@@ -54,6 +58,7 @@ impl Layout {
         match self {
             Layout::Apex49 => "apex49",
             Layout::Roadrunner38 => "roadrunner38",
+            Layout::RoadrunnerClock44 => "roadrunner-clock44",
         }
     }
 
@@ -61,6 +66,7 @@ impl Layout {
         match self {
             Layout::Apex49 => 49,
             Layout::Roadrunner38 => 38,
+            Layout::RoadrunnerClock44 => 44,
         }
     }
 
@@ -101,7 +107,7 @@ impl Layout {
                 d.push(Dim::new("clock_cos", "1"));
                 d.push(Dim::new("command_speed", "m/s"));
             }
-            Layout::Roadrunner38 => {
+            Layout::Roadrunner38 | Layout::RoadrunnerClock44 => {
                 quat(&mut d);
                 xyz(&mut d, "pelvis_ang_vel_body", "rad/s");
                 motors(&mut d, "pos", "rad");
@@ -115,6 +121,11 @@ impl Layout {
                 d.push(Dim::new("command_vx", "m/s"));
                 d.push(Dim::new("command_vy", "m/s"));
                 d.push(Dim::new("command_yaw_rate", "rad/s"));
+                if self == Layout::RoadrunnerClock44 {
+                    for n in ["swing_ratio_left", "swing_ratio_right", "period_shift_left", "period_shift_right", "clock_sin", "clock_cos"] {
+                        d.push(Dim::new(n, "1"));
+                    }
+                }
             }
         }
         debug_assert_eq!(d.len(), self.dim());
@@ -148,7 +159,7 @@ impl Layout {
                 w.extend([angle.sin(), angle.cos()]);
                 w.push(ctx.speed);
             }
-            Layout::Roadrunner38 => {
+            Layout::Roadrunner38 | Layout::RoadrunnerClock44 => {
                 w.extend(quat);
                 w.extend([v[3], v[4], v[5]]);
                 w.extend(MOTOR_QPOS.map(|i| q[i]));
@@ -156,6 +167,12 @@ impl Layout {
                 w.extend(SPRING_QPOS.map(|i| q[i]));
                 w.extend(SPRING_QVEL.map(|i| v[i]));
                 w.extend([ctx.speed, 0.0, ctx.turn_rate]);
+                if self == Layout::RoadrunnerClock44 {
+                    // Fixed walking gait: equal swing ratios, legs half a cycle apart.
+                    w.extend([0.5, 0.5, 0.0, 0.5]);
+                    let angle = 2.0 * std::f64::consts::PI * ctx.phase / ctx.phase_period;
+                    w.extend([angle.sin(), angle.cos()]);
+                }
             }
         }
         debug_assert_eq!(w.at, self.dim());
@@ -176,5 +193,39 @@ impl Writer<'_> {
         for x in xs {
             self.push(x);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn test_sim() -> CassieSim {
+        let dir = std::env::var_os("CASSETTE_ASSETS")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into());
+        CassieSim::load(&dir.join(crate::assets::MODEL_DIR)).unwrap()
+    }
+
+    #[test]
+    fn clock44_is_the_38_then_gait_inputs_and_clock() {
+        let sim = test_sim();
+        let mut ctx = ObsContext::new(0.7, 0.02);
+        ctx.speed = 1.2;
+        ctx.turn_rate = 0.3;
+        ctx.phase = 0.175; // a quarter cycle
+        let (mut a, mut b) = (vec![0f32; 38], vec![0f32; 44]);
+        Layout::Roadrunner38.observe(&sim, &mut ctx.clone(), &mut a);
+        Layout::RoadrunnerClock44.observe(&sim, &mut ctx, &mut b);
+        assert_eq!(&b[..38], &a[..]);
+        assert_eq!(&a[35..], &[1.2, 0.0, 0.3]);
+        assert_eq!(&b[38..42], &[0.5, 0.5, 0.0, 0.5]);
+        assert!((b[42] - 1.0).abs() < 1e-6 && b[43].abs() < 1e-6, "{:?}", &b[42..]);
+        // Standing pose: upright heading quaternion, motors at their qpos.
+        assert_eq!(&a[..4], &[1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(a[7], 0.0045);
+        let dims = Layout::RoadrunnerClock44.dims();
+        assert_eq!(dims.len(), 44);
+        assert_eq!(Layout::parse("roadrunner-clock44").unwrap(), Layout::RoadrunnerClock44);
     }
 }
