@@ -82,12 +82,14 @@ fn locomotion_clock_env_tracks_speed_commands() {
 }
 
 #[test]
-fn locomotion_env_tracks_yaw_rate_commands() {
-    for (speed, turn) in [(0.0, 0.39), (1.0, 0.39), (1.0, 0.2)] {
-        let ep = walk(NO_CLOCK, speed, turn, 10.0);
-        assert!(!ep.terminals.iter().any(|&t| t), "fell turning {turn} rad/s at {speed} m/s");
+fn both_track_yaw_rate_commands() {
+    for (file, speed, turn) in [(NO_CLOCK, 0.0, 0.39), (NO_CLOCK, 1.0, 0.39), (NO_CLOCK, 2.0, 0.39), (CLOCK, 1.0, 0.39)] {
+        let ep = walk(file, speed, turn, 10.0);
+        assert!(!ep.terminals.iter().any(|&t| t), "{file}: fell turning {turn} rad/s at {speed} m/s");
         let (v, w) = mean_motion(&ep, 3.0);
-        eprintln!("turn {turn} rad/s at {speed} m/s -> {w:.3} rad/s, {v:.3} m/s");
-        assert!((w - turn).abs() <= 0.05, "{turn} rad/s at {speed} m/s gave {w:.3} rad/s");
+        eprintln!("{file}: turn {turn} rad/s at {speed} m/s -> {w:.3} rad/s, {v:.3} m/s");
+        assert!((w - turn).abs() <= 0.04, "{file}: {turn} rad/s at {speed} m/s gave {w:.3} rad/s");
+        assert!((v - speed).abs() <= 0.15, "{file}: {speed} m/s while turning gave {v:.3} m/s");
     }
 }
+

@@ -48,6 +48,10 @@ pub struct CassieSim {
     /// Ring buffer of motor torques for the delayed loop; `delay_at` is the next slot.
     delay_buffer: Vec<[f64; NU]>,
     delay_at: usize,
+    /// Motor-side speeds as MuJoCo computed them inside the last physics step (the state before
+    /// it), which is what roadrunner's limit reads; kept so a `forward` between policy steps
+    /// does not change them.
+    last_motor_speed: [f64; NU],
 }
 
 impl CassieSim {
@@ -104,6 +108,7 @@ impl CassieSim {
             torque_speed_slope,
             delay_buffer: Vec::new(),
             delay_at: 0,
+            last_motor_speed: [0.0; NU],
         };
         sim.reset_standing();
         Ok(sim)
@@ -132,6 +137,7 @@ impl CassieSim {
         self.clear_push();
         self.clear_torque_delay();
         self.data.forward();
+        self.last_motor_speed.copy_from_slice(self.data.actuator_velocity());
     }
 
     /// Sets the damping of the 10 motor dofs in the model (roadrunner's implicit D term), or with
@@ -164,6 +170,7 @@ impl CassieSim {
         self.data.qpos_mut().copy_from_slice(qpos);
         self.data.qvel_mut().copy_from_slice(qvel);
         self.data.forward();
+        self.last_motor_speed.copy_from_slice(self.data.actuator_velocity());
     }
 
     /// Starts a push on the pelvis: `force` (world frame, N) for `steps` physics steps.
@@ -217,9 +224,8 @@ impl CassieSim {
             let mut torque = [0.0; NU];
             {
                 let q = self.data.qpos();
-                // Motor-side speed as MuJoCo last computed it (the state before the previous step),
-                // as the roadrunner loop reads it.
-                let w = self.data.actuator_velocity();
+                // Motor-side speed one physics step old, as the roadrunner loop reads it.
+                let w = &self.last_motor_speed;
                 for i in 0..NU {
                     let limit = (2.0 * self.ctrl_limit[i] - self.torque_speed_slope[i] * w[i].abs()).clamp(0.0, self.ctrl_limit[i]);
                     let tau = kp[i] * (target[i] - q[MOTOR_QPOS[i]]) / self.gear[i];
@@ -230,6 +236,7 @@ impl CassieSim {
             self.delay_at = (self.delay_at + 1) % self.delay_buffer.len();
             self.data.ctrl_mut().copy_from_slice(&applied);
             self.data.step();
+            self.last_motor_speed.copy_from_slice(self.data.actuator_velocity());
         }
     }
 
