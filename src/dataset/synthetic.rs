@@ -31,7 +31,13 @@ fn noise(a: u64, b: u64) -> f32 {
 pub fn synthetic_episode(spec: &DatasetSpec, episode_id: u64, len: usize) -> Episode {
     let (od, ad) = (spec.obs_dim(), spec.act_dim());
     // obs rows 0..=len; observations are rows 0..len, next_observations rows 1..=len.
-    let states: Vec<f32> = (0..(len + 1) * od).map(|i| noise(episode_id, i as u64)).collect();
+    // Smooth signals plus sensor-like noise, so compression sees something like robot data.
+    let states: Vec<f32> = (0..(len + 1) * od)
+        .map(|i| {
+            let (r, d) = ((i / od) as f32, (i % od) as f32);
+            (0.1 * r * (1.0 + 0.3 * (d % 7.0)) + d + episode_id as f32).sin() + 0.01 * noise(episode_id, i as u64)
+        })
+        .collect();
     let terms: Vec<Vec<f32>> = (0..spec.reward_terms.len())
         .map(|k| (0..len).map(|t| noise(episode_id ^ 0xAB, (k * len + t) as u64) * 0.5 + 0.5).collect())
         .collect();

@@ -5,10 +5,10 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use arrow::array::{Array, UInt64Array};
-use arrow::datatypes::SchemaRef;
+use arrow::datatypes::{Schema, SchemaRef};
 use parquet::arrow::{ArrowWriter, ProjectionMask};
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
@@ -114,10 +114,10 @@ impl DatasetWriter {
         }
         let data = dir.join(DATA_DIR);
         fs::create_dir_all(&data).at(&data)?;
-        let props = writer_properties(dir, &spec, opts)?;
+        let (schema, props) = writer_setup(dir, &spec, opts)?;
         Ok(DatasetWriter {
             dir: dir.to_path_buf(),
-            schema: arrow_schema(&spec),
+            schema,
             spec,
             props,
             finished,
@@ -172,8 +172,9 @@ impl DatasetWriter {
             let pq = |source| Error::Parquet { path: tmp.clone(), source };
             let mut w = ArrowWriter::try_new(BufWriter::new(file), self.schema.clone(), Some(self.props.clone())).map_err(pq)?;
             w.write(&batch).map_err(pq)?;
+            // No fsync per part: the rename already protects against a crashed process, and a part
+            // lost to a power cut fails to open on resume, where it is reported and re-collected.
             let file = w.into_inner().map_err(pq)?.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
-            file.sync_all().at(&tmp)?;
             let bytes = file.metadata().at(&tmp)?.len();
             fs::rename(&tmp, path).at(path)?;
             Ok(PartSummary { episode_id: ep.episode_id, rows: ep.len(), bytes })
@@ -245,20 +246,23 @@ fn check_spec(dir: &Path, spec: &DatasetSpec) -> Result<()> {
     Ok(())
 }
 
-fn writer_properties(dir: &Path, spec: &DatasetSpec, opts: ParquetOptions) -> Result<WriterProperties> {
+/// The writer's Arrow schema and Parquet properties. The schema version and spec go into the
+/// Parquet key-value metadata and into the Arrow schema metadata (what pyarrow shows as
+/// `schema.metadata`).
+fn writer_setup(dir: &Path, spec: &DatasetSpec, opts: ParquetOptions) -> Result<(SchemaRef, WriterProperties)> {
     let level = ZstdLevel::try_new(opts.zstd_level)
         .map_err(|e| Error::invalid(dir, "zstd level", e.to_string()))?;
     let spec_json = serde_json::to_string(spec).map_err(|e| Error::invalid(dir, "spec", e.to_string()))?;
-    Ok(WriterProperties::builder()
+    let meta = [(META_SCHEMA_VERSION.to_string(), SCHEMA_VERSION.to_string()), (META_SPEC.to_string(), spec_json)];
+    let schema = Arc::new(Schema::new_with_metadata(arrow_schema(spec).fields().clone(), meta.iter().cloned().collect::<std::collections::HashMap<String, String>>()));
+    let props = WriterProperties::builder()
         .set_compression(Compression::ZSTD(level))
         // Dictionaries do not help float columns; they do for the repeated `source` string.
         .set_dictionary_enabled(false)
         .set_column_dictionary_enabled(ColumnPath::from(col::SOURCE), true)
-        .set_key_value_metadata(Some(vec![
-            KeyValue::new(META_SCHEMA_VERSION.to_string(), SCHEMA_VERSION.to_string()),
-            KeyValue::new(META_SPEC.to_string(), spec_json),
-        ]))
-        .build())
+        .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()))
+        .build();
+    Ok((schema, props))
 }
 
 /// For `Resume`: checks the manifest (if any) agrees with `spec`, deletes leftover temp files, and
