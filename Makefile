@@ -27,8 +27,12 @@ demo: build
 	$(BIN) inspect $(DEMO)/turn-only
 	@echo "demo datasets: $(DEMO)/speed-only $(DEMO)/turn-only"
 
+# Hot-path benchmarks, each printing a ratio against its peer measured in the same run.
+# The PyTorch peer of the trainer bench is installed on demand: CASSETTE_BENCH_TORCH=1 make bench
 bench: build
 	$(CARGO) bench --bench collect
+	$(CARGO) bench --bench dataset
+	$(CARGO) bench --bench train_updates
 
 clean-demo:
 	rm -rf $(DEMO)

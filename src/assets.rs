@@ -134,7 +134,7 @@ pub fn fetch(dir: &Path) -> Result<Vec<String>> {
         std::fs::create_dir_all(parent).at(parent)?;
         let tmp = dest.with_extension("download.tmp");
         let status = std::process::Command::new("curl")
-            .args(["--fail", "--silent", "--show-error", "--location", "--max-time", "120", "-o"])
+            .args(["--fail", "--silent", "--show-error", "--location", "--connect-timeout", "10", "--max-time", "120", "-o"])
             .arg(&tmp)
             .arg(&url)
             .status()

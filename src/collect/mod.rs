@@ -52,6 +52,8 @@ pub struct CollectSummary {
     pub planned_episodes: usize,
     pub shard_episodes: usize,
     pub skipped_existing: usize,
+    /// Part files found damaged on resume (e.g. cut short by a power loss); collected again.
+    pub damaged_parts: Vec<String>,
     pub collected_episodes: usize,
     pub collected_steps: usize,
     pub fallen_episodes: usize,
@@ -132,6 +134,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     let writer = DatasetWriter::create(&opts.out, spec, mode)?;
     state.write(&opts.out)?;
     let done = writer.finished_episodes();
+    let damaged_parts = writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
     let todo: Vec<&EpisodePlan> = mine.iter().filter(|p| !done.contains(&p.episode_id)).collect();
     reporter.start(todo.len());
 
@@ -194,6 +197,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
         planned_episodes,
         shard_episodes: mine.len(),
         skipped_existing: mine.len() - todo.len(),
+        damaged_parts,
         collected_episodes,
         collected_steps,
         fallen_episodes,

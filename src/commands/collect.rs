@@ -40,6 +40,9 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
             summary.seconds,
             summary.sim_steps_per_second
         );
+        for d in &summary.damaged_parts {
+            eprintln!("warning: damaged part collected again: {d}");
+        }
         if summary.skipped_existing > 0 {
             println!("kept {} episodes already on disk", summary.skipped_existing);
         }
