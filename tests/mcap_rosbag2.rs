@@ -89,13 +89,17 @@ fn known_types_and_values() {
 #[test]
 fn decoded_values_equal_the_python_decoder() {
     let dir = rosbag2_dir();
+    let files = mcap_files(&dir);
+    let refs: Vec<&std::path::Path> = files.iter().map(|f| f.as_path()).collect();
+    // One Python process for all files (start-up dominates otherwise).
+    let py = run_py("mcap_dump.py", &refs);
+    let rows: Vec<serde_json::Value> = py.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let mut compared = 0;
-    for f in mcap_files(&dir) {
-        let py = run_py("mcap_dump.py", &[&f]);
-        let Ok(values) = LogReader::open(&f).unwrap().decoded().collect::<Result<Vec<_>, _>>() else {
+    for f in &files {
+        let Ok(values) = LogReader::open(f).unwrap().decoded().collect::<Result<Vec<_>, _>>() else {
             continue; // wrong_rmw_test: checked above
         };
-        let rows: Vec<serde_json::Value> = py.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let rows: Vec<&serde_json::Value> = rows.iter().filter(|r| r["file"].as_str() == f.to_str()).collect();
         assert_eq!(rows.len(), values.len(), "{}", f.display());
         for (row, (m, v)) in rows.iter().zip(&values) {
             assert_eq!(row["topic"], m.channel.topic.as_str());

@@ -9,7 +9,7 @@
 //! truncated file ends the stream with the reason recorded there.
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fs::File;
-use std::io::{Read, Seek};
+use std::io::{BufReader, Read, Seek};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -115,8 +115,10 @@ pub struct LogReader {
     profile: String,
     library: String,
     summary: Option<mcap::Summary>,
-    file: File,
+    file: BufReader<File>,
     linear: LinearReader,
+    /// Reused copy of the current record (the linear reader lends it only until the next event).
+    scratch: Vec<u8>,
     schemas: HashMap<u16, (String, String, Arc<[u8]>)>,
     channels: HashMap<u16, Arc<ChannelInfo>>,
     decoders: HashMap<u16, std::result::Result<MessageDecoder, ChannelError>>,
@@ -201,8 +203,9 @@ impl LogReader {
             profile,
             library,
             summary: None,
-            file,
+            file: BufReader::with_capacity(1 << 16, file),
             linear,
+            scratch: Vec::new(),
             schemas: HashMap::new(),
             channels: HashMap::new(),
             decoders: HashMap::new(),
@@ -396,7 +399,12 @@ impl LogReader {
                     self.linear.notify_read(n);
                     continue;
                 }
-                LinearReadEvent::Record { opcode, data } => (opcode, data.to_vec()),
+                LinearReadEvent::Record { opcode, data } => {
+                    let mut rec = std::mem::take(&mut self.scratch);
+                    rec.clear();
+                    rec.extend_from_slice(data);
+                    (opcode, rec)
+                }
             };
             match opcode {
                 op::DATA_END => return Err(self.end_of_data()),
@@ -407,6 +415,7 @@ impl LogReader {
                 op::CHUNK => self.read_chunk(&data)?,
                 _ => {}
             }
+            self.scratch = data;
         }
         Ok(())
     }

@@ -1,5 +1,5 @@
-"""Dumps every message of an MCAP file as JSON lines, decoded by the Python peers (mcap +
-mcap-ros2-support): {"topic", "log_time", "msg"} or {"topic", "log_time", "error"}."""
+"""Dumps every message of the MCAP files given as JSON lines, decoded by the Python peers (mcap +
+mcap-ros2-support): {"file", "topic", "log_time", "msg"} or {..., "error"}."""
 import json
 import math
 import sys
@@ -26,7 +26,7 @@ def main(path):
     out = sys.stdout
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
-            row = {"topic": channel.topic, "log_time": message.log_time}
+            row = {"file": path, "topic": channel.topic, "log_time": message.log_time}
             try:
                 if channel.id not in decoders:
                     decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
@@ -40,4 +40,5 @@ def main(path):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    for p in sys.argv[1:]:
+        main(p)
