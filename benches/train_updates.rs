@@ -7,7 +7,7 @@
 use cassette::dataset::Episode;
 use cassette::train::buffer::{Batch, ReplayBuffer};
 use cassette::train::candle_ref::CandleTd3Bc;
-use cassette::train::rng::Rng;
+use cassette::rng::Rng;
 use cassette::train::td3_bc::{Td3Bc, Td3BcConfig};
 use cassette::train::Learner;
 use std::path::{Path, PathBuf};

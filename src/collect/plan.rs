@@ -53,7 +53,7 @@ pub fn plans(recipe: &Recipe, timing: Timing) -> Vec<EpisodePlan> {
 fn draw_push(recipe: &Recipe, timing: Timing, rng: &mut Rng, policy_steps: usize) -> Option<Push> {
     let p = &recipe.push;
     // Always draw the same numbers so a change of probability does not reshuffle the pushes.
-    let (u, mag, angle, start) = (rng.uniform(), rng.range(p.force[0], p.force[1]), rng.range(0.0, std::f64::consts::TAU), rng.range(p.start[0], p.start[1]));
+    let (u, mag, angle, start) = (rng.unit_f64(), rng.range(p.force[0], p.force[1]), rng.range(0.0, std::f64::consts::TAU), rng.range(p.start[0], p.start[1]));
     if u >= p.probability || p.force[1] <= 0.0 {
         return None;
     }

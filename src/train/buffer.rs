@@ -10,7 +10,7 @@
 //!   maps to 0 (and back to its constant value) instead of dividing by zero.
 use crate::dataset::Episode;
 use crate::error::{Error, Result};
-use crate::train::rng::Rng;
+use crate::rng::Rng;
 
 /// Added to the state standard deviation, as in the TD3+BC reference implementation.
 pub const STD_EPS: f32 = 1e-3;

@@ -21,7 +21,6 @@ pub mod buffer;
 pub mod candle_ref;
 pub mod checkpoint;
 pub mod nn;
-pub mod rng;
 pub mod td3;
 pub mod td3_bc;
 #[cfg(test)]

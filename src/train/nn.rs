@@ -7,7 +7,7 @@
 //! (AVX-512 kernels via its `x86-v4` feature); elementwise loops are compiled twice and pick
 //! AVX-512 at run time. Nothing here allocates after construction (gemm packs into its own
 //! thread-local scratch).
-use crate::train::rng::Rng;
+use crate::rng::Rng;
 use gemm::Parallelism;
 
 /// What follows the last layer. Hidden layers are always ReLU.

@@ -16,7 +16,7 @@
 //! moves), so it is never computed here.
 use crate::train::buffer::{Batch, ReplayBuffer};
 use crate::train::nn::{soft_update, Adam, Mlp, Output, Tape};
-use crate::train::rng::Rng;
+use crate::rng::Rng;
 use crate::train::{concat_rows, Learner, Metrics};
 use serde::{Deserialize, Serialize};
 

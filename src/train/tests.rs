@@ -5,7 +5,7 @@ use crate::train::bc::{Bc, BcConfig};
 use crate::train::buffer::{Batch, ReplayBuffer};
 use crate::train::candle_ref::{CandleBc, CandleTd3Bc};
 use crate::train::nn::{Mlp, Output};
-use crate::train::rng::Rng;
+use crate::rng::Rng;
 use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
 use crate::train::{td3, Learner};
 
