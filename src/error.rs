@@ -33,6 +33,12 @@ pub enum Error {
     #[error("{path}: arrow: {source}")]
     Arrow { path: PathBuf, source: arrow::error::ArrowError },
 
+    #[error("{path} already exists; pass --force to overwrite it")]
+    OutputExists { path: PathBuf },
+
+    #[error("{path}: hdf5: {source}")]
+    Hdf5 { path: PathBuf, source: hdf5::Error },
+
     #[error("{0}")]
     Other(String),
 }
@@ -43,6 +49,9 @@ impl Error {
     }
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
         Error::Io { path: path.as_ref().to_path_buf(), source }
+    }
+    pub fn hdf5(path: impl AsRef<Path>, source: hdf5::Error) -> Self {
+        Error::Hdf5 { path: path.as_ref().to_path_buf(), source }
     }
 }
 

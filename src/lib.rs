@@ -4,6 +4,7 @@ pub mod assets;
 pub mod collect;
 pub mod dataset;
 pub mod error;
+pub mod interop;
 pub mod policy;
 pub mod reward;
 pub mod rng;

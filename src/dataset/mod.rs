@@ -4,11 +4,14 @@
 //! (from any thread), then `finish(meta)? -> Manifest`. Read: `Dataset::open(dir)?.episodes()`, an
 //! iterator of `Result<Episode>` holding one part at a time. Check: `inspect(dir)? -> InspectReport`.
 mod batch;
+pub mod deep;
 pub mod inspect;
 pub mod manifest;
 pub mod reader;
 pub mod record;
 pub mod schema;
+pub mod split;
+pub mod staging;
 pub mod stats;
 pub mod synthetic;
 pub mod writer;

@@ -1,0 +1,241 @@
+//! Cassette's columns that D4RL and Minari have no slot for, kept under `infos/`: episode_id, time,
+//! command_speed, command_turn_rate, perturbed, source (0 unknown, 1 sim, 2 hardware), qpos, qvel and
+//! reward_terms/<term>. Other readers ignore them (d4rl loads them as extra `infos/*` keys); cassette's
+//! import reads them back so a round trip loses nothing.
+use std::path::Path;
+
+use hdf5::Group;
+
+use super::h5::{Appender, read_flags, read_rows, write_array};
+use crate::dataset::record::{DatasetSpec, Episode, Source};
+use crate::error::{Error, Result};
+
+pub(crate) enum Values<'a> {
+    F32(&'a [f32]),
+    F64(&'a [f64]),
+    Bool(&'a [bool]),
+    U64(Vec<u64>),
+    U8(Vec<u8>),
+}
+
+pub(crate) struct InfoCol<'a> {
+    pub name: String,
+    pub width: Option<usize>,
+    pub values: Values<'a>,
+}
+
+fn source_code(s: Option<Source>) -> u8 {
+    match s {
+        None => 0,
+        Some(Source::Sim) => 1,
+        Some(Source::Hardware) => 2,
+    }
+}
+
+/// The info columns of one episode, in a fixed order.
+pub(crate) fn columns<'a>(spec: &DatasetSpec, ep: &'a Episode) -> Vec<InfoCol<'a>> {
+    let n = ep.len();
+    let col = |name: &str, width, values| InfoCol { name: name.to_string(), width, values };
+    let mut cols = vec![
+        col("episode_id", None, Values::U64(vec![ep.episode_id; n])),
+        col("time", None, Values::F64(&ep.time)),
+        col("command_speed", None, Values::F32(&ep.command_speed)),
+        col("command_turn_rate", None, Values::F32(&ep.command_turn_rate)),
+        col("perturbed", None, Values::Bool(&ep.perturbed)),
+        col("source", None, Values::U8(vec![source_code(ep.source); n])),
+    ];
+    if let (Some(q), Some(d)) = (&ep.qpos, spec.qpos_dim) {
+        cols.push(col("qpos", Some(d), Values::F64(q)));
+    }
+    if let (Some(q), Some(d)) = (&ep.qvel, spec.qvel_dim) {
+        cols.push(col("qvel", Some(d), Values::F64(q)));
+    }
+    for (name, c) in spec.reward_terms.iter().zip(&ep.reward_terms) {
+        cols.push(col(&format!("reward_terms/{name}"), None, Values::F32(c)));
+    }
+    cols
+}
+
+/// The group holding `name` (creating `reward_terms/` on the way) and the leaf name.
+fn parent_of<'n>(root: &Group, name: &'n str, path: &Path) -> Result<(Group, &'n str)> {
+    match name.split_once('/') {
+        None => Ok((root.clone(), name)),
+        Some((g, leaf)) => {
+            let sub = if root.link_exists(g) { root.group(g) } else { root.create_group(g) };
+            Ok((sub.map_err(|e| Error::hdf5(path, e))?, leaf))
+        }
+    }
+}
+
+enum AnyAppender {
+    F32(Appender<f32>),
+    F64(Appender<f64>),
+    Bool(Appender<bool>),
+    U64(Appender<u64>),
+    U8(Appender<u8>),
+}
+
+/// D4RL's growing `infos/*` datasets, one appender per column.
+pub(crate) struct InfoAppenders(Vec<AnyAppender>);
+
+impl InfoAppenders {
+    pub fn new(infos: &Group, spec: &DatasetSpec, first: &Episode, gzip: u8, path: &Path) -> Result<Self> {
+        let mut out = Vec::new();
+        for c in columns(spec, first) {
+            let (g, leaf) = parent_of(infos, &c.name, path)?;
+            let z = Some(gzip);
+            out.push(match c.values {
+                Values::F32(_) => AnyAppender::F32(Appender::new(&g, leaf, c.width, z, path)?),
+                Values::F64(_) => AnyAppender::F64(Appender::new(&g, leaf, c.width, z, path)?),
+                Values::Bool(_) => AnyAppender::Bool(Appender::new(&g, leaf, c.width, z, path)?),
+                Values::U64(_) => AnyAppender::U64(Appender::new(&g, leaf, c.width, z, path)?),
+                Values::U8(_) => AnyAppender::U8(Appender::new(&g, leaf, c.width, z, path)?),
+            });
+        }
+        Ok(InfoAppenders(out))
+    }
+
+    pub fn push(&mut self, spec: &DatasetSpec, ep: &Episode) -> Result<()> {
+        for (a, c) in self.0.iter_mut().zip(columns(spec, ep)) {
+            match (a, &c.values) {
+                (AnyAppender::F32(a), Values::F32(v)) => a.push(v)?,
+                (AnyAppender::F64(a), Values::F64(v)) => a.push(v)?,
+                (AnyAppender::Bool(a), Values::Bool(v)) => a.push(v)?,
+                (AnyAppender::U64(a), Values::U64(v)) => a.push(v)?,
+                (AnyAppender::U8(a), Values::U8(v)) => a.push(v)?,
+                _ => return Err(Error::Other(format!("infos/{}: column type changed between episodes", c.name))),
+            }
+        }
+        Ok(())
+    }
+
+    pub fn finish(self) -> Result<()> {
+        for a in self.0 {
+            match a {
+                AnyAppender::F32(a) => a.finish()?,
+                AnyAppender::F64(a) => a.finish()?,
+                AnyAppender::Bool(a) => a.finish()?,
+                AnyAppender::U64(a) => a.finish()?,
+                AnyAppender::U8(a) => a.finish()?,
+            };
+        }
+        Ok(())
+    }
+}
+
+/// Minari's per-episode `infos/*`, written whole.
+pub(crate) fn write_episode_infos(infos: &Group, spec: &DatasetSpec, ep: &Episode, gzip: u8, path: &Path) -> Result<()> {
+    for c in columns(spec, ep) {
+        let (g, leaf) = parent_of(infos, &c.name, path)?;
+        match &c.values {
+            Values::F32(v) => write_array(&g, leaf, v, c.width, gzip, path)?,
+            Values::F64(v) => write_array(&g, leaf, v, c.width, gzip, path)?,
+            Values::Bool(v) => write_array(&g, leaf, v, c.width, gzip, path)?,
+            Values::U64(v) => write_array(&g, leaf, v, c.width, gzip, path)?,
+            Values::U8(v) => write_array(&g, leaf, v, c.width, gzip, path)?,
+        }
+    }
+    Ok(())
+}
+
+/// What the infos of rows `start..end` give back; `None` where the file has no such key.
+#[derive(Debug, Default)]
+pub(crate) struct Extras {
+    pub episode_id: Option<u64>,
+    pub source: Option<Source>,
+    pub time: Option<Vec<f64>>,
+    pub command_speed: Option<Vec<f32>>,
+    pub command_turn_rate: Option<Vec<f32>>,
+    pub perturbed: Option<Vec<bool>>,
+    pub qpos: Option<Vec<f64>>,
+    pub qvel: Option<Vec<f64>>,
+    pub reward_terms: Option<Vec<Vec<f32>>>,
+}
+
+/// Reads the infos of rows `start..end`. `prefix` names the group in messages ("infos" or
+/// "episode_3/infos"). Terms are read only when the spec names terms other than the foreign "reward".
+pub(crate) fn read_extras(infos: Option<&Group>, prefix: &str, start: usize, end: usize, spec: &DatasetSpec, path: &Path) -> Result<Extras> {
+    let Some(g) = infos else { return Ok(Extras::default()) };
+    let key = |k: &str| format!("{prefix}/{k}");
+    let ds = |k: &str| g.link_exists(k).then(|| g.dataset(k).ok()).flatten();
+    let f32s = |k: &str| ds(k).map(|d| read_rows::<f32>(&d, start, end, &key(k), path)).transpose();
+    let f64s = |k: &str| ds(k).map(|d| read_rows::<f64>(&d, start, end, &key(k), path)).transpose();
+    let mut x = Extras {
+        episode_id: ds("episode_id").map(|d| read_rows::<u64>(&d, start, start + 1, &key("episode_id"), path)).transpose()?.and_then(|v| v.first().copied()),
+        source: ds("source").map(|d| read_rows::<u8>(&d, start, start + 1, &key("source"), path)).transpose()?.and_then(|v| match v.first() {
+            Some(1) => Some(Source::Sim),
+            Some(2) => Some(Source::Hardware),
+            _ => None,
+        }),
+        time: f64s("time")?,
+        command_speed: f32s("command_speed")?,
+        command_turn_rate: f32s("command_turn_rate")?,
+        perturbed: ds("perturbed").map(|d| read_flags(&d, start, end, &key("perturbed"), path)).transpose()?,
+        qpos: if spec.qpos_dim.is_some() { f64s("qpos")? } else { None },
+        qvel: if spec.qvel_dim.is_some() { f64s("qvel")? } else { None },
+        reward_terms: None,
+    };
+    if g.link_exists("reward_terms") {
+        let terms = g.group("reward_terms").map_err(|e| Error::hdf5(path, e))?;
+        let mut cols = Vec::new();
+        for name in &spec.reward_terms {
+            match terms.dataset(name) {
+                Ok(d) => cols.push(read_rows::<f32>(&d, start, end, &key(&format!("reward_terms/{name}")), path)?),
+                Err(_) => break,
+            }
+        }
+        if cols.len() == spec.reward_terms.len() {
+            x.reward_terms = Some(cols);
+        }
+    }
+    Ok(x)
+}
+
+/// The `qpos`/`qvel` widths of an infos group, if present as 2-D datasets.
+pub(crate) fn q_dims(infos: Option<&Group>) -> (Option<usize>, Option<usize>) {
+    let width = |k: &str| {
+        let g = infos?;
+        let d = g.dataset(k).ok()?;
+        match d.shape().as_slice() {
+            [_, w] => Some(*w),
+            _ => None,
+        }
+    };
+    (width("qpos"), width("qvel"))
+}
+
+/// Builds a cassette episode from what a file holds, filling absent columns the documented way:
+/// time = step / control_hz, commands 0, perturbed false, reward_terms = [rewards].
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn assemble(
+    spec: &DatasetSpec,
+    default_id: u64,
+    default_source: Source,
+    observations: Vec<f32>,
+    next_observations: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    terminal: bool,
+    x: Extras,
+) -> Episode {
+    let n = rewards.len();
+    let last = |flag: bool| (0..n).map(|t| flag && t + 1 == n).collect::<Vec<bool>>();
+    let terms = x.reward_terms.unwrap_or_else(|| vec![rewards.clone(); spec.reward_terms.len()]);
+    Episode {
+        episode_id: x.episode_id.unwrap_or(default_id),
+        source: Some(x.source.unwrap_or(default_source)),
+        time: x.time.unwrap_or_else(|| (0..n).map(|t| t as f64 / spec.control_hz).collect()),
+        observations,
+        actions,
+        next_observations,
+        rewards,
+        reward_terms: terms,
+        terminals: last(terminal),
+        timeouts: last(!terminal),
+        command_speed: x.command_speed.unwrap_or_else(|| vec![0.0; n]),
+        command_turn_rate: x.command_turn_rate.unwrap_or_else(|| vec![0.0; n]),
+        perturbed: x.perturbed.unwrap_or_else(|| vec![false; n]),
+        qpos: spec.qpos_dim.and(x.qpos),
+        qvel: spec.qvel_dim.and(x.qvel),
+    }
+}

@@ -1,0 +1,251 @@
+//! Minari 0.5 datasets (the maintained successor of D4RL's format), HDF5 storage.
+//!
+//! `out` is the dataset folder, the one that holds `data/`: put it at
+//! `$MINARI_DATASETS_PATH/<namespace>/<name>-vN` and `minari.load_dataset("<namespace>/<name>-vN")` finds it.
+//! `data/main_data.hdf5` has one group `episode_{i}` per episode (i = 0.. in order; cassette's id is the
+//! group attribute `cassette_episode_id` and `infos/episode_id`) with observations (T+1, obs) f32 — the
+//! T observations then the last next observation — actions (T, act) f32, rewards (T,) f64,
+//! terminations and truncations (T,) bool, and infos/*. `data/metadata.json` holds the Box spaces as
+//! JSON strings, totals, reference scores, and cassette's spec.
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use hdf5::File;
+use serde_json::{Value, json};
+
+use super::h5;
+use super::infos;
+use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
+use crate::dataset::manifest::write_atomic;
+use crate::dataset::record::DatasetSpec;
+use crate::dataset::staging::Staged;
+use crate::dataset::{Dataset, DatasetWriter, SCHEMA_VERSION, WriteMode};
+use crate::error::{Error, IoContext, Result};
+
+pub const MINARI_VERSION: &str = "0.5.3";
+const MAIN_FILE: &str = "main_data.hdf5";
+const METADATA_FILE: &str = "metadata.json";
+
+fn is_minari_dir(p: &Path) -> bool {
+    p.join("data").join(METADATA_FILE).exists()
+}
+
+/// A Box space as Minari serialises it. Infinite bounds are written as JSON's `Infinity`, which
+/// Python's json reads (serde_json cannot represent it, so the string is built by hand).
+fn box_space(low: &[f64], high: &[f64]) -> String {
+    let num = |x: f64| {
+        if x == f64::INFINITY {
+            "Infinity".to_string()
+        } else if x == f64::NEG_INFINITY {
+            "-Infinity".to_string()
+        } else {
+            format!("{:?}", x as f32 as f64)
+        }
+    };
+    let list = |v: &[f64]| v.iter().map(|&x| num(x)).collect::<Vec<_>>().join(", ");
+    format!(r#"{{"type": "Box", "dtype": "float32", "shape": [{}], "low": [{}], "high": [{}]}}"#, low.len(), list(low), list(high))
+}
+
+/// Default dataset id: `cassette/<name>-v0`, with characters Minari's id pattern rejects replaced.
+fn default_id(name: &str) -> String {
+    let clean: String = name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' }).collect();
+    format!("cassette/{}-v0", if clean.is_empty() { "dataset".into() } else { clean })
+}
+
+pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<ExportSummary> {
+    let ds = Dataset::open(dataset_dir)?;
+    let spec = &ds.manifest.spec;
+    let stage = Staged::begin(out, opts.force, is_minari_dir)?;
+    let data = stage.tmp().join("data");
+    fs::create_dir_all(&data).at(&data)?;
+    let main = data.join(MAIN_FILE);
+    let (mut episodes, mut steps) = (0u64, 0u64);
+    let (mut ret_min, mut ret_max) = (f64::INFINITY, f64::NEG_INFINITY);
+    {
+        let file = File::create(&main).map_err(|e| Error::hdf5(&main, e))?;
+        let h5e = |e| Error::hdf5(&main, e);
+        let (od, z) = (spec.obs_dim(), opts.gzip_level);
+        for ep in ds.episodes() {
+            let ep = ep?;
+            let t = ep.len();
+            let g = file.create_group(&format!("episode_{episodes}")).map_err(h5e)?;
+            let mut obs = ep.observations.clone();
+            obs.extend_from_slice(&ep.next_observations[(t - 1) * od..]);
+            h5::write_array(&g, "observations", &obs, Some(od), z, &main)?;
+            h5::write_array(&g, "actions", &ep.actions, Some(spec.act_dim()), z, &main)?;
+            let rewards: Vec<f64> = ep.rewards.iter().map(|&r| f64::from(r)).collect();
+            h5::write_array(&g, "rewards", &rewards, None, z, &main)?;
+            h5::write_array(&g, "terminations", &ep.terminals, None, z, &main)?;
+            h5::write_array(&g, "truncations", &ep.timeouts, None, z, &main)?;
+            let infos_g = g.create_group("infos").map_err(h5e)?;
+            infos::write_episode_infos(&infos_g, spec, &ep, z, &main)?;
+            let attr = |name: &str, v: i64| g.new_attr::<i64>().create(name).and_then(|a| a.write_scalar(&v)).map_err(h5e);
+            attr("id", episodes as i64)?;
+            attr("total_steps", t as i64)?;
+            attr("cassette_episode_id", ep.episode_id as i64)?;
+            let r = super::episode_return(&ep);
+            (ret_min, ret_max) = (ret_min.min(r), ret_max.max(r));
+            episodes += 1;
+            steps += t as u64;
+        }
+        file.flush().map_err(h5e)?;
+    }
+    let id = opts.dataset_id.clone().unwrap_or_else(|| default_id(&ds.manifest.name));
+    let stats = &ds.manifest.stats;
+    let od = spec.obs_dim();
+    let metadata = json!({
+        "dataset_id": id,
+        "minari_version": MINARI_VERSION,
+        "data_format": "hdf5",
+        "observation_space": box_space(&vec![f64::NEG_INFINITY; od], &vec![f64::INFINITY; od]),
+        "action_space": box_space(&stats.actions.min, &stats.actions.max),
+        "total_episodes": episodes,
+        "total_steps": steps,
+        "dataset_size": (super::disk_bytes(&main) as f64 / 1e6 * 100.0).round() / 100.0,
+        "ref_min_score": opts.ref_min_score.unwrap_or(if ret_min.is_finite() { ret_min } else { 0.0 }),
+        "ref_max_score": opts.ref_max_score.unwrap_or(if ret_max.is_finite() { ret_max } else { 0.0 }),
+        "author": ["cassette"],
+        "algorithm_name": ds.manifest.name,
+        "code_permalink": "",
+        "requirements": [],
+        META_VERSION: SCHEMA_VERSION,
+        META_SPEC: serde_json::to_string(spec).map_err(|e| Error::invalid(&data, META_SPEC, e.to_string()))?,
+    });
+    let text = serde_json::to_string_pretty(&metadata).map_err(|e| Error::Other(e.to_string()))?;
+    write_atomic(&data.join(METADATA_FILE), text.as_bytes())?;
+    let out = stage.commit()?;
+    Ok(ExportSummary { format: Format::Minari, bytes: super::disk_bytes(&out), out, episodes, transitions: steps })
+}
+
+/// `path` may be the dataset folder, its `data/` folder, or `main_data.hdf5`.
+fn locate(path: &Path) -> (PathBuf, PathBuf) {
+    let data = if path.is_file() {
+        path.parent().map(Path::to_path_buf).unwrap_or_default()
+    } else if path.join("data").is_dir() {
+        path.join("data")
+    } else {
+        path.to_path_buf()
+    };
+    let main = if path.is_file() { path.to_path_buf() } else { data.join(MAIN_FILE) };
+    (data.join(METADATA_FILE), main)
+}
+
+/// The `shape` of a serialised space (which may contain Infinity, so it is not parsed as JSON).
+fn space_dim(space: &str) -> Option<usize> {
+    let after = space.split("\"shape\"").nth(1)?;
+    let inner = after.split('[').nth(1)?.split(']').next()?;
+    let dims: Vec<usize> = inner.split(',').filter(|s| !s.trim().is_empty()).map(|s| s.trim().parse().ok()).collect::<Option<_>>()?;
+    Some(dims.iter().product())
+}
+
+pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSummary> {
+    let force = super::import_force(opts.mode, out)?;
+    let (meta_path, main) = locate(path);
+    let meta: Value = match fs::read_to_string(&meta_path) {
+        Ok(text) => serde_json::from_str(&text).map_err(|e| Error::invalid(&meta_path, "metadata.json", e.to_string()))?,
+        Err(_) => Value::Null,
+    };
+    if let Some(fmt) = meta.get("data_format").and_then(Value::as_str)
+        && fmt != "hdf5"
+    {
+        return Err(Error::invalid(&meta_path, "data_format", format!("is {fmt:?}; cassette imports Minari's hdf5 storage")));
+    }
+    let version = meta.get(META_VERSION).map(|v| v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string()));
+    let stored = super::stored_spec(version, meta.get(META_SPEC).and_then(Value::as_str).map(str::to_string), &meta_path)?;
+    if !main.exists() {
+        return Err(Error::invalid(&main, MAIN_FILE, "is missing; a Minari dataset folder holds data/main_data.hdf5 and data/metadata.json"));
+    }
+    let file = File::open(&main).map_err(|e| Error::hdf5(&main, e))?;
+    let mut groups: Vec<(u64, String)> = file
+        .member_names()
+        .map_err(|e| Error::hdf5(&main, e))?
+        .into_iter()
+        .filter_map(|n| n.strip_prefix("episode_").and_then(|i| i.parse().ok()).map(|i| (i, n.clone())))
+        .collect();
+    groups.sort();
+    if groups.is_empty() {
+        return Err(Error::invalid(&main, "episode_0", "is missing; the file has no episode_{i} groups"));
+    }
+    let required = "a Minari episode needs observations, actions, rewards, terminations and truncations";
+    let first = file.group(&groups[0].1).map_err(|e| Error::hdf5(&main, e))?;
+    let (_, od) = h5::rows_width(&h5::require(&first, "observations", &main, required)?, "observations", &main)?;
+    let (_, ad) = h5::rows_width(&h5::require(&first, "actions", &main, required)?, "actions", &main)?;
+    for (key, want) in [("observation_space", od), ("action_space", ad)] {
+        if let Some(d) = meta.get(key).and_then(Value::as_str).and_then(space_dim)
+            && d != want
+        {
+            return Err(Error::invalid(&meta_path, key, format!("has {d} values, but episode_0 stores {want}")));
+        }
+    }
+    let spec_from_file = stored.is_some();
+    let first_infos = first.group("infos").ok();
+    let spec: DatasetSpec = match stored {
+        Some(s) if (s.obs_dim(), s.act_dim()) == (od, ad) => s,
+        Some(s) => return Err(Error::invalid(&meta_path, META_SPEC, format!("names {} observations and {} actions, episode_0 has {od} and {ad}", s.obs_dim(), s.act_dim()))),
+        None => super::foreign_spec(path, od, ad, infos::q_dims(first_infos.as_ref()), opts.control_hz),
+    };
+    let mut notes = Vec::new();
+    if !spec_from_file {
+        notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {}; commands 0", opts.control_hz));
+    }
+
+    let stage = Staged::begin(out, force, |p| p.join("manifest.json").exists() || p.join("data").is_dir())?;
+    let w = DatasetWriter::create(stage.tmp(), spec.clone(), WriteMode::New)?;
+    let (mut transitions, mut both, mut unflagged) = (0u64, 0u64, 0u64);
+    for (i, name) in &groups {
+        let g = file.group(name).map_err(|e| Error::hdf5(&main, e))?;
+        let key = |k: &str| format!("{name}/{k}");
+        let get = |k: &str| h5::require(&g, k, &main, required).map_err(|_| Error::invalid(&main, key(k), format!("is missing; {required}")));
+        let (o_ds, a_ds, r_ds, te_ds, tr_ds) = (get("observations")?, get("actions")?, get("rewards")?, get("terminations")?, get("truncations")?);
+        let t = r_ds.shape().first().copied().unwrap_or(0);
+        let (no, w_o) = h5::rows_width(&o_ds, &key("observations"), &main)?;
+        if no != t + 1 || w_o != od || t == 0 {
+            return Err(Error::invalid(&main, key("observations"), format!("has {no} rows of {w_o}; expected T+1 = {} rows of {od} (T = rewards rows, at least 1)", t + 1)));
+        }
+        let all = h5::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), &main)?;
+        let a = h5::read_rows::<f32>(&a_ds, 0, t, &key("actions"), &main)?;
+        if a.len() != t * ad {
+            return Err(Error::invalid(&main, key("actions"), format!("has {} values, expected {t} rows x {ad}", a.len())));
+        }
+        let r = h5::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), &main)?;
+        let term = h5::read_flags(&te_ds, 0, t, &key("terminations"), &main)?;
+        let trunc = h5::read_flags(&tr_ds, 0, t, &key("truncations"), &main)?;
+        both += term.iter().zip(&trunc).filter(|(a, b)| **a && **b).count() as u64;
+        let terminal = term.iter().any(|&x| x);
+        unflagged += u64::from(!terminal && !trunc[t - 1]);
+        let infos_g = g.group("infos").ok();
+        let x = infos::read_extras(infos_g.as_ref(), &key("infos"), 0, t, &spec, &main)?;
+        let ep = infos::assemble(&spec, *i, opts.source, all[..t * od].to_vec(), all[od..].to_vec(), a, r, terminal, x);
+        transitions += t as u64;
+        w.write_episode(&ep)?;
+    }
+    if unflagged > 0 {
+        notes.push(format!("{unflagged} episodes ended with neither flag; their last row is marked as a timeout"));
+    }
+    w.finish(super::d4rl::import_meta(path, Format::Minari, opts, &notes))?;
+    let out = stage.commit()?;
+    Ok(ImportSummary {
+        format: Format::Minari,
+        file: path.to_path_buf(),
+        out,
+        episodes: groups.len() as u64,
+        transitions,
+        spec_from_file,
+        episode_ends: EpisodeEnds::Groups,
+        both_flags_rows: both,
+        notes,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spaces_and_ids() {
+        let s = box_space(&[f64::NEG_INFINITY, -1.0], &[f64::INFINITY, 0.5]);
+        assert!(s.contains(r#""low": [-Infinity, -1.0]"#) && s.contains(r#""shape": [2]"#), "{s}");
+        assert_eq!(space_dim(&s), Some(2));
+        assert_eq!(default_id("speed only"), "cassette/speed_only-v0");
+    }
+}

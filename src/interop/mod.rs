@@ -1,0 +1,289 @@
+//! Other tools' formats: export a cassette dataset to D4RL HDF5, Minari, RLlib Parquet or LeRobot v3,
+//! and import D4RL or Minari files as cassette datasets.
+//!
+//! ```no_run
+//! use cassette::interop::{self, ExportOptions, Format, ImportOptions};
+//! # fn main() -> cassette::Result<()> {
+//! let sum = interop::export("datasets/demo".as_ref(), Format::D4rl, "demo.hdf5".as_ref(), &ExportOptions::new())?;
+//! let back = interop::import("demo.hdf5".as_ref(), Format::D4rl, "datasets/back".as_ref(), &ImportOptions::new())?;
+//! # Ok(()) }
+//! ```
+//!
+//! Every export streams one episode at a time from the dataset and writes under a temporary name that
+//! is renamed into place at the end (`dataset::staging`); an existing output is kept unless `force`.
+//! Cassette's own columns that a format has no place for (reward terms, commands, qpos/qvel, ids) go into
+//! its `infos` and the spec into its metadata, so cassette → d4rl/minari → cassette gives back the same data.
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use serde::Serialize;
+
+use crate::dataset::record::{DatasetSpec, Dim, Episode, Source};
+use crate::dataset::{SCHEMA_VERSION, WriteMode};
+use crate::error::{Error, Result};
+
+pub mod d4rl;
+mod h5;
+mod infos;
+mod pq;
+pub mod lerobot;
+pub mod minari;
+pub mod rllib;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    D4rl,
+    Minari,
+    Rllib,
+    Lerobot,
+}
+
+impl Format {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Format::D4rl => "d4rl",
+            Format::Minari => "minari",
+            Format::Rllib => "rllib",
+            Format::Lerobot => "lerobot",
+        }
+    }
+}
+
+impl fmt::Display for Format {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for Format {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Format> {
+        match s.to_ascii_lowercase().as_str() {
+            "d4rl" => Ok(Format::D4rl),
+            "minari" => Ok(Format::Minari),
+            "rllib" => Ok(Format::Rllib),
+            "lerobot" => Ok(Format::Lerobot),
+            _ => Err(Error::Other(format!("unknown format {s:?}; use d4rl, minari, rllib or lerobot"))),
+        }
+    }
+}
+
+/// Settings for `export`; each format reads the fields that apply to it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExportOptions {
+    /// Replace an existing output (only one that looks like an output of the same format).
+    pub force: bool,
+    /// gzip level for HDF5 datasets (d4rl, minari); h5py's `compression="gzip"` default is 4.
+    pub gzip_level: u8,
+    /// Minari dataset id `NS/NAME-vN`; default `cassette/<dataset name>-v0`.
+    pub dataset_id: Option<String>,
+    /// Minari reference returns for normalised scores; default: the lowest and highest episode return.
+    pub ref_min_score: Option<f64>,
+    pub ref_max_score: Option<f64>,
+    /// Rows per Parquet file (rllib, lerobot).
+    pub rows_per_file: usize,
+    /// LeRobot task text (every episode gets task 0).
+    pub task: String,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        ExportOptions {
+            force: false,
+            gzip_level: 4,
+            dataset_id: None,
+            ref_min_score: None,
+            ref_max_score: None,
+            rows_per_file: 1_000_000,
+            task: "walk at the commanded speed and turn rate".into(),
+        }
+    }
+}
+
+impl ExportOptions {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn force(mut self, force: bool) -> Self {
+        self.force = force;
+        self
+    }
+    pub fn gzip(mut self, level: u8) -> Self {
+        self.gzip_level = level;
+        self
+    }
+    pub fn dataset_id(mut self, id: impl Into<String>) -> Self {
+        self.dataset_id = Some(id.into());
+        self
+    }
+    pub fn ref_scores(mut self, min: f64, max: f64) -> Self {
+        (self.ref_min_score, self.ref_max_score) = (Some(min), Some(max));
+        self
+    }
+    pub fn rows_per_file(mut self, rows: usize) -> Self {
+        self.rows_per_file = rows.max(1);
+        self
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ExportSummary {
+    pub format: Format,
+    pub out: PathBuf,
+    pub episodes: u64,
+    pub transitions: u64,
+    /// Bytes of everything written.
+    pub bytes: u64,
+}
+
+/// Exports the dataset in `dataset_dir` to `out` (a file for d4rl, a folder for the others).
+pub fn export(dataset_dir: &Path, format: Format, out: &Path, opts: &ExportOptions) -> Result<ExportSummary> {
+    match format {
+        Format::D4rl => d4rl::export(dataset_dir, out, opts),
+        Format::Minari => minari::export(dataset_dir, out, opts),
+        Format::Rllib => rllib::export(dataset_dir, out, opts),
+        Format::Lerobot => lerobot::export(dataset_dir, out, opts),
+    }
+}
+
+/// Settings for `import`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportOptions {
+    /// `New` or `Force` (`Resume` is refused: an import is one atomic step).
+    pub mode: WriteMode,
+    /// Source of every episode, unless the file says (cassette-written files do).
+    pub source: Source,
+    /// Manifest name; default: the file's stem.
+    pub name: Option<String>,
+    /// Control rate when the file does not give one (foreign files); `time` is then step / rate.
+    pub control_hz: f64,
+    /// D4RL's convention for files without `timeouts`: an episode also ends after this many steps.
+    pub max_episode_steps: usize,
+}
+
+impl Default for ImportOptions {
+    fn default() -> Self {
+        ImportOptions { mode: WriteMode::New, source: Source::Sim, name: None, control_hz: 1.0, max_episode_steps: 1000 }
+    }
+}
+
+impl ImportOptions {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn mode(mut self, mode: WriteMode) -> Self {
+        self.mode = mode;
+        self
+    }
+    pub fn source(mut self, source: Source) -> Self {
+        self.source = source;
+        self
+    }
+}
+
+/// How episode boundaries were found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EpisodeEnds {
+    /// At every `terminals` or `timeouts` row.
+    Flags,
+    /// No `timeouts`: at terminals, and where `next_observations[i] != observations[i + 1]`.
+    TerminalsAndNextObservations,
+    /// No `timeouts` nor `next_observations`: at terminals and every `max_episode_steps` (D4RL's rule).
+    TerminalsAndMaxEpisodeSteps,
+    /// Minari stores one group per episode.
+    Groups,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImportSummary {
+    pub format: Format,
+    pub file: PathBuf,
+    pub out: PathBuf,
+    pub episodes: u64,
+    pub transitions: u64,
+    /// The spec came from cassette metadata in the file (else it was built: obs_0.., act_0..).
+    pub spec_from_file: bool,
+    pub episode_ends: EpisodeEnds,
+    /// Rows with both terminal and timeout set; kept as terminal (D4RL: never both).
+    pub both_flags_rows: u64,
+    /// Optional keys that were absent, and what was used instead.
+    pub notes: Vec<String>,
+}
+
+/// Imports a D4RL file or a Minari dataset (its folder, its data/ folder or main_data.hdf5) into a new
+/// cassette dataset at `out`.
+pub fn import(file: &Path, format: Format, out: &Path, opts: &ImportOptions) -> Result<ImportSummary> {
+    match format {
+        Format::D4rl => d4rl::import(file, out, opts),
+        Format::Minari => minari::import(file, out, opts),
+        Format::Rllib | Format::Lerobot => {
+            Err(Error::invalid(file, "--format", format!("import reads d4rl or minari, not {format}")))
+        }
+    }
+}
+
+/// Metadata key (D4RL `metadata/<key>`, Minari `metadata.json`) with the cassette schema version and spec.
+pub(crate) const META_VERSION: &str = "cassette_schema_version";
+pub(crate) const META_SPEC: &str = "cassette_spec";
+
+/// The spec cassette stored in a file, if any. A file written by a cassette of another schema
+/// version is rejected, naming the version this build reads.
+pub(crate) fn stored_spec(version: Option<String>, spec: Option<String>, path: &Path) -> Result<Option<DatasetSpec>> {
+    let Some(version) = version else { return Ok(None) };
+    if version.trim() != SCHEMA_VERSION.to_string() {
+        return Err(Error::invalid(
+            path,
+            META_VERSION,
+            format!(
+                "is {version}, but this build of cassette ({}) reads schema_version {SCHEMA_VERSION}; \
+                 export it again with a matching cassette",
+                crate::VERSION
+            ),
+        ));
+    }
+    let Some(spec) = spec else { return Ok(None) };
+    serde_json::from_str(&spec).map(Some).map_err(|e| Error::invalid(path, META_SPEC, e.to_string()))
+}
+
+/// The spec of a file cassette did not write: dims named obs_0.., act_0.., one reward term "reward".
+pub(crate) fn foreign_spec(file: &Path, od: usize, ad: usize, q: (Option<usize>, Option<usize>), control_hz: f64) -> DatasetSpec {
+    let name = file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    DatasetSpec {
+        observation_layout: format!("imported:{name}"),
+        observations: (0..od).map(|i| Dim::new(format!("obs_{i}"), "")).collect(),
+        actions: (0..ad).map(|i| Dim::new(format!("act_{i}"), "")).collect(),
+        reward_terms: vec!["reward".into()],
+        qpos_dim: q.0,
+        qvel_dim: q.1,
+        control_hz,
+        sim_hz: None,
+    }
+}
+
+/// `WriteMode` of an import as `force`; `Resume` has no meaning for a one-step import.
+pub(crate) fn import_force(mode: WriteMode, out: &Path) -> Result<bool> {
+    match mode {
+        WriteMode::New => Ok(false),
+        WriteMode::Force => Ok(true),
+        WriteMode::Resume => Err(Error::invalid(out, "--resume", "import cannot resume; run it again with --force")),
+    }
+}
+
+/// Sum of rewards per episode, for reference scores.
+pub(crate) fn episode_return(ep: &Episode) -> f64 {
+    ep.rewards.iter().map(|&r| f64::from(r)).sum()
+}
+
+/// Size of a file, or of all files under a folder.
+pub(crate) fn disk_bytes(p: &Path) -> u64 {
+    match std::fs::metadata(p) {
+        Ok(m) if m.is_file() => m.len(),
+        Ok(m) if m.is_dir() => std::fs::read_dir(p)
+            .map(|rd| rd.filter_map(|e| e.ok()).map(|e| disk_bytes(&e.path())).sum())
+            .unwrap_or(0),
+        _ => 0,
+    }
+}

@@ -1,0 +1,212 @@
+"""Independent readers for cassette's interop exports (run by tests/interop.rs with the test venv).
+
+Each mode reads a file with the real library (h5py, minari, pyarrow, polars) and prints JSON.
+  d4rl FILE              keys, shapes, dtypes, metadata and d4rl.qlearning_dataset's transitions
+  minari ROOT ID         minari.load_dataset(ID) offline with MINARI_DATASETS_PATH=ROOT, every episode
+  rllib DIR              the folder read with pyarrow.parquet and polars
+  lerobot DIR            meta/info.json, meta/stats.json and every parquet table of a LeRobot v3 folder
+  write-d4rl OUT VARIANT a D4RL file written by h5py, as other tools write them
+  bench-h5py FILE ...    times h5py writing and reading the same arrays cassette exports
+"""
+import glob
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def tolist(a):
+    return np.asarray(a).astype(np.float64).tolist()
+
+
+def qlearning_dataset(d, max_episode_steps=1000):
+    """d4rl.qlearning_dataset's rule: next_obs is the next row, the last row is dropped, and rows
+    flagged as timeouts (or, without timeouts, every max_episode_steps-th step) are skipped."""
+    n = d["rewards"].shape[0]
+    use_timeouts = "timeouts" in d
+    keep, step = [], 0
+    for i in range(n - 1):
+        final = bool(d["timeouts"][i]) if use_timeouts else step == max_episode_steps - 1
+        if final:
+            step = 0
+            continue
+        if bool(d["terminals"][i]):
+            step = 0
+        keep.append(i)
+        step += 1
+    keep = np.asarray(keep, dtype=np.int64)
+    obs = d["observations"][:]
+    return {
+        "rows": keep.tolist(),
+        "observations": tolist(obs[keep]),
+        "next_observations": tolist(obs[keep + 1]),
+        "actions": tolist(d["actions"][:][keep]),
+        "rewards": tolist(d["rewards"][:][keep]),
+        "terminals": [bool(x) for x in d["terminals"][:][keep]],
+    }
+
+
+def d4rl(path):
+    import h5py
+
+    out = {"keys": {}, "metadata": {}}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset) and not name.startswith("metadata/"):
+                out["keys"][name] = {"shape": list(obj.shape), "dtype": str(obj.dtype), "compression": obj.compression}
+        f.visititems(visit)
+        for k, v in f["metadata"].items():
+            x = v[()]
+            out["metadata"][k] = x.decode() if isinstance(x, bytes) else float(x)
+        out["qlearning"] = qlearning_dataset(f)
+        out["both_flags"] = int(np.sum(f["terminals"][:] & f["timeouts"][:]))
+    return out
+
+
+def minari_load(root, dataset_id):
+    os.environ["MINARI_DATASETS_PATH"] = root
+    import minari
+
+    ds = minari.load_dataset(dataset_id)
+    eps = []
+    for ep in ds.iterate_episodes():
+        eps.append({
+            "id": int(ep.id),
+            "observations": tolist(ep.observations),
+            "actions": tolist(ep.actions),
+            "rewards": tolist(ep.rewards),
+            "terminations": [bool(x) for x in ep.terminations],
+            "truncations": [bool(x) for x in ep.truncations],
+            "rewards_dtype": str(ep.rewards.dtype),
+            "obs_dtype": str(ep.observations.dtype),
+            "info_keys": sorted(ep.infos.keys()) if ep.infos else [],
+        })
+    meta = ds.storage.metadata
+    return {
+        "total_episodes": ds.total_episodes,
+        "total_steps": ds.total_steps,
+        "observation_shape": list(ds.observation_space.shape),
+        "action_shape": list(ds.action_space.shape),
+        "ref_min_score": meta.get("ref_min_score"),
+        "ref_max_score": meta.get("ref_max_score"),
+        "episodes": eps,
+    }
+
+
+def rllib(folder):
+    import polars as pl
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(folder)
+    df = pl.read_parquet(os.path.join(folder, "*.parquet"))
+    return {
+        "columns": table.column_names,
+        "types": [str(t) for t in table.schema.types],
+        "rows": table.num_rows,
+        "polars_columns": df.columns,
+        "polars_rows": df.height,
+        "eps_ids": sorted(set(df["eps_id"].to_list())),
+        "rewards_sum": float(df["rewards"].sum()),
+        "obs_first": tolist(table.column("obs")[0].as_py()),
+        "new_obs_first": tolist(table.column("new_obs")[0].as_py()),
+        "terminateds": int(df["terminateds"].sum()),
+        "truncateds": int(df["truncateds"].sum()),
+        "t_max": int(df["t"].max()),
+    }
+
+
+def lerobot(folder):
+    import pyarrow.parquet as pq
+
+    info = json.load(open(os.path.join(folder, "meta", "info.json")))
+    stats = json.load(open(os.path.join(folder, "meta", "stats.json")))
+    tables = {}
+    for p in sorted(glob.glob(os.path.join(folder, "**", "*.parquet"), recursive=True)):
+        t = pq.read_table(p)
+        tables[os.path.relpath(p, folder)] = {"columns": t.column_names, "rows": t.num_rows}
+    data = pq.read_table(os.path.join(folder, "data"))
+    eps = pq.read_table(os.path.join(folder, "meta", "episodes")).to_pydict()
+    return {
+        "info": info,
+        "stats_keys": sorted(stats.keys()),
+        "tables": tables,
+        "index": data.column("index").to_pylist(),
+        "episode_index": sorted(set(data.column("episode_index").to_pylist())),
+        "done": int(sum(data.column("next.done").to_pylist())),
+        "episodes": {k: eps[k] for k in ["episode_index", "length", "dataset_from_index", "dataset_to_index"]},
+        "state_width": len(data.column("observation.state")[0].as_py()),
+    }
+
+
+def write_d4rl(out, variant):
+    """Episodes of 7, 5 (terminal), 9 and 4 rows, obs 3, act 2, as other tools write D4RL files."""
+    import h5py
+
+    rng = np.random.default_rng(0)
+    lens, term_eps = [7, 5, 9, 4], {1}
+    obs, nxt, act, rew, term, tout = [], [], [], [], [], []
+    for e, n in enumerate(lens):
+        states = rng.normal(size=(n + 1, 3)).astype(np.float32)
+        obs.append(states[:-1]); nxt.append(states[1:])
+        act.append(rng.uniform(-1, 1, size=(n, 2)).astype(np.float32))
+        rew.append(rng.normal(size=n))
+        t = np.zeros(n, bool); o = np.zeros(n, bool)
+        (t if e in term_eps else o)[-1] = True
+        term.append(t); tout.append(o)
+    cat = lambda xs: np.concatenate(xs)
+    with h5py.File(out, "w") as f:
+        f["observations"] = cat(obs)
+        f["rewards"] = cat(rew).astype(np.float64 if variant == "floatflags" else np.float32)
+        f["terminals"] = cat(term).astype(np.float32) if variant == "floatflags" else cat(term)
+        if variant != "noactions":
+            f["actions"] = cat(act)
+        if variant in ("full", "floatflags", "noactions"):
+            f["timeouts"] = cat(tout)
+        if variant in ("full", "nexttimeouts", "floatflags"):
+            f["next_observations"] = cat(nxt)
+        if variant == "badversion":
+            f["timeouts"] = cat(tout)
+            f["metadata/cassette_schema_version"] = "99"
+        f["metadata/algorithm"] = "h5py-test"
+    return {"lens": lens, "observations": tolist(cat(obs)), "actions": tolist(cat(act)), "rewards": tolist(cat(rew).astype(np.float32)), "next_observations": tolist(cat(nxt))}
+
+
+def bench_h5py(path, reps):
+    """Writes and reads the D4RL arrays of `path` with h5py (gzip 4, same as cassette), best of `reps`."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        arrays = {k: f[k][:] for k in ["observations", "actions", "next_observations", "rewards", "terminals", "timeouts"]}
+        def grab(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                arrays["infos/" + name] = obj[:]
+        f["infos"].visititems(grab)
+    out = path + ".h5py.hdf5"
+    best_w, best_r = float("inf"), float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        with h5py.File(out, "w") as f:
+            for k, v in arrays.items():
+                f.create_dataset(k, data=v, compression="gzip", compression_opts=4, chunks=True)
+        best_w = min(best_w, time.perf_counter() - t)
+        t = time.perf_counter()
+        with h5py.File(out, "r") as f:
+            total = sum(f[k][:].nbytes for k in arrays)
+        best_r = min(best_r, time.perf_counter() - t)
+    os.remove(out)
+    return {"write_s": best_w, "read_s": best_r, "bytes": int(total), "rows": int(arrays["rewards"].shape[0])}
+
+
+if __name__ == "__main__":
+    mode, args = sys.argv[1], sys.argv[2:]
+    result = {
+        "d4rl": lambda: d4rl(args[0]),
+        "minari": lambda: minari_load(args[0], args[1]),
+        "rllib": lambda: rllib(args[0]),
+        "lerobot": lambda: lerobot(args[0]),
+        "write-d4rl": lambda: write_d4rl(args[0], args[1]),
+        "bench-h5py": lambda: bench_h5py(args[0], int(args[1])),
+    }[mode]()
+    json.dump(result, sys.stdout)
