@@ -44,6 +44,11 @@ fn main() {
     let back = tmp.path().join("back");
     let opts = ImportOptions::new().mode(WriteMode::Force);
     let (import_s, _) = best(|| interop::import(&file, Format::D4rl, &back, &opts).unwrap());
+    // The HDF5 half of the import alone: every episode read and assembled, nothing written.
+    let (hread_s, _) = best(|| {
+        let r = interop::d4rl::D4rlReader::open(&file, &opts).unwrap();
+        r.episodes().map(|e| e.unwrap().len()).sum::<usize>()
+    });
 
     let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".deps/venv/bin/python");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/interop_check.py");
@@ -60,7 +65,9 @@ fn main() {
     println!("hdf5/export/d4rl/{k}k (cassette)     {:>8.1} ms  {:>8.0} krows/s", export_s * 1e3, rate(export_s));
     println!("hdf5/write/h5py/{k}k                 {:>8.1} ms  {:>8.0} krows/s", hw * 1e3, rate(hw));
     println!("hdf5/import/d4rl/{k}k (cassette)     {:>8.1} ms  {:>8.0} krows/s", import_s * 1e3, rate(import_s));
+    println!("hdf5/read/d4rl/{k}k (cassette reader) {:>7.1} ms  {:>8.0} krows/s", hread_s * 1e3, rate(hread_s));
     println!("hdf5/read/h5py/{k}k                  {:>8.1} ms  {:>8.0} krows/s", hr * 1e3, rate(hr));
     println!("ratio export / h5py write: {:.2}  (target >= 1)", hw / export_s);
     println!("ratio import / h5py read:  {:.2}  (target >= 1; import also writes a zstd Parquet dataset)", hr / import_s);
+    println!("ratio cassette HDF5 reader / h5py read: {:.2}", hr / hread_s);
 }

@@ -9,16 +9,16 @@
 //! Conventions readers apply (d4rl.qlearning_dataset): next_obs = observations[i+1], the last row is
 //! dropped, rows with timeouts are skipped. Cassette writes each episode's true last next observation
 //! in next_observations, so readers that use that key (v2 sets) lose nothing.
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use hdf5::{File, Group};
 
 use super::h5::{self, Appender};
 use super::infos::{self, InfoAppenders};
 use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
-use crate::dataset::record::Episode;
+use crate::dataset::record::{DatasetSpec, Episode};
 use crate::dataset::staging::Staged;
-use crate::dataset::{Dataset, DatasetWriter, ManifestMeta, SCHEMA_VERSION, WriteMode};
+use crate::dataset::{Dataset, ManifestMeta, SCHEMA_VERSION};
 use crate::error::{Error, Result};
 
 /// The keys a D4RL file must have.
@@ -63,8 +63,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         };
         let infos_group = file.create_group("infos").map_err(|e| Error::hdf5(&tmp, e))?;
         let mut infos: Option<InfoAppenders> = None;
-        for ep in ds.episodes() {
-            let ep = ep?;
+        super::for_each_episode(&ds, |ep| {
             check_flags(&ep, dataset_dir)?;
             c.obs.push(&ep.observations)?;
             c.act.push(&ep.actions)?;
@@ -80,7 +79,8 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
             }
             episodes += 1;
             transitions += ep.len() as u64;
-        }
+            Ok(())
+        })?;
         for a in [c.obs, c.act, c.next, c.rew] {
             a.finish()?;
         }
@@ -126,7 +126,7 @@ fn write_metadata(file: &File, ds: &Dataset, path: &Path) -> Result<()> {
 
 /// One episode's rows `start..end` and whether it ended in a termination.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct Span {
+pub struct Span {
     pub start: usize,
     pub end: usize,
     pub terminal: bool,
@@ -134,7 +134,7 @@ pub(crate) struct Span {
 
 /// Splits rows into episodes at flags. `boundary(i)` says a row ends an episode for another reason
 /// (a time limit inferred without `timeouts`). The last row always ends one.
-pub(crate) fn spans(terminals: &[bool], timeouts: Option<&[bool]>, mut boundary: impl FnMut(usize, usize) -> bool) -> (Vec<Span>, u64) {
+pub fn spans(terminals: &[bool], timeouts: Option<&[bool]>, mut boundary: impl FnMut(usize, usize) -> bool) -> (Vec<Span>, u64) {
     let n = terminals.len();
     let (mut out, mut both, mut start) = (Vec::new(), 0u64, 0usize);
     for i in 0..n {
@@ -148,97 +148,138 @@ pub(crate) fn spans(terminals: &[bool], timeouts: Option<&[bool]>, mut boundary:
     (out, both)
 }
 
-/// Reads a D4RL file (cassette's, D4RL's own, or any h5py-written one with the required keys).
-pub fn import(file: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSummary> {
-    let force = super::import_force(opts.mode, out)?;
-    let h = File::open(file).map_err(|e| Error::hdf5(file, e))?;
-    let [obs, act, rew, term] = REQUIRED.map(|k| h5::require(&h, k, file, REQUIRED_HINT));
-    let (obs, act, rew, term) = (obs?, act?, rew?, term?);
-    let (n, od) = h5::rows_width(&obs, "observations", file)?;
-    let (na, ad) = h5::rows_width(&act, "actions", file)?;
-    for (key, rows) in [("actions", na), ("rewards", rew.shape()[0]), ("terminals", term.shape()[0])] {
-        if rows != n {
-            return Err(Error::invalid(file, key, format!("has {rows} rows, observations has {n}")));
-        }
-    }
-    let opt_ds = |k: &str| h.link_exists(k).then(|| h.dataset(k).ok()).flatten();
-    let tout = opt_ds("timeouts");
-    let next = opt_ds("next_observations");
-    if let Some(d) = &next
-        && d.shape() != obs.shape()
-    {
-        return Err(Error::invalid(file, "next_observations", format!("has shape {:?}, observations {:?}", d.shape(), obs.shape())));
-    }
-    let infos = h.link_exists("infos").then(|| h.group("infos").ok()).flatten();
-    let meta = h.link_exists("metadata").then(|| h.group("metadata").ok()).flatten();
-    let stored = meta.as_ref().map(|g| (h5::read_str(g, META_VERSION), h5::read_str(g, META_SPEC))).unwrap_or((None, None));
-    let stored = super::stored_spec(stored.0, stored.1, file)?;
-    let spec_from_file = stored.is_some();
-    let control_hz = meta.as_ref().and_then(|g| h5::read_f64(g, "control_hz")).unwrap_or(opts.control_hz);
-    let spec = match stored {
-        Some(s) if s.obs_dim() == od && s.act_dim() == ad => s,
-        Some(s) => {
-            return Err(Error::invalid(file, META_SPEC, format!("names {} observations and {} actions, the arrays have {od} and {ad}", s.obs_dim(), s.act_dim())));
-        }
-        None => super::foreign_spec(file, od, ad, infos::q_dims(infos.as_ref()), control_hz),
-    };
+/// An opened D4RL file: the spec and the episode boundaries are known, episodes are read on demand
+/// (`episodes()`), one at a time. Memory: the flag columns (one byte per row) and one episode.
+pub struct D4rlReader {
+    file: PathBuf,
+    obs: hdf5::Dataset,
+    act: hdf5::Dataset,
+    rew: hdf5::Dataset,
+    next: Option<hdf5::Dataset>,
+    infos: Option<Group>,
+    source: crate::dataset::Source,
+    pub spec: DatasetSpec,
+    pub spans: Vec<Span>,
+    pub spec_from_file: bool,
+    pub episode_ends: EpisodeEnds,
+    pub both_flags_rows: u64,
+    pub notes: Vec<String>,
+}
 
-    let mut notes = Vec::new();
-    let terminals = h5::read_flags(&term, 0, n, "terminals", file)?;
-    let timeouts = tout.as_ref().map(|d| h5::read_flags(d, 0, n, "timeouts", file)).transpose()?;
-    let (spans, both, ends) = match (&timeouts, &next) {
-        (Some(t), _) => {
-            let (s, b) = spans(&terminals, Some(t), |_, _| false);
-            (s, b, EpisodeEnds::Flags)
+impl D4rlReader {
+    /// Opens any D4RL file (cassette's, D4RL's own, or one written by h5py with the required keys).
+    pub fn open(file: &Path, opts: &ImportOptions) -> Result<D4rlReader> {
+        let h = File::open(file).map_err(|e| Error::hdf5(file, e))?;
+        let [obs, act, rew, term] = REQUIRED.map(|k| h5::require(&h, k, file, REQUIRED_HINT));
+        let (obs, act, rew, term) = (obs?, act?, rew?, term?);
+        let (n, od) = h5::rows_width(&obs, "observations", file)?;
+        let (na, ad) = h5::rows_width(&act, "actions", file)?;
+        for (key, rows) in [("actions", na), ("rewards", rew.shape()[0]), ("terminals", term.shape()[0])] {
+            if rows != n {
+                return Err(Error::invalid(file, key, format!("has {rows} rows, observations has {n}")));
+            }
         }
-        (None, Some(next)) => {
-            notes.push("no timeouts: episodes also end where next_observations[i] != observations[i+1]".into());
-            let cut = discontinuities(&obs, next, n, od, file)?;
-            let (s, b) = spans(&terminals, None, |i, _| cut.binary_search(&i).is_ok());
-            (s, b, EpisodeEnds::TerminalsAndNextObservations)
+        let opt_ds = |k: &str| h.link_exists(k).then(|| h.dataset(k).ok()).flatten();
+        let tout = opt_ds("timeouts");
+        let next = opt_ds("next_observations");
+        if let Some(d) = &next
+            && d.shape() != obs.shape()
+        {
+            return Err(Error::invalid(file, "next_observations", format!("has shape {:?}, observations {:?}", d.shape(), obs.shape())));
         }
-        (None, None) => {
-            let max = opts.max_episode_steps.max(1);
-            notes.push(format!("no timeouts nor next_observations: episodes also end every {max} steps (D4RL's rule)"));
-            let (s, b) = spans(&terminals, None, |_, len| len == max);
-            (s, b, EpisodeEnds::TerminalsAndMaxEpisodeSteps)
+        let infos = h.link_exists("infos").then(|| h.group("infos").ok()).flatten();
+        let meta = h.link_exists("metadata").then(|| h.group("metadata").ok()).flatten();
+        let stored = meta.as_ref().map(|g| (h5::read_str(g, META_VERSION), h5::read_str(g, META_SPEC))).unwrap_or((None, None));
+        let stored = super::stored_spec(stored.0, stored.1, file)?;
+        let spec_from_file = stored.is_some();
+        let control_hz = meta.as_ref().and_then(|g| h5::read_f64(g, "control_hz")).unwrap_or(opts.control_hz);
+        let spec = match stored {
+            Some(s) if s.obs_dim() == od && s.act_dim() == ad => s,
+            Some(s) => {
+                return Err(Error::invalid(file, META_SPEC, format!("names {} observations and {} actions, the arrays have {od} and {ad}", s.obs_dim(), s.act_dim())));
+            }
+            None => super::foreign_spec(file, od, ad, infos::q_dims(infos.as_ref()), control_hz),
+        };
+
+        let mut notes = Vec::new();
+        let terminals = h5::read_flags(&term, 0, n, "terminals", file)?;
+        let timeouts = tout.as_ref().map(|d| h5::read_flags(d, 0, n, "timeouts", file)).transpose()?;
+        let (spans, both, ends) = match (&timeouts, &next) {
+            (Some(t), _) => {
+                let (s, b) = spans(&terminals, Some(t), |_, _| false);
+                (s, b, EpisodeEnds::Flags)
+            }
+            (None, Some(next)) => {
+                notes.push("no timeouts: episodes also end where next_observations[i] != observations[i+1]".into());
+                let cut = discontinuities(&obs, next, n, od, file)?;
+                let (s, b) = spans(&terminals, None, |i, _| cut.binary_search(&i).is_ok());
+                (s, b, EpisodeEnds::TerminalsAndNextObservations)
+            }
+            (None, None) => {
+                let max = opts.max_episode_steps.max(1);
+                notes.push(format!("no timeouts nor next_observations: episodes also end every {max} steps (D4RL's rule)"));
+                let (s, b) = spans(&terminals, None, |_, len| len == max);
+                (s, b, EpisodeEnds::TerminalsAndMaxEpisodeSteps)
+            }
+        };
+        if next.is_none() {
+            notes.push("no next_observations: taken from the next row; an episode's last row repeats its observation".into());
         }
-    };
-    if next.is_none() {
-        notes.push("no next_observations: taken from the next row; an episode's last row repeats its observation".into());
-    }
-    if !spec_from_file {
-        notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {control_hz}; commands 0"));
+        if !spec_from_file {
+            notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {control_hz}; commands 0"));
+        }
+        Ok(D4rlReader {
+            file: file.to_path_buf(),
+            obs,
+            act,
+            rew,
+            next,
+            infos,
+            source: opts.source,
+            spec,
+            spans,
+            spec_from_file,
+            episode_ends: ends,
+            both_flags_rows: both,
+            notes,
+        })
     }
 
-    let stage = Staged::begin(out, force, |p| p.join("manifest.json").exists() || p.join("data").is_dir())?;
-    let w = DatasetWriter::create(stage.tmp(), spec.clone(), WriteMode::New)?;
-    let mut transitions = 0u64;
-    for (i, s) in spans.iter().enumerate() {
-        let o = h5::read_rows::<f32>(&obs, s.start, s.end, "observations", file)?;
-        let nx = match &next {
-            Some(d) => h5::read_rows::<f32>(d, s.start, s.end, "next_observations", file)?,
+    /// Reads episode `i` (of `spans`).
+    pub fn episode(&self, i: usize) -> Result<Episode> {
+        let (s, f, od) = (self.spans[i], &self.file, self.spec.obs_dim());
+        let o = h5::read_rows::<f32>(&self.obs, s.start, s.end, "observations", f)?;
+        let nx = match &self.next {
+            Some(d) => h5::read_rows::<f32>(d, s.start, s.end, "next_observations", f)?,
             None => shifted(&o, od),
         };
-        let a = h5::read_rows::<f32>(&act, s.start, s.end, "actions", file)?;
-        let r = h5::read_rows::<f32>(&rew, s.start, s.end, "rewards", file)?;
-        let x = infos::read_extras(infos.as_ref(), "infos", s.start, s.end, &spec, file)?;
-        let ep = infos::assemble(&spec, i as u64, opts.source, o, nx, a, r, s.terminal, x);
-        transitions += ep.len() as u64;
-        w.write_episode(&ep)?;
+        let a = h5::read_rows::<f32>(&self.act, s.start, s.end, "actions", f)?;
+        let r = h5::read_rows::<f32>(&self.rew, s.start, s.end, "rewards", f)?;
+        let x = infos::read_extras(self.infos.as_ref(), "infos", s.start, s.end, &self.spec, f)?;
+        Ok(infos::assemble(&self.spec, i as u64, self.source, o, nx, a, r, s.terminal, x))
     }
-    w.finish(import_meta(file, Format::D4rl, opts, &notes))?;
-    let out = stage.commit()?;
+
+    /// Every episode in file order.
+    pub fn episodes(&self) -> impl Iterator<Item = Result<Episode>> + '_ {
+        (0..self.spans.len()).map(|i| self.episode(i))
+    }
+}
+
+/// Imports a D4RL file into a new cassette dataset at `out` (written atomically).
+pub fn import(file: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSummary> {
+    let force = super::import_force(opts.mode, out)?;
+    let r = D4rlReader::open(file, opts)?;
+    let (episodes, transitions) = super::write_imported(out, force, &r.spec, r.episodes(), import_meta(file, Format::D4rl, opts, &r.notes))?;
     Ok(ImportSummary {
         format: Format::D4rl,
         file: file.to_path_buf(),
-        out,
-        episodes: spans.len() as u64,
+        out: out.to_path_buf(),
+        episodes,
         transitions,
-        spec_from_file,
-        episode_ends: ends,
-        both_flags_rows: both,
-        notes,
+        spec_from_file: r.spec_from_file,
+        episode_ends: r.episode_ends,
+        both_flags_rows: r.both_flags_rows,
+        notes: r.notes,
     })
 }
 

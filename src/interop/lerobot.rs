@@ -47,7 +47,7 @@ fn data_schema(spec: &DatasetSpec) -> SchemaRef {
     ]))
 }
 
-fn data_batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode, episode_index: i64, first_index: i64) -> Result<RecordBatch> {
+fn data_batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode, episode_index: i64, first_index: i64, out: &Path) -> Result<RecordBatch> {
     let n = ep.len() as i64;
     let done: Vec<bool> = ep.terminals.iter().zip(&ep.timeouts).map(|(a, b)| *a || *b).collect();
     let cols: Vec<ArrayRef> = vec![
@@ -61,7 +61,7 @@ fn data_batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode, episode_inde
         Arc::new(Float32Array::from(ep.rewards.clone())),
         Arc::new(BooleanArray::from(done)),
     ];
-    RecordBatch::try_new(schema.clone(), cols).map_err(|source| Error::Arrow { path: "data".into(), source })
+    RecordBatch::try_new(schema.clone(), cols).map_err(|source| Error::Arrow { path: out.join("data"), source })
 }
 
 /// One row of meta/episodes.
@@ -97,7 +97,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
     for ep in ds.episodes() {
         let ep = ep?;
         let e = rows.len() as i64;
-        w.write(&data_batch(&schema, spec, &ep, e, index)?)?;
+        w.write(&data_batch(&schema, spec, &ep, e, index, out)?)?;
         let f = w.file_index();
         rows.push(EpisodeRow { index: e, cassette_id: ep.episode_id, length: ep.len() as i64, chunk: (f / CHUNKS_SIZE) as i64, file: (f % CHUNKS_SIZE) as i64, from: index });
         index += ep.len() as i64;

@@ -16,11 +16,14 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::sync::Mutex;
 
 use serde::Serialize;
 
 use crate::dataset::record::{DatasetSpec, Dim, Episode, Source};
-use crate::dataset::{SCHEMA_VERSION, WriteMode};
+use crate::dataset::manifest::MANIFEST_FILE;
+use crate::dataset::staging::Staged;
+use crate::dataset::{Dataset, DatasetWriter, ManifestMeta, SCHEMA_VERSION, WriteMode};
 use crate::error::{Error, Result};
 
 pub mod d4rl;
@@ -286,4 +289,86 @@ pub(crate) fn disk_bytes(p: &Path) -> u64 {
             .unwrap_or(0),
         _ => 0,
     }
+}
+
+/// Runs `f` on every episode of `ds`, in order, while a second thread decodes the next ones (at most
+/// two ahead), so Parquet decoding overlaps the export's compression. Stops at the first error.
+pub(crate) fn for_each_episode(ds: &Dataset, mut f: impl FnMut(Episode) -> Result<()>) -> Result<()> {
+    std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Episode>>(2);
+        s.spawn(move || {
+            for ep in ds.episodes() {
+                if tx.send(ep).is_err() {
+                    break;
+                }
+            }
+        });
+        // Returning early drops `rx`, which ends the reader at its next send.
+        for ep in rx {
+            f(ep?)?;
+        }
+        Ok(())
+    })
+}
+
+/// Writes imported episodes into a new dataset at `out` through a staged (temporary) folder, with
+/// Parquet encoding on up to four threads while the caller's thread reads the source file.
+/// Returns (episodes, transitions).
+pub(crate) fn write_imported(
+    out: &Path,
+    force: bool,
+    spec: &DatasetSpec,
+    episodes: impl Iterator<Item = Result<Episode>>,
+    meta: ManifestMeta,
+) -> Result<(u64, u64)> {
+    let stage = Staged::begin(out, force, |p| p.join(MANIFEST_FILE).exists() || p.join("data").is_dir())?;
+    let w = DatasetWriter::create(stage.tmp(), spec.clone(), WriteMode::New)?;
+    let writers = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 4);
+    let (mut n, mut rows) = (0u64, 0u64);
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Episode>(writers);
+    let rx = Mutex::new(rx);
+    std::thread::scope(|s| -> Result<()> {
+        let (w, rx) = (&w, &rx);
+        let handles: Vec<_> = (0..writers)
+            .map(|_| {
+                s.spawn(move || -> Result<()> {
+                    loop {
+                        let next = rx.lock().unwrap_or_else(|p| p.into_inner()).recv();
+                        match next {
+                            Ok(ep) => {
+                                w.write_episode(&ep)?;
+                            }
+                            Err(_) => return Ok(()),
+                        }
+                    }
+                })
+            })
+            .collect();
+        let mut first_err = None;
+        for ep in episodes {
+            match ep {
+                Ok(ep) => {
+                    (n, rows) = (n + 1, rows + ep.len() as u64);
+                    if tx.send(ep).is_err() {
+                        break; // every writer failed; their errors are collected below
+                    }
+                }
+                Err(e) => {
+                    first_err = Some(e);
+                    break;
+                }
+            }
+        }
+        drop(tx);
+        for h in handles {
+            let res = h.join().unwrap_or_else(|_| Err(Error::Other("an import writer thread panicked".into())));
+            if let Err(e) = res {
+                first_err.get_or_insert(e);
+            }
+        }
+        first_err.map_or(Ok(()), Err)
+    })?;
+    w.finish(meta)?;
+    stage.commit()?;
+    Ok((n, rows))
 }

@@ -33,7 +33,7 @@ fn is_parquet_dir(p: &Path) -> bool {
     std::fs::read_dir(p).is_ok_and(|rd| rd.filter_map(|e| e.ok()).all(|e| e.path().extension().is_some_and(|x| x == "parquet")))
 }
 
-fn batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode) -> Result<RecordBatch> {
+fn batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode, out: &Path) -> Result<RecordBatch> {
     let n = ep.len();
     let cols: Vec<ArrayRef> = vec![
         fixed_list(Float32Array::from(ep.observations.clone()), spec.obs_dim()),
@@ -45,7 +45,7 @@ fn batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode) -> Result<RecordB
         Arc::new(Int64Array::from(vec![ep.episode_id as i64; n])),
         Arc::new(Int64Array::from((0..n as i64).collect::<Vec<_>>())),
     ];
-    RecordBatch::try_new(schema.clone(), cols).map_err(|source| Error::Arrow { path: Default::default(), source })
+    RecordBatch::try_new(schema.clone(), cols).map_err(|source| Error::Arrow { path: out.to_path_buf(), source })
 }
 
 pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<ExportSummary> {
@@ -60,7 +60,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
     let (mut episodes, mut transitions) = (0u64, 0u64);
     for ep in ds.episodes() {
         let ep = ep?;
-        w.write(&batch(&schema, spec, &ep)?)?;
+        w.write(&batch(&schema, spec, &ep, out)?)?;
         episodes += 1;
         transitions += ep.len() as u64;
     }
