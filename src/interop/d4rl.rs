@@ -156,7 +156,7 @@ pub struct D4rlReader {
     act: hdf5::Dataset,
     rew: hdf5::Dataset,
     next: Option<hdf5::Dataset>,
-    infos: Option<Group>,
+    infos: infos::InfoSet,
     source: crate::dataset::Source,
     pub spec: DatasetSpec,
     pub spans: Vec<Span>,
@@ -234,7 +234,7 @@ impl D4rlReader {
             act,
             rew,
             next,
-            infos,
+            infos: infos::InfoSet::open(infos.as_ref(), "infos", &spec),
             source: opts.source,
             spec,
             spans,
@@ -255,7 +255,7 @@ impl D4rlReader {
         };
         let a = h5::read_rows::<f32>(&self.act, s.start, s.end, "actions", f)?;
         let r = h5::read_rows::<f32>(&self.rew, s.start, s.end, "rewards", f)?;
-        let x = infos::read_extras(self.infos.as_ref(), "infos", s.start, s.end, &self.spec, f)?;
+        let x = self.infos.read(s.start, s.end, &self.spec, f)?;
         Ok(infos::assemble(&self.spec, i as u64, self.source, o, nx, a, r, s.terminal, x))
     }
 

@@ -4,7 +4,7 @@
 //! import reads them back so a round trip loses nothing.
 use std::path::Path;
 
-use hdf5::Group;
+use hdf5::{Dataset, Group};
 
 use super::h5::{Appender, read_flags, read_rows, write_array};
 use crate::dataset::record::{DatasetSpec, Episode, Source};
@@ -152,43 +152,77 @@ pub(crate) struct Extras {
     pub reward_terms: Option<Vec<Vec<f32>>>,
 }
 
-/// Reads the infos of rows `start..end`. `prefix` names the group in messages ("infos" or
-/// "episode_3/infos"). Terms are read only when the spec names terms other than the foreign "reward".
-pub(crate) fn read_extras(infos: Option<&Group>, prefix: &str, start: usize, end: usize, spec: &DatasetSpec, path: &Path) -> Result<Extras> {
-    let Some(g) = infos else { return Ok(Extras::default()) };
-    let key = |k: &str| format!("{prefix}/{k}");
-    let ds = |k: &str| g.link_exists(k).then(|| g.dataset(k).ok()).flatten();
-    let f32s = |k: &str| ds(k).map(|d| read_rows::<f32>(&d, start, end, &key(k), path)).transpose();
-    let f64s = |k: &str| ds(k).map(|d| read_rows::<f64>(&d, start, end, &key(k), path)).transpose();
-    let mut x = Extras {
-        episode_id: ds("episode_id").map(|d| read_rows::<u64>(&d, start, start + 1, &key("episode_id"), path)).transpose()?.and_then(|v| v.first().copied()),
-        source: ds("source").map(|d| read_rows::<u8>(&d, start, start + 1, &key("source"), path)).transpose()?.and_then(|v| match v.first() {
-            Some(1) => Some(Source::Sim),
-            Some(2) => Some(Source::Hardware),
-            _ => None,
-        }),
-        time: f64s("time")?,
-        command_speed: f32s("command_speed")?,
-        command_turn_rate: f32s("command_turn_rate")?,
-        perturbed: ds("perturbed").map(|d| read_flags(&d, start, end, &key("perturbed"), path)).transpose()?,
-        qpos: if spec.qpos_dim.is_some() { f64s("qpos")? } else { None },
-        qvel: if spec.qvel_dim.is_some() { f64s("qvel")? } else { None },
-        reward_terms: None,
-    };
-    if g.link_exists("reward_terms") {
-        let terms = g.group("reward_terms").map_err(|e| Error::hdf5(path, e))?;
-        let mut cols = Vec::new();
-        for name in &spec.reward_terms {
-            match terms.dataset(name) {
-                Ok(d) => cols.push(read_rows::<f32>(&d, start, end, &key(&format!("reward_terms/{name}")), path)?),
-                Err(_) => break,
-            }
-        }
-        if cols.len() == spec.reward_terms.len() {
-            x.reward_terms = Some(cols);
+/// The info datasets of one group, opened once: HDF5 keeps its chunk cache per open dataset, so
+/// reading episode after episode through the same handles decompresses each chunk once.
+pub(crate) struct InfoSet {
+    prefix: String,
+    episode_id: Option<Dataset>,
+    source: Option<Dataset>,
+    time: Option<Dataset>,
+    command_speed: Option<Dataset>,
+    command_turn_rate: Option<Dataset>,
+    perturbed: Option<Dataset>,
+    qpos: Option<Dataset>,
+    qvel: Option<Dataset>,
+    /// Only when the file has a column for every term of the spec.
+    reward_terms: Option<Vec<Dataset>>,
+}
+
+impl InfoSet {
+    /// `prefix` names the group in messages ("infos" or "episode_3/infos").
+    pub fn open(infos: Option<&Group>, prefix: &str, spec: &DatasetSpec) -> InfoSet {
+        let ds = |k: &str| infos.filter(|g| g.link_exists(k)).and_then(|g| g.dataset(k).ok());
+        let reward_terms = infos
+            .filter(|g| g.link_exists("reward_terms"))
+            .and_then(|g| g.group("reward_terms").ok())
+            .and_then(|t| spec.reward_terms.iter().map(|n| t.dataset(n).ok()).collect::<Option<Vec<_>>>());
+        InfoSet {
+            prefix: prefix.to_string(),
+            episode_id: ds("episode_id"),
+            source: ds("source"),
+            time: ds("time"),
+            command_speed: ds("command_speed"),
+            command_turn_rate: ds("command_turn_rate"),
+            perturbed: ds("perturbed"),
+            qpos: spec.qpos_dim.and_then(|_| ds("qpos")),
+            qvel: spec.qvel_dim.and_then(|_| ds("qvel")),
+            reward_terms,
         }
     }
-    Ok(x)
+
+    /// Reads rows `start..end` of every info column present.
+    pub fn read(&self, start: usize, end: usize, spec: &DatasetSpec, path: &Path) -> Result<Extras> {
+        let key = |k: &str| format!("{}/{k}", self.prefix);
+        let f32s = |d: &Option<Dataset>, k: &str| d.as_ref().map(|d| read_rows::<f32>(d, start, end, &key(k), path)).transpose();
+        let f64s = |d: &Option<Dataset>, k: &str| d.as_ref().map(|d| read_rows::<f64>(d, start, end, &key(k), path)).transpose();
+        let first = |d: &Option<Dataset>, k: &str| -> Result<Option<u64>> {
+            Ok(d.as_ref().map(|d| read_rows::<u64>(d, start, start + 1, &key(k), path)).transpose()?.and_then(|v| v.first().copied()))
+        };
+        let reward_terms = match &self.reward_terms {
+            Some(cols) => Some(
+                cols.iter()
+                    .zip(&spec.reward_terms)
+                    .map(|(d, n)| read_rows::<f32>(d, start, end, &key(&format!("reward_terms/{n}")), path))
+                    .collect::<Result<Vec<_>>>()?,
+            ),
+            None => None,
+        };
+        Ok(Extras {
+            episode_id: first(&self.episode_id, "episode_id")?,
+            source: match first(&self.source, "source")? {
+                Some(1) => Some(Source::Sim),
+                Some(2) => Some(Source::Hardware),
+                _ => None,
+            },
+            time: f64s(&self.time, "time")?,
+            command_speed: f32s(&self.command_speed, "command_speed")?,
+            command_turn_rate: f32s(&self.command_turn_rate, "command_turn_rate")?,
+            perturbed: self.perturbed.as_ref().map(|d| read_flags(d, start, end, &key("perturbed"), path)).transpose()?,
+            qpos: f64s(&self.qpos, "qpos")?,
+            qvel: f64s(&self.qvel, "qvel")?,
+            reward_terms,
+        })
+    }
 }
 
 /// The `qpos`/`qvel` widths of an infos group, if present as 2-D datasets.

@@ -214,7 +214,7 @@ pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSum
         let terminal = term.iter().any(|&x| x);
         unflagged += u64::from(!terminal && !trunc[t - 1]);
         let infos_g = g.group("infos").ok();
-        let x = infos::read_extras(infos_g.as_ref(), &key("infos"), 0, t, &spec, &main)?;
+        let x = infos::InfoSet::open(infos_g.as_ref(), &key("infos"), &spec).read(0, t, &spec, &main)?;
         let ep = infos::assemble(&spec, *i, opts.source, all[..t * od].to_vec(), all[od..].to_vec(), a, r, terminal, x);
         transitions += t as u64;
         w.write_episode(&ep)?;
