@@ -51,6 +51,12 @@ pub enum Error {
     #[error("episode {episode}: {field} has {got} values, expected {want} (steps × width)")]
     ColumnLength { field: &'static str, episode: u64, got: usize, want: usize },
 
+    #[error("{path} already exists; pass --force to overwrite it")]
+    OutputExists { path: PathBuf },
+
+    #[error("{path}: hdf5: {source}")]
+    Hdf5 { path: PathBuf, source: hdf5::Error },
+
     #[error("{0}")]
     Other(String),
 }
@@ -61,6 +67,9 @@ impl Error {
     }
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
         Error::Io { path: path.as_ref().to_path_buf(), source }
+    }
+    pub fn hdf5(path: impl AsRef<Path>, source: hdf5::Error) -> Self {
+        Error::Hdf5 { path: path.as_ref().to_path_buf(), source }
     }
 }
 

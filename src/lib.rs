@@ -5,6 +5,7 @@ pub mod collect;
 pub mod dataset;
 pub mod error;
 pub mod mcap;
+pub mod interop;
 pub mod policy;
 pub mod reward;
 pub mod rng;
