@@ -24,8 +24,83 @@ pub enum Command {
     Collect(CollectArgs),
     /// Print a dataset's summary and check its invariants (non-zero exit when broken).
     Inspect(InspectArgs),
+    /// Write a dataset as D4RL HDF5, Minari, RLlib Parquet or LeRobot v3.
+    Export(ExportArgs),
+    /// Read a D4RL HDF5 file or a Minari dataset into a cassette dataset.
+    Import(ImportArgs),
+    /// Split a dataset by episodes into two (e.g. train and held-out).
+    Split(SplitArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// Dataset folder.
+    pub dataset: PathBuf,
+    /// d4rl | minari | rllib | lerobot.
+    #[arg(long)]
+    pub format: String,
+    /// Output: a .hdf5 file (d4rl) or a folder (minari: the one holding data/; rllib; lerobot).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Minari dataset id NS/NAME-v0 (default cassette/<name>-v0).
+    #[arg(long)]
+    pub dataset_id: Option<String>,
+    /// Minari reference returns for normalised scores (default: lowest/highest episode return).
+    #[arg(long, requires = "ref_max_score")]
+    pub ref_min_score: Option<f64>,
+    #[arg(long, requires = "ref_min_score")]
+    pub ref_max_score: Option<f64>,
+    /// gzip level of HDF5 datasets.
+    #[arg(long, default_value_t = 4)]
+    pub gzip: u8,
+    /// Replace an existing output.
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// A D4RL .hdf5 file, or a Minari dataset folder.
+    pub file: PathBuf,
+    /// d4rl | minari.
+    #[arg(long)]
+    pub format: String,
+    /// Output dataset folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// sim | hardware (when the file does not say).
+    #[arg(long, default_value = "sim")]
+    pub source: String,
+    /// Transition rate of the data (Hz), for the manifest.
+    #[arg(long)]
+    pub control_hz: Option<f64>,
+    /// Episode length limit used by D4RL files that carry no timeouts.
+    #[arg(long)]
+    pub max_episode_steps: Option<usize>,
+    /// Replace an existing dataset.
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct SplitArgs {
+    /// Dataset folder.
+    pub dataset: PathBuf,
+    /// Share of episodes in the first output.
+    #[arg(long)]
+    pub train: f64,
+    /// Unit of the split (episodes).
+    #[arg(long, default_value = "episodes")]
+    pub by: String,
+    /// The two outputs, A,B.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub out: Vec<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Debug, Args)]
@@ -59,6 +134,13 @@ pub struct CollectArgs {
 pub struct InspectArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
+    /// Also check coverage and hygiene: duplicate episodes, constant dims, action saturation,
+    /// reward outliers, the speed × turn command grid, episode lengths.
+    #[arg(long)]
+    pub deep: bool,
+    /// With --deep: write the command-coverage heat map (speed × turn) as a PNG.
+    #[arg(long, requires = "deep")]
+    pub heatmap: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

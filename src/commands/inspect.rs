@@ -1,13 +1,24 @@
 use crate::cli::{Cli, InspectArgs};
 use crate::commands::print_json;
+use cassette::dataset::deep::{deep_inspect, write_coverage_png};
 use cassette::dataset::inspect;
 
 pub fn run(cli: &Cli, args: &InspectArgs) -> anyhow::Result<i32> {
     let report = inspect(&args.dataset)?;
+    let deep = if args.deep { Some(deep_inspect(&args.dataset)?) } else { None };
+    if let (Some(d), Some(png)) = (&deep, &args.heatmap) {
+        write_coverage_png(&d.coverage, png)?;
+    }
     if cli.json {
-        print_json(&serde_json::json!({ "ok": report.is_ok(), "summary": report.summary, "violations": report.violations }))?;
+        print_json(&serde_json::json!({ "ok": report.is_ok(), "summary": report.summary, "violations": report.violations, "deep": deep }))?;
     } else {
         print!("{report}");
+        if let Some(d) = &deep {
+            print!("{d}");
+        }
+        if let Some(png) = &args.heatmap {
+            println!("coverage heat map: {}", png.display());
+        }
     }
     Ok(if report.is_ok() { 0 } else { 1 })
 }

@@ -1,6 +1,7 @@
 //! One module per subcommand: flags → options → library call → printed summary.
 mod assets;
 mod collect;
+mod interop;
 mod inspect;
 pub mod progress;
 
@@ -10,6 +11,9 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
     match &cli.command {
         Command::Collect(args) => collect::run(cli, args),
         Command::Inspect(args) => inspect::run(cli, args),
+        Command::Export(args) => interop::export(cli, args),
+        Command::Import(args) => interop::import(cli, args),
+        Command::Split(args) => interop::split(cli, args),
         Command::Assets(args) => assets::run(cli, args),
     }
 }

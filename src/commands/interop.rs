@@ -1,0 +1,73 @@
+//! export, import and split: flags → options → library call → summary.
+use crate::cli::{Cli, ExportArgs, ImportArgs, SplitArgs};
+use crate::commands::print_json;
+use anyhow::bail;
+use cassette::dataset::split::{By, split as split_dataset};
+use cassette::dataset::writer::WriteMode;
+use cassette::dataset::Source;
+use cassette::interop::{self, ExportOptions, Format, ImportOptions};
+
+fn mode(force: bool) -> WriteMode {
+    if force { WriteMode::Force } else { WriteMode::New }
+}
+
+pub fn export(cli: &Cli, a: &ExportArgs) -> anyhow::Result<i32> {
+    let format: Format = a.format.parse()?;
+    let mut opts = ExportOptions::new().force(a.force).gzip(a.gzip);
+    if let Some(id) = &a.dataset_id {
+        opts = opts.dataset_id(id);
+    }
+    if let (Some(lo), Some(hi)) = (a.ref_min_score, a.ref_max_score) {
+        opts = opts.ref_scores(lo, hi);
+    }
+    let s = interop::export(&a.dataset, format, &a.out, &opts)?;
+    if cli.json {
+        print_json(&s)?;
+    } else {
+        println!("exported {} episodes ({} transitions) as {:?} to {} ({:.1} MB)", s.episodes, s.transitions, s.format, s.out.display(), s.bytes as f64 / 1e6);
+    }
+    Ok(0)
+}
+
+pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
+    let format: Format = a.format.parse()?;
+    let source = match a.source.as_str() {
+        "sim" => Source::Sim,
+        "hardware" => Source::Hardware,
+        other => bail!("--source {other}: expected sim or hardware"),
+    };
+    let mut opts = ImportOptions::new().mode(mode(a.force)).source(source);
+    if let Some(hz) = a.control_hz {
+        opts.control_hz = hz;
+    }
+    if let Some(n) = a.max_episode_steps {
+        opts.max_episode_steps = n;
+    }
+    let s = interop::import(&a.file, format, &a.out, &opts)?;
+    if cli.json {
+        print_json(&s)?;
+    } else {
+        println!("imported {} episodes ({} transitions) from {} into {}", s.episodes, s.transitions, s.file.display(), s.out.display());
+        for n in &s.notes {
+            println!("note: {n}");
+        }
+    }
+    Ok(0)
+}
+
+pub fn split(cli: &Cli, a: &SplitArgs) -> anyhow::Result<i32> {
+    if a.by != "episodes" {
+        bail!("--by {}: only `episodes` is supported (transitions of one episode stay together)", a.by);
+    }
+    let [out_a, out_b] = a.out.as_slice() else { bail!("--out takes two folders, A,B") };
+    let s = split_dataset(&a.dataset, a.train, By::Episodes, a.seed, out_a, out_b, mode(a.force))?;
+    if cli.json {
+        print_json(&s)?;
+    } else {
+        println!(
+            "{}: {} episodes ({} transitions); {}: {} episodes ({} transitions)",
+            s.a.out.display(), s.a.episodes, s.a.transitions, s.b.out.display(), s.b.episodes, s.b.transitions
+        );
+    }
+    Ok(0)
+}
