@@ -3,19 +3,16 @@
 //! commanded speed and yaw rate in the Menagerie model.
 use cassette::collect::plan::EpisodePlan;
 use cassette::collect::rollout::{Expert, Outcome, run_episode};
-use cassette::dataset::Episode;
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
-use cassette::sim::math::{rotate_into_yaw, yaw_of};
-use std::path::PathBuf;
+use cassette::dataset::Episode;
+use common::{assets, mean_motion};
+
+mod common;
 
 const NO_CLOCK: &str = "policies/roadrunner/LocomotionEnv-10-27-17-03.actor.pt";
 const CLOCK: &str = "policies/roadrunner/LocomotionClockEnv-11-06-18-08.actor.pt";
 const DT: f64 = 0.02;
-
-fn assets() -> PathBuf {
-    std::env::var_os("CASSETTE_ASSETS").map(PathBuf::from).unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into())
-}
 
 fn expert(file: &str) -> Expert {
     let loaded = cassette::policy::load(assets().join(file)).unwrap();
@@ -36,34 +33,13 @@ fn walk(file: &str, speed: f64, turn: f64, seconds: f64) -> Episode {
     }
 }
 
-/// Mean forward speed in the commanded-heading frame, and mean yaw rate, after `after` seconds.
-fn mean_motion(ep: &Episode, after: f64) -> (f64, f64) {
-    let (qpos, qvel) = (ep.qpos.as_ref().unwrap(), ep.qvel.as_ref().unwrap());
-    let rows: Vec<usize> = (0..ep.len()).filter(|&t| ep.time[t] > after).collect();
-    let turn = ep.command_turn_rate[0] as f64;
-    let speed = rows
-        .iter()
-        .map(|&t| {
-            let v = &qvel[t * 32..t * 32 + 3];
-            rotate_into_yaw([v[0], v[1], v[2]], turn * DT * t as f64)[0]
-        })
-        .sum::<f64>()
-        / rows.len() as f64;
-    let yaw = |t: usize| yaw_of([qpos[t * 35 + 3], qpos[t * 35 + 4], qpos[t * 35 + 5], qpos[t * 35 + 6]]);
-    let mut total = 0.0;
-    for w in rows.windows(2) {
-        total += (yaw(w[1]) - yaw(w[0]) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    }
-    let dt = ep.time[*rows.last().unwrap()] - ep.time[rows[0]];
-    (speed, total / dt)
-}
 
 fn check_speeds(file: &str) {
     let mut worst: f64 = 0.0;
     for cmd in [0.0, 0.5, 1.0, 1.5, 2.0] {
         let ep = walk(file, cmd, 0.0, 10.0);
         let fell = ep.terminals.iter().any(|&t| t);
-        let (v, _) = mean_motion(&ep, 3.0);
+        let (v, _) = mean_motion(&ep, 3.0, DT);
         eprintln!("{file}: command {cmd} m/s -> {v:.3} m/s{}", if fell { " (fell)" } else { "" });
         assert!(!fell, "{file}: fell at {cmd} m/s");
         worst = worst.max((v - cmd).abs());
@@ -86,7 +62,7 @@ fn both_track_yaw_rate_commands() {
     for (file, speed, turn) in [(NO_CLOCK, 0.0, 0.39), (NO_CLOCK, 1.0, 0.39), (NO_CLOCK, 2.0, 0.39), (CLOCK, 1.0, 0.39)] {
         let ep = walk(file, speed, turn, 10.0);
         assert!(!ep.terminals.iter().any(|&t| t), "{file}: fell turning {turn} rad/s at {speed} m/s");
-        let (v, w) = mean_motion(&ep, 3.0);
+        let (v, w) = mean_motion(&ep, 3.0, DT);
         eprintln!("{file}: turn {turn} rad/s at {speed} m/s -> {w:.3} rad/s, {v:.3} m/s");
         assert!((w - turn).abs() <= 0.04, "{file}: {turn} rad/s at {speed} m/s gave {w:.3} rad/s");
         assert!((v - speed).abs() <= 0.15, "{file}: {speed} m/s while turning gave {v:.3} m/s");

@@ -323,16 +323,18 @@ impl CassieSim {
     }
 }
 
+/// The simulator on the test asset directory ($CASSETTE_ASSETS, else ../shared/assets).
+#[cfg(test)]
+pub(crate) fn test_sim() -> CassieSim {
+    let dir = std::env::var_os("CASSETTE_ASSETS")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into());
+    CassieSim::load(&dir.join(crate::assets::MODEL_DIR)).unwrap()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn test_sim() -> CassieSim {
-        let dir = std::env::var_os("CASSETTE_ASSETS")
-            .map(std::path::PathBuf::from)
-            .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into());
-        CassieSim::load(&dir.join(crate::assets::MODEL_DIR)).unwrap()
-    }
 
     #[test]
     fn loads_at_2khz_and_stands_on_both_feet() {

@@ -199,13 +199,7 @@ impl Writer<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn test_sim() -> CassieSim {
-        let dir = std::env::var_os("CASSETTE_ASSETS")
-            .map(std::path::PathBuf::from)
-            .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into());
-        CassieSim::load(&dir.join(crate::assets::MODEL_DIR)).unwrap()
-    }
+    use crate::sim::test_sim;
 
     #[test]
     fn clock44_is_the_38_then_gait_inputs_and_clock() {

@@ -1,5 +1,7 @@
 //! Helpers shared by the process-level tests.
 #![allow(dead_code)]
+use cassette::dataset::Episode;
+use cassette::sim::math::{rotate_into_yaw, yaw_of};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -75,4 +77,28 @@ pub fn parts(dir: &Path) -> Vec<(String, Vec<u8>)> {
         .collect();
     v.sort();
     v
+}
+
+/// Mean forward speed in the commanded-heading frame, and mean yaw rate, after `after` seconds
+/// of an episode whose policy runs every `control_dt` seconds.
+pub fn mean_motion(ep: &Episode, after: f64, control_dt: f64) -> (f64, f64) {
+    let (qpos, qvel) = (ep.qpos.as_ref().unwrap(), ep.qvel.as_ref().unwrap());
+    let rows: Vec<usize> = (0..ep.len()).filter(|&t| ep.time[t] > after).collect();
+    let turn = ep.command_turn_rate[0] as f64;
+    let speed = rows
+        .iter()
+        .map(|&t| {
+            let v = &qvel[t * 32..t * 32 + 3];
+            rotate_into_yaw([v[0], v[1], v[2]], turn * control_dt * t as f64)[0]
+        })
+        .sum::<f64>()
+        / rows.len() as f64;
+    // Yaw rate from the unwrapped heading change over the window.
+    let yaw = |t: usize| yaw_of([qpos[t * 35 + 3], qpos[t * 35 + 4], qpos[t * 35 + 5], qpos[t * 35 + 6]]);
+    let mut total = 0.0;
+    for w in rows.windows(2) {
+        total += (yaw(w[1]) - yaw(w[0]) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    }
+    let dt = ep.time[*rows.last().unwrap()] - ep.time[rows[0]];
+    (speed, total / dt)
 }
