@@ -44,6 +44,23 @@ fn collect_steps_per_second(recipe: &Path, workers: usize) -> (f64, usize) {
     (s.collected_steps as f64 * 60.0 / s.seconds, s.collected_steps * 60)
 }
 
+/// The rollouts alone (expert, reward, recording in memory), without start-up or Parquet writing.
+fn rollout_steps_per_second(recipe: &Path) -> f64 {
+    let (r, _) = Recipe::load(recipe).unwrap();
+    let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
+    let mut expert = collect::load_expert(&r, &assets()).unwrap();
+    let plans = collect::recipe_plans(&r, &expert.control, expert.phase_add, sim.timestep());
+    let layout = cassette::sim::observe::Layout::parse(&r.observation.layout).unwrap();
+    let t = Instant::now();
+    let mut steps = 0;
+    for p in &plans {
+        if let collect::rollout::Outcome::Done(ep) = collect::rollout::run_episode(&mut sim, &mut expert, p, layout) {
+            steps += ep.len() * expert.control.sim_steps;
+        }
+    }
+    steps as f64 / t.elapsed().as_secs_f64()
+}
+
 fn python_reference() -> Option<serde_json::Value> {
     let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".deps/venv/bin/python");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/apex_loop.py");
@@ -56,9 +73,11 @@ fn main() {
     let (one, sim_steps) = collect_steps_per_second(&recipe, 1);
     let raw = raw_steps_per_second(sim_steps);
     let (two, _) = collect_steps_per_second(&recipe, 2);
+    let rollout = rollout_steps_per_second(&recipe);
     println!("collect/apex/expert: {sim_steps} sim steps per run");
     println!("  raw mj_step (1 thread)         {raw:>10.0} steps/s");
     println!("  cassette collect, 1 worker     {one:>10.0} steps/s   overhead vs raw {:+.1}% (target <= +10%)", 100.0 * (raw / one - 1.0));
+    println!("  rollouts only, 1 thread       {rollout:>10.0} steps/s   overhead vs raw {:+.1}%", 100.0 * (raw / rollout - 1.0));
     println!("  cassette collect, 2 workers    {two:>10.0} steps/s   scaling {:.2}x one worker (target >= 1.8x)", two / one);
     if let Some(py) = python_reference() {
         let p = py["python_collect_steps_per_s"].as_f64().unwrap_or(f64::NAN);
