@@ -30,8 +30,17 @@ pub enum Command {
     Import(ImportArgs),
     /// Split a dataset by episodes into two (e.g. train and held-out).
     Split(SplitArgs),
+    /// List the topics of MCAP robot logs (ROS 2 CDR / JSON): types, encodings, counts, decodability.
+    LogInfo(LogInfoArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct LogInfoArgs {
+    /// MCAP files.
+    #[arg(required = true)]
+    pub logs: Vec<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -42,3 +42,17 @@ fn export_import_split_and_deep_inspect_from_the_cli() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(stderr(&bad).contains("csv"), "{}", stderr(&bad));
 }
+
+#[test]
+fn log_info_lists_the_topics_of_real_ros2_bags() {
+    let bag = format!("{ROOT}/../shared/testdata/rosbag2/rosbag2_tests/resources/mcap/cdr_test/cdr_test_0.mcap");
+    let o = cassette(&["log-info", &bag, "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["info"]["profile"], "ros2");
+    let topics = r["info"]["topics"].as_array().unwrap();
+    assert!(!topics.is_empty() && topics.iter().all(|t| t["message_encoding"] == "cdr" && t["messages"].as_u64().unwrap() > 0), "{r}");
+    let missing = cassette(&["log-info", "/nonexistent.mcap"]);
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(stderr(&missing).contains("/nonexistent.mcap"), "{}", stderr(&missing));
+}

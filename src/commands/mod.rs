@@ -2,6 +2,7 @@
 mod assets;
 mod collect;
 mod interop;
+mod log_info;
 mod inspect;
 pub mod progress;
 
@@ -14,6 +15,7 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Export(args) => interop::export(cli, args),
         Command::Import(args) => interop::import(cli, args),
         Command::Split(args) => interop::split(cli, args),
+        Command::LogInfo(args) => log_info::run(cli, args),
         Command::Assets(args) => assets::run(cli, args),
     }
 }

@@ -65,7 +65,7 @@ impl ReadOptions {
 }
 
 /// Per-topic line of [`LogInfo`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TopicInfo {
     pub topic: String,
     pub message_type: String,
@@ -77,7 +77,7 @@ pub struct TopicInfo {
 }
 
 /// What a log holds, from its summary (or from a scan when it has none).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct LogInfo {
     pub profile: String,
     pub library: String,
