@@ -5,24 +5,14 @@ use cassette::collect::rollout::{Expert, Outcome, run_episode};
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
 use common::{ROOT, assets};
-use std::process::Command;
 
 mod common;
 
 #[test]
 fn apex_loop_matches_the_python_reference() {
     let (steps, speed, phase_add) = (40usize, 1.0, 1.5);
-    let out = Command::new(common::python())
-        .arg(format!("{ROOT}/tests/py/apex_oracle.py"))
-        .arg(format!("{ROOT}/../shared/reference"))
-        .arg(assets())
-        .args([steps.to_string(), speed.to_string(), phase_add.to_string()])
-        .output()
-        .expect("run `make deps` to create the test venv");
-    assert!(out.status.success(), "oracle failed: {}", String::from_utf8_lossy(&out.stderr));
-    let oracle: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let rows = |k: &str| -> Vec<Vec<f64>> { serde_json::from_value(oracle[k].clone()).unwrap() };
-    let (obs, act, qpos) = (rows("obs"), rows("action"), rows("qpos"));
+    let args = [format!("{ROOT}/../shared/reference"), assets().display().to_string(), steps.to_string(), speed.to_string(), phase_add.to_string()];
+    let (obs, act, qpos) = common::run_oracle("apex_oracle.py", &args);
 
     let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
     let policy = cassette::policy::load_policy(assets().join(cassette::assets::APEX_POLICY)).unwrap();

@@ -4,14 +4,9 @@ use cassette::collect::plan::EpisodePlan;
 use cassette::collect::rollout::{Expert, Outcome, run_episode};
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use common::assets;
 
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-fn assets() -> PathBuf {
-    std::env::var_os("CASSETTE_ASSETS").map(PathBuf::from).unwrap_or_else(|| format!("{ROOT}/../shared/assets").into())
-}
+mod common;
 
 fn compare(file: &str, speed: f64, turn: f64) {
     let steps = 50usize;
@@ -20,17 +15,8 @@ fn compare(file: &str, speed: f64, turn: f64) {
     let control = ControlSpec::for_policy(&loaded.info).unwrap();
     let dim = control.layout.dim();
     let clock = if dim == 44 { "1" } else { "0" };
-    let out = Command::new(Path::new(ROOT).join(".deps/venv/bin/python"))
-        .arg(format!("{ROOT}/tests/py/roadrunner_oracle.py"))
-        .arg(assets())
-        .arg(&policy)
-        .args([steps.to_string(), speed.to_string(), turn.to_string(), clock.to_string()])
-        .output()
-        .expect("run `make deps` to create the test venv");
-    assert!(out.status.success(), "oracle failed: {}", String::from_utf8_lossy(&out.stderr));
-    let oracle: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let rows = |k: &str| -> Vec<Vec<f64>> { serde_json::from_value(oracle[k].clone()).unwrap() };
-    let (obs, act, qpos) = (rows("obs"), rows("action"), rows("qpos"));
+    let args = [assets().display().to_string(), policy.display().to_string(), steps.to_string(), speed.to_string(), turn.to_string(), clock.to_string()];
+    let (obs, act, qpos) = common::run_oracle("roadrunner_oracle.py", &args);
 
     let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
     let phase_add = control.phase_add;

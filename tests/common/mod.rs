@@ -102,3 +102,17 @@ pub fn mean_motion(ep: &Episode, after: f64, control_dt: f64) -> (f64, f64) {
     let dt = ep.time[*rows.last().unwrap()] - ep.time[rows[0]];
     (speed, total / dt)
 }
+
+/// Runs a Python oracle script from tests/py with the test venv and returns its per-step
+/// `obs`, `action` and `qpos` rows.
+pub fn run_oracle(script: &str, args: &[String]) -> (Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let out = Command::new(python())
+        .arg(format!("{ROOT}/tests/py/{script}"))
+        .args(args)
+        .output()
+        .expect("run `make deps` to create the test venv");
+    assert!(out.status.success(), "oracle failed: {}", String::from_utf8_lossy(&out.stderr));
+    let oracle: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = |k: &str| -> Vec<Vec<f64>> { serde_json::from_value(oracle[k].clone()).unwrap() };
+    (rows("obs"), rows("action"), rows("qpos"))
+}
