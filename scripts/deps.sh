@@ -39,6 +39,16 @@ if ! (command -v pkg-config >/dev/null && pkg-config --exists hdf5 2>/dev/null);
   fi
 fi
 
+# 2b. A TrueType font for the learning-curve plots (Debian's DejaVu Sans).
+if [ ! -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] && [ -z "${CASSETTE_FONT:-}" ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    say "installing fonts-dejavu-core from Debian (plot labels)"
+    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq fonts-dejavu-core >/dev/null
+  else
+    say "no DejaVu font: learning-curve plots will be skipped; install fonts-dejavu-core or set CASSETTE_FONT=/path/font.ttf"
+  fi
+fi
+
 # 3. Python peers for interop tests (pyarrow, h5py, minari, mcap readers, mujoco for the reference loop).
 VENV="$DEPS/venv"
 STAMP="$VENV/.cassette-peers-v1"

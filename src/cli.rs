@@ -32,6 +32,10 @@ pub enum Command {
     Split(SplitArgs),
     /// List the topics of MCAP robot logs (ROS 2 CDR / JSON): types, encodings, counts, decodability.
     LogInfo(LogInfoArgs),
+    /// Train TD3+BC, TD3 or BC on a dataset and evaluate the policy in the simulator.
+    Train(crate::commands::train::TrainArgs),
+    /// Sanity-train BC, TD3 and TD3+BC briefly and give a verdict: learnable, weak or broken.
+    Validate(crate::commands::train::ValidateArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
 }

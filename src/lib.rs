@@ -3,10 +3,12 @@
 pub mod assets;
 pub mod collect;
 pub mod dataset;
+pub mod evaluate;
 pub mod error;
 pub mod mcap;
 pub mod interop;
 pub mod policy;
+pub mod report;
 pub mod reward;
 pub mod rng;
 pub mod sim;

@@ -3,6 +3,7 @@ mod assets;
 mod collect;
 mod interop;
 mod log_info;
+pub mod train;
 mod inspect;
 pub mod progress;
 
@@ -16,6 +17,8 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Import(args) => interop::import(cli, args),
         Command::Split(args) => interop::split(cli, args),
         Command::LogInfo(args) => log_info::run(cli, args),
+        Command::Train(args) => train::train(cli, args),
+        Command::Validate(args) => train::validate(cli, args),
         Command::Assets(args) => assets::run(cli, args),
     }
 }

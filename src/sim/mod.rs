@@ -317,6 +317,22 @@ impl CassieSim {
         out
     }
 
+    /// Joint range (rad) of each motor's joint, in motor order: the bounds a PD target can reach.
+    pub fn motor_ranges(&self) -> [[f64; 2]; NU] {
+        let m = self.data.model();
+        let mut out = [[0.0; 2]; NU];
+        for (i, r) in out.iter_mut().enumerate() {
+            let joint = m.actuator_trnid()[i][0] as usize;
+            *r = m.jnt_range()[joint];
+        }
+        out
+    }
+
+    /// Peak joint torque (N·m) of each motor: ctrl limit × gear.
+    pub fn motor_torque_limits(&self) -> [f64; NU] {
+        std::array::from_fn(|i| self.ctrl_limit[i] * self.gear[i])
+    }
+
     /// The model's sensor array (IMU quaternion, gyro, accelerometer, ... ; call `forward` first).
     pub fn sensordata(&self) -> &[f64] {
         self.data.sensordata()

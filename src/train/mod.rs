@@ -21,6 +21,7 @@ pub mod buffer;
 pub mod candle_ref;
 pub mod checkpoint;
 pub mod nn;
+pub mod run;
 pub mod td3;
 pub mod td3_bc;
 #[cfg(test)]

@@ -1,0 +1,260 @@
+//! `cassette validate`: data checks, then BC, TD3 and TD3+BC for a short budget on two threads,
+//! each evaluated in the simulator, then a verdict with its reasons.
+//!
+//! Verdict: **broken** when the data fails a check (NaN/inf, next_observations misaligned, actions
+//! outside the motor ranges) or BC / TD3+BC diverge; **learnable** when BC or TD3+BC reaches
+//! ≥ 50 normalised score at some evaluation; **weak** otherwise. TD3 without the BC term is reported
+//! but never decides: offline TD3 is expected to overestimate Q on narrow data (the paper's point).
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use serde::Serialize;
+
+use super::checks::{pd_target_envelope, DataCheck, DataChecks};
+use super::{curve_of, metrics, plot, prepare_out, MAX_EVAL_COMMANDS};
+use crate::dataset::Dataset;
+use crate::error::{Error, Result};
+use crate::evaluate::{EvalTargets, Evaluator, TargetScan};
+use crate::sim::CassieSim;
+use crate::train::run::{self, Algo, Divergence, RunOptions, RunResult, TrainReporter};
+use crate::train::ReplayBuffer;
+
+/// Normalised score at which a dataset counts as learnable.
+pub const LEARNABLE_SCORE: f64 = 50.0;
+
+#[derive(Debug, Clone)]
+pub struct ValidateOptions {
+    pub steps: u64,
+    pub eval_every: u64,
+    pub seed: u64,
+    /// Training jobs run side by side (one core each).
+    pub workers: usize,
+}
+
+impl Default for ValidateOptions {
+    fn default() -> Self {
+        ValidateOptions { steps: DEFAULT_STEPS, eval_every: DEFAULT_STEPS / 10, seed: 0, workers: 2 }
+    }
+}
+
+/// Sized so the three runs finish in about ten minutes on two cores.
+pub const DEFAULT_STEPS: u64 = 20_000;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Verdict {
+    Learnable,
+    Weak,
+    Broken,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct AlgoReport {
+    pub algo: Algo,
+    pub steps: u64,
+    pub updates_per_s: f64,
+    pub final_score: Option<f64>,
+    pub best_score: Option<f64>,
+    pub speed_error: Option<f64>,
+    pub fall_rate: Option<f64>,
+    pub divergence: Option<Divergence>,
+    pub policy: PathBuf,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ValidateReport {
+    pub dataset: PathBuf,
+    pub verdict: Verdict,
+    pub reasons: Vec<String>,
+    pub checks: DataChecks,
+    pub scores: Vec<AlgoReport>,
+    /// Per-command results of the best learner's final evaluation.
+    pub commands: Vec<crate::evaluate::CommandResult>,
+    pub random_returns: Vec<f64>,
+    pub report: PathBuf,
+    pub plot: Option<PathBuf>,
+    pub metrics: Option<PathBuf>,
+    pub seconds: f64,
+}
+
+pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &ValidateOptions, reporter: &dyn TrainReporter) -> Result<ValidateReport> {
+    let started = std::time::Instant::now();
+    prepare_out(out, true)?;
+    let dataset = Dataset::open(dataset_dir)?;
+    let spec = dataset.manifest.spec.clone();
+    let sim = CassieSim::load(&assets_dir.join(crate::assets::MODEL_DIR))?;
+    let control = crate::sim::observe::Layout::parse(&spec.observation_layout).ok().map(crate::policy::control::ControlSpec::for_layout);
+    let envelope = control.map(|c| pd_target_envelope(&sim.motor_ranges(), &sim.motor_torque_limits(), &c.kp));
+    let mut check = DataCheck::new(spec.obs_dim(), spec.act_dim(), envelope);
+    drop(sim);
+    let mut scan = TargetScan::default();
+    for ep in dataset.episodes() {
+        let ep = ep?;
+        check.add(&ep);
+        scan.add(&ep);
+    }
+    let checks = check.result;
+    let mut reasons = checks.problems();
+    let report_path = out.join("validate.json");
+    let mut report = ValidateReport {
+        dataset: dataset_dir.to_path_buf(),
+        verdict: Verdict::Broken,
+        reasons: vec![],
+        checks: checks.clone(),
+        scores: vec![],
+        commands: vec![],
+        random_returns: vec![],
+        report: report_path.clone(),
+        plot: None,
+        metrics: None,
+        seconds: 0.0,
+    };
+    if !reasons.is_empty() {
+        reasons.push("not trained: fix the data first".into());
+        report.reasons = reasons;
+        return finish(report, started);
+    }
+
+    let targets = EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)?;
+    let buffer = ReplayBuffer::from_results(spec.obs_dim(), spec.act_dim(), dataset.episodes())?;
+    let first = Evaluator::new(assets_dir, targets.clone(), opts.seed)?;
+    report.random_returns = first.random_returns.clone();
+    let evaluators = Mutex::new(vec![first]);
+
+    // Longest jobs first so the two workers finish together.
+    let jobs = Mutex::new(vec![Algo::Bc, Algo::Td3, Algo::Td3Bc]);
+    let results: Mutex<Vec<Result<RunResult>>> = Mutex::new(vec![]);
+    std::thread::scope(|s| {
+        for _ in 0..opts.workers.clamp(1, 3) {
+            s.spawn(|| {
+                let mut ev = match evaluators.lock().unwrap().pop() {
+                    Some(ev) => ev,
+                    None => match Evaluator::with_random_returns(assets_dir, targets.clone(), report.random_returns.clone()) {
+                        Ok(ev) => ev,
+                        Err(e) => return results.lock().unwrap().push(Err(e)),
+                    },
+                };
+                loop {
+                    let Some(algo) = jobs.lock().unwrap().pop() else { break };
+                    let ro = RunOptions { algo, steps: opts.steps, eval_every: opts.eval_every, log_every: 100, seed: opts.seed, threads: 1 };
+                    let r = run::run(&buffer, &spec, Some(&mut ev), &ro, reporter);
+                    results.lock().unwrap().push(r);
+                }
+            });
+        }
+    });
+    let mut runs = results.into_inner().unwrap().into_iter().collect::<Result<Vec<_>>>()?;
+    runs.sort_by_key(|r| Algo::ALL.iter().position(|a| *a == r.algo));
+
+    for r in &runs {
+        let policy = out.join(format!("{}.safetensors", r.algo.name()));
+        crate::dataset::manifest::write_atomic(&policy, &r.checkpoint)?;
+        let fe = r.final_eval.as_ref();
+        report.scores.push(AlgoReport {
+            algo: r.algo,
+            steps: r.steps_done,
+            updates_per_s: r.updates_per_s,
+            final_score: fe.map(|e| e.normalized_score),
+            best_score: r.best_score,
+            speed_error: fe.map(|e| e.speed_error),
+            fall_rate: fe.map(|e| e.fall_rate),
+            divergence: r.divergence.clone(),
+            policy,
+        });
+    }
+    let metrics_path = out.join("metrics.parquet");
+    let rows: Vec<(&str, &[run::MetricsRow])> = runs.iter().map(|r| (r.algo.name(), r.rows.as_slice())).collect();
+    metrics::write_metrics(&metrics_path, &rows)?;
+    report.metrics = Some(metrics_path);
+    let plot_path = out.join("curves.png");
+    let curves: Vec<_> = runs.iter().map(curve_of).collect();
+    let title = format!("validate {}: BC, TD3, TD3+BC", dataset.manifest.name);
+    match plot::write_curves(&plot_path, &title, Some(LEARNABLE_SCORE), &curves) {
+        Ok(()) => report.plot = Some(plot_path),
+        Err(e) => report.reasons.push(format!("(no plot: {e})")),
+    }
+
+    let (verdict, why) = decide(&report.scores);
+    report.verdict = verdict;
+    report.reasons.splice(0..0, why);
+    let best = runs
+        .iter()
+        .filter(|r| r.algo != Algo::Td3)
+        .filter_map(|r| r.final_eval.as_ref())
+        .max_by(|a, b| a.normalized_score.total_cmp(&b.normalized_score));
+    report.commands = best.map(|e| e.commands.clone()).unwrap_or_default();
+    finish(report, started)
+}
+
+/// The verdict from the learners' scores (the data checks already passed).
+pub fn decide(scores: &[AlgoReport]) -> (Verdict, Vec<String>) {
+    let mut reasons = vec![];
+    let deciding: Vec<&AlgoReport> = scores.iter().filter(|s| s.algo != Algo::Td3).collect();
+    for s in &deciding {
+        if let Some(d) = &s.divergence {
+            reasons.push(format!("{} diverged at update {}: {}", s.algo.name(), d.step, d.what));
+        }
+    }
+    if let Some(d) = scores.iter().find(|s| s.algo == Algo::Td3).and_then(|s| s.divergence.as_ref()) {
+        reasons.push(format!("td3 (no BC term) diverged at update {}: {} — expected offline, not held against the data", d.step, d.what));
+    }
+    if deciding.iter().any(|s| s.divergence.is_some()) {
+        return (Verdict::Broken, reasons);
+    }
+    let best = deciding.iter().filter_map(|s| s.best_score.map(|b| (s.algo, b))).max_by(|a, b| a.1.total_cmp(&b.1));
+    match best {
+        Some((algo, b)) if b >= LEARNABLE_SCORE => {
+            reasons.insert(0, format!("{} reached {b:.1} normalised score (≥ {LEARNABLE_SCORE})", algo.name()));
+            (Verdict::Learnable, reasons)
+        }
+        Some((algo, b)) => {
+            reasons.insert(0, format!("best learner {} reached only {b:.1} normalised score (< {LEARNABLE_SCORE}); more data coverage or a longer run may help", algo.name()));
+            (Verdict::Weak, reasons)
+        }
+        None => {
+            reasons.insert(0, "no evaluation ran".into());
+            (Verdict::Weak, reasons)
+        }
+    }
+}
+
+fn finish(mut report: ValidateReport, started: std::time::Instant) -> Result<ValidateReport> {
+    report.seconds = started.elapsed().as_secs_f64();
+    let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::Other(e.to_string()))?;
+    crate::dataset::manifest::write_atomic(&report.report, &json)?;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(algo: Algo, best: Option<f64>, diverged: bool) -> AlgoReport {
+        AlgoReport {
+            algo,
+            steps: 10,
+            updates_per_s: 1.0,
+            final_score: best,
+            best_score: best,
+            speed_error: None,
+            fall_rate: None,
+            divergence: diverged.then(|| Divergence { step: 7, what: "critic loss is NaN".into() }),
+            policy: PathBuf::new(),
+        }
+    }
+
+    #[test]
+    fn verdicts_follow_the_rules() {
+        let (v, r) = decide(&[report(Algo::Bc, Some(55.0), false), report(Algo::Td3, Some(1.0), false), report(Algo::Td3Bc, Some(20.0), false)]);
+        assert_eq!(v, Verdict::Learnable);
+        assert!(r[0].starts_with("bc reached 55.0"), "{r:?}");
+        let (v, _) = decide(&[report(Algo::Bc, Some(30.0), false), report(Algo::Td3, Some(90.0), false), report(Algo::Td3Bc, Some(49.9), false)]);
+        assert_eq!(v, Verdict::Weak, "TD3 alone never makes a dataset learnable");
+        let (v, r) = decide(&[report(Algo::Bc, Some(80.0), false), report(Algo::Td3Bc, None, true)]);
+        assert_eq!(v, Verdict::Broken);
+        assert!(r[0].contains("td3bc diverged at update 7"), "{r:?}");
+        let (v, r) = decide(&[report(Algo::Bc, Some(80.0), false), report(Algo::Td3, None, true)]);
+        assert_eq!(v, Verdict::Learnable, "TD3's divergence is reported, not held against the data");
+        assert!(r.iter().any(|x| x.contains("td3 (no BC term) diverged")), "{r:?}");
+    }
+}

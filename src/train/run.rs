@@ -1,0 +1,231 @@
+//! One training run: dataset → replay buffer → learner updates, with periodic evaluation in the
+//! simulator → metrics rows, the final checkpoint bytes and a divergence flag. Writing the files
+//! is the caller's job (`report`), so `validate` can run several of these side by side.
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::dataset::DatasetSpec;
+use crate::error::{Error, Result};
+use crate::evaluate::{EvalResult, Evaluator};
+use crate::policy::checkpoint::{read_bytes, ActorCheckpoint};
+use crate::train::bc::{Bc, BcConfig};
+use crate::train::checkpoint::checkpoint_bytes;
+use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
+use crate::train::{td3, Learner, ReplayBuffer};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Algo {
+    #[serde(rename = "td3bc")]
+    Td3Bc,
+    #[serde(rename = "td3")]
+    Td3,
+    #[serde(rename = "bc")]
+    Bc,
+}
+
+impl Algo {
+    pub const ALL: [Algo; 3] = [Algo::Bc, Algo::Td3, Algo::Td3Bc];
+
+    pub fn parse(s: &str) -> Result<Algo> {
+        match s {
+            "td3bc" | "td3+bc" => Ok(Algo::Td3Bc),
+            "td3" => Ok(Algo::Td3),
+            "bc" => Ok(Algo::Bc),
+            _ => Err(Error::Other(format!("unknown algorithm {s:?}; choose td3bc, td3 or bc"))),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Td3Bc => "td3bc",
+            Algo::Td3 => "td3",
+            Algo::Bc => "bc",
+        }
+    }
+
+    /// A learner with the paper's hyperparameters.
+    pub fn learner(self, obs_dim: usize, act_dim: usize, seed: u64, threads: usize) -> Box<dyn Learner + Send> {
+        match self {
+            Algo::Td3Bc => Box::new(Td3Bc::new(obs_dim, act_dim, Td3BcConfig { seed, threads, ..Default::default() })),
+            Algo::Td3 => Box::new(td3::new(obs_dim, act_dim, Td3BcConfig { seed, threads, ..td3::config() })),
+            Algo::Bc => Box::new(Bc::new(obs_dim, act_dim, BcConfig { seed, threads, ..Default::default() })),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub algo: Algo,
+    pub steps: u64,
+    /// Evaluate every this many updates (and always at the end); 0 = only at the end.
+    pub eval_every: u64,
+    /// Average the losses over windows of this many updates, one metrics row each.
+    pub log_every: u64,
+    pub seed: u64,
+    pub threads: usize,
+}
+
+/// One row of metrics.parquet: window means of the losses, plus the evaluation when one ran.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct MetricsRow {
+    pub step: u64,
+    pub seconds: f64,
+    pub critic_loss: Option<f64>,
+    pub actor_loss: Option<f64>,
+    pub bc_loss: Option<f64>,
+    pub q_mean: Option<f64>,
+    pub target_q_mean: Option<f64>,
+    pub lambda: Option<f64>,
+    pub eval_score: Option<f64>,
+    pub eval_return: Option<f64>,
+    pub eval_speed_error: Option<f64>,
+    pub eval_fall_rate: Option<f64>,
+}
+
+/// Why training stopped early, if it did.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Divergence {
+    pub step: u64,
+    pub what: String,
+}
+
+pub struct RunResult {
+    pub algo: Algo,
+    pub rows: Vec<MetricsRow>,
+    pub final_eval: Option<EvalResult>,
+    pub best_score: Option<f64>,
+    pub steps_done: u64,
+    pub updates_per_s: f64,
+    pub checkpoint: Vec<u8>,
+    pub divergence: Option<Divergence>,
+}
+
+/// Progress callbacks (the CLI draws an indicatif bar from them).
+pub trait TrainReporter: Sync {
+    fn updates(&self, _algo: Algo, _n: u64) {}
+    fn evaluated(&self, _algo: Algo, _step: u64, _score: f64) {}
+}
+
+pub struct NoTrainReport;
+impl TrainReporter for NoTrainReport {}
+
+#[derive(Default)]
+struct Window {
+    sums: [f64; 6],
+    counts: [u64; 6],
+}
+
+impl Window {
+    fn add(&mut self, m: &crate::train::Metrics) -> Option<String> {
+        let vals = [m.critic_loss, m.actor_loss, m.bc_loss, m.q_mean, m.target_q_mean, m.lambda];
+        const NAMES: [&str; 6] = ["critic loss", "actor loss", "BC loss", "Q", "target Q", "lambda"];
+        for (i, v) in vals.iter().enumerate() {
+            if let Some(v) = v {
+                if !v.is_finite() {
+                    return Some(format!("{} is {v}", NAMES[i]));
+                }
+                self.sums[i] += *v as f64;
+                self.counts[i] += 1;
+            }
+        }
+        None
+    }
+
+    fn take(&mut self, step: u64, seconds: f64) -> MetricsRow {
+        let mean = |i: usize| (self.counts[i] > 0).then(|| self.sums[i] / self.counts[i] as f64);
+        let row = MetricsRow {
+            step,
+            seconds,
+            critic_loss: mean(0),
+            actor_loss: mean(1),
+            bc_loss: mean(2),
+            q_mean: mean(3),
+            target_q_mean: mean(4),
+            lambda: mean(5),
+            ..Default::default()
+        };
+        *self = Window::default();
+        row
+    }
+}
+
+/// |Q| beyond this many times the largest return the rewards allow is a blow-up, not learning.
+const Q_BLOWUP_FACTOR: f64 = 100.0;
+
+/// Trains `opts.algo` on `buffer` and evaluates it with `evaluator` (if any).
+pub fn run(
+    buffer: &ReplayBuffer,
+    spec: &DatasetSpec,
+    mut evaluator: Option<&mut Evaluator>,
+    opts: &RunOptions,
+    reporter: &dyn TrainReporter,
+) -> Result<RunResult> {
+    let mut learner = opts.algo.learner(buffer.obs_dim, buffer.act_dim, opts.seed, opts.threads);
+    let max_reward = buffer.reward.iter().fold(0.0f64, |m, &r| m.max((r as f64).abs()));
+    let q_limit = Q_BLOWUP_FACTOR * max_reward.max(1.0) / (1.0 - 0.99);
+    let started = Instant::now();
+    let mut rows = Vec::new();
+    let mut window = Window::default();
+    let mut divergence = None;
+    let (mut final_eval, mut best_score) = (None, None::<f64>);
+    let log_every = opts.log_every.max(1);
+    let mut step = 0;
+    let mut train_seconds = 0.0;
+    // The untrained policy starts every learning curve.
+    if let Some(ev) = evaluator.as_deref_mut().filter(|_| opts.eval_every > 0) {
+        let r = ev.evaluate(Box::new(actor_policy(learner.as_ref(), buffer, spec)?));
+        rows.push(MetricsRow { step: 0, eval_score: Some(r.normalized_score), eval_return: Some(r.mean_return), eval_speed_error: Some(r.speed_error), eval_fall_rate: Some(r.fall_rate), ..Default::default() });
+    }
+    while step < opts.steps {
+        let t0 = Instant::now();
+        let m = learner.train_step(buffer);
+        train_seconds += t0.elapsed().as_secs_f64();
+        step += 1;
+        let bad = window.add(&m).or_else(|| {
+            m.q_mean.filter(|q| (*q as f64).abs() > q_limit).map(|q| format!("mean Q is {q:.3e}, beyond {q_limit:.3e}"))
+        });
+        if let Some(what) = bad {
+            divergence = Some(Divergence { step, what });
+            rows.push(window.take(step, started.elapsed().as_secs_f64()));
+            break;
+        }
+        let eval_now = step == opts.steps || (opts.eval_every > 0 && step % opts.eval_every == 0);
+        if step % log_every == 0 || eval_now {
+            let mut row = window.take(step, started.elapsed().as_secs_f64());
+            reporter.updates(opts.algo, step);
+            if eval_now && let Some(ev) = evaluator.as_deref_mut() {
+                let policy = actor_policy(learner.as_ref(), buffer, spec)?;
+                let r = ev.evaluate(Box::new(policy));
+                row.eval_score = Some(r.normalized_score);
+                row.eval_return = Some(r.mean_return);
+                row.eval_speed_error = Some(r.speed_error);
+                row.eval_fall_rate = Some(r.fall_rate);
+                best_score = Some(best_score.map_or(r.normalized_score, |b| b.max(r.normalized_score)));
+                reporter.evaluated(opts.algo, step, r.normalized_score);
+                final_eval = Some(r);
+            }
+            rows.push(row);
+        }
+    }
+    let checkpoint = checkpoint_bytes(std::path::Path::new("policy.safetensors"), learner.as_ref(), &buffer.normalizer, &buffer.action_scale, spec)?;
+    Ok(RunResult {
+        algo: opts.algo,
+        rows,
+        final_eval: if divergence.is_some() { None } else { final_eval },
+        best_score,
+        steps_done: step,
+        updates_per_s: if train_seconds > 0.0 { step as f64 / train_seconds } else { 0.0 },
+        checkpoint,
+        divergence,
+    })
+}
+
+/// The learner's current actor as a simulator policy, through the same checkpoint format a user
+/// loads, so evaluation exercises exactly what is saved.
+pub fn actor_policy(learner: &dyn Learner, buffer: &ReplayBuffer, spec: &DatasetSpec) -> Result<ActorCheckpoint> {
+    let path = std::path::Path::new("<in-memory policy>");
+    let bytes = checkpoint_bytes(path, learner, &buffer.normalizer, &buffer.action_scale, spec)?;
+    let (actor, meta) = read_bytes(path, &bytes)?;
+    ActorCheckpoint::new(path, actor, meta)
+}

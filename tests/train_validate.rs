@@ -1,0 +1,145 @@
+//! `cassette train` and `cassette validate` end to end: a collected expert dataset is learned by BC
+//! (scored in the simulator), and corrupt datasets are called broken.
+mod common;
+
+use cassette::dataset::{Dataset, DatasetWriter, ManifestMeta, WriteMode};
+use common::{assets, cassette, python, stderr, stdout};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// The paper's speed-only recipe, collected once for every test in this file.
+fn speed_only() -> &'static Path {
+    static DIR: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    let (_, path) = DIR.get_or_init(|| {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("speed-only");
+        let recipe = format!("{}/collectors/speed-only.toml", common::ROOT);
+        let o = cassette(&["collect", &recipe, "--out", out.to_str().unwrap(), "--workers", "2", "--quiet"]);
+        assert!(o.status.success(), "collect failed: {}", stderr(&o));
+        (tmp, out)
+    });
+    path
+}
+
+fn json(o: &std::process::Output) -> serde_json::Value {
+    serde_json::from_str(stdout(o).trim()).unwrap_or_else(|e| panic!("not JSON ({e}): {}\n{}", stdout(o), stderr(o)))
+}
+
+#[test]
+fn bc_learns_the_speed_only_expert() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let ds = speed_only().to_str().unwrap();
+    let o = cassette(&["train", ds, "--algo", "bc", "--steps", "3000", "--eval-every", "1000", "--out", run.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = json(&o);
+    let score = s["normalized_score"].as_f64().unwrap();
+    assert!(score >= 80.0, "BC reached only {score:.1} normalised score: {s}");
+    assert_eq!(s["steps"], 3000);
+    assert!(s["updates_per_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(s["fall_rate"].as_f64().unwrap(), 0.0, "{s}");
+    assert_eq!(s["commands"].as_array().unwrap().len(), 7, "one result per commanded speed");
+    for f in ["metrics", "policy", "curve"] {
+        assert!(Path::new(s[f].as_str().unwrap()).exists(), "{f} missing");
+    }
+    // pyarrow reads the metrics; the evaluation rows carry a score.
+    let code = r#"
+import sys, pyarrow.parquet as pq
+t = pq.read_table(sys.argv[1]).to_pydict()
+ev = [s for s in t["eval/normalized_score"] if s is not None]
+assert t["step"][-1] == 3000, t["step"][-1]
+assert len(ev) == 4, ev  # step 0 and every 1000
+assert all(l is not None and l > 0 for l in t["losses/bc"][1:]), "every BC window after step 0 has a loss"
+print(len(t["step"]))
+"#;
+    let p = std::process::Command::new(python()).args(["-c", code, s["metrics"].as_str().unwrap()]).output().unwrap();
+    assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    // The policy file is a cassette actor checkpoint the collectors can load.
+    let loaded = cassette::policy::load(s["policy"].as_str().unwrap()).unwrap();
+    assert_eq!((loaded.info.obs_dim, loaded.info.act_dim), (49, 10));
+}
+
+#[test]
+fn train_refuses_to_overwrite_a_run_without_force() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("metrics.parquet"), b"keep me").unwrap();
+    let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "10", "--out", run.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("run"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(run.join("metrics.parquet")).unwrap(), b"keep me");
+}
+
+/// Copies `src` into `dst`, passing every episode through `edit`.
+fn rewrite(src: &Path, dst: &Path, edit: impl Fn(&mut cassette::dataset::Episode)) {
+    let ds = Dataset::open(src).unwrap();
+    let w = DatasetWriter::create(dst, ds.manifest.spec.clone(), WriteMode::New).unwrap();
+    for ep in ds.episodes() {
+        let mut ep = ep.unwrap();
+        edit(&mut ep);
+        w.write_episode(&ep).unwrap();
+    }
+    let m = &ds.manifest;
+    let meta = ManifestMeta { name: format!("{}-edited", m.name), recipe: m.recipe.clone(), recipe_text: m.recipe_text.clone(), seeds: m.seeds.clone(), assets: m.assets.clone(), extra: serde_json::Value::Null };
+    w.finish(meta).unwrap();
+}
+
+fn validate_json(ds: &Path, steps: &str) -> (serde_json::Value, std::process::Output) {
+    let o = cassette(&["validate", ds.to_str().unwrap(), "--steps", steps, "--json"]);
+    (json(&o), o)
+}
+
+#[test]
+fn validate_calls_nan_data_broken() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("nan");
+    rewrite(speed_only(), &bad, |ep| {
+        if ep.episode_id == 3 {
+            ep.observations[5 * 49 + 7] = f32::NAN;
+        }
+    });
+    let (v, o) = validate_json(&bad, "200");
+    assert_eq!(o.status.code(), Some(1), "broken exits 1");
+    assert_eq!(v["verdict"], "broken", "{v}");
+    let reasons = v["reasons"].to_string();
+    assert!(reasons.contains("NaN") && reasons.contains("observations"), "{reasons}");
+    assert!(bad.join("validation/validate.json").exists());
+}
+
+#[test]
+fn validate_calls_shuffled_next_observations_broken() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("shuffled");
+    rewrite(speed_only(), &bad, |ep| {
+        // A reversed next_observations column: every row points at the wrong successor.
+        let rows: Vec<Vec<f32>> = ep.next_observations.chunks(49).rev().map(<[f32]>::to_vec).collect();
+        ep.next_observations = rows.concat();
+    });
+    let (v, _) = validate_json(&bad, "200");
+    assert_eq!(v["verdict"], "broken", "{v}");
+    assert!(v["reasons"].to_string().contains("misaligned"), "{v}");
+}
+
+#[test]
+fn validate_reports_three_learners_with_a_plot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("report");
+    let o = cassette(&["validate", speed_only().to_str().unwrap(), "--steps", "800", "--out", out.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let verdict = v["verdict"].as_str().unwrap();
+    assert!(["learnable", "weak"].contains(&verdict), "{v}");
+    assert!(!v["reasons"].as_array().unwrap().is_empty());
+    let algos: Vec<&str> = v["scores"].as_array().unwrap().iter().map(|s| s["algo"].as_str().unwrap()).collect();
+    assert_eq!(algos, ["bc", "td3", "td3bc"]);
+    for s in v["scores"].as_array().unwrap() {
+        assert!(s["final_score"].as_f64().is_some(), "{s}");
+        assert!(Path::new(s["policy"].as_str().unwrap()).exists());
+    }
+    let png = std::fs::read(out.join("curves.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let file: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("validate.json")).unwrap()).unwrap();
+    assert_eq!(file["verdict"], v["verdict"]);
+    let _ = assets();
+}
