@@ -33,6 +33,7 @@ bench: build
 	$(CARGO) bench --bench collect
 	$(CARGO) bench --bench dataset
 	$(CARGO) bench --bench train_updates
+	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
 
 clean-demo:

@@ -116,7 +116,7 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     }
 
     let targets = EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)?;
-    let buffer = ReplayBuffer::from_results(spec.obs_dim(), spec.act_dim(), dataset.episodes())?;
+    let buffer = ReplayBuffer::from_dataset(&dataset, 2)?;
     let first = Evaluator::new(assets_dir, targets.clone(), opts.seed)?;
     report.random_returns = first.random_returns.clone();
     let evaluators = Mutex::new(vec![first]);

@@ -108,7 +108,7 @@ impl ReplayBuffer {
         act_dim: usize,
         episodes: impl IntoIterator<Item = &'a Episode>,
     ) -> Result<Self> {
-        let mut raw = Raw::new(obs_dim, act_dim);
+        let mut raw = Columns::new(obs_dim, act_dim);
         for ep in episodes {
             raw.push(ep)?;
         }
@@ -121,7 +121,7 @@ impl ReplayBuffer {
         act_dim: usize,
         episodes: impl IntoIterator<Item = Result<Episode>>,
     ) -> Result<Self> {
-        let mut raw = Raw::new(obs_dim, act_dim);
+        let mut raw = Columns::new(obs_dim, act_dim);
         for ep in episodes {
             raw.push(&ep?)?;
         }
@@ -152,7 +152,7 @@ impl ReplayBuffer {
 }
 
 /// Raw columns gathered before the statistics are known.
-struct Raw {
+pub(crate) struct Columns {
     od: usize,
     ad: usize,
     obs: Vec<f32>,
@@ -173,12 +173,12 @@ fn check_finite(field: &'static str, episode: u64, xs: &[f32], width: usize) -> 
     }
 }
 
-impl Raw {
-    fn new(od: usize, ad: usize) -> Self {
-        Raw { od, ad, obs: vec![], act: vec![], next_obs: vec![], reward: vec![], not_done: vec![] }
+impl Columns {
+    pub(crate) fn new(od: usize, ad: usize) -> Self {
+        Columns { od, ad, obs: vec![], act: vec![], next_obs: vec![], reward: vec![], not_done: vec![] }
     }
 
-    fn push(&mut self, ep: &Episode) -> Result<()> {
+    pub(crate) fn push(&mut self, ep: &Episode) -> Result<()> {
         let (n, id) = (ep.len(), ep.episode_id);
         check_len("observations", id, ep.observations.len(), n * self.od)?;
         check_len("next_observations", id, ep.next_observations.len(), n * self.od)?;
@@ -197,7 +197,50 @@ impl Raw {
         Ok(())
     }
 
-    fn finish(mut self) -> Result<ReplayBuffer> {
+    /// Appends rows decoded straight from a Parquet batch; `ids` is the episode id of each row.
+    pub(crate) fn push_rows<'a>(
+        &mut self,
+        ids: &[u64],
+        obs: &[f32],
+        next_obs: &[f32],
+        act: &[f32],
+        rewards: &[f32],
+        terminals: impl Iterator<Item = bool>,
+    ) -> Result<()> {
+        let n = ids.len();
+        let at = |field: &'static str, xs: &[f32], width: usize| match xs.iter().position(|x| !x.is_finite()) {
+            None => Ok(()),
+            Some(p) => {
+                let row = p / width;
+                let start = ids[..row].iter().rposition(|&i| i != ids[row]).map_or(0, |q| q + 1);
+                Err(Error::NonFinite { field, episode: ids[row], row: (row - start) as u64, value: xs[p] })
+            }
+        };
+        check_len("observations", ids.first().copied().unwrap_or(0), obs.len(), n * self.od)?;
+        check_len("next_observations", ids.first().copied().unwrap_or(0), next_obs.len(), n * self.od)?;
+        check_len("actions", ids.first().copied().unwrap_or(0), act.len(), n * self.ad)?;
+        at("observations", obs, self.od)?;
+        at("next_observations", next_obs, self.od)?;
+        at("actions", act, self.ad)?;
+        at("rewards", rewards, 1)?;
+        self.obs.extend_from_slice(obs);
+        self.next_obs.extend_from_slice(next_obs);
+        self.act.extend_from_slice(act);
+        self.reward.extend_from_slice(rewards);
+        self.not_done.extend(terminals.map(|t| if t { 0.0 } else { 1.0 }));
+        Ok(())
+    }
+
+    /// Appends another reader's rows after these.
+    pub(crate) fn append(&mut self, mut other: Columns) {
+        self.obs.append(&mut other.obs);
+        self.next_obs.append(&mut other.next_obs);
+        self.act.append(&mut other.act);
+        self.reward.append(&mut other.reward);
+        self.not_done.append(&mut other.not_done);
+    }
+
+    pub(crate) fn finish(mut self) -> Result<ReplayBuffer> {
         let n = self.reward.len();
         if n == 0 {
             return Err(Error::Other("the dataset has no transitions; nothing to train on".into()));
@@ -229,14 +272,22 @@ impl Raw {
             }
         }
         let action_scale = ActionScale { low, high };
-        let raw_obs = std::mem::take(&mut self.obs);
-        let mut obs = vec![0.0; raw_obs.len()];
-        normalizer.apply(&raw_obs, &mut obs);
-        drop(raw_obs);
-        let mut next_obs = vec![0.0; self.next_obs.len()];
-        normalizer.apply(&self.next_obs, &mut next_obs);
-        let mut act = vec![0.0; self.act.len()];
-        action_scale.to_unit(&self.act, &mut act);
+        // In place, observations and next observations on two threads: this pass is memory-bound.
+        let in_place = |xs: &mut Vec<f32>| {
+            for row in xs.chunks_exact_mut(od) {
+                for j in 0..od {
+                    row[j] = (row[j] - normalizer.mean[j]) / normalizer.std[j];
+                }
+            }
+        };
+        let (mut obs, mut next_obs) = (std::mem::take(&mut self.obs), std::mem::take(&mut self.next_obs));
+        std::thread::scope(|s| {
+            s.spawn(|| in_place(&mut next_obs));
+            in_place(&mut obs);
+        });
+        let mut act = std::mem::take(&mut self.act);
+        let raw_act = act.clone();
+        action_scale.to_unit(&raw_act, &mut act);
         Ok(ReplayBuffer {
             obs_dim: od,
             act_dim: ad,

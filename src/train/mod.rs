@@ -20,6 +20,7 @@ pub mod bc;
 pub mod buffer;
 pub mod candle_ref;
 pub mod checkpoint;
+pub mod load;
 pub mod nn;
 pub mod run;
 pub mod td3;
