@@ -39,6 +39,7 @@ fn collect_steps_per_second(recipe: &Path, workers: usize) -> (f64, usize) {
         max_episodes: None,
         shard: None,
         mode: WriteMode::New,
+        hardware_log: None,
     };
     let s = collect::collect(&opts, &NoReport).unwrap();
     (s.collected_steps as f64 * 60.0 / s.seconds, s.collected_steps * 60)

@@ -137,6 +137,10 @@ pub struct CollectArgs {
     /// Replace an existing dataset in --out.
     #[arg(long)]
     pub force: bool,
+    /// Also write one ROS 2 MCAP log per episode into DIR (episode-NNNNNN.mcap): IMU, joint
+    /// encoders, a state estimate, command and action, with the recipe's [hardware_log] noise model.
+    #[arg(long, value_name = "DIR")]
+    pub hardware_log: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -4,6 +4,7 @@ pub mod assets;
 pub mod collect;
 pub mod dataset;
 pub mod error;
+pub mod hwlog;
 pub mod mcap;
 pub mod interop;
 pub mod policy;

@@ -10,6 +10,7 @@ use crate::assets;
 use crate::dataset::writer::{DatasetWriter, WriteMode};
 use crate::dataset::{DatasetSpec, Dim, ManifestMeta};
 use crate::error::{Error, IoContext, Result};
+use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary, LogContext, Recorder};
 use crate::policy::control::ControlSpec;
 use crate::reward::TERM_NAMES;
 use crate::sim::CassieSim;
@@ -17,7 +18,7 @@ use crate::sim::cassie::{MOTOR_NAMES, NQ, NV};
 use crate::sim::observe::Layout;
 use plan::{EpisodePlan, Timing};
 use recipe::Recipe;
-use rollout::{Expert, Outcome};
+use rollout::{EpisodeObserver, Expert, Outcome};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -35,6 +36,8 @@ pub struct CollectOptions {
     pub max_episodes: Option<usize>,
     pub shard: Option<(usize, usize)>,
     pub mode: WriteMode,
+    /// `--hardware-log DIR`: also write one hardware-style MCAP log per episode.
+    pub hardware_log: Option<HardwareLogOptions>,
 }
 
 /// Progress callbacks; the command draws them (indicatif), the library never prints.
@@ -63,6 +66,9 @@ pub struct CollectSummary {
     pub complete: bool,
     pub seconds: f64,
     pub sim_steps_per_second: f64,
+    /// With `--hardware-log`: the logs written (and kept) in its folder.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hardware_log: Option<HardwareLogSummary>,
 }
 
 /// Resolves the expert policy named by a recipe against the asset directory.
@@ -135,7 +141,31 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     state.write(&opts.out)?;
     let done = writer.finished_episodes();
     let damaged_parts = writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
-    let todo: Vec<&EpisodePlan> = mine.iter().filter(|p| !done.contains(&p.episode_id)).collect();
+    let hw = opts.hardware_log.as_ref();
+    let logged = match hw {
+        Some(h) => hwlog::prepare_dir(h, mode, &state.recipe_sha256, recipe.seed)?,
+        None => Default::default(),
+    };
+    // An episode runs again when its dataset part or its log is missing (the same episode, so
+    // only the missing half is written).
+    let todo: Vec<&EpisodePlan> =
+        mine.iter().filter(|p| !done.contains(&p.episode_id) || (hw.is_some() && !logged.contains(&p.episode_id))).collect();
+    let skipped_existing = mine.iter().filter(|p| done.contains(&p.episode_id)).count();
+    let log_ctx = |episode: u64| LogContext {
+        episode,
+        seed: recipe.seed,
+        recipe: recipe.name.clone(),
+        observation_layout: recipe.observation.layout.clone(),
+        control_hz: probe.control.control_hz(sim_dt),
+        sim_hz: 1.0 / sim_dt,
+        phase_add: probe.phase_add,
+        phase_period: probe.control.phase_period,
+    };
+    let log_stats: Mutex<HardwareLogSummary> = Mutex::new(HardwareLogSummary {
+        dir: hw.map(|h| h.dir.clone()).unwrap_or_default(),
+        kept: mine.iter().filter(|p| logged.contains(&p.episode_id)).count(),
+        ..Default::default()
+    });
     reporter.start(todo.len());
 
     let next = AtomicUsize::new(0);
@@ -154,8 +184,28 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
                         }
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some(plan) = todo.get(i) else { return Ok(()) };
-                        match rollout::run_episode(&mut sim, &mut expert, plan, layout) {
+                        let mut recorder = match hw {
+                            Some(h) => {
+                                let path = hwlog::log_path(&h.dir, plan.episode_id);
+                                Some(Recorder::create(&path, &h.noise, &log_ctx(plan.episode_id), &sim, &opts.recipe_path)?)
+                            }
+                            None => None,
+                        };
+                        let observer = recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver);
+                        // A diverged episode drops its recorder, which deletes the unfinished log.
+                        match rollout::run_episode_observed(&mut sim, &mut expert, plan, layout, observer) {
                             Outcome::Done(ep) => {
+                                if let Some(r) = recorder {
+                                    let log = r.finish()?;
+                                    let mut s = log_stats.lock().unwrap();
+                                    s.files += 1;
+                                    s.bytes += log.bytes;
+                                    s.messages += log.messages;
+                                }
+                                if done.contains(&plan.episode_id) {
+                                    reporter.episode_done(plan.episode_id, ep.len());
+                                    continue;
+                                }
                                 let fell = ep.terminals.last().copied().unwrap_or(false);
                                 writer.write_episode(&ep)?;
                                 let mut r = results.lock().unwrap();
@@ -196,7 +246,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
         out: opts.out.clone(),
         planned_episodes,
         shard_episodes: mine.len(),
-        skipped_existing: mine.len() - todo.len(),
+        skipped_existing,
         damaged_parts,
         collected_episodes,
         collected_steps,
@@ -205,6 +255,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
         complete,
         seconds,
         sim_steps_per_second: sim_steps / seconds.max(1e-9),
+        hardware_log: hw.map(|_| log_stats.into_inner().unwrap()),
     })
 }
 
@@ -214,6 +265,22 @@ fn manifest_meta(opts: &CollectOptions, expert: &Expert, planned: usize, diverge
     let mut files: Vec<PathBuf> = vec![model_dir.join("scene.xml"), model_dir.join("cassie.xml"), policy];
     files.retain(|f| f.exists());
     let refs: Vec<&Path> = files.iter().map(|p| p.as_path()).collect();
+    let mut extra = serde_json::json!({
+        "expert": { "family": expert.control.family, "policy": opts.recipe.expert.policy, "phase_add": expert.phase_add,
+                    "kp": expert.control.kp, "kd": expert.control.kd, "sim_steps_per_action": expert.control.sim_steps },
+        "planned_episodes": planned,
+        "diverged_episodes": diverged,
+        "mujoco_version": "3.17.0",
+    });
+    if let Some(h) = &opts.hardware_log {
+        extra["hardware_log"] = serde_json::json!({
+            "dir": h.dir,
+            "files": "episode-NNNNNN.mcap (NNNNNN = episode_id)",
+            "contract": "schemas/hardware-log.md",
+            "noise_stream": "xoshiro256++ from (seed ^ salt, episode_id), forked per topic",
+            "noise": h.noise.to_json(),
+        });
+    }
     Ok(ManifestMeta {
         name: opts.recipe.name.clone(),
         recipe: opts.recipe.to_json(),
@@ -223,13 +290,7 @@ fn manifest_meta(opts: &CollectOptions, expert: &Expert, planned: usize, diverge
             "episode_stream": "xoshiro256++ seeded from (seed, episode_id) via splitmix64",
         }),
         assets: assets::hashes(&opts.assets, &refs)?,
-        extra: serde_json::json!({
-            "expert": { "family": expert.control.family, "policy": opts.recipe.expert.policy, "phase_add": expert.phase_add,
-                        "kp": expert.control.kp, "kd": expert.control.kd, "sim_steps_per_action": expert.control.sim_steps },
-            "planned_episodes": planned,
-            "diverged_episodes": diverged,
-            "mujoco_version": "3.17.0",
-        }),
+        extra,
     })
 }
 

@@ -20,6 +20,9 @@ pub struct Recipe {
     pub episode: EpisodeSpec,
     #[serde(default)]
     pub push: PushSpec,
+    /// Noise model of `collect --hardware-log` (defaults when absent; unused without the flag).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hardware_log: Option<crate::hwlog::NoiseModel>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -164,6 +167,9 @@ impl Recipe {
                 return bad("expert.phase_add", format!("{a} must be positive"));
             }
         }
+        if let Some(noise) = &self.hardware_log {
+            noise.validate(path)?;
+        }
         crate::sim::observe::Layout::parse(&self.observation.layout)
             .map_err(|e| Error::invalid(path, "observation.layout", e.to_string()))?;
         Ok(())
@@ -206,6 +212,19 @@ gait_cycles = 5
         let text = GOOD.replace("gait_cycles = 5", "gait_cycles = 5\ngait_cylces = 4");
         let e = Recipe::parse(&text, Path::new("bad.toml")).unwrap_err().to_string();
         assert!(e.contains("bad.toml") && e.contains("gait_cylces"), "{e}");
+    }
+
+    #[test]
+    fn hardware_log_section_is_optional_and_checked() {
+        let r = Recipe::parse(GOOD, Path::new("t.toml")).unwrap();
+        assert!(r.hardware_log.is_none());
+        assert!(!r.to_json().to_string().contains("hardware_log"), "recipes without the section hash as before");
+        let text = format!("{GOOD}\n[hardware_log]\ngyro_noise = 0.002\n");
+        let r = Recipe::parse(&text, Path::new("t.toml")).unwrap();
+        assert_eq!(r.hardware_log.unwrap().gyro_noise, 0.002);
+        let text = format!("{GOOD}\n[hardware_log.drop_probability]\nimu = 2.0\n");
+        let e = Recipe::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
+        assert!(e.contains("hardware_log.drop_probability.imu"), "{e}");
     }
 
     #[test]

@@ -8,7 +8,7 @@ use crate::reward::{self, RobotState};
 use crate::sim::cassie::{ACTION_OFFSET, NQ, NV};
 use crate::sim::math::{roll_pitch_of, rotate_into_yaw, yaw_of};
 use crate::sim::observe::{Layout, ObsContext};
-use crate::sim::{CassieSim, Health};
+use crate::sim::{CassieSim, Health, StepSample};
 
 /// An expert: a policy and the control loop it was trained with.
 pub struct Expert {
@@ -23,6 +23,16 @@ pub enum Outcome {
     Done(Episode),
     /// The physics diverged (NaN or MuJoCo instability) at this policy step; nothing is written.
     Diverged { step: usize },
+}
+
+/// Watches an episode as it runs (e.g. a hardware-style log recorder). It only reads: the episode
+/// is the same with and without one.
+pub trait EpisodeObserver {
+    /// At the start of policy step `step`, before its physics steps: sim time (s), the command in
+    /// effect and the policy's action (the dataset's action row).
+    fn control_step(&mut self, step: usize, time: f64, speed: f64, turn_rate: f64, action: &[f32]);
+    /// After each physics step (2 kHz), with the state that step started from.
+    fn sim_step(&mut self, sample: &StepSample<'_>);
 }
 
 /// Truth-side robot state for the reward, from the simulator after `sim.forward()`.
@@ -48,6 +58,17 @@ pub fn robot_state(sim: &CassieSim, ctx: &ObsContext, phase_period: f64) -> Robo
 
 /// Runs `plan` from the standing pose, recording observations in `layout`.
 pub fn run_episode(sim: &mut CassieSim, expert: &mut Expert, plan: &EpisodePlan, layout: Layout) -> Outcome {
+    run_episode_observed(sim, expert, plan, layout, None)
+}
+
+/// [`run_episode`] with an observer called at every policy step and every physics step.
+pub fn run_episode_observed(
+    sim: &mut CassieSim,
+    expert: &mut Expert,
+    plan: &EpisodePlan,
+    layout: Layout,
+    mut observer: Option<&mut dyn EpisodeObserver>,
+) -> Outcome {
     let c = expert.control.clone();
     let control_dt = sim.timestep() * c.sim_steps as f64;
     sim.reset_standing();
@@ -99,9 +120,14 @@ pub fn run_episode(sim: &mut CassieSim, expert: &mut Expert, plan: &EpisodePlan,
         // Ground truth of the state the observation describes (D4RL's infos/qpos convention).
         qpos.extend_from_slice(sim.qpos());
         qvel.extend_from_slice(sim.qvel());
+        let mut on_step = observer.as_deref_mut().map(|o| {
+            o.control_step(t, time, ctx.speed, ctx.turn_rate, &action);
+            move |s: &StepSample<'_>| o.sim_step(s)
+        });
+        let on_step = on_step.as_mut().map(|f| f as &mut dyn FnMut(&StepSample<'_>));
         match c.actuation {
-            Actuation::ExplicitPd => sim.step_pd(&target, &c.kp, &c.kd, c.sim_steps),
-            Actuation::DampedPdDelayed { delay } => sim.step_pd_delayed(&target, &c.kp, delay, c.sim_steps),
+            Actuation::ExplicitPd => sim.step_pd_observed(&target, &c.kp, &c.kd, c.sim_steps, on_step),
+            Actuation::DampedPdDelayed { delay } => sim.step_pd_delayed_observed(&target, &c.kp, delay, c.sim_steps, on_step),
         }
 
         // Advance the clock and heading, then observe the new state.

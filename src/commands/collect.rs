@@ -3,6 +3,7 @@ use crate::commands::{print_json, progress::Bar};
 use anyhow::Context;
 use cassette::collect::{self, CollectOptions, recipe::Recipe};
 use cassette::dataset::writer::WriteMode;
+use cassette::hwlog::HardwareLogOptions;
 
 pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
     let (mut recipe, recipe_text) = Recipe::load(&args.recipe)?;
@@ -14,6 +15,10 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
         None => None,
     };
     let mode = if args.force { WriteMode::Force } else if args.resume { WriteMode::Resume } else { WriteMode::New };
+    let hardware_log = args
+        .hardware_log
+        .as_ref()
+        .map(|dir| HardwareLogOptions { dir: dir.clone(), noise: recipe.hardware_log.clone().unwrap_or_default() });
     let opts = CollectOptions {
         recipe,
         recipe_text,
@@ -24,6 +29,7 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
         max_episodes: args.max_episodes,
         shard,
         mode,
+        hardware_log,
     };
     let bar = Bar::new(cli.quiet || cli.json, "collect");
     let summary = collect::collect(&opts, &bar)?;
@@ -40,6 +46,16 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
             summary.seconds,
             summary.sim_steps_per_second
         );
+        if let Some(h) = &summary.hardware_log {
+            println!(
+                "wrote {} hardware logs ({:.1} MB, {} messages) into {}{}",
+                h.files,
+                h.bytes as f64 / 1e6,
+                h.messages,
+                h.dir.display(),
+                if h.kept > 0 { format!("; kept {} already there", h.kept) } else { String::new() }
+            );
+        }
         for d in &summary.damaged_parts {
             eprintln!("warning: damaged part collected again: {d}");
         }

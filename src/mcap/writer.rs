@@ -176,6 +176,16 @@ impl LogWriter {
         out.add_channel(schema, topic, "cdr", &BTreeMap::new()).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("channel {topic}: {e}") })
     }
 
+    /// Writes a metadata record (a named string map, e.g. the run's settings).
+    pub fn write_metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<()> {
+        if let Some(e) = &self.failed {
+            return Err(self.err(format!("an earlier write failed ({e}); the log is abandoned")));
+        }
+        let out = self.out.as_mut().expect("writer present until finish");
+        let record = mcap::records::Metadata { name: name.to_string(), metadata: entries };
+        out.write_metadata(&record).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("metadata {name}: {e}") })
+    }
+
     /// Writes the summary and footer, syncs, and renames the file into place.
     pub fn finish(mut self) -> Result<WriteSummary> {
         if let Some(e) = self.failed.take() {

@@ -31,8 +31,42 @@ pub enum Health {
     Diverged,
 }
 
+/// What one physics step saw, for hardware-style logging: the state it started from (time, qpos,
+/// qvel) and what MuJoCo's IMU sensors measured of that state during the step, plus the motor
+/// torques it applied. MuJoCo adds no sensor noise; add it downstream.
+pub struct StepSample<'a> {
+    /// Simulation time of the state the step started from (s).
+    pub time: f64,
+    pub qpos: &'a [f64],
+    pub qvel: &'a [f64],
+    /// IMU site orientation, w first (the site is not rotated against the pelvis).
+    pub imu_quat: [f64; 4],
+    /// Gyro, IMU frame (rad/s).
+    pub gyro: [f64; 3],
+    /// Accelerometer specific force, IMU frame (m/s², +g on z when upright and still).
+    pub accel: [f64; 3],
+    /// Joint-side motor torque applied in this step: ctrl × gear (N·m).
+    pub motor_torque: [f64; NU],
+}
+
+/// Called after each physics step of `step_pd_observed` / `step_pd_delayed_observed`.
+pub type StepObserver<'o> = Option<&'o mut dyn FnMut(&StepSample<'_>)>;
+
+/// sensordata addresses of the IMU sensors, and their saturation (the model's `cutoff`).
+#[derive(Debug, Clone, Copy)]
+pub struct ImuSensors {
+    quat: usize,
+    gyro: usize,
+    accel: usize,
+    /// |gyro| saturation per axis (rad/s), 0 = none.
+    pub gyro_cutoff: f64,
+    /// |accel| saturation per axis (m/s²), 0 = none.
+    pub accel_cutoff: f64,
+}
+
 pub struct CassieSim {
     data: MjData<Box<MjModel>>,
+    imu: ImuSensors,
     gear: [f64; NU],
     ctrl_limit: [f64; NU],
     pelvis_body: usize,
@@ -94,10 +128,21 @@ impl CassieSim {
             }
             torque_speed_slope[i] = 2.0 * ctrl_limit[i] / (rpm * 2.0 * std::f64::consts::PI / 60.0);
         }
+        let sensor = |name: &str| -> Result<(usize, f64)> {
+            let id = model
+                .name_to_id(MjtObjBase::mjOBJ_SENSOR, name)
+                .ok_or_else(|| Error::invalid(&scene, "sensor", format!("no sensor named {name} (the IMU of agility_cassie)")))?;
+            Ok((model.sensor_adr()[id] as usize, model.sensor_cutoff()[id]))
+        };
+        let (quat, _) = sensor("pelvis-orientation")?;
+        let (gyro, gyro_cutoff) = sensor("pelvis-angular-velocity")?;
+        let (accel, accel_cutoff) = sensor("pelvis-linear-acceleration")?;
+        let imu = ImuSensors { quat, gyro, accel, gyro_cutoff, accel_cutoff };
         let default_damping = model.dof_damping().to_vec();
         let data = MjData::new(Box::new(model));
         let mut sim = CassieSim {
             data,
+            imu,
             gear,
             ctrl_limit,
             pelvis_body,
@@ -194,6 +239,12 @@ impl CassieSim {
     /// Runs `steps` physics steps holding PD targets on the motors:
     /// torque = kp·(target − q) − kd·q̇, divided by the gear and clipped to the control range.
     pub fn step_pd(&mut self, target: &[f64; NU], kp: &[f64; NU], kd: &[f64; NU], steps: usize) {
+        self.step_pd_observed(target, kp, kd, steps, None)
+    }
+
+    /// [`Self::step_pd`], calling `observer` after every physics step. Observing reads only: the
+    /// trajectory is the same with and without it.
+    pub fn step_pd_observed(&mut self, target: &[f64; NU], kp: &[f64; NU], kd: &[f64; NU], steps: usize, mut observer: StepObserver<'_>) {
         for _ in 0..steps {
             self.apply_push_force();
             let mut ctrl = [0.0; NU];
@@ -205,7 +256,7 @@ impl CassieSim {
                 }
             }
             self.data.ctrl_mut().copy_from_slice(&ctrl);
-            self.data.step();
+            self.observed_step(&mut observer);
         }
     }
 
@@ -215,6 +266,11 @@ impl CassieSim {
     /// −ctrlmax below. Torques pass through roadrunner's ring buffer of `delay + 1` slots: the torque
     /// computed at physics step k drives step k + delay + 1 (zero torque before the buffer fills).
     pub fn step_pd_delayed(&mut self, target: &[f64; NU], kp: &[f64; NU], delay: usize, steps: usize) {
+        self.step_pd_delayed_observed(target, kp, delay, steps, None)
+    }
+
+    /// [`Self::step_pd_delayed`], calling `observer` after every physics step.
+    pub fn step_pd_delayed_observed(&mut self, target: &[f64; NU], kp: &[f64; NU], delay: usize, steps: usize, mut observer: StepObserver<'_>) {
         if self.delay_buffer.len() != delay + 1 {
             self.delay_buffer = vec![[0.0; NU]; delay + 1];
             self.delay_at = 0;
@@ -235,9 +291,45 @@ impl CassieSim {
             let applied = std::mem::replace(&mut self.delay_buffer[self.delay_at], torque);
             self.delay_at = (self.delay_at + 1) % self.delay_buffer.len();
             self.data.ctrl_mut().copy_from_slice(&applied);
-            self.data.step();
+            self.observed_step(&mut observer);
             self.last_motor_speed.copy_from_slice(self.data.actuator_velocity());
         }
+    }
+
+    /// One `mj_step`; with an observer, the state it started from is kept for the sample (the
+    /// sensors MuJoCo computes inside the step describe that state, not the integrated one).
+    fn observed_step(&mut self, observer: &mut StepObserver<'_>) {
+        let Some(f) = observer.as_mut() else {
+            self.data.step();
+            return;
+        };
+        let time = self.time();
+        let mut q = [0.0; NQ];
+        let mut v = [0.0; NV];
+        q.copy_from_slice(self.data.qpos());
+        v.copy_from_slice(self.data.qvel());
+        let mut motor_torque = [0.0; NU];
+        for (i, c) in self.data.ctrl().iter().enumerate() {
+            motor_torque[i] = c * self.gear[i];
+        }
+        self.data.step();
+        let s = self.data.sensordata();
+        let at = |a: usize, out: &mut [f64]| out.copy_from_slice(&s[a..a + out.len()]);
+        let mut sample = StepSample { time, qpos: &q, qvel: &v, imu_quat: [0.0; 4], gyro: [0.0; 3], accel: [0.0; 3], motor_torque };
+        at(self.imu.quat, &mut sample.imu_quat);
+        at(self.imu.gyro, &mut sample.gyro);
+        at(self.imu.accel, &mut sample.accel);
+        f(&sample);
+    }
+
+    /// Gear ratio of each motor (joint-side torque = ctrl × gear).
+    pub fn gear(&self) -> [f64; NU] {
+        self.gear
+    }
+
+    /// The IMU sensors' addresses and saturation limits.
+    pub fn imu_sensors(&self) -> ImuSensors {
+        self.imu
     }
 
     fn apply_push_force(&mut self) {

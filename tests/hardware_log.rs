@@ -1,0 +1,214 @@
+//! `cassette collect --hardware-log`: the logs open in the Python peers (mcap + mcap-ros2-support,
+//! rosbags) and follow schemas/hardware-log.md, the noise matches the recipe, the dataset is the
+//! same with and without the flag, logs are the same whatever the workers, and resume completes
+//! missing logs.
+use common::*;
+use std::path::{Path, PathBuf};
+
+mod common;
+
+const TEST_NOISE: &str = r#"
+[hardware_log]
+joint_states_hz = 1000.0
+state_estimate_hz = 500.0
+gyro_noise = 0.01
+[hardware_log.drop_probability]
+imu = 0.0
+joint_states = 0.05
+"#;
+
+/// The small test recipe cut to `episodes`, with a `[hardware_log]` section appended.
+fn recipe(dir: &Path, seed: u64, extra: &str) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let path = small_recipe(dir, seed);
+    let text = std::fs::read_to_string(&path).unwrap() + extra;
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn collect(recipe: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"];
+    args.extend_from_slice(extra);
+    let o = cassette(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    o
+}
+
+/// Every episode-*.mcap in `dir`, with its bytes.
+fn logs(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn logs_read_back_with_the_python_peers_and_follow_the_contract() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = recipe(tmp.path(), 5, TEST_NOISE);
+    let (out, logdir) = (tmp.path().join("ds"), tmp.path().join("logs"));
+    let o = collect(&r, &out, &["--max-episodes", "2", "--hardware-log", logdir.to_str().unwrap(), "--json"]);
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["hardware_log"]["files"], 2, "{summary}");
+    assert!(summary["hardware_log"]["bytes"].as_u64().unwrap() > 10_000);
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["extra"]["hardware_log"]["noise"]["gyro_noise"], 0.01, "noise model in the manifest");
+
+    let py = std::process::Command::new(python())
+        .arg(format!("{ROOT}/tests/py/hwlog_check.py"))
+        .args([&logdir, &out])
+        .output()
+        .expect("run `make deps` to create the test venv");
+    assert!(py.status.success(), "hwlog_check.py: {}", String::from_utf8_lossy(&py.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let files = report["files"].as_array().unwrap();
+    assert_eq!(files.len(), 2);
+    let joint_names: Vec<&str> = cassette::hwlog::JOINT_NAMES.to_vec();
+    let (motor_bits, joint_bits) = (13, 18);
+    for (i, f) in files.iter().enumerate() {
+        let name = f["name"].as_str().unwrap();
+        assert_eq!(name, format!("episode-{i:06}.mcap"));
+        assert_eq!(f["profile"], "ros2");
+        assert_eq!(f["has_statistics"], true);
+        assert_eq!(f["compressions"], serde_json::json!(["zstd"]));
+        let meta = &f["metadata"]["cassette"];
+        for key in ["episode", "seed", "recipe", "observation_layout", "control_hz", "sim_hz", "phase_add", "phase_period", "noise", "tool_version"] {
+            assert!(meta.get(key).is_some(), "{name}: metadata lacks {key}: {meta}");
+        }
+        assert_eq!(meta["seed"], "5");
+        assert_eq!(meta["observation_layout"], "apex49");
+        let noise: serde_json::Value = serde_json::from_str(meta["noise"].as_str().unwrap()).unwrap();
+        assert_eq!(noise["gyro_noise"], 0.01);
+
+        // Exactly the five contract topics: no ground truth (contact forces, foot or pelvis velocity).
+        let topics = f["topics"].as_object().unwrap();
+        let types: Vec<(&str, &str)> = topics.iter().map(|(k, v)| (k.as_str(), v["type"].as_str().unwrap())).collect();
+        assert_eq!(
+            types,
+            [
+                ("/action", "cassette_msgs/msg/Action"),
+                ("/command", "cassette_msgs/msg/Command"),
+                ("/imu", "sensor_msgs/msg/Imu"),
+                ("/joint_states", "sensor_msgs/msg/JointState"),
+                ("/state_estimate", "nav_msgs/msg/Odometry"),
+            ]
+        );
+        for (topic, t) in topics {
+            assert_eq!((t["schema_encoding"].as_str(), t["message_encoding"].as_str()), (Some("ros2msg"), Some("cdr")), "{topic}");
+            assert!(t["late_ns_min"].as_i64().unwrap() >= 0, "{topic}: received before measured");
+            assert_eq!(f["rosbags_counts"][topic], t["count"], "{topic}: rosbags reads as many messages");
+            assert_eq!(f["rosbags_types"][topic], t["type"], "{topic}");
+        }
+        assert_eq!(topics["/imu"]["frame"], "pelvis");
+        assert_eq!((topics["/state_estimate"]["frame"].as_str(), topics["/state_estimate"]["child_frame"].as_str()), (Some("world"), Some("pelvis")));
+        assert_eq!(topics["/action"]["width"], 10);
+        assert!(topics["/imu"]["max_quat_norm_error"].as_f64().unwrap() < 1e-9);
+        let g = topics["/imu"]["accel_z_mean"].as_f64().unwrap();
+        assert!((8.0..11.5).contains(&g), "specific force ~ +g on z: {g}");
+
+        // Counts and rates: one /action and /command per dataset row; /imu every physics step
+        // (2 kHz, no drops here), /state_estimate at 500 Hz, /joint_states at 1 kHz with 5 % lost.
+        let rows = f["dataset_rows"].as_u64().unwrap();
+        let sim_steps = rows * 60;
+        assert_eq!(topics["/action"]["count"].as_u64(), Some(rows));
+        assert_eq!(topics["/command"]["count"].as_u64(), Some(rows));
+        assert_eq!(topics["/imu"]["count"].as_u64(), Some(sim_steps));
+        let est = topics["/state_estimate"]["count"].as_u64().unwrap();
+        assert!(est <= sim_steps / 4 && est as f64 > sim_steps as f64 / 4.0 * 0.97, "{est}");
+        let js = topics["/joint_states"]["count"].as_u64().unwrap() as f64;
+        let want = sim_steps as f64 / 2.0;
+        assert!(js < want * 0.99 && js > want * 0.90, "joint states {js} of {want}: 5 % drops");
+        let steps = &f["stamp_steps_ns"];
+        assert_eq!(steps["/imu"], serde_json::json!([500_000, 500_000]), "2 kHz stamps");
+        assert_eq!(steps["/state_estimate"][0], 2_000_000, "500 Hz stamps");
+        assert_eq!(steps["/action"], serde_json::json!([30_000_000, 30_000_000]), "33.3 Hz control stamps");
+
+        // Joint names in contract order, positions on the encoder grid.
+        let names: Vec<&str> = f["joint_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+        assert_eq!(names, joint_names);
+        let gear = [25.0, 25.0, 16.0, 16.0, 50.0];
+        for row in f["positions"].as_array().unwrap() {
+            for (j, p) in row.as_array().unwrap().iter().enumerate() {
+                let step = if j < 10 {
+                    std::f64::consts::TAU / f64::powi(2.0, motor_bits) / gear[j % 5]
+                } else {
+                    std::f64::consts::TAU / f64::powi(2.0, joint_bits)
+                };
+                let k = p.as_f64().unwrap() / step;
+                assert!((k - k.round()).abs() < 1e-6, "{name}: joint {j} position {p} is not on its {step:e} rad grid");
+            }
+        }
+    }
+    // Gyro minus truth (the dataset's qvel at the control rows), episode bias removed.
+    let std = report["gyro_residual_std"].as_f64().unwrap();
+    let pairs = report["gyro_pairs"].as_u64().unwrap();
+    assert!(pairs > 60, "{pairs}");
+    assert!((std - 0.01).abs() < 0.001, "gyro noise std {std}, recipe 0.01 ({pairs} samples × 3 axes)");
+}
+
+#[test]
+fn dataset_unchanged_by_the_flag_and_logs_identical_whatever_the_workers() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = recipe(tmp.path(), 9, "");
+    let d = |n: &str| tmp.path().join(n);
+    collect(&r, &d("plain"), &["--max-episodes", "3"]);
+    collect(&r, &d("one"), &["--max-episodes", "3", "--hardware-log", d("logs1").to_str().unwrap()]);
+    collect(&r, &d("two"), &["--max-episodes", "3", "--workers", "2", "--hardware-log", d("logs2").to_str().unwrap()]);
+    assert_eq!(parts(&d("plain")).len(), 3);
+    assert_eq!(parts(&d("plain")), parts(&d("one")), "the dataset is byte-identical with and without --hardware-log");
+    assert_eq!(parts(&d("one")), parts(&d("two")));
+    let (a, b) = (logs(&d("logs1")), logs(&d("logs2")));
+    assert_eq!(a.len(), 3);
+    assert!(a == b, "1 and 2 workers write the same log bytes");
+
+    // Another seed draws other noise.
+    let r2 = recipe(&d("other"), 10, "");
+    collect(&r2, &d("three"), &["--max-episodes", "1", "--hardware-log", d("logs3").to_str().unwrap()]);
+    assert_ne!(logs(&d("logs3"))[0], a[0]);
+}
+
+#[test]
+fn resume_completes_missing_logs_and_never_keeps_partials() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = recipe(tmp.path(), 4, "");
+    let d = |n: &str| tmp.path().join(n);
+    let logdir = d("logs");
+    let flag = ["--max-episodes", "3", "--hardware-log", logdir.to_str().unwrap()];
+    collect(&r, &d("ds"), &flag);
+    let full = logs(&logdir);
+    let full_parts = parts(&d("ds"));
+
+    // As after an interruption: one log missing (its episode in the dataset), one dataset part
+    // missing (its log present), a temporary of an unfinished log, no manifest.
+    std::fs::remove_file(logdir.join("episode-000001.mcap")).unwrap();
+    let part = std::fs::read_dir(d("ds").join("data")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.to_string_lossy().ends_with(".parquet")).max().unwrap();
+    std::fs::remove_file(&part).unwrap();
+    std::fs::remove_file(d("ds").join("manifest.json")).unwrap();
+    std::fs::write(logdir.join(".episode-000002.mcap.partial"), b"cut short").unwrap();
+
+    let refused = cassette(&["collect", r.to_str().unwrap(), "--out", d("ds2").to_str().unwrap(), "-q", "--hardware-log", logdir.to_str().unwrap()]);
+    assert!(!refused.status.success() && stderr(&refused).contains("--force"), "a new run refuses a folder of logs: {}", stderr(&refused));
+
+    let mut args = flag.to_vec();
+    args.extend(["--resume", "--json"]);
+    let o = collect(&r, &d("ds"), &args);
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["complete"], true);
+    assert_eq!(summary["collected_episodes"], 1, "only the missing part is written again");
+    assert_eq!(summary["hardware_log"]["kept"], 2);
+    assert!(logs(&logdir) == full, "the resumed logs equal the uninterrupted ones");
+    assert_eq!(parts(&d("ds")), full_parts);
+    let names: Vec<String> = std::fs::read_dir(&logdir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert!(!names.iter().any(|n| n.ends_with(".partial")), "{names:?}");
+
+    // Another noise model in the same folder is refused on resume.
+    let r3 = recipe(&d("r3"), 4, "[hardware_log]\ngyro_noise = 0.5\n");
+    let mut args = vec!["collect", r3.to_str().unwrap(), "--out", d("ds").to_str().unwrap(), "-q", "--resume"];
+    args.extend(flag);
+    let o = cassette(&args);
+    assert!(!o.status.success(), "{}", stdout(&o));
+}
