@@ -207,7 +207,8 @@ fn resume_completes_missing_logs_and_never_keeps_partials() {
 
     // Another noise model in the same folder is refused on resume.
     let r3 = recipe(&d("r3"), 4, "[hardware_log]\ngyro_noise = 0.5\n");
-    let mut args = vec!["collect", r3.to_str().unwrap(), "--out", d("ds").to_str().unwrap(), "-q", "--resume"];
+    let ds = d("ds");
+    let mut args = vec!["collect", r3.to_str().unwrap(), "--out", ds.to_str().unwrap(), "-q", "--resume"];
     args.extend(flag);
     let o = cassette(&args);
     assert!(!o.status.success(), "{}", stdout(&o));

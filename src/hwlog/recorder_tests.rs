@@ -2,6 +2,7 @@
 //! (up to the encoder grid), the estimator lag shifts the estimate by exactly one control step,
 //! observing leaves the episode unchanged, and the noise statistics match the model.
 use super::*;
+use super::noise::encoder_step;
 use crate::collect::plan::EpisodePlan;
 use crate::collect::rollout::{EpisodeObserver, Expert, Outcome, run_episode, run_episode_observed};
 use crate::mcap::LogReader;
@@ -115,9 +116,12 @@ fn noiseless_log_is_the_truth_and_the_lag_is_one_control_step() {
             }
         }
     }
-    let (_, imu0) = &msgs["/imu"][0];
-    let az = vec3(imu0, "linear_acceleration")[2];
-    assert!((5.0..15.0).contains(&az), "specific force at the start ~ +g: {az}");
+    // Specific force: the start pose is a few mm above the ground, so the first samples are near
+    // free fall; on average over the episode the accelerometer carries the weight, +g on z.
+    let az: Vec<f64> = msgs["/imu"].iter().map(|(_, m)| vec3(m, "linear_acceleration")[2]).collect();
+    assert!(az[0] < 5.0, "falling onto the feet at the start: {}", az[0]);
+    let mean = az.iter().sum::<f64>() / az.len() as f64;
+    assert!((8.5..11.0).contains(&mean), "mean specific force on z {mean}");
 }
 
 #[test]
