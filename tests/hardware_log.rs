@@ -36,14 +36,7 @@ fn collect(recipe: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
 
 /// Every episode-*.mcap in `dir`, with its bytes.
 fn logs(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut v: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
-        .collect();
-    v.sort();
-    v
+    files_with_extension(dir, "mcap")
 }
 
 #[test]

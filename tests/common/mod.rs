@@ -69,10 +69,15 @@ start = [0.3, 0.6]
 
 /// The bytes of every part file of a dataset, by file name.
 pub fn parts(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut v: Vec<_> = std::fs::read_dir(dir.join("data"))
+    files_with_extension(&dir.join("data"), "parquet")
+}
+
+/// The bytes of every `*.EXT` file in `dir`, sorted by file name.
+pub fn files_with_extension(dir: &Path, ext: &str) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
+        .filter(|p| p.extension().is_some_and(|e| e == ext))
         .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
         .collect();
     v.sort();
