@@ -206,3 +206,37 @@ fn resume_completes_missing_logs_and_never_keeps_partials() {
     let o = cassette(&args);
     assert!(!o.status.success(), "{}", stdout(&o));
 }
+
+#[test]
+fn a_killed_run_leaves_only_valid_logs_and_resumes_to_the_same_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = recipe(tmp.path(), 6, "");
+    let d = |n: &str| tmp.path().join(n);
+    let (full_logs, killed_logs) = (d("full-logs"), d("killed-logs"));
+    collect(&r, &d("full"), &["--hardware-log", full_logs.to_str().unwrap()]);
+
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cassette"))
+        .args(["--assets", assets().to_str().unwrap(), "collect", r.to_str().unwrap(), "--out", d("killed").to_str().unwrap(), "-q"])
+        .args(["--hardware-log", killed_logs.to_str().unwrap()])
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let count = |dir: &Path| std::fs::read_dir(dir).map(|d| d.filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "mcap")).count()).unwrap_or(0);
+    while count(&killed_logs) < 2 && start.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let kept = logs(&killed_logs);
+    assert!(kept.len() >= 2 && kept.len() < 6, "killed after {} logs", kept.len());
+    // Every final-named log is complete: it opens with its summary and matches the full run's.
+    let full = logs(&full_logs);
+    for (name, bytes) in &kept {
+        let info = cassette::mcap::LogReader::open(killed_logs.join(name)).unwrap().info().unwrap();
+        assert!(info.topics.len() == 5, "{name}");
+        assert!(full.iter().any(|(n, b)| n == name && b == bytes), "{name} equals the uninterrupted run's");
+    }
+    collect(&r, &d("killed"), &["--resume", "--hardware-log", killed_logs.to_str().unwrap()]);
+    assert!(logs(&killed_logs) == full, "the resumed logs equal the uninterrupted ones");
+    assert_eq!(parts(&d("killed")), parts(&d("full")));
+}
