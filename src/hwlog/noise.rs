@@ -180,7 +180,7 @@ impl NoiseModel {
             ("estimator_lag_ms", self.estimator_lag_ms),
         ];
         if let Some((field, v)) = stds.iter().find(|(_, v)| !(*v >= 0.0 && v.is_finite())) {
-            return bad(*field, format!("{v} must be a finite value ≥ 0"));
+            return bad(field, format!("{v} must be a finite value ≥ 0"));
         }
         for (field, bits) in [("motor_encoder_bits", self.motor_encoder_bits), ("joint_encoder_bits", self.joint_encoder_bits)] {
             if !(1..=32).contains(&bits) {

@@ -227,10 +227,10 @@ impl Recorder {
     /// Writes `msg` unless the transport drops it; the first write error is kept for `finish`.
     fn send<M: RosMessage>(writer: &mut LogWriter, failed: &mut Option<Error>, transport: &mut Transport, topic: &str, stamp_ns: u64, msg: &M) {
         let Some(log_time) = transport.deliver(stamp_ns) else { return };
-        if failed.is_none() {
-            if let Err(e) = writer.write(topic, M::TYPE, log_time, &msg.to_cdr()) {
-                *failed = Some(e);
-            }
+        if failed.is_none()
+            && let Err(e) = writer.write(topic, M::TYPE, log_time, &msg.to_cdr())
+        {
+            *failed = Some(e);
         }
     }
 
@@ -334,13 +334,13 @@ impl EpisodeObserver for Recorder {
             ang_body: [v[3], v[4], v[5]],
         });
         let stamp = stamp_ns(s.time);
-        if k % self.every[0] as u64 == 0 {
+        if k.is_multiple_of(self.every[0] as u64) {
             self.sample_imu(s, stamp);
         }
-        if k % self.every[1] as u64 == 0 {
+        if k.is_multiple_of(self.every[1] as u64) {
             self.sample_joints(s, stamp);
         }
-        if k % self.every[2] as u64 == 0 {
+        if k.is_multiple_of(self.every[2] as u64) {
             self.sample_estimate(s, stamp);
         }
     }

@@ -36,16 +36,18 @@ fn ctx() -> LogContext {
 
 const PLAN: EpisodePlan = EpisodePlan { episode_id: 7, command_speed: 1.0, command_turn_rate: 0.2, policy_steps: 12, push: None };
 
-/// Runs PLAN with a recorder of `noise`; returns the episode, the log summary and the messages by
-/// topic as (stamp ns, decoded value).
-fn record(noise: &NoiseModel, path: &Path) -> (crate::dataset::Episode, crate::mcap::WriteSummary, BTreeMap<String, Vec<(u64, crate::mcap::Value)>>) {
+/// Decoded messages by topic, as (header.stamp ns, value).
+type ByTopic = BTreeMap<String, Vec<(u64, crate::mcap::Value)>>;
+
+/// Runs PLAN with a recorder of `noise`; returns the episode, the log summary and the messages.
+fn record(noise: &NoiseModel, path: &Path) -> (crate::dataset::Episode, crate::mcap::WriteSummary, ByTopic) {
     let mut sim = test_sim();
     let mut rec = Recorder::create(path, noise, &ctx(), &sim, Path::new("t.toml")).unwrap();
     let Outcome::Done(ep) = run_episode_observed(&mut sim, &mut expert(), &PLAN, Layout::Apex49, Some(&mut rec as &mut dyn EpisodeObserver)) else {
         panic!("diverged")
     };
     let summary = rec.finish().unwrap();
-    let mut by_topic: BTreeMap<String, Vec<(u64, crate::mcap::Value)>> = BTreeMap::new();
+    let mut by_topic = ByTopic::new();
     for item in LogReader::open(path).unwrap().decoded() {
         let (m, v) = item.unwrap();
         let stamp = (v.get("header.stamp.sec").unwrap().as_f64().unwrap() as u64) * 1_000_000_000 + v.get("header.stamp.nanosec").unwrap().as_f64().unwrap() as u64;
