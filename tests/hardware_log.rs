@@ -198,6 +198,12 @@ fn resume_completes_missing_logs_and_never_keeps_partials() {
     let names: Vec<String> = std::fs::read_dir(&logdir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     assert!(!names.iter().any(|n| n.ends_with(".partial")), "{names:?}");
 
+    // A log rate that does not divide 2 kHz is refused before anything is written.
+    let r4 = recipe(&d("r4"), 4, "[hardware_log]\nimu_hz = 300.0\n");
+    let o = cassette(&["collect", r4.to_str().unwrap(), "--out", d("ds4").to_str().unwrap(), "-q", "--hardware-log", d("logs4").to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("hardware_log.imu_hz"), "{}", stderr(&o));
+    assert!(!d("ds4").exists(), "nothing written");
+
     // Another noise model in the same folder is refused on resume.
     let r3 = recipe(&d("r3"), 4, "[hardware_log]\ngyro_noise = 0.5\n");
     let ds = d("ds");

@@ -137,6 +137,11 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     if mode == WriteMode::Resume {
         state.check_matches(&opts.out)?;
     }
+    if let Some(h) = &opts.hardware_log {
+        // Refuse bad log rates before anything is written.
+        h.noise.validate(&opts.recipe_path)?;
+        h.noise.decimations(1.0 / sim_dt, &opts.recipe_path)?;
+    }
     let writer = DatasetWriter::create(&opts.out, spec, mode)?;
     state.write(&opts.out)?;
     let done = writer.finished_episodes();

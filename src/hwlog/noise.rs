@@ -214,6 +214,16 @@ impl NoiseModel {
         Ok(n as usize)
     }
 
+    /// Physics steps between `/imu`, `/joint_states` and `/state_estimate` messages, or an error
+    /// naming the rate that does not divide the physics rate.
+    pub fn decimations(&self, sim_hz: f64, path: &Path) -> Result<[usize; 3]> {
+        Ok([
+            Self::decimation("imu_hz", self.imu_hz, sim_hz, path)?,
+            Self::decimation("joint_states_hz", self.joint_states_hz, sim_hz, path)?,
+            Self::decimation("state_estimate_hz", self.state_estimate_hz, sim_hz, path)?,
+        ])
+    }
+
     /// The model as JSON (MCAP metadata `noise`, manifest `hardware_log.noise`).
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::to_value(self).expect("the noise model serialises")

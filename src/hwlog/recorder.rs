@@ -142,11 +142,7 @@ impl Recorder {
         noise.validate(recipe_path)?;
         let sim_dt = sim.timestep();
         let sim_hz = 1.0 / sim_dt;
-        let every = [
-            NoiseModel::decimation("imu_hz", noise.imu_hz, sim_hz, recipe_path)?,
-            NoiseModel::decimation("joint_states_hz", noise.joint_states_hz, sim_hz, recipe_path)?,
-            NoiseModel::decimation("state_estimate_hz", noise.state_estimate_hz, sim_hz, recipe_path)?,
-        ];
+        let every = noise.decimations(sim_hz, recipe_path)?;
         let mut base = Rng::for_item(ctx.seed ^ NOISE_SALT, ctx.episode);
         let (imu_rng, joint_rng, est_rng, drift_rng) = (base.fork(1), base.fork(2), base.fork(3), base.fork(4));
         let mut bias_rng = base.fork(5);
