@@ -5,6 +5,7 @@ pub mod collect;
 pub mod dataset;
 pub mod evaluate;
 pub mod error;
+pub mod hwlog;
 pub mod mcap;
 pub mod interop;
 pub mod policy;
