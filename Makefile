@@ -18,14 +18,17 @@ build: deps
 test: deps
 	$(CARGO) test --release -- --test-threads=2
 
-# The main job end to end: collect small speed-only and turn-only sets with the apex expert,
-# then inspect them.
+# The main job end to end: collect speed-only (with its hardware-style MCAP logs) and turn-only
+# with the apex expert, inspect them, then sanity-train BC, TD3 and TD3+BC on speed-only and
+# print the verdict and where the learning curves are.
 demo: build
-	$(BIN) collect collectors/speed-only.toml --out $(DEMO)/speed-only --workers $(WORKERS) --force
+	$(BIN) collect collectors/speed-only.toml --out $(DEMO)/speed-only --workers $(WORKERS) --force --hardware-log $(DEMO)/speed-only-logs
 	$(BIN) collect collectors/turn-only.toml --out $(DEMO)/turn-only --workers $(WORKERS) --force
 	$(BIN) inspect $(DEMO)/speed-only
 	$(BIN) inspect $(DEMO)/turn-only
-	@echo "demo datasets: $(DEMO)/speed-only $(DEMO)/turn-only"
+	$(BIN) log-info $(DEMO)/speed-only-logs/episode-000000.mcap
+	$(BIN) validate $(DEMO)/speed-only
+	@echo "demo datasets: $(DEMO)/speed-only $(DEMO)/turn-only; logs: $(DEMO)/speed-only-logs"
 
 # Hot-path benchmarks, each printing a ratio against its peer measured in the same run.
 # The PyTorch peer of the trainer bench is installed on demand: CASSETTE_BENCH_TORCH=1 make bench

@@ -2,7 +2,7 @@
 //! each evaluated in the simulator, then a verdict with its reasons.
 //!
 //! Verdict: **broken** when the data fails a check (NaN/inf, next_observations misaligned, actions
-//! outside the motor ranges) or BC / TD3+BC diverge; **learnable** when BC or TD3+BC reaches
+//! outside the PD-target envelope), BC diverges, or TD3+BC hits NaN/inf; **learnable** when BC or TD3+BC reaches
 //! ≥ 50 normalised score at some evaluation; **weak** otherwise. TD3 without the BC term is reported
 //! but never decides: offline TD3 is expected to overestimate Q on narrow data (the paper's point).
 use std::path::{Path, PathBuf};
@@ -186,22 +186,32 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     finish(report, started)
 }
 
-/// The verdict from the learners' scores (the data checks already passed).
+/// The verdict from the learners' scores (the data checks already passed). A NaN/inf loss in BC or
+/// TD3+BC, or any BC blow-up, is broken. A finite Q blow-up of TD3 or TD3+BC is reported but does
+/// not decide: value overestimation on small, narrow datasets is the known failure of offline
+/// TD3-style learners (the seed study saw it on every Cassie set), while BC may still learn.
 pub fn decide(scores: &[AlgoReport]) -> (Verdict, Vec<String>) {
     let mut reasons = vec![];
-    let deciding: Vec<&AlgoReport> = scores.iter().filter(|s| s.algo != Algo::Td3).collect();
-    for s in &deciding {
-        if let Some(d) = &s.divergence {
-            reasons.push(format!("{} diverged at update {}: {}", s.algo.name(), d.step, d.what));
-        }
+    let mut broken = false;
+    for s in scores {
+        let Some(d) = &s.divergence else { continue };
+        let fatal = s.algo == Algo::Bc || (s.algo == Algo::Td3Bc && d.nonfinite);
+        broken |= fatal;
+        let note = match (fatal, s.algo) {
+            (true, _) => String::new(),
+            (false, Algo::Td3) => " — offline TD3 without the BC term is expected to overestimate; not held against the data".into(),
+            (false, _) => " — Q overestimation, usual with few transitions; the verdict rests on the scores".into(),
+        };
+        reasons.push(format!("{} diverged at update {}: {}{note}", s.algo.name(), d.step, d.what));
     }
-    if let Some(d) = scores.iter().find(|s| s.algo == Algo::Td3).and_then(|s| s.divergence.as_ref()) {
-        reasons.push(format!("td3 (no BC term) diverged at update {}: {} — expected offline, not held against the data", d.step, d.what));
-    }
-    if deciding.iter().any(|s| s.divergence.is_some()) {
+    if broken {
         return (Verdict::Broken, reasons);
     }
-    let best = deciding.iter().filter_map(|s| s.best_score.map(|b| (s.algo, b))).max_by(|a, b| a.1.total_cmp(&b.1));
+    let best = scores
+        .iter()
+        .filter(|s| s.algo != Algo::Td3)
+        .filter_map(|s| s.best_score.map(|b| (s.algo, b)))
+        .max_by(|a, b| a.1.total_cmp(&b.1));
     match best {
         Some((algo, b)) if b >= LEARNABLE_SCORE => {
             reasons.insert(0, format!("{} reached {b:.1} normalised score (≥ {LEARNABLE_SCORE})", algo.name()));
@@ -238,7 +248,7 @@ mod tests {
             best_score: best,
             speed_error: None,
             fall_rate: None,
-            divergence: diverged.then(|| Divergence { step: 7, what: "critic loss is NaN".into() }),
+            divergence: diverged.then(|| Divergence { step: 7, what: "critic loss is NaN".into(), nonfinite: true }),
             policy: PathBuf::new(),
         }
     }
@@ -253,8 +263,13 @@ mod tests {
         let (v, r) = decide(&[report(Algo::Bc, Some(80.0), false), report(Algo::Td3Bc, None, true)]);
         assert_eq!(v, Verdict::Broken);
         assert!(r[0].contains("td3bc diverged at update 7"), "{r:?}");
-        let (v, r) = decide(&[report(Algo::Bc, Some(80.0), false), report(Algo::Td3, None, true)]);
-        assert_eq!(v, Verdict::Learnable, "TD3's divergence is reported, not held against the data");
-        assert!(r.iter().any(|x| x.contains("td3 (no BC term) diverged")), "{r:?}");
+        let mut blowup = report(Algo::Td3Bc, Some(5.0), true);
+        blowup.divergence.as_mut().unwrap().nonfinite = false;
+        let (v, r) = decide(&[report(Algo::Bc, Some(80.0), false), report(Algo::Td3, None, true), blowup]);
+        assert_eq!(v, Verdict::Learnable, "finite Q blow-ups are reported, not held against the data");
+        assert!(r.iter().any(|x| x.contains("td3 diverged") && x.contains("expected")), "{r:?}");
+        assert!(r.iter().any(|x| x.contains("td3bc diverged") && x.contains("overestimation")), "{r:?}");
+        let (v, _) = decide(&[report(Algo::Bc, None, true), report(Algo::Td3Bc, Some(90.0), false)]);
+        assert_eq!(v, Verdict::Broken, "a BC blow-up is broken data or a broken trainer");
     }
 }

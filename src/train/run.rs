@@ -88,6 +88,8 @@ pub struct MetricsRow {
 pub struct Divergence {
     pub step: u64,
     pub what: String,
+    /// A NaN/inf loss (numerical failure), as opposed to a finite Q blow-up (overestimation).
+    pub nonfinite: bool,
 }
 
 pub struct RunResult {
@@ -182,11 +184,11 @@ pub fn run(
         let m = learner.train_step(buffer);
         train_seconds += t0.elapsed().as_secs_f64();
         step += 1;
-        let bad = window.add(&m).or_else(|| {
-            m.q_mean.filter(|q| (*q as f64).abs() > q_limit).map(|q| format!("mean Q is {q:.3e}, beyond {q_limit:.3e}"))
+        let bad = window.add(&m).map(|w| (w, true)).or_else(|| {
+            m.q_mean.filter(|q| (*q as f64).abs() > q_limit).map(|q| (format!("mean Q is {q:.3e}, beyond {q_limit:.3e}"), false))
         });
-        if let Some(what) = bad {
-            divergence = Some(Divergence { step, what });
+        if let Some((what, nonfinite)) = bad {
+            divergence = Some(Divergence { step, what, nonfinite });
             rows.push(window.take(step, started.elapsed().as_secs_f64()));
             break;
         }
