@@ -30,6 +30,8 @@ pub enum Command {
     Import(ImportArgs),
     /// Split a dataset by episodes into two (e.g. train and held-out).
     Split(SplitArgs),
+    /// Mix datasets by weight (e.g. hardware + simulation) into a new dataset.
+    Merge(MergeArgs),
     /// List the topics of MCAP robot logs (ROS 2 CDR / JSON): types, encodings, counts, decodability.
     LogInfo(LogInfoArgs),
     /// Check or fetch the asset directory.
@@ -108,6 +110,33 @@ pub struct SplitArgs {
     pub out: Vec<PathBuf>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Dataset folders (two or more).
+    #[arg(required = true, num_args = 2..)]
+    pub datasets: Vec<PathBuf>,
+    /// One weight per dataset: its share of the output (normalised to sum 1), e.g. 0.7,0.3.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub weights: Vec<f64>,
+    /// Output dataset folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// What the weights are shares of: transitions | episodes.
+    #[arg(long, default_value = "transitions")]
+    pub by: String,
+    /// Output size in --by units (default: the largest mixture that repeats no data).
+    #[arg(long)]
+    pub size: Option<u64>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Manifest name (default: the output folder's name).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Replace an existing dataset in --out.
     #[arg(long)]
     pub force: bool,
 }

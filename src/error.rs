@@ -57,6 +57,13 @@ pub enum Error {
     #[error("{path}: hdf5: {source}")]
     Hdf5 { path: PathBuf, source: hdf5::Error },
 
+    /// Two datasets whose specs cannot be merged; `fields` lists each difference ("field: theirs vs ours").
+    #[error(
+        "{path} cannot be merged with {other}: {}; merge only datasets with the same observation layout, actions, reward terms and control rate",
+        fields.join("; ")
+    )]
+    SpecMismatch { path: PathBuf, other: PathBuf, fields: Vec<String> },
+
     #[error("{0}")]
     Other(String),
 }

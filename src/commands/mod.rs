@@ -3,6 +3,7 @@ mod assets;
 mod collect;
 mod interop;
 mod log_info;
+mod merge;
 mod inspect;
 pub mod progress;
 
@@ -15,6 +16,7 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Export(args) => interop::export(cli, args),
         Command::Import(args) => interop::import(cli, args),
         Command::Split(args) => interop::split(cli, args),
+        Command::Merge(args) => merge::run(cli, args),
         Command::LogInfo(args) => log_info::run(cli, args),
         Command::Assets(args) => assets::run(cli, args),
     }

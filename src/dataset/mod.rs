@@ -7,6 +7,7 @@ mod batch;
 pub mod deep;
 pub mod inspect;
 pub mod manifest;
+pub mod merge;
 pub mod reader;
 pub mod record;
 pub mod schema;

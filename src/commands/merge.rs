@@ -1,0 +1,34 @@
+//! merge: flags → MergeOptions → library call → summary (text, or one JSON line with --json).
+use crate::cli::{Cli, MergeArgs};
+use crate::commands::print_json;
+use anyhow::bail;
+use cassette::dataset::merge::{By, MergeOptions, merge};
+
+pub fn run(cli: &Cli, a: &MergeArgs) -> anyhow::Result<i32> {
+    if a.weights.len() != a.datasets.len() {
+        bail!("--weights has {} values for {} datasets; give one weight per dataset, e.g. --weights 0.7,0.3", a.weights.len(), a.datasets.len());
+    }
+    let by: By = a.by.parse()?;
+    let mut opts = MergeOptions::new().by(by).seed(a.seed).size(a.size).force(a.force);
+    if let Some(n) = &a.name {
+        opts = opts.name(n);
+    }
+    let inputs: Vec<_> = a.datasets.iter().cloned().zip(a.weights.iter().copied()).collect();
+    let s = merge(&inputs, &a.out, &opts)?;
+    if cli.json {
+        print_json(&s)?;
+        return Ok(0);
+    }
+    println!("merged {} episodes ({} transitions) into {}", s.episodes, s.transitions, s.out.display());
+    for i in &s.inputs {
+        let cut = if i.truncated_episodes > 0 { format!(", {} cut short", i.truncated_episodes) } else { String::new() };
+        println!(
+            "  {}: {} episodes, {} transitions{cut}; share {:.2}% (asked {:.2}%)",
+            i.path.display(), i.episodes, i.transitions, 100.0 * i.share, 100.0 * i.weight
+        );
+    }
+    for n in &s.notes {
+        println!("note: {n}");
+    }
+    Ok(0)
+}
