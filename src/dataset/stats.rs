@@ -81,6 +81,29 @@ impl Accum {
         }
     }
 
+    /// Folds `o` (gathered over later rows) into `self` (Chan et al.'s pairwise update), so per-episode
+    /// accumulators built on several threads combine, in episode order, to the same bits every time.
+    fn merge(&mut self, o: &Accum) {
+        for d in 0..self.n.len() {
+            let (na, nb) = (self.n[d], o.n[d]);
+            if nb == 0 {
+                continue;
+            }
+            if na == 0 {
+                (self.n[d], self.mean[d], self.m2[d]) = (nb, o.mean[d], o.m2[d]);
+            } else {
+                let n = (na + nb) as f64;
+                let delta = o.mean[d] - self.mean[d];
+                self.mean[d] += delta * nb as f64 / n;
+                self.m2[d] += o.m2[d] + delta * delta * (na as f64 * nb as f64 / n);
+                self.n[d] = na + nb;
+            }
+            self.min[d] = self.min[d].min(o.min[d]);
+            self.max[d] = self.max[d].max(o.max[d]);
+        }
+        self.nonfinite += o.nonfinite;
+    }
+
     fn get(&self, d: usize) -> (f64, f64, f64, f64) {
         if self.n[d] == 0 {
             return (0.0, 0.0, 0.0, 0.0);
@@ -139,6 +162,25 @@ impl StatsAccum {
         self.command_turn_rate.add(&ep.command_turn_rate);
     }
 
+    /// Folds in an accumulator of the same spec gathered over later episodes.
+    pub fn merge(&mut self, o: &StatsAccum) {
+        self.observations.merge(&o.observations);
+        self.actions.merge(&o.actions);
+        self.rewards.merge(&o.rewards);
+        for ((_, a), (_, b)) in self.terms.iter_mut().zip(&o.terms) {
+            a.merge(b);
+        }
+        self.command_speed.merge(&o.command_speed);
+        self.command_turn_rate.merge(&o.command_turn_rate);
+    }
+
+    /// The stats of one episode, to be merged in episode order.
+    pub fn of_episode(spec: &DatasetSpec, ep: &Episode) -> Self {
+        let mut a = StatsAccum::new(spec);
+        a.add(ep);
+        a
+    }
+
     pub fn finish(&self) -> Stats {
         Stats {
             observations: self.observations.vector(),
@@ -167,5 +209,23 @@ mod tests {
         assert_eq!((v.min.clone(), v.max.clone()), (vec![1.0, 10.0], vec![4.0, 30.0]));
         assert_eq!(v.nonfinite, 2);
         assert_eq!(Accum::new(1).scalar(), ScalarStats::default());
+    }
+
+    #[test]
+    fn merged_halves_match_one_pass() {
+        let xs: Vec<f32> = (0..101).map(|i| ((i * 37 % 17) as f32 - 8.0) * 0.37 + 100.0).collect();
+        let mut whole = Accum::new(1);
+        whole.add(&xs);
+        let mut a = Accum::new(1);
+        a.add(&xs[..40]);
+        let mut b = Accum::new(1);
+        b.add(&xs[40..]);
+        b.add(&[f32::NAN]);
+        let mut empty = Accum::new(1);
+        empty.merge(&a);
+        empty.merge(&b);
+        let (w, m) = (whole.scalar(), empty.scalar());
+        assert!((w.mean - m.mean).abs() < 1e-12 && (w.std - m.std).abs() < 1e-12, "{w:?} {m:?}");
+        assert_eq!((w.min, w.max, m.nonfinite), (m.min, m.max, 1));
     }
 }

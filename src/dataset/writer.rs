@@ -86,6 +86,17 @@ pub struct DatasetWriter {
     damaged: Vec<DamagedPart>,
     /// Ids written (or being written) by this writer, so two calls never race on one file.
     claimed: Mutex<BTreeSet<u64>>,
+    /// What `finish` needs of each part this writer wrote, so it need not read them back.
+    written: Mutex<BTreeMap<u64, Written>>,
+}
+
+/// A part written by this writer: its manifest entry, counts and stats.
+#[derive(Debug)]
+struct Written {
+    entry: EpisodeEntry,
+    perturbed: u64,
+    bytes: u64,
+    stats: StatsAccum,
 }
 
 impl DatasetWriter {
@@ -123,6 +134,7 @@ impl DatasetWriter {
             finished,
             damaged,
             claimed: Mutex::new(BTreeSet::new()),
+            written: Mutex::new(BTreeMap::new()),
         })
     }
 
@@ -182,6 +194,15 @@ impl DatasetWriter {
             let file = w.into_inner().map_err(pq)?.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
             let bytes = file.metadata().at(&tmp)?.len();
             fs::rename(&tmp, path).at(path)?;
+            let rel = format!("{DATA_DIR}/{}", path.file_name().and_then(|n| n.to_str()).unwrap_or_default());
+            let (terminal, timeout) = (ep.terminals.last() == Some(&true), ep.timeouts.last() == Some(&true));
+            let written = Written {
+                entry: EpisodeEntry { episode_id: ep.episode_id, part: rel, rows: ep.len() as u64, terminal, timeout },
+                perturbed: ep.perturbed.iter().filter(|&&p| p).count() as u64,
+                bytes,
+                stats: StatsAccum::of_episode(&self.spec, ep),
+            };
+            self.written.lock().unwrap_or_else(|p| p.into_inner()).insert(ep.episode_id, written);
             Ok(PartSummary { episode_id: ep.episode_id, rows: ep.len(), bytes })
         })();
         if res.is_err() {
@@ -190,30 +211,15 @@ impl DatasetWriter {
         res
     }
 
-    /// Reads every part on disk (from this run and earlier ones) one at a time, counts episodes and
-    /// transitions, gathers stats, and writes `manifest.json` atomically.
+    /// Counts episodes and transitions, gathers stats, and writes `manifest.json` atomically. When
+    /// every part on disk was written by this writer, that comes from what it recorded while writing;
+    /// otherwise (resume, shards) every part is read back once. Stats are merged per episode in id
+    /// order either way, so both give the same bits.
     pub fn finish(self, meta: ManifestMeta) -> Result<Manifest> {
-        let mut counts = Counts::default();
-        let mut stats = StatsAccum::new(&self.spec);
-        let mut seen: BTreeMap<u64, String> = BTreeMap::new();
-        let mut episodes = Vec::new();
-        for part in list_parts(&self.dir)? {
-            let rel = format!("{DATA_DIR}/{}", part.file_name().and_then(|n| n.to_str()).unwrap_or_default());
-            for ep in read_part(&part, &self.spec)? {
-                if let Some(first) = seen.insert(ep.episode_id, rel.clone()) {
-                    return Err(Error::invalid(&part, "episode_id", format!("episode {} is also in {first}", ep.episode_id)));
-                }
-                let (terminal, timeout) = (ep.terminals.last() == Some(&true), ep.timeouts.last() == Some(&true));
-                counts.episodes += 1;
-                counts.transitions += ep.len() as u64;
-                counts.terminals += u64::from(terminal);
-                counts.timeouts += u64::from(timeout);
-                counts.perturbed += ep.perturbed.iter().filter(|&&p| p).count() as u64;
-                stats.add(&ep);
-                episodes.push(EpisodeEntry { episode_id: ep.episode_id, part: rel.clone(), rows: ep.len() as u64, terminal, timeout });
-            }
-            counts.bytes += fs::metadata(&part).at(&part)?.len();
-        }
+        let parts = list_parts(&self.dir)?;
+        let written = std::mem::take(&mut *self.written.lock().unwrap_or_else(|p| p.into_inner()));
+        let ours = parts.len() == written.len() && parts.iter().all(|p| part_number(p).is_some_and(|id| written.contains_key(&id)));
+        let (counts, stats, episodes) = if ours { Self::tally_written(&self.spec, written) } else { self.tally_parts(&parts)? };
         let manifest = Manifest {
             schema_version: SCHEMA_VERSION,
             name: meta.name,
@@ -233,6 +239,49 @@ impl DatasetWriter {
         };
         manifest.write(&self.dir)?;
         Ok(manifest)
+    }
+
+    fn tally_written(spec: &DatasetSpec, written: BTreeMap<u64, Written>) -> (Counts, StatsAccum, Vec<EpisodeEntry>) {
+        let mut counts = Counts::default();
+        let mut stats = StatsAccum::new(spec);
+        let mut episodes = Vec::with_capacity(written.len());
+        for (_, w) in written {
+            counts.episodes += 1;
+            counts.transitions += w.entry.rows;
+            counts.terminals += u64::from(w.entry.terminal);
+            counts.timeouts += u64::from(w.entry.timeout);
+            counts.perturbed += w.perturbed;
+            counts.bytes += w.bytes;
+            stats.merge(&w.stats);
+            episodes.push(w.entry);
+        }
+        (counts, stats, episodes)
+    }
+
+    /// Reads every part on disk (from this run and earlier ones) one at a time.
+    fn tally_parts(&self, parts: &[PathBuf]) -> Result<(Counts, StatsAccum, Vec<EpisodeEntry>)> {
+        let mut counts = Counts::default();
+        let mut stats = StatsAccum::new(&self.spec);
+        let mut seen: BTreeMap<u64, String> = BTreeMap::new();
+        let mut episodes = Vec::new();
+        for part in parts {
+            let rel = format!("{DATA_DIR}/{}", part.file_name().and_then(|n| n.to_str()).unwrap_or_default());
+            for ep in read_part(part, &self.spec)? {
+                if let Some(first) = seen.insert(ep.episode_id, rel.clone()) {
+                    return Err(Error::invalid(part, "episode_id", format!("episode {} is also in {first}", ep.episode_id)));
+                }
+                let (terminal, timeout) = (ep.terminals.last() == Some(&true), ep.timeouts.last() == Some(&true));
+                counts.episodes += 1;
+                counts.transitions += ep.len() as u64;
+                counts.terminals += u64::from(terminal);
+                counts.timeouts += u64::from(timeout);
+                counts.perturbed += ep.perturbed.iter().filter(|&&p| p).count() as u64;
+                stats.merge(&StatsAccum::of_episode(&self.spec, &ep));
+                episodes.push(EpisodeEntry { episode_id: ep.episode_id, part: rel.clone(), rows: ep.len() as u64, terminal, timeout });
+            }
+            counts.bytes += fs::metadata(part).at(part)?.len();
+        }
+        Ok((counts, stats, episodes))
     }
 }
 
@@ -413,6 +462,27 @@ mod tests {
         let err = DatasetWriter::create(other.path(), spec, WriteMode::Force).unwrap_err();
         assert!(err.to_string().contains("refusing"), "{err}");
         assert!(other.path().join("notes.txt").exists());
+    }
+
+    #[test]
+    fn finish_from_records_equals_finish_from_reading_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let spec = synthetic_spec(8, 3, true);
+        let w = DatasetWriter::create(dir.path(), spec.clone(), WriteMode::New).unwrap();
+        let eps = episodes(&spec, 0..6);
+        std::thread::scope(|s| {
+            for half in eps.chunks(3) {
+                let w = &w;
+                s.spawn(move || half.iter().for_each(|ep| assert!(w.write_episode(ep).unwrap().rows > 0)));
+            }
+        });
+        let fast = w.finish(meta()).unwrap();
+        // Resuming with every part complete writes nothing, so finish reads every part back.
+        let w = DatasetWriter::create(dir.path(), spec, WriteMode::Resume).unwrap();
+        assert_eq!(w.finished_episodes().len(), 6);
+        let slow = w.finish(meta()).unwrap();
+        assert_eq!((&fast.counts, &fast.stats, &fast.episodes), (&slow.counts, &slow.stats, &slow.episodes));
+        assert_eq!(fast.counts.transitions, (0..6).map(|id| 20 + 7 * id).sum::<u64>());
     }
 
     #[test]

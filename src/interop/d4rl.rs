@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 
 use hdf5::{File, Group};
 
-use super::h5::{self, Appender};
+use super::gz::ChunkPool;
+use super::h5::{self, Appender, Column};
 use super::infos::{self, InfoAppenders};
 use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
 use crate::dataset::record::{DatasetSpec, Episode};
@@ -53,13 +54,16 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         let z = Some(opts.gzip_level);
         let root: &Group = &file;
         let (od, ad) = (spec.obs_dim(), spec.act_dim());
+        // Datasets are sized from the manifest up front, so every chunk is written once, whole.
+        let n = ds.manifest.counts.transitions as usize;
+        let pool = ChunkPool::new(z, &tmp);
         let mut c = Columns {
-            obs: Appender::new(root, "observations", Some(od), z, &tmp)?,
-            act: Appender::new(root, "actions", Some(ad), z, &tmp)?,
-            next: Appender::new(root, "next_observations", Some(od), z, &tmp)?,
-            rew: Appender::new(root, "rewards", None, z, &tmp)?,
-            term: Appender::new(root, "terminals", None, z, &tmp)?,
-            tout: Appender::new(root, "timeouts", None, z, &tmp)?,
+            obs: Appender::new(root, "observations", Some(od), n, z, &pool, &tmp)?,
+            act: Appender::new(root, "actions", Some(ad), n, z, &pool, &tmp)?,
+            next: Appender::new(root, "next_observations", Some(od), n, z, &pool, &tmp)?,
+            rew: Appender::new(root, "rewards", None, n, z, &pool, &tmp)?,
+            term: Appender::new(root, "terminals", None, n, z, &pool, &tmp)?,
+            tout: Appender::new(root, "timeouts", None, n, z, &pool, &tmp)?,
         };
         let infos_group = file.create_group("infos").map_err(|e| Error::hdf5(&tmp, e))?;
         let mut infos: Option<InfoAppenders> = None;
@@ -72,7 +76,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
             c.term.push(&ep.terminals)?;
             c.tout.push(&ep.timeouts)?;
             if infos.is_none() {
-                infos = Some(InfoAppenders::new(&infos_group, spec, &ep, opts.gzip_level, &tmp)?);
+                infos = Some(InfoAppenders::new(&infos_group, spec, &ep, n, z, &pool, &tmp)?);
             }
             if let Some(i) = infos.as_mut() {
                 i.push(spec, &ep)?;
@@ -89,6 +93,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         if let Some(i) = infos {
             i.finish()?;
         }
+        pool.finish()?;
         write_metadata(&file, &ds, &tmp)?;
         file.flush().map_err(|e| Error::hdf5(&tmp, e))?;
     }
@@ -152,10 +157,10 @@ pub fn spans(terminals: &[bool], timeouts: Option<&[bool]>, mut boundary: impl F
 /// (`episodes()`), one at a time. Memory: the flag columns (one byte per row) and one episode.
 pub struct D4rlReader {
     file: PathBuf,
-    obs: hdf5::Dataset,
-    act: hdf5::Dataset,
-    rew: hdf5::Dataset,
-    next: Option<hdf5::Dataset>,
+    obs: Column<f32>,
+    act: Column<f32>,
+    rew: Column<f32>,
+    next: Option<Column<f32>>,
     infos: infos::InfoSet,
     source: crate::dataset::Source,
     pub spec: DatasetSpec,
@@ -230,10 +235,10 @@ impl D4rlReader {
         }
         Ok(D4rlReader {
             file: file.to_path_buf(),
-            obs,
-            act,
-            rew,
-            next,
+            obs: Column::new(obs),
+            act: Column::new(act),
+            rew: Column::new(rew),
+            next: next.map(Column::new),
             infos: infos::InfoSet::open(infos.as_ref(), "infos", &spec),
             source: opts.source,
             spec,
@@ -248,13 +253,13 @@ impl D4rlReader {
     /// Reads episode `i` (of `spans`).
     pub fn episode(&self, i: usize) -> Result<Episode> {
         let (s, f, od) = (self.spans[i], &self.file, self.spec.obs_dim());
-        let o = h5::read_rows::<f32>(&self.obs, s.start, s.end, "observations", f)?;
+        let o = self.obs.rows(s.start, s.end, "observations", f)?;
         let nx = match &self.next {
-            Some(d) => h5::read_rows::<f32>(d, s.start, s.end, "next_observations", f)?,
+            Some(d) => d.rows(s.start, s.end, "next_observations", f)?,
             None => shifted(&o, od),
         };
-        let a = h5::read_rows::<f32>(&self.act, s.start, s.end, "actions", f)?;
-        let r = h5::read_rows::<f32>(&self.rew, s.start, s.end, "rewards", f)?;
+        let a = self.act.rows(s.start, s.end, "actions", f)?;
+        let r = self.rew.rows(s.start, s.end, "rewards", f)?;
         let x = self.infos.read(s.start, s.end, &self.spec, f)?;
         Ok(infos::assemble(&self.spec, i as u64, self.source, o, nx, a, r, s.terminal, x))
     }

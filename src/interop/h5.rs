@@ -1,96 +1,46 @@
-//! Small HDF5 helpers shared by the D4RL and Minari code: chunk-aligned appends into resizable,
-//! gzip-compressed datasets (memory: one chunk per column), row-range reads, tolerant flag reads,
-//! and string/number metadata.
-use std::path::{Path, PathBuf};
+//! Small HDF5 helpers shared by the D4RL and Minari code: appends of whole chunks (`gz::Appender`),
+//! row-range reads (`Column`, fast path in `gz`), tolerant flag reads, and string/number metadata.
+use std::cell::RefCell;
+use std::path::Path;
 
 use hdf5::types::{TypeDescriptor, VarLenUnicode};
 use hdf5::{Dataset, Group, H5Type};
 use ndarray::{ArrayView1, ArrayView2};
 
+use super::gz::{ChunkReader, Plain};
 use crate::error::{Error, Result};
 
-/// Target bytes per chunk: big enough for gzip to work well, small enough for HDF5's 1 MiB chunk cache.
-const CHUNK_BYTES: usize = 256 * 1024;
+pub(crate) use super::gz::{Appender, chunk_rows};
 
-/// Rows per chunk for rows of `row_bytes` bytes.
-pub fn chunk_rows(row_bytes: usize) -> usize {
-    (CHUNK_BYTES / row_bytes.max(1)).clamp(256, 65_536)
+/// A dataset read by row ranges: through `gz::ChunkReader` (stored chunks inflated by cassette) when
+/// its layout allows, else through HDF5. Episodes are read in order, so each chunk is inflated once.
+pub(crate) struct Column<T: Plain> {
+    pub ds: Dataset,
+    fast: RefCell<Option<ChunkReader<T>>>,
 }
 
-/// A growing `(N,)` or `(N, width)` dataset. Rows are buffered until a whole chunk is ready, so every
-/// chunk is compressed exactly once (appending partial chunks would make HDF5 re-read and re-compress them).
-pub struct Appender<T: H5Type + Copy> {
-    ds: Dataset,
-    width: Option<usize>,
-    chunk: usize,
-    buf: Vec<T>,
-    rows: usize,
-    path: PathBuf,
+impl<T: Plain> Column<T> {
+    pub fn new(ds: Dataset) -> Self {
+        let fast = RefCell::new(ChunkReader::open(&ds));
+        Column { ds, fast }
+    }
+
+    /// Rows `start..end`, flat. Numeric types convert on the HDF5 path (e.g. f64 rewards to f32).
+    pub fn rows(&self, start: usize, end: usize, key: &str, path: &Path) -> Result<Vec<T>> {
+        if let Some(v) = self.fast.borrow_mut().as_mut().and_then(|r| r.read(start, end)) {
+            return Ok(v);
+        }
+        read_rows(&self.ds, start, end, key, path)
+    }
 }
 
-impl<T: H5Type + Copy> Appender<T> {
-    /// `width` None makes a 1-D dataset. `gzip` None writes it uncompressed.
-    pub fn new(group: &Group, name: &str, width: Option<usize>, gzip: Option<u8>, path: &Path) -> Result<Self> {
-        let w = width.unwrap_or(1);
-        let chunk = chunk_rows(w * size_of::<T>());
-        let h5 = |e| Error::hdf5(path, e);
-        let b = group.new_dataset::<T>();
-        let b = match gzip {
-            Some(level) => b.deflate(level),
-            None => b,
-        };
-        let ds = match width {
-            None => b.chunk(chunk).shape(0..).create(name),
-            Some(w) => b.chunk((chunk, w)).shape((0.., w)).create(name),
+impl Column<bool> {
+    /// Flags stored as bool, any integer or float (nonzero = true).
+    pub fn flags(&self, start: usize, end: usize, key: &str, path: &Path) -> Result<Vec<bool>> {
+        if let Some(v) = self.fast.borrow_mut().as_mut().and_then(|r| r.read(start, end)) {
+            return Ok(v);
         }
-        .map_err(h5)?;
-        Ok(Appender { ds, width, chunk, buf: Vec::with_capacity(chunk * w), rows: 0, path: path.to_path_buf() })
-    }
-
-    /// Appends rows (flat, row-major). Whole chunks go to disk at once.
-    pub fn push(&mut self, flat: &[T]) -> Result<()> {
-        let w = self.width.unwrap_or(1);
-        let mut rest = flat;
-        while !rest.is_empty() {
-            let room = self.chunk * w - self.buf.len();
-            let (now, later) = rest.split_at(room.min(rest.len()));
-            self.buf.extend_from_slice(now);
-            rest = later;
-            if self.buf.len() == self.chunk * w {
-                self.flush()?;
-            }
-        }
-        Ok(())
-    }
-
-    fn flush(&mut self) -> Result<()> {
-        let w = self.width.unwrap_or(1);
-        let n = self.buf.len() / w;
-        if n == 0 {
-            return Ok(());
-        }
-        let h5 = |e| Error::hdf5(&self.path, e);
-        let (start, end) = (self.rows, self.rows + n);
-        match self.width {
-            None => {
-                self.ds.resize(end).map_err(h5)?;
-                self.ds.write_slice(ArrayView1::from(&self.buf[..]), start..end).map_err(h5)?;
-            }
-            Some(w) => {
-                self.ds.resize((end, w)).map_err(h5)?;
-                let view = ArrayView2::from_shape((n, w), &self.buf[..]).map_err(|e| Error::Other(e.to_string()))?;
-                self.ds.write_slice(view, (start..end, ..)).map_err(h5)?;
-            }
-        }
-        self.rows = end;
-        self.buf.clear();
-        Ok(())
-    }
-
-    /// Writes the last partial chunk; returns the row count.
-    pub fn finish(mut self) -> Result<usize> {
-        self.flush()?;
-        Ok(self.rows)
+        read_flags(&self.ds, start, end, key, path)
     }
 }
 

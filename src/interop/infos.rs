@@ -4,9 +4,10 @@
 //! import reads them back so a round trip loses nothing.
 use std::path::Path;
 
-use hdf5::{Dataset, Group};
+use hdf5::Group;
 
-use super::h5::{Appender, read_flags, read_rows, write_array};
+use super::gz::ChunkPool;
+use super::h5::{Appender, Column, write_array};
 use crate::dataset::record::{DatasetSpec, Episode, Source};
 use crate::error::{Error, Result};
 
@@ -79,17 +80,18 @@ enum AnyAppender {
 pub(crate) struct InfoAppenders(Vec<AnyAppender>);
 
 impl InfoAppenders {
-    pub fn new(infos: &Group, spec: &DatasetSpec, first: &Episode, gzip: u8, path: &Path) -> Result<Self> {
+    /// Datasets of `total` rows, deflated at `gzip` by `pool`.
+    pub fn new(infos: &Group, spec: &DatasetSpec, first: &Episode, total: usize, gzip: Option<u8>, pool: &ChunkPool, path: &Path) -> Result<Self> {
         let mut out = Vec::new();
         for c in columns(spec, first) {
             let (g, leaf) = parent_of(infos, &c.name, path)?;
-            let z = Some(gzip);
+            let (n, z, w) = (total, gzip, c.width);
             out.push(match c.values {
-                Values::F32(_) => AnyAppender::F32(Appender::new(&g, leaf, c.width, z, path)?),
-                Values::F64(_) => AnyAppender::F64(Appender::new(&g, leaf, c.width, z, path)?),
-                Values::Bool(_) => AnyAppender::Bool(Appender::new(&g, leaf, c.width, z, path)?),
-                Values::U64(_) => AnyAppender::U64(Appender::new(&g, leaf, c.width, z, path)?),
-                Values::U8(_) => AnyAppender::U8(Appender::new(&g, leaf, c.width, z, path)?),
+                Values::F32(_) => AnyAppender::F32(Appender::new(&g, leaf, w, n, z, pool, path)?),
+                Values::F64(_) => AnyAppender::F64(Appender::new(&g, leaf, w, n, z, pool, path)?),
+                Values::Bool(_) => AnyAppender::Bool(Appender::new(&g, leaf, w, n, z, pool, path)?),
+                Values::U64(_) => AnyAppender::U64(Appender::new(&g, leaf, w, n, z, pool, path)?),
+                Values::U8(_) => AnyAppender::U8(Appender::new(&g, leaf, w, n, z, pool, path)?),
             });
         }
         Ok(InfoAppenders(out))
@@ -156,16 +158,16 @@ pub(crate) struct Extras {
 /// reading episode after episode through the same handles decompresses each chunk once.
 pub(crate) struct InfoSet {
     prefix: String,
-    episode_id: Option<Dataset>,
-    source: Option<Dataset>,
-    time: Option<Dataset>,
-    command_speed: Option<Dataset>,
-    command_turn_rate: Option<Dataset>,
-    perturbed: Option<Dataset>,
-    qpos: Option<Dataset>,
-    qvel: Option<Dataset>,
+    episode_id: Option<Column<u64>>,
+    source: Option<Column<u8>>,
+    time: Option<Column<f64>>,
+    command_speed: Option<Column<f32>>,
+    command_turn_rate: Option<Column<f32>>,
+    perturbed: Option<Column<bool>>,
+    qpos: Option<Column<f64>>,
+    qvel: Option<Column<f64>>,
     /// Only when the file has a column for every term of the spec.
-    reward_terms: Option<Vec<Dataset>>,
+    reward_terms: Option<Vec<Column<f32>>>,
 }
 
 impl InfoSet {
@@ -175,17 +177,17 @@ impl InfoSet {
         let reward_terms = infos
             .filter(|g| g.link_exists("reward_terms"))
             .and_then(|g| g.group("reward_terms").ok())
-            .and_then(|t| spec.reward_terms.iter().map(|n| t.dataset(n).ok()).collect::<Option<Vec<_>>>());
+            .and_then(|t| spec.reward_terms.iter().map(|n| t.dataset(n).ok().map(Column::new)).collect::<Option<Vec<_>>>());
         InfoSet {
             prefix: prefix.to_string(),
-            episode_id: ds("episode_id"),
-            source: ds("source"),
-            time: ds("time"),
-            command_speed: ds("command_speed"),
-            command_turn_rate: ds("command_turn_rate"),
-            perturbed: ds("perturbed"),
-            qpos: spec.qpos_dim.and_then(|_| ds("qpos")),
-            qvel: spec.qvel_dim.and_then(|_| ds("qvel")),
+            episode_id: ds("episode_id").map(Column::new),
+            source: ds("source").map(Column::new),
+            time: ds("time").map(Column::new),
+            command_speed: ds("command_speed").map(Column::new),
+            command_turn_rate: ds("command_turn_rate").map(Column::new),
+            perturbed: ds("perturbed").map(Column::new),
+            qpos: spec.qpos_dim.and_then(|_| ds("qpos")).map(Column::new),
+            qvel: spec.qvel_dim.and_then(|_| ds("qvel")).map(Column::new),
             reward_terms,
         }
     }
@@ -193,23 +195,23 @@ impl InfoSet {
     /// Reads rows `start..end` of every info column present.
     pub fn read(&self, start: usize, end: usize, spec: &DatasetSpec, path: &Path) -> Result<Extras> {
         let key = |k: &str| format!("{}/{k}", self.prefix);
-        let f32s = |d: &Option<Dataset>, k: &str| d.as_ref().map(|d| read_rows::<f32>(d, start, end, &key(k), path)).transpose();
-        let f64s = |d: &Option<Dataset>, k: &str| d.as_ref().map(|d| read_rows::<f64>(d, start, end, &key(k), path)).transpose();
-        let first = |d: &Option<Dataset>, k: &str| -> Result<Option<u64>> {
-            Ok(d.as_ref().map(|d| read_rows::<u64>(d, start, start + 1, &key(k), path)).transpose()?.and_then(|v| v.first().copied()))
+        let f32s = |d: &Option<Column<f32>>, k: &str| d.as_ref().map(|d| d.rows(start, end, &key(k), path)).transpose();
+        let f64s = |d: &Option<Column<f64>>, k: &str| d.as_ref().map(|d| d.rows(start, end, &key(k), path)).transpose();
+        let first = |d: &Option<Column<u64>>, k: &str| -> Result<Option<u64>> {
+            Ok(d.as_ref().map(|d| d.rows(start, start + 1, &key(k), path)).transpose()?.and_then(|v| v.first().copied()))
         };
         let reward_terms = match &self.reward_terms {
             Some(cols) => Some(
                 cols.iter()
                     .zip(&spec.reward_terms)
-                    .map(|(d, n)| read_rows::<f32>(d, start, end, &key(&format!("reward_terms/{n}")), path))
+                    .map(|(d, n)| d.rows(start, end, &key(&format!("reward_terms/{n}")), path))
                     .collect::<Result<Vec<_>>>()?,
             ),
             None => None,
         };
         Ok(Extras {
             episode_id: first(&self.episode_id, "episode_id")?,
-            source: match first(&self.source, "source")? {
+            source: match self.source.as_ref().map(|d| d.rows(start, start + 1, &key("source"), path)).transpose()?.and_then(|v| v.first().copied()) {
                 Some(1) => Some(Source::Sim),
                 Some(2) => Some(Source::Hardware),
                 _ => None,
@@ -217,7 +219,7 @@ impl InfoSet {
             time: f64s(&self.time, "time")?,
             command_speed: f32s(&self.command_speed, "command_speed")?,
             command_turn_rate: f32s(&self.command_turn_rate, "command_turn_rate")?,
-            perturbed: self.perturbed.as_ref().map(|d| read_flags(d, start, end, &key("perturbed"), path)).transpose()?,
+            perturbed: self.perturbed.as_ref().map(|d| d.flags(start, end, &key("perturbed"), path)).transpose()?,
             qpos: f64s(&self.qpos, "qpos")?,
             qvel: f64s(&self.qvel, "qvel")?,
             reward_terms,

@@ -27,6 +27,7 @@ use crate::dataset::{Dataset, DatasetWriter, ManifestMeta, SCHEMA_VERSION, Write
 use crate::error::{Error, Result};
 
 pub mod d4rl;
+mod gz;
 mod h5;
 mod infos;
 mod pq;

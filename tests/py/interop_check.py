@@ -174,29 +174,33 @@ def write_d4rl(out, variant):
 
 
 def bench_h5py(path, reps):
-    """Writes and reads the D4RL arrays of `path` with h5py (gzip 4, same as cassette), best of `reps`."""
+    """Writes and reads the D4RL arrays of `path` with h5py: gzip level 4 and the same chunk shapes as
+    the file (so both sides compress the same chunks), `reps` times; returns every time."""
     import h5py
 
+    arrays, chunks = {}, {}
     with h5py.File(path, "r") as f:
-        arrays = {k: f[k][:] for k in ["observations", "actions", "next_observations", "rewards", "terminals", "timeouts"]}
         def grab(name, obj):
-            if isinstance(obj, h5py.Dataset):
-                arrays["infos/" + name] = obj[:]
-        f["infos"].visititems(grab)
+            if isinstance(obj, h5py.Dataset) and not name.startswith("metadata/"):
+                arrays[name] = obj[:]
+                chunks[name] = obj.chunks
+        f.visititems(grab)
     out = path + ".h5py.hdf5"
-    best_w, best_r = float("inf"), float("inf")
+    writes, reads = [], []
     for _ in range(reps):
         t = time.perf_counter()
         with h5py.File(out, "w") as f:
             for k, v in arrays.items():
-                f.create_dataset(k, data=v, compression="gzip", compression_opts=4, chunks=True)
-        best_w = min(best_w, time.perf_counter() - t)
+                # Resizable like cassette's datasets (which also lets a chunk exceed a short array).
+                f.create_dataset(k, data=v, compression="gzip", compression_opts=4, chunks=chunks[k], maxshape=(None,) + v.shape[1:])
+        writes.append(time.perf_counter() - t)
         t = time.perf_counter()
         with h5py.File(out, "r") as f:
             total = sum(f[k][:].nbytes for k in arrays)
-        best_r = min(best_r, time.perf_counter() - t)
+        reads.append(time.perf_counter() - t)
+    size = os.path.getsize(out)
     os.remove(out)
-    return {"write_s": best_w, "read_s": best_r, "bytes": int(total), "rows": int(arrays["rewards"].shape[0])}
+    return {"write_s": writes, "read_s": reads, "bytes": int(total), "file_bytes": size, "rows": int(arrays["rewards"].shape[0])}
 
 
 if __name__ == "__main__":
