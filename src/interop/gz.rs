@@ -404,4 +404,23 @@ mod tests {
         // Another element type is not read this way.
         assert!(ChunkReader::<f64>::open(&x).is_none());
     }
+
+    #[test]
+    fn other_filter_pipelines_and_unwritten_chunks_fall_back_to_hdf5() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.hdf5");
+        let vals: Vec<f32> = (0..3000).map(|i| i as f32).collect();
+        let f = hdf5::File::create(&path).unwrap();
+        let view = ndarray::ArrayView2::from_shape((1000, 3), &vals[..]).unwrap();
+        let shuffled = f.new_dataset::<f32>().shuffle().deflate(4).chunk((256, 3)).shape((1000, 3)).create("s").unwrap();
+        shuffled.write(view).unwrap();
+        assert!(ChunkReader::<f32>::open(&shuffled).is_none());
+        let col = super::super::h5::Column::<f32>::new(shuffled);
+        assert_eq!(col.rows(10, 20, "s", &path).unwrap(), vals[30..60]);
+        // Chunks never written read as HDF5's fill value (0) through the fallback.
+        let sparse = f.new_dataset::<f32>().deflate(4).chunk(100).shape(1000).create("z").unwrap();
+        sparse.write_slice(ndarray::ArrayView1::from(&vals[..100]), 0..100).unwrap();
+        let col = super::super::h5::Column::<f32>::new(sparse);
+        assert_eq!(col.rows(50, 150, "z", &path).unwrap(), [&vals[50..100], &[0.0; 50][..]].concat());
+    }
 }
