@@ -12,7 +12,7 @@ use arrow::datatypes::{Schema, SchemaRef};
 use parquet::arrow::{ArrowWriter, ProjectionMask};
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
-use parquet::file::properties::WriterProperties;
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
 use serde::Serialize;
 
@@ -314,6 +314,9 @@ fn writer_setup(dir: &Path, spec: &DatasetSpec, opts: ParquetOptions) -> Result<
         // Dictionaries do not help float columns; they do for the repeated `source` string.
         .set_dictionary_enabled(false)
         .set_column_dictionary_enabled(ColumnPath::from(col::SOURCE), true)
+        // Min/max per column chunk is what readers prune by; per-page statistics over every list
+        // element cost encoding time and buy nothing for whole-episode reads.
+        .set_statistics_enabled(EnabledStatistics::Chunk)
         .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()))
         .build();
     Ok((schema, props))
