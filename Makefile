@@ -34,6 +34,7 @@ bench: build
 	$(CARGO) bench --bench dataset
 	$(CARGO) bench --bench train_updates
 	$(CARGO) bench --bench hdf5
+	$(CARGO) bench --bench convert
 
 clean-demo:
 	rm -rf $(DEMO)

@@ -32,8 +32,35 @@ pub enum Command {
     Split(SplitArgs),
     /// List the topics of MCAP robot logs (ROS 2 CDR / JSON): types, encodings, counts, decodability.
     LogInfo(LogInfoArgs),
+    /// Convert robot logs (MCAP) into a dataset: resample, estimate, relabel rewards, segment.
+    Convert(ConvertArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ConvertArgs {
+    /// MCAP files, one or more episodes each.
+    #[arg(required = true)]
+    pub logs: Vec<PathBuf>,
+    /// Converter recipe, e.g. converters/cassie-ros2.toml.
+    #[arg(long)]
+    pub recipe: PathBuf,
+    /// Output dataset folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Continue an interrupted run, keeping the files it finished.
+    #[arg(long, conflicts_with = "force")]
+    pub resume: bool,
+    /// Replace an existing dataset in --out.
+    #[arg(long)]
+    pub force: bool,
+    /// Skip and count bad chunks and undecodable messages (exit code 3) instead of failing.
+    #[arg(long)]
+    pub skip_bad: bool,
+    /// The simulated dataset the logs were recorded from: write fidelity.json and fidelity.png.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

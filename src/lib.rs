@@ -2,8 +2,10 @@
 //! Data flow: recipe → collect (sim + policy + reward) → dataset → convert/merge → train → report.
 pub mod assets;
 pub mod collect;
+pub mod convert;
 pub mod dataset;
 pub mod error;
+pub mod estimate;
 pub mod mcap;
 pub mod interop;
 pub mod policy;

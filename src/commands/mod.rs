@@ -1,6 +1,7 @@
 //! One module per subcommand: flags → options → library call → printed summary.
 mod assets;
 mod collect;
+mod convert;
 mod interop;
 mod log_info;
 mod inspect;
@@ -16,6 +17,7 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Import(args) => interop::import(cli, args),
         Command::Split(args) => interop::split(cli, args),
         Command::LogInfo(args) => log_info::run(cli, args),
+        Command::Convert(args) => convert::run(cli, args),
         Command::Assets(args) => assets::run(cli, args),
     }
 }

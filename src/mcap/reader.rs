@@ -242,6 +242,50 @@ impl LogReader {
         &self.stats
     }
 
+    /// The string map of the metadata record called `name`, if the file has one: found through
+    /// the summary's metadata index, or by a scan of the top-level records (chunks are skipped
+    /// unopened) when the file has no summary.
+    pub fn metadata(&self, name: &str) -> Result<Option<BTreeMap<String, String>>> {
+        let mut file = File::open(&self.path).at(&self.path)?;
+        let parse = |body: &[u8]| match mcap::parse_record(op::METADATA, body) {
+            Ok(Record::Metadata(m)) => Ok(m.metadata),
+            _ => Err(mcap_err(&self.path, format!("metadata record {name:?} is malformed"))),
+        };
+        if let Some(s) = &self.summary {
+            let Some(ix) = s.metadata_indexes.iter().find(|m| m.name == name) else { return Ok(None) };
+            if ix.length < 9 || ix.length > 1 << 24 {
+                return Err(mcap_err(&self.path, format!("metadata index for {name:?} has a bad length {}", ix.length)));
+            }
+            let mut rec = vec![0u8; ix.length as usize];
+            file.seek(std::io::SeekFrom::Start(ix.offset)).at(&self.path)?;
+            file.read_exact(&mut rec).map_err(|_| mcap_err(&self.path, format!("metadata record {name:?} lies past the end of the file")))?;
+            return parse(&rec[9..]).map(Some);
+        }
+        let size = file.metadata().at(&self.path)?.len();
+        let mut linear = LinearReader::new_with_options(
+            LinearReaderOptions::default().with_emit_chunks(true).with_record_length_limit(usize::try_from(size).unwrap_or(usize::MAX)),
+        );
+        let mut file = BufReader::with_capacity(1 << 16, file);
+        while let Some(event) = linear.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = file.read(linear.insert(need)).at(&self.path)?;
+                    linear.notify_read(n);
+                }
+                Ok(LinearReadEvent::Record { opcode: op::METADATA, data }) => match mcap::parse_record(op::METADATA, data) {
+                    Ok(Record::Metadata(md)) if md.name == name => return Ok(Some(md.metadata)),
+                    Ok(_) => {}
+                    Err(_) => return Err(mcap_err(&self.path, "a metadata record is malformed")),
+                },
+                Ok(LinearReadEvent::Record { opcode: op::DATA_END, .. }) => break,
+                Ok(_) => {}
+                // A damaged tail: report what the readable part held (none).
+                Err(_) => break,
+            }
+        }
+        Ok(None)
+    }
+
     /// Topics, types and counts: from the summary, or by scanning the file (skipping bad parts)
     /// when it has none.
     pub fn info(&self) -> Result<LogInfo> {

@@ -135,7 +135,11 @@ impl Layout {
     /// Writes the observation of the current state into `out` (length `dim()`).
     /// Reads and updates `ctx.prev_world_vel` (Apex49's acceleration), so call once per policy step.
     pub fn observe(self, sim: &CassieSim, ctx: &mut ObsContext, out: &mut [f32]) {
-        let (q, v) = (sim.qpos(), sim.qvel());
+        self.observe_state(sim.qpos(), sim.qvel(), ctx, out);
+    }
+
+    /// [`observe`](Self::observe) from a qpos/qvel pair (e.g. one rebuilt from a robot log).
+    pub fn observe_state(self, q: &[f64], v: &[f64], ctx: &mut ObsContext, out: &mut [f32]) {
         let mut quat = quat_mul(quat_yaw(-ctx.heading), [q[3], q[4], q[5], q[6]]);
         if quat[0] < 0.0 {
             quat = quat.map(|x| -x);

@@ -1,0 +1,58 @@
+use crate::cli::{Cli, ConvertArgs};
+use crate::commands::{print_json, progress::Bar};
+use cassette::convert::{self, ConvertOptions, recipe::ConvertRecipe};
+use cassette::dataset::writer::WriteMode;
+
+pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
+    let (recipe, recipe_text) = ConvertRecipe::load(&args.recipe)?;
+    let mode = if args.force { WriteMode::Force } else if args.resume { WriteMode::Resume } else { WriteMode::New };
+    let opts = ConvertOptions {
+        logs: args.logs.clone(),
+        recipe,
+        recipe_text,
+        recipe_path: args.recipe.clone(),
+        out: args.out.clone(),
+        assets: cassette::assets::resolve_dir(cli.assets.as_deref()),
+        mode,
+        skip_bad: args.skip_bad,
+        truth: args.truth.clone(),
+    };
+    let bar = Bar::new(cli.quiet || cli.json, "convert");
+    let s = convert::convert(&opts, &bar)?;
+    bar.finish();
+    if cli.json {
+        print_json(&s)?;
+    } else {
+        println!(
+            "converted {} files into {} episodes ({} steps) in {}: {} messages in {:.2} s ({:.0} msg/s, {:.1} MB/s)",
+            s.files, s.episodes, s.transitions, s.out.display(), s.messages, s.seconds, s.messages_per_second, s.mb_per_second
+        );
+        if s.files_kept > 0 {
+            println!("kept {} files converted by the interrupted run", s.files_kept);
+        }
+        for (stream, n) in &s.stale_steps {
+            println!("stale or missing {stream} at {n} control steps (held)");
+        }
+        if s.dropped_short_episodes + s.dropped_stale_episodes > 0 {
+            println!("dropped {} too-short and {} stale episodes", s.dropped_short_episodes, s.dropped_stale_episodes);
+        }
+        if let Some(f) = &s.fidelity {
+            let r = |x: Option<f64>| x.map_or("n/a".to_string(), |v| format!("{v:.3}"));
+            println!("fidelity vs {} ({} episodes, {} steps): total r = {}, bias {:+.4}, MAE {:.4}", f.truth.display(), f.episodes, f.steps, r(f.total.correlation), f.total.bias, f.total.mae);
+            for (name, t) in &f.terms {
+                println!("  {name:<17} r = {:>6}  bias {:+.4}  MAE {:.4}", r(t.correlation), t.bias, t.mae);
+            }
+            if let Some(p) = &f.plot {
+                println!("plot: {}", p.display());
+            }
+        }
+    }
+    if s.dropped_data() {
+        eprintln!("warning: {} messages skipped, {} files truncated, {} stale episodes dropped", s.skipped_messages, s.truncated.len(), s.dropped_stale_episodes);
+        for p in &s.problems {
+            eprintln!("  {p}");
+        }
+        return Ok(3);
+    }
+    Ok(0)
+}

@@ -1,0 +1,241 @@
+//! Control steps → dataset episodes: estimate the state at every step, build the observation in
+//! the dataset's named layout (the simulator's own observation code, fed a rebuilt qpos/qvel),
+//! relabel the reward from the estimate, and cut episodes by the recipe's segmentation rules.
+//!
+//! Step k's transition is (o_k, a_k, o_{k+1}, r_k) with r_k scored on the estimate at step k+1,
+//! exactly as the collector scores the state an action led to. The gait clock advances once per
+//! control step from 0 at the first action of the file; the heading integrates the turn rate.
+use super::steps::Step;
+use crate::dataset::{Episode, Source};
+use crate::error::{Error, Result};
+use crate::estimate::{Encoders, Estimate, Estimator, Measurement, PelvisState, robot_state};
+use crate::policy::control::ControlSpec;
+use crate::reward;
+use crate::sim::math::rotate_by;
+use crate::sim::observe::{Layout, ObsContext};
+
+/// How a stale or missing value is handled (recipe `resample.on_stale`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OnStale {
+    Hold,
+    DropEpisode,
+    Error,
+}
+
+#[derive(Debug, Clone)]
+pub struct Segmenting {
+    pub by_command: bool,
+    pub by_fall: bool,
+    pub fall_height: f64,
+    pub min_steps: usize,
+    pub on_stale: OnStale,
+    /// The pelvis must be this far above `fall_height` again before a new episode starts.
+    pub recover_margin: f64,
+    /// The state topic's linear velocity is in the pelvis (body) frame, not the world frame.
+    pub twist_body: bool,
+}
+
+/// A finished episode and where it came from.
+#[derive(Debug, Clone)]
+pub struct Built {
+    pub episode: Episode,
+    /// Control-step index (from the start of the file) of its first transition.
+    pub first_step: usize,
+    pub stale_steps: usize,
+}
+
+/// What a file's steps came to besides episodes.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct BuildCounts {
+    /// Episodes dropped: shorter than `min_steps`, or stale with `on_stale = "drop-episode"`.
+    pub dropped_short: u64,
+    pub dropped_stale: u64,
+    /// Steps without any sensor value yet (before a stream's first sample), not used.
+    pub steps_without_data: u64,
+    /// Steps after a fall, before the robot stood up again.
+    pub steps_fallen: u64,
+}
+
+struct Prev {
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    command: [f64; 2],
+    imu_integral: [f64; 3],
+    time: f64,
+    stale: bool,
+}
+
+pub struct EpisodeBuilder<'a> {
+    est: &'a mut Estimator,
+    layout: Layout,
+    control: ControlSpec,
+    phase_add: f64,
+    seg: Segmenting,
+    ctx: ObsContext,
+    t0: Option<f64>,
+    step: usize,
+    prev: Option<Prev>,
+    cur: Option<(Episode, usize, usize, Vec<f32>)>,
+    fallen: bool,
+    pub counts: BuildCounts,
+    path: std::path::PathBuf,
+}
+
+impl<'a> EpisodeBuilder<'a> {
+    pub fn new(est: &'a mut Estimator, layout: Layout, control: ControlSpec, phase_add: f64, phase_period: f64, control_dt: f64, seg: Segmenting, path: &std::path::Path) -> Self {
+        est.reset();
+        EpisodeBuilder {
+            est,
+            layout,
+            control,
+            phase_add,
+            seg,
+            ctx: ObsContext::new(phase_period, control_dt),
+            t0: None,
+            step: 0,
+            prev: None,
+            cur: None,
+            fallen: false,
+            counts: BuildCounts::default(),
+            path: path.to_path_buf(),
+        }
+    }
+
+    fn measurement(&self, s: &Step, prev_integral: Option<([f64; 3], f64)>) -> Measurement {
+        let j = &s.joints;
+        let enc = Encoders {
+            motor_pos: std::array::from_fn(|i| j[i]),
+            motor_vel: std::array::from_fn(|i| j[14 + i]),
+            spring_pos: std::array::from_fn(|i| j[10 + i]),
+            spring_vel: std::array::from_fn(|i| j[24 + i]),
+        };
+        let imu_q = [s.imu[3], s.imu[0], s.imu[1], s.imu[2]];
+        let integral = [s.imu[10], s.imu[11], s.imu[12]];
+        let (mean_acc_world, dt) = match prev_integral {
+            Some((i0, t0)) if s.time > t0 => ([0, 1, 2].map(|a| (integral[a] - i0[a]) / (s.time - t0)), s.time - t0),
+            _ => ([0.0; 3], self.ctx.control_dt),
+        };
+        let state = s.state.filter(|v| v.iter().all(|x| x.is_finite()));
+        let (orientation, pelvis) = match state {
+            Some(v) => {
+                let q = [v[6], v[3], v[4], v[5]];
+                let lin = [v[7], v[8], v[9]];
+                let body = self.seg.twist_body;
+                let velocity_world = if body { rotate_by(q, lin) } else { lin };
+                (q, Some(PelvisState { position: [v[0], v[1], v[2]], velocity_world }))
+            }
+            None => (imu_q, None),
+        };
+        Measurement { encoders: enc, orientation, angular_velocity: [s.imu[4], s.imu[5], s.imu[6]], mean_acc_world, dt, pelvis }
+    }
+
+    /// Feeds one step; returns an episode when one closes.
+    pub fn push(&mut self, s: &Step) -> Result<Option<Built>> {
+        let t0 = *self.t0.get_or_insert(s.time);
+        if !s.imu[..10].iter().chain(&s.joints[..]).all(|x| x.is_finite()) {
+            // No sample of a sensor yet: nothing to estimate from.
+            self.counts.steps_without_data += 1;
+            self.advance_clock(s);
+            return Ok(None);
+        }
+        let stale = s.stale.iter().any(|&x| x);
+        if stale && self.seg.on_stale == OnStale::Error {
+            let which: Vec<&str> = super::steps::STREAMS.iter().zip(s.stale).filter(|(_, st)| *st).map(|(n, _)| *n).collect();
+            return Err(Error::invalid(
+                &self.path,
+                format!("control step at {:.4} s", s.time - t0),
+                format!("stream(s) {} stale or missing (resample.on_stale = \"error\"; use \"hold\" to keep going)", which.join(", ")),
+            ));
+        }
+        let m = self.measurement(s, self.prev.as_ref().map(|p| (p.imu_integral, p.time)));
+        let e = self.est.estimate(&m);
+        let mut obs = vec![0f32; self.layout.dim()];
+        self.ctx.speed = s.command[0];
+        self.ctx.turn_rate = s.command[1];
+        self.layout.observe_state(&e.qpos, &e.qvel, &mut self.ctx, &mut obs);
+        let mut closed = None;
+        let fell = self.seg.by_fall && e.qpos[2] < self.seg.fall_height;
+        if let Some(p) = self.prev.take() {
+            let changed = self.seg.by_command && p.command != s.command;
+            closed = self.transition(&p, &obs, &e, stale || p.stale, fell, changed)?;
+        }
+        if self.fallen && e.qpos[2] > self.seg.fall_height + self.seg.recover_margin {
+            self.fallen = false;
+        }
+        if fell {
+            self.fallen = true;
+        }
+        if self.fallen {
+            self.counts.steps_fallen += 1;
+        }
+        let imu_integral = [s.imu[10], s.imu[11], s.imu[12]];
+        if let Some(a) = &s.action {
+            if !self.fallen {
+                self.prev = Some(Prev { obs, action: a.iter().map(|&x| x as f32).collect(), command: s.command, imu_integral, time: s.time, stale });
+            }
+        }
+        self.advance_clock(s);
+        Ok(closed)
+    }
+
+    fn advance_clock(&mut self, s: &Step) {
+        self.ctx.phase = self.control.advance_phase(self.ctx.phase, self.phase_add);
+        self.ctx.heading += s.command[1] * self.ctx.control_dt;
+        self.step += 1;
+    }
+
+    /// Records the transition of the previous step, ending in the state `e` observed as `next`.
+    fn transition(&mut self, p: &Prev, next: &[f32], e: &Estimate, stale: bool, fell: bool, command_changed: bool) -> Result<Option<Built>> {
+        let step_of_prev = self.step - 1;
+        let (ep, _, stale_steps, prev_action) = self.cur.get_or_insert_with(|| {
+            let ep = Episode { source: Some(Source::Hardware), reward_terms: vec![Vec::new(); reward::TERM_NAMES.len()], ..Default::default() };
+            (ep, step_of_prev, 0, p.action.clone())
+        });
+        let r = reward::reward(&robot_state(e, &self.ctx), &p.action, prev_action);
+        ep.time.push(p.time - self.t0.unwrap_or(p.time));
+        ep.observations.extend_from_slice(&p.obs);
+        ep.actions.extend_from_slice(&p.action);
+        ep.next_observations.extend_from_slice(next);
+        ep.rewards.push(r.total as f32);
+        for (col, term) in ep.reward_terms.iter_mut().zip(r.terms) {
+            col.push(term as f32);
+        }
+        ep.terminals.push(fell);
+        ep.timeouts.push(false);
+        ep.command_speed.push(p.command[0] as f32);
+        ep.command_turn_rate.push(p.command[1] as f32);
+        ep.perturbed.push(false);
+        *stale_steps += usize::from(stale);
+        prev_action.clone_from(&p.action);
+        if fell || command_changed {
+            return Ok(self.close(!fell));
+        }
+        Ok(None)
+    }
+
+    /// Ends the current episode (`timeout` marks a cut that is not a termination).
+    fn close(&mut self, timeout: bool) -> Option<Built> {
+        let (mut ep, first_step, stale_steps, _) = self.cur.take()?;
+        if timeout {
+            if let Some(t) = ep.timeouts.last_mut() {
+                *t = true;
+            }
+        }
+        if ep.len() < self.seg.min_steps.max(1) {
+            self.counts.dropped_short += 1;
+            return None;
+        }
+        if stale_steps > 0 && self.seg.on_stale == OnStale::DropEpisode {
+            self.counts.dropped_stale += 1;
+            return None;
+        }
+        ep.episode_id = 0;
+        Some(Built { episode: ep, first_step, stale_steps })
+    }
+
+    /// The end of the file: the open episode ends as a timeout.
+    pub fn finish(&mut self) -> Option<Built> {
+        self.prev = None;
+        self.close(true)
+    }
+}

@@ -1,0 +1,279 @@
+//! Converter recipes (`converters/*.toml`): which topic and field holds each measurement, the
+//! control rate and gait clock, how streams are resampled and what to do with stale or missing
+//! data, and how a log is cut into episodes. Unknown keys are errors naming the file and key.
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, IoContext, Result};
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ConvertRecipe {
+    /// Dataset name, recorded in the manifest.
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Observation layout of the output ("apex49", ...); default: the log's `cassette` metadata.
+    #[serde(default)]
+    pub observation_layout: Option<String>,
+    /// Transition rate (Hz); default: the log's metadata `control_hz`.
+    #[serde(default)]
+    pub control_hz: Option<f64>,
+    /// Gait clock advance per control step and its period; default: the log's metadata, else the
+    /// layout's expert family.
+    #[serde(default)]
+    pub phase_add: Option<f64>,
+    #[serde(default)]
+    pub phase_period: Option<f64>,
+    pub topics: Topics,
+    #[serde(default)]
+    pub resample: Resample,
+    #[serde(default)]
+    pub segment: Segment,
+    #[serde(default)]
+    pub estimate: EstimateSpec,
+}
+
+/// Where each measurement lives. Field paths use the extractor's syntax (`a.b`, `a[3]`); a Time
+/// field gives seconds.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Topics {
+    pub imu: ImuTopic,
+    pub joints: JointsTopic,
+    /// The robot's pelvis estimate; without it the pelvis velocity is estimated (see estimate/).
+    #[serde(default)]
+    pub state: Option<StateTopic>,
+    pub command: CommandTopic,
+    pub action: ActionTopic,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ImuTopic {
+    pub topic: String,
+    pub stamp: String,
+    /// Quaternion (x, y, z, w), pelvis → world.
+    pub orientation: String,
+    pub angular_velocity: String,
+    pub linear_acceleration: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct JointsTopic {
+    pub topic: String,
+    pub stamp: String,
+    /// The string array naming each element (read from the first message of each file).
+    pub names_field: String,
+    pub position: String,
+    pub velocity: String,
+    /// The 10 motor names in cassette's order, then left shin, left tarsus, right shin, right tarsus.
+    pub names: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StateTopic {
+    pub topic: String,
+    pub stamp: String,
+    /// World position and orientation (x, y, z, w) of the pelvis.
+    pub position: String,
+    pub orientation: String,
+    /// Linear velocity; `twist_frame` says its frame ("body" as ROS Odometry, or "world").
+    pub linear_velocity: String,
+    #[serde(default = "body")]
+    pub twist_frame: String,
+    /// Estimator lag (s): the estimate stamped t describes the truth at t − lag_s, so stamps are
+    /// moved back by it on read. Default: the log metadata's `noise.estimator_lag_ms` when
+    /// present (simulated logs), else 0.
+    #[serde(default)]
+    pub lag_s: Option<f64>,
+}
+
+fn body() -> String {
+    "body".into()
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CommandTopic {
+    pub topic: String,
+    pub stamp: String,
+    pub speed: String,
+    pub turn_rate: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ActionTopic {
+    pub topic: String,
+    pub stamp: String,
+    /// The policy action (its stamps define the control steps and the gait clock).
+    pub action: String,
+}
+
+/// How streams meet the control grid.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Resample {
+    /// "linear" (quaternions: normalised lerp) or "nearest".
+    #[serde(default = "linear")]
+    pub method: String,
+    /// A sensor stream whose samples around a control time are further apart than this is stale
+    /// there (s).
+    #[serde(default = "max_gap")]
+    pub max_gap_s: f64,
+    /// What a stale or missing value does: "hold" the last value (counted), "drop-episode" or
+    /// "error".
+    #[serde(default = "hold")]
+    pub on_stale: String,
+    /// Samples each stream keeps to reorder jittered stamps and look back from a control time.
+    #[serde(default = "window")]
+    pub window: usize,
+}
+
+fn linear() -> String {
+    "linear".into()
+}
+fn max_gap() -> f64 {
+    0.01
+}
+fn hold() -> String {
+    "hold".into()
+}
+fn window() -> usize {
+    256
+}
+
+impl Default for Resample {
+    fn default() -> Self {
+        Resample { method: linear(), max_gap_s: max_gap(), on_stale: hold(), window: window() }
+    }
+}
+
+/// Where episodes start and end.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Segment {
+    /// Any of "file" (always), "command" (a new episode when the command changes) and "fall"
+    /// (an episode ends, terminal, when the pelvis drops below `fall_height`).
+    #[serde(default = "by_file")]
+    pub by: Vec<String>,
+    #[serde(default = "fall_height")]
+    pub fall_height: f64,
+    /// Shorter episodes are dropped (counted in the summary).
+    #[serde(default = "min_steps")]
+    pub min_steps: usize,
+}
+
+fn by_file() -> Vec<String> {
+    vec!["file".into(), "fall".into()]
+}
+fn fall_height() -> f64 {
+    crate::sim::cassie::FALL_HEIGHT
+}
+fn min_steps() -> usize {
+    2
+}
+
+impl Default for Segment {
+    fn default() -> Self {
+        Segment { by: by_file(), fall_height: fall_height(), min_steps: min_steps() }
+    }
+}
+
+/// Estimator settings.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EstimateSpec {
+    /// "log": use the state topic when present, else estimate; "estimate": always estimate the
+    /// pelvis velocity from IMU + encoders + contact (ignore the state topic).
+    #[serde(default = "log")]
+    pub pelvis: String,
+}
+
+fn log() -> String {
+    "log".into()
+}
+
+impl Default for EstimateSpec {
+    fn default() -> Self {
+        EstimateSpec { pelvis: log() }
+    }
+}
+
+impl ConvertRecipe {
+    /// Reads and checks a recipe; returns it with its text (for the manifest).
+    pub fn load(path: &Path) -> Result<(ConvertRecipe, String)> {
+        let text = std::fs::read_to_string(path).at(path)?;
+        Ok((Self::parse(path, &text)?, text))
+    }
+
+    pub fn parse(path: &Path, text: &str) -> Result<ConvertRecipe> {
+        let r: ConvertRecipe = toml::from_str(text).map_err(|e| Error::invalid(path, "recipe", e.to_string()))?;
+        r.check(path)?;
+        Ok(r)
+    }
+
+    fn check(&self, path: &Path) -> Result<()> {
+        let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
+        if !matches!(self.resample.method.as_str(), "linear" | "nearest") {
+            return bad("resample.method", format!("is {:?}; use \"linear\" or \"nearest\"", self.resample.method));
+        }
+        if !matches!(self.resample.on_stale.as_str(), "hold" | "drop-episode" | "error") {
+            return bad("resample.on_stale", format!("is {:?}; use \"hold\", \"drop-episode\" or \"error\"", self.resample.on_stale));
+        }
+        if !(self.resample.max_gap_s > 0.0) {
+            return bad("resample.max_gap_s", "must be a positive number of seconds".into());
+        }
+        if self.resample.window < 2 {
+            return bad("resample.window", "must be at least 2 samples".into());
+        }
+        for b in &self.segment.by {
+            if !matches!(b.as_str(), "file" | "command" | "fall") {
+                return bad("segment.by", format!("has {b:?}; use \"file\", \"command\" and/or \"fall\""));
+            }
+        }
+        if self.topics.joints.names.len() != 14 {
+            return bad("topics.joints.names", format!("has {} names; list the 10 motors then the 4 shin/tarsus encoders", self.topics.joints.names.len()));
+        }
+        if let Some(s) = &self.topics.state {
+            if !matches!(s.twist_frame.as_str(), "body" | "world") {
+                return bad("topics.state.twist_frame", format!("is {:?}; use \"body\" or \"world\"", s.twist_frame));
+            }
+        }
+        if !matches!(self.estimate.pelvis.as_str(), "log" | "estimate") {
+            return bad("estimate.pelvis", format!("is {:?}; use \"log\" or \"estimate\"", self.estimate.pelvis));
+        }
+        if let Some(hz) = self.control_hz.filter(|hz| !(*hz > 0.0)) {
+            return bad("control_hz", format!("is {hz}; must be positive"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SHIPPED: &str = include_str!("../../converters/cassie-ros2.toml");
+
+    #[test]
+    fn shipped_recipe_parses() {
+        let r = ConvertRecipe::parse(Path::new("cassie-ros2.toml"), SHIPPED).unwrap();
+        assert_eq!(r.topics.imu.topic, "/imu");
+        assert_eq!(r.topics.joints.names.len(), 14);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_the_field() {
+        let extra = SHIPPED.replace("[resample]", "[resample]\nbogus = 1");
+        let e = ConvertRecipe::parse(Path::new("x.toml"), &extra).unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("bogus"), "{e}");
+        let bad = SHIPPED.replace("on_stale = \"hold\"", "on_stale = \"guess\"");
+        let e = ConvertRecipe::parse(Path::new("x.toml"), &bad).unwrap_err().to_string();
+        assert!(e.contains("resample.on_stale"), "{e}");
+    }
+}

@@ -1,0 +1,436 @@
+//! One log file → its control steps, streamed message by message.
+//!
+//! Each `/action` message is a control step at its stamp; every sensor stream is resampled onto
+//! those stamps (see `resample`). A step is emitted as soon as every stream has data at or past
+//! it, or when a stream has fallen `HORIZON_S` behind the others (it is then closed with its last
+//! value, counted as stale). At the end of the file one more sensor-only step is emitted one
+//! control period after the last action (the state that action led to), if the sensors reach it.
+//! Memory: `window` samples per stream and the steps still waiting, whatever the file size.
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::path::Path;
+
+use super::recipe::ConvertRecipe;
+use super::resample::{Interp, Lookup, Stream};
+use crate::error::{Error, Result};
+use crate::estimate::world_acceleration;
+use crate::mcap::{FieldReader, LogMessage, LogReader, ReadOptions};
+
+/// A stream that trails the newest stamp by more than this is closed for the waiting steps.
+pub const HORIZON_S: f64 = 0.25;
+
+/// Sensor streams, in [`Step::stale`] order.
+pub const STREAMS: [&str; 4] = ["imu", "joints", "state", "command"];
+const IMU: usize = 0;
+const JOINTS: usize = 1;
+const STATE: usize = 2;
+const COMMAND: usize = 3;
+
+/// One control step's resampled measurements.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// Stamp (s, the log's clock).
+    pub time: f64,
+    /// The action taken at this step; None for the closing sensor-only step.
+    pub action: Option<Vec<f64>>,
+    /// Speed (m/s) and turn rate (rad/s) in effect.
+    pub command: [f64; 2],
+    /// IMU: orientation (x, y, z, w), gyro (3), accelerometer (3), then the running integral of
+    /// the world-frame acceleration (3; differences over a step give its mean acceleration).
+    pub imu: [f64; 13],
+    /// Joint positions (14, the recipe's name order), then velocities (14).
+    pub joints: [f64; 28],
+    /// State estimate: position (3), orientation (x, y, z, w), linear velocity (3, recipe frame).
+    pub state: Option<[f64; 10]>,
+    /// Per stream in [`STREAMS`] order: the value was stale or missing here.
+    pub stale: [bool; 4],
+}
+
+/// Counts a file's read produced.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct FileCounts {
+    pub messages: u64,
+    pub bytes: u64,
+    /// Messages skipped with `--skip-bad` (undecodable, bad chunks), with the first reasons.
+    pub skipped: u64,
+    pub problems: Vec<String>,
+    /// Per stream: control steps whose value was stale or missing.
+    pub stale: BTreeMap<String, u64>,
+    /// Samples that arrived out of stamp order (reordered) or too late to use (dropped).
+    pub reordered: u64,
+    pub too_late: u64,
+    pub truncated: Option<String>,
+}
+
+enum Role {
+    Sensor(usize, FieldReader),
+    Action(FieldReader),
+    /// Joint states before the first message told us the name order.
+    JointsUnmapped,
+    Ignored,
+}
+
+pub struct FileSteps {
+    reader: LogReader,
+    recipe: ConvertRecipe,
+    roles: HashMap<u16, Role>,
+    joint_order: Option<Vec<usize>>,
+    streams: [Stream; 4],
+    /// Whether each stream is expected in this file (its topic is declared).
+    expected: [bool; 4],
+    pending: VecDeque<(f64, Vec<f64>)>,
+    cols: Vec<Vec<f64>>,
+    acc: Option<(f64, [f64; 3], [f64; 3])>,
+    control_dt: f64,
+    /// Seconds subtracted from state-estimate stamps (the estimator's lag).
+    state_lag: f64,
+    last_action: Option<f64>,
+    counts: FileCounts,
+    skip_bad: bool,
+    ended: bool,
+    closed: bool,
+    out: VecDeque<Step>,
+}
+
+impl FileSteps {
+    pub fn open(path: &Path, recipe: &ConvertRecipe, control_dt: f64, state_lag: f64, skip_bad: bool) -> Result<FileSteps> {
+        let reader = ReadOptions::new().skip_bad(skip_bad).open(path)?;
+        let r = &recipe.resample;
+        let interp = if r.method == "nearest" { Interp::Nearest } else { Interp::Linear };
+        let streams = [
+            Stream::new(13, interp, vec![0], r.window, r.max_gap_s),
+            Stream::new(28, interp, vec![], r.window, r.max_gap_s),
+            Stream::new(10, interp, vec![3], r.window, r.max_gap_s),
+            Stream::new(2, Interp::Hold, vec![], r.window, r.max_gap_s),
+        ];
+        let mut expected = [true, true, recipe.topics.state.is_some() && recipe.estimate.pelvis == "log", true];
+        if reader.has_summary() {
+            let topics: Vec<String> = reader.channels().map(|c| c.topic.clone()).collect();
+            let t = &recipe.topics;
+            let names = [&t.imu.topic, &t.joints.topic, t.state.as_ref().map_or(&t.imu.topic, |s| &s.topic), &t.command.topic];
+            for i in 0..4 {
+                expected[i] &= topics.contains(names[i]);
+            }
+        }
+        Ok(FileSteps {
+            reader,
+            recipe: recipe.clone(),
+            roles: HashMap::new(),
+            joint_order: None,
+            streams,
+            expected,
+            pending: VecDeque::new(),
+            cols: Vec::new(),
+            acc: None,
+            control_dt,
+            state_lag,
+            last_action: None,
+            counts: FileCounts::default(),
+            skip_bad,
+            ended: false,
+            closed: false,
+            out: VecDeque::new(),
+        })
+    }
+
+    pub fn reader(&self) -> &LogReader {
+        &self.reader
+    }
+
+    /// Counts so far (complete once `next` returned None).
+    pub fn counts(&self) -> FileCounts {
+        let mut c = self.counts.clone();
+        let s = self.reader.summary();
+        c.messages = s.messages;
+        c.bytes = s.bytes;
+        c.skipped += s.skipped;
+        c.problems.extend(s.problems.iter().cloned());
+        c.truncated = s.truncated.clone();
+        c.reordered = self.streams.iter().map(|s| s.reordered).sum();
+        c.too_late = self.streams.iter().map(|s| s.too_late).sum();
+        c
+    }
+
+    /// Whether the file has the robot's own pelvis estimate.
+    pub fn has_state(&self) -> bool {
+        self.expected[STATE]
+    }
+
+    /// The next control step, or the error that stops this file.
+    pub fn next_step(&mut self) -> Option<Result<Step>> {
+        loop {
+            if let Some(s) = self.out.pop_front() {
+                return Some(Ok(s));
+            }
+            if self.closed {
+                return None;
+            }
+            if self.ended {
+                if let Err(e) = self.close() {
+                    self.closed = true;
+                    return Some(Err(e));
+                }
+                self.closed = true;
+                continue;
+            }
+            match self.reader.next_message() {
+                None => self.ended = true,
+                Some(Err(e)) => {
+                    self.closed = true;
+                    return Some(Err(e));
+                }
+                Some(Ok(m)) => {
+                    if let Err(e) = self.take(&m) {
+                        if !self.skip_bad || !matches!(e, Error::BadMessage { .. }) {
+                            self.closed = true;
+                            return Some(Err(e));
+                        }
+                        self.counts.skipped += 1;
+                        if self.counts.problems.len() < crate::mcap::reader::MAX_PROBLEMS {
+                            self.counts.problems.push(e.to_string());
+                        }
+                    }
+                    self.resolve(false);
+                }
+            }
+        }
+    }
+
+    fn role_for(&mut self, m: &LogMessage) -> Result<()> {
+        let t = &self.recipe.topics;
+        let topic = m.channel.topic.as_str();
+        let fields = |reader: &mut LogReader, paths: &[&str]| -> Result<FieldReader> {
+            let path = reader.path().to_path_buf();
+            let dec = reader.decoder(&m.channel)?;
+            dec.fields(paths).map_err(|e| Error::invalid(&path, format!("recipe topic {topic}"), e))
+        };
+        let role = if topic == t.imu.topic {
+            let i = &t.imu;
+            Role::Sensor(IMU, fields(&mut self.reader, &[&i.stamp, &i.orientation, &i.angular_velocity, &i.linear_acceleration])?)
+        } else if topic == t.joints.topic {
+            Role::JointsUnmapped
+        } else if let Some(s) = t.state.as_ref().filter(|s| s.topic == topic && self.recipe.estimate.pelvis == "log") {
+            self.expected[STATE] = true;
+            Role::Sensor(STATE, fields(&mut self.reader, &[&s.stamp, &s.position, &s.orientation, &s.linear_velocity])?)
+        } else if topic == t.command.topic {
+            Role::Sensor(COMMAND, fields(&mut self.reader, &[&t.command.stamp, &t.command.speed, &t.command.turn_rate])?)
+        } else if topic == t.action.topic {
+            Role::Action(fields(&mut self.reader, &[&t.action.stamp, &t.action.action])?)
+        } else {
+            Role::Ignored
+        };
+        self.roles.insert(m.channel.id, role);
+        Ok(())
+    }
+
+    /// Maps the joint names of the first joint-state message onto the recipe's order.
+    fn map_joints(&mut self, m: &LogMessage) -> Result<()> {
+        let j = self.recipe.topics.joints.clone();
+        let decoded = self.reader.decoder(&m.channel)?.decode(&m.data);
+        let value = decoded.map_err(|e| self.reader.bad_message(m, e.to_string()))?;
+        let names: Vec<String> = match value.get(&j.names_field) {
+            Some(crate::mcap::Value::Array(items)) => items.iter().map(|v| v.as_str().unwrap_or_default().to_string()).collect(),
+            _ => return Err(self.reader.bad_message(m, format!("field {} is not a string array (topics.joints.names_field)", j.names_field))),
+        };
+        let mut order = Vec::with_capacity(14);
+        for want in &j.names {
+            match names.iter().position(|n| n == want) {
+                Some(i) => order.push(i),
+                None => {
+                    return Err(Error::invalid(
+                        self.reader.path(),
+                        format!("topic {}", j.topic),
+                        format!("has no joint named {want:?} (it names {}); fix topics.joints.names in the recipe", names.join(", ")),
+                    ));
+                }
+            }
+        }
+        self.joint_order = Some(order);
+        let path = self.reader.path().to_path_buf();
+        let fields = self.reader.decoder(&m.channel)?.fields(&[&j.stamp, &j.position, &j.velocity]);
+        let reader = fields.map_err(|e| Error::invalid(&path, format!("recipe topic {}", j.topic), e))?;
+        self.roles.insert(m.channel.id, Role::Sensor(JOINTS, reader));
+        Ok(())
+    }
+
+    fn take(&mut self, m: &LogMessage) -> Result<()> {
+        if !self.roles.contains_key(&m.channel.id) {
+            self.role_for(m)?;
+        }
+        if matches!(self.roles.get(&m.channel.id), Some(Role::JointsUnmapped)) {
+            self.map_joints(m)?;
+        }
+        let (kind, reader) = match self.roles.get(&m.channel.id) {
+            Some(Role::Sensor(k, r)) => (Some(*k), r),
+            Some(Role::Action(r)) => (None, r),
+            _ => return Ok(()),
+        };
+        let n = reader_len(reader);
+        self.cols.resize_with(n, Vec::new);
+        self.cols.iter_mut().for_each(Vec::clear);
+        reader.extract(&m.data, &mut self.cols).map_err(|e| self.reader.bad_message(m, e.to_string()))?;
+        let want: &[usize] = match kind {
+            Some(IMU) => &[1, 4, 3, 3],
+            Some(STATE) => &[1, 3, 4, 3],
+            Some(COMMAND) => &[1, 1, 1],
+            Some(_) => &[1, 0, 0],
+            None => &[1, 0],
+        };
+        for (i, (&w, col)) in want.iter().zip(&self.cols).enumerate() {
+            if w > 0 && col.len() != w {
+                let field = self.field_name(kind, i);
+                return Err(self.reader.bad_message(m, format!("field {field} has {} numbers, expected {w}", col.len())));
+            }
+        }
+        let t = self.cols[0][0];
+        match kind {
+            None => {
+                let action = std::mem::take(&mut self.cols[1]);
+                if self.last_action.is_some_and(|l| t <= l) {
+                    return Err(self.reader.bad_message(m, format!("action stamp {t} does not advance past the previous one")));
+                }
+                self.last_action = Some(t);
+                self.pending.push_back((t, action));
+            }
+            Some(IMU) => {
+                let mut v = Vec::with_capacity(13);
+                self.cols[1..].iter().for_each(|c| v.extend_from_slice(c));
+                let q = [v[3], v[0], v[1], v[2]];
+                let a = world_acceleration(q, [v[7], v[8], v[9]]);
+                let integral = match self.acc {
+                    Some((t0, a0, i0)) if t > t0 => [0, 1, 2].map(|k| i0[k] + 0.5 * (a[k] + a0[k]) * (t - t0)),
+                    Some((_, _, i0)) => i0,
+                    None => [0.0; 3],
+                };
+                if self.acc.is_none_or(|(t0, _, _)| t > t0) {
+                    self.acc = Some((t, a, integral));
+                }
+                v.extend_from_slice(&integral);
+                self.streams[IMU].push(t, v);
+            }
+            Some(JOINTS) => {
+                let order = self.joint_order.as_ref().expect("mapped before extraction");
+                let (pos, vel) = (&self.cols[1], &self.cols[2]);
+                if let Some(&i) = order.iter().find(|&&i| i >= pos.len() || i >= vel.len()) {
+                    return Err(self.reader.bad_message(m, format!("joint {i} has no position/velocity ({} / {} values)", pos.len(), vel.len())));
+                }
+                let v: Vec<f64> = order.iter().map(|&i| pos[i]).chain(order.iter().map(|&i| vel[i])).collect();
+                self.streams[JOINTS].push(t, v);
+            }
+            Some(STATE) => {
+                let mut v = Vec::with_capacity(10);
+                self.cols[1..].iter().for_each(|c| v.extend_from_slice(c));
+                self.streams[STATE].push(t - self.state_lag, v);
+            }
+            Some(_) => {
+                let v = vec![self.cols[1][0], self.cols[2][0]];
+                self.streams[COMMAND].push(t, v);
+            }
+        }
+        Ok(())
+    }
+
+    fn field_name(&self, kind: Option<usize>, i: usize) -> String {
+        let t = &self.recipe.topics;
+        let names: Vec<&str> = match kind {
+            Some(IMU) => vec![&t.imu.stamp, &t.imu.orientation, &t.imu.angular_velocity, &t.imu.linear_acceleration],
+            Some(STATE) => t.state.as_ref().map_or(vec![], |s| vec![&s.stamp, &s.position, &s.orientation, &s.linear_velocity]),
+            Some(COMMAND) => vec![&t.command.stamp, &t.command.speed, &t.command.turn_rate],
+            Some(_) => vec![&t.joints.stamp],
+            None => vec![&t.action.stamp],
+        };
+        names.get(i).map_or_else(|| format!("#{i}"), |s| s.to_string())
+    }
+
+    /// Emits waiting steps that every stream can answer (all of them when `closing`).
+    fn resolve(&mut self, closing: bool) {
+        let newest = self.streams.iter().filter_map(Stream::latest).fold(f64::NEG_INFINITY, f64::max);
+        while let Some((t, _)) = self.pending.front() {
+            let t = *t;
+            let forced = closing || newest - t > HORIZON_S;
+            let mut values: [Option<Vec<f64>>; 4] = Default::default();
+            let mut stale = [false; 4];
+            for i in 0..4 {
+                if !self.expected[i] {
+                    continue;
+                }
+                match self.streams[i].at(t, forced) {
+                    Lookup::Pending => return,
+                    Lookup::Missing if !forced => return,
+                    Lookup::Missing => stale[i] = true,
+                    Lookup::Value { values: v, stale: s } => {
+                        values[i] = Some(v);
+                        stale[i] = s;
+                    }
+                }
+            }
+            let (t, action) = self.pending.pop_front().expect("front exists");
+            self.emit(t, Some(action), values, stale);
+            for s in &mut self.streams {
+                s.forget_before(t);
+            }
+        }
+    }
+
+    fn emit(&mut self, t: f64, action: Option<Vec<f64>>, values: [Option<Vec<f64>>; 4], stale: [bool; 4]) {
+        for (i, s) in stale.iter().enumerate() {
+            if *s {
+                *self.counts.stale.entry(STREAMS[i].to_string()).or_default() += 1;
+            }
+        }
+        let arr = |v: &Option<Vec<f64>>, n: usize| v.clone().unwrap_or_else(|| vec![f64::NAN; n]);
+        let imu = arr(&values[IMU], 13);
+        let joints = arr(&values[JOINTS], 28);
+        let command = values[COMMAND].clone().unwrap_or_else(|| vec![0.0, 0.0]);
+        self.out.push_back(Step {
+            time: t,
+            action,
+            command: [command[0], command[1]],
+            imu: imu.try_into().expect("13 values"),
+            joints: joints.try_into().expect("28 values"),
+            state: values[STATE].clone().map(|v| v.try_into().expect("10 values")),
+            stale,
+        });
+    }
+
+    /// End of file: flush the waiting steps, then the closing sensor-only step.
+    fn close(&mut self) -> Result<()> {
+        for (i, topic) in [(IMU, &self.recipe.topics.imu.topic), (JOINTS, &self.recipe.topics.joints.topic)] {
+            if self.streams[i].latest().is_none() {
+                return Err(Error::invalid(self.reader.path(), format!("topic {topic}"), "has no messages; every log needs IMU and joint states (see the recipe's [topics])"));
+            }
+        }
+        if self.last_action.is_none() {
+            let topic = &self.recipe.topics.action.topic;
+            return Err(Error::invalid(self.reader.path(), format!("topic {topic}"), "has no messages; the action stamps define the control steps"));
+        }
+        self.resolve(true);
+        let t = self.last_action.expect("checked") + self.control_dt;
+        // The final state only if the sensors really reach it (within the gap limit).
+        let reach = self.recipe.resample.max_gap_s;
+        if [IMU, JOINTS].iter().all(|&i| self.streams[i].latest().is_some_and(|l| l >= t - reach)) {
+            let mut values: [Option<Vec<f64>>; 4] = Default::default();
+            let mut stale = [false; 4];
+            for i in 0..4 {
+                if !self.expected[i] {
+                    continue;
+                }
+                match self.streams[i].at(t, true) {
+                    Lookup::Value { values: v, stale: s } => {
+                        values[i] = Some(v);
+                        stale[i] = s;
+                    }
+                    _ => stale[i] = true,
+                }
+            }
+            self.emit(t, None, values, stale);
+        }
+        Ok(())
+    }
+}
+
+fn reader_len(r: &FieldReader) -> usize {
+    match r {
+        FieldReader::Cdr(x) => x.paths().len(),
+        FieldReader::Json(p) => p.len(),
+    }
+}

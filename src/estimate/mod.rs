@@ -1,0 +1,158 @@
+//! State estimation from what a robot logs, for relabelling rewards and rebuilding observations.
+//!
+//! Per control step, an [`Estimator`] turns a [`Measurement`] (encoders, IMU, and the robot's own
+//! pelvis estimate when the log has one) into an [`Estimate`]: a full MuJoCo-style qpos/qvel
+//! (so the simulator's observation code can build the same named layout) and per-foot force,
+//! velocity, height and stance. [`robot_state`] turns that into the reward's [`RobotState`].
+//!
+//! | quantity | formula | file |
+//! |---|---|---|
+//! | heel-spring angle q_h | achilles-rod loop closure: \|anchor(q_h) − ball\| = L, 1-D Newton | `kinematics.rs` |
+//! | foot position p_f | forward kinematics of the rebuilt qpos (pelvis pose + encoders) | `kinematics.rs` |
+//! | foot velocity v_f | J_f(q)·q̇, J_f the foot-origin Jacobian (mj_jac), q̇ pelvis twist + encoder rates | `kinematics.rs` |
+//! | foot force F | (Jᵀ)⁺ b, J = [J_shin J_tarsus], b from τ = k·q of the shin and heel springs | `grf.rs` |
+//! | stance | F above 120 N starts stance, below 80 N ends it (hysteresis) | `grf.rs` |
+//! | pelvis velocity (no `/state_estimate`) | IMU-predicted, stance-kinematics-corrected complementary filter | `pelvis.rs` |
+//! | pelvis height (no `/state_estimate`) | stance feet's origins at their standing height above the ground | `pelvis.rs` |
+pub mod grf;
+pub mod kinematics;
+pub mod pelvis;
+
+use std::path::Path;
+
+pub use grf::{ContactDetector, FootForce, foot_forces};
+pub use kinematics::{Encoders, Kinematics};
+pub use pelvis::VelocityFilter;
+
+use crate::error::Result;
+use crate::reward::RobotState;
+use crate::sim::cassie::{NQ, NV};
+use crate::sim::math::{roll_pitch_of, rotate_by, rotate_into_yaw, yaw_of};
+use crate::sim::observe::ObsContext;
+
+/// Height of a standing foot's body origin above the ground (m), measured on the model's
+/// standing pose after settling.
+pub const FOOT_ORIGIN_HEIGHT: f64 = 0.026;
+
+/// The robot's own pelvis estimate (a log's `/state_estimate`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PelvisState {
+    pub position: [f64; 3],
+    /// Linear velocity in the world frame (m/s).
+    pub velocity_world: [f64; 3],
+}
+
+/// What the log says at one control step.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Measurement {
+    pub encoders: Encoders,
+    /// Pelvis orientation, w-first, pelvis → world.
+    pub orientation: [f64; 4],
+    /// Angular velocity in the pelvis frame (rad/s).
+    pub angular_velocity: [f64; 3],
+    /// Mean world-frame acceleration (gravity removed) over the step that ends here (m/s²).
+    pub mean_acc_world: [f64; 3],
+    /// Step length (s).
+    pub dt: f64,
+    pub pelvis: Option<PelvisState>,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FootEstimate {
+    pub force: FootForce,
+    /// World-frame velocity and height of the foot body origin.
+    pub velocity: [f64; 3],
+    pub height: f64,
+    pub stance: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    pub qpos: [f64; NQ],
+    pub qvel: [f64; NV],
+    pub feet: [FootEstimate; 2],
+}
+
+pub struct Estimator {
+    kin: Kinematics,
+    contact: ContactDetector,
+    filter: VelocityFilter,
+    height: f64,
+}
+
+impl Estimator {
+    /// Loads the model from an agility_cassie folder.
+    pub fn load(model_dir: &Path) -> Result<Estimator> {
+        Ok(Estimator::new(Kinematics::load(model_dir)?))
+    }
+
+    pub fn new(kin: Kinematics) -> Estimator {
+        Estimator { kin, contact: ContactDetector::default(), filter: VelocityFilter::new(0.1), height: 1.0 }
+    }
+
+    /// Forgets the filter state (call at the start of every episode).
+    pub fn reset(&mut self) {
+        self.contact = ContactDetector::default();
+        self.filter = VelocityFilter::new(self.filter.time_constant);
+        self.height = 1.0;
+    }
+
+    pub fn estimate(&mut self, m: &Measurement) -> Estimate {
+        let position = m.pelvis.map_or([0.0, 0.0, self.height], |p| p.position);
+        let mut q = self.kin.configure(position, m.orientation, &m.encoders);
+        let forces = foot_forces(&mut self.kin, &q);
+        let stance = self.contact.update(&forces);
+        let velocity_world = match m.pelvis {
+            Some(p) => p.velocity_world,
+            None => {
+                let probe = Kinematics::velocity([0.0; 3], m.angular_velocity, &m.encoders);
+                let weights = [0, 1].map(|s| if stance[s] { forces[s].magnitude } else { 0.0 });
+                let kin_v = pelvis::stance_velocity(&self.kin, &probe, weights);
+                if let Some(h) = pelvis::stance_height(&self.kin, q[2], stance, FOOT_ORIGIN_HEIGHT) {
+                    self.height = h;
+                    q[2] = h;
+                    self.kin.update(&q);
+                }
+                self.filter.step(m.mean_acc_world, m.dt, kin_v)
+            }
+        };
+        let qvel = Kinematics::velocity(velocity_world, m.angular_velocity, &m.encoders);
+        let feet = [0, 1].map(|s| FootEstimate {
+            force: forces[s],
+            velocity: self.kin.foot_velocity(s, &qvel),
+            height: self.kin.foot_position(s)[2],
+            stance: stance[s],
+        });
+        Estimate { qpos: q, qvel, feet }
+    }
+}
+
+/// World-frame acceleration (gravity removed) from an accelerometer's specific force `f` (body
+/// frame) and the orientation `q` (w-first): R·f − [0, 0, 9.81].
+pub fn world_acceleration(q: [f64; 4], f: [f64; 3]) -> [f64; 3] {
+    let a = rotate_by(q, f);
+    [a[0], a[1], a[2] - 9.81]
+}
+
+/// The reward's state from an estimate, as `collect::rollout::robot_state` builds it from truth.
+pub fn robot_state(est: &Estimate, ctx: &ObsContext) -> RobotState {
+    let (q, v) = (&est.qpos, &est.qvel);
+    let quat = [q[3], q[4], q[5], q[6]];
+    let (roll, pitch) = roll_pitch_of(quat);
+    let speed = |f: &FootEstimate| f.velocity.iter().map(|x| x * x).sum::<f64>().sqrt();
+    RobotState {
+        pelvis_velocity: rotate_into_yaw([v[0], v[1], v[2]], ctx.heading),
+        yaw: yaw_of(quat),
+        command_heading: ctx.heading,
+        roll,
+        pitch,
+        foot_force: [est.feet[0].force.magnitude, est.feet[1].force.magnitude],
+        foot_speed: [speed(&est.feet[0]), speed(&est.feet[1])],
+        gait_phase: ctx.phase / ctx.phase_period,
+        command_speed: ctx.speed,
+        command_turn_rate: ctx.turn_rate,
+    }
+}
+
+#[cfg(test)]
+mod tests;
