@@ -228,9 +228,10 @@ mod tests {
         };
         let qk = k.configure([q[0], q[1], q[2]], [q[3], q[4], q[5], q[6]], &enc);
         for side in 0..2 {
-            // The heel angle the loop gives agrees with the simulator's (soft) loop.
+            // The heel angle the rigid loop gives is near the simulator's: MuJoCo closes the loop
+            // with a soft constraint, which sags by a few mm under load (about 0.02 rad here).
             let (ours, sims) = (qk[HEEL_QPOS[side]], q[HEEL_QPOS[side]]);
-            assert!((ours - sims).abs() < 0.01, "side {side}: heel {ours} vs sim {sims}");
+            assert!((ours - sims).abs() < 0.04, "side {side}: heel {ours} vs sim {sims}");
             let truth = sim.feet()[side];
             let p = k.foot_position(side);
             assert!((p[2] - truth.height).abs() < 2e-3, "side {side}: height {} vs {}", p[2], truth.height);
@@ -239,32 +240,5 @@ mod tests {
                 assert!((vel[a] - truth.velocity[a]).abs() < 2e-3, "side {side} axis {a}: {vel:?} vs {:?}", truth.velocity);
             }
         }
-    }
-}
-#[cfg(test)]
-mod debug_tests {
-    use super::*;
-    #[test]
-    fn debug_loop() {
-        let dir: std::path::PathBuf = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into();
-        let mut k = Kinematics::load(&dir.join(crate::assets::MODEL_DIR)).unwrap();
-        let mut q = STANDING_QPOS;
-        for side in 0..2 { eprintln!("loop {side}: anchor {:?} len {} jpos {:?} axis {:?}", k.loops[side].anchor, k.loops[side].length, k.loops[side].joint_pos, k.loops[side].joint_axis); }
-        k.update(&q);
-        let l = &k.loops[0];
-        let ball = Vector3::from(k.data.xpos()[l.rod_body]);
-        let origin = Vector3::from(k.data.xpos()[l.heel_body]);
-        let r = Matrix3::from_row_slice(&k.data.xmat()[l.heel_body]);
-        for qh in [-0.06, -0.04, -0.02, 0.0, 0.02] {
-            let rot = Rotation3::from_axis_angle(&l.joint_axis, qh);
-            let local = l.joint_pos + rot * (l.anchor - l.joint_pos);
-            eprintln!("qh {qh}: residual {}", (origin + r * local - ball).norm() - l.length);
-        }
-        // rod end point in world per the rod's own quaternion
-        let rod_r = Matrix3::from_row_slice(&k.data.xmat()[l.rod_body]);
-        let d = k.data.model().eq_data()[1];
-        eprintln!("rod end {:?} anchor2 world {:?}", ball + rod_r * Vector3::new(d[0], d[1], d[2]), origin + r * l.anchor);
-        k.solve_heels(&mut q);
-        eprintln!("solved at standing: {} {}", q[17], q[31]);
     }
 }
