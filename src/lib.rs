@@ -6,6 +6,7 @@ pub mod convert;
 pub mod dataset;
 pub mod error;
 pub mod estimate;
+pub mod hwlog;
 pub mod mcap;
 pub mod interop;
 pub mod policy;
