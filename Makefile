@@ -38,6 +38,7 @@ bench: build
 	$(CARGO) bench --bench train_updates
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
+	$(CARGO) bench --bench convert
 
 clean-demo:
 	rm -rf $(DEMO)

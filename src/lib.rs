@@ -2,9 +2,11 @@
 //! Data flow: recipe → collect (sim + policy + reward) → dataset → convert/merge → train → report.
 pub mod assets;
 pub mod collect;
+pub mod convert;
 pub mod dataset;
 pub mod evaluate;
 pub mod error;
+pub mod estimate;
 pub mod hwlog;
 pub mod mcap;
 pub mod interop;

@@ -1,6 +1,7 @@
 //! One module per subcommand: flags → options → library call → printed summary.
 mod assets;
 mod collect;
+mod convert;
 mod interop;
 mod log_info;
 mod merge;
@@ -19,6 +20,7 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Split(args) => interop::split(cli, args),
         Command::Merge(args) => merge::run(cli, args),
         Command::LogInfo(args) => log_info::run(cli, args),
+        Command::Convert(args) => convert::run(cli, args),
         Command::Train(args) => train::train(cli, args),
         Command::Validate(args) => train::validate(cli, args),
         Command::Assets(args) => assets::run(cli, args),
