@@ -19,16 +19,20 @@ test: deps
 	$(CARGO) test --release -- --test-threads=2
 
 # The main job end to end: collect speed-only (with its hardware-style MCAP logs) and turn-only
-# with the apex expert, inspect them, then sanity-train BC, TD3 and TD3+BC on speed-only and
-# print the verdict and where the learning curves are.
+# with the apex expert and inspect them; convert the logs back into a hardware dataset with
+# relabelled rewards, print the fidelity against the simulator's true rewards, mix hardware and
+# simulation 30/70; then sanity-train BC, TD3 and TD3+BC on speed-only and print the verdict and
+# where the learning curves are.
 demo: build
 	$(BIN) collect collectors/speed-only.toml --out $(DEMO)/speed-only --workers $(WORKERS) --force --hardware-log $(DEMO)/speed-only-logs
 	$(BIN) collect collectors/turn-only.toml --out $(DEMO)/turn-only --workers $(WORKERS) --force
 	$(BIN) inspect $(DEMO)/speed-only
 	$(BIN) inspect $(DEMO)/turn-only
 	$(BIN) log-info $(DEMO)/speed-only-logs/episode-000000.mcap
+	$(BIN) convert $(DEMO)/speed-only-logs/*.mcap --recipe converters/cassie-ros2.toml --out $(DEMO)/speed-only-hw --truth $(DEMO)/speed-only --force
+	$(BIN) merge $(DEMO)/speed-only $(DEMO)/speed-only-hw --weights 0.7,0.3 --out $(DEMO)/mix --seed 1 --force
 	$(BIN) validate $(DEMO)/speed-only
-	@echo "demo datasets: $(DEMO)/speed-only $(DEMO)/turn-only; logs: $(DEMO)/speed-only-logs"
+	@echo "demo datasets: $(DEMO)/{speed-only,turn-only,speed-only-hw,mix}; logs: $(DEMO)/speed-only-logs"
 
 # Hot-path benchmarks, each printing a ratio against its peer measured in the same run.
 # The PyTorch peer of the trainer bench is installed on demand: CASSETTE_BENCH_TORCH=1 make bench
