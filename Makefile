@@ -42,7 +42,7 @@ bench: build
 	$(CARGO) bench --bench train_updates
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
-	$(CARGO) bench --bench convert
+	CASSETTE_BENCH_1GB=1 $(CARGO) bench --bench convert
 
 clean-demo:
 	rm -rf $(DEMO)
