@@ -45,7 +45,8 @@ pub struct Td3BcConfig {
     pub alpha: Option<f32>,
     /// Seeds initialisation, minibatch sampling and target noise.
     pub seed: u64,
-    /// Threads for the matrix products; 1 runs without a thread pool.
+    /// 1 runs everything on the caller's thread; 2 or more runs the twin critics' forward and
+    /// backward passes on two threads (results are bit-identical either way).
     pub threads: usize,
 }
 
@@ -122,11 +123,10 @@ impl Td3Bc {
         let critic2 = Mlp::new(&cw, Output::Linear, &mut rng.fork(3));
         let (sample_rng, noise_rng) = (rng.fork(4), rng.fork(5));
         let b = cfg.batch_size;
-        let tape = |m: &Mlp| {
-            let mut t = Tape::new(m, b);
-            t.threads = cfg.threads.max(1);
-            t
-        };
+        // Every matmul runs on one thread: with `threads > 1` the twin critics run side by side
+        // instead (coarse work per thread; gemm's own splitting of 256-wide products costs more
+        // than it gains on two cores), which also keeps the numbers identical to one thread.
+        let tape = |m: &Mlp| Tape::new(m, b);
         let w = Work {
             actor: tape(&actor),
             actor_target: tape(&actor),
@@ -225,8 +225,10 @@ impl Td3Bc {
         }
         concat_rows(w.c1_target.input_mut(), &batch.next_obs, od, next_act, ad);
         w.c2_target.input_mut().copy_from_slice(w.c1_target.input());
-        self.critic1_target.forward(&mut w.c1_target);
-        self.critic2_target.forward(&mut w.c2_target);
+        let twin = self.cfg.threads > 1;
+        let (c1t, c2t) = (&self.critic1_target, &self.critic2_target);
+        let (t1, t2) = (&mut w.c1_target, &mut w.c2_target);
+        side_by_side(twin, || c1t.forward(t1), || c2t.forward(t2));
         let (q1t, q2t) = (w.c1_target.output(), w.c2_target.output());
         for i in 0..b {
             w.target[i] = batch.reward[i] + batch.not_done[i] * discount * q1t[i].min(q2t[i]);
@@ -235,22 +237,14 @@ impl Td3Bc {
         // 2. Critic regression on the dataset action; the MSE gradient is 2(Q − y)/B per critic.
         concat_rows(w.c1.input_mut(), &batch.obs, od, &batch.act, ad);
         w.c2.input_mut().copy_from_slice(w.c1.input());
-        self.critic1.forward(&mut w.c1);
-        self.critic2.forward(&mut w.c2);
-        let (mut l1, mut l2, mut qsum) = (0.0f32, 0.0f32, 0.0f32);
-        for i in 0..b {
-            let (e1, e2) = (w.c1.output()[i] - w.target[i], w.c2.output()[i] - w.target[i]);
-            l1 += e1 * e1;
-            l2 += e2 * e2;
-            qsum += w.c1.output()[i];
-            w.d_q1[i] = 2.0 * e1 / bf;
-            w.d_q2[i] = 2.0 * e2 / bf;
-        }
-        m.critic_loss = Some(l1 / bf + l2 / bf);
-        m.q_mean = Some(qsum / bf);
+        let target = &w.target;
+        let (c1, c2) = (&self.critic1, &self.critic2);
+        let ((tape1, d1, g1), (tape2, d2, g2)) = ((&mut w.c1, &mut w.d_q1, &mut w.g_c1), (&mut w.c2, &mut w.d_q2, &mut w.g_c2));
+        let (mut l1, mut l2) = (0.0f32, 0.0f32);
+        side_by_side(twin, || l1 = regress(c1, tape1, target, d1, g1), || l2 = regress(c2, tape2, target, d2, g2));
+        m.critic_loss = Some(l1 + l2);
+        m.q_mean = Some(w.c1.output().iter().sum::<f32>() / bf);
         m.target_q_mean = Some(w.target.iter().sum::<f32>() / bf);
-        self.critic1.backward(&mut w.c1, &w.d_q1, Some(&mut w.g_c1), None);
-        self.critic2.backward(&mut w.c2, &w.d_q2, Some(&mut w.g_c2), None);
     }
 
     /// Step 3: λ and the gradient of the actor loss through Q1 (critic gradients not needed).
@@ -314,6 +308,33 @@ impl Td3Bc {
         self.noise = noise;
         self.batch = batch;
         m
+    }
+}
+
+/// One critic's regression onto `target`: forward, loss mean (Q − y)², gradient 2(Q − y)/B, backward.
+fn regress(critic: &Mlp, tape: &mut Tape, target: &[f32], d_q: &mut [f32], grads: &mut [f32]) -> f32 {
+    critic.forward(tape);
+    let bf = target.len() as f32;
+    let mut loss = 0.0f32;
+    for ((d, &q), &y) in d_q.iter_mut().zip(tape.output()).zip(target) {
+        let e = q - y;
+        loss += e * e;
+        *d = 2.0 * e / bf;
+    }
+    critic.backward(tape, d_q, Some(grads), None);
+    loss / bf
+}
+
+/// Runs `a` and `b`, on two threads when `parallel`.
+fn side_by_side(parallel: bool, a: impl FnOnce() + Send, b: impl FnOnce() + Send) {
+    if parallel {
+        std::thread::scope(|s| {
+            s.spawn(b);
+            a();
+        });
+    } else {
+        a();
+        b();
     }
 }
 

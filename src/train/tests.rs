@@ -299,3 +299,14 @@ fn same_seed_gives_identical_weights() {
     assert_eq!(names, ["losses/critic", "losses/actor", "losses/bc", "q/mean", "q/target_mean", "lambda"]);
     assert_eq!((l.algo(), td3::new(40, 10, td3::config()).algo()), ("td3bc", "td3"));
 }
+
+#[test]
+fn twin_critics_on_two_threads_give_the_same_weights_as_one() {
+    let buffer = synthetic_buffer(3);
+    let run = |threads: usize| {
+        let mut l = Td3Bc::new(40, 10, Td3BcConfig { batch_size: 32, hidden: vec![64, 64], threads, ..Default::default() });
+        let losses: Vec<_> = (0..30).map(|_| l.train_step(&buffer).critic_loss).collect();
+        (l.actor.params.clone(), l.critic1.params.clone(), l.critic2.params.clone(), losses)
+    };
+    assert_eq!(run(1), run(2), "bitwise identical");
+}
