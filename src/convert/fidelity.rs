@@ -138,14 +138,33 @@ fn write_plot(path: &Path, total: &(Vec<f64>, Vec<f64>), first: &(Vec<f64>, Vec<
     };
     let all: Vec<f64> = total.0.iter().chain(&total.1).copied().collect();
     let (lo, hi) = range(&all);
-    let mut chart = ChartBuilder::on(&left.margin(20, 20, 20, 20)).build_cartesian_2d(lo..hi, lo..hi).map_err(|e| err(e.to_string()))?;
+    // Axes and captions need a font; without one the plot is still drawn, unlabelled.
+    let text = crate::report::plot::ensure_font().is_ok();
+    let labels = if text { 40 } else { 0 };
+    let left = left.margin(10, 10, 10, 10);
+    let mut chart = ChartBuilder::on(&left);
+    if text {
+        chart.caption("relabelled vs true total reward", ("sans-serif", 18));
+    }
+    let mut chart = chart.x_label_area_size(labels).y_label_area_size(labels).build_cartesian_2d(lo..hi, lo..hi).map_err(|e| err(e.to_string()))?;
+    if text {
+        chart.configure_mesh().x_desc("true reward").y_desc("relabelled reward").label_style(("sans-serif", 13)).draw().map_err(|e| err(e.to_string()))?;
+    }
     chart.draw_series(std::iter::once(PathElement::new(vec![(lo, lo), (hi, hi)], BLACK.stroke_width(1)))).map_err(|e| err(e.to_string()))?;
     chart
         .draw_series(total.1.iter().zip(&total.0).map(|(&x, &y)| Circle::new((x, y), 2, BLUE.mix(0.4).filled())))
         .map_err(|e| err(e.to_string()))?;
     let (lo, hi) = range(&first.0.iter().chain(&first.1).copied().collect::<Vec<_>>());
     let n = first.0.len().max(2) as f64;
-    let mut chart = ChartBuilder::on(&right.margin(20, 20, 20, 20)).build_cartesian_2d(0.0..n, lo..hi).map_err(|e| err(e.to_string()))?;
+    let right = right.margin(10, 10, 10, 10);
+    let mut chart = ChartBuilder::on(&right);
+    if text {
+        chart.caption("first episode: true (blue), relabelled (red)", ("sans-serif", 18));
+    }
+    let mut chart = chart.x_label_area_size(labels).y_label_area_size(labels).build_cartesian_2d(0.0..n, lo..hi).map_err(|e| err(e.to_string()))?;
+    if text {
+        chart.configure_mesh().x_desc("control step").y_desc("reward").label_style(("sans-serif", 13)).draw().map_err(|e| err(e.to_string()))?;
+    }
     chart.draw_series(std::iter::once(PathElement::new(first.1.iter().enumerate().map(|(i, &y)| (i as f64, y)).collect::<Vec<_>>(), BLUE.stroke_width(2)))).map_err(|e| err(e.to_string()))?;
     chart.draw_series(std::iter::once(PathElement::new(first.0.iter().enumerate().map(|(i, &y)| (i as f64, y)).collect::<Vec<_>>(), RED.stroke_width(2)))).map_err(|e| err(e.to_string()))?;
     root.present().map_err(|e| err(e.to_string()))?;

@@ -26,7 +26,8 @@ fn font_path() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"))
 }
 
-fn ensure_font() -> std::result::Result<(), String> {
+/// Registers the plot font once; the error says how to get one.
+pub(crate) fn ensure_font() -> std::result::Result<(), String> {
     static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         let path = font_path();
