@@ -39,7 +39,7 @@ pub struct TrainArgs {
 pub struct ValidateArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
-    /// Updates per algorithm (the default finishes in about ten minutes on two cores).
+    /// Updates per algorithm (the default takes ~1.5 minutes on a quiet 2-core machine, ≤ 10 loaded).
     #[arg(long, default_value_t = report::validate::DEFAULT_STEPS)]
     pub steps: u64,
     /// Evaluate every K updates (default: steps / 10).

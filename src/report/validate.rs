@@ -37,7 +37,7 @@ impl Default for ValidateOptions {
     }
 }
 
-/// Sized so the three runs finish in about ten minutes on two cores.
+/// Sized so the three runs finish within ten minutes on two busy cores (~1.5 minutes on quiet ones).
 pub const DEFAULT_STEPS: u64 = 20_000;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
