@@ -6,7 +6,6 @@ use crate::policy::Policy;
 use crate::policy::control::{Actuation, ControlSpec};
 use crate::reward::{self, RobotState};
 use crate::sim::cassie::{ACTION_OFFSET, NQ, NV};
-use crate::sim::math::{roll_pitch_of, rotate_into_yaw, yaw_of};
 use crate::sim::observe::{Layout, ObsContext};
 use crate::sim::{CassieSim, Health, StepSample};
 
@@ -37,23 +36,8 @@ pub trait EpisodeObserver {
 
 /// Truth-side robot state for the reward, from the simulator after `sim.forward()`.
 pub fn robot_state(sim: &CassieSim, ctx: &ObsContext, phase_period: f64) -> RobotState {
-    let (q, v) = (sim.qpos(), sim.qvel());
-    let quat = [q[3], q[4], q[5], q[6]];
-    let (roll, pitch) = roll_pitch_of(quat);
     let feet = sim.feet();
-    let speed = |f: &crate::sim::FootTruth| f.velocity.iter().map(|x| x * x).sum::<f64>().sqrt();
-    RobotState {
-        pelvis_velocity: rotate_into_yaw([v[0], v[1], v[2]], ctx.heading),
-        yaw: yaw_of(quat),
-        command_heading: ctx.heading,
-        roll,
-        pitch,
-        foot_force: [feet[0].force, feet[1].force],
-        foot_speed: [speed(&feet[0]), speed(&feet[1])],
-        gait_phase: ctx.phase / phase_period,
-        command_speed: ctx.speed,
-        command_turn_rate: ctx.turn_rate,
-    }
+    RobotState::from_pose(sim.qpos(), sim.qvel(), ctx, phase_period, [feet[0].force, feet[1].force], [feet[0].velocity, feet[1].velocity])
 }
 
 /// Runs `plan` from the standing pose, recording observations in `layout`.

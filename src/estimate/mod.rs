@@ -27,7 +27,7 @@ pub use pelvis::VelocityFilter;
 use crate::error::Result;
 use crate::reward::RobotState;
 use crate::sim::cassie::{NQ, NV};
-use crate::sim::math::{roll_pitch_of, rotate_by, rotate_into_yaw, yaw_of};
+use crate::sim::math::rotate_by;
 use crate::sim::observe::ObsContext;
 
 /// Height of a standing foot's body origin above the ground (m), measured on the model's
@@ -136,22 +136,8 @@ pub fn world_acceleration(q: [f64; 4], f: [f64; 3]) -> [f64; 3] {
 
 /// The reward's state from an estimate, as `collect::rollout::robot_state` builds it from truth.
 pub fn robot_state(est: &Estimate, ctx: &ObsContext) -> RobotState {
-    let (q, v) = (&est.qpos, &est.qvel);
-    let quat = [q[3], q[4], q[5], q[6]];
-    let (roll, pitch) = roll_pitch_of(quat);
-    let speed = |f: &FootEstimate| f.velocity.iter().map(|x| x * x).sum::<f64>().sqrt();
-    RobotState {
-        pelvis_velocity: rotate_into_yaw([v[0], v[1], v[2]], ctx.heading),
-        yaw: yaw_of(quat),
-        command_heading: ctx.heading,
-        roll,
-        pitch,
-        foot_force: [est.feet[0].force.magnitude, est.feet[1].force.magnitude],
-        foot_speed: [speed(&est.feet[0]), speed(&est.feet[1])],
-        gait_phase: ctx.phase / ctx.phase_period,
-        command_speed: ctx.speed,
-        command_turn_rate: ctx.turn_rate,
-    }
+    let f = &est.feet;
+    RobotState::from_pose(&est.qpos, &est.qvel, ctx, ctx.phase_period, [f[0].force.magnitude, f[1].force.magnitude], [f[0].velocity, f[1].velocity])
 }
 
 #[cfg(test)]

@@ -18,6 +18,9 @@
 //! s_right = 1 − s_left, with φ in [0, 1) the policy's gait phase. Swing feet should carry no
 //! force; stance feet should not slide.
 
+use crate::sim::math::{roll_pitch_of, rotate_into_yaw, yaw_of};
+use crate::sim::observe::ObsContext;
+
 /// Robot state a reward needs. Velocities are in the commanded-heading frame unless noted.
 #[derive(Debug, Clone, Default)]
 pub struct RobotState {
@@ -39,6 +42,29 @@ pub struct RobotState {
     /// Commanded forward speed (m/s) and turn rate (rad/s).
     pub command_speed: f64,
     pub command_turn_rate: f64,
+}
+
+impl RobotState {
+    /// The state from a pelvis pose and velocity (`qpos`/`qvel`, free joint first), the controller
+    /// context (heading, phase, commands) and per-foot force (N) and world velocity (m/s): the one
+    /// construction shared by simulator truth (collectors) and estimates (converters).
+    pub fn from_pose(qpos: &[f64], qvel: &[f64], ctx: &ObsContext, phase_period: f64, foot_force: [f64; 2], foot_velocity: [[f64; 3]; 2]) -> RobotState {
+        let quat = [qpos[3], qpos[4], qpos[5], qpos[6]];
+        let (roll, pitch) = roll_pitch_of(quat);
+        let speed = |v: &[f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        RobotState {
+            pelvis_velocity: rotate_into_yaw([qvel[0], qvel[1], qvel[2]], ctx.heading),
+            yaw: yaw_of(quat),
+            command_heading: ctx.heading,
+            roll,
+            pitch,
+            foot_force,
+            foot_speed: [speed(&foot_velocity[0]), speed(&foot_velocity[1])],
+            gait_phase: ctx.phase / phase_period,
+            command_speed: ctx.speed,
+            command_turn_rate: ctx.turn_rate,
+        }
+    }
 }
 
 pub const TERM_NAMES: [&str; 7] =
