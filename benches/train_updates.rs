@@ -3,7 +3,8 @@
 //!
 //! The PyTorch peer runs in `.deps/bench-venv`. The bench creates that venv (`pip install torch`,
 //! about 5 GB) only when `CASSETTE_BENCH_TORCH=1`; if the venv already exists it is used;
-//! otherwise the peer is skipped and says so. Env: `BENCH_SECONDS` (default 3) per measurement.
+//! otherwise the peer is skipped and says so. Env: `BENCH_SECONDS` (default 3) per window,
+//! `BENCH_WINDOWS` (default 3) interleaved windows per measurement.
 use cassette::dataset::Episode;
 use cassette::train::buffer::{Batch, ReplayBuffer};
 use cassette::train::candle_ref::CandleTd3Bc;
@@ -124,6 +125,13 @@ fn torch_peer(repo: &Path, threads: usize) -> Result<f64, String> {
     v["updates_per_s"].as_f64().ok_or_else(|| "peer printed no updates_per_s".into())
 }
 
+/// Median of a few numbers.
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
 fn main() {
     // candle's gemm reads these per call; 1 thread is its fastest setting on a 2-core box.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
@@ -131,20 +139,39 @@ fn main() {
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
     let secs: f64 = std::env::var("BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
+    let windows: usize = std::env::var("BENCH_WINDOWS").ok().and_then(|s| s.parse().ok()).unwrap_or(3).max(1);
     let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let buf = buffer();
     println!("train/td3bc/b{BATCH}-o{OBS}-a{ACT}");
 
-    let mut results = vec![];
-    for threads in [1, 2] {
-        let mut l = Td3Bc::new(OBS, ACT, Td3BcConfig { threads, ..Default::default() });
-        let (c, ca) = l.macs_per_update();
-        let flops = (c + ca) as f64; // two updates = one critic-only + one with the actor: 2·MACs/2
-        let ups = rate(secs, 20, || {
-            std::hint::black_box(l.train_step(&buf));
-        });
-        results.push((threads, ups, ups * flops / 1e9));
+    // The four measurements take turns, window by window, so that a noisy neighbour on this VM
+    // slows all of them alike; each figure is the median of its windows.
+    let mut learners: Vec<Td3Bc> = [1, 2].map(|threads| Td3Bc::new(OBS, ACT, Td3BcConfig { threads, ..Default::default() })).into();
+    let (c, ca) = learners[0].macs_per_update();
+    let flops = (c + ca) as f64; // two updates = one critic-only + one with the actor: 2·MACs/2
+    let mut fused: [Vec<f64>; 2] = Default::default();
+    let mut torch: [Vec<f64>; 2] = Default::default();
+    let mut torch_skip: Option<String> = None;
+    for _ in 0..windows {
+        for (i, l) in learners.iter_mut().enumerate() {
+            fused[i].push(rate(secs, 20, || {
+                std::hint::black_box(l.train_step(&buf));
+            }));
+        }
+        if torch_skip.is_none() {
+            for (i, peer_threads) in [2, 1].into_iter().enumerate() {
+                match torch_peer(&repo, peer_threads) {
+                    Ok(ups) => torch[i].push(ups),
+                    Err(why) => torch_skip = Some(why),
+                }
+            }
+        }
     }
+    let results: Vec<(usize, f64, f64)> = fused.iter().enumerate().map(|(i, v)| {
+        let ups = median(v.clone());
+        (i + 1, ups, ups * flops / 1e9)
+    }).collect();
+    let fused_windows: Vec<String> = fused.iter().map(|v| v.iter().map(|x| format!("{x:.0}")).collect::<Vec<_>>().join(", ")).collect();
 
     let mut fused = Td3Bc::new(OBS, ACT, Td3BcConfig::default());
     let mut oracle = CandleTd3Bc::from_fused(&fused).expect("candle oracle");
@@ -157,12 +184,13 @@ fn main() {
 
     let peak = nominal_peak();
     let core_peak = measured_core_peak();
+    println!("  median of {windows} interleaved windows of {secs} s each");
     for &(threads, ups, gflops) in &results {
         let mut line = format!("  fused  {threads} thread{}: {ups:8.1} updates/s  {gflops:6.1} GFLOP/s", if threads > 1 { "s" } else { " " });
         if let Some(p) = core_peak {
             line += &format!("  ({:.0}% of measured {:.0} GFLOP/s × {threads} core)", 100.0 * gflops / (p * threads as f64), p * threads as f64);
         }
-        println!("{line}");
+        println!("{line}  (windows: {})", fused_windows[threads - 1]);
     }
     println!("  candle 1 thread : {candle_ups:8.1} updates/s  (op by op, RAYON_NUM_THREADS={})", std::env::var("RAYON_NUM_THREADS").unwrap_or_default());
     match &peak {
@@ -172,19 +200,20 @@ fn main() {
     if let Some(p) = core_peak {
         println!("  f32 peak (measured FMA loop): {p:.0} GFLOP/s per core");
     }
-    // 2 threads is the reference setting; 1 thread is the like-for-like comparison
-    // (and the fair one when other processes load the box: spinning pools collapse then).
-    for peer_threads in [2, 1] {
-        match torch_peer(&repo, peer_threads) {
-            Ok(torch) => {
-                println!("  pytorch {peer_threads} thread{}: {torch:8.1} updates/s", if peer_threads > 1 { "s" } else { "" });
-                for &(threads, ups, _) in &results {
-                    println!("    ratio fused({threads}t)/pytorch({peer_threads}t): {:.2}x (target ≥ 2x vs 2t)", ups / torch);
+    // 2 threads against 2 threads is the reference comparison; 1 against 1 is the
+    // like-for-like check of the kernels alone.
+    match torch_skip {
+        Some(why) if torch[0].is_empty() => println!("  pytorch peer {why}"),
+        _ => {
+            for (i, peer_threads) in [2usize, 1].into_iter().enumerate() {
+                if torch[i].is_empty() {
+                    continue;
                 }
-            }
-            Err(why) => {
-                println!("  pytorch peer {why}");
-                break;
+                let t = median(torch[i].clone());
+                println!("  pytorch {peer_threads} thread{}: {t:8.1} updates/s  (windows: {})", if peer_threads > 1 { "s" } else { " " },
+                    torch[i].iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", "));
+                let (_, ours, _) = results[peer_threads - 1];
+                println!("    ratio fused({peer_threads}t)/pytorch({peer_threads}t): {:.2}x{}", ours / t, if peer_threads == 2 { " (target ≥ 2x)" } else { "" });
             }
         }
     }

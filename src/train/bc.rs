@@ -3,6 +3,7 @@
 //! the first thing to learn on any dataset and the floor the RL learners should beat.
 use crate::train::buffer::{Batch, ReplayBuffer};
 use crate::train::nn::{Adam, Mlp, Output, Tape};
+use crate::train::pair::Pair;
 use crate::rng::Rng;
 use crate::train::td3_bc::widths;
 use crate::train::{Learner, Metrics};
@@ -19,7 +20,8 @@ pub struct BcConfig {
     pub batch_size: usize,
     /// Seeds initialisation and minibatch sampling.
     pub seed: u64,
-    /// Threads for the matrix products; 1 runs without a thread pool.
+    /// 1 runs on the caller's thread; 2 or more splits each update over two threads (batch rows
+    /// in the forward pass, gradient rows in the backward pass). Bit-identical either way.
     pub threads: usize,
 }
 
@@ -40,6 +42,7 @@ pub struct Bc {
     tape: Tape,
     grads: Vec<f32>,
     d_pi: Vec<f32>,
+    pair: Pair,
 }
 
 impl Bc {
@@ -49,9 +52,9 @@ impl Bc {
         let actor = Mlp::new(&widths(obs_dim, &cfg.hidden, act_dim), Output::Tanh, &mut rng.fork(1));
         let (_, _) = (rng.fork(2), rng.fork(3));
         let sample_rng = rng.fork(4);
-        let mut tape = Tape::new(&actor, cfg.batch_size);
-        tape.threads = cfg.threads.max(1);
+        let tape = Tape::new(&actor, cfg.batch_size);
         Bc {
+            pair: Pair::new(cfg.threads),
             adam: Adam::new(actor.params.len(), cfg.lr),
             grads: vec![0.0; actor.params.len()],
             d_pi: vec![0.0; cfg.batch_size * act_dim],
@@ -69,14 +72,17 @@ impl Bc {
     pub fn update(&mut self, batch: &Batch) -> Metrics {
         self.step += 1;
         let mse = self.loss_grads(batch);
-        self.adam.step(&mut self.actor.params, &self.grads);
+        let [lo, hi] = self.adam.step_halves(&mut self.actor.params, &self.grads);
+        self.pair.join(|| lo.run(), || hi.run());
         Metrics { step: self.step, actor_loss: Some(mse), bc_loss: Some(mse), ..Default::default() }
     }
 
     /// The loss, with its gradient left in `self.grads`.
     pub(crate) fn loss_grads(&mut self, batch: &Batch) -> f32 {
         self.tape.input_mut().copy_from_slice(&batch.obs);
-        self.actor.forward(&mut self.tape);
+        let (actor, half) = (&self.actor, self.cfg.batch_size / 2);
+        let (mut lo, mut hi) = self.tape.split_rows(half);
+        self.pair.join(|| actor.forward_rows(&mut lo), || actor.forward_rows(&mut hi));
         let n = (self.cfg.batch_size * self.act_dim) as f32;
         let mut mse = 0.0f32;
         for ((d, &p), &a) in self.d_pi.iter_mut().zip(self.tape.output()).zip(&batch.act) {
@@ -84,7 +90,7 @@ impl Bc {
             mse += e * e;
             *d = 2.0 * e / n;
         }
-        self.actor.backward(&mut self.tape, &self.d_pi, Some(&mut self.grads), None);
+        self.actor.backward_split(&mut self.tape, &self.d_pi, &mut self.grads, &self.pair);
         mse / n
     }
 

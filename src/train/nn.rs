@@ -5,9 +5,12 @@
 //! then its bias `[out]`, back to back in `Mlp::params`; gradients and Adam moments use the same
 //! layout, so every optimiser step is one loop. Matrix products go through the `gemm` crate
 //! (AVX-512 kernels via its `x86-v4` feature); elementwise loops are compiled twice and pick
-//! AVX-512 at run time. Nothing here allocates after construction (gemm packs into its own
-//! thread-local scratch).
+//! AVX-512 at run time. Every product runs on the calling thread; two-way parallelism comes from
+//! splitting rows between the two sides of a [`Pair`] (`split_rows`, `backward_split`,
+//! `Adam::step_halves`). Nothing here allocates after construction except the few slice
+//! references of a row split (gemm packs into its own thread-local scratch).
 use crate::rng::Rng;
+use crate::train::pair::Pair;
 use gemm::Parallelism;
 
 /// What follows the last layer. Hidden layers are always ReLU.
@@ -48,7 +51,6 @@ pub(crate) fn matmul(
     acc: bool,
     (lhs, lhs_rs, lhs_cs): (&[f32], usize, usize),
     (rhs, rhs_rs, rhs_cs): (&[f32], usize, usize),
-    threads: usize,
 ) {
     if m == 0 || n == 0 {
         return;
@@ -63,7 +65,6 @@ pub(crate) fn matmul(
     }
     assert!(lhs.len() >= span(m, k, lhs_rs, lhs_cs), "matmul: lhs too short");
     assert!(rhs.len() >= span(k, n, rhs_rs, rhs_cs), "matmul: rhs too short");
-    let par = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
     // SAFETY: every index gemm touches lies inside the spans asserted above.
     unsafe {
         gemm::gemm(
@@ -71,7 +72,7 @@ pub(crate) fn matmul(
             dst.as_mut_ptr(), 1, dst_rs as isize, acc,
             lhs.as_ptr(), lhs_cs as isize, lhs_rs as isize,
             rhs.as_ptr(), rhs_cs as isize, rhs_rs as isize,
-            1.0, 1.0, false, false, false, par,
+            1.0, 1.0, false, false, false, Parallelism::None,
         )
     }
 }
@@ -134,17 +135,23 @@ impl Mlp {
 
     /// Runs the network on `tape.input_mut()`, storing every layer's activation in the tape.
     pub fn forward(&self, tape: &mut Tape) {
-        let b = tape.batch;
+        self.forward_rows(&mut tape.rows())
+    }
+
+    /// `forward` on some rows of a tape (rows are independent samples, so two halves can run
+    /// on two threads and give the same numbers as one call on all rows).
+    pub fn forward_rows(&self, t: &mut TapeRows) {
+        let b = t.batch;
         for i in 0..self.layers() {
             let (nin, nout) = (self.sizes[i], self.sizes[i + 1]);
             let (w, bias) = self.layer_ranges(i);
-            let (before, after) = tape.acts.split_at_mut(i + 1);
+            let (before, after) = t.acts.split_at_mut(i + 1);
             let (x, y) = (&before[i][..b * nin], &mut after[0][..b * nout]);
             for row in y.chunks_exact_mut(nout) {
                 row.copy_from_slice(&self.params[bias.clone()]);
             }
             // y[b×out] += x[b×in] · Wᵀ, Wᵀ read in place through strides.
-            matmul((b, nout, nin), y, nout, true, (x, nin, 1), (&self.params[w], 1, nin), tape.threads);
+            matmul((b, nout, nin), y, nout, true, (x, nin, 1), (&self.params[w], 1, nin));
             if i + 1 < self.layers() {
                 relu(y);
             } else if self.output == Output::Tanh {
@@ -156,9 +163,14 @@ impl Mlp {
     /// Backpropagates `d_out` (∂loss/∂output, `[batch, out]`) through the activations of the
     /// last `forward`. Writes parameter gradients into `grads` (overwriting; same layout as
     /// `params`) and ∂loss/∂input into `d_in`, each only if asked for.
-    pub fn backward(&self, tape: &mut Tape, d_out: &[f32], mut grads: Option<&mut [f32]>, d_in: Option<&mut [f32]>) {
-        let (b, layers, th) = (tape.batch, self.layers(), tape.threads);
-        let Tape { acts, delta, delta2, .. } = tape;
+    pub fn backward(&self, tape: &mut Tape, d_out: &[f32], grads: Option<&mut [f32]>, d_in: Option<&mut [f32]>) {
+        self.backward_rows(&mut tape.rows(), d_out, grads, d_in)
+    }
+
+    /// `backward` on some rows of a tape; `grads` then sums over those rows only.
+    pub fn backward_rows(&self, t: &mut TapeRows, d_out: &[f32], mut grads: Option<&mut [f32]>, d_in: Option<&mut [f32]>) {
+        let (b, layers) = (t.batch, self.layers());
+        let TapeRows { acts, delta, delta2, .. } = t;
         let nlast = self.out_dim();
         let d = &mut delta[..b * nlast];
         d.copy_from_slice(&d_out[..b * nlast]);
@@ -173,8 +185,8 @@ impl Mlp {
             let dy = &delta[..b * nout];
             if let Some(g) = grads.as_deref_mut() {
                 // dW[out×in] = dyᵀ · x
-                matmul((nout, nin, b), &mut g[w.clone()], nin, false, (dy, 1, nout), (x, nin, 1), th);
-                col_sum(&mut g[bias], dy);
+                matmul((nout, nin, b), &mut g[w.clone()], nin, false, (dy, 1, nout), (x, nin, 1));
+                col_sum(&mut g[bias], dy, nout);
             }
             let dst: &mut [f32] = if i > 0 {
                 &mut delta2[..b * nin]
@@ -184,12 +196,65 @@ impl Mlp {
                 break;
             };
             // dx[b×in] = dy · W
-            matmul((b, nin, nout), dst, nin, false, (dy, nout, 1), (&self.params[w], nin, 1), th);
+            matmul((b, nin, nout), dst, nin, false, (dy, nout, 1), (&self.params[w], nin, 1));
             if i > 0 {
                 relu_grad(dst, x);
                 std::mem::swap(delta, delta2);
             }
         }
+    }
+
+    /// Parameter gradients of the whole batch on the two threads of `pair`: per layer, each
+    /// side computes half of dW's output rows (each a full-batch sum, in the same order as
+    /// one call would) and half of the batch rows of ∂loss/∂x. One join per layer.
+    pub fn backward_split(&self, tape: &mut Tape, d_out: &[f32], grads: &mut [f32], pair: &Pair) {
+        let (b, layers) = (tape.batch, self.layers());
+        let Tape { acts, delta, delta2, .. } = tape;
+        let nlast = self.out_dim();
+        delta[..b * nlast].copy_from_slice(&d_out[..b * nlast]);
+        if self.output == Output::Tanh {
+            tanh_grad(&mut delta[..b * nlast], &acts[layers][..b * nlast]);
+        }
+        let rows = b / 2;
+        for i in (0..layers).rev() {
+            let (nin, nout) = (self.sizes[i], self.sizes[i + 1]);
+            let (w, bias) = self.layer_ranges(i);
+            let half_out = nout / 2;
+            let (x, dy, weights) = (&acts[i][..b * nin], &delta[..b * nout], &self.params[w.clone()]);
+            let (gw, gb) = grads[w.start..bias.end].split_at_mut(nin * nout);
+            let (gw0, gw1) = gw.split_at_mut(half_out * nin);
+            let (gb0, gb1) = gb.split_at_mut(half_out);
+            let (dx0, dx1) = delta2[..b * nin].split_at_mut(rows * nin);
+            let side = |out: std::ops::Range<usize>, gw: &mut [f32], gb: &mut [f32], r: std::ops::Range<usize>, dx: &mut [f32]| {
+                let m = out.len();
+                matmul((m, nin, b), gw, nin, false, (&dy[out.start..], 1, nout), (x, nin, 1));
+                col_sum_cols(gb, dy, nout, out.start);
+                if i > 0 {
+                    let dy_rows = &dy[r.start * nout..r.end * nout];
+                    matmul((r.len(), nin, nout), dx, nin, false, (dy_rows, nout, 1), (weights, nin, 1));
+                    relu_grad(dx, &x[r.start * nin..r.end * nin]);
+                }
+            };
+            pair.join(|| side(0..half_out, gw0, gb0, 0..rows, dx0), || side(half_out..nout, gw1, gb1, rows..b, dx1));
+            std::mem::swap(delta, delta2);
+        }
+    }
+}
+
+/// Rows of a [`Tape`]: every buffer restricted to the same samples.
+pub struct TapeRows<'a> {
+    pub batch: usize,
+    acts: Vec<&'a mut [f32]>,
+    delta: &'a mut [f32],
+    delta2: &'a mut [f32],
+}
+
+impl TapeRows<'_> {
+    pub fn input_mut(&mut self) -> &mut [f32] {
+        self.acts[0]
+    }
+    pub fn output(&self) -> &[f32] {
+        self.acts.last().unwrap()
     }
 }
 
@@ -197,8 +262,6 @@ impl Mlp {
 #[derive(Debug, Clone)]
 pub struct Tape {
     pub batch: usize,
-    /// Threads for the matrix products (1 = no thread pool, the default).
-    pub threads: usize,
     /// `acts[0]` is the input, `acts[i + 1]` the output of layer `i`.
     acts: Vec<Vec<f32>>,
     delta: Vec<f32>,
@@ -210,7 +273,6 @@ impl Tape {
         let widest = *mlp.sizes.iter().max().unwrap();
         Tape {
             batch,
-            threads: 1,
             acts: mlp.sizes.iter().map(|&w| vec![0.0; batch * w]).collect(),
             delta: vec![0.0; batch * widest],
             delta2: vec![0.0; batch * widest],
@@ -224,6 +286,35 @@ impl Tape {
     }
     pub fn output(&self) -> &[f32] {
         self.acts.last().unwrap()
+    }
+
+    /// All rows.
+    pub fn rows(&mut self) -> TapeRows<'_> {
+        TapeRows {
+            batch: self.batch,
+            acts: self.acts.iter_mut().map(|a| &mut a[..]).collect(),
+            delta: &mut self.delta,
+            delta2: &mut self.delta2,
+        }
+    }
+
+    /// Rows `[0, at)` and `[at, batch)`.
+    pub fn split_rows(&mut self, at: usize) -> (TapeRows<'_>, TapeRows<'_>) {
+        assert!(at <= self.batch, "split_rows: {at} > batch {}", self.batch);
+        let (b, widest) = (self.batch, self.delta.len() / self.batch.max(1));
+        let (mut lo, mut hi) = (Vec::with_capacity(self.acts.len()), Vec::with_capacity(self.acts.len()));
+        for a in &mut self.acts {
+            let width = a.len() / b.max(1);
+            let (l, h) = a.split_at_mut(at * width);
+            lo.push(l);
+            hi.push(h);
+        }
+        let (d0, d1) = self.delta.split_at_mut(at * widest);
+        let (e0, e1) = self.delta2.split_at_mut(at * widest);
+        (
+            TapeRows { batch: at, acts: lo, delta: d0, delta2: e0 },
+            TapeRows { batch: b - at, acts: hi, delta: d1, delta2: e1 },
+        )
     }
 }
 
@@ -253,12 +344,17 @@ simd_fn! {
     }
 }
 
+fn col_sum(out: &mut [f32], m: &[f32], width: usize) {
+    col_sum_cols(out, m, width, 0)
+}
+
 simd_fn! {
-    /// out[j] = Σ_rows m[row, j]
-    fn col_sum(out: &mut [f32], m: &[f32]) {
+    /// out[j] = Σ_rows m[row, first + j] for a row-major `m` of `width` columns.
+    fn col_sum_cols(out: &mut [f32], m: &[f32], width: usize, first: usize) {
         out.fill(0.0);
-        for row in m.chunks_exact(out.len()) {
-            for (o, &v) in out.iter_mut().zip(row) {
+        let n = out.len();
+        for row in m.chunks_exact(width) {
+            for (o, &v) in out.iter_mut().zip(&row[first..first + n]) {
                 *o += v;
             }
         }
@@ -305,11 +401,48 @@ impl Adam {
 
     pub fn step(&mut self, params: &mut [f32], grads: &[f32]) {
         assert!(params.len() == self.m.len() && grads.len() == self.m.len(), "Adam: size mismatch");
+        let k = self.begin_step();
+        adam_kernel(params, grads, &mut self.m, &mut self.v, k);
+    }
+
+    /// One step as two independent halves of the parameter vector (Adam is elementwise), for
+    /// two threads: `[first half, second half]`; running both equals `step`.
+    pub fn step_halves<'a>(&'a mut self, params: &'a mut [f32], grads: &'a [f32]) -> [AdamHalf<'a>; 2] {
+        assert!(params.len() == self.m.len() && grads.len() == self.m.len(), "Adam: size mismatch");
+        let k = self.begin_step();
+        let mid = params.len() / 2;
+        let (p0, p1) = params.split_at_mut(mid);
+        let (g0, g1) = grads.split_at(mid);
+        let (m0, m1) = self.m.split_at_mut(mid);
+        let (v0, v1) = self.v.split_at_mut(mid);
+        [AdamHalf { start: 0, p: p0, g: g0, m: m0, v: v0, k }, AdamHalf { start: mid, p: p1, g: g1, m: m1, v: v1, k }]
+    }
+
+    /// Advances t; the kernel constants with PyTorch's bias corrections.
+    fn begin_step(&mut self) -> [f32; 5] {
         self.t += 1;
         let bc1 = 1.0 - (self.beta1 as f64).powi(self.t as i32);
         let bc2 = 1.0 - (self.beta2 as f64).powi(self.t as i32);
-        let k = [self.beta1, self.beta2, (self.lr as f64 / bc1) as f32, bc2.sqrt() as f32, self.eps];
-        adam_kernel(params, grads, &mut self.m, &mut self.v, k);
+        [self.beta1, self.beta2, (self.lr as f64 / bc1) as f32, bc2.sqrt() as f32, self.eps]
+    }
+}
+
+/// One half of an Adam step (see [`Adam::step_halves`]).
+pub struct AdamHalf<'a> {
+    /// Index of this half's first parameter.
+    pub start: usize,
+    p: &'a mut [f32],
+    g: &'a [f32],
+    m: &'a mut [f32],
+    v: &'a mut [f32],
+    k: [f32; 5],
+}
+
+impl<'a> AdamHalf<'a> {
+    /// Applies the update; returns the updated parameters of this half.
+    pub fn run(self) -> &'a [f32] {
+        adam_kernel(self.p, self.g, self.m, self.v, self.k);
+        self.p
     }
 }
 

@@ -15,7 +15,8 @@
 //! [-1, 1] by the buffer; the critic gradient computed in step 3 is discarded (only the actor
 //! moves), so it is never computed here.
 use crate::train::buffer::{Batch, ReplayBuffer};
-use crate::train::nn::{soft_update, Adam, Mlp, Output, Tape};
+use crate::train::nn::{soft_update, Adam, Mlp, Output, Tape, TapeRows};
+use crate::train::pair::Pair;
 use crate::rng::Rng;
 use crate::train::{concat_rows, Learner, Metrics};
 use serde::{Deserialize, Serialize};
@@ -45,8 +46,8 @@ pub struct Td3BcConfig {
     pub alpha: Option<f32>,
     /// Seeds initialisation, minibatch sampling and target noise.
     pub seed: u64,
-    /// 1 runs everything on the caller's thread; 2 or more runs the twin critics' forward and
-    /// backward passes on two threads (results are bit-identical either way).
+    /// 1 runs everything on the caller's thread; 2 or more runs each update on two threads: the
+    /// twin critics side by side, the actor's work split by batch rows. Bit-identical either way.
     pub threads: usize,
 }
 
@@ -94,6 +95,7 @@ pub struct Td3Bc {
     batch: Batch,
     noise: Vec<f32>,
     w: Work,
+    pair: Pair,
 }
 
 /// Tapes, gradients and small per-batch vectors.
@@ -123,9 +125,8 @@ impl Td3Bc {
         let critic2 = Mlp::new(&cw, Output::Linear, &mut rng.fork(3));
         let (sample_rng, noise_rng) = (rng.fork(4), rng.fork(5));
         let b = cfg.batch_size;
-        // Every matmul runs on one thread: with `threads > 1` the twin critics run side by side
-        // instead (coarse work per thread; gemm's own splitting of 256-wide products costs more
-        // than it gains on two cores), which also keeps the numbers identical to one thread.
+        // Every matmul runs on one thread; the parallelism is coarser (see `Pair`): gemm's own
+        // splitting of 256-wide products costs more than it gains on two cores.
         let tape = |m: &Mlp| Tape::new(m, b);
         let w = Work {
             actor: tape(&actor),
@@ -161,6 +162,7 @@ impl Td3Bc {
             act_dim,
             step: 0,
             w,
+            pair: Pair::new(cfg.threads),
             cfg,
         }
     }
@@ -195,40 +197,36 @@ impl Td3Bc {
     pub fn update(&mut self, batch: &Batch, noise: &[f32]) -> Metrics {
         self.step += 1;
         let mut m = Metrics { step: self.step, ..Default::default() };
-        self.critic_grads(batch, noise, &mut m);
-        self.critic1_adam.step(&mut self.critic1.params, &self.w.g_c1);
-        self.critic2_adam.step(&mut self.critic2.params, &self.w.g_c2);
+        self.critic_step(batch, noise, &mut m, true);
         if self.step % self.cfg.policy_freq != 0 {
             return m;
         }
         // The actor sees the critic *after* this update's critic step, as in the reference.
         self.actor_grads(batch, &mut m);
-        self.actor_adam.step(&mut self.actor.params, &self.w.g_actor);
-        let tau = self.cfg.tau;
-        soft_update(&mut self.critic1_target.params, &self.critic1.params, tau);
-        soft_update(&mut self.critic2_target.params, &self.critic2.params, tau);
-        soft_update(&mut self.actor_target.params, &self.actor.params, tau);
+        self.actor_step_and_targets();
         m
     }
 
-    /// Steps 1–2: the Bellman target and the gradients of the twin-critic loss.
-    fn critic_grads(&mut self, batch: &Batch, noise: &[f32], m: &mut Metrics) {
+    /// Steps 1–2: the Bellman target, the gradients of the twin-critic loss and (if `apply`)
+    /// one Adam step per critic. Each critic runs on its own side of the pair.
+    fn critic_step(&mut self, batch: &Batch, noise: &[f32], m: &mut Metrics, apply: bool) {
         let (od, ad, b) = (self.obs_dim, self.act_dim, self.cfg.batch_size);
-        let (bf, discount, w) = (b as f32, self.cfg.discount, &mut self.w);
+        let (bf, discount, pair, w) = (b as f32, self.cfg.discount, &self.pair, &mut self.w);
 
         // 1. Critic target (no gradients): smoothed target action, twin-min, masked bootstrap.
         w.actor_target.input_mut().copy_from_slice(&batch.next_obs);
-        self.actor_target.forward(&mut w.actor_target);
+        let actor_target = &self.actor_target;
+        let (mut lo, mut hi) = w.actor_target.split_rows(b / 2);
+        pair.join(|| actor_target.forward_rows(&mut lo), || actor_target.forward_rows(&mut hi));
         let next_act = &mut w.d_pi; // scratch until the actor step
         for ((a, &p), &n) in next_act.iter_mut().zip(w.actor_target.output()).zip(noise) {
             *a = (p + n).clamp(-1.0, 1.0);
         }
         concat_rows(w.c1_target.input_mut(), &batch.next_obs, od, next_act, ad);
         w.c2_target.input_mut().copy_from_slice(w.c1_target.input());
-        let twin = self.cfg.threads > 1;
         let (c1t, c2t) = (&self.critic1_target, &self.critic2_target);
         let (t1, t2) = (&mut w.c1_target, &mut w.c2_target);
-        side_by_side(twin, || c1t.forward(t1), || c2t.forward(t2));
+        pair.join(|| c1t.forward(t1), || c2t.forward(t2));
         let (q1t, q2t) = (w.c1_target.output(), w.c2_target.output());
         for i in 0..b {
             w.target[i] = batch.reward[i] + batch.not_done[i] * discount * q1t[i].min(q2t[i]);
@@ -238,23 +236,39 @@ impl Td3Bc {
         concat_rows(w.c1.input_mut(), &batch.obs, od, &batch.act, ad);
         w.c2.input_mut().copy_from_slice(w.c1.input());
         let target = &w.target;
-        let (c1, c2) = (&self.critic1, &self.critic2);
+        let (c1, c2, adam1, adam2) = (&mut self.critic1, &mut self.critic2, &mut self.critic1_adam, &mut self.critic2_adam);
         let ((tape1, d1, g1), (tape2, d2, g2)) = ((&mut w.c1, &mut w.d_q1, &mut w.g_c1), (&mut w.c2, &mut w.d_q2, &mut w.g_c2));
-        let (mut l1, mut l2) = (0.0f32, 0.0f32);
-        side_by_side(twin, || l1 = regress(c1, tape1, target, d1, g1), || l2 = regress(c2, tape2, target, d2, g2));
+        let fit = |critic: &mut Mlp, adam: &mut Adam, tape: &mut Tape, d: &mut [f32], g: &mut [f32]| {
+            let loss = regress(critic, tape, target, d, g);
+            if apply {
+                adam.step(&mut critic.params, g);
+            }
+            loss
+        };
+        let (l1, l2) = pair.join(|| fit(c1, adam1, tape1, d1, g1), || fit(c2, adam2, tape2, d2, g2));
         m.critic_loss = Some(l1 + l2);
         m.q_mean = Some(w.c1.output().iter().sum::<f32>() / bf);
         m.target_q_mean = Some(w.target.iter().sum::<f32>() / bf);
     }
 
     /// Step 3: λ and the gradient of the actor loss through Q1 (critic gradients not needed).
+    /// Everything but λ and the parameter gradients is per sample, so each side of the pair
+    /// takes half of the batch's rows.
     fn actor_grads(&mut self, batch: &Batch, m: &mut Metrics) {
         let (od, ad, b) = (self.obs_dim, self.act_dim, self.cfg.batch_size);
-        let (bf, alpha, w) = (b as f32, self.cfg.alpha, &mut self.w);
+        let (bf, alpha, pair, w) = (b as f32, self.cfg.alpha, &self.pair, &mut self.w);
+        let (actor, critic, half) = (&self.actor, &self.critic1, b / 2);
         w.actor.input_mut().copy_from_slice(&batch.obs);
-        self.actor.forward(&mut w.actor);
-        concat_rows(w.c1.input_mut(), &batch.obs, od, w.actor.output(), ad);
-        self.critic1.forward(&mut w.c1);
+        {
+            let ((mut a0, mut a1), (mut q0, mut q1)) = (w.actor.split_rows(half), w.c1.split_rows(half));
+            let (obs0, obs1) = batch.obs.split_at(half * od);
+            let policy_q = |a: &mut TapeRows, q: &mut TapeRows, obs: &[f32]| {
+                actor.forward_rows(a);
+                concat_rows(q.input_mut(), obs, od, a.output(), ad);
+                critic.forward_rows(q);
+            };
+            pair.join(|| policy_q(&mut a0, &mut q0, obs0), || policy_q(&mut a1, &mut q1, obs1));
+        }
         let q = w.c1.output();
         let q_mean = q.iter().sum::<f32>() / bf;
         // λ is a constant of the loss (detached): no gradient flows through mean|Q|.
@@ -263,24 +277,51 @@ impl Td3Bc {
             None => (1.0, 0.0),
         };
         w.d_q1.fill(-lambda / bf);
-        self.critic1.backward(&mut w.c1, &w.d_q1, None, Some(&mut w.d_critic_in));
-        let pi = w.actor.output();
         let n_act = (b * ad) as f32;
-        let mut mse = 0.0f32;
-        for i in 0..b {
-            for j in 0..ad {
-                let k = i * ad + j;
-                let e = pi[k] - batch.act[k];
-                mse += e * e;
-                // ∂/∂π of −λ·mean Q (the action columns of ∂Q/∂input) plus the BC term.
-                w.d_pi[k] = w.d_critic_in[i * (od + ad) + od + j] + bc_weight * 2.0 * e / n_act;
+        let (q0, q1) = w.c1.split_rows(half);
+        let (dq0, dq1) = w.d_q1.split_at(half);
+        let (din0, din1) = w.d_critic_in.split_at_mut(half * (od + ad));
+        let (pi, (dpi0, dpi1)) = (w.actor.output(), w.d_pi.split_at_mut(half * ad));
+        let (act0, act1) = batch.act.split_at(half * ad);
+        // ∂/∂π of −λ·mean Q (the action columns of ∂Q/∂input) plus the BC term; returns Σ error².
+        let grad_pi = |mut q: TapeRows, dq: &[f32], d_in: &mut [f32], d_pi: &mut [f32], pi: &[f32], act: &[f32]| {
+            critic.backward_rows(&mut q, dq, None, Some(d_in));
+            let mut sq = 0.0f32;
+            for (i, (row, d_in_row)) in d_pi.chunks_exact_mut(ad).zip(d_in.chunks_exact(od + ad)).enumerate() {
+                for j in 0..ad {
+                    let e = pi[i * ad + j] - act[i * ad + j];
+                    sq += e * e;
+                    row[j] = d_in_row[od + j] + bc_weight * 2.0 * e / n_act;
+                }
             }
-        }
-        let mse = mse / n_act;
+            sq
+        };
+        let (pi0, pi1) = pi.split_at(half * ad);
+        let (s0, s1) = pair.join(|| grad_pi(q0, dq0, din0, dpi0, pi0, act0), || grad_pi(q1, dq1, din1, dpi1, pi1, act1));
+        let mse = (s0 + s1) / n_act;
         m.actor_loss = Some(-lambda * q_mean + bc_weight * mse);
         m.bc_loss = Some(mse);
         m.lambda = alpha.map(|_| lambda);
-        self.actor.backward(&mut w.actor, &w.d_pi, Some(&mut w.g_actor), None);
+        self.actor.backward_split(&mut w.actor, &w.d_pi, &mut w.g_actor, pair);
+    }
+
+    /// Step 3's Adam step on the actor, then Polyak averaging of all three targets.
+    fn actor_step_and_targets(&mut self) {
+        let tau = self.cfg.tau;
+        let [h0, h1] = self.actor_adam.step_halves(&mut self.actor.params, &self.w.g_actor);
+        let (at0, at1) = self.actor_target.params.split_at_mut(h1.start);
+        let (c1t, c2t) = (&mut self.critic1_target.params, &mut self.critic2_target.params);
+        let (c1, c2) = (&self.critic1.params, &self.critic2.params);
+        self.pair.join(
+            || {
+                soft_update(at0, h0.run(), tau);
+                soft_update(c1t, c1, tau);
+            },
+            || {
+                soft_update(at1, h1.run(), tau);
+                soft_update(c2t, c2, tau);
+            },
+        );
     }
 
     /// Gradients left by the last loss evaluation: (actor, critic1, critic2). For tests.
@@ -293,7 +334,7 @@ impl Td3Bc {
     #[cfg(test)]
     pub(crate) fn loss_grads(&mut self, batch: &Batch, noise: &[f32]) -> Metrics {
         let mut m = Metrics::default();
-        self.critic_grads(batch, noise, &mut m);
+        self.critic_step(batch, noise, &mut m, false);
         self.actor_grads(batch, &mut m);
         m
     }
@@ -323,19 +364,6 @@ fn regress(critic: &Mlp, tape: &mut Tape, target: &[f32], d_q: &mut [f32], grads
     }
     critic.backward(tape, d_q, Some(grads), None);
     loss / bf
-}
-
-/// Runs `a` and `b`, on two threads when `parallel`.
-fn side_by_side(parallel: bool, a: impl FnOnce() + Send, b: impl FnOnce() + Send) {
-    if parallel {
-        std::thread::scope(|s| {
-            s.spawn(b);
-            a();
-        });
-    } else {
-        a();
-        b();
-    }
 }
 
 impl Learner for Td3Bc {

@@ -301,7 +301,7 @@ fn same_seed_gives_identical_weights() {
 }
 
 #[test]
-fn twin_critics_on_two_threads_give_the_same_weights_as_one() {
+fn two_threads_give_the_same_weights_as_one() {
     let buffer = synthetic_buffer(3);
     let run = |threads: usize| {
         let mut l = Td3Bc::new(40, 10, Td3BcConfig { batch_size: 32, hidden: vec![64, 64], threads, ..Default::default() });
@@ -309,4 +309,11 @@ fn twin_critics_on_two_threads_give_the_same_weights_as_one() {
         (l.actor.params.clone(), l.critic1.params.clone(), l.critic2.params.clone(), losses)
     };
     assert_eq!(run(1), run(2), "bitwise identical");
+    let bc = |threads: usize| {
+        // An odd batch: the two halves differ in size.
+        let mut l = Bc::new(40, 10, BcConfig { batch_size: 33, hidden: vec![64, 64], threads, ..Default::default() });
+        let losses: Vec<_> = (0..30).map(|_| l.train_step(&buffer).bc_loss).collect();
+        (l.actor.params.clone(), losses)
+    };
+    assert_eq!(bc(1), bc(2), "BC bitwise identical");
 }
