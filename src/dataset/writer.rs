@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use arrow::array::{Array, UInt64Array};
-use arrow::datatypes::{Schema, SchemaRef};
+use arrow::datatypes::{DataType, Schema, SchemaRef};
 use parquet::arrow::{ArrowWriter, ProjectionMask};
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
@@ -316,10 +316,43 @@ fn writer_setup(dir: &Path, spec: &DatasetSpec, opts: ParquetOptions) -> Result<
         .set_column_dictionary_enabled(ColumnPath::from(col::SOURCE), true)
         // Min/max per column chunk is what readers prune by; per-page statistics over every list
         // element cost encoding time and buy nothing for whole-episode reads.
-        .set_statistics_enabled(EnabledStatistics::Chunk)
+        .set_statistics_enabled(EnabledStatistics::Chunk);
+    // Byte-stream split stores each float's bytes in separate streams (all exponents together):
+    // zstd then compresses the exponents well and passes over the noisy mantissa bytes quickly,
+    // which measured ~20% less CPU per import and ~10% smaller files than PLAIN. pyarrow,
+    // polars and DuckDB read it.
+    let mut props = props;
+    for leaf in float_leaves(&schema) {
+        props = props.set_column_encoding(ColumnPath::from(leaf), Encoding::BYTE_STREAM_SPLIT);
+    }
+    let props = props
         .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()))
         .build();
     Ok((schema, props))
+}
+
+/// Parquet leaf paths of every f32/f64 column: scalars, fixed-size vectors (`name.list.item`)
+/// and struct members (`reward_terms.<term>`).
+fn float_leaves(schema: &Schema) -> Vec<Vec<String>> {
+    fn walk(path: Vec<String>, dt: &DataType, out: &mut Vec<Vec<String>>) {
+        match dt {
+            DataType::Float32 | DataType::Float64 => out.push(path),
+            DataType::FixedSizeList(item, _) | DataType::List(item) => {
+                walk([path, vec!["list".into(), item.name().clone()]].concat(), item.data_type(), out)
+            }
+            DataType::Struct(fields) => {
+                for f in fields {
+                    walk([path.clone(), vec![f.name().clone()]].concat(), f.data_type(), out);
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut out = vec![];
+    for f in schema.fields() {
+        walk(vec![f.name().clone()], f.data_type(), &mut out);
+    }
+    out
 }
 
 /// For `Resume`: checks the manifest (if any) agrees with `spec`, deletes leftover temp files, and
