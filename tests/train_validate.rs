@@ -143,3 +143,65 @@ fn validate_reports_three_learners_with_a_plot() {
     assert_eq!(file["verdict"], v["verdict"]);
     let _ = assets();
 }
+
+/// A dataset of another robot (no simulator here): 12 episodes whose actions are a smooth function
+/// of the observations, or pure noise.
+fn foreign_dataset(dir: &Path, learnable: bool) {
+    use cassette::dataset::synthetic::synthetic_spec;
+    use cassette::rng::Rng;
+    let spec = synthetic_spec(6, 2, false);
+    let w = DatasetWriter::create(dir, spec, WriteMode::New).unwrap();
+    let mut rng = Rng::new(5);
+    for id in 0..12u64 {
+        let n = 150;
+        let states: Vec<f32> = (0..(n + 1) * 6).map(|_| rng.normal()).collect();
+        let mut ep = cassette::dataset::Episode { episode_id: id, source: Some(cassette::dataset::Source::Hardware), ..Default::default() };
+        ep.observations = states[..n * 6].to_vec();
+        ep.next_observations = states[6..].to_vec();
+        ep.actions = ep
+            .observations
+            .chunks(6)
+            .flat_map(|o| if learnable { [(o[0] - 0.5 * o[3]).tanh(), (0.8 * o[1] * o[2]).tanh()] } else { [rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)] })
+            .collect();
+        ep.rewards = ep.actions.chunks(2).map(|a| -a[0] * a[0]).collect();
+        ep.terminals = vec![false; n];
+        ep.timeouts = (0..n).map(|i| i + 1 == n).collect();
+        ep.time = (0..n).map(|i| i as f64 * 0.01).collect();
+        ep.command_speed = vec![0.0; n];
+        ep.command_turn_rate = vec![0.0; n];
+        ep.perturbed = vec![false; n];
+        ep.reward_terms = vec![vec![0.0; n]; 3];
+        w.write_episode(&ep).unwrap();
+    }
+    w.finish(ManifestMeta { name: "foreign".into(), ..Default::default() }).unwrap();
+}
+
+#[test]
+fn validate_scores_a_dataset_no_simulator_replays_on_held_out_actions() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, learnable) in [("fit", true), ("noise", false)] {
+        let ds = tmp.path().join(name);
+        foreign_dataset(&ds, learnable);
+        // No Cassie assets are needed: point --assets at nothing.
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_cassette"))
+            .args(["--assets", tmp.path().join("no-assets").to_str().unwrap(), "validate", ds.to_str().unwrap(), "--steps", "1500", "--json"])
+            .output()
+            .unwrap();
+        let v = json(&o);
+        assert_eq!(v["scoring"], "held-out actions", "{v}");
+        let bc = &v["scores"][0];
+        let r2 = bc["best_heldout_r2"].as_f64().unwrap();
+        if learnable {
+            assert_eq!(v["verdict"], "learnable", "{v}");
+            assert!(r2 > 0.7, "BC fits a smooth function of the state: R² {r2}");
+            assert!(o.status.success(), "{}", stderr(&o));
+        } else {
+            assert_eq!(v["verdict"], "weak", "{v}");
+            assert!(r2 < 0.2, "noise cannot be predicted: R² {r2}");
+        }
+        assert!(v["reasons"].to_string().contains("scored offline"), "{v}");
+        assert!(bc["final_score"].is_null(), "no simulator score: {bc}");
+        let png = std::fs::read(ds.join("validation/curves.png")).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+    }
+}

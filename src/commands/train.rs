@@ -98,6 +98,11 @@ impl TrainReporter for Bars {
             b.set_message(format!("score {score:.1} at {step}"));
         }
     }
+    fn fitted(&self, algo: Algo, step: u64, r2: f64) {
+        if let Some(b) = self.bar(algo) {
+            b.set_message(format!("held-out R² {r2:.2} at {step}"));
+        }
+    }
 }
 
 pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {

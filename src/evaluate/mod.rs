@@ -5,12 +5,14 @@
 //! of a uniform-random policy inside the dataset's action range, run here once per command.
 //! Evaluation episodes start from standing, have no pushes, and last as long as the longest
 //! dataset episode of their command, so returns compare like for like.
+pub mod heldout;
 pub mod targets;
 
 use std::path::Path;
 
 use serde::Serialize;
 
+pub use heldout::HeldOut;
 pub use targets::{CommandTarget, EvalTargets, TargetScan};
 
 use crate::assets;

@@ -13,7 +13,7 @@ use crate::error::{Error, Result};
 use crate::train::run::MetricsRow;
 
 /// Column names, in order, after `algo` and `step`.
-pub const VALUE_COLUMNS: [&str; 11] = [
+pub const VALUE_COLUMNS: [&str; 12] = [
     "seconds",
     "losses/critic",
     "losses/actor",
@@ -25,9 +25,10 @@ pub const VALUE_COLUMNS: [&str; 11] = [
     "eval/return",
     "eval/speed_error",
     "eval/fall_rate",
+    "heldout/action_r2",
 ];
 
-fn values(r: &MetricsRow) -> [Option<f64>; 11] {
+fn values(r: &MetricsRow) -> [Option<f64>; 12] {
     [
         Some(r.seconds),
         r.critic_loss,
@@ -40,6 +41,7 @@ fn values(r: &MetricsRow) -> [Option<f64>; 11] {
         r.eval_return,
         r.eval_speed_error,
         r.eval_fall_rate,
+        r.heldout_r2,
     ]
 }
 

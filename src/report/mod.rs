@@ -84,7 +84,8 @@ pub(crate) fn curve_of(r: &RunResult) -> plot::Curve {
     let loss = |m: &MetricsRow| if r.algo == Algo::Bc { m.bc_loss } else { m.critic_loss };
     plot::Curve {
         name: r.algo.name().to_string(),
-        score: r.rows.iter().filter_map(|m| m.eval_score.map(|s| (m.step as f64, s))).collect(),
+        // The simulator score, or (offline) the held-out action R² in percent.
+        score: r.rows.iter().filter_map(|m| m.eval_score.or(m.heldout_r2.map(|x| 100.0 * x)).map(|s| (m.step as f64, s))).collect(),
         loss_name: if r.algo == Algo::Bc { "BC loss" } else { "critic loss" },
         loss: r.rows.iter().filter_map(|m| loss(m).map(|l| (m.step as f64, l))).collect(),
     }
@@ -100,7 +101,7 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
         None => None,
     };
     let spec = &loaded.dataset.manifest.spec;
-    let result = run::run(&loaded.buffer, spec, evaluator.as_mut(), opts, reporter)?;
+    let result = run::run(&loaded.buffer, spec, evaluator.as_mut(), None, opts, reporter)?;
 
     let metrics = out.join("metrics.parquet");
     metrics::write_metrics(&metrics, &[(result.algo.name(), &result.rows)])?;
@@ -108,7 +109,7 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
     crate::dataset::manifest::write_atomic(&policy, &result.checkpoint)?;
     let curve_path = out.join("curve.png");
     let title = format!("{} on {}", result.algo.name(), loaded.dataset.manifest.name);
-    let (curve, curve_error) = match plot::write_curves(&curve_path, &title, None, &[curve_of(&result)]) {
+    let (curve, curve_error) = match plot::write_curves(&curve_path, &title, "normalised score", None, &[curve_of(&result)]) {
         Ok(()) => (Some(curve_path), None),
         Err(e) => (None, Some(e.to_string())),
     };

@@ -41,15 +41,15 @@ pub(crate) fn ensure_font() -> std::result::Result<(), String> {
 }
 
 /// Draws `curves` into `path` (PNG), through a temporary file and a rename.
-pub fn write_curves(path: &Path, title: &str, target_score: Option<f64>, curves: &[Curve]) -> Result<()> {
+pub fn write_curves(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> Result<()> {
     let err = |e: String| Error::invalid(path, "png", e);
     ensure_font().map_err(err)?;
     let tmp = path.with_extension("tmp.png");
-    draw(&tmp, title, target_score, curves).map_err(|e| err(e.to_string()))?;
+    draw(&tmp, title, score_axis, target_score, curves).map_err(|e| err(e.to_string()))?;
     std::fs::rename(&tmp, path).map_err(|e| err(format!("rename from {}: {e}", tmp.display())))
 }
 
-fn draw(path: &Path, title: &str, target_score: Option<f64>, curves: &[Curve]) -> std::result::Result<(), Box<dyn std::error::Error>> {
+fn draw(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> std::result::Result<(), Box<dyn std::error::Error>> {
     let root = BitMapBackend::new(path, (900, 720)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
@@ -63,7 +63,7 @@ fn draw(path: &Path, title: &str, target_score: Option<f64>, curves: &[Curve]) -
         .x_label_area_size(36)
         .y_label_area_size(56)
         .build_cartesian_2d(0.0..max_step, (lo - 5.0)..(hi + 5.0))?;
-    chart.configure_mesh().x_desc("updates").y_desc("normalised score").label_style(("sans-serif", 14)).draw()?;
+    chart.configure_mesh().x_desc("updates").y_desc(score_axis).label_style(("sans-serif", 14)).draw()?;
     if let Some(t) = target_score {
         chart.draw_series(LineSeries::new([(0.0, t), (max_step, t)], BLACK.mix(0.4)))?;
     }
@@ -113,7 +113,7 @@ mod tests {
             loss_name: "BC loss",
             loss: vec![(100.0, 0.5), (1000.0, 0.01)],
         };
-        write_curves(&path, "test", Some(50.0), &[c]).unwrap();
+        write_curves(&path, "test", "normalised score", Some(50.0), &[c]).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
         assert!(bytes.len() > 5000, "a real plot, not an empty image");

@@ -3,7 +3,9 @@
 //!
 //! Verdict: **broken** when the data fails a check (NaN/inf, next_observations misaligned, actions
 //! outside the PD-target envelope), BC diverges, or TD3+BC hits NaN/inf; **learnable** when BC or TD3+BC reaches
-//! ≥ 50 normalised score at some evaluation; **weak** otherwise. TD3 without the BC term is reported
+//! ≥ 50 normalised score at some evaluation; **weak** otherwise. Datasets the simulator cannot
+//! replay (another robot's D4RL file) are scored offline instead: learnable when BC or TD3+BC
+//! explains ≥ 50% of the variance of held-out actions (every tenth episode, left out of training). TD3 without the BC term is reported
 //! but never decides: offline TD3 is expected to overestimate Q on narrow data (the paper's point).
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -14,7 +16,7 @@ use super::checks::{pd_target_envelope, DataCheck, DataChecks};
 use super::{curve_of, metrics, plot, prepare_out, MAX_EVAL_COMMANDS};
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::evaluate::{EvalTargets, Evaluator, TargetScan};
+use crate::evaluate::{EvalTargets, Evaluator, HeldOut, TargetScan};
 use crate::sim::CassieSim;
 use crate::train::run::{self, Algo, Divergence, RunOptions, RunResult, TrainReporter};
 use crate::train::ReplayBuffer;
@@ -58,6 +60,9 @@ pub struct AlgoReport {
     pub speed_error: Option<f64>,
     pub fall_rate: Option<f64>,
     pub divergence: Option<Divergence>,
+    /// Offline scoring only: held-out action R² at the end and at its best.
+    pub heldout_r2: Option<f64>,
+    pub best_heldout_r2: Option<f64>,
     pub policy: PathBuf,
 }
 
@@ -66,6 +71,9 @@ pub struct ValidateReport {
     pub dataset: PathBuf,
     pub verdict: Verdict,
     pub reasons: Vec<String>,
+    /// "simulator" (Cassie layouts: normalised score in MuJoCo) or "held-out actions" (any other
+    /// dataset: R² of the policy on every tenth episode, which is left out of training).
+    pub scoring: &'static str,
     pub checks: DataChecks,
     pub scores: Vec<AlgoReport>,
     /// Per-command results of the best learner's final evaluation.
@@ -82,16 +90,28 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     prepare_out(out, true)?;
     let dataset = Dataset::open(dataset_dir)?;
     let spec = dataset.manifest.spec.clone();
-    let sim = CassieSim::load(&assets_dir.join(crate::assets::MODEL_DIR))?;
-    let control = crate::sim::observe::Layout::parse(&spec.observation_layout).ok().map(crate::policy::control::ControlSpec::for_layout);
-    let envelope = control.map(|c| pd_target_envelope(&sim.motor_ranges(), &sim.motor_torque_limits(), &c.kp));
+    // Cassie layouts are replayed in the simulator; any other dataset (e.g. an imported D4RL file
+    // of another robot) is scored offline on held-out episodes and needs no assets.
+    let layout = crate::sim::observe::Layout::parse(&spec.observation_layout).ok();
+    let envelope = match layout {
+        Some(l) => {
+            let sim = CassieSim::load(&assets_dir.join(crate::assets::MODEL_DIR))?;
+            let kp = crate::policy::control::ControlSpec::for_layout(l).kp;
+            Some(pd_target_envelope(&sim.motor_ranges(), &sim.motor_torque_limits(), &kp))
+        }
+        None => None,
+    };
     let mut check = DataCheck::new(spec.obs_dim(), spec.act_dim(), envelope);
-    drop(sim);
     let mut scan = TargetScan::default();
+    let mut kept = vec![];
     for ep in dataset.episodes() {
         let ep = ep?;
         check.add(&ep);
-        scan.add(&ep);
+        if layout.is_some() {
+            scan.add(&ep);
+        } else {
+            kept.push(ep);
+        }
     }
     let checks = check.result;
     let mut reasons = checks.problems();
@@ -100,6 +120,7 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
         dataset: dataset_dir.to_path_buf(),
         verdict: Verdict::Broken,
         reasons: vec![],
+        scoring: if layout.is_some() { "simulator" } else { "held-out actions" },
         checks: checks.clone(),
         scores: vec![],
         commands: vec![],
@@ -115,11 +136,21 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
         return finish(report, started);
     }
 
-    let targets = EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)?;
-    let buffer = ReplayBuffer::from_dataset(&dataset, 2)?;
-    let first = Evaluator::new(assets_dir, targets.clone(), opts.seed)?;
-    report.random_returns = first.random_returns.clone();
-    let evaluators = Mutex::new(vec![first]);
+    let (buffer, targets, heldout) = match layout {
+        Some(_) => (ReplayBuffer::from_dataset(&dataset, 2)?, Some(EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)?), None),
+        None => {
+            let (buffer, heldout) = HeldOut::split(spec.obs_dim(), spec.act_dim(), &kept)?;
+            (buffer, None, Some(heldout))
+        }
+    };
+    drop(kept);
+    let mut evaluators = vec![];
+    if let Some(t) = &targets {
+        let first = Evaluator::new(assets_dir, t.clone(), opts.seed)?;
+        report.random_returns = first.random_returns.clone();
+        evaluators.push(first);
+    }
+    let evaluators = Mutex::new(evaluators);
 
     // Longest jobs first so the two workers finish together.
     let jobs = Mutex::new(vec![Algo::Bc, Algo::Td3, Algo::Td3Bc]);
@@ -127,17 +158,18 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     std::thread::scope(|s| {
         for _ in 0..opts.workers.clamp(1, 3) {
             s.spawn(|| {
-                let mut ev = match evaluators.lock().unwrap().pop() {
-                    Some(ev) => ev,
-                    None => match Evaluator::with_random_returns(assets_dir, targets.clone(), report.random_returns.clone()) {
-                        Ok(ev) => ev,
+                let mut ev = match (evaluators.lock().unwrap().pop(), &targets) {
+                    (Some(ev), _) => Some(ev),
+                    (None, Some(t)) => match Evaluator::with_random_returns(assets_dir, t.clone(), report.random_returns.clone()) {
+                        Ok(ev) => Some(ev),
                         Err(e) => return results.lock().unwrap().push(Err(e)),
                     },
+                    (None, None) => None,
                 };
                 loop {
                     let Some(algo) = jobs.lock().unwrap().pop() else { break };
                     let ro = RunOptions { algo, steps: opts.steps, eval_every: opts.eval_every, log_every: 100, seed: opts.seed, threads: 1 };
-                    let r = run::run(&buffer, &spec, Some(&mut ev), &ro, reporter);
+                    let r = run::run(&buffer, &spec, ev.as_mut(), heldout.as_ref(), &ro, reporter);
                     results.lock().unwrap().push(r);
                 }
             });
@@ -159,6 +191,8 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
             speed_error: fe.map(|e| e.speed_error),
             fall_rate: fe.map(|e| e.fall_rate),
             divergence: r.divergence.clone(),
+            heldout_r2: r.final_heldout_r2,
+            best_heldout_r2: r.best_heldout_r2,
             policy,
         });
     }
@@ -169,12 +203,19 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     let plot_path = out.join("curves.png");
     let curves: Vec<_> = runs.iter().map(curve_of).collect();
     let title = format!("validate {}: BC, TD3, TD3+BC", dataset.manifest.name);
-    match plot::write_curves(&plot_path, &title, Some(LEARNABLE_SCORE), &curves) {
+    let axis = if heldout.is_some() { "held-out action R² (%)" } else { "normalised score" };
+    match plot::write_curves(&plot_path, &title, axis, Some(LEARNABLE_SCORE), &curves) {
         Ok(()) => report.plot = Some(plot_path),
         Err(e) => report.reasons.push(format!("(no plot: {e})")),
     }
 
-    let (verdict, why) = decide(&report.scores);
+    let (verdict, mut why) = decide(&report.scores);
+    if heldout.is_some() {
+        why.push(format!(
+            "scored offline: no simulator here replays observation layout {:?}; R² of the policy on the actions of every tenth episode, left out of training",
+            spec.observation_layout
+        ));
+    }
     report.verdict = verdict;
     report.reasons.splice(0..0, why);
     let best = runs
@@ -221,6 +262,28 @@ pub fn decide(scores: &[AlgoReport]) -> (Verdict, Vec<String>) {
             reasons.insert(0, format!("best learner {} reached only {b:.1} normalised score (< {LEARNABLE_SCORE}); more data coverage or a longer run may help", algo.name()));
             (Verdict::Weak, reasons)
         }
+        None => decide_offline(scores, reasons),
+    }
+}
+
+/// The verdict from held-out action R² (datasets the simulator cannot replay): learnable when BC
+/// or TD3+BC explains at least half of the held-out action variance.
+fn decide_offline(scores: &[AlgoReport], mut reasons: Vec<String>) -> (Verdict, Vec<String>) {
+    let best = scores
+        .iter()
+        .filter(|s| s.algo != Algo::Td3)
+        .filter_map(|s| s.best_heldout_r2.map(|b| (s.algo, b)))
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    let threshold = LEARNABLE_SCORE / 100.0;
+    match best {
+        Some((algo, r2)) if r2 >= threshold => {
+            reasons.insert(0, format!("{} explains {:.0}% of the held-out action variance (R² {r2:.2} ≥ {threshold})", algo.name(), 100.0 * r2));
+            (Verdict::Learnable, reasons)
+        }
+        Some((algo, r2)) => {
+            reasons.insert(0, format!("best learner {} explains only {:.0}% of the held-out action variance (R² {r2:.2} < {threshold}): the actions are hard to predict from the observations", algo.name(), 100.0 * r2.max(0.0)));
+            (Verdict::Weak, reasons)
+        }
         None => {
             reasons.insert(0, "no evaluation ran".into());
             (Verdict::Weak, reasons)
@@ -249,6 +312,8 @@ mod tests {
             speed_error: None,
             fall_rate: None,
             divergence: diverged.then(|| Divergence { step: 7, what: "critic loss is NaN".into(), nonfinite: true }),
+            heldout_r2: None,
+            best_heldout_r2: None,
             policy: PathBuf::new(),
         }
     }
@@ -271,5 +336,11 @@ mod tests {
         assert!(r.iter().any(|x| x.contains("td3bc diverged") && x.contains("overestimation")), "{r:?}");
         let (v, _) = decide(&[report(Algo::Bc, None, true), report(Algo::Td3Bc, Some(90.0), false)]);
         assert_eq!(v, Verdict::Broken, "a BC blow-up is broken data or a broken trainer");
+        let offline = |algo, r2: f64| AlgoReport { best_heldout_r2: Some(r2), heldout_r2: Some(r2), ..report(algo, None, false) };
+        let (v, r) = decide(&[offline(Algo::Bc, 0.8), offline(Algo::Td3, 0.1), offline(Algo::Td3Bc, 0.3)]);
+        assert_eq!(v, Verdict::Learnable);
+        assert!(r[0].starts_with("bc explains 80%"), "{r:?}");
+        let (v, _) = decide(&[offline(Algo::Bc, 0.2), offline(Algo::Td3, 0.9), offline(Algo::Td3Bc, 0.49)]);
+        assert_eq!(v, Verdict::Weak);
     }
 }

@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::dataset::DatasetSpec;
 use crate::error::{Error, Result};
-use crate::evaluate::{EvalResult, Evaluator};
+use crate::evaluate::{EvalResult, Evaluator, HeldOut};
 use crate::policy::checkpoint::{read_bytes, ActorCheckpoint};
 use crate::train::bc::{Bc, BcConfig};
 use crate::train::checkpoint::checkpoint_bytes;
@@ -81,6 +81,8 @@ pub struct MetricsRow {
     pub eval_return: Option<f64>,
     pub eval_speed_error: Option<f64>,
     pub eval_fall_rate: Option<f64>,
+    /// R² of the actor on held-out actions (offline scoring; see `evaluate::heldout`).
+    pub heldout_r2: Option<f64>,
 }
 
 /// Why training stopped early, if it did.
@@ -97,6 +99,9 @@ pub struct RunResult {
     pub rows: Vec<MetricsRow>,
     pub final_eval: Option<EvalResult>,
     pub best_score: Option<f64>,
+    /// Held-out action R² at the last and at the best evaluation (offline scoring only).
+    pub final_heldout_r2: Option<f64>,
+    pub best_heldout_r2: Option<f64>,
     pub steps_done: u64,
     pub updates_per_s: f64,
     pub checkpoint: Vec<u8>,
@@ -107,6 +112,7 @@ pub struct RunResult {
 pub trait TrainReporter: Sync {
     fn updates(&self, _algo: Algo, _n: u64) {}
     fn evaluated(&self, _algo: Algo, _step: u64, _score: f64) {}
+    fn fitted(&self, _algo: Algo, _step: u64, _heldout_r2: f64) {}
 }
 
 pub struct NoTrainReport;
@@ -160,6 +166,7 @@ pub fn run(
     buffer: &ReplayBuffer,
     spec: &DatasetSpec,
     mut evaluator: Option<&mut Evaluator>,
+    heldout: Option<&HeldOut>,
     opts: &RunOptions,
     reporter: &dyn TrainReporter,
 ) -> Result<RunResult> {
@@ -171,6 +178,7 @@ pub fn run(
     let mut window = Window::default();
     let mut divergence = None;
     let (mut final_eval, mut best_score) = (None, None::<f64>);
+    let (mut final_r2, mut best_r2) = (None, None::<f64>);
     let log_every = opts.log_every.max(1);
     let mut step = 0;
     let mut train_seconds = 0.0;
@@ -178,6 +186,8 @@ pub fn run(
     if let Some(ev) = evaluator.as_deref_mut().filter(|_| opts.eval_every > 0) {
         let r = ev.evaluate(Box::new(actor_policy(learner.as_ref(), buffer, spec)?));
         rows.push(MetricsRow { step: 0, eval_score: Some(r.normalized_score), eval_return: Some(r.mean_return), eval_speed_error: Some(r.speed_error), eval_fall_rate: Some(r.fall_rate), ..Default::default() });
+    } else if let Some(h) = heldout.filter(|_| opts.eval_every > 0) {
+        rows.push(MetricsRow { step: 0, heldout_r2: Some(h.r2(learner.actor())), ..Default::default() });
     }
     while step < opts.steps {
         let t0 = Instant::now();
@@ -207,6 +217,13 @@ pub fn run(
                 reporter.evaluated(opts.algo, step, r.normalized_score);
                 final_eval = Some(r);
             }
+            if eval_now && let Some(h) = heldout {
+                let r2 = h.r2(learner.actor());
+                row.heldout_r2 = Some(r2);
+                best_r2 = Some(best_r2.map_or(r2, |b| b.max(r2)));
+                final_r2 = Some(r2);
+                reporter.fitted(opts.algo, step, r2);
+            }
             rows.push(row);
         }
     }
@@ -216,6 +233,8 @@ pub fn run(
         rows,
         final_eval: if divergence.is_some() { None } else { final_eval },
         best_score,
+        final_heldout_r2: if divergence.is_some() { None } else { final_r2 },
+        best_heldout_r2: best_r2,
         steps_done: step,
         updates_per_s: if train_seconds > 0.0 { step as f64 / train_seconds } else { 0.0 },
         checkpoint,
