@@ -168,6 +168,38 @@ fn minari_export_loads_in_minari_and_round_trips() {
 }
 
 #[test]
+fn minari_arrow_and_parquet_storage_written_by_minari_import() {
+    for format in ["arrow", "parquet"] {
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path().join("minari");
+        let id = format!("test/{format}-v0");
+        let v = python(&["write-minari", root.to_str().unwrap(), &id, format], &[]);
+        let back = tmp.path().join("back");
+        let s = interop::import(&root.join(&id), Format::Minari, &back, &ImportOptions::new()).unwrap();
+        assert!(!s.spec_from_file);
+        let eps = episodes(&back);
+        let want = v["episodes"].as_array().unwrap();
+        assert_eq!((eps.len(), s.transitions as usize), (4, v["total_steps"].as_u64().unwrap() as usize), "{format}");
+        for (ep, w) in eps.iter().zip(want) {
+            let t = ep.len();
+            let obs = floats(&w["observations"]); // T+1 rows of 5, float64 in minari, f32 here
+            assert_eq!(obs.len(), (t + 1) * 5);
+            assert_eq!(ep.observations, obs[..t * 5], "{format} observations");
+            assert_eq!(ep.next_observations, obs[5..], "{format} next_observations");
+            assert_eq!(ep.actions, floats(&w["actions"]), "{format} actions");
+            assert_eq!(ep.rewards, floats(&w["rewards"]), "{format} rewards");
+            assert_eq!(ep.terminals, bools(&w["terminations"]), "{format} terminations");
+            assert_eq!(ep.timeouts, bools(&w["truncations"]), "{format} truncations");
+        }
+        // An episode folder without its file is named.
+        std::fs::remove_dir_all(root.join(&id).join("data/2")).unwrap();
+        std::fs::create_dir(root.join(&id).join("data/2")).unwrap();
+        let e = interop::import(&root.join(&id), Format::Minari, &tmp.path().join("x"), &ImportOptions::new()).unwrap_err().to_string();
+        assert!(e.contains("data/2") && e.contains("part-0"), "{e}");
+    }
+}
+
+#[test]
 fn rllib_parquet_reads_in_pyarrow_and_polars() {
     let tmp = tempfile::tempdir().unwrap();
     let src = tmp.path().join("src");

@@ -1,4 +1,5 @@
-//! Minari 0.5 datasets (the maintained successor of D4RL's format), HDF5 storage.
+//! Minari 0.5 datasets (the maintained successor of D4RL's format): export to the HDF5 storage;
+//! import from HDF5, or from the Arrow / Parquet storage (`minari_columnar`).
 //!
 //! `out` is the dataset folder, the one that holds `data/`: put it at
 //! `$MINARI_DATASETS_PATH/<namespace>/<name>-vN` and `minari.load_dataset("<namespace>/<name>-vN")` finds it.
@@ -138,6 +139,17 @@ fn space_dim(space: &str) -> Option<usize> {
     Some(dims.iter().product())
 }
 
+/// One episode as Minari stores it: T+1 observations, T actions / rewards / flags.
+pub(crate) struct RawEpisode {
+    pub index: u64,
+    pub observations: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub terminations: Vec<bool>,
+    pub truncations: Vec<bool>,
+    pub extras: infos::Extras,
+}
+
 pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSummary> {
     let force = super::import_force(opts.mode, out)?;
     let (meta_path, main) = locate(path);
@@ -145,78 +157,119 @@ pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSum
         Ok(text) => serde_json::from_str(&text).map_err(|e| Error::invalid(&meta_path, "metadata.json", e.to_string()))?,
         Err(_) => Value::Null,
     };
-    if let Some(fmt) = meta.get("data_format").and_then(Value::as_str)
-        && fmt != "hdf5"
-    {
-        return Err(Error::invalid(&meta_path, "data_format", format!("is {fmt:?}; cassette imports Minari's hdf5 storage")));
-    }
     let version = meta.get(META_VERSION).map(|v| v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string()));
     let stored = super::stored_spec(version, meta.get(META_SPEC).and_then(Value::as_str).map(str::to_string), &meta_path)?;
-    if !main.exists() {
-        return Err(Error::invalid(&main, MAIN_FILE, "is missing; a Minari dataset folder holds data/main_data.hdf5 and data/metadata.json"));
+    match meta.get("data_format").and_then(Value::as_str) {
+        None | Some("hdf5") => import_hdf5(path, &main, &meta_path, &meta, stored, out, opts, force),
+        Some(fmt @ ("arrow" | "parquet")) => {
+            let data = meta_path.parent().map(Path::to_path_buf).unwrap_or_default();
+            let episodes = super::minari_columnar::open(&data, fmt)?;
+            let first = episodes.first_dims()?;
+            let spec = resolve_spec(path, &meta_path, &meta, stored.clone(), first, (None, None), opts)?;
+            write_episodes(path, out, opts, force, &spec, stored.is_some(), episodes, EpisodeEnds::Groups)
+        }
+        Some(fmt) => Err(Error::invalid(&meta_path, "data_format", format!("is {fmt:?}; cassette imports Minari's hdf5, arrow and parquet storage"))),
     }
-    let file = File::open(&main).map_err(|e| Error::hdf5(&main, e))?;
+}
+
+#[allow(clippy::too_many_arguments)]
+fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored: Option<DatasetSpec>, out: &Path, opts: &ImportOptions, force: bool) -> Result<ImportSummary> {
+    if !main.exists() {
+        return Err(Error::invalid(main, MAIN_FILE, "is missing; a Minari dataset folder holds data/main_data.hdf5 and data/metadata.json"));
+    }
+    let file = File::open(main).map_err(|e| Error::hdf5(main, e))?;
     let mut groups: Vec<(u64, String)> = file
         .member_names()
-        .map_err(|e| Error::hdf5(&main, e))?
+        .map_err(|e| Error::hdf5(main, e))?
         .into_iter()
         .filter_map(|n| n.strip_prefix("episode_").and_then(|i| i.parse().ok()).map(|i| (i, n.clone())))
         .collect();
     groups.sort();
     if groups.is_empty() {
-        return Err(Error::invalid(&main, "episode_0", "is missing; the file has no episode_{i} groups"));
+        return Err(Error::invalid(main, "episode_0", "is missing; the file has no episode_{i} groups"));
     }
     let required = "a Minari episode needs observations, actions, rewards, terminations and truncations";
-    let first = file.group(&groups[0].1).map_err(|e| Error::hdf5(&main, e))?;
-    let (_, od) = h5::rows_width(&h5::require(&first, "observations", &main, required)?, "observations", &main)?;
-    let (_, ad) = h5::rows_width(&h5::require(&first, "actions", &main, required)?, "actions", &main)?;
+    let first = file.group(&groups[0].1).map_err(|e| Error::hdf5(main, e))?;
+    let (_, od) = h5::rows_width(&h5::require(&first, "observations", main, required)?, "observations", main)?;
+    let (_, ad) = h5::rows_width(&h5::require(&first, "actions", main, required)?, "actions", main)?;
+    let first_infos = first.group("infos").ok();
+    let spec = resolve_spec(path, meta_path, meta, stored.clone(), (od, ad), infos::q_dims(first_infos.as_ref()), opts)?;
+    let read = |(i, name): &(u64, String)| -> Result<RawEpisode> {
+        let g = file.group(name).map_err(|e| Error::hdf5(main, e))?;
+        let key = |k: &str| format!("{name}/{k}");
+        let get = |k: &str| h5::require(&g, k, main, required).map_err(|_| Error::invalid(main, key(k), format!("is missing; {required}")));
+        let (o_ds, a_ds, r_ds, te_ds, tr_ds) = (get("observations")?, get("actions")?, get("rewards")?, get("terminations")?, get("truncations")?);
+        let t = r_ds.shape().first().copied().unwrap_or(0);
+        let (no, w_o) = h5::rows_width(&o_ds, &key("observations"), main)?;
+        if no != t + 1 || w_o != od || t == 0 {
+            return Err(Error::invalid(main, key("observations"), format!("has {no} rows of {w_o}; expected T+1 = {} rows of {od} (T = rewards rows, at least 1)", t + 1)));
+        }
+        let actions = h5::read_rows::<f32>(&a_ds, 0, t, &key("actions"), main)?;
+        if actions.len() != t * ad {
+            return Err(Error::invalid(main, key("actions"), format!("has {} values, expected {t} rows x {ad}", actions.len())));
+        }
+        let infos_g = g.group("infos").ok();
+        Ok(RawEpisode {
+            index: *i,
+            observations: h5::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), main)?,
+            actions,
+            rewards: h5::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), main)?,
+            terminations: h5::read_flags(&te_ds, 0, t, &key("terminations"), main)?,
+            truncations: h5::read_flags(&tr_ds, 0, t, &key("truncations"), main)?,
+            extras: infos::InfoSet::open(infos_g.as_ref(), &key("infos"), &spec).read(0, t, &spec, main)?,
+        })
+    };
+    write_episodes(path, out, opts, force, &spec, stored.is_some(), groups.iter().map(read), EpisodeEnds::Groups)
+}
+
+/// The imported dataset's spec: cassette's own (from metadata.json) when present and consistent,
+/// else generic names for the stored widths. The Box spaces must agree with the data.
+fn resolve_spec(path: &Path, meta_path: &Path, meta: &Value, stored: Option<DatasetSpec>, (od, ad): (usize, usize), q_dims: (Option<usize>, Option<usize>), opts: &ImportOptions) -> Result<DatasetSpec> {
     for (key, want) in [("observation_space", od), ("action_space", ad)] {
         if let Some(d) = meta.get(key).and_then(Value::as_str).and_then(space_dim)
             && d != want
         {
-            return Err(Error::invalid(&meta_path, key, format!("has {d} values, but episode_0 stores {want}")));
+            return Err(Error::invalid(meta_path, key, format!("has {d} values, but the first episode stores {want}")));
         }
     }
-    let spec_from_file = stored.is_some();
-    let first_infos = first.group("infos").ok();
-    let spec: DatasetSpec = match stored {
-        Some(s) if (s.obs_dim(), s.act_dim()) == (od, ad) => s,
-        Some(s) => return Err(Error::invalid(&meta_path, META_SPEC, format!("names {} observations and {} actions, episode_0 has {od} and {ad}", s.obs_dim(), s.act_dim()))),
-        None => super::foreign_spec(path, od, ad, infos::q_dims(first_infos.as_ref()), opts.control_hz),
-    };
+    match stored {
+        Some(s) if (s.obs_dim(), s.act_dim()) == (od, ad) => Ok(s),
+        Some(s) => Err(Error::invalid(meta_path, META_SPEC, format!("names {} observations and {} actions, the first episode has {od} and {ad}", s.obs_dim(), s.act_dim()))),
+        None => Ok(super::foreign_spec(path, od, ad, q_dims, opts.control_hz)),
+    }
+}
+
+/// Writes the episodes into a new dataset at `out` (staged, then renamed).
+#[allow(clippy::too_many_arguments)]
+fn write_episodes(
+    path: &Path,
+    out: &Path,
+    opts: &ImportOptions,
+    force: bool,
+    spec: &DatasetSpec,
+    spec_from_file: bool,
+    episodes: impl Iterator<Item = Result<RawEpisode>>,
+    episode_ends: EpisodeEnds,
+) -> Result<ImportSummary> {
     let mut notes = Vec::new();
     if !spec_from_file {
         notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {}; commands 0", opts.control_hz));
     }
-
+    let od = spec.obs_dim();
     let stage = Staged::begin(out, force, |p| p.join("manifest.json").exists() || p.join("data").is_dir())?;
     let w = DatasetWriter::create(stage.tmp(), spec.clone(), WriteMode::New)?;
-    let (mut transitions, mut both, mut unflagged) = (0u64, 0u64, 0u64);
-    for (i, name) in &groups {
-        let g = file.group(name).map_err(|e| Error::hdf5(&main, e))?;
-        let key = |k: &str| format!("{name}/{k}");
-        let get = |k: &str| h5::require(&g, k, &main, required).map_err(|_| Error::invalid(&main, key(k), format!("is missing; {required}")));
-        let (o_ds, a_ds, r_ds, te_ds, tr_ds) = (get("observations")?, get("actions")?, get("rewards")?, get("terminations")?, get("truncations")?);
-        let t = r_ds.shape().first().copied().unwrap_or(0);
-        let (no, w_o) = h5::rows_width(&o_ds, &key("observations"), &main)?;
-        if no != t + 1 || w_o != od || t == 0 {
-            return Err(Error::invalid(&main, key("observations"), format!("has {no} rows of {w_o}; expected T+1 = {} rows of {od} (T = rewards rows, at least 1)", t + 1)));
-        }
-        let all = h5::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), &main)?;
-        let a = h5::read_rows::<f32>(&a_ds, 0, t, &key("actions"), &main)?;
-        if a.len() != t * ad {
-            return Err(Error::invalid(&main, key("actions"), format!("has {} values, expected {t} rows x {ad}", a.len())));
-        }
-        let r = h5::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), &main)?;
-        let term = h5::read_flags(&te_ds, 0, t, &key("terminations"), &main)?;
-        let trunc = h5::read_flags(&tr_ds, 0, t, &key("truncations"), &main)?;
-        both += term.iter().zip(&trunc).filter(|(a, b)| **a && **b).count() as u64;
-        let terminal = term.iter().any(|&x| x);
-        unflagged += u64::from(!terminal && !trunc[t - 1]);
-        let infos_g = g.group("infos").ok();
-        let x = infos::InfoSet::open(infos_g.as_ref(), &key("infos"), &spec).read(0, t, &spec, &main)?;
-        let ep = infos::assemble(&spec, *i, opts.source, all[..t * od].to_vec(), all[od..].to_vec(), a, r, terminal, x);
-        transitions += t as u64;
+    let (mut n, mut transitions, mut both, mut unflagged) = (0u64, 0u64, 0u64, 0u64);
+    for raw in episodes {
+        let raw = raw?;
+        let t = raw.rewards.len();
+        both += raw.terminations.iter().zip(&raw.truncations).filter(|(a, b)| **a && **b).count() as u64;
+        let terminal = raw.terminations.iter().any(|&x| x);
+        unflagged += u64::from(!terminal && !raw.truncations.last().copied().unwrap_or(false));
+        let mut all = raw.observations;
+        let next = all[od..].to_vec();
+        all.truncate(t * od);
+        let ep = infos::assemble(spec, raw.index, opts.source, all, next, raw.actions, raw.rewards, terminal, raw.extras);
+        (n, transitions) = (n + 1, transitions + t as u64);
         w.write_episode(&ep)?;
     }
     if unflagged > 0 {
@@ -228,10 +281,10 @@ pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSum
         format: Format::Minari,
         file: path.to_path_buf(),
         out,
-        episodes: groups.len() as u64,
+        episodes: n,
         transitions,
         spec_from_file,
-        episode_ends: EpisodeEnds::Groups,
+        episode_ends,
         both_flags_rows: both,
         notes,
     })

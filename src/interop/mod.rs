@@ -33,6 +33,7 @@ mod infos;
 mod pq;
 pub mod lerobot;
 pub mod minari;
+pub(crate) mod minari_columnar;
 pub mod rllib;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -95,6 +95,34 @@ def minari_load(root, dataset_id):
     }
 
 
+def write_minari(root, dataset_id, data_format):
+    """Writes a 4-episode Box dataset with minari itself (f64 observations, f32 actions), then
+    returns what minari.load_dataset reads back."""
+    os.environ["MINARI_DATASETS_PATH"] = root
+    import warnings
+
+    import gymnasium as gym
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    warnings.simplefilter("ignore")
+    rng = np.random.default_rng(7)
+    obs_space = gym.spaces.Box(-np.inf, np.inf, (5,), np.float64)
+    act_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    buffers = []
+    for e in range(4):
+        t = 6 + 3 * e
+        buffers.append(EpisodeBuffer(
+            observations=rng.normal(size=(t + 1, 5)),
+            actions=rng.uniform(-1, 1, size=(t, 2)).astype(np.float32),
+            rewards=list(rng.normal(size=t)),
+            terminations=[False] * (t - 1) + [e % 2 == 0],
+            truncations=[False] * (t - 1) + [e % 2 == 1],
+        ))
+    minari.create_dataset_from_buffers(dataset_id, buffers, observation_space=obs_space, action_space=act_space, data_format=data_format, algorithm_name="test")
+    return minari_load(root, dataset_id)
+
+
 def rllib(folder):
     import polars as pl
     import pyarrow.parquet as pq
@@ -211,6 +239,7 @@ if __name__ == "__main__":
         "rllib": lambda: rllib(args[0]),
         "lerobot": lambda: lerobot(args[0]),
         "write-d4rl": lambda: write_d4rl(args[0], args[1]),
+        "write-minari": lambda: write_minari(args[0], args[1], args[2]),
         "bench-h5py": lambda: bench_h5py(args[0], int(args[1])),
     }[mode]()
     json.dump(result, sys.stdout)
