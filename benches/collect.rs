@@ -70,6 +70,7 @@ fn python_reference() -> Option<serde_json::Value> {
 }
 
 fn main() {
+    cassette::tune_allocator(); // as the CLI does
     let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("collectors/expert.toml");
     let (one, sim_steps) = collect_steps_per_second(&recipe, 1);
     let raw = raw_steps_per_second(sim_steps);

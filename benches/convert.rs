@@ -54,6 +54,7 @@ fn peak_rss_kb() -> u64 {
 }
 
 fn main() {
+    cassette::tune_allocator(); // as the CLI does
     // Child mode of the 1 GB run: convert, then report the peak memory of this process alone.
     if let Ok(log) = std::env::var("CASSETTE_BENCH_CHILD_LOG") {
         let out = PathBuf::from(std::env::var("CASSETTE_BENCH_CHILD_OUT").unwrap());

@@ -45,6 +45,7 @@ fn run(name: &str, spec: &DatasetSpec, eps: &[Episode], level: i32, threads: usi
 }
 
 fn main() {
+    cassette::tune_allocator(); // as the CLI does
     for with_q in [true, false] {
         let spec = synthetic_spec(49, 10, with_q);
         let eps: Vec<Episode> = (0..100).map(|id| synthetic_episode(&spec, id, 500)).collect();

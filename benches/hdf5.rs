@@ -31,6 +31,7 @@ fn env(name: &str, default: usize) -> usize {
 }
 
 fn main() {
+    cassette::tune_allocator(); // as the CLI does
     let rows = env("CASSETTE_BENCH_ROWS", 40_000);
     let rounds = env("CASSETTE_BENCH_ROUNDS", 5).max(1);
     let ep_len = 500;

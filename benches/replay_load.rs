@@ -13,6 +13,7 @@ use cassette::train::ReplayBuffer;
 const REPS: usize = 5;
 
 fn main() {
+    cassette::tune_allocator(); // as the CLI does
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("ds");
     let spec = synthetic_spec(49, 10, true);

@@ -133,6 +133,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
+    cassette::tune_allocator(); // as the CLI does
     // candle's gemm reads these per call; 1 thread is its fastest setting on a 2-core box.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         // SAFETY: set before any other thread exists.

@@ -6,6 +6,7 @@ mod commands;
 use clap::Parser;
 
 fn main() {
+    cassette::tune_allocator();
     let cli = cli::Cli::parse();
     let code = match commands::dispatch(&cli) {
         Ok(code) => code,
