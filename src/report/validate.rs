@@ -19,6 +19,7 @@ use crate::error::{Error, Result};
 use crate::evaluate::{EvalTargets, Evaluator, HeldOut, TargetScan};
 use crate::sim::CassieSim;
 use crate::train::run::{self, Algo, Divergence, RunOptions, RunResult, TrainReporter};
+use crate::train::buffer::Columns;
 use crate::train::ReplayBuffer;
 
 /// Normalised score at which a dataset counts as learnable.
@@ -103,12 +104,18 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     };
     let mut check = DataCheck::new(spec.obs_dim(), spec.act_dim(), envelope);
     let mut scan = TargetScan::default();
-    let mut kept = vec![];
+    // One pass over the data: the checks, plus the evaluation targets and the replay buffer
+    // (Cassie layouts) or the episodes for the held-out split (others).
+    let (mut kept, mut columns) = (vec![], Some(Columns::new(spec.obs_dim(), spec.act_dim())));
     for ep in dataset.episodes() {
         let ep = ep?;
         check.add(&ep);
         if layout.is_some() {
             scan.add(&ep);
+            // A non-finite value fails the checks below, so the buffer is not needed then.
+            if columns.as_mut().is_some_and(|c| c.push(&ep).is_err()) {
+                columns = None;
+            }
         } else {
             kept.push(ep);
         }
@@ -137,7 +144,13 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     }
 
     let (buffer, targets, heldout) = match layout {
-        Some(_) => (ReplayBuffer::from_dataset(&dataset, 2)?, Some(EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)?), None),
+        Some(_) => {
+            let buffer = match columns {
+                Some(c) => c.finish()?,
+                None => ReplayBuffer::from_dataset(&dataset, 2)?,
+            };
+            (buffer, Some(EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)?), None)
+        }
         None => {
             let (buffer, heldout) = HeldOut::split(spec.obs_dim(), spec.act_dim(), &kept)?;
             (buffer, None, Some(heldout))
