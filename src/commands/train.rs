@@ -27,7 +27,8 @@ pub struct TrainArgs {
     pub eval_every: u64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Threads per update: 2 splits every update over two threads (same numbers as 1).
+    /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1
+    /// when several trainings share the cores.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
     /// Replace the contents of an existing --out folder.

@@ -121,7 +121,7 @@ impl Drop for Wait<'_> {
         let mut spins = 0u32;
         while self.shared.finished.load(Acquire) < self.number {
             spins += 1;
-            if spins < 20_000 {
+            if spins < 2_000 {
                 std::hint::spin_loop();
             } else {
                 std::thread::yield_now(); // the worker may be descheduled on a loaded box
