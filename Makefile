@@ -7,7 +7,7 @@ BIN := $(or $(CARGO_TARGET_DIR),target)/release/cassette
 DEMO := datasets/demo
 WORKERS ?= 2
 
-.PHONY: deps build test demo bench clean-demo
+.PHONY: deps build test demo bench test-lerobot clean-demo
 
 deps:
 	@./scripts/deps.sh
@@ -43,6 +43,14 @@ bench: build
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
 	CASSETTE_BENCH_1GB=1 $(CARGO) bench --bench convert
+
+# LeRobot itself reading the LeRobot export (pulls torch, several GB, into .deps/bench-venv, the
+# venv the trainer bench's PyTorch peer uses); not part of `make test`.
+BENCH_VENV := .deps/bench-venv
+test-lerobot: deps
+	@test -x $(BENCH_VENV)/bin/python || python3 -m venv $(BENCH_VENV)
+	@$(BENCH_VENV)/bin/python -c "import lerobot" 2>/dev/null || $(BENCH_VENV)/bin/pip install --quiet lerobot
+	$(CARGO) test --release --test lerobot -- --ignored
 
 clean-demo:
 	rm -rf $(DEMO)

@@ -31,6 +31,30 @@ fn is_lerobot_dir(p: &Path) -> bool {
     p.join("meta").join("info.json").exists()
 }
 
+/// `meta/tasks.parquet` as LeRobot writes it with pandas: the task string is the DataFrame's index
+/// (LeRobot looks a frame's task up as `tasks.iloc[task_index].name`), so the schema carries the
+/// pandas metadata that marks `task` as the index column.
+fn tasks_table(task: &str, root: &Path) -> Result<RecordBatch> {
+    let pandas = json!({
+        "index_columns": ["task"],
+        "column_indexes": [{"name": null, "field_name": null, "pandas_type": "unicode", "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+        "columns": [
+            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null},
+            {"name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null},
+        ],
+        "attributes": {},
+        "creator": {"library": "cassette", "version": env!("CARGO_PKG_VERSION")},
+        "pandas_version": "2.2.0",
+    });
+    let schema = Schema::new(vec![Field::new("task_index", DataType::Int64, false), Field::new("task", DataType::Utf8, false)])
+        .with_metadata([("pandas".to_string(), pandas.to_string())].into_iter().collect::<std::collections::HashMap<_, _>>());
+    RecordBatch::try_new(
+        Arc::new(schema),
+        vec![Arc::new(Int64Array::from(vec![0i64])) as ArrayRef, Arc::new(StringArray::from(vec![task])) as ArrayRef],
+    )
+    .map_err(|source| Error::Arrow { path: root.join("meta/tasks.parquet"), source })
+}
+
 fn data_schema(spec: &DatasetSpec) -> SchemaRef {
     let list = |n: usize| DataType::FixedSizeList(Arc::new(Field::new(LIST_ITEM, DataType::Float32, false)), n as i32);
     let f = |n: &str, t| Field::new(n, t, false);
@@ -104,12 +128,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
     }
     w.finish()?;
     write_episodes_table(&root, &rows, &opts.task)?;
-    let tasks = RecordBatch::try_from_iter([
-        ("task_index", Arc::new(Int64Array::from(vec![0i64])) as ArrayRef),
-        ("task", Arc::new(StringArray::from(vec![opts.task.as_str()])) as ArrayRef),
-    ])
-    .map_err(|source| Error::Arrow { path: root.join("meta/tasks.parquet"), source })?;
-    write_table(&root.join("meta/tasks.parquet"), &tasks)?;
+    write_table(&root.join("meta/tasks.parquet"), &tasks_table(&opts.task, &root)?)?;
 
     let names = |dims: &[crate::dataset::Dim]| Some(dims.iter().map(|d| d.name.clone()).collect());
     let info = json!({
