@@ -4,7 +4,7 @@
 //! slows both; the medians over the rounds are compared.
 //! Export includes reading the cassette Parquet dataset; import includes writing one (zstd) and its
 //! manifest, so both ratios are conservative for cassette.
-//! Rows: CASSETTE_BENCH_ROWS (default 40000); rounds: CASSETTE_BENCH_ROUNDS (default 5).
+//! Rows: CASSETTE_BENCH_ROWS (default 40000); rounds: CASSETTE_BENCH_ROUNDS (default 9).
 use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
@@ -33,7 +33,7 @@ fn env(name: &str, default: usize) -> usize {
 fn main() {
     cassette::tune_allocator(); // as the CLI does
     let rows = env("CASSETTE_BENCH_ROWS", 40_000);
-    let rounds = env("CASSETTE_BENCH_ROUNDS", 5).max(1);
+    let rounds = env("CASSETTE_BENCH_ROUNDS", 9).max(1);
     let ep_len = 500;
     let tmp = tempfile::tempdir().unwrap();
     let src = tmp.path().join("src");

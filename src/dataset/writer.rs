@@ -323,7 +323,13 @@ fn writer_setup(dir: &Path, spec: &DatasetSpec, opts: ParquetOptions) -> Result<
     // polars and DuckDB read it.
     let mut props = props;
     for leaf in float_leaves(&schema) {
-        props = props.set_column_encoding(ColumnPath::from(leaf), Encoding::BYTE_STREAM_SPLIT);
+        // Min/max over all elements of a vector column prunes nothing; skip computing it.
+        let vector = leaf.iter().any(|p| p == "list");
+        let path = ColumnPath::from(leaf);
+        props = props.set_column_encoding(path.clone(), Encoding::BYTE_STREAM_SPLIT);
+        if vector {
+            props = props.set_column_statistics_enabled(path, EnabledStatistics::None);
+        }
     }
     let props = props
         .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()))
