@@ -27,23 +27,26 @@ pub struct HeldOut {
 impl HeldOut {
     /// Splits episodes into a training buffer and a held-out set.
     pub fn split(obs_dim: usize, act_dim: usize, episodes: &[Episode]) -> Result<(ReplayBuffer, HeldOut)> {
-        let (train, held): (Vec<Episode>, Vec<Episode>) = match episodes {
+        // Only a single episode needs new (sliced) episodes; otherwise both sides borrow.
+        let sliced: Vec<Episode>;
+        let (train, held): (Vec<&Episode>, Vec<&Episode>) = match episodes {
             [] => return Err(Error::Other("the dataset has no episodes".into())),
             [ep] => {
                 let cut = ep.len() - (ep.len() / HOLDOUT_EVERY).max(1);
-                (vec![learner_rows(ep, 0, cut, obs_dim, act_dim)], vec![learner_rows(ep, cut, ep.len(), obs_dim, act_dim)])
+                sliced = vec![learner_rows(ep, 0, cut, obs_dim, act_dim), learner_rows(ep, cut, ep.len(), obs_dim, act_dim)];
+                (vec![&sliced[0]], vec![&sliced[1]])
             }
             _ => {
                 // Every tenth episode; with fewer than ten, the last one.
                 let last = episodes.len() - 1;
                 let held = |i: usize| i % HOLDOUT_EVERY == HOLDOUT_EVERY - 1 || (i == last && last < HOLDOUT_EVERY - 1);
                 let (h, t): (Vec<_>, Vec<_>) = episodes.iter().enumerate().partition(|(i, _)| held(*i));
-                (t.into_iter().map(|(_, e)| e.clone()).collect(), h.into_iter().map(|(_, e)| e.clone()).collect())
+                (t.into_iter().map(|(_, e)| e).collect(), h.into_iter().map(|(_, e)| e).collect())
             }
         };
-        let buffer = ReplayBuffer::from_episodes(obs_dim, act_dim, &train)?;
+        let buffer = ReplayBuffer::from_episodes(obs_dim, act_dim, train)?;
         let mut h = HeldOut { obs_dim, act_dim, obs: vec![], act: vec![], baseline_sse: 0.0 };
-        for ep in &held {
+        for ep in held {
             let n = ep.len();
             let (mut o, mut a) = (vec![0.0; n * obs_dim], vec![0.0; n * act_dim]);
             buffer.normalizer.apply(&ep.observations, &mut o);

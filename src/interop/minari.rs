@@ -165,8 +165,9 @@ pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSum
             let data = meta_path.parent().map(Path::to_path_buf).unwrap_or_default();
             let episodes = super::minari_columnar::open(&data, fmt)?;
             let first = episodes.first_dims()?;
-            let spec = resolve_spec(path, &meta_path, &meta, stored.clone(), first, (None, None), opts)?;
-            write_episodes(path, out, opts, force, &spec, stored.is_some(), episodes, EpisodeEnds::Groups)
+            let from_file = stored.is_some();
+            let spec = resolve_spec(path, &meta_path, &meta, stored, first, (None, None), opts)?;
+            write_episodes(path, out, opts, force, &spec, from_file, episodes)
         }
         Some(fmt) => Err(Error::invalid(&meta_path, "data_format", format!("is {fmt:?}; cassette imports Minari's hdf5, arrow and parquet storage"))),
     }
@@ -193,7 +194,8 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
     let (_, od) = h5::rows_width(&h5::require(&first, "observations", main, required)?, "observations", main)?;
     let (_, ad) = h5::rows_width(&h5::require(&first, "actions", main, required)?, "actions", main)?;
     let first_infos = first.group("infos").ok();
-    let spec = resolve_spec(path, meta_path, meta, stored.clone(), (od, ad), infos::q_dims(first_infos.as_ref()), opts)?;
+    let from_file = stored.is_some();
+    let spec = resolve_spec(path, meta_path, meta, stored, (od, ad), infos::q_dims(first_infos.as_ref()), opts)?;
     let read = |(i, name): &(u64, String)| -> Result<RawEpisode> {
         let g = file.group(name).map_err(|e| Error::hdf5(main, e))?;
         let key = |k: &str| format!("{name}/{k}");
@@ -219,7 +221,7 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
             extras: infos::InfoSet::open(infos_g.as_ref(), &key("infos"), &spec).read(0, t, &spec, main)?,
         })
     };
-    write_episodes(path, out, opts, force, &spec, stored.is_some(), groups.iter().map(read), EpisodeEnds::Groups)
+    write_episodes(path, out, opts, force, &spec, from_file, groups.iter().map(read))
 }
 
 /// The imported dataset's spec: cassette's own (from metadata.json) when present and consistent,
@@ -239,7 +241,8 @@ fn resolve_spec(path: &Path, meta_path: &Path, meta: &Value, stored: Option<Data
     }
 }
 
-/// Writes the episodes into a new dataset at `out` (staged, then renamed).
+/// Writes the episodes (one per Minari episode group or folder) into a new dataset at `out`
+/// (staged, then renamed).
 #[allow(clippy::too_many_arguments)]
 fn write_episodes(
     path: &Path,
@@ -249,7 +252,6 @@ fn write_episodes(
     spec: &DatasetSpec,
     spec_from_file: bool,
     episodes: impl Iterator<Item = Result<RawEpisode>>,
-    episode_ends: EpisodeEnds,
 ) -> Result<ImportSummary> {
     let mut notes = Vec::new();
     if !spec_from_file {
@@ -284,7 +286,7 @@ fn write_episodes(
         episodes: n,
         transitions,
         spec_from_file,
-        episode_ends,
+        episode_ends: EpisodeEnds::Groups,
         both_flags_rows: both,
         notes,
     })
