@@ -39,9 +39,10 @@ demo: build
 bench: build
 	$(CARGO) bench --bench collect
 	$(CARGO) bench --bench dataset
-	$(CARGO) bench --bench train_updates
+	$(CARGO) bench --bench train_updates --features candle-oracle
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
+	$(CARGO) bench --bench mcap_decode
 	CASSETTE_BENCH_1GB=1 $(CARGO) bench --bench convert
 
 # LeRobot itself reading the LeRobot export (pulls torch, several GB, into .deps/bench-venv, the

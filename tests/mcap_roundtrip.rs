@@ -3,54 +3,12 @@
 //! decoding in Rust.
 mod mcap_common;
 
-use cassette::mcap::encode::{Action, Command, Header, Imu, JointState, Odometry};
+use cassette::mcap::encode::{Action, Command, Header};
 use cassette::mcap::json::to_json;
 use cassette::mcap::{LogReader, LogWriter, LogWriterOptions};
 use mcap_common::*;
 
 const N: u64 = 300;
-
-fn ns(i: u64) -> u64 {
-    1_700_000_000_000_000_000 + i * 500_000
-}
-
-fn imu(i: u64) -> Imu {
-    let x = i as f64;
-    Imu {
-        header: Header::new(ns(i), "imu"),
-        orientation: [0.1, -0.2, 0.3 + x * 1e-3, 0.9],
-        orientation_covariance: std::array::from_fn(|k| k as f64 * 0.5),
-        angular_velocity: [x, -x, 0.25],
-        angular_velocity_covariance: [1e-6; 9],
-        linear_acceleration: [0.0, 0.1, 9.81 + x * 1e-4],
-        linear_acceleration_covariance: [2e-4; 9],
-    }
-}
-
-fn joints(i: u64) -> JointState {
-    let x = i as f64;
-    JointState {
-        header: Header::new(ns(i), ""),
-        name: (0..14).map(|k| format!("joint_{k}")).collect(),
-        position: (0..14).map(|k| x * 0.01 + k as f64).collect(),
-        velocity: (0..14).map(|k| -(k as f64) * x).collect(),
-        effort: (0..10).map(|k| k as f64 * 1.5).collect(),
-    }
-}
-
-fn odom(i: u64) -> Odometry {
-    let x = i as f64;
-    Odometry {
-        header: Header::new(ns(i), "world"),
-        child_frame_id: "pelvis".into(),
-        position: [x * 0.002, 0.0, 1.0],
-        orientation: [0.0, 0.0, 0.0, 1.0],
-        pose_covariance: std::array::from_fn(|k| k as f64),
-        linear: [0.5, 0.0, -0.01],
-        angular: [0.0, 0.0, x * 1e-3],
-        twist_covariance: std::array::from_fn(|k| -(k as f64)),
-    }
-}
 
 fn write_log(path: &std::path::Path, opts: LogWriterOptions) -> cassette::mcap::WriteSummary {
     let mut w = opts.create(path).unwrap();
@@ -190,58 +148,4 @@ fn writer_refuses_mixed_types_and_unknown_types_and_cleans_up() {
     w.write("/tick", "my_msgs/msg/Tick", 4, &[0, 1, 0, 0, 7, 0, 0, 0]).unwrap();
     drop(w);
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "an unfinished log leaves nothing behind");
-}
-
-/// Throughput against the Python decoder on the same file. Run with
-/// `cargo test --release --test mcap_roundtrip -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn decode_throughput_vs_python() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("big.mcap");
-    let mut w = LogWriter::create(&path).unwrap();
-    let reps = 40_000;
-    for i in 0..reps {
-        w.write_msg("/imu", ns(i), &imu(i)).unwrap();
-        w.write_msg("/joint_states", ns(i), &joints(i)).unwrap();
-        if i % 4 == 0 {
-            w.write_msg("/state_estimate", ns(i), &odom(i)).unwrap();
-        }
-    }
-    let s = w.finish().unwrap();
-    let mut log = LogReader::open(&path).unwrap();
-    let t = std::time::Instant::now();
-    let n = log.decoded().map(|r| r.unwrap()).count();
-    let tree = t.elapsed().as_secs_f64();
-    let payload = log.summary().bytes as f64;
-    let mut log = LogReader::open(&path).unwrap();
-    let chans: Vec<_> = log.channels().cloned().collect();
-    let mut readers = std::collections::HashMap::new();
-    for c in &chans {
-        let paths: &[&str] = match c.topic.as_str() {
-            "/imu" => &["header.stamp", "orientation", "angular_velocity", "linear_acceleration"],
-            "/joint_states" => &["header.stamp", "position", "velocity", "effort"],
-            _ => &["header.stamp", "pose.pose", "twist.twist"],
-        };
-        readers.insert(c.id, (log.decoder(c).unwrap().fields(paths).unwrap(), vec![Vec::new(); paths.len()]));
-    }
-    let t = std::time::Instant::now();
-    for m in log.messages() {
-        let m = m.unwrap();
-        let (r, out) = readers.get_mut(&m.channel.id).unwrap();
-        r.extract(&m.data, out).unwrap();
-    }
-    let fast = t.elapsed().as_secs_f64();
-    // Timed inside Python, so interpreter start-up is not counted against it.
-    let script = "import sys, time\nfrom mcap.reader import make_reader\nfrom mcap_ros2.decoder import DecoderFactory\nt=time.perf_counter()\nn=0\nfor _ in make_reader(open(sys.argv[1],'rb'),decoder_factories=[DecoderFactory()]).iter_decoded_messages(): n+=1\nprint(n, time.perf_counter()-t)";
-    let out = std::process::Command::new(python()).arg("-c").arg(script).arg(&path).output().unwrap();
-    let text = String::from_utf8_lossy(&out.stdout).to_string();
-    let mut parts = text.split_whitespace();
-    assert_eq!(parts.next(), Some(n.to_string().as_str()), "{}", String::from_utf8_lossy(&out.stderr));
-    let py: f64 = parts.next().unwrap().parse().unwrap();
-    let mb = payload / 1e6;
-    println!("file {:.1} MB, {n} messages, {mb:.1} MB of payload", s.bytes as f64 / 1e6);
-    for (name, secs) in [("rust tree decode", tree), ("rust field extract", fast), ("python mcap_ros2", py)] {
-        println!("{name:>20}: {:>10.0} msg/s {:>8.1} MB/s ({secs:.2} s, {:.1}x python)", n as f64 / secs, mb / secs, py / secs);
-    }
 }

@@ -2,8 +2,9 @@
 //!
 //! Data flow: episodes → [`ReplayBuffer`] (normalised, actions in [-1, 1]) → a [`Learner`] updated
 //! by minibatches → [`checkpoint::save_checkpoint`] (safetensors actor the policy loader reads).
-//! The learners run on the fused kernels of [`nn`]; [`candle_ref`] re-implements the same
-//! updates with candle-core autograd and is the test oracle.
+//! The learners run on the fused kernels of [`nn`]; `candle_ref` re-implements the same updates
+//! with candle-core autograd and is the test oracle, compiled only for tests and for the trainer
+//! bench (feature `candle-oracle`), so user builds do not compile candle.
 //!
 //! ```no_run
 //! # fn demo(episodes: &[cassette::dataset::Episode]) -> cassette::Result<()> {
@@ -18,6 +19,7 @@
 //! ```
 pub mod bc;
 pub mod buffer;
+#[cfg(any(test, feature = "candle-oracle"))]
 pub mod candle_ref;
 pub mod checkpoint;
 pub mod load;

@@ -3,6 +3,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use cassette::mcap::encode::{Header, Imu, JointState, Odometry};
+
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -88,5 +90,49 @@ pub fn json_eq(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Result
         }
         _ if a == b => Ok(()),
         _ => Err(format!("{at}: {a} != {b}")),
+    }
+}
+
+// Messages of a synthetic robot log, step i (shared by the round trip tests and the decode bench).
+
+pub fn ns(i: u64) -> u64 {
+    1_700_000_000_000_000_000 + i * 500_000
+}
+
+pub fn imu(i: u64) -> Imu {
+    let x = i as f64;
+    Imu {
+        header: Header::new(ns(i), "imu"),
+        orientation: [0.1, -0.2, 0.3 + x * 1e-3, 0.9],
+        orientation_covariance: std::array::from_fn(|k| k as f64 * 0.5),
+        angular_velocity: [x, -x, 0.25],
+        angular_velocity_covariance: [1e-6; 9],
+        linear_acceleration: [0.0, 0.1, 9.81 + x * 1e-4],
+        linear_acceleration_covariance: [2e-4; 9],
+    }
+}
+
+pub fn joints(i: u64) -> JointState {
+    let x = i as f64;
+    JointState {
+        header: Header::new(ns(i), ""),
+        name: (0..14).map(|k| format!("joint_{k}")).collect(),
+        position: (0..14).map(|k| x * 0.01 + k as f64).collect(),
+        velocity: (0..14).map(|k| -(k as f64) * x).collect(),
+        effort: (0..10).map(|k| k as f64 * 1.5).collect(),
+    }
+}
+
+pub fn odom(i: u64) -> Odometry {
+    let x = i as f64;
+    Odometry {
+        header: Header::new(ns(i), "world"),
+        child_frame_id: "pelvis".into(),
+        position: [x * 0.002, 0.0, 1.0],
+        orientation: [0.0, 0.0, 0.0, 1.0],
+        pose_covariance: std::array::from_fn(|k| k as f64),
+        linear: [0.5, 0.0, -0.01],
+        angular: [0.0, 0.0, x * 1e-3],
+        twist_covariance: std::array::from_fn(|k| -(k as f64)),
     }
 }
