@@ -1,8 +1,10 @@
 //! collect/apex/expert: collector simulation steps per second (expert inference, reward,
 //! logging, Parquet writing) beside a raw mj_step loop of the same model, measured in one run.
 //! Targets: one worker costs at most 10% over raw physics; two workers reach 1.8x one worker.
-use cassette::collect::{self, CollectOptions, NoReport, recipe::Recipe};
-use cassette::dataset::writer::WriteMode;
+use cassette::collect::{self, CollectOptions, recipe::Recipe};
+use cassette::progress::NoReport;
+use cassette::rollout;
+use cassette::output::WriteMode;
 use cassette::sim::{CassieSim, Health};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -55,7 +57,7 @@ fn rollout_steps_per_second(recipe: &Path) -> f64 {
     let t = Instant::now();
     let mut steps = 0;
     for p in &plans {
-        if let collect::rollout::Outcome::Done(ep) = collect::rollout::run_episode(&mut sim, &mut expert, p, layout) {
+        if let rollout::Outcome::Done(ep) = rollout::run_episode(&mut sim, &mut expert, p, layout) {
             steps += ep.len() * expert.control.sim_steps;
         }
     }

@@ -14,9 +14,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use cassette::collect::NoReport;
+use cassette::progress::NoReport;
 use cassette::convert::{self, ConvertOptions, recipe::ConvertRecipe, synthetic};
-use cassette::dataset::writer::WriteMode;
+use cassette::output::WriteMode;
 use cassette::mcap::Compression;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");

@@ -37,9 +37,9 @@ pub enum Command {
     /// Convert robot logs (MCAP) into a dataset: resample, estimate, relabel rewards, segment.
     Convert(ConvertArgs),
     /// Train TD3+BC, TD3 or BC on a dataset and evaluate the policy in the simulator.
-    Train(crate::commands::train::TrainArgs),
+    Train(TrainArgs),
     /// Sanity-train BC, TD3 and TD3+BC briefly and give a verdict: learnable, weak or broken.
-    Validate(crate::commands::train::ValidateArgs),
+    Validate(ValidateArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
 }
@@ -214,6 +214,53 @@ pub struct InspectArgs {
     /// With --deep: write the command-coverage heat map (speed × turn) as a PNG.
     #[arg(long, requires = "deep")]
     pub heatmap: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Dataset folder.
+    pub dataset: PathBuf,
+    /// td3bc | td3 | bc.
+    #[arg(long, default_value = "td3bc")]
+    pub algo: String,
+    /// Gradient updates.
+    #[arg(long, default_value_t = 100_000)]
+    pub steps: u64,
+    /// Output folder: metrics.parquet, policy.safetensors, curve.png, train.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Evaluate in the simulator every K updates (and at the end); 0 = only at the end.
+    #[arg(long, default_value_t = 5_000)]
+    pub eval_every: u64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1
+    /// when several trainings share the cores.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Replace the contents of an existing --out folder.
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ValidateArgs {
+    /// Dataset folder.
+    pub dataset: PathBuf,
+    /// Updates per algorithm (the default takes ~1.5 minutes on a quiet 2-core machine, ≤ 10 loaded).
+    #[arg(long, default_value_t = cassette::sanity::validate::DEFAULT_STEPS)]
+    pub steps: u64,
+    /// Evaluate every K updates (default: steps / 10).
+    #[arg(long)]
+    pub eval_every: Option<u64>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Training runs side by side.
+    #[arg(long, default_value_t = 2)]
+    pub workers: usize,
+    /// Report folder (default DATASET/validation): validate.json, curves.png, metrics.parquet, policies.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

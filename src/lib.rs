@@ -1,6 +1,11 @@
 //! cassette: offline-RL datasets for the Cassie biped.
 //! Data flow: recipe → collect (sim + policy + reward) → dataset → convert/merge → train → report.
 pub mod assets;
+pub mod output;
+pub mod plot;
+pub mod progress;
+pub mod record;
+pub mod rollout;
 pub mod collect;
 pub mod convert;
 pub mod dataset;
@@ -11,7 +16,7 @@ pub mod hwlog;
 pub mod mcap;
 pub mod interop;
 pub mod policy;
-pub mod report;
+pub mod sanity;
 pub mod reward;
 pub mod rng;
 pub mod sim;

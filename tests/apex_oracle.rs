@@ -1,7 +1,7 @@
 //! Value-by-value comparison of cassette's apex control loop with the Python reference loop
 //! (../shared/reference/apex_loop.py), run with the test venv's numpy + mujoco.
-use cassette::collect::plan::EpisodePlan;
-use cassette::collect::rollout::{Expert, Outcome, run_episode};
+use cassette::rollout::EpisodePlan;
+use cassette::rollout::{Expert, Outcome, run_episode};
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
 use common::{ROOT, assets};

@@ -5,9 +5,9 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use cassette::collect::NoReport;
+use cassette::progress::NoReport;
 use cassette::convert::{self, ConvertOptions, ConvertSummary, recipe::ConvertRecipe, synthetic};
-use cassette::dataset::writer::WriteMode;
+use cassette::output::WriteMode;
 use cassette::mcap::{Compression, LogReader, LogWriterOptions};
 use common::{ROOT, assets};
 

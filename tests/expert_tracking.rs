@@ -1,7 +1,7 @@
 //! The apex expert, driven by cassette's port of its control loop, walks at the commanded speed
 //! and turn rate in the Menagerie model, and the port matches the Python reference loop.
-use cassette::collect::plan::EpisodePlan;
-use cassette::collect::rollout::{Expert, Outcome, run_episode};
+use cassette::rollout::EpisodePlan;
+use cassette::rollout::{Expert, Outcome, run_episode};
 use cassette::dataset::Episode;
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;

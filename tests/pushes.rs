@@ -1,7 +1,7 @@
 //! The expert recipe's pushes (up to 90 N for 0.2 s, any horizontal direction) change the gait
 //! but do not knock the apex expert over, at standstill or at full speed.
-use cassette::collect::plan::{EpisodePlan, Push};
-use cassette::collect::rollout::{Expert, Outcome, run_episode};
+use cassette::rollout::{EpisodePlan, Push};
+use cassette::rollout::{Expert, Outcome, run_episode};
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
 use common::assets;

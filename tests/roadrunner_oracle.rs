@@ -1,7 +1,7 @@
 //! Value-by-value comparison of cassette's roadrunner control loop with an independent Python
 //! loop (tests/py/roadrunner_oracle.py: numpy LSTM + mujoco), for both roadrunner policies.
-use cassette::collect::plan::EpisodePlan;
-use cassette::collect::rollout::{Expert, Outcome, run_episode};
+use cassette::rollout::EpisodePlan;
+use cassette::rollout::{Expert, Outcome, run_episode};
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
 use common::assets;

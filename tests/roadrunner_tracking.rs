@@ -1,8 +1,8 @@
 //! The roadrunner LSTM experts, driven by cassette's port of roadrunner's motor loop (50 Hz, model
 //! damping on the motor dofs, speed-dependent torque limit, 6-step torque delay), walk at the
 //! commanded speed and yaw rate in the Menagerie model.
-use cassette::collect::plan::EpisodePlan;
-use cassette::collect::rollout::{Expert, Outcome, run_episode};
+use cassette::rollout::EpisodePlan;
+use cassette::rollout::{Expert, Outcome, run_episode};
 use cassette::policy::control::ControlSpec;
 use cassette::sim::CassieSim;
 use cassette::dataset::Episode;

@@ -4,21 +4,20 @@
 //! workers, on sharding (`--shard I/N`) or on resuming an interrupted run.
 pub mod plan;
 pub mod recipe;
-pub mod rollout;
 
 use crate::assets;
-use crate::dataset::writer::{DatasetWriter, WriteMode};
-use crate::dataset::{DatasetSpec, Dim, ManifestMeta};
+use crate::dataset::ManifestMeta;
+use crate::dataset::writer::DatasetWriter;
 use crate::error::{Error, IoContext, Result};
 use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary, LogContext, Recorder};
 use crate::policy::control::ControlSpec;
-use crate::reward::TERM_NAMES;
 use crate::sim::CassieSim;
-use crate::sim::cassie::{MOTOR_NAMES, NQ, NV};
 use crate::sim::observe::Layout;
-use plan::{EpisodePlan, Timing};
+use crate::output::WriteMode;
+use crate::progress::Reporter;
+use crate::rollout::{self, EpisodeObserver, EpisodePlan, Expert, Outcome, dataset_spec};
+use plan::Timing;
 use recipe::Recipe;
-use rollout::{EpisodeObserver, Expert, Outcome};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -39,15 +38,6 @@ pub struct CollectOptions {
     /// `--hardware-log DIR`: also write one hardware-style MCAP log per episode.
     pub hardware_log: Option<HardwareLogOptions>,
 }
-
-/// Progress callbacks; the command draws them (indicatif), the library never prints.
-pub trait Reporter: Sync {
-    fn start(&self, _episodes_to_run: usize) {}
-    fn episode_done(&self, _episode_id: u64, _steps: usize) {}
-}
-
-pub struct NoReport;
-impl Reporter for NoReport {}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct CollectSummary {
@@ -84,20 +74,6 @@ pub fn load_expert(recipe: &Recipe, assets_dir: &Path) -> Result<Expert> {
     let control = ControlSpec::for_policy(&loaded.info)?;
     let phase_add = recipe.expert.phase_add.unwrap_or(control.phase_add);
     Ok(Expert { policy: loaded.policy, control, phase_add })
-}
-
-/// The dataset spec a recipe produces.
-pub fn dataset_spec(layout: Layout, control: &ControlSpec, sim_dt: f64) -> DatasetSpec {
-    DatasetSpec {
-        observation_layout: layout.name().into(),
-        observations: layout.dims(),
-        actions: MOTOR_NAMES.iter().map(|m| Dim::new(format!("{m}_target"), "rad (PD target minus motor offset)")).collect(),
-        reward_terms: TERM_NAMES.iter().map(|s| s.to_string()).collect(),
-        qpos_dim: Some(NQ),
-        qvel_dim: Some(NV),
-        control_hz: control.control_hz(sim_dt),
-        sim_hz: Some(1.0 / sim_dt),
-    }
 }
 
 /// The episode plans of a recipe, for the loaded expert.

@@ -2,25 +2,7 @@
 //! the seed and its episode id, so workers, shards and resumed runs produce the same episodes.
 use super::recipe::Recipe;
 use crate::rng::Rng;
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct Push {
-    /// Policy step at which the push starts.
-    pub start_step: usize,
-    /// World-frame force on the pelvis (N).
-    pub force: [f64; 3],
-    /// Physics steps it lasts.
-    pub sim_steps: usize,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct EpisodePlan {
-    pub episode_id: u64,
-    pub command_speed: f64,
-    pub command_turn_rate: f64,
-    pub policy_steps: usize,
-    pub push: Option<Push>,
-}
+use crate::rollout::{EpisodePlan, Push};
 
 /// Timing of the control loop, which turns seconds and gait cycles into steps.
 #[derive(Debug, Clone, Copy)]

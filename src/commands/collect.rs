@@ -2,7 +2,7 @@ use crate::cli::{Cli, CollectArgs};
 use crate::commands::{print_json, progress::Bar};
 use anyhow::Context;
 use cassette::collect::{self, CollectOptions, recipe::Recipe};
-use cassette::dataset::writer::WriteMode;
+use cassette::output::WriteMode;
 use cassette::hwlog::HardwareLogOptions;
 
 pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {

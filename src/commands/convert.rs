@@ -1,7 +1,7 @@
 use crate::cli::{Cli, ConvertArgs};
 use crate::commands::{print_json, progress::Bar};
 use cassette::convert::{self, ConvertOptions, recipe::ConvertRecipe};
-use cassette::dataset::writer::WriteMode;
+use cassette::output::WriteMode;
 
 pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
     let (recipe, recipe_text) = ConvertRecipe::load(&args.recipe)?;

@@ -1,6 +1,6 @@
 use crate::cli::{Cli, InspectArgs};
 use crate::commands::print_json;
-use cassette::dataset::deep::{deep_inspect, write_coverage_png};
+use cassette::dataset::limits::{deep_inspect, write_coverage_png};
 use cassette::dataset::inspect;
 
 pub fn run(cli: &Cli, args: &InspectArgs) -> anyhow::Result<i32> {

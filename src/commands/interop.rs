@@ -3,7 +3,7 @@ use crate::cli::{Cli, ExportArgs, ImportArgs, SplitArgs};
 use crate::commands::print_json;
 use anyhow::bail;
 use cassette::dataset::split::{By, split as split_dataset};
-use cassette::dataset::writer::WriteMode;
+use cassette::output::WriteMode;
 use cassette::dataset::Source;
 use cassette::interop::{self, ExportOptions, Format, ImportOptions};
 

@@ -1,5 +1,5 @@
 //! indicatif progress bars for the library's `Reporter` callbacks.
-use cassette::collect::Reporter;
+use cassette::progress::Reporter;
 use indicatif::{ProgressBar, ProgressStyle};
 
 pub struct Bar {

@@ -1,60 +1,10 @@
-//! `cassette train` and `cassette validate`: flags → options → `cassette::report` → printed summary.
-use std::path::PathBuf;
-
-use clap::Args;
+//! `cassette train` and `cassette validate`: flags → options → `cassette::sanity` → printed summary.
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
-use crate::cli::Cli;
+use crate::cli::{Cli, TrainArgs, ValidateArgs};
 use crate::commands::print_json;
-use cassette::report::{self, ValidateOptions, Verdict};
+use cassette::sanity::{self, ValidateOptions, Verdict};
 use cassette::train::run::{Algo, RunOptions, TrainReporter};
-
-#[derive(Debug, Args)]
-pub struct TrainArgs {
-    /// Dataset folder.
-    pub dataset: PathBuf,
-    /// td3bc | td3 | bc.
-    #[arg(long, default_value = "td3bc")]
-    pub algo: String,
-    /// Gradient updates.
-    #[arg(long, default_value_t = 100_000)]
-    pub steps: u64,
-    /// Output folder: metrics.parquet, policy.safetensors, curve.png, train.json.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Evaluate in the simulator every K updates (and at the end); 0 = only at the end.
-    #[arg(long, default_value_t = 5_000)]
-    pub eval_every: u64,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1
-    /// when several trainings share the cores.
-    #[arg(long, default_value_t = 2)]
-    pub threads: usize,
-    /// Replace the contents of an existing --out folder.
-    #[arg(long)]
-    pub force: bool,
-}
-
-#[derive(Debug, Args)]
-pub struct ValidateArgs {
-    /// Dataset folder.
-    pub dataset: PathBuf,
-    /// Updates per algorithm (the default takes ~1.5 minutes on a quiet 2-core machine, ≤ 10 loaded).
-    #[arg(long, default_value_t = report::validate::DEFAULT_STEPS)]
-    pub steps: u64,
-    /// Evaluate every K updates (default: steps / 10).
-    #[arg(long)]
-    pub eval_every: Option<u64>,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Training runs side by side.
-    #[arg(long, default_value_t = 2)]
-    pub workers: usize,
-    /// Report folder (default DATASET/validation): validate.json, curves.png, metrics.parquet, policies.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-}
 
 /// One bar per algorithm under a shared MultiProgress.
 struct Bars {
@@ -111,7 +61,7 @@ pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     let opts = RunOptions { algo, steps: args.steps, eval_every: args.eval_every, log_every: 100, seed: args.seed, threads: args.threads };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(cli.quiet || cli.json, &[algo], args.steps);
-    let s = report::train(&args.dataset, &assets, &args.out, &opts, args.force, &bars)?;
+    let s = sanity::train(&args.dataset, &assets, &args.out, &opts, args.force, &bars)?;
     bars.finish();
     if cli.json {
         print_json(&s)?;
@@ -144,7 +94,7 @@ pub fn validate(cli: &Cli, args: &ValidateArgs) -> anyhow::Result<i32> {
     let out = args.out.clone().unwrap_or_else(|| args.dataset.join("validation"));
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(cli.quiet || cli.json, &Algo::ALL, args.steps);
-    let r = report::validate(&args.dataset, &assets, &out, &opts, &bars)?;
+    let r = sanity::validate(&args.dataset, &assets, &out, &opts, &bars)?;
     bars.finish();
     if cli.json {
         print_json(&r)?;

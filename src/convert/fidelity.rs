@@ -139,7 +139,7 @@ fn write_plot(path: &Path, total: &(Vec<f64>, Vec<f64>), first: &(Vec<f64>, Vec<
     let all: Vec<f64> = total.0.iter().chain(&total.1).copied().collect();
     let (lo, hi) = range(&all);
     // Axes and captions need a font; without one the plot is still drawn, unlabelled.
-    let text = crate::report::plot::ensure_font().is_ok();
+    let text = crate::plot::ensure_font().is_ok();
     let labels = if text { 40 } else { 0 };
     let left = left.margin(10, 10, 10, 10);
     let mut chart = ChartBuilder::on(&left);

@@ -26,8 +26,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::collect::Reporter;
-use crate::dataset::writer::{DatasetWriter, WriteMode};
+use crate::progress::Reporter;
+use crate::dataset::writer::DatasetWriter;
+use crate::output::WriteMode;
 use crate::dataset::{Dataset, DatasetSpec, ManifestMeta, read_part};
 use crate::error::{Error, IoContext, Result};
 use crate::estimate::Estimator;
@@ -145,7 +146,7 @@ fn loop_settings(path: &Path, recipe: &ConvertRecipe, meta: Option<&BTreeMap<Str
 }
 
 fn spec(l: &Loop) -> DatasetSpec {
-    let mut s = crate::collect::dataset_spec(l.layout, &l.control, 0.0005);
+    let mut s = crate::rollout::dataset_spec(l.layout, &l.control, 0.0005);
     s.qpos_dim = None;
     s.qvel_dim = None;
     s.sim_hz = None;
@@ -338,7 +339,7 @@ fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<Co
         summary.inputs.push(input.clone());
         state.files.push(input);
         let text = serde_json::to_string_pretty(&state).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
-        crate::dataset::manifest::write_atomic(&state_path, text.as_bytes())?;
+        crate::output::write_file(&state_path, text.as_bytes())?;
     }
     summary.problems.truncate(crate::mcap::reader::MAX_PROBLEMS);
     if summary.episodes + summary.inputs.iter().map(|f| f.episodes.len()).sum::<usize>() == 0 {
@@ -347,7 +348,7 @@ fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<Co
     if let Some((tpath, _)) = &truth {
         let f = std::mem::take(&mut fid).finish(tpath, Some(&work.join("fidelity.png")))?;
         let text = serde_json::to_string_pretty(&f).map_err(|e| Error::invalid(work, "fidelity", e.to_string()))?;
-        crate::dataset::manifest::write_atomic(&work.join("fidelity.json"), text.as_bytes())?;
+        crate::output::write_file(&work.join("fidelity.json"), text.as_bytes())?;
         let mut f = f;
         f.plot = f.plot.map(|p| opts.out.join(p.file_name().expect("file name")));
         summary.fidelity = Some(f);

@@ -9,7 +9,7 @@ use arrow::array::{
 };
 use arrow::datatypes::{DataType, Field, Fields, SchemaRef};
 
-use super::record::{DatasetSpec, Episode, Source};
+use crate::record::{DatasetSpec, Episode, Source};
 use super::schema::{LIST_ITEM, col};
 use crate::error::{Error, Result};
 

@@ -10,7 +10,7 @@ use serde::Serialize;
 use super::batch::PartEpisode;
 use super::manifest::MANIFEST_FILE;
 use super::reader::{DATA_DIR, Dataset, read_part_steps};
-use super::record::{DatasetSpec, Episode};
+use crate::record::{DatasetSpec, Episode};
 use crate::error::Result;
 
 /// One broken rule. `episode`/`row` are absent when the problem is with a whole file or count.
@@ -300,7 +300,8 @@ mod tests {
     use crate::dataset::manifest::ManifestMeta;
     use crate::dataset::reader::part_path;
     use crate::dataset::synthetic::{synthetic_episode, synthetic_spec};
-    use crate::dataset::writer::{DatasetWriter, WriteMode};
+    use crate::dataset::writer::DatasetWriter;
+    use crate::output::WriteMode;
 
     fn build(dir: &Path, edit: impl Fn(&mut Episode)) {
         let spec = synthetic_spec(6, 2, true);

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::record::DatasetSpec;
+use crate::record::DatasetSpec;
 use super::schema::SCHEMA_VERSION;
 use super::stats::Stats;
 use crate::error::{Error, IoContext, Result};
@@ -117,30 +117,8 @@ impl Manifest {
         let path = Self::path(dir);
         let mut text = serde_json::to_string_pretty(self).map_err(|e| Error::invalid(&path, "manifest", e.to_string()))?;
         text.push('\n');
-        write_atomic(&path, text.as_bytes())
+        crate::output::write_file(&path, text.as_bytes())
     }
-}
-
-/// Writes `bytes` to `path.tmp`, syncs it and renames it over `path`.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = tmp_path(path);
-    let res = (|| {
-        let mut f = fs::File::create(&tmp).at(&tmp)?;
-        std::io::Write::write_all(&mut f, bytes).at(&tmp)?;
-        f.sync_all().at(&tmp)?;
-        fs::rename(&tmp, path).at(path)
-    })();
-    if res.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    res
-}
-
-/// `x.parquet` -> `x.parquet.tmp`.
-pub(crate) fn tmp_path(path: &Path) -> PathBuf {
-    let mut s = path.as_os_str().to_owned();
-    s.push(".tmp");
-    PathBuf::from(s)
 }
 
 /// The current UTC time as `YYYY-MM-DDTHH:MM:SSZ`.

@@ -20,9 +20,10 @@ use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, Manifest, ManifestMeta, Parent};
 use super::reader::read_part;
-use super::record::{DatasetSpec, Dim, Episode};
-use super::staging::Staged;
-use super::writer::{DatasetWriter, WriteMode};
+use crate::record::{DatasetSpec, Dim, Episode};
+use crate::output::Staged;
+use super::writer::DatasetWriter;
+use crate::output::WriteMode;
 use crate::error::{Error, IoContext, Result};
 use crate::rng::Rng;
 
@@ -423,7 +424,7 @@ pub fn merge(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions) -> Resu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::record::Source;
+    use crate::record::Source;
     use crate::dataset::synthetic::{synthetic_episode, synthetic_spec};
     use crate::dataset::{Dataset, inspect};
 

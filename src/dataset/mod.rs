@@ -4,15 +4,13 @@
 //! (from any thread), then `finish(meta)? -> Manifest`. Read: `Dataset::open(dir)?.episodes()`, an
 //! iterator of `Result<Episode>` holding one part at a time. Check: `inspect(dir)? -> InspectReport`.
 mod batch;
-pub mod deep;
+pub mod limits;
 pub mod inspect;
 pub mod manifest;
 pub mod merge;
 pub mod reader;
-pub mod record;
 pub mod schema;
 pub mod split;
-pub mod staging;
 pub mod stats;
 pub mod synthetic;
 pub mod writer;
@@ -20,6 +18,7 @@ pub mod writer;
 pub use inspect::{InspectReport, Violation, inspect};
 pub use manifest::{Manifest, ManifestMeta};
 pub use reader::{Dataset, read_part};
-pub use record::{DatasetSpec, Dim, Episode, Source};
+pub use crate::record::{DatasetSpec, Dim, Episode, Source};
 pub use schema::{SCHEMA_VERSION, arrow_schema};
-pub use writer::{DatasetWriter, ParquetOptions, PartSummary, WriteMode};
+pub use writer::{DatasetWriter, ParquetOptions, PartSummary};
+pub use crate::output::WriteMode;

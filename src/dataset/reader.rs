@@ -7,7 +7,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use super::batch::{PartEpisode, decode_into};
 use super::manifest::Manifest;
-use super::record::{DatasetSpec, Episode};
+use crate::record::{DatasetSpec, Episode};
 use super::schema::{META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION, arrow_schema, schema_mismatch};
 use crate::error::{Error, IoContext, Result};
 

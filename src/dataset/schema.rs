@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use arrow::datatypes::{DataType, Field, Fields, Schema, SchemaRef};
 
-use super::record::DatasetSpec;
+use crate::record::DatasetSpec;
 
 /// Version of the on-disk layout (columns, manifest). Bump it when either changes incompatibly.
 pub const SCHEMA_VERSION: u32 = 1;

@@ -9,8 +9,9 @@ use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, ManifestMeta, Parent};
 use super::reader::Dataset;
-use super::staging::Staged;
-use super::writer::{DatasetWriter, WriteMode};
+use crate::output::Staged;
+use super::writer::DatasetWriter;
+use crate::output::WriteMode;
 use crate::error::{Error, IoContext, Result};
 use crate::rng::Rng;
 

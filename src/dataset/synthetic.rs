@@ -1,6 +1,6 @@
 //! Small deterministic specs and episodes for tests and benches. They obey every rule `inspect`
 //! checks, so a test can break exactly one thing and look for that violation.
-use super::record::{DatasetSpec, Dim, Episode, Source};
+use crate::record::{DatasetSpec, Dim, Episode, Source};
 
 /// A spec with `obs` observation and `act` action dims, three reward terms, and (if `with_q`) MuJoCo
 /// Cassie-sized qpos/qvel (35/32).

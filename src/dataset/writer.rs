@@ -17,23 +17,14 @@ use parquet::schema::types::ColumnPath;
 use serde::Serialize;
 
 use super::batch::encode;
-use super::manifest::{Counts, EpisodeEntry, MANIFEST_FILE, Manifest, ManifestMeta, tmp_path};
+use super::manifest::{Counts, EpisodeEntry, MANIFEST_FILE, Manifest, ManifestMeta};
+use crate::output::tmp_path;
 use super::reader::{DATA_DIR, list_parts, open_part, part_number, part_path, read_part, spec_difference};
-use super::record::DatasetSpec;
+use crate::record::DatasetSpec;
 use super::schema::{META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION, arrow_schema, col};
 use super::stats::StatsAccum;
 use crate::error::{Error, IoContext, Result};
-
-/// What `create` does with an existing directory.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum WriteMode {
-    /// The directory must be missing or empty, else `Error::Exists`.
-    New,
-    /// Delete the existing dataset first (only if it looks like one).
-    Force,
-    /// Keep complete parts; `finished_episodes` lists them so the caller skips them.
-    Resume,
-}
+use crate::output::WriteMode;
 
 /// Parquet settings. The default zstd level 3 measured about as fast as level 1 while writing
 /// smaller files (see the dataset bench).
@@ -162,7 +153,7 @@ impl DatasetWriter {
     }
 
     /// Writes `ep` to `data/part-{episode_id:05}.parquet` through a temp file and a rename.
-    pub fn write_episode(&self, ep: &super::record::Episode) -> Result<PartSummary> {
+    pub fn write_episode(&self, ep: &crate::record::Episode) -> Result<PartSummary> {
         let path = part_path(&self.dir, ep.episode_id);
         if self.finished.contains(&ep.episode_id) {
             return Err(Error::invalid(
@@ -181,7 +172,7 @@ impl DatasetWriter {
         res
     }
 
-    fn write_part(&self, ep: &super::record::Episode, path: &Path) -> Result<PartSummary> {
+    fn write_part(&self, ep: &crate::record::Episode, path: &Path) -> Result<PartSummary> {
         let batch = encode(&self.spec, &self.schema, ep, path)?;
         let tmp = tmp_path(path);
         let res = (|| {
@@ -424,7 +415,7 @@ fn check_part(path: &Path, spec: &DatasetSpec) -> Result<u64> {
 mod tests {
     use super::*;
     use crate::dataset::reader::{Dataset, read_part};
-    use crate::dataset::record::Episode;
+    use crate::record::Episode;
     use crate::dataset::synthetic::{synthetic_episode, synthetic_spec};
 
     fn episodes(spec: &DatasetSpec, ids: impl IntoIterator<Item = u64>) -> Vec<Episode> {

@@ -7,6 +7,7 @@ use crate::dataset::Episode;
 use crate::error::{Error, Result};
 use crate::train::nn::{Mlp, Tape};
 use crate::train::ReplayBuffer;
+use crate::train::run::{Actor, Score, Scorer};
 
 /// Every `HOLDOUT_EVERY`-th episode is held out (or the last tenth of a single episode).
 pub const HOLDOUT_EVERY: usize = 10;
@@ -100,6 +101,13 @@ fn learner_rows(ep: &Episode, start: usize, end: usize, od: usize, ad: usize) ->
         terminals: ep.terminals[start..end].to_vec(),
         timeouts: ep.timeouts.get(start..end).map(<[bool]>::to_vec).unwrap_or_default(),
         ..Default::default()
+    }
+}
+
+/// The trainer's offline scorer; one held-out set serves every training run at once.
+impl Scorer for &HeldOut {
+    fn score(&mut self, actor: &Actor<'_>) -> Result<Score> {
+        Ok(Score::HeldOut { r2: self.r2(actor.mlp()) })
     }
 }
 

@@ -16,10 +16,11 @@ pub use heldout::HeldOut;
 pub use targets::{CommandTarget, EvalTargets, TargetScan};
 
 use crate::assets;
-use crate::collect::plan::EpisodePlan;
-use crate::collect::rollout::{Expert, Outcome, run_episode};
+use crate::rollout::EpisodePlan;
+use crate::rollout::{Expert, Outcome, run_episode};
 use crate::dataset::Episode;
 use crate::error::Result;
+use crate::train::run::{Actor, Score, Scorer};
 use crate::policy::Policy;
 use crate::rng::Rng;
 use crate::sim::CassieSim;
@@ -92,6 +93,8 @@ pub struct Evaluator {
     pub targets: EvalTargets,
     /// R_random per command, in the order of `targets.commands`.
     pub random_returns: Vec<f64>,
+    /// The full result of the last evaluation the trainer asked for (per-command detail).
+    pub last: Option<EvalResult>,
 }
 
 /// One finished evaluation episode and its tracking errors.
@@ -108,7 +111,7 @@ impl Evaluator {
     /// Loads the simulator and measures R_random for every command (seeded).
     pub fn new(assets_dir: &Path, targets: EvalTargets, seed: u64) -> Result<Evaluator> {
         let sim = CassieSim::load(&assets_dir.join(assets::MODEL_DIR))?;
-        let mut ev = Evaluator { sim, targets, random_returns: vec![] };
+        let mut ev = Evaluator { sim, targets, random_returns: vec![], last: None };
         let (od, low, high) = (ev.targets.layout.dim(), ev.targets.action_low.clone(), ev.targets.action_high.clone());
         let mut random: Box<dyn Policy> = Box::new(UniformRandom::new(od, low, high, seed ^ 0x5eed_0f_7a4d));
         for i in 0..ev.targets.commands.len() {
@@ -122,7 +125,7 @@ impl Evaluator {
     /// A second evaluator on the same targets, reusing already measured R_random (one per command).
     pub fn with_random_returns(assets_dir: &Path, targets: EvalTargets, random_returns: Vec<f64>) -> Result<Evaluator> {
         let sim = CassieSim::load(&assets_dir.join(assets::MODEL_DIR))?;
-        Ok(Evaluator { sim, targets, random_returns })
+        Ok(Evaluator { sim, targets, random_returns, last: None })
     }
 
     /// Scores `policy` (which must take the dataset's observation layout) on every command.
@@ -170,6 +173,16 @@ impl Evaluator {
             }
         };
         (run, expert.policy)
+    }
+}
+
+/// The trainer's scorer in the simulator; the per-command detail stays in `last`.
+impl Scorer for Evaluator {
+    fn score(&mut self, actor: &Actor<'_>) -> Result<Score> {
+        let r = self.evaluate(Box::new(actor.policy()?));
+        let score = Score::Sim { normalized_score: r.normalized_score, mean_return: r.mean_return, speed_error: r.speed_error, fall_rate: r.fall_rate };
+        self.last = Some(r);
+        Ok(score)
     }
 }
 

@@ -15,7 +15,7 @@ mod recorder_tests;
 pub use noise::{DropProbability, JitterMs, NoiseModel};
 pub use recorder::{EPOCH_NS, JOINT_NAMES, LogContext, Recorder};
 
-use crate::dataset::writer::WriteMode;
+use crate::output::WriteMode;
 use crate::error::{Error, IoContext, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;

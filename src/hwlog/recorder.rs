@@ -2,7 +2,7 @@
 //! physics step the IMU, the joint encoders and the state estimate (each at its own rate, with
 //! the noise model applied), at each policy step the command and the action.
 use super::noise::{NoiseModel, encoder_step, quantise};
-use crate::collect::rollout::EpisodeObserver;
+use crate::rollout::EpisodeObserver;
 use crate::error::{Error, Result};
 use crate::mcap::encode::{Action, Command, Header, Imu, JointState, Odometry, RosMessage};
 use crate::mcap::{LogWriter, WriteSummary};

@@ -3,8 +3,8 @@
 //! observing leaves the episode unchanged, and the noise statistics match the model.
 use super::*;
 use super::noise::encoder_step;
-use crate::collect::plan::EpisodePlan;
-use crate::collect::rollout::{EpisodeObserver, Expert, Outcome, run_episode, run_episode_observed};
+use crate::rollout::EpisodePlan;
+use crate::rollout::{EpisodeObserver, Expert, Outcome, run_episode, run_episode_observed};
 use crate::mcap::LogReader;
 use crate::policy::control::ControlSpec;
 use crate::sim::cassie::{MOTOR_QPOS, MOTOR_QVEL, SPRING_QPOS};
@@ -40,7 +40,7 @@ const PLAN: EpisodePlan = EpisodePlan { episode_id: 7, command_speed: 1.0, comma
 type ByTopic = BTreeMap<String, Vec<(u64, crate::mcap::Value)>>;
 
 /// Runs PLAN with a recorder of `noise`; returns the episode, the log summary and the messages.
-fn record(noise: &NoiseModel, path: &Path) -> (crate::dataset::Episode, crate::mcap::WriteSummary, ByTopic) {
+fn record(noise: &NoiseModel, path: &Path) -> (crate::record::Episode, crate::mcap::WriteSummary, ByTopic) {
     let mut sim = test_sim();
     let mut rec = Recorder::create(path, noise, &ctx(), &sim, Path::new("t.toml")).unwrap();
     let Outcome::Done(ep) = run_episode_observed(&mut sim, &mut expert(), &PLAN, Layout::Apex49, Some(&mut rec as &mut dyn EpisodeObserver)) else {

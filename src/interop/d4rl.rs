@@ -13,12 +13,12 @@ use std::path::{Path, PathBuf};
 
 use hdf5::{File, Group};
 
-use super::gz::ChunkPool;
-use super::h5::{self, Appender, Column};
+use super::hdf5_deflate::ChunkPool;
+use super::hdf5_io::{self, Appender, Column};
 use super::infos::{self, InfoAppenders};
 use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
-use crate::dataset::record::{DatasetSpec, Episode};
-use crate::dataset::staging::Staged;
+use crate::record::{DatasetSpec, Episode};
+use crate::output::Staged;
 use crate::dataset::{Dataset, ManifestMeta, SCHEMA_VERSION};
 use crate::error::{Error, Result};
 
@@ -118,14 +118,14 @@ fn write_metadata(file: &File, ds: &Dataset, path: &Path) -> Result<()> {
     let m = &ds.manifest;
     let g = file.create_group("metadata").map_err(|e| Error::hdf5(path, e))?;
     let spec_json = serde_json::to_string(&m.spec).map_err(|e| Error::invalid(path, META_SPEC, e.to_string()))?;
-    h5::write_str(&g, META_VERSION, &SCHEMA_VERSION.to_string(), path)?;
-    h5::write_str(&g, META_SPEC, &spec_json, path)?;
-    h5::write_str(&g, "name", &m.name, path)?;
-    h5::write_str(&g, "observation_layout", &m.spec.observation_layout, path)?;
-    h5::write_str(&g, "cassette_version", crate::VERSION, path)?;
-    h5::write_str(&g, "git_commit", &m.git_commit, path)?;
-    h5::write_str(&g, "created", &m.created, path)?;
-    h5::write_f64(&g, "control_hz", m.spec.control_hz, path)?;
+    hdf5_io::write_str(&g, META_VERSION, &SCHEMA_VERSION.to_string(), path)?;
+    hdf5_io::write_str(&g, META_SPEC, &spec_json, path)?;
+    hdf5_io::write_str(&g, "name", &m.name, path)?;
+    hdf5_io::write_str(&g, "observation_layout", &m.spec.observation_layout, path)?;
+    hdf5_io::write_str(&g, "cassette_version", crate::VERSION, path)?;
+    hdf5_io::write_str(&g, "git_commit", &m.git_commit, path)?;
+    hdf5_io::write_str(&g, "created", &m.created, path)?;
+    hdf5_io::write_f64(&g, "control_hz", m.spec.control_hz, path)?;
     Ok(())
 }
 
@@ -175,10 +175,10 @@ impl D4rlReader {
     /// Opens any D4RL file (cassette's, D4RL's own, or one written by h5py with the required keys).
     pub fn open(file: &Path, opts: &ImportOptions) -> Result<D4rlReader> {
         let h = File::open(file).map_err(|e| Error::hdf5(file, e))?;
-        let [obs, act, rew, term] = REQUIRED.map(|k| h5::require(&h, k, file, REQUIRED_HINT));
+        let [obs, act, rew, term] = REQUIRED.map(|k| hdf5_io::require(&h, k, file, REQUIRED_HINT));
         let (obs, act, rew, term) = (obs?, act?, rew?, term?);
-        let (n, od) = h5::rows_width(&obs, "observations", file)?;
-        let (na, ad) = h5::rows_width(&act, "actions", file)?;
+        let (n, od) = hdf5_io::rows_width(&obs, "observations", file)?;
+        let (na, ad) = hdf5_io::rows_width(&act, "actions", file)?;
         for (key, rows) in [("actions", na), ("rewards", rew.shape()[0]), ("terminals", term.shape()[0])] {
             if rows != n {
                 return Err(Error::invalid(file, key, format!("has {rows} rows, observations has {n}")));
@@ -194,10 +194,10 @@ impl D4rlReader {
         }
         let infos = h.link_exists("infos").then(|| h.group("infos").ok()).flatten();
         let meta = h.link_exists("metadata").then(|| h.group("metadata").ok()).flatten();
-        let stored = meta.as_ref().map(|g| (h5::read_str(g, META_VERSION), h5::read_str(g, META_SPEC))).unwrap_or((None, None));
+        let stored = meta.as_ref().map(|g| (hdf5_io::read_str(g, META_VERSION), hdf5_io::read_str(g, META_SPEC))).unwrap_or((None, None));
         let stored = super::stored_spec(stored.0, stored.1, file)?;
         let spec_from_file = stored.is_some();
-        let control_hz = meta.as_ref().and_then(|g| h5::read_f64(g, "control_hz")).unwrap_or(opts.control_hz);
+        let control_hz = meta.as_ref().and_then(|g| hdf5_io::read_f64(g, "control_hz")).unwrap_or(opts.control_hz);
         let spec = match stored {
             Some(s) if s.obs_dim() == od && s.act_dim() == ad => s,
             Some(s) => {
@@ -207,8 +207,8 @@ impl D4rlReader {
         };
 
         let mut notes = Vec::new();
-        let terminals = h5::read_flags(&term, 0, n, "terminals", file)?;
-        let timeouts = tout.as_ref().map(|d| h5::read_flags(d, 0, n, "timeouts", file)).transpose()?;
+        let terminals = hdf5_io::read_flags(&term, 0, n, "terminals", file)?;
+        let timeouts = tout.as_ref().map(|d| hdf5_io::read_flags(d, 0, n, "timeouts", file)).transpose()?;
         let (spans, both, ends) = match (&timeouts, &next) {
             (Some(t), _) => {
                 let (s, b) = spans(&terminals, Some(t), |_, _| false);
@@ -297,13 +297,13 @@ pub(crate) fn shifted(obs: &[f32], od: usize) -> Vec<f32> {
 
 /// Rows `i` where `next_observations[i] != observations[i+1]`, read in blocks of rows.
 fn discontinuities(obs: &hdf5::Dataset, next: &hdf5::Dataset, n: usize, od: usize, file: &Path) -> Result<Vec<usize>> {
-    let block = h5::chunk_rows(od * 4) * 8;
+    let block = hdf5_io::chunk_rows(od * 4) * 8;
     let mut cut = Vec::new();
     let mut start = 0;
     while start + 1 < n {
         let end = (start + block).min(n - 1);
-        let nx = h5::read_rows::<f32>(next, start, end, "next_observations", file)?;
-        let o = h5::read_rows::<f32>(obs, start + 1, end + 1, "observations", file)?;
+        let nx = hdf5_io::read_rows::<f32>(next, start, end, "next_observations", file)?;
+        let o = hdf5_io::read_rows::<f32>(obs, start + 1, end + 1, "observations", file)?;
         for (k, (a, b)) in nx.chunks_exact(od).zip(o.chunks_exact(od)).enumerate() {
             if a.iter().zip(b).any(|(x, y)| x.to_bits() != y.to_bits()) {
                 cut.push(start + k);

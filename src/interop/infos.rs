@@ -6,9 +6,9 @@ use std::path::Path;
 
 use hdf5::Group;
 
-use super::gz::ChunkPool;
-use super::h5::{Appender, Column, write_array};
-use crate::dataset::record::{DatasetSpec, Episode, Source};
+use super::hdf5_deflate::ChunkPool;
+use super::hdf5_io::{Appender, Column, write_array};
+use crate::record::{DatasetSpec, Episode, Source};
 use crate::error::{Error, Result};
 
 pub(crate) enum Values<'a> {

@@ -12,12 +12,12 @@ use arrow::array::{ArrayRef, BooleanArray, Float32Array, Int64Array, ListArray, 
 use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use serde_json::{Value, json};
 
-use super::pq::{RotatingWriter, fixed_list, write_table};
+use super::parquet_files::{RotatingWriter, fixed_list, write_table};
 use super::{ExportOptions, ExportSummary, Format};
-use crate::dataset::manifest::write_atomic;
-use crate::dataset::record::{DatasetSpec, Episode};
+use crate::output::write_file;
+use crate::record::{DatasetSpec, Episode};
 use crate::dataset::schema::LIST_ITEM;
-use crate::dataset::staging::Staged;
+use crate::output::Staged;
 use crate::dataset::stats::VectorStats;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
@@ -169,7 +169,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         let text = serde_json::to_string_pretty(v).map_err(|e| Error::Other(e.to_string()))?;
         let p = root.join("meta").join(name);
         std::fs::create_dir_all(root.join("meta")).map_err(|e| Error::io(&p, e))?;
-        write_atomic(&p, text.as_bytes())?;
+        write_file(&p, text.as_bytes())?;
     }
     let out = stage.commit()?;
     Ok(ExportSummary { format: Format::Lerobot, bytes: super::disk_bytes(&out), out, episodes: rows.len() as u64, transitions: n })

@@ -14,12 +14,13 @@ use std::path::{Path, PathBuf};
 use hdf5::File;
 use serde_json::{Value, json};
 
-use super::h5;
+use super::hdf5_io;
 use super::infos;
+use super::minari_columnar::RawEpisode;
 use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
-use crate::dataset::manifest::write_atomic;
-use crate::dataset::record::DatasetSpec;
-use crate::dataset::staging::Staged;
+use crate::output::write_file;
+use crate::record::DatasetSpec;
+use crate::output::Staged;
 use crate::dataset::{Dataset, DatasetWriter, SCHEMA_VERSION, WriteMode};
 use crate::error::{Error, IoContext, Result};
 
@@ -72,12 +73,12 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
             let g = file.create_group(&format!("episode_{episodes}")).map_err(h5e)?;
             let mut obs = ep.observations.clone();
             obs.extend_from_slice(&ep.next_observations[(t - 1) * od..]);
-            h5::write_array(&g, "observations", &obs, Some(od), z, &main)?;
-            h5::write_array(&g, "actions", &ep.actions, Some(spec.act_dim()), z, &main)?;
+            hdf5_io::write_array(&g, "observations", &obs, Some(od), z, &main)?;
+            hdf5_io::write_array(&g, "actions", &ep.actions, Some(spec.act_dim()), z, &main)?;
             let rewards: Vec<f64> = ep.rewards.iter().map(|&r| f64::from(r)).collect();
-            h5::write_array(&g, "rewards", &rewards, None, z, &main)?;
-            h5::write_array(&g, "terminations", &ep.terminals, None, z, &main)?;
-            h5::write_array(&g, "truncations", &ep.timeouts, None, z, &main)?;
+            hdf5_io::write_array(&g, "rewards", &rewards, None, z, &main)?;
+            hdf5_io::write_array(&g, "terminations", &ep.terminals, None, z, &main)?;
+            hdf5_io::write_array(&g, "truncations", &ep.timeouts, None, z, &main)?;
             let infos_g = g.create_group("infos").map_err(h5e)?;
             infos::write_episode_infos(&infos_g, spec, &ep, z, &main)?;
             let attr = |name: &str, v: i64| g.new_attr::<i64>().create(name).and_then(|a| a.write_scalar(&v)).map_err(h5e);
@@ -113,7 +114,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         META_SPEC: serde_json::to_string(spec).map_err(|e| Error::invalid(&data, META_SPEC, e.to_string()))?,
     });
     let text = serde_json::to_string_pretty(&metadata).map_err(|e| Error::Other(e.to_string()))?;
-    write_atomic(&data.join(METADATA_FILE), text.as_bytes())?;
+    write_file(&data.join(METADATA_FILE), text.as_bytes())?;
     let out = stage.commit()?;
     Ok(ExportSummary { format: Format::Minari, bytes: super::disk_bytes(&out), out, episodes, transitions: steps })
 }
@@ -137,17 +138,6 @@ fn space_dim(space: &str) -> Option<usize> {
     let inner = after.split('[').nth(1)?.split(']').next()?;
     let dims: Vec<usize> = inner.split(',').filter(|s| !s.trim().is_empty()).map(|s| s.trim().parse().ok()).collect::<Option<_>>()?;
     Some(dims.iter().product())
-}
-
-/// One episode as Minari stores it: T+1 observations, T actions / rewards / flags.
-pub(crate) struct RawEpisode {
-    pub index: u64,
-    pub observations: Vec<f32>,
-    pub actions: Vec<f32>,
-    pub rewards: Vec<f32>,
-    pub terminations: Vec<bool>,
-    pub truncations: Vec<bool>,
-    pub extras: infos::Extras,
 }
 
 pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSummary> {
@@ -191,33 +181,33 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
     }
     let required = "a Minari episode needs observations, actions, rewards, terminations and truncations";
     let first = file.group(&groups[0].1).map_err(|e| Error::hdf5(main, e))?;
-    let (_, od) = h5::rows_width(&h5::require(&first, "observations", main, required)?, "observations", main)?;
-    let (_, ad) = h5::rows_width(&h5::require(&first, "actions", main, required)?, "actions", main)?;
+    let (_, od) = hdf5_io::rows_width(&hdf5_io::require(&first, "observations", main, required)?, "observations", main)?;
+    let (_, ad) = hdf5_io::rows_width(&hdf5_io::require(&first, "actions", main, required)?, "actions", main)?;
     let first_infos = first.group("infos").ok();
     let from_file = stored.is_some();
     let spec = resolve_spec(path, meta_path, meta, stored, (od, ad), infos::q_dims(first_infos.as_ref()), opts)?;
     let read = |(i, name): &(u64, String)| -> Result<RawEpisode> {
         let g = file.group(name).map_err(|e| Error::hdf5(main, e))?;
         let key = |k: &str| format!("{name}/{k}");
-        let get = |k: &str| h5::require(&g, k, main, required).map_err(|_| Error::invalid(main, key(k), format!("is missing; {required}")));
+        let get = |k: &str| hdf5_io::require(&g, k, main, required).map_err(|_| Error::invalid(main, key(k), format!("is missing; {required}")));
         let (o_ds, a_ds, r_ds, te_ds, tr_ds) = (get("observations")?, get("actions")?, get("rewards")?, get("terminations")?, get("truncations")?);
         let t = r_ds.shape().first().copied().unwrap_or(0);
-        let (no, w_o) = h5::rows_width(&o_ds, &key("observations"), main)?;
+        let (no, w_o) = hdf5_io::rows_width(&o_ds, &key("observations"), main)?;
         if no != t + 1 || w_o != od || t == 0 {
             return Err(Error::invalid(main, key("observations"), format!("has {no} rows of {w_o}; expected T+1 = {} rows of {od} (T = rewards rows, at least 1)", t + 1)));
         }
-        let actions = h5::read_rows::<f32>(&a_ds, 0, t, &key("actions"), main)?;
+        let actions = hdf5_io::read_rows::<f32>(&a_ds, 0, t, &key("actions"), main)?;
         if actions.len() != t * ad {
             return Err(Error::invalid(main, key("actions"), format!("has {} values, expected {t} rows x {ad}", actions.len())));
         }
         let infos_g = g.group("infos").ok();
         Ok(RawEpisode {
             index: *i,
-            observations: h5::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), main)?,
+            observations: hdf5_io::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), main)?,
             actions,
-            rewards: h5::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), main)?,
-            terminations: h5::read_flags(&te_ds, 0, t, &key("terminations"), main)?,
-            truncations: h5::read_flags(&tr_ds, 0, t, &key("truncations"), main)?,
+            rewards: hdf5_io::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), main)?,
+            terminations: hdf5_io::read_flags(&te_ds, 0, t, &key("terminations"), main)?,
+            truncations: hdf5_io::read_flags(&tr_ds, 0, t, &key("truncations"), main)?,
             extras: infos::InfoSet::open(infos_g.as_ref(), &key("infos"), &spec).read(0, t, &spec, main)?,
         })
     };

@@ -9,8 +9,20 @@ use arrow::array::{Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Arr
 use arrow::datatypes::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use super::minari::RawEpisode;
+use super::infos;
 use crate::error::{Error, Result};
+
+/// One episode as Minari stores it: T+1 observations, T actions / rewards / flags. Made by the
+/// readers of both storages (HDF5 in `minari`, Arrow/Parquet here).
+pub(crate) struct RawEpisode {
+    pub index: u64,
+    pub observations: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub terminations: Vec<bool>,
+    pub truncations: Vec<bool>,
+    pub extras: infos::Extras,
+}
 
 /// The episode files of one dataset, read in episode order.
 pub(crate) struct Columnar {

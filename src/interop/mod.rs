@@ -20,17 +20,17 @@ use std::sync::Mutex;
 
 use serde::Serialize;
 
-use crate::dataset::record::{DatasetSpec, Dim, Episode, Source};
+use crate::record::{DatasetSpec, Dim, Episode, Source};
 use crate::dataset::manifest::MANIFEST_FILE;
-use crate::dataset::staging::Staged;
+use crate::output::Staged;
 use crate::dataset::{Dataset, DatasetWriter, ManifestMeta, SCHEMA_VERSION, WriteMode};
 use crate::error::{Error, Result};
 
 pub mod d4rl;
-mod gz;
-mod h5;
+mod hdf5_deflate;
+mod hdf5_io;
 mod infos;
-mod pq;
+mod parquet_files;
 pub mod lerobot;
 pub mod minari;
 pub(crate) mod minari_columnar;

@@ -11,11 +11,11 @@ use arrow::array::{ArrayRef, BooleanArray, Float32Array, Int64Array, RecordBatch
 use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use parquet::file::metadata::KeyValue;
 
-use super::pq::{RotatingWriter, fixed_list};
+use super::parquet_files::{RotatingWriter, fixed_list};
 use super::{ExportOptions, ExportSummary, Format};
-use crate::dataset::record::{DatasetSpec, Episode};
+use crate::record::{DatasetSpec, Episode};
 use crate::dataset::schema::{LIST_ITEM, META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION};
-use crate::dataset::staging::Staged;
+use crate::output::Staged;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 

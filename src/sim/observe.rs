@@ -7,7 +7,7 @@
 use super::cassie::*;
 use super::math::*;
 use super::CassieSim;
-use crate::dataset::Dim;
+use crate::record::Dim;
 use crate::error::{Error, Result};
 
 /// Per-episode controller state that observations depend on.

@@ -3,7 +3,7 @@
 //! the first thing to learn on any dataset and the floor the RL learners should beat.
 use crate::train::buffer::{Batch, ReplayBuffer};
 use crate::train::nn::{Adam, Mlp, Output, Tape};
-use crate::train::pair::Pair;
+use crate::train::fork_join::Pair;
 use crate::rng::Rng;
 use crate::train::td3_bc::widths;
 use crate::train::{Learner, Metrics};

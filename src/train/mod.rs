@@ -24,7 +24,7 @@ pub mod candle_ref;
 pub mod checkpoint;
 pub mod load;
 pub mod nn;
-pub mod pair;
+pub mod fork_join;
 pub mod run;
 pub mod td3;
 pub mod td3_bc;

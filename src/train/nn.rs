@@ -10,7 +10,7 @@
 //! `Adam::step_halves`). Nothing here allocates after construction except the few slice
 //! references of a row split (gemm packs into its own thread-local scratch).
 use crate::rng::Rng;
-use crate::train::pair::Pair;
+use crate::train::fork_join::Pair;
 use gemm::Parallelism;
 
 /// What follows the last layer. Hidden layers are always ReLU.

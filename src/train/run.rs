@@ -1,17 +1,19 @@
-//! One training run: dataset → replay buffer → learner updates, with periodic evaluation in the
-//! simulator → metrics rows, the final checkpoint bytes and a divergence flag. Writing the files
-//! is the caller's job (`report`), so `validate` can run several of these side by side.
+//! One training run: dataset → replay buffer → learner updates, scored every so often by a
+//! [`Scorer`] → metrics rows, the final checkpoint bytes and a divergence flag. Writing the files
+//! is the caller's job (`sanity`), so `validate` can run several of these side by side. The
+//! scorers (the simulator evaluator, the held-out action R²) live in `evaluate` and implement the
+//! trait defined here, so the trainer does not depend on them.
 use std::time::Instant;
 
 use serde::Serialize;
 
 use crate::dataset::DatasetSpec;
 use crate::error::{Error, Result};
-use crate::evaluate::{EvalResult, Evaluator, HeldOut};
 use crate::policy::checkpoint::{read_bytes, ActorCheckpoint};
 use crate::train::bc::{Bc, BcConfig};
 use crate::train::checkpoint::checkpoint_bytes;
 use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
+use crate::train::nn::Mlp;
 use crate::train::{td3, Learner, ReplayBuffer};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -94,13 +96,62 @@ pub struct Divergence {
     pub nonfinite: bool,
 }
 
+/// Scores the learner's actor during training (`evaluate::Evaluator` in the simulator,
+/// `evaluate::HeldOut` offline).
+pub trait Scorer {
+    fn score(&mut self, actor: &Actor<'_>) -> Result<Score>;
+}
+
+/// The learner's actor at one moment, in the forms scorers take.
+pub struct Actor<'a> {
+    learner: &'a dyn Learner,
+    buffer: &'a ReplayBuffer,
+    spec: &'a DatasetSpec,
+}
+
+impl Actor<'_> {
+    /// The network on normalised observations, outputs in [-1, 1].
+    pub fn mlp(&self) -> &Mlp {
+        self.learner.actor()
+    }
+
+    /// As a simulator policy, through the checkpoint format a user loads.
+    pub fn policy(&self) -> Result<ActorCheckpoint> {
+        actor_policy(self.learner, self.buffer, self.spec)
+    }
+}
+
+/// One scoring, as it enters a metrics row.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Score {
+    /// In the simulator: the D4RL-normalised score, the mean return, the speed-tracking error
+    /// (m/s) and the share of episodes that fell.
+    Sim { normalized_score: f64, mean_return: f64, speed_error: f64, fall_rate: f64 },
+    /// Offline: R² of the actor on held-out actions.
+    HeldOut { r2: f64 },
+}
+
+impl Score {
+    fn fill(&self, row: &mut MetricsRow) {
+        match *self {
+            Score::Sim { normalized_score, mean_return, speed_error, fall_rate } => {
+                row.eval_score = Some(normalized_score);
+                row.eval_return = Some(mean_return);
+                row.eval_speed_error = Some(speed_error);
+                row.eval_fall_rate = Some(fall_rate);
+            }
+            Score::HeldOut { r2 } => row.heldout_r2 = Some(r2),
+        }
+    }
+}
+
 pub struct RunResult {
     pub algo: Algo,
     pub rows: Vec<MetricsRow>,
-    pub final_eval: Option<EvalResult>,
+    /// The last scoring, unless the run diverged after it.
+    pub final_score: Option<Score>,
     pub best_score: Option<f64>,
-    /// Held-out action R² at the last and at the best evaluation (offline scoring only).
-    pub final_heldout_r2: Option<f64>,
+    /// Held-out action R² at the best evaluation (offline scoring only).
     pub best_heldout_r2: Option<f64>,
     pub steps_done: u64,
     pub updates_per_s: f64,
@@ -161,12 +212,11 @@ impl Window {
 /// |Q| beyond this many times the largest return the rewards allow is a blow-up, not learning.
 const Q_BLOWUP_FACTOR: f64 = 100.0;
 
-/// Trains `opts.algo` on `buffer` and evaluates it with `evaluator` (if any).
+/// Trains `opts.algo` on `buffer` and scores it with `scorer` (if any).
 pub fn run(
     buffer: &ReplayBuffer,
     spec: &DatasetSpec,
-    mut evaluator: Option<&mut Evaluator>,
-    heldout: Option<&HeldOut>,
+    mut scorer: Option<&mut dyn Scorer>,
     opts: &RunOptions,
     reporter: &dyn TrainReporter,
 ) -> Result<RunResult> {
@@ -177,17 +227,16 @@ pub fn run(
     let mut rows = Vec::new();
     let mut window = Window::default();
     let mut divergence = None;
-    let (mut final_eval, mut best_score) = (None, None::<f64>);
-    let (mut final_r2, mut best_r2) = (None, None::<f64>);
+    let (mut final_score, mut best_score) = (None::<Score>, None::<f64>);
+    let mut best_r2 = None::<f64>;
     let log_every = opts.log_every.max(1);
     let mut step = 0;
     let mut train_seconds = 0.0;
     // The untrained policy starts every learning curve.
-    if let Some(ev) = evaluator.as_deref_mut().filter(|_| opts.eval_every > 0) {
-        let r = ev.evaluate(Box::new(actor_policy(learner.as_ref(), buffer, spec)?));
-        rows.push(MetricsRow { step: 0, eval_score: Some(r.normalized_score), eval_return: Some(r.mean_return), eval_speed_error: Some(r.speed_error), eval_fall_rate: Some(r.fall_rate), ..Default::default() });
-    } else if let Some(h) = heldout.filter(|_| opts.eval_every > 0) {
-        rows.push(MetricsRow { step: 0, heldout_r2: Some(h.r2(learner.actor())), ..Default::default() });
+    if let Some(s) = scorer.as_deref_mut().filter(|_| opts.eval_every > 0) {
+        let mut row = MetricsRow { step: 0, ..Default::default() };
+        s.score(&Actor { learner: learner.as_ref(), buffer, spec })?.fill(&mut row);
+        rows.push(row);
     }
     while step < opts.steps {
         let t0 = Instant::now();
@@ -206,23 +255,20 @@ pub fn run(
         if step % log_every == 0 || eval_now {
             let mut row = window.take(step, started.elapsed().as_secs_f64());
             reporter.updates(opts.algo, step);
-            if eval_now && let Some(ev) = evaluator.as_deref_mut() {
-                let policy = actor_policy(learner.as_ref(), buffer, spec)?;
-                let r = ev.evaluate(Box::new(policy));
-                row.eval_score = Some(r.normalized_score);
-                row.eval_return = Some(r.mean_return);
-                row.eval_speed_error = Some(r.speed_error);
-                row.eval_fall_rate = Some(r.fall_rate);
-                best_score = Some(best_score.map_or(r.normalized_score, |b| b.max(r.normalized_score)));
-                reporter.evaluated(opts.algo, step, r.normalized_score);
-                final_eval = Some(r);
-            }
-            if eval_now && let Some(h) = heldout {
-                let r2 = h.r2(learner.actor());
-                row.heldout_r2 = Some(r2);
-                best_r2 = Some(best_r2.map_or(r2, |b| b.max(r2)));
-                final_r2 = Some(r2);
-                reporter.fitted(opts.algo, step, r2);
+            if eval_now && let Some(s) = scorer.as_deref_mut() {
+                let score = s.score(&Actor { learner: learner.as_ref(), buffer, spec })?;
+                score.fill(&mut row);
+                match score {
+                    Score::Sim { normalized_score, .. } => {
+                        best_score = Some(best_score.map_or(normalized_score, |b| b.max(normalized_score)));
+                        reporter.evaluated(opts.algo, step, normalized_score);
+                    }
+                    Score::HeldOut { r2 } => {
+                        best_r2 = Some(best_r2.map_or(r2, |b| b.max(r2)));
+                        reporter.fitted(opts.algo, step, r2);
+                    }
+                }
+                final_score = Some(score);
             }
             rows.push(row);
         }
@@ -231,9 +277,8 @@ pub fn run(
     Ok(RunResult {
         algo: opts.algo,
         rows,
-        final_eval: if divergence.is_some() { None } else { final_eval },
+        final_score: if divergence.is_some() { None } else { final_score },
         best_score,
-        final_heldout_r2: if divergence.is_some() { None } else { final_r2 },
         best_heldout_r2: best_r2,
         steps_done: step,
         updates_per_s: if train_seconds > 0.0 { step as f64 / train_seconds } else { 0.0 },

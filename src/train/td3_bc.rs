@@ -16,7 +16,7 @@
 //! moves), so it is never computed here.
 use crate::train::buffer::{Batch, ReplayBuffer};
 use crate::train::nn::{soft_update, Adam, Mlp, Output, Tape, TapeRows};
-use crate::train::pair::Pair;
+use crate::train::fork_join::Pair;
 use crate::rng::Rng;
 use crate::train::{concat_rows, Learner, Metrics};
 use serde::{Deserialize, Serialize};

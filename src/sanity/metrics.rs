@@ -8,7 +8,7 @@ use arrow::array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array
 use arrow::datatypes::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
 
-use crate::dataset::manifest::write_atomic;
+use crate::output::write_file;
 use crate::error::{Error, Result};
 use crate::train::run::MetricsRow;
 
@@ -64,7 +64,7 @@ pub fn write_metrics(path: &Path, runs: &[(&str, &[MetricsRow])]) -> Result<()> 
     let mut w = ArrowWriter::try_new(&mut buf, schema, None).map_err(parquet_err)?;
     w.write(&batch).map_err(parquet_err)?;
     w.close().map_err(parquet_err)?;
-    write_atomic(path, &buf)
+    write_file(path, &buf)
 }
 
 #[cfg(test)]

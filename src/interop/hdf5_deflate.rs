@@ -415,12 +415,12 @@ mod tests {
         let shuffled = f.new_dataset::<f32>().shuffle().deflate(4).chunk((256, 3)).shape((1000, 3)).create("s").unwrap();
         shuffled.write(view).unwrap();
         assert!(ChunkReader::<f32>::open(&shuffled).is_none());
-        let col = super::super::h5::Column::<f32>::new(shuffled);
+        let col = super::super::hdf5_io::Column::<f32>::new(shuffled);
         assert_eq!(col.rows(10, 20, "s", &path).unwrap(), vals[30..60]);
         // Chunks never written read as HDF5's fill value (0) through the fallback.
         let sparse = f.new_dataset::<f32>().deflate(4).chunk(100).shape(1000).create("z").unwrap();
         sparse.write_slice(ndarray::ArrayView1::from(&vals[..100]), 0..100).unwrap();
-        let col = super::super::h5::Column::<f32>::new(sparse);
+        let col = super::super::hdf5_io::Column::<f32>::new(sparse);
         assert_eq!(col.rows(50, 150, "z", &path).unwrap(), [&vals[50..100], &[0.0; 50][..]].concat());
     }
 }

@@ -178,7 +178,7 @@ pub fn deep_inspect_with(dir: &Path, opts: &DeepOptions) -> Result<DeepReport> {
     }
     let transitions: u64 = lengths.iter().sum();
     let n_act = transitions * ad as u64;
-    let constant = |min: &[f32], max: &[f32], dims: &[super::record::Dim]| -> Vec<ConstantDim> {
+    let constant = |min: &[f32], max: &[f32], dims: &[crate::record::Dim]| -> Vec<ConstantDim> {
         (0..min.len())
             .filter(|&d| min[d] == max[d])
             .map(|d| ConstantDim { index: d, name: dims[d].name.clone(), value: f64::from(min[d]) })

@@ -3,7 +3,6 @@
 //! train.json}; `validate` (validate.rs) runs all three and gives a verdict.
 pub mod checks;
 pub mod metrics;
-pub mod plot;
 pub mod validate;
 
 use std::path::{Path, PathBuf};
@@ -11,10 +10,11 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::dataset::Dataset;
+use crate::plot;
 use crate::error::{Error, IoContext, Result};
 use crate::evaluate::{CommandResult, EvalTargets, Evaluator, TargetScan};
 use crate::train::ReplayBuffer;
-use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, TrainReporter};
+use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, Score, Scorer, TrainReporter};
 
 pub use validate::{validate, ValidateOptions, ValidateReport, Verdict};
 
@@ -80,6 +80,42 @@ pub(crate) fn prepare_out(out: &Path, force: bool) -> Result<()> {
     std::fs::create_dir_all(out).at(out)
 }
 
+/// What `train` and `validate` report of one run, mapped once from its result.
+pub(crate) struct RunOutcome {
+    pub steps: u64,
+    pub updates_per_s: f64,
+    pub final_score: Option<f64>,
+    pub best_score: Option<f64>,
+    pub speed_error: Option<f64>,
+    pub fall_rate: Option<f64>,
+    pub divergence: Option<Divergence>,
+    pub heldout_r2: Option<f64>,
+    pub best_heldout_r2: Option<f64>,
+}
+
+impl RunOutcome {
+    pub fn of(r: &RunResult) -> RunOutcome {
+        let sim = match r.final_score {
+            Some(Score::Sim { normalized_score, speed_error, fall_rate, .. }) => Some((normalized_score, speed_error, fall_rate)),
+            _ => None,
+        };
+        RunOutcome {
+            steps: r.steps_done,
+            updates_per_s: r.updates_per_s,
+            final_score: sim.map(|s| s.0),
+            best_score: r.best_score,
+            speed_error: sim.map(|s| s.1),
+            fall_rate: sim.map(|s| s.2),
+            divergence: r.divergence.clone(),
+            heldout_r2: match r.final_score {
+                Some(Score::HeldOut { r2 }) => Some(r2),
+                _ => None,
+            },
+            best_heldout_r2: r.best_heldout_r2,
+        }
+    }
+}
+
 pub(crate) fn curve_of(r: &RunResult) -> plot::Curve {
     let loss = |m: &MetricsRow| if r.algo == Algo::Bc { m.bc_loss } else { m.critic_loss };
     plot::Curve {
@@ -101,30 +137,32 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
         None => None,
     };
     let spec = &loaded.dataset.manifest.spec;
-    let result = run::run(&loaded.buffer, spec, evaluator.as_mut(), None, opts, reporter)?;
+    let result = run::run(&loaded.buffer, spec, evaluator.as_mut().map(|e| e as &mut dyn Scorer), opts, reporter)?;
 
     let metrics = out.join("metrics.parquet");
     metrics::write_metrics(&metrics, &[(result.algo.name(), &result.rows)])?;
     let policy = out.join("policy.safetensors");
-    crate::dataset::manifest::write_atomic(&policy, &result.checkpoint)?;
+    crate::output::write_file(&policy, &result.checkpoint)?;
     let curve_path = out.join("curve.png");
     let title = format!("{} on {}", result.algo.name(), loaded.dataset.manifest.name);
     let (curve, curve_error) = match plot::write_curves(&curve_path, &title, "normalised score", None, &[curve_of(&result)]) {
         Ok(()) => (Some(curve_path), None),
         Err(e) => (None, Some(e.to_string())),
     };
-    let fe = result.final_eval.as_ref();
+    // The evaluator keeps the per-command detail of its last evaluation; a diverged run has none.
+    let last_eval = evaluator.and_then(|e| e.last).filter(|_| result.final_score.is_some());
+    let o = RunOutcome::of(&result);
     let summary = TrainSummary {
         dataset: dataset_dir.to_path_buf(),
         algo: result.algo,
-        steps: result.steps_done,
-        updates_per_s: result.updates_per_s,
-        normalized_score: fe.map(|e| e.normalized_score),
-        best_score: result.best_score,
-        speed_error: fe.map(|e| e.speed_error),
-        fall_rate: fe.map(|e| e.fall_rate),
-        divergence: result.divergence.clone(),
-        commands: fe.map(|e| e.commands.clone()).unwrap_or_default(),
+        steps: o.steps,
+        updates_per_s: o.updates_per_s,
+        normalized_score: o.final_score,
+        best_score: o.best_score,
+        speed_error: o.speed_error,
+        fall_rate: o.fall_rate,
+        divergence: o.divergence,
+        commands: last_eval.map(|e| e.commands).unwrap_or_default(),
         metrics,
         policy,
         curve,
@@ -132,6 +170,6 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
         seconds: started.elapsed().as_secs_f64(),
     };
     let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::Other(e.to_string()))?;
-    crate::dataset::manifest::write_atomic(&out.join("train.json"), &json)?;
+    crate::output::write_file(&out.join("train.json"), &json)?;
     Ok(summary)
 }

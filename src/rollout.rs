@@ -1,13 +1,50 @@
 //! Runs one episode: the expert drives the simulator at its control rate, and every transition
-//! is recorded with its reward terms and ground truth.
-use super::plan::EpisodePlan;
-use crate::dataset::{Episode, Source};
+//! is recorded with its reward terms and ground truth. The episode loop and its observer are
+//! shared by the collector, the hardware-log recorder and the evaluator.
 use crate::policy::Policy;
 use crate::policy::control::{Actuation, ControlSpec};
-use crate::reward::{self, RobotState};
-use crate::sim::cassie::{ACTION_OFFSET, NQ, NV};
+use crate::record::{DatasetSpec, Dim, Episode, Source};
+use crate::reward::{self, RobotState, TERM_NAMES};
+use crate::sim::cassie::{ACTION_OFFSET, MOTOR_NAMES, NQ, NV};
 use crate::sim::observe::{Layout, ObsContext};
 use crate::sim::{CassieSim, Health, StepSample};
+
+/// A push on the pelvis during an episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Push {
+    /// Policy step at which the push starts.
+    pub start_step: usize,
+    /// World-frame force on the pelvis (N).
+    pub force: [f64; 3],
+    /// Physics steps it lasts.
+    pub sim_steps: usize,
+}
+
+/// One episode to run: its command, length and push, a pure function of (recipe, seed, id)
+/// (`collect::plan` makes them from a recipe; the evaluator makes its own).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodePlan {
+    pub episode_id: u64,
+    pub command_speed: f64,
+    pub command_turn_rate: f64,
+    pub policy_steps: usize,
+    pub push: Option<Push>,
+}
+
+/// The dataset spec of the episodes a rollout records (and a conversion of their logs): the
+/// observation layout, the motors' PD targets as actions, the reward terms and the rates.
+pub fn dataset_spec(layout: Layout, control: &ControlSpec, sim_dt: f64) -> DatasetSpec {
+    DatasetSpec {
+        observation_layout: layout.name().into(),
+        observations: layout.dims(),
+        actions: MOTOR_NAMES.iter().map(|m| Dim::new(format!("{m}_target"), "rad (PD target minus motor offset)")).collect(),
+        reward_terms: TERM_NAMES.iter().map(|s| s.to_string()).collect(),
+        qpos_dim: Some(NQ),
+        qvel_dim: Some(NV),
+        control_hz: control.control_hz(sim_dt),
+        sim_hz: Some(1.0 / sim_dt),
+    }
+}
 
 /// An expert: a policy and the control loop it was trained with.
 pub struct Expert {

@@ -13,12 +13,13 @@ use std::sync::Mutex;
 use serde::Serialize;
 
 use super::checks::{pd_target_envelope, DataCheck, DataChecks};
-use super::{curve_of, metrics, plot, prepare_out, MAX_EVAL_COMMANDS};
+use super::{curve_of, metrics, prepare_out, RunOutcome, MAX_EVAL_COMMANDS};
+use crate::plot;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::evaluate::{EvalTargets, Evaluator, HeldOut, TargetScan};
+use crate::evaluate::{EvalResult, EvalTargets, Evaluator, HeldOut, TargetScan};
 use crate::sim::CassieSim;
-use crate::train::run::{self, Algo, Divergence, RunOptions, RunResult, TrainReporter};
+use crate::train::run::{self, Algo, Divergence, RunOptions, RunResult, Scorer, TrainReporter};
 use crate::train::buffer::Columns;
 use crate::train::ReplayBuffer;
 
@@ -167,7 +168,8 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
 
     // Longest jobs first so the two workers finish together.
     let jobs = Mutex::new(vec![Algo::Bc, Algo::Td3, Algo::Td3Bc]);
-    let results: Mutex<Vec<Result<RunResult>>> = Mutex::new(vec![]);
+    // Each run with the per-command detail of its last simulator evaluation.
+    let results: Mutex<Vec<Result<(RunResult, Option<EvalResult>)>>> = Mutex::new(vec![]);
     std::thread::scope(|s| {
         for _ in 0..opts.workers.clamp(1, 3) {
             s.spawn(|| {
@@ -182,39 +184,49 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
                 loop {
                     let Some(algo) = jobs.lock().unwrap().pop() else { break };
                     let ro = RunOptions { algo, steps: opts.steps, eval_every: opts.eval_every, log_every: 100, seed: opts.seed, threads: 1 };
-                    let r = run::run(&buffer, &spec, ev.as_mut(), heldout.as_ref(), &ro, reporter);
-                    results.lock().unwrap().push(r);
+                    let mut offline = heldout.as_ref();
+                    let scorer: Option<&mut dyn Scorer> = match (ev.as_mut(), offline.as_mut()) {
+                        (Some(e), _) => Some(e),
+                        (None, Some(h)) => Some(h),
+                        (None, None) => None,
+                    };
+                    let r = run::run(&buffer, &spec, scorer, &ro, reporter);
+                    let last = ev.as_mut().and_then(|e| e.last.take());
+                    results.lock().unwrap().push(r.map(|r| {
+                        let last = last.filter(|_| r.final_score.is_some());
+                        (r, last)
+                    }));
                 }
             });
         }
     });
     let mut runs = results.into_inner().unwrap().into_iter().collect::<Result<Vec<_>>>()?;
-    runs.sort_by_key(|r| Algo::ALL.iter().position(|a| *a == r.algo));
+    runs.sort_by_key(|(r, _)| Algo::ALL.iter().position(|a| *a == r.algo));
 
-    for r in &runs {
+    for (r, _) in &runs {
         let policy = out.join(format!("{}.safetensors", r.algo.name()));
-        crate::dataset::manifest::write_atomic(&policy, &r.checkpoint)?;
-        let fe = r.final_eval.as_ref();
+        crate::output::write_file(&policy, &r.checkpoint)?;
+        let o = RunOutcome::of(r);
         report.scores.push(AlgoReport {
             algo: r.algo,
-            steps: r.steps_done,
-            updates_per_s: r.updates_per_s,
-            final_score: fe.map(|e| e.normalized_score),
-            best_score: r.best_score,
-            speed_error: fe.map(|e| e.speed_error),
-            fall_rate: fe.map(|e| e.fall_rate),
-            divergence: r.divergence.clone(),
-            heldout_r2: r.final_heldout_r2,
-            best_heldout_r2: r.best_heldout_r2,
+            steps: o.steps,
+            updates_per_s: o.updates_per_s,
+            final_score: o.final_score,
+            best_score: o.best_score,
+            speed_error: o.speed_error,
+            fall_rate: o.fall_rate,
+            divergence: o.divergence,
+            heldout_r2: o.heldout_r2,
+            best_heldout_r2: o.best_heldout_r2,
             policy,
         });
     }
     let metrics_path = out.join("metrics.parquet");
-    let rows: Vec<(&str, &[run::MetricsRow])> = runs.iter().map(|r| (r.algo.name(), r.rows.as_slice())).collect();
+    let rows: Vec<(&str, &[run::MetricsRow])> = runs.iter().map(|(r, _)| (r.algo.name(), r.rows.as_slice())).collect();
     metrics::write_metrics(&metrics_path, &rows)?;
     report.metrics = Some(metrics_path);
     let plot_path = out.join("curves.png");
-    let curves: Vec<_> = runs.iter().map(curve_of).collect();
+    let curves: Vec<_> = runs.iter().map(|(r, _)| curve_of(r)).collect();
     let title = format!("validate {}: BC, TD3, TD3+BC", dataset.manifest.name);
     let axis = if heldout.is_some() { "held-out action R² (%)" } else { "normalised score" };
     match plot::write_curves(&plot_path, &title, axis, Some(LEARNABLE_SCORE), &curves) {
@@ -233,8 +245,8 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     report.reasons.splice(0..0, why);
     let best = runs
         .iter()
-        .filter(|r| r.algo != Algo::Td3)
-        .filter_map(|r| r.final_eval.as_ref())
+        .filter(|(r, _)| r.algo != Algo::Td3)
+        .filter_map(|(_, last)| last.as_ref())
         .max_by(|a, b| a.normalized_score.total_cmp(&b.normalized_score));
     report.commands = best.map(|e| e.commands.clone()).unwrap_or_default();
     finish(report, started)
@@ -307,7 +319,7 @@ fn decide_offline(scores: &[AlgoReport], mut reasons: Vec<String>) -> (Verdict, 
 fn finish(mut report: ValidateReport, started: std::time::Instant) -> Result<ValidateReport> {
     report.seconds = started.elapsed().as_secs_f64();
     let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::Other(e.to_string()))?;
-    crate::dataset::manifest::write_atomic(&report.report, &json)?;
+    crate::output::write_file(&report.report, &json)?;
     Ok(report)
 }
 

@@ -1,4 +1,4 @@
-//! Small HDF5 helpers shared by the D4RL and Minari code: appends of whole chunks (`gz::Appender`),
+//! Small HDF5 helpers shared by the D4RL and Minari code: appends of whole chunks (`hdf5_deflate::Appender`),
 //! row-range reads (`Column`, fast path in `gz`), tolerant flag reads, and string/number metadata.
 use std::cell::RefCell;
 use std::path::Path;
@@ -7,12 +7,12 @@ use hdf5::types::{TypeDescriptor, VarLenUnicode};
 use hdf5::{Dataset, Group, H5Type};
 use ndarray::{ArrayView1, ArrayView2};
 
-use super::gz::{ChunkReader, Plain};
+use super::hdf5_deflate::{ChunkReader, Plain};
 use crate::error::{Error, Result};
 
-pub(crate) use super::gz::{Appender, chunk_rows};
+pub(crate) use super::hdf5_deflate::{Appender, chunk_rows};
 
-/// A dataset read by row ranges: through `gz::ChunkReader` (stored chunks inflated by cassette) when
+/// A dataset read by row ranges: through `hdf5_deflate::ChunkReader` (stored chunks inflated by cassette) when
 /// its layout allows, else through HDF5. Episodes are read in order, so each chunk is inflated once.
 pub(crate) struct Column<T: Plain> {
     pub ds: Dataset,
