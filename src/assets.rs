@@ -63,10 +63,18 @@ pub fn resolve_dir(flag: Option<&Path>) -> PathBuf {
     home.join(".cache/cassette/assets")
 }
 
+/// The sha256 of a file as lowercase hex, read in 1 MiB blocks (logs and datasets run to gigabytes).
 pub fn sha256_file(path: &Path) -> Result<String> {
     let mut f = std::fs::File::open(path).at(path)?;
     let mut h = Sha256::new();
-    std::io::copy(&mut f, &mut h).at(path)?;
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = std::io::Read::read(&mut f, &mut buf).at(path)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
     Ok(format!("{:x}", h.finalize()))
 }
 
@@ -132,25 +140,25 @@ pub fn fetch(dir: &Path) -> Result<Vec<String>> {
         let url = format!("https://raw.githubusercontent.com/{}/{}/{}", f.repo, f.rev, f.upstream);
         let parent = dest.parent().expect("asset paths have a folder");
         std::fs::create_dir_all(parent).at(parent)?;
-        let tmp = dest.with_extension("download.tmp");
-        let status = std::process::Command::new("curl")
-            .args(["--fail", "--silent", "--show-error", "--location", "--connect-timeout", "10", "--max-time", "120", "-o"])
-            .arg(&tmp)
-            .arg(&url)
-            .status()
-            .map_err(|e| Error::Other(format!("cannot run curl to fetch {url}: {e}")))?;
-        if !status.success() {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(Error::Other(format!(
-                "could not download {url} (no network access?). Copy the asset directory from a machine that has it and pass --assets DIR"
-            )));
-        }
-        let got = sha256_file(&tmp)?;
-        if got != f.sha256 {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(Error::AssetHash { name: f.path.into(), path: dest, got, want: f.sha256.into() });
-        }
-        std::fs::rename(&tmp, &dest).at(&dest)?;
+        // Downloaded under a temporary name and moved into place only once its sha256 checks out.
+        crate::output::write_with(&dest, |tmp| {
+            let status = std::process::Command::new("curl")
+                .args(["--fail", "--silent", "--show-error", "--location", "--connect-timeout", "10", "--max-time", "120", "-o"])
+                .arg(tmp)
+                .arg(&url)
+                .status()
+                .map_err(|e| Error::Other(format!("cannot run curl to fetch {url}: {e}")))?;
+            if !status.success() {
+                return Err(Error::Other(format!(
+                    "could not download {url} (no network access?). Copy the asset directory from a machine that has it and pass --assets DIR"
+                )));
+            }
+            let got = sha256_file(tmp)?;
+            if got != f.sha256 {
+                return Err(Error::AssetHash { name: f.path.into(), path: dest.clone(), got, want: f.sha256.into() });
+            }
+            Ok(())
+        })?;
         fetched.push(f.path.to_string());
     }
     Ok(fetched)

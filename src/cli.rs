@@ -1,6 +1,31 @@
-//! Command-line types. Handlers receive these parsed structs, never raw strings.
-use clap::{Args, Parser, Subcommand};
+//! Command-line types. Handlers receive these parsed structs: every closed set of values is an
+//! enum that clap checks (`ValueEnum`), so a wrong value is a usage error before any handler runs.
+use cassette::dataset::{Source, merge, split};
+use cassette::interop::Format;
+use cassette::train::run::Algo;
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
+
+/// The formats `import` reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ImportFormat {
+    D4rl,
+    Minari,
+}
+
+impl From<ImportFormat> for Format {
+    fn from(f: ImportFormat) -> Format {
+        match f {
+            ImportFormat::D4rl => Format::D4rl,
+            ImportFormat::Minari => Format::Minari,
+        }
+    }
+}
+
+/// `--shard I/N`: slice I (0-based) of N.
+fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    cassette::collect::plan::parse_shard(s).ok_or_else(|| format!("expected I/N with 0 <= I < N, e.g. 0/4; got {s:?}"))
+}
 
 #[derive(Debug, Parser)]
 #[command(name = "cassette", version, about = "Offline-RL datasets for the Cassie biped: collect in MuJoCo, inspect, validate.")]
@@ -80,9 +105,8 @@ pub struct LogInfoArgs {
 pub struct ExportArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
-    /// d4rl | minari | rllib | lerobot.
-    #[arg(long)]
-    pub format: String,
+    #[arg(long, value_enum)]
+    pub format: Format,
     /// Output: a .hdf5 file (d4rl) or a folder (minari: the one holding data/; rllib; lerobot).
     #[arg(long)]
     pub out: PathBuf,
@@ -106,15 +130,14 @@ pub struct ExportArgs {
 pub struct ImportArgs {
     /// A D4RL .hdf5 file, or a Minari dataset folder.
     pub file: PathBuf,
-    /// d4rl | minari.
-    #[arg(long)]
-    pub format: String,
+    #[arg(long, value_enum)]
+    pub format: ImportFormat,
     /// Output dataset folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// sim | hardware (when the file does not say).
-    #[arg(long, default_value = "sim")]
-    pub source: String,
+    /// Where the data came from (when the file does not say).
+    #[arg(long, value_enum, default_value_t = Source::Sim)]
+    pub source: Source,
     /// Transition rate of the data (Hz), for the manifest.
     #[arg(long)]
     pub control_hz: Option<f64>,
@@ -133,9 +156,9 @@ pub struct SplitArgs {
     /// Share of episodes in the first output.
     #[arg(long)]
     pub train: f64,
-    /// Unit of the split (episodes).
-    #[arg(long, default_value = "episodes")]
-    pub by: String,
+    /// Unit of the split (transitions of one episode stay together).
+    #[arg(long, value_enum, default_value_t = split::By::Episodes)]
+    pub by: split::By,
     /// The two outputs, A,B.
     #[arg(long, value_delimiter = ',', required = true)]
     pub out: Vec<PathBuf>,
@@ -156,9 +179,9 @@ pub struct MergeArgs {
     /// Output dataset folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// What the weights are shares of: transitions | episodes.
-    #[arg(long, default_value = "transitions")]
-    pub by: String,
+    /// What the weights are shares of.
+    #[arg(long, value_enum, default_value_t = merge::By::Transitions)]
+    pub by: merge::By,
     /// Output size in --by units (default: the largest mixture that repeats no data).
     #[arg(long)]
     pub size: Option<u64>,
@@ -189,8 +212,8 @@ pub struct CollectArgs {
     #[arg(long)]
     pub max_episodes: Option<usize>,
     /// Run one slice I/N of the grid (0-based); the shards of one --out form one dataset.
-    #[arg(long)]
-    pub shard: Option<String>,
+    #[arg(long, value_name = "I/N", value_parser = parse_shard)]
+    pub shard: Option<(usize, usize)>,
     /// Continue an interrupted run in --out, keeping every finished episode.
     #[arg(long, conflicts_with = "force")]
     pub resume: bool,
@@ -220,9 +243,8 @@ pub struct InspectArgs {
 pub struct TrainArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
-    /// td3bc | td3 | bc.
-    #[arg(long, default_value = "td3bc")]
-    pub algo: String,
+    #[arg(long, value_enum, default_value_t = Algo::Td3Bc)]
+    pub algo: Algo,
     /// Gradient updates.
     #[arg(long, default_value_t = 100_000)]
     pub steps: u64,
@@ -261,6 +283,9 @@ pub struct ValidateArgs {
     /// Report folder (default DATASET/validation): validate.json, curves.png, metrics.parquet, policies.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace an existing report folder.
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Debug, Args)]

@@ -15,17 +15,11 @@ pub enum Error {
     #[error("{path}: episode {episode}, row {row}: {reason}")]
     BadRow { path: PathBuf, episode: u64, row: u64, reason: String },
 
-    #[error("{path} already exists; pass --force to overwrite it or --resume to continue it")]
-    Exists { path: PathBuf },
-
     #[error("asset {name} not found in {dir}: {hint}")]
     MissingAsset { name: String, dir: PathBuf, hint: String },
 
     #[error("asset {name}: sha256 is {got}, expected {want} (file {path})")]
     AssetHash { name: String, path: PathBuf, got: String, want: String },
-
-    #[error("simulation: {0}")]
-    Sim(String),
 
     #[error("{path}: parquet: {source}")]
     Parquet { path: PathBuf, source: parquet::errors::ParquetError },
@@ -51,7 +45,8 @@ pub enum Error {
     #[error("episode {episode}: {field} has {got} values, expected {want} (steps × width)")]
     ColumnLength { field: &'static str, episode: u64, got: usize, want: usize },
 
-    #[error("{path} already exists; pass --force to overwrite it")]
+    /// An output that is there already (every writer refuses to replace one without `--force`).
+    #[error("{path} already exists; pass --force to replace it (or --resume, where the command has it, to continue it)")]
     OutputExists { path: PathBuf },
 
     #[error("{path}: hdf5: {source}")]

@@ -40,13 +40,11 @@ pub(crate) fn ensure_font() -> std::result::Result<(), String> {
     .clone()
 }
 
-/// Draws `curves` into `path` (PNG), through a temporary file and a rename.
+/// Draws `curves` into `path` (PNG), through a temporary file and a rename (`output`).
 pub fn write_curves(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> Result<()> {
     let err = |e: String| Error::invalid(path, "png", e);
     ensure_font().map_err(err)?;
-    let tmp = path.with_extension("tmp.png");
-    draw(&tmp, title, score_axis, target_score, curves).map_err(|e| err(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| err(format!("rename from {}: {e}", tmp.display())))
+    crate::output::write_with_extension(path, |tmp| draw(tmp, title, score_axis, target_score, curves).map_err(|e| err(e.to_string())))
 }
 
 fn draw(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> std::result::Result<(), Box<dyn std::error::Error>> {

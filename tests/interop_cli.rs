@@ -39,7 +39,8 @@ fn export_import_split_and_deep_inspect_from_the_cli() {
     assert!(cassette(&["inspect", &p(&a)]).status.success() && cassette(&["inspect", &p(&b)]).status.success());
 
     let bad = cassette(&["export", &p(&ds), "--format", "csv", "--out", &p(&tmp.path().join("x"))]);
-    assert_eq!(bad.status.code(), Some(1));
+    // An unknown format is a usage error now (clap checks the value): exit code 2.
+    assert_eq!(bad.status.code(), Some(2));
     assert!(stderr(&bad).contains("csv"), "{}", stderr(&bad));
 }
 

@@ -8,7 +8,7 @@ pub mod recipe;
 use crate::assets;
 use crate::dataset::ManifestMeta;
 use crate::dataset::writer::DatasetWriter;
-use crate::error::{Error, IoContext, Result};
+use crate::error::{Error, Result};
 use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary, LogContext, Recorder};
 use crate::policy::control::ControlSpec;
 use crate::sim::CassieSim;
@@ -311,9 +311,6 @@ impl RunState {
     }
 
     fn write(&self, dir: &Path) -> Result<()> {
-        let path = dir.join(STATE_FILE);
-        let tmp = dir.join(format!("{STATE_FILE}.tmp"));
-        std::fs::write(&tmp, serde_json::to_vec_pretty(self).unwrap()).at(&tmp)?;
-        std::fs::rename(&tmp, &path).at(&path)
+        crate::output::write_file(&dir.join(STATE_FILE), &serde_json::to_vec_pretty(self).expect("state serialises"))
     }
 }

@@ -2,9 +2,8 @@
 use crate::cli::{Cli, ExportArgs, ImportArgs, SplitArgs};
 use crate::commands::print_json;
 use anyhow::bail;
-use cassette::dataset::split::{By, split as split_dataset};
+use cassette::dataset::split::split as split_dataset;
 use cassette::output::WriteMode;
-use cassette::dataset::Source;
 use cassette::interop::{self, ExportOptions, Format, ImportOptions};
 
 fn mode(force: bool) -> WriteMode {
@@ -12,7 +11,7 @@ fn mode(force: bool) -> WriteMode {
 }
 
 pub fn export(cli: &Cli, a: &ExportArgs) -> anyhow::Result<i32> {
-    let format: Format = a.format.parse()?;
+    let format = a.format;
     let mut opts = ExportOptions::new().force(a.force).gzip(a.gzip);
     if let Some(id) = &a.dataset_id {
         opts = opts.dataset_id(id);
@@ -30,13 +29,8 @@ pub fn export(cli: &Cli, a: &ExportArgs) -> anyhow::Result<i32> {
 }
 
 pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
-    let format: Format = a.format.parse()?;
-    let source = match a.source.as_str() {
-        "sim" => Source::Sim,
-        "hardware" => Source::Hardware,
-        other => bail!("--source {other}: expected sim or hardware"),
-    };
-    let mut opts = ImportOptions::new().mode(mode(a.force)).source(source);
+    let format = Format::from(a.format);
+    let mut opts = ImportOptions::new().mode(mode(a.force)).source(a.source);
     if let Some(hz) = a.control_hz {
         opts.control_hz = hz;
     }
@@ -56,11 +50,8 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
 }
 
 pub fn split(cli: &Cli, a: &SplitArgs) -> anyhow::Result<i32> {
-    if a.by != "episodes" {
-        bail!("--by {}: only `episodes` is supported (transitions of one episode stay together)", a.by);
-    }
     let [out_a, out_b] = a.out.as_slice() else { bail!("--out takes two folders, A,B") };
-    let s = split_dataset(&a.dataset, a.train, By::Episodes, a.seed, out_a, out_b, mode(a.force))?;
+    let s = split_dataset(&a.dataset, a.train, a.by, a.seed, out_a, out_b, mode(a.force))?;
     if cli.json {
         print_json(&s)?;
     } else {

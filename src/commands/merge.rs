@@ -2,14 +2,13 @@
 use crate::cli::{Cli, MergeArgs};
 use crate::commands::print_json;
 use anyhow::bail;
-use cassette::dataset::merge::{By, MergeOptions, merge};
+use cassette::dataset::merge::{MergeOptions, merge};
 
 pub fn run(cli: &Cli, a: &MergeArgs) -> anyhow::Result<i32> {
     if a.weights.len() != a.datasets.len() {
         bail!("--weights has {} values for {} datasets; give one weight per dataset, e.g. --weights 0.7,0.3", a.weights.len(), a.datasets.len());
     }
-    let by: By = a.by.parse()?;
-    let mut opts = MergeOptions::new().by(by).seed(a.seed).size(a.size).force(a.force);
+    let mut opts = MergeOptions::new().by(a.by).seed(a.seed).size(a.size).force(a.force);
     if let Some(n) = &a.name {
         opts = opts.name(n);
     }

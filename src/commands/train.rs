@@ -57,7 +57,7 @@ impl TrainReporter for Bars {
 }
 
 pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
-    let algo = Algo::parse(&args.algo)?;
+    let algo = args.algo;
     let opts = RunOptions { algo, steps: args.steps, eval_every: args.eval_every, log_every: 100, seed: args.seed, threads: args.threads };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(cli.quiet || cli.json, &[algo], args.steps);
@@ -94,7 +94,7 @@ pub fn validate(cli: &Cli, args: &ValidateArgs) -> anyhow::Result<i32> {
     let out = args.out.clone().unwrap_or_else(|| args.dataset.join("validation"));
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(cli.quiet || cli.json, &Algo::ALL, args.steps);
-    let r = sanity::validate(&args.dataset, &assets, &out, &opts, &bars)?;
+    let r = sanity::validate(&args.dataset, &assets, &out, &opts, args.force, &bars)?;
     bars.finish();
     if cli.json {
         print_json(&r)?;

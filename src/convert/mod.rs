@@ -6,11 +6,11 @@
 //! recipe, tool version) in the manifest. With a truth dataset it also writes `fidelity.json` and
 //! `fidelity.png` (`fidelity`).
 //!
-//! Atomic: everything is written into a hidden `.NAME.partial` folder beside `--out` and renamed
-//! into place at the end, so a failed run never leaves a partial dataset under the asked name.
-//! An existing output is replaced only with `force`. With `resume`, an interrupted run's partial
-//! folder is kept (also when the run fails), and files already converted there (matched by
-//! sha256, see `convert-state.json`) are skipped.
+//! Atomic (the `output` policy): everything is written into a hidden `.NAME.partial` folder beside
+//! `--out` and renamed into place at the end, so a failed run never leaves a partial dataset under
+//! the asked name. An existing output is replaced only with `force`, once the new one is complete.
+//! With `resume`, an interrupted run's partial folder is kept (also when the run fails), and files
+//! already converted there (matched by sha256, see `convert-state.json`) are skipped.
 pub mod episode;
 pub mod fidelity;
 pub mod recipe;
@@ -20,22 +20,20 @@ pub mod synthetic;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 use crate::progress::Reporter;
 use crate::dataset::writer::DatasetWriter;
-use crate::output::WriteMode;
+use crate::output::{Staged, WriteMode};
 use crate::dataset::{Dataset, DatasetSpec, ManifestMeta, read_part};
 use crate::error::{Error, IoContext, Result};
 use crate::estimate::Estimator;
 use crate::mcap::LogReader;
 use crate::policy::control::ControlSpec;
 use crate::sim::observe::Layout;
-use episode::{EpisodeBuilder, OnStale, Segmenting};
+use episode::{EpisodeBuilder, Segmenting};
 use fidelity::{Fidelity, FidelityAccum};
 use recipe::ConvertRecipe;
 use steps::FileSteps;
@@ -154,24 +152,9 @@ fn spec(l: &Loop) -> DatasetSpec {
     s
 }
 
-fn sha256_file(path: &Path) -> Result<String> {
-    let mut f = fs::File::open(path).at(path)?;
-    let mut h = Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
-    loop {
-        let n = f.read(&mut buf).at(path)?;
-        if n == 0 {
-            break;
-        }
-        h.update(&buf[..n]);
-    }
-    Ok(format!("{:x}", h.finalize()))
-}
-
-/// `dir/name` → `dir/.name.partial`.
+/// `dir/name` → `dir/.name.partial`: where a run works until it is complete.
 pub fn partial_dir(out: &Path) -> PathBuf {
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
-    out.with_file_name(format!(".{name}.partial"))
+    crate::output::tmp_sibling(out, "partial")
 }
 
 pub fn convert(opts: &ConvertOptions, reporter: &dyn Reporter) -> Result<ConvertSummary> {
@@ -179,37 +162,16 @@ pub fn convert(opts: &ConvertOptions, reporter: &dyn Reporter) -> Result<Convert
         return Err(Error::Other("no log files given".into()));
     }
     let out = &opts.out;
-    let out_exists = out.exists() && fs::read_dir(out).at(out)?.next().is_some();
-    if out_exists && opts.mode == WriteMode::New {
-        return Err(Error::Exists { path: out.clone() });
-    }
-    if out_exists && opts.mode == WriteMode::Force && !out.join(crate::dataset::manifest::MANIFEST_FILE).exists() {
-        return Err(Error::invalid(out, "--force", "is not a cassette dataset (no manifest.json), refusing to delete it; pick another output directory"));
-    }
-    if out_exists && opts.mode == WriteMode::Resume {
+    let resume = opts.mode == WriteMode::Resume;
+    if resume && out.exists() && fs::read_dir(out).at(out)?.next().is_some() {
         return Err(Error::invalid(out, "--resume", "is already a complete dataset; use --force to convert again"));
     }
-    let work = partial_dir(out);
-    let keep_work = opts.mode == WriteMode::Resume;
-    if !keep_work && work.exists() {
-        fs::remove_dir_all(&work).at(&work)?;
-    }
-    let result = run(opts, &work, reporter);
-    match result {
-        Ok(summary) => {
-            if out.exists() {
-                fs::remove_dir_all(out).at(out)?;
-            }
-            fs::rename(&work, out).at(out)?;
-            Ok(summary)
-        }
-        Err(e) => {
-            if !keep_work {
-                let _ = fs::remove_dir_all(&work);
-            }
-            Err(e)
-        }
-    }
+    let is_dataset = |p: &Path| p.join(crate::dataset::manifest::MANIFEST_FILE).exists();
+    let stage = Staged::resumable(out, opts.mode == WriteMode::Force, resume, is_dataset)?;
+    debug_assert_eq!(stage.tmp(), partial_dir(out));
+    let summary = run(opts, stage.tmp(), reporter)?;
+    stage.commit()?;
+    Ok(summary)
 }
 
 fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<ConvertSummary> {
@@ -237,11 +199,7 @@ fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<Co
         by_fall: r.segment.by.iter().any(|b| b == "fall"),
         fall_height: r.segment.fall_height,
         min_steps: r.segment.min_steps,
-        on_stale: match r.resample.on_stale.as_str() {
-            "drop-episode" => OnStale::DropEpisode,
-            "error" => OnStale::Error,
-            _ => OnStale::Hold,
-        },
+        on_stale: r.resample.on_stale(&opts.recipe_path)?,
         recover_margin: 0.1,
         twist_body: r.topics.state.as_ref().is_none_or(|s| s.twist_frame == "body"),
     };
@@ -273,7 +231,7 @@ fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<Co
     let mut file_bytes = 0u64;
     for path in &opts.logs {
         if let Some(i) = state.files.iter().position(|f| Path::new(&f.path) == path.as_path()) {
-            if state.files[i].sha256 == sha256_file(path)? {
+            if state.files[i].sha256 == crate::assets::sha256_file(path)? {
                 summary.files_kept += 1;
                 summary.inputs.push(state.files[i].clone());
                 reporter.episode_done(summary.inputs.len() as u64 - 1, 0);
@@ -283,7 +241,7 @@ fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<Co
         }
         // Hash on a second thread while this one converts.
         let (hash, result) = std::thread::scope(|s| {
-            let h = s.spawn(|| sha256_file(path));
+            let h = s.spawn(|| crate::assets::sha256_file(path));
             let res = convert_file(path, r, &lp, &mut estimator, &seg, opts.skip_bad);
             (h.join().unwrap_or_else(|_| Err(Error::Other("the hashing thread panicked".into()))), res)
         });

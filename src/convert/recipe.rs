@@ -5,6 +5,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::episode::OnStale;
+use super::resample::Interp;
 use crate::error::{Error, IoContext, Result};
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -147,6 +149,28 @@ fn window() -> usize {
     256
 }
 
+impl Resample {
+    /// `method` as the interpolation it names; anything else is an error naming the key
+    /// (`path` labels it: the recipe when it is checked, the log being converted otherwise).
+    pub fn interp(&self, path: &Path) -> Result<Interp> {
+        match self.method.as_str() {
+            "linear" => Ok(Interp::Linear),
+            "nearest" => Ok(Interp::Nearest),
+            other => Err(Error::invalid(path, "resample.method", format!("is {other:?}; use \"linear\" or \"nearest\""))),
+        }
+    }
+
+    /// `on_stale` as the policy it names; anything else is an error naming the key.
+    pub fn on_stale(&self, path: &Path) -> Result<OnStale> {
+        match self.on_stale.as_str() {
+            "hold" => Ok(OnStale::Hold),
+            "drop-episode" => Ok(OnStale::DropEpisode),
+            "error" => Ok(OnStale::Error),
+            other => Err(Error::invalid(path, "resample.on_stale", format!("is {other:?}; use \"hold\", \"drop-episode\" or \"error\""))),
+        }
+    }
+}
+
 impl Default for Resample {
     fn default() -> Self {
         Resample { method: linear(), max_gap_s: max_gap(), on_stale: hold(), window: window() }
@@ -219,12 +243,8 @@ impl ConvertRecipe {
 
     fn check(&self, path: &Path) -> Result<()> {
         let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
-        if !matches!(self.resample.method.as_str(), "linear" | "nearest") {
-            return bad("resample.method", format!("is {:?}; use \"linear\" or \"nearest\"", self.resample.method));
-        }
-        if !matches!(self.resample.on_stale.as_str(), "hold" | "drop-episode" | "error") {
-            return bad("resample.on_stale", format!("is {:?}; use \"hold\", \"drop-episode\" or \"error\"", self.resample.on_stale));
-        }
+        self.resample.interp(path)?;
+        self.resample.on_stale(path)?;
         if !(self.resample.max_gap_s > 0.0) {
             return bad("resample.max_gap_s", "must be a positive number of seconds".into());
         }

@@ -61,6 +61,28 @@ pub struct FileCounts {
     pub truncated: Option<String>,
 }
 
+/// What one message carries: a sample of one of the sensor streams, or the action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Imu,
+    Joints,
+    State,
+    Command,
+    Action,
+}
+
+impl Kind {
+    fn of_stream(stream: usize) -> Kind {
+        match stream {
+            IMU => Kind::Imu,
+            JOINTS => Kind::Joints,
+            STATE => Kind::State,
+            COMMAND => Kind::Command,
+            _ => unreachable!("sensor roles are made for the four streams only"),
+        }
+    }
+}
+
 enum Role {
     Sensor(usize, FieldReader),
     Action(FieldReader),
@@ -95,7 +117,7 @@ impl FileSteps {
     pub fn open(path: &Path, recipe: &ConvertRecipe, control_dt: f64, state_lag: f64, skip_bad: bool) -> Result<FileSteps> {
         let reader = ReadOptions::new().skip_bad(skip_bad).open(path)?;
         let r = &recipe.resample;
-        let interp = if r.method == "nearest" { Interp::Nearest } else { Interp::Linear };
+        let interp = r.interp(path)?;
         let streams = [
             Stream::new(13, interp, vec![0], r.window, r.max_gap_s),
             Stream::new(28, interp, vec![], r.window, r.max_gap_s),
@@ -260,8 +282,8 @@ impl FileSteps {
             self.map_joints(m)?;
         }
         let (kind, reader) = match self.roles.get(&m.channel.id) {
-            Some(Role::Sensor(k, r)) => (Some(*k), r),
-            Some(Role::Action(r)) => (None, r),
+            Some(Role::Sensor(k, r)) => (Kind::of_stream(*k), r),
+            Some(Role::Action(r)) => (Kind::Action, r),
             _ => return Ok(()),
         };
         let n = reader_len(reader);
@@ -269,11 +291,11 @@ impl FileSteps {
         self.cols.iter_mut().for_each(Vec::clear);
         reader.extract(&m.data, &mut self.cols).map_err(|e| self.reader.bad_message(m, e.to_string()))?;
         let want: &[usize] = match kind {
-            Some(IMU) => &[1, 4, 3, 3],
-            Some(STATE) => &[1, 3, 4, 3],
-            Some(COMMAND) => &[1, 1, 1],
-            Some(_) => &[1, 0, 0],
-            None => &[1, 0],
+            Kind::Imu => &[1, 4, 3, 3],
+            Kind::State => &[1, 3, 4, 3],
+            Kind::Command => &[1, 1, 1],
+            Kind::Joints => &[1, 0, 0],
+            Kind::Action => &[1, 0],
         };
         for (i, (&w, col)) in want.iter().zip(&self.cols).enumerate() {
             if w > 0 && col.len() != w {
@@ -283,7 +305,7 @@ impl FileSteps {
         }
         let t = self.cols[0][0];
         match kind {
-            None => {
+            Kind::Action => {
                 let action = std::mem::take(&mut self.cols[1]);
                 if self.last_action.is_some_and(|l| t <= l) {
                     return Err(self.reader.bad_message(m, format!("action stamp {t} does not advance past the previous one")));
@@ -291,7 +313,7 @@ impl FileSteps {
                 self.last_action = Some(t);
                 self.pending.push_back((t, action));
             }
-            Some(IMU) => {
+            Kind::Imu => {
                 let mut v = Vec::with_capacity(13);
                 self.cols[1..].iter().for_each(|c| v.extend_from_slice(c));
                 let q = [v[3], v[0], v[1], v[2]];
@@ -307,7 +329,7 @@ impl FileSteps {
                 v.extend_from_slice(&integral);
                 self.streams[IMU].push(t, v);
             }
-            Some(JOINTS) => {
+            Kind::Joints => {
                 let order = self.joint_order.as_ref().expect("mapped before extraction");
                 let (pos, vel) = (&self.cols[1], &self.cols[2]);
                 if let Some(&i) = order.iter().find(|&&i| i >= pos.len() || i >= vel.len()) {
@@ -316,12 +338,12 @@ impl FileSteps {
                 let v: Vec<f64> = order.iter().map(|&i| pos[i]).chain(order.iter().map(|&i| vel[i])).collect();
                 self.streams[JOINTS].push(t, v);
             }
-            Some(STATE) => {
+            Kind::State => {
                 let mut v = Vec::with_capacity(10);
                 self.cols[1..].iter().for_each(|c| v.extend_from_slice(c));
                 self.streams[STATE].push(t - self.state_lag, v);
             }
-            Some(_) => {
+            Kind::Command => {
                 let v = vec![self.cols[1][0], self.cols[2][0]];
                 self.streams[COMMAND].push(t, v);
             }
@@ -329,14 +351,14 @@ impl FileSteps {
         Ok(())
     }
 
-    fn field_name(&self, kind: Option<usize>, i: usize) -> String {
+    fn field_name(&self, kind: Kind, i: usize) -> String {
         let t = &self.recipe.topics;
         let names: Vec<&str> = match kind {
-            Some(IMU) => vec![&t.imu.stamp, &t.imu.orientation, &t.imu.angular_velocity, &t.imu.linear_acceleration],
-            Some(STATE) => t.state.as_ref().map_or(vec![], |s| vec![&s.stamp, &s.position, &s.orientation, &s.linear_velocity]),
-            Some(COMMAND) => vec![&t.command.stamp, &t.command.speed, &t.command.turn_rate],
-            Some(_) => vec![&t.joints.stamp],
-            None => vec![&t.action.stamp],
+            Kind::Imu => vec![&t.imu.stamp, &t.imu.orientation, &t.imu.angular_velocity, &t.imu.linear_acceleration],
+            Kind::State => t.state.as_ref().map_or(vec![], |s| vec![&s.stamp, &s.position, &s.orientation, &s.linear_velocity]),
+            Kind::Command => vec![&t.command.stamp, &t.command.speed, &t.command.turn_rate],
+            Kind::Joints => vec![&t.joints.stamp],
+            Kind::Action => vec![&t.action.stamp],
         };
         names.get(i).map_or_else(|| format!("#{i}"), |s| s.to_string())
     }

@@ -235,8 +235,8 @@ pub fn write_coverage_png(c: &Coverage, path: &Path) -> Result<()> {
     let size = (gs * CELL + 2 * CELL, gt * CELL + 2 * CELL);
     let max = c.counts.iter().flatten().copied().max().unwrap_or(0).max(1) as f64;
     let err = |e: String| Error::invalid(path, "png", e);
-    {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
+    crate::output::write_with_extension(path, |tmp| {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         for (i, row) in c.counts.iter().enumerate() {
             for (j, &n) in row.iter().enumerate() {
@@ -252,9 +252,8 @@ pub fn write_coverage_png(c: &Coverage, path: &Path) -> Result<()> {
                 root.draw(&rect).map_err(|e| err(e.to_string()))?;
             }
         }
-        root.present().map_err(|e| err(e.to_string()))?;
-    }
-    Ok(())
+        root.present().map_err(|e| err(e.to_string()))
+    })
 }
 
 impl fmt::Display for DeepReport {

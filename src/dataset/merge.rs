@@ -28,7 +28,7 @@ use crate::error::{Error, IoContext, Result};
 use crate::rng::Rng;
 
 /// What the weights are shares of.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum By {
     Transitions,

@@ -16,7 +16,7 @@ use crate::error::{Error, IoContext, Result};
 use crate::rng::Rng;
 
 /// What a split keeps together.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum By {
     Episodes,

@@ -100,7 +100,7 @@ impl DatasetWriter {
         let (mut finished, mut damaged) = (BTreeSet::new(), Vec::new());
         let non_empty = dir.exists() && fs::read_dir(dir).at(dir)?.next().is_some();
         match mode {
-            WriteMode::New if non_empty => return Err(Error::Exists { path: dir.to_path_buf() }),
+            WriteMode::New if non_empty => return Err(Error::OutputExists { path: dir.to_path_buf() }),
             WriteMode::Force if non_empty => {
                 if !dir.join(MANIFEST_FILE).exists() && !dir.join(DATA_DIR).is_dir() {
                     return Err(Error::invalid(
@@ -482,7 +482,7 @@ mod tests {
         }
         w.finish(meta()).unwrap();
         let err = DatasetWriter::create(dir.path(), spec.clone(), WriteMode::New).unwrap_err();
-        assert!(matches!(err, Error::Exists { .. }), "{err}");
+        assert!(matches!(err, Error::OutputExists { .. }), "{err}");
 
         let w = DatasetWriter::create(dir.path(), spec.clone(), WriteMode::Force).unwrap();
         assert!(w.finished_episodes().is_empty());

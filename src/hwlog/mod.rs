@@ -81,7 +81,7 @@ pub fn prepare_dir(opts: &HardwareLogOptions, mode: WriteMode, recipe_sha256: &s
         }
     }
     match mode {
-        WriteMode::New if !logs.is_empty() => return Err(Error::Exists { path: dir.clone() }),
+        WriteMode::New if !logs.is_empty() => return Err(Error::OutputExists { path: dir.clone() }),
         WriteMode::Resume => {
             if let Ok(text) = std::fs::read_to_string(&state_path) {
                 let old: LogState = serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
@@ -95,9 +95,7 @@ pub fn prepare_dir(opts: &HardwareLogOptions, mode: WriteMode, recipe_sha256: &s
         }
         _ => {}
     }
-    let tmp = dir.join(format!("{STATE_FILE}.tmp"));
-    std::fs::write(&tmp, serde_json::to_vec_pretty(&state).expect("state serialises")).at(&tmp)?;
-    std::fs::rename(&tmp, &state_path).at(&state_path)?;
+    crate::output::write_file(&state_path, &serde_json::to_vec_pretty(&state).expect("state serialises"))?;
     Ok(logs)
 }
 
@@ -152,7 +150,7 @@ mod tests {
         assert!(prepare_dir(&opts, WriteMode::New, "h", 1).unwrap().is_empty());
         std::fs::write(log_path(&opts.dir, 3), b"x").unwrap();
         std::fs::write(opts.dir.join(".episode-000004.mcap.partial"), b"x").unwrap();
-        assert!(matches!(prepare_dir(&opts, WriteMode::New, "h", 1), Err(Error::Exists { .. })));
+        assert!(matches!(prepare_dir(&opts, WriteMode::New, "h", 1), Err(Error::OutputExists { .. })));
         assert_eq!(prepare_dir(&opts, WriteMode::Resume, "h", 1).unwrap(), BTreeSet::from([3]));
         assert!(!opts.dir.join(".episode-000004.mcap.partial").exists(), "unfinished temporaries are removed");
         let other = HardwareLogOptions { noise: NoiseModel { gyro_noise: 1.0, ..NoiseModel::default() }, ..opts.clone() };

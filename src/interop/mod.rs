@@ -36,7 +36,7 @@ pub mod minari;
 pub(crate) mod minari_columnar;
 pub mod rllib;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Format {
     D4rl,

@@ -1,6 +1,6 @@
 //! The apex feed-forward expert: x = (obs - obs_mean) / obs_std, then ReLU MLP `actor_layers.*`,
 //! then the linear `means` layer (no tanh). Read from the legacy torch file that pickles the module.
-use super::mlp::{Linear, Mlp, normalize};
+use super::mlp::{Linear, Mlp, act_input};
 use super::torch::TorchFile;
 use super::{Policy, PolicyInfo, PolicyKind};
 use crate::error::{Error, Result};
@@ -86,9 +86,7 @@ impl Policy for ApexMlp {
     /// # Panics
     /// If `obs` or `action` has the wrong length (a caller bug, checked once at setup).
     fn act(&mut self, obs: &[f32], action: &mut [f32]) {
-        assert_eq!(obs.len(), self.info.obs_dim, "apex policy: observation length");
-        assert_eq!(action.len(), self.info.act_dim, "apex policy: action length");
-        normalize(obs, &self.obs_mean, &self.obs_std, &mut self.x);
+        act_input("apex", &self.info, obs, action, &self.obs_mean, &self.obs_std, &mut self.x);
         self.mlp.forward(&self.x, action);
     }
 }

@@ -1,9 +1,10 @@
-//! Actor checkpoints written by cassette's trainer (format "cassette-actor-v1", see HELPERS.md):
+//! Actor checkpoints written by cassette's trainer (format "cassette-actor-v1"), read and written
+//! here only (the trainer's `train::checkpoint` hands its networks to [`to_bytes`]):
 //! safetensors with f32 `actor.{i}.weight` [out, in] / `actor.{i}.bias` [out] (ReLU between layers),
 //! `obs_mean`, `obs_std` (input is (obs - obs_mean) / obs_std), `action_low`, `action_high`
 //! (action = low + (tanh(last) + 1) / 2 · (high - low)), and a string metadata map.
 //! Other tensors (the critics) may be present and are ignored here.
-use super::mlp::{Linear, Mlp, normalize};
+use super::mlp::{Linear, Mlp, act_input};
 use super::{Policy, PolicyInfo, PolicyKind};
 use crate::error::{Error, IoContext, Result};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
@@ -56,9 +57,14 @@ fn le_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-/// Writes a checkpoint (atomically: a temporary file in the same folder, then a rename).
+/// Writes a checkpoint (atomically: a temporary file in the same folder, fsync, then a rename).
 pub fn save(path: impl AsRef<Path>, actor: &ActorWeights, meta: &CheckpointMeta, extra: &[ExtraTensor]) -> Result<()> {
     let path = path.as_ref();
+    crate::output::write_file(path, &to_bytes(path, actor, meta, extra)?)
+}
+
+/// The checkpoint file's bytes. `path` only labels errors.
+pub fn to_bytes(path: &Path, actor: &ActorWeights, meta: &CheckpointMeta, extra: &[ExtraTensor]) -> Result<Vec<u8>> {
     let mut owned: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (i, l) in actor.layers.iter().enumerate() {
         owned.push((format!("actor.{i}.weight"), vec![l.out, l.inp], le_bytes(&l.weight)));
@@ -91,7 +97,7 @@ pub fn save(path: impl AsRef<Path>, actor: &ActorWeights, meta: &CheckpointMeta,
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    safetensors::serialize_to_file(views, Some(info), path).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))
+    safetensors::serialize(views, Some(info)).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))
 }
 
 /// Reads a checkpoint's actor weights and metadata.
@@ -238,9 +244,7 @@ impl Policy for ActorCheckpoint {
     /// # Panics
     /// If `obs` or `action` has the wrong length (a caller bug, checked once at setup).
     fn act(&mut self, obs: &[f32], action: &mut [f32]) {
-        assert_eq!(obs.len(), self.info.obs_dim, "checkpoint policy: observation length");
-        assert_eq!(action.len(), self.info.act_dim, "checkpoint policy: action length");
-        normalize(obs, &self.obs_mean, &self.obs_std, &mut self.x);
+        act_input("checkpoint", &self.info, obs, action, &self.obs_mean, &self.obs_std, &mut self.x);
         self.mlp.forward(&self.x, action);
         for ((a, lo), hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
             *a = lo + (a.tanh() + 1.0) * 0.5 * (hi - lo);

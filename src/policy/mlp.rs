@@ -96,6 +96,17 @@ impl Mlp {
     }
 }
 
+/// The start of every expert's `act`: the lengths checked against `info` and the observation
+/// normalised into `x`.
+///
+/// # Panics
+/// If `obs` or `action` has the wrong length (a caller bug, checked once at setup).
+pub fn act_input(who: &str, info: &super::PolicyInfo, obs: &[f32], action: &[f32], mean: &[f32], std: &[f32], x: &mut [f32]) {
+    assert_eq!(obs.len(), info.obs_dim, "{who} policy: observation length");
+    assert_eq!(action.len(), info.act_dim, "{who} policy: action length");
+    normalize(obs, mean, std, x);
+}
+
 /// (x - mean) / std, elementwise.
 pub fn normalize(x: &[f32], mean: &[f32], std: &[f32], out: &mut [f32]) {
     for (((o, x), m), s) in out.iter_mut().zip(x).zip(mean).zip(std) {

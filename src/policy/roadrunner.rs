@@ -145,9 +145,7 @@ impl Policy for RoadrunnerLstm {
     /// # Panics
     /// If `obs` or `action` has the wrong length (a caller bug, checked once at setup).
     fn act(&mut self, obs: &[f32], action: &mut [f32]) {
-        assert_eq!(obs.len(), self.info.obs_dim, "roadrunner policy: observation length");
-        assert_eq!(action.len(), self.info.act_dim, "roadrunner policy: action length");
-        super::mlp::normalize(obs, &self.in_mean, &self.in_std, &mut self.x);
+        super::mlp::act_input("roadrunner", &self.info, obs, action, &self.in_mean, &self.in_std, &mut self.x);
         let hd = self.hidden;
         for k in 0..self.layers.len() {
             let l = &self.layers[k];

@@ -12,6 +12,7 @@ use serde::Serialize;
 use crate::dataset::Dataset;
 use crate::plot;
 use crate::error::{Error, IoContext, Result};
+use crate::output::Staged;
 use crate::evaluate::{CommandResult, EvalTargets, Evaluator, TargetScan};
 use crate::train::ReplayBuffer;
 use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, Score, Scorer, TrainReporter};
@@ -72,12 +73,13 @@ pub fn load(dir: &Path) -> Result<Loaded> {
     Ok(Loaded { dataset, buffer, targets, no_eval_reason })
 }
 
-/// Refuses to write into an existing non-empty folder unless `force`.
-pub(crate) fn prepare_out(out: &Path, force: bool) -> Result<()> {
-    if out.exists() && std::fs::read_dir(out).at(out)?.next().is_some() && !force {
-        return Err(Error::OutputExists { path: out.to_path_buf() });
-    }
-    std::fs::create_dir_all(out).at(out)
+/// The output folder of a train or validate run, staged (`output`): refused when it exists
+/// without `force`, replaced whole (only if it holds `marker`, i.e. is a run of this kind) once
+/// the new run is complete. Files are written into `stage.tmp()`.
+pub(crate) fn stage_out(out: &Path, force: bool, looks_right: fn(&Path) -> bool) -> Result<Staged> {
+    let stage = Staged::begin(out, force, looks_right)?;
+    std::fs::create_dir_all(stage.tmp()).at(stage.tmp())?;
+    Ok(stage)
 }
 
 /// What `train` and `validate` report of one run, mapped once from its result.
@@ -130,7 +132,8 @@ pub(crate) fn curve_of(r: &RunResult) -> plot::Curve {
 /// `cassette train`: one algorithm on one dataset, evaluated in the simulator.
 pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOptions, force: bool, reporter: &dyn TrainReporter) -> Result<TrainSummary> {
     let started = std::time::Instant::now();
-    prepare_out(out, force)?;
+    let stage = stage_out(out, force, |p| p.join("train.json").exists())?;
+    let dir = stage.tmp();
     let loaded = load(dataset_dir)?;
     let mut evaluator = match loaded.targets.clone() {
         Some(t) => Some(Evaluator::new(assets_dir, t, opts.seed)?),
@@ -139,14 +142,11 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
     let spec = &loaded.dataset.manifest.spec;
     let result = run::run(&loaded.buffer, spec, evaluator.as_mut().map(|e| e as &mut dyn Scorer), opts, reporter)?;
 
-    let metrics = out.join("metrics.parquet");
-    metrics::write_metrics(&metrics, &[(result.algo.name(), &result.rows)])?;
-    let policy = out.join("policy.safetensors");
-    crate::output::write_file(&policy, &result.checkpoint)?;
-    let curve_path = out.join("curve.png");
+    metrics::write_metrics(&dir.join("metrics.parquet"), &[(result.algo.name(), &result.rows)])?;
+    crate::output::write_file(&dir.join("policy.safetensors"), &result.checkpoint)?;
     let title = format!("{} on {}", result.algo.name(), loaded.dataset.manifest.name);
-    let (curve, curve_error) = match plot::write_curves(&curve_path, &title, "normalised score", None, &[curve_of(&result)]) {
-        Ok(()) => (Some(curve_path), None),
+    let (curve, curve_error) = match plot::write_curves(&dir.join("curve.png"), &title, "normalised score", None, &[curve_of(&result)]) {
+        Ok(()) => (Some(out.join("curve.png")), None),
         Err(e) => (None, Some(e.to_string())),
     };
     // The evaluator keeps the per-command detail of its last evaluation; a diverged run has none.
@@ -163,13 +163,14 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
         fall_rate: o.fall_rate,
         divergence: o.divergence,
         commands: last_eval.map(|e| e.commands).unwrap_or_default(),
-        metrics,
-        policy,
+        metrics: out.join("metrics.parquet"),
+        policy: out.join("policy.safetensors"),
         curve,
         curve_error: curve_error.or(loaded.no_eval_reason.map(|r| format!("not evaluated: {r}"))),
         seconds: started.elapsed().as_secs_f64(),
     };
     let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::Other(e.to_string()))?;
-    crate::output::write_file(&out.join("train.json"), &json)?;
+    crate::output::write_file(&dir.join("train.json"), &json)?;
+    stage.commit()?;
     Ok(summary)
 }

@@ -13,7 +13,7 @@ use std::sync::Mutex;
 use serde::Serialize;
 
 use super::checks::{pd_target_envelope, DataCheck, DataChecks};
-use super::{curve_of, metrics, prepare_out, RunOutcome, MAX_EVAL_COMMANDS};
+use super::{curve_of, metrics, stage_out, RunOutcome, MAX_EVAL_COMMANDS};
 use crate::plot;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
@@ -87,9 +87,20 @@ pub struct ValidateReport {
     pub seconds: f64,
 }
 
-pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &ValidateOptions, reporter: &dyn TrainReporter) -> Result<ValidateReport> {
+/// Validates `dataset_dir` into the report folder `out` (staged: refused when it exists without
+/// `force`, replaced whole once the new report is complete).
+pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &ValidateOptions, force: bool, reporter: &dyn TrainReporter) -> Result<ValidateReport> {
+    let stage = stage_out(out, force, |p| p.join(REPORT_FILE).exists())?;
+    let report = validate_into(dataset_dir, assets_dir, out, stage.tmp(), opts, reporter)?;
+    stage.commit()?;
+    Ok(report)
+}
+
+const REPORT_FILE: &str = "validate.json";
+
+/// `validate`, writing into `dir` what will be at `out`.
+fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, opts: &ValidateOptions, reporter: &dyn TrainReporter) -> Result<ValidateReport> {
     let started = std::time::Instant::now();
-    prepare_out(out, true)?;
     let dataset = Dataset::open(dataset_dir)?;
     let spec = dataset.manifest.spec.clone();
     // Cassie layouts are replayed in the simulator; any other dataset (e.g. an imported D4RL file
@@ -123,7 +134,7 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     }
     let checks = check.result;
     let mut reasons = checks.problems();
-    let report_path = out.join("validate.json");
+    let report_path = out.join(REPORT_FILE);
     let mut report = ValidateReport {
         dataset: dataset_dir.to_path_buf(),
         verdict: Verdict::Broken,
@@ -141,7 +152,7 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     if !reasons.is_empty() {
         reasons.push("not trained: fix the data first".into());
         report.reasons = reasons;
-        return finish(report, started);
+        return finish(report, dir, started);
     }
 
     let (buffer, targets, heldout) = match layout {
@@ -204,8 +215,9 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
     runs.sort_by_key(|(r, _)| Algo::ALL.iter().position(|a| *a == r.algo));
 
     for (r, _) in &runs {
-        let policy = out.join(format!("{}.safetensors", r.algo.name()));
-        crate::output::write_file(&policy, &r.checkpoint)?;
+        let name = format!("{}.safetensors", r.algo.name());
+        crate::output::write_file(&dir.join(&name), &r.checkpoint)?;
+        let policy = out.join(name);
         let o = RunOutcome::of(r);
         report.scores.push(AlgoReport {
             algo: r.algo,
@@ -221,16 +233,14 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
             policy,
         });
     }
-    let metrics_path = out.join("metrics.parquet");
     let rows: Vec<(&str, &[run::MetricsRow])> = runs.iter().map(|(r, _)| (r.algo.name(), r.rows.as_slice())).collect();
-    metrics::write_metrics(&metrics_path, &rows)?;
-    report.metrics = Some(metrics_path);
-    let plot_path = out.join("curves.png");
+    metrics::write_metrics(&dir.join("metrics.parquet"), &rows)?;
+    report.metrics = Some(out.join("metrics.parquet"));
     let curves: Vec<_> = runs.iter().map(|(r, _)| curve_of(r)).collect();
     let title = format!("validate {}: BC, TD3, TD3+BC", dataset.manifest.name);
     let axis = if heldout.is_some() { "held-out action R² (%)" } else { "normalised score" };
-    match plot::write_curves(&plot_path, &title, axis, Some(LEARNABLE_SCORE), &curves) {
-        Ok(()) => report.plot = Some(plot_path),
+    match plot::write_curves(&dir.join("curves.png"), &title, axis, Some(LEARNABLE_SCORE), &curves) {
+        Ok(()) => report.plot = Some(out.join("curves.png")),
         Err(e) => report.reasons.push(format!("(no plot: {e})")),
     }
 
@@ -249,7 +259,7 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
         .filter_map(|(_, last)| last.as_ref())
         .max_by(|a, b| a.normalized_score.total_cmp(&b.normalized_score));
     report.commands = best.map(|e| e.commands.clone()).unwrap_or_default();
-    finish(report, started)
+    finish(report, dir, started)
 }
 
 /// The verdict from the learners' scores (the data checks already passed). A NaN/inf loss in BC or
@@ -316,10 +326,10 @@ fn decide_offline(scores: &[AlgoReport], mut reasons: Vec<String>) -> (Verdict, 
     }
 }
 
-fn finish(mut report: ValidateReport, started: std::time::Instant) -> Result<ValidateReport> {
+fn finish(mut report: ValidateReport, dir: &Path, started: std::time::Instant) -> Result<ValidateReport> {
     report.seconds = started.elapsed().as_secs_f64();
     let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::Other(e.to_string()))?;
-    crate::output::write_file(&report.report, &json)?;
+    crate::output::write_file(&dir.join(REPORT_FILE), &json)?;
     Ok(report)
 }
 

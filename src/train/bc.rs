@@ -90,7 +90,7 @@ impl Bc {
             mse += e * e;
             *d = 2.0 * e / n;
         }
-        self.actor.backward_split(&mut self.tape, &self.d_pi, &mut self.grads, &self.pair);
+        self.actor.backward_split(&mut self.tape, &self.d_pi, &mut self.grads, &mut self.pair);
         mse / n
     }
 

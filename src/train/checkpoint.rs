@@ -1,29 +1,22 @@
-//! Writes a policy checkpoint in the format of /work/HELPERS.md ("cassette-actor-v1"): the actor
-//! (`actor.{i}.weight` [out, in], `actor.{i}.bias` [out]), optional critics, the state
-//! normaliser and the action bounds as f32 safetensors, with the observation/action spec, the
-//! algorithm, the seed and the config in `__metadata__`. The policy module loads it as an expert.
+//! Saves a learner as a policy checkpoint ("cassette-actor-v1", read and written by
+//! `policy::checkpoint`): the actor, the critics, the state normaliser and the action bounds, with
+//! the observation/action spec, the algorithm, the seed and the config in `__metadata__`. The
+//! policy module loads it as an expert.
 use crate::dataset::DatasetSpec;
-use crate::error::{Error, IoContext, Result};
+use crate::error::{Error, Result};
+use crate::policy::checkpoint::{self, ActorWeights, CheckpointMeta, ExtraTensor, LayerWeights};
 use crate::train::buffer::{ActionScale, Normalizer};
 use crate::train::nn::Mlp;
 use crate::train::Learner;
-use safetensors::{tensor::TensorView, Dtype};
-use std::collections::HashMap;
 use std::path::Path;
 
-/// The `format` metadata value the policy loader checks.
-pub const FORMAT: &str = "cassette-actor-v1";
-
-fn le_bytes(xs: &[f32]) -> Vec<u8> {
-    xs.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
-fn push_mlp(out: &mut Vec<(String, Vec<usize>, Vec<u8>)>, prefix: &str, m: &Mlp) {
-    for i in 0..m.layers() {
-        let (w, b) = m.layer_ranges(i);
-        out.push((format!("{prefix}.{i}.weight"), vec![m.sizes[i + 1], m.sizes[i]], le_bytes(&m.params[w])));
-        out.push((format!("{prefix}.{i}.bias"), vec![m.sizes[i + 1]], le_bytes(&m.params[b])));
-    }
+fn layers(m: &Mlp) -> Vec<LayerWeights> {
+    (0..m.layers())
+        .map(|i| {
+            let (w, b) = m.layer_ranges(i);
+            LayerWeights { weight: m.params[w].to_vec(), bias: m.params[b].to_vec(), out: m.sizes[i + 1], inp: m.sizes[i] }
+        })
+        .collect()
 }
 
 /// The checkpoint as bytes. `path` only labels errors.
@@ -50,45 +43,44 @@ pub fn checkpoint_bytes(
     check("action_low", action_scale.low.len(), ad)?;
     check("action_high", action_scale.high.len(), ad)?;
 
-    let mut tensors = vec![];
-    push_mlp(&mut tensors, "actor", actor);
-    if let Some([c1, c2]) = learner.critics() {
-        push_mlp(&mut tensors, "critic1", c1);
-        push_mlp(&mut tensors, "critic2", c2);
-    }
-    tensors.push(("obs_mean".into(), vec![od], le_bytes(&normalizer.mean)));
-    tensors.push(("obs_std".into(), vec![od], le_bytes(&normalizer.std)));
-    tensors.push(("action_low".into(), vec![ad], le_bytes(&action_scale.low)));
-    tensors.push(("action_high".into(), vec![ad], le_bytes(&action_scale.high)));
-
-    let names = |dims: &[crate::dataset::Dim]| {
-        serde_json::to_string(&dims.iter().map(|d| d.name.as_str()).collect::<Vec<_>>()).unwrap_or_default()
+    let weights = ActorWeights {
+        layers: layers(actor),
+        obs_mean: normalizer.mean.clone(),
+        obs_std: normalizer.std.clone(),
+        action_low: action_scale.low.clone(),
+        action_high: action_scale.high.clone(),
     };
-    let metadata: HashMap<String, String> = [
-        ("format", FORMAT.to_string()),
-        ("activation", "relu".into()),
-        ("output", "tanh".into()),
-        ("observation_layout", spec.observation_layout.clone()),
-        ("observation_names", names(&spec.observations)),
-        ("action_names", names(&spec.actions)),
-        ("algo", learner.algo().into()),
-        ("seed", learner.seed().to_string()),
-        ("config", learner.config_json()),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
-
-    let views = tensors
-        .iter()
-        .map(|(name, shape, data)| Ok((name.as_str(), TensorView::new(Dtype::F32, shape.clone(), data)?)))
-        .collect::<std::result::Result<Vec<_>, safetensors::SafeTensorError>>()
-        .map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
-    safetensors::serialize(views, Some(metadata)).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))
+    let names = |dims: &[crate::dataset::Dim]| dims.iter().map(|d| d.name.clone()).collect();
+    let config = learner.config_json();
+    let meta = CheckpointMeta {
+        observation_layout: spec.observation_layout.clone(),
+        observation_names: names(&spec.observations),
+        action_names: names(&spec.actions),
+        algo: learner.algo().into(),
+        seed: learner.seed(),
+        config: serde_json::from_str(&config).map_err(|e| Error::invalid(path, "__metadata__.config", format!("not JSON: {e}")))?,
+    };
+    // The critics ride along (the policy loader ignores them).
+    let critics: Vec<(String, Vec<usize>, &[f32])> = learner
+        .critics()
+        .into_iter()
+        .flat_map(|[c1, c2]| [("critic1", c1), ("critic2", c2)])
+        .flat_map(|(prefix, m)| {
+            (0..m.layers()).flat_map(move |i| {
+                let (w, b) = m.layer_ranges(i);
+                [
+                    (format!("{prefix}.{i}.weight"), vec![m.sizes[i + 1], m.sizes[i]], &m.params[w]),
+                    (format!("{prefix}.{i}.bias"), vec![m.sizes[i + 1]], &m.params[b]),
+                ]
+            })
+        })
+        .collect();
+    let extra: Vec<ExtraTensor> = critics.iter().map(|(name, shape, data)| ExtraTensor { name: name.as_str(), shape: shape.as_slice(), data }).collect();
+    checkpoint::to_bytes(path, &weights, &meta, &extra)
 }
 
-/// Saves the learner's actor (and critics) with the normaliser, action bounds and dataset spec.
-/// Writes a sibling temporary file and renames it, so a crash never leaves half a checkpoint.
+/// Saves the learner's actor (and critics) with the normaliser, action bounds and dataset spec,
+/// atomically (`output::write_file`), so a crash never leaves half a checkpoint.
 pub fn save_checkpoint(
     path: &Path,
     learner: &dyn Learner,
@@ -96,10 +88,7 @@ pub fn save_checkpoint(
     action_scale: &ActionScale,
     spec: &DatasetSpec,
 ) -> Result<()> {
-    let bytes = checkpoint_bytes(path, learner, normalizer, action_scale, spec)?;
-    let tmp = path.with_extension("safetensors.tmp");
-    std::fs::write(&tmp, bytes).at(&tmp)?;
-    std::fs::rename(&tmp, path).at(path)
+    crate::output::write_file(path, &checkpoint_bytes(path, learner, normalizer, action_scale, spec)?)
 }
 
 #[cfg(test)]
@@ -107,7 +96,7 @@ mod tests {
     use super::*;
     use crate::dataset::Dim;
     use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
-    use safetensors::SafeTensors;
+    use safetensors::{Dtype, SafeTensors};
 
     fn spec(od: usize, ad: usize) -> DatasetSpec {
         DatasetSpec {

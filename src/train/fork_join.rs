@@ -73,7 +73,9 @@ impl Pair {
     }
 
     /// Runs `a` here and `b` on the worker (or `a` then `b`), and returns both results.
-    pub fn join<RA, RB: Send>(&self, a: impl FnOnce() -> RA, b: impl FnOnce() -> RB + Send) -> (RA, RB) {
+    /// `&mut self`: joins on one `Pair` can never overlap (not from two threads, not nested inside
+    /// `a` or `b`), which the worker's one job slot relies on; the borrow checker holds that.
+    pub fn join<RA, RB: Send>(&mut self, a: impl FnOnce() -> RA, b: impl FnOnce() -> RB + Send) -> (RA, RB) {
         let Some(w) = &self.worker else {
             let ra = a();
             return (ra, b());
@@ -184,7 +186,7 @@ mod tests {
     #[test]
     fn join_runs_both_sides_and_returns_their_results() {
         for threads in [1, 2] {
-            let pair = Pair::new(threads);
+            let mut pair = Pair::new(threads);
             let mut data = vec![0u64; 1000];
             for round in 0..200u64 {
                 let (lo, hi) = data.split_at_mut(500);
@@ -202,7 +204,7 @@ mod tests {
 
     #[test]
     fn a_panic_on_the_worker_reaches_the_caller() {
-        let pair = Pair::new(2);
+        let mut pair = Pair::new(2);
         let r = catch_unwind(AssertUnwindSafe(|| pair.join(|| 1, || -> i32 { panic!("boom") })));
         assert!(r.is_err());
         assert_eq!(pair.join(|| 3, || 4), (3, 4), "usable after a panic");

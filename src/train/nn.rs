@@ -207,7 +207,7 @@ impl Mlp {
     /// Parameter gradients of the whole batch on the two threads of `pair`: per layer, each
     /// side computes half of dW's output rows (each a full-batch sum, in the same order as
     /// one call would) and half of the batch rows of ∂loss/∂x. One join per layer.
-    pub fn backward_split(&self, tape: &mut Tape, d_out: &[f32], grads: &mut [f32], pair: &Pair) {
+    pub fn backward_split(&self, tape: &mut Tape, d_out: &[f32], grads: &mut [f32], pair: &mut Pair) {
         let (b, layers) = (tape.batch, self.layers());
         let Tape { acts, delta, delta2, .. } = tape;
         let nlast = self.out_dim();

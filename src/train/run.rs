@@ -8,7 +8,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::dataset::DatasetSpec;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::policy::checkpoint::{read_bytes, ActorCheckpoint};
 use crate::train::bc::{Bc, BcConfig};
 use crate::train::checkpoint::checkpoint_bytes;
@@ -16,9 +16,10 @@ use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
 use crate::train::nn::Mlp;
 use crate::train::{td3, Learner, ReplayBuffer};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 pub enum Algo {
     #[serde(rename = "td3bc")]
+    #[value(name = "td3bc", alias = "td3+bc")]
     Td3Bc,
     #[serde(rename = "td3")]
     Td3,
@@ -28,15 +29,6 @@ pub enum Algo {
 
 impl Algo {
     pub const ALL: [Algo; 3] = [Algo::Bc, Algo::Td3, Algo::Td3Bc];
-
-    pub fn parse(s: &str) -> Result<Algo> {
-        match s {
-            "td3bc" | "td3+bc" => Ok(Algo::Td3Bc),
-            "td3" => Ok(Algo::Td3),
-            "bc" => Ok(Algo::Bc),
-            _ => Err(Error::Other(format!("unknown algorithm {s:?}; choose td3bc, td3 or bc"))),
-        }
-    }
 
     pub fn name(self) -> &'static str {
         match self {

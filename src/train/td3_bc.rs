@@ -211,7 +211,7 @@ impl Td3Bc {
     /// one Adam step per critic. Each critic runs on its own side of the pair.
     fn critic_step(&mut self, batch: &Batch, noise: &[f32], m: &mut Metrics, apply: bool) {
         let (od, ad, b) = (self.obs_dim, self.act_dim, self.cfg.batch_size);
-        let (bf, discount, pair, w) = (b as f32, self.cfg.discount, &self.pair, &mut self.w);
+        let (bf, discount, pair, w) = (b as f32, self.cfg.discount, &mut self.pair, &mut self.w);
 
         // 1. Critic target (no gradients): smoothed target action, twin-min, masked bootstrap.
         w.actor_target.input_mut().copy_from_slice(&batch.next_obs);
@@ -256,7 +256,7 @@ impl Td3Bc {
     /// takes half of the batch's rows.
     fn actor_grads(&mut self, batch: &Batch, m: &mut Metrics) {
         let (od, ad, b) = (self.obs_dim, self.act_dim, self.cfg.batch_size);
-        let (bf, alpha, pair, w) = (b as f32, self.cfg.alpha, &self.pair, &mut self.w);
+        let (bf, alpha, pair, w) = (b as f32, self.cfg.alpha, &mut self.pair, &mut self.w);
         let (actor, critic, half) = (&self.actor, &self.critic1, b / 2);
         w.actor.input_mut().copy_from_slice(&batch.obs);
         {
