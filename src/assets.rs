@@ -147,11 +147,12 @@ pub fn fetch(dir: &Path) -> Result<Vec<String>> {
                 .arg(tmp)
                 .arg(&url)
                 .status()
-                .map_err(|e| Error::Other(format!("cannot run curl to fetch {url}: {e}")))?;
+                .map_err(|e| Error::Download { url: url.clone(), reason: format!("cannot run curl: {e}") })?;
             if !status.success() {
-                return Err(Error::Other(format!(
-                    "could not download {url} (no network access?). Copy the asset directory from a machine that has it and pass --assets DIR"
-                )));
+                return Err(Error::Download {
+                    url: url.clone(),
+                    reason: "no network access? Copy the asset directory from a machine that has it and pass --assets DIR".into(),
+                });
             }
             let got = sha256_file(tmp)?;
             if got != f.sha256 {

@@ -59,6 +59,23 @@ pub enum Error {
     )]
     SpecMismatch { path: PathBuf, other: PathBuf, fields: Vec<String> },
 
+    #[error("unknown observation layout {name:?}; known layouts: apex49, roadrunner38, roadrunner-clock44")]
+    UnknownLayout { name: String },
+
+    #[error("could not download {url}: {reason}")]
+    Download { url: String, reason: String },
+
+    #[error("{path}: JSON: {source}")]
+    Json { path: PathBuf, source: serde_json::Error },
+
+    /// A helper thread of a parallel read or write died; what it was doing names the file.
+    #[error("{path}: the {what} thread panicked")]
+    WorkerPanicked { path: PathBuf, what: &'static str },
+
+    /// An input with nothing in it to work on.
+    #[error("{path}: {what}")]
+    NoData { path: PathBuf, what: String },
+
     #[error("{0}")]
     Other(String),
 }
@@ -69,6 +86,9 @@ impl Error {
     }
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
         Error::Io { path: path.as_ref().to_path_buf(), source }
+    }
+    pub fn json(path: impl AsRef<Path>, source: serde_json::Error) -> Self {
+        Error::Json { path: path.as_ref().to_path_buf(), source }
     }
     pub fn hdf5(path: impl AsRef<Path>, source: hdf5::Error) -> Self {
         Error::Hdf5 { path: path.as_ref().to_path_buf(), source }

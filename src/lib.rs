@@ -1,5 +1,8 @@
 //! cassette: offline-RL datasets for the Cassie biped.
-//! Data flow: recipe → collect (sim + policy + reward) → dataset → convert/merge → train → report.
+//! Data flow: recipe → collect (sim + policy + reward, through `rollout`) → dataset →
+//! convert/merge → train (scored by `evaluate`) → sanity (train and validate runs, verdicts).
+//! Low in the graph, used by all: `error`, `output` (how every output is written), `record`,
+//! `progress`, `plot`.
 pub mod assets;
 pub mod output;
 pub mod plot;

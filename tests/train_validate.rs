@@ -71,6 +71,36 @@ fn train_refuses_to_overwrite_a_run_without_force() {
     assert_eq!(std::fs::read(run.join("metrics.parquet")).unwrap(), b"keep me");
 }
 
+#[test]
+fn train_force_replaces_the_run_folder_and_refuses_a_foreign_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let train = |out: &Path, force: bool| {
+        let mut args = vec!["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "10", "--threads", "1", "--out", out.to_str().unwrap(), "--quiet"];
+        if force {
+            args.push("--force");
+        }
+        cassette(&args)
+    };
+    let o = train(&run, false);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::write(run.join("notes.txt"), b"from an older run").unwrap();
+    let o = train(&run, true);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(run.join("train.json").exists() && run.join("policy.safetensors").exists());
+    assert!(!run.join("notes.txt").exists(), "--force replaces the folder's contents");
+    let names: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(names, ["run"], "no temporary or old copy left beside it");
+    // A non-empty folder that is not a run is never deleted, even with --force.
+    let other = tmp.path().join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("keep.txt"), b"mine").unwrap();
+    let o = train(&other, true);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("refusing"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(other.join("keep.txt")).unwrap(), b"mine");
+}
+
 /// Copies `src` into `dst`, passing every episode through `edit`.
 fn rewrite(src: &Path, dst: &Path, edit: impl Fn(&mut cassette::dataset::Episode)) {
     let ds = Dataset::open(src).unwrap();

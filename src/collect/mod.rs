@@ -150,7 +150,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     reporter.start(todo.len());
 
     let next = AtomicUsize::new(0);
-    let results: Mutex<(usize, usize, usize, Vec<u64>)> = Mutex::new((0, 0, 0, Vec::new()));
+    let results: Mutex<Tally> = Mutex::new(Tally::default());
     let first_error: Mutex<Option<Error>> = Mutex::new(None);
     let workers = opts.workers.max(1).min(todo.len().max(1));
     std::thread::scope(|scope| {
@@ -190,14 +190,14 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
                                 let fell = ep.terminals.last().copied().unwrap_or(false);
                                 writer.write_episode(&ep)?;
                                 let mut r = results.lock().unwrap();
-                                r.0 += 1;
-                                r.1 += ep.len();
-                                r.2 += fell as usize;
+                                r.episodes += 1;
+                                r.steps += ep.len();
+                                r.fallen += fell as usize;
                                 drop(r);
                                 reporter.episode_done(plan.episode_id, ep.len());
                             }
                             Outcome::Diverged { .. } => {
-                                results.lock().unwrap().3.push(plan.episode_id);
+                                results.lock().unwrap().diverged.push(plan.episode_id);
                                 reporter.episode_done(plan.episode_id, 0);
                             }
                         }
@@ -212,7 +212,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     if let Some(e) = first_error.into_inner().unwrap() {
         return Err(e);
     }
-    let (collected_episodes, collected_steps, fallen_episodes, mut diverged) = results.into_inner().unwrap();
+    let Tally { episodes: collected_episodes, steps: collected_steps, fallen: fallen_episodes, mut diverged } = results.into_inner().unwrap();
     diverged.sort_unstable();
 
     let on_disk = writer.episodes_on_disk()?;
@@ -238,6 +238,16 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
         sim_steps_per_second: sim_steps / seconds.max(1e-9),
         hardware_log: hw.map(|_| log_stats.into_inner().unwrap()),
     })
+}
+
+/// What the workers of one `collect` run wrote.
+#[derive(Default)]
+struct Tally {
+    episodes: usize,
+    steps: usize,
+    fallen: usize,
+    /// Episodes whose physics diverged (not written).
+    diverged: Vec<u64>,
 }
 
 fn manifest_meta(opts: &CollectOptions, expert: &Expert, planned: usize, diverged: &[u64]) -> Result<ManifestMeta> {

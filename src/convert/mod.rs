@@ -159,7 +159,7 @@ pub fn partial_dir(out: &Path) -> PathBuf {
 
 pub fn convert(opts: &ConvertOptions, reporter: &dyn Reporter) -> Result<ConvertSummary> {
     if opts.logs.is_empty() {
-        return Err(Error::Other("no log files given".into()));
+        return Err(Error::NoData { path: opts.recipe_path.clone(), what: "no log files given to convert".into() });
     }
     let out = &opts.out;
     let resume = opts.mode == WriteMode::Resume;
@@ -243,9 +243,9 @@ fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<Co
         let (hash, result) = std::thread::scope(|s| {
             let h = s.spawn(|| crate::assets::sha256_file(path));
             let res = convert_file(path, r, &lp, &mut estimator, &seg, opts.skip_bad);
-            (h.join().unwrap_or_else(|_| Err(Error::Other("the hashing thread panicked".into()))), res)
+            (h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: path.to_path_buf(), what: "hashing" })), res)
         });
-        let (built, mut input, fcounts, bcounts, file_meta_episode) = result?;
+        let FileResult { built, mut input, steps: fcounts, episodes: bcounts, meta_episode: file_meta_episode } = result?;
         input.sha256 = hash?;
         file_bytes += fs::metadata(path).at(path)?.len();
         // Ids: the log's own episode number for a file that is one episode, else the next free ids.
@@ -301,7 +301,7 @@ fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<Co
     }
     summary.problems.truncate(crate::mcap::reader::MAX_PROBLEMS);
     if summary.episodes + summary.inputs.iter().map(|f| f.episodes.len()).sum::<usize>() == 0 {
-        return Err(Error::Other("the logs gave no episode (too short, all stale, or all fallen); nothing was written".into()));
+        return Err(Error::NoData { path: opts.out.clone(), what: "the logs gave no episode (too short, all stale, or all fallen); nothing was written".into() });
     }
     if let Some((tpath, _)) = &truth {
         let f = std::mem::take(&mut fid).finish(tpath, Some(&work.join("fidelity.png")))?;
@@ -333,7 +333,15 @@ fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<Co
     Ok(summary)
 }
 
-type FileResult = (Vec<episode::Built>, InputFile, steps::FileCounts, episode::BuildCounts, Option<u64>);
+/// One converted log: its episodes, its provenance entry, what was counted while reading and
+/// building, and the episode id its `cassette` metadata names (if any).
+struct FileResult {
+    built: Vec<episode::Built>,
+    input: InputFile,
+    steps: steps::FileCounts,
+    episodes: episode::BuildCounts,
+    meta_episode: Option<u64>,
+}
 
 fn convert_file(path: &Path, r: &ConvertRecipe, lp: &Loop, est: &mut Estimator, seg: &Segmenting, skip_bad: bool) -> Result<FileResult> {
     let probe = LogReader::open(path)?;
@@ -366,5 +374,5 @@ fn convert_file(path: &Path, r: &ConvertRecipe, lp: &Loop, est: &mut Estimator, 
         episodes: Vec::new(),
         pelvis: pelvis.into(),
     };
-    Ok((built, input, counts, b.counts.clone(), file_episode))
+    Ok(FileResult { built, input, steps: counts, episodes: b.counts.clone(), meta_episode: file_episode })
 }

@@ -142,7 +142,7 @@ impl ChunkPool {
 
 impl PoolInner {
     fn lost(&self) -> Error {
-        Error::Other(format!("{}: a deflate worker thread stopped", self.path.display()))
+        Error::WorkerPanicked { path: self.path.clone(), what: "deflate worker" }
     }
 
     /// Writes one compressed chunk with HDF5's direct chunk write.

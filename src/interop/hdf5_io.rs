@@ -54,7 +54,7 @@ pub fn write_array<T: H5Type + Copy>(group: &Group, name: &str, flat: &[T], widt
     match width {
         None => b.chunk(chunk).shape(n).create(name).map_err(h5)?.write(ArrayView1::from(flat)).map_err(h5),
         Some(w) => {
-            let view = ArrayView2::from_shape((n, w), flat).map_err(|e| Error::Other(e.to_string()))?;
+            let view = ArrayView2::from_shape((n, w), flat).map_err(|e| Error::invalid(path, name, format!("{} values are not rows of {w}: {e}", flat.len())))?;
             b.chunk((chunk, w)).shape((n, w)).create(name).map_err(h5)?.write(view).map_err(h5)
         }
     }

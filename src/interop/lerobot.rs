@@ -166,8 +166,8 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         "next.reward": { "min": [r.min], "max": [r.max], "mean": [r.mean], "std": [r.std], "count": [n] },
     });
     for (name, v) in [("info.json", &info), ("stats.json", &stats)] {
-        let text = serde_json::to_string_pretty(v).map_err(|e| Error::Other(e.to_string()))?;
         let p = root.join("meta").join(name);
+        let text = serde_json::to_string_pretty(v).map_err(|e| Error::json(&p, e))?;
         std::fs::create_dir_all(root.join("meta")).map_err(|e| Error::io(&p, e))?;
         write_file(&p, text.as_bytes())?;
     }

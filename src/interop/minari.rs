@@ -113,7 +113,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         META_VERSION: SCHEMA_VERSION,
         META_SPEC: serde_json::to_string(spec).map_err(|e| Error::invalid(&data, META_SPEC, e.to_string()))?,
     });
-    let text = serde_json::to_string_pretty(&metadata).map_err(|e| Error::Other(e.to_string()))?;
+    let text = serde_json::to_string_pretty(&metadata).map_err(|e| Error::json(data.join(METADATA_FILE), e))?;
     write_file(&data.join(METADATA_FILE), text.as_bytes())?;
     let out = stage.commit()?;
     Ok(ExportSummary { format: Format::Minari, bytes: super::disk_bytes(&out), out, episodes, transitions: steps })

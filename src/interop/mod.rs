@@ -70,7 +70,7 @@ impl FromStr for Format {
             "minari" => Ok(Format::Minari),
             "rllib" => Ok(Format::Rllib),
             "lerobot" => Ok(Format::Lerobot),
-            _ => Err(Error::Other(format!("unknown format {s:?}; use d4rl, minari, rllib or lerobot"))),
+            _ => Err(Error::invalid("--format", "value", format!("is {s:?}; use d4rl, minari, rllib or lerobot"))),
         }
     }
 }
@@ -363,7 +363,7 @@ pub(crate) fn write_imported(
         }
         drop(tx);
         for h in handles {
-            let res = h.join().unwrap_or_else(|_| Err(Error::Other("an import writer thread panicked".into())));
+            let res = h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: out.to_path_buf(), what: "import writer" }));
             if let Err(e) = res {
                 first_err.get_or_insert(e);
             }

@@ -53,7 +53,7 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
     let spec = &ds.manifest.spec;
     let stage = Staged::begin(out, opts.force, is_parquet_dir)?;
     let schema = schema(spec);
-    let spec_json = serde_json::to_string(spec).map_err(|e| Error::Other(e.to_string()))?;
+    let spec_json = serde_json::to_string(spec).map_err(|e| Error::json(out, e))?;
     let kv = vec![KeyValue::new(META_SCHEMA_VERSION.into(), SCHEMA_VERSION.to_string()), KeyValue::new(META_SPEC.into(), spec_json)];
     let dir = stage.tmp().to_path_buf();
     let mut w = RotatingWriter::new(schema.clone(), opts.rows_per_file, kv, move |i| dir.join(format!("part-{i:05}.parquet")));

@@ -144,6 +144,76 @@ struct Vm<'a> {
 
 type R<T> = Result<T, String>;
 
+/// The pickle opcodes `step` reads, by their names in CPython's `pickletools` (protocols 0-5).
+mod op {
+    pub const PROTO: u8 = 0x80;
+    pub const FRAME: u8 = 0x95;
+    pub const STOP: u8 = b'.';
+    pub const MARK: u8 = b'(';
+    pub const POP: u8 = b'0';
+    pub const POP_MARK: u8 = b'1';
+    pub const DUP: u8 = b'2';
+    pub const NONE: u8 = b'N';
+    pub const NEWTRUE: u8 = 0x88;
+    pub const NEWFALSE: u8 = 0x89;
+    pub const INT: u8 = b'I';
+    pub const BININT: u8 = b'J';
+    pub const BININT1: u8 = b'K';
+    pub const BININT2: u8 = b'M';
+    pub const LONG: u8 = b'L';
+    pub const LONG1: u8 = 0x8a;
+    pub const LONG4: u8 = 0x8b;
+    pub const FLOAT: u8 = b'F';
+    pub const BINFLOAT: u8 = b'G';
+    pub const STRING: u8 = b'S';
+    pub const BINSTRING: u8 = b'T';
+    pub const SHORT_BINSTRING: u8 = b'U';
+    pub const UNICODE: u8 = b'V';
+    pub const BINUNICODE: u8 = b'X';
+    pub const SHORT_BINUNICODE: u8 = 0x8c;
+    pub const BINUNICODE8: u8 = 0x8d;
+    pub const BINBYTES: u8 = b'B';
+    pub const SHORT_BINBYTES: u8 = b'C';
+    pub const BINBYTES8: u8 = 0x8e;
+    pub const BYTEARRAY8: u8 = 0x96;
+    pub const EMPTY_TUPLE: u8 = b')';
+    pub const TUPLE: u8 = b't';
+    pub const TUPLE1: u8 = 0x85;
+    pub const TUPLE3: u8 = 0x87;
+    pub const EMPTY_LIST: u8 = b']';
+    pub const LIST: u8 = b'l';
+    pub const APPEND: u8 = b'a';
+    pub const APPENDS: u8 = b'e';
+    pub const EMPTY_DICT: u8 = b'}';
+    pub const DICT: u8 = b'd';
+    pub const SETITEM: u8 = b's';
+    pub const SETITEMS: u8 = b'u';
+    pub const EMPTY_SET: u8 = 0x8f;
+    pub const ADDITEMS: u8 = 0x90;
+    pub const FROZENSET: u8 = 0x91;
+    pub const GLOBAL: u8 = b'c';
+    pub const STACK_GLOBAL: u8 = 0x93;
+    pub const REDUCE: u8 = b'R';
+    pub const INST: u8 = b'i';
+    pub const OBJ: u8 = b'o';
+    pub const NEWOBJ: u8 = 0x81;
+    pub const NEWOBJ_EX: u8 = 0x92;
+    pub const BUILD: u8 = b'b';
+    pub const PERSID: u8 = b'P';
+    pub const BINPERSID: u8 = b'Q';
+    pub const PUT: u8 = b'p';
+    pub const BINPUT: u8 = b'q';
+    pub const LONG_BINPUT: u8 = b'r';
+    pub const MEMOIZE: u8 = 0x94;
+    pub const GET: u8 = b'g';
+    pub const BINGET: u8 = b'h';
+    pub const LONG_BINGET: u8 = b'j';
+    pub const EXT1: u8 = 0x82;
+    pub const EXT4: u8 = 0x84;
+    pub const NEXT_BUFFER: u8 = 0x97;
+    pub const READONLY_BUFFER: u8 = 0x98;
+}
+
 impl<'a> Vm<'a> {
     fn run(&mut self) -> Result<Id, PickleError> {
         loop {
@@ -273,60 +343,60 @@ impl<'a> Vm<'a> {
     fn step(&mut self) -> R<Option<Id>> {
         let op = self.u8()?;
         match op {
-            0x80 => {
+            op::PROTO => {
                 let p = self.u8()?;
                 if p > 5 {
                     return Err(format!("unsupported pickle protocol {p}"));
                 }
             }
-            0x95 => {
+            op::FRAME => {
                 // FRAME: only a read-ahead hint; check it is plausible and go on.
                 let n = self.len_u64()?;
                 if n > self.data.len() - self.pos {
                     return Err(format!("frame of {n} bytes runs past the end"));
                 }
             }
-            b'.' => return self.pop().map(Some),
-            b'(' => self.marks.push(std::mem::take(&mut self.stack)),
-            b'0' => {
+            op::STOP => return self.pop().map(Some),
+            op::MARK => self.marks.push(std::mem::take(&mut self.stack)),
+            op::POP => {
                 if self.stack.pop().is_none() {
                     self.pop_mark()?;
                 }
             }
-            b'1' => {
+            op::POP_MARK => {
                 self.pop_mark()?;
             }
-            b'2' => {
+            op::DUP => {
                 let t = self.top()?;
                 self.stack.push(t);
             }
-            b'N' => self.push_leaf(Value::None),
-            0x88 => self.push_leaf(Value::Bool(true)),
-            0x89 => self.push_leaf(Value::Bool(false)),
-            b'J' => {
+            op::NONE => self.push_leaf(Value::None),
+            op::NEWTRUE => self.push_leaf(Value::Bool(true)),
+            op::NEWFALSE => self.push_leaf(Value::Bool(false)),
+            op::BININT => {
                 let b = self.le::<4>()?;
                 self.push_leaf(Value::Int(i32::from_le_bytes(b) as i64));
             }
-            b'K' => {
+            op::BININT1 => {
                 let b = self.u8()?;
                 self.push_leaf(Value::Int(b as i64));
             }
-            b'M' => {
+            op::BININT2 => {
                 let b = self.le::<2>()?;
                 self.push_leaf(Value::Int(u16::from_le_bytes(b) as i64));
             }
-            0x8a => {
+            op::LONG1 => {
                 let n = self.u8()? as usize;
                 let b = self.take(n)?;
                 self.int(b);
             }
-            0x8b => {
+            op::LONG4 => {
                 let n = i32::from_le_bytes(self.le()?);
                 let n = usize::try_from(n).map_err(|_| "LONG4 with a negative length".to_string())?;
                 let b = self.take(n)?;
                 self.int(b);
             }
-            b'I' => {
+            op::INT => {
                 let v = match self.line()? {
                     "00" => Value::Bool(false),
                     "01" => Value::Bool(true),
@@ -334,20 +404,20 @@ impl<'a> Vm<'a> {
                 };
                 self.push_leaf(v);
             }
-            b'L' => {
+            op::LONG => {
                 let s = self.line()?;
                 let t = s.trim().trim_end_matches('L');
                 self.push_leaf(Value::Int(t.parse().map_err(|_| format!("LONG {s:?} is not a 64-bit integer"))?));
             }
-            b'F' => {
+            op::FLOAT => {
                 let s = self.line()?;
                 self.push_leaf(Value::Float(s.trim().parse().map_err(|_| format!("bad FLOAT {s:?}"))?));
             }
-            b'G' => {
+            op::BINFLOAT => {
                 let b = self.le::<8>()?;
                 self.push_leaf(Value::Float(f64::from_be_bytes(b)));
             }
-            b'X' | 0x8c | 0x8d => {
+            op::BINUNICODE | op::SHORT_BINUNICODE | op::BINUNICODE8 => {
                 let n = match op {
                     b'X' => self.len_u32()?,
                     0x8c => self.u8()? as usize,
@@ -356,14 +426,14 @@ impl<'a> Vm<'a> {
                 let s = Self::utf8(self.take(n)?)?;
                 self.push_leaf(Value::Str(s));
             }
-            b'T' | b'U' => {
+            op::BINSTRING | op::SHORT_BINSTRING => {
                 // BINSTRING / SHORT_BINSTRING (Python 2 str): text if it is UTF-8, else bytes.
                 let n = if op == b'T' { self.len_u32()? } else { self.u8()? as usize };
                 let b = self.take(n)?;
                 let v = std::str::from_utf8(b).map(|s| Value::Str(s.to_string())).unwrap_or_else(|_| Value::Bytes(b.to_vec()));
                 self.push_leaf(v);
             }
-            b'B' | b'C' | 0x8e | 0x96 => {
+            op::BINBYTES | op::SHORT_BINBYTES | op::BINBYTES8 | op::BYTEARRAY8 => {
                 let n = match op {
                     b'B' => self.len_u32()?,
                     b'C' => self.u8()? as usize,
@@ -372,12 +442,12 @@ impl<'a> Vm<'a> {
                 let b = self.take(n)?.to_vec();
                 self.push_leaf(Value::Bytes(b));
             }
-            b')' => self.push(Node::Tuple(Vec::new())),
-            b't' => {
+            op::EMPTY_TUPLE => self.push(Node::Tuple(Vec::new())),
+            op::TUPLE => {
                 let items = self.pop_mark()?;
                 self.push(Node::Tuple(items));
             }
-            0x85..=0x87 => {
+            op::TUPLE1..=op::TUPLE3 => {
                 let n = (op - 0x84) as usize;
                 if self.stack.len() < n {
                     return Err("stack underflow".into());
@@ -385,41 +455,41 @@ impl<'a> Vm<'a> {
                 let items = self.stack.split_off(self.stack.len() - n);
                 self.push(Node::Tuple(items));
             }
-            b']' => self.push(Node::List(Vec::new())),
-            b'l' => {
+            op::EMPTY_LIST => self.push(Node::List(Vec::new())),
+            op::LIST => {
                 let items = self.pop_mark()?;
                 self.push(Node::List(items));
             }
-            b'a' => {
+            op::APPEND => {
                 let v = self.pop()?;
                 let t = self.top()?;
                 self.append(t, vec![v]);
             }
-            b'e' => {
+            op::APPENDS => {
                 let items = self.pop_mark()?;
                 let t = self.top()?;
                 self.append(t, items);
             }
-            b'}' => self.push(Node::Dict(Vec::new())),
-            b'd' => {
+            op::EMPTY_DICT => self.push(Node::Dict(Vec::new())),
+            op::DICT => {
                 let items = self.pop_mark()?;
                 let pairs = Self::pairs(items)?;
                 self.push(Node::Dict(pairs));
             }
-            b's' => {
+            op::SETITEM => {
                 let v = self.pop()?;
                 let k = self.pop()?;
                 let t = self.top()?;
                 self.set_items(t, vec![(k, v)]);
             }
-            b'u' => {
+            op::SETITEMS => {
                 let items = self.pop_mark()?;
                 let pairs = Self::pairs(items)?;
                 let t = self.top()?;
                 self.set_items(t, pairs);
             }
-            0x8f => self.push(Node::Set(Vec::new())),
-            0x90 => {
+            op::EMPTY_SET => self.push(Node::Set(Vec::new())),
+            op::ADDITEMS => {
                 let items = self.pop_mark()?;
                 let t = self.top()?;
                 match &mut self.arena[t] {
@@ -427,28 +497,28 @@ impl<'a> Vm<'a> {
                     _ => return Err("ADDITEMS on something that is not a set".into()),
                 }
             }
-            0x91 => {
+            op::FROZENSET => {
                 let items = self.pop_mark()?;
                 self.push(Node::Set(items));
             }
-            b'c' => {
+            op::GLOBAL => {
                 let module = self.line()?.to_string();
                 let name = self.line()?.to_string();
                 self.push_leaf(Value::Global { module, name });
             }
-            0x93 => {
+            op::STACK_GLOBAL => {
                 let name = self.pop()?;
                 let module = self.pop()?;
                 let name = self.string_arg(name, "STACK_GLOBAL name")?;
                 let module = self.string_arg(module, "STACK_GLOBAL module")?;
                 self.push_leaf(Value::Global { module, name });
             }
-            b'R' => {
+            op::REDUCE => {
                 let args = self.pop()?;
                 let func = self.pop()?;
                 self.reduce(func, args);
             }
-            b'i' => {
+            op::INST => {
                 let module = self.line()?.to_string();
                 let name = self.line()?.to_string();
                 let args = self.pop_mark()?;
@@ -456,7 +526,7 @@ impl<'a> Vm<'a> {
                 let args = self.node(Node::Tuple(args));
                 self.reduce(func, args);
             }
-            b'o' => {
+            op::OBJ => {
                 let mut items = self.pop_mark()?;
                 if items.is_empty() {
                     return Err("OBJ without a class".into());
@@ -465,33 +535,33 @@ impl<'a> Vm<'a> {
                 let args = self.node(Node::Tuple(items));
                 self.reduce(func, args);
             }
-            0x81 => {
+            op::NEWOBJ => {
                 let args = self.pop()?;
                 let cls = self.pop()?;
                 let kwargs = self.node(Node::Dict(Vec::new()));
                 self.push(Node::NewObj(cls, args, kwargs));
             }
-            0x92 => {
+            op::NEWOBJ_EX => {
                 let kwargs = self.pop()?;
                 let args = self.pop()?;
                 let cls = self.pop()?;
                 self.push(Node::NewObj(cls, args, kwargs));
             }
-            b'b' => {
+            op::BUILD => {
                 let state = self.pop()?;
                 let t = self.top()?;
                 self.wrap(t, |inner| Node::Build(inner, state));
             }
-            b'P' => {
+            op::PERSID => {
                 let pid = self.line()?.to_string();
                 let pid = self.node(Node::Leaf(Value::Str(pid)));
                 self.push(Node::Persistent(pid));
             }
-            b'Q' => {
+            op::BINPERSID => {
                 let pid = self.pop()?;
                 self.push(Node::Persistent(pid));
             }
-            b'p' | b'q' | b'r' | 0x94 => {
+            op::PUT | op::BINPUT | op::LONG_BINPUT | op::MEMOIZE => {
                 let key = match op {
                     b'p' => self.line()?.trim().parse::<u64>().map_err(|_| "bad PUT index".to_string())?,
                     b'q' => self.u8()? as u64,
@@ -501,7 +571,7 @@ impl<'a> Vm<'a> {
                 let t = self.top()?;
                 self.memo.insert(key, t);
             }
-            b'g' | b'h' | b'j' => {
+            op::GET | op::BINGET | op::LONG_BINGET => {
                 let key = match op {
                     b'g' => self.line()?.trim().parse::<u64>().map_err(|_| "bad GET index".to_string())?,
                     b'h' => self.u8()? as u64,
@@ -510,9 +580,9 @@ impl<'a> Vm<'a> {
                 let id = *self.memo.get(&key).ok_or_else(|| format!("memo key {key} was never stored"))?;
                 self.stack.push(id);
             }
-            b'S' | b'V' => return Err("text STRING/UNICODE opcodes (protocol 0) are not supported".into()),
-            0x82..=0x84 => return Err("extension registry codes (EXT1/2/4) are not supported".into()),
-            0x97 | 0x98 => return Err("out-of-band buffers (protocol 5) are not supported".into()),
+            op::STRING | op::UNICODE => return Err("text STRING/UNICODE opcodes (protocol 0) are not supported".into()),
+            op::EXT1..=op::EXT4 => return Err("extension registry codes (EXT1/2/4) are not supported".into()),
+            op::NEXT_BUFFER | op::READONLY_BUFFER => return Err("out-of-band buffers (protocol 5) are not supported".into()),
             _ => return Err(format!("unknown opcode 0x{op:02x}")),
         }
         Ok(None)

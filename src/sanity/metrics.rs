@@ -59,7 +59,7 @@ pub fn write_metrics(path: &Path, runs: &[(&str, &[MetricsRow])]) -> Result<()> 
         cols.push(Arc::new(Float64Array::from_iter(all.iter().map(|(_, r)| values(r)[c]))));
     }
     let parquet_err = |source| Error::Parquet { path: path.to_path_buf(), source };
-    let batch = RecordBatch::try_new(schema.clone(), cols).map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
+    let batch = RecordBatch::try_new(schema.clone(), cols).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
     let mut buf = Vec::new();
     let mut w = ArrowWriter::try_new(&mut buf, schema, None).map_err(parquet_err)?;
     w.write(&batch).map_err(parquet_err)?;

@@ -169,7 +169,7 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
         curve_error: curve_error.or(loaded.no_eval_reason.map(|r| format!("not evaluated: {r}"))),
         seconds: started.elapsed().as_secs_f64(),
     };
-    let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::Other(e.to_string()))?;
+    let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::json(out.join("train.json"), e))?;
     crate::output::write_file(&dir.join("train.json"), &json)?;
     stage.commit()?;
     Ok(summary)

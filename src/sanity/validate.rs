@@ -169,50 +169,8 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
         }
     };
     drop(kept);
-    let mut evaluators = vec![];
-    if let Some(t) = &targets {
-        let first = Evaluator::new(assets_dir, t.clone(), opts.seed)?;
-        report.random_returns = first.random_returns.clone();
-        evaluators.push(first);
-    }
-    let evaluators = Mutex::new(evaluators);
-
-    // Longest jobs first so the two workers finish together.
-    let jobs = Mutex::new(vec![Algo::Bc, Algo::Td3, Algo::Td3Bc]);
-    // Each run with the per-command detail of its last simulator evaluation.
-    let results: Mutex<Vec<Result<(RunResult, Option<EvalResult>)>>> = Mutex::new(vec![]);
-    std::thread::scope(|s| {
-        for _ in 0..opts.workers.clamp(1, 3) {
-            s.spawn(|| {
-                let mut ev = match (evaluators.lock().unwrap().pop(), &targets) {
-                    (Some(ev), _) => Some(ev),
-                    (None, Some(t)) => match Evaluator::with_random_returns(assets_dir, t.clone(), report.random_returns.clone()) {
-                        Ok(ev) => Some(ev),
-                        Err(e) => return results.lock().unwrap().push(Err(e)),
-                    },
-                    (None, None) => None,
-                };
-                loop {
-                    let Some(algo) = jobs.lock().unwrap().pop() else { break };
-                    let ro = RunOptions { algo, steps: opts.steps, eval_every: opts.eval_every, log_every: 100, seed: opts.seed, threads: 1 };
-                    let mut offline = heldout.as_ref();
-                    let scorer: Option<&mut dyn Scorer> = match (ev.as_mut(), offline.as_mut()) {
-                        (Some(e), _) => Some(e),
-                        (None, Some(h)) => Some(h),
-                        (None, None) => None,
-                    };
-                    let r = run::run(&buffer, &spec, scorer, &ro, reporter);
-                    let last = ev.as_mut().and_then(|e| e.last.take());
-                    results.lock().unwrap().push(r.map(|r| {
-                        let last = last.filter(|_| r.final_score.is_some());
-                        (r, last)
-                    }));
-                }
-            });
-        }
-    });
-    let mut runs = results.into_inner().unwrap().into_iter().collect::<Result<Vec<_>>>()?;
-    runs.sort_by_key(|(r, _)| Algo::ALL.iter().position(|a| *a == r.algo));
+    let (runs, random_returns) = train_all(&buffer, &spec, targets.as_ref(), heldout.as_ref(), assets_dir, opts, reporter)?;
+    report.random_returns = random_returns;
 
     for (r, _) in &runs {
         let name = format!("{}.safetensors", r.algo.name());
@@ -260,6 +218,67 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
         .max_by(|a, b| a.normalized_score.total_cmp(&b.normalized_score));
     report.commands = best.map(|e| e.commands.clone()).unwrap_or_default();
     finish(report, dir, started)
+}
+
+/// BC, TD3 and TD3+BC side by side on `opts.workers` threads, each scored in the simulator
+/// (`targets`) or on held-out actions; the runs in `Algo::ALL` order with the per-command detail
+/// of their last simulator evaluation, and R_random per command.
+fn train_all(
+    buffer: &ReplayBuffer,
+    spec: &crate::dataset::DatasetSpec,
+    targets: Option<&EvalTargets>,
+    heldout: Option<&HeldOut>,
+    assets_dir: &Path,
+    opts: &ValidateOptions,
+    reporter: &dyn TrainReporter,
+) -> Result<(Vec<(RunResult, Option<EvalResult>)>, Vec<f64>)> {
+    let mut random_returns = vec![];
+    let mut evaluators = vec![];
+    if let Some(t) = targets {
+        let first = Evaluator::new(assets_dir, t.clone(), opts.seed)?;
+        random_returns = first.random_returns.clone();
+        evaluators.push(first);
+    }
+    let evaluators = Mutex::new(evaluators);
+
+    // Longest jobs first so the two workers finish together.
+    let jobs = Mutex::new(vec![Algo::Bc, Algo::Td3, Algo::Td3Bc]);
+    // Each run with the per-command detail of its last simulator evaluation.
+    let results: Mutex<Vec<Result<(RunResult, Option<EvalResult>)>>> = Mutex::new(vec![]);
+    std::thread::scope(|s| {
+        for _ in 0..opts.workers.clamp(1, 3) {
+            s.spawn(|| {
+                let mut ev = match (evaluators.lock().unwrap().pop(), targets) {
+                    (Some(ev), _) => Some(ev),
+                    (None, Some(t)) => match Evaluator::with_random_returns(assets_dir, t.clone(), random_returns.clone()) {
+                        Ok(ev) => Some(ev),
+                        Err(e) => return results.lock().unwrap().push(Err(e)),
+                    },
+                    (None, None) => None,
+                };
+                loop {
+                    let Some(algo) = jobs.lock().unwrap().pop() else { break };
+                    let ro = RunOptions { algo, steps: opts.steps, eval_every: opts.eval_every, log_every: 100, seed: opts.seed, threads: 1 };
+                    let mut offline = heldout;
+                    let scorer: Option<&mut dyn Scorer> = match (ev.as_mut(), offline.as_mut()) {
+                        (Some(e), _) => Some(e),
+                        (None, Some(h)) => Some(h),
+                        (None, None) => None,
+                    };
+                    let r = run::run(buffer, spec, scorer, &ro, reporter);
+                    let last = ev.as_mut().and_then(|e| e.last.take());
+                    results.lock().unwrap().push(r.map(|r| {
+                        let last = last.filter(|_| r.final_score.is_some());
+                        (r, last)
+                    }));
+                }
+            });
+        }
+    });
+    let mut runs = results.into_inner().unwrap().into_iter().collect::<Result<Vec<_>>>()?;
+    runs.sort_by_key(|(r, _)| Algo::ALL.iter().position(|a| *a == r.algo));
+    Ok((runs, random_returns))
+
 }
 
 /// The verdict from the learners' scores (the data checks already passed). A NaN/inf loss in BC or
@@ -328,7 +347,7 @@ fn decide_offline(scores: &[AlgoReport], mut reasons: Vec<String>) -> (Verdict, 
 
 fn finish(mut report: ValidateReport, dir: &Path, started: std::time::Instant) -> Result<ValidateReport> {
     report.seconds = started.elapsed().as_secs_f64();
-    let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::Other(e.to_string()))?;
+    let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::json(&report.report, e))?;
     crate::output::write_file(&dir.join(REPORT_FILE), &json)?;
     Ok(report)
 }

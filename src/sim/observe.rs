@@ -48,9 +48,7 @@ impl Layout {
             "apex49" => Ok(Layout::Apex49),
             "roadrunner38" => Ok(Layout::Roadrunner38),
             "roadrunner-clock44" => Ok(Layout::RoadrunnerClock44),
-            _ => Err(Error::Other(format!(
-                "unknown observation layout {name:?}; known layouts: apex49, roadrunner38, roadrunner-clock44"
-            ))),
+            _ => Err(Error::UnknownLayout { name: name.to_string() }),
         }
     }
 

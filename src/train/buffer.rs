@@ -108,11 +108,7 @@ impl ReplayBuffer {
         act_dim: usize,
         episodes: impl IntoIterator<Item = &'a Episode>,
     ) -> Result<Self> {
-        let mut raw = Columns::new(obs_dim, act_dim);
-        for ep in episodes {
-            raw.push(ep)?;
-        }
-        raw.finish()
+        Self::fill(obs_dim, act_dim, episodes.into_iter().map(Ok))
     }
 
     /// Builds the buffer from a reader's iterator, holding one episode at a time besides the buffer.
@@ -121,9 +117,15 @@ impl ReplayBuffer {
         act_dim: usize,
         episodes: impl IntoIterator<Item = Result<Episode>>,
     ) -> Result<Self> {
+        Self::fill(obs_dim, act_dim, episodes)
+    }
+
+    /// The one way episodes enter a buffer (the Parquet loader in `load` appends decoded columns
+    /// to the same `Columns`).
+    fn fill<E: std::borrow::Borrow<Episode>>(obs_dim: usize, act_dim: usize, episodes: impl IntoIterator<Item = Result<E>>) -> Result<Self> {
         let mut raw = Columns::new(obs_dim, act_dim);
         for ep in episodes {
-            raw.push(&ep?)?;
+            raw.push(ep?.borrow())?;
         }
         raw.finish()
     }

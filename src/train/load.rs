@@ -24,7 +24,7 @@ impl ReplayBuffer {
         let chunk = parts.len().div_ceil(threads).max(1);
         let loaded: Vec<Result<Columns>> = std::thread::scope(|s| {
             let handles: Vec<_> = parts.chunks(chunk).map(|paths| s.spawn(move || read_parts(paths, spec))).collect();
-            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(Error::Other("a reader thread panicked".into())))).collect()
+            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: ds.dir.clone(), what: "part reader" }))).collect()
         });
         let mut loaded = loaded.into_iter();
         let mut all = loaded.next().unwrap_or_else(|| Ok(Columns::new(spec.obs_dim(), spec.act_dim())))?;
