@@ -237,6 +237,9 @@ pub struct InspectArgs {
     /// With --deep: write the command-coverage heat map (speed × turn) as a PNG.
     #[arg(long, requires = "deep")]
     pub heatmap: Option<PathBuf>,
+    /// Replace an existing --heatmap PNG.
+    #[arg(long, requires = "heatmap")]
+    pub force: bool,
 }
 
 #[derive(Debug, Args)]

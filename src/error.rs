@@ -76,6 +76,11 @@ pub enum Error {
     #[error("{path}: {what}")]
     NoData { path: PathBuf, what: String },
 
+    /// A learner's input with nothing to learn from, found where no path is known; the caller that
+    /// knows the dataset turns it into `NoData` with [`Error::in_dataset`].
+    #[error("{what}; collect or import episodes first")]
+    NothingToTrain { what: &'static str },
+
     #[error("{0}")]
     Other(String),
 }
@@ -92,6 +97,13 @@ impl Error {
     }
     pub fn hdf5(path: impl AsRef<Path>, source: hdf5::Error) -> Self {
         Error::Hdf5 { path: path.as_ref().to_path_buf(), source }
+    }
+    /// Names the dataset folder in a `NothingToTrain`; other errors carry their own path already.
+    pub fn in_dataset(self, dir: impl AsRef<Path>) -> Self {
+        match self {
+            Error::NothingToTrain { what } => Error::NoData { path: dir.as_ref().to_path_buf(), what: what.into() },
+            e => e,
+        }
     }
 }
 

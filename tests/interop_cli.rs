@@ -30,6 +30,14 @@ fn export_import_split_and_deep_inspect_from_the_cli() {
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(r["deep"].is_object(), "{r}");
     assert_eq!(&std::fs::read(&png).unwrap()[..4], b"\x89PNG");
+    // An existing heat map is kept without --force and replaced with it.
+    std::fs::write(&png, b"mine").unwrap();
+    let again = cassette(&["inspect", &p(&ds), "--deep", "--heatmap", &p(&png)]);
+    assert!(!again.status.success() && stderr(&again).contains("--force"), "{}", stderr(&again));
+    assert_eq!(std::fs::read(&png).unwrap(), b"mine");
+    let o = cassette(&["inspect", &p(&ds), "--deep", "--heatmap", &p(&png), "--force"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(&std::fs::read(&png).unwrap()[..4], b"\x89PNG");
 
     let (a, b) = (tmp.path().join("train"), tmp.path().join("held"));
     let o = cassette(&["split", &p(&ds), "--train", "0.5", "--out", &format!("{},{}", p(&a), p(&b)), "--json"]);

@@ -4,6 +4,10 @@ use cassette::dataset::limits::{deep_inspect, write_coverage_png};
 use cassette::dataset::inspect;
 
 pub fn run(cli: &Cli, args: &InspectArgs) -> anyhow::Result<i32> {
+    // Checked before the deep pass, so a refusal costs nothing.
+    if let Some(png) = args.heatmap.as_ref().filter(|p| p.exists() && !args.force) {
+        return Err(cassette::Error::OutputExists { path: png.clone() }.into());
+    }
     let report = inspect(&args.dataset)?;
     let deep = if args.deep { Some(deep_inspect(&args.dataset)?) } else { None };
     if let (Some(d), Some(png)) = (&deep, &args.heatmap) {

@@ -31,7 +31,7 @@ impl HeldOut {
         // Only a single episode needs new (sliced) episodes; otherwise both sides borrow.
         let sliced: Vec<Episode>;
         let (train, held): (Vec<&Episode>, Vec<&Episode>) = match episodes {
-            [] => return Err(Error::Other("the dataset has no episodes".into())),
+            [] => return Err(Error::NothingToTrain { what: "the dataset has no episodes" }),
             [ep] => {
                 let cut = ep.len() - (ep.len() / HOLDOUT_EVERY).max(1);
                 sliced = vec![learner_rows(ep, 0, cut, obs_dim, act_dim), learner_rows(ep, cut, ep.len(), obs_dim, act_dim)];
@@ -131,6 +131,13 @@ mod tests {
                 ep
             })
             .collect()
+    }
+
+    #[test]
+    fn no_episodes_is_an_error_naming_the_dataset() {
+        let e = HeldOut::split(2, 1, &[]).unwrap_err().in_dataset("/data/ds");
+        assert!(matches!(e, Error::NoData { .. }), "{e}");
+        assert_eq!(e.to_string(), "/data/ds: the dataset has no episodes");
     }
 
     #[test]

@@ -158,13 +158,13 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
     let (buffer, targets, heldout) = match layout {
         Some(_) => {
             let buffer = match columns {
-                Some(c) => c.finish()?,
+                Some(c) => c.finish().map_err(|e| e.in_dataset(&dataset.dir))?,
                 None => ReplayBuffer::from_dataset(&dataset, 2)?,
             };
             (buffer, Some(EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)?), None)
         }
         None => {
-            let (buffer, heldout) = HeldOut::split(spec.obs_dim(), spec.act_dim(), &kept)?;
+            let (buffer, heldout) = HeldOut::split(spec.obs_dim(), spec.act_dim(), &kept).map_err(|e| e.in_dataset(&dataset.dir))?;
             (buffer, None, Some(heldout))
         }
     };

@@ -245,7 +245,7 @@ impl Columns {
     pub(crate) fn finish(mut self) -> Result<ReplayBuffer> {
         let n = self.reward.len();
         if n == 0 {
-            return Err(Error::Other("the dataset has no transitions; nothing to train on".into()));
+            return Err(Error::NothingToTrain { what: "the dataset has no transitions" });
         }
         let (od, ad) = (self.od, self.ad);
         // Statistics in f64: a million rows summed in f32 would lose digits.

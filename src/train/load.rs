@@ -31,7 +31,7 @@ impl ReplayBuffer {
         for c in loaded {
             all.append(c?);
         }
-        all.finish()
+        all.finish().map_err(|e| e.in_dataset(&ds.dir))
     }
 }
 
