@@ -50,7 +50,7 @@ fn rollout_steps_per_second(recipe: &Path) -> f64 {
     let (r, _) = Recipe::load(recipe).unwrap();
     let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
     let mut expert = collect::load_expert(&r, &assets()).unwrap();
-    let plans = collect::recipe_plans(&r, &expert.control, expert.phase_add, sim.timestep());
+    let plans = collect::recipe_plans(&r, &expert.control, expert.phase_add, sim.timestep(), recipe).unwrap();
     let layout = cassette::sim::observe::Layout::parse(&r.observation.layout).unwrap();
     let t = Instant::now();
     let mut steps = 0;

@@ -49,14 +49,15 @@ if [ ! -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] && [ -z "${CASSETTE_
   fi
 fi
 
-# 3. Python peers for interop tests (pyarrow, h5py, minari, mcap readers, mujoco for the reference loop).
+# 3. Python peers for interop tests (pyarrow, polars, DuckDB, h5py, minari, mcap readers, mujoco for the
+#    reference loop). Bump the stamp when the list changes, so existing venvs get the new peers.
 VENV="$DEPS/venv"
-STAMP="$VENV/.cassette-peers-v1"
+STAMP="$VENV/.cassette-peers-v2"
 if [ ! -f "$STAMP" ]; then
   say "creating the Python venv for interop tests"
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install --quiet --upgrade pip
-  "$VENV/bin/pip" install --quiet numpy pyarrow polars "mujoco==$MJ_VERSION" \
+  "$VENV/bin/pip" install --quiet numpy pyarrow polars duckdb "mujoco==$MJ_VERSION" \
     h5py minari pillow mcap mcap-ros2-support rosbags
   touch "$STAMP"
 fi

@@ -183,14 +183,14 @@ pub struct CollectArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Parallel workers (threads), each with its own simulator.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub workers: usize,
     /// Only the first N episodes of the grid.
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one)]
     pub max_episodes: Option<usize>,
     /// Run one slice I/N of the grid (0-based); the shards of one --out form one dataset.
-    #[arg(long)]
-    pub shard: Option<String>,
+    #[arg(long, value_parser = shard)]
+    pub shard: Option<(usize, usize)>,
     /// Continue an interrupted run in --out, keeping every finished episode.
     #[arg(long, conflicts_with = "force")]
     pub resume: bool,
@@ -230,4 +230,18 @@ pub enum AssetsAction {
     Fetch,
     /// Print the asset directory in use.
     Path,
+}
+
+/// A count that must be at least 1 (`--workers 0` or `--max-episodes 0` would do nothing).
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("{s:?} is not a whole number: {e}")),
+    }
+}
+
+/// `--shard I/N`, 0-based, `I < N`.
+fn shard(s: &str) -> Result<(usize, usize), String> {
+    cassette::collect::plan::parse_shard(s).ok_or_else(|| format!("{s:?}: expected I/N with 0 <= I < N, e.g. 0/4"))
 }

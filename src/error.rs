@@ -78,6 +78,44 @@ impl Error {
     pub fn hdf5(path: impl AsRef<Path>, source: hdf5::Error) -> Self {
         Error::Hdf5 { path: path.as_ref().to_path_buf(), source }
     }
+
+    /// A stable name for the kind of failure, for `--json` error objects (scripts branch on it).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Error::Io { .. } => "io",
+            Error::Invalid { .. } | Error::BadRow { .. } | Error::ColumnLength { .. } | Error::NonFinite { .. } => "invalid",
+            Error::Exists { .. } | Error::OutputExists { .. } => "exists",
+            Error::MissingAsset { .. } | Error::AssetHash { .. } => "asset",
+            Error::Sim(_) => "simulation",
+            Error::Parquet { .. } | Error::Arrow { .. } => "parquet",
+            Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
+            Error::Unsupported { .. } => "unsupported",
+            Error::Hdf5 { .. } => "hdf5",
+            Error::SpecMismatch { .. } => "spec_mismatch",
+            Error::Other(_) => "other",
+        }
+    }
+
+    /// The file or folder the error is about, when it names one.
+    pub fn path(&self) -> Option<&Path> {
+        match self {
+            Error::Io { path, .. }
+            | Error::Invalid { path, .. }
+            | Error::BadRow { path, .. }
+            | Error::Exists { path }
+            | Error::OutputExists { path }
+            | Error::AssetHash { path, .. }
+            | Error::Parquet { path, .. }
+            | Error::Arrow { path, .. }
+            | Error::Mcap { path, .. }
+            | Error::BadMessage { path, .. }
+            | Error::Unsupported { path, .. }
+            | Error::Hdf5 { path, .. }
+            | Error::SpecMismatch { path, .. } => Some(path),
+            Error::MissingAsset { dir, .. } => Some(dir),
+            Error::ColumnLength { .. } | Error::NonFinite { .. } | Error::Sim(_) | Error::Other(_) => None,
+        }
+    }
 }
 
 /// `.at(path)` on io results, so call sites read `fs::read(p).at(p)?`.

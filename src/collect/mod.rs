@@ -100,14 +100,29 @@ pub fn dataset_spec(layout: Layout, control: &ControlSpec, sim_dt: f64) -> Datas
     }
 }
 
-/// The episode plans of a recipe, for the loaded expert.
-pub fn recipe_plans(recipe: &Recipe, control: &ControlSpec, phase_add: f64, sim_dt: f64) -> Vec<EpisodePlan> {
+/// The episode plans of a recipe, for the loaded expert. An episode longer than
+/// `plan::MAX_EPISODE_STEPS` policy steps (a tiny `phase_add` makes gait cycles long) is refused
+/// before anything is allocated for it; `path` names the recipe.
+pub fn recipe_plans(recipe: &Recipe, control: &ControlSpec, phase_add: f64, sim_dt: f64, path: &Path) -> Result<Vec<EpisodePlan>> {
     let timing = Timing {
         control_dt: sim_dt * control.sim_steps as f64,
         sim_dt,
         cycle_steps: control.cycle_steps(phase_add),
     };
-    plan::plans(recipe, timing)
+    let steps = plan::episode_steps(recipe, timing);
+    if steps > plan::MAX_EPISODE_STEPS {
+        return Err(Error::invalid(
+            path,
+            "episode.gait_cycles",
+            format!(
+                "{} gait cycles of {} policy steps (phase_add {phase_add}) make {steps} steps per episode; at most {}",
+                recipe.episode.gait_cycles,
+                timing.cycle_steps,
+                plan::MAX_EPISODE_STEPS
+            ),
+        ));
+    }
+    Ok(plan::plans(recipe, timing))
 }
 
 pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<CollectSummary> {
@@ -121,7 +136,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     drop(probe_sim);
     let probe = load_expert(recipe, &opts.assets)?;
     let spec = dataset_spec(layout, &probe.control, sim_dt);
-    let mut all = recipe_plans(recipe, &probe.control, probe.phase_add, sim_dt);
+    let mut all = recipe_plans(recipe, &probe.control, probe.phase_add, sim_dt, &opts.recipe_path)?;
     if let Some(k) = opts.max_episodes {
         all.truncate(k);
     }

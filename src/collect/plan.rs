@@ -31,11 +31,20 @@ pub struct Timing {
     pub cycle_steps: usize,
 }
 
+/// Most policy steps in one episode (about 100 minutes at 33 Hz): one episode is held in memory.
+pub const MAX_EPISODE_STEPS: usize = 200_000;
+
+/// Policy steps of every episode of `recipe` (saturating: absurd recipes give a huge number, not
+/// an overflow; `collect::recipe_plans` refuses those).
+pub fn episode_steps(recipe: &Recipe, timing: Timing) -> usize {
+    let warmup = (recipe.episode.warmup_seconds / timing.control_dt).round() as usize;
+    warmup.saturating_add(recipe.episode.gait_cycles.saturating_mul(timing.cycle_steps))
+}
+
 pub fn plans(recipe: &Recipe, timing: Timing) -> Vec<EpisodePlan> {
     let speeds = recipe.grid.speeds.expand();
     let turns = recipe.grid.turn_rates.expand();
-    let warmup = (recipe.episode.warmup_seconds / timing.control_dt).round() as usize;
-    let policy_steps = warmup + recipe.episode.gait_cycles * timing.cycle_steps;
+    let policy_steps = episode_steps(recipe, timing);
     let mut out = Vec::new();
     for &speed in &speeds {
         for &turn in &turns {

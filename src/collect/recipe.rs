@@ -110,6 +110,15 @@ impl Default for PushSpec {
 pub const MAX_SPEED: f64 = 3.0;
 pub const MAX_TURN_RATE: f64 = std::f64::consts::PI / 8.0 + 1e-9;
 
+/// Bounds on the sizes a recipe implies, checked before anything is allocated for them: valid but
+/// absurd numbers (`count = 1e9`, `gait_cycles = 1e12`) would otherwise abort on allocation.
+pub const MAX_GRID_VALUES: usize = 10_000;
+pub const MAX_EPISODES: usize = 1_000_000;
+pub const MAX_WARMUP_SECONDS: f64 = 600.0;
+pub const MAX_GAIT_CYCLES: usize = 10_000;
+/// Longest push (s) and latest push start (s): longer than any episode the bounds above allow.
+pub const MAX_PUSH_SECONDS: f64 = 3600.0;
+
 impl Recipe {
     /// Reads and validates a recipe file; the original text is kept for the manifest.
     pub fn load(path: &Path) -> Result<(Recipe, String)> {
@@ -129,6 +138,15 @@ impl Recipe {
 
     fn validate(&self, path: &Path) -> Result<()> {
         let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
+        for (field, v) in [("grid.speeds", &self.grid.speeds), ("grid.turn_rates", &self.grid.turn_rates)] {
+            let n = match v {
+                Values::List(l) => l.len(),
+                Values::Range { count, .. } => *count,
+            };
+            if n > MAX_GRID_VALUES {
+                return bad(field, format!("has {n} values; at most {MAX_GRID_VALUES} per axis"));
+            }
+        }
         let speeds = self.grid.speeds.expand();
         let turns = self.grid.turn_rates.expand();
         if speeds.is_empty() {
@@ -143,24 +161,38 @@ impl Recipe {
         if let Some(v) = turns.iter().find(|v| !(0.0..=MAX_TURN_RATE).contains(*v)) {
             return bad("grid.turn_rates", format!("{v} rad/s is outside 0..π/8 rad/s"));
         }
-        if self.grid.episodes_per_command == 0 {
+        let per = self.grid.episodes_per_command;
+        if per == 0 {
             return bad("grid.episodes_per_command", "must be at least 1".into());
         }
-        if !(self.episode.warmup_seconds >= 0.0 && self.episode.warmup_seconds.is_finite()) {
-            return bad("episode.warmup_seconds", "must be a non-negative number of seconds".into());
+        let episodes = speeds.len().saturating_mul(turns.len()).saturating_mul(per);
+        if episodes > MAX_EPISODES {
+            return bad(
+                "grid.episodes_per_command",
+                format!("{} speeds × {} turn rates × {per} = {episodes} episodes; at most {MAX_EPISODES} per recipe", speeds.len(), turns.len()),
+            );
         }
-        if self.episode.gait_cycles == 0 {
-            return bad("episode.gait_cycles", "must be at least 1".into());
+        let warmup = self.episode.warmup_seconds;
+        if !(0.0..=MAX_WARMUP_SECONDS).contains(&warmup) {
+            return bad("episode.warmup_seconds", format!("{warmup} must be a number of seconds in 0..{MAX_WARMUP_SECONDS}"));
+        }
+        if !(1..=MAX_GAIT_CYCLES).contains(&self.episode.gait_cycles) {
+            return bad("episode.gait_cycles", format!("{} must be in 1..{MAX_GAIT_CYCLES}", self.episode.gait_cycles));
         }
         let p = &self.push;
         if !(0.0..=1.0).contains(&p.probability) {
             return bad("push.probability", format!("{} is not a share in 0..1", p.probability));
         }
-        if p.force[0] < 0.0 || p.force[1] < p.force[0] {
-            return bad("push.force", format!("{:?} is not a range [low, high] of non-negative newtons", p.force));
+        // Every comparison with NaN is false, so NaN (and inf, past the maximum) is refused.
+        let range_ok = |r: [f64; 2], max: f64| r[0] >= 0.0 && r[0] <= r[1] && r[1] <= max;
+        if !range_ok(p.force, 1e6) {
+            return bad("push.force", format!("{:?} is not a range [low, high] of newtons in 0..1e6", p.force));
         }
-        if p.duration < 0.0 || p.start[0] < 0.0 || p.start[1] < p.start[0] {
-            return bad("push", "duration must be ≥ 0 and start a range [low, high] of seconds ≥ 0".into());
+        if !(0.0..=MAX_PUSH_SECONDS).contains(&p.duration) {
+            return bad("push.duration", format!("{} must be a number of seconds in 0..{MAX_PUSH_SECONDS}", p.duration));
+        }
+        if !range_ok(p.start, MAX_PUSH_SECONDS) {
+            return bad("push.start", format!("{:?} is not a range [low, high] of seconds in 0..{MAX_PUSH_SECONDS}", p.start));
         }
         if let Some(a) = self.expert.phase_add {
             if !(a > 0.0 && a.is_finite()) {
@@ -225,6 +257,34 @@ gait_cycles = 5
         let text = format!("{GOOD}\n[hardware_log.drop_probability]\nimu = 2.0\n");
         let e = Recipe::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
         assert!(e.contains("hardware_log.drop_probability.imu"), "{e}");
+    }
+
+    #[test]
+    fn absurd_sizes_and_non_finite_numbers_name_the_key() {
+        let cases = [
+            ("count = 7", "count = 1000000000", "grid.speeds"),
+            ("gait_cycles = 5", "gait_cycles = 1000000000000", "episode.gait_cycles"),
+            ("warmup_seconds = 1.0", "warmup_seconds = 1e9", "episode.warmup_seconds"),
+            ("warmup_seconds = 1.0", "warmup_seconds = nan", "episode.warmup_seconds"),
+            ("turn_rates = [0.0]", "turn_rates = [0.0]\nepisodes_per_command = 9223372036854775807", "grid.episodes_per_command"),
+        ];
+        for (from, to, key) in cases {
+            let e = Recipe::parse(&GOOD.replace(from, to), Path::new("big.toml")).unwrap_err().to_string();
+            assert!(e.contains("big.toml") && e.contains(key), "{to}: {e}");
+        }
+        let push = |body: &str| format!("{GOOD}\n[push]\nprobability = 0.5\n{body}\n");
+        for (body, key) in [
+            ("force = [40.0, 90.0]\nduration = nan\nstart = [0.3, 0.6]", "push.duration"),
+            ("force = [40.0, 90.0]\nduration = inf\nstart = [0.3, 0.6]", "push.duration"),
+            ("force = [40.0, 90.0]\nduration = 0.2\nstart = [nan, 0.6]", "push.start"),
+            ("force = [40.0, 90.0]\nduration = 0.2\nstart = [0.3, inf]", "push.start"),
+            ("force = [40.0, nan]\nduration = 0.2\nstart = [0.3, 0.6]", "push.force"),
+            ("force = [40.0, inf]\nduration = 0.2\nstart = [0.3, 0.6]", "push.force"),
+        ] {
+            let e = Recipe::parse(&push(body), Path::new("p.toml")).unwrap_err().to_string();
+            assert!(e.contains(key), "{body}: {e}");
+        }
+        assert!(Recipe::parse(&push("force = [40.0, 90.0]\nduration = 0.2\nstart = [0.3, 0.6]"), Path::new("p.toml")).is_ok());
     }
 
     #[test]

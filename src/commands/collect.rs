@@ -1,6 +1,5 @@
 use crate::cli::{Cli, CollectArgs};
 use crate::commands::{print_json, progress::Bar};
-use anyhow::Context;
 use cassette::collect::{self, CollectOptions, recipe::Recipe};
 use cassette::dataset::writer::WriteMode;
 use cassette::hwlog::HardwareLogOptions;
@@ -10,10 +9,7 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
     if let Some(seed) = args.seed {
         recipe.seed = seed;
     }
-    let shard = match &args.shard {
-        Some(s) => Some(collect::plan::parse_shard(s).with_context(|| format!("--shard {s}: expected I/N with 0 <= I < N, e.g. 0/4"))?),
-        None => None,
-    };
+    let shard = args.shard;
     let mode = if args.force { WriteMode::Force } else if args.resume { WriteMode::Resume } else { WriteMode::New };
     let hardware_log = args
         .hardware_log

@@ -2,22 +2,43 @@ use crate::cli::{Cli, LogInfoArgs};
 use crate::commands::print_json;
 use cassette::mcap::reader::LogReader;
 
+/// Prints every file's topics; a file that cannot be opened, is truncated or has unreadable
+/// chunks is reported and the run goes on with the next, then ends with the first such error
+/// (exit 1), as the README promises.
 pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
+    let mut first_bad: Option<cassette::Error> = None;
+    let mut bad = 0usize;
     for path in &args.logs {
-        let info = LogReader::open(path)?.info()?;
+        let info = match LogReader::open(path).and_then(|r| r.info()) {
+            Ok(info) => info,
+            Err(e) => {
+                bad += 1;
+                eprintln!("error: {e}");
+                first_bad.get_or_insert(e);
+                continue;
+            }
+        };
         if cli.json {
             print_json(&serde_json::json!({ "file": path, "info": info }))?;
-            continue;
+        } else {
+            let secs = info.end_ns.saturating_sub(info.start_ns) as f64 * 1e-9;
+            println!("{}: profile {:?}, {} messages over {:.3} s{}", path.display(), info.profile, info.messages, secs, if info.has_summary { "" } else { " (no summary: scanned)" });
+            for t in &info.topics {
+                let note = t.unsupported.as_deref().map(|u| format!("  [cannot decode: {u}]")).unwrap_or_default();
+                println!("  {:40} {:40} {:>8} {}/{}{note}", t.topic, t.message_type, t.messages, t.message_encoding, t.schema_encoding);
+            }
         }
-        let secs = info.end_ns.saturating_sub(info.start_ns) as f64 * 1e-9;
-        println!("{}: profile {:?}, {} messages over {:.3} s{}", path.display(), info.profile, info.messages, secs, if info.has_summary { "" } else { " (no summary: scanned)" });
-        for t in &info.topics {
-            let note = t.unsupported.as_deref().map(|u| format!("  [cannot decode: {u}]")).unwrap_or_default();
-            println!("  {:40} {:40} {:>8} {}/{}{note}", t.topic, t.message_type, t.messages, t.message_encoding, t.schema_encoding);
-        }
-        if let Some(why) = &info.truncated {
-            println!("  truncated: {why}");
+        if let Some(why) = info.damage() {
+            bad += 1;
+            if !cli.json {
+                println!("  damaged: {why}");
+            }
+            first_bad.get_or_insert(cassette::Error::Mcap { path: path.clone(), reason: why });
         }
     }
-    Ok(0)
+    match first_bad {
+        None => Ok(0),
+        Some(e) if bad == 1 => Err(e.into()),
+        Some(e) => Err(anyhow::Error::new(e).context(format!("{bad} of {} logs are unreadable, truncated or corrupt", args.logs.len()))),
+    }
 }

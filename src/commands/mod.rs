@@ -27,6 +27,18 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
     }
 }
 
+/// A flag value the command cannot use: exit code 2 (usage), like clap's own parse errors.
+#[derive(Debug)]
+pub struct Usage(pub String);
+
+impl std::fmt::Display for Usage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Usage {}
+
 /// Prints a serialisable value as one JSON line on stdout.
 pub fn print_json<T: serde::Serialize>(value: &T) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string(value)?);

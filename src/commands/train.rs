@@ -29,7 +29,7 @@ pub struct TrainArgs {
     pub seed: u64,
     /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1
     /// when several trainings share the cores.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = crate::cli::at_least_one)]
     pub threads: usize,
     /// Replace the contents of an existing --out folder.
     #[arg(long)]
@@ -49,7 +49,7 @@ pub struct ValidateArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Training runs side by side.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = crate::cli::at_least_one)]
     pub workers: usize,
     /// Report folder (default DATASET/validation): validate.json, curves.png, metrics.parquet, policies.
     #[arg(long)]

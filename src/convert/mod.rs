@@ -123,7 +123,8 @@ struct Loop {
 fn loop_settings(path: &Path, recipe: &ConvertRecipe, meta: Option<&BTreeMap<String, String>>) -> Result<Loop> {
     let get = |k: &str| meta.and_then(|m| m.get(k));
     let num = |k: &str| -> Result<Option<f64>> {
-        get(k).map(|v| v.parse::<f64>().map_err(|_| Error::invalid(path, format!("metadata cassette.{k}"), format!("{v:?} is not a number")))).transpose()
+        let bad = |v: &str| Error::invalid(path, format!("metadata cassette.{k}"), format!("{v:?} is not a finite number"));
+        get(k).map(|v| v.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| bad(v))).transpose()
     };
     let layout_name = recipe.observation_layout.clone().or_else(|| get("observation_layout").cloned()).ok_or_else(|| {
         Error::invalid(path, "observation_layout", "the log has no cassette metadata naming it; set observation_layout in the recipe")
@@ -141,6 +142,13 @@ fn loop_settings(path: &Path, recipe: &ConvertRecipe, meta: Option<&BTreeMap<Str
         .and_then(|n| n.get("estimator_lag_ms").and_then(serde_json::Value::as_f64))
         .map(|ms| ms / 1000.0);
     let state_lag = recipe.topics.state.as_ref().and_then(|s| s.lag_s).or(meta_lag).unwrap_or(0.0);
+    // The log's own metadata passes the bounds the recipe keys have.
+    if !(control_hz > 0.0 && control_hz <= recipe::MAX_CONTROL_HZ) {
+        return Err(Error::invalid(path, "control_hz", format!("is {control_hz}; must be in 0..{} Hz", recipe::MAX_CONTROL_HZ)));
+    }
+    if !(phase_period > 0.0 && phase_add >= 0.0 && (0.0..=10.0).contains(&state_lag)) {
+        return Err(Error::invalid(path, "metadata cassette", format!("phase_period {phase_period}, phase_add {phase_add} or estimator lag {state_lag} s is out of range")));
+    }
     Ok(Loop { layout, control, control_hz, phase_add, phase_period, state_lag })
 }
 

@@ -7,6 +7,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, IoContext, Result};
 
+/// Most samples a stream keeps (`resample.window`) and the highest control rate (Hz) a recipe may ask.
+pub const MAX_WINDOW: usize = 100_000;
+pub const MAX_CONTROL_HZ: f64 = 10_000.0;
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ConvertRecipe {
@@ -225,12 +229,23 @@ impl ConvertRecipe {
         if !matches!(self.resample.on_stale.as_str(), "hold" | "drop-episode" | "error") {
             return bad("resample.on_stale", format!("is {:?}; use \"hold\", \"drop-episode\" or \"error\"", self.resample.on_stale));
         }
-        if !(self.resample.max_gap_s > 0.0) {
-            return bad("resample.max_gap_s", "must be a positive number of seconds".into());
+        if !(self.resample.max_gap_s > 0.0 && self.resample.max_gap_s.is_finite()) {
+            return bad("resample.max_gap_s", format!("is {}; must be a positive number of seconds", self.resample.max_gap_s));
         }
-        if self.resample.window < 2 {
-            return bad("resample.window", "must be at least 2 samples".into());
+        // Each stream keeps `window` samples in memory, so the window is bounded.
+        if !(2..=MAX_WINDOW).contains(&self.resample.window) {
+            return bad("resample.window", format!("is {}; must be 2 to {MAX_WINDOW} samples", self.resample.window));
         }
+        // Comparisons with NaN are false, so these refuse NaN and infinities alike.
+        let finite = |field: &str, v: Option<f64>, lo: f64, hi: f64| match v {
+            Some(x) if !(lo..=hi).contains(&x) => bad(field, format!("is {x}; must be a number in {lo}..{hi}")),
+            _ => Ok(()),
+        };
+        finite("control_hz", self.control_hz, f64::MIN_POSITIVE, MAX_CONTROL_HZ)?;
+        finite("phase_add", self.phase_add, 0.0, 1e6)?;
+        finite("phase_period", self.phase_period, f64::MIN_POSITIVE, 1e6)?;
+        finite("segment.fall_height", Some(self.segment.fall_height), -1e3, 1e3)?;
+        finite("topics.state.lag_s", self.topics.state.as_ref().and_then(|s| s.lag_s), 0.0, 10.0)?;
         for b in &self.segment.by {
             if !matches!(b.as_str(), "file" | "command" | "fall") {
                 return bad("segment.by", format!("has {b:?}; use \"file\", \"command\" and/or \"fall\""));
@@ -246,9 +261,6 @@ impl ConvertRecipe {
         }
         if !matches!(self.estimate.pelvis.as_str(), "log" | "estimate") {
             return bad("estimate.pelvis", format!("is {:?}; use \"log\" or \"estimate\"", self.estimate.pelvis));
-        }
-        if let Some(hz) = self.control_hz.filter(|hz| !(*hz > 0.0)) {
-            return bad("control_hz", format!("is {hz}; must be positive"));
         }
         Ok(())
     }
@@ -275,5 +287,22 @@ mod tests {
         let bad = SHIPPED.replace("on_stale = \"hold\"", "on_stale = \"guess\"");
         let e = ConvertRecipe::parse(Path::new("x.toml"), &bad).unwrap_err().to_string();
         assert!(e.contains("resample.on_stale"), "{e}");
+    }
+
+    #[test]
+    fn non_finite_numbers_and_huge_windows_are_refused() {
+        for (extra, key) in [
+            ("control_hz = nan", "control_hz"),
+            ("control_hz = inf", "control_hz"),
+            ("phase_add = nan", "phase_add"),
+            ("phase_period = -inf", "phase_period"),
+        ] {
+            let text = format!("{extra}\n{SHIPPED}");
+            let e = ConvertRecipe::parse(Path::new("x.toml"), &text).unwrap_err().to_string();
+            assert!(e.contains(key), "{extra}: {e}");
+        }
+        let text = SHIPPED.replace("max_gap_s = 0.01", "max_gap_s = inf");
+        let e = ConvertRecipe::parse(Path::new("x.toml"), &text).unwrap_err().to_string();
+        assert!(e.contains("resample.max_gap_s"), "{e}");
     }
 }

@@ -4,10 +4,10 @@ use std::path::Path;
 use std::sync::Arc;
 
 use arrow::array::{
-    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, RecordBatch, StringArray,
-    StructArray, UInt32Array, UInt64Array,
+    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, GenericListArray, LargeListArray,
+    ListArray, RecordBatch, StringArray, StructArray, UInt32Array, UInt64Array,
 };
-use arrow::datatypes::{DataType, Field, Fields, SchemaRef};
+use arrow::datatypes::{DataType, Field, Fields, Schema, SchemaRef};
 
 use super::record::{DatasetSpec, Episode, Source};
 use super::schema::{LIST_ITEM, col};
@@ -101,6 +101,70 @@ pub(crate) fn encode(spec: &DatasetSpec, schema: &SchemaRef, ep: &Episode, path:
         columns.push(vector(Float64Array::from(q.clone()), d));
     }
     RecordBatch::try_new(schema.clone(), columns).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })
+}
+
+/// `batch` with those columns of `expected` that it holds, in `expected`'s order and exact types.
+/// What other writers vary and `schema::schema_mismatch` accepts is undone here (list child
+/// names, variable lists, string encodings, nullable flags); nulls and wrong list lengths are
+/// refused, naming the column.
+pub(crate) fn conform(batch: &RecordBatch, expected: &Schema, path: &Path) -> Result<RecordBatch> {
+    let (mut fields, mut columns) = (Vec::new(), Vec::new());
+    for want in expected.fields() {
+        let Some(c) = batch.column_by_name(want.name()) else { continue };
+        columns.push(conform_array(c, want.data_type(), want.name(), path)?);
+        fields.push(want.clone());
+    }
+    RecordBatch::try_new(Arc::new(Schema::new(fields)), columns).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })
+}
+
+fn conform_array(a: &ArrayRef, want: &DataType, name: &str, path: &Path) -> Result<ArrayRef> {
+    if a.null_count() > 0 {
+        return Err(Error::invalid(path, name, format!("has {} null values; cassette's columns have none", a.null_count())));
+    }
+    match want {
+        DataType::FixedSizeList(item, n) => {
+            let values = list_values(a, *n as usize, name, path)?;
+            let values = conform_array(&values, item.data_type(), name, path)?;
+            Ok(Arc::new(FixedSizeListArray::new(item.clone(), *n, values, None)))
+        }
+        DataType::Struct(fields) => {
+            let s = a.as_any().downcast_ref::<StructArray>().ok_or_else(|| Error::invalid(path, name, format!("has type {}, expected a struct", a.data_type())))?;
+            let mut children = Vec::with_capacity(fields.len());
+            for f in fields {
+                let key = format!("{name}.{}", f.name());
+                let c = s.column_by_name(f.name()).ok_or_else(|| Error::invalid(path, &key, "field is missing"))?;
+                children.push(conform_array(c, f.data_type(), &key, path)?);
+            }
+            let s = StructArray::try_new(fields.clone(), children, None).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
+            Ok(Arc::new(s))
+        }
+        _ if a.data_type() == want => Ok(a.clone()),
+        _ => arrow::compute::cast(a, want).map_err(|source| Error::Arrow { path: path.to_path_buf(), source }),
+    }
+}
+
+/// The values of a list column whose every row must hold `n` of them, flat.
+fn list_values(a: &ArrayRef, n: usize, name: &str, path: &Path) -> Result<ArrayRef> {
+    let wrong = |row: usize, len: usize| Error::invalid(path, name, format!("row {row} has {len} values, the manifest spec says {n}"));
+    let rows = a.len();
+    if let Some(l) = a.as_any().downcast_ref::<FixedSizeListArray>() {
+        let w = l.value_length() as usize;
+        return if w == n { Ok(l.values().slice(0, rows * n)) } else { Err(wrong(0, w)) };
+    }
+    fn check<O: arrow::array::OffsetSizeTrait>(l: &GenericListArray<O>, n: usize, wrong: impl Fn(usize, usize) -> Error) -> Result<ArrayRef> {
+        let offsets = l.value_offsets();
+        if let Some((row, w)) = offsets.windows(2).enumerate().find(|(_, w)| (w[1] - w[0]).as_usize() != n) {
+            return Err(wrong(row, (w[1] - w[0]).as_usize()));
+        }
+        Ok(l.values().slice(offsets[0].as_usize(), l.len() * n))
+    }
+    if let Some(l) = a.as_any().downcast_ref::<ListArray>() {
+        return check(l, n, wrong);
+    }
+    if let Some(l) = a.as_any().downcast_ref::<LargeListArray>() {
+        return check(l, n, wrong);
+    }
+    Err(Error::invalid(path, name, format!("has type {}, expected a list of {n} values", a.data_type())))
 }
 
 /// One episode read back from a part, with its `step` column (which `Episode` does not carry).

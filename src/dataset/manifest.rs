@@ -92,14 +92,19 @@ impl Manifest {
     pub fn read(dir: &Path) -> Result<Manifest> {
         let path = Self::path(dir);
         let text = fs::read_to_string(&path).at(&path)?;
-        let value: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| Error::invalid(&path, "manifest", format!("is not valid JSON: {e}")))?;
+        Self::parse(&text, &path)
+    }
+
+    /// Parses manifest text; `path` names the file in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Manifest> {
+        let value: serde_json::Value = serde_json::from_str(text)
+            .map_err(|e| Error::invalid(path, "manifest", format!("is not valid JSON: {e}")))?;
         match value.get("schema_version").and_then(serde_json::Value::as_u64) {
             Some(v) if v == SCHEMA_VERSION as u64 => {}
             got => {
                 let got = got.map_or_else(|| "missing".to_string(), |v| v.to_string());
                 return Err(Error::invalid(
-                    &path,
+                    path,
                     "schema_version",
                     format!(
                         "is {got}, but this build of cassette ({}) reads schema_version {SCHEMA_VERSION}; \
@@ -109,7 +114,32 @@ impl Manifest {
                 ));
             }
         }
-        serde_json::from_value(value).map_err(|e| Error::invalid(&path, "manifest", e.to_string()))
+        let m: Manifest = serde_json::from_value(value).map_err(|e| Error::invalid(path, "manifest", e.to_string()))?;
+        m.check(path)?;
+        Ok(m)
+    }
+
+    /// What a manifest must hold for its readers to trust it: each episode once, and part files
+    /// inside the dataset's own `data/` folder (a manifest naming `../..` or an absolute path
+    /// would make readers take another dataset's files for this one's).
+    fn check(&self, path: &Path) -> Result<()> {
+        let mut seen = std::collections::BTreeSet::new();
+        for (i, e) in self.episodes.iter().enumerate() {
+            if !seen.insert(e.episode_id) {
+                return Err(Error::invalid(path, format!("episodes[{i}]"), format!("lists episode {} a second time; a dataset holds each episode once", e.episode_id)));
+            }
+            let p = Path::new(&e.part);
+            let inside = p.starts_with(super::reader::DATA_DIR)
+                && p.components().count() == 2
+                && p.components().all(|c| matches!(c, std::path::Component::Normal(_)));
+            if !inside {
+                return Err(Error::invalid(path, format!("episodes[{i}].part"), format!("{:?} is not a file in the dataset's data/ folder", e.part)));
+            }
+        }
+        if !(self.spec.control_hz > 0.0 && self.spec.control_hz.is_finite()) {
+            return Err(Error::invalid(path, "spec.control_hz", format!("is {}; must be a positive rate", self.spec.control_hz)));
+        }
+        Ok(())
     }
 
     /// Writes `dir/manifest.json` (pretty JSON) through a temp file and a rename.

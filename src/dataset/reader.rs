@@ -1,12 +1,13 @@
 //! Reading a dataset: the manifest, then the parts one at a time. Every part is checked against the
 //! manifest's spec before its rows are decoded, so a wrong or damaged file fails with its name.
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use super::batch::{PartEpisode, decode_into};
-use super::manifest::Manifest;
+use super::batch::{PartEpisode, conform, decode_into};
+use super::manifest::{MANIFEST_FILE, Manifest};
 use super::record::{DatasetSpec, Episode};
 use super::schema::{META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION, arrow_schema, schema_mismatch};
 use crate::error::{Error, IoContext, Result};
@@ -32,20 +33,64 @@ impl Dataset {
         list_parts(&self.dir)
     }
 
-    /// All episodes, part by part; only the current part is held in memory. A part that cannot be
-    /// read yields one `Err` and the iteration goes on with the next part.
+    /// All episodes, part by part; only the current part is held in memory. The parts must be
+    /// the ones the manifest lists and hold the episodes and rows it promises, so a missing,
+    /// empty, extra or swapped part is an error, never a smaller dataset. A part that cannot be
+    /// read (or breaks that promise) yields one `Err` and the iteration goes on with the next part.
     pub fn episodes(&self) -> impl Iterator<Item = Result<Episode>> + '_ {
-        let (parts, listing_error) = match self.parts() {
+        let (parts, listing_error) = match self.listed_parts() {
             Ok(p) => (p, None),
             Err(e) => (Vec::new(), Some(e)),
         };
-        listing_error.map(Err).into_iter().chain(parts.into_iter().flat_map(move |p| {
-            match read_part(&p, &self.manifest.spec) {
+        listing_error.map(Err).into_iter().chain(parts.into_iter().flat_map(move |(p, want)| {
+            let eps = read_part(&p, &self.manifest.spec).and_then(|eps| {
+                let got = eps.iter().map(|e| (e.episode_id, e.len() as u64)).collect();
+                check_listed(&p, got, want).map(|()| eps)
+            });
+            match eps {
                 Ok(eps) => eps.into_iter().map(Ok).collect::<Vec<_>>(),
                 Err(e) => vec![Err(e)],
             }
         }))
     }
+
+    /// The parts on disk, each with the (episode, rows) the manifest says it holds, after checking
+    /// that they are exactly the parts the manifest lists.
+    pub fn listed_parts(&self) -> Result<Vec<(PathBuf, Vec<(u64, u64)>)>> {
+        let mut listed: BTreeMap<PathBuf, Vec<(u64, u64)>> = BTreeMap::new();
+        for e in &self.manifest.episodes {
+            listed.entry(self.dir.join(&e.part)).or_default().push((e.episode_id, e.rows));
+        }
+        let on_disk = self.parts()?;
+        if let Some(extra) = on_disk.iter().find(|p| !listed.contains_key(*p)) {
+            return Err(Error::invalid(extra, "part", format!("is not listed in {MANIFEST_FILE} (left by another run?); move it away or re-create the dataset")));
+        }
+        let disk: BTreeSet<&PathBuf> = on_disk.iter().collect();
+        if let Some(missing) = listed.keys().find(|p| !disk.contains(p)) {
+            let (n, m) = (self.manifest.episodes.len(), listed.len());
+            return Err(Error::invalid(missing, "part", format!("is missing; {MANIFEST_FILE} lists {n} episodes in {m} parts")));
+        }
+        Ok(on_disk.into_iter().map(|p| {
+            let want = listed.remove(&p).unwrap_or_default();
+            (p, want)
+        }).collect())
+    }
+}
+
+/// Checks that a part holds the (episode, rows) the manifest lists for it, naming the first difference.
+pub(crate) fn check_listed(path: &Path, mut got: Vec<(u64, u64)>, mut want: Vec<(u64, u64)>) -> Result<()> {
+    got.sort_unstable();
+    want.sort_unstable();
+    if got == want {
+        return Ok(());
+    }
+    let reason = match got.iter().zip(&want).find(|(g, w)| g != w) {
+        Some((g, w)) if g.0 == w.0 => format!("episode {} has {} rows, {MANIFEST_FILE} says {}", g.0, g.1, w.1),
+        Some((g, w)) => format!("holds episode {} where {MANIFEST_FILE} lists episode {}", g.0, w.0),
+        None if got.len() < want.len() => format!("lacks episode {} that {MANIFEST_FILE} lists (the part holds {} of {})", want[got.len()].0, got.len(), want.len()),
+        None => format!("holds episode {} that {MANIFEST_FILE} does not list", got[want.len()].0),
+    };
+    Err(Error::invalid(path, "episodes", reason))
 }
 
 /// `dir/data/part-{episode_id:05}.parquet`.
@@ -124,10 +169,11 @@ pub(crate) fn spec_difference(a: &DatasetSpec, b: &DatasetSpec) -> Option<&'stat
 /// Reads a whole part (one or more episodes, rows of an episode contiguous) with its `step` column.
 pub(crate) fn read_part_steps(path: &Path, spec: &DatasetSpec) -> Result<Vec<PartEpisode>> {
     let reader = open_part(path, spec)?.build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
+    let expected = arrow_schema(spec);
     let mut out = Vec::new();
     for batch in reader {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
-        decode_into(spec, &batch, path, &mut out)?;
+        decode_into(spec, &conform(&batch, &expected, path)?, path, &mut out)?;
     }
     Ok(out)
 }

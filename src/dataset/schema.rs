@@ -77,20 +77,20 @@ pub fn arrow_schema(spec: &DatasetSpec) -> SchemaRef {
 }
 
 /// The first difference between a file's schema and the expected one, as (column, reason).
-/// Columns are matched by name so the message names the column that differs.
+/// Columns are matched by name so the message names the column that differs. What other
+/// writers (pyarrow, polars, DuckDB) vary is accepted: column order, nullable flags (nulls are
+/// refused when the values are read), the name of a list's child (`item`, `element`), variable
+/// lists for fixed-size ones (each row's length is checked when read) and string encodings.
 pub fn schema_mismatch(expected: &Schema, found: &Schema) -> Option<(String, String)> {
     for want in expected.fields() {
         let Ok(got) = found.field_with_name(want.name()) else {
             return Some((want.name().clone(), format!("column is missing (expected {})", want.data_type())));
         };
-        if got.data_type() != want.data_type() {
+        if !compatible(want.data_type(), got.data_type()) {
             return Some((
                 want.name().clone(),
                 format!("has type {}, the manifest spec says {}", got.data_type(), want.data_type()),
             ));
-        }
-        if got.is_nullable() != want.is_nullable() {
-            return Some((want.name().clone(), format!("nullable is {}, expected {}", got.is_nullable(), want.is_nullable())));
         }
     }
     for got in found.fields() {
@@ -98,11 +98,23 @@ pub fn schema_mismatch(expected: &Schema, found: &Schema) -> Option<(String, Str
             return Some((got.name().clone(), "column is not in the manifest spec".into()));
         }
     }
-    let order_ok = expected.fields().iter().zip(found.fields()).all(|(a, b)| a.name() == b.name());
-    if !order_ok {
-        return Some(("columns".into(), "columns are not in the schema order".into()));
-    }
     None
+}
+
+/// Whether values of type `got` can be read as `want` without loss (see `schema_mismatch`).
+pub fn compatible(want: &DataType, got: &DataType) -> bool {
+    use DataType::*;
+    match (want, got) {
+        (a, b) if a == b => true,
+        (FixedSizeList(w, n), FixedSizeList(g, m)) => n == m && compatible(w.data_type(), g.data_type()),
+        (FixedSizeList(w, _), List(g) | LargeList(g)) => compatible(w.data_type(), g.data_type()),
+        (Struct(w), Struct(g)) => {
+            w.len() == g.len() && w.iter().all(|f| g.find(f.name()).is_some_and(|(_, h)| compatible(f.data_type(), h.data_type())))
+        }
+        (Utf8, LargeUtf8 | Utf8View) => true,
+        (Utf8, Dictionary(_, v)) => matches!(**v, Utf8 | LargeUtf8 | Utf8View),
+        _ => false,
+    }
 }
 
 #[cfg(test)]
@@ -177,5 +189,19 @@ mod tests {
         assert_eq!(schema_mismatch(&a, &c).unwrap().0, "qpos");
         assert_eq!(schema_mismatch(&c, &a).unwrap().0, "qpos");
         assert!(schema_mismatch(&a, &a).is_none());
+    }
+
+    #[test]
+    fn other_writers_list_names_nullability_and_variable_lists_are_compatible() {
+        let want = vector_type(DataType::Float32, 3);
+        let element = DataType::FixedSizeList(Arc::new(Field::new("element", DataType::Float32, true)), 3);
+        let list = DataType::List(Arc::new(Field::new("element", DataType::Float32, true)));
+        assert!(compatible(&want, &element) && compatible(&want, &list));
+        assert!(!compatible(&want, &vector_type(DataType::Float32, 4)));
+        assert!(!compatible(&want, &DataType::List(Arc::new(Field::new("item", DataType::Float64, true)))));
+        assert!(compatible(&DataType::Utf8, &DataType::LargeUtf8) && !compatible(&DataType::Utf8, &DataType::Binary));
+        let spec = synthetic_spec(4, 2, false);
+        let shuffled: Vec<_> = arrow_schema(&spec).fields().iter().rev().map(|f| f.as_ref().clone().with_nullable(true)).collect();
+        assert!(schema_mismatch(&arrow_schema(&spec), &Schema::new(shuffled)).is_none());
     }
 }

@@ -403,11 +403,14 @@ fn check_part(path: &Path, spec: &DatasetSpec) -> Result<u64> {
     let builder = open_part(path, spec)?;
     let want = part_number(path)
         .ok_or_else(|| Error::invalid(path, "file name", "is not part-NNNNN.parquet"))?;
-    let mask = ProjectionMask::roots(builder.parquet_schema(), [0]);
+    let id_col = builder.schema().index_of(col::EPISODE_ID).map_err(|_| Error::invalid(path, col::EPISODE_ID, "column is missing"))?;
+    let mask = ProjectionMask::roots(builder.parquet_schema(), [id_col]);
     let reader = builder.with_projection(mask).build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
+    let expected = super::schema::arrow_schema(spec);
     let mut rows = 0;
     for batch in reader {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
+        let batch = super::batch::conform(&batch, &expected, path)?;
         let ids = batch.column(0).as_any().downcast_ref::<UInt64Array>().map(|a| a.values().to_vec()).unwrap_or_default();
         if let Some(&other) = ids.iter().find(|&&id| id != want) {
             return Err(Error::invalid(path, col::EPISODE_ID, format!("holds episode {other}, but the file name says {want}")));

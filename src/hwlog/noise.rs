@@ -161,8 +161,9 @@ impl NoiseModel {
     pub fn validate(&self, path: &Path) -> Result<()> {
         let bad = |field: &str, reason: String| Err(Error::invalid(path, format!("hardware_log.{field}"), reason));
         for (field, hz) in [("imu_hz", self.imu_hz), ("joint_states_hz", self.joint_states_hz), ("state_estimate_hz", self.state_estimate_hz)] {
-            if !(hz > 0.0 && hz.is_finite()) {
-                return bad(field, format!("{hz} Hz must be a positive rate"));
+            // Above the physics rate a sensor would only repeat samples; the bound keeps a log's size sane.
+            if !(hz > 0.0 && hz <= 10_000.0) {
+                return bad(field, format!("{hz} Hz must be a positive rate up to 10000 Hz"));
             }
         }
         let stds = [
@@ -182,14 +183,18 @@ impl NoiseModel {
         if let Some((field, v)) = stds.iter().find(|(_, v)| !(*v >= 0.0 && v.is_finite())) {
             return bad(field, format!("{v} must be a finite value ≥ 0"));
         }
+        // The lag is a buffer of physics steps and jitter delays messages: both must stay small.
+        if self.estimator_lag_ms > 1000.0 {
+            return bad("estimator_lag_ms", format!("{} ms is more than the 1000 ms limit", self.estimator_lag_ms));
+        }
         for (field, bits) in [("motor_encoder_bits", self.motor_encoder_bits), ("joint_encoder_bits", self.joint_encoder_bits)] {
             if !(1..=32).contains(&bits) {
                 return bad(field, format!("{bits} bits is outside 1..32"));
             }
         }
         for (topic, v) in self.jitter_ms.all() {
-            if !(v >= 0.0 && v.is_finite()) {
-                return bad(&format!("jitter_ms.{topic}"), format!("{v} ms must be ≥ 0"));
+            if !(0.0..=1000.0).contains(&v) {
+                return bad(&format!("jitter_ms.{topic}"), format!("{v} ms must be in 0..1000 ms"));
             }
         }
         for (topic, p) in self.drop_probability.all() {

@@ -179,14 +179,16 @@ impl D4rlReader {
         let (obs, act, rew, term) = (obs?, act?, rew?, term?);
         let (n, od) = h5::rows_width(&obs, "observations", file)?;
         let (na, ad) = h5::rows_width(&act, "actions", file)?;
-        for (key, rows) in [("actions", na), ("rewards", rew.shape()[0]), ("terminals", term.shape()[0])] {
-            if rows != n {
-                return Err(Error::invalid(file, key, format!("has {rows} rows, observations has {n}")));
-            }
-        }
         let opt_ds = |k: &str| h.link_exists(k).then(|| h.dataset(k).ok()).flatten();
         let tout = opt_ds("timeouts");
         let next = opt_ds("next_observations");
+        let tout_rows = tout.as_ref().map(|d| h5::rows_1d(d, "timeouts", file)).transpose()?;
+        let one_per_row = [("rewards", Some(h5::rows_1d(&rew, "rewards", file)?)), ("terminals", Some(h5::rows_1d(&term, "terminals", file)?)), ("timeouts", tout_rows)];
+        for (key, rows) in [("actions", Some(na))].into_iter().chain(one_per_row) {
+            if let Some(rows) = rows.filter(|&r| r != n) {
+                return Err(Error::invalid(file, key, format!("has {rows} rows, observations has {n}")));
+            }
+        }
         if let Some(d) = &next
             && d.shape() != obs.shape()
         {
@@ -252,14 +254,17 @@ impl D4rlReader {
 
     /// Reads episode `i` (of `spans`).
     pub fn episode(&self, i: usize) -> Result<Episode> {
-        let (s, f, od) = (self.spans[i], &self.file, self.spec.obs_dim());
-        let o = self.obs.rows(s.start, s.end, "observations", f)?;
+        let (s, f, od, ad) = (self.spans[i], &self.file, self.spec.obs_dim(), self.spec.act_dim());
+        let rows = s.end - s.start;
+        let widest = [od, ad, self.spec.qpos_dim.unwrap_or(0), self.spec.qvel_dim.unwrap_or(0)].into_iter().max().unwrap_or(0);
+        h5::check_episode_size(rows, widest, "observations", f)?;
+        let o = h5::expect_len(self.obs.rows(s.start, s.end, "observations", f)?, rows, od, "observations", f)?;
         let nx = match &self.next {
-            Some(d) => d.rows(s.start, s.end, "next_observations", f)?,
+            Some(d) => h5::expect_len(d.rows(s.start, s.end, "next_observations", f)?, rows, od, "next_observations", f)?,
             None => shifted(&o, od),
         };
-        let a = self.act.rows(s.start, s.end, "actions", f)?;
-        let r = self.rew.rows(s.start, s.end, "rewards", f)?;
+        let a = h5::expect_len(self.act.rows(s.start, s.end, "actions", f)?, rows, ad, "actions", f)?;
+        let r = h5::expect_len(self.rew.rows(s.start, s.end, "rewards", f)?, rows, 1, "rewards", f)?;
         let x = self.infos.read(s.start, s.end, &self.spec, f)?;
         Ok(infos::assemble(&self.spec, i as u64, self.source, o, nx, a, r, s.terminal, x))
     }

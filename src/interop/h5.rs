@@ -90,13 +90,52 @@ pub fn require(group: &Group, name: &str, path: &Path, what_is_required: &str) -
     group.dataset(name).map_err(|_| Error::invalid(path, name, "is not a dataset (a group?); cassette reads array (Box) data only"))
 }
 
+/// Most rows and most values per row cassette reads from a foreign dataset. A file can declare a
+/// huge shape in a few bytes (unwritten chunks read as zeros), so shapes are bounded before
+/// anything is allocated for them; real D4RL and Minari files are far below both.
+pub const MAX_ROWS: usize = 1 << 28;
+pub const MAX_WIDTH: usize = 1 << 16;
+/// Most values (rows × width) of one column of one episode held in memory at once (1 GiB of f32).
+pub const MAX_EPISODE_VALUES: usize = 1 << 28;
+
 /// `(rows, width)` of a 1-D or 2-D dataset; 1-D gives width 1, `(N, 1)` too.
 pub fn rows_width(ds: &Dataset, key: &str, path: &Path) -> Result<(usize, usize)> {
-    match ds.shape().as_slice() {
-        [n] => Ok((*n, 1)),
-        [n, w] => Ok((*n, *w)),
-        other => Err(Error::invalid(path, key, format!("has shape {other:?}; expected (N,) or (N, dim)"))),
+    let (n, w) = match ds.shape().as_slice() {
+        [n] => (*n, 1),
+        [n, w] => (*n, *w),
+        other => return Err(Error::invalid(path, key, format!("has shape {other:?}; expected (N,) or (N, dim)"))),
+    };
+    if n > MAX_ROWS {
+        return Err(Error::invalid(path, key, format!("has {n} rows; cassette reads at most {MAX_ROWS}")));
     }
+    if w == 0 || w > MAX_WIDTH {
+        return Err(Error::invalid(path, key, format!("has {w} values per row; cassette reads 1 to {MAX_WIDTH}")));
+    }
+    Ok((n, w))
+}
+
+/// Rows of a dataset holding one value per row: shape (N,) or (N, 1) (rewards, flags).
+pub fn rows_1d(ds: &Dataset, key: &str, path: &Path) -> Result<usize> {
+    match rows_width(ds, key, path)? {
+        (n, 1) => Ok(n),
+        (_, w) => Err(Error::invalid(path, key, format!("has {w} values per row; expected one (shape (N,) or (N, 1))"))),
+    }
+}
+
+/// Refuses to hold `rows × width` values of `key` at once beyond `MAX_EPISODE_VALUES`.
+pub fn check_episode_size(rows: usize, width: usize, key: &str, path: &Path) -> Result<()> {
+    match rows.checked_mul(width) {
+        Some(v) if v <= MAX_EPISODE_VALUES => Ok(()),
+        _ => Err(Error::invalid(path, key, format!("an episode of {rows} rows × {width} values exceeds the {MAX_EPISODE_VALUES}-value limit; split it (timeouts) first"))),
+    }
+}
+
+/// Checks that a read gave `rows × width` values (a dataset shorter or wider than its peers).
+pub fn expect_len<T>(v: Vec<T>, rows: usize, width: usize, key: &str, path: &Path) -> Result<Vec<T>> {
+    if v.len() == rows * width {
+        return Ok(v);
+    }
+    Err(Error::invalid(path, key, format!("gave {} values for {rows} rows × {width}; its shape does not match the other datasets", v.len())))
 }
 
 /// Rows `start..end` of a 1-D or 2-D dataset, flat. Numeric types convert (e.g. f64 rewards to f32).
@@ -110,12 +149,21 @@ pub fn read_rows<T: H5Type>(ds: &Dataset, start: usize, end: usize, key: &str, p
     Ok(v)
 }
 
-/// Flags stored as bool (h5py's enum), any integer or float (nonzero = true).
+/// Flags stored as bool (h5py's enum), any integer or float (nonzero = true). Read in blocks, so
+/// memory is one byte per row whatever the stored type.
 pub fn read_flags(ds: &Dataset, start: usize, end: usize, key: &str, path: &Path) -> Result<Vec<bool>> {
+    const BLOCK: usize = 1 << 20;
     let is_bool = matches!(ds.dtype().and_then(|t| t.to_descriptor()), Ok(TypeDescriptor::Boolean));
-    if is_bool {
-        read_rows::<bool>(ds, start, end, key, path)
-    } else {
-        Ok(read_rows::<f64>(ds, start, end, key, path)?.into_iter().map(|x| x != 0.0).collect())
+    let mut out = Vec::with_capacity(end.saturating_sub(start));
+    let mut a = start;
+    while a < end {
+        let b = (a + BLOCK).min(end);
+        if is_bool {
+            out.extend(read_rows::<bool>(ds, a, b, key, path)?);
+        } else {
+            out.extend(read_rows::<f64>(ds, a, b, key, path)?.into_iter().map(|x| x != 0.0));
+        }
+        a = b;
     }
+    expect_len(out, end.saturating_sub(start), 1, key, path)
 }

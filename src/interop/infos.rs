@@ -7,7 +7,7 @@ use std::path::Path;
 use hdf5::Group;
 
 use super::gz::ChunkPool;
-use super::h5::{Appender, Column, write_array};
+use super::h5::{Appender, Column, expect_len, write_array};
 use crate::dataset::record::{DatasetSpec, Episode, Source};
 use crate::error::{Error, Result};
 
@@ -195,8 +195,14 @@ impl InfoSet {
     /// Reads rows `start..end` of every info column present.
     pub fn read(&self, start: usize, end: usize, spec: &DatasetSpec, path: &Path) -> Result<Extras> {
         let key = |k: &str| format!("{}/{k}", self.prefix);
-        let f32s = |d: &Option<Column<f32>>, k: &str| d.as_ref().map(|d| d.rows(start, end, &key(k), path)).transpose();
-        let f64s = |d: &Option<Column<f64>>, k: &str| d.as_ref().map(|d| d.rows(start, end, &key(k), path)).transpose();
+        let rows = end.saturating_sub(start);
+        // Every column must give exactly its rows: a shorter or wider info dataset is named.
+        let f32s = |d: &Option<Column<f32>>, k: &str| {
+            d.as_ref().map(|d| expect_len(d.rows(start, end, &key(k), path)?, rows, 1, &key(k), path)).transpose()
+        };
+        let f64s = |d: &Option<Column<f64>>, k: &str, w: usize| {
+            d.as_ref().map(|d| expect_len(d.rows(start, end, &key(k), path)?, rows, w, &key(k), path)).transpose()
+        };
         let first = |d: &Option<Column<u64>>, k: &str| -> Result<Option<u64>> {
             Ok(d.as_ref().map(|d| d.rows(start, start + 1, &key(k), path)).transpose()?.and_then(|v| v.first().copied()))
         };
@@ -204,7 +210,10 @@ impl InfoSet {
             Some(cols) => Some(
                 cols.iter()
                     .zip(&spec.reward_terms)
-                    .map(|(d, n)| d.rows(start, end, &key(&format!("reward_terms/{n}")), path))
+                    .map(|(d, n)| {
+                        let k = key(&format!("reward_terms/{n}"));
+                        expect_len(d.rows(start, end, &k, path)?, rows, 1, &k, path)
+                    })
                     .collect::<Result<Vec<_>>>()?,
             ),
             None => None,
@@ -216,12 +225,16 @@ impl InfoSet {
                 Some(2) => Some(Source::Hardware),
                 _ => None,
             },
-            time: f64s(&self.time, "time")?,
+            time: f64s(&self.time, "time", 1)?,
             command_speed: f32s(&self.command_speed, "command_speed")?,
             command_turn_rate: f32s(&self.command_turn_rate, "command_turn_rate")?,
-            perturbed: self.perturbed.as_ref().map(|d| d.flags(start, end, &key("perturbed"), path)).transpose()?,
-            qpos: f64s(&self.qpos, "qpos")?,
-            qvel: f64s(&self.qvel, "qvel")?,
+            perturbed: self
+                .perturbed
+                .as_ref()
+                .map(|d| expect_len(d.flags(start, end, &key("perturbed"), path)?, rows, 1, &key("perturbed"), path))
+                .transpose()?,
+            qpos: f64s(&self.qpos, "qpos", spec.qpos_dim.unwrap_or(0))?,
+            qvel: f64s(&self.qvel, "qvel", spec.qvel_dim.unwrap_or(0))?,
             reward_terms,
         })
     }
@@ -233,7 +246,7 @@ pub(crate) fn q_dims(infos: Option<&Group>) -> (Option<usize>, Option<usize>) {
         let g = infos?;
         let d = g.dataset(k).ok()?;
         match d.shape().as_slice() {
-            [_, w] => Some(*w),
+            [_, w] if (1..=super::h5::MAX_WIDTH).contains(w) => Some(*w),
             _ => None,
         }
     };

@@ -201,21 +201,30 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
         let key = |k: &str| format!("{name}/{k}");
         let get = |k: &str| h5::require(&g, k, main, required).map_err(|_| Error::invalid(main, key(k), format!("is missing; {required}")));
         let (o_ds, a_ds, r_ds, te_ds, tr_ds) = (get("observations")?, get("actions")?, get("rewards")?, get("terminations")?, get("truncations")?);
-        let t = r_ds.shape().first().copied().unwrap_or(0);
+        let t = h5::rows_1d(&r_ds, &key("rewards"), main)?;
         let (no, w_o) = h5::rows_width(&o_ds, &key("observations"), main)?;
         if no != t + 1 || w_o != od || t == 0 {
             return Err(Error::invalid(main, key("observations"), format!("has {no} rows of {w_o}; expected T+1 = {} rows of {od} (T = rewards rows, at least 1)", t + 1)));
         }
-        let actions = h5::read_rows::<f32>(&a_ds, 0, t, &key("actions"), main)?;
-        if actions.len() != t * ad {
-            return Err(Error::invalid(main, key("actions"), format!("has {} values, expected {t} rows x {ad}", actions.len())));
+        for (k, d) in [("terminations", &te_ds), ("truncations", &tr_ds)] {
+            let rows = h5::rows_1d(d, &key(k), main)?;
+            if rows != t {
+                return Err(Error::invalid(main, key(k), format!("has {rows} rows; rewards has {t}")));
+            }
         }
+        let (na, w_a) = h5::rows_width(&a_ds, &key("actions"), main)?;
+        if na != t || w_a != ad {
+            return Err(Error::invalid(main, key("actions"), format!("has {na} rows of {w_a}; expected {t} rows of {ad}")));
+        }
+        let widest = [od, ad, spec.qpos_dim.unwrap_or(0), spec.qvel_dim.unwrap_or(0)].into_iter().max().unwrap_or(0);
+        h5::check_episode_size(t + 1, widest, &key("observations"), main)?;
+        let actions = h5::expect_len(h5::read_rows::<f32>(&a_ds, 0, t, &key("actions"), main)?, t, ad, &key("actions"), main)?;
         let infos_g = g.group("infos").ok();
         Ok(RawEpisode {
             index: *i,
-            observations: h5::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), main)?,
+            observations: h5::expect_len(h5::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), main)?, t + 1, od, &key("observations"), main)?,
             actions,
-            rewards: h5::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), main)?,
+            rewards: h5::expect_len(h5::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), main)?, t, 1, &key("rewards"), main)?,
             terminations: h5::read_flags(&te_ds, 0, t, &key("terminations"), main)?,
             truncations: h5::read_flags(&tr_ds, 0, t, &key("truncations"), main)?,
             extras: infos::InfoSet::open(infos_g.as_ref(), &key("infos"), &spec).read(0, t, &spec, main)?,

@@ -120,6 +120,9 @@ fn vector(path: &Path, b: &RecordBatch, name: &str) -> Result<(Vec<f32>, usize)>
         return Err(Error::invalid(path, name, format!("{why}; found {}", a.data_type())));
     };
     let w = list.value_length() as usize;
+    if w == 0 || w > super::h5::MAX_WIDTH {
+        return Err(Error::invalid(path, name, format!("has {w} values per row; cassette reads 1 to {}", super::h5::MAX_WIDTH)));
+    }
     let values = list.values().slice(list.offset() * w, list.len() * w);
     Ok((to_f32(path, name, &values)?, w))
 }

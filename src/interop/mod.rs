@@ -328,19 +328,20 @@ pub(crate) fn write_imported(
     let writers = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 4);
     let (mut n, mut rows) = (0u64, 0u64);
     let (tx, rx) = std::sync::mpsc::sync_channel::<Episode>(writers);
-    let rx = Mutex::new(rx);
+    // The first writer to fail drops the receiver, so the reader's next `send` fails instead of
+    // blocking forever on a full channel (a full disk used to hang the import here).
+    let rx = Mutex::new(Some(rx));
     std::thread::scope(|s| -> Result<()> {
         let (w, rx) = (&w, &rx);
         let handles: Vec<_> = (0..writers)
             .map(|_| {
                 s.spawn(move || -> Result<()> {
                     loop {
-                        let next = rx.lock().unwrap_or_else(|p| p.into_inner()).recv();
-                        match next {
-                            Ok(ep) => {
-                                w.write_episode(&ep)?;
-                            }
-                            Err(_) => return Ok(()),
+                        let next = rx.lock().unwrap_or_else(|p| p.into_inner()).as_ref().map(|r| r.recv());
+                        let Some(Ok(ep)) = next else { return Ok(()) };
+                        if let Err(e) = w.write_episode(&ep) {
+                            rx.lock().unwrap_or_else(|p| p.into_inner()).take();
+                            return Err(e);
                         }
                     }
                 })

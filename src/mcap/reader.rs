@@ -88,6 +88,19 @@ pub struct LogInfo {
     pub topics: Vec<TopicInfo>,
     /// For a scanned file that ended early: why.
     pub truncated: Option<String>,
+    /// For a scanned file: chunks that could not be read (bad CRC, bad compression) and were skipped.
+    pub bad_chunks: u64,
+}
+
+impl LogInfo {
+    /// Why the file is damaged (truncated, or chunks unreadable), if it is.
+    pub fn damage(&self) -> Option<String> {
+        match (&self.truncated, self.bad_chunks) {
+            (Some(why), _) => Some(why.clone()),
+            (None, 0) => None,
+            (None, n) => Some(format!("{n} chunk(s) could not be read (bad CRC or compression); the file is corrupt")),
+        }
+    }
 }
 
 /// What a pass over the messages read and skipped.
@@ -298,15 +311,15 @@ impl LogReader {
             messages: n,
             unsupported: decoder_for(ch).err().map(|e| describe(&e)),
         };
-        let (has_summary, messages, start_ns, end_ns, truncated);
+        let (has_summary, messages, start_ns, end_ns, truncated, bad_chunks);
         match self.summary.as_ref().and_then(|s| s.stats.as_ref().map(|st| (s, st))) {
             Some((_, st)) => {
                 for ch in self.channels.values() {
                     let n = st.channel_message_counts.get(&ch.id).copied().unwrap_or(0);
                     topics.insert((ch.topic.clone(), ch.id), topic_info(ch, n));
                 }
-                (has_summary, messages, start_ns, end_ns, truncated) =
-                    (true, st.message_count, st.message_start_time, st.message_end_time, None);
+                (has_summary, messages, start_ns, end_ns, truncated, bad_chunks) =
+                    (true, st.message_count, st.message_start_time, st.message_end_time, None, 0);
             }
             None => {
                 let mut scan = ReadOptions::new().skip_bad(true).open(&self.path)?;
@@ -321,8 +334,8 @@ impl LogReader {
                     topics.insert((ch.topic.clone(), ch.id), topic_info(ch, n));
                 }
                 let total: u64 = counts.values().sum();
-                (has_summary, messages, start_ns, end_ns, truncated) =
-                    (self.summary.is_some(), total, if total > 0 { lo } else { 0 }, hi, scan.stats.truncated.clone());
+                (has_summary, messages, start_ns, end_ns, truncated, bad_chunks) =
+                    (self.summary.is_some(), total, if total > 0 { lo } else { 0 }, hi, scan.stats.truncated.clone(), scan.stats.bad_chunks);
             }
         }
         Ok(LogInfo {
@@ -334,6 +347,7 @@ impl LogReader {
             end_ns,
             topics: topics.into_values().collect(),
             truncated,
+            bad_chunks,
         })
     }
 

@@ -131,7 +131,8 @@ impl ControlSpec {
     pub fn cycle_steps(&self, phase_add: f64) -> usize {
         match self.clock {
             // 0, add, 2·add, … up to the period, then 0 again.
-            ClockWrap::RestartAtZero => (self.phase_period / phase_add + 1e-9).floor() as usize + 1,
+            // Saturating: a tiny phase_add gives a huge count, which `collect` refuses, not 0.
+            ClockWrap::RestartAtZero => ((self.phase_period / phase_add + 1e-9).floor() as usize).saturating_add(1),
             ClockWrap::Modulo => (self.phase_period / phase_add).round().max(1.0) as usize,
         }
     }

@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use arrow::array::{Array, BooleanArray, FixedSizeListArray, Float32Array, RecordBatch, UInt64Array};
 use parquet::arrow::ProjectionMask;
 
-use crate::dataset::reader::open_part;
+use crate::dataset::batch::conform;
+use crate::dataset::reader::{check_listed, open_part};
+use crate::dataset::schema::arrow_schema;
 use crate::dataset::schema::col;
 use crate::dataset::{Dataset, DatasetSpec};
 use crate::error::{Error, Result};
@@ -19,7 +21,8 @@ impl ReplayBuffer {
     /// Loads every transition of `ds` using up to `threads` reader threads.
     pub fn from_dataset(ds: &Dataset, threads: usize) -> Result<ReplayBuffer> {
         let spec = &ds.manifest.spec;
-        let parts = ds.parts()?;
+        // The parts must be the manifest's, each with the episodes and rows it promises.
+        let parts = ds.listed_parts()?;
         let threads = threads.clamp(1, parts.len().max(1));
         let chunk = parts.len().div_ceil(threads).max(1);
         let loaded: Vec<Result<Columns>> = std::thread::scope(|s| {
@@ -35,15 +38,17 @@ impl ReplayBuffer {
     }
 }
 
-fn read_parts(paths: &[PathBuf], spec: &DatasetSpec) -> Result<Columns> {
+fn read_parts(paths: &[(PathBuf, Vec<(u64, u64)>)], spec: &DatasetSpec) -> Result<Columns> {
     let mut c = Columns::new(spec.obs_dim(), spec.act_dim());
-    for p in paths {
-        read_part_columns(p, spec, &mut c)?;
+    for (p, want) in paths {
+        let got = read_part_columns(p, spec, &mut c)?;
+        check_listed(p, got, want.clone())?;
     }
     Ok(c)
 }
 
-fn read_part_columns(path: &Path, spec: &DatasetSpec, out: &mut Columns) -> Result<()> {
+/// Appends a part's rows and returns the (episode, rows) it held.
+fn read_part_columns(path: &Path, spec: &DatasetSpec, out: &mut Columns) -> Result<Vec<(u64, u64)>> {
     let builder = open_part(path, spec)?;
     let schema = builder.parquet_schema();
     let roots: Vec<usize> = COLUMNS
@@ -57,11 +62,20 @@ fn read_part_columns(path: &Path, spec: &DatasetSpec, out: &mut Columns) -> Resu
         .collect::<Result<_>>()?;
     let mask = ProjectionMask::roots(schema, roots);
     let reader = builder.with_projection(mask).build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
+    let expected = arrow_schema(spec);
+    let mut held: Vec<(u64, u64)> = Vec::new();
     for batch in reader {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
+        let batch = conform(&batch, &expected, path)?;
+        for &id in column::<UInt64Array>(path, &batch, col::EPISODE_ID)?.values() {
+            match held.last_mut() {
+                Some((last, rows)) if *last == id => *rows += 1,
+                _ => held.push((id, 1)),
+            }
+        }
         append_batch(path, &batch, out)?;
     }
-    Ok(())
+    Ok(held)
 }
 
 fn column<'a, T: 'static>(path: &Path, batch: &'a RecordBatch, name: &str) -> Result<&'a T> {

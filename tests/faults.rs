@@ -1,0 +1,268 @@
+//! Fault injection against the release binary: each case builds one bad input (or a fault such as
+//! a full disk) and checks that cassette ends in time without a panic or abort, with the exit code
+//! the README promises, a message naming the file and the field, and no input or output changed.
+//! The classes come from issue 14; each has more than the one reproduction it was found with.
+mod faults {
+    pub mod fixtures;
+    pub mod run;
+}
+
+use faults::fixtures::{self, Key};
+use faults::run::{Limit, cassette, cassette_with, names, snapshot};
+use std::path::Path;
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+// ---- Foreign HDF5: shapes are checked before any index is taken ----
+
+#[test]
+fn d4rl_import_refuses_bad_shapes_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: Vec<(&str, Vec<(&str, Key)>, &str)> = vec![
+        ("scalar-rewards", vec![("rewards", Key::Scalar)], "rewards"),
+        ("scalar-terminals", vec![("terminals", Key::Scalar)], "terminals"),
+        ("scalar-observations", vec![("observations", Key::Scalar)], "observations"),
+        ("wide-rewards", vec![("rewards", Key::Array(vec![30, 2]))], "rewards"),
+        ("short-rewards", vec![("rewards", Key::Array(vec![29]))], "rewards"),
+        ("short-timeouts", vec![("timeouts", Key::Array(vec![7]))], "timeouts"),
+        ("cube-actions", vec![("actions", Key::Array(vec![30, 2, 2]))], "actions"),
+        ("group-observations", vec![("observations", Key::Group)], "observations"),
+        ("empty-width", vec![("observations", Key::Array(vec![30, 0]))], "observations"),
+        ("huge-declared", vec![("observations", Key::Declared(vec![1 << 30, 4]))], "observations"),
+        ("short-next", vec![("next_observations", Key::Array(vec![12, 3]))], "next_observations"),
+        ("short-info-time", vec![("infos", Key::Group)], ""),
+    ];
+    for (name, over, key) in cases {
+        let file = fixtures::d4rl(&dir.path().join(format!("{name}.hdf5")), 30, &over);
+        if name == "short-info-time" {
+            // infos/time shorter than the transitions it describes.
+            let f = hdf5::File::open_rw(&file).unwrap();
+            f.group("infos").unwrap().new_dataset::<f64>().shape(4).create("time").unwrap().write_raw(&[0.0f64; 4]).unwrap();
+        }
+        let out = dir.path().join(format!("{name}-out"));
+        let before = snapshot(&[&file]);
+        let r = cassette(&["import", s(&file), "--format", "d4rl", "--out", s(&out)]);
+        r.fails(1, &[&format!("{name}.hdf5"), if key.is_empty() { "infos/time" } else { key }]);
+        assert_eq!(snapshot(&[&file]), before, "{name}: the input changed");
+        assert!(!out.exists(), "{name}: a failed import left {}", out.display());
+    }
+    assert!(names(dir.path()).iter().all(|n| !n.starts_with('.')), "temporaries left: {:?}", names(dir.path()));
+}
+
+#[test]
+fn minari_import_refuses_bad_episode_shapes() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: Vec<(&str, Vec<(&str, Key)>, &str)> = vec![
+        ("scalar-rewards", vec![("rewards", Key::Scalar)], "episode_0/rewards"),
+        ("wide-rewards", vec![("rewards", Key::Array(vec![5, 3]))], "episode_0/rewards"),
+        ("short-terminations", vec![("terminations", Key::Array(vec![4]))], "episode_0/terminations"),
+        ("scalar-truncations", vec![("truncations", Key::Scalar)], "episode_0/truncations"),
+        ("short-actions", vec![("actions", Key::Array(vec![3, 2]))], "episode_0/actions"),
+        ("group-actions", vec![("actions", Key::Group)], "actions"),
+    ];
+    for (name, over, key) in cases {
+        let src = fixtures::minari(&dir.path().join(name), 3, &over);
+        let out = dir.path().join(format!("{name}-out"));
+        let before = snapshot(&[&src]);
+        cassette(&["import", s(&src), "--format", "minari", "--out", s(&out)]).fails(1, &["main_data.hdf5", key]);
+        assert_eq!(snapshot(&[&src]), before, "{name}: the input changed");
+        assert!(!out.exists(), "{name}: a failed import left output");
+    }
+}
+
+/// A full disk under an import with writer threads: the writers fail, and the import must end
+/// (it used to block forever in the reader's send) with exit 1 naming the file, leaving nothing.
+#[test]
+fn import_onto_a_full_disk_ends_with_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = fixtures::d4rl(&dir.path().join("big.hdf5"), 2000, &[]);
+    let out = dir.path().join("out");
+    let r = cassette_with(&["import", s(&file), "--format", "d4rl", "--out", s(&out)], Limit::FileSize(2048));
+    r.fails(1, &["part-", "File too large"]);
+    assert_eq!(names(dir.path()), ["big.hdf5"], "a failed import left files behind");
+}
+
+// ---- Recipes: absurd sizes and non-finite numbers name the key and the limit ----
+
+#[test]
+fn collect_refuses_absurd_and_non_finite_recipes_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: &[(&str, &[(&str, &str)], &str)] = &[
+        ("cycles", &[("gait_cycles = 5", "gait_cycles = 1000000000000")], "episode.gait_cycles"),
+        ("warmup", &[("warmup_seconds = 2.0", "warmup_seconds = 1e9")], "episode.warmup_seconds"),
+        ("warmup-nan", &[("warmup_seconds = 2.0", "warmup_seconds = nan")], "episode.warmup_seconds"),
+        ("count", &[("count = 7", "count = 1000000000")], "grid.speeds"),
+        ("per-command", &[("episodes_per_command = 2", "episodes_per_command = 9223372036854775807")], "grid.episodes_per_command"),
+        ("duration-nan", &[("duration = 0.2", "duration = nan")], "push.duration"),
+        ("duration-inf", &[("duration = 0.2", "duration = inf")], "push.duration"),
+        ("start-inf", &[("start = [1.0, 3.0]", "start = [1.0, inf]")], "push.start"),
+        ("start-nan", &[("start = [1.0, 3.0]", "start = [nan, 3.0]")], "push.start"),
+        ("force-nan", &[("force = [40.0, 90.0]", "force = [nan, 90.0]")], "push.force"),
+        ("force-inf", &[("force = [40.0, 90.0]", "force = [40.0, inf]")], "push.force"),
+        ("imu-rate", &[("[push]", "[hardware_log]\nimu_hz = 1e12\n\n[push]")], "hardware_log.imu_hz"),
+        ("lag", &[("[push]", "[hardware_log]\nestimator_lag_ms = 1e300\n\n[push]")], "hardware_log.estimator_lag_ms"),
+    ];
+    for (name, edits, key) in cases {
+        let recipe = fixtures::recipe(dir.path(), &format!("{name}.toml"), edits);
+        let out = dir.path().join(format!("{name}-out"));
+        cassette(&["collect", s(&recipe), "--out", s(&out)]).fails(1, &[&format!("{name}.toml"), key]);
+        assert!(!out.exists(), "{name}: a refused recipe created its output");
+    }
+}
+
+/// A tiny `phase_add` makes gait cycles of billions of steps; refused once the expert is known.
+#[test]
+fn collect_refuses_episodes_too_long_for_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let recipe = fixtures::recipe(dir.path(), "phase.toml", &[("phase_add = 2.0", "phase_add = 1e-300")]);
+    let out = dir.path().join("out");
+    cassette(&["collect", s(&recipe), "--out", s(&out)]).fails(1, &["phase.toml", "episode.gait_cycles", "200000"]);
+    assert!(!out.exists());
+}
+
+#[test]
+fn convert_refuses_non_finite_and_unbounded_recipe_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = fixtures::mcap(&dir.path().join("run.mcap"));
+    let cases: &[(&str, &[(&str, &str)], &str)] = &[
+        ("hz-nan", &[("# control_hz = 33.333333333333336", "control_hz = nan")], "control_hz"),
+        ("hz-inf", &[("# control_hz = 33.333333333333336", "control_hz = inf")], "control_hz"),
+        ("phase", &[("# phase_add = 2.0", "phase_add = nan")], "phase_add"),
+        ("gap", &[("max_gap_s = 0.01", "max_gap_s = inf")], "resample.max_gap_s"),
+        ("window", &[("window = 256", "window = 1000000000000")], "resample.window"),
+    ];
+    for (name, edits, key) in cases {
+        let recipe = fixtures::converter(dir.path(), &format!("{name}.toml"), edits);
+        let out = dir.path().join(format!("{name}-out"));
+        cassette(&["convert", s(&log), "--recipe", s(&recipe), "--out", s(&out)]).fails(1, &[&format!("{name}.toml"), key]);
+        assert!(!out.exists());
+    }
+}
+
+// ---- Logs: damage is an error, as the README says ----
+
+#[test]
+fn log_info_fails_on_truncated_and_foreign_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = fixtures::mcap(&dir.path().join("good.mcap"));
+    let bytes = std::fs::read(&good).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let text = dir.path().join("notes.mcap");
+    std::fs::write(&text, "not a log\n").unwrap();
+    let empty = dir.path().join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    cassette(&["log-info", s(&good)]).fails(0, &["/imu"]);
+    cassette(&["log-info", s(&cut)]).fails(1, &["cut.mcap", "truncated"]);
+    cassette(&["log-info", s(&text)]).fails(1, &["notes.mcap", "not an MCAP file"]);
+    cassette(&["log-info", s(&empty)]).fails(1, &["empty.mcap"]);
+    // The good file is still reported when a bad one follows it.
+    let r = cassette(&["log-info", s(&good), s(&cut)]);
+    r.fails(1, &["cut.mcap"]);
+    assert!(r.stdout.contains("good.mcap"), "{}", r.stdout);
+    let j = cassette(&["log-info", s(&cut), "--json"]).json_error();
+    assert_eq!(j["kind"], "mcap");
+    assert!(j["path"].as_str().unwrap().ends_with("cut.mcap"), "{j}");
+}
+
+// ---- Usage and the JSON contract ----
+
+#[test]
+fn bad_counts_and_shards_are_usage_errors_everywhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let recipe = fixtures::recipe(dir.path(), "r.toml", &[]);
+    let out = dir.path().join("out");
+    let ds = fixtures::dataset(&dir.path().join("ds"), 2);
+    let (r, o, d) = (s(&recipe), s(&out), s(&ds));
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["collect", r, "--out", o, "--workers", "0"],
+        vec!["collect", r, "--out", o, "--max-episodes", "0"],
+        vec!["collect", r, "--out", o, "--shard", "3/2"],
+        vec!["collect", r, "--out", o, "--shard", "1/0"],
+        vec!["collect", r, "--out", o, "--shard", "x"],
+        vec!["collect", r, "--out", o, "--workers", "-1"],
+        vec!["validate", d, "--workers", "0"],
+        vec!["train", d, "--out", o, "--threads", "0"],
+    ];
+    for args in cases {
+        cassette(&args).fails(2, &[]);
+        let mut json = args.clone();
+        json.push("--json");
+        assert_eq!(cassette(&json).fails(2, &[]).json_error()["kind"], "usage");
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn errors_print_one_json_object_with_kind_and_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope");
+    let j = cassette(&["inspect", s(&missing), "--json"]).fails(1, &["nope"]).json_error();
+    assert_eq!(j["kind"], "io");
+    assert!(j["path"].as_str().unwrap().contains("nope"), "{j}");
+    let file = fixtures::d4rl(&dir.path().join("bad.hdf5"), 30, &[("rewards", Key::Scalar)]);
+    let j = cassette(&["import", s(&file), "--format", "d4rl", "--out", s(&dir.path().join("o")), "--json"]).fails(1, &[]).json_error();
+    assert_eq!(j["kind"], "invalid");
+    assert!(j["error"].as_str().unwrap().contains("rewards"), "{j}");
+}
+
+// ---- Datasets: readers trust only what the manifest promises ----
+
+#[test]
+fn manifests_naming_files_outside_the_dataset_or_twice_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, edit, words) in [
+        ("escape", ("part", serde_json::json!("../../elsewhere/part-00000.parquet")), ["episodes[0].part", "data/ folder"]),
+        ("absolute", ("part", serde_json::json!("/etc/passwd")), ["episodes[0].part", "data/ folder"]),
+    ] {
+        let ds = fixtures::dataset(&dir.path().join(name), 3);
+        fixtures::edit_manifest(&ds, |m| m["episodes"][0][edit.0] = edit.1.clone());
+        let before = snapshot(&[&ds]);
+        for cmd in [vec!["inspect", s(&ds)], vec!["export", s(&ds), "--format", "rllib", "--out", s(&dir.path().join(format!("{name}-x")))]] {
+            cassette(&cmd).fails(1, &["manifest.json", words[0], words[1]]);
+        }
+        let merged = dir.path().join(format!("{name}-merged"));
+        let other = fixtures::dataset(&dir.path().join(format!("{name}-other")), 2);
+        cassette(&["merge", s(&ds), s(&other), "--weights", "1,1", "--out", s(&merged)]).fails(1, &[words[0]]);
+        assert!(!merged.exists());
+        assert_eq!(snapshot(&[&ds]), before);
+    }
+    let ds = fixtures::dataset(&dir.path().join("twice"), 3);
+    fixtures::edit_manifest(&ds, |m| {
+        let first = m["episodes"][0].clone();
+        m["episodes"].as_array_mut().unwrap().push(first);
+    });
+    cassette(&["inspect", s(&ds)]).fails(1, &["manifest.json", "a second time"]);
+}
+
+#[test]
+fn exports_and_split_check_the_parts_the_manifest_promises() {
+    let dir = tempfile::tempdir().unwrap();
+    let make = |name: &str, f: &dyn Fn(&Path)| {
+        let ds = fixtures::dataset(&dir.path().join(name), 4);
+        f(&ds);
+        ds
+    };
+    let cases: Vec<(&str, std::path::PathBuf, &str)> = vec![
+        ("missing", make("missing", &|d| std::fs::remove_file(d.join("data/part-00002.parquet")).unwrap()), "is missing"),
+        ("extra", make("extra", &|d| std::fs::copy(d.join("data/part-00001.parquet"), d.join("data/part-00009.parquet")).map(drop).unwrap()), "part-00009.parquet"),
+        ("empty", make("empty", &|d| std::fs::write(d.join("data/part-00003.parquet"), b"").unwrap()), "part-00003.parquet"),
+        ("swapped", make("swapped", &|d| std::fs::copy(d.join("data/part-00001.parquet"), d.join("data/part-00002.parquet")).map(drop).unwrap()), "part-00002.parquet"),
+    ];
+    for (name, ds, words) in &cases {
+        let before = snapshot(&[ds]);
+        for format in ["rllib", "minari", "lerobot", "d4rl"] {
+            let out = dir.path().join(format!("{name}-{format}"));
+            let out = if format == "d4rl" { out.with_extension("hdf5") } else { out };
+            cassette(&["export", s(ds), "--format", format, "--out", s(&out)]).fails(1, &[words]);
+            assert!(!out.exists(), "{name}: export {format} left output");
+        }
+        let (a, b) = (dir.path().join(format!("{name}-a")), dir.path().join(format!("{name}-b")));
+        let outs = format!("{},{}", s(&a), s(&b));
+        cassette(&["split", s(ds), "--train", "0.5", "--out", &outs]).fails(1, &[words]);
+        assert!(!a.exists() && !b.exists());
+        assert_eq!(&snapshot(&[ds]), &before, "{name}: the input changed");
+    }
+}
