@@ -266,3 +266,110 @@ fn exports_and_split_check_the_parts_the_manifest_promises() {
         assert_eq!(&snapshot(&[ds]), &before, "{name}: the input changed");
     }
 }
+
+#[test]
+fn merge_refuses_repeated_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = fixtures::dataset(&dir.path().join("a"), 3);
+    let b = dir.path().join("b");
+    std::fs::create_dir_all(b.join("data")).unwrap();
+    for f in ["manifest.json", "data/part-00000.parquet", "data/part-00001.parquet", "data/part-00002.parquet"] {
+        std::fs::copy(a.join(f), b.join(f)).unwrap();
+    }
+    let out = dir.path().join("out");
+    // The same dataset twice, by path and as a copy.
+    cassette(&["merge", s(&a), s(&a), "--weights", "1,1", "--out", s(&out)]).fails(1, &["same dataset", "a"]);
+    cassette(&["merge", s(&a), s(&b), "--weights", "1,1", "--out", s(&out)]).fails(1, &["same dataset"]);
+    // A part copied over another: its episode would be read twice.
+    let c = fixtures::dataset(&dir.path().join("c"), 4);
+    fixtures::edit_manifest(&c, |m| m["name"] = "c".into());
+    std::fs::copy(c.join("data/part-00001.parquet"), c.join("data/part-00002.parquet")).unwrap();
+    cassette(&["merge", s(&a), s(&c), "--weights", "1,1", "--by", "episodes", "--out", s(&out)]).fails(1, &["part-00002.parquet", "episode"]);
+    assert!(!out.exists(), "a refused merge left output");
+}
+
+/// The heat map on a full disk: the drawing library reports success on a short file, so the PNG
+/// is checked before it is moved into place; the run fails and leaves no PNG, not a 0-byte one.
+#[test]
+fn heatmap_on_a_full_disk_fails_and_leaves_no_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = fixtures::dataset(&dir.path().join("ds"), 3);
+    let png = dir.path().join("cov.png");
+    cassette_with(&["inspect", s(&ds), "--deep", "--heatmap", s(&png)], Limit::FileSize(64)).fails(1, &["cov.png"]);
+    assert_eq!(names(dir.path()), ["ds"], "a failed heat map left files");
+    let r = cassette(&["inspect", s(&ds), "--deep", "--heatmap", s(&png)]);
+    assert!(r.code == Some(0) || r.code == Some(1), "{}", r.stderr);
+    assert!(std::fs::read(&png).unwrap().ends_with(b"IEND\xaeB`\x82"), "with room the PNG is complete");
+}
+
+// ---- Regressions found by the fuzz targets (fuzz/) ----
+
+/// fuzz/mcap_summary: a chunk header claiming 1.4 PB uncompressed made the decompressor reserve it
+/// (abort). The claim is now checked against a bound before anything is allocated.
+#[test]
+fn a_chunk_claiming_petabytes_is_a_bad_chunk_not_an_abort() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = fixtures::mcap_with(&dir.path().join("z.mcap"), cassette::mcap::writer::Compression::Zstd);
+    let mut b = std::fs::read(&log).unwrap();
+    let at = fixtures::first_chunk(&b) + 9 + 16;
+    b[at..at + 8].copy_from_slice(&(1u64 << 50).to_le_bytes());
+    b.truncate(b.len() * 3 / 4); // no summary: log-info scans the chunks
+    std::fs::write(&log, &b).unwrap();
+    cassette(&["log-info", s(&log)]).fails(1, &["z.mcap", "uncompressed bytes"]);
+}
+
+/// fuzz/part_read: one zeroed byte in a byte-stream-split page made parquet 60 index out of
+/// bounds (exit 101). The reader catches the decoder's panic and names the damaged part.
+#[test]
+fn a_corrupt_page_is_a_damaged_part_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("ds");
+    let spec = cassette::dataset::synthetic::synthetic_spec(4, 2, true);
+    let w = cassette::dataset::DatasetWriter::create(&ds, spec.clone(), cassette::dataset::WriteMode::New).unwrap();
+    w.write_episode(&cassette::dataset::synthetic::synthetic_episode(&spec, 0, 12)).unwrap();
+    w.finish(cassette::dataset::ManifestMeta { name: "fuzz".into(), ..Default::default() }).unwrap();
+    let part = ds.join("data/part-00000.parquet");
+    let mut b = std::fs::read(&part).unwrap();
+    let n = b.len();
+    b[1155 % n] = 0;
+    std::fs::write(&part, &b).unwrap();
+    for cmd in [vec!["inspect", s(&ds)], vec!["export", s(&ds), "--format", "rllib", "--out", s(&dir.path().join("x"))]] {
+        cassette(&cmd).fails(1, &["part-00000.parquet"]);
+    }
+}
+
+/// fuzz/mcap_summary: a chunk nested inside a chunk, claiming 2⁶⁰ bytes, made the chunk reader
+/// reserve them (abort). Chunks are now inflated by cassette, which refuses the nesting.
+#[test]
+fn a_chunk_inside_a_chunk_is_a_bad_chunk_not_an_abort() {
+    fn record(op: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![op];
+        r.extend((body.len() as u64).to_le_bytes());
+        r.extend(body);
+        r
+    }
+    fn string(s: &str) -> Vec<u8> {
+        let mut r = (s.len() as u32).to_le_bytes().to_vec();
+        r.extend(s.as_bytes());
+        r
+    }
+    fn chunk(uncompressed: u64, compression: &str, records: &[u8]) -> Vec<u8> {
+        let mut b = [0u64.to_le_bytes(), 0u64.to_le_bytes(), uncompressed.to_le_bytes()].concat();
+        b.extend(0u32.to_le_bytes());
+        b.extend(string(compression));
+        b.extend((records.len() as u64).to_le_bytes());
+        b.extend(records);
+        record(0x06, &b)
+    }
+    let inner = chunk(1 << 60, "zstd", &[0; 4]);
+    let mut file = b"\x89MCAP0\r\n".to_vec();
+    file.extend(record(0x01, &[string("ros2"), string("faults")].concat()));
+    file.extend(chunk(inner.len() as u64, "", &inner));
+    file.extend(record(0x0F, &0u32.to_le_bytes()));
+    file.extend(record(0x02, &[0u64.to_le_bytes().to_vec(), 0u64.to_le_bytes().to_vec(), 0u32.to_le_bytes().to_vec()].concat()));
+    file.extend(b"\x89MCAP0\r\n");
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("nested.mcap");
+    std::fs::write(&log, &file).unwrap();
+    cassette(&["log-info", s(&log)]).fails(1, &["nested.mcap", "chunk record inside it"]);
+}

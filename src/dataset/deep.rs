@@ -235,8 +235,10 @@ pub fn write_coverage_png(c: &Coverage, path: &Path) -> Result<()> {
     let size = (gs * CELL + 2 * CELL, gt * CELL + 2 * CELL);
     let max = c.counts.iter().flatten().copied().max().unwrap_or(0).max(1) as f64;
     let err = |e: String| Error::invalid(path, "png", e);
+    // The drawing library picks the image format by extension, so the temporary ends in .png.
+    let tmp = path.with_extension("tmp.png");
     {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         for (i, row) in c.counts.iter().enumerate() {
             for (j, &n) in row.iter().enumerate() {
@@ -254,7 +256,7 @@ pub fn write_coverage_png(c: &Coverage, path: &Path) -> Result<()> {
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    Ok(())
+    super::manifest::commit_png(&tmp, path)
 }
 
 impl fmt::Display for DeepReport {

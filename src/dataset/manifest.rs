@@ -166,6 +166,25 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     res
 }
 
+/// Moves a PNG drawn at `tmp` to `path` once it is complete. The drawing library can report success
+/// on a full disk and leave a short file, so the file must end with PNG's IEND chunk; otherwise
+/// the temporary is removed and the error names `path`.
+pub(crate) fn commit_png(tmp: &Path, path: &Path) -> Result<()> {
+    const IEND: &[u8] = b"IEND\xaeB`\x82";
+    let res = (|| {
+        let bytes = fs::read(tmp).at(tmp)?;
+        if !(bytes.starts_with(b"\x89PNG") && bytes.ends_with(IEND)) {
+            return Err(Error::invalid(path, "png", format!("was written incompletely ({} bytes; is the disk full?)", bytes.len())));
+        }
+        fs::File::open(tmp).and_then(|f| f.sync_all()).at(tmp)?;
+        fs::rename(tmp, path).at(path)
+    })();
+    if res.is_err() {
+        let _ = fs::remove_file(tmp);
+    }
+    res
+}
+
 /// `x.parquet` -> `x.parquet.tmp`.
 pub(crate) fn tmp_path(path: &Path) -> PathBuf {
     let mut s = path.as_os_str().to_owned();

@@ -19,7 +19,7 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, Manifest, ManifestMeta, Parent};
-use super::reader::read_part;
+use super::reader::{check_listed, read_part};
 use super::record::{DatasetSpec, Dim, Episode};
 use super::staging::Staged;
 use super::writer::{DatasetWriter, WriteMode};
@@ -300,6 +300,12 @@ pub fn merge(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions) -> Resu
         return Err(Error::invalid(out, "inputs", "merge needs at least two datasets"));
     }
     let opened = inputs.iter().map(|(d, _)| open_input(d)).collect::<Result<Vec<_>>>()?;
+    // The same dataset twice (by path or by a copy's identical manifest) would repeat its data.
+    for (k, a) in opened.iter().enumerate() {
+        if let Some(b) = opened[..k].iter().find(|b| b.manifest_sha256 == a.manifest_sha256) {
+            return Err(Error::invalid(&a.dir, "inputs", format!("is the same dataset as {} (identical manifest.json); merging it twice would repeat its episodes", b.dir.display())));
+        }
+    }
     let specs: Vec<(PathBuf, DatasetSpec)> = opened.iter().map(|i| (i.dir.clone(), i.manifest.spec.clone())).collect();
     let (spec, notes) = reconcile(&specs)?;
     let available: Vec<u64> = opened
@@ -321,10 +327,19 @@ pub fn merge(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions) -> Resu
         let taken = choose(m, opts.by, units[k], opts.seed, k as u64);
         let keep: BTreeMap<u64, u64> = taken.iter().copied().collect();
         let parts: BTreeSet<&str> = m.episodes.iter().filter(|e| keep.contains_key(&e.episode_id)).map(|e| e.part.as_str()).collect();
+        let mut listed: BTreeMap<&str, Vec<(u64, u64)>> = BTreeMap::new();
+        for e in &m.episodes {
+            listed.entry(e.part.as_str()).or_default().push((e.episode_id, e.rows));
+        }
         let first_id = next_id;
         let (mut truncated, mut written) = (BTreeMap::new(), Vec::new());
         for part in parts {
-            for mut ep in read_part(&input.dir.join(part), &m.spec)? {
+            // The part must hold what the manifest lists for it, or a copied part would be read twice.
+            let path = input.dir.join(part);
+            let eps = read_part(&path, &m.spec)?;
+            let want = listed.remove(part).unwrap_or_default();
+            check_listed(&path, eps.iter().map(|e| (e.episode_id, e.len() as u64)).collect(), want)?;
+            for mut ep in eps {
                 let Some(&rows) = keep.get(&ep.episode_id) else { continue };
                 if (rows as usize) < ep.len() {
                     truncated.insert(ep.episode_id.to_string(), rows);

@@ -166,8 +166,22 @@ pub(crate) fn spec_difference(a: &DatasetSpec, b: &DatasetSpec) -> Option<&'stat
     .map(|(f, _)| f)
 }
 
+/// Runs `f`, which decodes the part at `path`, turning a panic inside the Parquet decoder into an
+/// error naming the part: parquet 60 can panic on some corrupt pages (found by fuzz/part_read), and
+/// a damaged file must be an error (exit 1), not a crash.
+pub(crate) fn guarded<T>(path: &Path, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|panic| {
+        let why = panic.downcast_ref::<String>().map(String::as_str).or_else(|| panic.downcast_ref::<&str>().copied()).unwrap_or("unknown");
+        Err(Error::invalid(path, "parquet", format!("the decoder failed on corrupt data ({why}); the part is damaged")))
+    })
+}
+
 /// Reads a whole part (one or more episodes, rows of an episode contiguous) with its `step` column.
 pub(crate) fn read_part_steps(path: &Path, spec: &DatasetSpec) -> Result<Vec<PartEpisode>> {
+    guarded(path, || read_part_steps_unguarded(path, spec))
+}
+
+fn read_part_steps_unguarded(path: &Path, spec: &DatasetSpec) -> Result<Vec<PartEpisode>> {
     let reader = open_part(path, spec)?.build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     let expected = arrow_schema(spec);
     let mut out = Vec::new();

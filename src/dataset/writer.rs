@@ -387,7 +387,7 @@ fn scan_for_resume(dir: &Path, spec: &DatasetSpec) -> Result<(BTreeSet<u64>, Vec
     }
     let (mut finished, mut damaged) = (BTreeSet::new(), Vec::new());
     for part in list_parts(dir)? {
-        match check_part(&part, spec) {
+        match super::reader::guarded(&part, || check_part(&part, spec)) {
             Ok(id) => {
                 finished.insert(id);
             }

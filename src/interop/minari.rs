@@ -136,7 +136,7 @@ fn space_dim(space: &str) -> Option<usize> {
     let after = space.split("\"shape\"").nth(1)?;
     let inner = after.split('[').nth(1)?.split(']').next()?;
     let dims: Vec<usize> = inner.split(',').filter(|s| !s.trim().is_empty()).map(|s| s.trim().parse().ok()).collect::<Option<_>>()?;
-    Some(dims.iter().product())
+    dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d))
 }
 
 /// One episode as Minari stores it: T+1 observations, T actions / rewards / flags.

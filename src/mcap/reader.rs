@@ -88,8 +88,10 @@ pub struct LogInfo {
     pub topics: Vec<TopicInfo>,
     /// For a scanned file that ended early: why.
     pub truncated: Option<String>,
-    /// For a scanned file: chunks that could not be read (bad CRC, bad compression) and were skipped.
+    /// For a scanned file: chunks that could not be read (bad CRC, bad compression) and were
+    /// skipped, and the first reason.
     pub bad_chunks: u64,
+    pub first_problem: Option<String>,
 }
 
 impl LogInfo {
@@ -98,7 +100,7 @@ impl LogInfo {
         match (&self.truncated, self.bad_chunks) {
             (Some(why), _) => Some(why.clone()),
             (None, 0) => None,
-            (None, n) => Some(format!("{n} chunk(s) could not be read (bad CRC or compression); the file is corrupt")),
+            (None, n) => Some(format!("{n} chunk(s) could not be read; the file is corrupt (first: {})", self.first_problem.as_deref().unwrap_or("?"))),
         }
     }
 }
@@ -120,6 +122,9 @@ pub struct ReadSummary {
 }
 
 pub const MAX_PROBLEMS: usize = 20;
+
+/// Largest uncompressed chunk read (MCAP writers use chunks of a few MiB).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
 
 /// Reads messages from one MCAP file. See the module docs.
 pub struct LogReader {
@@ -311,15 +316,15 @@ impl LogReader {
             messages: n,
             unsupported: decoder_for(ch).err().map(|e| describe(&e)),
         };
-        let (has_summary, messages, start_ns, end_ns, truncated, bad_chunks);
+        let (has_summary, messages, start_ns, end_ns, truncated, bad_chunks, first_problem);
         match self.summary.as_ref().and_then(|s| s.stats.as_ref().map(|st| (s, st))) {
             Some((_, st)) => {
                 for ch in self.channels.values() {
                     let n = st.channel_message_counts.get(&ch.id).copied().unwrap_or(0);
                     topics.insert((ch.topic.clone(), ch.id), topic_info(ch, n));
                 }
-                (has_summary, messages, start_ns, end_ns, truncated, bad_chunks) =
-                    (true, st.message_count, st.message_start_time, st.message_end_time, None, 0);
+                (has_summary, messages, start_ns, end_ns, truncated, bad_chunks, first_problem) =
+                    (true, st.message_count, st.message_start_time, st.message_end_time, None, 0, None);
             }
             None => {
                 let mut scan = ReadOptions::new().skip_bad(true).open(&self.path)?;
@@ -336,6 +341,7 @@ impl LogReader {
                 let total: u64 = counts.values().sum();
                 (has_summary, messages, start_ns, end_ns, truncated, bad_chunks) =
                     (self.summary.is_some(), total, if total > 0 { lo } else { 0 }, hi, scan.stats.truncated.clone(), scan.stats.bad_chunks);
+                first_problem = scan.stats.problems.first().cloned();
             }
         }
         Ok(LogInfo {
@@ -348,6 +354,7 @@ impl LogReader {
             topics: topics.into_values().collect(),
             truncated,
             bad_chunks,
+            first_problem,
         })
     }
 
@@ -492,15 +499,31 @@ impl LogReader {
             if header.compression.is_empty() { "no" } else { &header.compression }
         );
         let before = self.pending.len();
-        let mut records = match mcap::read::ChunkReader::new(header, &body) {
+        let (raw, crc_ok) = match inflate_chunk(&header, &body) {
             Ok(r) => r,
-            Err(e) => return self.bad_chunk(before, format!("{where_}: {e}")),
+            Err(why) => return self.bad_chunk(before, format!("{where_}: {why}")),
         };
-        for rec in records.by_ref() {
-            match rec {
+        // The records inside: schemas, channels and messages (a chunk inside a chunk is corrupt).
+        let mut rest = &raw[..];
+        while !rest.is_empty() {
+            let Some((op, len)) = rest.split_first_chunk::<9>().map(|(h, _)| (h[0], u64::from_le_bytes(h[1..9].try_into().expect("8 bytes")))) else {
+                return self.bad_chunk(before, format!("{where_}: a record header is cut short"));
+            };
+            let Some(data) = usize::try_from(len).ok().and_then(|l| rest.get(9..9usize.checked_add(l)?)) else {
+                return self.bad_chunk(before, format!("{where_}: a record of {len} bytes runs past the chunk"));
+            };
+            if op == op::CHUNK {
+                return self.bad_chunk(before, format!("{where_}: holds a chunk record inside it"));
+            }
+            match mcap::parse_record(op, data) {
                 Ok(rec) => self.take_record(rec)?,
                 Err(e) => return self.bad_chunk(before, format!("{where_}: {e}")),
             }
+            rest = &rest[9 + data.len()..];
+        }
+        // Read first so the messages a bad CRC loses are counted.
+        if !crc_ok {
+            return self.bad_chunk(before, format!("{where_}: the uncompressed data fails its CRC"));
         }
         Ok(())
     }
@@ -614,6 +637,32 @@ impl LogReader {
         }
         Ended::Err(mcap_err(&self.path, reason))
     }
+}
+
+/// A chunk's records, inflated and checked against the header's size, and whether its CRC holds.
+/// The size claim is bounded before anything is allocated for it (a corrupt header could claim
+/// petabytes).
+fn inflate_chunk(header: &mcap::records::ChunkHeader, body: &[u8]) -> std::result::Result<(Vec<u8>, bool), String> {
+    let claimed = header.uncompressed_size;
+    if claimed > MAX_CHUNK_BYTES {
+        return Err(format!("the header claims {claimed} uncompressed bytes; at most {MAX_CHUNK_BYTES}"));
+    }
+    let raw = match header.compression.as_str() {
+        "" => body.to_vec(),
+        "zstd" => zstd::bulk::decompress(body, claimed as usize).map_err(|e| format!("zstd: {e}"))?,
+        "lz4" => {
+            let mut out = Vec::new();
+            let d = lz4::Decoder::new(body).map_err(|e| format!("lz4: {e}"))?;
+            std::io::Read::read_to_end(&mut std::io::Read::take(d, claimed + 1), &mut out).map_err(|e| format!("lz4: {e}"))?;
+            out
+        }
+        other => return Err(format!("compression {other:?} is not supported (zstd, lz4 or none)")),
+    };
+    if raw.len() as u64 != claimed {
+        return Err(format!("the header claims {claimed} uncompressed bytes, the chunk holds {}", raw.len()));
+    }
+    let crc_ok = header.uncompressed_crc == 0 || crc32fast::hash(&raw) == header.uncompressed_crc;
+    Ok((raw, crc_ok))
 }
 
 enum Ended {

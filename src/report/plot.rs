@@ -45,8 +45,11 @@ pub fn write_curves(path: &Path, title: &str, score_axis: &str, target_score: Op
     let err = |e: String| Error::invalid(path, "png", e);
     ensure_font().map_err(err)?;
     let tmp = path.with_extension("tmp.png");
-    draw(&tmp, title, score_axis, target_score, curves).map_err(|e| err(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| err(format!("rename from {}: {e}", tmp.display())))
+    if let Err(e) = draw(&tmp, title, score_axis, target_score, curves) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(e.to_string()));
+    }
+    crate::dataset::manifest::commit_png(&tmp, path)
 }
 
 fn draw(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> std::result::Result<(), Box<dyn std::error::Error>> {

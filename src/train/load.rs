@@ -7,7 +7,7 @@ use arrow::array::{Array, BooleanArray, FixedSizeListArray, Float32Array, Record
 use parquet::arrow::ProjectionMask;
 
 use crate::dataset::batch::conform;
-use crate::dataset::reader::{check_listed, open_part};
+use crate::dataset::reader::{check_listed, guarded, open_part};
 use crate::dataset::schema::arrow_schema;
 use crate::dataset::schema::col;
 use crate::dataset::{Dataset, DatasetSpec};
@@ -41,7 +41,7 @@ impl ReplayBuffer {
 fn read_parts(paths: &[(PathBuf, Vec<(u64, u64)>)], spec: &DatasetSpec) -> Result<Columns> {
     let mut c = Columns::new(spec.obs_dim(), spec.act_dim());
     for (p, want) in paths {
-        let got = read_part_columns(p, spec, &mut c)?;
+        let got = guarded(p, || read_part_columns(p, spec, &mut c))?;
         check_listed(p, got, want.clone())?;
     }
     Ok(c)

@@ -125,9 +125,13 @@ fn edited(shipped: &str, dir: &Path, name: &str, edits: &[(&str, &str)]) -> Path
     p
 }
 
-/// A valid MCAP log written by cassette (two topics, small uncompressed chunks, a summary).
+/// A valid MCAP log written by cassette (one topic, small uncompressed chunks, a summary).
 pub fn mcap(path: &Path) -> PathBuf {
-    let mut w = LogWriterOptions::new().compression(Compression::None).chunk_size(1024).create(path).unwrap();
+    mcap_with(path, Compression::None)
+}
+
+pub fn mcap_with(path: &Path, compression: Compression) -> PathBuf {
+    let mut w = LogWriterOptions::new().compression(compression).chunk_size(1024).create(path).unwrap();
     let mut cdr = vec![0u8, 1, 0, 0];
     cdr.extend([0u8; 96]);
     for i in 0..200u64 {
@@ -135,4 +139,13 @@ pub fn mcap(path: &Path) -> PathBuf {
     }
     w.finish().unwrap();
     path.to_path_buf()
+}
+
+/// Byte offset of the first chunk record of an MCAP file (after the magic, record by record).
+pub fn first_chunk(bytes: &[u8]) -> usize {
+    let mut i = 8;
+    while bytes[i] != 0x06 {
+        i += 9 + u64::from_le_bytes(bytes[i + 1..i + 9].try_into().unwrap()) as usize;
+    }
+    i
 }

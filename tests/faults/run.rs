@@ -78,7 +78,10 @@ pub fn cassette_with(args: &[&str], limit: Limit) -> Run {
     assert!(run.code.is_some(), "cassette {args:?} was killed by a signal ({status:?}): {}", run.stderr);
     assert_ne!(run.code, Some(101), "cassette {args:?} panicked: {}", run.stderr);
     assert_ne!(run.code, Some(134), "cassette {args:?} aborted: {}", run.stderr);
-    assert!(!run.stderr.contains("panicked at"), "cassette {args:?} panicked: {}", run.stderr);
+    // A panic inside the Parquet decoder on a corrupt page is caught and reported as a damaged
+    // part (the hook still prints it); any other panic message is a bug.
+    let caught = run.stderr.contains("the part is damaged") || run.stdout.contains("the part is damaged");
+    assert!(caught || !run.stderr.contains("panicked at"), "cassette {args:?} panicked: {}", run.stderr);
     run
 }
 
