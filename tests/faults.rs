@@ -339,7 +339,8 @@ fn a_corrupt_page_is_a_damaged_part_not_a_panic() {
 }
 
 /// fuzz/mcap_summary: a chunk nested inside a chunk, claiming 2⁶⁰ bytes, made the chunk reader
-/// reserve them (abort). Chunks are now inflated by cassette, which refuses the nesting.
+/// reserve them (abort). Chunks are now inflated by cassette, which reads only the records a chunk
+/// may hold.
 #[test]
 fn a_chunk_inside_a_chunk_is_a_bad_chunk_not_an_abort() {
     fn record(op: u8, body: &[u8]) -> Vec<u8> {
@@ -361,15 +362,21 @@ fn a_chunk_inside_a_chunk_is_a_bad_chunk_not_an_abort() {
         b.extend(records);
         record(0x06, &b)
     }
-    let inner = chunk(1 << 60, "zstd", &[0; 4]);
-    let mut file = b"\x89MCAP0\r\n".to_vec();
-    file.extend(record(0x01, &[string("ros2"), string("faults")].concat()));
-    file.extend(chunk(inner.len() as u64, "", &inner));
-    file.extend(record(0x0F, &0u32.to_le_bytes()));
-    file.extend(record(0x02, &[0u64.to_le_bytes().to_vec(), 0u64.to_le_bytes().to_vec(), 0u32.to_le_bytes().to_vec()].concat()));
-    file.extend(b"\x89MCAP0\r\n");
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("nested.mcap");
-    std::fs::write(&log, &file).unwrap();
+    let log_of = |name: &str, inner: &[u8]| {
+        let mut file = b"\x89MCAP0\r\n".to_vec();
+        file.extend(record(0x01, &[string("ros2"), string("faults")].concat()));
+        file.extend(chunk(inner.len() as u64, "", inner));
+        file.extend(record(0x0F, &0u32.to_le_bytes()));
+        file.extend(record(0x02, &[0u64.to_le_bytes().to_vec(), 0u64.to_le_bytes().to_vec(), 0u32.to_le_bytes().to_vec()].concat()));
+        file.extend(b"\x89MCAP0\r\n");
+        let log = std::env::temp_dir().join(format!("cassette-faults-{}-{name}", std::process::id()));
+        std::fs::write(&log, &file).unwrap();
+        log
+    };
+    let log = log_of("nested.mcap", &chunk(1 << 60, "zstd", &[0; 4]));
     cassette(&["log-info", s(&log)]).fails(1, &["nested.mcap", "chunk record inside it"]);
+    // Found next: a 3-byte attachment inside a chunk made mcap's record parser slice out of bounds.
+    let short = log_of("attachment.mcap", &record(0x09, &[0; 3]));
+    cassette(&["log-info", s(&short)]).fails(1, &["attachment.mcap", "opcode 0x09"]);
+    let _ = (std::fs::remove_file(&log), std::fs::remove_file(&short));
 }

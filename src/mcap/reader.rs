@@ -512,8 +512,10 @@ impl LogReader {
             let Some(data) = usize::try_from(len).ok().and_then(|l| rest.get(9..9usize.checked_add(l)?)) else {
                 return self.bad_chunk(before, format!("{where_}: a record of {len} bytes runs past the chunk"));
             };
-            if op == op::CHUNK {
-                return self.bad_chunk(before, format!("{where_}: holds a chunk record inside it"));
+            // A chunk holds only these (mcap's parser can panic on a short attachment, say).
+            if !matches!(op, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
+                let what = if op == op::CHUNK { "a chunk record inside it".to_string() } else { format!("a record of opcode {op:#04x}, not a schema, channel or message") };
+                return self.bad_chunk(before, format!("{where_}: holds {what}"));
             }
             match mcap::parse_record(op, data) {
                 Ok(rec) => self.take_record(rec)?,
