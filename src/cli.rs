@@ -206,10 +206,10 @@ pub struct CollectArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Parallel workers (threads), each with its own simulator.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
     pub workers: usize,
     /// Only the first N episodes of the grid.
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one)]
     pub max_episodes: Option<usize>,
     /// Run one slice I/N of the grid (0-based); the shards of one --out form one dataset.
     #[arg(long, value_name = "I/N", value_parser = parse_shard)]
@@ -261,7 +261,7 @@ pub struct TrainArgs {
     pub seed: u64,
     /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1
     /// when several trainings share the cores.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = at_least_one)]
     pub threads: usize,
     /// Replace the contents of an existing --out folder.
     #[arg(long)]
@@ -281,7 +281,7 @@ pub struct ValidateArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Training runs side by side.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = at_least_one)]
     pub workers: usize,
     /// Report folder (default DATASET/validation): validate.json, curves.png, metrics.parquet, policies.
     #[arg(long)]
@@ -305,4 +305,13 @@ pub enum AssetsAction {
     Fetch,
     /// Print the asset directory in use.
     Path,
+}
+
+/// A count that must be at least 1 (`--workers 0` or `--max-episodes 0` would do nothing).
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("{s:?} is not a whole number: {e}")),
+    }
 }

@@ -105,6 +105,53 @@ impl Error {
             e => e,
         }
     }
+
+    /// A stable name for the kind of failure, for `--json` error objects (scripts branch on it).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Error::Io { .. } => "io",
+            Error::Invalid { .. } | Error::BadRow { .. } | Error::ColumnLength { .. } | Error::NonFinite { .. } => "invalid",
+            Error::OutputExists { .. } => "exists",
+            Error::MissingAsset { .. } | Error::AssetHash { .. } | Error::Download { .. } => "asset",
+            Error::Parquet { .. } | Error::Arrow { .. } => "parquet",
+            Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
+            Error::Unsupported { .. } | Error::UnknownLayout { .. } => "unsupported",
+            Error::Hdf5 { .. } => "hdf5",
+            Error::Json { .. } => "json",
+            Error::SpecMismatch { .. } => "spec_mismatch",
+            Error::NoData { .. } | Error::NothingToTrain { .. } => "no_data",
+            Error::WorkerPanicked { .. } => "panic",
+            Error::Other(_) => "other",
+        }
+    }
+
+    /// The file or folder the error is about, when it names one.
+    pub fn path(&self) -> Option<&Path> {
+        match self {
+            Error::Io { path, .. }
+            | Error::Invalid { path, .. }
+            | Error::BadRow { path, .. }
+            | Error::OutputExists { path }
+            | Error::AssetHash { path, .. }
+            | Error::Parquet { path, .. }
+            | Error::Arrow { path, .. }
+            | Error::Mcap { path, .. }
+            | Error::BadMessage { path, .. }
+            | Error::Unsupported { path, .. }
+            | Error::Hdf5 { path, .. }
+            | Error::Json { path, .. }
+            | Error::WorkerPanicked { path, .. }
+            | Error::NoData { path, .. }
+            | Error::SpecMismatch { path, .. } => Some(path),
+            Error::MissingAsset { dir, .. } => Some(dir),
+            Error::ColumnLength { .. }
+            | Error::NonFinite { .. }
+            | Error::UnknownLayout { .. }
+            | Error::Download { .. }
+            | Error::NothingToTrain { .. }
+            | Error::Other(_) => None,
+        }
+    }
 }
 
 /// `.at(path)` on io results, so call sites read `fs::read(p).at(p)?`.

@@ -125,6 +125,20 @@ pub fn write_with_extension(path: &Path, write: impl FnOnce(&Path) -> Result<()>
     publish(&path.with_file_name(format!("{stem}.tmp{ext}")), path, write)
 }
 
+/// [`write_with_extension`] for PNGs. The drawing library can report success on a full disk and
+/// leave a short file, so the file must end with PNG's IEND chunk before it replaces anything.
+pub fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    const IEND: &[u8] = b"IEND\xaeB`\x82";
+    write_with_extension(path, |tmp| {
+        draw(tmp)?;
+        let bytes = fs::read(tmp).at(tmp)?;
+        if !(bytes.starts_with(b"\x89PNG") && bytes.ends_with(IEND)) {
+            return Err(Error::invalid(path, "png", format!("was written incompletely ({} bytes; is the disk full?)", bytes.len())));
+        }
+        Ok(())
+    })
+}
+
 fn publish(tmp: &Path, path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let res = write(tmp).and_then(|()| {
         fs::File::open(tmp).and_then(|f| f.sync_all()).at(tmp)?;

@@ -44,7 +44,7 @@ pub(crate) fn ensure_font() -> std::result::Result<(), String> {
 pub fn write_curves(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> Result<()> {
     let err = |e: String| Error::invalid(path, "png", e);
     ensure_font().map_err(err)?;
-    crate::output::write_with_extension(path, |tmp| draw(tmp, title, score_axis, target_score, curves).map_err(|e| err(e.to_string())))
+    crate::output::write_png(path, |tmp| draw(tmp, title, score_axis, target_score, curves).map_err(|e| err(e.to_string())))
 }
 
 fn draw(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> std::result::Result<(), Box<dyn std::error::Error>> {
