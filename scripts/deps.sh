@@ -49,14 +49,16 @@ if [ ! -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] && [ -z "${CASSETTE_
   fi
 fi
 
-# 3. Python peers for interop tests (pyarrow, h5py, minari, mcap readers, mujoco for the reference loop).
+# 3. Python peers for interop tests (pyarrow, h5py, minari, mcap readers, mujoco for the reference loop,
+#    gymnasium for the Gym-MuJoCo fidelity tests). Bump the stamp when the list changes: existing
+#    venvs then install what is new.
 VENV="$DEPS/venv"
-STAMP="$VENV/.cassette-peers-v1"
+STAMP="$VENV/.cassette-peers-v2"
 if [ ! -f "$STAMP" ]; then
   say "creating the Python venv for interop tests"
   python3 -m venv "$VENV"
   "$VENV/bin/pip" install --quiet --upgrade pip
-  "$VENV/bin/pip" install --quiet numpy pyarrow polars "mujoco==$MJ_VERSION" \
+  "$VENV/bin/pip" install --quiet numpy pyarrow polars "mujoco==$MJ_VERSION" "gymnasium[mujoco]==1.4.0" \
     h5py minari pillow mcap mcap-ros2-support rosbags
   touch "$STAMP"
 fi

@@ -64,6 +64,14 @@ pub enum Error {
     )]
     SpecMismatch { path: PathBuf, other: PathBuf, fields: Vec<String> },
 
+    /// An environment id that `env::make` does not know; `known` lists the ids it does.
+    #[error("unknown environment '{id}'; known environments: {known}")]
+    UnknownEnv { id: String, known: String },
+
+    /// A vector of the wrong length given to an environment (an action, a state).
+    #[error("{env}: {field} has {got} values, the environment takes {want}")]
+    EnvDim { env: String, field: &'static str, got: usize, want: usize },
+
     #[error("{0}")]
     Other(String),
 }

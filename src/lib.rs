@@ -4,6 +4,7 @@ pub mod assets;
 pub mod collect;
 pub mod convert;
 pub mod dataset;
+pub mod env;
 pub mod evaluate;
 pub mod error;
 pub mod estimate;
