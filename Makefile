@@ -42,6 +42,7 @@ bench: build
 	$(CARGO) bench --bench train_updates
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
+	$(CARGO) bench --bench envs
 	CASSETTE_BENCH_1GB=1 $(CARGO) bench --bench convert
 
 # LeRobot itself reading the LeRobot export (pulls torch, several GB, into .deps/bench-venv, the

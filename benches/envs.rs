@@ -1,0 +1,127 @@
+//! envs/hopper/random: cassette's Hopper steps per second with uniform random actions against
+//! Python gymnasium's Hopper-v5 (benches/peers/gym_hopper.py), in interleaved rounds, medians; the
+//! same trajectory replayed as bare mj_steps shows how much of a step is physics, which neither
+//! side can avoid.
+//! Target: 10x gymnasium.
+//! envs/maze2d-umaze/controller: D4RL's generation loop (waypoint controller + physics, no
+//! writing) in steps per second. Target: 50k steps/s, so that a 1M-step dataset with Parquet
+//! writing fits in 20 s.
+use cassette::env::maze2d::{D4rlRun, Layout};
+use cassette::env::{self, Physics};
+use cassette::rng::Rng;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+const ROUNDS: usize = 5;
+const HOPPER_STEPS: usize = 20_000;
+const MAZE_STEPS: usize = 200_000;
+
+fn assets() -> PathBuf {
+    cassette::assets::resolve_dir(None)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The start state of an episode and the step it began at, for the bare-physics replay.
+type Start = (usize, Vec<f64>, Vec<f64>);
+
+fn random_actions(steps: usize, seed: u64) -> Vec<[f64; 3]> {
+    let mut rng = Rng::new(seed);
+    (0..steps).map(|_| [0; 3].map(|_| rng.range(-1.0, 1.0))).collect()
+}
+
+/// cassette's hopper with random actions, resetting after each episode; returns steps/s and the
+/// episodes' starts.
+fn cassette_hopper(actions: &[[f64; 3]], seed: u64) -> (f64, Vec<Start>) {
+    let mut env = env::make("hopper", &assets()).unwrap();
+    let start = |env: &dyn env::Env, i| (i, env.physics().qpos().to_vec(), env.physics().qvel().to_vec());
+    env.reset(seed);
+    let mut starts = vec![start(&*env, 0)];
+    let t = Instant::now();
+    for (i, a) in actions.iter().enumerate() {
+        let out = env.step(a).unwrap();
+        if out.terminated || out.truncated {
+            env.reset(seed + starts.len() as u64);
+            starts.push(start(&*env, i + 1));
+        }
+    }
+    (actions.len() as f64 / t.elapsed().as_secs_f64(), starts)
+}
+
+/// The same trajectory as bare physics: the same starts and actions, four mj_steps per step and
+/// nothing else, which is the floor for any implementation of the environment.
+fn raw_hopper(actions: &[[f64; 3]], starts: &[Start]) -> f64 {
+    let mut p = Physics::from_file(&assets().join("gymnasium/hopper.xml")).unwrap();
+    let mut next = starts.iter().peekable();
+    let t = Instant::now();
+    for (i, a) in actions.iter().enumerate() {
+        if let Some((_, q, v)) = next.next_if(|s| s.0 == i) {
+            p.reset();
+            p.set_state(q, v).unwrap();
+        }
+        p.step(a, 4);
+    }
+    actions.len() as f64 / t.elapsed().as_secs_f64()
+}
+
+fn gymnasium_hopper(steps: usize, seed: u64) -> Option<f64> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new(root.join(".deps/venv/bin/python"))
+        .arg(root.join("benches/peers/gym_hopper.py"))
+        .arg(assets().join("gymnasium/hopper.xml"))
+        .args([steps.to_string(), seed.to_string()])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        eprintln!("gymnasium peer failed (run `make deps`): {}", String::from_utf8_lossy(&out.stderr));
+        return None;
+    }
+    serde_json::from_slice::<serde_json::Value>(&out.stdout).ok()?["steps_per_s"].as_f64()
+}
+
+fn maze_controller(steps: usize, seed: u64) -> f64 {
+    let mut run = D4rlRun::new(Layout::Umaze, seed, None).unwrap();
+    let t = Instant::now();
+    let mut switches = 0;
+    for _ in 0..steps {
+        switches += usize::from(run.next_row().unwrap().goal_switch);
+    }
+    assert!(switches > 0);
+    steps as f64 / t.elapsed().as_secs_f64()
+}
+
+fn main() {
+    let (mut ours, mut theirs, mut raw) = (Vec::new(), Vec::new(), Vec::new());
+    for round in 0..ROUNDS as u64 {
+        let actions = random_actions(HOPPER_STEPS, round);
+        let (sps, starts) = cassette_hopper(&actions, round);
+        ours.push(sps);
+        if let Some(g) = gymnasium_hopper(HOPPER_STEPS, round) {
+            theirs.push(g);
+        }
+        raw.push(raw_hopper(&actions, &starts));
+    }
+    let (ours, raw) = (median(ours), median(raw));
+    println!("envs/hopper/random: {HOPPER_STEPS} steps x {ROUNDS} interleaved rounds, medians");
+    println!("  cassette hopper                  {ours:>10.0} steps/s");
+    println!("  bare mj_step x4 (same model)     {raw:>10.0} steps/s   physics = {:.0}% of a cassette step", 100.0 * ours / raw);
+    if theirs.is_empty() {
+        println!("  gymnasium Hopper-v5              (peer unavailable)");
+    } else {
+        let g = median(theirs);
+        println!("  gymnasium Hopper-v5 (Python)     {g:>10.0} steps/s   cassette = {:.2}x gymnasium (target >= 10x)", ours / g);
+        // Time per step beyond the physics both sides share.
+        let (over_ours, over_g) = (1e6 / ours - 1e6 / raw, 1e6 / g - 1e6 / raw);
+        let ours_txt = if over_ours < 0.5 { "< 0.5 us (within noise)".to_string() } else { format!("{over_ours:.1} us") };
+        println!("  per step beyond the physics      cassette {ours_txt}, gymnasium {over_g:.1} us");
+        println!("  (both step the same libmujoco; the ratio cannot pass gymnasium's step time / its physics time)");
+    }
+    let maze: Vec<f64> = (0..3).map(|r| maze_controller(MAZE_STEPS, r)).collect();
+    let m = median(maze);
+    println!("envs/maze2d-umaze/controller: {MAZE_STEPS} steps x 3 rounds, median");
+    println!("  waypoint controller + physics    {m:>10.0} steps/s   1M steps in {:.1} s (target >= 50000 steps/s)", 1e6 / m);
+}
