@@ -82,3 +82,47 @@ fn maze2d_matches_the_python_restatement_in_every_layout() {
         eprintln!("{layout:?}: {} plans equal, largest deviation {worst:e}", plans.len());
     }
 }
+
+/// Mean return over 300 evaluation episodes (D4RL's reset distribution, the goal as target, the
+/// full episode length, sparse reward) of the waypoint controller (a fresh one per episode) and of
+/// uniform random actions.
+fn evaluation_returns(layout: Layout) -> (f64, f64) {
+    let mut env = Maze2d::new(layout).unwrap();
+    let goal = env.target();
+    let (mut expert, mut random) = (0.0, 0.0);
+    let mut rng = cassette::rng::Rng::new(99);
+    for ep in 0..EPISODES {
+        let mut ctl = WaypointController::new(env.maze(), ep);
+        env.reset(ep);
+        for _ in 0..layout.max_episode_steps() {
+            let o = env.observation().to_vec();
+            let (act, _) = ctl.action([o[0], o[1]], [o[2], o[3]], goal);
+            expert += env.step(&act).unwrap().reward;
+        }
+        env.reset(1000 + ep);
+        for _ in 0..layout.max_episode_steps() {
+            random += env.step(&[rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)]).unwrap().reward;
+        }
+    }
+    (expert / EPISODES as f64, random / EPISODES as f64)
+}
+
+const EPISODES: u64 = 300;
+
+/// The notes' re-run of this protocol gave the controller about 207 / 442 / 558 on umaze / medium /
+/// large. Batches of 100 episodes spread by about ±3% here; on umaze both this and the Python
+/// re-statement with numpy's streams give about 220 over 500 episodes (batches 217-228), 6% above
+/// the notes, so ±10% is asked. Random actions must stay near D4RL's random reference.
+#[test]
+fn controller_and_random_returns_match_the_reference_runs() {
+    for (layout, reference) in [(Layout::Open, None), (Layout::Umaze, Some(207.0)), (Layout::Medium, Some(442.0)), (Layout::Large, Some(558.0))] {
+        let (expert, random) = evaluation_returns(layout);
+        let score = layout.score();
+        eprintln!("{layout:?}: controller {expert:.1} (normalised {:.1}), random {random:.1} (normalised {:.1})", score.normalise(expert), score.normalise(random));
+        assert!(score.normalise(expert) > 100.0, "{layout:?}: the controller scores below D4RL's expert reference");
+        if let Some(r) = reference {
+            assert!((expert / r - 1.0).abs() < 0.10, "{layout:?}: controller {expert:.1}, reference run {r}");
+            assert!(score.normalise(random).abs() < 15.0, "{layout:?}: random {random:.1}");
+        }
+    }
+}
