@@ -42,6 +42,8 @@ pub enum Command {
     Validate(crate::commands::train::ValidateArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
+    /// List the environments: observation and action dims, control rates, D4RL score references.
+    Envs,
 }
 
 #[derive(Debug, Args)]

@@ -7,6 +7,8 @@ use clap::Parser;
 
 fn main() {
     cassette::tune_allocator();
+    // SAFETY: no thread uses MuJoCo yet.
+    unsafe { cassette::env::physics::log_mujoco_to_stderr_only() };
     let cli = cli::Cli::parse();
     let code = match commands::dispatch(&cli) {
         Ok(code) => code,

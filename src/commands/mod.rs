@@ -2,6 +2,7 @@
 mod assets;
 mod collect;
 mod convert;
+mod envs;
 mod interop;
 mod log_info;
 mod merge;
@@ -24,6 +25,7 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Train(args) => train::train(cli, args),
         Command::Validate(args) => train::validate(cli, args),
         Command::Assets(args) => assets::run(cli, args),
+        Command::Envs => envs::run(cli),
     }
 }
 

@@ -5,6 +5,17 @@ use crate::error::{Error, Result};
 use mujoco_rs::prelude::*;
 use std::path::{Path, PathBuf};
 
+/// Keeps MuJoCo's warnings on stderr only: by default MuJoCo also appends them to MUJOCO_LOG.TXT
+/// in the working directory (gymnasium's half_cheetah.xml warns on every load, for its deprecated
+/// `settotalmass`).
+///
+/// # Safety
+/// Call it at the start of the program, before any thread uses MuJoCo.
+pub unsafe fn log_mujoco_to_stderr_only() {
+    // SAFETY: the caller guarantees that no other thread uses MuJoCo yet.
+    unsafe { mujoco_rs::wrappers::mj_logging::set_log_config(mujoco_rs::wrappers::mj_logging::log_config().with_logto_file(false)) };
+}
+
 pub struct Physics {
     data: MjData<Box<MjModel>>,
     /// The model file, or a label such as "maze2d-umaze (generated MJCF)", for error messages.

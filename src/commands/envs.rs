@@ -1,0 +1,76 @@
+//! `cassette envs`: every environment id with its dims, control rate, episode length and D4RL
+//! score references. An environment that cannot be built (a missing or wrong model file) is
+//! listed with its error, and the exit code is 1.
+use crate::cli::Cli;
+use crate::commands::print_json;
+use cassette::assets;
+use cassette::env::{self, EnvSpec, ModelSource};
+
+#[derive(serde::Serialize)]
+struct Listing {
+    id: &'static str,
+    reference: &'static str,
+    /// The model file, or "generated MJCF".
+    model: String,
+    obs_dim: usize,
+    action_dim: usize,
+    action_low: Vec<f64>,
+    action_high: Vec<f64>,
+    control_hz: f64,
+    max_episode_steps: usize,
+    score_random: f64,
+    score_expert: f64,
+}
+
+#[derive(serde::Serialize)]
+#[serde(untagged)]
+enum Row {
+    Ok(Listing),
+    Failed { id: &'static str, error: String },
+}
+
+fn listing(spec: &EnvSpec) -> Listing {
+    Listing {
+        id: spec.id,
+        reference: spec.reference,
+        model: match &spec.model {
+            ModelSource::File(p) => p.display().to_string(),
+            ModelSource::Generated => "generated MJCF".to_string(),
+        },
+        obs_dim: spec.observation.dim(),
+        action_dim: spec.action.dim(),
+        action_low: spec.action.low.clone(),
+        action_high: spec.action.high.clone(),
+        control_hz: spec.control_hz(),
+        max_episode_steps: spec.max_episode_steps,
+        score_random: spec.score.random,
+        score_expert: spec.score.expert,
+    }
+}
+
+pub fn run(cli: &Cli) -> anyhow::Result<i32> {
+    let dir = assets::resolve_dir(cli.assets.as_deref());
+    let rows: Vec<Row> = env::IDS
+        .iter()
+        .map(|&id| match env::make(id, &dir) {
+            Ok(e) => Row::Ok(listing(e.spec())),
+            Err(err) => Row::Failed { id, error: err.to_string() },
+        })
+        .collect();
+    let failed = rows.iter().filter(|r| matches!(r, Row::Failed { .. })).count();
+    if cli.json {
+        print_json(&serde_json::json!({ "envs": rows, "ok": failed == 0 }))?;
+    } else {
+        println!("{:<14} {:>4} {:>4} {:>8} {:>6} {:>11} {:>11}  reproduces", "id", "obs", "act", "rate Hz", "steps", "random ref", "expert ref");
+        for r in &rows {
+            match r {
+                Row::Failed { id, error } => println!("{id:<14} error: {error}"),
+                Row::Ok(l) => println!(
+                    "{:<14} {:>4} {:>4} {:>8.1} {:>6} {:>11} {:>11}  {}",
+                    l.id, l.obs_dim, l.action_dim, l.control_hz, l.max_episode_steps, l.score_random, l.score_expert, l.reference
+                ),
+            }
+        }
+    }
+    Ok(i32::from(failed > 0))
+}
