@@ -13,6 +13,8 @@ pub struct AssetFile {
     pub path: &'static str,
     pub repo: &'static str,
     /// A commit, or a branch where the provenance record names none (the sha256 still pins it).
+    /// Gymnasium's files come from its "Update to v1.4.0" commit; they are byte-identical to the
+    /// gymnasium==1.4.0 wheel's.
     pub rev: &'static str,
     pub upstream: &'static str,
     pub sha256: &'static str,
@@ -36,10 +38,11 @@ pub const FILES: &[AssetFile] = &[
     AssetFile { path: "agility_cassie/assets/tarsus.obj", repo: "google-deepmind/mujoco_menagerie", rev: "1b93125c79bb95e4e55a1d6471adb2cd92c71feb", upstream: "agility_cassie/assets/tarsus.obj", sha256: "97fdde6c725cdee595dd6dc4bc224b27b62a190c8ba5def2fdecb37f113d6cf9" },
     AssetFile { path: "agility_cassie/cassie.xml", repo: "google-deepmind/mujoco_menagerie", rev: "1b428b08bb26ca6024e7b21e8ff21a59f847eb87", upstream: "agility_cassie/cassie.xml", sha256: "4d0972b8cf498cb670774c15a475157689af173249f428f1ea5c55c29cd7b89e" },
     AssetFile { path: "agility_cassie/scene.xml", repo: "google-deepmind/mujoco_menagerie", rev: "2665e9bc0f476e5f505ff929d758ed36f8618fa8", upstream: "agility_cassie/scene.xml", sha256: "d73d217988be043612c494895e64511eb6f9c704ad02975e0cc115aa473d0173" },
-    AssetFile { path: "gymnasium/half_cheetah.xml", repo: "Farama-Foundation/Gymnasium", rev: "v1.4.0", upstream: "gymnasium/envs/mujoco/assets/half_cheetah.xml", sha256: "11797a5d69e8ac955e89ca6fdd3a0087f1c990094fda401ac51420de1b6c5494" },
-    AssetFile { path: "gymnasium/hopper.xml", repo: "Farama-Foundation/Gymnasium", rev: "v1.4.0", upstream: "gymnasium/envs/mujoco/assets/hopper.xml", sha256: "3ce93a055ffdcd83c0c701d2400768e40d2cbb9532f3c4ae33377c27f8b39f9e" },
-    AssetFile { path: "gymnasium/walker2d.xml", repo: "Farama-Foundation/Gymnasium", rev: "v1.4.0", upstream: "gymnasium/envs/mujoco/assets/walker2d.xml", sha256: "ac13373c7ac9003a5311c4704b314ed11149b3dd7600bbc02770487300f9ad2d" },
-    AssetFile { path: "gymnasium/walker2d_v5.xml", repo: "Farama-Foundation/Gymnasium", rev: "v1.4.0", upstream: "gymnasium/envs/mujoco/assets/walker2d_v5.xml", sha256: "6bed53a6cc3ca73c4fe8ac3486d3b4228927264a6454f4ef16d3eed3c58bc09d" },
+    AssetFile { path: "gymnasium/LICENSE", repo: "Farama-Foundation/Gymnasium", rev: "95a790e199c1ea7befa2fca03ac9fc42001c908d", upstream: "LICENSE", sha256: "7dacaa9772e856aee6943b32ef663d3634d91d72ec7bbc74d136943673f91e18" },
+    AssetFile { path: "gymnasium/half_cheetah.xml", repo: "Farama-Foundation/Gymnasium", rev: "95a790e199c1ea7befa2fca03ac9fc42001c908d", upstream: "gymnasium/envs/mujoco/assets/half_cheetah.xml", sha256: "11797a5d69e8ac955e89ca6fdd3a0087f1c990094fda401ac51420de1b6c5494" },
+    AssetFile { path: "gymnasium/hopper.xml", repo: "Farama-Foundation/Gymnasium", rev: "95a790e199c1ea7befa2fca03ac9fc42001c908d", upstream: "gymnasium/envs/mujoco/assets/hopper.xml", sha256: "3ce93a055ffdcd83c0c701d2400768e40d2cbb9532f3c4ae33377c27f8b39f9e" },
+    AssetFile { path: "gymnasium/walker2d.xml", repo: "Farama-Foundation/Gymnasium", rev: "95a790e199c1ea7befa2fca03ac9fc42001c908d", upstream: "gymnasium/envs/mujoco/assets/walker2d.xml", sha256: "ac13373c7ac9003a5311c4704b314ed11149b3dd7600bbc02770487300f9ad2d" },
+    AssetFile { path: "gymnasium/walker2d_v5.xml", repo: "Farama-Foundation/Gymnasium", rev: "95a790e199c1ea7befa2fca03ac9fc42001c908d", upstream: "gymnasium/envs/mujoco/assets/walker2d_v5.xml", sha256: "6bed53a6cc3ca73c4fe8ac3486d3b4228927264a6454f4ef16d3eed3c58bc09d" },
     AssetFile { path: "policies/apex/5k_retrain.actor.pt", repo: "osudrl/apex", rev: "bf7e5f7a657fbdf296cf5ece439fe0ea06a6842c", upstream: "trained_models/5k_retrain/actor.pt", sha256: "a779090a564fff84d7d2706b602de4125ad29ee4c87748647cdd2527d25e301b" },
     AssetFile { path: "policies/apex/LICENSE", repo: "osudrl/apex", rev: "bf7e5f7a657fbdf296cf5ece439fe0ea06a6842c", upstream: "LICENSE", sha256: "25f95f184eac6f7e19f57df3350d7030f56f0886c0f63d458e5885c718d87a46" },
     AssetFile { path: "policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt", repo: "osudrl/apex", rev: "bf7e5f7a657fbdf296cf5ece439fe0ea06a6842c", upstream: "trained_models/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2/actor.pt", sha256: "65be0ad611e37419e4fb1e9ef4c5de87052cda033c5d35a8bb707019275fbb22" },
