@@ -3,12 +3,15 @@
 //! same trajectory replayed as bare mj_steps shows how much of a step is physics, which neither
 //! side can avoid.
 //! Target: 10x gymnasium.
+//! envs/hopper/online-td3 (with CASSETTE_BENCH_ONLINE=STEPS): online TD3 with the default
+//! networks, wall time per 100k steps after the random start steps, and the share of updates.
 //! envs/maze2d-umaze/controller: D4RL's generation loop (waypoint controller + physics, no
 //! writing) in steps per second. Target: 50k steps/s, so that a 1M-step dataset with Parquet
 //! writing fits in 20 s.
 use cassette::env::maze2d::{D4rlRun, Layout};
 use cassette::env::{self, Physics};
 use cassette::rng::Rng;
+use cassette::train::online::{self, OnlineConfig};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -94,7 +97,36 @@ fn maze_controller(steps: usize, seed: u64) -> f64 {
     steps as f64 / t.elapsed().as_secs_f64()
 }
 
+/// Online TD3 on hopper for `steps` steps (the first fifth random), evaluating every fifth.
+fn online_td3(steps: u64) {
+    let (mut e, mut ev) = (env::make("hopper", &assets()).unwrap(), env::make("hopper", &assets()).unwrap());
+    let cfg = OnlineConfig { steps, start_steps: steps / 5, eval_every: steps / 5, ..OnlineConfig::default() };
+    let t = Instant::now();
+    let mut start_phase = 0.0;
+    let (_, s) = online::train(&mut *e, &mut *ev, &cfg, &mut |ev, _| {
+        if ev.step == cfg.start_steps {
+            start_phase = t.elapsed().as_secs_f64();
+        }
+        println!("  step {:>8}  return {:>8.1}  normalised {:>6.1}", ev.step, ev.mean_return, ev.normalised);
+    })
+    .unwrap();
+    let learning = steps - cfg.start_steps;
+    let per_100k = (s.seconds - start_phase) * 100_000.0 / learning as f64;
+    println!(
+        "envs/hopper/online-td3: {steps} steps ({} random first) in {:.1} s; {:.0} s per 100k learning steps, {:.0}% of them in updates, {:.0}% in evaluations",
+        cfg.start_steps,
+        s.seconds,
+        per_100k,
+        100.0 * s.update_seconds / (s.seconds - start_phase),
+        100.0 * s.eval_seconds / s.seconds
+    );
+}
+
 fn main() {
+    if let Some(steps) = std::env::var("CASSETTE_BENCH_ONLINE").ok().and_then(|v| v.parse().ok()) {
+        online_td3(steps);
+        return;
+    }
     let (mut ours, mut theirs, mut raw) = (Vec::new(), Vec::new(), Vec::new());
     for round in 0..ROUNDS as u64 {
         let actions = random_actions(HOPPER_STEPS, round);

@@ -22,6 +22,7 @@ pub mod candle_ref;
 pub mod checkpoint;
 pub mod load;
 pub mod nn;
+pub mod online;
 pub mod pair;
 pub mod run;
 pub mod td3;
