@@ -67,6 +67,8 @@ pub enum Command {
     Validate(ValidateArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
+    /// List the environments: observation and action dims, control rates, D4RL score references.
+    Envs,
 }
 
 #[derive(Debug, Args)]

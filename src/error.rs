@@ -81,6 +81,14 @@ pub enum Error {
     #[error("{what}; collect or import episodes first")]
     NothingToTrain { what: &'static str },
 
+    /// An environment id that `env::make` does not know; `known` lists the ids it does.
+    #[error("unknown environment '{id}'; known environments: {known}")]
+    UnknownEnv { id: String, known: String },
+
+    /// A vector of the wrong length given to an environment (an action, a state).
+    #[error("{env}: {field} has {got} values, the environment takes {want}")]
+    EnvDim { env: String, field: &'static str, got: usize, want: usize },
+
     #[error("{0}")]
     Other(String),
 }
@@ -115,7 +123,8 @@ impl Error {
             Error::MissingAsset { .. } | Error::AssetHash { .. } | Error::Download { .. } => "asset",
             Error::Parquet { .. } | Error::Arrow { .. } => "parquet",
             Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
-            Error::Unsupported { .. } | Error::UnknownLayout { .. } => "unsupported",
+            Error::Unsupported { .. } | Error::UnknownLayout { .. } | Error::UnknownEnv { .. } => "unsupported",
+            Error::EnvDim { .. } => "invalid",
             Error::Hdf5 { .. } => "hdf5",
             Error::Json { .. } => "json",
             Error::SpecMismatch { .. } => "spec_mismatch",
@@ -147,6 +156,8 @@ impl Error {
             Error::ColumnLength { .. }
             | Error::NonFinite { .. }
             | Error::UnknownLayout { .. }
+            | Error::UnknownEnv { .. }
+            | Error::EnvDim { .. }
             | Error::Download { .. }
             | Error::NothingToTrain { .. }
             | Error::Other(_) => None,

@@ -12,6 +12,7 @@ pub mod rollout;
 pub mod collect;
 pub mod convert;
 pub mod dataset;
+pub mod env;
 pub mod evaluate;
 pub mod error;
 pub mod estimate;

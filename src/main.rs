@@ -8,6 +8,8 @@ use clap::error::ErrorKind;
 
 fn main() {
     cassette::tune_allocator();
+    // SAFETY: no thread uses MuJoCo yet.
+    unsafe { cassette::env::physics::log_mujoco_to_stderr_only() };
     // Known before parsing, so a usage error can answer in JSON too.
     let json = std::env::args_os().any(|a| a == "--json");
     let cli = match cli::Cli::try_parse() {

@@ -25,6 +25,7 @@ pub mod checkpoint;
 pub mod load;
 pub mod nn;
 pub mod fork_join;
+pub mod online;
 pub mod run;
 pub mod td3;
 pub mod td3_bc;
