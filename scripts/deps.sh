@@ -49,15 +49,16 @@ if [ ! -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] && [ -z "${CASSETTE_
   fi
 fi
 
-# 3. Python peers for interop tests (pyarrow, h5py, minari, mcap readers, mujoco for the reference loop).
+# 3. Python peers for interop tests (pyarrow, h5py, minari, mcap readers, mujoco for the reference loop,
+#    ray for the two-node cluster test of python/cassette_ray).
 VENV="$DEPS/venv"
-STAMP="$VENV/.cassette-peers-v1"
+STAMP="$VENV/.cassette-peers-v2"
 if [ ! -f "$STAMP" ]; then
   say "creating the Python venv for interop tests"
-  python3 -m venv "$VENV"
+  [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
   "$VENV/bin/pip" install --quiet --upgrade pip
   "$VENV/bin/pip" install --quiet numpy pyarrow polars "mujoco==$MJ_VERSION" \
-    h5py minari pillow mcap mcap-ros2-support rosbags
+    h5py minari pillow mcap mcap-ros2-support rosbags "ray[data]==2.60.0"
   touch "$STAMP"
 fi
 say "ok ($MJ_LIB, $(pkg-config --modversion hdf5 2>/dev/null || echo hdf5), $VENV)"

@@ -201,6 +201,9 @@ pub struct CollectArgs {
     /// encoders, a state estimate, command and action, with the recipe's [hardware_log] noise model.
     #[arg(long, value_name = "DIR")]
     pub hardware_log: Option<PathBuf>,
+    /// Print the job as N shard units plus its completion step (JSON lines) instead of running.
+    #[arg(long, value_name = "N", conflicts_with_all = ["shard", "resume", "force", "hardware_log"])]
+    pub plan: Option<usize>,
 }
 
 #[derive(Debug, Args)]

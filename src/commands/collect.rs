@@ -6,6 +6,9 @@ use cassette::output::WriteMode;
 use cassette::hwlog::HardwareLogOptions;
 
 pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
+    if let Some(n) = args.plan {
+        return crate::commands::plan::collect(cli, args, n);
+    }
     let (mut recipe, recipe_text) = Recipe::load(&args.recipe)?;
     if let Some(seed) = args.seed {
         recipe.seed = seed;

@@ -5,6 +5,7 @@ mod convert;
 mod interop;
 mod log_info;
 mod merge;
+mod plan;
 pub mod train;
 mod inspect;
 pub mod progress;

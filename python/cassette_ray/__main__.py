@@ -1,0 +1,3 @@
+from cassette_ray.driver import main
+
+raise SystemExit(main())

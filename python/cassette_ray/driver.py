@@ -1,0 +1,193 @@
+"""`python -m cassette_ray collect RECIPE --out DIR --address auto --shards 64`.
+
+Reads the plan cassette prints (`collect --plan N`: unit, gather and complete lines), checks every
+node before any work starts (it sees the binary, the assets and --out), runs each unit as one Ray
+task, then gathers the units' parts and runs the completion step on the driver.
+
+What reaches the workers: nothing is shipped. The binary, the assets and --out are paths every node
+must see (a shared filesystem). Ray retries a unit only when its worker dies (`max_retries`); a unit
+that exits non-zero failed for a data reason and is reported with its command and stderr.
+"""
+import argparse
+import ctypes
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+
+class UnitFailed(Exception):
+    """A unit's cassette command exited non-zero: a data error, never retried."""
+
+
+def _die_with_parent():
+    # The cassette child must die with its Ray worker, so a retry never races an orphan.
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def run_unit(argv):
+    """Runs one unit's command; returns its stderr tail, raises UnitFailed on a non-zero exit."""
+    p = subprocess.run(argv, capture_output=True, text=True, preexec_fn=_die_with_parent)
+    if p.returncode not in (0, 3):  # 3: finished, diverged episodes left for the completion step
+        raise UnitFailed(f"exit {p.returncode}: {' '.join(argv)}\n{p.stderr.strip()}")
+    return p.stderr.strip()
+
+
+def check_node(binary, assets, probe):
+    """What a node must see before it runs units; returns a list of problems (empty = fine)."""
+    import socket
+    host = socket.gethostname()
+    problems = []
+    if not os.access(binary, os.X_OK):
+        problems.append(f"cassette binary {binary} is missing or not executable")
+    if not os.path.isdir(assets):
+        problems.append(f"asset directory {assets} is missing")
+    try:
+        with open(probe) as f:
+            if f.read() != os.path.basename(probe):
+                problems.append(f"output directory: {probe} holds other content")
+    except OSError:
+        problems.append(f"output directory {os.path.dirname(os.path.dirname(probe))} is not shared: {probe} is not visible here")
+    return [f"node {host}: {p}" for p in problems]
+
+
+def _check_reachable(address):
+    """ray.init waits minutes for a GCS that is not there; a refused connection is known at once."""
+    import socket
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # "auto" or a name: ray.init finds out itself
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as e:
+        raise SystemExit(f"error: no Ray cluster at --address {address}: {e}; start one with `ray start --head`")
+
+
+def parse_args(argv):
+    ap = argparse.ArgumentParser(prog="python -m cassette_ray", description=__doc__.splitlines()[0])
+    ap.add_argument("job", choices=["collect"])
+    ap.add_argument("recipe")
+    ap.add_argument("--out", required=True, help="dataset folder on a filesystem every node sees")
+    ap.add_argument("--address", default="auto", help="Ray cluster address (ray start --head prints it)")
+    ap.add_argument("--shards", type=int, default=64)
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--max-episodes", type=int)
+    ap.add_argument("--binary", default=shutil.which("cassette") or "target/release/cassette",
+                    help="cassette binary, at a path every node sees")
+    ap.add_argument("--assets", default=os.environ.get("CASSETTE_ASSETS"), help="asset directory every node sees")
+    ap.add_argument("--num-cpus", type=float, default=1.0, help="CPUs per unit")
+    ap.add_argument("--max-retries", type=int, default=3, help="retries of a unit whose worker died")
+    return ap.parse_args(argv)
+
+
+def plan(a):
+    argv = [a.binary]
+    if a.assets:
+        argv += ["--assets", a.assets]
+    argv += ["collect", a.recipe, "--out", a.out, "--plan", str(a.shards)]
+    if a.seed is not None:
+        argv += ["--seed", str(a.seed)]
+    if a.max_episodes is not None:
+        argv += ["--max-episodes", str(a.max_episodes)]
+    p = subprocess.run(argv, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SystemExit(f"error: cassette could not plan the job: {' '.join(argv)}\n{p.stderr.strip()}")
+    lines = [json.loads(l) for l in p.stdout.splitlines() if l.strip()]
+    for line in lines:
+        if "argv" in line:
+            line["argv"][0] = a.binary
+    return lines
+
+
+def say(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def main(argv=None):
+    a = parse_args(sys.argv[1:] if argv is None else argv)
+    a.binary = os.path.abspath(a.binary)
+    a.out = os.path.abspath(a.out)
+    a.recipe = os.path.abspath(a.recipe)
+    if a.assets:
+        a.assets = os.path.abspath(a.assets)
+    if os.path.exists(os.path.join(a.out, "manifest.json")):
+        raise SystemExit(f"error: {a.out} already holds a complete dataset; pick another --out")
+
+    _check_reachable(a.address)
+    import ray
+    try:
+        # The driver's own code reaches the workers through the runtime environment.
+        here = os.path.dirname(os.path.abspath(__file__))
+        ray.init(address=a.address, logging_level="ERROR", log_to_driver=False,
+                 runtime_env={"py_modules": [here]})
+    except Exception as e:  # ConnectionError, or a RuntimeError naming the address
+        raise SystemExit(f"error: no Ray cluster at --address {a.address}: {e}")
+    try:
+        return _run(ray, a)
+    finally:
+        ray.shutdown()
+
+
+def _run(ray, a):
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+    lines = None
+    assets = a.assets
+    if not assets:  # cassette's own default, as the plan resolves it
+        lines = plan(a)
+        assets = next(l for l in lines if l["kind"] == "unit")["inputs"][1]
+    os.makedirs(os.path.join(a.out, ".units"), exist_ok=True)
+    token = f"probe-{uuid.uuid4().hex}"
+    probe = os.path.join(a.out, ".units", token)
+    with open(probe, "w") as f:
+        f.write(token)
+    nodes = [n for n in ray.nodes() if n["Alive"]]
+    check = ray.remote(num_cpus=0)(check_node)
+    refs = [check.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False))
+            .remote(a.binary, assets, probe) for n in nodes]
+    problems = [p for ps in ray.get(refs, timeout=120) for p in ps]
+    os.remove(probe)
+    if problems:
+        say("error: not every node can run units:\n  " + "\n  ".join(problems))
+        return 1
+    lines = lines or plan(a)
+    units = [l for l in lines if l["kind"] == "unit"]
+    gather = next(l for l in lines if l["kind"] == "gather")
+    complete = next(l for l in lines if l["kind"] == "complete")
+    say(f"cassette_ray: {len(units)} units on {len(nodes)} nodes")
+
+    task = ray.remote(run_unit).options(num_cpus=a.num_cpus, max_retries=a.max_retries, retry_exceptions=False)
+    started = time.time()
+    pending = {task.remote(u["argv"]): u for u in units}
+    done = 0
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        u = pending.pop(ready[0])
+        try:
+            ray.get(ready[0])
+        except Exception as e:
+            for r in pending:
+                ray.cancel(r, force=True)
+            cause = getattr(e, "cause", None) or e
+            say(f"error: unit {u['id']} failed: {cause}")
+            return 1
+        done += 1
+        say(f"cassette_ray: {done}/{len(units)} units done ({time.time() - started:.1f} s)")
+
+    os.makedirs(gather["into"], exist_ok=True)
+    for src in gather["from"]:
+        data = os.path.join(src, "data")
+        for name in sorted(os.listdir(data)) if os.path.isdir(data) else []:
+            if name.startswith("part-") and name.endswith(".parquet"):
+                os.replace(os.path.join(data, name), os.path.join(gather["into"], name))
+    p = subprocess.run(complete["argv"], capture_output=True, text=True)
+    if p.returncode != 0:
+        say(f"error: the completion step failed: {' '.join(complete['argv'])}\n{p.stderr.strip()}")
+        return 1
+    shutil.rmtree(os.path.join(a.out, ".units"))
+    say(f"cassette_ray: dataset complete in {a.out} ({time.time() - started:.1f} s)")
+    return 0

@@ -1,0 +1,49 @@
+//! `collect --plan N`: the job cut into units any engine can run, as JSON lines on stdout.
+//!
+//! Contract (python/cassette_ray reads it; a study's runs slot in as more `unit` lines):
+//! - `{"kind":"unit","job","id","argv","inputs","out"}`: one independent command. `argv[0]` is
+//!   `cassette` (an engine puts its own path to the binary there). A unit writes only under `out`,
+//!   and the same unit always writes the same bytes, so a unit can be run again after a crash.
+//! - `{"kind":"gather","from","into"}`: move every `data/part-*.parquet` of each `from` folder into
+//!   `into` (a rename on the shared filesystem). Only renamed parts count: a unit killed mid-run
+//!   leaves `.tmp` files only.
+//! - `{"kind":"complete","argv","out"}`: run once after every unit: it checks every part, runs any
+//!   episode still missing, and writes manifest.json.
+use crate::cli::{Cli, CollectArgs};
+use cassette::collect::recipe::Recipe;
+use serde_json::json;
+
+/// Folder under `--out` that holds the units' own outputs until they are gathered.
+pub const UNITS_DIR: &str = ".units";
+
+pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i32> {
+    anyhow::ensure!(shards > 0, "--plan {shards}: give the number of shards, 1 or more");
+    let (recipe, _) = Recipe::load(&args.recipe)?;
+    let seed = args.seed.unwrap_or(recipe.seed).to_string();
+    let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
+    let recipe_path = args.recipe.display().to_string();
+    let out = args.out.display().to_string();
+    let mut common = vec!["--seed".to_string(), seed];
+    if let Some(k) = args.max_episodes {
+        common.extend(["--max-episodes".to_string(), k.to_string()]);
+    }
+    let global = vec!["cassette".to_string(), "--assets".to_string(), assets.display().to_string(), "-q".to_string()];
+    let mut from = Vec::new();
+    for i in 0..shards {
+        let id = format!("shard-{i:04}-of-{shards:04}");
+        let unit_out = args.out.join(UNITS_DIR).join(&id).display().to_string();
+        let mut argv = global.clone();
+        argv.extend(["collect".into(), recipe_path.clone(), "--out".into(), unit_out.clone(), "--shard".into(), format!("{i}/{shards}")]);
+        argv.extend(common.iter().cloned());
+        let line = json!({"kind": "unit", "job": "collect", "id": id, "argv": argv,
+                          "inputs": [recipe_path, assets], "out": unit_out});
+        println!("{line}");
+        from.push(unit_out);
+    }
+    println!("{}", json!({"kind": "gather", "from": from, "into": args.out.join("data")}));
+    let mut argv = global;
+    argv.extend(["collect".into(), recipe_path, "--out".into(), out.clone(), "--resume".into()]);
+    argv.extend(common);
+    println!("{}", json!({"kind": "complete", "argv": argv, "out": out}));
+    Ok(0)
+}

@@ -1,0 +1,177 @@
+//! Past one machine: a real local Ray cluster (a head and a second node joined to it, each one CPU,
+//! on the loopback address 127.0.0.2) runs sharded collects through `python -m cassette_ray`.
+//! The parts equal a single-process run of the same recipe and seed (sha256), a unit whose worker
+//! is killed mid-run is retried and the dataset still completes identical, and bad input fails at
+//! once saying which. Uses the project venv (`make deps` installs ray); `ray stop` runs whatever happens.
+mod common;
+use common::{ROOT, assets, cassette, small_recipe, stderr};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+/// Ray refuses 127.0.0.1 as a node address (it swaps in the host's address); 127.0.0.2 is loopback too.
+const NODE_IP: &str = "127.0.0.2";
+const PORT: &str = "26381";
+
+fn venv_bin(name: &str) -> PathBuf {
+    let p = Path::new(ROOT).join(".deps/venv/bin").join(name);
+    assert!(p.exists(), "{} is missing; run `make deps` (it installs ray into the venv)", p.display());
+    p
+}
+
+fn ray_command(args: &[&str]) -> Command {
+    let mut c = Command::new(venv_bin("ray"));
+    c.args(args).env("RAY_USAGE_STATS_ENABLED", "0");
+    c
+}
+
+/// A two-node cluster; `ray stop` in Drop, so a failing test never leaves it running.
+struct Cluster {
+    _dir: tempfile::TempDir,
+}
+
+impl Cluster {
+    fn start() -> Cluster {
+        let dir = tempfile::tempdir().unwrap();
+        let temp = dir.path().join("ray");
+        let cluster = Cluster { _dir: dir };
+        let head = ray_command(&["start", "--head", "--node-ip-address", NODE_IP, "--port", PORT, "--num-cpus", "1"])
+            .args(["--include-dashboard=false", "--disable-usage-stats", "--temp-dir"])
+            .arg(&temp)
+            .output()
+            .unwrap();
+        assert!(head.status.success(), "ray start --head: {}", stderr(&head));
+        let address = format!("{NODE_IP}:{PORT}");
+        let second = ray_command(&["start", "--address", &address, "--node-ip-address", NODE_IP, "--num-cpus", "1", "--disable-usage-stats"])
+            .output()
+            .unwrap();
+        assert!(second.status.success(), "ray start --address: {}", stderr(&second));
+        cluster
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let _ = ray_command(&["stop", "--force"]).output();
+    }
+}
+
+fn driver(args: &[&str]) -> std::process::Child {
+    Command::new(venv_bin("python"))
+        .args(["-m", "cassette_ray"])
+        .args(args)
+        .arg("--binary")
+        .arg(env!("CARGO_BIN_EXE_cassette"))
+        .env("PYTHONPATH", Path::new(ROOT).join("python"))
+        .env("CASSETTE_ASSETS", assets())
+        .env("RAY_USAGE_STATS_ENABLED", "0")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn run_driver(args: &[&str]) -> Output {
+    driver(args).wait_with_output().unwrap()
+}
+
+/// sha256 of every part file, by name.
+fn part_hashes(dir: &Path) -> Vec<(String, String)> {
+    common::parts(dir).into_iter().map(|(n, b)| (n, format!("{:x}", Sha256::digest(&b)))).collect()
+}
+
+fn manifest_counts(dir: &Path) -> (serde_json::Value, serde_json::Value) {
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+    (m["counts"].clone(), m["stats"].clone())
+}
+
+/// pid of the parent (the Ray worker) of the cassette unit process running shard `shard` into `out`.
+fn unit_worker_pid(out: &Path, shard: &str) -> Option<u32> {
+    let out = out.to_string_lossy().into_owned();
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else { continue };
+        let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+        if args.iter().any(|a| a == "--shard") && args.iter().any(|a| a == shard) && args.iter().any(|a| a.starts_with(&out)) {
+            let stat = std::fs::read_to_string(e.path().join("stat")).ok()?;
+            let after = &stat[stat.rfind(')')? + 2..];
+            return after.split(' ').nth(1)?.parse().ok();
+        }
+    }
+    None
+}
+
+#[test]
+fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let recipe = small_recipe(dir.path(), 7);
+    let recipe_s = recipe.to_str().unwrap();
+
+    // No cluster yet: fails at once naming the address.
+    let started = Instant::now();
+    let o = run_driver(&["collect", recipe_s, "--out", dir.path().join("none").to_str().unwrap(), "--address", &format!("{NODE_IP}:{PORT}")]);
+    assert!(!o.status.success(), "ran without a cluster");
+    assert!(stderr(&o).contains(&format!("no Ray cluster at --address {NODE_IP}:{PORT}")), "{}", stderr(&o));
+    assert!(started.elapsed() < Duration::from_secs(90), "took {:?} to notice there is no cluster", started.elapsed());
+
+    let reference = dir.path().join("reference");
+    let o = cassette(&["collect", recipe_s, "--out", reference.to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let want = part_hashes(&reference);
+    assert_eq!(want.len(), 6);
+
+    let _cluster = Cluster::start();
+    let address = format!("{NODE_IP}:{PORT}");
+
+    // Three shards over two one-CPU nodes: identical parts, the same counts and stats.
+    let out = dir.path().join("ray");
+    let o = run_driver(&["collect", recipe_s, "--out", out.to_str().unwrap(), "--address", &address, "--shards", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("3 units on 2 nodes"), "{}", stderr(&o));
+    assert_eq!(part_hashes(&out), want);
+    assert_eq!(manifest_counts(&out), manifest_counts(&reference));
+    assert!(!out.join(".units").exists(), "the units' folders are removed once gathered");
+
+    // A worker killed by pid mid-run: Ray runs its unit again; the dataset completes identical.
+    let out = dir.path().join("killed");
+    let child = driver(&["collect", recipe_s, "--out", out.to_str().unwrap(), "--address", &address, "--shards", "2"]);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let worker = loop {
+        if let Some(pid) = unit_worker_pid(&out, "1/2") {
+            break pid;
+        }
+        assert!(Instant::now() < deadline, "unit 1/2 never started");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(Command::new("kill").args(["-9", &worker.to_string()]).status().unwrap().success());
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(part_hashes(&out), want);
+    assert_eq!(manifest_counts(&out), manifest_counts(&reference));
+
+    // A data error is reported with its command and stderr and not retried; the job exits 1.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, std::fs::read_to_string(&recipe).unwrap().replace("policies/apex/", "policies/none/")).unwrap();
+    let o = run_driver(&["collect", bad.to_str().unwrap(), "--out", dir.path().join("bad").to_str().unwrap(), "--address", &address, "--shards", "2"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("failed: exit 1:") && e.contains("collect") && e.contains("policies/none/"), "{e}");
+
+    // A node without the binary or the assets: refused before any unit runs, naming the node.
+    let missing = dir.path().join("no-such-cassette");
+    let o = Command::new(venv_bin("python"))
+        .args(["-m", "cassette_ray", "collect", recipe_s, "--out", dir.path().join("nobin").to_str().unwrap(), "--address", &address])
+        .arg("--binary")
+        .arg(&missing)
+        .env("PYTHONPATH", Path::new(ROOT).join("python"))
+        .env("CASSETTE_ASSETS", assets())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("cassette binary") && stderr(&o).contains("no-such-cassette"), "{}", stderr(&o));
+    let o = run_driver(&["collect", recipe_s, "--out", dir.path().join("noassets").to_str().unwrap(), "--address", &address, "--assets", "/nonexistent/assets"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("asset directory /nonexistent/assets is missing"), "{}", stderr(&o));
+    assert!(!dir.path().join("noassets/data").exists(), "no unit ran");
+}
