@@ -43,6 +43,7 @@ bench: build
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
 	$(CARGO) bench --bench mcap_decode
+	.deps/venv/bin/python benches/ray_sweep.py
 	CASSETTE_BENCH_1GB=1 $(CARGO) bench --bench convert
 
 # LeRobot itself reading the LeRobot export (pulls torch, several GB, into .deps/bench-venv, the

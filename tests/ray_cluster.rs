@@ -132,6 +132,19 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     assert_eq!(manifest_counts(&out), manifest_counts(&reference));
     assert!(!out.join(".units").exists(), "the units' folders are removed once gathered");
 
+    // Reading at scale: Ray Data over DIR/data gives the totals `cassette inspect --json` gives.
+    let inspect = dir.path().join("inspect.json");
+    let o = cassette(&["--json", "inspect", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    std::fs::write(&inspect, &o.stdout).unwrap();
+    let o = Command::new(venv_bin("python"))
+        .arg(Path::new(ROOT).join("tests/py/ray_data_check.py"))
+        .args([&address, out.to_str().unwrap(), inspect.to_str().unwrap()])
+        .env("RAY_USAGE_STATS_ENABLED", "0")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "ray data check: {}", stderr(&o));
+
     // A worker killed by pid mid-run: Ray runs its unit again; the dataset completes identical.
     let out = dir.path().join("killed");
     let child = driver(&["collect", recipe_s, "--out", out.to_str().unwrap(), "--address", &address, "--shards", "2"]);
