@@ -6,6 +6,7 @@ mod envs;
 mod interop;
 mod log_info;
 mod merge;
+mod plan;
 pub mod train;
 mod inspect;
 pub mod progress;
