@@ -128,6 +128,7 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     let o = run_driver(&["collect", recipe_s, "--out", out.to_str().unwrap(), "--address", &address, "--shards", "3"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("3 units on 2 nodes"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("completion: collected 0 episodes"), "{}", stderr(&o));
     assert_eq!(part_hashes(&out), want);
     assert_eq!(manifest_counts(&out), manifest_counts(&reference));
     assert!(!out.join(".units").exists(), "the units' folders are removed once gathered");
@@ -160,6 +161,8 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     assert!(Command::new("kill").args(["-9", &worker.to_string()]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
+    // The completion step ran no episode itself: the killed unit's were written by its retry.
+    assert!(stderr(&o).contains("completion: collected 0 episodes"), "{}", stderr(&o));
     assert_eq!(part_hashes(&out), want);
     assert_eq!(manifest_counts(&out), manifest_counts(&reference));
 

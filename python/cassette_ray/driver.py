@@ -188,6 +188,8 @@ def _run(ray, a):
     if p.returncode != 0:
         say(f"error: the completion step failed: {' '.join(complete['argv'])}\n{p.stderr.strip()}")
         return 1
+    for line in p.stdout.splitlines():  # "collected 0 episodes": every episode came from a unit
+        say(f"cassette_ray: completion: {line}")
     shutil.rmtree(os.path.join(a.out, ".units"))
     say(f"cassette_ray: dataset complete in {a.out} ({time.time() - started:.1f} s)")
     return 0
