@@ -342,6 +342,19 @@ impl<'a> Vm<'a> {
     /// Executes one opcode; returns the root id at STOP.
     fn step(&mut self) -> R<Option<Id>> {
         let op = self.u8()?;
+        if op == op::STOP {
+            return self.pop().map(Some);
+        }
+        // Each family handler says whether the opcode was one of its own.
+        let known = self.control(op)? || self.number(op)? || self.text(op)? || self.container(op)? || self.object(op)? || self.memo_op(op)?;
+        if !known {
+            return Err(unsupported(op));
+        }
+        Ok(None)
+    }
+
+    /// Stack and framing opcodes.
+    fn control(&mut self, op: u8) -> R<bool> {
         match op {
             op::PROTO => {
                 let p = self.u8()?;
@@ -356,7 +369,6 @@ impl<'a> Vm<'a> {
                     return Err(format!("frame of {n} bytes runs past the end"));
                 }
             }
-            op::STOP => return self.pop().map(Some),
             op::MARK => self.marks.push(std::mem::take(&mut self.stack)),
             op::POP => {
                 if self.stack.pop().is_none() {
@@ -370,6 +382,14 @@ impl<'a> Vm<'a> {
                 let t = self.top()?;
                 self.stack.push(t);
             }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// None, booleans, integers and floats.
+    fn number(&mut self, op: u8) -> R<bool> {
+        match op {
             op::NONE => self.push_leaf(Value::None),
             op::NEWTRUE => self.push_leaf(Value::Bool(true)),
             op::NEWFALSE => self.push_leaf(Value::Bool(false)),
@@ -417,6 +437,14 @@ impl<'a> Vm<'a> {
                 let b = self.le::<8>()?;
                 self.push_leaf(Value::Float(f64::from_be_bytes(b)));
             }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Strings and bytes.
+    fn text(&mut self, op: u8) -> R<bool> {
+        match op {
             op::BINUNICODE | op::SHORT_BINUNICODE | op::BINUNICODE8 => {
                 let n = match op {
                     b'X' => self.len_u32()?,
@@ -442,6 +470,14 @@ impl<'a> Vm<'a> {
                 let b = self.take(n)?.to_vec();
                 self.push_leaf(Value::Bytes(b));
             }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Tuples, lists, dicts and sets.
+    fn container(&mut self, op: u8) -> R<bool> {
+        match op {
             op::EMPTY_TUPLE => self.push(Node::Tuple(Vec::new())),
             op::TUPLE => {
                 let items = self.pop_mark()?;
@@ -501,6 +537,14 @@ impl<'a> Vm<'a> {
                 let items = self.pop_mark()?;
                 self.push(Node::Set(items));
             }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Globals, calls and object construction (`REDUCE`, `NEWOBJ`, `BUILD`), persistent ids.
+    fn object(&mut self, op: u8) -> R<bool> {
+        match op {
             op::GLOBAL => {
                 let module = self.line()?.to_string();
                 let name = self.line()?.to_string();
@@ -561,6 +605,14 @@ impl<'a> Vm<'a> {
                 let pid = self.pop()?;
                 self.push(Node::Persistent(pid));
             }
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// The memo: `PUT` stores the top of the stack under a key, `GET` pushes it back.
+    fn memo_op(&mut self, op: u8) -> R<bool> {
+        match op {
             op::PUT | op::BINPUT | op::LONG_BINPUT | op::MEMOIZE => {
                 let key = match op {
                     b'p' => self.line()?.trim().parse::<u64>().map_err(|_| "bad PUT index".to_string())?,
@@ -580,12 +632,9 @@ impl<'a> Vm<'a> {
                 let id = *self.memo.get(&key).ok_or_else(|| format!("memo key {key} was never stored"))?;
                 self.stack.push(id);
             }
-            op::STRING | op::UNICODE => return Err("text STRING/UNICODE opcodes (protocol 0) are not supported".into()),
-            op::EXT1..=op::EXT4 => return Err("extension registry codes (EXT1/2/4) are not supported".into()),
-            op::NEXT_BUFFER | op::READONLY_BUFFER => return Err("out-of-band buffers (protocol 5) are not supported".into()),
-            _ => return Err(format!("unknown opcode 0x{op:02x}")),
+            _ => return Ok(false),
         }
-        Ok(None)
+        Ok(true)
     }
 
     fn expand(&self, id: Id, depth: usize, budget: &mut usize) -> R<Value> {
@@ -617,6 +666,16 @@ impl<'a> Vm<'a> {
             Node::SetItems(o, v) => Value::SetItems { obj: boxed(*o, budget)?, items: pairs(v, budget)? },
             Node::Appends(o, v) => Value::Appends { obj: boxed(*o, budget)?, items: seq(v, budget)? },
         })
+    }
+}
+
+/// Why an opcode that no family handles is refused.
+fn unsupported(op: u8) -> String {
+    match op {
+        op::STRING | op::UNICODE => "text STRING/UNICODE opcodes (protocol 0) are not supported".into(),
+        op::EXT1..=op::EXT4 => "extension registry codes (EXT1/2/4) are not supported".into(),
+        op::NEXT_BUFFER | op::READONLY_BUFFER => "out-of-band buffers (protocol 5) are not supported".into(),
+        _ => format!("unknown opcode 0x{op:02x}"),
     }
 }
 
