@@ -15,7 +15,7 @@ use std::thread::JoinHandle;
 
 use hdf5::filters::Filter;
 use hdf5::{Dataset, Datatype, H5Type};
-use hdf5_sys::hdf5_io::hsize_t;
+use hdf5_sys::h5::hsize_t;
 use hdf5_sys::h5p::H5P_DEFAULT;
 
 use crate::error::{Error, Result};
