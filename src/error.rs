@@ -88,9 +88,6 @@ pub enum Error {
     /// A vector of the wrong length given to an environment (an action, a state).
     #[error("{env}: {field} has {got} values, the environment takes {want}")]
     EnvDim { env: String, field: &'static str, got: usize, want: usize },
-
-    #[error("{0}")]
-    Other(String),
 }
 
 impl Error {
@@ -130,7 +127,6 @@ impl Error {
             Error::SpecMismatch { .. } => "spec_mismatch",
             Error::NoData { .. } | Error::NothingToTrain { .. } => "no_data",
             Error::WorkerPanicked { .. } => "panic",
-            Error::Other(_) => "other",
         }
     }
 
@@ -159,8 +155,7 @@ impl Error {
             | Error::UnknownEnv { .. }
             | Error::EnvDim { .. }
             | Error::Download { .. }
-            | Error::NothingToTrain { .. }
-            | Error::Other(_) => None,
+            | Error::NothingToTrain { .. } => None,
         }
     }
 }

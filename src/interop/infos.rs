@@ -2,7 +2,7 @@
 //! command_speed, command_turn_rate, perturbed, source (0 unknown, 1 sim, 2 hardware), qpos, qvel and
 //! reward_terms/<term>. Other readers ignore them (d4rl loads them as extra `infos/*` keys); cassette's
 //! import reads them back so a round trip loses nothing.
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use hdf5::Group;
 
@@ -76,8 +76,11 @@ enum AnyAppender {
     U8(Appender<u8>),
 }
 
-/// D4RL's growing `infos/*` datasets, one appender per column.
-pub(crate) struct InfoAppenders(Vec<AnyAppender>);
+/// D4RL's growing `infos/*` datasets, one appender per column, for the file at `path`.
+pub(crate) struct InfoAppenders {
+    columns: Vec<AnyAppender>,
+    path: PathBuf,
+}
 
 impl InfoAppenders {
     /// Datasets of `total` rows, deflated at `gzip` by `pool`.
@@ -94,25 +97,33 @@ impl InfoAppenders {
                 Values::U8(_) => AnyAppender::U8(Appender::new(&g, leaf, w, n, z, pool, path)?),
             });
         }
-        Ok(InfoAppenders(out))
+        Ok(InfoAppenders { columns: out, path: path.to_path_buf() })
     }
 
     pub fn push(&mut self, spec: &DatasetSpec, ep: &Episode) -> Result<()> {
-        for (a, c) in self.0.iter_mut().zip(columns(spec, ep)) {
+        for (a, c) in self.columns.iter_mut().zip(columns(spec, ep)) {
             match (a, &c.values) {
                 (AnyAppender::F32(a), Values::F32(v)) => a.push(v)?,
                 (AnyAppender::F64(a), Values::F64(v)) => a.push(v)?,
                 (AnyAppender::Bool(a), Values::Bool(v)) => a.push(v)?,
                 (AnyAppender::U64(a), Values::U64(v)) => a.push(v)?,
                 (AnyAppender::U8(a), Values::U8(v)) => a.push(v)?,
-                _ => return Err(Error::Other(format!("infos/{}: column type changed between episodes", c.name))),
+                _ => {
+                    // Columns line up by position, so an episode with another set of optional
+                    // columns (qpos/qvel) than the first shifts every later one.
+                    return Err(Error::invalid(
+                        &self.path,
+                        format!("infos/{}", c.name),
+                        format!("episode {}: column type differs from the first episode's; every episode must carry the same columns (qpos/qvel)", ep.episode_id),
+                    ));
+                }
             }
         }
         Ok(())
     }
 
     pub fn finish(self) -> Result<()> {
-        for a in self.0 {
+        for a in self.columns {
             match a {
                 AnyAppender::F32(a) => a.finish()?,
                 AnyAppender::F64(a) => a.finish()?,
