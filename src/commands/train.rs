@@ -66,22 +66,22 @@ pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     if cli.json {
         print_json(&s)?;
     } else {
-        let score = s.normalized_score.map_or("not evaluated".to_string(), |v| format!("{v:.1}"));
-        println!("{} on {}: {} updates at {:.0} updates/s; normalised score {score}", algo.name(), s.dataset.display(), s.steps, s.updates_per_s);
-        if let (Some(e), Some(f)) = (s.speed_error, s.fall_rate) {
+        let score = s.run.final_score.map_or("not evaluated".to_string(), |v| format!("{v:.1}"));
+        println!("{} on {}: {} updates at {:.0} updates/s; normalised score {score}", algo.name(), s.dataset.display(), s.run.steps, s.run.updates_per_s);
+        if let (Some(e), Some(f)) = (s.run.speed_error, s.run.fall_rate) {
             println!("  speed-tracking error {e:.3} m/s, fall rate {:.0}%", 100.0 * f);
         }
-        if let Some(d) = &s.divergence {
+        if let Some(d) = &s.run.divergence {
             println!("  stopped: diverged at update {}: {}", d.step, d.what);
         }
-        println!("  wrote {}, {}", s.metrics.display(), s.policy.display());
+        println!("  wrote {}, {}", s.metrics.display(), s.run.policy.display());
         match (&s.curve, &s.curve_error) {
             (Some(c), _) => println!("  learning curve: {}", c.display()),
             (None, Some(e)) => println!("  no learning curve: {e}"),
             _ => {}
         }
     }
-    Ok(if s.divergence.is_some() { 3 } else { 0 })
+    Ok(if s.run.divergence.is_some() { 3 } else { 0 })
 }
 
 pub fn validate(cli: &Cli, args: &ValidateArgs) -> anyhow::Result<i32> {

@@ -22,26 +22,89 @@ pub use validate::{validate, ValidateOptions, ValidateReport, Verdict};
 /// Evaluate at most this many commands of a dataset's grid (evenly thinned).
 pub const MAX_EVAL_COMMANDS: usize = 16;
 
-/// What `cassette train --json` prints.
+/// What one training run achieved and where its policy is: `validate` lists one per learner, and
+/// `train` reports its one run inside [`TrainSummary`].
 #[derive(Debug, Clone, Serialize)]
-pub struct TrainSummary {
-    pub dataset: PathBuf,
+pub struct AlgoReport {
     pub algo: Algo,
     pub steps: u64,
     pub updates_per_s: f64,
-    /// Final evaluation (D4RL-style normalised return, 100 = the dataset's expert).
-    pub normalized_score: Option<f64>,
+    /// Final simulator evaluation (D4RL-style normalised return, 100 = the dataset's expert).
+    pub final_score: Option<f64>,
     pub best_score: Option<f64>,
     pub speed_error: Option<f64>,
     pub fall_rate: Option<f64>,
     pub divergence: Option<Divergence>,
+    /// Offline scoring only: held-out action R² at the end and at its best.
+    pub heldout_r2: Option<f64>,
+    pub best_heldout_r2: Option<f64>,
+    pub policy: PathBuf,
+}
+
+impl AlgoReport {
+    /// The report of run `r`, whose checkpoint is (or will be) at `policy`.
+    pub(crate) fn of(r: &RunResult, policy: PathBuf) -> AlgoReport {
+        let sim = match r.final_score {
+            Some(Score::Sim { normalized_score, speed_error, fall_rate, .. }) => Some((normalized_score, speed_error, fall_rate)),
+            _ => None,
+        };
+        AlgoReport {
+            algo: r.algo,
+            steps: r.steps_done,
+            updates_per_s: r.updates_per_s,
+            final_score: sim.map(|s| s.0),
+            best_score: r.best_score,
+            speed_error: sim.map(|s| s.1),
+            fall_rate: sim.map(|s| s.2),
+            divergence: r.divergence.clone(),
+            heldout_r2: match r.final_score {
+                Some(Score::HeldOut { r2 }) => Some(r2),
+                _ => None,
+            },
+            best_heldout_r2: r.best_heldout_r2,
+            policy,
+        }
+    }
+}
+
+/// What `cassette train --json` prints (and train.json holds). Serialised by hand: train.json's
+/// keys predate the shared [`AlgoReport`] (`normalized_score` is its `final_score`, no held-out
+/// R²) and scripts read them in this order.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    pub dataset: PathBuf,
+    /// The run; `train` scores in the simulator only, so its held-out fields stay `None`.
+    pub run: AlgoReport,
     pub commands: Vec<CommandResult>,
     pub metrics: PathBuf,
-    pub policy: PathBuf,
     pub curve: Option<PathBuf>,
     /// Why the plot is missing, if it is.
     pub curve_error: Option<String>,
     pub seconds: f64,
+}
+
+impl Serialize for TrainSummary {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let r = &self.run;
+        let mut m = s.serialize_struct("TrainSummary", 15)?;
+        m.serialize_field("dataset", &self.dataset)?;
+        m.serialize_field("algo", &r.algo)?;
+        m.serialize_field("steps", &r.steps)?;
+        m.serialize_field("updates_per_s", &r.updates_per_s)?;
+        m.serialize_field("normalized_score", &r.final_score)?;
+        m.serialize_field("best_score", &r.best_score)?;
+        m.serialize_field("speed_error", &r.speed_error)?;
+        m.serialize_field("fall_rate", &r.fall_rate)?;
+        m.serialize_field("divergence", &r.divergence)?;
+        m.serialize_field("commands", &self.commands)?;
+        m.serialize_field("metrics", &self.metrics)?;
+        m.serialize_field("policy", &r.policy)?;
+        m.serialize_field("curve", &self.curve)?;
+        m.serialize_field("curve_error", &self.curve_error)?;
+        m.serialize_field("seconds", &self.seconds)?;
+        m.end()
+    }
 }
 
 /// The dataset in learner form plus what the evaluator aims at, read in one pass.
@@ -82,42 +145,6 @@ pub(crate) fn stage_out(out: &Path, force: bool, looks_right: fn(&Path) -> bool)
     Ok(stage)
 }
 
-/// What `train` and `validate` report of one run, mapped once from its result.
-pub(crate) struct RunOutcome {
-    pub steps: u64,
-    pub updates_per_s: f64,
-    pub final_score: Option<f64>,
-    pub best_score: Option<f64>,
-    pub speed_error: Option<f64>,
-    pub fall_rate: Option<f64>,
-    pub divergence: Option<Divergence>,
-    pub heldout_r2: Option<f64>,
-    pub best_heldout_r2: Option<f64>,
-}
-
-impl RunOutcome {
-    pub fn of(r: &RunResult) -> RunOutcome {
-        let sim = match r.final_score {
-            Some(Score::Sim { normalized_score, speed_error, fall_rate, .. }) => Some((normalized_score, speed_error, fall_rate)),
-            _ => None,
-        };
-        RunOutcome {
-            steps: r.steps_done,
-            updates_per_s: r.updates_per_s,
-            final_score: sim.map(|s| s.0),
-            best_score: r.best_score,
-            speed_error: sim.map(|s| s.1),
-            fall_rate: sim.map(|s| s.2),
-            divergence: r.divergence.clone(),
-            heldout_r2: match r.final_score {
-                Some(Score::HeldOut { r2 }) => Some(r2),
-                _ => None,
-            },
-            best_heldout_r2: r.best_heldout_r2,
-        }
-    }
-}
-
 pub(crate) fn curve_of(r: &RunResult) -> plot::Curve {
     let loss = |m: &MetricsRow| if r.algo == Algo::Bc { m.bc_loss } else { m.critic_loss };
     plot::Curve {
@@ -151,20 +178,11 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
     };
     // The evaluator keeps the per-command detail of its last evaluation; a diverged run has none.
     let last_eval = evaluator.and_then(|e| e.last).filter(|_| result.final_score.is_some());
-    let o = RunOutcome::of(&result);
     let summary = TrainSummary {
         dataset: dataset_dir.to_path_buf(),
-        algo: result.algo,
-        steps: o.steps,
-        updates_per_s: o.updates_per_s,
-        normalized_score: o.final_score,
-        best_score: o.best_score,
-        speed_error: o.speed_error,
-        fall_rate: o.fall_rate,
-        divergence: o.divergence,
+        run: AlgoReport::of(&result, out.join("policy.safetensors")),
         commands: last_eval.map(|e| e.commands).unwrap_or_default(),
         metrics: out.join("metrics.parquet"),
-        policy: out.join("policy.safetensors"),
         curve,
         curve_error: curve_error.or(loaded.no_eval_reason.map(|r| format!("not evaluated: {r}"))),
         seconds: started.elapsed().as_secs_f64(),
@@ -173,4 +191,46 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
     crate::output::write_file(&dir.join("train.json"), &json)?;
     stage.commit()?;
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn train_json_keeps_its_keys_in_their_order() {
+        let run = AlgoReport {
+            algo: Algo::Bc,
+            steps: 5,
+            updates_per_s: 2.0,
+            final_score: Some(61.5),
+            best_score: Some(70.0),
+            speed_error: Some(0.25),
+            fall_rate: Some(0.0),
+            divergence: None,
+            heldout_r2: None,
+            best_heldout_r2: None,
+            policy: "run/policy.safetensors".into(),
+        };
+        let summary = TrainSummary {
+            dataset: "ds".into(),
+            run: run.clone(),
+            commands: vec![],
+            metrics: "run/metrics.parquet".into(),
+            curve: None,
+            curve_error: Some("no font".into()),
+            seconds: 1.5,
+        };
+        let want = concat!(
+            r#"{"dataset":"ds","algo":"bc","steps":5,"updates_per_s":2.0,"normalized_score":61.5,"best_score":70.0,"#,
+            r#""speed_error":0.25,"fall_rate":0.0,"divergence":null,"commands":[],"metrics":"run/metrics.parquet","#,
+            r#""policy":"run/policy.safetensors","curve":null,"curve_error":"no font","seconds":1.5}"#
+        );
+        assert_eq!(serde_json::to_string(&summary).unwrap(), want);
+        let want = concat!(
+            r#"{"algo":"bc","steps":5,"updates_per_s":2.0,"final_score":61.5,"best_score":70.0,"speed_error":0.25,"#,
+            r#""fall_rate":0.0,"divergence":null,"heldout_r2":null,"best_heldout_r2":null,"policy":"run/policy.safetensors"}"#
+        );
+        assert_eq!(serde_json::to_string(&run).unwrap(), want, "validate's scores entries");
+    }
 }

@@ -13,13 +13,13 @@ use std::sync::Mutex;
 use serde::Serialize;
 
 use super::checks::{pd_target_envelope, DataCheck, DataChecks};
-use super::{curve_of, metrics, stage_out, RunOutcome, MAX_EVAL_COMMANDS};
+use super::{curve_of, metrics, stage_out, AlgoReport, MAX_EVAL_COMMANDS};
 use crate::plot;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::evaluate::{EvalResult, EvalTargets, Evaluator, HeldOut, TargetScan};
 use crate::sim::CassieSim;
-use crate::train::run::{self, Algo, Divergence, RunOptions, RunResult, Scorer, TrainReporter};
+use crate::train::run::{self, Algo, RunOptions, RunResult, Scorer, TrainReporter};
 use crate::train::buffer::Columns;
 use crate::train::ReplayBuffer;
 
@@ -50,22 +50,6 @@ pub enum Verdict {
     Learnable,
     Weak,
     Broken,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct AlgoReport {
-    pub algo: Algo,
-    pub steps: u64,
-    pub updates_per_s: f64,
-    pub final_score: Option<f64>,
-    pub best_score: Option<f64>,
-    pub speed_error: Option<f64>,
-    pub fall_rate: Option<f64>,
-    pub divergence: Option<Divergence>,
-    /// Offline scoring only: held-out action R² at the end and at its best.
-    pub heldout_r2: Option<f64>,
-    pub best_heldout_r2: Option<f64>,
-    pub policy: PathBuf,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -175,21 +159,7 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
     for (r, _) in &runs {
         let name = format!("{}.safetensors", r.algo.name());
         crate::output::write_file(&dir.join(&name), &r.checkpoint)?;
-        let policy = out.join(name);
-        let o = RunOutcome::of(r);
-        report.scores.push(AlgoReport {
-            algo: r.algo,
-            steps: o.steps,
-            updates_per_s: o.updates_per_s,
-            final_score: o.final_score,
-            best_score: o.best_score,
-            speed_error: o.speed_error,
-            fall_rate: o.fall_rate,
-            divergence: o.divergence,
-            heldout_r2: o.heldout_r2,
-            best_heldout_r2: o.best_heldout_r2,
-            policy,
-        });
+        report.scores.push(AlgoReport::of(r, out.join(name)));
     }
     let rows: Vec<(&str, &[run::MetricsRow])> = runs.iter().map(|(r, _)| (r.algo.name(), r.rows.as_slice())).collect();
     metrics::write_metrics(&dir.join("metrics.parquet"), &rows)?;
@@ -355,6 +325,7 @@ fn finish(mut report: ValidateReport, dir: &Path, started: std::time::Instant) -
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::train::run::Divergence;
 
     fn report(algo: Algo, best: Option<f64>, diverged: bool) -> AlgoReport {
         AlgoReport {
