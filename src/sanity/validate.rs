@@ -18,6 +18,9 @@ use crate::plot;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::evaluate::{EvalResult, EvalTargets, Evaluator, HeldOut, TargetScan};
+use crate::record::Episode;
+use crate::sim::cassie::NU;
+use crate::sim::observe::Layout;
 use crate::sim::CassieSim;
 use crate::train::run::{self, Algo, RunOptions, RunResult, Scorer, TrainReporter};
 use crate::train::buffer::Columns;
@@ -82,7 +85,8 @@ pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &Valida
 
 const REPORT_FILE: &str = "validate.json";
 
-/// `validate`, writing into `dir` what will be at `out`.
+/// `validate`, writing into `dir` what will be at `out`: check the data in one pass, train the
+/// three learners only if it passes, then decide.
 fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, opts: &ValidateOptions, reporter: &dyn TrainReporter) -> Result<ValidateReport> {
     let started = std::time::Instant::now();
     let dataset = Dataset::open(dataset_dir)?;
@@ -90,25 +94,54 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
     // Cassie layouts are replayed in the simulator; any other dataset (e.g. an imported D4RL file
     // of another robot) is scored offline on held-out episodes and needs no assets.
     let layout = crate::sim::observe::Layout::parse(&spec.observation_layout).ok();
-    let envelope = match layout {
-        Some(l) => {
-            let sim = CassieSim::load(&assets_dir.join(crate::assets::MODEL_DIR))?;
-            let kp = crate::policy::control::ControlSpec::for_layout(l).kp;
-            Some(pd_target_envelope(&sim.motor_ranges(), &sim.motor_torque_limits(), &kp))
-        }
-        None => None,
-    };
+    let scanned = scan(&dataset, layout, action_envelope(layout, assets_dir)?)?;
+    let mut report = untrained_report(dataset_dir, out, layout.is_some(), &scanned.checks);
+    let mut reasons = scanned.checks.problems();
+    if !reasons.is_empty() {
+        reasons.push("not trained: fix the data first".into());
+        report.reasons = reasons;
+        return finish(report, dir, started);
+    }
+
+    let (buffer, targets, heldout) = learner_inputs(&dataset, scanned)?;
+    let (runs, random_returns) = train_all(&buffer, &spec, targets.as_ref(), heldout.as_ref(), assets_dir, opts, reporter)?;
+    report.random_returns = random_returns;
+    write_runs(&mut report, &runs, &dataset.manifest.name, heldout.is_some(), out, dir)?;
+    conclude(&mut report, &runs, heldout.is_some().then_some(spec.observation_layout.as_str()));
+    finish(report, dir, started)
+}
+
+/// Where a Cassie layout's PD targets may lie (from the model's joint ranges and torque limits),
+/// so the checks can flag actions outside it; `None` for other datasets, which need no assets.
+fn action_envelope(layout: Option<Layout>, assets_dir: &Path) -> Result<Option<[[f64; 2]; NU]>> {
+    let Some(l) = layout else { return Ok(None) };
+    let sim = CassieSim::load(&assets_dir.join(crate::assets::MODEL_DIR))?;
+    let kp = crate::policy::control::ControlSpec::for_layout(l).kp;
+    Ok(Some(pd_target_envelope(&sim.motor_ranges(), &sim.motor_torque_limits(), &kp)))
+}
+
+/// What one pass over the data gathers: the checks, plus the evaluation targets and the replay
+/// buffer's columns (Cassie layouts) or the episodes for the held-out split (others).
+struct Scanned {
+    checks: DataChecks,
+    simulated: bool,
+    targets: TargetScan,
+    /// `None` once an episode did not fit (a non-finite value, which fails the checks anyway).
+    columns: Option<Columns>,
+    kept: Vec<Episode>,
+}
+
+/// Reads every episode once, so a large dataset is not read again before training.
+fn scan(dataset: &Dataset, layout: Option<Layout>, envelope: Option<[[f64; 2]; NU]>) -> Result<Scanned> {
+    let spec = &dataset.manifest.spec;
     let mut check = DataCheck::new(spec.obs_dim(), spec.act_dim(), envelope);
-    let mut scan = TargetScan::default();
-    // One pass over the data: the checks, plus the evaluation targets and the replay buffer
-    // (Cassie layouts) or the episodes for the held-out split (others).
+    let mut targets = TargetScan::default();
     let (mut kept, mut columns) = (vec![], Some(Columns::new(spec.obs_dim(), spec.act_dim())));
     for ep in dataset.episodes() {
         let ep = ep?;
         check.add(&ep);
         if layout.is_some() {
-            scan.add(&ep);
-            // A non-finite value fails the checks below, so the buffer is not needed then.
+            targets.add(&ep);
             if columns.as_mut().is_some_and(|c| c.push(&ep).is_err()) {
                 columns = None;
             }
@@ -116,67 +149,70 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
             kept.push(ep);
         }
     }
-    let checks = check.result;
-    let mut reasons = checks.problems();
-    let report_path = out.join(REPORT_FILE);
-    let mut report = ValidateReport {
+    Ok(Scanned { checks: check.result, simulated: layout.is_some(), targets, columns, kept })
+}
+
+/// The report as it stands before any training: the checks and where the report will be.
+fn untrained_report(dataset_dir: &Path, out: &Path, simulated: bool, checks: &DataChecks) -> ValidateReport {
+    ValidateReport {
         dataset: dataset_dir.to_path_buf(),
         verdict: Verdict::Broken,
         reasons: vec![],
-        scoring: if layout.is_some() { "simulator" } else { "held-out actions" },
+        scoring: if simulated { "simulator" } else { "held-out actions" },
         checks: checks.clone(),
         scores: vec![],
         commands: vec![],
         random_returns: vec![],
-        report: report_path.clone(),
+        report: out.join(REPORT_FILE),
         plot: None,
         metrics: None,
         seconds: 0.0,
-    };
-    if !reasons.is_empty() {
-        reasons.push("not trained: fix the data first".into());
-        report.reasons = reasons;
-        return finish(report, dir, started);
     }
+}
 
-    let (buffer, targets, heldout) = match layout {
-        Some(_) => {
-            let buffer = match columns {
-                Some(c) => c.finish().map_err(|e| e.in_dataset(&dataset.dir))?,
-                None => ReplayBuffer::from_dataset(&dataset, 2)?,
-            };
-            (buffer, Some(EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)?), None)
-        }
-        None => {
-            let (buffer, heldout) = HeldOut::split(spec.obs_dim(), spec.act_dim(), &kept).map_err(|e| e.in_dataset(&dataset.dir))?;
-            (buffer, None, Some(heldout))
-        }
-    };
-    drop(kept);
-    let (runs, random_returns) = train_all(&buffer, &spec, targets.as_ref(), heldout.as_ref(), assets_dir, opts, reporter)?;
-    report.random_returns = random_returns;
+/// The replay buffer and what scores the learners: simulator targets for Cassie layouts, else a
+/// held-out split (which takes every tenth episode out of the buffer).
+fn learner_inputs(dataset: &Dataset, scanned: Scanned) -> Result<(ReplayBuffer, Option<EvalTargets>, Option<HeldOut>)> {
+    let spec = &dataset.manifest.spec;
+    if scanned.simulated {
+        let buffer = match scanned.columns {
+            Some(c) => c.finish().map_err(|e| e.in_dataset(&dataset.dir))?,
+            None => ReplayBuffer::from_dataset(dataset, 2)?,
+        };
+        return Ok((buffer, Some(EvalTargets::new(dataset, scanned.targets, MAX_EVAL_COMMANDS)?), None));
+    }
+    let (buffer, heldout) = HeldOut::split(spec.obs_dim(), spec.act_dim(), &scanned.kept).map_err(|e| e.in_dataset(&dataset.dir))?;
+    Ok((buffer, None, Some(heldout)))
+}
 
-    for (r, _) in &runs {
-        let name = format!("{}.safetensors", r.algo.name());
-        crate::output::write_file(&dir.join(&name), &r.checkpoint)?;
-        report.scores.push(AlgoReport::of(r, out.join(name)));
+/// Writes each learner's policy, the metrics of all three and their curves into `dir`, and lists
+/// them in the report under the names they will have at `out`. A plot that fails is a reason, not an error.
+fn write_runs(report: &mut ValidateReport, runs: &[(RunResult, Option<EvalResult>)], name: &str, offline: bool, out: &Path, dir: &Path) -> Result<()> {
+    for (r, _) in runs {
+        let file = format!("{}.safetensors", r.algo.name());
+        crate::output::write_file(&dir.join(&file), &r.checkpoint)?;
+        report.scores.push(AlgoReport::of(r, out.join(file)));
     }
     let rows: Vec<(&str, &[run::MetricsRow])> = runs.iter().map(|(r, _)| (r.algo.name(), r.rows.as_slice())).collect();
     metrics::write_metrics(&dir.join("metrics.parquet"), &rows)?;
     report.metrics = Some(out.join("metrics.parquet"));
     let curves: Vec<_> = runs.iter().map(|(r, _)| curve_of(r)).collect();
-    let title = format!("validate {}: BC, TD3, TD3+BC", dataset.manifest.name);
-    let axis = if heldout.is_some() { "held-out action R² (%)" } else { "normalised score" };
+    let title = format!("validate {name}: BC, TD3, TD3+BC");
+    let axis = if offline { "held-out action R² (%)" } else { "normalised score" };
     match plot::write_curves(&dir.join("curves.png"), &title, axis, Some(LEARNABLE_SCORE), &curves) {
         Ok(()) => report.plot = Some(out.join("curves.png")),
         Err(e) => report.reasons.push(format!("(no plot: {e})")),
     }
+    Ok(())
+}
 
+/// The verdict and its reasons (ahead of any plot note), and the per-command detail of the best
+/// learner that counts. `offline_layout` names the layout of a dataset scored on held-out actions.
+fn conclude(report: &mut ValidateReport, runs: &[(RunResult, Option<EvalResult>)], offline_layout: Option<&str>) {
     let (verdict, mut why) = decide(&report.scores);
-    if heldout.is_some() {
+    if let Some(layout) = offline_layout {
         why.push(format!(
-            "scored offline: no simulator here replays observation layout {:?}; R² of the policy on the actions of every tenth episode, left out of training",
-            spec.observation_layout
+            "scored offline: no simulator here replays observation layout {layout:?}; R² of the policy on the actions of every tenth episode, left out of training"
         ));
     }
     report.verdict = verdict;
@@ -187,7 +223,6 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
         .filter_map(|(_, last)| last.as_ref())
         .max_by(|a, b| a.normalized_score.total_cmp(&b.normalized_score));
     report.commands = best.map(|e| e.commands.clone()).unwrap_or_default();
-    finish(report, dir, started)
 }
 
 /// BC, TD3 and TD3+BC side by side on `opts.workers` threads, each scored in the simulator
