@@ -104,6 +104,12 @@ pub(crate) fn part_number(path: &Path) -> Option<u64> {
     name.strip_prefix("part-")?.strip_suffix(".parquet")?.parse().ok()
 }
 
+/// Whether `p` looks like a cassette dataset (a manifest or a `data/` folder): what `--force`
+/// may replace.
+pub fn is_dataset_dir(p: &Path) -> bool {
+    p.join(MANIFEST_FILE).exists() || p.join(DATA_DIR).is_dir()
+}
+
 /// `dir/data/part-*.parquet` (not temp files), sorted by number then name. A missing `data/` is empty.
 pub fn list_parts(dir: &Path) -> Result<Vec<PathBuf>> {
     let data = dir.join(DATA_DIR);
