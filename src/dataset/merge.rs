@@ -19,7 +19,7 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, Manifest, ManifestMeta, Parent};
-use super::reader::{check_listed, read_part};
+use super::reader::{check_listed, is_dataset_dir, read_part};
 use crate::record::{DatasetSpec, Dim, Episode};
 use crate::output::Staged;
 use super::writer::DatasetWriter;
@@ -291,138 +291,34 @@ fn truncate(ep: &mut Episode, rows: usize, spec: &DatasetSpec) {
     ep.timeouts[rows - 1] = true;
 }
 
-fn is_dataset(p: &Path) -> bool {
-    p.join(MANIFEST_FILE).exists() || p.join("data").is_dir()
-}
-
 /// Merges `inputs` (dataset folder, weight) into a new dataset at `out`.
 pub fn merge(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions) -> Result<MergeSummary> {
     if inputs.len() < 2 {
         return Err(Error::invalid(out, "inputs", "merge needs at least two datasets"));
     }
-    let opened = inputs.iter().map(|(d, _)| open_input(d)).collect::<Result<Vec<_>>>()?;
-    // The same dataset twice (by path or by a copy's identical manifest) would repeat its data.
-    for (k, a) in opened.iter().enumerate() {
-        if let Some(b) = opened[..k].iter().find(|b| b.manifest_sha256 == a.manifest_sha256) {
-            return Err(Error::invalid(&a.dir, "inputs", format!("is the same dataset as {} (identical manifest.json); merging it twice would repeat its episodes", b.dir.display())));
-        }
-    }
+    let opened = open_distinct(inputs)?;
     let specs: Vec<(PathBuf, DatasetSpec)> = opened.iter().map(|i| (i.dir.clone(), i.manifest.spec.clone())).collect();
     let (spec, notes) = reconcile(&specs)?;
-    let available: Vec<u64> = opened
-        .iter()
-        .map(|i| match opts.by {
-            By::Transitions => i.manifest.counts.transitions,
-            By::Episodes => i.manifest.counts.episodes,
-        })
-        .collect();
+    let available: Vec<u64> = opened.iter().map(|i| units_of(&i.manifest, opts.by)).collect();
     let weights: Vec<f64> = inputs.iter().map(|(_, w)| *w).collect();
     let units = plan(&available, &weights, opts.size)?;
     let sum: f64 = weights.iter().sum();
 
-    let stage = Staged::begin(out, opts.force, is_dataset)?;
+    let stage = Staged::begin(out, opts.force, is_dataset_dir)?;
     let writer = DatasetWriter::create(stage.tmp(), spec.clone(), WriteMode::New)?;
     let (mut next_id, mut summaries, mut provenance) = (0u64, Vec::new(), Vec::new());
     for (k, input) in opened.iter().enumerate() {
-        let m = &input.manifest;
-        let taken = choose(m, opts.by, units[k], opts.seed, k as u64);
-        let keep: BTreeMap<u64, u64> = taken.iter().copied().collect();
-        let parts: BTreeSet<&str> = m.episodes.iter().filter(|e| keep.contains_key(&e.episode_id)).map(|e| e.part.as_str()).collect();
-        let mut listed: BTreeMap<&str, Vec<(u64, u64)>> = BTreeMap::new();
-        for e in &m.episodes {
-            listed.entry(e.part.as_str()).or_default().push((e.episode_id, e.rows));
-        }
+        let taken = choose(&input.manifest, opts.by, units[k], opts.seed, k as u64);
         let first_id = next_id;
-        let (mut truncated, mut written) = (BTreeMap::new(), Vec::new());
-        for part in parts {
-            // The part must hold what the manifest lists for it, or a copied part would be read twice.
-            let path = input.dir.join(part);
-            let eps = read_part(&path, &m.spec)?;
-            let want = listed.remove(part).unwrap_or_default();
-            check_listed(&path, eps.iter().map(|e| (e.episode_id, e.len() as u64)).collect(), want)?;
-            for mut ep in eps {
-                let Some(&rows) = keep.get(&ep.episode_id) else { continue };
-                if (rows as usize) < ep.len() {
-                    truncated.insert(ep.episode_id.to_string(), rows);
-                    truncate(&mut ep, rows as usize, &m.spec);
-                }
-                if spec.qpos_dim.is_none() {
-                    (ep.qpos, ep.qvel) = (None, None);
-                }
-                written.push(ep.episode_id);
-                ep.episode_id = next_id;
-                next_id += 1;
-                writer.write_episode(&ep)?;
-            }
-        }
-        if written.len() != taken.len() {
-            let missing = taken.iter().find(|t| !written.contains(&t.0)).map_or(0, |t| t.0);
-            return Err(Error::invalid(Manifest::path(&input.dir), "episodes", format!("lists episode {missing}, but its part does not hold it; run `cassette inspect` on it")));
-        }
-        let transitions: u64 = taken.iter().map(|t| t.1).sum();
-        summaries.push(InputSummary {
-            path: input.dir.clone(),
-            name: m.name.clone(),
-            weight: weights[k] / sum,
-            available: available[k],
-            episodes: taken.len() as u64,
-            transitions,
-            truncated_episodes: truncated.len() as u64,
-            share: 0.0,
-        });
-        provenance.push(serde_json::json!({
-            "name": m.name,
-            "path": input.dir.display().to_string(),
-            "manifest_sha256": input.manifest_sha256,
-            "created": m.created,
-            "weight": weights[k] / sum,
-            "seeds": m.seeds,
-            "recipe": m.recipe,
-            "parents": m.parents,
-            "episodes_available": m.counts.episodes,
-            "transitions_available": m.counts.transitions,
-            "episodes_taken": taken.len(),
-            "transitions_taken": transitions,
-            "first_output_episode_id": first_id,
-            // Output episode first_output_episode_id + i is input episode source_episode_ids[i].
-            "source_episode_ids": written,
-            "truncated": truncated,
-        }));
+        let copied = copy_taken(&writer, input, &taken, &spec, &mut next_id)?;
+        let weight = weights[k] / sum;
+        summaries.push(input_summary(input, weight, available[k], &taken, &copied));
+        provenance.push(provenance_entry(input, weight, &taken, copied, first_id));
     }
-    let total = |s: &InputSummary| match opts.by {
-        By::Transitions => s.transitions,
-        By::Episodes => s.episodes,
-    };
-    let grand: u64 = summaries.iter().map(total).sum();
-    for s in &mut summaries {
-        s.share = total(s) as f64 / grand.max(1) as f64;
-    }
-    let name = opts.name.clone().unwrap_or_else(|| out.file_name().map_or("merge".into(), |n| n.to_string_lossy().into_owned()));
-    let recipe = serde_json::json!({
-        "merge": {
-            "inputs": inputs.iter().map(|(d, w)| serde_json::json!({ "path": d.display().to_string(), "weight": w })).collect::<Vec<_>>(),
-            "by": opts.by, "seed": opts.seed, "size": opts.size,
-        }
-    });
-    let meta = ManifestMeta {
-        name,
-        recipe_text: serde_json::to_string_pretty(&recipe).unwrap_or_default(),
-        recipe,
-        seeds: serde_json::json!({ "merge": opts.seed }),
-        assets: opened.iter().flat_map(|i| i.manifest.assets.clone()).collect(),
-        extra: serde_json::json!({ "merge": { "by": opts.by, "seed": opts.seed, "notes": notes, "provenance": provenance } }),
-    };
+    set_shares(&mut summaries, opts.by);
+    let meta = merge_meta(inputs, out, opts, &opened, notes.clone(), provenance);
     let mut manifest = writer.finish(meta)?;
-    manifest.parents = opened
-        .iter()
-        .map(|i| Parent {
-            name: i.manifest.name.clone(),
-            path: i.dir.display().to_string(),
-            manifest_sha256: i.manifest_sha256.clone(),
-            episodes: i.manifest.counts.episodes,
-            transitions: i.manifest.counts.transitions,
-        })
-        .collect();
+    manifest.parents = opened.iter().map(Input::as_parent).collect();
     manifest.write(stage.tmp())?;
     let out = stage.commit()?;
     Ok(MergeSummary {
@@ -434,6 +330,155 @@ pub fn merge(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions) -> Resu
         inputs: summaries,
         notes,
     })
+}
+
+/// Opens every input, refusing the same dataset twice (by path or by a copy's identical
+/// manifest), which would repeat its data.
+fn open_distinct(inputs: &[(PathBuf, f64)]) -> Result<Vec<Input>> {
+    let opened = inputs.iter().map(|(d, _)| open_input(d)).collect::<Result<Vec<_>>>()?;
+    for (k, a) in opened.iter().enumerate() {
+        if let Some(b) = opened[..k].iter().find(|b| b.manifest_sha256 == a.manifest_sha256) {
+            return Err(Error::invalid(&a.dir, "inputs", format!("is the same dataset as {} (identical manifest.json); merging it twice would repeat its episodes", b.dir.display())));
+        }
+    }
+    Ok(opened)
+}
+
+/// What a dataset holds in units of `by`.
+fn units_of(m: &Manifest, by: By) -> u64 {
+    match by {
+        By::Transitions => m.counts.transitions,
+        By::Episodes => m.counts.episodes,
+    }
+}
+
+/// What one input gave the output: the input ids written, in output order, and the cut ones.
+struct Copied {
+    source_ids: Vec<u64>,
+    /// Input episode id (as a JSON key) → rows kept.
+    truncated: BTreeMap<String, u64>,
+}
+
+/// Writes the `taken` episodes of one input under new ids from `next_id`, cut where `taken` says.
+/// Only the parts holding them are read, and each must hold what the manifest lists for it, or a
+/// copied part would be read twice.
+fn copy_taken(writer: &DatasetWriter, input: &Input, taken: &[(u64, u64)], spec: &DatasetSpec, next_id: &mut u64) -> Result<Copied> {
+    let m = &input.manifest;
+    let keep: BTreeMap<u64, u64> = taken.iter().copied().collect();
+    let parts: BTreeSet<&str> = m.episodes.iter().filter(|e| keep.contains_key(&e.episode_id)).map(|e| e.part.as_str()).collect();
+    let mut listed: BTreeMap<&str, Vec<(u64, u64)>> = BTreeMap::new();
+    for e in &m.episodes {
+        listed.entry(e.part.as_str()).or_default().push((e.episode_id, e.rows));
+    }
+    let mut copied = Copied { source_ids: Vec::new(), truncated: BTreeMap::new() };
+    for part in parts {
+        let path = input.dir.join(part);
+        let eps = read_part(&path, &m.spec)?;
+        let want = listed.remove(part).unwrap_or_default();
+        check_listed(&path, eps.iter().map(|e| (e.episode_id, e.len() as u64)).collect(), want)?;
+        for mut ep in eps {
+            let Some(&rows) = keep.get(&ep.episode_id) else { continue };
+            if (rows as usize) < ep.len() {
+                copied.truncated.insert(ep.episode_id.to_string(), rows);
+                truncate(&mut ep, rows as usize, &m.spec);
+            }
+            if spec.qpos_dim.is_none() {
+                (ep.qpos, ep.qvel) = (None, None);
+            }
+            copied.source_ids.push(ep.episode_id);
+            ep.episode_id = *next_id;
+            *next_id += 1;
+            writer.write_episode(&ep)?;
+        }
+    }
+    if copied.source_ids.len() != taken.len() {
+        let missing = taken.iter().find(|t| !copied.source_ids.contains(&t.0)).map_or(0, |t| t.0);
+        return Err(Error::invalid(Manifest::path(&input.dir), "episodes", format!("lists episode {missing}, but its part does not hold it; run `cassette inspect` on it")));
+    }
+    Ok(copied)
+}
+
+/// The summary line of one input; its `share` is set once every input is in.
+fn input_summary(input: &Input, weight: f64, available: u64, taken: &[(u64, u64)], copied: &Copied) -> InputSummary {
+    InputSummary {
+        path: input.dir.clone(),
+        name: input.manifest.name.clone(),
+        weight,
+        available,
+        episodes: taken.len() as u64,
+        transitions: taken.iter().map(|t| t.1).sum(),
+        truncated_episodes: copied.truncated.len() as u64,
+        share: 0.0,
+    }
+}
+
+/// Sets each input's share of the output's units.
+fn set_shares(summaries: &mut [InputSummary], by: By) {
+    let total = |s: &InputSummary| match by {
+        By::Transitions => s.transitions,
+        By::Episodes => s.episodes,
+    };
+    let grand: u64 = summaries.iter().map(total).sum();
+    for s in summaries {
+        s.share = total(s) as f64 / grand.max(1) as f64;
+    }
+}
+
+/// One input's entry under `extra.merge.provenance`: enough to trace every output episode back.
+fn provenance_entry(input: &Input, weight: f64, taken: &[(u64, u64)], copied: Copied, first_id: u64) -> serde_json::Value {
+    let m = &input.manifest;
+    let transitions: u64 = taken.iter().map(|t| t.1).sum();
+    serde_json::json!({
+        "name": m.name,
+        "path": input.dir.display().to_string(),
+        "manifest_sha256": input.manifest_sha256,
+        "created": m.created,
+        "weight": weight,
+        "seeds": m.seeds,
+        "recipe": m.recipe,
+        "parents": m.parents,
+        "episodes_available": m.counts.episodes,
+        "transitions_available": m.counts.transitions,
+        "episodes_taken": taken.len(),
+        "transitions_taken": transitions,
+        "first_output_episode_id": first_id,
+        // Output episode first_output_episode_id + i is input episode source_episode_ids[i].
+        "source_episode_ids": copied.source_ids,
+        "truncated": copied.truncated,
+    })
+}
+
+/// The output's manifest fields: named after the folder unless asked, the merge itself as the
+/// recipe, the inputs' asset hashes, and the provenance.
+fn merge_meta(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions, opened: &[Input], notes: Vec<String>, provenance: Vec<serde_json::Value>) -> ManifestMeta {
+    let name = opts.name.clone().unwrap_or_else(|| out.file_name().map_or("merge".into(), |n| n.to_string_lossy().into_owned()));
+    let recipe = serde_json::json!({
+        "merge": {
+            "inputs": inputs.iter().map(|(d, w)| serde_json::json!({ "path": d.display().to_string(), "weight": w })).collect::<Vec<_>>(),
+            "by": opts.by, "seed": opts.seed, "size": opts.size,
+        }
+    });
+    ManifestMeta {
+        name,
+        recipe_text: serde_json::to_string_pretty(&recipe).unwrap_or_default(),
+        recipe,
+        seeds: serde_json::json!({ "merge": opts.seed }),
+        assets: opened.iter().flat_map(|i| i.manifest.assets.clone()).collect(),
+        extra: serde_json::json!({ "merge": { "by": opts.by, "seed": opts.seed, "notes": notes, "provenance": provenance } }),
+    }
+}
+
+impl Input {
+    /// This input as a `parents` entry of the output's manifest.
+    fn as_parent(&self) -> Parent {
+        Parent {
+            name: self.manifest.name.clone(),
+            path: self.dir.display().to_string(),
+            manifest_sha256: self.manifest_sha256.clone(),
+            episodes: self.manifest.counts.episodes,
+            transitions: self.manifest.counts.transitions,
+        }
+    }
 }
 
 #[cfg(test)]
