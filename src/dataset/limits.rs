@@ -11,6 +11,8 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use super::reader::Dataset;
+use super::stats::Stats;
+use crate::record::{DatasetSpec, Episode};
 use crate::error::{Error, Result};
 
 #[derive(Debug, Clone, PartialEq)]
@@ -118,94 +120,162 @@ fn bin(x: f64, e: &[f64]) -> usize {
 
 pub fn deep_inspect_with(dir: &Path, opts: &DeepOptions) -> Result<DeepReport> {
     let ds = Dataset::open(dir)?;
-    let (spec, st) = (&ds.manifest.spec, &ds.manifest.stats);
-    let (od, ad) = (spec.obs_dim(), spec.act_dim());
-    let (gs, gt) = (opts.grid.0.max(1), opts.grid.1.max(1));
-    let speed_edges = edges(st.command_speed.min, st.command_speed.max, gs);
-    let turn_edges = edges(st.command_turn_rate.min, st.command_turn_rate.max, gt);
-    let mut counts = vec![vec![0u64; gt]; gs];
-    let mut hashes: BTreeMap<[u8; 32], Vec<u64>> = BTreeMap::new();
-    let (mut omin, mut omax) = (vec![f32::INFINITY; od], vec![f32::NEG_INFINITY; od]);
-    let mut nonzero = vec![false; od];
-    let mut saturated = vec![0u64; ad];
-    let (amin, amax) = (&st.actions.min, &st.actions.max);
-    let (rmean, rstd) = (st.rewards.mean, st.rewards.std);
-    let mut out = Outliers { mean: rmean, std: rstd, count: 0, examples: Vec::new() };
-    let (mut lengths, mut unreadable) = (Vec::new(), Vec::new());
+    let mut scan = DeepScan::new(&ds, opts);
     for ep in ds.episodes() {
-        let ep = match ep {
-            Ok(e) => e,
-            Err(e) => {
-                unreadable.push(e.to_string());
-                continue;
-            }
-        };
+        match ep {
+            Ok(ep) => scan.add(&ep),
+            Err(e) => scan.unreadable.push(e.to_string()),
+        }
+    }
+    Ok(scan.finish())
+}
+
+/// The running state of the one pass; ranges and reward moments come from the manifest stats.
+struct DeepScan<'a> {
+    spec: &'a DatasetSpec,
+    stats: &'a Stats,
+    opts: &'a DeepOptions,
+    speed_edges: Vec<f64>,
+    turn_edges: Vec<f64>,
+    counts: Vec<Vec<u64>>,
+    /// Episode ids by the hash of their observations, actions and rewards.
+    hashes: BTreeMap<[u8; 32], Vec<u64>>,
+    obs_min: Vec<f32>,
+    obs_max: Vec<f32>,
+    obs_nonzero: Vec<bool>,
+    saturated: Vec<u64>,
+    outliers: Outliers,
+    lengths: Vec<u64>,
+    unreadable: Vec<String>,
+}
+
+impl<'a> DeepScan<'a> {
+    fn new(ds: &'a Dataset, opts: &'a DeepOptions) -> Self {
+        let (spec, st) = (&ds.manifest.spec, &ds.manifest.stats);
+        let (od, ad) = (spec.obs_dim(), spec.act_dim());
+        let (gs, gt) = (opts.grid.0.max(1), opts.grid.1.max(1));
+        DeepScan {
+            spec,
+            stats: st,
+            opts,
+            speed_edges: edges(st.command_speed.min, st.command_speed.max, gs),
+            turn_edges: edges(st.command_turn_rate.min, st.command_turn_rate.max, gt),
+            counts: vec![vec![0u64; gt]; gs],
+            hashes: BTreeMap::new(),
+            obs_min: vec![f32::INFINITY; od],
+            obs_max: vec![f32::NEG_INFINITY; od],
+            obs_nonzero: vec![false; od],
+            saturated: vec![0u64; ad],
+            outliers: Outliers { mean: st.rewards.mean, std: st.rewards.std, count: 0, examples: Vec::new() },
+            lengths: Vec::new(),
+            unreadable: Vec::new(),
+        }
+    }
+
+    fn add(&mut self, ep: &Episode) {
+        self.hash(ep);
+        self.observation_ranges(ep);
+        self.saturation(ep);
+        self.reward_outliers(ep);
+        self.command_cells(ep);
+        self.lengths.push(ep.len() as u64);
+    }
+
+    /// Identical episodes hash alike, so duplicates need no second pass.
+    fn hash(&mut self, ep: &Episode) {
         let mut h = Sha256::new();
         for buf in [&ep.observations, &ep.actions, &ep.rewards] {
             for x in buf.iter() {
                 h.update(x.to_le_bytes());
             }
         }
-        hashes.entry(h.finalize().into()).or_default().push(ep.episode_id);
-        for row in ep.observations.chunks_exact(od) {
+        self.hashes.entry(h.finalize().into()).or_default().push(ep.episode_id);
+    }
+
+    /// Per-dimension min, max and "ever non-zero", for constant and unused observations.
+    fn observation_ranges(&mut self, ep: &Episode) {
+        for row in ep.observations.chunks_exact(self.spec.obs_dim()) {
             for (d, &x) in row.iter().enumerate() {
-                omin[d] = omin[d].min(x);
-                omax[d] = omax[d].max(x);
-                nonzero[d] |= x != 0.0;
+                self.obs_min[d] = self.obs_min[d].min(x);
+                self.obs_max[d] = self.obs_max[d].max(x);
+                self.obs_nonzero[d] |= x != 0.0;
             }
         }
-        for row in ep.actions.chunks_exact(ad) {
+    }
+
+    /// Action values within the margin of their dimension's range ends.
+    fn saturation(&mut self, ep: &Episode) {
+        let (amin, amax) = (&self.stats.actions.min, &self.stats.actions.max);
+        for row in ep.actions.chunks_exact(self.spec.act_dim()) {
             for (d, &x) in row.iter().enumerate() {
-                let margin = opts.saturation_margin * (amax[d] - amin[d]);
+                let margin = self.opts.saturation_margin * (amax[d] - amin[d]);
                 let x = f64::from(x);
-                saturated[d] += u64::from(amax[d] > amin[d] && (x <= amin[d] + margin || x >= amax[d] - margin));
+                self.saturated[d] += u64::from(amax[d] > amin[d] && (x <= amin[d] + margin || x >= amax[d] - margin));
             }
         }
+    }
+
+    /// Rewards more than `outlier_std` deviations from the mean: all counted, the first few kept.
+    fn reward_outliers(&mut self, ep: &Episode) {
+        let (rmean, rstd, out) = (self.outliers.mean, self.outliers.std, &mut self.outliers);
         for (t, &r) in ep.rewards.iter().enumerate() {
-            if rstd > 0.0 && (f64::from(r) - rmean).abs() > opts.outlier_std * rstd {
+            if rstd > 0.0 && (f64::from(r) - rmean).abs() > self.opts.outlier_std * rstd {
                 out.count += 1;
-                if out.examples.len() < opts.max_examples {
+                if out.examples.len() < self.opts.max_examples {
                     out.examples.push(OutlierRow { episode: ep.episode_id, row: t as u64, reward: r });
                 }
             }
         }
+    }
+
+    /// Transitions per (speed, turn rate) cell; non-finite commands fall in none.
+    fn command_cells(&mut self, ep: &Episode) {
         for (s, r) in ep.command_speed.iter().zip(&ep.command_turn_rate) {
             if s.is_finite() && r.is_finite() {
-                counts[bin(f64::from(*s), &speed_edges)][bin(f64::from(*r), &turn_edges)] += 1;
+                self.counts[bin(f64::from(*s), &self.speed_edges)][bin(f64::from(*r), &self.turn_edges)] += 1;
             }
         }
-        lengths.push(ep.len() as u64);
     }
-    let transitions: u64 = lengths.iter().sum();
-    let n_act = transitions * ad as u64;
-    let constant = |min: &[f32], max: &[f32], dims: &[crate::record::Dim]| -> Vec<ConstantDim> {
-        (0..min.len())
-            .filter(|&d| min[d] == max[d])
-            .map(|d| ConstantDim { index: d, name: dims[d].name.clone(), value: f64::from(min[d]) })
-            .collect()
-    };
-    let constant_observations = if lengths.is_empty() { Vec::new() } else { constant(&omin, &omax, &spec.observations) };
-    let constant_actions = (0..ad)
-        .filter(|&d| !lengths.is_empty() && amin[d] == amax[d])
-        .map(|d| ConstantDim { index: d, name: spec.actions[d].name.clone(), value: amin[d] })
-        .collect();
-    let occupied = counts.iter().flatten().filter(|&&c| c > 0).count();
-    Ok(DeepReport {
-        episodes: lengths.len() as u64,
-        transitions,
-        duplicates: hashes.into_values().filter(|ids| ids.len() > 1).collect(),
-        unused_observations: if lengths.is_empty() { Vec::new() } else { (0..od).filter(|&d| !nonzero[d]).collect() },
-        constant_observations,
-        constant_actions,
-        action_saturation: Saturation {
-            share: if n_act > 0 { saturated.iter().sum::<u64>() as f64 / n_act as f64 } else { 0.0 },
-            per_dim: saturated.iter().map(|&s| if transitions > 0 { s as f64 / transitions as f64 } else { 0.0 }).collect(),
-        },
-        reward_outliers: out,
-        coverage: Coverage { speed_edges, turn_edges, counts, occupied_share: occupied as f64 / (gs * gt) as f64 },
-        lengths: length_stats(lengths),
-        unreadable,
-    })
+
+    /// The report; with no readable episode, nothing is called constant or unused.
+    fn finish(self) -> DeepReport {
+        let (spec, od, ad) = (self.spec, self.spec.obs_dim(), self.spec.act_dim());
+        let (amin, amax) = (&self.stats.actions.min, &self.stats.actions.max);
+        let none_read = self.lengths.is_empty();
+        let transitions: u64 = self.lengths.iter().sum();
+        let n_act = transitions * ad as u64;
+        let constant_observations = if none_read {
+            Vec::new()
+        } else {
+            (0..od)
+                .filter(|&d| self.obs_min[d] == self.obs_max[d])
+                .map(|d| ConstantDim { index: d, name: spec.observations[d].name.clone(), value: f64::from(self.obs_min[d]) })
+                .collect()
+        };
+        let constant_actions = (0..ad)
+            .filter(|&d| !none_read && amin[d] == amax[d])
+            .map(|d| ConstantDim { index: d, name: spec.actions[d].name.clone(), value: amin[d] })
+            .collect();
+        let (gs, gt) = (self.counts.len(), self.counts.first().map_or(0, Vec::len));
+        let occupied = self.counts.iter().flatten().filter(|&&c| c > 0).count();
+        let saturated = &self.saturated;
+        DeepReport {
+            episodes: self.lengths.len() as u64,
+            transitions,
+            duplicates: self.hashes.into_values().filter(|ids| ids.len() > 1).collect(),
+            unused_observations: if none_read { Vec::new() } else { (0..od).filter(|&d| !self.obs_nonzero[d]).collect() },
+            constant_observations,
+            constant_actions,
+            action_saturation: Saturation {
+                share: if n_act > 0 { saturated.iter().sum::<u64>() as f64 / n_act as f64 } else { 0.0 },
+                per_dim: saturated.iter().map(|&s| if transitions > 0 { s as f64 / transitions as f64 } else { 0.0 }).collect(),
+            },
+            reward_outliers: self.outliers,
+            coverage: Coverage { speed_edges: self.speed_edges, turn_edges: self.turn_edges, counts: self.counts, occupied_share: occupied as f64 / (gs * gt) as f64 },
+            lengths: length_stats(self.lengths),
+            unreadable: self.unreadable,
+        }
+    }
 }
 
 fn length_stats(mut v: Vec<u64>) -> Lengths {
