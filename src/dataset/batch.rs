@@ -7,6 +7,7 @@ use arrow::array::{
     Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, GenericListArray, LargeListArray,
     ListArray, RecordBatch, StringArray, StructArray, UInt32Array, UInt64Array,
 };
+use arrow::buffer::BooleanBuffer;
 use arrow::datatypes::{DataType, Field, Fields, Schema, SchemaRef};
 
 use crate::record::{DatasetSpec, Episode, Source};
@@ -193,14 +194,110 @@ fn flat<'a, T: 'static>(batch: &'a RecordBatch, name: &str, path: &Path) -> Resu
 /// Appends the rows of `batch` to `out`, starting a new episode wherever `episode_id` changes.
 /// Rows continuing the last episode of the previous batch are appended to it.
 pub(crate) fn decode_into(spec: &DatasetSpec, batch: &RecordBatch, path: &Path, out: &mut Vec<PartEpisode>) -> Result<()> {
-    let (od, ad) = (spec.obs_dim(), spec.act_dim());
-    let ids = column::<UInt64Array>(batch, col::EPISODE_ID, path)?.values();
-    let steps = column::<UInt32Array>(batch, col::STEP, path)?.values();
-    let time = column::<Float64Array>(batch, col::TIME, path)?.values();
-    let obs = flat::<Float32Array>(batch, col::OBSERVATIONS, path)?.values();
-    let act = flat::<Float32Array>(batch, col::ACTIONS, path)?.values();
-    let next = flat::<Float32Array>(batch, col::NEXT_OBSERVATIONS, path)?.values();
-    let rewards = column::<Float32Array>(batch, col::REWARDS, path)?.values();
+    let cols = BatchColumns::of(spec, batch, path)?;
+    let n = batch.num_rows();
+    let mut a = 0;
+    while a < n {
+        let id = cols.ids[a];
+        let mut b = a + 1;
+        while b < n && cols.ids[b] == id {
+            b += 1;
+        }
+        let pe = episode_for(out, &cols, a, b, path)?;
+        cols.append(a, b, pe);
+        a = b;
+    }
+    Ok(())
+}
+
+/// The columns of one batch, looked up and type-checked once (the first missing one is named).
+struct BatchColumns<'a> {
+    obs_dim: usize,
+    act_dim: usize,
+    ids: &'a [u64],
+    steps: &'a [u32],
+    time: &'a [f64],
+    obs: &'a [f32],
+    act: &'a [f32],
+    next: &'a [f32],
+    rewards: &'a [f32],
+    /// One per reward term of the spec, in its order.
+    terms: Vec<&'a [f32]>,
+    terminals: &'a BooleanBuffer,
+    timeouts: &'a BooleanBuffer,
+    speed: &'a [f32],
+    turn: &'a [f32],
+    perturbed: &'a BooleanBuffer,
+    source: &'a StringArray,
+    /// Flat values and width, where the spec has the column.
+    qpos: Option<(&'a [f64], usize)>,
+    qvel: Option<(&'a [f64], usize)>,
+}
+
+impl<'a> BatchColumns<'a> {
+    fn of(spec: &DatasetSpec, batch: &'a RecordBatch, path: &Path) -> Result<Self> {
+        let ids = column::<UInt64Array>(batch, col::EPISODE_ID, path)?.values();
+        let steps = column::<UInt32Array>(batch, col::STEP, path)?.values();
+        let time = column::<Float64Array>(batch, col::TIME, path)?.values();
+        let obs = flat::<Float32Array>(batch, col::OBSERVATIONS, path)?.values();
+        let act = flat::<Float32Array>(batch, col::ACTIONS, path)?.values();
+        let next = flat::<Float32Array>(batch, col::NEXT_OBSERVATIONS, path)?.values();
+        let rewards = column::<Float32Array>(batch, col::REWARDS, path)?.values();
+        let terms = reward_term_columns(spec, batch, path)?;
+        let wide = |name: &str, dim: Option<usize>| -> Result<Option<(&'a [f64], usize)>> {
+            dim.map(|d| Ok((&flat::<Float64Array>(batch, name, path)?.values()[..], d))).transpose()
+        };
+        Ok(BatchColumns {
+            obs_dim: spec.obs_dim(),
+            act_dim: spec.act_dim(),
+            ids,
+            steps,
+            time,
+            obs,
+            act,
+            next,
+            rewards,
+            terms,
+            terminals: column::<BooleanArray>(batch, col::TERMINALS, path)?.values(),
+            timeouts: column::<BooleanArray>(batch, col::TIMEOUTS, path)?.values(),
+            speed: column::<Float32Array>(batch, col::COMMAND_SPEED, path)?.values(),
+            turn: column::<Float32Array>(batch, col::COMMAND_TURN_RATE, path)?.values(),
+            perturbed: column::<BooleanArray>(batch, col::PERTURBED, path)?.values(),
+            source: column::<StringArray>(batch, col::SOURCE, path)?,
+            qpos: wide(col::QPOS, spec.qpos_dim)?,
+            qvel: wide(col::QVEL, spec.qvel_dim)?,
+        })
+    }
+
+    /// Copies batch rows `a..b` (all of one episode) onto the end of `pe`.
+    fn append(&self, a: usize, b: usize, pe: &mut PartEpisode) {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let ep = &mut pe.episode;
+        pe.steps.extend_from_slice(&self.steps[a..b]);
+        ep.time.extend_from_slice(&self.time[a..b]);
+        ep.observations.extend_from_slice(&self.obs[a * od..b * od]);
+        ep.actions.extend_from_slice(&self.act[a * ad..b * ad]);
+        ep.next_observations.extend_from_slice(&self.next[a * od..b * od]);
+        ep.rewards.extend_from_slice(&self.rewards[a..b]);
+        for (dst, src) in ep.reward_terms.iter_mut().zip(&self.terms) {
+            dst.extend_from_slice(&src[a..b]);
+        }
+        ep.terminals.extend((a..b).map(|i| self.terminals.value(i)));
+        ep.timeouts.extend((a..b).map(|i| self.timeouts.value(i)));
+        ep.command_speed.extend_from_slice(&self.speed[a..b]);
+        ep.command_turn_rate.extend_from_slice(&self.turn[a..b]);
+        ep.perturbed.extend((a..b).map(|i| self.perturbed.value(i)));
+        if let (Some(dst), Some((q, d))) = (ep.qpos.as_mut(), self.qpos) {
+            dst.extend_from_slice(&q[a * d..b * d]);
+        }
+        if let (Some(dst), Some((q, d))) = (ep.qvel.as_mut(), self.qvel) {
+            dst.extend_from_slice(&q[a * d..b * d]);
+        }
+    }
+}
+
+/// The float32 column of every reward term the spec names, in its order.
+fn reward_term_columns<'a>(spec: &DatasetSpec, batch: &'a RecordBatch, path: &Path) -> Result<Vec<&'a [f32]>> {
     let terms_col: &StructArray = column(batch, col::REWARD_TERMS, path)?;
     let mut terms = Vec::with_capacity(spec.reward_terms.len());
     for name in &spec.reward_terms {
@@ -208,74 +305,35 @@ pub(crate) fn decode_into(spec: &DatasetSpec, batch: &RecordBatch, path: &Path, 
             .column_by_name(name)
             .and_then(|c| c.as_any().downcast_ref::<Float32Array>())
             .ok_or_else(|| Error::invalid(path, format!("reward_terms.{name}"), "field is missing or not float32"))?;
-        terms.push(c.values());
+        terms.push(&c.values()[..]);
     }
-    let terminals = column::<BooleanArray>(batch, col::TERMINALS, path)?.values();
-    let timeouts = column::<BooleanArray>(batch, col::TIMEOUTS, path)?.values();
-    let speed = column::<Float32Array>(batch, col::COMMAND_SPEED, path)?.values();
-    let turn = column::<Float32Array>(batch, col::COMMAND_TURN_RATE, path)?.values();
-    let perturbed = column::<BooleanArray>(batch, col::PERTURBED, path)?.values();
-    let source = column::<StringArray>(batch, col::SOURCE, path)?;
-    let qpos = match spec.qpos_dim {
-        Some(d) => Some((flat::<Float64Array>(batch, col::QPOS, path)?.values(), d)),
-        None => None,
-    };
-    let qvel = match spec.qvel_dim {
-        Some(d) => Some((flat::<Float64Array>(batch, col::QVEL, path)?.values(), d)),
-        None => None,
-    };
+    Ok(terms)
+}
 
-    let n = batch.num_rows();
-    let mut a = 0;
-    while a < n {
-        let id = ids[a];
-        let mut b = a + 1;
-        while b < n && ids[b] == id {
-            b += 1;
-        }
-        let base = out.last().filter(|p| p.episode.episode_id == id).map_or(0, |p| p.steps.len());
-        let src = parse_source(source, a, b, id, base, path)?;
-        if out.last().is_none_or(|p| p.episode.episode_id != id) {
-            out.push(PartEpisode {
-                episode: Episode {
-                    episode_id: id,
-                    source: Some(src),
-                    reward_terms: vec![Vec::new(); terms.len()],
-                    qpos: qpos.map(|_| Vec::new()),
-                    qvel: qvel.map(|_| Vec::new()),
-                    ..Episode::default()
-                },
-                steps: Vec::new(),
-            });
-        }
-        let pe = out.last_mut().expect("pushed above");
-        let ep = &mut pe.episode;
-        if ep.source != Some(src) {
-            return Err(bad_row(path, id, base as u64, "source changes inside the episode"));
-        }
-        pe.steps.extend_from_slice(&steps[a..b]);
-        ep.time.extend_from_slice(&time[a..b]);
-        ep.observations.extend_from_slice(&obs[a * od..b * od]);
-        ep.actions.extend_from_slice(&act[a * ad..b * ad]);
-        ep.next_observations.extend_from_slice(&next[a * od..b * od]);
-        ep.rewards.extend_from_slice(&rewards[a..b]);
-        for (dst, src) in ep.reward_terms.iter_mut().zip(&terms) {
-            dst.extend_from_slice(&src[a..b]);
-        }
-        ep.terminals.extend((a..b).map(|i| terminals.value(i)));
-        ep.timeouts.extend((a..b).map(|i| timeouts.value(i)));
-        ep.command_speed.extend_from_slice(&speed[a..b]);
-        ep.command_turn_rate.extend_from_slice(&turn[a..b]);
-        ep.perturbed.extend((a..b).map(|i| perturbed.value(i)));
-        if let (Some(dst), Some((q, d))) = (ep.qpos.as_mut(), qpos) {
-            dst.extend_from_slice(&q[a * d..b * d]);
-        }
-        if let (Some(dst), Some((q, d))) = (ep.qvel.as_mut(), qvel) {
-            dst.extend_from_slice(&q[a * d..b * d]);
-        }
-        a = b;
+/// The episode that batch rows `a..b` (one id) belong to: the last one of `out` if they continue
+/// it, else a new one pushed for them. Their source must be the episode's.
+fn episode_for<'o>(out: &'o mut Vec<PartEpisode>, cols: &BatchColumns, a: usize, b: usize, path: &Path) -> Result<&'o mut PartEpisode> {
+    let id = cols.ids[a];
+    let base = out.last().filter(|p| p.episode.episode_id == id).map_or(0, |p| p.steps.len());
+    let src = parse_source(cols.source, a, b, id, base, path)?;
+    if out.last().is_none_or(|p| p.episode.episode_id != id) {
+        out.push(PartEpisode {
+            episode: Episode {
+                episode_id: id,
+                source: Some(src),
+                reward_terms: vec![Vec::new(); cols.terms.len()],
+                qpos: cols.qpos.map(|_| Vec::new()),
+                qvel: cols.qvel.map(|_| Vec::new()),
+                ..Episode::default()
+            },
+            steps: Vec::new(),
+        });
     }
-    Ok(())
+    let pe = out.last_mut().expect("pushed above");
+    if pe.episode.source != Some(src) {
+        return Err(bad_row(path, id, base as u64, "source changes inside the episode"));
+    }
+    Ok(pe)
 }
 
 fn bad_row(path: &Path, episode: u64, row: u64, reason: impl Into<String>) -> Error {
