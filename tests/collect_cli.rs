@@ -11,6 +11,14 @@ fn collect(recipe: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> s
     cassette(&args)
 }
 
+/// The small recipe (seed `seed`) in `dir`, and `dir/ds` collected from its first two episodes.
+fn two_episode_dataset(dir: &std::path::Path, seed: u64) -> (std::path::PathBuf, std::path::PathBuf) {
+    let (recipe, out) = (small_recipe(dir, seed), dir.join("ds"));
+    let o = collect(&recipe, &out, &["--max-episodes", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    (recipe, out)
+}
+
 #[test]
 fn same_seed_gives_identical_dataset_whatever_the_workers() {
     let tmp = tempfile::tempdir().unwrap();
@@ -45,17 +53,7 @@ fn a_killed_run_resumes_to_the_same_dataset() {
     let (full, killed) = (tmp.path().join("full"), tmp.path().join("killed"));
     assert!(collect(&recipe, &full, &[]).status.success());
 
-    let mut child = Command::new(env!("CARGO_BIN_EXE_cassette"))
-        .args(["--assets", assets().to_str().unwrap(), "collect", recipe.to_str().unwrap(), "--out", killed.to_str().unwrap(), "-q"])
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while parts_or_empty(&killed) < 2 && start.elapsed() < Duration::from_secs(60) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let kept = parts_or_empty(&killed);
+    let kept = collect_killed_after(&recipe, &killed, &[], &killed, 2);
     assert!(kept >= 2 && kept < 6, "killed after {kept} episodes");
     assert!(!killed.join("manifest.json").exists(), "an interrupted run has no manifest");
 
@@ -67,6 +65,51 @@ fn a_killed_run_resumes_to_the_same_dataset() {
     assert_eq!(summary["skipped_existing"], kept as u64);
     assert_eq!(summary["complete"], true);
     assert_eq!(parts(&full), parts(&killed), "resumed dataset equals the uninterrupted one");
+}
+
+#[test]
+fn a_killed_force_run_leaves_the_old_dataset_in_place() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (recipe, out) = two_episode_dataset(tmp.path(), 3);
+    let (old_manifest, old_parts) = (std::fs::read(out.join("manifest.json")).unwrap(), parts(&out));
+
+    // Another seed, so every part of the new run differs from the old one under its name.
+    let staged = tmp.path().join(".ds.tmp");
+    let landed = collect_killed_after(&recipe, &out, &["--force", "--seed", "4", "--workers", "1"], &staged, 1);
+    assert!((1..6).contains(&landed), "killed after {landed} new episodes were written");
+    assert_eq!(std::fs::read(out.join("manifest.json")).unwrap(), old_manifest, "the old manifest is untouched");
+    assert_eq!(parts(&out), old_parts, "the old parts are untouched");
+    let inspect = cassette(&["inspect", out.to_str().unwrap(), "--json"]);
+    assert!(inspect.status.success(), "{}", stdout(&inspect));
+    let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
+    assert_eq!(report["summary"]["episodes"], 2);
+
+    // The next --force run clears the stale stage and replaces the dataset whole.
+    let o = collect(&recipe, &out, &["--force", "--seed", "4", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((summary["complete"].as_bool(), summary["skipped_existing"].as_u64()), (Some(true), Some(0)));
+    assert_eq!(parts(&out).len(), 6);
+    assert!(!staged.exists(), "no stage left behind");
+    assert_ne!(std::fs::read(out.join("manifest.json")).unwrap(), old_manifest);
+    assert!(cassette(&["inspect", out.to_str().unwrap()]).status.success());
+}
+
+/// Starts `collect`, kills it (SIGKILL: no cleanup runs) once `watch` holds `parts` part files,
+/// and returns how many it held by then.
+fn collect_killed_after(recipe: &std::path::Path, out: &std::path::Path, extra: &[&str], watch: &std::path::Path, parts: usize) -> usize {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cassette"))
+        .args(["--assets", assets().to_str().unwrap(), "collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"])
+        .args(extra)
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while parts_or_empty(watch) < parts && start.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    parts_or_empty(watch)
 }
 
 fn parts_or_empty(dir: &std::path::Path) -> usize {
@@ -96,9 +139,7 @@ fn shards_form_one_dataset() {
 #[test]
 fn pyarrow_reads_every_column_with_the_documented_types() {
     let tmp = tempfile::tempdir().unwrap();
-    let recipe = small_recipe(tmp.path(), 1);
-    let out = tmp.path().join("ds");
-    assert!(collect(&recipe, &out, &["--max-episodes", "2"]).status.success());
+    let (_, out) = two_episode_dataset(tmp.path(), 1);
     let script = r#"
 import sys, json, pyarrow.dataset as ds, pyarrow as pa
 t = ds.dataset(sys.argv[1] + "/data", format="parquet").to_table()

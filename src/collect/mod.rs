@@ -7,13 +7,14 @@ pub mod recipe;
 
 use crate::assets;
 use crate::dataset::ManifestMeta;
-use crate::dataset::writer::DatasetWriter;
+use crate::dataset::reader::is_dataset_dir;
+use crate::dataset::writer::{DatasetWriter, check_replaceable};
 use crate::error::{Error, Result};
 use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary, LogContext, Recorder};
 use crate::policy::control::ControlSpec;
 use crate::sim::CassieSim;
 use crate::sim::observe::Layout;
-use crate::output::WriteMode;
+use crate::output::{Staged, WriteMode};
 use crate::progress::Reporter;
 use crate::rollout::{self, EpisodeObserver, EpisodePlan, Expert, Outcome, dataset_spec};
 use plan::Timing;
@@ -133,8 +134,15 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
         h.noise.validate(&opts.recipe_path)?;
         h.noise.decimations(1.0 / sim_dt, &opts.recipe_path)?;
     }
-    let writer = DatasetWriter::create(&opts.out, spec, mode)?;
-    state.write(&opts.out)?;
+    // `--force` writes the new dataset beside the old one, which it replaces only once this run
+    // has finished: a failed or killed run leaves the old dataset as it was.
+    let stage = match mode {
+        WriteMode::Force => Some(check_replaceable(&opts.out).and_then(|()| Staged::begin(&opts.out, true, is_dataset_dir))?),
+        _ => None,
+    };
+    let dir = stage.as_ref().map_or(opts.out.as_path(), |s| s.tmp());
+    let writer = DatasetWriter::create(dir, spec, if stage.is_some() { WriteMode::New } else { mode })?;
+    state.write(dir)?;
     let done = writer.finished_episodes();
     let damaged_parts = writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
     let hw = opts.hardware_log.as_ref();
@@ -235,6 +243,9 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     if complete {
         let meta = manifest_meta(opts, &probe, planned_episodes, &diverged)?;
         writer.finish(meta)?;
+    }
+    if let Some(stage) = stage {
+        stage.commit()?;
     }
     let seconds = started.elapsed().as_secs_f64();
     let sim_steps = collected_steps as f64 * probe.control.sim_steps as f64;
