@@ -25,13 +25,16 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
     } else {
         println!(
             "converted {} files into {} episodes ({} steps) in {}: {} messages in {:.2} s ({:.0} msg/s, {:.1} MB/s)",
-            s.files, s.episodes, s.transitions, s.out.display(), s.messages, s.seconds, s.messages_per_second, s.mb_per_second
+            s.files - s.bad_files.len(), s.episodes, s.transitions, s.out.display(), s.messages, s.seconds, s.messages_per_second, s.mb_per_second
         );
         if s.files_kept > 0 {
             println!("kept {} files converted by the interrupted run", s.files_kept);
         }
         for (stream, n) in &s.stale_steps {
             println!("stale or missing {stream} at {n} control steps (held)");
+        }
+        for (stream, n) in &s.non_finite_samples {
+            println!("{n} {stream} samples held NaN or infinities (not used)");
         }
         if s.dropped_short_episodes + s.dropped_stale_episodes > 0 {
             println!("dropped {} too-short and {} stale episodes", s.dropped_short_episodes, s.dropped_stale_episodes);
@@ -48,9 +51,20 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
         }
     }
     if s.dropped_data() {
-        eprintln!("warning: {} messages skipped, {} files truncated, {} stale episodes dropped", s.skipped_messages, s.truncated.len(), s.dropped_stale_episodes);
-        for p in &s.problems {
+        eprintln!(
+            "warning: {} messages skipped, {} files truncated, {} stale episodes dropped, {} control steps dropped in {} non-finite gaps, {} files skipped",
+            s.skipped_messages,
+            s.truncated.len(),
+            s.dropped_stale_episodes,
+            s.non_finite_steps,
+            s.non_finite_gaps.len(),
+            s.bad_files.len()
+        );
+        for p in s.problems.iter().chain(&s.non_finite_gaps) {
             eprintln!("  {p}");
+        }
+        for f in &s.bad_files {
+            eprintln!("  skipped {f}");
         }
         return Ok(3);
     }

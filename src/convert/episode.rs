@@ -33,6 +33,9 @@ pub struct Segmenting {
     pub recover_margin: f64,
     /// The state topic's linear velocity is in the pelvis (body) frame, not the world frame.
     pub twist_body: bool,
+    /// `resample.max_gap_s` and the sensor topics (in `steps::STREAMS` order), for messages.
+    pub max_gap_s: f64,
+    pub topics: [String; 4],
 }
 
 /// A finished episode and where it came from.
@@ -54,7 +57,23 @@ pub struct BuildCounts {
     pub steps_without_data: u64,
     /// Steps after a fall, before the robot stood up again.
     pub steps_fallen: u64,
+    /// Steps inside gaps of non-finite samples (dropped; each gap cuts the episode), and the gaps.
+    pub steps_non_finite: u64,
+    pub non_finite_gaps: Vec<NonFiniteGap>,
 }
+
+/// A stretch of control steps without a usable value because a sensor sent NaN or infinities.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct NonFiniteGap {
+    pub topic: String,
+    /// The first and last dropped control step, in seconds from the log's first control step.
+    pub from: f64,
+    pub to: f64,
+    pub steps: u64,
+}
+
+/// Gaps listed one by one (the step count covers them all).
+const MAX_GAPS_LISTED: usize = 100;
 
 struct Prev {
     obs: Vec<f32>,
@@ -77,6 +96,8 @@ pub struct EpisodeBuilder<'a> {
     prev: Option<Prev>,
     cur: Option<(Episode, usize, usize, Vec<f32>)>,
     fallen: bool,
+    /// The previous step was inside a non-finite gap (and whether that gap is listed).
+    in_gap: Option<bool>,
     pub counts: BuildCounts,
     path: std::path::PathBuf,
 }
@@ -96,6 +117,7 @@ impl<'a> EpisodeBuilder<'a> {
             prev: None,
             cur: None,
             fallen: false,
+            in_gap: None,
             counts: BuildCounts::default(),
             path: path.to_path_buf(),
         }
@@ -132,6 +154,10 @@ impl<'a> EpisodeBuilder<'a> {
     /// Feeds one step; returns an episode when one closes.
     pub fn push(&mut self, s: &Step) -> Result<Option<Built>> {
         let t0 = *self.t0.get_or_insert(s.time);
+        if let Some(i) = s.non_finite.iter().position(|&x| x) {
+            return self.non_finite_step(s, i, t0);
+        }
+        self.in_gap = None;
         if !s.imu[..10].iter().chain(&s.joints[..]).all(|x| x.is_finite()) {
             // No sample of a sensor yet: nothing to estimate from.
             self.counts.steps_without_data += 1;
@@ -174,6 +200,46 @@ impl<'a> EpisodeBuilder<'a> {
                 self.prev = Some(Prev { obs, action: a.iter().map(|&x| x as f32).collect(), command: s.command, imu_integral, time: s.time, stale });
             }
         }
+        self.advance_clock(s);
+        Ok(closed)
+    }
+
+    /// A step inside a non-finite gap: an error with `on_stale = "error"`, else the open episode
+    /// ends before the gap (a timeout) and the step is dropped and counted.
+    fn non_finite_step(&mut self, s: &Step, stream: usize, t0: f64) -> Result<Option<Built>> {
+        let topic = &self.seg.topics[stream];
+        if self.seg.on_stale == OnStale::Error {
+            let since = s.non_finite_since.map_or("the start of the log".to_string(), |t| format!("{:.4} s", t - t0));
+            return Err(Error::invalid(
+                &self.path,
+                format!("topic {topic}"),
+                format!(
+                    "sends NaN or infinite values after {since}, through the control step at {:.4} s: a gap longer than resample.max_gap_s = {} s (resample.on_stale = \"error\"; \"hold\" or \"drop-episode\" split the episode there)",
+                    s.time - t0,
+                    self.seg.max_gap_s
+                ),
+            ));
+        }
+        self.counts.steps_non_finite += 1;
+        match self.in_gap {
+            Some(true) => {
+                let g = self.counts.non_finite_gaps.last_mut().expect("a listed gap");
+                g.to = s.time - t0;
+                g.steps += 1;
+            }
+            Some(false) => {}
+            None => {
+                let listed = self.counts.non_finite_gaps.len() < MAX_GAPS_LISTED;
+                if listed {
+                    self.counts.non_finite_gaps.push(NonFiniteGap { topic: topic.clone(), from: s.time - t0, to: s.time - t0, steps: 1 });
+                }
+                self.in_gap = Some(listed);
+            }
+        }
+        // The episode after the gap starts afresh, as a new log would: no filter state carried over.
+        self.prev = None;
+        self.est.reset();
+        let closed = self.close(true);
         self.advance_clock(s);
         Ok(closed)
     }

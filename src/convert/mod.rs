@@ -15,28 +15,24 @@ pub mod episode;
 pub mod fidelity;
 pub mod recipe;
 pub mod resample;
+mod run;
 pub mod steps;
 pub mod synthetic;
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::progress::Reporter;
-use crate::dataset::writer::DatasetWriter;
-use crate::output::{Staged, WriteMode};
-use crate::dataset::{Dataset, DatasetSpec, ManifestMeta, read_part};
+use crate::dataset::DatasetSpec;
 use crate::error::{Error, IoContext, Result};
-use crate::estimate::Estimator;
-use crate::mcap::LogReader;
+use crate::output::{Staged, WriteMode};
 use crate::policy::control::ControlSpec;
+use crate::progress::Reporter;
 use crate::sim::observe::Layout;
-use episode::{EpisodeBuilder, Segmenting};
-use fidelity::{Fidelity, FidelityAccum};
+use fidelity::Fidelity;
 use recipe::ConvertRecipe;
-use steps::FileSteps;
 
 pub const STATE_FILE: &str = "convert-state.json";
 
@@ -92,14 +88,81 @@ pub struct ConvertSummary {
     pub late_samples: u64,
     pub dropped_short_episodes: u64,
     pub dropped_stale_episodes: u64,
+    /// Per stream: samples holding NaN or an infinity (never used as values).
+    pub non_finite_samples: BTreeMap<String, u64>,
+    /// Control steps dropped inside gaps of non-finite samples longer than `max_gap_s` (each
+    /// gap ends an episode), and the gaps ("file: topic …: from … to … s").
+    pub non_finite_steps: u64,
+    pub non_finite_gaps: Vec<String>,
+    /// Logs skipped with --skip-bad because they could not be converted, with the reason.
+    pub bad_files: Vec<String>,
     pub inputs: Vec<InputFile>,
     pub fidelity: Option<Fidelity>,
 }
 
 impl ConvertSummary {
+    fn empty(opts: &ConvertOptions) -> ConvertSummary {
+        ConvertSummary {
+            out: opts.out.clone(),
+            files: opts.logs.len(),
+            files_kept: 0,
+            episodes: 0,
+            transitions: 0,
+            messages: 0,
+            bytes: 0,
+            seconds: 0.0,
+            messages_per_second: 0.0,
+            mb_per_second: 0.0,
+            skipped_messages: 0,
+            problems: Vec::new(),
+            truncated: Vec::new(),
+            stale_steps: BTreeMap::new(),
+            reordered_samples: 0,
+            late_samples: 0,
+            dropped_short_episodes: 0,
+            dropped_stale_episodes: 0,
+            non_finite_samples: BTreeMap::new(),
+            non_finite_steps: 0,
+            non_finite_gaps: Vec::new(),
+            bad_files: Vec::new(),
+            inputs: Vec::new(),
+            fidelity: None,
+        }
+    }
+
     /// Data was dropped on the way (exit code 3).
     pub fn dropped_data(&self) -> bool {
-        self.skipped_messages > 0 || !self.truncated.is_empty() || self.dropped_stale_episodes > 0
+        self.skipped_messages > 0
+            || !self.truncated.is_empty()
+            || self.dropped_stale_episodes > 0
+            || self.non_finite_steps > 0
+            || !self.bad_files.is_empty()
+    }
+
+    /// Adds what reading and segmenting one log counted.
+    fn tally(&mut self, path: &Path, read: &steps::FileCounts, built: &episode::BuildCounts) {
+        self.messages += read.messages;
+        self.bytes += read.bytes;
+        self.skipped_messages += read.skipped;
+        self.problems.extend(read.problems.iter().cloned());
+        if let Some(t) = &read.truncated {
+            self.truncated.push(format!("{}: {t}", path.display()));
+        }
+        for (k, v) in &read.stale {
+            *self.stale_steps.entry(k.clone()).or_default() += v;
+        }
+        for (k, v) in &read.non_finite_samples {
+            *self.non_finite_samples.entry(k.clone()).or_default() += v;
+        }
+        self.reordered_samples += read.reordered;
+        self.late_samples += read.too_late;
+        self.dropped_short_episodes += built.dropped_short;
+        self.dropped_stale_episodes += built.dropped_stale;
+        self.non_finite_steps += built.steps_non_finite;
+        for g in &built.non_finite_gaps {
+            let what = format!("{}: topic {}: NaN or infinite from {:.3} s to {:.3} s, {} control steps dropped", path.display(), g.topic, g.from, g.to, g.steps);
+            self.non_finite_gaps.push(what);
+        }
     }
 }
 
@@ -177,210 +240,7 @@ pub fn convert(opts: &ConvertOptions, reporter: &dyn Reporter) -> Result<Convert
     let is_dataset = |p: &Path| p.join(crate::dataset::manifest::MANIFEST_FILE).exists();
     let stage = Staged::resumable(out, opts.mode == WriteMode::Force, resume, is_dataset)?;
     debug_assert_eq!(stage.tmp(), partial_dir(out));
-    let summary = run(opts, stage.tmp(), reporter)?;
+    let summary = run::run(opts, stage.tmp(), reporter)?;
     stage.commit()?;
     Ok(summary)
-}
-
-fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<ConvertSummary> {
-    let started = std::time::Instant::now();
-    let r = &opts.recipe;
-    let first = LogReader::open(&opts.logs[0])?;
-    let lp = loop_settings(&opts.logs[0], r, first.metadata("cassette")?.as_ref())?;
-    drop(first);
-    let spec = spec(&lp);
-    let mode = if work.join(STATE_FILE).exists() { WriteMode::Resume } else { WriteMode::New };
-    let writer = DatasetWriter::create(work, spec.clone(), mode)?;
-    let state_path = work.join(STATE_FILE);
-    let mut state: State = if mode == WriteMode::Resume {
-        let text = fs::read_to_string(&state_path).at(&state_path)?;
-        serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?
-    } else {
-        State::default()
-    };
-    let on_disk = writer.finished_episodes();
-    state.files.retain(|f| f.episodes.iter().all(|id| on_disk.contains(id)));
-    let mut used: BTreeSet<u64> = state.files.iter().flat_map(|f| f.episodes.iter().copied()).collect();
-    let mut estimator = Estimator::load(&opts.assets.join(crate::assets::MODEL_DIR))?;
-    let seg = Segmenting {
-        by_command: r.segment.by.iter().any(|b| b == "command"),
-        by_fall: r.segment.by.iter().any(|b| b == "fall"),
-        fall_height: r.segment.fall_height,
-        min_steps: r.segment.min_steps,
-        on_stale: r.resample.on_stale(&opts.recipe_path)?,
-        recover_margin: 0.1,
-        twist_body: r.topics.state.as_ref().is_none_or(|s| s.twist_frame == "body"),
-    };
-    let truth = opts.truth.as_ref().map(|t| Dataset::open(t).map(|d| (t.clone(), d))).transpose()?;
-    let mut fid = FidelityAccum::new();
-    let mut summary = ConvertSummary {
-        out: opts.out.clone(),
-        files: opts.logs.len(),
-        files_kept: 0,
-        episodes: 0,
-        transitions: 0,
-        messages: 0,
-        bytes: 0,
-        seconds: 0.0,
-        messages_per_second: 0.0,
-        mb_per_second: 0.0,
-        skipped_messages: 0,
-        problems: Vec::new(),
-        truncated: Vec::new(),
-        stale_steps: BTreeMap::new(),
-        reordered_samples: 0,
-        late_samples: 0,
-        dropped_short_episodes: 0,
-        dropped_stale_episodes: 0,
-        inputs: Vec::new(),
-        fidelity: None,
-    };
-    reporter.start(opts.logs.len());
-    let mut file_bytes = 0u64;
-    for path in &opts.logs {
-        if let Some(i) = state.files.iter().position(|f| Path::new(&f.path) == path.as_path()) {
-            if state.files[i].sha256 == crate::assets::sha256_file(path)? {
-                summary.files_kept += 1;
-                summary.inputs.push(state.files[i].clone());
-                reporter.episode_done(summary.inputs.len() as u64 - 1, 0);
-                continue;
-            }
-            state.files.remove(i);
-        }
-        // Hash on a second thread while this one converts.
-        let (hash, result) = std::thread::scope(|s| {
-            let h = s.spawn(|| crate::assets::sha256_file(path));
-            let res = convert_file(path, r, &lp, &mut estimator, &seg, opts.skip_bad);
-            (h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: path.to_path_buf(), what: "hashing" })), res)
-        });
-        let FileResult { built, mut input, steps: fcounts, episodes: bcounts, meta_episode: file_meta_episode } = result?;
-        input.sha256 = hash?;
-        file_bytes += fs::metadata(path).at(path)?.len();
-        // Ids: the log's own episode number for a file that is one episode, else the next free ids.
-        let mut ids = Vec::new();
-        let single = built.len() == 1;
-        for b in built {
-            let id = match file_meta_episode {
-                Some(e) if single && !used.contains(&e) && !on_disk.contains(&e) => e,
-                _ => (used.iter().next_back().map_or(0, |m| m + 1)).max(on_disk.iter().next_back().map_or(0, |m| m + 1)),
-            };
-            used.insert(id);
-            let mut ep = b.episode;
-            ep.episode_id = id;
-            writer.write_episode(&ep)?;
-            summary.transitions += ep.len();
-            summary.episodes += 1;
-            if let Some((tpath, t)) = &truth {
-                let pair = file_meta_episode.and_then(|e| t.manifest.episodes.iter().find(|x| x.episode_id == e));
-                match pair {
-                    Some(entry) => {
-                        let part = tpath.join(&entry.part);
-                        let eps = read_part(&part, &t.manifest.spec)?;
-                        match eps.iter().find(|x| Some(x.episode_id) == file_meta_episode) {
-                            Some(te) => fid.add(&ep, te, b.first_step),
-                            None => fid.unpaired += 1,
-                        }
-                    }
-                    None => fid.unpaired += 1,
-                }
-            }
-            ids.push(id);
-        }
-        reporter.episode_done(summary.inputs.len() as u64, ids.len());
-        summary.messages += fcounts.messages;
-        summary.bytes += fcounts.bytes;
-        summary.skipped_messages += fcounts.skipped;
-        summary.problems.extend(fcounts.problems.iter().map(|p| p.to_string()));
-        if let Some(t) = &fcounts.truncated {
-            summary.truncated.push(format!("{}: {t}", path.display()));
-        }
-        for (k, v) in &fcounts.stale {
-            *summary.stale_steps.entry(k.clone()).or_default() += v;
-        }
-        summary.reordered_samples += fcounts.reordered;
-        summary.late_samples += fcounts.too_late;
-        summary.dropped_short_episodes += bcounts.dropped_short;
-        summary.dropped_stale_episodes += bcounts.dropped_stale;
-        let input = InputFile { episodes: ids, ..input };
-        summary.inputs.push(input.clone());
-        state.files.push(input);
-        let text = serde_json::to_string_pretty(&state).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
-        crate::output::write_file(&state_path, text.as_bytes())?;
-    }
-    summary.problems.truncate(crate::mcap::reader::MAX_PROBLEMS);
-    if summary.episodes + summary.inputs.iter().map(|f| f.episodes.len()).sum::<usize>() == 0 {
-        return Err(Error::NoData { path: opts.out.clone(), what: "the logs gave no episode (too short, all stale, or all fallen); nothing was written".into() });
-    }
-    if let Some((tpath, _)) = &truth {
-        let f = std::mem::take(&mut fid).finish(tpath, Some(&work.join("fidelity.png")))?;
-        let text = serde_json::to_string_pretty(&f).map_err(|e| Error::invalid(work, "fidelity", e.to_string()))?;
-        crate::output::write_file(&work.join("fidelity.json"), text.as_bytes())?;
-        let mut f = f;
-        f.plot = f.plot.map(|p| opts.out.join(p.file_name().expect("file name")));
-        summary.fidelity = Some(f);
-    }
-    let meta = ManifestMeta {
-        name: r.name.clone(),
-        recipe: serde_json::to_value(r).map_err(|e| Error::invalid(&opts.recipe_path, "recipe", e.to_string()))?,
-        recipe_text: opts.recipe_text.clone(),
-        seeds: serde_json::Value::Null,
-        assets: BTreeMap::new(),
-        extra: serde_json::json!({
-            "source": "hardware",
-            "converter": { "recipe_path": opts.recipe_path.display().to_string(), "tool_version": crate::VERSION },
-            "inputs": summary.inputs,
-            "stale_steps": summary.stale_steps,
-            "skipped_messages": summary.skipped_messages,
-        }),
-    };
-    writer.finish(meta)?;
-    let secs = started.elapsed().as_secs_f64();
-    summary.seconds = secs;
-    summary.messages_per_second = summary.messages as f64 / secs.max(1e-9);
-    summary.mb_per_second = file_bytes as f64 / 1e6 / secs.max(1e-9);
-    Ok(summary)
-}
-
-/// One converted log: its episodes, its provenance entry, what was counted while reading and
-/// building, and the episode id its `cassette` metadata names (if any).
-struct FileResult {
-    built: Vec<episode::Built>,
-    input: InputFile,
-    steps: steps::FileCounts,
-    episodes: episode::BuildCounts,
-    meta_episode: Option<u64>,
-}
-
-fn convert_file(path: &Path, r: &ConvertRecipe, lp: &Loop, est: &mut Estimator, seg: &Segmenting, skip_bad: bool) -> Result<FileResult> {
-    let probe = LogReader::open(path)?;
-    let meta = probe.metadata("cassette")?;
-    drop(probe);
-    let this = loop_settings(path, r, meta.as_ref())?;
-    if (this.layout, this.control_hz, this.phase_add, this.phase_period) != (lp.layout, lp.control_hz, lp.phase_add, lp.phase_period) {
-        return Err(Error::invalid(path, "metadata cassette", "its layout, control rate or gait clock differs from the first log's; convert such logs separately"));
-    }
-    let file_episode = meta.as_ref().and_then(|m| m.get("episode")).and_then(|e| e.parse::<u64>().ok());
-    let dt = 1.0 / lp.control_hz;
-    let mut steps = FileSteps::open(path, r, dt, this.state_lag, skip_bad)?;
-    let mut b = EpisodeBuilder::new(est, lp.layout, lp.control.clone(), lp.phase_add, lp.phase_period, dt, seg.clone(), path);
-    let mut built = Vec::new();
-    while let Some(step) = steps.next_step() {
-        if let Some(ep) = b.push(&step?)? {
-            built.push(ep);
-        }
-    }
-    if let Some(ep) = b.finish() {
-        built.push(ep);
-    }
-    let counts = steps.counts();
-    let pelvis = if steps.has_state() { "state_estimate" } else { "estimated" };
-    let input = InputFile {
-        path: path.display().to_string(),
-        sha256: String::new(),
-        bytes: fs::metadata(path).at(path)?.len(),
-        messages: counts.messages,
-        episodes: Vec::new(),
-        pelvis: pelvis.into(),
-    };
-    Ok(FileResult { built, input, steps: counts, episodes: b.counts.clone(), meta_episode: file_episode })
 }

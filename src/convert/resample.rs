@@ -10,6 +10,10 @@
 //!
 //! The value is *stale* when t_b − t_a exceeds the gap limit (sensors only), or when the stream
 //! has no sample after t and must be closed with the last one it has (end of file or a dropout).
+//!
+//! A sample holding NaN or an infinity is never interpolated: it is counted and its stamp kept as
+//! part of a *non-finite run*. A control time whose stale gap holds such a run is reported as
+//! [`Lookup::NonFinite`]: the sensor said it had no value there, so nothing may be held across.
 use std::collections::VecDeque;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,6 +31,9 @@ pub enum Lookup {
     /// No sample at all (the stream never produced one).
     Missing,
     Value { values: Vec<f64>, stale: bool },
+    /// The finite samples around t are further apart than the gap limit and non-finite samples
+    /// lie between them; `since` is the stamp of the last finite sample before t, if any.
+    NonFinite { since: Option<f64> },
 }
 
 #[derive(Debug, Clone)]
@@ -44,11 +51,36 @@ pub struct Stream {
     pub too_late: u64,
     /// Samples forgotten from the front: lookups before them are no longer exact.
     evicted_until: Option<f64>,
+    /// Samples with a NaN or infinity (not kept), and the stamp spans of their runs.
+    pub non_finite: u64,
+    bad_runs: VecDeque<(f64, f64)>,
 }
 
 impl Stream {
     pub fn new(width: usize, interp: Interp, quats: Vec<usize>, window: usize, max_gap: f64) -> Stream {
-        Stream { width, interp, quats, window, max_gap, samples: VecDeque::with_capacity(window + 1), reordered: 0, too_late: 0, evicted_until: None }
+        Stream { width, interp, quats, window, max_gap, samples: VecDeque::with_capacity(window + 1), reordered: 0, too_late: 0, evicted_until: None, non_finite: 0, bad_runs: VecDeque::new() }
+    }
+
+    /// Adds a sample that held NaN or an infinity: only its stamp is kept, in a run with the
+    /// non-finite samples next to it (no finite sample stamped in between).
+    pub fn push_non_finite(&mut self, t: f64) {
+        self.non_finite += 1;
+        if self.evicted_until.is_some_and(|e| t < e) {
+            return;
+        }
+        let newest_finite = self.latest().unwrap_or(f64::NEG_INFINITY);
+        match self.bad_runs.back_mut() {
+            Some(run) if run.1 >= newest_finite && t >= newest_finite => *run = (run.0.min(t), run.1.max(t)),
+            _ => self.bad_runs.push_back((t, t)),
+        }
+        if self.bad_runs.len() > self.window {
+            self.bad_runs.pop_front();
+        }
+    }
+
+    /// Whether a non-finite run lies strictly between finite stamps `ta` and `tb`.
+    fn bad_between(&self, ta: f64, tb: f64) -> bool {
+        self.bad_runs.iter().any(|&(s, e)| s > ta && e < tb)
     }
 
     /// Adds one sample (length `width`).
@@ -80,10 +112,16 @@ impl Stream {
     /// The value at control time `t`. With `closing`, a time past the last sample is answered
     /// with the last sample (stale) instead of `Pending`.
     pub fn at(&self, t: f64, closing: bool) -> Lookup {
-        let Some((last_t, last)) = self.samples.back() else { return Lookup::Missing };
+        let Some((last_t, last)) = self.samples.back() else {
+            let bad = self.bad_runs.front().is_some_and(|&(s, _)| s <= t);
+            return if bad && closing { Lookup::NonFinite { since: None } } else { Lookup::Missing };
+        };
         if t > *last_t {
             if !closing {
                 return Lookup::Pending;
+            }
+            if t - last_t > self.max_gap && self.bad_between(*last_t, f64::INFINITY) {
+                return Lookup::NonFinite { since: Some(*last_t) };
             }
             // Within half a gap of the last sample is still a fresh value.
             let stale = self.interp != Interp::Hold && t - last_t > self.max_gap;
@@ -94,6 +132,9 @@ impl Stream {
         if i == 0 || *tb == t {
             // t is at or before the oldest sample kept: exact hit, or nothing before it.
             let before_start = *tb > t;
+            if before_start && i == 0 && self.evicted_until.is_none() && self.bad_between(f64::NEG_INFINITY, *tb) {
+                return Lookup::NonFinite { since: None };
+            }
             let stale = before_start && self.interp != Interp::Hold;
             if before_start && self.interp == Interp::Hold {
                 // A command stamped just after its step still applies to it.
@@ -102,6 +143,9 @@ impl Stream {
             return Lookup::Value { values: b.clone(), stale };
         }
         let (ta, a) = &self.samples[i - 1];
+        if tb - ta > self.max_gap && self.bad_between(*ta, *tb) {
+            return Lookup::NonFinite { since: Some(*ta) };
+        }
         let stale = self.interp != Interp::Hold && tb - ta > self.max_gap;
         let values = match self.interp {
             Interp::Hold => a.clone(),
@@ -134,6 +178,10 @@ impl Stream {
             let (t0, _) = self.samples.pop_front().expect("len > 1");
             self.evicted_until = Some(t0);
         }
+        let front = self.samples.front().map_or(f64::NEG_INFINITY, |(s, _)| *s);
+        while self.bad_runs.front().is_some_and(|&(_, e)| e < front) {
+            self.bad_runs.pop_front();
+        }
     }
 }
 
@@ -154,6 +202,25 @@ mod tests {
         assert!(matches!(s.at(0.05, false), Lookup::Value { stale: true, .. }));
         assert_eq!(s.at(0.2, true), Lookup::Value { values: vec![10.0], stale: true });
         assert_eq!(Stream::new(1, Interp::Linear, vec![], 8, 0.01).at(0.0, true), Lookup::Missing);
+    }
+
+    #[test]
+    fn a_long_run_of_non_finite_samples_is_reported_not_interpolated() {
+        let mut s = Stream::new(1, Interp::Linear, vec![], 8, 0.01);
+        s.push(0.0, vec![0.0]);
+        s.push_non_finite(0.002); // one bad sample inside the gap limit: interpolated over
+        s.push(0.004, vec![4.0]);
+        assert_eq!(s.at(0.002, false), Lookup::Value { values: vec![2.0], stale: false });
+        for k in 1..=50 {
+            s.push_non_finite(0.004 + 0.002 * k as f64);
+        }
+        assert_eq!(s.at(0.05, true), Lookup::NonFinite { since: Some(0.004) });
+        s.push(0.2, vec![1.0]);
+        assert_eq!(s.at(0.05, false), Lookup::NonFinite { since: Some(0.004) });
+        assert_eq!(s.non_finite, 51);
+        // A plain dropout (no non-finite samples) stays a stale value.
+        s.push(0.5, vec![1.0]);
+        assert!(matches!(s.at(0.3, false), Lookup::Value { stale: true, .. }));
     }
 
     #[test]

@@ -43,6 +43,11 @@ pub struct Step {
     pub state: Option<[f64; 10]>,
     /// Per stream in [`STREAMS`] order: the value was stale or missing here.
     pub stale: [bool; 4],
+    /// Per stream: the step lies in a gap longer than `max_gap_s` filled by non-finite samples
+    /// (its value is unknown, not stale).
+    pub non_finite: [bool; 4],
+    /// The stamp of the last finite sample before that gap, when there is one.
+    pub non_finite_since: Option<f64>,
 }
 
 /// Counts a file's read produced.
@@ -59,6 +64,8 @@ pub struct FileCounts {
     pub reordered: u64,
     pub too_late: u64,
     pub truncated: Option<String>,
+    /// Per stream: samples holding NaN or an infinity (never used as values).
+    pub non_finite_samples: BTreeMap<String, u64>,
 }
 
 /// What one message carries: a sample of one of the sensor streams, or the action.
@@ -169,6 +176,9 @@ impl FileSteps {
         c.truncated = s.truncated.clone();
         c.reordered = self.streams.iter().map(|s| s.reordered).sum();
         c.too_late = self.streams.iter().map(|s| s.too_late).sum();
+        for (name, s) in STREAMS.iter().zip(&self.streams).filter(|(_, s)| s.non_finite > 0) {
+            c.non_finite_samples.insert(name.to_string(), s.non_finite);
+        }
         c
     }
 
@@ -304,6 +314,19 @@ impl FileSteps {
             }
         }
         let t = self.cols[0][0];
+        if !t.is_finite() {
+            return Err(self.reader.bad_message(m, format!("stamp is {t}")));
+        }
+        if let Some(stream) = self.non_finite_stream(kind) {
+            let lag = if stream == STATE { self.state_lag } else { 0.0 };
+            self.streams[stream].push_non_finite(t - lag);
+            return Ok(());
+        }
+        self.store(kind, t, m)
+    }
+
+    /// Adds the extracted message (`cols`) at stamp `t` to its stream, or as a control step.
+    fn store(&mut self, kind: Kind, t: f64, m: &LogMessage) -> Result<()> {
         match kind {
             Kind::Action => {
                 let action = std::mem::take(&mut self.cols[1]);
@@ -351,6 +374,23 @@ impl FileSteps {
         Ok(())
     }
 
+    /// The sensor stream of a sample holding NaN or an infinity in a value the converter uses.
+    fn non_finite_stream(&self, kind: Kind) -> Option<usize> {
+        let finite = |c: &[Vec<f64>]| c.iter().flatten().all(|x| x.is_finite());
+        let (stream, ok) = match kind {
+            Kind::Imu => (IMU, finite(&self.cols[1..])),
+            Kind::State => (STATE, finite(&self.cols[1..])),
+            Kind::Command => (COMMAND, finite(&self.cols[1..])),
+            Kind::Joints => {
+                let order = self.joint_order.as_ref().expect("mapped before extraction");
+                let used = |c: &Vec<f64>| order.iter().all(|&i| c.get(i).is_none_or(|x| x.is_finite()));
+                (JOINTS, used(&self.cols[1]) && used(&self.cols[2]))
+            }
+            Kind::Action => return None,
+        };
+        (!ok).then_some(stream)
+    }
+
     fn field_name(&self, kind: Kind, i: usize) -> String {
         let t = &self.recipe.topics;
         let names: Vec<&str> = match kind {
@@ -369,33 +409,41 @@ impl FileSteps {
         while let Some((t, _)) = self.pending.front() {
             let t = *t;
             let forced = closing || newest - t > HORIZON_S;
-            let mut values: [Option<Vec<f64>>; 4] = Default::default();
-            let mut stale = [false; 4];
-            for i in 0..4 {
-                if !self.expected[i] {
-                    continue;
-                }
-                match self.streams[i].at(t, forced) {
-                    Lookup::Pending => return,
-                    Lookup::Missing if !forced => return,
-                    Lookup::Missing => stale[i] = true,
-                    Lookup::Value { values: v, stale: s } => {
-                        values[i] = Some(v);
-                        stale[i] = s;
-                    }
-                }
-            }
+            let Some(found) = self.look_up(t, forced) else { return };
             let (t, action) = self.pending.pop_front().expect("front exists");
-            self.emit(t, Some(action), values, stale);
+            self.emit(t, Some(action), found);
             for s in &mut self.streams {
                 s.forget_before(t);
             }
         }
     }
 
-    fn emit(&mut self, t: f64, action: Option<Vec<f64>>, values: [Option<Vec<f64>>; 4], stale: [bool; 4]) {
+    /// Every expected stream's value at `t`; None while one of them cannot answer yet.
+    fn look_up(&self, t: f64, forced: bool) -> Option<Found> {
+        let mut f = Found::default();
+        for i in (0..4).filter(|&i| self.expected[i]) {
+            match self.streams[i].at(t, forced) {
+                Lookup::Pending => return None,
+                Lookup::Missing if !forced => return None,
+                Lookup::Missing => f.stale[i] = true,
+                Lookup::NonFinite { since } => {
+                    f.non_finite[i] = true;
+                    f.since = f.since.or(since);
+                }
+                Lookup::Value { values: v, stale: s } => {
+                    f.values[i] = Some(v);
+                    f.stale[i] = s;
+                }
+            }
+        }
+        Some(f)
+    }
+
+    fn emit(&mut self, t: f64, action: Option<Vec<f64>>, found: Found) {
+        let Found { values, stale, non_finite, since } = found;
+        let unknown = non_finite.iter().any(|&x| x);
         for (i, s) in stale.iter().enumerate() {
-            if *s {
+            if *s && !unknown {
                 *self.counts.stale.entry(STREAMS[i].to_string()).or_default() += 1;
             }
         }
@@ -411,6 +459,8 @@ impl FileSteps {
             joints: joints.try_into().expect("28 values"),
             state: values[STATE].clone().map(|v| v.try_into().expect("10 values")),
             stale,
+            non_finite,
+            non_finite_since: since,
         });
     }
 
@@ -430,24 +480,20 @@ impl FileSteps {
         // The final state only if the sensors really reach it (within the gap limit).
         let reach = self.recipe.resample.max_gap_s;
         if [IMU, JOINTS].iter().all(|&i| self.streams[i].latest().is_some_and(|l| l >= t - reach)) {
-            let mut values: [Option<Vec<f64>>; 4] = Default::default();
-            let mut stale = [false; 4];
-            for i in 0..4 {
-                if !self.expected[i] {
-                    continue;
-                }
-                match self.streams[i].at(t, true) {
-                    Lookup::Value { values: v, stale: s } => {
-                        values[i] = Some(v);
-                        stale[i] = s;
-                    }
-                    _ => stale[i] = true,
-                }
-            }
-            self.emit(t, None, values, stale);
+            let found = self.look_up(t, true).expect("a forced look-up always answers");
+            self.emit(t, None, found);
         }
         Ok(())
     }
+}
+
+/// One control time's values from every stream, and how each was found.
+#[derive(Default)]
+struct Found {
+    values: [Option<Vec<f64>>; 4],
+    stale: [bool; 4],
+    non_finite: [bool; 4],
+    since: Option<f64>,
 }
 
 fn reader_len(r: &FieldReader) -> usize {

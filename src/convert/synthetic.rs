@@ -22,6 +22,12 @@ pub const JOINT_NAMES: [&str; 14] = [
 /// Writes `seconds` of a 2 kHz log (IMU, joint states, state estimate; command and action at
 /// 2000/60 Hz) to `path`.
 pub fn write_log(path: &Path, seconds: f64, compression: Compression) -> Result<WriteSummary> {
+    write_log_imu_nan(path, seconds, compression, 0.0..0.0)
+}
+
+/// As [`write_log`], with every IMU value NaN for stamps in `nan_imu` (seconds from the start):
+/// a sensor that reports it has no reading.
+pub fn write_log_imu_nan(path: &Path, seconds: f64, compression: Compression, nan_imu: std::ops::Range<f64>) -> Result<WriteSummary> {
     let mut w = LogWriterOptions::new().compression(compression).create(path)?;
     let names: Vec<String> = JOINT_NAMES.iter().map(|s| s.to_string()).collect();
     let steps = (seconds * 2000.0) as u64;
@@ -39,7 +45,12 @@ pub fn write_log(path: &Path, seconds: f64, compression: Compression) -> Result<
             linear_acceleration: [0.3 * s, 0.0, 9.81 + 0.5 * c],
             ..Default::default()
         };
-        w.write_msg("/imu", ns, &imu)?;
+        if nan_imu.contains(&t) {
+            let nan = Imu { orientation: [f64::NAN; 4], angular_velocity: [f64::NAN; 3], linear_acceleration: [f64::NAN; 3], ..imu.clone() };
+            w.write_msg("/imu", ns, &nan)?;
+        } else {
+            w.write_msg("/imu", ns, &imu)?;
+        }
         let position: Vec<f64> = base.iter().enumerate().map(|(i, b)| b + 0.05 * s * if i % 5 == 3 { -1.0 } else { 1.0 }).collect();
         let velocity: Vec<f64> = (0..14).map(|_| 0.05 * std::f64::consts::TAU * 1.2 * c).collect();
         let js = JointState { header: Header::new(ns, ""), name: names.clone(), position, velocity, effort: vec![0.0; 14] };

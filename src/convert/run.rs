@@ -1,0 +1,304 @@
+//! One convert run, step by step: the loop settings from the first readable log, then each log
+//! converted (or kept from an interrupted run, or skipped as bad with `--skip-bad`) and its
+//! episodes written, then the manifest.
+use std::collections::{BTreeMap, BTreeSet};
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use super::episode::{self, EpisodeBuilder, Segmenting};
+use super::fidelity::FidelityAccum;
+use super::recipe::ConvertRecipe;
+use super::steps::{self, FileSteps};
+use super::{ConvertOptions, ConvertSummary, InputFile, Loop, STATE_FILE, State, loop_settings, spec};
+use crate::dataset::writer::DatasetWriter;
+use crate::dataset::{Dataset, ManifestMeta, read_part};
+use crate::error::{Error, IoContext, Result};
+use crate::estimate::Estimator;
+use crate::mcap::LogReader;
+use crate::output::WriteMode;
+use crate::progress::Reporter;
+
+pub(super) fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<ConvertSummary> {
+    let started = std::time::Instant::now();
+    let (lp, mut unreadable) = first_loop(opts)?;
+    let mut job = Job::start(opts, work, lp)?;
+    reporter.start(opts.logs.len());
+    for path in &opts.logs {
+        if let Some(i) = unreadable.iter().position(|(p, _)| p == path) {
+            let (_, e) = unreadable.swap_remove(i);
+            job.summary.bad_files.push(e.to_string());
+        } else if !job.keep_resumed(path)? {
+            job.convert_log(path)?;
+        }
+        reporter.episode_done(job.done as u64, job.last_episodes);
+        job.done += 1;
+    }
+    job.finish(started)
+}
+
+/// The loop settings from the first log that opens. With `skip_bad`, the logs before it that
+/// failed are returned with their errors (to report); without, the first failure is the error.
+fn first_loop(opts: &ConvertOptions) -> Result<(Loop, Vec<(PathBuf, Error)>)> {
+    let mut bad = Vec::new();
+    for path in &opts.logs {
+        let tried = LogReader::open(path).and_then(|log| loop_settings(path, &opts.recipe, log.metadata("cassette")?.as_ref()));
+        match tried {
+            Ok(lp) => return Ok((lp, bad)),
+            Err(e) if opts.skip_bad && names_file(&e, path) => bad.push((path.clone(), e)),
+            Err(e) => return Err(e),
+        }
+    }
+    let reasons: Vec<String> = bad.iter().map(|(_, e)| e.to_string()).collect();
+    Err(Error::NoData { path: opts.out.clone(), what: format!("no log could be read ({}); nothing was written", reasons.join("; ")) })
+}
+
+/// The error is about that log itself (not the output, the recipe or the assets).
+fn names_file(e: &Error, path: &Path) -> bool {
+    e.path() == Some(path)
+}
+
+/// One run's state between logs: the dataset being written, what resume kept, the ids in use.
+struct Job<'a> {
+    opts: &'a ConvertOptions,
+    work: &'a Path,
+    lp: Loop,
+    writer: DatasetWriter,
+    state: State,
+    state_path: PathBuf,
+    on_disk: BTreeSet<u64>,
+    used: BTreeSet<u64>,
+    estimator: Estimator,
+    seg: Segmenting,
+    truth: Option<(PathBuf, Dataset)>,
+    fid: FidelityAccum,
+    summary: ConvertSummary,
+    file_bytes: u64,
+    /// Logs handled so far, and the episodes the last one gave (for the reporter).
+    done: usize,
+    last_episodes: usize,
+}
+
+impl<'a> Job<'a> {
+    /// Opens (or, after an interruption, reopens) the dataset in `work` and loads what every log needs.
+    fn start(opts: &'a ConvertOptions, work: &'a Path, lp: Loop) -> Result<Job<'a>> {
+        let mode = if work.join(STATE_FILE).exists() { WriteMode::Resume } else { WriteMode::New };
+        let writer = DatasetWriter::create(work, spec(&lp), mode)?;
+        let state_path = work.join(STATE_FILE);
+        let mut state: State = if mode == WriteMode::Resume {
+            let text = fs::read_to_string(&state_path).at(&state_path)?;
+            serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?
+        } else {
+            State::default()
+        };
+        let on_disk = writer.finished_episodes();
+        state.files.retain(|f| f.episodes.iter().all(|id| on_disk.contains(id)));
+        let used = state.files.iter().flat_map(|f| f.episodes.iter().copied()).collect();
+        let estimator = Estimator::load(&opts.assets.join(crate::assets::MODEL_DIR))?;
+        let seg = segmenting(opts)?;
+        let truth = opts.truth.as_ref().map(|t| Dataset::open(t).map(|d| (t.clone(), d))).transpose()?;
+        let summary = ConvertSummary::empty(opts);
+        let fid = FidelityAccum::new();
+        Ok(Job { opts, work, lp, writer, state, state_path, on_disk, used, estimator, seg, truth, fid, summary, file_bytes: 0, done: 0, last_episodes: 0 })
+    }
+
+    /// A log the interrupted run already converted, unchanged since (same sha256), is kept as is.
+    fn keep_resumed(&mut self, path: &Path) -> Result<bool> {
+        self.last_episodes = 0;
+        let Some(i) = self.state.files.iter().position(|f| Path::new(&f.path) == path) else { return Ok(false) };
+        if self.state.files[i].sha256 != crate::assets::sha256_file(path)? {
+            self.state.files.remove(i);
+            return Ok(false);
+        }
+        self.summary.files_kept += 1;
+        self.summary.inputs.push(self.state.files[i].clone());
+        Ok(true)
+    }
+
+    /// Converts one log and writes its episodes; with `skip_bad` a log that cannot be converted
+    /// is reported and nothing of it is written.
+    fn convert_log(&mut self, path: &Path) -> Result<()> {
+        // Hash on a second thread while this one converts.
+        let (hash, result) = std::thread::scope(|s| {
+            let h = s.spawn(|| crate::assets::sha256_file(path));
+            let res = convert_file(path, &self.opts.recipe, &self.lp, &mut self.estimator, &self.seg, self.opts.skip_bad);
+            (h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: path.to_path_buf(), what: "hashing" })), res)
+        });
+        let converted = match (result, hash) {
+            (Ok(Outcome::Converted(f)), Ok(h)) => FileResult { input: InputFile { sha256: h, ..f.input }, ..f },
+            (Ok(Outcome::Bad(e)), _) | (Ok(_), Err(e)) if self.opts.skip_bad && names_file(&e, path) => {
+                self.summary.bad_files.push(e.to_string());
+                return Ok(());
+            }
+            (Ok(Outcome::Bad(e)), _) | (Err(e), _) | (Ok(_), Err(e)) => return Err(e),
+        };
+        self.file_bytes += converted.input.bytes;
+        let ids = self.write_episodes(converted.built, converted.meta_episode)?;
+        self.last_episodes = ids.len();
+        self.summary.tally(path, &converted.steps, &converted.episodes);
+        let input = InputFile { episodes: ids, ..converted.input };
+        self.summary.inputs.push(input.clone());
+        self.state.files.push(input);
+        let text = serde_json::to_string_pretty(&self.state).map_err(|e| Error::invalid(&self.state_path, "state", e.to_string()))?;
+        crate::output::write_file(&self.state_path, text.as_bytes())
+    }
+
+    /// Writes a log's episodes under fresh ids: the log's own episode number for a log that is
+    /// one episode (when free), else the next free id.
+    fn write_episodes(&mut self, built: Vec<episode::Built>, meta_episode: Option<u64>) -> Result<Vec<u64>> {
+        let mut ids = Vec::new();
+        let single = built.len() == 1;
+        for b in built {
+            let id = match meta_episode {
+                Some(e) if single && !self.used.contains(&e) && !self.on_disk.contains(&e) => e,
+                _ => (self.used.iter().next_back().map_or(0, |m| m + 1)).max(self.on_disk.iter().next_back().map_or(0, |m| m + 1)),
+            };
+            self.used.insert(id);
+            let mut ep = b.episode;
+            ep.episode_id = id;
+            self.writer.write_episode(&ep)?;
+            self.summary.transitions += ep.len();
+            self.summary.episodes += 1;
+            self.score_against_truth(&ep, b.first_step, meta_episode)?;
+            ids.push(id);
+        }
+        Ok(ids)
+    }
+
+    /// With `--truth`: pairs the episode with the simulated one the log's metadata names.
+    fn score_against_truth(&mut self, ep: &crate::dataset::Episode, first_step: usize, meta_episode: Option<u64>) -> Result<()> {
+        let Some((tpath, t)) = &self.truth else { return Ok(()) };
+        let Some(entry) = meta_episode.and_then(|e| t.manifest.episodes.iter().find(|x| x.episode_id == e)) else {
+            self.fid.unpaired += 1;
+            return Ok(());
+        };
+        let eps = read_part(&tpath.join(&entry.part), &t.manifest.spec)?;
+        match eps.iter().find(|x| Some(x.episode_id) == meta_episode) {
+            Some(te) => self.fid.add(ep, te, first_step),
+            None => self.fid.unpaired += 1,
+        }
+        Ok(())
+    }
+
+    /// After the last log: fidelity files, the manifest, the rates.
+    fn finish(mut self, started: std::time::Instant) -> Result<ConvertSummary> {
+        let (opts, work) = (self.opts, self.work);
+        self.summary.problems.truncate(crate::mcap::reader::MAX_PROBLEMS);
+        if self.summary.episodes + self.summary.inputs.iter().map(|f| f.episodes.len()).sum::<usize>() == 0 {
+            return Err(Error::NoData { path: opts.out.clone(), what: "the logs gave no episode (too short, all stale, or all fallen); nothing was written".into() });
+        }
+        if let Some((tpath, _)) = &self.truth {
+            let mut f = std::mem::take(&mut self.fid).finish(tpath, Some(&work.join("fidelity.png")))?;
+            let text = serde_json::to_string_pretty(&f).map_err(|e| Error::invalid(work, "fidelity", e.to_string()))?;
+            crate::output::write_file(&work.join("fidelity.json"), text.as_bytes())?;
+            f.plot = f.plot.map(|p| opts.out.join(p.file_name().expect("file name")));
+            self.summary.fidelity = Some(f);
+        }
+        self.writer.finish(manifest_meta(opts, &self.summary)?)?;
+        let secs = started.elapsed().as_secs_f64().max(1e-9);
+        let s = &mut self.summary;
+        s.seconds = secs;
+        s.messages_per_second = s.messages as f64 / secs;
+        s.mb_per_second = self.file_bytes as f64 / 1e6 / secs;
+        Ok(self.summary)
+    }
+}
+
+/// The recipe's segmentation rules.
+fn segmenting(opts: &ConvertOptions) -> Result<Segmenting> {
+    let r = &opts.recipe;
+    let t = &r.topics;
+    let state_topic = t.state.as_ref().map_or_else(String::new, |s| s.topic.clone());
+    Ok(Segmenting {
+        by_command: r.segment.by.iter().any(|b| b == "command"),
+        by_fall: r.segment.by.iter().any(|b| b == "fall"),
+        fall_height: r.segment.fall_height,
+        min_steps: r.segment.min_steps,
+        on_stale: r.resample.on_stale(&opts.recipe_path)?,
+        recover_margin: 0.1,
+        twist_body: t.state.as_ref().is_none_or(|s| s.twist_frame == "body"),
+        max_gap_s: r.resample.max_gap_s,
+        topics: [t.imu.topic.clone(), t.joints.topic.clone(), state_topic, t.command.topic.clone()],
+    })
+}
+
+/// The manifest's provenance: recipe, inputs with their sha256, what was stale or skipped.
+fn manifest_meta(opts: &ConvertOptions, s: &ConvertSummary) -> Result<ManifestMeta> {
+    let r = &opts.recipe;
+    Ok(ManifestMeta {
+        name: r.name.clone(),
+        recipe: serde_json::to_value(r).map_err(|e| Error::invalid(&opts.recipe_path, "recipe", e.to_string()))?,
+        recipe_text: opts.recipe_text.clone(),
+        seeds: serde_json::Value::Null,
+        assets: BTreeMap::new(),
+        extra: serde_json::json!({
+            "source": "hardware",
+            "converter": { "recipe_path": opts.recipe_path.display().to_string(), "tool_version": crate::VERSION },
+            "inputs": s.inputs,
+            "stale_steps": s.stale_steps,
+            "skipped_messages": s.skipped_messages,
+            "non_finite_gaps": s.non_finite_gaps,
+            "bad_files": s.bad_files,
+        }),
+    })
+}
+
+/// A log converted, or the error that makes it a bad file (kept apart from errors that stop the
+/// run whatever `--skip-bad` says, such as `resample.on_stale = "error"`).
+enum Outcome {
+    Converted(FileResult),
+    Bad(Error),
+}
+
+/// One converted log: its episodes, its provenance entry, what was counted while reading and
+/// building, and the episode id its `cassette` metadata names (if any).
+struct FileResult {
+    built: Vec<episode::Built>,
+    input: InputFile,
+    steps: steps::FileCounts,
+    episodes: episode::BuildCounts,
+    meta_episode: Option<u64>,
+}
+
+fn convert_file(path: &Path, r: &ConvertRecipe, lp: &Loop, est: &mut Estimator, seg: &Segmenting, skip_bad: bool) -> Result<Outcome> {
+    let (mut steps, meta_episode) = match open_log(path, r, lp, skip_bad) {
+        Ok(opened) => opened,
+        Err(e) => return Ok(Outcome::Bad(e)),
+    };
+    let dt = 1.0 / lp.control_hz;
+    let mut b = EpisodeBuilder::new(est, lp.layout, lp.control.clone(), lp.phase_add, lp.phase_period, dt, seg.clone(), path);
+    let mut built = Vec::new();
+    while let Some(step) = steps.next_step() {
+        let step = match step {
+            Ok(s) => s,
+            Err(e) => return Ok(Outcome::Bad(e)),
+        };
+        // The builder's errors are the recipe's own policy (on_stale = "error"): never skipped.
+        if let Some(ep) = b.push(&step)? {
+            built.push(ep);
+        }
+    }
+    if let Some(ep) = b.finish() {
+        built.push(ep);
+    }
+    let counts = steps.counts();
+    let bytes = match fs::metadata(path).at(path) {
+        Ok(m) => m.len(),
+        Err(e) => return Ok(Outcome::Bad(e)),
+    };
+    let pelvis = if steps.has_state() { "state_estimate" } else { "estimated" };
+    let input = InputFile { path: path.display().to_string(), sha256: String::new(), bytes, messages: counts.messages, episodes: Vec::new(), pelvis: pelvis.into() };
+    Ok(Outcome::Converted(FileResult { built, input, steps: counts, episodes: b.counts.clone(), meta_episode }))
+}
+
+/// Opens a log's control steps after checking its metadata agrees with the first log's; also
+/// the episode id that metadata names.
+fn open_log(path: &Path, r: &ConvertRecipe, lp: &Loop, skip_bad: bool) -> Result<(FileSteps, Option<u64>)> {
+    let meta = LogReader::open(path)?.metadata("cassette")?;
+    let this = loop_settings(path, r, meta.as_ref())?;
+    if (this.layout, this.control_hz, this.phase_add, this.phase_period) != (lp.layout, lp.control_hz, lp.phase_add, lp.phase_period) {
+        return Err(Error::invalid(path, "metadata cassette", "its layout, control rate or gait clock differs from the first log's; convert such logs separately"));
+    }
+    let meta_episode = meta.as_ref().and_then(|m| m.get("episode")).and_then(|e| e.parse::<u64>().ok());
+    let steps = FileSteps::open(path, r, 1.0 / lp.control_hz, this.state_lag, skip_bad)?;
+    Ok((steps, meta_episode))
+}

@@ -1,0 +1,116 @@
+//! `convert` faults: a sensor that sends NaN for longer than the gap limit, and bad files among
+//! good logs. Logs are cassette's own synthetic hardware-style logs (2 kHz sensors, a control
+//! step every 30 ms, no `cassette` metadata).
+use std::path::{Path, PathBuf};
+
+use cassette::convert::synthetic::{write_log, write_log_imu_nan};
+use cassette::dataset::Dataset;
+use cassette::mcap::Compression;
+
+use super::fixtures;
+use super::run::{cassette, names};
+
+const CONTROL_DT: f64 = 0.03;
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The shipped converter recipe, told the layout and rate the synthetic logs do not carry.
+fn recipe(dir: &Path, name: &str, more: &[(&str, &str)]) -> PathBuf {
+    let mut edits = vec![
+        ("# observation_layout = \"apex49\"", "observation_layout = \"apex49\""),
+        ("# control_hz = 33.333333333333336", "control_hz = 33.333333333333336"),
+    ];
+    edits.extend_from_slice(more);
+    fixtures::converter(dir, name, &edits)
+}
+
+/// Each episode's `time` column (seconds from the log's first control step).
+fn episode_times(ds: &Path) -> Vec<Vec<f64>> {
+    let d = Dataset::open(ds).unwrap();
+    d.episodes().map(|e| e.unwrap().time).collect()
+}
+
+/// The IMU sends NaN from 1.5 s to 2.3 s. With `on_stale = "hold"` (shipped) the episode is cut at
+/// the gap, the 27 control steps inside it are dropped and reported, and the run exits 3; with
+/// `"error"` it fails naming the file, the topic and the time, and writes nothing.
+#[test]
+fn a_long_nan_gap_splits_the_episode_or_fails_never_joins() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("gap.mcap");
+    write_log_imu_nan(&log, 4.0, Compression::Zstd, 1.5..2.3).unwrap();
+    let hold = recipe(dir.path(), "hold.toml", &[]);
+    let out = dir.path().join("ds");
+    let r = cassette(&["convert", s(&log), "--recipe", s(&hold), "--out", s(&out)]);
+    r.fails(3, &["gap.mcap", "topic /imu", "NaN or infinite from 1.500 s to 2.280 s", "27 control steps dropped"]);
+    let eps = episode_times(&out);
+    assert_eq!(eps.len(), 2, "one episode each side of the gap: {eps:?}");
+    for times in &eps {
+        for w in times.windows(2) {
+            assert!((w[1] - w[0] - CONTROL_DT).abs() < 1e-4, "an episode spans a jump: {w:?}");
+        }
+        // A transition at t observes t + dt: neither may fall inside the gap.
+        assert!(times.iter().all(|&t| t + CONTROL_DT < 1.5 || t > 2.3), "{times:?}");
+    }
+    assert!(eps[0].last().unwrap() < &1.5 && eps[1][0] > 2.3);
+
+    let error = recipe(dir.path(), "error.toml", &[("on_stale = \"hold\"", "on_stale = \"error\"")]);
+    let out2 = dir.path().join("ds2");
+    let before = names(dir.path());
+    let r = cassette(&["convert", s(&log), "--recipe", s(&error), "--out", s(&out2)]);
+    r.fails(1, &["gap.mcap", "topic /imu", "NaN or infinite", "after 1.4995 s", "control step at 1.5000 s", "resample.max_gap_s"]);
+    assert_eq!(names(dir.path()), before, "a failed convert left files");
+}
+
+/// NaN for 2 ms (four samples, inside the 10 ms gap limit) is interpolated over: counted, not a
+/// cut, exit 0.
+#[test]
+fn a_short_nan_run_is_counted_and_interpolated_over() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("blip.mcap");
+    write_log_imu_nan(&log, 2.0, Compression::Zstd, 1.0..1.002).unwrap();
+    let out = dir.path().join("ds");
+    let r = cassette(&["convert", s(&log), "--recipe", s(&recipe(dir.path(), "r.toml", &[])), "--out", s(&out)]);
+    r.fails(0, &["4 imu samples held NaN or infinities"]);
+    assert_eq!(episode_times(&out).len(), 1);
+}
+
+/// A text file, an empty file and a cut header among two good logs (the first log bad): without
+/// --skip-bad the run fails naming the first bad file and writes nothing; with it, both good logs
+/// are converted, each bad one is reported with its reason, and the exit code is 3.
+#[test]
+fn skip_bad_skips_unreadable_files_and_converts_the_good_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let notes = dir.path().join("notes.mcap");
+    std::fs::write(&notes, "not a log\n").unwrap();
+    let empty = dir.path().join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    let good_a = dir.path().join("a.mcap");
+    write_log(&good_a, 1.0, Compression::Zstd).unwrap();
+    let good_b = dir.path().join("b.mcap");
+    write_log(&good_b, 1.0, Compression::Lz4).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &std::fs::read(&good_b).unwrap()[..12]).unwrap();
+    let recipe = recipe(dir.path(), "r.toml", &[]);
+    let logs = [&notes, &good_a, &empty, &cut, &good_b];
+    let mut args: Vec<&str> = vec!["convert"];
+    args.extend(logs.iter().map(|p| s(p)));
+    let out = dir.path().join("ds");
+    args.extend(["--recipe", s(&recipe), "--out", s(&out)]);
+
+    let before = names(dir.path());
+    cassette(&args).fails(1, &["notes.mcap", "not an MCAP file"]);
+    assert_eq!(names(dir.path()), before, "a failed convert left files");
+
+    args.push("--skip-bad");
+    let r = cassette(&args);
+    r.fails(3, &["3 files skipped", "skipped", "notes.mcap", "not an MCAP file", "empty.mcap", "cut.mcap"]);
+    assert!(r.stdout.contains("converted 2 files into 2 episodes"), "{}", r.stdout);
+    let d = Dataset::open(&out).unwrap();
+    let inputs = d.manifest.extra["inputs"].as_array().unwrap();
+    let converted: Vec<&str> = inputs.iter().map(|i| i["path"].as_str().unwrap()).collect();
+    assert_eq!(converted, [s(&good_a), s(&good_b)]);
+    assert_eq!(d.manifest.extra["bad_files"].as_array().unwrap().len(), 3);
+    assert_eq!(d.episodes().count(), 2);
+}
