@@ -3,7 +3,9 @@
 //! the README promises, a message naming the file and the field, and no input or output changed.
 //! The classes come from issue 14; each has more than the one reproduction it was found with.
 mod faults {
+    pub mod convert;
     pub mod fixtures;
+    pub mod replace;
     pub mod run;
 }
 
