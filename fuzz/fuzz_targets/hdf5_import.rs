@@ -2,6 +2,8 @@
 //! absent, as a dataset or a group, of rank 0 to 3, small dims, any of five element types,
 //! contiguous or chunked and deflated, with or without cassette's metadata. Opening and reading
 //! every episode (D4RL) or importing into a dataset (Minari) must return errors, never panic.
+//! D4RL files are built and read in memory (HDF5's core driver, no backing file); Minari folders
+//! are one reused scratch folder, on tmpfs when the machine has /dev/shm.
 #![no_main]
 use std::path::{Path, PathBuf};
 
@@ -126,8 +128,14 @@ fn metadata(fz: &mut Gen, g: &hdf5::Group, od: usize, ad: usize) -> hdf5::Result
     Ok(())
 }
 
-fn d4rl(fz: &mut Gen, path: &Path) -> hdf5::Result<()> {
-    let f = hdf5::File::create(path)?;
+/// A D4RL file in memory only: HDF5's core driver without a backing store.
+fn d4rl(fz: &mut Gen, name: &Path) -> hdf5::Result<hdf5::File> {
+    let f = hdf5::File::with_options().with_fapl(|p| p.core_filebacked(false)).create(name)?;
+    fill_d4rl(fz, &f)?;
+    Ok(f)
+}
+
+fn fill_d4rl(fz: &mut Gen, f: &hdf5::File) -> hdf5::Result<()> {
     let (rows, od, ad) = (usize::from(fz.byte() % 8), usize::from(fz.byte() % 4) + 1, usize::from(fz.byte() % 3) + 1);
     for (key, usual) in [
         ("observations", vec![rows, od]),
@@ -138,11 +146,11 @@ fn d4rl(fz: &mut Gen, path: &Path) -> hdf5::Result<()> {
         ("next_observations", vec![rows, od]),
     ] {
         if fz.byte() % 8 != 0 {
-            put(fz, &f, key, &usual)?;
+            put(fz, f, key, &usual)?;
         }
     }
-    infos(fz, &f, rows)?;
-    metadata(fz, &f, od, ad)
+    infos(fz, f, rows)?;
+    metadata(fz, f, od, ad)
 }
 
 fn minari(fz: &mut Gen, dir: &Path) -> hdf5::Result<()> {
@@ -181,17 +189,18 @@ fn minari(fz: &mut Gen, dir: &Path) -> hdf5::Result<()> {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("cassette-fuzz-{}-{name}", std::process::id()))
+    let shm = Path::new("/dev/shm");
+    let dir = if shm.is_dir() { shm.to_path_buf() } else { std::env::temp_dir() };
+    dir.join(format!("cassette-fuzz-{}-{name}", std::process::id()))
 }
 
 fuzz_target!(|data: &[u8]| {
     let mut fz = Gen(data);
     let opts = ImportOptions { max_episode_steps: usize::from(fz.byte() % 4) + 1, ..ImportOptions::new() };
     if fz.bit() {
-        let path = scratch("d4rl.hdf5");
-        let _ = std::fs::remove_file(&path);
-        if d4rl(&mut fz, &path).is_ok() {
-            if let Ok(r) = D4rlReader::open(&path, &opts) {
+        let name = scratch("d4rl.hdf5");
+        if let Ok(file) = d4rl(&mut fz, &name) {
+            if let Ok(r) = D4rlReader::from_file(file, &name, &opts) {
                 for ep in r.episodes() {
                     let _ = ep;
                 }

@@ -1,20 +1,24 @@
 //! A dataset part as another tool (or a damaged disk) could leave it: a valid part written by
-//! cassette with bytes patched and its tail cut, or arbitrary bytes. Reading the dataset's
-//! episodes must return errors naming the part, never panic or allocate without bound.
+//! cassette with bytes patched and its tail cut, or arbitrary bytes. Decoding its episodes and
+//! loading it into a replay buffer must return errors naming the part, never panic or allocate
+//! without bound. The bytes are decoded in memory, through the checks and decoders the readers
+//! of part files use (no file written per input).
 #![no_main]
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use cassette::dataset::reader::read_part_bytes;
 use cassette::dataset::synthetic::{synthetic_episode, synthetic_spec};
-use cassette::dataset::{Dataset, DatasetWriter, ManifestMeta, WriteMode};
+use cassette::dataset::{DatasetSpec, DatasetWriter, ManifestMeta, WriteMode};
+use cassette::train::ReplayBuffer;
 use libfuzzer_sys::fuzz_target;
 
 fn scratch(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("cassette-fuzz-{}-{name}", std::process::id()))
 }
 
-/// A one-episode dataset; its part's bytes are what the fuzzer patches.
-fn base() -> (PathBuf, Vec<u8>) {
+/// A one-episode dataset's spec and part bytes (what the fuzzer patches).
+fn base() -> (DatasetSpec, Vec<u8>) {
     let dir = scratch("part-ds");
     let _ = std::fs::remove_dir_all(&dir);
     let spec = synthetic_spec(4, 2, true);
@@ -22,10 +26,11 @@ fn base() -> (PathBuf, Vec<u8>) {
     w.write_episode(&synthetic_episode(&spec, 0, 12)).expect("write");
     w.finish(ManifestMeta { name: "fuzz".into(), ..Default::default() }).expect("finish");
     let bytes = std::fs::read(dir.join("data/part-00000.parquet")).expect("part");
-    (dir, bytes)
+    let _ = std::fs::remove_dir_all(&dir);
+    (spec, bytes)
 }
 
-static BASE: OnceLock<(PathBuf, Vec<u8>)> = OnceLock::new();
+static BASE: OnceLock<(DatasetSpec, Vec<u8>)> = OnceLock::new();
 
 fuzz_target!(|data: &[u8]| {
     // libfuzzer-sys aborts in its panic hook; the reader catches the Parquet decoder's panics on
@@ -33,7 +38,7 @@ fuzz_target!(|data: &[u8]| {
     // library still ends in libfuzzer-sys' catch_unwind, which aborts: a finding.
     static HOOK: std::sync::Once = std::sync::Once::new();
     HOOK.call_once(|| std::panic::set_hook(Box::new(|_| {})));
-    let (dir, good) = BASE.get_or_init(base);
+    let (spec, good) = BASE.get_or_init(base);
     let Some((&mode, rest)) = data.split_first() else { return };
     let bytes = if mode % 4 == 0 {
         rest.to_vec()
@@ -56,10 +61,8 @@ fuzz_target!(|data: &[u8]| {
         }
         b
     };
-    std::fs::write(dir.join("data/part-00000.parquet"), &bytes).expect("scratch part");
-    let ds = Dataset::open(dir).expect("the manifest is not fuzzed");
-    for ep in ds.episodes() {
-        let _ = ep;
-    }
-    let _ = cassette::train::ReplayBuffer::from_dataset(&ds, 1);
+    let bytes = bytes::Bytes::from(bytes);
+    let name = Path::new("data/part-00000.parquet");
+    let _ = read_part_bytes(bytes.clone(), name, spec);
+    let _ = ReplayBuffer::from_part_bytes(bytes, name, spec);
 });

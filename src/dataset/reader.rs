@@ -5,6 +5,7 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::file::reader::ChunkReader;
 
 use super::batch::{PartEpisode, conform, decode_into};
 use super::manifest::{MANIFEST_FILE, Manifest};
@@ -124,8 +125,12 @@ pub fn list_parts(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Opens a part and checks its footer, Arrow schema and cassette metadata against `spec`.
 pub(crate) fn open_part(path: &Path, spec: &DatasetSpec) -> Result<ParquetRecordBatchReaderBuilder<File>> {
-    let file = File::open(path).at(path)?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+    open_part_from(File::open(path).at(path)?, path, spec)
+}
+
+/// [`open_part`] on a part's bytes from anywhere (`path` names it in errors).
+pub(crate) fn open_part_from<R: ChunkReader + 'static>(source: R, path: &Path, spec: &DatasetSpec) -> Result<ParquetRecordBatchReaderBuilder<R>> {
+    let builder = ParquetRecordBatchReaderBuilder::try_new(source)
         .map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     if let Some((column, reason)) = schema_mismatch(&arrow_schema(spec), builder.schema()) {
         return Err(Error::invalid(path, column, reason));
@@ -182,7 +187,11 @@ pub(crate) fn read_part_steps(path: &Path, spec: &DatasetSpec) -> Result<Vec<Par
 }
 
 fn read_part_steps_unguarded(path: &Path, spec: &DatasetSpec) -> Result<Vec<PartEpisode>> {
-    let reader = open_part(path, spec)?.build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
+    decode_part(open_part(path, spec)?, path, spec)
+}
+
+fn decode_part<R: ChunkReader + 'static>(builder: ParquetRecordBatchReaderBuilder<R>, path: &Path, spec: &DatasetSpec) -> Result<Vec<PartEpisode>> {
+    let reader = builder.build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     let expected = arrow_schema(spec);
     let mut out = Vec::new();
     for batch in reader {
@@ -190,6 +199,13 @@ fn read_part_steps_unguarded(path: &Path, spec: &DatasetSpec) -> Result<Vec<Part
         decode_into(spec, &conform(&batch, &expected, path)?, path, &mut out)?;
     }
     Ok(out)
+}
+
+/// [`read_part`] on a part held in memory, through the same checks and decoder (`name` is what
+/// errors call it): for parts that are not files yet, and for fuzzing without a disk write per input.
+pub fn read_part_bytes(bytes: bytes::Bytes, name: &Path, spec: &DatasetSpec) -> Result<Vec<Episode>> {
+    let steps = guarded(name, || decode_part(open_part_from(bytes, name, spec)?, name, spec))?;
+    Ok(steps.into_iter().map(|p| p.episode).collect())
 }
 
 /// Reads the episodes of one part file, checked against `spec`.

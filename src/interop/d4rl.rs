@@ -174,7 +174,12 @@ pub struct D4rlReader {
 impl D4rlReader {
     /// Opens any D4RL file (cassette's, D4RL's own, or one written by h5py with the required keys).
     pub fn open(file: &Path, opts: &ImportOptions) -> Result<D4rlReader> {
-        let h = File::open(file).map_err(|e| Error::hdf5(file, e))?;
+        Self::from_file(File::open(file).map_err(|e| Error::hdf5(file, e))?, file, opts)
+    }
+
+    /// [`open`](Self::open) on a file already open (an in-memory HDF5 image, for one); `file`
+    /// names it in errors.
+    pub fn from_file(h: File, file: &Path, opts: &ImportOptions) -> Result<D4rlReader> {
         let [obs, act, rew, term] = REQUIRED.map(|k| hdf5_io::require(&h, k, file, REQUIRED_HINT));
         let (obs, act, rew, term) = (obs?, act?, rew?, term?);
         let (n, od) = hdf5_io::rows_width(&obs, "observations", file)?;

@@ -7,7 +7,9 @@ use arrow::array::{Array, BooleanArray, FixedSizeListArray, Float32Array, Record
 use parquet::arrow::ProjectionMask;
 
 use crate::dataset::batch::conform;
-use crate::dataset::reader::{check_listed, guarded, open_part};
+use crate::dataset::reader::{check_listed, guarded, open_part, open_part_from};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::file::reader::ChunkReader;
 use crate::dataset::schema::arrow_schema;
 use crate::dataset::schema::col;
 use crate::dataset::{Dataset, DatasetSpec};
@@ -36,6 +38,14 @@ impl ReplayBuffer {
         }
         all.finish().map_err(|e| e.in_dataset(&ds.dir))
     }
+
+    /// Loads one part held in memory through the same projection and decoder (`name` is what
+    /// errors call it): for fuzzing the loader without a disk write per input.
+    pub fn from_part_bytes(bytes: bytes::Bytes, name: &Path, spec: &DatasetSpec) -> Result<ReplayBuffer> {
+        let mut c = Columns::new(spec.obs_dim(), spec.act_dim());
+        guarded(name, || read_columns(open_part_from(bytes, name, spec)?, name, spec, &mut c))?;
+        c.finish()
+    }
 }
 
 fn read_parts(paths: &[(PathBuf, Vec<(u64, u64)>)], spec: &DatasetSpec) -> Result<Columns> {
@@ -49,7 +59,11 @@ fn read_parts(paths: &[(PathBuf, Vec<(u64, u64)>)], spec: &DatasetSpec) -> Resul
 
 /// Appends a part's rows and returns the (episode, rows) it held.
 fn read_part_columns(path: &Path, spec: &DatasetSpec, out: &mut Columns) -> Result<Vec<(u64, u64)>> {
-    let builder = open_part(path, spec)?;
+    read_columns(open_part(path, spec)?, path, spec, out)
+}
+
+/// The learner's columns of one opened part appended to `out`; the (episode, rows) it held.
+fn read_columns<R: ChunkReader + 'static>(builder: ParquetRecordBatchReaderBuilder<R>, path: &Path, spec: &DatasetSpec, out: &mut Columns) -> Result<Vec<(u64, u64)>> {
     let schema = builder.parquet_schema();
     let roots: Vec<usize> = COLUMNS
         .iter()
