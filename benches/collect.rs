@@ -50,15 +50,16 @@ fn collect_steps_per_second(recipe: &Path, workers: usize) -> (f64, usize) {
 /// The rollouts alone (expert, reward, recording in memory), without start-up or Parquet writing.
 fn rollout_steps_per_second(recipe: &Path) -> f64 {
     let (r, _) = Recipe::load(recipe).unwrap();
-    let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
-    let mut expert = collect::load_expert(&r, &assets()).unwrap();
-    let plans = collect::recipe_plans(&r, &expert.control, expert.phase_add, sim.timestep(), recipe).unwrap();
+    let expert = collect::load_expert(&r, &assets()).unwrap();
+    let (control, phase_add) = (expert.control.clone(), expert.phase_add);
     let layout = cassette::sim::observe::Layout::parse(&r.observation.layout).unwrap();
+    let (mut env, mut behaviour) = expert.into_env(&assets(), layout).unwrap();
+    let plans = collect::recipe_plans(&r, &control, phase_add, env.sim().timestep(), recipe).unwrap();
     let t = Instant::now();
     let mut steps = 0;
     for p in &plans {
-        if let rollout::Outcome::Done(ep) = rollout::run_episode(&mut sim, &mut expert, p, layout) {
-            steps += ep.len() * expert.control.sim_steps;
+        if let rollout::Outcome::Done(ep) = rollout::run_plan(&mut env, &mut behaviour, p, None).unwrap() {
+            steps += ep.len() * control.sim_steps;
         }
     }
     steps as f64 / t.elapsed().as_secs_f64()

@@ -107,7 +107,7 @@ fn online_td3(steps: u64) {
         if ev.step == cfg.start_steps {
             start_phase = t.elapsed().as_secs_f64();
         }
-        println!("  step {:>8}  return {:>8.1}  normalised {:>6.1}", ev.step, ev.mean_return, ev.normalised);
+        println!("  step {:>8}  return {:>8.1}  normalised {:>6.1}", ev.step, ev.mean_return, ev.normalised.unwrap_or(f64::NAN));
     })
     .unwrap();
     let learning = steps - cfg.start_steps;

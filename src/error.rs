@@ -89,6 +89,11 @@ pub enum Error {
     #[error("{env}: {field} has {got} values, the environment takes {want}")]
     EnvDim { env: String, field: &'static str, got: usize, want: usize },
 
+    /// The physics blew up (NaN or MuJoCo instability) at this step of an episode: the episode
+    /// is dropped and counted, never written.
+    #[error("{env}: the physics diverged at step {step} of the episode")]
+    Diverged { env: String, step: usize },
+
     #[error("{0}")]
     Other(String),
 }
@@ -125,6 +130,7 @@ impl Error {
             Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
             Error::Unsupported { .. } | Error::UnknownLayout { .. } | Error::UnknownEnv { .. } => "unsupported",
             Error::EnvDim { .. } => "invalid",
+            Error::Diverged { .. } => "diverged",
             Error::Hdf5 { .. } => "hdf5",
             Error::Json { .. } => "json",
             Error::SpecMismatch { .. } => "spec_mismatch",
@@ -158,6 +164,7 @@ impl Error {
             | Error::UnknownLayout { .. }
             | Error::UnknownEnv { .. }
             | Error::EnvDim { .. }
+            | Error::Diverged { .. }
             | Error::Download { .. }
             | Error::NothingToTrain { .. }
             | Error::Other(_) => None,

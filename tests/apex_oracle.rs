@@ -1,9 +1,9 @@
 //! Value-by-value comparison of cassette's apex control loop with the Python reference loop
 //! (../shared/reference/apex_loop.py), run with the test venv's numpy + mujoco.
 use cassette::rollout::EpisodePlan;
-use cassette::rollout::{Expert, Outcome, run_episode};
+use cassette::collect::Expert;
+use cassette::rollout::{Outcome, run_plan};
 use cassette::policy::control::ControlSpec;
-use cassette::sim::CassieSim;
 use common::{ROOT, assets};
 
 mod common;
@@ -14,11 +14,11 @@ fn apex_loop_matches_the_python_reference() {
     let args = [format!("{ROOT}/../shared/reference"), assets().display().to_string(), steps.to_string(), speed.to_string(), phase_add.to_string()];
     let (obs, act, qpos) = common::run_oracle("apex_oracle.py", &args);
 
-    let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
     let policy = cassette::policy::load_policy(assets().join(cassette::assets::APEX_POLICY)).unwrap();
-    let mut expert = Expert { policy, control: ControlSpec::apex(), phase_add };
+    let expert = Expert { policy, control: ControlSpec::apex(), phase_add };
+    let (mut env, mut behaviour) = expert.into_env(&assets(), ControlSpec::apex().layout).unwrap();
     let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: 0.0, policy_steps: steps, push: None };
-    let Outcome::Done(ep) = run_episode(&mut sim, &mut expert, &plan, ControlSpec::apex().layout) else { panic!("diverged") };
+    let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &plan, None).unwrap() else { panic!("diverged") };
     assert_eq!(ep.len(), steps);
 
     let mut worst = (0.0f64, 0.0f64, 0.0f64);

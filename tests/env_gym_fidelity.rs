@@ -51,7 +51,7 @@ fn agrees_with_gymnasium(id: &str, gym_id: &str, xml: &str) {
                 .iter()
                 .zip(&want_obs)
                 .map(|(a, b)| (a - b).abs())
-                .chain([(out.reward - run["rewards"][i].as_f64().unwrap()).abs(), (env.physics().qpos()[0] - run["x"][i].as_f64().unwrap()).abs()])
+                .chain([(out.reward - run["rewards"][i].as_f64().unwrap()).abs(), (env.qpos()[0] - run["x"][i].as_f64().unwrap()).abs()])
                 .fold(0.0, f64::max);
             let want_term = run["terminated"][i].as_bool().unwrap();
             assert!(

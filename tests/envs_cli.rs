@@ -21,6 +21,9 @@ fn lists_every_environment_with_dims_rates_and_score_references() {
     let umaze = &envs[1];
     assert_eq!((umaze["obs_dim"].as_u64(), umaze["control_hz"].as_f64(), umaze["model"].as_str()), (Some(4), Some(100.0), Some("generated MJCF")));
     assert_eq!(envs[6]["control_hz"].as_f64(), Some(20.0), "halfcheetah: 0.01 s x 5 frames");
+    let cassie = &envs[7];
+    assert_eq!((cassie["obs_dim"].as_u64(), cassie["action_dim"].as_u64()), (Some(49), Some(10)), "apex49, ten motor targets");
+    assert!(cassie["score_random"].is_null(), "D4RL has no Cassie references");
 
     let text = common::stdout(&common::cassette(&["envs"]));
     assert!(text.contains("maze2d-large") && text.contains("Walker2d-v5 (gymnasium 1.4.0)"), "{text}");

@@ -1,10 +1,10 @@
 //! The apex expert, driven by cassette's port of its control loop, walks at the commanded speed
 //! and turn rate in the Menagerie model, and the port matches the Python reference loop.
 use cassette::rollout::EpisodePlan;
-use cassette::rollout::{Expert, Outcome, run_episode};
+use cassette::collect::Expert;
+use cassette::rollout::{Outcome, run_plan};
 use cassette::dataset::Episode;
 use cassette::policy::control::ControlSpec;
-use cassette::sim::CassieSim;
 use common::{assets, mean_motion};
 
 mod common;
@@ -16,9 +16,9 @@ fn expert(phase_add: f64) -> Expert {
 }
 
 fn walk(speed: f64, turn: f64, seconds: f64, phase_add: f64) -> Episode {
-    let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
     let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: (seconds / 0.03).round() as usize, push: None };
-    match run_episode(&mut sim, &mut expert(phase_add), &plan, ControlSpec::apex().layout) {
+    let (mut env, mut behaviour) = expert(phase_add).into_env(&assets(), ControlSpec::apex().layout).unwrap();
+    match run_plan(&mut env, &mut behaviour, &plan, None).unwrap() {
         Outcome::Done(ep) => ep,
         Outcome::Diverged { step } => panic!("diverged at step {step}"),
     }

@@ -2,9 +2,9 @@
 //! damping on the motor dofs, speed-dependent torque limit, 6-step torque delay), walk at the
 //! commanded speed and yaw rate in the Menagerie model.
 use cassette::rollout::EpisodePlan;
-use cassette::rollout::{Expert, Outcome, run_episode};
+use cassette::collect::Expert;
+use cassette::rollout::{Outcome, run_plan};
 use cassette::policy::control::ControlSpec;
-use cassette::sim::CassieSim;
 use cassette::dataset::Episode;
 use common::{assets, mean_motion};
 
@@ -23,11 +23,11 @@ fn expert(file: &str) -> Expert {
 }
 
 fn walk(file: &str, speed: f64, turn: f64, seconds: f64) -> Episode {
-    let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
-    let mut e = expert(file);
+    let e = expert(file);
     let layout = e.control.layout;
     let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: (seconds / DT).round() as usize, push: None };
-    match run_episode(&mut sim, &mut e, &plan, layout) {
+    let (mut env, mut behaviour) = e.into_env(&assets(), layout).unwrap();
+    match run_plan(&mut env, &mut behaviour, &plan, None).unwrap() {
         Outcome::Done(ep) => ep,
         Outcome::Diverged { step } => panic!("diverged at step {step}"),
     }

@@ -1,23 +1,25 @@
-//! Collectors: recipe → command grid → episodes run by an expert in MuJoCo → dataset.
-//! Workers run in parallel threads, each with its own simulator and policy; every episode is a
-//! pure function of (recipe, seed, episode id), so the result does not depend on the number of
-//! workers, on sharding (`--shard I/N`) or on resuming an interrupted run.
+//! Collectors: recipe → environment and expert kind → episodes → dataset. The engine here knows
+//! no robot: a [`Source`] (one per expert kind, e.g. `cassie.rs`) names the episodes, builds a
+//! [`Worker`] per thread (its own environment and behaviour) and describes itself for the
+//! manifest. Every episode is a pure function of (recipe, seed, episode id), so the result does
+//! not depend on the number of workers, on sharding (`--shard I/N`) or on resuming.
+pub mod cassie;
 pub mod plan;
 pub mod recipe;
+
+pub use cassie::{Expert, load_expert, policy_path, recipe_plans};
 
 use crate::assets;
 use crate::dataset::ManifestMeta;
 use crate::dataset::writer::DatasetWriter;
 use crate::error::{Error, Result};
-use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary, LogContext, Recorder};
-use crate::policy::control::ControlSpec;
-use crate::sim::CassieSim;
-use crate::sim::observe::Layout;
+use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary};
 use crate::output::WriteMode;
 use crate::progress::Reporter;
-use crate::rollout::{self, EpisodeObserver, EpisodePlan, Expert, Outcome, dataset_spec};
-use plan::Timing;
+use crate::record::DatasetSpec;
+use crate::rollout::Outcome;
 use recipe::Recipe;
+use std::collections::BTreeSet;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -61,198 +63,178 @@ pub struct CollectSummary {
     pub hardware_log: Option<HardwareLogSummary>,
 }
 
-/// Resolves the expert policy named by a recipe against the asset directory.
-pub fn policy_path(recipe: &Recipe, assets_dir: &Path) -> Result<PathBuf> {
-    let p = Path::new(&recipe.expert.policy);
-    if p.is_absolute() || p.exists() { Ok(p.to_path_buf()) } else { assets::require(assets_dir, &recipe.expert.policy) }
+/// What collect needs from a recipe's environment and expert kind, resolved once per run.
+pub trait Source: Sync {
+    fn dataset_spec(&self) -> &DatasetSpec;
+    /// Every planned episode id, in the recipe's order.
+    fn episode_ids(&self) -> Vec<u64>;
+    /// A worker with its own environment and behaviour (one per thread).
+    fn worker(&self) -> Result<Box<dyn Worker + '_>>;
+    /// Physics steps per dataset step (for the reported steps/s).
+    fn frames_per_step(&self) -> usize;
+    /// Refuses `--hardware-log` settings this kind cannot write, before anything is written.
+    fn check_hardware_log(&self, h: &HardwareLogOptions) -> Result<()>;
+    /// Model and policy files whose sha256 the manifest records (missing ones are left out).
+    fn manifest_files(&self) -> Result<Vec<PathBuf>>;
+    /// The kind's own manifest entries (merged into `extra`).
+    fn manifest_extra(&self) -> serde_json::Value;
 }
 
-/// Loads the expert of a recipe: its policy and the control loop of its family.
-pub fn load_expert(recipe: &Recipe, assets_dir: &Path) -> Result<Expert> {
-    let path = policy_path(recipe, assets_dir)?;
-    let loaded = crate::policy::load(&path)?;
-    let control = ControlSpec::for_policy(&loaded.info)?;
-    let phase_add = recipe.expert.phase_add.unwrap_or(control.phase_add);
-    Ok(Expert { policy: loaded.policy, control, phase_add })
+/// What a worker made of one episode: the episode (or its divergence) and the log it wrote.
+pub struct Ran {
+    pub outcome: Outcome,
+    pub log: Option<crate::mcap::WriteSummary>,
 }
 
-/// The episode plans of a recipe, for the loaded expert. An episode longer than
-/// `plan::MAX_EPISODE_STEPS` policy steps (a tiny `phase_add` makes gait cycles long) is refused
-/// before anything is allocated for it; `path` names the recipe.
-pub fn recipe_plans(recipe: &Recipe, control: &ControlSpec, phase_add: f64, sim_dt: f64, path: &Path) -> Result<Vec<EpisodePlan>> {
-    let timing = Timing {
-        control_dt: sim_dt * control.sim_steps as f64,
-        sim_dt,
-        cycle_steps: control.cycle_steps(phase_add),
-    };
-    let steps = plan::episode_steps(recipe, timing);
-    if steps > plan::MAX_EPISODE_STEPS {
-        return Err(Error::invalid(
-            path,
-            "episode.gait_cycles",
-            format!(
-                "{} gait cycles of {} policy steps (phase_add {phase_add}) make {steps} steps per episode; at most {}",
-                recipe.episode.gait_cycles,
-                timing.cycle_steps,
-                plan::MAX_EPISODE_STEPS
-            ),
-        ));
-    }
-    Ok(plan::plans(recipe, timing))
+pub trait Worker {
+    /// Runs episode `episode_id`; with `log`, also writes its hardware-style log to that path.
+    fn run(&mut self, episode_id: u64, log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran>;
+}
+
+/// The source of a recipe's expert kind.
+pub fn source(opts: &CollectOptions) -> Result<Box<dyn Source>> {
+    Ok(Box::new(cassie::CassieSource::new(&opts.recipe, &opts.recipe_path, &opts.assets)?))
 }
 
 pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<CollectSummary> {
     let started = std::time::Instant::now();
-    let recipe = &opts.recipe;
-    let layout = Layout::parse(&recipe.observation.layout)
-        .map_err(|e| Error::invalid(&opts.recipe_path, "observation.layout", e.to_string()))?;
-    let model_dir = opts.assets.join(assets::MODEL_DIR);
-    let probe_sim = CassieSim::load(&model_dir)?;
-    let sim_dt = probe_sim.timestep();
-    drop(probe_sim);
-    let probe = load_expert(recipe, &opts.assets)?;
-    let spec = dataset_spec(layout, &probe.control, sim_dt);
-    let mut all = recipe_plans(recipe, &probe.control, probe.phase_add, sim_dt, &opts.recipe_path)?;
+    let source = source(opts)?;
+    let mut all = source.episode_ids();
     if let Some(k) = opts.max_episodes {
         all.truncate(k);
     }
-    let planned_episodes = all.len();
-    let mine: Vec<EpisodePlan> = match opts.shard {
-        Some((i, n)) => all.iter().filter(|p| p.episode_id as usize % n == i).cloned().collect(),
+    let mine: Vec<u64> = match opts.shard {
+        Some((i, n)) => all.iter().copied().filter(|id| *id as usize % n == i).collect(),
         None => all.clone(),
     };
-
-    // Shards share one output folder, so a shard run continues whatever the folder holds.
-    let mode = if opts.shard.is_some() && opts.out.exists() && opts.mode == WriteMode::New { WriteMode::Resume } else { opts.mode };
-    let state = RunState::new(opts, planned_episodes);
-    if mode == WriteMode::Resume {
-        state.check_matches(&opts.out)?;
-    }
-    if let Some(h) = &opts.hardware_log {
-        // Refuse bad log rates before anything is written.
-        h.noise.validate(&opts.recipe_path)?;
-        h.noise.decimations(1.0 / sim_dt, &opts.recipe_path)?;
-    }
-    let writer = DatasetWriter::create(&opts.out, spec, mode)?;
-    state.write(&opts.out)?;
-    let done = writer.finished_episodes();
-    let damaged_parts = writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
-    let hw = opts.hardware_log.as_ref();
-    let logged = match hw {
-        Some(h) => hwlog::prepare_dir(h, mode, &state.recipe_sha256, recipe.seed)?,
-        None => Default::default(),
-    };
+    let run = Prepared::new(opts, source.as_ref(), all.len())?;
     // An episode runs again when its dataset part or its log is missing (the same episode, so
     // only the missing half is written).
-    let todo: Vec<&EpisodePlan> =
-        mine.iter().filter(|p| !done.contains(&p.episode_id) || (hw.is_some() && !logged.contains(&p.episode_id))).collect();
-    let skipped_existing = mine.iter().filter(|p| done.contains(&p.episode_id)).count();
-    let log_ctx = |episode: u64| LogContext {
-        episode,
-        seed: recipe.seed,
-        recipe: recipe.name.clone(),
-        observation_layout: recipe.observation.layout.clone(),
-        control_hz: probe.control.control_hz(sim_dt),
-        sim_hz: 1.0 / sim_dt,
-        phase_add: probe.phase_add,
-        phase_period: probe.control.phase_period,
-    };
-    let log_stats: Mutex<HardwareLogSummary> = Mutex::new(HardwareLogSummary {
-        dir: hw.map(|h| h.dir.clone()).unwrap_or_default(),
-        kept: mine.iter().filter(|p| logged.contains(&p.episode_id)).count(),
-        ..Default::default()
-    });
+    let todo: Vec<u64> = mine.iter().copied().filter(|id| !run.done.contains(id) || (run.logging() && !run.logged.contains(id))).collect();
+    let skipped_existing = mine.iter().filter(|id| run.done.contains(id)).count();
+    let kept_logs = mine.iter().filter(|id| run.logged.contains(id)).count();
     reporter.start(todo.len());
+    let (mut tally, log_stats) = run_workers(opts, source.as_ref(), &run, &todo, reporter)?;
+    tally.diverged.sort_unstable();
 
+    let on_disk = run.writer.episodes_on_disk()?;
+    let complete = all.iter().all(|id| on_disk.contains(id));
+    if complete {
+        run.writer.finish(manifest_meta(opts, source.as_ref(), all.len(), &tally.diverged)?)?;
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    let sim_steps = tally.steps as f64 * source.frames_per_step() as f64;
+    Ok(CollectSummary {
+        out: opts.out.clone(),
+        planned_episodes: all.len(),
+        shard_episodes: mine.len(),
+        skipped_existing,
+        damaged_parts: run.damaged_parts,
+        collected_episodes: tally.episodes,
+        collected_steps: tally.steps,
+        fallen_episodes: tally.fallen,
+        diverged_episodes: tally.diverged,
+        complete,
+        seconds,
+        sim_steps_per_second: sim_steps / seconds.max(1e-9),
+        hardware_log: opts.hardware_log.as_ref().map(|h| HardwareLogSummary { dir: h.dir.clone(), kept: kept_logs, ..log_stats }),
+    })
+}
+
+/// The output folder made ready: mode resolved, state checked and written, the writer open,
+/// what is already there (episodes, logs, damaged parts).
+struct Prepared {
+    writer: DatasetWriter,
+    done: BTreeSet<u64>,
+    logged: BTreeSet<u64>,
+    damaged_parts: Vec<String>,
+    hardware_log: Option<HardwareLogOptions>,
+}
+
+impl Prepared {
+    fn new(opts: &CollectOptions, source: &dyn Source, planned_episodes: usize) -> Result<Self> {
+        // Shards share one output folder, so a shard run continues whatever the folder holds.
+        let mode = if opts.shard.is_some() && opts.out.exists() && opts.mode == WriteMode::New { WriteMode::Resume } else { opts.mode };
+        let state = RunState::new(opts, planned_episodes);
+        if mode == WriteMode::Resume {
+            state.check_matches(&opts.out)?;
+        }
+        if let Some(h) = &opts.hardware_log {
+            // Refuse bad log settings before anything is written.
+            source.check_hardware_log(h)?;
+        }
+        let writer = DatasetWriter::create(&opts.out, source.dataset_spec().clone(), mode)?;
+        state.write(&opts.out)?;
+        let done = writer.finished_episodes();
+        let damaged_parts = writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
+        let logged = match &opts.hardware_log {
+            Some(h) => hwlog::prepare_dir(h, mode, &state.recipe_sha256, opts.recipe.seed)?,
+            None => Default::default(),
+        };
+        Ok(Prepared { writer, done: done.into_iter().collect(), logged, damaged_parts, hardware_log: opts.hardware_log.clone() })
+    }
+
+    fn logging(&self) -> bool {
+        self.hardware_log.is_some()
+    }
+}
+
+/// Runs `todo` on `opts.workers` threads, each pulling the next episode; the first error stops
+/// them all.
+fn run_workers(opts: &CollectOptions, source: &dyn Source, run: &Prepared, todo: &[u64], reporter: &dyn Reporter) -> Result<(Tally, HardwareLogSummary)> {
     let next = AtomicUsize::new(0);
-    let results: Mutex<Tally> = Mutex::new(Tally::default());
+    let tally: Mutex<(Tally, HardwareLogSummary)> = Mutex::new(Default::default());
     let first_error: Mutex<Option<Error>> = Mutex::new(None);
     let workers = opts.workers.max(1).min(todo.len().max(1));
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| {
-                let run = || -> Result<()> {
-                    let mut sim = CassieSim::load(&model_dir)?;
-                    let mut expert = load_expert(recipe, &opts.assets)?;
-                    loop {
-                        if first_error.lock().unwrap().is_some() {
-                            return Ok(());
-                        }
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(plan) = todo.get(i) else { return Ok(()) };
-                        let mut recorder = match hw {
-                            Some(h) => {
-                                let path = hwlog::log_path(&h.dir, plan.episode_id);
-                                Some(Recorder::create(&path, &h.noise, &log_ctx(plan.episode_id), &sim, &opts.recipe_path)?)
-                            }
-                            None => None,
-                        };
-                        let observer = recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver);
-                        // A diverged episode drops its recorder, which deletes the unfinished log.
-                        match rollout::run_episode_observed(&mut sim, &mut expert, plan, layout, observer) {
-                            Outcome::Done(ep) => {
-                                if let Some(r) = recorder {
-                                    let log = r.finish()?;
-                                    let mut s = log_stats.lock().unwrap();
-                                    s.files += 1;
-                                    s.bytes += log.bytes;
-                                    s.messages += log.messages;
-                                }
-                                if done.contains(&plan.episode_id) {
-                                    reporter.episode_done(plan.episode_id, ep.len());
-                                    continue;
-                                }
-                                let fell = ep.terminals.last().copied().unwrap_or(false);
-                                writer.write_episode(&ep)?;
-                                let mut r = results.lock().unwrap();
-                                r.episodes += 1;
-                                r.steps += ep.len();
-                                r.fallen += fell as usize;
-                                drop(r);
-                                reporter.episode_done(plan.episode_id, ep.len());
-                            }
-                            Outcome::Diverged { .. } => {
-                                results.lock().unwrap().diverged.push(plan.episode_id);
-                                reporter.episode_done(plan.episode_id, 0);
-                            }
-                        }
+                let work = || -> Result<()> {
+                    let mut worker = source.worker()?;
+                    while first_error.lock().unwrap().is_none() {
+                        let Some(&id) = todo.get(next.fetch_add(1, Ordering::Relaxed)) else { return Ok(()) };
+                        run_one(worker.as_mut(), id, run, &tally, reporter)?;
                     }
+                    Ok(())
                 };
-                if let Err(e) = run() {
+                if let Err(e) = work() {
                     first_error.lock().unwrap().get_or_insert(e);
                 }
             });
         }
     });
-    if let Some(e) = first_error.into_inner().unwrap() {
-        return Err(e);
+    match first_error.into_inner().unwrap() {
+        Some(e) => Err(e),
+        None => Ok(tally.into_inner().unwrap()),
     }
-    let Tally { episodes: collected_episodes, steps: collected_steps, fallen: fallen_episodes, mut diverged } = results.into_inner().unwrap();
-    diverged.sort_unstable();
+}
 
-    let on_disk = writer.episodes_on_disk()?;
-    let complete = all.iter().all(|p| on_disk.contains(&p.episode_id));
-    if complete {
-        let meta = manifest_meta(opts, &probe, planned_episodes, &diverged)?;
-        writer.finish(meta)?;
+/// One episode: run it, write it unless its part is already on disk, count it.
+fn run_one(worker: &mut dyn Worker, id: u64, run: &Prepared, tally: &Mutex<(Tally, HardwareLogSummary)>, reporter: &dyn Reporter) -> Result<()> {
+    let log_path = run.hardware_log.as_ref().map(|h| (hwlog::log_path(&h.dir, id), h));
+    let ran = worker.run(id, log_path.as_ref().map(|(p, h)| (p.as_path(), *h)))?;
+    if let Some(log) = ran.log {
+        let s = &mut tally.lock().unwrap().1;
+        s.files += 1;
+        s.bytes += log.bytes;
+        s.messages += log.messages;
     }
-    let seconds = started.elapsed().as_secs_f64();
-    let sim_steps = collected_steps as f64 * probe.control.sim_steps as f64;
-    Ok(CollectSummary {
-        out: opts.out.clone(),
-        planned_episodes,
-        shard_episodes: mine.len(),
-        skipped_existing,
-        damaged_parts,
-        collected_episodes,
-        collected_steps,
-        fallen_episodes,
-        diverged_episodes: diverged,
-        complete,
-        seconds,
-        sim_steps_per_second: sim_steps / seconds.max(1e-9),
-        hardware_log: hw.map(|_| log_stats.into_inner().unwrap()),
-    })
+    match ran.outcome {
+        Outcome::Done(ep) if run.done.contains(&id) => reporter.episode_done(id, ep.len()),
+        Outcome::Done(ep) => {
+            run.writer.write_episode(&ep)?;
+            let t = &mut tally.lock().unwrap().0;
+            t.episodes += 1;
+            t.steps += ep.len();
+            t.fallen += ep.terminals.last().copied().unwrap_or(false) as usize;
+            reporter.episode_done(id, ep.len());
+        }
+        Outcome::Diverged { .. } => {
+            tally.lock().unwrap().0.diverged.push(id);
+            reporter.episode_done(id, 0);
+        }
+    }
+    Ok(())
 }
 
 /// What the workers of one `collect` run wrote.
@@ -265,19 +247,14 @@ struct Tally {
     diverged: Vec<u64>,
 }
 
-fn manifest_meta(opts: &CollectOptions, expert: &Expert, planned: usize, diverged: &[u64]) -> Result<ManifestMeta> {
-    let model_dir = opts.assets.join(assets::MODEL_DIR);
-    let policy = policy_path(&opts.recipe, &opts.assets)?;
-    let mut files: Vec<PathBuf> = vec![model_dir.join("scene.xml"), model_dir.join("cassie.xml"), policy];
+fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, diverged: &[u64]) -> Result<ManifestMeta> {
+    let mut files = source.manifest_files()?;
     files.retain(|f| f.exists());
     let refs: Vec<&Path> = files.iter().map(|p| p.as_path()).collect();
-    let mut extra = serde_json::json!({
-        "expert": { "family": expert.control.family, "policy": opts.recipe.expert.policy, "phase_add": expert.phase_add,
-                    "kp": expert.control.kp, "kd": expert.control.kd, "sim_steps_per_action": expert.control.sim_steps },
-        "planned_episodes": planned,
-        "diverged_episodes": diverged,
-        "mujoco_version": "3.17.0",
-    });
+    let mut extra = source.manifest_extra();
+    extra["planned_episodes"] = planned.into();
+    extra["diverged_episodes"] = diverged.into();
+    extra["mujoco_version"] = "3.17.0".into();
     if let Some(h) = &opts.hardware_log {
         extra["hardware_log"] = serde_json::json!({
             "dir": h.dir,

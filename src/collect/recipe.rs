@@ -137,6 +137,18 @@ impl Recipe {
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
+        self.validate_grid(path)?;
+        self.validate_episode(path)?;
+        self.validate_push(path)?;
+        if let Some(noise) = &self.hardware_log {
+            noise.validate(path)?;
+        }
+        crate::sim::observe::Layout::parse(&self.observation.layout)
+            .map_err(|e| Error::invalid(path, "observation.layout", e.to_string()))?;
+        Ok(())
+    }
+
+    fn validate_grid(&self, path: &Path) -> Result<()> {
         let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
         for (field, v) in [("grid.speeds", &self.grid.speeds), ("grid.turn_rates", &self.grid.turn_rates)] {
             let n = match v {
@@ -172,6 +184,11 @@ impl Recipe {
                 format!("{} speeds × {} turn rates × {per} = {episodes} episodes; at most {MAX_EPISODES} per recipe", speeds.len(), turns.len()),
             );
         }
+        Ok(())
+    }
+
+    fn validate_episode(&self, path: &Path) -> Result<()> {
+        let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
         let warmup = self.episode.warmup_seconds;
         if !(0.0..=MAX_WARMUP_SECONDS).contains(&warmup) {
             return bad("episode.warmup_seconds", format!("{warmup} must be a number of seconds in 0..{MAX_WARMUP_SECONDS}"));
@@ -179,6 +196,16 @@ impl Recipe {
         if !(1..=MAX_GAIT_CYCLES).contains(&self.episode.gait_cycles) {
             return bad("episode.gait_cycles", format!("{} must be in 1..{MAX_GAIT_CYCLES}", self.episode.gait_cycles));
         }
+        if let Some(a) = self.expert.phase_add {
+            if !(a > 0.0 && a.is_finite()) {
+                return bad("expert.phase_add", format!("{a} must be positive"));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_push(&self, path: &Path) -> Result<()> {
+        let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
         let p = &self.push;
         if !(0.0..=1.0).contains(&p.probability) {
             return bad("push.probability", format!("{} is not a share in 0..1", p.probability));
@@ -194,16 +221,6 @@ impl Recipe {
         if !range_ok(p.start, MAX_PUSH_SECONDS) {
             return bad("push.start", format!("{:?} is not a range [low, high] of seconds in 0..{MAX_PUSH_SECONDS}", p.start));
         }
-        if let Some(a) = self.expert.phase_add {
-            if !(a > 0.0 && a.is_finite()) {
-                return bad("expert.phase_add", format!("{a} must be positive"));
-            }
-        }
-        if let Some(noise) = &self.hardware_log {
-            noise.validate(path)?;
-        }
-        crate::sim::observe::Layout::parse(&self.observation.layout)
-            .map_err(|e| Error::invalid(path, "observation.layout", e.to_string()))?;
         Ok(())
     }
 

@@ -18,8 +18,9 @@ struct Listing {
     action_high: Vec<f64>,
     control_hz: f64,
     max_episode_steps: usize,
-    score_random: f64,
-    score_expert: f64,
+    /// D4RL's references; null where D4RL has no such task (Cassie).
+    score_random: Option<f64>,
+    score_expert: Option<f64>,
 }
 
 #[derive(serde::Serialize)]
@@ -43,9 +44,13 @@ fn listing(spec: &EnvSpec) -> Listing {
         action_high: spec.action.high.clone(),
         control_hz: spec.control_hz(),
         max_episode_steps: spec.max_episode_steps,
-        score_random: spec.score.random,
-        score_expert: spec.score.expert,
+        score_random: spec.score.map(|s| s.random),
+        score_expert: spec.score.map(|s| s.expert),
     }
+}
+
+fn shown(score: Option<f64>) -> String {
+    score.map_or_else(|| "-".to_string(), |s| s.to_string())
 }
 
 pub fn run(cli: &Cli) -> anyhow::Result<i32> {
@@ -67,7 +72,7 @@ pub fn run(cli: &Cli) -> anyhow::Result<i32> {
                 Row::Failed { id, error } => println!("{id:<14} error: {error}"),
                 Row::Ok(l) => println!(
                     "{:<14} {:>4} {:>4} {:>8.1} {:>6} {:>11} {:>11}  {}",
-                    l.id, l.obs_dim, l.action_dim, l.control_hz, l.max_episode_steps, l.score_random, l.score_expert, l.reference
+                    l.id, l.obs_dim, l.action_dim, l.control_hz, l.max_episode_steps, shown(l.score_random), shown(l.score_expert), l.reference
                 ),
             }
         }

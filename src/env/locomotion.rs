@@ -119,7 +119,7 @@ impl Locomotion {
             action: BoxSpace { low: ranges.iter().map(|r| r[0]).collect(), high: ranges.iter().map(|r| r[1]).collect() },
             dt: physics.timestep() * params.frame_skip as f64,
             max_episode_steps: 1000,
-            score: params.score,
+            score: Some(params.score),
         };
         let init_qpos = physics.qpos0().to_vec();
         let mut env = Locomotion { params, spec, physics, init_qpos, obs: vec![0.0; nq - 1 + nv], clock: EpisodeClock::new(1000) };
@@ -191,9 +191,7 @@ impl Env for Locomotion {
         Ok(())
     }
 
-    fn physics(&self) -> &Physics {
-        &self.physics
-    }
+    state_from_physics!();
 }
 
 #[cfg(test)]
@@ -229,13 +227,13 @@ mod tests {
     fn a_hopper_that_falls_terminates_without_the_healthy_bonus() {
         let mut env = Locomotion::new(Robot::Hopper, &test_assets()).unwrap();
         env.reset(0);
-        let mut q = env.physics().qpos().to_vec();
+        let mut q = env.qpos().to_vec();
         q[1] = 0.5; // torso below the healthy height 0.7
-        env.set_state(&q, &vec![0.0; env.physics().nv()]).unwrap();
+        env.set_state(&q, &vec![0.0; env.qvel().len()]).unwrap();
         let out = env.step(&[0.0, 0.0, 0.0]).unwrap();
         assert!(out.terminated && !out.truncated);
         // No bonus and no control cost: the reward is the forward velocity alone.
-        let forward = (env.physics().qpos()[0] - q[0]) / env.spec().dt;
+        let forward = (env.qpos()[0] - q[0]) / env.spec().dt;
         assert_eq!(out.reward, forward);
     }
 

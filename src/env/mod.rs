@@ -12,6 +12,22 @@
 //! println!("{:?} reward {} terminated {}", env.observation(), out.reward, out.terminated);
 //! # Ok(()) }
 //! ```
+/// `Env::qpos`, `qvel` and `time` read from the environment's `physics` field.
+macro_rules! state_from_physics {
+    () => {
+        fn qpos(&self) -> &[f64] {
+            self.physics.qpos()
+        }
+        fn qvel(&self) -> &[f64] {
+            self.physics.qvel()
+        }
+        fn time(&self) -> f64 {
+            self.physics.time()
+        }
+    };
+}
+
+pub mod cassie;
 pub mod locomotion;
 pub mod maze2d;
 pub mod physics;
@@ -73,7 +89,8 @@ pub struct EnvSpec {
     pub dt: f64,
     /// The time limit: `truncated` is set on this step of an episode.
     pub max_episode_steps: usize,
-    pub score: ScoreRef,
+    /// D4RL's references; `None` where D4RL has no such task (Cassie scores against its dataset).
+    pub score: Option<ScoreRef>,
 }
 
 impl EnvSpec {
@@ -105,17 +122,56 @@ pub trait Env: Send {
     fn observation(&self) -> &[f64];
     /// Sets qpos and qvel (as gymnasium's `unwrapped.set_state`) without restarting the time limit.
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<()>;
-    fn physics(&self) -> &Physics;
+    /// Ground truth of the current state (D4RL's infos/qpos, infos/qvel).
+    fn qpos(&self) -> &[f64];
+    fn qvel(&self) -> &[f64];
+    /// Simulated seconds since the episode's reset.
+    fn time(&self) -> f64;
+
+    /// The observation a dataset stores, when it differs from what the acting policy sees
+    /// (Cassie can record one layout while its expert acts on another).
+    fn recorded_observation(&self) -> &[f64] {
+        self.observation()
+    }
+    /// What the last step recorded besides the reward and the flags.
+    fn step_info(&self) -> StepInfo<'_> {
+        StepInfo::default()
+    }
+    /// The names of `StepInfo::reward_terms`, in order.
+    fn reward_term_names(&self) -> &[&'static str] {
+        &[]
+    }
+    /// `step` with an observer of the physics steps (Cassie's hardware-style logs); the other
+    /// environments have nothing to show it and step as usual.
+    fn step_watched(&mut self, action: &[f64], observer: &mut dyn cassie::EpisodeObserver) -> Result<StepOutcome> {
+        let _ = observer;
+        self.step(action)
+    }
+    /// Physics steps per environment step (for the collectors' steps/s).
+    fn frames_per_step(&self) -> usize {
+        1
+    }
+}
+
+/// Per-step extras a dataset records (Cassie's reward terms, command and pushes).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepInfo<'a> {
+    pub reward_terms: &'a [f64],
+    /// The command in effect (Cassie: forward speed m/s, turn rate rad/s); zero when none.
+    pub command: [f64; 2],
+    /// An external push acted during the step.
+    pub perturbed: bool,
 }
 
 /// The known environment ids, in the order `cassette envs` lists them.
-pub const IDS: &[&str] = &["maze2d-open", "maze2d-umaze", "maze2d-medium", "maze2d-large", "hopper", "walker2d", "halfcheetah"];
+pub const IDS: &[&str] = &["maze2d-open", "maze2d-umaze", "maze2d-medium", "maze2d-large", "hopper", "walker2d", "halfcheetah", "cassie"];
 
 /// Builds the environment `id`; model files are read from the asset directory `assets`.
 pub fn make(id: &str, assets: &Path) -> Result<Box<dyn Env>> {
     use locomotion::{Locomotion, Robot};
     use maze2d::{Layout, Maze2d};
     Ok(match id {
+        "cassie" => Box::new(cassie::Cassie::standard(assets)?),
         "maze2d-open" => Box::new(Maze2d::new(Layout::Open)?),
         "maze2d-umaze" => Box::new(Maze2d::new(Layout::Umaze)?),
         "maze2d-medium" => Box::new(Maze2d::new(Layout::Medium)?),
@@ -195,7 +251,7 @@ mod tests {
     #[test]
     fn normalised_scores_use_d4rl_constants() {
         let hopper = make("hopper", &test_assets()).unwrap();
-        let s = hopper.spec().score;
+        let s = hopper.spec().score.unwrap();
         assert_eq!((s.random, s.expert), (-20.272305, 3234.3));
         assert!((s.normalise(3234.3) - 100.0).abs() < 1e-9 && s.normalise(-20.272305).abs() < 1e-9);
     }

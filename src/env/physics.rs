@@ -85,6 +85,11 @@ impl Physics {
         self.data.qvel()
     }
 
+    /// Simulated time (s) since the last reset.
+    pub fn time(&self) -> f64 {
+        self.data.ffi().time
+    }
+
     /// mj_resetData: time 0, the default pose, zero velocity, control and warm start.
     pub fn reset(&mut self) {
         self.data.reset();

@@ -134,7 +134,7 @@ pub fn world_acceleration(q: [f64; 4], f: [f64; 3]) -> [f64; 3] {
     [a[0], a[1], a[2] - 9.81]
 }
 
-/// The reward's state from an estimate, as `collect::rollout::robot_state` builds it from truth.
+/// The reward's state from an estimate, as `env::cassie::robot_state` builds it from truth.
 pub fn robot_state(est: &Estimate, ctx: &ObsContext) -> RobotState {
     let f = &est.feet;
     RobotState::from_pose(&est.qpos, &est.qvel, ctx, ctx.phase_period, [f[0].force.magnitude, f[1].force.magnitude], [f[0].velocity, f[1].velocity])

@@ -15,15 +15,14 @@ use serde::Serialize;
 pub use heldout::HeldOut;
 pub use targets::{CommandTarget, EvalTargets, TargetScan};
 
-use crate::assets;
-use crate::rollout::EpisodePlan;
-use crate::rollout::{Expert, Outcome, run_episode};
+use crate::env::Env;
+use crate::env::cassie::{Cassie, EpisodePlan};
+use crate::rollout::{Outcome, PolicyBehaviour, run_plan};
 use crate::dataset::Episode;
 use crate::error::Result;
 use crate::train::run::{Actor, Score, Scorer};
 use crate::policy::Policy;
 use crate::rng::Rng;
-use crate::sim::CassieSim;
 use crate::sim::cassie::{NQ, NV};
 use crate::sim::math::{rotate_into_yaw, yaw_of};
 use std::f64::consts::{PI, TAU};
@@ -89,7 +88,7 @@ impl Policy for UniformRandom {
 }
 
 pub struct Evaluator {
-    sim: CassieSim,
+    env: Cassie,
     pub targets: EvalTargets,
     /// R_random per command, in the order of `targets.commands`.
     pub random_returns: Vec<f64>,
@@ -110,12 +109,11 @@ struct Run {
 impl Evaluator {
     /// Loads the simulator and measures R_random for every command (seeded).
     pub fn new(assets_dir: &Path, targets: EvalTargets, seed: u64) -> Result<Evaluator> {
-        let sim = CassieSim::load(&assets_dir.join(assets::MODEL_DIR))?;
-        let mut ev = Evaluator { sim, targets, random_returns: vec![], last: None };
+        let mut ev = Evaluator::with_random_returns(assets_dir, targets, vec![])?;
         let (od, low, high) = (ev.targets.layout.dim(), ev.targets.action_low.clone(), ev.targets.action_high.clone());
         let mut random: Box<dyn Policy> = Box::new(UniformRandom::new(od, low, high, seed ^ 0x5eed_0f_7a4d));
         for i in 0..ev.targets.commands.len() {
-            let (run, back) = ev.run(random, i);
+            let (run, back) = ev.run(random, i)?;
             random = back;
             ev.random_returns.push(run.ret);
         }
@@ -124,15 +122,15 @@ impl Evaluator {
 
     /// A second evaluator on the same targets, reusing already measured R_random (one per command).
     pub fn with_random_returns(assets_dir: &Path, targets: EvalTargets, random_returns: Vec<f64>) -> Result<Evaluator> {
-        let sim = CassieSim::load(&assets_dir.join(assets::MODEL_DIR))?;
-        Ok(Evaluator { sim, targets, random_returns, last: None })
+        let env = Cassie::load(assets_dir, targets.control.clone(), targets.phase_add, targets.layout, vec![])?;
+        Ok(Evaluator { env, targets, random_returns, last: None })
     }
 
     /// Scores `policy` (which must take the dataset's observation layout) on every command.
-    pub fn evaluate(&mut self, mut policy: Box<dyn Policy>) -> EvalResult {
+    pub fn evaluate(&mut self, mut policy: Box<dyn Policy>) -> Result<EvalResult> {
         let mut commands = Vec::with_capacity(self.targets.commands.len());
         for i in 0..self.targets.commands.len() {
-            let (run, back) = self.run(policy, i);
+            let (run, back) = self.run(policy, i)?;
             policy = back;
             let t = &self.targets.commands[i];
             let r_rand = self.random_returns[i];
@@ -150,10 +148,10 @@ impl Evaluator {
                 steps: run.steps,
             });
         }
-        summarize(commands)
+        Ok(summarize(commands))
     }
 
-    fn run(&mut self, policy: Box<dyn Policy>, command: usize) -> (Run, Box<dyn Policy>) {
+    fn run(&mut self, policy: Box<dyn Policy>, command: usize) -> Result<(Run, Box<dyn Policy>)> {
         let t = &self.targets.commands[command];
         let plan = EpisodePlan {
             episode_id: command as u64,
@@ -162,9 +160,9 @@ impl Evaluator {
             policy_steps: t.steps,
             push: None,
         };
-        let mut expert = Expert { policy, control: self.targets.control.clone(), phase_add: self.targets.phase_add };
-        let outcome = run_episode(&mut self.sim, &mut expert, &plan, self.targets.layout);
-        let control_dt = self.sim.timestep() * self.targets.control.sim_steps as f64;
+        let mut behaviour = PolicyBehaviour::new(policy);
+        let outcome = run_plan(&mut self.env, &mut behaviour, &plan, None)?;
+        let control_dt = self.env.spec().dt;
         let run = match outcome {
             Outcome::Done(ep) => tracking(&ep, t, control_dt, self.targets.warmup_steps),
             // Nothing usable is returned from a blown-up episode: score it as a fall at zero return.
@@ -172,14 +170,14 @@ impl Evaluator {
                 Run { ret: 0.0, speed_error: t.speed.abs(), turn_error: t.turn_rate.abs(), fell: true, diverged: true, steps: step }
             }
         };
-        (run, expert.policy)
+        Ok((run, behaviour.into_policy()))
     }
 }
 
 /// The trainer's scorer in the simulator; the per-command detail stays in `last`.
 impl Scorer for Evaluator {
     fn score(&mut self, actor: &Actor<'_>) -> Result<Score> {
-        let r = self.evaluate(Box::new(actor.policy()?));
+        let r = self.evaluate(Box::new(actor.policy()?))?;
         let score = Score::Sim { normalized_score: r.normalized_score, mean_return: r.mean_return, speed_error: r.speed_error, fall_rate: r.fall_rate };
         self.last = Some(r);
         Ok(score)

@@ -104,7 +104,7 @@ fn xyzw(q: [f64; 4]) -> [f64; 4] {
 }
 
 /// An episode's log being written. Feed it through [`EpisodeObserver`] (e.g.
-/// `rollout::run_episode_observed`), then [`Recorder::finish`]. Dropping it unfinished removes
+/// `Cassie::run`), then [`Recorder::finish`]. Dropping it unfinished removes
 /// the partial file, so a diverged or interrupted episode leaves no log.
 pub struct Recorder {
     writer: LogWriter,

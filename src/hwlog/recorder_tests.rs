@@ -4,7 +4,9 @@
 use super::*;
 use super::noise::encoder_step;
 use crate::rollout::EpisodePlan;
-use crate::rollout::{EpisodeObserver, Expert, Outcome, run_episode, run_episode_observed};
+use crate::collect::Expert;
+use crate::env::cassie::Cassie;
+use crate::rollout::{EpisodeObserver, Outcome, PolicyBehaviour, run_plan};
 use crate::mcap::LogReader;
 use crate::policy::control::ControlSpec;
 use crate::sim::cassie::{MOTOR_QPOS, MOTOR_QVEL, SPRING_QPOS};
@@ -19,6 +21,10 @@ fn expert() -> Expert {
         .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into());
     let loaded = crate::policy::load(dir.join("policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt")).unwrap();
     Expert { control: ControlSpec::for_policy(&loaded.info).unwrap(), policy: loaded.policy, phase_add: 2.0 }
+}
+
+fn cassie(e: Expert) -> (Cassie, PolicyBehaviour) {
+    (Cassie::new(test_sim(), e.control, e.phase_add, Layout::Apex49, vec![]), PolicyBehaviour::new(e.policy))
 }
 
 fn ctx() -> LogContext {
@@ -41,9 +47,9 @@ type ByTopic = BTreeMap<String, Vec<(u64, crate::mcap::Value)>>;
 
 /// Runs PLAN with a recorder of `noise`; returns the episode, the log summary and the messages.
 fn record(noise: &NoiseModel, path: &Path) -> (crate::record::Episode, crate::mcap::WriteSummary, ByTopic) {
-    let mut sim = test_sim();
-    let mut rec = Recorder::create(path, noise, &ctx(), &sim, Path::new("t.toml")).unwrap();
-    let Outcome::Done(ep) = run_episode_observed(&mut sim, &mut expert(), &PLAN, Layout::Apex49, Some(&mut rec as &mut dyn EpisodeObserver)) else {
+    let (mut env, mut behaviour) = cassie(expert());
+    let mut rec = Recorder::create(path, noise, &ctx(), env.sim(), Path::new("t.toml")).unwrap();
+    let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &PLAN, Some(&mut rec as &mut dyn EpisodeObserver)).unwrap() else {
         panic!("diverged")
     };
     let summary = rec.finish().unwrap();
@@ -71,7 +77,8 @@ fn noiseless_log_is_the_truth_and_the_lag_is_one_control_step() {
     let tmp = tempfile::tempdir().unwrap();
     let noise = NoiseModel { estimator_lag_ms: 30.0, ..NoiseModel::noiseless() };
     let (ep, summary, msgs) = record(&noise, &tmp.path().join("e.mcap"));
-    let plain = match run_episode(&mut test_sim(), &mut expert(), &PLAN, Layout::Apex49) {
+    let (mut env, mut behaviour) = cassie(expert());
+    let plain = match run_plan(&mut env, &mut behaviour, &PLAN, None).unwrap() {
         Outcome::Done(e) => e,
         Outcome::Diverged { .. } => panic!(),
     };

@@ -50,8 +50,8 @@ pub struct Evaluation {
     /// Environment steps done when it ran.
     pub step: u64,
     pub mean_return: f64,
-    /// D4RL's normalised score of `mean_return`.
-    pub normalised: f64,
+    /// D4RL's normalised score of `mean_return` (`None` for an environment without references).
+    pub normalised: Option<f64>,
 }
 
 /// What a run did and where its time went.
@@ -175,7 +175,7 @@ fn evaluate(env: &mut dyn Env, learner: &Td3Bc, actor: &mut Actor, scale: &Actio
         }
     }
     let mean_return = total / episodes.max(1) as f64;
-    Ok(Evaluation { step, mean_return, normalised: env.spec().score.normalise(mean_return) })
+    Ok(Evaluation { step, mean_return, normalised: env.spec().score.map(|s| s.normalise(mean_return)) })
 }
 
 #[cfg(test)]

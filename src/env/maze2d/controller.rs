@@ -203,7 +203,7 @@ impl D4rlRun {
         }
         let act = act.map(|a| a.clamp(-1.0, 1.0));
         done |= self.since_switch >= self.cap;
-        let (q, v) = (self.env.physics().qpos(), self.env.physics().qvel());
+        let (q, v) = (self.env.qpos(), self.env.qvel());
         let row = GenRow { obs: s, action: act, goal, qpos: [q[0], q[1]], qvel: [v[0], v[1]], goal_switch: done };
         self.env.step(&act)?;
         self.since_switch += 1;

@@ -236,7 +236,7 @@ impl Maze2d {
             action: BoxSpace { low: vec![-1.0; 2], high: vec![1.0; 2] },
             dt: physics.timestep(),
             max_episode_steps: layout.max_episode_steps(),
-            score: layout.score(),
+            score: Some(layout.score()),
         };
         let target = maze.goal();
         let reset_cells = maze.reset_cells();
@@ -318,9 +318,7 @@ impl Env for Maze2d {
         Ok(())
     }
 
-    fn physics(&self) -> &Physics {
-        &self.physics
-    }
+    state_from_physics!();
 }
 
 #[cfg(test)]

@@ -1,0 +1,171 @@
+//! Cassie's expert kind for collect: a torch policy in the control loop of its family, over the
+//! recipe's command grid with its pushes, optionally writing hardware-style logs.
+use super::plan::{self, Timing};
+use super::recipe::Recipe;
+use super::{Ran, Source, Worker};
+use crate::assets;
+use crate::env::cassie::{Cassie, EpisodePlan, dataset_spec};
+use crate::error::{Error, Result};
+use crate::hwlog::{HardwareLogOptions, LogContext, Recorder};
+use crate::policy::control::ControlSpec;
+use crate::record::DatasetSpec;
+use crate::rollout::{EpisodeObserver, PolicyBehaviour, run_plan};
+use crate::sim::observe::Layout;
+use std::path::{Path, PathBuf};
+
+/// An expert: a policy and the control loop it was trained with.
+pub struct Expert {
+    pub policy: Box<dyn crate::policy::Policy>,
+    pub control: ControlSpec,
+    pub phase_add: f64,
+}
+
+impl Expert {
+    /// The expert in its own control loop, recording observations in `layout`: the environment
+    /// and the behaviour that drives it (run a plan with `run_plan(&mut env, &mut behaviour, &plan, None)`).
+    pub fn into_env(self, assets_dir: &Path, layout: Layout) -> Result<(Cassie, PolicyBehaviour)> {
+        let env = Cassie::load(assets_dir, self.control, self.phase_add, layout, vec![])?;
+        Ok((env, PolicyBehaviour::new(self.policy)))
+    }
+}
+
+/// Resolves the expert policy named by a recipe against the asset directory.
+pub fn policy_path(recipe: &Recipe, assets_dir: &Path) -> Result<PathBuf> {
+    let p = Path::new(&recipe.expert.policy);
+    if p.is_absolute() || p.exists() { Ok(p.to_path_buf()) } else { assets::require(assets_dir, &recipe.expert.policy) }
+}
+
+/// Loads the expert of a recipe: its policy and the control loop of its family.
+pub fn load_expert(recipe: &Recipe, assets_dir: &Path) -> Result<Expert> {
+    let path = policy_path(recipe, assets_dir)?;
+    let loaded = crate::policy::load(&path)?;
+    let control = ControlSpec::for_policy(&loaded.info)?;
+    let phase_add = recipe.expert.phase_add.unwrap_or(control.phase_add);
+    Ok(Expert { policy: loaded.policy, control, phase_add })
+}
+
+/// The episode plans of a recipe, for the loaded expert. An episode longer than
+/// `plan::MAX_EPISODE_STEPS` policy steps (a tiny `phase_add` makes gait cycles long) is refused
+/// before anything is allocated for it; `path` names the recipe.
+pub fn recipe_plans(recipe: &Recipe, control: &ControlSpec, phase_add: f64, sim_dt: f64, path: &Path) -> Result<Vec<EpisodePlan>> {
+    let timing = Timing { control_dt: sim_dt * control.sim_steps as f64, sim_dt, cycle_steps: control.cycle_steps(phase_add) };
+    let steps = plan::episode_steps(recipe, timing);
+    if steps > plan::MAX_EPISODE_STEPS {
+        let reason = format!(
+            "{} gait cycles of {} policy steps (phase_add {phase_add}) make {steps} steps per episode; at most {}",
+            recipe.episode.gait_cycles,
+            timing.cycle_steps,
+            plan::MAX_EPISODE_STEPS
+        );
+        return Err(Error::invalid(path, "episode.gait_cycles", reason));
+    }
+    Ok(plan::plans(recipe, timing))
+}
+
+/// A Cassie recipe resolved: its expert's loop, layout and plans.
+pub struct CassieSource {
+    recipe: Recipe,
+    recipe_path: PathBuf,
+    assets: PathBuf,
+    layout: Layout,
+    control: ControlSpec,
+    phase_add: f64,
+    sim_dt: f64,
+    plans: Vec<EpisodePlan>,
+    spec: DatasetSpec,
+}
+
+impl CassieSource {
+    pub fn new(recipe: &Recipe, recipe_path: &Path, assets_dir: &Path) -> Result<Self> {
+        let layout = Layout::parse(&recipe.observation.layout).map_err(|e| Error::invalid(recipe_path, "observation.layout", e.to_string()))?;
+        let sim_dt = Cassie::load(assets_dir, ControlSpec::apex(), 0.0, layout, vec![])?.sim().timestep();
+        let probe = load_expert(recipe, assets_dir)?;
+        let plans = recipe_plans(recipe, &probe.control, probe.phase_add, sim_dt, recipe_path)?;
+        Ok(CassieSource {
+            spec: dataset_spec(layout, &probe.control, sim_dt),
+            recipe: recipe.clone(),
+            recipe_path: recipe_path.to_path_buf(),
+            assets: assets_dir.to_path_buf(),
+            layout,
+            control: probe.control,
+            phase_add: probe.phase_add,
+            sim_dt,
+            plans,
+        })
+    }
+
+    fn log_context(&self, episode: u64) -> LogContext {
+        LogContext {
+            episode,
+            seed: self.recipe.seed,
+            recipe: self.recipe.name.clone(),
+            observation_layout: self.recipe.observation.layout.clone(),
+            control_hz: self.control.control_hz(self.sim_dt),
+            sim_hz: 1.0 / self.sim_dt,
+            phase_add: self.phase_add,
+            phase_period: self.control.phase_period,
+        }
+    }
+}
+
+impl Source for CassieSource {
+    fn dataset_spec(&self) -> &DatasetSpec {
+        &self.spec
+    }
+
+    fn episode_ids(&self) -> Vec<u64> {
+        self.plans.iter().map(|p| p.episode_id).collect()
+    }
+
+    fn worker(&self) -> Result<Box<dyn Worker + '_>> {
+        let expert = load_expert(&self.recipe, &self.assets)?;
+        let env = Cassie::load(&self.assets, self.control.clone(), self.phase_add, self.layout, self.plans.clone())?;
+        Ok(Box::new(CassieWorker { source: self, env, behaviour: PolicyBehaviour::new(expert.policy) }))
+    }
+
+    fn frames_per_step(&self) -> usize {
+        self.control.sim_steps
+    }
+
+    fn check_hardware_log(&self, h: &HardwareLogOptions) -> Result<()> {
+        h.noise.validate(&self.recipe_path)?;
+        h.noise.decimations(1.0 / self.sim_dt, &self.recipe_path).map(|_| ())
+    }
+
+    fn manifest_files(&self) -> Result<Vec<PathBuf>> {
+        let model_dir = self.assets.join(assets::MODEL_DIR);
+        Ok(vec![model_dir.join("scene.xml"), model_dir.join("cassie.xml"), policy_path(&self.recipe, &self.assets)?])
+    }
+
+    fn manifest_extra(&self) -> serde_json::Value {
+        let c = &self.control;
+        serde_json::json!({
+            "expert": { "family": c.family, "policy": self.recipe.expert.policy, "phase_add": self.phase_add,
+                        "kp": c.kp, "kd": c.kd, "sim_steps_per_action": c.sim_steps },
+        })
+    }
+}
+
+struct CassieWorker<'a> {
+    source: &'a CassieSource,
+    env: Cassie,
+    behaviour: PolicyBehaviour,
+}
+
+impl Worker for CassieWorker<'_> {
+    fn run(&mut self, episode_id: u64, log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran> {
+        let plan = &self.source.plans[episode_id as usize];
+        let mut recorder = match log {
+            Some((path, h)) => Some(Recorder::create(path, &h.noise, &self.source.log_context(episode_id), self.env.sim(), &self.source.recipe_path)?),
+            None => None,
+        };
+        let observer = recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver);
+        let outcome = run_plan(&mut self.env, &mut self.behaviour, plan, observer)?;
+        // A diverged episode drops its recorder, which deletes the unfinished log.
+        let log = match (&outcome, recorder) {
+            (crate::rollout::Outcome::Done(_), Some(r)) => Some(r.finish()?),
+            _ => None,
+        };
+        Ok(Ran { outcome, log })
+    }
+}
