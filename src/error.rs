@@ -88,6 +88,12 @@ pub enum Error {
     /// A vector of the wrong length given to an environment (an action, a state).
     #[error("{env}: {field} has {got} values, the environment takes {want}")]
     EnvDim { env: String, field: &'static str, got: usize, want: usize },
+
+    /// The physics blew up (NaN or MuJoCo instability) at this step of an episode: the episode
+    /// is dropped and counted, never written.
+    #[error("{env}: the physics diverged at step {step} of the episode")]
+    Diverged { env: String, step: usize },
+
 }
 
 impl Error {
@@ -122,6 +128,7 @@ impl Error {
             Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
             Error::Unsupported { .. } | Error::UnknownLayout { .. } | Error::UnknownEnv { .. } => "unsupported",
             Error::EnvDim { .. } => "invalid",
+            Error::Diverged { .. } => "diverged",
             Error::Hdf5 { .. } => "hdf5",
             Error::Json { .. } => "json",
             Error::SpecMismatch { .. } => "spec_mismatch",
@@ -154,6 +161,7 @@ impl Error {
             | Error::UnknownLayout { .. }
             | Error::UnknownEnv { .. }
             | Error::EnvDim { .. }
+            | Error::Diverged { .. }
             | Error::Download { .. }
             | Error::NothingToTrain { .. } => None,
         }
