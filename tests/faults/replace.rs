@@ -68,7 +68,9 @@ fn a_failed_force_replacement_keeps_the_old_output() {
         let mut again = args.clone();
         again.push("--force");
         let r = cassette_with(&again, Limit::FileSize(largest_file(target) / 2));
-        r.fails(1, &["File too large"]);
+        // HDF5 reports a failed chunk write without the errno; the message names the file.
+        let reason = if target.extension().is_some_and(|e| e == "hdf5") { "x.hdf5" } else { "File too large" };
+        r.fails(1, &[reason]);
         assert_eq!(snapshot(&[target]), old, "{args:?}: the failed --force run changed the old output");
         assert_eq!(names(dir.path()), before, "{args:?}: the failed --force run left files");
     }

@@ -37,6 +37,10 @@ pub fn cassette(args: &[&str]) -> Run {
 pub fn cassette_with(args: &[&str], limit: Limit) -> Run {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_cassette"));
     cmd.arg("--assets").arg(assets()).args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    // Tests run side by side: a child spawned while another test writes an HDF5 fixture inherits
+    // that file's descriptor (HDF5 does not open with O_CLOEXEC) and with it the file's lock, so a
+    // second child could not open the finished fixture. The fixtures are closed before use.
+    cmd.env("HDF5_USE_FILE_LOCKING", "FALSE");
     if let Limit::FileSize(bytes) = limit {
         use std::os::unix::process::CommandExt;
         // SAFETY: only async-signal-safe calls (setrlimit, signal) between fork and exec.
