@@ -1,9 +1,9 @@
 //! Value-by-value comparison of cassette's roadrunner control loop with an independent Python
 //! loop (tests/py/roadrunner_oracle.py: numpy LSTM + mujoco), for both roadrunner policies.
 use cassette::rollout::EpisodePlan;
-use cassette::rollout::{Expert, Outcome, run_episode};
+use cassette::collect::Expert;
+use cassette::rollout::{Outcome, run_plan};
 use cassette::policy::control::ControlSpec;
-use cassette::sim::CassieSim;
 use common::assets;
 
 mod common;
@@ -18,12 +18,12 @@ fn compare(file: &str, speed: f64, turn: f64) {
     let args = [assets().display().to_string(), policy.display().to_string(), steps.to_string(), speed.to_string(), turn.to_string(), clock.to_string()];
     let (obs, act, qpos) = common::run_oracle("roadrunner_oracle.py", &args);
 
-    let mut sim = CassieSim::load(&assets().join("agility_cassie")).unwrap();
     let phase_add = control.phase_add;
     let layout = control.layout;
-    let mut expert = Expert { policy: loaded.policy, control, phase_add };
+    let expert = Expert { policy: loaded.policy, control, phase_add };
+    let (mut env, mut behaviour) = expert.into_env(&assets(), layout).unwrap();
     let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: steps, push: None };
-    let Outcome::Done(ep) = run_episode(&mut sim, &mut expert, &plan, layout) else { panic!("diverged") };
+    let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &plan, None).unwrap() else { panic!("diverged") };
     assert_eq!(ep.len(), steps);
 
     let mut worst = (0.0f64, 0.0f64, 0.0f64);
