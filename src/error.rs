@@ -121,13 +121,12 @@ impl Error {
     pub fn kind(&self) -> &'static str {
         match self {
             Error::Io { .. } => "io",
-            Error::Invalid { .. } | Error::BadRow { .. } | Error::ColumnLength { .. } | Error::NonFinite { .. } => "invalid",
+            Error::Invalid { .. } | Error::BadRow { .. } | Error::ColumnLength { .. } | Error::NonFinite { .. } | Error::EnvDim { .. } => "invalid",
             Error::OutputExists { .. } => "exists",
             Error::MissingAsset { .. } | Error::AssetHash { .. } | Error::Download { .. } => "asset",
             Error::Parquet { .. } | Error::Arrow { .. } => "parquet",
             Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
             Error::Unsupported { .. } | Error::UnknownLayout { .. } | Error::UnknownEnv { .. } => "unsupported",
-            Error::EnvDim { .. } => "invalid",
             Error::Diverged { .. } => "diverged",
             Error::Hdf5 { .. } => "hdf5",
             Error::Json { .. } => "json",
