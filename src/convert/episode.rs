@@ -33,9 +33,10 @@ pub struct Segmenting {
     pub recover_margin: f64,
     /// The state topic's linear velocity is in the pelvis (body) frame, not the world frame.
     pub twist_body: bool,
-    /// `resample.max_gap_s` and the sensor topics (in `steps::STREAMS` order), for messages.
+    /// `resample.max_gap_s` and the sensor topics (in `steps::STREAMS` order), then the action
+    /// topic, for messages.
     pub max_gap_s: f64,
-    pub topics: [String; 4],
+    pub topics: [String; 5],
 }
 
 /// A finished episode and where it came from.
@@ -210,15 +211,14 @@ impl<'a> EpisodeBuilder<'a> {
         let topic = &self.seg.topics[stream];
         if self.seg.on_stale == OnStale::Error {
             let since = s.non_finite_since.map_or("the start of the log".to_string(), |t| format!("{:.4} s", t - t0));
-            return Err(Error::invalid(
-                &self.path,
-                format!("topic {topic}"),
-                format!(
-                    "sends NaN or infinite values after {since}, through the control step at {:.4} s: a gap longer than resample.max_gap_s = {} s (resample.on_stale = \"error\"; \"hold\" or \"drop-episode\" split the episode there)",
-                    s.time - t0,
-                    self.seg.max_gap_s
-                ),
-            ));
+            let at = s.time - t0;
+            let why = if stream == super::steps::ACTION {
+                format!("holds NaN or infinite values at the control step at {at:.4} s (the last finite action was at {since})")
+            } else {
+                format!("sends NaN or infinite values after {since}, through the control step at {at:.4} s: a gap longer than resample.max_gap_s = {} s", self.seg.max_gap_s)
+            };
+            let how = "resample.on_stale = \"error\"; \"hold\" or \"drop-episode\" split the episode there";
+            return Err(Error::invalid(&self.path, format!("topic {topic}"), format!("{why} ({how})")));
         }
         self.counts.steps_non_finite += 1;
         match self.in_gap {

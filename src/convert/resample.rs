@@ -13,7 +13,9 @@
 //!
 //! A sample holding NaN or an infinity is never interpolated: it is counted and its stamp kept as
 //! part of a *non-finite run*. A control time whose stale gap holds such a run is reported as
-//! [`Lookup::NonFinite`]: the sensor said it had no value there, so nothing may be held across.
+//! [`Lookup::NonFinite`]: the sensor said it had no value there, so nothing may be held across,
+//! except within the gap limit of a finite sample. Such a run answers as soon as it reaches past
+//! the control time, without waiting for the next finite sample.
 use std::collections::VecDeque;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -114,9 +116,22 @@ impl Stream {
     pub fn at(&self, t: f64, closing: bool) -> Lookup {
         let Some((last_t, last)) = self.samples.back() else {
             let bad = self.bad_runs.front().is_some_and(|&(s, _)| s <= t);
-            return if bad && closing { Lookup::NonFinite { since: None } } else { Lookup::Missing };
+            let long_bad_start = self.bad_runs.back().is_some_and(|&(s, e)| s <= t && t <= e && e - s > self.max_gap);
+            return if (bad && closing) || long_bad_start { Lookup::NonFinite { since: None } } else { Lookup::Missing };
         };
         if t > *last_t {
+            // Non-finite samples already past t answer now: waiting for a finite one would only
+            // let the other streams' windows run past t.
+            if let Some(end) = self.bad_runs.back().filter(|&&(s, _)| s > *last_t).map(|&(_, e)| e) {
+                if end - last_t > self.max_gap {
+                    if t - last_t <= self.max_gap {
+                        return Lookup::Value { values: last.clone(), stale: false };
+                    }
+                    if t <= end {
+                        return Lookup::NonFinite { since: Some(*last_t) };
+                    }
+                }
+            }
             if !closing {
                 return Lookup::Pending;
             }
@@ -144,6 +159,13 @@ impl Stream {
         }
         let (ta, a) = &self.samples[i - 1];
         if tb - ta > self.max_gap && self.bad_between(*ta, *tb) {
+            // Within the gap limit of a finite sample its value still holds, as for a dropout.
+            if t - ta <= self.max_gap {
+                return Lookup::Value { values: a.clone(), stale: false };
+            }
+            if tb - t <= self.max_gap {
+                return Lookup::Value { values: b.clone(), stale: false };
+            }
             return Lookup::NonFinite { since: Some(*ta) };
         }
         let stale = self.interp != Interp::Hold && tb - ta > self.max_gap;
@@ -215,7 +237,12 @@ mod tests {
             s.push_non_finite(0.004 + 0.002 * k as f64);
         }
         assert_eq!(s.at(0.05, true), Lookup::NonFinite { since: Some(0.004) });
+        // Answered before any finite sample follows: within the gap limit the last value holds.
+        assert_eq!(s.at(0.05, false), Lookup::NonFinite { since: Some(0.004) });
+        assert_eq!(s.at(0.01, false), Lookup::Value { values: vec![4.0], stale: false });
+        assert_eq!(s.at(0.2, false), Lookup::Pending);
         s.push(0.2, vec![1.0]);
+        assert_eq!(s.at(0.195, false), Lookup::Value { values: vec![1.0], stale: false });
         assert_eq!(s.at(0.05, false), Lookup::NonFinite { since: Some(0.004) });
         assert_eq!(s.non_finite, 51);
         // A plain dropout (no non-finite samples) stays a stale value.

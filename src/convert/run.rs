@@ -217,7 +217,7 @@ fn segmenting(opts: &ConvertOptions) -> Result<Segmenting> {
         recover_margin: 0.1,
         twist_body: t.state.as_ref().is_none_or(|s| s.twist_frame == "body"),
         max_gap_s: r.resample.max_gap_s,
-        topics: [t.imu.topic.clone(), t.joints.topic.clone(), state_topic, t.command.topic.clone()],
+        topics: [t.imu.topic.clone(), t.joints.topic.clone(), state_topic, t.command.topic.clone(), t.action.topic.clone()],
     })
 }
 

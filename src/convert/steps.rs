@@ -24,6 +24,8 @@ const IMU: usize = 0;
 const JOINTS: usize = 1;
 const STATE: usize = 2;
 const COMMAND: usize = 3;
+/// Index of the action in [`Step::non_finite`], after the sensor streams.
+pub const ACTION: usize = 4;
 
 /// One control step's resampled measurements.
 #[derive(Debug, Clone, PartialEq)]
@@ -43,10 +45,11 @@ pub struct Step {
     pub state: Option<[f64; 10]>,
     /// Per stream in [`STREAMS`] order: the value was stale or missing here.
     pub stale: [bool; 4],
-    /// Per stream: the step lies in a gap longer than `max_gap_s` filled by non-finite samples
-    /// (its value is unknown, not stale).
-    pub non_finite: [bool; 4],
-    /// The stamp of the last finite sample before that gap, when there is one.
+    /// Per stream, then the action ([`ACTION`]): the step lies in a gap longer than `max_gap_s`
+    /// filled by non-finite samples (its value is unknown, not stale), or its action holds NaN or
+    /// an infinity (never interpolated: any such action).
+    pub non_finite: [bool; 5],
+    /// The stamp of the last finite sample (or action) before that gap, when there is one.
     pub non_finite_since: Option<f64>,
 }
 
@@ -113,6 +116,9 @@ pub struct FileSteps {
     /// Seconds subtracted from state-estimate stamps (the estimator's lag).
     state_lag: f64,
     last_action: Option<f64>,
+    /// Stamp of the last action with finite values, and how many were not finite.
+    last_finite_action: Option<f64>,
+    non_finite_actions: u64,
     counts: FileCounts,
     skip_bad: bool,
     ended: bool,
@@ -153,6 +159,8 @@ impl FileSteps {
             control_dt,
             state_lag,
             last_action: None,
+            last_finite_action: None,
+            non_finite_actions: 0,
             counts: FileCounts::default(),
             skip_bad,
             ended: false,
@@ -178,6 +186,9 @@ impl FileSteps {
         c.too_late = self.streams.iter().map(|s| s.too_late).sum();
         for (name, s) in STREAMS.iter().zip(&self.streams).filter(|(_, s)| s.non_finite > 0) {
             c.non_finite_samples.insert(name.to_string(), s.non_finite);
+        }
+        if self.non_finite_actions > 0 {
+            c.non_finite_samples.insert("action".to_string(), self.non_finite_actions);
         }
         c
     }
@@ -334,6 +345,9 @@ impl FileSteps {
                     return Err(self.reader.bad_message(m, format!("action stamp {t} does not advance past the previous one")));
                 }
                 self.last_action = Some(t);
+                if !action.iter().all(|x| x.is_finite()) {
+                    self.non_finite_actions += 1;
+                }
                 self.pending.push_back((t, action));
             }
             Kind::Imu => {
@@ -440,7 +454,18 @@ impl FileSteps {
     }
 
     fn emit(&mut self, t: f64, action: Option<Vec<f64>>, found: Found) {
-        let Found { values, stale, non_finite, since } = found;
+        let Found { values, stale, non_finite: sensors, mut since } = found;
+        let mut non_finite = [sensors[0], sensors[1], sensors[2], sensors[3], false];
+        match &action {
+            Some(a) if !a.iter().all(|x| x.is_finite()) => {
+                non_finite[ACTION] = true;
+                if !sensors.iter().any(|&x| x) {
+                    since = self.last_finite_action;
+                }
+            }
+            Some(_) => self.last_finite_action = Some(t),
+            None => {}
+        }
         let unknown = non_finite.iter().any(|&x| x);
         for (i, s) in stale.iter().enumerate() {
             if *s && !unknown {

@@ -2,6 +2,7 @@
 //! types, rates and joint order of schemas/hardware-log.md, with smooth made-up motion around the
 //! standing pose (no physics). No `cassette` metadata record: give the recipe
 //! `observation_layout = "apex49"` and `control_hz = 33.333333333333336`.
+use std::ops::Range;
 use std::path::Path;
 
 use crate::error::Result;
@@ -22,12 +23,13 @@ pub const JOINT_NAMES: [&str; 14] = [
 /// Writes `seconds` of a 2 kHz log (IMU, joint states, state estimate; command and action at
 /// 2000/60 Hz) to `path`.
 pub fn write_log(path: &Path, seconds: f64, compression: Compression) -> Result<WriteSummary> {
-    write_log_imu_nan(path, seconds, compression, 0.0..0.0)
+    write_log_nan(path, seconds, compression, 0.0..0.0, 0.0..0.0)
 }
 
-/// As [`write_log`], with every IMU value NaN for stamps in `nan_imu` (seconds from the start):
-/// a sensor that reports it has no reading.
-pub fn write_log_imu_nan(path: &Path, seconds: f64, compression: Compression, nan_imu: std::ops::Range<f64>) -> Result<WriteSummary> {
+/// As [`write_log`], with every IMU value NaN for stamps in `nan_imu` (seconds from the start),
+/// a sensor that reports it has no reading, and every action value NaN in `nan_action`, a
+/// controller fault.
+pub fn write_log_nan(path: &Path, seconds: f64, compression: Compression, nan_imu: Range<f64>, nan_action: Range<f64>) -> Result<WriteSummary> {
     let mut w = LogWriterOptions::new().compression(compression).create(path)?;
     let names: Vec<String> = JOINT_NAMES.iter().map(|s| s.to_string()).collect();
     let steps = (seconds * 2000.0) as u64;
@@ -67,7 +69,8 @@ pub fn write_log_imu_nan(path: &Path, seconds: f64, compression: Compression, na
         w.write_msg("/state_estimate", ns, &odom)?;
         if k % 60 == 0 && k < steps {
             w.write_msg("/command", ns, &Command { header: Header::new(ns, ""), speed: 1.0, turn_rate: 0.0 })?;
-            let a = Action { header: Header::new(ns, ""), pd_targets: (0..10).map(|i| 0.1 * s * (i as f64 + 1.0) / 10.0).collect() };
+            let target = |i: usize| if nan_action.contains(&t) { f64::NAN } else { 0.1 * s * (i as f64 + 1.0) / 10.0 };
+            let a = Action { header: Header::new(ns, ""), pd_targets: (0..10).map(target).collect() };
             w.write_msg("/action", ns, &a)?;
         }
     }

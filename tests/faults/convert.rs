@@ -3,7 +3,7 @@
 //! step every 30 ms, no `cassette` metadata).
 use std::path::{Path, PathBuf};
 
-use cassette::convert::synthetic::{write_log, write_log_imu_nan};
+use cassette::convert::synthetic::{write_log, write_log_nan};
 use cassette::dataset::Dataset;
 use cassette::mcap::Compression;
 
@@ -39,7 +39,7 @@ fn episode_times(ds: &Path) -> Vec<Vec<f64>> {
 fn a_long_nan_gap_splits_the_episode_or_fails_never_joins() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("gap.mcap");
-    write_log_imu_nan(&log, 4.0, Compression::Zstd, 1.5..2.3).unwrap();
+    write_log_nan(&log, 4.0, Compression::Zstd, 1.5..2.3, 0.0..0.0).unwrap();
     let hold = recipe(dir.path(), "hold.toml", &[]);
     let out = dir.path().join("ds");
     let r = cassette(&["convert", s(&log), "--recipe", s(&hold), "--out", s(&out)]);
@@ -60,9 +60,32 @@ fn a_long_nan_gap_splits_the_episode_or_fails_never_joins() {
     let out2 = dir.path().join("ds2");
     let before = names(dir.path());
     let r = cassette(&["convert", s(&log), "--recipe", s(&error), "--out", s(&out2)]);
-    // On this synthetic log the first step refused is 1.5000 s, reported as stale streams before
-    // the NaN check names /imu (the message should name the IMU; see issue 14's note).
-    r.fails(1, &["gap.mcap", "1.5000 s", "resample.on_stale = \"error\""]);
+    // The step at 1.500 s still holds the last finite sample (0.5 ms old); the next one fails.
+    r.fails(1, &["gap.mcap", "topic /imu", "after 1.4995 s", "control step at 1.5300 s", "resample.max_gap_s", "resample.on_stale = \"error\""]);
+    assert_eq!(names(dir.path()), before, "a failed convert left files");
+}
+
+/// The controller logs NaN actions at 1.50 s and 1.53 s: those two control steps are dropped and
+/// the episode is cut there (exit 3), or the run fails naming /action with `on_stale = "error"`.
+#[test]
+fn non_finite_actions_cut_the_episode_or_fail() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("act.mcap");
+    write_log_nan(&log, 3.0, Compression::Zstd, 0.0..0.0, 1.5..1.56).unwrap();
+    let out = dir.path().join("ds");
+    let r = cassette(&["convert", s(&log), "--recipe", s(&recipe(dir.path(), "hold.toml", &[])), "--out", s(&out)]);
+    r.fails(3, &["act.mcap", "topic /action", "NaN or infinite from 1.500 s to 1.530 s", "2 control steps dropped", "2 action samples held NaN or infinities"]);
+    let eps = episode_times(&out);
+    assert_eq!(eps.len(), 2, "{eps:?}");
+    for times in &eps {
+        assert!(times.windows(2).all(|w| (w[1] - w[0] - CONTROL_DT).abs() < 1e-4), "an episode spans a jump: {times:?}");
+        assert!(times.iter().all(|&t| !(1.5 - 1e-6..1.53 + 1e-6).contains(&t)), "a NaN action was kept: {times:?}");
+    }
+
+    let error = recipe(dir.path(), "error.toml", &[("on_stale = \"hold\"", "on_stale = \"error\"")]);
+    let before = names(dir.path());
+    let r = cassette(&["convert", s(&log), "--recipe", s(&error), "--out", s(&dir.path().join("ds2"))]);
+    r.fails(1, &["act.mcap", "topic /action", "control step at 1.5000 s", "last finite action was at 1.4700 s"]);
     assert_eq!(names(dir.path()), before, "a failed convert left files");
 }
 
@@ -72,7 +95,7 @@ fn a_long_nan_gap_splits_the_episode_or_fails_never_joins() {
 fn a_short_nan_run_is_counted_and_interpolated_over() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("blip.mcap");
-    write_log_imu_nan(&log, 2.0, Compression::Zstd, 1.0..1.002).unwrap();
+    write_log_nan(&log, 2.0, Compression::Zstd, 1.0..1.002, 0.0..0.0).unwrap();
     let out = dir.path().join("ds");
     let r = cassette(&["convert", s(&log), "--recipe", s(&recipe(dir.path(), "r.toml", &[])), "--out", s(&out)]);
     r.fails(0, &["4 imu samples held NaN or infinities"]);
