@@ -246,3 +246,50 @@ fn a_killed_run_leaves_only_valid_logs_and_resumes_to_the_same_bytes() {
     assert!(logs(&killed_logs) == full, "the resumed logs equal the uninterrupted ones");
     assert_eq!(parts(&d("killed")), parts(&d("full")));
 }
+
+/// `--force` with `--hardware-log` writes the new logs in a hidden folder beside the old ones and
+/// swaps it in only when the run has finished: a killed run leaves the old logs byte for byte. A
+/// folder holding anything besides logs is never replaced.
+#[test]
+fn a_killed_force_run_keeps_the_old_logs_and_foreign_folders_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = |n: &str| tmp.path().join(n);
+    let r = recipe(tmp.path(), 4, "");
+    let logdir = d("logs");
+    let flag = ["--max-episodes", "3", "--workers", "1", "--hardware-log", logdir.to_str().unwrap()];
+    collect(&r, &d("ds"), &flag);
+    let old = logs(&logdir);
+    assert_eq!(old.len(), 3);
+
+    let staged = d(".logs.tmp");
+    let staged_logs = || std::fs::read_dir(&staged).map(|d| d.flatten().filter(|e| e.file_name().to_string_lossy().ends_with(".mcap")).count()).unwrap_or(0);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cassette"))
+        .args(["--assets", assets().to_str().unwrap(), "collect", r.to_str().unwrap(), "--out", d("ds").to_str().unwrap(), "-q", "--force", "--seed", "5"])
+        .args(flag)
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while staged_logs() == 0 && start.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(staged_logs() > 0, "the --force run staged no log within 60 s");
+    assert!(logs(&logdir) == old, "a killed --force run changed the old logs");
+
+    let mut args = flag.to_vec();
+    args.extend(["--force", "--seed", "5"]);
+    collect(&r, &d("ds"), &args);
+    let new = logs(&logdir);
+    assert_eq!(new.len(), 3);
+    assert!(new != old, "another seed, other noise");
+    assert!(!staged.exists(), "no stage left behind");
+
+    std::fs::write(logdir.join("notes.txt"), "mine").unwrap();
+    let ds = d("ds");
+    let mut refused = vec!["collect", r.to_str().unwrap(), "--out", ds.to_str().unwrap(), "-q"];
+    refused.extend(args);
+    let o = cassette(&refused);
+    assert!(!o.status.success() && stderr(&o).contains("--force") && stderr(&o).contains("logs"), "{}", stderr(&o));
+    assert!(logdir.join("notes.txt").exists() && logs(&logdir) == new, "a refused --force touched the folder");
+}

@@ -123,6 +123,10 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     if complete {
         run.writer.finish(manifest_meta(opts, source.as_ref(), all.len(), &tally.diverged)?)?;
     }
+    // Logs first: the dataset's manifest names them, so it is the last thing to land.
+    if let Some(stage) = run.log_stage {
+        stage.commit()?;
+    }
     if let Some(stage) = run.stage {
         stage.commit()?;
     }
@@ -149,8 +153,10 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
 /// what is already there (episodes, logs, damaged parts).
 struct Prepared {
     writer: DatasetWriter,
-    /// With `--force`, the hidden folder the new dataset is written in until it is complete.
+    /// With `--force`, the hidden folders the new dataset and logs are written in until the run
+    /// has finished.
     stage: Option<Staged>,
+    log_stage: Option<Staged>,
     done: BTreeSet<u64>,
     logged: BTreeSet<u64>,
     damaged_parts: Vec<String>,
@@ -180,11 +186,25 @@ impl Prepared {
         state.write(dir)?;
         let done = writer.finished_episodes();
         let damaged_parts = writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
-        let logged = match &opts.hardware_log {
-            Some(h) => hwlog::prepare_dir(h, mode, &state.recipe_sha256, opts.recipe.seed)?,
+        let log_stage = match (&opts.hardware_log, mode) {
+            (Some(h), WriteMode::Force) => Some(Staged::begin(&h.dir, true, hwlog::is_log_dir)?),
+            _ => None,
+        };
+        let mut hardware_log = opts.hardware_log.clone();
+        let logged = match hardware_log.as_mut() {
+            Some(h) => {
+                let log_mode = match &log_stage {
+                    Some(s) => {
+                        h.dir = s.tmp().to_path_buf();
+                        WriteMode::New
+                    }
+                    None => mode,
+                };
+                hwlog::prepare_dir(h, log_mode, &state.recipe_sha256, opts.recipe.seed)?
+            }
             None => Default::default(),
         };
-        Ok(Prepared { writer, stage, done: done.into_iter().collect(), logged, damaged_parts, hardware_log: opts.hardware_log.clone() })
+        Ok(Prepared { writer, stage, log_stage, done: done.into_iter().collect(), logged, damaged_parts, hardware_log })
     }
 
     fn logging(&self) -> bool {

@@ -58,9 +58,19 @@ struct LogState {
     noise: NoiseModel,
 }
 
+/// Whether `dir` holds only what `collect --hardware-log` writes (so `--force` may replace it).
+pub fn is_log_dir(dir: &Path) -> bool {
+    let Ok(entries) = std::fs::read_dir(dir) else { return false };
+    entries.flatten().all(|e| {
+        let name = e.file_name().to_string_lossy().into_owned();
+        name == STATE_FILE || episode_of(&name).is_some() || (name.starts_with(".episode-") && name.ends_with(".partial"))
+    })
+}
+
 /// Prepares the log folder for a run and returns the episodes whose logs are already there.
-/// New: the folder must hold no logs. Force: old logs (and leftovers) are removed. Resume: logs of
-/// the same recipe, seed and noise model are kept; unfinished temporaries are removed.
+/// New: the folder must hold no logs. Force: old logs (and leftovers) are removed (`collect`
+/// instead stages a new folder and swaps it in at the end). Resume: logs of the same recipe,
+/// seed and noise model are kept; unfinished temporaries are removed.
 pub fn prepare_dir(opts: &HardwareLogOptions, mode: WriteMode, recipe_sha256: &str, seed: u64) -> Result<BTreeSet<u64>> {
     let dir = &opts.dir;
     std::fs::create_dir_all(dir).at(dir)?;
