@@ -25,7 +25,7 @@ pub enum Error {
     Parquet { path: PathBuf, source: parquet::errors::ParquetError },
 
     #[error("{path}: arrow: {source}")]
-    Arrow { path: PathBuf, source: arrow::error::ArrowError },
+    Arrow { path: PathBuf, source: arrow_schema::ArrowError },
 
     /// An MCAP file that cannot be read further (truncated, bad CRC, not MCAP).
     #[error("{path}: {reason}")]

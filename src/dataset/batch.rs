@@ -3,12 +3,12 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow::array::{
+use arrow_array::{
     Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, GenericListArray, LargeListArray,
     ListArray, RecordBatch, StringArray, StructArray, UInt32Array, UInt64Array,
 };
-use arrow::buffer::BooleanBuffer;
-use arrow::datatypes::{DataType, Field, Fields, Schema, SchemaRef};
+use arrow_buffer::BooleanBuffer;
+use arrow_schema::{DataType, Field, Fields, Schema, SchemaRef};
 
 use crate::record::{DatasetSpec, Episode, Source};
 use super::schema::{LIST_ITEM, col};
@@ -140,7 +140,7 @@ fn conform_array(a: &ArrayRef, want: &DataType, name: &str, path: &Path) -> Resu
             Ok(Arc::new(s))
         }
         _ if a.data_type() == want => Ok(a.clone()),
-        _ => arrow::compute::cast(a, want).map_err(|source| Error::Arrow { path: path.to_path_buf(), source }),
+        _ => arrow_cast::cast::cast(a, want).map_err(|source| Error::Arrow { path: path.to_path_buf(), source }),
     }
 }
 
@@ -152,7 +152,7 @@ fn list_values(a: &ArrayRef, n: usize, name: &str, path: &Path) -> Result<ArrayR
         let w = l.value_length() as usize;
         return if w == n { Ok(l.values().slice(0, rows * n)) } else { Err(wrong(0, w)) };
     }
-    fn check<O: arrow::array::OffsetSizeTrait>(l: &GenericListArray<O>, n: usize, wrong: impl Fn(usize, usize) -> Error) -> Result<ArrayRef> {
+    fn check<O: arrow_array::OffsetSizeTrait>(l: &GenericListArray<O>, n: usize, wrong: impl Fn(usize, usize) -> Error) -> Result<ArrayRef> {
         let offsets = l.value_offsets();
         if let Some((row, w)) = offsets.windows(2).enumerate().find(|(_, w)| (w[1] - w[0]).as_usize() != n) {
             return Err(wrong(row, (w[1] - w[0]).as_usize()));

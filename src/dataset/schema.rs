@@ -2,7 +2,7 @@
 //! names, types and order are defined; `schemas/transition.json` mirrors it (a test keeps them equal).
 use std::sync::Arc;
 
-use arrow::datatypes::{DataType, Field, Fields, Schema, SchemaRef};
+use arrow_schema::{DataType, Field, Fields, Schema, SchemaRef};
 
 use crate::record::DatasetSpec;
 

@@ -7,8 +7,8 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use arrow::array::{Array, UInt64Array};
-use arrow::datatypes::{DataType, Schema, SchemaRef};
+use arrow_array::{Array, UInt64Array};
+use arrow_schema::{DataType, Schema, SchemaRef};
 use parquet::arrow::{ArrowWriter, ProjectionMask};
 use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::metadata::KeyValue;

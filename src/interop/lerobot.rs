@@ -8,8 +8,8 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow::array::{ArrayRef, BooleanArray, Float32Array, Int64Array, ListArray, RecordBatch, StringArray};
-use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
+use arrow_array::{ArrayRef, BooleanArray, Float32Array, Int64Array, ListArray, RecordBatch, StringArray};
+use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use serde_json::{Value, json};
 
 use super::parquet_files::{RotatingWriter, fixed_list, write_table};
@@ -180,7 +180,7 @@ fn write_episodes_table(root: &Path, rows: &[EpisodeRow], task: &str) -> Result<
     let col = |f: fn(&EpisodeRow) -> i64| Arc::new(Int64Array::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef;
     let tasks = {
         let values = StringArray::from(vec![task; rows.len()]);
-        let offsets = arrow::buffer::OffsetBuffer::from_lengths(vec![1; rows.len()]);
+        let offsets = arrow_buffer::OffsetBuffer::from_lengths(vec![1; rows.len()]);
         Arc::new(ListArray::new(Arc::new(Field::new(LIST_ITEM, DataType::Utf8, true)), offsets, Arc::new(values), None)) as ArrayRef
     };
     let batch = RecordBatch::try_from_iter([

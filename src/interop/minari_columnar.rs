@@ -5,8 +5,8 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use arrow::array::{Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, RecordBatch};
-use arrow::datatypes::DataType;
+use arrow_array::{Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, RecordBatch};
+use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use super::infos;
@@ -108,12 +108,12 @@ fn read_file(path: &Path, parquet: bool) -> Result<RecordBatch> {
         let batches: Vec<RecordBatch> = b.build().map_err(|e| bad(e.to_string()))?.collect::<std::result::Result<_, _>>().map_err(|e| bad(e.to_string()))?;
         (schema, batches)
     } else {
-        let r = arrow::ipc::reader::FileReader::try_new(file, None).map_err(|e| bad(format!("not an Arrow IPC file: {e}")))?;
+        let r = arrow_ipc::reader::FileReader::try_new(file, None).map_err(|e| bad(format!("not an Arrow IPC file: {e}")))?;
         let schema = r.schema();
         let batches: Vec<RecordBatch> = r.collect::<std::result::Result<_, _>>().map_err(|e| bad(e.to_string()))?;
         (schema, batches)
     };
-    arrow::compute::concat_batches(&schema, &batches).map_err(|e| bad(e.to_string()))
+    arrow_select::concat::concat_batches(&schema, &batches).map_err(|e| bad(e.to_string()))
 }
 
 fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {

@@ -3,7 +3,7 @@
 //! the part files read on parallel threads and appended in episode order.
 use std::path::{Path, PathBuf};
 
-use arrow::array::{Array, BooleanArray, FixedSizeListArray, Float32Array, RecordBatch, UInt64Array};
+use arrow_array::{Array, BooleanArray, FixedSizeListArray, Float32Array, RecordBatch, UInt64Array};
 use parquet::arrow::ProjectionMask;
 
 use crate::dataset::batch::conform;
