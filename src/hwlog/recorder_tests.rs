@@ -4,7 +4,6 @@
 use super::*;
 use super::noise::encoder_step;
 use crate::rollout::EpisodePlan;
-use crate::collect::Expert;
 use crate::env::cassie::Cassie;
 use crate::rollout::{EpisodeObserver, Outcome, PolicyBehaviour, run_plan};
 use crate::mcap::LogReader;
@@ -15,16 +14,15 @@ use crate::sim::observe::Layout;
 use crate::sim::test_sim;
 use std::collections::BTreeMap;
 
-fn expert() -> Expert {
+/// The apex expert in its control loop on the test model (loaded here, not through `collect`,
+/// which sits above this module).
+fn apex() -> (Cassie, PolicyBehaviour) {
     let dir = std::env::var_os("CASSETTE_ASSETS")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into());
     let loaded = crate::policy::load(dir.join("policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt")).unwrap();
-    Expert { control: ControlSpec::for_policy(&loaded.info).unwrap(), policy: loaded.policy, phase_add: 2.0 }
-}
-
-fn cassie(e: Expert) -> (Cassie, PolicyBehaviour) {
-    (Cassie::new(test_sim(), e.control, e.phase_add, Layout::Apex49, vec![]), PolicyBehaviour::new(e.policy))
+    let control = ControlSpec::for_policy(&loaded.info).unwrap();
+    (Cassie::new(test_sim(), control, 2.0, Layout::Apex49, vec![]), PolicyBehaviour::new(loaded.policy))
 }
 
 fn ctx() -> LogContext {
@@ -47,7 +45,7 @@ type ByTopic = BTreeMap<String, Vec<(u64, crate::mcap::Value)>>;
 
 /// Runs PLAN with a recorder of `noise`; returns the episode, the log summary and the messages.
 fn record(noise: &NoiseModel, path: &Path) -> (crate::record::Episode, crate::mcap::WriteSummary, ByTopic) {
-    let (mut env, mut behaviour) = cassie(expert());
+    let (mut env, mut behaviour) = apex();
     let mut rec = Recorder::create(path, noise, &ctx(), env.sim(), Path::new("t.toml")).unwrap();
     let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &PLAN, Some(&mut rec as &mut dyn EpisodeObserver)).unwrap() else {
         panic!("diverged")
@@ -77,7 +75,7 @@ fn noiseless_log_is_the_truth_and_the_lag_is_one_control_step() {
     let tmp = tempfile::tempdir().unwrap();
     let noise = NoiseModel { estimator_lag_ms: 30.0, ..NoiseModel::noiseless() };
     let (ep, summary, msgs) = record(&noise, &tmp.path().join("e.mcap"));
-    let (mut env, mut behaviour) = cassie(expert());
+    let (mut env, mut behaviour) = apex();
     let plain = match run_plan(&mut env, &mut behaviour, &PLAN, None).unwrap() {
         Outcome::Done(e) => e,
         Outcome::Diverged { .. } => panic!(),
