@@ -345,9 +345,6 @@ impl FileSteps {
                     return Err(self.reader.bad_message(m, format!("action stamp {t} does not advance past the previous one")));
                 }
                 self.last_action = Some(t);
-                if !action.iter().all(|x| x.is_finite()) {
-                    self.non_finite_actions += 1;
-                }
                 self.pending.push_back((t, action));
             }
             Kind::Imu => {
@@ -459,6 +456,7 @@ impl FileSteps {
         match &action {
             Some(a) if !a.iter().all(|x| x.is_finite()) => {
                 non_finite[ACTION] = true;
+                self.non_finite_actions += 1;
                 if !sensors.iter().any(|&x| x) {
                     since = self.last_finite_action;
                 }
