@@ -5,7 +5,8 @@ use std::sync::Arc;
 
 use arrow_array::{
     Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, GenericListArray, LargeListArray,
-    ListArray, RecordBatch, StringArray, StructArray, UInt32Array, UInt64Array,
+    LargeStringArray, ListArray, RecordBatch, StringArray, StringViewArray, StructArray, UInt32Array, UInt64Array,
+    cast::AsArray,
 };
 use arrow_buffer::BooleanBuffer;
 use arrow_schema::{DataType, Field, Fields, Schema, SchemaRef};
@@ -140,8 +141,35 @@ fn conform_array(a: &ArrayRef, want: &DataType, name: &str, path: &Path) -> Resu
             Ok(Arc::new(s))
         }
         _ if a.data_type() == want => Ok(a.clone()),
-        _ => arrow_cast::cast::cast(a, want).map_err(|source| Error::Arrow { path: path.to_path_buf(), source }),
+        DataType::Utf8 => Ok(Arc::new(utf8(a, name, path)?)),
+        _ => Err(Error::invalid(path, name, format!("has type {}, expected {want}", a.data_type()))),
     }
+}
+
+/// A string column in any of the encodings other writers use (large, view, dictionary of
+/// those) as plain Utf8: the only conversion `schema::compatible` admits besides list shapes.
+fn utf8(a: &ArrayRef, name: &str, path: &Path) -> Result<StringArray> {
+    if let Some(s) = a.as_any().downcast_ref::<StringArray>() {
+        return Ok(s.clone());
+    }
+    if let Some(s) = a.as_any().downcast_ref::<LargeStringArray>() {
+        return Ok(s.iter().collect());
+    }
+    if let Some(s) = a.as_any().downcast_ref::<StringViewArray>() {
+        return Ok(s.iter().collect());
+    }
+    if let Some(d) = a.as_any_dictionary_opt() {
+        let values = utf8(d.values(), name, path)?;
+        return d
+            .normalized_keys()
+            .into_iter()
+            .map(|k| match values.is_valid(k) {
+                true => Ok(Some(values.value(k))),
+                false => Err(Error::invalid(path, name, "a dictionary key points at a null string; cassette's columns have none")),
+            })
+            .collect();
+    }
+    Err(Error::invalid(path, name, format!("has type {}, expected a string column", a.data_type())))
 }
 
 /// The values of a list column whose every row must hold `n` of them, flat.
@@ -352,4 +380,30 @@ fn parse_source(col: &StringArray, a: usize, b: usize, id: u64, base: usize, pat
         return Err(bad_row(path, id, (base + i - a) as u64, "source changes inside the episode"));
     }
     Ok(src)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use arrow_array::{DictionaryArray, types::{Int8Type, UInt32Type}};
+
+    #[test]
+    fn every_string_encoding_reads_as_utf8() {
+        let path = Path::new("part.parquet");
+        let want = ["walk", "turn", "walk"];
+        let encodings: Vec<ArrayRef> = vec![
+            Arc::new(LargeStringArray::from(want.to_vec())),
+            Arc::new(StringViewArray::from(want.to_vec())),
+            Arc::new(want.into_iter().collect::<DictionaryArray<Int8Type>>()),
+            Arc::new(want.into_iter().collect::<DictionaryArray<UInt32Type>>()),
+        ];
+        for a in encodings {
+            let got = conform_array(&a, &DataType::Utf8, "source.recipe", path).unwrap();
+            let got = got.as_any().downcast_ref::<StringArray>().unwrap_or_else(|| panic!("{} not read as Utf8", a.data_type()));
+            assert_eq!(got.iter().flatten().collect::<Vec<_>>(), want, "{}", a.data_type());
+        }
+        let numbers: ArrayRef = Arc::new(Float64Array::from(vec![1.0]));
+        let e = conform_array(&numbers, &DataType::Utf8, "source.recipe", path).unwrap_err().to_string();
+        assert!(e.contains("part.parquet") && e.contains("source.recipe") && e.contains("Float64"), "{e}");
+    }
 }
