@@ -32,7 +32,7 @@ fn collect_steps_per_second(recipe: &Path, workers: usize) -> (f64, usize) {
     let (recipe_parsed, text) = Recipe::load(recipe).unwrap();
     let out = tempfile::tempdir().unwrap();
     let opts = CollectOptions {
-        recipe: recipe_parsed,
+        recipe: cassette::collect::recipe::CollectRecipe::Cassie(recipe_parsed),
         recipe_text: text,
         recipe_path: recipe.to_path_buf(),
         out: out.path().join("ds"),

@@ -8,6 +8,8 @@
 //! envs/maze2d-umaze/controller: D4RL's generation loop (waypoint controller + physics, no
 //! writing) in steps per second. Target: 50k steps/s, so that a 1M-step dataset with Parquet
 //! writing fits in 20 s.
+//! envs/maze2d-umaze/dataset: `collect collectors/d4rl/maze2d-umaze.toml` end to end (1M steps:
+//! controller, physics, Parquet parts, manifest) on 2 workers, 3 rounds, median. Target: <= 20 s.
 use cassette::env::maze2d::{D4rlRun, Layout};
 use cassette::env::{self, Physics};
 use cassette::rng::Rng;
@@ -156,4 +158,33 @@ fn main() {
     let m = median(maze);
     println!("envs/maze2d-umaze/controller: {MAZE_STEPS} steps x 3 rounds, median");
     println!("  waypoint controller + physics    {m:>10.0} steps/s   1M steps in {:.1} s (target >= 50000 steps/s)", 1e6 / m);
+    let builds: Vec<(f64, usize)> = (0..3).map(|_| maze_dataset()).collect();
+    let rows = builds[0].1;
+    let s = median(builds.into_iter().map(|b| b.0).collect());
+    println!("envs/maze2d-umaze/dataset: collectors/d4rl/maze2d-umaze.toml, 2 workers, 3 rounds, median");
+    println!("  {rows} transitions in {s:.1} s = {:.0} steps/s end to end   {:.2}x the 20 s budget", rows as f64 / s, s / 20.0);
+}
+
+/// Builds the shipped maze2d-umaze recipe once into a temporary folder: seconds and rows.
+fn maze_dataset() -> (f64, usize) {
+    use cassette::collect::{self, CollectOptions, recipe::CollectRecipe};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("collectors/d4rl/maze2d-umaze.toml");
+    let (recipe, recipe_text) = CollectRecipe::load(&path).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let opts = CollectOptions {
+        recipe,
+        recipe_text,
+        recipe_path: path,
+        out: out.path().join("ds"),
+        assets: assets(),
+        workers: 2,
+        max_episodes: None,
+        shard: None,
+        mode: cassette::output::WriteMode::New,
+        hardware_log: None,
+    };
+    let t = Instant::now();
+    let s = collect::collect(&opts, &cassette::progress::NoReport).unwrap();
+    assert!(s.complete);
+    (t.elapsed().as_secs_f64(), s.collected_steps)
 }

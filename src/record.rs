@@ -50,6 +50,27 @@ pub struct DatasetSpec {
     /// Policy (transition) rate and, for sim data, the physics rate.
     pub control_hz: f64,
     pub sim_hz: Option<f64>,
+    /// Per-step vectors a source records besides the fixed columns (D4RL's `infos/goal`, the
+    /// exploration noise added to an expert's action), in the order of `Episode::infos`. Absent
+    /// from the JSON when empty, so specs written before it read and compare unchanged.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub infos: Vec<InfoColumn>,
+}
+
+/// One `infos` vector column: its name and the meaning of each value.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InfoColumn {
+    pub name: String,
+    pub dims: Vec<Dim>,
+}
+
+impl InfoColumn {
+    pub fn new(name: impl Into<String>, dims: Vec<Dim>) -> Self {
+        InfoColumn { name: name.into(), dims }
+    }
+    pub fn width(&self) -> usize {
+        self.dims.len()
+    }
 }
 
 impl DatasetSpec {
@@ -82,6 +103,8 @@ pub struct Episode {
     /// Ground truth, sim only: flat `len() * qpos_dim` / `len() * qvel_dim`.
     pub qpos: Option<Vec<f64>>,
     pub qvel: Option<Vec<f64>>,
+    /// One flat `len() * width` column per `DatasetSpec::infos` entry, in its order.
+    pub infos: Vec<Vec<f64>>,
 }
 
 impl Episode {

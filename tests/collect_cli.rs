@@ -126,7 +126,7 @@ fn shards_form_one_dataset() {
     assert!(collect(&recipe, &whole, &[]).status.success());
     let first = collect(&recipe, &sharded, &["--shard", "0/2", "--json"]);
     let s: serde_json::Value = serde_json::from_slice(&first.stdout).unwrap();
-    assert_eq!((s["shard_episodes"].as_u64(), s["complete"].as_bool()), (Some(3), Some(false)));
+    assert_eq!((s["shard_units"].as_u64(), s["complete"].as_bool()), (Some(3), Some(false)));
     let second = collect(&recipe, &sharded, &["--shard", "1/2", "--json"]);
     let s: serde_json::Value = serde_json::from_slice(&second.stdout).unwrap();
     assert_eq!(s["complete"], true, "{}", stderr(&second));

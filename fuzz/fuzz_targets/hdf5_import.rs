@@ -90,6 +90,7 @@ fn spec_json(fz: &mut Gen, od: usize, ad: usize) -> String {
                 qvel_dim: None,
                 control_hz: f64::from(fz.f32()),
                 sim_hz: None,
+                infos: Vec::new(),
             };
             serde_json::to_string(&spec).unwrap_or_default()
         }

@@ -9,7 +9,7 @@ use crate::error::{Error, Result};
 use crate::hwlog::{HardwareLogOptions, LogContext, Recorder};
 use crate::policy::control::ControlSpec;
 use crate::record::DatasetSpec;
-use crate::rollout::{EpisodeObserver, PolicyBehaviour, run_plan};
+use crate::rollout::{EpisodeObserver, Outcome, PolicyBehaviour, run_plan};
 use crate::sim::observe::Layout;
 use std::path::{Path, PathBuf};
 
@@ -113,8 +113,16 @@ impl Source for CassieSource {
         &self.spec
     }
 
-    fn episode_ids(&self) -> Vec<u64> {
+    fn unit(&self) -> &'static str {
+        "episode"
+    }
+
+    fn unit_ids(&self) -> Vec<u64> {
         self.plans.iter().map(|p| p.episode_id).collect()
+    }
+
+    fn seed_stream(&self) -> &'static str {
+        "xoshiro256++ seeded from (seed, episode_id) via splitmix64"
     }
 
     fn worker(&self) -> Result<Box<dyn Worker + '_>> {
@@ -162,10 +170,9 @@ impl Worker for CassieWorker<'_> {
         let observer = recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver);
         let outcome = run_plan(&mut self.env, &mut self.behaviour, plan, observer)?;
         // A diverged episode drops its recorder, which deletes the unfinished log.
-        let log = match (&outcome, recorder) {
-            (crate::rollout::Outcome::Done(_), Some(r)) => Some(r.finish()?),
-            _ => None,
-        };
-        Ok(Ran { outcome, log })
+        match (outcome, recorder) {
+            (Outcome::Done(ep), r) => Ok(Ran { episodes: vec![ep], diverged: vec![], log: r.map(Recorder::finish).transpose()? }),
+            (Outcome::Diverged { .. }, _) => Ok(Ran { episodes: vec![], diverged: vec![episode_id], log: None }),
+        }
     }
 }

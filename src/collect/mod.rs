@@ -1,9 +1,13 @@
 //! Collectors: recipe → environment and expert kind → episodes → dataset. The engine here knows
-//! no robot: a [`Source`] (one per expert kind, e.g. `cassie.rs`) names the episodes, builds a
-//! [`Worker`] per thread (its own environment and behaviour) and describes itself for the
-//! manifest. Every episode is a pure function of (recipe, seed, episode id), so the result does
-//! not depend on the number of workers, on sharding (`--shard I/N`) or on resuming.
+//! no robot: a [`Source`] (one per recipe kind: `cassie.rs`, `env_run.rs`) names the units of
+//! work, builds a [`Worker`] per thread (its own environment and behaviour) and describes itself
+//! for the manifest. A unit is one part file: one Cassie episode, or one chunk of a long run with
+//! its many episodes, named by its first episode's id. Every unit is a pure function of (recipe,
+//! seed, unit id), so the result does not depend on the number of workers, on sharding
+//! (`--shard I/N`) or on resuming.
 pub mod cassie;
+pub mod env_recipe;
+pub mod env_run;
 pub mod plan;
 pub mod recipe;
 
@@ -17,9 +21,8 @@ use crate::error::{Error, Result};
 use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary};
 use crate::output::{Staged, WriteMode};
 use crate::progress::Reporter;
-use crate::record::DatasetSpec;
-use crate::rollout::Outcome;
-use recipe::Recipe;
+use crate::record::{DatasetSpec, Episode};
+use recipe::CollectRecipe;
 use std::collections::BTreeSet;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -29,12 +32,13 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 /// Everything `collect` needs, resolved from flags and the recipe.
 #[derive(Debug, Clone)]
 pub struct CollectOptions {
-    pub recipe: Recipe,
+    pub recipe: CollectRecipe,
     pub recipe_text: String,
     pub recipe_path: PathBuf,
     pub out: PathBuf,
     pub assets: PathBuf,
     pub workers: usize,
+    /// Only the first N units (episodes of Cassie's grid, chunks of a run).
     pub max_episodes: Option<usize>,
     pub shard: Option<(usize, usize)>,
     pub mode: WriteMode,
@@ -45,8 +49,11 @@ pub struct CollectOptions {
 #[derive(Debug, Clone, Serialize)]
 pub struct CollectSummary {
     pub out: PathBuf,
-    pub planned_episodes: usize,
-    pub shard_episodes: usize,
+    /// What a unit of work is: "episode" (Cassie's grid) or "chunk" (a run's part file).
+    pub unit: &'static str,
+    pub planned_units: usize,
+    pub shard_units: usize,
+    /// Units whose part was already on disk (resume, shards).
     pub skipped_existing: usize,
     /// Part files found damaged on resume (e.g. cut short by a power loss); collected again.
     pub damaged_parts: Vec<String>,
@@ -67,8 +74,12 @@ pub struct CollectSummary {
 /// What collect needs from a recipe's environment and expert kind, resolved once per run.
 pub trait Source: Sync {
     fn dataset_spec(&self) -> &DatasetSpec;
-    /// Every planned episode id, in the recipe's order.
-    fn episode_ids(&self) -> Vec<u64>;
+    /// "episode" or "chunk": what one unit (one part file) holds.
+    fn unit(&self) -> &'static str;
+    /// Every planned unit, by the id of its first episode, in the recipe's order.
+    fn unit_ids(&self) -> Vec<u64>;
+    /// How the random streams derive from the seed, for the manifest.
+    fn seed_stream(&self) -> &'static str;
     /// A worker with its own environment and behaviour (one per thread).
     fn worker(&self) -> Result<Box<dyn Worker + '_>>;
     /// Physics steps per dataset step (for the reported steps/s).
@@ -81,31 +92,37 @@ pub trait Source: Sync {
     fn manifest_extra(&self) -> serde_json::Value;
 }
 
-/// What a worker made of one episode: the episode (or its divergence) and the log it wrote.
+/// What a worker made of one unit: its episodes (ids rising), those whose physics diverged (not
+/// written), and the log it wrote.
 pub struct Ran {
-    pub outcome: Outcome,
+    pub episodes: Vec<Episode>,
+    pub diverged: Vec<u64>,
     pub log: Option<crate::mcap::WriteSummary>,
 }
 
 pub trait Worker {
-    /// Runs episode `episode_id`; with `log`, also writes its hardware-style log to that path.
-    fn run(&mut self, episode_id: u64, log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran>;
+    /// Runs unit `unit_id`; with `log`, also writes its hardware-style log to that path.
+    fn run(&mut self, unit_id: u64, log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran>;
 }
 
-/// The source of a recipe's expert kind.
+/// The source of a recipe's kind.
 pub fn source(opts: &CollectOptions) -> Result<Box<dyn Source>> {
-    Ok(Box::new(cassie::CassieSource::new(&opts.recipe, &opts.recipe_path, &opts.assets)?))
+    Ok(match &opts.recipe {
+        CollectRecipe::Cassie(r) => Box::new(cassie::CassieSource::new(r, &opts.recipe_path, &opts.assets)?),
+        CollectRecipe::Env(r) => Box::new(env_run::EnvRunSource::new(r, &opts.recipe_path, &opts.assets)?),
+    })
 }
 
 pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<CollectSummary> {
     let started = std::time::Instant::now();
     let source = source(opts)?;
-    let mut all = source.episode_ids();
+    let mut all = source.unit_ids();
     if let Some(k) = opts.max_episodes {
         all.truncate(k);
     }
+    // Shards take every n-th unit by position (a run's unit ids are chunk starts, not 0, 1, 2..).
     let mine: Vec<u64> = match opts.shard {
-        Some((i, n)) => all.iter().copied().filter(|id| *id as usize % n == i).collect(),
+        Some((i, n)) => all.iter().enumerate().filter(|(k, _)| k % n == i).map(|(_, id)| *id).collect(),
         None => all.clone(),
     };
     let run = Prepared::new(opts, source.as_ref(), all.len())?;
@@ -134,8 +151,9 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     let sim_steps = tally.steps as f64 * source.frames_per_step() as f64;
     Ok(CollectSummary {
         out: opts.out.clone(),
-        planned_episodes: all.len(),
-        shard_episodes: mine.len(),
+        unit: source.unit(),
+        planned_units: all.len(),
+        shard_units: mine.len(),
         skipped_existing,
         damaged_parts: run.damaged_parts,
         collected_episodes: tally.episodes,
@@ -200,7 +218,7 @@ impl Prepared {
                     }
                     None => mode,
                 };
-                hwlog::prepare_dir(h, log_mode, &state.recipe_sha256, opts.recipe.seed)?
+                hwlog::prepare_dir(h, log_mode, &state.recipe_sha256, opts.recipe.seed())?
             }
             None => Default::default(),
         };
@@ -242,31 +260,27 @@ fn run_workers(opts: &CollectOptions, source: &dyn Source, run: &Prepared, todo:
     }
 }
 
-/// One episode: run it, write it unless its part is already on disk, count it.
+/// One unit: run it, write it unless its part is already on disk, count it.
 fn run_one(worker: &mut dyn Worker, id: u64, run: &Prepared, tally: &Mutex<(Tally, HardwareLogSummary)>, reporter: &dyn Reporter) -> Result<()> {
     let log_path = run.hardware_log.as_ref().map(|h| (hwlog::log_path(&h.dir, id), h));
     let ran = worker.run(id, log_path.as_ref().map(|(p, h)| (p.as_path(), *h)))?;
+    let rows: usize = ran.episodes.iter().map(Episode::len).sum();
+    let mut t = tally.lock().unwrap();
     if let Some(log) = ran.log {
-        let s = &mut tally.lock().unwrap().1;
-        s.files += 1;
-        s.bytes += log.bytes;
-        s.messages += log.messages;
+        t.1.files += 1;
+        t.1.bytes += log.bytes;
+        t.1.messages += log.messages;
     }
-    match ran.outcome {
-        Outcome::Done(ep) if run.done.contains(&id) => reporter.episode_done(id, ep.len()),
-        Outcome::Done(ep) => {
-            run.writer.write_episode(&ep)?;
-            let t = &mut tally.lock().unwrap().0;
-            t.episodes += 1;
-            t.steps += ep.len();
-            t.fallen += ep.terminals.last().copied().unwrap_or(false) as usize;
-            reporter.episode_done(id, ep.len());
-        }
-        Outcome::Diverged { .. } => {
-            tally.lock().unwrap().0.diverged.push(id);
-            reporter.episode_done(id, 0);
-        }
+    t.0.diverged.extend(&ran.diverged);
+    drop(t);
+    if !ran.episodes.is_empty() && !run.done.contains(&id) {
+        run.writer.write_unit(&ran.episodes)?;
+        let t = &mut tally.lock().unwrap().0;
+        t.episodes += ran.episodes.len();
+        t.steps += rows;
+        t.fallen += ran.episodes.iter().filter(|ep| ep.terminals.last() == Some(&true)).count();
     }
+    reporter.episode_done(id, rows);
     Ok(())
 }
 
@@ -285,7 +299,7 @@ fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, div
     files.retain(|f| f.exists());
     let refs: Vec<&Path> = files.iter().map(|p| p.as_path()).collect();
     let mut extra = source.manifest_extra();
-    extra["planned_episodes"] = planned.into();
+    extra[format!("planned_{}s", source.unit())] = planned.into();
     extra["diverged_episodes"] = diverged.into();
     extra["mujoco_version"] = "3.17.0".into();
     if let Some(h) = &opts.hardware_log {
@@ -298,12 +312,12 @@ fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, div
         });
     }
     Ok(ManifestMeta {
-        name: opts.recipe.name.clone(),
+        name: opts.recipe.name().to_string(),
         recipe: opts.recipe.to_json(),
         recipe_text: opts.recipe_text.clone(),
         seeds: serde_json::json!({
-            "recipe_seed": opts.recipe.seed,
-            "episode_stream": "xoshiro256++ seeded from (seed, episode_id) via splitmix64",
+            "recipe_seed": opts.recipe.seed(),
+            "episode_stream": source.seed_stream(),
         }),
         assets: assets::hashes(&opts.assets, &refs)?,
         extra,
@@ -325,7 +339,7 @@ impl RunState {
     fn new(opts: &CollectOptions, planned_episodes: usize) -> Self {
         use sha2::Digest;
         let hash = format!("{:x}", sha2::Sha256::digest(serde_json::to_vec(&opts.recipe).unwrap()));
-        RunState { recipe_sha256: hash, seed: opts.recipe.seed, planned_episodes }
+        RunState { recipe_sha256: hash, seed: opts.recipe.seed(), planned_episodes }
     }
 
     fn check_matches(&self, dir: &Path) -> Result<()> {

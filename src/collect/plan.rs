@@ -73,6 +73,7 @@ mod tests {
             name: "t".into(),
             description: String::new(),
             seed: 5,
+            env: None,
             expert: ExpertSpec { policy: "p".into(), phase_add: None },
             observation: ObservationSpec { layout: "apex49".into() },
             grid: Grid { speeds: Values::List(vec![0.0, 1.0]), turn_rates: Values::List(vec![0.0, 0.2]), episodes_per_command: 2 },

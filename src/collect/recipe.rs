@@ -14,6 +14,9 @@ pub struct Recipe {
     pub description: String,
     /// Master seed; each episode draws its own stream from (seed, episode_id).
     pub seed: u64,
+    /// "cassie" when given (the default); run recipes of the other environments are `EnvRecipe`s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env: Option<String>,
     pub expert: ExpertSpec,
     pub observation: ObservationSpec,
     pub grid: Grid,
@@ -119,6 +122,71 @@ pub const MAX_GAIT_CYCLES: usize = 10_000;
 /// Longest push (s) and latest push start (s): longer than any episode the bounds above allow.
 pub const MAX_PUSH_SECONDS: f64 = 3600.0;
 
+/// A TOML error as an error naming the file and where in it.
+pub(crate) fn toml_error(e: &toml::de::Error, path: &Path) -> Error {
+    let field = e.span().map(|s| format!("byte {}", s.start)).unwrap_or_else(|| "recipe".into());
+    Error::invalid(path, field, e.message().to_string())
+}
+
+/// Any collector recipe: Cassie's command sweep, or a run in another environment (picked by its
+/// `env` key; absent or "cassie" is Cassie's).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+#[serde(untagged)]
+pub enum CollectRecipe {
+    Cassie(Recipe),
+    Env(super::env_recipe::EnvRecipe),
+}
+
+impl CollectRecipe {
+    /// Reads and validates a recipe file; the original text is kept for the manifest.
+    pub fn load(path: &Path) -> Result<(CollectRecipe, String)> {
+        let text = std::fs::read_to_string(path).at(path)?;
+        Ok((CollectRecipe::parse(&text, path)?, text))
+    }
+
+    pub fn parse(text: &str, path: &Path) -> Result<CollectRecipe> {
+        let table: toml::Table = toml::from_str(text).map_err(|e| toml_error(&e, path))?;
+        match table.get("env").map(|v| v.as_str()) {
+            None | Some(Some("cassie")) => Recipe::parse(text, path).map(CollectRecipe::Cassie),
+            Some(Some(_)) => super::env_recipe::EnvRecipe::parse(text, path).map(CollectRecipe::Env),
+            Some(None) => Err(Error::invalid(path, "env", "must be a string (an id of `cassette envs`)")),
+        }
+    }
+
+    pub fn name(&self) -> &str {
+        match self {
+            CollectRecipe::Cassie(r) => &r.name,
+            CollectRecipe::Env(r) => &r.name,
+        }
+    }
+
+    pub fn seed(&self) -> u64 {
+        match self {
+            CollectRecipe::Cassie(r) => r.seed,
+            CollectRecipe::Env(r) => r.seed,
+        }
+    }
+
+    pub fn set_seed(&mut self, seed: u64) {
+        match self {
+            CollectRecipe::Cassie(r) => r.seed = seed,
+            CollectRecipe::Env(r) => r.seed = seed,
+        }
+    }
+
+    /// The noise model of `--hardware-log` (Cassie's recipes only).
+    pub fn hardware_log(&self) -> Option<&crate::hwlog::NoiseModel> {
+        match self {
+            CollectRecipe::Cassie(r) => r.hardware_log.as_ref(),
+            CollectRecipe::Env(_) => None,
+        }
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("recipes serialise")
+    }
+}
+
 impl Recipe {
     /// Reads and validates a recipe file; the original text is kept for the manifest.
     pub fn load(path: &Path) -> Result<(Recipe, String)> {
@@ -128,15 +196,15 @@ impl Recipe {
     }
 
     pub fn parse(text: &str, path: &Path) -> Result<Recipe> {
-        let recipe: Recipe = toml::from_str(text).map_err(|e| {
-            let field = e.span().map(|s| format!("byte {}", s.start)).unwrap_or_else(|| "recipe".into());
-            Error::invalid(path, field, e.message().to_string())
-        })?;
+        let recipe: Recipe = toml::from_str(text).map_err(|e| toml_error(&e, path))?;
         recipe.validate(path)?;
         Ok(recipe)
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
+        if let Some(env) = self.env.as_deref().filter(|e| *e != "cassie") {
+            return Err(Error::invalid(path, "env", format!("is '{env}'; a recipe with [expert] and [grid] sweeps Cassie's commands")));
+        }
         self.validate_grid(path)?;
         self.validate_episode(path)?;
         self.validate_push(path)?;

@@ -1,6 +1,6 @@
 use crate::cli::{Cli, CollectArgs};
 use crate::commands::{print_json, progress::Bar};
-use cassette::collect::{self, CollectOptions, recipe::Recipe};
+use cassette::collect::{self, CollectOptions, recipe::CollectRecipe};
 use cassette::output::WriteMode;
 use cassette::hwlog::HardwareLogOptions;
 
@@ -8,16 +8,16 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
     if let Some(n) = args.plan {
         return crate::commands::plan::collect(cli, args, n);
     }
-    let (mut recipe, recipe_text) = Recipe::load(&args.recipe)?;
+    let (mut recipe, recipe_text) = CollectRecipe::load(&args.recipe)?;
     if let Some(seed) = args.seed {
-        recipe.seed = seed;
+        recipe.set_seed(seed);
     }
     let shard = args.shard;
     let mode = WriteMode::from_flags(args.force, args.resume);
     let hardware_log = args
         .hardware_log
         .as_ref()
-        .map(|dir| HardwareLogOptions { dir: dir.clone(), noise: recipe.hardware_log.clone().unwrap_or_default() });
+        .map(|dir| HardwareLogOptions { dir: dir.clone(), noise: recipe.hardware_log().cloned().unwrap_or_default() });
     let opts = CollectOptions {
         recipe,
         recipe_text,
@@ -59,10 +59,10 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
             eprintln!("warning: damaged part collected again: {d}");
         }
         if summary.skipped_existing > 0 {
-            println!("kept {} episodes already on disk", summary.skipped_existing);
+            println!("kept {} {}s already on disk", summary.skipped_existing, summary.unit);
         }
         if summary.complete {
-            println!("dataset complete: {} episodes; manifest written", summary.planned_episodes);
+            println!("dataset complete: {} {}s; manifest written", summary.planned_units, summary.unit);
         } else {
             println!("shard done; the dataset completes when every shard has run (then manifest.json is written)");
         }

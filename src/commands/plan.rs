@@ -10,7 +10,7 @@
 //! - `{"kind":"complete","argv","out"}`: run once after every unit: it checks every part, runs any
 //!   episode still missing, and writes manifest.json.
 use crate::cli::{Cli, CollectArgs};
-use cassette::collect::recipe::Recipe;
+use cassette::collect::recipe::CollectRecipe;
 use serde_json::json;
 
 /// Folder under `--out` that holds the units' own outputs until they are gathered.
@@ -18,8 +18,8 @@ pub const UNITS_DIR: &str = ".units";
 
 pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i32> {
     anyhow::ensure!(shards > 0, "--plan {shards}: give the number of shards, 1 or more");
-    let (recipe, _) = Recipe::load(&args.recipe)?;
-    let seed = args.seed.unwrap_or(recipe.seed).to_string();
+    let (recipe, _) = CollectRecipe::load(&args.recipe)?;
+    let seed = args.seed.unwrap_or(recipe.seed()).to_string();
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let recipe_path = args.recipe.display().to_string();
     let out = args.out.display().to_string();

@@ -60,6 +60,16 @@ pub(crate) fn check_shape(spec: &DatasetSpec, ep: &Episode, path: &Path) -> Resu
             }
         }
     }
+    if ep.infos.len() != spec.infos.len() {
+        return Err(Error::invalid(
+            path,
+            format!("episode {}: infos", ep.episode_id),
+            format!("has {} columns, the spec names {}", ep.infos.len(), spec.infos.len()),
+        ));
+    }
+    for (info, c) in spec.infos.iter().zip(&ep.infos) {
+        check(&format!("infos.{}", info.name), c.len(), info.width())?;
+    }
     if ep.source.is_none() {
         return Err(Error::invalid(path, format!("episode {}: source", ep.episode_id), "is not set (sim or hardware)"));
     }
@@ -101,6 +111,11 @@ pub(crate) fn encode(spec: &DatasetSpec, schema: &SchemaRef, ep: &Episode, path:
     }
     if let (Some(d), Some(q)) = (spec.qvel_dim, &ep.qvel) {
         columns.push(vector(Float64Array::from(q.clone()), d));
+    }
+    if !spec.infos.is_empty() {
+        let DataType::Struct(fields) = super::schema::infos_type(spec) else { unreachable!("infos_type is a struct") };
+        let arrays = spec.infos.iter().zip(&ep.infos).map(|(c, v)| vector(Float64Array::from(v.clone()), c.width())).collect();
+        columns.push(Arc::new(StructArray::new(fields, arrays, None)));
     }
     RecordBatch::try_new(schema.clone(), columns).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })
 }
@@ -260,6 +275,8 @@ struct BatchColumns<'a> {
     /// Flat values and width, where the spec has the column.
     qpos: Option<(&'a [f64], usize)>,
     qvel: Option<(&'a [f64], usize)>,
+    /// Flat values and width of every `spec.infos` column, in its order.
+    infos: Vec<(&'a [f64], usize)>,
 }
 
 impl<'a> BatchColumns<'a> {
@@ -294,6 +311,7 @@ impl<'a> BatchColumns<'a> {
             source: column::<StringArray>(batch, col::SOURCE, path)?,
             qpos: wide(col::QPOS, spec.qpos_dim)?,
             qvel: wide(col::QVEL, spec.qvel_dim)?,
+            infos: info_columns(spec, batch, path)?,
         })
     }
 
@@ -321,7 +339,28 @@ impl<'a> BatchColumns<'a> {
         if let (Some(dst), Some((q, d))) = (ep.qvel.as_mut(), self.qvel) {
             dst.extend_from_slice(&q[a * d..b * d]);
         }
+        for (dst, &(v, d)) in ep.infos.iter_mut().zip(&self.infos) {
+            dst.extend_from_slice(&v[a * d..b * d]);
+        }
     }
+}
+
+/// The flat float64 values of every `infos` column the spec names, in its order.
+fn info_columns<'a>(spec: &DatasetSpec, batch: &'a RecordBatch, path: &Path) -> Result<Vec<(&'a [f64], usize)>> {
+    if spec.infos.is_empty() {
+        return Ok(Vec::new());
+    }
+    let infos: &StructArray = column(batch, col::INFOS, path)?;
+    spec.infos
+        .iter()
+        .map(|c| {
+            let key = format!("{}.{}", col::INFOS, c.name);
+            let list = infos.column_by_name(&c.name).and_then(|l| l.as_any().downcast_ref::<FixedSizeListArray>());
+            let values = list.and_then(|l| l.values().as_any().downcast_ref::<Float64Array>());
+            let values = values.ok_or_else(|| Error::invalid(path, &key, "field is missing or not a list of float64"))?;
+            Ok((&values.values()[..], c.width()))
+        })
+        .collect()
 }
 
 /// The float32 column of every reward term the spec names, in its order.
@@ -352,6 +391,7 @@ fn episode_for<'o>(out: &'o mut Vec<PartEpisode>, cols: &BatchColumns, a: usize,
                 reward_terms: vec![Vec::new(); cols.terms.len()],
                 qpos: cols.qpos.map(|_| Vec::new()),
                 qvel: cols.qvel.map(|_| Vec::new()),
+                infos: vec![Vec::new(); cols.infos.len()],
                 ..Episode::default()
             },
             steps: Vec::new(),

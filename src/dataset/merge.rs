@@ -287,6 +287,9 @@ fn truncate(ep: &mut Episode, rows: usize, spec: &DatasetSpec) {
     if let (Some(q), Some(d)) = (ep.qvel.as_mut(), spec.qvel_dim) {
         q.truncate(rows * d);
     }
+    for (c, info) in ep.infos.iter_mut().zip(&spec.infos) {
+        c.truncate(rows * info.width());
+    }
     ep.terminals[rows - 1] = false;
     ep.timeouts[rows - 1] = true;
 }

@@ -171,6 +171,7 @@ pub(crate) fn spec_difference(a: &DatasetSpec, b: &DatasetSpec) -> Option<&'stat
         ("qvel_dim", a.qvel_dim == b.qvel_dim),
         ("control_hz", a.control_hz == b.control_hz),
         ("sim_hz", a.sim_hz == b.sim_hz),
+        ("infos", a.infos == b.infos),
     ]
     .into_iter()
     .find(|(_, same)| !same)

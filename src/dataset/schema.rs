@@ -31,6 +31,7 @@ pub mod col {
     pub const SOURCE: &str = "source";
     pub const QPOS: &str = "qpos";
     pub const QVEL: &str = "qvel";
+    pub const INFOS: &str = "infos";
 }
 
 /// Name of the child field of every fixed-size list column (Arrow's conventional "item").
@@ -47,8 +48,14 @@ pub fn reward_terms_type(spec: &DatasetSpec) -> DataType {
     DataType::Struct(fields)
 }
 
+/// The struct type of the `infos` column: one fixed-size float64 list per `spec.infos` entry.
+pub fn infos_type(spec: &DatasetSpec) -> DataType {
+    let fields: Fields = spec.infos.iter().map(|c| Field::new(&c.name, vector_type(DataType::Float64, c.width()), false)).collect();
+    DataType::Struct(fields)
+}
+
 /// The Arrow schema of one transition row for `spec`. No column is nullable. `qpos`/`qvel` exist
-/// only when the spec gives their widths (sim data).
+/// only when the spec gives their widths (sim data), `infos` only when the spec names some.
 pub fn arrow_schema(spec: &DatasetSpec) -> SchemaRef {
     let f = |name: &str, dt: DataType| Field::new(name, dt, false);
     let mut fields = vec![
@@ -72,6 +79,9 @@ pub fn arrow_schema(spec: &DatasetSpec) -> SchemaRef {
     }
     if let Some(n) = spec.qvel_dim {
         fields.push(f(col::QVEL, vector_type(DataType::Float64, n)));
+    }
+    if !spec.infos.is_empty() {
+        fields.push(f(col::INFOS, infos_type(spec)));
     }
     Arc::new(Schema::new(fields))
 }
@@ -145,7 +155,8 @@ mod tests {
         for c in doc["columns"].as_array().unwrap() {
             let name = c["name"].as_str().unwrap();
             if let Some(key) = c.get("present_when").and_then(Value::as_str) {
-                if size(key).is_none() {
+                let present = if key == "infos" { !spec.infos.is_empty() } else { size(key).is_some() };
+                if !present {
                     continue;
                 }
             }
@@ -156,10 +167,14 @@ mod tests {
                     let item = prim(o["fixed_size_list"].as_str().unwrap());
                     vector_type(item, size(o["size"].as_str().unwrap()).unwrap())
                 }
-                Value::Object(o) if o.contains_key("struct") => {
-                    assert_eq!(o["fields"], "reward_terms");
+                Value::Object(o) if o.contains_key("struct") && o["fields"] == "reward_terms" => {
                     let item = prim(o["struct"].as_str().unwrap());
                     DataType::Struct(spec.reward_terms.iter().map(|n| Field::new(n, item.clone(), false)).collect())
+                }
+                Value::Object(o) if o.contains_key("struct") && o["fields"] == "infos" => {
+                    let item = prim(o["struct"]["fixed_size_list"].as_str().unwrap());
+                    let fields = spec.infos.iter().map(|i| Field::new(&i.name, vector_type(item.clone(), i.width()), false));
+                    DataType::Struct(fields.collect())
                 }
                 other => panic!("bad type {other}"),
             };
@@ -176,6 +191,9 @@ mod tests {
             let spec = synthetic_spec(49, 10, with_q);
             assert_eq!(schema_from_json(&doc, &spec), *arrow_schema(&spec), "qpos/qvel present: {with_q}");
         }
+        let mut spec = synthetic_spec(4, 2, true);
+        spec.infos = vec![crate::record::InfoColumn::new("goal", vec![crate::record::Dim::new("goal_x", "m"); 2])];
+        assert_eq!(schema_from_json(&doc, &spec), *arrow_schema(&spec), "with infos");
     }
 
     #[test]

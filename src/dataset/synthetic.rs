@@ -14,6 +14,7 @@ pub fn synthetic_spec(obs: usize, act: usize, with_q: bool) -> DatasetSpec {
         qvel_dim: with_q.then_some(32),
         control_hz: 40.0,
         sim_hz: with_q.then_some(2000.0),
+        infos: Vec::new(),
     }
 }
 
@@ -64,5 +65,6 @@ pub fn synthetic_episode(spec: &DatasetSpec, episode_id: u64, len: usize) -> Epi
         perturbed: (0..len).map(|t| t % 50 == 7).collect(),
         qpos: q(spec.qpos_dim, 0x1111),
         qvel: q(spec.qvel_dim, 0x2222),
+        infos: spec.infos.iter().enumerate().map(|(k, c)| q(Some(c.width()), 0x3333 + k as u64).unwrap()).collect(),
     }
 }

@@ -81,13 +81,14 @@ pub struct DatasetWriter {
     written: Mutex<BTreeMap<u64, Written>>,
 }
 
-/// A part written by this writer: its manifest entry, counts and stats.
+/// A part written by this writer: the manifest entries of its episodes, counts and stats.
 #[derive(Debug)]
 struct Written {
-    entry: EpisodeEntry,
+    entries: Vec<EpisodeEntry>,
     perturbed: u64,
     bytes: u64,
-    stats: StatsAccum,
+    /// One per episode, merged in episode order by `finish`.
+    stats: Vec<StatsAccum>,
 }
 
 impl DatasetWriter {
@@ -148,47 +149,60 @@ impl DatasetWriter {
 
     /// Writes `ep` to `data/part-{episode_id:05}.parquet` through a temp file and a rename.
     pub fn write_episode(&self, ep: &crate::record::Episode) -> Result<PartSummary> {
-        let path = part_path(&self.dir, ep.episode_id);
-        if self.finished.contains(&ep.episode_id) {
-            return Err(Error::invalid(
-                &path,
-                "episode_id",
-                format!("episode {} is already complete on disk; skip the ids in finished_episodes()", ep.episode_id),
-            ));
+        self.write_unit(std::slice::from_ref(ep))
+    }
+
+    /// Writes consecutive episodes of one run (ids rising) to one part named by the first id, so
+    /// a million-step run with thousands of short episodes is a few files, each still atomic.
+    pub fn write_unit(&self, eps: &[crate::record::Episode]) -> Result<PartSummary> {
+        let Some(first) = eps.first() else { return Err(Error::invalid(&self.dir, "episodes", "a part needs at least one episode")) };
+        let id = first.episode_id;
+        let path = part_path(&self.dir, id);
+        if let Some(w) = eps.windows(2).find(|w| w[1].episode_id <= w[0].episode_id) {
+            return Err(Error::invalid(&path, "episode_id", format!("episode {} follows {} in one part; ids must rise", w[1].episode_id, w[0].episode_id)));
         }
-        if !self.claimed.lock().unwrap_or_else(|p| p.into_inner()).insert(ep.episode_id) {
-            return Err(Error::invalid(&path, "episode_id", format!("episode {} was already written by this run", ep.episode_id)));
+        if self.finished.contains(&id) {
+            return Err(Error::invalid(&path, "episode_id", format!("episode {id} is already complete on disk; skip the ids in finished_episodes()")));
         }
-        let res = self.write_part(ep, &path);
+        if !self.claimed.lock().unwrap_or_else(|p| p.into_inner()).insert(id) {
+            return Err(Error::invalid(&path, "episode_id", format!("episode {id} was already written by this run")));
+        }
+        let res = self.write_part(eps, &path);
         if res.is_err() {
-            self.claimed.lock().unwrap_or_else(|p| p.into_inner()).remove(&ep.episode_id);
+            self.claimed.lock().unwrap_or_else(|p| p.into_inner()).remove(&id);
         }
         res
     }
 
-    fn write_part(&self, ep: &crate::record::Episode, path: &Path) -> Result<PartSummary> {
-        let batch = encode(&self.spec, &self.schema, ep, path)?;
+    fn write_part(&self, eps: &[crate::record::Episode], path: &Path) -> Result<PartSummary> {
+        let batches = eps.iter().map(|ep| encode(&self.spec, &self.schema, ep, path)).collect::<Result<Vec<_>>>()?;
         let tmp = tmp_path(path);
         let res = (|| {
             let file = fs::File::create(&tmp).at(&tmp)?;
             let pq = |source| Error::Parquet { path: tmp.clone(), source };
             let mut w = ArrowWriter::try_new(BufWriter::new(file), self.schema.clone(), Some(self.props.clone())).map_err(pq)?;
-            w.write(&batch).map_err(pq)?;
+            for batch in &batches {
+                w.write(batch).map_err(pq)?;
+            }
             // No fsync per part: the rename already protects against a crashed process, and a part
             // lost to a power cut fails to open on resume, where it is reported and re-collected.
             let file = w.into_inner().map_err(pq)?.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
             let bytes = file.metadata().at(&tmp)?.len();
             fs::rename(&tmp, path).at(path)?;
             let rel = format!("{DATA_DIR}/{}", path.file_name().and_then(|n| n.to_str()).unwrap_or_default());
-            let (terminal, timeout) = (ep.terminals.last() == Some(&true), ep.timeouts.last() == Some(&true));
-            let written = Written {
-                entry: EpisodeEntry { episode_id: ep.episode_id, part: rel, rows: ep.len() as u64, terminal, timeout },
-                perturbed: ep.perturbed.iter().filter(|&&p| p).count() as u64,
-                bytes,
-                stats: StatsAccum::of_episode(&self.spec, ep),
+            let entry = |ep: &crate::record::Episode| {
+                let (terminal, timeout) = (ep.terminals.last() == Some(&true), ep.timeouts.last() == Some(&true));
+                EpisodeEntry { episode_id: ep.episode_id, part: rel.clone(), rows: ep.len() as u64, terminal, timeout }
             };
-            self.written.lock().unwrap_or_else(|p| p.into_inner()).insert(ep.episode_id, written);
-            Ok(PartSummary { episode_id: ep.episode_id, rows: ep.len(), bytes })
+            let written = Written {
+                entries: eps.iter().map(entry).collect(),
+                perturbed: eps.iter().flat_map(|ep| &ep.perturbed).filter(|&&p| p).count() as u64,
+                bytes,
+                stats: eps.iter().map(|ep| StatsAccum::of_episode(&self.spec, ep)).collect(),
+            };
+            let id = eps[0].episode_id;
+            self.written.lock().unwrap_or_else(|p| p.into_inner()).insert(id, written);
+            Ok(PartSummary { episode_id: id, rows: eps.iter().map(|ep| ep.len()).sum(), bytes })
         })();
         if res.is_err() {
             let _ = fs::remove_file(&tmp);
@@ -231,14 +245,16 @@ impl DatasetWriter {
         let mut stats = StatsAccum::new(spec);
         let mut episodes = Vec::with_capacity(written.len());
         for (_, w) in written {
-            counts.episodes += 1;
-            counts.transitions += w.entry.rows;
-            counts.terminals += u64::from(w.entry.terminal);
-            counts.timeouts += u64::from(w.entry.timeout);
+            for (entry, s) in w.entries.into_iter().zip(&w.stats) {
+                counts.episodes += 1;
+                counts.transitions += entry.rows;
+                counts.terminals += u64::from(entry.terminal);
+                counts.timeouts += u64::from(entry.timeout);
+                stats.merge(s);
+                episodes.push(entry);
+            }
             counts.perturbed += w.perturbed;
             counts.bytes += w.bytes;
-            stats.merge(&w.stats);
-            episodes.push(w.entry);
         }
         (counts, stats, episodes)
     }
@@ -410,8 +426,13 @@ fn check_part(path: &Path, spec: &DatasetSpec) -> Result<u64> {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
         let batch = super::batch::conform(&batch, &expected, path)?;
         let ids = batch.column(0).as_any().downcast_ref::<UInt64Array>().map(|a| a.values().to_vec()).unwrap_or_default();
-        if let Some(&other) = ids.iter().find(|&&id| id != want) {
-            return Err(Error::invalid(path, col::EPISODE_ID, format!("holds episode {other}, but the file name says {want}")));
+        // A part holds one episode, or a run's consecutive episodes (ids rising), named by its first.
+        let mut prev = if rows == 0 { None } else { Some(want) };
+        for &id in &ids {
+            if prev.map_or(id != want, |p| id < p) {
+                return Err(Error::invalid(path, col::EPISODE_ID, format!("holds episode {id}, but the file name says {want}")));
+            }
+            prev = Some(id);
         }
         rows += batch.num_rows();
     }

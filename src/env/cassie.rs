@@ -58,6 +58,7 @@ pub fn dataset_spec(layout: Layout, control: &ControlSpec, sim_dt: f64) -> Datas
         qvel_dim: Some(NV),
         control_hz: control.control_hz(sim_dt),
         sim_hz: Some(1.0 / sim_dt),
+        infos: Vec::new(),
     }
 }
 

@@ -192,6 +192,10 @@ impl Env for Locomotion {
     }
 
     state_from_physics!();
+
+    fn frames_per_step(&self) -> usize {
+        self.params.frame_skip
+    }
 }
 
 #[cfg(test)]

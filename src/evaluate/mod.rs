@@ -6,6 +6,7 @@
 //! Evaluation episodes start from standing, have no pushes, and last as long as the longest
 //! dataset episode of their command, so returns compare like for like.
 pub mod heldout;
+pub mod in_env;
 pub mod targets;
 
 use std::path::Path;
@@ -13,6 +14,7 @@ use std::path::Path;
 use serde::Serialize;
 
 pub use heldout::HeldOut;
+pub use in_env::{EnvEval, EnvEvaluator};
 pub use targets::{CommandTarget, EvalTargets, TargetScan};
 
 use crate::env::Env;
@@ -178,9 +180,35 @@ impl Evaluator {
 impl Scorer for Evaluator {
     fn score(&mut self, actor: &Actor<'_>) -> Result<Score> {
         let r = self.evaluate(Box::new(actor.policy()?))?;
-        let score = Score::Sim { normalized_score: r.normalized_score, mean_return: r.mean_return, speed_error: r.speed_error, fall_rate: r.fall_rate };
+        let score = Score::Sim { normalized_score: r.normalized_score, mean_return: r.mean_return, speed_error: Some(r.speed_error), fall_rate: r.fall_rate };
         self.last = Some(r);
         Ok(score)
+    }
+}
+
+/// What scores a dataset in simulation: Cassie on the dataset's own commands, or an environment
+/// of the layer by D4RL's protocol (`in_env`).
+pub enum SimScorer {
+    Cassie(Evaluator),
+    Env(EnvEvaluator),
+}
+
+impl SimScorer {
+    /// The per-command detail of the last Cassie evaluation (environments have no commands).
+    pub fn take_last(&mut self) -> Option<EvalResult> {
+        match self {
+            SimScorer::Cassie(e) => e.last.take(),
+            SimScorer::Env(_) => None,
+        }
+    }
+}
+
+impl Scorer for SimScorer {
+    fn score(&mut self, actor: &Actor<'_>) -> Result<Score> {
+        match self {
+            SimScorer::Cassie(e) => e.score(actor),
+            SimScorer::Env(e) => e.score(actor),
+        }
     }
 }
 

@@ -54,6 +54,10 @@ pub(crate) fn columns<'a>(spec: &DatasetSpec, ep: &'a Episode) -> Vec<InfoCol<'a
     for (name, c) in spec.reward_terms.iter().zip(&ep.reward_terms) {
         cols.push(col(&format!("reward_terms/{name}"), None, Values::F32(c)));
     }
+    // The spec's own infos under their names (D4RL's Maze2D files call the goal infos/goal too).
+    for (info, c) in spec.infos.iter().zip(&ep.infos) {
+        cols.push(col(&info.name, Some(info.width()), Values::F64(c)));
+    }
     cols
 }
 
@@ -163,6 +167,8 @@ pub(crate) struct Extras {
     pub qpos: Option<Vec<f64>>,
     pub qvel: Option<Vec<f64>>,
     pub reward_terms: Option<Vec<Vec<f32>>>,
+    /// The spec's infos columns, in its order (each required: the spec comes from the file).
+    pub infos: Vec<Vec<f64>>,
 }
 
 /// The info datasets of one group, opened once: HDF5 keeps its chunk cache per open dataset, so
@@ -179,6 +185,8 @@ pub(crate) struct InfoSet {
     qvel: Option<Column<f64>>,
     /// Only when the file has a column for every term of the spec.
     reward_terms: Option<Vec<Column<f32>>>,
+    /// One per `spec.infos` entry; `None` where the file lacks it (an error when read).
+    infos: Vec<Option<Column<f64>>>,
 }
 
 impl InfoSet {
@@ -200,6 +208,7 @@ impl InfoSet {
             qpos: spec.qpos_dim.and_then(|_| ds("qpos")).map(Column::new),
             qvel: spec.qvel_dim.and_then(|_| ds("qvel")).map(Column::new),
             reward_terms,
+            infos: spec.infos.iter().map(|c| ds(&c.name).map(Column::new)).collect(),
         }
     }
 
@@ -229,6 +238,15 @@ impl InfoSet {
             ),
             None => None,
         };
+        let infos = self
+            .infos
+            .iter()
+            .zip(&spec.infos)
+            .map(|(d, c)| match d {
+                Some(_) => Ok(f64s(d, &c.name, c.width())?.expect("present")),
+                None => Err(Error::invalid(path, key(&c.name), "is missing, but the file's cassette spec names it")),
+            })
+            .collect::<Result<Vec<_>>>()?;
         Ok(Extras {
             episode_id: first(&self.episode_id, "episode_id")?,
             source: match self.source.as_ref().map(|d| d.rows(start, start + 1, &key("source"), path)).transpose()?.and_then(|v| v.first().copied()) {
@@ -247,6 +265,7 @@ impl InfoSet {
             qpos: f64s(&self.qpos, "qpos", spec.qpos_dim.unwrap_or(0))?,
             qvel: f64s(&self.qvel, "qvel", spec.qvel_dim.unwrap_or(0))?,
             reward_terms,
+            infos,
         })
     }
 }
@@ -297,5 +316,6 @@ pub(crate) fn assemble(
         perturbed: x.perturbed.unwrap_or_else(|| vec![false; n]),
         qpos: spec.qpos_dim.and(x.qpos),
         qvel: spec.qvel_dim.and(x.qvel),
+        infos: x.infos,
     }
 }

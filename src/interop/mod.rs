@@ -265,6 +265,7 @@ pub(crate) fn foreign_spec(file: &Path, od: usize, ad: usize, q: (Option<usize>,
         qvel_dim: q.1,
         control_hz,
         sim_hz: None,
+        infos: Vec::new(),
     }
 }
 

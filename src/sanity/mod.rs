@@ -13,7 +13,7 @@ use crate::dataset::Dataset;
 use crate::plot;
 use crate::error::{Error, IoContext, Result};
 use crate::output::Staged;
-use crate::evaluate::{CommandResult, EvalTargets, Evaluator, TargetScan};
+use crate::evaluate::{CommandResult, EnvEvaluator, EvalTargets, Evaluator, SimScorer, TargetScan};
 use crate::train::ReplayBuffer;
 use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, Score, Scorer, TrainReporter};
 
@@ -54,7 +54,7 @@ impl AlgoReport {
             updates_per_s: r.updates_per_s,
             final_score: sim.map(|s| s.0),
             best_score: r.best_score,
-            speed_error: sim.map(|s| s.1),
+            speed_error: sim.and_then(|s| s.1),
             fall_rate: sim.map(|s| s.2),
             divergence: r.divergence.clone(),
             heldout_r2: match r.final_score {
@@ -162,11 +162,13 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
     let stage = stage_out(out, force, |p| p.join("train.json").exists())?;
     let dir = stage.tmp();
     let loaded = load(dataset_dir)?;
-    let mut evaluator = match loaded.targets.clone() {
-        Some(t) => Some(Evaluator::new(assets_dir, t, opts.seed)?),
-        None => None,
-    };
     let spec = &loaded.dataset.manifest.spec;
+    let in_env = crate::evaluate::in_env::env_of(spec);
+    let mut evaluator = match (in_env, loaded.targets.clone()) {
+        (Some(id), _) => Some(SimScorer::Env(EnvEvaluator::new(id, assets_dir, opts.seed)?)),
+        (None, Some(t)) => Some(SimScorer::Cassie(Evaluator::new(assets_dir, t, opts.seed)?)),
+        (None, None) => None,
+    };
     let result = run::run(&loaded.buffer, spec, evaluator.as_mut().map(|e| e as &mut dyn Scorer), opts, reporter)?;
 
     metrics::write_metrics(&dir.join("metrics.parquet"), &[(result.algo.name(), &result.rows)])?;
@@ -177,14 +179,15 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
         Err(e) => (None, Some(e.to_string())),
     };
     // The evaluator keeps the per-command detail of its last evaluation; a diverged run has none.
-    let last_eval = evaluator.and_then(|e| e.last).filter(|_| result.final_score.is_some());
+    let last_eval = evaluator.as_mut().and_then(SimScorer::take_last).filter(|_| result.final_score.is_some());
+    let no_eval_reason = if in_env.is_some() { None } else { loaded.no_eval_reason };
     let summary = TrainSummary {
         dataset: dataset_dir.to_path_buf(),
         run: AlgoReport::of(&result, out.join("policy.safetensors")),
         commands: last_eval.map(|e| e.commands).unwrap_or_default(),
         metrics: out.join("metrics.parquet"),
         curve,
-        curve_error: curve_error.or(loaded.no_eval_reason.map(|r| format!("not evaluated: {r}"))),
+        curve_error: curve_error.or(no_eval_reason.map(|r| format!("not evaluated: {r}"))),
         seconds: started.elapsed().as_secs_f64(),
     };
     let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::json(out.join("train.json"), e))?;

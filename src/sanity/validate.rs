@@ -17,7 +17,7 @@ use super::{curve_of, metrics, stage_out, AlgoReport, MAX_EVAL_COMMANDS};
 use crate::plot;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
-use crate::evaluate::{EvalResult, EvalTargets, Evaluator, HeldOut, TargetScan};
+use crate::evaluate::{EnvEvaluator, EvalResult, EvalTargets, Evaluator, HeldOut, SimScorer, TargetScan, in_env};
 use crate::record::Episode;
 use crate::sim::cassie::NU;
 use crate::sim::observe::Layout;
@@ -60,8 +60,10 @@ pub struct ValidateReport {
     pub dataset: PathBuf,
     pub verdict: Verdict,
     pub reasons: Vec<String>,
-    /// "simulator" (Cassie layouts: normalised score in MuJoCo) or "held-out actions" (any other
-    /// dataset: R² of the policy on every tenth episode, which is left out of training).
+    /// "simulator" (Cassie layouts: normalised score in MuJoCo on the dataset's commands),
+    /// "environment" (a run recipe's dataset: D4RL's protocol in its environment, see
+    /// `evaluate::in_env`) or "held-out actions" (any other dataset: R² of the policy on every
+    /// tenth episode, which is left out of training).
     pub scoring: &'static str,
     pub checks: DataChecks,
     pub scores: Vec<AlgoReport>,
@@ -94,8 +96,15 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
     // Cassie layouts are replayed in the simulator; any other dataset (e.g. an imported D4RL file
     // of another robot) is scored offline on held-out episodes and needs no assets.
     let layout = crate::sim::observe::Layout::parse(&spec.observation_layout).ok();
-    let scanned = scan(&dataset, layout, action_envelope(layout, assets_dir)?)?;
-    let mut report = untrained_report(dataset_dir, out, layout.is_some(), &scanned.checks);
+    // A run recipe's dataset names its environment: scored there by D4RL's protocol.
+    let env = in_env::env_of(&spec);
+    let scoring = match (layout, env) {
+        (Some(_), _) => "simulator",
+        (None, Some(_)) => "environment",
+        (None, None) => "held-out actions",
+    };
+    let scanned = scan(&dataset, layout.is_some() || env.is_some(), action_envelope(layout, assets_dir)?)?;
+    let mut report = untrained_report(dataset_dir, out, scoring, &scanned.checks);
     let mut reasons = scanned.checks.problems();
     if !reasons.is_empty() {
         reasons.push("not trained: fix the data first".into());
@@ -103,11 +112,16 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
         return finish(report, dir, started);
     }
 
-    let (buffer, targets, heldout) = learner_inputs(&dataset, scanned)?;
-    let (runs, random_returns) = train_all(&buffer, &spec, targets.as_ref(), heldout.as_ref(), assets_dir, opts, reporter)?;
+    let (buffer, targets, heldout) = learner_inputs(&dataset, scanned, layout.is_some())?;
+    let scorers = Scorers { targets: targets.as_ref(), env, heldout: heldout.as_ref() };
+    let (runs, random_returns) = train_all(&buffer, &spec, &scorers, assets_dir, opts, reporter)?;
     report.random_returns = random_returns;
     write_runs(&mut report, &runs, &dataset.manifest.name, heldout.is_some(), out, dir)?;
     conclude(&mut report, &runs, heldout.is_some().then_some(spec.observation_layout.as_str()));
+    if let Some(id) = env {
+        let n = in_env::episodes_for(id);
+        report.reasons.push(format!("scored in {id} by D4RL's protocol: {n} seeded episodes, the mean return normalised with D4RL's reference returns"));
+    }
     finish(report, dir, started)
 }
 
@@ -121,7 +135,7 @@ fn action_envelope(layout: Option<Layout>, assets_dir: &Path) -> Result<Option<[
 }
 
 /// What one pass over the data gathers: the checks, plus the evaluation targets and the replay
-/// buffer's columns (Cassie layouts) or the episodes for the held-out split (others).
+/// buffer's columns (datasets scored in simulation) or the episodes for the held-out split (others).
 struct Scanned {
     checks: DataChecks,
     simulated: bool,
@@ -132,7 +146,7 @@ struct Scanned {
 }
 
 /// Reads every episode once, so a large dataset is not read again before training.
-fn scan(dataset: &Dataset, layout: Option<Layout>, envelope: Option<[[f64; 2]; NU]>) -> Result<Scanned> {
+fn scan(dataset: &Dataset, simulated: bool, envelope: Option<[[f64; 2]; NU]>) -> Result<Scanned> {
     let spec = &dataset.manifest.spec;
     let mut check = DataCheck::new(spec.obs_dim(), spec.act_dim(), envelope);
     let mut targets = TargetScan::default();
@@ -140,7 +154,7 @@ fn scan(dataset: &Dataset, layout: Option<Layout>, envelope: Option<[[f64; 2]; N
     for ep in dataset.episodes() {
         let ep = ep?;
         check.add(&ep);
-        if layout.is_some() {
+        if simulated {
             targets.add(&ep);
             if columns.as_mut().is_some_and(|c| c.push(&ep).is_err()) {
                 columns = None;
@@ -149,16 +163,16 @@ fn scan(dataset: &Dataset, layout: Option<Layout>, envelope: Option<[[f64; 2]; N
             kept.push(ep);
         }
     }
-    Ok(Scanned { checks: check.result, simulated: layout.is_some(), targets, columns, kept })
+    Ok(Scanned { checks: check.result, simulated, targets, columns, kept })
 }
 
 /// The report as it stands before any training: the checks and where the report will be.
-fn untrained_report(dataset_dir: &Path, out: &Path, simulated: bool, checks: &DataChecks) -> ValidateReport {
+fn untrained_report(dataset_dir: &Path, out: &Path, scoring: &'static str, checks: &DataChecks) -> ValidateReport {
     ValidateReport {
         dataset: dataset_dir.to_path_buf(),
         verdict: Verdict::Broken,
         reasons: vec![],
-        scoring: if simulated { "simulator" } else { "held-out actions" },
+        scoring,
         checks: checks.clone(),
         scores: vec![],
         commands: vec![],
@@ -170,16 +184,18 @@ fn untrained_report(dataset_dir: &Path, out: &Path, simulated: bool, checks: &Da
     }
 }
 
-/// The replay buffer and what scores the learners: simulator targets for Cassie layouts, else a
-/// held-out split (which takes every tenth episode out of the buffer).
-fn learner_inputs(dataset: &Dataset, scanned: Scanned) -> Result<(ReplayBuffer, Option<EvalTargets>, Option<HeldOut>)> {
+/// The replay buffer and what scores the learners: simulator targets for Cassie layouts, nothing
+/// more for an environment's dataset (scored by D4RL's protocol), else a held-out split (which
+/// takes every tenth episode out of the buffer).
+fn learner_inputs(dataset: &Dataset, scanned: Scanned, cassie: bool) -> Result<(ReplayBuffer, Option<EvalTargets>, Option<HeldOut>)> {
     let spec = &dataset.manifest.spec;
     if scanned.simulated {
         let buffer = match scanned.columns {
             Some(c) => c.finish().map_err(|e| e.in_dataset(&dataset.dir))?,
             None => ReplayBuffer::from_dataset(dataset, 2)?,
         };
-        return Ok((buffer, Some(EvalTargets::new(dataset, scanned.targets, MAX_EVAL_COMMANDS)?), None));
+        let targets = if cassie { Some(EvalTargets::new(dataset, scanned.targets, MAX_EVAL_COMMANDS)?) } else { None };
+        return Ok((buffer, targets, None));
     }
     let (buffer, heldout) = HeldOut::split(spec.obs_dim(), spec.act_dim(), &scanned.kept).map_err(|e| e.in_dataset(&dataset.dir))?;
     Ok((buffer, None, Some(heldout)))
@@ -228,15 +244,22 @@ fn conclude(report: &mut ValidateReport, runs: &[(RunResult, Option<EvalResult>)
 /// BC, TD3 and TD3+BC side by side on `opts.workers` threads, each scored in the simulator
 /// (`targets`) or on held-out actions; the runs in `Algo::ALL` order with the per-command detail
 /// of their last simulator evaluation, and R_random per command.
+/// What scores the learners: one of Cassie's targets, an environment, or held-out actions.
+struct Scorers<'a> {
+    targets: Option<&'a EvalTargets>,
+    env: Option<&'static str>,
+    heldout: Option<&'a HeldOut>,
+}
+
 fn train_all(
     buffer: &ReplayBuffer,
     spec: &crate::dataset::DatasetSpec,
-    targets: Option<&EvalTargets>,
-    heldout: Option<&HeldOut>,
+    scorers: &Scorers<'_>,
     assets_dir: &Path,
     opts: &ValidateOptions,
     reporter: &dyn TrainReporter,
 ) -> Result<(Vec<(RunResult, Option<EvalResult>)>, Vec<f64>)> {
+    let (targets, heldout) = (scorers.targets, scorers.heldout);
     let mut random_returns = vec![];
     let mut evaluators = vec![];
     if let Some(t) = targets {
@@ -253,13 +276,15 @@ fn train_all(
     std::thread::scope(|s| {
         for _ in 0..opts.workers.clamp(1, 3) {
             s.spawn(|| {
-                let mut ev = match (evaluators.lock().unwrap().pop(), targets) {
-                    (Some(ev), _) => Some(ev),
-                    (None, Some(t)) => match Evaluator::with_random_returns(assets_dir, t.clone(), random_returns.clone()) {
-                        Ok(ev) => Some(ev),
-                        Err(e) => return results.lock().unwrap().push(Err(e)),
-                    },
-                    (None, None) => None,
+                let ev = match (evaluators.lock().unwrap().pop(), targets, scorers.env) {
+                    (Some(ev), _, _) => Ok(Some(SimScorer::Cassie(ev))),
+                    (None, Some(t), _) => Evaluator::with_random_returns(assets_dir, t.clone(), random_returns.clone()).map(|e| Some(SimScorer::Cassie(e))),
+                    (None, None, Some(id)) => EnvEvaluator::new(id, assets_dir, opts.seed).map(|e| Some(SimScorer::Env(e))),
+                    (None, None, None) => Ok(None),
+                };
+                let mut ev = match ev {
+                    Ok(ev) => ev,
+                    Err(e) => return results.lock().unwrap().push(Err(e)),
                 };
                 loop {
                     let Some(algo) = jobs.lock().unwrap().pop() else { break };
@@ -271,7 +296,7 @@ fn train_all(
                         (None, None) => None,
                     };
                     let r = run::run(buffer, spec, scorer, &ro, reporter);
-                    let last = ev.as_mut().and_then(|e| e.last.take());
+                    let last = ev.as_mut().and_then(SimScorer::take_last);
                     results.lock().unwrap().push(r.map(|r| {
                         let last = last.filter(|_| r.final_score.is_some());
                         (r, last)

@@ -108,6 +108,7 @@ mod tests {
             qvel_dim: None,
             control_hz: 40.0,
             sim_hz: Some(2000.0),
+            infos: Vec::new(),
         }
     }
 

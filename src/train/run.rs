@@ -118,7 +118,8 @@ impl Actor<'_> {
 pub enum Score {
     /// In the simulator: the D4RL-normalised score, the mean return, the speed-tracking error
     /// (m/s) and the share of episodes that fell.
-    Sim { normalized_score: f64, mean_return: f64, speed_error: f64, fall_rate: f64 },
+    /// (`speed_error` is Cassie's; environments without a command have none.)
+    Sim { normalized_score: f64, mean_return: f64, speed_error: Option<f64>, fall_rate: f64 },
     /// Offline: R² of the actor on held-out actions.
     HeldOut { r2: f64 },
 }
@@ -129,7 +130,7 @@ impl Score {
             Score::Sim { normalized_score, mean_return, speed_error, fall_rate } => {
                 row.eval_score = Some(normalized_score);
                 row.eval_return = Some(mean_return);
-                row.eval_speed_error = Some(speed_error);
+                row.eval_speed_error = speed_error;
                 row.eval_fall_rate = Some(fall_rate);
             }
             Score::HeldOut { r2 } => row.heldout_r2 = Some(r2),

@@ -154,6 +154,9 @@ pub struct GenRow {
     /// infos/qpos, infos/qvel: the simulator's state when the row was written.
     pub qpos: [f64; 2],
     pub qvel: [f64; 2],
+    /// The simulator's observation after the step (the true next state, which the next row's
+    /// `obs` repeats except after a goal switch).
+    pub next_obs: [f64; 4],
     /// The controller arrived or the step cap (the evaluation episode length) was hit; a new
     /// random target follows. D4RL stored it as `terminals`; it is a timeout in meaning.
     pub goal_switch: bool,
@@ -204,16 +207,17 @@ impl D4rlRun {
         let act = act.map(|a| a.clamp(-1.0, 1.0));
         done |= self.since_switch >= self.cap;
         let (q, v) = (self.env.qpos(), self.env.qvel());
-        let row = GenRow { obs: s, action: act, goal, qpos: [q[0], q[1]], qvel: [v[0], v[1]], goal_switch: done };
+        let (qpos, qvel) = ([q[0], q[1]], [v[0], v[1]]);
         self.env.step(&act)?;
+        let o = self.env.observation();
+        let row = GenRow { obs: s, action: act, goal, qpos, qvel, next_obs: [o[0], o[1], o[2], o[3]], goal_switch: done };
         self.since_switch += 1;
         if done {
             let target = self.env.random_target(&mut self.rng);
             self.env.set_target(target);
             self.since_switch = 0;
         } else {
-            let o = self.env.observation();
-            self.obs = [o[0], o[1], o[2], o[3]];
+            self.obs = row.next_obs;
         }
         Ok(row)
     }

@@ -1,0 +1,140 @@
+//! Recipes of long runs in an environment of the layer (`collectors/d4rl/*.toml`): D4RL's
+//! generation procedures, where a dataset is one run of many episodes (Maze2D's goal switches,
+//! the locomotion tasks' resets) rather than Cassie's command grid. Unknown keys and
+//! out-of-range values are errors that name the file and the field.
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct EnvRecipe {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Master seed; each chunk of the run draws its own stream from (seed, chunk start).
+    pub seed: u64,
+    /// An environment id of `cassette envs` other than cassie (whose recipes sweep commands).
+    pub env: String,
+    pub behaviour: BehaviourSpec,
+    pub run: RunSpec,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BehaviourSpec {
+    pub kind: BehaviourKind,
+    /// Standard deviation of Gaussian noise added to every action before it is clipped to the
+    /// action bounds (D4RL's noisy Maze2D runs and Minari's successors use 0.5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_noise: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum BehaviourKind {
+    /// D4RL's Maze2D waypoint controller; a new random goal whenever it arrives (maze2d only).
+    Waypoint,
+    /// Uniformly random actions inside the action bounds (D4RL's "random" datasets).
+    Uniform,
+}
+
+impl BehaviourKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BehaviourKind::Waypoint => "waypoint",
+            BehaviourKind::Uniform => "uniform",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    /// Transitions in the dataset.
+    pub steps: usize,
+    /// Transitions per unit of work: one part file, one resumable and distributable piece. Each
+    /// chunk starts from its own reset, seeded by (seed, first step).
+    #[serde(default = "default_chunk")]
+    pub chunk_steps: usize,
+}
+
+fn default_chunk() -> usize {
+    100_000
+}
+
+/// Largest run (D4RL's largest Maze2D set has 4M steps) and chunk (held in memory while it runs).
+pub const MAX_RUN_STEPS: usize = 100_000_000;
+pub const MAX_CHUNK_STEPS: usize = 1_000_000;
+pub const MAX_ACTION_NOISE: f64 = 10.0;
+
+impl EnvRecipe {
+    pub fn parse(text: &str, path: &Path) -> Result<EnvRecipe> {
+        let recipe: EnvRecipe = toml::from_str(text).map_err(|e| super::recipe::toml_error(&e, path))?;
+        recipe.validate(path)?;
+        Ok(recipe)
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        if self.env == "cassie" || !crate::env::IDS.contains(&self.env.as_str()) {
+            let known: Vec<&str> = crate::env::IDS.iter().copied().filter(|id| *id != "cassie").collect();
+            return Err(Error::invalid(path, "env", format!("is '{}'; a run recipe takes one of {}", self.env, known.join(", "))));
+        }
+        if self.behaviour.kind == BehaviourKind::Waypoint && !self.env.starts_with("maze2d-") {
+            return Err(Error::invalid(path, "behaviour.kind", format!("'waypoint' is the Maze2D controller; env '{}' is not a maze", self.env)));
+        }
+        if let Some(s) = self.behaviour.action_noise
+            && !(s.is_finite() && (0.0..=MAX_ACTION_NOISE).contains(&s))
+        {
+            return Err(Error::invalid(path, "behaviour.action_noise", format!("is {s}; expected a standard deviation from 0 to {MAX_ACTION_NOISE}")));
+        }
+        if !(1..=MAX_RUN_STEPS).contains(&self.run.steps) {
+            return Err(Error::invalid(path, "run.steps", format!("is {}; expected 1 to {MAX_RUN_STEPS}", self.run.steps)));
+        }
+        if !(1..=MAX_CHUNK_STEPS).contains(&self.run.chunk_steps) {
+            return Err(Error::invalid(path, "run.chunk_steps", format!("is {}; expected 1 to {MAX_CHUNK_STEPS}", self.run.chunk_steps)));
+        }
+        Ok(())
+    }
+
+    /// The first step of every chunk: the run's units, named by the id of their first episode.
+    pub fn chunk_starts(&self) -> Vec<u64> {
+        (0..self.run.steps).step_by(self.run.chunk_steps).map(|s| s as u64).collect()
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("recipe serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const UMAZE: &str = "name = \"m\"\nseed = 1\nenv = \"maze2d-umaze\"\n[behaviour]\nkind = \"waypoint\"\n[run]\nsteps = 250\nchunk_steps = 100\n";
+
+    #[test]
+    fn parses_and_chunks() {
+        let r = EnvRecipe::parse(UMAZE, Path::new("m.toml")).unwrap();
+        assert_eq!(r.chunk_starts(), [0, 100, 200]);
+        assert_eq!(r.behaviour.action_noise, None);
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let cases = [
+            ("env = \"maze2d-umaze\"", "env = \"cassie\"", "env"),
+            ("env = \"maze2d-umaze\"", "env = \"hoper\"", "env"),
+            ("env = \"maze2d-umaze\"", "env = \"hopper\"", "behaviour.kind"),
+            ("kind = \"waypoint\"", "kind = \"waypoint\"\naction_noise = -1.0", "behaviour.action_noise"),
+            ("kind = \"waypoint\"", "kind = \"waypoint\"\naction_noise = nan", "behaviour.action_noise"),
+            ("steps = 250", "steps = 0", "run.steps"),
+            ("chunk_steps = 100", "chunk_steps = 2000000", "run.chunk_steps"),
+            ("chunk_steps = 100", "chunk_steps = 100\nepisodes = 3", "unknown field"),
+        ];
+        for (from, to, field) in cases {
+            let e = EnvRecipe::parse(&UMAZE.replace(from, to), Path::new("m.toml")).unwrap_err().to_string();
+            assert!(e.contains("m.toml") && e.contains(field), "{to}: {e}");
+        }
+    }
+}

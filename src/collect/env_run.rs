@@ -1,0 +1,257 @@
+//! The run recipes' kind for collect (`EnvRecipe`): D4RL's generation procedures in an
+//! environment of the layer. The run is cut into chunks of `run.chunk_steps` transitions; a chunk
+//! is one unit (one part file) and starts from its own reset, seeded by (seed, first step), so
+//! workers, shards and resumes give the same bytes. Episode ids are the run-wide index of the
+//! episode's first step.
+//!
+//! - `waypoint` (Maze2D): generate_maze2d_datasets.py, one continuous run per chunk (`D4rlRun`).
+//!   An episode ends at each goal switch (a timeout: D4RL's `timeouts`; terminals are never set).
+//!   Rewards are D4RL's relabelling: sparse against the evaluation goal, from the row's own
+//!   observation (D4RL's off-by-one, issue 194, kept so scores compare). infos/goal is the target
+//!   the controller was steering to.
+//! - `uniform`: uniformly random actions, an episode per reset, ended by the environment's
+//!   termination or its time limit (D4RL's random datasets).
+//!
+//! The last episode of a chunk is cut by the chunk's end and marked a timeout.
+use super::env_recipe::{BehaviourKind, EnvRecipe};
+use super::{Ran, Source, Worker};
+use crate::env::maze2d::{D4rlRun, Layout};
+use crate::env::{self, Env, EnvSpec, ModelSource};
+use crate::error::{Error, Result};
+use crate::hwlog::HardwareLogOptions;
+use crate::record::{DatasetSpec, Dim, Episode, InfoColumn, Source as DataSource};
+use crate::rng::Rng;
+use crate::rollout::{Behaviour, Outcome, record_episode};
+use std::path::{Path, PathBuf};
+
+/// The sparse reward's radius around the goal (maze_model.py).
+const GOAL_RADIUS: f64 = 0.5;
+/// The one reward term of a run's dataset: the reward itself.
+const REWARD_TERM: &str = "reward";
+
+pub struct EnvRunSource {
+    recipe: EnvRecipe,
+    recipe_path: PathBuf,
+    assets: PathBuf,
+    env_spec: EnvSpec,
+    frames_per_step: usize,
+    spec: DatasetSpec,
+}
+
+impl EnvRunSource {
+    pub fn new(recipe: &EnvRecipe, recipe_path: &Path, assets: &Path) -> Result<Self> {
+        if recipe.behaviour.kind == BehaviourKind::Uniform && recipe.behaviour.action_noise.is_some() {
+            return Err(Error::invalid(recipe_path, "behaviour.action_noise", "applies to the waypoint controller; uniform actions take none"));
+        }
+        let env = env::make(&recipe.env, assets)?;
+        let spec = dataset_spec(env.as_ref(), recipe.behaviour.kind);
+        Ok(EnvRunSource {
+            recipe: recipe.clone(),
+            recipe_path: recipe_path.to_path_buf(),
+            assets: assets.to_path_buf(),
+            env_spec: env.spec().clone(),
+            frames_per_step: env.frames_per_step(),
+            spec,
+        })
+    }
+}
+
+/// The dataset spec of a run in `env`: the environment id as the observation layout (the
+/// evaluator rebuilds the environment by it), Maze2D's goal as an info, and one reward term,
+/// "reward" (the reward itself, as in imported D4RL files, so the two merge).
+fn dataset_spec(env: &dyn Env, kind: BehaviourKind) -> DatasetSpec {
+    let spec = env.spec();
+    let dims = |prefix: &str, n: usize| (0..n).map(|i| Dim::new(format!("{prefix}_{i}"), "")).collect::<Vec<_>>();
+    let maze = spec.id.starts_with("maze2d-");
+    let (observations, actions) = if maze {
+        (
+            vec![Dim::new("x", "m"), Dim::new("y", "m"), Dim::new("vx", "m/s"), Dim::new("vy", "m/s")],
+            vec![Dim::new("force_x", "normalised"), Dim::new("force_y", "normalised")],
+        )
+    } else {
+        (dims("obs", spec.observation.dim()), dims("act", spec.action.dim()))
+    };
+    let infos = match kind {
+        BehaviourKind::Waypoint => vec![InfoColumn::new("goal", vec![Dim::new("goal_x", "m"), Dim::new("goal_y", "m")])],
+        BehaviourKind::Uniform => vec![],
+    };
+    DatasetSpec {
+        observation_layout: spec.id.to_string(),
+        observations,
+        actions,
+        reward_terms: vec![REWARD_TERM.to_string()],
+        qpos_dim: Some(env.qpos().len()),
+        qvel_dim: Some(env.qvel().len()),
+        control_hz: spec.control_hz(),
+        sim_hz: Some(spec.control_hz() * env.frames_per_step() as f64),
+        infos,
+    }
+}
+
+impl Source for EnvRunSource {
+    fn dataset_spec(&self) -> &DatasetSpec {
+        &self.spec
+    }
+
+    fn unit(&self) -> &'static str {
+        "chunk"
+    }
+
+    fn unit_ids(&self) -> Vec<u64> {
+        self.recipe.chunk_starts()
+    }
+
+    fn seed_stream(&self) -> &'static str {
+        "xoshiro256++ seeded from (seed, chunk's first step) via splitmix64; resets and noise drawn from it in order"
+    }
+
+    fn worker(&self) -> Result<Box<dyn Worker + '_>> {
+        Ok(Box::new(EnvRunWorker { source: self, env: env::make(&self.recipe.env, &self.assets)? }))
+    }
+
+    fn frames_per_step(&self) -> usize {
+        self.frames_per_step
+    }
+
+    fn check_hardware_log(&self, _: &HardwareLogOptions) -> Result<()> {
+        Err(Error::invalid(&self.recipe_path, "--hardware-log", format!("hardware-style logs are Cassie's; env '{}' has none", self.recipe.env)))
+    }
+
+    fn manifest_files(&self) -> Result<Vec<PathBuf>> {
+        Ok(match &self.env_spec.model {
+            ModelSource::File(p) => vec![p.clone()],
+            ModelSource::Generated => vec![],
+        })
+    }
+
+    fn manifest_extra(&self) -> serde_json::Value {
+        let b = &self.recipe.behaviour;
+        let rewards = match b.kind {
+            BehaviourKind::Waypoint => "sparse: 1 when the row's observation is within 0.5 of the evaluation goal (D4RL's relabelling, from obs[t])",
+            BehaviourKind::Uniform => "the environment's reward",
+        };
+        serde_json::json!({
+            "env": { "id": self.env_spec.id, "reference": self.env_spec.reference, "dt": self.env_spec.dt,
+                     "max_episode_steps": self.env_spec.max_episode_steps, "score": self.env_spec.score },
+            "behaviour": { "kind": b.kind.as_str(), "action_noise": b.action_noise },
+            "run": { "steps": self.recipe.run.steps, "chunk_steps": self.recipe.run.chunk_steps,
+                     "episode_ids": "the run-wide index of the episode's first step",
+                     "episode_ends": match b.kind {
+                         BehaviourKind::Waypoint => "a timeout at each goal switch (no resets inside a chunk); terminals never set",
+                         BehaviourKind::Uniform => "the environment's termination, or a timeout at its time limit",
+                     },
+                     "rewards": rewards },
+        })
+    }
+}
+
+struct EnvRunWorker<'a> {
+    source: &'a EnvRunSource,
+    env: Box<dyn Env>,
+}
+
+impl Worker for EnvRunWorker<'_> {
+    fn run(&mut self, unit_id: u64, _log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran> {
+        let r = &self.source.recipe;
+        let steps = r.run.chunk_steps.min(r.run.steps - unit_id as usize);
+        let mut rng = Rng::for_item(r.seed, unit_id);
+        let (episodes, diverged) = match r.behaviour.kind {
+            BehaviourKind::Waypoint => {
+                let layout = Layout::ALL.into_iter().find(|l| l.id() == r.env).expect("the recipe names a maze");
+                maze2d_chunk(layout, rng.next_u64(), r.behaviour.action_noise, unit_id, steps)?
+            }
+            BehaviourKind::Uniform => uniform_chunk(self.env.as_mut(), &mut rng, unit_id, steps)?,
+        };
+        Ok(Ran { episodes, diverged, log: None })
+    }
+}
+
+/// One chunk of D4RL's Maze2D run: `steps` rows from a fresh reset, cut into episodes at the goal
+/// switches. A diverged simulation loses the episode it was in and ends the chunk there.
+fn maze2d_chunk(layout: Layout, seed: u64, noise: Option<f64>, first: u64, steps: usize) -> Result<(Vec<Episode>, Vec<u64>)> {
+    let mut run = D4rlRun::new(layout, seed, noise)?;
+    let eval_goal = run.env().maze().goal();
+    let dt = run.env().spec().dt;
+    let mut episodes = Vec::new();
+    let mut ep = new_episode(first, 1);
+    for t in 0..steps {
+        let row = match run.next_row() {
+            Ok(row) => row,
+            Err(Error::Diverged { .. }) => return Ok((episodes, vec![ep.episode_id])),
+            Err(e) => return Err(e),
+        };
+        ep.time.push(ep.len() as f64 * dt);
+        ep.observations.extend(row.obs.iter().map(|&x| x as f32));
+        ep.next_observations.extend(row.next_obs.iter().map(|&x| x as f32));
+        ep.actions.extend(row.action.iter().map(|&x| x as f32));
+        let d = ((row.obs[0] - eval_goal[0]).powi(2) + (row.obs[1] - eval_goal[1]).powi(2)).sqrt();
+        ep.rewards.push(if d <= GOAL_RADIUS { 1.0 } else { 0.0 });
+        ep.terminals.push(false);
+        let end = row.goal_switch || t + 1 == steps;
+        ep.timeouts.push(end);
+        ep.command_speed.push(0.0);
+        ep.command_turn_rate.push(0.0);
+        ep.perturbed.push(false);
+        ep.qpos.as_mut().expect("set").extend_from_slice(&row.qpos);
+        ep.qvel.as_mut().expect("set").extend_from_slice(&row.qvel);
+        ep.infos[0].extend_from_slice(&row.goal);
+        if end {
+            let mut done = std::mem::replace(&mut ep, new_episode(first + t as u64 + 1, 1));
+            done.reward_terms = vec![done.rewards.clone()];
+            episodes.push(done);
+        }
+    }
+    Ok((episodes, vec![]))
+}
+
+fn new_episode(episode_id: u64, infos: usize) -> Episode {
+    Episode { episode_id, source: Some(DataSource::Sim), qpos: Some(vec![]), qvel: Some(vec![]), infos: vec![vec![]; infos], ..Default::default() }
+}
+
+/// Uniformly random actions inside the action bounds.
+struct UniformActions {
+    low: Vec<f64>,
+    high: Vec<f64>,
+    rng: Rng,
+}
+
+impl Behaviour for UniformActions {
+    fn reset(&mut self, _env: &dyn Env) {}
+
+    fn act(&mut self, _env: &dyn Env, action: &mut [f64]) {
+        for ((a, &lo), &hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
+            *a = self.rng.range(lo, hi);
+        }
+    }
+}
+
+/// One chunk of uniformly random actions: episodes from resets until `steps` rows are recorded.
+/// A diverged episode is dropped and counted; its steps still count toward the chunk, so a chunk
+/// always ends.
+fn uniform_chunk(env: &mut dyn Env, rng: &mut Rng, first: u64, steps: usize) -> Result<(Vec<Episode>, Vec<u64>)> {
+    let bounds = env.spec().action.clone();
+    let mut behaviour = UniformActions { low: bounds.low, high: bounds.high, rng: rng.fork(1) };
+    let (mut episodes, mut diverged, mut done) = (Vec::new(), Vec::new(), 0usize);
+    while done < steps {
+        env.reset(rng.next_u64());
+        let id = first + done as u64;
+        let limit = (steps - done).min(env.spec().max_episode_steps);
+        match record_episode(env, &mut behaviour, id, limit, None)? {
+            Outcome::Done(mut ep) => {
+                done += ep.len();
+                let last = ep.len() - 1;
+                // Cut by the chunk's end: a timeout (D4RL never marks both).
+                if !ep.terminals[last] {
+                    ep.timeouts[last] = true;
+                }
+                ep.reward_terms = vec![ep.rewards.clone()];
+                episodes.push(ep);
+            }
+            Outcome::Diverged { step } => {
+                done += step + 1;
+                diverged.push(id);
+            }
+        }
+    }
+    Ok((episodes, diverged))
+}
