@@ -43,7 +43,7 @@ fn random_actions(steps: usize, seed: u64) -> Vec<[f64; 3]> {
 /// episodes' starts.
 fn cassette_hopper(actions: &[[f64; 3]], seed: u64) -> (f64, Vec<Start>) {
     let mut env = env::make("hopper", &assets()).unwrap();
-    let start = |env: &dyn env::Env, i| (i, env.physics().qpos().to_vec(), env.physics().qvel().to_vec());
+    let start = |env: &dyn env::Env, i| (i, env.qpos().to_vec(), env.qvel().to_vec());
     env.reset(seed);
     let mut starts = vec![start(&*env, 0)];
     let t = Instant::now();

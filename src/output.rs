@@ -117,28 +117,6 @@ pub fn write_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Resul
     publish(&tmp_path(path), path, write)
 }
 
-/// [`write_with`] for writers that pick the file format by extension (plotters' PNG encoder):
-/// the temporary keeps it, `x.png` → `x.tmp.png`.
-pub fn write_with_extension(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    publish(&path.with_file_name(format!("{stem}.tmp{ext}")), path, write)
-}
-
-/// [`write_with_extension`] for PNGs. The drawing library can report success on a full disk and
-/// leave a short file, so the file must end with PNG's IEND chunk before it replaces anything.
-pub fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    const IEND: &[u8] = b"IEND\xaeB`\x82";
-    write_with_extension(path, |tmp| {
-        draw(tmp)?;
-        let bytes = fs::read(tmp).at(tmp)?;
-        if !(bytes.starts_with(b"\x89PNG") && bytes.ends_with(IEND)) {
-            return Err(Error::invalid(path, "png", format!("was written incompletely ({} bytes; is the disk full?)", bytes.len())));
-        }
-        Ok(())
-    })
-}
-
 fn publish(tmp: &Path, path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let res = write(tmp).and_then(|()| {
         fs::File::open(tmp).and_then(|f| f.sync_all()).at(tmp)?;
@@ -305,8 +283,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("curve.png");
         write_file(&p, b"one").unwrap();
-        let err = write_with_extension(&p, |tmp| {
-            assert!(tmp.to_string_lossy().ends_with("curve.tmp.png"));
+        let err = write_with(&p, |tmp| {
+            assert!(tmp.to_string_lossy().ends_with("curve.png.tmp"));
             fs::write(tmp, b"half").at(tmp)?;
             Err(Error::invalid(tmp, "plot", "failed midway"))
         });

@@ -44,11 +44,52 @@ pub(crate) fn ensure_font() -> std::result::Result<(), String> {
 pub fn write_curves(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> Result<()> {
     let err = |e: String| Error::invalid(path, "png", e);
     ensure_font().map_err(err)?;
-    crate::output::write_png(path, |tmp| draw(tmp, title, score_axis, target_score, curves).map_err(|e| err(e.to_string())))
+    write_png(path, CURVES_SIZE, |rgb| draw(rgb, title, score_axis, target_score, curves).map_err(|e| err(e.to_string())))
 }
 
-fn draw(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> std::result::Result<(), Box<dyn std::error::Error>> {
-    let root = BitMapBackend::new(path, (900, 720)).into_drawing_area();
+const CURVES_SIZE: (u32, u32) = (900, 720);
+
+/// Draws into a `size` RGB buffer with `draw` (through `BitMapBackend::with_buffer`), then writes
+/// it to `path` as a PNG, atomically (`output::write_file`). cassette encodes the PNG itself (one
+/// zlib stream through libdeflate): plotters' encoder would compile the `image` crate and its
+/// codecs, about 95 s of a first build, for this one format.
+pub fn write_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&mut [u8]) -> Result<()>) -> Result<()> {
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    draw(&mut rgb)?;
+    crate::output::write_file(path, &encode_png(&rgb, size))
+}
+
+/// An 8-bit RGB PNG of `rgb` (rows top to bottom), every row unfiltered.
+fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Vec<u8> {
+    let row = w as usize * 3;
+    let mut raw = Vec::with_capacity((row + 1) * h as usize);
+    for line in rgb.chunks_exact(row) {
+        raw.push(0); // filter type None
+        raw.extend_from_slice(line);
+    }
+    let mut zlib = libdeflater::Compressor::new(libdeflater::CompressionLvl::default());
+    let mut idat = vec![0; zlib.zlib_compress_bound(raw.len())];
+    let n = zlib.zlib_compress(&raw, &mut idat).expect("the buffer holds the bound");
+    idat.truncate(n);
+    let mut ihdr = Vec::with_capacity(13);
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]); // 8 bits, RGB, deflate, no filter set, no interlace
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    for (kind, data) in [(b"IHDR", &ihdr[..]), (b"IDAT", &idat[..]), (b"IEND", &[][..])] {
+        png.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let mut crc = crc32fast::Hasher::new();
+        crc.update(kind);
+        crc.update(data);
+        png.extend_from_slice(kind);
+        png.extend_from_slice(data);
+        png.extend_from_slice(&crc.finalize().to_be_bytes());
+    }
+    png
+}
+
+fn draw(rgb: &mut [u8], title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> std::result::Result<(), Box<dyn std::error::Error>> {
+    let root = BitMapBackend::with_buffer(rgb, CURVES_SIZE).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
     let (top, bottom) = root.split_vertically(440);
@@ -115,6 +156,44 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
         assert!(bytes.len() > 5000, "a real plot, not an empty image");
-        assert!(!dir.path().join("curve.tmp.png").exists());
+        assert!(!dir.path().join("curve.png.tmp").exists());
+    }
+
+    /// Reads back what `encode_png` wrote, chunk by chunk, checking every CRC.
+    fn decode(png: &[u8]) -> ((u32, u32), Vec<u8>) {
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        let (mut at, mut size, mut idat, mut kinds) = (8, (0, 0), Vec::new(), Vec::new());
+        while at < png.len() {
+            let len = u32::from_be_bytes(png[at..at + 4].try_into().unwrap()) as usize;
+            let (kind, data) = (&png[at + 4..at + 8], &png[at + 8..at + 8 + len]);
+            let crc = u32::from_be_bytes(png[at + 8 + len..at + 12 + len].try_into().unwrap());
+            assert_eq!(crc, crc32fast::hash(&png[at + 4..at + 8 + len]), "CRC of {}", String::from_utf8_lossy(kind));
+            match kind {
+                b"IHDR" => {
+                    size = (u32::from_be_bytes(data[..4].try_into().unwrap()), u32::from_be_bytes(data[4..8].try_into().unwrap()));
+                    assert_eq!(&data[8..], [8, 2, 0, 0, 0]);
+                }
+                b"IDAT" => idat.extend_from_slice(data),
+                _ => {}
+            }
+            kinds.push(String::from_utf8_lossy(kind).into_owned());
+            at += 12 + len;
+        }
+        assert_eq!(kinds, ["IHDR", "IDAT", "IEND"]);
+        let row = size.0 as usize * 3 + 1;
+        let mut raw = vec![0; row * size.1 as usize];
+        assert_eq!(libdeflater::Decompressor::new().zlib_decompress(&idat, &mut raw).unwrap(), raw.len());
+        let rgb = raw.chunks(row).flat_map(|r| {
+            assert_eq!(r[0], 0, "unfiltered rows");
+            r[1..].to_vec()
+        });
+        (size, rgb.collect())
+    }
+
+    #[test]
+    fn the_png_encoder_round_trips_pixels() {
+        let size = (7, 3);
+        let rgb: Vec<u8> = (0..7 * 3 * 3).map(|i| (i * 37 % 251) as u8).collect();
+        assert_eq!(decode(&encode_png(&rgb, size)), (size, rgb));
     }
 }

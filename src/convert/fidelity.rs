@@ -127,9 +127,13 @@ pub fn correlation(a: &[f64], b: &[f64]) -> Option<f64> {
 /// Left: relabelled (y) against true (x) total reward with the y = x line. Right: true (blue)
 /// and relabelled (red) total reward over the first paired episode.
 fn write_plot(path: &Path, total: &(Vec<f64>, Vec<f64>), first: &(Vec<f64>, Vec<f64>)) -> Result<()> {
+    crate::plot::write_png(path, (1000, 450), |rgb| draw_plot(rgb, path, total, first))
+}
+
+fn draw_plot(rgb: &mut [u8], path: &Path, total: &(Vec<f64>, Vec<f64>), first: &(Vec<f64>, Vec<f64>)) -> Result<()> {
     use plotters::prelude::*;
     let err = |e: String| Error::invalid(path, "plot", e);
-    let root = BitMapBackend::new(path, (1000, 450)).into_drawing_area();
+    let root = BitMapBackend::with_buffer(rgb, (1000, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let (left, right) = root.split_horizontally(450);
     let range = |v: &[f64]| {

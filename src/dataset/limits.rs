@@ -305,8 +305,8 @@ pub fn write_coverage_png(c: &Coverage, path: &Path) -> Result<()> {
     let size = (gs * CELL + 2 * CELL, gt * CELL + 2 * CELL);
     let max = c.counts.iter().flatten().copied().max().unwrap_or(0).max(1) as f64;
     let err = |e: String| Error::invalid(path, "png", e);
-    crate::output::write_png(path, |tmp| {
-        let root = BitMapBackend::new(tmp, size).into_drawing_area();
+    crate::plot::write_png(path, size, |rgb| {
+        let root = BitMapBackend::with_buffer(rgb, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         for (i, row) in c.counts.iter().enumerate() {
             for (j, &n) in row.iter().enumerate() {

@@ -181,9 +181,13 @@ impl DatasetWriter {
             let file = fs::File::create(&tmp).at(&tmp)?;
             let pq = |source| Error::Parquet { path: tmp.clone(), source };
             let mut w = ArrowWriter::try_new(BufWriter::new(file), self.schema.clone(), Some(self.props.clone())).map_err(pq)?;
-            for batch in &batches {
-                w.write(batch).map_err(pq)?;
-            }
+            // One write of the whole part: thousands of short episodes (a random hopper falls
+            // within tens of steps) would otherwise each pay the writer's per-batch cost.
+            let batch = match batches.as_slice() {
+                [one] => one.clone(),
+                many => arrow_select::concat::concat_batches(&self.schema, many).map_err(|source| Error::Arrow { path: tmp.clone(), source })?,
+            };
+            w.write(&batch).map_err(pq)?;
             // No fsync per part: the rename already protects against a crashed process, and a part
             // lost to a power cut fails to open on resume, where it is reported and re-collected.
             let file = w.into_inner().map_err(pq)?.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;

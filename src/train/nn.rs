@@ -3,15 +3,16 @@
 //!
 //! Layout (matches PyTorch and the checkpoint): layer `i` stores its weight `[out, in]` row-major,
 //! then its bias `[out]`, back to back in `Mlp::params`; gradients and Adam moments use the same
-//! layout, so every optimiser step is one loop. Matrix products go through the `gemm` crate
-//! (AVX-512 kernels via its `x86-v4` feature); elementwise loops are compiled twice and pick
+//! layout, so every optimiser step is one loop. Matrix products go through gemm's f32 kernels
+//! (`gemm-f32`, AVX-512 via its `x86-v4` feature; the `gemm` umbrella would also compile the
+//! f64, f16 and complex kernels); elementwise loops are compiled twice and pick
 //! AVX-512 at run time. Every product runs on the calling thread; two-way parallelism comes from
 //! splitting rows between the two sides of a [`Pair`] (`split_rows`, `backward_split`,
 //! `Adam::step_halves`). Nothing here allocates after construction except the few slice
 //! references of a row split (gemm packs into its own thread-local scratch).
 use crate::rng::Rng;
 use crate::train::fork_join::Pair;
-use gemm::Parallelism;
+use gemm_common::Parallelism;
 
 /// What follows the last layer. Hidden layers are always ReLU.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,15 +66,18 @@ pub(crate) fn matmul(
     }
     assert!(lhs.len() >= span(m, k, lhs_rs, lhs_cs), "matmul: lhs too short");
     assert!(rhs.len() >= span(k, n, rhs_rs, rhs_cs), "matmul: rhs too short");
-    // SAFETY: every index gemm touches lies inside the spans asserted above.
+    let kernel = gemm_f32::gemm::f32::get_gemm_fn();
+    let (dst_p, lhs_p, rhs_p) = (dst.as_mut_ptr(), lhs.as_ptr(), rhs.as_ptr());
+    let (dst_rs, lhs_rs, lhs_cs, rhs_rs, rhs_cs) = (dst_rs as isize, lhs_rs as isize, lhs_cs as isize, rhs_rs as isize, rhs_cs as isize);
+    // SAFETY: every index gemm touches lies inside the spans asserted above (strides are positive).
+    // As `gemm::gemm` does, a row-major dst is computed as its transpose (the kernels prefer a
+    // column-major dst): dstᵀ = rhsᵀ · lhsᵀ, so the bits equal the umbrella crate's.
     unsafe {
-        gemm::gemm(
-            m, n, k,
-            dst.as_mut_ptr(), 1, dst_rs as isize, acc,
-            lhs.as_ptr(), lhs_cs as isize, lhs_rs as isize,
-            rhs.as_ptr(), rhs_cs as isize, rhs_rs as isize,
-            1.0, 1.0, false, false, false, Parallelism::None,
-        )
+        if 1 < dst_rs {
+            kernel(n, m, k, dst_p, dst_rs, 1, acc, rhs_p, rhs_rs, rhs_cs, lhs_p, lhs_rs, lhs_cs, 1.0, 1.0, false, false, false, Parallelism::None)
+        } else {
+            kernel(m, n, k, dst_p, 1, dst_rs, acc, lhs_p, lhs_cs, lhs_rs, rhs_p, rhs_cs, rhs_rs, 1.0, 1.0, false, false, false, Parallelism::None)
+        }
     }
 }
 
