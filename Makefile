@@ -15,8 +15,10 @@ deps:
 build: deps
 	$(CARGO) build --release
 
+# The benches are compiled too (not run), so a change cannot silently break `make bench`.
 test: deps
 	$(CARGO) test --release -- --test-threads=2
+	$(CARGO) bench --no-run
 
 # The main job end to end: collect speed-only (with its hardware-style MCAP logs) and turn-only
 # with the apex expert and inspect them; convert the logs back into a hardware dataset with
