@@ -53,6 +53,57 @@ impl Behaviour for PolicyBehaviour {
     }
 }
 
+/// Exploration around another behaviour (a Cassie recipe's `[exploration]`): Gaussian noise of
+/// σ_i = level × (high_i − low_i) on each action value, clipped to the bounds (or to the expert's
+/// own value where that lies beyond them: PD targets past a joint's range are legal); with
+/// probability `epsilon`, a uniformly random action instead. What it returns is what the
+/// environment executes and the dataset records. Switched off, it is the inner behaviour and draws
+/// nothing.
+pub struct Exploring<B: Behaviour> {
+    pub inner: B,
+    low: Vec<f64>,
+    high: Vec<f64>,
+    level: f64,
+    epsilon: f64,
+    rng: Option<crate::rng::Rng>,
+    /// Per step of the current episode: whether its action was a random one.
+    pub random: Vec<bool>,
+}
+
+impl<B: Behaviour> Exploring<B> {
+    pub fn new(inner: B, bounds: &crate::env::BoxSpace) -> Self {
+        Exploring { inner, low: bounds.low.clone(), high: bounds.high.clone(), level: 0.0, epsilon: 0.0, rng: None, random: Vec::new() }
+    }
+
+    /// The next episode's exploration: noise `level`, random share `epsilon`, drawn from `rng`;
+    /// `None` switches it off.
+    pub fn set_episode(&mut self, settings: Option<(f64, f64, crate::rng::Rng)>) {
+        (self.level, self.epsilon, self.rng) = match settings {
+            Some((level, epsilon, rng)) => (level, epsilon, Some(rng)),
+            None => (0.0, 0.0, None),
+        };
+    }
+}
+
+impl<B: Behaviour> Behaviour for Exploring<B> {
+    fn reset(&mut self, env: &dyn Env) {
+        self.random.clear();
+        self.inner.reset(env);
+    }
+
+    fn act(&mut self, env: &dyn Env, action: &mut [f64]) {
+        self.inner.act(env, action);
+        let Some(rng) = self.rng.as_mut() else { return };
+        // The same draws at every level, so two levels of one episode differ only by the scale.
+        let random = rng.unit_f64() < self.epsilon;
+        for ((a, &lo), &hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
+            let (noise, uniform) = (rng.normal_f64(), rng.range(lo, hi));
+            *a = if random { uniform } else { (*a + self.level * (hi - lo) * noise).clamp(lo.min(*a), hi.max(*a)) };
+        }
+        self.random.push(random);
+    }
+}
+
 /// What became of an episode.
 pub enum Outcome {
     /// Complete (ended by the time limit, by a termination or after `max_steps`).

@@ -9,7 +9,9 @@ use crate::error::{Error, Result};
 use crate::hwlog::{HardwareLogOptions, LogContext, Recorder};
 use crate::policy::control::ControlSpec;
 use crate::record::DatasetSpec;
-use crate::rollout::{EpisodeObserver, Outcome, PolicyBehaviour, run_plan};
+use crate::record::{Dim, InfoColumn};
+use crate::rng::Rng;
+use crate::rollout::{EpisodeObserver, Exploring, Outcome, PolicyBehaviour, run_plan};
 use crate::sim::observe::Layout;
 use std::path::{Path, PathBuf};
 
@@ -81,8 +83,15 @@ impl CassieSource {
         let sim_dt = Cassie::load(assets_dir, ControlSpec::apex(), 0.0, layout, vec![])?.sim().timestep();
         let probe = load_expert(recipe, assets_dir)?;
         let plans = recipe_plans(recipe, &probe.control, probe.phase_add, sim_dt, recipe_path)?;
+        let mut spec = dataset_spec(layout, &probe.control, sim_dt);
+        if recipe.exploration.is_some() {
+            spec.infos = vec![
+                InfoColumn::new("action_noise", vec![Dim::new("sigma", "share of the joint's action range")]),
+                InfoColumn::new("random_action", vec![Dim::new("random", "1 when the action was uniformly random")]),
+            ];
+        }
         Ok(CassieSource {
-            spec: dataset_spec(layout, &probe.control, sim_dt),
+            spec,
             recipe: recipe.clone(),
             recipe_path: recipe_path.to_path_buf(),
             assets: assets_dir.to_path_buf(),
@@ -128,7 +137,8 @@ impl Source for CassieSource {
     fn worker(&self) -> Result<Box<dyn Worker + '_>> {
         let expert = load_expert(&self.recipe, &self.assets)?;
         let env = Cassie::load(&self.assets, self.control.clone(), self.phase_add, self.layout, self.plans.clone())?;
-        Ok(Box::new(CassieWorker { source: self, env, behaviour: PolicyBehaviour::new(expert.policy) }))
+        let behaviour = Exploring::new(PolicyBehaviour::new(expert.policy), &crate::env::Env::spec(&env).action);
+        Ok(Box::new(CassieWorker { source: self, env, behaviour }))
     }
 
     fn frames_per_step(&self) -> usize {
@@ -147,18 +157,30 @@ impl Source for CassieSource {
 
     fn manifest_extra(&self) -> serde_json::Value {
         let c = &self.control;
-        serde_json::json!({
+        let mut extra = serde_json::json!({
             "expert": { "family": c.family, "policy": self.recipe.expert.policy, "phase_add": self.phase_add,
                         "kp": c.kp, "kd": c.kd, "sim_steps_per_action": c.sim_steps },
-        })
+        });
+        if let Some(x) = &self.recipe.exploration {
+            extra["exploration"] = serde_json::json!({
+                "action_noise": x.action_noise, "epsilon": x.epsilon,
+                "levels": "episode k runs at action_noise[k % levels]; infos.action_noise holds it per transition",
+                "noise": "a + N(0, (level·(high − low))²) per joint, clipped to the action range (or the expert's own value beyond it); with probability epsilon a uniform action instead",
+                "stream": "xoshiro256++ from (seed ^ 0x6e015e, episode_id)",
+            });
+        }
+        extra
     }
 }
 
 struct CassieWorker<'a> {
     source: &'a CassieSource,
     env: Cassie,
-    behaviour: PolicyBehaviour,
+    behaviour: Exploring<PolicyBehaviour>,
 }
+
+/// Salt of the exploration stream, so it never repeats the episode's push stream.
+const EXPLORATION_SALT: u64 = 0x6e01_5e;
 
 impl Worker for CassieWorker<'_> {
     fn run(&mut self, episode_id: u64, log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran> {
@@ -168,7 +190,13 @@ impl Worker for CassieWorker<'_> {
             None => None,
         };
         let observer = recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver);
-        let outcome = run_plan(&mut self.env, &mut self.behaviour, plan, observer)?;
+        let exploration = self.source.recipe.exploration.as_ref();
+        self.behaviour.set_episode(exploration.map(|x| (x.level(episode_id), x.epsilon, Rng::for_item(self.source.recipe.seed ^ EXPLORATION_SALT, episode_id))));
+        let mut outcome = run_plan(&mut self.env, &mut self.behaviour, plan, observer)?;
+        if let (Some(x), Outcome::Done(ep)) = (exploration, &mut outcome) {
+            let level = x.level(episode_id);
+            ep.infos = vec![vec![level; ep.len()], self.behaviour.random.iter().map(|&r| f64::from(u8::from(r))).collect()];
+        }
         // A diverged episode drops its recorder, which deletes the unfinished log.
         match (outcome, recorder) {
             (Outcome::Done(ep), r) => Ok(Ran { episodes: vec![ep], diverged: vec![], log: r.map(Recorder::finish).transpose()? }),

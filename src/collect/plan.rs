@@ -80,6 +80,7 @@ mod tests {
             episode: EpisodeSpec { warmup_seconds: 1.0, gait_cycles: 5 },
             push: PushSpec { probability: prob, force: [40.0, 80.0], duration: 0.2, start: [0.5, 1.0] },
             hardware_log: None,
+            exploration: None,
         }
     }
     const T: Timing = Timing { control_dt: 0.03, sim_dt: 0.0005, cycle_steps: 18 };

@@ -26,6 +26,36 @@ pub struct Recipe {
     /// Noise model of `collect --hardware-log` (defaults when absent; unused without the flag).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hardware_log: Option<crate::hwlog::NoiseModel>,
+    /// Exploration injected into the expert's actions (none when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exploration: Option<ExplorationSpec>,
+}
+
+/// `[exploration]`: what is added to the expert's actions before they are executed. The dataset
+/// records the executed action, and per transition the episode's noise level (`infos.action_noise`)
+/// and whether the action was a random one (`infos.random_action`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ExplorationSpec {
+    /// Gaussian noise σ as a share of each joint's action range (default [0.0]). With several
+    /// levels, episode k runs at levels[k % n], so one dataset holds them all.
+    #[serde(default = "no_noise")]
+    pub action_noise: Vec<f64>,
+    /// Share of transitions whose action is drawn uniformly from the action range instead
+    /// (default 0).
+    #[serde(default)]
+    pub epsilon: f64,
+}
+
+fn no_noise() -> Vec<f64> {
+    vec![0.0]
+}
+
+impl ExplorationSpec {
+    /// The noise level of episode `episode_id`.
+    pub fn level(&self, episode_id: u64) -> f64 {
+        self.action_noise[episode_id as usize % self.action_noise.len()]
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -208,6 +238,7 @@ impl Recipe {
         self.validate_grid(path)?;
         self.validate_episode(path)?;
         self.validate_push(path)?;
+        self.validate_exploration(path)?;
         if let Some(noise) = &self.hardware_log {
             noise.validate(path)?;
         }
@@ -268,6 +299,20 @@ impl Recipe {
             if !(a > 0.0 && a.is_finite()) {
                 return bad("expert.phase_add", format!("{a} must be positive"));
             }
+        }
+        Ok(())
+    }
+
+    fn validate_exploration(&self, path: &Path) -> Result<()> {
+        let Some(x) = &self.exploration else { return Ok(()) };
+        if x.action_noise.is_empty() || x.action_noise.len() > MAX_GRID_VALUES {
+            return Err(Error::invalid(path, "exploration.action_noise", format!("has {} levels; give 1 to {MAX_GRID_VALUES}", x.action_noise.len())));
+        }
+        if let Some(bad) = x.action_noise.iter().find(|s| !(0.0..=1.0).contains(*s)) {
+            return Err(Error::invalid(path, "exploration.action_noise", format!("{bad} is not a share of the joint range in 0..1")));
+        }
+        if !(0.0..=1.0).contains(&x.epsilon) {
+            return Err(Error::invalid(path, "exploration.epsilon", format!("{} is not a share of transitions in 0..1", x.epsilon)));
         }
         Ok(())
     }

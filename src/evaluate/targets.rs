@@ -14,7 +14,8 @@ pub struct CommandTarget {
     pub turn_rate: f64,
     /// Policy steps of an evaluation episode: the longest dataset episode of this command.
     pub steps: usize,
-    /// Mean undiscounted return of the dataset's episodes with this command (R_expert).
+    /// Mean undiscounted return of the dataset's episodes with this command (R_expert): of its
+    /// episodes without exploration when it has any (`[exploration]` recipes), else of all.
     pub expert_return: f64,
     pub expert_episodes: usize,
 }
@@ -26,6 +27,9 @@ struct CommandAccum {
     max_len: usize,
     episodes: usize,
     return_sum: f64,
+    /// The same over episodes without exploration.
+    clean_episodes: usize,
+    clean_return_sum: f64,
 }
 
 /// Gathers per-command returns and the action bounds while episodes stream past, so the
@@ -36,10 +40,26 @@ pub struct TargetScan {
     by_command: BTreeMap<(i64, i64), CommandAccum>,
     action_low: Vec<f32>,
     action_high: Vec<f32>,
+    /// Indices of the `action_noise` and `random_action` infos, when the spec has them.
+    exploration: Option<(usize, usize)>,
 }
 
 impl TargetScan {
+    /// A scan of a dataset of `spec`: episodes recorded with exploration do not count toward
+    /// R_expert (they would lower the bar the policy is scored against).
+    pub fn for_spec(spec: &crate::record::DatasetSpec) -> Self {
+        let find = |name: &str| spec.infos.iter().position(|c| c.name == name);
+        TargetScan { exploration: find("action_noise").zip(find("random_action")), ..Default::default() }
+    }
+
+    fn explored(&self, ep: &Episode) -> bool {
+        let Some((noise, random)) = self.exploration else { return false };
+        let any = |i: usize| ep.infos.get(i).is_some_and(|c| c.iter().any(|&v| v != 0.0));
+        any(noise) || any(random)
+    }
+
     pub fn add(&mut self, ep: &Episode) {
+        let explored = self.explored(ep);
         let (Some(&speed), Some(&turn)) = (ep.command_speed.first(), ep.command_turn_rate.first()) else {
             return;
         };
@@ -49,9 +69,14 @@ impl TargetScan {
             turn_rate: turn as f64,
             ..Default::default()
         });
+        let ret = ep.rewards.iter().map(|&r| r as f64).sum::<f64>();
         c.max_len = c.max_len.max(ep.len());
         c.episodes += 1;
-        c.return_sum += ep.rewards.iter().map(|&r| r as f64).sum::<f64>();
+        c.return_sum += ret;
+        if !explored {
+            c.clean_episodes += 1;
+            c.clean_return_sum += ret;
+        }
 
         let ad = ep.actions.len() / ep.len().max(1);
         if self.action_low.len() != ad {
@@ -117,12 +142,9 @@ impl EvalTargets {
             .by_command
             .into_values()
             .filter(|c| c.max_len > 0)
-            .map(|c| CommandTarget {
-                speed: c.speed,
-                turn_rate: c.turn_rate,
-                steps: c.max_len,
-                expert_return: c.return_sum / c.episodes as f64,
-                expert_episodes: c.episodes,
+            .map(|c| {
+                let (sum, n) = if c.clean_episodes > 0 { (c.clean_return_sum, c.clean_episodes) } else { (c.return_sum, c.episodes) };
+                CommandTarget { speed: c.speed, turn_rate: c.turn_rate, steps: c.max_len, expert_return: sum / n as f64, expert_episodes: n }
             })
             .collect();
         if commands.is_empty() {

@@ -119,7 +119,7 @@ pub struct Loaded {
 pub fn load(dir: &Path) -> Result<Loaded> {
     let dataset = Dataset::open(dir)?;
     let spec = &dataset.manifest.spec;
-    let mut scan = TargetScan::default();
+    let mut scan = TargetScan::for_spec(spec);
     let buffer = ReplayBuffer::from_results(
         spec.obs_dim(),
         spec.act_dim(),

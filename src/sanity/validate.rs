@@ -149,7 +149,7 @@ struct Scanned {
 fn scan(dataset: &Dataset, simulated: bool, envelope: Option<[[f64; 2]; NU]>) -> Result<Scanned> {
     let spec = &dataset.manifest.spec;
     let mut check = DataCheck::new(spec.obs_dim(), spec.act_dim(), envelope);
-    let mut targets = TargetScan::default();
+    let mut targets = TargetScan::for_spec(spec);
     let (mut kept, mut columns) = (vec![], Some(Columns::new(spec.obs_dim(), spec.act_dim())));
     for ep in dataset.episodes() {
         let ep = ep?;

@@ -1,0 +1,82 @@
+//! A Cassie recipe's `[exploration]`: noise levels per episode and random actions, executed and
+//! recorded with `infos.action_noise` / `infos.random_action`; deterministic; bad values named.
+use cassette::dataset::Dataset;
+use cassette::record::Episode;
+use common::*;
+use std::path::{Path, PathBuf};
+
+mod common;
+
+fn with_exploration(dir: &Path, section: &str) -> PathBuf {
+    let base = std::fs::read_to_string(small_recipe(dir, 5)).unwrap();
+    let path = dir.join("explore.toml");
+    std::fs::write(&path, format!("{base}\n[exploration]\n{section}\n")).unwrap();
+    path
+}
+
+fn collect(recipe: &Path, out: &Path, extra: &[&str]) -> Vec<Episode> {
+    let mut args = vec!["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q", "--max-episodes", "4"];
+    args.extend_from_slice(extra);
+    let o = cassette(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    Dataset::open(out).unwrap().episodes().collect::<cassette::Result<Vec<_>>>().unwrap()
+}
+
+#[test]
+fn noise_levels_and_random_actions_are_executed_and_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plain = collect(&small_recipe(tmp.path(), 5), &tmp.path().join("plain"), &[]);
+    let recipe = with_exploration(tmp.path(), "action_noise = [0.0, 0.1]\nepsilon = 0.05");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let explored = collect(&recipe, &a, &["--workers", "1"]);
+    collect(&recipe, &b, &["--workers", "2"]);
+    assert_eq!(parts(&a), parts(&b), "deterministic whatever the workers");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["spec"]["infos"][0]["name"], "action_noise");
+    assert_eq!(m["extra"]["exploration"]["epsilon"], 0.05);
+
+    let mut random_steps = 0;
+    for (ep, clean) in explored.iter().zip(&plain) {
+        let n = ep.len();
+        let level = [0.0, 0.1][ep.episode_id as usize % 2];
+        assert!(ep.infos[0].iter().all(|&l| l == level), "episode {}: one level per episode", ep.episode_id);
+        let random: Vec<bool> = ep.infos[1].iter().map(|&r| r == 1.0).collect();
+        assert_eq!(random.len(), n);
+        random_steps += random.iter().filter(|&&r| r).count();
+        // Until the first random action, a level-0 episode is the expert's own; noise changes it at once.
+        let first_random = random.iter().position(|&r| r).unwrap_or(n);
+        let same = |t: usize| ep.actions[t * 10..t * 10 + 10] == clean.actions[t * 10..t * 10 + 10];
+        if level == 0.0 {
+            assert!((0..first_random.min(clean.len())).all(same), "episode {}: a level-0 episode follows the expert", ep.episode_id);
+        } else {
+            assert!(!same(0), "episode {}: noise on the first action", ep.episode_id);
+        }
+        if first_random < n.min(clean.len()) {
+            assert!(!same(first_random), "episode {}: the random action is executed and recorded", ep.episode_id);
+        }
+    }
+    let total: usize = explored.iter().map(Episode::len).sum();
+    let share = random_steps as f64 / total as f64;
+    assert!((0.02..0.09).contains(&share), "epsilon 0.05 gave {share:.3} random actions");
+
+    // The validator reads the data as clean: noisy actions stay inside the PD-target envelope.
+    let o = cassette(&["inspect", a.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stdout(&o));
+}
+
+#[test]
+fn bad_exploration_values_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (section, field) in [
+        ("action_noise = [1.5]", "exploration.action_noise"),
+        ("action_noise = []", "exploration.action_noise"),
+        ("epsilon = -0.1", "exploration.epsilon"),
+        ("epsilon = nan", "exploration.epsilon"),
+        ("sigma = 0.1", "unknown field"),
+    ] {
+        let recipe = with_exploration(tmp.path(), section);
+        let o = cassette(&["collect", recipe.to_str().unwrap(), "--out", tmp.path().join("x").to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(1), "{section}");
+        assert!(stderr(&o).contains("explore.toml") && stderr(&o).contains(field), "{section}: {}", stderr(&o));
+    }
+}
