@@ -166,3 +166,37 @@ impl EvalTargets {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::{Dim, InfoColumn};
+
+    fn episode(ret_per_step: f32, noise: f64) -> Episode {
+        let n = 4;
+        Episode {
+            rewards: vec![ret_per_step; n],
+            command_speed: vec![1.0; n],
+            command_turn_rate: vec![0.0; n],
+            actions: vec![0.0; n * 2],
+            infos: vec![vec![noise; n], vec![0.0; n]],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn episodes_with_exploration_do_not_lower_the_expert_return() {
+        let mut spec = crate::dataset::synthetic::synthetic_spec(3, 2, false);
+        spec.infos = ["action_noise", "random_action"].map(|n| InfoColumn::new(n, vec![Dim::new("x", "")])).to_vec();
+        let mut scan = TargetScan::for_spec(&spec);
+        scan.add(&episode(1.0, 0.0));
+        scan.add(&episode(0.5, 0.1));
+        let c = scan.by_command.values().next().unwrap();
+        assert_eq!((c.clean_episodes, c.clean_return_sum, c.episodes), (1, 4.0, 2));
+        // Without the infos (any other dataset) every episode counts.
+        let mut plain = TargetScan::default();
+        plain.add(&episode(1.0, 0.0));
+        plain.add(&episode(0.5, 0.1));
+        assert_eq!(plain.by_command.values().next().unwrap().clean_episodes, 2);
+    }
+}
