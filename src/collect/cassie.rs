@@ -11,7 +11,7 @@ use crate::policy::control::ControlSpec;
 use crate::record::DatasetSpec;
 use crate::record::{Dim, InfoColumn};
 use crate::rng::Rng;
-use crate::rollout::{EpisodeObserver, Exploring, Outcome, PolicyBehaviour, run_plan};
+use crate::rollout::{ACTION_NOISE_INFO, EpisodeObserver, Exploring, Outcome, PolicyBehaviour, RANDOM_ACTION_INFO, run_plan};
 use crate::sim::observe::Layout;
 use std::path::{Path, PathBuf};
 
@@ -86,8 +86,8 @@ impl CassieSource {
         let mut spec = dataset_spec(layout, &probe.control, sim_dt);
         if recipe.exploration.is_some() {
             spec.infos = vec![
-                InfoColumn::new("action_noise", vec![Dim::new("sigma", "share of the joint's action range")]),
-                InfoColumn::new("random_action", vec![Dim::new("random", "1 when the action was uniformly random")]),
+                InfoColumn::new(ACTION_NOISE_INFO, vec![Dim::new("sigma", "share of the joint's action range")]),
+                InfoColumn::new(RANDOM_ACTION_INFO, vec![Dim::new("random", "1 when the action was uniformly random")]),
             ];
         }
         Ok(CassieSource {

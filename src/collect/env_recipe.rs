@@ -101,10 +101,6 @@ impl EnvRecipe {
     pub fn chunk_starts(&self) -> Vec<u64> {
         (0..self.run.steps).step_by(self.run.chunk_steps).map(|s| s as u64).collect()
     }
-
-    pub fn to_json(&self) -> serde_json::Value {
-        serde_json::to_value(self).expect("recipe serialises")
-    }
 }
 
 #[cfg(test)]

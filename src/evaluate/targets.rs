@@ -49,7 +49,8 @@ impl TargetScan {
     /// R_expert (they would lower the bar the policy is scored against).
     pub fn for_spec(spec: &crate::record::DatasetSpec) -> Self {
         let find = |name: &str| spec.infos.iter().position(|c| c.name == name);
-        TargetScan { exploration: find("action_noise").zip(find("random_action")), ..Default::default() }
+        let exploration = find(crate::rollout::ACTION_NOISE_INFO).zip(find(crate::rollout::RANDOM_ACTION_INFO));
+        TargetScan { exploration, ..Default::default() }
     }
 
     fn explored(&self, ep: &Episode) -> bool {

@@ -242,9 +242,8 @@ impl InfoSet {
             .infos
             .iter()
             .zip(&spec.infos)
-            .map(|(d, c)| match d {
-                Some(_) => Ok(f64s(d, &c.name, c.width())?.expect("present")),
-                None => Err(Error::invalid(path, key(&c.name), "is missing, but the file's cassette spec names it")),
+            .map(|(d, c)| {
+                f64s(d, &c.name, c.width())?.ok_or_else(|| Error::invalid(path, key(&c.name), "is missing, but the file's cassette spec names it"))
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Extras {
