@@ -65,6 +65,8 @@ pub enum Command {
     Train(TrainArgs),
     /// Sanity-train BC, TD3 and TD3+BC briefly and give a verdict: learnable, weak or broken.
     Validate(ValidateArgs),
+    /// Run a study: BC, TD3 and TD3+BC over datasets and seeds; results table, summary, figures.
+    Study(StudyArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
     /// List the environments: observation and action dims, control rates, D4RL score references.
@@ -294,6 +296,28 @@ pub struct ValidateArgs {
     /// Replace an existing report folder.
     #[arg(long)]
     pub force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    /// Study file (e.g. studies/quick.toml): datasets, algorithms, seeds, update budget.
+    pub study: PathBuf,
+    /// Study folder: runs/, results.parquet, summary.json, summary.md, figures/.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Continue a study folder: finished runs are kept, the rest are trained.
+    #[arg(long, conflicts_with = "force")]
+    pub resume: bool,
+    /// Train every run again (each old run is replaced once its new one is complete).
+    #[arg(long)]
+    pub force: bool,
+    /// Runs trained at the same time (the cores are divided among them).
+    #[arg(long, default_value_t = 2, value_parser = at_least_one)]
+    pub jobs: usize,
+    /// Build and check the datasets, then print the runs left as units (JSON lines, one
+    /// `cassette train` each) and the completion step, instead of training them.
+    #[arg(long)]
+    pub plan: bool,
 }
 
 #[derive(Debug, Args)]

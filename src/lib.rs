@@ -21,6 +21,7 @@ pub mod mcap;
 pub mod interop;
 pub mod policy;
 pub mod sanity;
+pub mod study;
 pub mod reward;
 pub mod rng;
 pub mod sim;

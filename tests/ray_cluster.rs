@@ -2,9 +2,10 @@
 //! on the loopback address 127.0.0.2) runs sharded collects through `python -m cassette_ray`.
 //! The parts equal a single-process run of the same recipe and seed (sha256), a unit whose worker
 //! is killed mid-run is retried and the dataset still completes identical, and bad input fails at
-//! once saying which. Uses the project venv (`make deps` installs ray); `ray stop` runs whatever happens.
+//! once saying which. A quick study run through the driver trains the same policies and writes
+//! the same table as `cassette study`. Uses the project venv (`make deps` installs ray); `ray stop` runs whatever happens.
 mod common;
-use common::{ROOT, assets, cassette, small_recipe, stderr};
+use common::{ROOT, assets, cassette, quick_study_file, small_recipe, stderr};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -190,4 +191,25 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("asset directory /nonexistent/assets is missing"), "{}", stderr(&o));
     assert!(!dir.path().join("noassets/data").exists(), "no unit ran");
+
+    // A quick study through the driver: one `train` task per run, then the completion step; the
+    // same policies and table as the study run by cassette alone.
+    let file = quick_study_file(dir.path(), &[0]);
+    let local = dir.path().join("study-local");
+    let o = cassette(&["study", file.to_str().unwrap(), "--out", local.to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let on_ray = dir.path().join("study-ray");
+    let o = run_driver(&["study", file.to_str().unwrap(), "--out", on_ray.to_str().unwrap(), "--address", &address]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("6 units on 2 nodes"), "{}", stderr(&o));
+    for run in ["maze2d-umaze/bc-seed0", "maze2d-umaze/td3-seed0", "maze2d-umaze/td3bc-seed0", "hopper-random/bc-seed0", "hopper-random/td3bc-seed0"] {
+        let policy = |d: &Path| std::fs::read(d.join("runs").join(run).join("policy.safetensors")).unwrap();
+        assert!(policy(&local) == policy(&on_ray), "{run}: the Ray run trained another policy");
+    }
+    let scores = |d: &Path| {
+        let s: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("summary.json")).unwrap()).unwrap();
+        s["cells"].as_array().unwrap().iter().map(|c| (c["dataset"].clone(), c["algo"].clone(), c["final_score"].clone(), c["best_score"].clone())).collect::<Vec<_>>()
+    };
+    assert_eq!(scores(&on_ray), scores(&local));
+    assert!(on_ray.join("results.parquet").is_file() && on_ray.join("figures/maze2d.png").is_file());
 }

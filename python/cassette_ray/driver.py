@@ -1,8 +1,9 @@
-"""`python -m cassette_ray collect RECIPE --out DIR --address auto --shards 64`.
+"""`python -m cassette_ray collect RECIPE --out DIR --address auto --shards 64` (or `study STUDY`).
 
-Reads the plan cassette prints (`collect --plan N`: unit, gather and complete lines), checks every
-node before any work starts (it sees the binary, the assets and --out), runs each unit as one Ray
-task, then gathers the units' parts and runs the completion step on the driver.
+Reads the plan cassette prints (`collect --plan N`: unit, gather and complete lines; `study --plan`:
+one `train` unit per run left and a complete line), checks every node before any work starts (it
+sees the binary, the assets and --out), runs each unit as one Ray task, then gathers the units'
+parts (collect) and runs the completion step on the driver.
 
 What reaches the workers: nothing is shipped. The binary, the assets and --out are paths every node
 must see (a shared filesystem). Ray retries a unit only when its worker dies (`max_retries`); a unit
@@ -70,11 +71,12 @@ def _check_reachable(address):
 
 def parse_args(argv):
     ap = argparse.ArgumentParser(prog="python -m cassette_ray", description=__doc__.splitlines()[0])
-    ap.add_argument("job", choices=["collect"])
-    ap.add_argument("recipe")
-    ap.add_argument("--out", required=True, help="dataset folder on a filesystem every node sees")
+    ap.add_argument("job", choices=["collect", "study"])
+    ap.add_argument("recipe", help="collector recipe (collect) or study file (study)")
+    ap.add_argument("--out", required=True, help="dataset or study folder on a filesystem every node sees")
     ap.add_argument("--address", default="auto", help="Ray cluster address (ray start --head prints it)")
-    ap.add_argument("--shards", type=int, default=64)
+    ap.add_argument("--shards", type=int, default=64, help="collect: units to cut the recipe into")
+    ap.add_argument("--resume", action="store_true", help="study: keep the finished runs of an earlier study in --out")
     ap.add_argument("--seed", type=int)
     ap.add_argument("--max-episodes", type=int)
     ap.add_argument("--binary", default=shutil.which("cassette") or "target/release/cassette",
@@ -89,7 +91,10 @@ def plan(a):
     argv = [a.binary]
     if a.assets:
         argv += ["--assets", a.assets]
-    argv += ["collect", a.recipe, "--out", a.out, "--plan", str(a.shards)]
+    if a.job == "study":
+        argv += ["study", a.recipe, "--out", a.out, "--plan"] + (["--resume"] if a.resume else [])
+    else:
+        argv += ["collect", a.recipe, "--out", a.out, "--plan", str(a.shards)]
     if a.seed is not None:
         argv += ["--seed", str(a.seed)]
     if a.max_episodes is not None:
@@ -115,7 +120,7 @@ def main(argv=None):
     a.recipe = os.path.abspath(a.recipe)
     if a.assets:
         a.assets = os.path.abspath(a.assets)
-    if os.path.exists(os.path.join(a.out, "manifest.json")):
+    if a.job == "collect" and os.path.exists(os.path.join(a.out, "manifest.json")):
         raise SystemExit(f"error: {a.out} already holds a complete dataset; pick another --out")
 
     _check_reachable(a.address)
@@ -137,12 +142,15 @@ def _run(ray, a):
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
     lines = None
     assets = a.assets
-    if not assets:  # cassette's own default, as the plan resolves it
+    # A study's plan builds its datasets and creates --out (a study folder), so it comes first.
+    if not assets or a.job == "study":
         lines = plan(a)
-        assets = next(l for l in lines if l["kind"] == "unit")["inputs"][1]
-    os.makedirs(os.path.join(a.out, ".units"), exist_ok=True)
-    token = f"probe-{uuid.uuid4().hex}"
-    probe = os.path.join(a.out, ".units", token)
+        units = [l for l in lines if l["kind"] == "unit"]
+        assets = assets or (units[0]["inputs"][1] if units else os.environ.get("CASSETTE_ASSETS", ""))
+    probe_dir = os.path.join(a.out, ".units") if a.job == "collect" else a.out
+    os.makedirs(probe_dir, exist_ok=True)
+    token = f".probe-{uuid.uuid4().hex}"
+    probe = os.path.join(probe_dir, token)
     with open(probe, "w") as f:
         f.write(token)
     nodes = [n for n in ray.nodes() if n["Alive"]]
@@ -156,7 +164,7 @@ def _run(ray, a):
         return 1
     lines = lines or plan(a)
     units = [l for l in lines if l["kind"] == "unit"]
-    gather = next(l for l in lines if l["kind"] == "gather")
+    gather = next((l for l in lines if l["kind"] == "gather"), None)
     complete = next(l for l in lines if l["kind"] == "complete")
     say(f"cassette_ray: {len(units)} units on {len(nodes)} nodes")
 
@@ -178,18 +186,20 @@ def _run(ray, a):
         done += 1
         say(f"cassette_ray: {done}/{len(units)} units done ({time.time() - started:.1f} s)")
 
-    os.makedirs(gather["into"], exist_ok=True)
-    for src in gather["from"]:
-        data = os.path.join(src, "data")
-        for name in sorted(os.listdir(data)) if os.path.isdir(data) else []:
-            if name.startswith("part-") and name.endswith(".parquet"):
-                os.replace(os.path.join(data, name), os.path.join(gather["into"], name))
+    if gather:
+        os.makedirs(gather["into"], exist_ok=True)
+        for src in gather["from"]:
+            data = os.path.join(src, "data")
+            for name in sorted(os.listdir(data)) if os.path.isdir(data) else []:
+                if name.startswith("part-") and name.endswith(".parquet"):
+                    os.replace(os.path.join(data, name), os.path.join(gather["into"], name))
     p = subprocess.run(complete["argv"], capture_output=True, text=True)
     if p.returncode != 0:
         say(f"error: the completion step failed: {' '.join(complete['argv'])}\n{p.stderr.strip()}")
         return 1
     for line in p.stdout.splitlines():  # "collected 0 episodes": every episode came from a unit
         say(f"cassette_ray: completion: {line}")
-    shutil.rmtree(os.path.join(a.out, ".units"))
-    say(f"cassette_ray: dataset complete in {a.out} ({time.time() - started:.1f} s)")
+    if a.job == "collect":
+        shutil.rmtree(os.path.join(a.out, ".units"))
+    say(f"cassette_ray: {a.job} complete in {a.out} ({time.time() - started:.1f} s)")
     return 0

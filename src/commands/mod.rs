@@ -7,6 +7,7 @@ mod interop;
 mod log_info;
 mod merge;
 mod plan;
+mod study;
 pub mod train;
 mod inspect;
 pub mod progress;
@@ -25,6 +26,7 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Convert(args) => convert::run(cli, args),
         Command::Train(args) => train::train(cli, args),
         Command::Validate(args) => train::validate(cli, args),
+        Command::Study(args) => study::run(cli, args),
         Command::Assets(args) => assets::run(cli, args),
         Command::Envs => envs::run(cli),
     }

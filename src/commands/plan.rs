@@ -1,4 +1,5 @@
-//! `collect --plan N`: the job cut into units any engine can run, as JSON lines on stdout.
+//! `collect --plan N` and `study --plan`: the job cut into units any engine can run, as JSON
+//! lines on stdout.
 //!
 //! Contract (python/cassette_ray reads it; a study's runs slot in as more `unit` lines):
 //! - `{"kind":"unit","job","id","argv","inputs","out"}`: one independent command. `argv[0]` is
@@ -8,8 +9,9 @@
 //!   `into` (a rename on the shared filesystem). Only renamed parts count: a unit killed mid-run
 //!   leaves `.tmp` files only.
 //! - `{"kind":"complete","argv","out"}`: run once after every unit: it checks every part, runs any
-//!   episode still missing, and writes manifest.json.
-use crate::cli::{Cli, CollectArgs};
+//!   episode still missing, and writes manifest.json (a study: reads every run and writes the
+//!   results table, the summaries and the figures).
+use crate::cli::{Cli, CollectArgs, StudyArgs};
 use cassette::collect::recipe::CollectRecipe;
 use serde_json::json;
 
@@ -45,5 +47,38 @@ pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i
     argv.extend(["collect".into(), recipe_path, "--out".into(), out.clone(), "--resume".into()]);
     argv.extend(common);
     println!("{}", json!({"kind": "complete", "argv": argv, "out": out}));
+    Ok(0)
+}
+
+/// `study --plan`: the datasets are built and checked here (as `study` would), then every run
+/// left is one `train` unit writing only its run folder; the completion step is `study --resume`,
+/// which finds every run finished and writes the table.
+pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
+    let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
+    let opts = cassette::study::StudyOptions {
+        file: args.study.clone(),
+        out: args.out.clone(),
+        assets: assets.clone(),
+        jobs: args.jobs,
+        resume: args.resume,
+        force: args.force,
+    };
+    let p = cassette::study::prepare(&opts, &cassette::study::NoStudyReport)?;
+    let global = vec!["cassette".to_string(), "--assets".to_string(), assets.display().to_string(), "-q".to_string()];
+    for u in &p.todo {
+        let run = cassette::study::schedule::run_dir(&args.out, u).display().to_string();
+        let dataset = u.dataset_path.display().to_string();
+        let mut argv = global.clone();
+        argv.extend(["train".into(), dataset.clone(), "--algo".into(), u.algo.clone(), "--steps".into(), u.steps.to_string()]);
+        argv.extend(["--eval-every".into(), u.eval_every.to_string(), "--seed".into(), u.seed.to_string(), "--threads".into(), "1".into()]);
+        argv.extend(["--out".into(), run.clone()]);
+        if args.force {
+            argv.push("--force".into());
+        }
+        println!("{}", json!({"kind": "unit", "job": "study", "id": u.id, "argv": argv, "inputs": [dataset, assets], "out": run}));
+    }
+    let mut argv = global;
+    argv.extend(["study".into(), args.study.display().to_string(), "--out".into(), args.out.display().to_string(), "--resume".into()]);
+    println!("{}", json!({"kind": "complete", "argv": argv, "out": args.out}));
     Ok(0)
 }

@@ -97,7 +97,44 @@ pub fn to_bytes(path: &Path, actor: &ActorWeights, meta: &CheckpointMeta, extra:
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    safetensors::serialize(views, Some(info)).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))
+    let bytes = safetensors::serialize(views, Some(info)).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
+    Ok(with_sorted_header(bytes))
+}
+
+/// The same file with its JSON header's keys in sorted order. safetensors writes the metadata
+/// from a HashMap, whose order changes from run to run; sorted, the same weights give the same
+/// bytes (a study's run and the `train` of the same unit compare by sha256).
+fn with_sorted_header(bytes: Vec<u8>) -> Vec<u8> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8-byte length")) as usize;
+    let header: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(&bytes[8..8 + n]).expect("safetensors wrote JSON");
+    let sorted = |m: &serde_json::Map<String, serde_json::Value>| -> String {
+        let mut keys: Vec<&String> = m.keys().collect();
+        keys.sort();
+        let fields: Vec<String> = keys.iter().map(|k| format!("{}:{}", serde_json::Value::from(k.as_str()), m[k.as_str()])).collect();
+        format!("{{{}}}", fields.join(","))
+    };
+    let mut keys: Vec<&String> = header.keys().collect();
+    keys.sort();
+    let fields: Vec<String> = keys
+        .iter()
+        .map(|k| {
+            let v = match &header[k.as_str()] {
+                serde_json::Value::Object(m) => sorted(m),
+                other => other.to_string(),
+            };
+            format!("{}:{v}", serde_json::Value::from(k.as_str()))
+        })
+        .collect();
+    let mut json = format!("{{{}}}", fields.join(",")).into_bytes();
+    // The data starts 8-byte aligned, as safetensors pads it (with spaces).
+    while json.len() % 8 != 0 {
+        json.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + json.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&bytes[8 + n..]);
+    out
 }
 
 /// Reads a checkpoint's actor weights and metadata.
@@ -289,6 +326,20 @@ mod tests {
             config: serde_json::json!({"alpha": 2.5, "batch": 256}),
         };
         (actor, meta)
+    }
+
+    #[test]
+    fn the_same_weights_give_the_same_bytes() {
+        let (actor, meta) = sample(5, 8, 3);
+        let first = to_bytes(Path::new("a"), &actor, &meta, &[]).unwrap();
+        // safetensors' metadata map has a new order in every HashMap; the file must not.
+        for _ in 0..8 {
+            assert!(to_bytes(Path::new("a"), &actor, &meta, &[]).unwrap() == first);
+        }
+        let (back, back_meta) = read_bytes(Path::new("a"), &first).unwrap();
+        assert_eq!((back.layers[0].weight.clone(), back_meta.seed), (actor.layers[0].weight.clone(), 7));
+        let st = SafeTensors::deserialize(&first).unwrap();
+        assert_eq!(st.names().len(), 3 * 2 + 4);
     }
 
     #[test]

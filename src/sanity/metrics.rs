@@ -58,6 +58,11 @@ pub fn write_metrics(path: &Path, runs: &[(&str, &[MetricsRow])]) -> Result<()> 
     for c in 0..VALUE_COLUMNS.len() {
         cols.push(Arc::new(Float64Array::from_iter(all.iter().map(|(_, r)| values(r)[c]))));
     }
+    write_table(path, schema, cols)
+}
+
+/// One small table (`cols` under `schema`) as a Parquet file at `path`, atomically.
+pub(crate) fn write_table(path: &Path, schema: Arc<Schema>, cols: Vec<ArrayRef>) -> Result<()> {
     let parquet_err = |source| Error::Parquet { path: path.to_path_buf(), source };
     let batch = RecordBatch::try_new(schema.clone(), cols).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
     let mut buf = Vec::new();
@@ -65,6 +70,43 @@ pub fn write_metrics(path: &Path, runs: &[(&str, &[MetricsRow])]) -> Result<()> 
     w.write(&batch).map_err(parquet_err)?;
     w.close().map_err(parquet_err)?;
     write_file(path, &buf)
+}
+
+/// One evaluation of a run, as metrics.parquet holds it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evaluation {
+    pub step: u64,
+    pub seconds: f64,
+    pub normalized_score: f64,
+    pub mean_return: Option<f64>,
+}
+
+/// The evaluations in a metrics.parquet written by [`write_metrics`] (rows with a score), in order.
+pub fn read_evaluations(path: &Path) -> Result<Vec<Evaluation>> {
+    use arrow_array::Array;
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let parquet_err = |source| Error::Parquet { path: path.to_path_buf(), source };
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?.build().map_err(parquet_err)?;
+    let mut out = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
+        let column = |name: &str| batch.column_by_name(name).ok_or_else(|| Error::invalid(path, name, "column is missing; not a cassette metrics file"));
+        let f64s = |name: &str| -> Result<Float64Array> {
+            column(name)?.as_any().downcast_ref::<Float64Array>().cloned().ok_or_else(|| Error::invalid(path, name, "is not float64"))
+        };
+        let step = column("step")?.as_any().downcast_ref::<UInt64Array>().cloned().ok_or_else(|| Error::invalid(path, "step", "is not uint64"))?;
+        let (seconds, score, ret) = (f64s("seconds")?, f64s("eval/normalized_score")?, f64s("eval/return")?);
+        for i in (0..batch.num_rows()).filter(|&i| score.is_valid(i)) {
+            out.push(Evaluation {
+                step: step.value(i),
+                seconds: seconds.value(i),
+                normalized_score: score.value(i),
+                mean_return: ret.is_valid(i).then(|| ret.value(i)),
+            });
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -90,5 +132,7 @@ mod tests {
         assert_eq!(score.value(1), 42.0);
         let step = batch.column_by_name("step").unwrap().as_any().downcast_ref::<UInt64Array>().unwrap();
         assert_eq!(step.values().to_vec(), vec![100, 200]);
+        let evals = read_evaluations(&path).unwrap();
+        assert_eq!(evals, vec![Evaluation { step: 200, seconds: 3.0, normalized_score: 42.0, mean_return: None }]);
     }
 }

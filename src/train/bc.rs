@@ -22,6 +22,8 @@ pub struct BcConfig {
     pub seed: u64,
     /// 1 runs on the caller's thread; 2 or more splits each update over two threads (batch rows
     /// in the forward pass, gradient rows in the backward pass). Bit-identical either way.
+    /// Not saved with the config: it does not change the numbers, so checkpoints compare.
+    #[serde(skip)]
     pub threads: usize,
 }
 

@@ -48,6 +48,8 @@ pub struct Td3BcConfig {
     pub seed: u64,
     /// 1 runs everything on the caller's thread; 2 or more runs each update on two threads: the
     /// twin critics side by side, the actor's work split by batch rows. Bit-identical either way.
+    /// Not saved with the config: it does not change the numbers, so checkpoints compare.
+    #[serde(skip)]
     pub threads: usize,
 }
 

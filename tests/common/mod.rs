@@ -121,3 +121,49 @@ pub fn run_oracle(script: &str, args: &[String]) -> (Vec<Vec<f64>>, Vec<Vec<f64>
     let rows = |k: &str| -> Vec<Vec<f64>> { serde_json::from_value(oracle[k].clone()).unwrap() };
     (rows("obs"), rows("action"), rows("qpos"))
 }
+
+/// A shipped run recipe cut to `steps` transitions in one chunk.
+pub fn one_chunk_recipe(dir: &Path, shipped: &str, steps: usize) -> PathBuf {
+    let text = std::fs::read_to_string(Path::new(ROOT).join("collectors/d4rl").join(shipped)).unwrap();
+    let text: Vec<String> = text
+        .lines()
+        .map(|l| match l.split_whitespace().next() {
+            Some("steps") | Some("chunk_steps") => format!("{} = {steps}", l.split_whitespace().next().unwrap()),
+            _ => l.to_string(),
+        })
+        .collect();
+    let path = dir.join(shipped);
+    std::fs::write(&path, text.join("\n")).unwrap();
+    path
+}
+
+/// A quick.toml-sized study in `dir`: maze2d-umaze (4,000 steps, built into dir/data) and
+/// hopper-random (3,000 steps, built into the study folder), bc/td3/td3bc, 200 updates.
+pub fn quick_study_file(dir: &Path, seeds: &[u64]) -> PathBuf {
+    let maze = one_chunk_recipe(dir, "maze2d-umaze.toml", 4000);
+    let hopper = one_chunk_recipe(dir, "hopper-random.toml", 3000);
+    let text = format!(
+        r#"name = "quick-test"
+algos = ["bc", "td3", "td3bc"]
+seeds = {seeds:?}
+steps = 200
+eval_every = 100
+
+[[dataset]]
+name = "maze2d-umaze"
+path = "{}"
+recipe = "{}"
+
+[[dataset]]
+name = "hopper-random"
+recipe = "{}"
+eval_every = 200
+"#,
+        dir.join("data/maze2d-umaze").display(),
+        maze.display(),
+        hopper.display(),
+    );
+    let path = dir.join("quick.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}

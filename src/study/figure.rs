@@ -1,0 +1,116 @@
+//! The study's figures in the seed's layout: one PNG per figure (maze2d, gym-mujoco, cassie…),
+//! one panel per dataset, rows by environment and columns by quality; in each panel every
+//! algorithm's mean normalised score over seeds against updates, with a band of ± one std.
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+
+use super::build::Ready;
+use super::results::RunRecord;
+use crate::error::{Error, Result};
+
+const PANEL: (u32, u32) = (360, 260);
+const COLORS: [(&str, RGBColor); 3] = [("bc", RGBColor(31, 119, 180)), ("td3", RGBColor(214, 39, 40)), ("td3bc", RGBColor(44, 160, 44))];
+
+/// (step, mean, std) of one algorithm's score on one dataset, over the seeds evaluated at that step.
+type MeanPoint = (f64, f64, f64);
+
+fn mean_curve(runs: &[&RunRecord]) -> Vec<MeanPoint> {
+    let mut steps: Vec<u64> = runs.iter().flat_map(|r| r.evaluations.iter().map(|e| e.step)).collect();
+    steps.sort_unstable();
+    steps.dedup();
+    steps
+        .into_iter()
+        .map(|s| {
+            let xs: Vec<f64> = runs.iter().filter_map(|r| r.evaluations.iter().find(|e| e.step == s)).map(|e| e.normalized_score).collect();
+            let m = super::summary::mean_std(&xs).expect("a step some run was evaluated at");
+            (s as f64, m.mean, m.std)
+        })
+        .collect()
+}
+
+/// Writes `dir/FIGURE.png` for every figure the datasets name; returns the paths.
+pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRecord]) -> Result<Vec<PathBuf>> {
+    let mut figures: Vec<&str> = datasets.iter().map(|d| d.figure.as_str()).collect();
+    figures.dedup();
+    figures.sort_unstable();
+    figures.dedup();
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let mut written = Vec::new();
+    for figure in figures {
+        let these: Vec<&Ready> = datasets.iter().filter(|d| d.figure == figure).collect();
+        let path = dir.join(format!("{figure}.png"));
+        let err = |e: String| Error::invalid(&path, "png", e);
+        crate::plot::ensure_font().map_err(err)?;
+        let rows = distinct(these.iter().map(|d| d.row.as_str()));
+        let cols = distinct(these.iter().map(|d| d.column.as_str()));
+        let size = (PANEL.0 * cols.len() as u32, PANEL.1 * rows.len() as u32 + 40);
+        let title = format!("{study}: {figure}");
+        crate::plot::write_png(&path, size, |rgb| draw(rgb, size, &title, &rows, &cols, &these, runs).map_err(|e| err(e.to_string())))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn distinct<'a>(xs: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut out: Vec<&str> = Vec::new();
+    for x in xs {
+        if !out.contains(&x) {
+            out.push(x);
+        }
+    }
+    out
+}
+
+type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+
+fn draw(rgb: &mut [u8], size: (u32, u32), title: &str, rows: &[&str], cols: &[&str], datasets: &[&Ready], runs: &[RunRecord]) -> DrawResult {
+    let root = BitMapBackend::with_buffer(rgb, size).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 20))?;
+    let panels = root.split_evenly((rows.len(), cols.len()));
+    for (k, area) in panels.iter().enumerate() {
+        let (r, c) = (k / cols.len(), k % cols.len());
+        if let Some(d) = datasets.iter().find(|d| d.row == rows[r] && d.column == cols[c]) {
+            panel(area, d, runs, k == 0)?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
+
+fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, runs: &[RunRecord], legend: bool) -> DrawResult {
+    let curves: Vec<(&str, RGBColor, Vec<MeanPoint>)> = COLORS
+        .iter()
+        .map(|&(algo, color)| {
+            let these: Vec<&RunRecord> = runs.iter().filter(|r| r.dataset == d.name && r.algo == algo).collect();
+            (algo, color, mean_curve(&these))
+        })
+        .filter(|c| !c.2.is_empty())
+        .collect();
+    let max_step = curves.iter().flat_map(|c| c.2.iter().map(|p| p.0)).fold(1.0, f64::max);
+    let (lo, hi) = curves.iter().flat_map(|c| c.2.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2])).fold((0.0f64, 100.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let mut chart = ChartBuilder::on(area)
+        .caption(format!("{} ({})", d.name, d.row), ("sans-serif", 15))
+        .margin(8)
+        .margin_right(24)
+        .x_label_area_size(32)
+        .y_label_area_size(52)
+        .build_cartesian_2d(0.0..max_step, (lo - 5.0)..(hi + 5.0))?;
+    chart.configure_mesh().x_labels(4).y_labels(5).x_desc("updates").y_desc("normalised score").label_style(("sans-serif", 11)).draw()?;
+    for (algo, color, pts) in &curves {
+        if pts.iter().any(|p| p.2 > 0.0) {
+            let band: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1 + p.2)).chain(pts.iter().rev().map(|p| (p.0, p.1 - p.2))).collect();
+            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18).filled())))?;
+        }
+        let color = *color;
+        let s = chart.draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.1)), color.stroke_width(2)))?;
+        if legend {
+            s.label(*algo).legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+        }
+    }
+    if legend && !curves.is_empty() {
+        chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.9)).label_font(("sans-serif", 11)).draw()?;
+    }
+    Ok(())
+}

@@ -1,0 +1,184 @@
+//! `cassette study`: the seed's experiments in one command, on top of the whole data flow.
+//!
+//! study file (`plan`) → datasets checked, built from recipes or mixes (`build`) → one unit per
+//! dataset × algorithm × seed, each a `train` run in its own folder (`schedule`) → the runs read
+//! back (`results`) → results.parquet, summary.json / summary.md with the published numbers and
+//! the seed's findings (`summary`) and figures in the seed's layout (`figure`).
+//!
+//! The study folder:
+//! ```text
+//! OUT/study.toml           the study file as run
+//! OUT/units.json           every unit (run) and its budget
+//! OUT/runs/DATASET/ALGO-seedS/   train's outputs: train.json, metrics.parquet, policy, curve.png
+//! OUT/datasets/NAME        datasets the study built (those without a `path`)
+//! OUT/results.parquet, OUT/summary.json, OUT/summary.md, OUT/figures/FIGURE.png
+//! ```
+//! A killed study resumes with `--resume`: finished runs are kept, an interrupted one is run again.
+pub mod build;
+pub mod figure;
+pub mod plan;
+pub mod results;
+pub mod schedule;
+pub mod summary;
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{Error, IoContext, Result};
+use crate::progress::Reporter;
+pub use plan::{Study, Unit};
+pub use schedule::UnitReporter;
+pub use summary::Summary;
+
+#[derive(Debug, Clone)]
+pub struct StudyOptions {
+    pub file: PathBuf,
+    pub out: PathBuf,
+    pub assets: PathBuf,
+    /// Runs trained at the same time.
+    pub jobs: usize,
+    /// Keep the finished runs of an earlier, interrupted (or extended) study in `out`.
+    pub resume: bool,
+    /// Train every run again, each replacing its old folder once it is complete.
+    pub force: bool,
+}
+
+/// What the command is told besides the units' progress.
+pub trait StudyReporter: UnitReporter {
+    /// A dataset is being collected or merged (or a note about it).
+    fn building(&self, _what: &str) {}
+    /// `todo` of `total` runs are left to train.
+    fn planned(&self, _total: usize, _todo: usize) {}
+    /// The collector's progress while a dataset is built.
+    fn collect_reporter(&self) -> &dyn Reporter {
+        &crate::progress::NoReport
+    }
+}
+
+/// Reports nothing (scripts, `--plan`).
+pub struct NoStudyReport;
+impl UnitReporter for NoStudyReport {}
+impl StudyReporter for NoStudyReport {}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyOutcome {
+    pub out: PathBuf,
+    pub results: PathBuf,
+    pub summary_json: PathBuf,
+    pub summary_md: PathBuf,
+    pub figures: Vec<PathBuf>,
+    /// Why there are no figures, if there are none (e.g. no font).
+    pub figure_error: Option<String>,
+    pub built: Vec<String>,
+    pub summary: Summary,
+    pub seconds: f64,
+}
+
+/// A folder a study wrote (so `--resume` and `--force` never adopt an unrelated one).
+fn is_study_dir(p: &Path) -> bool {
+    p.join(schedule::UNITS_FILE).is_file()
+}
+
+/// Checks `opts.out` for the mode asked: new (missing or empty), or a study folder to continue.
+fn prepare_out(opts: &StudyOptions) -> Result<()> {
+    let out = &opts.out;
+    let empty = !out.exists() || (out.is_dir() && std::fs::read_dir(out).at(out)?.next().is_none());
+    if !empty {
+        if !opts.resume && !opts.force {
+            return Err(Error::OutputExists { path: out.clone() });
+        }
+        if !is_study_dir(out) {
+            return Err(Error::invalid(out, if opts.resume { "--resume" } else { "--force" }, "is not a study folder (no units.json); pick another --out"));
+        }
+    }
+    std::fs::create_dir_all(out).at(out)
+}
+
+/// A study ready to train: its datasets there and checked, its units recorded in `units.json`.
+pub struct Prepared {
+    pub study: Study,
+    pub ready: Vec<build::Ready>,
+    pub units: Vec<Unit>,
+    /// The units still to train (all of them with `force`).
+    pub todo: Vec<Unit>,
+    /// Datasets built for this study now.
+    pub built: Vec<String>,
+}
+
+/// Everything before training: the study file read and checked, the output folder prepared, the
+/// missing datasets built, every dataset's environment checked, the units recorded.
+pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prepared> {
+    let study = Study::load(&opts.file, &opts.out.join("datasets"))?;
+    build::check_sources(&study)?;
+    prepare_out(opts)?;
+    let out = &opts.out;
+    crate::output::write_file(&out.join("study.toml"), &std::fs::read(&opts.file).at(&opts.file)?)?;
+
+    // Datasets already there are checked before anything is built, the rest once built.
+    let mut ready: Vec<Option<build::Ready>> = Vec::new();
+    for d in &study.datasets {
+        ready.push(if crate::dataset::reader::is_dataset_dir(&d.path) { Some(build::ready(&study, d)?) } else { None });
+    }
+    let built = build::build_missing(&study, &opts.assets, opts.jobs, &|what| reporter.building(what), reporter.collect_reporter())?;
+    let ready: Vec<build::Ready> = study.datasets.iter().zip(ready).map(|(d, r)| r.map_or_else(|| build::ready(&study, d), Ok)).collect::<Result<_>>()?;
+
+    let units = study.units();
+    schedule::record_units(out, &units, opts.force)?;
+    let todo: Vec<Unit> = units.iter().filter(|u| opts.force || !schedule::is_finished(out, u)).cloned().collect();
+    Ok(Prepared { study, ready, units, todo, built })
+}
+
+/// `prepare`, train what is left over `opts.jobs`, then `finish`.
+pub fn run(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<StudyOutcome> {
+    let started = std::time::Instant::now();
+    let prepared = prepare(opts, reporter)?;
+    reporter.planned(prepared.units.len(), prepared.todo.len());
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let jobs = opts.jobs.clamp(1, prepared.todo.len().max(1));
+    let threads = (cores / jobs).max(1);
+    let sched = schedule::Schedule { out: &opts.out, assets: &opts.assets, jobs, threads, force: opts.force };
+    schedule::run(&prepared.todo, &sched, reporter)?;
+    finish(&opts.out, prepared, (jobs, threads), started)
+}
+
+/// Reads every finished run and writes results.parquet, the summaries and the figures.
+fn finish(out: &Path, p: Prepared, (jobs, threads): (usize, usize), started: std::time::Instant) -> Result<StudyOutcome> {
+    let env_of = |u: &Unit| p.ready.iter().find(|r| r.name == u.dataset).map(|r| r.env.clone()).unwrap_or_default();
+    let runs: Vec<results::RunRecord> = p.units.iter().map(|u| results::read_run(out, u, &env_of(u))).collect::<Result<_>>()?;
+    let results_path = out.join("results.parquet");
+    results::write_results(&results_path, &runs)?;
+
+    let algos: Vec<&str> = p.study.algos.iter().map(|a| a.name()).collect();
+    let (cells, findings) = summary::summarise(&p.ready, &algos, &runs);
+    let summary = Summary {
+        study: p.study.name.clone(),
+        runs: p.units.len(),
+        trained: p.todo.len(),
+        reused: p.units.len() - p.todo.len(),
+        jobs,
+        threads_per_run: threads,
+        cells,
+        findings,
+    };
+    let summary_json = out.join("summary.json");
+    let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::json(&summary_json, e))?;
+    crate::output::write_file(&summary_json, &json)?;
+    let summary_md = out.join("summary.md");
+    crate::output::write_file(&summary_md, summary::markdown(&summary).as_bytes())?;
+    let (figures, figure_error) = match figure::write_figures(&out.join("figures"), &p.study.name, &p.ready, &runs) {
+        Ok(f) => (f, None),
+        Err(e) => (Vec::new(), Some(e.to_string())),
+    };
+    Ok(StudyOutcome {
+        out: out.to_path_buf(),
+        results: results_path,
+        summary_json,
+        summary_md,
+        figures,
+        figure_error,
+        built: p.built,
+        summary,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,328 @@
+//! A study file: datasets × algorithms × seeds under one update budget, cut into units (one
+//! training run each). Every value is parsed with its position, so a mistake is reported with
+//! the line it is on, before anything is built or trained.
+//!
+//! Paths in a study file are relative to the working directory (run from the repository root).
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use toml::Spanned;
+
+use crate::dataset::merge::By;
+use crate::error::{Error, IoContext, Result};
+use crate::train::run::Algo;
+
+/// Largest update budget per run a study accepts (10M: days of a core).
+pub const MAX_STEPS: u64 = 10_000_000;
+/// Most seeds per dataset and algorithm.
+pub const MAX_SEEDS: usize = 100;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StudyToml {
+    name: Option<String>,
+    algos: Spanned<Vec<Spanned<String>>>,
+    seeds: Spanned<Vec<u64>>,
+    steps: Spanned<u64>,
+    eval_every: Spanned<u64>,
+    #[serde(rename = "dataset", default)]
+    datasets: Vec<DatasetToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DatasetToml {
+    name: Spanned<String>,
+    path: Option<String>,
+    recipe: Option<Spanned<String>>,
+    mix: Option<Spanned<Vec<MixToml>>>,
+    by: Option<Spanned<String>>,
+    mix_seed: Option<u64>,
+    env: Option<Spanned<String>>,
+    steps: Option<Spanned<u64>>,
+    eval_every: Option<Spanned<u64>>,
+    figure: Option<String>,
+    row: Option<String>,
+    column: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MixToml {
+    dataset: String,
+    share: f64,
+}
+
+/// Where a study dataset comes from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// A dataset folder that must exist.
+    Path,
+    /// Collected from this recipe when its folder has no dataset yet.
+    Recipe(PathBuf),
+    /// Merged from other study datasets (name, share) when its folder has no dataset yet.
+    Mix { parts: Vec<(String, f64)>, by: By, seed: u64 },
+}
+
+/// One dataset of the study, as the file gives it (layout defaults are filled in by the study
+/// once the dataset is open, see `StudyDataset::layout`).
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyDataset {
+    pub name: String,
+    pub path: PathBuf,
+    pub source: Source,
+    /// The environment the file says it is evaluated in (checked against the dataset).
+    pub env: Option<String>,
+    pub steps: u64,
+    pub eval_every: u64,
+    pub figure: Option<String>,
+    pub row: Option<String>,
+    pub column: Option<String>,
+    /// Line of `name` in the study file, for errors found later (a dataset that cannot be evaluated).
+    pub line: usize,
+}
+
+/// One training run: a dataset, an algorithm and a seed under the dataset's budget.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Unit {
+    /// `DATASET/ALGO-seedS`, also the run's folder under `runs/`.
+    pub id: String,
+    pub dataset: String,
+    pub dataset_path: PathBuf,
+    pub algo: String,
+    pub seed: u64,
+    pub steps: u64,
+    pub eval_every: u64,
+}
+
+impl Unit {
+    pub fn algo(&self) -> Algo {
+        Algo::ALL.into_iter().find(|a| a.name() == self.algo).expect("units are made from known algorithms")
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Study {
+    pub name: String,
+    pub file: PathBuf,
+    pub algos: Vec<Algo>,
+    pub seeds: Vec<u64>,
+    pub datasets: Vec<StudyDataset>,
+}
+
+impl Study {
+    /// Reads and checks a study file; datasets without a `path` live in `default_dir/NAME`.
+    pub fn load(file: &Path, default_dir: &Path) -> Result<Study> {
+        let text = std::fs::read_to_string(file).at(file)?;
+        Study::parse(&text, file, default_dir)
+    }
+
+    pub fn parse(text: &str, file: &Path, default_dir: &Path) -> Result<Study> {
+        let at = |span: std::ops::Range<usize>, key: &str, reason: String| Error::invalid(file, format!("line {}: {key}", line_of(text, span.start)), reason);
+        let raw: StudyToml = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| format!("line {}", line_of(text, s.start))).unwrap_or_else(|| "study".into());
+            Error::invalid(file, line, e.message().trim().to_string())
+        })?;
+        let mut algos = Vec::new();
+        for a in raw.algos.get_ref() {
+            let algo = Algo::ALL.into_iter().find(|x| x.name() == a.get_ref() || (a.get_ref() == "td3+bc" && *x == Algo::Td3Bc));
+            match algo {
+                Some(x) if !algos.contains(&x) => algos.push(x),
+                Some(_) => return Err(at(a.span(), "algos", format!("names {:?} twice", a.get_ref()))),
+                None => return Err(at(a.span(), "algos", format!("{:?} is not an algorithm; use bc, td3 or td3bc", a.get_ref()))),
+            }
+        }
+        if algos.is_empty() {
+            return Err(at(raw.algos.span(), "algos", "is empty; name at least one of bc, td3, td3bc".into()));
+        }
+        let seeds = raw.seeds.get_ref().clone();
+        if seeds.is_empty() || seeds.len() > MAX_SEEDS || seeds.iter().collect::<BTreeSet<_>>().len() != seeds.len() {
+            return Err(at(raw.seeds.span(), "seeds", format!("must be 1 to {MAX_SEEDS} distinct seeds, e.g. [0, 1, 2]")));
+        }
+        let budget = |s: &Spanned<u64>, key: &str| -> Result<u64> {
+            match *s.get_ref() {
+                0 => Err(at(s.span(), key, "is 0; a run needs at least one update".into())),
+                n if n > MAX_STEPS => Err(at(s.span(), key, format!("is {n}, more than {MAX_STEPS}"))),
+                n => Ok(n),
+            }
+        };
+        let steps = budget(&raw.steps, "steps")?;
+        let eval_every = *raw.eval_every.get_ref();
+        if raw.datasets.is_empty() {
+            return Err(Error::invalid(file, "dataset", "the study names no [[dataset]]"));
+        }
+        let mut datasets: Vec<StudyDataset> = Vec::new();
+        for d in raw.datasets {
+            let name = d.name.get_ref().clone();
+            let line = line_of(text, d.name.span().start);
+            let named = |key: &str, reason: String| Error::invalid(file, format!("line {line}: dataset {name:?}: {key}"), reason);
+            if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c)) || name.starts_with('.') {
+                return Err(at(d.name.span(), "name", format!("{name:?} must be letters, digits, '.', '_' or '-' (it names the run folders)")));
+            }
+            if datasets.iter().any(|x| x.name == name) {
+                return Err(at(d.name.span(), "name", format!("{name:?} is used by two datasets")));
+            }
+            let source = match (&d.recipe, &d.mix) {
+                (Some(_), Some(m)) => return Err(at(m.span(), "mix", "a dataset is built from a recipe or a mix, not both".into())),
+                (Some(r), None) => Source::Recipe(PathBuf::from(r.get_ref())),
+                (None, Some(m)) => {
+                    let mut parts = Vec::new();
+                    for p in m.get_ref() {
+                        let Some(src) = datasets.iter().find(|x| x.name == p.dataset) else {
+                            return Err(at(m.span(), "mix", format!("names {:?}, which is not a dataset listed above it", p.dataset)));
+                        };
+                        if matches!(src.source, Source::Mix { .. }) {
+                            return Err(at(m.span(), "mix", format!("{:?} is itself a mix; mix the datasets it is made of", p.dataset)));
+                        }
+                        if !(p.share.is_finite() && p.share > 0.0) {
+                            return Err(at(m.span(), "mix", format!("share of {:?} is {}; shares must be positive", p.dataset, p.share)));
+                        }
+                        parts.push((p.dataset.clone(), p.share));
+                    }
+                    if parts.len() < 2 {
+                        return Err(at(m.span(), "mix", "needs at least two datasets".into()));
+                    }
+                    let by = match &d.by {
+                        None => By::Transitions,
+                        Some(b) => match b.get_ref().as_str() {
+                            "transitions" => By::Transitions,
+                            "episodes" => By::Episodes,
+                            other => return Err(at(b.span(), "by", format!("is {other:?}; use transitions or episodes"))),
+                        },
+                    };
+                    Source::Mix { parts, by, seed: d.mix_seed.unwrap_or(0) }
+                }
+                (None, None) if d.path.is_none() => return Err(named("path", "is missing: give the dataset's folder, a recipe to collect it or a mix to merge it".into())),
+                (None, None) => Source::Path,
+            };
+            if let Some(by) = &d.by
+                && !matches!(source, Source::Mix { .. })
+            {
+                return Err(at(by.span(), "by", "applies to a mix only".into()));
+            }
+            if let Some(env) = &d.env
+                && !crate::env::IDS.contains(&env.get_ref().as_str())
+            {
+                return Err(at(env.span(), "env", format!("{:?} is not an environment; known: {}", env.get_ref(), crate::env::IDS.join(", "))));
+            }
+            let steps = d.steps.as_ref().map(|s| budget(s, "steps")).transpose()?.unwrap_or(steps);
+            let eval_every = d.eval_every.map(|e| *e.get_ref()).unwrap_or(eval_every);
+            let path = d.path.map(PathBuf::from).unwrap_or_else(|| default_dir.join(&name));
+            if let Some(other) = datasets.iter().find(|x| x.path == path) {
+                return Err(named("path", format!("{} is also the folder of dataset {:?}", path.display(), other.name)));
+            }
+            datasets.push(StudyDataset {
+                name,
+                path,
+                source,
+                env: d.env.map(|e| e.into_inner()),
+                steps,
+                eval_every,
+                figure: d.figure,
+                row: d.row,
+                column: d.column,
+                line,
+            });
+        }
+        let name = raw.name.unwrap_or_else(|| file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "study".into()));
+        Ok(Study { name, file: file.to_path_buf(), algos, seeds, datasets })
+    }
+
+    /// Every run, dataset by dataset, then algorithm, then seed (the order they are scheduled in).
+    pub fn units(&self) -> Vec<Unit> {
+        let mut units = Vec::new();
+        for d in &self.datasets {
+            for algo in &self.algos {
+                for &seed in &self.seeds {
+                    units.push(Unit {
+                        id: format!("{}/{}-seed{seed}", d.name, algo.name()),
+                        dataset: d.name.clone(),
+                        dataset_path: d.path.clone(),
+                        algo: algo.name().to_string(),
+                        seed,
+                        steps: d.steps,
+                        eval_every: d.eval_every,
+                    });
+                }
+            }
+        }
+        units
+    }
+
+    /// The error for dataset `d`, naming its line in the study file.
+    pub fn dataset_error(&self, d: &StudyDataset, key: &str, reason: impl Into<String>) -> Error {
+        Error::invalid(&self.file, format!("line {}: dataset {:?}: {key}", d.line, d.name), reason)
+    }
+}
+
+/// 1-based line of byte `offset` in `text`.
+fn line_of(text: &str, offset: usize) -> usize {
+    text.as_bytes()[..offset.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+name = "t"
+algos = ["bc", "td3bc"]
+seeds = [0, 1]
+steps = 300
+eval_every = 100
+
+[[dataset]]
+name = "a"
+path = "ds/a"
+
+[[dataset]]
+name = "b"
+recipe = "collectors/b.toml"
+steps = 50
+
+[[dataset]]
+name = "ab"
+mix = [{ dataset = "a", share = 0.25 }, { dataset = "b", share = 0.75 }]
+by = "episodes"
+"#;
+
+    fn parse(text: &str) -> Result<Study> {
+        Study::parse(text, Path::new("s.toml"), Path::new("out/datasets"))
+    }
+
+    #[test]
+    fn a_study_becomes_one_unit_per_dataset_algo_and_seed() {
+        let s = parse(GOOD).unwrap();
+        let units = s.units();
+        assert_eq!(units.len(), 3 * 2 * 2);
+        assert_eq!(units[0].id, "a/bc-seed0");
+        assert_eq!(units[1].id, "a/bc-seed1");
+        assert_eq!(units[2].id, "a/td3bc-seed0");
+        assert_eq!(s.datasets[1].path, PathBuf::from("out/datasets/b"));
+        assert_eq!(s.datasets[1].steps, 50, "a dataset's own budget wins");
+        assert_eq!(s.datasets[2].steps, 300);
+        assert_eq!(s.datasets[2].source, Source::Mix { parts: vec![("a".into(), 0.25), ("b".into(), 0.75)], by: By::Episodes, seed: 0 });
+    }
+
+    #[test]
+    fn mistakes_name_their_line() {
+        let cases = [
+            (GOOD.replace(r#""bc", "td3bc""#, r#""bc", "cql""#), "line 3: algos", "\"cql\" is not an algorithm"),
+            (GOOD.replace("steps = 300", "steps = 0"), "line 5: steps", "is 0"),
+            (GOOD.replace("steps = 50", "steps = 0"), "line 15: steps", "is 0"),
+            (GOOD.replace("seeds = [0, 1]", "seeds = [1, 1]"), "line 4: seeds", "distinct"),
+            (GOOD.replace("dataset = \"b\", share", "dataset = \"c\", share"), "line 19: mix", "\"c\", which is not a dataset"),
+            (GOOD.replace("name = \"b\"", "name = \"a\""), "line 13: name", "used by two"),
+            (GOOD.replace("path = \"ds/a\"", "path = \"ds/a\"\nenv = \"pong\""), "line 11: env", "not an environment"),
+            (GOOD.replace("path = \"ds/a\"", "pth = \"ds/a\""), "line 10", "unknown field `pth`"),
+            (GOOD.replace("path = \"ds/a\"\n", ""), "line 9: dataset \"a\": path", "is missing"),
+        ];
+        for (text, field, reason) in cases {
+            let e = parse(&text).expect_err(field).to_string();
+            assert!(e.starts_with(&format!("s.toml: {field}")), "{e}");
+            assert!(e.contains(reason), "{e}");
+        }
+    }
+}

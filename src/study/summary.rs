@@ -1,0 +1,264 @@
+//! The study's table: per dataset and algorithm, the final and best normalised scores as mean ±
+//! std over seeds, the diverged runs, and the published numbers for that dataset; then the seed
+//! study's findings, each checked against this study's numbers where its datasets are present.
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use super::build::Ready;
+use super::results::RunRecord;
+
+/// Published scores: dataset → source → algorithm → normalised score (studies/published.toml).
+type Published = BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>>;
+
+fn published() -> Published {
+    toml::from_str(include_str!("../../studies/published.toml")).expect("studies/published.toml parses (a unit test checks it)")
+}
+
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct MeanStd {
+    pub mean: f64,
+    /// Sample standard deviation over seeds (0 for one seed).
+    pub std: f64,
+}
+
+pub(crate) fn mean_std(xs: &[f64]) -> Option<MeanStd> {
+    if xs.is_empty() {
+        return None;
+    }
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = if xs.len() > 1 { xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    Some(MeanStd { mean, std: var.sqrt() })
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct PublishedScore {
+    pub source: String,
+    pub score: f64,
+}
+
+/// One dataset × algorithm over its seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Cell {
+    pub dataset: String,
+    pub env: String,
+    pub algo: String,
+    pub seeds: usize,
+    pub diverged: usize,
+    /// Over the runs that did not diverge.
+    pub final_score: Option<MeanStd>,
+    pub best_score: Option<MeanStd>,
+    pub updates_per_s: f64,
+    pub published: Vec<PublishedScore>,
+}
+
+/// One of the seed study's findings, checked on this study's numbers.
+#[derive(Debug, Clone, Serialize)]
+pub struct Finding {
+    pub claim: &'static str,
+    pub reproduced: bool,
+    /// The numbers it was judged on (mean final scores).
+    pub evidence: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub study: String,
+    pub runs: usize,
+    pub trained: usize,
+    pub reused: usize,
+    pub jobs: usize,
+    pub threads_per_run: usize,
+    pub cells: Vec<Cell>,
+    pub findings: Vec<Finding>,
+}
+
+/// Groups `runs` into cells (study order: dataset, then algorithm) and checks the findings.
+pub fn summarise(datasets: &[Ready], algos: &[&str], runs: &[RunRecord]) -> (Vec<Cell>, Vec<Finding>) {
+    let published = published();
+    let mut cells = Vec::new();
+    for d in datasets {
+        for &algo in algos {
+            let these: Vec<&RunRecord> = runs.iter().filter(|r| r.dataset == d.name && r.algo == algo).collect();
+            if these.is_empty() {
+                continue;
+            }
+            let finals: Vec<f64> = these.iter().filter(|r| r.diverged_at.is_none()).filter_map(|r| r.final_score).collect();
+            let bests: Vec<f64> = these.iter().filter_map(|r| r.best_score).collect();
+            let pubs = published.get(&d.name).map(|by_source| {
+                by_source.iter().filter_map(|(source, by_algo)| by_algo.get(algo).map(|&score| PublishedScore { source: source.clone(), score })).collect()
+            });
+            cells.push(Cell {
+                dataset: d.name.clone(),
+                env: d.env.clone(),
+                algo: algo.to_string(),
+                seeds: these.len(),
+                diverged: these.iter().filter(|r| r.diverged_at.is_some()).count(),
+                final_score: mean_std(&finals),
+                best_score: mean_std(&bests),
+                updates_per_s: these.iter().map(|r| r.updates_per_s).sum::<f64>() / these.len() as f64,
+                published: pubs.unwrap_or_default(),
+            });
+        }
+    }
+    let findings = findings(datasets, &cells);
+    (cells, findings)
+}
+
+/// A cell's mean final score; a cell whose every run diverged scores nothing (a failure).
+fn final_of(cells: &[Cell], dataset: &str, algo: &str) -> Option<Option<f64>> {
+    cells.iter().find(|c| c.dataset == dataset && c.algo == algo).map(|c| c.final_score.map(|m| m.mean))
+}
+
+fn show(v: Option<f64>) -> String {
+    v.map_or("diverged".into(), |v| format!("{v:.1}"))
+}
+
+/// Mean over `names` of each algorithm's final score (a diverged cell counts as −∞ for ordering).
+fn mean_over(cells: &[Cell], names: &[&str], algo: &str) -> Option<Option<f64>> {
+    let vals: Option<Vec<Option<f64>>> = names.iter().map(|n| final_of(cells, n, algo)).collect();
+    let vals = vals?;
+    if vals.iter().any(Option::is_none) {
+        return Some(None);
+    }
+    Some(Some(vals.iter().flatten().sum::<f64>() / vals.len() as f64))
+}
+
+fn findings(datasets: &[Ready], cells: &[Cell]) -> Vec<Finding> {
+    let names = |pred: &dyn Fn(&Ready) -> bool| -> Vec<&str> { datasets.iter().filter(|d| pred(d)).map(|d| d.name.as_str()).collect() };
+    let key = |v: Option<f64>| v.unwrap_or(f64::NEG_INFINITY);
+    let mut out = Vec::new();
+    // An ordering claim over the mean of a group of datasets: best first.
+    let mut order = |claim: &'static str, group: Vec<&str>, algos: &[&str], strict: &[bool]| {
+        if group.is_empty() {
+            return;
+        }
+        let Some(means) = algos.iter().map(|a| mean_over(cells, &group, a)).collect::<Option<Vec<_>>>() else { return };
+        let holds = means.windows(2).zip(strict).all(|(w, &s)| if s { key(w[0]) > key(w[1]) } else { key(w[0]) >= key(w[1]) });
+        let evidence = algos.iter().zip(&means).map(|(a, m)| format!("{a} {}", show(*m))).collect::<Vec<_>>().join(", ");
+        out.push(Finding { claim, reproduced: holds, evidence: format!("{evidence} (mean final over {})", group.join(", ")) });
+    };
+    let maze = names(&|d| d.env.starts_with("maze2d-"));
+    order("Maze2D: TD3 > TD3+BC > BC", maze, &["td3", "td3bc", "bc"], &[true, true]);
+    let expert = names(&|d| d.figure == "gym-mujoco" && d.column == "expert");
+    order("Gym-MuJoCo expert: BC ≥ TD3+BC > TD3 (offline TD3 fails)", expert, &["bc", "td3bc", "td3"], &[false, true]);
+    let replay = names(&|d| d.figure == "gym-mujoco" && d.column == "medium-replay");
+    order("Gym-MuJoCo medium-replay: TD3+BC > BC", replay, &["td3bc", "bc"], &[true]);
+
+    // Threshold claims, per dataset.
+    let mut every = |claim: &'static str, group: Vec<&str>, algos: &[&str], ok: &dyn Fn(Option<f64>) -> bool| {
+        let vals: Vec<(String, Option<f64>)> =
+            group.iter().flat_map(|n| algos.iter().filter_map(move |a| final_of(cells, n, a).map(|v| (format!("{a} on {n}"), v)))).collect();
+        if vals.is_empty() {
+            return;
+        }
+        let holds = vals.iter().all(|(_, v)| ok(*v));
+        let evidence = vals.iter().map(|(k, v)| format!("{k} {}", show(*v))).collect::<Vec<_>>().join(", ");
+        out.push(Finding { claim, reproduced: holds, evidence });
+    };
+    let random = names(&|d| d.figure == "gym-mujoco" && d.column == "random");
+    every("Gym-MuJoCo random: all three poor (< 30)", random, &["bc", "td3", "td3bc"], &|v| v.is_none_or(|v| v < 30.0));
+    let cassie_good = names(&|d| d.env == "cassie" && ["expert", "speed-only", "sweep-half"].contains(&d.column.as_str()));
+    every("Cassie: BC works on expert, speed-only and sweep-half (≥ 80)", cassie_good, &["bc"], &|v| v.is_some_and(|v| v >= 80.0));
+    let cassie = names(&|d| d.env == "cassie");
+    every("Cassie: TD3 and TD3+BC fail on every dataset (< 50)", cassie.clone(), &["td3", "td3bc"], &|v| v.is_none_or(|v| v < 50.0));
+    // BC weakest on turn-only among the Cassie simulation datasets.
+    if cassie.contains(&"turn-only") && cassie.len() > 1 {
+        let bc = |n: &str| final_of(cells, n, "bc").flatten();
+        if let Some(turn) = final_of(cells, "turn-only", "bc") {
+            let others: Vec<(&str, Option<f64>)> = cassie.iter().filter(|n| **n != "turn-only").map(|n| (*n, bc(n))).collect();
+            let holds = others.iter().all(|(_, v)| key(*v) > key(turn));
+            let evidence = format!("bc on turn-only {}, others: {}", show(turn), others.iter().map(|(n, v)| format!("{n} {}", show(*v))).collect::<Vec<_>>().join(", "));
+            out.push(Finding { claim: "Cassie: BC is weakest on turn-only", reproduced: holds, evidence });
+        }
+    }
+    out
+}
+
+fn pm(m: Option<MeanStd>) -> String {
+    m.map_or("—".into(), |m| format!("{:.1} ± {:.1}", m.mean, m.std))
+}
+
+/// summary.md: the table and the findings.
+pub fn markdown(s: &Summary) -> String {
+    let mut md = format!(
+        "# Study `{}`\n\n{} runs ({} trained now, {} finished earlier); {} jobs × {} threads per run.\n\
+         Scores are D4RL-normalised (Cassie: 100 = the dataset's expert), mean ± std over seeds; \
+         `final` is the last evaluation, `best` the best one during training.\n\n\
+         | dataset | env | algo | seeds | final | best | diverged | updates/s | published |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+        s.study, s.runs, s.trained, s.reused, s.jobs, s.threads_per_run
+    );
+    for c in &s.cells {
+        let published = c.published.iter().map(|p| format!("{} {:.1}", p.source, p.score)).collect::<Vec<_>>().join("; ");
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {:.0} | {} |\n",
+            c.dataset,
+            c.env,
+            c.algo,
+            c.seeds,
+            pm(c.final_score),
+            pm(c.best_score),
+            c.diverged,
+            c.updates_per_s,
+            if published.is_empty() { "—".into() } else { published }
+        ));
+    }
+    if !s.findings.is_empty() {
+        md.push_str("\n## The seed study's findings, on these numbers\n\n");
+        for f in &s.findings {
+            md.push_str(&format!("- **{}**: {} ({})\n", f.claim, if f.reproduced { "reproduced" } else { "not reproduced" }, f.evidence));
+        }
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(dataset: &str, algo: &str, seed: u64, score: Option<f64>) -> RunRecord {
+        RunRecord {
+            id: format!("{dataset}/{algo}-seed{seed}"),
+            dataset: dataset.into(),
+            env: "maze2d-umaze".into(),
+            algo: algo.into(),
+            seed,
+            steps: 10,
+            final_score: score,
+            best_score: score,
+            diverged_at: score.is_none().then_some(7),
+            divergence: score.is_none().then(|| "Q blew up".into()),
+            updates_per_s: 100.0,
+            seconds: 1.0,
+            evaluations: vec![],
+        }
+    }
+
+    #[test]
+    fn the_published_numbers_parse() {
+        let p = published();
+        assert_eq!(p["maze2d-umaze"]["CORL (v2, final)"]["td3bc"], 29.4);
+        assert_eq!(p.len(), 18, "3 mazes and 15 Gym-MuJoCo datasets");
+    }
+
+    #[test]
+    fn cells_average_seeds_and_count_divergence() {
+        let ready = vec![Ready { name: "maze2d-umaze".into(), env: "maze2d-umaze".into(), figure: "maze2d".into(), row: "maze2d".into(), column: "umaze".into() }];
+        let runs = vec![
+            run("maze2d-umaze", "bc", 0, Some(10.0)),
+            run("maze2d-umaze", "bc", 1, Some(20.0)),
+            run("maze2d-umaze", "td3", 0, None),
+            run("maze2d-umaze", "td3bc", 0, Some(40.0)),
+        ];
+        let (cells, findings) = summarise(&ready, &["bc", "td3", "td3bc"], &runs);
+        assert_eq!(cells[0].final_score, Some(MeanStd { mean: 15.0, std: 50f64.sqrt() }));
+        assert_eq!((cells[1].diverged, cells[1].final_score), (1, None));
+        assert_eq!(cells[0].published[0].source, "CORL (v2, final)");
+        assert_eq!(cells[0].published[0].score, 0.4);
+        assert_eq!(findings.len(), 1);
+        assert!(!findings[0].reproduced, "TD3 diverged, so TD3 > TD3+BC does not hold: {findings:?}");
+        assert!(findings[0].evidence.contains("td3 diverged, td3bc 40.0, bc 15.0"), "{}", findings[0].evidence);
+    }
+}

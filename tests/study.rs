@@ -1,0 +1,170 @@
+//! `cassette study` at quick.toml size: two datasets built from recipes (Maze2D and Hopper), three
+//! algorithms, two seeds, a few hundred updates. Checks every output (results.parquet read by
+//! pyarrow, summary.json and .md with the published numbers, the figures), that a study run equals
+//! the same `cassette train`, a kill and `--resume` giving the same policies, and bad study files
+//! failing before any training with their line.
+use common::*;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+mod common;
+
+fn study(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["study", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"];
+    args.extend_from_slice(extra);
+    cassette(&args)
+}
+
+fn policies(out: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v = Vec::new();
+    for ds in ["maze2d-umaze", "hopper-random"] {
+        for algo in ["bc", "td3", "td3bc"] {
+            for seed in [0, 1] {
+                let id = format!("{ds}/{algo}-seed{seed}");
+                v.push((id.clone(), std::fs::read(out.join("runs").join(&id).join("policy.safetensors")).unwrap()));
+            }
+        }
+    }
+    v
+}
+
+#[test]
+fn a_quick_study_writes_its_table_summary_and_figures_and_resumes_after_a_kill() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = quick_study_file(tmp.path(), &[0, 1]);
+    let out = tmp.path().join("study");
+    let o = study(&file, &out, &["--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["built"], serde_json::json!(["maze2d-umaze", "hopper-random"]));
+    assert!(tmp.path().join("data/maze2d-umaze/manifest.json").is_file(), "a dataset with a path is built there");
+    assert!(out.join("datasets/hopper-random/manifest.json").is_file(), "one without a path is built in the study folder");
+    let s = &v["summary"];
+    assert_eq!((s["runs"].as_u64(), s["trained"].as_u64(), s["reused"].as_u64()), (Some(12), Some(12), Some(0)));
+
+    // The table: 2 datasets × 3 algorithms, 2 seeds each; the published numbers beside maze2d-umaze.
+    let cells = s["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 6);
+    for c in cells {
+        assert_eq!(c["seeds"], 2);
+        let scored = c["final_score"]["mean"].is_f64() || c["diverged"].as_u64() == Some(2);
+        assert!(scored, "every cell has a score or says its runs diverged: {c}");
+    }
+    assert_eq!(cells[0]["dataset"], "maze2d-umaze");
+    assert_eq!(cells[0]["env"], "maze2d-umaze");
+    let published = &cells[0]["published"][0];
+    assert_eq!((published["source"].as_str(), published["score"].as_f64()), (Some("CORL (v2, final)"), Some(0.4)));
+    assert_eq!(cells[3]["env"], "hopper");
+    let findings = s["findings"].as_array().unwrap();
+    let claims: Vec<&str> = findings.iter().map(|f| f["claim"].as_str().unwrap()).collect();
+    assert!(claims.contains(&"Maze2D: TD3 > TD3+BC > BC"), "{claims:?}");
+    assert!(claims.contains(&"Gym-MuJoCo random: all three poor (< 30)"), "{claims:?}");
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("| maze2d-umaze | maze2d-umaze | td3bc | 2 |") && md.contains("CORL (v2, final) 29.4"), "{md}");
+    assert!(md.contains("## The seed study's findings"), "{md}");
+
+    // results.parquet, read by pyarrow: one row per run and evaluation (0, 100, 200 on the maze;
+    // 0, 200 on hopper), plus one per diverged run.
+    let script = r#"
+import sys, json, pyarrow.parquet as pq
+t = pq.read_table(sys.argv[1]).to_pylist()
+print(json.dumps({"columns": list(t[0].keys()), "rows": t}))
+"#;
+    let py = Command::new(python()).args(["-c", script, out.join("results.parquet").to_str().unwrap()]).output().unwrap();
+    assert!(py.status.success(), "{}", stderr(&py));
+    let t: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(t["columns"], serde_json::json!(["dataset", "env", "algo", "seed", "step", "normalized_score", "return", "seconds", "diverged"]));
+    let rows = t["rows"].as_array().unwrap();
+    let diverged_rows = rows.iter().filter(|r| r["normalized_score"].is_null()).count();
+    assert_eq!(rows.len() - diverged_rows, 6 * 3 + 6 * 2, "{rows:?}");
+    let maze_steps: Vec<u64> = rows.iter().filter(|r| r["dataset"] == "maze2d-umaze" && r["algo"] == "bc" && r["seed"] == 1).map(|r| r["step"].as_u64().unwrap()).collect();
+    assert_eq!(maze_steps, [0, 100, 200]);
+
+    // Figures in the seed's layout: one per figure (Maze2D, Gym-MuJoCo), one panel each here.
+    for fig in ["maze2d", "gym-mujoco"] {
+        let png = std::fs::read(out.join("figures").join(format!("{fig}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 360, "one column of panels");
+    }
+
+    // A study run is the `cassette train` run of the same unit (the study gives each run 1 thread
+    // on 2 jobs; 1 and 2 threads give the same numbers).
+    let dataset = tmp.path().join("data/maze2d-umaze");
+    let single = tmp.path().join("single");
+    let o = cassette(&["train", dataset.to_str().unwrap(), "--algo", "td3bc", "--steps", "200", "--eval-every", "100", "--seed", "1", "--out", single.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a = std::fs::read(single.join("policy.safetensors")).unwrap();
+    let b = std::fs::read(out.join("runs/maze2d-umaze/td3bc-seed1/policy.safetensors")).unwrap();
+    assert!(a == b, "the study's run equals cassette train's");
+
+    // An existing study folder is refused without --resume or --force.
+    let o = study(&file, &out, &[]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("already exists"), "{}", stderr(&o));
+
+    // Killed after its first run finished, then resumed: the same policies as the uninterrupted study.
+    let killed = tmp.path().join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cassette"))
+        .arg("--assets")
+        .arg(assets())
+        .args(["study", file.to_str().unwrap(), "--out", killed.to_str().unwrap(), "-q"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let first = killed.join("runs/maze2d-umaze/bc-seed0/train.json");
+    let t0 = std::time::Instant::now();
+    while !first.exists() {
+        assert!(t0.elapsed().as_secs() < 300, "the first run did not finish");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!killed.join("summary.json").exists(), "killed before the end");
+    let o = study(&file, &killed, &["--resume", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let reused = v["summary"]["reused"].as_u64().unwrap();
+    assert!((1..12).contains(&reused), "finished runs are kept, the rest trained: {reused} reused");
+    assert_eq!(v["built"], serde_json::json!([]), "the datasets were there");
+    assert!(policies(&killed) == policies(&out), "a resumed study trains the same policies");
+
+    // --resume with a changed budget is refused, naming the run.
+    let changed = tmp.path().join("changed.toml");
+    std::fs::write(&changed, std::fs::read_to_string(&file).unwrap().replace("steps = 200", "steps = 300")).unwrap();
+    let o = study(&changed, &out, &["--resume"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("maze2d-umaze/bc-seed0") && e.contains("was trained as 200 updates") && e.contains("--force"), "{e}");
+}
+
+#[test]
+fn bad_study_files_fail_before_any_training_naming_the_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = quick_study_file(tmp.path(), &[0, 1]);
+    let text = std::fs::read_to_string(&file).unwrap();
+    let missing = tmp.path().join("nowhere");
+    let cases = [
+        (text.replace(r#""bc", "td3""#, r#""bc", "cql""#), "line 2: algos", "\"cql\" is not an algorithm"),
+        (text.replace("steps = 200", "steps = 0"), "line 4: steps", "is 0"),
+        (
+            text.replace(&format!("recipe = \"{}\"\n", tmp.path().join("maze2d-umaze.toml").display()), "").replace(
+                &tmp.path().join("data/maze2d-umaze").display().to_string(),
+                &missing.display().to_string(),
+            ),
+            "line 8: dataset \"maze2d-umaze\": path",
+            "holds no dataset",
+        ),
+        (text.replace("name = \"hopper-random\"\n", "name = \"hopper-random\"\nenv = \"walker2d\"\n"), "line 13: dataset \"hopper-random\": env", "is evaluated in \"hopper\""),
+    ];
+    for (k, (text, field, reason)) in cases.into_iter().enumerate() {
+        let f = tmp.path().join(format!("bad{k}.toml"));
+        std::fs::write(&f, text).unwrap();
+        let out = tmp.path().join(format!("out{k}"));
+        let o = study(&f, &out, &[]);
+        assert!(!o.status.success(), "case {k}");
+        let e = stderr(&o);
+        assert!(e.contains(&format!("{}: {field}", f.display())) && e.contains(reason), "case {k}: {e}");
+        assert!(!out.join("runs").exists(), "case {k}: nothing was trained");
+    }
+}
