@@ -168,3 +168,60 @@ fn bad_study_files_fail_before_any_training_naming_the_line() {
         assert!(!out.join("runs").exists(), "case {k}: nothing was trained");
     }
 }
+
+#[test]
+fn a_hardware_dataset_and_its_mix_are_built_then_scored_on_cassie() {
+    let tmp = tempfile::tempdir().unwrap();
+    let recipe = small_recipe(tmp.path(), 3);
+    let text = format!(
+        r#"algos = ["bc"]
+seeds = [0]
+steps = 100
+eval_every = 0
+
+[[dataset]]
+name = "small"
+recipe = "{recipe}"
+
+[[dataset]]
+name = "small-hw"
+hardware = {{ recipe = "{recipe}", converter = "{ROOT}/converters/cassie-ros2.toml" }}
+row = "cassie-hardware"
+
+[[dataset]]
+name = "mix-hw50"
+mix = [{{ dataset = "small", share = 0.5 }}, {{ dataset = "small-hw", share = 0.5 }}]
+by = "episodes"
+row = "cassie-hardware"
+"#,
+        recipe = recipe.display()
+    );
+    let file = tmp.path().join("hw.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = tmp.path().join("study");
+    let o = study(&file, &out, &["--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["built"], serde_json::json!(["small", "small-hw", "mix-hw50"]), "recipes, then hardware, then mixes");
+    let ds = out.join("datasets");
+    assert!(ds.join("small-hw-logs").read_dir().unwrap().any(|e| e.unwrap().path().extension().is_some_and(|x| x == "mcap")), "the hardware-style logs");
+    // The converted dataset: from the logs, with its fidelity against the simulation it was logged from.
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(ds.join("small-hw/manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["counts"]["episodes"], 6, "{}", m["counts"]);
+    assert!(ds.join("small-hw/fidelity.json").is_file());
+    let sim = cassette::dataset::Dataset::open(&ds.join("small-hw-sim")).unwrap();
+    let plain = cassette::dataset::Dataset::open(&ds.join("small")).unwrap();
+    assert_eq!(sim.manifest.counts, plain.manifest.counts, "the logged simulation is the recipe's dataset");
+    let mix: serde_json::Value = serde_json::from_slice(&std::fs::read(ds.join("mix-hw50/manifest.json")).unwrap()).unwrap();
+    assert_eq!(mix["counts"]["episodes"], 12, "half of each by episodes: all 6 of both, the largest mix without repeats");
+    // All three are scored on Cassie's commands; hardware and mixes share the hardware row.
+    let cells = v["summary"]["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 3);
+    for c in cells {
+        assert_eq!(c["env"], "cassie", "{c}");
+        assert!(c["final_score"]["mean"].is_f64(), "{c}");
+    }
+    let png = std::fs::read(out.join("figures/cassie.png")).unwrap();
+    let size = |at: usize| u32::from_be_bytes(png[at..at + 4].try_into().unwrap());
+    assert_eq!((size(16), size(20)), (3 * 360, 2 * 260 + 40), "a column per dataset, rows cassie and cassie-hardware");
+}

@@ -1,5 +1,6 @@
 //! A study's datasets before any training: every source checked, the missing ones collected
-//! (recipes) or merged (mixes), then each one opened to find the environment it is scored in and
+//! (recipes), collected as hardware-style logs and converted back (hardware), or merged (mixes,
+//! last, since they are made of the others), then each one opened to find the environment it is scored in and
 //! its place in the figures.
 use std::path::Path;
 
@@ -7,10 +8,12 @@ use serde::Serialize;
 
 use super::plan::{Source, Study, StudyDataset};
 use crate::collect::{self, recipe::CollectRecipe, CollectOptions};
+use crate::convert::{recipe::ConvertRecipe, ConvertOptions};
+use crate::hwlog::HardwareLogOptions;
 use crate::dataset::merge::{self, MergeOptions};
 use crate::dataset::reader::is_dataset_dir;
 use crate::dataset::Dataset;
-use crate::error::Result;
+use crate::error::{IoContext, Result};
 use crate::output::WriteMode;
 use crate::progress::Reporter;
 
@@ -38,6 +41,13 @@ pub fn check_sources(study: &Study) -> Result<()> {
             Source::Recipe(recipe) if !is_dataset_dir(&d.path) => {
                 CollectRecipe::load(recipe).map_err(|e| study.dataset_error(d, "recipe", e.to_string()))?;
             }
+            Source::Hardware { recipe, converter } if !is_dataset_dir(&d.path) => {
+                let (r, _) = CollectRecipe::load(recipe).map_err(|e| study.dataset_error(d, "hardware.recipe", e.to_string()))?;
+                if !matches!(r, CollectRecipe::Cassie(_)) {
+                    return Err(study.dataset_error(d, "hardware.recipe", format!("{} is not a Cassie recipe; hardware-style logs are Cassie's", recipe.display())));
+                }
+                ConvertRecipe::load(converter).map_err(|e| study.dataset_error(d, "hardware.converter", e.to_string()))?;
+            }
             _ => {}
         }
     }
@@ -54,24 +64,20 @@ pub fn build_missing(study: &Study, assets: &Path, workers: usize, on_build: &dy
         {
             on_build(&d.name);
             let (recipe_parsed, recipe_text) = CollectRecipe::load(recipe)?;
-            let opts = CollectOptions {
-                recipe: recipe_parsed,
-                recipe_text,
-                recipe_path: recipe.clone(),
-                out: d.path.clone(),
-                assets: assets.to_path_buf(),
-                workers,
-                max_episodes: None,
-                shard: None,
-                // An interrupted build continues from its finished parts.
-                mode: WriteMode::Resume,
-                hardware_log: None,
-            };
-            let summary = collect::collect(&opts, reporter)?;
-            if !summary.diverged_episodes.is_empty() {
+            let diverged = collect_into(recipe, recipe_parsed, recipe_text, &d.path, assets, workers, None, reporter)?;
+            if diverged > 0 {
                 // Counted and reported by collect; the dataset holds only the episodes that ran clean.
-                on_build(&format!("{}: {} episode(s) diverged and were left out", d.name, summary.diverged_episodes.len()));
+                on_build(&format!("{}: {diverged} episode(s) diverged and were left out", d.name));
             }
+            built.push(d.name.clone());
+        }
+    }
+    for d in &study.datasets {
+        if let Source::Hardware { recipe, converter } = &d.source
+            && !is_dataset_dir(&d.path)
+        {
+            on_build(&d.name);
+            hardware(d, recipe, converter, assets, workers, reporter)?;
             built.push(d.name.clone());
         }
     }
@@ -89,6 +95,59 @@ pub fn build_missing(study: &Study, assets: &Path, workers: usize, on_build: &dy
         }
     }
     Ok(built)
+}
+
+/// `recipe` collected with hardware-style logs (NAME-sim, NAME-logs beside the dataset), the logs
+/// converted into `d.path` with the simulation as the truth the relabelled rewards are scored on.
+fn hardware(d: &StudyDataset, recipe: &Path, converter: &Path, assets: &Path, workers: usize, reporter: &dyn Reporter) -> Result<()> {
+    let sibling = |suffix: &str| d.path.with_file_name(format!("{}-{suffix}", d.path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()));
+    let (sim, logs) = (sibling("sim"), sibling("logs"));
+    let (recipe_parsed, recipe_text) = CollectRecipe::load(recipe)?;
+    let noise = recipe_parsed.hardware_log().cloned().unwrap_or_default();
+    collect_into(recipe, recipe_parsed, recipe_text, &sim, assets, workers, Some(HardwareLogOptions { dir: logs.clone(), noise }), reporter)?;
+    let mut mcaps: Vec<_> = std::fs::read_dir(&logs).at(&logs)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "mcap")).collect();
+    mcaps.sort();
+    let (convert_recipe, convert_text) = ConvertRecipe::load(converter)?;
+    let opts = ConvertOptions {
+        logs: mcaps,
+        recipe: convert_recipe,
+        recipe_text: convert_text,
+        recipe_path: converter.to_path_buf(),
+        out: d.path.clone(),
+        assets: assets.to_path_buf(),
+        mode: WriteMode::Resume,
+        skip_bad: false,
+        truth: Some(sim),
+    };
+    crate::convert::convert(&opts, reporter)?;
+    Ok(())
+}
+
+/// Collects `recipe` into `out` (continuing an interrupted build); returns the diverged episodes.
+#[allow(clippy::too_many_arguments)]
+fn collect_into(
+    recipe_path: &Path,
+    recipe: CollectRecipe,
+    recipe_text: String,
+    out: &Path,
+    assets: &Path,
+    workers: usize,
+    hardware_log: Option<HardwareLogOptions>,
+    reporter: &dyn Reporter,
+) -> Result<usize> {
+    let opts = CollectOptions {
+        recipe,
+        recipe_text,
+        recipe_path: recipe_path.to_path_buf(),
+        out: out.to_path_buf(),
+        assets: assets.to_path_buf(),
+        workers,
+        max_episodes: None,
+        shard: None,
+        mode: WriteMode::Resume,
+        hardware_log,
+    };
+    Ok(collect::collect(&opts, reporter)?.diverged_episodes.len())
 }
 
 /// Opens `d` and finds its evaluation environment; a dataset no environment can score fails here.

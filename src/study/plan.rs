@@ -37,6 +37,7 @@ struct DatasetToml {
     path: Option<String>,
     recipe: Option<Spanned<String>>,
     mix: Option<Spanned<Vec<MixToml>>>,
+    hardware: Option<Spanned<HardwareToml>>,
     by: Option<Spanned<String>>,
     mix_seed: Option<u64>,
     env: Option<Spanned<String>>,
@@ -45,6 +46,13 @@ struct DatasetToml {
     figure: Option<String>,
     row: Option<String>,
     column: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HardwareToml {
+    recipe: String,
+    converter: String,
 }
 
 #[derive(Deserialize)]
@@ -64,6 +72,9 @@ pub enum Source {
     Recipe(PathBuf),
     /// Merged from other study datasets (name, share) when its folder has no dataset yet.
     Mix { parts: Vec<(String, f64)>, by: By, seed: u64 },
+    /// What a robot would have logged of a recipe's episodes: collected with hardware-style MCAP
+    /// logs (beside `path`, as NAME-sim and NAME-logs), then converted back by `converter`.
+    Hardware { recipe: PathBuf, converter: PathBuf },
 }
 
 /// One dataset of the study, as the file gives it (layout defaults are filled in by the study
@@ -164,9 +175,16 @@ impl Study {
             if datasets.iter().any(|x| x.name == name) {
                 return Err(at(d.name.span(), "name", format!("{name:?} is used by two datasets")));
             }
+            let kinds = [d.recipe.as_ref().map(|r| r.span()), d.mix.as_ref().map(|m| m.span()), d.hardware.as_ref().map(|h| h.span())];
+            if let Some(second) = kinds.iter().flatten().nth(1) {
+                return Err(at(second.clone(), "source", "a dataset is built from one of recipe, mix or hardware, not several".into()));
+            }
             let source = match (&d.recipe, &d.mix) {
-                (Some(_), Some(m)) => return Err(at(m.span(), "mix", "a dataset is built from a recipe or a mix, not both".into())),
-                (Some(r), None) => Source::Recipe(PathBuf::from(r.get_ref())),
+                _ if d.hardware.is_some() => {
+                    let h = d.hardware.as_ref().expect("checked").get_ref();
+                    Source::Hardware { recipe: PathBuf::from(&h.recipe), converter: PathBuf::from(&h.converter) }
+                }
+                (Some(r), _) => Source::Recipe(PathBuf::from(r.get_ref())),
                 (None, Some(m)) => {
                     let mut parts = Vec::new();
                     for p in m.get_ref() {
@@ -307,6 +325,18 @@ by = "episodes"
     }
 
     #[test]
+    fn the_shipped_study_files_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
+        for name in ["quick.toml", "known-answer.toml", "seed.toml"] {
+            let s = Study::load(&dir.join(name), Path::new("out")).unwrap();
+            assert!(!s.units().is_empty(), "{name}");
+        }
+        let seed = Study::load(&dir.join("seed.toml"), Path::new("out")).unwrap();
+        assert_eq!(seed.datasets.len(), 4 + 3 + 4 + 4, "mazes, random Gym-MuJoCo, Cassie simulation, hardware and its mixes");
+        assert_eq!(seed.units().len(), seed.datasets.len() * 3 * 3);
+    }
+
+    #[test]
     fn mistakes_name_their_line() {
         let cases = [
             (GOOD.replace(r#""bc", "td3bc""#, r#""bc", "cql""#), "line 3: algos", "\"cql\" is not an algorithm"),
@@ -318,6 +348,7 @@ by = "episodes"
             (GOOD.replace("path = \"ds/a\"", "path = \"ds/a\"\nenv = \"pong\""), "line 11: env", "not an environment"),
             (GOOD.replace("path = \"ds/a\"", "pth = \"ds/a\""), "line 10", "unknown field `pth`"),
             (GOOD.replace("path = \"ds/a\"\n", ""), "line 9: dataset \"a\": path", "is missing"),
+            (GOOD.replace("steps = 50", "hardware = { recipe = \"r.toml\", converter = \"c.toml\" }"), "line 15: source", "not several"),
         ];
         for (text, field, reason) in cases {
             let e = parse(&text).expect_err(field).to_string();
