@@ -37,11 +37,12 @@ demo: build
 	@echo "demo datasets: $(DEMO)/{speed-only,turn-only,speed-only-hw,mix}; logs: $(DEMO)/speed-only-logs"
 
 # Hot-path benchmarks, each printing a ratio against its peer measured in the same run.
-# The PyTorch peer of the trainer bench is installed on demand: CASSETTE_BENCH_TORCH=1 make bench
+# The trainer bench's JAX peer (jax[cpu] + optax, ~300 MB) is installed into .deps/jax-venv when
+# missing; its PyTorch peer (~5 GB) only on demand: CASSETTE_BENCH_TORCH=1 make bench
 bench: build
 	$(CARGO) bench --bench collect
 	$(CARGO) bench --bench dataset
-	$(CARGO) bench --bench train_updates --features candle-oracle
+	CASSETTE_BENCH_JAX=1 $(CARGO) bench --bench train_updates --features candle-oracle
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
 	$(CARGO) bench --bench mcap_decode

@@ -1,8 +1,10 @@
 //! train/td3bc/b256-o40-a10: TD3+BC updates per second, fused kernels vs the candle oracle vs a
-//! PyTorch peer (benches/peers/td3bc_torch.py, 2 threads), and GFLOP/s against the f32 peak.
+//! PyTorch peer (benches/peers/td3bc_torch.py, 2 threads), the jit-compiled JAX peer
+//! (benches/peers/td3bc_jax.py), and GFLOP/s against the f32 peak.
 //!
-//! The PyTorch peer runs in `.deps/bench-venv`. The bench creates that venv (`pip install torch`,
-//! about 5 GB) only when `CASSETTE_BENCH_TORCH=1`; if the venv already exists it is used;
+//! The PyTorch peer runs in `.deps/bench-venv`, the JAX peer in `.deps/jax-venv`. The bench
+//! creates a venv (`pip install torch`, about 5 GB; `pip install jax[cpu] optax`, ~300 MB) only
+//! when `CASSETTE_BENCH_TORCH=1` / `CASSETTE_BENCH_JAX=1`; if the venv already exists it is used;
 //! otherwise the peer is skipped and says so. Env: `BENCH_SECONDS` (default 3) per window,
 //! `BENCH_WINDOWS` (default 3) interleaved windows per measurement.
 use cassette::dataset::Episode;
@@ -96,21 +98,47 @@ fn nominal_peak() -> Option<(f64, String)> {
     Some((peak, format!("{model}: {cores} cores × {units} FMA units × {lanes} f32 lanes × 2 × {:.2} GHz", mhz / 1000.0)))
 }
 
-fn torch_peer(repo: &Path, threads: usize) -> Result<f64, String> {
-    let venv = repo.join(".deps/bench-venv");
-    let python = venv.join("bin/python");
-    if !python.exists() {
-        if std::env::var("CASSETTE_BENCH_TORCH").as_deref() != Ok("1") {
-            return Err(format!("skipped: {} does not exist; set CASSETTE_BENCH_TORCH=1 to create it (pip install torch, ~5 GB)", venv.display()));
-        }
-        eprintln!("creating {} and installing torch (several minutes)...", venv.display());
-        let ok = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().map_err(|e| e.to_string())?.success()
-            && Command::new(&python).args(["-m", "pip", "install", "--quiet", "torch", "numpy"]).status().map_err(|e| e.to_string())?.success();
-        if !ok {
-            return Err("venv creation or pip install torch failed".into());
+/// A Python peer of the fused update, each in its own venv created on demand.
+#[derive(Clone, Copy)]
+enum Peer {
+    /// The authors' reference algorithm in PyTorch (.deps/bench-venv, CASSETTE_BENCH_TORCH=1).
+    Torch,
+    /// A jit-compiled update with jax[cpu] + optax (.deps/jax-venv, CASSETTE_BENCH_JAX=1).
+    Jax,
+}
+
+impl Peer {
+    fn name(self) -> &'static str {
+        match self {
+            Peer::Torch => "pytorch",
+            Peer::Jax => "jax",
         }
     }
-    let script = repo.join("benches/peers/td3bc_torch.py");
+    /// (venv, the variable that allows creating it, packages, script, size note)
+    fn setup(self) -> (&'static str, &'static str, &'static [&'static str], &'static str, &'static str) {
+        match self {
+            Peer::Torch => (".deps/bench-venv", "CASSETTE_BENCH_TORCH", &["torch", "numpy"], "benches/peers/td3bc_torch.py", "pip install torch, ~5 GB"),
+            Peer::Jax => (".deps/jax-venv", "CASSETTE_BENCH_JAX", &["jax[cpu]", "optax", "numpy"], "benches/peers/td3bc_jax.py", "pip install jax[cpu] optax, ~300 MB"),
+        }
+    }
+}
+
+fn python_peer(repo: &Path, peer: Peer, threads: usize) -> Result<f64, String> {
+    let (venv, allow, packages, script, size) = peer.setup();
+    let venv = repo.join(venv);
+    let python = venv.join("bin/python");
+    if !python.exists() {
+        if std::env::var(allow).as_deref() != Ok("1") {
+            return Err(format!("skipped: {} does not exist; set {allow}=1 to create it ({size})", venv.display()));
+        }
+        eprintln!("creating {} and installing {} (several minutes)...", venv.display(), packages.join(" "));
+        let ok = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().map_err(|e| e.to_string())?.success()
+            && Command::new(&python).args(["-m", "pip", "install", "--quiet"]).args(packages).status().map_err(|e| e.to_string())?.success();
+        if !ok {
+            return Err(format!("venv creation or pip install {} failed", packages.join(" ")));
+        }
+    }
+    let script = repo.join(script);
     let secs: f64 = std::env::var("BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
     let out = Command::new(&python)
         .arg(&script)
@@ -151,19 +179,24 @@ fn main() {
     let (c, ca) = learners[0].macs_per_update();
     let flops = (c + ca) as f64; // two updates = one critic-only + one with the actor: 2·MACs/2
     let mut fused: [Vec<f64>; 2] = Default::default();
-    let mut torch: [Vec<f64>; 2] = Default::default();
-    let mut torch_skip: Option<String> = None;
+    // Per peer: updates/s windows at 2 and 1 threads, or why it was skipped.
+    let peers = [Peer::Jax, Peer::Torch];
+    let mut peer_ups: Vec<[Vec<f64>; 2]> = vec![Default::default(); peers.len()];
+    let mut peer_skip: Vec<Option<String>> = vec![None; peers.len()];
     for _ in 0..windows {
         for (i, l) in learners.iter_mut().enumerate() {
             fused[i].push(rate(secs, 20, || {
                 std::hint::black_box(l.train_step(&buf));
             }));
         }
-        if torch_skip.is_none() {
+        for (p, &peer) in peers.iter().enumerate() {
+            if peer_skip[p].is_some() {
+                continue;
+            }
             for (i, peer_threads) in [2, 1].into_iter().enumerate() {
-                match torch_peer(&repo, peer_threads) {
-                    Ok(ups) => torch[i].push(ups),
-                    Err(why) => torch_skip = Some(why),
+                match python_peer(&repo, peer, peer_threads) {
+                    Ok(ups) => peer_ups[p][i].push(ups),
+                    Err(why) => peer_skip[p] = Some(why),
                 }
             }
         }
@@ -203,19 +236,27 @@ fn main() {
     }
     // 2 threads against 2 threads is the reference comparison; 1 against 1 is the
     // like-for-like check of the kernels alone.
-    match torch_skip {
-        Some(why) if torch[0].is_empty() => println!("  pytorch peer {why}"),
-        _ => {
-            for (i, peer_threads) in [2usize, 1].into_iter().enumerate() {
-                if torch[i].is_empty() {
-                    continue;
-                }
-                let t = median(torch[i].clone());
-                println!("  pytorch {peer_threads} thread{}: {t:8.1} updates/s  (windows: {})", if peer_threads > 1 { "s" } else { " " },
-                    torch[i].iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", "));
-                let (_, ours, _) = results[peer_threads - 1];
-                println!("    ratio fused({peer_threads}t)/pytorch({peer_threads}t): {:.2}x{}", ours / t, if peer_threads == 2 { " (target ≥ 2x)" } else { "" });
+    // The target at 2 threads: ≥ 1.5x the jit-compiled JAX update (the best CPU peer), ≥ 2x PyTorch.
+    for (p, &peer) in peers.iter().enumerate() {
+        let name = peer.name();
+        if peer_ups[p][0].is_empty() {
+            println!("  {name} peer {}", peer_skip[p].as_deref().unwrap_or("gave no measurement"));
+            continue;
+        }
+        for (i, peer_threads) in [2usize, 1].into_iter().enumerate() {
+            if peer_ups[p][i].is_empty() {
+                continue;
             }
+            let t = median(peer_ups[p][i].clone());
+            println!("  {name} {peer_threads} thread{}: {t:8.1} updates/s  (windows: {})", if peer_threads > 1 { "s" } else { " " },
+                peer_ups[p][i].iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", "));
+            let (_, ours, _) = results[peer_threads - 1];
+            let target = match (peer, peer_threads) {
+                (Peer::Jax, 2) => " (target ≥ 1.5x)",
+                (Peer::Torch, 2) => " (target ≥ 2x)",
+                _ => "",
+            };
+            println!("    ratio fused({peer_threads}t)/{name}({peer_threads}t): {:.2}x{target}", ours / t);
         }
     }
     if let Ok(load) = std::fs::read_to_string("/proc/loadavg") {

@@ -97,7 +97,7 @@ fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, r
         .x_label_area_size(32)
         .y_label_area_size(52)
         .build_cartesian_2d(0.0..max_step, (lo - 5.0)..(hi + 5.0))?;
-    chart.configure_mesh().x_labels(4).y_labels(5).x_desc("updates").y_desc("normalised score").label_style(("sans-serif", 11)).draw()?;
+    chart.configure_mesh().x_labels(4).y_labels(5).x_label_formatter(&|x| format!("{x:.0}")).x_desc("updates").y_desc("normalised score").label_style(("sans-serif", 11)).draw()?;
     for (algo, color, pts) in &curves {
         if pts.iter().any(|p| p.2 > 0.0) {
             let band: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1 + p.2)).chain(pts.iter().rev().map(|p| (p.0, p.1 - p.2))).collect();
