@@ -7,7 +7,7 @@ mod interop;
 mod log_info;
 mod merge;
 mod plan;
-mod study;
+pub mod study;
 pub mod train;
 mod inspect;
 pub mod progress;

@@ -54,15 +54,8 @@ pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i
 /// left is one `train` unit writing only its run folder; the completion step is `study --resume`,
 /// which finds every run finished and writes the table.
 pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
-    let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
-    let opts = cassette::study::StudyOptions {
-        file: args.study.clone(),
-        out: args.out.clone(),
-        assets: assets.clone(),
-        jobs: args.jobs,
-        resume: args.resume,
-        force: args.force,
-    };
+    let opts = crate::commands::study::options(cli, args);
+    let assets = opts.assets.clone();
     let p = cassette::study::prepare(&opts, &cassette::study::NoStudyReport)?;
     let global = vec!["cassette".to_string(), "--assets".to_string(), assets.display().to_string(), "-q".to_string()];
     for u in &p.todo {

@@ -54,6 +54,18 @@ impl StudyReporter for Bars {
     }
 }
 
+/// The library's options from the flags (`study` and `study --plan`).
+pub fn options(cli: &Cli, args: &StudyArgs) -> StudyOptions {
+    StudyOptions {
+        file: args.study.clone(),
+        out: args.out.clone(),
+        assets: cassette::assets::resolve_dir(cli.assets.as_deref()),
+        jobs: args.jobs,
+        resume: args.resume,
+        force: args.force,
+    }
+}
+
 pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     if args.plan {
         return crate::commands::plan::study(cli, args);
@@ -63,15 +75,7 @@ pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     let total = if hidden { ProgressBar::hidden() } else { multi.add(ProgressBar::new(0)) };
     total.set_style(ProgressStyle::with_template("study [{elapsed_precise}] {bar:30} {pos}/{len} runs {msg}").unwrap().progress_chars("=> "));
     let bars = Bars { hidden, multi, total, collect: Bar::new(hidden, "collect") };
-    let opts = StudyOptions {
-        file: args.study.clone(),
-        out: args.out.clone(),
-        assets: cassette::assets::resolve_dir(cli.assets.as_deref()),
-        jobs: args.jobs,
-        resume: args.resume,
-        force: args.force,
-    };
-    let outcome = study::run(&opts, &bars);
+    let outcome = study::run(&options(cli, args), &bars);
     bars.collect.finish();
     bars.total.finish_and_clear();
     let outcome = outcome?;

@@ -54,11 +54,11 @@ pub fn check_sources(study: &Study) -> Result<()> {
     Ok(())
 }
 
-/// Collects, then merges, every dataset whose folder has none yet; returns the names built.
+/// Collects, converts, then merges every dataset whose folder has none yet; returns the names built.
 pub fn build_missing(study: &Study, assets: &Path, workers: usize, on_build: &dyn Fn(&str), reporter: &dyn Reporter) -> Result<Vec<String>> {
     let mut built = Vec::new();
     // Recipes first: a mix may be made of them.
-    for d in study.datasets.iter().filter(|d| matches!(d.source, Source::Recipe(_))) {
+    for d in &study.datasets {
         if let Source::Recipe(recipe) = &d.source
             && !is_dataset_dir(&d.path)
         {

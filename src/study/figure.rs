@@ -32,7 +32,6 @@ fn mean_curve(runs: &[&RunRecord]) -> Vec<MeanPoint> {
 /// Writes `dir/FIGURE.png` for every figure the datasets name; returns the paths.
 pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRecord]) -> Result<Vec<PathBuf>> {
     let mut figures: Vec<&str> = datasets.iter().map(|d| d.figure.as_str()).collect();
-    figures.dedup();
     figures.sort_unstable();
     figures.dedup();
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;

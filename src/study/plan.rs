@@ -179,13 +179,10 @@ impl Study {
             if let Some(second) = kinds.iter().flatten().nth(1) {
                 return Err(at(second.clone(), "source", "a dataset is built from one of recipe, mix or hardware, not several".into()));
             }
-            let source = match (&d.recipe, &d.mix) {
-                _ if d.hardware.is_some() => {
-                    let h = d.hardware.as_ref().expect("checked").get_ref();
-                    Source::Hardware { recipe: PathBuf::from(&h.recipe), converter: PathBuf::from(&h.converter) }
-                }
-                (Some(r), _) => Source::Recipe(PathBuf::from(r.get_ref())),
-                (None, Some(m)) => {
+            let source = match (&d.recipe, &d.mix, &d.hardware) {
+                (_, _, Some(h)) => Source::Hardware { recipe: PathBuf::from(&h.get_ref().recipe), converter: PathBuf::from(&h.get_ref().converter) },
+                (Some(r), _, None) => Source::Recipe(PathBuf::from(r.get_ref())),
+                (None, Some(m), None) => {
                     let mut parts = Vec::new();
                     for p in m.get_ref() {
                         let Some(src) = datasets.iter().find(|x| x.name == p.dataset) else {
@@ -212,8 +209,8 @@ impl Study {
                     };
                     Source::Mix { parts, by, seed: d.mix_seed.unwrap_or(0) }
                 }
-                (None, None) if d.path.is_none() => return Err(named("path", "is missing: give the dataset's folder, a recipe to collect it or a mix to merge it".into())),
-                (None, None) => Source::Path,
+                (None, None, None) if d.path.is_none() => return Err(named("path", "is missing: give the dataset's folder, a recipe to collect it or a mix to merge it".into())),
+                (None, None, None) => Source::Path,
             };
             if let Some(by) = &d.by
                 && !matches!(source, Source::Mix { .. })
