@@ -44,6 +44,7 @@ fn cassette_convert(log: &Path, out: &Path) -> convert::ConvertSummary {
         mode: WriteMode::Force,
         skip_bad: false,
         truth: None,
+        reuse: Vec::new(),
     };
     convert::convert(&opts, &NoReport).unwrap()
 }

@@ -96,6 +96,13 @@ pub struct ConvertArgs {
     /// The simulated dataset the logs were recorded from: write fidelity.json and fidelity.png.
     #[arg(long)]
     pub truth: Option<PathBuf>,
+    /// Datasets that `convert` wrote from batches of these logs with this recipe: a log found in
+    /// one (same path and sha256) is taken from it instead of being read again.
+    #[arg(long, value_name = "DIR")]
+    pub reuse: Vec<PathBuf>,
+    /// Print the job as N batch units plus its completion step (JSON lines) instead of running.
+    #[arg(long, value_name = "N", conflicts_with_all = ["resume", "reuse"])]
+    pub plan: Option<usize>,
 }
 
 #[derive(Debug, Args)]

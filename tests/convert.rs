@@ -8,22 +8,14 @@ use std::process::Command;
 use cassette::dataset::{Dataset, Source};
 use cassette::mcap::Compression;
 use cassette::convert::synthetic;
-use common::{ROOT, cassette, python, stderr, stdout};
-
-/// The shipped recipe with the loop settings a log without `cassette` metadata needs.
-fn recipe_file(dir: &Path, extra: &str) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(format!("{ROOT}/converters/cassie-ros2.toml")).unwrap();
-    let p = dir.join("recipe.toml");
-    std::fs::write(&p, format!("observation_layout = \"apex49\"\ncontrol_hz = 33.333333333333336\n{text}{extra}")).unwrap();
-    p
-}
+use common::{ROOT, cassette, converted_files, python, stderr, stdout, synthetic_log_recipe};
 
 #[test]
 fn a_log_becomes_a_hardware_dataset_with_provenance() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("run.mcap");
     let w = synthetic::write_log(&log, 3.0, Compression::Zstd).unwrap();
-    let recipe = recipe_file(dir.path(), "");
+    let recipe = synthetic_log_recipe(dir.path(), "");
     let out = dir.path().join("ds");
     let o = cassette(&["--json", "convert", log.to_str().unwrap(), "--recipe", recipe.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -72,7 +64,7 @@ fn a_rosbags_written_bag_converts_with_the_pelvis_estimated() {
         .expect("python runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let log = std::fs::read_dir(&bag).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap();
-    let recipe = recipe_file(dir.path(), "");
+    let recipe = synthetic_log_recipe(dir.path(), "");
     let out = dir.path().join("ds");
     let o = cassette(&["--json", "convert", log.to_str().unwrap(), "--recipe", recipe.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -91,4 +83,89 @@ fn a_rosbags_written_bag_converts_with_the_pelvis_estimated() {
     // The robot barely moves in this bag, so the estimated pelvis velocity stays small.
     let vx_at = 1 + 4 + 10; // apex49: pelvis_lin_vel_heading_x
     assert!(ep.observations.chunks(49).all(|o| o[vx_at].abs() < 0.5), "estimated vx");
+}
+
+/// Runs one JSON line of a plan (`argv[0]` is `cassette`; `cassette()` gives `--assets` itself).
+fn run_line(line: &serde_json::Value) -> std::process::Output {
+    let argv: Vec<&str> = line["argv"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+    assert_eq!(argv[..2], ["cassette", "--assets"]);
+    cassette(&argv[3..])
+}
+
+#[test]
+fn converting_in_batches_then_reusing_them_equals_one_convert() {
+    let dir = tempfile::tempdir().unwrap();
+    // Four logs without episode metadata: a batch numbers its episodes from 0, so the completion
+    // must give them the ids one run would.
+    let logs: Vec<String> = [1.5, 2.0, 2.5, 3.0]
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let p = dir.path().join(format!("run{i}.mcap"));
+            synthetic::write_log(&p, *s, Compression::Zstd).unwrap();
+            p.display().to_string()
+        })
+        .collect();
+    let recipe = synthetic_log_recipe(dir.path(), "");
+    let recipe_s = recipe.to_str().unwrap();
+    let convert_args = |out: &Path, extra: &[&str]| {
+        let mut a: Vec<String> = vec!["convert".into()];
+        a.extend(logs.iter().cloned());
+        a.extend(["--recipe".into(), recipe_s.into(), "--out".into(), out.display().to_string()]);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let one = dir.path().join("one");
+    let o = cassette(&convert_args(&one, &[]).iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let out = dir.path().join("batched");
+    let o = cassette(&convert_args(&out, &["--plan", "3"]).iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let units: Vec<_> = lines.iter().filter(|l| l["kind"] == "unit").collect();
+    let complete = lines.iter().find(|l| l["kind"] == "complete").unwrap();
+    assert_eq!(units.len(), 3);
+    assert!(!out.exists(), "planning writes nothing");
+    // Every log is in exactly one unit, in order.
+    let in_units: Vec<&str> = units.iter().flat_map(|u| u["inputs"].as_array().unwrap()[..].iter().filter_map(|i| i.as_str()).filter(|i| i.ends_with(".mcap"))).collect();
+    assert_eq!(in_units, logs.iter().map(String::as_str).collect::<Vec<_>>());
+    for u in &units {
+        let o = run_line(u);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let o = run_line(complete);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("took 4 files from the --reuse batches"), "{}", stdout(&o));
+    assert_eq!(converted_files(&out), converted_files(&one), "the batched dataset differs from one convert");
+    assert_eq!(Dataset::open(&out).unwrap().manifest.counts.episodes, 4);
+
+    // A unit that never finished: the completion converts its logs itself, with the same result.
+    let out2 = dir.path().join("batched2");
+    let o = cassette(&convert_args(&out2, &["--plan", "2"]).iter().map(String::as_str).collect::<Vec<_>>());
+    let lines: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(run_line(&lines[0]).status.success());
+    let o = run_line(&lines[2]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let missing = lines[1]["out"].as_str().unwrap();
+    assert!(stdout(&o).contains(&format!("--reuse {missing} holds no finished dataset")), "{}", stdout(&o));
+    assert!(stdout(&o).contains("took 2 files"), "{}", stdout(&o));
+    assert_eq!(converted_files(&out2), converted_files(&one));
+
+    // A batch converted by another recipe is refused, naming the batch and the field.
+    let other_dir = dir.path().join("other-recipe");
+    std::fs::create_dir_all(&other_dir).unwrap();
+    let other = synthetic_log_recipe(&other_dir, "\n# another recipe\n");
+    let stray = dir.path().join("stray");
+    let mut a = vec!["convert".to_string(), logs[0].clone(), "--recipe".into(), other.display().to_string(), "--out".into(), stray.display().to_string()];
+    assert!(cassette(&a.iter().map(String::as_str).collect::<Vec<_>>()).status.success());
+    a = convert_args(&dir.path().join("refused"), &["--reuse", stray.to_str().unwrap()]);
+    let o = cassette(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains(stray.to_str().unwrap()) && stderr(&o).contains("recipe_text"), "{}", stderr(&o));
+
+    // Planning onto an existing dataset is refused at once.
+    let o = cassette(&convert_args(&one, &["--plan", "2"]).iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
 }

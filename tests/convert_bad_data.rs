@@ -29,6 +29,7 @@ fn run(logs: &[PathBuf], out: &Path, skip_bad: bool, mode: WriteMode) -> cassett
         mode,
         skip_bad,
         truth: None,
+        reuse: Vec::new(),
     };
     convert::convert(&opts, &NoReport)
 }
@@ -120,11 +121,15 @@ fn a_failed_file_leaves_no_dataset_and_resume_keeps_the_finished_files() {
     assert!(run(&[a.clone(), b.clone()], &out, false, WriteMode::Resume).is_err());
     assert!(!out.exists() && convert::partial_dir(&out).exists());
     synthetic::write_log(&b, 1.5, Compression::Zstd).unwrap();
-    let s = run(&[a, b], &out, false, WriteMode::Resume).unwrap();
+    let s = run(&[a.clone(), b.clone()], &out, false, WriteMode::Resume).unwrap();
     assert_eq!((s.files_kept, s.inputs.len()), (1, 2), "{s:?}");
     let m = cassette::dataset::Manifest::read(&out).unwrap();
     assert_eq!(m.counts.episodes, 2);
     assert!(!convert::partial_dir(&out).exists());
+    // The resumed dataset is the one an uninterrupted run writes (the kept file's counts included).
+    let fresh = dir.path().join("fresh");
+    run(&[a, b], &fresh, false, WriteMode::New).unwrap();
+    assert_eq!(common::converted_files(&out), common::converted_files(&fresh));
     // An existing dataset is never overwritten without --force.
     let (logs, e) = (vec![dir.path().join("a.mcap")], run(&[dir.path().join("a.mcap")], &out, false, WriteMode::New).unwrap_err());
     assert!(e.to_string().contains("--force"), "{e}");

@@ -1,10 +1,11 @@
 //! Round trip: simulated episodes → hardware-style MCAP logs (`collect --hardware-log`, default
 //! noise) → `convert --truth`: observations come back within the noise model's bounds, and the
-//! fidelity summary has its keys. Skipped (with a note) on a build without `--hardware-log`.
+//! fidelity summary has its keys; converted in batches (`convert --plan`, then `--reuse`), the
+//! same dataset and fidelity come out. Skipped (with a note) on a build without `--hardware-log`.
 mod common;
 
 use cassette::dataset::Dataset;
-use common::{ROOT, cassette, small_recipe, stderr, stdout};
+use common::{ROOT, cassette, converted_files, small_recipe, stderr, stdout};
 
 #[test]
 fn sim_to_log_to_dataset_reproduces_observations_and_scores_rewards() {
@@ -42,6 +43,22 @@ fn sim_to_log_to_dataset_reproduces_observations_and_scores_rewards() {
     }
     assert!(hw.join("fidelity.json").exists() && hw.join("fidelity.png").exists());
     assert!(total >= 0.9, "total reward correlation {total} (target 0.9)");
+
+    // In two batches: each converted alone, then the completion takes their episodes (the logs
+    // name their episodes, so pairing with the truth works the same) and scores them.
+    let batched = dir.path().join("hw-batched");
+    let planned: Vec<&str> = args.iter().map(|a| if *a == hw.to_str().unwrap() { batched.to_str().unwrap() } else { a }).skip(1).chain(["--plan", "2"]).collect();
+    let o = cassette(&planned);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for line in stdout(&o).lines() {
+        let line: serde_json::Value = serde_json::from_str(line).unwrap();
+        let argv: Vec<&str> = line["argv"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+        let o = cassette(&argv[3..]);
+        assert!(matches!(o.status.code(), Some(0 | 3)), "{}", stderr(&o));
+    }
+    assert_eq!(converted_files(&batched), converted_files(&hw));
+    let fidelity = |d: &std::path::Path| std::fs::read(d.join("fidelity.json")).unwrap();
+    assert!(fidelity(&batched) == fidelity(&hw), "another fidelity from batches");
 
     // Observations: per dimension, the mean absolute difference stays within a bound from the
     // default noise model (white noise of 5e-2 m/s on the estimated velocity and its 5 ms lag,

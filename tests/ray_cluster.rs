@@ -2,10 +2,11 @@
 //! on the loopback address 127.0.0.2) runs sharded collects through `python -m cassette_ray`.
 //! The parts equal a single-process run of the same recipe and seed (sha256), a unit whose worker
 //! is killed mid-run is retried and the dataset still completes identical, and bad input fails at
-//! once saying which. A quick study run through the driver trains the same policies and writes
+//! once saying which. A convert of several logs cut into batches gives the dataset one `cassette
+//! convert` gives, and a quick study run through the driver trains the same policies and writes
 //! the same table as `cassette study`. Uses the project venv (`make deps` installs ray); `ray stop` runs whatever happens.
 mod common;
-use common::{ROOT, assets, cassette, quick_study_file, small_recipe, stderr};
+use common::{ROOT, assets, cassette, converted_files, quick_study_file, small_recipe, stderr, synthetic_log_recipe};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -191,6 +192,34 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("asset directory /nonexistent/assets is missing"), "{}", stderr(&o));
     assert!(!dir.path().join("noassets/data").exists(), "no unit ran");
+
+    // A convert of five logs in three batches through the driver: the dataset one convert gives.
+    let mut logs = Vec::new();
+    for (i, seconds) in [1.5, 2.0, 2.5, 1.8, 3.0].into_iter().enumerate() {
+        let log = dir.path().join(format!("log{i}.mcap"));
+        cassette::convert::synthetic::write_log(&log, seconds, cassette::mcap::Compression::Zstd).unwrap();
+        logs.push(log.display().to_string());
+    }
+    let converter = synthetic_log_recipe(dir.path(), "");
+    let convert_args = |out: &Path| {
+        let mut a: Vec<String> = logs.clone();
+        a.extend(["--recipe".into(), converter.display().to_string(), "--out".into(), out.display().to_string()]);
+        a
+    };
+    let local = dir.path().join("converted-local");
+    let mut a = vec!["convert".to_string()];
+    a.extend(convert_args(&local));
+    let o = cassette(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let on_ray = dir.path().join("converted-ray");
+    let mut a = vec!["convert".to_string()];
+    a.extend(convert_args(&on_ray));
+    a.extend(["--address".into(), address.clone(), "--batches".into(), "3".into()]);
+    let o = run_driver(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("3 units on 2 nodes") && stderr(&o).contains("took 5 files from the --reuse batches"), "{}", stderr(&o));
+    assert_eq!(converted_files(&on_ray), converted_files(&local), "the Ray convert wrote another dataset");
+    assert!(!dir.path().join(".converted-ray.units").exists(), "the batches are removed once taken");
 
     // A quick study through the driver: one `train` task per run, then the completion step; the
     // same policies and table as the study run by cassette alone.

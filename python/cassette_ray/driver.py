@@ -1,9 +1,10 @@
-"""`python -m cassette_ray collect RECIPE --out DIR --address auto --shards 64` (or `study STUDY`).
+"""`python -m cassette_ray collect RECIPE --out DIR --address auto --shards 64` (or `study STUDY`, or `convert LOG... --recipe R`).
 
-Reads the plan cassette prints (`collect --plan N`: unit, gather and complete lines; `study --plan`:
-one `train` unit per run left and a complete line), checks every node before any work starts (it
-sees the binary, the assets and --out), runs each unit as one Ray task, then gathers the units'
-parts (collect) and runs the completion step on the driver.
+Reads the plan cassette prints (`collect --plan N`: unit, gather and complete lines; `convert
+--plan N`: one unit per batch of logs and a complete line; `study --plan`: one `train` unit per run
+left and a complete line), checks every node before any work starts (it sees the binary, the
+assets and --out), runs each unit as one Ray task, then gathers the units' parts (collect) and runs
+the completion step on the driver.
 
 What reaches the workers: nothing is shipped. The binary, the assets and --out are paths every node
 must see (a shared filesystem). Ray retries a unit only when its worker dies (`max_retries`); a unit
@@ -39,7 +40,7 @@ def run_unit(argv):
     return p.stderr.strip()
 
 
-def check_node(binary, assets, probe):
+def check_node(binary, assets, probe, shared):
     """What a node must see before it runs units; returns a list of problems (empty = fine)."""
     import socket
     host = socket.gethostname()
@@ -53,7 +54,7 @@ def check_node(binary, assets, probe):
             if f.read() != os.path.basename(probe):
                 problems.append(f"output directory: {probe} holds other content")
     except OSError:
-        problems.append(f"output directory {os.path.dirname(os.path.dirname(probe))} is not shared: {probe} is not visible here")
+        problems.append(f"output directory {shared} is not shared: {probe} is not visible here")
     return [f"node {host}: {p}" for p in problems]
 
 
@@ -71,9 +72,14 @@ def _check_reachable(address):
 
 def parse_args(argv):
     ap = argparse.ArgumentParser(prog="python -m cassette_ray", description=__doc__.splitlines()[0])
-    ap.add_argument("job", choices=["collect", "study"])
-    ap.add_argument("recipe", help="collector recipe (collect) or study file (study)")
+    ap.add_argument("job", choices=["collect", "convert", "study"])
+    ap.add_argument("inputs", nargs="+", help="collector recipe (collect), study file (study) or MCAP logs (convert)")
     ap.add_argument("--out", required=True, help="dataset or study folder on a filesystem every node sees")
+    ap.add_argument("--recipe", help="convert: the converter recipe")
+    ap.add_argument("--batches", type=int, default=8, help="convert: units to cut the logs into")
+    ap.add_argument("--truth", help="convert: the simulated dataset the logs were recorded from")
+    ap.add_argument("--skip-bad", action="store_true", help="convert: skip and count bad data")
+    ap.add_argument("--force", action="store_true", help="convert: replace an existing dataset in --out")
     ap.add_argument("--address", default="auto", help="Ray cluster address (ray start --head prints it)")
     ap.add_argument("--shards", type=int, default=64, help="collect: units to cut the recipe into")
     ap.add_argument("--resume", action="store_true", help="study: keep the finished runs of an earlier study in --out")
@@ -84,7 +90,15 @@ def parse_args(argv):
     ap.add_argument("--assets", default=os.environ.get("CASSETTE_ASSETS"), help="asset directory every node sees")
     ap.add_argument("--num-cpus", type=float, default=1.0, help="CPUs per unit")
     ap.add_argument("--max-retries", type=int, default=3, help="retries of a unit whose worker died")
-    return ap.parse_args(argv)
+    a = ap.parse_args(argv)
+    if a.job == "convert":
+        if not a.recipe:
+            ap.error("convert needs --recipe (a converter recipe, e.g. converters/cassie-ros2.toml)")
+    elif len(a.inputs) != 1:
+        ap.error(f"{a.job} takes one {'study file' if a.job == 'study' else 'recipe'}, got {len(a.inputs)}")
+    else:
+        a.recipe = a.inputs[0]
+    return a
 
 
 def plan(a):
@@ -93,6 +107,9 @@ def plan(a):
         argv += ["--assets", a.assets]
     if a.job == "study":
         argv += ["study", a.recipe, "--out", a.out, "--plan"] + (["--resume"] if a.resume else [])
+    elif a.job == "convert":
+        argv += ["convert", *a.inputs, "--recipe", a.recipe, "--out", a.out, "--plan", str(a.batches)]
+        argv += (["--truth", a.truth] if a.truth else []) + (["--skip-bad"] if a.skip_bad else []) + (["--force"] if a.force else [])
     else:
         argv += ["collect", a.recipe, "--out", a.out, "--plan", str(a.shards)]
     if a.seed is not None:
@@ -118,6 +135,9 @@ def main(argv=None):
     a.binary = os.path.abspath(a.binary)
     a.out = os.path.abspath(a.out)
     a.recipe = os.path.abspath(a.recipe)
+    if a.job == "convert":
+        a.inputs = [os.path.abspath(p) for p in a.inputs]
+        a.truth = a.truth and os.path.abspath(a.truth)
     if a.assets:
         a.assets = os.path.abspath(a.assets)
     if a.job == "collect" and os.path.exists(os.path.join(a.out, "manifest.json")):
@@ -142,12 +162,19 @@ def _run(ray, a):
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
     lines = None
     assets = a.assets
-    # A study's plan builds its datasets and creates --out (a study folder), so it comes first.
-    if not assets or a.job == "study":
+    # A study's plan builds its datasets and creates --out (a study folder), and a convert's plan
+    # names the folder its batches go to, so these come first.
+    if not assets or a.job != "collect":
         lines = plan(a)
         units = [l for l in lines if l["kind"] == "unit"]
-        assets = assets or (units[0]["inputs"][1] if units else os.environ.get("CASSETTE_ASSETS", ""))
-    probe_dir = os.path.join(a.out, ".units") if a.job == "collect" else a.out
+        assets = assets or (units[0]["inputs"][-1] if units else os.environ.get("CASSETTE_ASSETS", ""))
+    if a.job == "collect":
+        probe_dir, shared = os.path.join(a.out, ".units"), a.out
+    elif a.job == "convert":
+        probe_dir = next(l for l in lines if l["kind"] == "complete")["units"]
+        shared = os.path.dirname(probe_dir)
+    else:
+        probe_dir, shared = a.out, a.out
     os.makedirs(probe_dir, exist_ok=True)
     token = f".probe-{uuid.uuid4().hex}"
     probe = os.path.join(probe_dir, token)
@@ -156,7 +183,7 @@ def _run(ray, a):
     nodes = [n for n in ray.nodes() if n["Alive"]]
     check = ray.remote(num_cpus=0)(check_node)
     refs = [check.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False))
-            .remote(a.binary, assets, probe) for n in nodes]
+            .remote(a.binary, assets, probe, shared) for n in nodes]
     problems = [p for ps in ray.get(refs, timeout=120) for p in ps]
     os.remove(probe)
     if problems:
@@ -201,5 +228,7 @@ def _run(ray, a):
         say(f"cassette_ray: completion: {line}")
     if a.job == "collect":
         shutil.rmtree(os.path.join(a.out, ".units"))
+    elif a.job == "convert":
+        shutil.rmtree(complete["units"])
     say(f"cassette_ray: {a.job} complete in {a.out} ({time.time() - started:.1f} s)")
     return 0

@@ -4,6 +4,9 @@ use cassette::convert::{self, ConvertOptions, recipe::ConvertRecipe};
 use cassette::output::WriteMode;
 
 pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
+    if let Some(batches) = args.plan {
+        return crate::commands::plan::convert(cli, args, batches);
+    }
     let (recipe, recipe_text) = ConvertRecipe::load(&args.recipe)?;
     let mode = if args.force { WriteMode::Force } else if args.resume { WriteMode::Resume } else { WriteMode::New };
     let opts = ConvertOptions {
@@ -16,6 +19,7 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
         mode,
         skip_bad: args.skip_bad,
         truth: args.truth.clone(),
+        reuse: args.reuse.clone(),
     };
     let bar = Bar::new(cli.quiet || cli.json, "convert");
     let s = convert::convert(&opts, &bar)?;
@@ -29,6 +33,12 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
         );
         if s.files_kept > 0 {
             println!("kept {} files converted by the interrupted run", s.files_kept);
+        }
+        if s.files_reused > 0 {
+            println!("took {} files from the --reuse batches", s.files_reused);
+        }
+        for batch in &s.reuse_missing {
+            println!("--reuse {batch} holds no finished dataset: its logs were converted here");
         }
         for (stream, n) in &s.stale_steps {
             println!("stale or missing {stream} at {n} control steps (held)");

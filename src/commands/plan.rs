@@ -1,5 +1,5 @@
-//! `collect --plan N` and `study --plan`: the job cut into units any engine can run, as JSON
-//! lines on stdout.
+//! `collect --plan N`, `convert --plan N` and `study --plan`: the job cut into units any engine
+//! can run, as JSON lines on stdout.
 //!
 //! Contract (python/cassette_ray reads it; a study's runs slot in as more `unit` lines):
 //! - `{"kind":"unit","job","id","argv","inputs","out"}`: one independent command. `argv[0]` is
@@ -10,8 +10,9 @@
 //!   leaves `.tmp` files only.
 //! - `{"kind":"complete","argv","out"}`: run once after every unit: it checks every part, runs any
 //!   episode still missing, and writes manifest.json (a study: reads every run and writes the
-//!   results table, the summaries and the figures).
-use crate::cli::{Cli, CollectArgs, StudyArgs};
+//!   results table, the summaries and the figures; a convert: takes every batch's episodes
+//!   under the ids one run would give them, converting any log whose batch is missing).
+use crate::cli::{Cli, CollectArgs, ConvertArgs, StudyArgs};
 use cassette::collect::recipe::CollectRecipe;
 use serde_json::json;
 
@@ -47,6 +48,58 @@ pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i
     argv.extend(["collect".into(), recipe_path, "--out".into(), out.clone(), "--resume".into()]);
     argv.extend(common);
     println!("{}", json!({"kind": "complete", "argv": argv, "out": out}));
+    Ok(0)
+}
+
+/// `convert --plan N`: the logs cut into N batches in order, each converted into its own dataset
+/// beside `--out` (`.NAME.units/batch-I-of-N`); the completion step converts every log with
+/// `--reuse` naming the batches, so it reads no log a batch converted.
+pub fn convert(cli: &Cli, args: &ConvertArgs, batches: usize) -> anyhow::Result<i32> {
+    anyhow::ensure!(batches > 0, "--plan {batches}: give the number of batches, 1 or more");
+    cassette::convert::recipe::ConvertRecipe::load(&args.recipe)?;
+    for log in &args.logs {
+        std::fs::metadata(log).map_err(|e| anyhow::anyhow!("{}: cannot read the log: {e}", log.display()))?;
+    }
+    let occupied = args.out.exists() && std::fs::read_dir(&args.out).map(|mut d| d.next().is_some()).unwrap_or(true);
+    if occupied && !args.force {
+        return Err(cassette::error::Error::OutputExists { path: args.out.clone() }.into());
+    }
+    let assets = cassette::assets::resolve_dir(cli.assets.as_deref()).display().to_string();
+    let recipe = args.recipe.display().to_string();
+    let global = vec!["cassette".to_string(), "--assets".to_string(), assets.clone(), "-q".to_string()];
+    let logs: Vec<String> = args.logs.iter().map(|l| l.display().to_string()).collect();
+    let n = batches.min(logs.len());
+    let units_dir = cassette::output::tmp_sibling(&args.out, "units");
+    let skip_bad: &[&str] = if args.skip_bad { &["--skip-bad"] } else { &[] };
+    let mut reuse = Vec::new();
+    for i in 0..n {
+        let batch = &logs[i * logs.len() / n..(i + 1) * logs.len() / n];
+        let id = format!("batch-{i:04}-of-{n:04}");
+        let unit_out = units_dir.join(&id).display().to_string();
+        let mut argv = global.clone();
+        argv.push("convert".into());
+        argv.extend(batch.iter().cloned());
+        // --force: a retried unit replaces what an earlier attempt of the same unit finished.
+        argv.extend(["--recipe".into(), recipe.clone(), "--out".into(), unit_out.clone(), "--force".into()]);
+        argv.extend(skip_bad.iter().map(|s| s.to_string()));
+        let mut inputs = batch.to_vec();
+        inputs.extend([recipe.clone(), assets.clone()]);
+        println!("{}", json!({"kind": "unit", "job": "convert", "id": id, "argv": argv, "inputs": inputs, "out": unit_out}));
+        reuse.extend(["--reuse".to_string(), unit_out]);
+    }
+    let mut argv = global;
+    argv.push("convert".into());
+    argv.extend(logs);
+    argv.extend(["--recipe".into(), recipe, "--out".into(), args.out.display().to_string()]);
+    argv.extend(reuse);
+    argv.extend(skip_bad.iter().map(|s| s.to_string()));
+    if let Some(t) = &args.truth {
+        argv.extend(["--truth".into(), t.display().to_string()]);
+    }
+    if args.force {
+        argv.push("--force".into());
+    }
+    println!("{}", json!({"kind": "complete", "argv": argv, "out": args.out, "units": units_dir}));
     Ok(0)
 }
 

@@ -49,7 +49,7 @@ pub struct Built {
 }
 
 /// What a file's steps came to besides episodes.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BuildCounts {
     /// Episodes dropped: shorter than `min_steps`, or stale with `on_stale = "drop-episode"`.
     pub dropped_short: u64,
@@ -64,7 +64,7 @@ pub struct BuildCounts {
 }
 
 /// A stretch of control steps without a usable value because a sensor sent NaN or infinities.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NonFiniteGap {
     pub topic: String,
     /// The first and last dropped control step, in seconds from the log's first control step.

@@ -11,6 +11,11 @@
 //! the asked name. An existing output is replaced only with `force`, once the new one is complete.
 //! With `resume`, an interrupted run's partial folder is kept (also when the run fails), and files
 //! already converted there (matched by sha256, see `convert-state.json`) are skipped.
+//!
+//! Batches (`convert --plan`): each batch of logs is converted into its own dataset, then one run
+//! over every log with `reuse` naming those datasets takes each log's episodes from its batch
+//! (matched by path and sha256) instead of reading it again. Ids are given by the same rule as in
+//! a single run, so the dataset equals one `convert` of all the logs.
 pub mod episode;
 pub mod fidelity;
 pub mod recipe;
@@ -50,6 +55,8 @@ pub struct ConvertOptions {
     pub skip_bad: bool,
     /// A simulated dataset to score the relabelled rewards against (`--truth`).
     pub truth: Option<PathBuf>,
+    /// Datasets converted from batches of these logs by the same recipe (`--reuse`).
+    pub reuse: Vec<PathBuf>,
 }
 
 /// One input file in the summary and the manifest.
@@ -70,6 +77,10 @@ pub struct ConvertSummary {
     pub files: usize,
     /// Files already converted by an interrupted run (resume), not read again.
     pub files_kept: usize,
+    /// Files whose episodes were taken from a `--reuse` batch, and the batches that held no
+    /// finished dataset (their logs were converted here).
+    pub files_reused: usize,
+    pub reuse_missing: Vec<String>,
     pub episodes: usize,
     pub transitions: usize,
     pub messages: u64,
@@ -106,6 +117,8 @@ impl ConvertSummary {
             out: opts.out.clone(),
             files: opts.logs.len(),
             files_kept: 0,
+            files_reused: 0,
+            reuse_missing: Vec::new(),
             episodes: 0,
             transitions: 0,
             messages: 0,
@@ -139,10 +152,13 @@ impl ConvertSummary {
             || !self.bad_files.is_empty()
     }
 
-    /// Adds what reading and segmenting one log counted.
-    fn tally(&mut self, path: &Path, read: &steps::FileCounts, built: &episode::BuildCounts) {
-        self.messages += read.messages;
-        self.bytes += read.bytes;
+    /// Adds what reading and segmenting one log counted. Messages and bytes count only logs read
+    /// by this run (`read_here`), so the rates say what this run did.
+    fn tally(&mut self, path: &Path, read: &steps::FileCounts, built: &episode::BuildCounts, read_here: bool) {
+        if read_here {
+            self.messages += read.messages;
+            self.bytes += read.bytes;
+        }
         self.skipped_messages += read.skipped;
         self.problems.extend(read.problems.iter().cloned());
         if let Some(t) = &read.truncated {
@@ -166,9 +182,28 @@ impl ConvertSummary {
     }
 }
 
+/// `convert-state.json`: one record per converted log, written after each log, kept in the dataset.
 #[derive(Debug, Default, Serialize, Deserialize)]
 struct State {
-    files: Vec<InputFile>,
+    files: Vec<FileRecord>,
+}
+
+/// What converting one log left behind, so that a resumed run or a `reuse` run can take the log
+/// as converted and still count what it counted. (Older states hold only `input`.)
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct FileRecord {
+    #[serde(flatten)]
+    input: InputFile,
+    #[serde(default)]
+    read: steps::FileCounts,
+    #[serde(default)]
+    built: episode::BuildCounts,
+    /// The episode id the log's `cassette` metadata names.
+    #[serde(default)]
+    meta_episode: Option<u64>,
+    /// Per episode of `input.episodes`: the control step of the log it starts at (for `--truth`).
+    #[serde(default)]
+    first_steps: Vec<usize>,
 }
 
 /// What a log's `cassette` metadata and the recipe say about the control loop.

@@ -1,6 +1,6 @@
 //! One convert run, step by step: the loop settings from the first readable log, then each log
-//! converted (or kept from an interrupted run, or skipped as bad with `--skip-bad`) and its
-//! episodes written, then the manifest.
+//! converted (or kept from an interrupted run, or taken from a `--reuse` batch, or skipped as bad
+//! with `--skip-bad`) and its episodes written, then the manifest.
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -9,9 +9,9 @@ use super::episode::{self, EpisodeBuilder, Segmenting};
 use super::fidelity::FidelityAccum;
 use super::recipe::ConvertRecipe;
 use super::steps::{self, FileSteps};
-use super::{ConvertOptions, ConvertSummary, InputFile, Loop, STATE_FILE, State, loop_settings, spec};
+use super::{ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, State, loop_settings, spec};
 use crate::dataset::writer::DatasetWriter;
-use crate::dataset::{Dataset, ManifestMeta, read_part};
+use crate::dataset::{Dataset, Episode, Manifest, ManifestMeta, read_part};
 use crate::error::{Error, IoContext, Result};
 use crate::estimate::Estimator;
 use crate::mcap::LogReader;
@@ -27,7 +27,7 @@ pub(super) fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -
         if let Some(i) = unreadable.iter().position(|(p, _)| p == path) {
             let (_, e) = unreadable.swap_remove(i);
             job.summary.bad_files.push(e.to_string());
-        } else if !job.keep_resumed(path)? {
+        } else if !job.keep_resumed(path)? && !job.take_reused(path)? {
             job.convert_log(path)?;
         }
         reporter.episode_done(job.done as u64, job.last_episodes);
@@ -70,6 +70,8 @@ struct Job<'a> {
     estimator: Estimator,
     seg: Segmenting,
     truth: Option<(PathBuf, Dataset)>,
+    /// Logs converted by `--reuse` batches: the batch folder and the log's record there.
+    reusable: Vec<(PathBuf, FileRecord)>,
     fid: FidelityAccum,
     summary: ConvertSummary,
     file_bytes: u64,
@@ -91,26 +93,53 @@ impl<'a> Job<'a> {
             State::default()
         };
         let on_disk = writer.finished_episodes();
-        state.files.retain(|f| f.episodes.iter().all(|id| on_disk.contains(id)));
-        let used = state.files.iter().flat_map(|f| f.episodes.iter().copied()).collect();
+        state.files.retain(|f| f.input.episodes.iter().all(|id| on_disk.contains(id)));
+        let used = state.files.iter().flat_map(|f| f.input.episodes.iter().copied()).collect();
         let estimator = Estimator::load(&opts.assets.join(crate::assets::MODEL_DIR))?;
         let seg = segmenting(opts)?;
         let truth = opts.truth.as_ref().map(|t| Dataset::open(t).map(|d| (t.clone(), d))).transpose()?;
-        let summary = ConvertSummary::empty(opts);
+        let mut summary = ConvertSummary::empty(opts);
+        let reusable = reusable_batches(opts, &writer, &mut summary)?;
         let fid = FidelityAccum::new();
-        Ok(Job { opts, work, lp, writer, state, state_path, on_disk, used, estimator, seg, truth, fid, summary, file_bytes: 0, done: 0, last_episodes: 0 })
+        Ok(Job { opts, work, lp, writer, state, state_path, on_disk, used, estimator, seg, truth, reusable, fid, summary, file_bytes: 0, done: 0, last_episodes: 0 })
     }
 
     /// A log the interrupted run already converted, unchanged since (same sha256), is kept as is.
     fn keep_resumed(&mut self, path: &Path) -> Result<bool> {
         self.last_episodes = 0;
-        let Some(i) = self.state.files.iter().position(|f| Path::new(&f.path) == path) else { return Ok(false) };
-        if self.state.files[i].sha256 != crate::assets::sha256_file(path)? {
+        let Some(i) = self.state.files.iter().position(|f| Path::new(&f.input.path) == path) else { return Ok(false) };
+        if self.state.files[i].input.sha256 != crate::assets::sha256_file(path)? {
             self.state.files.remove(i);
             return Ok(false);
         }
+        let record = self.state.files[i].clone();
         self.summary.files_kept += 1;
-        self.summary.inputs.push(self.state.files[i].clone());
+        self.summary.tally(path, &record.read, &record.built, false);
+        for (&id, &first) in record.input.episodes.iter().zip(&record.first_steps) {
+            if self.truth.is_some() {
+                let ep = read_one(self.work, id, self.writer.spec())?;
+                self.score_against_truth(&ep, first, record.meta_episode)?;
+            }
+        }
+        self.summary.inputs.push(record.input);
+        Ok(true)
+    }
+
+    /// A log a `--reuse` batch converted, unchanged since: its episodes are copied from the batch
+    /// under the ids this run gives them, as if it had been converted here.
+    fn take_reused(&mut self, path: &Path) -> Result<bool> {
+        let Some(i) = self.reusable.iter().position(|(_, r)| Path::new(&r.input.path) == path) else { return Ok(false) };
+        let (batch, record) = self.reusable.swap_remove(i);
+        // A record from before first_steps were kept cannot be placed: convert the log again.
+        if record.first_steps.len() != record.input.episodes.len() || record.input.sha256 != crate::assets::sha256_file(path)? {
+            return Ok(false);
+        }
+        let mut episodes = Vec::new();
+        for (&id, &first) in record.input.episodes.iter().zip(&record.first_steps) {
+            episodes.push((read_one(&batch, id, self.writer.spec())?, first));
+        }
+        self.summary.files_reused += 1;
+        self.record_file(path, episodes, record, false)?;
         Ok(true)
     }
 
@@ -132,33 +161,39 @@ impl<'a> Job<'a> {
             (Ok(Outcome::Bad(e)), _) | (Err(e), _) | (Ok(_), Err(e)) => return Err(e),
         };
         self.file_bytes += converted.input.bytes;
-        let ids = self.write_episodes(converted.built, converted.meta_episode)?;
-        self.last_episodes = ids.len();
-        self.summary.tally(path, &converted.steps, &converted.episodes);
-        let input = InputFile { episodes: ids, ..converted.input };
-        self.summary.inputs.push(input.clone());
-        self.state.files.push(input);
+        let episodes = converted.built.into_iter().map(|b| (b.episode, b.first_step)).collect();
+        let record = FileRecord { input: converted.input, read: converted.steps, built: converted.episodes, meta_episode: converted.meta_episode, first_steps: Vec::new() };
+        self.record_file(path, episodes, record, true)
+    }
+
+    /// Writes a converted log's episodes, counts them and adds the log to the state file.
+    fn record_file(&mut self, path: &Path, episodes: Vec<(Episode, usize)>, mut record: FileRecord, read_here: bool) -> Result<()> {
+        record.first_steps = episodes.iter().map(|(_, first)| *first).collect();
+        record.input.episodes = self.write_episodes(episodes, record.meta_episode)?;
+        self.last_episodes = record.input.episodes.len();
+        self.summary.tally(path, &record.read, &record.built, read_here);
+        self.summary.inputs.push(record.input.clone());
+        self.state.files.push(record);
         let text = serde_json::to_string_pretty(&self.state).map_err(|e| Error::invalid(&self.state_path, "state", e.to_string()))?;
         crate::output::write_file(&self.state_path, text.as_bytes())
     }
 
     /// Writes a log's episodes under fresh ids: the log's own episode number for a log that is
     /// one episode (when free), else the next free id.
-    fn write_episodes(&mut self, built: Vec<episode::Built>, meta_episode: Option<u64>) -> Result<Vec<u64>> {
+    fn write_episodes(&mut self, episodes: Vec<(Episode, usize)>, meta_episode: Option<u64>) -> Result<Vec<u64>> {
         let mut ids = Vec::new();
-        let single = built.len() == 1;
-        for b in built {
+        let single = episodes.len() == 1;
+        for (mut ep, first_step) in episodes {
             let id = match meta_episode {
                 Some(e) if single && !self.used.contains(&e) && !self.on_disk.contains(&e) => e,
                 _ => (self.used.iter().next_back().map_or(0, |m| m + 1)).max(self.on_disk.iter().next_back().map_or(0, |m| m + 1)),
             };
             self.used.insert(id);
-            let mut ep = b.episode;
             ep.episode_id = id;
             self.writer.write_episode(&ep)?;
             self.summary.transitions += ep.len();
             self.summary.episodes += 1;
-            self.score_against_truth(&ep, b.first_step, meta_episode)?;
+            self.score_against_truth(&ep, first_step, meta_episode)?;
             ids.push(id);
         }
         Ok(ids)
@@ -188,9 +223,11 @@ impl<'a> Job<'a> {
         }
         if let Some((tpath, _)) = &self.truth {
             let mut f = std::mem::take(&mut self.fid).finish(tpath, Some(&work.join("fidelity.png")))?;
+            // The file names the plot beside it (the folder is renamed, and may be moved).
+            f.plot = f.plot.map(|p| PathBuf::from(p.file_name().expect("file name")));
             let text = serde_json::to_string_pretty(&f).map_err(|e| Error::invalid(work, "fidelity", e.to_string()))?;
             crate::output::write_file(&work.join("fidelity.json"), text.as_bytes())?;
-            f.plot = f.plot.map(|p| opts.out.join(p.file_name().expect("file name")));
+            f.plot = f.plot.map(|p| opts.out.join(p));
             self.summary.fidelity = Some(f);
         }
         self.writer.finish(manifest_meta(opts, &self.summary)?)?;
@@ -201,6 +238,37 @@ impl<'a> Job<'a> {
         s.mb_per_second = self.file_bytes as f64 / 1e6 / secs;
         Ok(self.summary)
     }
+}
+
+/// One episode of a dataset folder, by id.
+fn read_one(dir: &Path, id: u64, spec: &crate::dataset::DatasetSpec) -> Result<Episode> {
+    let path = crate::dataset::reader::part_path(dir, id);
+    read_part(&path, spec)?.into_iter().find(|e| e.episode_id == id).ok_or_else(|| Error::invalid(&path, "episode_id", format!("holds no episode {id}")))
+}
+
+/// The `--reuse` batches' records. A batch folder without a finished dataset is noted (its logs
+/// are converted here); one converted by another recipe, or into another spec, is refused.
+fn reusable_batches(opts: &ConvertOptions, writer: &DatasetWriter, summary: &mut ConvertSummary) -> Result<Vec<(PathBuf, FileRecord)>> {
+    let mut records = Vec::new();
+    for batch in &opts.reuse {
+        if !batch.join(crate::dataset::manifest::MANIFEST_FILE).is_file() {
+            summary.reuse_missing.push(batch.display().to_string());
+            continue;
+        }
+        let m = Manifest::read(batch)?;
+        if m.recipe_text != opts.recipe_text {
+            let why = format!("was converted by another converter recipe than {}; drop it from --reuse or convert its logs again", opts.recipe_path.display());
+            return Err(Error::invalid(batch, "manifest recipe_text", why));
+        }
+        if let Some(field) = crate::dataset::reader::spec_difference(&m.spec, writer.spec()) {
+            return Err(Error::invalid(batch, format!("manifest spec.{field}"), "differs from the logs being converted"));
+        }
+        let path = batch.join(STATE_FILE);
+        let text = fs::read_to_string(&path).at(&path)?;
+        let state: State = serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "files", e.to_string()))?;
+        records.extend(state.files.into_iter().map(|r| (batch.clone(), r)));
+    }
+    Ok(records)
 }
 
 /// The recipe's segmentation rules.

@@ -54,7 +54,7 @@ pub struct Step {
 }
 
 /// Counts a file's read produced.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FileCounts {
     pub messages: u64,
     pub bytes: u64,

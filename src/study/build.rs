@@ -118,6 +118,7 @@ fn hardware(d: &StudyDataset, recipe: &Path, converter: &Path, assets: &Path, wo
         mode: WriteMode::Resume,
         skip_bad: false,
         truth: Some(sim),
+        reuse: Vec::new(),
     };
     crate::convert::convert(&opts, reporter)?;
     Ok(())

@@ -167,3 +167,25 @@ eval_every = 200
     std::fs::write(&path, text).unwrap();
     path
 }
+
+/// The shipped converter recipe with the loop settings a log without `cassette` metadata needs
+/// (the synthetic logs of `cassette::convert::synthetic`), plus `extra`, written to dir/recipe.toml.
+pub fn synthetic_log_recipe(dir: &Path, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(format!("{ROOT}/converters/cassie-ros2.toml")).unwrap();
+    let p = dir.join("recipe.toml");
+    std::fs::write(&p, format!("observation_layout = \"apex49\"\ncontrol_hz = 33.333333333333336\n{text}{extra}")).unwrap();
+    p
+}
+
+/// What a converted dataset holds, to compare two: every part, the manifest without its clock
+/// and commit fields, and convert-state.json.
+pub fn converted_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files = parts(dir);
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+    for k in ["created", "git_commit"] {
+        m.as_object_mut().unwrap().remove(k);
+    }
+    files.push(("manifest.json".into(), m.to_string().into_bytes()));
+    files.push(("convert-state.json".into(), std::fs::read(dir.join("convert-state.json")).unwrap()));
+    files
+}
