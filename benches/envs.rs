@@ -101,17 +101,28 @@ fn maze_controller(steps: usize, seed: u64) -> f64 {
 
 /// Online TD3 on hopper for `steps` steps (the first fifth random), evaluating every fifth.
 fn online_td3(steps: u64) {
+    struct Timing {
+        start: Instant,
+        start_steps: u64,
+        start_phase: f64,
+    }
+    impl online::OnlineHooks for Timing {
+        fn progress(&mut self, done: u64, _: &online::OnlineSummary) {
+            if done == self.start_steps {
+                self.start_phase = self.start.elapsed().as_secs_f64();
+            }
+        }
+        fn evaluated(&mut self, ev: &online::Evaluation, _: &cassette::train::td3_bc::Td3Bc, _: usize) -> cassette::Result<()> {
+            println!("  step {:>8}  return {:>8.1}  normalised {:>6.1}", ev.step, ev.mean_return, ev.normalised.unwrap_or(f64::NAN));
+            Ok(())
+        }
+    }
     let (mut e, mut ev) = (env::make("hopper", &assets()).unwrap(), env::make("hopper", &assets()).unwrap());
     let cfg = OnlineConfig { steps, start_steps: steps / 5, eval_every: steps / 5, ..OnlineConfig::default() };
-    let t = Instant::now();
-    let mut start_phase = 0.0;
-    let (_, s) = online::train(&mut *e, &mut *ev, &cfg, &mut |ev, _| {
-        if ev.step == cfg.start_steps {
-            start_phase = t.elapsed().as_secs_f64();
-        }
-        println!("  step {:>8}  return {:>8.1}  normalised {:>6.1}", ev.step, ev.mean_return, ev.normalised.unwrap_or(f64::NAN));
-    })
-    .unwrap();
+    let mut timing = Timing { start: Instant::now(), start_steps: cfg.start_steps, start_phase: 0.0 };
+    let mut run = online::OnlineRun::new(&*e, &cfg).unwrap();
+    run.run(&mut *e, &mut *ev, &mut timing).unwrap();
+    let (s, start_phase) = (run.summary().clone(), timing.start_phase);
     let learning = steps - cfg.start_steps;
     let per_100k = (s.seconds - start_phase) * 100_000.0 / learning as f64;
     println!(

@@ -258,19 +258,35 @@ pub struct InspectArgs {
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Dataset folder.
-    pub dataset: PathBuf,
+    /// Dataset folder (offline training).
+    #[arg(required_unless_present = "online")]
+    pub dataset: Option<PathBuf>,
+    /// Train online TD3 in environment ENV instead (e.g. hopper): the behaviour policies of
+    /// the D4RL-style datasets. --steps counts environment steps (one update each).
+    #[arg(long, value_name = "ENV", conflicts_with_all = ["dataset", "algo"])]
+    pub online: Option<String>,
     #[arg(long, value_enum, default_value_t = Algo::Td3Bc)]
     pub algo: Algo,
-    /// Gradient updates.
+    /// Gradient updates (online: environment steps).
     #[arg(long, default_value_t = 100_000)]
     pub steps: u64,
-    /// Output folder: metrics.parquet, policy.safetensors, curve.png, train.json.
+    /// Output folder: metrics.parquet, policy.safetensors, curve.png, train.json (online:
+    /// online.json, checkpoints/, resume.safetensors, policy.safetensors).
     #[arg(long)]
     pub out: PathBuf,
     /// Evaluate in the simulator every K updates (and at the end); 0 = only at the end.
+    /// Online: at the first episode end after every K steps, saving the actor as a checkpoint.
     #[arg(long, default_value_t = 5_000)]
     pub eval_every: u64,
+    /// Online: save the whole run (for --resume) at the first episode end after every K steps.
+    #[arg(long, default_value_t = 10_000, requires = "online")]
+    pub checkpoint_every: u64,
+    /// Online: uniform random actions and no updates for the first N steps.
+    #[arg(long, default_value_t = 25_000, requires = "online")]
+    pub start_steps: u64,
+    /// Online: continue the run saved in --out (same settings; --steps may grow).
+    #[arg(long, requires = "online", conflicts_with = "force")]
+    pub resume: bool,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1

@@ -21,6 +21,15 @@ impl Rng {
         Rng { s: [splitmix64(&mut x), splitmix64(&mut x), splitmix64(&mut x), splitmix64(&mut x)] }
     }
 
+    /// The generator's state, to save a run and continue it exactly (`from_state`).
+    pub fn state(&self) -> [u64; 4] {
+        self.s
+    }
+
+    pub fn from_state(s: [u64; 4]) -> Self {
+        Rng { s }
+    }
+
     /// An independent stream for item `index` of a run seeded with `seed` (e.g. one per episode),
     /// so an item's numbers do not depend on which worker or shard draws them.
     pub fn for_item(seed: u64, index: u64) -> Self {

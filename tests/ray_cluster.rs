@@ -242,3 +242,23 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     assert_eq!(scores(&on_ray), scores(&local));
     assert!(on_ray.join("results.parquet").is_file() && on_ray.join("figures/maze2d.png").is_file());
 }
+
+/// The node check a worker runs first: an output folder it cannot see is named as not shared
+/// (one machine cannot unshare a folder, so the check runs here as a node would run it).
+#[test]
+fn a_node_that_cannot_see_the_output_folder_says_it_is_not_shared() {
+    let dir = tempfile::tempdir().unwrap();
+    let probe = dir.path().join("out/.units/.probe-1");
+    let code = format!(
+        "from cassette_ray.driver import check_node\nprint('\\n'.join(check_node({:?}, {:?}, {:?}, {:?})))",
+        env!("CARGO_BIN_EXE_cassette"),
+        assets().display().to_string(),
+        probe.display().to_string(),
+        dir.path().join("out").display().to_string()
+    );
+    let o = Command::new(venv_bin("python")).args(["-c", &code]).env("PYTHONPATH", Path::new(ROOT).join("python")).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let said = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(said.contains(&format!("output directory {} is not shared", dir.path().join("out").display())), "{said}");
+    assert_eq!(said.lines().count(), 1, "only the output folder is wrong: {said}");
+}

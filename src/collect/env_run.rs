@@ -19,15 +19,13 @@ use crate::env::maze2d::{D4rlRun, Layout};
 use crate::env::{self, Env, EnvSpec, ModelSource};
 use crate::error::{Error, Result};
 use crate::hwlog::HardwareLogOptions;
-use crate::record::{DatasetSpec, Dim, Episode, InfoColumn, Source as DataSource};
+use crate::record::{DatasetSpec, Episode, Source as DataSource};
 use crate::rng::Rng;
 use crate::rollout::{Behaviour, Outcome, record_episode};
 use std::path::{Path, PathBuf};
 
 /// The sparse reward's radius around the goal (maze_model.py).
 const GOAL_RADIUS: f64 = 0.5;
-/// The one reward term of a run's dataset: the reward itself.
-const REWARD_TERM: &str = "reward";
 
 pub struct EnvRunSource {
     recipe: EnvRecipe,
@@ -56,36 +54,9 @@ impl EnvRunSource {
     }
 }
 
-/// The dataset spec of a run in `env`: the environment id as the observation layout (the
-/// evaluator rebuilds the environment by it), Maze2D's goal as an info, and one reward term,
-/// "reward" (the reward itself, as in imported D4RL files, so the two merge).
+/// The dataset spec of a run in `env` (`env::record_spec`), with Maze2D's goal as an info.
 fn dataset_spec(env: &dyn Env, kind: BehaviourKind) -> DatasetSpec {
-    let spec = env.spec();
-    let dims = |prefix: &str, n: usize| (0..n).map(|i| Dim::new(format!("{prefix}_{i}"), "")).collect::<Vec<_>>();
-    let maze = spec.id.starts_with("maze2d-");
-    let (observations, actions) = if maze {
-        (
-            vec![Dim::new("x", "m"), Dim::new("y", "m"), Dim::new("vx", "m/s"), Dim::new("vy", "m/s")],
-            vec![Dim::new("force_x", "normalised"), Dim::new("force_y", "normalised")],
-        )
-    } else {
-        (dims("obs", spec.observation.dim()), dims("act", spec.action.dim()))
-    };
-    let infos = match kind {
-        BehaviourKind::Waypoint => vec![InfoColumn::new("goal", vec![Dim::new("goal_x", "m"), Dim::new("goal_y", "m")])],
-        BehaviourKind::Uniform => vec![],
-    };
-    DatasetSpec {
-        observation_layout: spec.id.to_string(),
-        observations,
-        actions,
-        reward_terms: vec![REWARD_TERM.to_string()],
-        qpos_dim: Some(env.qpos().len()),
-        qvel_dim: Some(env.qvel().len()),
-        control_hz: spec.control_hz(),
-        sim_hz: Some(spec.control_hz() * env.frames_per_step() as f64),
-        infos,
-    }
+    env::record_spec(env, kind == BehaviourKind::Waypoint)
 }
 
 impl Source for EnvRunSource {

@@ -6,6 +6,7 @@ mod envs;
 mod interop;
 mod log_info;
 mod merge;
+mod online;
 mod plan;
 pub mod study;
 pub mod train;

@@ -57,11 +57,14 @@ impl TrainReporter for Bars {
 }
 
 pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
+    let Some(dataset) = &args.dataset else {
+        return crate::commands::online::run(cli, args);
+    };
     let algo = args.algo;
     let opts = RunOptions { algo, steps: args.steps, eval_every: args.eval_every, log_every: 100, seed: args.seed, threads: args.threads };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(cli.quiet || cli.json, &[algo], args.steps);
-    let s = sanity::train(&args.dataset, &assets, &args.out, &opts, args.force, &bars)?;
+    let s = sanity::train(dataset, &assets, &args.out, &opts, args.force, &bars)?;
     bars.finish();
     if cli.json {
         print_json(&s)?;

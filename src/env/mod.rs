@@ -188,6 +188,39 @@ pub(crate) fn check_len(env: &str, field: &'static str, values: &[f64], want: us
     if values.len() == want { Ok(()) } else { Err(Error::EnvDim { env: env.to_string(), field, got: values.len(), want }) }
 }
 
+/// The name of the one reward term a run in an environment records: the reward itself (as in
+/// imported D4RL files, so the two merge).
+pub const REWARD_TERM: &str = "reward";
+
+/// The dataset spec of data recorded in `env` (collected episodes, and the checkpoints of
+/// policies trained in it): the environment id as the observation layout (the evaluator rebuilds
+/// the environment by it), Maze2D's named dims, `goal` as an info when asked for.
+pub fn record_spec(env: &dyn Env, goal_info: bool) -> crate::record::DatasetSpec {
+    use crate::record::{DatasetSpec, Dim, InfoColumn};
+    let spec = env.spec();
+    let dims = |prefix: &str, n: usize| (0..n).map(|i| Dim::new(format!("{prefix}_{i}"), "")).collect::<Vec<_>>();
+    let (observations, actions) = if spec.id.starts_with("maze2d-") {
+        (
+            vec![Dim::new("x", "m"), Dim::new("y", "m"), Dim::new("vx", "m/s"), Dim::new("vy", "m/s")],
+            vec![Dim::new("force_x", "normalised"), Dim::new("force_y", "normalised")],
+        )
+    } else {
+        (dims("obs", spec.observation.dim()), dims("act", spec.action.dim()))
+    };
+    let infos = if goal_info { vec![InfoColumn::new("goal", vec![Dim::new("goal_x", "m"), Dim::new("goal_y", "m")])] } else { vec![] };
+    DatasetSpec {
+        observation_layout: spec.id.to_string(),
+        observations,
+        actions,
+        reward_terms: vec![REWARD_TERM.to_string()],
+        qpos_dim: Some(env.qpos().len()),
+        qvel_dim: Some(env.qvel().len()),
+        control_hz: spec.control_hz(),
+        sim_hz: Some(spec.control_hz() * env.frames_per_step() as f64),
+        infos,
+    }
+}
+
 /// Counts the steps of an episode against its time limit.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct EpisodeClock {

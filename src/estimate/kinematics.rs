@@ -61,7 +61,7 @@ impl Kinematics {
     /// Loads `scene.xml` from an agility_cassie folder.
     pub fn load(model_dir: &Path) -> Result<Kinematics> {
         let scene = model_dir.join("scene.xml");
-        let model = MjModel::from_xml(&scene).map_err(|e| Error::invalid(&scene, "model", e.to_string()))?;
+        let model = crate::sim::compiled::load(&scene)?;
         let id = |kind, name: &str| {
             model.name_to_id(kind, name).ok_or_else(|| Error::invalid(&scene, "model", format!("no object named {name}")))
         };

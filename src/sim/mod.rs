@@ -1,6 +1,7 @@
 //! The MuJoCo Cassie simulator: load the Menagerie model, reset to standing, step a PD loop,
 //! push the pelvis, and read ground truth. This module holds the crate's only `unsafe` code.
 pub mod cassie;
+pub mod compiled;
 pub mod math;
 pub mod observe;
 
@@ -99,7 +100,7 @@ impl CassieSim {
                 hint: "pass --assets DIR or run `cassette assets fetch`".into(),
             });
         }
-        let model = MjModel::from_xml(&scene).map_err(|e| Error::invalid(&scene, "model", e.to_string()))?;
+        let model = compiled::load(&scene)?;
         let body = |name: &str| {
             model
                 .name_to_id(MjtObjBase::mjOBJ_BODY, name)

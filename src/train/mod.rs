@@ -26,6 +26,7 @@ pub mod load;
 pub mod nn;
 pub mod fork_join;
 pub mod online;
+pub mod online_files;
 pub mod run;
 pub mod td3;
 pub mod td3_bc;

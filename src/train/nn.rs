@@ -403,6 +403,22 @@ impl Adam {
         Adam { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, t: 0, m: vec![0.0; n_params], v: vec![0.0; n_params] }
     }
 
+    /// The first and second moments (with `t`, all of the optimiser's state).
+    pub fn moments(&self) -> (&[f32], &[f32]) {
+        (&self.m, &self.v)
+    }
+
+    /// Puts saved moments back; false (and nothing changed) when their sizes are not this optimiser's.
+    pub fn set_moments(&mut self, m: &[f32], v: &[f32], t: u32) -> bool {
+        if m.len() != self.m.len() || v.len() != self.v.len() {
+            return false;
+        }
+        self.m.copy_from_slice(m);
+        self.v.copy_from_slice(v);
+        self.t = t;
+        true
+    }
+
     pub fn step(&mut self, params: &mut [f32], grads: &[f32]) {
         assert!(params.len() == self.m.len() && grads.len() == self.m.len(), "Adam: size mismatch");
         let k = self.begin_step();

@@ -77,6 +77,19 @@ pub(crate) fn widths(input: usize, hidden: &[usize], output: usize) -> Vec<usize
     std::iter::once(input).chain(hidden.iter().copied()).chain(std::iter::once(output)).collect()
 }
 
+const NET_NAMES: [&str; 6] = ["actor", "actor_target", "critic1", "critic2", "critic1_target", "critic2_target"];
+const ADAM_NAMES: [&str; 3] = ["actor_adam", "critic1_adam", "critic2_adam"];
+
+/// A learner's whole state (`Td3Bc::state`): the six networks and the three Adam states as named
+/// vectors, the update count, the Adam step counts and the sampling and noise streams.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnerState {
+    pub step: u64,
+    pub tensors: Vec<(String, Vec<f32>)>,
+    pub adam_t: [u32; 3],
+    pub rngs: [[u64; 4]; 2],
+}
+
 /// A TD3+BC learner with every buffer it needs preallocated.
 pub struct Td3Bc {
     pub cfg: Td3BcConfig,
@@ -172,6 +185,51 @@ impl Td3Bc {
     /// Updates done so far.
     pub fn steps(&self) -> u64 {
         self.step
+    }
+
+    /// Everything the next update depends on besides the buffer, to continue a run bit for bit.
+    pub fn state(&self) -> LearnerState {
+        let mut tensors: Vec<(String, Vec<f32>)> = self.nets().iter().map(|(n, m)| (n.to_string(), m.params.clone())).collect();
+        for (name, adam) in self.adams() {
+            let (m, v) = adam.moments();
+            tensors.push((format!("{name}.m"), m.to_vec()));
+            tensors.push((format!("{name}.v"), v.to_vec()));
+        }
+        let t = [self.actor_adam.t, self.critic1_adam.t, self.critic2_adam.t];
+        LearnerState { step: self.step, tensors, adam_t: t, rngs: [self.sample_rng.state(), self.noise_rng.state()] }
+    }
+
+    /// Puts a saved state back into a learner built with the same dims and config; the error
+    /// names the first tensor that is missing or has another size.
+    pub fn restore(&mut self, s: &LearnerState) -> std::result::Result<(), String> {
+        let get = |name: &str| s.tensors.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_slice()).ok_or_else(|| format!("no tensor {name}"));
+        let mut nets = [&mut self.actor, &mut self.actor_target, &mut self.critic1, &mut self.critic2, &mut self.critic1_target, &mut self.critic2_target];
+        for (net, name) in nets.iter_mut().zip(NET_NAMES) {
+            let v = get(name)?;
+            if v.len() != net.params.len() {
+                return Err(format!("{name} has {} parameters, this learner {}", v.len(), net.params.len()));
+            }
+            net.params.copy_from_slice(v);
+        }
+        let adams = [&mut self.actor_adam, &mut self.critic1_adam, &mut self.critic2_adam];
+        for ((adam, name), t) in adams.into_iter().zip(ADAM_NAMES).zip(s.adam_t) {
+            if !adam.set_moments(get(&format!("{name}.m"))?, get(&format!("{name}.v"))?, t) {
+                return Err(format!("{name}: its moments are not this learner's size"));
+            }
+        }
+        self.sample_rng = Rng::from_state(s.rngs[0]);
+        self.noise_rng = Rng::from_state(s.rngs[1]);
+        self.step = s.step;
+        Ok(())
+    }
+
+    fn nets(&self) -> [(&'static str, &Mlp); 6] {
+        let m = [&self.actor, &self.actor_target, &self.critic1, &self.critic2, &self.critic1_target, &self.critic2_target];
+        std::array::from_fn(|i| (NET_NAMES[i], m[i]))
+    }
+
+    fn adams(&self) -> impl Iterator<Item = (&'static str, &Adam)> {
+        ADAM_NAMES.into_iter().zip([&self.actor_adam, &self.critic1_adam, &self.critic2_adam])
     }
 
     /// Multiply-adds of one critic-only update and of one update with the delayed actor step

@@ -1,0 +1,79 @@
+//! `cassette train --online ENV`: online TD3 with checkpoints and exact resume. A run SIGKILLed
+//! after its first save and resumed writes the same final policy, byte for byte, and the same
+//! evaluations as a run left alone; bad input is refused naming the file and field.
+mod common;
+use common::{cassette, stderr, stdout};
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const RUN: [&str; 12] = ["--steps", "3000", "--start-steps", "1000", "--eval-every", "1000", "--checkpoint-every", "1000", "--seed", "4", "--threads", "1"];
+
+fn online(out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut a = vec!["train", "--online", "hopper", "--out", out.to_str().unwrap()];
+    a.extend(RUN);
+    a.extend(extra);
+    cassette(&a)
+}
+
+fn report(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("online.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn online_td3_checkpoints_and_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole");
+    let o = online(&whole, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("online TD3 in hopper: 3000 steps"), "{}", stdout(&o));
+    let r = report(&whole);
+    assert_eq!(r["finished"], true);
+    let checkpoints = r["checkpoints"].as_array().unwrap();
+    assert!(checkpoints.len() >= 3, "{r}");
+    for c in checkpoints {
+        assert!(whole.join(c["file"].as_str().unwrap()).is_file(), "{c}");
+        assert!(c["mean_return"].as_f64().is_some() && c["normalised"].as_f64().is_some() && c["buffer_len"].as_u64() == c["step"].as_u64(), "{c}");
+    }
+    // The checkpoints are policies: `inspect`-free check that the policy loader reads one.
+    let policy = std::fs::read(whole.join("policy.safetensors")).unwrap();
+    assert!(cassette::policy::checkpoint::read(whole.join("policy.safetensors")).is_ok());
+
+    // Killed after its first save point, then resumed: the same policy and evaluations.
+    let killed = dir.path().join("killed");
+    let mut a = vec!["--assets".to_string(), common::assets().display().to_string(), "-q".into(), "train".into(), "--online".into(), "hopper".into(), "--out".into(), killed.display().to_string()];
+    a.extend(RUN.iter().map(|s| s.to_string()));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cassette")).args(&a).spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while !killed.join("resume.safetensors").exists() {
+        assert!(Instant::now() < deadline && child.try_wait().unwrap().is_none(), "no save point before the run ended");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_ne!(report(&killed)["finished"], true);
+    let o = online(&killed, &["--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(killed.join("policy.safetensors")).unwrap() == policy, "the resumed run trained another policy");
+    assert_eq!(report(&killed)["summary"]["evaluations"], r["summary"]["evaluations"]);
+    assert_eq!(report(&killed)["checkpoints"], r["checkpoints"]);
+
+    // Bad input: each refusal names what is wrong.
+    let o = online(&whole, &[]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
+    let o = online(&killed, &["--resume"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("resume.safetensors: --steps: the saved run is at step"), "{}", stderr(&o));
+    let o = cassette(&["train", "--online", "hopper", "--out", killed.to_str().unwrap(), "--resume", "--steps", "5000", "--seed", "9", "--start-steps", "1000", "--eval-every", "1000", "--checkpoint-every", "1000"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("resume.safetensors: config:") && stderr(&o).contains("only --steps may change"), "{}", stderr(&o));
+    let o = cassette(&["train", "--online", "walker2d", "--out", killed.to_str().unwrap(), "--resume", "--steps", "5000"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("env: the saved run trained in hopper, not walker2d"), "{}", stderr(&o));
+    let o = cassette(&["train", "--online", "no-such-env", "--out", dir.path().join("x").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("no-such-env"), "{}", stderr(&o));
+    let o = cassette(&["train", "--online", "hopper", "--algo", "bc", "--out", dir.path().join("y").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
