@@ -1,6 +1,7 @@
 //! `cassette train --online ENV`: online TD3 with checkpoints and exact resume. A run SIGKILLed
 //! after its first save and resumed writes the same final policy, byte for byte, and the same
-//! evaluations as a run left alone; bad input is refused naming the file and field.
+//! evaluations as a run left alone; bad input is refused naming the file and field. Its
+//! checkpoints then act in run recipes (`kind = "policy"`): D4RL's expert and medium datasets.
 mod common;
 use common::{cassette, stderr, stdout};
 use std::path::Path;
@@ -76,4 +77,41 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert!(stderr(&o).contains("no-such-env"), "{}", stderr(&o));
     let o = cassette(&["train", "--online", "hopper", "--algo", "bc", "--out", dir.path().join("y").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+
+    // The run's checkpoints as behaviour policies.
+    let recipe = |name: &str, env: &str, behaviour: &str| {
+        let p = dir.path().join(format!("{name}.toml"));
+        let text = format!("name = \"{name}\"\nenv = \"{env}\"\nseed = 3\n[behaviour]\nkind = \"policy\"\npolicy = {:?}\n{behaviour}\n[run]\nsteps = 1500\nchunk_steps = 500\n", whole.display().to_string());
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let collect = |recipe: &Path, out: &Path| cassette(&["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]);
+    let expert = recipe("expert", "hopper", "action_noise = 0.1");
+    let (e1, e2) = (dir.path().join("expert1"), dir.path().join("expert2"));
+    for out in [&e1, &e2] {
+        let o = collect(&expert, out);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    assert!(common::parts(&e1) == common::parts(&e2), "the same recipe and seed gave another dataset");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(e1.join("manifest.json")).unwrap()).unwrap();
+    let picked = &m["extra"]["behaviour"]["policy"];
+    let last = checkpoints.last().unwrap();
+    assert_eq!(picked["step"], last["step"], "{picked}");
+    assert_eq!(picked["sha256"].as_str().unwrap().len(), 64);
+    assert_eq!(m["counts"]["transitions"], 1500);
+    // medium: the checkpoint whose return is closest to a third of the final one's.
+    let medium = recipe("medium", "hopper", "pick = \"medium\"");
+    let out = dir.path().join("medium");
+    let o = collect(&medium, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    let third = last["mean_return"].as_f64().unwrap() / 3.0;
+    let want = checkpoints.iter().min_by(|a, b| (a["mean_return"].as_f64().unwrap() - third).abs().total_cmp(&(b["mean_return"].as_f64().unwrap() - third).abs())).unwrap();
+    assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
+    // A checkpoint of another environment is refused naming the file and the field.
+    let wrong = recipe("wrong", "walker2d", "");
+    let o = collect(&wrong, &dir.path().join("wrong"));
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("policy.safetensors") || stderr(&o).contains(".safetensors: observation_layout"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("observation_layout: is 'hopper'"), "{}", stderr(&o));
 }

@@ -25,9 +25,26 @@ pub struct EnvRecipe {
 pub struct BehaviourSpec {
     pub kind: BehaviourKind,
     /// Standard deviation of Gaussian noise added to every action before it is clipped to the
-    /// action bounds (D4RL's noisy Maze2D runs and Minari's successors use 0.5).
+    /// action bounds (D4RL's noisy Maze2D runs and Minari's successors use 0.5; its Gym-MuJoCo
+    /// experts kept their exploration noise, 0.1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub action_noise: Option<f64>,
+    /// `policy` kind: a folder written by `cassette train --online` or one checkpoint file
+    /// (paths are relative to the working directory).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<std::path::PathBuf>,
+    /// `policy` kind with a run folder: which checkpoint acts. "final" (the run's last policy,
+    /// D4RL's expert) or "medium" (the checkpoint whose return is closest to a third of the final
+    /// one's, D4RL's medium). Default "final".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pick: Option<Pick>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pick {
+    Final,
+    Medium,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -37,6 +54,8 @@ pub enum BehaviourKind {
     Waypoint,
     /// Uniformly random actions inside the action bounds (D4RL's "random" datasets).
     Uniform,
+    /// A trained actor (`policy`), D4RL's medium and expert datasets.
+    Policy,
 }
 
 impl BehaviourKind {
@@ -44,6 +63,7 @@ impl BehaviourKind {
         match self {
             BehaviourKind::Waypoint => "waypoint",
             BehaviourKind::Uniform => "uniform",
+            BehaviourKind::Policy => "policy",
         }
     }
 }
@@ -83,6 +103,14 @@ impl EnvRecipe {
         if self.behaviour.kind == BehaviourKind::Waypoint && !self.env.starts_with("maze2d-") {
             return Err(Error::invalid(path, "behaviour.kind", format!("'waypoint' is the Maze2D controller; env '{}' is not a maze", self.env)));
         }
+        let b = &self.behaviour;
+        match (b.kind, &b.policy) {
+            (BehaviourKind::Policy, None) => return Err(Error::invalid(path, "behaviour.policy", "is missing: the policy kind needs a `train --online` folder or a checkpoint file")),
+            (BehaviourKind::Policy, Some(_)) => {}
+            (k, Some(_)) => return Err(Error::invalid(path, "behaviour.policy", format!("applies to the policy kind, not '{}'", k.as_str()))),
+            (k, None) if b.pick.is_some() => return Err(Error::invalid(path, "behaviour.pick", format!("applies to the policy kind, not '{}'", k.as_str()))),
+            _ => {}
+        }
         if let Some(s) = self.behaviour.action_noise
             && !(s.is_finite() && (0.0..=MAX_ACTION_NOISE).contains(&s))
         {
@@ -116,6 +144,21 @@ mod tests {
         assert_eq!(r.behaviour.action_noise, None);
     }
 
+    /// Every shipped run recipe parses (the policy ones name `train --online` folders that a
+    /// user trains first, so only their keys are checked here).
+    #[test]
+    fn the_shipped_run_recipes_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("collectors/d4rl");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let r = EnvRecipe::parse(&std::fs::read_to_string(&path).unwrap(), &path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(path.file_stem().unwrap().to_str(), Some(r.name.as_str()));
+            n += 1;
+        }
+        assert_eq!(n, 4 * 2 + 3 * 3, "4 mazes (and -noisy), 3 tasks × random/medium/expert");
+    }
+
     #[test]
     fn bad_values_name_the_field() {
         let cases = [
@@ -127,6 +170,10 @@ mod tests {
             ("steps = 250", "steps = 0", "run.steps"),
             ("chunk_steps = 100", "chunk_steps = 2000000", "run.chunk_steps"),
             ("chunk_steps = 100", "chunk_steps = 100\nepisodes = 3", "unknown field"),
+            ("kind = \"waypoint\"", "kind = \"policy\"", "behaviour.policy"),
+            ("kind = \"waypoint\"", "kind = \"waypoint\"\npolicy = \"runs/x\"", "behaviour.policy"),
+            ("kind = \"waypoint\"", "kind = \"waypoint\"\npick = \"medium\"", "behaviour.pick"),
+            ("kind = \"waypoint\"", "kind = \"policy\"\npolicy = \"runs/x\"\npick = \"best\"", "line 7, column 8: `pick = \"best\"`: unknown variant"),
         ];
         for (from, to, field) in cases {
             let e = EnvRecipe::parse(&UMAZE.replace(from, to), Path::new("m.toml")).unwrap_err().to_string();

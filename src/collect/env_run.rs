@@ -13,7 +13,7 @@
 //!   termination or its time limit (D4RL's random datasets).
 //!
 //! The last episode of a chunk is cut by the chunk's end and marked a timeout.
-use super::env_recipe::{BehaviourKind, EnvRecipe};
+use super::env_recipe::{BehaviourKind, EnvRecipe, Pick};
 use super::{Ran, Source, Worker};
 use crate::env::maze2d::{D4rlRun, Layout};
 use crate::env::{self, Env, EnvSpec, ModelSource};
@@ -21,7 +21,8 @@ use crate::error::{Error, Result};
 use crate::hwlog::HardwareLogOptions;
 use crate::record::{DatasetSpec, Episode, Source as DataSource};
 use crate::rng::Rng;
-use crate::rollout::{Behaviour, Outcome, record_episode};
+use crate::policy::checkpoint::ActorCheckpoint;
+use crate::rollout::{Behaviour, Outcome, PolicyBehaviour, record_episode};
 use std::path::{Path, PathBuf};
 
 /// The sparse reward's radius around the goal (maze_model.py).
@@ -34,6 +35,19 @@ pub struct EnvRunSource {
     env_spec: EnvSpec,
     frames_per_step: usize,
     spec: DatasetSpec,
+    /// The `policy` kind's actor and where it came from.
+    policy: Option<(ActorCheckpoint, PickedPolicy)>,
+}
+
+/// The checkpoint a `policy` recipe acts with (recorded in the manifest).
+#[derive(Debug, Clone, serde::Serialize)]
+struct PickedPolicy {
+    file: PathBuf,
+    sha256: String,
+    /// From the run folder's online.json: the checkpoint's step and evaluation return.
+    step: Option<u64>,
+    mean_return: Option<f64>,
+    normalised: Option<f64>,
 }
 
 impl EnvRunSource {
@@ -43,7 +57,12 @@ impl EnvRunSource {
         }
         let env = env::make(&recipe.env, assets)?;
         let spec = dataset_spec(env.as_ref(), recipe.behaviour.kind);
+        let policy = match &recipe.behaviour.policy {
+            Some(p) => Some(load_policy(p, recipe.behaviour.pick.unwrap_or(Pick::Final), env.as_ref())?),
+            None => None,
+        };
         Ok(EnvRunSource {
+            policy,
             recipe: recipe.clone(),
             recipe_path: recipe_path.to_path_buf(),
             assets: assets.to_path_buf(),
@@ -52,6 +71,39 @@ impl EnvRunSource {
             spec,
         })
     }
+}
+
+/// The checkpoint `path` names (a `train --online` folder and a pick, or a file), checked to be
+/// a policy of `env` (its observation layout is the env id, its dims the env's).
+fn load_policy(path: &Path, pick: Pick, env: &dyn Env) -> Result<(ActorCheckpoint, PickedPolicy)> {
+    let (file, entry) = if path.is_dir() {
+        let report = crate::train::online_files::OnlineReport::read(path)?;
+        let at = |p: &Path| Error::invalid(p, "checkpoints", "lists no checkpoint; the run has not evaluated yet");
+        let last = report.checkpoints.last().ok_or_else(|| at(&path.join(crate::train::online_files::REPORT_FILE)))?.clone();
+        let entry = match pick {
+            Pick::Final => last,
+            Pick::Medium => {
+                let target = last.mean_return / 3.0;
+                let closest = report.checkpoints.iter().min_by(|a, b| (a.mean_return - target).abs().total_cmp(&(b.mean_return - target).abs()));
+                closest.expect("not empty").clone()
+            }
+        };
+        (path.join(&entry.file), Some(entry))
+    } else {
+        (path.to_path_buf(), None)
+    };
+    let actor = ActorCheckpoint::open(&file)?;
+    let spec = env.spec();
+    if actor.meta.observation_layout != spec.id {
+        return Err(Error::invalid(&file, "observation_layout", format!("is '{}': a policy of another environment than '{}'", actor.meta.observation_layout, spec.id)));
+    }
+    let (od, ad) = (actor.info().obs_dim, actor.info().act_dim);
+    if (od, ad) != (spec.observation.dim(), spec.action.dim()) {
+        return Err(Error::invalid(&file, "dims", format!("the policy takes {od} observations and gives {ad} actions; '{}' has {} and {}", spec.id, spec.observation.dim(), spec.action.dim())));
+    }
+    let sha256 = crate::assets::sha256_file(&file)?;
+    let picked = PickedPolicy { file, sha256, step: entry.as_ref().map(|e| e.step), mean_return: entry.as_ref().map(|e| e.mean_return), normalised: entry.and_then(|e| e.normalised) };
+    Ok((actor, picked))
 }
 
 /// The dataset spec of a run in `env` (`env::record_spec`), with Maze2D's goal as an info.
@@ -99,17 +151,17 @@ impl Source for EnvRunSource {
         let b = &self.recipe.behaviour;
         let rewards = match b.kind {
             BehaviourKind::Waypoint => "sparse: 1 when the row's observation is within 0.5 of the evaluation goal (D4RL's relabelling, from obs[t])",
-            BehaviourKind::Uniform => "the environment's reward",
+            BehaviourKind::Uniform | BehaviourKind::Policy => "the environment's reward",
         };
         serde_json::json!({
             "env": { "id": self.env_spec.id, "reference": self.env_spec.reference, "dt": self.env_spec.dt,
                      "max_episode_steps": self.env_spec.max_episode_steps, "score": self.env_spec.score },
-            "behaviour": { "kind": b.kind.as_str(), "action_noise": b.action_noise },
+            "behaviour": { "kind": b.kind.as_str(), "action_noise": b.action_noise, "pick": b.pick, "policy": self.policy.as_ref().map(|p| &p.1) },
             "run": { "steps": self.recipe.run.steps, "chunk_steps": self.recipe.run.chunk_steps,
                      "episode_ids": "the run-wide index of the episode's first step",
                      "episode_ends": match b.kind {
                          BehaviourKind::Waypoint => "a timeout at each goal switch (no resets inside a chunk); terminals never set",
-                         BehaviourKind::Uniform => "the environment's termination, or a timeout at its time limit",
+                         BehaviourKind::Uniform | BehaviourKind::Policy => "the environment's termination, or a timeout at its time limit",
                      },
                      "rewards": rewards },
         })
@@ -131,7 +183,18 @@ impl Worker for EnvRunWorker<'_> {
                 let layout = Layout::ALL.into_iter().find(|l| l.id() == r.env).expect("the recipe names a maze");
                 maze2d_chunk(layout, rng.next_u64(), r.behaviour.action_noise, unit_id, steps)?
             }
-            BehaviourKind::Uniform => uniform_chunk(self.env.as_mut(), &mut rng, unit_id, steps)?,
+            BehaviourKind::Uniform => {
+                let bounds = self.env.spec().action.clone();
+                let mut uniform = UniformActions { low: bounds.low, high: bounds.high, rng: rng.fork(1) };
+                episodes_chunk(self.env.as_mut(), &mut uniform, &mut rng, unit_id, steps)?
+            }
+            BehaviourKind::Policy => {
+                let (actor, _) = self.source.policy.as_ref().expect("a policy recipe loads its checkpoint");
+                let bounds = self.env.spec().action.clone();
+                let inner = PolicyBehaviour::new(Box::new(actor.clone()));
+                let mut noisy = NoisyPolicy { inner, sigma: r.behaviour.action_noise.unwrap_or(0.0), low: bounds.low, high: bounds.high, rng: rng.fork(1) };
+                episodes_chunk(self.env.as_mut(), &mut noisy, &mut rng, unit_id, steps)?
+            }
         };
         Ok(Ran { episodes, diverged, log: None })
     }
@@ -196,18 +259,40 @@ impl Behaviour for UniformActions {
     }
 }
 
-/// One chunk of uniformly random actions: episodes from resets until `steps` rows are recorded.
+/// A policy's action plus N(0, σ²) on every dimension, clipped to the action bounds.
+struct NoisyPolicy {
+    inner: PolicyBehaviour,
+    sigma: f64,
+    low: Vec<f64>,
+    high: Vec<f64>,
+    rng: Rng,
+}
+
+impl Behaviour for NoisyPolicy {
+    fn reset(&mut self, env: &dyn Env) {
+        self.inner.reset(env);
+    }
+
+    fn act(&mut self, env: &dyn Env, action: &mut [f64]) {
+        self.inner.act(env, action);
+        if self.sigma > 0.0 {
+            for ((a, &lo), &hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
+                *a = (*a + self.sigma * self.rng.normal_f64()).clamp(lo, hi);
+            }
+        }
+    }
+}
+
+/// One chunk of episodes from resets until `steps` rows are recorded, acted by `behaviour`.
 /// A diverged episode is dropped and counted; its steps still count toward the chunk, so a chunk
 /// always ends.
-fn uniform_chunk(env: &mut dyn Env, rng: &mut Rng, first: u64, steps: usize) -> Result<(Vec<Episode>, Vec<u64>)> {
-    let bounds = env.spec().action.clone();
-    let mut behaviour = UniformActions { low: bounds.low, high: bounds.high, rng: rng.fork(1) };
+fn episodes_chunk(env: &mut dyn Env, behaviour: &mut dyn Behaviour, rng: &mut Rng, first: u64, steps: usize) -> Result<(Vec<Episode>, Vec<u64>)> {
     let (mut episodes, mut diverged, mut done) = (Vec::new(), Vec::new(), 0usize);
     while done < steps {
         env.reset(rng.next_u64());
         let id = first + done as u64;
         let limit = (steps - done).min(env.spec().max_episode_steps);
-        match record_episode(env, &mut behaviour, id, limit, None)? {
+        match record_episode(env, behaviour, id, limit, None)? {
             Outcome::Done(mut ep) => {
                 done += ep.len();
                 let last = ep.len() - 1;

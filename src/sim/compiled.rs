@@ -17,17 +17,22 @@ use sha2::{Digest, Sha256};
 
 use crate::error::{Error, IoContext, Result};
 
-static IN_MEMORY: Mutex<Option<HashMap<String, Vec<u8>>>> = Mutex::new(None);
+type Memory = Mutex<Option<HashMap<String, Vec<u8>>>>;
+static IN_MEMORY: Memory = Mutex::new(None);
 
 /// The model of `xml` (a file whose folder holds everything it includes), compiled once per
 /// content.
 pub fn load(xml: &Path) -> Result<MjModel> {
+    load_with(xml, &IN_MEMORY, disk_dir())
+}
+
+fn load_with(xml: &Path, memory: &Memory, disk: Option<PathBuf>) -> Result<MjModel> {
     let folder = xml.parent().unwrap_or(Path::new("."));
     let key = content_key(xml, folder)?;
-    if let Some(bytes) = IN_MEMORY.lock().expect("model cache lock").as_ref().and_then(|m| m.get(&key).cloned()) {
+    if let Some(bytes) = memory.lock().expect("model cache lock").as_ref().and_then(|m| m.get(&key).cloned()) {
         return from_mjb(xml, &bytes);
     }
-    let on_disk = disk_dir().map(|d| d.join(format!("{key}.mjb")));
+    let on_disk = disk.map(|d| d.join(format!("{key}.mjb")));
     let cached = on_disk.as_ref().and_then(|p| fs::read(p).ok()).and_then(|b| MjModel::from_buffer(&b).ok().map(|m| (m, b)));
     let (model, bytes) = match cached {
         Some(hit) => hit,
@@ -42,7 +47,7 @@ pub fn load(xml: &Path) -> Result<MjModel> {
             (model, bytes)
         }
     };
-    IN_MEMORY.lock().expect("model cache lock").get_or_insert_with(HashMap::new).insert(key, bytes);
+    memory.lock().expect("model cache lock").get_or_insert_with(HashMap::new).insert(key, bytes);
     Ok(model)
 }
 
@@ -96,13 +101,12 @@ mod tests {
         let scene = crate::env::test_assets().join(crate::assets::MODEL_DIR).join("scene.xml");
         let fresh = MjModel::from_xml(&scene).unwrap();
         let dir = tempfile::tempdir().unwrap();
-        // SAFETY of the env change: this test is the only one reading CASSETTE_CACHE.
-        unsafe { std::env::set_var("CASSETTE_CACHE", dir.path()) };
-        let first = load(&scene).unwrap();
+        let disk = || Some(dir.path().join("models"));
+        let memory = Memory::new(None);
+        let first = load_with(&scene, &memory, disk()).unwrap();
         assert_eq!(fs::read_dir(dir.path().join("models")).unwrap().count(), 1, "written to disk");
-        IN_MEMORY.lock().unwrap().take();
-        let from_disk = load(&scene).unwrap();
-        let from_memory = load(&scene).unwrap();
+        let from_disk = load_with(&scene, &Memory::new(None), disk()).unwrap();
+        let from_memory = load_with(&scene, &memory, None).unwrap();
         let run = |m: MjModel| {
             let mut d = MjData::new(Box::new(m));
             for k in 0..2000 {
