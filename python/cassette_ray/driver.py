@@ -6,8 +6,8 @@ left and a complete line), checks every node before any work starts (it sees the
 assets and --out), runs each unit as one Ray task, then gathers the units' parts (collect) and runs
 the completion step on the driver.
 
-What reaches the workers: nothing is shipped. The binary, the assets and --out are paths every node
-must see (a shared filesystem). Ray retries a unit only when its worker dies (`max_retries`); a unit
+What reaches the workers: the task functions, pickled by value. The binary, the assets and --out
+are paths every node must see (a shared filesystem). Ray retries a unit only when its worker dies (`max_retries`); a unit
 that exits non-zero failed for a data reason and is reported with its command and stderr.
 """
 import argparse
@@ -145,13 +145,16 @@ def main(argv=None):
 
     _check_reachable(a.address)
     import ray
+    from ray import cloudpickle
+    # The task functions travel pickled by value, so the workers need neither this package
+    # installed nor a runtime environment built for it (which cost seconds per job).
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    t0 = time.time()
     try:
-        # The driver's own code reaches the workers through the runtime environment.
-        here = os.path.dirname(os.path.abspath(__file__))
-        ray.init(address=a.address, logging_level="ERROR", log_to_driver=False,
-                 runtime_env={"py_modules": [here]})
+        ray.init(address=a.address, logging_level="ERROR", log_to_driver=False)
     except Exception as e:  # ConnectionError, or a RuntimeError naming the address
         raise SystemExit(f"error: no Ray cluster at --address {a.address}: {e}")
+    say(f"cassette_ray: connected to {a.address} ({time.time() - t0:.1f} s)")
     try:
         return _run(ray, a)
     finally:
@@ -184,8 +187,10 @@ def _run(ray, a):
     check = ray.remote(num_cpus=0)(check_node)
     refs = [check.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False))
             .remote(a.binary, assets, probe, shared) for n in nodes]
+    t0 = time.time()
     problems = [p for ps in ray.get(refs, timeout=120) for p in ps]
     os.remove(probe)
+    say(f"cassette_ray: checked {len(nodes)} nodes ({time.time() - t0:.1f} s)")
     if problems:
         say("error: not every node can run units:\n  " + "\n  ".join(problems))
         return 1
@@ -220,7 +225,9 @@ def _run(ray, a):
             for name in sorted(os.listdir(data)) if os.path.isdir(data) else []:
                 if name.startswith("part-") and name.endswith(".parquet"):
                     os.replace(os.path.join(data, name), os.path.join(gather["into"], name))
+    t0 = time.time()
     p = subprocess.run(complete["argv"], capture_output=True, text=True)
+    say(f"cassette_ray: completion step ran ({time.time() - t0:.1f} s)")
     if p.returncode != 0:
         say(f"error: the completion step failed: {' '.join(complete['argv'])}\n{p.stderr.strip()}")
         return 1
