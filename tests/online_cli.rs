@@ -108,6 +108,28 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     let third = last["mean_return"].as_f64().unwrap() / 3.0;
     let want = checkpoints.iter().min_by(|a, b| (a["mean_return"].as_f64().unwrap() - third).abs().total_cmp(&(b["mean_return"].as_f64().unwrap() - third).abs())).unwrap();
     assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
+    // medium-replay: the replay buffer up to the medium checkpoint, episodes as they ended.
+    let replay = dir.path().join("replay.toml");
+    std::fs::write(&replay, format!("name = \"replay\"\nenv = \"hopper\"\nseed = 0\n[behaviour]\nkind = \"replay\"\npolicy = {:?}\n[run]\nsteps = 1000000\nchunk_steps = 700\n", whole.display().to_string())).unwrap();
+    let out = dir.path().join("replay");
+    let o = collect(&replay, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["counts"]["transitions"], want["buffer_len"], "{}", m["counts"]);
+    assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
+    let ds = cassette::dataset::Dataset::open(&out).unwrap();
+    let eps: Vec<_> = ds.episodes().map(|e| e.unwrap()).collect();
+    assert!(eps.len() > 3 && eps.iter().all(|e| e.terminals[..e.len() - 1].iter().all(|t| !t) && (e.terminals[e.len() - 1] ^ e.timeouts[e.len() - 1])));
+    // Rows continue inside an episode: each next observation is the following row's observation.
+    for e in &eps {
+        let od = e.observations.len() / e.len();
+        assert_eq!(&e.next_observations[..(e.len() - 1) * od], &e.observations[od..]);
+        assert!(e.actions.iter().all(|a| (-1.0..=1.0).contains(a)));
+    }
+    assert_eq!(eps.iter().map(|e| e.len()).sum::<usize>() as u64, want["buffer_len"].as_u64().unwrap());
+    let o = cassette(&["train", out.to_str().unwrap(), "--algo", "bc", "--steps", "200", "--eval-every", "0", "--threads", "1", "--out", dir.path().join("bc").to_str().unwrap()]);
+    assert!(o.status.success(), "a replay dataset trains and scores in its env: {}", stderr(&o));
+
     // A checkpoint of another environment is refused naming the file and the field.
     let wrong = recipe("wrong", "walker2d", "");
     let o = collect(&wrong, &dir.path().join("wrong"));

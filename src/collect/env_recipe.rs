@@ -35,7 +35,7 @@ pub struct BehaviourSpec {
     pub policy: Option<std::path::PathBuf>,
     /// `policy` kind with a run folder: which checkpoint acts. "final" (the run's last policy,
     /// D4RL's expert) or "medium" (the checkpoint whose return is closest to a third of the final
-    /// one's, D4RL's medium). Default "final".
+    /// one's, D4RL's medium). Default "final"; for `replay`, where the buffer stops, default "medium".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pick: Option<Pick>,
 }
@@ -56,6 +56,9 @@ pub enum BehaviourKind {
     Uniform,
     /// A trained actor (`policy`), D4RL's medium and expert datasets.
     Policy,
+    /// The replay buffer of a `train --online` run (`policy`) up to a checkpoint, D4RL's
+    /// medium-replay (`pick = "medium"`, the default here) and full-replay (`"final"`).
+    Replay,
 }
 
 impl BehaviourKind {
@@ -64,6 +67,7 @@ impl BehaviourKind {
             BehaviourKind::Waypoint => "waypoint",
             BehaviourKind::Uniform => "uniform",
             BehaviourKind::Policy => "policy",
+            BehaviourKind::Replay => "replay",
         }
     }
 }
@@ -105,8 +109,13 @@ impl EnvRecipe {
         }
         let b = &self.behaviour;
         match (b.kind, &b.policy) {
-            (BehaviourKind::Policy, None) => return Err(Error::invalid(path, "behaviour.policy", "is missing: the policy kind needs a `train --online` folder or a checkpoint file")),
-            (BehaviourKind::Policy, Some(_)) => {}
+            (BehaviourKind::Policy | BehaviourKind::Replay, None) => {
+                return Err(Error::invalid(path, "behaviour.policy", format!("is missing: the {} kind needs a `train --online` folder", b.kind.as_str())));
+            }
+            (BehaviourKind::Replay, Some(_)) if b.action_noise.is_some() => {
+                return Err(Error::invalid(path, "behaviour.action_noise", "the replay kind records the buffer as it is; it takes no noise"));
+            }
+            (BehaviourKind::Policy | BehaviourKind::Replay, Some(_)) => {}
             (k, Some(_)) => return Err(Error::invalid(path, "behaviour.policy", format!("applies to the policy kind, not '{}'", k.as_str()))),
             (k, None) if b.pick.is_some() => return Err(Error::invalid(path, "behaviour.pick", format!("applies to the policy kind, not '{}'", k.as_str()))),
             _ => {}
@@ -156,7 +165,7 @@ mod tests {
             assert_eq!(path.file_stem().unwrap().to_str(), Some(r.name.as_str()));
             n += 1;
         }
-        assert_eq!(n, 4 * 2 + 3 * 3, "4 mazes (and -noisy), 3 tasks × random/medium/expert");
+        assert_eq!(n, 4 * 2 + 3 * 4, "4 mazes (and -noisy), 3 tasks × random/medium/medium-replay/expert");
     }
 
     #[test]
@@ -173,6 +182,8 @@ mod tests {
             ("kind = \"waypoint\"", "kind = \"policy\"", "behaviour.policy"),
             ("kind = \"waypoint\"", "kind = \"waypoint\"\npolicy = \"runs/x\"", "behaviour.policy"),
             ("kind = \"waypoint\"", "kind = \"waypoint\"\npick = \"medium\"", "behaviour.pick"),
+            ("kind = \"waypoint\"", "kind = \"replay\"", "behaviour.policy"),
+            ("kind = \"waypoint\"", "kind = \"replay\"\npolicy = \"runs/x\"\naction_noise = 0.1", "behaviour.action_noise"),
             ("kind = \"waypoint\"", "kind = \"policy\"\npolicy = \"runs/x\"\npick = \"best\"", "line 7, column 8: `pick = \"best\"`: unknown variant"),
         ];
         for (from, to, field) in cases {

@@ -37,6 +37,8 @@ pub struct EnvRunSource {
     spec: DatasetSpec,
     /// The `policy` kind's actor and where it came from.
     policy: Option<(ActorCheckpoint, PickedPolicy)>,
+    /// The `replay` kind's buffer and the checkpoint it stops at.
+    replay: Option<(super::replay::Replay, PickedPolicy)>,
 }
 
 /// The checkpoint a `policy` recipe acts with (recorded in the manifest).
@@ -57,12 +59,25 @@ impl EnvRunSource {
         }
         let env = env::make(&recipe.env, assets)?;
         let spec = dataset_spec(env.as_ref(), recipe.behaviour.kind);
-        let policy = match &recipe.behaviour.policy {
-            Some(p) => Some(load_policy(p, recipe.behaviour.pick.unwrap_or(Pick::Final), env.as_ref())?),
-            None => None,
-        };
+        let b = &recipe.behaviour;
+        let (mut policy, mut replay, mut spec) = (None, None, spec);
+        match (b.kind, &b.policy) {
+            (BehaviourKind::Policy, Some(p)) => policy = Some(load_policy(p, b.pick.unwrap_or(Pick::Final), env.as_ref())?),
+            (BehaviourKind::Replay, Some(p)) => {
+                let entry = pick_checkpoint(p, b.pick.unwrap_or(Pick::Medium))?;
+                let upto = entry.buffer_len.min(recipe.run.steps);
+                let buffer = super::replay::Replay::load(p, upto, recipe.run.chunk_steps, env.as_ref())?;
+                let file = p.join(&entry.file);
+                let picked = PickedPolicy { sha256: crate::assets::sha256_file(&file)?, file, step: Some(entry.step), mean_return: Some(entry.mean_return), normalised: entry.normalised };
+                replay = Some((buffer, picked));
+                // The buffer keeps observations, not the simulator's state.
+                (spec.qpos_dim, spec.qvel_dim) = (None, None);
+            }
+            _ => {}
+        }
         Ok(EnvRunSource {
             policy,
+            replay,
             recipe: recipe.clone(),
             recipe_path: recipe_path.to_path_buf(),
             assets: assets.to_path_buf(),
@@ -75,19 +90,25 @@ impl EnvRunSource {
 
 /// The checkpoint `path` names (a `train --online` folder and a pick, or a file), checked to be
 /// a policy of `env` (its observation layout is the env id, its dims the env's).
+/// The checkpoint of a `train --online` folder that `pick` names: the last one, or the one whose
+/// evaluation return is closest to a third of the last one's.
+fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<crate::train::online_files::CheckpointEntry> {
+    let report = crate::train::online_files::OnlineReport::read(dir)?;
+    let none = || Error::invalid(&dir.join(crate::train::online_files::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
+    let last = report.checkpoints.last().ok_or_else(none)?.clone();
+    Ok(match pick {
+        Pick::Final => last,
+        Pick::Medium => {
+            let target = last.mean_return / 3.0;
+            let closest = report.checkpoints.iter().min_by(|a, b| (a.mean_return - target).abs().total_cmp(&(b.mean_return - target).abs()));
+            closest.expect("not empty").clone()
+        }
+    })
+}
+
 fn load_policy(path: &Path, pick: Pick, env: &dyn Env) -> Result<(ActorCheckpoint, PickedPolicy)> {
     let (file, entry) = if path.is_dir() {
-        let report = crate::train::online_files::OnlineReport::read(path)?;
-        let at = |p: &Path| Error::invalid(p, "checkpoints", "lists no checkpoint; the run has not evaluated yet");
-        let last = report.checkpoints.last().ok_or_else(|| at(&path.join(crate::train::online_files::REPORT_FILE)))?.clone();
-        let entry = match pick {
-            Pick::Final => last,
-            Pick::Medium => {
-                let target = last.mean_return / 3.0;
-                let closest = report.checkpoints.iter().min_by(|a, b| (a.mean_return - target).abs().total_cmp(&(b.mean_return - target).abs()));
-                closest.expect("not empty").clone()
-            }
-        };
+        let entry = pick_checkpoint(path, pick)?;
         (path.join(&entry.file), Some(entry))
     } else {
         (path.to_path_buf(), None)
@@ -121,7 +142,10 @@ impl Source for EnvRunSource {
     }
 
     fn unit_ids(&self) -> Vec<u64> {
-        self.recipe.chunk_starts()
+        match &self.replay {
+            Some((r, _)) => r.unit_ids(),
+            None => self.recipe.chunk_starts(),
+        }
     }
 
     fn seed_stream(&self) -> &'static str {
@@ -151,17 +175,20 @@ impl Source for EnvRunSource {
         let b = &self.recipe.behaviour;
         let rewards = match b.kind {
             BehaviourKind::Waypoint => "sparse: 1 when the row's observation is within 0.5 of the evaluation goal (D4RL's relabelling, from obs[t])",
-            BehaviourKind::Uniform | BehaviourKind::Policy => "the environment's reward",
+            BehaviourKind::Uniform | BehaviourKind::Policy | BehaviourKind::Replay => "the environment's reward",
         };
+        let picked = self.policy.as_ref().map(|p| &p.1).or(self.replay.as_ref().map(|r| &r.1));
         serde_json::json!({
             "env": { "id": self.env_spec.id, "reference": self.env_spec.reference, "dt": self.env_spec.dt,
                      "max_episode_steps": self.env_spec.max_episode_steps, "score": self.env_spec.score },
-            "behaviour": { "kind": b.kind.as_str(), "action_noise": b.action_noise, "pick": b.pick, "policy": self.policy.as_ref().map(|p| &p.1) },
+            "behaviour": { "kind": b.kind.as_str(), "action_noise": b.action_noise, "pick": b.pick, "policy": picked,
+                           "replay_transitions": self.replay.as_ref().map(|r| r.0.transitions()) },
             "run": { "steps": self.recipe.run.steps, "chunk_steps": self.recipe.run.chunk_steps,
                      "episode_ids": "the run-wide index of the episode's first step",
                      "episode_ends": match b.kind {
                          BehaviourKind::Waypoint => "a timeout at each goal switch (no resets inside a chunk); terminals never set",
                          BehaviourKind::Uniform | BehaviourKind::Policy => "the environment's termination, or a timeout at its time limit",
+                         BehaviourKind::Replay => "as the online run's episodes ended: a termination, or a timeout where the next row starts from a reset",
                      },
                      "rewards": rewards },
         })
@@ -194,6 +221,10 @@ impl Worker for EnvRunWorker<'_> {
                 let inner = PolicyBehaviour::new(Box::new(actor.clone()));
                 let mut noisy = NoisyPolicy { inner, sigma: r.behaviour.action_noise.unwrap_or(0.0), low: bounds.low, high: bounds.high, rng: rng.fork(1) };
                 episodes_chunk(self.env.as_mut(), &mut noisy, &mut rng, unit_id, steps)?
+            }
+            BehaviourKind::Replay => {
+                let (replay, _) = self.source.replay.as_ref().expect("a replay recipe loads its buffer");
+                (replay.unit(unit_id, self.env.spec().dt), Vec::new())
             }
         };
         Ok(Ran { episodes, diverged, log: None })

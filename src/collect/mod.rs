@@ -10,6 +10,7 @@ pub mod env_recipe;
 pub mod env_run;
 pub mod plan;
 pub mod recipe;
+pub mod replay;
 
 pub use cassie::{Expert, load_expert, policy_path, recipe_plans};
 
