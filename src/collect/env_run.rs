@@ -22,6 +22,7 @@ use crate::hwlog::HardwareLogOptions;
 use crate::record::{DatasetSpec, Episode, Source as DataSource};
 use crate::rng::Rng;
 use crate::policy::checkpoint::ActorCheckpoint;
+use crate::policy::online_run;
 use crate::rollout::{Behaviour, Outcome, PolicyBehaviour, record_episode};
 use std::path::{Path, PathBuf};
 
@@ -92,15 +93,15 @@ impl EnvRunSource {
 /// a policy of `env` (its observation layout is the env id, its dims the env's).
 /// The checkpoint of a `train --online` folder that `pick` names: the last one, or the one whose
 /// evaluation return is closest to a third of the last one's.
-fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<crate::train::online_files::CheckpointEntry> {
-    let report = crate::train::online_files::OnlineReport::read(dir)?;
-    let none = || Error::invalid(&dir.join(crate::train::online_files::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
-    let last = report.checkpoints.last().ok_or_else(none)?.clone();
+fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<online_run::CheckpointEntry> {
+    let checkpoints = online_run::checkpoints(dir)?;
+    let none = || Error::invalid(&dir.join(online_run::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
+    let last = checkpoints.last().ok_or_else(none)?.clone();
     Ok(match pick {
         Pick::Final => last,
         Pick::Medium => {
             let target = last.mean_return / 3.0;
-            let closest = report.checkpoints.iter().min_by(|a, b| (a.mean_return - target).abs().total_cmp(&(b.mean_return - target).abs()));
+            let closest = checkpoints.iter().min_by(|a, b| (a.mean_return - target).abs().total_cmp(&(b.mean_return - target).abs()));
             closest.expect("not empty").clone()
         }
     })

@@ -9,7 +9,7 @@ use std::path::Path;
 use crate::env::Env;
 use crate::error::{Error, Result};
 use crate::record::{Episode, Source};
-use crate::train::online_files;
+use crate::policy::online_run;
 
 pub struct Replay {
     obs_dim: usize,
@@ -28,13 +28,13 @@ pub struct Replay {
 impl Replay {
     /// The first `upto` transitions of the run saved in `run_dir` (its resume file).
     pub fn load(run_dir: &Path, upto: usize, chunk_steps: usize, env: &dyn Env) -> Result<Replay> {
-        let path = run_dir.join(online_files::RESUME_FILE);
-        let (saved_env, _, saved) = online_files::load_state(&path)?;
+        let path = run_dir.join(online_run::RESUME_FILE);
+        let (saved_env, buffer) = online_run::replay_buffer(&path)?;
         let spec = env.spec();
         if saved_env != spec.id {
             return Err(Error::invalid(&path, "env", format!("the run trained in {saved_env}, not {}", spec.id)));
         }
-        let [obs, act, next_obs, reward, not_done] = saved.buffer;
+        let [obs, act, next_obs, reward, not_done] = buffer;
         let (od, ad) = (spec.observation.dim(), spec.action.dim());
         if reward.len() < upto {
             return Err(Error::invalid(&path, "buffer", format!("holds {} transitions; the checkpoint needs the first {upto} (resume the run past it)", reward.len())));

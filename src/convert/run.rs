@@ -115,8 +115,9 @@ impl<'a> Job<'a> {
         let record = self.state.files[i].clone();
         self.summary.files_kept += 1;
         self.summary.tally(path, &record.read, &record.built, false);
-        for (&id, &first) in record.input.episodes.iter().zip(&record.first_steps) {
-            if self.truth.is_some() {
+        // Its episodes are on disk already; with --truth they are scored as if converted now.
+        if self.truth.is_some() {
+            for (&id, &first) in record.input.episodes.iter().zip(&record.first_steps) {
                 let ep = read_one(self.work, id, self.writer.spec())?;
                 self.score_against_truth(&ep, first, record.meta_episode)?;
             }

@@ -18,27 +18,10 @@ use serde::{Deserialize, Serialize};
 use super::online::{Evaluation, OnlineConfig, OnlineHooks, OnlineRun, OnlineSummary, RunProgress, SavedRun};
 use super::td3_bc::{LearnerState, Td3Bc};
 use crate::error::{Error, IoContext, Result};
+pub use crate::policy::online_run::{CHECKPOINTS_DIR, CheckpointEntry, POLICY_FILE, REPORT_FILE, RESUME_FILE};
+use crate::policy::online_run::{BUFFER_COLUMNS, RESUME_FORMAT, floats, metadata};
 use crate::record::DatasetSpec;
 use crate::train::{ActionScale, Normalizer};
-
-pub const REPORT_FILE: &str = "online.json";
-pub const RESUME_FILE: &str = "resume.safetensors";
-pub const CHECKPOINTS_DIR: &str = "checkpoints";
-pub const POLICY_FILE: &str = "policy.safetensors";
-const FORMAT: &str = "cassette-online-run-v1";
-const BUFFER_COLUMNS: [&str; 5] = ["buffer.obs", "buffer.act", "buffer.next_obs", "buffer.reward", "buffer.not_done"];
-
-/// One saved actor.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct CheckpointEntry {
-    pub step: u64,
-    pub mean_return: f64,
-    pub normalised: Option<f64>,
-    /// Transitions in the replay buffer when it was saved (those its predecessors collected).
-    pub buffer_len: usize,
-    /// Relative to the run folder.
-    pub file: String,
-}
 
 /// `online.json`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -139,7 +122,7 @@ pub fn save_state(path: &Path, report: &OnlineReport, saved: &SavedRun) -> Resul
     }
     let learner = serde_json::json!({"step": saved.learner.step, "adam_t": saved.learner.adam_t, "rngs": saved.learner.rngs});
     let info: HashMap<String, String> = [
-        ("format".to_string(), FORMAT.to_string()),
+        ("format".to_string(), RESUME_FORMAT.to_string()),
         ("env".to_string(), report.env.clone()),
         ("config".to_string(), serde_json::to_string(&report.config).expect("config is JSON")),
         ("progress".to_string(), serde_json::to_string(&saved.progress).expect("progress is JSON")),
@@ -155,13 +138,7 @@ pub fn save_state(path: &Path, report: &OnlineReport, saved: &SavedRun) -> Resul
 pub fn load_state(path: &Path) -> Result<(String, OnlineConfig, SavedRun)> {
     let bytes = std::fs::read(path).at(path)?;
     let bad = |field: &str, why: String| Error::invalid(path, field, why);
-    let (_, meta) = SafeTensors::read_metadata(&bytes).map_err(|e| bad("safetensors", e.to_string()))?;
-    let info = meta.metadata().clone().unwrap_or_default();
-    let get = |k: &str| info.get(k).cloned().ok_or_else(|| bad(&format!("__metadata__.{k}"), "is missing".into()));
-    if get("format")? != FORMAT {
-        return Err(bad("__metadata__.format", format!("is {:?}, not {FORMAT:?} (not a saved online run)", get("format")?)));
-    }
-    let json = |k: &str| -> Result<serde_json::Value> { serde_json::from_str(&get(k)?).map_err(|e| bad(&format!("__metadata__.{k}"), e.to_string())) };
+    let json = |k: &str| -> Result<serde_json::Value> { serde_json::from_str(&metadata(path, &bytes, k)?).map_err(|e| bad(&format!("__metadata__.{k}"), e.to_string())) };
     let config: OnlineConfig = serde_json::from_value(json("config")?).map_err(|e| bad("__metadata__.config", e.to_string()))?;
     let progress: RunProgress = serde_json::from_value(json("progress")?).map_err(|e| bad("__metadata__.progress", e.to_string()))?;
     let l = json("learner")?;
@@ -169,17 +146,14 @@ pub fn load_state(path: &Path) -> Result<(String, OnlineConfig, SavedRun)> {
         serde_json::from_value(v.clone()).map_err(|e| Error::invalid(path, format!("__metadata__.learner.{what}"), e.to_string()))
     }
     let st = SafeTensors::deserialize(&bytes).map_err(|e| bad("safetensors", e.to_string()))?;
-    let floats = |name: &str| -> Result<Vec<f32>> {
-        let t = st.tensor(name).map_err(|e| bad(name, e.to_string()))?;
-        Ok(t.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect())
-    };
-    let mut tensors = Vec::new();
     let mut names: Vec<String> = st.names().into_iter().filter(|n| n.starts_with("learner.")).map(str::to_string).collect();
     names.sort();
+    let mut tensors = Vec::new();
     for n in names {
-        tensors.push((n["learner.".len()..].to_string(), floats(&n)?));
+        tensors.push((n["learner.".len()..].to_string(), floats(path, &st, &n)?));
     }
     let learner = LearnerState { step: parse(path, &l["step"], "step")?, tensors, adam_t: parse(path, &l["adam_t"], "adam_t")?, rngs: parse(path, &l["rngs"], "rngs")? };
-    let buffer = [floats(BUFFER_COLUMNS[0])?, floats(BUFFER_COLUMNS[1])?, floats(BUFFER_COLUMNS[2])?, floats(BUFFER_COLUMNS[3])?, floats(BUFFER_COLUMNS[4])?];
-    Ok((get("env")?, config, SavedRun { progress, learner, buffer }))
+    let col = |i: usize| floats(path, &st, BUFFER_COLUMNS[i]);
+    let buffer = [col(0)?, col(1)?, col(2)?, col(3)?, col(4)?];
+    Ok((metadata(path, &bytes, "env")?, config, SavedRun { progress, learner, buffer }))
 }
