@@ -142,7 +142,10 @@ pub fn tmp_sibling(out: &Path, kind: &str) -> PathBuf {
     out.with_file_name(format!(".{name}.{kind}"))
 }
 
-fn check_target(out: &Path, force: bool, looks_right: fn(&Path) -> bool) -> Result<()> {
+/// Whether `out` may be written: absent or an empty folder; otherwise only with `force`, and then
+/// only if it looks like an output of this kind (`looks_right`), so --force never deletes a
+/// stranger's folder.
+pub fn check_target(out: &Path, force: bool, looks_right: fn(&Path) -> bool) -> Result<()> {
     let exists = fs::symlink_metadata(out).is_ok();
     let empty_dir = out.is_dir() && fs::read_dir(out).at(out)?.next().is_none();
     if !exists || empty_dir {

@@ -68,9 +68,7 @@ impl EnvRunSource {
                 let entry = pick_checkpoint(p, b.pick.unwrap_or(Pick::Medium))?;
                 let upto = entry.buffer_len.min(recipe.run.steps);
                 let buffer = super::replay::Replay::load(p, upto, recipe.run.chunk_steps, env.as_ref())?;
-                let file = p.join(&entry.file);
-                let picked = PickedPolicy { sha256: crate::assets::sha256_file(&file)?, file, step: Some(entry.step), mean_return: Some(entry.mean_return), normalised: entry.normalised };
-                replay = Some((buffer, picked));
+                replay = Some((buffer, PickedPolicy::new(p.join(&entry.file), Some(&entry))?));
                 // The buffer keeps observations, not the simulator's state.
                 (spec.qpos_dim, spec.qvel_dim) = (None, None);
             }
@@ -89,8 +87,6 @@ impl EnvRunSource {
     }
 }
 
-/// The checkpoint `path` names (a `train --online` folder and a pick, or a file), checked to be
-/// a policy of `env` (its observation layout is the env id, its dims the env's).
 /// The checkpoint of a `train --online` folder that `pick` names: the last one, or the one whose
 /// evaluation return is closest to a third of the last one's.
 fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<online_run::CheckpointEntry> {
@@ -107,6 +103,16 @@ fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<online_run::CheckpointEntry
     })
 }
 
+impl PickedPolicy {
+    /// `file`, hashed, with what the run's list says of it (nothing for a lone checkpoint file).
+    fn new(file: PathBuf, entry: Option<&online_run::CheckpointEntry>) -> Result<PickedPolicy> {
+        let sha256 = crate::assets::sha256_file(&file)?;
+        Ok(PickedPolicy { file, sha256, step: entry.map(|e| e.step), mean_return: entry.map(|e| e.mean_return), normalised: entry.and_then(|e| e.normalised) })
+    }
+}
+
+/// The checkpoint `path` names (a `train --online` folder and a pick, or a file), checked to be
+/// a policy of `env` (its observation layout is the env id, its dims the env's).
 fn load_policy(path: &Path, pick: Pick, env: &dyn Env) -> Result<(ActorCheckpoint, PickedPolicy)> {
     let (file, entry) = if path.is_dir() {
         let entry = pick_checkpoint(path, pick)?;
@@ -123,9 +129,7 @@ fn load_policy(path: &Path, pick: Pick, env: &dyn Env) -> Result<(ActorCheckpoin
     if (od, ad) != (spec.observation.dim(), spec.action.dim()) {
         return Err(Error::invalid(&file, "dims", format!("the policy takes {od} observations and gives {ad} actions; '{}' has {} and {}", spec.id, spec.observation.dim(), spec.action.dim())));
     }
-    let sha256 = crate::assets::sha256_file(&file)?;
-    let picked = PickedPolicy { file, sha256, step: entry.as_ref().map(|e| e.step), mean_return: entry.as_ref().map(|e| e.mean_return), normalised: entry.and_then(|e| e.normalised) };
-    Ok((actor, picked))
+    Ok((actor, PickedPolicy::new(file, entry.as_ref())?))
 }
 
 /// The dataset spec of a run in `env` (`env::record_spec`), with Maze2D's goal as an info.

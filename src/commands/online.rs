@@ -25,15 +25,11 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     let (mut run, report) = if args.resume {
         resume(out, id, &cfg, &*env)?
     } else {
-        let occupied = out.exists() && std::fs::read_dir(out)?.next().is_some();
-        if occupied && !args.force {
-            return Err(Error::OutputExists { path: out.clone() }.into());
-        }
-        if occupied {
-            cassette::output::remove_any(out)?;
-        }
+        // The output policy's check: refused without --force, and --force only replaces a run folder.
+        cassette::output::check_target(out, args.force, |p| p.join(online_files::REPORT_FILE).is_file())?;
+        cassette::output::remove_any(out)?;
         std::fs::create_dir_all(out)?;
-        let report = OnlineReport { env: id.into(), config: cfg.clone(), summary: empty_summary(), checkpoints: vec![], finished: false, tool_version: cassette::VERSION.into() };
+        let report = OnlineReport { env: id.into(), config: cfg.clone(), summary: OnlineSummary::default(), checkpoints: vec![], finished: false, tool_version: cassette::VERSION.into() };
         (OnlineRun::new(&*env, &cfg)?, report)
     };
     let bar = if cli.quiet || cli.json { ProgressBar::hidden() } else { ProgressBar::new(cfg.steps) };
@@ -62,10 +58,6 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
         println!("  wrote {} checkpoints in {}, {}", r.checkpoints.len(), out.join(online_files::CHECKPOINTS_DIR).display(), out.join(online_files::POLICY_FILE).display());
     }
     Ok(0)
-}
-
-fn empty_summary() -> OnlineSummary {
-    OnlineSummary { steps: 0, episodes: 0, evaluations: vec![], seconds: 0.0, update_seconds: 0.0, eval_seconds: 0.0 }
 }
 
 /// The saved run in `out`, checked against the asked settings (only `steps` may differ).

@@ -60,10 +60,8 @@ pub fn convert(cli: &Cli, args: &ConvertArgs, batches: usize) -> anyhow::Result<
     for log in &args.logs {
         std::fs::metadata(log).map_err(|e| anyhow::anyhow!("{}: cannot read the log: {e}", log.display()))?;
     }
-    let occupied = args.out.exists() && std::fs::read_dir(&args.out).map(|mut d| d.next().is_some()).unwrap_or(true);
-    if occupied && !args.force {
-        return Err(cassette::error::Error::OutputExists { path: args.out.clone() }.into());
-    }
+    // Refused now, as the completion step would refuse it after every unit had run.
+    cassette::output::check_target(&args.out, args.force, cassette::dataset::reader::is_dataset_dir)?;
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref()).display().to_string();
     let recipe = args.recipe.display().to_string();
     let global = vec!["cassette".to_string(), "--assets".to_string(), assets.clone(), "-q".to_string()];

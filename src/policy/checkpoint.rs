@@ -53,7 +53,8 @@ pub struct ExtraTensor<'a> {
     pub data: &'a [f32],
 }
 
-fn le_bytes(v: &[f32]) -> Vec<u8> {
+/// f32s as little-endian bytes, safetensors' F32 layout.
+pub(crate) fn le_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 

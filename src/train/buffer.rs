@@ -41,6 +41,12 @@ pub struct ActionScale {
 }
 
 impl ActionScale {
+    /// An environment's action bounds (online training scales its actions by them).
+    pub fn of_env(space: &crate::env::BoxSpace) -> ActionScale {
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect();
+        ActionScale { low: f32s(&space.low), high: f32s(&space.high) }
+    }
+
     /// Dataset action → `[-1, 1]` (0 for a zero-width dimension).
     pub fn to_unit(&self, act: &[f32], out: &mut [f32]) {
         let d = self.low.len();

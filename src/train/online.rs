@@ -62,7 +62,7 @@ pub struct Evaluation {
 }
 
 /// What a run did and where its time went (over every process that ran it).
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct OnlineSummary {
     pub steps: u64,
     /// Training episodes finished (terminated or truncated).
@@ -154,7 +154,7 @@ impl OnlineRun {
         if !spec.action.low.iter().chain(&spec.action.high).all(|x| x.is_finite()) {
             return Err(Error::invalid(Path::new(spec.id), "action bounds", "online TD3 needs finite action bounds to scale its [-1, 1] actions"));
         }
-        let scale = ActionScale { low: spec.action.low.iter().map(|&x| x as f32).collect(), high: spec.action.high.iter().map(|&x| x as f32).collect() };
+        let scale = ActionScale::of_env(&spec.action);
         let cap = cfg.steps as usize;
         let buffer = ReplayBuffer {
             obs_dim: od,
@@ -168,9 +168,9 @@ impl OnlineRun {
             action_scale: scale.clone(),
         };
         let learner = td3::new(od, ad, Td3BcConfig { seed: cfg.seed, ..cfg.td3.clone() });
-        let summary = OnlineSummary { steps: 0, episodes: 0, evaluations: Vec::new(), seconds: 0.0, update_seconds: 0.0, eval_seconds: 0.0 };
-        let progress = RunProgress { t: 0, summary, rng: Rng::for_item(cfg.seed, 0x0417_1e).state(), next_eval: cfg.eval_every, next_save: cfg.checkpoint_every };
-        Ok(OnlineRun { cfg: cfg.clone(), learner, buffer, scale, rng: Rng::for_item(cfg.seed, 0x0417_1e), progress })
+        let rng = Rng::for_item(cfg.seed, 0x0417_1e);
+        let progress = RunProgress { t: 0, summary: OnlineSummary::default(), rng: rng.state(), next_eval: cfg.eval_every, next_save: cfg.checkpoint_every };
+        Ok(OnlineRun { cfg: cfg.clone(), learner, buffer, scale, rng, progress })
     }
 
     /// A run continued from `saved` (made by `state` of a run with this config in this env).

@@ -19,6 +19,7 @@ use super::online::{Evaluation, OnlineConfig, OnlineHooks, OnlineRun, OnlineSumm
 use super::td3_bc::{LearnerState, Td3Bc};
 use crate::error::{Error, IoContext, Result};
 pub use crate::policy::online_run::{CHECKPOINTS_DIR, CheckpointEntry, POLICY_FILE, REPORT_FILE, RESUME_FILE};
+use crate::policy::checkpoint::le_bytes;
 use crate::policy::online_run::{BUFFER_COLUMNS, RESUME_FORMAT, floats, metadata};
 use crate::record::DatasetSpec;
 use crate::train::{ActionScale, Normalizer};
@@ -64,8 +65,7 @@ impl<'a> RunFolder<'a> {
     pub fn new(dir: &Path, env: &dyn crate::env::Env, report: OnlineReport, on_progress: &'a dyn Fn(u64, &OnlineSummary)) -> Result<RunFolder<'a>> {
         let ck = dir.join(CHECKPOINTS_DIR);
         std::fs::create_dir_all(&ck).at(&ck)?;
-        let a = &env.spec().action;
-        let scale = ActionScale { low: a.low.iter().map(|&x| x as f32).collect(), high: a.high.iter().map(|&x| x as f32).collect() };
+        let scale = ActionScale::of_env(&env.spec().action);
         Ok(RunFolder { dir: dir.to_path_buf(), spec: crate::env::record_spec(env, false), scale, report, on_progress })
     }
 
@@ -103,10 +103,6 @@ impl OnlineHooks for RunFolder<'_> {
         save_state(&self.dir.join(RESUME_FILE), &self.report, &run.state())?;
         self.report.write(&self.dir)
     }
-}
-
-fn le_bytes(v: &[f32]) -> Vec<u8> {
-    v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
 /// Writes a run's whole state: every vector as a 1-D f32 tensor, the rest as JSON metadata.
