@@ -91,7 +91,7 @@ impl EnvRunSource {
 /// evaluation return is closest to a third of the last one's.
 fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<online_run::CheckpointEntry> {
     let checkpoints = online_run::checkpoints(dir)?;
-    let none = || Error::invalid(&dir.join(online_run::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
+    let none = || Error::invalid(dir.join(online_run::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
     let last = checkpoints.last().ok_or_else(none)?.clone();
     Ok(match pick {
         Pick::Final => last,
