@@ -1,5 +1,7 @@
 //! write/parquet/50k and read/parquet/50k: throughput of the dataset writer and reader on 100
-//! synthetic episodes x 500 rows (obs 49, act 10, with and without qpos/qvel). `cargo bench --bench dataset`.
+//! synthetic episodes x 500 rows (obs 49, act 10, with and without qpos/qvel), and
+//! coverage/1M: the action-coverage diagnostic of `inspect --deep` over 1M such transitions on 2
+//! threads, against its budget of one minute (issue 12). `cargo bench --bench dataset`.
 use std::time::Instant;
 
 use cassette::dataset::synthetic::{synthetic_episode, synthetic_spec};
@@ -44,8 +46,35 @@ fn run(name: &str, spec: &DatasetSpec, eps: &[Episode], level: i32, threads: usi
     );
 }
 
+/// The nearest-neighbour pass over 2,000 episodes x 500 rows (episodes made as they are fed).
+fn coverage_1m() {
+    use cassette::dataset::action_coverage::{CoverageOptions, CoverageScan};
+    let spec = synthetic_spec(49, 10, false);
+    let mut stats = cassette::dataset::stats::StatsAccum::new(&spec);
+    (0..2000).for_each(|id| stats.add(&synthetic_episode(&spec, id, 500)));
+    let stats = stats.finish();
+    let opts = CoverageOptions { threads: 2, ..CoverageOptions::default() };
+    let mut scan = CoverageScan::new(&spec, &stats, &opts);
+    let mut feed = 0.0;
+    for id in 0..2000 {
+        let ep = synthetic_episode(&spec, id, 500);
+        let t = Instant::now();
+        scan.add(&ep);
+        feed += t.elapsed().as_secs_f64();
+    }
+    let t = Instant::now();
+    let c = scan.finish().expect("a measure");
+    let search = t.elapsed().as_secs_f64();
+    let total = feed + search;
+    println!(
+        "coverage/1M: {} queries x {} neighbours over 1,000,000 rows (obs 49): {total:.1} s on 2 threads ({feed:.1} s gathering, {search:.1} s searching) = {:.1}x under the 60 s budget",
+        c.queries, c.neighbours, 60.0 / total
+    );
+}
+
 fn main() {
     cassette::tune_allocator(); // as the CLI does
+    coverage_1m();
     for with_q in [true, false] {
         let spec = synthetic_spec(49, 10, with_q);
         let eps: Vec<Episode> = (0..100).map(|id| synthetic_episode(&spec, id, 500)).collect();

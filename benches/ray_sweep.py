@@ -8,7 +8,8 @@ printed: the time of each, the 2-node/1-node throughput ratio (target: within 15
 ratio for the unit phase alone (the driver's own time taken off), the driver's fixed cost (connect,
 node checks, plan, gather, completion: a 1-episode job on 1 node) and Ray's overhead per unit:
 (1-node time - single-process time - fixed cost) / units. Run by `make bench`.
-usage: python benches/ray_sweep.py [RECIPE] [SHARDS] [ROUNDS]
+usage: python benches/ray_sweep.py [RECIPE] [SHARDS] [ROUNDS]  (default: the paper-scale sweep,
+155 episodes in 24 shards, 3 rounds; about 20 minutes on 2 cores)
 """
 import os
 import re
@@ -54,8 +55,8 @@ def driver(recipe, out, shards, *extra):
 
 
 def main():
-    recipe = os.path.abspath(sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "collectors/expert.toml"))
-    shards = int(sys.argv[2]) if len(sys.argv) > 2 else 12
+    recipe = os.path.abspath(sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "collectors/paper-scale.toml"))
+    shards = int(sys.argv[2]) if len(sys.argv) > 2 else 24
     rounds = int(sys.argv[3]) if len(sys.argv) > 3 else 3
     tmp = tempfile.mkdtemp()
     runs = {"single": [], "single2": [], 1: [], 2: [], "fixed": []}

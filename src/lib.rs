@@ -2,8 +2,9 @@
 //! Data flow: recipe → collect (sim + policy + reward, through `rollout`) → dataset →
 //! convert/merge → train (scored by `evaluate`) → sanity (train and validate runs, verdicts).
 //! Low in the graph, used by all: `error`, `output` (how every output is written), `record`,
-//! `progress`, `plot`.
+//! `progress`, `plot`, `matmul`.
 pub mod assets;
+pub mod matmul;
 pub mod output;
 pub mod plot;
 pub mod progress;

@@ -57,6 +57,11 @@ pub struct DatasetSpec {
     pub infos: Vec<InfoColumn>,
 }
 
+/// The `infos` columns a dataset recorded with exploration (`rollout::Exploring`) carries: the
+/// episode's noise level and whether each action was a random one (1) or not (0).
+pub const ACTION_NOISE_INFO: &str = "action_noise";
+pub const RANDOM_ACTION_INFO: &str = "random_action";
+
 /// One `infos` vector column: its name and the meaning of each value.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InfoColumn {

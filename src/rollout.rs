@@ -53,10 +53,7 @@ impl Behaviour for PolicyBehaviour {
     }
 }
 
-/// The `infos` columns a dataset recorded with [`Exploring`] carries: the episode's noise level
-/// and whether each action was a random one (1) or not (0).
-pub const ACTION_NOISE_INFO: &str = "action_noise";
-pub const RANDOM_ACTION_INFO: &str = "random_action";
+pub use crate::record::{ACTION_NOISE_INFO, RANDOM_ACTION_INFO};
 
 /// Exploration around another behaviour (a Cassie recipe's `[exploration]`): Gaussian noise of
 /// σ_i = level × (high_i − low_i) on each action value, clipped to the bounds (or to the expert's

@@ -62,6 +62,37 @@ fn noise_levels_and_random_actions_are_executed_and_recorded() {
     // The validator reads the data as clean: noisy actions stay inside the PD-target envelope.
     let o = cassette(&["inspect", a.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stdout(&o));
+
+    // inspect --deep on 180 transitions: too sparse for the action-coverage verdict, and it says so.
+    let o = cassette(&["inspect", a.to_str().unwrap(), "--deep", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let c = &v["deep"]["action_coverage"];
+    assert_eq!((c["too_sparse"].as_bool(), c["one_action_per_state"].as_bool()), (Some(true), Some(false)), "{c}");
+    assert_eq!(c["by_noise_level"].as_array().unwrap().len(), 2, "{c}");
+    let text = stdout(&cassette(&["inspect", a.to_str().unwrap(), "--deep"]));
+    assert!(text.contains("too few transitions to tell how many actions a state holds"), "{text}");
+}
+
+/// The shipped speed-only-explore recipe (noise 0 / 5 / 10% by episode): inspect --deep finds one
+/// action per state in its noiseless episodes and more in its noisy ones, as the README's table.
+#[test]
+fn inspect_deep_tells_explored_states_from_the_experts_own() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("explore");
+    let recipe = format!("{}/collectors/speed-only-explore.toml", ROOT);
+    let o = cassette(&["collect", &recipe, "--out", out.to_str().unwrap(), "--workers", "2", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = cassette(&["inspect", out.to_str().unwrap(), "--deep", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let c = &v["deep"]["action_coverage"];
+    let levels = c["by_noise_level"].as_array().unwrap();
+    let share = |i: usize| levels[i]["multi_action_share"].as_f64().unwrap();
+    let spread = |i: usize| levels[i]["spread_median"].as_f64().unwrap();
+    assert_eq!(levels.len(), 3, "{c}");
+    assert_eq!(c["too_sparse"], false, "{c}");
+    assert!(share(0) < 0.3 && share(1) > 0.5 && share(2) > 0.6, "{c}");
+    assert!(spread(0) < 0.005 && spread(1) > 0.015 && spread(2) > spread(1), "{c}");
+    assert_eq!(c["one_action_per_state"], false, "{c}");
 }
 
 #[test]

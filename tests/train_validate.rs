@@ -161,6 +161,9 @@ fn validate_reports_three_learners_with_a_plot() {
     let verdict = v["verdict"].as_str().unwrap();
     assert!(["learnable", "weak"].contains(&verdict), "{v}");
     assert!(!v["reasons"].as_array().unwrap().is_empty());
+    // The deterministic expert's data: validate names the coverage that defeats the critics.
+    assert_eq!(v["action_coverage"]["one_action_per_state"], true, "{v}");
+    assert!(v["reasons"].to_string().contains("one action per state"), "{v}");
     let algos: Vec<&str> = v["scores"].as_array().unwrap().iter().map(|s| s["algo"].as_str().unwrap()).collect();
     assert_eq!(algos, ["bc", "td3", "td3bc"]);
     for s in v["scores"].as_array().unwrap() {

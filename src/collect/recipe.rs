@@ -432,4 +432,24 @@ gait_cycles = 5
         let e = Recipe::parse(&text, Path::new("neg.toml")).unwrap_err().to_string();
         assert!(e.contains("neg.toml") && e.contains("grid.speeds") && e.contains("-1"), "{e}");
     }
+
+    /// Every shipped Cassie recipe parses; the paper-scale one is the paper's grid (31 speeds 0.1
+    /// apart × 5 turn rates up to π/8).
+    #[test]
+    fn the_shipped_cassie_recipes_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("collectors");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Recipe::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 7, "{n} recipes");
+        let (r, _) = Recipe::load(&dir.join("paper-scale.toml")).unwrap();
+        let (speeds, turns) = (r.grid.speeds.expand(), r.grid.turn_rates.expand());
+        assert_eq!((speeds.len(), turns.len()), (31, 5));
+        assert!((speeds[1] - 0.1).abs() < 1e-9 && (turns[4] - std::f64::consts::PI / 8.0).abs() < 1e-5, "{speeds:?} {turns:?}");
+    }
 }

@@ -1,8 +1,9 @@
 //! `inspect --deep`: what limits a dataset for training, found in one streaming pass. Duplicate
 //! episodes, constant or unused (always zero) dimensions, how often actions sit at their range ends,
 //! reward outliers, how the (speed, turn rate) command grid is covered, and the episode length
-//! distribution. These show the "limited coverage" problem before anyone trains on the data.
-//! Ranges come from the manifest stats, so one pass suffices; `write_coverage_png` draws the grid.
+//! and return distributions, and how many actions the data holds near each state
+//! (`action_coverage.rs`). These show the "limited coverage" problem before anyone trains on the
+//! data. Ranges come from the manifest stats, so one pass suffices; `write_coverage_png` draws the grid.
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
@@ -10,6 +11,7 @@ use std::path::Path;
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
+use super::action_coverage::{ActionCoverage, CoverageOptions, CoverageScan};
 use super::reader::Dataset;
 use super::stats::Stats;
 use crate::record::{DatasetSpec, Episode};
@@ -25,11 +27,12 @@ pub struct DeepOptions {
     pub saturation_margin: f64,
     /// Outlier rows listed (all are counted).
     pub max_examples: usize,
+    pub action_coverage: CoverageOptions,
 }
 
 impl Default for DeepOptions {
     fn default() -> Self {
-        DeepOptions { grid: (10, 10), outlier_std: 6.0, saturation_margin: 0.01, max_examples: 10 }
+        DeepOptions { grid: (10, 10), outlier_std: 6.0, saturation_margin: 0.01, max_examples: 10, action_coverage: CoverageOptions::default() }
     }
 }
 
@@ -85,6 +88,17 @@ pub struct Lengths {
     pub histogram: Vec<(u64, u64, u64)>,
 }
 
+/// Episode returns (sums of rewards).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Returns {
+    pub min: f64,
+    pub p10: f64,
+    pub p50: f64,
+    pub p90: f64,
+    pub max: f64,
+    pub mean: f64,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DeepReport {
     pub episodes: u64,
@@ -99,6 +113,9 @@ pub struct DeepReport {
     pub reward_outliers: Outliers,
     pub coverage: Coverage,
     pub lengths: Lengths,
+    pub returns: Returns,
+    /// Actions near each state; `None` with too few transitions to measure.
+    pub action_coverage: Option<ActionCoverage>,
     /// Parts that failed to read (their episodes are left out of everything above).
     pub unreadable: Vec<String>,
 }
@@ -146,6 +163,8 @@ struct DeepScan<'a> {
     saturated: Vec<u64>,
     outliers: Outliers,
     lengths: Vec<u64>,
+    returns: Vec<f64>,
+    actions_near: CoverageScan,
     unreadable: Vec<String>,
 }
 
@@ -168,6 +187,8 @@ impl<'a> DeepScan<'a> {
             saturated: vec![0u64; ad],
             outliers: Outliers { mean: st.rewards.mean, std: st.rewards.std, count: 0, examples: Vec::new() },
             lengths: Vec::new(),
+            returns: Vec::new(),
+            actions_near: CoverageScan::new(spec, st, &opts.action_coverage),
             unreadable: Vec::new(),
         }
     }
@@ -179,6 +200,8 @@ impl<'a> DeepScan<'a> {
         self.reward_outliers(ep);
         self.command_cells(ep);
         self.lengths.push(ep.len() as u64);
+        self.returns.push(ep.rewards.iter().map(|&r| f64::from(r)).sum());
+        self.actions_near.add(ep);
     }
 
     /// Identical episodes hash alike, so duplicates need no second pass.
@@ -273,6 +296,8 @@ impl<'a> DeepScan<'a> {
             reward_outliers: self.outliers,
             coverage: Coverage { speed_edges: self.speed_edges, turn_edges: self.turn_edges, counts: self.counts, occupied_share: occupied as f64 / (gs * gt) as f64 },
             lengths: length_stats(self.lengths),
+            returns: return_stats(self.returns),
+            action_coverage: self.actions_near.finish(),
             unreadable: self.unreadable,
         }
     }
@@ -293,6 +318,16 @@ fn length_stats(mut v: Vec<u64>) -> Lengths {
     }
     histogram.retain(|b| b.0 <= max);
     Lengths { min, max, mean: v.iter().sum::<u64>() as f64 / v.len() as f64, p10: pct(0.1), p50: pct(0.5), p90: pct(0.9), histogram }
+}
+
+fn return_stats(mut v: Vec<f64>) -> Returns {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return Returns { min: 0.0, p10: 0.0, p50: 0.0, p90: 0.0, max: 0.0, mean: 0.0 };
+    }
+    v.sort_by(f64::total_cmp);
+    let pct = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    Returns { min: v[0], p10: pct(0.1), p50: pct(0.5), p90: pct(0.9), max: v[v.len() - 1], mean: v.iter().sum::<f64>() / v.len() as f64 }
 }
 
 /// Draws the coverage grid as a PNG heat map: speed bins left to right, turn-rate bins bottom to top,
@@ -354,6 +389,34 @@ impl fmt::Display for DeepReport {
         )?;
         let l = &self.lengths;
         writeln!(f, "  episode length: min {} p10 {} median {} p90 {} max {} (mean {:.1})", l.min, l.p10, l.p50, l.p90, l.max, l.mean)?;
+        let r = &self.returns;
+        writeln!(f, "  episode return: min {:.2} p10 {:.2} median {:.2} p90 {:.2} max {:.2} (mean {:.2})", r.min, r.p10, r.p50, r.p90, r.max, r.mean)?;
+        match &self.action_coverage {
+            None => writeln!(f, "  actions near each state: too few transitions to measure")?,
+            Some(c) => {
+                writeln!(
+                    f,
+                    "  actions near each state ({} nearest neighbours of {} states, {:.2} std apart per dimension): {:.0}% of the states hold more than one action; spread at zero distance {:.1}% of the range (median; p10 {:.1}%, p90 {:.1}%), {:.1}% over all the data",
+                    c.neighbours,
+                    c.queries,
+                    c.neighbour_distance,
+                    100.0 * c.multi_action_share,
+                    100.0 * c.spread_median,
+                    100.0 * c.spread_p10,
+                    100.0 * c.spread_p90,
+                    100.0 * c.global_spread
+                )?;
+                for l in &c.by_noise_level {
+                    writeln!(f, "    at action_noise {:.3}: {:.0}% hold more than one action, spread {:.1}% ({} states)", l.action_noise, 100.0 * l.multi_action_share, 100.0 * l.spread_median, l.queries)?;
+                }
+                if let Some(w) = c.warning() {
+                    writeln!(f, "  {w}")?;
+                }
+                if c.too_sparse {
+                    writeln!(f, "  too few transitions to tell how many actions a state holds: its nearest neighbours lie {:.2} std apart per dimension (over {})", c.neighbour_distance, crate::dataset::action_coverage::MAX_NEIGHBOUR_DISTANCE)?;
+                }
+            }
+        }
         for u in &self.unreadable {
             writeln!(f, "  unreadable: {u}")?;
         }
@@ -406,6 +469,11 @@ mod tests {
         assert!(r.coverage.occupied_share > 0.0 && r.coverage.occupied_share < 0.2, "{}", r.coverage.occupied_share);
         assert_eq!((r.lengths.min, r.lengths.max), (10, 14));
         assert!(r.action_saturation.share > 0.0 && r.action_saturation.share < 0.5);
+        assert!(r.returns.min <= r.returns.p50 && r.returns.p50 <= r.returns.max && r.returns.max > 1e3, "{:?}", r.returns);
+        let c = r.action_coverage.as_ref().expect("71 transitions are enough to measure");
+        assert_eq!((c.neighbours, c.queries), (16, 71));
+        assert!(c.by_noise_level.is_empty());
+        assert!(r.to_string().contains("actions near each state (16 nearest neighbours of 71 states"), "{r}");
         let png = dir.path().join("coverage.png");
         write_coverage_png(&r.coverage, &png).unwrap();
         assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));

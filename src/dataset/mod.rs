@@ -3,6 +3,7 @@
 //! Write: `DatasetWriter::create(dir, spec, WriteMode::New)?`, then `write_episode(&ep)?` per episode
 //! (from any thread), then `finish(meta)? -> Manifest`. Read: `Dataset::open(dir)?.episodes()`, an
 //! iterator of `Result<Episode>` holding one part at a time. Check: `inspect(dir)? -> InspectReport`.
+pub mod action_coverage;
 pub(crate) mod batch;
 pub mod limits;
 pub mod inspect;

@@ -130,7 +130,7 @@ impl Accum {
 
 /// Gathers `Stats` over episodes.
 #[derive(Debug, Clone)]
-pub(crate) struct StatsAccum {
+pub struct StatsAccum {
     observations: Accum,
     actions: Accum,
     rewards: Accum,

@@ -49,7 +49,7 @@ impl TargetScan {
     /// R_expert (they would lower the bar the policy is scored against).
     pub fn for_spec(spec: &crate::record::DatasetSpec) -> Self {
         let find = |name: &str| spec.infos.iter().position(|c| c.name == name);
-        let exploration = find(crate::rollout::ACTION_NOISE_INFO).zip(find(crate::rollout::RANDOM_ACTION_INFO));
+        let exploration = find(crate::record::ACTION_NOISE_INFO).zip(find(crate::record::RANDOM_ACTION_INFO));
         TargetScan { exploration, ..Default::default() }
     }
 

@@ -15,6 +15,7 @@ use serde::Serialize;
 use super::checks::{pd_target_envelope, DataCheck, DataChecks};
 use super::{curve_of, metrics, stage_out, AlgoReport, MAX_EVAL_COMMANDS};
 use crate::plot;
+use crate::dataset::action_coverage::{ActionCoverage, CoverageOptions, CoverageScan};
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 use crate::evaluate::{EnvEvaluator, EvalResult, EvalTargets, Evaluator, HeldOut, SimScorer, TargetScan, in_env};
@@ -66,6 +67,8 @@ pub struct ValidateReport {
     /// tenth episode, which is left out of training).
     pub scoring: &'static str,
     pub checks: DataChecks,
+    /// How many actions the data holds near each state (`inspect --deep` reports the same).
+    pub action_coverage: Option<ActionCoverage>,
     pub scores: Vec<AlgoReport>,
     /// Per-command results of the best learner's final evaluation.
     pub commands: Vec<crate::evaluate::CommandResult>,
@@ -105,6 +108,7 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
     };
     let scanned = scan(&dataset, layout.is_some() || env.is_some(), action_envelope(layout, assets_dir)?)?;
     let mut report = untrained_report(dataset_dir, out, scoring, &scanned.checks);
+    report.action_coverage = scanned.coverage.clone();
     let mut reasons = scanned.checks.problems();
     if !reasons.is_empty() {
         reasons.push("not trained: fix the data first".into());
@@ -118,6 +122,9 @@ fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, 
     report.random_returns = random_returns;
     write_runs(&mut report, &runs, &dataset.manifest.name, heldout.is_some(), out, dir)?;
     conclude(&mut report, &runs, heldout.is_some().then_some(spec.observation_layout.as_str()));
+    if let Some(w) = report.action_coverage.as_ref().and_then(ActionCoverage::warning) {
+        report.reasons.push(w);
+    }
     if let Some(id) = env {
         let n = in_env::episodes_for(id);
         report.reasons.push(format!("scored in {id} by D4RL's protocol: {n} seeded episodes, the mean return normalised with D4RL's reference returns"));
@@ -143,6 +150,7 @@ struct Scanned {
     /// `None` once an episode did not fit (a non-finite value, which fails the checks anyway).
     columns: Option<Columns>,
     kept: Vec<Episode>,
+    coverage: Option<ActionCoverage>,
 }
 
 /// Reads every episode once, so a large dataset is not read again before training.
@@ -151,9 +159,11 @@ fn scan(dataset: &Dataset, simulated: bool, envelope: Option<[[f64; 2]; NU]>) ->
     let mut check = DataCheck::new(spec.obs_dim(), spec.act_dim(), envelope);
     let mut targets = TargetScan::for_spec(spec);
     let (mut kept, mut columns) = (vec![], Some(Columns::new(spec.obs_dim(), spec.act_dim())));
+    let mut coverage = CoverageScan::new(spec, &dataset.manifest.stats, &CoverageOptions::default());
     for ep in dataset.episodes() {
         let ep = ep?;
         check.add(&ep);
+        coverage.add(&ep);
         if simulated {
             targets.add(&ep);
             if columns.as_mut().is_some_and(|c| c.push(&ep).is_err()) {
@@ -163,7 +173,7 @@ fn scan(dataset: &Dataset, simulated: bool, envelope: Option<[[f64; 2]; NU]>) ->
             kept.push(ep);
         }
     }
-    Ok(Scanned { checks: check.result, simulated, targets, columns, kept })
+    Ok(Scanned { checks: check.result, simulated, targets, columns, kept, coverage: coverage.finish() })
 }
 
 /// The report as it stands before any training: the checks and where the report will be.
@@ -174,6 +184,7 @@ fn untrained_report(dataset_dir: &Path, out: &Path, scoring: &'static str, check
         reasons: vec![],
         scoring,
         checks: checks.clone(),
+        action_coverage: None,
         scores: vec![],
         commands: vec![],
         random_returns: vec![],
