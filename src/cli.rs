@@ -155,6 +155,11 @@ pub struct ImportArgs {
     /// Episode length limit used by D4RL files that carry no timeouts.
     #[arg(long)]
     pub max_episode_steps: Option<usize>,
+    /// The environment the data was recorded in (an id of `cassette envs`, e.g. hopper): its dims
+    /// are checked, and `train` and `validate` then score in it. A Minari file's env_spec id
+    /// (Hopper-v5, Walker2d-v5, HalfCheetah-v5) is recognised without it.
+    #[arg(long)]
+    pub env: Option<String>,
     /// Replace an existing dataset.
     #[arg(long)]
     pub force: bool,

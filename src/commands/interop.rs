@@ -4,7 +4,8 @@ use crate::commands::print_json;
 use anyhow::bail;
 use cassette::dataset::split::split as split_dataset;
 use cassette::output::WriteMode;
-use cassette::interop::{self, ExportOptions, Format, ImportOptions};
+use cassette::env;
+use cassette::interop::{self, EnvTag, ExportOptions, Format, ImportOptions};
 
 fn mode(force: bool) -> WriteMode {
     if force { WriteMode::Force } else { WriteMode::New }
@@ -28,6 +29,13 @@ pub fn export(cli: &Cli, a: &ExportArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
+/// An environment's dims and rate, from the environment itself.
+fn env_tag(id: &'static str, assets: &std::path::Path) -> cassette::Result<EnvTag> {
+    let e = env::make(id, assets)?;
+    let spec = e.spec();
+    Ok(EnvTag { id, obs_dim: spec.observation.dim(), act_dim: spec.action.dim(), control_hz: spec.control_hz() })
+}
+
 pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
     let format = Format::from(a.format);
     let mut opts = ImportOptions::new().mode(mode(a.force)).source(a.source);
@@ -36,6 +44,17 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
     }
     if let Some(n) = a.max_episode_steps {
         opts.max_episode_steps = n;
+    }
+    let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
+    if let Some(id) = &a.env {
+        let known = env::IDS.iter().copied().find(|k| *k == id.as_str() && *k != "cassie");
+        let Some(id) = known else {
+            anyhow::bail!("{}: --env: {id:?} is not an environment imported data can be scored in; give one of {}", a.file.display(), env::IDS.iter().filter(|k| **k != "cassie").copied().collect::<Vec<_>>().join(", "));
+        };
+        opts.env = Some(env_tag(id, &assets).map_err(|e| anyhow::anyhow!("{}: --env: {e}", a.file.display()))?);
+    } else {
+        // What a Minari env_spec may name; an environment whose model is missing is left out.
+        opts.known_envs = ["hopper", "walker2d", "halfcheetah"].iter().filter_map(|id| env_tag(id, &assets).ok()).collect();
     }
     let s = interop::import(&a.file, format, &a.out, &opts)?;
     if cli.json {

@@ -212,8 +212,8 @@ impl D4rlReader {
             }
             None => super::foreign_spec(file, od, ad, infos::q_dims(infos.as_ref()), control_hz),
         };
-
-        let mut notes = Vec::new();
+        let mut spec = spec;
+        let mut notes: Vec<String> = super::tag_env(&mut spec, None, opts, file)?.into_iter().collect();
         let terminals = hdf5_io::read_flags(&term, 0, n, "terminals", file)?;
         let timeouts = tout.as_ref().map(|d| hdf5_io::read_flags(d, 0, n, "timeouts", file)).transpose()?;
         let (spans, both, ends) = match (&timeouts, &next) {

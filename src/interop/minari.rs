@@ -156,8 +156,8 @@ pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSum
             let episodes = super::minari_columnar::open(&data, fmt)?;
             let first = episodes.first_dims()?;
             let from_file = stored.is_some();
-            let spec = resolve_spec(path, &meta_path, &meta, stored, first, (None, None), opts)?;
-            write_episodes(path, out, opts, force, &spec, from_file, episodes)
+            let (spec, note) = resolve_spec(path, &meta_path, &meta, stored, first, (None, None), opts)?;
+            write_episodes(path, out, opts, force, (&spec, note), from_file, episodes)
         }
         Some(fmt) => Err(Error::invalid(&meta_path, "data_format", format!("is {fmt:?}; cassette imports Minari's hdf5, arrow and parquet storage"))),
     }
@@ -185,7 +185,7 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
     let (_, ad) = hdf5_io::rows_width(&hdf5_io::require(&first, "actions", main, required)?, "actions", main)?;
     let first_infos = first.group("infos").ok();
     let from_file = stored.is_some();
-    let spec = resolve_spec(path, meta_path, meta, stored, (od, ad), infos::q_dims(first_infos.as_ref()), opts)?;
+    let (spec, note) = resolve_spec(path, meta_path, meta, stored, (od, ad), infos::q_dims(first_infos.as_ref()), opts)?;
     let read = |(i, name): &(u64, String)| -> Result<RawEpisode> {
         let g = file.group(name).map_err(|e| Error::hdf5(main, e))?;
         let key = |k: &str| format!("{name}/{k}");
@@ -220,12 +220,13 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
             extras: infos::InfoSet::open(infos_g.as_ref(), &key("infos"), &spec).read(0, t, &spec, main)?,
         })
     };
-    write_episodes(path, out, opts, force, &spec, from_file, groups.iter().map(read))
+    write_episodes(path, out, opts, force, (&spec, note), from_file, groups.iter().map(read))
 }
 
 /// The imported dataset's spec: cassette's own (from metadata.json) when present and consistent,
-/// else generic names for the stored widths. The Box spaces must agree with the data.
-fn resolve_spec(path: &Path, meta_path: &Path, meta: &Value, stored: Option<DatasetSpec>, (od, ad): (usize, usize), q_dims: (Option<usize>, Option<usize>), opts: &ImportOptions) -> Result<DatasetSpec> {
+/// else generic names for the stored widths, tagged with its environment (`tag_env`) and the
+/// note saying so. The Box spaces must agree with the data.
+fn resolve_spec(path: &Path, meta_path: &Path, meta: &Value, stored: Option<DatasetSpec>, (od, ad): (usize, usize), q_dims: (Option<usize>, Option<usize>), opts: &ImportOptions) -> Result<(DatasetSpec, Option<String>)> {
     for (key, want) in [("observation_space", od), ("action_space", ad)] {
         if let Some(d) = meta.get(key).and_then(Value::as_str).and_then(space_dim)
             && d != want
@@ -233,11 +234,23 @@ fn resolve_spec(path: &Path, meta_path: &Path, meta: &Value, stored: Option<Data
             return Err(Error::invalid(meta_path, key, format!("has {d} values, but the first episode stores {want}")));
         }
     }
-    match stored {
-        Some(s) if (s.obs_dim(), s.act_dim()) == (od, ad) => Ok(s),
-        Some(s) => Err(Error::invalid(meta_path, META_SPEC, format!("names {} observations and {} actions, the first episode has {od} and {ad}", s.obs_dim(), s.act_dim()))),
-        None => Ok(super::foreign_spec(path, od, ad, q_dims, opts.control_hz)),
-    }
+    let mut spec = match stored {
+        Some(s) if (s.obs_dim(), s.act_dim()) == (od, ad) => s,
+        Some(s) => return Err(Error::invalid(meta_path, META_SPEC, format!("names {} observations and {} actions, the first episode has {od} and {ad}", s.obs_dim(), s.act_dim()))),
+        None => super::foreign_spec(path, od, ad, q_dims, opts.control_hz),
+    };
+    let note = super::tag_env(&mut spec, gym_id(meta).as_deref(), opts, path)?;
+    Ok((spec, note))
+}
+
+/// The gymnasium id in a Minari `env_spec` (a JSON string, or an object, holding `id`).
+fn gym_id(meta: &Value) -> Option<String> {
+    let spec = meta.get("env_spec")?;
+    let parsed = match spec {
+        Value::String(text) => serde_json::from_str::<Value>(text).ok()?,
+        other => other.clone(),
+    };
+    parsed.get("id").and_then(Value::as_str).map(str::to_string)
 }
 
 /// Writes the episodes (one per Minari episode group or folder) into a new dataset at `out`
@@ -248,13 +261,13 @@ fn write_episodes(
     out: &Path,
     opts: &ImportOptions,
     force: bool,
-    spec: &DatasetSpec,
+    (spec, env_note): (&DatasetSpec, Option<String>),
     spec_from_file: bool,
     episodes: impl Iterator<Item = Result<RawEpisode>>,
 ) -> Result<ImportSummary> {
-    let mut notes = Vec::new();
+    let mut notes: Vec<String> = env_note.into_iter().collect();
     if !spec_from_file {
-        notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {}; commands 0", opts.control_hz));
+        notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {}; commands 0", spec.control_hz));
     }
     let od = spec.obs_dim();
     let stage = Staged::begin(out, force, |p| p.join("manifest.json").exists() || p.join("data").is_dir())?;

@@ -166,11 +166,59 @@ pub struct ImportOptions {
     pub control_hz: f64,
     /// D4RL's convention for files without `timeouts`: an episode also ends after this many steps.
     pub max_episode_steps: usize,
+    /// The environment the data was recorded in (`import --env`): its dims are checked, and
+    /// `train` and `validate` then score the dataset in it.
+    pub env: Option<EnvTag>,
+    /// Environments a Minari `env_spec` id may name (Hopper-v5 is hopper), taken when the dims agree.
+    pub known_envs: Vec<EnvTag>,
+}
+
+/// An environment of `cassette envs` as an import needs it (the caller builds it, so interop
+/// reads no model files).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvTag {
+    pub id: &'static str,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub control_hz: f64,
+}
+
+/// Marks a foreign file's spec as data of an environment: `opts.env`, else a known environment
+/// that the Minari `env_spec` id `gym_id` names (its version and namespace dropped, lower case)
+/// when the dims agree. The observation layout becomes the environment id, which is what makes
+/// `train` and `validate` score in it. A note for the summary says which and why.
+pub(crate) fn tag_env(spec: &mut DatasetSpec, gym_id: Option<&str>, opts: &ImportOptions, file: &Path) -> Result<Option<String>> {
+    let (od, ad) = (spec.obs_dim(), spec.act_dim());
+    let foreign = spec.observation_layout.starts_with("imported:");
+    let set = |spec: &mut DatasetSpec, env: &EnvTag| {
+        spec.observation_layout = env.id.to_string();
+        spec.control_hz = env.control_hz;
+    };
+    if let Some(env) = &opts.env {
+        if (env.obs_dim, env.act_dim) != (od, ad) {
+            return Err(Error::invalid(file, "--env", format!("{} has {} observations and {} actions, the file's data {od} and {ad}", env.id, env.obs_dim, env.act_dim)));
+        }
+        if !foreign && spec.observation_layout != env.id {
+            return Err(Error::invalid(file, "--env", format!("the file's cassette metadata says its data is of {:?}, not {}", spec.observation_layout, env.id)));
+        }
+        set(spec, env);
+        return Ok(Some(format!("data of {} (--env): train and validate score in it", env.id)));
+    }
+    let Some(gym) = gym_id.filter(|_| foreign) else { return Ok(None) };
+    let base = gym.rsplit('/').next().unwrap_or(gym).split("-v").next().unwrap_or(gym).to_ascii_lowercase();
+    Ok(match opts.known_envs.iter().find(|e| e.id == base) {
+        Some(env) if (env.obs_dim, env.act_dim) == (od, ad) => {
+            set(spec, env);
+            Some(format!("env_spec {gym} is {}: train and validate score in it", env.id))
+        }
+        Some(env) => Some(format!("env_spec {gym} names {}, but its data has {od} observations and {ad} actions against {} and {}: scored on held-out actions", env.id, env.obs_dim, env.act_dim)),
+        None => None,
+    })
 }
 
 impl Default for ImportOptions {
     fn default() -> Self {
-        ImportOptions { mode: WriteMode::New, source: Source::Sim, name: None, control_hz: 1.0, max_episode_steps: 1000 }
+        ImportOptions { mode: WriteMode::New, source: Source::Sim, name: None, control_hz: 1.0, max_episode_steps: 1000, env: None, known_envs: Vec::new() }
     }
 }
 

@@ -201,6 +201,58 @@ def write_d4rl(out, variant):
     return {"lens": lens, "observations": tolist(cat(obs)), "actions": tolist(cat(act)), "rewards": tolist(cat(rew).astype(np.float32)), "next_observations": tolist(cat(nxt))}
 
 
+def hopper_episodes(episodes):
+    """Episodes of gymnasium's Hopper-v5 under seeded uniform random actions, as other tools
+    record them: observations, actions, rewards, terminations, truncations (float64 states)."""
+    import gymnasium as gym
+
+    env = gym.make("Hopper-v5", max_episode_steps=60)
+    rng = np.random.default_rng(3)
+    out = []
+    for e in range(episodes):
+        o, _ = env.reset(seed=e)
+        obs, act, rew, term, trunc = [o], [], [], [], []
+        while True:
+            a = rng.uniform(-1, 1, size=3).astype(np.float32)
+            o, r, te, tr, _ = env.step(a)
+            obs.append(o); act.append(a); rew.append(r); term.append(te); trunc.append(tr)
+            if te or tr:
+                break
+        out.append((np.array(obs), np.array(act), np.array(rew), np.array(term), np.array(trunc)))
+    return env, out
+
+
+def write_d4rl_hopper(out):
+    """A D4RL-layout file of Hopper-v5 random episodes, written by h5py with no cassette metadata."""
+    import h5py
+
+    _, eps = hopper_episodes(6)
+    cat = lambda i, f=lambda x: x: np.concatenate([f(e[i]) for e in eps])
+    with h5py.File(out, "w") as f:
+        f["observations"] = cat(0, lambda o: o[:-1]).astype(np.float32)
+        f["next_observations"] = cat(0, lambda o: o[1:]).astype(np.float32)
+        f["actions"] = cat(1)
+        f["rewards"] = cat(2).astype(np.float32)
+        f["terminals"] = cat(3)
+        f["timeouts"] = cat(4)
+    return {"episodes": len(eps), "transitions": int(sum(len(e[1]) for e in eps))}
+
+
+def write_minari_hopper(root, dataset_id):
+    """The same episodes as a Minari dataset written by minari itself, with Hopper-v5's env_spec."""
+    os.environ["MINARI_DATASETS_PATH"] = root
+    import warnings
+
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    warnings.simplefilter("ignore")
+    env, eps = hopper_episodes(4)
+    buffers = [EpisodeBuffer(observations=o, actions=a, rewards=list(r), terminations=list(te), truncations=list(tr)) for o, a, r, te, tr in eps]
+    minari.create_dataset_from_buffers(dataset_id, buffers, env=env, algorithm_name="random")
+    return {"episodes": len(eps)}
+
+
 def bench_h5py(path, reps):
     """Writes and reads the D4RL arrays of `path` with h5py: gzip level 4 and the same chunk shapes as
     the file (so both sides compress the same chunks), `reps` times; returns every time."""
@@ -241,5 +293,7 @@ if __name__ == "__main__":
         "write-d4rl": lambda: write_d4rl(args[0], args[1]),
         "write-minari": lambda: write_minari(args[0], args[1], args[2]),
         "bench-h5py": lambda: bench_h5py(args[0], int(args[1])),
+        "write-d4rl-hopper": lambda: write_d4rl_hopper(args[0]),
+        "write-minari-hopper": lambda: write_minari_hopper(args[0], args[1]),
     }[mode]()
     json.dump(result, sys.stdout)
