@@ -1,6 +1,7 @@
 //! Command-line types. Handlers receive these parsed structs: every closed set of values is an
 //! enum that clap checks (`ValueEnum`), so a wrong value is a usage error before any handler runs.
 use cassette::dataset::{Source, merge, split};
+use cassette::evaluate::conditions::Condition;
 use cassette::interop::Format;
 use cassette::train::run::Algo;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -65,12 +66,30 @@ pub enum Command {
     Train(TrainArgs),
     /// Sanity-train BC, TD3 and TD3+BC briefly and give a verdict: learnable, weak or broken.
     Validate(ValidateArgs),
+    /// Score a policy on a Cassie dataset's commands: clean, with pushes, on held-out commands.
+    Evaluate(EvaluateArgs),
     /// Run a study: BC, TD3 and TD3+BC over datasets and seeds; results table, summary, figures.
     Study(StudyArgs),
     /// Check or fetch the asset directory.
     Assets(AssetsArgs),
     /// List the environments: observation and action dims, control rates, D4RL score references.
     Envs,
+}
+
+#[derive(Debug, Args)]
+pub struct EvaluateArgs {
+    /// A policy file: a cassette checkpoint (.safetensors from train or validate) or an expert
+    /// (.pt, apex or roadrunner) whose observation layout is the dataset's.
+    pub policy: PathBuf,
+    /// The Cassie dataset whose commands, episode lengths and expert returns the scores use.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Conditions to score under, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Condition::Clean, Condition::Pushes, Condition::HeldOutCommands])]
+    pub conditions: Vec<Condition>,
+    /// Seeds the random baseline.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 #[derive(Debug, Args)]

@@ -238,3 +238,30 @@ fn validate_scores_a_dataset_no_simulator_replays_on_held_out_actions() {
         assert_eq!(&png[1..4], b"PNG");
     }
 }
+
+/// `cassette evaluate`: the apex expert scored on speed-only's commands clean, with a push in
+/// every episode and on the commands between them (held out of the data) keeps walking; a policy
+/// of another observation layout is refused naming its dims.
+#[test]
+fn evaluate_scores_a_policy_clean_under_pushes_and_on_held_out_commands() {
+    let expert = assets().join("policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt");
+    let o = cassette(&["evaluate", expert.to_str().unwrap(), "--dataset", speed_only().to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let rows = v["results"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["condition"].as_str().unwrap()).collect();
+    assert_eq!(names, ["clean", "pushes", "held-out-commands"], "{v}");
+    let score = |i: usize| rows[i]["normalized_score"].as_f64().unwrap();
+    assert!(score(0) > 95.0 && score(1) > 85.0 && score(2) > 95.0, "{v}");
+    // The held-out commands lie between the dataset's 0.5 m/s steps.
+    let speeds: Vec<f64> = rows[2]["commands"].as_array().unwrap().iter().map(|c| c["speed"].as_f64().unwrap()).collect();
+    assert_eq!(speeds.len(), 6, "{v}");
+    assert!(speeds.iter().all(|s| ((s * 4.0).round() as i64) % 2 == 1), "{speeds:?}");
+    assert!(rows.iter().all(|r| r["fall_rate"].as_f64() == Some(0.0)), "{v}");
+
+    let text = stdout(&cassette(&["evaluate", expert.to_str().unwrap(), "--dataset", speed_only().to_str().unwrap(), "--conditions", "pushes"]));
+    assert!(text.contains("pushes") && !text.contains("held-out-commands"), "{text}");
+    let other = std::fs::read_dir(assets().join("policies/roadrunner")).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "pt")).unwrap();
+    let o = cassette(&["evaluate", other.to_str().unwrap(), "--dataset", speed_only().to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("policy dims") && stderr(&o).contains("apex49"), "{}", stderr(&o));
+}

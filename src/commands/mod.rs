@@ -3,6 +3,7 @@ mod assets;
 mod collect;
 mod convert;
 mod envs;
+mod evaluate;
 mod interop;
 mod log_info;
 mod merge;
@@ -27,6 +28,7 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Convert(args) => convert::run(cli, args),
         Command::Train(args) => train::train(cli, args),
         Command::Validate(args) => train::validate(cli, args),
+        Command::Evaluate(args) => evaluate::run(cli, args),
         Command::Study(args) => study::run(cli, args),
         Command::Assets(args) => assets::run(cli, args),
         Command::Envs => envs::run(cli),

@@ -3,8 +3,9 @@
 //!
 //! R_expert is the mean return of the dataset's episodes with that command; R_random is the return
 //! of a uniform-random policy inside the dataset's action range, run here once per command.
-//! Evaluation episodes start from standing, have no pushes, and last as long as the longest
-//! dataset episode of their command, so returns compare like for like.
+//! Evaluation episodes start from standing, have no pushes (unless `conditions.rs` asks for one),
+//! and last as long as the longest dataset episode of their command, so returns compare like for like.
+pub mod conditions;
 pub mod heldout;
 pub mod in_env;
 pub mod targets;
@@ -96,6 +97,8 @@ pub struct Evaluator {
     pub random_returns: Vec<f64>,
     /// The full result of the last evaluation the trainer asked for (per-command detail).
     pub last: Option<EvalResult>,
+    /// One push per episode (`conditions::eval_push`), R_random included.
+    pushes: bool,
 }
 
 /// One finished evaluation episode and its tracking errors.
@@ -111,7 +114,13 @@ struct Run {
 impl Evaluator {
     /// Loads the simulator and measures R_random for every command (seeded).
     pub fn new(assets_dir: &Path, targets: EvalTargets, seed: u64) -> Result<Evaluator> {
+        Evaluator::under(assets_dir, targets, seed, false)
+    }
+
+    /// `new`, with one push in every episode when `pushes` (the random baseline's too).
+    pub fn under(assets_dir: &Path, targets: EvalTargets, seed: u64, pushes: bool) -> Result<Evaluator> {
         let mut ev = Evaluator::with_random_returns(assets_dir, targets, vec![])?;
+        ev.pushes = pushes;
         let (od, low, high) = (ev.targets.layout.dim(), ev.targets.action_low.clone(), ev.targets.action_high.clone());
         let mut random: Box<dyn Policy> = Box::new(UniformRandom::new(od, low, high, seed ^ 0x5eed_0f_7a4d));
         for i in 0..ev.targets.commands.len() {
@@ -125,7 +134,7 @@ impl Evaluator {
     /// A second evaluator on the same targets, reusing already measured R_random (one per command).
     pub fn with_random_returns(assets_dir: &Path, targets: EvalTargets, random_returns: Vec<f64>) -> Result<Evaluator> {
         let env = Cassie::load(assets_dir, targets.control.clone(), targets.phase_add, targets.layout, vec![])?;
-        Ok(Evaluator { env, targets, random_returns, last: None })
+        Ok(Evaluator { env, targets, random_returns, last: None, pushes: false })
     }
 
     /// Scores `policy` (which must take the dataset's observation layout) on every command.
@@ -160,7 +169,7 @@ impl Evaluator {
             command_speed: t.speed,
             command_turn_rate: t.turn_rate,
             policy_steps: t.steps,
-            push: None,
+            push: self.pushes.then(|| conditions::eval_push(command, t, self.targets.warmup_steps, self.env.sim().timestep())),
         };
         let mut behaviour = PolicyBehaviour::new(policy);
         let outcome = run_plan(&mut self.env, &mut behaviour, &plan, None)?;
