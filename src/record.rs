@@ -57,6 +57,15 @@ pub struct DatasetSpec {
     pub infos: Vec<InfoColumn>,
 }
 
+/// `[-1, 1]` → an action in `[low, high]`, in place: `low + (u + 1) / 2 · (high − low)`, in f32.
+/// The trainer, the actor checkpoint and a replayed online buffer all map actions by this one rule,
+/// so a replay records bit for bit the actions the online run executed.
+pub fn unit_to_action(low: &[f32], high: &[f32], values: &mut [f32]) {
+    for ((v, &lo), &hi) in values.iter_mut().zip(low).zip(high) {
+        *v = lo + (*v + 1.0) * 0.5 * (hi - lo);
+    }
+}
+
 /// The `infos` columns a dataset recorded with exploration (`rollout::Exploring`) carries: the
 /// episode's noise level and whether each action was a random one (1) or not (0).
 pub const ACTION_NOISE_INFO: &str = "action_noise";

@@ -133,6 +133,14 @@ fn online_td3_checkpoints_and_resumes_exactly() {
         assert!(e.actions.iter().all(|a| (-1.0..=1.0).contains(a)));
     }
     assert_eq!(eps.iter().map(|e| e.len()).sum::<usize>() as u64, want["buffer_len"].as_u64().unwrap());
+    // The recorded actions are the ones the run executed: its [-1, 1] buffer scaled as its steps were.
+    let (_, buffer) = cassette::policy::online_run::replay_buffer(&whole.join(cassette::policy::online_run::RESUME_FILE)).unwrap();
+    let hopper = cassette::env::make("hopper", &common::assets()).unwrap();
+    let scale = cassette::train::ActionScale::of_env(&hopper.spec().action);
+    let n = eps.iter().map(|e| e.actions.len()).sum::<usize>();
+    let mut executed = vec![0.0f32; n];
+    scale.from_unit(&buffer[1][..n], &mut executed);
+    assert_eq!(eps.iter().flat_map(|e| e.actions.iter().copied()).collect::<Vec<f32>>(), executed);
     let o = cassette(&["train", out.to_str().unwrap(), "--algo", "bc", "--steps", "200", "--eval-every", "0", "--threads", "1", "--out", dir.path().join("bc").to_str().unwrap()]);
     assert!(o.status.success(), "a replay dataset trains and scores in its env: {}", stderr(&o));
 

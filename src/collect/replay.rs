@@ -39,8 +39,11 @@ impl Replay {
         if reward.len() < upto {
             return Err(Error::invalid(&path, "buffer", format!("holds {} transitions; the checkpoint needs the first {upto} (resume the run past it)", reward.len())));
         }
-        let (low, high) = (&spec.action.low, &spec.action.high);
-        let act = act[..upto * ad].chunks_exact(ad).flat_map(|u| u.iter().zip(low).zip(high).map(|((&u, &lo), &hi)| (lo + (f64::from(u) + 1.0) * 0.5 * (hi - lo)) as f32)).collect();
+        // The buffer holds [-1, 1] actions; the run executed them scaled by the one f32 rule.
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        let (low, high) = (f32s(&spec.action.low), f32s(&spec.action.high));
+        let mut act = act[..upto * ad].to_vec();
+        act.chunks_exact_mut(ad).for_each(|row| crate::record::unit_to_action(&low, &high, row));
         let mut r = Replay {
             obs_dim: od,
             act_dim: ad,

@@ -284,9 +284,8 @@ impl Policy for ActorCheckpoint {
     fn act(&mut self, obs: &[f32], action: &mut [f32]) {
         act_input("checkpoint", &self.info, obs, action, &self.obs_mean, &self.obs_std, &mut self.x);
         self.mlp.forward(&self.x, action);
-        for ((a, lo), hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
-            *a = lo + (a.tanh() + 1.0) * 0.5 * (hi - lo);
-        }
+        action.iter_mut().for_each(|a| *a = a.tanh());
+        crate::record::unit_to_action(&self.low, &self.high, action);
     }
 }
 

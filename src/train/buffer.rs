@@ -62,9 +62,8 @@ impl ActionScale {
     pub fn from_unit(&self, y: &[f32], out: &mut [f32]) {
         let d = self.low.len();
         for (o, u) in out.chunks_exact_mut(d).zip(y.chunks_exact(d)) {
-            for j in 0..d {
-                o[j] = self.low[j] + (u[j] + 1.0) * 0.5 * (self.high[j] - self.low[j]);
-            }
+            o.copy_from_slice(u);
+            crate::record::unit_to_action(&self.low, &self.high, o);
         }
     }
 }
