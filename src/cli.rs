@@ -291,6 +291,10 @@ pub struct TrainArgs {
     pub online: Option<String>,
     #[arg(long, value_enum, default_value_t = Algo::Td3Bc)]
     pub algo: Algo,
+    /// TD3+BC's α, the weight of the Q term against the BC term (λ = α / mean|Q|); the paper's 2.5.
+    /// Larger trusts the critic more; near 0 is behaviour cloning.
+    #[arg(long, value_parser = positive_alpha)]
+    pub alpha: Option<f32>,
     /// Gradient updates (online: environment steps).
     #[arg(long, default_value_t = 100_000)]
     pub steps: u64,
@@ -384,7 +388,14 @@ pub enum AssetsAction {
 }
 
 /// A count that must be at least 1 (`--workers 0` or `--max-episodes 0` would do nothing).
-pub fn at_least_one(s: &str) -> Result<usize, String> {
+pub fn positive_alpha(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(a) if a.is_finite() && a > 0.0 => Ok(a),
+        _ => Err(format!("{s:?} is not a positive number")),
+    }
+}
+
+fn at_least_one(s: &str) -> Result<usize, String> {
     match s.trim().parse::<usize>() {
         Ok(0) => Err("must be at least 1".into()),
         Ok(n) => Ok(n),

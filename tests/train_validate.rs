@@ -265,3 +265,30 @@ fn evaluate_scores_a_policy_clean_under_pushes_and_on_held_out_commands() {
     let o = cassette(&["evaluate", other.to_str().unwrap(), "--dataset", speed_only().to_str().unwrap()]);
     assert!(!o.status.success() && stderr(&o).contains("policy dims") && stderr(&o).contains("apex49"), "{}", stderr(&o));
 }
+
+/// `train --alpha`: TD3+BC's α reaches the learner (its checkpoint records it, and λ = α/mean|Q|
+/// grows with it); other algorithms refuse the flag as a usage error.
+#[test]
+fn train_alpha_sets_td3bc_alpha() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lambda = |alpha: &str| {
+        let out = tmp.path().join(format!("a{alpha}"));
+        let o = cassette(&["train", speed_only().to_str().unwrap(), "--alpha", alpha, "--steps", "200", "--eval-every", "0", "--out", out.to_str().unwrap(), "-q"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let bytes = std::fs::read(out.join("policy.safetensors")).unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        let config: serde_json::Value = serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
+        assert_eq!(config["alpha"].as_f64(), Some(alpha.parse::<f64>().unwrap()), "{config}");
+        let py = python();
+        let code = format!("import pyarrow.parquet as pq; t = pq.read_table('{}').to_pydict(); print(max(x for x in t['lambda'] if x is not None))", out.join("metrics.parquet").display());
+        let o = std::process::Command::new(py).args(["-c", &code]).output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        stdout(&o).trim().parse::<f64>().unwrap()
+    };
+    let (small, large) = (lambda("0.5"), lambda("10"));
+    assert!(large > 5.0 * small, "λ {small} at α 0.5, {large} at α 10");
+    let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--alpha", "1", "--out", tmp.path().join("bc").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--alpha is TD3+BC's"), "{}", stderr(&o));
+}

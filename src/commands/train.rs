@@ -61,7 +61,10 @@ pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
         return crate::commands::online::run(cli, args);
     };
     let algo = args.algo;
-    let opts = RunOptions { algo, steps: args.steps, eval_every: args.eval_every, log_every: 100, seed: args.seed, threads: args.threads };
+    if args.alpha.is_some() && algo != Algo::Td3Bc {
+        return Err(crate::commands::Usage(format!("--alpha is TD3+BC's; --algo {} has none", algo.name())).into());
+    }
+    let opts = RunOptions { algo, steps: args.steps, eval_every: args.eval_every, log_every: 100, seed: args.seed, threads: args.threads, alpha: args.alpha };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(cli.quiet || cli.json, &[algo], args.steps);
     let s = sanity::train(dataset, &assets, &args.out, &opts, args.force, &bars)?;

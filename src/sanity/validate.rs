@@ -299,7 +299,7 @@ fn train_all(
                 };
                 loop {
                     let Some(algo) = jobs.lock().unwrap().pop() else { break };
-                    let ro = RunOptions { algo, steps: opts.steps, eval_every: opts.eval_every, log_every: 100, seed: opts.seed, threads: 1 };
+                    let ro = RunOptions { algo, steps: opts.steps, eval_every: opts.eval_every, log_every: 100, seed: opts.seed, threads: 1, alpha: None };
                     let mut offline = heldout;
                     let scorer: Option<&mut dyn Scorer> = match (ev.as_mut(), offline.as_mut()) {
                         (Some(e), _) => Some(e),

@@ -38,10 +38,13 @@ impl Algo {
         }
     }
 
-    /// A learner with the paper's hyperparameters.
-    pub fn learner(self, obs_dim: usize, act_dim: usize, seed: u64, threads: usize) -> Box<dyn Learner + Send> {
+    /// A learner with the paper's hyperparameters (TD3+BC's α = `alpha` when given).
+    pub fn learner(self, obs_dim: usize, act_dim: usize, seed: u64, threads: usize, alpha: Option<f32>) -> Box<dyn Learner + Send> {
         match self {
-            Algo::Td3Bc => Box::new(Td3Bc::new(obs_dim, act_dim, Td3BcConfig { seed, threads, ..Default::default() })),
+            Algo::Td3Bc => {
+                let d = Td3BcConfig::default();
+                Box::new(Td3Bc::new(obs_dim, act_dim, Td3BcConfig { seed, threads, alpha: alpha.or(d.alpha), ..d }))
+            }
             Algo::Td3 => Box::new(td3::new(obs_dim, act_dim, Td3BcConfig { seed, threads, ..td3::config() })),
             Algo::Bc => Box::new(Bc::new(obs_dim, act_dim, BcConfig { seed, threads, ..Default::default() })),
         }
@@ -58,6 +61,8 @@ pub struct RunOptions {
     pub log_every: u64,
     pub seed: u64,
     pub threads: usize,
+    /// TD3+BC's α (`None`: the paper's 2.5); other algorithms have none.
+    pub alpha: Option<f32>,
 }
 
 /// One row of metrics.parquet: window means of the losses, plus the evaluation when one ran.
@@ -213,7 +218,7 @@ pub fn run(
     opts: &RunOptions,
     reporter: &dyn TrainReporter,
 ) -> Result<RunResult> {
-    let mut learner = opts.algo.learner(buffer.obs_dim, buffer.act_dim, opts.seed, opts.threads);
+    let mut learner = opts.algo.learner(buffer.obs_dim, buffer.act_dim, opts.seed, opts.threads, opts.alpha);
     let max_reward = buffer.reward.iter().fold(0.0f64, |m, &r| m.max((r as f64).abs()));
     let q_limit = Q_BLOWUP_FACTOR * max_reward.max(1.0) / (1.0 - 0.99);
     let started = Instant::now();
