@@ -149,6 +149,9 @@ impl CoverageScan {
     /// Keeps the episode's rows; a row with a non-finite value is left out.
     pub fn add(&mut self, ep: &Episode) {
         let (od, ad) = (self.mean.len(), self.ad);
+        if od == 0 || ad == 0 {
+            return; // nothing to be near, or no action to spread: no measure
+        }
         let noise = self.noise_info.and_then(|i| ep.infos.get(i));
         for (t, (o, a)) in ep.observations.chunks_exact(od).zip(ep.actions.chunks_exact(ad)).enumerate() {
             if !o.iter().chain(a).all(|x| x.is_finite()) {
