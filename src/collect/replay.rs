@@ -40,8 +40,7 @@ impl Replay {
             return Err(Error::invalid(&path, "buffer", format!("holds {} transitions; the checkpoint needs the first {upto} (resume the run past it)", reward.len())));
         }
         // The buffer holds [-1, 1] actions; the run executed them scaled by the one f32 rule.
-        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-        let (low, high) = (f32s(&spec.action.low), f32s(&spec.action.high));
+        let (low, high) = spec.action.bounds_f32();
         let mut act = act[..upto * ad].to_vec();
         act.chunks_exact_mut(ad).for_each(|row| crate::record::unit_to_action(&low, &high, row));
         let mut r = Replay {

@@ -52,8 +52,8 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
             anyhow::bail!("{}: --env: {id:?} is not an environment imported data can be scored in; give one of {}", a.file.display(), env::IDS.iter().filter(|k| **k != "cassie").copied().collect::<Vec<_>>().join(", "));
         };
         opts.env = Some(env_tag(id, &assets).map_err(|e| anyhow::anyhow!("{}: --env: {e}", a.file.display()))?);
-    } else {
-        // What a Minari env_spec may name; an environment whose model is missing is left out.
+    } else if format == Format::Minari {
+        // What a Minari env_spec may name (D4RL files name none); a missing model leaves one out.
         opts.known_envs = ["hopper", "walker2d", "halfcheetah"].iter().filter_map(|id| env_tag(id, &assets).ok()).collect();
     }
     let s = interop::import(&a.file, format, &a.out, &opts)?;

@@ -51,6 +51,12 @@ impl BoxSpace {
     pub fn dim(&self) -> usize {
         self.low.len()
     }
+
+    /// The bounds in f32, as actions are scaled into them (`record::unit_to_action`).
+    pub fn bounds_f32(&self) -> (Vec<f32>, Vec<f32>) {
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect();
+        (f32s(&self.low), f32s(&self.high))
+    }
 }
 
 /// D4RL's reference returns of a task (d4rl/infos.py): a uniformly random policy and an expert.

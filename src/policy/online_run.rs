@@ -59,11 +59,16 @@ pub fn floats(path: &Path, st: &SafeTensors, name: &str) -> Result<Vec<f32>> {
     Ok(t.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect())
 }
 
+/// The replay buffer's columns (`BUFFER_COLUMNS`) of a resume file read as `st`.
+pub fn buffer_columns(path: &Path, st: &SafeTensors) -> Result<[Vec<f32>; 5]> {
+    let col = |i: usize| floats(path, st, BUFFER_COLUMNS[i]);
+    Ok([col(0)?, col(1)?, col(2)?, col(3)?, col(4)?])
+}
+
 /// The environment id and the replay buffer's columns saved in a resume file.
 pub fn replay_buffer(path: &Path) -> Result<(String, [Vec<f32>; 5])> {
     let bytes = std::fs::read(path).at(path)?;
     let env = metadata(path, &bytes, "env")?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
-    let col = |i: usize| floats(path, &st, BUFFER_COLUMNS[i]);
-    Ok((env, [col(0)?, col(1)?, col(2)?, col(3)?, col(4)?]))
+    Ok((env, buffer_columns(path, &st)?))
 }

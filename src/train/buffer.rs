@@ -43,8 +43,8 @@ pub struct ActionScale {
 impl ActionScale {
     /// An environment's action bounds (online training scales its actions by them).
     pub fn of_env(space: &crate::env::BoxSpace) -> ActionScale {
-        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect();
-        ActionScale { low: f32s(&space.low), high: f32s(&space.high) }
+        let (low, high) = space.bounds_f32();
+        ActionScale { low, high }
     }
 
     /// Dataset action → `[-1, 1]` (0 for a zero-width dimension).

@@ -20,7 +20,7 @@ use super::td3_bc::{LearnerState, Td3Bc};
 use crate::error::{Error, IoContext, Result};
 pub use crate::policy::online_run::{CHECKPOINTS_DIR, CheckpointEntry, POLICY_FILE, REPORT_FILE, RESUME_FILE};
 use crate::policy::checkpoint::le_bytes;
-use crate::policy::online_run::{BUFFER_COLUMNS, RESUME_FORMAT, floats, metadata};
+use crate::policy::online_run::{BUFFER_COLUMNS, RESUME_FORMAT, buffer_columns, floats, metadata};
 use crate::record::DatasetSpec;
 use crate::train::{ActionScale, Normalizer};
 
@@ -149,7 +149,6 @@ pub fn load_state(path: &Path) -> Result<(String, OnlineConfig, SavedRun)> {
         tensors.push((n["learner.".len()..].to_string(), floats(path, &st, &n)?));
     }
     let learner = LearnerState { step: parse(path, &l["step"], "step")?, tensors, adam_t: parse(path, &l["adam_t"], "adam_t")?, rngs: parse(path, &l["rngs"], "rngs")? };
-    let col = |i: usize| floats(path, &st, BUFFER_COLUMNS[i]);
-    let buffer = [col(0)?, col(1)?, col(2)?, col(3)?, col(4)?];
+    let buffer = buffer_columns(path, &st)?;
     Ok((metadata(path, &bytes, "env")?, config, SavedRun { progress, learner, buffer }))
 }
