@@ -85,9 +85,9 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub dataset: PathBuf,
     /// Conditions to score under, comma-separated.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Condition::Clean, Condition::Pushes, Condition::HeldOutCommands])]
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Condition::Clean, Condition::Pushes, Condition::HeldOutCommands, Condition::EstimatedState])]
     pub conditions: Vec<Condition>,
-    /// Seeds the random baseline.
+    /// Seeds the random baseline and the sensor noise of the estimated state.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }

@@ -43,7 +43,14 @@ impl Behaviour for PolicyBehaviour {
     }
 
     fn act(&mut self, env: &dyn Env, action: &mut [f64]) {
-        for (o, &x) in self.obs.iter_mut().zip(env.observation()) {
+        self.act_on(env.observation(), action);
+    }
+}
+
+impl PolicyBehaviour {
+    /// The policy's action on `observation` (another view of the state than the environment's own).
+    pub fn act_on(&mut self, observation: &[f64], action: &mut [f64]) {
+        for (o, &x) in self.obs.iter_mut().zip(observation) {
             *o = x as f32;
         }
         self.policy.act(&self.obs, &mut self.act);

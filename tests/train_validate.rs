@@ -240,19 +240,22 @@ fn validate_scores_a_dataset_no_simulator_replays_on_held_out_actions() {
 }
 
 /// `cassette evaluate`: the apex expert scored on speed-only's commands clean, with a push in
-/// every episode and on the commands between them (held out of the data) keeps walking; a policy
-/// of another observation layout is refused naming its dims.
+/// every episode, on the commands between them (held out of the data) and acting on the
+/// hardware-style estimated state keeps walking; a policy of another observation layout is
+/// refused naming its dims.
 #[test]
-fn evaluate_scores_a_policy_clean_under_pushes_and_on_held_out_commands() {
+fn evaluate_scores_a_policy_clean_under_pushes_on_held_out_commands_and_on_estimates() {
     let expert = assets().join("policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt");
     let o = cassette(&["evaluate", expert.to_str().unwrap(), "--dataset", speed_only().to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
     let rows = v["results"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["condition"].as_str().unwrap()).collect();
-    assert_eq!(names, ["clean", "pushes", "held-out-commands"], "{v}");
+    assert_eq!(names, ["clean", "pushes", "held-out-commands", "estimated-state"], "{v}");
     let score = |i: usize| rows[i]["normalized_score"].as_f64().unwrap();
-    assert!(score(0) > 95.0 && score(1) > 85.0 && score(2) > 95.0, "{v}");
+    assert!(score(0) > 95.0 && score(1) > 85.0 && score(2) > 95.0 && score(3) > 90.0, "{v}");
+    // On estimates the expert walks differently from the truth-fed run, though not by much.
+    assert_ne!(score(3), score(0), "{v}");
     // The held-out commands lie between the dataset's 0.5 m/s steps.
     let speeds: Vec<f64> = rows[2]["commands"].as_array().unwrap().iter().map(|c| c["speed"].as_f64().unwrap()).collect();
     assert_eq!(speeds.len(), 6, "{v}");

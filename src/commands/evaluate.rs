@@ -1,5 +1,6 @@
 //! `cassette evaluate POLICY --dataset DS`: one policy scored on a Cassie dataset's commands under
-//! each condition (clean, one push per episode, commands held out of the data), a row each.
+//! each condition (clean, one push per episode, commands held out of the data, acting on the
+//! estimated state), a row each.
 use crate::cli::{Cli, EvaluateArgs};
 use crate::commands::print_json;
 use cassette::dataset::Dataset;
@@ -46,7 +47,7 @@ pub fn run(cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32> {
             },
             _ => targets.clone(),
         };
-        let mut evaluator = Evaluator::under(&assets, t, a.seed, condition == Condition::Pushes)?;
+        let mut evaluator = Evaluator::under(&assets, t, a.seed, condition)?;
         // A fresh policy per condition: a recurrent one starts each from its initial state.
         let result = evaluator.evaluate(cassette::policy::load_policy(&a.policy)?)?;
         rows.push(Row { condition, result });

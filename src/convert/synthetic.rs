@@ -6,19 +6,11 @@ use std::ops::Range;
 use std::path::Path;
 
 use crate::error::Result;
+// Stamps and joint order as in collected logs.
+pub use crate::hwlog::{EPOCH_NS, JOINT_NAMES};
 use crate::mcap::encode::{Action, Command, Header, Imu, JointState, Odometry};
 use crate::mcap::{Compression, LogWriterOptions, WriteSummary};
 use crate::sim::cassie::{MOTOR_QPOS, SPRING_QPOS, STANDING_QPOS};
-
-/// Stamps start here (ns), as in collected logs.
-pub const EPOCH_NS: u64 = 1_700_000_000 * 1_000_000_000;
-
-/// Joint names in message order.
-pub const JOINT_NAMES: [&str; 14] = [
-    "left_hip_roll", "left_hip_yaw", "left_hip_pitch", "left_knee", "left_foot",
-    "right_hip_roll", "right_hip_yaw", "right_hip_pitch", "right_knee", "right_foot",
-    "left_shin", "left_tarsus", "right_shin", "right_tarsus",
-];
 
 /// Writes `seconds` of a 2 kHz log (IMU, joint states, state estimate; command and action at
 /// 2000/60 Hz) to `path`.

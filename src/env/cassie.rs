@@ -326,6 +326,10 @@ impl Env for Cassie {
         self.sim.time()
     }
 
+    fn observation_context(&self) -> Option<&ObsContext> {
+        Some(&self.acting.ctx)
+    }
+
     fn step_info(&self) -> StepInfo<'_> {
         StepInfo { reward_terms: &self.terms, command: [self.plan.command_speed, self.plan.command_turn_rate], perturbed: self.perturbed }
     }

@@ -139,6 +139,11 @@ pub trait Env: Send {
     fn recorded_observation(&self) -> &[f64] {
         self.observation()
     }
+    /// The clock and command the observation is built with (Cassie), for a behaviour that builds
+    /// its own observation from another view of the state.
+    fn observation_context(&self) -> Option<&crate::sim::observe::ObsContext> {
+        None
+    }
     /// What the last step recorded besides the reward and the flags.
     fn step_info(&self) -> StepInfo<'_> {
         StepInfo::default()

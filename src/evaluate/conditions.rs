@@ -1,5 +1,6 @@
 //! Scores beyond a clean start (issue 12): the same policy on the dataset's commands with a push
-//! in every episode, and on commands between the dataset's (held out of it). The seed's BC
+//! in every episode, on commands between the dataset's (held out of it), and acting on the
+//! state a robot's sensors and estimator would give it. The seed's BC
 //! policies failed on hardware when they met states the data did not hold; these conditions show
 //! how far a policy's score holds once it leaves the data.
 use serde::Serialize;
@@ -17,6 +18,9 @@ pub enum Condition {
     Pushes,
     /// Commands between the dataset's (`held_out`), from a clean start.
     HeldOutCommands,
+    /// The dataset's commands from a clean start, the policy acting on the state as the
+    /// hardware-log noise model and cassette's estimator give it (`estimated.rs`).
+    EstimatedState,
 }
 
 impl Condition {
@@ -25,6 +29,7 @@ impl Condition {
             Condition::Clean => "clean",
             Condition::Pushes => "pushes",
             Condition::HeldOutCommands => "held-out-commands",
+            Condition::EstimatedState => "estimated-state",
         }
     }
 }

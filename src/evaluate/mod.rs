@@ -6,6 +6,7 @@
 //! Evaluation episodes start from standing, have no pushes (unless `conditions.rs` asks for one),
 //! and last as long as the longest dataset episode of their command, so returns compare like for like.
 pub mod conditions;
+pub mod estimated;
 pub mod heldout;
 pub mod in_env;
 pub mod targets;
@@ -16,6 +17,7 @@ use serde::Serialize;
 
 pub use heldout::HeldOut;
 pub use in_env::{EnvEval, EnvEvaluator};
+pub use conditions::Condition;
 pub use targets::{CommandTarget, EvalTargets, TargetScan};
 
 use crate::env::Env;
@@ -99,6 +101,8 @@ pub struct Evaluator {
     pub last: Option<EvalResult>,
     /// One push per episode (`conditions::eval_push`), R_random included.
     pushes: bool,
+    /// The policy acts on the estimated state (`estimated.rs`); None: on the truth.
+    estimated: Option<estimated::EstimatedSetup>,
 }
 
 /// One finished evaluation episode and its tracking errors.
@@ -114,13 +118,18 @@ struct Run {
 impl Evaluator {
     /// Loads the simulator and measures R_random for every command (seeded).
     pub fn new(assets_dir: &Path, targets: EvalTargets, seed: u64) -> Result<Evaluator> {
-        Evaluator::under(assets_dir, targets, seed, false)
+        Evaluator::under(assets_dir, targets, seed, Condition::Clean)
     }
 
-    /// `new`, with one push in every episode when `pushes` (the random baseline's too).
-    pub fn under(assets_dir: &Path, targets: EvalTargets, seed: u64, pushes: bool) -> Result<Evaluator> {
+    /// `new` under `condition`: one push in every episode (the random baseline's too), or the
+    /// policy acting on the estimated state. Held-out commands are the caller's targets
+    /// (`conditions::held_out`); here they run as clean.
+    pub fn under(assets_dir: &Path, targets: EvalTargets, seed: u64, condition: Condition) -> Result<Evaluator> {
         let mut ev = Evaluator::with_random_returns(assets_dir, targets, vec![])?;
-        ev.pushes = pushes;
+        ev.pushes = condition == Condition::Pushes;
+        if condition == Condition::EstimatedState {
+            ev.estimated = Some(estimated::EstimatedSetup::standard(assets_dir, seed)?);
+        }
         let (od, low, high) = (ev.targets.layout.dim(), ev.targets.action_low.clone(), ev.targets.action_high.clone());
         let mut random: Box<dyn Policy> = Box::new(UniformRandom::new(od, low, high, seed ^ 0x5eed_0f_7a4d));
         for i in 0..ev.targets.commands.len() {
@@ -134,7 +143,7 @@ impl Evaluator {
     /// A second evaluator on the same targets, reusing already measured R_random (one per command).
     pub fn with_random_returns(assets_dir: &Path, targets: EvalTargets, random_returns: Vec<f64>) -> Result<Evaluator> {
         let env = Cassie::load(assets_dir, targets.control.clone(), targets.phase_add, targets.layout, vec![])?;
-        Ok(Evaluator { env, targets, random_returns, last: None, pushes: false })
+        Ok(Evaluator { env, targets, random_returns, last: None, pushes: false, estimated: None })
     }
 
     /// Scores `policy` (which must take the dataset's observation layout) on every command.
@@ -171,8 +180,19 @@ impl Evaluator {
             policy_steps: t.steps,
             push: self.pushes.then(|| conditions::eval_push(command, t, self.targets.warmup_steps, self.env.sim().timestep())),
         };
-        let mut behaviour = PolicyBehaviour::new(policy);
-        let outcome = run_plan(&mut self.env, &mut behaviour, &plan, None)?;
+        let (outcome, policy) = match self.estimated.take() {
+            None => {
+                let mut behaviour = PolicyBehaviour::new(policy);
+                (run_plan(&mut self.env, &mut behaviour, &plan, None)?, behaviour.into_policy())
+            }
+            Some(setup) => {
+                let (mut behaviour, mut feed) = estimated::OnEstimatedState::new(policy, setup, self.targets.layout, self.env.sim(), &plan)?;
+                let outcome = run_plan(&mut self.env, &mut behaviour, &plan, Some(&mut feed))?;
+                let (policy, setup) = behaviour.into_parts();
+                self.estimated = Some(setup);
+                (outcome, policy)
+            }
+        };
         let control_dt = self.env.spec().dt;
         let run = match outcome {
             Outcome::Done(ep) => tracking(&ep, t, control_dt, self.targets.warmup_steps),
@@ -181,7 +201,7 @@ impl Evaluator {
                 Run { ret: 0.0, speed_error: t.speed.abs(), turn_error: t.turn_rate.abs(), fell: true, diverged: true, steps: step }
             }
         };
-        Ok((run, behaviour.into_policy()))
+        Ok((run, policy))
     }
 }
 

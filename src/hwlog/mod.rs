@@ -9,11 +9,13 @@
 //! the recipe hash, seed and noise model, so `--resume` refuses to mix noise models in one folder.
 pub mod noise;
 pub mod recorder;
+pub mod sensors;
 #[cfg(test)]
 mod recorder_tests;
 
 pub use noise::{DropProbability, JitterMs, NoiseModel};
-pub use recorder::{EPOCH_NS, JOINT_NAMES, LogContext, Recorder};
+pub use recorder::{LogContext, Recorder};
+pub use sensors::{Delivered, EPOCH_NS, JOINT_NAMES, Sensors};
 
 use crate::output::WriteMode;
 use crate::error::{Error, IoContext, Result};

@@ -1,37 +1,22 @@
-//! Samples a running episode into a hardware-style MCAP log (schemas/hardware-log.md): at each
-//! physics step the IMU, the joint encoders and the state estimate (each at its own rate, with
-//! the noise model applied), at each policy step the command and the action.
-use super::noise::{NoiseModel, encoder_step, quantise};
-use crate::rollout::EpisodeObserver;
+//! Writes a running episode into a hardware-style MCAP log (schemas/hardware-log.md): at each
+//! physics step what the sensors delivered (`sensors.rs`: the IMU, the joint encoders and the
+//! state estimate, each at its own rate, with the noise model applied), at each policy step the
+//! command and the action.
+use super::noise::NoiseModel;
+use super::sensors::{Sensors, Transport, stamp_ns};
 use crate::error::{Error, Result};
-use crate::mcap::encode::{Action, Command, Header, Imu, JointState, Odometry, RosMessage};
+use crate::mcap::encode::{Action, Command, Header, RosMessage};
 use crate::mcap::{LogWriter, WriteSummary};
-use crate::rng::Rng;
-use crate::sim::cassie::{MOTOR_QPOS, MOTOR_QVEL, NU, SPRING_QPOS, SPRING_QVEL};
-use crate::sim::math::{quat_mul, quat_yaw, rotate_by};
+use crate::rollout::EpisodeObserver;
 use crate::sim::{CassieSim, StepSample};
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::path::Path;
-
-/// Log times and stamps are sim time since the episode start plus this fixed epoch (ns), so
-/// Foxglove shows a date (2023-11-14).
-pub const EPOCH_NS: u64 = 1_700_000_000 * 1_000_000_000;
-
-/// `/joint_states` names, in message order: the 10 motors, then the shin/tarsus encoders.
-pub const JOINT_NAMES: [&str; 14] = [
-    "left_hip_roll", "left_hip_yaw", "left_hip_pitch", "left_knee", "left_foot",
-    "right_hip_roll", "right_hip_yaw", "right_hip_pitch", "right_knee", "right_foot",
-    "left_shin", "left_tarsus", "right_shin", "right_tarsus",
-];
 
 pub const TOPIC_IMU: &str = "/imu";
 pub const TOPIC_JOINT_STATES: &str = "/joint_states";
 pub const TOPIC_STATE_ESTIMATE: &str = "/state_estimate";
 pub const TOPIC_COMMAND: &str = "/command";
 pub const TOPIC_ACTION: &str = "/action";
-
-/// Salt of the noise streams, so they never coincide with the plan's push stream of (seed, episode).
-const NOISE_SALT: u64 = 0x6877_6c6f_6700_0001;
 
 /// What the `cassette` metadata record of a log says about the run.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,74 +49,14 @@ impl LogContext {
     }
 }
 
-/// Truth the estimator describes, kept for its lag.
-#[derive(Clone, Copy)]
-struct Truth {
-    pos: [f64; 3],
-    quat: [f64; 4],
-    vel_world: [f64; 3],
-    ang_body: [f64; 3],
-}
-
-/// Per-topic transport: each message draws one uniform (drop) and one normal (jitter), dropped or
-/// not, so a change of drop probability does not reshuffle the jitter.
-struct Transport {
-    rng: Rng,
-    jitter_ns: f64,
-    drop: f64,
-}
-
-impl Transport {
-    /// The log time of a message stamped `stamp_ns`, or None when it is lost.
-    fn deliver(&mut self, stamp_ns: u64) -> Option<u64> {
-        let (u, n) = (self.rng.unit_f64(), self.rng.normal_f64());
-        (u >= self.drop).then(|| stamp_ns + (n.abs() * self.jitter_ns).round() as u64)
-    }
-}
-
-fn normal3(rng: &mut Rng, std: f64) -> [f64; 3] {
-    [rng.normal_f64() * std, rng.normal_f64() * std, rng.normal_f64() * std]
-}
-
-fn diag3(v: f64) -> [f64; 9] {
-    let mut c = [0.0; 9];
-    (0..3).for_each(|i| c[i * 4] = v);
-    c
-}
-
-fn xyzw(q: [f64; 4]) -> [f64; 4] {
-    [q[1], q[2], q[3], q[0]]
-}
-
 /// An episode's log being written. Feed it through [`EpisodeObserver`] (e.g.
 /// `Cassie::run`), then [`Recorder::finish`]. Dropping it unfinished removes
 /// the partial file, so a diverged or interrupted episode leaves no log.
 pub struct Recorder {
     writer: LogWriter,
-    noise: NoiseModel,
-    /// Physics steps between `/imu`, `/joint_states`, `/state_estimate` messages.
-    every: [usize; 3],
-    sim_dt: f64,
-    steps_seen: u64,
-    lag_steps: usize,
-    history: VecDeque<Truth>,
-    imu_rng: Rng,
-    joint_rng: Rng,
-    est_rng: Rng,
-    drift_rng: Rng,
-    /// imu, joint_states, state_estimate, command, action.
-    transport: [Transport; 5],
-    gyro_bias: [f64; 3],
-    accel_bias: [f64; 3],
-    yaw_drift: f64,
-    pos_drift: [f64; 2],
-    /// Quantisation step of each `/joint_states` position (rad).
-    position_step: [f64; 14],
-    gyro_cutoff: f64,
-    accel_cutoff: f64,
-    imu: Imu,
-    joints: JointState,
-    odom: Odometry,
+    sensors: Sensors,
+    /// command, action.
+    transport: [Transport; 2],
     failed: Option<Error>,
 }
 
@@ -139,77 +64,17 @@ impl Recorder {
     /// Starts the log of one episode at `path` (written as a hidden temporary until `finish`).
     /// `recipe_path` names the recipe in rate errors.
     pub fn create(path: &Path, noise: &NoiseModel, ctx: &LogContext, sim: &CassieSim, recipe_path: &Path) -> Result<Recorder> {
-        noise.validate(recipe_path)?;
-        let sim_dt = sim.timestep();
-        let sim_hz = 1.0 / sim_dt;
-        let every = noise.decimations(sim_hz, recipe_path)?;
-        let mut base = Rng::for_item(ctx.seed ^ NOISE_SALT, ctx.episode);
-        let (imu_rng, joint_rng, est_rng, drift_rng) = (base.fork(1), base.fork(2), base.fork(3), base.fork(4));
-        let mut bias_rng = base.fork(5);
-        let gyro_bias = normal3(&mut bias_rng, noise.gyro_bias);
-        let accel_bias = normal3(&mut bias_rng, noise.accel_bias);
-        let jitter = noise.jitter_ms.all();
-        let drop = noise.drop_probability.all();
-        let transport = std::array::from_fn(|i| Transport { rng: base.fork(10 + i as u64), jitter_ns: jitter[i].1 * 1e6, drop: drop[i].1 });
-        let gear = sim.gear();
-        let mut position_step = [encoder_step(noise.joint_encoder_bits, 1.0); 14];
-        for i in 0..NU {
-            position_step[i] = encoder_step(noise.motor_encoder_bits, gear[i]);
-        }
-        let imu_limits = sim.imu_sensors();
-        let lag_steps = (noise.estimator_lag_ms * 1e-3 / sim_dt).round() as usize;
-
+        let (sensors, mut base) = Sensors::new(noise, ctx.seed, ctx.episode, sim, recipe_path)?;
+        let (jitter, drop) = (noise.jitter_ms.all(), noise.drop_probability.all());
+        let transport = [3, 4].map(|i| Transport::forked(&mut base, i, jitter[i].1, drop[i].1));
         let mut writer = LogWriter::create(path)?;
         writer.write_metadata("cassette", ctx.metadata(noise))?;
-        let mut odom = Odometry { header: Header::new(0, "world"), child_frame_id: "pelvis".into(), ..Odometry::default() };
-        for (i, v) in [0.0, 0.0, 0.0, noise.tilt_noise.powi(2), noise.tilt_noise.powi(2), 0.0].into_iter().enumerate() {
-            odom.pose_covariance[i * 7] = v;
-        }
-        for i in 0..3 {
-            odom.twist_covariance[i * 7] = noise.estimator_velocity_noise.powi(2);
-            odom.twist_covariance[(i + 3) * 7] = noise.gyro_noise.powi(2);
-        }
-        Ok(Recorder {
-            writer,
-            noise: noise.clone(),
-            every,
-            sim_dt,
-            steps_seen: 0,
-            lag_steps,
-            history: VecDeque::with_capacity(lag_steps + 1),
-            imu_rng,
-            joint_rng,
-            est_rng,
-            drift_rng,
-            transport,
-            gyro_bias,
-            accel_bias,
-            yaw_drift: 0.0,
-            pos_drift: [0.0; 2],
-            position_step,
-            gyro_cutoff: imu_limits.gyro_cutoff,
-            accel_cutoff: imu_limits.accel_cutoff,
-            imu: Imu {
-                header: Header::new(0, "pelvis"),
-                angular_velocity_covariance: diag3(noise.gyro_noise.powi(2)),
-                linear_acceleration_covariance: diag3(noise.accel_noise.powi(2)),
-                ..Imu::default()
-            },
-            joints: JointState {
-                header: Header::new(0, ""),
-                name: JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
-                position: vec![0.0; 14],
-                velocity: vec![0.0; 14],
-                effort: vec![0.0; 14],
-            },
-            odom,
-            failed: None,
-        })
+        Ok(Recorder { writer, sensors, transport, failed: None })
     }
 
     /// The per-episode gyro and accelerometer biases drawn for this log (rad/s, m/s²).
     pub fn biases(&self) -> ([f64; 3], [f64; 3]) {
-        (self.gyro_bias, self.accel_bias)
+        self.sensors.biases()
     }
 
     /// Closes the log and renames it into place; returns the first write error if any occurred.
@@ -222,122 +87,41 @@ impl Recorder {
 
     /// Writes `msg` unless the transport drops it; the first write error is kept for `finish`.
     fn send<M: RosMessage>(writer: &mut LogWriter, failed: &mut Option<Error>, transport: &mut Transport, topic: &str, stamp_ns: u64, msg: &M) {
-        let Some(log_time) = transport.deliver(stamp_ns) else { return };
+        if let Some(log_time) = transport.deliver(stamp_ns) {
+            Self::write(writer, failed, topic, log_time, msg);
+        }
+    }
+
+    fn write<M: RosMessage>(writer: &mut LogWriter, failed: &mut Option<Error>, topic: &str, log_time: u64, msg: &M) {
         if failed.is_none()
             && let Err(e) = writer.write(topic, M::TYPE, log_time, &msg.to_cdr())
         {
             *failed = Some(e);
         }
     }
-
-    fn sample_imu(&mut self, s: &StepSample<'_>, stamp: u64) {
-        let n = &self.noise;
-        let r = &mut self.imu_rng;
-        let clip = |x: f64, c: f64| if c > 0.0 { x.clamp(-c, c) } else { x };
-        for i in 0..3 {
-            self.imu.angular_velocity[i] = clip(s.gyro[i] + self.gyro_bias[i] + r.normal_f64() * n.gyro_noise, self.gyro_cutoff);
-        }
-        for i in 0..3 {
-            self.imu.linear_acceleration[i] = clip(s.accel[i] + self.accel_bias[i] + r.normal_f64() * n.accel_noise, self.accel_cutoff);
-        }
-        // The IMU filter's attitude: small roll/pitch noise in the body, the drifting heading in the world.
-        let (ex, ey) = (r.normal_f64() * n.tilt_noise, r.normal_f64() * n.tilt_noise);
-        let tilt = normalise([1.0, 0.5 * ex, 0.5 * ey, 0.0]);
-        let q = quat_mul(quat_mul(quat_yaw(self.yaw_drift), s.imu_quat), tilt);
-        self.imu.orientation = xyzw(q);
-        let t = s.time;
-        self.imu.orientation_covariance = [n.tilt_noise.powi(2), 0.0, 0.0, 0.0, n.tilt_noise.powi(2), 0.0, 0.0, 0.0, n.yaw_drift.powi(2) * t];
-        self.imu.header.stamp = crate::mcap::encode::Time::from_ns(stamp);
-        Self::send(&mut self.writer, &mut self.failed, &mut self.transport[0], TOPIC_IMU, stamp, &self.imu);
-    }
-
-    fn sample_joints(&mut self, s: &StepSample<'_>, stamp: u64) {
-        let n = &self.noise;
-        let r = &mut self.joint_rng;
-        for i in 0..NU {
-            self.joints.position[i] = quantise(s.qpos[MOTOR_QPOS[i]], self.position_step[i]);
-            self.joints.velocity[i] = s.qvel[MOTOR_QVEL[i]] + r.normal_f64() * n.motor_velocity_noise;
-            self.joints.effort[i] = s.motor_torque[i];
-        }
-        for k in 0..4 {
-            let i = NU + k;
-            let noisy = s.qpos[SPRING_QPOS[k]] + r.normal_f64() * n.joint_position_noise;
-            self.joints.position[i] = quantise(noisy, self.position_step[i]);
-            self.joints.velocity[i] = s.qvel[SPRING_QVEL[k]] + r.normal_f64() * n.joint_velocity_noise;
-            self.joints.effort[i] = 0.0;
-        }
-        self.joints.header.stamp = crate::mcap::encode::Time::from_ns(stamp);
-        Self::send(&mut self.writer, &mut self.failed, &mut self.transport[1], TOPIC_JOINT_STATES, stamp, &self.joints);
-    }
-
-    fn sample_estimate(&mut self, s: &StepSample<'_>, stamp: u64) {
-        let truth = *self.history.front().expect("history holds the current step");
-        let n = &self.noise;
-        let r = &mut self.est_rng;
-        let conj = [truth.quat[0], -truth.quat[1], -truth.quat[2], -truth.quat[3]];
-        let v_body = rotate_by(conj, truth.vel_world);
-        for i in 0..3 {
-            self.odom.linear[i] = v_body[i] + r.normal_f64() * n.estimator_velocity_noise;
-            self.odom.angular[i] = truth.ang_body[i] + self.gyro_bias[i] + r.normal_f64() * n.gyro_noise;
-        }
-        self.odom.position = [truth.pos[0] + self.pos_drift[0], truth.pos[1] + self.pos_drift[1], truth.pos[2]];
-        self.odom.orientation = xyzw(quat_mul(quat_yaw(self.yaw_drift), truth.quat));
-        let var_xy = n.estimator_position_drift.powi(2) * s.time;
-        self.odom.pose_covariance[0] = var_xy;
-        self.odom.pose_covariance[7] = var_xy;
-        self.odom.pose_covariance[35] = n.yaw_drift.powi(2) * s.time;
-        self.odom.header.stamp = crate::mcap::encode::Time::from_ns(stamp);
-        Self::send(&mut self.writer, &mut self.failed, &mut self.transport[2], TOPIC_STATE_ESTIMATE, stamp, &self.odom);
-    }
-}
-
-fn normalise(q: [f64; 4]) -> [f64; 4] {
-    let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
-    q.map(|x| x / n)
-}
-
-/// Stamp (ns) of a sim time.
-pub fn stamp_ns(time: f64) -> u64 {
-    EPOCH_NS + (time * 1e9).round() as u64
 }
 
 impl EpisodeObserver for Recorder {
     fn control_step(&mut self, _step: usize, time: f64, speed: f64, turn_rate: f64, action: &[f32]) {
         let stamp = stamp_ns(time);
         let cmd = Command { header: Header::new(stamp, ""), speed, turn_rate };
-        Self::send(&mut self.writer, &mut self.failed, &mut self.transport[3], TOPIC_COMMAND, stamp, &cmd);
+        Self::send(&mut self.writer, &mut self.failed, &mut self.transport[0], TOPIC_COMMAND, stamp, &cmd);
         let act = Action { header: Header::new(stamp, ""), pd_targets: action.iter().map(|&a| a as f64).collect() };
-        Self::send(&mut self.writer, &mut self.failed, &mut self.transport[4], TOPIC_ACTION, stamp, &act);
+        Self::send(&mut self.writer, &mut self.failed, &mut self.transport[1], TOPIC_ACTION, stamp, &act);
     }
 
     fn sim_step(&mut self, s: &StepSample<'_>) {
-        let k = self.steps_seen;
-        self.steps_seen += 1;
-        // Drift advances every physics step, whatever the topic rates.
-        let sq = self.sim_dt.sqrt();
-        self.yaw_drift += self.drift_rng.normal_f64() * self.noise.yaw_drift * sq;
-        for d in &mut self.pos_drift {
-            *d += self.drift_rng.normal_f64() * self.noise.estimator_position_drift * sq;
+        let d = self.sensors.sim_step(s);
+        let (w, f) = (&mut self.writer, &mut self.failed);
+        let sensors = &self.sensors;
+        if let Some(t) = d.imu {
+            Self::write(w, f, TOPIC_IMU, t, &sensors.imu);
         }
-        if self.history.len() > self.lag_steps {
-            self.history.pop_front();
+        if let Some(t) = d.joint_states {
+            Self::write(w, f, TOPIC_JOINT_STATES, t, &sensors.joints);
         }
-        let (q, v) = (s.qpos, s.qvel);
-        self.history.push_back(Truth {
-            pos: [q[0], q[1], q[2]],
-            quat: [q[3], q[4], q[5], q[6]],
-            vel_world: [v[0], v[1], v[2]],
-            ang_body: [v[3], v[4], v[5]],
-        });
-        let stamp = stamp_ns(s.time);
-        if k.is_multiple_of(self.every[0] as u64) {
-            self.sample_imu(s, stamp);
-        }
-        if k.is_multiple_of(self.every[1] as u64) {
-            self.sample_joints(s, stamp);
-        }
-        if k.is_multiple_of(self.every[2] as u64) {
-            self.sample_estimate(s, stamp);
+        if let Some(t) = d.state_estimate {
+            Self::write(w, f, TOPIC_STATE_ESTIMATE, t, &sensors.odom);
         }
     }
 }

@@ -90,7 +90,7 @@ fn noiseless_log_is_the_truth_and_the_lag_is_one_control_step() {
     let (qpos, qvel) = (ep.qpos.as_ref().unwrap(), ep.qvel.as_ref().unwrap());
     let steps: [f64; 14] = std::array::from_fn(|i| if i < 10 { encoder_step(13, [25.0, 25.0, 16.0, 16.0, 50.0][i % 5]) } else { encoder_step(18, 1.0) });
     for t in 0..ep.len() {
-        let stamp = recorder::stamp_ns(ep.time[t]);
+        let stamp = super::sensors::stamp_ns(ep.time[t]);
         let (q, v) = (&qpos[t * 35..(t + 1) * 35], &qvel[t * 32..(t + 1) * 32]);
         let js = at_stamp(&msgs["/joint_states"], stamp);
         let pos = js.get("position").unwrap().to_f64s().unwrap();
@@ -113,7 +113,7 @@ fn noiseless_log_is_the_truth_and_the_lag_is_one_control_step() {
         assert_eq!(cmd.get("turn_rate").unwrap().as_f64(), Some(0.2));
         // 30 ms lag = one control step: the estimate stamped at row t+1 is the truth of row t.
         if t + 1 < ep.len() {
-            let est = at_stamp(&msgs["/state_estimate"], recorder::stamp_ns(ep.time[t + 1]));
+            let est = at_stamp(&msgs["/state_estimate"], super::sensors::stamp_ns(ep.time[t + 1]));
             let p = vec3(est, "pose.pose.position");
             assert_eq!(p, [q[0], q[1], q[2]]);
             let lin = vec3(est, "twist.twist.linear");
