@@ -387,7 +387,7 @@ pub enum AssetsAction {
     Path,
 }
 
-/// A count that must be at least 1 (`--workers 0` or `--max-episodes 0` would do nothing).
+/// TD3+BC's α: a finite number above 0.
 pub fn positive_alpha(s: &str) -> Result<f32, String> {
     match s.parse::<f32>() {
         Ok(a) if a.is_finite() && a > 0.0 => Ok(a),
@@ -395,6 +395,7 @@ pub fn positive_alpha(s: &str) -> Result<f32, String> {
     }
 }
 
+/// A count that must be at least 1 (`--workers 0` or `--max-episodes 0` would do nothing).
 fn at_least_one(s: &str) -> Result<usize, String> {
     match s.trim().parse::<usize>() {
         Ok(0) => Err("must be at least 1".into()),

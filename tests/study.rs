@@ -225,3 +225,49 @@ row = "cassie-hardware"
     let size = |at: usize| u32::from_be_bytes(png[at..at + 4].try_into().unwrap());
     assert_eq!((size(16), size(20)), (3 * 360, 2 * 260 + 40), "a column per dataset, rows cassie and cassie-hardware");
 }
+
+/// `alphas`: TD3+BC once per α beside BC, each run trained as `cassette train --alpha` would,
+/// labelled td3bc-aα in the run folders, results.parquet and the table (2.5 stays `td3bc`).
+#[test]
+fn a_study_with_alphas_trains_td3bc_once_per_alpha() {
+    let tmp = tempfile::tempdir().unwrap();
+    let maze = one_chunk_recipe(tmp.path(), "maze2d-umaze.toml", 4000);
+    let file = tmp.path().join("alphas.toml");
+    let data = tmp.path().join("data/maze2d-umaze");
+    let text = format!(
+        "algos = [\"bc\", \"td3bc\"]\nalphas = [0.5, 2.5, 10]\nseeds = [0]\nsteps = 200\neval_every = 100\n\n[[dataset]]\nname = \"maze2d-umaze\"\npath = \"{}\"\nrecipe = \"{}\"\n",
+        data.display(),
+        maze.display()
+    );
+    std::fs::write(&file, text).unwrap();
+    let out = tmp.path().join("study");
+    let o = study(&file, &out, &["--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let labels: Vec<&str> = v["summary"]["cells"].as_array().unwrap().iter().map(|c| c["algo"].as_str().unwrap()).collect();
+    assert_eq!(labels, ["bc", "td3bc-a0.5", "td3bc", "td3bc-a10"], "{v}");
+    let cells = v["summary"]["cells"].as_array().unwrap();
+    assert!(cells[2]["published"].as_array().is_some_and(|p| !p.is_empty()), "α 2.5 is the paper's td3bc: {}", cells[2]);
+    assert!(cells[3]["published"].as_array().is_none_or(|p| p.is_empty()), "no published number for another α: {}", cells[3]);
+
+    let alpha_of = |run: &Path| {
+        let bytes = std::fs::read(run.join("policy.safetensors")).unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        let config: serde_json::Value = serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
+        config["alpha"].as_f64()
+    };
+    let runs = out.join("runs/maze2d-umaze");
+    assert_eq!([alpha_of(&runs.join("td3bc-a0.5-seed0")), alpha_of(&runs.join("td3bc-seed0")), alpha_of(&runs.join("td3bc-a10-seed0"))], [Some(0.5), Some(2.5), Some(10.0)]);
+
+    // The α = 10 run is `cassette train --alpha 10`'s.
+    let single = tmp.path().join("single");
+    let o = cassette(&["train", data.to_str().unwrap(), "--alpha", "10", "--steps", "200", "--eval-every", "100", "--out", single.to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(single.join("policy.safetensors")).unwrap() == std::fs::read(runs.join("td3bc-a10-seed0/policy.safetensors")).unwrap());
+
+    let script = "import sys, pyarrow.parquet as pq; print(sorted(set(pq.read_table(sys.argv[1]).column('algo').to_pylist())))";
+    let py = Command::new(python()).args(["-c", script, out.join("results.parquet").to_str().unwrap()]).output().unwrap();
+    assert!(py.status.success(), "{}", stderr(&py));
+    assert_eq!(stdout(&py).trim(), "['bc', 'td3bc', 'td3bc-a0.5', 'td3bc-a10']");
+}

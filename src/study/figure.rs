@@ -11,6 +11,21 @@ use crate::error::{Error, Result};
 
 const PANEL: (u32, u32) = (360, 260);
 const COLORS: [(&str, RGBColor); 3] = [("bc", RGBColor(31, 119, 180)), ("td3", RGBColor(214, 39, 40)), ("td3bc", RGBColor(44, 160, 44))];
+/// Colours of the other learners (TD3+BC at other α), in the study's order.
+const MORE_COLORS: [RGBColor; 6] =
+    [RGBColor(255, 127, 14), RGBColor(148, 103, 189), RGBColor(140, 86, 75), RGBColor(227, 119, 194), RGBColor(127, 127, 127), RGBColor(23, 190, 207)];
+
+/// Every learner label of the runs in their order, with its colour.
+fn learner_colors(runs: &[RunRecord]) -> Vec<(&str, RGBColor)> {
+    let mut labels: Vec<&str> = Vec::new();
+    for r in runs {
+        if !labels.contains(&r.algo.as_str()) {
+            labels.push(&r.algo);
+        }
+    }
+    let mut more = MORE_COLORS.iter().cycle();
+    labels.into_iter().map(|l| (l, COLORS.iter().find(|c| c.0 == l).map_or_else(|| *more.next().expect("cycled"), |c| c.1))).collect()
+}
 
 /// (step, mean, std) of one algorithm's score on one dataset, over the seeds evaluated at that step.
 type MeanPoint = (f64, f64, f64);
@@ -79,9 +94,9 @@ fn draw(rgb: &mut [u8], size: (u32, u32), title: &str, rows: &[&str], cols: &[&s
 }
 
 fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, runs: &[RunRecord], legend: bool) -> DrawResult {
-    let curves: Vec<(&str, RGBColor, Vec<MeanPoint>)> = COLORS
-        .iter()
-        .map(|&(algo, color)| {
+    let curves: Vec<(&str, RGBColor, Vec<MeanPoint>)> = learner_colors(runs)
+        .into_iter()
+        .map(|(algo, color)| {
             let these: Vec<&RunRecord> = runs.iter().filter(|r| r.dataset == d.name && r.algo == algo).collect();
             (algo, color, mean_curve(&these))
         })

@@ -149,7 +149,8 @@ fn finish(out: &Path, p: Prepared, (jobs, threads): (usize, usize), started: std
     let results_path = out.join("results.parquet");
     results::write_results(&results_path, &runs)?;
 
-    let algos: Vec<&str> = p.study.algos.iter().map(|a| a.name()).collect();
+    let labels: Vec<String> = p.study.algos.iter().map(|a| a.label()).collect();
+    let algos: Vec<&str> = labels.iter().map(String::as_str).collect();
     let (cells, findings) = summary::summarise(&p.ready, &algos, &runs);
     let summary = Summary {
         study: p.study.name.clone(),

@@ -17,12 +17,17 @@ use crate::train::run::Algo;
 pub const MAX_STEPS: u64 = 10_000_000;
 /// Most seeds per dataset and algorithm.
 pub const MAX_SEEDS: usize = 100;
+/// Largest TD3+BC α a study accepts (λ = α / mean|Q| then makes the BC term vanish).
+pub const MAX_ALPHA: f64 = 1000.0;
+/// TD3+BC's α in the paper (and `train`'s default): its runs keep the plain label `td3bc`.
+pub const PAPER_ALPHA: f64 = 2.5;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct StudyToml {
     name: Option<String>,
     algos: Spanned<Vec<Spanned<String>>>,
+    alphas: Option<Spanned<Vec<f64>>>,
     seeds: Spanned<Vec<u64>>,
     steps: Spanned<u64>,
     eval_every: Spanned<u64>,
@@ -102,7 +107,11 @@ pub struct Unit {
     pub id: String,
     pub dataset: String,
     pub dataset_path: PathBuf,
+    /// The learner's label (`Learner::label`).
     pub algo: String,
+    /// TD3+BC's α when the study sets one.
+    #[serde(default)]
+    pub alpha: Option<f64>,
     pub seed: u64,
     pub steps: u64,
     pub eval_every: u64,
@@ -110,7 +119,28 @@ pub struct Unit {
 
 impl Unit {
     pub fn algo(&self) -> Algo {
+        if self.alpha.is_some() {
+            return Algo::Td3Bc;
+        }
         Algo::ALL.into_iter().find(|a| a.name() == self.algo).expect("units are made from known algorithms")
+    }
+}
+
+/// An algorithm of the study with its α (TD3+BC under the study's `alphas`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Learner {
+    pub algo: Algo,
+    pub alpha: Option<f64>,
+}
+
+impl Learner {
+    /// What results, tables and figures call it: the algorithm's name, or `td3bc-aα` for an α
+    /// other than the paper's 2.5 (so published numbers and findings still meet `td3bc`).
+    pub fn label(&self) -> String {
+        match self.alpha {
+            Some(a) if a != PAPER_ALPHA => format!("{}-a{a}", self.algo.name()),
+            _ => self.algo.name().to_string(),
+        }
     }
 }
 
@@ -118,7 +148,8 @@ impl Unit {
 pub struct Study {
     pub name: String,
     pub file: PathBuf,
-    pub algos: Vec<Algo>,
+    /// One per algorithm, TD3+BC once per α.
+    pub algos: Vec<Learner>,
     pub seeds: Vec<u64>,
     pub datasets: Vec<StudyDataset>,
 }
@@ -148,6 +179,7 @@ impl Study {
         if algos.is_empty() {
             return Err(at(raw.algos.span(), "algos", "is empty; name at least one of bc, td3, td3bc".into()));
         }
+        let algos = learners(&algos, raw.alphas.as_ref(), &at)?;
         let seeds = raw.seeds.get_ref().clone();
         if seeds.is_empty() || seeds.len() > MAX_SEEDS || seeds.iter().collect::<BTreeSet<_>>().len() != seeds.len() {
             return Err(at(raw.seeds.span(), "seeds", format!("must be 1 to {MAX_SEEDS} distinct seeds, e.g. [0, 1, 2]")));
@@ -250,12 +282,14 @@ impl Study {
         let mut units = Vec::new();
         for d in &self.datasets {
             for algo in &self.algos {
+                let label = algo.label();
                 for &seed in &self.seeds {
                     units.push(Unit {
-                        id: format!("{}/{}-seed{seed}", d.name, algo.name()),
+                        id: format!("{}/{label}-seed{seed}", d.name),
                         dataset: d.name.clone(),
                         dataset_path: d.path.clone(),
-                        algo: algo.name().to_string(),
+                        algo: label.clone(),
+                        alpha: algo.alpha,
                         seed,
                         steps: d.steps,
                         eval_every: d.eval_every,
@@ -270,6 +304,33 @@ impl Study {
     pub fn dataset_error(&self, d: &StudyDataset, key: &str, reason: impl Into<String>) -> Error {
         Error::invalid(&self.file, format!("line {}: dataset {:?}: {key}", d.line, d.name), reason)
     }
+}
+
+/// The study's learners: each algorithm in order, TD3+BC once per value of `alphas` (checked:
+/// distinct, finite, above 0 and at most `MAX_ALPHA`, and only with td3bc among the algorithms).
+fn learners(algos: &[Algo], alphas: Option<&Spanned<Vec<f64>>>, at: &dyn Fn(std::ops::Range<usize>, &str, String) -> Error) -> Result<Vec<Learner>> {
+    let Some(alphas) = alphas else { return Ok(algos.iter().map(|&algo| Learner { algo, alpha: None }).collect()) };
+    let values = alphas.get_ref();
+    if !algos.contains(&Algo::Td3Bc) {
+        return Err(at(alphas.span(), "alphas", "are TD3+BC's; add td3bc to algos".into()));
+    }
+    if values.is_empty() {
+        return Err(at(alphas.span(), "alphas", "is empty; leave it out for the paper's 2.5".into()));
+    }
+    if let Some(a) = values.iter().find(|a| !(a.is_finite() && **a > 0.0 && **a <= MAX_ALPHA)) {
+        return Err(at(alphas.span(), "alphas", format!("{a} must be above 0 and at most {MAX_ALPHA}")));
+    }
+    if values.iter().enumerate().any(|(i, a)| values[..i].contains(a)) {
+        return Err(at(alphas.span(), "alphas", "must be distinct values".into()));
+    }
+    let mut out = Vec::new();
+    for &algo in algos {
+        match algo {
+            Algo::Td3Bc => out.extend(values.iter().map(|&a| Learner { algo, alpha: Some(a) })),
+            _ => out.push(Learner { algo, alpha: None }),
+        }
+    }
+    Ok(out)
 }
 
 /// 1-based line of byte `offset` in `text`.
@@ -319,6 +380,29 @@ by = "episodes"
         assert_eq!(s.datasets[1].steps, 50, "a dataset's own budget wins");
         assert_eq!(s.datasets[2].steps, 300);
         assert_eq!(s.datasets[2].source, Source::Mix { parts: vec![("a".into(), 0.25), ("b".into(), 0.75)], by: By::Episodes, seed: 0 });
+    }
+
+    #[test]
+    fn alphas_give_one_td3bc_learner_each_and_keep_the_papers_label() {
+        let s = parse(&GOOD.replace("seeds = [0, 1]", "alphas = [0.5, 2.5, 10]\nseeds = [0]")).unwrap();
+        let labels: Vec<String> = s.algos.iter().map(|l| l.label()).collect();
+        assert_eq!(labels, ["bc", "td3bc-a0.5", "td3bc", "td3bc-a10"]);
+        let units = s.units();
+        assert_eq!(units.len(), 3 * 4);
+        assert_eq!((units[1].id.as_str(), units[1].alpha, units[1].algo()), ("a/td3bc-a0.5-seed0", Some(0.5), Algo::Td3Bc));
+        assert_eq!((units[2].algo.as_str(), units[2].alpha), ("td3bc", Some(2.5)));
+        assert_eq!((units[0].alpha, units[0].algo()), (None, Algo::Bc));
+        let cases = [
+            ("alphas = [0.5]\nalgos", r#"algos = ["bc"]"#, "add td3bc"),
+            ("alphas = []\nalgos", r#"algos = ["bc", "td3bc"]"#, "is empty"),
+            ("alphas = [0]\nalgos", r#"algos = ["bc", "td3bc"]"#, "above 0"),
+            ("alphas = [2, 2]\nalgos", r#"algos = ["bc", "td3bc"]"#, "distinct"),
+        ];
+        for (alphas, algos, reason) in cases {
+            let text = GOOD.replace(r#"algos = ["bc", "td3bc"]"#, algos).replacen("algos", alphas, 1);
+            let e = parse(&text).expect_err(reason).to_string();
+            assert!(e.starts_with("s.toml: line 3: alphas") && e.contains(reason), "{e}");
+        }
     }
 
     #[test]

@@ -115,7 +115,7 @@ fn train_unit(unit: &Unit, s: &Schedule, reporter: &dyn UnitReporter) -> Result<
     if let Some(parent) = dir.parent() {
         std::fs::create_dir_all(parent).at(parent)?;
     }
-    let opts = RunOptions { algo: unit.algo(), steps: unit.steps, eval_every: unit.eval_every, log_every: 100, seed: unit.seed, threads: s.threads, alpha: None };
+    let opts = RunOptions { algo: unit.algo(), steps: unit.steps, eval_every: unit.eval_every, log_every: 100, seed: unit.seed, threads: s.threads, alpha: unit.alpha.map(|a| a as f32) };
     let bar = reporter.started(unit);
     crate::sanity::train(&unit.dataset_path, s.assets, &dir, &opts, s.force, bar.as_ref())?;
     reporter.finished(unit, started.elapsed().as_secs_f64());
