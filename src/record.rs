@@ -70,6 +70,10 @@ pub fn unit_to_action(low: &[f32], high: &[f32], values: &mut [f32]) {
 /// episode's noise level and whether each action was a random one (1) or not (0).
 pub const ACTION_NOISE_INFO: &str = "action_noise";
 pub const RANDOM_ACTION_INFO: &str = "random_action";
+/// Per transition: the expert's commanded speed minus the recorded one (a recipe's `[relabel]`).
+pub const COMMAND_OFFSET_INFO: &str = "command_offset";
+/// Per transition: 1 when the expert was degraded (a recipe's `[degrade]`).
+pub const DEGRADED_INFO: &str = "degraded";
 
 /// One `infos` vector column: its name and the meaning of each value.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -113,6 +113,55 @@ impl<B: Behaviour> Behaviour for Exploring<B> {
     }
 }
 
+/// A degraded expert (a Cassie recipe's `[degrade]`): it observes the state with N(0, σ²) added
+/// to every value and its actions act `delay` steps late (the first action stands in until
+/// then). What it returns is what is executed and recorded. Switched off, it is the policy.
+pub struct Degraded {
+    pub inner: PolicyBehaviour,
+    sigma: f64,
+    delay: usize,
+    rng: Option<crate::rng::Rng>,
+    noisy: Vec<f64>,
+    queue: std::collections::VecDeque<Vec<f64>>,
+}
+
+impl Degraded {
+    pub fn new(inner: PolicyBehaviour) -> Self {
+        Degraded { inner, sigma: 0.0, delay: 0, rng: None, noisy: Vec::new(), queue: Default::default() }
+    }
+
+    /// The next episode's degradation: observation noise `sigma`, `delay` steps, noise drawn from
+    /// `rng`; `None` switches it off.
+    pub fn set_episode(&mut self, settings: Option<(f64, usize, crate::rng::Rng)>) {
+        (self.sigma, self.delay, self.rng) = match settings {
+            Some((sigma, delay, rng)) => (sigma, delay, Some(rng)),
+            None => (0.0, 0, None),
+        };
+    }
+
+    pub fn active(&self) -> bool {
+        self.rng.is_some()
+    }
+}
+
+impl Behaviour for Degraded {
+    fn reset(&mut self, env: &dyn Env) {
+        self.queue.clear();
+        self.inner.reset(env);
+    }
+
+    fn act(&mut self, env: &dyn Env, action: &mut [f64]) {
+        let Some(rng) = self.rng.as_mut() else { return self.inner.act(env, action) };
+        self.noisy.clear();
+        self.noisy.extend(env.observation().iter().map(|&x| x + self.sigma * rng.normal_f64()));
+        let mut decided = vec![0.0; action.len()];
+        self.inner.act_on(&self.noisy, &mut decided);
+        self.queue.push_back(decided);
+        let due = if self.queue.len() > self.delay { self.queue.pop_front().expect("not empty") } else { self.queue[0].clone() };
+        action.copy_from_slice(&due);
+    }
+}
+
 /// What became of an episode.
 pub enum Outcome {
     /// Complete (ended by the time limit, by a termination or after `max_steps`).

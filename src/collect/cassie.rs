@@ -11,7 +11,8 @@ use crate::policy::control::ControlSpec;
 use crate::record::DatasetSpec;
 use crate::record::{Dim, InfoColumn};
 use crate::rng::Rng;
-use crate::rollout::{ACTION_NOISE_INFO, EpisodeObserver, Exploring, Outcome, PolicyBehaviour, RANDOM_ACTION_INFO, run_plan};
+use crate::record::{COMMAND_OFFSET_INFO, DEGRADED_INFO};
+use crate::rollout::{ACTION_NOISE_INFO, Degraded, EpisodeObserver, Exploring, Outcome, PolicyBehaviour, RANDOM_ACTION_INFO, run_plan};
 use crate::sim::observe::Layout;
 use std::path::{Path, PathBuf};
 
@@ -90,6 +91,12 @@ impl CassieSource {
                 InfoColumn::new(RANDOM_ACTION_INFO, vec![Dim::new("random", "1 when the action was uniformly random")]),
             ];
         }
+        if recipe.relabel.is_some() {
+            spec.infos.push(InfoColumn::new(COMMAND_OFFSET_INFO, vec![Dim::new("speed", "m/s: the expert's command minus the recorded one")]));
+        }
+        if recipe.degrade.is_some() {
+            spec.infos.push(InfoColumn::new(DEGRADED_INFO, vec![Dim::new("degraded", "1 when the expert observed with noise or acted late")]));
+        }
         Ok(CassieSource {
             spec,
             recipe: recipe.clone(),
@@ -137,7 +144,7 @@ impl Source for CassieSource {
     fn worker(&self) -> Result<Box<dyn Worker + '_>> {
         let expert = load_expert(&self.recipe, &self.assets)?;
         let env = Cassie::load(&self.assets, self.control.clone(), self.phase_add, self.layout, self.plans.clone())?;
-        let behaviour = Exploring::new(PolicyBehaviour::new(expert.policy), &crate::env::Env::spec(&env).action);
+        let behaviour = Exploring::new(Degraded::new(PolicyBehaviour::new(expert.policy)), &crate::env::Env::spec(&env).action);
         Ok(Box::new(CassieWorker { source: self, env, behaviour }))
     }
 
@@ -169,6 +176,20 @@ impl Source for CassieSource {
                 "stream": "xoshiro256++ from (seed ^ 0x6e015e, episode_id)",
             });
         }
+        if let Some(r) = &self.recipe.relabel {
+            extra["relabel"] = serde_json::json!({
+                "share": r.share, "speed_offset": r.speed_offset,
+                "rule": "a relabelled episode's expert is commanded command_speed + offset (uniform in speed_offset); observation, reward and command columns keep command_speed; infos.command_offset holds the offset",
+                "stream": "xoshiro256++ from (seed ^ 0x7e1abe1, episode_id)",
+            });
+        }
+        if let Some(d) = &self.recipe.degrade {
+            extra["degrade"] = serde_json::json!({
+                "observation_noise": d.observation_noise, "action_delay": d.action_delay, "share": d.share,
+                "rule": "a degraded episode's expert observes obs + N(0, observation_noise²) and its action executes action_delay policy steps late; infos.degraded is 1",
+                "stream": "xoshiro256++ from (seed ^ 0xde67ade, episode_id)",
+            });
+        }
         extra
     }
 }
@@ -176,11 +197,13 @@ impl Source for CassieSource {
 struct CassieWorker<'a> {
     source: &'a CassieSource,
     env: Cassie,
-    behaviour: Exploring<PolicyBehaviour>,
+    behaviour: Exploring<Degraded>,
 }
 
 /// Salt of the exploration stream, so it never repeats the episode's push stream.
 const EXPLORATION_SALT: u64 = 0x6e01_5e;
+/// Salt of the degradation stream (share draw, observation noise).
+const DEGRADE_SALT: u64 = 0xde_67ad_e;
 
 impl Worker for CassieWorker<'_> {
     fn run(&mut self, episode_id: u64, log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran> {
@@ -192,10 +215,26 @@ impl Worker for CassieWorker<'_> {
         let observer = recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver);
         let exploration = self.source.recipe.exploration.as_ref();
         self.behaviour.set_episode(exploration.map(|x| (x.level(episode_id), x.epsilon, Rng::for_item(self.source.recipe.seed ^ EXPLORATION_SALT, episode_id))));
+        let recipe = &self.source.recipe;
+        let degrade = recipe.degrade.as_ref().and_then(|d| {
+            let mut rng = Rng::for_item(recipe.seed ^ DEGRADE_SALT, episode_id);
+            (rng.unit_f64() < d.share).then_some((d.observation_noise, d.action_delay, rng))
+        });
+        self.behaviour.inner.set_episode(degrade);
         let mut outcome = run_plan(&mut self.env, &mut self.behaviour, plan, observer)?;
-        if let (Some(x), Outcome::Done(ep)) = (exploration, &mut outcome) {
-            let level = x.level(episode_id);
-            ep.infos = vec![vec![level; ep.len()], self.behaviour.random.iter().map(|&r| f64::from(u8::from(r))).collect()];
+        if let Outcome::Done(ep) = &mut outcome {
+            let n = ep.len();
+            ep.infos.clear();
+            if let Some(x) = exploration {
+                ep.infos.push(vec![x.level(episode_id); n]);
+                ep.infos.push(self.behaviour.random.iter().map(|&r| f64::from(u8::from(r))).collect());
+            }
+            if recipe.relabel.is_some() {
+                ep.infos.push(vec![plan.acting_speed.map_or(0.0, |s| s - plan.command_speed); n]);
+            }
+            if recipe.degrade.is_some() {
+                ep.infos.push(vec![f64::from(u8::from(self.behaviour.inner.active())); n]);
+            }
         }
         // A diverged episode drops its recorder, which deletes the unfinished log.
         match (outcome, recorder) {

@@ -34,11 +34,24 @@ pub fn plans(recipe: &Recipe, timing: Timing) -> Vec<EpisodePlan> {
                 let episode_id = out.len() as u64;
                 let mut rng = Rng::for_item(recipe.seed, episode_id);
                 let push = draw_push(recipe, timing, &mut rng, policy_steps);
-                out.push(EpisodePlan { episode_id, command_speed: speed, command_turn_rate: turn, policy_steps, push });
+                let acting_speed = draw_relabel(recipe, episode_id).map(|offset| speed + offset);
+                out.push(EpisodePlan { episode_id, command_speed: speed, command_turn_rate: turn, policy_steps, push, acting_speed });
             }
         }
     }
     out
+}
+
+/// Salt of the relabel stream, so adding `[relabel]` leaves the pushes as they were.
+const RELABEL_SALT: u64 = 0x7e1a_be1;
+
+/// The speed offset of episode `episode_id`'s expert command, when `[relabel]` picks it.
+fn draw_relabel(recipe: &Recipe, episode_id: u64) -> Option<f64> {
+    let r = recipe.relabel.as_ref()?;
+    let mut rng = Rng::for_item(recipe.seed ^ RELABEL_SALT, episode_id);
+    let (u, offset) = (rng.unit_f64(), rng.range(r.speed_offset[0], r.speed_offset[1]));
+    // Clamped only against rounding: the recipe's check keeps every offset inside the range.
+    (u < r.share).then(|| offset.clamp(-super::recipe::MAX_SPEED, super::recipe::MAX_SPEED))
 }
 
 fn draw_push(recipe: &Recipe, timing: Timing, rng: &mut Rng, policy_steps: usize) -> Option<Push> {
@@ -81,6 +94,8 @@ mod tests {
             push: PushSpec { probability: prob, force: [40.0, 80.0], duration: 0.2, start: [0.5, 1.0] },
             hardware_log: None,
             exploration: None,
+            relabel: None,
+            degrade: None,
         }
     }
     const T: Timing = Timing { control_dt: 0.03, sim_dt: 0.0005, cycle_steps: 18 };
@@ -105,6 +120,23 @@ mod tests {
             assert_eq!(push.sim_steps, 400);
         }
         assert!(plans(&recipe(0.0), T).iter().all(|e| e.push.is_none()));
+    }
+
+    #[test]
+    fn relabel_commands_a_share_of_experts_off_the_recorded_speed_and_keeps_the_pushes() {
+        let plain = plans(&recipe(0.5), T);
+        let mut r = recipe(0.5);
+        r.grid.speeds = Values::List(vec![1.5, 2.0]);
+        r.grid.episodes_per_command = 50;
+        let before = plans(&r, T);
+        r.relabel = Some(RelabelSpec { share: 0.5, speed_offset: [-1.0, -0.5] });
+        let p = plans(&r, T);
+        assert!(p.iter().zip(&before).all(|(a, b)| a.push == b.push && a.command_speed == b.command_speed), "pushes and commands unchanged");
+        let relabelled: Vec<&EpisodePlan> = p.iter().filter(|e| e.acting_speed.is_some()).collect();
+        assert!((60..140).contains(&relabelled.len()), "about half of 200: {}", relabelled.len());
+        assert!(relabelled.iter().all(|e| (-1.0..=-0.5).contains(&(e.acting_speed.unwrap() - e.command_speed))));
+        assert_eq!(p, plans(&r, T), "deterministic");
+        assert!(plain.iter().all(|e| e.acting_speed.is_none()));
     }
 
     #[test]

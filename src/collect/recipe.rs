@@ -29,6 +29,59 @@ pub struct Recipe {
     /// Exploration injected into the expert's actions (none when absent).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exploration: Option<ExplorationSpec>,
+    /// Episodes whose expert is commanded another speed than the recorded one (none when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relabel: Option<RelabelSpec>,
+    /// A degraded expert: noise on what it observes, a delay before its actions act (none when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub degrade: Option<DegradeSpec>,
+}
+
+/// `[relabel]`: sub-optimal data of known quality. In a share of the episodes the expert is
+/// commanded the recorded speed plus an offset, while the dataset's observation, reward and
+/// command columns keep the recorded speed; `infos.command_offset` holds the offset (0 in the
+/// other episodes), so a mixture's quality is known per episode.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RelabelSpec {
+    /// Share of episodes relabelled, drawn per episode (default 0.5).
+    #[serde(default = "half")]
+    pub share: f64,
+    /// The offset (m/s) is drawn uniformly from this range per relabelled episode (default
+    /// [-1.0, -0.5]: the expert walks slower than the command it is scored on). Every grid speed
+    /// plus every offset must stay within the expert's 0..3 m/s.
+    #[serde(default = "slower")]
+    pub speed_offset: [f64; 2],
+}
+
+fn half() -> f64 {
+    0.5
+}
+
+fn slower() -> [f64; 2] {
+    [-1.0, -0.5]
+}
+
+/// `[degrade]`: an expert worse than itself. `observation_noise` adds N(0, σ²) to every value the
+/// expert observes (σ in each value's own unit; the dataset records the clean observation);
+/// `action_delay` executes each action that many policy steps late (the first steps repeat the
+/// first action; the dataset records what was executed). Per transition, `infos.degraded` is 1.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DegradeSpec {
+    /// σ of the noise on the expert's observation (default 0).
+    #[serde(default)]
+    pub observation_noise: f64,
+    /// Policy steps between the expert's decision and its execution (default 0).
+    #[serde(default)]
+    pub action_delay: usize,
+    /// Share of episodes degraded, drawn per episode (default 1).
+    #[serde(default = "all")]
+    pub share: f64,
+}
+
+fn all() -> f64 {
+    1.0
 }
 
 /// `[exploration]`: what is added to the expert's actions before they are executed. The dataset
@@ -141,6 +194,8 @@ impl Default for PushSpec {
 }
 
 pub const MAX_SPEED: f64 = 3.0;
+/// Longest `degrade.action_delay` (policy steps, about a second at 33 Hz).
+pub const MAX_ACTION_DELAY: usize = 40;
 pub const MAX_TURN_RATE: f64 = std::f64::consts::PI / 8.0 + 1e-9;
 
 /// Bounds on the sizes a recipe implies, checked before anything is allocated for them: valid but
@@ -248,6 +303,8 @@ impl Recipe {
         self.validate_episode(path)?;
         self.validate_push(path)?;
         self.validate_exploration(path)?;
+        self.validate_relabel(path)?;
+        self.validate_degrade(path)?;
         if let Some(noise) = &self.hardware_log {
             noise.validate(path)?;
         }
@@ -322,6 +379,40 @@ impl Recipe {
         }
         if !(0.0..=1.0).contains(&x.epsilon) {
             return Err(Error::invalid(path, "exploration.epsilon", format!("{} is not a share of transitions in 0..1", x.epsilon)));
+        }
+        Ok(())
+    }
+
+    fn validate_relabel(&self, path: &Path) -> Result<()> {
+        let Some(r) = &self.relabel else { return Ok(()) };
+        if !(0.0..=1.0).contains(&r.share) {
+            return Err(Error::invalid(path, "relabel.share", format!("{} is not a share of episodes in 0..1", r.share)));
+        }
+        let [lo, hi] = r.speed_offset;
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return Err(Error::invalid(path, "relabel.speed_offset", format!("[{lo}, {hi}] must be a range [low, high] of m/s")));
+        }
+        let speeds = self.grid.speeds.expand();
+        let (min, max) = speeds.iter().fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        for commanded in [min + lo, max + hi] {
+            if !(-1e-9..=MAX_SPEED + 1e-9).contains(&commanded) {
+                let reason = format!("[{lo}, {hi}] would command the expert {commanded} m/s (grid speeds {min}..{max}), outside its range 0..{MAX_SPEED} m/s");
+                return Err(Error::invalid(path, "relabel.speed_offset", reason));
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_degrade(&self, path: &Path) -> Result<()> {
+        let Some(d) = &self.degrade else { return Ok(()) };
+        if !(d.observation_noise >= 0.0 && d.observation_noise <= 10.0) {
+            return Err(Error::invalid(path, "degrade.observation_noise", format!("{} must be a σ in 0..10", d.observation_noise)));
+        }
+        if d.action_delay > MAX_ACTION_DELAY {
+            return Err(Error::invalid(path, "degrade.action_delay", format!("{} policy steps is more than {MAX_ACTION_DELAY}", d.action_delay)));
+        }
+        if !(0.0..=1.0).contains(&d.share) {
+            return Err(Error::invalid(path, "degrade.share", format!("{} is not a share of episodes in 0..1", d.share)));
         }
         Ok(())
     }

@@ -34,6 +34,10 @@ pub struct EpisodePlan {
     pub command_turn_rate: f64,
     pub policy_steps: usize,
     pub push: Option<Push>,
+    /// The speed the acting policy is commanded when it is not the recorded `command_speed`
+    /// (a recipe's `[relabel]`): the dataset's observation, reward and command columns keep
+    /// `command_speed`, so the behaviour earns less than the expert would for that command.
+    pub acting_speed: Option<f64>,
 }
 
 /// Watches a Cassie episode as it runs (e.g. a hardware-style log recorder). It only reads: the
@@ -135,7 +139,7 @@ impl Cassie {
         };
         let ctx = ObsContext::new(control.phase_period, control_dt);
         let recorded = (record_layout != control.layout).then(|| Observed::new(record_layout, ctx.clone()));
-        let plan = grid.first().cloned().unwrap_or(EpisodePlan { episode_id: 0, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 0, push: None });
+        let plan = grid.first().cloned().unwrap_or(EpisodePlan { episode_id: 0, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 0, push: None, acting_speed: None });
         Cassie {
             acting: Observed::new(control.layout, ctx),
             sim,
@@ -167,7 +171,7 @@ impl Cassie {
         let control = ControlSpec::apex();
         let steps = (10.0 / (sim.timestep() * control.sim_steps as f64)).round() as usize;
         let grid = (0..7)
-            .map(|i| EpisodePlan { episode_id: i, command_speed: 0.5 * i as f64, command_turn_rate: 0.0, policy_steps: steps, push: None })
+            .map(|i| EpisodePlan { episode_id: i, command_speed: 0.5 * i as f64, command_turn_rate: 0.0, policy_steps: steps, push: None, acting_speed: None })
             .collect();
         let layout = control.layout;
         Ok(Cassie::new(sim, control, 2.0, layout, grid))
@@ -203,11 +207,16 @@ impl Cassie {
         let mut ctx = ObsContext::new(self.control.phase_period, self.control_dt);
         ctx.speed = plan.command_speed;
         ctx.turn_rate = plan.command_turn_rate;
+        if plan.acting_speed.is_some() && self.recorded.is_none() {
+            // The dataset's observation carries the recorded command, the policy's another.
+            self.recorded = Some(Observed::new(self.acting.layout, ctx.clone()));
+        }
         // The recorded observation keeps its own context (its layout may read it differently).
         if let Some(r) = self.recorded.as_mut() {
             r.ctx = ctx.clone();
             r.observe(&self.sim);
         }
+        ctx.speed = plan.acting_speed.unwrap_or(plan.command_speed);
         self.acting.ctx = ctx;
         self.acting.observe(&self.sim);
     }
@@ -229,7 +238,9 @@ impl Cassie {
         if health == Health::Diverged {
             return Err(Error::Diverged { env: self.spec.id.into(), step: self.step });
         }
-        let r = reward::reward(&robot_state(&self.sim, &self.acting.ctx, self.control.phase_period), &act, &self.prev_action);
+        // Scored against the recorded command (the same as the acting one unless relabelled).
+        let scored = self.recorded.as_ref().map_or(&self.acting.ctx, |r| &r.ctx);
+        let r = reward::reward(&robot_state(&self.sim, scored, self.control.phase_period), &act, &self.prev_action);
         self.terms.clear();
         self.terms.extend_from_slice(&r.terms);
         self.acting.observe(&self.sim);
@@ -359,7 +370,7 @@ mod tests {
         assert_eq!(env.plan().command_speed, 1.5);
         let zero = [0.0; NU];
         let push = Push { start_step: 1, force: [50.0, 0.0, 0.0], sim_steps: 60 };
-        let plan = EpisodePlan { episode_id: 9, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 3, push: Some(push) };
+        let plan = EpisodePlan { episode_id: 9, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 3, push: Some(push), acting_speed: None };
         env.begin(&plan);
         let mut seen = vec![];
         for _ in 0..3 {

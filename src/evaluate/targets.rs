@@ -40,23 +40,24 @@ pub struct TargetScan {
     by_command: BTreeMap<(i64, i64), CommandAccum>,
     action_low: Vec<f32>,
     action_high: Vec<f32>,
-    /// Indices of the `action_noise` and `random_action` infos, when the spec has them.
-    exploration: Option<(usize, usize)>,
+    /// Indices of the infos that mark an episode as not the expert's own (exploration, relabelled
+    /// commands, a degraded expert) where non-zero.
+    not_clean: Vec<usize>,
 }
 
 impl TargetScan {
-    /// A scan of a dataset of `spec`: episodes recorded with exploration do not count toward
-    /// R_expert (they would lower the bar the policy is scored against).
+    /// A scan of a dataset of `spec`: episodes recorded with exploration, a relabelled command or
+    /// a degraded expert do not count toward R_expert (they would lower the bar the policy is
+    /// scored against).
     pub fn for_spec(spec: &crate::record::DatasetSpec) -> Self {
-        let find = |name: &str| spec.infos.iter().position(|c| c.name == name);
-        let exploration = find(crate::record::ACTION_NOISE_INFO).zip(find(crate::record::RANDOM_ACTION_INFO));
-        TargetScan { exploration, ..Default::default() }
+        use crate::record::{ACTION_NOISE_INFO, COMMAND_OFFSET_INFO, DEGRADED_INFO, RANDOM_ACTION_INFO};
+        let marks = [ACTION_NOISE_INFO, RANDOM_ACTION_INFO, COMMAND_OFFSET_INFO, DEGRADED_INFO];
+        let not_clean = spec.infos.iter().enumerate().filter(|(_, c)| marks.contains(&c.name.as_str())).map(|(i, _)| i).collect();
+        TargetScan { not_clean, ..Default::default() }
     }
 
     fn explored(&self, ep: &Episode) -> bool {
-        let Some((noise, random)) = self.exploration else { return false };
-        let any = |i: usize| ep.infos.get(i).is_some_and(|c| c.iter().any(|&v| v != 0.0));
-        any(noise) || any(random)
+        self.not_clean.iter().any(|&i| ep.infos.get(i).is_some_and(|c| c.iter().any(|&v| v != 0.0)))
     }
 
     pub fn add(&mut self, ep: &Episode) {

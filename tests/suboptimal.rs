@@ -1,0 +1,119 @@
+//! A Cassie recipe's sub-optimal data of known quality: `[relabel]` (the expert commanded another
+//! speed than the one recorded, so it earns less for the recorded command) and `[degrade]` (an
+//! expert observing with noise and acting late). Recorded per episode in `infos`, deterministic,
+//! excluded from the evaluator's R_expert; out-of-range values named.
+use cassette::dataset::Dataset;
+use cassette::record::Episode;
+use common::*;
+use std::path::{Path, PathBuf};
+
+mod common;
+
+/// The common small recipe on two speeds (1.5, 2.5 m/s) × 4 episodes, longer and without
+/// pushes, plus `sections`.
+fn recipe(dir: &Path, sections: &str) -> PathBuf {
+    let mut text = std::fs::read_to_string(small_recipe(dir, 7)).unwrap();
+    for (from, to) in [
+        ("speeds = [0.0, 1.0, 2.0]", "speeds = [1.5, 2.5]"),
+        ("turn_rates = [0.0, 0.2]", "turn_rates = [0.0]"),
+        ("episodes_per_command = 1", "episodes_per_command = 4"),
+        ("warmup_seconds = 0.5", "warmup_seconds = 1.0"),
+        ("gait_cycles = 2", "gait_cycles = 3"),
+        ("probability = 0.5", "probability = 0.0"),
+    ] {
+        assert!(text.contains(from), "{from}");
+        text = text.replace(from, to);
+    }
+    let path = dir.join("suboptimal.toml");
+    std::fs::write(&path, format!("{text}\n{sections}\n")).unwrap();
+    path
+}
+
+fn collect(recipe: &Path, out: &Path, workers: &str) -> Vec<Episode> {
+    let o = cassette(&["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q", "--workers", workers]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    Dataset::open(out).unwrap().episodes().collect::<cassette::Result<Vec<_>>>().unwrap()
+}
+
+fn mean_reward(ep: &Episode) -> f64 {
+    ep.rewards.iter().map(|&r| r as f64).sum::<f64>() / ep.len() as f64
+}
+
+#[test]
+fn relabelled_episodes_keep_the_recorded_command_and_earn_less_for_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = recipe(tmp.path(), "[relabel]\nshare = 0.5\nspeed_offset = [-1.0, -0.8]");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let eps = collect(&r, &a, "1");
+    collect(&r, &b, "2");
+    assert_eq!(parts(&a), parts(&b), "deterministic whatever the workers");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["spec"]["infos"][0]["name"], "command_offset", "{}", m["spec"]["infos"]);
+    assert_eq!(m["extra"]["relabel"]["share"], 0.5);
+
+    let (mut clean, mut relabelled) = (vec![], vec![]);
+    for ep in &eps {
+        let offset = ep.infos[0][0];
+        assert!(ep.infos[0].iter().all(|&o| o == offset), "one offset per episode");
+        let recorded = ep.command_speed[0];
+        assert!(ep.command_speed.iter().all(|&c| c == recorded) && (recorded == 1.5 || recorded == 2.5), "the grid's command is recorded");
+        // apex49's last value is the command the observation carries: the recorded one.
+        assert!(ep.observations.chunks(49).all(|o| o[48] == recorded), "episode {}: the observation carries the recorded command", ep.episode_id);
+        if offset == 0.0 { clean.push(ep) } else {
+            assert!((-1.0..=-0.8).contains(&offset), "{offset}");
+            relabelled.push(ep)
+        }
+    }
+    assert!(!clean.is_empty() && !relabelled.is_empty(), "{} clean, {} relabelled", clean.len(), relabelled.len());
+    for ep in &relabelled {
+        let peers: Vec<f64> = clean.iter().filter(|c| c.command_speed[0] == ep.command_speed[0]).map(|c| mean_reward(c)).collect();
+        if let Some(best) = peers.iter().copied().reduce(f64::min) {
+            assert!(mean_reward(ep) < best, "episode {}: walking {} m/s slower earns less ({} vs {best})", ep.episode_id, -ep.infos[0][0], mean_reward(ep));
+        }
+    }
+
+    // validate's R_expert comes from the clean episodes only.
+    let o = cassette(&["inspect", a.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn a_degraded_expert_acts_late_on_noisy_observations() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plain = collect(&recipe(tmp.path(), ""), &tmp.path().join("plain"), "2");
+    let r = recipe(tmp.path(), "[degrade]\nobservation_noise = 0.05\naction_delay = 3");
+    let eps = collect(&r, &tmp.path().join("d"), "2");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp.path().join("d/manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["spec"]["infos"][0]["name"], "degraded");
+    for (ep, clean) in eps.iter().zip(&plain) {
+        assert!(ep.infos[0].iter().all(|&d| d == 1.0), "share 1: every episode degraded");
+        let a = |t: usize| &ep.actions[t * 10..t * 10 + 10];
+        // Step t executes decision t − 3; before that, decision 0 stands in.
+        assert!(a(0) == a(1) && a(1) == a(2) && a(2) == a(3), "episode {}: the first decision stands in for the delay", ep.episode_id);
+        assert!(a(4) != a(3), "episode {}: the second decision acts at step 4", ep.episode_id);
+        assert!(a(0) != &clean.actions[..10], "episode {}: the noisy observation changes the first decision", ep.episode_id);
+    }
+    let d = recipe(tmp.path(), "[degrade]\naction_delay = 3\nshare = 0.0");
+    let none = collect(&d, &tmp.path().join("none"), "2");
+    assert!(none.iter().zip(&plain).all(|(e, c)| e.actions == c.actions && e.infos[0].iter().all(|&x| x == 0.0)), "share 0 is the expert");
+}
+
+#[test]
+fn bad_suboptimal_values_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (section, field, reason) in [
+        ("[relabel]\nspeed_offset = [0.2, 0.8]", "relabel.speed_offset", "outside its range"),
+        ("[relabel]\nspeed_offset = [-2.0, -0.5]", "relabel.speed_offset", "outside its range"),
+        ("[relabel]\nspeed_offset = [0.5, -0.5]", "relabel.speed_offset", "range [low, high]"),
+        ("[relabel]\nshare = 1.5", "relabel.share", "0..1"),
+        ("[degrade]\naction_delay = 100", "degrade.action_delay", "more than 40"),
+        ("[degrade]\nobservation_noise = -1", "degrade.observation_noise", "0..10"),
+        ("[degrade]\ndelay = 2", "unknown field", "delay"),
+    ] {
+        let r = recipe(tmp.path(), section);
+        let o = cassette(&["collect", r.to_str().unwrap(), "--out", tmp.path().join("x").to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(1), "{section}");
+        let e = stderr(&o);
+        assert!(e.contains("suboptimal.toml") && e.contains(field) && e.contains(reason), "{section}: {e}");
+    }
+}
