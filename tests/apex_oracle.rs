@@ -17,7 +17,7 @@ fn apex_loop_matches_the_python_reference() {
     let policy = cassette::policy::load_policy(assets().join(cassette::assets::APEX_POLICY)).unwrap();
     let expert = Expert { policy, control: ControlSpec::apex(), phase_add };
     let (mut env, mut behaviour) = expert.into_env(&assets(), ControlSpec::apex().layout).unwrap();
-    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: 0.0, policy_steps: steps, push: None, acting_speed: None };
+    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: 0.0, policy_steps: steps, push: None, acting_speed: None, command_change: None };
     let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &plan, None).unwrap() else { panic!("diverged") };
     assert_eq!(ep.len(), steps);
 

@@ -16,7 +16,7 @@ fn expert(phase_add: f64) -> Expert {
 }
 
 fn walk(speed: f64, turn: f64, seconds: f64, phase_add: f64) -> Episode {
-    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: (seconds / 0.03).round() as usize, push: None, acting_speed: None };
+    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: (seconds / 0.03).round() as usize, push: None, acting_speed: None, command_change: None };
     let (mut env, mut behaviour) = expert(phase_add).into_env(&assets(), ControlSpec::apex().layout).unwrap();
     match run_plan(&mut env, &mut behaviour, &plan, None).unwrap() {
         Outcome::Done(ep) => ep,

@@ -14,7 +14,7 @@ fn recipe_pushes_change_the_gait_without_falls() {
     let expert = Expert { policy, control: ControlSpec::apex(), phase_add: 2.0 };
     let (mut env, mut behaviour) = expert.into_env(&assets(), ControlSpec::apex().layout).unwrap();
     for speed in [0.0, 3.0] {
-        let plan = |push| EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: 0.0, policy_steps: 140, push, acting_speed: None };
+        let plan = |push| EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: 0.0, policy_steps: 140, push, acting_speed: None, command_change: None };
         let Outcome::Done(calm) = run_plan(&mut env, &mut behaviour, &plan(None), None).unwrap() else { panic!() };
         for angle in [0.0f64, 90.0, 180.0, 270.0] {
             let a = angle.to_radians();

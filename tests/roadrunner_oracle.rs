@@ -22,7 +22,7 @@ fn compare(file: &str, speed: f64, turn: f64) {
     let layout = control.layout;
     let expert = Expert { policy: loaded.policy, control, phase_add };
     let (mut env, mut behaviour) = expert.into_env(&assets(), layout).unwrap();
-    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: steps, push: None, acting_speed: None };
+    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: steps, push: None, acting_speed: None, command_change: None };
     let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &plan, None).unwrap() else { panic!("diverged") };
     assert_eq!(ep.len(), steps);
 

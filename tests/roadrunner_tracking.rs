@@ -25,7 +25,7 @@ fn expert(file: &str) -> Expert {
 fn walk(file: &str, speed: f64, turn: f64, seconds: f64) -> Episode {
     let e = expert(file);
     let layout = e.control.layout;
-    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: (seconds / DT).round() as usize, push: None, acting_speed: None };
+    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: (seconds / DT).round() as usize, push: None, acting_speed: None, command_change: None };
     let (mut env, mut behaviour) = e.into_env(&assets(), layout).unwrap();
     match run_plan(&mut env, &mut behaviour, &plan, None).unwrap() {
         Outcome::Done(ep) => ep,

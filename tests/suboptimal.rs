@@ -117,3 +117,35 @@ fn bad_suboptimal_values_are_named() {
         assert!(e.contains("suboptimal.toml") && e.contains(field) && e.contains(reason), "{section}: {e}");
     }
 }
+
+/// `[command_change]`: a step and a ramp inside the episode, followed by the command columns and
+/// the observation; the expert tracks the new speed.
+#[test]
+fn commands_change_inside_an_episode_in_a_step_or_a_ramp() {
+    let tmp = tempfile::tempdir().unwrap();
+    let step = collect(&recipe(tmp.path(), "[command_change]\nat = [1.0, 1.0]\nspeed = [0.5, 0.5]"), &tmp.path().join("step"), "2");
+    let control_dt = 1.0 / 33.333333333333336;
+    let at = (1.0f64 / control_dt).round() as usize;
+    for ep in &step {
+        let first = ep.command_speed[0];
+        assert!(ep.command_speed[..at].iter().all(|&c| c == first) && ep.command_speed[at..].iter().all(|&c| c == 0.5), "episode {}: a step at {at}", ep.episode_id);
+        assert!(ep.observations.chunks(49).skip(at).all(|o| o[48] == 0.5), "the observation carries the new command");
+        // The expert slows down toward 0.5 m/s by the end (pelvis x velocity, the recorded qvel).
+        let qvel = ep.qvel.as_ref().unwrap();
+        let tail: Vec<f64> = (ep.len() - 10..ep.len()).map(|t| qvel[t * 32]).collect();
+        let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+        assert!((mean - 0.5).abs() < 0.35, "episode {}: walks {mean} m/s after the change to 0.5", ep.episode_id);
+    }
+    let ramp = collect(&recipe(tmp.path(), "[command_change]\nat = [1.0, 1.0]\nspeed = [0.5, 0.5]\nramp_seconds = 0.5"), &tmp.path().join("ramp"), "2");
+    let steps = (0.5f64 / control_dt).round() as usize;
+    for ep in &ramp {
+        let c = &ep.command_speed;
+        assert!(c[at] < c[at - 1] && c[at] > 0.5 && c[at + steps - 1] == 0.5, "episode {}: a ramp of {steps} steps", ep.episode_id);
+        assert!(c[at..at + steps].windows(2).all(|w| w[1] < w[0]), "monotone");
+    }
+    for (section, field) in [("[command_change]\nspeed = [0.0, 3.5]", "command_change.speed"), ("[command_change]\nat = [3.0, 1.0]", "command_change.at")] {
+        let r = recipe(tmp.path(), section);
+        let o = cassette(&["collect", r.to_str().unwrap(), "--out", tmp.path().join("x").to_str().unwrap()]);
+        assert!(o.status.code() == Some(1) && stderr(&o).contains(field), "{section}: {}", stderr(&o));
+    }
+}

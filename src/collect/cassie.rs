@@ -183,6 +183,13 @@ impl Source for CassieSource {
                 "stream": "xoshiro256++ from (seed ^ 0x7e1abe1, episode_id)",
             });
         }
+        if let Some(c) = &self.recipe.command_change {
+            extra["command_change"] = serde_json::json!({
+                "share": c.share, "at": c.at, "speed": c.speed, "turn_rate": c.turn_rate, "ramp_seconds": c.ramp_seconds,
+                "rule": "a changing episode's command switches once at a uniform time in `at` to a uniform speed and turn rate, in a step or a linear ramp; the command columns and the observation follow it",
+                "stream": "xoshiro256++ from (seed ^ 0xc033ad, episode_id)",
+            });
+        }
         if let Some(d) = &self.recipe.degrade {
             extra["degrade"] = serde_json::json!({
                 "observation_noise": d.observation_noise, "action_delay": d.action_delay, "share": d.share,

@@ -2,6 +2,7 @@
 //! the seed and its episode id, so workers, shards and resumed runs produce the same episodes.
 use super::recipe::Recipe;
 use crate::rng::Rng;
+use crate::env::cassie::CommandChange;
 use crate::rollout::{EpisodePlan, Push};
 
 /// Timing of the control loop, which turns seconds and gait cycles into steps.
@@ -35,7 +36,8 @@ pub fn plans(recipe: &Recipe, timing: Timing) -> Vec<EpisodePlan> {
                 let mut rng = Rng::for_item(recipe.seed, episode_id);
                 let push = draw_push(recipe, timing, &mut rng, policy_steps);
                 let acting_speed = draw_relabel(recipe, episode_id).map(|offset| speed + offset);
-                out.push(EpisodePlan { episode_id, command_speed: speed, command_turn_rate: turn, policy_steps, push, acting_speed });
+                let command_change = draw_command_change(recipe, timing, episode_id, policy_steps);
+                out.push(EpisodePlan { episode_id, command_speed: speed, command_turn_rate: turn, policy_steps, push, acting_speed, command_change });
             }
         }
     }
@@ -52,6 +54,22 @@ fn draw_relabel(recipe: &Recipe, episode_id: u64) -> Option<f64> {
     let (u, offset) = (rng.unit_f64(), rng.range(r.speed_offset[0], r.speed_offset[1]));
     // Clamped only against rounding: the recipe's check keeps every offset inside the range.
     (u < r.share).then(|| offset.clamp(-super::recipe::MAX_SPEED, super::recipe::MAX_SPEED))
+}
+
+/// Salt of the command-change stream.
+const COMMAND_CHANGE_SALT: u64 = 0xc0_33a_d;
+
+/// The command episode `episode_id` switches to, when `[command_change]` picks it.
+fn draw_command_change(recipe: &Recipe, timing: Timing, episode_id: u64, policy_steps: usize) -> Option<CommandChange> {
+    let c = recipe.command_change.as_ref()?;
+    let mut rng = Rng::for_item(recipe.seed ^ COMMAND_CHANGE_SALT, episode_id);
+    let (u, at, speed, turn_rate) = (rng.unit_f64(), rng.range(c.at[0], c.at[1]), rng.range(c.speed[0], c.speed[1]), rng.range(c.turn_rate[0], c.turn_rate[1]));
+    (u < c.share).then(|| CommandChange {
+        at_step: ((at / timing.control_dt).round() as usize).min(policy_steps.saturating_sub(1)),
+        speed,
+        turn_rate,
+        ramp_steps: (c.ramp_seconds / timing.control_dt).round() as usize,
+    })
 }
 
 fn draw_push(recipe: &Recipe, timing: Timing, rng: &mut Rng, policy_steps: usize) -> Option<Push> {
@@ -96,6 +114,7 @@ mod tests {
             exploration: None,
             relabel: None,
             degrade: None,
+            command_change: None,
         }
     }
     const T: Timing = Timing { control_dt: 0.03, sim_dt: 0.0005, cycle_steps: 18 };

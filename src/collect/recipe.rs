@@ -35,6 +35,40 @@ pub struct Recipe {
     /// A degraded expert: noise on what it observes, a delay before its actions act (none when absent).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub degrade: Option<DegradeSpec>,
+    /// Commands that change inside an episode (none when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_change: Option<CommandChangeSpec>,
+}
+
+/// `[command_change]`: in a share of the episodes the command switches once, at a time drawn
+/// uniformly from `at`, to a speed and a turn rate drawn uniformly from their ranges, in a step or
+/// a linear ramp. The dataset's command columns and observation follow it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CommandChangeSpec {
+    /// Share of episodes whose command changes (default 1).
+    #[serde(default = "all")]
+    pub share: f64,
+    /// Seconds after the episode start (default [2.0, 4.0]).
+    #[serde(default = "change_at")]
+    pub at: [f64; 2],
+    /// The new speed, m/s (default [0.0, 3.0], the expert's range).
+    #[serde(default = "any_speed")]
+    pub speed: [f64; 2],
+    /// The new turn rate, rad/s (default [0.0, 0.0]; at most π/8).
+    #[serde(default)]
+    pub turn_rate: [f64; 2],
+    /// 0 (default): a step; more: a linear ramp from the old command over this many seconds.
+    #[serde(default)]
+    pub ramp_seconds: f64,
+}
+
+fn change_at() -> [f64; 2] {
+    [2.0, 4.0]
+}
+
+fn any_speed() -> [f64; 2] {
+    [0.0, MAX_SPEED]
 }
 
 /// `[relabel]`: sub-optimal data of known quality. In a share of the episodes the expert is
@@ -305,6 +339,7 @@ impl Recipe {
         self.validate_exploration(path)?;
         self.validate_relabel(path)?;
         self.validate_degrade(path)?;
+        self.validate_command_change(path)?;
         if let Some(noise) = &self.hardware_log {
             noise.validate(path)?;
         }
@@ -413,6 +448,37 @@ impl Recipe {
         }
         if !(0.0..=1.0).contains(&d.share) {
             return Err(Error::invalid(path, "degrade.share", format!("{} is not a share of episodes in 0..1", d.share)));
+        }
+        Ok(())
+    }
+
+    fn validate_command_change(&self, path: &Path) -> Result<()> {
+        let Some(c) = &self.command_change else { return Ok(()) };
+        let bad = |field: &str, reason: String| Err(Error::invalid(path, format!("command_change.{field}"), reason));
+        if !(0.0..=1.0).contains(&c.share) {
+            return bad("share", format!("{} is not a share of episodes in 0..1", c.share));
+        }
+        let ordered = |r: [f64; 2]| r[0].is_finite() && r[1].is_finite() && r[0] <= r[1];
+        if !(ordered(c.at) && c.at[0] >= 0.0) {
+            return bad("at", format!("{:?} must be a range [low, high] of seconds ≥ 0", c.at));
+        }
+        let length = self.episode.warmup_seconds + 60.0;
+        if c.at[1] > length {
+            return bad("at", format!("{} s lies past any episode's end", c.at[1]));
+        }
+        if !(ordered(c.speed) && c.speed[0] >= 0.0 && c.speed[1] <= MAX_SPEED) {
+            return bad("speed", format!("{:?} must be a range within the expert's 0..{MAX_SPEED} m/s", c.speed));
+        }
+        if !(ordered(c.turn_rate) && c.turn_rate[0] >= 0.0 && c.turn_rate[1] <= MAX_TURN_RATE) {
+            return bad("turn_rate", format!("{:?} must be a range within 0..π/8 rad/s", c.turn_rate));
+        }
+        if !(0.0..=60.0).contains(&c.ramp_seconds) {
+            return bad("ramp_seconds", format!("{} must be seconds in 0..60", c.ramp_seconds));
+        }
+        if let Some(r) = &self.relabel
+            && (c.speed[0] + r.speed_offset[0] < -1e-9 || c.speed[1] + r.speed_offset[1] > MAX_SPEED + 1e-9)
+        {
+            return Err(Error::invalid(path, "relabel.speed_offset", format!("{:?} would take the changed command's speeds {:?} outside the expert's 0..{MAX_SPEED} m/s", r.speed_offset, c.speed)));
         }
         Ok(())
     }

@@ -38,6 +38,35 @@ pub struct EpisodePlan {
     /// (a recipe's `[relabel]`): the dataset's observation, reward and command columns keep
     /// `command_speed`, so the behaviour earns less than the expert would for that command.
     pub acting_speed: Option<f64>,
+    /// A command that changes inside the episode (a recipe's `[command_change]`).
+    pub command_change: Option<CommandChange>,
+}
+
+/// The command an episode switches to: from policy step `at_step`, in a step (`ramp_steps` 0) or
+/// a linear ramp over `ramp_steps` policy steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommandChange {
+    pub at_step: usize,
+    pub speed: f64,
+    pub turn_rate: f64,
+    pub ramp_steps: usize,
+}
+
+impl EpisodePlan {
+    /// The recorded command (speed, turn rate) in effect at policy step `step`.
+    pub fn command_at(&self, step: usize) -> [f64; 2] {
+        let from = [self.command_speed, self.command_turn_rate];
+        let Some(c) = self.command_change.as_ref().filter(|c| step >= c.at_step) else { return from };
+        let done = if c.ramp_steps == 0 { 1.0 } else { ((step - c.at_step + 1) as f64 / c.ramp_steps as f64).min(1.0) };
+        [from[0] + done * (c.speed - from[0]), from[1] + done * (c.turn_rate - from[1])]
+    }
+
+    /// What the acting policy is commanded at `step`: the recorded command, shifted by the
+    /// relabel offset when there is one.
+    pub fn acting_command_at(&self, step: usize) -> [f64; 2] {
+        let [speed, turn] = self.command_at(step);
+        [speed + self.acting_speed.map_or(0.0, |a| a - self.command_speed), turn]
+    }
 }
 
 /// Watches a Cassie episode as it runs (e.g. a hardware-style log recorder). It only reads: the
@@ -115,6 +144,8 @@ pub struct Cassie {
     prev_action: [f32; NU],
     terms: Vec<f64>,
     perturbed: bool,
+    /// The recorded command of the last step (its dataset row).
+    command: [f64; 2],
 }
 
 impl Cassie {
@@ -139,7 +170,8 @@ impl Cassie {
         };
         let ctx = ObsContext::new(control.phase_period, control_dt);
         let recorded = (record_layout != control.layout).then(|| Observed::new(record_layout, ctx.clone()));
-        let plan = grid.first().cloned().unwrap_or(EpisodePlan { episode_id: 0, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 0, push: None, acting_speed: None });
+        let plan = grid.first().cloned().unwrap_or(EpisodePlan { episode_id: 0, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 0, push: None, acting_speed: None, command_change: None });
+        let command = plan.command_at(0);
         Cassie {
             acting: Observed::new(control.layout, ctx),
             sim,
@@ -155,6 +187,7 @@ impl Cassie {
             prev_action: [0.0; NU],
             terms: vec![0.0; TERM_NAMES.len()],
             perturbed: false,
+            command,
         }
     }
 
@@ -171,7 +204,7 @@ impl Cassie {
         let control = ControlSpec::apex();
         let steps = (10.0 / (sim.timestep() * control.sim_steps as f64)).round() as usize;
         let grid = (0..7)
-            .map(|i| EpisodePlan { episode_id: i, command_speed: 0.5 * i as f64, command_turn_rate: 0.0, policy_steps: steps, push: None, acting_speed: None })
+            .map(|i| EpisodePlan { episode_id: i, command_speed: 0.5 * i as f64, command_turn_rate: 0.0, policy_steps: steps, push: None, acting_speed: None, command_change: None })
             .collect();
         let layout = control.layout;
         Ok(Cassie::new(sim, control, 2.0, layout, grid))
@@ -197,6 +230,7 @@ impl Cassie {
     /// Starts `plan` from the standing pose.
     pub fn begin(&mut self, plan: &EpisodePlan) {
         self.plan = plan.clone();
+        self.command = plan.command_at(0);
         self.clock = EpisodeClock::new(plan.policy_steps);
         self.step = 0;
         self.sim.reset_standing();
@@ -216,7 +250,7 @@ impl Cassie {
             r.ctx = ctx.clone();
             r.observe(&self.sim);
         }
-        ctx.speed = plan.acting_speed.unwrap_or(plan.command_speed);
+        ctx.speed = plan.acting_command_at(0)[0];
         self.acting.ctx = ctx;
         self.acting.observe(&self.sim);
     }
@@ -243,6 +277,8 @@ impl Cassie {
         let r = reward::reward(&robot_state(&self.sim, scored, self.control.phase_period), &act, &self.prev_action);
         self.terms.clear();
         self.terms.extend_from_slice(&r.terms);
+        self.command = [scored.speed, scored.turn_rate];
+        self.set_commands(self.step + 1);
         self.acting.observe(&self.sim);
         if let Some(rec) = self.recorded.as_mut() {
             rec.observe(&self.sim);
@@ -250,6 +286,20 @@ impl Cassie {
         self.prev_action = act;
         self.step += 1;
         Ok(self.clock.tick(r.total, health == Health::Fallen))
+    }
+
+    /// The commands of policy step `step` into the observations' contexts (a no-op unless the
+    /// plan's command changes).
+    fn set_commands(&mut self, step: usize) {
+        if self.plan.command_change.is_none() {
+            return;
+        }
+        let [speed, turn] = self.plan.command_at(step);
+        let acting = self.plan.acting_command_at(step);
+        (self.acting.ctx.speed, self.acting.ctx.turn_rate) = (acting[0], acting[1]);
+        if let Some(r) = self.recorded.as_mut() {
+            (r.ctx.speed, r.ctx.turn_rate) = (speed, turn);
+        }
     }
 
     /// Starts a due push and runs the family's PD loop for one policy step.
@@ -264,7 +314,7 @@ impl Cassie {
         }
         self.perturbed = self.sim.pushing();
         let (t, time) = (self.step, self.sim.time());
-        let (speed, turn) = (self.plan.command_speed, self.plan.command_turn_rate);
+        let [speed, turn] = self.plan.command_at(self.step);
         let mut on_step = observer.as_deref_mut().map(|o| {
             o.control_step(t, time, speed, turn, act);
             move |s: &StepSample<'_>| o.sim_step(s)
@@ -342,7 +392,7 @@ impl Env for Cassie {
     }
 
     fn step_info(&self) -> StepInfo<'_> {
-        StepInfo { reward_terms: &self.terms, command: [self.plan.command_speed, self.plan.command_turn_rate], perturbed: self.perturbed }
+        StepInfo { reward_terms: &self.terms, command: self.command, perturbed: self.perturbed }
     }
 
     fn reward_term_names(&self) -> &[&'static str] {
@@ -370,7 +420,7 @@ mod tests {
         assert_eq!(env.plan().command_speed, 1.5);
         let zero = [0.0; NU];
         let push = Push { start_step: 1, force: [50.0, 0.0, 0.0], sim_steps: 60 };
-        let plan = EpisodePlan { episode_id: 9, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 3, push: Some(push), acting_speed: None };
+        let plan = EpisodePlan { episode_id: 9, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 3, push: Some(push), acting_speed: None, command_change: None };
         env.begin(&plan);
         let mut seen = vec![];
         for _ in 0..3 {

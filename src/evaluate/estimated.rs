@@ -211,7 +211,7 @@ mod tests {
         let policy = Box::new(Seeing { inner: crate::policy::load_policy(assets.join(crate::assets::APEX_POLICY)).unwrap(), seen: seen.clone() });
         let mut setup = EstimatedSetup::standard(&assets, 3).unwrap();
         setup.noise = noise;
-        let plan = EpisodePlan { episode_id: 0, command_speed: 1.0, command_turn_rate: 0.0, policy_steps: 120, push: None, acting_speed: None };
+        let plan = EpisodePlan { episode_id: 0, command_speed: 1.0, command_turn_rate: 0.0, policy_steps: 120, push: None, acting_speed: None, command_change: None };
         let (mut b, mut feed) = OnEstimatedState::new(policy, setup, Layout::Apex49, env.sim(), &plan).unwrap();
         let Outcome::Done(ep) = run_plan(&mut env, &mut b, &plan, Some(&mut feed)).unwrap() else { panic!("diverged") };
         let seen = seen.lock().unwrap();

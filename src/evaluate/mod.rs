@@ -178,7 +178,7 @@ impl Evaluator {
             command_speed: t.speed,
             command_turn_rate: t.turn_rate,
             policy_steps: t.steps,
-            push: self.pushes.then(|| conditions::eval_push(command, t, self.targets.warmup_steps, self.env.sim().timestep())), acting_speed: None
+            push: self.pushes.then(|| conditions::eval_push(command, t, self.targets.warmup_steps, self.env.sim().timestep())), acting_speed: None, command_change: None
         };
         let (outcome, policy) = match self.estimated.take() {
             None => {

@@ -46,8 +46,8 @@ pub struct TargetScan {
 }
 
 impl TargetScan {
-    /// A scan of a dataset of `spec`: episodes recorded with exploration, a relabelled command or
-    /// a degraded expert do not count toward R_expert (they would lower the bar the policy is
+    /// A scan of a dataset of `spec`: episodes recorded with exploration, a relabelled or changing
+    /// command or a degraded expert do not count toward R_expert (they would lower the bar the policy is
     /// scored against).
     pub fn for_spec(spec: &crate::record::DatasetSpec) -> Self {
         use crate::record::{ACTION_NOISE_INFO, COMMAND_OFFSET_INFO, DEGRADED_INFO, RANDOM_ACTION_INFO};
@@ -61,7 +61,9 @@ impl TargetScan {
     }
 
     pub fn add(&mut self, ep: &Episode) {
-        let explored = self.explored(ep);
+        // An episode whose command changes is not the expert's return for its first command.
+        let changed = ep.command_speed.windows(2).chain(ep.command_turn_rate.windows(2)).any(|w| w[0] != w[1]);
+        let explored = self.explored(ep) || changed;
         let (Some(&speed), Some(&turn)) = (ep.command_speed.first(), ep.command_turn_rate.first()) else {
             return;
         };

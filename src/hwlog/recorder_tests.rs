@@ -38,7 +38,7 @@ fn ctx() -> LogContext {
     }
 }
 
-const PLAN: EpisodePlan = EpisodePlan { episode_id: 7, command_speed: 1.0, command_turn_rate: 0.2, policy_steps: 12, push: None, acting_speed: None };
+const PLAN: EpisodePlan = EpisodePlan { episode_id: 7, command_speed: 1.0, command_turn_rate: 0.2, policy_steps: 12, push: None, acting_speed: None, command_change: None };
 
 /// Decoded messages by topic, as (header.stamp ns, value).
 type ByTopic = BTreeMap<String, Vec<(u64, crate::mcap::Value)>>;
