@@ -266,6 +266,19 @@ fn a_study_with_alphas_trains_td3bc_once_per_alpha() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(std::fs::read(single.join("policy.safetensors")).unwrap() == std::fs::read(runs.join("td3bc-a10-seed0/policy.safetensors")).unwrap());
 
+    // `study --plan` (the Ray driver's units) gives the same run as a `train --alpha` unit.
+    let planned = tmp.path().join("planned");
+    let o = study(&file, &planned, &["--plan"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let units: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let unit = units.iter().find(|u| u["id"] == "maze2d-umaze/td3bc-a10-seed0").expect("the α = 10 unit");
+    let argv: Vec<&str> = unit["argv"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+    assert!(argv.windows(2).any(|w| w == ["--algo", "td3bc"]) && argv.windows(2).any(|w| w == ["--alpha", "10"]), "{argv:?}");
+    let o = Command::new(env!("CARGO_BIN_EXE_cassette")).args(&argv[1..]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let unit_policy = std::fs::read(Path::new(unit["out"].as_str().unwrap()).join("policy.safetensors")).unwrap();
+    assert!(unit_policy == std::fs::read(runs.join("td3bc-a10-seed0/policy.safetensors")).unwrap(), "the planned unit trains the study's run");
+
     let script = "import sys, pyarrow.parquet as pq; print(sorted(set(pq.read_table(sys.argv[1]).column('algo').to_pylist())))";
     let py = Command::new(python()).args(["-c", script, out.join("results.parquet").to_str().unwrap()]).output().unwrap();
     assert!(py.status.success(), "{}", stderr(&py));

@@ -113,7 +113,10 @@ pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
         let run = cassette::study::schedule::run_dir(&args.out, u).display().to_string();
         let dataset = u.dataset_path.display().to_string();
         let mut argv = global.clone();
-        argv.extend(["train".into(), dataset.clone(), "--algo".into(), u.algo.clone(), "--steps".into(), u.steps.to_string()]);
+        argv.extend(["train".into(), dataset.clone(), "--algo".into(), u.algo().name().into(), "--steps".into(), u.steps.to_string()]);
+        if let Some(alpha) = u.alpha {
+            argv.extend(["--alpha".into(), alpha.to_string()]);
+        }
         argv.extend(["--eval-every".into(), u.eval_every.to_string(), "--seed".into(), u.seed.to_string(), "--threads".into(), "1".into()]);
         argv.extend(["--out".into(), run.clone()]);
         if args.force {
