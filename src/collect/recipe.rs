@@ -603,7 +603,16 @@ gait_cycles = 5
                 n += 1;
             }
         }
-        assert!(n >= 7, "{n} recipes");
+        assert!(n >= 10, "{n} recipes");
+        for (name, section) in [("cassie-relabel-mix.toml", "relabel"), ("cassie-degrade-mix.toml", "degrade"), ("cassie-offline-rl.toml", "exploration")] {
+            let (r, _) = Recipe::load(&dir.join(name)).unwrap();
+            let has = match section {
+                "relabel" => r.relabel.is_some(),
+                "degrade" => r.degrade.is_some(),
+                _ => r.exploration.is_some(),
+            };
+            assert!(has, "{name} has its [{section}]");
+        }
         let (r, _) = Recipe::load(&dir.join("paper-scale.toml")).unwrap();
         let (speeds, turns) = (r.grid.speeds.expand(), r.grid.turn_rates.expand());
         assert_eq!((speeds.len(), turns.len()), (31, 5));
