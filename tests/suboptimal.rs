@@ -149,3 +149,23 @@ fn commands_change_inside_an_episode_in_a_step_or_a_ramp() {
         assert!(o.status.code() == Some(1) && stderr(&o).contains(field), "{section}: {}", stderr(&o));
     }
 }
+
+/// Where some commands have clean episodes, a command whose episodes are all relabelled is not
+/// scored (its R_expert would be the sub-optimal behaviour's).
+#[test]
+fn commands_without_a_clean_episode_are_not_scored() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = recipe(tmp.path(), "[relabel]\nshare = 0.8\nspeed_offset = [-1.0, -0.8]");
+    let out = tmp.path().join("a");
+    let eps = collect(&r, &out, "2");
+    let clean: std::collections::BTreeSet<String> = eps.iter().filter(|e| e.infos[0][0] == 0.0).map(|e| format!("{:.1}", e.command_speed[0])).collect();
+    let all: std::collections::BTreeSet<String> = eps.iter().map(|e| format!("{:.1}", e.command_speed[0])).collect();
+    assert!(clean.len() == 1 && all.len() == 2, "the seed gives one command without a clean episode: clean {clean:?} of {all:?}");
+    let expert = assets().join("policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt");
+    let o = cassette(&["evaluate", expert.to_str().unwrap(), "--dataset", out.to_str().unwrap(), "--conditions", "clean", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let scored: std::collections::BTreeSet<String> =
+        v["results"][0]["commands"].as_array().unwrap().iter().map(|c| format!("{:.1}", c["speed"].as_f64().unwrap())).collect();
+    assert_eq!(scored, clean, "{v}");
+}

@@ -142,10 +142,13 @@ impl EvalTargets {
         let phase_add = recipe_f64("expert", "phase_add").unwrap_or(control.phase_add);
         let warmup_steps = (recipe_f64("episode", "warmup_seconds").unwrap_or(2.0) * hz).round() as usize;
 
+        // Where some commands have clean episodes, the others are not scored: their only
+        // R_expert would come from sub-optimal behaviour, a lower bar.
+        let any_clean = scan.by_command.values().any(|c| c.clean_episodes > 0);
         let mut commands: Vec<CommandTarget> = scan
             .by_command
             .into_values()
-            .filter(|c| c.max_len > 0)
+            .filter(|c| c.max_len > 0 && (c.clean_episodes > 0 || !any_clean))
             .map(|c| {
                 let (sum, n) = if c.clean_episodes > 0 { (c.clean_return_sum, c.clean_episodes) } else { (c.return_sum, c.episodes) };
                 CommandTarget { speed: c.speed, turn_rate: c.turn_rate, steps: c.max_len, expert_return: sum / n as f64, expert_episodes: n }
