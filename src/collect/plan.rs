@@ -52,8 +52,7 @@ fn draw_relabel(recipe: &Recipe, episode_id: u64) -> Option<f64> {
     let r = recipe.relabel.as_ref()?;
     let mut rng = Rng::for_item(recipe.seed ^ RELABEL_SALT, episode_id);
     let (u, offset) = (rng.unit_f64(), rng.range(r.speed_offset[0], r.speed_offset[1]));
-    // Clamped only against rounding: the recipe's check keeps every offset inside the range.
-    (u < r.share).then(|| offset.clamp(-super::recipe::MAX_SPEED, super::recipe::MAX_SPEED))
+    (u < r.share).then_some(offset)
 }
 
 /// Salt of the command-change stream.

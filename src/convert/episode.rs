@@ -125,13 +125,7 @@ impl<'a> EpisodeBuilder<'a> {
     }
 
     fn measurement(&self, s: &Step, prev_integral: Option<([f64; 3], f64)>) -> Measurement {
-        let j = &s.joints;
-        let enc = Encoders {
-            motor_pos: std::array::from_fn(|i| j[i]),
-            motor_vel: std::array::from_fn(|i| j[14 + i]),
-            spring_pos: std::array::from_fn(|i| j[10 + i]),
-            spring_vel: std::array::from_fn(|i| j[24 + i]),
-        };
+        let enc = Encoders::from_joint_states(&s.joints[..14], &s.joints[14..]);
         let imu_q = [s.imu[3], s.imu[0], s.imu[1], s.imu[2]];
         let integral = [s.imu[10], s.imu[11], s.imu[12]];
         let (mean_acc_world, dt) = match prev_integral {

@@ -57,6 +57,19 @@ pub struct Encoders {
     pub spring_vel: [f64; 4],
 }
 
+impl Encoders {
+    /// From `/joint_states` positions and velocities in the hardware-log order (the 10 motors,
+    /// then left shin, left tarsus, right shin, right tarsus).
+    pub fn from_joint_states(pos: &[f64], vel: &[f64]) -> Encoders {
+        Encoders {
+            motor_pos: std::array::from_fn(|i| pos[i]),
+            motor_vel: std::array::from_fn(|i| vel[i]),
+            spring_pos: std::array::from_fn(|i| pos[10 + i]),
+            spring_vel: std::array::from_fn(|i| vel[10 + i]),
+        }
+    }
+}
+
 impl Kinematics {
     /// Loads `scene.xml` from an agility_cassie folder.
     pub fn load(model_dir: &Path) -> Result<Kinematics> {

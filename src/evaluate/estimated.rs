@@ -24,8 +24,8 @@ use crate::sim::{CassieSim, StepSample};
 /// acceleration (trapezoids between IMU samples, as the converter integrates a log's `/imu`).
 #[derive(Default)]
 struct Latest {
-    /// w-first orientation, gyro (rad/s), accelerometer (m/s²).
-    imu: Option<([f64; 4], [f64; 3], [f64; 3])>,
+    /// w-first orientation, gyro (rad/s).
+    imu: Option<([f64; 4], [f64; 3])>,
     joints: Option<([f64; 14], [f64; 14])>,
     /// Position, w-first orientation, body-frame linear velocity.
     estimate: Option<([f64; 3], [f64; 4], [f64; 3])>,
@@ -60,7 +60,7 @@ impl Shared {
                 (0..3).for_each(|k| l.integral[k] += 0.5 * (a[k] + a0[k]) * (t - t0));
             }
             l.acc = Some((t, a));
-            l.imu = Some((q, m.angular_velocity, m.linear_acceleration));
+            l.imu = Some((q, m.angular_velocity));
         }
         if d.joint_states.is_some() {
             let j = &sensors.joints;
@@ -75,13 +75,8 @@ impl Shared {
     /// The measurement of a control step of length `dt`, or None before every sensor has spoken.
     fn measurement(&mut self, dt: f64) -> Option<Measurement> {
         let l = &mut self.latest;
-        let ((imu_q, gyro, _), (pos, vel)) = (l.imu?, l.joints?);
-        let encoders = Encoders {
-            motor_pos: std::array::from_fn(|i| pos[i]),
-            motor_vel: std::array::from_fn(|i| vel[i]),
-            spring_pos: std::array::from_fn(|i| pos[10 + i]),
-            spring_vel: std::array::from_fn(|i| vel[10 + i]),
-        };
+        let ((imu_q, gyro), (pos, vel)) = (l.imu?, l.joints?);
+        let encoders = Encoders::from_joint_states(&pos, &vel);
         let mean_acc_world = [0, 1, 2].map(|k| (l.integral[k] - l.integral_at_step[k]) / dt);
         l.integral_at_step = l.integral;
         let (orientation, pelvis) = match l.estimate {
@@ -125,7 +120,8 @@ pub struct OnEstimatedState {
     shared: Arc<Mutex<Shared>>,
     setup: EstimatedSetup,
     layout: Layout,
-    ctx: Option<ObsContext>,
+    /// The estimated pelvis velocity of the previous step (apex49's finite-difference acceleration).
+    prev_world_vel: Option<[f64; 3]>,
     obs: Vec<f32>,
     obs_f64: Vec<f64>,
 }
@@ -139,7 +135,7 @@ impl OnEstimatedState {
         let shared = Arc::new(Mutex::new(Shared { sensors, latest: Latest::default() }));
         let feed = SensorFeed(shared.clone());
         let dim = layout.dim();
-        let b = OnEstimatedState { inner: PolicyBehaviour::new(policy), shared, setup, layout, ctx: None, obs: vec![0.0; dim], obs_f64: vec![0.0; dim] };
+        let b = OnEstimatedState { inner: PolicyBehaviour::new(policy), shared, setup, layout, prev_world_vel: None, obs: vec![0.0; dim], obs_f64: vec![0.0; dim] };
         Ok((b, feed))
     }
 
@@ -158,16 +154,16 @@ impl Behaviour for OnEstimatedState {
         let m = self.shared.lock().unwrap_or_else(PoisonError::into_inner).measurement(truth.control_dt);
         let Some(m) = m else {
             // Before the first sensor messages: the true state (see the module note).
-            self.ctx = Some(truth.clone());
+            self.prev_world_vel = Some(truth.prev_world_vel);
             return self.inner.act(env, action);
         };
         let e = self.setup.estimator.estimate(&m);
         // The clock and the command are the controller's own; the finite-difference acceleration
         // of apex49 runs on the estimates.
-        let prev = self.ctx.as_ref().map_or(truth.prev_world_vel, |c| c.prev_world_vel);
-        let mut ctx = ObsContext { prev_world_vel: prev, ..truth.clone() };
+        let prev_world_vel = self.prev_world_vel.unwrap_or(truth.prev_world_vel);
+        let mut ctx = ObsContext { prev_world_vel, ..truth.clone() };
         self.layout.observe_state(&e.qpos, &e.qvel, &mut ctx, &mut self.obs);
-        self.ctx = Some(ctx);
+        self.prev_world_vel = Some(ctx.prev_world_vel);
         for (w, &x) in self.obs_f64.iter_mut().zip(&self.obs) {
             *w = x as f64;
         }
