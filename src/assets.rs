@@ -183,6 +183,14 @@ pub fn fetch(dir: &Path) -> Result<Vec<String>> {
     Ok(fetched)
 }
 
+/// The asset directory unit tests read: $CASSETTE_ASSETS, else ../shared/assets beside the repo.
+#[cfg(test)]
+pub(crate) fn test_dir() -> std::path::PathBuf {
+    std::env::var_os("CASSETTE_ASSETS")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

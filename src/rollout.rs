@@ -154,11 +154,17 @@ impl Behaviour for Degraded {
         let Some(rng) = self.rng.as_mut() else { return self.inner.act(env, action) };
         self.noisy.clear();
         self.noisy.extend(env.observation().iter().map(|&x| x + self.sigma * rng.normal_f64()));
-        let mut decided = vec![0.0; action.len()];
-        self.inner.act_on(&self.noisy, &mut decided);
-        self.queue.push_back(decided);
-        let due = if self.queue.len() > self.delay { self.queue.pop_front().expect("not empty") } else { self.queue[0].clone() };
-        action.copy_from_slice(&due);
+        self.inner.act_on(&self.noisy, action);
+        if self.queue.len() < self.delay {
+            // Nothing is due yet: the episode's first decision stands in.
+            self.queue.push_back(action.to_vec());
+            action.copy_from_slice(&self.queue[0]);
+        } else if self.delay > 0 {
+            // The decision of `delay` steps ago goes out; its buffer carries this one's.
+            let mut slot = self.queue.pop_front().expect("delay > 0 decisions queued");
+            slot.swap_with_slice(action);
+            self.queue.push_back(slot);
+        }
     }
 }
 

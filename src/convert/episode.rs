@@ -125,7 +125,7 @@ impl<'a> EpisodeBuilder<'a> {
     }
 
     fn measurement(&self, s: &Step, prev_integral: Option<([f64; 3], f64)>) -> Measurement {
-        let enc = Encoders::from_joint_states(&s.joints[..14], &s.joints[14..]);
+        let encoders = Encoders::from_joint_states(&s.joints[..14], &s.joints[14..]);
         let imu_q = [s.imu[3], s.imu[0], s.imu[1], s.imu[2]];
         let integral = [s.imu[10], s.imu[11], s.imu[12]];
         let (mean_acc_world, dt) = match prev_integral {
@@ -133,17 +133,12 @@ impl<'a> EpisodeBuilder<'a> {
             _ => ([0.0; 3], self.ctx.control_dt),
         };
         let state = s.state.filter(|v| v.iter().all(|x| x.is_finite()));
-        let (orientation, pelvis) = match state {
-            Some(v) => {
-                let q = [v[6], v[3], v[4], v[5]];
-                let lin = [v[7], v[8], v[9]];
-                let body = self.seg.twist_body;
-                let velocity_world = if body { rotate_by(q, lin) } else { lin };
-                (q, Some(PelvisState { position: [v[0], v[1], v[2]], velocity_world }))
-            }
-            None => (imu_q, None),
-        };
-        Measurement { encoders: enc, orientation, angular_velocity: [s.imu[4], s.imu[5], s.imu[6]], mean_acc_world, dt, pelvis }
+        let estimate = state.map(|v| {
+            let (q, lin) = ([v[6], v[3], v[4], v[5]], [v[7], v[8], v[9]]);
+            let velocity_world = if self.seg.twist_body { rotate_by(q, lin) } else { lin };
+            (PelvisState { position: [v[0], v[1], v[2]], velocity_world }, q)
+        });
+        Measurement::from_readings(encoders, (imu_q, [s.imu[4], s.imu[5], s.imu[6]]), mean_acc_world, dt, estimate)
     }
 
     /// Feeds one step; returns an episode when one closes.

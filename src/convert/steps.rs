@@ -12,7 +12,7 @@ use std::path::Path;
 use super::recipe::ConvertRecipe;
 use super::resample::{Interp, Lookup, Stream};
 use crate::error::{Error, Result};
-use crate::estimate::world_acceleration;
+use crate::estimate::{AccelerationIntegral, world_acceleration};
 use crate::mcap::{FieldReader, LogMessage, LogReader, ReadOptions};
 
 /// A stream that trails the newest stamp by more than this is closed for the waiting steps.
@@ -111,7 +111,8 @@ pub struct FileSteps {
     expected: [bool; 4],
     pending: VecDeque<(f64, Vec<f64>)>,
     cols: Vec<Vec<f64>>,
-    acc: Option<(f64, [f64; 3], [f64; 3])>,
+    /// The world-frame acceleration integral over the /imu samples so far.
+    acc: AccelerationIntegral,
     control_dt: f64,
     /// Seconds subtracted from state-estimate stamps (the estimator's lag).
     state_lag: f64,
@@ -155,7 +156,7 @@ impl FileSteps {
             expected,
             pending: VecDeque::new(),
             cols: Vec::new(),
-            acc: None,
+            acc: AccelerationIntegral::default(),
             control_dt,
             state_lag,
             last_action: None,
@@ -351,15 +352,7 @@ impl FileSteps {
                 let mut v = Vec::with_capacity(13);
                 self.cols[1..].iter().for_each(|c| v.extend_from_slice(c));
                 let q = [v[3], v[0], v[1], v[2]];
-                let a = world_acceleration(q, [v[7], v[8], v[9]]);
-                let integral = match self.acc {
-                    Some((t0, a0, i0)) if t > t0 => [0, 1, 2].map(|k| i0[k] + 0.5 * (a[k] + a0[k]) * (t - t0)),
-                    Some((_, _, i0)) => i0,
-                    None => [0.0; 3],
-                };
-                if self.acc.is_none_or(|(t0, _, _)| t > t0) {
-                    self.acc = Some((t, a, integral));
-                }
+                let integral = self.acc.add(t, world_acceleration(q, [v[7], v[8], v[9]]));
                 v.extend_from_slice(&integral);
                 self.streams[IMU].push(t, v);
             }

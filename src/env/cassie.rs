@@ -411,11 +411,11 @@ impl Env for Cassie {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::test_assets;
+    use crate::assets::test_dir;
 
     #[test]
     fn reset_starts_the_grid_episode_the_plan_truncates_and_pushes_flag_their_steps() {
-        let mut env = Cassie::standard(&test_assets()).unwrap();
+        let mut env = Cassie::standard(&test_dir()).unwrap();
         assert_eq!(env.reset(3).len(), 49);
         assert_eq!(env.plan().command_speed, 1.5);
         let zero = [0.0; NU];

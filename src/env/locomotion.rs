@@ -201,13 +201,13 @@ impl Env for Locomotion {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::test_assets;
+    use crate::assets::test_dir;
 
     #[test]
     fn specs_match_gymnasium() {
         // (obs dim, action dim, dt) of Hopper-v5, Walker2d-v5 and HalfCheetah-v5.
         for (robot, obs, act, dt) in [(Robot::Hopper, 11, 3, 0.008), (Robot::Walker2d, 17, 6, 0.008), (Robot::HalfCheetah, 17, 6, 0.05)] {
-            let env = Locomotion::new(robot, &test_assets()).unwrap();
+            let env = Locomotion::new(robot, &test_dir()).unwrap();
             let s = env.spec();
             assert_eq!((s.observation.dim(), s.action.dim()), (obs, act), "{}", s.id);
             assert!((s.dt - dt).abs() < 1e-12, "{}: dt {}", s.id, s.dt);
@@ -217,7 +217,7 @@ mod tests {
 
     #[test]
     fn reset_is_seeded_and_near_the_default_pose() {
-        let mut env = Locomotion::new(Robot::Hopper, &test_assets()).unwrap();
+        let mut env = Locomotion::new(Robot::Hopper, &test_dir()).unwrap();
         let a = env.reset(3).to_vec();
         let b = env.reset(3).to_vec();
         let c = env.reset(4).to_vec();
@@ -229,7 +229,7 @@ mod tests {
 
     #[test]
     fn a_hopper_that_falls_terminates_without_the_healthy_bonus() {
-        let mut env = Locomotion::new(Robot::Hopper, &test_assets()).unwrap();
+        let mut env = Locomotion::new(Robot::Hopper, &test_dir()).unwrap();
         env.reset(0);
         let mut q = env.qpos().to_vec();
         q[1] = 0.5; // torso below the healthy height 0.7
@@ -248,7 +248,7 @@ mod tests {
         assert!(err.contains("gymnasium/walker2d.xml") && err.contains("not found"), "{err}");
         std::fs::create_dir_all(dir.path().join("gymnasium")).unwrap();
         // walker2d_v5.xml is a valid model with other feet friction: the pin catches it.
-        std::fs::copy(test_assets().join("gymnasium/walker2d_v5.xml"), dir.path().join("gymnasium/walker2d.xml")).unwrap();
+        std::fs::copy(test_dir().join("gymnasium/walker2d_v5.xml"), dir.path().join("gymnasium/walker2d.xml")).unwrap();
         let err = Locomotion::new(Robot::Walker2d, dir.path()).err().unwrap().to_string();
         assert!(err.contains("asset gymnasium/walker2d.xml: sha256 is 6bed53a6") && err.contains("expected ac13373c"), "{err}");
     }

@@ -255,12 +255,6 @@ impl EpisodeClock {
     }
 }
 
-#[cfg(test)]
-pub(crate) fn test_assets() -> PathBuf {
-    std::env::var_os("CASSETTE_ASSETS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets").into())
-}
 
 #[cfg(test)]
 mod tests {
@@ -269,14 +263,14 @@ mod tests {
     #[test]
     fn every_id_builds_and_an_unknown_one_lists_the_known() {
         for id in IDS {
-            let mut env = make(id, &test_assets()).unwrap();
+            let mut env = make(id, &crate::assets::test_dir()).unwrap();
             let spec = env.spec().clone();
             assert_eq!(spec.id, *id);
             assert_eq!(env.reset(1).len(), spec.observation.dim(), "{id}");
             let err = env.step(&vec![0.0; spec.action.dim() + 1]).unwrap_err().to_string();
             assert_eq!(err, format!("{id}: action has {} values, the environment takes {}", spec.action.dim() + 1, spec.action.dim()));
         }
-        let err = make("hoper", &test_assets()).err().unwrap().to_string();
+        let err = make("hoper", &crate::assets::test_dir()).err().unwrap().to_string();
         assert!(err.contains("unknown environment 'hoper'") && err.contains("maze2d-umaze, maze2d-medium") && err.contains("halfcheetah"), "{err}");
     }
 
@@ -294,7 +288,7 @@ mod tests {
 
     #[test]
     fn normalised_scores_use_d4rl_constants() {
-        let hopper = make("hopper", &test_assets()).unwrap();
+        let hopper = make("hopper", &crate::assets::test_dir()).unwrap();
         let s = hopper.spec().score.unwrap();
         assert_eq!((s.random, s.expert), (-20.272305, 3234.3));
         assert!((s.normalise(3234.3) - 100.0).abs() < 1e-9 && s.normalise(-20.272305).abs() < 1e-9);

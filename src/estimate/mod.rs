@@ -57,6 +57,47 @@ pub struct Measurement {
     pub pelvis: Option<PelvisState>,
 }
 
+impl Measurement {
+    /// A control step's measurement from the latest readings: the encoders, the IMU's w-first
+    /// orientation and gyro, the mean world-frame acceleration over the step, and the robot's own
+    /// pelvis estimate with its orientation, which replaces the IMU's when there is one.
+    pub fn from_readings(encoders: Encoders, imu: ([f64; 4], [f64; 3]), mean_acc_world: [f64; 3], dt: f64, estimate: Option<(PelvisState, [f64; 4])>) -> Measurement {
+        let (orientation, pelvis) = match estimate {
+            Some((pelvis, q)) => (q, Some(pelvis)),
+            None => (imu.0, None),
+        };
+        Measurement { encoders, orientation, angular_velocity: imu.1, mean_acc_world, dt, pelvis }
+    }
+}
+
+/// The running integral of the world-frame acceleration over IMU samples (trapezoids), so that
+/// two readings a control step apart give the step's mean acceleration whatever the IMU's rate.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct AccelerationIntegral {
+    last: Option<(f64, [f64; 3])>,
+    integral: [f64; 3],
+}
+
+impl AccelerationIntegral {
+    /// Adds the sample `a` (m/s²) stamped `t` and returns the integral so far. A sample that does
+    /// not advance past the previous one adds nothing (a repeated stamp in a log).
+    pub fn add(&mut self, t: f64, a: [f64; 3]) -> [f64; 3] {
+        match self.last {
+            Some((t0, a0)) if t > t0 => {
+                (0..3).for_each(|k| self.integral[k] += 0.5 * (a[k] + a0[k]) * (t - t0));
+                self.last = Some((t, a));
+            }
+            Some(_) => {}
+            None => self.last = Some((t, a)),
+        }
+        self.integral
+    }
+
+    pub fn value(&self) -> [f64; 3] {
+        self.integral
+    }
+}
+
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct FootEstimate {
     pub force: FootForce,

@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::env::Env;
 use crate::env::cassie::EpisodePlan;
-use crate::estimate::{Encoders, Estimator, Measurement, PelvisState, world_acceleration};
+use crate::estimate::{AccelerationIntegral, Encoders, Estimator, Measurement, PelvisState, world_acceleration};
 use crate::hwlog::{NoiseModel, Sensors};
 use crate::policy::Policy;
 use crate::rollout::{Behaviour, EpisodeObserver, PolicyBehaviour};
@@ -29,8 +29,7 @@ struct Latest {
     joints: Option<([f64; 14], [f64; 14])>,
     /// Position, w-first orientation, body-frame linear velocity.
     estimate: Option<([f64; 3], [f64; 4], [f64; 3])>,
-    acc: Option<(f64, [f64; 3])>,
-    integral: [f64; 3],
+    acc: AccelerationIntegral,
     /// The integral at the previous control step, for the step's mean acceleration.
     integral_at_step: [f64; 3],
 }
@@ -55,11 +54,7 @@ impl Shared {
         if d.imu.is_some() {
             let m = &sensors.imu;
             let q = wxyz(m.orientation);
-            let a = world_acceleration(q, m.linear_acceleration);
-            if let Some((t0, a0)) = l.acc.filter(|(t0, _)| t > *t0) {
-                (0..3).for_each(|k| l.integral[k] += 0.5 * (a[k] + a0[k]) * (t - t0));
-            }
-            l.acc = Some((t, a));
+            l.acc.add(t, world_acceleration(q, m.linear_acceleration));
             l.imu = Some((q, m.angular_velocity));
         }
         if d.joint_states.is_some() {
@@ -76,14 +71,11 @@ impl Shared {
     fn measurement(&mut self, dt: f64) -> Option<Measurement> {
         let l = &mut self.latest;
         let ((imu_q, gyro), (pos, vel)) = (l.imu?, l.joints?);
-        let encoders = Encoders::from_joint_states(&pos, &vel);
-        let mean_acc_world = [0, 1, 2].map(|k| (l.integral[k] - l.integral_at_step[k]) / dt);
-        l.integral_at_step = l.integral;
-        let (orientation, pelvis) = match l.estimate {
-            Some((position, q, lin)) => (q, Some(PelvisState { position, velocity_world: rotate_by(q, lin) })),
-            None => (imu_q, None),
-        };
-        Some(Measurement { encoders, orientation, angular_velocity: gyro, mean_acc_world, dt, pelvis })
+        let integral = l.acc.value();
+        let mean_acc_world = [0, 1, 2].map(|k| (integral[k] - l.integral_at_step[k]) / dt);
+        l.integral_at_step = integral;
+        let estimate = l.estimate.map(|(position, q, lin)| (PelvisState { position, velocity_world: rotate_by(q, lin) }, q));
+        Some(Measurement::from_readings(Encoders::from_joint_states(&pos, &vel), (imu_q, gyro), mean_acc_world, dt, estimate))
     }
 }
 
@@ -201,7 +193,7 @@ mod tests {
 
     /// Per observation dim, the largest |estimated − true| over an episode, and the dim's spread.
     fn estimate_error(noise: NoiseModel) -> (Vec<f64>, Vec<f64>, bool) {
-        let assets = crate::env::test_assets();
+        let assets = crate::assets::test_dir();
         let mut env = Cassie::standard(&assets).unwrap();
         let seen = Arc::new(Mutex::new(Vec::new()));
         let policy = Box::new(Seeing { inner: crate::policy::load_policy(assets.join(crate::assets::APEX_POLICY)).unwrap(), seen: seen.clone() });

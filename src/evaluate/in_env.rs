@@ -126,7 +126,7 @@ mod tests {
 
     #[test]
     fn maze2d_scores_use_d4rls_constants_and_fixed_seeds() {
-        let assets = crate::env::test_assets();
+        let assets = crate::assets::test_dir();
         let mut ev = EnvEvaluator::new("maze2d-umaze", &assets, 0).unwrap();
         let a = ev.evaluate(Box::new(Greedy)).unwrap();
         let b = ev.evaluate(Box::new(Greedy)).unwrap();

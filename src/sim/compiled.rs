@@ -98,7 +98,7 @@ mod tests {
     /// The kept copy is the same model: the same state after the same steps, bit for bit.
     #[test]
     fn a_kept_model_simulates_exactly_as_the_compiled_one() {
-        let scene = crate::env::test_assets().join(crate::assets::MODEL_DIR).join("scene.xml");
+        let scene = crate::assets::test_dir().join(crate::assets::MODEL_DIR).join("scene.xml");
         let fresh = MjModel::from_xml(&scene).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let disk = || Some(dir.path().join("models"));

@@ -325,7 +325,7 @@ mod tests {
     use crate::env;
 
     fn hopper_run(steps: u64, start_steps: u64) -> OnlineSummary {
-        let assets = env::test_assets();
+        let assets = crate::assets::test_dir();
         let cfg = OnlineConfig {
             steps,
             start_steps,
@@ -368,7 +368,7 @@ mod tests {
 
     #[test]
     fn a_run_resumed_from_a_save_point_ends_bit_for_bit_as_the_whole_run() {
-        let assets = env::test_assets();
+        let assets = crate::assets::test_dir();
         let cfg = OnlineConfig {
             steps: 3_000,
             start_steps: 500,
@@ -398,7 +398,7 @@ mod tests {
 
     #[test]
     fn an_eval_env_of_another_task_is_refused() {
-        let assets = env::test_assets();
+        let assets = crate::assets::test_dir();
         let (mut e, mut ev) = (env::make("hopper", &assets).unwrap(), env::make("walker2d", &assets).unwrap());
         let err = train(&mut *e, &mut *ev, &OnlineConfig { steps: 10, ..OnlineConfig::default() }, &mut |_, _| {}).err().unwrap();
         assert!(err.to_string().contains("hopper: eval env: is walker2d"), "{err}");
