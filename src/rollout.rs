@@ -65,37 +65,41 @@ pub use crate::record::{ACTION_NOISE_INFO, RANDOM_ACTION_INFO};
 /// Exploration around another behaviour (a Cassie recipe's `[exploration]`): Gaussian noise of
 /// σ_i = level × (high_i − low_i) on each action value, clipped to the bounds (or to the expert's
 /// own value where that lies beyond them: PD targets past a joint's range are legal); with
-/// probability `epsilon`, a uniformly random action instead. What it returns is what the
-/// environment executes and the dataset records. Switched off, it is the inner behaviour and draws
-/// nothing.
+/// probability `epsilon`, a uniformly random action instead. The level is the episode's, or drawn
+/// per step from several. What it returns is what the environment executes and the dataset
+/// records. Switched off, it is the inner behaviour and draws nothing.
 pub struct Exploring<B: Behaviour> {
     pub inner: B,
     low: Vec<f64>,
     high: Vec<f64>,
-    level: f64,
+    /// One level holds for the episode; several: each step draws one uniformly.
+    levels: Vec<f64>,
     epsilon: f64,
     rng: Option<crate::rng::Rng>,
-    /// Per step of the current episode: whether its action was a random one.
+    /// Per step of the current episode: the noise level, and whether the action was a random one.
+    pub level: Vec<f64>,
     pub random: Vec<bool>,
 }
 
 impl<B: Behaviour> Exploring<B> {
     pub fn new(inner: B, bounds: &crate::env::BoxSpace) -> Self {
-        Exploring { inner, low: bounds.low.clone(), high: bounds.high.clone(), level: 0.0, epsilon: 0.0, rng: None, random: Vec::new() }
+        let (low, high) = (bounds.low.clone(), bounds.high.clone());
+        Exploring { inner, low, high, levels: vec![0.0], epsilon: 0.0, rng: None, level: Vec::new(), random: Vec::new() }
     }
 
-    /// The next episode's exploration: noise `level`, random share `epsilon`, drawn from `rng`;
-    /// `None` switches it off.
-    pub fn set_episode(&mut self, settings: Option<(f64, f64, crate::rng::Rng)>) {
-        (self.level, self.epsilon, self.rng) = match settings {
-            Some((level, epsilon, rng)) => (level, epsilon, Some(rng)),
-            None => (0.0, 0.0, None),
+    /// The next episode's exploration: noise `levels` (one, or several to draw from per step),
+    /// random share `epsilon`, drawn from `rng`; `None` switches it off.
+    pub fn set_episode(&mut self, settings: Option<(Vec<f64>, f64, crate::rng::Rng)>) {
+        (self.levels, self.epsilon, self.rng) = match settings {
+            Some((levels, epsilon, rng)) if !levels.is_empty() => (levels, epsilon, Some(rng)),
+            _ => (vec![0.0], 0.0, None),
         };
     }
 }
 
 impl<B: Behaviour> Behaviour for Exploring<B> {
     fn reset(&mut self, env: &dyn Env) {
+        self.level.clear();
         self.random.clear();
         self.inner.reset(env);
     }
@@ -103,12 +107,18 @@ impl<B: Behaviour> Behaviour for Exploring<B> {
     fn act(&mut self, env: &dyn Env, action: &mut [f64]) {
         self.inner.act(env, action);
         let Some(rng) = self.rng.as_mut() else { return };
+        // A single level draws nothing for it, so per-episode datasets keep their streams.
+        let level = match self.levels.as_slice() {
+            [one] => *one,
+            many => many[((rng.unit_f64() * many.len() as f64) as usize).min(many.len() - 1)],
+        };
         // The same draws at every level, so two levels of one episode differ only by the scale.
         let random = rng.unit_f64() < self.epsilon;
         for ((a, &lo), &hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
             let (noise, uniform) = (rng.normal_f64(), rng.range(lo, hi));
-            *a = if random { uniform } else { (*a + self.level * (hi - lo) * noise).clamp(lo.min(*a), hi.max(*a)) };
+            *a = if random { uniform } else { (*a + level * (hi - lo) * noise).clamp(lo.min(*a), hi.max(*a)) };
         }
+        self.level.push(level);
         self.random.push(random);
     }
 }

@@ -1,4 +1,4 @@
-//! A Cassie recipe's `[exploration]`: noise levels per episode and random actions, executed and
+//! A Cassie recipe's `[exploration]`: noise levels per episode or per transition, and random actions, executed and
 //! recorded with `infos.action_noise` / `infos.random_action`; deterministic; bad values named.
 use cassette::dataset::Dataset;
 use cassette::record::Episode;
@@ -22,16 +22,24 @@ fn collect(recipe: &Path, out: &Path, extra: &[&str]) -> Vec<Episode> {
     Dataset::open(out).unwrap().episodes().collect::<cassette::Result<Vec<_>>>().unwrap()
 }
 
+/// Collects `recipe` with one worker and with two; asserts the parts agree; returns the episodes
+/// and the manifest.
+fn collect_deterministic(tmp: &Path, plain: &[Episode], recipe: &Path) -> (Vec<Episode>, serde_json::Value, PathBuf) {
+    let (a, b) = (tmp.join("a"), tmp.join("b"));
+    let explored = collect(recipe, &a, &["--workers", "1"]);
+    collect(recipe, &b, &["--workers", "2"]);
+    assert_eq!(parts(&a), parts(&b), "deterministic whatever the workers");
+    assert_eq!(explored.len(), plain.len());
+    let m = serde_json::from_slice(&std::fs::read(a.join("manifest.json")).unwrap()).unwrap();
+    (explored, m, a)
+}
+
 #[test]
 fn noise_levels_and_random_actions_are_executed_and_recorded() {
     let tmp = tempfile::tempdir().unwrap();
     let plain = collect(&small_recipe(tmp.path(), 5), &tmp.path().join("plain"), &[]);
     let recipe = with_exploration(tmp.path(), "action_noise = [0.0, 0.1]\nepsilon = 0.05");
-    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let explored = collect(&recipe, &a, &["--workers", "1"]);
-    collect(&recipe, &b, &["--workers", "2"]);
-    assert_eq!(parts(&a), parts(&b), "deterministic whatever the workers");
-    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("manifest.json")).unwrap()).unwrap();
+    let (explored, m, a) = collect_deterministic(tmp.path(), &plain, &recipe);
     assert_eq!(m["spec"]["infos"][0]["name"], "action_noise");
     assert_eq!(m["extra"]["exploration"]["epsilon"], 0.05);
 
@@ -73,6 +81,30 @@ fn noise_levels_and_random_actions_are_executed_and_recorded() {
     assert!(text.contains("too few transitions to tell how many actions a state holds"), "{text}");
 }
 
+/// `level_per = "transition"`: every step draws one of the levels, and the column says which.
+#[test]
+fn noise_levels_drawn_per_transition_are_recorded_per_transition() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plain = collect(&small_recipe(tmp.path(), 5), &tmp.path().join("plain"), &[]);
+    let recipe = with_exploration(tmp.path(), "action_noise = [0.0, 0.1]\nlevel_per = \"transition\"");
+    let (explored, m, _) = collect_deterministic(tmp.path(), &plain, &recipe);
+    assert_eq!(m["extra"]["exploration"]["level_per"], "transition");
+    let (mut noisy, mut total) = (0, 0);
+    for (ep, clean) in explored.iter().zip(&plain) {
+        let levels = &ep.infos[0];
+        assert_eq!(levels.len(), ep.len());
+        assert!(levels.iter().all(|&l| l == 0.0 || l == 0.1), "episode {}: {levels:?}", ep.episode_id);
+        assert!(levels.contains(&0.0) && levels.contains(&0.1), "episode {}: both levels inside one episode", ep.episode_id);
+        noisy += levels.iter().filter(|&&l| l == 0.1).count();
+        total += levels.len();
+        // The first action is the expert's own exactly when its level is 0.
+        let first_is_experts = ep.actions[..10] == clean.actions[..10];
+        assert_eq!(first_is_experts, levels[0] == 0.0, "episode {}", ep.episode_id);
+    }
+    let share = noisy as f64 / total as f64;
+    assert!((0.35..0.65).contains(&share), "two levels drawn uniformly gave {share:.3} at 0.1");
+}
+
 /// The shipped speed-only-explore recipe (noise 0 / 5 / 10% by episode): inspect --deep finds one
 /// action per state in its noiseless episodes and more in its noisy ones, as the README's table.
 #[test]
@@ -104,6 +136,7 @@ fn bad_exploration_values_are_named() {
         ("epsilon = -0.1", "exploration.epsilon"),
         ("epsilon = nan", "exploration.epsilon"),
         ("sigma = 0.1", "unknown field"),
+        ("level_per = \"step\"", "level_per"),
     ] {
         let recipe = with_exploration(tmp.path(), section);
         let o = cassette(&["collect", recipe.to_str().unwrap(), "--out", tmp.path().join("x").to_str().unwrap()]);

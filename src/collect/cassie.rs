@@ -1,7 +1,7 @@
 //! Cassie's expert kind for collect: a torch policy in the control loop of its family, over the
 //! recipe's command grid with its pushes, optionally writing hardware-style logs.
 use super::plan::{self, Timing};
-use super::recipe::Recipe;
+use super::recipe::{LevelPer, Recipe};
 use super::{Ran, Source, Worker};
 use crate::assets;
 use crate::env::cassie::{Cassie, EpisodePlan, dataset_spec};
@@ -171,7 +171,11 @@ impl Source for CassieSource {
         if let Some(x) = &self.recipe.exploration {
             extra["exploration"] = serde_json::json!({
                 "action_noise": x.action_noise, "epsilon": x.epsilon,
-                "levels": "episode k runs at action_noise[k % levels]; infos.action_noise holds it per transition",
+                "level_per": x.level_per,
+                "levels": match x.level_per {
+                    LevelPer::Episode => "episode k runs at action_noise[k % levels]; infos.action_noise holds it per transition",
+                    LevelPer::Transition => "every transition draws one of action_noise uniformly; infos.action_noise holds it",
+                },
                 "noise": "a + N(0, (level·(high − low))²) per joint, clipped to the action range (or the expert's own value beyond it); with probability epsilon a uniform action instead",
                 "stream": "xoshiro256++ from (seed ^ 0x6e015e, episode_id)",
             });
@@ -221,7 +225,7 @@ impl Worker for CassieWorker<'_> {
         };
         let observer = recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver);
         let exploration = self.source.recipe.exploration.as_ref();
-        self.behaviour.set_episode(exploration.map(|x| (x.level(episode_id), x.epsilon, Rng::for_item(self.source.recipe.seed ^ EXPLORATION_SALT, episode_id))));
+        self.behaviour.set_episode(exploration.map(|x| (x.levels(episode_id), x.epsilon, Rng::for_item(self.source.recipe.seed ^ EXPLORATION_SALT, episode_id))));
         let recipe = &self.source.recipe;
         let degrade = recipe.degrade.as_ref().and_then(|d| {
             let mut rng = Rng::for_item(recipe.seed ^ DEGRADE_SALT, episode_id);
@@ -232,8 +236,8 @@ impl Worker for CassieWorker<'_> {
         if let Outcome::Done(ep) = &mut outcome {
             let n = ep.len();
             ep.infos.clear();
-            if let Some(x) = exploration {
-                ep.infos.push(vec![x.level(episode_id); n]);
+            if exploration.is_some() {
+                ep.infos.push(self.behaviour.level.clone());
                 ep.infos.push(self.behaviour.random.iter().map(|&r| f64::from(u8::from(r))).collect());
             }
             if recipe.relabel.is_some() {

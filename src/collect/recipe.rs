@@ -132,6 +132,19 @@ pub struct ExplorationSpec {
     /// (default 0).
     #[serde(default)]
     pub epsilon: f64,
+    /// What a noise level is drawn for: `"episode"` (default; episode k runs at levels[k % n])
+    /// or `"transition"` (every step draws one of the levels, uniformly).
+    #[serde(default)]
+    pub level_per: LevelPer,
+}
+
+/// The unit that one noise level holds for (`exploration.level_per`).
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum LevelPer {
+    #[default]
+    Episode,
+    Transition,
 }
 
 fn no_noise() -> Vec<f64> {
@@ -139,9 +152,13 @@ fn no_noise() -> Vec<f64> {
 }
 
 impl ExplorationSpec {
-    /// The noise level of episode `episode_id`.
-    pub fn level(&self, episode_id: u64) -> f64 {
-        self.action_noise[episode_id as usize % self.action_noise.len()]
+    /// The noise levels episode `episode_id` draws from: its own one, or all of them when a
+    /// level is drawn per transition.
+    pub fn levels(&self, episode_id: u64) -> Vec<f64> {
+        match self.level_per {
+            LevelPer::Episode => vec![self.action_noise[episode_id as usize % self.action_noise.len()]],
+            LevelPer::Transition => self.action_noise.clone(),
+        }
     }
 }
 
