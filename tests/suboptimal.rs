@@ -98,6 +98,27 @@ fn a_degraded_expert_acts_late_on_noisy_observations() {
     assert!(none.iter().zip(&plain).all(|(e, c)| e.actions == c.actions && e.infos[0].iter().all(|&x| x == 0.0)), "share 0 is the expert");
 }
 
+/// The shipped cassie-delay2-mix recipe (README: TD3+BC beats BC on it): its late episodes mostly
+/// fall (111 of 114 in the whole set), its expert episodes never. The first 24 of its 186 episodes
+/// (speeds 0-0.3 m/s, where the late expert falls least).
+#[test]
+fn the_shipped_delay2_mix_falls_when_late_and_walks_when_not() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("mix");
+    let recipe = format!("{ROOT}/collectors/cassie-delay2-mix.toml");
+    let o = cassette(&["collect", &recipe, "--out", out.to_str().unwrap(), "-q", "--workers", "2", "--max-episodes", "24"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let eps = Dataset::open(&out).unwrap().episodes().collect::<cassette::Result<Vec<_>>>().unwrap();
+    let fell = |ep: &Episode| ep.terminals.last() == Some(&true);
+    // infos: action_noise, random_action, degraded.
+    let late: Vec<&Episode> = eps.iter().filter(|e| e.infos[2][0] == 1.0).collect();
+    let expert: Vec<&Episode> = eps.iter().filter(|e| e.infos[2][0] == 0.0).collect();
+    assert!(late.len() >= 10 && expert.len() >= 6, "{} late, {} expert episodes", late.len(), expert.len());
+    let late_falls = late.iter().filter(|e| fell(e)).count();
+    assert!(3 * late_falls >= 2 * late.len(), "{late_falls} of {} late episodes fall", late.len());
+    assert!(expert.iter().all(|e| !fell(e)), "the expert walks, noise or not");
+}
+
 #[test]
 fn bad_suboptimal_values_are_named() {
     let tmp = tempfile::tempdir().unwrap();

@@ -621,7 +621,7 @@ gait_cycles = 5
             }
         }
         assert!(n >= 10, "{n} recipes");
-        for (name, section) in [("cassie-relabel-mix.toml", "relabel"), ("cassie-degrade-mix.toml", "degrade"), ("cassie-offline-rl.toml", "exploration")] {
+        for (name, section) in [("cassie-relabel-mix.toml", "relabel"), ("cassie-degrade-mix.toml", "degrade"), ("cassie-delay2-mix.toml", "degrade"), ("cassie-offline-rl.toml", "exploration")] {
             let (r, _) = Recipe::load(&dir.join(name)).unwrap();
             let has = match section {
                 "relabel" => r.relabel.is_some(),

@@ -408,7 +408,7 @@ by = "episodes"
     #[test]
     fn the_shipped_study_files_parse() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
-        for name in ["quick.toml", "known-answer.toml", "seed.toml", "cassie-offline-rl.toml"] {
+        for name in ["quick.toml", "known-answer.toml", "seed.toml", "cassie-offline-rl.toml", "cassie-suboptimal.toml"] {
             let s = Study::load(&dir.join(name), Path::new("out")).unwrap();
             assert!(!s.units().is_empty(), "{name}");
         }
@@ -416,7 +416,9 @@ by = "episodes"
         assert_eq!(seed.datasets.len(), 4 + 3 + 4 + 4, "mazes, random Gym-MuJoCo, Cassie simulation, hardware and its mixes");
         assert_eq!(seed.units().len(), seed.datasets.len() * 3 * 3);
         let grid = Study::load(&dir.join("cassie-offline-rl.toml"), Path::new("out")).unwrap();
-        assert_eq!(grid.units().len(), 5 * (1 + 4), "5 datasets × (BC + TD3+BC at 4 α)");
+        assert_eq!(grid.units().len(), 6 * (1 + 4), "6 datasets × (BC + TD3+BC at 4 α)");
+        let suboptimal = Study::load(&dir.join("cassie-suboptimal.toml"), Path::new("out")).unwrap();
+        assert_eq!(suboptimal.units().len(), 3 * 2, "3 seeds × (BC + TD3+BC at α 0.25)");
     }
 
     #[test]
