@@ -2,8 +2,10 @@
 (jax.jit over the whole update, optax Adam), batch 256, obs 40, act 10, the same shapes and
 hyperparameters as the PyTorch peer. Prints one JSON line with updates/s.
 
-Threads: `--threads 1` pins XLA's CPU backend to one intra-op thread (set before jax is imported);
-`--threads 2` leaves its default, every core of this 2-core machine.
+Threads: `--threads 1` pins the process to one core (sched_setaffinity, inherited by every thread
+XLA starts) and asks XLA's CPU backend for one intra-op thread. The flags alone do not pin jax 0.10:
+measured here, a "one-thread" run still used 1.55 cores. `--threads 2` leaves the defaults, every
+core of this 2-core machine.
 
 Usage: python td3bc_jax.py [--updates N] [--threads T]
 """
@@ -19,6 +21,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     if args.threads == 1:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
         os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
     import jax
     import jax.numpy as jnp
