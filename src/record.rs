@@ -74,6 +74,10 @@ pub const RANDOM_ACTION_INFO: &str = "random_action";
 pub const COMMAND_OFFSET_INFO: &str = "command_offset";
 /// Per transition: 1 when the expert was degraded (a recipe's `[degrade]`).
 pub const DEGRADED_INFO: &str = "degraded";
+/// The infos that measure how far a transition is from the expert's own behaviour, 0 meaning not
+/// at all: an episode with any non-zero value is not the expert's (evaluate's R_expert), and data
+/// without the column applied none of it (merge fills 0).
+pub const QUALITY_INFOS: [&str; 4] = [ACTION_NOISE_INFO, RANDOM_ACTION_INFO, COMMAND_OFFSET_INFO, DEGRADED_INFO];
 
 /// One `infos` vector column: its name and the meaning of each value.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

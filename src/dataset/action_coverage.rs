@@ -326,7 +326,7 @@ fn quantile(xs: &mut [f64], p: f64) -> f64 {
         return 0.0;
     }
     xs.sort_by(f64::total_cmp);
-    xs[((xs.len() - 1) as f64 * p).round() as usize]
+    super::limits::nearest_rank(xs, p)
 }
 
 fn by_level(mut levels: Vec<(f32, f64)>) -> Vec<LevelSpread> {

@@ -303,13 +303,18 @@ impl<'a> DeepScan<'a> {
     }
 }
 
+/// The value at share `p` (0..1) of a sorted, non-empty slice: the nearest rank.
+pub(crate) fn nearest_rank<T: Copy>(sorted: &[T], p: f64) -> T {
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
 fn length_stats(mut v: Vec<u64>) -> Lengths {
     if v.is_empty() {
         return Lengths { min: 0, max: 0, mean: 0.0, p10: 0, p50: 0, p90: 0, histogram: Vec::new() };
     }
     v.sort_unstable();
     let (min, max) = (v[0], v[v.len() - 1]);
-    let pct = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    let pct = |p: f64| nearest_rank(&v, p);
     let bins = 10u64;
     let width = ((max - min) / bins + 1).max(1);
     let mut histogram: Vec<(u64, u64, u64)> = (0..bins).map(|i| (min + i * width, min + (i + 1) * width - 1, 0)).collect();
@@ -326,7 +331,7 @@ fn return_stats(mut v: Vec<f64>) -> Returns {
         return Returns { min: 0.0, p10: 0.0, p50: 0.0, p90: 0.0, max: 0.0, mean: 0.0 };
     }
     v.sort_by(f64::total_cmp);
-    let pct = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    let pct = |p: f64| nearest_rank(&v, p);
     Returns { min: v[0], p10: pct(0.1), p50: pct(0.5), p90: pct(0.9), max: v[v.len() - 1], mean: v.iter().sum::<f64>() / v.len() as f64 }
 }
 

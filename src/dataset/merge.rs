@@ -20,7 +20,7 @@ use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, Manifest, ManifestMeta, Parent};
 use super::reader::{check_listed, is_dataset_dir, read_part};
-use crate::record::{DatasetSpec, Dim, Episode};
+use crate::record::{DatasetSpec, Dim, Episode, InfoColumn, QUALITY_INFOS};
 use crate::output::Staged;
 use super::writer::DatasetWriter;
 use crate::output::WriteMode;
@@ -153,8 +153,11 @@ pub fn plan(available: &[u64], weights: &[f64], size: Option<u64>) -> Result<Vec
 }
 
 /// The output spec: the first input's, with columns that not every input has dropped (qpos/qvel of
-/// hardware data, sim_hz). Observations, actions, reward terms and control rate must agree; the error
-/// lists every field that does not.
+/// hardware data, sim_hz, infos other than the quality ones). The quality infos of any input
+/// (`record::QUALITY_INFOS`: noise level, random action, command offset, degraded) are kept for all,
+/// 0 for the episodes of an input that did not record them, so a mixture keeps each episode's
+/// quality. Observations, actions, reward terms and control rate must agree; the error lists every
+/// field that does not.
 pub fn reconcile(inputs: &[(PathBuf, DatasetSpec)]) -> Result<(DatasetSpec, Vec<String>)> {
     let Some((first_path, first)) = inputs.first() else {
         return Err(Error::invalid("merge", "inputs", "none given; name at least two datasets"));
@@ -185,7 +188,57 @@ pub fn reconcile(inputs: &[(PathBuf, DatasetSpec)]) -> Result<(DatasetSpec, Vec<
     if out.qvel_dim.is_none() {
         out.qpos_dim = None;
     }
+    out.infos = reconcile_infos(inputs, &mut notes)?;
     Ok((out, notes))
+}
+
+/// The infos of a mixture: every quality info any input has, then the other infos every input has.
+fn reconcile_infos(inputs: &[(PathBuf, DatasetSpec)], notes: &mut Vec<String>) -> Result<Vec<InfoColumn>> {
+    let (first_path, _) = &inputs[0];
+    let mut out: Vec<InfoColumn> = Vec::new();
+    for (path, spec) in inputs {
+        for c in &spec.infos {
+            match out.iter().find(|o| o.name == c.name) {
+                Some(o) if o.dims != c.dims => {
+                    let field = format!("infos.{}: {} vs {} values", c.name, c.width(), o.width());
+                    return Err(Error::SpecMismatch { path: path.clone(), other: first_path.clone(), fields: vec![field] });
+                }
+                Some(_) => {}
+                None => out.push(c.clone()),
+            }
+        }
+    }
+    out.retain(|c| {
+        let missing: Vec<String> = inputs.iter().filter(|(_, s)| !s.infos.iter().any(|i| i.name == c.name)).map(|(p, _)| p.display().to_string()).collect();
+        if missing.is_empty() {
+            return true;
+        }
+        let quality = QUALITY_INFOS.contains(&c.name.as_str());
+        notes.push(if quality {
+            format!("infos.{}: 0 for the episodes of {} (they did not record it: none applied)", c.name, missing.join(", "))
+        } else {
+            format!("infos.{} dropped: {} did not record it", c.name, missing.join(", "))
+        });
+        quality
+    });
+    Ok(out)
+}
+
+/// An episode's infos (recorded under `from`) in the order of `to`, 0 where `from` has none.
+fn remap_infos(ep: &mut Episode, from: &DatasetSpec, to: &DatasetSpec) {
+    if from.infos == to.infos {
+        return;
+    }
+    let n = ep.len();
+    let mut old = std::mem::take(&mut ep.infos);
+    ep.infos = to
+        .infos
+        .iter()
+        .map(|c| match from.infos.iter().position(|f| f.name == c.name) {
+            Some(i) => std::mem::take(&mut old[i]),
+            None => vec![0.0; n * c.width()],
+        })
+        .collect();
 }
 
 /// Every field that makes two specs unmergeable, each as "field: theirs vs ours".
@@ -388,6 +441,7 @@ fn copy_taken(writer: &DatasetWriter, input: &Input, taken: &[(u64, u64)], spec:
             if spec.qpos_dim.is_none() {
                 (ep.qpos, ep.qvel) = (None, None);
             }
+            remap_infos(&mut ep, &m.spec, spec);
             copied.source_ids.push(ep.episode_id);
             ep.episode_id = *next_id;
             *next_id += 1;
@@ -603,6 +657,58 @@ mod tests {
         let in_ep = eps(&hw).into_iter().find(|e| e.episode_id == ids[0].as_u64().unwrap()).unwrap();
         assert_eq!(out_ep.observations[..6], in_ep.observations[..6]);
         assert_eq!(out_ep.source, Some(Source::Hardware));
+    }
+
+    /// Mixtures keep each episode's quality: a quality info any input has is kept, 0 for inputs
+    /// without it; another info not every input has is dropped; a width clash is refused.
+    #[test]
+    fn quality_infos_are_kept_across_inputs_and_others_dropped() {
+        let tmp = tempfile::tempdir().unwrap();
+        let info = |n: &str, w: usize| InfoColumn::new(n, (0..w).map(|i| Dim::new(format!("v{i}"), "")).collect());
+        let mut explored = synthetic_spec(6, 2, false);
+        explored.infos = vec![info("action_noise", 1), info("goal", 2)];
+        let mut degraded = synthetic_spec(6, 2, false);
+        degraded.infos = vec![info("degraded", 1)];
+        let (a, b, c) = (tmp.path().join("a"), tmp.path().join("b"), tmp.path().join("c"));
+        build(&a, 20, Source::Sim, &explored);
+        build(&b, 20, Source::Sim, &degraded);
+        build(&c, 20, Source::Sim, &synthetic_spec(6, 2, false));
+        let out = tmp.path().join("mix");
+        let s = merge(&[(a.clone(), 0.4), (b.clone(), 0.3), (c, 0.3)], &out, &MergeOptions::new().by(By::Episodes)).unwrap();
+        let ds = Dataset::open(&out).unwrap();
+        let names: Vec<&str> = ds.manifest.spec.infos.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names, ["action_noise", "degraded"]);
+        assert!(s.notes.iter().any(|n| n.starts_with("infos.goal dropped")), "{:?}", s.notes);
+        assert!(s.notes.iter().any(|n| n.starts_with("infos.degraded: 0 for the episodes of") && n.contains("/a") && n.contains("/c")), "{:?}", s.notes);
+        // Each output episode holds its source's values (the provenance maps it back), 0 for what
+        // its source did not record.
+        let sources: Vec<Vec<Episode>> = [&a, &b].map(|d| Dataset::open(d).unwrap().episodes().collect::<Result<Vec<_>>>().unwrap()).into();
+        let output: Vec<Episode> = ds.episodes().collect::<Result<Vec<_>>>().unwrap();
+        let provenance = ds.manifest.extra["merge"]["provenance"].as_array().unwrap();
+        for (input, p) in provenance.iter().enumerate() {
+            let first = p["first_output_episode_id"].as_u64().unwrap();
+            let ids = p["source_episode_ids"].as_array().unwrap();
+            assert!(!ids.is_empty(), "input {input} contributes");
+            for (i, id) in ids.iter().enumerate() {
+                let ep = output.iter().find(|e| e.episode_id == first + i as u64).unwrap();
+                let n = ep.len();
+                let zero = vec![0.0; n];
+                let expected: [&[f64]; 2] = match input {
+                    0 => [&sources[0].iter().find(|e| e.episode_id == id.as_u64().unwrap()).unwrap().infos[0][..n], &zero],
+                    1 => [&zero, &sources[1].iter().find(|e| e.episode_id == id.as_u64().unwrap()).unwrap().infos[0][..n]],
+                    _ => [&zero, &zero],
+                };
+                assert_eq!([&ep.infos[0][..], &ep.infos[1][..]], expected, "input {input}, episode {id}");
+            }
+        }
+        assert!(inspect(&out).unwrap().is_ok());
+
+        let mut wide = synthetic_spec(6, 2, false);
+        wide.infos = vec![info("action_noise", 3)];
+        let w = tmp.path().join("w");
+        build(&w, 3, Source::Sim, &wide);
+        let msg = merge(&[(a, 0.5), (w, 0.5)], &tmp.path().join("bad"), &MergeOptions::new()).unwrap_err().to_string();
+        assert!(msg.contains("infos.action_noise: 3 vs 1 values"), "{msg}");
     }
 
     #[test]

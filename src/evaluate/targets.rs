@@ -50,8 +50,7 @@ impl TargetScan {
     /// command or a degraded expert do not count toward R_expert (they would lower the bar the policy is
     /// scored against).
     pub fn for_spec(spec: &crate::record::DatasetSpec) -> Self {
-        use crate::record::{ACTION_NOISE_INFO, COMMAND_OFFSET_INFO, DEGRADED_INFO, RANDOM_ACTION_INFO};
-        let marks = [ACTION_NOISE_INFO, RANDOM_ACTION_INFO, COMMAND_OFFSET_INFO, DEGRADED_INFO];
+        let marks = crate::record::QUALITY_INFOS;
         let not_clean = spec.infos.iter().enumerate().filter(|(_, c)| marks.contains(&c.name.as_str())).map(|(i, _)| i).collect();
         TargetScan { not_clean, ..Default::default() }
     }
