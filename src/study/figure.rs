@@ -59,7 +59,7 @@ pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRec
         let rows = distinct(these.iter().map(|d| d.row.as_str()));
         let cols = distinct(these.iter().map(|d| d.column.as_str()));
         let size = (PANEL.0 * cols.len() as u32, PANEL.1 * rows.len() as u32 + 40);
-        let title = format!("{study}: {figure}");
+        let title = if figure == study { study.to_string() } else { format!("{study}: {figure}") };
         crate::plot::write_png(&path, size, |rgb| draw(rgb, size, &title, &rows, &cols, &these, runs).map_err(|e| err(e.to_string())))?;
         written.push(path);
     }
