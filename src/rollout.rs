@@ -110,7 +110,7 @@ impl<B: Behaviour> Behaviour for Exploring<B> {
         // A single level draws nothing for it, so per-episode datasets keep their streams.
         let level = match self.levels.as_slice() {
             [one] => *one,
-            many => many[((rng.unit_f64() * many.len() as f64) as usize).min(many.len() - 1)],
+            many => many[rng.below(many.len())],
         };
         // The same draws at every level, so two levels of one episode differ only by the scale.
         let random = rng.unit_f64() < self.epsilon;
