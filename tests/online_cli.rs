@@ -105,14 +105,17 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert_eq!(picked["step"], last["step"], "{picked}");
     assert_eq!(picked["sha256"].as_str().unwrap().len(), 64);
     assert_eq!(m["counts"]["transitions"], 1500);
-    // medium: the checkpoint whose return is closest to a third of the final one's.
+    // medium: the checkpoint closest to a third of the final return on the way up, i.e. among
+    // those up to the first that reaches it (a later dip is not D4RL's medium).
     let medium = recipe("medium", "hopper", "pick = \"medium\"");
     let out = dir.path().join("medium");
     let o = collect(&medium, &out);
     assert!(o.status.success(), "{}", stderr(&o));
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
     let third = last["mean_return"].as_f64().unwrap() / 3.0;
-    let want = checkpoints.iter().min_by(|a, b| (a["mean_return"].as_f64().unwrap() - third).abs().total_cmp(&(b["mean_return"].as_f64().unwrap() - third).abs())).unwrap();
+    let ret = |c: &serde_json::Value| c["mean_return"].as_f64().unwrap();
+    let reached = checkpoints.iter().position(|c| ret(c) >= third).unwrap();
+    let want = checkpoints[..=reached].iter().min_by(|a, b| (a["mean_return"].as_f64().unwrap() - third).abs().total_cmp(&(b["mean_return"].as_f64().unwrap() - third).abs())).unwrap();
     assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
     // medium-replay: the replay buffer up to the medium checkpoint, episodes as they ended.
     let replay = dir.path().join("replay.toml");

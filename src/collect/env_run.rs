@@ -87,20 +87,25 @@ impl EnvRunSource {
     }
 }
 
-/// The checkpoint of a `train --online` folder that `pick` names: the last one, or the one whose
-/// evaluation return is closest to a third of the last one's.
+/// The checkpoint of a `train --online` folder that `pick` names: the last one, or D4RL's medium,
+/// the one closest to a third of the last one's return on the way up: among the checkpoints up to
+/// the first that reaches that third. A later dip of the expert to a third is not a medium policy.
 fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<online_run::CheckpointEntry> {
     let checkpoints = online_run::checkpoints(dir)?;
     let none = || Error::invalid(dir.join(online_run::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
     let last = checkpoints.last().ok_or_else(none)?.clone();
     Ok(match pick {
         Pick::Final => last,
-        Pick::Medium => {
-            let target = last.mean_return / 3.0;
-            let closest = checkpoints.iter().min_by(|a, b| (a.mean_return - target).abs().total_cmp(&(b.mean_return - target).abs()));
-            closest.expect("not empty").clone()
-        }
+        Pick::Medium => checkpoints[medium_index(&checkpoints.iter().map(|c| c.mean_return).collect::<Vec<_>>())].clone(),
     })
+}
+
+/// D4RL's medium among evaluation returns in run order (not empty): the one closest to a third of
+/// the last, among those up to the first that reaches it.
+fn medium_index(returns: &[f64]) -> usize {
+    let target = returns[returns.len() - 1] / 3.0;
+    let reached = returns.iter().position(|&r| r >= target).unwrap_or(returns.len() - 1);
+    (0..=reached).min_by(|&a, &b| (returns[a] - target).abs().total_cmp(&(returns[b] - target).abs())).expect("not empty")
 }
 
 impl PickedPolicy {
@@ -346,4 +351,21 @@ fn episodes_chunk(env: &mut dyn Env, behaviour: &mut dyn Behaviour, rng: &mut Rn
         }
     }
     Ok((episodes, diverged))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::medium_index;
+
+    #[test]
+    fn medium_is_taken_on_the_way_up_not_from_a_later_dip() {
+        // hopper's run: 1180 at 300k, then 1189 in a dip at 980k, 3590 at the end (a third: 1197).
+        let returns = [80.0, 600.0, 1180.0, 1700.0, 3300.0, 1189.0, 3590.0];
+        assert_eq!(medium_index(&returns), 2);
+        // The first checkpoint past the third may be the closest.
+        assert_eq!(medium_index(&[100.0, 1000.0, 1200.0, 3000.0, 3600.0]), 2);
+        assert_eq!(medium_index(&[50.0]), 0);
+        // Negative returns, where none reaches a third of the last: the closest of them all.
+        assert_eq!(medium_index(&[-30.0, -10.0, -20.0]), 1);
+    }
 }
