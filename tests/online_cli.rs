@@ -115,7 +115,7 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     let third = last["mean_return"].as_f64().unwrap() / 3.0;
     let ret = |c: &serde_json::Value| c["mean_return"].as_f64().unwrap();
     let reached = checkpoints.iter().position(|c| ret(c) >= third).unwrap();
-    let want = checkpoints[..=reached].iter().min_by(|a, b| (a["mean_return"].as_f64().unwrap() - third).abs().total_cmp(&(b["mean_return"].as_f64().unwrap() - third).abs())).unwrap();
+    let want = checkpoints[..=reached].iter().min_by(|a, b| (ret(a) - third).abs().total_cmp(&(ret(b) - third).abs())).unwrap();
     assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
     // medium-replay: the replay buffer up to the medium checkpoint, episodes as they ended.
     let replay = dir.path().join("replay.toml");

@@ -87,9 +87,8 @@ impl EnvRunSource {
     }
 }
 
-/// The checkpoint of a `train --online` folder that `pick` names: the last one, or D4RL's medium,
-/// the one closest to a third of the last one's return on the way up: among the checkpoints up to
-/// the first that reaches that third. A later dip of the expert to a third is not a medium policy.
+/// The checkpoint of a `train --online` folder that `pick` names: the last one, or D4RL's medium
+/// ([`medium_index`]; a later dip of the expert to a third of its return is not a medium policy).
 fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<online_run::CheckpointEntry> {
     let checkpoints = online_run::checkpoints(dir)?;
     let none = || Error::invalid(dir.join(online_run::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
