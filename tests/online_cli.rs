@@ -105,17 +105,28 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert_eq!(picked["step"], last["step"], "{picked}");
     assert_eq!(picked["sha256"].as_str().unwrap().len(), 64);
     assert_eq!(m["counts"]["transitions"], 1500);
-    // medium: the checkpoint closest to a third of the final return on the way up, i.e. among
-    // those up to the first that reaches it (a later dip is not D4RL's medium).
+    // medium: the candidate checkpoint (up to the first evaluation past two thirds of the final)
+    // whose noisy behaviour scores closest to a third of the final evaluation.
     let medium = recipe("medium", "hopper", "pick = \"medium\"");
     let out = dir.path().join("medium");
     let o = collect(&medium, &out);
     assert!(o.status.success(), "{}", stderr(&o));
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
-    let third = last["mean_return"].as_f64().unwrap() / 3.0;
+    let pick = &m["extra"]["behaviour"]["policy"]["medium"];
     let ret = |c: &serde_json::Value| c["mean_return"].as_f64().unwrap();
-    let reached = checkpoints.iter().position(|c| ret(c) >= third).unwrap();
-    let want = checkpoints[..=reached].iter().min_by(|a, b| (ret(a) - third).abs().total_cmp(&(ret(b) - third).abs())).unwrap();
+    let evaluations: Vec<f64> = checkpoints.iter().map(ret).collect();
+    let candidates = pick["candidates"].as_array().unwrap();
+    assert_eq!(candidates.len(), cassette::collect::medium_pick::window(&evaluations), "{pick}");
+    assert_eq!(pick["target"].as_f64().unwrap(), ret(last) / 3.0);
+    assert_eq!(pick["action_noise"].as_f64().unwrap(), 0.1, "the run's exploration noise");
+    let behaviour: Vec<f64> = candidates.iter().map(|c| c["behaviour"].as_f64().unwrap()).collect();
+    assert!(behaviour.iter().all(|b| b.is_finite() && *b != 0.0), "{pick}");
+    for (c, e) in candidates.iter().zip(checkpoints) {
+        assert_eq!((&c["step"], &c["evaluation"]), (&e["step"], &e["mean_return"]));
+    }
+    let chosen = cassette::collect::medium_pick::closest(&behaviour, ret(last) / 3.0);
+    assert_eq!(pick["chosen"], chosen);
+    let want = &checkpoints[chosen];
     assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
     // medium-replay: the replay buffer up to the medium checkpoint, episodes as they ended.
     let replay = dir.path().join("replay.toml");
@@ -125,7 +136,9 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert!(o.status.success(), "{}", stderr(&o));
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(m["counts"]["transitions"], want["buffer_len"], "{}", m["counts"]);
+    // The same pick from another recipe and seed: medium-replay stops where medium acts.
     assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
+    assert_eq!(&m["extra"]["behaviour"]["policy"]["medium"], pick);
     let ds = cassette::dataset::Dataset::open(&out).unwrap();
     let eps: Vec<_> = ds.episodes().map(|e| e.unwrap()).collect();
     assert!(eps.len() > 3 && eps.iter().all(|e| e.terminals[..e.len() - 1].iter().all(|t| !t) && (e.terminals[e.len() - 1] ^ e.timeouts[e.len() - 1])));

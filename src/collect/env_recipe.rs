@@ -34,8 +34,8 @@ pub struct BehaviourSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy: Option<std::path::PathBuf>,
     /// `policy` kind with a run folder: which checkpoint acts. "final" (the run's last policy,
-    /// D4RL's expert) or "medium" (D4RL's medium: the checkpoint closest to a third of the final
-    /// return among those up to the first that reaches it). Default "final"; for `replay`, where
+    /// D4RL's expert) or "medium" (D4RL's medium, picked by the candidates' noisy behaviour:
+    /// `collect::medium_pick`). Default "final"; for `replay`, where
     /// the buffer stops, default "medium".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pick: Option<Pick>,

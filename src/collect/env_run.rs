@@ -14,6 +14,7 @@
 //!
 //! The last episode of a chunk is cut by the chunk's end and marked a timeout.
 use super::env_recipe::{BehaviourKind, EnvRecipe, Pick};
+use super::medium_pick::{self, MediumPick};
 use super::{Ran, Source, Worker};
 use crate::env::maze2d::{D4rlRun, Layout};
 use crate::env::{self, Env, EnvSpec, ModelSource};
@@ -51,6 +52,9 @@ struct PickedPolicy {
     step: Option<u64>,
     mean_return: Option<f64>,
     normalised: Option<f64>,
+    /// `pick = "medium"`: the candidates' measured returns.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    medium: Option<MediumPick>,
 }
 
 impl EnvRunSource {
@@ -58,17 +62,17 @@ impl EnvRunSource {
         if recipe.behaviour.kind == BehaviourKind::Uniform && recipe.behaviour.action_noise.is_some() {
             return Err(Error::invalid(recipe_path, "behaviour.action_noise", "applies to the waypoint controller; uniform actions take none"));
         }
-        let env = env::make(&recipe.env, assets)?;
+        let mut env = env::make(&recipe.env, assets)?;
         let spec = dataset_spec(env.as_ref(), recipe.behaviour.kind);
         let b = &recipe.behaviour;
         let (mut policy, mut replay, mut spec) = (None, None, spec);
         match (b.kind, &b.policy) {
-            (BehaviourKind::Policy, Some(p)) => policy = Some(load_policy(p, b.pick.unwrap_or(Pick::Final), env.as_ref())?),
+            (BehaviourKind::Policy, Some(p)) => policy = Some(load_policy(p, b.pick.unwrap_or(Pick::Final), env.as_mut())?),
             (BehaviourKind::Replay, Some(p)) => {
-                let entry = pick_checkpoint(p, b.pick.unwrap_or(Pick::Medium))?;
+                let (entry, medium) = pick_checkpoint(p, b.pick.unwrap_or(Pick::Medium), env.as_mut())?;
                 let upto = entry.buffer_len.min(recipe.run.steps);
                 let buffer = super::replay::Replay::load(p, upto, recipe.run.chunk_steps, env.as_ref())?;
-                replay = Some((buffer, PickedPolicy::new(p.join(&entry.file), Some(&entry))?));
+                replay = Some((buffer, PickedPolicy::new(p.join(&entry.file), Some(&entry), medium)?));
                 // The buffer keeps observations, not the simulator's state.
                 (spec.qpos_dim, spec.qvel_dim) = (None, None);
             }
@@ -88,52 +92,55 @@ impl EnvRunSource {
 }
 
 /// The checkpoint of a `train --online` folder that `pick` names: the last one, or D4RL's medium
-/// ([`medium_index`]; a later dip of the expert to a third of its return is not a medium policy).
-fn pick_checkpoint(dir: &Path, pick: Pick) -> Result<online_run::CheckpointEntry> {
+/// (`medium_pick`: measured by its behaviour, run in `env`), with the pick's measurements.
+fn pick_checkpoint(dir: &Path, pick: Pick, env: &mut dyn Env) -> Result<(online_run::CheckpointEntry, Option<MediumPick>)> {
     let checkpoints = online_run::checkpoints(dir)?;
     let none = || Error::invalid(dir.join(online_run::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
     let last = checkpoints.last().ok_or_else(none)?.clone();
     Ok(match pick {
-        Pick::Final => last,
-        Pick::Medium => checkpoints[medium_index(&checkpoints.iter().map(|c| c.mean_return).collect::<Vec<_>>())].clone(),
+        Pick::Final => (last, None),
+        Pick::Medium => {
+            let medium = medium_pick::pick(dir, &checkpoints, env, online_run::exploration_noise(dir)?)?;
+            (checkpoints[medium.chosen].clone(), Some(medium))
+        }
     })
-}
-
-/// D4RL's medium among evaluation returns in run order (not empty): the one closest to a third of
-/// the last, among those up to the first that reaches it.
-fn medium_index(returns: &[f64]) -> usize {
-    let target = returns[returns.len() - 1] / 3.0;
-    let reached = returns.iter().position(|&r| r >= target).unwrap_or(returns.len() - 1);
-    (0..=reached).min_by(|&a, &b| (returns[a] - target).abs().total_cmp(&(returns[b] - target).abs())).expect("not empty")
 }
 
 impl PickedPolicy {
     /// `file`, hashed, with what the run's list says of it (nothing for a lone checkpoint file).
-    fn new(file: PathBuf, entry: Option<&online_run::CheckpointEntry>) -> Result<PickedPolicy> {
+    fn new(file: PathBuf, entry: Option<&online_run::CheckpointEntry>, medium: Option<MediumPick>) -> Result<PickedPolicy> {
         let sha256 = crate::assets::sha256_file(&file)?;
-        Ok(PickedPolicy { file, sha256, step: entry.map(|e| e.step), mean_return: entry.map(|e| e.mean_return), normalised: entry.and_then(|e| e.normalised) })
+        let (step, mean_return, normalised) = (entry.map(|e| e.step), entry.map(|e| e.mean_return), entry.and_then(|e| e.normalised));
+        Ok(PickedPolicy { file, sha256, step, mean_return, normalised, medium })
     }
 }
 
 /// The checkpoint `path` names (a `train --online` folder and a pick, or a file), checked to be
-/// a policy of `env` (its observation layout is the env id, its dims the env's).
-fn load_policy(path: &Path, pick: Pick, env: &dyn Env) -> Result<(ActorCheckpoint, PickedPolicy)> {
-    let (file, entry) = if path.is_dir() {
-        let entry = pick_checkpoint(path, pick)?;
-        (path.join(&entry.file), Some(entry))
+/// a policy of `env`.
+fn load_policy(path: &Path, pick: Pick, env: &mut dyn Env) -> Result<(ActorCheckpoint, PickedPolicy)> {
+    let (file, entry, medium) = if path.is_dir() {
+        let (entry, medium) = pick_checkpoint(path, pick, env)?;
+        (path.join(&entry.file), Some(entry), medium)
     } else {
-        (path.to_path_buf(), None)
+        (path.to_path_buf(), None, None)
     };
     let actor = ActorCheckpoint::open(&file)?;
+    check_fits(&actor, &file, env)?;
+    Ok((actor, PickedPolicy::new(file, entry.as_ref(), medium)?))
+}
+
+/// Refuses a policy (read from `file`) of another environment than `env`: its observation layout
+/// is the env id, its dims the env's.
+pub(super) fn check_fits(actor: &ActorCheckpoint, file: &Path, env: &dyn Env) -> Result<()> {
     let spec = env.spec();
     if actor.meta.observation_layout != spec.id {
-        return Err(Error::invalid(&file, "observation_layout", format!("is '{}': a policy of another environment than '{}'", actor.meta.observation_layout, spec.id)));
+        return Err(Error::invalid(file, "observation_layout", format!("is '{}': a policy of another environment than '{}'", actor.meta.observation_layout, spec.id)));
     }
     let (od, ad) = (actor.info().obs_dim, actor.info().act_dim);
     if (od, ad) != (spec.observation.dim(), spec.action.dim()) {
-        return Err(Error::invalid(&file, "dims", format!("the policy takes {od} observations and gives {ad} actions; '{}' has {} and {}", spec.id, spec.observation.dim(), spec.action.dim())));
+        return Err(Error::invalid(file, "dims", format!("the policy takes {od} observations and gives {ad} actions; '{}' has {} and {}", spec.id, spec.observation.dim(), spec.action.dim())));
     }
-    Ok((actor, PickedPolicy::new(file, entry.as_ref())?))
+    Ok(())
 }
 
 /// The dataset spec of a run in `env` (`env::record_spec`), with Maze2D's goal as an info.
@@ -300,12 +307,12 @@ impl Behaviour for UniformActions {
 }
 
 /// A policy's action plus N(0, σ²) on every dimension, clipped to the action bounds.
-struct NoisyPolicy {
-    inner: PolicyBehaviour,
-    sigma: f64,
-    low: Vec<f64>,
-    high: Vec<f64>,
-    rng: Rng,
+pub(super) struct NoisyPolicy {
+    pub inner: PolicyBehaviour,
+    pub sigma: f64,
+    pub low: Vec<f64>,
+    pub high: Vec<f64>,
+    pub rng: Rng,
 }
 
 impl Behaviour for NoisyPolicy {
@@ -350,21 +357,4 @@ fn episodes_chunk(env: &mut dyn Env, behaviour: &mut dyn Behaviour, rng: &mut Rn
         }
     }
     Ok((episodes, diverged))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::medium_index;
-
-    #[test]
-    fn medium_is_taken_on_the_way_up_not_from_a_later_dip() {
-        // hopper's run: 1180 at 300k, then 1189 in a dip at 980k, 3590 at the end (a third: 1197).
-        let returns = [80.0, 600.0, 1180.0, 1700.0, 3300.0, 1189.0, 3590.0];
-        assert_eq!(medium_index(&returns), 2);
-        // The first checkpoint past the third may be the closest.
-        assert_eq!(medium_index(&[100.0, 1000.0, 1200.0, 3000.0, 3600.0]), 2);
-        assert_eq!(medium_index(&[50.0]), 0);
-        // Negative returns, where none reaches a third of the last: the closest of them all.
-        assert_eq!(medium_index(&[-30.0, -10.0, -20.0]), 1);
-    }
 }

@@ -8,6 +8,7 @@
 pub mod cassie;
 pub mod env_recipe;
 pub mod env_run;
+pub mod medium_pick;
 pub mod plan;
 pub mod recipe;
 pub mod replay;

@@ -41,6 +41,15 @@ pub fn checkpoints(dir: &Path) -> Result<Vec<CheckpointEntry>> {
     Ok(listed.checkpoints)
 }
 
+/// The run's exploration noise (`config.expl_noise` of `online.json`; σ in the actions' [-1, 1]
+/// units, which are Gym-MuJoCo's own).
+pub fn exploration_noise(dir: &Path) -> Result<f64> {
+    let path = dir.join(REPORT_FILE);
+    let text = std::fs::read_to_string(&path).at(&path)?;
+    let report: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "config", e.to_string()))?;
+    report["config"]["expl_noise"].as_f64().ok_or_else(|| Error::invalid(&path, "config.expl_noise", "is missing or not a number"))
+}
+
 /// The resume file's metadata value `key` (checked to be a resume file first).
 pub fn metadata(path: &Path, st_bytes: &[u8], key: &str) -> Result<String> {
     let (_, meta) = SafeTensors::read_metadata(st_bytes).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
