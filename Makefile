@@ -7,7 +7,7 @@ BIN := $(or $(CARGO_TARGET_DIR),target)/release/cassette
 DEMO := datasets/demo
 WORKERS ?= 2
 
-.PHONY: deps build test demo bench test-lerobot clean-demo
+.PHONY: deps build test demo bench jax-venv test-lerobot clean-demo
 
 deps:
 	@./scripts/deps.sh
@@ -38,9 +38,9 @@ demo: build
 	@echo "demo datasets: $(DEMO)/{speed-only,turn-only,speed-only-hw,mix}; logs: $(DEMO)/speed-only-logs"
 
 # Hot-path benchmarks, each printing a ratio against its peer measured in the same run.
-# The trainer bench's JAX peer (jax[cpu] + optax, ~300 MB) is installed into .deps/jax-venv when
+# The trainer bench's JAX peer (jax[cpu] + optax, ~300 MB) runs in .deps/jax-venv, made when
 # missing; its PyTorch peer (~5 GB) only on demand: CASSETTE_BENCH_TORCH=1 make bench
-bench: build
+bench: build jax-venv
 	$(CARGO) bench --bench collect
 	$(CARGO) bench --bench dataset
 	CASSETTE_BENCH_JAX=1 $(CARGO) bench --bench train_updates --features candle-oracle
@@ -50,6 +50,15 @@ bench: build
 	$(CARGO) bench --bench envs
 	.deps/venv/bin/python benches/ray_sweep.py
 	CASSETTE_BENCH_1GB=1 $(CARGO) bench --bench convert
+
+# JAX peers: the bench's update and the reference TD3+BC trainer (benches/peers/td3bc_reference.py,
+# which also reads HDF5 and evaluates in gymnasium).
+JAX_VENV := .deps/jax-venv
+jax-venv: $(JAX_VENV)/bin/python
+$(JAX_VENV)/bin/python:
+	python3 -m venv $(JAX_VENV)
+	$(JAX_VENV)/bin/pip install --quiet "jax[cpu]" optax numpy h5py "gymnasium[mujoco]==1.4.0" "mujoco==3.17.0" \
+	  || (rm -rf $(JAX_VENV); exit 1)
 
 # LeRobot itself reading the LeRobot export (pulls torch, several GB, into .deps/bench-venv, the
 # venv the trainer bench's PyTorch peer uses); not part of `make test`.

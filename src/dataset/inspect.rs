@@ -43,7 +43,35 @@ pub struct InspectSummary {
     pub command_speed: [f64; 2],
     pub command_turn_rate: [f64; 2],
     pub mean_reward: f64,
+    /// Rewards summed per episode (finite rewards only).
+    pub episode_return: EpisodeReturns,
     pub bytes: u64,
+}
+
+/// The episodes' returns: D4RL's measure of a dataset's quality.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct EpisodeReturns {
+    pub mean: f64,
+    pub median: f64,
+    pub min: f64,
+    pub max: f64,
+    /// The mean as D4RL's normalised score, where the observation layout is an environment
+    /// with D4RL references (`cassette envs`).
+    pub normalised_mean: Option<f64>,
+}
+
+impl EpisodeReturns {
+    fn of(mut returns: Vec<f64>, layout: &str) -> EpisodeReturns {
+        if returns.is_empty() {
+            return EpisodeReturns::default();
+        }
+        returns.sort_by(f64::total_cmp);
+        let n = returns.len();
+        let mean = returns.iter().sum::<f64>() / n as f64;
+        let median = if n % 2 == 1 { returns[n / 2] } else { 0.5 * (returns[n / 2 - 1] + returns[n / 2]) };
+        let normalised_mean = crate::env::score_ref(layout).map(|r| r.normalise(mean));
+        EpisodeReturns { mean, median, min: returns[0], max: returns[n - 1], normalised_mean }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -75,6 +103,7 @@ pub fn inspect(dir: &Path) -> Result<InspectReport> {
     };
     let (mut speed, mut turn) = ([f64::INFINITY, f64::NEG_INFINITY], [f64::INFINITY, f64::NEG_INFINITY]);
     let (mut reward_sum, mut reward_n) = (0.0f64, 0u64);
+    let mut returns = Vec::new();
     // episode id -> (part, rows)
     let mut found: BTreeMap<u64, (String, u64)> = BTreeMap::new();
 
@@ -109,16 +138,20 @@ pub fn inspect(dir: &Path) -> Result<InspectReport> {
                     range[1] = range[1].max(f64::from(x));
                 }
             }
+            let mut episode_return = 0.0;
             for &r in ep.rewards.iter().filter(|r| r.is_finite()) {
-                reward_sum += f64::from(r);
+                episode_return += f64::from(r);
                 reward_n += 1;
             }
+            reward_sum += episode_return;
+            returns.push(episode_return);
         }
     }
     let finite = |r: [f64; 2]| if r[0] <= r[1] { r } else { [0.0, 0.0] };
     s.command_speed = finite(speed);
     s.command_turn_rate = finite(turn);
     s.mean_reward = if reward_n > 0 { reward_sum / reward_n as f64 } else { 0.0 };
+    s.episode_return = EpisodeReturns::of(returns, &s.observation_layout);
     s.terminal_share = if s.episodes > 0 { s.terminals as f64 / s.episodes as f64 } else { 0.0 };
     check_manifest(&ds, &s, &found, &mut v);
     Ok(InspectReport { summary: s, violations: v })
@@ -282,6 +315,9 @@ impl fmt::Display for InspectReport {
             100.0 * s.terminal_share,
             s.timeouts
         )?;
+        let r = &s.episode_return;
+        let normalised = r.normalised_mean.map(|n| format!(" ({n:.1} D4RL-normalised)")).unwrap_or_default();
+        writeln!(f, "  episode return: mean {:.1}{normalised}, median {:.1}, min {:.1}, max {:.1}", r.mean, r.median, r.min, r.max)?;
         if self.is_ok() {
             writeln!(f, "ok: no violations")
         } else {
@@ -330,6 +366,21 @@ mod tests {
         assert!(s.bytes > 0 && s.mean_reward > 0.0);
         let text = r.to_string();
         assert!(text.contains("48 transitions") && text.contains("ok: no violations"), "{text}");
+        // Episode returns: the mean return is the mean reward times the mean length (12 rows each).
+        let er = &s.episode_return;
+        assert!((er.mean - 12.0 * s.mean_reward).abs() < 1e-9 && er.min <= er.median && er.median <= er.max, "{er:?}");
+        assert!(text.contains("episode return: mean"), "{text}");
+    }
+
+    #[test]
+    fn episode_returns_are_normalised_where_the_layout_has_d4rl_references() {
+        let r = EpisodeReturns::of(vec![3234.3, -20.272305, 100.0], "hopper");
+        assert_eq!((r.min, r.median, r.max), (-20.272305, 100.0, 3234.3));
+        let want = 100.0 * ((3234.3 - 20.272305 + 100.0) / 3.0 + 20.272305) / (3234.3 + 20.272305);
+        assert!((r.normalised_mean.unwrap() - want).abs() < 1e-9);
+        let r = EpisodeReturns::of(vec![4.0, 1.0, 2.0, 3.0], "cassie");
+        assert_eq!((r.mean, r.median, r.normalised_mean), (2.5, 2.5, None));
+        assert_eq!(EpisodeReturns::of(vec![], "hopper"), EpisodeReturns::default());
     }
 
     #[test]

@@ -54,6 +54,14 @@ struct Params {
 }
 
 impl Robot {
+    pub fn id(self) -> &'static str {
+        self.params().id
+    }
+
+    pub fn score(self) -> ScoreRef {
+        self.params().score
+    }
+
     fn params(self) -> Params {
         match self {
             Robot::Hopper => Params {

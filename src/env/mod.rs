@@ -194,6 +194,17 @@ pub fn make(id: &str, assets: &Path) -> Result<Box<dyn Env>> {
     })
 }
 
+/// D4RL's score references of environment `id`, without building it (no assets needed); `None`
+/// for Cassie and unknown ids.
+pub fn score_ref(id: &str) -> Option<ScoreRef> {
+    use locomotion::Robot;
+    use maze2d::Layout;
+    if let Some(layout) = Layout::ALL.into_iter().find(|l| l.id() == id) {
+        return Some(layout.score());
+    }
+    [Robot::Hopper, Robot::Walker2d, Robot::HalfCheetah].into_iter().find(|r| r.id() == id).map(|r| r.score())
+}
+
 /// Fails unless `values` has `want` entries, naming the environment and the field.
 pub(crate) fn check_len(env: &str, field: &'static str, values: &[f64], want: usize) -> Result<()> {
     if values.len() == want { Ok(()) } else { Err(Error::EnvDim { env: env.to_string(), field, got: values.len(), want }) }

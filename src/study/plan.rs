@@ -413,7 +413,7 @@ by = "episodes"
             assert!(!s.units().is_empty(), "{name}");
         }
         let seed = Study::load(&dir.join("seed.toml"), Path::new("out")).unwrap();
-        assert_eq!(seed.datasets.len(), 4 + 3 + 2 * 4 + 4 + 4, "mazes, random Gym-MuJoCo, hopper's and walker2d's four, Cassie simulation, hardware and its mixes");
+        assert_eq!(seed.datasets.len(), 4 + 3 + 3 * 4 + 4 + 4, "mazes, random Gym-MuJoCo, the other four of each robot, Cassie simulation, hardware and its mixes");
         assert_eq!(seed.units().len(), seed.datasets.len() * 3 * 3);
         let grid = Study::load(&dir.join("cassie-offline-rl.toml"), Path::new("out")).unwrap();
         assert_eq!(grid.units().len(), 6 * (1 + 4), "6 datasets × (BC + TD3+BC at 4 α)");
