@@ -128,6 +128,27 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert_eq!(pick["chosen"], chosen);
     let want = &checkpoints[chosen];
     assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
+    // medium-expert: the two recipes end to end, each part's rows as its own recipe writes them.
+    let concat = dir.path().join("medium-expert.toml");
+    std::fs::write(&concat, "name = \"medium-expert\"\nenv = \"hopper\"\nconcat = [\"medium.toml\", \"expert.toml\"]\n").unwrap();
+    let me = dir.path().join("medium-expert");
+    let o = collect(&concat, &me);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let episodes = |d: &Path| cassette::dataset::Dataset::open(d).unwrap().episodes().map(|e| e.unwrap()).collect::<Vec<_>>();
+    let mut parts = episodes(&out);
+    parts.extend(episodes(&e1).into_iter().map(|mut e| {
+        e.episode_id += 1500;
+        e
+    }));
+    assert!(episodes(&me) == parts, "medium-expert is not medium then expert");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(me.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["counts"]["transitions"], 3000);
+    assert_eq!(m["extra"]["concat"][1]["offset"], 1500);
+    assert_eq!(m["extra"]["concat"][0]["extra"]["behaviour"]["policy"]["step"], want["step"]);
+    std::fs::write(&concat, "name = \"x\"\nenv = \"walker2d\"\nconcat = [\"medium.toml\"]\n").unwrap();
+    let o = collect(&concat, &dir.path().join("x"));
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("medium-expert.toml: concat[0]") && stderr(&o).contains("runs in 'hopper', not 'walker2d'"), "{}", stderr(&o));
     // medium-replay: the replay buffer up to the medium checkpoint, episodes as they ended.
     let replay = dir.path().join("replay.toml");
     std::fs::write(&replay, format!("name = \"replay\"\nenv = \"hopper\"\nseed = 0\n[behaviour]\nkind = \"replay\"\npolicy = {:?}\n[run]\nsteps = 1000000\nchunk_steps = 700\n", whole.display().to_string())).unwrap();

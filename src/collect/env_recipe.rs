@@ -162,11 +162,11 @@ mod tests {
         let mut n = 0;
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
-            let r = EnvRecipe::parse(&std::fs::read_to_string(&path).unwrap(), &path).unwrap_or_else(|e| panic!("{e}"));
-            assert_eq!(path.file_stem().unwrap().to_str(), Some(r.name.as_str()));
+            let r = super::super::recipe::CollectRecipe::parse(&std::fs::read_to_string(&path).unwrap(), &path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(path.file_stem().unwrap().to_str(), Some(r.name()));
             n += 1;
         }
-        assert_eq!(n, 4 * 2 + 3 * 4, "4 mazes (and -noisy), 3 tasks × random/medium/medium-replay/expert");
+        assert_eq!(n, 4 * 2 + 3 * 5, "4 mazes (and -noisy), 3 tasks × random/medium/medium-replay/expert/medium-expert");
     }
 
     #[test]

@@ -1,11 +1,12 @@
 //! Collectors: recipe → environment and expert kind → episodes → dataset. The engine here knows
-//! no robot: a [`Source`] (one per recipe kind: `cassie.rs`, `env_run.rs`) names the units of
+//! no robot: a [`Source`] (one per recipe kind: `cassie.rs`, `env_run.rs`, `concat.rs`) names the units of
 //! work, builds a [`Worker`] per thread (its own environment and behaviour) and describes itself
 //! for the manifest. A unit is one part file: one Cassie episode, or one chunk of a long run with
 //! its many episodes, named by its first episode's id. Every unit is a pure function of (recipe,
 //! seed, unit id), so the result does not depend on the number of workers, on sharding
 //! (`--shard I/N`) or on resuming.
 pub mod cassie;
+pub mod concat;
 pub mod env_recipe;
 pub mod env_run;
 pub mod medium_pick;
@@ -112,6 +113,7 @@ pub fn source(opts: &CollectOptions) -> Result<Box<dyn Source>> {
     Ok(match &opts.recipe {
         CollectRecipe::Cassie(r) => Box::new(cassie::CassieSource::new(r, &opts.recipe_path, &opts.assets)?),
         CollectRecipe::Env(r) => Box::new(env_run::EnvRunSource::new(r, &opts.recipe_path, &opts.assets)?),
+        CollectRecipe::Concat(r) => Box::new(concat::ConcatSource::new(r, &opts.recipe_path, &opts.assets)?),
     })
 }
 

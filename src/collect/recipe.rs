@@ -273,13 +273,14 @@ pub(crate) fn toml_error(e: &toml::de::Error, path: &Path) -> Error {
     Error::invalid(path, field, what)
 }
 
-/// Any collector recipe: Cassie's command sweep, or a run in another environment (picked by its
-/// `env` key; absent or "cassie" is Cassie's).
+/// Any collector recipe: Cassie's command sweep, a run in another environment (picked by its
+/// `env` key; absent or "cassie" is Cassie's), or run recipes end to end (a `concat` key).
 #[derive(Debug, Clone, Serialize, PartialEq)]
 #[serde(untagged)]
 pub enum CollectRecipe {
     Cassie(Recipe),
     Env(super::env_recipe::EnvRecipe),
+    Concat(super::concat::ConcatRecipe),
 }
 
 impl CollectRecipe {
@@ -291,6 +292,9 @@ impl CollectRecipe {
 
     pub fn parse(text: &str, path: &Path) -> Result<CollectRecipe> {
         let table: toml::Table = toml::from_str(text).map_err(|e| toml_error(&e, path))?;
+        if table.contains_key("concat") {
+            return super::concat::ConcatRecipe::parse(text, path).map(CollectRecipe::Concat);
+        }
         match table.get("env").map(|v| v.as_str()) {
             None | Some(Some("cassie")) => Recipe::parse(text, path).map(CollectRecipe::Cassie),
             Some(Some(_)) => super::env_recipe::EnvRecipe::parse(text, path).map(CollectRecipe::Env),
@@ -302,6 +306,7 @@ impl CollectRecipe {
         match self {
             CollectRecipe::Cassie(r) => &r.name,
             CollectRecipe::Env(r) => &r.name,
+            CollectRecipe::Concat(r) => &r.name,
         }
     }
 
@@ -309,6 +314,7 @@ impl CollectRecipe {
         match self {
             CollectRecipe::Cassie(r) => r.seed,
             CollectRecipe::Env(r) => r.seed,
+            CollectRecipe::Concat(r) => r.seed(),
         }
     }
 
@@ -316,6 +322,7 @@ impl CollectRecipe {
         match self {
             CollectRecipe::Cassie(r) => r.seed = seed,
             CollectRecipe::Env(r) => r.seed = seed,
+            CollectRecipe::Concat(r) => r.set_seed(seed),
         }
     }
 
@@ -323,7 +330,7 @@ impl CollectRecipe {
     pub fn hardware_log(&self) -> Option<&crate::hwlog::NoiseModel> {
         match self {
             CollectRecipe::Cassie(r) => r.hardware_log.as_ref(),
-            CollectRecipe::Env(_) => None,
+            CollectRecipe::Env(_) | CollectRecipe::Concat(_) => None,
         }
     }
 
