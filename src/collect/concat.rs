@@ -34,12 +34,12 @@ pub struct ConcatRecipe {
     pub parts: Vec<Part>,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq, Default)]
+#[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Part {
     pub path: PathBuf,
     /// Where its episode ids start: the `run.steps` of the parts before it.
     pub offset: u64,
-    pub recipe: Option<EnvRecipe>,
+    pub recipe: EnvRecipe,
 }
 
 impl ConcatRecipe {
@@ -62,7 +62,7 @@ impl ConcatRecipe {
                 return Err(Error::invalid(path, format!("concat[{i}]"), format!("{} runs in '{}', not '{}'", part_path.display(), part.env, recipe.env)));
             }
             let steps = part.run.steps as u64;
-            recipe.parts.push(Part { path: part_path, offset, recipe: Some(part) });
+            recipe.parts.push(Part { path: part_path, offset, recipe: part });
             offset += steps;
         }
         Ok(recipe)
@@ -71,21 +71,14 @@ impl ConcatRecipe {
     /// The first part's seed: `--seed S` shifts every part's seed by S minus it, so giving the
     /// recipe's own seed changes nothing.
     pub fn seed(&self) -> u64 {
-        self.parts[0].recipe().seed
+        self.parts[0].recipe.seed
     }
 
     pub fn set_seed(&mut self, seed: u64) {
         let shift = seed.wrapping_sub(self.seed());
         for p in &mut self.parts {
-            let r = p.recipe.as_mut().expect("parsed");
-            r.seed = r.seed.wrapping_add(shift);
+            p.recipe.seed = p.recipe.seed.wrapping_add(shift);
         }
-    }
-}
-
-impl Part {
-    fn recipe(&self) -> &EnvRecipe {
-        self.recipe.as_ref().expect("parsed")
     }
 }
 
@@ -97,7 +90,7 @@ impl ConcatSource {
     pub fn new(recipe: &ConcatRecipe, recipe_path: &Path, assets: &Path) -> Result<Self> {
         let mut parts = Vec::new();
         for (i, p) in recipe.parts.iter().enumerate() {
-            let source = EnvRunSource::new(p.recipe(), &p.path, assets)?;
+            let source = EnvRunSource::new(&p.recipe, &p.path, assets)?;
             if let Some((_, first)) = parts.first()
                 && Source::dataset_spec(first) != source.dataset_spec()
             {
