@@ -1,6 +1,7 @@
 //! train/td3bc/b256-o40-a10: TD3+BC updates per second, fused kernels vs the candle oracle vs a
-//! PyTorch peer (benches/peers/td3bc_torch.py, 2 threads), the jit-compiled JAX peer
-//! (benches/peers/td3bc_jax.py), and GFLOP/s against the f32 peak.
+//! PyTorch peer (benches/peers/td3bc_torch.py), the jit-compiled JAX peer (benches/peers/td3bc_jax.py),
+//! each on 2 threads, 1 thread and (JAX) 2 cores with XLA's Eigen pool off, and GFLOP/s against the
+//! f32 peak.
 //!
 //! The PyTorch peer runs in `.deps/bench-venv`, the JAX peer in `.deps/jax-venv`. The bench
 //! creates a venv (`pip install torch`, about 5 GB; `pip install jax[cpu] optax`, ~300 MB) only
@@ -123,7 +124,7 @@ impl Peer {
     }
 }
 
-fn python_peer(repo: &Path, peer: Peer, threads: usize) -> Result<f64, String> {
+fn python_peer(repo: &Path, peer: Peer, run: &PeerRun) -> Result<f64, String> {
     let (venv, allow, packages, script, size) = peer.setup();
     let venv = repo.join(venv);
     let python = venv.join("bin/python");
@@ -140,10 +141,12 @@ fn python_peer(repo: &Path, peer: Peer, threads: usize) -> Result<f64, String> {
     }
     let script = repo.join(script);
     let secs: f64 = std::env::var("BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
-    let out = Command::new(&python)
-        .arg(&script)
-        .args(["--threads", &threads.to_string(), "--updates", &format!("{}", (secs * 100.0).max(100.0) as u64)])
-        .output()
+    let mut cmd = Command::new(&python);
+    cmd.arg(&script).args(["--threads", &run.threads.to_string(), "--updates", &format!("{}", (secs * 100.0).max(100.0) as u64)]);
+    if let Some((key, value)) = run.env {
+        cmd.env(key, value);
+    }
+    let out = cmd.output()
         .map_err(|e| format!("running {}: {e}", script.display()))?;
     if !out.status.success() {
         return Err(format!("peer failed: {}", String::from_utf8_lossy(&out.stderr)));
@@ -151,6 +154,26 @@ fn python_peer(repo: &Path, peer: Peer, threads: usize) -> Result<f64, String> {
     let line = String::from_utf8_lossy(&out.stdout);
     let v: serde_json::Value = serde_json::from_str(line.trim()).map_err(|e| format!("peer output {line:?}: {e}"))?;
     v["updates_per_s"].as_f64().ok_or_else(|| "peer printed no updates_per_s".into())
+}
+
+/// One configuration a peer is measured in.
+struct PeerRun {
+    label: &'static str,
+    threads: usize,
+    /// An environment variable set for this configuration only.
+    env: Option<(&'static str, &'static str)>,
+}
+
+impl Peer {
+    /// The configurations measured: both cores, one core, and for JAX also both cores with XLA's
+    /// Eigen pool off (on some machines XLA's default two-core run is slower than one core).
+    fn runs(self) -> Vec<PeerRun> {
+        let mut runs = vec![PeerRun { label: "2 threads", threads: 2, env: None }, PeerRun { label: "1 thread ", threads: 1, env: None }];
+        if let Peer::Jax = self {
+            runs.push(PeerRun { label: "2 cores, eigen pool off", threads: 2, env: Some(("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")) });
+        }
+        runs
+    }
 }
 
 /// Median of a few numbers.
@@ -179,9 +202,9 @@ fn main() {
     let (c, ca) = learners[0].macs_per_update();
     let flops = (c + ca) as f64; // two updates = one critic-only + one with the actor: 2·MACs/2
     let mut fused: [Vec<f64>; 2] = Default::default();
-    // Per peer: updates/s windows at 2 and 1 threads, or why it was skipped.
+    // Per peer: updates/s windows for each of its configurations, or why it was skipped.
     let peers = [Peer::Jax, Peer::Torch];
-    let mut peer_ups: Vec<[Vec<f64>; 2]> = vec![Default::default(); peers.len()];
+    let mut peer_ups: Vec<Vec<Vec<f64>>> = peers.iter().map(|p| vec![Vec::new(); p.runs().len()]).collect();
     let mut peer_skip: Vec<Option<String>> = vec![None; peers.len()];
     for _ in 0..windows {
         for (i, l) in learners.iter_mut().enumerate() {
@@ -193,8 +216,8 @@ fn main() {
             if peer_skip[p].is_some() {
                 continue;
             }
-            for (i, peer_threads) in [2, 1].into_iter().enumerate() {
-                match python_peer(&repo, peer, peer_threads) {
+            for (i, run) in peer.runs().iter().enumerate() {
+                match python_peer(&repo, peer, run) {
                     Ok(ups) => peer_ups[p][i].push(ups),
                     Err(why) => peer_skip[p] = Some(why),
                 }
@@ -235,7 +258,8 @@ fn main() {
         println!("  f32 peak (measured FMA loop): {p:.0} GFLOP/s per core");
     }
     // 2 threads against 2 threads is the reference comparison; 1 against 1 is the
-    // like-for-like check of the kernels alone.
+    // like-for-like check of the kernels alone; the best configuration is what a user of the peer
+    // would pick on this machine.
     // The target at 2 threads: ≥ 1.5x the jit-compiled JAX update (the best CPU peer), ≥ 2x PyTorch.
     for (p, &peer) in peers.iter().enumerate() {
         let name = peer.name();
@@ -243,20 +267,29 @@ fn main() {
             println!("  {name} peer {}", peer_skip[p].as_deref().unwrap_or("gave no measurement"));
             continue;
         }
-        for (i, peer_threads) in [2usize, 1].into_iter().enumerate() {
+        let mut best: Option<(f64, &str)> = None;
+        for (i, run) in peer.runs().iter().enumerate() {
             if peer_ups[p][i].is_empty() {
                 continue;
             }
             let t = median(peer_ups[p][i].clone());
-            println!("  {name} {peer_threads} thread{}: {t:8.1} updates/s  (windows: {})", if peer_threads > 1 { "s" } else { " " },
-                peer_ups[p][i].iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", "));
-            let (_, ours, _) = results[peer_threads - 1];
-            let target = match (peer, peer_threads) {
+            if best.is_none_or(|(b, _)| t > b) {
+                best = Some((t, run.label));
+            }
+            println!("  {name} {}: {t:8.1} updates/s  (windows: {})", run.label, peer_ups[p][i].iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", "));
+            if run.env.is_some() {
+                continue;
+            }
+            let (_, ours, _) = results[run.threads - 1];
+            let target = match (peer, run.threads) {
                 (Peer::Jax, 2) => " (target ≥ 1.5x)",
                 (Peer::Torch, 2) => " (target ≥ 2x)",
                 _ => "",
             };
-            println!("    ratio fused({peer_threads}t)/{name}({peer_threads}t): {:.2}x{target}", ours / t);
+            println!("    ratio fused({0}t)/{name}({0}t): {1:.2}x{target}", run.threads, ours / t);
+        }
+        if let Some((b, label)) = best {
+            println!("    ratio fused(2t)/{name} at its best here ({}): {:.2}x", label.trim(), results[1].1 / b);
         }
     }
     if let Ok(load) = std::fs::read_to_string("/proc/loadavg") {

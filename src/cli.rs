@@ -369,6 +369,10 @@ pub struct StudyArgs {
     /// `cassette train` each) and the completion step, instead of training them.
     #[arg(long)]
     pub plan: bool,
+    /// Train nothing: write results.parquet, the summaries and the figures from the runs
+    /// finished so far (while the study runs, or after it was stopped).
+    #[arg(long, conflicts_with_all = ["resume", "force", "plan"])]
+    pub report: bool,
 }
 
 #[derive(Debug, Args)]

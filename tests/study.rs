@@ -28,6 +28,12 @@ fn policies(out: &Path) -> Vec<(String, Vec<u8>)> {
     v
 }
 
+/// How many runs under `runs` have finished (hold a train.json).
+fn walk_train_jsons(runs: &Path) -> usize {
+    let Ok(datasets) = std::fs::read_dir(runs) else { return 0 };
+    datasets.flatten().flat_map(|d| std::fs::read_dir(d.path()).into_iter().flatten().flatten()).filter(|r| r.path().join("train.json").is_file()).count()
+}
+
 #[test]
 fn a_quick_study_writes_its_table_summary_and_figures_and_resumes_after_a_kill() {
     let tmp = tempfile::tempdir().unwrap();
@@ -121,6 +127,22 @@ print(json.dumps({"columns": list(t[0].keys()), "rows": t}))
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(!killed.join("summary.json").exists(), "killed before the end");
+    // --report: the table so far, from the finished runs only, training nothing.
+    let finished_before = |dir: &Path| walk_train_jsons(&dir.join("runs"));
+    let before = finished_before(&killed);
+    let o = study(&file, &killed, &["--report", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let s = &v["summary"];
+    assert_eq!(finished_before(&killed), before, "--report trains nothing");
+    assert_eq!((s["runs"].as_u64(), s["pending"].as_u64()), (Some(12), Some(12 - before as u64)), "{s}");
+    let seeds: u64 = s["cells"].as_array().unwrap().iter().map(|c| c["seeds"].as_u64().unwrap()).sum();
+    assert_eq!(seeds, before as u64, "the cells count the finished runs");
+    let md = std::fs::read_to_string(killed.join("summary.md")).unwrap();
+    assert!(md.contains(&format!("**Partial**: {before} of 12 runs finished")), "{md}");
+    assert!(killed.join("results.parquet").is_file());
+    let o = study(&file, &tmp.path().join("nowhere"), &["--report"]);
+    assert!(!o.status.success() && stderr(&o).contains("is not a study folder"), "{}", stderr(&o));
     let o = study(&file, &killed, &["--resume", "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

@@ -63,6 +63,7 @@ pub fn options(cli: &Cli, args: &StudyArgs) -> StudyOptions {
         jobs: args.jobs,
         resume: args.resume,
         force: args.force,
+        report: args.report,
     }
 }
 
@@ -75,7 +76,8 @@ pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     let total = if hidden { ProgressBar::hidden() } else { multi.add(ProgressBar::new(0)) };
     total.set_style(ProgressStyle::with_template("study [{elapsed_precise}] {bar:30} {pos}/{len} runs {msg}").unwrap().progress_chars("=> "));
     let bars = Bars { hidden, multi, total, collect: Bar::new(hidden, "collect") };
-    let outcome = study::run(&options(cli, args), &bars);
+    let opts = options(cli, args);
+    let outcome = if args.report { study::report(&opts) } else { study::run(&opts, &bars) };
     bars.collect.finish();
     bars.total.finish_and_clear();
     let outcome = outcome?;

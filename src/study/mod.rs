@@ -42,6 +42,9 @@ pub struct StudyOptions {
     pub resume: bool,
     /// Train every run again, each replacing its old folder once it is complete.
     pub force: bool,
+    /// Build and train nothing: write the results, summary and figures from the runs finished so
+    /// far (while the study runs elsewhere, or after it was stopped).
+    pub report: bool,
 }
 
 /// What the command is told besides the units' progress.
@@ -125,8 +128,28 @@ pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prep
 
     let units = study.units();
     schedule::record_units(out, &units, opts.force)?;
-    let todo: Vec<Unit> = units.iter().filter(|u| opts.force || !schedule::is_finished(out, u)).cloned().collect();
+    let todo = study.seed_by_seed(units.iter().filter(|u| opts.force || !schedule::is_finished(out, u)).cloned().collect());
     Ok(Prepared { study, ready, units, todo, built })
+}
+
+/// `--report`: the table so far. Reads the study folder's finished runs (checked against the
+/// study file like `--resume` does), builds and trains nothing.
+pub fn report(opts: &StudyOptions) -> Result<StudyOutcome> {
+    let started = std::time::Instant::now();
+    let study = Study::load(&opts.file, &opts.out.join("datasets"))?;
+    if !is_study_dir(&opts.out) {
+        return Err(Error::invalid(&opts.out, "--report", "is not a study folder (no units.json): run the study first"));
+    }
+    let mut ready = Vec::new();
+    for d in study.datasets.iter().filter(|d| crate::dataset::reader::is_dataset_dir(&d.path)) {
+        ready.push(build::ready(&study, d)?);
+    }
+    let units = study.units();
+    schedule::check_finished(&opts.out, &units)?;
+    let finished: Vec<Unit> = units.iter().filter(|u| schedule::is_finished(&opts.out, u)).cloned().collect();
+    let pending = units.len() - finished.len();
+    let prepared = Prepared { study, ready, units: finished, todo: Vec::new(), built: Vec::new() };
+    finish(&opts.out, prepared, pending, (0, 0), started)
 }
 
 /// `prepare`, train what is left over `opts.jobs`, then `finish`.
@@ -139,11 +162,12 @@ pub fn run(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<StudyOut
     let threads = (cores / jobs).max(1);
     let sched = schedule::Schedule { out: &opts.out, assets: &opts.assets, jobs, threads, force: opts.force };
     schedule::run(&prepared.todo, &sched, reporter)?;
-    finish(&opts.out, prepared, (jobs, threads), started)
+    finish(&opts.out, prepared, 0, (jobs, threads), started)
 }
 
-/// Reads every finished run and writes results.parquet, the summaries and the figures.
-fn finish(out: &Path, p: Prepared, (jobs, threads): (usize, usize), started: std::time::Instant) -> Result<StudyOutcome> {
+/// Reads the runs of `p.units` (all finished) and writes results.parquet, the summaries and the
+/// figures; `pending` more runs of the study are not finished yet.
+fn finish(out: &Path, p: Prepared, pending: usize, (jobs, threads): (usize, usize), started: std::time::Instant) -> Result<StudyOutcome> {
     let env_of = |u: &Unit| p.ready.iter().find(|r| r.name == u.dataset).map(|r| r.env.clone()).unwrap_or_default();
     let runs: Vec<results::RunRecord> = p.units.iter().map(|u| results::read_run(out, u, &env_of(u))).collect::<Result<_>>()?;
     let results_path = out.join("results.parquet");
@@ -154,9 +178,10 @@ fn finish(out: &Path, p: Prepared, (jobs, threads): (usize, usize), started: std
     let (cells, findings) = summary::summarise(&p.ready, &algos, &runs);
     let summary = Summary {
         study: p.study.name.clone(),
-        runs: p.units.len(),
+        runs: p.units.len() + pending,
         trained: p.todo.len(),
         reused: p.units.len() - p.todo.len(),
+        pending,
         jobs,
         threads_per_run: threads,
         cells,

@@ -48,6 +48,7 @@ struct DatasetToml {
     env: Option<Spanned<String>>,
     steps: Option<Spanned<u64>>,
     eval_every: Option<Spanned<u64>>,
+    seeds: Option<Spanned<Vec<u64>>>,
     figure: Option<String>,
     row: Option<String>,
     column: Option<String>,
@@ -93,6 +94,8 @@ pub struct StudyDataset {
     pub env: Option<String>,
     pub steps: u64,
     pub eval_every: u64,
+    /// The study's seeds unless the dataset names its own.
+    pub seeds: Vec<u64>,
     pub figure: Option<String>,
     pub row: Option<String>,
     pub column: Option<String>,
@@ -180,10 +183,14 @@ impl Study {
             return Err(at(raw.algos.span(), "algos", "is empty; name at least one of bc, td3, td3bc".into()));
         }
         let algos = learners(&algos, raw.alphas.as_ref(), &at)?;
-        let seeds = raw.seeds.get_ref().clone();
-        if seeds.is_empty() || seeds.len() > MAX_SEEDS || seeds.iter().collect::<BTreeSet<_>>().len() != seeds.len() {
-            return Err(at(raw.seeds.span(), "seeds", format!("must be 1 to {MAX_SEEDS} distinct seeds, e.g. [0, 1, 2]")));
-        }
+        let seed_list = |s: &Spanned<Vec<u64>>| -> Result<Vec<u64>> {
+            let seeds = s.get_ref().clone();
+            if seeds.is_empty() || seeds.len() > MAX_SEEDS || seeds.iter().collect::<BTreeSet<_>>().len() != seeds.len() {
+                return Err(at(s.span(), "seeds", format!("must be 1 to {MAX_SEEDS} distinct seeds, e.g. [0, 1, 2]")));
+            }
+            Ok(seeds)
+        };
+        let seeds = seed_list(&raw.seeds)?;
         let budget = |s: &Spanned<u64>, key: &str| -> Result<u64> {
             match *s.get_ref() {
                 0 => Err(at(s.span(), key, "is 0; a run needs at least one update".into())),
@@ -256,6 +263,7 @@ impl Study {
             }
             let steps = d.steps.as_ref().map(|s| budget(s, "steps")).transpose()?.unwrap_or(steps);
             let eval_every = d.eval_every.map(|e| *e.get_ref()).unwrap_or(eval_every);
+            let own_seeds = d.seeds.as_ref().map(seed_list).transpose()?.unwrap_or_else(|| seeds.clone());
             let path = d.path.map(PathBuf::from).unwrap_or_else(|| default_dir.join(&name));
             if let Some(other) = datasets.iter().find(|x| x.path == path) {
                 return Err(named("path", format!("{} is also the folder of dataset {:?}", path.display(), other.name)));
@@ -267,6 +275,7 @@ impl Study {
                 env: d.env.map(|e| e.into_inner()),
                 steps,
                 eval_every,
+                seeds: own_seeds,
                 figure: d.figure,
                 row: d.row,
                 column: d.column,
@@ -277,13 +286,14 @@ impl Study {
         Ok(Study { name, file: file.to_path_buf(), algos, seeds, datasets })
     }
 
-    /// Every run, dataset by dataset, then algorithm, then seed (the order they are scheduled in).
+    /// Every run, dataset by dataset, then algorithm, then seed (`seed_by_seed` gives the order
+    /// they are trained in).
     pub fn units(&self) -> Vec<Unit> {
         let mut units = Vec::new();
         for d in &self.datasets {
             for algo in &self.algos {
                 let label = algo.label();
-                for &seed in &self.seeds {
+                for &seed in &d.seeds {
                     units.push(Unit {
                         id: format!("{}/{label}-seed{seed}", d.name),
                         dataset: d.name.clone(),
@@ -297,6 +307,15 @@ impl Study {
                 }
             }
         }
+        units
+    }
+
+    /// `units` in the order they are trained: each dataset's first seed (every dataset and
+    /// algorithm), then its second, and so on. A study stopped part-way then has one seed of every
+    /// cell before three of a few.
+    pub fn seed_by_seed(&self, mut units: Vec<Unit>) -> Vec<Unit> {
+        let rank = |u: &Unit| self.datasets.iter().find(|d| d.name == u.dataset).and_then(|d| d.seeds.iter().position(|&s| s == u.seed));
+        units.sort_by_key(rank); // stable: dataset, then algorithm, within a rank
         units
     }
 
@@ -383,6 +402,20 @@ by = "episodes"
     }
 
     #[test]
+    fn a_dataset_may_name_its_own_seeds() {
+        let s = parse(&GOOD.replace("steps = 50", "steps = 50\nseeds = [0, 1, 2]")).unwrap();
+        assert_eq!(s.datasets[1].seeds, [0, 1, 2]);
+        assert_eq!(s.datasets[0].seeds, [0, 1], "the study's seeds otherwise");
+        let b: Vec<String> = s.units().into_iter().filter(|u| u.dataset == "b").map(|u| u.id).collect();
+        assert_eq!(b, ["b/bc-seed0", "b/bc-seed1", "b/bc-seed2", "b/td3bc-seed0", "b/td3bc-seed1", "b/td3bc-seed2"]);
+        assert_eq!(s.units().len(), 2 * 2 * 2 + 3 * 2);
+        let order: Vec<String> = s.seed_by_seed(s.units()).into_iter().map(|u| u.id).take(7).collect();
+        assert_eq!(order, ["a/bc-seed0", "a/td3bc-seed0", "b/bc-seed0", "b/td3bc-seed0", "ab/bc-seed0", "ab/td3bc-seed0", "a/bc-seed1"], "seed by seed");
+        let e = parse(&GOOD.replace("steps = 50", "steps = 50\nseeds = []")).expect_err("empty").to_string();
+        assert!(e.starts_with("s.toml: line 16: seeds") && e.contains("distinct seeds"), "{e}");
+    }
+
+    #[test]
     fn alphas_give_one_td3bc_learner_each_and_keep_the_papers_label() {
         let s = parse(&GOOD.replace("seeds = [0, 1]", "alphas = [0.5, 2.5, 10]\nseeds = [0]")).unwrap();
         let labels: Vec<String> = s.algos.iter().map(|l| l.label()).collect();
@@ -414,7 +447,11 @@ by = "episodes"
         }
         let seed = Study::load(&dir.join("seed.toml"), Path::new("out")).unwrap();
         assert_eq!(seed.datasets.len(), 4 + 3 + 3 * 4 + 4 + 4, "mazes, random Gym-MuJoCo, the other four of each robot, Cassie simulation, hardware and its mixes");
-        assert_eq!(seed.units().len(), seed.datasets.len() * 3 * 3);
+        let three = ["maze2d-umaze", "hopper-medium", "walker2d-medium", "walker2d-medium-replay", "halfcheetah-medium", "expert"];
+        for d in &seed.datasets {
+            assert_eq!(d.seeds.len(), if three.contains(&d.name.as_str()) { 3 } else { 1 }, "{}", d.name);
+        }
+        assert_eq!(seed.units().len(), (seed.datasets.len() + 2 * three.len()) * 3);
         let grid = Study::load(&dir.join("cassie-offline-rl.toml"), Path::new("out")).unwrap();
         assert_eq!(grid.units().len(), 6 * (1 + 4), "6 datasets × (BC + TD3+BC at 4 α)");
         let suboptimal = Study::load(&dir.join("cassie-suboptimal.toml"), Path::new("out")).unwrap();

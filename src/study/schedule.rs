@@ -37,38 +37,54 @@ pub fn is_finished(study_out: &Path, unit: &Unit) -> bool {
 /// recorded unit the study no longer names, so its record is not lost).
 pub fn record_units(study_out: &Path, units: &[Unit], force: bool) -> Result<()> {
     let path = study_out.join(UNITS_FILE);
-    let recorded: Vec<Unit> = match std::fs::read(&path) {
-        Ok(bytes) => serde_json::from_slice(&bytes).map_err(|e| Error::json(&path, e))?,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
-        Err(e) => return Err(Error::io(&path, e)),
-    };
+    let recorded = recorded_units(&path)?;
     if !force {
-        for u in units.iter().filter(|u| is_finished(study_out, u)) {
-            match recorded.iter().find(|r| r.id == u.id) {
-                Some(r) if r == u => {}
-                Some(r) => {
-                    return Err(Error::invalid(
-                        run_dir(study_out, u),
-                        "run",
-                        format!(
-                            "was trained as {} updates, evaluation every {} on {}; the study now asks {} every {} on {}. Pass --force to train it again, or use another --out",
-                            r.steps,
-                            r.eval_every,
-                            r.dataset_path.display(),
-                            u.steps,
-                            u.eval_every,
-                            u.dataset_path.display()
-                        ),
-                    ));
-                }
-                None => return Err(Error::invalid(&path, "units", format!("has no record of the finished run {}; pass --force to train it again", u.id))),
-            }
-        }
+        check_against(study_out, units, &recorded)?;
     }
     let mut all = units.to_vec();
     all.extend(recorded.into_iter().filter(|r| !units.iter().any(|u| u.id == r.id)));
     let json = serde_json::to_vec_pretty(&all).map_err(|e| Error::json(&path, e))?;
     crate::output::write_file(&path, &json)
+}
+
+/// Checks the finished runs against the units recorded in the study folder, recording nothing.
+pub fn check_finished(study_out: &Path, units: &[Unit]) -> Result<()> {
+    check_against(study_out, units, &recorded_units(&study_out.join(UNITS_FILE))?)
+}
+
+fn recorded_units(path: &Path) -> Result<Vec<Unit>> {
+    match std::fs::read(path) {
+        Ok(bytes) => serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(e) => Err(Error::io(path, e)),
+    }
+}
+
+/// A finished run must have been trained as the unit the study file now plans.
+fn check_against(study_out: &Path, units: &[Unit], recorded: &[Unit]) -> Result<()> {
+    let path = study_out.join(UNITS_FILE);
+    for u in units.iter().filter(|u| is_finished(study_out, u)) {
+        match recorded.iter().find(|r| r.id == u.id) {
+            Some(r) if r == u => {}
+            Some(r) => {
+                return Err(Error::invalid(
+                    run_dir(study_out, u),
+                    "run",
+                    format!(
+                        "was trained as {} updates, evaluation every {} on {}; the study now asks {} every {} on {}. Pass --force to train it again, or use another --out",
+                        r.steps,
+                        r.eval_every,
+                        r.dataset_path.display(),
+                        u.steps,
+                        u.eval_every,
+                        u.dataset_path.display()
+                    ),
+                ));
+            }
+            None => return Err(Error::invalid(&path, "units", format!("has no record of the finished run {}; pass --force to train it again", u.id))),
+        }
+    }
+    Ok(())
 }
 
 pub struct Schedule<'a> {

@@ -68,6 +68,8 @@ pub struct Summary {
     pub runs: usize,
     pub trained: usize,
     pub reused: usize,
+    /// Runs of the study not finished yet (a `--report` while it runs); 0 for a finished study.
+    pub pending: usize,
     pub jobs: usize,
     pub threads_per_run: usize,
     pub cells: Vec<Cell>,
@@ -182,13 +184,18 @@ fn pm(m: Option<MeanStd>) -> String {
 
 /// summary.md: the table and the findings.
 pub fn markdown(s: &Summary) -> String {
+    let runs = if s.pending > 0 {
+        format!("**Partial**: {} of {} runs finished, {} not yet (a cell counts the seeds finished so far).", s.runs - s.pending, s.runs, s.pending)
+    } else {
+        format!("{} runs ({} trained now, {} finished earlier); {} jobs × {} threads per run.", s.runs, s.trained, s.reused, s.jobs, s.threads_per_run)
+    };
     let mut md = format!(
-        "# Study `{}`\n\n{} runs ({} trained now, {} finished earlier); {} jobs × {} threads per run.\n\
+        "# Study `{}`\n\n{runs}\n\
          Scores are D4RL-normalised (Cassie: 100 = the dataset's expert), mean ± std over seeds; \
          `final` is the last evaluation, `best` the best one during training.\n\n\
          | dataset | env | algo | seeds | final | best | diverged | updates/s | published |\n\
          |---|---|---|---|---|---|---|---|---|\n",
-        s.study, s.runs, s.trained, s.reused, s.jobs, s.threads_per_run
+        s.study
     );
     for c in &s.cells {
         let published = c.published.iter().map(|p| format!("{} {:.1}", p.source, p.score)).collect::<Vec<_>>().join("; ");
