@@ -83,17 +83,22 @@ fn draw(rgb: &mut [u8], size: (u32, u32), title: &str, rows: &[&str], cols: &[&s
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 20))?;
     let panels = root.split_evenly((rows.len(), cols.len()));
+    // The legend goes in the first panel with curves (a partial study may have none in the first).
+    let mut legend = true;
     for (k, area) in panels.iter().enumerate() {
         let (r, c) = (k / cols.len(), k % cols.len());
-        if let Some(d) = datasets.iter().find(|d| d.row == rows[r] && d.column == cols[c]) {
-            panel(area, d, runs, k == 0)?;
+        if let Some(d) = datasets.iter().find(|d| d.row == rows[r] && d.column == cols[c])
+            && panel(area, d, runs, legend)?
+        {
+            legend = false;
         }
     }
     root.present()?;
     Ok(())
 }
 
-fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, runs: &[RunRecord], legend: bool) -> DrawResult {
+/// Draws one dataset's panel; true if it had curves to draw.
+fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, runs: &[RunRecord], legend: bool) -> std::result::Result<bool, Box<dyn std::error::Error>> {
     let curves: Vec<(&str, RGBColor, Vec<MeanPoint>)> = learner_colors(runs)
         .into_iter()
         .map(|(algo, color)| {
@@ -126,5 +131,5 @@ fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, r
     if legend && !curves.is_empty() {
         chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.9)).label_font(("sans-serif", 11)).draw()?;
     }
-    Ok(())
+    Ok(!curves.is_empty())
 }
