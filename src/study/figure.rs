@@ -56,24 +56,14 @@ pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRec
         let path = dir.join(format!("{figure}.png"));
         let err = |e: String| Error::invalid(&path, "png", e);
         crate::plot::ensure_font().map_err(err)?;
-        let rows = distinct(these.iter().map(|d| d.row.as_str()));
-        let cols = distinct(these.iter().map(|d| d.column.as_str()));
+        let rows = super::summary::distinct(these.iter().map(|d| d.row.as_str()));
+        let cols = super::summary::distinct(these.iter().map(|d| d.column.as_str()));
         let size = (PANEL.0 * cols.len() as u32, PANEL.1 * rows.len() as u32 + 40);
         let title = if figure == study { study.to_string() } else { format!("{study}: {figure}") };
         crate::plot::write_png(&path, size, |rgb| draw(rgb, size, &title, &rows, &cols, &these, runs).map_err(|e| err(e.to_string())))?;
         written.push(path);
     }
     Ok(written)
-}
-
-fn distinct<'a>(xs: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
-    let mut out: Vec<&str> = Vec::new();
-    for x in xs {
-        if !out.contains(&x) {
-            out.push(x);
-        }
-    }
-    out
 }
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;

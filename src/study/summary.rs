@@ -182,7 +182,51 @@ fn pm(m: Option<MeanStd>) -> String {
     m.map_or("—".into(), |m| format!("{:.1} ± {:.1}", m.mean, m.std))
 }
 
-/// summary.md: the table and the findings.
+/// The same cells as the seed's table: one row per dataset, one column per algorithm (final score,
+/// mean ± std and the number of seeds), then the published numbers.
+fn grid(s: &Summary) -> String {
+    let algos = distinct(s.cells.iter().map(|c| c.algo.as_str()));
+    let datasets = distinct(s.cells.iter().map(|c| c.dataset.as_str()));
+    let mut md = format!("\n## By dataset: final score, mean ± std (seeds)\n\n| dataset | {} | published |\n|---|{}---|\n", algos.join(" | "), "---|".repeat(algos.len()));
+    for d in datasets {
+        let these: Vec<&Cell> = s.cells.iter().filter(|c| c.dataset == d).collect();
+        let cols: Vec<String> = algos
+            .iter()
+            .map(|a| match these.iter().find(|c| c.algo == *a) {
+                None => "—".into(),
+                Some(c) if c.final_score.is_none() => format!("diverged ({})", c.seeds),
+                Some(c) => {
+                    let diverged = if c.diverged > 0 { format!(", {} diverged", c.diverged) } else { String::new() };
+                    let score = match c.final_score {
+                        Some(m) if c.seeds - c.diverged == 1 => format!("{:.1}", m.mean), // no spread from one run
+                        m => pm(m),
+                    };
+                    format!("{score} ({}{diverged})", c.seeds)
+                }
+            })
+            .collect();
+        let published: Vec<String> = these
+            .iter()
+            .filter(|c| !c.published.is_empty())
+            .map(|c| format!("{}: {}", c.algo, c.published.iter().map(|p| format!("{} {:.1}", p.source, p.score)).collect::<Vec<_>>().join(", ")))
+            .collect();
+        md.push_str(&format!("| {d} | {} | {} |\n", cols.join(" | "), if published.is_empty() { "—".into() } else { published.join("; ") }));
+    }
+    md
+}
+
+/// Each value once, in the order first seen.
+pub(super) fn distinct<'a>(xs: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut out: Vec<&str> = Vec::new();
+    for x in xs {
+        if !out.contains(&x) {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// summary.md: the table, the same cells by dataset, and the findings.
 pub fn markdown(s: &Summary) -> String {
     let runs = if s.pending > 0 {
         format!("**Partial**: {} of {} runs finished, {} not yet (a cell counts the seeds finished so far).", s.runs - s.pending, s.runs, s.pending)
@@ -212,6 +256,7 @@ pub fn markdown(s: &Summary) -> String {
             if published.is_empty() { "—".into() } else { published }
         ));
     }
+    md.push_str(&grid(s));
     if !s.findings.is_empty() {
         md.push_str("\n## The seed study's findings, on these numbers\n\n");
         for f in &s.findings {
@@ -267,5 +312,10 @@ mod tests {
         assert_eq!(findings.len(), 1);
         assert!(!findings[0].reproduced, "TD3 diverged, so TD3 > TD3+BC does not hold: {findings:?}");
         assert!(findings[0].evidence.contains("td3 diverged, td3bc 40.0, bc 15.0"), "{}", findings[0].evidence);
+        let summary = Summary { study: "t".into(), runs: 5, trained: 4, reused: 0, pending: 1, jobs: 2, threads_per_run: 1, cells, findings };
+        let md = markdown(&summary);
+        assert!(md.contains("**Partial**: 4 of 5 runs finished, 1 not yet"), "{md}");
+        assert!(md.contains("| dataset | bc | td3 | td3bc | published |"), "{md}");
+        assert!(md.contains("| maze2d-umaze | 15.0 ± 7.1 (2) | diverged (1) | 40.0 (1) | bc: CORL (v2, final) 0.4; td3bc: CORL (v2, best) 99.3, CORL (v2, final) 29.4 |"), "{md}");
     }
 }
