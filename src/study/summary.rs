@@ -117,29 +117,27 @@ fn show(v: Option<f64>) -> String {
     v.map_or("diverged".into(), |v| format!("{v:.1}"))
 }
 
-/// Mean over `names` of each algorithm's final score (a diverged cell counts as −∞ for ordering).
-fn mean_over(cells: &[Cell], names: &[&str], algo: &str) -> Option<Option<f64>> {
-    let vals: Option<Vec<Option<f64>>> = names.iter().map(|n| final_of(cells, n, algo)).collect();
-    let vals = vals?;
-    if vals.iter().any(Option::is_none) {
-        return Some(None);
-    }
-    Some(Some(vals.iter().flatten().sum::<f64>() / vals.len() as f64))
-}
-
 fn findings(datasets: &[Ready], cells: &[Cell]) -> Vec<Finding> {
     let names = |pred: &dyn Fn(&Ready) -> bool| -> Vec<&str> { datasets.iter().filter(|d| pred(d)).map(|d| d.name.as_str()).collect() };
     let key = |v: Option<f64>| v.unwrap_or(f64::NEG_INFINITY);
     let mut out = Vec::new();
-    // An ordering claim over the mean of a group of datasets: best first.
+    // An ordering claim (best first), judged dataset by dataset on the datasets that have every
+    // algorithm's cell, and reproduced when it holds on most of them. (A mean over datasets would
+    // let one dataset's scale decide: maze2d-open's normalisation gives scores in the hundreds.)
     let mut order = |claim: &'static str, group: Vec<&str>, algos: &[&str], strict: &[bool]| {
-        if group.is_empty() {
+        let mut per_dataset = Vec::new();
+        for name in group {
+            let Some(finals) = algos.iter().map(|a| final_of(cells, name, a)).collect::<Option<Vec<_>>>() else { continue };
+            let holds = finals.windows(2).zip(strict).all(|(w, &s)| if s { key(w[0]) > key(w[1]) } else { key(w[0]) >= key(w[1]) });
+            let values = algos.iter().zip(&finals).map(|(a, m)| format!("{a} {}", show(*m))).collect::<Vec<_>>().join(", ");
+            per_dataset.push((holds, format!("{name}: {values} ({})", if holds { "holds" } else { "does not" })));
+        }
+        if per_dataset.is_empty() {
             return;
         }
-        let Some(means) = algos.iter().map(|a| mean_over(cells, &group, a)).collect::<Option<Vec<_>>>() else { return };
-        let holds = means.windows(2).zip(strict).all(|(w, &s)| if s { key(w[0]) > key(w[1]) } else { key(w[0]) >= key(w[1]) });
-        let evidence = algos.iter().zip(&means).map(|(a, m)| format!("{a} {}", show(*m))).collect::<Vec<_>>().join(", ");
-        out.push(Finding { claim, reproduced: holds, evidence: format!("{evidence} (mean final over {})", group.join(", ")) });
+        let held = per_dataset.iter().filter(|(h, _)| *h).count();
+        let evidence = format!("holds on {held} of {}: {}", per_dataset.len(), per_dataset.iter().map(|(_, e)| e.as_str()).collect::<Vec<_>>().join("; "));
+        out.push(Finding { claim, reproduced: 2 * held > per_dataset.len(), evidence });
     };
     let maze = names(&|d| d.env.starts_with("maze2d-"));
     order("Maze2D: TD3 > TD3+BC > BC", maze, &["td3", "td3bc", "bc"], &[true, true]);
@@ -289,6 +287,20 @@ mod tests {
     }
 
     #[test]
+    fn an_ordering_finding_is_judged_maze_by_maze_not_on_a_mean_one_scale_decides() {
+        let maze = |name: &str| Ready { name: name.into(), env: name.into(), figure: "maze2d".into(), row: "maze2d".into(), column: name.into() };
+        let ready = vec![maze("maze2d-open"), maze("maze2d-umaze"), maze("maze2d-medium")];
+        let scores = [("maze2d-open", [60.0, 570.0, 340.0]), ("maze2d-umaze", [-6.0, -14.0, 7.0]), ("maze2d-medium", [4.0, -2.0, 3.0])];
+        let runs: Vec<RunRecord> =
+            scores.iter().flat_map(|(d, s)| ["bc", "td3", "td3bc"].iter().zip(s).map(|(a, &v)| run(d, a, 0, Some(v)))).collect();
+        let (cells, findings) = summarise(&ready, &["bc", "td3", "td3bc"], &runs);
+        assert_eq!(cells.len(), 9);
+        let f = &findings[0];
+        assert!(!f.reproduced, "the mean (td3 184.7 > td3bc 116.7 > bc 19.3) would say reproduced: {f:?}");
+        assert!(f.evidence.starts_with("holds on 1 of 3: maze2d-open: td3 570.0, td3bc 340.0, bc 60.0 (holds); maze2d-umaze"), "{}", f.evidence);
+    }
+
+    #[test]
     fn the_published_numbers_parse() {
         let p = published();
         assert_eq!(p["maze2d-umaze"]["CORL (v2, final)"]["td3bc"], 29.4);
@@ -311,7 +323,7 @@ mod tests {
         assert_eq!(cells[0].published[0].score, 0.4);
         assert_eq!(findings.len(), 1);
         assert!(!findings[0].reproduced, "TD3 diverged, so TD3 > TD3+BC does not hold: {findings:?}");
-        assert!(findings[0].evidence.contains("td3 diverged, td3bc 40.0, bc 15.0"), "{}", findings[0].evidence);
+        assert!(findings[0].evidence.contains("holds on 0 of 1: maze2d-umaze: td3 diverged, td3bc 40.0, bc 15.0 (does not)"), "{}", findings[0].evidence);
         let summary = Summary { study: "t".into(), runs: 5, trained: 4, reused: 0, pending: 1, jobs: 2, threads_per_run: 1, cells, findings };
         let md = markdown(&summary);
         assert!(md.contains("**Partial**: 4 of 5 runs finished, 1 not yet"), "{md}");
