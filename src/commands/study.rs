@@ -63,7 +63,6 @@ pub fn options(cli: &Cli, args: &StudyArgs) -> StudyOptions {
         jobs: args.jobs,
         resume: args.resume,
         force: args.force,
-        report: args.report,
     }
 }
 

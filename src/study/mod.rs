@@ -42,9 +42,6 @@ pub struct StudyOptions {
     pub resume: bool,
     /// Train every run again, each replacing its old folder once it is complete.
     pub force: bool,
-    /// Build and train nothing: write the results, summary and figures from the runs finished so
-    /// far (while the study runs elsewhere, or after it was stopped).
-    pub report: bool,
 }
 
 /// What the command is told besides the units' progress.

@@ -153,7 +153,7 @@ pub struct Study {
     pub file: PathBuf,
     /// One per algorithm, TD3+BC once per α.
     pub algos: Vec<Learner>,
-    pub seeds: Vec<u64>,
+    /// Each with its seeds (the study's `seeds` unless it names its own).
     pub datasets: Vec<StudyDataset>,
 }
 
@@ -283,7 +283,7 @@ impl Study {
             });
         }
         let name = raw.name.unwrap_or_else(|| file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "study".into()));
-        Ok(Study { name, file: file.to_path_buf(), algos, seeds, datasets })
+        Ok(Study { name, file: file.to_path_buf(), algos, datasets })
     }
 
     /// Every run, dataset by dataset, then algorithm, then seed (`seed_by_seed` gives the order
