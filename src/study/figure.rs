@@ -28,9 +28,9 @@ fn learner_colors(runs: &[RunRecord]) -> Vec<(&str, RGBColor)> {
 }
 
 /// (step, mean, std) of one algorithm's score on one dataset, over the seeds evaluated at that step.
-type MeanPoint = (f64, f64, f64);
+pub(super) type MeanPoint = (f64, f64, f64);
 
-fn mean_curve(runs: &[&RunRecord]) -> Vec<MeanPoint> {
+pub(super) fn mean_curve(runs: &[&RunRecord]) -> Vec<MeanPoint> {
     let mut steps: Vec<u64> = runs.iter().flat_map(|r| r.evaluations.iter().map(|e| e.step)).collect();
     steps.sort_unstable();
     steps.dedup();

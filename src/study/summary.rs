@@ -104,7 +104,7 @@ pub fn summarise(datasets: &[Ready], algos: &[&str], runs: &[RunRecord]) -> (Vec
             });
         }
     }
-    let findings = findings(datasets, &cells);
+    let findings = findings(datasets, &cells, runs);
     (cells, findings)
 }
 
@@ -117,7 +117,24 @@ fn show(v: Option<f64>) -> String {
     v.map_or("diverged".into(), |v| format!("{v:.1}"))
 }
 
-fn findings(datasets: &[Ready], cells: &[Cell]) -> Vec<Finding> {
+/// The first evaluation at which the mean over seeds of `algo`'s curve on `dataset` reaches `target`.
+fn reaches(runs: &[RunRecord], dataset: &str, algo: &str, target: f64) -> Option<u64> {
+    let these: Vec<&RunRecord> = runs.iter().filter(|r| r.dataset == dataset && r.algo == algo).collect();
+    super::figure::mean_curve(&these).into_iter().find(|&(_, mean, _)| mean >= target).map(|(step, _, _)| step as u64)
+}
+
+/// A claim judged dataset by dataset (whether it holds, and the numbers), reproduced when it holds
+/// on most of them; none when no dataset could be judged.
+fn on_most(claim: &'static str, per_dataset: Vec<(bool, String)>) -> Option<Finding> {
+    if per_dataset.is_empty() {
+        return None;
+    }
+    let held = per_dataset.iter().filter(|(h, _)| *h).count();
+    let evidence = format!("holds on {held} of {}: {}", per_dataset.len(), per_dataset.iter().map(|(_, e)| e.as_str()).collect::<Vec<_>>().join("; "));
+    Some(Finding { claim, reproduced: 2 * held > per_dataset.len(), evidence })
+}
+
+fn findings(datasets: &[Ready], cells: &[Cell], runs: &[RunRecord]) -> Vec<Finding> {
     let names = |pred: &dyn Fn(&Ready) -> bool| -> Vec<&str> { datasets.iter().filter(|d| pred(d)).map(|d| d.name.as_str()).collect() };
     let key = |v: Option<f64>| v.unwrap_or(f64::NEG_INFINITY);
     let mut out = Vec::new();
@@ -132,19 +149,27 @@ fn findings(datasets: &[Ready], cells: &[Cell]) -> Vec<Finding> {
             let values = algos.iter().zip(&finals).map(|(a, m)| format!("{a} {}", show(*m))).collect::<Vec<_>>().join(", ");
             per_dataset.push((holds, format!("{name}: {values} ({})", if holds { "holds" } else { "does not" })));
         }
-        if per_dataset.is_empty() {
-            return;
-        }
-        let held = per_dataset.iter().filter(|(h, _)| *h).count();
-        let evidence = format!("holds on {held} of {}: {}", per_dataset.len(), per_dataset.iter().map(|(_, e)| e.as_str()).collect::<Vec<_>>().join("; "));
-        out.push(Finding { claim, reproduced: 2 * held > per_dataset.len(), evidence });
+        out.extend(on_most(claim, per_dataset));
     };
     let maze = names(&|d| d.env.starts_with("maze2d-"));
     order("Maze2D: TD3 > TD3+BC > BC", maze, &["td3", "td3bc", "bc"], &[true, true]);
     let expert = names(&|d| d.figure == "gym-mujoco" && d.column == "expert");
-    order("Gym-MuJoCo expert: BC ≥ TD3+BC > TD3 (offline TD3 fails)", expert, &["bc", "td3bc", "td3"], &[false, true]);
+    order("Gym-MuJoCo expert: BC ≥ TD3+BC > TD3 (offline TD3 fails)", expert.clone(), &["bc", "td3bc", "td3"], &[false, true]);
     let replay = names(&|d| d.figure == "gym-mujoco" && d.column == "medium-replay");
     order("Gym-MuJoCo medium-replay: TD3+BC > BC", replay, &["td3bc", "bc"], &[true]);
+
+    // "BC converges fastest, TD3+BC reaches it more slowly": the updates each needs for its mean
+    // curve to reach 90% of BC's final score, per expert dataset.
+    let mut per_dataset = Vec::new();
+    for name in &expert {
+        let (Some(Some(bc)), Some(_)) = (final_of(cells, name, "bc"), final_of(cells, name, "td3bc")) else { continue };
+        let target = 0.9 * bc;
+        let (at_bc, at_td3bc) = (reaches(runs, name, "bc", target), reaches(runs, name, "td3bc", target));
+        let holds = matches!((at_bc, at_td3bc), (Some(b), Some(t)) if b < t);
+        let at = |s: Option<u64>| s.map_or("never".into(), |s| format!("at {s}"));
+        per_dataset.push((holds, format!("{name}: 90% of BC's {bc:.1}: bc {}, td3bc {} ({})", at(at_bc), at(at_td3bc), if holds { "holds" } else { "does not" })));
+    }
+    out.extend(on_most("Gym-MuJoCo expert: BC converges fastest, TD3+BC reaches it more slowly", per_dataset));
 
     // Threshold claims, per dataset.
     let mut every = |claim: &'static str, group: Vec<&str>, algos: &[&str], ok: &dyn Fn(Option<f64>) -> bool| {
@@ -267,6 +292,7 @@ pub fn markdown(s: &Summary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sanity::metrics::Evaluation;
 
     fn run(dataset: &str, algo: &str, seed: u64, score: Option<f64>) -> RunRecord {
         RunRecord {
@@ -298,6 +324,34 @@ mod tests {
         let f = &findings[0];
         assert!(!f.reproduced, "the mean (td3 184.7 > td3bc 116.7 > bc 19.3) would say reproduced: {f:?}");
         assert!(f.evidence.starts_with("holds on 1 of 3: maze2d-open: td3 570.0, td3bc 340.0, bc 60.0 (holds); maze2d-umaze"), "{}", f.evidence);
+    }
+
+    #[test]
+    fn bc_converging_first_is_judged_on_the_mean_curves_against_90_percent_of_bc_final() {
+        let expert = |name: &str| Ready { name: name.into(), env: name.into(), figure: "gym-mujoco".into(), row: name.into(), column: "expert".into() };
+        let ready = vec![expert("hopper-expert"), expert("walker2d-expert")];
+        let curve = |d: &str, a: &str, seed: u64, scores: &[f64]| RunRecord {
+            evaluations: scores.iter().enumerate().map(|(i, &v)| Evaluation { step: 5000 * (i as u64 + 1), seconds: 0.0, normalized_score: v, mean_return: None }).collect(),
+            ..run(d, a, seed, scores.last().copied())
+        };
+        let runs = vec![
+            // hopper: BC's mean reaches 90% of its final 100 at 5k; TD3+BC's mean (seeds 80/100 → 90) at 10k.
+            curve("hopper-expert", "bc", 0, &[95.0, 100.0, 100.0]),
+            curve("hopper-expert", "td3bc", 0, &[40.0, 80.0, 99.0]),
+            curve("hopper-expert", "td3bc", 1, &[60.0, 100.0, 99.0]),
+            curve("hopper-expert", "td3", 0, &[1.0, 2.0, 3.0]),
+            // walker2d: TD3+BC never gets there.
+            curve("walker2d-expert", "bc", 0, &[50.0, 108.0, 110.0]),
+            curve("walker2d-expert", "td3bc", 0, &[20.0, 60.0, 70.0]),
+        ];
+        let (_, findings) = summarise(&ready, &["bc", "td3", "td3bc"], &runs);
+        let f = findings.iter().find(|f| f.claim.contains("converges fastest")).expect("judged");
+        assert!(!f.reproduced, "holds on 1 of 2 is not most: {f:?}");
+        assert_eq!(
+            f.evidence,
+            "holds on 1 of 2: hopper-expert: 90% of BC's 100.0: bc at 5000, td3bc at 10000 (holds); \
+             walker2d-expert: 90% of BC's 110.0: bc at 10000, td3bc never (does not)"
+        );
     }
 
     #[test]
