@@ -291,6 +291,10 @@ pub struct TrainArgs {
     pub online: Option<String>,
     #[arg(long, value_enum, default_value_t = Algo::Td3Bc)]
     pub algo: Algo,
+    /// Score the policy on this Cassie dataset's commands, episode lengths and expert returns
+    /// instead of the training dataset's (e.g. a turn-only policy on the expert sweep's commands)
+    #[arg(long, value_name = "DATASET", conflicts_with = "online")]
+    pub eval_on: Option<PathBuf>,
     /// TD3+BC's α, the weight of the Q term against the BC term (λ = α / mean|Q|); the paper's 2.5.
     /// Larger trusts the critic more; near 0 is behaviour cloning.
     #[arg(long, value_parser = positive_alpha)]

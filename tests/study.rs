@@ -178,6 +178,11 @@ fn bad_study_files_fail_before_any_training_naming_the_line() {
             "holds no dataset",
         ),
         (text.replace("name = \"hopper-random\"\n", "name = \"hopper-random\"\nenv = \"walker2d\"\n"), "line 13: dataset \"hopper-random\": env", "is evaluated in \"hopper\""),
+        (
+            text.replace("name = \"hopper-random\"\n", "name = \"hopper-random\"\nevaluate_on = \"maze2d-umaze\"\n"),
+            "line 13: dataset \"hopper-random\": evaluate_on",
+            "hopper-random is evaluated in hopper, maze2d-umaze in maze2d-umaze",
+        ),
     ];
     for (k, (text, field, reason)) in cases.into_iter().enumerate() {
         let f = tmp.path().join(format!("bad{k}.toml"));
@@ -215,6 +220,7 @@ name = "mix-hw50"
 mix = [{{ dataset = "small", share = 0.5 }}, {{ dataset = "small-hw", share = 0.5 }}]
 by = "episodes"
 row = "cassie-hardware"
+evaluate_on = "small"
 "#,
         recipe = recipe.display()
     );
@@ -243,6 +249,9 @@ row = "cassie-hardware"
         assert_eq!(c["env"], "cassie", "{c}");
         assert!(c["final_score"]["mean"].is_f64(), "{c}");
     }
+    // The mix's runs are scored on the simulation dataset's commands (`evaluate_on`).
+    let run: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("runs/mix-hw50/bc-seed0/train.json")).unwrap()).unwrap();
+    assert_eq!(run["eval_on"].as_str(), Some(ds.join("small").to_str().unwrap()), "{run}");
     let png = std::fs::read(out.join("figures/cassie.png")).unwrap();
     let size = |at: usize| u32::from_be_bytes(png[at..at + 4].try_into().unwrap());
     assert_eq!((size(16), size(20)), (3 * 360, 2 * 260 + 40), "a column per dataset, rows cassie and cassie-hardware");

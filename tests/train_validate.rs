@@ -101,14 +101,15 @@ fn train_force_replaces_the_run_folder_and_refuses_a_foreign_one() {
     assert_eq!(std::fs::read(other.join("keep.txt")).unwrap(), b"mine");
 }
 
-/// Copies `src` into `dst`, passing every episode through `edit`.
-fn rewrite(src: &Path, dst: &Path, edit: impl Fn(&mut cassette::dataset::Episode)) {
+/// Copies `src` into `dst`, passing every episode through `edit`, which keeps it by returning true.
+fn rewrite(src: &Path, dst: &Path, edit: impl Fn(&mut cassette::dataset::Episode) -> bool) {
     let ds = Dataset::open(src).unwrap();
     let w = DatasetWriter::create(dst, ds.manifest.spec.clone(), WriteMode::New).unwrap();
     for ep in ds.episodes() {
         let mut ep = ep.unwrap();
-        edit(&mut ep);
-        w.write_episode(&ep).unwrap();
+        if edit(&mut ep) {
+            w.write_episode(&ep).unwrap();
+        }
     }
     let m = &ds.manifest;
     let meta = ManifestMeta { name: format!("{}-edited", m.name), recipe: m.recipe.clone(), recipe_text: m.recipe_text.clone(), seeds: m.seeds.clone(), assets: m.assets.clone(), extra: serde_json::Value::Null };
@@ -128,6 +129,7 @@ fn validate_calls_nan_data_broken() {
         if ep.episode_id == 3 {
             ep.observations[5 * 49 + 7] = f32::NAN;
         }
+        true
     });
     let (v, o) = validate_json(&bad, "200");
     assert_eq!(o.status.code(), Some(1), "broken exits 1");
@@ -145,6 +147,7 @@ fn validate_calls_shuffled_next_observations_broken() {
         // A reversed next_observations column: every row points at the wrong successor.
         let rows: Vec<Vec<f32>> = ep.next_observations.chunks(49).rev().map(<[f32]>::to_vec).collect();
         ep.next_observations = rows.concat();
+        true
     });
     let (v, _) = validate_json(&bad, "200");
     assert_eq!(v["verdict"], "broken", "{v}");
@@ -294,4 +297,32 @@ fn train_alpha_sets_td3bc_alpha() {
     let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--alpha", "1", "--out", tmp.path().join("bc").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--alpha is TD3+BC's"), "{}", stderr(&o));
+}
+
+/// `train --eval-on`: the policy is scored on another Cassie dataset's commands (here speed-only's
+/// fast half), recorded in train.json; a dataset no simulator scores cannot be scored elsewhere,
+/// and neither can a Cassie policy on a dataset of another robot.
+#[test]
+fn train_eval_on_scores_on_another_datasets_commands() {
+    let tmp = tempfile::tempdir().unwrap();
+    let fast = tmp.path().join("fast");
+    rewrite(speed_only(), &fast, |ep| ep.command_speed[0] >= 1.5);
+    let out = tmp.path().join("run");
+    let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "300", "--eval-every", "0", "--eval-on", fast.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json", "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    assert_eq!(v["eval_on"].as_str(), Some(fast.to_str().unwrap()), "{v}");
+    let speeds: Vec<f64> = v["commands"].as_array().unwrap().iter().map(|c| c["speed"].as_f64().unwrap()).collect();
+    assert!(!speeds.is_empty() && speeds.iter().all(|&s| s >= 1.5), "only the fast half's commands: {speeds:?}");
+    let own = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "300", "--eval-every", "0", "--out", tmp.path().join("own").to_str().unwrap(), "--json", "-q"]);
+    let own = json(&own);
+    assert!(own["eval_on"].is_null() && own["commands"].as_array().unwrap().len() > speeds.len(), "{own}");
+
+    let foreign = tmp.path().join("foreign");
+    foreign_dataset(&foreign, true);
+    let o = cassette(&["train", foreign.to_str().unwrap(), "--algo", "bc", "--steps", "10", "--eval-on", speed_only().to_str().unwrap(), "--out", tmp.path().join("f").to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains(foreign.to_str().unwrap()) && stderr(&o).contains("--eval-on"), "{}", stderr(&o));
+    let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "10", "--eval-on", foreign.to_str().unwrap(), "--out", tmp.path().join("g").to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains(foreign.to_str().unwrap()) && stderr(&o).contains("--eval-on"), "{}", stderr(&o));
+    assert!(!tmp.path().join("f").exists() && !tmp.path().join("g").exists(), "a refused run writes nothing");
 }

@@ -117,12 +117,17 @@ pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
         if let Some(alpha) = u.alpha {
             argv.extend(["--alpha".into(), alpha.to_string()]);
         }
+        let mut inputs = vec![dataset.clone(), assets.display().to_string()];
+        if let Some(on) = &u.eval_on {
+            argv.extend(["--eval-on".into(), on.display().to_string()]);
+            inputs.insert(1, on.display().to_string());
+        }
         argv.extend(["--eval-every".into(), u.eval_every.to_string(), "--seed".into(), u.seed.to_string(), "--threads".into(), "1".into()]);
         argv.extend(["--out".into(), run.clone()]);
         if args.force {
             argv.push("--force".into());
         }
-        println!("{}", json!({"kind": "unit", "job": "study", "id": u.id, "argv": argv, "inputs": [dataset, assets], "out": run}));
+        println!("{}", json!({"kind": "unit", "job": "study", "id": u.id, "argv": argv, "inputs": inputs, "out": run}));
     }
     let mut argv = global;
     argv.extend(["study".into(), args.study.display().to_string(), "--out".into(), args.out.display().to_string(), "--resume".into()]);

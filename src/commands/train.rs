@@ -67,13 +67,14 @@ pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     let opts = RunOptions { algo, steps: args.steps, eval_every: args.eval_every, log_every: 100, seed: args.seed, threads: args.threads, alpha: args.alpha };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(cli.quiet || cli.json, &[algo], args.steps);
-    let s = sanity::train(dataset, &assets, &args.out, &opts, args.force, &bars)?;
+    let s = sanity::train(dataset, args.eval_on.as_deref(), &assets, &args.out, &opts, args.force, &bars)?;
     bars.finish();
     if cli.json {
         print_json(&s)?;
     } else {
         let score = s.run.final_score.map_or("not evaluated".to_string(), |v| format!("{v:.1}"));
-        println!("{} on {}: {} updates at {:.0} updates/s; normalised score {score}", algo.name(), s.dataset.display(), s.run.steps, s.run.updates_per_s);
+        let on = s.eval_on.as_ref().map_or(String::new(), |p| format!(" on the commands of {}", p.display()));
+        println!("{} on {}: {} updates at {:.0} updates/s; normalised score {score}{on}", algo.name(), s.dataset.display(), s.run.steps, s.run.updates_per_s);
         if let (Some(e), Some(f)) = (s.run.speed_error, s.run.fall_rate) {
             println!("  speed-tracking error {e:.3} m/s, fall rate {:.0}%", 100.0 * f);
         }

@@ -73,6 +73,8 @@ impl AlgoReport {
 #[derive(Debug, Clone)]
 pub struct TrainSummary {
     pub dataset: PathBuf,
+    /// The Cassie dataset whose commands the scores are on, when not `dataset`'s own.
+    pub eval_on: Option<PathBuf>,
     /// The run; `train` scores in the simulator only, so its held-out fields stay `None`.
     pub run: AlgoReport,
     pub commands: Vec<CommandResult>,
@@ -87,8 +89,9 @@ impl Serialize for TrainSummary {
     fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
         use serde::ser::SerializeStruct;
         let r = &self.run;
-        let mut m = s.serialize_struct("TrainSummary", 15)?;
+        let mut m = s.serialize_struct("TrainSummary", 16)?;
         m.serialize_field("dataset", &self.dataset)?;
+        m.serialize_field("eval_on", &self.eval_on)?;
         m.serialize_field("algo", &r.algo)?;
         m.serialize_field("steps", &r.steps)?;
         m.serialize_field("updates_per_s", &r.updates_per_s)?;
@@ -114,6 +117,39 @@ pub struct Loaded {
     pub targets: Option<EvalTargets>,
     /// Why there is no evaluation (e.g. an imported non-Cassie dataset).
     pub no_eval_reason: Option<String>,
+}
+
+/// What a Cassie dataset scores policies on: its commands, episode lengths and expert returns
+/// (`train --eval-on`: e.g. a turn-only policy scored on the expert sweep's commands).
+pub fn targets_of(dir: &Path) -> Result<EvalTargets> {
+    let dataset = Dataset::open(dir)?;
+    let mut scan = TargetScan::for_spec(&dataset.manifest.spec);
+    for ep in dataset.episodes() {
+        scan.add(&ep?);
+    }
+    EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS).map_err(|e| Error::invalid(dir, "--eval-on", format!("cannot score policies on its commands: {e}")))
+}
+
+/// Why a policy trained on a dataset with targets `own` cannot be scored on `other`'s, if it cannot:
+/// both must have one observation layout, action size and control loop.
+pub fn cannot_score_on(own: &EvalTargets, other: &EvalTargets) -> Option<String> {
+    let same = other.layout == own.layout && other.action_low.len() == own.action_low.len() && other.control == own.control;
+    (!same).then(|| {
+        format!("its policies are {:?} with {} actions, the training data's {:?} with {} (or their control loops differ)", other.layout, other.action_low.len(), own.layout, own.action_low.len())
+    })
+}
+
+/// The targets of `eval_on` for a policy trained on `loaded` (at `dataset_dir`).
+fn targets_elsewhere(loaded: &Loaded, dataset_dir: &Path, eval_on: &Path) -> Result<EvalTargets> {
+    let Some(own) = &loaded.targets else {
+        let why = loaded.no_eval_reason.clone().unwrap_or_else(|| "it is not a Cassie dataset".into());
+        return Err(Error::invalid(dataset_dir, "--eval-on", format!("scores Cassie policies on another dataset's commands, and this dataset has none of its own: {why}")));
+    };
+    let other = targets_of(eval_on)?;
+    match cannot_score_on(own, &other) {
+        Some(why) => Err(Error::invalid(eval_on, "--eval-on", why)),
+        None => Ok(other),
+    }
 }
 
 pub fn load(dir: &Path) -> Result<Loaded> {
@@ -157,14 +193,19 @@ pub(crate) fn curve_of(r: &RunResult) -> plot::Curve {
 }
 
 /// `cassette train`: one algorithm on one dataset, evaluated in the simulator.
-pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOptions, force: bool, reporter: &dyn TrainReporter) -> Result<TrainSummary> {
+/// `eval_on`: score on that Cassie dataset's commands instead of the training dataset's.
+pub fn train(dataset_dir: &Path, eval_on: Option<&Path>, assets_dir: &Path, out: &Path, opts: &RunOptions, force: bool, reporter: &dyn TrainReporter) -> Result<TrainSummary> {
     let started = std::time::Instant::now();
+    let loaded = load(dataset_dir)?;
+    let targets = match eval_on {
+        Some(p) => Some(targets_elsewhere(&loaded, dataset_dir, p)?),
+        None => loaded.targets.clone(),
+    };
     let stage = stage_out(out, force, |p| p.join("train.json").exists())?;
     let dir = stage.tmp();
-    let loaded = load(dataset_dir)?;
     let spec = &loaded.dataset.manifest.spec;
     let in_env = crate::evaluate::in_env::env_of(spec);
-    let mut evaluator = match (in_env, loaded.targets.clone()) {
+    let mut evaluator = match (in_env, targets) {
         (Some(id), _) => Some(SimScorer::Env(EnvEvaluator::new(id, assets_dir, opts.seed)?)),
         (None, Some(t)) => Some(SimScorer::Cassie(Evaluator::new(assets_dir, t, opts.seed)?)),
         (None, None) => None,
@@ -183,6 +224,7 @@ pub fn train(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &RunOption
     let no_eval_reason = if in_env.is_some() { None } else { loaded.no_eval_reason };
     let summary = TrainSummary {
         dataset: dataset_dir.to_path_buf(),
+        eval_on: eval_on.map(Path::to_path_buf),
         run: AlgoReport::of(&result, out.join("policy.safetensors")),
         commands: last_eval.map(|e| e.commands).unwrap_or_default(),
         metrics: out.join("metrics.parquet"),
@@ -217,6 +259,7 @@ mod tests {
         };
         let summary = TrainSummary {
             dataset: "ds".into(),
+            eval_on: None,
             run: run.clone(),
             commands: vec![],
             metrics: "run/metrics.parquet".into(),
@@ -225,7 +268,7 @@ mod tests {
             seconds: 1.5,
         };
         let want = concat!(
-            r#"{"dataset":"ds","algo":"bc","steps":5,"updates_per_s":2.0,"normalized_score":61.5,"best_score":70.0,"#,
+            r#"{"dataset":"ds","eval_on":null,"algo":"bc","steps":5,"updates_per_s":2.0,"normalized_score":61.5,"best_score":70.0,"#,
             r#""speed_error":0.25,"fall_rate":0.0,"divergence":null,"commands":[],"metrics":"run/metrics.parquet","#,
             r#""policy":"run/policy.safetensors","curve":null,"curve_error":"no font","seconds":1.5}"#
         );

@@ -179,6 +179,24 @@ pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
     })
 }
 
+/// Every `evaluate_on` pairs two Cassie datasets whose policies one evaluator can score.
+pub fn check_evaluate_on(study: &Study, ready: &[Ready]) -> Result<()> {
+    let env = |name: &str| ready.iter().find(|r| r.name == name).map_or("none", |r| r.env.as_str());
+    for d in &study.datasets {
+        let Some(on) = &d.evaluate_on else { continue };
+        let other = study.dataset(on).expect("checked by the parser");
+        if env(&d.name) != "cassie" || env(on) != "cassie" {
+            let why = format!("scores a Cassie dataset's runs on another's commands; {} is evaluated in {}, {on} in {}", d.name, env(&d.name), env(on));
+            return Err(study.dataset_error(d, "evaluate_on", why));
+        }
+        let (own, theirs) = (crate::sanity::targets_of(&d.path)?, crate::sanity::targets_of(&other.path)?);
+        if let Some(why) = crate::sanity::cannot_score_on(&own, &theirs) {
+            return Err(study.dataset_error(d, "evaluate_on", format!("{on}: {why}")));
+        }
+    }
+    Ok(())
+}
+
 /// The seed's layout: Maze2D in one figure (a column per maze), Gym-MuJoCo in one (a row per
 /// task, a column per quality), Cassie in one (a column per dataset).
 fn default_layout(name: &str, env: &str) -> (String, String, String) {

@@ -122,6 +122,7 @@ pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prep
     }
     let built = build::build_missing(&study, &opts.assets, opts.jobs, &|what| reporter.building(what), reporter.collect_reporter())?;
     let ready: Vec<build::Ready> = study.datasets.iter().zip(ready).map(|(d, r)| r.map_or_else(|| build::ready(&study, d), Ok)).collect::<Result<_>>()?;
+    build::check_evaluate_on(&study, &ready)?;
 
     let units = study.units();
     schedule::record_units(out, &units, opts.force)?;

@@ -49,6 +49,7 @@ struct DatasetToml {
     steps: Option<Spanned<u64>>,
     eval_every: Option<Spanned<u64>>,
     seeds: Option<Spanned<Vec<u64>>>,
+    evaluate_on: Option<Spanned<String>>,
     figure: Option<String>,
     row: Option<String>,
     column: Option<String>,
@@ -96,6 +97,9 @@ pub struct StudyDataset {
     pub eval_every: u64,
     /// The study's seeds unless the dataset names its own.
     pub seeds: Vec<u64>,
+    /// Another dataset of the study whose commands the runs are scored on (Cassie: the seed
+    /// scored every dataset's policy on the same walking task).
+    pub evaluate_on: Option<String>,
     pub figure: Option<String>,
     pub row: Option<String>,
     pub column: Option<String>,
@@ -118,9 +122,18 @@ pub struct Unit {
     pub seed: u64,
     pub steps: u64,
     pub eval_every: u64,
+    /// The Cassie dataset the run is scored on, when not its own (`evaluate_on`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_on: Option<PathBuf>,
 }
 
 impl Unit {
+    /// Its budget and data in words, for an error about a changed unit.
+    pub fn describe(&self) -> String {
+        let on = self.eval_on.as_ref().map_or(String::new(), |p| format!(", scored on {}", p.display()));
+        format!("{} updates, evaluation every {} on {}{on}", self.steps, self.eval_every, self.dataset_path.display())
+    }
+
     pub fn algo(&self) -> Algo {
         if self.alpha.is_some() {
             return Algo::Td3Bc;
@@ -204,6 +217,7 @@ impl Study {
             return Err(Error::invalid(file, "dataset", "the study names no [[dataset]]"));
         }
         let mut datasets: Vec<StudyDataset> = Vec::new();
+        let mut evaluate_on = Vec::new();
         for d in raw.datasets {
             let name = d.name.get_ref().clone();
             let line = line_of(text, d.name.span().start);
@@ -268,6 +282,7 @@ impl Study {
             if let Some(other) = datasets.iter().find(|x| x.path == path) {
                 return Err(named("path", format!("{} is also the folder of dataset {:?}", path.display(), other.name)));
             }
+            evaluate_on.extend(d.evaluate_on.clone().map(|e| (name.clone(), e)));
             datasets.push(StudyDataset {
                 name,
                 path,
@@ -276,11 +291,17 @@ impl Study {
                 steps,
                 eval_every,
                 seeds: own_seeds,
+                evaluate_on: d.evaluate_on.map(|e| e.into_inner()),
                 figure: d.figure,
                 row: d.row,
                 column: d.column,
                 line,
             });
+        }
+        for (name, on) in evaluate_on {
+            if !datasets.iter().any(|x| x.name == *on.get_ref() && x.name != name) {
+                return Err(at(on.span(), "evaluate_on", format!("names {:?}, which is not another dataset of this study", on.get_ref())));
+            }
         }
         let name = raw.name.unwrap_or_else(|| file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "study".into()));
         Ok(Study { name, file: file.to_path_buf(), algos, datasets })
@@ -303,6 +324,7 @@ impl Study {
                         seed,
                         steps: d.steps,
                         eval_every: d.eval_every,
+                        eval_on: d.evaluate_on.as_ref().map(|on| self.dataset(on).expect("checked by the parser").path.clone()),
                     });
                 }
             }
@@ -317,6 +339,10 @@ impl Study {
         let rank = |u: &Unit| self.datasets.iter().find(|d| d.name == u.dataset).and_then(|d| d.seeds.iter().position(|&s| s == u.seed));
         units.sort_by_key(rank); // stable: dataset, then algorithm, within a rank
         units
+    }
+
+    pub fn dataset(&self, name: &str) -> Option<&StudyDataset> {
+        self.datasets.iter().find(|d| d.name == name)
     }
 
     /// The error for dataset `d`, naming its line in the study file.
@@ -416,6 +442,22 @@ by = "episodes"
     }
 
     #[test]
+    fn evaluate_on_scores_a_datasets_runs_on_anothers_and_leaves_other_units_as_recorded_before() {
+        let s = parse(&GOOD.replace("steps = 50", "steps = 50\nevaluate_on = \"a\"")).unwrap();
+        assert_eq!(s.datasets[1].evaluate_on.as_deref(), Some("a"));
+        let units = s.units();
+        assert!(units.iter().filter(|u| u.dataset == "b").all(|u| u.eval_on.as_deref() == Some(Path::new("ds/a"))), "{units:?}");
+        assert!(units.iter().filter(|u| u.dataset != "b").all(|u| u.eval_on.is_none()));
+        // A unit without it is written as before the key existed, so older units.json files still match.
+        let a = serde_json::to_string(&units[0]).unwrap();
+        assert!(!a.contains("eval_on"), "{a}");
+        let b = units.iter().find(|u| u.dataset == "b").unwrap();
+        let back: Unit = serde_json::from_str(&serde_json::to_string(b).unwrap()).unwrap();
+        assert_eq!(&back, b);
+        assert!(b.describe().ends_with("on out/datasets/b, scored on ds/a"), "{}", b.describe());
+    }
+
+    #[test]
     fn alphas_give_one_td3bc_learner_each_and_keep_the_papers_label() {
         let s = parse(&GOOD.replace("seeds = [0, 1]", "alphas = [0.5, 2.5, 10]\nseeds = [0]")).unwrap();
         let labels: Vec<String> = s.algos.iter().map(|l| l.label()).collect();
@@ -471,6 +513,8 @@ by = "episodes"
             (GOOD.replace("path = \"ds/a\"", "pth = \"ds/a\""), "line 10", "unknown field `pth`"),
             (GOOD.replace("path = \"ds/a\"\n", ""), "line 9: dataset \"a\": path", "is missing"),
             (GOOD.replace("steps = 50", "hardware = { recipe = \"r.toml\", converter = \"c.toml\" }"), "line 15: source", "not several"),
+            (GOOD.replace("steps = 50", "evaluate_on = \"c\""), "line 15: evaluate_on", "\"c\", which is not another dataset"),
+            (GOOD.replace("steps = 50", "evaluate_on = \"b\""), "line 15: evaluate_on", "\"b\", which is not another dataset"),
         ];
         for (text, field, reason) in cases {
             let e = parse(&text).expect_err(field).to_string();

@@ -71,13 +71,9 @@ fn check_against(study_out: &Path, units: &[Unit], recorded: &[Unit]) -> Result<
                     run_dir(study_out, u),
                     "run",
                     format!(
-                        "was trained as {} updates, evaluation every {} on {}; the study now asks {} every {} on {}. Pass --force to train it again, or use another --out",
-                        r.steps,
-                        r.eval_every,
-                        r.dataset_path.display(),
-                        u.steps,
-                        u.eval_every,
-                        u.dataset_path.display()
+                        "was trained as {}; the study now asks {}. Pass --force to train it again, or use another --out",
+                        r.describe(),
+                        u.describe()
                     ),
                 ));
             }
@@ -133,7 +129,7 @@ fn train_unit(unit: &Unit, s: &Schedule, reporter: &dyn UnitReporter) -> Result<
     }
     let opts = RunOptions { algo: unit.algo(), steps: unit.steps, eval_every: unit.eval_every, log_every: 100, seed: unit.seed, threads: s.threads, alpha: unit.alpha.map(|a| a as f32) };
     let bar = reporter.started(unit);
-    crate::sanity::train(&unit.dataset_path, s.assets, &dir, &opts, s.force, bar.as_ref())?;
+    crate::sanity::train(&unit.dataset_path, unit.eval_on.as_deref(), s.assets, &dir, &opts, s.force, bar.as_ref())?;
     reporter.finished(unit, started.elapsed().as_secs_f64());
     Ok(())
 }
