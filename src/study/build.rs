@@ -88,7 +88,7 @@ pub fn build_missing(study: &Study, assets: &Path, workers: usize, on_build: &dy
             on_build(&d.name);
             let inputs: Vec<_> = parts
                 .iter()
-                .map(|(name, share)| (study.datasets.iter().find(|x| &x.name == name).expect("checked by the parser").path.clone(), *share))
+                .map(|(name, share)| (study.dataset(name).expect("checked by the parser").path.clone(), *share))
                 .collect();
             merge::merge(&inputs, &d.path, &MergeOptions::new().by(*by).seed(*seed).name(d.name.clone()))?;
             built.push(d.name.clone());

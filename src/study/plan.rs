@@ -336,11 +336,12 @@ impl Study {
     /// algorithm), then its second, and so on. A study stopped part-way then has one seed of every
     /// cell before three of a few.
     pub fn seed_by_seed(&self, mut units: Vec<Unit>) -> Vec<Unit> {
-        let rank = |u: &Unit| self.datasets.iter().find(|d| d.name == u.dataset).and_then(|d| d.seeds.iter().position(|&s| s == u.seed));
+        let rank = |u: &Unit| self.dataset(&u.dataset).and_then(|d| d.seeds.iter().position(|&s| s == u.seed));
         units.sort_by_key(rank); // stable: dataset, then algorithm, within a rank
         units
     }
 
+    /// The dataset called `name`.
     pub fn dataset(&self, name: &str) -> Option<&StudyDataset> {
         self.datasets.iter().find(|d| d.name == name)
     }
