@@ -122,12 +122,17 @@ pub struct Loaded {
 /// What a Cassie dataset scores policies on: its commands, episode lengths and expert returns
 /// (`train --eval-on`: e.g. a turn-only policy scored on the expert sweep's commands).
 pub fn targets_of(dir: &Path) -> Result<EvalTargets> {
-    let dataset = Dataset::open(dir)?;
+    targets_in(&Dataset::open(dir)?)?.map_err(|why| Error::invalid(dir, "--eval-on", format!("cannot score policies on its commands: {why}")))
+}
+
+/// A dataset's targets, or why it has none (e.g. an imported non-Cassie dataset); only a read
+/// error fails.
+pub fn targets_in(dataset: &Dataset) -> Result<std::result::Result<EvalTargets, String>> {
     let mut scan = TargetScan::for_spec(&dataset.manifest.spec);
     for ep in dataset.episodes() {
         scan.add(&ep?);
     }
-    EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS).map_err(|e| Error::invalid(dir, "--eval-on", format!("cannot score policies on its commands: {e}")))
+    Ok(EvalTargets::new(dataset, scan, MAX_EVAL_COMMANDS).map_err(|e| e.to_string()))
 }
 
 /// Why a policy trained on a dataset with targets `own` cannot be scored on `other`'s, if it cannot:

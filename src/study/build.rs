@@ -14,6 +14,7 @@ use crate::dataset::merge::{self, MergeOptions};
 use crate::dataset::reader::is_dataset_dir;
 use crate::dataset::Dataset;
 use crate::error::{IoContext, Result};
+use crate::evaluate::EvalTargets;
 use crate::output::WriteMode;
 use crate::progress::Reporter;
 
@@ -29,6 +30,9 @@ pub struct Ready {
     pub figure: String,
     pub row: String,
     pub column: String,
+    /// A Cassie dataset's evaluation targets, kept so `check_evaluate_on` reads no file again.
+    #[serde(skip)]
+    pub targets: Option<EvalTargets>,
 }
 
 /// Fails on the first dataset that is neither there nor buildable, before building any.
@@ -154,12 +158,11 @@ fn collect_into(
 /// Opens `d` and finds its evaluation environment; a dataset no environment can score fails here.
 pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
     let dataset = Dataset::open(&d.path)?;
-    let env = match crate::evaluate::in_env::env_of(&dataset.manifest.spec) {
-        Some(id) => id.to_string(),
-        None => match crate::sanity::load(&d.path)? {
-            crate::sanity::Loaded { targets: Some(_), .. } => "cassie".to_string(),
-            crate::sanity::Loaded { no_eval_reason, .. } => {
-                let why = no_eval_reason.unwrap_or_else(|| "its spec names no environment".into());
+    let (env, targets) = match crate::evaluate::in_env::env_of(&dataset.manifest.spec) {
+        Some(id) => (id.to_string(), None),
+        None => match crate::sanity::targets_in(&dataset)? {
+            Ok(targets) => ("cassie".to_string(), Some(targets)),
+            Err(why) => {
                 return Err(study.dataset_error(d, "env", format!("{} cannot be evaluated in any environment: {why}", d.path.display())));
             }
         },
@@ -176,21 +179,22 @@ pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
         figure: d.figure.clone().unwrap_or(figure),
         row: d.row.clone().unwrap_or(row),
         column: d.column.clone().unwrap_or(column),
+        targets,
     })
 }
 
 /// Every `evaluate_on` pairs two Cassie datasets whose policies one evaluator can score.
 pub fn check_evaluate_on(study: &Study, ready: &[Ready]) -> Result<()> {
-    let env = |name: &str| ready.iter().find(|r| r.name == name).map_or("none", |r| r.env.as_str());
+    let find = |name: &str| ready.iter().find(|r| r.name == name);
+    let env = |name: &str| find(name).map_or("none", |r| r.env.as_str());
     for d in &study.datasets {
         let Some(on) = &d.evaluate_on else { continue };
-        let other = study.dataset(on).expect("checked by the parser");
-        if env(&d.name) != "cassie" || env(on) != "cassie" {
+        let targets = |name: &str| find(name).and_then(|r| r.targets.as_ref());
+        let (Some(own), Some(theirs)) = (targets(&d.name), targets(on)) else {
             let why = format!("scores a Cassie dataset's runs on another's commands; {} is evaluated in {}, {on} in {}", d.name, env(&d.name), env(on));
             return Err(study.dataset_error(d, "evaluate_on", why));
-        }
-        let (own, theirs) = (crate::sanity::targets_of(&d.path)?, crate::sanity::targets_of(&other.path)?);
-        if let Some(why) = crate::sanity::cannot_score_on(&own, &theirs) {
+        };
+        if let Some(why) = crate::sanity::cannot_score_on(own, theirs) {
             return Err(study.dataset_error(d, "evaluate_on", format!("{on}: {why}")));
         }
     }

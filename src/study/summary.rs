@@ -314,7 +314,7 @@ mod tests {
 
     #[test]
     fn an_ordering_finding_is_judged_maze_by_maze_not_on_a_mean_one_scale_decides() {
-        let maze = |name: &str| Ready { name: name.into(), env: name.into(), figure: "maze2d".into(), row: "maze2d".into(), column: name.into() };
+        let maze = |name: &str| Ready { name: name.into(), env: name.into(), figure: "maze2d".into(), row: "maze2d".into(), column: name.into(), targets: None };
         let ready = vec![maze("maze2d-open"), maze("maze2d-umaze"), maze("maze2d-medium")];
         let scores = [("maze2d-open", [60.0, 570.0, 340.0]), ("maze2d-umaze", [-6.0, -14.0, 7.0]), ("maze2d-medium", [4.0, -2.0, 3.0])];
         let runs: Vec<RunRecord> =
@@ -328,7 +328,7 @@ mod tests {
 
     #[test]
     fn bc_converging_first_is_judged_on_the_mean_curves_against_90_percent_of_bc_final() {
-        let expert = |name: &str| Ready { name: name.into(), env: name.into(), figure: "gym-mujoco".into(), row: name.into(), column: "expert".into() };
+        let expert = |name: &str| Ready { name: name.into(), env: name.into(), figure: "gym-mujoco".into(), row: name.into(), column: "expert".into(), targets: None };
         let ready = vec![expert("hopper-expert"), expert("walker2d-expert")];
         let curve = |d: &str, a: &str, seed: u64, scores: &[f64]| RunRecord {
             evaluations: scores.iter().enumerate().map(|(i, &v)| Evaluation { step: 5000 * (i as u64 + 1), seconds: 0.0, normalized_score: v, mean_return: None }).collect(),
@@ -363,7 +363,7 @@ mod tests {
 
     #[test]
     fn cells_average_seeds_and_count_divergence() {
-        let ready = vec![Ready { name: "maze2d-umaze".into(), env: "maze2d-umaze".into(), figure: "maze2d".into(), row: "maze2d".into(), column: "umaze".into() }];
+        let ready = vec![Ready { name: "maze2d-umaze".into(), env: "maze2d-umaze".into(), figure: "maze2d".into(), row: "maze2d".into(), column: "umaze".into(), targets: None }];
         let runs = vec![
             run("maze2d-umaze", "bc", 0, Some(10.0)),
             run("maze2d-umaze", "bc", 1, Some(20.0)),
