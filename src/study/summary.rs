@@ -253,6 +253,9 @@ pub(super) fn distinct<'a>(xs: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
 pub fn markdown(s: &Summary) -> String {
     let runs = if s.pending > 0 {
         format!("**Partial**: {} of {} runs finished, {} not yet (a cell counts the seeds finished so far).", s.runs - s.pending, s.runs, s.pending)
+    } else if s.trained == 0 {
+        // `--report`, or `--resume` of a finished study: no jobs ran.
+        format!("{} runs, all finished earlier; none trained now.", s.runs)
     } else {
         format!("{} runs ({} trained now, {} finished earlier); {} jobs × {} threads per run.", s.runs, s.trained, s.reused, s.jobs, s.threads_per_run)
     };
@@ -383,5 +386,10 @@ mod tests {
         assert!(md.contains("**Partial**: 4 of 5 runs finished, 1 not yet"), "{md}");
         assert!(md.contains("| dataset | bc | td3 | td3bc | published |"), "{md}");
         assert!(md.contains("| maze2d-umaze | 15.0 ± 7.1 (2) | diverged (1) | 40.0 (1) | bc: CORL (v2, final) 0.4; td3bc: CORL (v2, best) 99.3, CORL (v2, final) 29.4 |"), "{md}");
+        // `--report` of a finished study ran no jobs, and says so rather than "0 jobs".
+        let md = markdown(&Summary { trained: 0, reused: 5, pending: 0, jobs: 0, threads_per_run: 0, ..summary.clone() });
+        assert!(md.contains("5 runs, all finished earlier; none trained now."), "{md}");
+        let md = markdown(&Summary { trained: 3, reused: 2, pending: 0, ..summary });
+        assert!(md.contains("5 runs (3 trained now, 2 finished earlier); 2 jobs × 1 threads per run."), "{md}");
     }
 }
