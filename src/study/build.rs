@@ -187,9 +187,9 @@ pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
 pub fn check_evaluate_on(study: &Study, ready: &[Ready]) -> Result<()> {
     let find = |name: &str| ready.iter().find(|r| r.name == name);
     let env = |name: &str| find(name).map_or("none", |r| r.env.as_str());
+    let targets = |name: &str| find(name).and_then(|r| r.targets.as_ref());
     for d in &study.datasets {
         let Some(on) = &d.evaluate_on else { continue };
-        let targets = |name: &str| find(name).and_then(|r| r.targets.as_ref());
         let (Some(own), Some(theirs)) = (targets(&d.name), targets(on)) else {
             let why = format!("scores a Cassie dataset's runs on another's commands; {} is evaluated in {}, {on} in {}", d.name, env(&d.name), env(on));
             return Err(study.dataset_error(d, "evaluate_on", why));
