@@ -40,7 +40,9 @@ fn d4rl_import_refuses_bad_shapes_naming_the_key() {
         let file = fixtures::d4rl(&dir.path().join(format!("{name}.hdf5")), 30, &over);
         if name == "short-info-time" {
             // infos/time shorter than the transitions it describes.
-            let f = hdf5::File::open_rw(&file).unwrap();
+            // Without the lock: a child spawned by a test alongside may hold this fixture's
+            // inherited descriptor, and its lock with it (see `cassette_with`).
+            let f = hdf5::File::with_options().with_fapl(|p| p.file_locking(false)).open_rw(&file).unwrap();
             f.group("infos").unwrap().new_dataset::<f64>().shape(4).create("time").unwrap().write_raw(&[0.0f64; 4]).unwrap();
         }
         let out = dir.path().join(format!("{name}-out"));
