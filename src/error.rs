@@ -49,6 +49,17 @@ pub enum Error {
     #[error("{path} already exists; pass --force to replace it (or --resume, where the command has it, to continue it)")]
     OutputExists { path: PathBuf },
 
+    /// Another process is writing this output (it holds the output's lock).
+    #[error("{path} is being written by another cassette ({holder}); wait for it to end, or stop it, before writing there")]
+    Busy { path: PathBuf, holder: String },
+
+    /// `--force` onto something cassette did not make: never deleted.
+    #[error(
+        "{path} was not made by cassette (no {marker} in it; it is {holds}); --force replaces only cassette's own outputs: pick another output path, or move it away yourself",
+        marker = crate::output::MARKER_FILE
+    )]
+    NotOurs { path: PathBuf, holds: String },
+
     #[error("{path}: hdf5: {source}")]
     Hdf5 { path: PathBuf, source: hdf5::Error },
 
@@ -123,6 +134,8 @@ impl Error {
             Error::Io { .. } => "io",
             Error::Invalid { .. } | Error::BadRow { .. } | Error::ColumnLength { .. } | Error::NonFinite { .. } | Error::EnvDim { .. } => "invalid",
             Error::OutputExists { .. } => "exists",
+            Error::Busy { .. } => "busy",
+            Error::NotOurs { .. } => "not_ours",
             Error::MissingAsset { .. } | Error::AssetHash { .. } | Error::Download { .. } => "asset",
             Error::Parquet { .. } | Error::Arrow { .. } => "parquet",
             Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
@@ -143,6 +156,8 @@ impl Error {
             | Error::Invalid { path, .. }
             | Error::BadRow { path, .. }
             | Error::OutputExists { path }
+            | Error::Busy { path, .. }
+            | Error::NotOurs { path, .. }
             | Error::AssetHash { path, .. }
             | Error::Parquet { path, .. }
             | Error::Arrow { path, .. }

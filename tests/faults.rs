@@ -5,6 +5,7 @@
 mod faults {
     pub mod convert;
     pub mod fixtures;
+    pub mod foreign;
     pub mod replace;
     pub mod run;
 }

@@ -18,11 +18,10 @@ pub use cassie::{Expert, load_expert, policy_path, recipe_plans};
 
 use crate::assets;
 use crate::dataset::ManifestMeta;
-use crate::dataset::reader::is_dataset_dir;
-use crate::dataset::writer::{DatasetWriter, check_replaceable};
+use crate::dataset::writer::DatasetWriter;
 use crate::error::{Error, Result};
 use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary};
-use crate::output::{Staged, WriteMode};
+use crate::output::{Claim, Kind, Staged, WriteMode};
 use crate::progress::Reporter;
 use crate::record::{DatasetSpec, Episode};
 use recipe::CollectRecipe;
@@ -179,6 +178,8 @@ struct Prepared {
     /// has finished.
     stage: Option<Staged>,
     log_stage: Option<Staged>,
+    /// The outputs' locks when written in place (a stage holds its own).
+    _claims: Vec<Claim>,
     done: BTreeSet<u64>,
     logged: BTreeSet<u64>,
     damaged_parts: Vec<String>,
@@ -189,7 +190,19 @@ impl Prepared {
     fn new(opts: &CollectOptions, source: &dyn Source, planned_episodes: usize) -> Result<Self> {
         // Shards share one output folder, so a shard run continues whatever the folder holds.
         let mode = if opts.shard.is_some() && opts.out.exists() && opts.mode == WriteMode::New { WriteMode::Resume } else { opts.mode };
-        let state = RunState::new(opts, planned_episodes);
+        // One writer per output (shards of one folder share it); `--force` claims through its stage.
+        let mut claims = Vec::new();
+        if mode != WriteMode::Force {
+            let take = |p: &Path| if opts.shard.is_some() { Claim::take_shared(p) } else { Claim::take(p) };
+            claims.push(take(&opts.out)?);
+            if let Some(h) = &opts.hardware_log {
+                claims.push(take(&h.dir)?);
+            }
+            if mode == WriteMode::Resume && !crate::output::is_empty_or_missing(&opts.out)? && !crate::output::made_by_cassette(&opts.out) {
+                return Err(Error::NotOurs { path: opts.out.clone(), holds: crate::output::describe(&opts.out) });
+            }
+        }
+        let state = RunState::new(opts, source, planned_episodes)?;
         if mode == WriteMode::Resume {
             state.check_matches(&opts.out)?;
         }
@@ -200,7 +213,7 @@ impl Prepared {
         // `--force` writes the new dataset beside the old one, which it replaces only once this run
         // has finished: a failed or killed run leaves the old dataset as it was.
         let stage = match mode {
-            WriteMode::Force => Some(check_replaceable(&opts.out).and_then(|()| Staged::begin(&opts.out, true, is_dataset_dir))?),
+            WriteMode::Force => Some(Staged::begin(&opts.out, true, Kind::Dataset)?),
             _ => None,
         };
         let dir = stage.as_ref().map_or(opts.out.as_path(), |s| s.tmp());
@@ -209,7 +222,7 @@ impl Prepared {
         let done = writer.finished_episodes();
         let damaged_parts = writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
         let log_stage = match (&opts.hardware_log, mode) {
-            (Some(h), WriteMode::Force) => Some(Staged::begin(&h.dir, true, hwlog::is_log_dir)?),
+            (Some(h), WriteMode::Force) => Some(Staged::begin(&h.dir, true, Kind::HardwareLogs)?),
             _ => None,
         };
         let mut hardware_log = opts.hardware_log.clone();
@@ -226,7 +239,7 @@ impl Prepared {
             }
             None => Default::default(),
         };
-        Ok(Prepared { writer, stage, log_stage, done: done.into_iter().collect(), logged, damaged_parts, hardware_log })
+        Ok(Prepared { writer, stage, log_stage, _claims: claims, done: done.into_iter().collect(), logged, damaged_parts, hardware_log })
     }
 
     fn logging(&self) -> bool {
@@ -298,10 +311,15 @@ struct Tally {
     diverged: Vec<u64>,
 }
 
-fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, diverged: &[u64]) -> Result<ManifestMeta> {
+/// The asset files a source reads (model, policy), name → sha256.
+fn asset_hashes(opts: &CollectOptions, source: &dyn Source) -> Result<std::collections::BTreeMap<String, String>> {
     let mut files = source.manifest_files()?;
     files.retain(|f| f.exists());
     let refs: Vec<&Path> = files.iter().map(|p| p.as_path()).collect();
+    assets::hashes(&opts.assets, &refs)
+}
+
+fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, diverged: &[u64]) -> Result<ManifestMeta> {
     let mut extra = source.manifest_extra();
     extra[format!("planned_{}s", source.unit())] = planned.into();
     extra["diverged_episodes"] = diverged.into();
@@ -323,27 +341,31 @@ fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, div
             "recipe_seed": opts.recipe.seed(),
             "episode_stream": source.seed_stream(),
         }),
-        assets: assets::hashes(&opts.assets, &refs)?,
+        assets: asset_hashes(opts, source)?,
         extra,
     })
 }
 
 /// `collect-state.json`: what a run in this folder was started with, so `--resume` and shards
-/// refuse to mix recipes or seeds.
+/// refuse to mix recipes, seeds or assets (a state without assets is of an older version, and
+/// refused the same way: what it kept cannot be checked).
 #[derive(Debug, Serialize, serde::Deserialize, PartialEq)]
 struct RunState {
     recipe_sha256: String,
     seed: u64,
     planned_episodes: usize,
+    /// The model and policy files the episodes were made with (name → sha256).
+    #[serde(default)]
+    assets: std::collections::BTreeMap<String, String>,
 }
 
 const STATE_FILE: &str = "collect-state.json";
 
 impl RunState {
-    fn new(opts: &CollectOptions, planned_episodes: usize) -> Self {
+    fn new(opts: &CollectOptions, source: &dyn Source, planned_episodes: usize) -> Result<Self> {
         use sha2::Digest;
         let hash = format!("{:x}", sha2::Sha256::digest(serde_json::to_vec(&opts.recipe).unwrap()));
-        RunState { recipe_sha256: hash, seed: opts.recipe.seed(), planned_episodes }
+        Ok(RunState { recipe_sha256: hash, seed: opts.recipe.seed(), planned_episodes, assets: asset_hashes(opts, source)? })
     }
 
     fn check_matches(&self, dir: &Path) -> Result<()> {
@@ -355,7 +377,7 @@ impl RunState {
                 &path,
                 "recipe",
                 format!(
-                    "this folder was collected with another recipe, seed or episode count ({} episodes, seed {}); use a new --out or --force",
+                    "this folder was collected with another recipe, seed, episode count or assets ({} episodes, seed {}); use a new --out or --force",
                     old.planned_episodes, old.seed
                 ),
             ));

@@ -17,6 +17,7 @@ pub mod progress;
 use crate::cli::{Cli, Command};
 
 pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
+    cassette::output::set_command(command_name(&cli.command));
     match &cli.command {
         Command::Collect(args) => collect::run(cli, args),
         Command::Inspect(args) => inspect::run(cli, args),
@@ -32,6 +33,26 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Study(args) => study::run(cli, args),
         Command::Assets(args) => assets::run(cli, args),
         Command::Envs => envs::run(cli),
+    }
+}
+
+/// The subcommand's name as typed, for output markers and lock files.
+fn command_name(c: &Command) -> &'static str {
+    match c {
+        Command::Collect(_) => "collect",
+        Command::Inspect(_) => "inspect",
+        Command::Export(_) => "export",
+        Command::Import(_) => "import",
+        Command::Split(_) => "split",
+        Command::Merge(_) => "merge",
+        Command::LogInfo(_) => "log-info",
+        Command::Convert(_) => "convert",
+        Command::Train(_) => "train",
+        Command::Validate(_) => "validate",
+        Command::Evaluate(_) => "evaluate",
+        Command::Study(_) => "study",
+        Command::Assets(_) => "assets",
+        Command::Envs => "envs",
     }
 }
 

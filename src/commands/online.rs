@@ -3,6 +3,7 @@ use crate::cli::{Cli, TrainArgs};
 use crate::commands::print_json;
 use cassette::env;
 use cassette::error::Error;
+use cassette::output::{Claim, Kind};
 use cassette::train::online::{OnlineConfig, OnlineRun, OnlineSummary};
 use cassette::train::online_files::{self, OnlineReport, RESUME_FILE, RunFolder};
 use cassette::train::td3;
@@ -22,13 +23,19 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
         ..OnlineConfig::default()
     };
     let out = &args.out;
+    // One writer per run folder, a resumed one included.
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    let _claim = Claim::take(out)?;
     let (mut run, report) = if args.resume {
         resume(out, id, &cfg, &*env)?
     } else {
         // The output policy's check: refused without --force, and --force only replaces a run folder.
-        cassette::output::check_target(out, args.force, |p| p.join(online_files::REPORT_FILE).is_file())?;
+        cassette::output::check_target(out, args.force, Kind::OnlineRun)?;
         cassette::output::remove_any(out)?;
         std::fs::create_dir_all(out)?;
+        cassette::output::mark(out, Kind::OnlineRun)?;
         let report = OnlineReport { env: id.into(), config: cfg.clone(), summary: OnlineSummary::default(), checkpoints: vec![], finished: false, tool_version: cassette::VERSION.into() };
         (OnlineRun::new(&*env, &cfg)?, report)
     };

@@ -22,6 +22,14 @@ pub const UNITS_DIR: &str = ".units";
 pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i32> {
     anyhow::ensure!(shards > 0, "--plan {shards}: give the number of shards, 1 or more");
     let (recipe, _) = CollectRecipe::load(&args.recipe)?;
+    // The units, the gather and the completing `--resume` all write into --out: it is made and
+    // marked as cassette's now, and a folder cassette did not make is refused before any unit runs.
+    let out_dir = &args.out;
+    if !cassette::output::is_empty_or_missing(out_dir)? && !cassette::output::made_by_cassette(out_dir) {
+        return Err(cassette::Error::NotOurs { path: out_dir.clone(), holds: cassette::output::describe(out_dir) }.into());
+    }
+    std::fs::create_dir_all(out_dir)?;
+    cassette::output::mark(out_dir, cassette::output::Kind::Dataset)?;
     let seed = args.seed.unwrap_or(recipe.seed()).to_string();
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let recipe_path = args.recipe.display().to_string();
@@ -61,7 +69,7 @@ pub fn convert(cli: &Cli, args: &ConvertArgs, batches: usize) -> anyhow::Result<
         std::fs::metadata(log).map_err(|e| anyhow::anyhow!("{}: cannot read the log: {e}", log.display()))?;
     }
     // Refused now, as the completion step would refuse it after every unit had run.
-    cassette::output::check_target(&args.out, args.force, cassette::dataset::reader::is_dataset_dir)?;
+    cassette::output::check_target(&args.out, args.force, cassette::output::Kind::Dataset)?;
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref()).display().to_string();
     let recipe = args.recipe.display().to_string();
     let global = vec!["cassette".to_string(), "--assets".to_string(), assets.clone(), "-q".to_string()];

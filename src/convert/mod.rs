@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dataset::DatasetSpec;
 use crate::error::{Error, IoContext, Result};
-use crate::output::{Staged, WriteMode};
+use crate::output::{Kind, Staged, WriteMode};
 use crate::policy::control::ControlSpec;
 use crate::progress::Reporter;
 use crate::sim::observe::Layout;
@@ -185,7 +185,65 @@ impl ConvertSummary {
 /// `convert-state.json`: one record per converted log, written after each log, kept in the dataset.
 #[derive(Debug, Default, Serialize, Deserialize)]
 struct State {
+    /// What the records were made under (missing in states of versions that did not record it).
+    #[serde(default)]
+    shaping: Option<Shaping>,
     files: Vec<FileRecord>,
+}
+
+/// Everything besides the logs themselves that shapes a conversion's output: a resumed run keeps
+/// only work made under the same (each log is matched by its own sha256).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Shaping {
+    /// sha256 of the converter recipe's text.
+    recipe_sha256: String,
+    /// Model files the leg kinematics read (name → sha256).
+    assets: BTreeMap<String, String>,
+    skip_bad: bool,
+    tool_version: String,
+}
+
+impl Shaping {
+    fn of(opts: &ConvertOptions) -> Result<Shaping> {
+        use sha2::Digest;
+        Ok(Shaping {
+            recipe_sha256: format!("{:x}", sha2::Sha256::digest(opts.recipe_text.as_bytes())),
+            assets: model_hashes(&opts.assets)?,
+            skip_bad: opts.skip_bad,
+            tool_version: crate::VERSION.to_string(),
+        })
+    }
+
+    /// What differs from `now`, as a sentence naming each input, or None.
+    fn difference(&self, now: &Shaping) -> Option<String> {
+        let mut d = Vec::new();
+        if self.recipe_sha256 != now.recipe_sha256 {
+            d.push(format!("the converter recipe (sha256 {} then, {} now)", short(&self.recipe_sha256), short(&now.recipe_sha256)));
+        }
+        for (name, sha) in &now.assets {
+            if self.assets.get(name) != Some(sha) {
+                d.push(format!("the asset {name}"));
+            }
+        }
+        if self.skip_bad != now.skip_bad {
+            d.push(format!("--skip-bad ({} then)", if self.skip_bad { "on" } else { "off" }));
+        }
+        if self.tool_version != now.tool_version {
+            d.push(format!("the cassette version ({} then, {} now)", self.tool_version, now.tool_version));
+        }
+        (!d.is_empty()).then(|| d.join(", "))
+    }
+}
+
+fn short(sha: &str) -> &str {
+    &sha[..sha.len().min(12)]
+}
+
+/// The Cassie model files convert reads (the leg kinematics), name → sha256.
+fn model_hashes(assets: &Path) -> Result<BTreeMap<String, String>> {
+    let dir = assets.join(crate::assets::MODEL_DIR);
+    let files: Vec<PathBuf> = ["scene.xml", "cassie.xml"].iter().map(|f| dir.join(f)).filter(|p| p.is_file()).collect();
+    crate::assets::hashes(assets, &files.iter().map(PathBuf::as_path).collect::<Vec<_>>())
 }
 
 /// What converting one log left behind, so that a resumed run or a `reuse` run can take the log
@@ -272,8 +330,7 @@ pub fn convert(opts: &ConvertOptions, reporter: &dyn Reporter) -> Result<Convert
     if resume && out.exists() && fs::read_dir(out).at(out)?.next().is_some() {
         return Err(Error::invalid(out, "--resume", "is already a complete dataset; use --force to convert again"));
     }
-    let is_dataset = |p: &Path| p.join(crate::dataset::manifest::MANIFEST_FILE).exists();
-    let stage = Staged::resumable(out, opts.mode == WriteMode::Force, resume, is_dataset)?;
+    let stage = Staged::resumable(out, opts.mode == WriteMode::Force, resume, Kind::Dataset)?;
     debug_assert_eq!(stage.tmp(), partial_dir(out));
     let summary = run::run(opts, stage.tmp(), reporter)?;
     stage.commit()?;

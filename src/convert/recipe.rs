@@ -109,6 +109,10 @@ pub struct CommandTopic {
     pub stamp: String,
     pub speed: String,
     pub turn_rate: String,
+    /// Speed (m/s) and turn rate (rad/s) for logs without the command topic. Without it, such a
+    /// log is an error: rewards relabelled against a made-up command would be wrong in silence.
+    #[serde(default)]
+    pub default: Option<[f64; 2]>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -281,6 +285,20 @@ impl ConvertRecipe {
         }
         if !matches!(self.estimate.pelvis.as_str(), "log" | "estimate") {
             return bad("estimate.pelvis", format!("is {:?}; use \"log\" or \"estimate\"", self.estimate.pelvis));
+        }
+        if let Some(d) = self.topics.command.default.filter(|d| !d.iter().all(|x| x.is_finite())) {
+            return bad("topics.command.default", format!("is {d:?}; give a finite [speed, turn_rate]"));
+        }
+        // One topic, one role: a second role on a topic never sees its messages (the first role
+        // takes them), so its stream would be held at nothing for the whole log.
+        let t = &self.topics;
+        let mut roles = vec![("topics.imu.topic", &t.imu.topic), ("topics.joints.topic", &t.joints.topic)];
+        roles.extend(t.state.as_ref().map(|s| ("topics.state.topic", &s.topic)));
+        roles.extend([("topics.command.topic", &t.command.topic), ("topics.action.topic", &t.action.topic)]);
+        for (i, (key, topic)) in roles.iter().enumerate() {
+            if let Some((first, _)) = roles[..i].iter().find(|(_, other)| other == topic) {
+                return bad(key, format!("names {topic}, which {first} names too; each measurement needs its own topic"));
+            }
         }
         Ok(())
     }

@@ -1,7 +1,7 @@
 //! One convert run, step by step: the loop settings from the first readable log, then each log
 //! converted (or kept from an interrupted run, or taken from a `--reuse` batch, or skipped as bad
 //! with `--skip-bad`) and its episodes written, then the manifest.
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -9,7 +9,7 @@ use super::episode::{self, EpisodeBuilder, Segmenting};
 use super::fidelity::FidelityAccum;
 use super::recipe::ConvertRecipe;
 use super::steps::{self, FileSteps};
-use super::{ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, State, loop_settings, spec};
+use super::{ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, Shaping, State, loop_settings, model_hashes, spec};
 use crate::dataset::writer::DatasetWriter;
 use crate::dataset::{Dataset, Episode, Manifest, ManifestMeta, read_part};
 use crate::error::{Error, IoContext, Result};
@@ -86,12 +86,16 @@ impl<'a> Job<'a> {
         let mode = if work.join(STATE_FILE).exists() { WriteMode::Resume } else { WriteMode::New };
         let writer = DatasetWriter::create(work, spec(&lp), mode)?;
         let state_path = work.join(STATE_FILE);
+        let shaping = Shaping::of(opts)?;
         let mut state: State = if mode == WriteMode::Resume {
             let text = fs::read_to_string(&state_path).at(&state_path)?;
-            serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?
+            let old: State = serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
+            check_shaping(&state_path, old.shaping.as_ref(), &shaping)?;
+            old
         } else {
             State::default()
         };
+        state.shaping = Some(shaping);
         let on_disk = writer.finished_episodes();
         state.files.retain(|f| f.input.episodes.iter().all(|id| on_disk.contains(id)));
         let used = state.files.iter().flat_map(|f| f.input.episodes.iter().copied()).collect();
@@ -298,7 +302,7 @@ fn manifest_meta(opts: &ConvertOptions, s: &ConvertSummary) -> Result<ManifestMe
         recipe: serde_json::to_value(r).map_err(|e| Error::invalid(&opts.recipe_path, "recipe", e.to_string()))?,
         recipe_text: opts.recipe_text.clone(),
         seeds: serde_json::Value::Null,
-        assets: BTreeMap::new(),
+        assets: model_hashes(&opts.assets)?,
         extra: serde_json::json!({
             "source": "hardware",
             "converter": { "recipe_path": opts.recipe_path.display().to_string(), "tool_version": crate::VERSION },
@@ -309,6 +313,19 @@ fn manifest_meta(opts: &ConvertOptions, s: &ConvertSummary) -> Result<ManifestMe
             "bad_files": s.bad_files,
         }),
     })
+}
+
+/// Refuses to continue an interrupted run made under other inputs than this one's, naming them:
+/// its episodes would be kept under a manifest that names the new inputs.
+fn check_shaping(state_path: &Path, then: Option<&Shaping>, now: &Shaping) -> Result<()> {
+    let why = match then {
+        None => "records no recipe hash (an older cassette made it), so what it kept cannot be checked".to_string(),
+        Some(then) => match then.difference(now) {
+            None => return Ok(()),
+            Some(d) => format!("was made under other inputs than this run: {d}"),
+        },
+    };
+    Err(Error::invalid(state_path, "shaping", format!("the interrupted conversion {why}; convert again with --force, or resume with the inputs it was made with")))
 }
 
 /// A log converted, or the error that makes it a bad file (kept apart from errors that stop the

@@ -139,12 +139,23 @@ impl FileSteps {
             Stream::new(2, Interp::Hold, vec![], r.window, r.max_gap_s),
         ];
         let mut expected = [true, true, recipe.topics.state.is_some() && recipe.estimate.pelvis == "log", true];
-        if reader.has_summary() {
+        // A summary lists every channel up front: a topic the recipe needs and the log lacks is
+        // refused before any work (without a summary, `close` finds it at the end).
+        if reader.has_summary() && reader.channels().next().is_some() {
             let topics: Vec<String> = reader.channels().map(|c| c.topic.clone()).collect();
             let t = &recipe.topics;
             let names = [&t.imu.topic, &t.joints.topic, t.state.as_ref().map_or(&t.imu.topic, |s| &s.topic), &t.command.topic];
             for i in 0..4 {
                 expected[i] &= topics.contains(names[i]);
+            }
+            let required = [(IMU, "topics.imu.topic"), (JOINTS, "topics.joints.topic"), (COMMAND, "topics.command.topic")];
+            for (i, key) in required {
+                if !expected[i] && !(i == COMMAND && t.command.default.is_some()) {
+                    return Err(missing_topic(&reader, key, names[i], i == COMMAND));
+                }
+            }
+            if !topics.contains(&t.action.topic) {
+                return Err(missing_topic(&reader, "topics.action.topic", &t.action.topic, false));
             }
         }
         Ok(FileSteps {
@@ -466,7 +477,10 @@ impl FileSteps {
         let arr = |v: &Option<Vec<f64>>, n: usize| v.clone().unwrap_or_else(|| vec![f64::NAN; n]);
         let imu = arr(&values[IMU], 13);
         let joints = arr(&values[JOINTS], 28);
-        let command = values[COMMAND].clone().unwrap_or_else(|| vec![0.0, 0.0]);
+        // Only a recipe's explicit default stands in for a log without commands (`close` and
+        // `open` refuse the rest); a missing value inside the log is counted stale above.
+        let fallback = self.recipe.topics.command.default.unwrap_or([0.0, 0.0]);
+        let command = values[COMMAND].clone().unwrap_or_else(|| fallback.to_vec());
         self.out.push_back(Step {
             time: t,
             action,
@@ -487,6 +501,10 @@ impl FileSteps {
                 return Err(Error::invalid(self.reader.path(), format!("topic {topic}"), "has no messages; every log needs IMU and joint states (see the recipe's [topics])"));
             }
         }
+        let command = &self.recipe.topics.command;
+        if self.expected[COMMAND] && self.streams[COMMAND].latest().is_none() && command.default.is_none() {
+            return Err(missing_topic(&self.reader, "topics.command.topic", &command.topic, true));
+        }
         if self.last_action.is_none() {
             let topic = &self.recipe.topics.action.topic;
             return Err(Error::invalid(self.reader.path(), format!("topic {topic}"), "has no messages; the action stamps define the control steps"));
@@ -501,6 +519,19 @@ impl FileSteps {
         }
         Ok(())
     }
+}
+
+/// A topic the recipe names (at `key`) that the log lacks, with what the log holds instead.
+fn missing_topic(reader: &LogReader, key: &str, topic: &str, has_default: bool) -> Error {
+    let mut holds: Vec<String> = reader
+        .channels()
+        .map(|c| if c.schema_name.is_empty() { c.topic.clone() } else { format!("{} ({})", c.topic, c.schema_name) })
+        .collect();
+    holds.sort();
+    holds.dedup();
+    let holds = if holds.is_empty() { "no channels".to_string() } else { holds.join(", ") };
+    let fix = if has_default { "; fix the recipe, or set topics.command.default = [speed, turn_rate] to convert it without commands" } else { "; fix the recipe" };
+    Error::invalid(reader.path(), key, format!("names {topic}, which this log has no messages on (it holds: {holds}){fix}"))
 }
 
 /// One control time's values from every stream, and how each was found.

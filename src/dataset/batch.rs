@@ -218,6 +218,37 @@ pub(crate) struct PartEpisode {
     pub steps: Vec<u32>,
 }
 
+/// What the format promises of a part's rows, checked as they stream by (batch after batch): an
+/// episode's rows are contiguous and ordered by step from 0, and episode ids rise through the part.
+/// Every reader of parts (episodes, the replay-buffer loader) runs it, so no consumer can take rows
+/// out of order.
+#[derive(Debug, Default)]
+pub(crate) struct RowOrder {
+    /// The episode of the last row and the step its next row must have.
+    last: Option<(u64, u32)>,
+}
+
+impl RowOrder {
+    pub(crate) fn check(&mut self, path: &Path, ids: &[u64], steps: &[u32]) -> Result<()> {
+        for (&id, &step) in ids.iter().zip(steps) {
+            let want = match self.last {
+                Some((last, next)) if last == id => next,
+                Some((last, next)) if id < last => {
+                    let reason = format!("follows a row of episode {last}; a part's episodes must be contiguous, with ids rising");
+                    return Err(bad_row(path, id, u64::from(next), reason));
+                }
+                _ => 0,
+            };
+            if step != want {
+                let reason = format!("step is {step}, expected {want} (rows must be in step order, counting from 0 without gaps)");
+                return Err(bad_row(path, id, u64::from(want), reason));
+            }
+            self.last = Some((id, want + 1));
+        }
+        Ok(())
+    }
+}
+
 fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str, path: &Path) -> Result<&'a T> {
     batch
         .column_by_name(name)
@@ -236,8 +267,9 @@ fn flat<'a, T: 'static>(batch: &'a RecordBatch, name: &str, path: &Path) -> Resu
 
 /// Appends the rows of `batch` to `out`, starting a new episode wherever `episode_id` changes.
 /// Rows continuing the last episode of the previous batch are appended to it.
-pub(crate) fn decode_into(spec: &DatasetSpec, batch: &RecordBatch, path: &Path, out: &mut Vec<PartEpisode>) -> Result<()> {
+pub(crate) fn decode_into(spec: &DatasetSpec, batch: &RecordBatch, path: &Path, order: &mut RowOrder, out: &mut Vec<PartEpisode>) -> Result<()> {
     let cols = BatchColumns::of(spec, batch, path)?;
+    order.check(path, cols.ids, cols.steps)?;
     let n = batch.num_rows();
     let mut a = 0;
     while a < n {

@@ -19,9 +19,9 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, Manifest, ManifestMeta, Parent};
-use super::reader::{check_listed, is_dataset_dir, read_part};
+use super::reader::{check_listed, read_part};
 use crate::record::{DatasetSpec, Dim, Episode, InfoColumn, QUALITY_INFOS};
-use crate::output::Staged;
+use crate::output::{Kind, Staged};
 use super::writer::DatasetWriter;
 use crate::output::WriteMode;
 use crate::error::{Error, IoContext, Result};
@@ -276,18 +276,51 @@ fn dim_difference(ours: &[Dim], theirs: &[Dim]) -> Option<String> {
     Some(format!("{count}{}", diffs.join(", ")))
 }
 
-/// One input, opened: its manifest and the bytes that pin it.
+/// One input, opened: its manifest, the bytes that pin it (provenance) and what it holds.
 struct Input {
     dir: PathBuf,
     manifest: Manifest,
     manifest_sha256: String,
+    content: String,
 }
 
 fn open_input(dir: &Path) -> Result<Input> {
     let manifest = Manifest::read(dir)?;
     let path = dir.join(MANIFEST_FILE);
     let sha = Sha256::digest(std::fs::read(&path).at(&path)?);
-    Ok(Input { dir: dir.to_path_buf(), manifest, manifest_sha256: sha.iter().map(|b| format!("{b:02x}")).collect() })
+    let content = content_fingerprint(&manifest);
+    Ok(Input { dir: dir.to_path_buf(), manifest, manifest_sha256: hex(&sha), content })
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// What a dataset holds, whatever its manifest's formatting, name or provenance say: its spec,
+/// its episodes (ids, rows, how they end) and the statistics of every column. A copy of a
+/// dataset has the same, however its manifest was rewritten.
+fn content_fingerprint(m: &Manifest) -> String {
+    let c = &m.counts;
+    let episodes: Vec<_> = m.episodes.iter().map(|e| (e.episode_id, e.rows, e.terminal, e.timeout)).collect();
+    let key = serde_json::json!({
+        "spec": m.spec,
+        "episodes": episodes,
+        "counts": [c.episodes, c.transitions, c.terminals, c.timeouts, c.perturbed],
+        "stats": m.stats,
+    });
+    hex(&Sha256::digest(serde_json::to_vec(&key).expect("a manifest serialises")))
+}
+
+/// An episode's content (observations, actions, rewards) as a 64-bit hash, to find the same
+/// episode among several inputs.
+fn episode_fingerprint(ep: &Episode) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    for column in [&ep.observations, &ep.actions, &ep.rewards] {
+        column.len().hash(&mut h);
+        column.iter().for_each(|x| x.to_bits().hash(&mut h));
+    }
+    h.finish()
 }
 
 /// The episodes taken from one input: (episode id, rows kept), in output order (by id).
@@ -354,24 +387,26 @@ pub fn merge(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions) -> Resu
     }
     let opened = open_distinct(inputs)?;
     let specs: Vec<(PathBuf, DatasetSpec)> = opened.iter().map(|i| (i.dir.clone(), i.manifest.spec.clone())).collect();
-    let (spec, notes) = reconcile(&specs)?;
+    let (spec, mut notes) = reconcile(&specs)?;
     let available: Vec<u64> = opened.iter().map(|i| units_of(&i.manifest, opts.by)).collect();
     let weights: Vec<f64> = inputs.iter().map(|(_, w)| *w).collect();
     let units = plan(&available, &weights, opts.size)?;
     let sum: f64 = weights.iter().sum();
 
-    let stage = Staged::begin(out, opts.force, is_dataset_dir)?;
+    let stage = Staged::begin(out, opts.force, Kind::Dataset)?;
     let writer = DatasetWriter::create(stage.tmp(), spec.clone(), WriteMode::New)?;
     let (mut next_id, mut summaries, mut provenance) = (0u64, Vec::new(), Vec::new());
+    let mut seen = Seen::default();
     for (k, input) in opened.iter().enumerate() {
         let taken = choose(&input.manifest, opts.by, units[k], opts.seed, k as u64);
         let first_id = next_id;
-        let copied = copy_taken(&writer, input, &taken, &spec, &mut next_id)?;
+        let copied = copy_taken(&writer, input, &taken, &spec, &mut next_id, &mut seen, k)?;
         let weight = weights[k] / sum;
         summaries.push(input_summary(input, weight, available[k], &taken, &copied));
         provenance.push(provenance_entry(input, weight, &taken, copied, first_id));
     }
     set_shares(&mut summaries, opts.by);
+    notes.extend(seen.notes(&opened));
     let meta = merge_meta(inputs, out, opts, &opened, notes.clone(), provenance);
     let mut manifest = writer.finish(meta)?;
     manifest.parents = opened.iter().map(Input::as_parent).collect();
@@ -388,13 +423,14 @@ pub fn merge(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions) -> Resu
     })
 }
 
-/// Opens every input, refusing the same dataset twice (by path or by a copy's identical
-/// manifest), which would repeat its data.
+/// Opens every input, refusing the same dataset twice (by path, or a copy: the same content
+/// however its manifest was rewritten), which would repeat its data.
 fn open_distinct(inputs: &[(PathBuf, f64)]) -> Result<Vec<Input>> {
     let opened = inputs.iter().map(|(d, _)| open_input(d)).collect::<Result<Vec<_>>>()?;
     for (k, a) in opened.iter().enumerate() {
-        if let Some(b) = opened[..k].iter().find(|b| b.manifest_sha256 == a.manifest_sha256) {
-            return Err(Error::invalid(&a.dir, "inputs", format!("is the same dataset as {} (identical manifest.json); merging it twice would repeat its episodes", b.dir.display())));
+        if let Some(b) = opened[..k].iter().find(|b| b.content == a.content) {
+            let why = format!("holds the same episodes as {} (same spec, episodes and column statistics); merging it twice would repeat them", b.dir.display());
+            return Err(Error::invalid(&a.dir, "inputs", why));
         }
     }
     Ok(opened)
@@ -418,7 +454,7 @@ struct Copied {
 /// Writes the `taken` episodes of one input under new ids from `next_id`, cut where `taken` says.
 /// Only the parts holding them are read, and each must hold what the manifest lists for it, or a
 /// copied part would be read twice.
-fn copy_taken(writer: &DatasetWriter, input: &Input, taken: &[(u64, u64)], spec: &DatasetSpec, next_id: &mut u64) -> Result<Copied> {
+fn copy_taken(writer: &DatasetWriter, input: &Input, taken: &[(u64, u64)], spec: &DatasetSpec, next_id: &mut u64, seen: &mut Seen, k: usize) -> Result<Copied> {
     let m = &input.manifest;
     let keep: BTreeMap<u64, u64> = taken.iter().copied().collect();
     let parts: BTreeSet<&str> = m.episodes.iter().filter(|e| keep.contains_key(&e.episode_id)).map(|e| e.part.as_str()).collect();
@@ -442,6 +478,7 @@ fn copy_taken(writer: &DatasetWriter, input: &Input, taken: &[(u64, u64)], spec:
                 (ep.qpos, ep.qvel) = (None, None);
             }
             remap_infos(&mut ep, &m.spec, spec);
+            seen.add(&ep, k);
             copied.source_ids.push(ep.episode_id);
             ep.episode_id = *next_id;
             *next_id += 1;
@@ -453,6 +490,42 @@ fn copy_taken(writer: &DatasetWriter, input: &Input, taken: &[(u64, u64)], spec:
         return Err(Error::invalid(Manifest::path(&input.dir), "episodes", format!("lists episode {missing}, but its part does not hold it; run `cassette inspect` on it")));
     }
     Ok(copied)
+}
+
+/// Episodes taken so far, by content, and those of a later input equal to an earlier one's.
+/// Two inputs can share an episode legitimately (a deterministic expert given the same command
+/// twice), so this is reported in the notes, not refused; a whole copy is refused up front.
+#[derive(Default)]
+struct Seen {
+    first: std::collections::HashMap<u64, (usize, u64)>,
+    /// (input, episode id) → the (input, episode id) seen first with the same content.
+    repeats: Vec<((usize, u64), (usize, u64))>,
+}
+
+impl Seen {
+    fn add(&mut self, ep: &Episode, input: usize) {
+        let here = (input, ep.episode_id);
+        let first = *self.first.entry(episode_fingerprint(ep)).or_insert(here);
+        if first != here {
+            self.repeats.push((here, first));
+        }
+    }
+
+    fn notes(&self, inputs: &[Input]) -> Vec<String> {
+        let mut by_pair: BTreeMap<(usize, usize), Vec<u64>> = BTreeMap::new();
+        for &((i, id), (j, _)) in &self.repeats {
+            by_pair.entry((i, j)).or_default().push(id);
+        }
+        by_pair
+            .into_iter()
+            .map(|((i, j), ids)| {
+                let shown: Vec<String> = ids.iter().take(5).map(u64::to_string).collect();
+                let (a, b) = (inputs[i].dir.display(), inputs[j].dir.display());
+                let more = if ids.len() > 5 { ", …" } else { "" };
+                format!("{} episodes taken from {a} (ids {}{more}) hold the same observations, actions and rewards as episodes of {b}", ids.len(), shown.join(", "))
+            })
+            .collect()
+    }
 }
 
 /// The summary line of one input; its `share` is set once every input is in.

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::file::reader::ChunkReader;
 
-use super::batch::{PartEpisode, conform, decode_into};
+use super::batch::{PartEpisode, RowOrder, conform, decode_into};
 use super::manifest::{MANIFEST_FILE, Manifest};
 use crate::record::{DatasetSpec, Episode};
 use super::schema::{META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION, arrow_schema, schema_mismatch};
@@ -105,8 +105,8 @@ pub(crate) fn part_number(path: &Path) -> Option<u64> {
     name.strip_prefix("part-")?.strip_suffix(".parquet")?.parse().ok()
 }
 
-/// Whether `p` looks like a cassette dataset (a manifest or a `data/` folder): what `--force`
-/// may replace.
+/// Whether a dataset is at `p` (a manifest or a `data/` folder), built or being built. What
+/// `--force` may replace is decided by `output::check_target`, not by this.
 pub fn is_dataset_dir(p: &Path) -> bool {
     p.join(MANIFEST_FILE).exists() || p.join(DATA_DIR).is_dir()
 }
@@ -200,10 +200,10 @@ fn read_part_steps_unguarded(path: &Path, spec: &DatasetSpec) -> Result<Vec<Part
 fn decode_part<R: ChunkReader + 'static>(builder: ParquetRecordBatchReaderBuilder<R>, path: &Path, spec: &DatasetSpec) -> Result<Vec<PartEpisode>> {
     let reader = builder.build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     let expected = arrow_schema(spec);
-    let mut out = Vec::new();
+    let (mut out, mut order) = (Vec::new(), RowOrder::default());
     for batch in reader {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
-        decode_into(spec, &conform(&batch, &expected, path)?, path, &mut out)?;
+        decode_into(spec, &conform(&batch, &expected, path)?, path, &mut order, &mut out)?;
     }
     Ok(out)
 }

@@ -8,8 +8,8 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, ManifestMeta, Parent};
-use super::reader::{Dataset, is_dataset_dir};
-use crate::output::Staged;
+use super::reader::Dataset;
+use crate::output::{Kind, Staged};
 use super::writer::DatasetWriter;
 use crate::output::WriteMode;
 use crate::error::{Error, IoContext, Result};
@@ -68,7 +68,7 @@ pub fn split(dir: &Path, train_share: f64, by: By, seed: u64, out_a: &Path, out_
     let m = &ds.manifest;
     let ids: Vec<u64> = m.episodes.iter().map(|e| e.episode_id).collect();
     let to_a: std::collections::BTreeSet<u64> = choose(&ids, train_share, seed).into_iter().collect();
-    let (sa, sb) = (Staged::begin(out_a, force, is_dataset_dir)?, Staged::begin(out_b, force, is_dataset_dir)?);
+    let (sa, sb) = (Staged::begin(out_a, force, Kind::Dataset)?, Staged::begin(out_b, force, Kind::Dataset)?);
     let wa = DatasetWriter::create(sa.tmp(), m.spec.clone(), WriteMode::New)?;
     let wb = DatasetWriter::create(sb.tmp(), m.spec.clone(), WriteMode::New)?;
     for ep in ds.episodes() {

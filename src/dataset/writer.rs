@@ -19,7 +19,7 @@ use serde::Serialize;
 use super::batch::encode;
 use super::manifest::{Counts, EpisodeEntry, MANIFEST_FILE, Manifest, ManifestMeta};
 use crate::output::tmp_path;
-use super::reader::{DATA_DIR, is_dataset_dir, list_parts, open_part, part_number, part_path, read_part, spec_difference};
+use super::reader::{DATA_DIR, list_parts, open_part, part_number, part_path, read_part, spec_difference};
 use crate::record::DatasetSpec;
 use super::schema::{META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION, arrow_schema, col};
 use super::stats::StatsAccum;
@@ -103,7 +103,7 @@ impl DatasetWriter {
         match mode {
             WriteMode::New if non_empty => return Err(Error::OutputExists { path: dir.to_path_buf() }),
             WriteMode::Force if non_empty => {
-                check_replaceable(dir)?;
+                crate::output::check_target(dir, true, crate::output::Kind::Dataset)?;
                 fs::remove_dir_all(dir).at(dir)?;
             }
             WriteMode::Resume if non_empty => (finished, damaged) = scan_for_resume(dir, &spec)?,
@@ -111,6 +111,7 @@ impl DatasetWriter {
         }
         let data = dir.join(DATA_DIR);
         fs::create_dir_all(&data).at(&data)?;
+        crate::output::mark(dir, crate::output::Kind::Dataset)?;
         let (schema, props) = writer_setup(dir, &spec, opts)?;
         Ok(DatasetWriter {
             dir: dir.to_path_buf(),
@@ -288,19 +289,6 @@ impl DatasetWriter {
         }
         Ok((counts, stats, episodes))
     }
-}
-
-/// Refuses `--force` on a non-empty folder that is not a cassette dataset, so it is never deleted.
-pub fn check_replaceable(dir: &Path) -> Result<()> {
-    let non_empty = dir.exists() && fs::read_dir(dir).at(dir)?.next().is_some();
-    if non_empty && !is_dataset_dir(dir) {
-        return Err(Error::invalid(
-            dir,
-            "--force",
-            "is not a cassette dataset (no manifest.json or data/), refusing to delete it; pick another output directory",
-        ));
-    }
-    Ok(())
 }
 
 /// Specs Parquet can store and readers can trust.
@@ -528,7 +516,7 @@ mod tests {
         let other = tempfile::tempdir().unwrap();
         fs::write(other.path().join("notes.txt"), "keep me").unwrap();
         let err = DatasetWriter::create(other.path(), spec, WriteMode::Force).unwrap_err();
-        assert!(err.to_string().contains("refusing"), "{err}");
+        assert!(matches!(err, Error::NotOurs { .. }), "{err}");
         assert!(other.path().join("notes.txt").exists());
     }
 

@@ -51,7 +51,7 @@ fn episode_of(name: &str) -> Option<u64> {
     name.strip_prefix("episode-")?.strip_suffix(".mcap")?.parse().ok()
 }
 
-const STATE_FILE: &str = "hardware-log.json";
+pub const STATE_FILE: &str = "hardware-log.json";
 
 #[derive(Debug, Serialize, Deserialize, PartialEq)]
 struct LogState {
@@ -65,7 +65,7 @@ pub fn is_log_dir(dir: &Path) -> bool {
     let Ok(entries) = std::fs::read_dir(dir) else { return false };
     entries.flatten().all(|e| {
         let name = e.file_name().to_string_lossy().into_owned();
-        name == STATE_FILE || episode_of(&name).is_some() || (name.starts_with(".episode-") && name.ends_with(".partial"))
+        name == STATE_FILE || name == crate::output::MARKER_FILE || episode_of(&name).is_some() || (name.starts_with(".episode-") && name.ends_with(".partial"))
     })
 }
 
@@ -76,6 +76,7 @@ pub fn is_log_dir(dir: &Path) -> bool {
 pub fn prepare_dir(opts: &HardwareLogOptions, mode: WriteMode, recipe_sha256: &str, seed: u64) -> Result<BTreeSet<u64>> {
     let dir = &opts.dir;
     std::fs::create_dir_all(dir).at(dir)?;
+    crate::output::mark(dir, crate::output::Kind::HardwareLogs)?;
     let state = LogState { recipe_sha256: recipe_sha256.to_string(), seed, noise: opts.noise.clone() };
     let state_path = dir.join(STATE_FILE);
     let mut logs = BTreeSet::new();

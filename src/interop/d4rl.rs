@@ -18,7 +18,7 @@ use super::hdf5_io::{self, Appender, Column};
 use super::infos::{self, InfoAppenders};
 use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
 use crate::record::{DatasetSpec, Episode};
-use crate::output::Staged;
+use crate::output::{Kind, Staged};
 use crate::dataset::{Dataset, ManifestMeta, SCHEMA_VERSION};
 use crate::error::{Error, Result};
 
@@ -26,11 +26,6 @@ use crate::error::{Error, Result};
 pub const REQUIRED: [&str; 4] = ["observations", "actions", "rewards", "terminals"];
 const REQUIRED_HINT: &str = "a D4RL file needs observations, actions, rewards and terminals \
     (timeouts, next_observations and infos/* are optional)";
-
-/// An existing output may be replaced only if it is an HDF5 file.
-fn is_hdf5(p: &Path) -> bool {
-    std::fs::read(p).map(|b| b.starts_with(b"\x89HDF\r\n\x1a\n")).unwrap_or(false)
-}
 
 /// Core columns, appended per episode.
 struct Columns {
@@ -46,7 +41,7 @@ struct Columns {
 pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<ExportSummary> {
     let ds = Dataset::open(dataset_dir)?;
     let spec = &ds.manifest.spec;
-    let stage = Staged::begin(out, opts.force, is_hdf5)?;
+    let stage = Staged::begin(out, opts.force, Kind::Hdf5File)?;
     let tmp = stage.tmp().to_path_buf();
     let (mut episodes, mut transitions) = (0u64, 0u64);
     {

@@ -17,7 +17,7 @@ use super::{ExportOptions, ExportSummary, Format};
 use crate::output::write_file;
 use crate::record::{DatasetSpec, Episode};
 use crate::dataset::schema::LIST_ITEM;
-use crate::output::Staged;
+use crate::output::{Kind, Staged};
 use crate::dataset::stats::VectorStats;
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
@@ -26,10 +26,6 @@ pub const CODEBASE_VERSION: &str = "v3.0";
 /// Files per chunk folder (LeRobot's default).
 const CHUNKS_SIZE: usize = 1000;
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
-
-fn is_lerobot_dir(p: &Path) -> bool {
-    p.join("meta").join("info.json").exists()
-}
 
 /// `meta/tasks.parquet` as LeRobot writes it with pandas: the task string is the DataFrame's index
 /// (LeRobot looks a frame's task up as `tasks.iloc[task_index].name`), so the schema carries the
@@ -109,7 +105,7 @@ fn vector_stats(v: &VectorStats, count: u64) -> Value {
 pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<ExportSummary> {
     let ds = Dataset::open(dataset_dir)?;
     let spec = &ds.manifest.spec;
-    let stage = Staged::begin(out, opts.force, is_lerobot_dir)?;
+    let stage = Staged::begin(out, opts.force, Kind::LeRobotExport)?;
     let root = stage.tmp().to_path_buf();
     let schema = data_schema(spec);
     let dir = root.clone();

@@ -20,17 +20,13 @@ use super::minari_columnar::RawEpisode;
 use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
 use crate::output::write_file;
 use crate::record::DatasetSpec;
-use crate::output::Staged;
+use crate::output::{Kind, Staged};
 use crate::dataset::{Dataset, DatasetWriter, SCHEMA_VERSION, WriteMode};
 use crate::error::{Error, IoContext, Result};
 
 pub const MINARI_VERSION: &str = "0.5.3";
 const MAIN_FILE: &str = "main_data.hdf5";
 const METADATA_FILE: &str = "metadata.json";
-
-fn is_minari_dir(p: &Path) -> bool {
-    p.join("data").join(METADATA_FILE).exists()
-}
 
 /// A Box space as Minari serialises it. Infinite bounds are written as JSON's `Infinity`, which
 /// Python's json reads (serde_json cannot represent it, so the string is built by hand).
@@ -57,7 +53,7 @@ fn default_id(name: &str) -> String {
 pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<ExportSummary> {
     let ds = Dataset::open(dataset_dir)?;
     let spec = &ds.manifest.spec;
-    let stage = Staged::begin(out, opts.force, is_minari_dir)?;
+    let stage = Staged::begin(out, opts.force, Kind::MinariExport)?;
     let data = stage.tmp().join("data");
     fs::create_dir_all(&data).at(&data)?;
     let main = data.join(MAIN_FILE);
@@ -270,7 +266,7 @@ fn write_episodes(
         notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {}; commands 0", spec.control_hz));
     }
     let od = spec.obs_dim();
-    let stage = Staged::begin(out, force, |p| p.join("manifest.json").exists() || p.join("data").is_dir())?;
+    let stage = Staged::begin(out, force, Kind::Dataset)?;
     let w = DatasetWriter::create(stage.tmp(), spec.clone(), WriteMode::New)?;
     let (mut n, mut transitions, mut both, mut unflagged) = (0u64, 0u64, 0u64, 0u64);
     for raw in episodes {

@@ -21,8 +21,7 @@ use std::sync::Mutex;
 use serde::Serialize;
 
 use crate::record::{DatasetSpec, Dim, Episode, Source};
-use crate::dataset::manifest::MANIFEST_FILE;
-use crate::output::Staged;
+use crate::output::{Kind, Staged};
 use crate::dataset::{Dataset, DatasetWriter, ManifestMeta, SCHEMA_VERSION, WriteMode};
 use crate::error::{Error, Result};
 
@@ -372,7 +371,7 @@ pub(crate) fn write_imported(
     episodes: impl Iterator<Item = Result<Episode>>,
     meta: ManifestMeta,
 ) -> Result<(u64, u64)> {
-    let stage = Staged::begin(out, force, |p| p.join(MANIFEST_FILE).exists() || p.join("data").is_dir())?;
+    let stage = Staged::begin(out, force, Kind::Dataset)?;
     let w = DatasetWriter::create(stage.tmp(), spec.clone(), WriteMode::New)?;
     let writers = std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 4);
     let (mut n, mut rows) = (0u64, 0u64);

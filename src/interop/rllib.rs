@@ -15,7 +15,7 @@ use super::parquet_files::{RotatingWriter, fixed_list};
 use super::{ExportOptions, ExportSummary, Format};
 use crate::record::{DatasetSpec, Episode};
 use crate::dataset::schema::{LIST_ITEM, META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION};
-use crate::output::Staged;
+use crate::output::{Kind, Staged};
 use crate::dataset::Dataset;
 use crate::error::{Error, Result};
 
@@ -26,11 +26,6 @@ pub fn schema(spec: &DatasetSpec) -> SchemaRef {
     let (od, ad) = (spec.obs_dim(), spec.act_dim());
     let types = [list(od), list(ad), DataType::Float32, list(od), DataType::Boolean, DataType::Boolean, DataType::Int64, DataType::Int64];
     Arc::new(Schema::new(COLUMNS.iter().zip(types).map(|(n, t)| Field::new(*n, t, false)).collect::<Vec<_>>()))
-}
-
-/// A folder holds an RLlib export if it has only .parquet files (so --force never deletes more).
-fn is_parquet_dir(p: &Path) -> bool {
-    std::fs::read_dir(p).is_ok_and(|rd| rd.filter_map(|e| e.ok()).all(|e| e.path().extension().is_some_and(|x| x == "parquet")))
 }
 
 fn batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode, out: &Path) -> Result<RecordBatch> {
@@ -51,7 +46,7 @@ fn batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode, out: &Path) -> Re
 pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<ExportSummary> {
     let ds = Dataset::open(dataset_dir)?;
     let spec = &ds.manifest.spec;
-    let stage = Staged::begin(out, opts.force, is_parquet_dir)?;
+    let stage = Staged::begin(out, opts.force, Kind::RllibExport)?;
     let schema = schema(spec);
     let spec_json = serde_json::to_string(spec).map_err(|e| Error::json(out, e))?;
     let kv = vec![KeyValue::new(META_SCHEMA_VERSION.into(), SCHEMA_VERSION.to_string()), KeyValue::new(META_SPEC.into(), spec_json)];

@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::dataset::Dataset;
 use crate::plot;
 use crate::error::{Error, IoContext, Result};
-use crate::output::Staged;
+use crate::output::{Kind, Staged};
 use crate::evaluate::{CommandResult, EnvEvaluator, EvalTargets, Evaluator, SimScorer, TargetScan};
 use crate::train::ReplayBuffer;
 use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, Score, Scorer, TrainReporter};
@@ -180,8 +180,8 @@ pub fn load(dir: &Path) -> Result<Loaded> {
 /// The output folder of a train or validate run, staged (`output`): refused when it exists
 /// without `force`, replaced whole (only if it holds `marker`, i.e. is a run of this kind) once
 /// the new run is complete. Files are written into `stage.tmp()`.
-pub(crate) fn stage_out(out: &Path, force: bool, looks_right: fn(&Path) -> bool) -> Result<Staged> {
-    let stage = Staged::begin(out, force, looks_right)?;
+pub(crate) fn stage_out(out: &Path, force: bool, kind: Kind) -> Result<Staged> {
+    let stage = Staged::begin(out, force, kind)?;
     std::fs::create_dir_all(stage.tmp()).at(stage.tmp())?;
     Ok(stage)
 }
@@ -206,7 +206,7 @@ pub fn train(dataset_dir: &Path, eval_on: Option<&Path>, assets_dir: &Path, out:
         Some(p) => Some(targets_elsewhere(&loaded, dataset_dir, p)?),
         None => loaded.targets.clone(),
     };
-    let stage = stage_out(out, force, |p| p.join("train.json").exists())?;
+    let stage = stage_out(out, force, Kind::TrainRun)?;
     let dir = stage.tmp();
     let spec = &loaded.dataset.manifest.spec;
     let in_env = crate::evaluate::in_env::env_of(spec);

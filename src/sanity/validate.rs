@@ -82,7 +82,7 @@ pub struct ValidateReport {
 /// Validates `dataset_dir` into the report folder `out` (staged: refused when it exists without
 /// `force`, replaced whole once the new report is complete).
 pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &ValidateOptions, force: bool, reporter: &dyn TrainReporter) -> Result<ValidateReport> {
-    let stage = stage_out(out, force, |p| p.join(REPORT_FILE).exists())?;
+    let stage = stage_out(out, force, crate::output::Kind::ValidateReport)?;
     let report = validate_into(dataset_dir, assets_dir, out, stage.tmp(), opts, reporter)?;
     stage.commit()?;
     Ok(report)

@@ -26,6 +26,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, IoContext, Result};
+use crate::output::{Claim, Kind};
 use crate::progress::Reporter;
 pub use plan::{Study, Unit};
 pub use schedule::UnitReporter;
@@ -81,18 +82,25 @@ fn is_study_dir(p: &Path) -> bool {
 }
 
 /// Checks `opts.out` for the mode asked: new (missing or empty), or a study folder to continue.
-fn prepare_out(opts: &StudyOptions) -> Result<()> {
+/// Claims it: one study writes a folder at a time.
+fn prepare_out(opts: &StudyOptions) -> Result<Claim> {
     let out = &opts.out;
-    let empty = !out.exists() || (out.is_dir() && std::fs::read_dir(out).at(out)?.next().is_none());
-    if !empty {
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).at(parent)?;
+    }
+    let claim = Claim::take(out)?;
+    if !crate::output::is_empty_or_missing(out)? {
         if !opts.resume && !opts.force {
             return Err(Error::OutputExists { path: out.clone() });
         }
-        if !is_study_dir(out) {
-            return Err(Error::invalid(out, if opts.resume { "--resume" } else { "--force" }, "is not a study folder (no units.json); pick another --out"));
+        // A study folder of a version before markers is known by its units.json.
+        if !crate::output::made_by_cassette(out) && !is_study_dir(out) {
+            return Err(Error::NotOurs { path: out.clone(), holds: crate::output::describe(out) });
         }
     }
-    std::fs::create_dir_all(out).at(out)
+    std::fs::create_dir_all(out).at(out)?;
+    crate::output::mark(out, Kind::Study)?;
+    Ok(claim)
 }
 
 /// A study ready to train: its datasets there and checked, its units recorded in `units.json`.
@@ -104,6 +112,9 @@ pub struct Prepared {
     pub todo: Vec<Unit>,
     /// Datasets built for this study now.
     pub built: Vec<String>,
+    /// The study folder's lock, held while the study trains (`--report` takes none: it may run
+    /// beside a training study).
+    _claim: Option<Claim>,
 }
 
 /// Everything before training: the study file read and checked, the output folder prepared, the
@@ -111,7 +122,7 @@ pub struct Prepared {
 pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prepared> {
     let study = Study::load(&opts.file, &opts.out.join("datasets"))?;
     build::check_sources(&study)?;
-    prepare_out(opts)?;
+    let claim = prepare_out(opts)?;
     let out = &opts.out;
     crate::output::write_file(&out.join("study.toml"), &std::fs::read(&opts.file).at(&opts.file)?)?;
 
@@ -127,7 +138,7 @@ pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prep
     let units = study.units();
     schedule::record_units(out, &units, opts.force)?;
     let todo = study.seed_by_seed(units.iter().filter(|u| opts.force || !schedule::is_finished(out, u)).cloned().collect());
-    Ok(Prepared { study, ready, units, todo, built })
+    Ok(Prepared { study, ready, units, todo, built, _claim: Some(claim) })
 }
 
 /// `--report`: the table so far. Reads the study folder's finished runs (checked against the
@@ -146,7 +157,7 @@ pub fn report(opts: &StudyOptions) -> Result<StudyOutcome> {
     schedule::check_finished(&opts.out, &units)?;
     let finished: Vec<Unit> = units.iter().filter(|u| schedule::is_finished(&opts.out, u)).cloned().collect();
     let pending = units.len() - finished.len();
-    let prepared = Prepared { study, ready, units: finished, todo: Vec::new(), built: Vec::new() };
+    let prepared = Prepared { study, ready, units: finished, todo: Vec::new(), built: Vec::new(), _claim: None };
     finish(&opts.out, prepared, pending, (0, 0), started)
 }
 

@@ -3,10 +3,10 @@
 //! the part files read on parallel threads and appended in episode order.
 use std::path::{Path, PathBuf};
 
-use arrow_array::{Array, BooleanArray, FixedSizeListArray, Float32Array, RecordBatch, UInt64Array};
+use arrow_array::{Array, BooleanArray, FixedSizeListArray, Float32Array, RecordBatch, UInt32Array, UInt64Array};
 use parquet::arrow::ProjectionMask;
 
-use crate::dataset::batch::conform;
+use crate::dataset::batch::{RowOrder, conform};
 use crate::dataset::reader::{check_listed, guarded, open_part, open_part_from};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::file::reader::ChunkReader;
@@ -16,8 +16,8 @@ use crate::dataset::{Dataset, DatasetSpec};
 use crate::error::{Error, Result};
 use crate::train::buffer::{Columns, ReplayBuffer};
 
-/// The columns read, in this order.
-const COLUMNS: [&str; 6] = [col::EPISODE_ID, col::OBSERVATIONS, col::ACTIONS, col::NEXT_OBSERVATIONS, col::REWARDS, col::TERMINALS];
+/// The columns read, in this order (`step` only for the row-order check).
+const COLUMNS: [&str; 7] = [col::EPISODE_ID, col::STEP, col::OBSERVATIONS, col::ACTIONS, col::NEXT_OBSERVATIONS, col::REWARDS, col::TERMINALS];
 
 impl ReplayBuffer {
     /// Loads every transition of `ds` using up to `threads` reader threads.
@@ -77,11 +77,13 @@ fn read_columns<R: ChunkReader + 'static>(builder: ParquetRecordBatchReaderBuild
     let mask = ProjectionMask::roots(schema, roots);
     let reader = builder.with_projection(mask).build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     let expected = arrow_schema(spec);
-    let mut held: Vec<(u64, u64)> = Vec::new();
+    let (mut held, mut order): (Vec<(u64, u64)>, RowOrder) = (Vec::new(), RowOrder::default());
     for batch in reader {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
         let batch = conform(&batch, &expected, path)?;
-        for &id in column::<UInt64Array>(path, &batch, col::EPISODE_ID)?.values() {
+        let ids = column::<UInt64Array>(path, &batch, col::EPISODE_ID)?.values();
+        order.check(path, ids, column::<UInt32Array>(path, &batch, col::STEP)?.values())?;
+        for &id in ids {
             match held.last_mut() {
                 Some((last, rows)) if *last == id => *rows += 1,
                 _ => held.push((id, 1)),

@@ -17,7 +17,7 @@ fn s(p: &Path) -> &str {
 }
 
 /// The shipped converter recipe, told the layout and rate the synthetic logs do not carry.
-fn recipe(dir: &Path, name: &str, more: &[(&str, &str)]) -> PathBuf {
+pub fn recipe(dir: &Path, name: &str, more: &[(&str, &str)]) -> PathBuf {
     let mut edits = vec![
         ("# observation_layout = \"apex49\"", "observation_layout = \"apex49\""),
         ("# control_hz = 33.333333333333336", "control_hz = 33.333333333333336"),
