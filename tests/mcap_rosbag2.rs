@@ -32,7 +32,7 @@ fn every_rosbag2_bag_decodes_with_summary_counts() {
         let log = LogReader::open(f).unwrap();
         let info = log.info().unwrap();
         assert_eq!(info.profile, "ros2", "{}", f.display());
-        assert!(info.has_summary);
+        assert!(info.has_summary && !info.scanned, "{}: answered from the summary", f.display());
         if f.ends_with("wrong_rmw_test_0.mcap") {
             // Message encoding "wrong_format": listed as unsupported, and decoding says so.
             assert!(info.topics.iter().all(|t| t.unsupported.as_deref().is_some_and(|u| u.contains("wrong_format"))));

@@ -38,6 +38,7 @@ fn our_logs_read_back_in_rust_and_python_with_equal_values() {
     let mut log = LogReader::open(&path).unwrap();
     let info = log.info().unwrap();
     assert_eq!(info.profile, "ros2");
+    assert!(info.has_summary && !info.scanned, "cassette's own logs are answered from their summary");
     let types: Vec<(&str, &str, u64)> = info.topics.iter().map(|t| (t.topic.as_str(), t.message_type.as_str(), t.messages)).collect();
     assert_eq!(
         types,

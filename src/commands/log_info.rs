@@ -22,10 +22,21 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
             print_json(&serde_json::json!({ "file": path, "info": info }))?;
         } else {
             let secs = info.end_ns.saturating_sub(info.start_ns) as f64 * 1e-9;
-            println!("{}: profile {:?}, {} messages over {:.3} s{}", path.display(), info.profile, info.messages, secs, if info.has_summary { "" } else { " (no summary: scanned)" });
+            let how = match (info.scanned, info.has_summary) {
+                (false, _) => "",
+                (true, true) => " (summary incomplete: scanned)",
+                (true, false) => " (no summary: scanned)",
+            };
+            println!("{}: profile {:?}, {} messages over {:.3} s{how}", path.display(), info.profile, info.messages, secs);
             for t in &info.topics {
                 let note = t.unsupported.as_deref().map(|u| format!("  [cannot decode: {u}]")).unwrap_or_default();
                 println!("  {:40} {:40} {:>8} {}/{}{note}", t.topic, t.message_type, t.messages, t.message_encoding, t.schema_encoding);
+            }
+            for a in &info.attachments {
+                println!("  attachment {:?} ({}, {} bytes)", a.name, a.media_type, a.bytes);
+            }
+            for name in &info.metadata {
+                println!("  metadata {name:?}");
             }
         }
         if let Some(why) = info.damage() {

@@ -139,7 +139,7 @@ impl FileSteps {
             Stream::new(2, Interp::Hold, vec![], r.window, r.max_gap_s),
         ];
         let mut expected = [true, true, recipe.topics.state.is_some() && recipe.estimate.pelvis == "log", true];
-        if reader.has_summary() {
+        if reader.knows_all_channels() {
             let topics: Vec<String> = reader.channels().map(|c| c.topic.clone()).collect();
             let t = &recipe.topics;
             let names = [&t.imu.topic, &t.joints.topic, t.state.as_ref().map_or(&t.imu.topic, |s| &s.topic), &t.command.topic];

@@ -1,20 +1,22 @@
 //! Reading MCAP logs: [`LogReader`] streams the data section record by record from the file
 //! (memory holds one chunk at a time, whatever the file size), in file order. The summary, when
-//! the file has one, gives the channels and counts up front ([`LogReader::info`] needs no scan)
-//! and is checked against what the stream held at the end, so nothing is dropped silently.
+//! the file has one, gives the channels and counts up front and is checked against what the
+//! stream held at the end, so nothing is dropped silently. [`LogReader::info`] answers from the
+//! summary when it is intact (its CRC holds) and complete (statistics, every channel, and an index
+//! entry for every attachment and metadata record); otherwise it scans the data section.
 //!
 //! Bad input never panics. By default the first problem is an [`Error`] naming the file, the
 //! topic, the message and the reason. With [`ReadOptions::skip_bad`], a corrupt chunk, an
 //! undecodable message or an unsupported channel is skipped and counted in [`ReadSummary`], and a
 //! truncated file ends the stream with the reason recorded there.
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::fs::File;
-use std::io::{BufReader, Read, Seek};
+use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mcap::records::{Record, op};
-use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions, SummaryReadEvent, SummaryReader};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::decoder::{ChannelError, MessageDecoder};
 use super::value::Value;
@@ -76,16 +78,32 @@ pub struct TopicInfo {
     pub unsupported: Option<String>,
 }
 
-/// What a log holds, from its summary (or from a scan when it has none).
+/// An attachment record, as its index (or the record itself) describes it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct AttachmentInfo {
+    pub name: String,
+    pub media_type: String,
+    pub log_time_ns: u64,
+    pub create_time_ns: u64,
+    pub bytes: u64,
+}
+
+/// What a log holds, from its summary (or from a scan when the summary is missing, damaged or
+/// lacks what is needed).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct LogInfo {
     pub profile: String,
     pub library: String,
     pub has_summary: bool,
+    /// Whether the data section was read to answer (the summary could not).
+    pub scanned: bool,
     pub messages: u64,
     pub start_ns: u64,
     pub end_ns: u64,
     pub topics: Vec<TopicInfo>,
+    pub attachments: Vec<AttachmentInfo>,
+    /// Names of the metadata records, in file order (read one with [`LogReader::metadata`]).
+    pub metadata: Vec<String>,
     /// For a scanned file that ended early: why.
     pub truncated: Option<String>,
     /// For a scanned file: chunks that could not be read (bad CRC, bad compression) and were
@@ -132,7 +150,9 @@ pub struct LogReader {
     opts: ReadOptions,
     profile: String,
     library: String,
-    summary: Option<mcap::Summary>,
+    summary: Option<SummaryRecords>,
+    /// Whether the summary listed every channel with its schema, so `channels` is complete.
+    knows_all_channels: bool,
     file: BufReader<File>,
     linear: LinearReader,
     /// Reused copy of the current record (the linear reader lends it only until the next event).
@@ -143,9 +163,47 @@ pub struct LogReader {
     /// Per channel: messages seen so far (the next message's index).
     seen: HashMap<u16, u64>,
     pending: VecDeque<LogMessage>,
+    /// Attachment and metadata records met in the data section so far.
+    attachments: Vec<AttachmentInfo>,
+    metadata_names: Vec<String>,
     stats: ReadSummary,
     read_bytes: u64,
     done: bool,
+}
+
+type SchemaParts = (String, String, Arc<[u8]>);
+
+/// The summary section's records as stored. Channels stay raw: a summary may repeat channels
+/// without the schemas they name.
+#[derive(Debug, Default)]
+struct SummaryRecords {
+    schemas: HashMap<u16, SchemaParts>,
+    channels: BTreeMap<u16, mcap::records::Channel>,
+    stats: Option<mcap::records::Statistics>,
+    attachment_indexes: Vec<mcap::records::AttachmentIndex>,
+    metadata_indexes: Vec<mcap::records::MetadataIndex>,
+}
+
+impl SummaryRecords {
+    /// The statistics, when they agree with the summary's other records so that the summary
+    /// alone answers [`LogReader::info`]: every channel, attachment and metadata record is listed.
+    fn complete_stats(&self) -> Option<&mcap::records::Statistics> {
+        let st = self.stats.as_ref()?;
+        let counted: u64 = st.channel_message_counts.values().sum();
+        // Some writers count only the channels that carry messages, so more may be listed.
+        let channels_listed = self.channels.len() as u64 >= u64::from(st.channel_count)
+            && st.channel_message_counts.iter().all(|(id, n)| *n == 0 || self.channels.contains_key(id));
+        let consistent = counted == st.message_count
+            && channels_listed
+            && self.attachment_indexes.len() as u64 == u64::from(st.attachment_count)
+            && self.metadata_indexes.len() as u64 == u64::from(st.metadata_count);
+        consistent.then_some(st)
+    }
+
+    /// Whether the metadata index lists every metadata record of the file.
+    fn indexes_all_metadata(&self) -> bool {
+        self.stats.as_ref().is_some_and(|st| self.metadata_indexes.len() as u64 == u64::from(st.metadata_count))
+    }
 }
 
 /// Reads the header record right after the magic: (profile, library).
@@ -171,34 +229,121 @@ fn mcap_err(path: &Path, reason: impl Into<String>) -> Error {
     Error::Mcap { path: path.to_path_buf(), reason: reason.into() }
 }
 
-/// The summary section, or None when the file has none (or it cannot be read: truncated files).
-fn read_summary(file: &mut File) -> Option<mcap::Summary> {
-    let mut reader = SummaryReader::new();
-    while let Some(event) = reader.next_event() {
-        match event.ok()? {
-            SummaryReadEvent::ReadRequest(need) => {
-                let n = file.read(reader.insert(need)).ok()?;
-                reader.notify_read(n);
-            }
-            SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(file.seek(to).ok()?),
+/// Footer record (opcode, length, 20-byte body) and the closing magic.
+const FOOTER_AND_MAGIC: u64 = 9 + 20 + 8;
+
+/// The summary section, or None when the file has none or it cannot be trusted (the file is
+/// truncated, the footer is damaged, the CRC fails, a record is malformed): the data section is
+/// then scanned instead.
+fn read_summary(file: &mut File, size: u64) -> Option<SummaryRecords> {
+    let footer_start = size.checked_sub(FOOTER_AND_MAGIC)?;
+    let mut tail = [0u8; FOOTER_AND_MAGIC as usize];
+    file.seek(SeekFrom::Start(footer_start)).ok()?;
+    file.read_exact(&mut tail).ok()?;
+    if tail[0] != op::FOOTER || &tail[29..] != mcap::MAGIC {
+        return None;
+    }
+    let word = |at: usize| u64::from_le_bytes(tail[at..at + 8].try_into().expect("8 bytes"));
+    let (summary_start, crc) = (word(9), u32::from_le_bytes(tail[25..29].try_into().expect("4 bytes")));
+    // The summary lies between the header (at least 8 + 9 + 8 bytes in) and the footer.
+    if summary_start < 25 || summary_start >= footer_start || footer_start - summary_start > MAX_CHUNK_BYTES {
+        return None;
+    }
+    let mut section = vec![0u8; (footer_start - summary_start) as usize];
+    file.seek(SeekFrom::Start(summary_start)).ok()?;
+    file.read_exact(&mut section).ok()?;
+    // The CRC covers the summary and the footer up to the CRC itself; 0 means none was written.
+    if crc != 0 {
+        let mut hasher = crc32fast::Hasher::new();
+        hasher.update(&section);
+        hasher.update(&tail[..25]);
+        if hasher.finalize() != crc {
+            return None;
         }
     }
-    reader.finish()
+    let mut out = SummaryRecords::default();
+    let mut rest = &section[..];
+    while !rest.is_empty() {
+        let (head, body) = rest.split_first_chunk::<9>()?;
+        let len = usize::try_from(u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"))).ok()?;
+        let data = body.get(..len)?;
+        rest = &body[len..];
+        match head[0] {
+            op::SCHEMA | op::CHANNEL | op::STATISTICS | op::ATTACHMENT_INDEX | op::METADATA_INDEX => {}
+            // Chunk indexes and summary offsets: not needed to answer.
+            _ => continue,
+        }
+        match mcap::parse_record(head[0], data).ok()? {
+            // A schema with id 0 is invalid and ignored, as the specification says.
+            Record::Schema { header, data } if header.id != 0 => {
+                out.schemas.insert(header.id, (header.name, header.encoding, Arc::from(&*data)));
+            }
+            Record::Channel(ch) => {
+                out.channels.insert(ch.id, ch);
+            }
+            Record::Statistics(st) => out.stats = Some(st),
+            Record::AttachmentIndex(ix) => out.attachment_indexes.push(ix),
+            Record::MetadataIndex(ix) => out.metadata_indexes.push(ix),
+            _ => {}
+        }
+    }
+    Some(out)
 }
 
-fn channel_info(ch: &mcap::Channel<'_>) -> ChannelInfo {
-    let (name, enc, data) = match &ch.schema {
-        Some(s) => (s.name.clone(), s.encoding.clone(), Arc::from(&*s.data)),
-        None => (String::new(), String::new(), Arc::from(&[][..])),
+/// A channel with its schema looked up among `schemas`; None when the schema is not there.
+fn channel_info(ch: &mcap::records::Channel, schemas: &HashMap<u16, SchemaParts>) -> Option<ChannelInfo> {
+    let (name, enc, data) = match ch.schema_id {
+        0 => (String::new(), String::new(), Arc::from(&[][..])),
+        id => schemas.get(&id)?.clone(),
     };
-    ChannelInfo {
+    Some(ChannelInfo {
         id: ch.id,
         topic: ch.topic.clone(),
         message_encoding: ch.message_encoding.clone(),
         schema_name: name,
         schema_encoding: enc,
         schema_data: data,
-    }
+    })
+}
+
+/// One line per channel, ordered by topic then channel id.
+fn topic_list<'a>(channels: impl Iterator<Item = &'a Arc<ChannelInfo>>, counts: &BTreeMap<u16, u64>) -> Vec<TopicInfo> {
+    let mut lines: Vec<(u16, TopicInfo)> = channels
+        .map(|ch| {
+            let line = TopicInfo {
+                topic: ch.topic.clone(),
+                message_type: ch.schema_name.clone(),
+                schema_encoding: ch.schema_encoding.clone(),
+                message_encoding: ch.message_encoding.clone(),
+                messages: counts.get(&ch.id).copied().unwrap_or(0),
+                unsupported: decoder_for(ch).err().map(|e| describe(&e)),
+            };
+            (ch.id, line)
+        })
+        .collect();
+    lines.sort_by(|(a, x), (b, y)| (&x.topic, a).cmp(&(&y.topic, b)));
+    lines.into_iter().map(|(_, line)| line).collect()
+}
+
+/// The fixed fields of an attachment record, parsed with every length checked (the data and CRC
+/// that follow are not needed).
+fn attachment_info(body: &[u8]) -> Option<AttachmentInfo> {
+    let mut at = 0usize;
+    let mut take = |n: usize| {
+        let part = body.get(at..at.checked_add(n)?)?;
+        at += n;
+        Some(part)
+    };
+    let u64_at = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
+    let log_time_ns = u64_at(take(8)?);
+    let create_time_ns = u64_at(take(8)?);
+    let mut string = || {
+        let len = u32::from_le_bytes(take(4)?.try_into().expect("4 bytes"));
+        String::from_utf8(take(len as usize)?.to_vec()).ok()
+    };
+    let (name, media_type) = (string()?, string()?);
+    let bytes = u64_at(take(8)?);
+    Some(AttachmentInfo { name, media_type, log_time_ns, create_time_ns, bytes })
 }
 
 impl LogReader {
@@ -210,7 +355,7 @@ impl LogReader {
         let mut file = File::open(path).at(path)?;
         let size = file.metadata().at(path)?.len();
         let (profile, library) = read_header(path, &mut file)?;
-        let summary = read_summary(&mut file);
+        let summary = read_summary(&mut file, size);
         let file = File::open(path).at(path)?;
         // No record can be longer than the file: this stops a corrupt length from reserving memory.
         let limit = usize::try_from(size).unwrap_or(usize::MAX);
@@ -221,6 +366,7 @@ impl LogReader {
             profile,
             library,
             summary: None,
+            knows_all_channels: false,
             file: BufReader::with_capacity(1 << 16, file),
             linear,
             scratch: Vec::new(),
@@ -229,14 +375,17 @@ impl LogReader {
             decoders: HashMap::new(),
             seen: HashMap::new(),
             pending: VecDeque::new(),
+            attachments: Vec::new(),
+            metadata_names: Vec::new(),
             stats: ReadSummary::default(),
             read_bytes: 0,
             done: false,
         };
         if let Some(s) = summary {
-            for (id, ch) in &s.channels {
-                r.channels.insert(*id, Arc::new(channel_info(ch)));
-            }
+            // A channel whose schema the summary does not repeat is learnt from the data section.
+            let known: Vec<ChannelInfo> = s.channels.values().filter_map(|ch| channel_info(ch, &s.schemas)).collect();
+            r.knows_all_channels = known.len() == s.channels.len() && s.complete_stats().is_some();
+            r.channels.extend(known.into_iter().map(|ch| (ch.id, Arc::new(ch))));
             r.summary = Some(s);
         }
         Ok(r)
@@ -251,9 +400,14 @@ impl LogReader {
     pub fn has_summary(&self) -> bool {
         self.summary.is_some()
     }
-    /// Channels known so far (all of them when the file has a summary).
+    /// Channels known so far (all of them when [`knows_all_channels`](Self::knows_all_channels)).
     pub fn channels(&self) -> impl Iterator<Item = &Arc<ChannelInfo>> {
         self.channels.values()
+    }
+    /// Whether [`channels`](Self::channels) lists every channel of the file before any message
+    /// is read: the summary repeats them all, with their schemas, and its statistics agree.
+    pub fn knows_all_channels(&self) -> bool {
+        self.knows_all_channels
     }
     /// Counts of what has been read and skipped so far.
     pub fn summary(&self) -> &ReadSummary {
@@ -262,21 +416,27 @@ impl LogReader {
 
     /// The string map of the metadata record called `name`, if the file has one: found through
     /// the summary's metadata index, or by a scan of the top-level records (chunks are skipped
-    /// unopened) when the file has no summary.
+    /// unopened) when the file has no summary or its index may not list every metadata record.
     pub fn metadata(&self, name: &str) -> Result<Option<BTreeMap<String, String>>> {
         let mut file = File::open(&self.path).at(&self.path)?;
         let parse = |body: &[u8]| match mcap::parse_record(op::METADATA, body) {
             Ok(Record::Metadata(m)) => Ok(m.metadata),
             _ => Err(mcap_err(&self.path, format!("metadata record {name:?} is malformed"))),
         };
-        if let Some(s) = &self.summary {
-            let Some(ix) = s.metadata_indexes.iter().find(|m| m.name == name) else { return Ok(None) };
+        let indexed = self.summary.as_ref().and_then(|s| s.metadata_indexes.iter().find(|m| m.name == name));
+        if indexed.is_none() && self.summary.as_ref().is_some_and(SummaryRecords::indexes_all_metadata) {
+            return Ok(None);
+        }
+        if let Some(ix) = indexed {
             if ix.length < 9 || ix.length > 1 << 24 {
                 return Err(mcap_err(&self.path, format!("metadata index for {name:?} has a bad length {}", ix.length)));
             }
             let mut rec = vec![0u8; ix.length as usize];
             file.seek(std::io::SeekFrom::Start(ix.offset)).at(&self.path)?;
             file.read_exact(&mut rec).map_err(|_| mcap_err(&self.path, format!("metadata record {name:?} lies past the end of the file")))?;
+            if rec[0] != op::METADATA {
+                return Err(mcap_err(&self.path, format!("metadata index for {name:?} points at a record of opcode {:#04x}, not metadata", rec[0])));
+            }
             return parse(&rec[9..]).map(Some);
         }
         let size = file.metadata().at(&self.path)?.len();
@@ -304,58 +464,98 @@ impl LogReader {
         Ok(None)
     }
 
-    /// Topics, types and counts: from the summary, or by scanning the file (skipping bad parts)
-    /// when it has none.
+    /// Topics, types, counts, attachments and metadata names: from the summary when it is intact
+    /// and complete, else by scanning the file (skipping bad parts).
     pub fn info(&self) -> Result<LogInfo> {
-        let mut topics: BTreeMap<(String, u16), TopicInfo> = BTreeMap::new();
-        let topic_info = |ch: &ChannelInfo, n: u64| TopicInfo {
-            topic: ch.topic.clone(),
-            message_type: ch.schema_name.clone(),
-            schema_encoding: ch.schema_encoding.clone(),
-            message_encoding: ch.message_encoding.clone(),
-            messages: n,
-            unsupported: decoder_for(ch).err().map(|e| describe(&e)),
-        };
-        let (has_summary, messages, start_ns, end_ns, truncated, bad_chunks, first_problem);
-        match self.summary.as_ref().and_then(|s| s.stats.as_ref().map(|st| (s, st))) {
-            Some((_, st)) => {
-                for ch in self.channels.values() {
-                    let n = st.channel_message_counts.get(&ch.id).copied().unwrap_or(0);
-                    topics.insert((ch.topic.clone(), ch.id), topic_info(ch, n));
-                }
-                (has_summary, messages, start_ns, end_ns, truncated, bad_chunks, first_problem) =
-                    (true, st.message_count, st.message_start_time, st.message_end_time, None, 0, None);
-            }
-            None => {
-                let mut scan = ReadOptions::new().skip_bad(true).open(&self.path)?;
-                let (mut counts, mut lo, mut hi) = (HashMap::<u16, u64>::new(), u64::MAX, 0);
-                while let Some(m) = scan.next_message() {
-                    let m = m?;
-                    *counts.entry(m.channel.id).or_default() += 1;
-                    (lo, hi) = (lo.min(m.log_time_ns), hi.max(m.log_time_ns));
-                }
-                for ch in scan.channels.values() {
-                    let n = counts.get(&ch.id).copied().unwrap_or(0);
-                    topics.insert((ch.topic.clone(), ch.id), topic_info(ch, n));
-                }
-                let total: u64 = counts.values().sum();
-                (has_summary, messages, start_ns, end_ns, truncated, bad_chunks) =
-                    (self.summary.is_some(), total, if total > 0 { lo } else { 0 }, hi, scan.stats.truncated.clone(), scan.stats.bad_chunks);
-                first_problem = scan.stats.problems.first().cloned();
-            }
-        }
-        Ok(LogInfo {
+        let base = LogInfo {
             profile: self.profile.clone(),
             library: self.library.clone(),
-            has_summary,
-            messages,
-            start_ns,
-            end_ns,
-            topics: topics.into_values().collect(),
-            truncated,
-            bad_chunks,
-            first_problem,
+            has_summary: self.summary.is_some(),
+            scanned: false,
+            messages: 0,
+            start_ns: 0,
+            end_ns: 0,
+            topics: Vec::new(),
+            attachments: Vec::new(),
+            metadata: Vec::new(),
+            truncated: None,
+            bad_chunks: 0,
+            first_problem: None,
+        };
+        if let Some(s) = &self.summary
+            && let Some(st) = s.complete_stats()
+        {
+            let channels = self.summary_channels(s)?;
+            let attachments = s.attachment_indexes.iter().map(|ix| AttachmentInfo {
+                name: ix.name.clone(),
+                media_type: ix.media_type.clone(),
+                log_time_ns: ix.log_time,
+                create_time_ns: ix.create_time,
+                bytes: ix.data_size,
+            });
+            return Ok(LogInfo {
+                messages: st.message_count,
+                start_ns: st.message_start_time,
+                end_ns: st.message_end_time,
+                topics: topic_list(channels.iter(), &st.channel_message_counts),
+                attachments: attachments.collect(),
+                metadata: s.metadata_indexes.iter().map(|ix| ix.name.clone()).collect(),
+                ..base
+            });
+        }
+        let mut scan = ReadOptions::new().skip_bad(true).open(&self.path)?;
+        let (mut counts, mut lo, mut hi) = (BTreeMap::<u16, u64>::new(), u64::MAX, 0);
+        while let Some(m) = scan.next_message() {
+            let m = m?;
+            *counts.entry(m.channel.id).or_default() += 1;
+            (lo, hi) = (lo.min(m.log_time_ns), hi.max(m.log_time_ns));
+        }
+        let total: u64 = counts.values().sum();
+        Ok(LogInfo {
+            scanned: true,
+            messages: total,
+            start_ns: if total > 0 { lo } else { 0 },
+            end_ns: hi,
+            topics: topic_list(scan.channels.values(), &counts),
+            attachments: std::mem::take(&mut scan.attachments),
+            metadata: std::mem::take(&mut scan.metadata_names),
+            truncated: scan.stats.truncated.clone(),
+            bad_chunks: scan.stats.bad_chunks,
+            first_problem: scan.stats.problems.first().cloned(),
+            ..base
         })
+    }
+
+    /// Every channel the summary lists, with its schema: from the summary, or, for channels whose
+    /// schema the summary does not repeat, from the first records of the data section that define
+    /// them (the reading stops there; messages are not counted).
+    fn summary_channels(&self, s: &SummaryRecords) -> Result<Vec<Arc<ChannelInfo>>> {
+        let missing: BTreeSet<u16> = s.channels.values().filter(|ch| !self.channels.contains_key(&ch.id)).map(|ch| ch.schema_id).collect();
+        let mut schemas = if missing.is_empty() { HashMap::new() } else { self.schemas_from_data(&missing)? };
+        schemas.extend(s.schemas.iter().map(|(id, sc)| (*id, sc.clone())));
+        s.channels
+            .values()
+            .map(|ch| match self.channels.get(&ch.id) {
+                Some(known) => Ok(known.clone()),
+                None => channel_info(ch, &schemas).map(Arc::new).ok_or_else(|| {
+                    mcap_err(&self.path, format!("channel {} ({}) uses schema {}, which the file does not define", ch.id, ch.topic, ch.schema_id))
+                }),
+            })
+            .collect()
+    }
+
+    /// The schemas `wanted` as the data section defines them, read from its start until all are
+    /// found (or it ends).
+    fn schemas_from_data(&self, wanted: &BTreeSet<u16>) -> Result<HashMap<u16, SchemaParts>> {
+        let mut scan = ReadOptions::new().skip_bad(true).open(&self.path)?;
+        while !wanted.iter().all(|id| scan.schemas.contains_key(id)) {
+            match scan.advance() {
+                Ok(()) => scan.pending.clear(),
+                Err(Ended::Clean) => break,
+                Err(Ended::Err(e)) => return Err(e),
+            }
+        }
+        Ok(scan.schemas)
     }
 
     /// Messages in file order, as stored (no decoding).
@@ -478,6 +678,14 @@ impl LogReader {
                     self.take_record(rec)?;
                 }
                 op::CHUNK => self.read_chunk(&data)?,
+                op::ATTACHMENT => match attachment_info(&data) {
+                    Some(a) => self.attachments.push(a),
+                    None => return Err(self.truncated("malformed attachment record".into())),
+                },
+                op::METADATA => match mcap::parse_record(op::METADATA, &data) {
+                    Ok(Record::Metadata(md)) => self.metadata_names.push(md.name),
+                    _ => return Err(self.truncated("malformed metadata record".into())),
+                },
                 _ => {}
             }
             self.scratch = data;
@@ -551,7 +759,7 @@ impl LogReader {
 
     fn take_record(&mut self, rec: Record<'_>) -> std::result::Result<(), Ended> {
         match rec {
-            Record::Schema { header, data } => {
+            Record::Schema { header, data } if header.id != 0 => {
                 self.schemas.insert(header.id, (header.name, header.encoding, Arc::from(&*data)));
             }
             Record::Channel(ch) => {
