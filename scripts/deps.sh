@@ -62,4 +62,23 @@ if [ ! -f "$STAMP" ]; then
     h5py minari pillow mcap mcap-ros2-support rosbags "ray[data]==2.60.0"
   touch "$STAMP"
 fi
-say "ok ($MJ_LIB, $(pkg-config --modversion hdf5 2>/dev/null || echo hdf5), $VENV)"
+# 4. Node with the pinned @mcap/core that writes the MCAP conformance inputs
+#    (tests/conformance/generate.mjs). The stamp is the lock file: a new pin reinstalls.
+NODE_DIR="$DEPS/node"
+LOCK=tests/conformance/package-lock.json
+if ! command -v node >/dev/null || ! command -v npm >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    say "installing nodejs and npm from Debian (MCAP conformance inputs)"
+    apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nodejs npm >/dev/null
+  else
+    say "node not found: install nodejs and npm (Debian) and re-run"; exit 1
+  fi
+fi
+if ! cmp -s "$LOCK" "$NODE_DIR/.installed-lock.json"; then
+  say "installing the pinned @mcap/core into $NODE_DIR"
+  rm -rf "$NODE_DIR" && mkdir -p "$NODE_DIR"
+  cp tests/conformance/package.json "$LOCK" "$NODE_DIR/"
+  (cd "$NODE_DIR" && npm ci --silent --no-audit --no-fund) || { rm -rf "$NODE_DIR"; exit 1; }
+  cp "$LOCK" "$NODE_DIR/.installed-lock.json"
+fi
+say "ok ($MJ_LIB, $(pkg-config --modversion hdf5 2>/dev/null || echo hdf5), $VENV, node $(node --version))"
