@@ -109,6 +109,32 @@ fn a_cut_log_fails_cleanly_at_every_length() {
 }
 
 #[test]
+fn a_summary_that_fails_its_crc_or_disagrees_with_itself_is_not_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, mut bytes) = small_log(dir.path(), 40);
+    assert!(!LogReader::open(&path).unwrap().info().unwrap().scanned);
+    // The statistics record (opcode 0x0b) is made to claim 7 messages.
+    let footer = bytes.len() - 37;
+    let word = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap()) as usize;
+    let mut at = word(&bytes, footer + 9);
+    while bytes[at] != 0x0b {
+        at += 9 + word(&bytes, at + 1);
+    }
+    bytes[at + 9..at + 17].copy_from_slice(&7u64.to_le_bytes());
+    // First the footer's CRC gives it away; then, with the CRC zeroed (none written), the
+    // per-channel counts do.
+    for (crc_zeroed, summary_read) in [(false, false), (true, true)] {
+        if crc_zeroed {
+            bytes[footer + 25..footer + 29].fill(0);
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        let info = LogReader::open(&path).unwrap().info().unwrap();
+        assert!(info.scanned && info.has_summary == summary_read, "{info:?}");
+        assert_eq!((info.messages, info.topics.len(), info.topics[0].messages), (40, 1, 40), "{info:?}");
+    }
+}
+
+#[test]
 fn a_corrupt_chunk_is_an_error_or_one_counted_skip() {
     let dir = tempfile::tempdir().unwrap();
     let (path, mut bytes) = small_log(dir.path(), 40);
