@@ -25,7 +25,7 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
             let how = match (info.scanned, info.has_summary) {
                 (false, _) => "",
                 (true, true) => " (summary incomplete: scanned)",
-                (true, false) => " (no summary: scanned)",
+                (true, false) => " (no usable summary: scanned)",
             };
             println!("{}: profile {:?}, {} messages over {:.3} s{how}", path.display(), info.profile, info.messages, secs);
             for t in &info.topics {

@@ -94,6 +94,7 @@ pub struct AttachmentInfo {
 pub struct LogInfo {
     pub profile: String,
     pub library: String,
+    /// Whether the file has a summary section that reads whole and passes its CRC.
     pub has_summary: bool,
     /// Whether the data section was read to answer (the summary could not).
     pub scanned: bool,
