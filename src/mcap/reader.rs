@@ -197,7 +197,7 @@ impl SummaryRecords {
         let consistent = counted == st.message_count
             && channels_listed
             && self.attachment_indexes.len() as u64 == u64::from(st.attachment_count)
-            && self.metadata_indexes.len() as u64 == u64::from(st.metadata_count);
+            && self.indexes_all_metadata();
         consistent.then_some(st)
     }
 
