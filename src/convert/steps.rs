@@ -139,9 +139,9 @@ impl FileSteps {
             Stream::new(2, Interp::Hold, vec![], r.window, r.max_gap_s),
         ];
         let mut expected = [true, true, recipe.topics.state.is_some() && recipe.estimate.pelvis == "log", true];
-        // A summary lists every channel up front: a topic the recipe needs and the log lacks is
-        // refused before any work (without a summary, `close` finds it at the end).
-        if reader.has_summary() && reader.channels().next().is_some() {
+        // A summary that lists every channel: a topic the recipe needs and the log lacks is
+        // refused before any work (otherwise `close` finds it at the end of the file).
+        if reader.knows_all_channels() {
             let topics: Vec<String> = reader.channels().map(|c| c.topic.clone()).collect();
             let t = &recipe.topics;
             let names = [&t.imu.topic, &t.joints.topic, t.state.as_ref().map_or(&t.imu.topic, |s| &s.topic), &t.command.topic];
