@@ -1,7 +1,7 @@
 //! collect/apex/expert: collector simulation steps per second (expert inference, reward,
 //! logging, Parquet writing) beside a raw mj_step loop of the same model, measured in one run.
 //! Targets: one worker costs at most 10% over raw physics; two workers reach 1.8x one worker.
-//! Also exploration's cost (issue 12): speed-only with and without `[exploration]`, interleaved
+//! Also exploration's cost: speed-only with and without `[exploration]`, interleaved
 //! round by round, and the action-coverage diagnostic on the explored data against its collect
 //! time; target: each under 10% of collect time.
 use cassette::collect::{self, CollectOptions, recipe::Recipe};

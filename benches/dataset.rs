@@ -1,7 +1,7 @@
 //! write/parquet/50k and read/parquet/50k: throughput of the dataset writer and reader on 100
 //! synthetic episodes x 500 rows (obs 49, act 10, with and without qpos/qvel), and
 //! coverage/1M: the action-coverage diagnostic of `inspect --deep` over 1M such transitions on 2
-//! threads, against its budget of one minute (issue 12). `cargo bench --bench dataset`.
+//! threads, against its budget of one minute. `cargo bench --bench dataset`.
 use std::time::Instant;
 
 use cassette::dataset::synthetic::{synthetic_episode, synthetic_spec};

@@ -1,7 +1,7 @@
 //! Fault injection against the release binary: each case builds one bad input (or a fault such as
 //! a full disk) and checks that cassette ends in time without a panic or abort, with the exit code
-//! the README promises, a message naming the file and the field, and no input or output changed.
-//! The classes come from issue 14; each has more than the one reproduction it was found with.
+//! docs/reliability.md promises, a message naming the file and the field, and no input or output changed.
+//! Each class has more than the one reproduction it was found with.
 mod faults {
     pub mod convert;
     pub mod fixtures;

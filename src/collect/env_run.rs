@@ -7,7 +7,7 @@
 //! - `waypoint` (Maze2D): generate_maze2d_datasets.py, one continuous run per chunk (`D4rlRun`).
 //!   An episode ends at each goal switch (a timeout: D4RL's `timeouts`; terminals are never set).
 //!   Rewards are D4RL's relabelling: sparse against the evaluation goal, from the row's own
-//!   observation (D4RL's off-by-one, issue 194, kept so scores compare). infos/goal is the target
+//!   observation (D4RL's off-by-one, Farama-Foundation/D4RL#194, kept so scores compare). infos/goal is the target
 //!   the controller was steering to.
 //! - `uniform`: uniformly random actions, an episode per reset, ended by the environment's
 //!   termination or its time limit (D4RL's random datasets).

@@ -1,7 +1,7 @@
 //! Action coverage: how many different actions the data holds near each state, known before
 //! anyone trains. An offline critic learns Q(s, a) only along the actions the data tried at s; with
 //! one action per state (a deterministic expert) it can only extrapolate, and TD3's actor climbs
-//! that extrapolation (issue 12). Measured on evenly spaced query transitions and each one's k
+//! that extrapolation. Measured on evenly spaced query transitions and each one's k
 //! nearest neighbours in the observation space normalised by the dataset's stats (neighbours
 //! within `window` steps of the query in its own episode are left out: they are the same visit,
 //! not another try). Near states differ in action for two reasons: the states differ (a smooth

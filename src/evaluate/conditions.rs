@@ -1,4 +1,4 @@
-//! Scores beyond a clean start (issue 12): the same policy on the dataset's commands with a push
+//! Scores beyond a clean start: the same policy on the dataset's commands with a push
 //! in every episode, on commands between the dataset's (held out of it), and acting on the
 //! state a robot's sensors and estimator would give it. The seed's BC
 //! policies failed on hardware when they met states the data did not hold; these conditions show

@@ -15,7 +15,7 @@ def kv(path):
 
 
 def pyarrow_roundtrip(src, dst):
-    # The case of issue 14: read and write back unchanged (list children become "element").
+    # The first case found: read and write back unchanged (list children become "element").
     pq.write_table(pq.read_table(src), dst)
 
 
