@@ -47,33 +47,75 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run an expert in MuJoCo over a recipe's command grid and write a dataset.
+    #[command(after_help = "Examples:\n  cassette collect collectors/expert.toml --out datasets/expert --workers 2\n  cassette collect collectors/speed-only.toml --out datasets/speed-only --hardware-log datasets/speed-only-logs")]
     Collect(CollectArgs),
     /// Print a dataset's summary and check its invariants (non-zero exit when broken).
+    #[command(after_help = "Examples:\n  cassette inspect datasets/expert\n  cassette inspect datasets/expert --deep --heatmap datasets/expert-coverage.png")]
     Inspect(InspectArgs),
     /// Write a dataset as D4RL HDF5, Minari, RLlib Parquet or LeRobot v3.
+    #[command(after_help = "Examples:\n  cassette export datasets/expert --format d4rl --out expert.hdf5\n  cassette export datasets/expert --format lerobot --out expert-lerobot")]
     Export(ExportArgs),
     /// Read a D4RL HDF5 file or a Minari dataset into a cassette dataset.
+    #[command(after_help = "Examples:\n  cassette import hopper-medium-v2.hdf5 --format d4rl --env hopper --out datasets/hopper-medium\n  cassette import ~/.minari/datasets/cassette/expert-v0 --format minari --out datasets/expert-again")]
     Import(ImportArgs),
     /// Split a dataset by episodes into two (e.g. train and held-out).
+    #[command(after_help = "Examples:\n  cassette split datasets/expert --train 0.9 --out datasets/expert-train,datasets/expert-held")]
     Split(SplitArgs),
     /// Mix datasets by weight (e.g. hardware + simulation) into a new dataset.
+    #[command(after_help = "Examples:\n  cassette merge datasets/sim datasets/hardware --weights 0.7,0.3 --out datasets/mix --seed 1")]
     Merge(MergeArgs),
     /// List the topics of MCAP robot logs (ROS 2 CDR / JSON): types, encodings, counts, decodability.
+    #[command(after_help = "Examples:\n  cassette log-info datasets/speed-only-logs/episode-000000.mcap")]
     LogInfo(LogInfoArgs),
     /// Convert robot logs (MCAP) into a dataset: resample, estimate, relabel rewards, segment.
+    #[command(after_help = "Examples:\n  cassette convert logs/*.mcap --recipe converters/cassie-ros2.toml --out datasets/robot\n  cassette convert logs/sim/*.mcap --recipe converters/cassie-ros2.toml --out datasets/sim-hw --truth datasets/sim")]
     Convert(ConvertArgs),
     /// Train TD3+BC, TD3 or BC on a dataset and evaluate the policy in the simulator.
+    #[command(after_help = "Examples:\n  cassette train datasets/expert --algo td3bc --steps 100000 --out runs/td3bc-expert\n  cassette train --online hopper --steps 1000000 --eval-every 10000 --out runs/hopper-online")]
     Train(TrainArgs),
     /// Sanity-train BC, TD3 and TD3+BC briefly and give a verdict: learnable, weak or broken.
+    #[command(after_help = "Examples:\n  cassette validate datasets/demo/speed-only\n  cassette validate datasets/hardware-run --steps 5000 --json")]
     Validate(ValidateArgs),
     /// Score a policy on a Cassie dataset's commands: clean, with pushes, on held-out commands.
+    #[command(after_help = "Examples:\n  cassette evaluate datasets/demo/speed-only/validation/bc.safetensors --dataset datasets/demo/speed-only")]
     Evaluate(EvaluateArgs),
     /// Run a study: BC, TD3 and TD3+BC over datasets and seeds; results table, summary, figures.
+    #[command(after_help = "Examples:\n  cassette study studies/quick.toml --out runs/quick\n  cassette study studies/seed.toml --out runs/seed-study --jobs 2")]
     Study(StudyArgs),
     /// Check or fetch the asset directory.
+    #[command(after_help = "Examples:\n  cassette assets check\n  cassette assets fetch")]
     Assets(AssetsArgs),
     /// List the environments: observation and action dims, control rates, D4RL score references.
+    #[command(after_help = "Examples:\n  cassette envs\n  cassette envs --json")]
     Envs,
+    /// Print shell completions (bash, zsh or fish) on stdout.
+    #[command(after_help = "Examples:\n  cassette completions bash > ~/.local/share/bash-completion/completions/cassette\n  cassette completions zsh > ~/.zfunc/_cassette")]
+    Completions(CompletionsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CompletionsArgs {
+    /// The shell to complete for.
+    #[arg(value_enum)]
+    pub shell: Shell,
+}
+
+/// The shells `completions` writes for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Shell {
+    Bash,
+    Zsh,
+    Fish,
+}
+
+impl From<Shell> for clap_complete::Shell {
+    fn from(s: Shell) -> clap_complete::Shell {
+        match s {
+            Shell::Bash => clap_complete::Shell::Bash,
+            Shell::Zsh => clap_complete::Shell::Zsh,
+            Shell::Fish => clap_complete::Shell::Fish,
+        }
+    }
 }
 
 #[derive(Debug, Args)]

@@ -32,7 +32,15 @@ pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
         Command::Study(args) => study::run(cli, args),
         Command::Assets(args) => assets::run(cli, args),
         Command::Envs => envs::run(cli),
+        Command::Completions(args) => completions(args.shell),
     }
+}
+
+/// `cassette completions SHELL`: the completion script for every subcommand and flag, on stdout.
+fn completions(shell: crate::cli::Shell) -> anyhow::Result<i32> {
+    use clap::CommandFactory;
+    clap_complete::generate(clap_complete::Shell::from(shell), &mut Cli::command(), "cassette", &mut std::io::stdout());
+    Ok(0)
 }
 
 /// A flag value the command cannot use: exit code 2 (usage), like clap's own parse errors.
