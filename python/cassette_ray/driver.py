@@ -70,6 +70,23 @@ def _check_reachable(address):
         raise SystemExit(f"error: no Ray cluster at --address {address}: {e}; start one with `ray start --head`")
 
 
+_AUTH_HELP = """error: the Ray cluster at --address {address} wants an authentication token.
+  Ray said: {error}
+  Ray 2.61 and later start every cluster with token authentication on. Give the driver the
+  cluster's token (`ray get-auth-token` on the head node prints it), one of:
+    --auth-token-file PATH   a file holding the token (sets RAY_AUTH_TOKEN_PATH)
+    RAY_AUTH_TOKEN=TOKEN     in the driver's environment
+    ~/.ray/auth_token        Ray's default token file on this machine
+  With Ray 2.52-2.60 also set RAY_AUTH_MODE=token, as on the nodes (--auth-token-file does)."""
+
+
+def _is_auth_failure(e):
+    """Ray names a missing or wrong token in its error text (UNAUTHENTICATED, or a message about
+    the token or RAY_AUTH_MODE); there is no one exception class for it across versions."""
+    text = f"{type(e).__name__}: {e}".lower()
+    return any(w in text for w in ("unauthenticated", "auth token", "authentication", "ray_auth_mode", "auth_token"))
+
+
 def parse_args(argv):
     ap = argparse.ArgumentParser(prog="python -m cassette_ray", description=__doc__.splitlines()[0])
     ap.add_argument("job", choices=["collect", "convert", "study"])
@@ -81,6 +98,8 @@ def parse_args(argv):
     ap.add_argument("--skip-bad", action="store_true", help="convert: skip and count bad data")
     ap.add_argument("--force", action="store_true", help="convert: replace an existing dataset in --out")
     ap.add_argument("--address", default="auto", help="Ray cluster address (ray start --head prints it)")
+    ap.add_argument("--auth-token-file", help="a file holding the cluster's token, for clusters with token "
+                    "authentication (the default from Ray 2.61): sets RAY_AUTH_TOKEN_PATH and RAY_AUTH_MODE=token")
     ap.add_argument("--shards", type=int, default=64, help="collect: units to cut the recipe into")
     ap.add_argument("--resume", action="store_true", help="study: keep the finished runs of an earlier study in --out")
     ap.add_argument("--seed", type=int)
@@ -144,6 +163,11 @@ def main(argv=None):
         raise SystemExit(f"error: {a.out} already holds a complete dataset; pick another --out")
 
     _check_reachable(a.address)
+    if a.auth_token_file:
+        if not os.path.isfile(a.auth_token_file):
+            raise SystemExit(f"error: --auth-token-file {a.auth_token_file} is not a file")
+        os.environ["RAY_AUTH_TOKEN_PATH"] = os.path.abspath(a.auth_token_file)
+        os.environ["RAY_AUTH_MODE"] = "token"
     import ray
     from ray import cloudpickle
     # The task functions travel pickled by value, so the workers need neither this package
@@ -153,6 +177,8 @@ def main(argv=None):
     try:
         ray.init(address=a.address, logging_level="ERROR", log_to_driver=False)
     except Exception as e:  # ConnectionError, or a RuntimeError naming the address
+        if _is_auth_failure(e):
+            raise SystemExit(_AUTH_HELP.format(address=a.address, error=e))
         raise SystemExit(f"error: no Ray cluster at --address {a.address}: {e}")
     say(f"cassette_ray: connected to {a.address} ({time.time() - t0:.1f} s)")
     try:
