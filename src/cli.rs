@@ -177,6 +177,7 @@ pub struct LogInfoArgs {
 pub struct ExportArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
+    /// The output format.
     #[arg(long, value_enum)]
     pub format: Format,
     /// Output: a .hdf5 file (d4rl) or a folder (minari: the one holding data/; rllib; lerobot).
@@ -188,6 +189,7 @@ pub struct ExportArgs {
     /// Minari reference returns for normalised scores (default: lowest/highest episode return).
     #[arg(long, requires = "ref_max_score")]
     pub ref_min_score: Option<f64>,
+    /// The highest of the two Minari reference returns (with --ref-min-score).
     #[arg(long, requires = "ref_min_score")]
     pub ref_max_score: Option<f64>,
     /// gzip level of HDF5 datasets.
@@ -202,6 +204,7 @@ pub struct ExportArgs {
 pub struct ImportArgs {
     /// A D4RL .hdf5 file, or a Minari dataset folder.
     pub file: PathBuf,
+    /// The input format.
     #[arg(long, value_enum)]
     pub format: ImportFormat,
     /// Output dataset folder.
@@ -239,8 +242,10 @@ pub struct SplitArgs {
     /// The two outputs, A,B.
     #[arg(long, value_delimiter = ',', required = true)]
     pub out: Vec<PathBuf>,
+    /// Seeds the shuffle of episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Replace existing outputs.
     #[arg(long)]
     pub force: bool,
 }
@@ -262,6 +267,7 @@ pub struct MergeArgs {
     /// Output size in --by units (default: the largest mixture that repeats no data).
     #[arg(long)]
     pub size: Option<u64>,
+    /// Seeds the draw of each input's episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Manifest name (default: the output folder's name).
@@ -331,6 +337,7 @@ pub struct TrainArgs {
     /// the D4RL-style datasets. --steps counts environment steps (one update each).
     #[arg(long, value_name = "ENV", conflicts_with_all = ["dataset", "algo"])]
     pub online: Option<String>,
+    /// The offline learner.
     #[arg(long, value_enum, default_value_t = Algo::Td3Bc)]
     pub algo: Algo,
     /// Score the policy on this Cassie dataset's commands, episode lengths and expert returns
@@ -361,6 +368,7 @@ pub struct TrainArgs {
     /// Online: continue the run saved in --out (same settings; --steps may grow).
     #[arg(long, requires = "online", conflicts_with = "force")]
     pub resume: bool,
+    /// Seeds the networks, the batches and the exploration.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1
@@ -382,6 +390,7 @@ pub struct ValidateArgs {
     /// Evaluate every K updates (default: steps / 10).
     #[arg(long)]
     pub eval_every: Option<u64>,
+    /// Seeds the three trainings.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Training runs side by side.

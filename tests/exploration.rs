@@ -106,7 +106,7 @@ fn noise_levels_drawn_per_transition_are_recorded_per_transition() {
 }
 
 /// The shipped speed-only-explore recipe (noise 0 / 5 / 10% by episode): inspect --deep finds one
-/// action per state in its noiseless episodes and more in its noisy ones, as the README's table.
+/// action per state in its noiseless episodes and more in its noisy ones, as the table in docs/inspect-merge-split.md.
 #[test]
 fn inspect_deep_tells_explored_states_from_the_experts_own() {
     let tmp = tempfile::tempdir().unwrap();

@@ -145,7 +145,7 @@ fn convert_refuses_non_finite_and_unbounded_recipe_keys() {
     }
 }
 
-// ---- Logs: damage is an error, as the README says ----
+// ---- Logs: damage is an error, as docs/reliability.md says ----
 
 #[test]
 fn log_info_fails_on_truncated_and_foreign_files() {

@@ -98,7 +98,7 @@ fn a_degraded_expert_acts_late_on_noisy_observations() {
     assert!(none.iter().zip(&plain).all(|(e, c)| e.actions == c.actions && e.infos[0].iter().all(|&x| x == 0.0)), "share 0 is the expert");
 }
 
-/// The shipped cassie-delay2-mix recipe (README: TD3+BC beats BC on it): its late episodes mostly
+/// The shipped cassie-delay2-mix recipe (docs/results/cassie-offline-rl.md: TD3+BC beats BC on it): its late episodes mostly
 /// fall (111 of 114 in the whole set), its expert episodes never. The first 24 of its 186 episodes
 /// (speeds 0-0.3 m/s, where the late expert falls least).
 #[test]

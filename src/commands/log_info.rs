@@ -4,7 +4,7 @@ use cassette::mcap::reader::LogReader;
 
 /// Prints every file's topics; a file that cannot be opened, is truncated or has unreadable
 /// chunks is reported and the run goes on with the next, then ends with the first such error
-/// (exit 1), as the README promises.
+/// (exit 1), as docs/reliability.md promises.
 pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
     let mut first_bad: Option<cassette::Error> = None;
     let mut bad = 0usize;

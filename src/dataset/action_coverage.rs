@@ -21,7 +21,7 @@ use crate::record::{ACTION_NOISE_INFO, DatasetSpec, Episode};
 pub const MULTI_ACTION_SPREAD: f64 = 0.01;
 
 /// The data holds one action per state when fewer than this share of its states hold more than
-/// one. Measured on the shipped recipes (README, "inspect --deep"): 10-22% of the apex expert's
+/// one. Measured on the shipped recipes (docs/inspect-merge-split.md, "inspect --deep"): 10-22% of the apex expert's
 /// states pass `MULTI_ACTION_SPREAD` (the fit's own error), 62% and 78% of those explored with 5%
 /// and 10% executed action noise, 91-92% of Maze2D's noisy and Hopper's random data.
 pub const ONE_ACTION_SHARE: f64 = 0.3;

@@ -1,5 +1,5 @@
 """Ray Data over a collected dataset on the cluster at argv[1]: read_parquet(DIR/data), the per-command
-mean reward pipeline of the README, and totals that must equal `cassette inspect --json` (argv[3])."""
+mean reward pipeline of docs/ray.md, and totals that must equal `cassette inspect --json` (argv[3])."""
 import json
 import sys
 
