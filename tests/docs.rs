@@ -241,7 +241,7 @@ fn every_flag_has_its_row_in_the_reference() {
             bad.push(format!("{page}: `cassette {name}` has --{long}, its flags table does not"));
         }
         for row in table.lines().filter(|l| l.starts_with("| `--")) {
-            let long = row[4..].split(|c: char| c == ' ' || c == '`').next().unwrap_or_default().trim_start_matches('-');
+            let long = row[4..].split([' ', '`']).next().unwrap_or_default().trim_start_matches('-');
             if !sub.get_arguments().any(|a| a.get_long() == Some(long)) {
                 bad.push(format!("{page}: the flags table of `cassette {name}` lists --{long}, which it does not take"));
             }
