@@ -47,33 +47,75 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run an expert in MuJoCo over a recipe's command grid and write a dataset.
+    #[command(after_help = "Examples:\n  cassette collect collectors/expert.toml --out datasets/expert --workers 2\n  cassette collect collectors/speed-only.toml --out datasets/speed-only --hardware-log datasets/speed-only-logs")]
     Collect(CollectArgs),
     /// Print a dataset's summary and check its invariants (non-zero exit when broken).
+    #[command(after_help = "Examples:\n  cassette inspect datasets/expert\n  cassette inspect datasets/expert --deep --heatmap datasets/expert-coverage.png")]
     Inspect(InspectArgs),
     /// Write a dataset as D4RL HDF5, Minari, RLlib Parquet or LeRobot v3.
+    #[command(after_help = "Examples:\n  cassette export datasets/expert --format d4rl --out expert.hdf5\n  cassette export datasets/expert --format lerobot --out expert-lerobot")]
     Export(ExportArgs),
     /// Read a D4RL HDF5 file or a Minari dataset into a cassette dataset.
+    #[command(after_help = "Examples:\n  cassette import hopper-medium-v2.hdf5 --format d4rl --env hopper --out datasets/hopper-medium\n  cassette import ~/.minari/datasets/cassette/expert-v0 --format minari --out datasets/expert-again")]
     Import(ImportArgs),
     /// Split a dataset by episodes into two (e.g. train and held-out).
+    #[command(after_help = "Examples:\n  cassette split datasets/expert --train 0.9 --out datasets/expert-train,datasets/expert-held")]
     Split(SplitArgs),
     /// Mix datasets by weight (e.g. hardware + simulation) into a new dataset.
+    #[command(after_help = "Examples:\n  cassette merge datasets/sim datasets/hardware --weights 0.7,0.3 --out datasets/mix --seed 1")]
     Merge(MergeArgs),
     /// List the topics of MCAP robot logs (ROS 2 CDR / JSON): types, encodings, counts, decodability.
+    #[command(after_help = "Examples:\n  cassette log-info datasets/speed-only-logs/episode-000000.mcap")]
     LogInfo(LogInfoArgs),
     /// Convert robot logs (MCAP) into a dataset: resample, estimate, relabel rewards, segment.
+    #[command(after_help = "Examples:\n  cassette convert logs/*.mcap --recipe converters/cassie-ros2.toml --out datasets/robot\n  cassette convert logs/sim/*.mcap --recipe converters/cassie-ros2.toml --out datasets/sim-hw --truth datasets/sim")]
     Convert(ConvertArgs),
     /// Train TD3+BC, TD3 or BC on a dataset and evaluate the policy in the simulator.
+    #[command(after_help = "Examples:\n  cassette train datasets/expert --algo td3bc --steps 100000 --out runs/td3bc-expert\n  cassette train --online hopper --steps 1000000 --eval-every 10000 --out runs/hopper-online")]
     Train(TrainArgs),
     /// Sanity-train BC, TD3 and TD3+BC briefly and give a verdict: learnable, weak or broken.
+    #[command(after_help = "Examples:\n  cassette validate datasets/demo/speed-only\n  cassette validate datasets/hardware-run --steps 5000 --json")]
     Validate(ValidateArgs),
     /// Score a policy on a Cassie dataset's commands: clean, with pushes, on held-out commands.
+    #[command(after_help = "Examples:\n  cassette evaluate datasets/demo/speed-only/validation/bc.safetensors --dataset datasets/demo/speed-only")]
     Evaluate(EvaluateArgs),
     /// Run a study: BC, TD3 and TD3+BC over datasets and seeds; results table, summary, figures.
+    #[command(after_help = "Examples:\n  cassette study studies/quick.toml --out runs/quick\n  cassette study studies/seed.toml --out runs/seed-study --jobs 2")]
     Study(StudyArgs),
     /// Check or fetch the asset directory.
+    #[command(after_help = "Examples:\n  cassette assets check\n  cassette assets fetch")]
     Assets(AssetsArgs),
     /// List the environments: observation and action dims, control rates, D4RL score references.
+    #[command(after_help = "Examples:\n  cassette envs\n  cassette envs --json")]
     Envs,
+    /// Print shell completions (bash, zsh or fish) on stdout.
+    #[command(after_help = "Examples:\n  cassette completions bash > ~/.local/share/bash-completion/completions/cassette\n  cassette completions zsh > ~/.zfunc/_cassette")]
+    Completions(CompletionsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CompletionsArgs {
+    /// The shell to complete for.
+    #[arg(value_enum)]
+    pub shell: Shell,
+}
+
+/// The shells `completions` writes for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Shell {
+    Bash,
+    Zsh,
+    Fish,
+}
+
+impl From<Shell> for clap_complete::Shell {
+    fn from(s: Shell) -> clap_complete::Shell {
+        match s {
+            Shell::Bash => clap_complete::Shell::Bash,
+            Shell::Zsh => clap_complete::Shell::Zsh,
+            Shell::Fish => clap_complete::Shell::Fish,
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -135,6 +177,7 @@ pub struct LogInfoArgs {
 pub struct ExportArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
+    /// The output format.
     #[arg(long, value_enum)]
     pub format: Format,
     /// Output: a .hdf5 file (d4rl) or a folder (minari: the one holding data/; rllib; lerobot).
@@ -146,6 +189,7 @@ pub struct ExportArgs {
     /// Minari reference returns for normalised scores (default: lowest/highest episode return).
     #[arg(long, requires = "ref_max_score")]
     pub ref_min_score: Option<f64>,
+    /// The highest of the two Minari reference returns (with --ref-min-score).
     #[arg(long, requires = "ref_min_score")]
     pub ref_max_score: Option<f64>,
     /// gzip level of HDF5 datasets.
@@ -160,6 +204,7 @@ pub struct ExportArgs {
 pub struct ImportArgs {
     /// A D4RL .hdf5 file, or a Minari dataset folder.
     pub file: PathBuf,
+    /// The input format.
     #[arg(long, value_enum)]
     pub format: ImportFormat,
     /// Output dataset folder.
@@ -197,8 +242,10 @@ pub struct SplitArgs {
     /// The two outputs, A,B.
     #[arg(long, value_delimiter = ',', required = true)]
     pub out: Vec<PathBuf>,
+    /// Seeds the shuffle of episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Replace existing outputs.
     #[arg(long)]
     pub force: bool,
 }
@@ -220,6 +267,7 @@ pub struct MergeArgs {
     /// Output size in --by units (default: the largest mixture that repeats no data).
     #[arg(long)]
     pub size: Option<u64>,
+    /// Seeds the draw of each input's episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Manifest name (default: the output folder's name).
@@ -289,6 +337,7 @@ pub struct TrainArgs {
     /// the D4RL-style datasets. --steps counts environment steps (one update each).
     #[arg(long, value_name = "ENV", conflicts_with_all = ["dataset", "algo"])]
     pub online: Option<String>,
+    /// The offline learner.
     #[arg(long, value_enum, default_value_t = Algo::Td3Bc)]
     pub algo: Algo,
     /// Score the policy on this Cassie dataset's commands, episode lengths and expert returns
@@ -319,6 +368,7 @@ pub struct TrainArgs {
     /// Online: continue the run saved in --out (same settings; --steps may grow).
     #[arg(long, requires = "online", conflicts_with = "force")]
     pub resume: bool,
+    /// Seeds the networks, the batches and the exploration.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1
@@ -340,6 +390,7 @@ pub struct ValidateArgs {
     /// Evaluate every K updates (default: steps / 10).
     #[arg(long)]
     pub eval_every: Option<u64>,
+    /// Seeds the three trainings.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Training runs side by side.

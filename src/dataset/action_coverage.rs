@@ -1,7 +1,7 @@
 //! Action coverage: how many different actions the data holds near each state, known before
 //! anyone trains. An offline critic learns Q(s, a) only along the actions the data tried at s; with
 //! one action per state (a deterministic expert) it can only extrapolate, and TD3's actor climbs
-//! that extrapolation (issue 12). Measured on evenly spaced query transitions and each one's k
+//! that extrapolation. Measured on evenly spaced query transitions and each one's k
 //! nearest neighbours in the observation space normalised by the dataset's stats (neighbours
 //! within `window` steps of the query in its own episode are left out: they are the same visit,
 //! not another try). Near states differ in action for two reasons: the states differ (a smooth
@@ -21,7 +21,7 @@ use crate::record::{ACTION_NOISE_INFO, DatasetSpec, Episode};
 pub const MULTI_ACTION_SPREAD: f64 = 0.01;
 
 /// The data holds one action per state when fewer than this share of its states hold more than
-/// one. Measured on the shipped recipes (README, "inspect --deep"): 10-22% of the apex expert's
+/// one. Measured on the shipped recipes (docs/inspect-merge-split.md, "inspect --deep"): 10-22% of the apex expert's
 /// states pass `MULTI_ACTION_SPREAD` (the fit's own error), 62% and 78% of those explored with 5%
 /// and 10% executed action noise, 91-92% of Maze2D's noisy and Hopper's random data.
 pub const ONE_ACTION_SHARE: f64 = 0.3;
