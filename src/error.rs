@@ -6,7 +6,7 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("{path}: {source}")]
+    #[error("{path}: {}", describe(.source))]
     Io { path: PathBuf, source: std::io::Error },
 
     #[error("{path}: {field}: {reason}")]
@@ -21,10 +21,10 @@ pub enum Error {
     #[error("asset {name}: sha256 is {got}, expected {want} (file {path})")]
     AssetHash { name: String, path: PathBuf, got: String, want: String },
 
-    #[error("{path}: parquet: {source}")]
+    #[error("{path}: parquet: {}", describe(.source))]
     Parquet { path: PathBuf, source: parquet::errors::ParquetError },
 
-    #[error("{path}: arrow: {source}")]
+    #[error("{path}: arrow: {}", describe(.source))]
     Arrow { path: PathBuf, source: arrow_schema::ArrowError },
 
     /// An MCAP file that cannot be read further (truncated, bad CRC, not MCAP).
@@ -49,7 +49,7 @@ pub enum Error {
     #[error("{path} already exists; pass --force to replace it (or --resume, where the command has it, to continue it)")]
     OutputExists { path: PathBuf },
 
-    #[error("{path}: hdf5: {source}")]
+    #[error("{path}: hdf5: {}", describe(.source))]
     Hdf5 { path: PathBuf, source: hdf5::Error },
 
     /// Two datasets whose specs cannot be merged; `fields` lists each difference ("field: theirs vs ours").
@@ -175,5 +175,56 @@ pub trait IoContext<T> {
 impl<T> IoContext<T> for std::result::Result<T, std::io::Error> {
     fn at(self, path: impl AsRef<Path>) -> Result<T> {
         self.map_err(|e| Error::io(path, e))
+    }
+}
+
+/// The storage failures a user can act on, in words. Libraries often hide them: the mcap crate
+/// says "I/O error from writing, or reading a compression stream", HDF5 "file write failed".
+fn storage_errno(errno: i32) -> Option<&'static str> {
+    match errno {
+        libc::ENOSPC => Some("no space left on device"),
+        libc::EDQUOT => Some("disk quota exceeded"),
+        libc::EROFS => Some("read-only file system"),
+        libc::EACCES => Some("permission denied"),
+        _ => None,
+    }
+}
+
+/// The storage failure behind `err`, named: an `std::io::Error` anywhere in its `source()` chain
+/// (by errno, else by kind), or an errno in HDF5's error stack ("errno = 28"), which HDF5 does
+/// not put in its message.
+pub fn storage_failure(err: &(dyn std::error::Error + 'static)) -> Option<&'static str> {
+    use std::io::ErrorKind as K;
+    let mut cur = Some(err);
+    while let Some(e) = cur {
+        if let Some(io) = e.downcast_ref::<std::io::Error>() {
+            let by_kind = match io.kind() {
+                K::StorageFull => Some("no space left on device"),
+                K::QuotaExceeded => Some("disk quota exceeded"),
+                K::ReadOnlyFilesystem => Some("read-only file system"),
+                K::PermissionDenied => Some("permission denied"),
+                _ => None,
+            };
+            if let Some(name) = io.raw_os_error().and_then(storage_errno).or(by_kind) {
+                return Some(name);
+            }
+        }
+        if let Some(stack) = e.downcast_ref::<hdf5::Error>().and_then(hdf5::Error::stack) {
+            let errno = |desc: &str| desc.split("errno = ").nth(1)?.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok();
+            if let Some(name) = stack.iter().find_map(|f| errno(f.desc()).and_then(storage_errno)) {
+                return Some(name);
+            }
+        }
+        cur = e.source();
+    }
+    None
+}
+
+/// `err`'s message, with the storage failure behind it named when the message does not say it.
+pub fn describe(err: &(dyn std::error::Error + 'static)) -> String {
+    let text = err.to_string();
+    match storage_failure(err) {
+        Some(name) if !text.to_lowercase().contains(name) => format!("{text}: {name}"),
+        _ => text,
     }
 }

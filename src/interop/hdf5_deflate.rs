@@ -153,11 +153,14 @@ impl PoolInner {
         let id = ds.id();
         // SAFETY: `id` is an open dataset, `offset` has `rank` (1 or 2) entries and `data` is a live buffer
         // of the given length. The hdf5 crate's lock serialises this call with its own.
-        let status = hdf5::sync::sync(|| unsafe {
-            hdf5_sys::h5d::H5Dwrite_chunk(id, H5P_DEFAULT, 0, offset[..*rank].as_ptr(), d.data.len(), d.data.as_ptr().cast())
+        let (status, stack) = hdf5::sync::sync(|| {
+            let status = unsafe { hdf5_sys::h5d::H5Dwrite_chunk(id, H5P_DEFAULT, 0, offset[..*rank].as_ptr(), d.data.len(), d.data.as_ptr().cast()) };
+            // The error stack holds the cause (a full disk's errno) until the next HDF5 call.
+            (status, if status < 0 { hdf5::Error::query().ok() } else { None })
         });
         if status < 0 {
-            return Err(Error::invalid(&self.path, name.as_str(), format!("H5Dwrite_chunk failed for the chunk at row {}", d.row)));
+            let cause = stack.as_ref().and_then(|e| crate::error::storage_failure(e)).map_or(String::new(), |c| format!(": {c}"));
+            return Err(Error::invalid(&self.path, name.as_str(), format!("H5Dwrite_chunk failed for the chunk at row {}{cause}", d.row)));
         }
         Ok(())
     }

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use super::encode::RosMessage;
 use super::schemas;
-use crate::error::{Error, IoContext, Result};
+use crate::error::{Error, IoContext, Result, describe};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Compression {
@@ -87,7 +87,10 @@ impl LogWriter {
 
     fn create_with(path: &Path, opts: LogWriterOptions) -> Result<LogWriter> {
         let name = path.file_name().ok_or_else(|| Error::invalid(path, "path", "names a directory, not a file"))?;
-        let tmp = path.with_file_name(format!(".{}.partial", name.to_string_lossy()));
+        let mut hidden = std::ffi::OsString::from(".");
+        hidden.push(name);
+        hidden.push(".partial");
+        let tmp = path.with_file_name(hidden);
         let file = File::create(&tmp).at(&tmp)?;
         let compression = match opts.compression {
             Compression::None => None,
@@ -100,7 +103,7 @@ impl LogWriter {
             .compression(compression)
             .chunk_size(Some(opts.chunk_size))
             .create(BufWriter::new(file))
-            .map_err(|e| Error::Mcap { path: path.to_path_buf(), reason: format!("cannot start the log: {e}") })?;
+            .map_err(|e| Error::Mcap { path: path.to_path_buf(), reason: format!("cannot start the log: {}", describe(&e)) })?;
         Ok(LogWriter {
             path: path.to_path_buf(),
             tmp,
@@ -153,7 +156,7 @@ impl LogWriter {
         let header = mcap::records::MessageHeader { channel_id: t.channel, sequence: t.sequence, log_time: log_time_ns, publish_time: log_time_ns };
         t.sequence = t.sequence.wrapping_add(1);
         let out = self.out.as_mut().expect("writer present until finish");
-        out.write_to_known_channel(&header, cdr).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("writing {topic}: {e}") })?;
+        out.write_to_known_channel(&header, cdr).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("writing {topic}: {}", describe(&e)) })?;
         *self.counts.entry(topic.to_string()).or_default() += 1;
         self.messages += 1;
         Ok(())
@@ -167,13 +170,13 @@ impl LogWriter {
                     Error::invalid(&self.path, topic, format!("no message definition for {type_name}; register it with LogWriter::add_type"))
                 })?;
                 let out = self.out.as_mut().expect("writer present until finish");
-                let id = out.add_schema(type_name, "ros2msg", text.as_bytes()).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("schema {type_name}: {e}") })?;
+                let id = out.add_schema(type_name, "ros2msg", text.as_bytes()).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("schema {type_name}: {}", describe(&e)) })?;
                 self.schemas.insert(type_name.to_string(), id);
                 id
             }
         };
         let out = self.out.as_mut().expect("writer present until finish");
-        out.add_channel(schema, topic, "cdr", &BTreeMap::new()).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("channel {topic}: {e}") })
+        out.add_channel(schema, topic, "cdr", &BTreeMap::new()).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("channel {topic}: {}", describe(&e)) })
     }
 
     /// Writes a metadata record (a named string map, e.g. the run's settings).
@@ -183,7 +186,7 @@ impl LogWriter {
         }
         let out = self.out.as_mut().expect("writer present until finish");
         let record = mcap::records::Metadata { name: name.to_string(), metadata: entries };
-        out.write_metadata(&record).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("metadata {name}: {e}") })
+        out.write_metadata(&record).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("metadata {name}: {}", describe(&e)) })
     }
 
     /// Writes the summary and footer, syncs, and renames the file into place.
@@ -200,7 +203,7 @@ impl LogWriter {
     }
 
     fn close(&mut self, mut out: mcap::Writer<BufWriter<File>>) -> Result<WriteSummary> {
-        out.finish().map_err(|e| self.err(format!("finishing the log: {e}")))?;
+        out.finish().map_err(|e| self.err(format!("finishing the log: {}", describe(&e))))?;
         let file = out.into_inner().into_inner().map_err(|e| Error::io(&self.tmp, e.into_error()))?;
         file.sync_all().at(&self.tmp)?;
         let bytes = file.metadata().at(&self.tmp)?.len();
