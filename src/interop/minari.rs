@@ -140,13 +140,54 @@ fn space_dim(space: &str) -> Option<usize> {
     dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d))
 }
 
+/// `data/metadata.json`, checked: absent is allowed (Null), but a file that is there must be a
+/// JSON object whose known keys have the types Minari writes; anything else is refused, never
+/// read as "no metadata".
+fn read_metadata(path: &Path) -> Result<Value> {
+    let bytes = match fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Value::Null),
+        Err(e) => return Err(Error::io(path, e)),
+    };
+    let text = std::str::from_utf8(&bytes).map_err(|e| Error::invalid(path, "metadata.json", format!("is not UTF-8 text ({e}); Minari writes it as JSON")))?;
+    let meta: Value = serde_json::from_str(text).map_err(|e| Error::invalid(path, "metadata.json", e.to_string()))?;
+    let Some(obj) = meta.as_object() else {
+        return Err(Error::invalid(path, "metadata.json", format!("is a JSON {}, not an object of Minari's keys", json_kind(&meta))));
+    };
+    let wrong = |key: &str, want: &str, v: &Value| Error::invalid(path, key, format!("is a JSON {}, expected {want}", json_kind(v)));
+    for (key, v) in obj.iter().filter(|(_, v)| !v.is_null()) {
+        match key.as_str() {
+            "data_format" | "observation_space" | "action_space" | "dataset_id" | META_SPEC if !v.is_string() => return Err(wrong(key, "a string", v)),
+            "env_spec" if !(v.is_string() || v.is_object()) => return Err(wrong(key, "a string or an object", v)),
+            META_VERSION if !(v.is_string() || v.is_u64()) => return Err(wrong(key, "a string or a whole number", v)),
+            "total_episodes" | "total_steps" if !v.is_u64() => return Err(wrong(key, "a whole number, 0 or more", v)),
+            "observation_space" | "action_space" => {
+                let space = v.as_str().unwrap_or_default();
+                if space.contains("\"shape\"") && space_dim(space).is_none() {
+                    return Err(Error::invalid(path, key, "has a shape that is not a list of sizes"));
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(meta)
+}
+
+fn json_kind(v: &Value) -> &'static str {
+    match v {
+        Value::Null => "null",
+        Value::Bool(_) => "boolean",
+        Value::Number(_) => "number",
+        Value::String(_) => "string",
+        Value::Array(_) => "array",
+        Value::Object(_) => "object",
+    }
+}
+
 pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSummary> {
     let force = super::import_force(opts.mode, out)?;
     let (meta_path, main) = locate(path);
-    let meta: Value = match fs::read_to_string(&meta_path) {
-        Ok(text) => serde_json::from_str(&text).map_err(|e| Error::invalid(&meta_path, "metadata.json", e.to_string()))?,
-        Err(_) => Value::Null,
-    };
+    let meta = read_metadata(&meta_path)?;
     let version = meta.get(META_VERSION).map(|v| v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string()));
     let stored = super::stored_spec(version, meta.get(META_SPEC).and_then(Value::as_str).map(str::to_string), &meta_path)?;
     match meta.get("data_format").and_then(Value::as_str) {
