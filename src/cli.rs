@@ -120,7 +120,7 @@ pub struct ConvertArgs {
     #[arg(long, value_name = "DIR")]
     pub reuse: Vec<PathBuf>,
     /// Print the job as N batch units plus its completion step (JSON lines) instead of running.
-    #[arg(long, value_name = "N", conflicts_with_all = ["resume", "reuse"])]
+    #[arg(long, value_name = "N", conflicts_with_all = ["resume", "reuse"], value_parser = at_least_one)]
     pub plan: Option<usize>,
 }
 
@@ -148,8 +148,8 @@ pub struct ExportArgs {
     pub ref_min_score: Option<f64>,
     #[arg(long, requires = "ref_min_score")]
     pub ref_max_score: Option<f64>,
-    /// gzip level of HDF5 datasets.
-    #[arg(long, default_value_t = 4)]
+    /// gzip level of HDF5 datasets (0 stores them uncompressed).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u8).range(0..=9))]
     pub gzip: u8,
     /// Replace an existing output.
     #[arg(long)]
@@ -169,10 +169,10 @@ pub struct ImportArgs {
     #[arg(long, value_enum, default_value_t = Source::Sim)]
     pub source: Source,
     /// Transition rate of the data (Hz), for the manifest.
-    #[arg(long)]
+    #[arg(long, value_parser = positive::<f64>)]
     pub control_hz: Option<f64>,
     /// Episode length limit used by D4RL files that carry no timeouts.
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one)]
     pub max_episode_steps: Option<usize>,
     /// The environment the data was recorded in (an id of `cassette envs`, e.g. hopper): its dims
     /// are checked, and `train` and `validate` then score in it. A Minari file's env_spec id
@@ -189,7 +189,7 @@ pub struct SplitArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
     /// Share of episodes in the first output.
-    #[arg(long)]
+    #[arg(long, value_parser = share)]
     pub train: f64,
     /// Unit of the split (transitions of one episode stay together).
     #[arg(long, value_enum, default_value_t = split::By::Episodes)]
@@ -209,7 +209,7 @@ pub struct MergeArgs {
     #[arg(required = true, num_args = 2..)]
     pub datasets: Vec<PathBuf>,
     /// One weight per dataset: its share of the output (normalised to sum 1), e.g. 0.7,0.3.
-    #[arg(long, value_delimiter = ',', required = true)]
+    #[arg(long, value_delimiter = ',', required = true, value_parser = weight)]
     pub weights: Vec<f64>,
     /// Output dataset folder.
     #[arg(long)]
@@ -218,7 +218,7 @@ pub struct MergeArgs {
     #[arg(long, value_enum, default_value_t = merge::By::Transitions)]
     pub by: merge::By,
     /// Output size in --by units (default: the largest mixture that repeats no data).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub size: Option<u64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -260,7 +260,7 @@ pub struct CollectArgs {
     #[arg(long, value_name = "DIR")]
     pub hardware_log: Option<PathBuf>,
     /// Print the job as N shard units plus its completion step (JSON lines) instead of running.
-    #[arg(long, value_name = "N", conflicts_with_all = ["shard", "resume", "force", "hardware_log"])]
+    #[arg(long, value_name = "N", conflicts_with_all = ["shard", "resume", "force", "hardware_log"], value_parser = at_least_one)]
     pub plan: Option<usize>,
 }
 
@@ -297,10 +297,10 @@ pub struct TrainArgs {
     pub eval_on: Option<PathBuf>,
     /// TD3+BC's α, the weight of the Q term against the BC term (λ = α / mean|Q|); the paper's 2.5.
     /// Larger trusts the critic more; near 0 is behaviour cloning.
-    #[arg(long, value_parser = positive_alpha)]
+    #[arg(long, value_parser = positive::<f32>)]
     pub alpha: Option<f32>,
     /// Gradient updates (online: environment steps).
-    #[arg(long, default_value_t = 100_000)]
+    #[arg(long, default_value_t = 100_000, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: u64,
     /// Output folder: metrics.parquet, policy.safetensors, curve.png, train.json (online:
     /// online.json, checkpoints/, resume.safetensors, policy.safetensors).
@@ -335,10 +335,10 @@ pub struct ValidateArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
     /// Updates per algorithm (the default takes ~1.5 minutes on a quiet 2-core machine, ≤ 10 loaded).
-    #[arg(long, default_value_t = cassette::sanity::validate::DEFAULT_STEPS)]
+    #[arg(long, default_value_t = cassette::sanity::validate::DEFAULT_STEPS, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps: u64,
     /// Evaluate every K updates (default: steps / 10).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub eval_every: Option<u64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -395,11 +395,27 @@ pub enum AssetsAction {
     Path,
 }
 
-/// TD3+BC's α: a finite number above 0.
-pub fn positive_alpha(s: &str) -> Result<f32, String> {
-    match s.parse::<f32>() {
-        Ok(a) if a.is_finite() && a > 0.0 => Ok(a),
+/// A finite number above 0 (TD3+BC's α, a rate in Hz).
+pub fn positive<T: std::str::FromStr + Into<f64> + Copy>(s: &str) -> Result<T, String> {
+    match s.trim().parse::<T>() {
+        Ok(a) if a.into().is_finite() && a.into() > 0.0 => Ok(a),
         _ => Err(format!("{s:?} is not a positive number")),
+    }
+}
+
+/// A share of the whole, from 0 to 1.
+fn share(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        _ => Err(format!("{s:?} is not a share between 0 and 1, e.g. 0.9")),
+    }
+}
+
+/// A mixture weight: finite and not negative (they are normalised to sum 1).
+fn weight(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("{s:?} is not a weight: give a finite number, 0 or more")),
     }
 }
 
@@ -409,5 +425,34 @@ fn at_least_one(s: &str) -> Result<usize, String> {
         Ok(0) => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
         Err(e) => Err(format!("{s:?} is not a whole number: {e}")),
+    }
+}
+
+/// Refuses, before any work, an argument (or `$CASSETTE_ASSETS`) whose value is not UTF-8,
+/// naming it as typed (`--out`, `<DATASET>`). Paths are recorded in manifests, JSON reports and
+/// `--plan` command lines, which hold only UTF-8, so such a path could not be written down once
+/// the work was done (nor read back if mangled).
+pub fn check_utf8(m: &clap::ArgMatches) -> Result<(), String> {
+    let why = "cassette records paths in JSON manifests and reports, so give it a UTF-8 name";
+    if let Some(v) = std::env::var_os("CASSETTE_ASSETS").filter(|v| v.to_str().is_none()) {
+        return Err(format!("$CASSETTE_ASSETS: {} is not valid UTF-8; {why}", std::path::Path::new(&v).display()));
+    }
+    check_args_utf8(&<Cli as clap::CommandFactory>::command(), m).map_err(|e| format!("{e}; {why}"))
+}
+
+fn check_args_utf8(cmd: &clap::Command, m: &clap::ArgMatches) -> Result<(), String> {
+    for arg in cmd.get_arguments() {
+        let Ok(Some(values)) = m.try_get_raw(arg.get_id().as_str()) else { continue };
+        if let Some(bad) = values.into_iter().find(|v| v.to_str().is_none()) {
+            let name = match arg.get_long() {
+                Some(long) => format!("--{long}"),
+                None => format!("<{}>", arg.get_value_names().and_then(|v| v.first()).map_or_else(|| arg.get_id().as_str().to_uppercase(), |n| n.to_string())),
+            };
+            return Err(format!("{name}: {} is not valid UTF-8", std::path::Path::new(bad).display()));
+        }
+    }
+    match m.subcommand() {
+        Some((name, sub)) => cmd.find_subcommand(name).map_or(Ok(()), |c| check_args_utf8(c, sub)),
+        None => Ok(()),
     }
 }

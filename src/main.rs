@@ -3,17 +3,35 @@
 mod cli;
 mod commands;
 
-use clap::Parser;
 use clap::error::ErrorKind;
+use clap::{CommandFactory, FromArgMatches};
 
 fn main() {
+    // The default SIGPIPE disposition: with stdout closed (`cassette envs | head -1`) the process
+    // ends as every pipeline tool does (141 in a shell) instead of panicking in the next print.
+    // It is safe to end there: outputs are staged and renamed into place whole, so a dataset is
+    // either committed before the print or not there; sockets (curl runs outside) are not used.
+    // SAFETY: no other thread runs yet.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    // Any other failed print (stdout on a full disk, `> /dev/full`) panics inside `println!`;
+    // it is an error like any other, said once, not a panic with a backtrace.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| match info.payload_as_str().and_then(|m| m.strip_prefix("failed printing to stdout: ")) {
+        Some(why) => {
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "error: cannot write to standard output: {}", why.to_lowercase());
+            std::process::exit(1);
+        }
+        None => default_hook(info),
+    }));
     cassette::tune_allocator();
     // SAFETY: no thread uses MuJoCo yet.
     unsafe { cassette::env::physics::log_mujoco_to_stderr_only() };
     // Known before parsing, so a usage error can answer in JSON too.
     let json = std::env::args_os().any(|a| a == "--json");
-    let cli = match cli::Cli::try_parse() {
-        Ok(cli) => cli,
+    let parsed = cli::Cli::command().try_get_matches().and_then(|m| Ok((cli::Cli::from_arg_matches(&m)?, m)));
+    let (cli, matches) = match parsed {
+        Ok(parsed) => parsed,
         Err(e) if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) => e.exit(),
         Err(e) => {
             if json {
@@ -24,7 +42,8 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let code = match commands::dispatch(&cli) {
+    let checked = cli::check_utf8(&matches).map_err(|e| anyhow::Error::new(commands::Usage(e)));
+    let code = match checked.and_then(|()| commands::dispatch(&cli)) {
         Ok(code) => code,
         Err(err) => {
             let usage = err.downcast_ref::<commands::Usage>().is_some();
@@ -44,8 +63,9 @@ fn main() {
     std::process::exit(code);
 }
 
-/// The one JSON object a failed run prints on stdout with `--json`.
+/// The one JSON object a failed run prints on stdout with `--json`. The path is shown lossily:
+/// JSON holds only UTF-8, and the object is for reading, not for opening the file.
 fn print_error_json(message: &str, kind: &str, path: Option<&std::path::Path>) {
-    let v = serde_json::json!({ "error": message, "kind": kind, "path": path });
+    let v = serde_json::json!({ "error": message, "kind": kind, "path": path.map(|p| p.to_string_lossy()) });
     println!("{v}");
 }

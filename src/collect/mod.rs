@@ -308,7 +308,8 @@ fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, div
     extra["mujoco_version"] = "3.17.0".into();
     if let Some(h) = &opts.hardware_log {
         extra["hardware_log"] = serde_json::json!({
-            "dir": h.dir,
+            // Shown, not reopened: JSON holds only UTF-8.
+            "dir": h.dir.to_string_lossy(),
             "files": "episode-NNNNNN.mcap (NNNNNN = episode_id)",
             "contract": "schemas/hardware-log.md",
             "noise_stream": "xoshiro256++ from (seed ^ salt, episode_id), forked per topic",

@@ -1,7 +1,6 @@
 //! export, import and split: flags → options → library call → summary.
 use crate::cli::{Cli, ExportArgs, ImportArgs, SplitArgs};
-use crate::commands::print_json;
-use anyhow::bail;
+use crate::commands::{Usage, print_json};
 use cassette::dataset::split::split as split_dataset;
 use cassette::output::WriteMode;
 use cassette::env;
@@ -49,7 +48,8 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
     if let Some(id) = &a.env {
         let known = env::IDS.iter().copied().find(|k| *k == id.as_str() && *k != "cassie");
         let Some(id) = known else {
-            anyhow::bail!("{}: --env: {id:?} is not an environment imported data can be scored in; give one of {}", a.file.display(), env::IDS.iter().filter(|k| **k != "cassie").copied().collect::<Vec<_>>().join(", "));
+            let known = env::IDS.iter().filter(|k| **k != "cassie").copied().collect::<Vec<_>>().join(", ");
+            return Err(Usage(format!("--env: {id:?} is not an environment imported data can be scored in; give one of {known}")).into());
         };
         opts.env = Some(env_tag(id, &assets).map_err(|e| anyhow::anyhow!("{}: --env: {e}", a.file.display()))?);
     } else if format == Format::Minari {
@@ -69,7 +69,7 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
 }
 
 pub fn split(cli: &Cli, a: &SplitArgs) -> anyhow::Result<i32> {
-    let [out_a, out_b] = a.out.as_slice() else { bail!("--out takes two folders, A,B") };
+    let [out_a, out_b] = a.out.as_slice() else { return Err(Usage(format!("--out takes two folders, A,B; got {}", a.out.len())).into()) };
     let s = split_dataset(&a.dataset, a.train, a.by, a.seed, out_a, out_b, mode(a.force))?;
     if cli.json {
         print_json(&s)?;

@@ -19,7 +19,7 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
             }
         };
         if cli.json {
-            print_json(&serde_json::json!({ "file": path, "info": info }))?;
+            print_json(&serde_json::json!({ "file": path.to_string_lossy(), "info": info }))?;
         } else {
             let secs = info.end_ns.saturating_sub(info.start_ns) as f64 * 1e-9;
             println!("{}: profile {:?}, {} messages over {:.3} s{}", path.display(), info.profile, info.messages, secs, if info.has_summary { "" } else { " (no summary: scanned)" });

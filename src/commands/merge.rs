@@ -1,12 +1,12 @@
 //! merge: flags → MergeOptions → library call → summary (text, or one JSON line with --json).
 use crate::cli::{Cli, MergeArgs};
 use crate::commands::print_json;
-use anyhow::bail;
 use cassette::dataset::merge::{MergeOptions, merge};
 
 pub fn run(cli: &Cli, a: &MergeArgs) -> anyhow::Result<i32> {
     if a.weights.len() != a.datasets.len() {
-        bail!("--weights has {} values for {} datasets; give one weight per dataset, e.g. --weights 0.7,0.3", a.weights.len(), a.datasets.len());
+        let why = format!("--weights has {} values for {} datasets; give one weight per dataset, e.g. --weights 0.7,0.3", a.weights.len(), a.datasets.len());
+        return Err(crate::commands::Usage(why).into());
     }
     let mut opts = MergeOptions::new().by(a.by).seed(a.seed).size(a.size).force(a.force);
     if let Some(n) = &a.name {

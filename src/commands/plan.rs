@@ -20,7 +20,6 @@ use serde_json::json;
 pub const UNITS_DIR: &str = ".units";
 
 pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i32> {
-    anyhow::ensure!(shards > 0, "--plan {shards}: give the number of shards, 1 or more");
     let (recipe, _) = CollectRecipe::load(&args.recipe)?;
     let seed = args.seed.unwrap_or(recipe.seed()).to_string();
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
@@ -55,7 +54,6 @@ pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i
 /// beside `--out` (`.NAME.units/batch-I-of-N`); the completion step converts every log with
 /// `--reuse` naming the batches, so it reads no log a batch converted.
 pub fn convert(cli: &Cli, args: &ConvertArgs, batches: usize) -> anyhow::Result<i32> {
-    anyhow::ensure!(batches > 0, "--plan {batches}: give the number of batches, 1 or more");
     cassette::convert::recipe::ConvertRecipe::load(&args.recipe)?;
     for log in &args.logs {
         std::fs::metadata(log).map_err(|e| anyhow::anyhow!("{}: cannot read the log: {e}", log.display()))?;

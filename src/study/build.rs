@@ -104,7 +104,11 @@ pub fn build_missing(study: &Study, assets: &Path, workers: usize, on_build: &dy
 /// `recipe` collected with hardware-style logs (NAME-sim, NAME-logs beside the dataset), the logs
 /// converted into `d.path` with the simulation as the truth the relabelled rewards are scored on.
 fn hardware(d: &StudyDataset, recipe: &Path, converter: &Path, assets: &Path, workers: usize, reporter: &dyn Reporter) -> Result<()> {
-    let sibling = |suffix: &str| d.path.with_file_name(format!("{}-{suffix}", d.path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()));
+    let sibling = |suffix: &str| {
+        let mut name = d.path.file_name().unwrap_or_default().to_owned();
+        name.push(format!("-{suffix}"));
+        d.path.with_file_name(name)
+    };
     let (sim, logs) = (sibling("sim"), sibling("logs"));
     let (recipe_parsed, recipe_text) = CollectRecipe::load(recipe)?;
     let noise = recipe_parsed.hardware_log().cloned().unwrap_or_default();
