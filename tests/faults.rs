@@ -5,6 +5,7 @@
 mod faults {
     pub mod convert;
     pub mod fixtures;
+    pub mod hygiene;
     pub mod replace;
     pub mod run;
 }

@@ -1,6 +1,7 @@
 //! Running the release binary against a fault: a timeout per case, and the checks every case makes
 //! (no panic, no abort, no hang, the exit code, the words the message must contain).
 use std::collections::BTreeMap;
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -18,47 +19,72 @@ pub fn assets() -> PathBuf {
 pub struct Run {
     pub args: Vec<String>,
     pub code: Option<i32>,
+    pub signal: Option<i32>,
     pub stdout: String,
     pub stderr: String,
 }
 
-/// How the child starts: plain, or with files limited to `fsize` bytes (a full disk: writes past
-/// the limit fail with EFBIG instead of killing the process).
+/// How the child starts: plain, with files limited to `fsize` bytes (a full disk: writes past
+/// the limit fail with EFBIG instead of killing the process), or as user and group 65534
+/// (nobody), whom permission bits bind (root's writes ignore them), with stdout a pipe whose
+/// reader has gone (`cassette … | head -0`), or with stdout on a full disk (`> /dev/full`).
 #[derive(Clone, Copy)]
 pub enum Limit {
     None,
+    ClosedStdout,
+    FullStdout,
     FileSize(u64),
+    Nobody,
 }
 
 pub fn cassette(args: &[&str]) -> Run {
     cassette_with(args, Limit::None)
 }
 
-pub fn cassette_with(args: &[&str], limit: Limit) -> Run {
+pub fn cassette_with<S: AsRef<OsStr>>(argv: &[S], limit: Limit) -> Run {
+    let args: Vec<String> = argv.iter().map(|s| s.as_ref().to_string_lossy().into_owned()).collect();
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_cassette"));
-    cmd.arg("--assets").arg(assets()).args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    cmd.arg("--assets").arg(assets()).args(argv).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
     // Tests run side by side: a child spawned while another test writes an HDF5 fixture inherits
     // that file's descriptor (HDF5 does not open with O_CLOEXEC) and with it the file's lock, so a
     // second child could not open the finished fixture. The fixtures are closed before use.
     cmd.env("HDF5_USE_FILE_LOCKING", "FALSE");
-    if let Limit::FileSize(bytes) = limit {
-        use std::os::unix::process::CommandExt;
+    use std::os::unix::process::CommandExt;
+    match limit {
+        Limit::None => {}
+        Limit::ClosedStdout => {
+            let (reader, writer) = std::io::pipe().unwrap();
+            drop(reader);
+            cmd.stdout(writer);
+        }
+        Limit::FullStdout => {
+            cmd.stdout(std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap());
+        }
         // SAFETY: only async-signal-safe calls (setrlimit, signal) between fork and exec.
-        unsafe {
+        Limit::FileSize(bytes) => unsafe {
             cmd.pre_exec(move || {
                 let lim = libc::rlimit { rlim_cur: bytes, rlim_max: bytes };
                 libc::setrlimit(libc::RLIMIT_FSIZE, &lim);
                 libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
                 Ok(())
             });
-        }
+        },
+        // SAFETY: only async-signal-safe calls (setgroups, setgid, setuid) between fork and exec.
+        Limit::Nobody => unsafe {
+            cmd.pre_exec(|| {
+                if libc::setgroups(0, std::ptr::null()) != 0 || libc::setgid(65534) != 0 || libc::setuid(65534) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        },
     }
     let mut child = cmd.spawn().expect("cassette binary starts");
     // Drain the pipes on threads so a chatty child cannot block on a full pipe.
-    let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
+    let (out, mut err) = (child.stdout.take(), child.stderr.take().unwrap());
     let t_out = std::thread::spawn(move || {
         let mut s = String::new();
-        std::io::Read::read_to_string(&mut out, &mut s).ok();
+        out.map(|mut out| std::io::Read::read_to_string(&mut out, &mut s).ok());
         s
     });
     let t_err = std::thread::spawn(move || {
@@ -78,8 +104,11 @@ pub fn cassette_with(args: &[&str], limit: Limit) -> Run {
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    let run = Run { args: args.iter().map(|s| s.to_string()).collect(), code: status.code(), stdout: t_out.join().unwrap(), stderr: t_err.join().unwrap() };
-    assert!(run.code.is_some(), "cassette {args:?} was killed by a signal ({status:?}): {}", run.stderr);
+    use std::os::unix::process::ExitStatusExt;
+    let run = Run { args: args.clone(), code: status.code(), signal: status.signal(), stdout: t_out.join().unwrap(), stderr: t_err.join().unwrap() };
+    // With stdout closed, SIGPIPE ends the process as it ends any pipeline tool.
+    let pipe = matches!(limit, Limit::ClosedStdout) && run.signal == Some(libc::SIGPIPE);
+    assert!(run.code.is_some() || pipe, "cassette {args:?} was killed by a signal ({status:?}): {}", run.stderr);
     assert_ne!(run.code, Some(101), "cassette {args:?} panicked: {}", run.stderr);
     assert_ne!(run.code, Some(134), "cassette {args:?} aborted: {}", run.stderr);
     // A panic inside the Parquet decoder on a corrupt page is caught and reported as a damaged
@@ -138,4 +167,49 @@ pub fn names(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     v.sort();
     v
+}
+
+/// A case that cannot run here, said where it cannot be missed: straight to the terminal (the test
+/// harness captures only `eprintln!`) and as a line in `target/tmp/faults-skipped.txt`, which
+/// counts the skips. With `CASSETTE_NO_SKIP` set a skip fails instead.
+pub fn skip(case: &str, reason: &str) {
+    use std::io::Write;
+    assert!(std::env::var_os("CASSETTE_NO_SKIP").is_none(), "{case}: cannot run here ({reason}) and CASSETTE_NO_SKIP is set");
+    let line = format!("SKIPPED: {case}: {reason}\n");
+    let _ = std::io::stderr().write_all(line.as_bytes());
+    let log = Path::new(env!("CARGO_TARGET_TMPDIR")).join("faults-skipped.txt");
+    let _ = std::fs::OpenOptions::new().create(true).append(true).open(log).and_then(|mut f| f.write_all(line.as_bytes()));
+}
+
+/// A tmpfs of `bytes` mounted on a fresh folder, unmounted on drop: a real full disk (ENOSPC), or,
+/// remounted read-only, a real EROFS. `None` (after a counted skip) where mounting is not allowed.
+pub struct Tmpfs {
+    pub dir: tempfile::TempDir,
+}
+
+impl Tmpfs {
+    pub fn mount(case: &str, bytes: u64) -> Option<Tmpfs> {
+        let dir = tempfile::tempdir().unwrap();
+        let ok = Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={bytes},mode=0755"), "tmpfs"]).arg(dir.path()).status();
+        if !ok.is_ok_and(|s| s.success()) {
+            skip(case, "cannot mount a tmpfs (needs root, as CI runs)");
+            return None;
+        }
+        Some(Tmpfs { dir })
+    }
+
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    pub fn read_only(&self) {
+        let ok = Command::new("mount").args(["-o", "remount,ro"]).arg(self.path()).status().unwrap();
+        assert!(ok.success(), "remount read-only");
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(self.path()).status();
+    }
 }
