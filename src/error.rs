@@ -228,3 +228,24 @@ pub fn describe(err: &(dyn std::error::Error + 'static)) -> String {
         _ => text,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn storage_failures_are_found_behind_library_errors() {
+        let os = |n| std::io::Error::from_raw_os_error(n);
+        let mcap = mcap::McapError::Io(os(libc::ENOSPC));
+        assert_eq!(mcap.to_string(), "I/O error from writing, or reading a compression stream");
+        assert_eq!(describe(&mcap), "I/O error from writing, or reading a compression stream: no space left on device");
+        let pq = parquet::errors::ParquetError::External(Box::new(os(libc::EDQUOT)));
+        assert_eq!(storage_failure(&pq), Some("disk quota exceeded"));
+        assert_eq!(storage_failure(&os(libc::EROFS)), Some("read-only file system"));
+        let kind_only = std::io::Error::new(std::io::ErrorKind::PermissionDenied, "no");
+        assert_eq!(describe(&kind_only), "no: permission denied");
+        // Said once: std's own text already names it.
+        assert_eq!(Error::io("/d/x", os(libc::ENOSPC)).to_string(), "/d/x: No space left on device (os error 28)");
+        assert_eq!(storage_failure(&os(libc::EINVAL)), None);
+    }
+}
