@@ -3,6 +3,7 @@ use crate::commands::print_json;
 use cassette::assets;
 
 pub fn run(cli: &Cli, args: &AssetsArgs) -> anyhow::Result<i32> {
+    // From $HOME when no flag or variable names it; JSON shows it lossily (never reopened from it).
     let dir = assets::resolve_dir(cli.assets.as_deref());
     match args.action {
         AssetsAction::Path => println!("{}", dir.display()),
@@ -10,7 +11,7 @@ pub fn run(cli: &Cli, args: &AssetsArgs) -> anyhow::Result<i32> {
             let rows = assets::check(&dir);
             let bad = rows.iter().filter(|r| r.status != "ok").count();
             if cli.json {
-                print_json(&serde_json::json!({ "dir": dir, "files": rows, "ok": bad == 0 }))?;
+                print_json(&serde_json::json!({ "dir": dir.to_string_lossy(), "files": rows, "ok": bad == 0 }))?;
             } else {
                 for r in &rows {
                     println!("{:14} {}", r.status, r.path);
@@ -24,7 +25,7 @@ pub fn run(cli: &Cli, args: &AssetsArgs) -> anyhow::Result<i32> {
         AssetsAction::Fetch => {
             let fetched = assets::fetch(&dir)?;
             if cli.json {
-                print_json(&serde_json::json!({ "dir": dir, "fetched": fetched }))?;
+                print_json(&serde_json::json!({ "dir": dir.to_string_lossy(), "fetched": fetched }))?;
             } else {
                 println!("{}: fetched {} file(s), all pinned files present and verified", dir.display(), fetched.len());
             }

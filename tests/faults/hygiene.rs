@@ -5,7 +5,7 @@ use std::os::unix::ffi::OsStrExt;
 use std::path::{Path, PathBuf};
 
 use super::fixtures;
-use super::run::{Limit, Tmpfs, cassette, cassette_with, names};
+use super::run::{Limit, Tmpfs, cassette, cassette_with, names, skip};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -170,6 +170,11 @@ fn enospc_is_named_with_the_path() {
 fn erofs_and_eacces_are_named() {
     let dir = tempfile::tempdir().unwrap();
     inputs(dir.path());
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        skip("erofs_and_eacces_are_named", "not root: cannot run a child as user nobody nor mount a tmpfs");
+        return;
+    }
     // The inputs are readable by nobody; the output folder is root's, 0755.
     let open = |p: &Path| std::fs::set_permissions(p, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
     open(dir.path());

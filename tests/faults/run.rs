@@ -190,7 +190,7 @@ pub struct Tmpfs {
 impl Tmpfs {
     pub fn mount(case: &str, bytes: u64) -> Option<Tmpfs> {
         let dir = tempfile::tempdir().unwrap();
-        let ok = Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={bytes},mode=0755"), "tmpfs"]).arg(dir.path()).status();
+        let ok = Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={bytes},mode=0755"), "tmpfs"]).arg(dir.path()).stderr(Stdio::null()).status();
         if !ok.is_ok_and(|s| s.success()) {
             skip(case, "cannot mount a tmpfs (needs root, as CI runs)");
             return None;
