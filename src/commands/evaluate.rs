@@ -17,13 +17,14 @@ struct Row {
 
 pub fn run(cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32> {
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
+    // The policy first: a missing or unreadable one fails before the dataset is read through.
+    let info = cassette::policy::load(&a.policy)?.info;
     let ds = Dataset::open(&a.dataset)?;
     let mut scan = TargetScan::for_spec(&ds.manifest.spec);
     for ep in ds.episodes() {
         scan.add(&ep?);
     }
     let targets = EvalTargets::new(&ds, scan, MAX_EVAL_COMMANDS)?;
-    let info = cassette::policy::load(&a.policy)?.info;
     let (od, ad) = (targets.layout.dim(), targets.action_low.len());
     if (info.obs_dim, info.act_dim) != (od, ad) {
         anyhow::bail!(

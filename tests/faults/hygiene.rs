@@ -223,3 +223,16 @@ fn minari_garbage_metadata_is_refused() {
     let good = fixtures::minari(&dir.path().join("good"), 2, &[]);
     cassette(&["import", s(&good), "--format", "minari", "--out", s(&dir.path().join("good-out"))]).fails(0, &[]);
 }
+
+/// `evaluate` reads the policy before the dataset: a missing policy is the error, not whatever
+/// the dataset scan meets first (here a missing part).
+#[test]
+fn evaluate_checks_the_policy_before_reading_the_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = fixtures::dataset(&dir.path().join("ds"), 3);
+    std::fs::remove_file(ds.join("data/part-00001.parquet")).unwrap();
+    let policy = dir.path().join("nope.safetensors");
+    let r = cassette(&["evaluate", s(&policy), "--dataset", s(&ds)]);
+    r.fails(1, &["nope.safetensors"]);
+    assert!(!r.stderr.contains("part-00001"), "{}", r.stderr);
+}
