@@ -120,7 +120,7 @@ pub struct ConvertArgs {
     #[arg(long, value_name = "DIR")]
     pub reuse: Vec<PathBuf>,
     /// Print the job as N batch units plus its completion step (JSON lines) instead of running.
-    #[arg(long, value_name = "N", conflicts_with_all = ["resume", "reuse"], value_parser = at_least_one)]
+    #[arg(long, value_name = "N", conflicts_with_all = ["resume", "reuse"], value_parser = at_least_one::<usize>)]
     pub plan: Option<usize>,
 }
 
@@ -172,7 +172,7 @@ pub struct ImportArgs {
     #[arg(long, value_parser = positive::<f64>)]
     pub control_hz: Option<f64>,
     /// Episode length limit used by D4RL files that carry no timeouts.
-    #[arg(long, value_parser = at_least_one)]
+    #[arg(long, value_parser = at_least_one::<usize>)]
     pub max_episode_steps: Option<usize>,
     /// The environment the data was recorded in (an id of `cassette envs`, e.g. hopper): its dims
     /// are checked, and `train` and `validate` then score in it. A Minari file's env_spec id
@@ -218,7 +218,7 @@ pub struct MergeArgs {
     #[arg(long, value_enum, default_value_t = merge::By::Transitions)]
     pub by: merge::By,
     /// Output size in --by units (default: the largest mixture that repeats no data).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_parser = at_least_one::<u64>)]
     pub size: Option<u64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -241,10 +241,10 @@ pub struct CollectArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Parallel workers (threads), each with its own simulator.
-    #[arg(long, default_value_t = 1, value_parser = at_least_one)]
+    #[arg(long, default_value_t = 1, value_parser = at_least_one::<usize>)]
     pub workers: usize,
     /// Only the first N episodes of the grid.
-    #[arg(long, value_parser = at_least_one)]
+    #[arg(long, value_parser = at_least_one::<usize>)]
     pub max_episodes: Option<usize>,
     /// Run one slice I/N of the grid (0-based); the shards of one --out form one dataset.
     #[arg(long, value_name = "I/N", value_parser = parse_shard)]
@@ -260,7 +260,7 @@ pub struct CollectArgs {
     #[arg(long, value_name = "DIR")]
     pub hardware_log: Option<PathBuf>,
     /// Print the job as N shard units plus its completion step (JSON lines) instead of running.
-    #[arg(long, value_name = "N", conflicts_with_all = ["shard", "resume", "force", "hardware_log"], value_parser = at_least_one)]
+    #[arg(long, value_name = "N", conflicts_with_all = ["shard", "resume", "force", "hardware_log"], value_parser = at_least_one::<usize>)]
     pub plan: Option<usize>,
 }
 
@@ -300,7 +300,7 @@ pub struct TrainArgs {
     #[arg(long, value_parser = positive::<f32>)]
     pub alpha: Option<f32>,
     /// Gradient updates (online: environment steps).
-    #[arg(long, default_value_t = 100_000, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value_t = 100_000, value_parser = at_least_one::<u64>)]
     pub steps: u64,
     /// Output folder: metrics.parquet, policy.safetensors, curve.png, train.json (online:
     /// online.json, checkpoints/, resume.safetensors, policy.safetensors).
@@ -323,7 +323,7 @@ pub struct TrainArgs {
     pub seed: u64,
     /// Threads per update: 2 splits every update over two threads (same numbers as 1); use 1
     /// when several trainings share the cores.
-    #[arg(long, default_value_t = 2, value_parser = at_least_one)]
+    #[arg(long, default_value_t = 2, value_parser = at_least_one::<usize>)]
     pub threads: usize,
     /// Replace the contents of an existing --out folder.
     #[arg(long)]
@@ -335,15 +335,15 @@ pub struct ValidateArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
     /// Updates per algorithm (the default takes ~1.5 minutes on a quiet 2-core machine, ≤ 10 loaded).
-    #[arg(long, default_value_t = cassette::sanity::validate::DEFAULT_STEPS, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value_t = cassette::sanity::validate::DEFAULT_STEPS, value_parser = at_least_one::<u64>)]
     pub steps: u64,
     /// Evaluate every K updates (default: steps / 10).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_parser = at_least_one::<u64>)]
     pub eval_every: Option<u64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Training runs side by side.
-    #[arg(long, default_value_t = 2, value_parser = at_least_one)]
+    #[arg(long, default_value_t = 2, value_parser = at_least_one::<usize>)]
     pub workers: usize,
     /// Report folder (default DATASET/validation): validate.json, curves.png, metrics.parquet, policies.
     #[arg(long)]
@@ -367,7 +367,7 @@ pub struct StudyArgs {
     #[arg(long)]
     pub force: bool,
     /// Runs trained at the same time (the cores are divided among them).
-    #[arg(long, default_value_t = 2, value_parser = at_least_one)]
+    #[arg(long, default_value_t = 2, value_parser = at_least_one::<usize>)]
     pub jobs: usize,
     /// Build and check the datasets, then print the runs left as units (JSON lines, one
     /// `cassette train` each) and the completion step, instead of training them.
@@ -420,9 +420,9 @@ fn weight(s: &str) -> Result<f64, String> {
 }
 
 /// A count that must be at least 1 (`--workers 0` or `--max-episodes 0` would do nothing).
-fn at_least_one(s: &str) -> Result<usize, String> {
-    match s.trim().parse::<usize>() {
-        Ok(0) => Err("must be at least 1".into()),
+fn at_least_one<T: std::str::FromStr<Err = std::num::ParseIntError> + PartialEq + From<u8>>(s: &str) -> Result<T, String> {
+    match s.trim().parse::<T>() {
+        Ok(n) if n == T::from(0) => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
         Err(e) => Err(format!("{s:?} is not a whole number: {e}")),
     }

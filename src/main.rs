@@ -16,13 +16,18 @@ fn main() {
     // Any other failed print (stdout on a full disk, `> /dev/full`) panics inside `println!`;
     // it is an error like any other, said once, not a panic with a backtrace.
     let default_hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(move |info| match info.payload_as_str().and_then(|m| m.strip_prefix("failed printing to stdout: ")) {
-        Some(why) => {
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info.payload_as_str().unwrap_or_default();
+        if let Some(why) = msg.strip_prefix("failed printing to stdout: ") {
             use std::io::Write;
             let _ = writeln!(std::io::stderr(), "error: cannot write to standard output: {}", why.to_lowercase());
             std::process::exit(1);
         }
-        None => default_hook(info),
+        // Nowhere left to say it.
+        if msg.starts_with("failed printing to stderr: ") {
+            std::process::exit(1);
+        }
+        default_hook(info)
     }));
     cassette::tune_allocator();
     // SAFETY: no thread uses MuJoCo yet.

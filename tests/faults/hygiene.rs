@@ -12,7 +12,8 @@ fn s(p: &Path) -> &str {
 }
 
 /// `cassette … | head -0`: the process ends by SIGPIPE (141 in a shell) or exits 0, never with a
-/// panic, and a dataset collected before the print is complete. `> /dev/full` is exit 1.
+/// panic, and a dataset collected before the print is complete. Stdout or stderr on a full
+/// disk (`> /dev/full`) is exit 1.
 #[test]
 fn closed_stdout_ends_quietly() {
     let dir = tempfile::tempdir().unwrap();
@@ -38,6 +39,8 @@ fn closed_stdout_ends_quietly() {
     for args in [vec!["envs"], vec!["inspect", s(&data), "--json"]] {
         cassette_with(&args, Limit::FullStdout).fails(1, &["cannot write to standard output", "no space left on device"]);
     }
+    // Stderr there too: exit 1 with nowhere to say why, not a panic (101).
+    cassette_with(&["inspect", s(&dir.path().join("nope"))], Limit::FullStderr).fails(1, &[]);
 }
 
 /// A path that is not UTF-8 cannot be written into a manifest or a JSON report: it is refused

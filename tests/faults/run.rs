@@ -27,12 +27,13 @@ pub struct Run {
 /// How the child starts: plain, with files limited to `fsize` bytes (a full disk: writes past
 /// the limit fail with EFBIG instead of killing the process), or as user and group 65534
 /// (nobody), whom permission bits bind (root's writes ignore them), with stdout a pipe whose
-/// reader has gone (`cassette … | head -0`), or with stdout on a full disk (`> /dev/full`).
+/// reader has gone (`cassette … | head -0`), or with stdout or stderr on a full disk (`> /dev/full`).
 #[derive(Clone, Copy)]
 pub enum Limit {
     None,
     ClosedStdout,
     FullStdout,
+    FullStderr,
     FileSize(u64),
     Nobody,
 }
@@ -60,6 +61,9 @@ pub fn cassette_with<S: AsRef<OsStr>>(argv: &[S], limit: Limit) -> Run {
         Limit::FullStdout => {
             cmd.stdout(std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap());
         }
+        Limit::FullStderr => {
+            cmd.stderr(std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap());
+        }
         // SAFETY: only async-signal-safe calls (setrlimit, signal) between fork and exec.
         Limit::FileSize(bytes) => unsafe {
             cmd.pre_exec(move || {
@@ -81,17 +85,15 @@ pub fn cassette_with<S: AsRef<OsStr>>(argv: &[S], limit: Limit) -> Run {
     }
     let mut child = cmd.spawn().expect("cassette binary starts");
     // Drain the pipes on threads so a chatty child cannot block on a full pipe.
-    let (out, mut err) = (child.stdout.take(), child.stderr.take().unwrap());
-    let t_out = std::thread::spawn(move || {
-        let mut s = String::new();
-        out.map(|mut out| std::io::Read::read_to_string(&mut out, &mut s).ok());
-        s
-    });
-    let t_err = std::thread::spawn(move || {
-        let mut s = String::new();
-        std::io::Read::read_to_string(&mut err, &mut s).ok();
-        s
-    });
+    let (out, err) = (child.stdout.take(), child.stderr.take());
+    let drain = |pipe: Option<Box<dyn std::io::Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut s = String::new();
+            pipe.map(|mut p| p.read_to_string(&mut s).ok());
+            s
+        })
+    };
+    let (t_out, t_err) = (drain(out.map(|p| Box::new(p) as _)), drain(err.map(|p| Box::new(p) as _)));
     let start = Instant::now();
     let status = loop {
         if let Some(st) = child.try_wait().expect("wait") {
