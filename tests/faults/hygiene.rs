@@ -11,9 +11,9 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// `cassette … | head -0`: the process ends by SIGPIPE (141 in a shell) or exits 0, never with a
-/// panic, and a dataset collected before the print is complete. Stdout or stderr on a full
-/// disk (`> /dev/full`) is exit 1.
+/// `cassette … | head -0`: the process ends by SIGPIPE (141 in a shell), never with a panic,
+/// and a dataset collected before the print is complete. Stdout or stderr on a full disk
+/// (`> /dev/full`) is exit 1.
 #[test]
 fn closed_stdout_ends_quietly() {
     let dir = tempfile::tempdir().unwrap();
@@ -31,7 +31,8 @@ fn closed_stdout_ends_quietly() {
     ];
     for args in &cases {
         let r = cassette_with(args, Limit::ClosedStdout);
-        assert!(r.signal == Some(libc::SIGPIPE) || r.code == Some(0), "{args:?}: {:?} {:?}\n{}", r.code, r.signal, r.stderr);
+        // Each case prints, so each meets the closed pipe.
+        assert_eq!(r.signal, Some(libc::SIGPIPE), "{args:?}: exit code {:?}\n{}", r.code, r.stderr);
         assert!(!r.stderr.contains("panicked") && !r.stderr.contains("Broken pipe"), "{args:?}: {}", r.stderr);
     }
     cassette(&["inspect", s(&ds)]).fails(0, &["1 episodes"]);
