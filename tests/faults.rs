@@ -6,6 +6,7 @@ mod faults {
     pub mod convert;
     pub mod fixtures;
     pub mod foreign;
+    pub mod hygiene;
     pub mod replace;
     pub mod run;
 }
