@@ -313,8 +313,11 @@ pub fn tmp_path(path: &Path) -> PathBuf {
 
 /// `dir/name` → `dir/.name.KIND` (hidden, so globbing readers never pick it up).
 pub fn tmp_sibling(out: &Path, kind: &str) -> PathBuf {
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
-    out.with_file_name(format!(".{name}.{kind}"))
+    // Built from the raw name, so a name that is not UTF-8 keeps its bytes.
+    let mut name = std::ffi::OsString::from(".");
+    name.push(out.file_name().unwrap_or(std::ffi::OsStr::new("out")));
+    name.push(format!(".{kind}"));
+    out.with_file_name(name)
 }
 
 /// Whether `out` may be written: absent or an empty folder; otherwise only with `force`, and then
