@@ -54,11 +54,8 @@ pub enum Error {
     Busy { path: PathBuf, holder: String },
 
     /// `--force` onto something cassette did not make: never deleted.
-    #[error(
-        "{path} was not made by cassette (no {marker} in it; it is {holds}); --force replaces only cassette's own outputs: pick another output path, or move it away yourself",
-        marker = crate::output::MARKER_FILE
-    )]
-    NotOurs { path: PathBuf, holds: String },
+    #[error("{path} {why}; --force replaces only cassette's own outputs: pick another output path, or move it away yourself")]
+    NotOurs { path: PathBuf, why: String },
 
     #[error("{path}: hdf5: {}", describe(.source))]
     Hdf5 { path: PathBuf, source: hdf5::Error },

@@ -106,10 +106,11 @@ pub fn mark(dir: &Path, kind: Kind) -> Result<()> {
 
 /// Whether cassette made the folder `dir`: its marker, or (a dataset of a version before markers)
 /// a manifest that parses as cassette's, or (hardware logs of such a version) nothing but logs.
+/// A log folder holds only logs, so one with a file of the user's in it is not cassette's to replace.
 pub fn made_by_cassette(dir: &Path) -> bool {
     let marker = fs::read(dir.join(MARKER_FILE)).ok().and_then(|b| serde_json::from_slice::<Marker>(&b).ok());
     if let Some(m) = marker {
-        return m.made_by == "cassette";
+        return m.made_by == "cassette" && (m.kind != Kind::HardwareLogs.name() || crate::hwlog::is_log_dir(dir));
     }
     let legacy_logs = dir.join(crate::hwlog::STATE_FILE).is_file() && crate::hwlog::is_log_dir(dir);
     legacy_logs || crate::dataset::Manifest::read(dir).is_ok()
@@ -235,6 +236,9 @@ impl Claim {
 
     fn lock(out: &Path, shared: bool) -> Result<Claim> {
         let path = tmp_sibling(out, "lock");
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            fs::create_dir_all(parent).at(parent)?;
+        }
         loop {
             let mut file = fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).at(&path)?;
             let locked = if shared { file.try_lock_shared() } else { file.try_lock() };
@@ -332,9 +336,22 @@ pub fn check_target(out: &Path, force: bool, kind: Kind) -> Result<()> {
     }
     let ours = if out.is_dir() { made_by_cassette(out) } else { kind.file_is_of_kind(out) };
     if !ours {
-        return Err(Error::NotOurs { path: out.to_path_buf(), holds: describe(out) });
+        return Err(not_ours(out));
     }
     Ok(())
+}
+
+/// The refusal of `--force` (or `--resume`) onto `p`, which cassette did not make, saying why.
+pub fn not_ours(p: &Path) -> Error {
+    let marked = fs::metadata(p.join(MARKER_FILE)).is_ok();
+    let why = if marked && p.is_dir() {
+        format!("holds files cassette did not write there ({})", describe(p))
+    } else if p.is_dir() {
+        format!("was not made by cassette (it has no {MARKER_FILE}; it is {})", describe(p))
+    } else {
+        format!("was not made by cassette (it is {}, not a file of the kind being written)", describe(p))
+    };
+    Error::NotOurs { path: p.to_path_buf(), why }
 }
 
 /// Whether `p` is missing or an empty folder.
@@ -346,7 +363,7 @@ pub fn is_empty_or_missing(p: &Path) -> Result<bool> {
 }
 
 /// What a path holds, for an error: "a file of N bytes" or "a folder holding a, b/, c, … (N entries)".
-pub fn describe(p: &Path) -> String {
+fn describe(p: &Path) -> String {
     if !p.is_dir() {
         return format!("a file of {} bytes", fs::metadata(p).map_or(0, |m| m.len()));
     }

@@ -76,7 +76,8 @@ fn commands_in(file: &Path, text: &str) -> Vec<Found> {
         let span = &after[..len];
         if span.starts_with("cassette ") {
             let line = prose[..offset + start].matches('\n').count() + 1;
-            let text = squash(&cut_comment(span));
+            // A `|` inside a table cell is written `\|`.
+            let text = squash(&cut_comment(&span.replace("\\|", "|")));
             found.push(Found { file: file.to_path_buf(), line, text });
         }
         let used = start + 1 + len + 1;

@@ -328,7 +328,7 @@ fn writers_refuse_to_overwrite_without_force_and_leave_no_partial_output() {
     let other = tmp.path().join("notes.txt");
     std::fs::write(&other, "keep me").unwrap();
     let msg = interop::export(&src, Format::D4rl, &other, &ExportOptions::new().force(true)).unwrap_err().to_string();
-    assert!(msg.contains("refusing"), "{msg}");
+    assert!(msg.contains("was not made by cassette"), "{msg}");
     assert_eq!(std::fs::read_to_string(&other).unwrap(), "keep me");
     // A failed export (no such dataset) leaves nothing behind, not even a temp file.
     let before: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name()).collect();

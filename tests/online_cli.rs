@@ -68,7 +68,7 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     std::fs::write(stranger.join("notes.txt"), "mine").unwrap();
     let o = online(&stranger, &["--force"]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("does not look like an output of this kind") && stranger.join("notes.txt").exists(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("was not made by cassette") && stranger.join("notes.txt").exists(), "{}", stderr(&o));
     let o = online(&killed, &["--resume"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("resume.safetensors: --steps: the saved run is at step"), "{}", stderr(&o));

@@ -97,7 +97,7 @@ fn train_force_replaces_the_run_folder_and_refuses_a_foreign_one() {
     std::fs::write(other.join("keep.txt"), b"mine").unwrap();
     let o = train(&other, true);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("refusing"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("was not made by cassette"), "{}", stderr(&o));
     assert_eq!(std::fs::read(other.join("keep.txt")).unwrap(), b"mine");
 }
 

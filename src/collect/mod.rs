@@ -199,7 +199,7 @@ impl Prepared {
                 claims.push(take(&h.dir)?);
             }
             if mode == WriteMode::Resume && !crate::output::is_empty_or_missing(&opts.out)? && !crate::output::made_by_cassette(&opts.out) {
-                return Err(Error::NotOurs { path: opts.out.clone(), holds: crate::output::describe(&opts.out) });
+                return Err(crate::output::not_ours(&opts.out));
             }
         }
         let state = RunState::new(opts, source, planned_episodes)?;

@@ -23,9 +23,11 @@ pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i
     let (recipe, _) = CollectRecipe::load(&args.recipe)?;
     // The units, the gather and the completing `--resume` all write into --out: it is made and
     // marked as cassette's now, and a folder cassette did not make is refused before any unit runs.
+    // (An engine may have made the units' folder already, e.g. to check that every node sees it.)
     let out_dir = &args.out;
-    if !cassette::output::is_empty_or_missing(out_dir)? && !cassette::output::made_by_cassette(out_dir) {
-        return Err(cassette::Error::NotOurs { path: out_dir.clone(), holds: cassette::output::describe(out_dir) }.into());
+    let others = std::fs::read_dir(out_dir).map(|rd| rd.flatten().any(|e| e.file_name() != UNITS_DIR)).unwrap_or(false);
+    if others && !cassette::output::made_by_cassette(out_dir) {
+        return Err(cassette::output::not_ours(out_dir).into());
     }
     std::fs::create_dir_all(out_dir)?;
     cassette::output::mark(out_dir, cassette::output::Kind::Dataset)?;

@@ -429,7 +429,7 @@ fn open_distinct(inputs: &[(PathBuf, f64)]) -> Result<Vec<Input>> {
     let opened = inputs.iter().map(|(d, _)| open_input(d)).collect::<Result<Vec<_>>>()?;
     for (k, a) in opened.iter().enumerate() {
         if let Some(b) = opened[..k].iter().find(|b| b.content == a.content) {
-            let why = format!("holds the same episodes as {} (same spec, episodes and column statistics); merging it twice would repeat them", b.dir.display());
+            let why = format!("is the same dataset as {} (the same spec, episodes and column statistics, whatever its manifest's bytes); merging it twice would repeat its episodes", b.dir.display());
             return Err(Error::invalid(&a.dir, "inputs", why));
         }
     }

@@ -95,7 +95,7 @@ fn prepare_out(opts: &StudyOptions) -> Result<Claim> {
         }
         // A study folder of a version before markers is known by its units.json.
         if !crate::output::made_by_cassette(out) && !is_study_dir(out) {
-            return Err(Error::NotOurs { path: out.clone(), holds: crate::output::describe(out) });
+            return Err(crate::output::not_ours(out));
         }
     }
     std::fs::create_dir_all(out).at(out)?;

@@ -250,7 +250,7 @@ fn merge_knows_a_copy_by_its_content_not_its_manifest_bytes() {
     m["name"] = "my-copy".into();
     std::fs::write(b.join("manifest.json"), serde_json::to_vec(&m).unwrap()).unwrap();
     let out = dir.path().join("mix");
-    cassette(&["merge", s(&a), s(&b), "--weights", "0.5,0.5", "--out", s(&out)]).fails(1, &["holds the same episodes as", s(&a)]);
+    cassette(&["merge", s(&a), s(&b), "--weights", "0.5,0.5", "--out", s(&out)]).fails(1, &["is the same dataset as", s(&a)]);
     assert!(!out.exists());
     // Part of a dataset merged back with it: allowed, and the shared episodes are named.
     let (half, rest) = (dir.path().join("half"), dir.path().join("rest"));
