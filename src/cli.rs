@@ -65,7 +65,7 @@ pub enum Command {
     #[command(after_help = "Examples:\n  cassette merge datasets/sim datasets/hardware --weights 0.7,0.3 --out datasets/mix --seed 1")]
     Merge(MergeArgs),
     /// List the topics of MCAP robot logs (ROS 2 CDR / JSON): types, encodings, counts, decodability.
-    #[command(after_help = "Examples:\n  cassette log-info datasets/speed-only-logs/episode-000000.mcap")]
+    #[command(after_help = "Examples:\n  cassette log-info datasets/speed-only-logs/episode-000000.mcap\n  cassette log-info robot_run.mcap --fields")]
     LogInfo(LogInfoArgs),
     /// Convert robot logs (MCAP) into a dataset: resample, estimate, relabel rewards, segment.
     #[command(after_help = "Examples:\n  cassette convert logs/*.mcap --recipe converters/cassie-ros2.toml --out datasets/robot\n  cassette convert logs/sim/*.mcap --recipe converters/cassie-ros2.toml --out datasets/sim-hw --truth datasets/sim")]
@@ -171,6 +171,9 @@ pub struct LogInfoArgs {
     /// MCAP files.
     #[arg(required = true)]
     pub logs: Vec<PathBuf>,
+    /// Also list each topic's field paths and types (what a recipe can name); --json always has them
+    #[arg(long)]
+    pub fields: bool,
 }
 
 #[derive(Debug, Args)]

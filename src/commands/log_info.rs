@@ -31,6 +31,9 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
             for t in &info.topics {
                 let note = t.unsupported.as_deref().map(|u| format!("  [cannot decode: {u}]")).unwrap_or_default();
                 println!("  {:40} {:40} {:>8} {}/{}{note}", t.topic, t.message_type, t.messages, t.message_encoding, t.schema_encoding);
+                if args.fields {
+                    t.fields.iter().for_each(|f| println!("      {f}"));
+                }
             }
             for a in &info.attachments {
                 println!("  attachment {:?} ({}, {} bytes)", a.name, a.media_type, a.bytes);

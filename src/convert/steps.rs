@@ -544,8 +544,5 @@ struct Found {
 }
 
 fn reader_len(r: &FieldReader) -> usize {
-    match r {
-        FieldReader::Cdr(x) => x.paths().len(),
-        FieldReader::Json(p) => p.len(),
-    }
+    r.len()
 }

@@ -2,11 +2,12 @@
 //! [`MsgSchema`]. Payloads start with a 4-byte encapsulation header (`00 01 00 00` is little
 //! endian); alignment counts from after it. Every read is bounds-checked: bad bytes give a
 //! [`DecodeError`] naming the field and byte offset, never a panic or a huge allocation.
+//! The same walk reads ROS 1 payloads through a [`Cursor`] in ROS 1 mode (see `ros1.rs`).
 //!
 //! Depends only on its siblings `msgdef` and `value` (the fuzz crate includes all three by path).
 use std::fmt;
 
-use super::msgdef::{Array, Field, FieldType, MsgSchema, Prim};
+use super::msgdef::{Array, Dialect, Field, FieldType, MsgSchema, Prim};
 use super::value::Value;
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -85,12 +86,14 @@ pub fn encapsulation(data: &[u8]) -> Result<Encapsulation, DecodeError> {
     Ok(Encapsulation { little_endian, max_align })
 }
 
-/// A bounds-checked read position in a CDR payload.
+/// A bounds-checked read position in a CDR payload, or in a ROS 1 one (no header, no alignment,
+/// strings without a NUL, empty messages as zero bytes).
 pub(crate) struct Cursor<'a> {
     buf: &'a [u8],
     pub(crate) pos: usize,
     little: bool,
     max_align: usize,
+    ros1: bool,
 }
 
 macro_rules! read_num {
@@ -108,9 +111,30 @@ macro_rules! read_num {
 impl<'a> Cursor<'a> {
     pub(crate) fn new(buf: &'a [u8]) -> Result<Self, DecodeError> {
         let e = encapsulation(buf)?;
-        Ok(Cursor { buf, pos: HEADER_LEN, little: e.little_endian, max_align: e.max_align })
+        Ok(Cursor { buf, pos: HEADER_LEN, little: e.little_endian, max_align: e.max_align, ros1: false })
     }
 
+    /// The cursor for a payload of `schema`'s dialect.
+    pub(crate) fn for_schema(schema: &MsgSchema, buf: &'a [u8]) -> Result<Self, DecodeError> {
+        match schema.dialect {
+            Dialect::Ros2 => Cursor::new(buf),
+            Dialect::Ros1 => Ok(Cursor { buf, pos: 0, little: true, max_align: 1, ros1: true }),
+        }
+    }
+
+    /// A ROS 1 payload must end with its last field; CDR may carry padding after it.
+    pub(crate) fn finish(&self) -> Result<(), DecodeError> {
+        if self.ros1 && self.remaining() > 0 {
+            return Err(DecodeError::new(self.pos, format!("{} bytes are left after the last field", self.remaining())));
+        }
+        Ok(())
+    }
+
+    /// ROS 2 gives an empty message one placeholder byte, ROS 1 none.
+    #[inline]
+    pub(crate) fn empty_msg(&mut self) -> Result<(), DecodeError> {
+        if self.ros1 { Ok(()) } else { self.u8().map(drop) }
+    }
     pub(crate) fn little_endian(&self) -> bool {
         self.little
     }
@@ -174,8 +198,8 @@ impl<'a> Cursor<'a> {
     pub(crate) fn string(&mut self) -> Result<String, DecodeError> {
         let n = self.seq_len(1)?;
         let bytes = self.take(n)?;
-        // The length counts a NUL terminator; some writers send 0 for "".
-        let bytes = bytes.strip_suffix(&[0]).unwrap_or(bytes);
+        // A CDR length counts a NUL terminator (some writers send 0 for ""); ROS 1 has none.
+        let bytes = if self.ros1 { bytes } else { bytes.strip_suffix(&[0]).unwrap_or(bytes) };
         Ok(String::from_utf8_lossy(bytes).into_owned())
     }
 
@@ -276,17 +300,18 @@ fn min_size(f: &Field) -> usize {
     }
 }
 
-/// Decodes a whole CDR payload into a [`Value`] tree.
+/// Decodes a whole payload (CDR, or ROS 1 for a ROS 1 schema) into a [`Value`] tree.
 pub fn decode(schema: &MsgSchema, data: &[u8]) -> Result<Value, DecodeError> {
-    let mut cur = Cursor::new(data)?;
-    read_msg(&mut cur, schema, schema.root)
+    let mut cur = Cursor::for_schema(schema, data)?;
+    let v = read_msg(&mut cur, schema, schema.root)?;
+    cur.finish()?;
+    Ok(v)
 }
 
 fn read_msg(cur: &mut Cursor<'_>, schema: &MsgSchema, idx: usize) -> Result<Value, DecodeError> {
     let def = &schema.msgs[idx];
     if def.fields.is_empty() {
-        // ROS 2 gives empty messages one placeholder byte.
-        cur.u8()?;
+        cur.empty_msg()?;
         return Ok(Value::Struct(Vec::new()));
     }
     let mut out = Vec::with_capacity(def.fields.len());
@@ -335,7 +360,7 @@ pub(crate) fn skip_field(cur: &mut Cursor<'_>, schema: &MsgSchema, f: &Field) ->
 pub(crate) fn skip_msg(cur: &mut Cursor<'_>, schema: &MsgSchema, idx: usize) -> Result<(), DecodeError> {
     let def = &schema.msgs[idx];
     if def.fields.is_empty() {
-        return cur.u8().map(drop);
+        return cur.empty_msg();
     }
     def.fields.iter().try_for_each(|f| skip_field(cur, schema, f).map_err(|e| e.within(&f.name, None)))
 }

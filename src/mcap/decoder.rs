@@ -1,11 +1,13 @@
 //! Picks a decoder per channel from its message and schema encodings: ROS 2 CDR ("cdr" with a
-//! "ros2msg" schema) or JSON ("json", schema "jsonschema" or none). Anything else (ROS 1,
-//! protobuf, flatbuffers, an IDL schema) is reported as unsupported with what to do instead.
+//! "ros2msg" schema), ROS 1 ("ros1" with "ros1msg"), protobuf ("protobuf" with a FileDescriptorSet)
+//! or JSON ("json", schema "jsonschema" or none). Anything else (flatbuffers, an IDL schema) is
+//! reported as unsupported with what to do instead.
 use std::sync::Arc;
 
 use super::cdr::{self, DecodeError};
 use super::extract::Extractor;
 use super::msgdef::MsgSchema;
+use super::protobuf::ProtoSchema;
 use super::value::Value;
 
 /// Why a channel has no decoder.
@@ -17,8 +19,14 @@ pub enum ChannelError {
 
 #[derive(Debug, Clone)]
 pub enum MessageDecoder {
+    /// ROS 2 CDR, or ROS 1 when the schema's dialect is ROS 1.
     Cdr(Arc<MsgSchema>),
+    Protobuf(Arc<ProtoSchema>),
     Json,
+}
+
+fn schema_text<'a>(name: &str, data: &'a [u8]) -> Result<&'a str, ChannelError> {
+    std::str::from_utf8(data).map_err(|_| ChannelError::Schema(format!("schema {name} is not UTF-8 text")))
 }
 
 impl MessageDecoder {
@@ -27,9 +35,16 @@ impl MessageDecoder {
         let unsupported = |what: String, hint: &str| Err(ChannelError::Unsupported { what, hint: hint.into() });
         match (message_encoding, schema) {
             ("cdr", Some((name, "ros2msg", data))) => {
-                let text = std::str::from_utf8(data).map_err(|_| ChannelError::Schema(format!("schema {name} is not UTF-8 text")))?;
-                let s = MsgSchema::parse(name, text).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
+                let s = MsgSchema::parse(name, schema_text(name, data)?).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
                 Ok(MessageDecoder::Cdr(Arc::new(s)))
+            }
+            ("ros1", Some((name, "ros1msg", data))) => {
+                let s = super::ros1::parse_schema(name, schema_text(name, data)?).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
+                Ok(MessageDecoder::Cdr(Arc::new(s)))
+            }
+            ("protobuf", Some((name, "protobuf", data))) => {
+                let s = ProtoSchema::parse(name, data).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
+                Ok(MessageDecoder::Protobuf(Arc::new(s)))
             }
             ("cdr", Some((name, enc, _))) => unsupported(
                 format!("CDR with a schema of encoding \"{enc}\" ({name})"),
@@ -41,20 +56,25 @@ impl MessageDecoder {
                 "a channel with no Channel record".into(),
                 "the file never declares this channel's topic or encoding; its messages can be read but not decoded",
             ),
-            ("ros1", _) => unsupported(
-                "ROS 1 message encoding \"ros1\" (schema \"ros1msg\")".into(),
-                "convert the recording to ROS 2 CDR first (rosbags-convert does this for ROS 1 .bag files)",
+            ("ros1" | "protobuf", Some((name, enc, _))) => unsupported(
+                format!("{message_encoding} messages with a schema of encoding \"{enc}\" ({name})"),
+                if message_encoding == "ros1" { "ROS 1 messages need a \"ros1msg\" schema" } else { "protobuf messages need a \"protobuf\" schema (a FileDescriptorSet)" },
             ),
-            ("protobuf" | "flatbuffer" | "cbor" | "msgpack", _) => {
-                unsupported(format!("message encoding \"{message_encoding}\""), "cassette decodes ROS 2 CDR and JSON only")
+            ("ros1" | "protobuf", None) => unsupported(format!("{message_encoding} messages without a schema"), "the file does not say how to decode them"),
+            ("flatbuffer" | "cbor" | "msgpack", _) => {
+                unsupported(format!("message encoding \"{message_encoding}\""), "cassette decodes ROS 2 CDR, ROS 1, protobuf and JSON only")
             }
-            (other, _) => unsupported(format!("message encoding \"{other}\""), "cassette decodes ROS 2 CDR (\"cdr\") and JSON (\"json\") only"),
+            (other, _) => unsupported(
+                format!("message encoding \"{other}\""),
+                "cassette decodes ROS 2 CDR (\"cdr\"), ROS 1 (\"ros1\"), protobuf (\"protobuf\") and JSON (\"json\") only",
+            ),
         }
     }
 
     pub fn decode(&self, data: &[u8]) -> Result<Value, DecodeError> {
         match self {
             MessageDecoder::Cdr(s) => cdr::decode(s, data),
+            MessageDecoder::Protobuf(s) => s.decode(data),
             MessageDecoder::Json => super::json::decode(data),
         }
     }
@@ -63,25 +83,52 @@ impl MessageDecoder {
     pub fn fields(&self, paths: &[&str]) -> Result<FieldReader, String> {
         match self {
             MessageDecoder::Cdr(s) => Ok(FieldReader::Cdr(Extractor::new(s, paths)?)),
+            MessageDecoder::Protobuf(s) => {
+                paths.iter().try_for_each(|p| s.check_path(p))?;
+                Ok(FieldReader::Protobuf(s.clone(), paths.iter().map(|p| p.to_string()).collect()))
+            }
             MessageDecoder::Json => Ok(FieldReader::Json(paths.iter().map(|p| p.to_string()).collect())),
+        }
+    }
+
+    /// The field paths a recipe can name, as `path: type`; empty for JSON (no schema to list).
+    pub fn field_paths(&self) -> Vec<String> {
+        match self {
+            MessageDecoder::Cdr(s) => s.field_paths(),
+            MessageDecoder::Protobuf(s) => s.field_paths(),
+            MessageDecoder::Json => Vec::new(),
         }
     }
 
     pub fn schema(&self) -> Option<&MsgSchema> {
         match self {
             MessageDecoder::Cdr(s) => Some(s),
-            MessageDecoder::Json => None,
+            MessageDecoder::Protobuf(_) | MessageDecoder::Json => None,
         }
     }
 }
 
-/// Numeric fields by path into f64 columns: a compiled plan for CDR, a tree walk for JSON.
+/// Numeric fields by path into f64 columns: a compiled plan for CDR and ROS 1, a walk over the
+/// decoded tree for protobuf and JSON.
 pub enum FieldReader {
     Cdr(Extractor),
+    Protobuf(Arc<ProtoSchema>, Vec<String>),
     Json(Vec<String>),
 }
 
 impl FieldReader {
+    /// How many paths (output columns) it reads.
+    pub fn len(&self) -> usize {
+        match self {
+            FieldReader::Cdr(x) => x.paths().len(),
+            FieldReader::Protobuf(_, p) | FieldReader::Json(p) => p.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
     /// Appends each path's numbers to `out[i]`; on error nothing is appended.
     pub fn extract(&self, data: &[u8], out: &mut [Vec<f64>]) -> Result<(), DecodeError> {
         match self {
@@ -95,6 +142,20 @@ impl FieldReader {
                         offset: 0,
                         reason: "missing or not numeric in this JSON message".into(),
                     })?;
+                    cols.push(col);
+                }
+                out.iter_mut().zip(cols).for_each(|(o, c)| o.extend(c));
+                Ok(())
+            }
+            FieldReader::Protobuf(s, paths) => {
+                let v = s.decode(data)?;
+                let mut cols = Vec::with_capacity(paths.len());
+                for p in paths {
+                    let mut col = Vec::new();
+                    // Checked paths exist (unset fields read as defaults) except an index past a
+                    // repeated field's end or a level below a recursive type's unset field.
+                    let reason = "not in this message (an index past the end of a repeated field, or below an unset recursive field)";
+                    v.get(p).ok_or_else(|| DecodeError { field: p.clone(), offset: 0, reason: reason.into() })?.numbers(&mut col);
                     cols.push(col);
                 }
                 out.iter_mut().zip(cols).for_each(|(o, c)| o.extend(c));

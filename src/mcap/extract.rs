@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 
 use super::cdr::{Cursor, DecodeError, array_len, skip_field, skip_msg};
-use super::msgdef::{Array, FieldType, MsgSchema, Prim, short_key};
+use super::msgdef::{Array, Dialect, FieldType, MsgSchema, Prim};
 
 /// What one path (or the paths sharing a prefix) needs from a value.
 #[derive(Default, Clone)]
@@ -44,9 +44,9 @@ impl Sel {
 enum Op {
     Skip(usize),
     Prim { fi: usize, prim: Prim, all: Vec<usize>, elems: Vec<(usize, Vec<usize>)> },
-    /// A Time/Duration taken whole: seconds as one number.
+    /// A Time/Duration taken whole: seconds as one number (`prims`: its two fields' types).
     /// `sec` and `nanosec` list outputs that also asked for those fields alone.
-    Time { fi: usize, outs: Vec<usize>, sec: Vec<usize>, nanosec: Vec<usize> },
+    Time { fi: usize, prims: [Prim; 2], outs: Vec<usize>, sec: Vec<usize>, nanosec: Vec<usize> },
     Msg { fi: usize, msg: usize, all: Option<Plan>, elems: Vec<(usize, Plan)> },
 }
 
@@ -63,10 +63,6 @@ pub struct Extractor {
     paths: Vec<String>,
 }
 
-fn is_time(schema: &MsgSchema, msg: usize) -> bool {
-    matches!(short_key(&schema.msgs[msg].name).as_str(), "builtin_interfaces/Time" | "builtin_interfaces/Duration")
-}
-
 impl Extractor {
     /// Compiles `paths` against the schema's root message. Errors name the path and the fields
     /// that do exist.
@@ -75,7 +71,8 @@ impl Extractor {
         for (out, path) in paths.iter().enumerate() {
             add_path(schema, &mut root, path, out)?;
         }
-        let plan = compile(schema, schema.root, &root, false);
+        // A ROS 1 payload is walked to its end, so a message longer than its schema is caught.
+        let plan = compile(schema, schema.root, &root, schema.dialect == Dialect::Ros1);
         Ok(Extractor { schema: schema.clone(), plan, paths: paths.iter().map(|p| p.to_string()).collect() })
     }
 
@@ -87,7 +84,10 @@ impl Extractor {
     pub fn extract(&self, data: &[u8], out: &mut [Vec<f64>]) -> Result<(), DecodeError> {
         assert_eq!(out.len(), self.paths.len(), "one output column per path");
         let lens: Vec<usize> = out.iter().map(Vec::len).collect();
-        let r = Cursor::new(data).and_then(|mut cur| run(&mut cur, &self.schema, &self.plan, out));
+        let r = Cursor::for_schema(&self.schema, data).and_then(|mut cur| {
+            run(&mut cur, &self.schema, &self.plan, out)?;
+            cur.finish()
+        });
         if r.is_err() {
             for (o, n) in out.iter_mut().zip(lens) {
                 o.truncate(n);
@@ -156,9 +156,10 @@ fn compile(schema: &MsgSchema, msg: usize, sel: &Sel, complete: bool) -> Plan {
                 all: fsel.whole.clone(),
                 elems: fsel.elems.iter().map(|(i, s)| (*i, s.whole.clone())).collect(),
             },
-            FieldType::Msg(m) if f.array == Array::None && is_time(schema, m) && !fsel.whole.is_empty() => {
+            FieldType::Msg(m) if f.array == Array::None && !fsel.whole.is_empty() && schema.time_prims(m).is_some() => {
                 let part = |i: usize| fsel.fields.get(&i).map(|s| s.whole.clone()).unwrap_or_default();
-                Op::Time { fi, outs: fsel.whole.clone(), sec: part(0), nanosec: part(1) }
+                let prims = schema.time_prims(m).expect("checked");
+                Op::Time { fi, prims, outs: fsel.whole.clone(), sec: part(0), nanosec: part(1) }
             }
             FieldType::Msg(m) if f.array == Array::None => {
                 Op::Msg { fi, msg: m, all: Some(compile(schema, m, &fsel, true)), elems: Vec::new() }
@@ -189,7 +190,7 @@ fn compile(schema: &MsgSchema, msg: usize, sel: &Sel, complete: bool) -> Plan {
 fn run(cur: &mut Cursor<'_>, schema: &MsgSchema, plan: &Plan, out: &mut [Vec<f64>]) -> Result<(), DecodeError> {
     let def = &schema.msgs[plan.msg];
     if def.fields.is_empty() {
-        return if plan.complete { cur.u8().map(drop) } else { Ok(()) };
+        return if plan.complete { cur.empty_msg() } else { Ok(()) };
     }
     for op in &plan.ops {
         match op {
@@ -201,9 +202,9 @@ fn run(cur: &mut Cursor<'_>, schema: &MsgSchema, plan: &Plan, out: &mut [Vec<f64
                 let f = &def.fields[*fi];
                 read_prims(cur, f, *prim, all, elems, out).map_err(|e| e.within(&f.name, None))?
             }
-            Op::Time { fi, outs, sec, nanosec } => {
+            Op::Time { fi, prims, outs, sec, nanosec } => {
                 let f = &def.fields[*fi];
-                let (s, ns) = (|| Ok::<_, DecodeError>((cur.i32()? as f64, cur.u32()? as f64)))().map_err(|e| e.within(&f.name, None))?;
+                let (s, ns) = (|| Ok::<_, DecodeError>((cur.prim_f64(prims[0])?, cur.prim_f64(prims[1])?)))().map_err(|e| e.within(&f.name, None))?;
                 outs.iter().for_each(|&o| out[o].push(s + ns * 1e-9));
                 sec.iter().for_each(|&o| out[o].push(s));
                 nanosec.iter().for_each(|&o| out[o].push(ns));

@@ -1,4 +1,5 @@
-//! MCAP log I/O for ROS 2 recordings: schema parsing ("ros2msg"), dynamic CDR and JSON decoding,
+//! MCAP log I/O for robot recordings: schema parsing ("ros2msg", "ros1msg", protobuf
+//! FileDescriptorSets), dynamic decoding of ROS 2 CDR, ROS 1, protobuf and JSON messages,
 //! a fast field extractor for conversion, CDR encoding of the messages cassette records, and a
 //! log reader and writer.
 //!
@@ -24,15 +25,17 @@
 //! let summary = w.finish()?;
 //! # Ok::<(), cassette::Error>(())
 //! ```
-//! Not supported: ROS 1 ("ros1"/"ros1msg"), protobuf and other encodings (listed as unsupported
-//! with a reason), XCDR parameter lists (mutable/appendable types), ".idl" schemas.
+//! Not supported: flatbuffers and other encodings (listed as unsupported with a reason), XCDR
+//! parameter lists (mutable/appendable types), ".idl" schemas.
 pub mod cdr;
 pub mod decoder;
 pub mod encode;
 pub mod extract;
 pub mod json;
 pub mod msgdef;
+pub mod protobuf;
 pub mod reader;
+pub mod ros1;
 pub mod schemas;
 pub mod value;
 pub mod writer;
@@ -41,6 +44,7 @@ pub use cdr::DecodeError;
 pub use decoder::{FieldReader, MessageDecoder};
 pub use extract::Extractor;
 pub use msgdef::{MsgSchema, SchemaError};
+pub use protobuf::ProtoSchema;
 pub use reader::{ChannelInfo, LogInfo, LogMessage, LogReader, ReadOptions, ReadSummary, TopicInfo};
 pub use value::Value;
 pub use writer::{Compression, LogWriter, LogWriterOptions, WriteSummary};

@@ -2,11 +2,26 @@
 //! text, then each dependency after a line of `=` and a `MSG: pkg/Type` line. Parsing resolves
 //! every field type to a primitive or to another message of the same [`MsgSchema`], so the CDR
 //! decoder never looks names up. Constants are skipped (they are not on the wire); defaults are
-//! kept as written.
+//! kept as written. The same parser reads ROS 1 definitions ("ros1msg", see [`Dialect::Ros1`]).
 //!
 //! This file depends on nothing else in the crate, so the fuzz crate can include it by path.
 use std::fmt;
 use std::sync::Arc;
+
+/// Which ROS a definition is written for. ROS 1 differs in a few names: `byte` is int8 and
+/// `char` uint8, `time` and `duration` are built-in (two 32-bit words, here the messages
+/// [`ROS1_TIME`] and [`ROS1_DURATION`] with fields `secs`, `nsecs` as rospy names them), and
+/// `Header` carries a `seq` before its stamp.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Dialect {
+    #[default]
+    Ros2,
+    Ros1,
+}
+
+/// The names ROS 1's built-in `time` and `duration` resolve to.
+pub const ROS1_TIME: &str = "ros1/time";
+pub const ROS1_DURATION: &str = "ros1/duration";
 
 /// A primitive ROS 2 type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -49,6 +64,13 @@ impl Prim {
             _ => return None,
         })
     }
+    fn parse_in(dialect: Dialect, name: &str) -> Option<Prim> {
+        match (dialect, name) {
+            (Dialect::Ros1, "byte") => Some(Prim::I8),
+            (Dialect::Ros1, "char") => Some(Prim::U8),
+            _ => Prim::parse(name),
+        }
+    }
     /// Size and CDR alignment in bytes; 0 for the variable-length strings.
     pub fn size(self) -> usize {
         match self {
@@ -62,7 +84,30 @@ impl Prim {
     pub fn is_numeric(self) -> bool {
         !matches!(self, Prim::String | Prim::WString)
     }
+    /// The ROS 2 spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Prim::Bool => "bool",
+            Prim::Byte => "byte",
+            Prim::Char => "char",
+            Prim::I8 => "int8",
+            Prim::U8 => "uint8",
+            Prim::I16 => "int16",
+            Prim::U16 => "uint16",
+            Prim::I32 => "int32",
+            Prim::U32 => "uint32",
+            Prim::I64 => "int64",
+            Prim::U64 => "uint64",
+            Prim::F32 => "float32",
+            Prim::F64 => "float64",
+            Prim::String => "string",
+            Prim::WString => "wstring",
+        }
+    }
 }
+
+/// Most field paths [`MsgSchema::field_paths`] lists (a listing, not a limit on decoding).
+pub const MAX_LISTED: usize = 400;
 
 /// A field's base type: a primitive or a message (an index into [`MsgSchema::msgs`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -107,6 +152,7 @@ pub struct MsgSchema {
     pub msgs: Vec<MsgDef>,
     /// Index of the root message (always 0).
     pub root: usize,
+    pub dialect: Dialect,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -136,6 +182,13 @@ const BUILTIN: &[(&str, &str)] = &[
     ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
     // Jazzy spells client_gid char[16], Iron uint8[16]; both are 16 bytes on the wire.
     ("service_msgs/ServiceEventInfo", "uint8 event_type\nbuiltin_interfaces/Time stamp\nchar[16] client_gid\nint64 sequence_number\n"),
+];
+
+/// ROS 1's built-ins, used whether or not a schema spells them out.
+const BUILTIN_ROS1: &[(&str, &str)] = &[
+    (ROS1_TIME, "uint32 secs\nuint32 nsecs\n"),
+    (ROS1_DURATION, "int32 secs\nint32 nsecs\n"),
+    ("std_msgs/Header", "uint32 seq\ntime stamp\nstring frame_id\n"),
 ];
 
 /// Deepest message nesting accepted, so a hostile schema cannot exhaust the decoder's stack.
@@ -287,15 +340,17 @@ pub fn dependencies(name: &str, def: &str) -> Result<Vec<String>, SchemaError> {
     let mut out = Vec::new();
     for rf in parse_fields(name, 1, &lines)? {
         if Prim::parse(rf.type_name).is_none() {
-            out.push(resolve_key(pkg, rf.type_name));
+            out.push(resolve_key(Dialect::Ros2, pkg, rf.type_name));
         }
     }
     Ok(out)
 }
 
 /// ROS resolves `Header` to std_msgs, other bare names to the user's package.
-fn resolve_key(pkg: &str, type_name: &str) -> String {
-    if type_name.contains('/') {
+fn resolve_key(dialect: Dialect, pkg: &str, type_name: &str) -> String {
+    if dialect == Dialect::Ros1 && matches!(type_name, "time" | "duration") {
+        if type_name == "time" { ROS1_TIME } else { ROS1_DURATION }.to_string()
+    } else if type_name.contains('/') {
         short_key(type_name)
     } else if type_name == "Header" {
         "std_msgs/Header".to_string()
@@ -339,11 +394,68 @@ impl MsgSchema {
             sources[0].1 = 0;
             sources[0].2 = t.lines().map(str::to_string).collect();
         }
-        Resolver::new(sources).run()
+        Resolver::new(sources, Dialect::Ros2).run()
+    }
+
+    /// Parses a ROS 1 "ros1msg" schema (`pkg/Type`, the `gendeps --cat` layout: the root's text,
+    /// then `MSG: pkg/Type` sections).
+    pub fn parse_ros1(name: &str, text: &str) -> Result<MsgSchema, SchemaError> {
+        let sources = sections(name, text)?
+            .into_iter()
+            .map(|s| (s.name, s.first_line, s.lines.into_iter().map(str::to_string).collect()))
+            .collect();
+        Resolver::new(sources, Dialect::Ros1).run()
     }
 
     pub fn root(&self) -> &MsgDef {
         &self.msgs[self.root]
+    }
+
+    /// The two field types of a Time/Duration message (ROS 2's or ROS 1's built-in), None for
+    /// other messages. A path naming one reads as seconds.
+    pub fn time_prims(&self, msg: usize) -> Option<[Prim; 2]> {
+        let def = &self.msgs[msg];
+        let key = short_key(&def.name);
+        let named = matches!(key.as_str(), "builtin_interfaces/Time" | "builtin_interfaces/Duration" | ROS1_TIME | ROS1_DURATION);
+        match def.fields.as_slice() {
+            [a, b] if named => match (a.ty, b.ty, a.array, b.array) {
+                (FieldType::Prim(x), FieldType::Prim(y), Array::None, Array::None) if x.is_numeric() && y.is_numeric() => Some([x, y]),
+                _ => None,
+            },
+            _ => None,
+        }
+    }
+
+    /// Every leaf a field path can name, as `path: type` (`header.stamp: time`,
+    /// `position: float64[]`, `points[].x: float64`); times are leaves.
+    pub fn field_paths(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        self.list(self.root, "", &mut out);
+        out
+    }
+
+    fn list(&self, msg: usize, prefix: &str, out: &mut Vec<String>) {
+        for f in &self.msgs[msg].fields {
+            if out.len() >= MAX_LISTED {
+                return;
+            }
+            let dims = match f.array {
+                Array::None => String::new(),
+                Array::Fixed(n) => format!("[{n}]"),
+                Array::Bounded(n) => format!("[<={n}]"),
+                Array::Unbounded => "[]".into(),
+            };
+            let path = format!("{prefix}{}", f.name);
+            match f.ty {
+                FieldType::Prim(p) => out.push(format!("{path}: {}{dims}", p.name())),
+                FieldType::Msg(m) if self.time_prims(m).is_some() => {
+                    let what = if self.msgs[m].name.ends_with("uration") { "duration" } else { "time" };
+                    out.push(format!("{path}: {what}{dims}"))
+                }
+                FieldType::Msg(m) if dims.is_empty() => self.list(m, &format!("{path}."), out),
+                FieldType::Msg(m) => self.list(m, &format!("{path}{dims}."), out),
+            }
+        }
     }
 
     /// Names of every message in the schema (root first), as `pkg/msg/Type` or as written.
@@ -360,16 +472,17 @@ struct Resolver {
     keys: Vec<String>,
     /// `loading[i]`: message i is an ancestor of the one being loaded (a reference to it is a cycle).
     loading: Vec<bool>,
+    dialect: Dialect,
 }
 
 impl Resolver {
-    fn new(sources: Vec<(String, usize, Vec<String>)>) -> Self {
-        Resolver { sources, msgs: Vec::new(), keys: Vec::new(), loading: Vec::new() }
+    fn new(sources: Vec<(String, usize, Vec<String>)>, dialect: Dialect) -> Self {
+        Resolver { sources, msgs: Vec::new(), keys: Vec::new(), loading: Vec::new(), dialect }
     }
 
     fn run(mut self) -> Result<MsgSchema, SchemaError> {
         self.load(0, 0)?;
-        Ok(MsgSchema { msgs: self.msgs, root: 0 })
+        Ok(MsgSchema { msgs: self.msgs, root: 0, dialect: self.dialect })
     }
 
     /// Loads source `src` into `msgs`, returning its index.
@@ -387,10 +500,10 @@ impl Resolver {
         let raw = parse_fields(&name, first_line.max(1), &refs)?;
         let mut fields = Vec::with_capacity(raw.len());
         for rf in raw {
-            let ty = match Prim::parse(rf.type_name) {
+            let ty = match Prim::parse_in(self.dialect, rf.type_name) {
                 Some(p) => FieldType::Prim(p),
                 None => {
-                    let key = resolve_key(&pkg, rf.type_name);
+                    let key = resolve_key(self.dialect, &pkg, rf.type_name);
                     FieldType::Msg(self.resolve(&key, &name, rf.line, depth)?)
                 }
             };
@@ -413,7 +526,8 @@ impl Resolver {
         if let Some(src) = self.sources.iter().position(|(n, _, _)| short_key(n) == key) {
             return self.load(src, depth + 1);
         }
-        if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == key) {
+        let builtin = if self.dialect == Dialect::Ros1 { BUILTIN_ROS1 } else { BUILTIN };
+        if let Some((_, text)) = builtin.iter().find(|(n, _)| *n == key) {
             self.sources.push((key.to_string(), 0, text.lines().map(str::to_string).collect()));
             return self.load(self.sources.len() - 1, depth + 1);
         }

@@ -76,6 +76,9 @@ pub struct TopicInfo {
     pub messages: u64,
     /// Why cassette cannot decode this topic, if it cannot.
     pub unsupported: Option<String>,
+    /// The field paths a recipe can name, as `path: type` (from the schema; empty for JSON and
+    /// for a topic cassette cannot decode).
+    pub fields: Vec<String>,
 }
 
 /// An attachment record, as its index (or the record itself) describes it.
@@ -311,13 +314,15 @@ fn channel_info(ch: &mcap::records::Channel, schemas: &HashMap<u16, SchemaParts>
 fn topic_list<'a>(channels: impl Iterator<Item = &'a Arc<ChannelInfo>>, counts: &BTreeMap<u16, u64>) -> Vec<TopicInfo> {
     let mut lines: Vec<(u16, TopicInfo)> = channels
         .map(|ch| {
+            let dec = decoder_for(ch);
             let line = TopicInfo {
                 topic: ch.topic.clone(),
                 message_type: ch.schema_name.clone(),
                 schema_encoding: ch.schema_encoding.clone(),
                 message_encoding: ch.message_encoding.clone(),
                 messages: counts.get(&ch.id).copied().unwrap_or(0),
-                unsupported: decoder_for(ch).err().map(|e| describe(&e)),
+                unsupported: dec.as_ref().err().map(describe),
+                fields: dec.as_ref().map(MessageDecoder::field_paths).unwrap_or_default(),
             };
             (ch.id, line)
         })

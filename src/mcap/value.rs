@@ -50,7 +50,8 @@ impl Value {
         }
     }
 
-    /// A number (or bool) as f64; `builtin_interfaces/Time`-shaped structs give seconds.
+    /// A number (or bool) as f64; time-shaped structs give seconds: ROS 2's `sec`/`nanosec`,
+    /// ROS 1's `secs`/`nsecs`, protobuf's `google.protobuf.Timestamp` `seconds`/`nanos`.
     pub fn as_f64(&self) -> Option<f64> {
         Some(match self {
             Value::Bool(b) => *b as u8 as f64,
@@ -59,9 +60,10 @@ impl Value {
             Value::F32(x) => *x as f64,
             Value::F64(x) => *x,
             Value::Struct(_) => {
-                let sec = self.field("sec")?.as_f64()?;
-                let ns = self.field("nanosec")?.as_f64()?;
-                sec + ns * 1e-9
+                let (sec, ns) = [("sec", "nanosec"), ("secs", "nsecs"), ("seconds", "nanos")]
+                    .into_iter()
+                    .find_map(|(s, n)| Some((self.field(s)?, self.field(n)?)))?;
+                sec.as_f64()? + ns.as_f64()? * 1e-9
             }
             _ => return None,
         })
@@ -71,6 +73,20 @@ impl Value {
         match self {
             Value::String(s) => Some(s),
             _ => None,
+        }
+    }
+
+    /// Appends every number inside, in field order, as the compiled extractor does: time-shaped
+    /// structs as seconds, strings skipped.
+    pub fn numbers(&self, out: &mut Vec<f64>) {
+        match self {
+            Value::Array(items) => items.iter().for_each(|v| v.numbers(out)),
+            Value::Bytes(b) => out.extend(b.iter().map(|&x| x as f64)),
+            Value::Struct(fields) => match self.as_f64() {
+                Some(t) => out.push(t),
+                None => fields.iter().for_each(|(_, v)| v.numbers(out)),
+            },
+            v => out.extend(v.as_f64()),
         }
     }
 

@@ -1,0 +1,379 @@
+//! Protobuf messages in MCAP: schema encoding "protobuf" (the schema's name is the full message
+//! name, its data a binary FileDescriptorSet holding every file it imports) and message encoding
+//! "protobuf". Decoded dynamically with `prost-reflect` into the same [`Value`] tree as ROS
+//! messages: fields by their proto `name` in declaration order, unset fields as their defaults
+//! (proto3 leaves defaults off the wire), enums as numbers, maps as lists of `{key, value}`
+//! sorted by key. A `google.protobuf.Timestamp` (`seconds`, `nanos`) gives seconds like a ROS
+//! time does.
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use prost_reflect::{DescriptorPool, DynamicMessage, FieldDescriptor, Kind, MessageDescriptor, ReflectMessage, Value as PValue};
+
+use super::cdr::DecodeError;
+use super::msgdef::MAX_DEPTH;
+use super::value::Value;
+
+/// A message type with the pool it came from.
+#[derive(Debug, Clone)]
+pub struct ProtoSchema {
+    desc: MessageDescriptor,
+    /// Field names per message (full name → names in field order), shared by every tree built.
+    names: HashMap<String, Arc<[Arc<str>]>>,
+}
+
+impl ProtoSchema {
+    /// `name` is the message's full name (`pkg.Msg`), `data` a serialized FileDescriptorSet.
+    pub fn parse(name: &str, data: &[u8]) -> Result<ProtoSchema, String> {
+        let pool = DescriptorPool::decode(data).map_err(|e| format!("the FileDescriptorSet does not parse: {e}"))?;
+        let desc = pool.get_message_by_name(name.trim_start_matches('.')).ok_or_else(|| {
+            let mut have: Vec<String> = pool.all_messages().map(|m| m.full_name().to_string()).take(20).collect();
+            have.sort();
+            format!("the FileDescriptorSet has no message {name} (it has: {})", have.join(", "))
+        })?;
+        let names = pool
+            .all_messages()
+            .map(|m| (m.full_name().to_string(), m.fields().map(|f| Arc::from(f.name())).collect()))
+            .collect();
+        Ok(ProtoSchema { desc, names })
+    }
+
+    pub fn full_name(&self) -> &str {
+        self.desc.full_name()
+    }
+
+    pub fn decode(&self, data: &[u8]) -> Result<Value, DecodeError> {
+        let msg = DynamicMessage::decode(self.desc.clone(), data)
+            .map_err(|e| DecodeError { field: String::new(), offset: 0, reason: format!("invalid protobuf: {e}") })?;
+        self.message(&msg, 0)
+    }
+
+    /// Checks a field path against the message type, so a recipe's typo is caught before any
+    /// message is read; the error lists the fields that exist.
+    pub fn check_path(&self, path: &str) -> Result<(), String> {
+        let mut msg = Some(self.desc.clone());
+        let mut last: Option<FieldDescriptor> = None;
+        for part in path.split('.') {
+            let (name, index) = super::value::split_index(part).ok_or_else(|| format!("path {path}: bad segment `{part}`"))?;
+            let Some(m) = msg.take() else {
+                return Err(format!("path {path}: `{name}` is inside a field that has no fields"));
+            };
+            let f = m.get_field_by_name(name).ok_or_else(|| {
+                let have: Vec<String> = m.fields().map(|f| f.name().to_string()).collect();
+                format!("path {path}: {} has no field `{name}` (fields: {})", m.full_name(), have.join(", "))
+            })?;
+            if index.is_some() && !f.is_list() {
+                return Err(format!("path {path}: `{name}` is not a repeated field"));
+            }
+            msg = match f.kind() {
+                Kind::Message(m) if !f.is_map() && (index.is_some() || !f.is_list()) => Some(m),
+                _ => None,
+            };
+            last = Some(f);
+        }
+        match last.map(|f| f.kind()) {
+            Some(Kind::String) => Err(format!("path {path}: the field is a string, not a number")),
+            _ => Ok(()),
+        }
+    }
+
+    /// Every leaf a field path can name, as `path: type` (`stamp: google.protobuf.Timestamp`,
+    /// `cov: double[]`, `pts[].x: double`); a recursive type's second appearance is a leaf.
+    pub fn field_paths(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        list(&self.desc, "", &mut vec![self.desc.full_name().to_string()], &mut out);
+        out
+    }
+
+    fn field_names(&self, desc: &MessageDescriptor) -> Arc<[Arc<str>]> {
+        match self.names.get(desc.full_name()) {
+            Some(n) => n.clone(),
+            None => desc.fields().map(|f| Arc::from(f.name())).collect(),
+        }
+    }
+
+    fn message(&self, msg: &DynamicMessage, depth: usize) -> Result<Value, DecodeError> {
+        let desc = msg.descriptor();
+        if depth > MAX_DEPTH {
+            return Err(too_deep(&desc));
+        }
+        let names = self.field_names(&desc);
+        let mut out = Vec::with_capacity(names.len());
+        for (f, name) in desc.fields().zip(names.iter()) {
+            let v = match (f.kind(), f.is_list() || f.is_map(), msg.has_field(&f)) {
+                // An unset message field reads as its default, built from the type (not from
+                // `get_field`, whose defaults would recurse forever in a recursive type).
+                (Kind::Message(m), false, false) => self.default_message(&m, depth + 1, &mut Vec::new()),
+                _ => self.value(&f, &msg.get_field(&f), depth),
+            }
+            .map_err(|e| e.within(&**name, None))?;
+            out.push((name.clone(), v));
+        }
+        Ok(Value::Struct(out))
+    }
+
+    /// The default of an unset message field: every field at its default, and a field whose type
+    /// is already being built (a recursive type) as an empty struct, so the tree stays finite.
+    fn default_message(&self, desc: &MessageDescriptor, depth: usize, building: &mut Vec<String>) -> Result<Value, DecodeError> {
+        if depth > MAX_DEPTH {
+            return Err(too_deep(desc));
+        }
+        if building.iter().any(|n| n == desc.full_name()) {
+            return Ok(Value::Struct(Vec::new()));
+        }
+        building.push(desc.full_name().to_string());
+        let names = self.field_names(desc);
+        let mut out = Vec::with_capacity(names.len());
+        for (f, name) in desc.fields().zip(names.iter()) {
+            let v = match f.kind() {
+                Kind::Message(m) if !f.is_list() && !f.is_map() => self.default_message(&m, depth + 1, building)?,
+                _ => self.value(&f, &f.default_value(), depth)?,
+            };
+            out.push((name.clone(), v));
+        }
+        building.pop();
+        Ok(Value::Struct(out))
+    }
+
+    fn value(&self, f: &FieldDescriptor, v: &PValue, depth: usize) -> Result<Value, DecodeError> {
+        Ok(match v {
+            PValue::Bool(b) => Value::Bool(*b),
+            PValue::I32(x) => Value::I64(*x as i64),
+            PValue::I64(x) => Value::I64(*x),
+            PValue::U32(x) => Value::U64(*x as u64),
+            PValue::U64(x) => Value::U64(*x),
+            PValue::F32(x) => Value::F32(*x),
+            PValue::F64(x) => Value::F64(*x),
+            PValue::String(s) => Value::String(s.clone()),
+            PValue::Bytes(b) => Value::Bytes(b.to_vec()),
+            PValue::EnumNumber(n) => Value::I64(*n as i64),
+            PValue::Message(m) => self.message(m, depth + 1)?,
+            PValue::List(items) => Value::Array(
+                items
+                    .iter()
+                    .enumerate()
+                    .map(|(i, x)| self.value(f, x, depth).map_err(|e| e.within("", Some(i))))
+                    .collect::<Result<_, _>>()?,
+            ),
+            PValue::Map(map) => {
+                let Kind::Message(entry) = f.kind() else { unreachable!("a map field's kind is its entry message") };
+                let names = self.field_names(&entry);
+                let (kf, vf) = (entry.map_entry_key_field(), entry.map_entry_value_field());
+                let mut pairs: Vec<_> = map.iter().collect();
+                pairs.sort_by(|a, b| a.0.cmp(b.0));
+                let mut items = Vec::with_capacity(pairs.len());
+                for (k, x) in pairs {
+                    let key = self.value(&kf, &PValue::from(k.clone()), depth)?;
+                    items.push(Value::Struct(vec![(names[0].clone(), key), (names[1].clone(), self.value(&vf, x, depth + 1)?)]));
+                }
+                Value::Array(items)
+            }
+        })
+    }
+}
+
+fn list(desc: &MessageDescriptor, prefix: &str, building: &mut Vec<String>, out: &mut Vec<String>) {
+    for f in desc.fields() {
+        if out.len() >= super::msgdef::MAX_LISTED {
+            return;
+        }
+        let dims = if f.is_list() { "[]" } else { "" };
+        let path = format!("{prefix}{}", f.name());
+        match f.kind() {
+            Kind::Message(m) if f.is_map() => {
+                let (k, v) = (m.map_entry_key_field(), m.map_entry_value_field());
+                out.push(format!("{path}: map<{}, {}> ([].key, [].value)", kind_name(&k.kind()), kind_name(&v.kind())))
+            }
+            Kind::Message(m) if m.full_name() == "google.protobuf.Timestamp" || m.full_name() == "google.protobuf.Duration" || building.iter().any(|n| n == m.full_name()) => {
+                out.push(format!("{path}: {}{dims}", m.full_name()))
+            }
+            Kind::Message(m) => {
+                building.push(m.full_name().to_string());
+                list(&m, &format!("{path}{dims}."), building, out);
+                building.pop();
+            }
+            k => out.push(format!("{path}: {}{dims}", kind_name(&k))),
+        }
+    }
+}
+
+fn kind_name(k: &Kind) -> String {
+    match k {
+        Kind::Message(m) => m.full_name().to_string(),
+        Kind::Enum(e) => format!("enum {}", e.full_name()),
+        k => format!("{k:?}").to_lowercase(),
+    }
+}
+
+fn too_deep(desc: &MessageDescriptor) -> DecodeError {
+    DecodeError { field: String::new(), offset: 0, reason: format!("{} nests deeper than {MAX_DEPTH} levels", desc.full_name()) }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use prost_reflect::prost::Message;
+    use prost_reflect::prost_types::field_descriptor_proto::{Label, Type};
+    use prost_reflect::prost_types::{DescriptorProto, EnumDescriptorProto, EnumValueDescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet, MessageOptions};
+
+    use super::*;
+
+    fn field(name: &str, number: i32, ty: Type, type_name: Option<&str>, repeated: bool) -> FieldDescriptorProto {
+        FieldDescriptorProto {
+            name: Some(name.into()),
+            number: Some(number),
+            label: Some(if repeated { Label::Repeated } else { Label::Optional } as i32),
+            r#type: Some(ty as i32),
+            type_name: type_name.map(str::to_string),
+            ..Default::default()
+        }
+    }
+
+    fn message(name: &str, fields: Vec<FieldDescriptorProto>) -> DescriptorProto {
+        DescriptorProto { name: Some(name.into()), field: fields, ..Default::default() }
+    }
+
+    /// `t.Sample`: a Timestamp, a string, a nested message, repeated doubles and messages, a map,
+    /// an enum and a recursive type.
+    pub(crate) fn descriptor_set() -> Vec<u8> {
+        let ts = FileDescriptorProto {
+            name: Some("google/protobuf/timestamp.proto".into()),
+            package: Some("google.protobuf".into()),
+            syntax: Some("proto3".into()),
+            message_type: vec![message("Timestamp", vec![field("seconds", 1, Type::Int64, None, false), field("nanos", 2, Type::Int32, None, false)])],
+            ..Default::default()
+        };
+        let mut tags_entry = message("TagsEntry", vec![field("key", 1, Type::String, None, false), field("value", 2, Type::Int32, None, false)]);
+        tags_entry.options = Some(MessageOptions { map_entry: Some(true), ..Default::default() });
+        let mut sample = message(
+            "Sample",
+            vec![
+                field("stamp", 1, Type::Message, Some(".google.protobuf.Timestamp"), false),
+                field("frame", 2, Type::String, None, false),
+                field("accel", 3, Type::Message, Some(".t.Vec3"), false),
+                field("cov", 4, Type::Double, None, true),
+                field("tags", 5, Type::Message, Some(".t.Sample.TagsEntry"), true),
+                field("mode", 6, Type::Enum, Some(".t.Mode"), false),
+                field("node", 7, Type::Message, Some(".t.Node"), false),
+                field("pts", 8, Type::Message, Some(".t.Vec3"), true),
+            ],
+        );
+        sample.nested_type.push(tags_entry);
+        let t = FileDescriptorProto {
+            name: Some("t.proto".into()),
+            package: Some("t".into()),
+            syntax: Some("proto3".into()),
+            dependency: vec!["google/protobuf/timestamp.proto".into()],
+            message_type: vec![
+                message("Vec3", vec![field("x", 1, Type::Double, None, false), field("y", 2, Type::Double, None, false), field("z", 3, Type::Double, None, false)]),
+                sample,
+                message("Node", vec![field("child", 1, Type::Message, Some(".t.Node"), false), field("v", 2, Type::Int32, None, false)]),
+            ],
+            enum_type: vec![EnumDescriptorProto {
+                name: Some("Mode".into()),
+                value: ["IDLE", "RUN"]
+                    .iter()
+                    .enumerate()
+                    .map(|(i, n)| EnumValueDescriptorProto { name: Some(n.to_string()), number: Some(i as i32), ..Default::default() })
+                    .collect(),
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        FileDescriptorSet { file: vec![ts, t] }.encode_to_vec()
+    }
+
+    /// A `t.Sample` with stamp 12.25 s, accel.y = 2, cov [1, -1], tags {b: 2, a: 1}, mode RUN,
+    /// node.child.v = 5 and accel.x, frame and pts left unset.
+    pub(crate) fn sample() -> Vec<u8> {
+        let s = ProtoSchema::parse("t.Sample", &descriptor_set()).unwrap();
+        let pool = s.desc.parent_pool().clone();
+        let mut m = DynamicMessage::new(s.desc.clone());
+        let mut stamp = DynamicMessage::new(pool.get_message_by_name("google.protobuf.Timestamp").unwrap());
+        stamp.set_field_by_name("seconds", PValue::I64(12));
+        stamp.set_field_by_name("nanos", PValue::I32(250_000_000));
+        m.set_field_by_name("stamp", PValue::Message(stamp));
+        let mut accel = DynamicMessage::new(pool.get_message_by_name("t.Vec3").unwrap());
+        accel.set_field_by_name("y", PValue::F64(2.0));
+        m.set_field_by_name("accel", PValue::Message(accel));
+        m.set_field_by_name("cov", PValue::List(vec![PValue::F64(1.0), PValue::F64(-1.0)]));
+        let tags = [("b", 2), ("a", 1)].into_iter().map(|(k, v)| (prost_reflect::MapKey::String(k.into()), PValue::I32(v))).collect();
+        m.set_field_by_name("tags", PValue::Map(tags));
+        m.set_field_by_name("mode", PValue::EnumNumber(1));
+        let node_desc = pool.get_message_by_name("t.Node").unwrap();
+        let mut child = DynamicMessage::new(node_desc.clone());
+        child.set_field_by_name("v", PValue::I32(5));
+        let mut node = DynamicMessage::new(node_desc);
+        node.set_field_by_name("child", PValue::Message(child));
+        m.set_field_by_name("node", PValue::Message(node));
+        m.encode_to_vec()
+    }
+
+    #[test]
+    fn decodes_by_field_name_with_defaults_maps_enums_and_timestamps() {
+        let s = ProtoSchema::parse("t.Sample", &descriptor_set()).unwrap();
+        let v = s.decode(&sample()).unwrap();
+        assert_eq!(v.get("stamp").unwrap().as_f64(), Some(12.25));
+        assert_eq!(v.get("accel.x"), Some(&Value::F64(0.0)));
+        assert_eq!(v.get("accel.y"), Some(&Value::F64(2.0)));
+        assert_eq!(v.get("frame").and_then(Value::as_str), Some(""));
+        assert_eq!(v.get("cov").unwrap().to_f64s().unwrap(), [1.0, -1.0]);
+        assert_eq!(v.get("tags[0].key").and_then(Value::as_str), Some("a"));
+        assert_eq!(v.get("tags[1].value"), Some(&Value::I64(2)));
+        assert_eq!(v.get("mode"), Some(&Value::I64(1)));
+        assert_eq!(v.get("node.child.v"), Some(&Value::I64(5)));
+        // The unset grandchild of a recursive type expands one level, then stops.
+        assert_eq!(v.get("node.child.child"), Some(&Value::Struct(vec![(Arc::from("child"), Value::Struct(vec![])), (Arc::from("v"), Value::I64(0))])));
+        assert_eq!(v.get("pts"), Some(&Value::Array(vec![])));
+
+        let dec = super::super::MessageDecoder::for_channel("protobuf", Some(("t.Sample", "protobuf", &descriptor_set()))).unwrap();
+        let paths = ["stamp", "accel", "cov[1]", "mode", "stamp.nanos"];
+        let r = dec.fields(&paths).unwrap();
+        let mut out = vec![Vec::new(); paths.len()];
+        r.extract(&sample(), &mut out).unwrap();
+        assert_eq!(out, [vec![12.25], vec![0.0, 2.0, 0.0], vec![-1.0], vec![1.0], vec![250_000_000.0]]);
+        for bad in ["nope", "frame", "accel[0]", "accel.w", "cov.x"] {
+            assert!(dec.fields(&[bad]).is_err(), "{bad}");
+        }
+        let listed = s.field_paths();
+        for want in ["stamp: google.protobuf.Timestamp", "accel.y: double", "cov: double[]", "tags: map<string, int32> ([].key, [].value)", "mode: enum t.Mode", "node.child: t.Node", "node.v: int32", "pts[].z: double"] {
+            assert!(listed.iter().any(|l| l == want), "{want} not in {listed:?}");
+        }
+        let r = dec.fields(&["pts[3]"]).unwrap();
+        assert!(r.extract(&sample(), &mut [Vec::new()]).is_err());
+    }
+
+    #[test]
+    fn bad_descriptors_and_bad_bytes_are_errors() {
+        let e = ProtoSchema::parse("t.Missing", &descriptor_set()).unwrap_err();
+        assert!(e.contains("no message t.Missing") && e.contains("t.Sample"), "{e}");
+        assert!(ProtoSchema::parse("t.Sample", b"\xff\xff\xff").unwrap_err().contains("does not parse"));
+        let s = ProtoSchema::parse("t.Sample", &descriptor_set()).unwrap();
+        let good = sample();
+        let e = s.decode(&good[..good.len() - 1]).unwrap_err();
+        assert!(e.reason.contains("invalid protobuf"), "{e}");
+        // A string length past the end of the buffer.
+        assert!(s.decode(&[0x12, 0xff, 0x01, b'a']).is_err());
+        for i in 0..good.len() {
+            let mut bad = good.clone();
+            bad[i] ^= 0x5a;
+            let _ = s.decode(&bad);
+            let _ = s.decode(&good[..i]);
+        }
+        // Nesting deeper than the limit: node.child.child... 100 levels.
+        let mut deep = Vec::new();
+        for _ in 0..100 {
+            let mut outer = vec![0x0a];
+            let mut n = deep.len();
+            while n >= 0x80 {
+                outer.push((n as u8) | 0x80);
+                n >>= 7;
+            }
+            outer.push(n as u8);
+            outer.extend(deep);
+            deep = outer;
+        }
+        let node = ProtoSchema::parse("t.Node", &descriptor_set()).unwrap();
+        let e = node.decode(&deep).unwrap_err();
+        assert!(e.reason.contains("deeper than") || e.reason.contains("recursion"), "{e}");
+    }
+}
