@@ -1,6 +1,7 @@
 //! Bad and unusual MCAP input: the mcap crate's own test files (ROS 1, no summary, truncated),
-//! and logs cassette writes then damages (cut short, a flipped chunk byte, an undecodable
-//! message). Each gives a clear error, or a counted skip with `skip_bad`; none panics.
+//! logs cassette writes then damages (cut short, a flipped chunk byte, an undecodable message),
+//! and ROS 1 and protobuf logs whose schemas or messages are wrong. Each gives a clear error, or
+//! a counted skip with `skip_bad`; none panics.
 mod mcap_common;
 
 use cassette::Error;
@@ -19,7 +20,7 @@ fn crate_file(name: &str) -> Option<std::path::PathBuf> {
 }
 
 #[test]
-fn ros1_files_list_topics_and_refuse_to_decode_clearly() {
+fn the_crate_s_ros1_files_decode_every_message() {
     for name in ["compressed.mcap", "uncompressed.mcap"] {
         let Some(path) = crate_file(name) else { return };
         let mut log = LogReader::open(&path).unwrap();
@@ -27,18 +28,19 @@ fn ros1_files_list_topics_and_refuse_to_decode_clearly() {
         let info = log.info().unwrap();
         let topics: Vec<&str> = info.topics.iter().map(|t| t.topic.as_str()).collect();
         assert!(topics.contains(&"/diagnostics") && topics.contains(&"/tf"), "{topics:?}");
-        assert!(info.topics.iter().all(|t| t.unsupported.as_deref().is_some_and(|u| u.contains("ROS 1"))));
-        // Raw messages still stream, and their count matches the summary.
-        let n = log.messages().map(|m| m.unwrap()).count() as u64;
+        assert!(info.topics.iter().all(|t| t.unsupported.is_none() && !t.fields.is_empty()), "{:?}", info.topics);
+        let tf = info.topics.iter().find(|t| t.topic == "/tf").unwrap();
+        assert!(tf.fields.iter().any(|f| f == "transforms[].header.stamp: time"), "{:?}", tf.fields);
+        let mut n = 0;
+        for item in log.decoded() {
+            let (m, v) = item.unwrap_or_else(|e| panic!("{e}"));
+            if m.channel.topic == "/tf" {
+                let stamp = v.get("transforms[0].header.stamp").and_then(|t| t.as_f64()).unwrap();
+                assert!(stamp > 1e9, "{stamp}");
+            }
+            n += 1;
+        }
         assert_eq!(n, info.messages);
-        let err = LogReader::open(&path).unwrap().decoded().next().unwrap().unwrap_err();
-        assert!(matches!(err, Error::Unsupported { .. }));
-        let text = err.to_string();
-        assert!(text.contains(name) && text.contains("ROS 1") && text.contains("convert"), "{text}");
-        let mut log = ReadOptions::new().skip_bad(true).open(&path).unwrap();
-        assert_eq!(log.decoded().count(), 0);
-        assert_eq!(log.summary().skipped, n);
-        assert!(log.summary().problems[0].contains("ROS 1"));
     }
 }
 
@@ -192,4 +194,148 @@ fn not_an_mcap_file() {
     assert!(e.contains("x.mcap") && e.contains("not an MCAP file"), "{e}");
     let e = LogReader::open(dir.path().join("missing.mcap")).err().unwrap().to_string();
     assert!(e.contains("missing.mcap"), "{e}");
+}
+
+/// A log with one channel of the given schema and message encoding.
+fn foreign_log(path: &std::path::Path, schema: (&str, &str, &[u8]), message_encoding: &str, messages: &[Vec<u8>]) {
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(path).unwrap())).unwrap();
+    let sid = w.add_schema(schema.0, schema.1, schema.2).unwrap();
+    let cid = w.add_channel(sid, "/robot", message_encoding, &Default::default()).unwrap();
+    for (i, data) in messages.iter().enumerate() {
+        let header = mcap::records::MessageHeader { channel_id: cid, sequence: i as u32, log_time: 1000 + i as u64, publish_time: 1000 + i as u64 };
+        w.write_to_known_channel(&header, data).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// The first decode error of the log, as text.
+fn first_error(path: &std::path::Path) -> (Error, String) {
+    let err = LogReader::open(path).unwrap().decoded().find_map(|r| r.err()).expect("an error");
+    let text = err.to_string();
+    (err, text)
+}
+
+const ROS1_STATE: &str = "Header header\nfloat64[2] q\nstring note\n================================================================================\nMSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n";
+
+fn ros1_state(frame: &str) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend(1u32.to_le_bytes());
+    b.extend(5u32.to_le_bytes());
+    b.extend(0u32.to_le_bytes());
+    b.extend((frame.len() as u32).to_le_bytes());
+    b.extend(frame.as_bytes());
+    b.extend(1.0f64.to_le_bytes());
+    b.extend(2.0f64.to_le_bytes());
+    b.extend(2u32.to_le_bytes());
+    b.extend(b"ok");
+    b
+}
+
+#[test]
+fn ros1_messages_that_do_not_match_their_schema_name_message_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = ros1_state("base");
+    let cases: [(&str, Vec<u8>, &str); 3] = [
+        ("short", good[..good.len() - 1].to_vec(), "field note"),
+        ("long", [good.clone(), vec![0]].concat(), "1 bytes are left after the last field"),
+        ("lying", { let mut b = good.clone(); b[12..16].copy_from_slice(&0x7fff_ffffu32.to_le_bytes()); b }, "field header.frame_id (byte 12): sequence length 2147483647 cannot fit"),
+    ];
+    for (name, bad, want) in cases {
+        let path = dir.path().join(format!("{name}.mcap"));
+        foreign_log(&path, ("my_msgs/State", "ros1msg", ROS1_STATE.as_bytes()), "ros1", &[good.clone(), good.clone(), bad]);
+        let (err, text) = first_error(&path);
+        assert!(matches!(err, Error::BadMessage { index: 2, .. }), "{text}");
+        assert!(text.contains(&format!("{name}.mcap: topic /robot: message 2")) && text.contains(want), "{text}");
+        let mut log = ReadOptions::new().skip_bad(true).open(&path).unwrap();
+        assert_eq!(log.decoded().filter(|r| r.is_ok()).count(), 2);
+        assert_eq!(log.summary().skipped, 1);
+        // The converter's field reader refuses the same message.
+        let mut log = LogReader::open(&path).unwrap();
+        let msgs: Vec<_> = log.messages().map(|m| m.unwrap()).collect();
+        let fields = log.decoder(&msgs[0].channel).unwrap().fields(&["header.stamp"]).unwrap();
+        assert!(fields.extract(&msgs[2].data, &mut [Vec::new()]).is_err(), "{name}");
+    }
+}
+
+#[test]
+fn ros1_and_protobuf_schemas_that_do_not_parse_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let chain: String = (0..80).map(|i| format!("p/M{} m\n===\nMSG: p/M{}\n", i + 1, i + 1)).collect();
+    let cases: [(&str, (&str, &str, &[u8]), &str, &str); 5] = [
+        ("syntax", ("p/Bad", "ros1msg", b"int32 ok\nfloat64[x] bad\n"), "ros1", "schema p/Bad: definition of p/Bad (schema line 2): bad array size"),
+        ("recursive", ("p/A", "ros1msg", b"B b\n===\nMSG: p/B\nA a\n"), "ros1", "p/A contains itself"),
+        ("deep", ("p/M0", "ros1msg", chain.as_bytes()), "ros1", "nest deeper than 64 levels"),
+        ("missing", ("t.Other", "protobuf", &node_descriptor_set()), "protobuf", "the FileDescriptorSet has no message t.Other (it has: t.Node)"),
+        ("garbage", ("t.Node", "protobuf", b"\x0a\xff"), "protobuf", "the FileDescriptorSet does not parse"),
+    ];
+    for (name, schema, enc, want) in cases {
+        let path = dir.path().join(format!("{name}.mcap"));
+        foreign_log(&path, schema, enc, &[vec![0; 8]]);
+        let info = LogReader::open(&path).unwrap().info().unwrap();
+        let why = info.topics[0].unsupported.as_deref().unwrap_or_default();
+        assert!(why.contains(want), "{name}: {why}");
+        let (err, text) = first_error(&path);
+        assert!(matches!(err, Error::Invalid { .. }), "{text}");
+        assert!(text.contains(&format!("{name}.mcap")) && text.contains("topic /robot") && text.contains(want), "{text}");
+    }
+}
+
+/// `t.Node { Node child = 1; int32 v = 2; string s = 3; }` as a FileDescriptorSet.
+fn node_descriptor_set() -> Vec<u8> {
+    use prost_reflect::prost::Message;
+    use prost_reflect::prost_types::field_descriptor_proto::Type;
+    use prost_reflect::prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
+    let field = |name: &str, number: i32, ty: Type, type_name: Option<&str>| FieldDescriptorProto {
+        name: Some(name.into()),
+        number: Some(number),
+        label: Some(1),
+        r#type: Some(ty as i32),
+        type_name: type_name.map(str::to_string),
+        ..Default::default()
+    };
+    let node = DescriptorProto {
+        name: Some("Node".into()),
+        field: vec![field("child", 1, Type::Message, Some(".t.Node")), field("v", 2, Type::Int32, None), field("s", 3, Type::String, None)],
+        ..Default::default()
+    };
+    let file = FileDescriptorProto { name: Some("t.proto".into()), package: Some("t".into()), syntax: Some("proto3".into()), message_type: vec![node], ..Default::default() };
+    FileDescriptorSet { file: vec![file] }.encode_to_vec()
+}
+
+#[test]
+fn protobuf_messages_that_do_not_match_their_schema_name_message_and_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    // child { child { ... v = 1 } }, 200 levels: past the depth limit.
+    let mut deep = vec![0x10, 0x01];
+    for _ in 0..200 {
+        let mut outer = vec![0x0a];
+        let mut n = deep.len();
+        while n >= 0x80 {
+            outer.push(n as u8 | 0x80);
+            n >>= 7;
+        }
+        outer.push(n as u8);
+        deep = [outer, deep].concat();
+    }
+    let good = vec![0x10, 0x07, 0x1a, 0x02, b'h', b'i'];
+    let cases: [(&str, Vec<u8>, &str); 3] = [
+        ("cut", good[..good.len() - 1].to_vec(), "invalid protobuf"),
+        ("string_past_end", vec![0x1a, 0xff, 0xff, 0x03, b'x'], "invalid protobuf"),
+        ("deep", deep, "invalid protobuf"),
+    ];
+    for (name, bad, want) in cases {
+        let path = dir.path().join(format!("{name}.mcap"));
+        foreign_log(&path, ("t.Node", "protobuf", &node_descriptor_set()), "protobuf", &[good.clone(), bad]);
+        let (err, text) = first_error(&path);
+        assert!(matches!(err, Error::BadMessage { index: 1, .. }), "{text}");
+        assert!(text.contains(&format!("{name}.mcap: topic /robot: message 1")) && text.contains(want), "{text}");
+    }
+    let path = dir.path().join("good.mcap");
+    foreign_log(&path, ("t.Node", "protobuf", &node_descriptor_set()), "protobuf", &[good]);
+    let (_, v) = LogReader::open(&path).unwrap().decoded().next().unwrap().unwrap();
+    assert_eq!(v.get("v").and_then(|x| x.as_f64()), Some(7.0));
+    assert_eq!(v.get("s").and_then(|x| x.as_str()), Some("hi"));
+    // An unset recursive field reads as its default one level down, then stops.
+    assert_eq!(v.get("child.v").and_then(|x| x.as_f64()), Some(0.0));
+    assert_eq!(v.get("child.child"), Some(&cassette::mcap::Value::Struct(vec![])));
 }
