@@ -282,24 +282,9 @@ fn ros1_and_protobuf_schemas_that_do_not_parse_are_named() {
 
 /// `t.Node { Node child = 1; int32 v = 2; string s = 3; }` as a FileDescriptorSet.
 fn node_descriptor_set() -> Vec<u8> {
-    use prost_reflect::prost::Message;
-    use prost_reflect::prost_types::field_descriptor_proto::Type;
-    use prost_reflect::prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
-    let field = |name: &str, number: i32, ty: Type, type_name: Option<&str>| FieldDescriptorProto {
-        name: Some(name.into()),
-        number: Some(number),
-        label: Some(1),
-        r#type: Some(ty as i32),
-        type_name: type_name.map(str::to_string),
-        ..Default::default()
-    };
-    let node = DescriptorProto {
-        name: Some("Node".into()),
-        field: vec![field("child", 1, Type::Message, Some(".t.Node")), field("v", 2, Type::Int32, None), field("s", 3, Type::String, None)],
-        ..Default::default()
-    };
-    let file = FileDescriptorProto { name: Some("t.proto".into()), package: Some("t".into()), syntax: Some("proto3".into()), message_type: vec![node], ..Default::default() };
-    FileDescriptorSet { file: vec![file] }.encode_to_vec()
+    use cassette::mcap::protobuf::build::{Type, field, file, message, set};
+    let node = message("Node", vec![field("child", 1, Type::Message, Some(".t.Node"), false), field("v", 2, Type::Int32, None, false), field("s", 3, Type::String, None, false)]);
+    set(vec![file("t.proto", "t", &[], vec![node])])
 }
 
 #[test]

@@ -1,10 +1,11 @@
-//! The converter's fast path: pull numeric fields out of CDR payloads by field path straight
-//! into f64 columns, skipping everything else without building a [`Value`](super::Value) tree.
+//! The converter's fast path: pull numeric fields out of CDR (and ROS 1) payloads by field path
+//! straight into f64 columns, skipping everything else without building a [`Value`](super::Value) tree.
 //!
 //! Paths are dotted field names with optional element indexes: `header.stamp` (a Time gives
 //! seconds), `position` (every element), `position[3]`, `pose.pose.orientation` (every number
 //! inside, in field order; strings are skipped). Paths are compiled once per schema into a plan
-//! that reads the fields in wire order and stops after the last one needed.
+//! that reads the fields in wire order and stops after the last one needed (a ROS 1 plan reads to
+//! the end: a ROS 1 payload must end with its last field).
 //!
 //! Depends only on `msgdef` and `cdr` (the fuzz crate includes it by path).
 use std::collections::BTreeMap;

@@ -209,15 +209,16 @@ fn too_deep(desc: &MessageDescriptor) -> DecodeError {
     DecodeError { field: String::new(), offset: 0, reason: format!("{} nests deeper than {MAX_DEPTH} levels", desc.full_name()) }
 }
 
-#[cfg(test)]
-pub(crate) mod tests {
+/// FileDescriptorSets built in code, as `protoc --include_imports --descriptor_set_out` would
+/// write them: for tests, benches and fuzz targets that need a schema without protoc.
+pub mod build {
     use prost_reflect::prost::Message;
-    use prost_reflect::prost_types::field_descriptor_proto::{Label, Type};
-    use prost_reflect::prost_types::{DescriptorProto, EnumDescriptorProto, EnumValueDescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet, MessageOptions};
+    pub use prost_reflect::prost_types::field_descriptor_proto::Type;
+    use prost_reflect::prost_types::field_descriptor_proto::Label;
+    use prost_reflect::prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet, MessageOptions};
 
-    use super::*;
-
-    fn field(name: &str, number: i32, ty: Type, type_name: Option<&str>, repeated: bool) -> FieldDescriptorProto {
+    /// A field; `type_name` (`.pkg.Msg`) for message and enum fields.
+    pub fn field(name: &str, number: i32, ty: Type, type_name: Option<&str>, repeated: bool) -> FieldDescriptorProto {
         FieldDescriptorProto {
             name: Some(name.into()),
             number: Some(number),
@@ -228,22 +229,56 @@ pub(crate) mod tests {
         }
     }
 
-    fn message(name: &str, fields: Vec<FieldDescriptorProto>) -> DescriptorProto {
+    /// Fields of one type numbered from 1.
+    pub fn fields(names: &[&str], ty: Type) -> Vec<FieldDescriptorProto> {
+        names.iter().enumerate().map(|(i, n)| field(n, i as i32 + 1, ty, None, false)).collect()
+    }
+
+    pub fn message(name: &str, fields: Vec<FieldDescriptorProto>) -> DescriptorProto {
         DescriptorProto { name: Some(name.into()), field: fields, ..Default::default() }
     }
+
+    /// The nested entry message of a `map<K, V>` field named after it.
+    pub fn map_entry(name: &str, key: Type, value: Type) -> DescriptorProto {
+        let mut m = message(name, vec![field("key", 1, key, None, false), field("value", 2, value, None, false)]);
+        m.options = Some(MessageOptions { map_entry: Some(true), ..Default::default() });
+        m
+    }
+
+    /// A proto3 file of `package`.
+    pub fn file(name: &str, package: &str, dependency: &[&str], messages: Vec<DescriptorProto>) -> FileDescriptorProto {
+        FileDescriptorProto {
+            name: Some(name.into()),
+            package: Some(package.into()),
+            syntax: Some("proto3".into()),
+            dependency: dependency.iter().map(|d| d.to_string()).collect(),
+            message_type: messages,
+            ..Default::default()
+        }
+    }
+
+    /// google/protobuf/timestamp.proto's `Timestamp`.
+    pub fn timestamp_file() -> FileDescriptorProto {
+        let ts = message("Timestamp", vec![field("seconds", 1, Type::Int64, None, false), field("nanos", 2, Type::Int32, None, false)]);
+        file("google/protobuf/timestamp.proto", "google.protobuf", &[], vec![ts])
+    }
+
+    pub fn set(files: Vec<FileDescriptorProto>) -> Vec<u8> {
+        FileDescriptorSet { file: files }.encode_to_vec()
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use prost_reflect::prost::Message;
+    use prost_reflect::prost_types::{EnumDescriptorProto, EnumValueDescriptorProto};
+
+    use super::build::{Type, field, fields, file, map_entry, message, set, timestamp_file};
+    use super::*;
 
     /// `t.Sample`: a Timestamp, a string, a nested message, repeated doubles and messages, a map,
     /// an enum and a recursive type.
     pub(crate) fn descriptor_set() -> Vec<u8> {
-        let ts = FileDescriptorProto {
-            name: Some("google/protobuf/timestamp.proto".into()),
-            package: Some("google.protobuf".into()),
-            syntax: Some("proto3".into()),
-            message_type: vec![message("Timestamp", vec![field("seconds", 1, Type::Int64, None, false), field("nanos", 2, Type::Int32, None, false)])],
-            ..Default::default()
-        };
-        let mut tags_entry = message("TagsEntry", vec![field("key", 1, Type::String, None, false), field("value", 2, Type::Int32, None, false)]);
-        tags_entry.options = Some(MessageOptions { map_entry: Some(true), ..Default::default() });
         let mut sample = message(
             "Sample",
             vec![
@@ -257,29 +292,19 @@ pub(crate) mod tests {
                 field("pts", 8, Type::Message, Some(".t.Vec3"), true),
             ],
         );
-        sample.nested_type.push(tags_entry);
-        let t = FileDescriptorProto {
-            name: Some("t.proto".into()),
-            package: Some("t".into()),
-            syntax: Some("proto3".into()),
-            dependency: vec!["google/protobuf/timestamp.proto".into()],
-            message_type: vec![
-                message("Vec3", vec![field("x", 1, Type::Double, None, false), field("y", 2, Type::Double, None, false), field("z", 3, Type::Double, None, false)]),
-                sample,
-                message("Node", vec![field("child", 1, Type::Message, Some(".t.Node"), false), field("v", 2, Type::Int32, None, false)]),
-            ],
-            enum_type: vec![EnumDescriptorProto {
-                name: Some("Mode".into()),
-                value: ["IDLE", "RUN"]
-                    .iter()
-                    .enumerate()
-                    .map(|(i, n)| EnumValueDescriptorProto { name: Some(n.to_string()), number: Some(i as i32), ..Default::default() })
-                    .collect(),
-                ..Default::default()
-            }],
+        sample.nested_type.push(map_entry("TagsEntry", Type::String, Type::Int32));
+        let node = message("Node", vec![field("child", 1, Type::Message, Some(".t.Node"), false), field("v", 2, Type::Int32, None, false)]);
+        let mut t = file("t.proto", "t", &["google/protobuf/timestamp.proto"], vec![message("Vec3", fields(&["x", "y", "z"], Type::Double)), sample, node]);
+        t.enum_type.push(EnumDescriptorProto {
+            name: Some("Mode".into()),
+            value: ["IDLE", "RUN"]
+                .iter()
+                .enumerate()
+                .map(|(i, n)| EnumValueDescriptorProto { name: Some(n.to_string()), number: Some(i as i32), ..Default::default() })
+                .collect(),
             ..Default::default()
-        };
-        FileDescriptorSet { file: vec![ts, t] }.encode_to_vec()
+        });
+        set(vec![timestamp_file(), t])
     }
 
     /// A `t.Sample` with stamp 12.25 s, accel.y = 2, cov [1, -1], tags {b: 2, a: 1}, mode RUN,
