@@ -14,33 +14,13 @@ mod msgdef;
 mod schemas;
 #[path = "../../src/mcap/value.rs"]
 mod value;
+mod msg_paths;
 
 use libfuzzer_sys::fuzz_target;
 
-/// Field paths to try against whatever schema is in play: every top-level field, and one level
-/// below the first message-typed field.
-fn paths(s: &msgdef::MsgSchema) -> Vec<String> {
-    let root = s.root();
-    let mut out: Vec<String> = root.fields.iter().map(|f| f.name.to_string()).collect();
-    for f in &root.fields {
-        if let (msgdef::FieldType::Msg(m), msgdef::Array::None) = (f.ty, f.array) {
-            out.extend(s.msgs[m].fields.iter().map(|g| format!("{}.{}", f.name, g.name)));
-            break;
-        }
-    }
-    out
-}
-
 fn exercise(s: &msgdef::MsgSchema, payload: &[u8]) {
     let _ = cdr::decode(s, payload);
-    let paths = paths(s);
-    let refs: Vec<&str> = paths.iter().map(String::as_str).collect();
-    for chunk in refs.chunks(3) {
-        if let Ok(x) = extract::Extractor::new(s, chunk) {
-            let mut out = vec![Vec::new(); chunk.len()];
-            let _ = x.extract(payload, &mut out);
-        }
-    }
+    msg_paths::extract_all(s, payload);
 }
 
 fuzz_target!(|data: &[u8]| {
@@ -55,12 +35,7 @@ fuzz_target!(|data: &[u8]| {
             exercise(&s, rest);
         }
         _ => {
-            let (len, rest) = match rest.split_first_chunk::<2>() {
-                Some((l, r)) => (u16::from_le_bytes(*l) as usize, r),
-                None => return,
-            };
-            let (text, payload) = rest.split_at(len.min(rest.len()));
-            let text = String::from_utf8_lossy(text);
+            let Some((text, payload)) = msg_paths::schema_and_payload(rest) else { return };
             let name = if sel & 0x80 != 0 { "fuzz/srv/X_Event" } else { "fuzz/msg/X" };
             if let Ok(s) = msgdef::MsgSchema::parse(name, &text) {
                 exercise(&s, payload);
