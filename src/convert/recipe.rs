@@ -221,7 +221,8 @@ impl Default for Segment {
 #[serde(deny_unknown_fields)]
 pub struct EstimateSpec {
     /// "log": use the state topic when present, else estimate; "estimate": always estimate the
-    /// pelvis velocity from IMU + encoders + contact (ignore the state topic).
+    /// pelvis velocity from IMU + encoders + contact (ignore the state topic); "inekf": the state
+    /// topic when present, else the contact-aided invariant EKF instead of the complementary filter.
     #[serde(default = "log")]
     pub pelvis: String,
 }
@@ -283,8 +284,8 @@ impl ConvertRecipe {
                 return bad("topics.state.twist_frame", format!("is {:?}; use \"body\" or \"world\"", s.twist_frame));
             }
         }
-        if !matches!(self.estimate.pelvis.as_str(), "log" | "estimate") {
-            return bad("estimate.pelvis", format!("is {:?}; use \"log\" or \"estimate\"", self.estimate.pelvis));
+        if !matches!(self.estimate.pelvis.as_str(), "log" | "estimate" | "inekf") {
+            return bad("estimate.pelvis", format!("is {:?}; use \"log\", \"estimate\" or \"inekf\"", self.estimate.pelvis));
         }
         if let Some(d) = self.topics.command.default.filter(|d| !d.iter().all(|x| x.is_finite())) {
             return bad("topics.command.default", format!("is {d:?}; give a finite [speed, turn_rate]"));

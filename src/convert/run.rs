@@ -13,7 +13,7 @@ use super::{ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_F
 use crate::dataset::writer::DatasetWriter;
 use crate::dataset::{Dataset, Episode, Manifest, ManifestMeta, read_part};
 use crate::error::{Error, IoContext, Result};
-use crate::estimate::Estimator;
+use crate::estimate::{Estimator, PelvisFilter};
 use crate::mcap::LogReader;
 use crate::output::WriteMode;
 use crate::progress::Reporter;
@@ -99,7 +99,8 @@ impl<'a> Job<'a> {
         let on_disk = writer.finished_episodes();
         state.files.retain(|f| f.input.episodes.iter().all(|id| on_disk.contains(id)));
         let used = state.files.iter().flat_map(|f| f.input.episodes.iter().copied()).collect();
-        let estimator = Estimator::load(&opts.assets.join(crate::assets::MODEL_DIR))?;
+        let filter = if recipe_inekf(&opts.recipe) { PelvisFilter::InEkf } else { PelvisFilter::Complementary };
+        let estimator = Estimator::load(&opts.assets.join(crate::assets::MODEL_DIR))?.with_pelvis_filter(filter);
         let seg = segmenting(opts)?;
         let truth = opts.truth.as_ref().map(|t| Dataset::open(t).map(|d| (t.clone(), d))).transpose()?;
         let mut summary = ConvertSummary::empty(opts);
@@ -371,7 +372,11 @@ fn convert_file(path: &Path, r: &ConvertRecipe, lp: &Loop, est: &mut Estimator, 
         Ok(m) => m.len(),
         Err(e) => return Ok(Outcome::Bad(e)),
     };
-    let pelvis = if steps.has_state() { "state_estimate" } else { "estimated" };
+    let pelvis = match (steps.has_state(), recipe_inekf(r)) {
+        (true, _) => "state_estimate",
+        (false, true) => "inekf",
+        (false, false) => "estimated",
+    };
     let input = InputFile { path: path.display().to_string(), sha256: String::new(), bytes, messages: counts.messages, episodes: Vec::new(), pelvis: pelvis.into() };
     Ok(Outcome::Converted(FileResult { built, input, steps: counts, episodes: b.counts.clone(), meta_episode }))
 }
@@ -387,4 +392,9 @@ fn open_log(path: &Path, r: &ConvertRecipe, lp: &Loop, skip_bad: bool) -> Result
     let meta_episode = meta.as_ref().and_then(|m| m.get("episode")).and_then(|e| e.parse::<u64>().ok());
     let steps = FileSteps::open(path, r, 1.0 / lp.control_hz, this.state_lag, skip_bad)?;
     Ok((steps, meta_episode))
+}
+
+/// Whether the recipe asks for the invariant EKF on logs without a state estimate.
+fn recipe_inekf(r: &ConvertRecipe) -> bool {
+    r.estimate.pelvis == "inekf"
 }

@@ -138,7 +138,7 @@ impl FileSteps {
             Stream::new(10, interp, vec![3], r.window, r.max_gap_s),
             Stream::new(2, Interp::Hold, vec![], r.window, r.max_gap_s),
         ];
-        let mut expected = [true, true, recipe.topics.state.is_some() && recipe.estimate.pelvis == "log", true];
+        let mut expected = [true, true, recipe.topics.state.is_some() && recipe.estimate.pelvis != "estimate", true];
         // A summary that lists every channel: a topic the recipe needs and the log lacks is
         // refused before any work (otherwise `close` finds it at the end of the file).
         if reader.knows_all_channels() {
@@ -263,7 +263,7 @@ impl FileSteps {
             Role::Sensor(IMU, fields(&mut self.reader, &[&i.stamp, &i.orientation, &i.angular_velocity, &i.linear_acceleration])?)
         } else if topic == t.joints.topic {
             Role::JointsUnmapped
-        } else if let Some(s) = t.state.as_ref().filter(|s| s.topic == topic && self.recipe.estimate.pelvis == "log") {
+        } else if let Some(s) = t.state.as_ref().filter(|s| s.topic == topic && self.recipe.estimate.pelvis != "estimate") {
             self.expected[STATE] = true;
             Role::Sensor(STATE, fields(&mut self.reader, &[&s.stamp, &s.position, &s.orientation, &s.linear_velocity])?)
         } else if topic == t.command.topic {

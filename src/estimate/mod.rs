@@ -13,16 +13,20 @@
 //! | foot force F | (Jᵀ)⁺ b, J = [J_shin J_tarsus], b from τ = k·q of the shin and heel springs | `grf.rs` |
 //! | stance | F above 120 N starts stance, below 80 N ends it (hysteresis) | `grf.rs` |
 //! | pelvis velocity (no `/state_estimate`) | IMU-predicted, stance-kinematics-corrected complementary filter | `pelvis.rs` |
+//! | pelvis velocity (no `/state_estimate`, `pelvis = "inekf"`) | contact-aided invariant EKF (Hartley et al. 2020) | `inekf.rs`, `pelvis_inekf.rs` |
 //! | pelvis height (no `/state_estimate`) | stance feet's origins at their standing height above the ground | `pelvis.rs` |
 pub mod grf;
+pub mod inekf;
 pub mod kinematics;
 pub mod pelvis;
+pub mod pelvis_inekf;
 
 use std::path::Path;
 
 pub use grf::{ContactDetector, FootForce, foot_forces};
 pub use kinematics::{Encoders, Kinematics};
 pub use pelvis::VelocityFilter;
+pub use pelvis_inekf::InEkfPelvis;
 
 use crate::error::Result;
 use crate::reward::RobotState;
@@ -114,10 +118,20 @@ pub struct Estimate {
     pub feet: [FootEstimate; 2],
 }
 
+/// The pelvis velocity filter used when a measurement has no pelvis estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PelvisFilter {
+    /// The complementary filter of `pelvis.rs`.
+    Complementary,
+    /// The contact-aided invariant EKF of `inekf.rs`.
+    InEkf,
+}
+
 pub struct Estimator {
     kin: Kinematics,
     contact: ContactDetector,
     filter: VelocityFilter,
+    inekf: Option<InEkfPelvis>,
     height: f64,
 }
 
@@ -128,13 +142,25 @@ impl Estimator {
     }
 
     pub fn new(kin: Kinematics) -> Estimator {
-        Estimator { kin, contact: ContactDetector::default(), filter: VelocityFilter::new(0.1), height: 1.0 }
+        Estimator { kin, contact: ContactDetector::default(), filter: VelocityFilter::new(0.1), inekf: None, height: 1.0 }
+    }
+
+    /// Chooses the pelvis velocity filter (the complementary one unless told otherwise).
+    pub fn with_pelvis_filter(mut self, kind: PelvisFilter) -> Estimator {
+        self.inekf = (kind == PelvisFilter::InEkf).then(InEkfPelvis::default);
+        self
+    }
+
+    /// The invariant EKF's counts (non-finite samples, gaps, covariance resets) since `reset`.
+    pub fn inekf_counts(&self) -> Option<inekf::InEkfCounts> {
+        self.inekf.as_ref().map(InEkfPelvis::counts)
     }
 
     /// Forgets the filter state (call at the start of every episode).
     pub fn reset(&mut self) {
         self.contact = ContactDetector::default();
         self.filter = VelocityFilter::new(self.filter.time_constant);
+        self.inekf = self.inekf.as_ref().map(|_| InEkfPelvis::default());
         self.height = 1.0;
     }
 
@@ -154,7 +180,10 @@ impl Estimator {
                     q[2] = h;
                     self.kin.update(&q);
                 }
-                self.filter.step(m.mean_acc_world, m.dt, kin_v)
+                match &mut self.inekf {
+                    Some(f) => f.step(&self.kin, &q, m, stance, weights, kin_v),
+                    None => self.filter.step(m.mean_acc_world, m.dt, kin_v),
+                }
             }
         };
         let qvel = Kinematics::velocity(velocity_world, m.angular_velocity, &m.encoders);
