@@ -67,7 +67,8 @@ pub struct InputFile {
     pub bytes: u64,
     pub messages: u64,
     pub episodes: Vec<u64>,
-    /// "state_estimate" or "estimated" (no state topic: IMU + leg kinematics filter).
+    /// "state_estimate", "estimated" (no state topic: the complementary filter) or "inekf" (no
+    /// state topic, `estimate.pelvis = "inekf"`: the invariant EKF).
     pub pelvis: String,
 }
 

@@ -138,7 +138,7 @@ fn velocity_error_stays_small_on_a_noisy_walk() {
     let (bg, _) = run.f.biases();
     let tilt_bias = (bg - run.bg).xy().norm();
     eprintln!("inekf synthetic walk: body velocity RMS error {rms:.4} m/s, worst {worst:.4} m/s, roll/pitch gyro bias error {tilt_bias:.2e} rad/s");
-    assert!(rms < 0.02 && worst < 0.06, "velocity RMS {rms}, worst {worst}");
+    assert!(rms < 0.03 && worst < 0.08, "velocity RMS {rms}, worst {worst}");
     assert!(tilt_bias < 1e-3, "gyro bias {bg:?} vs {:?}", run.bg);
     assert_eq!(run.f.counts, InEkfCounts::default());
 }

@@ -32,10 +32,14 @@ struct Series {
 
 /// Walks `seconds` at `speed` and records estimate vs truth after a 1 s settle.
 fn walk(speed: f64, seconds: f64, with_pelvis: bool) -> Series {
+    walk_with(speed, seconds, with_pelvis, PelvisFilter::Complementary)
+}
+
+fn walk_with(speed: f64, seconds: f64, with_pelvis: bool, filter: PelvisFilter) -> Series {
     let mut sim = test_sim();
     let c = ControlSpec::apex();
     let mut policy = crate::policy::load_policy(assets().join(crate::assets::APEX_POLICY)).unwrap();
-    let mut est = Estimator::load(&assets().join(crate::assets::MODEL_DIR)).unwrap();
+    let mut est = Estimator::load(&assets().join(crate::assets::MODEL_DIR)).unwrap().with_pelvis_filter(filter);
     let dt = sim.timestep() * c.sim_steps as f64;
     let mut ctx = ObsContext::new(c.phase_period, dt);
     ctx.speed = speed;
@@ -118,4 +122,15 @@ fn pelvis_velocity_without_a_state_estimate_tracks_the_simulator() {
     assert!(rx > 0.7 && mx < 0.15, "vx r {rx} MAE {mx}");
     assert!(my < 0.15, "vy MAE {my}");
     assert!(mh < 0.05, "height MAE {mh}");
+}
+
+#[test]
+fn the_invariant_ekf_tracks_the_simulator_without_a_state_estimate() {
+    let s = walk_with(1.5, 4.0, false, PelvisFilter::InEkf);
+    let (rx, mx) = (pearson(&s.vx.0, &s.vx.1), mae(&s.vx.0, &s.vx.1));
+    let my = mae(&s.vy.0, &s.vy.1);
+    eprintln!("invariant EKF vs truth (1.5 m/s): vx r = {rx:.3} MAE {mx:.3} m/s, vy MAE {my:.3} m/s");
+    // Measured: r 0.75, MAE 0.054 m/s (the complementary filter: r 0.83, MAE 0.081 m/s).
+    assert!(rx > 0.7 && mx < 0.07, "vx r {rx} MAE {mx}");
+    assert!(my < 0.1, "vy MAE {my}");
 }
