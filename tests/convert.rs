@@ -51,10 +51,9 @@ fn a_log_becomes_a_hardware_dataset_with_provenance() {
     assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
 }
 
-#[test]
-fn a_rosbags_written_bag_converts_with_the_pelvis_estimated() {
-    let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("bag");
+/// A 2 s bag of a robot at rest swinging its legs, written by Python's rosbags into `dir`.
+fn rosbags_bag(dir: &Path) -> std::path::PathBuf {
+    let bag = dir.join("bag");
     let o = Command::new(python())
         .arg(format!("{ROOT}/tests/py/rosbags_cassie.py"))
         .arg(&bag)
@@ -63,7 +62,13 @@ fn a_rosbags_written_bag_converts_with_the_pelvis_estimated() {
         .output()
         .expect("python runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let log = std::fs::read_dir(&bag).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap();
+    std::fs::read_dir(&bag).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap()
+}
+
+#[test]
+fn a_rosbags_written_bag_converts_with_the_pelvis_estimated() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rosbags_bag(dir.path());
     let recipe = synthetic_log_recipe(dir.path(), "");
     let out = dir.path().join("ds");
     let o = cassette(&["--json", "convert", log.to_str().unwrap(), "--recipe", recipe.to_str().unwrap(), "--out", out.to_str().unwrap()]);
@@ -83,6 +88,27 @@ fn a_rosbags_written_bag_converts_with_the_pelvis_estimated() {
     // The robot barely moves in this bag, so the estimated pelvis velocity stays small.
     let vx_at = 1 + 4 + 10; // apex49: pelvis_lin_vel_heading_x
     assert!(ep.observations.chunks(49).all(|o| o[vx_at].abs() < 0.5), "estimated vx");
+}
+
+#[test]
+fn pelvis_inekf_runs_the_invariant_ekf_and_the_manifest_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rosbags_bag(dir.path());
+    let recipe = synthetic_log_recipe(dir.path(), "");
+    let text = std::fs::read_to_string(&recipe).unwrap();
+    assert!(text.contains("\npelvis = \"log\""), "the shipped recipe sets estimate.pelvis");
+    std::fs::write(&recipe, text.replace("\npelvis = \"log\"", "\npelvis = \"inekf\"")).unwrap();
+    let out = dir.path().join("ds");
+    let o = cassette(&["--json", "convert", log.to_str().unwrap(), "--recipe", recipe.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ds = Dataset::open(&out).unwrap();
+    assert_eq!(ds.manifest.extra["inputs"][0]["pelvis"], "inekf");
+    let ep = ds.episodes().next().unwrap().unwrap();
+    assert_eq!(ep.len(), 67);
+    // The velocity is estimated (finite, moving with the swinging legs), not left at zero.
+    let vx: Vec<f32> = ep.observations.chunks(49).map(|o| o[1 + 4 + 10]).collect();
+    assert!(vx.iter().all(|v| v.is_finite() && v.abs() < 1.0), "{vx:?}");
+    assert!(vx.iter().any(|v| v.abs() > 0.05), "{vx:?}");
 }
 
 /// Runs one JSON line of a plan (`argv[0]` is `cassette`; `cassette()` gives `--assets` itself).
