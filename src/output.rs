@@ -169,10 +169,7 @@ impl Staged {
     }
 
     fn start(out: &Path, force: bool, kind: Kind, tmp: PathBuf, keep_tmp: bool) -> Result<Staged> {
-        if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-            fs::create_dir_all(parent).at(parent)?;
-        }
-        // Claimed first: a temporary left here may be a live writer's, not a stale one.
+        // Claimed first (which makes the parent folder): a temporary left here may be a live writer's, not a stale one.
         let claim = Claim::take(out)?;
         check_target(out, force, kind)?;
         if !keep_tmp {
@@ -224,7 +221,8 @@ pub struct Claim {
 }
 
 impl Claim {
-    /// Takes the lock on `out`, or fails at once with `Error::Busy` naming the holder.
+    /// Takes the lock on `out` (making its parent folder), or fails at once with `Error::Busy`
+    /// naming the holder.
     pub fn take(out: &Path) -> Result<Claim> {
         Self::lock(out, false)
     }

@@ -141,7 +141,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     let on_disk = run.writer.episodes_on_disk()?;
     let complete = all.iter().all(|id| on_disk.contains(id));
     if complete {
-        run.writer.finish(manifest_meta(opts, source.as_ref(), all.len(), &tally.diverged)?)?;
+        run.writer.finish(manifest_meta(opts, source.as_ref(), all.len(), &tally.diverged, &run.assets))?;
     }
     // Logs first: the dataset's manifest names them, so it is the last thing to land.
     if let Some(stage) = run.log_stage {
@@ -180,6 +180,8 @@ struct Prepared {
     log_stage: Option<Staged>,
     /// The outputs' locks when written in place (a stage holds its own).
     _claims: Vec<Claim>,
+    /// The asset files' sha256, hashed once for the state file and the manifest.
+    assets: std::collections::BTreeMap<String, String>,
     done: BTreeSet<u64>,
     logged: BTreeSet<u64>,
     damaged_parts: Vec<String>,
@@ -239,7 +241,7 @@ impl Prepared {
             }
             None => Default::default(),
         };
-        Ok(Prepared { writer, stage, log_stage, _claims: claims, done: done.into_iter().collect(), logged, damaged_parts, hardware_log })
+        Ok(Prepared { writer, stage, log_stage, _claims: claims, assets: state.assets, done: done.into_iter().collect(), logged, damaged_parts, hardware_log })
     }
 
     fn logging(&self) -> bool {
@@ -319,7 +321,7 @@ fn asset_hashes(opts: &CollectOptions, source: &dyn Source) -> Result<std::colle
     assets::hashes(&opts.assets, &refs)
 }
 
-fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, diverged: &[u64]) -> Result<ManifestMeta> {
+fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, diverged: &[u64], assets: &std::collections::BTreeMap<String, String>) -> ManifestMeta {
     let mut extra = source.manifest_extra();
     extra[format!("planned_{}s", source.unit())] = planned.into();
     extra["diverged_episodes"] = diverged.into();
@@ -334,7 +336,7 @@ fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, div
             "noise": h.noise.to_json(),
         });
     }
-    Ok(ManifestMeta {
+    ManifestMeta {
         name: opts.recipe.name().to_string(),
         recipe: opts.recipe.to_json(),
         recipe_text: opts.recipe_text.clone(),
@@ -342,9 +344,9 @@ fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, div
             "recipe_seed": opts.recipe.seed(),
             "episode_stream": source.seed_stream(),
         }),
-        assets: asset_hashes(opts, source)?,
+        assets: assets.clone(),
         extra,
-    })
+    }
 }
 
 /// `collect-state.json`: what a run in this folder was started with, so `--resume` and shards

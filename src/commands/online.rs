@@ -24,9 +24,6 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     };
     let out = &args.out;
     // One writer per run folder, a resumed one included.
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)?;
-    }
     let _claim = Claim::take(out)?;
     let (mut run, report) = if args.resume {
         resume(out, id, &cfg, &*env)?

@@ -1,7 +1,7 @@
 //! One convert run, step by step: the loop settings from the first readable log, then each log
 //! converted (or kept from an interrupted run, or taken from a `--reuse` batch, or skipped as bad
 //! with `--skip-bad`) and its episodes written, then the manifest.
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -9,7 +9,7 @@ use super::episode::{self, EpisodeBuilder, Segmenting};
 use super::fidelity::FidelityAccum;
 use super::recipe::ConvertRecipe;
 use super::steps::{self, FileSteps};
-use super::{ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, Shaping, State, loop_settings, model_hashes, spec};
+use super::{ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, Shaping, State, loop_settings, spec};
 use crate::dataset::writer::DatasetWriter;
 use crate::dataset::{Dataset, Episode, Manifest, ManifestMeta, read_part};
 use crate::error::{Error, IoContext, Result};
@@ -236,7 +236,8 @@ impl<'a> Job<'a> {
             f.plot = f.plot.map(|p| opts.out.join(p));
             self.summary.fidelity = Some(f);
         }
-        self.writer.finish(manifest_meta(opts, &self.summary)?)?;
+        let assets = self.state.shaping.as_ref().map(|s| s.assets.clone()).unwrap_or_default();
+        self.writer.finish(manifest_meta(opts, &self.summary, assets)?)?;
         let secs = started.elapsed().as_secs_f64().max(1e-9);
         let s = &mut self.summary;
         s.seconds = secs;
@@ -296,14 +297,15 @@ fn segmenting(opts: &ConvertOptions) -> Result<Segmenting> {
 }
 
 /// The manifest's provenance: recipe, inputs with their sha256, what was stale or skipped.
-fn manifest_meta(opts: &ConvertOptions, s: &ConvertSummary) -> Result<ManifestMeta> {
+/// `assets`: the model files' sha256, hashed once when the run started (its `Shaping`).
+fn manifest_meta(opts: &ConvertOptions, s: &ConvertSummary, assets: BTreeMap<String, String>) -> Result<ManifestMeta> {
     let r = &opts.recipe;
     Ok(ManifestMeta {
         name: r.name.clone(),
         recipe: serde_json::to_value(r).map_err(|e| Error::invalid(&opts.recipe_path, "recipe", e.to_string()))?,
         recipe_text: opts.recipe_text.clone(),
         seeds: serde_json::Value::Null,
-        assets: model_hashes(&opts.assets)?,
+        assets,
         extra: serde_json::json!({
             "source": "hardware",
             "converter": { "recipe_path": opts.recipe_path.display().to_string(), "tool_version": crate::VERSION },

@@ -85,9 +85,6 @@ fn is_study_dir(p: &Path) -> bool {
 /// Claims it: one study writes a folder at a time.
 fn prepare_out(opts: &StudyOptions) -> Result<Claim> {
     let out = &opts.out;
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).at(parent)?;
-    }
     let claim = Claim::take(out)?;
     if !crate::output::is_empty_or_missing(out)? {
         if !opts.resume && !opts.force {
