@@ -17,8 +17,8 @@ build: deps
 
 # The benches are compiled too (not run), so a change cannot silently break `make bench`.
 test: deps
-	$(CARGO) test --release -- --test-threads=2
-	$(CARGO) bench --no-run
+	$(CARGO) test --release --workspace -- --test-threads=2
+	$(CARGO) bench --workspace --no-run --features cassette-learn/candle-oracle
 
 # The main job end to end: collect speed-only (with its hardware-style MCAP logs) and turn-only
 # with the apex expert and inspect them; convert the logs back into a hardware dataset with
@@ -43,7 +43,7 @@ demo: build
 bench: build jax-venv
 	$(CARGO) bench --bench collect
 	$(CARGO) bench --bench dataset
-	CASSETTE_BENCH_JAX=1 $(CARGO) bench --bench train_updates --features candle-oracle
+	CASSETTE_BENCH_JAX=1 $(CARGO) bench -p cassette-learn --bench train_updates --features candle-oracle
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
 	$(CARGO) bench --bench mcap_decode

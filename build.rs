@@ -1,8 +1,10 @@
-// Points the binaries at MuJoCo's shared library in .deps/ (an rpath), and says how to get it if missing.
+// Points the binaries and tests at MuJoCo's shared library in .deps/ (an rpath), and says how to
+// get it if missing. The packages that link MuJoCo share this script (their `build` key).
 use std::path::PathBuf;
 
 fn main() {
-    let root = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap());
+    let package = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap());
+    let root = package.ancestors().find(|d| d.join("Makefile").is_file()).unwrap_or(&package).to_path_buf();
     let lib = std::env::var("MUJOCO_DYNAMIC_LINK_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|_| root.join(".deps/mujoco/lib"));
@@ -14,14 +16,5 @@ fn main() {
     }
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib.display());
     println!("cargo:rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
-    println!("cargo:rerun-if-changed=build.rs");
-    // The tool version and git commit go into every manifest.
-    let commit = std::process::Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into());
-    println!("cargo:rustc-env=CASSETTE_GIT_COMMIT={commit}");
+    println!("cargo:rerun-if-changed={}", root.join("build.rs").display());
 }

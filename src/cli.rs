@@ -433,6 +433,20 @@ pub struct StudyArgs {
     pub report: bool,
 }
 
+impl StudyArgs {
+    /// The library's options from the flags (`study` and `study --plan`).
+    pub fn options(&self, cli: &Cli) -> cassette::study::StudyOptions {
+        cassette::study::StudyOptions {
+            file: self.study.clone(),
+            out: self.out.clone(),
+            assets: cassette::assets::resolve_dir(cli.assets.as_deref()),
+            jobs: self.jobs,
+            resume: self.resume,
+            force: self.force,
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct AssetsArgs {
     #[command(subcommand)]

@@ -1,49 +1,21 @@
-//! cassette: offline-RL datasets for the Cassie biped.
-//! Data flow: recipe → collect (sim + policy + reward, through `rollout`) → dataset →
-//! convert/merge → train (scored by `evaluate`) → sanity (train and validate runs, verdicts).
-//! Low in the graph, used by all: `error`, `output` (how every output is written), `record`,
-//! `progress`, `plot`, `matmul`.
-pub mod assets;
-pub mod matmul;
-pub mod output;
-pub mod plot;
-pub mod progress;
-pub mod record;
-pub mod rollout;
+//! cassette: offline-RL datasets for the Cassie biped. This package is the top of the data flow:
+//! `collect` runs recipes (expert policies in the simulator, datasets and hardware-style logs),
+//! `convert` turns robot logs into datasets, `study` reruns the seed's experiments, and the
+//! `cassette` binary is the CLI over them all. The layers below are crates of their own, named
+//! here by their modules, so `cassette::dataset` is `cassette_data::dataset`:
+//! - `cassette-mcap` (`mcap`): MCAP robot logs, read, decoded and written;
+//! - `cassette-data` (`dataset`, `interop`, `record`, `output`, ...): datasets and their formats;
+//! - `cassette-sim` (`sim`, `env`, `policy`, `estimate`, `hwlog`, ...): MuJoCo and the robots;
+//! - `cassette-learn` (`train`, `evaluate`, `sanity`): the trainer and the verdict.
 pub mod collect;
 pub mod convert;
-pub mod dataset;
-pub mod env;
-pub mod evaluate;
-pub mod error;
-pub mod estimate;
-pub mod hwlog;
-pub mod mcap;
-pub mod interop;
-pub mod policy;
-pub mod sanity;
 pub mod study;
-pub mod reward;
-pub mod rng;
-pub mod sim;
-pub mod train;
 
-pub use error::{Error, Result};
+pub use cassette_data::{
+    Error, GIT_COMMIT, Result, VERSION, dataset, error, interop, log_dir, matmul, output, plot, progress, record, rng, score,
+    tune_allocator,
+};
+pub use cassette_learn::{evaluate, sanity, train};
+pub use cassette_mcap as mcap;
+pub use cassette_sim::{assets, env, estimate, hwlog, policy, reward, rollout, sim};
 
-/// Tool version and git commit, recorded in every manifest.
-pub const VERSION: &str = env!("CARGO_PKG_VERSION");
-pub const GIT_COMMIT: &str = env!("CASSETTE_GIT_COMMIT");
-
-/// Allocator settings for dataset work, applied once at start-up by the CLI (and the benches).
-/// Reading and writing Parquet/HDF5 allocates and frees multi-megabyte column buffers per episode;
-/// glibc serves each with a fresh mmap by default, and those page faults were a quarter of an
-/// import's CPU time. Buffers up to 64 MB now come from the heap, and up to 128 MB of freed heap is
-/// kept for reuse instead of being returned to the kernel.
-pub fn tune_allocator() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only adjusts glibc's thresholds; it is called before any large allocation.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 64 << 20);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, 128 << 20);
-    }
-}

@@ -53,9 +53,12 @@ fn main() {
         Err(err) => {
             let usage = err.downcast_ref::<commands::Usage>().is_some();
             if cli.json {
-                let lib = err.chain().find_map(|c| c.downcast_ref::<cassette::Error>());
-                let kind = if usage { "usage" } else { lib.map_or("other", cassette::Error::kind) };
-                print_error_json(&format!("{err:#}"), kind, lib.and_then(cassette::Error::path));
+                let lib = err.chain().find_map(|c| {
+                    let mcap = || c.downcast_ref::<cassette::mcap::Error>().map(|e| (e.kind(), Some(e.path())));
+                    c.downcast_ref::<cassette::Error>().map(|e| (e.kind(), e.path())).or_else(mcap)
+                });
+                let kind = if usage { "usage" } else { lib.map_or("other", |(kind, _)| kind) };
+                print_error_json(&format!("{err:#}"), kind, lib.and_then(|(_, path)| path));
             }
             eprintln!("error: {err}");
             let top = err.to_string();

@@ -216,6 +216,7 @@ fn train_and_validate_score_a_run_dataset_in_its_environment() {
     assert_eq!(v["scoring"], "environment", "{v}");
     let scores = v["scores"].as_array().unwrap();
     assert_eq!(scores.len(), 3);
-    assert!(scores.iter().all(|s| s["final_score"].as_f64().is_some() || !s["divergence"].is_null()), "{v}");
+    // 400 updates on uniform-random hopper data: every algorithm is scored, none diverges.
+    assert!(scores.iter().all(|s| s["final_score"].as_f64().is_some_and(f64::is_finite) && s["divergence"].is_null()), "{v}");
     assert!(v["reasons"].to_string().contains("scored in hopper by D4RL's protocol"), "{v}");
 }

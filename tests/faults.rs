@@ -304,7 +304,7 @@ fn heatmap_on_a_full_disk_fails_and_leaves_no_png() {
     cassette_with(&["inspect", s(&ds), "--deep", "--heatmap", s(&png)], Limit::FileSize(64)).fails(1, &["cov.png"]);
     assert_eq!(names(dir.path()), ["ds"], "a failed heat map left files");
     let r = cassette(&["inspect", s(&ds), "--deep", "--heatmap", s(&png)]);
-    assert!(r.code == Some(0) || r.code == Some(1), "{}", r.stderr);
+    assert_eq!(r.code, Some(0), "the fixture is clean: {}", r.stderr);
     assert!(std::fs::read(&png).unwrap().ends_with(b"IEND\xaeB`\x82"), "with room the PNG is complete");
 }
 

@@ -4,25 +4,19 @@
 //! a counted skip with `skip_bad`; none panics.
 mod mcap_common;
 
-use cassette::Error;
+use cassette::mcap::Error;
 use cassette::mcap::encode::{Header, JointState, RosMessage};
 use cassette::mcap::{Compression, LogReader, LogWriterOptions, ReadOptions};
 use mcap_common::*;
 
-fn crate_file(name: &str) -> Option<std::path::PathBuf> {
-    match mcap_crate_data() {
-        Some(d) => Some(d.join(name)),
-        None => {
-            println!("skipped: the mcap-0.26.0 package is not in cargo's registry (CARGO_HOME)");
-            None
-        }
-    }
+fn crate_file(name: &str) -> std::path::PathBuf {
+    mcap_crate_data().join(name)
 }
 
 #[test]
 fn the_crate_s_ros1_files_decode_every_message() {
     for name in ["compressed.mcap", "uncompressed.mcap"] {
-        let Some(path) = crate_file(name) else { return };
+        let path = crate_file(name);
         let mut log = LogReader::open(&path).unwrap();
         assert_eq!(log.profile(), "ros1");
         let info = log.info().unwrap();
@@ -46,7 +40,7 @@ fn the_crate_s_ros1_files_decode_every_message() {
 
 #[test]
 fn a_file_without_summary_streams() {
-    let Some(path) = crate_file("zstd_chunk_with_padding.mcap") else { return };
+    let path = crate_file("zstd_chunk_with_padding.mcap");
     let mut log = LogReader::open(&path).unwrap();
     assert!(!log.has_summary());
     let info = log.info().unwrap();
@@ -61,7 +55,7 @@ fn a_file_without_summary_streams() {
 
 #[test]
 fn a_truncated_crate_file_is_a_clear_error_or_a_recorded_stop() {
-    let Some(path) = crate_file("chunk_not_closed.mcap") else { return };
+    let path = crate_file("chunk_not_closed.mcap");
     let mut log = LogReader::open(&path).unwrap();
     let items: Vec<_> = log.messages().collect();
     let err = items.last().unwrap().as_ref().unwrap_err().to_string();

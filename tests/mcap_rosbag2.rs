@@ -4,7 +4,7 @@ mod mcap_common;
 
 use std::collections::BTreeMap;
 
-use cassette::Error;
+use cassette::mcap::Error;
 use cassette::mcap::json::to_json;
 use cassette::mcap::{LogReader, ReadOptions, Value};
 use mcap_common::*;

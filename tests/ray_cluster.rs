@@ -130,6 +130,7 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     let o = run_driver(&["collect", recipe_s, "--out", out.to_str().unwrap(), "--address", &address, "--shards", "3"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("3 units on 2 nodes"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("the units ran on 2 of 2 nodes; 0 needed a retry"), "{}", stderr(&o));
     assert!(stderr(&o).contains("completion: collected 0 episodes"), "{}", stderr(&o));
     assert_eq!(part_hashes(&out), want);
     assert_eq!(manifest_counts(&out), manifest_counts(&reference));
@@ -163,8 +164,13 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     assert!(Command::new("kill").args(["-9", &worker.to_string()]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    // The completion step ran no episode itself: the killed unit's were written by its retry.
+    // The completion step ran no episode itself: the killed unit's were written by its retry,
+    // its second attempt; the other unit ran once.
     assert!(stderr(&o).contains("completion: collected 0 episodes"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("1 needed a retry"), "{}", stderr(&o));
+    let attempts = |unit: &str| stderr(&o).lines().find(|l| l.contains(&format!("unit {unit} on node"))).map(|l| l.rsplit("attempt ").next().unwrap().to_string());
+    let (killed, other) = (attempts("shard-0001-of-0002"), attempts("shard-0000-of-0002"));
+    assert_eq!((killed.as_deref(), other.as_deref()), (Some("2"), Some("1")), "{}", stderr(&o));
     assert_eq!(part_hashes(&out), want);
     assert_eq!(manifest_counts(&out), manifest_counts(&reference));
 

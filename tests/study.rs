@@ -53,8 +53,8 @@ fn a_quick_study_writes_its_table_summary_and_figures_and_resumes_after_a_kill()
     assert_eq!(cells.len(), 6);
     for c in cells {
         assert_eq!(c["seeds"], 2);
-        let scored = c["final_score"]["mean"].is_f64() || c["diverged"].as_u64() == Some(2);
-        assert!(scored, "every cell has a score or says its runs diverged: {c}");
+        // On these datasets and seeds no run diverges: every cell is the mean of two scores.
+        assert!(c["final_score"]["mean"].as_f64().is_some_and(f64::is_finite) && c["diverged"] == 0, "{c}");
     }
     assert_eq!(cells[0]["dataset"], "maze2d-umaze");
     assert_eq!(cells[0]["env"], "maze2d-umaze");

@@ -1,21 +1,11 @@
 //! Schema parsing and CDR decoding on arbitrary bytes must return errors, never panic, hang or
-//! allocate without bound. The decoder's files are included by path: they depend only on each
-//! other, so this crate needs neither the main crate nor its heavy dependencies.
+//! allocate without bound. The decoders come from cassette-mcap alone,
+//! without the simulator and the dataset stack.
 #![no_main]
-#![allow(dead_code)]
 
-#[path = "../../src/mcap/cdr.rs"]
-mod cdr;
-#[path = "../../src/mcap/extract.rs"]
-mod extract;
-#[path = "../../src/mcap/msgdef.rs"]
-mod msgdef;
-#[path = "../../src/mcap/schemas.rs"]
-mod schemas;
-#[path = "../../src/mcap/value.rs"]
-mod value;
 mod msg_paths;
 
+use cassette_mcap::{cdr, extract, msgdef, schemas, value};
 use libfuzzer_sys::fuzz_target;
 
 fn exercise(s: &msgdef::MsgSchema, payload: &[u8]) {

@@ -7,8 +7,8 @@
 #![no_main]
 use std::path::{Path, PathBuf};
 
-use cassette::dataset::{DatasetSpec, Dim};
-use cassette::interop::{self, Format, ImportOptions, d4rl::D4rlReader};
+use cassette_data::dataset::{DatasetSpec, Dim};
+use cassette_data::interop::{self, Format, ImportOptions, d4rl::D4rlReader};
 use hdf5::types::VarLenUnicode;
 use libfuzzer_sys::fuzz_target;
 

@@ -4,7 +4,7 @@
 use std::collections::BTreeSet;
 use std::path::{Component, Path};
 
-use cassette::dataset::manifest::Manifest;
+use cassette_data::dataset::manifest::Manifest;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
@@ -15,5 +15,5 @@ fuzz_target!(|data: &[u8]| {
         assert!(ids.insert(e.episode_id), "episode {} accepted twice", e.episode_id);
         assert!(Path::new(&e.part).components().all(|c| matches!(c, Component::Normal(_))), "part {:?} accepted", e.part);
     }
-    let _ = cassette::dataset::schema::arrow_schema(&m.spec);
+    let _ = cassette_data::dataset::schema::arrow_schema(&m.spec);
 });

@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use cassette::mcap::reader::{LogReader, ReadOptions};
-use cassette::mcap::writer::{Compression, LogWriterOptions};
+use cassette_mcap::reader::{LogReader, ReadOptions};
+use cassette_mcap::writer::{Compression, LogWriterOptions};
 use libfuzzer_sys::fuzz_target;
 
 fn scratch(name: &str) -> PathBuf {

@@ -2,7 +2,7 @@
 //! against whatever schema is in play, and the compiled extractor run over them.
 use std::borrow::Cow;
 
-use crate::{extract, msgdef};
+use cassette_mcap::{extract, msgdef};
 
 /// A fuzzed schema and payload: a u16 length, that many bytes of schema text, the rest.
 pub fn schema_and_payload(data: &[u8]) -> Option<(Cow<'_, str>, &[u8])> {

@@ -7,9 +7,9 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use cassette::dataset::reader::read_part_bytes;
-use cassette::dataset::synthetic::{synthetic_episode, synthetic_spec};
-use cassette::dataset::{DatasetSpec, DatasetWriter, ManifestMeta, WriteMode};
+use cassette_data::dataset::reader::read_part_bytes;
+use cassette_data::dataset::synthetic::{synthetic_episode, synthetic_spec};
+use cassette_data::dataset::{DatasetSpec, DatasetWriter, ManifestMeta, WriteMode};
 use cassette::train::ReplayBuffer;
 use libfuzzer_sys::fuzz_target;
 

@@ -1,21 +1,13 @@
 //! Protobuf FileDescriptorSets and messages on arbitrary bytes must return errors, never panic,
 //! hang or allocate without bound: a fixed descriptor (every field kind, a map, a recursive
-//! type) with fuzzed messages, or a fuzzed descriptor with a fuzzed message. The decoder's files
-//! are included by path, with prost-reflect beside them.
+//! type) with fuzzed messages, or a fuzzed descriptor with a fuzzed message. The decoder comes
+//! from cassette-mcap alone.
 #![no_main]
-#![allow(dead_code)]
 
-#[path = "../../src/mcap/cdr.rs"]
-mod cdr;
-#[path = "../../src/mcap/msgdef.rs"]
-mod msgdef;
-#[path = "../../src/mcap/protobuf.rs"]
-mod protobuf;
-#[path = "../../src/mcap/value.rs"]
-mod value;
 
 use std::sync::OnceLock;
 
+use cassette_mcap::{cdr, msgdef, protobuf, value};
 use libfuzzer_sys::fuzz_target;
 use protobuf::build::{Type, field, file, map_entry, message, set};
 

@@ -1,20 +1,10 @@
 //! ROS 1 schema parsing and decoding on arbitrary bytes must return errors, never panic, hang or
-//! allocate without bound. As cdr_decode, the decoder's files are included by path.
+//! allocate without bound. As cdr_decode, the decoders come from cassette-mcap alone.
 #![no_main]
-#![allow(dead_code)]
 
-#[path = "../../src/mcap/cdr.rs"]
-mod cdr;
-#[path = "../../src/mcap/extract.rs"]
-mod extract;
-#[path = "../../src/mcap/msgdef.rs"]
-mod msgdef;
-#[path = "../../src/mcap/ros1.rs"]
-mod ros1;
-#[path = "../../src/mcap/value.rs"]
-mod value;
 mod msg_paths;
 
+use cassette_mcap::{cdr, extract, msgdef, ros1, value};
 use libfuzzer_sys::fuzz_target;
 
 const SEP: &str = "================================================================================\n";

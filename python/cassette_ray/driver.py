@@ -32,12 +32,18 @@ def _die_with_parent():
     libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
-def run_unit(argv):
-    """Runs one unit's command; returns its stderr tail, raises UnitFailed on a non-zero exit."""
+def run_unit(argv, attempts_dir, unit_id):
+    """Runs one unit's command; returns the node it ran on, raises UnitFailed on a non-zero exit.
+    Each attempt leaves a file in attempts_dir (on the shared output folder), so the driver can
+    say how often Ray ran a unit."""
+    import ray
+    node = ray.get_runtime_context().get_node_id()
+    with open(os.path.join(attempts_dir, f"{unit_id.replace('/', '-')}.{uuid.uuid4().hex}"), "w") as f:
+        f.write(node)
     p = subprocess.run(argv, capture_output=True, text=True, preexec_fn=_die_with_parent)
     if p.returncode not in (0, 3):  # 3: finished, diverged episodes left for the completion step
         raise UnitFailed(f"exit {p.returncode}: {' '.join(argv)}\n{p.stderr.strip()}")
-    return p.stderr.strip()
+    return node
 
 
 def check_node(binary, assets, probe, shared):
@@ -227,22 +233,32 @@ def _run(ray, a):
     say(f"cassette_ray: {len(units)} units on {len(nodes)} nodes")
 
     task = ray.remote(run_unit).options(num_cpus=a.num_cpus, max_retries=a.max_retries, retry_exceptions=False)
+    attempts_dir = os.path.join(probe_dir, f".attempts-{uuid.uuid4().hex}")
+    os.makedirs(attempts_dir)
     started = time.time()
-    pending = {task.remote(u["argv"]): u for u in units}
-    done = 0
+    pending = {task.remote(u["argv"], attempts_dir, u["id"]): u for u in units}
+    done, ran_on, retried = 0, set(), 0
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1)
         u = pending.pop(ready[0])
         try:
-            ray.get(ready[0])
+            node = ray.get(ready[0])
         except Exception as e:
             for r in pending:
                 ray.cancel(r, force=True)
             cause = getattr(e, "cause", None) or e
             say(f"error: unit {u['id']} failed: {cause}")
+            shutil.rmtree(attempts_dir, ignore_errors=True)
             return 1
         done += 1
-        say(f"cassette_ray: {done}/{len(units)} units done ({time.time() - started:.1f} s)")
+        ran_on.add(node)
+        prefix = u["id"].replace("/", "-") + "."
+        attempts = sum(1 for n in os.listdir(attempts_dir) if n.startswith(prefix))
+        retried += attempts > 1
+        say(f"cassette_ray: {done}/{len(units)} units done ({time.time() - started:.1f} s): "
+            f"unit {u['id']} on node {node[:12]}, attempt {attempts}")
+    shutil.rmtree(attempts_dir)
+    say(f"cassette_ray: the units ran on {len(ran_on)} of {len(nodes)} nodes; {retried} needed a retry")
 
     if gather:
         os.makedirs(gather["into"], exist_ok=True)

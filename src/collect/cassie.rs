@@ -3,22 +3,22 @@
 use super::plan::{self, Timing};
 use super::recipe::{LevelPer, Recipe};
 use super::{Ran, Source, Worker};
-use crate::assets;
-use crate::env::cassie::{Cassie, EpisodePlan, dataset_spec};
-use crate::error::{Error, Result};
-use crate::hwlog::{HardwareLogOptions, LogContext, Recorder};
-use crate::policy::control::ControlSpec;
-use crate::record::DatasetSpec;
-use crate::record::{Dim, InfoColumn};
-use crate::rng::Rng;
-use crate::record::{COMMAND_OFFSET_INFO, DEGRADED_INFO};
-use crate::rollout::{ACTION_NOISE_INFO, Degraded, EpisodeObserver, Exploring, Outcome, PolicyBehaviour, RANDOM_ACTION_INFO, run_plan};
-use crate::sim::observe::Layout;
+use cassette_sim::assets;
+use cassette_sim::env::cassie::{Cassie, EpisodePlan, dataset_spec};
+use cassette_data::error::{Error, Result};
+use cassette_sim::hwlog::{HardwareLogOptions, LogContext, Recorder};
+use cassette_sim::policy::control::ControlSpec;
+use cassette_data::record::DatasetSpec;
+use cassette_data::record::{Dim, InfoColumn};
+use cassette_data::rng::Rng;
+use cassette_data::record::{COMMAND_OFFSET_INFO, DEGRADED_INFO};
+use cassette_sim::rollout::{ACTION_NOISE_INFO, Degraded, EpisodeObserver, Exploring, Outcome, PolicyBehaviour, RANDOM_ACTION_INFO, run_plan};
+use cassette_sim::sim::observe::Layout;
 use std::path::{Path, PathBuf};
 
 /// An expert: a policy and the control loop it was trained with.
 pub struct Expert {
-    pub policy: Box<dyn crate::policy::Policy>,
+    pub policy: Box<dyn cassette_sim::policy::Policy>,
     pub control: ControlSpec,
     pub phase_add: f64,
 }
@@ -41,7 +41,7 @@ pub fn policy_path(recipe: &Recipe, assets_dir: &Path) -> Result<PathBuf> {
 /// Loads the expert of a recipe: its policy and the control loop of its family.
 pub fn load_expert(recipe: &Recipe, assets_dir: &Path) -> Result<Expert> {
     let path = policy_path(recipe, assets_dir)?;
-    let loaded = crate::policy::load(&path)?;
+    let loaded = cassette_sim::policy::load(&path)?;
     let control = ControlSpec::for_policy(&loaded.info)?;
     let phase_add = recipe.expert.phase_add.unwrap_or(control.phase_add);
     Ok(Expert { policy: loaded.policy, control, phase_add })
@@ -144,7 +144,7 @@ impl Source for CassieSource {
     fn worker(&self) -> Result<Box<dyn Worker + '_>> {
         let expert = load_expert(&self.recipe, &self.assets)?;
         let env = Cassie::load(&self.assets, self.control.clone(), self.phase_add, self.layout, self.plans.clone())?;
-        let behaviour = Exploring::new(Degraded::new(PolicyBehaviour::new(expert.policy)), &crate::env::Env::spec(&env).action);
+        let behaviour = Exploring::new(Degraded::new(PolicyBehaviour::new(expert.policy)), &cassette_sim::env::Env::spec(&env).action);
         Ok(Box::new(CassieWorker { source: self, env, behaviour }))
     }
 

@@ -13,9 +13,9 @@
 use super::env_recipe::EnvRecipe;
 use super::env_run::EnvRunSource;
 use super::{Ran, Source, Worker};
-use crate::error::{Error, IoContext, Result};
-use crate::hwlog::HardwareLogOptions;
-use crate::record::DatasetSpec;
+use cassette_data::error::{Error, IoContext, Result};
+use cassette_sim::hwlog::HardwareLogOptions;
+use cassette_data::record::DatasetSpec;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -44,7 +44,7 @@ pub struct Part {
 
 impl ConcatRecipe {
     pub fn parse(text: &str, path: &Path) -> Result<ConcatRecipe> {
-        let mut recipe: ConcatRecipe = toml::from_str(text).map_err(|e| super::recipe::toml_error(&e, path))?;
+        let mut recipe: ConcatRecipe = toml::from_str(text).map_err(|e| super::toml_error::toml_error(&e, path))?;
         if recipe.concat.is_empty() {
             return Err(Error::invalid(path, "concat", "is empty; list the run recipes to put one after another"));
         }
@@ -53,7 +53,7 @@ impl ConcatRecipe {
         for (i, rel) in recipe.concat.iter().enumerate() {
             let part_path = dir.join(rel);
             let text = std::fs::read_to_string(&part_path).at(&part_path)?;
-            let table: toml::Table = toml::from_str(&text).map_err(|e| super::recipe::toml_error(&e, &part_path))?;
+            let table: toml::Table = toml::from_str(&text).map_err(|e| super::toml_error::toml_error(&e, &part_path))?;
             if table.contains_key("concat") {
                 return Err(Error::invalid(path, format!("concat[{i}]"), format!("{} is itself a concatenation; list run recipes", part_path.display())));
             }

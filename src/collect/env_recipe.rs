@@ -2,7 +2,7 @@
 //! generation procedures, where a dataset is one run of many episodes (Maze2D's goal switches,
 //! the locomotion tasks' resets) rather than Cassie's command grid. Unknown keys and
 //! out-of-range values are errors that name the file and the field.
-use crate::error::{Error, Result};
+use cassette_data::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -95,14 +95,14 @@ pub const MAX_ACTION_NOISE: f64 = 10.0;
 
 impl EnvRecipe {
     pub fn parse(text: &str, path: &Path) -> Result<EnvRecipe> {
-        let recipe: EnvRecipe = toml::from_str(text).map_err(|e| super::recipe::toml_error(&e, path))?;
+        let recipe: EnvRecipe = toml::from_str(text).map_err(|e| super::toml_error::toml_error(&e, path))?;
         recipe.validate(path)?;
         Ok(recipe)
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
-        if self.env == "cassie" || !crate::env::IDS.contains(&self.env.as_str()) {
-            let known: Vec<&str> = crate::env::IDS.iter().copied().filter(|id| *id != "cassie").collect();
+        if self.env == "cassie" || !cassette_sim::env::IDS.contains(&self.env.as_str()) {
+            let known: Vec<&str> = cassette_sim::env::IDS.iter().copied().filter(|id| *id != "cassie").collect();
             return Err(Error::invalid(path, "env", format!("is '{}'; a run recipe takes one of {}", self.env, known.join(", "))));
         }
         if self.behaviour.kind == BehaviourKind::Waypoint && !self.env.starts_with("maze2d-") {

@@ -14,17 +14,18 @@
 //!
 //! The last episode of a chunk is cut by the chunk's end and marked a timeout.
 use super::env_recipe::{BehaviourKind, EnvRecipe, Pick};
+use super::behaviours::{NoisyPolicy, UniformActions, check_fits};
 use super::medium_pick::{self, MediumPick};
 use super::{Ran, Source, Worker};
-use crate::env::maze2d::{D4rlRun, Layout};
-use crate::env::{self, Env, EnvSpec, ModelSource};
-use crate::error::{Error, Result};
-use crate::hwlog::HardwareLogOptions;
-use crate::record::{DatasetSpec, Episode, Source as DataSource};
-use crate::rng::Rng;
-use crate::policy::checkpoint::ActorCheckpoint;
-use crate::policy::online_run;
-use crate::rollout::{Behaviour, Outcome, PolicyBehaviour, record_episode};
+use cassette_sim::env::maze2d::{D4rlRun, Layout};
+use cassette_sim::env::{self, Env, EnvSpec, ModelSource};
+use cassette_data::error::{Error, Result};
+use cassette_sim::hwlog::HardwareLogOptions;
+use cassette_data::record::{DatasetSpec, Episode, Source as DataSource};
+use cassette_data::rng::Rng;
+use cassette_sim::policy::checkpoint::ActorCheckpoint;
+use cassette_sim::policy::online_run;
+use cassette_sim::rollout::{Behaviour, Outcome, PolicyBehaviour, record_episode};
 use std::path::{Path, PathBuf};
 
 /// The sparse reward's radius around the goal (maze_model.py).
@@ -109,7 +110,7 @@ fn pick_checkpoint(dir: &Path, pick: Pick, env: &mut dyn Env) -> Result<(online_
 impl PickedPolicy {
     /// `file`, hashed, with what the run's list says of it (nothing for a lone checkpoint file).
     fn new(file: PathBuf, entry: Option<&online_run::CheckpointEntry>, medium: Option<MediumPick>) -> Result<PickedPolicy> {
-        let sha256 = crate::assets::sha256_file(&file)?;
+        let sha256 = cassette_sim::assets::sha256_file(&file)?;
         let (step, mean_return, normalised) = (entry.map(|e| e.step), entry.map(|e| e.mean_return), entry.and_then(|e| e.normalised));
         Ok(PickedPolicy { file, sha256, step, mean_return, normalised, medium })
     }
@@ -127,20 +128,6 @@ fn load_policy(path: &Path, pick: Pick, env: &mut dyn Env) -> Result<(ActorCheck
     let actor = ActorCheckpoint::open(&file)?;
     check_fits(&actor, &file, env)?;
     Ok((actor, PickedPolicy::new(file, entry.as_ref(), medium)?))
-}
-
-/// Refuses a policy (read from `file`) of another environment than `env`: its observation layout
-/// is the env id, its dims the env's.
-pub(super) fn check_fits(actor: &ActorCheckpoint, file: &Path, env: &dyn Env) -> Result<()> {
-    let spec = env.spec();
-    if actor.meta.observation_layout != spec.id {
-        return Err(Error::invalid(file, "observation_layout", format!("is '{}': a policy of another environment than '{}'", actor.meta.observation_layout, spec.id)));
-    }
-    let (od, ad) = (actor.info().obs_dim, actor.info().act_dim);
-    if (od, ad) != (spec.observation.dim(), spec.action.dim()) {
-        return Err(Error::invalid(file, "dims", format!("the policy takes {od} observations and gives {ad} actions; '{}' has {} and {}", spec.id, spec.observation.dim(), spec.action.dim())));
-    }
-    Ok(())
 }
 
 /// The dataset spec of a run in `env` (`env::record_spec`), with Maze2D's goal as an info.
@@ -287,47 +274,6 @@ fn maze2d_chunk(layout: Layout, seed: u64, noise: Option<f64>, first: u64, steps
 
 fn new_episode(episode_id: u64, infos: usize) -> Episode {
     Episode { episode_id, source: Some(DataSource::Sim), qpos: Some(vec![]), qvel: Some(vec![]), infos: vec![vec![]; infos], ..Default::default() }
-}
-
-/// Uniformly random actions inside the action bounds.
-struct UniformActions {
-    low: Vec<f64>,
-    high: Vec<f64>,
-    rng: Rng,
-}
-
-impl Behaviour for UniformActions {
-    fn reset(&mut self, _env: &dyn Env) {}
-
-    fn act(&mut self, _env: &dyn Env, action: &mut [f64]) {
-        for ((a, &lo), &hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
-            *a = self.rng.range(lo, hi);
-        }
-    }
-}
-
-/// A policy's action plus N(0, σ²) on every dimension, clipped to the action bounds.
-pub(super) struct NoisyPolicy {
-    pub inner: PolicyBehaviour,
-    pub sigma: f64,
-    pub low: Vec<f64>,
-    pub high: Vec<f64>,
-    pub rng: Rng,
-}
-
-impl Behaviour for NoisyPolicy {
-    fn reset(&mut self, env: &dyn Env) {
-        self.inner.reset(env);
-    }
-
-    fn act(&mut self, env: &dyn Env, action: &mut [f64]) {
-        self.inner.act(env, action);
-        if self.sigma > 0.0 {
-            for ((a, &lo), &hi) in action.iter_mut().zip(&self.low).zip(&self.high) {
-                *a = (*a + self.sigma * self.rng.normal_f64()).clamp(lo, hi);
-            }
-        }
-    }
 }
 
 /// One chunk of episodes from resets until `steps` rows are recorded, acted by `behaviour`.

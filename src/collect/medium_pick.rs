@@ -9,13 +9,13 @@
 //!
 //! The candidates are the checkpoints up to the first whose evaluation reaches two thirds of the
 //! final return: the way up, not a later dip of the expert (which is not a medium policy).
-use super::env_run::NoisyPolicy;
-use crate::env::Env;
-use crate::error::{Error, Result};
-use crate::policy::checkpoint::ActorCheckpoint;
-use crate::policy::online_run::CheckpointEntry;
-use crate::rng::Rng;
-use crate::rollout::{Outcome, PolicyBehaviour, record_episode};
+use super::behaviours::NoisyPolicy;
+use cassette_sim::env::Env;
+use cassette_data::error::{Error, Result};
+use cassette_sim::policy::checkpoint::ActorCheckpoint;
+use cassette_sim::policy::online_run::CheckpointEntry;
+use cassette_data::rng::Rng;
+use cassette_sim::rollout::{Outcome, PolicyBehaviour, record_episode};
 use std::path::Path;
 
 /// Episodes each candidate is run for.
@@ -66,7 +66,7 @@ pub fn pick(dir: &Path, checkpoints: &[CheckpointEntry], env: &mut dyn Env, acti
     for entry in &checkpoints[..window(&evaluations)] {
         let file = dir.join(&entry.file);
         let actor = ActorCheckpoint::open(&file)?;
-        super::env_run::check_fits(&actor, &file, env)?;
+        super::behaviours::check_fits(&actor, &file, env)?;
         let behaviour = behaviour_return(env, actor, action_noise, &file)?;
         candidates.push(Candidate { step: entry.step, evaluation: entry.mean_return, behaviour });
     }

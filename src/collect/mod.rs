@@ -5,6 +5,7 @@
 //! its many episodes, named by its first episode's id. Every unit is a pure function of (recipe,
 //! seed, unit id), so the result does not depend on the number of workers, on sharding
 //! (`--shard I/N`) or on resuming.
+pub mod behaviours;
 pub mod cassie;
 pub mod concat;
 pub mod env_recipe;
@@ -13,17 +14,18 @@ pub mod medium_pick;
 pub mod plan;
 pub mod recipe;
 pub mod replay;
+pub mod toml_error;
 
 pub use cassie::{Expert, load_expert, policy_path, recipe_plans};
 
-use crate::assets;
-use crate::dataset::ManifestMeta;
-use crate::dataset::writer::DatasetWriter;
-use crate::error::{Error, Result};
-use crate::hwlog::{self, HardwareLogOptions, HardwareLogSummary};
-use crate::output::{Claim, Kind, Staged, WriteMode};
-use crate::progress::Reporter;
-use crate::record::{DatasetSpec, Episode};
+use cassette_sim::assets;
+use cassette_data::dataset::ManifestMeta;
+use cassette_data::dataset::writer::DatasetWriter;
+use cassette_data::error::{Error, Result};
+use cassette_sim::hwlog::{self, HardwareLogOptions, HardwareLogSummary};
+use cassette_data::output::{Claim, Kind, Staged, WriteMode};
+use cassette_data::progress::Reporter;
+use cassette_data::record::{DatasetSpec, Episode};
 use recipe::CollectRecipe;
 use std::collections::BTreeSet;
 use serde::Serialize;
@@ -99,7 +101,7 @@ pub trait Source: Sync {
 pub struct Ran {
     pub episodes: Vec<Episode>,
     pub diverged: Vec<u64>,
-    pub log: Option<crate::mcap::WriteSummary>,
+    pub log: Option<cassette_mcap::WriteSummary>,
 }
 
 pub trait Worker {
@@ -200,8 +202,8 @@ impl Prepared {
             if let Some(h) = &opts.hardware_log {
                 claims.push(take(&h.dir)?);
             }
-            if mode == WriteMode::Resume && !crate::output::is_empty_or_missing(&opts.out)? && !crate::output::made_by_cassette(&opts.out) {
-                return Err(crate::output::not_ours(&opts.out));
+            if mode == WriteMode::Resume && !cassette_data::output::is_empty_or_missing(&opts.out)? && !cassette_data::output::made_by_cassette(&opts.out) {
+                return Err(cassette_data::output::not_ours(&opts.out));
             }
         }
         let state = RunState::new(opts, source, planned_episodes)?;
@@ -389,6 +391,6 @@ impl RunState {
     }
 
     fn write(&self, dir: &Path) -> Result<()> {
-        crate::output::write_file(&dir.join(STATE_FILE), &serde_json::to_vec_pretty(self).expect("state serialises"))
+        cassette_data::output::write_file(&dir.join(STATE_FILE), &serde_json::to_vec_pretty(self).expect("state serialises"))
     }
 }

@@ -1,9 +1,9 @@
 //! Expands a recipe into one `EpisodePlan` per episode. Each plan depends only on the recipe,
 //! the seed and its episode id, so workers, shards and resumed runs produce the same episodes.
 use super::recipe::Recipe;
-use crate::rng::Rng;
-use crate::env::cassie::CommandChange;
-use crate::rollout::{EpisodePlan, Push};
+use cassette_data::rng::Rng;
+use cassette_sim::env::cassie::CommandChange;
+use cassette_sim::rollout::{EpisodePlan, Push};
 
 /// Timing of the control loop, which turns seconds and gait cycles into steps.
 #[derive(Debug, Clone, Copy)]

@@ -1,9 +1,10 @@
 //! Collector recipes (`collectors/*.toml`): which expert, which command grid, which pushes,
 //! which seed and observation layout. Unknown keys and out-of-range values are errors that name
 //! the file and the field.
-use crate::error::{Error, IoContext, Result};
+use cassette_data::error::{Error, IoContext, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use super::toml_error::toml_error;
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -25,7 +26,7 @@ pub struct Recipe {
     pub push: PushSpec,
     /// Noise model of `collect --hardware-log` (defaults when absent; unused without the flag).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub hardware_log: Option<crate::hwlog::NoiseModel>,
+    pub hardware_log: Option<cassette_sim::hwlog::NoiseModel>,
     /// Exploration injected into the expert's actions (none when absent).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub exploration: Option<ExplorationSpec>,
@@ -258,21 +259,6 @@ pub const MAX_GAIT_CYCLES: usize = 10_000;
 /// Longest push (s) and latest push start (s): longer than any episode the bounds above allow.
 pub const MAX_PUSH_SECONDS: f64 = 3600.0;
 
-/// A TOML error as an error naming the file and where in it.
-/// A TOML error as "FILE: line L, column C: `the line`: what is wrong" (toml's own rendering
-/// carries the position and the line when it has the text).
-pub(crate) fn toml_error(e: &toml::de::Error, path: &Path) -> Error {
-    let shown = e.to_string();
-    let position = shown.lines().next().and_then(|l| l.strip_prefix("TOML parse error at ")).map(str::to_string);
-    let source_line = shown.lines().find_map(|l| l.split_once(" | ").filter(|(n, _)| n.trim().parse::<u32>().is_ok()).map(|(_, t)| t.trim().to_string()));
-    let field = position.or_else(|| e.span().map(|s| format!("byte {}", s.start))).unwrap_or_else(|| "recipe".into());
-    let what = match source_line {
-        Some(l) if !l.is_empty() => format!("`{l}`: {}", e.message()),
-        _ => e.message().to_string(),
-    };
-    Error::invalid(path, field, what)
-}
-
 /// Any collector recipe: Cassie's command sweep, a run in another environment (picked by its
 /// `env` key; absent or "cassie" is Cassie's), or run recipes end to end (a `concat` key).
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -327,7 +313,7 @@ impl CollectRecipe {
     }
 
     /// The noise model of `--hardware-log` (Cassie's recipes only).
-    pub fn hardware_log(&self) -> Option<&crate::hwlog::NoiseModel> {
+    pub fn hardware_log(&self) -> Option<&cassette_sim::hwlog::NoiseModel> {
         match self {
             CollectRecipe::Cassie(r) => r.hardware_log.as_ref(),
             CollectRecipe::Env(_) | CollectRecipe::Concat(_) => None,
@@ -367,7 +353,7 @@ impl Recipe {
         if let Some(noise) = &self.hardware_log {
             noise.validate(path)?;
         }
-        crate::sim::observe::Layout::parse(&self.observation.layout)
+        cassette_sim::sim::observe::Layout::parse(&self.observation.layout)
             .map_err(|e| Error::invalid(path, "observation.layout", e.to_string()))?;
         Ok(())
     }

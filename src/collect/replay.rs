@@ -6,10 +6,10 @@
 use std::ops::Range;
 use std::path::Path;
 
-use crate::env::Env;
-use crate::error::{Error, Result};
-use crate::record::{Episode, Source};
-use crate::policy::online_run;
+use cassette_sim::env::Env;
+use cassette_data::error::{Error, Result};
+use cassette_data::record::{Episode, Source};
+use cassette_sim::policy::online_run;
 
 pub struct Replay {
     obs_dim: usize,
@@ -42,7 +42,7 @@ impl Replay {
         // The buffer holds [-1, 1] actions; the run executed them scaled by the one f32 rule.
         let (low, high) = spec.action.bounds_f32();
         let mut act = act[..upto * ad].to_vec();
-        act.chunks_exact_mut(ad).for_each(|row| crate::record::unit_to_action(&low, &high, row));
+        act.chunks_exact_mut(ad).for_each(|row| cassette_data::record::unit_to_action(&low, &high, row));
         let mut r = Replay {
             obs_dim: od,
             act_dim: ad,

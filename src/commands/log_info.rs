@@ -14,7 +14,7 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
             Err(e) => {
                 bad += 1;
                 eprintln!("error: {e}");
-                first_bad.get_or_insert(e);
+                first_bad.get_or_insert(e.into());
                 continue;
             }
         };

@@ -113,7 +113,7 @@ pub fn convert(cli: &Cli, args: &ConvertArgs, batches: usize) -> anyhow::Result<
 /// left is one `train` unit writing only its run folder; the completion step is `study --resume`,
 /// which finds every run finished and writes the table.
 pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
-    let opts = crate::commands::study::options(cli, args);
+    let opts = args.options(cli);
     let assets = opts.assets.clone();
     let p = cassette::study::prepare(&opts, &cassette::study::NoStudyReport)?;
     let global = vec!["cassette".to_string(), "--assets".to_string(), assets.display().to_string(), "-q".to_string()];

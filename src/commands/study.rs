@@ -4,7 +4,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::cli::{Cli, StudyArgs};
 use crate::commands::{print_json, progress::Bar};
-use cassette::study::{self, StudyOptions, StudyReporter, Unit, UnitReporter};
+use cassette::study::{self, StudyReporter, Unit, UnitReporter};
 use cassette::train::run::{Algo, TrainReporter};
 
 struct Bars {
@@ -54,18 +54,6 @@ impl StudyReporter for Bars {
     }
 }
 
-/// The library's options from the flags (`study` and `study --plan`).
-pub fn options(cli: &Cli, args: &StudyArgs) -> StudyOptions {
-    StudyOptions {
-        file: args.study.clone(),
-        out: args.out.clone(),
-        assets: cassette::assets::resolve_dir(cli.assets.as_deref()),
-        jobs: args.jobs,
-        resume: args.resume,
-        force: args.force,
-    }
-}
-
 pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     if args.plan {
         return crate::commands::plan::study(cli, args);
@@ -75,7 +63,7 @@ pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     let total = if hidden { ProgressBar::hidden() } else { multi.add(ProgressBar::new(0)) };
     total.set_style(ProgressStyle::with_template("study [{elapsed_precise}] {bar:30} {pos}/{len} runs {msg}").unwrap().progress_chars("=> "));
     let bars = Bars { hidden, multi, total, collect: Bar::new(hidden, "collect") };
-    let opts = options(cli, args);
+    let opts = args.options(cli);
     let outcome = if args.report { study::report(&opts) } else { study::run(&opts, &bars) };
     bars.collect.finish();
     bars.total.finish_and_clear();

@@ -5,22 +5,15 @@
 //! Step k's transition is (o_k, a_k, o_{k+1}, r_k) with r_k scored on the estimate at step k+1,
 //! exactly as the collector scores the state an action led to. The gait clock advances once per
 //! control step from 0 at the first action of the file; the heading integrates the turn rate.
+use super::recipe::OnStale;
 use super::steps::Step;
-use crate::dataset::{Episode, Source};
-use crate::error::{Error, Result};
-use crate::estimate::{Encoders, Estimate, Estimator, Measurement, PelvisState, robot_state};
-use crate::policy::control::ControlSpec;
-use crate::reward;
-use crate::sim::math::rotate_by;
-use crate::sim::observe::{Layout, ObsContext};
-
-/// How a stale or missing value is handled (recipe `resample.on_stale`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum OnStale {
-    Hold,
-    DropEpisode,
-    Error,
-}
+use cassette_data::dataset::{Episode, Source};
+use cassette_data::error::{Error, Result};
+use cassette_sim::estimate::{Encoders, Estimate, Estimator, Measurement, PelvisState, robot_state};
+use cassette_sim::policy::control::ControlSpec;
+use cassette_sim::reward;
+use cassette_sim::sim::math::rotate_by;
+use cassette_sim::sim::observe::{Layout, ObsContext};
 
 #[derive(Debug, Clone)]
 pub struct Segmenting {

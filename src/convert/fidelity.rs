@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::dataset::Episode;
-use crate::error::{Error, Result};
-use crate::reward::TERM_NAMES;
+use cassette_data::dataset::Episode;
+use cassette_data::error::{Error, Result};
+use cassette_sim::reward::TERM_NAMES;
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct TermFidelity {
@@ -127,7 +127,7 @@ pub fn correlation(a: &[f64], b: &[f64]) -> Option<f64> {
 /// Left: relabelled (y) against true (x) total reward with the y = x line. Right: true (blue)
 /// and relabelled (red) total reward over the first paired episode.
 fn write_plot(path: &Path, total: &(Vec<f64>, Vec<f64>), first: &(Vec<f64>, Vec<f64>)) -> Result<()> {
-    crate::plot::write_png(path, (1000, 450), |rgb| draw_plot(rgb, path, total, first))
+    cassette_data::plot::write_png(path, (1000, 450), |rgb| draw_plot(rgb, path, total, first))
 }
 
 fn draw_plot(rgb: &mut [u8], path: &Path, total: &(Vec<f64>, Vec<f64>), first: &(Vec<f64>, Vec<f64>)) -> Result<()> {
@@ -143,7 +143,7 @@ fn draw_plot(rgb: &mut [u8], path: &Path, total: &(Vec<f64>, Vec<f64>), first: &
     let all: Vec<f64> = total.0.iter().chain(&total.1).copied().collect();
     let (lo, hi) = range(&all);
     // Axes and captions need a font; without one the plot is still drawn, unlabelled.
-    let text = crate::plot::ensure_font().is_ok();
+    let text = cassette_data::plot::ensure_font().is_ok();
     let labels = if text { 40 } else { 0 };
     let left = left.margin(10, 10, 10, 10);
     let mut chart = ChartBuilder::on(&left);

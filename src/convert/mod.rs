@@ -30,12 +30,12 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::DatasetSpec;
-use crate::error::{Error, IoContext, Result};
-use crate::output::{Kind, Staged, WriteMode};
-use crate::policy::control::ControlSpec;
-use crate::progress::Reporter;
-use crate::sim::observe::Layout;
+use cassette_data::dataset::DatasetSpec;
+use cassette_data::error::{Error, IoContext, Result};
+use cassette_data::output::{Kind, Staged, WriteMode};
+use cassette_sim::policy::control::ControlSpec;
+use cassette_data::progress::Reporter;
+use cassette_sim::sim::observe::Layout;
 use fidelity::Fidelity;
 use recipe::ConvertRecipe;
 
@@ -211,7 +211,7 @@ impl Shaping {
             recipe_sha256: format!("{:x}", sha2::Sha256::digest(opts.recipe_text.as_bytes())),
             assets: model_hashes(&opts.assets)?,
             skip_bad: opts.skip_bad,
-            tool_version: crate::VERSION.to_string(),
+            tool_version: cassette_data::VERSION.to_string(),
         })
     }
 
@@ -242,9 +242,9 @@ fn short(sha: &str) -> &str {
 
 /// The Cassie model files convert reads (the leg kinematics), name → sha256.
 fn model_hashes(assets: &Path) -> Result<BTreeMap<String, String>> {
-    let dir = assets.join(crate::assets::MODEL_DIR);
+    let dir = assets.join(cassette_sim::assets::MODEL_DIR);
     let files: Vec<PathBuf> = ["scene.xml", "cassie.xml"].iter().map(|f| dir.join(f)).filter(|p| p.is_file()).collect();
-    crate::assets::hashes(assets, &files.iter().map(PathBuf::as_path).collect::<Vec<_>>())
+    cassette_sim::assets::hashes(assets, &files.iter().map(PathBuf::as_path).collect::<Vec<_>>())
 }
 
 /// What converting one log left behind, so that a resumed run or a `reuse` run can take the log
@@ -309,7 +309,7 @@ fn loop_settings(path: &Path, recipe: &ConvertRecipe, meta: Option<&BTreeMap<Str
 }
 
 fn spec(l: &Loop) -> DatasetSpec {
-    let mut s = crate::rollout::dataset_spec(l.layout, &l.control, 0.0005);
+    let mut s = cassette_sim::rollout::dataset_spec(l.layout, &l.control, 0.0005);
     s.qpos_dim = None;
     s.qvel_dim = None;
     s.sim_hz = None;
@@ -319,7 +319,7 @@ fn spec(l: &Loop) -> DatasetSpec {
 
 /// `dir/name` → `dir/.name.partial`: where a run works until it is complete.
 pub fn partial_dir(out: &Path) -> PathBuf {
-    crate::output::tmp_sibling(out, "partial")
+    cassette_data::output::tmp_sibling(out, "partial")
 }
 
 pub fn convert(opts: &ConvertOptions, reporter: &dyn Reporter) -> Result<ConvertSummary> {

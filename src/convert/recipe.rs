@@ -5,9 +5,16 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::episode::OnStale;
 use super::resample::Interp;
-use crate::error::{Error, IoContext, Result};
+use cassette_data::error::{Error, IoContext, Result};
+
+/// How a stale or missing value is handled (recipe `resample.on_stale`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OnStale {
+    Hold,
+    DropEpisode,
+    Error,
+}
 
 /// Most samples a stream keeps (`resample.window`) and the highest control rate (Hz) a recipe may ask.
 pub const MAX_WINDOW: usize = 100_000;
@@ -204,7 +211,7 @@ fn by_file() -> Vec<String> {
     vec!["file".into(), "fall".into()]
 }
 fn fall_height() -> f64 {
-    crate::sim::cassie::FALL_HEIGHT
+    cassette_sim::sim::cassie::FALL_HEIGHT
 }
 fn min_steps() -> usize {
     2

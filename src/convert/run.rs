@@ -10,13 +10,13 @@ use super::fidelity::FidelityAccum;
 use super::recipe::ConvertRecipe;
 use super::steps::{self, FileSteps};
 use super::{ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, Shaping, State, loop_settings, spec};
-use crate::dataset::writer::DatasetWriter;
-use crate::dataset::{Dataset, Episode, Manifest, ManifestMeta, read_part};
-use crate::error::{Error, IoContext, Result};
-use crate::estimate::{Estimator, PelvisFilter};
-use crate::mcap::LogReader;
-use crate::output::WriteMode;
-use crate::progress::Reporter;
+use cassette_data::dataset::writer::DatasetWriter;
+use cassette_data::dataset::{Dataset, Episode, Manifest, ManifestMeta, read_part};
+use cassette_data::error::{Error, IoContext, Result};
+use cassette_sim::estimate::{Estimator, PelvisFilter};
+use cassette_mcap::LogReader;
+use cassette_data::output::WriteMode;
+use cassette_data::progress::Reporter;
 
 pub(super) fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<ConvertSummary> {
     let started = std::time::Instant::now();
@@ -41,7 +41,7 @@ pub(super) fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -
 fn first_loop(opts: &ConvertOptions) -> Result<(Loop, Vec<(PathBuf, Error)>)> {
     let mut bad = Vec::new();
     for path in &opts.logs {
-        let tried = LogReader::open(path).and_then(|log| loop_settings(path, &opts.recipe, log.metadata("cassette")?.as_ref()));
+        let tried = LogReader::open(path).map_err(Error::from).and_then(|log| loop_settings(path, &opts.recipe, log.metadata("cassette")?.as_ref()));
         match tried {
             Ok(lp) => return Ok((lp, bad)),
             Err(e) if opts.skip_bad && names_file(&e, path) => bad.push((path.clone(), e)),
@@ -100,7 +100,7 @@ impl<'a> Job<'a> {
         state.files.retain(|f| f.input.episodes.iter().all(|id| on_disk.contains(id)));
         let used = state.files.iter().flat_map(|f| f.input.episodes.iter().copied()).collect();
         let filter = if recipe_inekf(&opts.recipe) { PelvisFilter::InEkf } else { PelvisFilter::Complementary };
-        let estimator = Estimator::load(&opts.assets.join(crate::assets::MODEL_DIR))?.with_pelvis_filter(filter);
+        let estimator = Estimator::load(&opts.assets.join(cassette_sim::assets::MODEL_DIR))?.with_pelvis_filter(filter);
         let seg = segmenting(opts)?;
         let truth = opts.truth.as_ref().map(|t| Dataset::open(t).map(|d| (t.clone(), d))).transpose()?;
         let mut summary = ConvertSummary::empty(opts);
@@ -113,7 +113,7 @@ impl<'a> Job<'a> {
     fn keep_resumed(&mut self, path: &Path) -> Result<bool> {
         self.last_episodes = 0;
         let Some(i) = self.state.files.iter().position(|f| Path::new(&f.input.path) == path) else { return Ok(false) };
-        if self.state.files[i].input.sha256 != crate::assets::sha256_file(path)? {
+        if self.state.files[i].input.sha256 != cassette_sim::assets::sha256_file(path)? {
             self.state.files.remove(i);
             return Ok(false);
         }
@@ -137,7 +137,7 @@ impl<'a> Job<'a> {
         let Some(i) = self.reusable.iter().position(|(_, r)| Path::new(&r.input.path) == path) else { return Ok(false) };
         let (batch, record) = self.reusable.swap_remove(i);
         // A record from before first_steps were kept cannot be placed: convert the log again.
-        if record.first_steps.len() != record.input.episodes.len() || record.input.sha256 != crate::assets::sha256_file(path)? {
+        if record.first_steps.len() != record.input.episodes.len() || record.input.sha256 != cassette_sim::assets::sha256_file(path)? {
             return Ok(false);
         }
         let mut episodes = Vec::new();
@@ -154,7 +154,7 @@ impl<'a> Job<'a> {
     fn convert_log(&mut self, path: &Path) -> Result<()> {
         // Hash on a second thread while this one converts.
         let (hash, result) = std::thread::scope(|s| {
-            let h = s.spawn(|| crate::assets::sha256_file(path));
+            let h = s.spawn(|| cassette_sim::assets::sha256_file(path));
             let res = convert_file(path, &self.opts.recipe, &self.lp, &mut self.estimator, &self.seg, self.opts.skip_bad);
             (h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: path.to_path_buf(), what: "hashing" })), res)
         });
@@ -181,7 +181,7 @@ impl<'a> Job<'a> {
         self.summary.inputs.push(record.input.clone());
         self.state.files.push(record);
         let text = serde_json::to_string_pretty(&self.state).map_err(|e| Error::invalid(&self.state_path, "state", e.to_string()))?;
-        crate::output::write_file(&self.state_path, text.as_bytes())
+        cassette_data::output::write_file(&self.state_path, text.as_bytes())
     }
 
     /// Writes a log's episodes under fresh ids: the log's own episode number for a log that is
@@ -206,7 +206,7 @@ impl<'a> Job<'a> {
     }
 
     /// With `--truth`: pairs the episode with the simulated one the log's metadata names.
-    fn score_against_truth(&mut self, ep: &crate::dataset::Episode, first_step: usize, meta_episode: Option<u64>) -> Result<()> {
+    fn score_against_truth(&mut self, ep: &cassette_data::dataset::Episode, first_step: usize, meta_episode: Option<u64>) -> Result<()> {
         let Some((tpath, t)) = &self.truth else { return Ok(()) };
         let Some(entry) = meta_episode.and_then(|e| t.manifest.episodes.iter().find(|x| x.episode_id == e)) else {
             self.fid.unpaired += 1;
@@ -223,7 +223,7 @@ impl<'a> Job<'a> {
     /// After the last log: fidelity files, the manifest, the rates.
     fn finish(mut self, started: std::time::Instant) -> Result<ConvertSummary> {
         let (opts, work) = (self.opts, self.work);
-        self.summary.problems.truncate(crate::mcap::reader::MAX_PROBLEMS);
+        self.summary.problems.truncate(cassette_mcap::reader::MAX_PROBLEMS);
         if self.summary.episodes + self.summary.inputs.iter().map(|f| f.episodes.len()).sum::<usize>() == 0 {
             return Err(Error::NoData { path: opts.out.clone(), what: "the logs gave no episode (too short, all stale, or all fallen); nothing was written".into() });
         }
@@ -232,7 +232,7 @@ impl<'a> Job<'a> {
             // The file names the plot beside it (the folder is renamed, and may be moved).
             f.plot = f.plot.map(|p| PathBuf::from(p.file_name().expect("file name")));
             let text = serde_json::to_string_pretty(&f).map_err(|e| Error::invalid(work, "fidelity", e.to_string()))?;
-            crate::output::write_file(&work.join("fidelity.json"), text.as_bytes())?;
+            cassette_data::output::write_file(&work.join("fidelity.json"), text.as_bytes())?;
             f.plot = f.plot.map(|p| opts.out.join(p));
             self.summary.fidelity = Some(f);
         }
@@ -248,8 +248,8 @@ impl<'a> Job<'a> {
 }
 
 /// One episode of a dataset folder, by id.
-fn read_one(dir: &Path, id: u64, spec: &crate::dataset::DatasetSpec) -> Result<Episode> {
-    let path = crate::dataset::reader::part_path(dir, id);
+fn read_one(dir: &Path, id: u64, spec: &cassette_data::dataset::DatasetSpec) -> Result<Episode> {
+    let path = cassette_data::dataset::reader::part_path(dir, id);
     read_part(&path, spec)?.into_iter().find(|e| e.episode_id == id).ok_or_else(|| Error::invalid(&path, "episode_id", format!("holds no episode {id}")))
 }
 
@@ -258,7 +258,7 @@ fn read_one(dir: &Path, id: u64, spec: &crate::dataset::DatasetSpec) -> Result<E
 fn reusable_batches(opts: &ConvertOptions, writer: &DatasetWriter, summary: &mut ConvertSummary) -> Result<Vec<(PathBuf, FileRecord)>> {
     let mut records = Vec::new();
     for batch in &opts.reuse {
-        if !batch.join(crate::dataset::manifest::MANIFEST_FILE).is_file() {
+        if !batch.join(cassette_data::dataset::manifest::MANIFEST_FILE).is_file() {
             summary.reuse_missing.push(batch.display().to_string());
             continue;
         }
@@ -267,7 +267,7 @@ fn reusable_batches(opts: &ConvertOptions, writer: &DatasetWriter, summary: &mut
             let why = format!("was converted by another converter recipe than {}; drop it from --reuse or convert its logs again", opts.recipe_path.display());
             return Err(Error::invalid(batch, "manifest recipe_text", why));
         }
-        if let Some(field) = crate::dataset::reader::spec_difference(&m.spec, writer.spec()) {
+        if let Some(field) = cassette_data::dataset::reader::spec_difference(&m.spec, writer.spec()) {
             return Err(Error::invalid(batch, format!("manifest spec.{field}"), "differs from the logs being converted"));
         }
         let path = batch.join(STATE_FILE);
@@ -308,7 +308,7 @@ fn manifest_meta(opts: &ConvertOptions, s: &ConvertSummary, assets: BTreeMap<Str
         assets,
         extra: serde_json::json!({
             "source": "hardware",
-            "converter": { "recipe_path": opts.recipe_path.display().to_string(), "tool_version": crate::VERSION },
+            "converter": { "recipe_path": opts.recipe_path.display().to_string(), "tool_version": cassette_data::VERSION },
             "inputs": s.inputs,
             "stale_steps": s.stale_steps,
             "skipped_messages": s.skipped_messages,

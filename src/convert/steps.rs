@@ -11,9 +11,9 @@ use std::path::Path;
 
 use super::recipe::ConvertRecipe;
 use super::resample::{Interp, Lookup, Stream};
-use crate::error::{Error, Result};
-use crate::estimate::{AccelerationIntegral, world_acceleration};
-use crate::mcap::{FieldReader, LogMessage, LogReader, ReadOptions};
+use cassette_data::error::{Error, Result};
+use cassette_sim::estimate::{AccelerationIntegral, world_acceleration};
+use cassette_mcap::{FieldReader, LogMessage, LogReader, ReadOptions};
 
 /// A stream that trails the newest stamp by more than this is closed for the waiting steps.
 pub const HORIZON_S: f64 = 0.25;
@@ -231,7 +231,7 @@ impl FileSteps {
                 None => self.ended = true,
                 Some(Err(e)) => {
                     self.closed = true;
-                    return Some(Err(e));
+                    return Some(Err(e.into()));
                 }
                 Some(Ok(m)) => {
                     if let Err(e) = self.take(&m) {
@@ -240,7 +240,7 @@ impl FileSteps {
                             return Some(Err(e));
                         }
                         self.counts.skipped += 1;
-                        if self.counts.problems.len() < crate::mcap::reader::MAX_PROBLEMS {
+                        if self.counts.problems.len() < cassette_mcap::reader::MAX_PROBLEMS {
                             self.counts.problems.push(e.to_string());
                         }
                     }
@@ -283,8 +283,8 @@ impl FileSteps {
         let decoded = self.reader.decoder(&m.channel)?.decode(&m.data);
         let value = decoded.map_err(|e| self.reader.bad_message(m, e.to_string()))?;
         let names: Vec<String> = match value.get(&j.names_field) {
-            Some(crate::mcap::Value::Array(items)) => items.iter().map(|v| v.as_str().unwrap_or_default().to_string()).collect(),
-            _ => return Err(self.reader.bad_message(m, format!("field {} is not a string array (topics.joints.names_field)", j.names_field))),
+            Some(cassette_mcap::Value::Array(items)) => items.iter().map(|v| v.as_str().unwrap_or_default().to_string()).collect(),
+            _ => return Err(self.reader.bad_message(m, format!("field {} is not a string array (topics.joints.names_field)", j.names_field)).into()),
         };
         let mut order = Vec::with_capacity(14);
         for want in &j.names {
@@ -333,12 +333,12 @@ impl FileSteps {
         for (i, (&w, col)) in want.iter().zip(&self.cols).enumerate() {
             if w > 0 && col.len() != w {
                 let field = self.field_name(kind, i);
-                return Err(self.reader.bad_message(m, format!("field {field} has {} numbers, expected {w}", col.len())));
+                return Err(self.reader.bad_message(m, format!("field {field} has {} numbers, expected {w}", col.len())).into());
             }
         }
         let t = self.cols[0][0];
         if !t.is_finite() {
-            return Err(self.reader.bad_message(m, format!("stamp is {t}")));
+            return Err(self.reader.bad_message(m, format!("stamp is {t}")).into());
         }
         if let Some(stream) = self.non_finite_stream(kind) {
             let lag = if stream == STATE { self.state_lag } else { 0.0 };
@@ -354,7 +354,7 @@ impl FileSteps {
             Kind::Action => {
                 let action = std::mem::take(&mut self.cols[1]);
                 if self.last_action.is_some_and(|l| t <= l) {
-                    return Err(self.reader.bad_message(m, format!("action stamp {t} does not advance past the previous one")));
+                    return Err(self.reader.bad_message(m, format!("action stamp {t} does not advance past the previous one")).into());
                 }
                 self.last_action = Some(t);
                 self.pending.push_back((t, action));
@@ -371,7 +371,7 @@ impl FileSteps {
                 let order = self.joint_order.as_ref().expect("mapped before extraction");
                 let (pos, vel) = (&self.cols[1], &self.cols[2]);
                 if let Some(&i) = order.iter().find(|&&i| i >= pos.len() || i >= vel.len()) {
-                    return Err(self.reader.bad_message(m, format!("joint {i} has no position/velocity ({} / {} values)", pos.len(), vel.len())));
+                    return Err(self.reader.bad_message(m, format!("joint {i} has no position/velocity ({} / {} values)", pos.len(), vel.len())).into());
                 }
                 let v: Vec<f64> = order.iter().map(|&i| pos[i]).chain(order.iter().map(|&i| vel[i])).collect();
                 self.streams[JOINTS].push(t, v);

@@ -5,12 +5,12 @@
 use std::ops::Range;
 use std::path::Path;
 
-use crate::error::Result;
+use cassette_data::error::Result;
 // Stamps and joint order as in collected logs.
-pub use crate::hwlog::{EPOCH_NS, JOINT_NAMES};
-use crate::mcap::encode::{Action, Command, Header, Imu, JointState, Odometry};
-use crate::mcap::{Compression, LogWriterOptions, WriteSummary};
-use crate::sim::cassie::{MOTOR_QPOS, SPRING_QPOS, STANDING_QPOS};
+pub use cassette_sim::hwlog::{EPOCH_NS, JOINT_NAMES};
+use cassette_mcap::encode::{Action, Command, Header, Imu, JointState, Odometry};
+use cassette_mcap::{Compression, LogWriterOptions, WriteSummary};
+use cassette_sim::sim::cassie::{MOTOR_QPOS, SPRING_QPOS, STANDING_QPOS};
 
 /// Writes `seconds` of a 2 kHz log (IMU, joint states, state estimate; command and action at
 /// 2000/60 Hz) to `path`.
@@ -66,5 +66,5 @@ pub fn write_log_nan(path: &Path, seconds: f64, compression: Compression, nan_im
             w.write_msg("/action", ns, &a)?;
         }
     }
-    w.finish()
+    Ok(w.finish()?)
 }

@@ -9,14 +9,14 @@ use serde::Serialize;
 use super::plan::{Source, Study, StudyDataset};
 use crate::collect::{self, recipe::CollectRecipe, CollectOptions};
 use crate::convert::{recipe::ConvertRecipe, ConvertOptions};
-use crate::hwlog::HardwareLogOptions;
-use crate::dataset::merge::{self, MergeOptions};
-use crate::dataset::reader::is_dataset_dir;
-use crate::dataset::Dataset;
-use crate::error::{IoContext, Result};
-use crate::evaluate::EvalTargets;
-use crate::output::WriteMode;
-use crate::progress::Reporter;
+use cassette_sim::hwlog::HardwareLogOptions;
+use cassette_data::dataset::merge::{self, MergeOptions};
+use cassette_data::dataset::reader::is_dataset_dir;
+use cassette_data::dataset::Dataset;
+use cassette_data::error::{IoContext, Result};
+use cassette_learn::evaluate::EvalTargets;
+use cassette_data::output::WriteMode;
+use cassette_data::progress::Reporter;
 
 /// The Gym-MuJoCo tasks, whose datasets share one figure (rows by task, columns by quality).
 const LOCOMOTION: [&str; 3] = ["hopper", "walker2d", "halfcheetah"];
@@ -162,9 +162,9 @@ fn collect_into(
 /// Opens `d` and finds its evaluation environment; a dataset no environment can score fails here.
 pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
     let dataset = Dataset::open(&d.path)?;
-    let (env, targets) = match crate::evaluate::in_env::env_of(&dataset.manifest.spec) {
+    let (env, targets) = match cassette_learn::evaluate::in_env::env_of(&dataset.manifest.spec) {
         Some(id) => (id.to_string(), None),
-        None => match crate::sanity::targets_in(&dataset)? {
+        None => match cassette_learn::sanity::targets_in(&dataset)? {
             Ok(targets) => ("cassie".to_string(), Some(targets)),
             Err(why) => {
                 return Err(study.dataset_error(d, "env", format!("{} cannot be evaluated in any environment: {why}", d.path.display())));
@@ -198,7 +198,7 @@ pub fn check_evaluate_on(study: &Study, ready: &[Ready]) -> Result<()> {
             let why = format!("scores a Cassie dataset's runs on another's commands; {} is evaluated in {}, {on} in {}", d.name, env(&d.name), env(on));
             return Err(study.dataset_error(d, "evaluate_on", why));
         };
-        if let Some(why) = crate::sanity::cannot_score_on(own, theirs) {
+        if let Some(why) = cassette_learn::sanity::cannot_score_on(own, theirs) {
             return Err(study.dataset_error(d, "evaluate_on", format!("{on}: {why}")));
         }
     }

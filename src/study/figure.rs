@@ -7,7 +7,8 @@ use plotters::prelude::*;
 
 use super::build::Ready;
 use super::results::RunRecord;
-use crate::error::{Error, Result};
+use super::stats::{MeanPoint, mean_curve};
+use cassette_data::error::{Error, Result};
 
 const PANEL: (u32, u32) = (360, 260);
 const COLORS: [(&str, RGBColor); 3] = [("bc", RGBColor(31, 119, 180)), ("td3", RGBColor(214, 39, 40)), ("td3bc", RGBColor(44, 160, 44))];
@@ -27,23 +28,6 @@ fn learner_colors(runs: &[RunRecord]) -> Vec<(&str, RGBColor)> {
     labels.into_iter().map(|l| (l, COLORS.iter().find(|c| c.0 == l).map_or_else(|| *more.next().expect("cycled"), |c| c.1))).collect()
 }
 
-/// (step, mean, std) of one algorithm's score on one dataset, over the seeds evaluated at that step.
-pub(super) type MeanPoint = (f64, f64, f64);
-
-pub(super) fn mean_curve(runs: &[&RunRecord]) -> Vec<MeanPoint> {
-    let mut steps: Vec<u64> = runs.iter().flat_map(|r| r.evaluations.iter().map(|e| e.step)).collect();
-    steps.sort_unstable();
-    steps.dedup();
-    steps
-        .into_iter()
-        .map(|s| {
-            let xs: Vec<f64> = runs.iter().filter_map(|r| r.evaluations.iter().find(|e| e.step == s)).map(|e| e.normalized_score).collect();
-            let m = super::summary::mean_std(&xs).expect("a step some run was evaluated at");
-            (s as f64, m.mean, m.std)
-        })
-        .collect()
-}
-
 /// Writes `dir/FIGURE.png` for every figure the datasets name; returns the paths.
 pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRecord]) -> Result<Vec<PathBuf>> {
     let mut figures: Vec<&str> = datasets.iter().map(|d| d.figure.as_str()).collect();
@@ -55,12 +39,12 @@ pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRec
         let these: Vec<&Ready> = datasets.iter().filter(|d| d.figure == figure).collect();
         let path = dir.join(format!("{figure}.png"));
         let err = |e: String| Error::invalid(&path, "png", e);
-        crate::plot::ensure_font().map_err(err)?;
-        let rows = super::summary::distinct(these.iter().map(|d| d.row.as_str()));
-        let cols = super::summary::distinct(these.iter().map(|d| d.column.as_str()));
+        cassette_data::plot::ensure_font().map_err(err)?;
+        let rows = super::stats::distinct(these.iter().map(|d| d.row.as_str()));
+        let cols = super::stats::distinct(these.iter().map(|d| d.column.as_str()));
         let size = (PANEL.0 * cols.len() as u32, PANEL.1 * rows.len() as u32 + 40);
         let title = if figure == study { study.to_string() } else { format!("{study}: {figure}") };
-        crate::plot::write_png(&path, size, |rgb| draw(rgb, size, &title, &rows, &cols, &these, runs).map_err(|e| err(e.to_string())))?;
+        cassette_data::plot::write_png(&path, size, |rgb| draw(rgb, size, &title, &rows, &cols, &these, runs).map_err(|e| err(e.to_string())))?;
         written.push(path);
     }
     Ok(written)

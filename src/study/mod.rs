@@ -19,15 +19,16 @@ pub mod figure;
 pub mod plan;
 pub mod results;
 pub mod schedule;
+pub mod stats;
 pub mod summary;
 
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::error::{Error, IoContext, Result};
-use crate::output::{Claim, Kind};
-use crate::progress::Reporter;
+use cassette_data::error::{Error, IoContext, Result};
+use cassette_data::output::{Claim, Kind};
+use cassette_data::progress::Reporter;
 pub use plan::{Study, Unit};
 pub use schedule::UnitReporter;
 pub use summary::Summary;
@@ -53,7 +54,7 @@ pub trait StudyReporter: UnitReporter {
     fn planned(&self, _total: usize, _todo: usize) {}
     /// The collector's progress while a dataset is built.
     fn collect_reporter(&self) -> &dyn Reporter {
-        &crate::progress::NoReport
+        &cassette_data::progress::NoReport
     }
 }
 
@@ -86,17 +87,17 @@ fn is_study_dir(p: &Path) -> bool {
 fn prepare_out(opts: &StudyOptions) -> Result<Claim> {
     let out = &opts.out;
     let claim = Claim::take(out)?;
-    if !crate::output::is_empty_or_missing(out)? {
+    if !cassette_data::output::is_empty_or_missing(out)? {
         if !opts.resume && !opts.force {
             return Err(Error::OutputExists { path: out.clone() });
         }
         // A study folder of a version before markers is known by its units.json.
-        if !crate::output::made_by_cassette(out) && !is_study_dir(out) {
-            return Err(crate::output::not_ours(out));
+        if !cassette_data::output::made_by_cassette(out) && !is_study_dir(out) {
+            return Err(cassette_data::output::not_ours(out));
         }
     }
     std::fs::create_dir_all(out).at(out)?;
-    crate::output::mark(out, Kind::Study)?;
+    cassette_data::output::mark(out, Kind::Study)?;
     Ok(claim)
 }
 
@@ -121,12 +122,12 @@ pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prep
     build::check_sources(&study)?;
     let claim = prepare_out(opts)?;
     let out = &opts.out;
-    crate::output::write_file(&out.join("study.toml"), &std::fs::read(&opts.file).at(&opts.file)?)?;
+    cassette_data::output::write_file(&out.join("study.toml"), &std::fs::read(&opts.file).at(&opts.file)?)?;
 
     // Datasets already there are checked before anything is built, the rest once built.
     let mut ready: Vec<Option<build::Ready>> = Vec::new();
     for d in &study.datasets {
-        ready.push(if crate::dataset::reader::is_dataset_dir(&d.path) { Some(build::ready(&study, d)?) } else { None });
+        ready.push(if cassette_data::dataset::reader::is_dataset_dir(&d.path) { Some(build::ready(&study, d)?) } else { None });
     }
     let built = build::build_missing(&study, &opts.assets, opts.jobs, &|what| reporter.building(what), reporter.collect_reporter())?;
     let ready: Vec<build::Ready> = study.datasets.iter().zip(ready).map(|(d, r)| r.map_or_else(|| build::ready(&study, d), Ok)).collect::<Result<_>>()?;
@@ -147,7 +148,7 @@ pub fn report(opts: &StudyOptions) -> Result<StudyOutcome> {
         return Err(Error::invalid(&opts.out, "--report", "is not a study folder (no units.json): run the study first"));
     }
     let mut ready = Vec::new();
-    for d in study.datasets.iter().filter(|d| crate::dataset::reader::is_dataset_dir(&d.path)) {
+    for d in study.datasets.iter().filter(|d| cassette_data::dataset::reader::is_dataset_dir(&d.path)) {
         ready.push(build::ready(&study, d)?);
     }
     let units = study.units();
@@ -195,9 +196,9 @@ fn finish(out: &Path, p: Prepared, pending: usize, (jobs, threads): (usize, usiz
     };
     let summary_json = out.join("summary.json");
     let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::json(&summary_json, e))?;
-    crate::output::write_file(&summary_json, &json)?;
+    cassette_data::output::write_file(&summary_json, &json)?;
     let summary_md = out.join("summary.md");
-    crate::output::write_file(&summary_md, summary::markdown(&summary).as_bytes())?;
+    cassette_data::output::write_file(&summary_md, summary::markdown(&summary).as_bytes())?;
     let (figures, figure_error) = match figure::write_figures(&out.join("figures"), &p.study.name, &p.ready, &runs) {
         Ok(f) => (f, None),
         Err(e) => (Vec::new(), Some(e.to_string())),

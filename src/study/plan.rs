@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use toml::Spanned;
 
-use crate::dataset::merge::By;
-use crate::error::{Error, IoContext, Result};
-use crate::train::run::Algo;
+use cassette_data::dataset::merge::By;
+use cassette_data::error::{Error, IoContext, Result};
+use cassette_learn::train::run::Algo;
 
 /// Largest update budget per run a study accepts (10M: days of a core).
 pub const MAX_STEPS: u64 = 10_000_000;
@@ -271,9 +271,9 @@ impl Study {
                 return Err(at(by.span(), "by", "applies to a mix only".into()));
             }
             if let Some(env) = &d.env
-                && !crate::env::IDS.contains(&env.get_ref().as_str())
+                && !cassette_sim::env::IDS.contains(&env.get_ref().as_str())
             {
-                return Err(at(env.span(), "env", format!("{:?} is not an environment; known: {}", env.get_ref(), crate::env::IDS.join(", "))));
+                return Err(at(env.span(), "env", format!("{:?} is not an environment; known: {}", env.get_ref(), cassette_sim::env::IDS.join(", "))));
             }
             let steps = d.steps.as_ref().map(|s| budget(s, "steps")).transpose()?.unwrap_or(steps);
             let eval_every = d.eval_every.map(|e| *e.get_ref()).unwrap_or(eval_every);

@@ -10,8 +10,8 @@ use serde::Serialize;
 
 use super::plan::Unit;
 use super::schedule::run_dir;
-use crate::error::{Error, IoContext, Result};
-use crate::sanity::metrics::{read_evaluations, Evaluation};
+use cassette_data::error::{Error, IoContext, Result};
+use cassette_learn::sanity::metrics::{read_evaluations, Evaluation};
 
 /// One finished run.
 #[derive(Debug, Clone, Serialize)]
@@ -98,5 +98,5 @@ pub fn write_results(path: &Path, runs: &[RunRecord]) -> Result<()> {
         Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.seconds))),
         Arc::new(BooleanArray::from_iter(rows.iter().map(|r| Some(r.run.diverged_at.is_some())))),
     ];
-    crate::sanity::metrics::write_table(path, schema, cols)
+    cassette_learn::sanity::metrics::write_table(path, schema, cols)
 }

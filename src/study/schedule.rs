@@ -6,8 +6,8 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::plan::Unit;
-use crate::error::{Error, IoContext, Result};
-use crate::train::run::{RunOptions, TrainReporter};
+use cassette_data::error::{Error, IoContext, Result};
+use cassette_learn::train::run::{RunOptions, TrainReporter};
 
 /// Folder of the runs under a study's output.
 pub const RUNS_DIR: &str = "runs";
@@ -18,7 +18,7 @@ pub const UNITS_FILE: &str = "units.json";
 pub trait UnitReporter: Sync {
     /// A unit starts; the returned reporter sees its updates.
     fn started(&self, _unit: &Unit) -> Box<dyn TrainReporter + '_> {
-        Box::new(crate::train::run::NoTrainReport)
+        Box::new(cassette_learn::train::run::NoTrainReport)
     }
     fn finished(&self, _unit: &Unit, _seconds: f64) {}
     fn failed(&self, _unit: &Unit, _error: &Error) {}
@@ -44,7 +44,7 @@ pub fn record_units(study_out: &Path, units: &[Unit], force: bool) -> Result<()>
     let mut all = units.to_vec();
     all.extend(recorded.into_iter().filter(|r| !units.iter().any(|u| u.id == r.id)));
     let json = serde_json::to_vec_pretty(&all).map_err(|e| Error::json(&path, e))?;
-    crate::output::write_file(&path, &json)
+    cassette_data::output::write_file(&path, &json)
 }
 
 /// Checks the finished runs against the units recorded in the study folder, recording nothing.
@@ -129,7 +129,7 @@ fn train_unit(unit: &Unit, s: &Schedule, reporter: &dyn UnitReporter) -> Result<
     }
     let opts = RunOptions { algo: unit.algo(), steps: unit.steps, eval_every: unit.eval_every, log_every: 100, seed: unit.seed, threads: s.threads, alpha: unit.alpha.map(|a| a as f32) };
     let bar = reporter.started(unit);
-    crate::sanity::train(&unit.dataset_path, unit.eval_on.as_deref(), s.assets, &dir, &opts, s.force, bar.as_ref())?;
+    cassette_learn::sanity::train(&unit.dataset_path, unit.eval_on.as_deref(), s.assets, &dir, &opts, s.force, bar.as_ref())?;
     reporter.finished(unit, started.elapsed().as_secs_f64());
     Ok(())
 }

@@ -7,6 +7,8 @@ use serde::Serialize;
 
 use super::build::Ready;
 use super::results::RunRecord;
+use super::stats::{distinct, mean_std};
+pub use super::stats::MeanStd;
 
 /// Published scores: dataset → source → algorithm → normalised score (studies/published.toml).
 type Published = BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>>;
@@ -15,22 +17,6 @@ fn published() -> Published {
     toml::from_str(include_str!("../../studies/published.toml")).expect("studies/published.toml parses (a unit test checks it)")
 }
 
-#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
-pub struct MeanStd {
-    pub mean: f64,
-    /// Sample standard deviation over seeds (0 for one seed).
-    pub std: f64,
-}
-
-pub(crate) fn mean_std(xs: &[f64]) -> Option<MeanStd> {
-    if xs.is_empty() {
-        return None;
-    }
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = if xs.len() > 1 { xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    Some(MeanStd { mean, std: var.sqrt() })
-}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct PublishedScore {
@@ -120,7 +106,7 @@ fn show(v: Option<f64>) -> String {
 /// The first evaluation at which the mean over seeds of `algo`'s curve on `dataset` reaches `target`.
 fn reaches(runs: &[RunRecord], dataset: &str, algo: &str, target: f64) -> Option<u64> {
     let these: Vec<&RunRecord> = runs.iter().filter(|r| r.dataset == dataset && r.algo == algo).collect();
-    super::figure::mean_curve(&these).into_iter().find(|&(_, mean, _)| mean >= target).map(|(step, _, _)| step as u64)
+    super::stats::mean_curve(&these).into_iter().find(|&(_, mean, _)| mean >= target).map(|(step, _, _)| step as u64)
 }
 
 /// A claim judged dataset by dataset (whether it holds, and the numbers), reproduced when it holds
@@ -238,17 +224,6 @@ fn grid(s: &Summary) -> String {
     md
 }
 
-/// Each value once, in the order first seen.
-pub(super) fn distinct<'a>(xs: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
-    let mut out: Vec<&str> = Vec::new();
-    for x in xs {
-        if !out.contains(&x) {
-            out.push(x);
-        }
-    }
-    out
-}
-
 /// summary.md: the table, the same cells by dataset, and the findings.
 pub fn markdown(s: &Summary) -> String {
     let runs = if s.pending > 0 {
@@ -295,7 +270,7 @@ pub fn markdown(s: &Summary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sanity::metrics::Evaluation;
+    use cassette_learn::sanity::metrics::Evaluation;
 
     fn run(dataset: &str, algo: &str, seed: u64, score: Option<f64>) -> RunRecord {
         RunRecord {

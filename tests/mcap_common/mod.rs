@@ -34,19 +34,25 @@ pub fn mcap_files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// The mcap crate's own test files in cargo's registry, if present.
-pub fn mcap_crate_data() -> Option<PathBuf> {
-    let home = std::env::var_os("CARGO_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))?;
-    let src = home.join("registry/src");
-    for idx in std::fs::read_dir(src).ok()? {
-        let p = idx.ok()?.path().join("mcap-0.26.0/tests/data");
-        if p.join("compressed.mcap").exists() {
-            return Some(p);
-        }
-    }
-    None
+/// The mcap crate's own test files, where cargo unpacked the version this workspace builds
+/// (found through `cargo metadata`, so a new version or another CARGO_HOME is still found).
+pub fn mcap_crate_data() -> PathBuf {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let out = Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--offline", "--manifest-path"])
+        .arg(repo().join("Cargo.toml"))
+        .output()
+        .expect("cargo metadata runs");
+    assert!(out.status.success(), "cargo metadata failed: {}", String::from_utf8_lossy(&out.stderr));
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON");
+    let manifest = meta["packages"]
+        .as_array()
+        .and_then(|ps| ps.iter().find(|p| p["name"] == "mcap"))
+        .and_then(|p| p["manifest_path"].as_str())
+        .expect("the mcap crate is a dependency of the workspace");
+    let data = Path::new(manifest).parent().unwrap().join("tests/data");
+    assert!(data.join("compressed.mcap").is_file(), "the mcap crate's test files are missing from {}", data.display());
+    data
 }
 
 pub fn python() -> PathBuf {

@@ -1,0 +1,465 @@
+//! Contact-aided invariant EKF (Hartley, Ghaffari, Eustice, Grizzle, IJRR 2020; "(n)" below is
+//! that paper's equation n as numbered in arXiv 1904.09251), right-invariant form with IMU biases
+//! alongside the group state ("imperfect IEKF", paper §5).
+//!
+//! State X ∈ SE_{2+K}(3): orientation R (IMU → world), velocity v, position p (world) and one
+//! world point d_k per foot in stance. Error ξ with X_true = exp(ξ) X̄, ordered
+//! [φ, v, p, d_1..d_K, b_g, b_a] (3 each); the bias error is b_true − b̄.
+//!
+//! - Propagation (IMU): exact integration of (24) for inputs held over dt (SO(3) exponential,
+//!   left Jacobians Γ₁, Γ₂), covariance through Φ = exp(A dt) of the error dynamics (29) (exact:
+//!   A is nilpotent, A⁴ = 0) and the discrete noise Φ Ad_X̄ Q Ad_X̄ᵀ Φᵀ dt (36).
+//! - Correction (leg kinematics): Y = X⁻¹ b + V (40), innovation z = R̄ s − (d̄_k − p̄),
+//!   H = [0 0 −I … I …] (41), noise R̄ J Σ_enc Jᵀ R̄ᵀ (42), X ← exp(K z) X̄, Joseph-form P.
+//! - Contacts: on landing d_k = p + R s is appended, its error ξ_d = ξ_p + R̄ n (the augmentation
+//!   of §6.3); on lift-off its rows and columns are dropped (marginalised).
+//!
+//! Yaw and horizontal position are unobservable; roll, pitch, velocity and biases are observable.
+//!
+//! Bad input: a sample with NaN or an infinity is never integrated — its interval is carried to
+//! the next finite sample and counted; an interval longer than `max_step` is counted as a gap.
+//! A covariance that is not finite, symmetric and positive definite after a step is reset to
+//! the initial one (counted).
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+/// Gravity in the world frame (m/s²).
+pub const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
+
+/// Noise of the filter (standard deviations; continuous-time densities are σ²·`sample_dt`).
+///
+/// Defaults follow the hardware-log sensor model (`crates/sim/src/hwlog/noise.rs`): gyro white noise
+/// 5e-4 rad/s and accelerometer 1e-2 m/s² per 2 kHz sample, per-episode biases of 2e-3 rad/s and
+/// 2e-2 m/s² (the initial bias uncertainty), shin/tarsus encoders 2e-4 rad.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InEkfNoise {
+    /// Gyro white noise per sample (rad/s).
+    pub gyro: f64,
+    /// Accelerometer white noise per sample (m/s²).
+    pub accel: f64,
+    /// Sample interval the two above are quoted at (s).
+    pub sample_dt: f64,
+    /// Bias random walks (rad/s/√s, m/s²/√s).
+    pub gyro_bias_walk: f64,
+    pub accel_bias_walk: f64,
+    /// Contact point slip, a velocity random walk of each d_k (m/s/√s... as a density, m/√s).
+    pub slip: f64,
+    /// Joint encoder noise (rad), mapped to the foot through the leg Jacobian.
+    pub encoder: f64,
+    /// Floor on the kinematic measurement noise per axis (m): the model's own error.
+    pub kinematic_floor: f64,
+    /// Initial standard deviations: orientation (rad), velocity (m/s), position (m), gyro bias
+    /// (rad/s), accelerometer bias (m/s²).
+    pub init_orientation: f64,
+    pub init_velocity: f64,
+    pub init_position: f64,
+    pub init_gyro_bias: f64,
+    pub init_accel_bias: f64,
+}
+
+impl Default for InEkfNoise {
+    fn default() -> Self {
+        InEkfNoise {
+            gyro: 5e-4,
+            accel: 1e-2,
+            sample_dt: 1.0 / 2000.0,
+            gyro_bias_walk: 1e-5,
+            accel_bias_walk: 1e-4,
+            slip: 0.01,
+            encoder: 2e-4,
+            kinematic_floor: 1e-3,
+            init_orientation: 0.05,
+            init_velocity: 0.5,
+            init_position: 0.01,
+            init_gyro_bias: 2e-3,
+            init_accel_bias: 2e-2,
+        }
+    }
+}
+
+/// What went wrong on the way, for the report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InEkfCounts {
+    /// IMU samples with NaN or an infinity (not integrated).
+    pub non_finite_samples: u64,
+    /// Propagation intervals longer than `max_step` (integrated in one step).
+    pub gaps: u64,
+    /// Covariance resets after it lost positive definiteness.
+    pub covariance_resets: u64,
+    /// Kinematic measurements with NaN (skipped).
+    pub non_finite_kinematics: u64,
+}
+
+/// The filter. `feet` contact slots map a caller's foot index to a column of the state.
+#[derive(Debug, Clone)]
+pub struct InEkf {
+    pub noise: InEkfNoise,
+    /// Intervals longer than this (s) are counted as gaps.
+    pub max_step: f64,
+    r: Matrix3<f64>,
+    v: Vector3<f64>,
+    p: Vector3<f64>,
+    /// (foot id, d) per foot in stance, in state order.
+    contacts: Vec<(usize, Vector3<f64>)>,
+    bg: Vector3<f64>,
+    ba: Vector3<f64>,
+    cov: DMatrix<f64>,
+    /// Time not yet integrated (after non-finite samples).
+    pending_dt: f64,
+    pub counts: InEkfCounts,
+}
+
+/// u× (the cross-product matrix).
+pub fn skew(u: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -u.z, u.y, u.z, 0.0, -u.x, -u.y, u.x, 0.0)
+}
+
+/// SO(3) exponential (Rodrigues).
+pub fn exp_so3(w: &Vector3<f64>) -> Matrix3<f64> {
+    let t = w.norm();
+    let k = skew(w);
+    if t < 1e-8 {
+        return Matrix3::identity() + k + 0.5 * k * k;
+    }
+    Matrix3::identity() + (t.sin() / t) * k + ((1.0 - t.cos()) / (t * t)) * k * k
+}
+
+/// SO(3) logarithm (the rotation vector).
+pub fn log_so3(r: &Matrix3<f64>) -> Vector3<f64> {
+    let c = ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
+    let t = c.acos();
+    let w = Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]);
+    if t < 1e-8 { 0.5 * w } else { w * (t / (2.0 * t.sin())) }
+}
+
+/// Γ_m(w) = Σ_n (w×)ⁿ / (n + m)!: Γ₀ = exp, Γ₁ the left Jacobian, Γ₂ its integral (paper (25)).
+pub fn gamma(m: usize, w: &Vector3<f64>) -> Matrix3<f64> {
+    let t = w.norm();
+    let k = skew(w);
+    let i = Matrix3::identity();
+    if t < 1e-5 {
+        // Series to second order; the closed forms lose precision near zero.
+        let f = |n: usize| (1..=n).map(|x| x as f64).product::<f64>();
+        return i / f(m) + k / f(m + 1) + k * k / f(m + 2);
+    }
+    let (s, c) = (t.sin(), t.cos());
+    match m {
+        0 => exp_so3(w),
+        1 => i + ((1.0 - c) / (t * t)) * k + ((t - s) / (t * t * t)) * k * k,
+        _ => 0.5 * i + ((t - s) / (t * t * t)) * k + ((t * t + 2.0 * c - 2.0) / (2.0 * t.powi(4))) * k * k,
+    }
+}
+
+/// (24) integrated exactly for a constant unbiased rate ω and specific force a over dt:
+/// R⁺ = R Γ₀(ω dt), v⁺ = v + R Γ₁(ω dt) a dt + g dt, p⁺ = p + v dt + R Γ₂(ω dt) a dt² + ½ g dt².
+pub fn integrate(r: &Matrix3<f64>, v: &Vector3<f64>, p: &Vector3<f64>, w: &Vector3<f64>, a: &Vector3<f64>, dt: f64) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>) {
+    let phi = w * dt;
+    let r1 = r * gamma(0, &phi);
+    let v1 = v + r * gamma(1, &phi) * a * dt + GRAVITY * dt;
+    let p1 = p + v * dt + r * gamma(2, &phi) * a * dt * dt + 0.5 * GRAVITY * dt * dt;
+    (r1, v1, p1)
+}
+
+fn v3(x: &DVector<f64>, at: usize) -> Vector3<f64> {
+    Vector3::new(x[at], x[at + 1], x[at + 2])
+}
+
+impl InEkf {
+    /// A filter at rest at the origin, level (R = I), with no contact and zero biases.
+    pub fn new(noise: InEkfNoise) -> InEkf {
+        let mut f = InEkf {
+            noise,
+            max_step: 0.02,
+            r: Matrix3::identity(),
+            v: Vector3::zeros(),
+            p: Vector3::zeros(),
+            contacts: Vec::new(),
+            bg: Vector3::zeros(),
+            ba: Vector3::zeros(),
+            cov: DMatrix::zeros(15, 15),
+            pending_dt: 0.0,
+            counts: InEkfCounts::default(),
+        };
+        f.cov = f.initial_covariance();
+        f
+    }
+
+    /// Sets the pose and velocity (contacts are dropped; the covariance is the initial one).
+    pub fn set_state(&mut self, r: Matrix3<f64>, v: Vector3<f64>, p: Vector3<f64>) {
+        (self.r, self.v, self.p) = (r, v, p);
+        self.contacts.clear();
+        self.cov = self.initial_covariance();
+    }
+
+    pub fn rotation(&self) -> Matrix3<f64> {
+        self.r
+    }
+    pub fn velocity(&self) -> Vector3<f64> {
+        self.v
+    }
+    pub fn position(&self) -> Vector3<f64> {
+        self.p
+    }
+    pub fn biases(&self) -> (Vector3<f64>, Vector3<f64>) {
+        (self.bg, self.ba)
+    }
+    pub fn covariance(&self) -> &DMatrix<f64> {
+        &self.cov
+    }
+    /// The contact point of a foot in stance.
+    pub fn contact(&self, foot: usize) -> Option<Vector3<f64>> {
+        self.contacts.iter().find(|c| c.0 == foot).map(|c| c.1)
+    }
+    /// The state index of a foot's contact point.
+    pub fn contact_index(&self, foot: usize) -> Option<usize> {
+        self.contacts.iter().position(|c| c.0 == foot).map(|k| 9 + 3 * k)
+    }
+    fn dim(&self) -> usize {
+        15 + 3 * self.contacts.len()
+    }
+    fn bias_index(&self) -> usize {
+        9 + 3 * self.contacts.len()
+    }
+
+    /// P₀ for the current contacts: diagonal; a contact starts as certain as the position.
+    fn initial_covariance(&self) -> DMatrix<f64> {
+        let n = &self.noise;
+        let mut d = vec![n.init_orientation.powi(2); 3];
+        d.extend([n.init_velocity.powi(2); 3]);
+        d.extend([n.init_position.powi(2); 3]);
+        d.extend(std::iter::repeat_n(n.init_position.powi(2), 3 * self.contacts.len()));
+        d.extend([n.init_gyro_bias.powi(2); 3]);
+        d.extend([n.init_accel_bias.powi(2); 3]);
+        DMatrix::from_diagonal(&DVector::from_vec(d))
+    }
+
+    /// Propagates over `dt` seconds with the gyro ω̃ (rad/s) and accelerometer specific force ã
+    /// (m/s²), both in the IMU frame, held over the interval.
+    pub fn propagate(&mut self, gyro: [f64; 3], accel: [f64; 3], dt: f64) {
+        if !(dt.is_finite() && dt > 0.0) {
+            return;
+        }
+        if !gyro.iter().chain(&accel).all(|x| x.is_finite()) {
+            self.counts.non_finite_samples += 1;
+            self.pending_dt += dt;
+            return;
+        }
+        let dt = dt + std::mem::take(&mut self.pending_dt);
+        if dt > self.max_step {
+            self.counts.gaps += 1;
+        }
+        let w = Vector3::from(gyro) - self.bg;
+        let a = Vector3::from(accel) - self.ba;
+        let (r0, v0, p0) = (self.r, self.v, self.p);
+        (self.r, self.v, self.p) = integrate(&r0, &v0, &p0, &w, &a, dt);
+        self.propagate_covariance(&r0, &v0, &p0, dt);
+        self.check_covariance();
+    }
+
+    /// Φ P Φᵀ + Φ Ad Q Adᵀ Φᵀ dt with A of (29) at the state before the step (36).
+    fn propagate_covariance(&mut self, r: &Matrix3<f64>, v: &Vector3<f64>, p: &Vector3<f64>, dt: f64) {
+        let n = self.dim();
+        let b = self.bias_index();
+        let mut a = DMatrix::<f64>::zeros(n, n);
+        let set = |m: &mut DMatrix<f64>, i: usize, j: usize, x: &Matrix3<f64>| m.fixed_view_mut::<3, 3>(i, j).copy_from(x);
+        set(&mut a, 3, 0, &skew(&GRAVITY));
+        set(&mut a, 6, 3, &Matrix3::identity());
+        // Bias columns: −Ad_X̄ applied to the bias error (the "imperfect" part).
+        set(&mut a, 0, b, &-r);
+        set(&mut a, 3, b, &(-skew(v) * r));
+        set(&mut a, 6, b, &(-skew(p) * r));
+        for (k, (_, d)) in self.contacts.iter().enumerate() {
+            set(&mut a, 9 + 3 * k, b, &(-skew(d) * r));
+        }
+        set(&mut a, 3, b + 3, &-r);
+        // Φ = exp(A dt) = I + A dt + (A dt)²/2 + (A dt)³/6 exactly (A⁴ = 0).
+        let ad = &a * dt;
+        let ad2 = &ad * &ad;
+        let phi = DMatrix::identity(n, n) + &ad + &ad2 * 0.5 + &ad2 * &ad / 6.0;
+        // Ad_X̄ (31): blocks R on the diagonal, (x×) R in the first column for x = v, p, d_k.
+        let mut adj = DMatrix::<f64>::identity(n, n);
+        set(&mut adj, 0, 0, r);
+        set(&mut adj, 3, 3, r);
+        set(&mut adj, 3, 0, &(skew(v) * r));
+        set(&mut adj, 6, 6, r);
+        set(&mut adj, 6, 0, &(skew(p) * r));
+        for (k, (_, d)) in self.contacts.iter().enumerate() {
+            let i = 9 + 3 * k;
+            set(&mut adj, i, i, r);
+            set(&mut adj, i, 0, &(skew(d) * r));
+        }
+        let nz = &self.noise;
+        let mut q = vec![nz.gyro.powi(2) * nz.sample_dt; 3];
+        q.extend([nz.accel.powi(2) * nz.sample_dt; 3]);
+        q.extend([0.0; 3]);
+        q.extend(std::iter::repeat_n(nz.slip.powi(2), 3 * self.contacts.len()));
+        q.extend([nz.gyro_bias_walk.powi(2); 3]);
+        q.extend([nz.accel_bias_walk.powi(2); 3]);
+        let q = DMatrix::from_diagonal(&DVector::from_vec(q));
+        let g = &phi * &adj;
+        self.cov = &phi * &self.cov * phi.transpose() + &g * q * g.transpose() * dt;
+    }
+
+    /// Stance bookkeeping, then the kinematic correction. `feet[i]` = (foot id, in stance,
+    /// IMU → foot position s in the IMU frame (m), its covariance (m²)). A foot that lands is
+    /// added from the current pose; a foot not listed or not in stance is removed.
+    pub fn correct(&mut self, feet: &[(usize, bool, Vector3<f64>, Matrix3<f64>)]) {
+        let ok = |s: &Vector3<f64>, c: &Matrix3<f64>| s.iter().chain(c.iter()).all(|x| x.is_finite());
+        let keep: Vec<usize> = feet.iter().filter(|f| f.1 && ok(&f.2, &f.3)).map(|f| f.0).collect();
+        self.counts.non_finite_kinematics += feet.iter().filter(|f| f.1 && !ok(&f.2, &f.3)).count() as u64;
+        for k in (0..self.contacts.len()).rev() {
+            if !keep.contains(&self.contacts[k].0) {
+                self.remove_contact(k);
+            }
+        }
+        let mut measured = Vec::new();
+        for &(id, stance, s, c) in feet {
+            if !stance || !ok(&s, &c) {
+                continue;
+            }
+            match self.contacts.iter().position(|x| x.0 == id) {
+                Some(k) => measured.push((k, s, c)),
+                None => self.add_contact(id, &s, &c),
+            }
+        }
+        if !measured.is_empty() {
+            self.update(&measured);
+        }
+        self.check_covariance();
+    }
+
+    /// Correction with a velocity measured in the IMU frame, v_b (m/s, covariance `c` in m²/s²),
+    /// e.g. from a stance leg's encoder rates: v_b = −(ω × s + J_b q̇). It has the right-invariant
+    /// form (40) with b = [0, 1, 0, …]: z = R̄ v_b − v̄, H = [0 I 0 …].
+    pub fn correct_velocity(&mut self, v_body: &Vector3<f64>, c: &Matrix3<f64>) {
+        if !v_body.iter().chain(c.iter()).all(|x| x.is_finite()) {
+            self.counts.non_finite_kinematics += 1;
+            return;
+        }
+        let mut h = DMatrix::<f64>::zeros(3, self.dim());
+        h.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+        let nn = DMatrix::from_column_slice(3, 3, (self.r * c * self.r.transpose()).as_slice());
+        let z = self.r * v_body - self.v;
+        self.kalman(&h, &nn, &DVector::from_column_slice(z.as_slice()));
+        self.check_covariance();
+    }
+
+    /// Marginalises contact k out: drop its rows and columns.
+    fn remove_contact(&mut self, k: usize) {
+        let i = 9 + 3 * k;
+        self.cov = self.cov.clone().remove_rows(i, 3).remove_columns(i, 3);
+        self.contacts.remove(k);
+    }
+
+    /// Appends d = p + R s; ξ_d = ξ_p + R̄ n, so P ← F P Fᵀ + G N Gᵀ (F copies the p rows).
+    fn add_contact(&mut self, id: usize, s: &Vector3<f64>, c: &Matrix3<f64>) {
+        let n = self.dim();
+        let i = self.bias_index();
+        let mut f = DMatrix::<f64>::zeros(n + 3, n);
+        for row in 0..i {
+            f[(row, row)] = 1.0;
+        }
+        for k in 0..3 {
+            f[(i + k, 6 + k)] = 1.0;
+        }
+        for row in i..n {
+            f[(row + 3, row)] = 1.0;
+        }
+        let mut cov = &f * &self.cov * f.transpose();
+        let rn = self.r * c * self.r.transpose();
+        let mut blk = cov.fixed_view_mut::<3, 3>(i, i);
+        blk += rn;
+        self.cov = cov;
+        self.contacts.push((id, self.p + self.r * s));
+    }
+
+    /// The stacked kinematic correction (41)-(42) for contacts already in the state.
+    fn update(&mut self, measured: &[(usize, Vector3<f64>, Matrix3<f64>)]) {
+        let n = self.dim();
+        let m = 3 * measured.len();
+        let mut h = DMatrix::<f64>::zeros(m, n);
+        let mut nn = DMatrix::<f64>::zeros(m, m);
+        let mut z = DVector::<f64>::zeros(m);
+        for (j, (k, s, c)) in measured.iter().enumerate() {
+            let d = self.contacts[*k].1;
+            let r = 3 * j;
+            h.fixed_view_mut::<3, 3>(r, 6).copy_from(&-Matrix3::identity());
+            h.fixed_view_mut::<3, 3>(r, 9 + 3 * k).copy_from(&Matrix3::identity());
+            nn.fixed_view_mut::<3, 3>(r, r).copy_from(&(self.r * c * self.r.transpose()));
+            z.fixed_rows_mut::<3>(r).copy_from(&(self.r * s - (d - self.p)));
+        }
+        self.kalman(&h, &nn, &z);
+    }
+
+    /// K = P Hᵀ (H P Hᵀ + N)⁻¹, X ← exp(K z) X̄, Joseph-form P.
+    fn kalman(&mut self, h: &DMatrix<f64>, nn: &DMatrix<f64>, z: &DVector<f64>) {
+        let n = self.dim();
+        let pht = &self.cov * h.transpose();
+        let s = h * &pht + nn;
+        let Some(s_inv) = s.try_inverse() else {
+            return;
+        };
+        let k = pht * s_inv;
+        let delta = &k * z;
+        self.retract(&delta);
+        // Joseph form keeps P symmetric and positive semidefinite.
+        let ikh = DMatrix::identity(n, n) - &k * h;
+        self.cov = &ikh * &self.cov * ikh.transpose() + &k * nn * k.transpose();
+    }
+
+    /// X ← exp(δ) X̄ (group part, (20)), θ ← θ̄ + δ_θ.
+    fn retract(&mut self, delta: &DVector<f64>) {
+        let phi = v3(delta, 0);
+        let (rot, jl) = (gamma(0, &phi), gamma(1, &phi));
+        self.r = rot * self.r;
+        self.v = rot * self.v + jl * v3(delta, 3);
+        self.p = rot * self.p + jl * v3(delta, 6);
+        for k in 0..self.contacts.len() {
+            let d = self.contacts[k].1;
+            self.contacts[k].1 = rot * d + jl * v3(delta, 9 + 3 * k);
+        }
+        let b = self.bias_index();
+        self.bg += v3(delta, b);
+        self.ba += v3(delta, b + 3);
+    }
+
+    /// Resets P (and a non-finite state) when P is no longer finite, symmetric, positive definite.
+    fn check_covariance(&mut self) {
+        let c = &self.cov;
+        let scale = c.diagonal().amax().max(1e-300);
+        let symmetric = (c - c.transpose()).amax() <= 1e-9 * scale;
+        let finite = c.iter().all(|x| x.is_finite());
+        if finite && symmetric && c.clone().cholesky().is_some() {
+            // Remove rounding asymmetry so it never accumulates.
+            self.cov = (c + c.transpose()) * 0.5;
+            return;
+        }
+        self.counts.covariance_resets += 1;
+        let state = self.r.iter().chain(self.v.iter()).chain(self.p.iter()).chain(self.bg.iter()).chain(self.ba.iter());
+        if !state.copied().all(f64::is_finite) || self.contacts.iter().any(|c| !c.1.iter().all(|x| x.is_finite())) {
+            *self = InEkf { noise: self.noise.clone(), max_step: self.max_step, counts: self.counts, ..InEkf::new(self.noise.clone()) };
+            return;
+        }
+        self.cov = self.initial_covariance();
+    }
+
+    /// Overwrites the covariance (for tests of the reset path).
+    #[cfg(test)]
+    pub(crate) fn set_covariance(&mut self, c: DMatrix<f64>) {
+        self.cov = c;
+        self.check_covariance();
+    }
+
+    /// The right-invariant error ξ = log(X_true X̄⁻¹) of the orientation and velocity, for
+    /// consistency checks: (φ, ξ_v) with X_true = exp(ξ) X̄.
+    pub fn error_to(&self, r_true: &Matrix3<f64>, v_true: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+        let dr = r_true * self.r.transpose();
+        let phi = log_so3(&dr);
+        let jl = gamma(1, &phi);
+        let xv = jl.try_inverse().unwrap_or_else(Matrix3::identity) * (v_true - dr * self.v);
+        (phi, xv)
+    }
+}
+
+#[cfg(test)]
+#[path = "inekf_tests.rs"]
+mod tests;
