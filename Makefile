@@ -3,7 +3,8 @@ SHELL := /bin/bash
 CARGO ?= cargo
 DEPS := .deps
 export MUJOCO_DYNAMIC_LINK_DIR := $(CURDIR)/$(DEPS)/mujoco/lib
-BIN := $(or $(CARGO_TARGET_DIR),target)/release/cassette
+TARGET := $(or $(CARGO_TARGET_DIR),target)
+BIN := $(TARGET)/release/cassette
 DEMO := datasets/demo
 WORKERS ?= 2
 
@@ -15,8 +16,13 @@ deps:
 build: deps
 	$(CARGO) build --release
 
-# The benches are compiled too (not run), so a change cannot silently break `make bench`.
+# The habits first (formatting, clippy's lints as errors, the fuzz targets compile), then the
+# tests; the benches are compiled too (not run), so a change cannot silently break `make bench`.
 test: deps
+	$(CARGO) fmt --all --check
+	$(CARGO) fmt --manifest-path fuzz/Cargo.toml --check
+	$(CARGO) clippy --release --workspace --all-targets --features cassette-learn/candle-oracle -- -D warnings
+	$(CARGO) check --release --manifest-path fuzz/Cargo.toml --target-dir $(TARGET)
 	$(CARGO) test --release --workspace -- --test-threads=2
 	$(CARGO) bench --workspace --no-run --features cassette-learn/candle-oracle
 

@@ -5,9 +5,8 @@ use std::path::PathBuf;
 fn main() {
     let package = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap());
     let root = package.ancestors().find(|d| d.join("Makefile").is_file()).unwrap_or(&package).to_path_buf();
-    let lib = std::env::var("MUJOCO_DYNAMIC_LINK_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join(".deps/mujoco/lib"));
+    let lib =
+        std::env::var("MUJOCO_DYNAMIC_LINK_DIR").map(PathBuf::from).unwrap_or_else(|_| root.join(".deps/mujoco/lib"));
     if !lib.join("libmujoco.so").exists() {
         panic!(
             "\n\nMuJoCo 3.17.0 is missing: {} has no libmujoco.so.\nRun `make deps` (it fetches the library from the PyPI wheel mujoco==3.17.0 into .deps/).\n",

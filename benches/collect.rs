@@ -5,9 +5,9 @@
 //! round by round, and the action-coverage diagnostic on the explored data against its collect
 //! time; target: each under 10% of collect time.
 use cassette::collect::{self, CollectOptions, recipe::Recipe};
+use cassette::output::WriteMode;
 use cassette::progress::NoReport;
 use cassette::rollout;
-use cassette::output::WriteMode;
 use cassette::sim::{CassieSim, Health};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -75,7 +75,11 @@ fn exploration_cost() -> ([f64; 3], f64, f64) {
         std::fs::write(&path, format!("{base}\n[exploration]\n{section}\n")).unwrap();
         path
     };
-    let recipes = [plain.clone(), variant("level0.toml", "action_noise = [0.0]\nepsilon = 0.0"), variant("noise.toml", "action_noise = [0.1]\nepsilon = 0.05")];
+    let recipes = [
+        plain.clone(),
+        variant("level0.toml", "action_noise = [0.0]\nepsilon = 0.0"),
+        variant("noise.toml", "action_noise = [0.1]\nepsilon = 0.05"),
+    ];
     let (mut rates, mut secs) = ([vec![], vec![], vec![]], vec![]);
     for r in 0..3 {
         for (i, recipe) in recipes.iter().enumerate() {
@@ -129,17 +133,38 @@ fn main() {
     let rollout = rollout_steps_per_second(&recipe);
     println!("collect/apex/expert: {sim_steps} sim steps per run");
     println!("  raw mj_step (1 thread)         {raw:>10.0} steps/s");
-    println!("  cassette collect, 1 worker     {one:>10.0} steps/s   overhead vs raw {:+.1}% (target <= +10%)", 100.0 * (raw / one - 1.0));
-    println!("  rollouts only, 1 thread       {rollout:>10.0} steps/s   overhead vs raw {:+.1}%", 100.0 * (raw / rollout - 1.0));
-    println!("  cassette collect, 2 workers    {two:>10.0} steps/s   scaling {:.2}x one worker (target >= 1.8x)", two / one);
+    println!(
+        "  cassette collect, 1 worker     {one:>10.0} steps/s   overhead vs raw {:+.1}% (target <= +10%)",
+        100.0 * (raw / one - 1.0)
+    );
+    println!(
+        "  rollouts only, 1 thread       {rollout:>10.0} steps/s   overhead vs raw {:+.1}%",
+        100.0 * (raw / rollout - 1.0)
+    );
+    println!(
+        "  cassette collect, 2 workers    {two:>10.0} steps/s   scaling {:.2}x one worker (target >= 1.8x)",
+        two / one
+    );
     let ([plain, level0, noisy], diag_s, collect_s) = exploration_cost();
     println!("  speed-only, 1 worker           {plain:>10.0} steps/s   (median of 3, interleaved)");
-    println!("  + [exploration] at level 0     {level0:>10.0} steps/s   injection and its columns cost {:+.1}% (target < +10%)", 100.0 * (plain / level0 - 1.0));
-    println!("  + 10% noise, 5% random actions {noisy:>10.0} steps/s   {:+.1}% (the noisy gait's own physics included)", 100.0 * (plain / noisy - 1.0));
-    println!("  action-coverage diagnostic     {diag_s:>10.2} s         = {:.1}% of that data's {collect_s:.1} s collect (target < 10%)", 100.0 * diag_s / collect_s);
+    println!(
+        "  + [exploration] at level 0     {level0:>10.0} steps/s   injection and its columns cost {:+.1}% (target < +10%)",
+        100.0 * (plain / level0 - 1.0)
+    );
+    println!(
+        "  + 10% noise, 5% random actions {noisy:>10.0} steps/s   {:+.1}% (the noisy gait's own physics included)",
+        100.0 * (plain / noisy - 1.0)
+    );
+    println!(
+        "  action-coverage diagnostic     {diag_s:>10.2} s         = {:.1}% of that data's {collect_s:.1} s collect (target < 10%)",
+        100.0 * diag_s / collect_s
+    );
     if let Some(py) = python_reference() {
         let p = py["python_collect_steps_per_s"].as_f64().unwrap_or(f64::NAN);
         println!("  python reference loop (numpy)  {p:>10.0} steps/s   cassette 1 worker = {:.2}x python", one / p);
-        println!("  python raw mj_step(nstep=2000) {:>10.0} steps/s", py["raw_mj_step_per_s"].as_f64().unwrap_or(f64::NAN));
+        println!(
+            "  python raw mj_step(nstep=2000) {:>10.0} steps/s",
+            py["raw_mj_step_per_s"].as_f64().unwrap_or(f64::NAN)
+        );
     }
 }

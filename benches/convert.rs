@@ -14,10 +14,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use cassette::progress::NoReport;
 use cassette::convert::{self, ConvertOptions, recipe::ConvertRecipe, synthetic};
-use cassette::output::WriteMode;
 use cassette::mcap::Compression;
+use cassette::output::WriteMode;
+use cassette::progress::NoReport;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
@@ -51,7 +51,11 @@ fn cassette_convert(log: &Path, out: &Path) -> convert::ConvertSummary {
 
 fn peak_rss_kb() -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status.lines().find_map(|l| l.strip_prefix("VmHWM:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok()).unwrap_or(0)
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
 }
 
 fn main() {
@@ -69,7 +73,10 @@ fn main() {
     let mb = w.bytes as f64 / 1e6;
     let s = cassette_convert(&log, &tmp.path().join("ds"));
     let (ours, ours_mb) = (s.messages as f64 / s.seconds, mb / s.seconds);
-    println!("convert/mcap/60s cassette: {} messages ({mb:.1} MB, zstd) in {:.2} s: {ours:>9.0} msg/s {ours_mb:>7.1} MB/s ({} steps)", s.messages, s.seconds, s.transitions);
+    println!(
+        "convert/mcap/60s cassette: {} messages ({mb:.1} MB, zstd) in {:.2} s: {ours:>9.0} msg/s {ours_mb:>7.1} MB/s ({} steps)",
+        s.messages, s.seconds, s.transitions
+    );
 
     let python = Path::new(ROOT).join(".deps/venv/bin/python");
     let t0 = Instant::now();
@@ -84,7 +91,11 @@ fn main() {
             let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
             let secs = j["seconds"].as_f64().unwrap();
             let n = j["messages"].as_f64().unwrap();
-            println!("convert/mcap/60s python mcap+mcap-ros2-support+pyarrow: {n:.0} messages in {secs:.2} s ({wall:.2} s with interpreter start): {:>9.0} msg/s {:>7.1} MB/s", n / secs, mb / secs);
+            println!(
+                "convert/mcap/60s python mcap+mcap-ros2-support+pyarrow: {n:.0} messages in {secs:.2} s ({wall:.2} s with interpreter start): {:>9.0} msg/s {:>7.1} MB/s",
+                n / secs,
+                mb / secs
+            );
             println!("convert/mcap/60s ratio cassette/python: {:.1}x (messages/s)", ours / (n / secs));
         }
         Ok(o) => println!("convert/mcap/60s python peer failed: {}", String::from_utf8_lossy(&o.stderr)),
@@ -96,7 +107,12 @@ fn main() {
         // About 1.1 kB per 2 kHz sample triple uncompressed: 500 s of log is over 1 GB.
         let t = Instant::now();
         let w = synthetic::write_log(&big, 500.0, Compression::None).unwrap();
-        println!("convert/mcap/1GB generated {:.2} GB ({} messages) in {:.1} s", w.bytes as f64 / 1e9, w.messages, t.elapsed().as_secs_f64());
+        println!(
+            "convert/mcap/1GB generated {:.2} GB ({} messages) in {:.1} s",
+            w.bytes as f64 / 1e9,
+            w.messages,
+            t.elapsed().as_secs_f64()
+        );
         let o = Command::new(std::env::current_exe().unwrap())
             .env("CASSETTE_BENCH_CHILD_LOG", &big)
             .env("CASSETTE_BENCH_CHILD_OUT", tmp.path().join("big-ds"))
@@ -107,7 +123,12 @@ fn main() {
         if v.len() == 4 {
             println!(
                 "convert/mcap/1GB cassette: {:.0} messages in {:.1} s: {:.0} msg/s {:.1} MB/s, {} steps, peak RSS {:.0} MB",
-                v[0], v[1], v[0] / v[1], w.bytes as f64 / 1e6 / v[1], v[2], v[3] / 1024.0
+                v[0],
+                v[1],
+                v[0] / v[1],
+                w.bytes as f64 / 1e6 / v[1],
+                v[2],
+                v[3] / 1024.0
             );
         } else {
             println!("convert/mcap/1GB child failed: {text} {}", String::from_utf8_lossy(&o.stderr));

@@ -10,7 +10,8 @@ use cassette::dataset::{Dataset, DatasetSpec, DatasetWriter, Episode, ManifestMe
 /// Bytes of one row in memory (what the writer is fed).
 fn row_bytes(spec: &DatasetSpec) -> usize {
     let fixed = 8 + 4 + 8 + 4 + 4 + 4 + 3 + 3; // id, step, time, reward, commands, flags, "sim"
-    fixed + 4 * (2 * spec.obs_dim() + spec.act_dim() + spec.reward_terms.len())
+    fixed
+        + 4 * (2 * spec.obs_dim() + spec.act_dim() + spec.reward_terms.len())
         + 8 * (spec.qpos_dim.unwrap_or(0) + spec.qvel_dim.unwrap_or(0))
 }
 
@@ -68,7 +69,9 @@ fn coverage_1m() {
     let total = feed + search;
     println!(
         "coverage/1M: {} queries x {} neighbours over 1,000,000 rows (obs 49): {total:.1} s on 2 threads ({feed:.1} s gathering, {search:.1} s searching) = {:.1}x under the 60 s budget",
-        c.queries, c.neighbours, 60.0 / total
+        c.queries,
+        c.neighbours,
+        60.0 / total
     );
 }
 

@@ -112,8 +112,18 @@ fn online_td3(steps: u64) {
                 self.start_phase = self.start.elapsed().as_secs_f64();
             }
         }
-        fn evaluated(&mut self, ev: &online::Evaluation, _: &cassette::train::td3_bc::Td3Bc, _: usize) -> cassette::Result<()> {
-            println!("  step {:>8}  return {:>8.1}  normalised {:>6.1}", ev.step, ev.mean_return, ev.normalised.unwrap_or(f64::NAN));
+        fn evaluated(
+            &mut self,
+            ev: &online::Evaluation,
+            _: &cassette::train::td3_bc::Td3Bc,
+            _: usize,
+        ) -> cassette::Result<()> {
+            println!(
+                "  step {:>8}  return {:>8.1}  normalised {:>6.1}",
+                ev.step,
+                ev.mean_return,
+                ev.normalised.unwrap_or(f64::NAN)
+            );
             Ok(())
         }
     }
@@ -153,27 +163,41 @@ fn main() {
     let (ours, raw) = (median(ours), median(raw));
     println!("envs/hopper/random: {HOPPER_STEPS} steps x {ROUNDS} interleaved rounds, medians");
     println!("  cassette hopper                  {ours:>10.0} steps/s");
-    println!("  bare mj_step x4 (same model)     {raw:>10.0} steps/s   physics = {:.0}% of a cassette step", 100.0 * ours / raw);
+    println!(
+        "  bare mj_step x4 (same model)     {raw:>10.0} steps/s   physics = {:.0}% of a cassette step",
+        100.0 * ours / raw
+    );
     if theirs.is_empty() {
         println!("  gymnasium Hopper-v5              (peer unavailable)");
     } else {
         let g = median(theirs);
-        println!("  gymnasium Hopper-v5 (Python)     {g:>10.0} steps/s   cassette = {:.2}x gymnasium (target >= 10x)", ours / g);
+        println!(
+            "  gymnasium Hopper-v5 (Python)     {g:>10.0} steps/s   cassette = {:.2}x gymnasium (target >= 10x)",
+            ours / g
+        );
         // Time per step beyond the physics both sides share.
         let (over_ours, over_g) = (1e6 / ours - 1e6 / raw, 1e6 / g - 1e6 / raw);
-        let ours_txt = if over_ours < 0.5 { "< 0.5 us (within noise)".to_string() } else { format!("{over_ours:.1} us") };
+        let ours_txt =
+            if over_ours < 0.5 { "< 0.5 us (within noise)".to_string() } else { format!("{over_ours:.1} us") };
         println!("  per step beyond the physics      cassette {ours_txt}, gymnasium {over_g:.1} us");
         println!("  (both step the same libmujoco; the ratio cannot pass gymnasium's step time / its physics time)");
     }
     let maze: Vec<f64> = (0..3).map(|r| maze_controller(MAZE_STEPS, r)).collect();
     let m = median(maze);
     println!("envs/maze2d-umaze/controller: {MAZE_STEPS} steps x 3 rounds, median");
-    println!("  waypoint controller + physics    {m:>10.0} steps/s   1M steps in {:.1} s (target >= 50000 steps/s)", 1e6 / m);
+    println!(
+        "  waypoint controller + physics    {m:>10.0} steps/s   1M steps in {:.1} s (target >= 50000 steps/s)",
+        1e6 / m
+    );
     let builds: Vec<(f64, usize)> = (0..3).map(|_| maze_dataset()).collect();
     let rows = builds[0].1;
     let s = median(builds.into_iter().map(|b| b.0).collect());
     println!("envs/maze2d-umaze/dataset: collectors/d4rl/maze2d-umaze.toml, 2 workers, 3 rounds, median");
-    println!("  {rows} transitions in {s:.1} s = {:.0} steps/s end to end   {:.2}x the 20 s budget", rows as f64 / s, s / 20.0);
+    println!(
+        "  {rows} transitions in {s:.1} s = {:.0} steps/s end to end   {:.2}x the 20 s budget",
+        rows as f64 / s,
+        s / 20.0
+    );
 }
 
 /// Builds the shipped maze2d-umaze recipe once into a temporary folder: seconds and rows.

@@ -51,7 +51,8 @@ fn main() {
     let iopts = ImportOptions::new().mode(WriteMode::Force);
     let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".deps/venv/bin/python");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/interop_check.py");
-    let (mut read, mut export, mut import, mut hread, mut hw, mut hr) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut read, mut export, mut import, mut hread, mut hw, mut hr) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
     let (mut file_mb, mut h5py_file_mb, mut mb) = (0.0, 0.0, 0.0);
     for _ in 0..rounds {
         read.push(timed(|| Dataset::open(&src).unwrap().episodes().map(|e| e.unwrap().len()).sum::<usize>()).0);
@@ -67,7 +68,11 @@ fn main() {
             })
             .0,
         );
-        let out = Command::new(&py).arg(&script).args(["bench-h5py", file.to_str().unwrap(), "1"]).output().expect("run the test venv's python");
+        let out = Command::new(&py)
+            .arg(&script)
+            .args(["bench-h5py", file.to_str().unwrap(), "1"])
+            .output()
+            .expect("run the test venv's python");
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let h: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         hw.push(h["write_s"][0].as_f64().unwrap());
@@ -82,19 +87,31 @@ fn main() {
         let m = median(v);
         println!("{name:<40} {:>8.1} ms  {:>8.0} krows/s", m * 1e3, rate(m));
     };
-    println!("hdf5 bench: {rows} rows, {mb:.1} MB of arrays; files: cassette {file_mb:.1} MB, h5py {h5py_file_mb:.1} MB; median of {rounds} rounds");
+    println!(
+        "hdf5 bench: {rows} rows, {mb:.1} MB of arrays; files: cassette {file_mb:.1} MB, h5py {h5py_file_mb:.1} MB; median of {rounds} rounds"
+    );
     line(&format!("dataset/read/parquet/{k}k"), &read);
     line(&format!("hdf5/export/d4rl/{k}k (cassette)"), &export);
     line(&format!("hdf5/write/h5py/{k}k"), &hw);
     line(&format!("hdf5/import/d4rl/{k}k (cassette)"), &import);
     line(&format!("hdf5/read/d4rl/{k}k (cassette reader)"), &hread);
     line(&format!("hdf5/read/h5py/{k}k"), &hr);
-    let ratios = |peer: &[f64], ours: &[f64]| peer.iter().zip(ours).map(|(p, o)| format!("{:.2}", p / o)).collect::<Vec<_>>().join(" ");
-    println!("ratio export / h5py write: {:.2}  (target >= 1; per round: {})", median(&hw) / median(&export), ratios(&hw, &export));
+    let ratios = |peer: &[f64], ours: &[f64]| {
+        peer.iter().zip(ours).map(|(p, o)| format!("{:.2}", p / o)).collect::<Vec<_>>().join(" ")
+    };
+    println!(
+        "ratio export / h5py write: {:.2}  (target >= 1; per round: {})",
+        median(&hw) / median(&export),
+        ratios(&hw, &export)
+    );
     println!(
         "ratio import / h5py read:  {:.2}  (target >= 1; import also writes a zstd Parquet dataset; per round: {})",
         median(&hr) / median(&import),
         ratios(&hr, &import)
     );
-    println!("ratio cassette HDF5 reader / h5py read: {:.2}  (per round: {})", median(&hr) / median(&hread), ratios(&hr, &hread));
+    println!(
+        "ratio cassette HDF5 reader / h5py read: {:.2}  (per round: {})",
+        median(&hr) / median(&hread),
+        ratios(&hr, &hread)
+    );
 }

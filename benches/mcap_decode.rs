@@ -31,7 +31,11 @@ fn main() {
     let s = w.finish().unwrap();
     let mut log = LogReader::open(&path).unwrap();
     let t = std::time::Instant::now();
-    let n = log.decoded().map(|r| r.unwrap()).count();
+    let mut n = 0;
+    for item in log.decoded() {
+        item.unwrap();
+        n += 1;
+    }
     let tree = t.elapsed().as_secs_f64();
     let payload = log.summary().bytes as f64;
     let mut log = LogReader::open(&path).unwrap();
@@ -62,7 +66,12 @@ fn main() {
     let mb = payload / 1e6;
     println!("file {:.1} MB, {n} messages, {mb:.1} MB of payload", s.bytes as f64 / 1e6);
     for (name, secs) in [("rust tree decode", tree), ("rust field extract", fast), ("python mcap_ros2", py)] {
-        println!("{name:>20}: {:>10.0} msg/s {:>8.1} MB/s ({secs:.2} s, {:.1}x python)", n as f64 / secs, mb / secs, py / secs);
+        println!(
+            "{name:>20}: {:>10.0} msg/s {:>8.1} MB/s ({secs:.2} s, {:.1}x python)",
+            n as f64 / secs,
+            mb / secs,
+            py / secs
+        );
     }
 }
 
@@ -111,12 +120,23 @@ fn proto_pool() -> Vec<u8> {
         vec3("linear_acceleration", 7),
         cov("linear_acceleration_covariance", 8),
     ];
-    let joints = vec![stamp(), field("name", 2, Type::String, None, true), cov("position", 3), cov("velocity", 4), cov("effort", 5)];
+    let joints = vec![
+        stamp(),
+        field("name", 2, Type::String, None, true),
+        cov("position", 3),
+        cov("velocity", 4),
+        cov("effort", 5),
+    ];
     let b = file(
         "b.proto",
         "b",
         &["google/protobuf/timestamp.proto"],
-        vec![message("Vector3", fields(&["x", "y", "z"], Type::Double)), message("Quaternion", fields(&["x", "y", "z", "w"], Type::Double)), message("Imu", imu), message("JointState", joints)],
+        vec![
+            message("Vector3", fields(&["x", "y", "z"], Type::Double)),
+            message("Quaternion", fields(&["x", "y", "z", "w"], Type::Double)),
+            message("Imu", imu),
+            message("JointState", joints),
+        ],
     );
     set(vec![timestamp_file(), b])
 }
@@ -130,7 +150,14 @@ fn pb_msg(pool: &DescriptorPool, name: &str, fields: Vec<(&str, PValue)>) -> Dyn
 }
 
 fn pb_stamp(pool: &DescriptorPool, ns: u64) -> PValue {
-    PValue::Message(pb_msg(pool, "google.protobuf.Timestamp", vec![("seconds", PValue::I64((ns / 1_000_000_000) as i64)), ("nanos", PValue::I32((ns % 1_000_000_000) as i32))]))
+    PValue::Message(pb_msg(
+        pool,
+        "google.protobuf.Timestamp",
+        vec![
+            ("seconds", PValue::I64((ns / 1_000_000_000) as i64)),
+            ("nanos", PValue::I32((ns % 1_000_000_000) as i32)),
+        ],
+    ))
 }
 
 fn pb_doubles(xs: &[f64]) -> PValue {
@@ -159,8 +186,11 @@ fn cases(reps: u64) -> Vec<Case> {
          float64[9] angular_velocity_covariance\ngeometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n\
          {SEP}{HEADER1}{SEP}MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n{SEP}MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
     );
-    let js1 = format!("Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n{SEP}{HEADER1}");
-    let ros1 = |name: &str, text: &str| MessageDecoder::for_channel("ros1", Some((name, "ros1msg", text.as_bytes()))).unwrap();
+    let js1 = format!(
+        "Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n{SEP}{HEADER1}"
+    );
+    let ros1 =
+        |name: &str, text: &str| MessageDecoder::for_channel("ros1", Some((name, "ros1msg", text.as_bytes()))).unwrap();
     let set = proto_pool();
     let pool = DescriptorPool::decode(set.as_slice()).unwrap();
     let pb = |name: &str| MessageDecoder::for_channel("protobuf", Some((name, "protobuf", &set))).unwrap();

@@ -34,7 +34,8 @@ fn main() {
     }
     let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".deps/venv/bin/python");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/peers/replay_load_pyarrow.py");
-    let out = Command::new(&py).arg(&script).arg(&dir).arg(REPS.to_string()).output().expect("run `make deps` for the venv");
+    let out =
+        Command::new(&py).arg(&script).arg(&dir).arg(REPS.to_string()).output().expect("run `make deps` for the venv");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     let mut it = text.split_whitespace();

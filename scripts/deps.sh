@@ -29,6 +29,18 @@ PY
   rm -rf "$tmp"
 fi
 
+# The toolchain's formatter and linter, which `make test` runs (rustup's default profile has both).
+for tool in fmt clippy; do
+  if ! cargo "$tool" --version >/dev/null 2>&1; then
+    if command -v rustup >/dev/null; then
+      say "adding the rust toolchain's $tool"
+      rustup component add "$( [ "$tool" = fmt ] && echo rustfmt || echo clippy )"
+    else
+      say "cargo $tool is missing: install the toolchain's rustfmt and clippy components"; exit 1
+    fi
+  fi
+done
+
 # 2. libhdf5 + pkg-config from Debian (for the HDF5 interop).
 if ! (command -v pkg-config >/dev/null && pkg-config --exists hdf5 2>/dev/null); then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then

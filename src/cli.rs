@@ -29,7 +29,11 @@ fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 }
 
 #[derive(Debug, Parser)]
-#[command(name = "cassette", version, about = "Offline-RL datasets for the Cassie biped: collect in MuJoCo, inspect, validate.")]
+#[command(
+    name = "cassette",
+    version,
+    about = "Offline-RL datasets for the Cassie biped: collect in MuJoCo, inspect, validate."
+)]
 pub struct Cli {
     /// Asset directory (Cassie model, expert policies). Default: $CASSETTE_ASSETS, ../shared/assets, ~/.cache/cassette/assets.
     #[arg(long, global = true)]
@@ -47,40 +51,64 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run an expert in MuJoCo over a recipe's command grid and write a dataset.
-    #[command(after_help = "Examples:\n  cassette collect collectors/expert.toml --out datasets/expert --workers 2\n  cassette collect collectors/speed-only.toml --out datasets/speed-only --hardware-log datasets/speed-only-logs")]
+    #[command(
+        after_help = "Examples:\n  cassette collect collectors/expert.toml --out datasets/expert --workers 2\n  cassette collect collectors/speed-only.toml --out datasets/speed-only --hardware-log datasets/speed-only-logs"
+    )]
     Collect(CollectArgs),
     /// Print a dataset's summary and check its invariants (non-zero exit when broken).
-    #[command(after_help = "Examples:\n  cassette inspect datasets/expert\n  cassette inspect datasets/expert --deep --heatmap datasets/expert-coverage.png")]
+    #[command(
+        after_help = "Examples:\n  cassette inspect datasets/expert\n  cassette inspect datasets/expert --deep --heatmap datasets/expert-coverage.png"
+    )]
     Inspect(InspectArgs),
     /// Write a dataset as D4RL HDF5, Minari, RLlib Parquet or LeRobot v3.
-    #[command(after_help = "Examples:\n  cassette export datasets/expert --format d4rl --out expert.hdf5\n  cassette export datasets/expert --format lerobot --out expert-lerobot")]
+    #[command(
+        after_help = "Examples:\n  cassette export datasets/expert --format d4rl --out expert.hdf5\n  cassette export datasets/expert --format lerobot --out expert-lerobot"
+    )]
     Export(ExportArgs),
     /// Read a D4RL HDF5 file or a Minari dataset into a cassette dataset.
-    #[command(after_help = "Examples:\n  cassette import hopper-medium-v2.hdf5 --format d4rl --env hopper --out datasets/hopper-medium\n  cassette import ~/.minari/datasets/cassette/expert-v0 --format minari --out datasets/expert-again")]
+    #[command(
+        after_help = "Examples:\n  cassette import hopper-medium-v2.hdf5 --format d4rl --env hopper --out datasets/hopper-medium\n  cassette import ~/.minari/datasets/cassette/expert-v0 --format minari --out datasets/expert-again"
+    )]
     Import(ImportArgs),
     /// Split a dataset by episodes into two (e.g. train and held-out).
-    #[command(after_help = "Examples:\n  cassette split datasets/expert --train 0.9 --out datasets/expert-train,datasets/expert-held")]
+    #[command(
+        after_help = "Examples:\n  cassette split datasets/expert --train 0.9 --out datasets/expert-train,datasets/expert-held"
+    )]
     Split(SplitArgs),
     /// Mix datasets by weight (e.g. hardware + simulation) into a new dataset.
-    #[command(after_help = "Examples:\n  cassette merge datasets/sim datasets/hardware --weights 0.7,0.3 --out datasets/mix --seed 1")]
+    #[command(
+        after_help = "Examples:\n  cassette merge datasets/sim datasets/hardware --weights 0.7,0.3 --out datasets/mix --seed 1"
+    )]
     Merge(MergeArgs),
     /// List the topics of MCAP robot logs (ROS 2 CDR / JSON): types, encodings, counts, decodability.
-    #[command(after_help = "Examples:\n  cassette log-info datasets/speed-only-logs/episode-000000.mcap\n  cassette log-info robot_run.mcap --fields")]
+    #[command(
+        after_help = "Examples:\n  cassette log-info datasets/speed-only-logs/episode-000000.mcap\n  cassette log-info robot_run.mcap --fields"
+    )]
     LogInfo(LogInfoArgs),
     /// Convert robot logs (MCAP) into a dataset: resample, estimate, relabel rewards, segment.
-    #[command(after_help = "Examples:\n  cassette convert logs/*.mcap --recipe converters/cassie-ros2.toml --out datasets/robot\n  cassette convert logs/sim/*.mcap --recipe converters/cassie-ros2.toml --out datasets/sim-hw --truth datasets/sim")]
+    #[command(
+        after_help = "Examples:\n  cassette convert logs/*.mcap --recipe converters/cassie-ros2.toml --out datasets/robot\n  cassette convert logs/sim/*.mcap --recipe converters/cassie-ros2.toml --out datasets/sim-hw --truth datasets/sim"
+    )]
     Convert(ConvertArgs),
     /// Train TD3+BC, TD3 or BC on a dataset and evaluate the policy in the simulator.
-    #[command(after_help = "Examples:\n  cassette train datasets/expert --algo td3bc --steps 100000 --out runs/td3bc-expert\n  cassette train --online hopper --steps 1000000 --eval-every 10000 --out runs/hopper-online")]
+    #[command(
+        after_help = "Examples:\n  cassette train datasets/expert --algo td3bc --steps 100000 --out runs/td3bc-expert\n  cassette train --online hopper --steps 1000000 --eval-every 10000 --out runs/hopper-online"
+    )]
     Train(TrainArgs),
     /// Sanity-train BC, TD3 and TD3+BC briefly and give a verdict: learnable, weak or broken.
-    #[command(after_help = "Examples:\n  cassette validate datasets/demo/speed-only\n  cassette validate datasets/hardware-run --steps 5000 --json")]
+    #[command(
+        after_help = "Examples:\n  cassette validate datasets/demo/speed-only\n  cassette validate datasets/hardware-run --steps 5000 --json"
+    )]
     Validate(ValidateArgs),
     /// Score a policy on a Cassie dataset's commands: clean, with pushes, on held-out commands.
-    #[command(after_help = "Examples:\n  cassette evaluate datasets/demo/speed-only/validation/bc.safetensors --dataset datasets/demo/speed-only")]
+    #[command(
+        after_help = "Examples:\n  cassette evaluate datasets/demo/speed-only/validation/bc.safetensors --dataset datasets/demo/speed-only"
+    )]
     Evaluate(EvaluateArgs),
     /// Run a study: BC, TD3 and TD3+BC over datasets and seeds; results table, summary, figures.
-    #[command(after_help = "Examples:\n  cassette study studies/quick.toml --out runs/quick\n  cassette study studies/seed.toml --out runs/seed-study --jobs 2")]
+    #[command(
+        after_help = "Examples:\n  cassette study studies/quick.toml --out runs/quick\n  cassette study studies/seed.toml --out runs/seed-study --jobs 2"
+    )]
     Study(StudyArgs),
     /// Check or fetch the asset directory.
     #[command(after_help = "Examples:\n  cassette assets check\n  cassette assets fetch")]
@@ -89,7 +117,9 @@ pub enum Command {
     #[command(after_help = "Examples:\n  cassette envs\n  cassette envs --json")]
     Envs,
     /// Print shell completions (bash, zsh or fish) on stdout.
-    #[command(after_help = "Examples:\n  cassette completions bash > ~/.local/share/bash-completion/completions/cassette\n  cassette completions zsh > ~/.zfunc/_cassette")]
+    #[command(
+        after_help = "Examples:\n  cassette completions bash > ~/.local/share/bash-completion/completions/cassette\n  cassette completions zsh > ~/.zfunc/_cassette"
+    )]
     Completions(CompletionsArgs),
 }
 
@@ -488,7 +518,9 @@ fn weight(s: &str) -> Result<f64, String> {
 }
 
 /// A count that must be at least 1 (`--workers 0` or `--max-episodes 0` would do nothing).
-fn at_least_one<T: std::str::FromStr<Err = std::num::ParseIntError> + PartialEq + From<u8>>(s: &str) -> Result<T, String> {
+fn at_least_one<T: std::str::FromStr<Err = std::num::ParseIntError> + PartialEq + From<u8>>(
+    s: &str,
+) -> Result<T, String> {
     match s.trim().parse::<T>() {
         Ok(n) if n == T::from(0) => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
@@ -514,7 +546,12 @@ fn check_args_utf8(cmd: &clap::Command, m: &clap::ArgMatches) -> Result<(), Stri
         if let Some(bad) = values.into_iter().find(|v| v.to_str().is_none()) {
             let name = match arg.get_long() {
                 Some(long) => format!("--{long}"),
-                None => format!("<{}>", arg.get_value_names().and_then(|v| v.first()).map_or_else(|| arg.get_id().as_str().to_uppercase(), |n| n.to_string())),
+                None => format!(
+                    "<{}>",
+                    arg.get_value_names()
+                        .and_then(|v| v.first())
+                        .map_or_else(|| arg.get_id().as_str().to_uppercase(), |n| n.to_string())
+                ),
             };
             return Err(format!("{name}: {} is not valid UTF-8", std::path::Path::new(bad).display()));
         }

@@ -12,10 +12,9 @@ pub mod convert;
 pub mod study;
 
 pub use cassette_data::{
-    Error, GIT_COMMIT, Result, VERSION, dataset, error, interop, log_dir, matmul, output, plot, progress, record, rng, score,
-    tune_allocator,
+    Error, GIT_COMMIT, Result, VERSION, dataset, error, interop, log_dir, matmul, output, plot, progress, record, rng,
+    score, tune_allocator,
 };
 pub use cassette_learn::{evaluate, sanity, train};
 pub use cassette_mcap as mcap;
 pub use cassette_sim::{assets, env, estimate, hwlog, policy, reward, rollout, sim};
-

@@ -1,9 +1,9 @@
 //! Value-by-value comparison of cassette's apex control loop with the Python reference loop
 //! (../shared/reference/apex_loop.py), run with the test venv's numpy + mujoco.
-use cassette::rollout::EpisodePlan;
 use cassette::collect::Expert;
-use cassette::rollout::{Outcome, run_plan};
 use cassette::policy::control::ControlSpec;
+use cassette::rollout::EpisodePlan;
+use cassette::rollout::{Outcome, run_plan};
 use common::{ROOT, assets};
 
 mod common;
@@ -11,13 +11,27 @@ mod common;
 #[test]
 fn apex_loop_matches_the_python_reference() {
     let (steps, speed, phase_add) = (40usize, 1.0, 1.5);
-    let args = [format!("{ROOT}/../shared/reference"), assets().display().to_string(), steps.to_string(), speed.to_string(), phase_add.to_string()];
+    let args = [
+        format!("{ROOT}/../shared/reference"),
+        assets().display().to_string(),
+        steps.to_string(),
+        speed.to_string(),
+        phase_add.to_string(),
+    ];
     let (obs, act, qpos) = common::run_oracle("apex_oracle.py", &args);
 
     let policy = cassette::policy::load_policy(assets().join(cassette::assets::APEX_POLICY)).unwrap();
     let expert = Expert { policy, control: ControlSpec::apex(), phase_add };
     let (mut env, mut behaviour) = expert.into_env(&assets(), ControlSpec::apex().layout).unwrap();
-    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: 0.0, policy_steps: steps, push: None, acting_speed: None, command_change: None };
+    let plan = EpisodePlan {
+        episode_id: 0,
+        command_speed: speed,
+        command_turn_rate: 0.0,
+        policy_steps: steps,
+        push: None,
+        acting_speed: None,
+        command_change: None,
+    };
     let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &plan, None).unwrap() else { panic!("diverged") };
     assert_eq!(ep.len(), steps);
 
@@ -26,7 +40,12 @@ fn apex_loop_matches_the_python_reference() {
         for i in 0..49 {
             let d = (ep.observations[t * 49 + i] as f64 - obs[t][i]).abs() / obs[t][i].abs().max(1.0);
             worst.0 = worst.0.max(d);
-            assert!(d < 2e-3, "step {t}, observation {i}: cassette {} vs reference {}", ep.observations[t * 49 + i], obs[t][i]);
+            assert!(
+                d < 2e-3,
+                "step {t}, observation {i}: cassette {} vs reference {}",
+                ep.observations[t * 49 + i],
+                obs[t][i]
+            );
         }
         for i in 0..10 {
             let d = (ep.actions[t * 10 + i] as f64 - act[t][i]).abs();
@@ -39,5 +58,8 @@ fn apex_loop_matches_the_python_reference() {
             assert!(d < 1e-3, "step {t}, qpos {i}");
         }
     }
-    eprintln!("worst differences over {steps} policy steps: obs {:.2e} (relative), action {:.2e}, qpos {:.2e}", worst.0, worst.1, worst.2);
+    eprintln!(
+        "worst differences over {steps} policy steps: obs {:.2e} (relative), action {:.2e}, qpos {:.2e}",
+        worst.0, worst.1, worst.2
+    );
 }

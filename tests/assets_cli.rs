@@ -12,7 +12,10 @@ fn check_passes_on_the_shared_assets_and_fails_on_an_empty_dir() {
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["ok"], true);
     let empty = tempfile::tempdir().unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_cassette")).args(["--assets", empty.path().to_str().unwrap(), "assets", "check"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_cassette"))
+        .args(["--assets", empty.path().to_str().unwrap(), "assets", "check"])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(stdout(&o).contains("missing") && stdout(&o).contains("agility_cassie/scene.xml"), "{}", stdout(&o));
 }
@@ -20,15 +23,22 @@ fn check_passes_on_the_shared_assets_and_fails_on_an_empty_dir() {
 #[test]
 fn fetch_verifies_or_fails_clearly_offline() {
     let empty = tempfile::tempdir().unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_cassette")).args(["--assets", empty.path().to_str().unwrap(), "assets", "fetch"]).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_cassette"))
+        .args(["--assets", empty.path().to_str().unwrap(), "assets", "fetch"])
+        .output()
+        .unwrap();
     if o.status.success() {
         // With network access every pinned file arrives and verifies.
-        let c = Command::new(env!("CARGO_BIN_EXE_cassette")).args(["--assets", empty.path().to_str().unwrap(), "assets", "check"]).output().unwrap();
+        let c = Command::new(env!("CARGO_BIN_EXE_cassette"))
+            .args(["--assets", empty.path().to_str().unwrap(), "assets", "check"])
+            .output()
+            .unwrap();
         assert!(c.status.success(), "{}", stdout(&c));
     } else {
         let e = stderr(&o);
         assert!(e.contains("could not download") && e.contains("--assets"), "{e}");
-        let leftovers: Vec<_> = walk(empty.path()).into_iter().filter(|p| p.to_string_lossy().ends_with(".tmp")).collect();
+        let leftovers: Vec<_> =
+            walk(empty.path()).into_iter().filter(|p| p.to_string_lossy().ends_with(".tmp")).collect();
         assert!(leftovers.is_empty(), "no partial downloads left behind: {leftovers:?}");
     }
 }

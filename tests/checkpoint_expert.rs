@@ -13,7 +13,12 @@ fn a_checkpoint_policy_collects_like_the_expert_it_copies() {
     let f = TorchFile::open(assets().join(cassette::assets::APEX_POLICY)).unwrap();
     let layer = |name: &str, scale: f32| {
         let (w, b) = (f.require(&format!("{name}.weight")).unwrap(), f.require(&format!("{name}.bias")).unwrap());
-        LayerWeights { weight: w.data.iter().map(|x| x * scale).collect(), bias: b.data.iter().map(|x| x * scale).collect(), out: w.shape[0], inp: w.shape[1] }
+        LayerWeights {
+            weight: w.data.iter().map(|x| x * scale).collect(),
+            bias: b.data.iter().map(|x| x * scale).collect(),
+            out: w.shape[0],
+            inp: w.shape[1],
+        }
     };
     let actor = ActorWeights {
         layers: vec![layer("actor_layers.0", 1.0), layer("actor_layers.1", 1.0), layer("means", 0.1)],
@@ -37,7 +42,12 @@ fn a_checkpoint_policy_collects_like_the_expert_it_copies() {
     let recipe = tmp.path().join("ckpt.toml");
     let text = std::fs::read_to_string(small_recipe(tmp.path(), 1)).unwrap();
     let policy_line = "policy = \"policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt\"";
-    std::fs::write(&recipe, text.replace(policy_line, &format!("policy = {:?}", ckpt.to_str().unwrap())).replace("probability = 0.5", "probability = 0.0")).unwrap();
+    std::fs::write(
+        &recipe,
+        text.replace(policy_line, &format!("policy = {:?}", ckpt.to_str().unwrap()))
+            .replace("probability = 0.5", "probability = 0.0"),
+    )
+    .unwrap();
     let out = tmp.path().join("ds");
     let o = cassette(&["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json", "-q"]);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -39,7 +39,10 @@ fn same_seed_gives_identical_dataset_whatever_the_workers() {
     for key in ["recipe", "recipe_text", "seeds", "assets", "git_commit"] {
         assert!(text.contains(key), "manifest lacks {key}: {text:.400}");
     }
-    assert!(text.contains("65be0ad611e37419e4fb1e9ef4c5de87052cda033c5d35a8bb707019275fbb22"), "policy sha256 recorded");
+    assert!(
+        text.contains("65be0ad611e37419e4fb1e9ef4c5de87052cda033c5d35a8bb707019275fbb22"),
+        "policy sha256 recorded"
+    );
     let inspect = cassette(&["inspect", a.to_str().unwrap(), "--json"]);
     assert!(inspect.status.success(), "{}", stdout(&inspect));
     let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
@@ -54,7 +57,7 @@ fn a_killed_run_resumes_to_the_same_dataset() {
     assert!(collect(&recipe, &full, &[]).status.success());
 
     let kept = collect_killed_after(&recipe, &killed, &[], &killed, 2);
-    assert!(kept >= 2 && kept < 6, "killed after {kept} episodes");
+    assert!((2..6).contains(&kept), "killed after {kept} episodes");
     assert!(!killed.join("manifest.json").exists(), "an interrupted run has no manifest");
 
     let again = collect(&recipe, &killed, &[]);
@@ -97,9 +100,23 @@ fn a_killed_force_run_leaves_the_old_dataset_in_place() {
 
 /// Starts `collect`, kills it (SIGKILL: no cleanup runs) once `watch` holds `parts` part files,
 /// and returns how many it held by then.
-fn collect_killed_after(recipe: &std::path::Path, out: &std::path::Path, extra: &[&str], watch: &std::path::Path, parts: usize) -> usize {
+fn collect_killed_after(
+    recipe: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+    watch: &std::path::Path,
+    parts: usize,
+) -> usize {
     let mut child = Command::new(env!("CARGO_BIN_EXE_cassette"))
-        .args(["--assets", assets().to_str().unwrap(), "collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"])
+        .args([
+            "--assets",
+            assets().to_str().unwrap(),
+            "collect",
+            recipe.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ])
         .args(extra)
         .spawn()
         .unwrap();
@@ -186,14 +203,31 @@ fn bad_inputs_fail_with_the_file_and_the_reason() {
     let neg = tmp.path().join("neg.toml");
     std::fs::write(&neg, text.replace("speeds = [0.0, 1.0, 2.0]", "speeds = [-0.5, 1.0]")).unwrap();
     let o = collect(&neg, &tmp.path().join("y"), &[]);
-    assert!(stderr(&o).contains("neg.toml") && stderr(&o).contains("grid.speeds") && stderr(&o).contains("-0.5"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("neg.toml") && stderr(&o).contains("grid.speeds") && stderr(&o).contains("-0.5"),
+        "{}",
+        stderr(&o)
+    );
     // Missing asset directory.
     let o = Command::new(env!("CARGO_BIN_EXE_cassette"))
-        .args(["--assets", "/nonexistent/assets", "collect", recipe.to_str().unwrap(), "--out", tmp.path().join("z").to_str().unwrap()])
+        .args([
+            "--assets",
+            "/nonexistent/assets",
+            "collect",
+            recipe.to_str().unwrap(),
+            "--out",
+            tmp.path().join("z").to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("scene.xml") && stderr(&o).contains("/nonexistent/assets") && stderr(&o).contains("assets fetch"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("scene.xml")
+            && stderr(&o).contains("/nonexistent/assets")
+            && stderr(&o).contains("assets fetch"),
+        "{}",
+        stderr(&o)
+    );
     // A corrupt part file.
     let out = tmp.path().join("ds");
     assert!(collect(&recipe, &out, &["--max-episodes", "2"]).status.success());

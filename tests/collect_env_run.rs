@@ -60,7 +60,11 @@ fn maze2d_runs_follow_d4rls_procedure_and_are_deterministic() {
     for (k, ep) in eps.iter().enumerate() {
         let n = ep.len();
         assert!(ep.terminals.iter().all(|&t| !t), "Maze2D never terminates");
-        assert!(ep.timeouts[..n - 1].iter().all(|&t| !t) && ep.timeouts[n - 1], "episode {} ends in one timeout", ep.episode_id);
+        assert!(
+            ep.timeouts[..n - 1].iter().all(|&t| !t) && ep.timeouts[n - 1],
+            "episode {} ends in one timeout",
+            ep.episode_id
+        );
         if let Some(next) = eps.get(k + 1).filter(|e| e.episode_id % 1000 != 0) {
             assert_eq!(next.episode_id, ep.episode_id + n as u64, "ids are run-wide step indices");
         }
@@ -70,7 +74,11 @@ fn maze2d_runs_follow_d4rls_procedure_and_are_deterministic() {
         for t in 0..n {
             let o = &ep.observations[t * 4..t * 4 + 2];
             let near = ((o[0] as f64 - goal[0]).powi(2) + (o[1] as f64 - goal[1]).powi(2)).sqrt() <= 0.5;
-            assert_eq!(ep.rewards[t], if near { 1.0 } else { 0.0 }, "sparse reward from obs[t] against the evaluation goal");
+            assert_eq!(
+                ep.rewards[t],
+                if near { 1.0 } else { 0.0 },
+                "sparse reward from obs[t] against the evaluation goal"
+            );
             rewarded += near as usize;
             assert!(ep.actions[t * 2..t * 2 + 2].iter().all(|a| a.abs() <= 1.0));
             if t + 1 < n {
@@ -145,7 +153,11 @@ fn uniform_random_hopper_rows_replay_in_the_simulator() {
             let next: Vec<f32> = hopper.observation().iter().map(|&x| x as f32).collect();
             let want = &ep.next_observations[t * 11..t * 11 + 11];
             // The recorded action went through f32, the replay steps that f32 value.
-            assert!(next.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-3), "episode {} row {t}: next observation", ep.episode_id);
+            assert!(
+                next.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-3),
+                "episode {} row {t}: next observation",
+                ep.episode_id
+            );
         }
     }
     let e = collect(&recipe, &tmp.path().join("logs"), &["--hardware-log", tmp.path().join("hw").to_str().unwrap()]);
@@ -199,7 +211,19 @@ fn train_and_validate_score_a_run_dataset_in_its_environment() {
     let ds = tmp.path().join("ds");
     assert!(collect(&recipe, &ds, &["--workers", "2"]).status.success());
     let run = tmp.path().join("run");
-    let o = cassette(&["train", ds.to_str().unwrap(), "--algo", "bc", "--steps", "1000", "--eval-every", "500", "--out", run.to_str().unwrap(), "--json"]);
+    let o = cassette(&[
+        "train",
+        ds.to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--steps",
+        "1000",
+        "--eval-every",
+        "500",
+        "--out",
+        run.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let score = s["normalized_score"].as_f64().unwrap_or_else(|| panic!("scored in maze2d-umaze: {s}"));
@@ -210,13 +234,26 @@ fn train_and_validate_score_a_run_dataset_in_its_environment() {
     let hds = tmp.path().join("hopper");
     assert!(collect(&hopper, &hds, &[]).status.success());
     let report = tmp.path().join("report");
-    let o = cassette(&["validate", hds.to_str().unwrap(), "--steps", "400", "--eval-every", "200", "--out", report.to_str().unwrap(), "--json"]);
+    let o = cassette(&[
+        "validate",
+        hds.to_str().unwrap(),
+        "--steps",
+        "400",
+        "--eval-every",
+        "200",
+        "--out",
+        report.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["scoring"], "environment", "{v}");
     let scores = v["scores"].as_array().unwrap();
     assert_eq!(scores.len(), 3);
     // 400 updates on uniform-random hopper data: every algorithm is scored, none diverges.
-    assert!(scores.iter().all(|s| s["final_score"].as_f64().is_some_and(f64::is_finite) && s["divergence"].is_null()), "{v}");
+    assert!(
+        scores.iter().all(|s| s["final_score"].as_f64().is_some_and(f64::is_finite) && s["divergence"].is_null()),
+        "{v}"
+    );
     assert!(v["reasons"].to_string().contains("scored in hopper by D4RL's protocol"), "{v}");
 }

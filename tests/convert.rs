@@ -5,9 +5,9 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
+use cassette::convert::synthetic;
 use cassette::dataset::{Dataset, Source};
 use cassette::mcap::Compression;
-use cassette::convert::synthetic;
 use common::{ROOT, cassette, converted_files, python, stderr, stdout, synthetic_log_recipe};
 
 #[test]
@@ -17,7 +17,15 @@ fn a_log_becomes_a_hardware_dataset_with_provenance() {
     let w = synthetic::write_log(&log, 3.0, Compression::Zstd).unwrap();
     let recipe = synthetic_log_recipe(dir.path(), "");
     let out = dir.path().join("ds");
-    let o = cassette(&["--json", "convert", log.to_str().unwrap(), "--recipe", recipe.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = cassette(&[
+        "--json",
+        "convert",
+        log.to_str().unwrap(),
+        "--recipe",
+        recipe.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let s: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
     assert_eq!(s["messages"].as_u64(), Some(w.messages));
@@ -46,7 +54,14 @@ fn a_log_becomes_a_hardware_dataset_with_provenance() {
     assert_eq!(&ep.next_observations[..49], &ep.observations[49..98]);
 
     // Without --force the dataset is not replaced.
-    let o = cassette(&["convert", log.to_str().unwrap(), "--recipe", recipe.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = cassette(&[
+        "convert",
+        log.to_str().unwrap(),
+        "--recipe",
+        recipe.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
 }
@@ -62,7 +77,11 @@ fn rosbags_bag(dir: &Path) -> std::path::PathBuf {
         .output()
         .expect("python runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    std::fs::read_dir(&bag).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap()
+    std::fs::read_dir(&bag)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap()
 }
 
 #[test]
@@ -71,7 +90,15 @@ fn a_rosbags_written_bag_converts_with_the_pelvis_estimated() {
     let log = rosbags_bag(dir.path());
     let recipe = synthetic_log_recipe(dir.path(), "");
     let out = dir.path().join("ds");
-    let o = cassette(&["--json", "convert", log.to_str().unwrap(), "--recipe", recipe.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = cassette(&[
+        "--json",
+        "convert",
+        log.to_str().unwrap(),
+        "--recipe",
+        recipe.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let ds = Dataset::open(&out).unwrap();
     assert_eq!(ds.manifest.extra["inputs"][0]["pelvis"], "estimated");
@@ -99,7 +126,15 @@ fn pelvis_inekf_runs_the_invariant_ekf_and_the_manifest_says_so() {
     assert!(text.contains("\npelvis = \"log\""), "the shipped recipe sets estimate.pelvis");
     std::fs::write(&recipe, text.replace("\npelvis = \"log\"", "\npelvis = \"inekf\"")).unwrap();
     let out = dir.path().join("ds");
-    let o = cassette(&["--json", "convert", log.to_str().unwrap(), "--recipe", recipe.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = cassette(&[
+        "--json",
+        "convert",
+        log.to_str().unwrap(),
+        "--recipe",
+        recipe.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let ds = Dataset::open(&out).unwrap();
     assert_eq!(ds.manifest.extra["inputs"][0]["pelvis"], "inekf");
@@ -154,7 +189,12 @@ fn converting_in_batches_then_reusing_them_equals_one_convert() {
     assert_eq!(units.len(), 3);
     assert!(!out.exists(), "planning writes nothing");
     // Every log is in exactly one unit, in order.
-    let in_units: Vec<&str> = units.iter().flat_map(|u| u["inputs"].as_array().unwrap()[..].iter().filter_map(|i| i.as_str()).filter(|i| i.ends_with(".mcap"))).collect();
+    let in_units: Vec<&str> = units
+        .iter()
+        .flat_map(|u| {
+            u["inputs"].as_array().unwrap()[..].iter().filter_map(|i| i.as_str()).filter(|i| i.ends_with(".mcap"))
+        })
+        .collect();
     assert_eq!(in_units, logs.iter().map(String::as_str).collect::<Vec<_>>());
     for u in &units {
         let o = run_line(u);
@@ -183,7 +223,14 @@ fn converting_in_batches_then_reusing_them_equals_one_convert() {
     std::fs::create_dir_all(&other_dir).unwrap();
     let other = synthetic_log_recipe(&other_dir, "\n# another recipe\n");
     let stray = dir.path().join("stray");
-    let mut a = vec!["convert".to_string(), logs[0].clone(), "--recipe".into(), other.display().to_string(), "--out".into(), stray.display().to_string()];
+    let mut a = vec![
+        "convert".to_string(),
+        logs[0].clone(),
+        "--recipe".into(),
+        other.display().to_string(),
+        "--out".into(),
+        stray.display().to_string(),
+    ];
     assert!(cassette(&a.iter().map(String::as_str).collect::<Vec<_>>()).status.success());
     a = convert_args(&dir.path().join("refused"), &["--reuse", stray.to_str().unwrap()]);
     let o = cassette(&a.iter().map(String::as_str).collect::<Vec<_>>());

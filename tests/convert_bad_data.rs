@@ -5,10 +5,10 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use cassette::progress::NoReport;
 use cassette::convert::{self, ConvertOptions, ConvertSummary, recipe::ConvertRecipe, synthetic};
-use cassette::output::WriteMode;
 use cassette::mcap::{Compression, LogReader, LogWriterOptions};
+use cassette::output::WriteMode;
+use cassette::progress::NoReport;
 use common::{ROOT, assets};
 
 fn recipe() -> (ConvertRecipe, String) {
@@ -48,7 +48,7 @@ fn a_truncated_file_fails_cleanly_or_converts_its_readable_part_with_skip_bad() 
     let bytes = std::fs::read(&log).unwrap();
     std::fs::write(&log, &bytes[..bytes.len() * 6 / 10]).unwrap();
     let out = dir.path().join("ds");
-    let err = run(&[log.clone()], &out, false, WriteMode::New).unwrap_err().to_string();
+    let err = run(std::slice::from_ref(&log), &out, false, WriteMode::New).unwrap_err().to_string();
     assert!(err.contains("cut.mcap") && err.contains("truncated") && err.contains("--skip-bad"), "{err}");
     assert_nothing_written(&out);
 
@@ -63,7 +63,7 @@ fn a_file_without_summary_converts() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("nosummary.mcap");
     synthetic::write_log(&log, 2.0, Compression::Zstd).unwrap();
-    let full = run(&[log.clone()], &dir.path().join("a"), false, WriteMode::New).unwrap();
+    let full = run(std::slice::from_ref(&log), &dir.path().join("a"), false, WriteMode::New).unwrap();
     // Drop the footer and closing magic (37 bytes): the summary can no longer be found.
     let bytes = std::fs::read(&log).unwrap();
     std::fs::write(&log, &bytes[..bytes.len() - 37]).unwrap();
@@ -93,7 +93,7 @@ fn an_undecodable_message_is_an_error_naming_it_or_a_counted_skip() {
     let bad = dir.path().join("bad.mcap");
     with_bad_imu(&good, &bad, 1000);
     let out = dir.path().join("ds");
-    let err = run(&[bad.clone()], &out, false, WriteMode::New).unwrap_err();
+    let err = run(std::slice::from_ref(&bad), &out, false, WriteMode::New).unwrap_err();
     assert!(matches!(err, cassette::Error::BadMessage { .. }), "{err}");
     let text = err.to_string();
     assert!(text.contains("bad.mcap") && text.contains("/imu") && text.contains("message 1000"), "{text}");
@@ -131,7 +131,8 @@ fn a_failed_file_leaves_no_dataset_and_resume_keeps_the_finished_files() {
     run(&[a, b], &fresh, false, WriteMode::New).unwrap();
     assert_eq!(common::converted_files(&out), common::converted_files(&fresh));
     // An existing dataset is never overwritten without --force.
-    let (logs, e) = (vec![dir.path().join("a.mcap")], run(&[dir.path().join("a.mcap")], &out, false, WriteMode::New).unwrap_err());
+    let (logs, e) =
+        (vec![dir.path().join("a.mcap")], run(&[dir.path().join("a.mcap")], &out, false, WriteMode::New).unwrap_err());
     assert!(e.to_string().contains("--force"), "{e}");
     assert!(run(&logs, &out, false, WriteMode::Force).is_ok());
 }

@@ -17,7 +17,14 @@ fn sim_to_log_to_dataset_reproduces_observations_and_scores_rewards() {
     let dir = tempfile::tempdir().unwrap();
     let recipe = small_recipe(dir.path(), 7);
     let (sim, logs, hw) = (dir.path().join("sim"), dir.path().join("logs"), dir.path().join("hw"));
-    let o = cassette(&["collect", recipe.to_str().unwrap(), "--out", sim.to_str().unwrap(), "--hardware-log", logs.to_str().unwrap()]);
+    let o = cassette(&[
+        "collect",
+        recipe.to_str().unwrap(),
+        "--out",
+        sim.to_str().unwrap(),
+        "--hardware-log",
+        logs.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let mut files: Vec<String> = std::fs::read_dir(&logs)
         .unwrap()
@@ -47,7 +54,12 @@ fn sim_to_log_to_dataset_reproduces_observations_and_scores_rewards() {
     // In two batches: each converted alone, then the completion takes their episodes (the logs
     // name their episodes, so pairing with the truth works the same) and scores them.
     let batched = dir.path().join("hw-batched");
-    let planned: Vec<&str> = args.iter().map(|a| if *a == hw.to_str().unwrap() { batched.to_str().unwrap() } else { a }).skip(1).chain(["--plan", "2"]).collect();
+    let planned: Vec<&str> = args
+        .iter()
+        .map(|a| if *a == hw.to_str().unwrap() { batched.to_str().unwrap() } else { a })
+        .skip(1)
+        .chain(["--plan", "2"])
+        .collect();
     let o = cassette(&planned);
     assert!(o.status.success(), "{}", stderr(&o));
     for line in stdout(&o).lines() {
@@ -74,7 +86,10 @@ fn sim_to_log_to_dataset_reproduces_observations_and_scores_rewards() {
         let n = ep.len().min(te.len());
         assert!(n + 1 >= te.len(), "converted {} of {} steps", ep.len(), te.len());
         for (d, dim) in dims.iter().enumerate() {
-            let mae: f64 = (0..n).map(|t| (ep.observations[t * dims.len() + d] - te.observations[t * dims.len() + d]).abs() as f64).sum::<f64>() / n as f64;
+            let mae: f64 = (0..n)
+                .map(|t| (ep.observations[t * dims.len() + d] - te.observations[t * dims.len() + d]).abs() as f64)
+                .sum::<f64>()
+                / n as f64;
             let bound = match dim.name.as_str() {
                 n if n.contains("acc") => 5.0,
                 n if n.contains("lin_vel") => 0.15,

@@ -6,8 +6,8 @@
 #[path = "../src/cli.rs"]
 mod cli;
 
-use clap::{CommandFactory, Parser};
 use clap::error::ErrorKind;
+use clap::{CommandFactory, Parser};
 use std::path::{Path, PathBuf};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
@@ -244,7 +244,9 @@ fn every_flag_has_its_row_in_the_reference() {
         for row in table.lines().filter(|l| l.starts_with("| `--")) {
             let long = row[4..].split([' ', '`']).next().unwrap_or_default().trim_start_matches('-');
             if !sub.get_arguments().any(|a| a.get_long() == Some(long)) {
-                bad.push(format!("{page}: the flags table of `cassette {name}` lists --{long}, which it does not take"));
+                bad.push(format!(
+                    "{page}: the flags table of `cassette {name}` lists --{long}, which it does not take"
+                ));
             }
         }
     }

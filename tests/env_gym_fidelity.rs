@@ -24,7 +24,11 @@ fn gymnasium_trace(gym_id: &str, xml: &str) -> Value {
         .args(["5", "1000", "11"])
         .output()
         .unwrap_or_else(|e| panic!("cannot run {}: {e} (run `make deps`)", common::python().display()));
-    assert!(out.status.success(), "gym_trace.py failed (is gymnasium==1.4.0 in the venv? run `make deps`):\n{}", common::stderr(&out));
+    assert!(
+        out.status.success(),
+        "gym_trace.py failed (is gymnasium==1.4.0 in the venv? run `make deps`):\n{}",
+        common::stderr(&out)
+    );
     serde_json::from_slice(&out.stdout).expect("gym_trace.py prints JSON")
 }
 
@@ -51,7 +55,10 @@ fn agrees_with_gymnasium(id: &str, gym_id: &str, xml: &str) {
                 .iter()
                 .zip(&want_obs)
                 .map(|(a, b)| (a - b).abs())
-                .chain([(out.reward - run["rewards"][i].as_f64().unwrap()).abs(), (env.qpos()[0] - run["x"][i].as_f64().unwrap()).abs()])
+                .chain([
+                    (out.reward - run["rewards"][i].as_f64().unwrap()).abs(),
+                    (env.qpos()[0] - run["x"][i].as_f64().unwrap()).abs(),
+                ])
                 .fold(0.0, f64::max);
             let want_term = run["terminated"][i].as_bool().unwrap();
             assert!(

@@ -47,7 +47,12 @@ fn maze2d_matches_the_python_restatement_in_every_layout() {
             for (i, a) in run["actions"].as_array().unwrap().iter().enumerate() {
                 let out = env.step(&floats(a)).unwrap();
                 let dev = max_dev(env.observation(), &floats(&run["obs"][i]));
-                assert!(dev <= TOL, "{layout:?} run {k} step {i}: deviation {dev:e}: {:?} vs {}", env.observation(), run["obs"][i]);
+                assert!(
+                    dev <= TOL,
+                    "{layout:?} run {k} step {i}: deviation {dev:e}: {:?} vs {}",
+                    env.observation(),
+                    run["obs"][i]
+                );
                 assert_eq!(out.reward, run["rewards"][i].as_f64().unwrap(), "{layout:?} run {k} step {i}: reward");
                 worst = worst.max(dev);
             }
@@ -115,10 +120,19 @@ const EPISODES: u64 = 300;
 /// the notes, so ±10% is asked. Random actions must stay near D4RL's random reference.
 #[test]
 fn controller_and_random_returns_match_the_reference_runs() {
-    for (layout, reference) in [(Layout::Open, None), (Layout::Umaze, Some(207.0)), (Layout::Medium, Some(442.0)), (Layout::Large, Some(558.0))] {
+    for (layout, reference) in [
+        (Layout::Open, None),
+        (Layout::Umaze, Some(207.0)),
+        (Layout::Medium, Some(442.0)),
+        (Layout::Large, Some(558.0)),
+    ] {
         let (expert, random) = evaluation_returns(layout);
         let score = layout.score();
-        eprintln!("{layout:?}: controller {expert:.1} (normalised {:.1}), random {random:.1} (normalised {:.1})", score.normalise(expert), score.normalise(random));
+        eprintln!(
+            "{layout:?}: controller {expert:.1} (normalised {:.1}), random {random:.1} (normalised {:.1})",
+            score.normalise(expert),
+            score.normalise(random)
+        );
         assert!(score.normalise(expert) > 100.0, "{layout:?}: the controller scores below D4RL's expert reference");
         if let Some(r) = reference {
             assert!((expert / r - 1.0).abs() < 0.10, "{layout:?}: controller {expert:.1}, reference run {r}");

@@ -19,10 +19,17 @@ fn lists_every_environment_with_dims_rates_and_score_references() {
     assert_eq!((hopper["score_random"].as_f64(), hopper["score_expert"].as_f64()), (Some(-20.272305), Some(3234.3)));
     assert!(hopper["model"].as_str().unwrap().ends_with("gymnasium/hopper.xml"));
     let umaze = &envs[1];
-    assert_eq!((umaze["obs_dim"].as_u64(), umaze["control_hz"].as_f64(), umaze["model"].as_str()), (Some(4), Some(100.0), Some("generated MJCF")));
+    assert_eq!(
+        (umaze["obs_dim"].as_u64(), umaze["control_hz"].as_f64(), umaze["model"].as_str()),
+        (Some(4), Some(100.0), Some("generated MJCF"))
+    );
     assert_eq!(envs[6]["control_hz"].as_f64(), Some(20.0), "halfcheetah: 0.01 s x 5 frames");
     let cassie = &envs[7];
-    assert_eq!((cassie["obs_dim"].as_u64(), cassie["action_dim"].as_u64()), (Some(49), Some(10)), "apex49, ten motor targets");
+    assert_eq!(
+        (cassie["obs_dim"].as_u64(), cassie["action_dim"].as_u64()),
+        (Some(49), Some(10)),
+        "apex49, ten motor targets"
+    );
     assert!(cassie["score_random"].is_null(), "D4RL has no Cassie references");
 
     let text = common::stdout(&common::cassette(&["envs"]));
@@ -32,7 +39,12 @@ fn lists_every_environment_with_dims_rates_and_score_references() {
 #[test]
 fn a_missing_model_is_listed_as_an_error_and_fails_the_run() {
     let dir = tempfile::tempdir().unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_cassette")).arg("--assets").arg(dir.path()).args(["envs", "--json"]).output().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_cassette"))
+        .arg("--assets")
+        .arg(dir.path())
+        .args(["envs", "--json"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let v: Value = serde_json::from_str(&common::stdout(&out)).unwrap();
     assert_eq!(v["ok"], false);

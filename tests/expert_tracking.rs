@@ -1,14 +1,13 @@
 //! The apex expert, driven by cassette's port of its control loop, walks at the commanded speed
 //! and turn rate in the Menagerie model, and the port matches the Python reference loop.
-use cassette::rollout::EpisodePlan;
 use cassette::collect::Expert;
-use cassette::rollout::{Outcome, run_plan};
 use cassette::dataset::Episode;
 use cassette::policy::control::ControlSpec;
+use cassette::rollout::EpisodePlan;
+use cassette::rollout::{Outcome, run_plan};
 use common::{assets, mean_motion};
 
 mod common;
-
 
 fn expert(phase_add: f64) -> Expert {
     let policy = cassette::policy::load_policy(assets().join(cassette::assets::APEX_POLICY)).unwrap();
@@ -16,7 +15,15 @@ fn expert(phase_add: f64) -> Expert {
 }
 
 fn walk(speed: f64, turn: f64, seconds: f64, phase_add: f64) -> Episode {
-    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: (seconds / 0.03).round() as usize, push: None, acting_speed: None, command_change: None };
+    let plan = EpisodePlan {
+        episode_id: 0,
+        command_speed: speed,
+        command_turn_rate: turn,
+        policy_steps: (seconds / 0.03).round() as usize,
+        push: None,
+        acting_speed: None,
+        command_change: None,
+    };
     let (mut env, mut behaviour) = expert(phase_add).into_env(&assets(), ControlSpec::apex().layout).unwrap();
     match run_plan(&mut env, &mut behaviour, &plan, None).unwrap() {
         Outcome::Done(ep) => ep,
@@ -24,10 +31,17 @@ fn walk(speed: f64, turn: f64, seconds: f64, phase_add: f64) -> Episode {
     }
 }
 
-
 #[test]
 fn apex_tracks_speed_commands() {
-    for (cmd, lo, hi) in [(0.0, -0.15, 0.15), (0.5, 0.35, 0.65), (1.0, 0.85, 1.15), (1.5, 1.35, 1.65), (2.0, 1.85, 2.15), (2.5, 2.35, 2.65), (3.0, 2.7, 3.3)] {
+    for (cmd, lo, hi) in [
+        (0.0, -0.15, 0.15),
+        (0.5, 0.35, 0.65),
+        (1.0, 0.85, 1.15),
+        (1.5, 1.35, 1.65),
+        (2.0, 1.85, 2.15),
+        (2.5, 2.35, 2.65),
+        (3.0, 2.7, 3.3),
+    ] {
         let ep = walk(cmd, 0.0, 10.0, 2.0);
         assert!(!ep.terminals.iter().any(|&t| t), "fell at {cmd} m/s");
         let (v, _) = mean_motion(&ep, 3.0, 0.03);

@@ -15,7 +15,8 @@ fn with_exploration(dir: &Path, section: &str) -> PathBuf {
 }
 
 fn collect(recipe: &Path, out: &Path, extra: &[&str]) -> Vec<Episode> {
-    let mut args = vec!["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q", "--max-episodes", "4"];
+    let mut args =
+        vec!["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q", "--max-episodes", "4"];
     args.extend_from_slice(extra);
     let o = cassette(&args);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -55,7 +56,11 @@ fn noise_levels_and_random_actions_are_executed_and_recorded() {
         let first_random = random.iter().position(|&r| r).unwrap_or(n);
         let same = |t: usize| ep.actions[t * 10..t * 10 + 10] == clean.actions[t * 10..t * 10 + 10];
         if level == 0.0 {
-            assert!((0..first_random.min(clean.len())).all(same), "episode {}: a level-0 episode follows the expert", ep.episode_id);
+            assert!(
+                (0..first_random.min(clean.len())).all(same),
+                "episode {}: a level-0 episode follows the expert",
+                ep.episode_id
+            );
         } else {
             assert!(!same(0), "episode {}: noise on the first action", ep.episode_id);
         }
@@ -94,7 +99,11 @@ fn noise_levels_drawn_per_transition_are_recorded_per_transition() {
         let levels = &ep.infos[0];
         assert_eq!(levels.len(), ep.len());
         assert!(levels.iter().all(|&l| l == 0.0 || l == 0.1), "episode {}: {levels:?}", ep.episode_id);
-        assert!(levels.contains(&0.0) && levels.contains(&0.1), "episode {}: both levels inside one episode", ep.episode_id);
+        assert!(
+            levels.contains(&0.0) && levels.contains(&0.1),
+            "episode {}: both levels inside one episode",
+            ep.episode_id
+        );
         noisy += levels.iter().filter(|&&l| l == 0.1).count();
         total += levels.len();
         // The first action is the expert's own exactly when its level is 0.

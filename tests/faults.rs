@@ -45,7 +45,14 @@ fn d4rl_import_refuses_bad_shapes_naming_the_key() {
             // Without the lock: a child spawned by a test alongside may hold this fixture's
             // inherited descriptor, and its lock with it (see `cassette_with`).
             let f = hdf5::File::with_options().with_fapl(|p| p.file_locking(false)).open_rw(&file).unwrap();
-            f.group("infos").unwrap().new_dataset::<f64>().shape(4).create("time").unwrap().write_raw(&[0.0f64; 4]).unwrap();
+            f.group("infos")
+                .unwrap()
+                .new_dataset::<f64>()
+                .shape(4)
+                .create("time")
+                .unwrap()
+                .write_raw(&[0.0f64; 4])
+                .unwrap();
         }
         let out = dir.path().join(format!("{name}-out"));
         let before = snapshot(&[&file]);
@@ -100,7 +107,11 @@ fn collect_refuses_absurd_and_non_finite_recipes_before_allocating() {
         ("warmup", &[("warmup_seconds = 2.0", "warmup_seconds = 1e9")], "episode.warmup_seconds"),
         ("warmup-nan", &[("warmup_seconds = 2.0", "warmup_seconds = nan")], "episode.warmup_seconds"),
         ("count", &[("count = 7", "count = 1000000000")], "grid.speeds"),
-        ("per-command", &[("episodes_per_command = 2", "episodes_per_command = 9223372036854775807")], "grid.episodes_per_command"),
+        (
+            "per-command",
+            &[("episodes_per_command = 2", "episodes_per_command = 9223372036854775807")],
+            "grid.episodes_per_command",
+        ),
         ("duration-nan", &[("duration = 0.2", "duration = nan")], "push.duration"),
         ("duration-inf", &[("duration = 0.2", "duration = inf")], "push.duration"),
         ("start-inf", &[("start = [1.0, 3.0]", "start = [1.0, inf]")], "push.start"),
@@ -142,7 +153,8 @@ fn convert_refuses_non_finite_and_unbounded_recipe_keys() {
     for (name, edits, key) in cases {
         let recipe = fixtures::converter(dir.path(), &format!("{name}.toml"), edits);
         let out = dir.path().join(format!("{name}-out"));
-        cassette(&["convert", s(&log), "--recipe", s(&recipe), "--out", s(&out)]).fails(1, &[&format!("{name}.toml"), key]);
+        cassette(&["convert", s(&log), "--recipe", s(&recipe), "--out", s(&out)])
+            .fails(1, &[&format!("{name}.toml"), key]);
         assert!(!out.exists());
     }
 }
@@ -209,7 +221,9 @@ fn errors_print_one_json_object_with_kind_and_path() {
     assert_eq!(j["kind"], "io");
     assert!(j["path"].as_str().unwrap().contains("nope"), "{j}");
     let file = fixtures::d4rl(&dir.path().join("bad.hdf5"), 30, &[("rewards", Key::Scalar)]);
-    let j = cassette(&["import", s(&file), "--format", "d4rl", "--out", s(&dir.path().join("o")), "--json"]).fails(1, &[]).json_error();
+    let j = cassette(&["import", s(&file), "--format", "d4rl", "--out", s(&dir.path().join("o")), "--json"])
+        .fails(1, &[])
+        .json_error();
     assert_eq!(j["kind"], "invalid");
     assert!(j["error"].as_str().unwrap().contains("rewards"), "{j}");
 }
@@ -220,13 +234,20 @@ fn errors_print_one_json_object_with_kind_and_path() {
 fn manifests_naming_files_outside_the_dataset_or_twice_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     for (name, edit, words) in [
-        ("escape", ("part", serde_json::json!("../../elsewhere/part-00000.parquet")), ["episodes[0].part", "data/ folder"]),
+        (
+            "escape",
+            ("part", serde_json::json!("../../elsewhere/part-00000.parquet")),
+            ["episodes[0].part", "data/ folder"],
+        ),
         ("absolute", ("part", serde_json::json!("/etc/passwd")), ["episodes[0].part", "data/ folder"]),
     ] {
         let ds = fixtures::dataset(&dir.path().join(name), 3);
         fixtures::edit_manifest(&ds, |m| m["episodes"][0][edit.0] = edit.1.clone());
         let before = snapshot(&[&ds]);
-        for cmd in [vec!["inspect", s(&ds)], vec!["export", s(&ds), "--format", "rllib", "--out", s(&dir.path().join(format!("{name}-x")))]] {
+        for cmd in [
+            vec!["inspect", s(&ds)],
+            vec!["export", s(&ds), "--format", "rllib", "--out", s(&dir.path().join(format!("{name}-x")))],
+        ] {
             cassette(&cmd).fails(1, &["manifest.json", words[0], words[1]]);
         }
         let merged = dir.path().join(format!("{name}-merged"));
@@ -252,10 +273,30 @@ fn exports_and_split_check_the_parts_the_manifest_promises() {
         ds
     };
     let cases: Vec<(&str, std::path::PathBuf, &str)> = vec![
-        ("missing", make("missing", &|d| std::fs::remove_file(d.join("data/part-00002.parquet")).unwrap()), "is missing"),
-        ("extra", make("extra", &|d| std::fs::copy(d.join("data/part-00001.parquet"), d.join("data/part-00009.parquet")).map(drop).unwrap()), "part-00009.parquet"),
-        ("empty", make("empty", &|d| std::fs::write(d.join("data/part-00003.parquet"), b"").unwrap()), "part-00003.parquet"),
-        ("swapped", make("swapped", &|d| std::fs::copy(d.join("data/part-00001.parquet"), d.join("data/part-00002.parquet")).map(drop).unwrap()), "part-00002.parquet"),
+        (
+            "missing",
+            make("missing", &|d| std::fs::remove_file(d.join("data/part-00002.parquet")).unwrap()),
+            "is missing",
+        ),
+        (
+            "extra",
+            make("extra", &|d| {
+                std::fs::copy(d.join("data/part-00001.parquet"), d.join("data/part-00009.parquet")).map(drop).unwrap()
+            }),
+            "part-00009.parquet",
+        ),
+        (
+            "empty",
+            make("empty", &|d| std::fs::write(d.join("data/part-00003.parquet"), b"").unwrap()),
+            "part-00003.parquet",
+        ),
+        (
+            "swapped",
+            make("swapped", &|d| {
+                std::fs::copy(d.join("data/part-00001.parquet"), d.join("data/part-00002.parquet")).map(drop).unwrap()
+            }),
+            "part-00002.parquet",
+        ),
     ];
     for (name, ds, words) in &cases {
         let before = snapshot(&[ds]);
@@ -290,7 +331,8 @@ fn merge_refuses_repeated_data() {
     let c = fixtures::dataset(&dir.path().join("c"), 4);
     fixtures::edit_manifest(&c, |m| m["name"] = "c".into());
     std::fs::copy(c.join("data/part-00001.parquet"), c.join("data/part-00002.parquet")).unwrap();
-    cassette(&["merge", s(&a), s(&c), "--weights", "1,1", "--by", "episodes", "--out", s(&out)]).fails(1, &["part-00002.parquet", "episode"]);
+    cassette(&["merge", s(&a), s(&c), "--weights", "1,1", "--by", "episodes", "--out", s(&out)])
+        .fails(1, &["part-00002.parquet", "episode"]);
     assert!(!out.exists(), "a refused merge left output");
 }
 
@@ -339,7 +381,8 @@ fn a_corrupt_page_is_a_damaged_part_not_a_panic() {
     let n = b.len();
     b[1155 % n] = 0;
     std::fs::write(&part, &b).unwrap();
-    for cmd in [vec!["inspect", s(&ds)], vec!["export", s(&ds), "--format", "rllib", "--out", s(&dir.path().join("x"))]] {
+    for cmd in [vec!["inspect", s(&ds)], vec!["export", s(&ds), "--format", "rllib", "--out", s(&dir.path().join("x"))]]
+    {
         cassette(&cmd).fails(1, &["part-00000.parquet"]);
     }
 }
@@ -373,7 +416,10 @@ fn a_chunk_inside_a_chunk_is_a_bad_chunk_not_an_abort() {
         file.extend(record(0x01, &[string("ros2"), string("faults")].concat()));
         file.extend(chunk(inner.len() as u64, "", inner));
         file.extend(record(0x0F, &0u32.to_le_bytes()));
-        file.extend(record(0x02, &[0u64.to_le_bytes().to_vec(), 0u64.to_le_bytes().to_vec(), 0u32.to_le_bytes().to_vec()].concat()));
+        file.extend(record(
+            0x02,
+            &[0u64.to_le_bytes().to_vec(), 0u64.to_le_bytes().to_vec(), 0u32.to_le_bytes().to_vec()].concat(),
+        ));
         file.extend(b"\x89MCAP0\r\n");
         let log = std::env::temp_dir().join(format!("cassette-faults-{}-{name}", std::process::id()));
         std::fs::write(&log, &file).unwrap();

@@ -48,7 +48,8 @@ fn logs_read_back_with_the_python_peers_and_follow_the_contract() {
     let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(summary["hardware_log"]["files"], 2, "{summary}");
     assert!(summary["hardware_log"]["bytes"].as_u64().unwrap() > 10_000);
-    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(manifest["extra"]["hardware_log"]["noise"]["gyro_noise"], 0.01, "noise model in the manifest");
 
     let py = std::process::Command::new(python())
@@ -69,7 +70,18 @@ fn logs_read_back_with_the_python_peers_and_follow_the_contract() {
         assert_eq!(f["has_statistics"], true);
         assert_eq!(f["compressions"], serde_json::json!(["zstd"]));
         let meta = &f["metadata"]["cassette"];
-        for key in ["episode", "seed", "recipe", "observation_layout", "control_hz", "sim_hz", "phase_add", "phase_period", "noise", "tool_version"] {
+        for key in [
+            "episode",
+            "seed",
+            "recipe",
+            "observation_layout",
+            "control_hz",
+            "sim_hz",
+            "phase_add",
+            "phase_period",
+            "noise",
+            "tool_version",
+        ] {
             assert!(meta.get(key).is_some(), "{name}: metadata lacks {key}: {meta}");
         }
         assert_eq!(meta["seed"], "5");
@@ -91,13 +103,20 @@ fn logs_read_back_with_the_python_peers_and_follow_the_contract() {
             ]
         );
         for (topic, t) in topics {
-            assert_eq!((t["schema_encoding"].as_str(), t["message_encoding"].as_str()), (Some("ros2msg"), Some("cdr")), "{topic}");
+            assert_eq!(
+                (t["schema_encoding"].as_str(), t["message_encoding"].as_str()),
+                (Some("ros2msg"), Some("cdr")),
+                "{topic}"
+            );
             assert!(t["late_ns_min"].as_i64().unwrap() >= 0, "{topic}: received before measured");
             assert_eq!(f["rosbags_counts"][topic], t["count"], "{topic}: rosbags reads as many messages");
             assert_eq!(f["rosbags_types"][topic], t["type"], "{topic}");
         }
         assert_eq!(topics["/imu"]["frame"], "pelvis");
-        assert_eq!((topics["/state_estimate"]["frame"].as_str(), topics["/state_estimate"]["child_frame"].as_str()), (Some("world"), Some("pelvis")));
+        assert_eq!(
+            (topics["/state_estimate"]["frame"].as_str(), topics["/state_estimate"]["child_frame"].as_str()),
+            (Some("world"), Some("pelvis"))
+        );
         assert_eq!(topics["/action"]["width"], 10);
         assert!(topics["/imu"]["max_quat_norm_error"].as_f64().unwrap() < 1e-9);
         let g = topics["/imu"]["accel_z_mean"].as_f64().unwrap();
@@ -178,13 +197,30 @@ fn resume_completes_missing_logs_and_never_keeps_partials() {
     // As after an interruption: one log missing (its episode in the dataset), one dataset part
     // missing (its log present), a temporary of an unfinished log, no manifest.
     std::fs::remove_file(logdir.join("episode-000001.mcap")).unwrap();
-    let part = std::fs::read_dir(d("ds").join("data")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.to_string_lossy().ends_with(".parquet")).max().unwrap();
+    let part = std::fs::read_dir(d("ds").join("data"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.to_string_lossy().ends_with(".parquet"))
+        .max()
+        .unwrap();
     std::fs::remove_file(&part).unwrap();
     std::fs::remove_file(d("ds").join("manifest.json")).unwrap();
     std::fs::write(logdir.join(".episode-000002.mcap.partial"), b"cut short").unwrap();
 
-    let refused = cassette(&["collect", r.to_str().unwrap(), "--out", d("ds2").to_str().unwrap(), "-q", "--hardware-log", logdir.to_str().unwrap()]);
-    assert!(!refused.status.success() && stderr(&refused).contains("--force"), "a new run refuses a folder of logs: {}", stderr(&refused));
+    let refused = cassette(&[
+        "collect",
+        r.to_str().unwrap(),
+        "--out",
+        d("ds2").to_str().unwrap(),
+        "-q",
+        "--hardware-log",
+        logdir.to_str().unwrap(),
+    ]);
+    assert!(
+        !refused.status.success() && stderr(&refused).contains("--force"),
+        "a new run refuses a folder of logs: {}",
+        stderr(&refused)
+    );
 
     let mut args = flag.to_vec();
     args.extend(["--resume", "--json"]);
@@ -195,12 +231,21 @@ fn resume_completes_missing_logs_and_never_keeps_partials() {
     assert_eq!(summary["hardware_log"]["kept"], 2);
     assert!(logs(&logdir) == full, "the resumed logs equal the uninterrupted ones");
     assert_eq!(parts(&d("ds")), full_parts);
-    let names: Vec<String> = std::fs::read_dir(&logdir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let names: Vec<String> =
+        std::fs::read_dir(&logdir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     assert!(!names.iter().any(|n| n.ends_with(".partial")), "{names:?}");
 
     // A log rate that does not divide 2 kHz is refused before anything is written.
     let r4 = recipe(&d("r4"), 4, "[hardware_log]\nimu_hz = 300.0\n");
-    let o = cassette(&["collect", r4.to_str().unwrap(), "--out", d("ds4").to_str().unwrap(), "-q", "--hardware-log", d("logs4").to_str().unwrap()]);
+    let o = cassette(&[
+        "collect",
+        r4.to_str().unwrap(),
+        "--out",
+        d("ds4").to_str().unwrap(),
+        "-q",
+        "--hardware-log",
+        d("logs4").to_str().unwrap(),
+    ]);
     assert!(!o.status.success() && stderr(&o).contains("hardware_log.imu_hz"), "{}", stderr(&o));
     assert!(!d("ds4").exists(), "nothing written");
 
@@ -222,12 +267,24 @@ fn a_killed_run_leaves_only_valid_logs_and_resumes_to_the_same_bytes() {
     collect(&r, &d("full"), &["--hardware-log", full_logs.to_str().unwrap()]);
 
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cassette"))
-        .args(["--assets", assets().to_str().unwrap(), "collect", r.to_str().unwrap(), "--out", d("killed").to_str().unwrap(), "-q"])
+        .args([
+            "--assets",
+            assets().to_str().unwrap(),
+            "collect",
+            r.to_str().unwrap(),
+            "--out",
+            d("killed").to_str().unwrap(),
+            "-q",
+        ])
         .args(["--hardware-log", killed_logs.to_str().unwrap()])
         .spawn()
         .unwrap();
     let start = std::time::Instant::now();
-    let count = |dir: &Path| std::fs::read_dir(dir).map(|d| d.filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "mcap")).count()).unwrap_or(0);
+    let count = |dir: &Path| {
+        std::fs::read_dir(dir)
+            .map(|d| d.filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "mcap")).count())
+            .unwrap_or(0)
+    };
     while count(&killed_logs) < 2 && start.elapsed() < std::time::Duration::from_secs(60) {
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
@@ -262,9 +319,24 @@ fn a_killed_force_run_keeps_the_old_logs_and_foreign_folders_are_refused() {
     assert_eq!(old.len(), 3);
 
     let staged = d(".logs.tmp");
-    let staged_logs = || std::fs::read_dir(&staged).map(|d| d.flatten().filter(|e| e.file_name().to_string_lossy().ends_with(".mcap")).count()).unwrap_or(0);
+    let staged_logs = || {
+        std::fs::read_dir(&staged)
+            .map(|d| d.flatten().filter(|e| e.file_name().to_string_lossy().ends_with(".mcap")).count())
+            .unwrap_or(0)
+    };
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cassette"))
-        .args(["--assets", assets().to_str().unwrap(), "collect", r.to_str().unwrap(), "--out", d("ds").to_str().unwrap(), "-q", "--force", "--seed", "5"])
+        .args([
+            "--assets",
+            assets().to_str().unwrap(),
+            "collect",
+            r.to_str().unwrap(),
+            "--out",
+            d("ds").to_str().unwrap(),
+            "-q",
+            "--force",
+            "--seed",
+            "5",
+        ])
         .args(flag)
         .spawn()
         .unwrap();

@@ -4,10 +4,10 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use cassette::Error;
 use cassette::dataset::synthetic::{synthetic_episode, synthetic_spec};
 use cassette::dataset::{Dataset, DatasetWriter, Episode, ManifestMeta, WriteMode};
 use cassette::interop::{self, EpisodeEnds, ExportOptions, Format, ImportOptions};
-use cassette::Error;
 use serde_json::Value;
 
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
@@ -79,7 +79,12 @@ fn d4rl_export_reads_in_h5py_with_qlearning_transitions_and_round_trips() {
         ("infos/qpos", vec![n, 35], "float64"),
         ("infos/qvel", vec![n, 32], "float64"),
     ] {
-        let got: Vec<usize> = key(k)["shape"].as_array().unwrap_or_else(|| panic!("no {k}")).iter().map(|x| x.as_u64().unwrap() as usize).collect();
+        let got: Vec<usize> = key(k)["shape"]
+            .as_array()
+            .unwrap_or_else(|| panic!("no {k}"))
+            .iter()
+            .map(|x| x.as_u64().unwrap() as usize)
+            .collect();
         assert_eq!((got, key(k)["dtype"].as_str().unwrap()), (shape, dtype), "{k}");
         assert_eq!(key(k)["compression"], "gzip", "{k}");
     }
@@ -194,7 +199,9 @@ fn minari_arrow_and_parquet_storage_written_by_minari_import() {
         // An episode folder without its file is named.
         std::fs::remove_dir_all(root.join(&id).join("data/2")).unwrap();
         std::fs::create_dir(root.join(&id).join("data/2")).unwrap();
-        let e = interop::import(&root.join(&id), Format::Minari, &tmp.path().join("x"), &ImportOptions::new()).unwrap_err().to_string();
+        let e = interop::import(&root.join(&id), Format::Minari, &tmp.path().join("x"), &ImportOptions::new())
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("data/2") && e.contains("part-0"), "{e}");
     }
 }
@@ -239,10 +246,23 @@ fn lerobot_layout_parses() {
     assert_eq!(info["features"]["action"]["names"][0], "act0");
     assert_eq!(v["stats_keys"], serde_json::json!(["action", "next.reward", "observation.state"]));
     let data = &v["tables"]["data/chunk-000/file-000.parquet"];
-    for c in ["observation.state", "action", "timestamp", "frame_index", "episode_index", "index", "task_index", "next.reward", "next.done"] {
+    for c in [
+        "observation.state",
+        "action",
+        "timestamp",
+        "frame_index",
+        "episode_index",
+        "index",
+        "task_index",
+        "next.reward",
+        "next.done",
+    ] {
         assert!(data["columns"].as_array().unwrap().iter().any(|x| x == c), "data has no {c}");
     }
-    assert!(v["tables"]["meta/tasks.parquet"].is_object() && v["tables"]["meta/episodes/chunk-000/file-000.parquet"].is_object());
+    assert!(
+        v["tables"]["meta/tasks.parquet"].is_object()
+            && v["tables"]["meta/episodes/chunk-000/file-000.parquet"].is_object()
+    );
     let index: Vec<u64> = v["index"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
     assert_eq!(index, (0..n).collect::<Vec<_>>());
     assert_eq!(v["done"].as_u64(), Some(6));
@@ -283,7 +303,10 @@ fn h5py_written_d4rl_files_import() {
         assert_eq!(cat(|e| &e.rewards), floats(&want["rewards"]), "{variant}");
         if variant != "minimal" {
             assert_eq!(cat(|e| &e.next_observations), floats(&want["next_observations"]), "{variant}");
-            assert_eq!(eps.iter().map(|e| *e.terminals.last().unwrap()).collect::<Vec<_>>(), vec![false, true, false, false]);
+            assert_eq!(
+                eps.iter().map(|e| *e.terminals.last().unwrap()).collect::<Vec<_>>(),
+                vec![false, true, false, false]
+            );
         }
         assert!(cassette::dataset::inspect(&out).unwrap().is_ok(), "{variant}");
     }
@@ -293,11 +316,13 @@ fn h5py_written_d4rl_files_import() {
 fn missing_key_and_unknown_version_are_named() {
     let tmp = tempfile::tempdir().unwrap();
     let (file, _) = h5py_file(tmp.path(), "noactions");
-    let msg = interop::import(&file, Format::D4rl, &tmp.path().join("a"), &ImportOptions::new()).unwrap_err().to_string();
+    let msg =
+        interop::import(&file, Format::D4rl, &tmp.path().join("a"), &ImportOptions::new()).unwrap_err().to_string();
     assert!(msg.contains("noactions.hdf5: actions: is missing"), "{msg}");
     assert!(!tmp.path().join("a").exists());
     let (file, _) = h5py_file(tmp.path(), "badversion");
-    let msg = interop::import(&file, Format::D4rl, &tmp.path().join("b"), &ImportOptions::new()).unwrap_err().to_string();
+    let msg =
+        interop::import(&file, Format::D4rl, &tmp.path().join("b"), &ImportOptions::new()).unwrap_err().to_string();
     assert!(msg.contains("cassette_schema_version: is 99") && msg.contains("reads schema_version 1"), "{msg}");
 
     // Minari: a metadata.json from another schema version.
@@ -306,9 +331,12 @@ fn missing_key_and_unknown_version_are_named() {
     let out = tmp.path().join("m");
     interop::export(&src, Format::Minari, &out, &ExportOptions::new()).unwrap();
     let meta = out.join("data/metadata.json");
-    let text = std::fs::read_to_string(&meta).unwrap().replace("\"cassette_schema_version\": 1", "\"cassette_schema_version\": 2");
+    let text = std::fs::read_to_string(&meta)
+        .unwrap()
+        .replace("\"cassette_schema_version\": 1", "\"cassette_schema_version\": 2");
     std::fs::write(&meta, text).unwrap();
-    let msg = interop::import(&out, Format::Minari, &tmp.path().join("c"), &ImportOptions::new()).unwrap_err().to_string();
+    let msg =
+        interop::import(&out, Format::Minari, &tmp.path().join("c"), &ImportOptions::new()).unwrap_err().to_string();
     assert!(msg.contains("is 2") && msg.contains("reads schema_version 1"), "{msg}");
 }
 
@@ -317,7 +345,9 @@ fn writers_refuse_to_overwrite_without_force_and_leave_no_partial_output() {
     let tmp = tempfile::tempdir().unwrap();
     let src = tmp.path().join("src");
     dataset(&src);
-    for (format, name) in [(Format::D4rl, "x.hdf5"), (Format::Minari, "m"), (Format::Rllib, "r"), (Format::Lerobot, "l")] {
+    for (format, name) in
+        [(Format::D4rl, "x.hdf5"), (Format::Minari, "m"), (Format::Rllib, "r"), (Format::Lerobot, "l")]
+    {
         let out = tmp.path().join(name);
         interop::export(&src, format, &out, &ExportOptions::new()).unwrap();
         let err = interop::export(&src, format, &out, &ExportOptions::new()).unwrap_err();
@@ -332,7 +362,10 @@ fn writers_refuse_to_overwrite_without_force_and_leave_no_partial_output() {
     assert_eq!(std::fs::read_to_string(&other).unwrap(), "keep me");
     // A failed export (no such dataset) leaves nothing behind, not even a temp file.
     let before: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
-    assert!(interop::export(&tmp.path().join("missing"), Format::D4rl, &tmp.path().join("y.hdf5"), &ExportOptions::new()).is_err());
+    assert!(
+        interop::export(&tmp.path().join("missing"), Format::D4rl, &tmp.path().join("y.hdf5"), &ExportOptions::new())
+            .is_err()
+    );
     let after: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(before.len(), after.len());
     // Import refuses an existing dataset too.

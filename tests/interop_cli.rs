@@ -60,7 +60,11 @@ fn log_info_lists_the_topics_of_real_ros2_bags() {
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["info"]["profile"], "ros2");
     let topics = r["info"]["topics"].as_array().unwrap();
-    assert!(!topics.is_empty() && topics.iter().all(|t| t["message_encoding"] == "cdr" && t["messages"].as_u64().unwrap() > 0), "{r}");
+    assert!(
+        !topics.is_empty()
+            && topics.iter().all(|t| t["message_encoding"] == "cdr" && t["messages"].as_u64().unwrap() > 0),
+        "{r}"
+    );
     let missing = cassette(&["log-info", "/nonexistent.mcap"]);
     assert_eq!(missing.status.code(), Some(1));
     assert!(stderr(&missing).contains("/nonexistent.mcap"), "{}", stderr(&missing));
@@ -68,13 +72,27 @@ fn log_info_lists_the_topics_of_real_ros2_bags() {
 
 /// Runs tests/py/interop_check.py with the peer venv (MINARI_DATASETS_PATH set by the script).
 fn interop_check(args: &[&str]) {
-    let o = std::process::Command::new(python()).arg(format!("{ROOT}/tests/py/interop_check.py")).args(args).output().expect("the peer venv runs (make deps)");
+    let o = std::process::Command::new(python())
+        .arg(format!("{ROOT}/tests/py/interop_check.py"))
+        .args(args)
+        .output()
+        .expect("the peer venv runs (make deps)");
     assert!(o.status.success(), "interop_check.py {args:?}: {}", stderr(&o));
 }
 
 fn validate_scoring(ds: &std::path::Path) -> serde_json::Value {
     let out = ds.with_extension("report");
-    let o = cassette(&["validate", ds.to_str().unwrap(), "--steps", "200", "--eval-every", "200", "--out", out.to_str().unwrap(), "--json"]);
+    let o = cassette(&[
+        "validate",
+        ds.to_str().unwrap(),
+        "--steps",
+        "200",
+        "--eval-every",
+        "200",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     serde_json::from_slice(&o.stdout).unwrap()
 }
@@ -94,7 +112,11 @@ fn imported_files_of_a_known_task_are_scored_in_its_environment() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("data of hopper (--env)"), "{}", stdout(&o));
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d4rl.join("manifest.json")).unwrap()).unwrap();
-    assert_eq!((m["spec"]["observation_layout"].as_str(), m["spec"]["control_hz"].as_f64()), (Some("hopper"), Some(125.0)), "{m}");
+    assert_eq!(
+        (m["spec"]["observation_layout"].as_str(), m["spec"]["control_hz"].as_f64()),
+        (Some("hopper"), Some(125.0)),
+        "{m}"
+    );
     let v = validate_scoring(&d4rl);
     assert_eq!(v["scoring"], "environment", "{v}");
     assert!(v["scores"][0]["final_score"].as_f64().is_some(), "{v}");
@@ -103,11 +125,36 @@ fn imported_files_of_a_known_task_are_scored_in_its_environment() {
     assert!(cassette(&["import", h5s, "--format", "d4rl", "--out", plain.to_str().unwrap()]).status.success());
     assert_eq!(validate_scoring(&plain)["scoring"], "held-out actions");
 
-    let o = cassette(&["import", h5s, "--format", "d4rl", "--env", "walker2d", "--out", tmp.path().join("w").to_str().unwrap()]);
+    let o = cassette(&[
+        "import",
+        h5s,
+        "--format",
+        "d4rl",
+        "--env",
+        "walker2d",
+        "--out",
+        tmp.path().join("w").to_str().unwrap(),
+    ]);
     let e = stderr(&o);
-    assert!(!o.status.success() && e.contains("hopper-random.hdf5") && e.contains("--env") && e.contains("walker2d has 17 observations and 6 actions") && e.contains("11 and 3"), "{e}");
+    assert!(
+        !o.status.success()
+            && e.contains("hopper-random.hdf5")
+            && e.contains("--env")
+            && e.contains("walker2d has 17 observations and 6 actions")
+            && e.contains("11 and 3"),
+        "{e}"
+    );
     assert!(!tmp.path().join("w").exists());
-    let o = cassette(&["import", h5s, "--format", "d4rl", "--env", "cassie", "--out", tmp.path().join("c").to_str().unwrap()]);
+    let o = cassette(&[
+        "import",
+        h5s,
+        "--format",
+        "d4rl",
+        "--env",
+        "cassie",
+        "--out",
+        tmp.path().join("c").to_str().unwrap(),
+    ]);
     assert!(!o.status.success() && stderr(&o).contains("--env: \"cassie\" is not an environment"), "{}", stderr(&o));
 
     let root = tmp.path().join("minari");

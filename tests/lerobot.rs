@@ -37,7 +37,8 @@ fn lerobot_loads_the_export_frame_for_frame() {
     assert_eq!(v["fps"].as_f64(), Some(spec.control_hz));
     let lengths: Vec<usize> = eps.iter().map(Episode::len).collect();
     assert_eq!(v["episode_lengths"], serde_json::json!(lengths));
-    let floats = |x: &serde_json::Value| x.as_array().unwrap().iter().map(|f| f.as_f64().unwrap() as f32).collect::<Vec<f32>>();
+    let floats =
+        |x: &serde_json::Value| x.as_array().unwrap().iter().map(|f| f.as_f64().unwrap() as f32).collect::<Vec<f32>>();
     let frames = v["frames"].as_array().unwrap();
     let mut i = 0;
     for (e, ep) in eps.iter().enumerate() {
@@ -47,8 +48,14 @@ fn lerobot_loads_the_export_frame_for_frame() {
             assert_eq!(floats(&f["action"]), ep.actions[t * 3..(t + 1) * 3], "frame {i} action");
             assert_eq!(f["reward"].as_f64().unwrap() as f32, ep.rewards[t], "frame {i} reward");
             assert_eq!(f["done"].as_bool(), Some(t + 1 == ep.len()), "frame {i} done");
-            assert_eq!((f["episode_index"].as_u64(), f["frame_index"].as_u64(), f["index"].as_u64()), (Some(e as u64), Some(t as u64), Some(i as u64)));
-            assert!((f["timestamp"].as_f64().unwrap() - t as f64 / spec.control_hz).abs() < 1e-4, "frame {i} timestamp");
+            assert_eq!(
+                (f["episode_index"].as_u64(), f["frame_index"].as_u64(), f["index"].as_u64()),
+                (Some(e as u64), Some(t as u64), Some(i as u64))
+            );
+            assert!(
+                (f["timestamp"].as_f64().unwrap() - t as f64 / spec.control_hz).abs() < 1e-4,
+                "frame {i} timestamp"
+            );
             assert!(f["task"].as_str().is_some_and(|s| !s.is_empty() && s != "0"), "the task string: {}", f["task"]);
             i += 1;
         }

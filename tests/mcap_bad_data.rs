@@ -45,7 +45,11 @@ fn a_file_without_summary_streams() {
     assert!(!log.has_summary());
     let info = log.info().unwrap();
     assert!(!info.has_summary && info.messages > 0 && info.truncated.is_none(), "{info:?}");
-    let n = log.messages().map(|m| m.unwrap()).count() as u64;
+    let mut n = 0;
+    for m in log.messages() {
+        m.unwrap();
+        n += 1;
+    }
     assert_eq!(n, info.messages);
     // The file has messages on channel 0 but no Channel record: listed, not decodable.
     assert_eq!(info.topics.len(), 1);
@@ -140,7 +144,10 @@ fn a_corrupt_chunk_is_an_error_or_one_counted_skip() {
     let mut log = LogReader::open(&path).unwrap();
     let items: Vec<_> = log.messages().collect();
     let err = items.last().unwrap().as_ref().unwrap_err().to_string();
-    assert!(err.contains("log.mcap") && err.contains("chunk") && err.contains("CRC") && err.contains("--skip-bad"), "{err}");
+    assert!(
+        err.contains("log.mcap") && err.contains("chunk") && err.contains("CRC") && err.contains("--skip-bad"),
+        "{err}"
+    );
     let mut log = ReadOptions::new().skip_bad(true).open(&path).unwrap();
     let read: Vec<u64> = log.messages().map(|m| m.unwrap().index).collect();
     let s = log.summary();
@@ -169,7 +176,10 @@ fn an_undecodable_message_names_topic_index_and_time() {
     let err = log.decoded().find_map(|r| r.err()).unwrap();
     assert!(matches!(err, Error::BadMessage { index: 6, log_time_ns: 5_006, .. }), "{err}");
     let text = err.to_string();
-    assert!(text.contains("bad.mcap: topic /joint_states: message 6 (log time 5006 ns)") && text.contains("field"), "{text}");
+    assert!(
+        text.contains("bad.mcap: topic /joint_states: message 6 (log time 5006 ns)") && text.contains("field"),
+        "{text}"
+    );
 
     let mut log = ReadOptions::new().skip_bad(true).open(&path).unwrap();
     assert_eq!(log.decoded().filter(|r| r.is_ok()).count(), 9);
@@ -196,7 +206,12 @@ fn foreign_log(path: &std::path::Path, schema: (&str, &str, &[u8]), message_enco
     let sid = w.add_schema(schema.0, schema.1, schema.2).unwrap();
     let cid = w.add_channel(sid, "/robot", message_encoding, &Default::default()).unwrap();
     for (i, data) in messages.iter().enumerate() {
-        let header = mcap::records::MessageHeader { channel_id: cid, sequence: i as u32, log_time: 1000 + i as u64, publish_time: 1000 + i as u64 };
+        let header = mcap::records::MessageHeader {
+            channel_id: cid,
+            sequence: i as u32,
+            log_time: 1000 + i as u64,
+            publish_time: 1000 + i as u64,
+        };
         w.write_to_known_channel(&header, data).unwrap();
     }
     w.finish().unwrap();
@@ -232,11 +247,24 @@ fn ros1_messages_that_do_not_match_their_schema_name_message_and_field() {
     let cases: [(&str, Vec<u8>, &str); 3] = [
         ("short", good[..good.len() - 1].to_vec(), "field note"),
         ("long", [good.clone(), vec![0]].concat(), "1 bytes are left after the last field"),
-        ("lying", { let mut b = good.clone(); b[12..16].copy_from_slice(&0x7fff_ffffu32.to_le_bytes()); b }, "field header.frame_id (byte 12): sequence length 2147483647 cannot fit"),
+        (
+            "lying",
+            {
+                let mut b = good.clone();
+                b[12..16].copy_from_slice(&0x7fff_ffffu32.to_le_bytes());
+                b
+            },
+            "field header.frame_id (byte 12): sequence length 2147483647 cannot fit",
+        ),
     ];
     for (name, bad, want) in cases {
         let path = dir.path().join(format!("{name}.mcap"));
-        foreign_log(&path, ("my_msgs/State", "ros1msg", ROS1_STATE.as_bytes()), "ros1", &[good.clone(), good.clone(), bad]);
+        foreign_log(
+            &path,
+            ("my_msgs/State", "ros1msg", ROS1_STATE.as_bytes()),
+            "ros1",
+            &[good.clone(), good.clone(), bad],
+        );
         let (err, text) = first_error(&path);
         assert!(matches!(err, Error::BadMessage { index: 2, .. }), "{text}");
         assert!(text.contains(&format!("{name}.mcap: topic /robot: message 2")) && text.contains(want), "{text}");
@@ -256,10 +284,20 @@ fn ros1_and_protobuf_schemas_that_do_not_parse_are_named() {
     let dir = tempfile::tempdir().unwrap();
     let chain: String = (0..80).map(|i| format!("p/M{} m\n===\nMSG: p/M{}\n", i + 1, i + 1)).collect();
     let cases: [(&str, (&str, &str, &[u8]), &str, &str); 5] = [
-        ("syntax", ("p/Bad", "ros1msg", b"int32 ok\nfloat64[x] bad\n"), "ros1", "schema p/Bad: definition of p/Bad (schema line 2): bad array size"),
+        (
+            "syntax",
+            ("p/Bad", "ros1msg", b"int32 ok\nfloat64[x] bad\n"),
+            "ros1",
+            "schema p/Bad: definition of p/Bad (schema line 2): bad array size",
+        ),
         ("recursive", ("p/A", "ros1msg", b"B b\n===\nMSG: p/B\nA a\n"), "ros1", "p/A contains itself"),
         ("deep", ("p/M0", "ros1msg", chain.as_bytes()), "ros1", "nest deeper than 64 levels"),
-        ("missing", ("t.Other", "protobuf", &node_descriptor_set()), "protobuf", "the FileDescriptorSet has no message t.Other (it has: t.Node)"),
+        (
+            "missing",
+            ("t.Other", "protobuf", &node_descriptor_set()),
+            "protobuf",
+            "the FileDescriptorSet has no message t.Other (it has: t.Node)",
+        ),
         ("garbage", ("t.Node", "protobuf", b"\x0a\xff"), "protobuf", "the FileDescriptorSet does not parse"),
     ];
     for (name, schema, enc, want) in cases {
@@ -270,14 +308,24 @@ fn ros1_and_protobuf_schemas_that_do_not_parse_are_named() {
         assert!(why.contains(want), "{name}: {why}");
         let (err, text) = first_error(&path);
         assert!(matches!(err, Error::Invalid { .. }), "{text}");
-        assert!(text.contains(&format!("{name}.mcap")) && text.contains("topic /robot") && text.contains(want), "{text}");
+        assert!(
+            text.contains(&format!("{name}.mcap")) && text.contains("topic /robot") && text.contains(want),
+            "{text}"
+        );
     }
 }
 
 /// `t.Node { Node child = 1; int32 v = 2; string s = 3; }` as a FileDescriptorSet.
 fn node_descriptor_set() -> Vec<u8> {
     use cassette::mcap::protobuf::build::{Type, field, file, message, set};
-    let node = message("Node", vec![field("child", 1, Type::Message, Some(".t.Node"), false), field("v", 2, Type::Int32, None, false), field("s", 3, Type::String, None, false)]);
+    let node = message(
+        "Node",
+        vec![
+            field("child", 1, Type::Message, Some(".t.Node"), false),
+            field("v", 2, Type::Int32, None, false),
+            field("s", 3, Type::String, None, false),
+        ],
+    );
     set(vec![file("t.proto", "t", &[], vec![node])])
 }
 

@@ -24,7 +24,10 @@ fn inputs() -> &'static Path {
         let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("mcap-conformance");
         let generator = repo().join("tests/conformance/generate.mjs");
         let lock = repo().join("tests/conformance/package-lock.json");
-        let stamp = format!("{:08x}", crc32fast::hash(&[std::fs::read(&generator).unwrap(), std::fs::read(&lock).unwrap()].concat()));
+        let stamp = format!(
+            "{:08x}",
+            crc32fast::hash(&[std::fs::read(&generator).unwrap(), std::fs::read(&lock).unwrap()].concat())
+        );
         if std::fs::read_to_string(out.join("stamp")).ok().as_deref() == Some(stamp.as_str()) {
             return out;
         }
@@ -36,7 +39,12 @@ fn inputs() -> &'static Path {
         );
         let fresh = out.with_extension("tmp");
         let _ = std::fs::remove_dir_all(&fresh);
-        let run = Command::new("node").arg(&generator).arg(&fresh).arg(&node_dir).output().expect("node runs (run `make deps`)");
+        let run = Command::new("node")
+            .arg(&generator)
+            .arg(&fresh)
+            .arg(&node_dir)
+            .output()
+            .expect("node runs (run `make deps`)");
         assert!(run.status.success(), "generate.mjs failed: {}", String::from_utf8_lossy(&run.stderr));
         std::fs::write(fresh.join("stamp"), &stamp).unwrap();
         let _ = std::fs::remove_dir_all(&out);
@@ -52,7 +60,8 @@ fn cases() -> Vec<(PathBuf, J)> {
     files
         .into_iter()
         .map(|f| {
-            let truth = std::fs::read(f.with_extension("json")).unwrap_or_else(|e| panic!("{}: no truth JSON: {e}", f.display()));
+            let truth = std::fs::read(f.with_extension("json"))
+                .unwrap_or_else(|e| panic!("{}: no truth JSON: {e}", f.display()));
             (f, serde_json::from_slice(&truth).unwrap())
         })
         .collect()
@@ -115,10 +124,18 @@ fn check(file: &Path, truth: &J) -> Result<(), String> {
     json_eq(&as_truth(&info), &expected(truth), "info")?;
     let summary = ["st", "rsh", "rch", "ax", "mdx", "chx"].iter().any(|f| has(truth, f));
     if info.has_summary != summary {
-        return Err(format!("has_summary {} but the file {} a summary", info.has_summary, if summary { "has" } else { "has no" }));
+        return Err(format!(
+            "has_summary {} but the file {} a summary",
+            info.has_summary,
+            if summary { "has" } else { "has no" }
+        ));
     }
     if info.scanned == summary_answers(truth) {
-        return Err(format!("scanned is {}, the summary {} the answer", info.scanned, if info.scanned { "holds" } else { "does not hold" }));
+        return Err(format!(
+            "scanned is {}, the summary {} the answer",
+            info.scanned,
+            if info.scanned { "holds" } else { "does not hold" }
+        ));
     }
     if info.damage().is_some() {
         return Err(format!("reported damaged: {:?}", info.damage()));
@@ -141,7 +158,12 @@ fn check(file: &Path, truth: &J) -> Result<(), String> {
         .unwrap()
         .iter()
         .filter(|t| t["messages"].as_u64().unwrap() > 0)
-        .map(|t| (format!("{}|{}", t["topic"].as_str().unwrap(), t["schema_name"].as_str().unwrap()), t["messages"].as_u64().unwrap()))
+        .map(|t| {
+            (
+                format!("{}|{}", t["topic"].as_str().unwrap(), t["schema_name"].as_str().unwrap()),
+                t["messages"].as_u64().unwrap(),
+            )
+        })
         .collect();
     if streamed != declared {
         return Err(format!("streamed {streamed:?} != {declared:?}"));
@@ -154,9 +176,16 @@ fn every_conformance_file_reads_exactly_as_written() {
     let cases = cases();
     let failures: Vec<String> = cases
         .iter()
-        .filter_map(|(f, truth)| check(f, truth).err().map(|why| format!("{}: {why}", f.strip_prefix(inputs()).unwrap().display())))
+        .filter_map(|(f, truth)| {
+            check(f, truth).err().map(|why| format!("{}: {why}", f.strip_prefix(inputs()).unwrap().display()))
+        })
         .collect();
-    assert!(failures.is_empty(), "{} of {FILES} conformance files read wrong:\n{}", failures.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} of {FILES} conformance files read wrong:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
     // Statistics with every channel, attachment and metadata record listed: 112 variants.
     let from_summary = cases.iter().filter(|(_, t)| summary_answers(t)).count();
     assert_eq!(from_summary, 112, "variants answered from the summary");
@@ -189,12 +218,14 @@ fn log_info_json_is_the_reader_info() {
     let cases = cases();
     let mut sample: Vec<&Path> = Vec::new();
     for set in ["NoData", "OneSchemalessMessage", "OneMessage", "OneAttachment", "OneMetadata", "TenMessages"] {
-        let of_set: Vec<&Path> = cases.iter().map(|(f, _)| f.as_path()).filter(|f| f.parent().unwrap().ends_with(set)).collect();
+        let of_set: Vec<&Path> =
+            cases.iter().map(|(f, _)| f.as_path()).filter(|f| f.parent().unwrap().ends_with(set)).collect();
         let fullest = of_set.iter().max_by_key(|f| f.file_name().unwrap().len()).unwrap();
         let bare = inputs().join(set).join(format!("{set}.mcap"));
         sample.extend([*fullest, of_set.iter().find(|f| **f == bare).unwrap()]);
     }
-    let out = Command::new(env!("CARGO_BIN_EXE_cassette")).arg("log-info").args(&sample).arg("--json").output().unwrap();
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_cassette")).arg("log-info").args(&sample).arg("--json").output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let printed: Vec<J> = serde_json::Deserializer::from_slice(&out.stdout).into_iter().map(|v| v.unwrap()).collect();
     assert_eq!(printed.len(), sample.len());

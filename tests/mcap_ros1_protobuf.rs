@@ -51,7 +51,8 @@ fn decodable_topics(log: &Path, types: &[&str], encoding: &str) -> Vec<serde_jso
 
 /// Every message cassette decodes equals, in order, what the Python peers decode.
 fn same_values_as_the_peers(log: &Path) -> usize {
-    let theirs: Vec<serde_json::Value> = peer(&[Path::new("dump"), log]).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let theirs: Vec<serde_json::Value> =
+        peer(&[Path::new("dump"), log]).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let mut reader = LogReader::open(log).unwrap();
     let mut n = 0;
     for (i, item) in reader.decoded().enumerate() {
@@ -83,7 +84,16 @@ fn a_ros1_log_from_mcap_ros1_lists_its_fields_and_decodes_as_the_peer_does() {
     peer(&[Path::new("ros1"), &log]);
     let t = decodable_topics(&log, &["sensor_msgs/Imu", "sensor_msgs/JointState"], "ros1");
     assert!(t.iter().all(|l| l["schema_encoding"] == "ros1msg"));
-    has_fields(&t[0], &["header.seq: uint32", "header.stamp: time", "header.frame_id: string", "orientation.w: float64", "orientation_covariance: float64[9]"]);
+    has_fields(
+        &t[0],
+        &[
+            "header.seq: uint32",
+            "header.stamp: time",
+            "header.frame_id: string",
+            "orientation.w: float64",
+            "orientation_covariance: float64[9]",
+        ],
+    );
     has_fields(&t[1], &["name: string[]", "position: float64[]", "effort: float64[]"]);
     let o = cassette(&["log-info", s(&log), "--fields"]);
     assert!(stdout(&o).contains("      header.stamp: time\n"), "{}", stdout(&o));
@@ -102,8 +112,27 @@ fn a_protobuf_log_from_mcap_protobuf_lists_its_fields_and_decodes_as_the_peer_do
     peer(&[Path::new("protobuf"), &log]);
     let t = decodable_topics(&log, &["cassette_test.Imu", "cassette_test.Kinds"], "protobuf");
     assert!(t.iter().all(|l| l["schema_encoding"] == "protobuf"));
-    has_fields(&t[0], &["timestamp: google.protobuf.Timestamp", "frame_id: string", "linear_acceleration.z: double", "orientation_covariance: double[]"]);
-    has_fields(&t[1], &["f32: float", "i32: sint32", "u64: fixed64", "blob: bytes", "mode: enum cassette_test.Mode", "points[].y: double", "gains: map<string, double> ([].key, [].value)"]);
+    has_fields(
+        &t[0],
+        &[
+            "timestamp: google.protobuf.Timestamp",
+            "frame_id: string",
+            "linear_acceleration.z: double",
+            "orientation_covariance: double[]",
+        ],
+    );
+    has_fields(
+        &t[1],
+        &[
+            "f32: float",
+            "i32: sint32",
+            "u64: fixed64",
+            "blob: bytes",
+            "mode: enum cassette_test.Mode",
+            "points[].y: double",
+            "gains: map<string, double> ([].key, [].value)",
+        ],
+    );
 
     assert_eq!(same_values_as_the_peers(&log), 40);
 
@@ -143,7 +172,8 @@ fn the_cassie_converter_reads_a_ros1_reencoding_into_the_same_parts() {
     peer(&[Path::new("reencode-other"), &ros2, &other]);
     let text = std::fs::read_to_string(format!("{ROOT}/converters/example-ros1.toml")).unwrap();
     let example = dir.path().join("example.toml");
-    std::fs::write(&example, format!("observation_layout = \"apex49\"\ncontrol_hz = 33.333333333333336\n{text}")).unwrap();
+    std::fs::write(&example, format!("observation_layout = \"apex49\"\ncontrol_hz = 33.333333333333336\n{text}"))
+        .unwrap();
     convert(&other, &example, &dir.path().join("c"));
     assert!(a == parts(&dir.path().join("c")), "example-ros1.toml on the other stack's log gives other parts");
 }

@@ -58,12 +58,18 @@ fn every_rosbag2_bag_decodes_with_summary_counts() {
 #[test]
 fn known_types_and_values() {
     let dir = rosbag2_dir();
-    let info = LogReader::open(dir.join("rosbag2_tests/resources/mcap/cdr_test/cdr_test_0.mcap")).unwrap().info().unwrap();
-    let types: Vec<(&str, &str, u64)> = info.topics.iter().map(|t| (t.topic.as_str(), t.message_type.as_str(), t.messages)).collect();
+    let info =
+        LogReader::open(dir.join("rosbag2_tests/resources/mcap/cdr_test/cdr_test_0.mcap")).unwrap().info().unwrap();
+    let types: Vec<(&str, &str, u64)> =
+        info.topics.iter().map(|t| (t.topic.as_str(), t.message_type.as_str(), t.messages)).collect();
     assert_eq!(types, [("/array_topic", "test_msgs/msg/Arrays", 4), ("/test_topic", "test_msgs/msg/BasicTypes", 3)]);
 
     let (_, values) = decode_all(&dir.join("rosbag2_py/test/resources/mcap/talker/talker.mcap"));
-    let topic: Vec<&str> = values.iter().filter(|(t, _, _)| t == "/topic").map(|(_, _, v)| v.get("data").unwrap().as_str().unwrap()).collect();
+    let topic: Vec<&str> = values
+        .iter()
+        .filter(|(t, _, _)| t == "/topic")
+        .map(|(_, _, v)| v.get("data").unwrap().as_str().unwrap())
+        .collect();
     assert_eq!(topic.len(), 10);
     assert_eq!(topic[0], "Hello, world! 0");
 

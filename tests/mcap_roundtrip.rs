@@ -19,7 +19,8 @@ fn write_log(path: &std::path::Path, opts: LogWriterOptions) -> cassette::mcap::
             w.write_msg("/state_estimate", ns(i), &odom(i)).unwrap();
             let cmd = Command { header: Header::new(ns(i), ""), speed: i as f64 * 0.01, turn_rate: -0.2 };
             w.write_msg("/command", ns(i), &cmd).unwrap();
-            let act = Action { header: Header::new(ns(i), ""), pd_targets: (0..10).map(|k| k as f64 - i as f64).collect() };
+            let act =
+                Action { header: Header::new(ns(i), ""), pd_targets: (0..10).map(|k| k as f64 - i as f64).collect() };
             w.write_msg("/action", ns(i), &act).unwrap();
         }
     }
@@ -39,7 +40,8 @@ fn our_logs_read_back_in_rust_and_python_with_equal_values() {
     let info = log.info().unwrap();
     assert_eq!(info.profile, "ros2");
     assert!(info.has_summary && !info.scanned, "cassette's own logs are answered from their summary");
-    let types: Vec<(&str, &str, u64)> = info.topics.iter().map(|t| (t.topic.as_str(), t.message_type.as_str(), t.messages)).collect();
+    let types: Vec<(&str, &str, u64)> =
+        info.topics.iter().map(|t| (t.topic.as_str(), t.message_type.as_str(), t.messages)).collect();
     assert_eq!(
         types,
         [
@@ -59,7 +61,10 @@ fn our_logs_read_back_in_rust_and_python_with_equal_values() {
     assert_eq!(v.get("linear_acceleration.z").unwrap().as_f64(), Some(imu(7).linear_acceleration[2]));
     assert_eq!(v.get("header.stamp").unwrap().as_f64(), Some(cassette::mcap::encode::Time::from_ns(ns(7)).seconds()));
     let act = ours.iter().find(|(m, _)| m.channel.topic == "/action" && m.index == 5).unwrap();
-    assert_eq!(act.1.get("pd_targets").unwrap().to_f64s().unwrap(), (0..10).map(|k| k as f64 - 15.0).collect::<Vec<_>>());
+    assert_eq!(
+        act.1.get("pd_targets").unwrap().to_f64s().unwrap(),
+        (0..10).map(|k| k as f64 - 15.0).collect::<Vec<_>>()
+    );
 
     // The Python peers read the same values.
     let py = run_py("mcap_dump.py", &[&path]);
@@ -82,7 +87,11 @@ fn field_extraction_matches_the_encoded_structs() {
     let ch = log.channels().find(|c| c.topic == "/joint_states").unwrap().clone();
     let fields = log.decoder(&ch).unwrap().fields(&["header.stamp", "position", "velocity[3]", "effort"]).unwrap();
     let ch = log.channels().find(|c| c.topic == "/state_estimate").unwrap().clone();
-    let odom_fields = log.decoder(&ch).unwrap().fields(&["pose.pose.position", "twist.twist.angular.z", "pose.covariance[35]"]).unwrap();
+    let odom_fields = log
+        .decoder(&ch)
+        .unwrap()
+        .fields(&["pose.pose.position", "twist.twist.angular.z", "pose.covariance[35]"])
+        .unwrap();
     let (mut js, mut od) = (vec![Vec::new(); 4], vec![Vec::new(); 3]);
     for m in log.messages() {
         let m = m.unwrap();
@@ -111,7 +120,8 @@ fn a_rosbags_written_bag_decodes() {
     let file = mcap_files(&bag).pop().expect("rosbags wrote an .mcap file");
     let mut log = LogReader::open(&file).unwrap();
     let info = log.info().unwrap();
-    let types: Vec<(&str, &str, u64)> = info.topics.iter().map(|t| (t.topic.as_str(), t.message_type.as_str(), t.messages)).collect();
+    let types: Vec<(&str, &str, u64)> =
+        info.topics.iter().map(|t| (t.topic.as_str(), t.message_type.as_str(), t.messages)).collect();
     assert_eq!(types, [("/imu", "sensor_msgs/msg/Imu", n), ("/joint_states", "sensor_msgs/msg/JointState", n)]);
     let mut seen = 0;
     for item in log.decoded() {

@@ -38,7 +38,18 @@ fn merge_honours_weights_as_pyarrow_reads_them() {
     let (sim, hw, out) = (tmp.path().join("sim"), tmp.path().join("hw"), tmp.path().join("mix"));
     build(&sim, 120, Source::Sim, &synthetic_spec(5, 2, true));
     build(&hw, 60, Source::Hardware, &synthetic_spec(5, 2, false));
-    let args = ["merge", sim.to_str().unwrap(), hw.to_str().unwrap(), "--weights", "0.7,0.3", "--out", out.to_str().unwrap(), "--seed", "4", "--json"];
+    let args = [
+        "merge",
+        sim.to_str().unwrap(),
+        hw.to_str().unwrap(),
+        "--weights",
+        "0.7,0.3",
+        "--out",
+        out.to_str().unwrap(),
+        "--seed",
+        "4",
+        "--json",
+    ];
     let o = cassette(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     let s: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
@@ -65,7 +76,17 @@ fn merge_honours_weights_as_pyarrow_reads_them() {
     assert!(cassette(&forced).status.success());
 
     // Text output names each input with its share.
-    let o = cassette(&["merge", sim.to_str().unwrap(), hw.to_str().unwrap(), "--weights", "1,1", "--by", "episodes", "--out", tmp.path().join("eq").to_str().unwrap()]);
+    let o = cassette(&[
+        "merge",
+        sim.to_str().unwrap(),
+        hw.to_str().unwrap(),
+        "--weights",
+        "1,1",
+        "--by",
+        "episodes",
+        "--out",
+        tmp.path().join("eq").to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("share 50.00%"), "{}", stdout(&o));
 }
@@ -76,7 +97,15 @@ fn mismatched_layouts_are_refused_naming_the_fields() {
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     build(&a, 4, Source::Sim, &synthetic_spec(5, 2, false));
     build(&b, 4, Source::Sim, &synthetic_spec(7, 3, false));
-    let o = cassette(&["merge", a.to_str().unwrap(), b.to_str().unwrap(), "--weights", "0.5,0.5", "--out", tmp.path().join("m").to_str().unwrap()]);
+    let o = cassette(&[
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--weights",
+        "0.5,0.5",
+        "--out",
+        tmp.path().join("m").to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
     for want in ["observation_layout", "observations: 7 vs 5 dims", "actions: 3 vs 2 dims", "cannot be merged"] {

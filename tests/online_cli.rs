@@ -8,7 +8,20 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-const RUN: [&str; 12] = ["--steps", "3000", "--start-steps", "1000", "--eval-every", "1000", "--checkpoint-every", "1000", "--seed", "4", "--threads", "1"];
+const RUN: [&str; 12] = [
+    "--steps",
+    "3000",
+    "--start-steps",
+    "1000",
+    "--eval-every",
+    "1000",
+    "--checkpoint-every",
+    "1000",
+    "--seed",
+    "4",
+    "--threads",
+    "1",
+];
 
 fn online(out: &Path, extra: &[&str]) -> std::process::Output {
     let mut a = vec!["train", "--online", "hopper", "--out", out.to_str().unwrap()];
@@ -34,7 +47,12 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert!(checkpoints.len() >= 3, "{r}");
     for c in checkpoints {
         assert!(whole.join(c["file"].as_str().unwrap()).is_file(), "{c}");
-        assert!(c["mean_return"].as_f64().is_some() && c["normalised"].as_f64().is_some() && c["buffer_len"].as_u64() == c["step"].as_u64(), "{c}");
+        assert!(
+            c["mean_return"].as_f64().is_some()
+                && c["normalised"].as_f64().is_some()
+                && c["buffer_len"].as_u64() == c["step"].as_u64(),
+            "{c}"
+        );
     }
     // The checkpoints are policies: `inspect`-free check that the policy loader reads one.
     let policy = std::fs::read(whole.join("policy.safetensors")).unwrap();
@@ -42,7 +60,16 @@ fn online_td3_checkpoints_and_resumes_exactly() {
 
     // Killed after its first save point, then resumed: the same policy and evaluations.
     let killed = dir.path().join("killed");
-    let mut a = vec!["--assets".to_string(), common::assets().display().to_string(), "-q".into(), "train".into(), "--online".into(), "hopper".into(), "--out".into(), killed.display().to_string()];
+    let mut a = vec![
+        "--assets".to_string(),
+        common::assets().display().to_string(),
+        "-q".into(),
+        "train".into(),
+        "--online".into(),
+        "hopper".into(),
+        "--out".into(),
+        killed.display().to_string(),
+    ];
     a.extend(RUN.iter().map(|s| s.to_string()));
     let mut child = Command::new(env!("CARGO_BIN_EXE_cassette")).args(&a).spawn().unwrap();
     let deadline = Instant::now() + Duration::from_secs(300);
@@ -55,7 +82,10 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert_ne!(report(&killed)["finished"], true);
     let o = online(&killed, &["--resume"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(std::fs::read(killed.join("policy.safetensors")).unwrap() == policy, "the resumed run trained another policy");
+    assert!(
+        std::fs::read(killed.join("policy.safetensors")).unwrap() == policy,
+        "the resumed run trained another policy"
+    );
     assert_eq!(report(&killed)["summary"]["evaluations"], r["summary"]["evaluations"]);
     assert_eq!(report(&killed)["checkpoints"], r["checkpoints"]);
 
@@ -72,10 +102,32 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     let o = online(&killed, &["--resume"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("resume.safetensors: --steps: the saved run is at step"), "{}", stderr(&o));
-    let o = cassette(&["train", "--online", "hopper", "--out", killed.to_str().unwrap(), "--resume", "--steps", "5000", "--seed", "9", "--start-steps", "1000", "--eval-every", "1000", "--checkpoint-every", "1000"]);
+    let o = cassette(&[
+        "train",
+        "--online",
+        "hopper",
+        "--out",
+        killed.to_str().unwrap(),
+        "--resume",
+        "--steps",
+        "5000",
+        "--seed",
+        "9",
+        "--start-steps",
+        "1000",
+        "--eval-every",
+        "1000",
+        "--checkpoint-every",
+        "1000",
+    ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("resume.safetensors: config:") && stderr(&o).contains("only --steps may change"), "{}", stderr(&o));
-    let o = cassette(&["train", "--online", "walker2d", "--out", killed.to_str().unwrap(), "--resume", "--steps", "5000"]);
+    assert!(
+        stderr(&o).contains("resume.safetensors: config:") && stderr(&o).contains("only --steps may change"),
+        "{}",
+        stderr(&o)
+    );
+    let o =
+        cassette(&["train", "--online", "walker2d", "--out", killed.to_str().unwrap(), "--resume", "--steps", "5000"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("env: the saved run trained in hopper, not walker2d"), "{}", stderr(&o));
     let o = cassette(&["train", "--online", "no-such-env", "--out", dir.path().join("x").to_str().unwrap()]);
@@ -87,11 +139,16 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     // The run's checkpoints as behaviour policies.
     let recipe = |name: &str, env: &str, behaviour: &str| {
         let p = dir.path().join(format!("{name}.toml"));
-        let text = format!("name = \"{name}\"\nenv = \"{env}\"\nseed = 3\n[behaviour]\nkind = \"policy\"\npolicy = {:?}\n{behaviour}\n[run]\nsteps = 1500\nchunk_steps = 500\n", whole.display().to_string());
+        let text = format!(
+            "name = \"{name}\"\nenv = \"{env}\"\nseed = 3\n[behaviour]\nkind = \"policy\"\npolicy = {:?}\n{behaviour}\n[run]\nsteps = 1500\nchunk_steps = 500\n",
+            whole.display().to_string()
+        );
         std::fs::write(&p, text).unwrap();
         p
     };
-    let collect = |recipe: &Path, out: &Path| cassette(&["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]);
+    let collect = |recipe: &Path, out: &Path| {
+        cassette(&["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"])
+    };
     let expert = recipe("expert", "hopper", "action_noise = 0.1");
     let (e1, e2) = (dir.path().join("expert1"), dir.path().join("expert2"));
     for out in [&e1, &e2] {
@@ -130,11 +187,16 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert_eq!(m["extra"]["behaviour"]["policy"]["step"], want["step"]);
     // medium-expert: the two recipes end to end, each part's rows as its own recipe writes them.
     let concat = dir.path().join("medium-expert.toml");
-    std::fs::write(&concat, "name = \"medium-expert\"\nenv = \"hopper\"\nconcat = [\"medium.toml\", \"expert.toml\"]\n").unwrap();
+    std::fs::write(
+        &concat,
+        "name = \"medium-expert\"\nenv = \"hopper\"\nconcat = [\"medium.toml\", \"expert.toml\"]\n",
+    )
+    .unwrap();
     let me = dir.path().join("medium-expert");
     let o = collect(&concat, &me);
     assert!(o.status.success(), "{}", stderr(&o));
-    let episodes = |d: &Path| cassette::dataset::Dataset::open(d).unwrap().episodes().map(|e| e.unwrap()).collect::<Vec<_>>();
+    let episodes =
+        |d: &Path| cassette::dataset::Dataset::open(d).unwrap().episodes().map(|e| e.unwrap()).collect::<Vec<_>>();
     let mut parts = episodes(&out);
     parts.extend(episodes(&e1).into_iter().map(|mut e| {
         e.episode_id += 1500;
@@ -148,7 +210,11 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     std::fs::write(&concat, "name = \"x\"\nenv = \"walker2d\"\nconcat = [\"medium.toml\"]\n").unwrap();
     let o = collect(&concat, &dir.path().join("x"));
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("medium-expert.toml: concat[0]") && stderr(&o).contains("runs in 'hopper', not 'walker2d'"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("medium-expert.toml: concat[0]") && stderr(&o).contains("runs in 'hopper', not 'walker2d'"),
+        "{}",
+        stderr(&o)
+    );
     // medium-replay: the replay buffer up to the medium checkpoint, episodes as they ended.
     let replay = dir.path().join("replay.toml");
     std::fs::write(&replay, format!("name = \"replay\"\nenv = \"hopper\"\nseed = 0\n[behaviour]\nkind = \"replay\"\npolicy = {:?}\n[run]\nsteps = 1000000\nchunk_steps = 700\n", whole.display().to_string())).unwrap();
@@ -162,7 +228,11 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert_eq!(&m["extra"]["behaviour"]["policy"]["medium"], pick);
     let ds = cassette::dataset::Dataset::open(&out).unwrap();
     let eps: Vec<_> = ds.episodes().map(|e| e.unwrap()).collect();
-    assert!(eps.len() > 3 && eps.iter().all(|e| e.terminals[..e.len() - 1].iter().all(|t| !t) && (e.terminals[e.len() - 1] ^ e.timeouts[e.len() - 1])));
+    assert!(
+        eps.len() > 3
+            && eps.iter().all(|e| e.terminals[..e.len() - 1].iter().all(|t| !t)
+                && (e.terminals[e.len() - 1] ^ e.timeouts[e.len() - 1]))
+    );
     // Rows continue inside an episode: each next observation is the following row's observation.
     for e in &eps {
         let od = e.observations.len() / e.len();
@@ -171,20 +241,38 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     }
     assert_eq!(eps.iter().map(|e| e.len()).sum::<usize>() as u64, want["buffer_len"].as_u64().unwrap());
     // The recorded actions are the ones the run executed: its [-1, 1] buffer scaled as its steps were.
-    let (_, buffer) = cassette::policy::online_run::replay_buffer(&whole.join(cassette::policy::online_run::RESUME_FILE)).unwrap();
+    let (_, buffer) =
+        cassette::policy::online_run::replay_buffer(&whole.join(cassette::policy::online_run::RESUME_FILE)).unwrap();
     let hopper = cassette::env::make("hopper", &common::assets()).unwrap();
     let scale = cassette::train::ActionScale::of_env(&hopper.spec().action);
     let n = eps.iter().map(|e| e.actions.len()).sum::<usize>();
     let mut executed = vec![0.0f32; n];
     scale.from_unit(&buffer[1][..n], &mut executed);
     assert_eq!(eps.iter().flat_map(|e| e.actions.iter().copied()).collect::<Vec<f32>>(), executed);
-    let o = cassette(&["train", out.to_str().unwrap(), "--algo", "bc", "--steps", "200", "--eval-every", "0", "--threads", "1", "--out", dir.path().join("bc").to_str().unwrap()]);
+    let o = cassette(&[
+        "train",
+        out.to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--steps",
+        "200",
+        "--eval-every",
+        "0",
+        "--threads",
+        "1",
+        "--out",
+        dir.path().join("bc").to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "a replay dataset trains and scores in its env: {}", stderr(&o));
 
     // A checkpoint of another environment is refused naming the file and the field.
     let wrong = recipe("wrong", "walker2d", "");
     let o = collect(&wrong, &dir.path().join("wrong"));
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("policy.safetensors") || stderr(&o).contains(".safetensors: observation_layout"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("policy.safetensors") || stderr(&o).contains(".safetensors: observation_layout"),
+        "{}",
+        stderr(&o)
+    );
     assert!(stderr(&o).contains("observation_layout: is 'hopper'"), "{}", stderr(&o));
 }

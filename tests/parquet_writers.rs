@@ -46,18 +46,36 @@ fn parts_rewritten_by_pyarrow_polars_and_duckdb_read_back_the_same() {
     for tool in ["pyarrow", "pyarrow-variants", "pyarrow-codecs", "polars-zstd", "polars-uncompressed", "duckdb"] {
         let ds = dir.path().join(tool);
         copy_dir(&original, &ds);
-        let out = Command::new(python()).arg(format!("{ROOT}/tests/py/rewrite_parts.py")).arg(tool).arg(&ds).output().unwrap();
+        let out = Command::new(python())
+            .arg(format!("{ROOT}/tests/py/rewrite_parts.py"))
+            .arg(tool)
+            .arg(&ds)
+            .output()
+            .unwrap();
         assert!(out.status.success(), "{tool}: {}", String::from_utf8_lossy(&out.stderr));
         let part = ds.join("data/part-00000.parquet");
-        assert_ne!(std::fs::read(&part).unwrap(), std::fs::read(original.join("data/part-00000.parquet")).unwrap(), "{tool} rewrote nothing");
+        assert_ne!(
+            std::fs::read(&part).unwrap(),
+            std::fs::read(original.join("data/part-00000.parquet")).unwrap(),
+            "{tool} rewrote nothing"
+        );
 
         let d = Dataset::open(&ds).unwrap();
         let back: Vec<Episode> = d.episodes().collect::<Result<_, _>>().unwrap_or_else(|e| panic!("{tool}: {e}"));
         assert_eq!(back, eps, "{tool}: episodes differ");
         let buf = ReplayBuffer::from_dataset(&d, 2).unwrap_or_else(|e| panic!("{tool}: {e}"));
-        assert_eq!((buf.obs, buf.act, buf.reward, buf.not_done), (want.obs.clone(), want.act.clone(), want.reward.clone(), want.not_done.clone()), "{tool}: replay buffer differs");
+        assert_eq!(
+            (buf.obs, buf.act, buf.reward, buf.not_done),
+            (want.obs.clone(), want.act.clone(), want.reward.clone(), want.not_done.clone()),
+            "{tool}: replay buffer differs"
+        );
         let r = Command::new(env!("CARGO_BIN_EXE_cassette")).arg("inspect").arg(&ds).output().unwrap();
-        assert!(r.status.success(), "{tool}: inspect failed:\n{}{}", String::from_utf8_lossy(&r.stdout), String::from_utf8_lossy(&r.stderr));
+        assert!(
+            r.status.success(),
+            "{tool}: inspect failed:\n{}{}",
+            String::from_utf8_lossy(&r.stdout),
+            String::from_utf8_lossy(&r.stderr)
+        );
     }
 }
 
@@ -85,7 +103,12 @@ pq.write_table(t, p)
     for (column, words) in [("rewards", "null"), ("actions", "row 3 has 2 values")] {
         let out = Command::new(python()).arg("-c").arg(script).arg(&ds).arg(column).output().unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let e = Dataset::open(&ds).unwrap().episodes().find_map(Result::err).expect("the damaged part is refused").to_string();
+        let e = Dataset::open(&ds)
+            .unwrap()
+            .episodes()
+            .find_map(Result::err)
+            .expect("the damaged part is refused")
+            .to_string();
         assert!(e.contains("part-00001.parquet") && e.contains(column) && e.contains(words), "{e}");
         write_dataset(&{
             std::fs::remove_dir_all(&ds).unwrap();

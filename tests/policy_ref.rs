@@ -10,7 +10,9 @@ use std::process::Command;
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
 
 fn assets() -> PathBuf {
-    std::env::var_os("CASSETTE_ASSETS").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets")))
+    std::env::var_os("CASSETTE_ASSETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/assets")))
 }
 
 fn python(args: &[&str]) -> Value {
@@ -25,7 +27,11 @@ fn python(args: &[&str]) -> Value {
 }
 
 fn rows(v: &Value) -> Vec<Vec<f32>> {
-    v.as_array().unwrap().iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect())
+        .collect()
 }
 
 /// Largest relative error, with values below 1e-2 in size compared on the 1e-2 scale.
@@ -87,7 +93,8 @@ fn checkpoint_matches_numpy() {
             })
             .collect()
     };
-    let mut layer = |inp: usize, out: usize| LayerWeights { weight: rnd(out * inp, 0.9), bias: rnd(out, 0.3), out, inp };
+    let mut layer =
+        |inp: usize, out: usize| LayerWeights { weight: rnd(out * inp, 0.9), bias: rnd(out, 0.3), out, inp };
     let layers = vec![layer(obs, hid), layer(hid, hid), layer(hid, act)];
     let actor = ActorWeights {
         layers,

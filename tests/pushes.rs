@@ -1,9 +1,9 @@
 //! The expert recipe's pushes (up to 90 N for 0.2 s, any horizontal direction) change the gait
 //! but do not knock the apex expert over, at standstill or at full speed.
-use cassette::rollout::{EpisodePlan, Push};
 use cassette::collect::Expert;
-use cassette::rollout::{Outcome, run_plan};
 use cassette::policy::control::ControlSpec;
+use cassette::rollout::{EpisodePlan, Push};
+use cassette::rollout::{Outcome, run_plan};
 use common::assets;
 
 mod common;
@@ -14,12 +14,22 @@ fn recipe_pushes_change_the_gait_without_falls() {
     let expert = Expert { policy, control: ControlSpec::apex(), phase_add: 2.0 };
     let (mut env, mut behaviour) = expert.into_env(&assets(), ControlSpec::apex().layout).unwrap();
     for speed in [0.0, 3.0] {
-        let plan = |push| EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: 0.0, policy_steps: 140, push, acting_speed: None, command_change: None };
+        let plan = |push| EpisodePlan {
+            episode_id: 0,
+            command_speed: speed,
+            command_turn_rate: 0.0,
+            policy_steps: 140,
+            push,
+            acting_speed: None,
+            command_change: None,
+        };
         let Outcome::Done(calm) = run_plan(&mut env, &mut behaviour, &plan(None), None).unwrap() else { panic!() };
         for angle in [0.0f64, 90.0, 180.0, 270.0] {
             let a = angle.to_radians();
             let push = Push { start_step: 60, force: [90.0 * a.cos(), 90.0 * a.sin(), 0.0], sim_steps: 400 };
-            let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &plan(Some(push)), None).unwrap() else { panic!() };
+            let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &plan(Some(push)), None).unwrap() else {
+                panic!()
+            };
             assert!(!ep.terminals.iter().any(|&t| t), "90 N at {angle}° fell at {speed} m/s");
             assert_eq!(ep.perturbed.iter().filter(|&&p| p).count(), 7, "0.2 s of pushing = 7 policy steps");
             let t = 70;

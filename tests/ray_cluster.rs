@@ -45,9 +45,18 @@ impl Cluster {
             .unwrap();
         assert!(head.status.success(), "ray start --head: {}", stderr(&head));
         let address = format!("{NODE_IP}:{PORT}");
-        let second = ray_command(&["start", "--address", &address, "--node-ip-address", NODE_IP, "--num-cpus", "1", "--disable-usage-stats"])
-            .output()
-            .unwrap();
+        let second = ray_command(&[
+            "start",
+            "--address",
+            &address,
+            "--node-ip-address",
+            NODE_IP,
+            "--num-cpus",
+            "1",
+            "--disable-usage-stats",
+        ])
+        .output()
+        .unwrap();
         assert!(second.status.success(), "ray start --address: {}", stderr(&second));
         cluster
     }
@@ -94,7 +103,10 @@ fn unit_worker_pid(out: &Path, shard: &str) -> Option<u32> {
     for e in std::fs::read_dir("/proc").ok()?.flatten() {
         let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else { continue };
         let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
-        if args.iter().any(|a| a == "--shard") && args.iter().any(|a| a == shard) && args.iter().any(|a| a.starts_with(&out)) {
+        if args.iter().any(|a| a == "--shard")
+            && args.iter().any(|a| a == shard)
+            && args.iter().any(|a| a.starts_with(&out))
+        {
             let stat = std::fs::read_to_string(e.path().join("stat")).ok()?;
             let after = &stat[stat.rfind(')')? + 2..];
             return after.split(' ').nth(1)?.parse().ok();
@@ -111,7 +123,14 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
 
     // No cluster yet: fails at once naming the address.
     let started = Instant::now();
-    let o = run_driver(&["collect", recipe_s, "--out", dir.path().join("none").to_str().unwrap(), "--address", &format!("{NODE_IP}:{PORT}")]);
+    let o = run_driver(&[
+        "collect",
+        recipe_s,
+        "--out",
+        dir.path().join("none").to_str().unwrap(),
+        "--address",
+        &format!("{NODE_IP}:{PORT}"),
+    ]);
     assert!(!o.status.success(), "ran without a cluster");
     assert!(stderr(&o).contains(&format!("no Ray cluster at --address {NODE_IP}:{PORT}")), "{}", stderr(&o));
     assert!(started.elapsed() < Duration::from_secs(90), "took {:?} to notice there is no cluster", started.elapsed());
@@ -168,7 +187,12 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     // its second attempt; the other unit ran once.
     assert!(stderr(&o).contains("completion: collected 0 episodes"), "{}", stderr(&o));
     assert!(stderr(&o).contains("1 needed a retry"), "{}", stderr(&o));
-    let attempts = |unit: &str| stderr(&o).lines().find(|l| l.contains(&format!("unit {unit} on node"))).map(|l| l.rsplit("attempt ").next().unwrap().to_string());
+    let attempts = |unit: &str| {
+        stderr(&o)
+            .lines()
+            .find(|l| l.contains(&format!("unit {unit} on node")))
+            .map(|l| l.rsplit("attempt ").next().unwrap().to_string())
+    };
     let (killed, other) = (attempts("shard-0001-of-0002"), attempts("shard-0000-of-0002"));
     assert_eq!((killed.as_deref(), other.as_deref()), (Some("2"), Some("1")), "{}", stderr(&o));
     assert_eq!(part_hashes(&out), want);
@@ -176,8 +200,18 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
 
     // A data error is reported with its command and stderr and not retried; the job exits 1.
     let bad = dir.path().join("bad.toml");
-    std::fs::write(&bad, std::fs::read_to_string(&recipe).unwrap().replace("policies/apex/", "policies/none/")).unwrap();
-    let o = run_driver(&["collect", bad.to_str().unwrap(), "--out", dir.path().join("bad").to_str().unwrap(), "--address", &address, "--shards", "2"]);
+    std::fs::write(&bad, std::fs::read_to_string(&recipe).unwrap().replace("policies/apex/", "policies/none/"))
+        .unwrap();
+    let o = run_driver(&[
+        "collect",
+        bad.to_str().unwrap(),
+        "--out",
+        dir.path().join("bad").to_str().unwrap(),
+        "--address",
+        &address,
+        "--shards",
+        "2",
+    ]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let e = stderr(&o);
     assert!(e.contains("failed: exit 1:") && e.contains("collect") && e.contains("policies/none/"), "{e}");
@@ -185,7 +219,16 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     // A node without the binary or the assets: refused before any unit runs, naming the node.
     let missing = dir.path().join("no-such-cassette");
     let o = Command::new(venv_bin("python"))
-        .args(["-m", "cassette_ray", "collect", recipe_s, "--out", dir.path().join("nobin").to_str().unwrap(), "--address", &address])
+        .args([
+            "-m",
+            "cassette_ray",
+            "collect",
+            recipe_s,
+            "--out",
+            dir.path().join("nobin").to_str().unwrap(),
+            "--address",
+            &address,
+        ])
         .arg("--binary")
         .arg(&missing)
         .env("PYTHONPATH", Path::new(ROOT).join("python"))
@@ -194,7 +237,16 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
         .unwrap();
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("cassette binary") && stderr(&o).contains("no-such-cassette"), "{}", stderr(&o));
-    let o = run_driver(&["collect", recipe_s, "--out", dir.path().join("noassets").to_str().unwrap(), "--address", &address, "--assets", "/nonexistent/assets"]);
+    let o = run_driver(&[
+        "collect",
+        recipe_s,
+        "--out",
+        dir.path().join("noassets").to_str().unwrap(),
+        "--address",
+        &address,
+        "--assets",
+        "/nonexistent/assets",
+    ]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("asset directory /nonexistent/assets is missing"), "{}", stderr(&o));
     assert!(!dir.path().join("noassets/data").exists(), "no unit ran");
@@ -223,7 +275,11 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     a.extend(["--address".into(), address.clone(), "--batches".into(), "3".into()]);
     let o = run_driver(&a.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("3 units on 2 nodes") && stderr(&o).contains("took 5 files from the --reuse batches"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("3 units on 2 nodes") && stderr(&o).contains("took 5 files from the --reuse batches"),
+        "{}",
+        stderr(&o)
+    );
     assert_eq!(converted_files(&on_ray), converted_files(&local), "the Ray convert wrote another dataset");
     assert!(!dir.path().join(".converted-ray.units").exists(), "the batches are removed once taken");
 
@@ -237,13 +293,24 @@ fn sharded_collect_on_a_two_node_cluster_equals_one_process() {
     let o = run_driver(&["study", file.to_str().unwrap(), "--out", on_ray.to_str().unwrap(), "--address", &address]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("6 units on 2 nodes"), "{}", stderr(&o));
-    for run in ["maze2d-umaze/bc-seed0", "maze2d-umaze/td3-seed0", "maze2d-umaze/td3bc-seed0", "hopper-random/bc-seed0", "hopper-random/td3bc-seed0"] {
+    for run in [
+        "maze2d-umaze/bc-seed0",
+        "maze2d-umaze/td3-seed0",
+        "maze2d-umaze/td3bc-seed0",
+        "hopper-random/bc-seed0",
+        "hopper-random/td3bc-seed0",
+    ] {
         let policy = |d: &Path| std::fs::read(d.join("runs").join(run).join("policy.safetensors")).unwrap();
         assert!(policy(&local) == policy(&on_ray), "{run}: the Ray run trained another policy");
     }
     let scores = |d: &Path| {
         let s: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("summary.json")).unwrap()).unwrap();
-        s["cells"].as_array().unwrap().iter().map(|c| (c["dataset"].clone(), c["algo"].clone(), c["final_score"].clone(), c["best_score"].clone())).collect::<Vec<_>>()
+        s["cells"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| (c["dataset"].clone(), c["algo"].clone(), c["final_score"].clone(), c["best_score"].clone()))
+            .collect::<Vec<_>>()
     };
     assert_eq!(scores(&on_ray), scores(&local));
     assert!(on_ray.join("results.parquet").is_file() && on_ray.join("figures/maze2d.png").is_file());
@@ -262,7 +329,11 @@ fn a_node_that_cannot_see_the_output_folder_says_it_is_not_shared() {
         probe.display().to_string(),
         dir.path().join("out").display().to_string()
     );
-    let o = Command::new(venv_bin("python")).args(["-c", &code]).env("PYTHONPATH", Path::new(ROOT).join("python")).output().unwrap();
+    let o = Command::new(venv_bin("python"))
+        .args(["-c", &code])
+        .env("PYTHONPATH", Path::new(ROOT).join("python"))
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let said = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(said.contains(&format!("output directory {} is not shared", dir.path().join("out").display())), "{said}");

@@ -1,11 +1,11 @@
 //! The roadrunner LSTM experts, driven by cassette's port of roadrunner's motor loop (50 Hz, model
 //! damping on the motor dofs, speed-dependent torque limit, 6-step torque delay), walk at the
 //! commanded speed and yaw rate in the Menagerie model.
-use cassette::rollout::EpisodePlan;
 use cassette::collect::Expert;
-use cassette::rollout::{Outcome, run_plan};
-use cassette::policy::control::ControlSpec;
 use cassette::dataset::Episode;
+use cassette::policy::control::ControlSpec;
+use cassette::rollout::EpisodePlan;
+use cassette::rollout::{Outcome, run_plan};
 use common::{assets, mean_motion};
 
 mod common;
@@ -25,14 +25,21 @@ fn expert(file: &str) -> Expert {
 fn walk(file: &str, speed: f64, turn: f64, seconds: f64) -> Episode {
     let e = expert(file);
     let layout = e.control.layout;
-    let plan = EpisodePlan { episode_id: 0, command_speed: speed, command_turn_rate: turn, policy_steps: (seconds / DT).round() as usize, push: None, acting_speed: None, command_change: None };
+    let plan = EpisodePlan {
+        episode_id: 0,
+        command_speed: speed,
+        command_turn_rate: turn,
+        policy_steps: (seconds / DT).round() as usize,
+        push: None,
+        acting_speed: None,
+        command_change: None,
+    };
     let (mut env, mut behaviour) = e.into_env(&assets(), layout).unwrap();
     match run_plan(&mut env, &mut behaviour, &plan, None).unwrap() {
         Outcome::Done(ep) => ep,
         Outcome::Diverged { step } => panic!("diverged at step {step}"),
     }
 }
-
 
 fn check_speeds(file: &str) {
     let mut worst: f64 = 0.0;
@@ -59,7 +66,8 @@ fn locomotion_clock_env_tracks_speed_commands() {
 
 #[test]
 fn both_track_yaw_rate_commands() {
-    for (file, speed, turn) in [(NO_CLOCK, 0.0, 0.39), (NO_CLOCK, 1.0, 0.39), (NO_CLOCK, 2.0, 0.39), (CLOCK, 1.0, 0.39)] {
+    for (file, speed, turn) in [(NO_CLOCK, 0.0, 0.39), (NO_CLOCK, 1.0, 0.39), (NO_CLOCK, 2.0, 0.39), (CLOCK, 1.0, 0.39)]
+    {
         let ep = walk(file, speed, turn, 10.0);
         assert!(!ep.terminals.iter().any(|&t| t), "{file}: fell turning {turn} rad/s at {speed} m/s");
         let (v, w) = mean_motion(&ep, 3.0, DT);
@@ -68,4 +76,3 @@ fn both_track_yaw_rate_commands() {
         assert!((v - speed).abs() <= 0.15, "{file}: {speed} m/s while turning gave {v:.3} m/s");
     }
 }
-

@@ -31,7 +31,11 @@ fn policies(out: &Path) -> Vec<(String, Vec<u8>)> {
 /// How many runs under `runs` have finished (hold a train.json).
 fn walk_train_jsons(runs: &Path) -> usize {
     let Ok(datasets) = std::fs::read_dir(runs) else { return 0 };
-    datasets.flatten().flat_map(|d| std::fs::read_dir(d.path()).into_iter().flatten().flatten()).filter(|r| r.path().join("train.json").is_file()).count()
+    datasets
+        .flatten()
+        .flat_map(|d| std::fs::read_dir(d.path()).into_iter().flatten().flatten())
+        .filter(|r| r.path().join("train.json").is_file())
+        .count()
 }
 
 #[test]
@@ -44,7 +48,10 @@ fn a_quick_study_writes_its_table_summary_and_figures_and_resumes_after_a_kill()
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["built"], serde_json::json!(["maze2d-umaze", "hopper-random"]));
     assert!(tmp.path().join("data/maze2d-umaze/manifest.json").is_file(), "a dataset with a path is built there");
-    assert!(out.join("datasets/hopper-random/manifest.json").is_file(), "one without a path is built in the study folder");
+    assert!(
+        out.join("datasets/hopper-random/manifest.json").is_file(),
+        "one without a path is built in the study folder"
+    );
     let s = &v["summary"];
     assert_eq!((s["runs"].as_u64(), s["trained"].as_u64(), s["reused"].as_u64()), (Some(12), Some(12), Some(0)));
 
@@ -76,14 +83,32 @@ import sys, json, pyarrow.parquet as pq
 t = pq.read_table(sys.argv[1]).to_pylist()
 print(json.dumps({"columns": list(t[0].keys()), "rows": t}))
 "#;
-    let py = Command::new(python()).args(["-c", script, out.join("results.parquet").to_str().unwrap()]).output().unwrap();
+    let py =
+        Command::new(python()).args(["-c", script, out.join("results.parquet").to_str().unwrap()]).output().unwrap();
     assert!(py.status.success(), "{}", stderr(&py));
     let t: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
-    assert_eq!(t["columns"], serde_json::json!(["dataset", "env", "algo", "seed", "step", "normalized_score", "return", "seconds", "diverged"]));
+    assert_eq!(
+        t["columns"],
+        serde_json::json!([
+            "dataset",
+            "env",
+            "algo",
+            "seed",
+            "step",
+            "normalized_score",
+            "return",
+            "seconds",
+            "diverged"
+        ])
+    );
     let rows = t["rows"].as_array().unwrap();
     let diverged_rows = rows.iter().filter(|r| r["normalized_score"].is_null()).count();
     assert_eq!(rows.len() - diverged_rows, 6 * 3 + 6 * 2, "{rows:?}");
-    let maze_steps: Vec<u64> = rows.iter().filter(|r| r["dataset"] == "maze2d-umaze" && r["algo"] == "bc" && r["seed"] == 1).map(|r| r["step"].as_u64().unwrap()).collect();
+    let maze_steps: Vec<u64> = rows
+        .iter()
+        .filter(|r| r["dataset"] == "maze2d-umaze" && r["algo"] == "bc" && r["seed"] == 1)
+        .map(|r| r["step"].as_u64().unwrap())
+        .collect();
     assert_eq!(maze_steps, [0, 100, 200]);
 
     // Figures in the seed's layout: one per figure (Maze2D, Gym-MuJoCo), one panel each here.
@@ -97,7 +122,20 @@ print(json.dumps({"columns": list(t[0].keys()), "rows": t}))
     // on 2 jobs; 1 and 2 threads give the same numbers).
     let dataset = tmp.path().join("data/maze2d-umaze");
     let single = tmp.path().join("single");
-    let o = cassette(&["train", dataset.to_str().unwrap(), "--algo", "td3bc", "--steps", "200", "--eval-every", "100", "--seed", "1", "--out", single.to_str().unwrap()]);
+    let o = cassette(&[
+        "train",
+        dataset.to_str().unwrap(),
+        "--algo",
+        "td3bc",
+        "--steps",
+        "200",
+        "--eval-every",
+        "100",
+        "--seed",
+        "1",
+        "--out",
+        single.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let a = std::fs::read(single.join("policy.safetensors")).unwrap();
     let b = std::fs::read(out.join("runs/maze2d-umaze/td3bc-seed1/policy.safetensors")).unwrap();
@@ -157,7 +195,10 @@ print(json.dumps({"columns": list(t[0].keys()), "rows": t}))
     let o = study(&changed, &out, &["--resume"]);
     assert!(!o.status.success());
     let e = stderr(&o);
-    assert!(e.contains("maze2d-umaze/bc-seed0") && e.contains("was trained as 200 updates") && e.contains("--force"), "{e}");
+    assert!(
+        e.contains("maze2d-umaze/bc-seed0") && e.contains("was trained as 200 updates") && e.contains("--force"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -170,14 +211,16 @@ fn bad_study_files_fail_before_any_training_naming_the_line() {
         (text.replace(r#""bc", "td3""#, r#""bc", "cql""#), "line 2: algos", "\"cql\" is not an algorithm"),
         (text.replace("steps = 200", "steps = 0"), "line 4: steps", "is 0"),
         (
-            text.replace(&format!("recipe = \"{}\"\n", tmp.path().join("maze2d-umaze.toml").display()), "").replace(
-                &tmp.path().join("data/maze2d-umaze").display().to_string(),
-                &missing.display().to_string(),
-            ),
+            text.replace(&format!("recipe = \"{}\"\n", tmp.path().join("maze2d-umaze.toml").display()), "")
+                .replace(&tmp.path().join("data/maze2d-umaze").display().to_string(), &missing.display().to_string()),
             "line 8: dataset \"maze2d-umaze\": path",
             "holds no dataset",
         ),
-        (text.replace("name = \"hopper-random\"\n", "name = \"hopper-random\"\nenv = \"walker2d\"\n"), "line 13: dataset \"hopper-random\": env", "is evaluated in \"hopper\""),
+        (
+            text.replace("name = \"hopper-random\"\n", "name = \"hopper-random\"\nenv = \"walker2d\"\n"),
+            "line 13: dataset \"hopper-random\": env",
+            "is evaluated in \"hopper\"",
+        ),
         (
             text.replace("name = \"hopper-random\"\n", "name = \"hopper-random\"\nevaluate_on = \"maze2d-umaze\"\n"),
             "line 13: dataset \"hopper-random\": evaluate_on",
@@ -232,16 +275,28 @@ evaluate_on = "small"
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["built"], serde_json::json!(["small", "small-hw", "mix-hw50"]), "recipes, then hardware, then mixes");
     let ds = out.join("datasets");
-    assert!(ds.join("small-hw-logs").read_dir().unwrap().any(|e| e.unwrap().path().extension().is_some_and(|x| x == "mcap")), "the hardware-style logs");
+    assert!(
+        ds.join("small-hw-logs").read_dir().unwrap().any(|e| e
+            .unwrap()
+            .path()
+            .extension()
+            .is_some_and(|x| x == "mcap")),
+        "the hardware-style logs"
+    );
     // The converted dataset: from the logs, with its fidelity against the simulation it was logged from.
-    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(ds.join("small-hw/manifest.json")).unwrap()).unwrap();
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ds.join("small-hw/manifest.json")).unwrap()).unwrap();
     assert_eq!(m["counts"]["episodes"], 6, "{}", m["counts"]);
     assert!(ds.join("small-hw/fidelity.json").is_file());
     let sim = cassette::dataset::Dataset::open(&ds.join("small-hw-sim")).unwrap();
     let plain = cassette::dataset::Dataset::open(&ds.join("small")).unwrap();
     assert_eq!(sim.manifest.counts, plain.manifest.counts, "the logged simulation is the recipe's dataset");
-    let mix: serde_json::Value = serde_json::from_slice(&std::fs::read(ds.join("mix-hw50/manifest.json")).unwrap()).unwrap();
-    assert_eq!(mix["counts"]["episodes"], 12, "half of each by episodes: all 6 of both, the largest mix without repeats");
+    let mix: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ds.join("mix-hw50/manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        mix["counts"]["episodes"], 12,
+        "half of each by episodes: all 6 of both, the largest mix without repeats"
+    );
     // All three are scored on Cassie's commands; hardware and mixes share the hardware row.
     let cells = v["summary"]["cells"].as_array().unwrap();
     assert_eq!(cells.len(), 3);
@@ -250,7 +305,8 @@ evaluate_on = "small"
         assert!(c["final_score"]["mean"].is_f64(), "{c}");
     }
     // The mix's runs are scored on the simulation dataset's commands (`evaluate_on`).
-    let run: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("runs/mix-hw50/bc-seed0/train.json")).unwrap()).unwrap();
+    let run: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("runs/mix-hw50/bc-seed0/train.json")).unwrap()).unwrap();
     assert_eq!(run["eval_on"].as_str(), Some(ds.join("small").to_str().unwrap()), "{run}");
     let png = std::fs::read(out.join("figures/cassie.png")).unwrap();
     let size = |at: usize| u32::from_be_bytes(png[at..at + 4].try_into().unwrap());
@@ -275,27 +331,59 @@ fn a_study_with_alphas_trains_td3bc_once_per_alpha() {
     let o = study(&file, &out, &["--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let labels: Vec<&str> = v["summary"]["cells"].as_array().unwrap().iter().map(|c| c["algo"].as_str().unwrap()).collect();
+    let labels: Vec<&str> =
+        v["summary"]["cells"].as_array().unwrap().iter().map(|c| c["algo"].as_str().unwrap()).collect();
     assert_eq!(labels, ["bc", "td3bc-a0.5", "td3bc", "td3bc-a10"], "{v}");
     let cells = v["summary"]["cells"].as_array().unwrap();
-    assert!(cells[2]["published"].as_array().is_some_and(|p| !p.is_empty()), "α 2.5 is the paper's td3bc: {}", cells[2]);
-    assert!(cells[3]["published"].as_array().is_none_or(|p| p.is_empty()), "no published number for another α: {}", cells[3]);
+    assert!(
+        cells[2]["published"].as_array().is_some_and(|p| !p.is_empty()),
+        "α 2.5 is the paper's td3bc: {}",
+        cells[2]
+    );
+    assert!(
+        cells[3]["published"].as_array().is_none_or(|p| p.is_empty()),
+        "no published number for another α: {}",
+        cells[3]
+    );
 
     let alpha_of = |run: &Path| {
         let bytes = std::fs::read(run.join("policy.safetensors")).unwrap();
         let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
         let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
-        let config: serde_json::Value = serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
+        let config: serde_json::Value =
+            serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
         config["alpha"].as_f64()
     };
     let runs = out.join("runs/maze2d-umaze");
-    assert_eq!([alpha_of(&runs.join("td3bc-a0.5-seed0")), alpha_of(&runs.join("td3bc-seed0")), alpha_of(&runs.join("td3bc-a10-seed0"))], [Some(0.5), Some(2.5), Some(10.0)]);
+    assert_eq!(
+        [
+            alpha_of(&runs.join("td3bc-a0.5-seed0")),
+            alpha_of(&runs.join("td3bc-seed0")),
+            alpha_of(&runs.join("td3bc-a10-seed0"))
+        ],
+        [Some(0.5), Some(2.5), Some(10.0)]
+    );
 
     // The α = 10 run is `cassette train --alpha 10`'s.
     let single = tmp.path().join("single");
-    let o = cassette(&["train", data.to_str().unwrap(), "--alpha", "10", "--steps", "200", "--eval-every", "100", "--out", single.to_str().unwrap(), "-q"]);
+    let o = cassette(&[
+        "train",
+        data.to_str().unwrap(),
+        "--alpha",
+        "10",
+        "--steps",
+        "200",
+        "--eval-every",
+        "100",
+        "--out",
+        single.to_str().unwrap(),
+        "-q",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(std::fs::read(single.join("policy.safetensors")).unwrap() == std::fs::read(runs.join("td3bc-a10-seed0/policy.safetensors")).unwrap());
+    assert!(
+        std::fs::read(single.join("policy.safetensors")).unwrap()
+            == std::fs::read(runs.join("td3bc-a10-seed0/policy.safetensors")).unwrap()
+    );
 
     // `study --plan` (the Ray driver's units) gives the same run as a `train --alpha` unit.
     let planned = tmp.path().join("planned");
@@ -304,14 +392,22 @@ fn a_study_with_alphas_trains_td3bc_once_per_alpha() {
     let units: Vec<serde_json::Value> = stdout(&o).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let unit = units.iter().find(|u| u["id"] == "maze2d-umaze/td3bc-a10-seed0").expect("the α = 10 unit");
     let argv: Vec<&str> = unit["argv"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
-    assert!(argv.windows(2).any(|w| w == ["--algo", "td3bc"]) && argv.windows(2).any(|w| w == ["--alpha", "10"]), "{argv:?}");
+    assert!(
+        argv.windows(2).any(|w| w == ["--algo", "td3bc"]) && argv.windows(2).any(|w| w == ["--alpha", "10"]),
+        "{argv:?}"
+    );
     let o = Command::new(env!("CARGO_BIN_EXE_cassette")).args(&argv[1..]).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let unit_policy = std::fs::read(Path::new(unit["out"].as_str().unwrap()).join("policy.safetensors")).unwrap();
-    assert!(unit_policy == std::fs::read(runs.join("td3bc-a10-seed0/policy.safetensors")).unwrap(), "the planned unit trains the study's run");
+    assert!(
+        unit_policy == std::fs::read(runs.join("td3bc-a10-seed0/policy.safetensors")).unwrap(),
+        "the planned unit trains the study's run"
+    );
 
-    let script = "import sys, pyarrow.parquet as pq; print(sorted(set(pq.read_table(sys.argv[1]).column('algo').to_pylist())))";
-    let py = Command::new(python()).args(["-c", script, out.join("results.parquet").to_str().unwrap()]).output().unwrap();
+    let script =
+        "import sys, pyarrow.parquet as pq; print(sorted(set(pq.read_table(sys.argv[1]).column('algo').to_pylist())))";
+    let py =
+        Command::new(python()).args(["-c", script, out.join("results.parquet").to_str().unwrap()]).output().unwrap();
     assert!(py.status.success(), "{}", stderr(&py));
     assert_eq!(stdout(&py).trim(), "['bc', 'td3bc', 'td3bc-a0.5', 'td3bc-a10']");
 }

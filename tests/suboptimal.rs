@@ -30,7 +30,8 @@ fn recipe(dir: &Path, sections: &str) -> PathBuf {
 }
 
 fn collect(recipe: &Path, out: &Path, workers: &str) -> Vec<Episode> {
-    let o = cassette(&["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q", "--workers", workers]);
+    let o =
+        cassette(&["collect", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q", "--workers", workers]);
     assert!(o.status.success(), "{}", stderr(&o));
     Dataset::open(out).unwrap().episodes().collect::<cassette::Result<Vec<_>>>().unwrap()
 }
@@ -56,19 +57,35 @@ fn relabelled_episodes_keep_the_recorded_command_and_earn_less_for_it() {
         let offset = ep.infos[0][0];
         assert!(ep.infos[0].iter().all(|&o| o == offset), "one offset per episode");
         let recorded = ep.command_speed[0];
-        assert!(ep.command_speed.iter().all(|&c| c == recorded) && (recorded == 1.5 || recorded == 2.5), "the grid's command is recorded");
+        assert!(
+            ep.command_speed.iter().all(|&c| c == recorded) && (recorded == 1.5 || recorded == 2.5),
+            "the grid's command is recorded"
+        );
         // apex49's last value is the command the observation carries: the recorded one.
-        assert!(ep.observations.chunks(49).all(|o| o[48] == recorded), "episode {}: the observation carries the recorded command", ep.episode_id);
-        if offset == 0.0 { clean.push(ep) } else {
+        assert!(
+            ep.observations.chunks(49).all(|o| o[48] == recorded),
+            "episode {}: the observation carries the recorded command",
+            ep.episode_id
+        );
+        if offset == 0.0 {
+            clean.push(ep)
+        } else {
             assert!((-1.0..=-0.8).contains(&offset), "{offset}");
             relabelled.push(ep)
         }
     }
     assert!(!clean.is_empty() && !relabelled.is_empty(), "{} clean, {} relabelled", clean.len(), relabelled.len());
     for ep in &relabelled {
-        let peers: Vec<f64> = clean.iter().filter(|c| c.command_speed[0] == ep.command_speed[0]).map(|c| mean_reward(c)).collect();
+        let peers: Vec<f64> =
+            clean.iter().filter(|c| c.command_speed[0] == ep.command_speed[0]).map(|c| mean_reward(c)).collect();
         if let Some(best) = peers.iter().copied().reduce(f64::min) {
-            assert!(mean_reward(ep) < best, "episode {}: walking {} m/s slower earns less ({} vs {best})", ep.episode_id, -ep.infos[0][0], mean_reward(ep));
+            assert!(
+                mean_reward(ep) < best,
+                "episode {}: walking {} m/s slower earns less ({} vs {best})",
+                ep.episode_id,
+                -ep.infos[0][0],
+                mean_reward(ep)
+            );
         }
     }
 
@@ -83,19 +100,31 @@ fn a_degraded_expert_acts_late_on_noisy_observations() {
     let plain = collect(&recipe(tmp.path(), ""), &tmp.path().join("plain"), "2");
     let r = recipe(tmp.path(), "[degrade]\nobservation_noise = 0.05\naction_delay = 3");
     let eps = collect(&r, &tmp.path().join("d"), "2");
-    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp.path().join("d/manifest.json")).unwrap()).unwrap();
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("d/manifest.json")).unwrap()).unwrap();
     assert_eq!(m["spec"]["infos"][0]["name"], "degraded");
     for (ep, clean) in eps.iter().zip(&plain) {
         assert!(ep.infos[0].iter().all(|&d| d == 1.0), "share 1: every episode degraded");
         let a = |t: usize| &ep.actions[t * 10..t * 10 + 10];
         // Step t executes decision t − 3; before that, decision 0 stands in.
-        assert!(a(0) == a(1) && a(1) == a(2) && a(2) == a(3), "episode {}: the first decision stands in for the delay", ep.episode_id);
+        assert!(
+            a(0) == a(1) && a(1) == a(2) && a(2) == a(3),
+            "episode {}: the first decision stands in for the delay",
+            ep.episode_id
+        );
         assert!(a(4) != a(3), "episode {}: the second decision acts at step 4", ep.episode_id);
-        assert!(a(0) != &clean.actions[..10], "episode {}: the noisy observation changes the first decision", ep.episode_id);
+        assert!(
+            a(0) != &clean.actions[..10],
+            "episode {}: the noisy observation changes the first decision",
+            ep.episode_id
+        );
     }
     let d = recipe(tmp.path(), "[degrade]\naction_delay = 3\nshare = 0.0");
     let none = collect(&d, &tmp.path().join("none"), "2");
-    assert!(none.iter().zip(&plain).all(|(e, c)| e.actions == c.actions && e.infos[0].iter().all(|&x| x == 0.0)), "share 0 is the expert");
+    assert!(
+        none.iter().zip(&plain).all(|(e, c)| e.actions == c.actions && e.infos[0].iter().all(|&x| x == 0.0)),
+        "share 0 is the expert"
+    );
 }
 
 /// The shipped cassie-delay2-mix recipe (docs/results/cassie-offline-rl.md: TD3+BC beats BC on it): its late episodes mostly
@@ -106,7 +135,8 @@ fn the_shipped_delay2_mix_falls_when_late_and_walks_when_not() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("mix");
     let recipe = format!("{ROOT}/collectors/cassie-delay2-mix.toml");
-    let o = cassette(&["collect", &recipe, "--out", out.to_str().unwrap(), "-q", "--workers", "2", "--max-episodes", "24"]);
+    let o =
+        cassette(&["collect", &recipe, "--out", out.to_str().unwrap(), "-q", "--workers", "2", "--max-episodes", "24"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let eps = Dataset::open(&out).unwrap().episodes().collect::<cassette::Result<Vec<_>>>().unwrap();
     let fell = |ep: &Episode| ep.terminals.last() == Some(&true);
@@ -144,12 +174,20 @@ fn bad_suboptimal_values_are_named() {
 #[test]
 fn commands_change_inside_an_episode_in_a_step_or_a_ramp() {
     let tmp = tempfile::tempdir().unwrap();
-    let step = collect(&recipe(tmp.path(), "[command_change]\nat = [1.0, 1.0]\nspeed = [0.5, 0.5]"), &tmp.path().join("step"), "2");
+    let step = collect(
+        &recipe(tmp.path(), "[command_change]\nat = [1.0, 1.0]\nspeed = [0.5, 0.5]"),
+        &tmp.path().join("step"),
+        "2",
+    );
     let control_dt = 1.0 / 33.333333333333336;
     let at = (1.0f64 / control_dt).round() as usize;
     for ep in &step {
         let first = ep.command_speed[0];
-        assert!(ep.command_speed[..at].iter().all(|&c| c == first) && ep.command_speed[at..].iter().all(|&c| c == 0.5), "episode {}: a step at {at}", ep.episode_id);
+        assert!(
+            ep.command_speed[..at].iter().all(|&c| c == first) && ep.command_speed[at..].iter().all(|&c| c == 0.5),
+            "episode {}: a step at {at}",
+            ep.episode_id
+        );
         assert!(ep.observations.chunks(49).skip(at).all(|o| o[48] == 0.5), "the observation carries the new command");
         // The expert slows down toward 0.5 m/s by the end (pelvis x velocity, the recorded qvel).
         let qvel = ep.qvel.as_ref().unwrap();
@@ -157,14 +195,25 @@ fn commands_change_inside_an_episode_in_a_step_or_a_ramp() {
         let mean = tail.iter().sum::<f64>() / tail.len() as f64;
         assert!((mean - 0.5).abs() < 0.35, "episode {}: walks {mean} m/s after the change to 0.5", ep.episode_id);
     }
-    let ramp = collect(&recipe(tmp.path(), "[command_change]\nat = [1.0, 1.0]\nspeed = [0.5, 0.5]\nramp_seconds = 0.5"), &tmp.path().join("ramp"), "2");
+    let ramp = collect(
+        &recipe(tmp.path(), "[command_change]\nat = [1.0, 1.0]\nspeed = [0.5, 0.5]\nramp_seconds = 0.5"),
+        &tmp.path().join("ramp"),
+        "2",
+    );
     let steps = (0.5f64 / control_dt).round() as usize;
     for ep in &ramp {
         let c = &ep.command_speed;
-        assert!(c[at] < c[at - 1] && c[at] > 0.5 && c[at + steps - 1] == 0.5, "episode {}: a ramp of {steps} steps", ep.episode_id);
+        assert!(
+            c[at] < c[at - 1] && c[at] > 0.5 && c[at + steps - 1] == 0.5,
+            "episode {}: a ramp of {steps} steps",
+            ep.episode_id
+        );
         assert!(c[at..at + steps].windows(2).all(|w| w[1] < w[0]), "monotone");
     }
-    for (section, field) in [("[command_change]\nspeed = [0.0, 3.5]", "command_change.speed"), ("[command_change]\nat = [3.0, 1.0]", "command_change.at")] {
+    for (section, field) in [
+        ("[command_change]\nspeed = [0.0, 3.5]", "command_change.speed"),
+        ("[command_change]\nat = [3.0, 1.0]", "command_change.at"),
+    ] {
         let r = recipe(tmp.path(), section);
         let o = cassette(&["collect", r.to_str().unwrap(), "--out", tmp.path().join("x").to_str().unwrap()]);
         assert!(o.status.code() == Some(1) && stderr(&o).contains(field), "{section}: {}", stderr(&o));
@@ -179,14 +228,30 @@ fn commands_without_a_clean_episode_are_not_scored() {
     let r = recipe(tmp.path(), "[relabel]\nshare = 0.8\nspeed_offset = [-1.0, -0.8]");
     let out = tmp.path().join("a");
     let eps = collect(&r, &out, "2");
-    let clean: std::collections::BTreeSet<String> = eps.iter().filter(|e| e.infos[0][0] == 0.0).map(|e| format!("{:.1}", e.command_speed[0])).collect();
+    let clean: std::collections::BTreeSet<String> =
+        eps.iter().filter(|e| e.infos[0][0] == 0.0).map(|e| format!("{:.1}", e.command_speed[0])).collect();
     let all: std::collections::BTreeSet<String> = eps.iter().map(|e| format!("{:.1}", e.command_speed[0])).collect();
-    assert!(clean.len() == 1 && all.len() == 2, "the seed gives one command without a clean episode: clean {clean:?} of {all:?}");
+    assert!(
+        clean.len() == 1 && all.len() == 2,
+        "the seed gives one command without a clean episode: clean {clean:?} of {all:?}"
+    );
     let expert = assets().join("policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt");
-    let o = cassette(&["evaluate", expert.to_str().unwrap(), "--dataset", out.to_str().unwrap(), "--conditions", "clean", "--json"]);
+    let o = cassette(&[
+        "evaluate",
+        expert.to_str().unwrap(),
+        "--dataset",
+        out.to_str().unwrap(),
+        "--conditions",
+        "clean",
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let scored: std::collections::BTreeSet<String> =
-        v["results"][0]["commands"].as_array().unwrap().iter().map(|c| format!("{:.1}", c["speed"].as_f64().unwrap())).collect();
+    let scored: std::collections::BTreeSet<String> = v["results"][0]["commands"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| format!("{:.1}", c["speed"].as_f64().unwrap()))
+        .collect();
     assert_eq!(scored, clean, "{v}");
 }

@@ -30,7 +30,19 @@ fn bc_learns_the_speed_only_expert() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
     let ds = speed_only().to_str().unwrap();
-    let o = cassette(&["train", ds, "--algo", "bc", "--steps", "3000", "--eval-every", "1000", "--out", run.to_str().unwrap(), "--json"]);
+    let o = cassette(&[
+        "train",
+        ds,
+        "--algo",
+        "bc",
+        "--steps",
+        "3000",
+        "--eval-every",
+        "1000",
+        "--out",
+        run.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let s = json(&o);
     let score = s["normalized_score"].as_f64().unwrap();
@@ -65,7 +77,16 @@ fn train_refuses_to_overwrite_a_run_without_force() {
     let run = tmp.path().join("run");
     std::fs::create_dir_all(&run).unwrap();
     std::fs::write(run.join("metrics.parquet"), b"keep me").unwrap();
-    let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "10", "--out", run.to_str().unwrap()]);
+    let o = cassette(&[
+        "train",
+        speed_only().to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--steps",
+        "10",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("run"), "{}", stderr(&o));
     assert_eq!(std::fs::read(run.join("metrics.parquet")).unwrap(), b"keep me");
@@ -76,7 +97,19 @@ fn train_force_replaces_the_run_folder_and_refuses_a_foreign_one() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
     let train = |out: &Path, force: bool| {
-        let mut args = vec!["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "10", "--threads", "1", "--out", out.to_str().unwrap(), "--quiet"];
+        let mut args = vec![
+            "train",
+            speed_only().to_str().unwrap(),
+            "--algo",
+            "bc",
+            "--steps",
+            "10",
+            "--threads",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ];
         if force {
             args.push("--force");
         }
@@ -112,7 +145,14 @@ fn rewrite(src: &Path, dst: &Path, edit: impl Fn(&mut cassette::dataset::Episode
         }
     }
     let m = &ds.manifest;
-    let meta = ManifestMeta { name: format!("{}-edited", m.name), recipe: m.recipe.clone(), recipe_text: m.recipe_text.clone(), seeds: m.seeds.clone(), assets: m.assets.clone(), extra: serde_json::Value::Null };
+    let meta = ManifestMeta {
+        name: format!("{}-edited", m.name),
+        recipe: m.recipe.clone(),
+        recipe_text: m.recipe_text.clone(),
+        seeds: m.seeds.clone(),
+        assets: m.assets.clone(),
+        extra: serde_json::Value::Null,
+    };
     w.finish(meta).unwrap();
 }
 
@@ -158,7 +198,15 @@ fn validate_calls_shuffled_next_observations_broken() {
 fn validate_reports_three_learners_with_a_plot() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("report");
-    let o = cassette(&["validate", speed_only().to_str().unwrap(), "--steps", "800", "--out", out.to_str().unwrap(), "--json"]);
+    let o = cassette(&[
+        "validate",
+        speed_only().to_str().unwrap(),
+        "--steps",
+        "800",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
     let verdict = v["verdict"].as_str().unwrap();
@@ -191,13 +239,23 @@ fn foreign_dataset(dir: &Path, learnable: bool) {
     for id in 0..12u64 {
         let n = 150;
         let states: Vec<f32> = (0..(n + 1) * 6).map(|_| rng.normal()).collect();
-        let mut ep = cassette::dataset::Episode { episode_id: id, source: Some(cassette::dataset::Source::Hardware), ..Default::default() };
+        let mut ep = cassette::dataset::Episode {
+            episode_id: id,
+            source: Some(cassette::dataset::Source::Hardware),
+            ..Default::default()
+        };
         ep.observations = states[..n * 6].to_vec();
         ep.next_observations = states[6..].to_vec();
         ep.actions = ep
             .observations
             .chunks(6)
-            .flat_map(|o| if learnable { [(o[0] - 0.5 * o[3]).tanh(), (0.8 * o[1] * o[2]).tanh()] } else { [rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)] })
+            .flat_map(|o| {
+                if learnable {
+                    [(o[0] - 0.5 * o[3]).tanh(), (0.8 * o[1] * o[2]).tanh()]
+                } else {
+                    [rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)]
+                }
+            })
             .collect();
         ep.rewards = ep.actions.chunks(2).map(|a| -a[0] * a[0]).collect();
         ep.terminals = vec![false; n];
@@ -220,7 +278,15 @@ fn validate_scores_a_dataset_no_simulator_replays_on_held_out_actions() {
         foreign_dataset(&ds, learnable);
         // No Cassie assets are needed: point --assets at nothing.
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_cassette"))
-            .args(["--assets", tmp.path().join("no-assets").to_str().unwrap(), "validate", ds.to_str().unwrap(), "--steps", "1500", "--json"])
+            .args([
+                "--assets",
+                tmp.path().join("no-assets").to_str().unwrap(),
+                "validate",
+                ds.to_str().unwrap(),
+                "--steps",
+                "1500",
+                "--json",
+            ])
             .output()
             .unwrap();
         let v = json(&o);
@@ -260,16 +326,32 @@ fn evaluate_scores_a_policy_clean_under_pushes_on_held_out_commands_and_on_estim
     // On estimates the expert walks differently from the truth-fed run, though not by much.
     assert_ne!(score(3), score(0), "{v}");
     // The held-out commands lie between the dataset's 0.5 m/s steps.
-    let speeds: Vec<f64> = rows[2]["commands"].as_array().unwrap().iter().map(|c| c["speed"].as_f64().unwrap()).collect();
+    let speeds: Vec<f64> =
+        rows[2]["commands"].as_array().unwrap().iter().map(|c| c["speed"].as_f64().unwrap()).collect();
     assert_eq!(speeds.len(), 6, "{v}");
     assert!(speeds.iter().all(|s| ((s * 4.0).round() as i64) % 2 == 1), "{speeds:?}");
     assert!(rows.iter().all(|r| r["fall_rate"].as_f64() == Some(0.0)), "{v}");
 
-    let text = stdout(&cassette(&["evaluate", expert.to_str().unwrap(), "--dataset", speed_only().to_str().unwrap(), "--conditions", "pushes"]));
+    let text = stdout(&cassette(&[
+        "evaluate",
+        expert.to_str().unwrap(),
+        "--dataset",
+        speed_only().to_str().unwrap(),
+        "--conditions",
+        "pushes",
+    ]));
     assert!(text.contains("pushes") && !text.contains("held-out-commands"), "{text}");
-    let other = std::fs::read_dir(assets().join("policies/roadrunner")).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "pt")).unwrap();
+    let other = std::fs::read_dir(assets().join("policies/roadrunner"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "pt"))
+        .unwrap();
     let o = cassette(&["evaluate", other.to_str().unwrap(), "--dataset", speed_only().to_str().unwrap()]);
-    assert!(!o.status.success() && stderr(&o).contains("policy dims") && stderr(&o).contains("apex49"), "{}", stderr(&o));
+    assert!(
+        !o.status.success() && stderr(&o).contains("policy dims") && stderr(&o).contains("apex49"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 /// `train --alpha`: TD3+BC's α reaches the learner (its checkpoint records it, and λ = α/mean|Q|
@@ -279,22 +361,47 @@ fn train_alpha_sets_td3bc_alpha() {
     let tmp = tempfile::tempdir().unwrap();
     let lambda = |alpha: &str| {
         let out = tmp.path().join(format!("a{alpha}"));
-        let o = cassette(&["train", speed_only().to_str().unwrap(), "--alpha", alpha, "--steps", "200", "--eval-every", "0", "--out", out.to_str().unwrap(), "-q"]);
+        let o = cassette(&[
+            "train",
+            speed_only().to_str().unwrap(),
+            "--alpha",
+            alpha,
+            "--steps",
+            "200",
+            "--eval-every",
+            "0",
+            "--out",
+            out.to_str().unwrap(),
+            "-q",
+        ]);
         assert!(o.status.success(), "{}", stderr(&o));
         let bytes = std::fs::read(out.join("policy.safetensors")).unwrap();
         let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
         let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
-        let config: serde_json::Value = serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
+        let config: serde_json::Value =
+            serde_json::from_str(header["__metadata__"]["config"].as_str().unwrap()).unwrap();
         assert_eq!(config["alpha"].as_f64(), Some(alpha.parse::<f64>().unwrap()), "{config}");
         let py = python();
-        let code = format!("import pyarrow.parquet as pq; t = pq.read_table('{}').to_pydict(); print(max(x for x in t['lambda'] if x is not None))", out.join("metrics.parquet").display());
+        let code = format!(
+            "import pyarrow.parquet as pq; t = pq.read_table('{}').to_pydict(); print(max(x for x in t['lambda'] if x is not None))",
+            out.join("metrics.parquet").display()
+        );
         let o = std::process::Command::new(py).args(["-c", &code]).output().unwrap();
         assert!(o.status.success(), "{}", stderr(&o));
         stdout(&o).trim().parse::<f64>().unwrap()
     };
     let (small, large) = (lambda("0.5"), lambda("10"));
     assert!(large > 5.0 * small, "λ {small} at α 0.5, {large} at α 10");
-    let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--alpha", "1", "--out", tmp.path().join("bc").to_str().unwrap()]);
+    let o = cassette(&[
+        "train",
+        speed_only().to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--alpha",
+        "1",
+        "--out",
+        tmp.path().join("bc").to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--alpha is TD3+BC's"), "{}", stderr(&o));
 }
@@ -308,21 +415,79 @@ fn train_eval_on_scores_on_another_datasets_commands() {
     let fast = tmp.path().join("fast");
     rewrite(speed_only(), &fast, |ep| ep.command_speed[0] >= 1.5);
     let out = tmp.path().join("run");
-    let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "300", "--eval-every", "0", "--eval-on", fast.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json", "-q"]);
+    let o = cassette(&[
+        "train",
+        speed_only().to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--steps",
+        "300",
+        "--eval-every",
+        "0",
+        "--eval-on",
+        fast.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        "-q",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
     assert_eq!(v["eval_on"].as_str(), Some(fast.to_str().unwrap()), "{v}");
     let speeds: Vec<f64> = v["commands"].as_array().unwrap().iter().map(|c| c["speed"].as_f64().unwrap()).collect();
     assert!(!speeds.is_empty() && speeds.iter().all(|&s| s >= 1.5), "only the fast half's commands: {speeds:?}");
-    let own = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "300", "--eval-every", "0", "--out", tmp.path().join("own").to_str().unwrap(), "--json", "-q"]);
+    let own = cassette(&[
+        "train",
+        speed_only().to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--steps",
+        "300",
+        "--eval-every",
+        "0",
+        "--out",
+        tmp.path().join("own").to_str().unwrap(),
+        "--json",
+        "-q",
+    ]);
     let own = json(&own);
     assert!(own["eval_on"].is_null() && own["commands"].as_array().unwrap().len() > speeds.len(), "{own}");
 
     let foreign = tmp.path().join("foreign");
     foreign_dataset(&foreign, true);
-    let o = cassette(&["train", foreign.to_str().unwrap(), "--algo", "bc", "--steps", "10", "--eval-on", speed_only().to_str().unwrap(), "--out", tmp.path().join("f").to_str().unwrap()]);
-    assert!(!o.status.success() && stderr(&o).contains(foreign.to_str().unwrap()) && stderr(&o).contains("--eval-on"), "{}", stderr(&o));
-    let o = cassette(&["train", speed_only().to_str().unwrap(), "--algo", "bc", "--steps", "10", "--eval-on", foreign.to_str().unwrap(), "--out", tmp.path().join("g").to_str().unwrap()]);
-    assert!(!o.status.success() && stderr(&o).contains(foreign.to_str().unwrap()) && stderr(&o).contains("--eval-on"), "{}", stderr(&o));
+    let o = cassette(&[
+        "train",
+        foreign.to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--steps",
+        "10",
+        "--eval-on",
+        speed_only().to_str().unwrap(),
+        "--out",
+        tmp.path().join("f").to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains(foreign.to_str().unwrap()) && stderr(&o).contains("--eval-on"),
+        "{}",
+        stderr(&o)
+    );
+    let o = cassette(&[
+        "train",
+        speed_only().to_str().unwrap(),
+        "--algo",
+        "bc",
+        "--steps",
+        "10",
+        "--eval-on",
+        foreign.to_str().unwrap(),
+        "--out",
+        tmp.path().join("g").to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains(foreign.to_str().unwrap()) && stderr(&o).contains("--eval-on"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!tmp.path().join("f").exists() && !tmp.path().join("g").exists(), "a refused run writes nothing");
 }

@@ -5,7 +5,7 @@
 
 mod msg_paths;
 
-use cassette_mcap::{cdr, extract, msgdef, schemas, value};
+use cassette_mcap::{cdr, msgdef, schemas};
 use libfuzzer_sys::fuzz_target;
 
 fn exercise(s: &msgdef::MsgSchema, payload: &[u8]) {

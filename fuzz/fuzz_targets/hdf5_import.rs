@@ -36,11 +36,8 @@ fn put(fz: &mut Gen, g: &hdf5::Group, name: &str, usual: &[usize]) -> hdf5::Resu
         return g.create_group(name).map(drop);
     }
     // Half the time the usual shape (so deeper code runs), else a generated one.
-    let dims: Vec<usize> = if how & 0x10 == 0 {
-        usual.to_vec()
-    } else {
-        (0..fz.byte() % 4).map(|_| usize::from(fz.byte() % 6)).collect()
-    };
+    let dims: Vec<usize> =
+        if how & 0x10 == 0 { usual.to_vec() } else { (0..fz.byte() % 4).map(|_| usize::from(fz.byte() % 6)).collect() };
     let n: usize = dims.iter().product();
     let chunked = how & 0x20 != 0 && !dims.is_empty();
     macro_rules! write {
@@ -102,7 +99,9 @@ fn infos(fz: &mut Gen, g: &hdf5::Group, rows: usize) -> hdf5::Result<()> {
         return Ok(());
     }
     let i = g.create_group("infos")?;
-    for (key, width) in [("episode_id", 0), ("time", 0), ("command_speed", 0), ("perturbed", 0), ("source", 0), ("qpos", 3)] {
+    for (key, width) in
+        [("episode_id", 0), ("time", 0), ("command_speed", 0), ("perturbed", 0), ("source", 0), ("qpos", 3)]
+    {
         if fz.bit() {
             put(fz, &i, key, &if width == 0 { vec![rows] } else { vec![rows, width] })?;
         }
@@ -180,7 +179,9 @@ fn minari(fz: &mut Gen, dir: &Path) -> hdf5::Result<()> {
         0 => None,
         1 => Some("[1, 2".to_string()),
         2 => Some(format!(r#"{{"data_format": "hdf5", "observation_space": "{{\"shape\": [{}]}}"}}"#, fz.byte() % 5)),
-        3 => Some(serde_json::json!({ "cassette_schema_version": 1, "cassette_spec": spec_json(fz, od, ad) }).to_string()),
+        3 => Some(
+            serde_json::json!({ "cassette_schema_version": 1, "cassette_spec": spec_json(fz, od, ad) }).to_string(),
+        ),
         _ => Some(r#"{"data_format": "zarr"}"#.to_string()),
     };
     if let Some(m) = meta {

@@ -13,7 +13,11 @@ fuzz_target!(|data: &[u8]| {
     let mut ids = BTreeSet::new();
     for e in &m.episodes {
         assert!(ids.insert(e.episode_id), "episode {} accepted twice", e.episode_id);
-        assert!(Path::new(&e.part).components().all(|c| matches!(c, Component::Normal(_))), "part {:?} accepted", e.part);
+        assert!(
+            Path::new(&e.part).components().all(|c| matches!(c, Component::Normal(_))),
+            "part {:?} accepted",
+            e.part
+        );
     }
     let _ = cassette_data::dataset::schema::arrow_schema(&m.spec);
 });

@@ -25,7 +25,10 @@ fn base(compression: Compression) -> Vec<u8> {
         let ty = if i % 3 == 0 { "sensor_msgs/msg/JointState" } else { "sensor_msgs/msg/Imu" };
         w.write(topic, ty, 1_000_000 * i, &cdr).expect("write");
     }
-    let meta = BTreeMap::from([("control_hz".to_string(), "33.3".to_string()), ("observation_layout".into(), "apex49".into())]);
+    let meta = BTreeMap::from([
+        ("control_hz".to_string(), "33.3".to_string()),
+        ("observation_layout".into(), "apex49".into()),
+    ]);
     w.write_metadata("cassette", meta).expect("metadata");
     w.finish().expect("finish");
     let bytes = std::fs::read(&path).expect("read back");

@@ -7,10 +7,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use cassette::train::ReplayBuffer;
 use cassette_data::dataset::reader::read_part_bytes;
 use cassette_data::dataset::synthetic::{synthetic_episode, synthetic_spec};
 use cassette_data::dataset::{DatasetSpec, DatasetWriter, ManifestMeta, WriteMode};
-use cassette::train::ReplayBuffer;
 use libfuzzer_sys::fuzz_target;
 
 fn scratch(name: &str) -> PathBuf {
@@ -54,7 +54,7 @@ fuzz_target!(|data: &[u8]| {
         for p in rest.chunks_exact(3) {
             if !b.is_empty() {
                 // Patches near the footer too: offsets count from the end when the high bit is set.
-                let off = usize::from(u16::from_le_bytes([p[0], p[1]] ) & 0x7fff) % b.len();
+                let off = usize::from(u16::from_le_bytes([p[0], p[1]]) & 0x7fff) % b.len();
                 let at = if p[1] & 0x80 != 0 { b.len() - 1 - off } else { off };
                 b[at] = p[2];
             }

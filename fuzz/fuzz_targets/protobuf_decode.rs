@@ -4,10 +4,9 @@
 //! from cassette-mcap alone.
 #![no_main]
 
-
 use std::sync::OnceLock;
 
-use cassette_mcap::{cdr, msgdef, protobuf, value};
+use cassette_mcap::protobuf;
 use libfuzzer_sys::fuzz_target;
 use protobuf::build::{Type, field, file, map_entry, message, set};
 
@@ -45,7 +44,8 @@ fuzz_target!(|data: &[u8]| {
     static KNOWN: OnceLock<protobuf::ProtoSchema> = OnceLock::new();
     let Some((&sel, rest)) = data.split_first() else { return };
     if sel % 2 == 0 {
-        let s = KNOWN.get_or_init(|| protobuf::ProtoSchema::parse("f.Node", &descriptor_set()).expect("known descriptor"));
+        let s =
+            KNOWN.get_or_init(|| protobuf::ProtoSchema::parse("f.Node", &descriptor_set()).expect("known descriptor"));
         exercise(s, rest);
         return;
     }

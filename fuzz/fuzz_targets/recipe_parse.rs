@@ -19,7 +19,9 @@ fuzz_target!(|data: &[u8]| {
             assert!(plans.len() <= cassette::collect::recipe::MAX_EPISODES);
         }
     }
-    if let Ok(cassette::collect::recipe::CollectRecipe::Env(r)) = cassette::collect::recipe::CollectRecipe::parse(&text, path) {
+    if let Ok(cassette::collect::recipe::CollectRecipe::Env(r)) =
+        cassette::collect::recipe::CollectRecipe::parse(&text, path)
+    {
         assert!(r.chunk_starts().len() <= cassette::collect::env_recipe::MAX_RUN_STEPS);
     }
     let _ = ConvertRecipe::parse(path, &text);

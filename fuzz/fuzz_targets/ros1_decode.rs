@@ -4,7 +4,7 @@
 
 mod msg_paths;
 
-use cassette_mcap::{cdr, extract, msgdef, ros1, value};
+use cassette_mcap::{msgdef, ros1};
 use libfuzzer_sys::fuzz_target;
 
 const SEP: &str = "================================================================================\n";
@@ -13,7 +13,12 @@ const HEADER: &str = "MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame
 /// ROS 1 definitions as mcap-ros1-support writes them (root text, then `MSG:` sections).
 fn known(k: u8) -> (&'static str, String) {
     match k {
-        0 => ("sensor_msgs/JointState", format!("Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n{SEP}{HEADER}")),
+        0 => (
+            "sensor_msgs/JointState",
+            format!(
+                "Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n{SEP}{HEADER}"
+            ),
+        ),
         1 => (
             "sensor_msgs/Imu",
             format!(
@@ -22,7 +27,12 @@ fn known(k: u8) -> (&'static str, String) {
                  {SEP}{HEADER}{SEP}MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n{SEP}MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
             ),
         ),
-        _ => ("p/Mixed", format!("byte b\nchar c\nduration d\nEmpty e\nbyte[2] bs\nPair[] pairs\n{SEP}MSG: p/Empty\n{SEP}MSG: p/Pair\nint8 a\nstring s\nuint16[3] u\n")),
+        _ => (
+            "p/Mixed",
+            format!(
+                "byte b\nchar c\nduration d\nEmpty e\nbyte[2] bs\nPair[] pairs\n{SEP}MSG: p/Empty\n{SEP}MSG: p/Pair\nint8 a\nstring s\nuint16[3] u\n"
+            ),
+        ),
     }
 }
 

@@ -13,11 +13,24 @@ use cassette_sim::rollout::{Behaviour, PolicyBehaviour};
 pub(crate) fn check_fits(actor: &ActorCheckpoint, file: &Path, env: &dyn Env) -> Result<()> {
     let spec = env.spec();
     if actor.meta.observation_layout != spec.id {
-        return Err(Error::invalid(file, "observation_layout", format!("is '{}': a policy of another environment than '{}'", actor.meta.observation_layout, spec.id)));
+        return Err(Error::invalid(
+            file,
+            "observation_layout",
+            format!("is '{}': a policy of another environment than '{}'", actor.meta.observation_layout, spec.id),
+        ));
     }
     let (od, ad) = (actor.info().obs_dim, actor.info().act_dim);
     if (od, ad) != (spec.observation.dim(), spec.action.dim()) {
-        return Err(Error::invalid(file, "dims", format!("the policy takes {od} observations and gives {ad} actions; '{}' has {} and {}", spec.id, spec.observation.dim(), spec.action.dim())));
+        return Err(Error::invalid(
+            file,
+            "dims",
+            format!(
+                "the policy takes {od} observations and gives {ad} actions; '{}' has {} and {}",
+                spec.id,
+                spec.observation.dim(),
+                spec.action.dim()
+            ),
+        ));
     }
     Ok(())
 }

@@ -3,16 +3,18 @@
 use super::plan::{self, Timing};
 use super::recipe::{LevelPer, Recipe};
 use super::{Ran, Source, Worker};
-use cassette_sim::assets;
-use cassette_sim::env::cassie::{Cassie, EpisodePlan, dataset_spec};
 use cassette_data::error::{Error, Result};
-use cassette_sim::hwlog::{HardwareLogOptions, LogContext, Recorder};
-use cassette_sim::policy::control::ControlSpec;
 use cassette_data::record::DatasetSpec;
+use cassette_data::record::{COMMAND_OFFSET_INFO, DEGRADED_INFO};
 use cassette_data::record::{Dim, InfoColumn};
 use cassette_data::rng::Rng;
-use cassette_data::record::{COMMAND_OFFSET_INFO, DEGRADED_INFO};
-use cassette_sim::rollout::{ACTION_NOISE_INFO, Degraded, EpisodeObserver, Exploring, Outcome, PolicyBehaviour, RANDOM_ACTION_INFO, run_plan};
+use cassette_sim::assets;
+use cassette_sim::env::cassie::{Cassie, EpisodePlan, dataset_spec};
+use cassette_sim::hwlog::{HardwareLogOptions, LogContext, Recorder};
+use cassette_sim::policy::control::ControlSpec;
+use cassette_sim::rollout::{
+    ACTION_NOISE_INFO, Degraded, EpisodeObserver, Exploring, Outcome, PolicyBehaviour, RANDOM_ACTION_INFO, run_plan,
+};
 use cassette_sim::sim::observe::Layout;
 use std::path::{Path, PathBuf};
 
@@ -50,8 +52,15 @@ pub fn load_expert(recipe: &Recipe, assets_dir: &Path) -> Result<Expert> {
 /// The episode plans of a recipe, for the loaded expert. An episode longer than
 /// `plan::MAX_EPISODE_STEPS` policy steps (a tiny `phase_add` makes gait cycles long) is refused
 /// before anything is allocated for it; `path` names the recipe.
-pub fn recipe_plans(recipe: &Recipe, control: &ControlSpec, phase_add: f64, sim_dt: f64, path: &Path) -> Result<Vec<EpisodePlan>> {
-    let timing = Timing { control_dt: sim_dt * control.sim_steps as f64, sim_dt, cycle_steps: control.cycle_steps(phase_add) };
+pub fn recipe_plans(
+    recipe: &Recipe,
+    control: &ControlSpec,
+    phase_add: f64,
+    sim_dt: f64,
+    path: &Path,
+) -> Result<Vec<EpisodePlan>> {
+    let timing =
+        Timing { control_dt: sim_dt * control.sim_steps as f64, sim_dt, cycle_steps: control.cycle_steps(phase_add) };
     let steps = plan::episode_steps(recipe, timing);
     if steps > plan::MAX_EPISODE_STEPS {
         let reason = format!(
@@ -80,7 +89,8 @@ pub struct CassieSource {
 
 impl CassieSource {
     pub fn new(recipe: &Recipe, recipe_path: &Path, assets_dir: &Path) -> Result<Self> {
-        let layout = Layout::parse(&recipe.observation.layout).map_err(|e| Error::invalid(recipe_path, "observation.layout", e.to_string()))?;
+        let layout = Layout::parse(&recipe.observation.layout)
+            .map_err(|e| Error::invalid(recipe_path, "observation.layout", e.to_string()))?;
         let sim_dt = Cassie::load(assets_dir, ControlSpec::apex(), 0.0, layout, vec![])?.sim().timestep();
         let probe = load_expert(recipe, assets_dir)?;
         let plans = recipe_plans(recipe, &probe.control, probe.phase_add, sim_dt, recipe_path)?;
@@ -92,10 +102,16 @@ impl CassieSource {
             ];
         }
         if recipe.relabel.is_some() {
-            spec.infos.push(InfoColumn::new(COMMAND_OFFSET_INFO, vec![Dim::new("speed", "m/s: the expert's command minus the recorded one")]));
+            spec.infos.push(InfoColumn::new(
+                COMMAND_OFFSET_INFO,
+                vec![Dim::new("speed", "m/s: the expert's command minus the recorded one")],
+            ));
         }
         if recipe.degrade.is_some() {
-            spec.infos.push(InfoColumn::new(DEGRADED_INFO, vec![Dim::new("degraded", "1 when the expert observed with noise or acted late")]));
+            spec.infos.push(InfoColumn::new(
+                DEGRADED_INFO,
+                vec![Dim::new("degraded", "1 when the expert observed with noise or acted late")],
+            ));
         }
         Ok(CassieSource {
             spec,
@@ -144,7 +160,10 @@ impl Source for CassieSource {
     fn worker(&self) -> Result<Box<dyn Worker + '_>> {
         let expert = load_expert(&self.recipe, &self.assets)?;
         let env = Cassie::load(&self.assets, self.control.clone(), self.phase_add, self.layout, self.plans.clone())?;
-        let behaviour = Exploring::new(Degraded::new(PolicyBehaviour::new(expert.policy)), &cassette_sim::env::Env::spec(&env).action);
+        let behaviour = Exploring::new(
+            Degraded::new(PolicyBehaviour::new(expert.policy)),
+            &cassette_sim::env::Env::spec(&env).action,
+        );
         Ok(Box::new(CassieWorker { source: self, env, behaviour }))
     }
 
@@ -220,12 +239,20 @@ impl Worker for CassieWorker<'_> {
     fn run(&mut self, episode_id: u64, log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran> {
         let plan = &self.source.plans[episode_id as usize];
         let mut recorder = match log {
-            Some((path, h)) => Some(Recorder::create(path, &h.noise, &self.source.log_context(episode_id), self.env.sim(), &self.source.recipe_path)?),
+            Some((path, h)) => Some(Recorder::create(
+                path,
+                &h.noise,
+                &self.source.log_context(episode_id),
+                self.env.sim(),
+                &self.source.recipe_path,
+            )?),
             None => None,
         };
         let observer = recorder.as_mut().map(|r| r as &mut dyn EpisodeObserver);
         let exploration = self.source.recipe.exploration.as_ref();
-        self.behaviour.set_episode(exploration.map(|x| (x.levels(episode_id), x.epsilon, Rng::for_item(self.source.recipe.seed ^ EXPLORATION_SALT, episode_id))));
+        self.behaviour.set_episode(exploration.map(|x| {
+            (x.levels(episode_id), x.epsilon, Rng::for_item(self.source.recipe.seed ^ EXPLORATION_SALT, episode_id))
+        }));
         let recipe = &self.source.recipe;
         let degrade = recipe.degrade.as_ref().and_then(|d| {
             let mut rng = Rng::for_item(recipe.seed ^ DEGRADE_SALT, episode_id);
@@ -249,7 +276,9 @@ impl Worker for CassieWorker<'_> {
         }
         // A diverged episode drops its recorder, which deletes the unfinished log.
         match (outcome, recorder) {
-            (Outcome::Done(ep), r) => Ok(Ran { episodes: vec![ep], diverged: vec![], log: r.map(Recorder::finish).transpose()? }),
+            (Outcome::Done(ep), r) => {
+                Ok(Ran { episodes: vec![ep], diverged: vec![], log: r.map(Recorder::finish).transpose()? })
+            }
             (Outcome::Diverged { .. }, _) => Ok(Ran { episodes: vec![], diverged: vec![episode_id], log: None }),
         }
     }

@@ -14,8 +14,8 @@ use super::env_recipe::EnvRecipe;
 use super::env_run::EnvRunSource;
 use super::{Ran, Source, Worker};
 use cassette_data::error::{Error, IoContext, Result};
-use cassette_sim::hwlog::HardwareLogOptions;
 use cassette_data::record::DatasetSpec;
+use cassette_sim::hwlog::HardwareLogOptions;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -53,13 +53,22 @@ impl ConcatRecipe {
         for (i, rel) in recipe.concat.iter().enumerate() {
             let part_path = dir.join(rel);
             let text = std::fs::read_to_string(&part_path).at(&part_path)?;
-            let table: toml::Table = toml::from_str(&text).map_err(|e| super::toml_error::toml_error(&e, &part_path))?;
+            let table: toml::Table =
+                toml::from_str(&text).map_err(|e| super::toml_error::toml_error(&e, &part_path))?;
             if table.contains_key("concat") {
-                return Err(Error::invalid(path, format!("concat[{i}]"), format!("{} is itself a concatenation; list run recipes", part_path.display())));
+                return Err(Error::invalid(
+                    path,
+                    format!("concat[{i}]"),
+                    format!("{} is itself a concatenation; list run recipes", part_path.display()),
+                ));
             }
             let part = EnvRecipe::parse(&text, &part_path)?;
             if part.env != recipe.env {
-                return Err(Error::invalid(path, format!("concat[{i}]"), format!("{} runs in '{}', not '{}'", part_path.display(), part.env, recipe.env)));
+                return Err(Error::invalid(
+                    path,
+                    format!("concat[{i}]"),
+                    format!("{} runs in '{}', not '{}'", part_path.display(), part.env, recipe.env),
+                ));
             }
             let steps = part.run.steps as u64;
             recipe.parts.push(Part { path: part_path, offset, recipe: part });
@@ -94,7 +103,10 @@ impl ConcatSource {
             if let Some((_, first)) = parts.first()
                 && Source::dataset_spec(first) != source.dataset_spec()
             {
-                let why = format!("{} records other columns than the first part (a replay buffer has no qpos/qvel)", p.path.display());
+                let why = format!(
+                    "{} records other columns than the first part (a replay buffer has no qpos/qvel)",
+                    p.path.display()
+                );
                 return Err(Error::invalid(recipe_path, format!("concat[{i}]"), why));
             }
             parts.push((p.offset, source));
@@ -150,7 +162,11 @@ impl Source for ConcatSource {
     }
 
     fn manifest_extra(&self) -> serde_json::Value {
-        let parts: Vec<_> = self.parts.iter().map(|(offset, s)| serde_json::json!({ "offset": offset, "extra": s.manifest_extra() })).collect();
+        let parts: Vec<_> = self
+            .parts
+            .iter()
+            .map(|(offset, s)| serde_json::json!({ "offset": offset, "extra": s.manifest_extra() }))
+            .collect();
         serde_json::json!({ "concat": parts })
     }
 }
@@ -161,7 +177,8 @@ struct ConcatWorker<'a> {
 
 impl Worker for ConcatWorker<'_> {
     fn run(&mut self, unit_id: u64, log: Option<(&Path, &HardwareLogOptions)>) -> Result<Ran> {
-        let (offset, worker) = self.workers.iter_mut().rev().find(|(offset, _)| *offset <= unit_id).expect("the first part starts at 0");
+        let (offset, worker) =
+            self.workers.iter_mut().rev().find(|(offset, _)| *offset <= unit_id).expect("the first part starts at 0");
         let mut ran = worker.run(unit_id - *offset, log)?;
         for ep in &mut ran.episodes {
             ep.episode_id += *offset;

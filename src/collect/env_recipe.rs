@@ -103,34 +103,74 @@ impl EnvRecipe {
     fn validate(&self, path: &Path) -> Result<()> {
         if self.env == "cassie" || !cassette_sim::env::IDS.contains(&self.env.as_str()) {
             let known: Vec<&str> = cassette_sim::env::IDS.iter().copied().filter(|id| *id != "cassie").collect();
-            return Err(Error::invalid(path, "env", format!("is '{}'; a run recipe takes one of {}", self.env, known.join(", "))));
+            return Err(Error::invalid(
+                path,
+                "env",
+                format!("is '{}'; a run recipe takes one of {}", self.env, known.join(", ")),
+            ));
         }
         if self.behaviour.kind == BehaviourKind::Waypoint && !self.env.starts_with("maze2d-") {
-            return Err(Error::invalid(path, "behaviour.kind", format!("'waypoint' is the Maze2D controller; env '{}' is not a maze", self.env)));
+            return Err(Error::invalid(
+                path,
+                "behaviour.kind",
+                format!("'waypoint' is the Maze2D controller; env '{}' is not a maze", self.env),
+            ));
         }
         let b = &self.behaviour;
         match (b.kind, &b.policy) {
             (BehaviourKind::Policy | BehaviourKind::Replay, None) => {
-                return Err(Error::invalid(path, "behaviour.policy", format!("is missing: the {} kind needs a `train --online` folder", b.kind.as_str())));
+                return Err(Error::invalid(
+                    path,
+                    "behaviour.policy",
+                    format!("is missing: the {} kind needs a `train --online` folder", b.kind.as_str()),
+                ));
             }
             (BehaviourKind::Replay, Some(_)) if b.action_noise.is_some() => {
-                return Err(Error::invalid(path, "behaviour.action_noise", "the replay kind records the buffer as it is; it takes no noise"));
+                return Err(Error::invalid(
+                    path,
+                    "behaviour.action_noise",
+                    "the replay kind records the buffer as it is; it takes no noise",
+                ));
             }
             (BehaviourKind::Policy | BehaviourKind::Replay, Some(_)) => {}
-            (k, Some(_)) => return Err(Error::invalid(path, "behaviour.policy", format!("applies to the policy kind, not '{}'", k.as_str()))),
-            (k, None) if b.pick.is_some() => return Err(Error::invalid(path, "behaviour.pick", format!("applies to the policy kind, not '{}'", k.as_str()))),
+            (k, Some(_)) => {
+                return Err(Error::invalid(
+                    path,
+                    "behaviour.policy",
+                    format!("applies to the policy kind, not '{}'", k.as_str()),
+                ));
+            }
+            (k, None) if b.pick.is_some() => {
+                return Err(Error::invalid(
+                    path,
+                    "behaviour.pick",
+                    format!("applies to the policy kind, not '{}'", k.as_str()),
+                ));
+            }
             _ => {}
         }
         if let Some(s) = self.behaviour.action_noise
             && !(s.is_finite() && (0.0..=MAX_ACTION_NOISE).contains(&s))
         {
-            return Err(Error::invalid(path, "behaviour.action_noise", format!("is {s}; expected a standard deviation from 0 to {MAX_ACTION_NOISE}")));
+            return Err(Error::invalid(
+                path,
+                "behaviour.action_noise",
+                format!("is {s}; expected a standard deviation from 0 to {MAX_ACTION_NOISE}"),
+            ));
         }
         if !(1..=MAX_RUN_STEPS).contains(&self.run.steps) {
-            return Err(Error::invalid(path, "run.steps", format!("is {}; expected 1 to {MAX_RUN_STEPS}", self.run.steps)));
+            return Err(Error::invalid(
+                path,
+                "run.steps",
+                format!("is {}; expected 1 to {MAX_RUN_STEPS}", self.run.steps),
+            ));
         }
         if !(1..=MAX_CHUNK_STEPS).contains(&self.run.chunk_steps) {
-            return Err(Error::invalid(path, "run.chunk_steps", format!("is {}; expected 1 to {MAX_CHUNK_STEPS}", self.run.chunk_steps)));
+            return Err(Error::invalid(
+                path,
+                "run.chunk_steps",
+                format!("is {}; expected 1 to {MAX_CHUNK_STEPS}", self.run.chunk_steps),
+            ));
         }
         Ok(())
     }
@@ -162,11 +202,16 @@ mod tests {
         let mut n = 0;
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
-            let r = super::super::recipe::CollectRecipe::parse(&std::fs::read_to_string(&path).unwrap(), &path).unwrap_or_else(|e| panic!("{e}"));
+            let r = super::super::recipe::CollectRecipe::parse(&std::fs::read_to_string(&path).unwrap(), &path)
+                .unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(path.file_stem().unwrap().to_str(), Some(r.name()));
             n += 1;
         }
-        assert_eq!(n, 4 * 2 + 3 * 5, "4 mazes (and -noisy), 3 tasks × random/medium/medium-replay/expert/medium-expert");
+        assert_eq!(
+            n,
+            4 * 2 + 3 * 5,
+            "4 mazes (and -noisy), 3 tasks × random/medium/medium-replay/expert/medium-expert"
+        );
     }
 
     #[test]
@@ -184,8 +229,16 @@ mod tests {
             ("kind = \"waypoint\"", "kind = \"waypoint\"\npolicy = \"runs/x\"", "behaviour.policy"),
             ("kind = \"waypoint\"", "kind = \"waypoint\"\npick = \"medium\"", "behaviour.pick"),
             ("kind = \"waypoint\"", "kind = \"replay\"", "behaviour.policy"),
-            ("kind = \"waypoint\"", "kind = \"replay\"\npolicy = \"runs/x\"\naction_noise = 0.1", "behaviour.action_noise"),
-            ("kind = \"waypoint\"", "kind = \"policy\"\npolicy = \"runs/x\"\npick = \"best\"", "line 7, column 8: `pick = \"best\"`: unknown variant"),
+            (
+                "kind = \"waypoint\"",
+                "kind = \"replay\"\npolicy = \"runs/x\"\naction_noise = 0.1",
+                "behaviour.action_noise",
+            ),
+            (
+                "kind = \"waypoint\"",
+                "kind = \"policy\"\npolicy = \"runs/x\"\npick = \"best\"",
+                "line 7, column 8: `pick = \"best\"`: unknown variant",
+            ),
         ];
         for (from, to, field) in cases {
             let e = EnvRecipe::parse(&UMAZE.replace(from, to), Path::new("m.toml")).unwrap_err().to_string();

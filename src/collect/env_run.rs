@@ -13,16 +13,16 @@
 //!   termination or its time limit (D4RL's random datasets).
 //!
 //! The last episode of a chunk is cut by the chunk's end and marked a timeout.
-use super::env_recipe::{BehaviourKind, EnvRecipe, Pick};
 use super::behaviours::{NoisyPolicy, UniformActions, check_fits};
+use super::env_recipe::{BehaviourKind, EnvRecipe, Pick};
 use super::medium_pick::{self, MediumPick};
 use super::{Ran, Source, Worker};
-use cassette_sim::env::maze2d::{D4rlRun, Layout};
-use cassette_sim::env::{self, Env, EnvSpec, ModelSource};
 use cassette_data::error::{Error, Result};
-use cassette_sim::hwlog::HardwareLogOptions;
 use cassette_data::record::{DatasetSpec, Episode, Source as DataSource};
 use cassette_data::rng::Rng;
+use cassette_sim::env::maze2d::{D4rlRun, Layout};
+use cassette_sim::env::{self, Env, EnvSpec, ModelSource};
+use cassette_sim::hwlog::HardwareLogOptions;
 use cassette_sim::policy::checkpoint::ActorCheckpoint;
 use cassette_sim::policy::online_run;
 use cassette_sim::rollout::{Behaviour, Outcome, PolicyBehaviour, record_episode};
@@ -61,14 +61,20 @@ struct PickedPolicy {
 impl EnvRunSource {
     pub fn new(recipe: &EnvRecipe, recipe_path: &Path, assets: &Path) -> Result<Self> {
         if recipe.behaviour.kind == BehaviourKind::Uniform && recipe.behaviour.action_noise.is_some() {
-            return Err(Error::invalid(recipe_path, "behaviour.action_noise", "applies to the waypoint controller; uniform actions take none"));
+            return Err(Error::invalid(
+                recipe_path,
+                "behaviour.action_noise",
+                "applies to the waypoint controller; uniform actions take none",
+            ));
         }
         let mut env = env::make(&recipe.env, assets)?;
         let spec = dataset_spec(env.as_ref(), recipe.behaviour.kind);
         let b = &recipe.behaviour;
         let (mut policy, mut replay, mut spec) = (None, None, spec);
         match (b.kind, &b.policy) {
-            (BehaviourKind::Policy, Some(p)) => policy = Some(load_policy(p, b.pick.unwrap_or(Pick::Final), env.as_mut())?),
+            (BehaviourKind::Policy, Some(p)) => {
+                policy = Some(load_policy(p, b.pick.unwrap_or(Pick::Final), env.as_mut())?)
+            }
             (BehaviourKind::Replay, Some(p)) => {
                 let (entry, medium) = pick_checkpoint(p, b.pick.unwrap_or(Pick::Medium), env.as_mut())?;
                 let upto = entry.buffer_len.min(recipe.run.steps);
@@ -94,9 +100,19 @@ impl EnvRunSource {
 
 /// The checkpoint of a `train --online` folder that `pick` names: the last one, or D4RL's medium
 /// (`medium_pick`: measured by its behaviour, run in `env`), with the pick's measurements.
-fn pick_checkpoint(dir: &Path, pick: Pick, env: &mut dyn Env) -> Result<(online_run::CheckpointEntry, Option<MediumPick>)> {
+fn pick_checkpoint(
+    dir: &Path,
+    pick: Pick,
+    env: &mut dyn Env,
+) -> Result<(online_run::CheckpointEntry, Option<MediumPick>)> {
     let checkpoints = online_run::checkpoints(dir)?;
-    let none = || Error::invalid(dir.join(online_run::REPORT_FILE), "checkpoints", "lists no checkpoint; the run has not evaluated yet");
+    let none = || {
+        Error::invalid(
+            dir.join(online_run::REPORT_FILE),
+            "checkpoints",
+            "lists no checkpoint; the run has not evaluated yet",
+        )
+    };
     let last = checkpoints.last().ok_or_else(none)?.clone();
     Ok(match pick {
         Pick::Final => (last, None),
@@ -109,9 +125,14 @@ fn pick_checkpoint(dir: &Path, pick: Pick, env: &mut dyn Env) -> Result<(online_
 
 impl PickedPolicy {
     /// `file`, hashed, with what the run's list says of it (nothing for a lone checkpoint file).
-    fn new(file: PathBuf, entry: Option<&online_run::CheckpointEntry>, medium: Option<MediumPick>) -> Result<PickedPolicy> {
+    fn new(
+        file: PathBuf,
+        entry: Option<&online_run::CheckpointEntry>,
+        medium: Option<MediumPick>,
+    ) -> Result<PickedPolicy> {
         let sha256 = cassette_sim::assets::sha256_file(&file)?;
-        let (step, mean_return, normalised) = (entry.map(|e| e.step), entry.map(|e| e.mean_return), entry.and_then(|e| e.normalised));
+        let (step, mean_return, normalised) =
+            (entry.map(|e| e.step), entry.map(|e| e.mean_return), entry.and_then(|e| e.normalised));
         Ok(PickedPolicy { file, sha256, step, mean_return, normalised, medium })
     }
 }
@@ -164,7 +185,11 @@ impl Source for EnvRunSource {
     }
 
     fn check_hardware_log(&self, _: &HardwareLogOptions) -> Result<()> {
-        Err(Error::invalid(&self.recipe_path, "--hardware-log", format!("hardware-style logs are Cassie's; env '{}' has none", self.recipe.env)))
+        Err(Error::invalid(
+            &self.recipe_path,
+            "--hardware-log",
+            format!("hardware-style logs are Cassie's; env '{}' has none", self.recipe.env),
+        ))
     }
 
     fn manifest_files(&self) -> Result<Vec<PathBuf>> {
@@ -177,7 +202,9 @@ impl Source for EnvRunSource {
     fn manifest_extra(&self) -> serde_json::Value {
         let b = &self.recipe.behaviour;
         let rewards = match b.kind {
-            BehaviourKind::Waypoint => "sparse: 1 when the row's observation is within 0.5 of the evaluation goal (D4RL's relabelling, from obs[t])",
+            BehaviourKind::Waypoint => {
+                "sparse: 1 when the row's observation is within 0.5 of the evaluation goal (D4RL's relabelling, from obs[t])"
+            }
             BehaviourKind::Uniform | BehaviourKind::Policy | BehaviourKind::Replay => "the environment's reward",
         };
         let picked = self.policy.as_ref().map(|p| &p.1).or(self.replay.as_ref().map(|r| &r.1));
@@ -222,7 +249,13 @@ impl Worker for EnvRunWorker<'_> {
                 let (actor, _) = self.source.policy.as_ref().expect("a policy recipe loads its checkpoint");
                 let bounds = self.env.spec().action.clone();
                 let inner = PolicyBehaviour::new(Box::new(actor.clone()));
-                let mut noisy = NoisyPolicy { inner, sigma: r.behaviour.action_noise.unwrap_or(0.0), low: bounds.low, high: bounds.high, rng: rng.fork(1) };
+                let mut noisy = NoisyPolicy {
+                    inner,
+                    sigma: r.behaviour.action_noise.unwrap_or(0.0),
+                    low: bounds.low,
+                    high: bounds.high,
+                    rng: rng.fork(1),
+                };
                 episodes_chunk(self.env.as_mut(), &mut noisy, &mut rng, unit_id, steps)?
             }
             BehaviourKind::Replay => {
@@ -236,7 +269,13 @@ impl Worker for EnvRunWorker<'_> {
 
 /// One chunk of D4RL's Maze2D run: `steps` rows from a fresh reset, cut into episodes at the goal
 /// switches. A diverged simulation loses the episode it was in and ends the chunk there.
-fn maze2d_chunk(layout: Layout, seed: u64, noise: Option<f64>, first: u64, steps: usize) -> Result<(Vec<Episode>, Vec<u64>)> {
+fn maze2d_chunk(
+    layout: Layout,
+    seed: u64,
+    noise: Option<f64>,
+    first: u64,
+    steps: usize,
+) -> Result<(Vec<Episode>, Vec<u64>)> {
     let mut run = D4rlRun::new(layout, seed, noise)?;
     let eval_goal = run.env().maze().goal();
     let dt = run.env().spec().dt;
@@ -273,13 +312,26 @@ fn maze2d_chunk(layout: Layout, seed: u64, noise: Option<f64>, first: u64, steps
 }
 
 fn new_episode(episode_id: u64, infos: usize) -> Episode {
-    Episode { episode_id, source: Some(DataSource::Sim), qpos: Some(vec![]), qvel: Some(vec![]), infos: vec![vec![]; infos], ..Default::default() }
+    Episode {
+        episode_id,
+        source: Some(DataSource::Sim),
+        qpos: Some(vec![]),
+        qvel: Some(vec![]),
+        infos: vec![vec![]; infos],
+        ..Default::default()
+    }
 }
 
 /// One chunk of episodes from resets until `steps` rows are recorded, acted by `behaviour`.
 /// A diverged episode is dropped and counted; its steps still count toward the chunk, so a chunk
 /// always ends.
-fn episodes_chunk(env: &mut dyn Env, behaviour: &mut dyn Behaviour, rng: &mut Rng, first: u64, steps: usize) -> Result<(Vec<Episode>, Vec<u64>)> {
+fn episodes_chunk(
+    env: &mut dyn Env,
+    behaviour: &mut dyn Behaviour,
+    rng: &mut Rng,
+    first: u64,
+    steps: usize,
+) -> Result<(Vec<Episode>, Vec<u64>)> {
     let (mut episodes, mut diverged, mut done) = (Vec::new(), Vec::new(), 0usize);
     while done < steps {
         env.reset(rng.next_u64());

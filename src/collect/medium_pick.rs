@@ -10,11 +10,11 @@
 //! The candidates are the checkpoints up to the first whose evaluation reaches two thirds of the
 //! final return: the way up, not a later dip of the expert (which is not a medium policy).
 use super::behaviours::NoisyPolicy;
-use cassette_sim::env::Env;
 use cassette_data::error::{Error, Result};
+use cassette_data::rng::Rng;
+use cassette_sim::env::Env;
 use cassette_sim::policy::checkpoint::ActorCheckpoint;
 use cassette_sim::policy::online_run::CheckpointEntry;
-use cassette_data::rng::Rng;
 use cassette_sim::rollout::{Outcome, PolicyBehaviour, record_episode};
 use std::path::Path;
 
@@ -54,7 +54,9 @@ pub fn window(evaluations: &[f64]) -> usize {
 
 /// The candidate whose behaviour return is closest to `target` (the first of equals).
 pub fn closest(behaviour: &[f64], target: f64) -> usize {
-    (0..behaviour.len()).min_by(|&a, &b| (behaviour[a] - target).abs().total_cmp(&(behaviour[b] - target).abs())).expect("not empty")
+    (0..behaviour.len())
+        .min_by(|&a, &b| (behaviour[a] - target).abs().total_cmp(&(behaviour[b] - target).abs()))
+        .expect("not empty")
 }
 
 /// Picks the medium checkpoint of the run in `dir` (`checkpoints` in run order, not empty),
@@ -88,7 +90,11 @@ fn behaviour_return(env: &mut dyn Env, actor: ActorCheckpoint, sigma: f64, file:
         match record_episode(env, &mut noisy, i as u64, limit, None)? {
             Outcome::Done(ep) => total += ep.rewards.iter().map(|&r| r as f64).sum::<f64>(),
             Outcome::Diverged { step } => {
-                return Err(Error::invalid(file, "medium pick", format!("the simulation diverged at step {step} of episode {i} while measuring this checkpoint")));
+                return Err(Error::invalid(
+                    file,
+                    "medium pick",
+                    format!("the simulation diverged at step {step} of episode {i} while measuring this checkpoint"),
+                ));
             }
         }
     }

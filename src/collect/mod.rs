@@ -18,17 +18,17 @@ pub mod toml_error;
 
 pub use cassie::{Expert, load_expert, policy_path, recipe_plans};
 
-use cassette_sim::assets;
 use cassette_data::dataset::ManifestMeta;
 use cassette_data::dataset::writer::DatasetWriter;
 use cassette_data::error::{Error, Result};
-use cassette_sim::hwlog::{self, HardwareLogOptions, HardwareLogSummary};
 use cassette_data::output::{Claim, Kind, Staged, WriteMode};
 use cassette_data::progress::Reporter;
 use cassette_data::record::{DatasetSpec, Episode};
+use cassette_sim::assets;
+use cassette_sim::hwlog::{self, HardwareLogOptions, HardwareLogSummary};
 use recipe::CollectRecipe;
-use std::collections::BTreeSet;
 use serde::Serialize;
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -133,7 +133,11 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
     let run = Prepared::new(opts, source.as_ref(), all.len())?;
     // An episode runs again when its dataset part or its log is missing (the same episode, so
     // only the missing half is written).
-    let todo: Vec<u64> = mine.iter().copied().filter(|id| !run.done.contains(id) || (run.logging() && !run.logged.contains(id))).collect();
+    let todo: Vec<u64> = mine
+        .iter()
+        .copied()
+        .filter(|id| !run.done.contains(id) || (run.logging() && !run.logged.contains(id)))
+        .collect();
     let skipped_existing = mine.iter().filter(|id| run.done.contains(id)).count();
     let kept_logs = mine.iter().filter(|id| run.logged.contains(id)).count();
     reporter.start(todo.len());
@@ -168,7 +172,11 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
         complete,
         seconds,
         sim_steps_per_second: sim_steps / seconds.max(1e-9),
-        hardware_log: opts.hardware_log.as_ref().map(|h| HardwareLogSummary { dir: h.dir.clone(), kept: kept_logs, ..log_stats }),
+        hardware_log: opts.hardware_log.as_ref().map(|h| HardwareLogSummary {
+            dir: h.dir.clone(),
+            kept: kept_logs,
+            ..log_stats
+        }),
     })
 }
 
@@ -193,7 +201,11 @@ struct Prepared {
 impl Prepared {
     fn new(opts: &CollectOptions, source: &dyn Source, planned_episodes: usize) -> Result<Self> {
         // Shards share one output folder, so a shard run continues whatever the folder holds.
-        let mode = if opts.shard.is_some() && opts.out.exists() && opts.mode == WriteMode::New { WriteMode::Resume } else { opts.mode };
+        let mode = if opts.shard.is_some() && opts.out.exists() && opts.mode == WriteMode::New {
+            WriteMode::Resume
+        } else {
+            opts.mode
+        };
         // One writer per output (shards of one folder share it); `--force` claims through its stage.
         let mut claims = Vec::new();
         if mode != WriteMode::Force {
@@ -202,7 +214,10 @@ impl Prepared {
             if let Some(h) = &opts.hardware_log {
                 claims.push(take(&h.dir)?);
             }
-            if mode == WriteMode::Resume && !cassette_data::output::is_empty_or_missing(&opts.out)? && !cassette_data::output::made_by_cassette(&opts.out) {
+            if mode == WriteMode::Resume
+                && !cassette_data::output::is_empty_or_missing(&opts.out)?
+                && !cassette_data::output::made_by_cassette(&opts.out)
+            {
                 return Err(cassette_data::output::not_ours(&opts.out));
             }
         }
@@ -221,10 +236,15 @@ impl Prepared {
             _ => None,
         };
         let dir = stage.as_ref().map_or(opts.out.as_path(), |s| s.tmp());
-        let writer = DatasetWriter::create(dir, source.dataset_spec().clone(), if stage.is_some() { WriteMode::New } else { mode })?;
+        let writer = DatasetWriter::create(
+            dir,
+            source.dataset_spec().clone(),
+            if stage.is_some() { WriteMode::New } else { mode },
+        )?;
         state.write(dir)?;
         let done = writer.finished_episodes();
-        let damaged_parts = writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
+        let damaged_parts =
+            writer.damaged_parts().iter().map(|d| format!("{}: {}", d.path.display(), d.reason)).collect();
         let log_stage = match (&opts.hardware_log, mode) {
             (Some(h), WriteMode::Force) => Some(Staged::begin(&h.dir, true, Kind::HardwareLogs)?),
             _ => None,
@@ -243,7 +263,17 @@ impl Prepared {
             }
             None => Default::default(),
         };
-        Ok(Prepared { writer, stage, log_stage, _claims: claims, assets: state.assets, done: done.into_iter().collect(), logged, damaged_parts, hardware_log })
+        Ok(Prepared {
+            writer,
+            stage,
+            log_stage,
+            _claims: claims,
+            assets: state.assets,
+            done: done.into_iter().collect(),
+            logged,
+            damaged_parts,
+            hardware_log,
+        })
     }
 
     fn logging(&self) -> bool {
@@ -253,7 +283,13 @@ impl Prepared {
 
 /// Runs `todo` on `opts.workers` threads, each pulling the next episode; the first error stops
 /// them all.
-fn run_workers(opts: &CollectOptions, source: &dyn Source, run: &Prepared, todo: &[u64], reporter: &dyn Reporter) -> Result<(Tally, HardwareLogSummary)> {
+fn run_workers(
+    opts: &CollectOptions,
+    source: &dyn Source,
+    run: &Prepared,
+    todo: &[u64],
+    reporter: &dyn Reporter,
+) -> Result<(Tally, HardwareLogSummary)> {
     let next = AtomicUsize::new(0);
     let tally: Mutex<(Tally, HardwareLogSummary)> = Mutex::new(Default::default());
     let first_error: Mutex<Option<Error>> = Mutex::new(None);
@@ -282,7 +318,13 @@ fn run_workers(opts: &CollectOptions, source: &dyn Source, run: &Prepared, todo:
 }
 
 /// One unit: run it, write it unless its part is already on disk, count it.
-fn run_one(worker: &mut dyn Worker, id: u64, run: &Prepared, tally: &Mutex<(Tally, HardwareLogSummary)>, reporter: &dyn Reporter) -> Result<()> {
+fn run_one(
+    worker: &mut dyn Worker,
+    id: u64,
+    run: &Prepared,
+    tally: &Mutex<(Tally, HardwareLogSummary)>,
+    reporter: &dyn Reporter,
+) -> Result<()> {
     let log_path = run.hardware_log.as_ref().map(|h| (hwlog::log_path(&h.dir, id), h));
     let ran = worker.run(id, log_path.as_ref().map(|(p, h)| (p.as_path(), *h)))?;
     let rows: usize = ran.episodes.iter().map(Episode::len).sum();
@@ -323,7 +365,13 @@ fn asset_hashes(opts: &CollectOptions, source: &dyn Source) -> Result<std::colle
     assets::hashes(&opts.assets, &refs)
 }
 
-fn manifest_meta(opts: &CollectOptions, source: &dyn Source, planned: usize, diverged: &[u64], assets: &std::collections::BTreeMap<String, String>) -> ManifestMeta {
+fn manifest_meta(
+    opts: &CollectOptions,
+    source: &dyn Source,
+    planned: usize,
+    diverged: &[u64],
+    assets: &std::collections::BTreeMap<String, String>,
+) -> ManifestMeta {
     let mut extra = source.manifest_extra();
     extra[format!("planned_{}s", source.unit())] = planned.into();
     extra["diverged_episodes"] = diverged.into();
@@ -370,7 +418,12 @@ impl RunState {
     fn new(opts: &CollectOptions, source: &dyn Source, planned_episodes: usize) -> Result<Self> {
         use sha2::Digest;
         let hash = format!("{:x}", sha2::Sha256::digest(serde_json::to_vec(&opts.recipe).unwrap()));
-        Ok(RunState { recipe_sha256: hash, seed: opts.recipe.seed(), planned_episodes, assets: asset_hashes(opts, source)? })
+        Ok(RunState {
+            recipe_sha256: hash,
+            seed: opts.recipe.seed(),
+            planned_episodes,
+            assets: asset_hashes(opts, source)?,
+        })
     }
 
     fn check_matches(&self, dir: &Path) -> Result<()> {
@@ -391,6 +444,9 @@ impl RunState {
     }
 
     fn write(&self, dir: &Path) -> Result<()> {
-        cassette_data::output::write_file(&dir.join(STATE_FILE), &serde_json::to_vec_pretty(self).expect("state serialises"))
+        cassette_data::output::write_file(
+            &dir.join(STATE_FILE),
+            &serde_json::to_vec_pretty(self).expect("state serialises"),
+        )
     }
 }

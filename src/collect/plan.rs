@@ -37,7 +37,15 @@ pub fn plans(recipe: &Recipe, timing: Timing) -> Vec<EpisodePlan> {
                 let push = draw_push(recipe, timing, &mut rng, policy_steps);
                 let acting_speed = draw_relabel(recipe, episode_id).map(|offset| speed + offset);
                 let command_change = draw_command_change(recipe, timing, episode_id, policy_steps);
-                out.push(EpisodePlan { episode_id, command_speed: speed, command_turn_rate: turn, policy_steps, push, acting_speed, command_change });
+                out.push(EpisodePlan {
+                    episode_id,
+                    command_speed: speed,
+                    command_turn_rate: turn,
+                    policy_steps,
+                    push,
+                    acting_speed,
+                    command_change,
+                });
             }
         }
     }
@@ -62,7 +70,12 @@ const COMMAND_CHANGE_SALT: u64 = 0xc0_33a_d;
 fn draw_command_change(recipe: &Recipe, timing: Timing, episode_id: u64, policy_steps: usize) -> Option<CommandChange> {
     let c = recipe.command_change.as_ref()?;
     let mut rng = Rng::for_item(recipe.seed ^ COMMAND_CHANGE_SALT, episode_id);
-    let (u, at, speed, turn_rate) = (rng.unit_f64(), rng.range(c.at[0], c.at[1]), rng.range(c.speed[0], c.speed[1]), rng.range(c.turn_rate[0], c.turn_rate[1]));
+    let (u, at, speed, turn_rate) = (
+        rng.unit_f64(),
+        rng.range(c.at[0], c.at[1]),
+        rng.range(c.speed[0], c.speed[1]),
+        rng.range(c.turn_rate[0], c.turn_rate[1]),
+    );
     (u < c.share).then(|| CommandChange {
         at_step: ((at / timing.control_dt).round() as usize).min(policy_steps.saturating_sub(1)),
         speed,
@@ -74,7 +87,12 @@ fn draw_command_change(recipe: &Recipe, timing: Timing, episode_id: u64, policy_
 fn draw_push(recipe: &Recipe, timing: Timing, rng: &mut Rng, policy_steps: usize) -> Option<Push> {
     let p = &recipe.push;
     // Always draw the same numbers so a change of probability does not reshuffle the pushes.
-    let (u, mag, angle, start) = (rng.unit_f64(), rng.range(p.force[0], p.force[1]), rng.range(0.0, std::f64::consts::TAU), rng.range(p.start[0], p.start[1]));
+    let (u, mag, angle, start) = (
+        rng.unit_f64(),
+        rng.range(p.force[0], p.force[1]),
+        rng.range(0.0, std::f64::consts::TAU),
+        rng.range(p.start[0], p.start[1]),
+    );
     if u >= p.probability || p.force[1] <= 0.0 {
         return None;
     }
@@ -106,7 +124,11 @@ mod tests {
             env: None,
             expert: ExpertSpec { policy: "p".into(), phase_add: None },
             observation: ObservationSpec { layout: "apex49".into() },
-            grid: Grid { speeds: Values::List(vec![0.0, 1.0]), turn_rates: Values::List(vec![0.0, 0.2]), episodes_per_command: 2 },
+            grid: Grid {
+                speeds: Values::List(vec![0.0, 1.0]),
+                turn_rates: Values::List(vec![0.0, 0.2]),
+                episodes_per_command: 2,
+            },
             episode: EpisodeSpec { warmup_seconds: 1.0, gait_cycles: 5 },
             push: PushSpec { probability: prob, force: [40.0, 80.0], duration: 0.2, start: [0.5, 1.0] },
             hardware_log: None,
@@ -149,7 +171,10 @@ mod tests {
         let before = plans(&r, T);
         r.relabel = Some(RelabelSpec { share: 0.5, speed_offset: [-1.0, -0.5] });
         let p = plans(&r, T);
-        assert!(p.iter().zip(&before).all(|(a, b)| a.push == b.push && a.command_speed == b.command_speed), "pushes and commands unchanged");
+        assert!(
+            p.iter().zip(&before).all(|(a, b)| a.push == b.push && a.command_speed == b.command_speed),
+            "pushes and commands unchanged"
+        );
         let relabelled: Vec<&EpisodePlan> = p.iter().filter(|e| e.acting_speed.is_some()).collect();
         assert!((60..140).contains(&relabelled.len()), "about half of 200: {}", relabelled.len());
         assert!(relabelled.iter().all(|e| (-1.0..=-0.5).contains(&(e.acting_speed.unwrap() - e.command_speed))));

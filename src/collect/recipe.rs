@@ -1,10 +1,10 @@
 //! Collector recipes (`collectors/*.toml`): which expert, which command grid, which pushes,
 //! which seed and observation layout. Unknown keys and out-of-range values are errors that name
 //! the file and the field.
+use super::toml_error::toml_error;
 use cassette_data::error::{Error, IoContext, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use super::toml_error::toml_error;
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -341,7 +341,11 @@ impl Recipe {
 
     fn validate(&self, path: &Path) -> Result<()> {
         if let Some(env) = self.env.as_deref().filter(|e| *e != "cassie") {
-            return Err(Error::invalid(path, "env", format!("is '{env}'; a recipe with [expert] and [grid] sweeps Cassie's commands")));
+            return Err(Error::invalid(
+                path,
+                "env",
+                format!("is '{env}'; a recipe with [expert] and [grid] sweeps Cassie's commands"),
+            ));
         }
         self.validate_grid(path)?;
         self.validate_episode(path)?;
@@ -391,7 +395,11 @@ impl Recipe {
         if episodes > MAX_EPISODES {
             return bad(
                 "grid.episodes_per_command",
-                format!("{} speeds × {} turn rates × {per} = {episodes} episodes; at most {MAX_EPISODES} per recipe", speeds.len(), turns.len()),
+                format!(
+                    "{} speeds × {} turn rates × {per} = {episodes} episodes; at most {MAX_EPISODES} per recipe",
+                    speeds.len(),
+                    turns.len()
+                ),
             );
         }
         Ok(())
@@ -401,15 +409,18 @@ impl Recipe {
         let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
         let warmup = self.episode.warmup_seconds;
         if !(0.0..=MAX_WARMUP_SECONDS).contains(&warmup) {
-            return bad("episode.warmup_seconds", format!("{warmup} must be a number of seconds in 0..{MAX_WARMUP_SECONDS}"));
+            return bad(
+                "episode.warmup_seconds",
+                format!("{warmup} must be a number of seconds in 0..{MAX_WARMUP_SECONDS}"),
+            );
         }
         if !(1..=MAX_GAIT_CYCLES).contains(&self.episode.gait_cycles) {
             return bad("episode.gait_cycles", format!("{} must be in 1..{MAX_GAIT_CYCLES}", self.episode.gait_cycles));
         }
-        if let Some(a) = self.expert.phase_add {
-            if !(a > 0.0 && a.is_finite()) {
-                return bad("expert.phase_add", format!("{a} must be positive"));
-            }
+        if let Some(a) = self.expert.phase_add
+            && !(a > 0.0 && a.is_finite())
+        {
+            return bad("expert.phase_add", format!("{a} must be positive"));
         }
         Ok(())
     }
@@ -417,13 +428,25 @@ impl Recipe {
     fn validate_exploration(&self, path: &Path) -> Result<()> {
         let Some(x) = &self.exploration else { return Ok(()) };
         if x.action_noise.is_empty() || x.action_noise.len() > MAX_GRID_VALUES {
-            return Err(Error::invalid(path, "exploration.action_noise", format!("has {} levels; give 1 to {MAX_GRID_VALUES}", x.action_noise.len())));
+            return Err(Error::invalid(
+                path,
+                "exploration.action_noise",
+                format!("has {} levels; give 1 to {MAX_GRID_VALUES}", x.action_noise.len()),
+            ));
         }
         if let Some(bad) = x.action_noise.iter().find(|s| !(0.0..=1.0).contains(*s)) {
-            return Err(Error::invalid(path, "exploration.action_noise", format!("{bad} is not a share of the joint range in 0..1")));
+            return Err(Error::invalid(
+                path,
+                "exploration.action_noise",
+                format!("{bad} is not a share of the joint range in 0..1"),
+            ));
         }
         if !(0.0..=1.0).contains(&x.epsilon) {
-            return Err(Error::invalid(path, "exploration.epsilon", format!("{} is not a share of transitions in 0..1", x.epsilon)));
+            return Err(Error::invalid(
+                path,
+                "exploration.epsilon",
+                format!("{} is not a share of transitions in 0..1", x.epsilon),
+            ));
         }
         Ok(())
     }
@@ -431,17 +454,27 @@ impl Recipe {
     fn validate_relabel(&self, path: &Path) -> Result<()> {
         let Some(r) = &self.relabel else { return Ok(()) };
         if !(0.0..=1.0).contains(&r.share) {
-            return Err(Error::invalid(path, "relabel.share", format!("{} is not a share of episodes in 0..1", r.share)));
+            return Err(Error::invalid(
+                path,
+                "relabel.share",
+                format!("{} is not a share of episodes in 0..1", r.share),
+            ));
         }
         let [lo, hi] = r.speed_offset;
         if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return Err(Error::invalid(path, "relabel.speed_offset", format!("[{lo}, {hi}] must be a range [low, high] of m/s")));
+            return Err(Error::invalid(
+                path,
+                "relabel.speed_offset",
+                format!("[{lo}, {hi}] must be a range [low, high] of m/s"),
+            ));
         }
         let speeds = self.grid.speeds.expand();
         let (min, max) = speeds.iter().fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
         for commanded in [min + lo, max + hi] {
             if !(-1e-9..=MAX_SPEED + 1e-9).contains(&commanded) {
-                let reason = format!("[{lo}, {hi}] would command the expert {commanded} m/s (grid speeds {min}..{max}), outside its range 0..{MAX_SPEED} m/s");
+                let reason = format!(
+                    "[{lo}, {hi}] would command the expert {commanded} m/s (grid speeds {min}..{max}), outside its range 0..{MAX_SPEED} m/s"
+                );
                 return Err(Error::invalid(path, "relabel.speed_offset", reason));
             }
         }
@@ -451,13 +484,25 @@ impl Recipe {
     fn validate_degrade(&self, path: &Path) -> Result<()> {
         let Some(d) = &self.degrade else { return Ok(()) };
         if !(d.observation_noise >= 0.0 && d.observation_noise <= 10.0) {
-            return Err(Error::invalid(path, "degrade.observation_noise", format!("{} must be a σ in 0..10", d.observation_noise)));
+            return Err(Error::invalid(
+                path,
+                "degrade.observation_noise",
+                format!("{} must be a σ in 0..10", d.observation_noise),
+            ));
         }
         if d.action_delay > MAX_ACTION_DELAY {
-            return Err(Error::invalid(path, "degrade.action_delay", format!("{} policy steps is more than {MAX_ACTION_DELAY}", d.action_delay)));
+            return Err(Error::invalid(
+                path,
+                "degrade.action_delay",
+                format!("{} policy steps is more than {MAX_ACTION_DELAY}", d.action_delay),
+            ));
         }
         if !(0.0..=1.0).contains(&d.share) {
-            return Err(Error::invalid(path, "degrade.share", format!("{} is not a share of episodes in 0..1", d.share)));
+            return Err(Error::invalid(
+                path,
+                "degrade.share",
+                format!("{} is not a share of episodes in 0..1", d.share),
+            ));
         }
         Ok(())
     }
@@ -488,7 +533,14 @@ impl Recipe {
         if let Some(r) = &self.relabel
             && (c.speed[0] + r.speed_offset[0] < -1e-9 || c.speed[1] + r.speed_offset[1] > MAX_SPEED + 1e-9)
         {
-            return Err(Error::invalid(path, "relabel.speed_offset", format!("{:?} would take the changed command's speeds {:?} outside the expert's 0..{MAX_SPEED} m/s", r.speed_offset, c.speed)));
+            return Err(Error::invalid(
+                path,
+                "relabel.speed_offset",
+                format!(
+                    "{:?} would take the changed command's speeds {:?} outside the expert's 0..{MAX_SPEED} m/s",
+                    r.speed_offset, c.speed
+                ),
+            ));
         }
         Ok(())
     }
@@ -505,10 +557,16 @@ impl Recipe {
             return bad("push.force", format!("{:?} is not a range [low, high] of newtons in 0..1e6", p.force));
         }
         if !(0.0..=MAX_PUSH_SECONDS).contains(&p.duration) {
-            return bad("push.duration", format!("{} must be a number of seconds in 0..{MAX_PUSH_SECONDS}", p.duration));
+            return bad(
+                "push.duration",
+                format!("{} must be a number of seconds in 0..{MAX_PUSH_SECONDS}", p.duration),
+            );
         }
         if !range_ok(p.start, MAX_PUSH_SECONDS) {
-            return bad("push.start", format!("{:?} is not a range [low, high] of seconds in 0..{MAX_PUSH_SECONDS}", p.start));
+            return bad(
+                "push.start",
+                format!("{:?} is not a range [low, high] of seconds in 0..{MAX_PUSH_SECONDS}", p.start),
+            );
         }
         Ok(())
     }
@@ -572,7 +630,11 @@ gait_cycles = 5
             ("gait_cycles = 5", "gait_cycles = 1000000000000", "episode.gait_cycles"),
             ("warmup_seconds = 1.0", "warmup_seconds = 1e9", "episode.warmup_seconds"),
             ("warmup_seconds = 1.0", "warmup_seconds = nan", "episode.warmup_seconds"),
-            ("turn_rates = [0.0]", "turn_rates = [0.0]\nepisodes_per_command = 9223372036854775807", "grid.episodes_per_command"),
+            (
+                "turn_rates = [0.0]",
+                "turn_rates = [0.0]\nepisodes_per_command = 9223372036854775807",
+                "grid.episodes_per_command",
+            ),
         ];
         for (from, to, key) in cases {
             let e = Recipe::parse(&GOOD.replace(from, to), Path::new("big.toml")).unwrap_err().to_string();
@@ -590,7 +652,10 @@ gait_cycles = 5
             let e = Recipe::parse(&push(body), Path::new("p.toml")).unwrap_err().to_string();
             assert!(e.contains(key), "{body}: {e}");
         }
-        assert!(Recipe::parse(&push("force = [40.0, 90.0]\nduration = 0.2\nstart = [0.3, 0.6]"), Path::new("p.toml")).is_ok());
+        assert!(
+            Recipe::parse(&push("force = [40.0, 90.0]\nduration = 0.2\nstart = [0.3, 0.6]"), Path::new("p.toml"))
+                .is_ok()
+        );
     }
 
     #[test]
@@ -614,7 +679,12 @@ gait_cycles = 5
             }
         }
         assert!(n >= 10, "{n} recipes");
-        for (name, section) in [("cassie-relabel-mix.toml", "relabel"), ("cassie-degrade-mix.toml", "degrade"), ("cassie-delay2-mix.toml", "degrade"), ("cassie-offline-rl.toml", "exploration")] {
+        for (name, section) in [
+            ("cassie-relabel-mix.toml", "relabel"),
+            ("cassie-degrade-mix.toml", "degrade"),
+            ("cassie-delay2-mix.toml", "degrade"),
+            ("cassie-offline-rl.toml", "exploration"),
+        ] {
             let (r, _) = Recipe::load(&dir.join(name)).unwrap();
             let has = match section {
                 "relabel" => r.relabel.is_some(),
@@ -626,6 +696,9 @@ gait_cycles = 5
         let (r, _) = Recipe::load(&dir.join("paper-scale.toml")).unwrap();
         let (speeds, turns) = (r.grid.speeds.expand(), r.grid.turn_rates.expand());
         assert_eq!((speeds.len(), turns.len()), (31, 5));
-        assert!((speeds[1] - 0.1).abs() < 1e-9 && (turns[4] - std::f64::consts::PI / 8.0).abs() < 1e-5, "{speeds:?} {turns:?}");
+        assert!(
+            (speeds[1] - 0.1).abs() < 1e-9 && (turns[4] - std::f64::consts::PI / 8.0).abs() < 1e-5,
+            "{speeds:?} {turns:?}"
+        );
     }
 }

@@ -6,9 +6,9 @@
 use std::ops::Range;
 use std::path::Path;
 
-use cassette_sim::env::Env;
 use cassette_data::error::{Error, Result};
 use cassette_data::record::{Episode, Source};
+use cassette_sim::env::Env;
 use cassette_sim::policy::online_run;
 
 pub struct Replay {
@@ -37,7 +37,14 @@ impl Replay {
         let [obs, act, next_obs, reward, not_done] = buffer;
         let (od, ad) = (spec.observation.dim(), spec.action.dim());
         if reward.len() < upto {
-            return Err(Error::invalid(&path, "buffer", format!("holds {} transitions; the checkpoint needs the first {upto} (resume the run past it)", reward.len())));
+            return Err(Error::invalid(
+                &path,
+                "buffer",
+                format!(
+                    "holds {} transitions; the checkpoint needs the first {upto} (resume the run past it)",
+                    reward.len()
+                ),
+            ));
         }
         // The buffer holds [-1, 1] actions; the run executed them scaled by the one f32 rule.
         let (low, high) = spec.action.bounds_f32();

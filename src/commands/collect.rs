@@ -1,8 +1,8 @@
 use crate::cli::{Cli, CollectArgs};
 use crate::commands::{print_json, progress::Bar};
 use cassette::collect::{self, CollectOptions, recipe::CollectRecipe};
-use cassette::output::WriteMode;
 use cassette::hwlog::HardwareLogOptions;
+use cassette::output::WriteMode;
 
 pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
     if let Some(n) = args.plan {

@@ -8,7 +8,13 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
         return crate::commands::plan::convert(cli, args, batches);
     }
     let (recipe, recipe_text) = ConvertRecipe::load(&args.recipe)?;
-    let mode = if args.force { WriteMode::Force } else if args.resume { WriteMode::Resume } else { WriteMode::New };
+    let mode = if args.force {
+        WriteMode::Force
+    } else if args.resume {
+        WriteMode::Resume
+    } else {
+        WriteMode::New
+    };
     let opts = ConvertOptions {
         logs: args.logs.clone(),
         recipe,
@@ -29,7 +35,14 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
     } else {
         println!(
             "converted {} files into {} episodes ({} steps) in {}: {} messages in {:.2} s ({:.0} msg/s, {:.1} MB/s)",
-            s.files - s.bad_files.len(), s.episodes, s.transitions, s.out.display(), s.messages, s.seconds, s.messages_per_second, s.mb_per_second
+            s.files - s.bad_files.len(),
+            s.episodes,
+            s.transitions,
+            s.out.display(),
+            s.messages,
+            s.seconds,
+            s.messages_per_second,
+            s.mb_per_second
         );
         if s.files_kept > 0 {
             println!("kept {} files converted by the interrupted run", s.files_kept);
@@ -51,7 +64,15 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
         }
         if let Some(f) = &s.fidelity {
             let r = |x: Option<f64>| x.map_or("n/a".to_string(), |v| format!("{v:.3}"));
-            println!("fidelity vs {} ({} episodes, {} steps): total r = {}, bias {:+.4}, MAE {:.4}", f.truth.display(), f.episodes, f.steps, r(f.total.correlation), f.total.bias, f.total.mae);
+            println!(
+                "fidelity vs {} ({} episodes, {} steps): total r = {}, bias {:+.4}, MAE {:.4}",
+                f.truth.display(),
+                f.episodes,
+                f.steps,
+                r(f.total.correlation),
+                f.total.bias,
+                f.total.mae
+            );
             for (name, t) in &f.terms {
                 println!("  {name:<17} r = {:>6}  bias {:+.4}  MAE {:.4}", r(t.correlation), t.bias, t.mae);
             }

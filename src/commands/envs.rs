@@ -66,13 +66,23 @@ pub fn run(cli: &Cli) -> anyhow::Result<i32> {
     if cli.json {
         print_json(&serde_json::json!({ "envs": rows, "ok": failed == 0 }))?;
     } else {
-        println!("{:<14} {:>4} {:>4} {:>8} {:>6} {:>11} {:>11}  reproduces", "id", "obs", "act", "rate Hz", "steps", "random ref", "expert ref");
+        println!(
+            "{:<14} {:>4} {:>4} {:>8} {:>6} {:>11} {:>11}  reproduces",
+            "id", "obs", "act", "rate Hz", "steps", "random ref", "expert ref"
+        );
         for r in &rows {
             match r {
                 Row::Failed { id, error } => println!("{id:<14} error: {error}"),
                 Row::Ok(l) => println!(
                     "{:<14} {:>4} {:>4} {:>8.1} {:>6} {:>11} {:>11}  {}",
-                    l.id, l.obs_dim, l.action_dim, l.control_hz, l.max_episode_steps, shown(l.score_random), shown(l.score_expert), l.reference
+                    l.id,
+                    l.obs_dim,
+                    l.action_dim,
+                    l.control_hz,
+                    l.max_episode_steps,
+                    shown(l.score_random),
+                    shown(l.score_expert),
+                    l.reference
                 ),
             }
         }

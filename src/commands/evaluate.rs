@@ -42,7 +42,8 @@ pub fn run(cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32> {
             Condition::HeldOutCommands => match conditions::held_out(&targets) {
                 Some(t) => t,
                 None => {
-                    skipped.push(format!("{}: the dataset has one command, so none lies between two", condition.name()));
+                    skipped
+                        .push(format!("{}: the dataset has one command, so none lies between two", condition.name()));
                     continue;
                 }
             },
@@ -54,14 +55,23 @@ pub fn run(cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32> {
         rows.push(Row { condition, result });
     }
     if cli.json {
-        print_json(&serde_json::json!({ "policy": a.policy, "dataset": a.dataset, "results": rows, "skipped": skipped }))?;
+        print_json(
+            &serde_json::json!({ "policy": a.policy, "dataset": a.dataset, "results": rows, "skipped": skipped }),
+        )?;
         return Ok(0);
     }
     println!("{} on the commands of {}", a.policy.display(), a.dataset.display());
     println!("{:<18} {:>9} {:>6} {:>12} {:>9}", "condition", "score", "falls", "speed error", "commands");
     for r in &rows {
         let e = &r.result;
-        println!("{:<18} {:>9.1} {:>5.0}% {:>8.2} m/s {:>9}", r.condition.name(), e.normalized_score, 100.0 * e.fall_rate, e.speed_error, e.commands.len());
+        println!(
+            "{:<18} {:>9.1} {:>5.0}% {:>8.2} m/s {:>9}",
+            r.condition.name(),
+            e.normalized_score,
+            100.0 * e.fall_rate,
+            e.speed_error,
+            e.commands.len()
+        );
     }
     for s in &skipped {
         println!("skipped {s}");

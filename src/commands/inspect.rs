@@ -1,7 +1,7 @@
 use crate::cli::{Cli, InspectArgs};
 use crate::commands::print_json;
-use cassette::dataset::limits::{deep_inspect, write_coverage_png};
 use cassette::dataset::inspect;
+use cassette::dataset::limits::{deep_inspect, write_coverage_png};
 
 pub fn run(cli: &Cli, args: &InspectArgs) -> anyhow::Result<i32> {
     // Checked before the deep pass, so a refusal costs nothing.
@@ -14,7 +14,9 @@ pub fn run(cli: &Cli, args: &InspectArgs) -> anyhow::Result<i32> {
         write_coverage_png(&d.coverage, png)?;
     }
     if cli.json {
-        print_json(&serde_json::json!({ "ok": report.is_ok(), "summary": report.summary, "violations": report.violations, "deep": deep }))?;
+        print_json(
+            &serde_json::json!({ "ok": report.is_ok(), "summary": report.summary, "violations": report.violations, "deep": deep }),
+        )?;
     } else {
         print!("{report}");
         if let Some(d) = &deep {

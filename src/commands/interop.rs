@@ -2,9 +2,9 @@
 use crate::cli::{Cli, ExportArgs, ImportArgs, SplitArgs};
 use crate::commands::{Usage, print_json};
 use cassette::dataset::split::split as split_dataset;
-use cassette::output::WriteMode;
 use cassette::env;
 use cassette::interop::{self, EnvTag, ExportOptions, Format, ImportOptions};
+use cassette::output::WriteMode;
 
 fn mode(force: bool) -> WriteMode {
     if force { WriteMode::Force } else { WriteMode::New }
@@ -23,7 +23,14 @@ pub fn export(cli: &Cli, a: &ExportArgs) -> anyhow::Result<i32> {
     if cli.json {
         print_json(&s)?;
     } else {
-        println!("exported {} episodes ({} transitions) as {:?} to {} ({:.1} MB)", s.episodes, s.transitions, s.format, s.out.display(), s.bytes as f64 / 1e6);
+        println!(
+            "exported {} episodes ({} transitions) as {:?} to {} ({:.1} MB)",
+            s.episodes,
+            s.transitions,
+            s.format,
+            s.out.display(),
+            s.bytes as f64 / 1e6
+        );
     }
     Ok(0)
 }
@@ -49,18 +56,28 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
         let known = env::IDS.iter().copied().find(|k| *k == id.as_str() && *k != "cassie");
         let Some(id) = known else {
             let known = env::IDS.iter().filter(|k| **k != "cassie").copied().collect::<Vec<_>>().join(", ");
-            return Err(Usage(format!("--env: {id:?} is not an environment imported data can be scored in; give one of {known}")).into());
+            return Err(Usage(format!(
+                "--env: {id:?} is not an environment imported data can be scored in; give one of {known}"
+            ))
+            .into());
         };
         opts.env = Some(env_tag(id, &assets).map_err(|e| anyhow::anyhow!("{}: --env: {e}", a.file.display()))?);
     } else if format == Format::Minari {
         // What a Minari env_spec may name (D4RL files name none); a missing model leaves one out.
-        opts.known_envs = ["hopper", "walker2d", "halfcheetah"].iter().filter_map(|id| env_tag(id, &assets).ok()).collect();
+        opts.known_envs =
+            ["hopper", "walker2d", "halfcheetah"].iter().filter_map(|id| env_tag(id, &assets).ok()).collect();
     }
     let s = interop::import(&a.file, format, &a.out, &opts)?;
     if cli.json {
         print_json(&s)?;
     } else {
-        println!("imported {} episodes ({} transitions) from {} into {}", s.episodes, s.transitions, s.file.display(), s.out.display());
+        println!(
+            "imported {} episodes ({} transitions) from {} into {}",
+            s.episodes,
+            s.transitions,
+            s.file.display(),
+            s.out.display()
+        );
         for n in &s.notes {
             println!("note: {n}");
         }
@@ -69,14 +86,21 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
 }
 
 pub fn split(cli: &Cli, a: &SplitArgs) -> anyhow::Result<i32> {
-    let [out_a, out_b] = a.out.as_slice() else { return Err(Usage(format!("--out takes two folders, A,B; got {}", a.out.len())).into()) };
+    let [out_a, out_b] = a.out.as_slice() else {
+        return Err(Usage(format!("--out takes two folders, A,B; got {}", a.out.len())).into());
+    };
     let s = split_dataset(&a.dataset, a.train, a.by, a.seed, out_a, out_b, mode(a.force))?;
     if cli.json {
         print_json(&s)?;
     } else {
         println!(
             "{}: {} episodes ({} transitions); {}: {} episodes ({} transitions)",
-            s.a.out.display(), s.a.episodes, s.a.transitions, s.b.out.display(), s.b.episodes, s.b.transitions
+            s.a.out.display(),
+            s.a.episodes,
+            s.a.transitions,
+            s.b.out.display(),
+            s.b.episodes,
+            s.b.transitions
         );
     }
     Ok(0)

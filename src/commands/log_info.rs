@@ -27,10 +27,19 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
                 (true, true) => " (summary incomplete: scanned)",
                 (true, false) => " (no usable summary: scanned)",
             };
-            println!("{}: profile {:?}, {} messages over {:.3} s{how}", path.display(), info.profile, info.messages, secs);
+            println!(
+                "{}: profile {:?}, {} messages over {:.3} s{how}",
+                path.display(),
+                info.profile,
+                info.messages,
+                secs
+            );
             for t in &info.topics {
                 let note = t.unsupported.as_deref().map(|u| format!("  [cannot decode: {u}]")).unwrap_or_default();
-                println!("  {:40} {:40} {:>8} {}/{}{note}", t.topic, t.message_type, t.messages, t.message_encoding, t.schema_encoding);
+                println!(
+                    "  {:40} {:40} {:>8} {}/{}{note}",
+                    t.topic, t.message_type, t.messages, t.message_encoding, t.schema_encoding
+                );
                 if args.fields {
                     t.fields.iter().for_each(|f| println!("      {f}"));
                 }
@@ -53,6 +62,7 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
     match first_bad {
         None => Ok(0),
         Some(e) if bad == 1 => Err(e.into()),
-        Some(e) => Err(anyhow::Error::new(e).context(format!("{bad} of {} logs are unreadable, truncated or corrupt", args.logs.len()))),
+        Some(e) => Err(anyhow::Error::new(e)
+            .context(format!("{bad} of {} logs are unreadable, truncated or corrupt", args.logs.len()))),
     }
 }

@@ -5,7 +5,11 @@ use cassette::dataset::merge::{MergeOptions, merge};
 
 pub fn run(cli: &Cli, a: &MergeArgs) -> anyhow::Result<i32> {
     if a.weights.len() != a.datasets.len() {
-        let why = format!("--weights has {} values for {} datasets; give one weight per dataset, e.g. --weights 0.7,0.3", a.weights.len(), a.datasets.len());
+        let why = format!(
+            "--weights has {} values for {} datasets; give one weight per dataset, e.g. --weights 0.7,0.3",
+            a.weights.len(),
+            a.datasets.len()
+        );
         return Err(crate::commands::Usage(why).into());
     }
     let mut opts = MergeOptions::new().by(a.by).seed(a.seed).size(a.size).force(a.force);
@@ -20,10 +24,15 @@ pub fn run(cli: &Cli, a: &MergeArgs) -> anyhow::Result<i32> {
     }
     println!("merged {} episodes ({} transitions) into {}", s.episodes, s.transitions, s.out.display());
     for i in &s.inputs {
-        let cut = if i.truncated_episodes > 0 { format!(", {} cut short", i.truncated_episodes) } else { String::new() };
+        let cut =
+            if i.truncated_episodes > 0 { format!(", {} cut short", i.truncated_episodes) } else { String::new() };
         println!(
             "  {}: {} episodes, {} transitions{cut}; share {:.2}% (asked {:.2}%)",
-            i.path.display(), i.episodes, i.transitions, 100.0 * i.share, 100.0 * i.weight
+            i.path.display(),
+            i.episodes,
+            i.transitions,
+            100.0 * i.share,
+            100.0 * i.weight
         );
     }
     for n in &s.notes {

@@ -4,15 +4,15 @@ mod collect;
 mod convert;
 mod envs;
 mod evaluate;
+mod inspect;
 mod interop;
 mod log_info;
 mod merge;
 mod online;
 mod plan;
+pub mod progress;
 pub mod study;
 pub mod train;
-mod inspect;
-pub mod progress;
 
 use crate::cli::{Cli, Command};
 

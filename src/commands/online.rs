@@ -33,11 +33,22 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
         cassette::output::remove_any(out)?;
         std::fs::create_dir_all(out)?;
         cassette::output::mark(out, Kind::OnlineRun)?;
-        let report = OnlineReport { env: id.into(), config: cfg.clone(), summary: OnlineSummary::default(), checkpoints: vec![], finished: false, tool_version: cassette::VERSION.into() };
+        let report = OnlineReport {
+            env: id.into(),
+            config: cfg.clone(),
+            summary: OnlineSummary::default(),
+            checkpoints: vec![],
+            finished: false,
+            tool_version: cassette::VERSION.into(),
+        };
         (OnlineRun::new(&*env, &cfg)?, report)
     };
     let bar = if cli.quiet || cli.json { ProgressBar::hidden() } else { ProgressBar::new(cfg.steps) };
-    bar.set_style(ProgressStyle::with_template("online td3 [{elapsed_precise}] {bar:30} {pos}/{len} steps {msg} (eta {eta})").unwrap().progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("online td3 [{elapsed_precise}] {bar:30} {pos}/{len} steps {msg} (eta {eta})")
+            .unwrap()
+            .progress_chars("=> "),
+    );
     bar.set_position(run.steps_done());
     let progress = |steps: u64, s: &OnlineSummary| {
         bar.set_position(steps);
@@ -54,21 +65,42 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
         print_json(r)?;
     } else {
         let s = &r.summary;
-        println!("online TD3 in {id}: {} steps, {} episodes in {:.0} s ({:.0}% in updates)", s.steps, s.episodes, s.seconds, 100.0 * s.update_seconds / s.seconds.max(1e-9));
+        println!(
+            "online TD3 in {id}: {} steps, {} episodes in {:.0} s ({:.0}% in updates)",
+            s.steps,
+            s.episodes,
+            s.seconds,
+            100.0 * s.update_seconds / s.seconds.max(1e-9)
+        );
         for e in &s.evaluations {
             let norm = e.normalised.map_or(String::new(), |n| format!(" (normalised {n:.1})"));
             println!("  step {:>9}: return {:>8.1}{norm}", e.step, e.mean_return);
         }
-        println!("  wrote {} checkpoints in {}, {}", r.checkpoints.len(), out.join(online_files::CHECKPOINTS_DIR).display(), out.join(online_files::POLICY_FILE).display());
+        println!(
+            "  wrote {} checkpoints in {}, {}",
+            r.checkpoints.len(),
+            out.join(online_files::CHECKPOINTS_DIR).display(),
+            out.join(online_files::POLICY_FILE).display()
+        );
     }
     Ok(0)
 }
 
 /// The saved run in `out`, checked against the asked settings (only `steps` may differ).
-fn resume(out: &std::path::Path, id: &str, cfg: &OnlineConfig, env: &dyn env::Env) -> anyhow::Result<(OnlineRun, OnlineReport)> {
+fn resume(
+    out: &std::path::Path,
+    id: &str,
+    cfg: &OnlineConfig,
+    env: &dyn env::Env,
+) -> anyhow::Result<(OnlineRun, OnlineReport)> {
     let path = out.join(RESUME_FILE);
     if !path.exists() {
-        return Err(Error::invalid(&path, "--resume", "there is no saved run here (it is written at the first episode end after --checkpoint-every steps)").into());
+        return Err(Error::invalid(
+            &path,
+            "--resume",
+            "there is no saved run here (it is written at the first episode end after --checkpoint-every steps)",
+        )
+        .into());
     }
     let (saved_env, saved_cfg, saved) = online_files::load_state(&path)?;
     if saved_env != id {
@@ -78,12 +110,22 @@ fn resume(out: &std::path::Path, id: &str, cfg: &OnlineConfig, env: &dyn env::En
     let td3 = cassette::train::td3_bc::Td3BcConfig { threads: cfg.td3.threads, ..saved_cfg.td3.clone() };
     if (OnlineConfig { steps: cfg.steps, td3, ..saved_cfg.clone() }) != *cfg {
         let (a, b) = (serde_json::to_string(&saved_cfg)?, serde_json::to_string(cfg)?);
-        return Err(Error::invalid(&path, "config", format!("the saved run's settings {a} differ from these {b}; only --steps may change")).into());
+        return Err(Error::invalid(
+            &path,
+            "config",
+            format!("the saved run's settings {a} differ from these {b}; only --steps may change"),
+        )
+        .into());
     }
     let mut report = OnlineReport::read(out)?;
     let reached = if report.finished { report.summary.steps } else { saved.progress.t };
     if reached >= cfg.steps {
-        return Err(Error::invalid(&path, "--steps", format!("the saved run is at step {reached}; give more steps to continue it")).into());
+        return Err(Error::invalid(
+            &path,
+            "--steps",
+            format!("the saved run is at step {reached}; give more steps to continue it"),
+        )
+        .into());
     }
     // What happened after the save point is done again: drop its evaluations and checkpoints.
     let t = saved.progress.t;

@@ -45,7 +45,14 @@ pub fn collect(cli: &Cli, args: &CollectArgs, shards: usize) -> anyhow::Result<i
         let id = format!("shard-{i:04}-of-{shards:04}");
         let unit_out = args.out.join(UNITS_DIR).join(&id).display().to_string();
         let mut argv = global.clone();
-        argv.extend(["collect".into(), recipe_path.clone(), "--out".into(), unit_out.clone(), "--shard".into(), format!("{i}/{shards}")]);
+        argv.extend([
+            "collect".into(),
+            recipe_path.clone(),
+            "--out".into(),
+            unit_out.clone(),
+            "--shard".into(),
+            format!("{i}/{shards}"),
+        ]);
         argv.extend(common.iter().cloned());
         let line = json!({"kind": "unit", "job": "collect", "id": id, "argv": argv,
                           "inputs": [recipe_path, assets], "out": unit_out});
@@ -90,7 +97,10 @@ pub fn convert(cli: &Cli, args: &ConvertArgs, batches: usize) -> anyhow::Result<
         argv.extend(skip_bad.iter().map(|s| s.to_string()));
         let mut inputs = batch.to_vec();
         inputs.extend([recipe.clone(), assets.clone()]);
-        println!("{}", json!({"kind": "unit", "job": "convert", "id": id, "argv": argv, "inputs": inputs, "out": unit_out}));
+        println!(
+            "{}",
+            json!({"kind": "unit", "job": "convert", "id": id, "argv": argv, "inputs": inputs, "out": unit_out})
+        );
         reuse.extend(["--reuse".to_string(), unit_out]);
     }
     let mut argv = global;
@@ -121,7 +131,14 @@ pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
         let run = cassette::study::schedule::run_dir(&args.out, u).display().to_string();
         let dataset = u.dataset_path.display().to_string();
         let mut argv = global.clone();
-        argv.extend(["train".into(), dataset.clone(), "--algo".into(), u.algo().name().into(), "--steps".into(), u.steps.to_string()]);
+        argv.extend([
+            "train".into(),
+            dataset.clone(),
+            "--algo".into(),
+            u.algo().name().into(),
+            "--steps".into(),
+            u.steps.to_string(),
+        ]);
         if let Some(alpha) = u.alpha {
             argv.extend(["--alpha".into(), alpha.to_string()]);
         }
@@ -130,7 +147,14 @@ pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
             argv.extend(["--eval-on".into(), on.display().to_string()]);
             inputs.insert(1, on.display().to_string());
         }
-        argv.extend(["--eval-every".into(), u.eval_every.to_string(), "--seed".into(), u.seed.to_string(), "--threads".into(), "1".into()]);
+        argv.extend([
+            "--eval-every".into(),
+            u.eval_every.to_string(),
+            "--seed".into(),
+            u.seed.to_string(),
+            "--threads".into(),
+            "1".into(),
+        ]);
         argv.extend(["--out".into(), run.clone()]);
         if args.force {
             argv.push("--force".into());
@@ -138,7 +162,13 @@ pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
         println!("{}", json!({"kind": "unit", "job": "study", "id": u.id, "argv": argv, "inputs": inputs, "out": run}));
     }
     let mut argv = global;
-    argv.extend(["study".into(), args.study.display().to_string(), "--out".into(), args.out.display().to_string(), "--resume".into()]);
+    argv.extend([
+        "study".into(),
+        args.study.display().to_string(),
+        "--out".into(),
+        args.out.display().to_string(),
+        "--resume".into(),
+    ]);
     println!("{}", json!({"kind": "complete", "argv": argv, "out": args.out}));
     Ok(0)
 }

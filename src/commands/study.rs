@@ -28,7 +28,11 @@ impl TrainReporter for RunBar {
 impl UnitReporter for Bars {
     fn started(&self, unit: &Unit) -> Box<dyn TrainReporter + '_> {
         let bar = if self.hidden { ProgressBar::hidden() } else { self.multi.add(ProgressBar::new(unit.steps)) };
-        bar.set_style(ProgressStyle::with_template("  {prefix:<32} {bar:24} {pos}/{len} updates {msg}").unwrap().progress_chars("=> "));
+        bar.set_style(
+            ProgressStyle::with_template("  {prefix:<32} {bar:24} {pos}/{len} updates {msg}")
+                .unwrap()
+                .progress_chars("=> "),
+        );
         bar.set_prefix(unit.id.clone());
         Box::new(RunBar(bar))
     }
@@ -43,7 +47,11 @@ impl UnitReporter for Bars {
 
 impl StudyReporter for Bars {
     fn building(&self, what: &str) {
-        self.total.suspend(|| if !self.hidden { eprintln!("building dataset {what}") });
+        self.total.suspend(|| {
+            if !self.hidden {
+                eprintln!("building dataset {what}")
+            }
+        });
     }
     fn planned(&self, total: usize, todo: usize) {
         self.total.set_length(total as u64);
@@ -61,7 +69,11 @@ pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     let hidden = cli.quiet || cli.json;
     let multi = MultiProgress::new();
     let total = if hidden { ProgressBar::hidden() } else { multi.add(ProgressBar::new(0)) };
-    total.set_style(ProgressStyle::with_template("study [{elapsed_precise}] {bar:30} {pos}/{len} runs {msg}").unwrap().progress_chars("=> "));
+    total.set_style(
+        ProgressStyle::with_template("study [{elapsed_precise}] {bar:30} {pos}/{len} runs {msg}")
+            .unwrap()
+            .progress_chars("=> "),
+    );
     let bars = Bars { hidden, multi, total, collect: Bar::new(hidden, "collect") };
     let opts = args.options(cli);
     let outcome = if args.report { study::report(&opts) } else { study::run(&opts, &bars) };
@@ -73,7 +85,12 @@ pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
         return Ok(0);
     }
     print!("{}", study::summary::markdown(&outcome.summary));
-    println!("\nwrote {}, {}, {}", outcome.results.display(), outcome.summary_json.display(), outcome.summary_md.display());
+    println!(
+        "\nwrote {}, {}, {}",
+        outcome.results.display(),
+        outcome.summary_json.display(),
+        outcome.summary_md.display()
+    );
     for f in &outcome.figures {
         println!("figure: {}", f.display());
     }

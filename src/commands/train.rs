@@ -64,7 +64,15 @@ pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     if args.alpha.is_some() && algo != Algo::Td3Bc {
         return Err(crate::commands::Usage(format!("--alpha is TD3+BC's; --algo {} has none", algo.name())).into());
     }
-    let opts = RunOptions { algo, steps: args.steps, eval_every: args.eval_every, log_every: 100, seed: args.seed, threads: args.threads, alpha: args.alpha };
+    let opts = RunOptions {
+        algo,
+        steps: args.steps,
+        eval_every: args.eval_every,
+        log_every: 100,
+        seed: args.seed,
+        threads: args.threads,
+        alpha: args.alpha,
+    };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(cli.quiet || cli.json, &[algo], args.steps);
     let s = sanity::train(dataset, args.eval_on.as_deref(), &assets, &args.out, &opts, args.force, &bars)?;
@@ -74,7 +82,13 @@ pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     } else {
         let score = s.run.final_score.map_or("not evaluated".to_string(), |v| format!("{v:.1}"));
         let on = s.eval_on.as_ref().map_or(String::new(), |p| format!(" on the commands of {}", p.display()));
-        println!("{} on {}: {} updates at {:.0} updates/s; normalised score {score}{on}", algo.name(), s.dataset.display(), s.run.steps, s.run.updates_per_s);
+        println!(
+            "{} on {}: {} updates at {:.0} updates/s; normalised score {score}{on}",
+            algo.name(),
+            s.dataset.display(),
+            s.run.steps,
+            s.run.updates_per_s
+        );
         if let (Some(e), Some(f)) = (s.run.speed_error, s.run.fall_rate) {
             println!("  speed-tracking error {e:.3} m/s, fall rate {:.0}%", 100.0 * f);
         }

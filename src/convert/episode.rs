@@ -97,7 +97,18 @@ pub struct EpisodeBuilder<'a> {
 }
 
 impl<'a> EpisodeBuilder<'a> {
-    pub fn new(est: &'a mut Estimator, layout: Layout, control: ControlSpec, phase_add: f64, phase_period: f64, control_dt: f64, seg: Segmenting, path: &std::path::Path) -> Self {
+    // The run's loop settings, each named at the one call site.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        est: &'a mut Estimator,
+        layout: Layout,
+        control: ControlSpec,
+        phase_add: f64,
+        phase_period: f64,
+        control_dt: f64,
+        seg: Segmenting,
+        path: &std::path::Path,
+    ) -> Self {
         est.reset();
         EpisodeBuilder {
             est,
@@ -149,11 +160,15 @@ impl<'a> EpisodeBuilder<'a> {
         }
         let stale = s.stale.iter().any(|&x| x);
         if stale && self.seg.on_stale == OnStale::Error {
-            let which: Vec<&str> = super::steps::STREAMS.iter().zip(s.stale).filter(|(_, st)| *st).map(|(n, _)| *n).collect();
+            let which: Vec<&str> =
+                super::steps::STREAMS.iter().zip(s.stale).filter(|(_, st)| *st).map(|(n, _)| *n).collect();
             return Err(Error::invalid(
                 &self.path,
                 format!("control step at {:.4} s", s.time - t0),
-                format!("stream(s) {} stale or missing (resample.on_stale = \"error\"; use \"hold\" to keep going)", which.join(", ")),
+                format!(
+                    "stream(s) {} stale or missing (resample.on_stale = \"error\"; use \"hold\" to keep going)",
+                    which.join(", ")
+                ),
             ));
         }
         let m = self.measurement(s, self.prev.as_ref().map(|p| (p.imu_integral, p.time)));
@@ -178,10 +193,17 @@ impl<'a> EpisodeBuilder<'a> {
             self.counts.steps_fallen += 1;
         }
         let imu_integral = [s.imu[10], s.imu[11], s.imu[12]];
-        if let Some(a) = &s.action {
-            if !self.fallen {
-                self.prev = Some(Prev { obs, action: a.iter().map(|&x| x as f32).collect(), command: s.command, imu_integral, time: s.time, stale });
-            }
+        if let Some(a) = &s.action
+            && !self.fallen
+        {
+            self.prev = Some(Prev {
+                obs,
+                action: a.iter().map(|&x| x as f32).collect(),
+                command: s.command,
+                imu_integral,
+                time: s.time,
+                stale,
+            });
         }
         self.advance_clock(s);
         Ok(closed)
@@ -195,9 +217,14 @@ impl<'a> EpisodeBuilder<'a> {
             let since = s.non_finite_since.map_or("the start of the log".to_string(), |t| format!("{:.4} s", t - t0));
             let at = s.time - t0;
             let why = if stream == super::steps::ACTION {
-                format!("holds NaN or infinite values at the control step at {at:.4} s (the last finite action was at {since})")
+                format!(
+                    "holds NaN or infinite values at the control step at {at:.4} s (the last finite action was at {since})"
+                )
             } else {
-                format!("sends NaN or infinite values after {since}, through the control step at {at:.4} s: a gap longer than resample.max_gap_s = {} s", self.seg.max_gap_s)
+                format!(
+                    "sends NaN or infinite values after {since}, through the control step at {at:.4} s: a gap longer than resample.max_gap_s = {} s",
+                    self.seg.max_gap_s
+                )
             };
             let how = "resample.on_stale = \"error\"; \"hold\" or \"drop-episode\" split the episode there";
             return Err(Error::invalid(&self.path, format!("topic {topic}"), format!("{why} ({how})")));
@@ -213,7 +240,12 @@ impl<'a> EpisodeBuilder<'a> {
             None => {
                 let listed = self.counts.non_finite_gaps.len() < MAX_GAPS_LISTED;
                 if listed {
-                    self.counts.non_finite_gaps.push(NonFiniteGap { topic: topic.clone(), from: s.time - t0, to: s.time - t0, steps: 1 });
+                    self.counts.non_finite_gaps.push(NonFiniteGap {
+                        topic: topic.clone(),
+                        from: s.time - t0,
+                        to: s.time - t0,
+                        steps: 1,
+                    });
                 }
                 self.in_gap = Some(listed);
             }
@@ -233,10 +265,22 @@ impl<'a> EpisodeBuilder<'a> {
     }
 
     /// Records the transition of the previous step, ending in the state `e` observed as `next`.
-    fn transition(&mut self, p: &Prev, next: &[f32], e: &Estimate, stale: bool, fell: bool, command_changed: bool) -> Result<Option<Built>> {
+    fn transition(
+        &mut self,
+        p: &Prev,
+        next: &[f32],
+        e: &Estimate,
+        stale: bool,
+        fell: bool,
+        command_changed: bool,
+    ) -> Result<Option<Built>> {
         let step_of_prev = self.step - 1;
         let (ep, _, stale_steps, prev_action) = self.cur.get_or_insert_with(|| {
-            let ep = Episode { source: Some(Source::Hardware), reward_terms: vec![Vec::new(); reward::TERM_NAMES.len()], ..Default::default() };
+            let ep = Episode {
+                source: Some(Source::Hardware),
+                reward_terms: vec![Vec::new(); reward::TERM_NAMES.len()],
+                ..Default::default()
+            };
             (ep, step_of_prev, 0, p.action.clone())
         });
         let r = reward::reward(&robot_state(e, &self.ctx), &p.action, prev_action);
@@ -264,10 +308,8 @@ impl<'a> EpisodeBuilder<'a> {
     /// Ends the current episode (`timeout` marks a cut that is not a termination).
     fn close(&mut self, timeout: bool) -> Option<Built> {
         let (mut ep, first_step, stale_steps, _) = self.cur.take()?;
-        if timeout {
-            if let Some(t) = ep.timeouts.last_mut() {
-                *t = true;
-            }
+        if timeout && let Some(t) = ep.timeouts.last_mut() {
+            *t = true;
         }
         if ep.len() < self.seg.min_steps.max(1) {
             self.counts.dropped_short += 1;

@@ -150,11 +150,23 @@ fn draw_plot(rgb: &mut [u8], path: &Path, total: &(Vec<f64>, Vec<f64>), first: &
     if text {
         chart.caption("relabelled vs true total reward", ("sans-serif", 18));
     }
-    let mut chart = chart.x_label_area_size(labels).y_label_area_size(labels).build_cartesian_2d(lo..hi, lo..hi).map_err(|e| err(e.to_string()))?;
+    let mut chart = chart
+        .x_label_area_size(labels)
+        .y_label_area_size(labels)
+        .build_cartesian_2d(lo..hi, lo..hi)
+        .map_err(|e| err(e.to_string()))?;
     if text {
-        chart.configure_mesh().x_desc("true reward").y_desc("relabelled reward").label_style(("sans-serif", 13)).draw().map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("true reward")
+            .y_desc("relabelled reward")
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
     }
-    chart.draw_series(std::iter::once(PathElement::new(vec![(lo, lo), (hi, hi)], BLACK.stroke_width(1)))).map_err(|e| err(e.to_string()))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(vec![(lo, lo), (hi, hi)], BLACK.stroke_width(1))))
+        .map_err(|e| err(e.to_string()))?;
     chart
         .draw_series(total.1.iter().zip(&total.0).map(|(&x, &y)| Circle::new((x, y), 2, BLUE.mix(0.4).filled())))
         .map_err(|e| err(e.to_string()))?;
@@ -165,12 +177,32 @@ fn draw_plot(rgb: &mut [u8], path: &Path, total: &(Vec<f64>, Vec<f64>), first: &
     if text {
         chart.caption("first episode: true (blue), relabelled (red)", ("sans-serif", 18));
     }
-    let mut chart = chart.x_label_area_size(labels).y_label_area_size(labels).build_cartesian_2d(0.0..n, lo..hi).map_err(|e| err(e.to_string()))?;
+    let mut chart = chart
+        .x_label_area_size(labels)
+        .y_label_area_size(labels)
+        .build_cartesian_2d(0.0..n, lo..hi)
+        .map_err(|e| err(e.to_string()))?;
     if text {
-        chart.configure_mesh().x_desc("control step").y_desc("reward").label_style(("sans-serif", 13)).draw().map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("control step")
+            .y_desc("reward")
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
     }
-    chart.draw_series(std::iter::once(PathElement::new(first.1.iter().enumerate().map(|(i, &y)| (i as f64, y)).collect::<Vec<_>>(), BLUE.stroke_width(2)))).map_err(|e| err(e.to_string()))?;
-    chart.draw_series(std::iter::once(PathElement::new(first.0.iter().enumerate().map(|(i, &y)| (i as f64, y)).collect::<Vec<_>>(), RED.stroke_width(2)))).map_err(|e| err(e.to_string()))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            first.1.iter().enumerate().map(|(i, &y)| (i as f64, y)).collect::<Vec<_>>(),
+            BLUE.stroke_width(2),
+        )))
+        .map_err(|e| err(e.to_string()))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            first.0.iter().enumerate().map(|(i, &y)| (i as f64, y)).collect::<Vec<_>>(),
+            RED.stroke_width(2),
+        )))
+        .map_err(|e| err(e.to_string()))?;
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
 }

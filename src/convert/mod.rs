@@ -33,8 +33,8 @@ use serde::{Deserialize, Serialize};
 use cassette_data::dataset::DatasetSpec;
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::output::{Kind, Staged, WriteMode};
-use cassette_sim::policy::control::ControlSpec;
 use cassette_data::progress::Reporter;
+use cassette_sim::policy::control::ControlSpec;
 use cassette_sim::sim::observe::Layout;
 use fidelity::Fidelity;
 use recipe::ConvertRecipe;
@@ -177,7 +177,14 @@ impl ConvertSummary {
         self.dropped_stale_episodes += built.dropped_stale;
         self.non_finite_steps += built.steps_non_finite;
         for g in &built.non_finite_gaps {
-            let what = format!("{}: topic {}: NaN or infinite from {:.3} s to {:.3} s, {} control steps dropped", path.display(), g.topic, g.from, g.to, g.steps);
+            let what = format!(
+                "{}: topic {}: NaN or infinite from {:.3} s to {:.3} s, {} control steps dropped",
+                path.display(),
+                g.topic,
+                g.from,
+                g.to,
+                g.steps
+            );
             self.non_finite_gaps.push(what);
         }
     }
@@ -219,7 +226,11 @@ impl Shaping {
     fn difference(&self, now: &Shaping) -> Option<String> {
         let mut d = Vec::new();
         if self.recipe_sha256 != now.recipe_sha256 {
-            d.push(format!("the converter recipe (sha256 {} then, {} now)", short(&self.recipe_sha256), short(&now.recipe_sha256)));
+            d.push(format!(
+                "the converter recipe (sha256 {} then, {} now)",
+                short(&self.recipe_sha256),
+                short(&now.recipe_sha256)
+            ));
         }
         for (name, sha) in &now.assets {
             if self.assets.get(name) != Some(sha) {
@@ -279,20 +290,33 @@ struct Loop {
 fn loop_settings(path: &Path, recipe: &ConvertRecipe, meta: Option<&BTreeMap<String, String>>) -> Result<Loop> {
     let get = |k: &str| meta.and_then(|m| m.get(k));
     let num = |k: &str| -> Result<Option<f64>> {
-        let bad = |v: &str| Error::invalid(path, format!("metadata cassette.{k}"), format!("{v:?} is not a finite number"));
+        let bad =
+            |v: &str| Error::invalid(path, format!("metadata cassette.{k}"), format!("{v:?} is not a finite number"));
         get(k).map(|v| v.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| bad(v))).transpose()
     };
-    let layout_name = recipe.observation_layout.clone().or_else(|| get("observation_layout").cloned()).ok_or_else(|| {
-        Error::invalid(path, "observation_layout", "the log has no cassette metadata naming it; set observation_layout in the recipe")
-    })?;
+    let layout_name =
+        recipe.observation_layout.clone().or_else(|| get("observation_layout").cloned()).ok_or_else(|| {
+            Error::invalid(
+                path,
+                "observation_layout",
+                "the log has no cassette metadata naming it; set observation_layout in the recipe",
+            )
+        })?;
     let layout = Layout::parse(&layout_name)?;
     let control = ControlSpec::for_layout(layout);
     let control_hz = match recipe.control_hz {
         Some(hz) => hz,
-        None => num("control_hz")?.ok_or_else(|| Error::invalid(path, "control_hz", "the log has no cassette metadata giving it; set control_hz in the recipe"))?,
+        None => num("control_hz")?.ok_or_else(|| {
+            Error::invalid(
+                path,
+                "control_hz",
+                "the log has no cassette metadata giving it; set control_hz in the recipe",
+            )
+        })?,
     };
     let phase_add = recipe.phase_add.map_or_else(|| num("phase_add").map(|v| v.unwrap_or(control.phase_add)), Ok)?;
-    let phase_period = recipe.phase_period.map_or_else(|| num("phase_period").map(|v| v.unwrap_or(control.phase_period)), Ok)?;
+    let phase_period =
+        recipe.phase_period.map_or_else(|| num("phase_period").map(|v| v.unwrap_or(control.phase_period)), Ok)?;
     let meta_lag = get("noise")
         .and_then(|n| serde_json::from_str::<serde_json::Value>(n).ok())
         .and_then(|n| n.get("estimator_lag_ms").and_then(serde_json::Value::as_f64))
@@ -300,10 +324,20 @@ fn loop_settings(path: &Path, recipe: &ConvertRecipe, meta: Option<&BTreeMap<Str
     let state_lag = recipe.topics.state.as_ref().and_then(|s| s.lag_s).or(meta_lag).unwrap_or(0.0);
     // The log's own metadata passes the bounds the recipe keys have.
     if !(control_hz > 0.0 && control_hz <= recipe::MAX_CONTROL_HZ) {
-        return Err(Error::invalid(path, "control_hz", format!("is {control_hz}; must be in 0..{} Hz", recipe::MAX_CONTROL_HZ)));
+        return Err(Error::invalid(
+            path,
+            "control_hz",
+            format!("is {control_hz}; must be in 0..{} Hz", recipe::MAX_CONTROL_HZ),
+        ));
     }
     if !(phase_period > 0.0 && phase_add >= 0.0 && (0.0..=10.0).contains(&state_lag)) {
-        return Err(Error::invalid(path, "metadata cassette", format!("phase_period {phase_period}, phase_add {phase_add} or estimator lag {state_lag} s is out of range")));
+        return Err(Error::invalid(
+            path,
+            "metadata cassette",
+            format!(
+                "phase_period {phase_period}, phase_add {phase_add} or estimator lag {state_lag} s is out of range"
+            ),
+        ));
     }
     Ok(Loop { layout, control, control_hz, phase_add, phase_period, state_lag })
 }

@@ -171,7 +171,9 @@ impl Resample {
         match self.method.as_str() {
             "linear" => Ok(Interp::Linear),
             "nearest" => Ok(Interp::Nearest),
-            other => Err(Error::invalid(path, "resample.method", format!("is {other:?}; use \"linear\" or \"nearest\""))),
+            other => {
+                Err(Error::invalid(path, "resample.method", format!("is {other:?}; use \"linear\" or \"nearest\"")))
+            }
         }
     }
 
@@ -181,7 +183,11 @@ impl Resample {
             "hold" => Ok(OnStale::Hold),
             "drop-episode" => Ok(OnStale::DropEpisode),
             "error" => Ok(OnStale::Error),
-            other => Err(Error::invalid(path, "resample.on_stale", format!("is {other:?}; use \"hold\", \"drop-episode\" or \"error\""))),
+            other => Err(Error::invalid(
+                path,
+                "resample.on_stale",
+                format!("is {other:?}; use \"hold\", \"drop-episode\" or \"error\""),
+            )),
         }
     }
 }
@@ -262,7 +268,10 @@ impl ConvertRecipe {
         self.resample.interp(path)?;
         self.resample.on_stale(path)?;
         if !(self.resample.max_gap_s > 0.0 && self.resample.max_gap_s.is_finite()) {
-            return bad("resample.max_gap_s", format!("is {}; must be a positive number of seconds", self.resample.max_gap_s));
+            return bad(
+                "resample.max_gap_s",
+                format!("is {}; must be a positive number of seconds", self.resample.max_gap_s),
+            );
         }
         // Each stream keeps `window` samples in memory, so the window is bounded.
         if !(2..=MAX_WINDOW).contains(&self.resample.window) {
@@ -284,15 +293,24 @@ impl ConvertRecipe {
             }
         }
         if self.topics.joints.names.len() != 14 {
-            return bad("topics.joints.names", format!("has {} names; list the 10 motors then the 4 shin/tarsus encoders", self.topics.joints.names.len()));
+            return bad(
+                "topics.joints.names",
+                format!(
+                    "has {} names; list the 10 motors then the 4 shin/tarsus encoders",
+                    self.topics.joints.names.len()
+                ),
+            );
         }
-        if let Some(s) = &self.topics.state {
-            if !matches!(s.twist_frame.as_str(), "body" | "world") {
-                return bad("topics.state.twist_frame", format!("is {:?}; use \"body\" or \"world\"", s.twist_frame));
-            }
+        if let Some(s) = &self.topics.state
+            && !matches!(s.twist_frame.as_str(), "body" | "world")
+        {
+            return bad("topics.state.twist_frame", format!("is {:?}; use \"body\" or \"world\"", s.twist_frame));
         }
         if !matches!(self.estimate.pelvis.as_str(), "log" | "estimate" | "inekf") {
-            return bad("estimate.pelvis", format!("is {:?}; use \"log\", \"estimate\" or \"inekf\"", self.estimate.pelvis));
+            return bad(
+                "estimate.pelvis",
+                format!("is {:?}; use \"log\", \"estimate\" or \"inekf\"", self.estimate.pelvis),
+            );
         }
         if let Some(d) = self.topics.command.default.filter(|d| !d.iter().all(|x| x.is_finite())) {
             return bad("topics.command.default", format!("is {d:?}; give a finite [speed, turn_rate]"));
@@ -305,7 +323,10 @@ impl ConvertRecipe {
         roles.extend([("topics.command.topic", &t.command.topic), ("topics.action.topic", &t.action.topic)]);
         for (i, (key, topic)) in roles.iter().enumerate() {
             if let Some((first, _)) = roles[..i].iter().find(|(_, other)| other == topic) {
-                return bad(key, format!("names {topic}, which {first} names too; each measurement needs its own topic"));
+                return bad(
+                    key,
+                    format!("names {topic}, which {first} names too; each measurement needs its own topic"),
+                );
             }
         }
         Ok(())

@@ -32,10 +32,15 @@ pub enum Lookup {
     Pending,
     /// No sample at all (the stream never produced one).
     Missing,
-    Value { values: Vec<f64>, stale: bool },
+    Value {
+        values: Vec<f64>,
+        stale: bool,
+    },
     /// The finite samples around t are further apart than the gap limit and non-finite samples
     /// lie between them; `since` is the stamp of the last finite sample before t, if any.
-    NonFinite { since: Option<f64> },
+    NonFinite {
+        since: Option<f64>,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -60,7 +65,19 @@ pub struct Stream {
 
 impl Stream {
     pub fn new(width: usize, interp: Interp, quats: Vec<usize>, window: usize, max_gap: f64) -> Stream {
-        Stream { width, interp, quats, window, max_gap, samples: VecDeque::with_capacity(window + 1), reordered: 0, too_late: 0, evicted_until: None, non_finite: 0, bad_runs: VecDeque::new() }
+        Stream {
+            width,
+            interp,
+            quats,
+            window,
+            max_gap,
+            samples: VecDeque::with_capacity(window + 1),
+            reordered: 0,
+            too_late: 0,
+            evicted_until: None,
+            non_finite: 0,
+            bad_runs: VecDeque::new(),
+        }
     }
 
     /// Adds a sample that held NaN or an infinity: only its stamp is kept, in a run with the
@@ -117,19 +134,23 @@ impl Stream {
         let Some((last_t, last)) = self.samples.back() else {
             let bad = self.bad_runs.front().is_some_and(|&(s, _)| s <= t);
             let long_bad_start = self.bad_runs.back().is_some_and(|&(s, e)| s <= t && t <= e && e - s > self.max_gap);
-            return if (bad && closing) || long_bad_start { Lookup::NonFinite { since: None } } else { Lookup::Missing };
+            return if (bad && closing) || long_bad_start {
+                Lookup::NonFinite { since: None }
+            } else {
+                Lookup::Missing
+            };
         };
         if t > *last_t {
             // Non-finite samples already past t answer now: waiting for a finite one would only
             // let the other streams' windows run past t.
-            if let Some(end) = self.bad_runs.back().filter(|&&(s, _)| s > *last_t).map(|&(_, e)| e) {
-                if end - last_t > self.max_gap {
-                    if t - last_t <= self.max_gap {
-                        return Lookup::Value { values: last.clone(), stale: false };
-                    }
-                    if t <= end {
-                        return Lookup::NonFinite { since: Some(*last_t) };
-                    }
+            if let Some(end) = self.bad_runs.back().filter(|&&(s, _)| s > *last_t).map(|&(_, e)| e)
+                && end - last_t > self.max_gap
+            {
+                if t - last_t <= self.max_gap {
+                    return Lookup::Value { values: last.clone(), stale: false };
+                }
+                if t <= end {
+                    return Lookup::NonFinite { since: Some(*last_t) };
                 }
             }
             if !closing {
@@ -171,7 +192,13 @@ impl Stream {
         let stale = self.interp != Interp::Hold && tb - ta > self.max_gap;
         let values = match self.interp {
             Interp::Hold => a.clone(),
-            Interp::Nearest => if t - ta <= tb - t { a.clone() } else { b.clone() },
+            Interp::Nearest => {
+                if t - ta <= tb - t {
+                    a.clone()
+                } else {
+                    b.clone()
+                }
+            }
             Interp::Linear => self.lerp(a, b, (t - ta) / (tb - ta)),
         };
         Lookup::Value { values, stale }

@@ -9,14 +9,16 @@ use super::episode::{self, EpisodeBuilder, Segmenting};
 use super::fidelity::FidelityAccum;
 use super::recipe::ConvertRecipe;
 use super::steps::{self, FileSteps};
-use super::{ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, Shaping, State, loop_settings, spec};
+use super::{
+    ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, Shaping, State, loop_settings, spec,
+};
 use cassette_data::dataset::writer::DatasetWriter;
 use cassette_data::dataset::{Dataset, Episode, Manifest, ManifestMeta, read_part};
 use cassette_data::error::{Error, IoContext, Result};
-use cassette_sim::estimate::{Estimator, PelvisFilter};
-use cassette_mcap::LogReader;
 use cassette_data::output::WriteMode;
 use cassette_data::progress::Reporter;
+use cassette_mcap::LogReader;
+use cassette_sim::estimate::{Estimator, PelvisFilter};
 
 pub(super) fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<ConvertSummary> {
     let started = std::time::Instant::now();
@@ -41,7 +43,9 @@ pub(super) fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -
 fn first_loop(opts: &ConvertOptions) -> Result<(Loop, Vec<(PathBuf, Error)>)> {
     let mut bad = Vec::new();
     for path in &opts.logs {
-        let tried = LogReader::open(path).map_err(Error::from).and_then(|log| loop_settings(path, &opts.recipe, log.metadata("cassette")?.as_ref()));
+        let tried = LogReader::open(path)
+            .map_err(Error::from)
+            .and_then(|log| loop_settings(path, &opts.recipe, log.metadata("cassette")?.as_ref()));
         match tried {
             Ok(lp) => return Ok((lp, bad)),
             Err(e) if opts.skip_bad && names_file(&e, path) => bad.push((path.clone(), e)),
@@ -49,7 +53,10 @@ fn first_loop(opts: &ConvertOptions) -> Result<(Loop, Vec<(PathBuf, Error)>)> {
         }
     }
     let reasons: Vec<String> = bad.iter().map(|(_, e)| e.to_string()).collect();
-    Err(Error::NoData { path: opts.out.clone(), what: format!("no log could be read ({}); nothing was written", reasons.join("; ")) })
+    Err(Error::NoData {
+        path: opts.out.clone(),
+        what: format!("no log could be read ({}); nothing was written", reasons.join("; ")),
+    })
 }
 
 /// The error is about that log itself (not the output, the recipe or the assets).
@@ -89,7 +96,8 @@ impl<'a> Job<'a> {
         let shaping = Shaping::of(opts)?;
         let mut state: State = if mode == WriteMode::Resume {
             let text = fs::read_to_string(&state_path).at(&state_path)?;
-            let old: State = serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
+            let old: State =
+                serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
             check_shaping(&state_path, old.shaping.as_ref(), &shaping)?;
             old
         } else {
@@ -106,7 +114,25 @@ impl<'a> Job<'a> {
         let mut summary = ConvertSummary::empty(opts);
         let reusable = reusable_batches(opts, &writer, &mut summary)?;
         let fid = FidelityAccum::new();
-        Ok(Job { opts, work, lp, writer, state, state_path, on_disk, used, estimator, seg, truth, reusable, fid, summary, file_bytes: 0, done: 0, last_episodes: 0 })
+        Ok(Job {
+            opts,
+            work,
+            lp,
+            writer,
+            state,
+            state_path,
+            on_disk,
+            used,
+            estimator,
+            seg,
+            truth,
+            reusable,
+            fid,
+            summary,
+            file_bytes: 0,
+            done: 0,
+            last_episodes: 0,
+        })
     }
 
     /// A log the interrupted run already converted, unchanged since (same sha256), is kept as is.
@@ -134,10 +160,14 @@ impl<'a> Job<'a> {
     /// A log a `--reuse` batch converted, unchanged since: its episodes are copied from the batch
     /// under the ids this run gives them, as if it had been converted here.
     fn take_reused(&mut self, path: &Path) -> Result<bool> {
-        let Some(i) = self.reusable.iter().position(|(_, r)| Path::new(&r.input.path) == path) else { return Ok(false) };
+        let Some(i) = self.reusable.iter().position(|(_, r)| Path::new(&r.input.path) == path) else {
+            return Ok(false);
+        };
         let (batch, record) = self.reusable.swap_remove(i);
         // A record from before first_steps were kept cannot be placed: convert the log again.
-        if record.first_steps.len() != record.input.episodes.len() || record.input.sha256 != cassette_sim::assets::sha256_file(path)? {
+        if record.first_steps.len() != record.input.episodes.len()
+            || record.input.sha256 != cassette_sim::assets::sha256_file(path)?
+        {
             return Ok(false);
         }
         let mut episodes = Vec::new();
@@ -155,7 +185,8 @@ impl<'a> Job<'a> {
         // Hash on a second thread while this one converts.
         let (hash, result) = std::thread::scope(|s| {
             let h = s.spawn(|| cassette_sim::assets::sha256_file(path));
-            let res = convert_file(path, &self.opts.recipe, &self.lp, &mut self.estimator, &self.seg, self.opts.skip_bad);
+            let res =
+                convert_file(path, &self.opts.recipe, &self.lp, &mut self.estimator, &self.seg, self.opts.skip_bad);
             (h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: path.to_path_buf(), what: "hashing" })), res)
         });
         let converted = match (result, hash) {
@@ -168,19 +199,32 @@ impl<'a> Job<'a> {
         };
         self.file_bytes += converted.input.bytes;
         let episodes = converted.built.into_iter().map(|b| (b.episode, b.first_step)).collect();
-        let record = FileRecord { input: converted.input, read: converted.steps, built: converted.episodes, meta_episode: converted.meta_episode, first_steps: Vec::new() };
+        let record = FileRecord {
+            input: converted.input,
+            read: converted.steps,
+            built: converted.episodes,
+            meta_episode: converted.meta_episode,
+            first_steps: Vec::new(),
+        };
         self.record_file(path, episodes, record, true)
     }
 
     /// Writes a converted log's episodes, counts them and adds the log to the state file.
-    fn record_file(&mut self, path: &Path, episodes: Vec<(Episode, usize)>, mut record: FileRecord, read_here: bool) -> Result<()> {
+    fn record_file(
+        &mut self,
+        path: &Path,
+        episodes: Vec<(Episode, usize)>,
+        mut record: FileRecord,
+        read_here: bool,
+    ) -> Result<()> {
         record.first_steps = episodes.iter().map(|(_, first)| *first).collect();
         record.input.episodes = self.write_episodes(episodes, record.meta_episode)?;
         self.last_episodes = record.input.episodes.len();
         self.summary.tally(path, &record.read, &record.built, read_here);
         self.summary.inputs.push(record.input.clone());
         self.state.files.push(record);
-        let text = serde_json::to_string_pretty(&self.state).map_err(|e| Error::invalid(&self.state_path, "state", e.to_string()))?;
+        let text = serde_json::to_string_pretty(&self.state)
+            .map_err(|e| Error::invalid(&self.state_path, "state", e.to_string()))?;
         cassette_data::output::write_file(&self.state_path, text.as_bytes())
     }
 
@@ -192,7 +236,8 @@ impl<'a> Job<'a> {
         for (mut ep, first_step) in episodes {
             let id = match meta_episode {
                 Some(e) if single && !self.used.contains(&e) && !self.on_disk.contains(&e) => e,
-                _ => (self.used.iter().next_back().map_or(0, |m| m + 1)).max(self.on_disk.iter().next_back().map_or(0, |m| m + 1)),
+                _ => (self.used.iter().next_back().map_or(0, |m| m + 1))
+                    .max(self.on_disk.iter().next_back().map_or(0, |m| m + 1)),
             };
             self.used.insert(id);
             ep.episode_id = id;
@@ -206,7 +251,12 @@ impl<'a> Job<'a> {
     }
 
     /// With `--truth`: pairs the episode with the simulated one the log's metadata names.
-    fn score_against_truth(&mut self, ep: &cassette_data::dataset::Episode, first_step: usize, meta_episode: Option<u64>) -> Result<()> {
+    fn score_against_truth(
+        &mut self,
+        ep: &cassette_data::dataset::Episode,
+        first_step: usize,
+        meta_episode: Option<u64>,
+    ) -> Result<()> {
         let Some((tpath, t)) = &self.truth else { return Ok(()) };
         let Some(entry) = meta_episode.and_then(|e| t.manifest.episodes.iter().find(|x| x.episode_id == e)) else {
             self.fid.unpaired += 1;
@@ -225,7 +275,10 @@ impl<'a> Job<'a> {
         let (opts, work) = (self.opts, self.work);
         self.summary.problems.truncate(cassette_mcap::reader::MAX_PROBLEMS);
         if self.summary.episodes + self.summary.inputs.iter().map(|f| f.episodes.len()).sum::<usize>() == 0 {
-            return Err(Error::NoData { path: opts.out.clone(), what: "the logs gave no episode (too short, all stale, or all fallen); nothing was written".into() });
+            return Err(Error::NoData {
+                path: opts.out.clone(),
+                what: "the logs gave no episode (too short, all stale, or all fallen); nothing was written".into(),
+            });
         }
         if let Some((tpath, _)) = &self.truth {
             let mut f = std::mem::take(&mut self.fid).finish(tpath, Some(&work.join("fidelity.png")))?;
@@ -250,12 +303,19 @@ impl<'a> Job<'a> {
 /// One episode of a dataset folder, by id.
 fn read_one(dir: &Path, id: u64, spec: &cassette_data::dataset::DatasetSpec) -> Result<Episode> {
     let path = cassette_data::dataset::reader::part_path(dir, id);
-    read_part(&path, spec)?.into_iter().find(|e| e.episode_id == id).ok_or_else(|| Error::invalid(&path, "episode_id", format!("holds no episode {id}")))
+    read_part(&path, spec)?
+        .into_iter()
+        .find(|e| e.episode_id == id)
+        .ok_or_else(|| Error::invalid(&path, "episode_id", format!("holds no episode {id}")))
 }
 
 /// The `--reuse` batches' records. A batch folder without a finished dataset is noted (its logs
 /// are converted here); one converted by another recipe, or into another spec, is refused.
-fn reusable_batches(opts: &ConvertOptions, writer: &DatasetWriter, summary: &mut ConvertSummary) -> Result<Vec<(PathBuf, FileRecord)>> {
+fn reusable_batches(
+    opts: &ConvertOptions,
+    writer: &DatasetWriter,
+    summary: &mut ConvertSummary,
+) -> Result<Vec<(PathBuf, FileRecord)>> {
     let mut records = Vec::new();
     for batch in &opts.reuse {
         if !batch.join(cassette_data::dataset::manifest::MANIFEST_FILE).is_file() {
@@ -264,11 +324,18 @@ fn reusable_batches(opts: &ConvertOptions, writer: &DatasetWriter, summary: &mut
         }
         let m = Manifest::read(batch)?;
         if m.recipe_text != opts.recipe_text {
-            let why = format!("was converted by another converter recipe than {}; drop it from --reuse or convert its logs again", opts.recipe_path.display());
+            let why = format!(
+                "was converted by another converter recipe than {}; drop it from --reuse or convert its logs again",
+                opts.recipe_path.display()
+            );
             return Err(Error::invalid(batch, "manifest recipe_text", why));
         }
         if let Some(field) = cassette_data::dataset::reader::spec_difference(&m.spec, writer.spec()) {
-            return Err(Error::invalid(batch, format!("manifest spec.{field}"), "differs from the logs being converted"));
+            return Err(Error::invalid(
+                batch,
+                format!("manifest spec.{field}"),
+                "differs from the logs being converted",
+            ));
         }
         let path = batch.join(STATE_FILE);
         let text = fs::read_to_string(&path).at(&path)?;
@@ -292,7 +359,13 @@ fn segmenting(opts: &ConvertOptions) -> Result<Segmenting> {
         recover_margin: 0.1,
         twist_body: t.state.as_ref().is_none_or(|s| s.twist_frame == "body"),
         max_gap_s: r.resample.max_gap_s,
-        topics: [t.imu.topic.clone(), t.joints.topic.clone(), state_topic, t.command.topic.clone(), t.action.topic.clone()],
+        topics: [
+            t.imu.topic.clone(),
+            t.joints.topic.clone(),
+            state_topic,
+            t.command.topic.clone(),
+            t.action.topic.clone(),
+        ],
     })
 }
 
@@ -328,7 +401,13 @@ fn check_shaping(state_path: &Path, then: Option<&Shaping>, now: &Shaping) -> Re
             Some(d) => format!("was made under other inputs than this run: {d}"),
         },
     };
-    Err(Error::invalid(state_path, "shaping", format!("the interrupted conversion {why}; convert again with --force, or resume with the inputs it was made with")))
+    Err(Error::invalid(
+        state_path,
+        "shaping",
+        format!(
+            "the interrupted conversion {why}; convert again with --force, or resume with the inputs it was made with"
+        ),
+    ))
 }
 
 /// A log converted, or the error that makes it a bad file (kept apart from errors that stop the
@@ -348,13 +427,21 @@ struct FileResult {
     meta_episode: Option<u64>,
 }
 
-fn convert_file(path: &Path, r: &ConvertRecipe, lp: &Loop, est: &mut Estimator, seg: &Segmenting, skip_bad: bool) -> Result<Outcome> {
+fn convert_file(
+    path: &Path,
+    r: &ConvertRecipe,
+    lp: &Loop,
+    est: &mut Estimator,
+    seg: &Segmenting,
+    skip_bad: bool,
+) -> Result<Outcome> {
     let (mut steps, meta_episode) = match open_log(path, r, lp, skip_bad) {
         Ok(opened) => opened,
         Err(e) => return Ok(Outcome::Bad(e)),
     };
     let dt = 1.0 / lp.control_hz;
-    let mut b = EpisodeBuilder::new(est, lp.layout, lp.control.clone(), lp.phase_add, lp.phase_period, dt, seg.clone(), path);
+    let mut b =
+        EpisodeBuilder::new(est, lp.layout, lp.control.clone(), lp.phase_add, lp.phase_period, dt, seg.clone(), path);
     let mut built = Vec::new();
     while let Some(step) = steps.next_step() {
         let step = match step {
@@ -379,7 +466,14 @@ fn convert_file(path: &Path, r: &ConvertRecipe, lp: &Loop, est: &mut Estimator, 
         (false, true) => "inekf",
         (false, false) => "estimated",
     };
-    let input = InputFile { path: path.display().to_string(), sha256: String::new(), bytes, messages: counts.messages, episodes: Vec::new(), pelvis: pelvis.into() };
+    let input = InputFile {
+        path: path.display().to_string(),
+        sha256: String::new(),
+        bytes,
+        messages: counts.messages,
+        episodes: Vec::new(),
+        pelvis: pelvis.into(),
+    };
     Ok(Outcome::Converted(FileResult { built, input, steps: counts, episodes: b.counts.clone(), meta_episode }))
 }
 
@@ -388,8 +482,14 @@ fn convert_file(path: &Path, r: &ConvertRecipe, lp: &Loop, est: &mut Estimator, 
 fn open_log(path: &Path, r: &ConvertRecipe, lp: &Loop, skip_bad: bool) -> Result<(FileSteps, Option<u64>)> {
     let meta = LogReader::open(path)?.metadata("cassette")?;
     let this = loop_settings(path, r, meta.as_ref())?;
-    if (this.layout, this.control_hz, this.phase_add, this.phase_period) != (lp.layout, lp.control_hz, lp.phase_add, lp.phase_period) {
-        return Err(Error::invalid(path, "metadata cassette", "its layout, control rate or gait clock differs from the first log's; convert such logs separately"));
+    if (this.layout, this.control_hz, this.phase_add, this.phase_period)
+        != (lp.layout, lp.control_hz, lp.phase_add, lp.phase_period)
+    {
+        return Err(Error::invalid(
+            path,
+            "metadata cassette",
+            "its layout, control rate or gait clock differs from the first log's; convert such logs separately",
+        ));
     }
     let meta_episode = meta.as_ref().and_then(|m| m.get("episode")).and_then(|e| e.parse::<u64>().ok());
     let steps = FileSteps::open(path, r, 1.0 / lp.control_hz, this.state_lag, skip_bad)?;

@@ -12,8 +12,8 @@ use std::path::Path;
 use super::recipe::ConvertRecipe;
 use super::resample::{Interp, Lookup, Stream};
 use cassette_data::error::{Error, Result};
-use cassette_sim::estimate::{AccelerationIntegral, world_acceleration};
 use cassette_mcap::{FieldReader, LogMessage, LogReader, ReadOptions};
+use cassette_sim::estimate::{AccelerationIntegral, world_acceleration};
 
 /// A stream that trails the newest stamp by more than this is closed for the waiting steps.
 pub const HORIZON_S: f64 = 0.25;
@@ -128,7 +128,13 @@ pub struct FileSteps {
 }
 
 impl FileSteps {
-    pub fn open(path: &Path, recipe: &ConvertRecipe, control_dt: f64, state_lag: f64, skip_bad: bool) -> Result<FileSteps> {
+    pub fn open(
+        path: &Path,
+        recipe: &ConvertRecipe,
+        control_dt: f64,
+        state_lag: f64,
+        skip_bad: bool,
+    ) -> Result<FileSteps> {
         let reader = ReadOptions::new().skip_bad(skip_bad).open(path)?;
         let r = &recipe.resample;
         let interp = r.interp(path)?;
@@ -144,13 +150,16 @@ impl FileSteps {
         if reader.knows_all_channels() {
             let topics: Vec<String> = reader.channels().map(|c| c.topic.clone()).collect();
             let t = &recipe.topics;
-            let names = [&t.imu.topic, &t.joints.topic, t.state.as_ref().map_or(&t.imu.topic, |s| &s.topic), &t.command.topic];
+            let names =
+                [&t.imu.topic, &t.joints.topic, t.state.as_ref().map_or(&t.imu.topic, |s| &s.topic), &t.command.topic];
             for i in 0..4 {
                 expected[i] &= topics.contains(names[i]);
             }
-            let required = [(IMU, "topics.imu.topic"), (JOINTS, "topics.joints.topic"), (COMMAND, "topics.command.topic")];
+            let required =
+                [(IMU, "topics.imu.topic"), (JOINTS, "topics.joints.topic"), (COMMAND, "topics.command.topic")];
             for (i, key) in required {
-                if !expected[i] && !(i == COMMAND && t.command.default.is_some()) {
+                let defaulted = i == COMMAND && t.command.default.is_some();
+                if !expected[i] && !defaulted {
                     return Err(missing_topic(&reader, key, names[i], i == COMMAND));
                 }
             }
@@ -260,14 +269,22 @@ impl FileSteps {
         };
         let role = if topic == t.imu.topic {
             let i = &t.imu;
-            Role::Sensor(IMU, fields(&mut self.reader, &[&i.stamp, &i.orientation, &i.angular_velocity, &i.linear_acceleration])?)
+            Role::Sensor(
+                IMU,
+                fields(&mut self.reader, &[&i.stamp, &i.orientation, &i.angular_velocity, &i.linear_acceleration])?,
+            )
         } else if topic == t.joints.topic {
             Role::JointsUnmapped
-        } else if let Some(s) = t.state.as_ref().filter(|s| s.topic == topic && self.recipe.estimate.pelvis != "estimate") {
+        } else if let Some(s) =
+            t.state.as_ref().filter(|s| s.topic == topic && self.recipe.estimate.pelvis != "estimate")
+        {
             self.expected[STATE] = true;
             Role::Sensor(STATE, fields(&mut self.reader, &[&s.stamp, &s.position, &s.orientation, &s.linear_velocity])?)
         } else if topic == t.command.topic {
-            Role::Sensor(COMMAND, fields(&mut self.reader, &[&t.command.stamp, &t.command.speed, &t.command.turn_rate])?)
+            Role::Sensor(
+                COMMAND,
+                fields(&mut self.reader, &[&t.command.stamp, &t.command.speed, &t.command.turn_rate])?,
+            )
         } else if topic == t.action.topic {
             Role::Action(fields(&mut self.reader, &[&t.action.stamp, &t.action.action])?)
         } else {
@@ -283,8 +300,18 @@ impl FileSteps {
         let decoded = self.reader.decoder(&m.channel)?.decode(&m.data);
         let value = decoded.map_err(|e| self.reader.bad_message(m, e.to_string()))?;
         let names: Vec<String> = match value.get(&j.names_field) {
-            Some(cassette_mcap::Value::Array(items)) => items.iter().map(|v| v.as_str().unwrap_or_default().to_string()).collect(),
-            _ => return Err(self.reader.bad_message(m, format!("field {} is not a string array (topics.joints.names_field)", j.names_field)).into()),
+            Some(cassette_mcap::Value::Array(items)) => {
+                items.iter().map(|v| v.as_str().unwrap_or_default().to_string()).collect()
+            }
+            _ => {
+                return Err(self
+                    .reader
+                    .bad_message(
+                        m,
+                        format!("field {} is not a string array (topics.joints.names_field)", j.names_field),
+                    )
+                    .into());
+            }
         };
         let mut order = Vec::with_capacity(14);
         for want in &j.names {
@@ -294,7 +321,10 @@ impl FileSteps {
                     return Err(Error::invalid(
                         self.reader.path(),
                         format!("topic {}", j.topic),
-                        format!("has no joint named {want:?} (it names {}); fix topics.joints.names in the recipe", names.join(", ")),
+                        format!(
+                            "has no joint named {want:?} (it names {}); fix topics.joints.names in the recipe",
+                            names.join(", ")
+                        ),
                     ));
                 }
             }
@@ -333,7 +363,10 @@ impl FileSteps {
         for (i, (&w, col)) in want.iter().zip(&self.cols).enumerate() {
             if w > 0 && col.len() != w {
                 let field = self.field_name(kind, i);
-                return Err(self.reader.bad_message(m, format!("field {field} has {} numbers, expected {w}", col.len())).into());
+                return Err(self
+                    .reader
+                    .bad_message(m, format!("field {field} has {} numbers, expected {w}", col.len()))
+                    .into());
             }
         }
         let t = self.cols[0][0];
@@ -354,7 +387,10 @@ impl FileSteps {
             Kind::Action => {
                 let action = std::mem::take(&mut self.cols[1]);
                 if self.last_action.is_some_and(|l| t <= l) {
-                    return Err(self.reader.bad_message(m, format!("action stamp {t} does not advance past the previous one")).into());
+                    return Err(self
+                        .reader
+                        .bad_message(m, format!("action stamp {t} does not advance past the previous one"))
+                        .into());
                 }
                 self.last_action = Some(t);
                 self.pending.push_back((t, action));
@@ -371,7 +407,13 @@ impl FileSteps {
                 let order = self.joint_order.as_ref().expect("mapped before extraction");
                 let (pos, vel) = (&self.cols[1], &self.cols[2]);
                 if let Some(&i) = order.iter().find(|&&i| i >= pos.len() || i >= vel.len()) {
-                    return Err(self.reader.bad_message(m, format!("joint {i} has no position/velocity ({} / {} values)", pos.len(), vel.len())).into());
+                    return Err(self
+                        .reader
+                        .bad_message(
+                            m,
+                            format!("joint {i} has no position/velocity ({} / {} values)", pos.len(), vel.len()),
+                        )
+                        .into());
                 }
                 let v: Vec<f64> = order.iter().map(|&i| pos[i]).chain(order.iter().map(|&i| vel[i])).collect();
                 self.streams[JOINTS].push(t, v);
@@ -410,7 +452,9 @@ impl FileSteps {
         let t = &self.recipe.topics;
         let names: Vec<&str> = match kind {
             Kind::Imu => vec![&t.imu.stamp, &t.imu.orientation, &t.imu.angular_velocity, &t.imu.linear_acceleration],
-            Kind::State => t.state.as_ref().map_or(vec![], |s| vec![&s.stamp, &s.position, &s.orientation, &s.linear_velocity]),
+            Kind::State => {
+                t.state.as_ref().map_or(vec![], |s| vec![&s.stamp, &s.position, &s.orientation, &s.linear_velocity])
+            }
             Kind::Command => vec![&t.command.stamp, &t.command.speed, &t.command.turn_rate],
             Kind::Joints => vec![&t.joints.stamp],
             Kind::Action => vec![&t.action.stamp],
@@ -498,7 +542,11 @@ impl FileSteps {
     fn close(&mut self) -> Result<()> {
         for (i, topic) in [(IMU, &self.recipe.topics.imu.topic), (JOINTS, &self.recipe.topics.joints.topic)] {
             if self.streams[i].latest().is_none() {
-                return Err(Error::invalid(self.reader.path(), format!("topic {topic}"), "has no messages; every log needs IMU and joint states (see the recipe's [topics])"));
+                return Err(Error::invalid(
+                    self.reader.path(),
+                    format!("topic {topic}"),
+                    "has no messages; every log needs IMU and joint states (see the recipe's [topics])",
+                ));
             }
         }
         let command = &self.recipe.topics.command;
@@ -507,7 +555,11 @@ impl FileSteps {
         }
         if self.last_action.is_none() {
             let topic = &self.recipe.topics.action.topic;
-            return Err(Error::invalid(self.reader.path(), format!("topic {topic}"), "has no messages; the action stamps define the control steps"));
+            return Err(Error::invalid(
+                self.reader.path(),
+                format!("topic {topic}"),
+                "has no messages; the action stamps define the control steps",
+            ));
         }
         self.resolve(true);
         let t = self.last_action.expect("checked") + self.control_dt;
@@ -530,8 +582,16 @@ fn missing_topic(reader: &LogReader, key: &str, topic: &str, has_default: bool) 
     holds.sort();
     holds.dedup();
     let holds = if holds.is_empty() { "no channels".to_string() } else { holds.join(", ") };
-    let fix = if has_default { "; fix the recipe, or set topics.command.default = [speed, turn_rate] to convert it without commands" } else { "; fix the recipe" };
-    Error::invalid(reader.path(), key, format!("names {topic}, which this log has no messages on (it holds: {holds}){fix}"))
+    let fix = if has_default {
+        "; fix the recipe, or set topics.command.default = [speed, turn_rate] to convert it without commands"
+    } else {
+        "; fix the recipe"
+    };
+    Error::invalid(
+        reader.path(),
+        key,
+        format!("names {topic}, which this log has no messages on (it holds: {holds}){fix}"),
+    )
 }
 
 /// One control time's values from every stream, and how each was found.

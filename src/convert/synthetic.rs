@@ -7,9 +7,9 @@ use std::path::Path;
 
 use cassette_data::error::Result;
 // Stamps and joint order as in collected logs.
-pub use cassette_sim::hwlog::{EPOCH_NS, JOINT_NAMES};
 use cassette_mcap::encode::{Action, Command, Header, Imu, JointState, Odometry};
 use cassette_mcap::{Compression, LogWriterOptions, WriteSummary};
+pub use cassette_sim::hwlog::{EPOCH_NS, JOINT_NAMES};
 use cassette_sim::sim::cassie::{MOTOR_QPOS, SPRING_QPOS, STANDING_QPOS};
 
 /// Writes `seconds` of a 2 kHz log (IMU, joint states, state estimate; command and action at
@@ -21,7 +21,13 @@ pub fn write_log(path: &Path, seconds: f64, compression: Compression) -> Result<
 /// As [`write_log`], with every IMU value NaN for stamps in `nan_imu` (seconds from the start),
 /// a sensor that reports it has no reading, and every action value NaN in `nan_action`, a
 /// controller fault.
-pub fn write_log_nan(path: &Path, seconds: f64, compression: Compression, nan_imu: Range<f64>, nan_action: Range<f64>) -> Result<WriteSummary> {
+pub fn write_log_nan(
+    path: &Path,
+    seconds: f64,
+    compression: Compression,
+    nan_imu: Range<f64>,
+    nan_action: Range<f64>,
+) -> Result<WriteSummary> {
     let mut w = LogWriterOptions::new().compression(compression).create(path)?;
     let names: Vec<String> = JOINT_NAMES.iter().map(|s| s.to_string()).collect();
     let steps = (seconds * 2000.0) as u64;
@@ -40,14 +46,21 @@ pub fn write_log_nan(path: &Path, seconds: f64, compression: Compression, nan_im
             ..Default::default()
         };
         if nan_imu.contains(&t) {
-            let nan = Imu { orientation: [f64::NAN; 4], angular_velocity: [f64::NAN; 3], linear_acceleration: [f64::NAN; 3], ..imu.clone() };
+            let nan = Imu {
+                orientation: [f64::NAN; 4],
+                angular_velocity: [f64::NAN; 3],
+                linear_acceleration: [f64::NAN; 3],
+                ..imu.clone()
+            };
             w.write_msg("/imu", ns, &nan)?;
         } else {
             w.write_msg("/imu", ns, &imu)?;
         }
-        let position: Vec<f64> = base.iter().enumerate().map(|(i, b)| b + 0.05 * s * if i % 5 == 3 { -1.0 } else { 1.0 }).collect();
+        let position: Vec<f64> =
+            base.iter().enumerate().map(|(i, b)| b + 0.05 * s * if i % 5 == 3 { -1.0 } else { 1.0 }).collect();
         let velocity: Vec<f64> = (0..14).map(|_| 0.05 * std::f64::consts::TAU * 1.2 * c).collect();
-        let js = JointState { header: Header::new(ns, ""), name: names.clone(), position, velocity, effort: vec![0.0; 14] };
+        let js =
+            JointState { header: Header::new(ns, ""), name: names.clone(), position, velocity, effort: vec![0.0; 14] };
         w.write_msg("/joint_states", ns, &js)?;
         let odom = Odometry {
             header: Header::new(ns, "world"),

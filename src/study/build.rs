@@ -7,16 +7,16 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::plan::{Source, Study, StudyDataset};
-use crate::collect::{self, recipe::CollectRecipe, CollectOptions};
-use crate::convert::{recipe::ConvertRecipe, ConvertOptions};
-use cassette_sim::hwlog::HardwareLogOptions;
+use crate::collect::{self, CollectOptions, recipe::CollectRecipe};
+use crate::convert::{ConvertOptions, recipe::ConvertRecipe};
+use cassette_data::dataset::Dataset;
 use cassette_data::dataset::merge::{self, MergeOptions};
 use cassette_data::dataset::reader::is_dataset_dir;
-use cassette_data::dataset::Dataset;
 use cassette_data::error::{IoContext, Result};
-use cassette_learn::evaluate::EvalTargets;
 use cassette_data::output::WriteMode;
 use cassette_data::progress::Reporter;
+use cassette_learn::evaluate::EvalTargets;
+use cassette_sim::hwlog::HardwareLogOptions;
 
 /// The Gym-MuJoCo tasks, whose datasets share one figure (rows by task, columns by quality).
 const LOCOMOTION: [&str; 3] = ["hopper", "walker2d", "halfcheetah"];
@@ -40,17 +40,30 @@ pub fn check_sources(study: &Study) -> Result<()> {
     for d in &study.datasets {
         match &d.source {
             Source::Path if !is_dataset_dir(&d.path) => {
-                return Err(study.dataset_error(d, "path", format!("{} holds no dataset (no manifest.json); collect it first or give a recipe", d.path.display())));
+                return Err(study.dataset_error(
+                    d,
+                    "path",
+                    format!(
+                        "{} holds no dataset (no manifest.json); collect it first or give a recipe",
+                        d.path.display()
+                    ),
+                ));
             }
             Source::Recipe(recipe) if !is_dataset_dir(&d.path) => {
                 CollectRecipe::load(recipe).map_err(|e| study.dataset_error(d, "recipe", e.to_string()))?;
             }
             Source::Hardware { recipe, converter } if !is_dataset_dir(&d.path) => {
-                let (r, _) = CollectRecipe::load(recipe).map_err(|e| study.dataset_error(d, "hardware.recipe", e.to_string()))?;
+                let (r, _) = CollectRecipe::load(recipe)
+                    .map_err(|e| study.dataset_error(d, "hardware.recipe", e.to_string()))?;
                 if !matches!(r, CollectRecipe::Cassie(_)) {
-                    return Err(study.dataset_error(d, "hardware.recipe", format!("{} is not a Cassie recipe; hardware-style logs are Cassie's", recipe.display())));
+                    return Err(study.dataset_error(
+                        d,
+                        "hardware.recipe",
+                        format!("{} is not a Cassie recipe; hardware-style logs are Cassie's", recipe.display()),
+                    ));
                 }
-                ConvertRecipe::load(converter).map_err(|e| study.dataset_error(d, "hardware.converter", e.to_string()))?;
+                ConvertRecipe::load(converter)
+                    .map_err(|e| study.dataset_error(d, "hardware.converter", e.to_string()))?;
             }
             _ => {}
         }
@@ -59,7 +72,13 @@ pub fn check_sources(study: &Study) -> Result<()> {
 }
 
 /// Collects, converts, then merges every dataset whose folder has none yet; returns the names built.
-pub fn build_missing(study: &Study, assets: &Path, workers: usize, on_build: &dyn Fn(&str), reporter: &dyn Reporter) -> Result<Vec<String>> {
+pub fn build_missing(
+    study: &Study,
+    assets: &Path,
+    workers: usize,
+    on_build: &dyn Fn(&str),
+    reporter: &dyn Reporter,
+) -> Result<Vec<String>> {
     let mut built = Vec::new();
     // Recipes first: a mix may be made of them.
     for d in &study.datasets {
@@ -103,7 +122,14 @@ pub fn build_missing(study: &Study, assets: &Path, workers: usize, on_build: &dy
 
 /// `recipe` collected with hardware-style logs (NAME-sim, NAME-logs beside the dataset), the logs
 /// converted into `d.path` with the simulation as the truth the relabelled rewards are scored on.
-fn hardware(d: &StudyDataset, recipe: &Path, converter: &Path, assets: &Path, workers: usize, reporter: &dyn Reporter) -> Result<()> {
+fn hardware(
+    d: &StudyDataset,
+    recipe: &Path,
+    converter: &Path,
+    assets: &Path,
+    workers: usize,
+    reporter: &dyn Reporter,
+) -> Result<()> {
     let sibling = |suffix: &str| {
         let mut name = d.path.file_name().unwrap_or_default().to_owned();
         name.push(format!("-{suffix}"));
@@ -112,8 +138,21 @@ fn hardware(d: &StudyDataset, recipe: &Path, converter: &Path, assets: &Path, wo
     let (sim, logs) = (sibling("sim"), sibling("logs"));
     let (recipe_parsed, recipe_text) = CollectRecipe::load(recipe)?;
     let noise = recipe_parsed.hardware_log().cloned().unwrap_or_default();
-    collect_into(recipe, recipe_parsed, recipe_text, &sim, assets, workers, Some(HardwareLogOptions { dir: logs.clone(), noise }), reporter)?;
-    let mut mcaps: Vec<_> = std::fs::read_dir(&logs).at(&logs)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "mcap")).collect();
+    collect_into(
+        recipe,
+        recipe_parsed,
+        recipe_text,
+        &sim,
+        assets,
+        workers,
+        Some(HardwareLogOptions { dir: logs.clone(), noise }),
+        reporter,
+    )?;
+    let mut mcaps: Vec<_> = std::fs::read_dir(&logs)
+        .at(&logs)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
     mcaps.sort();
     let (convert_recipe, convert_text) = ConvertRecipe::load(converter)?;
     let opts = ConvertOptions {
@@ -167,14 +206,22 @@ pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
         None => match cassette_learn::sanity::targets_in(&dataset)? {
             Ok(targets) => ("cassie".to_string(), Some(targets)),
             Err(why) => {
-                return Err(study.dataset_error(d, "env", format!("{} cannot be evaluated in any environment: {why}", d.path.display())));
+                return Err(study.dataset_error(
+                    d,
+                    "env",
+                    format!("{} cannot be evaluated in any environment: {why}", d.path.display()),
+                ));
             }
         },
     };
     if let Some(want) = &d.env
         && *want != env
     {
-        return Err(study.dataset_error(d, "env", format!("is {want:?}, but {} is evaluated in {env:?} (its spec)", d.path.display())));
+        return Err(study.dataset_error(
+            d,
+            "env",
+            format!("is {want:?}, but {} is evaluated in {env:?} (its spec)", d.path.display()),
+        ));
     }
     let (figure, row, column) = default_layout(&d.name, &env);
     Ok(Ready {
@@ -195,7 +242,12 @@ pub fn check_evaluate_on(study: &Study, ready: &[Ready]) -> Result<()> {
     for d in &study.datasets {
         let Some(on) = &d.evaluate_on else { continue };
         let (Some(own), Some(theirs)) = (targets(&d.name), targets(on)) else {
-            let why = format!("scores a Cassie dataset's runs on another's commands; {} is evaluated in {}, {on} in {}", d.name, env(&d.name), env(on));
+            let why = format!(
+                "scores a Cassie dataset's runs on another's commands; {} is evaluated in {}, {on} in {}",
+                d.name,
+                env(&d.name),
+                env(on)
+            );
             return Err(study.dataset_error(d, "evaluate_on", why));
         };
         if let Some(why) = cassette_learn::sanity::cannot_score_on(own, theirs) {

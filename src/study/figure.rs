@@ -11,10 +11,17 @@ use super::stats::{MeanPoint, mean_curve};
 use cassette_data::error::{Error, Result};
 
 const PANEL: (u32, u32) = (360, 260);
-const COLORS: [(&str, RGBColor); 3] = [("bc", RGBColor(31, 119, 180)), ("td3", RGBColor(214, 39, 40)), ("td3bc", RGBColor(44, 160, 44))];
+const COLORS: [(&str, RGBColor); 3] =
+    [("bc", RGBColor(31, 119, 180)), ("td3", RGBColor(214, 39, 40)), ("td3bc", RGBColor(44, 160, 44))];
 /// Colours of the other learners (TD3+BC at other α), in the study's order.
-const MORE_COLORS: [RGBColor; 6] =
-    [RGBColor(255, 127, 14), RGBColor(148, 103, 189), RGBColor(140, 86, 75), RGBColor(227, 119, 194), RGBColor(127, 127, 127), RGBColor(23, 190, 207)];
+const MORE_COLORS: [RGBColor; 6] = [
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(23, 190, 207),
+];
 
 /// Every learner label of the runs in their order, with its colour.
 fn learner_colors(runs: &[RunRecord]) -> Vec<(&str, RGBColor)> {
@@ -25,7 +32,10 @@ fn learner_colors(runs: &[RunRecord]) -> Vec<(&str, RGBColor)> {
         }
     }
     let mut more = MORE_COLORS.iter().cycle();
-    labels.into_iter().map(|l| (l, COLORS.iter().find(|c| c.0 == l).map_or_else(|| *more.next().expect("cycled"), |c| c.1))).collect()
+    labels
+        .into_iter()
+        .map(|l| (l, COLORS.iter().find(|c| c.0 == l).map_or_else(|| *more.next().expect("cycled"), |c| c.1)))
+        .collect()
 }
 
 /// Writes `dir/FIGURE.png` for every figure the datasets name; returns the paths.
@@ -44,7 +54,9 @@ pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRec
         let cols = super::stats::distinct(these.iter().map(|d| d.column.as_str()));
         let size = (PANEL.0 * cols.len() as u32, PANEL.1 * rows.len() as u32 + 40);
         let title = if figure == study { study.to_string() } else { format!("{study}: {figure}") };
-        cassette_data::plot::write_png(&path, size, |rgb| draw(rgb, size, &title, &rows, &cols, &these, runs).map_err(|e| err(e.to_string())))?;
+        cassette_data::plot::write_png(&path, size, |rgb| {
+            draw(rgb, size, &title, &rows, &cols, &these, runs).map_err(|e| err(e.to_string()))
+        })?;
         written.push(path);
     }
     Ok(written)
@@ -52,7 +64,15 @@ pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRec
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 
-fn draw(rgb: &mut [u8], size: (u32, u32), title: &str, rows: &[&str], cols: &[&str], datasets: &[&Ready], runs: &[RunRecord]) -> DrawResult {
+fn draw(
+    rgb: &mut [u8],
+    size: (u32, u32),
+    title: &str,
+    rows: &[&str],
+    cols: &[&str],
+    datasets: &[&Ready],
+    runs: &[RunRecord],
+) -> DrawResult {
     let root = BitMapBackend::with_buffer(rgb, size).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 20))?;
@@ -72,7 +92,12 @@ fn draw(rgb: &mut [u8], size: (u32, u32), title: &str, rows: &[&str], cols: &[&s
 }
 
 /// Draws one dataset's panel; true if it had curves to draw.
-fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, runs: &[RunRecord], legend: bool) -> std::result::Result<bool, Box<dyn std::error::Error>> {
+fn panel(
+    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    d: &Ready,
+    runs: &[RunRecord],
+    legend: bool,
+) -> std::result::Result<bool, Box<dyn std::error::Error>> {
     let curves: Vec<(&str, RGBColor, Vec<MeanPoint>)> = learner_colors(runs)
         .into_iter()
         .map(|(algo, color)| {
@@ -82,7 +107,10 @@ fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, r
         .filter(|c| !c.2.is_empty())
         .collect();
     let max_step = curves.iter().flat_map(|c| c.2.iter().map(|p| p.0)).fold(1.0, f64::max);
-    let (lo, hi) = curves.iter().flat_map(|c| c.2.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2])).fold((0.0f64, 100.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = curves
+        .iter()
+        .flat_map(|c| c.2.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2]))
+        .fold((0.0f64, 100.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
     let mut chart = ChartBuilder::on(area)
         .caption(format!("{} ({})", d.name, d.row), ("sans-serif", 15))
         .margin(8)
@@ -90,10 +118,19 @@ fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, r
         .x_label_area_size(32)
         .y_label_area_size(52)
         .build_cartesian_2d(0.0..max_step, (lo - 5.0)..(hi + 5.0))?;
-    chart.configure_mesh().x_labels(4).y_labels(5).x_label_formatter(&|x| format!("{x:.0}")).x_desc("updates").y_desc("normalised score").label_style(("sans-serif", 11)).draw()?;
+    chart
+        .configure_mesh()
+        .x_labels(4)
+        .y_labels(5)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .x_desc("updates")
+        .y_desc("normalised score")
+        .label_style(("sans-serif", 11))
+        .draw()?;
     for (algo, color, pts) in &curves {
         if pts.iter().any(|p| p.2 > 0.0) {
-            let band: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1 + p.2)).chain(pts.iter().rev().map(|p| (p.0, p.1 - p.2))).collect();
+            let band: Vec<(f64, f64)> =
+                pts.iter().map(|p| (p.0, p.1 + p.2)).chain(pts.iter().rev().map(|p| (p.0, p.1 - p.2))).collect();
             chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18).filled())))?;
         }
         let color = *color;
@@ -103,7 +140,12 @@ fn panel(area: &DrawingArea<BitMapBackend, plotters::coord::Shift>, d: &Ready, r
         }
     }
     if legend && !curves.is_empty() {
-        chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.9)).label_font(("sans-serif", 11)).draw()?;
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.9))
+            .label_font(("sans-serif", 11))
+            .draw()?;
     }
     Ok(!curves.is_empty())
 }

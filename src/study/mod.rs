@@ -127,15 +127,31 @@ pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prep
     // Datasets already there are checked before anything is built, the rest once built.
     let mut ready: Vec<Option<build::Ready>> = Vec::new();
     for d in &study.datasets {
-        ready.push(if cassette_data::dataset::reader::is_dataset_dir(&d.path) { Some(build::ready(&study, d)?) } else { None });
+        ready.push(if cassette_data::dataset::reader::is_dataset_dir(&d.path) {
+            Some(build::ready(&study, d)?)
+        } else {
+            None
+        });
     }
-    let built = build::build_missing(&study, &opts.assets, opts.jobs, &|what| reporter.building(what), reporter.collect_reporter())?;
-    let ready: Vec<build::Ready> = study.datasets.iter().zip(ready).map(|(d, r)| r.map_or_else(|| build::ready(&study, d), Ok)).collect::<Result<_>>()?;
+    let built = build::build_missing(
+        &study,
+        &opts.assets,
+        opts.jobs,
+        &|what| reporter.building(what),
+        reporter.collect_reporter(),
+    )?;
+    let ready: Vec<build::Ready> = study
+        .datasets
+        .iter()
+        .zip(ready)
+        .map(|(d, r)| r.map_or_else(|| build::ready(&study, d), Ok))
+        .collect::<Result<_>>()?;
     build::check_evaluate_on(&study, &ready)?;
 
     let units = study.units();
     schedule::record_units(out, &units, opts.force)?;
-    let todo = study.seed_by_seed(units.iter().filter(|u| opts.force || !schedule::is_finished(out, u)).cloned().collect());
+    let todo =
+        study.seed_by_seed(units.iter().filter(|u| opts.force || !schedule::is_finished(out, u)).cloned().collect());
     Ok(Prepared { study, ready, units, todo, built, _claim: Some(claim) })
 }
 
@@ -145,7 +161,11 @@ pub fn report(opts: &StudyOptions) -> Result<StudyOutcome> {
     let started = std::time::Instant::now();
     let study = Study::load(&opts.file, &opts.out.join("datasets"))?;
     if !is_study_dir(&opts.out) {
-        return Err(Error::invalid(&opts.out, "--report", "is not a study folder (no units.json): run the study first"));
+        return Err(Error::invalid(
+            &opts.out,
+            "--report",
+            "is not a study folder (no units.json): run the study first",
+        ));
     }
     let mut ready = Vec::new();
     for d in study.datasets.iter().filter(|d| cassette_data::dataset::reader::is_dataset_dir(&d.path)) {
@@ -174,9 +194,16 @@ pub fn run(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<StudyOut
 
 /// Reads the runs of `p.units` (all finished) and writes results.parquet, the summaries and the
 /// figures; `pending` more runs of the study are not finished yet.
-fn finish(out: &Path, p: Prepared, pending: usize, (jobs, threads): (usize, usize), started: std::time::Instant) -> Result<StudyOutcome> {
+fn finish(
+    out: &Path,
+    p: Prepared,
+    pending: usize,
+    (jobs, threads): (usize, usize),
+    started: std::time::Instant,
+) -> Result<StudyOutcome> {
     let env_of = |u: &Unit| p.ready.iter().find(|r| r.name == u.dataset).map(|r| r.env.clone()).unwrap_or_default();
-    let runs: Vec<results::RunRecord> = p.units.iter().map(|u| results::read_run(out, u, &env_of(u))).collect::<Result<_>>()?;
+    let runs: Vec<results::RunRecord> =
+        p.units.iter().map(|u| results::read_run(out, u, &env_of(u))).collect::<Result<_>>()?;
     let results_path = out.join("results.parquet");
     results::write_results(&results_path, &runs)?;
 

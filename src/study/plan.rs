@@ -178,18 +178,28 @@ impl Study {
     }
 
     pub fn parse(text: &str, file: &Path, default_dir: &Path) -> Result<Study> {
-        let at = |span: std::ops::Range<usize>, key: &str, reason: String| Error::invalid(file, format!("line {}: {key}", line_of(text, span.start)), reason);
+        let at = |span: std::ops::Range<usize>, key: &str, reason: String| {
+            Error::invalid(file, format!("line {}: {key}", line_of(text, span.start)), reason)
+        };
         let raw: StudyToml = toml::from_str(text).map_err(|e| {
             let line = e.span().map(|s| format!("line {}", line_of(text, s.start))).unwrap_or_else(|| "study".into());
             Error::invalid(file, line, e.message().trim().to_string())
         })?;
         let mut algos = Vec::new();
         for a in raw.algos.get_ref() {
-            let algo = Algo::ALL.into_iter().find(|x| x.name() == a.get_ref() || (a.get_ref() == "td3+bc" && *x == Algo::Td3Bc));
+            let algo = Algo::ALL
+                .into_iter()
+                .find(|x| x.name() == a.get_ref() || (a.get_ref() == "td3+bc" && *x == Algo::Td3Bc));
             match algo {
                 Some(x) if !algos.contains(&x) => algos.push(x),
                 Some(_) => return Err(at(a.span(), "algos", format!("names {:?} twice", a.get_ref()))),
-                None => return Err(at(a.span(), "algos", format!("{:?} is not an algorithm; use bc, td3 or td3bc", a.get_ref()))),
+                None => {
+                    return Err(at(
+                        a.span(),
+                        "algos",
+                        format!("{:?} is not an algorithm; use bc, td3 or td3bc", a.get_ref()),
+                    ));
+                }
             }
         }
         if algos.is_empty() {
@@ -198,7 +208,8 @@ impl Study {
         let algos = learners(&algos, raw.alphas.as_ref(), &at)?;
         let seed_list = |s: &Spanned<Vec<u64>>| -> Result<Vec<u64>> {
             let seeds = s.get_ref().clone();
-            if seeds.is_empty() || seeds.len() > MAX_SEEDS || seeds.iter().collect::<BTreeSet<_>>().len() != seeds.len() {
+            if seeds.is_empty() || seeds.len() > MAX_SEEDS || seeds.iter().collect::<BTreeSet<_>>().len() != seeds.len()
+            {
                 return Err(at(s.span(), "seeds", format!("must be 1 to {MAX_SEEDS} distinct seeds, e.g. [0, 1, 2]")));
             }
             Ok(seeds)
@@ -221,31 +232,63 @@ impl Study {
         for d in raw.datasets {
             let name = d.name.get_ref().clone();
             let line = line_of(text, d.name.span().start);
-            let named = |key: &str, reason: String| Error::invalid(file, format!("line {line}: dataset {name:?}: {key}"), reason);
-            if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c)) || name.starts_with('.') {
-                return Err(at(d.name.span(), "name", format!("{name:?} must be letters, digits, '.', '_' or '-' (it names the run folders)")));
+            let named = |key: &str, reason: String| {
+                Error::invalid(file, format!("line {line}: dataset {name:?}: {key}"), reason)
+            };
+            if name.is_empty()
+                || !name.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c))
+                || name.starts_with('.')
+            {
+                return Err(at(
+                    d.name.span(),
+                    "name",
+                    format!("{name:?} must be letters, digits, '.', '_' or '-' (it names the run folders)"),
+                ));
             }
             if datasets.iter().any(|x| x.name == name) {
                 return Err(at(d.name.span(), "name", format!("{name:?} is used by two datasets")));
             }
-            let kinds = [d.recipe.as_ref().map(|r| r.span()), d.mix.as_ref().map(|m| m.span()), d.hardware.as_ref().map(|h| h.span())];
+            let kinds = [
+                d.recipe.as_ref().map(|r| r.span()),
+                d.mix.as_ref().map(|m| m.span()),
+                d.hardware.as_ref().map(|h| h.span()),
+            ];
             if let Some(second) = kinds.iter().flatten().nth(1) {
-                return Err(at(second.clone(), "source", "a dataset is built from one of recipe, mix or hardware, not several".into()));
+                return Err(at(
+                    second.clone(),
+                    "source",
+                    "a dataset is built from one of recipe, mix or hardware, not several".into(),
+                ));
             }
             let source = match (&d.recipe, &d.mix, &d.hardware) {
-                (_, _, Some(h)) => Source::Hardware { recipe: PathBuf::from(&h.get_ref().recipe), converter: PathBuf::from(&h.get_ref().converter) },
+                (_, _, Some(h)) => Source::Hardware {
+                    recipe: PathBuf::from(&h.get_ref().recipe),
+                    converter: PathBuf::from(&h.get_ref().converter),
+                },
                 (Some(r), _, None) => Source::Recipe(PathBuf::from(r.get_ref())),
                 (None, Some(m), None) => {
                     let mut parts = Vec::new();
                     for p in m.get_ref() {
                         let Some(src) = datasets.iter().find(|x| x.name == p.dataset) else {
-                            return Err(at(m.span(), "mix", format!("names {:?}, which is not a dataset listed above it", p.dataset)));
+                            return Err(at(
+                                m.span(),
+                                "mix",
+                                format!("names {:?}, which is not a dataset listed above it", p.dataset),
+                            ));
                         };
                         if matches!(src.source, Source::Mix { .. }) {
-                            return Err(at(m.span(), "mix", format!("{:?} is itself a mix; mix the datasets it is made of", p.dataset)));
+                            return Err(at(
+                                m.span(),
+                                "mix",
+                                format!("{:?} is itself a mix; mix the datasets it is made of", p.dataset),
+                            ));
                         }
                         if !(p.share.is_finite() && p.share > 0.0) {
-                            return Err(at(m.span(), "mix", format!("share of {:?} is {}; shares must be positive", p.dataset, p.share)));
+                            return Err(at(
+                                m.span(),
+                                "mix",
+                                format!("share of {:?} is {}; shares must be positive", p.dataset, p.share),
+                            ));
                         }
                         parts.push((p.dataset.clone(), p.share));
                     }
@@ -257,12 +300,19 @@ impl Study {
                         Some(b) => match b.get_ref().as_str() {
                             "transitions" => By::Transitions,
                             "episodes" => By::Episodes,
-                            other => return Err(at(b.span(), "by", format!("is {other:?}; use transitions or episodes"))),
+                            other => {
+                                return Err(at(b.span(), "by", format!("is {other:?}; use transitions or episodes")));
+                            }
                         },
                     };
                     Source::Mix { parts, by, seed: d.mix_seed.unwrap_or(0) }
                 }
-                (None, None, None) if d.path.is_none() => return Err(named("path", "is missing: give the dataset's folder, a recipe to collect it or a mix to merge it".into())),
+                (None, None, None) if d.path.is_none() => {
+                    return Err(named(
+                        "path",
+                        "is missing: give the dataset's folder, a recipe to collect it or a mix to merge it".into(),
+                    ));
+                }
                 (None, None, None) => Source::Path,
             };
             if let Some(by) = &d.by
@@ -273,14 +323,21 @@ impl Study {
             if let Some(env) = &d.env
                 && !cassette_sim::env::IDS.contains(&env.get_ref().as_str())
             {
-                return Err(at(env.span(), "env", format!("{:?} is not an environment; known: {}", env.get_ref(), cassette_sim::env::IDS.join(", "))));
+                return Err(at(
+                    env.span(),
+                    "env",
+                    format!("{:?} is not an environment; known: {}", env.get_ref(), cassette_sim::env::IDS.join(", ")),
+                ));
             }
             let steps = d.steps.as_ref().map(|s| budget(s, "steps")).transpose()?.unwrap_or(steps);
             let eval_every = d.eval_every.map(|e| *e.get_ref()).unwrap_or(eval_every);
             let own_seeds = d.seeds.as_ref().map(seed_list).transpose()?.unwrap_or_else(|| seeds.clone());
             let path = d.path.map(PathBuf::from).unwrap_or_else(|| default_dir.join(&name));
             if let Some(other) = datasets.iter().find(|x| x.path == path) {
-                return Err(named("path", format!("{} is also the folder of dataset {:?}", path.display(), other.name)));
+                return Err(named(
+                    "path",
+                    format!("{} is also the folder of dataset {:?}", path.display(), other.name),
+                ));
             }
             evaluate_on.extend(d.evaluate_on.clone().map(|e| (name.clone(), e)));
             datasets.push(StudyDataset {
@@ -300,10 +357,16 @@ impl Study {
         }
         for (name, on) in evaluate_on {
             if !datasets.iter().any(|x| x.name == *on.get_ref() && x.name != name) {
-                return Err(at(on.span(), "evaluate_on", format!("names {:?}, which is not another dataset of this study", on.get_ref())));
+                return Err(at(
+                    on.span(),
+                    "evaluate_on",
+                    format!("names {:?}, which is not another dataset of this study", on.get_ref()),
+                ));
             }
         }
-        let name = raw.name.unwrap_or_else(|| file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "study".into()));
+        let name = raw.name.unwrap_or_else(|| {
+            file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "study".into())
+        });
         Ok(Study { name, file: file.to_path_buf(), algos, datasets })
     }
 
@@ -324,7 +387,10 @@ impl Study {
                         seed,
                         steps: d.steps,
                         eval_every: d.eval_every,
-                        eval_on: d.evaluate_on.as_ref().map(|on| self.dataset(on).expect("checked by the parser").path.clone()),
+                        eval_on: d
+                            .evaluate_on
+                            .as_ref()
+                            .map(|on| self.dataset(on).expect("checked by the parser").path.clone()),
                     });
                 }
             }
@@ -354,7 +420,11 @@ impl Study {
 
 /// The study's learners: each algorithm in order, TD3+BC once per value of `alphas` (checked:
 /// distinct, finite, above 0 and at most `MAX_ALPHA`, and only with td3bc among the algorithms).
-fn learners(algos: &[Algo], alphas: Option<&Spanned<Vec<f64>>>, at: &dyn Fn(std::ops::Range<usize>, &str, String) -> Error) -> Result<Vec<Learner>> {
+fn learners(
+    algos: &[Algo],
+    alphas: Option<&Spanned<Vec<f64>>>,
+    at: &dyn Fn(std::ops::Range<usize>, &str, String) -> Error,
+) -> Result<Vec<Learner>> {
     let Some(alphas) = alphas else { return Ok(algos.iter().map(|&algo| Learner { algo, alpha: None }).collect()) };
     let values = alphas.get_ref();
     if !algos.contains(&Algo::Td3Bc) {
@@ -425,7 +495,10 @@ by = "episodes"
         assert_eq!(s.datasets[1].path, PathBuf::from("out/datasets/b"));
         assert_eq!(s.datasets[1].steps, 50, "a dataset's own budget wins");
         assert_eq!(s.datasets[2].steps, 300);
-        assert_eq!(s.datasets[2].source, Source::Mix { parts: vec![("a".into(), 0.25), ("b".into(), 0.75)], by: By::Episodes, seed: 0 });
+        assert_eq!(
+            s.datasets[2].source,
+            Source::Mix { parts: vec![("a".into(), 0.25), ("b".into(), 0.75)], by: By::Episodes, seed: 0 }
+        );
     }
 
     #[test]
@@ -437,7 +510,19 @@ by = "episodes"
         assert_eq!(b, ["b/bc-seed0", "b/bc-seed1", "b/bc-seed2", "b/td3bc-seed0", "b/td3bc-seed1", "b/td3bc-seed2"]);
         assert_eq!(s.units().len(), 2 * 2 * 2 + 3 * 2);
         let order: Vec<String> = s.seed_by_seed(s.units()).into_iter().map(|u| u.id).take(7).collect();
-        assert_eq!(order, ["a/bc-seed0", "a/td3bc-seed0", "b/bc-seed0", "b/td3bc-seed0", "ab/bc-seed0", "ab/td3bc-seed0", "a/bc-seed1"], "seed by seed");
+        assert_eq!(
+            order,
+            [
+                "a/bc-seed0",
+                "a/td3bc-seed0",
+                "b/bc-seed0",
+                "b/td3bc-seed0",
+                "ab/bc-seed0",
+                "ab/td3bc-seed0",
+                "a/bc-seed1"
+            ],
+            "seed by seed"
+        );
         let e = parse(&GOOD.replace("steps = 50", "steps = 50\nseeds = []")).expect_err("empty").to_string();
         assert!(e.starts_with("s.toml: line 16: seeds") && e.contains("distinct seeds"), "{e}");
     }
@@ -447,7 +532,10 @@ by = "episodes"
         let s = parse(&GOOD.replace("steps = 50", "steps = 50\nevaluate_on = \"a\"")).unwrap();
         assert_eq!(s.datasets[1].evaluate_on.as_deref(), Some("a"));
         let units = s.units();
-        assert!(units.iter().filter(|u| u.dataset == "b").all(|u| u.eval_on.as_deref() == Some(Path::new("ds/a"))), "{units:?}");
+        assert!(
+            units.iter().filter(|u| u.dataset == "b").all(|u| u.eval_on.as_deref() == Some(Path::new("ds/a"))),
+            "{units:?}"
+        );
         assert!(units.iter().filter(|u| u.dataset != "b").all(|u| u.eval_on.is_none()));
         // A unit without it is written as before the key existed, so older units.json files still match.
         let a = serde_json::to_string(&units[0]).unwrap();
@@ -465,7 +553,10 @@ by = "episodes"
         assert_eq!(labels, ["bc", "td3bc-a0.5", "td3bc", "td3bc-a10"]);
         let units = s.units();
         assert_eq!(units.len(), 3 * 4);
-        assert_eq!((units[1].id.as_str(), units[1].alpha, units[1].algo()), ("a/td3bc-a0.5-seed0", Some(0.5), Algo::Td3Bc));
+        assert_eq!(
+            (units[1].id.as_str(), units[1].alpha, units[1].algo()),
+            ("a/td3bc-a0.5-seed0", Some(0.5), Algo::Td3Bc)
+        );
         assert_eq!((units[2].algo.as_str(), units[2].alpha), ("td3bc", Some(2.5)));
         assert_eq!((units[0].alpha, units[0].algo()), (None, Algo::Bc));
         let cases = [
@@ -484,13 +575,25 @@ by = "episodes"
     #[test]
     fn the_shipped_study_files_parse() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
-        for name in ["quick.toml", "known-answer.toml", "seed.toml", "cassie-offline-rl.toml", "cassie-suboptimal.toml"] {
+        for name in ["quick.toml", "known-answer.toml", "seed.toml", "cassie-offline-rl.toml", "cassie-suboptimal.toml"]
+        {
             let s = Study::load(&dir.join(name), Path::new("out")).unwrap();
             assert!(!s.units().is_empty(), "{name}");
         }
         let seed = Study::load(&dir.join("seed.toml"), Path::new("out")).unwrap();
-        assert_eq!(seed.datasets.len(), 4 + 3 + 3 * 4 + 4 + 4, "mazes, random Gym-MuJoCo, the other four of each robot, Cassie simulation, hardware and its mixes");
-        let three = ["maze2d-umaze", "hopper-medium", "walker2d-medium", "walker2d-medium-replay", "halfcheetah-medium", "expert"];
+        assert_eq!(
+            seed.datasets.len(),
+            4 + 3 + 3 * 4 + 4 + 4,
+            "mazes, random Gym-MuJoCo, the other four of each robot, Cassie simulation, hardware and its mixes"
+        );
+        let three = [
+            "maze2d-umaze",
+            "hopper-medium",
+            "walker2d-medium",
+            "walker2d-medium-replay",
+            "halfcheetah-medium",
+            "expert",
+        ];
         for d in &seed.datasets {
             assert_eq!(d.seeds.len(), if three.contains(&d.name.as_str()) { 3 } else { 1 }, "{}", d.name);
         }
@@ -508,14 +611,30 @@ by = "episodes"
             (GOOD.replace("steps = 300", "steps = 0"), "line 5: steps", "is 0"),
             (GOOD.replace("steps = 50", "steps = 0"), "line 15: steps", "is 0"),
             (GOOD.replace("seeds = [0, 1]", "seeds = [1, 1]"), "line 4: seeds", "distinct"),
-            (GOOD.replace("dataset = \"b\", share", "dataset = \"c\", share"), "line 19: mix", "\"c\", which is not a dataset"),
+            (
+                GOOD.replace("dataset = \"b\", share", "dataset = \"c\", share"),
+                "line 19: mix",
+                "\"c\", which is not a dataset",
+            ),
             (GOOD.replace("name = \"b\"", "name = \"a\""), "line 13: name", "used by two"),
             (GOOD.replace("path = \"ds/a\"", "path = \"ds/a\"\nenv = \"pong\""), "line 11: env", "not an environment"),
             (GOOD.replace("path = \"ds/a\"", "pth = \"ds/a\""), "line 10", "unknown field `pth`"),
             (GOOD.replace("path = \"ds/a\"\n", ""), "line 9: dataset \"a\": path", "is missing"),
-            (GOOD.replace("steps = 50", "hardware = { recipe = \"r.toml\", converter = \"c.toml\" }"), "line 15: source", "not several"),
-            (GOOD.replace("steps = 50", "evaluate_on = \"c\""), "line 15: evaluate_on", "\"c\", which is not another dataset"),
-            (GOOD.replace("steps = 50", "evaluate_on = \"b\""), "line 15: evaluate_on", "\"b\", which is not another dataset"),
+            (
+                GOOD.replace("steps = 50", "hardware = { recipe = \"r.toml\", converter = \"c.toml\" }"),
+                "line 15: source",
+                "not several",
+            ),
+            (
+                GOOD.replace("steps = 50", "evaluate_on = \"c\""),
+                "line 15: evaluate_on",
+                "\"c\", which is not another dataset",
+            ),
+            (
+                GOOD.replace("steps = 50", "evaluate_on = \"b\""),
+                "line 15: evaluate_on",
+                "\"b\", which is not another dataset",
+            ),
         ];
         for (text, field, reason) in cases {
             let e = parse(&text).expect_err(field).to_string();

@@ -11,7 +11,7 @@ use serde::Serialize;
 use super::plan::Unit;
 use super::schedule::run_dir;
 use cassette_data::error::{Error, IoContext, Result};
-use cassette_learn::sanity::metrics::{read_evaluations, Evaluation};
+use cassette_learn::sanity::metrics::{Evaluation, read_evaluations};
 
 /// One finished run.
 #[derive(Debug, Clone, Serialize)]
@@ -70,7 +70,13 @@ pub fn write_results(path: &Path, runs: &[RunRecord]) -> Result<()> {
     }
     let mut rows = Vec::new();
     for run in runs {
-        rows.extend(run.evaluations.iter().map(|e| Row { run, step: e.step, score: Some(e.normalized_score), ret: e.mean_return, seconds: e.seconds }));
+        rows.extend(run.evaluations.iter().map(|e| Row {
+            run,
+            step: e.step,
+            score: Some(e.normalized_score),
+            ret: e.mean_return,
+            seconds: e.seconds,
+        }));
         if let Some(step) = run.diverged_at {
             rows.push(Row { run, step, score: None, ret: None, seconds: run.seconds });
         }

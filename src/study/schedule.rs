@@ -77,7 +77,13 @@ fn check_against(study_out: &Path, units: &[Unit], recorded: &[Unit]) -> Result<
                     ),
                 ));
             }
-            None => return Err(Error::invalid(&path, "units", format!("has no record of the finished run {}; pass --force to train it again", u.id))),
+            None => {
+                return Err(Error::invalid(
+                    &path,
+                    "units",
+                    format!("has no record of the finished run {}; pass --force to train it again", u.id),
+                ));
+            }
         }
     }
     Ok(())
@@ -127,9 +133,25 @@ fn train_unit(unit: &Unit, s: &Schedule, reporter: &dyn UnitReporter) -> Result<
     if let Some(parent) = dir.parent() {
         std::fs::create_dir_all(parent).at(parent)?;
     }
-    let opts = RunOptions { algo: unit.algo(), steps: unit.steps, eval_every: unit.eval_every, log_every: 100, seed: unit.seed, threads: s.threads, alpha: unit.alpha.map(|a| a as f32) };
+    let opts = RunOptions {
+        algo: unit.algo(),
+        steps: unit.steps,
+        eval_every: unit.eval_every,
+        log_every: 100,
+        seed: unit.seed,
+        threads: s.threads,
+        alpha: unit.alpha.map(|a| a as f32),
+    };
     let bar = reporter.started(unit);
-    cassette_learn::sanity::train(&unit.dataset_path, unit.eval_on.as_deref(), s.assets, &dir, &opts, s.force, bar.as_ref())?;
+    cassette_learn::sanity::train(
+        &unit.dataset_path,
+        unit.eval_on.as_deref(),
+        s.assets,
+        &dir,
+        &opts,
+        s.force,
+        bar.as_ref(),
+    )?;
     reporter.finished(unit, started.elapsed().as_secs_f64());
     Ok(())
 }

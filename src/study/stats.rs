@@ -30,7 +30,11 @@ pub(crate) fn mean_curve(runs: &[&RunRecord]) -> Vec<MeanPoint> {
     steps
         .into_iter()
         .map(|s| {
-            let xs: Vec<f64> = runs.iter().filter_map(|r| r.evaluations.iter().find(|e| e.step == s)).map(|e| e.normalized_score).collect();
+            let xs: Vec<f64> = runs
+                .iter()
+                .filter_map(|r| r.evaluations.iter().find(|e| e.step == s))
+                .map(|e| e.normalized_score)
+                .collect();
             let m = mean_std(&xs).expect("a step some run was evaluated at");
             (s as f64, m.mean, m.std)
         })

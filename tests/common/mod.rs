@@ -102,7 +102,8 @@ pub fn mean_motion(ep: &Episode, after: f64, control_dt: f64) -> (f64, f64) {
     let yaw = |t: usize| yaw_of([qpos[t * 35 + 3], qpos[t * 35 + 4], qpos[t * 35 + 5], qpos[t * 35 + 6]]);
     let mut total = 0.0;
     for w in rows.windows(2) {
-        total += (yaw(w[1]) - yaw(w[0]) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        total +=
+            (yaw(w[1]) - yaw(w[0]) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
     }
     let dt = ep.time[*rows.last().unwrap()] - ep.time[rows[0]];
     (speed, total / dt)
@@ -173,7 +174,8 @@ eval_every = 200
 pub fn synthetic_log_recipe(dir: &Path, extra: &str) -> PathBuf {
     let text = std::fs::read_to_string(format!("{ROOT}/converters/cassie-ros2.toml")).unwrap();
     let p = dir.join("recipe.toml");
-    std::fs::write(&p, format!("observation_layout = \"apex49\"\ncontrol_hz = 33.333333333333336\n{text}{extra}")).unwrap();
+    std::fs::write(&p, format!("observation_layout = \"apex49\"\ncontrol_hz = 33.333333333333336\n{text}{extra}"))
+        .unwrap();
     p
 }
 

@@ -61,7 +61,17 @@ fn a_long_nan_gap_splits_the_episode_or_fails_never_joins() {
     let before = names(dir.path());
     let r = cassette(&["convert", s(&log), "--recipe", s(&error), "--out", s(&out2)]);
     // The step at 1.500 s still holds the last finite sample (0.5 ms old); the next one fails.
-    r.fails(1, &["gap.mcap", "topic /imu", "after 1.4995 s", "control step at 1.5300 s", "resample.max_gap_s", "resample.on_stale = \"error\""]);
+    r.fails(
+        1,
+        &[
+            "gap.mcap",
+            "topic /imu",
+            "after 1.4995 s",
+            "control step at 1.5300 s",
+            "resample.max_gap_s",
+            "resample.on_stale = \"error\"",
+        ],
+    );
     assert_eq!(names(dir.path()), before, "a failed convert left files");
 }
 
@@ -74,11 +84,23 @@ fn non_finite_actions_cut_the_episode_or_fail() {
     write_log_nan(&log, 3.0, Compression::Zstd, 0.0..0.0, 1.5..1.56).unwrap();
     let out = dir.path().join("ds");
     let r = cassette(&["convert", s(&log), "--recipe", s(&recipe(dir.path(), "hold.toml", &[])), "--out", s(&out)]);
-    r.fails(3, &["act.mcap", "topic /action", "NaN or infinite from 1.500 s to 1.530 s", "2 control steps dropped", "2 action samples held NaN or infinities"]);
+    r.fails(
+        3,
+        &[
+            "act.mcap",
+            "topic /action",
+            "NaN or infinite from 1.500 s to 1.530 s",
+            "2 control steps dropped",
+            "2 action samples held NaN or infinities",
+        ],
+    );
     let eps = episode_times(&out);
     assert_eq!(eps.len(), 2, "{eps:?}");
     for times in &eps {
-        assert!(times.windows(2).all(|w| (w[1] - w[0] - CONTROL_DT).abs() < 1e-4), "an episode spans a jump: {times:?}");
+        assert!(
+            times.windows(2).all(|w| (w[1] - w[0] - CONTROL_DT).abs() < 1e-4),
+            "an episode spans a jump: {times:?}"
+        );
         assert!(times.iter().all(|&t| !(1.5 - 1e-6..1.53 + 1e-6).contains(&t)), "a NaN action was kept: {times:?}");
     }
 

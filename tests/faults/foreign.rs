@@ -68,14 +68,16 @@ fn force_replaces_only_what_cassette_made() {
     assert!(cassette(&["inspect", s(&ds)]).code == Some(0), "the dataset whose data/ was the target is intact");
     // A file that is not of the kind being written is not replaced either.
     let notes = user.join("notes.txt");
-    cassette(&["export", s(&ds), "--format", "d4rl", "--out", s(&notes), "--force"]).fails(1, &["was not made by cassette", "a file of 4 bytes"]);
+    cassette(&["export", s(&ds), "--format", "d4rl", "--out", s(&notes), "--force"])
+        .fails(1, &["was not made by cassette", "a file of 4 bytes"]);
     assert_eq!(std::fs::read_to_string(&notes).unwrap(), "mine");
     // What cassette made is replaced, by any writer: a dataset by a newer dataset, an export by an export.
     let out = dir.path().join("mine");
     for args in [writers(s(&out))[2].clone(), writers(s(&out))[5].clone(), writers(s(&out))[2].clone()] {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         assert_eq!(cassette(&args).code, Some(0), "{args:?}");
-        let marker: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join(".cassette-output.json")).unwrap()).unwrap();
+        let marker: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join(".cassette-output.json")).unwrap()).unwrap();
         assert_eq!(marker["made_by"], "cassette");
         assert_eq!(marker["command"], format!("cassette {}", args[0]));
     }
@@ -155,7 +157,8 @@ fn convert_resume_refuses_work_made_under_another_recipe() {
     let recipe = converter(dir.path(), "recipe.toml", &[]);
     let out = dir.path().join("ds");
     // An interrupted run: the good log converted, then the bad one stops it; --resume keeps the partial.
-    cassette(&["convert", s(&good), s(&bad), "--recipe", s(&recipe), "--out", s(&out), "--resume"]).fails(1, &["b.mcap"]);
+    cassette(&["convert", s(&good), s(&bad), "--recipe", s(&recipe), "--out", s(&out), "--resume"])
+        .fails(1, &["b.mcap"]);
     assert!(names(dir.path()).contains(&".ds.partial".to_string()));
     let edited = converter(dir.path(), "edited.toml", &[("min_steps = 2", "min_steps = 3")]);
     let r = cassette(&["convert", s(&good), "--recipe", s(&edited), "--out", s(&out), "--resume"]);
@@ -169,7 +172,11 @@ fn convert_resume_refuses_work_made_under_another_recipe() {
     assert_eq!(summary["files_kept"], 1);
     let m = Dataset::open(&out).unwrap().manifest;
     assert_eq!(m.recipe_text, std::fs::read_to_string(&recipe).unwrap());
-    assert!(m.assets.keys().any(|k| k.ends_with("scene.xml")), "the model the kinematics read is recorded: {:?}", m.assets);
+    assert!(
+        m.assets.keys().any(|k| k.ends_with("scene.xml")),
+        "the model the kinematics read is recorded: {:?}",
+        m.assets
+    );
 }
 
 #[test]
@@ -180,14 +187,31 @@ fn a_topic_the_log_lacks_is_an_error_unless_the_recipe_gives_a_default() {
     let out = dir.path().join("ds");
     let renamed = converter(dir.path(), "cmd.toml", &[("topic = \"/command\"", "topic = \"/cmd_vel\"")]);
     let r = cassette(&["convert", s(&log), "--recipe", s(&renamed), "--out", s(&out)]);
-    r.fails(1, &["log.mcap", "topics.command.topic", "/cmd_vel", "it holds:", "/command (cassette_msgs/msg/Command)", "topics.command.default"]);
+    r.fails(
+        1,
+        &[
+            "log.mcap",
+            "topics.command.topic",
+            "/cmd_vel",
+            "it holds:",
+            "/command (cassette_msgs/msg/Command)",
+            "topics.command.default",
+        ],
+    );
     assert!(!out.exists());
-    for (key, from, to) in [("topics.imu.topic", "topic = \"/imu\"", "topic = \"/imu_raw\""), ("topics.action.topic", "topic = \"/action\"", "topic = \"/pd\"")] {
+    for (key, from, to) in [
+        ("topics.imu.topic", "topic = \"/imu\"", "topic = \"/imu_raw\""),
+        ("topics.action.topic", "topic = \"/action\"", "topic = \"/pd\""),
+    ] {
         let r = converter(dir.path(), "t.toml", &[(from, to)]);
         cassette(&["convert", s(&log), "--recipe", s(&r), "--out", s(&out)]).fails(1, &[key, "it holds:"]);
     }
     // An explicit default converts such a log, with that command.
-    let defaulted = converter(dir.path(), "default.toml", &[("topic = \"/command\"", "topic = \"/cmd_vel\"\ndefault = [0.5, 0.1]")]);
+    let defaulted = converter(
+        dir.path(),
+        "default.toml",
+        &[("topic = \"/command\"", "topic = \"/cmd_vel\"\ndefault = [0.5, 0.1]")],
+    );
     let r = cassette(&["convert", s(&log), "--recipe", s(&defaulted), "--out", s(&out)]);
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let ep = Dataset::open(&out).unwrap().episodes().next().unwrap().unwrap();
@@ -250,14 +274,22 @@ fn merge_knows_a_copy_by_its_content_not_its_manifest_bytes() {
     m["name"] = "my-copy".into();
     std::fs::write(b.join("manifest.json"), serde_json::to_vec(&m).unwrap()).unwrap();
     let out = dir.path().join("mix");
-    cassette(&["merge", s(&a), s(&b), "--weights", "0.5,0.5", "--out", s(&out)]).fails(1, &["is the same dataset as", s(&a)]);
+    cassette(&["merge", s(&a), s(&b), "--weights", "0.5,0.5", "--out", s(&out)])
+        .fails(1, &["is the same dataset as", s(&a)]);
     assert!(!out.exists());
     // Part of a dataset merged back with it: allowed, and the shared episodes are named.
     let (half, rest) = (dir.path().join("half"), dir.path().join("rest"));
-    assert_eq!(cassette(&["split", s(&a), "--train", "0.5", "--out", &format!("{},{}", s(&half), s(&rest))]).code, Some(0));
+    assert_eq!(
+        cassette(&["split", s(&a), "--train", "0.5", "--out", &format!("{},{}", s(&half), s(&rest))]).code,
+        Some(0)
+    );
     // Weights 2:1 by episodes take every episode of both, so all of `half` repeats `a`.
     let r = cassette(&["--json", "merge", s(&a), s(&half), "--weights", "2,1", "--by", "episodes", "--out", s(&out)]);
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let notes = r.stdout.lines().last().unwrap().to_string();
-    assert!(notes.contains("5 episodes taken from") && notes.contains("hold the same observations, actions and rewards as episodes of"), "{notes}");
+    assert!(
+        notes.contains("5 episodes taken from")
+            && notes.contains("hold the same observations, actions and rewards as episodes of"),
+        "{notes}"
+    );
 }

@@ -38,7 +38,8 @@ fn closed_stdout_ends_quietly() {
     cassette(&["inspect", s(&ds)]).fails(0, &["1 episodes"]);
     // Stdout on a full disk is an error said once (exit 1), not a panic.
     for args in [vec!["envs"], vec!["inspect", s(&data), "--json"]] {
-        cassette_with(&args, Limit::FullStdout).fails(1, &["cannot write to standard output", "no space left on device"]);
+        cassette_with(&args, Limit::FullStdout)
+            .fails(1, &["cannot write to standard output", "no space left on device"]);
     }
     // Stderr there too: exit 1 with nowhere to say why, not a panic (101).
     cassette_with(&["inspect", s(&dir.path().join("nope"))], Limit::FullStderr).fails(1, &[]);
@@ -65,12 +66,41 @@ fn non_utf8_paths_work_or_fail_before_work() {
     let os = |p: &Path| p.as_os_str().to_owned();
     let o = |v: &str| OsStr::new(v).to_owned();
     let cases: Vec<(&str, Vec<std::ffi::OsString>)> = vec![
-        ("--hardware-log", vec![o("collect"), os(&recipe), o("--out"), os(&dir.path().join("c")), o("--max-episodes"), o("1"), o("--hardware-log"), os(&bad("logs"))]),
+        (
+            "--hardware-log",
+            vec![
+                o("collect"),
+                os(&recipe),
+                o("--out"),
+                os(&dir.path().join("c")),
+                o("--max-episodes"),
+                o("1"),
+                o("--hardware-log"),
+                os(&bad("logs")),
+            ],
+        ),
         ("--out", vec![o("collect"), os(&recipe), o("--out"), os(&bad("c")), o("--max-episodes"), o("1")]),
         ("<LOGS>", vec![o("log-info"), os(&odd_log), o("--json")]),
         ("<LOGS>", vec![o("log-info"), os(&odd_log)]),
-        ("--out", vec![o("train"), os(&ds), o("--algo"), o("bc"), o("--steps"), o("20"), o("--threads"), o("1"), o("--out"), os(&bad("run"))]),
-        ("--out", vec![o("validate"), os(&ds), o("--steps"), o("20"), o("--workers"), o("1"), o("--out"), os(&bad("v"))]),
+        (
+            "--out",
+            vec![
+                o("train"),
+                os(&ds),
+                o("--algo"),
+                o("bc"),
+                o("--steps"),
+                o("20"),
+                o("--threads"),
+                o("1"),
+                o("--out"),
+                os(&bad("run")),
+            ],
+        ),
+        (
+            "--out",
+            vec![o("validate"), os(&ds), o("--steps"), o("20"), o("--workers"), o("1"), o("--out"), os(&bad("v"))],
+        ),
         ("--out", vec![o("export"), os(&ds), o("--format"), o("rllib"), o("--out"), os(&bad("x"))]),
         ("<DATASET>", vec![o("inspect"), os(&bad("ds"))]),
         ("--out", vec![o("split"), os(&ds), o("--train"), o("0.5"), o("--out"), os(&bad("a")), o("--json")]),
@@ -132,12 +162,41 @@ fn writers(root: &Path, inputs: &Path) -> Vec<(&'static str, Vec<String>)> {
     let i = |n: &str| inputs.join(n).to_str().unwrap().to_string();
     let o = |n: &str| root.join(n).to_str().unwrap().to_string();
     vec![
-        ("mcap", vec!["collect".into(), i("r.toml"), "--out".into(), i("sim"), "--max-episodes".into(), "1".into(), "--hardware-log".into(), o("logs")]),
+        (
+            "mcap",
+            vec![
+                "collect".into(),
+                i("r.toml"),
+                "--out".into(),
+                i("sim"),
+                "--max-episodes".into(),
+                "1".into(),
+                "--hardware-log".into(),
+                o("logs"),
+            ],
+        ),
         ("hdf5", vec!["export".into(), i("ds"), "--format".into(), "d4rl".into(), "--out".into(), o("x.hdf5")]),
         ("minari", vec!["export".into(), i("ds"), "--format".into(), "minari".into(), "--out".into(), o("m")]),
-        ("parquet", vec!["import".into(), i("d.hdf5"), "--format".into(), "d4rl".into(), "--out".into(), o("imported")]),
+        (
+            "parquet",
+            vec!["import".into(), i("d.hdf5"), "--format".into(), "d4rl".into(), "--out".into(), o("imported")],
+        ),
         ("rllib", vec!["export".into(), i("ds"), "--format".into(), "rllib".into(), "--out".into(), o("rllib")]),
-        ("train", vec!["train".into(), i("ds"), "--algo".into(), "bc".into(), "--steps".into(), "20".into(), "--threads".into(), "1".into(), "--out".into(), o("run")]),
+        (
+            "train",
+            vec![
+                "train".into(),
+                i("ds"),
+                "--algo".into(),
+                "bc".into(),
+                "--steps".into(),
+                "20".into(),
+                "--threads".into(),
+                "1".into(),
+                "--out".into(),
+                o("run"),
+            ],
+        ),
     ]
 }
 
@@ -159,7 +218,11 @@ fn enospc_is_named_with_the_path() {
         let r = cassette_with(&args, Limit::None);
         r.fails(1, &[s(disk.path())]);
         let text = r.stderr.to_lowercase();
-        assert!(text.contains("no space left on device"), "{what}: the message should say the disk is full:\n{}", r.stderr);
+        assert!(
+            text.contains("no space left on device"),
+            "{what}: the message should say the disk is full:\n{}",
+            r.stderr
+        );
         // Room again for the next writer.
         for e in std::fs::read_dir(disk.path()).unwrap() {
             let p = e.unwrap().path();
@@ -186,7 +249,10 @@ fn erofs_and_eacces_are_named() {
     std::fs::create_dir(&locked).unwrap();
     open(&locked);
     for (what, args) in writers(&locked, dir.path()) {
-        let args: Vec<String> = args.into_iter().map(|a| if a.ends_with("/sim") { locked.join("sim").to_str().unwrap().into() } else { a }).collect();
+        let args: Vec<String> = args
+            .into_iter()
+            .map(|a| if a.ends_with("/sim") { locked.join("sim").to_str().unwrap().into() } else { a })
+            .collect();
         let r = cassette_with(&args, Limit::Nobody);
         r.fails(1, &[s(&locked)]);
         assert!(r.stderr.to_lowercase().contains("permission denied"), "{what}: {}", r.stderr);

@@ -50,9 +50,13 @@ fn a_failed_force_replacement_keeps_the_old_output() {
         ],
     );
     let out = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
-    let (train, validate, export, merge, convert) = (out("train"), out("validate"), out("x.hdf5"), out("merged"), out("converted"));
+    let (train, validate, export, merge, convert) =
+        (out("train"), out("validate"), out("x.hdf5"), out("merged"), out("converted"));
     let cases: Vec<(&str, Vec<&str>)> = vec![
-        (train.as_str(), vec!["train", s(&ds), "--algo", "bc", "--steps", "20", "--threads", "1", "--out", train.as_str()]),
+        (
+            train.as_str(),
+            vec!["train", s(&ds), "--algo", "bc", "--steps", "20", "--threads", "1", "--out", train.as_str()],
+        ),
         (validate.as_str(), vec!["validate", s(&ds), "--steps", "20", "--workers", "1", "--out", validate.as_str()]),
         (export.as_str(), vec!["export", s(&ds), "--format", "d4rl", "--out", export.as_str()]),
         (merge.as_str(), vec!["merge", s(&ds), s(&other), "--weights", "1,1", "--out", merge.as_str()]),

@@ -107,7 +107,13 @@ pub fn cassette_with<S: AsRef<OsStr>>(argv: &[S], limit: Limit) -> Run {
         std::thread::sleep(Duration::from_millis(20));
     };
     use std::os::unix::process::ExitStatusExt;
-    let run = Run { args: args.clone(), code: status.code(), signal: status.signal(), stdout: t_out.join().unwrap(), stderr: t_err.join().unwrap() };
+    let run = Run {
+        args: args.clone(),
+        code: status.code(),
+        signal: status.signal(),
+        stdout: t_out.join().unwrap(),
+        stderr: t_err.join().unwrap(),
+    };
     // With stdout closed, SIGPIPE ends the process as it ends any pipeline tool.
     let pipe = matches!(limit, Limit::ClosedStdout) && run.signal == Some(libc::SIGPIPE);
     assert!(run.code.is_some() || pipe, "cassette {args:?} was killed by a signal ({status:?}): {}", run.stderr);
@@ -123,7 +129,14 @@ pub fn cassette_with<S: AsRef<OsStr>>(argv: &[S], limit: Limit) -> Run {
 impl Run {
     /// Exit code `code`, and stderr (or the JSON error on stdout) containing every one of `words`.
     pub fn fails(&self, code: i32, words: &[&str]) -> &Self {
-        assert_eq!(self.code, Some(code), "cassette {:?}: exit code\nstdout: {}\nstderr: {}", self.args, self.stdout, self.stderr);
+        assert_eq!(
+            self.code,
+            Some(code),
+            "cassette {:?}: exit code\nstdout: {}\nstderr: {}",
+            self.args,
+            self.stdout,
+            self.stderr
+        );
         let text = format!("{}\n{}", self.stderr, self.stdout);
         for w in words {
             assert!(text.contains(w), "cassette {:?}: the message should name {w:?}:\n{}", self.args, self.stderr);
@@ -166,7 +179,8 @@ pub fn snapshot(paths: &[&Path]) -> BTreeMap<PathBuf, Vec<u8>> {
 
 /// The names in `dir` (hidden temporaries included), sorted.
 pub fn names(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut v: Vec<String> =
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     v.sort();
     v
 }
@@ -176,11 +190,15 @@ pub fn names(dir: &Path) -> Vec<String> {
 /// counts the skips. With `CASSETTE_NO_SKIP` set a skip fails instead.
 pub fn skip(case: &str, reason: &str) {
     use std::io::Write;
-    assert!(std::env::var_os("CASSETTE_NO_SKIP").is_none(), "{case}: cannot run here ({reason}) and CASSETTE_NO_SKIP is set");
+    assert!(
+        std::env::var_os("CASSETTE_NO_SKIP").is_none(),
+        "{case}: cannot run here ({reason}) and CASSETTE_NO_SKIP is set"
+    );
     let line = format!("SKIPPED: {case}: {reason}\n");
     let _ = std::io::stderr().write_all(line.as_bytes());
     let log = Path::new(env!("CARGO_TARGET_TMPDIR")).join("faults-skipped.txt");
-    let _ = std::fs::OpenOptions::new().create(true).append(true).open(log).and_then(|mut f| f.write_all(line.as_bytes()));
+    let _ =
+        std::fs::OpenOptions::new().create(true).append(true).open(log).and_then(|mut f| f.write_all(line.as_bytes()));
 }
 
 /// A tmpfs of `bytes` mounted on a fresh folder, unmounted on drop: a real full disk (ENOSPC), or,
@@ -192,7 +210,11 @@ pub struct Tmpfs {
 impl Tmpfs {
     pub fn mount(case: &str, bytes: u64) -> Option<Tmpfs> {
         let dir = tempfile::tempdir().unwrap();
-        let ok = Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={bytes},mode=0755"), "tmpfs"]).arg(dir.path()).stderr(Stdio::null()).status();
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={bytes},mode=0755"), "tmpfs"])
+            .arg(dir.path())
+            .stderr(Stdio::null())
+            .status();
         if !ok.is_ok_and(|s| s.success()) {
             skip(case, "cannot mount a tmpfs (needs root, as CI runs)");
             return None;

@@ -77,7 +77,11 @@ pub fn json_eq(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Result
             if x == y { Ok(()) } else { Err(format!("{at}: {x} != {y}")) }
         }
         (J::Bool(x), J::Number(y)) | (J::Number(y), J::Bool(x)) => {
-            if (*x as u8 as f64) == y.as_f64().unwrap() { Ok(()) } else { Err(format!("{at}: {x} != {y}")) }
+            if (*x as u8 as f64) == y.as_f64().unwrap() {
+                Ok(())
+            } else {
+                Err(format!("{at}: {x} != {y}"))
+            }
         }
         (J::Array(x), J::Array(y)) => {
             if x.len() != y.len() {
@@ -87,7 +91,11 @@ pub fn json_eq(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Result
         }
         (J::Object(x), J::Object(y)) => {
             if x.len() != y.len() {
-                return Err(format!("{at}: fields {:?} != {:?}", x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>()));
+                return Err(format!(
+                    "{at}: fields {:?} != {:?}",
+                    x.keys().collect::<Vec<_>>(),
+                    y.keys().collect::<Vec<_>>()
+                ));
             }
             x.iter().try_for_each(|(k, v)| match y.get(k) {
                 Some(w) => json_eq(v, w, &format!("{at}.{k}")),

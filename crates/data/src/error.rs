@@ -46,15 +46,21 @@ pub enum Error {
     ColumnLength { field: &'static str, episode: u64, got: usize, want: usize },
 
     /// An output that is there already (every writer refuses to replace one without `--force`).
-    #[error("{path} already exists; pass --force to replace it (or --resume, where the command has it, to continue it)")]
+    #[error(
+        "{path} already exists; pass --force to replace it (or --resume, where the command has it, to continue it)"
+    )]
     OutputExists { path: PathBuf },
 
     /// Another process is writing this output (it holds the output's lock).
-    #[error("{path} is being written by another cassette ({holder}); wait for it to end, or stop it, before writing there")]
+    #[error(
+        "{path} is being written by another cassette ({holder}); wait for it to end, or stop it, before writing there"
+    )]
     Busy { path: PathBuf, holder: String },
 
     /// `--force` onto something cassette did not make: never deleted.
-    #[error("{path} {why}; --force replaces only cassette's own outputs: pick another output path, or move it away yourself")]
+    #[error(
+        "{path} {why}; --force replaces only cassette's own outputs: pick another output path, or move it away yourself"
+    )]
     NotOurs { path: PathBuf, why: String },
 
     #[error("{path}: hdf5: {}", describe(.source))]
@@ -101,7 +107,6 @@ pub enum Error {
     /// is dropped and counted, never written.
     #[error("{env}: the physics diverged at step {step} of the episode")]
     Diverged { env: String, step: usize },
-
 }
 
 impl Error {
@@ -129,7 +134,11 @@ impl Error {
     pub fn kind(&self) -> &'static str {
         match self {
             Error::Io { .. } => "io",
-            Error::Invalid { .. } | Error::BadRow { .. } | Error::ColumnLength { .. } | Error::NonFinite { .. } | Error::EnvDim { .. } => "invalid",
+            Error::Invalid { .. }
+            | Error::BadRow { .. }
+            | Error::ColumnLength { .. }
+            | Error::NonFinite { .. }
+            | Error::EnvDim { .. } => "invalid",
             Error::OutputExists { .. } => "exists",
             Error::Busy { .. } => "busy",
             Error::NotOurs { .. } => "not_ours",
@@ -199,7 +208,9 @@ impl From<cassette_mcap::Error> for Error {
             E::Io { path, source } => Error::Io { path, source },
             E::Invalid { path, field, reason } => Error::Invalid { path, field, reason },
             E::Mcap { path, reason } => Error::Mcap { path, reason },
-            E::BadMessage { path, topic, index, log_time_ns, reason } => Error::BadMessage { path, topic, index, log_time_ns, reason },
+            E::BadMessage { path, topic, index, log_time_ns, reason } => {
+                Error::BadMessage { path, topic, index, log_time_ns, reason }
+            }
             E::Unsupported { path, topic, what, hint } => Error::Unsupported { path, topic, what, hint },
         }
     }
@@ -216,7 +227,8 @@ pub fn storage_failure(err: &(dyn std::error::Error + 'static)) -> Option<&'stat
             return Some(name);
         }
         if let Some(stack) = e.downcast_ref::<hdf5::Error>().and_then(hdf5::Error::stack) {
-            let errno = |desc: &str| desc.split("errno = ").nth(1)?.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok();
+            let errno =
+                |desc: &str| desc.split("errno = ").nth(1)?.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok();
             if let Some(name) = stack.iter().find_map(|f| errno(f.desc()).and_then(storage_errno)) {
                 return Some(name);
             }

@@ -29,16 +29,56 @@ pub fn matmul(
     assert!(rhs.len() >= span(k, n, rhs_rs, rhs_cs), "matmul: rhs too short");
     let kernel = gemm_f32::gemm::f32::get_gemm_fn();
     let (dst_p, lhs_p, rhs_p) = (dst.as_mut_ptr(), lhs.as_ptr(), rhs.as_ptr());
-    let (dst_rs, lhs_rs, lhs_cs, rhs_rs, rhs_cs) = (dst_rs as isize, lhs_rs as isize, lhs_cs as isize, rhs_rs as isize, rhs_cs as isize);
+    let (dst_rs, lhs_rs, lhs_cs, rhs_rs, rhs_cs) =
+        (dst_rs as isize, lhs_rs as isize, lhs_cs as isize, rhs_rs as isize, rhs_cs as isize);
     // SAFETY: every index gemm touches lies inside the spans asserted above (strides are positive).
     // As `gemm::gemm` does, a row-major dst is computed as its transpose (the kernels prefer a
     // column-major dst): dstᵀ = rhsᵀ · lhsᵀ, so the bits equal the umbrella crate's.
     unsafe {
         if 1 < dst_rs {
-            kernel(n, m, k, dst_p, dst_rs, 1, acc, rhs_p, rhs_rs, rhs_cs, lhs_p, lhs_rs, lhs_cs, 1.0, 1.0, false, false, false, Parallelism::None)
+            kernel(
+                n,
+                m,
+                k,
+                dst_p,
+                dst_rs,
+                1,
+                acc,
+                rhs_p,
+                rhs_rs,
+                rhs_cs,
+                lhs_p,
+                lhs_rs,
+                lhs_cs,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                Parallelism::None,
+            )
         } else {
-            kernel(m, n, k, dst_p, 1, dst_rs, acc, lhs_p, lhs_cs, lhs_rs, rhs_p, rhs_cs, rhs_rs, 1.0, 1.0, false, false, false, Parallelism::None)
+            kernel(
+                m,
+                n,
+                k,
+                dst_p,
+                1,
+                dst_rs,
+                acc,
+                lhs_p,
+                lhs_cs,
+                lhs_rs,
+                rhs_p,
+                rhs_cs,
+                rhs_rs,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                Parallelism::None,
+            )
         }
     }
 }
-

@@ -94,7 +94,12 @@ struct Marker {
 
 /// Marks `dir` (a folder being written) as made by cassette, as `kind`.
 pub fn mark(dir: &Path, kind: Kind) -> Result<()> {
-    let m = Marker { made_by: "cassette".into(), kind: kind.name().into(), command: command().into(), cassette_version: crate::VERSION.into() };
+    let m = Marker {
+        made_by: "cassette".into(),
+        kind: kind.name().into(),
+        command: command().into(),
+        cassette_version: crate::VERSION.into(),
+    };
     let path = dir.join(MARKER_FILE);
     let mut bytes = serde_json::to_vec_pretty(&m).expect("marker serialises");
     bytes.push(b'\n');
@@ -238,7 +243,8 @@ impl Claim {
             fs::create_dir_all(parent).at(parent)?;
         }
         loop {
-            let mut file = fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).at(&path)?;
+            let mut file =
+                fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).at(&path)?;
             let locked = if shared { file.try_lock_shared() } else { file.try_lock() };
             match locked {
                 Ok(()) => {}
@@ -246,7 +252,8 @@ impl Claim {
                     let mut holder = String::new();
                     let _ = file.read_to_string(&mut holder);
                     let holder = holder.trim();
-                    let holder = if holder.is_empty() { "another cassette process".to_string() } else { holder.to_string() };
+                    let holder =
+                        if holder.is_empty() { "another cassette process".to_string() } else { holder.to_string() };
                     return Err(Error::Busy { path: out.to_path_buf(), holder });
                 }
                 Err(fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
@@ -257,7 +264,11 @@ impl Claim {
                 continue;
             }
             let args: Vec<String> = std::env::args_os().map(|a| a.to_string_lossy().into_owned()).collect();
-            let who = format!("pid {}: {}", std::process::id(), if args.is_empty() { command().to_string() } else { args.join(" ") });
+            let who = format!(
+                "pid {}: {}",
+                std::process::id(),
+                if args.is_empty() { command().to_string() } else { args.join(" ") }
+            );
             file.set_len(0).and_then(|()| file.rewind()).and_then(|()| file.write_all(who.as_bytes())).at(&path)?;
             return Ok(Claim { path, file, shared });
         }
@@ -378,7 +389,11 @@ fn describe(p: &Path) -> String {
     names.sort();
     let n = names.len();
     let shown = names.iter().take(5).cloned().collect::<Vec<_>>().join(", ");
-    format!("a folder holding {shown}{} ({n} {})", if n > 5 { ", …" } else { "" }, if n == 1 { "entry" } else { "entries" })
+    format!(
+        "a folder holding {shown}{} ({n} {})",
+        if n > 5 { ", …" } else { "" },
+        if n == 1 { "entry" } else { "entries" }
+    )
 }
 
 /// Puts `tmp` at `out`. An existing `out` is moved aside first and removed only after the rename,

@@ -16,7 +16,8 @@ pub struct Curve {
     pub loss: Vec<(f64, f64)>,
 }
 
-const COLORS: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+const COLORS: [RGBColor; 4] =
+    [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
 
 /// Where the text font comes from: $CASSETTE_FONT, else Debian's DejaVu Sans (fonts-dejavu-core,
 /// which `make deps` installs).
@@ -31,7 +32,9 @@ pub fn ensure_font() -> std::result::Result<(), String> {
     static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         let path = font_path();
-        let bytes = std::fs::read(&path).map_err(|e| format!("no font at {} ({e}); set CASSETTE_FONT to a .ttf file or run `make deps`", path.display()))?;
+        let bytes = std::fs::read(&path).map_err(|e| {
+            format!("no font at {} ({e}); set CASSETTE_FONT to a .ttf file or run `make deps`", path.display())
+        })?;
         // plotters keeps fonts for the life of the process.
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
         plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
@@ -41,10 +44,18 @@ pub fn ensure_font() -> std::result::Result<(), String> {
 }
 
 /// Draws `curves` into `path` (PNG), through a temporary file and a rename (`output`).
-pub fn write_curves(path: &Path, title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> Result<()> {
+pub fn write_curves(
+    path: &Path,
+    title: &str,
+    score_axis: &str,
+    target_score: Option<f64>,
+    curves: &[Curve],
+) -> Result<()> {
     let err = |e: String| Error::invalid(path, "png", e);
     ensure_font().map_err(err)?;
-    write_png(path, CURVES_SIZE, |rgb| draw(rgb, title, score_axis, target_score, curves).map_err(|e| err(e.to_string())))
+    write_png(path, CURVES_SIZE, |rgb| {
+        draw(rgb, title, score_axis, target_score, curves).map_err(|e| err(e.to_string()))
+    })
 }
 
 const CURVES_SIZE: (u32, u32) = (900, 720);
@@ -88,7 +99,13 @@ fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Vec<u8> {
     png
 }
 
-fn draw(rgb: &mut [u8], title: &str, score_axis: &str, target_score: Option<f64>, curves: &[Curve]) -> std::result::Result<(), Box<dyn std::error::Error>> {
+fn draw(
+    rgb: &mut [u8],
+    title: &str,
+    score_axis: &str,
+    target_score: Option<f64>,
+    curves: &[Curve],
+) -> std::result::Result<(), Box<dyn std::error::Error>> {
     let root = BitMapBackend::with_buffer(rgb, CURVES_SIZE).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
@@ -114,7 +131,12 @@ fn draw(rgb: &mut [u8], title: &str, score_axis: &str, target_score: Option<f64>
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
         chart.draw_series(c.score.iter().map(|&p| Circle::new(p, 3, color.filled())))?;
     }
-    chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.9)).label_font(("sans-serif", 14)).draw()?;
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.9))
+        .label_font(("sans-serif", 14))
+        .draw()?;
 
     let losses = curves.iter().flat_map(|c| c.loss.iter().map(|p| p.1)).filter(|v| *v > 0.0 && v.is_finite());
     let (llo, lhi) = losses.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
@@ -133,7 +155,12 @@ fn draw(rgb: &mut [u8], title: &str, score_axis: &str, target_score: Option<f64>
             .label(format!("{} ({})", c.name, c.loss_name))
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2)));
     }
-    chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.9)).label_font(("sans-serif", 13)).draw()?;
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.9))
+        .label_font(("sans-serif", 13))
+        .draw()?;
     root.present()?;
     Ok(())
 }
@@ -170,7 +197,10 @@ mod tests {
             assert_eq!(crc, crc32fast::hash(&png[at + 4..at + 8 + len]), "CRC of {}", String::from_utf8_lossy(kind));
             match kind {
                 b"IHDR" => {
-                    size = (u32::from_be_bytes(data[..4].try_into().unwrap()), u32::from_be_bytes(data[4..8].try_into().unwrap()));
+                    size = (
+                        u32::from_be_bytes(data[..4].try_into().unwrap()),
+                        u32::from_be_bytes(data[4..8].try_into().unwrap()),
+                    );
                     assert_eq!(&data[8..], [8, 2, 0, 0, 0]);
                 }
                 b"IDAT" => idat.extend_from_slice(data),

@@ -9,11 +9,11 @@
 //! otherwise the peer is skipped and says so. Env: `BENCH_SECONDS` (default 3) per window,
 //! `BENCH_WINDOWS` (default 3) interleaved windows per measurement.
 use cassette_data::dataset::Episode;
+use cassette_data::rng::Rng;
+use cassette_learn::train::Learner;
 use cassette_learn::train::buffer::{Batch, ReplayBuffer};
 use cassette_learn::train::candle_ref::CandleTd3Bc;
-use cassette_data::rng::Rng;
 use cassette_learn::train::td3_bc::{Td3Bc, Td3BcConfig};
-use cassette_learn::train::Learner;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -25,13 +25,16 @@ const BATCH: usize = 256;
 fn buffer() -> ReplayBuffer {
     let mut rng = Rng::new(0);
     let n = 20_000;
-    let mut ep = Episode::default();
-    ep.observations = (0..n * OBS).map(|_| rng.normal()).collect();
-    ep.next_observations = (0..n * OBS).map(|_| rng.normal()).collect();
-    ep.actions = (0..n * ACT).map(|_| rng.uniform(-1.0, 1.0)).collect();
-    ep.rewards = (0..n).map(|_| rng.normal()).collect();
-    ep.terminals = (0..n).map(|_| rng.below(100) == 0).collect();
-    ep.timeouts = vec![false; n];
+    // Fields are drawn in the order written.
+    let ep = Episode {
+        observations: (0..n * OBS).map(|_| rng.normal()).collect(),
+        next_observations: (0..n * OBS).map(|_| rng.normal()).collect(),
+        actions: (0..n * ACT).map(|_| rng.uniform(-1.0, 1.0)).collect(),
+        rewards: (0..n).map(|_| rng.normal()).collect(),
+        terminals: (0..n).map(|_| rng.below(100) == 0).collect(),
+        timeouts: vec![false; n],
+        ..Default::default()
+    };
     ReplayBuffer::from_episodes(OBS, ACT, [&ep]).expect("synthetic buffer")
 }
 
@@ -84,19 +87,22 @@ fn measured_core_peak() -> Option<f64> {
 /// flops × GHz (max MHz if reported, else the current clock).
 fn nominal_peak() -> Option<(f64, String)> {
     let out = String::from_utf8(Command::new("lscpu").output().ok()?.stdout).ok()?;
-    let field = |k: &str| out.lines().find(|l| l.starts_with(k)).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string());
+    let field = |k: &str| {
+        out.lines().find(|l| l.starts_with(k)).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string())
+    };
     let cores: f64 = field("CPU(s)")?.parse().ok()?;
-    let mhz: f64 = field("CPU max MHz")
-        .and_then(|s| s.parse().ok())
-        .or_else(|| {
-            let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
-            info.lines().find(|l| l.starts_with("cpu MHz"))?.split(':').nth(1)?.trim().parse().ok()
-        })?;
+    let mhz: f64 = field("CPU max MHz").and_then(|s| s.parse().ok()).or_else(|| {
+        let info = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+        info.lines().find(|l| l.starts_with("cpu MHz"))?.split(':').nth(1)?.trim().parse().ok()
+    })?;
     let avx512 = field("Flags").is_some_and(|f| f.contains("avx512f"));
     let (lanes, units) = if avx512 { (16.0, 2.0) } else { (8.0, 2.0) };
     let model = field("Model name").unwrap_or_default();
     let peak = cores * units * lanes * 2.0 * mhz / 1000.0;
-    Some((peak, format!("{model}: {cores} cores × {units} FMA units × {lanes} f32 lanes × 2 × {:.2} GHz", mhz / 1000.0)))
+    Some((
+        peak,
+        format!("{model}: {cores} cores × {units} FMA units × {lanes} f32 lanes × 2 × {:.2} GHz", mhz / 1000.0),
+    ))
 }
 
 /// A Python peer of the fused update, each in its own venv created on demand.
@@ -118,8 +124,20 @@ impl Peer {
     /// (venv, the variable that allows creating it, packages, script, size note)
     fn setup(self) -> (&'static str, &'static str, &'static [&'static str], &'static str, &'static str) {
         match self {
-            Peer::Torch => (".deps/bench-venv", "CASSETTE_BENCH_TORCH", &["torch", "numpy"], "benches/peers/td3bc_torch.py", "pip install torch, ~5 GB"),
-            Peer::Jax => (".deps/jax-venv", "CASSETTE_BENCH_JAX", &["jax[cpu]", "optax", "numpy"], "benches/peers/td3bc_jax.py", "pip install jax[cpu] optax, ~300 MB"),
+            Peer::Torch => (
+                ".deps/bench-venv",
+                "CASSETTE_BENCH_TORCH",
+                &["torch", "numpy"],
+                "benches/peers/td3bc_torch.py",
+                "pip install torch, ~5 GB",
+            ),
+            Peer::Jax => (
+                ".deps/jax-venv",
+                "CASSETTE_BENCH_JAX",
+                &["jax[cpu]", "optax", "numpy"],
+                "benches/peers/td3bc_jax.py",
+                "pip install jax[cpu] optax, ~300 MB",
+            ),
         }
     }
 }
@@ -133,8 +151,14 @@ fn python_peer(repo: &Path, peer: Peer, run: &PeerRun) -> Result<f64, String> {
             return Err(format!("skipped: {} does not exist; set {allow}=1 to create it ({size})", venv.display()));
         }
         eprintln!("creating {} and installing {} (several minutes)...", venv.display(), packages.join(" "));
-        let ok = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().map_err(|e| e.to_string())?.success()
-            && Command::new(&python).args(["-m", "pip", "install", "--quiet"]).args(packages).status().map_err(|e| e.to_string())?.success();
+        let ok =
+            Command::new("python3").arg("-m").arg("venv").arg(&venv).status().map_err(|e| e.to_string())?.success()
+                && Command::new(&python)
+                    .args(["-m", "pip", "install", "--quiet"])
+                    .args(packages)
+                    .status()
+                    .map_err(|e| e.to_string())?
+                    .success();
         if !ok {
             return Err(format!("venv creation or pip install {} failed", packages.join(" ")));
         }
@@ -142,12 +166,16 @@ fn python_peer(repo: &Path, peer: Peer, run: &PeerRun) -> Result<f64, String> {
     let script = repo.join(script);
     let secs: f64 = std::env::var("BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
     let mut cmd = Command::new(&python);
-    cmd.arg(&script).args(["--threads", &run.threads.to_string(), "--updates", &format!("{}", (secs * 100.0).max(100.0) as u64)]);
+    cmd.arg(&script).args([
+        "--threads",
+        &run.threads.to_string(),
+        "--updates",
+        &format!("{}", (secs * 100.0).max(100.0) as u64),
+    ]);
     if let Some((key, value)) = run.env {
         cmd.env(key, value);
     }
-    let out = cmd.output()
-        .map_err(|e| format!("running {}: {e}", script.display()))?;
+    let out = cmd.output().map_err(|e| format!("running {}: {e}", script.display()))?;
     if !out.status.success() {
         return Err(format!("peer failed: {}", String::from_utf8_lossy(&out.stderr)));
     }
@@ -168,9 +196,16 @@ impl Peer {
     /// The configurations measured: both cores, one core, and for JAX also both cores with XLA's
     /// Eigen pool off (on some machines XLA's default two-core run is slower than one core).
     fn runs(self) -> Vec<PeerRun> {
-        let mut runs = vec![PeerRun { label: "2 threads", threads: 2, env: None }, PeerRun { label: "1 thread ", threads: 1, env: None }];
+        let mut runs = vec![
+            PeerRun { label: "2 threads", threads: 2, env: None },
+            PeerRun { label: "1 thread ", threads: 1, env: None },
+        ];
         if let Peer::Jax = self {
-            runs.push(PeerRun { label: "2 cores, eigen pool off", threads: 2, env: Some(("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")) });
+            runs.push(PeerRun {
+                label: "2 cores, eigen pool off",
+                threads: 2,
+                env: Some(("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")),
+            });
         }
         runs
     }
@@ -198,7 +233,8 @@ fn main() {
 
     // The four measurements take turns, window by window, so that a noisy neighbour on this VM
     // slows all of them alike; each figure is the median of its windows.
-    let mut learners: Vec<Td3Bc> = [1, 2].map(|threads| Td3Bc::new(OBS, ACT, Td3BcConfig { threads, ..Default::default() })).into();
+    let mut learners: Vec<Td3Bc> =
+        [1, 2].map(|threads| Td3Bc::new(OBS, ACT, Td3BcConfig { threads, ..Default::default() })).into();
     let (c, ca) = learners[0].macs_per_update();
     let flops = (c + ca) as f64; // two updates = one critic-only + one with the actor: 2·MACs/2
     let mut fused: [Vec<f64>; 2] = Default::default();
@@ -224,11 +260,16 @@ fn main() {
             }
         }
     }
-    let results: Vec<(usize, f64, f64)> = fused.iter().enumerate().map(|(i, v)| {
-        let ups = median(v.clone());
-        (i + 1, ups, ups * flops / 1e9)
-    }).collect();
-    let fused_windows: Vec<String> = fused.iter().map(|v| v.iter().map(|x| format!("{x:.0}")).collect::<Vec<_>>().join(", ")).collect();
+    let results: Vec<(usize, f64, f64)> = fused
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let ups = median(v.clone());
+            (i + 1, ups, ups * flops / 1e9)
+        })
+        .collect();
+    let fused_windows: Vec<String> =
+        fused.iter().map(|v| v.iter().map(|x| format!("{x:.0}")).collect::<Vec<_>>().join(", ")).collect();
 
     let mut fused = Td3Bc::new(OBS, ACT, Td3BcConfig::default());
     let mut oracle = CandleTd3Bc::from_fused(&fused).expect("candle oracle");
@@ -243,13 +284,23 @@ fn main() {
     let core_peak = measured_core_peak();
     println!("  median of {windows} interleaved windows of {secs} s each");
     for &(threads, ups, gflops) in &results {
-        let mut line = format!("  fused  {threads} thread{}: {ups:8.1} updates/s  {gflops:6.1} GFLOP/s", if threads > 1 { "s" } else { " " });
+        let mut line = format!(
+            "  fused  {threads} thread{}: {ups:8.1} updates/s  {gflops:6.1} GFLOP/s",
+            if threads > 1 { "s" } else { " " }
+        );
         if let Some(p) = core_peak {
-            line += &format!("  ({:.0}% of measured {:.0} GFLOP/s × {threads} core)", 100.0 * gflops / (p * threads as f64), p * threads as f64);
+            line += &format!(
+                "  ({:.0}% of measured {:.0} GFLOP/s × {threads} core)",
+                100.0 * gflops / (p * threads as f64),
+                p * threads as f64
+            );
         }
         println!("{line}  (windows: {})", fused_windows[threads - 1]);
     }
-    println!("  candle 1 thread : {candle_ups:8.1} updates/s  (op by op, RAYON_NUM_THREADS={})", std::env::var("RAYON_NUM_THREADS").unwrap_or_default());
+    println!(
+        "  candle 1 thread : {candle_ups:8.1} updates/s  (op by op, RAYON_NUM_THREADS={})",
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_default()
+    );
     match &peak {
         Some((p, how)) => println!("  f32 peak (nominal): {p:.0} GFLOP/s = {how}"),
         None => println!("  f32 peak (nominal): unknown (lscpu unavailable)"),
@@ -276,7 +327,11 @@ fn main() {
             if best.is_none_or(|(b, _)| t > b) {
                 best = Some((t, run.label));
             }
-            println!("  {name} {}: {t:8.1} updates/s  (windows: {})", run.label, peer_ups[p][i].iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", "));
+            println!(
+                "  {name} {}: {t:8.1} updates/s  (windows: {})",
+                run.label,
+                peer_ups[p][i].iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", ")
+            );
             if run.env.is_some() {
                 continue;
             }

@@ -63,10 +63,16 @@ pub const HEADER_LEN: usize = 4;
 
 pub fn encapsulation(data: &[u8]) -> Result<Encapsulation, DecodeError> {
     if data.len() < HEADER_LEN {
-        return Err(DecodeError::new(0, format!("{} bytes is shorter than the 4-byte CDR encapsulation header", data.len())));
+        return Err(DecodeError::new(
+            0,
+            format!("{} bytes is shorter than the 4-byte CDR encapsulation header", data.len()),
+        ));
     }
     if data[0] != 0 {
-        return Err(DecodeError::new(0, format!("encapsulation header starts {:02x} {:02x}, not a CDR payload", data[0], data[1])));
+        return Err(DecodeError::new(
+            0,
+            format!("encapsulation header starts {:02x} {:02x}, not a CDR payload", data[0], data[1]),
+        ));
     }
     let (little_endian, max_align) = match data[1] {
         0x00 => (false, 8),
@@ -80,7 +86,10 @@ pub fn encapsulation(data: &[u8]) -> Result<Encapsulation, DecodeError> {
                 0x0a | 0x0b => "PL_CDR2 (mutable types)",
                 _ => "an unknown kind",
             };
-            return Err(DecodeError::new(1, format!("encapsulation kind {k:#04x} is {what}; only plain CDR and XCDR2 are supported")));
+            return Err(DecodeError::new(
+                1,
+                format!("encapsulation kind {k:#04x} is {what}; only plain CDR and XCDR2 are supported"),
+            ));
         }
     };
     Ok(Encapsulation { little_endian, max_align })
@@ -125,7 +134,10 @@ impl<'a> Cursor<'a> {
     /// A ROS 1 payload must end with its last field; CDR may carry padding after it.
     pub(crate) fn finish(&self) -> Result<(), DecodeError> {
         if self.ros1 && self.remaining() > 0 {
-            return Err(DecodeError::new(self.pos, format!("{} bytes are left after the last field", self.remaining())));
+            return Err(DecodeError::new(
+                self.pos,
+                format!("{} bytes are left after the last field", self.remaining()),
+            ));
         }
         Ok(())
     }
@@ -190,7 +202,10 @@ impl<'a> Cursor<'a> {
         let at = self.pos;
         let n = self.u32()? as usize;
         if n.saturating_mul(min_elem.max(1)) > self.remaining() {
-            return Err(DecodeError::new(at, format!("sequence length {n} cannot fit in the {} bytes left", self.remaining())));
+            return Err(DecodeError::new(
+                at,
+                format!("sequence length {n} cannot fit in the {} bytes left", self.remaining()),
+            ));
         }
         Ok(n)
     }
@@ -439,7 +454,16 @@ mod tests {
         use super::super::encode::{Header, JointState, Odometry, RosMessage};
         use super::super::extract::Extractor;
         let cases = [
-            ("sensor_msgs/msg/JointState", JointState { header: Header::new(5, "x"), name: vec!["a".into(); 3], position: vec![1.0; 3], ..Default::default() }.to_cdr()),
+            (
+                "sensor_msgs/msg/JointState",
+                JointState {
+                    header: Header::new(5, "x"),
+                    name: vec!["a".into(); 3],
+                    position: vec![1.0; 3],
+                    ..Default::default()
+                }
+                .to_cdr(),
+            ),
             ("nav_msgs/msg/Odometry", Odometry::default().to_cdr()),
         ];
         let mut seed = 0x9e3779b97f4a7c15u64;

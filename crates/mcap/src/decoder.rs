@@ -35,15 +35,18 @@ impl MessageDecoder {
         let unsupported = |what: String, hint: &str| Err(ChannelError::Unsupported { what, hint: hint.into() });
         match (message_encoding, schema) {
             ("cdr", Some((name, "ros2msg", data))) => {
-                let s = MsgSchema::parse(name, schema_text(name, data)?).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
+                let s = MsgSchema::parse(name, schema_text(name, data)?)
+                    .map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
                 Ok(MessageDecoder::Cdr(Arc::new(s)))
             }
             ("ros1", Some((name, "ros1msg", data))) => {
-                let s = super::ros1::parse_schema(name, schema_text(name, data)?).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
+                let s = super::ros1::parse_schema(name, schema_text(name, data)?)
+                    .map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
                 Ok(MessageDecoder::Cdr(Arc::new(s)))
             }
             ("protobuf", Some((name, "protobuf", data))) => {
-                let s = ProtoSchema::parse(name, data).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
+                let s =
+                    ProtoSchema::parse(name, data).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
                 Ok(MessageDecoder::Protobuf(Arc::new(s)))
             }
             ("cdr", Some((name, enc, _))) => unsupported(
@@ -58,12 +61,20 @@ impl MessageDecoder {
             ),
             ("ros1" | "protobuf", Some((name, enc, _))) => unsupported(
                 format!("{message_encoding} messages with a schema of encoding \"{enc}\" ({name})"),
-                if message_encoding == "ros1" { "ROS 1 messages need a \"ros1msg\" schema" } else { "protobuf messages need a \"protobuf\" schema (a FileDescriptorSet)" },
+                if message_encoding == "ros1" {
+                    "ROS 1 messages need a \"ros1msg\" schema"
+                } else {
+                    "protobuf messages need a \"protobuf\" schema (a FileDescriptorSet)"
+                },
             ),
-            ("ros1" | "protobuf", None) => unsupported(format!("{message_encoding} messages without a schema"), "the file does not say how to decode them"),
-            ("flatbuffer" | "cbor" | "msgpack", _) => {
-                unsupported(format!("message encoding \"{message_encoding}\""), "cassette decodes ROS 2 CDR, ROS 1, protobuf and JSON only")
-            }
+            ("ros1" | "protobuf", None) => unsupported(
+                format!("{message_encoding} messages without a schema"),
+                "the file does not say how to decode them",
+            ),
+            ("flatbuffer" | "cbor" | "msgpack", _) => unsupported(
+                format!("message encoding \"{message_encoding}\""),
+                "cassette decodes ROS 2 CDR, ROS 1, protobuf and JSON only",
+            ),
             (other, _) => unsupported(
                 format!("message encoding \"{other}\""),
                 "cassette decodes ROS 2 CDR (\"cdr\"), ROS 1 (\"ros1\"), protobuf (\"protobuf\") and JSON (\"json\") only",
@@ -155,7 +166,9 @@ impl FieldReader {
                     // Checked paths exist (unset fields read as defaults) except an index past a
                     // repeated field's end or a level below a recursive type's unset field.
                     let reason = "not in this message (an index past the end of a repeated field, or below an unset recursive field)";
-                    v.get(p).ok_or_else(|| DecodeError { field: p.clone(), offset: 0, reason: reason.into() })?.numbers(&mut col);
+                    v.get(p)
+                        .ok_or_else(|| DecodeError { field: p.clone(), offset: 0, reason: reason.into() })?
+                        .numbers(&mut col);
                     cols.push(col);
                 }
                 out.iter_mut().zip(cols).for_each(|(o, c)| o.extend(c));

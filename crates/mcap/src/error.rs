@@ -46,7 +46,11 @@ impl Error {
     /// The log the error is about.
     pub fn path(&self) -> &Path {
         match self {
-            Error::Io { path, .. } | Error::Invalid { path, .. } | Error::Mcap { path, .. } | Error::BadMessage { path, .. } | Error::Unsupported { path, .. } => path,
+            Error::Io { path, .. }
+            | Error::Invalid { path, .. }
+            | Error::Mcap { path, .. }
+            | Error::BadMessage { path, .. }
+            | Error::Unsupported { path, .. } => path,
         }
     }
 }

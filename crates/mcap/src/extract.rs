@@ -44,11 +44,27 @@ impl Sel {
 
 enum Op {
     Skip(usize),
-    Prim { fi: usize, prim: Prim, all: Vec<usize>, elems: Vec<(usize, Vec<usize>)> },
+    Prim {
+        fi: usize,
+        prim: Prim,
+        all: Vec<usize>,
+        elems: Vec<(usize, Vec<usize>)>,
+    },
     /// A Time/Duration taken whole: seconds as one number (`prims`: its two fields' types).
     /// `sec` and `nanosec` list outputs that also asked for those fields alone.
-    Time { fi: usize, prims: [Prim; 2], outs: Vec<usize>, sec: Vec<usize>, nanosec: Vec<usize> },
-    Msg { fi: usize, msg: usize, all: Option<Plan>, elems: Vec<(usize, Plan)> },
+    Time {
+        fi: usize,
+        prims: [Prim; 2],
+        outs: Vec<usize>,
+        sec: Vec<usize>,
+        nanosec: Vec<usize>,
+    },
+    Msg {
+        fi: usize,
+        msg: usize,
+        all: Option<Plan>,
+        elems: Vec<(usize, Plan)>,
+    },
 }
 
 struct Plan {
@@ -104,7 +120,8 @@ fn add_path(schema: &MsgSchema, root: &mut Sel, path: &str, out: usize) -> Resul
     let mut prim: Option<Prim> = None;
     let parts: Vec<&str> = path.split('.').collect();
     for part in &parts {
-        let (name, index) = super::value::split_index(part).ok_or_else(|| format!("path {path}: bad segment `{part}`"))?;
+        let (name, index) =
+            super::value::split_index(part).ok_or_else(|| format!("path {path}: bad segment `{part}`"))?;
         let Some(m) = msg else {
             return Err(format!("path {path}: `{name}` is inside a {prim:?}, which has no fields"));
         };
@@ -168,7 +185,8 @@ fn compile(schema: &MsgSchema, msg: usize, sel: &Sel, complete: bool) -> Plan {
             FieldType::Msg(m) => {
                 // Fields named without an index (`pairs.b`) apply to every element.
                 let every = Sel { whole: fsel.whole.clone(), fields: fsel.fields.clone(), elems: BTreeMap::new() };
-                let all = (!every.whole.is_empty() || !every.fields.is_empty()).then(|| compile(schema, m, &every, true));
+                let all =
+                    (!every.whole.is_empty() || !every.fields.is_empty()).then(|| compile(schema, m, &every, true));
                 let elems = fsel
                     .elems
                     .iter()
@@ -205,7 +223,8 @@ fn run(cur: &mut Cursor<'_>, schema: &MsgSchema, plan: &Plan, out: &mut [Vec<f64
             }
             Op::Time { fi, prims, outs, sec, nanosec } => {
                 let f = &def.fields[*fi];
-                let (s, ns) = (|| Ok::<_, DecodeError>((cur.prim_f64(prims[0])?, cur.prim_f64(prims[1])?)))().map_err(|e| e.within(&f.name, None))?;
+                let (s, ns) = (|| Ok::<_, DecodeError>((cur.prim_f64(prims[0])?, cur.prim_f64(prims[1])?)))()
+                    .map_err(|e| e.within(&f.name, None))?;
                 outs.iter().for_each(|&o| out[o].push(s + ns * 1e-9));
                 sec.iter().for_each(|&o| out[o].push(s));
                 nanosec.iter().for_each(|&o| out[o].push(ns));
@@ -236,7 +255,11 @@ fn read_prims(
         // Only some elements: read up to the last one wanted, skip the rest.
         let last = elems.iter().map(|(i, _)| *i).max().unwrap_or(0);
         if last >= n {
-            return Err(DecodeError { field: format!("[{last}]"), offset: cur.pos, reason: format!("the array has only {n} elements") });
+            return Err(DecodeError {
+                field: format!("[{last}]"),
+                offset: cur.pos,
+                reason: format!("the array has only {n} elements"),
+            });
         }
         if n > 0 {
             cur.align(prim.size())?;
@@ -255,7 +278,11 @@ fn read_prims(
             cur.align(8)?;
         }
         let little = cur.little_endian();
-        let bytes = cur.take(n.checked_mul(8).ok_or_else(|| DecodeError { field: String::new(), offset: cur.pos, reason: "array too long".into() })?)?;
+        let bytes = cur.take(n.checked_mul(8).ok_or_else(|| DecodeError {
+            field: String::new(),
+            offset: cur.pos,
+            reason: "array too long".into(),
+        })?)?;
         let col = &mut out[*o];
         col.reserve(n);
         col.extend(bytes.chunks_exact(8).map(|c| {
@@ -272,7 +299,11 @@ fn read_prims(
         }
     }
     if let Some((last, _)) = elems.iter().filter(|(e, _)| *e >= n).max_by_key(|(e, _)| *e) {
-        return Err(DecodeError { field: format!("[{last}]"), offset: cur.pos, reason: format!("the array has only {n} elements") });
+        return Err(DecodeError {
+            field: format!("[{last}]"),
+            offset: cur.pos,
+            reason: format!("the array has only {n} elements"),
+        });
     }
     Ok(())
 }
@@ -301,7 +332,11 @@ fn read_msgs(
         .map_err(|e| e.within("", Some(i)))?;
     }
     if let Some((last, _)) = elems.iter().filter(|(e, _)| *e >= n).max_by_key(|(e, _)| *e) {
-        return Err(DecodeError { field: format!("[{last}]"), offset: cur.pos, reason: format!("the array has only {n} elements") });
+        return Err(DecodeError {
+            field: format!("[{last}]"),
+            offset: cur.pos,
+            reason: format!("the array has only {n} elements"),
+        });
     }
     Ok(())
 }
@@ -339,7 +374,8 @@ mod tests {
     fn extracted_columns_match_the_tree_decoder() {
         let s = MsgSchema::parse("t/msg/T", TEXT).unwrap();
         let data = payload();
-        let paths = ["header.stamp", "position", "position[1]", "small", "pairs[1]", "tail", "header.stamp.sec", "pairs.b"];
+        let paths =
+            ["header.stamp", "position", "position[1]", "small", "pairs[1]", "tail", "header.stamp.sec", "pairs.b"];
         let ex = Extractor::new(&s, &paths).unwrap();
         let mut out = vec![Vec::new(); paths.len()];
         ex.extract(&data, &mut out).unwrap();

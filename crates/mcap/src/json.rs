@@ -6,8 +6,11 @@ use super::cdr::DecodeError;
 use super::value::Value;
 
 pub fn decode(data: &[u8]) -> Result<Value, DecodeError> {
-    let v: serde_json::Value = serde_json::from_slice(data)
-        .map_err(|e| DecodeError { field: String::new(), offset: e.column(), reason: format!("invalid JSON: {e}") })?;
+    let v: serde_json::Value = serde_json::from_slice(data).map_err(|e| DecodeError {
+        field: String::new(),
+        offset: e.column(),
+        reason: format!("invalid JSON: {e}"),
+    })?;
     Ok(convert(v))
 }
 

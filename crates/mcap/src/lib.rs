@@ -42,8 +42,8 @@ pub mod value;
 pub mod writer;
 
 pub use cdr::DecodeError;
-pub use error::{Error, Result};
 pub use decoder::{FieldReader, MessageDecoder};
+pub use error::{Error, Result};
 pub use extract::Extractor;
 pub use msgdef::{MsgSchema, SchemaError};
 pub use protobuf::ProtoSchema;

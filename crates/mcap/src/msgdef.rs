@@ -181,7 +181,10 @@ const BUILTIN: &[(&str, &str)] = &[
     ("builtin_interfaces/Duration", "int32 sec\nuint32 nanosec\n"),
     ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n"),
     // Jazzy spells client_gid char[16], Iron uint8[16]; both are 16 bytes on the wire.
-    ("service_msgs/ServiceEventInfo", "uint8 event_type\nbuiltin_interfaces/Time stamp\nchar[16] client_gid\nint64 sequence_number\n"),
+    (
+        "service_msgs/ServiceEventInfo",
+        "uint8 event_type\nbuiltin_interfaces/Time stamp\nchar[16] client_gid\nint64 sequence_number\n",
+    ),
 ];
 
 /// ROS 1's built-ins, used whether or not a schema spells them out.
@@ -307,7 +310,9 @@ fn parse_fields<'a>(msg: &str, first_line: usize, lines: &[&'a str]) -> Result<V
         if line.is_empty() {
             continue;
         }
-        let (type_tok, rest) = line.split_once(char::is_whitespace).ok_or_else(|| err(format!("`{line}` has a type but no field name")))?;
+        let (type_tok, rest) = line
+            .split_once(char::is_whitespace)
+            .ok_or_else(|| err(format!("`{line}` has a type but no field name")))?;
         let rest = rest.trim_start();
         let name_end = rest.find(|c: char| c.is_whitespace() || c == '=').unwrap_or(rest.len());
         let name = &rest[..name_end];
@@ -381,7 +386,10 @@ impl MsgSchema {
             let (req, resp) = (format!("{base}_Request"), format!("{base}_Response"));
             let first = root.first_line;
             root.lines = Vec::new();
-            extra.push((name.to_string(), format!("service_msgs/ServiceEventInfo info\n{req}[<=1] request\n{resp}[<=1] response\n")));
+            extra.push((
+                name.to_string(),
+                format!("service_msgs/ServiceEventInfo info\n{req}[<=1] request\n{resp}[<=1] response\n"),
+            ));
             secs.push(Section { name: req, first_line: first, lines: request });
             secs.push(Section { name: resp, first_line: first + sep + 1, lines: response });
         }
@@ -416,10 +424,17 @@ impl MsgSchema {
     pub fn time_prims(&self, msg: usize) -> Option<[Prim; 2]> {
         let def = &self.msgs[msg];
         let key = short_key(&def.name);
-        let named = matches!(key.as_str(), "builtin_interfaces/Time" | "builtin_interfaces/Duration" | ROS1_TIME | ROS1_DURATION);
+        let named = matches!(
+            key.as_str(),
+            "builtin_interfaces/Time" | "builtin_interfaces/Duration" | ROS1_TIME | ROS1_DURATION
+        );
         match def.fields.as_slice() {
             [a, b] if named => match (a.ty, b.ty, a.array, b.array) {
-                (FieldType::Prim(x), FieldType::Prim(y), Array::None, Array::None) if x.is_numeric() && y.is_numeric() => Some([x, y]),
+                (FieldType::Prim(x), FieldType::Prim(y), Array::None, Array::None)
+                    if x.is_numeric() && y.is_numeric() =>
+                {
+                    Some([x, y])
+                }
                 _ => None,
             },
             _ => None,
@@ -489,7 +504,11 @@ impl Resolver {
     fn load(&mut self, src: usize, depth: usize) -> Result<usize, SchemaError> {
         let (name, first_line, lines) = self.sources[src].clone();
         if depth > MAX_DEPTH {
-            return Err(SchemaError { msg: name, line: 0, reason: format!("messages nest deeper than {MAX_DEPTH} levels") });
+            return Err(SchemaError {
+                msg: name,
+                line: 0,
+                reason: format!("messages nest deeper than {MAX_DEPTH} levels"),
+            });
         }
         let idx = self.msgs.len();
         self.msgs.push(MsgDef { name: name.clone(), fields: Vec::new() });
@@ -586,7 +605,8 @@ mod tests {
 
     #[test]
     fn service_event_schema_expands_to_event_message() {
-        let s = MsgSchema::parse("example_interfaces/srv/AddTwoInts_Event", "int64 a\nint64 b\n---\nint64 sum\n").unwrap();
+        let s =
+            MsgSchema::parse("example_interfaces/srv/AddTwoInts_Event", "int64 a\nint64 b\n---\nint64 sum\n").unwrap();
         let names: Vec<&str> = s.root().fields.iter().map(|f| &*f.name).collect();
         assert_eq!(names, ["info", "request", "response"]);
         assert_eq!(s.root().fields[1].array, Array::Bounded(1));

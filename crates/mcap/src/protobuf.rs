@@ -8,7 +8,9 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use prost_reflect::{DescriptorPool, DynamicMessage, FieldDescriptor, Kind, MessageDescriptor, ReflectMessage, Value as PValue};
+use prost_reflect::{
+    DescriptorPool, DynamicMessage, FieldDescriptor, Kind, MessageDescriptor, ReflectMessage, Value as PValue,
+};
 
 use super::cdr::DecodeError;
 use super::msgdef::MAX_DEPTH;
@@ -43,8 +45,11 @@ impl ProtoSchema {
     }
 
     pub fn decode(&self, data: &[u8]) -> Result<Value, DecodeError> {
-        let msg = DynamicMessage::decode(self.desc.clone(), data)
-            .map_err(|e| DecodeError { field: String::new(), offset: 0, reason: format!("invalid protobuf: {e}") })?;
+        let msg = DynamicMessage::decode(self.desc.clone(), data).map_err(|e| DecodeError {
+            field: String::new(),
+            offset: 0,
+            reason: format!("invalid protobuf: {e}"),
+        })?;
         self.message(&msg, 0)
     }
 
@@ -54,7 +59,8 @@ impl ProtoSchema {
         let mut msg = Some(self.desc.clone());
         let mut last: Option<FieldDescriptor> = None;
         for part in path.split('.') {
-            let (name, index) = super::value::split_index(part).ok_or_else(|| format!("path {path}: bad segment `{part}`"))?;
+            let (name, index) =
+                super::value::split_index(part).ok_or_else(|| format!("path {path}: bad segment `{part}`"))?;
             let Some(m) = msg.take() else {
                 return Err(format!("path {path}: `{name}` is inside a field that has no fields"));
             };
@@ -106,7 +112,7 @@ impl ProtoSchema {
                 (Kind::Message(m), false, false) => self.default_message(&m, depth + 1, &mut Vec::new()),
                 _ => self.value(&f, &msg.get_field(&f), depth),
             }
-            .map_err(|e| e.within(&**name, None))?;
+            .map_err(|e| e.within(name, None))?;
             out.push((name.clone(), v));
         }
         Ok(Value::Struct(out))
@@ -114,7 +120,12 @@ impl ProtoSchema {
 
     /// The default of an unset message field: every field at its default, and a field whose type
     /// is already being built (a recursive type) as an empty struct, so the tree stays finite.
-    fn default_message(&self, desc: &MessageDescriptor, depth: usize, building: &mut Vec<String>) -> Result<Value, DecodeError> {
+    fn default_message(
+        &self,
+        desc: &MessageDescriptor,
+        depth: usize,
+        building: &mut Vec<String>,
+    ) -> Result<Value, DecodeError> {
         if depth > MAX_DEPTH {
             return Err(too_deep(desc));
         }
@@ -164,7 +175,10 @@ impl ProtoSchema {
                 let mut items = Vec::with_capacity(pairs.len());
                 for (k, x) in pairs {
                     let key = self.value(&kf, &PValue::from(k.clone()), depth)?;
-                    items.push(Value::Struct(vec![(names[0].clone(), key), (names[1].clone(), self.value(&vf, x, depth + 1)?)]));
+                    items.push(Value::Struct(vec![
+                        (names[0].clone(), key),
+                        (names[1].clone(), self.value(&vf, x, depth + 1)?),
+                    ]));
                 }
                 Value::Array(items)
             }
@@ -184,7 +198,11 @@ fn list(desc: &MessageDescriptor, prefix: &str, building: &mut Vec<String>, out:
                 let (k, v) = (m.map_entry_key_field(), m.map_entry_value_field());
                 out.push(format!("{path}: map<{}, {}> ([].key, [].value)", kind_name(&k.kind()), kind_name(&v.kind())))
             }
-            Kind::Message(m) if m.full_name() == "google.protobuf.Timestamp" || m.full_name() == "google.protobuf.Duration" || building.iter().any(|n| n == m.full_name()) => {
+            Kind::Message(m)
+                if m.full_name() == "google.protobuf.Timestamp"
+                    || m.full_name() == "google.protobuf.Duration"
+                    || building.iter().any(|n| n == m.full_name()) =>
+            {
                 out.push(format!("{path}: {}{dims}", m.full_name()))
             }
             Kind::Message(m) => {
@@ -206,16 +224,22 @@ fn kind_name(k: &Kind) -> String {
 }
 
 fn too_deep(desc: &MessageDescriptor) -> DecodeError {
-    DecodeError { field: String::new(), offset: 0, reason: format!("{} nests deeper than {MAX_DEPTH} levels", desc.full_name()) }
+    DecodeError {
+        field: String::new(),
+        offset: 0,
+        reason: format!("{} nests deeper than {MAX_DEPTH} levels", desc.full_name()),
+    }
 }
 
 /// FileDescriptorSets built in code, as `protoc --include_imports --descriptor_set_out` would
 /// write them: for tests, benches and fuzz targets that need a schema without protoc.
 pub mod build {
     use prost_reflect::prost::Message;
-    pub use prost_reflect::prost_types::field_descriptor_proto::Type;
     use prost_reflect::prost_types::field_descriptor_proto::Label;
-    use prost_reflect::prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet, MessageOptions};
+    pub use prost_reflect::prost_types::field_descriptor_proto::Type;
+    use prost_reflect::prost_types::{
+        DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet, MessageOptions,
+    };
 
     /// A field; `type_name` (`.pkg.Msg`) for message and enum fields.
     pub fn field(name: &str, number: i32, ty: Type, type_name: Option<&str>, repeated: bool) -> FieldDescriptorProto {
@@ -259,7 +283,10 @@ pub mod build {
 
     /// google/protobuf/timestamp.proto's `Timestamp`.
     pub fn timestamp_file() -> FileDescriptorProto {
-        let ts = message("Timestamp", vec![field("seconds", 1, Type::Int64, None, false), field("nanos", 2, Type::Int32, None, false)]);
+        let ts = message(
+            "Timestamp",
+            vec![field("seconds", 1, Type::Int64, None, false), field("nanos", 2, Type::Int32, None, false)],
+        );
         file("google/protobuf/timestamp.proto", "google.protobuf", &[], vec![ts])
     }
 
@@ -293,14 +320,26 @@ pub(crate) mod tests {
             ],
         );
         sample.nested_type.push(map_entry("TagsEntry", Type::String, Type::Int32));
-        let node = message("Node", vec![field("child", 1, Type::Message, Some(".t.Node"), false), field("v", 2, Type::Int32, None, false)]);
-        let mut t = file("t.proto", "t", &["google/protobuf/timestamp.proto"], vec![message("Vec3", fields(&["x", "y", "z"], Type::Double)), sample, node]);
+        let node = message(
+            "Node",
+            vec![field("child", 1, Type::Message, Some(".t.Node"), false), field("v", 2, Type::Int32, None, false)],
+        );
+        let mut t = file(
+            "t.proto",
+            "t",
+            &["google/protobuf/timestamp.proto"],
+            vec![message("Vec3", fields(&["x", "y", "z"], Type::Double)), sample, node],
+        );
         t.enum_type.push(EnumDescriptorProto {
             name: Some("Mode".into()),
             value: ["IDLE", "RUN"]
                 .iter()
                 .enumerate()
-                .map(|(i, n)| EnumValueDescriptorProto { name: Some(n.to_string()), number: Some(i as i32), ..Default::default() })
+                .map(|(i, n)| EnumValueDescriptorProto {
+                    name: Some(n.to_string()),
+                    number: Some(i as i32),
+                    ..Default::default()
+                })
                 .collect(),
             ..Default::default()
         });
@@ -321,7 +360,10 @@ pub(crate) mod tests {
         accel.set_field_by_name("y", PValue::F64(2.0));
         m.set_field_by_name("accel", PValue::Message(accel));
         m.set_field_by_name("cov", PValue::List(vec![PValue::F64(1.0), PValue::F64(-1.0)]));
-        let tags = [("b", 2), ("a", 1)].into_iter().map(|(k, v)| (prost_reflect::MapKey::String(k.into()), PValue::I32(v))).collect();
+        let tags = [("b", 2), ("a", 1)]
+            .into_iter()
+            .map(|(k, v)| (prost_reflect::MapKey::String(k.into()), PValue::I32(v)))
+            .collect();
         m.set_field_by_name("tags", PValue::Map(tags));
         m.set_field_by_name("mode", PValue::EnumNumber(1));
         let node_desc = pool.get_message_by_name("t.Node").unwrap();
@@ -347,10 +389,15 @@ pub(crate) mod tests {
         assert_eq!(v.get("mode"), Some(&Value::I64(1)));
         assert_eq!(v.get("node.child.v"), Some(&Value::I64(5)));
         // The unset grandchild of a recursive type expands one level, then stops.
-        assert_eq!(v.get("node.child.child"), Some(&Value::Struct(vec![(Arc::from("child"), Value::Struct(vec![])), (Arc::from("v"), Value::I64(0))])));
+        assert_eq!(
+            v.get("node.child.child"),
+            Some(&Value::Struct(vec![(Arc::from("child"), Value::Struct(vec![])), (Arc::from("v"), Value::I64(0))]))
+        );
         assert_eq!(v.get("pts"), Some(&Value::Array(vec![])));
 
-        let dec = super::super::MessageDecoder::for_channel("protobuf", Some(("t.Sample", "protobuf", &descriptor_set()))).unwrap();
+        let dec =
+            super::super::MessageDecoder::for_channel("protobuf", Some(("t.Sample", "protobuf", &descriptor_set())))
+                .unwrap();
         let paths = ["stamp", "accel", "cov[1]", "mode", "stamp.nanos"];
         let r = dec.fields(&paths).unwrap();
         let mut out = vec![Vec::new(); paths.len()];
@@ -360,7 +407,16 @@ pub(crate) mod tests {
             assert!(dec.fields(&[bad]).is_err(), "{bad}");
         }
         let listed = s.field_paths();
-        for want in ["stamp: google.protobuf.Timestamp", "accel.y: double", "cov: double[]", "tags: map<string, int32> ([].key, [].value)", "mode: enum t.Mode", "node.child: t.Node", "node.v: int32", "pts[].z: double"] {
+        for want in [
+            "stamp: google.protobuf.Timestamp",
+            "accel.y: double",
+            "cov: double[]",
+            "tags: map<string, int32> ([].key, [].value)",
+            "mode: enum t.Mode",
+            "node.child: t.Node",
+            "node.v: int32",
+            "pts[].z: double",
+        ] {
             assert!(listed.iter().any(|l| l == want), "{want} not in {listed:?}");
         }
         let r = dec.fields(&["pts[3]"]).unwrap();

@@ -122,7 +122,10 @@ impl LogInfo {
         match (&self.truncated, self.bad_chunks) {
             (Some(why), _) => Some(why.clone()),
             (None, 0) => None,
-            (None, n) => Some(format!("{n} chunk(s) could not be read; the file is corrupt (first: {})", self.first_problem.as_deref().unwrap_or("?"))),
+            (None, n) => Some(format!(
+                "{n} chunk(s) could not be read; the file is corrupt (first: {})",
+                self.first_problem.as_deref().unwrap_or("?")
+            )),
         }
     }
 }
@@ -365,7 +368,9 @@ impl LogReader {
         let file = File::open(path).at(path)?;
         // No record can be longer than the file: this stops a corrupt length from reserving memory.
         let limit = usize::try_from(size).unwrap_or(usize::MAX);
-        let linear = LinearReader::new_with_options(LinearReaderOptions::default().with_emit_chunks(true).with_record_length_limit(limit));
+        let linear = LinearReader::new_with_options(
+            LinearReaderOptions::default().with_emit_chunks(true).with_record_length_limit(limit),
+        );
         let mut r = LogReader {
             path: path.to_path_buf(),
             opts,
@@ -435,19 +440,28 @@ impl LogReader {
         }
         if let Some(ix) = indexed {
             if ix.length < 9 || ix.length > 1 << 24 {
-                return Err(mcap_err(&self.path, format!("metadata index for {name:?} has a bad length {}", ix.length)));
+                return Err(mcap_err(
+                    &self.path,
+                    format!("metadata index for {name:?} has a bad length {}", ix.length),
+                ));
             }
             let mut rec = vec![0u8; ix.length as usize];
             file.seek(std::io::SeekFrom::Start(ix.offset)).at(&self.path)?;
-            file.read_exact(&mut rec).map_err(|_| mcap_err(&self.path, format!("metadata record {name:?} lies past the end of the file")))?;
+            file.read_exact(&mut rec)
+                .map_err(|_| mcap_err(&self.path, format!("metadata record {name:?} lies past the end of the file")))?;
             if rec[0] != op::METADATA {
-                return Err(mcap_err(&self.path, format!("metadata index for {name:?} points at a record of opcode {:#04x}, not metadata", rec[0])));
+                return Err(mcap_err(
+                    &self.path,
+                    format!("metadata index for {name:?} points at a record of opcode {:#04x}, not metadata", rec[0]),
+                ));
             }
             return parse(&rec[9..]).map(Some);
         }
         let size = file.metadata().at(&self.path)?.len();
         let mut linear = LinearReader::new_with_options(
-            LinearReaderOptions::default().with_emit_chunks(true).with_record_length_limit(usize::try_from(size).unwrap_or(usize::MAX)),
+            LinearReaderOptions::default()
+                .with_emit_chunks(true)
+                .with_record_length_limit(usize::try_from(size).unwrap_or(usize::MAX)),
         );
         let mut file = BufReader::with_capacity(1 << 16, file);
         while let Some(event) = linear.next_event() {
@@ -456,11 +470,13 @@ impl LogReader {
                     let n = file.read(linear.insert(need)).at(&self.path)?;
                     linear.notify_read(n);
                 }
-                Ok(LinearReadEvent::Record { opcode: op::METADATA, data }) => match mcap::parse_record(op::METADATA, data) {
-                    Ok(Record::Metadata(md)) if md.name == name => return Ok(Some(md.metadata)),
-                    Ok(_) => {}
-                    Err(_) => return Err(mcap_err(&self.path, "a metadata record is malformed")),
-                },
+                Ok(LinearReadEvent::Record { opcode: op::METADATA, data }) => {
+                    match mcap::parse_record(op::METADATA, data) {
+                        Ok(Record::Metadata(md)) if md.name == name => return Ok(Some(md.metadata)),
+                        Ok(_) => {}
+                        Err(_) => return Err(mcap_err(&self.path, "a metadata record is malformed")),
+                    }
+                }
                 Ok(LinearReadEvent::Record { opcode: op::DATA_END, .. }) => break,
                 Ok(_) => {}
                 // A damaged tail: report what the readable part held (none).
@@ -536,7 +552,8 @@ impl LogReader {
     /// schema the summary does not repeat, from the first records of the data section that define
     /// them (the reading stops there; messages are not counted).
     fn summary_channels(&self, s: &SummaryRecords) -> Result<Vec<Arc<ChannelInfo>>> {
-        let missing: BTreeSet<u16> = s.channels.values().filter(|ch| !self.channels.contains_key(&ch.id)).map(|ch| ch.schema_id).collect();
+        let missing: BTreeSet<u16> =
+            s.channels.values().filter(|ch| !self.channels.contains_key(&ch.id)).map(|ch| ch.schema_id).collect();
         let mut schemas = if missing.is_empty() { HashMap::new() } else { self.schemas_from_data(&missing)? };
         schemas.extend(s.schemas.iter().map(|(id, sc)| (*id, sc.clone())));
         s.channels
@@ -544,7 +561,13 @@ impl LogReader {
             .map(|ch| match self.channels.get(&ch.id) {
                 Some(known) => Ok(known.clone()),
                 None => channel_info(ch, &schemas).map(Arc::new).ok_or_else(|| {
-                    mcap_err(&self.path, format!("channel {} ({}) uses schema {}, which the file does not define", ch.id, ch.topic, ch.schema_id))
+                    mcap_err(
+                        &self.path,
+                        format!(
+                            "channel {} ({}) uses schema {}, which the file does not define",
+                            ch.id, ch.topic, ch.schema_id
+                        ),
+                    )
                 }),
             })
             .collect()
@@ -680,7 +703,8 @@ impl LogReader {
             match opcode {
                 op::DATA_END => return Err(self.end_of_data()),
                 op::SCHEMA | op::CHANNEL | op::MESSAGE => {
-                    let rec = mcap::parse_record(opcode, &data).map_err(|e| self.truncated(format!("malformed record: {e}")))?;
+                    let rec = mcap::parse_record(opcode, &data)
+                        .map_err(|e| self.truncated(format!("malformed record: {e}")))?;
                     self.take_record(rec)?;
                 }
                 op::CHUNK => self.read_chunk(&data)?,
@@ -720,7 +744,10 @@ impl LogReader {
         // The records inside: schemas, channels and messages (a chunk inside a chunk is corrupt).
         let mut rest = &raw[..];
         while !rest.is_empty() {
-            let Some((op, len)) = rest.split_first_chunk::<9>().map(|(h, _)| (h[0], u64::from_le_bytes(h[1..9].try_into().expect("8 bytes")))) else {
+            let Some((op, len)) = rest
+                .split_first_chunk::<9>()
+                .map(|(h, _)| (h[0], u64::from_le_bytes(h[1..9].try_into().expect("8 bytes"))))
+            else {
                 return self.bad_chunk(before, format!("{where_}: a record header is cut short"));
             };
             let Some(data) = usize::try_from(len).ok().and_then(|l| rest.get(9..9usize.checked_add(l)?)) else {
@@ -728,7 +755,11 @@ impl LogReader {
             };
             // A chunk holds only these (mcap's parser can panic on a short attachment, say).
             if !matches!(op, op::SCHEMA | op::CHANNEL | op::MESSAGE) {
-                let what = if op == op::CHUNK { "a chunk record inside it".to_string() } else { format!("a record of opcode {op:#04x}, not a schema, channel or message") };
+                let what = if op == op::CHUNK {
+                    "a chunk record inside it".to_string()
+                } else {
+                    format!("a record of opcode {op:#04x}, not a schema, channel or message")
+                };
                 return self.bad_chunk(before, format!("{where_}: holds {what}"));
             }
             match mcap::parse_record(op, data) {
@@ -779,7 +810,10 @@ impl LogReader {
                         None => {
                             return Err(Ended::Err(mcap_err(
                                 &self.path,
-                                format!("channel {} ({}) uses schema {id}, which the file has not defined", ch.id, ch.topic),
+                                format!(
+                                    "channel {} ({}) uses schema {id}, which the file has not defined",
+                                    ch.id, ch.topic
+                                ),
                             )));
                         }
                     },
@@ -869,7 +903,8 @@ fn inflate_chunk(header: &mcap::records::ChunkHeader, body: &[u8]) -> std::resul
         "lz4" => {
             let mut out = Vec::new();
             let d = lz4::Decoder::new(body).map_err(|e| format!("lz4: {e}"))?;
-            std::io::Read::read_to_end(&mut std::io::Read::take(d, claimed + 1), &mut out).map_err(|e| format!("lz4: {e}"))?;
+            std::io::Read::read_to_end(&mut std::io::Read::take(d, claimed + 1), &mut out)
+                .map_err(|e| format!("lz4: {e}"))?;
             out
         }
         other => return Err(format!("compression {other:?} is not supported (zstd, lz4 or none)")),

@@ -2,9 +2,9 @@
 //! MCAP's "ros2msg" encoding expects: the type's own `.msg`, then every dependency (depth first,
 //! in order of first use, as rosbag2 and rosbags write them) after a line of `=` and `MSG: pkg/Type`.
 //! cassette's own messages live in `schemas/msg/`.
-use super::msgdef::{dependencies, short_key};
 #[cfg(test)]
 use super::msgdef::MsgSchema;
+use super::msgdef::{dependencies, short_key};
 
 /// (name, definition) of every message cassette needs, standard ones as in ROS 2 Humble.
 const DEFS: &[(&str, &str)] = &[

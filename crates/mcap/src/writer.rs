@@ -103,7 +103,10 @@ impl LogWriter {
             .compression(compression)
             .chunk_size(Some(opts.chunk_size))
             .create(BufWriter::new(file))
-            .map_err(|e| Error::Mcap { path: path.to_path_buf(), reason: format!("cannot start the log: {}", describe(&e)) })?;
+            .map_err(|e| Error::Mcap {
+                path: path.to_path_buf(),
+                reason: format!("cannot start the log: {}", describe(&e)),
+            })?;
         Ok(LogWriter {
             path: path.to_path_buf(),
             tmp,
@@ -153,10 +156,18 @@ impl LogWriter {
             let reason = format!("topic {topic} carries {}, not {type_name}; use one type per topic", t.type_name);
             return Err(Error::invalid(&self.path, topic, reason));
         }
-        let header = mcap::records::MessageHeader { channel_id: t.channel, sequence: t.sequence, log_time: log_time_ns, publish_time: log_time_ns };
+        let header = mcap::records::MessageHeader {
+            channel_id: t.channel,
+            sequence: t.sequence,
+            log_time: log_time_ns,
+            publish_time: log_time_ns,
+        };
         t.sequence = t.sequence.wrapping_add(1);
         let out = self.out.as_mut().expect("writer present until finish");
-        out.write_to_known_channel(&header, cdr).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("writing {topic}: {}", describe(&e)) })?;
+        out.write_to_known_channel(&header, cdr).map_err(|e| Error::Mcap {
+            path: self.path.clone(),
+            reason: format!("writing {topic}: {}", describe(&e)),
+        })?;
         *self.counts.entry(topic.to_string()).or_default() += 1;
         self.messages += 1;
         Ok(())
@@ -166,17 +177,28 @@ impl LogWriter {
         let schema = match self.schemas.get(type_name) {
             Some(id) => *id,
             None => {
-                let text = self.extra_types.get(type_name).cloned().or_else(|| schemas::ros2msg(type_name)).ok_or_else(|| {
-                    Error::invalid(&self.path, topic, format!("no message definition for {type_name}; register it with LogWriter::add_type"))
-                })?;
+                let text =
+                    self.extra_types.get(type_name).cloned().or_else(|| schemas::ros2msg(type_name)).ok_or_else(
+                        || {
+                            Error::invalid(
+                                &self.path,
+                                topic,
+                                format!("no message definition for {type_name}; register it with LogWriter::add_type"),
+                            )
+                        },
+                    )?;
                 let out = self.out.as_mut().expect("writer present until finish");
-                let id = out.add_schema(type_name, "ros2msg", text.as_bytes()).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("schema {type_name}: {}", describe(&e)) })?;
+                let id = out.add_schema(type_name, "ros2msg", text.as_bytes()).map_err(|e| Error::Mcap {
+                    path: self.path.clone(),
+                    reason: format!("schema {type_name}: {}", describe(&e)),
+                })?;
                 self.schemas.insert(type_name.to_string(), id);
                 id
             }
         };
         let out = self.out.as_mut().expect("writer present until finish");
-        out.add_channel(schema, topic, "cdr", &BTreeMap::new()).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("channel {topic}: {}", describe(&e)) })
+        out.add_channel(schema, topic, "cdr", &BTreeMap::new())
+            .map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("channel {topic}: {}", describe(&e)) })
     }
 
     /// Writes a metadata record (a named string map, e.g. the run's settings).
@@ -186,7 +208,8 @@ impl LogWriter {
         }
         let out = self.out.as_mut().expect("writer present until finish");
         let record = mcap::records::Metadata { name: name.to_string(), metadata: entries };
-        out.write_metadata(&record).map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("metadata {name}: {}", describe(&e)) })
+        out.write_metadata(&record)
+            .map_err(|e| Error::Mcap { path: self.path.clone(), reason: format!("metadata {name}: {}", describe(&e)) })
     }
 
     /// Writes the summary and footer, syncs, and renames the file into place.
@@ -209,7 +232,12 @@ impl LogWriter {
         let bytes = file.metadata().at(&self.tmp)?.len();
         drop(file);
         std::fs::rename(&self.tmp, &self.path).at(&self.path)?;
-        Ok(WriteSummary { path: self.path.clone(), messages: self.messages, bytes, topics: std::mem::take(&mut self.counts) })
+        Ok(WriteSummary {
+            path: self.path.clone(),
+            messages: self.messages,
+            bytes,
+            topics: std::mem::take(&mut self.counts),
+        })
     }
 }
 

@@ -4,8 +4,8 @@
 //! the hardware-log recorder and the evaluators.
 use crate::env::Env;
 use crate::env::cassie::Cassie;
-use cassette_data::error::Error;
 use crate::policy::Policy;
+use cassette_data::error::Error;
 use cassette_data::record::{Episode, Source};
 
 pub use crate::env::cassie::{EpisodeObserver, EpisodePlan, Push, dataset_spec, robot_state};
@@ -84,7 +84,16 @@ pub struct Exploring<B: Behaviour> {
 impl<B: Behaviour> Exploring<B> {
     pub fn new(inner: B, bounds: &crate::env::BoxSpace) -> Self {
         let (low, high) = (bounds.low.clone(), bounds.high.clone());
-        Exploring { inner, low, high, levels: vec![0.0], epsilon: 0.0, rng: None, level: Vec::new(), random: Vec::new() }
+        Exploring {
+            inner,
+            low,
+            high,
+            levels: vec![0.0],
+            epsilon: 0.0,
+            rng: None,
+            level: Vec::new(),
+            random: Vec::new(),
+        }
     }
 
     /// The next episode's exploration: noise `levels` (one, or several to draw from per step),
@@ -220,7 +229,12 @@ pub fn record_episode(
 }
 
 /// Runs a Cassie `plan` from the standing pose to its end (or a fall).
-pub fn run_plan(env: &mut Cassie, behaviour: &mut dyn Behaviour, plan: &EpisodePlan, observer: Option<&mut dyn EpisodeObserver>) -> cassette_data::error::Result<Outcome> {
+pub fn run_plan(
+    env: &mut Cassie,
+    behaviour: &mut dyn Behaviour,
+    plan: &EpisodePlan,
+    observer: Option<&mut dyn EpisodeObserver>,
+) -> cassette_data::error::Result<Outcome> {
     env.begin(plan);
     record_episode(env, behaviour, plan.episode_id, plan.policy_steps, observer)
 }

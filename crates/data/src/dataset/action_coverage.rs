@@ -125,10 +125,13 @@ impl CoverageScan {
         let (od, ad) = (spec.obs_dim(), spec.act_dim());
         let o = &stats.observations;
         // A constant (or unmeasured) dimension says nothing about nearness: weight 0.
-        let inv_std = (0..od).map(|d| o.std.get(d).filter(|s| s.is_finite() && **s > 1e-9).map_or(0.0, |s| (1.0 / s) as f32)).collect();
+        let inv_std = (0..od)
+            .map(|d| o.std.get(d).filter(|s| s.is_finite() && **s > 1e-9).map_or(0.0, |s| (1.0 / s) as f32))
+            .collect();
         let a = &stats.actions;
         let range: Vec<f64> = (0..ad).map(|d| a.max.get(d).zip(a.min.get(d)).map_or(0.0, |(hi, lo)| hi - lo)).collect();
-        let shares: Vec<f64> = (0..ad).filter(|&d| range[d] > 0.0).map(|d| a.std.get(d).copied().unwrap_or(0.0) / range[d]).collect();
+        let shares: Vec<f64> =
+            (0..ad).filter(|&d| range[d] > 0.0).map(|d| a.std.get(d).copied().unwrap_or(0.0) / range[d]).collect();
         CoverageScan {
             opts: opts.clone(),
             ad,
@@ -180,7 +183,8 @@ impl CoverageScan {
         let queries: Vec<usize> = (0..q).map(|i| ((2 * i + 1) * n / (2 * q)).min(n - 1)).collect();
         let found = self.nearest(&queries, k);
         let od = self.mean.len().max(1);
-        let (mut spreads, mut distances, mut levels) = (Vec::with_capacity(q), Vec::with_capacity(q), Vec::with_capacity(q));
+        let (mut spreads, mut distances, mut levels) =
+            (Vec::with_capacity(q), Vec::with_capacity(q), Vec::with_capacity(q));
         for (qi, &row) in queries.iter().enumerate() {
             let hits = &found[qi * k..(qi + 1) * k];
             if hits.iter().any(|h| h.1 == u32::MAX) {
@@ -232,7 +236,8 @@ impl CoverageScan {
         let y: Vec<f64> = rows
             .map(|r| {
                 let a = &self.act[r * ad..(r + 1) * ad];
-                0.5 * dims.iter().map(|&d| (f64::from(a[d] - qa[d]) / self.range[d]).powi(2)).sum::<f64>() / dims.len() as f64
+                0.5 * dims.iter().map(|&d| (f64::from(a[d] - qa[d]) / self.range[d]).powi(2)).sum::<f64>()
+                    / dims.len() as f64
             })
             .collect();
         let m = y.len() as f64;
@@ -335,7 +340,12 @@ fn by_level(mut levels: Vec<(f32, f64)>) -> Vec<LevelSpread> {
     for group in levels.chunk_by(|a, b| a.0 == b.0) {
         let mut s: Vec<f64> = group.iter().map(|g| g.1).collect();
         let multi_action_share = share_above(&s, MULTI_ACTION_SPREAD);
-        out.push(LevelSpread { action_noise: f64::from(group[0].0), queries: s.len(), spread_median: quantile(&mut s, 0.5), multi_action_share });
+        out.push(LevelSpread {
+            action_noise: f64::from(group[0].0),
+            queries: s.len(),
+            spread_median: quantile(&mut s, 0.5),
+            multi_action_share,
+        });
     }
     out
 }
@@ -372,7 +382,8 @@ mod tests {
         let mut stats = StatsAccum::new(&spec);
         eps.iter().for_each(|e| stats.add(e));
         let stats = stats.finish();
-        let mut scan = CoverageScan::new(&spec, &stats, &CoverageOptions { queries: 300, threads, ..CoverageOptions::default() });
+        let mut scan =
+            CoverageScan::new(&spec, &stats, &CoverageOptions { queries: 300, threads, ..CoverageOptions::default() });
         eps.iter().for_each(|e| scan.add(e));
         scan.finish().unwrap()
     }
@@ -381,9 +392,17 @@ mod tests {
     fn a_deterministic_behaviour_holds_one_action_per_state_and_noise_widens_it() {
         let clean = measure(0.0, 2);
         let noisy = measure(0.05, 2);
-        assert!(clean.one_action_per_state && clean.spread_median < 0.005 && clean.multi_action_share < 0.1, "{clean:?}");
+        assert!(
+            clean.one_action_per_state && clean.spread_median < 0.005 && clean.multi_action_share < 0.1,
+            "{clean:?}"
+        );
         // N(0, (0.05·2)²) on a range of about 2 + 4·0.1: the spread at zero distance finds σ ≈ 4%.
-        assert!(!noisy.one_action_per_state && (0.03..0.06).contains(&noisy.spread_median) && noisy.multi_action_share > 0.9, "{noisy:?}");
+        assert!(
+            !noisy.one_action_per_state
+                && (0.03..0.06).contains(&noisy.spread_median)
+                && noisy.multi_action_share > 0.9,
+            "{noisy:?}"
+        );
         assert!(clean.global_spread > 0.2 && clean.neighbour_distance < 0.2, "{clean:?}");
         assert!(clean.warning().unwrap().starts_with("one action per state"));
         assert_eq!(noisy.warning(), None);

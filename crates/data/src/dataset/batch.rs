@@ -11,9 +11,9 @@ use arrow_array::{
 use arrow_buffer::BooleanBuffer;
 use arrow_schema::{DataType, Field, Fields, Schema, SchemaRef};
 
-use crate::record::{DatasetSpec, Episode, Source};
 use super::schema::{LIST_ITEM, col};
 use crate::error::{Error, Result};
+use crate::record::{DatasetSpec, Episode, Source};
 
 /// Checks that every buffer of `ep` has the length its row count and the spec imply.
 pub(crate) fn check_shape(spec: &DatasetSpec, ep: &Episode, path: &Path) -> Result<()> {
@@ -53,10 +53,18 @@ pub(crate) fn check_shape(spec: &DatasetSpec, ep: &Episode, path: &Path) -> Resu
             (Some(d), Some(b)) => check(field, b.len(), d)?,
             (None, None) => {}
             (Some(_), None) => {
-                return Err(Error::invalid(path, format!("episode {}: {field}", ep.episode_id), "is missing, but the spec has it"));
+                return Err(Error::invalid(
+                    path,
+                    format!("episode {}: {field}", ep.episode_id),
+                    "is missing, but the spec has it",
+                ));
             }
             (None, Some(_)) => {
-                return Err(Error::invalid(path, format!("episode {}: {field}", ep.episode_id), "is set, but the spec has no such column"));
+                return Err(Error::invalid(
+                    path,
+                    format!("episode {}: {field}", ep.episode_id),
+                    "is set, but the spec has no such column",
+                ));
             }
         }
     }
@@ -114,7 +122,8 @@ pub(crate) fn encode(spec: &DatasetSpec, schema: &SchemaRef, ep: &Episode, path:
     }
     if !spec.infos.is_empty() {
         let DataType::Struct(fields) = super::schema::infos_type(spec) else { unreachable!("infos_type is a struct") };
-        let arrays = spec.infos.iter().zip(&ep.infos).map(|(c, v)| vector(Float64Array::from(v.clone()), c.width())).collect();
+        let arrays =
+            spec.infos.iter().zip(&ep.infos).map(|(c, v)| vector(Float64Array::from(v.clone()), c.width())).collect();
         columns.push(Arc::new(StructArray::new(fields, arrays, None)));
     }
     RecordBatch::try_new(schema.clone(), columns).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })
@@ -131,12 +140,17 @@ pub fn conform(batch: &RecordBatch, expected: &Schema, path: &Path) -> Result<Re
         columns.push(conform_array(c, want.data_type(), want.name(), path)?);
         fields.push(want.clone());
     }
-    RecordBatch::try_new(Arc::new(Schema::new(fields)), columns).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })
+    RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)
+        .map_err(|source| Error::Arrow { path: path.to_path_buf(), source })
 }
 
 fn conform_array(a: &ArrayRef, want: &DataType, name: &str, path: &Path) -> Result<ArrayRef> {
     if a.null_count() > 0 {
-        return Err(Error::invalid(path, name, format!("has {} null values; cassette's columns have none", a.null_count())));
+        return Err(Error::invalid(
+            path,
+            name,
+            format!("has {} null values; cassette's columns have none", a.null_count()),
+        ));
     }
     match want {
         DataType::FixedSizeList(item, n) => {
@@ -145,14 +159,18 @@ fn conform_array(a: &ArrayRef, want: &DataType, name: &str, path: &Path) -> Resu
             Ok(Arc::new(FixedSizeListArray::new(item.clone(), *n, values, None)))
         }
         DataType::Struct(fields) => {
-            let s = a.as_any().downcast_ref::<StructArray>().ok_or_else(|| Error::invalid(path, name, format!("has type {}, expected a struct", a.data_type())))?;
+            let s = a
+                .as_any()
+                .downcast_ref::<StructArray>()
+                .ok_or_else(|| Error::invalid(path, name, format!("has type {}, expected a struct", a.data_type())))?;
             let mut children = Vec::with_capacity(fields.len());
             for f in fields {
                 let key = format!("{name}.{}", f.name());
                 let c = s.column_by_name(f.name()).ok_or_else(|| Error::invalid(path, &key, "field is missing"))?;
                 children.push(conform_array(c, f.data_type(), &key, path)?);
             }
-            let s = StructArray::try_new(fields.clone(), children, None).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
+            let s = StructArray::try_new(fields.clone(), children, None)
+                .map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
             Ok(Arc::new(s))
         }
         _ if a.data_type() == want => Ok(a.clone()),
@@ -180,7 +198,11 @@ fn utf8(a: &ArrayRef, name: &str, path: &Path) -> Result<StringArray> {
             .into_iter()
             .map(|k| match values.is_valid(k) {
                 true => Ok(Some(values.value(k))),
-                false => Err(Error::invalid(path, name, "a dictionary key points at a null string; cassette's columns have none")),
+                false => Err(Error::invalid(
+                    path,
+                    name,
+                    "a dictionary key points at a null string; cassette's columns have none",
+                )),
             })
             .collect();
     }
@@ -189,13 +211,19 @@ fn utf8(a: &ArrayRef, name: &str, path: &Path) -> Result<StringArray> {
 
 /// The values of a list column whose every row must hold `n` of them, flat.
 fn list_values(a: &ArrayRef, n: usize, name: &str, path: &Path) -> Result<ArrayRef> {
-    let wrong = |row: usize, len: usize| Error::invalid(path, name, format!("row {row} has {len} values, the manifest spec says {n}"));
+    let wrong = |row: usize, len: usize| {
+        Error::invalid(path, name, format!("row {row} has {len} values, the manifest spec says {n}"))
+    };
     let rows = a.len();
     if let Some(l) = a.as_any().downcast_ref::<FixedSizeListArray>() {
         let w = l.value_length() as usize;
         return if w == n { Ok(l.values().slice(0, rows * n)) } else { Err(wrong(0, w)) };
     }
-    fn check<O: arrow_array::OffsetSizeTrait>(l: &GenericListArray<O>, n: usize, wrong: impl Fn(usize, usize) -> Error) -> Result<ArrayRef> {
+    fn check<O: arrow_array::OffsetSizeTrait>(
+        l: &GenericListArray<O>,
+        n: usize,
+        wrong: impl Fn(usize, usize) -> Error,
+    ) -> Result<ArrayRef> {
         let offsets = l.value_offsets();
         if let Some((row, w)) = offsets.windows(2).enumerate().find(|(_, w)| (w[1] - w[0]).as_usize() != n) {
             return Err(wrong(row, (w[1] - w[0]).as_usize()));
@@ -234,13 +262,17 @@ impl RowOrder {
             let want = match self.last {
                 Some((last, next)) if last == id => next,
                 Some((last, next)) if id < last => {
-                    let reason = format!("follows a row of episode {last}; a part's episodes must be contiguous, with ids rising");
+                    let reason = format!(
+                        "follows a row of episode {last}; a part's episodes must be contiguous, with ids rising"
+                    );
                     return Err(bad_row(path, id, u64::from(next), reason));
                 }
                 _ => 0,
             };
             if step != want {
-                let reason = format!("step is {step}, expected {want} (rows must be in step order, counting from 0 without gaps)");
+                let reason = format!(
+                    "step is {step}, expected {want} (rows must be in step order, counting from 0 without gaps)"
+                );
                 return Err(bad_row(path, id, u64::from(want), reason));
             }
             self.last = Some((id, want + 1));
@@ -267,7 +299,13 @@ fn flat<'a, T: 'static>(batch: &'a RecordBatch, name: &str, path: &Path) -> Resu
 
 /// Appends the rows of `batch` to `out`, starting a new episode wherever `episode_id` changes.
 /// Rows continuing the last episode of the previous batch are appended to it.
-pub(crate) fn decode_into(spec: &DatasetSpec, batch: &RecordBatch, path: &Path, order: &mut RowOrder, out: &mut Vec<PartEpisode>) -> Result<()> {
+pub(crate) fn decode_into(
+    spec: &DatasetSpec,
+    batch: &RecordBatch,
+    path: &Path,
+    order: &mut RowOrder,
+    out: &mut Vec<PartEpisode>,
+) -> Result<()> {
     let cols = BatchColumns::of(spec, batch, path)?;
     order.check(path, cols.ids, cols.steps)?;
     let n = batch.num_rows();
@@ -389,7 +427,8 @@ fn info_columns<'a>(spec: &DatasetSpec, batch: &'a RecordBatch, path: &Path) -> 
             let key = format!("{}.{}", col::INFOS, c.name);
             let list = infos.column_by_name(&c.name).and_then(|l| l.as_any().downcast_ref::<FixedSizeListArray>());
             let values = list.and_then(|l| l.values().as_any().downcast_ref::<Float64Array>());
-            let values = values.ok_or_else(|| Error::invalid(path, &key, "field is missing or not a list of float64"))?;
+            let values =
+                values.ok_or_else(|| Error::invalid(path, &key, "field is missing or not a list of float64"))?;
             Ok((&values.values()[..], c.width()))
         })
         .collect()
@@ -411,7 +450,13 @@ fn reward_term_columns<'a>(spec: &DatasetSpec, batch: &'a RecordBatch, path: &Pa
 
 /// The episode that batch rows `a..b` (one id) belong to: the last one of `out` if they continue
 /// it, else a new one pushed for them. Their source must be the episode's.
-fn episode_for<'o>(out: &'o mut Vec<PartEpisode>, cols: &BatchColumns, a: usize, b: usize, path: &Path) -> Result<&'o mut PartEpisode> {
+fn episode_for<'o>(
+    out: &'o mut Vec<PartEpisode>,
+    cols: &BatchColumns,
+    a: usize,
+    b: usize,
+    path: &Path,
+) -> Result<&'o mut PartEpisode> {
     let id = cols.ids[a];
     let base = out.last().filter(|p| p.episode.episode_id == id).map_or(0, |p| p.steps.len());
     let src = parse_source(cols.source, a, b, id, base, path)?;
@@ -446,7 +491,14 @@ fn parse_source(col: &StringArray, a: usize, b: usize, id: u64, base: usize, pat
     let src = match first {
         "sim" => Source::Sim,
         "hardware" => Source::Hardware,
-        other => return Err(bad_row(path, id, base as u64, format!("source is {other:?}, expected \"sim\" or \"hardware\""))),
+        other => {
+            return Err(bad_row(
+                path,
+                id,
+                base as u64,
+                format!("source is {other:?}, expected \"sim\" or \"hardware\""),
+            ));
+        }
     };
     if let Some(i) = (a..b).find(|&i| col.value(i) != first) {
         return Err(bad_row(path, id, (base + i - a) as u64, "source changes inside the episode"));
@@ -457,7 +509,10 @@ fn parse_source(col: &StringArray, a: usize, b: usize, id: u64, base: usize, pat
 #[cfg(test)]
 mod tests {
     use super::*;
-    use arrow_array::{DictionaryArray, types::{Int8Type, UInt32Type}};
+    use arrow_array::{
+        DictionaryArray,
+        types::{Int8Type, UInt32Type},
+    };
 
     #[test]
     fn every_string_encoding_reads_as_utf8() {
@@ -471,7 +526,10 @@ mod tests {
         ];
         for a in encodings {
             let got = conform_array(&a, &DataType::Utf8, "source.recipe", path).unwrap();
-            let got = got.as_any().downcast_ref::<StringArray>().unwrap_or_else(|| panic!("{} not read as Utf8", a.data_type()));
+            let got = got
+                .as_any()
+                .downcast_ref::<StringArray>()
+                .unwrap_or_else(|| panic!("{} not read as Utf8", a.data_type()));
             assert_eq!(got.iter().flatten().collect::<Vec<_>>(), want, "{}", a.data_type());
         }
         let numbers: ArrayRef = Arc::new(Float64Array::from(vec![1.0]));

@@ -10,8 +10,8 @@ use serde::Serialize;
 use super::batch::PartEpisode;
 use super::manifest::{DATA_DIR, MANIFEST_FILE};
 use super::reader::{Dataset, read_part_steps};
-use crate::record::{DatasetSpec, Episode};
 use crate::error::Result;
+use crate::record::{DatasetSpec, Episode};
 
 /// One broken rule. `episode`/`row` are absent when the problem is with a whole file or count.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -158,7 +158,13 @@ pub fn inspect(dir: &Path) -> Result<InspectReport> {
 }
 
 /// Records one violation for the first row matching a rule, with the count of further rows.
-fn flag(v: &mut Vec<Violation>, part: &str, ep: u64, mut rows: impl Iterator<Item = usize>, reason: impl Fn(usize) -> String) {
+fn flag(
+    v: &mut Vec<Violation>,
+    part: &str,
+    ep: u64,
+    mut rows: impl Iterator<Item = usize>,
+    reason: impl Fn(usize) -> String,
+) {
     if let Some(first) = rows.next() {
         let more = rows.count();
         let mut reason = reason(first);
@@ -237,7 +243,12 @@ fn check_episode(spec: &DatasetSpec, pe: &PartEpisode, part: &str, v: &mut Vec<V
 /// The manifest must list exactly the episodes found, with their rows and parts, and the same counts.
 fn check_manifest(ds: &Dataset, s: &InspectSummary, found: &BTreeMap<u64, (String, u64)>, v: &mut Vec<Violation>) {
     let m = &ds.manifest;
-    let at = |part: &str, episode: Option<u64>, reason: String| Violation { part: part.to_string(), episode, row: None, reason };
+    let at = |part: &str, episode: Option<u64>, reason: String| Violation {
+        part: part.to_string(),
+        episode,
+        row: None,
+        reason,
+    };
     let mut listed = BTreeMap::new();
     for e in &m.episodes {
         if listed.insert(e.episode_id, e).is_some() {
@@ -317,7 +328,11 @@ impl fmt::Display for InspectReport {
         )?;
         let r = &s.episode_return;
         let normalised = r.normalised_mean.map(|n| format!(" ({n:.1} D4RL-normalised)")).unwrap_or_default();
-        writeln!(f, "  episode return: mean {:.1}{normalised}, median {:.1}, min {:.1}, max {:.1}", r.mean, r.median, r.min, r.max)?;
+        writeln!(
+            f,
+            "  episode return: mean {:.1}{normalised}, median {:.1}, min {:.1}, max {:.1}",
+            r.mean, r.median, r.min, r.max
+        )?;
         if self.is_ok() {
             writeln!(f, "ok: no violations")
         } else {

@@ -14,8 +14,8 @@ use sha2::{Digest, Sha256};
 use super::action_coverage::{ActionCoverage, CoverageOptions, CoverageScan};
 use super::reader::Dataset;
 use super::stats::{Stats, nearest_rank};
-use crate::record::{DatasetSpec, Episode};
 use crate::error::{Error, Result};
+use crate::record::{DatasetSpec, Episode};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct DeepOptions {
@@ -32,7 +32,13 @@ pub struct DeepOptions {
 
 impl Default for DeepOptions {
     fn default() -> Self {
-        DeepOptions { grid: (10, 10), outlier_std: 6.0, saturation_margin: 0.01, max_examples: 10, action_coverage: CoverageOptions::default() }
+        DeepOptions {
+            grid: (10, 10),
+            outlier_std: 6.0,
+            saturation_margin: 0.01,
+            max_examples: 10,
+            action_coverage: CoverageOptions::default(),
+        }
     }
 }
 
@@ -272,7 +278,11 @@ impl<'a> DeepScan<'a> {
         } else {
             (0..od)
                 .filter(|&d| self.obs_min[d] == self.obs_max[d])
-                .map(|d| ConstantDim { index: d, name: spec.observations[d].name.clone(), value: f64::from(self.obs_min[d]) })
+                .map(|d| ConstantDim {
+                    index: d,
+                    name: spec.observations[d].name.clone(),
+                    value: f64::from(self.obs_min[d]),
+                })
                 .collect()
         };
         let constant_actions = (0..ad)
@@ -286,15 +296,27 @@ impl<'a> DeepScan<'a> {
             episodes: self.lengths.len() as u64,
             transitions,
             duplicates: self.hashes.into_values().filter(|ids| ids.len() > 1).collect(),
-            unused_observations: if none_read { Vec::new() } else { (0..od).filter(|&d| !self.obs_nonzero[d]).collect() },
+            unused_observations: if none_read {
+                Vec::new()
+            } else {
+                (0..od).filter(|&d| !self.obs_nonzero[d]).collect()
+            },
             constant_observations,
             constant_actions,
             action_saturation: Saturation {
                 share: if n_act > 0 { saturated.iter().sum::<u64>() as f64 / n_act as f64 } else { 0.0 },
-                per_dim: saturated.iter().map(|&s| if transitions > 0 { s as f64 / transitions as f64 } else { 0.0 }).collect(),
+                per_dim: saturated
+                    .iter()
+                    .map(|&s| if transitions > 0 { s as f64 / transitions as f64 } else { 0.0 })
+                    .collect(),
             },
             reward_outliers: self.outliers,
-            coverage: Coverage { speed_edges: self.speed_edges, turn_edges: self.turn_edges, counts: self.counts, occupied_share: occupied as f64 / (gs * gt) as f64 },
+            coverage: Coverage {
+                speed_edges: self.speed_edges,
+                turn_edges: self.turn_edges,
+                counts: self.counts,
+                occupied_share: occupied as f64 / (gs * gt) as f64,
+            },
             lengths: length_stats(self.lengths),
             returns: return_stats(self.returns),
             action_coverage: self.actions_near.finish(),
@@ -312,12 +334,21 @@ fn length_stats(mut v: Vec<u64>) -> Lengths {
     let pct = |p: f64| nearest_rank(&v, p);
     let bins = 10u64;
     let width = ((max - min) / bins + 1).max(1);
-    let mut histogram: Vec<(u64, u64, u64)> = (0..bins).map(|i| (min + i * width, min + (i + 1) * width - 1, 0)).collect();
+    let mut histogram: Vec<(u64, u64, u64)> =
+        (0..bins).map(|i| (min + i * width, min + (i + 1) * width - 1, 0)).collect();
     for &x in &v {
         histogram[(((x - min) / width) as usize).min(bins as usize - 1)].2 += 1;
     }
     histogram.retain(|b| b.0 <= max);
-    Lengths { min, max, mean: v.iter().sum::<u64>() as f64 / v.len() as f64, p10: pct(0.1), p50: pct(0.5), p90: pct(0.9), histogram }
+    Lengths {
+        min,
+        max,
+        mean: v.iter().sum::<u64>() as f64 / v.len() as f64,
+        p10: pct(0.1),
+        p50: pct(0.5),
+        p90: pct(0.9),
+        histogram,
+    }
 }
 
 fn return_stats(mut v: Vec<f64>) -> Returns {
@@ -327,7 +358,14 @@ fn return_stats(mut v: Vec<f64>) -> Returns {
     }
     v.sort_by(f64::total_cmp);
     let pct = |p: f64| nearest_rank(&v, p);
-    Returns { min: v[0], p10: pct(0.1), p50: pct(0.5), p90: pct(0.9), max: v[v.len() - 1], mean: v.iter().sum::<f64>() / v.len() as f64 }
+    Returns {
+        min: v[0],
+        p10: pct(0.1),
+        p50: pct(0.5),
+        p90: pct(0.9),
+        max: v[v.len() - 1],
+        mean: v.iter().sum::<f64>() / v.len() as f64,
+    }
 }
 
 /// Draws the coverage grid as a PNG heat map: speed bins left to right, turn-rate bins bottom to top,
@@ -353,7 +391,10 @@ pub fn write_coverage_png(c: &Coverage, path: &Path) -> Result<()> {
                 };
                 let x = CELL + i as u32 * CELL;
                 let y = CELL + (gt - 1 - j as u32) * CELL;
-                let rect = Rectangle::new([(x as i32, y as i32), ((x + CELL - 1) as i32, (y + CELL - 1) as i32)], color.filled());
+                let rect = Rectangle::new(
+                    [(x as i32, y as i32), ((x + CELL - 1) as i32, (y + CELL - 1) as i32)],
+                    color.filled(),
+                );
                 root.draw(&rect).map_err(|e| err(e.to_string()))?;
             }
         }
@@ -364,11 +405,24 @@ pub fn write_coverage_png(c: &Coverage, path: &Path) -> Result<()> {
 impl fmt::Display for DeepReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "deep check: {} episodes, {} transitions", self.episodes, self.transitions)?;
-        writeln!(f, "  duplicate episodes: {}", if self.duplicates.is_empty() { "none".into() } else { format!("{:?}", self.duplicates) })?;
-        let names = |v: &[ConstantDim]| v.iter().map(|d| format!("{}={}", d.name, d.value)).collect::<Vec<_>>().join(", ");
-        writeln!(f, "  constant observations: {}", if self.constant_observations.is_empty() { "none".into() } else { names(&self.constant_observations) })?;
+        writeln!(
+            f,
+            "  duplicate episodes: {}",
+            if self.duplicates.is_empty() { "none".into() } else { format!("{:?}", self.duplicates) }
+        )?;
+        let names =
+            |v: &[ConstantDim]| v.iter().map(|d| format!("{}={}", d.name, d.value)).collect::<Vec<_>>().join(", ");
+        writeln!(
+            f,
+            "  constant observations: {}",
+            if self.constant_observations.is_empty() { "none".into() } else { names(&self.constant_observations) }
+        )?;
         writeln!(f, "  unused (always 0) observations: {:?}", self.unused_observations)?;
-        writeln!(f, "  constant actions: {}", if self.constant_actions.is_empty() { "none".into() } else { names(&self.constant_actions) })?;
+        writeln!(
+            f,
+            "  constant actions: {}",
+            if self.constant_actions.is_empty() { "none".into() } else { names(&self.constant_actions) }
+        )?;
         writeln!(f, "  action saturation: {:.1}% of values at a range end", 100.0 * self.action_saturation.share)?;
         let o = &self.reward_outliers;
         writeln!(f, "  reward outliers (> {:.3} from mean {:.4}): {}", o.std, o.mean, o.count)?;
@@ -388,9 +442,17 @@ impl fmt::Display for DeepReport {
             c.turn_edges[c.turn_edges.len() - 1]
         )?;
         let l = &self.lengths;
-        writeln!(f, "  episode length: min {} p10 {} median {} p90 {} max {} (mean {:.1})", l.min, l.p10, l.p50, l.p90, l.max, l.mean)?;
+        writeln!(
+            f,
+            "  episode length: min {} p10 {} median {} p90 {} max {} (mean {:.1})",
+            l.min, l.p10, l.p50, l.p90, l.max, l.mean
+        )?;
         let r = &self.returns;
-        writeln!(f, "  episode return: min {:.2} p10 {:.2} median {:.2} p90 {:.2} max {:.2} (mean {:.2})", r.min, r.p10, r.p50, r.p90, r.max, r.mean)?;
+        writeln!(
+            f,
+            "  episode return: min {:.2} p10 {:.2} median {:.2} p90 {:.2} max {:.2} (mean {:.2})",
+            r.min, r.p10, r.p50, r.p90, r.max, r.mean
+        )?;
         match &self.action_coverage {
             None => writeln!(f, "  actions near each state: too few transitions to measure")?,
             Some(c) => {
@@ -407,13 +469,25 @@ impl fmt::Display for DeepReport {
                     100.0 * c.global_spread
                 )?;
                 for l in &c.by_noise_level {
-                    writeln!(f, "    at action_noise {:.3}: {:.0}% hold more than one action, spread {:.1}% ({} states)", l.action_noise, 100.0 * l.multi_action_share, 100.0 * l.spread_median, l.queries)?;
+                    writeln!(
+                        f,
+                        "    at action_noise {:.3}: {:.0}% hold more than one action, spread {:.1}% ({} states)",
+                        l.action_noise,
+                        100.0 * l.multi_action_share,
+                        100.0 * l.spread_median,
+                        l.queries
+                    )?;
                 }
                 if let Some(w) = c.warning() {
                     writeln!(f, "  {w}")?;
                 }
                 if c.too_sparse {
-                    writeln!(f, "  too few transitions to tell how many actions a state holds: its nearest neighbours lie {:.2} std apart per dimension (over {})", c.neighbour_distance, crate::dataset::action_coverage::MAX_NEIGHBOUR_DISTANCE)?;
+                    writeln!(
+                        f,
+                        "  too few transitions to tell how many actions a state holds: its nearest neighbours lie {:.2} std apart per dimension (over {})",
+                        c.neighbour_distance,
+                        crate::dataset::action_coverage::MAX_NEIGHBOUR_DISTANCE
+                    )?;
                 }
             }
         }
@@ -469,7 +543,11 @@ mod tests {
         assert!(r.coverage.occupied_share > 0.0 && r.coverage.occupied_share < 0.2, "{}", r.coverage.occupied_share);
         assert_eq!((r.lengths.min, r.lengths.max), (10, 14));
         assert!(r.action_saturation.share > 0.0 && r.action_saturation.share < 0.5);
-        assert!(r.returns.min <= r.returns.p50 && r.returns.p50 <= r.returns.max && r.returns.max > 1e3, "{:?}", r.returns);
+        assert!(
+            r.returns.min <= r.returns.p50 && r.returns.p50 <= r.returns.max && r.returns.max > 1e3,
+            "{:?}",
+            r.returns
+        );
         let c = r.action_coverage.as_ref().expect("71 transitions are enough to measure");
         assert_eq!((c.neighbours, c.queries), (16, 71));
         assert!(c.by_noise_level.is_empty());

@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::record::DatasetSpec;
 use super::schema::SCHEMA_VERSION;
 use super::stats::Stats;
 use crate::error::{Error, IoContext, Result};
+use crate::record::DatasetSpec;
 
 pub const MANIFEST_FILE: &str = "manifest.json";
 /// The folder of a dataset's Parquet parts, beside the manifest.
@@ -128,18 +128,30 @@ impl Manifest {
         let mut seen = std::collections::BTreeSet::new();
         for (i, e) in self.episodes.iter().enumerate() {
             if !seen.insert(e.episode_id) {
-                return Err(Error::invalid(path, format!("episodes[{i}]"), format!("lists episode {} a second time; a dataset holds each episode once", e.episode_id)));
+                return Err(Error::invalid(
+                    path,
+                    format!("episodes[{i}]"),
+                    format!("lists episode {} a second time; a dataset holds each episode once", e.episode_id),
+                ));
             }
             let p = Path::new(&e.part);
             let inside = p.starts_with(DATA_DIR)
                 && p.components().count() == 2
                 && p.components().all(|c| matches!(c, std::path::Component::Normal(_)));
             if !inside {
-                return Err(Error::invalid(path, format!("episodes[{i}].part"), format!("{:?} is not a file in the dataset's data/ folder", e.part)));
+                return Err(Error::invalid(
+                    path,
+                    format!("episodes[{i}].part"),
+                    format!("{:?} is not a file in the dataset's data/ folder", e.part),
+                ));
             }
         }
         if !(self.spec.control_hz > 0.0 && self.spec.control_hz.is_finite()) {
-            return Err(Error::invalid(path, "spec.control_hz", format!("is {}; must be a positive rate", self.spec.control_hz)));
+            return Err(Error::invalid(
+                path,
+                "spec.control_hz",
+                format!("is {}; must be a positive rate", self.spec.control_hz),
+            ));
         }
         Ok(())
     }
@@ -147,7 +159,8 @@ impl Manifest {
     /// Writes `dir/manifest.json` (pretty JSON) through a temp file and a rename.
     pub fn write(&self, dir: &Path) -> Result<()> {
         let path = Self::path(dir);
-        let mut text = serde_json::to_string_pretty(self).map_err(|e| Error::invalid(&path, "manifest", e.to_string()))?;
+        let mut text =
+            serde_json::to_string_pretty(self).map_err(|e| Error::invalid(&path, "manifest", e.to_string()))?;
         text.push('\n');
         crate::output::write_file(&path, text.as_bytes())
     }
@@ -155,9 +168,7 @@ impl Manifest {
 
 /// The current UTC time as `YYYY-MM-DDTHH:MM:SSZ`.
 pub fn utc_now_iso() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs() as i64);
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs() as i64);
     utc_iso(secs)
 }
 

@@ -20,11 +20,11 @@ use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, Manifest, ManifestMeta, Parent};
 use super::reader::{check_listed, read_part};
-use crate::record::{DatasetSpec, Dim, Episode, InfoColumn, QUALITY_INFOS};
-use crate::output::{Kind, Staged};
 use super::writer::DatasetWriter;
-use crate::output::WriteMode;
 use crate::error::{Error, IoContext, Result};
+use crate::output::WriteMode;
+use crate::output::{Kind, Staged};
+use crate::record::{DatasetSpec, Dim, Episode, InfoColumn, QUALITY_INFOS};
 use crate::rng::Rng;
 
 /// What the weights are shares of.
@@ -123,7 +123,11 @@ pub struct MergeSummary {
 pub fn plan(available: &[u64], weights: &[f64], size: Option<u64>) -> Result<Vec<u64>> {
     let bad = |reason: String| Error::invalid("--weights", "value", reason);
     if available.len() != weights.len() {
-        return Err(bad(format!("has {} values for {} inputs; give one weight per input", weights.len(), available.len())));
+        return Err(bad(format!(
+            "has {} values for {} inputs; give one weight per input",
+            weights.len(),
+            available.len()
+        )));
     }
     if let Some(w) = weights.iter().find(|w| !w.is_finite() || **w < 0.0) {
         return Err(bad(format!("{w} is not a finite non-negative number")));
@@ -134,13 +138,19 @@ pub fn plan(available: &[u64], weights: &[f64], size: Option<u64>) -> Result<Vec
     }
     let w: Vec<f64> = weights.iter().map(|x| x / sum).collect();
     // The slack absorbs rounding in N/w (e.g. 0.3 * (1000 / 0.3) is 999.9999...).
-    let max = (0..w.len()).filter(|&i| w[i] > 0.0).map(|i| (available[i] as f64 / w[i] + 1e-6).floor() as u64).min().unwrap_or(0);
+    let max = (0..w.len())
+        .filter(|&i| w[i] > 0.0)
+        .map(|i| (available[i] as f64 / w[i] + 1e-6).floor() as u64)
+        .min()
+        .unwrap_or(0);
     let total = match size {
         Some(s) if s > max => {
             return Err(Error::invalid(
                 "--size",
                 "value",
-                format!("is {s}, but the largest mixture with these weights that repeats no data has {max}; ask for at most {max}"),
+                format!(
+                    "is {s}, but the largest mixture with these weights that repeats no data has {max}; ask for at most {max}"
+                ),
             ));
         }
         Some(s) => s,
@@ -173,7 +183,11 @@ pub fn reconcile(inputs: &[(PathBuf, DatasetSpec)]) -> Result<(DatasetSpec, Vec<
             if let (Some(x), Some(y)) = (a, b)
                 && x != y
             {
-                return Err(Error::SpecMismatch { path: path.clone(), other: first_path.clone(), fields: vec![format!("{name}: {y} vs {x}")] });
+                return Err(Error::SpecMismatch {
+                    path: path.clone(),
+                    other: first_path.clone(),
+                    fields: vec![format!("{name}: {y} vs {x}")],
+                });
             }
         }
         if out.qpos_dim.is_some() && (spec.qpos_dim.is_none() || spec.qvel_dim.is_none()) {
@@ -201,7 +215,11 @@ fn reconcile_infos(inputs: &[(PathBuf, DatasetSpec)], notes: &mut Vec<String>) -
             match out.iter().find(|o| o.name == c.name) {
                 Some(o) if o.dims != c.dims => {
                     let field = format!("infos.{}: {} vs {} values", c.name, c.width(), o.width());
-                    return Err(Error::SpecMismatch { path: path.clone(), other: first_path.clone(), fields: vec![field] });
+                    return Err(Error::SpecMismatch {
+                        path: path.clone(),
+                        other: first_path.clone(),
+                        fields: vec![field],
+                    });
                 }
                 Some(_) => {}
                 None => out.push(c.clone()),
@@ -209,13 +227,21 @@ fn reconcile_infos(inputs: &[(PathBuf, DatasetSpec)], notes: &mut Vec<String>) -
         }
     }
     out.retain(|c| {
-        let missing: Vec<String> = inputs.iter().filter(|(_, s)| !s.infos.iter().any(|i| i.name == c.name)).map(|(p, _)| p.display().to_string()).collect();
+        let missing: Vec<String> = inputs
+            .iter()
+            .filter(|(_, s)| !s.infos.iter().any(|i| i.name == c.name))
+            .map(|(p, _)| p.display().to_string())
+            .collect();
         if missing.is_empty() {
             return true;
         }
         let quality = QUALITY_INFOS.contains(&c.name.as_str());
         notes.push(if quality {
-            format!("infos.{}: 0 for the episodes of {} (they did not record it: none applied)", c.name, missing.join(", "))
+            format!(
+                "infos.{}: 0 for the episodes of {} (they did not record it: none applied)",
+                c.name,
+                missing.join(", ")
+            )
         } else {
             format!("infos.{} dropped: {} did not record it", c.name, missing.join(", "))
         });
@@ -247,7 +273,9 @@ fn hard_differences(ours: &DatasetSpec, theirs: &DatasetSpec) -> Vec<String> {
     if ours.observation_layout != theirs.observation_layout {
         f.push(format!("observation_layout: {:?} vs {:?}", theirs.observation_layout, ours.observation_layout));
     }
-    for (name, a, b) in [("observations", &ours.observations, &theirs.observations), ("actions", &ours.actions, &theirs.actions)] {
+    for (name, a, b) in
+        [("observations", &ours.observations, &theirs.observations), ("actions", &ours.actions, &theirs.actions)]
+    {
         if let Some(d) = dim_difference(a, b) {
             f.push(format!("{name}: {d}"));
         }
@@ -272,7 +300,8 @@ fn dim_difference(ours: &[Dim], theirs: &[Dim]) -> Option<String> {
         .take(4)
         .map(|i| format!("[{i}] {} vs {}", show(theirs.get(i)), show(ours.get(i))))
         .collect();
-    let count = if ours.len() == theirs.len() { String::new() } else { format!("{} vs {} dims; ", theirs.len(), ours.len()) };
+    let count =
+        if ours.len() == theirs.len() { String::new() } else { format!("{} vs {} dims; ", theirs.len(), ours.len()) };
     Some(format!("{count}{}", diffs.join(", ")))
 }
 
@@ -429,7 +458,10 @@ fn open_distinct(inputs: &[(PathBuf, f64)]) -> Result<Vec<Input>> {
     let opened = inputs.iter().map(|(d, _)| open_input(d)).collect::<Result<Vec<_>>>()?;
     for (k, a) in opened.iter().enumerate() {
         if let Some(b) = opened[..k].iter().find(|b| b.content == a.content) {
-            let why = format!("is the same dataset as {} (the same spec, episodes and column statistics, whatever its manifest's bytes); merging it twice would repeat its episodes", b.dir.display());
+            let why = format!(
+                "is the same dataset as {} (the same spec, episodes and column statistics, whatever its manifest's bytes); merging it twice would repeat its episodes",
+                b.dir.display()
+            );
             return Err(Error::invalid(&a.dir, "inputs", why));
         }
     }
@@ -454,10 +486,19 @@ struct Copied {
 /// Writes the `taken` episodes of one input under new ids from `next_id`, cut where `taken` says.
 /// Only the parts holding them are read, and each must hold what the manifest lists for it, or a
 /// copied part would be read twice.
-fn copy_taken(writer: &DatasetWriter, input: &Input, taken: &[(u64, u64)], spec: &DatasetSpec, next_id: &mut u64, seen: &mut Seen, k: usize) -> Result<Copied> {
+fn copy_taken(
+    writer: &DatasetWriter,
+    input: &Input,
+    taken: &[(u64, u64)],
+    spec: &DatasetSpec,
+    next_id: &mut u64,
+    seen: &mut Seen,
+    k: usize,
+) -> Result<Copied> {
     let m = &input.manifest;
     let keep: BTreeMap<u64, u64> = taken.iter().copied().collect();
-    let parts: BTreeSet<&str> = m.episodes.iter().filter(|e| keep.contains_key(&e.episode_id)).map(|e| e.part.as_str()).collect();
+    let parts: BTreeSet<&str> =
+        m.episodes.iter().filter(|e| keep.contains_key(&e.episode_id)).map(|e| e.part.as_str()).collect();
     let mut listed: BTreeMap<&str, Vec<(u64, u64)>> = BTreeMap::new();
     for e in &m.episodes {
         listed.entry(e.part.as_str()).or_default().push((e.episode_id, e.rows));
@@ -487,7 +528,11 @@ fn copy_taken(writer: &DatasetWriter, input: &Input, taken: &[(u64, u64)], spec:
     }
     if copied.source_ids.len() != taken.len() {
         let missing = taken.iter().find(|t| !copied.source_ids.contains(&t.0)).map_or(0, |t| t.0);
-        return Err(Error::invalid(Manifest::path(&input.dir), "episodes", format!("lists episode {missing}, but its part does not hold it; run `cassette inspect` on it")));
+        return Err(Error::invalid(
+            Manifest::path(&input.dir),
+            "episodes",
+            format!("lists episode {missing}, but its part does not hold it; run `cassette inspect` on it"),
+        ));
     }
     Ok(copied)
 }
@@ -555,7 +600,13 @@ fn set_shares(summaries: &mut [InputSummary], by: By) {
 }
 
 /// One input's entry under `extra.merge.provenance`: enough to trace every output episode back.
-fn provenance_entry(input: &Input, weight: f64, taken: &[(u64, u64)], copied: Copied, first_id: u64) -> serde_json::Value {
+fn provenance_entry(
+    input: &Input,
+    weight: f64,
+    taken: &[(u64, u64)],
+    copied: Copied,
+    first_id: u64,
+) -> serde_json::Value {
     let m = &input.manifest;
     let transitions: u64 = taken.iter().map(|t| t.1).sum();
     serde_json::json!({
@@ -580,8 +631,18 @@ fn provenance_entry(input: &Input, weight: f64, taken: &[(u64, u64)], copied: Co
 
 /// The output's manifest fields: named after the folder unless asked, the merge itself as the
 /// recipe, the inputs' asset hashes, and the provenance.
-fn merge_meta(inputs: &[(PathBuf, f64)], out: &Path, opts: &MergeOptions, opened: &[Input], notes: Vec<String>, provenance: Vec<serde_json::Value>) -> ManifestMeta {
-    let name = opts.name.clone().unwrap_or_else(|| out.file_name().map_or("merge".into(), |n| n.to_string_lossy().into_owned()));
+fn merge_meta(
+    inputs: &[(PathBuf, f64)],
+    out: &Path,
+    opts: &MergeOptions,
+    opened: &[Input],
+    notes: Vec<String>,
+    provenance: Vec<serde_json::Value>,
+) -> ManifestMeta {
+    let name = opts
+        .name
+        .clone()
+        .unwrap_or_else(|| out.file_name().map_or("merge".into(), |n| n.to_string_lossy().into_owned()));
     let recipe = serde_json::json!({
         "merge": {
             "inputs": inputs.iter().map(|(d, w)| serde_json::json!({ "path": d.display().to_string(), "weight": w })).collect::<Vec<_>>(),
@@ -614,9 +675,9 @@ impl Input {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::Source;
     use crate::dataset::synthetic::{synthetic_episode, synthetic_spec};
     use crate::dataset::{Dataset, inspect};
+    use crate::record::Source;
 
     /// `n` episodes of 5..=40 rows; hardware sets carry no qpos/qvel.
     fn build(dir: &Path, n: u64, source: Source, spec: &DatasetSpec) {
@@ -626,7 +687,11 @@ mod tests {
             ep.source = Some(source);
             w.write_episode(&ep).unwrap();
         }
-        let meta = ManifestMeta { name: source.as_str().into(), seeds: serde_json::json!({ "base": 11 }), ..Default::default() };
+        let meta = ManifestMeta {
+            name: source.as_str().into(),
+            seeds: serde_json::json!({ "base": 11 }),
+            ..Default::default()
+        };
         w.finish(meta).unwrap();
     }
 
@@ -694,7 +759,12 @@ mod tests {
         assert_eq!(s.episodes, 120);
         assert!(s.inputs.iter().all(|i| i.truncated_episodes == 0));
         // Without --size: the hardware set (120 episodes at 3/4) bounds the mixture at 160.
-        let s = merge(&[(tmp.path().join("sim"), 1.0), (tmp.path().join("hw"), 3.0)], &out, &MergeOptions::new().by(By::Episodes).force(true)).unwrap();
+        let s = merge(
+            &[(tmp.path().join("sim"), 1.0), (tmp.path().join("hw"), 3.0)],
+            &out,
+            &MergeOptions::new().by(By::Episodes).force(true),
+        )
+        .unwrap();
         assert_eq!((s.inputs[0].episodes, s.inputs[1].episodes), (40, 120));
         assert!((s.inputs[1].share - 0.75).abs() < 0.01);
     }
@@ -747,15 +817,23 @@ mod tests {
         build(&b, 20, Source::Sim, &degraded);
         build(&c, 20, Source::Sim, &synthetic_spec(6, 2, false));
         let out = tmp.path().join("mix");
-        let s = merge(&[(a.clone(), 0.4), (b.clone(), 0.3), (c, 0.3)], &out, &MergeOptions::new().by(By::Episodes)).unwrap();
+        let s = merge(&[(a.clone(), 0.4), (b.clone(), 0.3), (c, 0.3)], &out, &MergeOptions::new().by(By::Episodes))
+            .unwrap();
         let ds = Dataset::open(&out).unwrap();
         let names: Vec<&str> = ds.manifest.spec.infos.iter().map(|c| c.name.as_str()).collect();
         assert_eq!(names, ["action_noise", "degraded"]);
         assert!(s.notes.iter().any(|n| n.starts_with("infos.goal dropped")), "{:?}", s.notes);
-        assert!(s.notes.iter().any(|n| n.starts_with("infos.degraded: 0 for the episodes of") && n.contains("/a") && n.contains("/c")), "{:?}", s.notes);
+        assert!(
+            s.notes.iter().any(|n| n.starts_with("infos.degraded: 0 for the episodes of")
+                && n.contains("/a")
+                && n.contains("/c")),
+            "{:?}",
+            s.notes
+        );
         // Each output episode holds its source's values (the provenance maps it back), 0 for what
         // its source did not record.
-        let sources: Vec<Vec<Episode>> = [&a, &b].map(|d| Dataset::open(d).unwrap().episodes().collect::<Result<Vec<_>>>().unwrap()).into();
+        let sources: Vec<Vec<Episode>> =
+            [&a, &b].map(|d| Dataset::open(d).unwrap().episodes().collect::<Result<Vec<_>>>().unwrap()).into();
         let output: Vec<Episode> = ds.episodes().collect::<Result<Vec<_>>>().unwrap();
         let provenance = ds.manifest.extra["merge"]["provenance"].as_array().unwrap();
         for (input, p) in provenance.iter().enumerate() {
@@ -767,8 +845,14 @@ mod tests {
                 let n = ep.len();
                 let zero = vec![0.0; n];
                 let expected: [&[f64]; 2] = match input {
-                    0 => [&sources[0].iter().find(|e| e.episode_id == id.as_u64().unwrap()).unwrap().infos[0][..n], &zero],
-                    1 => [&zero, &sources[1].iter().find(|e| e.episode_id == id.as_u64().unwrap()).unwrap().infos[0][..n]],
+                    0 => [
+                        &sources[0].iter().find(|e| e.episode_id == id.as_u64().unwrap()).unwrap().infos[0][..n],
+                        &zero,
+                    ],
+                    1 => [
+                        &zero,
+                        &sources[1].iter().find(|e| e.episode_id == id.as_u64().unwrap()).unwrap().infos[0][..n],
+                    ],
                     _ => [&zero, &zero],
                 };
                 assert_eq!([&ep.infos[0][..], &ep.infos[1][..]], expected, "input {input}, episode {id}");
@@ -798,7 +882,14 @@ mod tests {
         build(&b, 3, Source::Sim, &other);
         let out = tmp.path().join("mix");
         let msg = merge(&[(a, 0.5), (b, 0.5)], &out, &MergeOptions::new()).unwrap_err().to_string();
-        for want in ["observation_layout", "\"apex49\"", "observations: [2] \"pelvis_z\" (rad) vs \"obs2\" (rad)", "reward_terms", "orientation", "control_hz: 33 vs 40"] {
+        for want in [
+            "observation_layout",
+            "\"apex49\"",
+            "observations: [2] \"pelvis_z\" (rad) vs \"obs2\" (rad)",
+            "reward_terms",
+            "orientation",
+            "control_hz: 33 vs 40",
+        ] {
             assert!(msg.contains(want), "{want}: {msg}");
         }
         assert!(!msg.contains("actions:"), "{msg}");

@@ -5,8 +5,8 @@
 //! iterator of `Result<Episode>` holding one part at a time. Check: `inspect(dir)? -> InspectReport`.
 pub mod action_coverage;
 pub mod batch;
-pub mod limits;
 pub mod inspect;
+pub mod limits;
 pub mod manifest;
 pub mod merge;
 pub mod reader;
@@ -16,10 +16,10 @@ pub mod stats;
 pub mod synthetic;
 pub mod writer;
 
+pub use crate::output::WriteMode;
+pub use crate::record::{DatasetSpec, Dim, Episode, Source};
 pub use inspect::{InspectReport, Violation, inspect};
 pub use manifest::{Manifest, ManifestMeta};
 pub use reader::{Dataset, read_part};
-pub use crate::record::{DatasetSpec, Dim, Episode, Source};
 pub use schema::{SCHEMA_VERSION, arrow_schema};
 pub use writer::{DatasetWriter, ParquetOptions, PartSummary};
-pub use crate::output::WriteMode;

@@ -9,9 +9,9 @@ use parquet::file::reader::ChunkReader;
 
 use super::batch::{PartEpisode, RowOrder, conform, decode_into};
 use super::manifest::{MANIFEST_FILE, Manifest};
-use crate::record::{DatasetSpec, Episode};
 use super::schema::{META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION, arrow_schema, schema_mismatch};
 use crate::error::{Error, IoContext, Result};
+use crate::record::{DatasetSpec, Episode};
 
 pub use super::manifest::DATA_DIR;
 const BATCH_ROWS: usize = 64 * 1024;
@@ -64,17 +64,30 @@ impl Dataset {
         }
         let on_disk = self.parts()?;
         if let Some(extra) = on_disk.iter().find(|p| !listed.contains_key(*p)) {
-            return Err(Error::invalid(extra, "part", format!("is not listed in {MANIFEST_FILE} (left by another run?); move it away or re-create the dataset")));
+            return Err(Error::invalid(
+                extra,
+                "part",
+                format!(
+                    "is not listed in {MANIFEST_FILE} (left by another run?); move it away or re-create the dataset"
+                ),
+            ));
         }
         let disk: BTreeSet<&PathBuf> = on_disk.iter().collect();
         if let Some(missing) = listed.keys().find(|p| !disk.contains(p)) {
             let (n, m) = (self.manifest.episodes.len(), listed.len());
-            return Err(Error::invalid(missing, "part", format!("is missing; {MANIFEST_FILE} lists {n} episodes in {m} parts")));
+            return Err(Error::invalid(
+                missing,
+                "part",
+                format!("is missing; {MANIFEST_FILE} lists {n} episodes in {m} parts"),
+            ));
         }
-        Ok(on_disk.into_iter().map(|p| {
-            let want = listed.remove(&p).unwrap_or_default();
-            (p, want)
-        }).collect())
+        Ok(on_disk
+            .into_iter()
+            .map(|p| {
+                let want = listed.remove(&p).unwrap_or_default();
+                (p, want)
+            })
+            .collect())
     }
 }
 
@@ -88,7 +101,12 @@ pub fn check_listed(path: &Path, mut got: Vec<(u64, u64)>, mut want: Vec<(u64, u
     let reason = match got.iter().zip(&want).find(|(g, w)| g != w) {
         Some((g, w)) if g.0 == w.0 => format!("episode {} has {} rows, {MANIFEST_FILE} says {}", g.0, g.1, w.1),
         Some((g, w)) => format!("holds episode {} where {MANIFEST_FILE} lists episode {}", g.0, w.0),
-        None if got.len() < want.len() => format!("lacks episode {} that {MANIFEST_FILE} lists (the part holds {} of {})", want[got.len()].0, got.len(), want.len()),
+        None if got.len() < want.len() => format!(
+            "lacks episode {} that {MANIFEST_FILE} lists (the part holds {} of {})",
+            want[got.len()].0,
+            got.len(),
+            want.len()
+        ),
         None => format!("holds episode {} that {MANIFEST_FILE} does not list", got[want.len()].0),
     };
     Err(Error::invalid(path, "episodes", reason))
@@ -135,7 +153,11 @@ pub fn open_part(path: &Path, spec: &DatasetSpec) -> Result<ParquetRecordBatchRe
 }
 
 /// [`open_part`] on a part's bytes from anywhere (`path` names it in errors).
-pub fn open_part_from<R: ChunkReader + 'static>(source: R, path: &Path, spec: &DatasetSpec) -> Result<ParquetRecordBatchReaderBuilder<R>> {
+pub fn open_part_from<R: ChunkReader + 'static>(
+    source: R,
+    path: &Path,
+    spec: &DatasetSpec,
+) -> Result<ParquetRecordBatchReaderBuilder<R>> {
     let builder = ParquetRecordBatchReaderBuilder::try_new(source)
         .map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     if let Some((column, reason)) = schema_mismatch(&arrow_schema(spec), builder.schema()) {
@@ -148,7 +170,10 @@ pub fn open_part_from<R: ChunkReader + 'static>(source: R, path: &Path, spec: &D
         return Err(Error::invalid(
             path,
             META_SCHEMA_VERSION,
-            format!("is {}, but this build reads schema_version {SCHEMA_VERSION}", version.as_deref().unwrap_or("missing")),
+            format!(
+                "is {}, but this build reads schema_version {SCHEMA_VERSION}",
+                version.as_deref().unwrap_or("missing")
+            ),
         ));
     }
     let part_spec: DatasetSpec = get(META_SPEC)
@@ -183,7 +208,11 @@ pub fn spec_difference(a: &DatasetSpec, b: &DatasetSpec) -> Option<&'static str>
 /// a damaged file must be an error (exit 1), not a crash.
 pub fn guarded<T>(path: &Path, f: impl FnOnce() -> Result<T>) -> Result<T> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|panic| {
-        let why = panic.downcast_ref::<String>().map(String::as_str).or_else(|| panic.downcast_ref::<&str>().copied()).unwrap_or("unknown");
+        let why = panic
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| panic.downcast_ref::<&str>().copied())
+            .unwrap_or("unknown");
         Err(Error::invalid(path, "parquet", format!("the decoder failed on corrupt data ({why}); the part is damaged")))
     })
 }
@@ -197,7 +226,11 @@ fn read_part_steps_unguarded(path: &Path, spec: &DatasetSpec) -> Result<Vec<Part
     decode_part(open_part(path, spec)?, path, spec)
 }
 
-fn decode_part<R: ChunkReader + 'static>(builder: ParquetRecordBatchReaderBuilder<R>, path: &Path, spec: &DatasetSpec) -> Result<Vec<PartEpisode>> {
+fn decode_part<R: ChunkReader + 'static>(
+    builder: ParquetRecordBatchReaderBuilder<R>,
+    path: &Path,
+    spec: &DatasetSpec,
+) -> Result<Vec<PartEpisode>> {
     let reader = builder.build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     let expected = arrow_schema(spec);
     let (mut out, mut order) = (Vec::new(), RowOrder::default());

@@ -50,7 +50,8 @@ pub fn reward_terms_type(spec: &DatasetSpec) -> DataType {
 
 /// The struct type of the `infos` column: one fixed-size float64 list per `spec.infos` entry.
 pub fn infos_type(spec: &DatasetSpec) -> DataType {
-    let fields: Fields = spec.infos.iter().map(|c| Field::new(&c.name, vector_type(DataType::Float64, c.width()), false)).collect();
+    let fields: Fields =
+        spec.infos.iter().map(|c| Field::new(&c.name, vector_type(DataType::Float64, c.width()), false)).collect();
     DataType::Struct(fields)
 }
 
@@ -119,7 +120,8 @@ pub fn compatible(want: &DataType, got: &DataType) -> bool {
         (FixedSizeList(w, n), FixedSizeList(g, m)) => n == m && compatible(w.data_type(), g.data_type()),
         (FixedSizeList(w, _), List(g) | LargeList(g)) => compatible(w.data_type(), g.data_type()),
         (Struct(w), Struct(g)) => {
-            w.len() == g.len() && w.iter().all(|f| g.find(f.name()).is_some_and(|(_, h)| compatible(f.data_type(), h.data_type())))
+            w.len() == g.len()
+                && w.iter().all(|f| g.find(f.name()).is_some_and(|(_, h)| compatible(f.data_type(), h.data_type())))
         }
         (Utf8, LargeUtf8 | Utf8View) => true,
         (Utf8, Dictionary(_, v)) => matches!(**v, Utf8 | LargeUtf8 | Utf8View),
@@ -173,7 +175,8 @@ mod tests {
                 }
                 Value::Object(o) if o.contains_key("struct") && o["fields"] == "infos" => {
                     let item = prim(o["struct"]["fixed_size_list"].as_str().unwrap());
-                    let fields = spec.infos.iter().map(|i| Field::new(&i.name, vector_type(item.clone(), i.width()), false));
+                    let fields =
+                        spec.infos.iter().map(|i| Field::new(&i.name, vector_type(item.clone(), i.width()), false));
                     DataType::Struct(fields.collect())
                 }
                 other => panic!("bad type {other}"),
@@ -219,7 +222,8 @@ mod tests {
         assert!(!compatible(&want, &DataType::List(Arc::new(Field::new("item", DataType::Float64, true)))));
         assert!(compatible(&DataType::Utf8, &DataType::LargeUtf8) && !compatible(&DataType::Utf8, &DataType::Binary));
         let spec = synthetic_spec(4, 2, false);
-        let shuffled: Vec<_> = arrow_schema(&spec).fields().iter().rev().map(|f| f.as_ref().clone().with_nullable(true)).collect();
+        let shuffled: Vec<_> =
+            arrow_schema(&spec).fields().iter().rev().map(|f| f.as_ref().clone().with_nullable(true)).collect();
         assert!(schema_mismatch(&arrow_schema(&spec), &Schema::new(shuffled)).is_none());
     }
 }

@@ -9,10 +9,10 @@ use sha2::{Digest, Sha256};
 
 use super::manifest::{MANIFEST_FILE, ManifestMeta, Parent};
 use super::reader::Dataset;
-use crate::output::{Kind, Staged};
 use super::writer::DatasetWriter;
-use crate::output::WriteMode;
 use crate::error::{Error, IoContext, Result};
+use crate::output::WriteMode;
+use crate::output::{Kind, Staged};
 use crate::rng::Rng;
 
 /// What a split keeps together.
@@ -51,18 +51,36 @@ pub fn choose(ids: &[u64], train_share: f64, seed: u64) -> Vec<u64> {
 }
 
 /// Splits the dataset in `dir` into `out_a` (share `train_share` of the episodes) and `out_b` (the rest).
-pub fn split(dir: &Path, train_share: f64, by: By, seed: u64, out_a: &Path, out_b: &Path, mode: WriteMode) -> Result<SplitSummary> {
+pub fn split(
+    dir: &Path,
+    train_share: f64,
+    by: By,
+    seed: u64,
+    out_a: &Path,
+    out_b: &Path,
+    mode: WriteMode,
+) -> Result<SplitSummary> {
     let By::Episodes = by;
     if !(0.0..=1.0).contains(&train_share) {
-        return Err(Error::invalid(dir, "--train", format!("is {train_share}; give a share between 0 and 1, e.g. 0.9")));
+        return Err(Error::invalid(
+            dir,
+            "--train",
+            format!("is {train_share}; give a share between 0 and 1, e.g. 0.9"),
+        ));
     }
     if out_a == out_b {
-        return Err(Error::invalid(out_a, "--out", "names the same folder twice; give two folders, e.g. --out train,heldout"));
+        return Err(Error::invalid(
+            out_a,
+            "--out",
+            "names the same folder twice; give two folders, e.g. --out train,heldout",
+        ));
     }
     let force = match mode {
         WriteMode::New => false,
         WriteMode::Force => true,
-        WriteMode::Resume => return Err(Error::invalid(out_a, "--resume", "split cannot resume; run it again with --force")),
+        WriteMode::Resume => {
+            return Err(Error::invalid(out_a, "--resume", "split cannot resume; run it again with --force"));
+        }
     };
     let ds = Dataset::open(dir)?;
     let m = &ds.manifest;
@@ -73,7 +91,11 @@ pub fn split(dir: &Path, train_share: f64, by: By, seed: u64, out_a: &Path, out_
     let wb = DatasetWriter::create(sb.tmp(), m.spec.clone(), WriteMode::New)?;
     for ep in ds.episodes() {
         let ep = ep?;
-        if to_a.contains(&ep.episode_id) { wa.write_episode(&ep)? } else { wb.write_episode(&ep)? };
+        if to_a.contains(&ep.episode_id) {
+            wa.write_episode(&ep)?
+        } else {
+            wb.write_episode(&ep)?
+        };
     }
     let manifest_path = dir.join(MANIFEST_FILE);
     let sha = hex(&Sha256::digest(std::fs::read(&manifest_path).at(&manifest_path)?));
@@ -96,7 +118,11 @@ pub fn split(dir: &Path, train_share: f64, by: By, seed: u64, out_a: &Path, out_
         let mut out = w.finish(meta)?;
         out.parents = vec![parent.clone()];
         out.write(stage.tmp())?;
-        Ok(SplitPart { out: stage.out().to_path_buf(), episodes: out.counts.episodes, transitions: out.counts.transitions })
+        Ok(SplitPart {
+            out: stage.out().to_path_buf(),
+            episodes: out.counts.episodes,
+            transitions: out.counts.transitions,
+        })
     };
     let (a, b) = (finish(wa, &sa, "train")?, finish(wb, &sb, "heldout")?);
     sa.commit()?;
@@ -132,7 +158,8 @@ mod tests {
         assert_eq!((s.a.episodes, s.b.episodes), (18, 2));
         let da = Dataset::open(&a).unwrap();
         let db = Dataset::open(&b).unwrap();
-        let mut ids: Vec<u64> = da.manifest.episodes.iter().chain(&db.manifest.episodes).map(|e| e.episode_id).collect();
+        let mut ids: Vec<u64> =
+            da.manifest.episodes.iter().chain(&db.manifest.episodes).map(|e| e.episode_id).collect();
         ids.sort();
         assert_eq!(ids, (0..20).collect::<Vec<_>>());
         assert_eq!(da.manifest.parents[0].name, "src");
@@ -146,6 +173,11 @@ mod tests {
         let again: Vec<u64> = Dataset::open(&b).unwrap().manifest.episodes.iter().map(|e| e.episode_id).collect();
         assert_eq!(held, again);
         assert_ne!(choose(&(0..20).collect::<Vec<_>>(), 0.5, 1), choose(&(0..20).collect::<Vec<_>>(), 0.5, 2));
-        assert!(split(&src, 1.5, By::Episodes, 7, &a, &b, WriteMode::Force).unwrap_err().to_string().contains("between 0 and 1"));
+        assert!(
+            split(&src, 1.5, By::Episodes, 7, &a, &b, WriteMode::Force)
+                .unwrap_err()
+                .to_string()
+                .contains("between 0 and 1")
+        );
     }
 }

@@ -17,15 +17,15 @@ use parquet::schema::types::ColumnPath;
 use serde::Serialize;
 
 use super::batch::encode;
-use super::manifest::{Counts, EpisodeEntry, MANIFEST_FILE, Manifest, ManifestMeta};
-use crate::output::tmp_path;
 use super::manifest::DATA_DIR;
+use super::manifest::{Counts, EpisodeEntry, MANIFEST_FILE, Manifest, ManifestMeta};
 use super::reader::{list_parts, open_part, part_number, part_path, read_part, spec_difference};
-use crate::record::DatasetSpec;
 use super::schema::{META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION, arrow_schema, col};
 use super::stats::StatsAccum;
 use crate::error::{Error, IoContext, Result};
 use crate::output::WriteMode;
+use crate::output::tmp_path;
+use crate::record::DatasetSpec;
 
 /// Parquet settings. The default zstd level 3 measured about as fast as level 1 while writing
 /// smaller files (see the dataset bench).
@@ -157,14 +157,24 @@ impl DatasetWriter {
     /// Writes consecutive episodes of one run (ids rising) to one part named by the first id, so
     /// a million-step run with thousands of short episodes is a few files, each still atomic.
     pub fn write_unit(&self, eps: &[crate::record::Episode]) -> Result<PartSummary> {
-        let Some(first) = eps.first() else { return Err(Error::invalid(&self.dir, "episodes", "a part needs at least one episode")) };
+        let Some(first) = eps.first() else {
+            return Err(Error::invalid(&self.dir, "episodes", "a part needs at least one episode"));
+        };
         let id = first.episode_id;
         let path = part_path(&self.dir, id);
         if let Some(w) = eps.windows(2).find(|w| w[1].episode_id <= w[0].episode_id) {
-            return Err(Error::invalid(&path, "episode_id", format!("episode {} follows {} in one part; ids must rise", w[1].episode_id, w[0].episode_id)));
+            return Err(Error::invalid(
+                &path,
+                "episode_id",
+                format!("episode {} follows {} in one part; ids must rise", w[1].episode_id, w[0].episode_id),
+            ));
         }
         if self.finished.contains(&id) {
-            return Err(Error::invalid(&path, "episode_id", format!("episode {id} is already complete on disk; skip the ids in finished_episodes()")));
+            return Err(Error::invalid(
+                &path,
+                "episode_id",
+                format!("episode {id} is already complete on disk; skip the ids in finished_episodes()"),
+            ));
         }
         if !self.claimed.lock().unwrap_or_else(|p| p.into_inner()).insert(id) {
             return Err(Error::invalid(&path, "episode_id", format!("episode {id} was already written by this run")));
@@ -182,12 +192,14 @@ impl DatasetWriter {
         let res = (|| {
             let file = fs::File::create(&tmp).at(&tmp)?;
             let pq = |source| Error::Parquet { path: tmp.clone(), source };
-            let mut w = ArrowWriter::try_new(BufWriter::new(file), self.schema.clone(), Some(self.props.clone())).map_err(pq)?;
+            let mut w = ArrowWriter::try_new(BufWriter::new(file), self.schema.clone(), Some(self.props.clone()))
+                .map_err(pq)?;
             // One write of the whole part: thousands of short episodes (a random hopper falls
             // within tens of steps) would otherwise each pay the writer's per-batch cost.
             let batch = match batches.as_slice() {
                 [one] => one.clone(),
-                many => arrow_select::concat::concat_batches(&self.schema, many).map_err(|source| Error::Arrow { path: tmp.clone(), source })?,
+                many => arrow_select::concat::concat_batches(&self.schema, many)
+                    .map_err(|source| Error::Arrow { path: tmp.clone(), source })?,
             };
             w.write(&batch).map_err(pq)?;
             // No fsync per part: the rename already protects against a crashed process, and a part
@@ -223,8 +235,10 @@ impl DatasetWriter {
     pub fn finish(self, meta: ManifestMeta) -> Result<Manifest> {
         let parts = list_parts(&self.dir)?;
         let written = std::mem::take(&mut *self.written.lock().unwrap_or_else(|p| p.into_inner()));
-        let ours = parts.len() == written.len() && parts.iter().all(|p| part_number(p).is_some_and(|id| written.contains_key(&id)));
-        let (counts, stats, episodes) = if ours { Self::tally_written(&self.spec, written) } else { self.tally_parts(&parts)? };
+        let ours = parts.len() == written.len()
+            && parts.iter().all(|p| part_number(p).is_some_and(|id| written.contains_key(&id)));
+        let (counts, stats, episodes) =
+            if ours { Self::tally_written(&self.spec, written) } else { self.tally_parts(&parts)? };
         let manifest = Manifest {
             schema_version: SCHEMA_VERSION,
             name: meta.name,
@@ -275,7 +289,11 @@ impl DatasetWriter {
             let rel = format!("{DATA_DIR}/{}", part.file_name().and_then(|n| n.to_str()).unwrap_or_default());
             for ep in read_part(part, &self.spec)? {
                 if let Some(first) = seen.insert(ep.episode_id, rel.clone()) {
-                    return Err(Error::invalid(part, "episode_id", format!("episode {} is also in {first}", ep.episode_id)));
+                    return Err(Error::invalid(
+                        part,
+                        "episode_id",
+                        format!("episode {} is also in {first}", ep.episode_id),
+                    ));
                 }
                 let (terminal, timeout) = (ep.terminals.last() == Some(&true), ep.timeouts.last() == Some(&true));
                 counts.episodes += 1;
@@ -284,7 +302,13 @@ impl DatasetWriter {
                 counts.timeouts += u64::from(timeout);
                 counts.perturbed += ep.perturbed.iter().filter(|&&p| p).count() as u64;
                 stats.merge(&StatsAccum::of_episode(&self.spec, &ep));
-                episodes.push(EpisodeEntry { episode_id: ep.episode_id, part: rel.clone(), rows: ep.len() as u64, terminal, timeout });
+                episodes.push(EpisodeEntry {
+                    episode_id: ep.episode_id,
+                    part: rel.clone(),
+                    rows: ep.len() as u64,
+                    terminal,
+                    timeout,
+                });
             }
             counts.bytes += fs::metadata(part).at(part)?.len();
         }
@@ -298,7 +322,11 @@ fn check_spec(dir: &Path, spec: &DatasetSpec) -> Result<()> {
         return Err(Error::invalid(dir, "spec", "observations and actions need at least one dimension each"));
     }
     if spec.reward_terms.is_empty() {
-        return Err(Error::invalid(dir, "spec.reward_terms", "is empty; Parquet cannot store an empty struct, name at least one term"));
+        return Err(Error::invalid(
+            dir,
+            "spec.reward_terms",
+            "is empty; Parquet cannot store an empty struct, name at least one term",
+        ));
     }
     let unique: BTreeSet<_> = spec.reward_terms.iter().collect();
     if unique.len() != spec.reward_terms.len() {
@@ -311,11 +339,13 @@ fn check_spec(dir: &Path, spec: &DatasetSpec) -> Result<()> {
 /// Parquet key-value metadata and into the Arrow schema metadata (what pyarrow shows as
 /// `schema.metadata`).
 fn writer_setup(dir: &Path, spec: &DatasetSpec, opts: ParquetOptions) -> Result<(SchemaRef, WriterProperties)> {
-    let level = ZstdLevel::try_new(opts.zstd_level)
-        .map_err(|e| Error::invalid(dir, "zstd level", e.to_string()))?;
+    let level = ZstdLevel::try_new(opts.zstd_level).map_err(|e| Error::invalid(dir, "zstd level", e.to_string()))?;
     let spec_json = serde_json::to_string(spec).map_err(|e| Error::invalid(dir, "spec", e.to_string()))?;
     let meta = [(META_SCHEMA_VERSION.to_string(), SCHEMA_VERSION.to_string()), (META_SPEC.to_string(), spec_json)];
-    let schema = Arc::new(Schema::new_with_metadata(arrow_schema(spec).fields().clone(), meta.iter().cloned().collect::<std::collections::HashMap<String, String>>()));
+    let schema = Arc::new(Schema::new_with_metadata(
+        arrow_schema(spec).fields().clone(),
+        meta.iter().cloned().collect::<std::collections::HashMap<String, String>>(),
+    ));
     let props = WriterProperties::builder()
         .set_compression(Compression::ZSTD(level))
         // Dictionaries do not help float columns; they do for the repeated `source` string.
@@ -338,9 +368,8 @@ fn writer_setup(dir: &Path, spec: &DatasetSpec, opts: ParquetOptions) -> Result<
             props = props.set_column_statistics_enabled(path, EnabledStatistics::None);
         }
     }
-    let props = props
-        .set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()))
-        .build();
+    let props =
+        props.set_key_value_metadata(Some(meta.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect())).build();
     Ok((schema, props))
 }
 
@@ -408,22 +437,30 @@ fn scan_for_resume(dir: &Path, spec: &DatasetSpec) -> Result<(BTreeSet<u64>, Vec
 /// Opens a part and reads only its `episode_id` column: it must hold exactly the episode its name says.
 fn check_part(path: &Path, spec: &DatasetSpec) -> Result<u64> {
     let builder = open_part(path, spec)?;
-    let want = part_number(path)
-        .ok_or_else(|| Error::invalid(path, "file name", "is not part-NNNNN.parquet"))?;
-    let id_col = builder.schema().index_of(col::EPISODE_ID).map_err(|_| Error::invalid(path, col::EPISODE_ID, "column is missing"))?;
+    let want = part_number(path).ok_or_else(|| Error::invalid(path, "file name", "is not part-NNNNN.parquet"))?;
+    let id_col = builder
+        .schema()
+        .index_of(col::EPISODE_ID)
+        .map_err(|_| Error::invalid(path, col::EPISODE_ID, "column is missing"))?;
     let mask = ProjectionMask::roots(builder.parquet_schema(), [id_col]);
-    let reader = builder.with_projection(mask).build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
+    let reader =
+        builder.with_projection(mask).build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     let expected = super::schema::arrow_schema(spec);
     let mut rows = 0;
     for batch in reader {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
         let batch = super::batch::conform(&batch, &expected, path)?;
-        let ids = batch.column(0).as_any().downcast_ref::<UInt64Array>().map(|a| a.values().to_vec()).unwrap_or_default();
+        let ids =
+            batch.column(0).as_any().downcast_ref::<UInt64Array>().map(|a| a.values().to_vec()).unwrap_or_default();
         // A part holds one episode, or a run's consecutive episodes (ids rising), named by its first.
         let mut prev = if rows == 0 { None } else { Some(want) };
         for &id in &ids {
             if prev.map_or(id != want, |p| id < p) {
-                return Err(Error::invalid(path, col::EPISODE_ID, format!("holds episode {id}, but the file name says {want}")));
+                return Err(Error::invalid(
+                    path,
+                    col::EPISODE_ID,
+                    format!("holds episode {id}, but the file name says {want}"),
+                ));
             }
             prev = Some(id);
         }
@@ -439,8 +476,8 @@ fn check_part(path: &Path, spec: &DatasetSpec) -> Result<u64> {
 mod tests {
     use super::*;
     use crate::dataset::reader::{Dataset, read_part};
-    use crate::record::Episode;
     use crate::dataset::synthetic::{synthetic_episode, synthetic_spec};
+    use crate::record::Episode;
 
     fn episodes(spec: &DatasetSpec, ids: impl IntoIterator<Item = u64>) -> Vec<Episode> {
         ids.into_iter().map(|id| synthetic_episode(spec, id, 20 + 7 * id as usize)).collect()

@@ -17,10 +17,10 @@ use super::hdf5_deflate::ChunkPool;
 use super::hdf5_io::{self, Appender, Column};
 use super::infos::{self, InfoAppenders};
 use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
-use crate::record::{DatasetSpec, Episode};
-use crate::output::{Kind, Staged};
 use crate::dataset::{Dataset, ManifestMeta, SCHEMA_VERSION};
 use crate::error::{Error, Result};
+use crate::output::{Kind, Staged};
+use crate::record::{DatasetSpec, Episode};
 
 /// The keys a D4RL file must have.
 pub const REQUIRED: [&str; 4] = ["observations", "actions", "rewards", "terminals"];
@@ -103,7 +103,8 @@ fn check_flags(ep: &Episode, dir: &Path) -> Result<()> {
             path: dir.to_path_buf(),
             episode: ep.episode_id,
             row: t as u64,
-            reason: "terminals and timeouts are both true; D4RL allows one; run `cassette inspect` and fix the dataset".into(),
+            reason: "terminals and timeouts are both true; D4RL allows one; run `cassette inspect` and fix the dataset"
+                .into(),
         }),
         None => Ok(()),
     }
@@ -134,7 +135,11 @@ pub struct Span {
 
 /// Splits rows into episodes at flags. `boundary(i)` says a row ends an episode for another reason
 /// (a time limit inferred without `timeouts`). The last row always ends one.
-pub fn spans(terminals: &[bool], timeouts: Option<&[bool]>, mut boundary: impl FnMut(usize, usize) -> bool) -> (Vec<Span>, u64) {
+pub fn spans(
+    terminals: &[bool],
+    timeouts: Option<&[bool]>,
+    mut boundary: impl FnMut(usize, usize) -> bool,
+) -> (Vec<Span>, u64) {
     let n = terminals.len();
     let (mut out, mut both, mut start) = (Vec::new(), 0u64, 0usize);
     for i in 0..n {
@@ -183,7 +188,11 @@ impl D4rlReader {
         let tout = opt_ds("timeouts");
         let next = opt_ds("next_observations");
         let tout_rows = tout.as_ref().map(|d| hdf5_io::rows_1d(d, "timeouts", file)).transpose()?;
-        let one_per_row = [("rewards", Some(hdf5_io::rows_1d(&rew, "rewards", file)?)), ("terminals", Some(hdf5_io::rows_1d(&term, "terminals", file)?)), ("timeouts", tout_rows)];
+        let one_per_row = [
+            ("rewards", Some(hdf5_io::rows_1d(&rew, "rewards", file)?)),
+            ("terminals", Some(hdf5_io::rows_1d(&term, "terminals", file)?)),
+            ("timeouts", tout_rows),
+        ];
         for (key, rows) in [("actions", Some(na))].into_iter().chain(one_per_row) {
             if let Some(rows) = rows.filter(|&r| r != n) {
                 return Err(Error::invalid(file, key, format!("has {rows} rows, observations has {n}")));
@@ -192,18 +201,33 @@ impl D4rlReader {
         if let Some(d) = &next
             && d.shape() != obs.shape()
         {
-            return Err(Error::invalid(file, "next_observations", format!("has shape {:?}, observations {:?}", d.shape(), obs.shape())));
+            return Err(Error::invalid(
+                file,
+                "next_observations",
+                format!("has shape {:?}, observations {:?}", d.shape(), obs.shape()),
+            ));
         }
         let infos = h.link_exists("infos").then(|| h.group("infos").ok()).flatten();
         let meta = h.link_exists("metadata").then(|| h.group("metadata").ok()).flatten();
-        let stored = meta.as_ref().map(|g| (hdf5_io::read_str(g, META_VERSION), hdf5_io::read_str(g, META_SPEC))).unwrap_or((None, None));
+        let stored = meta
+            .as_ref()
+            .map(|g| (hdf5_io::read_str(g, META_VERSION), hdf5_io::read_str(g, META_SPEC)))
+            .unwrap_or((None, None));
         let stored = super::stored_spec(stored.0, stored.1, file)?;
         let spec_from_file = stored.is_some();
         let control_hz = meta.as_ref().and_then(|g| hdf5_io::read_f64(g, "control_hz")).unwrap_or(opts.control_hz);
         let spec = match stored {
             Some(s) if s.obs_dim() == od && s.act_dim() == ad => s,
             Some(s) => {
-                return Err(Error::invalid(file, META_SPEC, format!("names {} observations and {} actions, the arrays have {od} and {ad}", s.obs_dim(), s.act_dim())));
+                return Err(Error::invalid(
+                    file,
+                    META_SPEC,
+                    format!(
+                        "names {} observations and {} actions, the arrays have {od} and {ad}",
+                        s.obs_dim(),
+                        s.act_dim()
+                    ),
+                ));
             }
             None => super::foreign_spec(file, od, ad, infos::q_dims(infos.as_ref()), control_hz),
         };
@@ -224,16 +248,22 @@ impl D4rlReader {
             }
             (None, None) => {
                 let max = opts.max_episode_steps.max(1);
-                notes.push(format!("no timeouts nor next_observations: episodes also end every {max} steps (D4RL's rule)"));
+                notes.push(format!(
+                    "no timeouts nor next_observations: episodes also end every {max} steps (D4RL's rule)"
+                ));
                 let (s, b) = spans(&terminals, None, |_, len| len == max);
                 (s, b, EpisodeEnds::TerminalsAndMaxEpisodeSteps)
             }
         };
         if next.is_none() {
-            notes.push("no next_observations: taken from the next row; an episode's last row repeats its observation".into());
+            notes.push(
+                "no next_observations: taken from the next row; an episode's last row repeats its observation".into(),
+            );
         }
         if !spec_from_file {
-            notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {control_hz}; commands 0"));
+            notes.push(format!(
+                "no cassette metadata: dims named obs_0.., act_0..; control_hz {control_hz}; commands 0"
+            ));
         }
         Ok(D4rlReader {
             file: file.to_path_buf(),
@@ -256,11 +286,14 @@ impl D4rlReader {
     pub fn episode(&self, i: usize) -> Result<Episode> {
         let (s, f, od, ad) = (self.spans[i], &self.file, self.spec.obs_dim(), self.spec.act_dim());
         let rows = s.end - s.start;
-        let widest = [od, ad, self.spec.qpos_dim.unwrap_or(0), self.spec.qvel_dim.unwrap_or(0)].into_iter().max().unwrap_or(0);
+        let widest =
+            [od, ad, self.spec.qpos_dim.unwrap_or(0), self.spec.qvel_dim.unwrap_or(0)].into_iter().max().unwrap_or(0);
         hdf5_io::check_episode_size(rows, widest, "observations", f)?;
         let o = hdf5_io::expect_len(self.obs.rows(s.start, s.end, "observations", f)?, rows, od, "observations", f)?;
         let nx = match &self.next {
-            Some(d) => hdf5_io::expect_len(d.rows(s.start, s.end, "next_observations", f)?, rows, od, "next_observations", f)?,
+            Some(d) => {
+                hdf5_io::expect_len(d.rows(s.start, s.end, "next_observations", f)?, rows, od, "next_observations", f)?
+            }
             None => shifted(&o, od),
         };
         let a = hdf5_io::expect_len(self.act.rows(s.start, s.end, "actions", f)?, rows, ad, "actions", f)?;
@@ -279,7 +312,8 @@ impl D4rlReader {
 pub fn import(file: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSummary> {
     let force = super::import_force(opts.mode, out)?;
     let r = D4rlReader::open(file, opts)?;
-    let (episodes, transitions) = super::write_imported(out, force, &r.spec, r.episodes(), import_meta(file, Format::D4rl, opts, &r.notes))?;
+    let (episodes, transitions) =
+        super::write_imported(out, force, &r.spec, r.episodes(), import_meta(file, Format::D4rl, opts, &r.notes))?;
     Ok(ImportSummary {
         format: Format::D4rl,
         file: file.to_path_buf(),

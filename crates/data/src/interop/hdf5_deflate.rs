@@ -154,13 +154,29 @@ impl PoolInner {
         // SAFETY: `id` is an open dataset, `offset` has `rank` (1 or 2) entries and `data` is a live buffer
         // of the given length. The hdf5 crate's lock serialises this call with its own.
         let (status, stack) = hdf5::sync::sync(|| {
-            let status = unsafe { hdf5_sys::h5d::H5Dwrite_chunk(id, H5P_DEFAULT, 0, offset[..*rank].as_ptr(), d.data.len(), d.data.as_ptr().cast()) };
+            let status = unsafe {
+                hdf5_sys::h5d::H5Dwrite_chunk(
+                    id,
+                    H5P_DEFAULT,
+                    0,
+                    offset[..*rank].as_ptr(),
+                    d.data.len(),
+                    d.data.as_ptr().cast(),
+                )
+            };
             // The error stack holds the cause (a full disk's errno) until the next HDF5 call.
             (status, if status < 0 { hdf5::Error::query().ok() } else { None })
         });
         if status < 0 {
-            let cause = stack.as_ref().and_then(|e| crate::error::storage_failure(e)).map_or(String::new(), |c| format!(": {c}"));
-            return Err(Error::invalid(&self.path, name.as_str(), format!("H5Dwrite_chunk failed for the chunk at row {}{cause}", d.row)));
+            let cause = stack
+                .as_ref()
+                .and_then(|e| crate::error::storage_failure(e))
+                .map_or(String::new(), |c| format!(": {c}"));
+            return Err(Error::invalid(
+                &self.path,
+                name.as_str(),
+                format!("H5Dwrite_chunk failed for the chunk at row {}{cause}", d.row),
+            ));
         }
         Ok(())
     }
@@ -216,7 +232,15 @@ pub struct Appender<T: Plain> {
 
 impl<T: Plain> Appender<T> {
     /// `width` None makes a 1-D dataset of `total` rows (resizable, like h5py's appendable datasets).
-    pub(crate) fn new(group: &hdf5::Group, name: &str, width: Option<usize>, total: usize, level: Option<u8>, pool: &ChunkPool, path: &Path) -> Result<Self> {
+    pub(crate) fn new(
+        group: &hdf5::Group,
+        name: &str,
+        width: Option<usize>,
+        total: usize,
+        level: Option<u8>,
+        pool: &ChunkPool,
+        path: &Path,
+    ) -> Result<Self> {
         let w = width.unwrap_or(1);
         let chunk = chunk_rows(w * size_of::<T>());
         let b = group.new_dataset::<T>();
@@ -231,7 +255,19 @@ impl<T: Plain> Appender<T> {
         .map_err(|e| Error::hdf5(path, e))?;
         let col = pool.register(ds, if width.is_some() { 2 } else { 1 }, name);
         let cap = chunk * w * size_of::<T>();
-        Ok(Appender { pool: pool.clone(), col, width: w, chunk, buf: Vec::with_capacity(cap), rows: 0, sent: 0, total, name: name.to_string(), path: path.to_path_buf(), _t: Default::default() })
+        Ok(Appender {
+            pool: pool.clone(),
+            col,
+            width: w,
+            chunk,
+            buf: Vec::with_capacity(cap),
+            rows: 0,
+            sent: 0,
+            total,
+            name: name.to_string(),
+            path: path.to_path_buf(),
+            _t: Default::default(),
+        })
     }
 
     /// Appends rows (flat, row-major).
@@ -254,7 +290,14 @@ impl<T: Plain> Appender<T> {
     }
 
     fn overflow(&self, rows: usize) -> Error {
-        Error::invalid(&self.path, self.name.as_str(), format!("got {rows} rows, but the dataset was sized for {} (from the manifest counts); run `cassette inspect` on the dataset", self.total))
+        Error::invalid(
+            &self.path,
+            self.name.as_str(),
+            format!(
+                "got {rows} rows, but the dataset was sized for {} (from the manifest counts); run `cassette inspect` on the dataset",
+                self.total
+            ),
+        )
     }
 
     fn flush(&mut self) -> Result<()> {
@@ -311,7 +354,16 @@ impl<T: Plain> ChunkReader<T> {
         if ds.dtype().ok()? != Datatype::from_type::<T>().ok()? {
             return None;
         }
-        Some(ChunkReader { ds: ds.clone(), rank: shape.len(), rows, width, chunk: chunk[0].max(1), deflated, cache: None, inflater: libdeflater::Decompressor::new() })
+        Some(ChunkReader {
+            ds: ds.clone(),
+            rank: shape.len(),
+            rows,
+            width,
+            chunk: chunk[0].max(1),
+            deflated,
+            cache: None,
+            inflater: libdeflater::Decompressor::new(),
+        })
     }
 
     /// Rows `start..end`, flat; `None` if a chunk cannot be read this way (e.g. never written).
@@ -348,7 +400,13 @@ impl<T: Plain> ChunkReader<T> {
         let mut filters = 0u32;
         // SAFETY: `stored` has the chunk's storage size, which is what H5Dread_chunk writes.
         let status = hdf5::sync::sync(|| unsafe {
-            hdf5_sys::h5d::H5Dread_chunk(id, H5P_DEFAULT, offset[..rank].as_ptr(), &mut filters, stored.as_mut_ptr().cast())
+            hdf5_sys::h5d::H5Dread_chunk(
+                id,
+                H5P_DEFAULT,
+                offset[..rank].as_ptr(),
+                &mut filters,
+                stored.as_mut_ptr().cast(),
+            )
         });
         if status < 0 {
             return None;
@@ -415,7 +473,8 @@ mod tests {
         let vals: Vec<f32> = (0..3000).map(|i| i as f32).collect();
         let f = hdf5::File::create(&path).unwrap();
         let view = ndarray::ArrayView2::from_shape((1000, 3), &vals[..]).unwrap();
-        let shuffled = f.new_dataset::<f32>().shuffle().deflate(4).chunk((256, 3)).shape((1000, 3)).create("s").unwrap();
+        let shuffled =
+            f.new_dataset::<f32>().shuffle().deflate(4).chunk((256, 3)).shape((1000, 3)).create("s").unwrap();
         shuffled.write(view).unwrap();
         assert!(ChunkReader::<f32>::open(&shuffled).is_none());
         let col = super::super::hdf5_io::Column::<f32>::new(shuffled);

@@ -45,7 +45,14 @@ impl Column<bool> {
 }
 
 /// A fixed-shape, gzip-compressed dataset written in one call (Minari's per-episode arrays).
-pub fn write_array<T: H5Type + Copy>(group: &Group, name: &str, flat: &[T], width: Option<usize>, gzip: u8, path: &Path) -> Result<()> {
+pub fn write_array<T: H5Type + Copy>(
+    group: &Group,
+    name: &str,
+    flat: &[T],
+    width: Option<usize>,
+    gzip: u8,
+    path: &Path,
+) -> Result<()> {
     let h5 = |e| Error::hdf5(path, e);
     let w = width.unwrap_or(1);
     let n = flat.len() / w;
@@ -54,7 +61,8 @@ pub fn write_array<T: H5Type + Copy>(group: &Group, name: &str, flat: &[T], widt
     match width {
         None => b.chunk(chunk).shape(n).create(name).map_err(h5)?.write(ArrayView1::from(flat)).map_err(h5),
         Some(w) => {
-            let view = ArrayView2::from_shape((n, w), flat).map_err(|e| Error::invalid(path, name, format!("{} values are not rows of {w}: {e}", flat.len())))?;
+            let view = ArrayView2::from_shape((n, w), flat)
+                .map_err(|e| Error::invalid(path, name, format!("{} values are not rows of {w}: {e}", flat.len())))?;
             b.chunk((chunk, w)).shape((n, w)).create(name).map_err(h5)?.write(view).map_err(h5)
         }
     }
@@ -87,7 +95,9 @@ pub fn require(group: &Group, name: &str, path: &Path, what_is_required: &str) -
     if !group.link_exists(name) {
         return Err(Error::invalid(path, name, format!("is missing; {what_is_required}")));
     }
-    group.dataset(name).map_err(|_| Error::invalid(path, name, "is not a dataset (a group?); cassette reads array (Box) data only"))
+    group
+        .dataset(name)
+        .map_err(|_| Error::invalid(path, name, "is not a dataset (a group?); cassette reads array (Box) data only"))
 }
 
 /// Most rows and most values per row cassette reads from a foreign dataset. A file can declare a
@@ -118,7 +128,9 @@ pub fn rows_width(ds: &Dataset, key: &str, path: &Path) -> Result<(usize, usize)
 pub fn rows_1d(ds: &Dataset, key: &str, path: &Path) -> Result<usize> {
     match rows_width(ds, key, path)? {
         (n, 1) => Ok(n),
-        (_, w) => Err(Error::invalid(path, key, format!("has {w} values per row; expected one (shape (N,) or (N, 1))"))),
+        (_, w) => {
+            Err(Error::invalid(path, key, format!("has {w} values per row; expected one (shape (N,) or (N, 1))")))
+        }
     }
 }
 
@@ -126,7 +138,13 @@ pub fn rows_1d(ds: &Dataset, key: &str, path: &Path) -> Result<usize> {
 pub fn check_episode_size(rows: usize, width: usize, key: &str, path: &Path) -> Result<()> {
     match rows.checked_mul(width) {
         Some(v) if v <= MAX_EPISODE_VALUES => Ok(()),
-        _ => Err(Error::invalid(path, key, format!("an episode of {rows} rows × {width} values exceeds the {MAX_EPISODE_VALUES}-value limit; split it (timeouts) first"))),
+        _ => Err(Error::invalid(
+            path,
+            key,
+            format!(
+                "an episode of {rows} rows × {width} values exceeds the {MAX_EPISODE_VALUES}-value limit; split it (timeouts) first"
+            ),
+        )),
     }
 }
 
@@ -135,7 +153,11 @@ pub fn expect_len<T>(v: Vec<T>, rows: usize, width: usize, key: &str, path: &Pat
     if v.len() == rows * width {
         return Ok(v);
     }
-    Err(Error::invalid(path, key, format!("gave {} values for {rows} rows × {width}; its shape does not match the other datasets", v.len())))
+    Err(Error::invalid(
+        path,
+        key,
+        format!("gave {} values for {rows} rows × {width}; its shape does not match the other datasets", v.len()),
+    ))
 }
 
 /// Rows `start..end` of a 1-D or 2-D dataset, flat. Numeric types convert (e.g. f64 rewards to f32).

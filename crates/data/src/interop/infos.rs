@@ -8,8 +8,8 @@ use hdf5::Group;
 
 use super::hdf5_deflate::ChunkPool;
 use super::hdf5_io::{Appender, Column, expect_len, write_array};
-use crate::record::{DatasetSpec, Episode, Source};
 use crate::error::{Error, Result};
+use crate::record::{DatasetSpec, Episode, Source};
 
 pub(crate) enum Values<'a> {
     F32(&'a [f32]),
@@ -88,7 +88,15 @@ pub(crate) struct InfoAppenders {
 
 impl InfoAppenders {
     /// Datasets of `total` rows, deflated at `gzip` by `pool`.
-    pub fn new(infos: &Group, spec: &DatasetSpec, first: &Episode, total: usize, gzip: Option<u8>, pool: &ChunkPool, path: &Path) -> Result<Self> {
+    pub fn new(
+        infos: &Group,
+        spec: &DatasetSpec,
+        first: &Episode,
+        total: usize,
+        gzip: Option<u8>,
+        pool: &ChunkPool,
+        path: &Path,
+    ) -> Result<Self> {
         let mut out = Vec::new();
         for c in columns(spec, first) {
             let (g, leaf) = parent_of(infos, &c.name, path)?;
@@ -118,7 +126,10 @@ impl InfoAppenders {
                     return Err(Error::invalid(
                         &self.path,
                         format!("infos/{}", c.name),
-                        format!("episode {}: column type differs from the first episode's; every episode must carry the same columns (qpos/qvel)", ep.episode_id),
+                        format!(
+                            "episode {}: column type differs from the first episode's; every episode must carry the same columns (qpos/qvel)",
+                            ep.episode_id
+                        ),
                     ));
                 }
             }
@@ -141,7 +152,13 @@ impl InfoAppenders {
 }
 
 /// Minari's per-episode `infos/*`, written whole.
-pub(crate) fn write_episode_infos(infos: &Group, spec: &DatasetSpec, ep: &Episode, gzip: u8, path: &Path) -> Result<()> {
+pub(crate) fn write_episode_infos(
+    infos: &Group,
+    spec: &DatasetSpec,
+    ep: &Episode,
+    gzip: u8,
+    path: &Path,
+) -> Result<()> {
     for c in columns(spec, ep) {
         let (g, leaf) = parent_of(infos, &c.name, path)?;
         match &c.values {
@@ -193,10 +210,10 @@ impl InfoSet {
     /// `prefix` names the group in messages ("infos" or "episode_3/infos").
     pub fn open(infos: Option<&Group>, prefix: &str, spec: &DatasetSpec) -> InfoSet {
         let ds = |k: &str| infos.filter(|g| g.link_exists(k)).and_then(|g| g.dataset(k).ok());
-        let reward_terms = infos
-            .filter(|g| g.link_exists("reward_terms"))
-            .and_then(|g| g.group("reward_terms").ok())
-            .and_then(|t| spec.reward_terms.iter().map(|n| t.dataset(n).ok().map(Column::new)).collect::<Option<Vec<_>>>());
+        let reward_terms =
+            infos.filter(|g| g.link_exists("reward_terms")).and_then(|g| g.group("reward_terms").ok()).and_then(|t| {
+                spec.reward_terms.iter().map(|n| t.dataset(n).ok().map(Column::new)).collect::<Option<Vec<_>>>()
+            });
         InfoSet {
             prefix: prefix.to_string(),
             episode_id: ds("episode_id").map(Column::new),
@@ -224,7 +241,10 @@ impl InfoSet {
             d.as_ref().map(|d| expect_len(d.rows(start, end, &key(k), path)?, rows, w, &key(k), path)).transpose()
         };
         let first = |d: &Option<Column<u64>>, k: &str| -> Result<Option<u64>> {
-            Ok(d.as_ref().map(|d| d.rows(start, start + 1, &key(k), path)).transpose()?.and_then(|v| v.first().copied()))
+            Ok(d.as_ref()
+                .map(|d| d.rows(start, start + 1, &key(k), path))
+                .transpose()?
+                .and_then(|v| v.first().copied()))
         };
         let reward_terms = match &self.reward_terms {
             Some(cols) => Some(
@@ -243,12 +263,20 @@ impl InfoSet {
             .iter()
             .zip(&spec.infos)
             .map(|(d, c)| {
-                f64s(d, &c.name, c.width())?.ok_or_else(|| Error::invalid(path, key(&c.name), "is missing, but the file's cassette spec names it"))
+                f64s(d, &c.name, c.width())?.ok_or_else(|| {
+                    Error::invalid(path, key(&c.name), "is missing, but the file's cassette spec names it")
+                })
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Extras {
             episode_id: first(&self.episode_id, "episode_id")?,
-            source: match self.source.as_ref().map(|d| d.rows(start, start + 1, &key("source"), path)).transpose()?.and_then(|v| v.first().copied()) {
+            source: match self
+                .source
+                .as_ref()
+                .map(|d| d.rows(start, start + 1, &key("source"), path))
+                .transpose()?
+                .and_then(|v| v.first().copied())
+            {
                 Some(1) => Some(Source::Sim),
                 Some(2) => Some(Source::Hardware),
                 _ => None,

@@ -14,13 +14,13 @@ use serde_json::{Value, json};
 
 use super::parquet_files::{RotatingWriter, fixed_list, write_table};
 use super::{ExportOptions, ExportSummary, Format};
-use crate::output::write_file;
-use crate::record::{DatasetSpec, Episode};
-use crate::dataset::schema::LIST_ITEM;
-use crate::output::{Kind, Staged};
-use crate::dataset::stats::VectorStats;
 use crate::dataset::Dataset;
+use crate::dataset::schema::LIST_ITEM;
+use crate::dataset::stats::VectorStats;
 use crate::error::{Error, Result};
+use crate::output::write_file;
+use crate::output::{Kind, Staged};
+use crate::record::{DatasetSpec, Episode};
 
 pub const CODEBASE_VERSION: &str = "v3.0";
 /// Files per chunk folder (LeRobot's default).
@@ -42,8 +42,11 @@ fn tasks_table(task: &str, root: &Path) -> Result<RecordBatch> {
         "creator": {"library": "cassette", "version": env!("CARGO_PKG_VERSION")},
         "pandas_version": "2.2.0",
     });
-    let schema = Schema::new(vec![Field::new("task_index", DataType::Int64, false), Field::new("task", DataType::Utf8, false)])
-        .with_metadata([("pandas".to_string(), pandas.to_string())].into_iter().collect::<std::collections::HashMap<_, _>>());
+    let schema =
+        Schema::new(vec![Field::new("task_index", DataType::Int64, false), Field::new("task", DataType::Utf8, false)])
+            .with_metadata(
+                [("pandas".to_string(), pandas.to_string())].into_iter().collect::<std::collections::HashMap<_, _>>(),
+            );
     RecordBatch::try_new(
         Arc::new(schema),
         vec![Arc::new(Int64Array::from(vec![0i64])) as ArrayRef, Arc::new(StringArray::from(vec![task])) as ArrayRef],
@@ -67,7 +70,14 @@ fn data_schema(spec: &DatasetSpec) -> SchemaRef {
     ]))
 }
 
-fn data_batch(schema: &SchemaRef, spec: &DatasetSpec, ep: &Episode, episode_index: i64, first_index: i64, out: &Path) -> Result<RecordBatch> {
+fn data_batch(
+    schema: &SchemaRef,
+    spec: &DatasetSpec,
+    ep: &Episode,
+    episode_index: i64,
+    first_index: i64,
+    out: &Path,
+) -> Result<RecordBatch> {
     let n = ep.len() as i64;
     let done: Vec<bool> = ep.terminals.iter().zip(&ep.timeouts).map(|(a, b)| *a || *b).collect();
     let cols: Vec<ArrayRef> = vec![
@@ -119,7 +129,14 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         let e = rows.len() as i64;
         w.write(&data_batch(&schema, spec, &ep, e, index, out)?)?;
         let f = w.file_index();
-        rows.push(EpisodeRow { index: e, cassette_id: ep.episode_id, length: ep.len() as i64, chunk: (f / CHUNKS_SIZE) as i64, file: (f % CHUNKS_SIZE) as i64, from: index });
+        rows.push(EpisodeRow {
+            index: e,
+            cassette_id: ep.episode_id,
+            length: ep.len() as i64,
+            chunk: (f / CHUNKS_SIZE) as i64,
+            file: (f % CHUNKS_SIZE) as i64,
+            from: index,
+        });
         index += ep.len() as i64;
     }
     w.finish()?;
@@ -168,16 +185,24 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
         write_file(&p, text.as_bytes())?;
     }
     let out = stage.commit()?;
-    Ok(ExportSummary { format: Format::Lerobot, bytes: super::disk_bytes(&out), out, episodes: rows.len() as u64, transitions: n })
+    Ok(ExportSummary {
+        format: Format::Lerobot,
+        bytes: super::disk_bytes(&out),
+        out,
+        episodes: rows.len() as u64,
+        transitions: n,
+    })
 }
 
 fn write_episodes_table(root: &Path, rows: &[EpisodeRow], task: &str) -> Result<()> {
     let path = root.join("meta/episodes/chunk-000/file-000.parquet");
-    let col = |f: fn(&EpisodeRow) -> i64| Arc::new(Int64Array::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef;
+    let col =
+        |f: fn(&EpisodeRow) -> i64| Arc::new(Int64Array::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef;
     let tasks = {
         let values = StringArray::from(vec![task; rows.len()]);
         let offsets = arrow_buffer::OffsetBuffer::from_lengths(vec![1; rows.len()]);
-        Arc::new(ListArray::new(Arc::new(Field::new(LIST_ITEM, DataType::Utf8, true)), offsets, Arc::new(values), None)) as ArrayRef
+        Arc::new(ListArray::new(Arc::new(Field::new(LIST_ITEM, DataType::Utf8, true)), offsets, Arc::new(values), None))
+            as ArrayRef
     };
     let batch = RecordBatch::try_from_iter([
         ("episode_index", col(|r| r.index)),
@@ -189,7 +214,10 @@ fn write_episodes_table(root: &Path, rows: &[EpisodeRow], task: &str) -> Result<
         ("dataset_to_index", col(|r| r.from + r.length)),
         ("meta/episodes/chunk_index", col(|_| 0)),
         ("meta/episodes/file_index", col(|_| 0)),
-        ("cassette_episode_id", Arc::new(Int64Array::from(rows.iter().map(|r| r.cassette_id as i64).collect::<Vec<_>>())) as ArrayRef),
+        (
+            "cassette_episode_id",
+            Arc::new(Int64Array::from(rows.iter().map(|r| r.cassette_id as i64).collect::<Vec<_>>())) as ArrayRef,
+        ),
     ])
     .map_err(|source| Error::Arrow { path: path.clone(), source })?;
     write_table(&path, &batch)

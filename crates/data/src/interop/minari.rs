@@ -18,11 +18,11 @@ use super::hdf5_io;
 use super::infos;
 use super::minari_columnar::RawEpisode;
 use super::{EpisodeEnds, ExportOptions, ExportSummary, Format, ImportOptions, ImportSummary, META_SPEC, META_VERSION};
-use crate::output::write_file;
-use crate::record::DatasetSpec;
-use crate::output::{Kind, Staged};
 use crate::dataset::{Dataset, DatasetWriter, SCHEMA_VERSION, WriteMode};
 use crate::error::{Error, IoContext, Result};
+use crate::output::write_file;
+use crate::output::{Kind, Staged};
+use crate::record::DatasetSpec;
 
 pub const MINARI_VERSION: &str = "0.5.3";
 const MAIN_FILE: &str = "main_data.hdf5";
@@ -41,7 +41,12 @@ fn box_space(low: &[f64], high: &[f64]) -> String {
         }
     };
     let list = |v: &[f64]| v.iter().map(|&x| num(x)).collect::<Vec<_>>().join(", ");
-    format!(r#"{{"type": "Box", "dtype": "float32", "shape": [{}], "low": [{}], "high": [{}]}}"#, low.len(), list(low), list(high))
+    format!(
+        r#"{{"type": "Box", "dtype": "float32", "shape": [{}], "low": [{}], "high": [{}]}}"#,
+        low.len(),
+        list(low),
+        list(high)
+    )
 }
 
 /// Default dataset id: `cassette/<name>-v0`, with characters Minari's id pattern rejects replaced.
@@ -77,7 +82,8 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
             hdf5_io::write_array(&g, "truncations", &ep.timeouts, None, z, &main)?;
             let infos_g = g.create_group("infos").map_err(h5e)?;
             infos::write_episode_infos(&infos_g, spec, &ep, z, &main)?;
-            let attr = |name: &str, v: i64| g.new_attr::<i64>().create(name).and_then(|a| a.write_scalar(&v)).map_err(h5e);
+            let attr =
+                |name: &str, v: i64| g.new_attr::<i64>().create(name).and_then(|a| a.write_scalar(&v)).map_err(h5e);
             attr("id", episodes as i64)?;
             attr("total_steps", t as i64)?;
             attr("cassette_episode_id", ep.episode_id as i64)?;
@@ -132,7 +138,8 @@ fn locate(path: &Path) -> (PathBuf, PathBuf) {
 fn space_dim(space: &str) -> Option<usize> {
     let after = space.split("\"shape\"").nth(1)?;
     let inner = after.split('[').nth(1)?.split(']').next()?;
-    let dims: Vec<usize> = inner.split(',').filter(|s| !s.trim().is_empty()).map(|s| s.trim().parse().ok()).collect::<Option<_>>()?;
+    let dims: Vec<usize> =
+        inner.split(',').filter(|s| !s.trim().is_empty()).map(|s| s.trim().parse().ok()).collect::<Option<_>>()?;
     dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d))
 }
 
@@ -145,15 +152,25 @@ fn read_metadata(path: &Path) -> Result<Value> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Value::Null),
         Err(e) => return Err(Error::io(path, e)),
     };
-    let text = std::str::from_utf8(&bytes).map_err(|e| Error::invalid(path, "metadata.json", format!("is not UTF-8 text ({e}); Minari writes it as JSON")))?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| {
+        Error::invalid(path, "metadata.json", format!("is not UTF-8 text ({e}); Minari writes it as JSON"))
+    })?;
     let meta: Value = serde_json::from_str(text).map_err(|e| Error::invalid(path, "metadata.json", e.to_string()))?;
     let Some(obj) = meta.as_object() else {
-        return Err(Error::invalid(path, "metadata.json", format!("is a JSON {}, not an object of Minari's keys", json_kind(&meta))));
+        return Err(Error::invalid(
+            path,
+            "metadata.json",
+            format!("is a JSON {}, not an object of Minari's keys", json_kind(&meta)),
+        ));
     };
-    let wrong = |key: &str, want: &str, v: &Value| Error::invalid(path, key, format!("is a JSON {}, expected {want}", json_kind(v)));
+    let wrong = |key: &str, want: &str, v: &Value| {
+        Error::invalid(path, key, format!("is a JSON {}, expected {want}", json_kind(v)))
+    };
     for (key, v) in obj.iter().filter(|(_, v)| !v.is_null()) {
         match key.as_str() {
-            "data_format" | "observation_space" | "action_space" | "dataset_id" | META_SPEC if !v.is_string() => return Err(wrong(key, "a string", v)),
+            "data_format" | "observation_space" | "action_space" | "dataset_id" | META_SPEC if !v.is_string() => {
+                return Err(wrong(key, "a string", v));
+            }
             "env_spec" if !(v.is_string() || v.is_object()) => return Err(wrong(key, "a string or an object", v)),
             META_VERSION if !(v.is_string() || v.is_u64()) => return Err(wrong(key, "a string or a whole number", v)),
             "total_episodes" | "total_steps" if !v.is_u64() => return Err(wrong(key, "a whole number, 0 or more", v)),
@@ -185,7 +202,8 @@ pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSum
     let (meta_path, main) = locate(path);
     let meta = read_metadata(&meta_path)?;
     let version = meta.get(META_VERSION).map(|v| v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string()));
-    let stored = super::stored_spec(version, meta.get(META_SPEC).and_then(Value::as_str).map(str::to_string), &meta_path)?;
+    let stored =
+        super::stored_spec(version, meta.get(META_SPEC).and_then(Value::as_str).map(str::to_string), &meta_path)?;
     match meta.get("data_format").and_then(Value::as_str) {
         None | Some("hdf5") => import_hdf5(path, &main, &meta_path, &meta, stored, out, opts, force),
         Some(fmt @ ("arrow" | "parquet")) => {
@@ -196,14 +214,31 @@ pub fn import(path: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportSum
             let (spec, note) = resolve_spec(path, &meta_path, &meta, stored, first, (None, None), opts)?;
             write_episodes(path, out, opts, force, (&spec, note), from_file, episodes)
         }
-        Some(fmt) => Err(Error::invalid(&meta_path, "data_format", format!("is {fmt:?}; cassette imports Minari's hdf5, arrow and parquet storage"))),
+        Some(fmt) => Err(Error::invalid(
+            &meta_path,
+            "data_format",
+            format!("is {fmt:?}; cassette imports Minari's hdf5, arrow and parquet storage"),
+        )),
     }
 }
 
 #[allow(clippy::too_many_arguments)]
-fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored: Option<DatasetSpec>, out: &Path, opts: &ImportOptions, force: bool) -> Result<ImportSummary> {
+fn import_hdf5(
+    path: &Path,
+    main: &Path,
+    meta_path: &Path,
+    meta: &Value,
+    stored: Option<DatasetSpec>,
+    out: &Path,
+    opts: &ImportOptions,
+    force: bool,
+) -> Result<ImportSummary> {
     if !main.exists() {
-        return Err(Error::invalid(main, MAIN_FILE, "is missing; a Minari dataset folder holds data/main_data.hdf5 and data/metadata.json"));
+        return Err(Error::invalid(
+            main,
+            MAIN_FILE,
+            "is missing; a Minari dataset folder holds data/main_data.hdf5 and data/metadata.json",
+        ));
     }
     let file = File::open(main).map_err(|e| Error::hdf5(main, e))?;
     let mut groups: Vec<(u64, String)> = file
@@ -218,20 +253,30 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
     }
     let required = "a Minari episode needs observations, actions, rewards, terminations and truncations";
     let first = file.group(&groups[0].1).map_err(|e| Error::hdf5(main, e))?;
-    let (_, od) = hdf5_io::rows_width(&hdf5_io::require(&first, "observations", main, required)?, "observations", main)?;
+    let (_, od) =
+        hdf5_io::rows_width(&hdf5_io::require(&first, "observations", main, required)?, "observations", main)?;
     let (_, ad) = hdf5_io::rows_width(&hdf5_io::require(&first, "actions", main, required)?, "actions", main)?;
     let first_infos = first.group("infos").ok();
     let from_file = stored.is_some();
-    let (spec, note) = resolve_spec(path, meta_path, meta, stored, (od, ad), infos::q_dims(first_infos.as_ref()), opts)?;
+    let (spec, note) =
+        resolve_spec(path, meta_path, meta, stored, (od, ad), infos::q_dims(first_infos.as_ref()), opts)?;
     let read = |(i, name): &(u64, String)| -> Result<RawEpisode> {
         let g = file.group(name).map_err(|e| Error::hdf5(main, e))?;
         let key = |k: &str| format!("{name}/{k}");
-        let get = |k: &str| hdf5_io::require(&g, k, main, required).map_err(|_| Error::invalid(main, key(k), format!("is missing; {required}")));
-        let (o_ds, a_ds, r_ds, te_ds, tr_ds) = (get("observations")?, get("actions")?, get("rewards")?, get("terminations")?, get("truncations")?);
+        let get = |k: &str| {
+            hdf5_io::require(&g, k, main, required)
+                .map_err(|_| Error::invalid(main, key(k), format!("is missing; {required}")))
+        };
+        let (o_ds, a_ds, r_ds, te_ds, tr_ds) =
+            (get("observations")?, get("actions")?, get("rewards")?, get("terminations")?, get("truncations")?);
         let t = hdf5_io::rows_1d(&r_ds, &key("rewards"), main)?;
         let (no, w_o) = hdf5_io::rows_width(&o_ds, &key("observations"), main)?;
         if no != t + 1 || w_o != od || t == 0 {
-            return Err(Error::invalid(main, key("observations"), format!("has {no} rows of {w_o}; expected T+1 = {} rows of {od} (T = rewards rows, at least 1)", t + 1)));
+            return Err(Error::invalid(
+                main,
+                key("observations"),
+                format!("has {no} rows of {w_o}; expected T+1 = {} rows of {od} (T = rewards rows, at least 1)", t + 1),
+            ));
         }
         for (k, d) in [("terminations", &te_ds), ("truncations", &tr_ds)] {
             let rows = hdf5_io::rows_1d(d, &key(k), main)?;
@@ -241,17 +286,39 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
         }
         let (na, w_a) = hdf5_io::rows_width(&a_ds, &key("actions"), main)?;
         if na != t || w_a != ad {
-            return Err(Error::invalid(main, key("actions"), format!("has {na} rows of {w_a}; expected {t} rows of {ad}")));
+            return Err(Error::invalid(
+                main,
+                key("actions"),
+                format!("has {na} rows of {w_a}; expected {t} rows of {ad}"),
+            ));
         }
         let widest = [od, ad, spec.qpos_dim.unwrap_or(0), spec.qvel_dim.unwrap_or(0)].into_iter().max().unwrap_or(0);
         hdf5_io::check_episode_size(t + 1, widest, &key("observations"), main)?;
-        let actions = hdf5_io::expect_len(hdf5_io::read_rows::<f32>(&a_ds, 0, t, &key("actions"), main)?, t, ad, &key("actions"), main)?;
+        let actions = hdf5_io::expect_len(
+            hdf5_io::read_rows::<f32>(&a_ds, 0, t, &key("actions"), main)?,
+            t,
+            ad,
+            &key("actions"),
+            main,
+        )?;
         let infos_g = g.group("infos").ok();
         Ok(RawEpisode {
             index: *i,
-            observations: hdf5_io::expect_len(hdf5_io::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), main)?, t + 1, od, &key("observations"), main)?,
+            observations: hdf5_io::expect_len(
+                hdf5_io::read_rows::<f32>(&o_ds, 0, t + 1, &key("observations"), main)?,
+                t + 1,
+                od,
+                &key("observations"),
+                main,
+            )?,
             actions,
-            rewards: hdf5_io::expect_len(hdf5_io::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), main)?, t, 1, &key("rewards"), main)?,
+            rewards: hdf5_io::expect_len(
+                hdf5_io::read_rows::<f32>(&r_ds, 0, t, &key("rewards"), main)?,
+                t,
+                1,
+                &key("rewards"),
+                main,
+            )?,
             terminations: hdf5_io::read_flags(&te_ds, 0, t, &key("terminations"), main)?,
             truncations: hdf5_io::read_flags(&tr_ds, 0, t, &key("truncations"), main)?,
             extras: infos::InfoSet::open(infos_g.as_ref(), &key("infos"), &spec).read(0, t, &spec, main)?,
@@ -263,7 +330,15 @@ fn import_hdf5(path: &Path, main: &Path, meta_path: &Path, meta: &Value, stored:
 /// The imported dataset's spec: cassette's own (from metadata.json) when present and consistent,
 /// else generic names for the stored widths, tagged with its environment (`tag_env`) and the
 /// note saying so. The Box spaces must agree with the data.
-fn resolve_spec(path: &Path, meta_path: &Path, meta: &Value, stored: Option<DatasetSpec>, (od, ad): (usize, usize), q_dims: (Option<usize>, Option<usize>), opts: &ImportOptions) -> Result<(DatasetSpec, Option<String>)> {
+fn resolve_spec(
+    path: &Path,
+    meta_path: &Path,
+    meta: &Value,
+    stored: Option<DatasetSpec>,
+    (od, ad): (usize, usize),
+    q_dims: (Option<usize>, Option<usize>),
+    opts: &ImportOptions,
+) -> Result<(DatasetSpec, Option<String>)> {
     for (key, want) in [("observation_space", od), ("action_space", ad)] {
         if let Some(d) = meta.get(key).and_then(Value::as_str).and_then(space_dim)
             && d != want
@@ -273,7 +348,17 @@ fn resolve_spec(path: &Path, meta_path: &Path, meta: &Value, stored: Option<Data
     }
     let mut spec = match stored {
         Some(s) if (s.obs_dim(), s.act_dim()) == (od, ad) => s,
-        Some(s) => return Err(Error::invalid(meta_path, META_SPEC, format!("names {} observations and {} actions, the first episode has {od} and {ad}", s.obs_dim(), s.act_dim()))),
+        Some(s) => {
+            return Err(Error::invalid(
+                meta_path,
+                META_SPEC,
+                format!(
+                    "names {} observations and {} actions, the first episode has {od} and {ad}",
+                    s.obs_dim(),
+                    s.act_dim()
+                ),
+            ));
+        }
         None => super::foreign_spec(path, od, ad, q_dims, opts.control_hz),
     };
     let note = super::tag_env(&mut spec, gym_id(meta).as_deref(), opts, path)?;
@@ -304,7 +389,10 @@ fn write_episodes(
 ) -> Result<ImportSummary> {
     let mut notes: Vec<String> = env_note.into_iter().collect();
     if !spec_from_file {
-        notes.push(format!("no cassette metadata: dims named obs_0.., act_0..; control_hz {}; commands 0", spec.control_hz));
+        notes.push(format!(
+            "no cassette metadata: dims named obs_0.., act_0..; control_hz {}; commands 0",
+            spec.control_hz
+        ));
     }
     let od = spec.obs_dim();
     let stage = Staged::begin(out, force, Kind::Dataset)?;
@@ -319,7 +407,8 @@ fn write_episodes(
         let mut all = raw.observations;
         let next = all[od..].to_vec();
         all.truncate(t * od);
-        let ep = infos::assemble(spec, raw.index, opts.source, all, next, raw.actions, raw.rewards, terminal, raw.extras);
+        let ep =
+            infos::assemble(spec, raw.index, opts.source, all, next, raw.actions, raw.rewards, terminal, raw.extras);
         (n, transitions) = (n + 1, transitions + t as u64);
         w.write_episode(&ep)?;
     }

@@ -36,7 +36,8 @@ pub(crate) fn open(data: &Path, format: &str) -> Result<Columnar> {
     let parquet = format == "parquet";
     let ext = if parquet { "parquet" } else { "arrow" };
     let mut files = vec![];
-    let entries = std::fs::read_dir(data).map_err(|e| Error::invalid(data, "data", format!("cannot list the episode folders: {e}")))?;
+    let entries = std::fs::read_dir(data)
+        .map_err(|e| Error::invalid(data, "data", format!("cannot list the episode folders: {e}")))?;
     for entry in entries.flatten() {
         let Some(id) = entry.file_name().to_str().and_then(|n| n.parse::<u64>().ok()) else { continue };
         let mut parts: Vec<PathBuf> = std::fs::read_dir(entry.path())
@@ -48,13 +49,29 @@ pub(crate) fn open(data: &Path, format: &str) -> Result<Columnar> {
         parts.sort();
         match parts.as_slice() {
             [one] => files.push((id, one.clone())),
-            [] => return Err(Error::invalid(entry.path(), format!("part-0.{ext}"), format!("is missing; data_format {format:?} stores each episode in one .{ext} file"))),
-            _ => return Err(Error::invalid(entry.path(), "parts", format!("holds {} .{ext} files; cassette reads episodes written as one file", parts.len()))),
+            [] => {
+                return Err(Error::invalid(
+                    entry.path(),
+                    format!("part-0.{ext}"),
+                    format!("is missing; data_format {format:?} stores each episode in one .{ext} file"),
+                ));
+            }
+            _ => {
+                return Err(Error::invalid(
+                    entry.path(),
+                    "parts",
+                    format!("holds {} .{ext} files; cassette reads episodes written as one file", parts.len()),
+                ));
+            }
         }
     }
     files.sort();
     if files.is_empty() {
-        return Err(Error::invalid(data, "data/0", format!("is missing; a Minari {format} dataset has one folder per episode under data/")));
+        return Err(Error::invalid(
+            data,
+            "data/0",
+            format!("is missing; a Minari {format} dataset has one folder per episode under data/"),
+        ));
     }
     Ok(Columnar { first: Some(files[0].1.clone()), files: files.into_iter(), parquet })
 }
@@ -81,7 +98,10 @@ impl Columnar {
         rewards.truncate(t);
         let flags = |name| -> Result<Vec<bool>> {
             let a = column(path, &b, name)?;
-            let a = a.as_any().downcast_ref::<BooleanArray>().ok_or_else(|| Error::invalid(path, name, format!("is {}, expected bool", a.data_type())))?;
+            let a = a
+                .as_any()
+                .downcast_ref::<BooleanArray>()
+                .ok_or_else(|| Error::invalid(path, name, format!("is {}, expected bool", a.data_type())))?;
             Ok((0..t).map(|i| a.is_valid(i) && a.value(i)).collect())
         };
         let (terminations, truncations) = (flags("terminations")?, flags("truncations")?);
@@ -105,10 +125,15 @@ fn read_file(path: &Path, parquet: bool) -> Result<RecordBatch> {
     let (schema, batches) = if parquet {
         let b = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| bad(e.to_string()))?;
         let schema = b.schema().clone();
-        let batches: Vec<RecordBatch> = b.build().map_err(|e| bad(e.to_string()))?.collect::<std::result::Result<_, _>>().map_err(|e| bad(e.to_string()))?;
+        let batches: Vec<RecordBatch> = b
+            .build()
+            .map_err(|e| bad(e.to_string()))?
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| bad(e.to_string()))?;
         (schema, batches)
     } else {
-        let r = arrow_ipc::reader::FileReader::try_new(file, None).map_err(|e| bad(format!("not an Arrow IPC file: {e}")))?;
+        let r = arrow_ipc::reader::FileReader::try_new(file, None)
+            .map_err(|e| bad(format!("not an Arrow IPC file: {e}")))?;
         let schema = r.schema();
         let batches: Vec<RecordBatch> = r.collect::<std::result::Result<_, _>>().map_err(|e| bad(e.to_string()))?;
         (schema, batches)
@@ -117,7 +142,13 @@ fn read_file(path: &Path, parquet: bool) -> Result<RecordBatch> {
 }
 
 fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
-    b.column_by_name(name).ok_or_else(|| Error::invalid(path, name, "column is missing; a Minari episode has observations, actions, rewards, terminations and truncations"))
+    b.column_by_name(name).ok_or_else(|| {
+        Error::invalid(
+            path,
+            name,
+            "column is missing; a Minari episode has observations, actions, rewards, terminations and truncations",
+        )
+    })
 }
 
 /// A Box-space column as flat f32 values and its width.
@@ -133,7 +164,11 @@ fn vector(path: &Path, b: &RecordBatch, name: &str) -> Result<(Vec<f32>, usize)>
     };
     let w = list.value_length() as usize;
     if w == 0 || w > super::hdf5_io::MAX_WIDTH {
-        return Err(Error::invalid(path, name, format!("has {w} values per row; cassette reads 1 to {}", super::hdf5_io::MAX_WIDTH)));
+        return Err(Error::invalid(
+            path,
+            name,
+            format!("has {w} values per row; cassette reads 1 to {}", super::hdf5_io::MAX_WIDTH),
+        ));
     }
     let values = list.values().slice(list.offset() * w, list.len() * w);
     Ok((to_f32(path, name, &values)?, w))

@@ -20,19 +20,19 @@ use std::sync::Mutex;
 
 use serde::Serialize;
 
-use crate::record::{DatasetSpec, Dim, Episode, Source};
-use crate::output::{Kind, Staged};
 use crate::dataset::{Dataset, DatasetWriter, ManifestMeta, SCHEMA_VERSION, WriteMode};
 use crate::error::{Error, Result};
+use crate::output::{Kind, Staged};
+use crate::record::{DatasetSpec, Dim, Episode, Source};
 
 pub mod d4rl;
 mod hdf5_deflate;
 mod hdf5_io;
 mod infos;
-mod parquet_files;
 pub mod lerobot;
 pub mod minari;
 pub(crate) mod minari_columnar;
+mod parquet_files;
 pub mod rllib;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
@@ -186,7 +186,12 @@ pub struct EnvTag {
 /// that the Minari `env_spec` id `gym_id` names (its version and namespace dropped, lower case)
 /// when the dims agree. The observation layout becomes the environment id, which is what makes
 /// `train` and `validate` score in it. A note for the summary says which and why.
-pub(crate) fn tag_env(spec: &mut DatasetSpec, gym_id: Option<&str>, opts: &ImportOptions, file: &Path) -> Result<Option<String>> {
+pub(crate) fn tag_env(
+    spec: &mut DatasetSpec,
+    gym_id: Option<&str>,
+    opts: &ImportOptions,
+    file: &Path,
+) -> Result<Option<String>> {
     let (od, ad) = (spec.obs_dim(), spec.act_dim());
     let foreign = spec.observation_layout.starts_with("imported:");
     let set = |spec: &mut DatasetSpec, env: &EnvTag| {
@@ -195,10 +200,24 @@ pub(crate) fn tag_env(spec: &mut DatasetSpec, gym_id: Option<&str>, opts: &Impor
     };
     if let Some(env) = &opts.env {
         if (env.obs_dim, env.act_dim) != (od, ad) {
-            return Err(Error::invalid(file, "--env", format!("{} has {} observations and {} actions, the file's data {od} and {ad}", env.id, env.obs_dim, env.act_dim)));
+            return Err(Error::invalid(
+                file,
+                "--env",
+                format!(
+                    "{} has {} observations and {} actions, the file's data {od} and {ad}",
+                    env.id, env.obs_dim, env.act_dim
+                ),
+            ));
         }
         if !foreign && spec.observation_layout != env.id {
-            return Err(Error::invalid(file, "--env", format!("the file's cassette metadata says its data is of {:?}, not {}", spec.observation_layout, env.id)));
+            return Err(Error::invalid(
+                file,
+                "--env",
+                format!(
+                    "the file's cassette metadata says its data is of {:?}, not {}",
+                    spec.observation_layout, env.id
+                ),
+            ));
         }
         set(spec, env);
         return Ok(Some(format!("data of {} (--env): train and validate score in it", env.id)));
@@ -210,14 +229,25 @@ pub(crate) fn tag_env(spec: &mut DatasetSpec, gym_id: Option<&str>, opts: &Impor
             set(spec, env);
             Some(format!("env_spec {gym} is {}: train and validate score in it", env.id))
         }
-        Some(env) => Some(format!("env_spec {gym} names {}, but its data has {od} observations and {ad} actions against {} and {}: scored on held-out actions", env.id, env.obs_dim, env.act_dim)),
+        Some(env) => Some(format!(
+            "env_spec {gym} names {}, but its data has {od} observations and {ad} actions against {} and {}: scored on held-out actions",
+            env.id, env.obs_dim, env.act_dim
+        )),
         None => None,
     })
 }
 
 impl Default for ImportOptions {
     fn default() -> Self {
-        ImportOptions { mode: WriteMode::New, source: Source::Sim, name: None, control_hz: 1.0, max_episode_steps: 1000, env: None, known_envs: Vec::new() }
+        ImportOptions {
+            mode: WriteMode::New,
+            source: Source::Sim,
+            name: None,
+            control_hz: 1.0,
+            max_episode_steps: 1000,
+            env: None,
+            known_envs: Vec::new(),
+        }
     }
 }
 
@@ -301,7 +331,13 @@ pub(crate) fn stored_spec(version: Option<String>, spec: Option<String>, path: &
 }
 
 /// The spec of a file cassette did not write: dims named obs_0.., act_0.., one reward term "reward".
-pub(crate) fn foreign_spec(file: &Path, od: usize, ad: usize, q: (Option<usize>, Option<usize>), control_hz: f64) -> DatasetSpec {
+pub(crate) fn foreign_spec(
+    file: &Path,
+    od: usize,
+    ad: usize,
+    q: (Option<usize>, Option<usize>),
+    control_hz: f64,
+) -> DatasetSpec {
     let name = file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     DatasetSpec {
         observation_layout: format!("imported:{name}"),
@@ -334,9 +370,9 @@ pub(crate) fn episode_return(ep: &Episode) -> f64 {
 pub(crate) fn disk_bytes(p: &Path) -> u64 {
     match std::fs::metadata(p) {
         Ok(m) if m.is_file() => m.len(),
-        Ok(m) if m.is_dir() => std::fs::read_dir(p)
-            .map(|rd| rd.filter_map(|e| e.ok()).map(|e| disk_bytes(&e.path())).sum())
-            .unwrap_or(0),
+        Ok(m) if m.is_dir() => {
+            std::fs::read_dir(p).map(|rd| rd.filter_map(|e| e.ok()).map(|e| disk_bytes(&e.path())).sum()).unwrap_or(0)
+        }
         _ => 0,
     }
 }
@@ -412,7 +448,9 @@ pub(crate) fn write_imported(
         }
         drop(tx);
         for h in handles {
-            let res = h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: out.to_path_buf(), what: "import writer" }));
+            let res = h
+                .join()
+                .unwrap_or_else(|_| Err(Error::WorkerPanicked { path: out.to_path_buf(), what: "import writer" }));
             if let Err(e) = res {
                 first_err.get_or_insert(e);
             }

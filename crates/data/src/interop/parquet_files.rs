@@ -29,14 +29,27 @@ pub(crate) struct RotatingWriter {
 
 impl RotatingWriter {
     /// `name(i)` is the path of file `i`; `kv` goes into every file's key-value metadata.
-    pub fn new(schema: SchemaRef, rows_per_file: usize, kv: Vec<KeyValue>, name: impl Fn(usize) -> PathBuf + 'static) -> Self {
+    pub fn new(
+        schema: SchemaRef,
+        rows_per_file: usize,
+        kv: Vec<KeyValue>,
+        name: impl Fn(usize) -> PathBuf + 'static,
+    ) -> Self {
         let props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).unwrap_or_default()))
             .set_max_row_group_row_count(Some(64 * 1024))
             .set_dictionary_enabled(false)
             .set_key_value_metadata(Some(kv))
             .build();
-        RotatingWriter { schema, props, name: Box::new(name), rows_per_file, current: None, rows_in_file: 0, files: Vec::new() }
+        RotatingWriter {
+            schema,
+            props,
+            name: Box::new(name),
+            rows_per_file,
+            current: None,
+            rows_in_file: 0,
+            files: Vec::new(),
+        }
     }
 
     /// Index of the file the last batch went to.

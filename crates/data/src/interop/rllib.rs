@@ -13,18 +13,27 @@ use parquet::file::metadata::KeyValue;
 
 use super::parquet_files::{RotatingWriter, fixed_list};
 use super::{ExportOptions, ExportSummary, Format};
-use crate::record::{DatasetSpec, Episode};
-use crate::dataset::schema::{LIST_ITEM, META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION};
-use crate::output::{Kind, Staged};
 use crate::dataset::Dataset;
+use crate::dataset::schema::{LIST_ITEM, META_SCHEMA_VERSION, META_SPEC, SCHEMA_VERSION};
 use crate::error::{Error, Result};
+use crate::output::{Kind, Staged};
+use crate::record::{DatasetSpec, Episode};
 
 pub const COLUMNS: [&str; 8] = ["obs", "actions", "rewards", "new_obs", "terminateds", "truncateds", "eps_id", "t"];
 
 pub fn schema(spec: &DatasetSpec) -> SchemaRef {
     let list = |n: usize| DataType::FixedSizeList(Arc::new(Field::new(LIST_ITEM, DataType::Float32, false)), n as i32);
     let (od, ad) = (spec.obs_dim(), spec.act_dim());
-    let types = [list(od), list(ad), DataType::Float32, list(od), DataType::Boolean, DataType::Boolean, DataType::Int64, DataType::Int64];
+    let types = [
+        list(od),
+        list(ad),
+        DataType::Float32,
+        list(od),
+        DataType::Boolean,
+        DataType::Boolean,
+        DataType::Int64,
+        DataType::Int64,
+    ];
     Arc::new(Schema::new(COLUMNS.iter().zip(types).map(|(n, t)| Field::new(*n, t, false)).collect::<Vec<_>>()))
 }
 
@@ -49,9 +58,13 @@ pub fn export(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<Ex
     let stage = Staged::begin(out, opts.force, Kind::RllibExport)?;
     let schema = schema(spec);
     let spec_json = serde_json::to_string(spec).map_err(|e| Error::json(out, e))?;
-    let kv = vec![KeyValue::new(META_SCHEMA_VERSION.into(), SCHEMA_VERSION.to_string()), KeyValue::new(META_SPEC.into(), spec_json)];
+    let kv = vec![
+        KeyValue::new(META_SCHEMA_VERSION.into(), SCHEMA_VERSION.to_string()),
+        KeyValue::new(META_SPEC.into(), spec_json),
+    ];
     let dir = stage.tmp().to_path_buf();
-    let mut w = RotatingWriter::new(schema.clone(), opts.rows_per_file, kv, move |i| dir.join(format!("part-{i:05}.parquet")));
+    let mut w =
+        RotatingWriter::new(schema.clone(), opts.rows_per_file, kv, move |i| dir.join(format!("part-{i:05}.parquet")));
     let (mut episodes, mut transitions) = (0u64, 0u64);
     for ep in ds.episodes() {
         let ep = ep?;

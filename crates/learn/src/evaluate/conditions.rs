@@ -84,7 +84,15 @@ mod tests {
     fn targets_of(commands: Vec<CommandTarget>) -> EvalTargets {
         let layout = cassette_sim::sim::observe::Layout::parse("apex49").unwrap();
         let control = cassette_sim::policy::control::ControlSpec::for_layout(layout);
-        EvalTargets { layout, phase_add: control.phase_add, control, warmup_steps: 40, commands, action_low: vec![0.0; 10], action_high: vec![1.0; 10] }
+        EvalTargets {
+            layout,
+            phase_add: control.phase_add,
+            control,
+            warmup_steps: 40,
+            commands,
+            action_low: vec![0.0; 10],
+            action_high: vec![1.0; 10],
+        }
     }
 
     fn target(speed: f64, turn_rate: f64, expert_return: f64) -> CommandTarget {
@@ -93,7 +101,12 @@ mod tests {
 
     #[test]
     fn held_out_commands_lie_between_the_datasets() {
-        let t = targets_of(vec![target(0.0, 0.0, 10.0), target(1.0, 0.0, 20.0), target(2.0, 0.0, 40.0), target(0.0, 0.2, 5.0)]);
+        let t = targets_of(vec![
+            target(0.0, 0.0, 10.0),
+            target(1.0, 0.0, 20.0),
+            target(2.0, 0.0, 40.0),
+            target(0.0, 0.2, 5.0),
+        ]);
         let h = held_out(&t).unwrap();
         let got: Vec<(f64, f64, f64)> = h.commands.iter().map(|c| (c.speed, c.turn_rate, c.expert_return)).collect();
         assert_eq!(got, vec![(0.5, 0.0, 15.0), (1.5, 0.0, 30.0)]);
@@ -108,7 +121,8 @@ mod tests {
         let pushes: Vec<Push> = (0..8).map(|i| eval_push(i, &t, 40, 0.0005)).collect();
         assert!(pushes.iter().all(|p| p.start_step == 60 && p.sim_steps == 400));
         assert!(pushes.iter().all(|p| ((p.force[0].hypot(p.force[1])) - PUSH_FORCE).abs() < 1e-9));
-        let quadrants: std::collections::BTreeSet<(bool, bool)> = pushes.iter().map(|p| (p.force[0] > 0.0, p.force[1] > 0.0)).collect();
+        let quadrants: std::collections::BTreeSet<(bool, bool)> =
+            pushes.iter().map(|p| (p.force[0] > 0.0, p.force[1] > 0.0)).collect();
         assert_eq!(quadrants.len(), 4);
     }
 }

@@ -74,8 +74,15 @@ impl Shared {
         let integral = l.acc.value();
         let mean_acc_world = [0, 1, 2].map(|k| (integral[k] - l.integral_at_step[k]) / dt);
         l.integral_at_step = integral;
-        let estimate = l.estimate.map(|(position, q, lin)| (PelvisState { position, velocity_world: rotate_by(q, lin) }, q));
-        Some(Measurement::from_readings(Encoders::from_joint_states(&pos, &vel), (imu_q, gyro), mean_acc_world, dt, estimate))
+        let estimate =
+            l.estimate.map(|(position, q, lin)| (PelvisState { position, velocity_world: rotate_by(q, lin) }, q));
+        Some(Measurement::from_readings(
+            Encoders::from_joint_states(&pos, &vel),
+            (imu_q, gyro),
+            mean_acc_world,
+            dt,
+            estimate,
+        ))
     }
 }
 
@@ -121,13 +128,28 @@ pub struct OnEstimatedState {
 impl OnEstimatedState {
     /// The behaviour for `plan` (new sensors for its episode) and the observer that feeds it the
     /// physics steps; give both to `run_plan`.
-    pub fn new(policy: Box<dyn Policy>, mut setup: EstimatedSetup, layout: Layout, sim: &CassieSim, plan: &EpisodePlan) -> cassette_data::error::Result<(OnEstimatedState, SensorFeed)> {
-        let (sensors, _) = Sensors::new(&setup.noise, setup.seed, plan.episode_id, sim, Path::new("the estimated-state noise model"))?;
+    pub fn new(
+        policy: Box<dyn Policy>,
+        mut setup: EstimatedSetup,
+        layout: Layout,
+        sim: &CassieSim,
+        plan: &EpisodePlan,
+    ) -> cassette_data::error::Result<(OnEstimatedState, SensorFeed)> {
+        let (sensors, _) =
+            Sensors::new(&setup.noise, setup.seed, plan.episode_id, sim, Path::new("the estimated-state noise model"))?;
         setup.estimator.reset();
         let shared = Arc::new(Mutex::new(Shared { sensors, latest: Latest::default() }));
         let feed = SensorFeed(shared.clone());
         let dim = layout.dim();
-        let b = OnEstimatedState { inner: PolicyBehaviour::new(policy), shared, setup, layout, prev_world_vel: None, obs: vec![0.0; dim], obs_f64: vec![0.0; dim] };
+        let b = OnEstimatedState {
+            inner: PolicyBehaviour::new(policy),
+            shared,
+            setup,
+            layout,
+            prev_world_vel: None,
+            obs: vec![0.0; dim],
+            obs_f64: vec![0.0; dim],
+        };
         Ok((b, feed))
     }
 
@@ -196,10 +218,21 @@ mod tests {
         let assets = crate::test_assets_dir();
         let mut env = Cassie::standard(&assets).unwrap();
         let seen = Arc::new(Mutex::new(Vec::new()));
-        let policy = Box::new(Seeing { inner: cassette_sim::policy::load_policy(assets.join(cassette_sim::assets::APEX_POLICY)).unwrap(), seen: seen.clone() });
+        let policy = Box::new(Seeing {
+            inner: cassette_sim::policy::load_policy(assets.join(cassette_sim::assets::APEX_POLICY)).unwrap(),
+            seen: seen.clone(),
+        });
         let mut setup = EstimatedSetup::standard(&assets, 3).unwrap();
         setup.noise = noise;
-        let plan = EpisodePlan { episode_id: 0, command_speed: 1.0, command_turn_rate: 0.0, policy_steps: 120, push: None, acting_speed: None, command_change: None };
+        let plan = EpisodePlan {
+            episode_id: 0,
+            command_speed: 1.0,
+            command_turn_rate: 0.0,
+            policy_steps: 120,
+            push: None,
+            acting_speed: None,
+            command_change: None,
+        };
         let (mut b, mut feed) = OnEstimatedState::new(policy, setup, Layout::Apex49, env.sim(), &plan).unwrap();
         let Outcome::Done(ep) = run_plan(&mut env, &mut b, &plan, Some(&mut feed)).unwrap() else { panic!("diverged") };
         let seen = seen.lock().unwrap();

@@ -3,11 +3,11 @@
 //! R² = 1 − Σ(π(s) − a)² / Σ(a − ā)², in the learner's [-1, 1] action space, where ā is the
 //! training set's mean action. 1 reproduces the behaviour policy; 0 is no better than its mean.
 //! It says whether the data can be fitted and generalises, not whether the policy would walk.
+use crate::train::ReplayBuffer;
+use crate::train::nn::{Mlp, Tape};
+use crate::train::run::{Actor, Score, Scorer};
 use cassette_data::dataset::Episode;
 use cassette_data::error::{Error, Result};
-use crate::train::nn::{Mlp, Tape};
-use crate::train::ReplayBuffer;
-use crate::train::run::{Actor, Score, Scorer};
 
 /// Every `HOLDOUT_EVERY`-th episode is held out (or the last tenth of a single episode).
 pub const HOLDOUT_EVERY: usize = 10;
@@ -34,7 +34,8 @@ impl HeldOut {
             [] => return Err(Error::NothingToTrain { what: "the dataset has no episodes" }),
             [ep] => {
                 let cut = ep.len() - (ep.len() / HOLDOUT_EVERY).max(1);
-                sliced = vec![learner_rows(ep, 0, cut, obs_dim, act_dim), learner_rows(ep, cut, ep.len(), obs_dim, act_dim)];
+                sliced =
+                    vec![learner_rows(ep, 0, cut, obs_dim, act_dim), learner_rows(ep, cut, ep.len(), obs_dim, act_dim)];
                 (vec![&sliced[0]], vec![&sliced[1]])
             }
             _ => {
@@ -60,7 +61,11 @@ impl HeldOut {
             row.iter().zip(&mut mean).for_each(|(&a, m)| *m += a as f64);
         }
         mean.iter_mut().for_each(|m| *m /= buffer.len().max(1) as f64);
-        h.baseline_sse = h.act.chunks_exact(act_dim).flat_map(|row| row.iter().zip(&mean).map(|(&a, m)| (a as f64 - m).powi(2))).sum();
+        h.baseline_sse = h
+            .act
+            .chunks_exact(act_dim)
+            .flat_map(|row| row.iter().zip(&mean).map(|(&a, m)| (a as f64 - m).powi(2)))
+            .sum();
         Ok((buffer, h))
     }
 
@@ -86,7 +91,13 @@ impl HeldOut {
             actor.forward(&mut tape);
             sse += tape.output().iter().zip(act).map(|(&p, &a)| (p as f64 - a as f64).powi(2)).sum::<f64>();
         }
-        if self.baseline_sse > 0.0 { 1.0 - sse / self.baseline_sse } else if sse == 0.0 { 1.0 } else { f64::NEG_INFINITY }
+        if self.baseline_sse > 0.0 {
+            1.0 - sse / self.baseline_sse
+        } else if sse == 0.0 {
+            1.0
+        } else {
+            f64::NEG_INFINITY
+        }
     }
 }
 
@@ -114,8 +125,8 @@ impl Scorer for &HeldOut {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cassette_data::rng::Rng;
     use crate::train::nn::Output;
+    use cassette_data::rng::Rng;
 
     fn episodes(n: usize, len: usize) -> Vec<Episode> {
         let mut rng = Rng::new(3);
@@ -162,7 +173,8 @@ mod tests {
         let random = Mlp::new(&[2, 16, 1], Output::Tanh, &mut Rng::new(9));
         assert!(h.r2(&random) < r);
         // The exact target (identity on the scaled action) explains all of it.
-        let exact = HeldOut { act: h.act.clone(), obs: h.act.clone(), obs_dim: 1, act_dim: 1, baseline_sse: h.baseline_sse };
+        let exact =
+            HeldOut { act: h.act.clone(), obs: h.act.clone(), obs_dim: 1, act_dim: 1, baseline_sse: h.baseline_sse };
         let mut id = Mlp::zeros(&[1, 1], Output::Linear);
         id.params[0] = 1.0;
         assert!((exact.r2(&id) - 1.0).abs() < 1e-9);

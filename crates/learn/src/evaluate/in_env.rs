@@ -3,13 +3,13 @@
 //! seeded episodes from the environment's reset distribution (Maze2D: 100, toward the fixed
 //! evaluation goal; the locomotion tasks: 10), each to its time limit or a termination, the mean
 //! return normalised with D4RL's reference returns.
-use cassette_sim::env::{self, Env, ScoreRef};
+use crate::train::run::{Actor, Score, Scorer};
 use cassette_data::error::{Error, Result};
-use cassette_sim::policy::Policy;
 use cassette_data::record::DatasetSpec;
 use cassette_data::rng::Rng;
+use cassette_sim::env::{self, Env, ScoreRef};
+use cassette_sim::policy::Policy;
 use cassette_sim::rollout::{Behaviour, PolicyBehaviour};
-use crate::train::run::{Actor, Score, Scorer};
 use serde::Serialize;
 use std::path::Path;
 
@@ -48,8 +48,12 @@ pub struct EnvEvaluator {
 impl EnvEvaluator {
     pub fn new(env_id: &'static str, assets: &Path, seed: u64) -> Result<Self> {
         let env = env::make(env_id, assets)?;
-        let score = env.spec().score.ok_or_else(|| Error::invalid(Path::new(env_id), "score", "the environment has no reference returns"))?;
-        let seeds = (0..episodes_for(env_id) as u64).map(|k| Rng::for_item(seed ^ 0xe7a1_0f_e4b5, k).next_u64()).collect();
+        let score = env
+            .spec()
+            .score
+            .ok_or_else(|| Error::invalid(Path::new(env_id), "score", "the environment has no reference returns"))?;
+        let seeds =
+            (0..episodes_for(env_id) as u64).map(|k| Rng::for_item(seed ^ 0xe7a1_0f_e4b5, k).next_u64()).collect();
         Ok(EnvEvaluator { env, id: env_id, score, seeds, last: None })
     }
 
@@ -96,7 +100,12 @@ impl EnvEvaluator {
 impl Scorer for EnvEvaluator {
     fn score(&mut self, actor: &Actor<'_>) -> Result<Score> {
         let r = self.evaluate(Box::new(actor.policy()?))?;
-        let score = Score::Sim { normalized_score: r.normalized_score, mean_return: r.mean_return, speed_error: None, fall_rate: r.termination_rate };
+        let score = Score::Sim {
+            normalized_score: r.normalized_score,
+            mean_return: r.mean_return,
+            speed_error: None,
+            fall_rate: r.termination_rate,
+        };
         self.last = Some(r);
         Ok(score)
     }

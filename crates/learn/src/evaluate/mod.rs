@@ -15,19 +15,19 @@ use std::path::Path;
 
 use serde::Serialize;
 
+pub use conditions::Condition;
 pub use heldout::HeldOut;
 pub use in_env::{EnvEval, EnvEvaluator};
-pub use conditions::Condition;
 pub use targets::{CommandTarget, EvalTargets, TargetScan};
 
-use cassette_sim::env::Env;
-use cassette_sim::env::cassie::{Cassie, EpisodePlan};
-use cassette_sim::rollout::{Outcome, PolicyBehaviour, run_plan};
+use crate::train::run::{Actor, Score, Scorer};
 use cassette_data::dataset::Episode;
 use cassette_data::error::Result;
-use crate::train::run::{Actor, Score, Scorer};
-use cassette_sim::policy::Policy;
 use cassette_data::rng::Rng;
+use cassette_sim::env::Env;
+use cassette_sim::env::cassie::{Cassie, EpisodePlan};
+use cassette_sim::policy::Policy;
+use cassette_sim::rollout::{Outcome, PolicyBehaviour, run_plan};
 use cassette_sim::sim::cassie::{NQ, NV};
 use cassette_sim::sim::math::{rotate_into_yaw, yaw_of};
 use std::f64::consts::{PI, TAU};
@@ -178,7 +178,11 @@ impl Evaluator {
             command_speed: t.speed,
             command_turn_rate: t.turn_rate,
             policy_steps: t.steps,
-            push: self.pushes.then(|| conditions::eval_push(command, t, self.targets.warmup_steps, self.env.sim().timestep())), acting_speed: None, command_change: None
+            push: self
+                .pushes
+                .then(|| conditions::eval_push(command, t, self.targets.warmup_steps, self.env.sim().timestep())),
+            acting_speed: None,
+            command_change: None,
         };
         let (outcome, policy) = match self.estimated.take() {
             None => {
@@ -186,7 +190,8 @@ impl Evaluator {
                 (run_plan(&mut self.env, &mut behaviour, &plan, None)?, behaviour.into_policy())
             }
             Some(setup) => {
-                let (mut behaviour, mut feed) = estimated::OnEstimatedState::new(policy, setup, self.targets.layout, self.env.sim(), &plan)?;
+                let (mut behaviour, mut feed) =
+                    estimated::OnEstimatedState::new(policy, setup, self.targets.layout, self.env.sim(), &plan)?;
                 let outcome = run_plan(&mut self.env, &mut behaviour, &plan, Some(&mut feed))?;
                 let (policy, setup) = behaviour.into_parts();
                 self.estimated = Some(setup);
@@ -197,9 +202,14 @@ impl Evaluator {
         let run = match outcome {
             Outcome::Done(ep) => tracking(&ep, t, control_dt, self.targets.warmup_steps),
             // Nothing usable is returned from a blown-up episode: score it as a fall at zero return.
-            Outcome::Diverged { step } => {
-                Run { ret: 0.0, speed_error: t.speed.abs(), turn_error: t.turn_rate.abs(), fell: true, diverged: true, steps: step }
-            }
+            Outcome::Diverged { step } => Run {
+                ret: 0.0,
+                speed_error: t.speed.abs(),
+                turn_error: t.turn_rate.abs(),
+                fell: true,
+                diverged: true,
+                steps: step,
+            },
         };
         Ok((run, policy))
     }
@@ -209,7 +219,12 @@ impl Evaluator {
 impl Scorer for Evaluator {
     fn score(&mut self, actor: &Actor<'_>) -> Result<Score> {
         let r = self.evaluate(Box::new(actor.policy()?))?;
-        let score = Score::Sim { normalized_score: r.normalized_score, mean_return: r.mean_return, speed_error: Some(r.speed_error), fall_rate: r.fall_rate };
+        let score = Score::Sim {
+            normalized_score: r.normalized_score,
+            mean_return: r.mean_return,
+            speed_error: Some(r.speed_error),
+            fall_rate: r.fall_rate,
+        };
         self.last = Some(r);
         Ok(score)
     }

@@ -51,7 +51,8 @@ impl TargetScan {
     /// scored against).
     pub fn for_spec(spec: &cassette_data::record::DatasetSpec) -> Self {
         let marks = cassette_data::record::QUALITY_INFOS;
-        let not_clean = spec.infos.iter().enumerate().filter(|(_, c)| marks.contains(&c.name.as_str())).map(|(i, _)| i).collect();
+        let not_clean =
+            spec.infos.iter().enumerate().filter(|(_, c)| marks.contains(&c.name.as_str())).map(|(i, _)| i).collect();
         TargetScan { not_clean, ..Default::default() }
     }
 
@@ -137,7 +138,8 @@ impl EvalTargets {
                 format!("is {}, but the {} control loop runs at {hz:.3} Hz", m.spec.control_hz, layout.name()),
             ));
         }
-        let recipe_f64 = |section: &str, key: &str| m.recipe.get(section).and_then(|s| s.get(key)).and_then(|v| v.as_f64());
+        let recipe_f64 =
+            |section: &str, key: &str| m.recipe.get(section).and_then(|s| s.get(key)).and_then(|v| v.as_f64());
         let phase_add = recipe_f64("expert", "phase_add").unwrap_or(control.phase_add);
         let warmup_steps = (recipe_f64("episode", "warmup_seconds").unwrap_or(2.0) * hz).round() as usize;
 
@@ -149,8 +151,18 @@ impl EvalTargets {
             .into_values()
             .filter(|c| c.max_len > 0 && (c.clean_episodes > 0 || !any_clean))
             .map(|c| {
-                let (sum, n) = if c.clean_episodes > 0 { (c.clean_return_sum, c.clean_episodes) } else { (c.return_sum, c.episodes) };
-                CommandTarget { speed: c.speed, turn_rate: c.turn_rate, steps: c.max_len, expert_return: sum / n as f64, expert_episodes: n }
+                let (sum, n) = if c.clean_episodes > 0 {
+                    (c.clean_return_sum, c.clean_episodes)
+                } else {
+                    (c.return_sum, c.episodes)
+                };
+                CommandTarget {
+                    speed: c.speed,
+                    turn_rate: c.turn_rate,
+                    steps: c.max_len,
+                    expert_return: sum / n as f64,
+                    expert_episodes: n,
+                }
             })
             .collect();
         if commands.is_empty() {

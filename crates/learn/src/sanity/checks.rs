@@ -80,7 +80,10 @@ impl DataCheck {
         for t in 0..n.saturating_sub(1) {
             let next = &ep.next_observations[t * od..(t + 1) * od];
             let following = &ep.observations[(t + 1) * od..(t + 2) * od];
-            let same = next.iter().zip(following).all(|(a, b)| (a - b).abs() <= 1e-5 * (1.0 + b.abs()) || (a.is_nan() && b.is_nan()));
+            let same = next
+                .iter()
+                .zip(following)
+                .all(|(a, b)| (a - b).abs() <= 1e-5 * (1.0 + b.abs()) || (a.is_nan() && b.is_nan()));
             if !same {
                 misaligned += 1;
             }
@@ -88,7 +91,10 @@ impl DataCheck {
         self.result.misaligned_rows += misaligned;
         self.result.alignment_checked_rows += n.saturating_sub(1) as u64;
         if misaligned > 0 {
-            self.example(format!("episode {id}: {misaligned} of {} rows have next_observations ≠ the next row's observations", n.saturating_sub(1)));
+            self.example(format!(
+                "episode {id}: {misaligned} of {} rows have next_observations ≠ the next row's observations",
+                n.saturating_sub(1)
+            ));
         }
 
         if let Some(ranges) = self.envelope {

@@ -8,9 +8,9 @@ use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array}
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
 
-use cassette_data::output::write_file;
-use cassette_data::error::{Error, Result};
 use crate::train::run::MetricsRow;
+use cassette_data::error::{Error, Result};
+use cassette_data::output::write_file;
 
 /// Column names, in order, after `algo` and `step`.
 pub const VALUE_COLUMNS: [&str; 12] = [
@@ -64,7 +64,8 @@ pub fn write_metrics(path: &Path, runs: &[(&str, &[MetricsRow])]) -> Result<()> 
 /// One small table (`cols` under `schema`) as a Parquet file at `path`, atomically.
 pub fn write_table(path: &Path, schema: Arc<Schema>, cols: Vec<ArrayRef>) -> Result<()> {
     let parquet_err = |source| Error::Parquet { path: path.to_path_buf(), source };
-    let batch = RecordBatch::try_new(schema.clone(), cols).map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
+    let batch = RecordBatch::try_new(schema.clone(), cols)
+        .map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
     let mut buf = Vec::new();
     let mut w = ArrowWriter::try_new(&mut buf, schema, None).map_err(parquet_err)?;
     w.write(&batch).map_err(parquet_err)?;
@@ -91,11 +92,23 @@ pub fn read_evaluations(path: &Path) -> Result<Vec<Evaluation>> {
     let mut out = Vec::new();
     for batch in reader {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
-        let column = |name: &str| batch.column_by_name(name).ok_or_else(|| Error::invalid(path, name, "column is missing; not a cassette metrics file"));
-        let f64s = |name: &str| -> Result<Float64Array> {
-            column(name)?.as_any().downcast_ref::<Float64Array>().cloned().ok_or_else(|| Error::invalid(path, name, "is not float64"))
+        let column = |name: &str| {
+            batch
+                .column_by_name(name)
+                .ok_or_else(|| Error::invalid(path, name, "column is missing; not a cassette metrics file"))
         };
-        let step = column("step")?.as_any().downcast_ref::<UInt64Array>().cloned().ok_or_else(|| Error::invalid(path, "step", "is not uint64"))?;
+        let f64s = |name: &str| -> Result<Float64Array> {
+            column(name)?
+                .as_any()
+                .downcast_ref::<Float64Array>()
+                .cloned()
+                .ok_or_else(|| Error::invalid(path, name, "is not float64"))
+        };
+        let step = column("step")?
+            .as_any()
+            .downcast_ref::<UInt64Array>()
+            .cloned()
+            .ok_or_else(|| Error::invalid(path, "step", "is not uint64"))?;
         let (seconds, score, ret) = (f64s("seconds")?, f64s("eval/normalized_score")?, f64s("eval/return")?);
         for i in (0..batch.num_rows()).filter(|&i| score.is_valid(i)) {
             out.push(Evaluation {
@@ -119,7 +132,13 @@ mod tests {
     fn rows_round_trip_with_nulls() {
         let rows = vec![
             MetricsRow { step: 100, seconds: 1.5, critic_loss: Some(2.0), ..Default::default() },
-            MetricsRow { step: 200, seconds: 3.0, critic_loss: Some(1.0), eval_score: Some(42.0), ..Default::default() },
+            MetricsRow {
+                step: 200,
+                seconds: 3.0,
+                critic_loss: Some(1.0),
+                eval_score: Some(42.0),
+                ..Default::default()
+            },
         ];
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("metrics.parquet");
@@ -127,7 +146,8 @@ mod tests {
         let f = std::fs::File::open(&path).unwrap();
         let batch = ParquetRecordBatchReaderBuilder::try_new(f).unwrap().build().unwrap().next().unwrap().unwrap();
         assert_eq!(batch.num_rows(), 2);
-        let score = batch.column_by_name("eval/normalized_score").unwrap().as_any().downcast_ref::<Float64Array>().unwrap();
+        let score =
+            batch.column_by_name("eval/normalized_score").unwrap().as_any().downcast_ref::<Float64Array>().unwrap();
         assert!(score.is_null(0));
         assert_eq!(score.value(1), 42.0);
         let step = batch.column_by_name("step").unwrap().as_any().downcast_ref::<UInt64Array>().unwrap();

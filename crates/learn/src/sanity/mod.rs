@@ -9,15 +9,15 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use cassette_data::dataset::Dataset;
-use cassette_data::plot;
-use cassette_data::error::{Error, IoContext, Result};
-use cassette_data::output::{Kind, Staged};
 use crate::evaluate::{CommandResult, EnvEvaluator, EvalTargets, Evaluator, SimScorer, TargetScan};
 use crate::train::ReplayBuffer;
 use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, Score, Scorer, TrainReporter};
+use cassette_data::dataset::Dataset;
+use cassette_data::error::{Error, IoContext, Result};
+use cassette_data::output::{Kind, Staged};
+use cassette_data::plot;
 
-pub use validate::{validate, ValidateOptions, ValidateReport, Verdict};
+pub use validate::{ValidateOptions, ValidateReport, Verdict, validate};
 
 /// Evaluate at most this many commands of a dataset's grid (evenly thinned).
 pub const MAX_EVAL_COMMANDS: usize = 16;
@@ -45,7 +45,9 @@ impl AlgoReport {
     /// The report of run `r`, whose checkpoint is (or will be) at `policy`.
     pub(crate) fn of(r: &RunResult, policy: PathBuf) -> AlgoReport {
         let sim = match r.final_score {
-            Some(Score::Sim { normalized_score, speed_error, fall_rate, .. }) => Some((normalized_score, speed_error, fall_rate)),
+            Some(Score::Sim { normalized_score, speed_error, fall_rate, .. }) => {
+                Some((normalized_score, speed_error, fall_rate))
+            }
             _ => None,
         };
         AlgoReport {
@@ -122,7 +124,8 @@ pub struct Loaded {
 /// What a Cassie dataset scores policies on: its commands, episode lengths and expert returns
 /// (`train --eval-on`: e.g. a turn-only policy scored on the expert sweep's commands).
 pub fn targets_of(dir: &Path) -> Result<EvalTargets> {
-    targets_in(&Dataset::open(dir)?)?.map_err(|why| Error::invalid(dir, "--eval-on", format!("cannot score policies on its commands: {why}")))
+    targets_in(&Dataset::open(dir)?)?
+        .map_err(|why| Error::invalid(dir, "--eval-on", format!("cannot score policies on its commands: {why}")))
 }
 
 /// A dataset's targets, or why it has none (e.g. an imported non-Cassie dataset); only a read
@@ -138,9 +141,16 @@ pub fn targets_in(dataset: &Dataset) -> Result<std::result::Result<EvalTargets, 
 /// Why a policy trained on a dataset with targets `own` cannot be scored on `other`'s, if it cannot:
 /// both must have one observation layout, action size and control loop.
 pub fn cannot_score_on(own: &EvalTargets, other: &EvalTargets) -> Option<String> {
-    let same = other.layout == own.layout && other.action_low.len() == own.action_low.len() && other.control == own.control;
+    let same =
+        other.layout == own.layout && other.action_low.len() == own.action_low.len() && other.control == own.control;
     (!same).then(|| {
-        format!("its policies are {:?} with {} actions, the training data's {:?} with {} (or their control loops differ)", other.layout, other.action_low.len(), own.layout, own.action_low.len())
+        format!(
+            "its policies are {:?} with {} actions, the training data's {:?} with {} (or their control loops differ)",
+            other.layout,
+            other.action_low.len(),
+            own.layout,
+            own.action_low.len()
+        )
     })
 }
 
@@ -148,7 +158,13 @@ pub fn cannot_score_on(own: &EvalTargets, other: &EvalTargets) -> Option<String>
 fn targets_elsewhere(loaded: &Loaded, dataset_dir: &Path, eval_on: &Path) -> Result<EvalTargets> {
     let Some(own) = &loaded.targets else {
         let why = loaded.no_eval_reason.clone().unwrap_or_else(|| "it is not a Cassie dataset".into());
-        return Err(Error::invalid(dataset_dir, "--eval-on", format!("scores Cassie policies on another dataset's commands, and this dataset has none of its own: {why}")));
+        return Err(Error::invalid(
+            dataset_dir,
+            "--eval-on",
+            format!(
+                "scores Cassie policies on another dataset's commands, and this dataset has none of its own: {why}"
+            ),
+        ));
     };
     let other = targets_of(eval_on)?;
     match cannot_score_on(own, &other) {
@@ -191,7 +207,11 @@ pub(crate) fn curve_of(r: &RunResult) -> plot::Curve {
     plot::Curve {
         name: r.algo.name().to_string(),
         // The simulator score, or (offline) the held-out action R² in percent.
-        score: r.rows.iter().filter_map(|m| m.eval_score.or(m.heldout_r2.map(|x| 100.0 * x)).map(|s| (m.step as f64, s))).collect(),
+        score: r
+            .rows
+            .iter()
+            .filter_map(|m| m.eval_score.or(m.heldout_r2.map(|x| 100.0 * x)).map(|s| (m.step as f64, s)))
+            .collect(),
         loss_name: if r.algo == Algo::Bc { "BC loss" } else { "critic loss" },
         loss: r.rows.iter().filter_map(|m| loss(m).map(|l| (m.step as f64, l))).collect(),
     }
@@ -199,7 +219,15 @@ pub(crate) fn curve_of(r: &RunResult) -> plot::Curve {
 
 /// `cassette train`: one algorithm on one dataset, evaluated in the simulator.
 /// `eval_on`: score on that Cassie dataset's commands instead of the training dataset's.
-pub fn train(dataset_dir: &Path, eval_on: Option<&Path>, assets_dir: &Path, out: &Path, opts: &RunOptions, force: bool, reporter: &dyn TrainReporter) -> Result<TrainSummary> {
+pub fn train(
+    dataset_dir: &Path,
+    eval_on: Option<&Path>,
+    assets_dir: &Path,
+    out: &Path,
+    opts: &RunOptions,
+    force: bool,
+    reporter: &dyn TrainReporter,
+) -> Result<TrainSummary> {
     let started = std::time::Instant::now();
     let loaded = load(dataset_dir)?;
     let targets = match eval_on {
@@ -220,10 +248,11 @@ pub fn train(dataset_dir: &Path, eval_on: Option<&Path>, assets_dir: &Path, out:
     metrics::write_metrics(&dir.join("metrics.parquet"), &[(result.algo.name(), &result.rows)])?;
     cassette_data::output::write_file(&dir.join("policy.safetensors"), &result.checkpoint)?;
     let title = format!("{} on {}", result.algo.name(), loaded.dataset.manifest.name);
-    let (curve, curve_error) = match plot::write_curves(&dir.join("curve.png"), &title, "normalised score", None, &[curve_of(&result)]) {
-        Ok(()) => (Some(out.join("curve.png")), None),
-        Err(e) => (None, Some(e.to_string())),
-    };
+    let (curve, curve_error) =
+        match plot::write_curves(&dir.join("curve.png"), &title, "normalised score", None, &[curve_of(&result)]) {
+            Ok(()) => (Some(out.join("curve.png")), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
     // The evaluator keeps the per-command detail of its last evaluation; a diverged run has none.
     let last_eval = evaluator.as_mut().and_then(SimScorer::take_last).filter(|_| result.final_score.is_some());
     let no_eval_reason = if in_env.is_some() { None } else { loaded.no_eval_reason };

@@ -12,20 +12,20 @@ use std::sync::Mutex;
 
 use serde::Serialize;
 
-use super::checks::{pd_target_envelope, DataCheck, DataChecks};
-use super::{curve_of, metrics, stage_out, AlgoReport, MAX_EVAL_COMMANDS};
-use cassette_data::plot;
-use cassette_data::dataset::action_coverage::{ActionCoverage, CoverageOptions, CoverageScan};
-use cassette_data::dataset::Dataset;
-use cassette_data::error::{Error, Result};
+use super::checks::{DataCheck, DataChecks, pd_target_envelope};
+use super::{AlgoReport, MAX_EVAL_COMMANDS, curve_of, metrics, stage_out};
 use crate::evaluate::{EnvEvaluator, EvalResult, EvalTargets, Evaluator, HeldOut, SimScorer, TargetScan, in_env};
+use crate::train::ReplayBuffer;
+use crate::train::buffer::Columns;
+use crate::train::run::{self, Algo, RunOptions, RunResult, Scorer, TrainReporter};
+use cassette_data::dataset::Dataset;
+use cassette_data::dataset::action_coverage::{ActionCoverage, CoverageOptions, CoverageScan};
+use cassette_data::error::{Error, Result};
+use cassette_data::plot;
 use cassette_data::record::Episode;
+use cassette_sim::sim::CassieSim;
 use cassette_sim::sim::cassie::NU;
 use cassette_sim::sim::observe::Layout;
-use cassette_sim::sim::CassieSim;
-use crate::train::run::{self, Algo, RunOptions, RunResult, Scorer, TrainReporter};
-use crate::train::buffer::Columns;
-use crate::train::ReplayBuffer;
 
 /// Normalised score at which a dataset counts as learnable.
 pub const LEARNABLE_SCORE: f64 = 50.0;
@@ -81,7 +81,14 @@ pub struct ValidateReport {
 
 /// Validates `dataset_dir` into the report folder `out` (staged: refused when it exists without
 /// `force`, replaced whole once the new report is complete).
-pub fn validate(dataset_dir: &Path, assets_dir: &Path, out: &Path, opts: &ValidateOptions, force: bool, reporter: &dyn TrainReporter) -> Result<ValidateReport> {
+pub fn validate(
+    dataset_dir: &Path,
+    assets_dir: &Path,
+    out: &Path,
+    opts: &ValidateOptions,
+    force: bool,
+    reporter: &dyn TrainReporter,
+) -> Result<ValidateReport> {
     let stage = stage_out(out, force, cassette_data::output::Kind::ValidateReport)?;
     let report = validate_into(dataset_dir, assets_dir, out, stage.tmp(), opts, reporter)?;
     stage.commit()?;
@@ -92,7 +99,14 @@ const REPORT_FILE: &str = "validate.json";
 
 /// `validate`, writing into `dir` what will be at `out`: check the data in one pass, train the
 /// three learners only if it passes, then decide.
-fn validate_into(dataset_dir: &Path, assets_dir: &Path, out: &Path, dir: &Path, opts: &ValidateOptions, reporter: &dyn TrainReporter) -> Result<ValidateReport> {
+fn validate_into(
+    dataset_dir: &Path,
+    assets_dir: &Path,
+    out: &Path,
+    dir: &Path,
+    opts: &ValidateOptions,
+    reporter: &dyn TrainReporter,
+) -> Result<ValidateReport> {
     let started = std::time::Instant::now();
     let dataset = Dataset::open(dataset_dir)?;
     let spec = dataset.manifest.spec.clone();
@@ -198,7 +212,11 @@ fn untrained_report(dataset_dir: &Path, out: &Path, scoring: &'static str, check
 /// The replay buffer and what scores the learners: simulator targets for Cassie layouts, nothing
 /// more for an environment's dataset (scored by D4RL's protocol), else a held-out split (which
 /// takes every tenth episode out of the buffer).
-fn learner_inputs(dataset: &Dataset, scanned: Scanned, cassie: bool) -> Result<(ReplayBuffer, Option<EvalTargets>, Option<HeldOut>)> {
+fn learner_inputs(
+    dataset: &Dataset,
+    scanned: Scanned,
+    cassie: bool,
+) -> Result<(ReplayBuffer, Option<EvalTargets>, Option<HeldOut>)> {
     let spec = &dataset.manifest.spec;
     if scanned.simulated {
         let buffer = match scanned.columns {
@@ -208,13 +226,21 @@ fn learner_inputs(dataset: &Dataset, scanned: Scanned, cassie: bool) -> Result<(
         let targets = if cassie { Some(EvalTargets::new(dataset, scanned.targets, MAX_EVAL_COMMANDS)?) } else { None };
         return Ok((buffer, targets, None));
     }
-    let (buffer, heldout) = HeldOut::split(spec.obs_dim(), spec.act_dim(), &scanned.kept).map_err(|e| e.in_dataset(&dataset.dir))?;
+    let (buffer, heldout) =
+        HeldOut::split(spec.obs_dim(), spec.act_dim(), &scanned.kept).map_err(|e| e.in_dataset(&dataset.dir))?;
     Ok((buffer, None, Some(heldout)))
 }
 
 /// Writes each learner's policy, the metrics of all three and their curves into `dir`, and lists
 /// them in the report under the names they will have at `out`. A plot that fails is a reason, not an error.
-fn write_runs(report: &mut ValidateReport, runs: &[(RunResult, Option<EvalResult>)], name: &str, offline: bool, out: &Path, dir: &Path) -> Result<()> {
+fn write_runs(
+    report: &mut ValidateReport,
+    runs: &[(RunResult, Option<EvalResult>)],
+    name: &str,
+    offline: bool,
+    out: &Path,
+    dir: &Path,
+) -> Result<()> {
     for (r, _) in runs {
         let file = format!("{}.safetensors", r.algo.name());
         cassette_data::output::write_file(&dir.join(&file), &r.checkpoint)?;
@@ -289,8 +315,11 @@ fn train_all(
             s.spawn(|| {
                 let ev = match (evaluators.lock().unwrap().pop(), targets, scorers.env) {
                     (Some(ev), _, _) => Ok(Some(SimScorer::Cassie(ev))),
-                    (None, Some(t), _) => Evaluator::with_random_returns(assets_dir, t.clone(), random_returns.clone()).map(|e| Some(SimScorer::Cassie(e))),
-                    (None, None, Some(id)) => EnvEvaluator::new(id, assets_dir, opts.seed).map(|e| Some(SimScorer::Env(e))),
+                    (None, Some(t), _) => Evaluator::with_random_returns(assets_dir, t.clone(), random_returns.clone())
+                        .map(|e| Some(SimScorer::Cassie(e))),
+                    (None, None, Some(id)) => {
+                        EnvEvaluator::new(id, assets_dir, opts.seed).map(|e| Some(SimScorer::Env(e)))
+                    }
                     (None, None, None) => Ok(None),
                 };
                 let mut ev = match ev {
@@ -299,7 +328,15 @@ fn train_all(
                 };
                 loop {
                     let Some(algo) = jobs.lock().unwrap().pop() else { break };
-                    let ro = RunOptions { algo, steps: opts.steps, eval_every: opts.eval_every, log_every: 100, seed: opts.seed, threads: 1, alpha: None };
+                    let ro = RunOptions {
+                        algo,
+                        steps: opts.steps,
+                        eval_every: opts.eval_every,
+                        log_every: 100,
+                        seed: opts.seed,
+                        threads: 1,
+                        alpha: None,
+                    };
                     let mut offline = heldout;
                     let scorer: Option<&mut dyn Scorer> = match (ev.as_mut(), offline.as_mut()) {
                         (Some(e), _) => Some(e),
@@ -319,7 +356,6 @@ fn train_all(
     let mut runs = results.into_inner().unwrap().into_iter().collect::<Result<Vec<_>>>()?;
     runs.sort_by_key(|(r, _)| Algo::ALL.iter().position(|a| *a == r.algo));
     Ok((runs, random_returns))
-
 }
 
 /// The verdict from the learners' scores (the data checks already passed). A NaN/inf loss in BC or
@@ -335,7 +371,9 @@ pub fn decide(scores: &[AlgoReport]) -> (Verdict, Vec<String>) {
         broken |= fatal;
         let note = match (fatal, s.algo) {
             (true, _) => String::new(),
-            (false, Algo::Td3) => " — offline TD3 without the BC term is expected to overestimate; not held against the data".into(),
+            (false, Algo::Td3) => {
+                " — offline TD3 without the BC term is expected to overestimate; not held against the data".into()
+            }
             (false, _) => " — Q overestimation, usual with few transitions; the verdict rests on the scores".into(),
         };
         reasons.push(format!("{} diverged at update {}: {}{note}", s.algo.name(), d.step, d.what));
@@ -372,7 +410,14 @@ fn decide_offline(scores: &[AlgoReport], mut reasons: Vec<String>) -> (Verdict, 
     let threshold = LEARNABLE_SCORE / 100.0;
     match best {
         Some((algo, r2)) if r2 >= threshold => {
-            reasons.insert(0, format!("{} explains {:.0}% of the held-out action variance (R² {r2:.2} ≥ {threshold})", algo.name(), 100.0 * r2));
+            reasons.insert(
+                0,
+                format!(
+                    "{} explains {:.0}% of the held-out action variance (R² {r2:.2} ≥ {threshold})",
+                    algo.name(),
+                    100.0 * r2
+                ),
+            );
             (Verdict::Learnable, reasons)
         }
         Some((algo, r2)) => {
@@ -416,10 +461,18 @@ mod tests {
 
     #[test]
     fn verdicts_follow_the_rules() {
-        let (v, r) = decide(&[report(Algo::Bc, Some(55.0), false), report(Algo::Td3, Some(1.0), false), report(Algo::Td3Bc, Some(20.0), false)]);
+        let (v, r) = decide(&[
+            report(Algo::Bc, Some(55.0), false),
+            report(Algo::Td3, Some(1.0), false),
+            report(Algo::Td3Bc, Some(20.0), false),
+        ]);
         assert_eq!(v, Verdict::Learnable);
         assert!(r[0].starts_with("bc reached 55.0"), "{r:?}");
-        let (v, _) = decide(&[report(Algo::Bc, Some(30.0), false), report(Algo::Td3, Some(90.0), false), report(Algo::Td3Bc, Some(49.9), false)]);
+        let (v, _) = decide(&[
+            report(Algo::Bc, Some(30.0), false),
+            report(Algo::Td3, Some(90.0), false),
+            report(Algo::Td3Bc, Some(49.9), false),
+        ]);
         assert_eq!(v, Verdict::Weak, "TD3 alone never makes a dataset learnable");
         let (v, r) = decide(&[report(Algo::Bc, Some(80.0), false), report(Algo::Td3Bc, None, true)]);
         assert_eq!(v, Verdict::Broken);
@@ -432,7 +485,8 @@ mod tests {
         assert!(r.iter().any(|x| x.contains("td3bc diverged") && x.contains("overestimation")), "{r:?}");
         let (v, _) = decide(&[report(Algo::Bc, None, true), report(Algo::Td3Bc, Some(90.0), false)]);
         assert_eq!(v, Verdict::Broken, "a BC blow-up is broken data or a broken trainer");
-        let offline = |algo, r2: f64| AlgoReport { best_heldout_r2: Some(r2), heldout_r2: Some(r2), ..report(algo, None, false) };
+        let offline =
+            |algo, r2: f64| AlgoReport { best_heldout_r2: Some(r2), heldout_r2: Some(r2), ..report(algo, None, false) };
         let (v, r) = decide(&[offline(Algo::Bc, 0.8), offline(Algo::Td3, 0.1), offline(Algo::Td3Bc, 0.3)]);
         assert_eq!(v, Verdict::Learnable);
         assert!(r[0].starts_with("bc explains 80%"), "{r:?}");

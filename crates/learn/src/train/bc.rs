@@ -2,11 +2,11 @@
 //! space), regressed onto the dataset actions with MSE and Adam. It needs no rewards, so it is
 //! the first thing to learn on any dataset and the floor the RL learners should beat.
 use crate::train::buffer::{Batch, ReplayBuffer};
-use crate::train::nn::{Adam, Mlp, Output, Tape};
 use crate::train::fork_join::Pair;
-use cassette_data::rng::Rng;
+use crate::train::nn::{Adam, Mlp, Output, Tape};
 use crate::train::td3_bc::widths;
 use crate::train::{Learner, Metrics};
+use cassette_data::rng::Rng;
 use serde::{Deserialize, Serialize};
 
 /// Hyperparameters; the defaults match the TD3+BC actor.

@@ -127,7 +127,11 @@ impl ReplayBuffer {
 
     /// The one way episodes enter a buffer (the Parquet loader in `load` appends decoded columns
     /// to the same `Columns`).
-    fn fill<E: std::borrow::Borrow<Episode>>(obs_dim: usize, act_dim: usize, episodes: impl IntoIterator<Item = Result<E>>) -> Result<Self> {
+    fn fill<E: std::borrow::Borrow<Episode>>(
+        obs_dim: usize,
+        act_dim: usize,
+        episodes: impl IntoIterator<Item = Result<E>>,
+    ) -> Result<Self> {
         let mut raw = Columns::new(obs_dim, act_dim);
         for ep in episodes {
             raw.push(ep?.borrow())?;
@@ -205,7 +209,7 @@ impl Columns {
     }
 
     /// Appends rows decoded straight from a Parquet batch; `ids` is the episode id of each row.
-    pub(crate) fn push_rows<'a>(
+    pub(crate) fn push_rows(
         &mut self,
         ids: &[u64],
         obs: &[f32],

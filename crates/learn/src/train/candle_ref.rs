@@ -2,11 +2,11 @@
 //! autograd (`Var` + `backward()`), started from the same weights as a fused learner. It is
 //! deliberately plain (every op allocates) and several times slower; the fused path in `nn.rs`
 //! must reproduce it. Set `RAYON_NUM_THREADS=1` to keep candle's gemm off the thread pool.
+use crate::train::Metrics;
 use crate::train::buffer::Batch;
 use crate::train::nn::{Mlp, Output};
 use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
-use crate::train::Metrics;
-use candle_core::{backprop::GradStore, Device, Result, Tensor, Var};
+use candle_core::{Device, Result, Tensor, Var, backprop::GradStore};
 
 /// A candle copy of an [`Mlp`]: one `Var` per weight `[out, in]` and bias `[out]`.
 pub struct CandleMlp {
@@ -126,7 +126,10 @@ impl CandleTd3Bc {
         let critic2 = CandleMlp::from_mlp(&f.critic2)?;
         Ok(CandleTd3Bc {
             actor_adam: CandleAdam::new(&actor.vars(), f.cfg.actor_lr)?,
-            critic_adam: [CandleAdam::new(&critic1.vars(), f.cfg.critic_lr)?, CandleAdam::new(&critic2.vars(), f.cfg.critic_lr)?],
+            critic_adam: [
+                CandleAdam::new(&critic1.vars(), f.cfg.critic_lr)?,
+                CandleAdam::new(&critic2.vars(), f.cfg.critic_lr)?,
+            ],
             actor_target: CandleMlp::from_mlp(&f.actor_target)?,
             critic1_target: CandleMlp::from_mlp(&f.critic1_target)?,
             critic2_target: CandleMlp::from_mlp(&f.critic2_target)?,
@@ -167,7 +170,7 @@ impl CandleTd3Bc {
         self.critic_adam[0].step(&self.critic1.vars(), &grads)?;
         self.critic_adam[1].step(&self.critic2.vars(), &grads)?;
 
-        if self.step % cfg.policy_freq != 0 {
+        if !self.step.is_multiple_of(cfg.policy_freq) {
             return Ok(m);
         }
         let pi = self.actor.forward(&s)?;

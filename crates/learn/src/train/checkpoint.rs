@@ -2,19 +2,24 @@
 //! `policy::checkpoint`): the actor, the critics, the state normaliser and the action bounds, with
 //! the observation/action spec, the algorithm, the seed and the config in `__metadata__`. The
 //! policy module loads it as an expert.
+use crate::train::Learner;
+use crate::train::buffer::{ActionScale, Normalizer};
+use crate::train::nn::Mlp;
 use cassette_data::dataset::DatasetSpec;
 use cassette_data::error::{Error, Result};
 use cassette_sim::policy::checkpoint::{self, ActorWeights, CheckpointMeta, ExtraTensor, LayerWeights};
-use crate::train::buffer::{ActionScale, Normalizer};
-use crate::train::nn::Mlp;
-use crate::train::Learner;
 use std::path::Path;
 
 fn layers(m: &Mlp) -> Vec<LayerWeights> {
     (0..m.layers())
         .map(|i| {
             let (w, b) = m.layer_ranges(i);
-            LayerWeights { weight: m.params[w].to_vec(), bias: m.params[b].to_vec(), out: m.sizes[i + 1], inp: m.sizes[i] }
+            LayerWeights {
+                weight: m.params[w].to_vec(),
+                bias: m.params[b].to_vec(),
+                out: m.sizes[i + 1],
+                inp: m.sizes[i],
+            }
         })
         .collect()
 }
@@ -33,7 +38,13 @@ pub fn checkpoint_bytes(
         if got == want {
             Ok(())
         } else {
-            Err(Error::invalid(path, field, format!("has {got} entries but the actor has {want}; save with the buffer and spec the learner was trained on")))
+            Err(Error::invalid(
+                path,
+                field,
+                format!(
+                    "has {got} entries but the actor has {want}; save with the buffer and spec the learner was trained on"
+                ),
+            ))
         }
     };
     check("spec.observations", spec.obs_dim(), od)?;
@@ -58,7 +69,8 @@ pub fn checkpoint_bytes(
         action_names: names(&spec.actions),
         algo: learner.algo().into(),
         seed: learner.seed(),
-        config: serde_json::from_str(&config).map_err(|e| Error::invalid(path, "__metadata__.config", format!("not JSON: {e}")))?,
+        config: serde_json::from_str(&config)
+            .map_err(|e| Error::invalid(path, "__metadata__.config", format!("not JSON: {e}")))?,
     };
     // The critics ride along (the policy loader ignores them).
     let critics: Vec<(String, Vec<usize>, &[f32])> = learner
@@ -75,7 +87,10 @@ pub fn checkpoint_bytes(
             })
         })
         .collect();
-    let extra: Vec<ExtraTensor> = critics.iter().map(|(name, shape, data)| ExtraTensor { name: name.as_str(), shape: shape.as_slice(), data }).collect();
+    let extra: Vec<ExtraTensor> = critics
+        .iter()
+        .map(|(name, shape, data)| ExtraTensor { name: name.as_str(), shape: shape.as_slice(), data })
+        .collect();
     checkpoint::to_bytes(path, &weights, &meta, &extra)
 }
 
@@ -94,8 +109,8 @@ pub fn save_checkpoint(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cassette_data::dataset::Dim;
     use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
+    use cassette_data::dataset::Dim;
     use safetensors::{Dtype, SafeTensors};
 
     fn spec(od: usize, ad: usize) -> DatasetSpec {
@@ -134,9 +149,21 @@ mod tests {
         assert_eq!(shape("obs_std"), vec![3]);
         assert_eq!(shape("action_high"), vec![2]);
         assert!(st.names().iter().all(|n| st.tensor(n).unwrap().dtype() == Dtype::F32));
-        let w: Vec<f32> = st.tensor("actor.1.weight").unwrap().data().chunks(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+        let w: Vec<f32> = st
+            .tensor("actor.1.weight")
+            .unwrap()
+            .data()
+            .chunks(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
         assert_eq!(&w[..], &learner.actor.params[learner.actor.layer_ranges(1).0]);
-        let hi: Vec<f32> = st.tensor("action_high").unwrap().data().chunks(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+        let hi: Vec<f32> = st
+            .tensor("action_high")
+            .unwrap()
+            .data()
+            .chunks(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
         assert_eq!(hi, vec![1.0, 2.0]);
 
         let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();

@@ -7,9 +7,9 @@
 //! trainer uses no CPU. A sequential `Pair` runs `a` then `b`: callers split their work the same
 //! way either way, which is what makes results bit-identical for 1 and 2 threads.
 use std::cell::UnsafeCell;
-use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::*};
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::*};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -142,7 +142,7 @@ fn worker_loop(s: &Shared) {
                 return;
             }
             spins += 1;
-            if spins % 64 != 0 {
+            if !spins.is_multiple_of(64) {
                 std::hint::spin_loop();
                 continue;
             }
@@ -191,8 +191,22 @@ mod tests {
             for round in 0..200u64 {
                 let (lo, hi) = data.split_at_mut(500);
                 let (a, b) = pair.join(
-                    || lo.iter_mut().map(|x| { *x += round; *x }).sum::<u64>(),
-                    || hi.iter_mut().map(|x| { *x += 2 * round; *x }).sum::<u64>(),
+                    || {
+                        lo.iter_mut()
+                            .map(|x| {
+                                *x += round;
+                                *x
+                            })
+                            .sum::<u64>()
+                    },
+                    || {
+                        hi.iter_mut()
+                            .map(|x| {
+                                *x += 2 * round;
+                                *x
+                            })
+                            .sum::<u64>()
+                    },
                 );
                 assert_eq!((a, b), (500 * (0..=round).sum::<u64>(), 1000 * (0..=round).sum::<u64>()));
             }

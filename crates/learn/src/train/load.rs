@@ -6,18 +6,19 @@ use std::path::{Path, PathBuf};
 use arrow_array::{Array, BooleanArray, FixedSizeListArray, Float32Array, RecordBatch, UInt32Array, UInt64Array};
 use parquet::arrow::ProjectionMask;
 
+use crate::train::buffer::{Columns, ReplayBuffer};
 use cassette_data::dataset::batch::{RowOrder, conform};
 use cassette_data::dataset::reader::{check_listed, guarded, open_part, open_part_from};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use parquet::file::reader::ChunkReader;
 use cassette_data::dataset::schema::arrow_schema;
 use cassette_data::dataset::schema::col;
 use cassette_data::dataset::{Dataset, DatasetSpec};
 use cassette_data::error::{Error, Result};
-use crate::train::buffer::{Columns, ReplayBuffer};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::file::reader::ChunkReader;
 
 /// The columns read, in this order (`step` only for the row-order check).
-const COLUMNS: [&str; 7] = [col::EPISODE_ID, col::STEP, col::OBSERVATIONS, col::ACTIONS, col::NEXT_OBSERVATIONS, col::REWARDS, col::TERMINALS];
+const COLUMNS: [&str; 7] =
+    [col::EPISODE_ID, col::STEP, col::OBSERVATIONS, col::ACTIONS, col::NEXT_OBSERVATIONS, col::REWARDS, col::TERMINALS];
 
 impl ReplayBuffer {
     /// Loads every transition of `ds` using up to `threads` reader threads.
@@ -29,7 +30,13 @@ impl ReplayBuffer {
         let chunk = parts.len().div_ceil(threads).max(1);
         let loaded: Vec<Result<Columns>> = std::thread::scope(|s| {
             let handles: Vec<_> = parts.chunks(chunk).map(|paths| s.spawn(move || read_parts(paths, spec))).collect();
-            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(Error::WorkerPanicked { path: ds.dir.clone(), what: "part reader" }))).collect()
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(Error::WorkerPanicked { path: ds.dir.clone(), what: "part reader" }))
+                })
+                .collect()
         });
         let mut loaded = loaded.into_iter();
         let mut all = loaded.next().unwrap_or_else(|| Ok(Columns::new(spec.obs_dim(), spec.act_dim())))?;
@@ -63,19 +70,20 @@ fn read_part_columns(path: &Path, spec: &DatasetSpec, out: &mut Columns) -> Resu
 }
 
 /// The learner's columns of one opened part appended to `out`; the (episode, rows) it held.
-fn read_columns<R: ChunkReader + 'static>(builder: ParquetRecordBatchReaderBuilder<R>, path: &Path, spec: &DatasetSpec, out: &mut Columns) -> Result<Vec<(u64, u64)>> {
+fn read_columns<R: ChunkReader + 'static>(
+    builder: ParquetRecordBatchReaderBuilder<R>,
+    path: &Path,
+    spec: &DatasetSpec,
+    out: &mut Columns,
+) -> Result<Vec<(u64, u64)>> {
     let schema = builder.parquet_schema();
     let roots: Vec<usize> = COLUMNS
         .iter()
-        .map(|name| {
-            builder
-                .schema()
-                .index_of(name)
-                .map_err(|_| Error::invalid(path, *name, "column is missing"))
-        })
+        .map(|name| builder.schema().index_of(name).map_err(|_| Error::invalid(path, *name, "column is missing")))
         .collect::<Result<_>>()?;
     let mask = ProjectionMask::roots(schema, roots);
-    let reader = builder.with_projection(mask).build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
+    let reader =
+        builder.with_projection(mask).build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;
     let expected = arrow_schema(spec);
     let (mut held, mut order): (Vec<(u64, u64)>, RowOrder) = (Vec::new(), RowOrder::default());
     for batch in reader {
@@ -104,7 +112,11 @@ fn column<'a, T: 'static>(path: &Path, batch: &'a RecordBatch, name: &str) -> Re
 /// The f32 values of a fixed-size-list column, as one flat slice.
 fn flat<'a>(path: &Path, batch: &'a RecordBatch, name: &str) -> Result<&'a [f32]> {
     let list: &FixedSizeListArray = column(path, batch, name)?;
-    let values = list.values().as_any().downcast_ref::<Float32Array>().ok_or_else(|| Error::invalid(path, name, "items are not float32"))?;
+    let values = list
+        .values()
+        .as_any()
+        .downcast_ref::<Float32Array>()
+        .ok_or_else(|| Error::invalid(path, name, "items are not float32"))?;
     let w = list.value_length() as usize;
     let start = list.offset() * w;
     Ok(&values.values()[start..start + list.len() * w])
@@ -156,7 +168,7 @@ mod tests {
             assert_eq!(fast.not_done, slow.not_done);
             assert_eq!(fast.normalizer.mean, slow.normalizer.mean);
         }
-        assert!(slow.not_done.iter().any(|&d| d == 0.0), "a terminal row masks bootstrapping");
+        assert!(slow.not_done.contains(&0.0), "a terminal row masks bootstrapping");
     }
 
     #[test]

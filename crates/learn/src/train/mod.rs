@@ -22,9 +22,9 @@ pub mod buffer;
 #[cfg(any(test, feature = "candle-oracle"))]
 pub mod candle_ref;
 pub mod checkpoint;
+pub mod fork_join;
 pub mod load;
 pub mod nn;
-pub mod fork_join;
 pub mod online;
 pub mod online_files;
 pub mod run;

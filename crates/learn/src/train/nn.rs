@@ -10,9 +10,9 @@
 //! splitting rows between the two sides of a [`Pair`] (`split_rows`, `backward_split`,
 //! `Adam::step_halves`). Nothing here allocates after construction except the few slice
 //! references of a row split (gemm packs into its own thread-local scratch).
-use cassette_data::rng::Rng;
 use crate::train::fork_join::Pair;
 use cassette_data::matmul::matmul;
+use cassette_data::rng::Rng;
 
 /// What follows the last layer. Hidden layers are always ReLU.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,7 +133,13 @@ impl Mlp {
     }
 
     /// `backward` on some rows of a tape; `grads` then sums over those rows only.
-    pub fn backward_rows(&self, t: &mut TapeRows, d_out: &[f32], mut grads: Option<&mut [f32]>, d_in: Option<&mut [f32]>) {
+    pub fn backward_rows(
+        &self,
+        t: &mut TapeRows,
+        d_out: &[f32],
+        mut grads: Option<&mut [f32]>,
+        d_in: Option<&mut [f32]>,
+    ) {
         let (b, layers) = (t.batch, self.layers());
         let TapeRows { acts, delta, delta2, .. } = t;
         let nlast = self.out_dim();
@@ -190,7 +196,11 @@ impl Mlp {
             let (gw0, gw1) = gw.split_at_mut(half_out * nin);
             let (gb0, gb1) = gb.split_at_mut(half_out);
             let (dx0, dx1) = delta2[..b * nin].split_at_mut(rows * nin);
-            let side = |out: std::ops::Range<usize>, gw: &mut [f32], gb: &mut [f32], r: std::ops::Range<usize>, dx: &mut [f32]| {
+            let side = |out: std::ops::Range<usize>,
+                        gw: &mut [f32],
+                        gb: &mut [f32],
+                        r: std::ops::Range<usize>,
+                        dx: &mut [f32]| {
                 let m = out.len();
                 matmul((m, nin, b), gw, nin, false, (&dy[out.start..], 1, nout), (x, nin, 1));
                 col_sum_cols(gb, dy, nout, out.start);

@@ -14,12 +14,12 @@
 //! its seeded reset whether or not the process stopped there (`OnlineRun::resume`).
 //! States are not normalised (the buffer's normaliser is the identity); actions are scaled from the
 //! environment's bounds to [-1, 1].
-use cassette_sim::env::Env;
-use cassette_data::error::{Error, Result};
-use cassette_data::rng::Rng;
 use crate::train::nn::{Mlp, Tape};
 use crate::train::td3_bc::{LearnerState, Td3Bc, Td3BcConfig};
 use crate::train::{ActionScale, Learner, Normalizer, ReplayBuffer, td3};
+use cassette_data::error::{Error, Result};
+use cassette_data::rng::Rng;
+use cassette_sim::env::Env;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
@@ -47,7 +47,16 @@ pub struct OnlineConfig {
 
 impl Default for OnlineConfig {
     fn default() -> Self {
-        OnlineConfig { steps: 1_000_000, start_steps: 25_000, expl_noise: 0.1, eval_every: 5_000, checkpoint_every: 0, eval_episodes: 10, seed: 0, td3: td3::config() }
+        OnlineConfig {
+            steps: 1_000_000,
+            start_steps: 25_000,
+            expl_noise: 0.1,
+            eval_every: 5_000,
+            checkpoint_every: 0,
+            eval_episodes: 10,
+            seed: 0,
+            td3: td3::config(),
+        }
     }
 }
 
@@ -152,7 +161,11 @@ impl OnlineRun {
         let spec = env.spec();
         let (od, ad) = (spec.observation.dim(), spec.action.dim());
         if !spec.action.low.iter().chain(&spec.action.high).all(|x| x.is_finite()) {
-            return Err(Error::invalid(Path::new(spec.id), "action bounds", "online TD3 needs finite action bounds to scale its [-1, 1] actions"));
+            return Err(Error::invalid(
+                Path::new(spec.id),
+                "action bounds",
+                "online TD3 needs finite action bounds to scale its [-1, 1] actions",
+            ));
         }
         let scale = ActionScale::of_env(&spec.action);
         let cap = cfg.steps as usize;
@@ -169,7 +182,13 @@ impl OnlineRun {
         };
         let learner = td3::new(od, ad, Td3BcConfig { seed: cfg.seed, ..cfg.td3.clone() });
         let rng = Rng::for_item(cfg.seed, 0x0417_1e);
-        let progress = RunProgress { t: 0, summary: OnlineSummary::default(), rng: rng.state(), next_eval: cfg.eval_every, next_save: cfg.checkpoint_every };
+        let progress = RunProgress {
+            t: 0,
+            summary: OnlineSummary::default(),
+            rng: rng.state(),
+            next_eval: cfg.eval_every,
+            next_save: cfg.checkpoint_every,
+        };
         Ok(OnlineRun { cfg: cfg.clone(), learner, buffer, scale, rng, progress })
     }
 
@@ -181,8 +200,20 @@ impl OnlineRun {
         let [obs, act, next_obs, reward, not_done] = saved.buffer;
         let (od, ad) = (run.buffer.obs_dim, run.buffer.act_dim);
         let n = reward.len();
-        if obs.len() != n * od || next_obs.len() != n * od || act.len() != n * ad || not_done.len() != n || n as u64 != saved.progress.t {
-            return Err(Error::invalid(label, "buffer", format!("holds columns of other sizes than {n} transitions of {od} observations and {ad} actions at step {}", saved.progress.t)));
+        if obs.len() != n * od
+            || next_obs.len() != n * od
+            || act.len() != n * ad
+            || not_done.len() != n
+            || n as u64 != saved.progress.t
+        {
+            return Err(Error::invalid(
+                label,
+                "buffer",
+                format!(
+                    "holds columns of other sizes than {n} transitions of {od} observations and {ad} actions at step {}",
+                    saved.progress.t
+                ),
+            ));
         }
         run.buffer.obs.extend(obs);
         run.buffer.act.extend(act);
@@ -218,7 +249,11 @@ impl OnlineRun {
     pub fn run(&mut self, env: &mut dyn Env, eval_env: &mut dyn Env, hooks: &mut dyn OnlineHooks) -> Result<()> {
         let spec = env.spec().clone();
         if eval_env.spec().id != spec.id {
-            return Err(Error::invalid(Path::new(spec.id), "eval env", format!("is {}, training runs in {}", eval_env.spec().id, spec.id)));
+            return Err(Error::invalid(
+                Path::new(spec.id),
+                "eval env",
+                format!("is {}, training runs in {}", eval_env.spec().id, spec.id),
+            ));
         }
         let (cfg, ad) = (self.cfg.clone(), spec.action.dim());
         let mut actor = Actor { tape: Tape::new(self.learner.actor(), 1) };
@@ -289,7 +324,12 @@ impl OnlineRun {
 
 /// Trains TD3 in `env`, evaluating in `eval_env` (another instance of the same environment);
 /// `on_eval` sees each evaluation as it happens.
-pub fn train(env: &mut dyn Env, eval_env: &mut dyn Env, cfg: &OnlineConfig, on_eval: &mut dyn FnMut(&Evaluation, &Td3Bc)) -> Result<(Td3Bc, OnlineSummary)> {
+pub fn train(
+    env: &mut dyn Env,
+    eval_env: &mut dyn Env,
+    cfg: &OnlineConfig,
+    on_eval: &mut dyn FnMut(&Evaluation, &Td3Bc),
+) -> Result<(Td3Bc, OnlineSummary)> {
     let mut run = OnlineRun::new(env, cfg)?;
     run.run(env, eval_env, &mut OnEval(on_eval))?;
     let summary = run.progress.summary.clone();
@@ -297,7 +337,15 @@ pub fn train(env: &mut dyn Env, eval_env: &mut dyn Env, cfg: &OnlineConfig, on_e
 }
 
 /// The deterministic actor over `episodes` seeded episodes (the same seeds at every evaluation).
-fn evaluate(env: &mut dyn Env, learner: &Td3Bc, actor: &mut Actor, scale: &ActionScale, episodes: usize, seed: u64, step: u64) -> Result<Evaluation> {
+fn evaluate(
+    env: &mut dyn Env,
+    learner: &Td3Bc,
+    actor: &mut Actor,
+    scale: &ActionScale,
+    episodes: usize,
+    seed: u64,
+    step: u64,
+) -> Result<Evaluation> {
     let ad = env.spec().action.dim();
     let (mut unit, mut action, mut env_action) = (vec![0.0f32; ad], vec![0.0f32; ad], vec![0.0f64; ad]);
     let mut total = 0.0;
@@ -345,7 +393,12 @@ mod tests {
     fn td3_learns_to_hop() {
         let s = hopper_run(20_000, 2_000);
         let ret: Vec<f64> = s.evaluations.iter().map(|e| e.mean_return).collect();
-        eprintln!("hopper online TD3: returns {ret:?}, {} episodes, {:.1} s ({:.0}% updates)", s.episodes, s.seconds, 100.0 * s.update_seconds / s.seconds);
+        eprintln!(
+            "hopper online TD3: returns {ret:?}, {} episodes, {:.1} s ({:.0}% updates)",
+            s.episodes,
+            s.seconds,
+            100.0 * s.update_seconds / s.seconds
+        );
         assert_eq!(s.evaluations.len(), 2);
         assert!(ret[1] > 150.0, "{ret:?}");
     }
@@ -400,7 +453,9 @@ mod tests {
     fn an_eval_env_of_another_task_is_refused() {
         let assets = crate::test_assets_dir();
         let (mut e, mut ev) = (env::make("hopper", &assets).unwrap(), env::make("walker2d", &assets).unwrap());
-        let err = train(&mut *e, &mut *ev, &OnlineConfig { steps: 10, ..OnlineConfig::default() }, &mut |_, _| {}).err().unwrap();
+        let err = train(&mut *e, &mut *ev, &OnlineConfig { steps: 10, ..OnlineConfig::default() }, &mut |_, _| {})
+            .err()
+            .unwrap();
         assert!(err.to_string().contains("hopper: eval env: is walker2d"), "{err}");
     }
 }

@@ -17,12 +17,12 @@ use serde::{Deserialize, Serialize};
 
 use super::online::{Evaluation, OnlineConfig, OnlineHooks, OnlineRun, OnlineSummary, RunProgress, SavedRun};
 use super::td3_bc::{LearnerState, Td3Bc};
+use crate::train::{ActionScale, Normalizer};
 use cassette_data::error::{Error, IoContext, Result};
-pub use cassette_sim::policy::online_run::{CHECKPOINTS_DIR, CheckpointEntry, POLICY_FILE, REPORT_FILE, RESUME_FILE};
+use cassette_data::record::DatasetSpec;
 use cassette_sim::policy::checkpoint::le_bytes;
 use cassette_sim::policy::online_run::{BUFFER_COLUMNS, RESUME_FORMAT, buffer_columns, floats, metadata};
-use cassette_data::record::DatasetSpec;
-use crate::train::{ActionScale, Normalizer};
+pub use cassette_sim::policy::online_run::{CHECKPOINTS_DIR, CheckpointEntry, POLICY_FILE, REPORT_FILE, RESUME_FILE};
 
 /// `online.json`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -44,7 +44,8 @@ impl OnlineReport {
 
     fn write(&self, dir: &Path) -> Result<()> {
         let path = dir.join(REPORT_FILE);
-        let text = serde_json::to_string_pretty(self).map_err(|e| Error::invalid(&path, "online run", e.to_string()))?;
+        let text =
+            serde_json::to_string_pretty(self).map_err(|e| Error::invalid(&path, "online run", e.to_string()))?;
         cassette_data::output::write_file(&path, text.as_bytes())
     }
 }
@@ -62,11 +63,22 @@ pub struct RunFolder<'a> {
 
 impl<'a> RunFolder<'a> {
     /// `report` is a fresh one or the one a resumed run left.
-    pub fn new(dir: &Path, env: &dyn cassette_sim::env::Env, report: OnlineReport, on_progress: &'a dyn Fn(u64, &OnlineSummary)) -> Result<RunFolder<'a>> {
+    pub fn new(
+        dir: &Path,
+        env: &dyn cassette_sim::env::Env,
+        report: OnlineReport,
+        on_progress: &'a dyn Fn(u64, &OnlineSummary),
+    ) -> Result<RunFolder<'a>> {
         let ck = dir.join(CHECKPOINTS_DIR);
         std::fs::create_dir_all(&ck).at(&ck)?;
         let scale = ActionScale::of_env(&env.spec().action);
-        Ok(RunFolder { dir: dir.to_path_buf(), spec: cassette_sim::env::record_spec(env, false), scale, report, on_progress })
+        Ok(RunFolder {
+            dir: dir.to_path_buf(),
+            spec: cassette_sim::env::record_spec(env, false),
+            scale,
+            report,
+            on_progress,
+        })
     }
 
     fn save_actor(&self, path: &Path, learner: &Td3Bc) -> Result<()> {
@@ -92,7 +104,13 @@ impl OnlineHooks for RunFolder<'_> {
     fn evaluated(&mut self, ev: &Evaluation, learner: &Td3Bc, buffer_len: usize) -> Result<()> {
         let file = format!("{CHECKPOINTS_DIR}/step-{:09}.safetensors", ev.step);
         self.save_actor(&self.dir.join(&file), learner)?;
-        self.report.checkpoints.push(CheckpointEntry { step: ev.step, mean_return: ev.mean_return, normalised: ev.normalised, buffer_len, file });
+        self.report.checkpoints.push(CheckpointEntry {
+            step: ev.step,
+            mean_return: ev.mean_return,
+            normalised: ev.normalised,
+            buffer_len,
+            file,
+        });
         self.report.summary.evaluations.push(*ev);
         self.report.summary.steps = ev.step;
         self.report.write(&self.dir)
@@ -107,16 +125,19 @@ impl OnlineHooks for RunFolder<'_> {
 
 /// Writes a run's whole state: every vector as a 1-D f32 tensor, the rest as JSON metadata.
 pub fn save_state(path: &Path, report: &OnlineReport, saved: &SavedRun) -> Result<()> {
-    let mut owned: Vec<(String, Vec<u8>, usize)> = saved.learner.tensors.iter().map(|(n, v)| (format!("learner.{n}"), le_bytes(v), v.len())).collect();
+    let mut owned: Vec<(String, Vec<u8>, usize)> =
+        saved.learner.tensors.iter().map(|(n, v)| (format!("learner.{n}"), le_bytes(v), v.len())).collect();
     for (name, col) in BUFFER_COLUMNS.iter().zip(&saved.buffer) {
         owned.push((name.to_string(), le_bytes(col), col.len()));
     }
     let mut views = Vec::new();
     for (name, bytes, n) in &owned {
-        let view = TensorView::new(Dtype::F32, vec![*n], bytes).map_err(|e| Error::invalid(path, name, e.to_string()))?;
+        let view =
+            TensorView::new(Dtype::F32, vec![*n], bytes).map_err(|e| Error::invalid(path, name, e.to_string()))?;
         views.push((name.clone(), view));
     }
-    let learner = serde_json::json!({"step": saved.learner.step, "adam_t": saved.learner.adam_t, "rngs": saved.learner.rngs});
+    let learner =
+        serde_json::json!({"step": saved.learner.step, "adam_t": saved.learner.adam_t, "rngs": saved.learner.rngs});
     let info: HashMap<String, String> = [
         ("format".to_string(), RESUME_FORMAT.to_string()),
         ("env".to_string(), report.env.clone()),
@@ -126,7 +147,8 @@ pub fn save_state(path: &Path, report: &OnlineReport, saved: &SavedRun) -> Resul
     ]
     .into_iter()
     .collect();
-    let bytes = safetensors::serialize(views, Some(info)).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
+    let bytes =
+        safetensors::serialize(views, Some(info)).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
     cassette_data::output::write_file(path, &bytes)
 }
 
@@ -134,21 +156,32 @@ pub fn save_state(path: &Path, report: &OnlineReport, saved: &SavedRun) -> Resul
 pub fn load_state(path: &Path) -> Result<(String, OnlineConfig, SavedRun)> {
     let bytes = std::fs::read(path).at(path)?;
     let bad = |field: &str, why: String| Error::invalid(path, field, why);
-    let json = |k: &str| -> Result<serde_json::Value> { serde_json::from_str(&metadata(path, &bytes, k)?).map_err(|e| bad(&format!("__metadata__.{k}"), e.to_string())) };
-    let config: OnlineConfig = serde_json::from_value(json("config")?).map_err(|e| bad("__metadata__.config", e.to_string()))?;
-    let progress: RunProgress = serde_json::from_value(json("progress")?).map_err(|e| bad("__metadata__.progress", e.to_string()))?;
+    let json = |k: &str| -> Result<serde_json::Value> {
+        serde_json::from_str(&metadata(path, &bytes, k)?).map_err(|e| bad(&format!("__metadata__.{k}"), e.to_string()))
+    };
+    let config: OnlineConfig =
+        serde_json::from_value(json("config")?).map_err(|e| bad("__metadata__.config", e.to_string()))?;
+    let progress: RunProgress =
+        serde_json::from_value(json("progress")?).map_err(|e| bad("__metadata__.progress", e.to_string()))?;
     let l = json("learner")?;
     fn parse<T: serde::de::DeserializeOwned>(path: &Path, v: &serde_json::Value, what: &str) -> Result<T> {
-        serde_json::from_value(v.clone()).map_err(|e| Error::invalid(path, format!("__metadata__.learner.{what}"), e.to_string()))
+        serde_json::from_value(v.clone())
+            .map_err(|e| Error::invalid(path, format!("__metadata__.learner.{what}"), e.to_string()))
     }
     let st = SafeTensors::deserialize(&bytes).map_err(|e| bad("safetensors", e.to_string()))?;
-    let mut names: Vec<String> = st.names().into_iter().filter(|n| n.starts_with("learner.")).map(str::to_string).collect();
+    let mut names: Vec<String> =
+        st.names().into_iter().filter(|n| n.starts_with("learner.")).map(str::to_string).collect();
     names.sort();
     let mut tensors = Vec::new();
     for n in names {
         tensors.push((n["learner.".len()..].to_string(), floats(path, &st, &n)?));
     }
-    let learner = LearnerState { step: parse(path, &l["step"], "step")?, tensors, adam_t: parse(path, &l["adam_t"], "adam_t")?, rngs: parse(path, &l["rngs"], "rngs")? };
+    let learner = LearnerState {
+        step: parse(path, &l["step"], "step")?,
+        tensors,
+        adam_t: parse(path, &l["adam_t"], "adam_t")?,
+        rngs: parse(path, &l["rngs"], "rngs")?,
+    };
     let buffer = buffer_columns(path, &st)?;
     Ok((metadata(path, &bytes, "env")?, config, SavedRun { progress, learner, buffer }))
 }

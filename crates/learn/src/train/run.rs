@@ -7,14 +7,14 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use cassette_data::dataset::DatasetSpec;
-use cassette_data::error::Result;
-use cassette_sim::policy::checkpoint::{read_bytes, ActorCheckpoint};
 use crate::train::bc::{Bc, BcConfig};
 use crate::train::checkpoint::checkpoint_bytes;
-use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
 use crate::train::nn::Mlp;
-use crate::train::{td3, Learner, ReplayBuffer};
+use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
+use crate::train::{Learner, ReplayBuffer, td3};
+use cassette_data::dataset::DatasetSpec;
+use cassette_data::error::Result;
+use cassette_sim::policy::checkpoint::{ActorCheckpoint, read_bytes};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 pub enum Algo {
@@ -39,7 +39,14 @@ impl Algo {
     }
 
     /// A learner with the paper's hyperparameters (TD3+BC's α = `alpha` when given).
-    pub fn learner(self, obs_dim: usize, act_dim: usize, seed: u64, threads: usize, alpha: Option<f32>) -> Box<dyn Learner + Send> {
+    pub fn learner(
+        self,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        threads: usize,
+        alpha: Option<f32>,
+    ) -> Box<dyn Learner + Send> {
         match self {
             Algo::Td3Bc => {
                 let d = Td3BcConfig::default();
@@ -242,7 +249,9 @@ pub fn run(
         train_seconds += t0.elapsed().as_secs_f64();
         step += 1;
         let bad = window.add(&m).map(|w| (w, true)).or_else(|| {
-            m.q_mean.filter(|q| (*q as f64).abs() > q_limit).map(|q| (format!("mean Q is {q:.3e}, beyond {q_limit:.3e}"), false))
+            m.q_mean
+                .filter(|q| (*q as f64).abs() > q_limit)
+                .map(|q| (format!("mean Q is {q:.3e}, beyond {q_limit:.3e}"), false))
         });
         if let Some((what, nonfinite)) = bad {
             divergence = Some(Divergence { step, what, nonfinite });
@@ -271,7 +280,13 @@ pub fn run(
             rows.push(row);
         }
     }
-    let checkpoint = checkpoint_bytes(std::path::Path::new("policy.safetensors"), learner.as_ref(), &buffer.normalizer, &buffer.action_scale, spec)?;
+    let checkpoint = checkpoint_bytes(
+        std::path::Path::new("policy.safetensors"),
+        learner.as_ref(),
+        &buffer.normalizer,
+        &buffer.action_scale,
+        spec,
+    )?;
     Ok(RunResult {
         algo: opts.algo,
         rows,

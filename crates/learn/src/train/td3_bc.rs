@@ -15,10 +15,10 @@
 //! [-1, 1] by the buffer; the critic gradient computed in step 3 is discarded (only the actor
 //! moves), so it is never computed here.
 use crate::train::buffer::{Batch, ReplayBuffer};
-use crate::train::nn::{soft_update, Adam, Mlp, Output, Tape, TapeRows};
 use crate::train::fork_join::Pair;
+use crate::train::nn::{Adam, Mlp, Output, Tape, TapeRows, soft_update};
+use crate::train::{Learner, Metrics, concat_rows};
 use cassette_data::rng::Rng;
-use crate::train::{concat_rows, Learner, Metrics};
 use serde::{Deserialize, Serialize};
 
 /// Hyperparameters; the defaults are the paper's.
@@ -189,7 +189,8 @@ impl Td3Bc {
 
     /// Everything the next update depends on besides the buffer, to continue a run bit for bit.
     pub fn state(&self) -> LearnerState {
-        let mut tensors: Vec<(String, Vec<f32>)> = self.nets().iter().map(|(n, m)| (n.to_string(), m.params.clone())).collect();
+        let mut tensors: Vec<(String, Vec<f32>)> =
+            self.nets().iter().map(|(n, m)| (n.to_string(), m.params.clone())).collect();
         for (name, adam) in self.adams() {
             let (m, v) = adam.moments();
             tensors.push((format!("{name}.m"), m.to_vec()));
@@ -202,8 +203,21 @@ impl Td3Bc {
     /// Puts a saved state back into a learner built with the same dims and config; the error
     /// names the first tensor that is missing or has another size.
     pub fn restore(&mut self, s: &LearnerState) -> std::result::Result<(), String> {
-        let get = |name: &str| s.tensors.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_slice()).ok_or_else(|| format!("no tensor {name}"));
-        let mut nets = [&mut self.actor, &mut self.actor_target, &mut self.critic1, &mut self.critic2, &mut self.critic1_target, &mut self.critic2_target];
+        let get = |name: &str| {
+            s.tensors
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, v)| v.as_slice())
+                .ok_or_else(|| format!("no tensor {name}"))
+        };
+        let mut nets = [
+            &mut self.actor,
+            &mut self.actor_target,
+            &mut self.critic1,
+            &mut self.critic2,
+            &mut self.critic1_target,
+            &mut self.critic2_target,
+        ];
         for (net, name) in nets.iter_mut().zip(NET_NAMES) {
             let v = get(name)?;
             if v.len() != net.params.len() {
@@ -224,7 +238,8 @@ impl Td3Bc {
     }
 
     fn nets(&self) -> [(&'static str, &Mlp); 6] {
-        let m = [&self.actor, &self.actor_target, &self.critic1, &self.critic2, &self.critic1_target, &self.critic2_target];
+        let m =
+            [&self.actor, &self.actor_target, &self.critic1, &self.critic2, &self.critic1_target, &self.critic2_target];
         std::array::from_fn(|i| (NET_NAMES[i], m[i]))
     }
 
@@ -258,7 +273,7 @@ impl Td3Bc {
         self.step += 1;
         let mut m = Metrics { step: self.step, ..Default::default() };
         self.critic_step(batch, noise, &mut m, true);
-        if self.step % self.cfg.policy_freq != 0 {
+        if !self.step.is_multiple_of(self.cfg.policy_freq) {
             return m;
         }
         // The actor sees the critic *after* this update's critic step, as in the reference.
@@ -296,8 +311,10 @@ impl Td3Bc {
         concat_rows(w.c1.input_mut(), &batch.obs, od, &batch.act, ad);
         w.c2.input_mut().copy_from_slice(w.c1.input());
         let target = &w.target;
-        let (c1, c2, adam1, adam2) = (&mut self.critic1, &mut self.critic2, &mut self.critic1_adam, &mut self.critic2_adam);
-        let ((tape1, d1, g1), (tape2, d2, g2)) = ((&mut w.c1, &mut w.d_q1, &mut w.g_c1), (&mut w.c2, &mut w.d_q2, &mut w.g_c2));
+        let (c1, c2, adam1, adam2) =
+            (&mut self.critic1, &mut self.critic2, &mut self.critic1_adam, &mut self.critic2_adam);
+        let ((tape1, d1, g1), (tape2, d2, g2)) =
+            ((&mut w.c1, &mut w.d_q1, &mut w.g_c1), (&mut w.c2, &mut w.d_q2, &mut w.g_c2));
         let fit = |critic: &mut Mlp, adam: &mut Adam, tape: &mut Tape, d: &mut [f32], g: &mut [f32]| {
             let loss = regress(critic, tape, target, d, g);
             if apply {
@@ -357,7 +374,8 @@ impl Td3Bc {
             sq
         };
         let (pi0, pi1) = pi.split_at(half * ad);
-        let (s0, s1) = pair.join(|| grad_pi(q0, dq0, din0, dpi0, pi0, act0), || grad_pi(q1, dq1, din1, dpi1, pi1, act1));
+        let (s0, s1) =
+            pair.join(|| grad_pi(q0, dq0, din0, dpi0, pi0, act0), || grad_pi(q1, dq1, din1, dpi1, pi1, act1));
         let mse = (s0 + s1) / n_act;
         m.actor_loss = Some(-lambda * q_mean + bc_weight * mse);
         m.bc_loss = Some(mse);

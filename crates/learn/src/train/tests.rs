@@ -1,13 +1,13 @@
 //! Cross-module checks of the learners: analytic gradients against finite differences (f64),
 //! the fused path against the candle oracle, hand-computed TD3+BC numbers, determinism.
-use cassette_data::dataset::Episode;
 use crate::train::bc::{Bc, BcConfig};
 use crate::train::buffer::{Batch, ReplayBuffer};
 use crate::train::candle_ref::{CandleBc, CandleTd3Bc};
 use crate::train::nn::{Mlp, Output};
-use cassette_data::rng::Rng;
 use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
-use crate::train::{td3, Learner};
+use crate::train::{Learner, td3};
+use cassette_data::dataset::Episode;
+use cassette_data::rng::Rng;
 
 /// Naive f64 forward pass of one sample, independent of the fused kernels.
 fn forward64(m: &Mlp, p: &[f64], x: &[f64]) -> Vec<f64> {
@@ -15,7 +15,9 @@ fn forward64(m: &Mlp, p: &[f64], x: &[f64]) -> Vec<f64> {
     for i in 0..m.layers() {
         let (w, b) = m.layer_ranges(i);
         let (nin, nout) = (m.sizes[i], m.sizes[i + 1]);
-        let mut y: Vec<f64> = (0..nout).map(|j| p[b.start + j] + (0..nin).map(|k| p[w.start + j * nin + k] * h[k]).sum::<f64>()).collect();
+        let mut y: Vec<f64> = (0..nout)
+            .map(|j| p[b.start + j] + (0..nin).map(|k| p[w.start + j * nin + k] * h[k]).sum::<f64>())
+            .collect();
         if i + 1 < m.layers() {
             y.iter_mut().for_each(|v| *v = v.max(0.0));
         } else if m.output == Output::Tanh {
@@ -84,7 +86,8 @@ fn critic_loss_gradient_matches_finite_differences() {
         .map(|i| {
             let s2 = to64(&batch.next_obs[i * od..(i + 1) * od]);
             let pi = forward64(&l.actor_target, &to64(&l.actor_target.params), &s2);
-            let a2: Vec<f64> = pi.iter().zip(&noise[i * ad..(i + 1) * ad]).map(|(p, &n)| (p + n as f64).clamp(-1.0, 1.0)).collect();
+            let a2: Vec<f64> =
+                pi.iter().zip(&noise[i * ad..(i + 1) * ad]).map(|(p, &n)| (p + n as f64).clamp(-1.0, 1.0)).collect();
             let x = [s2, a2].concat();
             let q1 = forward64(&l.critic1_target, &to64(&l.critic1_target.params), &x)[0];
             let q2 = forward64(&l.critic2_target, &to64(&l.critic2_target.params), &x)[0];
@@ -92,7 +95,9 @@ fn critic_loss_gradient_matches_finite_differences() {
         })
         .collect();
     let sa: Vec<Vec<f64>> = rows(&batch.obs, od).zip(rows(&batch.act, ad)).map(|(s, a)| [s, a].concat()).collect();
-    let mse = |m: &Mlp, p: &[f64]| sa.iter().zip(&y).map(|(x, y)| (forward64(m, p, x)[0] - y).powi(2)).sum::<f64>() / b as f64;
+    let mse = |m: &Mlp, p: &[f64]| {
+        sa.iter().zip(&y).map(|(x, y)| (forward64(m, p, x)[0] - y).powi(2)).sum::<f64>() / b as f64
+    };
     let (_, g1, g2) = l.grads();
     check_grad("critic1", &l.critic1.params, g1, |p| mse(&l.critic1, p));
     check_grad("critic2", &l.critic2.params, g2, |p| mse(&l.critic2, p));
@@ -173,7 +178,8 @@ fn td3bc_target_and_lambda_match_hand_computation() {
     let a2 = [t(0.5) + 0.1, 1.0, -0.3];
     let q1n = [1.0 + 2.0 * a2[0] + 0.5, 2.0 + 2.0 + 0.5, 0.0 + 2.0 * a2[2] + 0.5];
     let q2n = [1.0 + a2[0], 2.0 + 1.0, 0.0 + a2[2]];
-    let y: Vec<f64> = (0..3).map(|i| [1.0, 0.0, 2.0][i] + 0.99f32 as f64 * [1.0, 1.0, 0.0][i] * q1n[i].min(q2n[i])).collect();
+    let y: Vec<f64> =
+        (0..3).map(|i| [1.0, 0.0, 2.0][i] + 0.99f32 as f64 * [1.0, 1.0, 0.0][i] * q1n[i].min(q2n[i])).collect();
     assert!((y[0] - (1.0 + 0.99 * 1.562117)).abs() < 1e-5 && (y[1] - 2.97).abs() < 1e-5 && y[2] == 2.0);
     let y_mean = y.iter().sum::<f64>() / 3.0;
     assert!((m.target_q_mean.unwrap() as f64 - y_mean).abs() < 1e-5, "{m:?} vs {y_mean}");
@@ -204,7 +210,9 @@ fn synthetic_buffer(seed: u64) -> ReplayBuffer {
             let mut ep = Episode { episode_id: e, ..Default::default() };
             let mut s: Vec<f32> = (0..od).map(|_| rng.normal()).collect();
             for t in 0..n {
-                let a: Vec<f32> = (0..ad).map(|j| (0..od).map(|i| k[j * od + i] * s[i]).sum::<f32>().tanh() + 0.1 * rng.normal()).collect();
+                let a: Vec<f32> = (0..ad)
+                    .map(|j| (0..od).map(|i| k[j * od + i] * s[i]).sum::<f32>().tanh() + 0.1 * rng.normal())
+                    .collect();
                 let s2: Vec<f32> = s.iter().map(|x| 0.9 * x + 0.3 * rng.normal()).collect();
                 ep.observations.extend(&s);
                 ep.actions.extend(&a);
@@ -241,7 +249,10 @@ fn fused_td3bc_matches_candle_after_100_updates() {
             (Some(a), Some(b)) => (a - b).abs() <= 1e-4 * (1.0 + b.abs()),
             (a, b) => a.is_none() && b.is_none(),
         };
-        assert!(close(mf.critic_loss, mc.critic_loss) && close(mf.lambda, mc.lambda) && close(mf.actor_loss, mc.actor_loss), "step {step}: {mf:?} vs {mc:?}");
+        assert!(
+            close(mf.critic_loss, mc.critic_loss) && close(mf.lambda, mc.lambda) && close(mf.actor_loss, mc.actor_loss),
+            "step {step}: {mf:?} vs {mc:?}"
+        );
     }
     let d_actor = max_diff(&fused.actor.params, &oracle.actor.flat_params().unwrap());
     let d_c1 = max_diff(&fused.critic1.params, &oracle.critic1.flat_params().unwrap());
@@ -249,7 +260,8 @@ fn fused_td3bc_matches_candle_after_100_updates() {
     // A ReLU pre-activation within rounding of zero can switch a hidden unit on in one path and off
     // in the other (the kernels sum in different orders); that unit's row then drifts by ~1e-4
     // under Adam. Allow that for at most a few parameters, never a drift of the network as a whole.
-    let spread = |a: &[f32], b: &[f32]| a.iter().zip(b).filter(|(x, y)| (*x - *y).abs() > 1e-4).count() as f64 / a.len() as f64;
+    let spread =
+        |a: &[f32], b: &[f32]| a.iter().zip(b).filter(|(x, y)| (*x - *y).abs() > 1e-4).count() as f64 / a.len() as f64;
     let s_c2 = spread(&fused.critic2.params, &oracle.critic2.flat_params().unwrap());
     assert!(d_actor < 1e-4 && d_c1 < 1e-4, "max |Δ|: actor {d_actor}, critic1 {d_c1}");
     assert!(d_c2 < 1e-3 && s_c2 < 0.005, "critic2: max |Δ| {d_c2}, share of parameters off by > 1e-4: {s_c2}");
@@ -304,7 +316,8 @@ fn same_seed_gives_identical_weights() {
 fn two_threads_give_the_same_weights_as_one() {
     let buffer = synthetic_buffer(3);
     let run = |threads: usize| {
-        let mut l = Td3Bc::new(40, 10, Td3BcConfig { batch_size: 32, hidden: vec![64, 64], threads, ..Default::default() });
+        let mut l =
+            Td3Bc::new(40, 10, Td3BcConfig { batch_size: 32, hidden: vec![64, 64], threads, ..Default::default() });
         let losses: Vec<_> = (0..30).map(|_| l.train_step(&buffer).critic_loss).collect();
         (l.actor.params.clone(), l.critic1.params.clone(), l.critic2.params.clone(), losses)
     };

@@ -5,13 +5,13 @@
 //! their offsets; the reward is the named terms of `reward::reward`.
 use super::{BoxSpace, Env, EnvSpec, EpisodeClock, ModelSource, StepInfo, StepOutcome, check_len};
 use crate::assets;
-use cassette_data::error::{Error, Result};
 use crate::policy::control::{Actuation, ControlSpec};
-use cassette_data::record::{DatasetSpec, Dim};
 use crate::reward::{self, RobotState, TERM_NAMES};
 use crate::sim::cassie::{ACTION_OFFSET, MOTOR_NAMES, NQ, NU, NV};
 use crate::sim::observe::{Layout, ObsContext};
 use crate::sim::{CassieSim, Health, StepSample};
+use cassette_data::error::{Error, Result};
+use cassette_data::record::{DatasetSpec, Dim};
 use std::path::Path;
 
 /// A push on the pelvis during an episode.
@@ -85,7 +85,10 @@ pub fn dataset_spec(layout: Layout, control: &ControlSpec, sim_dt: f64) -> Datas
     DatasetSpec {
         observation_layout: layout.name().into(),
         observations: layout.dims(),
-        actions: MOTOR_NAMES.iter().map(|m| Dim::new(format!("{m}_target"), "rad (PD target minus motor offset)")).collect(),
+        actions: MOTOR_NAMES
+            .iter()
+            .map(|m| Dim::new(format!("{m}_target"), "rad (PD target minus motor offset)"))
+            .collect(),
         reward_terms: TERM_NAMES.iter().map(|s| s.to_string()).collect(),
         qpos_dim: Some(NQ),
         qvel_dim: Some(NV),
@@ -98,7 +101,14 @@ pub fn dataset_spec(layout: Layout, control: &ControlSpec, sim_dt: f64) -> Datas
 /// Truth-side robot state for the reward, from the simulator after `sim.forward()`.
 pub fn robot_state(sim: &CassieSim, ctx: &ObsContext, phase_period: f64) -> RobotState {
     let feet = sim.feet();
-    RobotState::from_pose(sim.qpos(), sim.qvel(), ctx, phase_period, [feet[0].force, feet[1].force], [feet[0].velocity, feet[1].velocity])
+    RobotState::from_pose(
+        sim.qpos(),
+        sim.qvel(),
+        ctx,
+        phase_period,
+        [feet[0].force, feet[1].force],
+        [feet[0].velocity, feet[1].velocity],
+    )
 }
 
 /// An observation in one layout, kept as computed (f32) and as the layer's f64.
@@ -151,7 +161,13 @@ pub struct Cassie {
 impl Cassie {
     /// Cassie driven by the control loop `control` (its gait clock advancing `phase_add` per
     /// step), storing observations in `record_layout`; `grid` is what `reset(seed)` picks from.
-    pub fn new(sim: CassieSim, control: ControlSpec, phase_add: f64, record_layout: Layout, grid: Vec<EpisodePlan>) -> Self {
+    pub fn new(
+        sim: CassieSim,
+        control: ControlSpec,
+        phase_add: f64,
+        record_layout: Layout,
+        grid: Vec<EpisodePlan>,
+    ) -> Self {
         let control_dt = sim.timestep() * control.sim_steps as f64;
         let ranges = sim.motor_ranges();
         let action = BoxSpace {
@@ -170,7 +186,15 @@ impl Cassie {
         };
         let ctx = ObsContext::new(control.phase_period, control_dt);
         let recorded = (record_layout != control.layout).then(|| Observed::new(record_layout, ctx.clone()));
-        let plan = grid.first().cloned().unwrap_or(EpisodePlan { episode_id: 0, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 0, push: None, acting_speed: None, command_change: None });
+        let plan = grid.first().cloned().unwrap_or(EpisodePlan {
+            episode_id: 0,
+            command_speed: 0.0,
+            command_turn_rate: 0.0,
+            policy_steps: 0,
+            push: None,
+            acting_speed: None,
+            command_change: None,
+        });
         let command = plan.command_at(0);
         Cassie {
             acting: Observed::new(control.layout, ctx),
@@ -192,7 +216,13 @@ impl Cassie {
     }
 
     /// [`Cassie::new`] with the model from the asset directory.
-    pub fn load(assets_dir: &Path, control: ControlSpec, phase_add: f64, record_layout: Layout, grid: Vec<EpisodePlan>) -> Result<Self> {
+    pub fn load(
+        assets_dir: &Path,
+        control: ControlSpec,
+        phase_add: f64,
+        record_layout: Layout,
+        grid: Vec<EpisodePlan>,
+    ) -> Result<Self> {
         let sim = CassieSim::load(&assets_dir.join(assets::MODEL_DIR))?;
         Ok(Cassie::new(sim, control, phase_add, record_layout, grid))
     }
@@ -204,7 +234,15 @@ impl Cassie {
         let control = ControlSpec::apex();
         let steps = (10.0 / (sim.timestep() * control.sim_steps as f64)).round() as usize;
         let grid = (0..7)
-            .map(|i| EpisodePlan { episode_id: i, command_speed: 0.5 * i as f64, command_turn_rate: 0.0, policy_steps: steps, push: None, acting_speed: None, command_change: None })
+            .map(|i| EpisodePlan {
+                episode_id: i,
+                command_speed: 0.5 * i as f64,
+                command_turn_rate: 0.0,
+                policy_steps: steps,
+                push: None,
+                acting_speed: None,
+                command_change: None,
+            })
             .collect();
         let layout = control.layout;
         Ok(Cassie::new(sim, control, 2.0, layout, grid))
@@ -303,7 +341,7 @@ impl Cassie {
     }
 
     /// Starts a due push and runs the family's PD loop for one policy step.
-    fn actuate(&mut self, act: &[f32; NU], mut observer: Option<&mut dyn EpisodeObserver>) {
+    fn actuate(&mut self, act: &[f32; NU], observer: Option<&mut dyn EpisodeObserver>) {
         let c = &self.control;
         let mut target = [0.0; NU];
         for i in 0..NU {
@@ -315,14 +353,16 @@ impl Cassie {
         self.perturbed = self.sim.pushing();
         let (t, time) = (self.step, self.sim.time());
         let [speed, turn] = self.plan.command_at(self.step);
-        let mut on_step = observer.as_deref_mut().map(|o| {
+        let mut on_step = observer.map(|o| {
             o.control_step(t, time, speed, turn, act);
             move |s: &StepSample<'_>| o.sim_step(s)
         });
         let on_step = on_step.as_mut().map(|f| f as &mut dyn FnMut(&StepSample<'_>));
         match c.actuation {
             Actuation::ExplicitPd => self.sim.step_pd_observed(&target, &c.kp, &c.kd, c.sim_steps, on_step),
-            Actuation::DampedPdDelayed { delay } => self.sim.step_pd_delayed_observed(&target, &c.kp, delay, c.sim_steps, on_step),
+            Actuation::DampedPdDelayed { delay } => {
+                self.sim.step_pd_delayed_observed(&target, &c.kp, delay, c.sim_steps, on_step)
+            }
         }
     }
 
@@ -420,7 +460,15 @@ mod tests {
         assert_eq!(env.plan().command_speed, 1.5);
         let zero = [0.0; NU];
         let push = Push { start_step: 1, force: [50.0, 0.0, 0.0], sim_steps: 60 };
-        let plan = EpisodePlan { episode_id: 9, command_speed: 0.0, command_turn_rate: 0.0, policy_steps: 3, push: Some(push), acting_speed: None, command_change: None };
+        let plan = EpisodePlan {
+            episode_id: 9,
+            command_speed: 0.0,
+            command_turn_rate: 0.0,
+            policy_steps: 3,
+            push: Some(push),
+            acting_speed: None,
+            command_change: None,
+        };
         env.begin(&plan);
         let mut seen = vec![];
         for _ in 0..3 {

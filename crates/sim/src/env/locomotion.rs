@@ -69,7 +69,10 @@ impl Robot {
                 xml: "gymnasium/hopper.xml",
                 frame_skip: 4,
                 ctrl_cost_weight: 1e-3,
-                healthy: Some((1.0, Healthy { z: (0.7, f64::INFINITY), angle: (-0.2, 0.2), state: Some((-100.0, 100.0)) })),
+                healthy: Some((
+                    1.0,
+                    Healthy { z: (0.7, f64::INFINITY), angle: (-0.2, 0.2), state: Some((-100.0, 100.0)) },
+                )),
                 qvel_clip: Some(10.0),
                 reset: ResetNoise::Uniform(5e-3),
             },
@@ -120,13 +123,23 @@ impl Locomotion {
             reference: params.reference,
             model: ModelSource::File(path),
             observation: BoxSpace::unbounded(nq - 1 + nv),
-            action: BoxSpace { low: ranges.iter().map(|r| r[0]).collect(), high: ranges.iter().map(|r| r[1]).collect() },
+            action: BoxSpace {
+                low: ranges.iter().map(|r| r[0]).collect(),
+                high: ranges.iter().map(|r| r[1]).collect(),
+            },
             dt: physics.timestep() * params.frame_skip as f64,
             max_episode_steps: 1000,
             score: Some(robot.score()),
         };
         let init_qpos = physics.qpos0().to_vec();
-        let mut env = Locomotion { params, spec, physics, init_qpos, obs: vec![0.0; nq - 1 + nv], clock: EpisodeClock::new(1000) };
+        let mut env = Locomotion {
+            params,
+            spec,
+            physics,
+            init_qpos,
+            obs: vec![0.0; nq - 1 + nv],
+            clock: EpisodeClock::new(1000),
+        };
         env.observe();
         Ok(env)
     }
@@ -161,7 +174,8 @@ impl Env for Locomotion {
             ResetNoise::UniformNormal(s) => (s, true),
         };
         let qpos: Vec<f64> = (0..nq).map(|i| self.init_qpos[i] + rng.range(-s, s)).collect();
-        let qvel: Vec<f64> = (0..nv).map(|_| if normal_qvel { s * rng.normal_f64() } else { rng.range(-s, s) }).collect();
+        let qvel: Vec<f64> =
+            (0..nv).map(|_| if normal_qvel { s * rng.normal_f64() } else { rng.range(-s, s) }).collect();
         self.physics.set_state(&qpos, &qvel).expect("lengths come from the model");
         self.clock.restart();
         self.observe();
@@ -210,7 +224,9 @@ mod tests {
     #[test]
     fn specs_match_gymnasium() {
         // (obs dim, action dim, dt) of Hopper-v5, Walker2d-v5 and HalfCheetah-v5.
-        for (robot, obs, act, dt) in [(Robot::Hopper, 11, 3, 0.008), (Robot::Walker2d, 17, 6, 0.008), (Robot::HalfCheetah, 17, 6, 0.05)] {
+        for (robot, obs, act, dt) in
+            [(Robot::Hopper, 11, 3, 0.008), (Robot::Walker2d, 17, 6, 0.008), (Robot::HalfCheetah, 17, 6, 0.05)]
+        {
             let env = Locomotion::new(robot, &test_dir()).unwrap();
             let s = env.spec();
             assert_eq!((s.observation.dim(), s.action.dim()), (obs, act), "{}", s.id);
@@ -254,6 +270,9 @@ mod tests {
         // walker2d_v5.xml is a valid model with other feet friction: the pin catches it.
         std::fs::copy(test_dir().join("gymnasium/walker2d_v5.xml"), dir.path().join("gymnasium/walker2d.xml")).unwrap();
         let err = Locomotion::new(Robot::Walker2d, dir.path()).err().unwrap().to_string();
-        assert!(err.contains("asset gymnasium/walker2d.xml: sha256 is 6bed53a6") && err.contains("expected ac13373c"), "{err}");
+        assert!(
+            err.contains("asset gymnasium/walker2d.xml: sha256 is 6bed53a6") && err.contains("expected ac13373c"),
+            "{err}"
+        );
     }
 }

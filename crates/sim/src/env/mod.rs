@@ -163,7 +163,8 @@ pub struct StepInfo<'a> {
 }
 
 /// The known environment ids, in the order `cassette envs` lists them.
-pub const IDS: &[&str] = &["maze2d-open", "maze2d-umaze", "maze2d-medium", "maze2d-large", "hopper", "walker2d", "halfcheetah", "cassie"];
+pub const IDS: &[&str] =
+    &["maze2d-open", "maze2d-umaze", "maze2d-medium", "maze2d-large", "hopper", "walker2d", "halfcheetah", "cassie"];
 
 /// Builds the environment `id`; model files are read from the asset directory `assets`.
 pub fn make(id: &str, assets: &Path) -> Result<Box<dyn Env>> {
@@ -190,7 +191,11 @@ pub fn score_ref(id: &str) -> Option<ScoreRef> {
 
 /// Fails unless `values` has `want` entries, naming the environment and the field.
 pub(crate) fn check_len(env: &str, field: &'static str, values: &[f64], want: usize) -> Result<()> {
-    if values.len() == want { Ok(()) } else { Err(Error::EnvDim { env: env.to_string(), field, got: values.len(), want }) }
+    if values.len() == want {
+        Ok(())
+    } else {
+        Err(Error::EnvDim { env: env.to_string(), field, got: values.len(), want })
+    }
 }
 
 /// The name of the one reward term a run in an environment records: the reward itself (as in
@@ -212,7 +217,11 @@ pub fn record_spec(env: &dyn Env, goal_info: bool) -> cassette_data::record::Dat
     } else {
         (dims("obs", spec.observation.dim()), dims("act", spec.action.dim()))
     };
-    let infos = if goal_info { vec![InfoColumn::new("goal", vec![Dim::new("goal_x", "m"), Dim::new("goal_y", "m")])] } else { vec![] };
+    let infos = if goal_info {
+        vec![InfoColumn::new("goal", vec![Dim::new("goal_x", "m"), Dim::new("goal_y", "m")])]
+    } else {
+        vec![]
+    };
     DatasetSpec {
         observation_layout: spec.id.to_string(),
         observations,
@@ -249,7 +258,6 @@ impl EpisodeClock {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -262,10 +270,22 @@ mod tests {
             assert_eq!(spec.id, *id);
             assert_eq!(env.reset(1).len(), spec.observation.dim(), "{id}");
             let err = env.step(&vec![0.0; spec.action.dim() + 1]).unwrap_err().to_string();
-            assert_eq!(err, format!("{id}: action has {} values, the environment takes {}", spec.action.dim() + 1, spec.action.dim()));
+            assert_eq!(
+                err,
+                format!(
+                    "{id}: action has {} values, the environment takes {}",
+                    spec.action.dim() + 1,
+                    spec.action.dim()
+                )
+            );
         }
         let err = make("hoper", &crate::assets::test_dir()).err().unwrap().to_string();
-        assert!(err.contains("unknown environment 'hoper'") && err.contains("maze2d-umaze, maze2d-medium") && err.contains("halfcheetah"), "{err}");
+        assert!(
+            err.contains("unknown environment 'hoper'")
+                && err.contains("maze2d-umaze, maze2d-medium")
+                && err.contains("halfcheetah"),
+            "{err}"
+        );
     }
 
     #[test]

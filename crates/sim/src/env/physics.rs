@@ -13,7 +13,11 @@ use std::path::{Path, PathBuf};
 /// Call it at the start of the program, before any thread uses MuJoCo.
 pub unsafe fn log_mujoco_to_stderr_only() {
     // SAFETY: the caller guarantees that no other thread uses MuJoCo yet.
-    unsafe { mujoco_rs::wrappers::mj_logging::set_log_config(mujoco_rs::wrappers::mj_logging::log_config().with_logto_file(false)) };
+    unsafe {
+        mujoco_rs::wrappers::mj_logging::set_log_config(
+            mujoco_rs::wrappers::mj_logging::log_config().with_logto_file(false),
+        )
+    };
 }
 
 pub struct Physics {
@@ -156,7 +160,9 @@ mod tests {
 
     #[test]
     fn a_broken_model_names_its_source() {
-        let err = Physics::from_mjcf("<mujoco><worldbody><geom type=\"nonsense\"/></worldbody></mujoco>", "bad").err().unwrap();
+        let err = Physics::from_mjcf("<mujoco><worldbody><geom type=\"nonsense\"/></worldbody></mujoco>", "bad")
+            .err()
+            .unwrap();
         assert!(err.to_string().starts_with("bad (generated MJCF): model:"), "{err}");
         let err = Physics::from_file(Path::new("/nonexistent/model.xml")).err().unwrap();
         assert!(err.to_string().starts_with("/nonexistent/model.xml: model:"), "{err}");

@@ -69,7 +69,8 @@ pub fn foot_forces(kin: &mut Kinematics, q: &[f64; NQ]) -> [FootForce; 2] {
         let b = Vector2::new(tau_s + tau_h * dh[side][0], tau_h * dh[side][1]);
         let jt_mat = Matrix2x3::from_rows(&[js.transpose(), jt.transpose()]);
         let f: Vector3<f64> = jt_mat.pseudo_inverse(1e-9).map(|p| p * b).unwrap_or_else(|_| Vector3::zeros());
-        out[side] = FootForce { force: [f[0], f[1], f[2]], magnitude: f.norm(), shin_torque: tau_s, heel_torque: tau_h };
+        out[side] =
+            FootForce { force: [f[0], f[1], f[2]], magnitude: f.norm(), shin_torque: tau_s, heel_torque: tau_h };
     }
     out
 }

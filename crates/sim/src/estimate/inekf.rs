@@ -151,7 +151,14 @@ pub fn gamma(m: usize, w: &Vector3<f64>) -> Matrix3<f64> {
 
 /// (24) integrated exactly for a constant unbiased rate ω and specific force a over dt:
 /// R⁺ = R Γ₀(ω dt), v⁺ = v + R Γ₁(ω dt) a dt + g dt, p⁺ = p + v dt + R Γ₂(ω dt) a dt² + ½ g dt².
-pub fn integrate(r: &Matrix3<f64>, v: &Vector3<f64>, p: &Vector3<f64>, w: &Vector3<f64>, a: &Vector3<f64>, dt: f64) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>) {
+pub fn integrate(
+    r: &Matrix3<f64>,
+    v: &Vector3<f64>,
+    p: &Vector3<f64>,
+    w: &Vector3<f64>,
+    a: &Vector3<f64>,
+    dt: f64,
+) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>) {
     let phi = w * dt;
     let r1 = r * gamma(0, &phi);
     let v1 = v + r * gamma(1, &phi) * a * dt + GRAVITY * dt;
@@ -260,7 +267,8 @@ impl InEkf {
         let n = self.dim();
         let b = self.bias_index();
         let mut a = DMatrix::<f64>::zeros(n, n);
-        let set = |m: &mut DMatrix<f64>, i: usize, j: usize, x: &Matrix3<f64>| m.fixed_view_mut::<3, 3>(i, j).copy_from(x);
+        let set =
+            |m: &mut DMatrix<f64>, i: usize, j: usize, x: &Matrix3<f64>| m.fixed_view_mut::<3, 3>(i, j).copy_from(x);
         set(&mut a, 3, 0, &skew(&GRAVITY));
         set(&mut a, 6, 3, &Matrix3::identity());
         // Bias columns: −Ad_X̄ applied to the bias error (the "imperfect" part).
@@ -436,7 +444,12 @@ impl InEkf {
         self.counts.covariance_resets += 1;
         let state = self.r.iter().chain(self.v.iter()).chain(self.p.iter()).chain(self.bg.iter()).chain(self.ba.iter());
         if !state.copied().all(f64::is_finite) || self.contacts.iter().any(|c| !c.1.iter().all(|x| x.is_finite())) {
-            *self = InEkf { noise: self.noise.clone(), max_step: self.max_step, counts: self.counts, ..InEkf::new(self.noise.clone()) };
+            *self = InEkf {
+                noise: self.noise.clone(),
+                max_step: self.max_step,
+                counts: self.counts,
+                ..InEkf::new(self.noise.clone())
+            };
             return;
         }
         self.cov = self.initial_covariance();

@@ -52,7 +52,8 @@ impl Run {
         let nz = noise();
         let mut f = InEkf::new(nz.clone());
         f.set_state(Matrix3::identity(), Vector3::new(1.0, 0.0, 0.0), Vector3::zeros());
-        let (phi, xv, xp) = (n3(&mut rng, nz.init_orientation), n3(&mut rng, nz.init_velocity), n3(&mut rng, nz.init_position));
+        let (phi, xv, xp) =
+            (n3(&mut rng, nz.init_orientation), n3(&mut rng, nz.init_velocity), n3(&mut rng, nz.init_position));
         let (rot, jl) = (gamma(0, &phi), gamma(1, &phi));
         let (bg, ba) = (n3(&mut rng, nz.init_gyro_bias), n3(&mut rng, nz.init_accel_bias));
         Run { rng, t: 0.0, step: 0, r: rot, v: rot * f.velocity() + jl * xv, p: jl * xp, feet: [None; 2], bg, ba, f }
@@ -80,7 +81,7 @@ impl Run {
                 (true, Some(d)) => Some(d + n3(&mut self.rng, nz.slip * dt.sqrt())),
             };
         }
-        if self.step % KIN_EVERY == 0 {
+        if self.step.is_multiple_of(KIN_EVERY) {
             let cov = Matrix3::identity() * FOOT_SIGMA.powi(2);
             let meas: Vec<_> = (0..2)
                 .map(|k| match self.feet[k] {
@@ -137,7 +138,9 @@ fn velocity_error_stays_small_on_a_noisy_walk() {
     // Roll and pitch rate biases are observable (through gravity); the yaw rate bias is not.
     let (bg, _) = run.f.biases();
     let tilt_bias = (bg - run.bg).xy().norm();
-    eprintln!("inekf synthetic walk: body velocity RMS error {rms:.4} m/s, worst {worst:.4} m/s, roll/pitch gyro bias error {tilt_bias:.2e} rad/s");
+    eprintln!(
+        "inekf synthetic walk: body velocity RMS error {rms:.4} m/s, worst {worst:.4} m/s, roll/pitch gyro bias error {tilt_bias:.2e} rad/s"
+    );
     assert!(rms < 0.03 && worst < 0.08, "velocity RMS {rms}, worst {worst}");
     assert!(tilt_bias < 1e-3, "gyro bias {bg:?} vs {:?}", run.bg);
     assert_eq!(run.f.counts, InEkfCounts::default());
@@ -271,7 +274,9 @@ fn a_foot_that_never_lifts_drifts_only_as_its_slip_noise_allows() {
     let i = f.contact_index(0).unwrap();
     let var = f.covariance()[(i, i)];
     let walk = nz.slip.powi(2) * seconds;
-    eprintln!("inekf standing {seconds} s: contact drift {drift:.4} m, its variance {var:.2e} m² (slip allows {walk:.2e})");
+    eprintln!(
+        "inekf standing {seconds} s: contact drift {drift:.4} m, its variance {var:.2e} m² (slip allows {walk:.2e})"
+    );
     assert!(drift < 5.0 * walk.sqrt(), "contact drift {drift} m");
     assert!(var <= p0 + walk * 1.01, "contact variance {var} grew past its slip noise {walk}");
     assert!(f.velocity().norm() < 0.01, "velocity {}", f.velocity());

@@ -14,8 +14,8 @@ use std::path::Path;
 use mujoco_rs::prelude::*;
 use nalgebra::{Matrix3, Rotation3, SMatrix, Unit, Vector3};
 
-use cassette_data::error::{Error, Result};
 use crate::sim::cassie::{MOTOR_QPOS, MOTOR_QVEL, NQ, NV, SPRING_QPOS, SPRING_QVEL, STANDING_QPOS};
+use cassette_data::error::{Error, Result};
 
 /// qpos / qvel indices of the heel springs (left, right): not measured, solved from the loop.
 pub const HEEL_QPOS: [usize; 2] = [17, 31];
@@ -76,11 +76,14 @@ impl Kinematics {
         let scene = model_dir.join("scene.xml");
         let model = crate::sim::compiled::load(&scene)?;
         let id = |kind, name: &str| {
-            model.name_to_id(kind, name).ok_or_else(|| Error::invalid(&scene, "model", format!("no object named {name}")))
+            model
+                .name_to_id(kind, name)
+                .ok_or_else(|| Error::invalid(&scene, "model", format!("no object named {name}")))
         };
         let foot_bodies = [id(MjtObjBase::mjOBJ_BODY, "left-foot")?, id(MjtObjBase::mjOBJ_BODY, "right-foot")?];
         let shin = id(MjtObjBase::mjOBJ_JOINT, "left-shin")?;
-        let (k_shin, k_heel) = (model.jnt_stiffness()[shin], model.jnt_stiffness()[id(MjtObjBase::mjOBJ_JOINT, "left-heel-spring")?]);
+        let (k_shin, k_heel) =
+            (model.jnt_stiffness()[shin], model.jnt_stiffness()[id(MjtObjBase::mjOBJ_JOINT, "left-heel-spring")?]);
         let mut loops = Vec::new();
         for side in ["left", "right"] {
             let rod_body = id(MjtObjBase::mjOBJ_BODY, &format!("{side}-achilles-rod"))?;
@@ -88,7 +91,13 @@ impl Kinematics {
             let joint = id(MjtObjBase::mjOBJ_JOINT, &format!("{side}-heel-spring"))?;
             let eq = (0..model.ffi().neq as usize)
                 .find(|&e| model.eq_obj1id()[e] as usize == rod_body && model.eq_obj2id()[e] as usize == heel_body)
-                .ok_or_else(|| Error::invalid(&scene, "equality", format!("no connect constraint between {side}-achilles-rod and {side}-heel-spring")))?;
+                .ok_or_else(|| {
+                    Error::invalid(
+                        &scene,
+                        "equality",
+                        format!("no connect constraint between {side}-achilles-rod and {side}-heel-spring"),
+                    )
+                })?;
             let d = model.eq_data()[eq];
             let v = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]);
             loops.push(HeelLoop {
@@ -254,7 +263,11 @@ mod tests {
             assert!((p[2] - truth.height).abs() < 2e-3, "side {side}: height {} vs {}", p[2], truth.height);
             let vel = k.foot_velocity(side, &Kinematics::velocity([v[0], v[1], v[2]], [v[3], v[4], v[5]], &enc));
             for a in 0..3 {
-                assert!((vel[a] - truth.velocity[a]).abs() < 5e-3, "side {side} axis {a}: {vel:?} vs {:?}", truth.velocity);
+                assert!(
+                    (vel[a] - truth.velocity[a]).abs() < 5e-3,
+                    "side {side} axis {a}: {vel:?} vs {:?}",
+                    truth.velocity
+                );
             }
         }
     }

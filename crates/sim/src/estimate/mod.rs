@@ -28,11 +28,11 @@ pub use kinematics::{Encoders, Kinematics};
 pub use pelvis::VelocityFilter;
 pub use pelvis_inekf::InEkfPelvis;
 
-use cassette_data::error::Result;
 use crate::reward::RobotState;
 use crate::sim::cassie::{NQ, NV};
 use crate::sim::math::rotate_by;
 use crate::sim::observe::ObsContext;
+use cassette_data::error::Result;
 
 /// Height of a standing foot's body origin above the ground (m), measured on the model's
 /// standing pose after settling.
@@ -65,7 +65,13 @@ impl Measurement {
     /// A control step's measurement from the latest readings: the encoders, the IMU's w-first
     /// orientation and gyro, the mean world-frame acceleration over the step, and the robot's own
     /// pelvis estimate with its orientation, which replaces the IMU's when there is one.
-    pub fn from_readings(encoders: Encoders, imu: ([f64; 4], [f64; 3]), mean_acc_world: [f64; 3], dt: f64, estimate: Option<(PelvisState, [f64; 4])>) -> Measurement {
+    pub fn from_readings(
+        encoders: Encoders,
+        imu: ([f64; 4], [f64; 3]),
+        mean_acc_world: [f64; 3],
+        dt: f64,
+        estimate: Option<(PelvisState, [f64; 4])>,
+    ) -> Measurement {
         let (orientation, pelvis) = match estimate {
             Some((pelvis, q)) => (q, Some(pelvis)),
             None => (imu.0, None),
@@ -142,7 +148,13 @@ impl Estimator {
     }
 
     pub fn new(kin: Kinematics) -> Estimator {
-        Estimator { kin, contact: ContactDetector::default(), filter: VelocityFilter::new(0.1), inekf: None, height: 1.0 }
+        Estimator {
+            kin,
+            contact: ContactDetector::default(),
+            filter: VelocityFilter::new(0.1),
+            inekf: None,
+            height: 1.0,
+        }
     }
 
     /// Chooses the pelvis velocity filter (the complementary one unless told otherwise).
@@ -207,7 +219,14 @@ pub fn world_acceleration(q: [f64; 4], f: [f64; 3]) -> [f64; 3] {
 /// The reward's state from an estimate, as `env::cassie::robot_state` builds it from truth.
 pub fn robot_state(est: &Estimate, ctx: &ObsContext) -> RobotState {
     let f = &est.feet;
-    RobotState::from_pose(&est.qpos, &est.qvel, ctx, ctx.phase_period, [f[0].force.magnitude, f[1].force.magnitude], [f[0].velocity, f[1].velocity])
+    RobotState::from_pose(
+        &est.qpos,
+        &est.qvel,
+        ctx,
+        ctx.phase_period,
+        [f[0].force.magnitude, f[1].force.magnitude],
+        [f[0].velocity, f[1].velocity],
+    )
 }
 
 #[cfg(test)]

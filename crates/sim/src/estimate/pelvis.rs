@@ -42,7 +42,8 @@ pub fn stance_velocity(kin: &Kinematics, qvel: &[f64; NV], weights: [f64; 2]) ->
 /// Pelvis height from the stance feet: mean of (foot_height − foot z relative to the pelvis).
 /// `pelvis_z` is the z the kinematics were configured with.
 pub fn stance_height(kin: &Kinematics, pelvis_z: f64, stance: [bool; 2], foot_height: f64) -> Option<f64> {
-    let feet: Vec<f64> = (0..2).filter(|&s| stance[s]).map(|s| pelvis_z - kin.foot_position(s)[2] + foot_height).collect();
+    let feet: Vec<f64> =
+        (0..2).filter(|&s| stance[s]).map(|s| pelvis_z - kin.foot_position(s)[2] + foot_height).collect();
     (!feet.is_empty()).then(|| feet.iter().sum::<f64>() / feet.len() as f64)
 }
 

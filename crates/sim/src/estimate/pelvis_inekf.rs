@@ -15,9 +15,9 @@
 //!    and drifts apart from the log's; the body-frame velocity does not depend on it).
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
+use super::Measurement;
 use super::inekf::{GRAVITY, InEkf, InEkfCounts, InEkfNoise};
 use super::kinematics::Kinematics;
-use super::Measurement;
 use crate::sim::cassie::{MOTOR_QVEL, NQ, SPRING_QVEL};
 
 /// Noise at the control rate. The IMU terms are per control step (the 2 kHz sample noise is
@@ -25,7 +25,15 @@ use crate::sim::cassie::{MOTOR_QVEL, NQ, SPRING_QVEL};
 /// kinematic floor cover a foot origin that rolls on the ground and the model's own error.
 /// Chosen on the speed sweep's hardware-style logs (docs/state-estimation.md).
 pub fn control_rate_noise(dt: f64) -> InEkfNoise {
-    InEkfNoise { gyro: 0.02, accel: 0.5, sample_dt: dt, slip: 0.1, kinematic_floor: 5e-3, init_velocity: 0.5, ..InEkfNoise::default() }
+    InEkfNoise {
+        gyro: 0.02,
+        accel: 0.5,
+        sample_dt: dt,
+        slip: 0.1,
+        kinematic_floor: 5e-3,
+        init_velocity: 0.5,
+        ..InEkfNoise::default()
+    }
 }
 
 /// Stance-leg velocity noise (m/s) per axis at full load.
@@ -55,7 +63,15 @@ impl InEkfPelvis {
     /// One control step: the kinematics are configured at `q` (pelvis pose from the log's
     /// orientation); `force` the feet's force (0 in swing), `kin_v` the stance legs' world
     /// velocity. Returns the pelvis velocity in the log's world frame.
-    pub fn step(&mut self, kin: &Kinematics, q: &[f64; NQ], m: &Measurement, stance: [bool; 2], force: [f64; 2], kin_v: Option<[f64; 3]>) -> [f64; 3] {
+    pub fn step(
+        &mut self,
+        kin: &Kinematics,
+        q: &[f64; NQ],
+        m: &Measurement,
+        stance: [bool; 2],
+        force: [f64; 2],
+        kin_v: Option<[f64; 3]>,
+    ) -> [f64; 3] {
         let r_log = rotation(m.orientation);
         let f = self.filter.get_or_insert_with(|| {
             let mut f = InEkf::new(control_rate_noise(m.dt));
@@ -82,7 +98,10 @@ impl InEkfPelvis {
         f.correct(&feet);
         if let Some(kv) = kin_v {
             let w = load_weight(force[0].max(force[1]));
-            f.correct_velocity(&(r_log.transpose() * Vector3::from(kv)), &(Matrix3::identity() * LEG_VELOCITY_SIGMA.powi(2) * w));
+            f.correct_velocity(
+                &(r_log.transpose() * Vector3::from(kv)),
+                &(Matrix3::identity() * LEG_VELOCITY_SIGMA.powi(2) * w),
+            );
         }
         let v = r_log * f.rotation().transpose() * f.velocity();
         [v.x, v.y, v.z]

@@ -65,7 +65,8 @@ fn walk_with(speed: f64, seconds: f64, with_pelvis: bool, filter: PelvisFilter) 
             angular_velocity: [v[3], v[4], v[5]],
             mean_acc_world: [0, 1, 2].map(|a| (v[a] - prev_v[a]) / dt),
             dt,
-            pelvis: with_pelvis.then(|| PelvisState { position: [q[0], q[1], q[2]], velocity_world: [v[0], v[1], v[2]] }),
+            pelvis: with_pelvis
+                .then(|| PelvisState { position: [q[0], q[1], q[2]], velocity_world: [v[0], v[1], v[2]] }),
         };
         prev_v = [v[0], v[1], v[2]];
         let e = est.estimate(&m);
@@ -118,7 +119,9 @@ fn pelvis_velocity_without_a_state_estimate_tracks_the_simulator() {
     let (rx, mx) = (pearson(&s.vx.0, &s.vx.1), mae(&s.vx.0, &s.vx.1));
     let my = mae(&s.vy.0, &s.vy.1);
     let mh = mae(&s.height.0, &s.height.1);
-    eprintln!("pelvis estimator vs truth (1.5 m/s): vx r = {rx:.3} MAE {mx:.3} m/s, vy MAE {my:.3} m/s, height MAE {mh:.3} m");
+    eprintln!(
+        "pelvis estimator vs truth (1.5 m/s): vx r = {rx:.3} MAE {mx:.3} m/s, vy MAE {my:.3} m/s, height MAE {mh:.3} m"
+    );
     assert!(rx > 0.7 && mx < 0.15, "vx r {rx} MAE {mx}");
     assert!(my < 0.15, "vy MAE {my}");
     assert!(mh < 0.05, "height MAE {mh}");

@@ -9,16 +9,16 @@
 //! the recipe hash, seed and noise model, so `--resume` refuses to mix noise models in one folder.
 pub mod noise;
 pub mod recorder;
-pub mod sensors;
 #[cfg(test)]
 mod recorder_tests;
+pub mod sensors;
 
 pub use noise::{DropProbability, JitterMs, NoiseModel};
 pub use recorder::{LogContext, Recorder};
 pub use sensors::{Delivered, EPOCH_NS, JOINT_NAMES, Sensors};
 
-use cassette_data::output::WriteMode;
 use cassette_data::error::{Error, IoContext, Result};
+use cassette_data::output::WriteMode;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -56,7 +56,12 @@ struct LogState {
 /// New: the folder must hold no logs. Force: old logs (and leftovers) are removed (`collect`
 /// instead stages a new folder and swaps it in at the end). Resume: logs of the same recipe,
 /// seed and noise model are kept; unfinished temporaries are removed.
-pub fn prepare_dir(opts: &HardwareLogOptions, mode: WriteMode, recipe_sha256: &str, seed: u64) -> Result<BTreeSet<u64>> {
+pub fn prepare_dir(
+    opts: &HardwareLogOptions,
+    mode: WriteMode,
+    recipe_sha256: &str,
+    seed: u64,
+) -> Result<BTreeSet<u64>> {
     let dir = &opts.dir;
     std::fs::create_dir_all(dir).at(dir)?;
     cassette_data::output::mark(dir, cassette_data::output::Kind::HardwareLogs)?;
@@ -80,13 +85,18 @@ pub fn prepare_dir(opts: &HardwareLogOptions, mode: WriteMode, recipe_sha256: &s
         WriteMode::New if !logs.is_empty() => return Err(Error::OutputExists { path: dir.clone() }),
         WriteMode::Resume => {
             if let Ok(text) = std::fs::read_to_string(&state_path) {
-                let old: LogState = serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
+                let old: LogState =
+                    serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
                 if old != state {
                     let reason = "these logs were written with another recipe, seed or noise model; use another --hardware-log DIR or --force";
                     return Err(Error::invalid(&state_path, "noise", reason));
                 }
             } else if !logs.is_empty() {
-                return Err(Error::invalid(&state_path, "state", format!("missing, yet {} logs are in the folder; use --force to replace them", logs.len())));
+                return Err(Error::invalid(
+                    &state_path,
+                    "state",
+                    format!("missing, yet {} logs are in the folder; use --force to replace them", logs.len()),
+                ));
             }
         }
         _ => {}
@@ -107,18 +117,24 @@ pub struct LogMetadata {
 pub fn read_metadata(path: &Path) -> Result<LogMetadata> {
     let bytes = std::fs::read(path).at(path)?;
     let mcap_err = |reason: String| Error::Mcap { path: path.to_path_buf(), reason };
-    let summary = ::mcap::Summary::read(&bytes).map_err(|e| mcap_err(format!("summary: {e}")))?.ok_or_else(|| mcap_err("no summary section".into()))?;
-    let index = summary
-        .metadata_indexes
-        .iter()
-        .find(|m| m.name == "cassette")
-        .ok_or_else(|| mcap_err("no `cassette` metadata record; was it written by `cassette collect --hardware-log`?".into()))?;
+    let summary = ::mcap::Summary::read(&bytes)
+        .map_err(|e| mcap_err(format!("summary: {e}")))?
+        .ok_or_else(|| mcap_err("no summary section".into()))?;
+    let index = summary.metadata_indexes.iter().find(|m| m.name == "cassette").ok_or_else(|| {
+        mcap_err("no `cassette` metadata record; was it written by `cassette collect --hardware-log`?".into())
+    })?;
     let record = ::mcap::read::metadata(&bytes, index).map_err(|e| mcap_err(format!("metadata: {e}")))?;
     let m = &record.metadata;
-    let field = |k: &str| m.get(k).cloned().ok_or_else(|| Error::invalid(path, format!("metadata.cassette.{k}"), "missing"));
-    let num = |k: &str| -> Result<f64> { field(k)?.parse().map_err(|e| Error::invalid(path, format!("metadata.cassette.{k}"), format!("{e}"))) };
-    let int = |k: &str| -> Result<u64> { field(k)?.parse().map_err(|e| Error::invalid(path, format!("metadata.cassette.{k}"), format!("{e}"))) };
-    let noise = serde_json::from_str(&field("noise")?).map_err(|e| Error::invalid(path, "metadata.cassette.noise", e.to_string()))?;
+    let field =
+        |k: &str| m.get(k).cloned().ok_or_else(|| Error::invalid(path, format!("metadata.cassette.{k}"), "missing"));
+    let num = |k: &str| -> Result<f64> {
+        field(k)?.parse().map_err(|e| Error::invalid(path, format!("metadata.cassette.{k}"), format!("{e}")))
+    };
+    let int = |k: &str| -> Result<u64> {
+        field(k)?.parse().map_err(|e| Error::invalid(path, format!("metadata.cassette.{k}"), format!("{e}")))
+    };
+    let noise = serde_json::from_str(&field("noise")?)
+        .map_err(|e| Error::invalid(path, "metadata.cassette.noise", e.to_string()))?;
     Ok(LogMetadata {
         context: LogContext {
             episode: int("episode")?,
@@ -149,7 +165,8 @@ mod tests {
         assert!(matches!(prepare_dir(&opts, WriteMode::New, "h", 1), Err(Error::OutputExists { .. })));
         assert_eq!(prepare_dir(&opts, WriteMode::Resume, "h", 1).unwrap(), BTreeSet::from([3]));
         assert!(!opts.dir.join(".episode-000004.mcap.partial").exists(), "unfinished temporaries are removed");
-        let other = HardwareLogOptions { noise: NoiseModel { gyro_noise: 1.0, ..NoiseModel::default() }, ..opts.clone() };
+        let other =
+            HardwareLogOptions { noise: NoiseModel { gyro_noise: 1.0, ..NoiseModel::default() }, ..opts.clone() };
         let e = prepare_dir(&other, WriteMode::Resume, "h", 1).unwrap_err().to_string();
         assert!(e.contains("noise model") && e.contains("--force"), "{e}");
         assert!(prepare_dir(&other, WriteMode::Force, "h", 1).unwrap().is_empty());

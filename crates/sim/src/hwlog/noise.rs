@@ -160,7 +160,11 @@ impl NoiseModel {
     /// Checks ranges; `path` is the recipe, for the message.
     pub fn validate(&self, path: &Path) -> Result<()> {
         let bad = |field: &str, reason: String| Err(Error::invalid(path, format!("hardware_log.{field}"), reason));
-        for (field, hz) in [("imu_hz", self.imu_hz), ("joint_states_hz", self.joint_states_hz), ("state_estimate_hz", self.state_estimate_hz)] {
+        for (field, hz) in [
+            ("imu_hz", self.imu_hz),
+            ("joint_states_hz", self.joint_states_hz),
+            ("state_estimate_hz", self.state_estimate_hz),
+        ] {
             // Above the physics rate a sensor would only repeat samples; the bound keeps a log's size sane.
             if !(hz > 0.0 && hz <= 10_000.0) {
                 return bad(field, format!("{hz} Hz must be a positive rate up to 10000 Hz"));
@@ -187,7 +191,9 @@ impl NoiseModel {
         if self.estimator_lag_ms > 1000.0 {
             return bad("estimator_lag_ms", format!("{} ms is more than the 1000 ms limit", self.estimator_lag_ms));
         }
-        for (field, bits) in [("motor_encoder_bits", self.motor_encoder_bits), ("joint_encoder_bits", self.joint_encoder_bits)] {
+        for (field, bits) in
+            [("motor_encoder_bits", self.motor_encoder_bits), ("joint_encoder_bits", self.joint_encoder_bits)]
+        {
             if !(1..=32).contains(&bits) {
                 return bad(field, format!("{bits} bits is outside 1..32"));
             }
@@ -199,7 +205,10 @@ impl NoiseModel {
         }
         for (topic, p) in self.drop_probability.all() {
             if !(0.0..1.0).contains(&p) {
-                return bad(&format!("drop_probability.{topic}"), format!("{p} is not a probability in 0..1 (1 would drop every message)"));
+                return bad(
+                    &format!("drop_probability.{topic}"),
+                    format!("{p} is not a probability in 0..1 (1 would drop every message)"),
+                );
             }
         }
         Ok(())
@@ -213,7 +222,11 @@ impl NoiseModel {
             return Err(Error::invalid(
                 path,
                 format!("hardware_log.{field}"),
-                format!("{hz} Hz does not divide the {sim_hz} Hz physics rate; use {sim_hz}/N, e.g. {} or {}", sim_hz, sim_hz / 2.0),
+                format!(
+                    "{hz} Hz does not divide the {sim_hz} Hz physics rate; use {sim_hz}/N, e.g. {} or {}",
+                    sim_hz,
+                    sim_hz / 2.0
+                ),
             ));
         }
         Ok(n as usize)
@@ -264,7 +277,10 @@ mod tests {
         let p = Path::new("r.toml");
         NoiseModel::default().validate(p).unwrap();
         NoiseModel::noiseless().validate(p).unwrap();
-        let m = NoiseModel { drop_probability: DropProbability { action: 1.0, ..DropProbability::default() }, ..NoiseModel::default() };
+        let m = NoiseModel {
+            drop_probability: DropProbability { action: 1.0, ..DropProbability::default() },
+            ..NoiseModel::default()
+        };
         let e = m.validate(p).unwrap_err().to_string();
         assert!(e.contains("r.toml") && e.contains("hardware_log.drop_probability.action"), "{e}");
         let e = NoiseModel { gyro_noise: -1.0, ..NoiseModel::default() }.validate(p).unwrap_err().to_string();

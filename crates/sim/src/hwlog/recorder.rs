@@ -4,11 +4,11 @@
 //! command and the action.
 use super::noise::NoiseModel;
 use super::sensors::{Sensors, Transport, stamp_ns};
+use crate::rollout::EpisodeObserver;
+use crate::sim::{CassieSim, StepSample};
 use cassette_data::error::{Error, Result};
 use cassette_mcap::encode::{Action, Command, Header, RosMessage};
 use cassette_mcap::{LogWriter, WriteSummary};
-use crate::rollout::EpisodeObserver;
-use crate::sim::{CassieSim, StepSample};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -63,7 +63,13 @@ pub struct Recorder {
 impl Recorder {
     /// Starts the log of one episode at `path` (written as a hidden temporary until `finish`).
     /// `recipe_path` names the recipe in rate errors.
-    pub fn create(path: &Path, noise: &NoiseModel, ctx: &LogContext, sim: &CassieSim, recipe_path: &Path) -> Result<Recorder> {
+    pub fn create(
+        path: &Path,
+        noise: &NoiseModel,
+        ctx: &LogContext,
+        sim: &CassieSim,
+        recipe_path: &Path,
+    ) -> Result<Recorder> {
         let (sensors, mut base) = Sensors::new(noise, ctx.seed, ctx.episode, sim, recipe_path)?;
         let (jitter, drop) = (noise.jitter_ms.all(), noise.drop_probability.all());
         let transport = [3, 4].map(|i| Transport::forked(&mut base, i, jitter[i].1, drop[i].1));
@@ -86,7 +92,14 @@ impl Recorder {
     }
 
     /// Writes `msg` unless the transport drops it; the first write error is kept for `finish`.
-    fn send<M: RosMessage>(writer: &mut LogWriter, failed: &mut Option<Error>, transport: &mut Transport, topic: &str, stamp_ns: u64, msg: &M) {
+    fn send<M: RosMessage>(
+        writer: &mut LogWriter,
+        failed: &mut Option<Error>,
+        transport: &mut Transport,
+        topic: &str,
+        stamp_ns: u64,
+        msg: &M,
+    ) {
         if let Some(log_time) = transport.deliver(stamp_ns) {
             Self::write(writer, failed, topic, log_time, msg);
         }

@@ -1,17 +1,17 @@
 //! The recorder on a real short apex episode: with the noise off, every logged value is the truth
 //! (up to the encoder grid), the estimator lag shifts the estimate by exactly one control step,
 //! observing leaves the episode unchanged, and the noise statistics match the model.
-use super::*;
 use super::noise::encoder_step;
-use crate::rollout::EpisodePlan;
+use super::*;
 use crate::env::cassie::Cassie;
-use crate::rollout::{EpisodeObserver, Outcome, PolicyBehaviour, run_plan};
-use cassette_mcap::LogReader;
 use crate::policy::control::ControlSpec;
+use crate::rollout::EpisodePlan;
+use crate::rollout::{EpisodeObserver, Outcome, PolicyBehaviour, run_plan};
 use crate::sim::cassie::{MOTOR_QPOS, MOTOR_QVEL, SPRING_QPOS};
 use crate::sim::math::rotate_by;
 use crate::sim::observe::Layout;
 use crate::sim::test_sim;
+use cassette_mcap::LogReader;
 use std::collections::BTreeMap;
 
 /// The apex expert in its control loop on the test model (loaded here, not through `collect`,
@@ -20,7 +20,9 @@ fn apex() -> (Cassie, PolicyBehaviour) {
     let dir = std::env::var_os("CASSETTE_ASSETS")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/assets").into());
-    let loaded = crate::policy::load(dir.join("policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt")).unwrap();
+    let loaded =
+        crate::policy::load(dir.join("policies/apex/nodelta_neutral_StateEst_symmetry_speed0-3_freq1-2.actor.pt"))
+            .unwrap();
     let control = ControlSpec::for_policy(&loaded.info).unwrap();
     (Cassie::new(test_sim(), control, 2.0, Layout::Apex49, vec![]), PolicyBehaviour::new(loaded.policy))
 }
@@ -38,7 +40,15 @@ fn ctx() -> LogContext {
     }
 }
 
-const PLAN: EpisodePlan = EpisodePlan { episode_id: 7, command_speed: 1.0, command_turn_rate: 0.2, policy_steps: 12, push: None, acting_speed: None, command_change: None };
+const PLAN: EpisodePlan = EpisodePlan {
+    episode_id: 7,
+    command_speed: 1.0,
+    command_turn_rate: 0.2,
+    policy_steps: 12,
+    push: None,
+    acting_speed: None,
+    command_change: None,
+};
 
 /// Decoded messages by topic, as (header.stamp ns, value).
 type ByTopic = BTreeMap<String, Vec<(u64, cassette_mcap::Value)>>;
@@ -47,14 +57,17 @@ type ByTopic = BTreeMap<String, Vec<(u64, cassette_mcap::Value)>>;
 fn record(noise: &NoiseModel, path: &Path) -> (cassette_data::record::Episode, cassette_mcap::WriteSummary, ByTopic) {
     let (mut env, mut behaviour) = apex();
     let mut rec = Recorder::create(path, noise, &ctx(), env.sim(), Path::new("t.toml")).unwrap();
-    let Outcome::Done(ep) = run_plan(&mut env, &mut behaviour, &PLAN, Some(&mut rec as &mut dyn EpisodeObserver)).unwrap() else {
+    let Outcome::Done(ep) =
+        run_plan(&mut env, &mut behaviour, &PLAN, Some(&mut rec as &mut dyn EpisodeObserver)).unwrap()
+    else {
         panic!("diverged")
     };
     let summary = rec.finish().unwrap();
     let mut by_topic = ByTopic::new();
     for item in LogReader::open(path).unwrap().decoded() {
         let (m, v) = item.unwrap();
-        let stamp = (v.get("header.stamp.sec").unwrap().as_f64().unwrap() as u64) * 1_000_000_000 + v.get("header.stamp.nanosec").unwrap().as_f64().unwrap() as u64;
+        let stamp = (v.get("header.stamp.sec").unwrap().as_f64().unwrap() as u64) * 1_000_000_000
+            + v.get("header.stamp.nanosec").unwrap().as_f64().unwrap() as u64;
         assert!(m.log_time_ns >= stamp);
         by_topic.entry(m.channel.topic.clone()).or_default().push((stamp, v));
     }
@@ -88,7 +101,9 @@ fn noiseless_log_is_the_truth_and_the_lag_is_one_control_step() {
     assert_eq!((md.context.clone(), md.noise.clone()), (ctx(), noise.clone()));
 
     let (qpos, qvel) = (ep.qpos.as_ref().unwrap(), ep.qvel.as_ref().unwrap());
-    let steps: [f64; 14] = std::array::from_fn(|i| if i < 10 { encoder_step(13, [25.0, 25.0, 16.0, 16.0, 50.0][i % 5]) } else { encoder_step(18, 1.0) });
+    let steps: [f64; 14] = std::array::from_fn(|i| {
+        if i < 10 { encoder_step(13, [25.0, 25.0, 16.0, 16.0, 50.0][i % 5]) } else { encoder_step(18, 1.0) }
+    });
     for t in 0..ep.len() {
         let stamp = super::sensors::stamp_ns(ep.time[t]);
         let (q, v) = (&qpos[t * 35..(t + 1) * 35], &qvel[t * 32..(t + 1) * 32]);
@@ -156,10 +171,21 @@ fn noise_statistics_follow_the_model_and_an_unfinished_log_is_removed() {
     let model = NoiseModel::default();
     let a = Recorder::create(&tmp.path().join("a.mcap"), &model, &ctx(), &sim, Path::new("t.toml")).unwrap();
     let b = Recorder::create(&tmp.path().join("b.mcap"), &model, &ctx(), &sim, Path::new("t.toml")).unwrap();
-    let c = Recorder::create(&tmp.path().join("c.mcap"), &model, &LogContext { episode: 8, ..ctx() }, &sim, Path::new("t.toml")).unwrap();
+    let c = Recorder::create(
+        &tmp.path().join("c.mcap"),
+        &model,
+        &LogContext { episode: 8, ..ctx() },
+        &sim,
+        Path::new("t.toml"),
+    )
+    .unwrap();
     assert_eq!(a.biases(), b.biases());
     assert_ne!(a.biases(), c.biases());
     drop((a, b, c));
-    let left: Vec<_> = std::fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
-    assert!(!left.iter().any(|n| n.starts_with("a.") || n.starts_with(".a.")), "an unfinished log leaves nothing: {left:?}");
+    let left: Vec<_> =
+        std::fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert!(
+        !left.iter().any(|n| n.starts_with("a.") || n.starts_with(".a.")),
+        "an unfinished log leaves nothing: {left:?}"
+    );
 }

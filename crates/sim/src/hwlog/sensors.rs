@@ -3,12 +3,12 @@
 //! the ROS 2 messages the robot's stack would publish. The log recorder writes them to MCAP; the
 //! estimated-state evaluation feeds them to the estimator while the policy acts.
 use super::noise::{NoiseModel, encoder_step, quantise};
-use cassette_data::error::Result;
-use cassette_mcap::encode::{Header, Imu, JointState, Odometry, Time};
-use cassette_data::rng::Rng;
 use crate::sim::cassie::{MOTOR_QPOS, MOTOR_QVEL, NU, SPRING_QPOS, SPRING_QVEL};
 use crate::sim::math::{quat_mul, quat_yaw, rotate_by};
 use crate::sim::{CassieSim, StepSample};
+use cassette_data::error::Result;
+use cassette_data::rng::Rng;
+use cassette_mcap::encode::{Header, Imu, JointState, Odometry, Time};
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -18,9 +18,20 @@ pub const EPOCH_NS: u64 = 1_700_000_000 * 1_000_000_000;
 
 /// `/joint_states` names, in message order: the 10 motors, then the shin/tarsus encoders.
 pub const JOINT_NAMES: [&str; 14] = [
-    "left_hip_roll", "left_hip_yaw", "left_hip_pitch", "left_knee", "left_foot",
-    "right_hip_roll", "right_hip_yaw", "right_hip_pitch", "right_knee", "right_foot",
-    "left_shin", "left_tarsus", "right_shin", "right_tarsus",
+    "left_hip_roll",
+    "left_hip_yaw",
+    "left_hip_pitch",
+    "left_knee",
+    "left_foot",
+    "right_hip_roll",
+    "right_hip_yaw",
+    "right_hip_pitch",
+    "right_knee",
+    "right_foot",
+    "left_shin",
+    "left_tarsus",
+    "right_shin",
+    "right_tarsus",
 ];
 
 /// Salt of the noise streams, so they never coincide with the plan's push stream of (seed, episode).
@@ -116,7 +127,13 @@ impl Sensors {
     /// The sensors of episode `episode` of a run seeded `seed`, and the noise streams' base, from
     /// which the command and action transports are forked next (the order keeps logs as they were).
     /// `recipe_path` names the recipe in rate errors.
-    pub fn new(noise: &NoiseModel, seed: u64, episode: u64, sim: &CassieSim, recipe_path: &Path) -> Result<(Sensors, Rng)> {
+    pub fn new(
+        noise: &NoiseModel,
+        seed: u64,
+        episode: u64,
+        sim: &CassieSim,
+        recipe_path: &Path,
+    ) -> Result<(Sensors, Rng)> {
         noise.validate(recipe_path)?;
         let sim_dt = sim.timestep();
         let every = noise.decimations(1.0 / sim_dt, recipe_path)?;
@@ -134,7 +151,8 @@ impl Sensors {
         }
         let imu_limits = sim.imu_sensors();
         let lag_steps = (noise.estimator_lag_ms * 1e-3 / sim_dt).round() as usize;
-        let mut odom = Odometry { header: Header::new(0, "world"), child_frame_id: "pelvis".into(), ..Odometry::default() };
+        let mut odom =
+            Odometry { header: Header::new(0, "world"), child_frame_id: "pelvis".into(), ..Odometry::default() };
         for (i, v) in [0.0, 0.0, 0.0, noise.tilt_noise.powi(2), noise.tilt_noise.powi(2), 0.0].into_iter().enumerate() {
             odom.pose_covariance[i * 7] = v;
         }
@@ -226,10 +244,12 @@ impl Sensors {
         let r = &mut self.imu_rng;
         let clip = |x: f64, c: f64| if c > 0.0 { x.clamp(-c, c) } else { x };
         for i in 0..3 {
-            self.imu.angular_velocity[i] = clip(s.gyro[i] + self.gyro_bias[i] + r.normal_f64() * n.gyro_noise, self.gyro_cutoff);
+            self.imu.angular_velocity[i] =
+                clip(s.gyro[i] + self.gyro_bias[i] + r.normal_f64() * n.gyro_noise, self.gyro_cutoff);
         }
         for i in 0..3 {
-            self.imu.linear_acceleration[i] = clip(s.accel[i] + self.accel_bias[i] + r.normal_f64() * n.accel_noise, self.accel_cutoff);
+            self.imu.linear_acceleration[i] =
+                clip(s.accel[i] + self.accel_bias[i] + r.normal_f64() * n.accel_noise, self.accel_cutoff);
         }
         // The IMU filter's attitude: small roll/pitch noise in the body, the drifting heading in the world.
         let (ex, ey) = (r.normal_f64() * n.tilt_noise, r.normal_f64() * n.tilt_noise);
@@ -237,7 +257,8 @@ impl Sensors {
         let q = quat_mul(quat_mul(quat_yaw(self.yaw_drift), s.imu_quat), tilt);
         self.imu.orientation = xyzw(q);
         let t = s.time;
-        self.imu.orientation_covariance = [n.tilt_noise.powi(2), 0.0, 0.0, 0.0, n.tilt_noise.powi(2), 0.0, 0.0, 0.0, n.yaw_drift.powi(2) * t];
+        self.imu.orientation_covariance =
+            [n.tilt_noise.powi(2), 0.0, 0.0, 0.0, n.tilt_noise.powi(2), 0.0, 0.0, 0.0, n.yaw_drift.powi(2) * t];
         self.imu.header.stamp = Time::from_ns(stamp);
     }
 

@@ -24,7 +24,10 @@ impl ApexMlp {
     pub fn from_torch(f: &TorchFile) -> Result<ApexMlp> {
         let path = f.path.as_path();
         let mut layers = Vec::new();
-        let mut names: Vec<String> = (0..).map(|i| format!("actor_layers.{i}")).take_while(|n| f.get(&format!("{n}.weight")).is_some()).collect();
+        let mut names: Vec<String> = (0..)
+            .map(|i| format!("actor_layers.{i}"))
+            .take_while(|n| f.get(&format!("{n}.weight")).is_some())
+            .collect();
         names.push("means".into());
         for n in &names {
             let w = f.require(&format!("{n}.weight"))?;

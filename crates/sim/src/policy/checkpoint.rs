@@ -71,7 +71,12 @@ pub fn to_bytes(path: &Path, actor: &ActorWeights, meta: &CheckpointMeta, extra:
         owned.push((format!("actor.{i}.weight"), vec![l.out, l.inp], le_bytes(&l.weight)));
         owned.push((format!("actor.{i}.bias"), vec![l.out], le_bytes(&l.bias)));
     }
-    for (name, v) in [("obs_mean", &actor.obs_mean), ("obs_std", &actor.obs_std), ("action_low", &actor.action_low), ("action_high", &actor.action_high)] {
+    for (name, v) in [
+        ("obs_mean", &actor.obs_mean),
+        ("obs_std", &actor.obs_std),
+        ("action_low", &actor.action_low),
+        ("action_high", &actor.action_high),
+    ] {
         owned.push((name.to_string(), vec![v.len()], le_bytes(v)));
     }
     for e in extra {
@@ -98,7 +103,8 @@ pub fn to_bytes(path: &Path, actor: &ActorWeights, meta: &CheckpointMeta, extra:
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    let bytes = safetensors::serialize(views, Some(info)).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
+    let bytes =
+        safetensors::serialize(views, Some(info)).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
     Ok(with_sorted_header(bytes))
 }
 
@@ -107,11 +113,13 @@ pub fn to_bytes(path: &Path, actor: &ActorWeights, meta: &CheckpointMeta, extra:
 /// bytes (a study's run and the `train` of the same unit compare by sha256).
 fn with_sorted_header(bytes: Vec<u8>) -> Vec<u8> {
     let n = u64::from_le_bytes(bytes[..8].try_into().expect("8-byte length")) as usize;
-    let header: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(&bytes[8..8 + n]).expect("safetensors wrote JSON");
+    let header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..8 + n]).expect("safetensors wrote JSON");
     let sorted = |m: &serde_json::Map<String, serde_json::Value>| -> String {
         let mut keys: Vec<&String> = m.keys().collect();
         keys.sort();
-        let fields: Vec<String> = keys.iter().map(|k| format!("{}:{}", serde_json::Value::from(k.as_str()), m[k.as_str()])).collect();
+        let fields: Vec<String> =
+            keys.iter().map(|k| format!("{}:{}", serde_json::Value::from(k.as_str()), m[k.as_str()])).collect();
         format!("{{{}}}", fields.join(","))
     };
     let mut keys: Vec<&String> = header.keys().collect();
@@ -158,11 +166,16 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<(ActorWeights, Checkpoint
     }
     for (k, want) in [("activation", "relu"), ("output", "tanh")] {
         if let Some(v) = md.get(k).filter(|v| *v != want) {
-            return Err(Error::invalid(path, format!("__metadata__.{k}"), format!("{v:?}, only {want:?} is supported")));
+            return Err(Error::invalid(
+                path,
+                format!("__metadata__.{k}"),
+                format!("{v:?}, only {want:?} is supported"),
+            ));
         }
     }
     let list = |k: &str| -> Result<Vec<String>> {
-        serde_json::from_str(&text(k)?).map_err(|e| Error::invalid(path, format!("__metadata__.{k}"), format!("not a JSON list of strings: {e}")))
+        serde_json::from_str(&text(k)?)
+            .map_err(|e| Error::invalid(path, format!("__metadata__.{k}"), format!("not a JSON list of strings: {e}")))
     };
     let meta = CheckpointMeta {
         observation_layout: text("observation_layout")?,
@@ -170,7 +183,8 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<(ActorWeights, Checkpoint
         action_names: list("action_names")?,
         algo: text("algo")?,
         seed: text("seed")?.parse().map_err(|_| Error::invalid(path, "__metadata__.seed", "not an integer"))?,
-        config: serde_json::from_str(&text("config")?).map_err(|e| Error::invalid(path, "__metadata__.config", format!("not JSON: {e}")))?,
+        config: serde_json::from_str(&text("config")?)
+            .map_err(|e| Error::invalid(path, "__metadata__.config", format!("not JSON: {e}")))?,
     };
     let tensor = |name: &str| -> Result<Option<(Vec<usize>, Vec<f32>)>> {
         let Ok(t) = st.tensor(name) else { return Ok(None) };
@@ -238,12 +252,23 @@ impl ActorCheckpoint {
             .collect::<Result<Vec<_>>>()?;
         let mlp = Mlp::new(path, layers)?;
         if actor.obs_mean.len() != mlp.inp() || actor.obs_std.len() != mlp.inp() {
-            return Err(Error::invalid(path, "obs_mean", format!("normaliser length differs from the {} inputs", mlp.inp())));
+            return Err(Error::invalid(
+                path,
+                "obs_mean",
+                format!("normaliser length differs from the {} inputs", mlp.inp()),
+            ));
         }
         if actor.action_low.len() != mlp.out() || actor.action_high.len() != mlp.out() {
-            return Err(Error::invalid(path, "action_low", format!("action bounds length differs from the {} outputs", mlp.out())));
+            return Err(Error::invalid(
+                path,
+                "action_low",
+                format!("action bounds length differs from the {} outputs", mlp.out()),
+            ));
         }
-        let mut notes = vec![("algo".to_string(), meta.algo.clone()), ("observation_layout".to_string(), meta.observation_layout.clone())];
+        let mut notes = vec![
+            ("algo".to_string(), meta.algo.clone()),
+            ("observation_layout".to_string(), meta.observation_layout.clone()),
+        ];
         notes.push(("seed".to_string(), meta.seed.to_string()));
         let info = PolicyInfo {
             kind: PolicyKind::Checkpoint,
@@ -356,7 +381,8 @@ mod tests {
         let mut pol = ActorCheckpoint::open(&p).unwrap();
         assert_eq!((pol.obs_dim(), pol.act_dim(), pol.info().layers.clone()), (5, 3, vec![8, 8, 3]));
         let obs = [0.3, -1.0, 2.0, 0.0, 0.7];
-        let mut h: Vec<f64> = (0..5).map(|i| (obs[i] as f64 - actor.obs_mean[i] as f64) / actor.obs_std[i] as f64).collect();
+        let mut h: Vec<f64> =
+            (0..5).map(|i| (obs[i] as f64 - actor.obs_mean[i] as f64) / actor.obs_std[i] as f64).collect();
         for (k, l) in actor.layers.iter().enumerate() {
             h = (0..l.out)
                 .map(|o| {

@@ -1,7 +1,7 @@
 //! How each expert family is driven: its observation layout, control rate, PD loop and clock.
 use super::{PolicyInfo, PolicyKind};
-use cassette_data::error::{Error, Result};
 use crate::sim::observe::Layout;
+use cassette_data::error::{Error, Result};
 
 /// How PD targets become motor torques inside one policy step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -98,26 +98,40 @@ impl ControlSpec {
     /// cassette checkpoints by the `observation_layout` they were trained on.
     pub fn for_policy(info: &PolicyInfo) -> Result<Self> {
         let spec = match info.kind {
-            PolicyKind::Apex | PolicyKind::Roadrunner => Self::for_obs_dim(info.obs_dim).filter(|c| {
-                (c.family == "apex") == (info.kind == PolicyKind::Apex)
-            }),
+            PolicyKind::Apex | PolicyKind::Roadrunner => {
+                Self::for_obs_dim(info.obs_dim).filter(|c| (c.family == "apex") == (info.kind == PolicyKind::Apex))
+            }
             PolicyKind::Checkpoint => {
                 let name = info.notes.iter().find(|(k, _)| k == "observation_layout").map(|(_, v)| v.as_str());
                 let Some(name) = name else {
-                    return Err(Error::invalid(&info.path, "observation_layout", "the checkpoint does not name its observation layout"));
+                    return Err(Error::invalid(
+                        &info.path,
+                        "observation_layout",
+                        "the checkpoint does not name its observation layout",
+                    ));
                 };
-                let layout = Layout::parse(name).map_err(|e| Error::invalid(&info.path, "observation_layout", e.to_string()))?;
+                let layout =
+                    Layout::parse(name).map_err(|e| Error::invalid(&info.path, "observation_layout", e.to_string()))?;
                 Some(Self::for_layout(layout))
             }
         };
         let spec = spec.ok_or_else(|| {
-            Error::invalid(&info.path, "observation", format!("no {:?} control loop known for a {}-value observation", info.kind, info.obs_dim))
+            Error::invalid(
+                &info.path,
+                "observation",
+                format!("no {:?} control loop known for a {}-value observation", info.kind, info.obs_dim),
+            )
         })?;
         if spec.layout.dim() != info.obs_dim {
             return Err(Error::invalid(
                 &info.path,
                 "observation",
-                format!("the policy takes {} values, its layout {} has {}", info.obs_dim, spec.layout.name(), spec.layout.dim()),
+                format!(
+                    "the policy takes {} values, its layout {} has {}",
+                    info.obs_dim,
+                    spec.layout.name(),
+                    spec.layout.dim()
+                ),
             ));
         }
         Ok(spec)
@@ -141,7 +155,11 @@ impl ControlSpec {
     pub fn advance_phase(&self, phase: f64, phase_add: f64) -> f64 {
         match self.clock {
             ClockWrap::RestartAtZero => {
-                if phase + phase_add <= self.phase_period { phase + phase_add } else { 0.0 }
+                if phase + phase_add <= self.phase_period {
+                    phase + phase_add
+                } else {
+                    0.0
+                }
             }
             ClockWrap::Modulo => {
                 let p = phase + phase_add;

@@ -15,10 +15,18 @@ impl Linear {
     /// Checks a [out, inp] weight against an [out] bias; `name` is the layer's name for errors.
     pub fn new(path: &Path, name: &str, w: (&[usize], &[f32]), b: (&[usize], &[f32])) -> Result<Linear> {
         let (&[out, inp], &[bout]) = (w.0, b.0) else {
-            return Err(Error::invalid(path, name, format!("weight shape {:?} / bias shape {:?}, want [out, in] / [out]", w.0, b.0)));
+            return Err(Error::invalid(
+                path,
+                name,
+                format!("weight shape {:?} / bias shape {:?}, want [out, in] / [out]", w.0, b.0),
+            ));
         };
         if bout != out || w.1.len() != out * inp || b.1.len() != out || inp == 0 || out == 0 {
-            return Err(Error::invalid(path, name, format!("weight shape {:?} does not match bias shape {:?}", w.0, b.0)));
+            return Err(Error::invalid(
+                path,
+                name,
+                format!("weight shape {:?} does not match bias shape {:?}", w.0, b.0),
+            ));
         }
         Ok(Linear { w: w.1.to_vec(), b: b.1.to_vec(), inp, out })
     }
@@ -101,7 +109,15 @@ impl Mlp {
 ///
 /// # Panics
 /// If `obs` or `action` has the wrong length (a caller bug, checked once at setup).
-pub fn act_input(who: &str, info: &super::PolicyInfo, obs: &[f32], action: &[f32], mean: &[f32], std: &[f32], x: &mut [f32]) {
+pub fn act_input(
+    who: &str,
+    info: &super::PolicyInfo,
+    obs: &[f32],
+    action: &[f32],
+    mean: &[f32],
+    std: &[f32],
+    x: &mut [f32],
+) {
     assert_eq!(obs.len(), info.obs_dim, "{who} policy: observation length");
     assert_eq!(action.len(), info.act_dim, "{who} policy: action length");
     normalize(obs, mean, std, x);

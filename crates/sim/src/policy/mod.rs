@@ -107,7 +107,10 @@ pub fn load(path: impl AsRef<Path>) -> Result<LoadedPolicy> {
     Err(Error::invalid(
         path,
         "file header",
-        format!("not a policy file: starts with [{}]; want a torch .pt (zip or legacy) or a cassette-actor-v1 .safetensors", hex.join(" ")),
+        format!(
+            "not a policy file: starts with [{}]; want a torch .pt (zip or legacy) or a cassette-actor-v1 .safetensors",
+            hex.join(" ")
+        ),
     ))
 }
 

@@ -15,7 +15,8 @@ pub const POLICY_FILE: &str = "policy.safetensors";
 /// `__metadata__.format` of the resume file.
 pub const RESUME_FORMAT: &str = "cassette-online-run-v1";
 /// The replay buffer's tensors in the resume file: obs, act (in [-1, 1]), next_obs, reward, not_done.
-pub const BUFFER_COLUMNS: [&str; 5] = ["buffer.obs", "buffer.act", "buffer.next_obs", "buffer.reward", "buffer.not_done"];
+pub const BUFFER_COLUMNS: [&str; 5] =
+    ["buffer.obs", "buffer.act", "buffer.next_obs", "buffer.reward", "buffer.not_done"];
 
 /// One saved actor of the run.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -37,7 +38,8 @@ pub fn checkpoints(dir: &Path) -> Result<Vec<CheckpointEntry>> {
     }
     let path = dir.join(REPORT_FILE);
     let text = std::fs::read_to_string(&path).at(&path)?;
-    let listed: Listed = serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "checkpoints", e.to_string()))?;
+    let listed: Listed =
+        serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "checkpoints", e.to_string()))?;
     Ok(listed.checkpoints)
 }
 
@@ -46,18 +48,27 @@ pub fn checkpoints(dir: &Path) -> Result<Vec<CheckpointEntry>> {
 pub fn exploration_noise(dir: &Path) -> Result<f64> {
     let path = dir.join(REPORT_FILE);
     let text = std::fs::read_to_string(&path).at(&path)?;
-    let report: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "config", e.to_string()))?;
-    report["config"]["expl_noise"].as_f64().ok_or_else(|| Error::invalid(&path, "config.expl_noise", "is missing or not a number"))
+    let report: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "config", e.to_string()))?;
+    report["config"]["expl_noise"]
+        .as_f64()
+        .ok_or_else(|| Error::invalid(&path, "config.expl_noise", "is missing or not a number"))
 }
 
 /// The resume file's metadata value `key` (checked to be a resume file first).
 pub fn metadata(path: &Path, st_bytes: &[u8], key: &str) -> Result<String> {
-    let (_, meta) = SafeTensors::read_metadata(st_bytes).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
+    let (_, meta) =
+        SafeTensors::read_metadata(st_bytes).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
     let info = meta.metadata().clone().unwrap_or_default();
-    let get = |k: &str| info.get(k).cloned().ok_or_else(|| Error::invalid(path, format!("__metadata__.{k}"), "is missing"));
+    let get =
+        |k: &str| info.get(k).cloned().ok_or_else(|| Error::invalid(path, format!("__metadata__.{k}"), "is missing"));
     let format = get("format")?;
     if format != RESUME_FORMAT {
-        return Err(Error::invalid(path, "__metadata__.format", format!("is {format:?}, not {RESUME_FORMAT:?} (not a saved online run)")));
+        return Err(Error::invalid(
+            path,
+            "__metadata__.format",
+            format!("is {format:?}, not {RESUME_FORMAT:?} (not a saved online run)"),
+        ));
     }
     get(key)
 }

@@ -29,19 +29,38 @@ pub enum Value {
     /// set or frozenset.
     Set(Vec<Value>),
     /// A class or function named by GLOBAL / STACK_GLOBAL / INST, never imported.
-    Global { module: String, name: String },
+    Global {
+        module: String,
+        name: String,
+    },
     /// `func(*args)` (REDUCE, INST, OBJ).
-    Reduce { func: Box<Value>, args: Box<Value> },
+    Reduce {
+        func: Box<Value>,
+        args: Box<Value>,
+    },
     /// `cls.__new__(cls, *args, **kwargs)` (NEWOBJ, NEWOBJ_EX; kwargs is an empty Dict for NEWOBJ).
-    NewObj { cls: Box<Value>, args: Box<Value>, kwargs: Box<Value> },
+    NewObj {
+        cls: Box<Value>,
+        args: Box<Value>,
+        kwargs: Box<Value>,
+    },
     /// `obj.__setstate__(state)` or `obj.__dict__.update(state)`.
-    Build { obj: Box<Value>, state: Box<Value> },
+    Build {
+        obj: Box<Value>,
+        state: Box<Value>,
+    },
     /// The object the unpickler's `persistent_load(pid)` would return.
     Persistent(Box<Value>),
     /// SETITEM(S) applied to something that is not a dict (e.g. a dict subclass built by REDUCE).
-    SetItems { obj: Box<Value>, items: Vec<(Value, Value)> },
+    SetItems {
+        obj: Box<Value>,
+        items: Vec<(Value, Value)>,
+    },
     /// APPEND(S) applied to something that is not a list.
-    Appends { obj: Box<Value>, items: Vec<Value> },
+    Appends {
+        obj: Box<Value>,
+        items: Vec<Value>,
+    },
 }
 
 impl Value {
@@ -102,7 +121,8 @@ pub struct PickleError {
 /// Reads one pickle from the start of `data`; returns the object and the bytes consumed (through STOP),
 /// so several pickles written back to back (the legacy torch format) can be read in turn.
 pub fn load(data: &[u8]) -> Result<(Value, usize), PickleError> {
-    let mut vm = Vm { data, pos: 0, op_at: 0, arena: Vec::new(), stack: Vec::new(), marks: Vec::new(), memo: HashMap::new() };
+    let mut vm =
+        Vm { data, pos: 0, op_at: 0, arena: Vec::new(), stack: Vec::new(), marks: Vec::new(), memo: HashMap::new() };
     let root = vm.run()?;
     let mut budget = BUDGET_BASE + 4 * data.len();
     let value = vm.expand(root, 0, &mut budget).map_err(|reason| PickleError { offset: vm.op_at, reason })?;
@@ -312,7 +332,7 @@ impl<'a> Vm<'a> {
         }
     }
     fn pairs(items: Vec<Id>) -> R<Vec<(Id, Id)>> {
-        if items.len() % 2 != 0 {
+        if !items.len().is_multiple_of(2) {
             return Err("odd number of items for a dict".into());
         }
         Ok(items.chunks_exact(2).map(|c| (c[0], c[1])).collect())
@@ -346,7 +366,12 @@ impl<'a> Vm<'a> {
             return self.pop().map(Some);
         }
         // Each family handler says whether the opcode was one of its own.
-        let known = self.control(op)? || self.number(op)? || self.text(op)? || self.container(op)? || self.object(op)? || self.memo_op(op)?;
+        let known = self.control(op)?
+            || self.number(op)?
+            || self.text(op)?
+            || self.container(op)?
+            || self.object(op)?
+            || self.memo_op(op)?;
         if !known {
             return Err(unsupported(op));
         }
@@ -458,7 +483,9 @@ impl<'a> Vm<'a> {
                 // BINSTRING / SHORT_BINSTRING (Python 2 str): text if it is UTF-8, else bytes.
                 let n = if op == b'T' { self.len_u32()? } else { self.u8()? as usize };
                 let b = self.take(n)?;
-                let v = std::str::from_utf8(b).map(|s| Value::Str(s.to_string())).unwrap_or_else(|_| Value::Bytes(b.to_vec()));
+                let v = std::str::from_utf8(b)
+                    .map(|s| Value::Str(s.to_string()))
+                    .unwrap_or_else(|_| Value::Bytes(b.to_vec()));
                 self.push_leaf(v);
             }
             op::BINBYTES | op::SHORT_BINBYTES | op::BINBYTES8 | op::BYTEARRAY8 => {
@@ -646,7 +673,9 @@ impl<'a> Vm<'a> {
             Node::Leaf(Value::Bytes(b) | Value::BigInt(b)) => 1 + b.len(),
             _ => 1,
         };
-        *budget = budget.checked_sub(cost).ok_or_else(|| "object graph expands too far (shared references fan out)".to_string())?;
+        *budget = budget
+            .checked_sub(cost)
+            .ok_or_else(|| "object graph expands too far (shared references fan out)".to_string())?;
         let d = depth + 1;
         let boxed = |i: Id, b: &mut usize| self.expand(i, d, b).map(Box::new);
         let seq = |v: &[Id], b: &mut usize| v.iter().map(|&i| self.expand(i, d, b)).collect::<R<Vec<_>>>();
@@ -660,7 +689,9 @@ impl<'a> Vm<'a> {
             Node::Set(v) => Value::Set(seq(v, budget)?),
             Node::Dict(v) => Value::Dict(pairs(v, budget)?),
             Node::Reduce(f, a) => Value::Reduce { func: boxed(*f, budget)?, args: boxed(*a, budget)? },
-            Node::NewObj(c, a, k) => Value::NewObj { cls: boxed(*c, budget)?, args: boxed(*a, budget)?, kwargs: boxed(*k, budget)? },
+            Node::NewObj(c, a, k) => {
+                Value::NewObj { cls: boxed(*c, budget)?, args: boxed(*a, budget)?, kwargs: boxed(*k, budget)? }
+            }
             Node::Build(o, s) => Value::Build { obj: boxed(*o, budget)?, state: boxed(*s, budget)? },
             Node::Persistent(p) => Value::Persistent(boxed(*p, budget)?),
             Node::SetItems(o, v) => Value::SetItems { obj: boxed(*o, budget)?, items: pairs(v, budget)? },

@@ -59,7 +59,11 @@ impl RoadrunnerLstm {
             let w_ih = f.require(&format!("lstm.weight_ih_l{k}"))?;
             let inp = w_ih.shape.get(1).copied().unwrap_or(0);
             if w_ih.shape != [4 * hidden, inp] || inp == 0 || (k > 0 && inp != hidden) {
-                return Err(Error::invalid(path, format!("lstm.weight_ih_l{k}"), format!("shape {:?}, want [{}, in]", w_ih.shape, 4 * hidden)));
+                return Err(Error::invalid(
+                    path,
+                    format!("lstm.weight_ih_l{k}"),
+                    format!("shape {:?}, want [{}, in]", w_ih.shape, 4 * hidden),
+                ));
             }
             let w_hh = f.require_shape(&format!("lstm.weight_hh_l{k}"), &[4 * hidden, hidden])?;
             let b_ih = f.require_shape(&format!("lstm.bias_ih_l{k}"), &[4 * hidden])?;
@@ -70,7 +74,11 @@ impl RoadrunnerLstm {
         let (w, b) = (f.require("means.weight")?, f.require("means.bias")?);
         let out = Linear::new(path, "means", (&w.shape, &w.data), (&b.shape, &b.data))?;
         if out.inp != hidden {
-            return Err(Error::invalid(path, "means.weight", format!("takes {} inputs, the LSTM gives {hidden}", out.inp)));
+            return Err(Error::invalid(
+                path,
+                "means.weight",
+                format!("takes {} inputs, the LSTM gives {hidden}", out.inp),
+            ));
         }
         let obs_dim = layers[0].inp;
         if let Some(n) = f.root.get("obs_dim").and_then(Value::as_int)
@@ -154,7 +162,8 @@ impl Policy for RoadrunnerLstm {
             let input: &[f32] = if k == 0 { &self.x } else { &below[k - 1] };
             let h = &mut here[0];
             for (g, gate) in self.gates.iter_mut().enumerate() {
-                *gate = l.bias[g] + dot(&l.w_ih[g * l.inp..(g + 1) * l.inp], input) + dot(&l.w_hh[g * hd..(g + 1) * hd], h);
+                *gate =
+                    l.bias[g] + dot(&l.w_ih[g * l.inp..(g + 1) * l.inp], input) + dot(&l.w_hh[g * hd..(g + 1) * hd], h);
             }
             let c = &mut self.c[k];
             for j in 0..hd {

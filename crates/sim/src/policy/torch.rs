@@ -133,7 +133,13 @@ fn f16_to_f32(h: u16) -> f32 {
     let frac = (h & 0x3ff) as f32;
     sign * match exp {
         0 => frac * 2f32.powi(-24),
-        31 => if frac == 0.0 { f32::INFINITY } else { f32::NAN },
+        31 => {
+            if frac == 0.0 {
+                f32::INFINITY
+            } else {
+                f32::NAN
+            }
+        }
         _ => (1.0 + frac / 1024.0) * 2f32.powi(exp - 15),
     }
 }
@@ -234,12 +240,14 @@ fn read_legacy(path: &Path, bytes: &[u8]) -> Result<(Value, HashMap<String, Stor
     for key in keys {
         let key = key.as_str().ok_or_else(|| Error::invalid(path, "storage key list", "a key is not a string"))?;
         let field = || format!("storage {key}");
-        let dtype = *dtypes.get(key).ok_or_else(|| Error::invalid(path, field(), "listed but never used, type unknown"))?;
+        let dtype =
+            *dtypes.get(key).ok_or_else(|| Error::invalid(path, field(), "listed but never used, type unknown"))?;
         let head = bytes.get(pos..pos + 8).ok_or_else(|| Error::invalid(path, field(), "file ends before its size"))?;
         let n = u64::from_le_bytes(head.try_into().expect("8 bytes"));
         let len = usize::try_from(n).ok().and_then(|n| n.checked_mul(dtype.size()));
         let end = len.and_then(|l| (pos + 8).checked_add(l)).filter(|&e| e <= bytes.len());
-        let end = end.ok_or_else(|| Error::invalid(path, field(), format!("{n} elements run past the end of the file")))?;
+        let end =
+            end.ok_or_else(|| Error::invalid(path, field(), format!("{n} elements run past the end of the file")))?;
         storages.insert(key.to_string(), Storage { dtype, bytes: bytes[pos + 8..end].to_vec() });
         pos = end;
     }
@@ -250,7 +258,8 @@ fn read_zip(path: &Path, bytes: &[u8]) -> Result<(Value, HashMap<String, Storage
     let zerr = |e: zip::result::ZipError| Error::invalid(path, "zip archive", e.to_string());
     let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(zerr)?;
     let pkl_name = zip.file_names().filter(|n| n.ends_with("data.pkl")).min_by_key(|n| n.len()).map(str::to_string);
-    let pkl_name = pkl_name.ok_or_else(|| Error::invalid(path, "zip archive", "no data.pkl inside: not a torch.save archive"))?;
+    let pkl_name =
+        pkl_name.ok_or_else(|| Error::invalid(path, "zip archive", "no data.pkl inside: not a torch.save archive"))?;
     let dir = &pkl_name[..pkl_name.len() - "data.pkl".len()];
     if let Ok(mut f) = zip.by_name(&format!("{dir}byteorder")) {
         let mut order = String::new();
@@ -277,13 +286,23 @@ fn read_zip(path: &Path, bytes: &[u8]) -> Result<(Value, HashMap<String, Storage
 }
 
 /// Reads an archive entry; with `want`, exactly that many bytes (never more, whatever the entry claims).
-fn read_entry(zip: &mut zip::ZipArchive<std::io::Cursor<&[u8]>>, path: &Path, name: &str, want: Option<usize>) -> Result<Vec<u8>> {
+fn read_entry(
+    zip: &mut zip::ZipArchive<std::io::Cursor<&[u8]>>,
+    path: &Path,
+    name: &str,
+    want: Option<usize>,
+) -> Result<Vec<u8>> {
     let mut f = zip.by_name(name).map_err(|e| Error::invalid(path, name, format!("zip entry: {e}")))?;
     let limit = want.unwrap_or(64 << 20) as u64;
     let mut out = Vec::new();
-    f.by_ref().take(limit + 1).read_to_end(&mut out).map_err(|e| Error::invalid(path, name, format!("zip entry: {e}")))?;
+    f.by_ref()
+        .take(limit + 1)
+        .read_to_end(&mut out)
+        .map_err(|e| Error::invalid(path, name, format!("zip entry: {e}")))?;
     match want {
-        Some(w) if out.len() < w => Err(Error::invalid(path, name, format!("{} bytes, the pickle says {w}", out.len()))),
+        Some(w) if out.len() < w => {
+            Err(Error::invalid(path, name, format!("{} bytes, the pickle says {w}", out.len())))
+        }
         Some(w) => {
             out.truncate(w);
             Ok(out)
@@ -335,7 +354,11 @@ impl Walker<'_> {
         if let Some(d) = v.as_dict() {
             for (k, x) in d {
                 let Some(k) = k.as_str() else { continue };
-                let p = if matches!(k, "state_dict" | "model_state_dict") { prefix.to_string() } else { format!("{prefix}{k}.") };
+                let p = if matches!(k, "state_dict" | "model_state_dict") {
+                    prefix.to_string()
+                } else {
+                    format!("{prefix}{k}.")
+                };
                 self.walk(x, &p, depth + 1)?;
             }
         }
@@ -350,10 +373,12 @@ impl Walker<'_> {
             Value::Reduce { func, args } => {
                 let args = args.as_seq().unwrap_or(&[]);
                 match func.global() {
-                    Some(("torch._utils", "_rebuild_parameter" | "_rebuild_parameter_with_state")) => match args.first() {
-                        Some(inner) => self.tensor(inner, name),
-                        None => Err(bad("parameter without data".into())),
-                    },
+                    Some(("torch._utils", "_rebuild_parameter" | "_rebuild_parameter_with_state")) => {
+                        match args.first() {
+                            Some(inner) => self.tensor(inner, name),
+                            None => Err(bad("parameter without data".into())),
+                        }
+                    }
                     Some(("torch._utils", "_rebuild_tensor_v2" | "_rebuild_tensor")) => {
                         self.torch_tensor(args).map(Some).map_err(bad)
                     }
@@ -373,7 +398,9 @@ impl Walker<'_> {
 
     /// `_rebuild_tensor_v2(storage, storage_offset, size, stride, ...)`.
     fn torch_tensor(&self, args: &[Value]) -> std::result::Result<Tensor, String> {
-        let [storage, offset, size, stride, ..] = args else { return Err("tensor rebuild with too few arguments".into()) };
+        let [storage, offset, size, stride, ..] = args else {
+            return Err("tensor rebuild with too few arguments".into());
+        };
         let Value::Persistent(pid) = storage else { return Err("tensor storage is not a persistent id".into()) };
         let r = storage_ref(pid)?;
         let st = self.storages.get(&r.key).ok_or_else(|| format!("storage {} is missing from the file", r.key))?;
@@ -382,7 +409,9 @@ impl Walker<'_> {
         }
         let dims = |v: &Value, what: &str| -> std::result::Result<Vec<usize>, String> {
             let s = v.as_seq().ok_or(format!("tensor {what} is not a tuple"))?;
-            s.iter().map(|d| d.as_int().and_then(|d| usize::try_from(d).ok()).ok_or(format!("bad tensor {what}"))).collect()
+            s.iter()
+                .map(|d| d.as_int().and_then(|d| usize::try_from(d).ok()).ok_or(format!("bad tensor {what}")))
+                .collect()
         };
         let shape = dims(size, "size")?;
         let stride = dims(stride, "stride")?;
@@ -395,16 +424,25 @@ impl Walker<'_> {
 }
 
 /// Reads a strided view of a storage into a dense row-major buffer, checking every bound first.
-fn gather(bytes: &[u8], dtype: DType, offset: usize, shape: &[usize], stride: &[usize]) -> std::result::Result<Vec<f32>, String> {
+fn gather(
+    bytes: &[u8],
+    dtype: DType,
+    offset: usize,
+    shape: &[usize],
+    stride: &[usize],
+) -> std::result::Result<Vec<f32>, String> {
     let len = bytes.len() / dtype.size();
     let numel = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).filter(|&n| n <= MAX_NUMEL);
     let numel = numel.ok_or_else(|| format!("tensor shape {shape:?} is too large"))?;
     if numel == 0 {
         return Ok(Vec::new());
     }
-    let last = shape.iter().zip(stride).try_fold(offset, |a, (&d, &s)| (d - 1).checked_mul(s).and_then(|x| a.checked_add(x)));
+    let last =
+        shape.iter().zip(stride).try_fold(offset, |a, (&d, &s)| (d - 1).checked_mul(s).and_then(|x| a.checked_add(x)));
     if last.is_none_or(|l| l >= len) {
-        return Err(format!("tensor (offset {offset}, shape {shape:?}, stride {stride:?}) reaches past its storage of {len} elements"));
+        return Err(format!(
+            "tensor (offset {offset}, shape {shape:?}, stride {stride:?}) reaches past its storage of {len} elements"
+        ));
     }
     let mut out = Vec::with_capacity(numel);
     let mut idx = vec![0usize; shape.len()];
@@ -457,7 +495,10 @@ fn numpy_bytes(v: &Value) -> std::result::Result<Vec<u8>, String> {
 
 /// BUILD state of `numpy.core.multiarray._reconstruct`: (version, shape, dtype, is_fortran, data).
 fn numpy_array(state: &Value) -> std::result::Result<Tensor, String> {
-    let s = state.as_seq().filter(|s| s.len() == 5).ok_or("numpy array state is not (version, shape, dtype, fortran, data)")?;
+    let s = state
+        .as_seq()
+        .filter(|s| s.len() == 5)
+        .ok_or("numpy array state is not (version, shape, dtype, fortran, data)")?;
     let shape: Vec<usize> = s[1]
         .as_seq()
         .ok_or("numpy shape is not a tuple")?

@@ -48,7 +48,14 @@ impl RobotState {
     /// The state from a pelvis pose and velocity (`qpos`/`qvel`, free joint first), the controller
     /// context (heading, phase, commands) and per-foot force (N) and world velocity (m/s): the one
     /// construction shared by simulator truth (collectors) and estimates (converters).
-    pub fn from_pose(qpos: &[f64], qvel: &[f64], ctx: &ObsContext, phase_period: f64, foot_force: [f64; 2], foot_velocity: [[f64; 3]; 2]) -> RobotState {
+    pub fn from_pose(
+        qpos: &[f64],
+        qvel: &[f64],
+        ctx: &ObsContext,
+        phase_period: f64,
+        foot_force: [f64; 2],
+        foot_velocity: [[f64; 3]; 2],
+    ) -> RobotState {
         let quat = [qpos[3], qpos[4], qpos[5], qpos[6]];
         let (roll, pitch) = roll_pitch_of(quat);
         let speed = |v: &[f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();

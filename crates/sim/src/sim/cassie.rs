@@ -13,8 +13,16 @@ pub const SPRING_QPOS: [usize; 4] = [15, 16, 29, 30];
 pub const SPRING_QVEL: [usize; 4] = [13, 14, 26, 27];
 
 pub const MOTOR_NAMES: [&str; 10] = [
-    "left_hip_roll", "left_hip_yaw", "left_hip_pitch", "left_knee", "left_foot",
-    "right_hip_roll", "right_hip_yaw", "right_hip_pitch", "right_knee", "right_foot",
+    "left_hip_roll",
+    "left_hip_yaw",
+    "left_hip_pitch",
+    "left_knee",
+    "left_foot",
+    "right_hip_roll",
+    "right_hip_yaw",
+    "right_hip_pitch",
+    "right_knee",
+    "right_foot",
 ];
 
 /// Policy actions are PD targets relative to this motor offset.
@@ -23,8 +31,8 @@ pub const ACTION_OFFSET: [f64; 10] = [0.0045, 0.0, 0.4973, -1.1997, -1.5968, 0.0
 /// The standing start pose used with both policy families.
 pub const STANDING_QPOS: [f64; 35] = [
     0.0, 0.0, 1.01, 1.0, 0.0, 0.0, 0.0, 0.0045, 0.0, 0.4973, 0.9785, -0.0164, 0.01787, -0.2049, -1.1997, 0.0, 1.4267,
-    0.0, -1.5244, 1.5244, -1.5968, -0.0045, 0.0, 0.4973, 0.9786, 0.00386, -0.01524, -0.2051, -1.1997, 0.0, 1.4267,
-    0.0, -1.5244, 1.5244, -1.5968,
+    0.0, -1.5244, 1.5244, -1.5968, -0.0045, 0.0, 0.4973, 0.9786, 0.00386, -0.01524, -0.2051, -1.1997, 0.0, 1.4267, 0.0,
+    -1.5244, 1.5244, -1.5968,
 ];
 
 /// A fall: the pelvis below this height (m) ends the episode as terminal.

@@ -33,7 +33,8 @@ fn load_with(xml: &Path, memory: &Memory, disk: Option<PathBuf>) -> Result<MjMod
         return from_mjb(xml, &bytes);
     }
     let on_disk = disk.map(|d| d.join(format!("{key}.mjb")));
-    let cached = on_disk.as_ref().and_then(|p| fs::read(p).ok()).and_then(|b| MjModel::from_buffer(&b).ok().map(|m| (m, b)));
+    let cached =
+        on_disk.as_ref().and_then(|p| fs::read(p).ok()).and_then(|b| MjModel::from_buffer(&b).ok().map(|m| (m, b)));
     let (model, bytes) = match cached {
         Some(hit) => hit,
         None => {
@@ -42,7 +43,12 @@ fn load_with(xml: &Path, memory: &Memory, disk: Option<PathBuf>) -> Result<MjMod
             model.save_to_buffer(&mut bytes).map_err(|e| Error::invalid(xml, "model", e.to_string()))?;
             if let Some(p) = &on_disk {
                 // Best effort: a read-only home only means the next process compiles too.
-                let _ = p.parent().map(fs::create_dir_all).transpose().ok().and_then(|_| cassette_data::output::write_file(p, &bytes).ok());
+                let _ = p
+                    .parent()
+                    .map(fs::create_dir_all)
+                    .transpose()
+                    .ok()
+                    .and_then(|_| cassette_data::output::write_file(p, &bytes).ok());
             }
             (model, bytes)
         }

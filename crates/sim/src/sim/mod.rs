@@ -110,7 +110,11 @@ impl CassieSim {
         let foot_bodies = [body("left-foot")?, body("right-foot")?];
         let (nq, nv, nu) = (model.ffi().nq as usize, model.ffi().nv as usize, model.ffi().nu as usize);
         if (nq, nv, nu) != (NQ, NV, NU) {
-            return Err(Error::invalid(&scene, "dimensions", format!("nq/nv/nu = {nq}/{nv}/{nu}, expected {NQ}/{NV}/{NU}")));
+            return Err(Error::invalid(
+                &scene,
+                "dimensions",
+                format!("nq/nv/nu = {nq}/{nv}/{nu}, expected {NQ}/{NV}/{NU}"),
+            ));
         }
         let mut gear = [0.0; NU];
         let mut ctrl_limit = [0.0; NU];
@@ -120,19 +124,27 @@ impl CassieSim {
         }
         let mut torque_speed_slope = [0.0; NU];
         if model.ffi().nuser_actuator < 1 {
-            return Err(Error::invalid(&scene, "actuator user", "no motor speed limit (user=\"RPM\") on the actuators".to_string()));
+            return Err(Error::invalid(
+                &scene,
+                "actuator user",
+                "no motor speed limit (user=\"RPM\") on the actuators".to_string(),
+            ));
         }
         for i in 0..NU {
             let rpm = model.actuator_user()[i * model.ffi().nuser_actuator as usize];
-            if !(rpm > 0.0) {
-                return Err(Error::invalid(&scene, "actuator user", format!("actuator {i}: motor speed limit {rpm} RPM, want > 0")));
+            if rpm.is_nan() || rpm <= 0.0 {
+                return Err(Error::invalid(
+                    &scene,
+                    "actuator user",
+                    format!("actuator {i}: motor speed limit {rpm} RPM, want > 0"),
+                ));
             }
             torque_speed_slope[i] = 2.0 * ctrl_limit[i] / (rpm * 2.0 * std::f64::consts::PI / 60.0);
         }
         let sensor = |name: &str| -> Result<(usize, f64)> {
-            let id = model
-                .name_to_id(MjtObjBase::mjOBJ_SENSOR, name)
-                .ok_or_else(|| Error::invalid(&scene, "sensor", format!("no sensor named {name} (the IMU of agility_cassie)")))?;
+            let id = model.name_to_id(MjtObjBase::mjOBJ_SENSOR, name).ok_or_else(|| {
+                Error::invalid(&scene, "sensor", format!("no sensor named {name} (the IMU of agility_cassie)"))
+            })?;
             Ok((model.sensor_adr()[id] as usize, model.sensor_cutoff()[id]))
         };
         let (quat, _) = sensor("pelvis-orientation")?;
@@ -245,7 +257,14 @@ impl CassieSim {
 
     /// [`Self::step_pd`], calling `observer` after every physics step. Observing reads only: the
     /// trajectory is the same with and without it.
-    pub fn step_pd_observed(&mut self, target: &[f64; NU], kp: &[f64; NU], kd: &[f64; NU], steps: usize, mut observer: StepObserver<'_>) {
+    pub fn step_pd_observed(
+        &mut self,
+        target: &[f64; NU],
+        kp: &[f64; NU],
+        kd: &[f64; NU],
+        steps: usize,
+        mut observer: StepObserver<'_>,
+    ) {
         for _ in 0..steps {
             self.apply_push_force();
             let mut ctrl = [0.0; NU];
@@ -271,7 +290,14 @@ impl CassieSim {
     }
 
     /// [`Self::step_pd_delayed`], calling `observer` after every physics step.
-    pub fn step_pd_delayed_observed(&mut self, target: &[f64; NU], kp: &[f64; NU], delay: usize, steps: usize, mut observer: StepObserver<'_>) {
+    pub fn step_pd_delayed_observed(
+        &mut self,
+        target: &[f64; NU],
+        kp: &[f64; NU],
+        delay: usize,
+        steps: usize,
+        mut observer: StepObserver<'_>,
+    ) {
         if self.delay_buffer.len() != delay + 1 {
             self.delay_buffer = vec![[0.0; NU]; delay + 1];
             self.delay_at = 0;
@@ -284,7 +310,8 @@ impl CassieSim {
                 // Motor-side speed one physics step old, as the roadrunner loop reads it.
                 let w = &self.last_motor_speed;
                 for i in 0..NU {
-                    let limit = (2.0 * self.ctrl_limit[i] - self.torque_speed_slope[i] * w[i].abs()).clamp(0.0, self.ctrl_limit[i]);
+                    let limit = (2.0 * self.ctrl_limit[i] - self.torque_speed_slope[i] * w[i].abs())
+                        .clamp(0.0, self.ctrl_limit[i]);
                     let tau = kp[i] * (target[i] - q[MOTOR_QPOS[i]]) / self.gear[i];
                     torque[i] = tau.min(limit).max(-self.ctrl_limit[i]);
                 }
@@ -316,7 +343,8 @@ impl CassieSim {
         self.data.step();
         let s = self.data.sensordata();
         let at = |a: usize, out: &mut [f64]| out.copy_from_slice(&s[a..a + out.len()]);
-        let mut sample = StepSample { time, qpos: &q, qvel: &v, imu_quat: [0.0; 4], gyro: [0.0; 3], accel: [0.0; 3], motor_torque };
+        let mut sample =
+            StepSample { time, qpos: &q, qvel: &v, imu_quat: [0.0; 4], gyro: [0.0; 3], accel: [0.0; 3], motor_torque };
         at(self.imu.quat, &mut sample.imu_quat);
         at(self.imu.gyro, &mut sample.gyro);
         at(self.imu.accel, &mut sample.accel);
@@ -398,7 +426,14 @@ impl CassieSim {
             let mut vel = [0.0f64; 6];
             // SAFETY: valid model/data and an existing body id.
             unsafe {
-                mujoco_c::mj_objectVelocity(m.ffi(), d.ffi(), MjtObjBase::mjOBJ_BODY as i32, self.foot_bodies[side] as i32, &mut vel, 0)
+                mujoco_c::mj_objectVelocity(
+                    m.ffi(),
+                    d.ffi(),
+                    MjtObjBase::mjOBJ_BODY as i32,
+                    self.foot_bodies[side] as i32,
+                    &mut vel,
+                    0,
+                )
             };
             let f = force[side];
             out[side] = FootTruth {

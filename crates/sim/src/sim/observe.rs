@@ -4,11 +4,11 @@
 //! The heading frame: turning is commanded by accumulating a heading offset
 //! (`heading += turn_rate · dt` each policy step). The pelvis quaternion is shown to the policy as
 //! q_yaw(−heading) ⊗ q_pelvis (w ≥ 0), and world velocities are rotated by −heading.
+use super::CassieSim;
 use super::cassie::*;
 use super::math::*;
-use super::CassieSim;
-use cassette_data::record::Dim;
 use cassette_data::error::{Error, Result};
+use cassette_data::record::Dim;
 
 /// Per-episode controller state that observations depend on.
 #[derive(Debug, Clone)]
@@ -27,7 +27,15 @@ pub struct ObsContext {
 
 impl ObsContext {
     pub fn new(phase_period: f64, control_dt: f64) -> Self {
-        ObsContext { phase: 0.0, phase_period, heading: 0.0, speed: 0.0, turn_rate: 0.0, prev_world_vel: [0.0; 3], control_dt }
+        ObsContext {
+            phase: 0.0,
+            phase_period,
+            heading: 0.0,
+            speed: 0.0,
+            turn_rate: 0.0,
+            prev_world_vel: [0.0; 3],
+            control_dt,
+        }
     }
 }
 
@@ -95,10 +103,14 @@ impl Layout {
                 xyz(&mut d, "pelvis_ang_vel_body", "rad/s");
                 motors(&mut d, "vel", "rad/s");
                 xyz(&mut d, "pelvis_lin_acc_heading", "m/s^2");
-                for j in ["left_shin", "left_tarsus", "left_foot_joint", "right_shin", "right_tarsus", "right_foot_joint"] {
+                for j in
+                    ["left_shin", "left_tarsus", "left_foot_joint", "right_shin", "right_tarsus", "right_foot_joint"]
+                {
                     d.push(Dim::new(format!("{j}_pos"), "rad"));
                 }
-                for j in ["left_shin", "left_tarsus", "left_foot_joint", "right_shin", "right_tarsus", "right_foot_joint"] {
+                for j in
+                    ["left_shin", "left_tarsus", "left_foot_joint", "right_shin", "right_tarsus", "right_foot_joint"]
+                {
                     d.push(Dim::new(format!("{j}_vel"), "rad/s"));
                 }
                 d.push(Dim::new("clock_sin", "1"));
@@ -120,7 +132,14 @@ impl Layout {
                 d.push(Dim::new("command_vy", "m/s"));
                 d.push(Dim::new("command_yaw_rate", "rad/s"));
                 if self == Layout::RoadrunnerClock44 {
-                    for n in ["swing_ratio_left", "swing_ratio_right", "period_shift_left", "period_shift_right", "clock_sin", "clock_cos"] {
+                    for n in [
+                        "swing_ratio_left",
+                        "swing_ratio_right",
+                        "period_shift_left",
+                        "period_shift_right",
+                        "clock_sin",
+                        "clock_cos",
+                    ] {
                         d.push(Dim::new(n, "1"));
                     }
                 }

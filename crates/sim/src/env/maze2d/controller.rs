@@ -49,14 +49,30 @@ impl WaypointController {
     pub fn new(maze: &Maze, seed: u64) -> Self {
         let rows = maze.rows();
         let n = rows * maze.cols();
-        let open = |x: i64, y: i64| x >= 0 && y >= 0 && (x as usize) < rows && (y as usize) < maze.cols() && maze.tile(x as usize, y as usize) != Tile::Wall;
+        let open = |x: i64, y: i64| {
+            x >= 0
+                && y >= 0
+                && (x as usize) < rows
+                && (y as usize) < maze.cols()
+                && maze.tile(x as usize, y as usize) != Tile::Wall
+        };
         let next = (0..n)
             .map(|s| {
                 let (x, y) = ((s % rows) as i64, (s / rows) as i64);
-                MOVES.map(|[dx, dy]| if open(x + dx, y + dy) { (x + dx) as usize + (y + dy) as usize * rows } else { s })
+                MOVES
+                    .map(|[dx, dy]| if open(x + dx, y + dy) { (x + dx) as usize + (y + dy) as usize * rows } else { s })
             })
             .collect();
-        WaypointController { rows, next, jitter: 0.2, rng: Rng::new(seed), target: [0.0; 2], waypoints: Vec::new(), at: 0, prev: [0.0; 2] }
+        WaypointController {
+            rows,
+            next,
+            jitter: 0.2,
+            rng: Rng::new(seed),
+            target: [0.0; 2],
+            waypoints: Vec::new(),
+            at: 0,
+            prev: [0.0; 2],
+        }
     }
 
     /// Scales the waypoint jitter (D4RL: 0.2); 0 makes the controller deterministic.
@@ -210,7 +226,8 @@ impl D4rlRun {
         let (qpos, qvel) = ([q[0], q[1]], [v[0], v[1]]);
         self.env.step(&act)?;
         let o = self.env.observation();
-        let row = GenRow { obs: s, action: act, goal, qpos, qvel, next_obs: [o[0], o[1], o[2], o[3]], goal_switch: done };
+        let row =
+            GenRow { obs: s, action: act, goal, qpos, qvel, next_obs: [o[0], o[1], o[2], o[3]], goal_switch: done };
         self.since_switch += 1;
         if done {
             let target = self.env.random_target(&mut self.rng);

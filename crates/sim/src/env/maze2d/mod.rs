@@ -136,7 +136,10 @@ impl Maze {
 
     /// The cells of one kind, in row-major order (np.where's order).
     pub fn cells(&self, kind: Tile) -> Vec<[usize; 2]> {
-        (0..self.rows).flat_map(|x| (0..self.cols).map(move |y| [x, y])).filter(|&[x, y]| self.tile(x, y) == kind).collect()
+        (0..self.rows)
+            .flat_map(|x| (0..self.cols).map(move |y| [x, y]))
+            .filter(|&[x, y]| self.tile(x, y) == kind)
+            .collect()
     }
 
     /// D4RL's empty_and_goal_locations: the empty cells, then the goal. Resets and random
@@ -159,7 +162,12 @@ impl Maze {
     pub fn mjcf(&self) -> String {
         let mut walls = String::new();
         for [w, h] in self.cells(Tile::Wall) {
-            let _ = write!(walls, r#"<geom conaffinity="1" type="box" name="wall_{w}_{h}" pos="{} {} 0" size="0.5 0.5 0.2"/>"#, w + 1, h + 1);
+            let _ = write!(
+                walls,
+                r#"<geom conaffinity="1" type="box" name="wall_{w}_{h}" pos="{} {} 0" size="0.5 0.5 0.2"/>"#,
+                w + 1,
+                h + 1
+            );
         }
         format!(
             r#"<mujoco model="point_maze">
@@ -234,7 +242,16 @@ impl Maze2d {
         };
         let target = maze.goal();
         let reset_cells = maze.reset_cells();
-        let mut env = Maze2d { spec, physics, maze, reset_cells, target, reward: Reward::Sparse, obs: [0.0; 4], clock: EpisodeClock::new(layout.max_episode_steps()) };
+        let mut env = Maze2d {
+            spec,
+            physics,
+            maze,
+            reset_cells,
+            target,
+            reward: Reward::Sparse,
+            obs: [0.0; 4],
+            clock: EpisodeClock::new(layout.max_episode_steps()),
+        };
         env.observe();
         Ok(env)
     }
@@ -334,9 +351,12 @@ mod tests {
     #[test]
     fn layouts_parse_with_d4rl_goals_and_sizes() {
         // Goal cells: umaze (1,1), medium (6,6), large (7,9), open (2,3).
-        for (layout, goal, rows, cols) in
-            [(Layout::Umaze, [1.0, 1.0], 5, 5), (Layout::Medium, [6.0, 6.0], 8, 8), (Layout::Large, [7.0, 9.0], 9, 12), (Layout::Open, [2.0, 3.0], 5, 7)]
-        {
+        for (layout, goal, rows, cols) in [
+            (Layout::Umaze, [1.0, 1.0], 5, 5),
+            (Layout::Medium, [6.0, 6.0], 8, 8),
+            (Layout::Large, [7.0, 9.0], 9, 12),
+            (Layout::Open, [2.0, 3.0], 5, 7),
+        ] {
             let m = Maze::parse(layout.text()).unwrap();
             assert_eq!((m.goal(), m.rows(), m.cols()), (goal, rows, cols), "{layout:?}");
             assert_eq!(*m.reset_cells().last().unwrap(), [goal[0] as usize, goal[1] as usize]);
@@ -372,7 +392,10 @@ mod tests {
         for seed in 0..400 {
             let o = env.reset(seed).to_vec();
             let cell = [o[0].round() as usize, o[1].round() as usize];
-            assert!(cells.contains(&cell) && (o[0] - cell[0] as f64).abs() <= 0.1 && (o[1] - cell[1] as f64).abs() <= 0.1, "{o:?}");
+            assert!(
+                cells.contains(&cell) && (o[0] - cell[0] as f64).abs() <= 0.1 && (o[1] - cell[1] as f64).abs() <= 0.1,
+                "{o:?}"
+            );
             assert!(o[2].abs() < 0.6 && o[3].abs() < 0.6);
             seen.insert(cell);
         }
