@@ -2,6 +2,7 @@
 //! exit code (0 ok, 1 error, 2 usage, 3 finished but some data was dropped).
 mod cli;
 mod commands;
+mod printer;
 
 use clap::error::ErrorKind;
 use clap::{CommandFactory, FromArgMatches};
@@ -41,39 +42,21 @@ fn main() {
         Err(e) => {
             if json {
                 let first = e.to_string().lines().next().unwrap_or_default().trim_start_matches("error: ").to_string();
-                print_error_json(&first, "usage", None);
+                printer::print_error_json(&first, "usage", None);
             }
             let _ = e.print();
             std::process::exit(2);
         }
     };
     let checked = cli::check_utf8(&matches).map_err(|e| anyhow::Error::new(commands::Usage(e)));
-    let code = match checked.and_then(|()| commands::dispatch(&cli)) {
+    let printer = printer::Printer::new(&cli);
+    let code = match checked.and_then(|()| commands::dispatch(&printer, &cli)) {
         Ok(code) => code,
         Err(err) => {
             let usage = err.downcast_ref::<commands::Usage>().is_some();
-            if cli.json {
-                let lib = err.chain().find_map(|c| {
-                    let mcap = || c.downcast_ref::<cassette::mcap::Error>().map(|e| (e.kind(), Some(e.path())));
-                    c.downcast_ref::<cassette::Error>().map(|e| (e.kind(), e.path())).or_else(mcap)
-                });
-                let kind = if usage { "usage" } else { lib.map_or("other", |(kind, _)| kind) };
-                print_error_json(&format!("{err:#}"), kind, lib.and_then(|(_, path)| path));
-            }
-            eprintln!("error: {err}");
-            let top = err.to_string();
-            for cause in err.chain().skip(1).map(|c| c.to_string()).filter(|c| !top.contains(c.as_str())) {
-                eprintln!("  caused by: {cause}");
-            }
+            printer.error(&err, usage);
             if usage { 2 } else { 1 }
         }
     };
     std::process::exit(code);
-}
-
-/// The one JSON object a failed run prints on stdout with `--json`. The path is shown lossily:
-/// JSON holds only UTF-8, and the object is for reading, not for opening the file.
-fn print_error_json(message: &str, kind: &str, path: Option<&std::path::Path>) {
-    let v = serde_json::json!({ "error": message, "kind": kind, "path": path.map(|p| p.to_string_lossy()) });
-    println!("{v}");
 }

@@ -1,10 +1,10 @@
 use crate::cli::{Cli, CollectArgs};
-use crate::commands::{print_json, progress::Bar};
+use crate::printer::Printer;
 use cassette::collect::{self, CollectOptions, recipe::CollectRecipe};
 use cassette::hwlog::HardwareLogOptions;
 use cassette::output::WriteMode;
 
-pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
+pub fn run(printer: &Printer, cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
     if let Some(n) = args.plan {
         return crate::commands::plan::collect(cli, args, n);
     }
@@ -30,12 +30,10 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
         mode,
         hardware_log,
     };
-    let bar = Bar::new(cli.quiet || cli.json, "collect");
+    let bar = printer.bar("collect");
     let summary = collect::collect(&opts, &bar)?;
     bar.finish();
-    if cli.json {
-        print_json(&summary)?;
-    } else {
+    printer.summary(&summary, || {
         println!(
             "collected {} episodes ({} steps, {} fell) into {} in {:.1} s ({:.0} sim steps/s)",
             summary.collected_episodes,
@@ -66,7 +64,7 @@ pub fn run(cli: &Cli, args: &CollectArgs) -> anyhow::Result<i32> {
         } else {
             println!("shard done; the dataset completes when every shard has run (then manifest.json is written)");
         }
-    }
+    })?;
     if !summary.diverged_episodes.is_empty() {
         eprintln!(
             "warning: {} episode(s) diverged in the physics and were not written: {:?}",

@@ -1,9 +1,9 @@
 use crate::cli::{Cli, ConvertArgs};
-use crate::commands::{print_json, progress::Bar};
+use crate::printer::Printer;
 use cassette::convert::{self, ConvertOptions, recipe::ConvertRecipe};
 use cassette::output::WriteMode;
 
-pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
+pub fn run(printer: &Printer, cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
     if let Some(batches) = args.plan {
         return crate::commands::plan::convert(cli, args, batches);
     }
@@ -27,12 +27,10 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
         truth: args.truth.clone(),
         reuse: args.reuse.clone(),
     };
-    let bar = Bar::new(cli.quiet || cli.json, "convert");
+    let bar = printer.bar("convert");
     let s = convert::convert(&opts, &bar)?;
     bar.finish();
-    if cli.json {
-        print_json(&s)?;
-    } else {
+    printer.summary(&s, || {
         println!(
             "converted {} files into {} episodes ({} steps) in {}: {} messages in {:.2} s ({:.0} msg/s, {:.1} MB/s)",
             s.files - s.bad_files.len(),
@@ -80,7 +78,7 @@ pub fn run(cli: &Cli, args: &ConvertArgs) -> anyhow::Result<i32> {
                 println!("plot: {}", p.display());
             }
         }
-    }
+    })?;
     if s.dropped_data() {
         eprintln!(
             "warning: {} messages skipped, {} files truncated, {} stale episodes dropped, {} control steps dropped in {} non-finite gaps, {} files skipped",

@@ -2,7 +2,7 @@
 //! score references. An environment that cannot be built (a missing or wrong model file) is
 //! listed with its error, and the exit code is 1.
 use crate::cli::Cli;
-use crate::commands::print_json;
+use crate::printer::Printer;
 use cassette::assets;
 use cassette::env::{self, EnvSpec, ModelSource};
 
@@ -53,7 +53,7 @@ fn shown(score: Option<f64>) -> String {
     score.map_or_else(|| "-".to_string(), |s| s.to_string())
 }
 
-pub fn run(cli: &Cli) -> anyhow::Result<i32> {
+pub fn run(printer: &Printer, cli: &Cli) -> anyhow::Result<i32> {
     let dir = assets::resolve_dir(cli.assets.as_deref());
     let rows: Vec<Row> = env::IDS
         .iter()
@@ -63,9 +63,7 @@ pub fn run(cli: &Cli) -> anyhow::Result<i32> {
         })
         .collect();
     let failed = rows.iter().filter(|r| matches!(r, Row::Failed { .. })).count();
-    if cli.json {
-        print_json(&serde_json::json!({ "envs": rows, "ok": failed == 0 }))?;
-    } else {
+    printer.summary(&serde_json::json!({ "envs": rows, "ok": failed == 0 }), || {
         println!(
             "{:<14} {:>4} {:>4} {:>8} {:>6} {:>11} {:>11}  reproduces",
             "id", "obs", "act", "rate Hz", "steps", "random ref", "expert ref"
@@ -86,6 +84,6 @@ pub fn run(cli: &Cli) -> anyhow::Result<i32> {
                 ),
             }
         }
-    }
+    })?;
     Ok(i32::from(failed > 0))
 }

@@ -2,7 +2,7 @@
 //! each condition (clean, one push per episode, commands held out of the data, acting on the
 //! estimated state), a row each.
 use crate::cli::{Cli, EvaluateArgs};
-use crate::commands::print_json;
+use crate::printer::Printer;
 use cassette::dataset::Dataset;
 use cassette::evaluate::conditions::{self, Condition};
 use cassette::evaluate::{EvalResult, EvalTargets, Evaluator, TargetScan};
@@ -15,7 +15,7 @@ struct Row {
     result: EvalResult,
 }
 
-pub fn run(cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32> {
+pub fn run(printer: &Printer, cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32> {
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     // The policy first: a missing or unreadable one fails before the dataset is read through.
     let info = cassette::policy::load(&a.policy)?.info;
@@ -54,27 +54,26 @@ pub fn run(cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32> {
         let result = evaluator.evaluate(cassette::policy::load_policy(&a.policy)?)?;
         rows.push(Row { condition, result });
     }
-    if cli.json {
-        print_json(
-            &serde_json::json!({ "policy": a.policy, "dataset": a.dataset, "results": rows, "skipped": skipped }),
-        )?;
-        return Ok(0);
-    }
-    println!("{} on the commands of {}", a.policy.display(), a.dataset.display());
-    println!("{:<18} {:>9} {:>6} {:>12} {:>9}", "condition", "score", "falls", "speed error", "commands");
-    for r in &rows {
-        let e = &r.result;
-        println!(
-            "{:<18} {:>9.1} {:>5.0}% {:>8.2} m/s {:>9}",
-            r.condition.name(),
-            e.normalized_score,
-            100.0 * e.fall_rate,
-            e.speed_error,
-            e.commands.len()
-        );
-    }
-    for s in &skipped {
-        println!("skipped {s}");
-    }
+    printer.summary(
+        &serde_json::json!({ "policy": a.policy, "dataset": a.dataset, "results": rows, "skipped": skipped }),
+        || {
+            println!("{} on the commands of {}", a.policy.display(), a.dataset.display());
+            println!("{:<18} {:>9} {:>6} {:>12} {:>9}", "condition", "score", "falls", "speed error", "commands");
+            for r in &rows {
+                let e = &r.result;
+                println!(
+                    "{:<18} {:>9.1} {:>5.0}% {:>8.2} m/s {:>9}",
+                    r.condition.name(),
+                    e.normalized_score,
+                    100.0 * e.fall_rate,
+                    e.speed_error,
+                    e.commands.len()
+                );
+            }
+            for s in &skipped {
+                println!("skipped {s}");
+            }
+        },
+    )?;
     Ok(0)
 }

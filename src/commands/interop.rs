@@ -1,6 +1,7 @@
 //! export, import and split: flags → options → library call → summary.
 use crate::cli::{Cli, ExportArgs, ImportArgs, SplitArgs};
-use crate::commands::{Usage, print_json};
+use crate::commands::Usage;
+use crate::printer::Printer;
 use cassette::dataset::split::split as split_dataset;
 use cassette::env;
 use cassette::interop::{self, EnvTag, ExportOptions, Format, ImportOptions};
@@ -10,7 +11,7 @@ fn mode(force: bool) -> WriteMode {
     if force { WriteMode::Force } else { WriteMode::New }
 }
 
-pub fn export(cli: &Cli, a: &ExportArgs) -> anyhow::Result<i32> {
+pub fn export(printer: &Printer, a: &ExportArgs) -> anyhow::Result<i32> {
     let format = a.format;
     let mut opts = ExportOptions::new().force(a.force).gzip(a.gzip);
     if let Some(id) = &a.dataset_id {
@@ -20,9 +21,7 @@ pub fn export(cli: &Cli, a: &ExportArgs) -> anyhow::Result<i32> {
         opts = opts.ref_scores(lo, hi);
     }
     let s = interop::export(&a.dataset, format, &a.out, &opts)?;
-    if cli.json {
-        print_json(&s)?;
-    } else {
+    printer.summary(&s, || {
         println!(
             "exported {} episodes ({} transitions) as {:?} to {} ({:.1} MB)",
             s.episodes,
@@ -31,7 +30,7 @@ pub fn export(cli: &Cli, a: &ExportArgs) -> anyhow::Result<i32> {
             s.out.display(),
             s.bytes as f64 / 1e6
         );
-    }
+    })?;
     Ok(0)
 }
 
@@ -42,7 +41,7 @@ fn env_tag(id: &'static str, assets: &std::path::Path) -> cassette::Result<EnvTa
     Ok(EnvTag { id, obs_dim: spec.observation.dim(), act_dim: spec.action.dim(), control_hz: spec.control_hz() })
 }
 
-pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
+pub fn import(printer: &Printer, cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
     let format = Format::from(a.format);
     let mut opts = ImportOptions::new().mode(mode(a.force)).source(a.source);
     if let Some(hz) = a.control_hz {
@@ -68,9 +67,7 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
             ["hopper", "walker2d", "halfcheetah"].iter().filter_map(|id| env_tag(id, &assets).ok()).collect();
     }
     let s = interop::import(&a.file, format, &a.out, &opts)?;
-    if cli.json {
-        print_json(&s)?;
-    } else {
+    printer.summary(&s, || {
         println!(
             "imported {} episodes ({} transitions) from {} into {}",
             s.episodes,
@@ -81,18 +78,16 @@ pub fn import(cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
         for n in &s.notes {
             println!("note: {n}");
         }
-    }
+    })?;
     Ok(0)
 }
 
-pub fn split(cli: &Cli, a: &SplitArgs) -> anyhow::Result<i32> {
+pub fn split(printer: &Printer, a: &SplitArgs) -> anyhow::Result<i32> {
     let [out_a, out_b] = a.out.as_slice() else {
         return Err(Usage(format!("--out takes two folders, A,B; got {}", a.out.len())).into());
     };
     let s = split_dataset(&a.dataset, a.train, a.by, a.seed, out_a, out_b, mode(a.force))?;
-    if cli.json {
-        print_json(&s)?;
-    } else {
+    printer.summary(&s, || {
         println!(
             "{}: {} episodes ({} transitions); {}: {} episodes ({} transitions)",
             s.a.out.display(),
@@ -102,6 +97,6 @@ pub fn split(cli: &Cli, a: &SplitArgs) -> anyhow::Result<i32> {
             s.b.episodes,
             s.b.transitions
         );
-    }
+    })?;
     Ok(0)
 }

@@ -1,11 +1,11 @@
-use crate::cli::{Cli, LogInfoArgs};
-use crate::commands::print_json;
+use crate::cli::LogInfoArgs;
+use crate::printer::Printer;
 use cassette::mcap::reader::LogReader;
 
 /// Prints every file's topics; a file that cannot be opened, is truncated or has unreadable
 /// chunks is reported and the run goes on with the next, then ends with the first such error
 /// (exit 1), as docs/reliability.md promises.
-pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
+pub fn run(printer: &Printer, args: &LogInfoArgs) -> anyhow::Result<i32> {
     let mut first_bad: Option<cassette::Error> = None;
     let mut bad = 0usize;
     for path in &args.logs {
@@ -18,9 +18,7 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
                 continue;
             }
         };
-        if cli.json {
-            print_json(&serde_json::json!({ "file": path.to_string_lossy(), "info": info }))?;
-        } else {
+        printer.summary(&serde_json::json!({ "file": path.to_string_lossy(), "info": info }), || {
             let secs = info.end_ns.saturating_sub(info.start_ns) as f64 * 1e-9;
             let how = match (info.scanned, info.has_summary) {
                 (false, _) => "",
@@ -50,12 +48,10 @@ pub fn run(cli: &Cli, args: &LogInfoArgs) -> anyhow::Result<i32> {
             for name in &info.metadata {
                 println!("  metadata {name:?}");
             }
-        }
+        })?;
         if let Some(why) = info.damage() {
             bad += 1;
-            if !cli.json {
-                println!("  damaged: {why}");
-            }
+            printer.text(|| println!("  damaged: {why}"));
             first_bad.get_or_insert(cassette::Error::Mcap { path: path.clone(), reason: why });
         }
     }

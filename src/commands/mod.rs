@@ -15,24 +15,25 @@ pub mod study;
 pub mod train;
 
 use crate::cli::{Cli, Command};
+use crate::printer::Printer;
 
-pub fn dispatch(cli: &Cli) -> anyhow::Result<i32> {
+pub fn dispatch(printer: &Printer, cli: &Cli) -> anyhow::Result<i32> {
     cassette::output::set_command(command_name(&cli.command));
     match &cli.command {
-        Command::Collect(args) => collect::run(cli, args),
-        Command::Inspect(args) => inspect::run(cli, args),
-        Command::Export(args) => interop::export(cli, args),
-        Command::Import(args) => interop::import(cli, args),
-        Command::Split(args) => interop::split(cli, args),
-        Command::Merge(args) => merge::run(cli, args),
-        Command::LogInfo(args) => log_info::run(cli, args),
-        Command::Convert(args) => convert::run(cli, args),
-        Command::Train(args) => train::train(cli, args),
-        Command::Validate(args) => train::validate(cli, args),
-        Command::Evaluate(args) => evaluate::run(cli, args),
-        Command::Study(args) => study::run(cli, args),
-        Command::Assets(args) => assets::run(cli, args),
-        Command::Envs => envs::run(cli),
+        Command::Collect(args) => collect::run(printer, cli, args),
+        Command::Inspect(args) => inspect::run(printer, args),
+        Command::Export(args) => interop::export(printer, args),
+        Command::Import(args) => interop::import(printer, cli, args),
+        Command::Split(args) => interop::split(printer, args),
+        Command::Merge(args) => merge::run(printer, args),
+        Command::LogInfo(args) => log_info::run(printer, args),
+        Command::Convert(args) => convert::run(printer, cli, args),
+        Command::Train(args) => train::train(printer, cli, args),
+        Command::Validate(args) => train::validate(printer, cli, args),
+        Command::Evaluate(args) => evaluate::run(printer, cli, args),
+        Command::Study(args) => study::run(printer, cli, args),
+        Command::Assets(args) => assets::run(printer, cli, args),
+        Command::Envs => envs::run(printer, cli),
         Command::Completions(args) => completions(args.shell),
     }
 }
@@ -76,9 +77,3 @@ impl std::fmt::Display for Usage {
 }
 
 impl std::error::Error for Usage {}
-
-/// Prints a serialisable value as one JSON line on stdout.
-pub fn print_json<T: serde::Serialize>(value: &T) -> anyhow::Result<()> {
-    println!("{}", serde_json::to_string(value)?);
-    Ok(())
-}

@@ -1,15 +1,15 @@
 //! `cassette train --online ENV`: online TD3 in an environment, with checkpoints and resume.
 use crate::cli::{Cli, TrainArgs};
-use crate::commands::print_json;
+use crate::printer::Printer;
 use cassette::env;
 use cassette::error::Error;
 use cassette::output::{Claim, Kind};
 use cassette::train::online::{OnlineConfig, OnlineRun, OnlineSummary};
 use cassette::train::online_files::{self, OnlineReport, RESUME_FILE, RunFolder};
 use cassette::train::td3;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressStyle;
 
-pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
+pub fn run(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     let id = args.online.as_deref().expect("train without a dataset is online");
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let (mut env, mut eval_env) = (env::make(id, &assets)?, env::make(id, &assets)?);
@@ -43,7 +43,7 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
         };
         (OnlineRun::new(&*env, &cfg)?, report)
     };
-    let bar = if cli.quiet || cli.json { ProgressBar::hidden() } else { ProgressBar::new(cfg.steps) };
+    let bar = printer.progress_bar(cfg.steps);
     bar.set_style(
         ProgressStyle::with_template("online td3 [{elapsed_precise}] {bar:30} {pos}/{len} steps {msg} (eta {eta})")
             .unwrap()
@@ -61,9 +61,7 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     folder.finish(&run)?;
     bar.finish_and_clear();
     let r = &folder.report;
-    if cli.json {
-        print_json(r)?;
-    } else {
+    printer.summary(r, || {
         let s = &r.summary;
         println!(
             "online TD3 in {id}: {} steps, {} episodes in {:.0} s ({:.0}% in updates)",
@@ -82,7 +80,7 @@ pub fn run(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
             out.join(online_files::CHECKPOINTS_DIR).display(),
             out.join(online_files::POLICY_FILE).display()
         );
-    }
+    })?;
     Ok(0)
 }
 

@@ -1,9 +1,10 @@
 //! `cassette study`: flags → `cassette::study::run` → the table, with a bar for the whole study
 //! and one for each run in progress.
+use crate::commands::progress::Bar;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::cli::{Cli, StudyArgs};
-use crate::commands::{print_json, progress::Bar};
+use crate::printer::Printer;
 use cassette::study::{self, StudyReporter, Unit, UnitReporter};
 use cassette::train::run::{Algo, TrainReporter};
 
@@ -62,11 +63,11 @@ impl StudyReporter for Bars {
     }
 }
 
-pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
+pub fn run(printer: &Printer, cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     if args.plan {
         return crate::commands::plan::study(cli, args);
     }
-    let hidden = cli.quiet || cli.json;
+    let hidden = !printer.shows_progress();
     let multi = MultiProgress::new();
     let total = if hidden { ProgressBar::hidden() } else { multi.add(ProgressBar::new(0)) };
     total.set_style(
@@ -80,22 +81,20 @@ pub fn run(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     bars.collect.finish();
     bars.total.finish_and_clear();
     let outcome = outcome?;
-    if cli.json {
-        print_json(&outcome)?;
-        return Ok(0);
-    }
-    print!("{}", study::summary::markdown(&outcome.summary));
-    println!(
-        "\nwrote {}, {}, {}",
-        outcome.results.display(),
-        outcome.summary_json.display(),
-        outcome.summary_md.display()
-    );
-    for f in &outcome.figures {
-        println!("figure: {}", f.display());
-    }
-    if let Some(e) = &outcome.figure_error {
-        println!("no figures: {e}");
-    }
+    printer.summary(&outcome, || {
+        print!("{}", study::summary::markdown(&outcome.summary));
+        println!(
+            "\nwrote {}, {}, {}",
+            outcome.results.display(),
+            outcome.summary_json.display(),
+            outcome.summary_md.display()
+        );
+        for f in &outcome.figures {
+            println!("figure: {}", f.display());
+        }
+        if let Some(e) = &outcome.figure_error {
+            println!("no figures: {e}");
+        }
+    })?;
     Ok(0)
 }

@@ -2,7 +2,7 @@
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::cli::{Cli, TrainArgs, ValidateArgs};
-use crate::commands::print_json;
+use crate::printer::Printer;
 use cassette::sanity::{self, ValidateOptions, Verdict};
 use cassette::train::run::{Algo, RunOptions, TrainReporter};
 
@@ -56,9 +56,9 @@ impl TrainReporter for Bars {
     }
 }
 
-pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
+pub fn train(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
     let Some(dataset) = &args.dataset else {
-        return crate::commands::online::run(cli, args);
+        return crate::commands::online::run(printer, cli, args);
     };
     let algo = args.algo;
     if args.alpha.is_some() && algo != Algo::Td3Bc {
@@ -74,12 +74,10 @@ pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
         alpha: args.alpha,
     };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
-    let bars = Bars::new(cli.quiet || cli.json, &[algo], args.steps);
+    let bars = Bars::new(!printer.shows_progress(), &[algo], args.steps);
     let s = sanity::train(dataset, args.eval_on.as_deref(), &assets, &args.out, &opts, args.force, &bars)?;
     bars.finish();
-    if cli.json {
-        print_json(&s)?;
-    } else {
+    printer.summary(&s, || {
         let score = s.run.final_score.map_or("not evaluated".to_string(), |v| format!("{v:.1}"));
         let on = s.eval_on.as_ref().map_or(String::new(), |p| format!(" on the commands of {}", p.display()));
         println!(
@@ -101,11 +99,11 @@ pub fn train(cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
             (None, Some(e)) => println!("  no learning curve: {e}"),
             _ => {}
         }
-    }
+    })?;
     Ok(if s.run.divergence.is_some() { 3 } else { 0 })
 }
 
-pub fn validate(cli: &Cli, args: &ValidateArgs) -> anyhow::Result<i32> {
+pub fn validate(printer: &Printer, cli: &Cli, args: &ValidateArgs) -> anyhow::Result<i32> {
     let opts = ValidateOptions {
         steps: args.steps,
         eval_every: args.eval_every.unwrap_or((args.steps / 10).max(1)),
@@ -114,12 +112,10 @@ pub fn validate(cli: &Cli, args: &ValidateArgs) -> anyhow::Result<i32> {
     };
     let out = args.out.clone().unwrap_or_else(|| args.dataset.join("validation"));
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
-    let bars = Bars::new(cli.quiet || cli.json, &Algo::ALL, args.steps);
+    let bars = Bars::new(!printer.shows_progress(), &Algo::ALL, args.steps);
     let r = sanity::validate(&args.dataset, &assets, &out, &opts, args.force, &bars)?;
     bars.finish();
-    if cli.json {
-        print_json(&r)?;
-    } else {
+    printer.summary(&r, || {
         let verdict = match r.verdict {
             Verdict::Learnable => "LEARNABLE",
             Verdict::Weak => "WEAK",
@@ -145,6 +141,6 @@ pub fn validate(cli: &Cli, args: &ValidateArgs) -> anyhow::Result<i32> {
         if let Some(p) = &r.plot {
             println!("  learning curves: {}", p.display());
         }
-    }
+    })?;
     Ok(if r.verdict == Verdict::Broken { 1 } else { 0 })
 }

@@ -1,0 +1,82 @@
+//! The one place a command's output takes its shape. Built once from the global flags: `--json`
+//! prints each summary as one JSON line on stdout and draws no bars; `-q` draws no bars; otherwise
+//! summaries are text and long work draws progress bars on stderr. Commands hand it their
+//! summary and a way to say it in words; none of them looks at the flags itself.
+use indicatif::ProgressBar;
+use serde::Serialize;
+
+use crate::cli::Cli;
+use crate::commands::progress::Bar;
+
+pub struct Printer {
+    json: bool,
+    progress: bool,
+}
+
+impl Printer {
+    pub fn new(cli: &Cli) -> Self {
+        Printer { json: cli.json, progress: !(cli.quiet || cli.json) }
+    }
+
+    /// Prints `value` as one JSON line (`--json`), or runs `text`, which says it in words.
+    pub fn summary<T: Serialize + ?Sized>(&self, value: &T, text: impl FnOnce()) -> anyhow::Result<()> {
+        if self.json {
+            println!("{}", serde_json::to_string(value)?);
+        } else {
+            text();
+        }
+        Ok(())
+    }
+
+    /// Runs `text` unless the output is JSON: words that have no place in the JSON line.
+    pub fn text(&self, text: impl FnOnce()) {
+        if !self.json {
+            text();
+        }
+    }
+
+    /// Whether progress is drawn.
+    pub fn shows_progress(&self) -> bool {
+        self.progress
+    }
+
+    /// A bar for the library's per-episode progress, hidden unless progress is drawn.
+    pub fn bar(&self, what: &str) -> Bar {
+        Bar::new(!self.progress, what)
+    }
+
+    /// A bar of `len` steps, hidden unless progress is drawn.
+    pub fn progress_bar(&self, len: u64) -> ProgressBar {
+        if self.progress { ProgressBar::new(len) } else { ProgressBar::hidden() }
+    }
+
+    /// The error a run ends with: in words on stderr, and with `--json` also as one JSON object
+    /// on stdout (`kind` is the stable name scripts branch on).
+    pub fn error(&self, err: &anyhow::Error, usage: bool) {
+        // The causes a message does not already quote (cassette's errors quote their source).
+        let top = err.to_string();
+        let causes: Vec<String> =
+            err.chain().skip(1).map(|c| c.to_string()).filter(|c| !top.contains(c.as_str())).collect();
+        if self.json {
+            let lib = err.chain().find_map(|c| {
+                let mcap = || c.downcast_ref::<cassette::mcap::Error>().map(|e| (e.kind(), Some(e.path())));
+                c.downcast_ref::<cassette::Error>().map(|e| (e.kind(), e.path())).or_else(mcap)
+            });
+            let kind = if usage { "usage" } else { lib.map_or("other", |(kind, _)| kind) };
+            let message = std::iter::once(top.clone()).chain(causes.iter().cloned()).collect::<Vec<_>>().join(": ");
+            print_error_json(&message, kind, lib.and_then(|(_, path)| path));
+        }
+        eprintln!("error: {top}");
+        for cause in &causes {
+            eprintln!("  caused by: {cause}");
+        }
+    }
+}
+
+/// The one JSON object a failed run prints on stdout with `--json` (also for a usage error found
+/// before the flags are parsed). The path is shown lossily: JSON holds only UTF-8, and the object
+/// is for reading, not for opening the file.
+pub fn print_error_json(message: &str, kind: &str, path: Option<&std::path::Path>) {
+    let v = serde_json::json!({ "error": message, "kind": kind, "path": path.map(|p| p.to_string_lossy()) });
+    println!("{v}");
+}
