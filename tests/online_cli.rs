@@ -242,7 +242,7 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     assert_eq!(eps.iter().map(|e| e.len()).sum::<usize>() as u64, want["buffer_len"].as_u64().unwrap());
     // The recorded actions are the ones the run executed: its [-1, 1] buffer scaled as its steps were.
     let (_, buffer) =
-        cassette::policy::online_run::replay_buffer(&whole.join(cassette::policy::online_run::RESUME_FILE)).unwrap();
+        cassette::train::online_run::replay_buffer(&whole.join(cassette::train::online_run::RESUME_FILE)).unwrap();
     let hopper = cassette::env::make("hopper", &common::assets()).unwrap();
     let scale = cassette::train::ActionScale::of_env(&hopper.spec().action);
     let n = eps.iter().map(|e| e.actions.len()).sum::<usize>();

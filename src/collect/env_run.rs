@@ -20,11 +20,11 @@ use super::{Ran, Source, Worker};
 use cassette_data::error::{Error, Result};
 use cassette_data::record::{DatasetSpec, Episode, Source as DataSource};
 use cassette_data::rng::Rng;
+use cassette_learn::train::online_run;
 use cassette_sim::env::maze2d::{D4rlRun, Layout};
 use cassette_sim::env::{self, Env, EnvSpec, ModelSource};
 use cassette_sim::hwlog::HardwareLogOptions;
 use cassette_sim::policy::checkpoint::ActorCheckpoint;
-use cassette_sim::policy::online_run;
 use cassette_sim::rollout::{Behaviour, Outcome, PolicyBehaviour, record_episode};
 use std::path::{Path, PathBuf};
 

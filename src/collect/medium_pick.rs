@@ -12,9 +12,9 @@
 use super::behaviours::NoisyPolicy;
 use cassette_data::error::{Error, Result};
 use cassette_data::rng::Rng;
+use cassette_learn::train::online_run::CheckpointEntry;
 use cassette_sim::env::Env;
 use cassette_sim::policy::checkpoint::ActorCheckpoint;
-use cassette_sim::policy::online_run::CheckpointEntry;
 use cassette_sim::rollout::{Outcome, PolicyBehaviour, record_episode};
 use std::path::Path;
 

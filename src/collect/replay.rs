@@ -8,8 +8,8 @@ use std::path::Path;
 
 use cassette_data::error::{Error, Result};
 use cassette_data::record::{Episode, Source};
+use cassette_learn::train::online_run;
 use cassette_sim::env::Env;
-use cassette_sim::policy::online_run;
 
 pub struct Replay {
     obs_dim: usize,

@@ -27,6 +27,7 @@ pub mod load;
 pub mod nn;
 pub mod online;
 pub mod online_files;
+pub mod online_run;
 pub mod run;
 pub mod td3;
 pub mod td3_bc;

@@ -17,12 +17,12 @@ use serde::{Deserialize, Serialize};
 
 use super::online::{Evaluation, OnlineConfig, OnlineHooks, OnlineRun, OnlineSummary, RunProgress, SavedRun};
 use super::td3_bc::{LearnerState, Td3Bc};
+use crate::train::online_run::{BUFFER_COLUMNS, RESUME_FORMAT, buffer_columns, floats, metadata};
+pub use crate::train::online_run::{CHECKPOINTS_DIR, CheckpointEntry, POLICY_FILE, REPORT_FILE, RESUME_FILE};
 use crate::train::{ActionScale, Normalizer};
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::record::DatasetSpec;
 use cassette_sim::policy::checkpoint::le_bytes;
-use cassette_sim::policy::online_run::{BUFFER_COLUMNS, RESUME_FORMAT, buffer_columns, floats, metadata};
-pub use cassette_sim::policy::online_run::{CHECKPOINTS_DIR, CheckpointEntry, POLICY_FILE, REPORT_FILE, RESUME_FILE};
 
 /// `online.json`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]

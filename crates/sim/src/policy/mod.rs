@@ -13,7 +13,6 @@
 pub mod apex;
 pub mod checkpoint;
 pub mod mlp;
-pub mod online_run;
 pub mod pickle;
 pub mod roadrunner;
 pub mod torch;
