@@ -1,25 +1,87 @@
 //! Command-line types. Handlers receive these parsed structs: every closed set of values is an
 //! enum that clap checks (`ValueEnum`), so a wrong value is a usage error before any handler runs.
-use cassette::dataset::{Source, merge, split};
-use cassette::evaluate::conditions::Condition;
-use cassette::interop::Format;
-use cassette::train::run::Algo;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
-/// The formats `import` reads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ImportFormat {
-    D4rl,
-    Minari,
+/// A flag whose values are a library enum's: the libraries know nothing of clap, and each flag
+/// enum here maps onto its library type.
+macro_rules! flag_values {
+    ($(#[$m:meta])* $name:ident => $lib:ty { $($(#[$vm:meta])* $v:ident => $lv:expr),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+        pub enum $name { $($(#[$vm])* $v),+ }
+
+        impl From<$name> for $lib {
+            fn from(v: $name) -> $lib {
+                match v { $($name::$v => $lv),+ }
+            }
+        }
+    };
 }
 
-impl From<ImportFormat> for Format {
-    fn from(f: ImportFormat) -> Format {
-        match f {
-            ImportFormat::D4rl => Format::D4rl,
-            ImportFormat::Minari => Format::Minari,
-        }
+flag_values! {
+    /// The formats `export` writes.
+    ExportFormat => cassette::interop::Format {
+        D4rl => cassette::interop::Format::D4rl,
+        Minari => cassette::interop::Format::Minari,
+        Rllib => cassette::interop::Format::Rllib,
+        Lerobot => cassette::interop::Format::Lerobot,
+    }
+}
+
+flag_values! {
+    /// The formats `import` reads.
+    ImportFormat => cassette::interop::Format {
+        D4rl => cassette::interop::Format::D4rl,
+        Minari => cassette::interop::Format::Minari,
+    }
+}
+
+flag_values! {
+    /// Where imported transitions came from.
+    SourceFlag => cassette::dataset::Source {
+        Sim => cassette::dataset::Source::Sim,
+        Hardware => cassette::dataset::Source::Hardware,
+    }
+}
+
+flag_values! {
+    /// What a split keeps together.
+    SplitBy => cassette::dataset::split::By {
+        Episodes => cassette::dataset::split::By::Episodes,
+    }
+}
+
+flag_values! {
+    /// What merge's weights are shares of.
+    MergeBy => cassette::dataset::merge::By {
+        Transitions => cassette::dataset::merge::By::Transitions,
+        Episodes => cassette::dataset::merge::By::Episodes,
+    }
+}
+
+flag_values! {
+    /// The offline algorithms.
+    AlgoFlag => cassette::train::run::Algo {
+        #[value(name = "td3bc", alias = "td3+bc")]
+        Td3Bc => cassette::train::run::Algo::Td3Bc,
+        Td3 => cassette::train::run::Algo::Td3,
+        Bc => cassette::train::run::Algo::Bc,
+    }
+}
+
+flag_values! {
+    /// Where an evaluation runs.
+    ConditionFlag => cassette::evaluate::conditions::Condition {
+        /// The dataset's commands from a clean start (what `train` and `validate` score).
+        Clean => cassette::evaluate::conditions::Condition::Clean,
+        /// The same with one push per episode (`eval_push`).
+        Pushes => cassette::evaluate::conditions::Condition::Pushes,
+        /// Commands between the dataset's (`held_out`), from a clean start.
+        HeldOutCommands => cassette::evaluate::conditions::Condition::HeldOutCommands,
+        /// The dataset's commands from a clean start, the policy acting on the state as the
+        /// hardware-log noise model and cassette's estimator give it (`estimated.rs`).
+        EstimatedState => cassette::evaluate::conditions::Condition::EstimatedState,
     }
 }
 
@@ -157,8 +219,8 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub dataset: PathBuf,
     /// Conditions to score under, comma-separated.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Condition::Clean, Condition::Pushes, Condition::HeldOutCommands, Condition::EstimatedState])]
-    pub conditions: Vec<Condition>,
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [ConditionFlag::Clean, ConditionFlag::Pushes, ConditionFlag::HeldOutCommands, ConditionFlag::EstimatedState])]
+    pub conditions: Vec<ConditionFlag>,
     /// Seeds the random baseline and the sensor noise of the estimated state.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -212,7 +274,7 @@ pub struct ExportArgs {
     pub dataset: PathBuf,
     /// The output format.
     #[arg(long, value_enum)]
-    pub format: Format,
+    pub format: ExportFormat,
     /// Output: a .hdf5 file (d4rl) or a folder (minari: the one holding data/; rllib; lerobot).
     #[arg(long)]
     pub out: PathBuf,
@@ -244,8 +306,8 @@ pub struct ImportArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Where the data came from (when the file does not say).
-    #[arg(long, value_enum, default_value_t = Source::Sim)]
-    pub source: Source,
+    #[arg(long, value_enum, default_value_t = SourceFlag::Sim)]
+    pub source: SourceFlag,
     /// Transition rate of the data (Hz), for the manifest.
     #[arg(long, value_parser = positive::<f64>)]
     pub control_hz: Option<f64>,
@@ -270,8 +332,8 @@ pub struct SplitArgs {
     #[arg(long, value_parser = share)]
     pub train: f64,
     /// Unit of the split (transitions of one episode stay together).
-    #[arg(long, value_enum, default_value_t = split::By::Episodes)]
-    pub by: split::By,
+    #[arg(long, value_enum, default_value_t = SplitBy::Episodes)]
+    pub by: SplitBy,
     /// The two outputs, A,B.
     #[arg(long, value_delimiter = ',', required = true)]
     pub out: Vec<PathBuf>,
@@ -295,8 +357,8 @@ pub struct MergeArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// What the weights are shares of.
-    #[arg(long, value_enum, default_value_t = merge::By::Transitions)]
-    pub by: merge::By,
+    #[arg(long, value_enum, default_value_t = MergeBy::Transitions)]
+    pub by: MergeBy,
     /// Output size in --by units (default: the largest mixture that repeats no data).
     #[arg(long, value_parser = at_least_one::<u64>)]
     pub size: Option<u64>,
@@ -371,8 +433,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "ENV", conflicts_with_all = ["dataset", "algo"])]
     pub online: Option<String>,
     /// The offline learner.
-    #[arg(long, value_enum, default_value_t = Algo::Td3Bc)]
-    pub algo: Algo,
+    #[arg(long, value_enum, default_value_t = AlgoFlag::Td3Bc)]
+    pub algo: AlgoFlag,
     /// Score the policy on this Cassie dataset's commands, episode lengths and expert returns
     /// instead of the training dataset's (e.g. a turn-only policy on the expert sweep's commands)
     #[arg(long, value_name = "DATASET", conflicts_with = "online")]

@@ -37,7 +37,8 @@ pub fn run(printer: &Printer, cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32
         );
     }
     let (mut rows, mut skipped) = (Vec::new(), Vec::new());
-    for &condition in &a.conditions {
+    for &flag in &a.conditions {
+        let condition = Condition::from(flag);
         let t = match condition {
             Condition::HeldOutCommands => match conditions::held_out(&targets) {
                 Some(t) => t,

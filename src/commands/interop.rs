@@ -12,7 +12,7 @@ fn mode(force: bool) -> WriteMode {
 }
 
 pub fn export(printer: &Printer, a: &ExportArgs) -> anyhow::Result<i32> {
-    let format = a.format;
+    let format = cassette::interop::Format::from(a.format);
     let mut opts = ExportOptions::new().force(a.force).gzip(a.gzip);
     if let Some(id) = &a.dataset_id {
         opts = opts.dataset_id(id);
@@ -43,7 +43,7 @@ fn env_tag(id: &'static str, assets: &std::path::Path) -> cassette::Result<EnvTa
 
 pub fn import(printer: &Printer, cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
     let format = Format::from(a.format);
-    let mut opts = ImportOptions::new().mode(mode(a.force)).source(a.source);
+    let mut opts = ImportOptions::new().mode(mode(a.force)).source(a.source.into());
     if let Some(hz) = a.control_hz {
         opts.control_hz = hz;
     }
@@ -86,7 +86,7 @@ pub fn split(printer: &Printer, a: &SplitArgs) -> anyhow::Result<i32> {
     let [out_a, out_b] = a.out.as_slice() else {
         return Err(Usage(format!("--out takes two folders, A,B; got {}", a.out.len())).into());
     };
-    let s = split_dataset(&a.dataset, a.train, a.by, a.seed, out_a, out_b, mode(a.force))?;
+    let s = split_dataset(&a.dataset, a.train, a.by.into(), a.seed, out_a, out_b, mode(a.force))?;
     printer.summary(&s, || {
         println!(
             "{}: {} episodes ({} transitions); {}: {} episodes ({} transitions)",

@@ -12,7 +12,7 @@ pub fn run(printer: &Printer, a: &MergeArgs) -> anyhow::Result<i32> {
         );
         return Err(crate::commands::Usage(why).into());
     }
-    let mut opts = MergeOptions::new().by(a.by).seed(a.seed).size(a.size).force(a.force);
+    let mut opts = MergeOptions::new().by(a.by.into()).seed(a.seed).size(a.size).force(a.force);
     if let Some(n) = &a.name {
         opts = opts.name(n);
     }

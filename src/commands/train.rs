@@ -60,7 +60,7 @@ pub fn train(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i
     let Some(dataset) = &args.dataset else {
         return crate::commands::online::run(printer, cli, args);
     };
-    let algo = args.algo;
+    let algo = cassette::train::run::Algo::from(args.algo);
     if args.alpha.is_some() && algo != Algo::Td3Bc {
         return Err(crate::commands::Usage(format!("--alpha is TD3+BC's; --algo {} has none", algo.name())).into());
     }

@@ -28,22 +28,11 @@ use crate::record::{DatasetSpec, Dim, Episode, InfoColumn, QUALITY_INFOS};
 use crate::rng::Rng;
 
 /// What the weights are shares of.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum By {
     Transitions,
     Episodes,
-}
-
-impl std::str::FromStr for By {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<By> {
-        match s {
-            "transitions" => Ok(By::Transitions),
-            "episodes" => Ok(By::Episodes),
-            other => Err(Error::invalid("--by", "value", format!("is `{other}`; use `transitions` or `episodes`"))),
-        }
-    }
 }
 
 #[derive(Debug, Clone, PartialEq)]

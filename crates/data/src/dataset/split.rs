@@ -16,7 +16,7 @@ use crate::output::{Kind, Staged};
 use crate::rng::Rng;
 
 /// What a split keeps together.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum By {
     Episodes,

@@ -15,7 +15,6 @@
 //! its `infos` and the spec into its metadata, so cassette → d4rl/minari → cassette gives back the same data.
 use std::fmt;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 use std::sync::Mutex;
 
 use serde::Serialize;
@@ -35,7 +34,7 @@ pub(crate) mod minari_columnar;
 mod parquet_files;
 pub mod rllib;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Format {
     D4rl,
@@ -58,19 +57,6 @@ impl Format {
 impl fmt::Display for Format {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for Format {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Format> {
-        match s.to_ascii_lowercase().as_str() {
-            "d4rl" => Ok(Format::D4rl),
-            "minari" => Ok(Format::Minari),
-            "rllib" => Ok(Format::Rllib),
-            "lerobot" => Ok(Format::Lerobot),
-            _ => Err(Error::invalid("--format", "value", format!("is {s:?}; use d4rl, minari, rllib or lerobot"))),
-        }
     }
 }
 

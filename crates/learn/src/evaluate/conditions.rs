@@ -9,7 +9,7 @@ use super::targets::{CommandTarget, EvalTargets};
 use cassette_sim::env::cassie::Push;
 
 /// Where an evaluation runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Condition {
     /// The dataset's commands from a clean start (what `train` and `validate` score).

@@ -16,10 +16,9 @@ use cassette_data::dataset::DatasetSpec;
 use cassette_data::error::Result;
 use cassette_sim::policy::checkpoint::{ActorCheckpoint, read_bytes};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Algo {
     #[serde(rename = "td3bc")]
-    #[value(name = "td3bc", alias = "td3+bc")]
     Td3Bc,
     #[serde(rename = "td3")]
     Td3,
