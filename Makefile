@@ -21,10 +21,10 @@ build: deps
 test: deps
 	$(CARGO) fmt --all --check
 	$(CARGO) fmt --manifest-path fuzz/Cargo.toml --check
-	$(CARGO) clippy --release --workspace --all-targets --features cassette-learn/candle-oracle -- -D warnings
+	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
 	$(CARGO) check --release --manifest-path fuzz/Cargo.toml --target-dir $(TARGET)
 	$(CARGO) test --release --workspace -- --test-threads=2
-	$(CARGO) bench --workspace --no-run --features cassette-learn/candle-oracle
+	$(CARGO) bench --workspace --no-run
 
 # The main job end to end: collect speed-only (with its hardware-style MCAP logs) and turn-only
 # with the apex expert and inspect them; convert the logs back into a hardware dataset with
@@ -49,7 +49,7 @@ demo: build
 bench: build jax-venv
 	$(CARGO) bench --bench collect
 	$(CARGO) bench --bench dataset
-	CASSETTE_BENCH_JAX=1 $(CARGO) bench -p cassette-learn --bench train_updates --features candle-oracle
+	CASSETTE_BENCH_JAX=1 $(CARGO) bench -p cassette-learn --bench train_updates
 	$(CARGO) bench --bench replay_load
 	$(CARGO) bench --bench hdf5
 	$(CARGO) bench --bench mcap_decode

@@ -12,11 +12,16 @@ use cassette_data::dataset::Episode;
 use cassette_data::rng::Rng;
 use cassette_learn::train::Learner;
 use cassette_learn::train::buffer::{Batch, ReplayBuffer};
-use cassette_learn::train::candle_ref::CandleTd3Bc;
 use cassette_learn::train::td3_bc::{Td3Bc, Td3BcConfig};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
+
+// The tests' candle oracle; the bench times its TD3+BC update only.
+#[allow(dead_code)]
+#[path = "../tests/oracle/mod.rs"]
+mod oracle;
+use oracle::CandleTd3Bc;
 
 const OBS: usize = 40;
 const ACT: usize = 10;

@@ -79,8 +79,8 @@ impl Bc {
         Metrics { step: self.step, actor_loss: Some(mse), bc_loss: Some(mse), ..Default::default() }
     }
 
-    /// The loss, with its gradient left in `self.grads`.
-    pub(crate) fn loss_grads(&mut self, batch: &Batch) -> f32 {
+    /// The loss, with its gradient left for [`Bc::grads`]; nothing is stepped.
+    pub fn loss_grads(&mut self, batch: &Batch) -> f32 {
         self.tape.input_mut().copy_from_slice(&batch.obs);
         let (actor, half) = (&self.actor, self.cfg.batch_size / 2);
         let (mut lo, mut hi) = self.tape.split_rows(half);
@@ -96,8 +96,8 @@ impl Bc {
         mse / n
     }
 
-    #[cfg(test)]
-    pub(crate) fn grads(&self) -> &[f32] {
+    /// The actor's gradients left by the last update (the gradient checks read them).
+    pub fn grads(&self) -> &[f32] {
         &self.grads
     }
 }

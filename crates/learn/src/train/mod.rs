@@ -2,9 +2,8 @@
 //!
 //! Data flow: episodes → [`ReplayBuffer`] (normalised, actions in [-1, 1]) → a [`Learner`] updated
 //! by minibatches → [`checkpoint::save_checkpoint`] (safetensors actor the policy loader reads).
-//! The learners run on the fused kernels of [`nn`]; `candle_ref` re-implements the same updates
-//! with candle-core autograd and is the test oracle, compiled only for tests and for the trainer
-//! bench (feature `candle-oracle`), so user builds do not compile candle.
+//! The learners run on the fused kernels of [`nn`]. The crate's tests (`tests/oracle/`) re-implement
+//! the same updates with candle-core autograd as the oracle, so candle is only a dev-dependency.
 //!
 //! ```no_run
 //! # fn demo(episodes: &[cassette_data::dataset::Episode]) -> cassette_data::Result<()> {
@@ -19,8 +18,6 @@
 //! ```
 pub mod bc;
 pub mod buffer;
-#[cfg(any(test, feature = "candle-oracle"))]
-pub mod candle_ref;
 pub mod checkpoint;
 pub mod fork_join;
 pub mod load;
@@ -31,8 +28,6 @@ pub mod online_run;
 pub mod run;
 pub mod td3;
 pub mod td3_bc;
-#[cfg(test)]
-mod tests;
 
 pub use buffer::{ActionScale, Batch, Normalizer, ReplayBuffer};
 

@@ -402,15 +402,14 @@ impl Td3Bc {
         );
     }
 
-    /// Gradients left by the last loss evaluation: (actor, critic1, critic2). For tests.
-    #[cfg(test)]
-    pub(crate) fn grads(&self) -> (&[f32], &[f32], &[f32]) {
+    /// Gradients left by the last loss evaluation: (actor, critic1, critic2), which the gradient
+    /// checks compare with finite differences.
+    pub fn grads(&self) -> (&[f32], &[f32], &[f32]) {
         (&self.w.g_actor, &self.w.g_c1, &self.w.g_c2)
     }
 
-    /// Evaluates the losses and their gradients without stepping anything. For tests.
-    #[cfg(test)]
-    pub(crate) fn loss_grads(&mut self, batch: &Batch, noise: &[f32]) -> Metrics {
+    /// Evaluates the losses and their gradients without stepping anything (see [`Td3Bc::grads`]).
+    pub fn loss_grads(&mut self, batch: &Batch, noise: &[f32]) -> Metrics {
         let mut m = Metrics::default();
         self.critic_step(batch, noise, &mut m, false);
         self.actor_grads(batch, &mut m);

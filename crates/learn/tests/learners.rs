@@ -1,13 +1,15 @@
 //! Cross-module checks of the learners: analytic gradients against finite differences (f64),
 //! the fused path against the candle oracle, hand-computed TD3+BC numbers, determinism.
-use crate::train::bc::{Bc, BcConfig};
-use crate::train::buffer::{Batch, ReplayBuffer};
-use crate::train::candle_ref::{CandleBc, CandleTd3Bc};
-use crate::train::nn::{Mlp, Output};
-use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
-use crate::train::{Learner, td3};
+mod oracle;
+
 use cassette_data::dataset::Episode;
 use cassette_data::rng::Rng;
+use cassette_learn::train::bc::{Bc, BcConfig};
+use cassette_learn::train::buffer::{Batch, ReplayBuffer};
+use cassette_learn::train::nn::{Mlp, Output};
+use cassette_learn::train::td3_bc::{Td3Bc, Td3BcConfig};
+use cassette_learn::train::{Learner, td3};
+use oracle::{CandleBc, CandleTd3Bc};
 
 /// Naive f64 forward pass of one sample, independent of the fused kernels.
 fn forward64(m: &Mlp, p: &[f64], x: &[f64]) -> Vec<f64> {

@@ -2,11 +2,11 @@
 //! autograd (`Var` + `backward()`), started from the same weights as a fused learner. It is
 //! deliberately plain (every op allocates) and several times slower; the fused path in `nn.rs`
 //! must reproduce it. Set `RAYON_NUM_THREADS=1` to keep candle's gemm off the thread pool.
-use crate::train::Metrics;
-use crate::train::buffer::Batch;
-use crate::train::nn::{Mlp, Output};
-use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
 use candle_core::{Device, Result, Tensor, Var, backprop::GradStore};
+use cassette_learn::train::Metrics;
+use cassette_learn::train::buffer::Batch;
+use cassette_learn::train::nn::{Mlp, Output};
+use cassette_learn::train::td3_bc::{Td3Bc, Td3BcConfig};
 
 /// A candle copy of an [`Mlp`]: one `Var` per weight `[out, in]` and bias `[out]`.
 pub struct CandleMlp {
@@ -203,7 +203,7 @@ pub struct CandleBc {
 }
 
 impl CandleBc {
-    pub fn from_fused(f: &crate::train::bc::Bc) -> Result<Self> {
+    pub fn from_fused(f: &cassette_learn::train::bc::Bc) -> Result<Self> {
         let actor = CandleMlp::from_mlp(&f.actor)?;
         Ok(CandleBc { adam: CandleAdam::new(&actor.vars(), f.cfg.lr)?, actor })
     }
