@@ -11,7 +11,7 @@
 //! envs/maze2d-umaze/dataset: `collect collectors/d4rl/maze2d-umaze.toml` end to end (1M steps:
 //! controller, physics, Parquet parts, manifest) on 2 workers, 3 rounds, median. Target: <= 20 s.
 use cassette::env::maze2d::{D4rlRun, Layout};
-use cassette::env::{self, Physics};
+use cassette::env::{EnvId, Physics};
 use cassette::rng::Rng;
 use cassette::train::online::{self, OnlineConfig};
 use std::path::{Path, PathBuf};
@@ -42,8 +42,8 @@ fn random_actions(steps: usize, seed: u64) -> Vec<[f64; 3]> {
 /// cassette's hopper with random actions, resetting after each episode; returns steps/s and the
 /// episodes' starts.
 fn cassette_hopper(actions: &[[f64; 3]], seed: u64) -> (f64, Vec<Start>) {
-    let mut env = env::make("hopper", &assets()).unwrap();
-    let start = |env: &dyn env::Env, i| (i, env.qpos().to_vec(), env.qvel().to_vec());
+    let mut env = EnvId::Hopper.make(&assets()).unwrap();
+    let start = |env: &dyn cassette::env::Env, i| (i, env.qpos().to_vec(), env.qvel().to_vec());
     env.reset(seed);
     let mut starts = vec![start(&*env, 0)];
     let t = Instant::now();
@@ -127,7 +127,7 @@ fn online_td3(steps: u64) {
             Ok(())
         }
     }
-    let (mut e, mut ev) = (env::make("hopper", &assets()).unwrap(), env::make("hopper", &assets()).unwrap());
+    let (mut e, mut ev) = (EnvId::Hopper.make(&assets()).unwrap(), EnvId::Hopper.make(&assets()).unwrap());
     let cfg = OnlineConfig { steps, start_steps: steps / 5, eval_every: steps / 5, ..OnlineConfig::default() };
     let mut timing = Timing { start: Instant::now(), start_steps: cfg.start_steps, start_phase: 0.0 };
     let mut run = online::OnlineRun::new(&*e, &cfg).unwrap();

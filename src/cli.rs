@@ -1,5 +1,6 @@
 //! Command-line types. Handlers receive these parsed structs: every closed set of values is an
 //! enum that clap checks (`ValueEnum`), so a wrong value is a usage error before any handler runs.
+use cassette::env::EnvId;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
@@ -430,8 +431,8 @@ pub struct TrainArgs {
     pub dataset: Option<PathBuf>,
     /// Train online TD3 in environment ENV instead (e.g. hopper): the behaviour policies of
     /// the D4RL-style datasets. --steps counts environment steps (one update each).
-    #[arg(long, value_name = "ENV", conflicts_with_all = ["dataset", "algo"])]
-    pub online: Option<String>,
+    #[arg(long, value_name = "ENV", conflicts_with_all = ["dataset", "algo"], value_parser = env_id)]
+    pub online: Option<EnvId>,
     /// The offline learner.
     #[arg(long, value_enum, default_value_t = AlgoFlag::Td3Bc)]
     pub algo: AlgoFlag,
@@ -564,6 +565,11 @@ pub fn positive<T: std::str::FromStr + Into<f64> + Copy>(s: &str) -> Result<T, S
 }
 
 /// A share of the whole, from 0 to 1.
+/// An environment id of `cassette envs`; an unknown one is a usage error listing the known.
+fn env_id(s: &str) -> Result<EnvId, String> {
+    EnvId::parse(s).map_err(|e| e.to_string())
+}
+
 fn share(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),

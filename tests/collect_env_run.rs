@@ -3,7 +3,7 @@
 //! actions in Hopper (terminals from the environment, checked by replaying rows in the
 //! simulator); determinism across workers and resumes; D4RL export read by h5py.
 use cassette::dataset::Dataset;
-use cassette::env;
+use cassette::env::EnvId;
 use cassette::record::Episode;
 use common::*;
 use std::path::{Path, PathBuf};
@@ -138,7 +138,7 @@ fn uniform_random_hopper_rows_replay_in_the_simulator() {
     assert_eq!(eps.iter().map(Episode::len).sum::<usize>(), 2500);
     let terminal = eps.iter().filter(|e| *e.terminals.last().unwrap()).count();
     assert!(terminal > 10, "random actions make the hopper fall: {terminal} of {} episodes", eps.len());
-    let mut hopper = env::make("hopper", &assets()).unwrap();
+    let mut hopper = EnvId::Hopper.make(&assets()).unwrap();
     for ep in eps.iter().step_by(7) {
         let n = ep.len();
         assert!(ep.terminals.last().unwrap() ^ ep.timeouts.last().unwrap(), "ends in exactly one flag");

@@ -35,7 +35,7 @@ fn gymnasium_trace(gym_id: &str, xml: &str) -> Value {
 fn agrees_with_gymnasium(id: &str, gym_id: &str, xml: &str) {
     let trace = gymnasium_trace(gym_id, xml);
     assert_eq!(trace["gymnasium"], "1.4.0");
-    let mut env = env::make(id, &common::assets()).unwrap();
+    let mut env = env::EnvId::parse(id).unwrap().make(&common::assets()).unwrap();
     assert!((env.spec().dt - trace["dt"].as_f64().unwrap()).abs() < 1e-15);
     let (mut worst, mut steps, mut terminations) = (0.0f64, 0, 0);
     for (k, run) in trace["runs"].as_array().unwrap().iter().enumerate() {

@@ -12,7 +12,8 @@ fn lists_every_environment_with_dims_rates_and_score_references() {
     assert_eq!(v["ok"], true);
     let envs = v["envs"].as_array().unwrap();
     let ids: Vec<&str> = envs.iter().map(|e| e["id"].as_str().unwrap()).collect();
-    assert_eq!(ids, cassette::env::IDS);
+    let known: Vec<&str> = cassette::env::EnvId::ALL.iter().map(|e| e.as_str()).collect();
+    assert_eq!(ids, known);
     let hopper = &envs[4];
     assert_eq!((hopper["obs_dim"].as_u64(), hopper["action_dim"].as_u64()), (Some(11), Some(3)));
     assert_eq!((hopper["control_hz"].as_f64(), hopper["max_episode_steps"].as_u64()), (Some(125.0), Some(1000)));

@@ -80,6 +80,25 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     child.kill().unwrap();
     child.wait().unwrap();
     assert_ne!(report(&killed)["finished"], true);
+    // A stopped run is no behaviour policy: its last checkpoint is not its final policy.
+    let early = dir.path().join("early.toml");
+    std::fs::write(
+        &early,
+        format!(
+            "name = \"early\"\nenv = \"hopper\"\nseed = 3\n[behaviour]\nkind = \"policy\"\npolicy = {:?}\n[run]\nsteps = 100\n",
+            killed.display().to_string()
+        ),
+    )
+    .unwrap();
+    let o = cassette(&["collect", early.to_str().unwrap(), "--out", dir.path().join("early").to_str().unwrap(), "-q"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("online.json: finished: is not true: the run is at step")
+            && stderr(&o).contains("resume it to its end"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!dir.path().join("early").exists(), "a refused collect leaves no folder");
     let o = online(&killed, &["--resume"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
@@ -130,9 +149,15 @@ fn online_td3_checkpoints_and_resumes_exactly() {
         cassette(&["train", "--online", "walker2d", "--out", killed.to_str().unwrap(), "--resume", "--steps", "5000"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("env: the saved run trained in hopper, not walker2d"), "{}", stderr(&o));
+    // An unknown environment is a usage error that lists the known ones.
     let o = cassette(&["train", "--online", "no-such-env", "--out", dir.path().join("x").to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("no-such-env"), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("unknown environment 'no-such-env'; known environments: maze2d-open,")
+            && stderr(&o).contains("halfcheetah, cassie"),
+        "{}",
+        stderr(&o)
+    );
     let o = cassette(&["train", "--online", "hopper", "--algo", "bc", "--out", dir.path().join("y").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 
@@ -243,7 +268,7 @@ fn online_td3_checkpoints_and_resumes_exactly() {
     // The recorded actions are the ones the run executed: its [-1, 1] buffer scaled as its steps were.
     let (_, buffer) =
         cassette::train::online_run::replay_buffer(&whole.join(cassette::train::online_run::RESUME_FILE)).unwrap();
-    let hopper = cassette::env::make("hopper", &common::assets()).unwrap();
+    let hopper = cassette::env::EnvId::Hopper.make(&common::assets()).unwrap();
     let scale = cassette::train::ActionScale::of_env(&hopper.spec().action);
     let n = eps.iter().map(|e| e.actions.len()).sum::<usize>();
     let mut executed = vec![0.0f32; n];

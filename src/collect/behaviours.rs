@@ -12,7 +12,7 @@ use cassette_sim::rollout::{Behaviour, PolicyBehaviour};
 /// is the env id, its dims the env's.
 pub(crate) fn check_fits(actor: &ActorCheckpoint, file: &Path, env: &dyn Env) -> Result<()> {
     let spec = env.spec();
-    if actor.meta.observation_layout != spec.id {
+    if actor.meta.observation_layout != spec.id.as_str() {
         return Err(Error::invalid(
             file,
             "observation_layout",

@@ -26,7 +26,7 @@ pub struct ConcatRecipe {
     #[serde(default)]
     pub description: String,
     /// Every part's environment.
-    pub env: String,
+    pub env: cassette_sim::env::EnvId,
     /// Run recipes, relative to this file, in order.
     pub concat: Vec<PathBuf>,
     /// The parts as read (recorded whole in the manifest).

@@ -3,6 +3,7 @@
 //! the locomotion tasks' resets) rather than Cassie's command grid. Unknown keys and
 //! out-of-range values are errors that name the file and the field.
 use cassette_data::error::{Error, Result};
+use cassette_sim::env::EnvId;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -14,8 +15,8 @@ pub struct EnvRecipe {
     pub description: String,
     /// Master seed; each chunk of the run draws its own stream from (seed, chunk start).
     pub seed: u64,
-    /// An environment id of `cassette envs` other than cassie (whose recipes sweep commands).
-    pub env: String,
+    /// An environment of `cassette envs` other than cassie (whose recipes sweep commands).
+    pub env: EnvId,
     pub behaviour: BehaviourSpec,
     pub run: RunSpec,
 }
@@ -101,15 +102,14 @@ impl EnvRecipe {
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
-        if self.env == "cassie" || !cassette_sim::env::IDS.contains(&self.env.as_str()) {
-            let known: Vec<&str> = cassette_sim::env::IDS.iter().copied().filter(|id| *id != "cassie").collect();
+        if self.env == EnvId::Cassie {
             return Err(Error::invalid(
                 path,
                 "env",
-                format!("is '{}'; a run recipe takes one of {}", self.env, known.join(", ")),
+                format!("is '{}'; a run recipe takes one of {}", self.env, EnvId::list(EnvId::d4rl())),
             ));
         }
-        if self.behaviour.kind == BehaviourKind::Waypoint && !self.env.starts_with("maze2d-") {
+        if self.behaviour.kind == BehaviourKind::Waypoint && !self.env.is_maze2d() {
             return Err(Error::invalid(
                 path,
                 "behaviour.kind",

@@ -67,7 +67,7 @@ impl EnvRunSource {
                 "applies to the waypoint controller; uniform actions take none",
             ));
         }
-        let mut env = env::make(&recipe.env, assets)?;
+        let mut env = recipe.env.make(assets)?;
         let spec = dataset_spec(env.as_ref(), recipe.behaviour.kind);
         let b = &recipe.behaviour;
         let (mut policy, mut replay, mut spec) = (None, None, spec);
@@ -105,6 +105,7 @@ fn pick_checkpoint(
     pick: Pick,
     env: &mut dyn Env,
 ) -> Result<(online_run::CheckpointEntry, Option<MediumPick>)> {
+    online_run::require_finished(dir)?;
     let checkpoints = online_run::checkpoints(dir)?;
     let none = || {
         Error::invalid(
@@ -177,7 +178,7 @@ impl Source for EnvRunSource {
     }
 
     fn worker(&self) -> Result<Box<dyn Worker + '_>> {
-        Ok(Box::new(EnvRunWorker { source: self, env: env::make(&self.recipe.env, &self.assets)? }))
+        Ok(Box::new(EnvRunWorker { source: self, env: self.recipe.env.make(&self.assets)? }))
     }
 
     fn frames_per_step(&self) -> usize {

@@ -3,6 +3,7 @@
 //! the file and the field.
 use super::toml_error::toml_error;
 use cassette_data::error::{Error, IoContext, Result};
+use cassette_sim::env::EnvId;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -15,9 +16,9 @@ pub struct Recipe {
     pub description: String,
     /// Master seed; each episode draws its own stream from (seed, episode_id).
     pub seed: u64,
-    /// "cassie" when given (the default); run recipes of the other environments are `EnvRecipe`s.
+    /// Cassie when given (the default); run recipes of the other environments are `EnvRecipe`s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub env: Option<String>,
+    pub env: Option<EnvId>,
     pub expert: ExpertSpec,
     pub observation: ObservationSpec,
     pub grid: Grid,
@@ -282,7 +283,8 @@ impl CollectRecipe {
             return super::concat::ConcatRecipe::parse(text, path).map(CollectRecipe::Concat);
         }
         match table.get("env").map(|v| v.as_str()) {
-            None | Some(Some("cassie")) => Recipe::parse(text, path).map(CollectRecipe::Cassie),
+            None => Recipe::parse(text, path).map(CollectRecipe::Cassie),
+            Some(Some(id)) if id == EnvId::Cassie.as_str() => Recipe::parse(text, path).map(CollectRecipe::Cassie),
             Some(Some(_)) => super::env_recipe::EnvRecipe::parse(text, path).map(CollectRecipe::Env),
             Some(None) => Err(Error::invalid(path, "env", "must be a string (an id of `cassette envs`)")),
         }
@@ -340,7 +342,7 @@ impl Recipe {
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
-        if let Some(env) = self.env.as_deref().filter(|e| *e != "cassie") {
+        if let Some(env) = self.env.filter(|e| *e != EnvId::Cassie) {
             return Err(Error::invalid(
                 path,
                 "env",

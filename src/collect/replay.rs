@@ -31,7 +31,7 @@ impl Replay {
         let path = run_dir.join(online_run::RESUME_FILE);
         let (saved_env, buffer) = online_run::replay_buffer(&path)?;
         let spec = env.spec();
-        if saved_env != spec.id {
+        if saved_env != spec.id.as_str() {
             return Err(Error::invalid(&path, "env", format!("the run trained in {saved_env}, not {}", spec.id)));
         }
         let [obs, act, next_obs, reward, not_done] = buffer;

@@ -4,11 +4,11 @@
 use crate::cli::Cli;
 use crate::printer::Printer;
 use cassette::assets;
-use cassette::env::{self, EnvSpec, ModelSource};
+use cassette::env::{EnvId, EnvSpec, ModelSource};
 
 #[derive(serde::Serialize)]
 struct Listing {
-    id: &'static str,
+    id: EnvId,
     reference: &'static str,
     /// The model file, or "generated MJCF".
     model: String,
@@ -27,7 +27,7 @@ struct Listing {
 #[serde(untagged)]
 enum Row {
     Ok(Listing),
-    Failed { id: &'static str, error: String },
+    Failed { id: EnvId, error: String },
 }
 
 fn listing(spec: &EnvSpec) -> Listing {
@@ -55,9 +55,9 @@ fn shown(score: Option<f64>) -> String {
 
 pub fn run(printer: &Printer, cli: &Cli) -> anyhow::Result<i32> {
     let dir = assets::resolve_dir(cli.assets.as_deref());
-    let rows: Vec<Row> = env::IDS
-        .iter()
-        .map(|&id| match env::make(id, &dir) {
+    let rows: Vec<Row> = EnvId::ALL
+        .into_iter()
+        .map(|id| match id.make(&dir) {
             Ok(e) => Row::Ok(listing(e.spec())),
             Err(err) => Row::Failed { id, error: err.to_string() },
         })

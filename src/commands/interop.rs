@@ -3,7 +3,7 @@ use crate::cli::{Cli, ExportArgs, ImportArgs, SplitArgs};
 use crate::commands::Usage;
 use crate::printer::Printer;
 use cassette::dataset::split::split as split_dataset;
-use cassette::env;
+use cassette::env::EnvId;
 use cassette::interop::{self, EnvTag, ExportOptions, Format, ImportOptions};
 use cassette::output::WriteMode;
 
@@ -35,10 +35,15 @@ pub fn export(printer: &Printer, a: &ExportArgs) -> anyhow::Result<i32> {
 }
 
 /// An environment's dims and rate, from the environment itself.
-fn env_tag(id: &'static str, assets: &std::path::Path) -> cassette::Result<EnvTag> {
-    let e = env::make(id, assets)?;
+fn env_tag(id: EnvId, assets: &std::path::Path) -> cassette::Result<EnvTag> {
+    let e = id.make(assets)?;
     let spec = e.spec();
-    Ok(EnvTag { id, obs_dim: spec.observation.dim(), act_dim: spec.action.dim(), control_hz: spec.control_hz() })
+    Ok(EnvTag {
+        id: id.as_str(),
+        obs_dim: spec.observation.dim(),
+        act_dim: spec.action.dim(),
+        control_hz: spec.control_hz(),
+    })
 }
 
 pub fn import(printer: &Printer, cli: &Cli, a: &ImportArgs) -> anyhow::Result<i32> {
@@ -52,9 +57,8 @@ pub fn import(printer: &Printer, cli: &Cli, a: &ImportArgs) -> anyhow::Result<i3
     }
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     if let Some(id) = &a.env {
-        let known = env::IDS.iter().copied().find(|k| *k == id.as_str() && *k != "cassie");
-        let Some(id) = known else {
-            let known = env::IDS.iter().filter(|k| **k != "cassie").copied().collect::<Vec<_>>().join(", ");
+        let Some(id) = EnvId::of_d4rl_layout(id) else {
+            let known = EnvId::list(EnvId::d4rl());
             return Err(Usage(format!(
                 "--env: {id:?} is not an environment imported data can be scored in; give one of {known}"
             ))
@@ -63,8 +67,10 @@ pub fn import(printer: &Printer, cli: &Cli, a: &ImportArgs) -> anyhow::Result<i3
         opts.env = Some(env_tag(id, &assets).map_err(|e| anyhow::anyhow!("{}: --env: {e}", a.file.display()))?);
     } else if format == Format::Minari {
         // What a Minari env_spec may name (D4RL files name none); a missing model leaves one out.
-        opts.known_envs =
-            ["hopper", "walker2d", "halfcheetah"].iter().filter_map(|id| env_tag(id, &assets).ok()).collect();
+        opts.known_envs = [EnvId::Hopper, EnvId::Walker2d, EnvId::HalfCheetah]
+            .into_iter()
+            .filter_map(|id| env_tag(id, &assets).ok())
+            .collect();
     }
     let s = interop::import(&a.file, format, &a.out, &opts)?;
     printer.summary(&s, || {

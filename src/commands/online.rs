@@ -1,7 +1,6 @@
 //! `cassette train --online ENV`: online TD3 in an environment, with checkpoints and resume.
 use crate::cli::{Cli, TrainArgs};
 use crate::printer::Printer;
-use cassette::env;
 use cassette::error::Error;
 use cassette::output::{Claim, Kind};
 use cassette::train::online::{OnlineConfig, OnlineRun, OnlineSummary};
@@ -10,9 +9,9 @@ use cassette::train::td3;
 use indicatif::ProgressStyle;
 
 pub fn run(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32> {
-    let id = args.online.as_deref().expect("train without a dataset is online");
+    let id = args.online.expect("train without a dataset is online");
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
-    let (mut env, mut eval_env) = (env::make(id, &assets)?, env::make(id, &assets)?);
+    let (mut env, mut eval_env) = (id.make(&assets)?, id.make(&assets)?);
     let cfg = OnlineConfig {
         steps: args.steps,
         start_steps: args.start_steps,
@@ -34,7 +33,7 @@ pub fn run(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32
         std::fs::create_dir_all(out)?;
         cassette::output::mark(out, Kind::OnlineRun)?;
         let report = OnlineReport {
-            env: id.into(),
+            env: id.to_string(),
             config: cfg.clone(),
             summary: OnlineSummary::default(),
             checkpoints: vec![],
@@ -87,9 +86,9 @@ pub fn run(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32
 /// The saved run in `out`, checked against the asked settings (only `steps` may differ).
 fn resume(
     out: &std::path::Path,
-    id: &str,
+    id: cassette::env::EnvId,
     cfg: &OnlineConfig,
-    env: &dyn env::Env,
+    env: &dyn cassette::env::Env,
 ) -> anyhow::Result<(OnlineRun, OnlineReport)> {
     let path = out.join(RESUME_FILE);
     if !path.exists() {
@@ -101,7 +100,7 @@ fn resume(
         .into());
     }
     let (saved_env, saved_cfg, saved) = online_files::load_state(&path)?;
-    if saved_env != id {
+    if saved_env != id.as_str() {
         return Err(Error::invalid(&path, "env", format!("the saved run trained in {saved_env}, not {id}")).into());
     }
     // Threads do not change the numbers (and are not saved).

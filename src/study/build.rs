@@ -16,6 +16,7 @@ use cassette_data::error::{IoContext, Result};
 use cassette_data::output::WriteMode;
 use cassette_data::progress::Reporter;
 use cassette_learn::evaluate::EvalTargets;
+use cassette_sim::env::EnvId;
 use cassette_sim::hwlog::HardwareLogOptions;
 
 /// The Gym-MuJoCo tasks, whose datasets share one figure (rows by task, columns by quality).
@@ -204,7 +205,7 @@ pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
     let (env, targets) = match cassette_learn::evaluate::in_env::env_of(&dataset.manifest.spec) {
         Some(id) => (id.to_string(), None),
         None => match cassette_learn::sanity::targets_in(&dataset)? {
-            Ok(targets) => ("cassie".to_string(), Some(targets)),
+            Ok(targets) => (EnvId::Cassie.to_string(), Some(targets)),
             Err(why) => {
                 return Err(study.dataset_error(
                     d,

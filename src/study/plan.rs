@@ -12,6 +12,7 @@ use toml::Spanned;
 use cassette_data::dataset::merge::By;
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_learn::train::run::Algo;
+use cassette_sim::env::EnvId;
 
 /// Largest update budget per run a study accepts (10M: days of a core).
 pub const MAX_STEPS: u64 = 10_000_000;
@@ -321,12 +322,12 @@ impl Study {
                 return Err(at(by.span(), "by", "applies to a mix only".into()));
             }
             if let Some(env) = &d.env
-                && !cassette_sim::env::IDS.contains(&env.get_ref().as_str())
+                && EnvId::find(env.get_ref()).is_none()
             {
                 return Err(at(
                     env.span(),
                     "env",
-                    format!("{:?} is not an environment; known: {}", env.get_ref(), cassette_sim::env::IDS.join(", ")),
+                    format!("{:?} is not an environment; known: {}", env.get_ref(), EnvId::list(EnvId::ALL)),
                 ));
             }
             let steps = d.steps.as_ref().map(|s| budget(s, "steps")).transpose()?.unwrap_or(steps);

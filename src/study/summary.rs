@@ -9,6 +9,7 @@ use super::build::Ready;
 use super::results::RunRecord;
 pub use super::stats::MeanStd;
 use super::stats::{distinct, mean_std};
+use cassette_sim::env::EnvId;
 
 /// Published scores: dataset → source → algorithm → normalised score (studies/published.toml).
 type Published = BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>>;
@@ -203,12 +204,13 @@ fn findings(datasets: &[Ready], cells: &[Cell], runs: &[RunRecord]) -> Vec<Findi
     };
     let random = names(&|d| d.figure == "gym-mujoco" && d.column == "random");
     every("Gym-MuJoCo random: all three poor (< 30)", random, &["bc", "td3", "td3bc"], &|v| v.is_none_or(|v| v < 30.0));
-    let cassie_good =
-        names(&|d| d.env == "cassie" && ["expert", "speed-only", "sweep-half"].contains(&d.column.as_str()));
+    let cassie_good = names(&|d| {
+        d.env == EnvId::Cassie.as_str() && ["expert", "speed-only", "sweep-half"].contains(&d.column.as_str())
+    });
     every("Cassie: BC works on expert, speed-only and sweep-half (≥ 80)", cassie_good, &["bc"], &|v| {
         v.is_some_and(|v| v >= 80.0)
     });
-    let cassie = names(&|d| d.env == "cassie");
+    let cassie = names(&|d| d.env == EnvId::Cassie.as_str());
     every("Cassie: TD3 and TD3+BC fail on every dataset (< 50)", cassie.clone(), &["td3", "td3bc"], &|v| {
         v.is_none_or(|v| v < 50.0)
     });

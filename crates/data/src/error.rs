@@ -95,7 +95,7 @@ pub enum Error {
     #[error("{what}; collect or import episodes first")]
     NothingToTrain { what: &'static str },
 
-    /// An environment id that `env::make` does not know; `known` lists the ids it does.
+    /// An environment id that `EnvId::parse` does not know; `known` lists the ids it does.
     #[error("unknown environment '{id}'; known environments: {known}")]
     UnknownEnv { id: String, known: String },
 

@@ -7,7 +7,7 @@
 //!
 //! Stepping an environment:
 //! ```no_run
-//! let mut env = cassette_sim::env::make("hopper", std::path::Path::new("../shared/assets"))?;
+//! let mut env = cassette_sim::env::EnvId::Hopper.make(std::path::Path::new("../shared/assets"))?;
 //! env.reset(0);
 //! let step = env.step(&vec![0.0; env.spec().action.dim()])?;
 //! println!("{} observations, reward {}", env.observation().len(), step.reward);

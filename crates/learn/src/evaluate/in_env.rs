@@ -7,7 +7,7 @@ use crate::train::run::{Actor, Score, Scorer};
 use cassette_data::error::{Error, Result};
 use cassette_data::record::DatasetSpec;
 use cassette_data::rng::Rng;
-use cassette_sim::env::{self, Env, ScoreRef};
+use cassette_sim::env::{Env, EnvId, ScoreRef};
 use cassette_sim::policy::Policy;
 use cassette_sim::rollout::{Behaviour, PolicyBehaviour};
 use serde::Serialize;
@@ -15,19 +15,19 @@ use std::path::Path;
 
 /// The environment a dataset is scored in, if its spec names one of the layer's (Cassie's
 /// datasets name an observation layout and are scored on their own commands instead).
-pub fn env_of(spec: &DatasetSpec) -> Option<&'static str> {
-    env::IDS.iter().copied().find(|id| *id == spec.observation_layout && *id != "cassie")
+pub fn env_of(spec: &DatasetSpec) -> Option<EnvId> {
+    EnvId::of_d4rl_layout(&spec.observation_layout)
 }
 
 /// Evaluation episodes per score: D4RL's 100 for Maze2D, 10 for the locomotion tasks.
-pub fn episodes_for(env_id: &str) -> usize {
-    if env_id.starts_with("maze2d-") { 100 } else { 10 }
+pub fn episodes_for(env_id: EnvId) -> usize {
+    if env_id.is_maze2d() { 100 } else { 10 }
 }
 
 /// One evaluation.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct EnvEval {
-    pub env: &'static str,
+    pub env: EnvId,
     pub normalized_score: f64,
     pub mean_return: f64,
     /// Share of episodes that ended in a termination (a fall).
@@ -39,19 +39,18 @@ pub struct EnvEval {
 
 pub struct EnvEvaluator {
     env: Box<dyn Env>,
-    id: &'static str,
+    id: EnvId,
     score: ScoreRef,
     seeds: Vec<u64>,
     pub last: Option<EnvEval>,
 }
 
 impl EnvEvaluator {
-    pub fn new(env_id: &'static str, assets: &Path, seed: u64) -> Result<Self> {
-        let env = env::make(env_id, assets)?;
-        let score = env
-            .spec()
-            .score
-            .ok_or_else(|| Error::invalid(Path::new(env_id), "score", "the environment has no reference returns"))?;
+    pub fn new(env_id: EnvId, assets: &Path, seed: u64) -> Result<Self> {
+        let env = env_id.make(assets)?;
+        let score = env.spec().score.ok_or_else(|| {
+            Error::invalid(Path::new(env_id.as_str()), "score", "the environment has no reference returns")
+        })?;
         let seeds =
             (0..episodes_for(env_id) as u64).map(|k| Rng::for_item(seed ^ 0xe7a1_0f_e4b5, k).next_u64()).collect();
         Ok(EnvEvaluator { env, id: env_id, score, seeds, last: None })
@@ -136,14 +135,14 @@ mod tests {
     #[test]
     fn maze2d_scores_use_d4rls_constants_and_fixed_seeds() {
         let assets = crate::test_assets_dir();
-        let mut ev = EnvEvaluator::new("maze2d-umaze", &assets, 0).unwrap();
+        let mut ev = EnvEvaluator::new(EnvId::Maze2dUmaze, &assets, 0).unwrap();
         let a = ev.evaluate(Box::new(Greedy)).unwrap();
         let b = ev.evaluate(Box::new(Greedy)).unwrap();
         assert_eq!(a, b, "the same episodes every time");
         assert_eq!(a.episodes, 100);
         assert_eq!(a.normalized_score, 100.0 * (a.mean_return - 23.85) / (161.86 - 23.85));
         assert!(a.mean_return > 0.0 && a.termination_rate == 0.0, "{a:?}");
-        let mut other = EnvEvaluator::new("maze2d-umaze", &assets, 1).unwrap();
+        let mut other = EnvEvaluator::new(EnvId::Maze2dUmaze, &assets, 1).unwrap();
         assert_ne!(other.evaluate(Box::new(Greedy)).unwrap().mean_return, a.mean_return, "another seed, other starts");
     }
 
@@ -152,7 +151,7 @@ mod tests {
         let mut spec = cassette_data::dataset::synthetic::synthetic_spec(4, 2, true);
         assert_eq!(env_of(&spec), None);
         spec.observation_layout = "hopper".into();
-        assert_eq!(env_of(&spec), Some("hopper"));
+        assert_eq!(env_of(&spec), Some(EnvId::Hopper));
         spec.observation_layout = "cassie".into();
         assert_eq!(env_of(&spec), None);
     }

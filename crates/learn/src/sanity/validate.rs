@@ -23,6 +23,7 @@ use cassette_data::dataset::action_coverage::{ActionCoverage, CoverageOptions, C
 use cassette_data::error::{Error, Result};
 use cassette_data::plot;
 use cassette_data::record::Episode;
+use cassette_sim::env::EnvId;
 use cassette_sim::sim::CassieSim;
 use cassette_sim::sim::cassie::NU;
 use cassette_sim::sim::observe::Layout;
@@ -284,7 +285,7 @@ fn conclude(report: &mut ValidateReport, runs: &[(RunResult, Option<EvalResult>)
 /// What scores the learners: one of Cassie's targets, an environment, or held-out actions.
 struct Scorers<'a> {
     targets: Option<&'a EvalTargets>,
-    env: Option<&'static str>,
+    env: Option<EnvId>,
     heldout: Option<&'a HeldOut>,
 }
 

@@ -162,7 +162,7 @@ impl OnlineRun {
         let (od, ad) = (spec.observation.dim(), spec.action.dim());
         if !spec.action.low.iter().chain(&spec.action.high).all(|x| x.is_finite()) {
             return Err(Error::invalid(
-                Path::new(spec.id),
+                Path::new(spec.id.as_str()),
                 "action bounds",
                 "online TD3 needs finite action bounds to scale its [-1, 1] actions",
             ));
@@ -250,7 +250,7 @@ impl OnlineRun {
         let spec = env.spec().clone();
         if eval_env.spec().id != spec.id {
             return Err(Error::invalid(
-                Path::new(spec.id),
+                Path::new(spec.id.as_str()),
                 "eval env",
                 format!("is {}, training runs in {}", eval_env.spec().id, spec.id),
             ));
@@ -370,7 +370,7 @@ fn evaluate(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cassette_sim::env;
+    use cassette_sim::env::EnvId;
 
     fn hopper_run(steps: u64, start_steps: u64) -> OnlineSummary {
         let assets = crate::test_assets_dir();
@@ -383,7 +383,7 @@ mod tests {
             td3: Td3BcConfig { hidden: vec![64, 64], ..td3::config() },
             ..OnlineConfig::default()
         };
-        let (mut e, mut ev) = (env::make("hopper", &assets).unwrap(), env::make("hopper", &assets).unwrap());
+        let (mut e, mut ev) = (EnvId::Hopper.make(&assets).unwrap(), EnvId::Hopper.make(&assets).unwrap());
         train(&mut *e, &mut *ev, &cfg, &mut |_, _| {}).unwrap().1
     }
 
@@ -432,7 +432,7 @@ mod tests {
             td3: Td3BcConfig { hidden: vec![32, 32], ..td3::config() },
             ..OnlineConfig::default()
         };
-        let (mut e, mut ev) = (env::make("hopper", &assets).unwrap(), env::make("hopper", &assets).unwrap());
+        let (mut e, mut ev) = (EnvId::Hopper.make(&assets).unwrap(), EnvId::Hopper.make(&assets).unwrap());
         let mut whole = OnlineRun::new(&*e, &cfg).unwrap();
         let mut kept = Keep(Vec::new());
         whole.run(&mut *e, &mut *ev, &mut kept).unwrap();
@@ -440,7 +440,7 @@ mod tests {
         let first = kept.0.remove(0);
         let at = first.progress.t;
         assert!((1_000..2_000).contains(&at) && first.buffer[3].len() as u64 == at, "saved at {at}");
-        let (mut e2, mut ev2) = (env::make("hopper", &assets).unwrap(), env::make("hopper", &assets).unwrap());
+        let (mut e2, mut ev2) = (EnvId::Hopper.make(&assets).unwrap(), EnvId::Hopper.make(&assets).unwrap());
         let mut resumed = OnlineRun::resume(&*e2, &cfg, first, Path::new("saved")).unwrap();
         resumed.run(&mut *e2, &mut *ev2, &mut Keep(Vec::new())).unwrap();
         assert_eq!(resumed.learner.state(), whole.learner.state());
@@ -452,7 +452,7 @@ mod tests {
     #[test]
     fn an_eval_env_of_another_task_is_refused() {
         let assets = crate::test_assets_dir();
-        let (mut e, mut ev) = (env::make("hopper", &assets).unwrap(), env::make("walker2d", &assets).unwrap());
+        let (mut e, mut ev) = (EnvId::Hopper.make(&assets).unwrap(), EnvId::Walker2d.make(&assets).unwrap());
         let err = train(&mut *e, &mut *ev, &OnlineConfig { steps: 10, ..OnlineConfig::default() }, &mut |_, _| {})
             .err()
             .unwrap();

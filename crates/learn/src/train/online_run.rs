@@ -43,6 +43,30 @@ pub fn checkpoints(dir: &Path) -> Result<Vec<CheckpointEntry>> {
     Ok(listed.checkpoints)
 }
 
+/// Refuses a run that has not finished (still training, or stopped): its last checkpoint is not
+/// its final policy, and D4RL's medium is picked against the final evaluation.
+pub fn require_finished(dir: &Path) -> Result<()> {
+    let path = dir.join(REPORT_FILE);
+    let text = std::fs::read_to_string(&path).at(&path)?;
+    let report: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "finished", e.to_string()))?;
+    if report["finished"].as_bool() == Some(true) {
+        return Ok(());
+    }
+    let (done, planned) = (report["summary"]["steps"].as_u64(), report["config"]["steps"].as_u64());
+    let at = match (done, planned) {
+        (Some(d), Some(p)) => format!("at step {d} of {p}"),
+        _ => "before its end".to_string(),
+    };
+    Err(Error::invalid(
+        &path,
+        "finished",
+        format!(
+            "is not true: the run is {at}, still training or stopped; resume it to its end before its checkpoints are picked"
+        ),
+    ))
+}
+
 /// The run's exploration noise (`config.expl_noise` of `online.json`; σ in the actions' [-1, 1]
 /// units, which are Gym-MuJoCo's own).
 pub fn exploration_noise(dir: &Path) -> Result<f64> {

@@ -3,7 +3,7 @@
 //! is one [`EpisodePlan`] (command, length, push): [`Cassie::begin`] starts one, and
 //! `reset(seed)` starts the grid's episode `seed`. The action is the ten motors' PD targets minus
 //! their offsets; the reward is the named terms of `reward::reward`.
-use super::{BoxSpace, Env, EnvSpec, EpisodeClock, ModelSource, StepInfo, StepOutcome, check_len};
+use super::{BoxSpace, Env, EnvId, EnvSpec, EpisodeClock, ModelSource, StepInfo, StepOutcome, check_len};
 use crate::assets;
 use crate::policy::control::{Actuation, ControlSpec};
 use crate::reward::{self, RobotState, TERM_NAMES};
@@ -175,7 +175,7 @@ impl Cassie {
             high: (0..NU).map(|i| ranges[i][1] - ACTION_OFFSET[i]).collect(),
         };
         let spec = EnvSpec {
-            id: "cassie",
+            id: EnvId::Cassie,
             reference: "Cassie (MuJoCo Menagerie), an expert family's control loop, pushes, a command grid",
             model: ModelSource::File(Path::new(assets::MODEL_DIR).join("scene.xml")),
             observation: BoxSpace::unbounded(control.layout.dim()),
@@ -227,7 +227,7 @@ impl Cassie {
         Ok(Cassie::new(sim, control, phase_add, record_layout, grid))
     }
 
-    /// `cassette envs` and `env::make("cassie")`: the apex expert's loop (apex49, clock advance 2)
+    /// `cassette envs` and `EnvId::Cassie.make`: the apex expert's loop (apex49, clock advance 2)
     /// on a speed grid of 0 to 3 m/s straight ahead, 10 s per episode.
     pub fn standard(assets_dir: &Path) -> Result<Self> {
         let sim = CassieSim::load(&assets_dir.join(assets::MODEL_DIR))?;
@@ -308,7 +308,7 @@ impl Cassie {
         self.sim.forward();
         let health = self.sim.health();
         if health == Health::Diverged {
-            return Err(Error::Diverged { env: self.spec.id.into(), step: self.step });
+            return Err(Error::Diverged { env: self.spec.id.to_string(), step: self.step });
         }
         // Scored against the recorded command (the same as the acting one unless relabelled).
         let scored = self.recorded.as_ref().map_or(&self.acting.ctx, |r| &r.ctx);

@@ -6,7 +6,7 @@
 //! qvel (clipped to ±10 for hopper and walker). Reward: forward velocity Δx / dt, plus 1 while
 //! healthy (hopper, walker), minus the weighted ‖action‖². Hopper and walker terminate when
 //! unhealthy; the cheetah never does. Episodes are truncated at 1000 steps.
-use super::{BoxSpace, Env, EnvSpec, EpisodeClock, ModelSource, Physics, ScoreRef, StepOutcome, check_len};
+use super::{BoxSpace, Env, EnvId, EnvSpec, EpisodeClock, ModelSource, Physics, ScoreRef, StepOutcome, check_len};
 use crate::assets;
 use cassette_data::error::Result;
 use cassette_data::rng::Rng;
@@ -41,7 +41,7 @@ enum ResetNoise {
 
 #[derive(Debug, Clone, Copy)]
 struct Params {
-    id: &'static str,
+    id: EnvId,
     reference: &'static str,
     xml: &'static str,
     frame_skip: usize,
@@ -53,18 +53,18 @@ struct Params {
 }
 
 impl Robot {
-    pub fn id(self) -> &'static str {
+    pub fn id(self) -> EnvId {
         self.params().id
     }
 
     pub fn score(self) -> ScoreRef {
-        cassette_data::score::d4rl_reference(self.id()).expect("every locomotion robot has D4RL references")
+        self.id().score_ref().expect("every locomotion robot has D4RL references")
     }
 
     fn params(self) -> Params {
         match self {
             Robot::Hopper => Params {
-                id: "hopper",
+                id: EnvId::Hopper,
                 reference: "Hopper-v5 (gymnasium 1.4.0)",
                 xml: "gymnasium/hopper.xml",
                 frame_skip: 4,
@@ -77,7 +77,7 @@ impl Robot {
                 reset: ResetNoise::Uniform(5e-3),
             },
             Robot::Walker2d => Params {
-                id: "walker2d",
+                id: EnvId::Walker2d,
                 reference: "Walker2d-v5 (gymnasium 1.4.0) with xml_file = walker2d.xml (D4RL's feet friction)",
                 xml: "gymnasium/walker2d.xml",
                 frame_skip: 4,
@@ -87,7 +87,7 @@ impl Robot {
                 reset: ResetNoise::Uniform(5e-3),
             },
             Robot::HalfCheetah => Params {
-                id: "halfcheetah",
+                id: EnvId::HalfCheetah,
                 reference: "HalfCheetah-v5 (gymnasium 1.4.0)",
                 xml: "gymnasium/half_cheetah.xml",
                 frame_skip: 5,

@@ -2,11 +2,12 @@
 //! An environment owns a MuJoCo model (a file or generated MJCF), resets from a seed, steps an
 //! action into the next observation, a reward and the terminated/truncated flags, and describes
 //! itself by an [`EnvSpec`]: observation and action bounds, control rate, episode length and the
-//! D4RL reference returns that normalise a score. [`make`] builds one by id.
+//! D4RL reference returns that normalise a score. [`EnvId::make`] builds one by id.
 //!
 //! ```no_run
 //! # fn main() -> cassette_data::Result<()> {
-//! let mut env = cassette_sim::env::make("hopper", std::path::Path::new("../shared/assets"))?;
+//! use cassette_sim::env::EnvId;
+//! let mut env = EnvId::parse("hopper")?.make(std::path::Path::new("../shared/assets"))?;
 //! env.reset(7);
 //! let out = env.step(&[0.1, -0.2, 0.3])?;
 //! println!("{:?} reward {} terminated {}", env.observation(), out.reward, out.terminated);
@@ -28,13 +29,15 @@ macro_rules! state_from_physics {
 }
 
 pub mod cassie;
+mod id;
 pub mod locomotion;
 pub mod maze2d;
 pub mod physics;
 
 use cassette_data::error::{Error, Result};
+pub use id::EnvId;
 pub use physics::Physics;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Per-dimension bounds of an observation or an action (±inf where unbounded).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -73,7 +76,7 @@ pub enum ModelSource {
 /// What an environment is, for collectors, evaluators, trainers and `cassette envs`.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct EnvSpec {
-    pub id: &'static str,
+    pub id: EnvId,
     /// The environment this one reproduces, e.g. "Hopper-v5 (gymnasium 1.4.0)".
     pub reference: &'static str,
     pub model: ModelSource,
@@ -162,35 +165,8 @@ pub struct StepInfo<'a> {
     pub perturbed: bool,
 }
 
-/// The known environment ids, in the order `cassette envs` lists them.
-pub const IDS: &[&str] =
-    &["maze2d-open", "maze2d-umaze", "maze2d-medium", "maze2d-large", "hopper", "walker2d", "halfcheetah", "cassie"];
-
-/// Builds the environment `id`; model files are read from the asset directory `assets`.
-pub fn make(id: &str, assets: &Path) -> Result<Box<dyn Env>> {
-    use locomotion::{Locomotion, Robot};
-    use maze2d::{Layout, Maze2d};
-    Ok(match id {
-        "cassie" => Box::new(cassie::Cassie::standard(assets)?),
-        "maze2d-open" => Box::new(Maze2d::new(Layout::Open)?),
-        "maze2d-umaze" => Box::new(Maze2d::new(Layout::Umaze)?),
-        "maze2d-medium" => Box::new(Maze2d::new(Layout::Medium)?),
-        "maze2d-large" => Box::new(Maze2d::new(Layout::Large)?),
-        "hopper" => Box::new(Locomotion::new(Robot::Hopper, assets)?),
-        "walker2d" => Box::new(Locomotion::new(Robot::Walker2d, assets)?),
-        "halfcheetah" => Box::new(Locomotion::new(Robot::HalfCheetah, assets)?),
-        _ => return Err(Error::UnknownEnv { id: id.to_string(), known: IDS.join(", ") }),
-    })
-}
-
-/// D4RL's score references of environment `id`, without building it (no assets needed); `None`
-/// for Cassie and unknown ids.
-pub fn score_ref(id: &str) -> Option<ScoreRef> {
-    cassette_data::score::d4rl_reference(id)
-}
-
 /// Fails unless `values` has `want` entries, naming the environment and the field.
-pub(crate) fn check_len(env: &str, field: &'static str, values: &[f64], want: usize) -> Result<()> {
+pub(crate) fn check_len(env: EnvId, field: &'static str, values: &[f64], want: usize) -> Result<()> {
     if values.len() == want {
         Ok(())
     } else {
@@ -209,7 +185,7 @@ pub fn record_spec(env: &dyn Env, goal_info: bool) -> cassette_data::record::Dat
     use cassette_data::record::{DatasetSpec, Dim, InfoColumn};
     let spec = env.spec();
     let dims = |prefix: &str, n: usize| (0..n).map(|i| Dim::new(format!("{prefix}_{i}"), "")).collect::<Vec<_>>();
-    let (observations, actions) = if spec.id.starts_with("maze2d-") {
+    let (observations, actions) = if spec.id.is_maze2d() {
         (
             vec![Dim::new("x", "m"), Dim::new("y", "m"), Dim::new("vx", "m/s"), Dim::new("vy", "m/s")],
             vec![Dim::new("force_x", "normalised"), Dim::new("force_y", "normalised")],
@@ -264,10 +240,10 @@ mod tests {
 
     #[test]
     fn every_id_builds_and_an_unknown_one_lists_the_known() {
-        for id in IDS {
-            let mut env = make(id, &crate::assets::test_dir()).unwrap();
+        for id in EnvId::ALL {
+            let mut env = id.make(&crate::assets::test_dir()).unwrap();
             let spec = env.spec().clone();
-            assert_eq!(spec.id, *id);
+            assert_eq!(spec.id, id);
             assert_eq!(env.reset(1).len(), spec.observation.dim(), "{id}");
             let err = env.step(&vec![0.0; spec.action.dim() + 1]).unwrap_err().to_string();
             assert_eq!(
@@ -279,7 +255,7 @@ mod tests {
                 )
             );
         }
-        let err = make("hoper", &crate::assets::test_dir()).err().unwrap().to_string();
+        let err = EnvId::parse("hoper").err().unwrap().to_string();
         assert!(
             err.contains("unknown environment 'hoper'")
                 && err.contains("maze2d-umaze, maze2d-medium")
@@ -302,7 +278,7 @@ mod tests {
 
     #[test]
     fn normalised_scores_use_d4rl_constants() {
-        let hopper = make("hopper", &crate::assets::test_dir()).unwrap();
+        let hopper = EnvId::Hopper.make(&crate::assets::test_dir()).unwrap();
         let s = hopper.spec().score.unwrap();
         assert_eq!((s.random, s.expert), (-20.272305, 3234.3));
         assert!((s.normalise(3234.3) - 100.0).abs() < 1e-9 && s.normalise(-20.272305).abs() < 1e-9);

@@ -10,7 +10,7 @@
 //! target. Never terminates; truncated at D4RL's episode length.
 pub mod controller;
 
-use super::{BoxSpace, Env, EnvSpec, EpisodeClock, ModelSource, Physics, ScoreRef, StepOutcome, check_len};
+use super::{BoxSpace, Env, EnvId, EnvSpec, EpisodeClock, ModelSource, Physics, ScoreRef, StepOutcome, check_len};
 use cassette_data::error::{Error, Result};
 use cassette_data::rng::Rng;
 use std::fmt::Write;
@@ -30,12 +30,12 @@ pub enum Layout {
 impl Layout {
     pub const ALL: [Layout; 4] = [Layout::Open, Layout::Umaze, Layout::Medium, Layout::Large];
 
-    pub fn id(self) -> &'static str {
+    pub fn id(self) -> EnvId {
         match self {
-            Layout::Open => "maze2d-open",
-            Layout::Umaze => "maze2d-umaze",
-            Layout::Medium => "maze2d-medium",
-            Layout::Large => "maze2d-large",
+            Layout::Open => EnvId::Maze2dOpen,
+            Layout::Umaze => EnvId::Maze2dUmaze,
+            Layout::Medium => EnvId::Maze2dMedium,
+            Layout::Large => EnvId::Maze2dLarge,
         }
     }
 
@@ -73,7 +73,7 @@ impl Layout {
 
     /// d4rl/infos.py, sparse reward.
     pub fn score(self) -> ScoreRef {
-        cassette_data::score::d4rl_reference(self.id()).expect("every Maze2D layout has D4RL references")
+        self.id().score_ref().expect("every Maze2D layout has D4RL references")
     }
 }
 
@@ -229,7 +229,7 @@ impl Maze2d {
     /// One of D4RL's mazes with its evaluation target (the goal cell) and sparse reward.
     pub fn new(layout: Layout) -> Result<Self> {
         let maze = Maze::parse(layout.text())?;
-        let physics = Physics::from_mjcf(&maze.mjcf(), layout.id())?;
+        let physics = Physics::from_mjcf(&maze.mjcf(), layout.id().as_str())?;
         let spec = EnvSpec {
             id: layout.id(),
             reference: layout.reference(),
