@@ -10,6 +10,7 @@
 pub mod collect;
 pub mod convert;
 pub mod study;
+pub mod toml_error;
 
 pub use cassette_data::{
     Error, GIT_COMMIT, Result, VERSION, dataset, error, interop, log_dir, matmul, output, plot, progress, record, rng,

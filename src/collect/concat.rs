@@ -44,7 +44,7 @@ pub struct Part {
 
 impl ConcatRecipe {
     pub fn parse(text: &str, path: &Path) -> Result<ConcatRecipe> {
-        let mut recipe: ConcatRecipe = toml::from_str(text).map_err(|e| super::toml_error::toml_error(&e, path))?;
+        let mut recipe: ConcatRecipe = toml::from_str(text).map_err(|e| crate::toml_error::toml_error(&e, path))?;
         if recipe.concat.is_empty() {
             return Err(Error::invalid(path, "concat", "is empty; list the run recipes to put one after another"));
         }
@@ -54,7 +54,7 @@ impl ConcatRecipe {
             let part_path = dir.join(rel);
             let text = std::fs::read_to_string(&part_path).at(&part_path)?;
             let table: toml::Table =
-                toml::from_str(&text).map_err(|e| super::toml_error::toml_error(&e, &part_path))?;
+                toml::from_str(&text).map_err(|e| crate::toml_error::toml_error(&e, &part_path))?;
             if table.contains_key("concat") {
                 return Err(Error::invalid(
                     path,

@@ -96,7 +96,7 @@ pub const MAX_ACTION_NOISE: f64 = 10.0;
 
 impl EnvRecipe {
     pub fn parse(text: &str, path: &Path) -> Result<EnvRecipe> {
-        let recipe: EnvRecipe = toml::from_str(text).map_err(|e| super::toml_error::toml_error(&e, path))?;
+        let recipe: EnvRecipe = toml::from_str(text).map_err(|e| crate::toml_error::toml_error(&e, path))?;
         recipe.validate(path)?;
         Ok(recipe)
     }

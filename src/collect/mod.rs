@@ -14,7 +14,6 @@ pub mod medium_pick;
 pub mod plan;
 pub mod recipe;
 pub mod replay;
-pub mod toml_error;
 
 pub use cassie::{Expert, load_expert, policy_path, recipe_plans};
 

@@ -1,7 +1,7 @@
 //! Collector recipes (`collectors/*.toml`): which expert, which command grid, which pushes,
 //! which seed and observation layout. Unknown keys and out-of-range values are errors that name
 //! the file and the field.
-use super::toml_error::toml_error;
+use crate::toml_error::toml_error;
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_sim::env::EnvId;
 use serde::{Deserialize, Serialize};

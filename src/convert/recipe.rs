@@ -8,12 +8,69 @@ use serde::{Deserialize, Serialize};
 use super::resample::Interp;
 use cassette_data::error::{Error, IoContext, Result};
 
-/// How a stale or missing value is handled (recipe `resample.on_stale`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How a stale or missing value is handled (`resample.on_stale`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum OnStale {
+    /// Keep the last value (counted).
+    #[default]
     Hold,
     DropEpisode,
     Error,
+}
+
+/// How a sensor stream meets the control grid (`resample.method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Quaternions: normalised lerp.
+    #[default]
+    Linear,
+    Nearest,
+}
+
+impl Method {
+    pub fn interp(self) -> Interp {
+        match self {
+            Method::Linear => Interp::Linear,
+            Method::Nearest => Interp::Nearest,
+        }
+    }
+}
+
+/// What starts or ends an episode (`segment.by`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SegmentBy {
+    /// Every file starts an episode (always, whether listed or not).
+    File,
+    /// A new episode when the command changes.
+    Command,
+    /// An episode ends, terminal, when the pelvis drops below `fall_height`.
+    Fall,
+}
+
+/// The frame of the state topic's linear velocity (`topics.state.twist_frame`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TwistFrame {
+    /// The pelvis frame, as ROS Odometry's twist.
+    #[default]
+    Body,
+    World,
+}
+
+/// Where the pelvis velocity comes from (`estimate.pelvis`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PelvisSource {
+    /// The state topic when present, else the complementary filter.
+    #[default]
+    Log,
+    /// Always estimated from IMU + encoders + contact (the state topic is ignored).
+    Estimate,
+    /// The state topic when present, else the contact-aided invariant EKF.
+    Inekf,
 }
 
 /// Most samples a stream keeps (`resample.window`) and the highest control rate (Hz) a recipe may ask.
@@ -96,17 +153,13 @@ pub struct StateTopic {
     pub orientation: String,
     /// Linear velocity; `twist_frame` says its frame ("body" as ROS Odometry, or "world").
     pub linear_velocity: String,
-    #[serde(default = "body")]
-    pub twist_frame: String,
+    #[serde(default)]
+    pub twist_frame: TwistFrame,
     /// Estimator lag (s): the estimate stamped t describes the truth at t − lag_s, so stamps are
     /// moved back by it on read. Default: the log metadata's `noise.estimator_lag_ms` when
     /// present (simulated logs), else 0.
     #[serde(default)]
     pub lag_s: Option<f64>,
-}
-
-fn body() -> String {
-    "body".into()
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -136,65 +189,31 @@ pub struct ActionTopic {
 #[serde(deny_unknown_fields)]
 pub struct Resample {
     /// "linear" (quaternions: normalised lerp) or "nearest".
-    #[serde(default = "linear")]
-    pub method: String,
+    #[serde(default)]
+    pub method: Method,
     /// A sensor stream whose samples around a control time are further apart than this is stale
     /// there (s).
     #[serde(default = "max_gap")]
     pub max_gap_s: f64,
     /// What a stale or missing value does: "hold" the last value (counted), "drop-episode" or
     /// "error".
-    #[serde(default = "hold")]
-    pub on_stale: String,
+    #[serde(default)]
+    pub on_stale: OnStale,
     /// Samples each stream keeps to reorder jittered stamps and look back from a control time.
     #[serde(default = "window")]
     pub window: usize,
 }
 
-fn linear() -> String {
-    "linear".into()
-}
 fn max_gap() -> f64 {
     0.01
-}
-fn hold() -> String {
-    "hold".into()
 }
 fn window() -> usize {
     256
 }
 
-impl Resample {
-    /// `method` as the interpolation it names; anything else is an error naming the key
-    /// (`path` labels it: the recipe when it is checked, the log being converted otherwise).
-    pub fn interp(&self, path: &Path) -> Result<Interp> {
-        match self.method.as_str() {
-            "linear" => Ok(Interp::Linear),
-            "nearest" => Ok(Interp::Nearest),
-            other => {
-                Err(Error::invalid(path, "resample.method", format!("is {other:?}; use \"linear\" or \"nearest\"")))
-            }
-        }
-    }
-
-    /// `on_stale` as the policy it names; anything else is an error naming the key.
-    pub fn on_stale(&self, path: &Path) -> Result<OnStale> {
-        match self.on_stale.as_str() {
-            "hold" => Ok(OnStale::Hold),
-            "drop-episode" => Ok(OnStale::DropEpisode),
-            "error" => Ok(OnStale::Error),
-            other => Err(Error::invalid(
-                path,
-                "resample.on_stale",
-                format!("is {other:?}; use \"hold\", \"drop-episode\" or \"error\""),
-            )),
-        }
-    }
-}
-
 impl Default for Resample {
     fn default() -> Self {
-        Resample { method: linear(), max_gap_s: max_gap(), on_stale: hold(), window: window() }
+        Resample { method: Method::Linear, max_gap_s: max_gap(), on_stale: OnStale::Hold, window: window() }
     }
 }
 
@@ -205,7 +224,7 @@ pub struct Segment {
     /// Any of "file" (always), "command" (a new episode when the command changes) and "fall"
     /// (an episode ends, terminal, when the pelvis drops below `fall_height`).
     #[serde(default = "by_file")]
-    pub by: Vec<String>,
+    pub by: Vec<SegmentBy>,
     #[serde(default = "fall_height")]
     pub fall_height: f64,
     /// Shorter episodes are dropped (counted in the summary).
@@ -213,8 +232,8 @@ pub struct Segment {
     pub min_steps: usize,
 }
 
-fn by_file() -> Vec<String> {
-    vec!["file".into(), "fall".into()]
+fn by_file() -> Vec<SegmentBy> {
+    vec![SegmentBy::File, SegmentBy::Fall]
 }
 fn fall_height() -> f64 {
     cassette_sim::sim::cassie::FALL_HEIGHT
@@ -236,17 +255,13 @@ pub struct EstimateSpec {
     /// "log": use the state topic when present, else estimate; "estimate": always estimate the
     /// pelvis velocity from IMU + encoders + contact (ignore the state topic); "inekf": the state
     /// topic when present, else the contact-aided invariant EKF instead of the complementary filter.
-    #[serde(default = "log")]
-    pub pelvis: String,
-}
-
-fn log() -> String {
-    "log".into()
+    #[serde(default)]
+    pub pelvis: PelvisSource,
 }
 
 impl Default for EstimateSpec {
     fn default() -> Self {
-        EstimateSpec { pelvis: log() }
+        EstimateSpec { pelvis: PelvisSource::Log }
     }
 }
 
@@ -258,15 +273,13 @@ impl ConvertRecipe {
     }
 
     pub fn parse(path: &Path, text: &str) -> Result<ConvertRecipe> {
-        let r: ConvertRecipe = toml::from_str(text).map_err(|e| Error::invalid(path, "recipe", e.to_string()))?;
+        let r: ConvertRecipe = toml::from_str(text).map_err(|e| crate::toml_error::toml_error(&e, path))?;
         r.check(path)?;
         Ok(r)
     }
 
     fn check(&self, path: &Path) -> Result<()> {
         let bad = |field: &str, reason: String| Err(Error::invalid(path, field, reason));
-        self.resample.interp(path)?;
-        self.resample.on_stale(path)?;
         if !(self.resample.max_gap_s > 0.0 && self.resample.max_gap_s.is_finite()) {
             return bad(
                 "resample.max_gap_s",
@@ -287,11 +300,6 @@ impl ConvertRecipe {
         finite("phase_period", self.phase_period, f64::MIN_POSITIVE, 1e6)?;
         finite("segment.fall_height", Some(self.segment.fall_height), -1e3, 1e3)?;
         finite("topics.state.lag_s", self.topics.state.as_ref().and_then(|s| s.lag_s), 0.0, 10.0)?;
-        for b in &self.segment.by {
-            if !matches!(b.as_str(), "file" | "command" | "fall") {
-                return bad("segment.by", format!("has {b:?}; use \"file\", \"command\" and/or \"fall\""));
-            }
-        }
         if self.topics.joints.names.len() != 14 {
             return bad(
                 "topics.joints.names",
@@ -299,17 +307,6 @@ impl ConvertRecipe {
                     "has {} names; list the 10 motors then the 4 shin/tarsus encoders",
                     self.topics.joints.names.len()
                 ),
-            );
-        }
-        if let Some(s) = &self.topics.state
-            && !matches!(s.twist_frame.as_str(), "body" | "world")
-        {
-            return bad("topics.state.twist_frame", format!("is {:?}; use \"body\" or \"world\"", s.twist_frame));
-        }
-        if !matches!(self.estimate.pelvis.as_str(), "log" | "estimate" | "inekf") {
-            return bad(
-                "estimate.pelvis",
-                format!("is {:?}; use \"log\", \"estimate\" or \"inekf\"", self.estimate.pelvis),
             );
         }
         if let Some(d) = self.topics.command.default.filter(|d| !d.iter().all(|x| x.is_finite())) {
@@ -351,9 +348,29 @@ mod tests {
         let extra = SHIPPED.replace("[resample]", "[resample]\nbogus = 1");
         let e = ConvertRecipe::parse(Path::new("x.toml"), &extra).unwrap_err().to_string();
         assert!(e.contains("x.toml") && e.contains("bogus"), "{e}");
-        let bad = SHIPPED.replace("on_stale = \"hold\"", "on_stale = \"guess\"");
-        let e = ConvertRecipe::parse(Path::new("x.toml"), &bad).unwrap_err().to_string();
-        assert!(e.contains("resample.on_stale"), "{e}");
+        // A value outside a field's set names the line (its key) and the values it takes.
+        for (from, to, want) in [
+            (
+                "on_stale = \"hold\"",
+                "on_stale = \"guess\"",
+                "unknown variant `guess`, expected one of `hold`, `drop-episode`, `error`",
+            ),
+            ("method = \"linear\"", "method = \"cubic\"", "unknown variant `cubic`, expected `linear` or `nearest`"),
+            (
+                "pelvis = \"log\"",
+                "pelvis = \"truth\"",
+                "unknown variant `truth`, expected one of `log`, `estimate`, `inekf`",
+            ),
+        ] {
+            assert!(SHIPPED.contains(from), "{from}");
+            let e = ConvertRecipe::parse(Path::new("x.toml"), &SHIPPED.replace(from, to)).unwrap_err().to_string();
+            assert!(e.starts_with("x.toml: line ") && e.contains(&format!("`{to}")) && e.contains(want), "{e}");
+        }
+        let r = ConvertRecipe::parse(Path::new("x.toml"), SHIPPED).unwrap();
+        assert_eq!(
+            (r.resample.method, r.resample.on_stale, r.estimate.pelvis),
+            (Method::Linear, OnStale::Hold, PelvisSource::Log)
+        );
     }
 
     #[test]

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use super::episode::{self, EpisodeBuilder, Segmenting};
 use super::fidelity::FidelityAccum;
-use super::recipe::ConvertRecipe;
+use super::recipe::{ConvertRecipe, PelvisSource, SegmentBy, TwistFrame};
 use super::steps::{self, FileSteps};
 use super::{
     ConvertOptions, ConvertSummary, FileRecord, InputFile, Loop, STATE_FILE, Shaping, State, loop_settings, spec,
@@ -351,13 +351,13 @@ fn segmenting(opts: &ConvertOptions) -> Result<Segmenting> {
     let t = &r.topics;
     let state_topic = t.state.as_ref().map_or_else(String::new, |s| s.topic.clone());
     Ok(Segmenting {
-        by_command: r.segment.by.iter().any(|b| b == "command"),
-        by_fall: r.segment.by.iter().any(|b| b == "fall"),
+        by_command: r.segment.by.contains(&SegmentBy::Command),
+        by_fall: r.segment.by.contains(&SegmentBy::Fall),
         fall_height: r.segment.fall_height,
         min_steps: r.segment.min_steps,
-        on_stale: r.resample.on_stale(&opts.recipe_path)?,
+        on_stale: r.resample.on_stale,
         recover_margin: 0.1,
-        twist_body: t.state.as_ref().is_none_or(|s| s.twist_frame == "body"),
+        twist_body: t.state.as_ref().is_none_or(|s| s.twist_frame == TwistFrame::Body),
         max_gap_s: r.resample.max_gap_s,
         topics: [
             t.imu.topic.clone(),
@@ -498,5 +498,5 @@ fn open_log(path: &Path, r: &ConvertRecipe, lp: &Loop, skip_bad: bool) -> Result
 
 /// Whether the recipe asks for the invariant EKF on logs without a state estimate.
 fn recipe_inekf(r: &ConvertRecipe) -> bool {
-    r.estimate.pelvis == "inekf"
+    r.estimate.pelvis == PelvisSource::Inekf
 }

@@ -9,7 +9,7 @@
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::Path;
 
-use super::recipe::ConvertRecipe;
+use super::recipe::{ConvertRecipe, PelvisSource};
 use super::resample::{Interp, Lookup, Stream};
 use cassette_data::error::{Error, Result};
 use cassette_mcap::{FieldReader, LogMessage, LogReader, ReadOptions};
@@ -137,14 +137,15 @@ impl FileSteps {
     ) -> Result<FileSteps> {
         let reader = ReadOptions::new().skip_bad(skip_bad).open(path)?;
         let r = &recipe.resample;
-        let interp = r.interp(path)?;
+        let interp = r.method.interp();
         let streams = [
             Stream::new(13, interp, vec![0], r.window, r.max_gap_s),
             Stream::new(28, interp, vec![], r.window, r.max_gap_s),
             Stream::new(10, interp, vec![3], r.window, r.max_gap_s),
             Stream::new(2, Interp::Hold, vec![], r.window, r.max_gap_s),
         ];
-        let mut expected = [true, true, recipe.topics.state.is_some() && recipe.estimate.pelvis != "estimate", true];
+        let mut expected =
+            [true, true, recipe.topics.state.is_some() && recipe.estimate.pelvis != PelvisSource::Estimate, true];
         // A summary that lists every channel: a topic the recipe needs and the log lacks is
         // refused before any work (otherwise `close` finds it at the end of the file).
         if reader.knows_all_channels() {
@@ -276,7 +277,7 @@ impl FileSteps {
         } else if topic == t.joints.topic {
             Role::JointsUnmapped
         } else if let Some(s) =
-            t.state.as_ref().filter(|s| s.topic == topic && self.recipe.estimate.pelvis != "estimate")
+            t.state.as_ref().filter(|s| s.topic == topic && self.recipe.estimate.pelvis != PelvisSource::Estimate)
         {
             self.expected[STATE] = true;
             Role::Sensor(STATE, fields(&mut self.reader, &[&s.stamp, &s.position, &s.orientation, &s.linear_velocity])?)
