@@ -481,7 +481,7 @@ pub struct ValidateArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
     /// Updates per algorithm (the default takes ~1.5 minutes on a quiet 2-core machine, ≤ 10 loaded).
-    #[arg(long, default_value_t = cassette::sanity::validate::DEFAULT_STEPS, value_parser = at_least_one::<u64>)]
+    #[arg(long, default_value_t = cassette::learnability::validate::DEFAULT_STEPS, value_parser = at_least_one::<u64>)]
     pub steps: u64,
     /// Evaluate every K updates (default: steps / 10).
     #[arg(long, value_parser = at_least_one::<u64>)]

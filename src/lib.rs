@@ -6,7 +6,7 @@
 //! - `cassette-mcap` (`mcap`): MCAP robot logs, read, decoded and written;
 //! - `cassette-data` (`dataset`, `interop`, `record`, `output`, ...): datasets and their formats;
 //! - `cassette-sim` (`sim`, `env`, `policy`, `estimate`, `hwlog`, ...): MuJoCo and the robots;
-//! - `cassette-learn` (`train`, `evaluate`, `sanity`): the trainer and the verdict.
+//! - `cassette-learn` (`train`, `evaluate`, `learnability`): the trainer and the verdict.
 pub mod collect;
 pub mod convert;
 pub mod study;
@@ -16,6 +16,6 @@ pub use cassette_data::{
     Error, GIT_COMMIT, Result, VERSION, dataset, error, interop, log_dir, matmul, output, plot, progress, record, rng,
     score, tune_allocator,
 };
-pub use cassette_learn::{evaluate, sanity, train};
+pub use cassette_learn::{evaluate, learnability, train};
 pub use cassette_mcap as mcap;
 pub use cassette_sim::{assets, env, estimate, hwlog, policy, reward, rollout, sim};

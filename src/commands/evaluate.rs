@@ -6,7 +6,7 @@ use crate::printer::Printer;
 use cassette::dataset::Dataset;
 use cassette::evaluate::conditions::{self, Condition};
 use cassette::evaluate::{EvalResult, EvalTargets, Evaluator, TargetScan};
-use cassette::sanity::MAX_EVAL_COMMANDS;
+use cassette::learnability::MAX_EVAL_COMMANDS;
 
 #[derive(serde::Serialize)]
 struct Row {

@@ -1,9 +1,9 @@
-//! `cassette train` and `cassette validate`: flags → options → `cassette::sanity` → printed summary.
+//! `cassette train` and `cassette validate`: flags → options → `cassette::learnability` → printed summary.
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::cli::{Cli, TrainArgs, ValidateArgs};
 use crate::printer::Printer;
-use cassette::sanity::{self, ValidateOptions, Verdict};
+use cassette::learnability::{self, ValidateOptions, Verdict};
 use cassette::train::run::{Algo, RunOptions, TrainReporter};
 
 /// One bar per algorithm under a shared MultiProgress.
@@ -75,7 +75,7 @@ pub fn train(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i
     };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(!printer.shows_progress(), &[algo], args.steps);
-    let s = sanity::train(dataset, args.eval_on.as_deref(), &assets, &args.out, &opts, args.force, &bars)?;
+    let s = learnability::train(dataset, args.eval_on.as_deref(), &assets, &args.out, &opts, args.force, &bars)?;
     bars.finish();
     printer.summary(&s, || {
         let score = s.run.final_score.map_or("not evaluated".to_string(), |v| format!("{v:.1}"));
@@ -113,7 +113,7 @@ pub fn validate(printer: &Printer, cli: &Cli, args: &ValidateArgs) -> anyhow::Re
     let out = args.out.clone().unwrap_or_else(|| args.dataset.join("validation"));
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
     let bars = Bars::new(!printer.shows_progress(), &Algo::ALL, args.steps);
-    let r = sanity::validate(&args.dataset, &assets, &out, &opts, args.force, &bars)?;
+    let r = learnability::validate(&args.dataset, &assets, &out, &opts, args.force, &bars)?;
     bars.finish();
     printer.summary(&r, || {
         let verdict = match r.verdict {

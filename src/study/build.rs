@@ -204,7 +204,7 @@ pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
     let dataset = Dataset::open(&d.path)?;
     let (env, targets) = match cassette_learn::evaluate::in_env::env_of(&dataset.manifest.spec) {
         Some(id) => (id.to_string(), None),
-        None => match cassette_learn::sanity::targets_in(&dataset)? {
+        None => match cassette_learn::learnability::targets_in(&dataset)? {
             Ok(targets) => (EnvId::Cassie.to_string(), Some(targets)),
             Err(why) => {
                 return Err(study.dataset_error(
@@ -251,7 +251,7 @@ pub fn check_evaluate_on(study: &Study, ready: &[Ready]) -> Result<()> {
             );
             return Err(study.dataset_error(d, "evaluate_on", why));
         };
-        if let Some(why) = cassette_learn::sanity::cannot_score_on(own, theirs) {
+        if let Some(why) = cassette_learn::learnability::cannot_score_on(own, theirs) {
             return Err(study.dataset_error(d, "evaluate_on", format!("{on}: {why}")));
         }
     }

@@ -11,7 +11,7 @@ use serde::Serialize;
 use super::plan::Unit;
 use super::schedule::run_dir;
 use cassette_data::error::{Error, IoContext, Result};
-use cassette_learn::sanity::metrics::{Evaluation, read_evaluations};
+use cassette_learn::learnability::metrics::{Evaluation, read_evaluations};
 
 /// One finished run.
 #[derive(Debug, Clone, Serialize)]
@@ -104,5 +104,5 @@ pub fn write_results(path: &Path, runs: &[RunRecord]) -> Result<()> {
         Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.seconds))),
         Arc::new(BooleanArray::from_iter(rows.iter().map(|r| Some(r.run.diverged_at.is_some())))),
     ];
-    cassette_learn::sanity::metrics::write_table(path, schema, cols)
+    cassette_learn::learnability::metrics::write_table(path, schema, cols)
 }

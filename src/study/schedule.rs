@@ -1,5 +1,5 @@
 //! Runs a study's units over `jobs` worker threads, each unit one `cassette train` run into its
-//! own folder (`runs/DATASET/ALGO-seedS`, staged by `sanity::train`, so a killed run leaves no
+//! own folder (`runs/DATASET/ALGO-seedS`, staged by `learnability::train`, so a killed run leaves no
 //! train.json and is run again). A finished run is never trained again unless forced.
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -143,7 +143,7 @@ fn train_unit(unit: &Unit, s: &Schedule, reporter: &dyn UnitReporter) -> Result<
         alpha: unit.alpha.map(|a| a as f32),
     };
     let bar = reporter.started(unit);
-    cassette_learn::sanity::train(
+    cassette_learn::learnability::train(
         &unit.dataset_path,
         unit.eval_on.as_deref(),
         s.assets,

@@ -343,7 +343,7 @@ pub fn markdown(s: &Summary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cassette_learn::sanity::metrics::Evaluation;
+    use cassette_learn::learnability::metrics::Evaluation;
 
     fn run(dataset: &str, algo: &str, seed: u64, score: Option<f64>) -> RunRecord {
         RunRecord {

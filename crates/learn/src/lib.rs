@@ -1,7 +1,7 @@
 //! cassette-learn: learning from a dataset and checking what was learned. `train` holds the
 //! lean trainer (TD3+BC, TD3 and BC on fused f32 matmuls, and online TD3), `evaluate` runs a
 //! learned policy in the simulator under conditions (held-out commands, estimated state), and
-//! `sanity` trains on a dataset and gives the verdict `cassette validate` prints.
+//! `learnability` trains on a dataset and gives the verdict `cassette validate` prints.
 //!
 //! Training TD3+BC on a replay buffer:
 //! ```no_run
@@ -10,7 +10,7 @@
 //! # Ok(()) }
 //! ```
 pub mod evaluate;
-pub mod sanity;
+pub mod learnability;
 pub mod train;
 
 /// The asset directory unit tests read: $CASSETTE_ASSETS, else ../shared/assets beside the repo.

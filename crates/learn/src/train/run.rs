@@ -1,6 +1,6 @@
 //! One training run: dataset → replay buffer → learner updates, scored every so often by a
 //! [`Scorer`] → metrics rows, the final checkpoint bytes and a divergence flag. Writing the files
-//! is the caller's job (`sanity`), so `validate` can run several of these side by side. The
+//! is the caller's job (`learnability`), so `validate` can run several of these side by side. The
 //! scorers (the simulator evaluator, the held-out action R²) live in `evaluate` and implement the
 //! trait defined here, so the trainer does not depend on them.
 use std::time::Instant;

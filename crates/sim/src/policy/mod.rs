@@ -12,6 +12,7 @@
 //! ```
 pub mod apex;
 pub mod checkpoint;
+pub mod envelope;
 pub mod mlp;
 pub mod pickle;
 pub mod roadrunner;

@@ -3,7 +3,6 @@
 use serde::Serialize;
 
 use cassette_data::dataset::Episode;
-use cassette_sim::sim::cassie::{ACTION_OFFSET, NU};
 
 /// A share of offending rows above this is a defect, not noise.
 pub const MAX_BAD_SHARE: f64 = 0.01;
@@ -21,26 +20,17 @@ pub struct DataChecks {
     /// episode, before its last row).
     pub misaligned_rows: u64,
     pub alignment_checked_rows: u64,
-    /// Action values outside the PD-target envelope; only for Cassie PD-target actions.
+    /// Action values outside the action envelope (Cassie's PD targets: `policy::envelope`), when
+    /// the dataset has one.
     pub actions_out_of_bounds: u64,
     pub actions_checked: u64,
     /// First offending places, for the report.
     pub examples: Vec<String>,
 }
 
-/// Where a PD target still means something: beyond `joint range ± peak torque / kp` the motor
-/// saturates at every reachable joint position, so such a target is a unit or scaling error
-/// (apex targets do overshoot the joint range itself, by design of its stiff PD loop).
-pub fn pd_target_envelope(joint_ranges: &[[f64; 2]; NU], peak_torque: &[f64; NU], kp: &[f64; NU]) -> [[f64; 2]; NU] {
-    std::array::from_fn(|i| {
-        let slack = peak_torque[i] / kp[i];
-        [joint_ranges[i][0] - slack, joint_ranges[i][1] + slack]
-    })
-}
-
 pub struct DataCheck {
-    /// The PD-target envelope per motor, when the actions are Cassie PD targets.
-    envelope: Option<[[f64; 2]; NU]>,
+    /// `[low, high]` per action value, when the dataset's actions have an envelope.
+    envelope: Option<Vec<[f64; 2]>>,
     obs_dim: usize,
     act_dim: usize,
     pub result: DataChecks,
@@ -49,8 +39,8 @@ pub struct DataCheck {
 const MAX_EXAMPLES: usize = 5;
 
 impl DataCheck {
-    pub fn new(obs_dim: usize, act_dim: usize, envelope: Option<[[f64; 2]; NU]>) -> Self {
-        DataCheck { envelope: envelope.filter(|_| act_dim == NU), obs_dim, act_dim, result: DataChecks::default() }
+    pub fn new(obs_dim: usize, act_dim: usize, envelope: Option<Vec<[f64; 2]>>) -> Self {
+        DataCheck { envelope: envelope.filter(|e| e.len() == act_dim), obs_dim, act_dim, result: DataChecks::default() }
     }
 
     fn example(&mut self, s: String) {
@@ -97,13 +87,11 @@ impl DataCheck {
             ));
         }
 
-        if let Some(ranges) = self.envelope {
+        if let Some(ranges) = &self.envelope {
             let mut out = 0;
             for row in ep.actions.chunks_exact(ad) {
-                for (j, &a) in row.iter().enumerate() {
-                    let [lo, hi] = ranges[j];
-                    let target = a as f64 + ACTION_OFFSET[j];
-                    if a.is_finite() && !(lo..=hi).contains(&target) {
+                for (&a, &[lo, hi]) in row.iter().zip(ranges) {
+                    if a.is_finite() && !(lo..=hi).contains(&(a as f64)) {
                         out += 1;
                     }
                 }
@@ -196,17 +184,17 @@ mod tests {
     }
 
     #[test]
-    fn envelope_is_the_joint_range_widened_by_torque_over_kp() {
-        let ranges = [[-1.0, 1.0]; NU];
-        let e = pd_target_envelope(&ranges, &[100.0; NU], &[50.0; NU]);
-        assert_eq!(e[0], [-3.0, 3.0]);
-        let mut c = DataCheck::new(1, NU, Some(e));
-        // Actions are relative to the motor offset; 10 rad is a unit error (degrees / 5.7…).
+    fn actions_outside_the_envelope_are_counted() {
+        const NU: usize = 10;
+        let mut c = DataCheck::new(1, NU, Some(vec![[-3.0, 3.0]; NU]));
+        // 10 rad is a unit error (degrees / 5.7…).
         let mut act = vec![0.0f32; 2 * NU];
         act[3] = 10.0;
         c.add(&episode(&[0.0, 1.0, 2.0], &act));
         assert_eq!(c.result.actions_out_of_bounds, 1);
         assert_eq!(c.result.actions_checked, 2 * NU as u64);
+        // An envelope of another width than the actions is not applied.
+        assert!(DataCheck::new(1, 3, Some(vec![[-3.0, 3.0]; NU])).envelope.is_none());
         assert!(c.result.problems().iter().any(|p| p.contains("PD-target envelope")));
     }
 }

@@ -12,7 +12,7 @@ use std::sync::Mutex;
 
 use serde::Serialize;
 
-use super::checks::{DataCheck, DataChecks, pd_target_envelope};
+use super::checks::{DataCheck, DataChecks};
 use super::{AlgoReport, MAX_EVAL_COMMANDS, curve_of, metrics, stage_out};
 use crate::evaluate::{EnvEvaluator, EvalResult, EvalTargets, Evaluator, HeldOut, SimScorer, TargetScan, in_env};
 use crate::train::ReplayBuffer;
@@ -24,8 +24,6 @@ use cassette_data::error::{Error, Result};
 use cassette_data::plot;
 use cassette_data::record::Episode;
 use cassette_sim::env::EnvId;
-use cassette_sim::sim::CassieSim;
-use cassette_sim::sim::cassie::NU;
 use cassette_sim::sim::observe::Layout;
 
 /// Normalised score at which a dataset counts as learnable.
@@ -147,13 +145,10 @@ fn validate_into(
     finish(report, dir, started)
 }
 
-/// Where a Cassie layout's PD targets may lie (from the model's joint ranges and torque limits),
-/// so the checks can flag actions outside it; `None` for other datasets, which need no assets.
-fn action_envelope(layout: Option<Layout>, assets_dir: &Path) -> Result<Option<[[f64; 2]; NU]>> {
-    let Some(l) = layout else { return Ok(None) };
-    let sim = CassieSim::load(&assets_dir.join(cassette_sim::assets::MODEL_DIR))?;
-    let kp = cassette_sim::policy::control::ControlSpec::for_layout(l).kp;
-    Ok(Some(pd_target_envelope(&sim.motor_ranges(), &sim.motor_torque_limits(), &kp)))
+/// Where a Cassie layout's actions may lie (from the model's joint ranges and torque limits), so
+/// the checks can flag actions outside it; `None` for other datasets, which need no assets.
+fn action_envelope(layout: Option<Layout>, assets_dir: &Path) -> Result<Option<Vec<[f64; 2]>>> {
+    layout.map(|l| cassette_sim::policy::envelope::action_envelope(l, assets_dir)).transpose()
 }
 
 /// What one pass over the data gathers: the checks, plus the evaluation targets and the replay
@@ -169,7 +164,7 @@ struct Scanned {
 }
 
 /// Reads every episode once, so a large dataset is not read again before training.
-fn scan(dataset: &Dataset, simulated: bool, envelope: Option<[[f64; 2]; NU]>) -> Result<Scanned> {
+fn scan(dataset: &Dataset, simulated: bool, envelope: Option<Vec<[f64; 2]>>) -> Result<Scanned> {
     let spec = &dataset.manifest.spec;
     let mut check = DataCheck::new(spec.obs_dim(), spec.act_dim(), envelope);
     let mut targets = TargetScan::for_spec(spec);

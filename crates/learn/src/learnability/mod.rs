@@ -1,4 +1,5 @@
-//! The last step of the data flow: train on a dataset and report whether it can be learned from.
+//! The last step of the data flow: can a dataset be learned from? Its data checks, training on it,
+//! and the report.
 //! `train` runs one algorithm and writes RUN/{metrics.parquet, policy.safetensors, curve.png,
 //! train.json}; `validate` (validate.rs) runs all three and gives a verdict.
 pub mod checks;
