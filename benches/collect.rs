@@ -6,7 +6,7 @@
 //! time; target: each under 10% of collect time.
 use cassette::collect::{self, CollectOptions, recipe::Recipe};
 use cassette::output::WriteMode;
-use cassette::progress::NoReport;
+use cassette::progress::Silent;
 use cassette::rollout;
 use cassette::sim::{CassieSim, Health};
 use std::path::{Path, PathBuf};
@@ -52,7 +52,7 @@ fn collect_into(recipe: &Path, workers: usize, out: &Path) -> (f64, usize, f64) 
         mode: WriteMode::New,
         hardware_log: None,
     };
-    let s = collect::collect(&opts, &NoReport).unwrap();
+    let s = collect::collect(&opts, &Silent).unwrap();
     (s.collected_steps as f64 * 60.0 / s.seconds, s.collected_steps * 60, s.seconds)
 }
 

@@ -17,7 +17,7 @@ use std::time::Instant;
 use cassette::convert::{self, ConvertOptions, recipe::ConvertRecipe, synthetic};
 use cassette::mcap::Compression;
 use cassette::output::WriteMode;
-use cassette::progress::NoReport;
+use cassette::progress::Silent;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
@@ -46,7 +46,7 @@ fn cassette_convert(log: &Path, out: &Path) -> convert::ConvertSummary {
         truth: None,
         reuse: Vec::new(),
     };
-    convert::convert(&opts, &NoReport).unwrap()
+    convert::convert(&opts, &Silent).unwrap()
 }
 
 fn peak_rss_kb() -> u64 {

@@ -219,7 +219,7 @@ fn maze_dataset() -> (f64, usize) {
         hardware_log: None,
     };
     let t = Instant::now();
-    let s = collect::collect(&opts, &cassette::progress::NoReport).unwrap();
+    let s = collect::collect(&opts, &cassette::progress::Silent).unwrap();
     assert!(s.complete);
     (t.elapsed().as_secs_f64(), s.collected_steps)
 }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use cassette::convert::{self, ConvertOptions, ConvertSummary, recipe::ConvertRecipe, synthetic};
 use cassette::mcap::{Compression, LogReader, LogWriterOptions};
 use cassette::output::WriteMode;
-use cassette::progress::NoReport;
+use cassette::progress::Silent;
 use common::{ROOT, assets};
 
 fn recipe() -> (ConvertRecipe, String) {
@@ -31,7 +31,7 @@ fn run(logs: &[PathBuf], out: &Path, skip_bad: bool, mode: WriteMode) -> cassett
         truth: None,
         reuse: Vec::new(),
     };
-    convert::convert(&opts, &NoReport)
+    convert::convert(&opts, &Silent)
 }
 
 /// Nothing under the output name, and no hidden partial folder either.

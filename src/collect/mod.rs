@@ -21,7 +21,7 @@ use cassette_data::dataset::ManifestMeta;
 use cassette_data::dataset::writer::DatasetWriter;
 use cassette_data::error::{Error, Result};
 use cassette_data::output::{Claim, Kind, Staged, WriteMode};
-use cassette_data::progress::Reporter;
+use cassette_data::progress::{EpisodeProgress, Reporter};
 use cassette_data::record::{DatasetSpec, Episode};
 use cassette_sim::assets;
 use cassette_sim::hwlog::{self, HardwareLogOptions, HardwareLogSummary};
@@ -117,7 +117,7 @@ pub fn source(opts: &CollectOptions) -> Result<Box<dyn Source>> {
     })
 }
 
-pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<CollectSummary> {
+pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter<EpisodeProgress>) -> Result<CollectSummary> {
     let started = std::time::Instant::now();
     let source = source(opts)?;
     let mut all = source.unit_ids();
@@ -139,7 +139,7 @@ pub fn collect(opts: &CollectOptions, reporter: &dyn Reporter) -> Result<Collect
         .collect();
     let skipped_existing = mine.iter().filter(|id| run.done.contains(id)).count();
     let kept_logs = mine.iter().filter(|id| run.logged.contains(id)).count();
-    reporter.start(todo.len());
+    reporter.report(EpisodeProgress::Planned(todo.len()));
     let (mut tally, log_stats) = run_workers(opts, source.as_ref(), &run, &todo, reporter)?;
     tally.diverged.sort_unstable();
 
@@ -287,7 +287,7 @@ fn run_workers(
     source: &dyn Source,
     run: &Prepared,
     todo: &[u64],
-    reporter: &dyn Reporter,
+    reporter: &dyn Reporter<EpisodeProgress>,
 ) -> Result<(Tally, HardwareLogSummary)> {
     let next = AtomicUsize::new(0);
     let tally: Mutex<(Tally, HardwareLogSummary)> = Mutex::new(Default::default());
@@ -322,7 +322,7 @@ fn run_one(
     id: u64,
     run: &Prepared,
     tally: &Mutex<(Tally, HardwareLogSummary)>,
-    reporter: &dyn Reporter,
+    reporter: &dyn Reporter<EpisodeProgress>,
 ) -> Result<()> {
     let log_path = run.hardware_log.as_ref().map(|h| (hwlog::log_path(&h.dir, id), h));
     let ran = worker.run(id, log_path.as_ref().map(|(p, h)| (p.as_path(), *h)))?;
@@ -342,7 +342,7 @@ fn run_one(
         t.steps += rows;
         t.fallen += ran.episodes.iter().filter(|ep| ep.terminals.last() == Some(&true)).count();
     }
-    reporter.episode_done(id, rows);
+    reporter.report(EpisodeProgress::Done { id, steps: rows });
     Ok(())
 }
 

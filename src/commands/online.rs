@@ -49,16 +49,14 @@ pub fn run(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32
             .progress_chars("=> "),
     );
     bar.set_position(run.steps_done());
-    let progress = |steps: u64, s: &OnlineSummary| {
-        bar.set_position(steps);
-        if let Some(e) = s.evaluations.last() {
-            bar.set_message(format!("last return {:.0} at {}", e.mean_return, e.step));
-        }
-    };
-    let mut folder = RunFolder::new(out, &*env, report, &progress)?;
+    if let Some(e) = report.summary.evaluations.last() {
+        bar.set_message(format!("last return {:.0} at {}", e.mean_return, e.step));
+    }
+    let bar = crate::commands::progress::TrainBar(bar);
+    let mut folder = RunFolder::new(out, &*env, report, &bar)?;
     run.run(&mut *env, &mut *eval_env, &mut folder)?;
     folder.finish(&run)?;
-    bar.finish_and_clear();
+    bar.0.finish_and_clear();
     let r = &folder.report;
     printer.summary(r, || {
         let s = &r.summary;

@@ -125,7 +125,7 @@ pub fn convert(cli: &Cli, args: &ConvertArgs, batches: usize) -> anyhow::Result<
 pub fn study(cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32> {
     let opts = args.options(cli);
     let assets = opts.assets.clone();
-    let p = cassette::study::prepare(&opts, &cassette::study::NoStudyReport)?;
+    let p = cassette::study::prepare(&opts, &cassette::progress::Silent)?;
     let global = vec!["cassette".to_string(), "--assets".to_string(), assets.display().to_string(), "-q".to_string()];
     for u in &p.todo {
         let run = cassette::study::schedule::run_dir(&args.out, u).display().to_string();

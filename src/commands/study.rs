@@ -1,33 +1,26 @@
 //! `cassette study`: flags → `cassette::study::run` → the table, with a bar for the whole study
 //! and one for each run in progress.
-use crate::commands::progress::Bar;
+use crate::commands::progress::{Bar, show_training};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use std::collections::HashMap;
+use std::sync::Mutex;
 
 use crate::cli::{Cli, StudyArgs};
 use crate::printer::Printer;
-use cassette::study::{self, StudyReporter, Unit, UnitReporter};
-use cassette::train::run::{Algo, TrainReporter};
+use cassette::progress::Reporter;
+use cassette::study::{self, StudyProgress, Unit};
 
 struct Bars {
     hidden: bool,
     multi: MultiProgress,
     total: ProgressBar,
     collect: Bar,
+    /// The bar of each run in progress, by unit id.
+    runs: Mutex<HashMap<String, ProgressBar>>,
 }
 
-struct RunBar(ProgressBar);
-
-impl TrainReporter for RunBar {
-    fn updates(&self, _algo: Algo, n: u64) {
-        self.0.set_position(n);
-    }
-    fn evaluated(&self, _algo: Algo, step: u64, score: f64) {
-        self.0.set_message(format!("score {score:.1} at {step}"));
-    }
-}
-
-impl UnitReporter for Bars {
-    fn started(&self, unit: &Unit) -> Box<dyn TrainReporter + '_> {
+impl Bars {
+    fn run_bar(&self, unit: &Unit) -> ProgressBar {
         let bar = if self.hidden { ProgressBar::hidden() } else { self.multi.add(ProgressBar::new(unit.steps)) };
         bar.set_style(
             ProgressStyle::with_template("  {prefix:<32} {bar:24} {pos}/{len} updates {msg}")
@@ -35,31 +28,49 @@ impl UnitReporter for Bars {
                 .progress_chars("=> "),
         );
         bar.set_prefix(unit.id.clone());
-        Box::new(RunBar(bar))
-    }
-    fn finished(&self, unit: &Unit, seconds: f64) {
-        self.total.inc(1);
-        self.total.set_message(format!("last: {} in {seconds:.0} s", unit.id));
-    }
-    fn failed(&self, unit: &Unit, error: &cassette::Error) {
-        self.total.suspend(|| eprintln!("run {} failed: {error}", unit.id));
+        bar
     }
 }
 
-impl StudyReporter for Bars {
-    fn building(&self, what: &str) {
-        self.total.suspend(|| {
-            if !self.hidden {
-                eprintln!("building dataset {what}")
+impl<'a> Reporter<StudyProgress<'a>> for Bars {
+    fn report(&self, event: StudyProgress<'a>) {
+        let mut runs = self.runs.lock().unwrap_or_else(|p| p.into_inner());
+        match event {
+            StudyProgress::Building(name) => self.note(format!("building dataset {name}")),
+            StudyProgress::Diverged { dataset, episodes } => {
+                self.note(format!("building dataset {dataset}: {episodes} episode(s) diverged and were left out"))
             }
-        });
+            StudyProgress::Collect(e) => self.collect.report(e),
+            StudyProgress::Planned { total, todo } => {
+                self.total.set_length(total as u64);
+                self.total.set_position((total - todo) as u64);
+            }
+            StudyProgress::Started(unit) => {
+                runs.insert(unit.id.clone(), self.run_bar(unit));
+            }
+            StudyProgress::Run(unit, e) => {
+                if let Some(bar) = runs.get(&unit.id) {
+                    show_training(bar, e);
+                }
+            }
+            StudyProgress::Finished { unit, seconds } => {
+                runs.remove(&unit.id);
+                self.total.inc(1);
+                self.total.set_message(format!("last: {} in {seconds:.0} s", unit.id));
+            }
+            StudyProgress::Failed { unit, error } => {
+                runs.remove(&unit.id);
+                self.total.suspend(|| eprintln!("run {} failed: {error}", unit.id));
+            }
+        }
     }
-    fn planned(&self, total: usize, todo: usize) {
-        self.total.set_length(total as u64);
-        self.total.set_position((total - todo) as u64);
-    }
-    fn collect_reporter(&self) -> &dyn cassette::progress::Reporter {
-        &self.collect
+}
+
+impl Bars {
+    fn note(&self, line: String) {
+        if !self.hidden {
+            self.total.suspend(|| eprintln!("{line}"));
+        }
     }
 }
 
@@ -75,7 +86,7 @@ pub fn run(printer: &Printer, cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32
             .unwrap()
             .progress_chars("=> "),
     );
-    let bars = Bars { hidden, multi, total, collect: Bar::new(hidden, "collect") };
+    let bars = Bars { hidden, multi, total, collect: Bar::new(hidden, "collect"), runs: Mutex::default() };
     let opts = args.options(cli);
     let outcome = if args.report { study::report(&opts) } else { study::run(&opts, &bars) };
     bars.collect.finish();

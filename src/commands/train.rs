@@ -2,9 +2,11 @@
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::cli::{Cli, TrainArgs, ValidateArgs};
+use crate::commands::progress::show_training;
 use crate::printer::Printer;
 use cassette::learnability::{self, ValidateOptions, Verdict};
-use cassette::train::run::{Algo, RunOptions, TrainReporter};
+use cassette::progress::Reporter;
+use cassette::train::run::{Algo, RunOptions, TrainProgress};
 
 /// One bar per algorithm under a shared MultiProgress.
 struct Bars {
@@ -38,20 +40,16 @@ impl Bars {
     }
 }
 
-impl TrainReporter for Bars {
-    fn updates(&self, algo: Algo, n: u64) {
+impl Reporter<TrainProgress> for Bars {
+    fn report(&self, event: TrainProgress) {
+        let algo = match event {
+            TrainProgress::Updates { algo, .. }
+            | TrainProgress::Evaluated { algo, .. }
+            | TrainProgress::Fitted { algo, .. } => algo,
+            TrainProgress::Returned { .. } => Algo::Td3,
+        };
         if let Some(b) = self.bar(algo) {
-            b.set_position(n);
-        }
-    }
-    fn evaluated(&self, algo: Algo, step: u64, score: f64) {
-        if let Some(b) = self.bar(algo) {
-            b.set_message(format!("score {score:.1} at {step}"));
-        }
-    }
-    fn fitted(&self, algo: Algo, step: u64, r2: f64) {
-        if let Some(b) = self.bar(algo) {
-            b.set_message(format!("held-out R² {r2:.2} at {step}"));
+            show_training(b, event);
         }
     }
 }

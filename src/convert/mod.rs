@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 use cassette_data::dataset::DatasetSpec;
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::output::{Kind, Staged, WriteMode};
-use cassette_data::progress::Reporter;
+use cassette_data::progress::{EpisodeProgress, Reporter};
 use cassette_sim::policy::control::ControlSpec;
 use cassette_sim::sim::observe::Layout;
 use fidelity::Fidelity;
@@ -356,7 +356,7 @@ pub fn partial_dir(out: &Path) -> PathBuf {
     cassette_data::output::tmp_sibling(out, "partial")
 }
 
-pub fn convert(opts: &ConvertOptions, reporter: &dyn Reporter) -> Result<ConvertSummary> {
+pub fn convert(opts: &ConvertOptions, reporter: &dyn Reporter<EpisodeProgress>) -> Result<ConvertSummary> {
     if opts.logs.is_empty() {
         return Err(Error::NoData { path: opts.recipe_path.clone(), what: "no log files given to convert".into() });
     }

@@ -16,15 +16,19 @@ use cassette_data::dataset::writer::DatasetWriter;
 use cassette_data::dataset::{Dataset, Episode, Manifest, ManifestMeta, read_part};
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::output::WriteMode;
-use cassette_data::progress::Reporter;
+use cassette_data::progress::{EpisodeProgress, Reporter};
 use cassette_mcap::LogReader;
 use cassette_sim::estimate::{Estimator, PelvisFilter};
 
-pub(super) fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -> Result<ConvertSummary> {
+pub(super) fn run(
+    opts: &ConvertOptions,
+    work: &Path,
+    reporter: &dyn Reporter<EpisodeProgress>,
+) -> Result<ConvertSummary> {
     let started = std::time::Instant::now();
     let (lp, mut unreadable) = first_loop(opts)?;
     let mut job = Job::start(opts, work, lp)?;
-    reporter.start(opts.logs.len());
+    reporter.report(EpisodeProgress::Planned(opts.logs.len()));
     for path in &opts.logs {
         if let Some(i) = unreadable.iter().position(|(p, _)| p == path) {
             let (_, e) = unreadable.swap_remove(i);
@@ -32,7 +36,7 @@ pub(super) fn run(opts: &ConvertOptions, work: &Path, reporter: &dyn Reporter) -
         } else if !job.keep_resumed(path)? && !job.take_reused(path)? {
             job.convert_log(path)?;
         }
-        reporter.episode_done(job.done as u64, job.last_episodes);
+        reporter.report(EpisodeProgress::Done { id: job.done as u64, steps: job.last_episodes });
         job.done += 1;
     }
     job.finish(started)

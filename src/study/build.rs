@@ -7,6 +7,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::plan::{Source, Study, StudyDataset};
+use super::{Forward, StudyProgress, StudyReporter};
 use crate::collect::{self, CollectOptions, recipe::CollectRecipe};
 use crate::convert::{ConvertOptions, recipe::ConvertRecipe};
 use cassette_data::dataset::Dataset;
@@ -14,7 +15,7 @@ use cassette_data::dataset::merge::{self, MergeOptions};
 use cassette_data::dataset::reader::is_dataset_dir;
 use cassette_data::error::{IoContext, Result};
 use cassette_data::output::WriteMode;
-use cassette_data::progress::Reporter;
+use cassette_data::progress::{EpisodeProgress, Reporter};
 use cassette_learn::evaluate::EvalTargets;
 use cassette_sim::env::EnvId;
 use cassette_sim::hwlog::HardwareLogOptions;
@@ -73,25 +74,21 @@ pub fn check_sources(study: &Study) -> Result<()> {
 }
 
 /// Collects, converts, then merges every dataset whose folder has none yet; returns the names built.
-pub fn build_missing(
-    study: &Study,
-    assets: &Path,
-    workers: usize,
-    on_build: &dyn Fn(&str),
-    reporter: &dyn Reporter,
-) -> Result<Vec<String>> {
+pub fn build_missing(study: &Study, assets: &Path, workers: usize, progress: &StudyReporter) -> Result<Vec<String>> {
+    // The collector's and converter's events, as the study's.
+    let reporter = &Forward { to: progress, wrap: StudyProgress::Collect };
     let mut built = Vec::new();
     // Recipes first: a mix may be made of them.
     for d in &study.datasets {
         if let Source::Recipe(recipe) = &d.source
             && !is_dataset_dir(&d.path)
         {
-            on_build(&d.name);
+            progress.report(StudyProgress::Building(&d.name));
             let (recipe_parsed, recipe_text) = CollectRecipe::load(recipe)?;
             let diverged = collect_into(recipe, recipe_parsed, recipe_text, &d.path, assets, workers, None, reporter)?;
             if diverged > 0 {
                 // Counted and reported by collect; the dataset holds only the episodes that ran clean.
-                on_build(&format!("{}: {diverged} episode(s) diverged and were left out", d.name));
+                progress.report(StudyProgress::Diverged { dataset: &d.name, episodes: diverged });
             }
             built.push(d.name.clone());
         }
@@ -100,7 +97,7 @@ pub fn build_missing(
         if let Source::Hardware { recipe, converter } = &d.source
             && !is_dataset_dir(&d.path)
         {
-            on_build(&d.name);
+            progress.report(StudyProgress::Building(&d.name));
             hardware(d, recipe, converter, assets, workers, reporter)?;
             built.push(d.name.clone());
         }
@@ -109,7 +106,7 @@ pub fn build_missing(
         if let Source::Mix { parts, by, seed } = &d.source
             && !is_dataset_dir(&d.path)
         {
-            on_build(&d.name);
+            progress.report(StudyProgress::Building(&d.name));
             let inputs: Vec<_> = parts
                 .iter()
                 .map(|(name, share)| (study.dataset(name).expect("checked by the parser").path.clone(), *share))
@@ -129,7 +126,7 @@ fn hardware(
     converter: &Path,
     assets: &Path,
     workers: usize,
-    reporter: &dyn Reporter,
+    reporter: &dyn Reporter<EpisodeProgress>,
 ) -> Result<()> {
     let sibling = |suffix: &str| {
         let mut name = d.path.file_name().unwrap_or_default().to_owned();
@@ -182,7 +179,7 @@ fn collect_into(
     assets: &Path,
     workers: usize,
     hardware_log: Option<HardwareLogOptions>,
-    reporter: &dyn Reporter,
+    reporter: &dyn Reporter<EpisodeProgress>,
 ) -> Result<usize> {
     let opts = CollectOptions {
         recipe,

@@ -28,9 +28,9 @@ use serde::Serialize;
 
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::output::{Claim, Kind};
-use cassette_data::progress::Reporter;
+use cassette_data::progress::{EpisodeProgress, Reporter};
+use cassette_learn::train::run::TrainProgress;
 pub use plan::{Study, Unit};
-pub use schedule::UnitReporter;
 pub use summary::Summary;
 
 #[derive(Debug, Clone)]
@@ -46,22 +46,50 @@ pub struct StudyOptions {
     pub force: bool,
 }
 
-/// What the command is told besides the units' progress.
-pub trait StudyReporter: UnitReporter {
-    /// A dataset is being collected or merged (or a note about it).
-    fn building(&self, _what: &str) {}
+/// A study's progress events: its datasets built, then its runs.
+#[derive(Debug, Clone, Copy)]
+pub enum StudyProgress<'a> {
+    /// The dataset of this name is being collected, converted or merged.
+    Building(&'a str),
+    /// The collector's or converter's progress while a dataset is built.
+    Collect(EpisodeProgress),
+    /// A built dataset left out `episodes` episodes whose physics diverged.
+    Diverged {
+        dataset: &'a str,
+        episodes: usize,
+    },
     /// `todo` of `total` runs are left to train.
-    fn planned(&self, _total: usize, _todo: usize) {}
-    /// The collector's progress while a dataset is built.
-    fn collect_reporter(&self) -> &dyn Reporter {
-        &cassette_data::progress::NoReport
-    }
+    Planned {
+        total: usize,
+        todo: usize,
+    },
+    Started(&'a Unit),
+    /// A run's training progress.
+    Run(&'a Unit, TrainProgress),
+    Finished {
+        unit: &'a Unit,
+        seconds: f64,
+    },
+    Failed {
+        unit: &'a Unit,
+        error: &'a Error,
+    },
 }
 
-/// Reports nothing (scripts, `--plan`).
-pub struct NoStudyReport;
-impl UnitReporter for NoStudyReport {}
-impl StudyReporter for NoStudyReport {}
+/// What hears a study's progress (the command's bars, or `Silent`).
+pub type StudyReporter = dyn for<'a> Reporter<StudyProgress<'a>>;
+
+/// Passes one layer's progress events on as the study's (a run's, a dataset build's).
+pub(crate) struct Forward<'r, F> {
+    pub to: &'r StudyReporter,
+    pub wrap: F,
+}
+
+impl<'r, E, F: Fn(E) -> StudyProgress<'r> + Sync> Reporter<E> for Forward<'r, F> {
+    fn report(&self, event: E) {
+        self.to.report((self.wrap)(event));
+    }
+}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct StudyOutcome {
@@ -117,7 +145,7 @@ pub struct Prepared {
 
 /// Everything before training: the study file read and checked, the output folder prepared, the
 /// missing datasets built, every dataset's environment checked, the units recorded.
-pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prepared> {
+pub fn prepare(opts: &StudyOptions, reporter: &StudyReporter) -> Result<Prepared> {
     let study = Study::load(&opts.file, &opts.out.join("datasets"))?;
     build::check_sources(&study)?;
     let claim = prepare_out(opts)?;
@@ -133,13 +161,7 @@ pub fn prepare(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<Prep
             None
         });
     }
-    let built = build::build_missing(
-        &study,
-        &opts.assets,
-        opts.jobs,
-        &|what| reporter.building(what),
-        reporter.collect_reporter(),
-    )?;
+    let built = build::build_missing(&study, &opts.assets, opts.jobs, reporter)?;
     let ready: Vec<build::Ready> = study
         .datasets
         .iter()
@@ -180,10 +202,10 @@ pub fn report(opts: &StudyOptions) -> Result<StudyOutcome> {
 }
 
 /// `prepare`, train what is left over `opts.jobs`, then `finish`.
-pub fn run(opts: &StudyOptions, reporter: &dyn StudyReporter) -> Result<StudyOutcome> {
+pub fn run(opts: &StudyOptions, reporter: &StudyReporter) -> Result<StudyOutcome> {
     let started = std::time::Instant::now();
     let prepared = prepare(opts, reporter)?;
-    reporter.planned(prepared.units.len(), prepared.todo.len());
+    reporter.report(StudyProgress::Planned { total: prepared.units.len(), todo: prepared.todo.len() });
     let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
     let jobs = opts.jobs.clamp(1, prepared.todo.len().max(1));
     let threads = (cores / jobs).max(1);

@@ -6,23 +6,14 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::plan::Unit;
+use super::{Forward, StudyProgress, StudyReporter};
 use cassette_data::error::{Error, IoContext, Result};
-use cassette_learn::train::run::{RunOptions, TrainReporter};
+use cassette_learn::train::run::RunOptions;
 
 /// Folder of the runs under a study's output.
 pub const RUNS_DIR: &str = "runs";
 /// The units a study folder was planned with (so `--resume` can refuse a changed budget).
 pub const UNITS_FILE: &str = "units.json";
-
-/// What the scheduler tells the command.
-pub trait UnitReporter: Sync {
-    /// A unit starts; the returned reporter sees its updates.
-    fn started(&self, _unit: &Unit) -> Box<dyn TrainReporter + '_> {
-        Box::new(cassette_learn::train::run::NoTrainReport)
-    }
-    fn finished(&self, _unit: &Unit, _seconds: f64) {}
-    fn failed(&self, _unit: &Unit, _error: &Error) {}
-}
 
 pub fn run_dir(study_out: &Path, unit: &Unit) -> PathBuf {
     study_out.join(RUNS_DIR).join(&unit.id)
@@ -100,7 +91,7 @@ pub struct Schedule<'a> {
 
 /// Trains every unit in `todo` (`jobs` at a time, in order). On a failure no new unit starts; the
 /// running ones finish, and the first error is returned (every failure reaches `reporter`).
-pub fn run(todo: &[Unit], s: &Schedule, reporter: &dyn UnitReporter) -> Result<()> {
+pub fn run(todo: &[Unit], s: &Schedule, reporter: &StudyReporter) -> Result<()> {
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
     let errors = Mutex::new(Vec::new());
@@ -111,7 +102,7 @@ pub fn run(todo: &[Unit], s: &Schedule, reporter: &dyn UnitReporter) -> Result<(
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(unit) = todo.get(k) else { break };
                     if let Err(e) = train_unit(unit, s, reporter) {
-                        reporter.failed(unit, &e);
+                        reporter.report(StudyProgress::Failed { unit, error: &e });
                         stop.store(true, Ordering::Relaxed);
                         errors.lock().unwrap_or_else(|p| p.into_inner()).push((k, e));
                     }
@@ -127,7 +118,7 @@ pub fn run(todo: &[Unit], s: &Schedule, reporter: &dyn UnitReporter) -> Result<(
     }
 }
 
-fn train_unit(unit: &Unit, s: &Schedule, reporter: &dyn UnitReporter) -> Result<()> {
+fn train_unit(unit: &Unit, s: &Schedule, reporter: &StudyReporter) -> Result<()> {
     let started = std::time::Instant::now();
     let dir = run_dir(s.out, unit);
     if let Some(parent) = dir.parent() {
@@ -142,7 +133,8 @@ fn train_unit(unit: &Unit, s: &Schedule, reporter: &dyn UnitReporter) -> Result<
         threads: s.threads,
         alpha: unit.alpha.map(|a| a as f32),
     };
-    let bar = reporter.started(unit);
+    reporter.report(StudyProgress::Started(unit));
+    let run = Forward { to: reporter, wrap: |e| StudyProgress::Run(unit, e) };
     cassette_learn::learnability::train(
         &unit.dataset_path,
         unit.eval_on.as_deref(),
@@ -150,8 +142,8 @@ fn train_unit(unit: &Unit, s: &Schedule, reporter: &dyn UnitReporter) -> Result<
         &dir,
         &opts,
         s.force,
-        bar.as_ref(),
+        &run,
     )?;
-    reporter.finished(unit, started.elapsed().as_secs_f64());
+    reporter.report(StudyProgress::Finished { unit, seconds: started.elapsed().as_secs_f64() });
     Ok(())
 }

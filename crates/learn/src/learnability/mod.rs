@@ -12,11 +12,12 @@ use serde::Serialize;
 
 use crate::evaluate::{CommandResult, EnvEvaluator, EvalTargets, Evaluator, SimScorer, TargetScan};
 use crate::train::ReplayBuffer;
-use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, Score, Scorer, TrainReporter};
+use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, Score, Scorer, TrainProgress};
 use cassette_data::dataset::Dataset;
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::output::{Kind, Staged};
 use cassette_data::plot;
+use cassette_data::progress::Reporter;
 
 pub use validate::{ValidateOptions, ValidateReport, Verdict, validate};
 
@@ -227,7 +228,7 @@ pub fn train(
     out: &Path,
     opts: &RunOptions,
     force: bool,
-    reporter: &dyn TrainReporter,
+    reporter: &dyn Reporter<TrainProgress>,
 ) -> Result<TrainSummary> {
     let started = std::time::Instant::now();
     let loaded = load(dataset_dir)?;

@@ -17,11 +17,12 @@ use super::{AlgoReport, MAX_EVAL_COMMANDS, curve_of, metrics, stage_out};
 use crate::evaluate::{EnvEvaluator, EvalResult, EvalTargets, Evaluator, HeldOut, SimScorer, TargetScan, in_env};
 use crate::train::ReplayBuffer;
 use crate::train::buffer::Columns;
-use crate::train::run::{self, Algo, RunOptions, RunResult, Scorer, TrainReporter};
+use crate::train::run::{self, Algo, RunOptions, RunResult, Scorer, TrainProgress};
 use cassette_data::dataset::Dataset;
 use cassette_data::dataset::action_coverage::{ActionCoverage, CoverageOptions, CoverageScan};
 use cassette_data::error::{Error, Result};
 use cassette_data::plot;
+use cassette_data::progress::Reporter;
 use cassette_data::record::Episode;
 use cassette_sim::env::EnvId;
 use cassette_sim::sim::observe::Layout;
@@ -86,7 +87,7 @@ pub fn validate(
     out: &Path,
     opts: &ValidateOptions,
     force: bool,
-    reporter: &dyn TrainReporter,
+    reporter: &dyn Reporter<TrainProgress>,
 ) -> Result<ValidateReport> {
     let stage = stage_out(out, force, cassette_data::output::Kind::ValidateReport)?;
     let report = validate_into(dataset_dir, assets_dir, out, stage.tmp(), opts, reporter)?;
@@ -104,7 +105,7 @@ fn validate_into(
     out: &Path,
     dir: &Path,
     opts: &ValidateOptions,
-    reporter: &dyn TrainReporter,
+    reporter: &dyn Reporter<TrainProgress>,
 ) -> Result<ValidateReport> {
     let started = std::time::Instant::now();
     let dataset = Dataset::open(dataset_dir)?;
@@ -290,7 +291,7 @@ fn train_all(
     scorers: &Scorers<'_>,
     assets_dir: &Path,
     opts: &ValidateOptions,
-    reporter: &dyn TrainReporter,
+    reporter: &dyn Reporter<TrainProgress>,
 ) -> Result<(Vec<(RunResult, Option<EvalResult>)>, Vec<f64>)> {
     let (targets, heldout) = (scorers.targets, scorers.heldout);
     let mut random_returns = vec![];

@@ -19,8 +19,10 @@ use super::online::{Evaluation, OnlineConfig, OnlineHooks, OnlineRun, OnlineSumm
 use super::td3_bc::{LearnerState, Td3Bc};
 use crate::train::online_run::{BUFFER_COLUMNS, RESUME_FORMAT, buffer_columns, floats, metadata};
 pub use crate::train::online_run::{CHECKPOINTS_DIR, CheckpointEntry, POLICY_FILE, REPORT_FILE, RESUME_FILE};
+use crate::train::run::{Algo, TrainProgress};
 use crate::train::{ActionScale, Normalizer};
 use cassette_data::error::{Error, IoContext, Result};
+use cassette_data::progress::Reporter;
 use cassette_data::record::DatasetSpec;
 use cassette_sim::policy::checkpoint::le_bytes;
 
@@ -51,14 +53,14 @@ impl OnlineReport {
 }
 
 /// What the run's folder does at the hooks: checkpoints and the report at each evaluation, the
-/// resume file at each save point; `on_progress` is for the caller's progress bar.
+/// resume file at each save point; `reporter` hears the steps and the evaluations.
 pub struct RunFolder<'a> {
     pub dir: PathBuf,
     pub spec: DatasetSpec,
     /// The environment's action bounds (saved with each actor).
     pub scale: ActionScale,
     pub report: OnlineReport,
-    pub on_progress: &'a dyn Fn(u64, &OnlineSummary),
+    pub reporter: &'a dyn Reporter<TrainProgress>,
 }
 
 impl<'a> RunFolder<'a> {
@@ -67,7 +69,7 @@ impl<'a> RunFolder<'a> {
         dir: &Path,
         env: &dyn cassette_sim::env::Env,
         report: OnlineReport,
-        on_progress: &'a dyn Fn(u64, &OnlineSummary),
+        reporter: &'a dyn Reporter<TrainProgress>,
     ) -> Result<RunFolder<'a>> {
         let ck = dir.join(CHECKPOINTS_DIR);
         std::fs::create_dir_all(&ck).at(&ck)?;
@@ -77,7 +79,7 @@ impl<'a> RunFolder<'a> {
             spec: cassette_sim::env::record_spec(env, false),
             scale,
             report,
-            on_progress,
+            reporter,
         })
     }
 
@@ -97,8 +99,8 @@ impl<'a> RunFolder<'a> {
 }
 
 impl OnlineHooks for RunFolder<'_> {
-    fn progress(&mut self, steps: u64, summary: &OnlineSummary) {
-        (self.on_progress)(steps, summary);
+    fn progress(&mut self, steps: u64, _summary: &OnlineSummary) {
+        self.reporter.report(TrainProgress::Updates { algo: Algo::Td3, n: steps });
     }
 
     fn evaluated(&mut self, ev: &Evaluation, learner: &Td3Bc, buffer_len: usize) -> Result<()> {
@@ -113,6 +115,7 @@ impl OnlineHooks for RunFolder<'_> {
         });
         self.report.summary.evaluations.push(*ev);
         self.report.summary.steps = ev.step;
+        self.reporter.report(TrainProgress::Returned { step: ev.step, mean_return: ev.mean_return });
         self.report.write(&self.dir)
     }
 

@@ -14,6 +14,7 @@ use crate::train::td3_bc::{Td3Bc, Td3BcConfig};
 use crate::train::{Learner, ReplayBuffer, td3};
 use cassette_data::dataset::DatasetSpec;
 use cassette_data::error::Result;
+use cassette_data::progress::Reporter;
 use cassette_sim::policy::checkpoint::{ActorCheckpoint, read_bytes};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -163,15 +164,18 @@ pub struct RunResult {
     pub divergence: Option<Divergence>,
 }
 
-/// Progress callbacks (the CLI draws an indicatif bar from them).
-pub trait TrainReporter: Sync {
-    fn updates(&self, _algo: Algo, _n: u64) {}
-    fn evaluated(&self, _algo: Algo, _step: u64, _score: f64) {}
-    fn fitted(&self, _algo: Algo, _step: u64, _heldout_r2: f64) {}
+/// A training run's progress events (the CLI draws a bar per learner from them).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TrainProgress {
+    /// `algo` has done `n` updates (online TD3: environment steps).
+    Updates { algo: Algo, n: u64 },
+    /// A simulator evaluation at `step`: the normalised score.
+    Evaluated { algo: Algo, step: u64, score: f64 },
+    /// An offline score at `step`: the held-out action R².
+    Fitted { algo: Algo, step: u64, heldout_r2: f64 },
+    /// Online TD3's evaluation at `step`: the mean return of its episodes.
+    Returned { step: u64, mean_return: f64 },
 }
-
-pub struct NoTrainReport;
-impl TrainReporter for NoTrainReport {}
 
 #[derive(Default)]
 struct Window {
@@ -222,7 +226,7 @@ pub fn run(
     spec: &DatasetSpec,
     mut scorer: Option<&mut dyn Scorer>,
     opts: &RunOptions,
-    reporter: &dyn TrainReporter,
+    reporter: &dyn Reporter<TrainProgress>,
 ) -> Result<RunResult> {
     let mut learner = opts.algo.learner(buffer.obs_dim, buffer.act_dim, opts.seed, opts.threads, opts.alpha);
     let max_reward = buffer.reward.iter().fold(0.0f64, |m, &r| m.max((r as f64).abs()));
@@ -260,18 +264,18 @@ pub fn run(
         let eval_now = step == opts.steps || (opts.eval_every > 0 && step % opts.eval_every == 0);
         if step % log_every == 0 || eval_now {
             let mut row = window.take(step, started.elapsed().as_secs_f64());
-            reporter.updates(opts.algo, step);
+            reporter.report(TrainProgress::Updates { algo: opts.algo, n: step });
             if eval_now && let Some(s) = scorer.as_deref_mut() {
                 let score = s.score(&Actor { learner: learner.as_ref(), buffer, spec })?;
                 score.fill(&mut row);
                 match score {
                     Score::Sim { normalized_score, .. } => {
                         best_score = Some(best_score.map_or(normalized_score, |b| b.max(normalized_score)));
-                        reporter.evaluated(opts.algo, step, normalized_score);
+                        reporter.report(TrainProgress::Evaluated { algo: opts.algo, step, score: normalized_score });
                     }
                     Score::HeldOut { r2 } => {
                         best_r2 = Some(best_r2.map_or(r2, |b| b.max(r2)));
-                        reporter.fitted(opts.algo, step, r2);
+                        reporter.report(TrainProgress::Fitted { algo: opts.algo, step, heldout_r2: r2 });
                     }
                 }
                 final_score = Some(score);
