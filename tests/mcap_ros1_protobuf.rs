@@ -71,7 +71,7 @@ fn same_values_as_the_peers(log: &Path) -> usize {
 fn first_message_fields(log: &Path, paths: &[&str]) -> Result<Vec<Vec<f64>>, String> {
     let mut reader = LogReader::open(log).unwrap();
     let m = reader.messages().next().unwrap().unwrap();
-    let fields = reader.decoder(&m.channel).unwrap().fields(paths)?;
+    let fields = reader.decoder(&m.channel).unwrap().fields(paths).map_err(|e| e.to_string())?;
     let mut out = vec![Vec::new(); paths.len()];
     fields.extract(&m.data, &mut out).unwrap();
     Ok(out)

@@ -266,7 +266,11 @@ impl FileSteps {
         let fields = |reader: &mut LogReader, paths: &[&str]| -> Result<FieldReader> {
             let path = reader.path().to_path_buf();
             let dec = reader.decoder(&m.channel)?;
-            dec.fields(paths).map_err(|e| Error::invalid(&path, format!("recipe topic {topic}"), e))
+            dec.fields(paths).map_err(|source| Error::FieldPath {
+                path,
+                topic: topic.to_string(),
+                source: Box::new(source),
+            })
         };
         let role = if topic == t.imu.topic {
             let i = &t.imu;
@@ -333,7 +337,8 @@ impl FileSteps {
         self.joint_order = Some(order);
         let path = self.reader.path().to_path_buf();
         let fields = self.reader.decoder(&m.channel)?.fields(&[&j.stamp, &j.position, &j.velocity]);
-        let reader = fields.map_err(|e| Error::invalid(&path, format!("recipe topic {}", j.topic), e))?;
+        let reader =
+            fields.map_err(|source| Error::FieldPath { path, topic: j.topic.clone(), source: Box::new(source) })?;
         self.roles.insert(m.channel.id, Role::Sensor(JOINTS, reader));
         Ok(())
     }

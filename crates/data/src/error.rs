@@ -12,6 +12,10 @@ pub enum Error {
     #[error("{path}: {field}: {reason}")]
     Invalid { path: PathBuf, field: String, reason: String },
 
+    /// A recipe's field path that the log's schema for `topic` cannot serve.
+    #[error("{path}: recipe topic {topic}: {source}")]
+    FieldPath { path: PathBuf, topic: String, source: Box<cassette_mcap::FieldPathError> },
+
     #[error("{path}: episode {episode}, row {row}: {reason}")]
     BadRow { path: PathBuf, episode: u64, row: u64, reason: String },
 
@@ -135,6 +139,7 @@ impl Error {
         match self {
             Error::Io { .. } => "io",
             Error::Invalid { .. }
+            | Error::FieldPath { .. }
             | Error::BadRow { .. }
             | Error::ColumnLength { .. }
             | Error::NonFinite { .. }
@@ -160,6 +165,7 @@ impl Error {
         match self {
             Error::Io { path, .. }
             | Error::Invalid { path, .. }
+            | Error::FieldPath { path, .. }
             | Error::BadRow { path, .. }
             | Error::OutputExists { path }
             | Error::Busy { path, .. }

@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use super::cdr::{self, DecodeError};
 use super::extract::Extractor;
+use super::field_path::FieldPathError;
 use super::msgdef::MsgSchema;
 use super::protobuf::ProtoSchema;
 use super::value::Value;
@@ -45,8 +46,8 @@ impl MessageDecoder {
                 Ok(MessageDecoder::Cdr(Arc::new(s)))
             }
             ("protobuf", Some((name, "protobuf", data))) => {
-                let s =
-                    ProtoSchema::parse(name, data).map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
+                let s = ProtoSchema::parse(name, data)
+                    .map_err(|e| ChannelError::Schema(format!("schema {name}: {}", e.reason)))?;
                 Ok(MessageDecoder::Protobuf(Arc::new(s)))
             }
             ("cdr", Some((name, enc, _))) => unsupported(
@@ -91,7 +92,7 @@ impl MessageDecoder {
     }
 
     /// A reader of numeric fields by path (see [`Extractor`]).
-    pub fn fields(&self, paths: &[&str]) -> Result<FieldReader, String> {
+    pub fn fields(&self, paths: &[&str]) -> Result<FieldReader, FieldPathError> {
         match self {
             MessageDecoder::Cdr(s) => Ok(FieldReader::Cdr(Extractor::new(s, paths)?)),
             MessageDecoder::Protobuf(s) => {

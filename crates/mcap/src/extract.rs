@@ -11,6 +11,7 @@
 use std::collections::BTreeMap;
 
 use super::cdr::{Cursor, DecodeError, array_len, skip_field, skip_msg};
+use super::field_path::{FieldPathError, PathProblem};
 use super::msgdef::{Array, Dialect, FieldType, MsgSchema, Prim};
 
 /// What one path (or the paths sharing a prefix) needs from a value.
@@ -83,7 +84,7 @@ pub struct Extractor {
 impl Extractor {
     /// Compiles `paths` against the schema's root message. Errors name the path and the fields
     /// that do exist.
-    pub fn new(schema: &MsgSchema, paths: &[&str]) -> Result<Extractor, String> {
+    pub fn new(schema: &MsgSchema, paths: &[&str]) -> Result<Extractor, FieldPathError> {
         let mut root = Sel::default();
         for (out, path) in paths.iter().enumerate() {
             add_path(schema, &mut root, path, out)?;
@@ -114,28 +115,32 @@ impl Extractor {
     }
 }
 
-fn add_path(schema: &MsgSchema, root: &mut Sel, path: &str, out: usize) -> Result<(), String> {
+fn add_path(schema: &MsgSchema, root: &mut Sel, path: &str, out: usize) -> Result<(), FieldPathError> {
+    let err = |problem| FieldPathError::new(path, problem);
     let mut sel = root;
     let mut msg = Some(schema.root);
     let mut prim: Option<Prim> = None;
     let parts: Vec<&str> = path.split('.').collect();
     for part in &parts {
-        let (name, index) =
-            super::value::split_index(part).ok_or_else(|| format!("path {path}: bad segment `{part}`"))?;
+        let (name, index) = super::value::split_index(part)
+            .ok_or_else(|| err(PathProblem::BadSegment { segment: part.to_string() }))?;
         let Some(m) = msg else {
-            return Err(format!("path {path}: `{name}` is inside a {prim:?}, which has no fields"));
+            let inside = prim.map(|p| format!("{p:?}"));
+            return Err(err(PathProblem::InsideLeaf { name: name.to_string(), inside }));
         };
         let def = &schema.msgs[m];
         let fi = def.fields.iter().position(|f| &*f.name == name).ok_or_else(|| {
-            let have: Vec<&str> = def.fields.iter().map(|f| &*f.name).collect();
-            format!("path {path}: {} has no field `{name}` (fields: {})", def.name, have.join(", "))
+            let fields = def.fields.iter().map(|f| f.name.to_string()).collect();
+            err(PathProblem::NoField { message: def.name.to_string(), name: name.to_string(), fields })
         })?;
         let f = &def.fields[fi];
         sel = sel.fields.entry(fi).or_default();
         if let Some(i) = index {
             match f.array {
-                Array::None => return Err(format!("path {path}: `{name}` is not an array")),
-                Array::Fixed(n) if i >= n => return Err(format!("path {path}: `{name}` has {n} elements")),
+                Array::None => return Err(err(PathProblem::NotArray { name: name.to_string(), repeated: false })),
+                Array::Fixed(len) if i >= len => {
+                    return Err(err(PathProblem::PastFixedEnd { name: name.to_string(), len }));
+                }
                 _ => {}
             }
             sel = sel.elems.entry(i).or_default();
@@ -146,7 +151,7 @@ fn add_path(schema: &MsgSchema, root: &mut Sel, path: &str, out: usize) -> Resul
         };
     }
     if let Some(p) = prim.filter(|p| !p.is_numeric()) {
-        return Err(format!("path {path}: the field is a {p:?}, not a number"));
+        return Err(err(PathProblem::NotNumeric { kind: format!("{p:?}") }));
     }
     sel.whole.push(out);
     Ok(())
@@ -396,9 +401,18 @@ mod tests {
     #[test]
     fn bad_paths_and_bad_bytes_are_errors_and_append_nothing() {
         let s = MsgSchema::parse("t/msg/T", TEXT).unwrap();
-        for bad in ["nope", "header.frame_id", "small[3]", "tail[0]", "tail.x"] {
-            assert!(Extractor::new(&s, &[bad]).is_err(), "{bad}");
-        }
+        let problem = |path: &str| Extractor::new(&s, &[path]).err().map(|e| e.problem);
+        let fields = ["header", "name", "position", "small", "pairs", "tail"].map(String::from).to_vec();
+        assert_eq!(
+            problem("nope"),
+            Some(PathProblem::NoField { message: "t/msg/T".into(), name: "nope".into(), fields })
+        );
+        assert_eq!(problem("header.frame_id"), Some(PathProblem::NotNumeric { kind: "String".into() }));
+        assert_eq!(problem("small[3]"), Some(PathProblem::PastFixedEnd { name: "small".into(), len: 3 }));
+        assert_eq!(problem("tail[0]"), Some(PathProblem::NotArray { name: "tail".into(), repeated: false }));
+        assert_eq!(problem("tail.x"), Some(PathProblem::InsideLeaf { name: "x".into(), inside: Some("I64".into()) }));
+        let e = Extractor::new(&s, &["small[3]"]).err().unwrap();
+        assert_eq!(e.to_string(), "path small[3]: `small` has 3 elements");
         let ex = Extractor::new(&s, &["tail", "position[5]"]).unwrap();
         let mut out = vec![vec![1.0], Vec::new()];
         let data = payload();

@@ -13,7 +13,8 @@ use prost_reflect::{
 };
 
 use super::cdr::DecodeError;
-use super::msgdef::MAX_DEPTH;
+use super::field_path::{FieldPathError, PathProblem};
+use super::msgdef::{MAX_DEPTH, SchemaError};
 use super::value::Value;
 
 /// A message type with the pool it came from.
@@ -26,12 +27,14 @@ pub struct ProtoSchema {
 
 impl ProtoSchema {
     /// `name` is the message's full name (`pkg.Msg`), `data` a serialized FileDescriptorSet.
-    pub fn parse(name: &str, data: &[u8]) -> Result<ProtoSchema, String> {
-        let pool = DescriptorPool::decode(data).map_err(|e| format!("the FileDescriptorSet does not parse: {e}"))?;
+    pub fn parse(name: &str, data: &[u8]) -> Result<ProtoSchema, SchemaError> {
+        let error = |reason: String| SchemaError { msg: name.to_string(), line: 0, reason };
+        let pool =
+            DescriptorPool::decode(data).map_err(|e| error(format!("the FileDescriptorSet does not parse: {e}")))?;
         let desc = pool.get_message_by_name(name.trim_start_matches('.')).ok_or_else(|| {
             let mut have: Vec<String> = pool.all_messages().map(|m| m.full_name().to_string()).take(20).collect();
             have.sort();
-            format!("the FileDescriptorSet has no message {name} (it has: {})", have.join(", "))
+            error(format!("the FileDescriptorSet has no message {name} (it has: {})", have.join(", ")))
         })?;
         let names = pool
             .all_messages()
@@ -55,21 +58,22 @@ impl ProtoSchema {
 
     /// Checks a field path against the message type, so a recipe's typo is caught before any
     /// message is read; the error lists the fields that exist.
-    pub fn check_path(&self, path: &str) -> Result<(), String> {
+    pub fn check_path(&self, path: &str) -> Result<(), FieldPathError> {
+        let err = |problem| FieldPathError::new(path, problem);
         let mut msg = Some(self.desc.clone());
         let mut last: Option<FieldDescriptor> = None;
         for part in path.split('.') {
-            let (name, index) =
-                super::value::split_index(part).ok_or_else(|| format!("path {path}: bad segment `{part}`"))?;
+            let (name, index) = super::value::split_index(part)
+                .ok_or_else(|| err(PathProblem::BadSegment { segment: part.to_string() }))?;
             let Some(m) = msg.take() else {
-                return Err(format!("path {path}: `{name}` is inside a field that has no fields"));
+                return Err(err(PathProblem::InsideLeaf { name: name.to_string(), inside: None }));
             };
             let f = m.get_field_by_name(name).ok_or_else(|| {
-                let have: Vec<String> = m.fields().map(|f| f.name().to_string()).collect();
-                format!("path {path}: {} has no field `{name}` (fields: {})", m.full_name(), have.join(", "))
+                let fields = m.fields().map(|f| f.name().to_string()).collect();
+                err(PathProblem::NoField { message: m.full_name().to_string(), name: name.to_string(), fields })
             })?;
             if index.is_some() && !f.is_list() {
-                return Err(format!("path {path}: `{name}` is not a repeated field"));
+                return Err(err(PathProblem::NotArray { name: name.to_string(), repeated: true }));
             }
             msg = match f.kind() {
                 Kind::Message(m) if !f.is_map() && (index.is_some() || !f.is_list()) => Some(m),
@@ -78,7 +82,7 @@ impl ProtoSchema {
             last = Some(f);
         }
         match last.map(|f| f.kind()) {
-            Some(Kind::String) => Err(format!("path {path}: the field is a string, not a number")),
+            Some(Kind::String) => Err(err(PathProblem::NotNumeric { kind: "string".into() })),
             _ => Ok(()),
         }
     }
@@ -426,8 +430,8 @@ pub(crate) mod tests {
     #[test]
     fn bad_descriptors_and_bad_bytes_are_errors() {
         let e = ProtoSchema::parse("t.Missing", &descriptor_set()).unwrap_err();
-        assert!(e.contains("no message t.Missing") && e.contains("t.Sample"), "{e}");
-        assert!(ProtoSchema::parse("t.Sample", b"\xff\xff\xff").unwrap_err().contains("does not parse"));
+        assert!(e.reason.contains("no message t.Missing") && e.reason.contains("t.Sample"), "{e}");
+        assert!(ProtoSchema::parse("t.Sample", b"\xff\xff\xff").unwrap_err().reason.contains("does not parse"));
         let s = ProtoSchema::parse("t.Sample", &descriptor_set()).unwrap();
         let good = sample();
         let e = s.decode(&good[..good.len() - 1]).unwrap_err();
