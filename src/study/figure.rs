@@ -49,7 +49,7 @@ pub fn write_figures(dir: &Path, study: &str, datasets: &[Ready], runs: &[RunRec
         let these: Vec<&Ready> = datasets.iter().filter(|d| d.figure == figure).collect();
         let path = dir.join(format!("{figure}.png"));
         let err = |e: String| Error::invalid(&path, "png", e);
-        cassette_data::plot::ensure_font().map_err(err)?;
+        cassette_data::plot::ensure_font().map_err(|e| err(e.to_string()))?;
         let rows = super::stats::distinct(these.iter().map(|d| d.row.as_str()));
         let cols = super::stats::distinct(these.iter().map(|d| d.column.as_str()));
         let size = (PANEL.0 * cols.len() as u32, PANEL.1 * rows.len() as u32 + 40);

@@ -27,18 +27,26 @@ fn font_path() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"))
 }
 
+/// Why no figure can be drawn: the plot font is missing or is not a font.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FontError {
+    #[error("no font at {} ({reason}); set CASSETTE_FONT to a .ttf file or run `make deps`", .path.display())]
+    Missing { path: PathBuf, reason: String },
+    #[error("{} is not a TrueType/OpenType font", .path.display())]
+    NotAFont { path: PathBuf },
+}
+
 /// Registers the plot font once; the error says how to get one.
-pub fn ensure_font() -> std::result::Result<(), String> {
-    static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+pub fn ensure_font() -> std::result::Result<(), FontError> {
+    static FONT: OnceLock<std::result::Result<(), FontError>> = OnceLock::new();
     FONT.get_or_init(|| {
         let path = font_path();
-        let bytes = std::fs::read(&path).map_err(|e| {
-            format!("no font at {} ({e}); set CASSETTE_FONT to a .ttf file or run `make deps`", path.display())
-        })?;
+        let bytes =
+            std::fs::read(&path).map_err(|e| FontError::Missing { path: path.clone(), reason: e.to_string() })?;
         // plotters keeps fonts for the life of the process.
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
         plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-            .map_err(|_| format!("{} is not a TrueType/OpenType font", path.display()))
+            .map_err(|_| FontError::NotAFont { path: path.clone() })
     })
     .clone()
 }
@@ -52,7 +60,7 @@ pub fn write_curves(
     curves: &[Curve],
 ) -> Result<()> {
     let err = |e: String| Error::invalid(path, "png", e);
-    ensure_font().map_err(err)?;
+    ensure_font().map_err(|e| err(e.to_string()))?;
     write_png(path, CURVES_SIZE, |rgb| {
         draw(rgb, title, score_axis, target_score, curves).map_err(|e| err(e.to_string()))
     })

@@ -332,3 +332,18 @@ fn two_threads_give_the_same_weights_as_one() {
     };
     assert_eq!(bc(1), bc(2), "BC bitwise identical");
 }
+
+#[test]
+fn a_state_of_another_learner_is_refused_by_name() {
+    use cassette_learn::train::td3_bc::RestoreError;
+    let small = Td3Bc::new(40, 10, Td3BcConfig { hidden: vec![32, 32], ..Default::default() });
+    let mut big = Td3Bc::new(40, 10, Td3BcConfig { hidden: vec![64, 64], ..Default::default() });
+    let want = big.actor.params.len();
+    let e = big.restore(&small.state()).unwrap_err();
+    assert_eq!(e, RestoreError::Size { name: "actor", saved: small.actor.params.len(), want });
+    assert_eq!(e.to_string(), format!("actor has {} parameters, this learner {want}", small.actor.params.len()));
+    let mut state = small.state();
+    state.tensors.retain(|(n, _)| n != "critic2");
+    let mut same = Td3Bc::new(40, 10, Td3BcConfig { hidden: vec![32, 32], ..Default::default() });
+    assert_eq!(same.restore(&state).unwrap_err(), RestoreError::Missing("critic2".into()));
+}

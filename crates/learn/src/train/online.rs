@@ -196,7 +196,7 @@ impl OnlineRun {
     /// `label` names the saved file in errors.
     pub fn resume(env: &dyn Env, cfg: &OnlineConfig, saved: SavedRun, label: &Path) -> Result<OnlineRun> {
         let mut run = OnlineRun::new(env, cfg)?;
-        run.learner.restore(&saved.learner).map_err(|e| Error::invalid(label, "learner", e))?;
+        run.learner.restore(&saved.learner).map_err(|e| Error::invalid(label, "learner", e.to_string()))?;
         let [obs, act, next_obs, reward, not_done] = saved.buffer;
         let (od, ad) = (run.buffer.obs_dim, run.buffer.act_dim);
         let n = reward.len();

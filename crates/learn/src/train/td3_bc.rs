@@ -90,6 +90,29 @@ pub struct LearnerState {
     pub rngs: [[u64; 4]; 2],
 }
 
+/// Why a saved learner state does not fit this learner.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RestoreError {
+    /// The state has no tensor of this name.
+    Missing(String),
+    /// A network's parameter count differs.
+    Size { name: &'static str, saved: usize, want: usize },
+    /// An optimiser's moments differ in size.
+    Moments(&'static str),
+}
+
+impl std::fmt::Display for RestoreError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RestoreError::Missing(name) => write!(f, "no tensor {name}"),
+            RestoreError::Size { name, saved, want } => write!(f, "{name} has {saved} parameters, this learner {want}"),
+            RestoreError::Moments(name) => write!(f, "{name}: its moments are not this learner's size"),
+        }
+    }
+}
+
+impl std::error::Error for RestoreError {}
+
 /// A TD3+BC learner with every buffer it needs preallocated.
 pub struct Td3Bc {
     pub cfg: Td3BcConfig,
@@ -202,13 +225,13 @@ impl Td3Bc {
 
     /// Puts a saved state back into a learner built with the same dims and config; the error
     /// names the first tensor that is missing or has another size.
-    pub fn restore(&mut self, s: &LearnerState) -> std::result::Result<(), String> {
+    pub fn restore(&mut self, s: &LearnerState) -> std::result::Result<(), RestoreError> {
         let get = |name: &str| {
             s.tensors
                 .iter()
                 .find(|(n, _)| n == name)
                 .map(|(_, v)| v.as_slice())
-                .ok_or_else(|| format!("no tensor {name}"))
+                .ok_or_else(|| RestoreError::Missing(name.to_string()))
         };
         let mut nets = [
             &mut self.actor,
@@ -221,14 +244,14 @@ impl Td3Bc {
         for (net, name) in nets.iter_mut().zip(NET_NAMES) {
             let v = get(name)?;
             if v.len() != net.params.len() {
-                return Err(format!("{name} has {} parameters, this learner {}", v.len(), net.params.len()));
+                return Err(RestoreError::Size { name, saved: v.len(), want: net.params.len() });
             }
             net.params.copy_from_slice(v);
         }
         let adams = [&mut self.actor_adam, &mut self.critic1_adam, &mut self.critic2_adam];
         for ((adam, name), t) in adams.into_iter().zip(ADAM_NAMES).zip(s.adam_t) {
             if !adam.set_moments(get(&format!("{name}.m"))?, get(&format!("{name}.v"))?, t) {
-                return Err(format!("{name}: its moments are not this learner's size"));
+                return Err(RestoreError::Moments(name));
             }
         }
         self.sample_rng = Rng::from_state(s.rngs[0]);
