@@ -7,7 +7,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::plan::{Source, Study, StudyDataset};
-use super::{Forward, StudyProgress, StudyReporter};
+use super::progress::{Forward, StudyProgress, StudyReporter};
 use crate::collect::{self, CollectOptions, recipe::CollectRecipe};
 use crate::convert::{ConvertOptions, recipe::ConvertRecipe};
 use cassette_data::dataset::Dataset;

@@ -17,6 +17,7 @@
 pub mod build;
 pub mod figure;
 pub mod plan;
+pub mod progress;
 pub mod results;
 pub mod schedule;
 pub mod stats;
@@ -28,9 +29,8 @@ use serde::Serialize;
 
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::output::{Claim, Kind};
-use cassette_data::progress::{EpisodeProgress, Reporter};
-use cassette_learn::train::run::TrainProgress;
 pub use plan::{Study, Unit};
+pub use progress::{StudyProgress, StudyReporter};
 pub use summary::Summary;
 
 #[derive(Debug, Clone)]
@@ -44,51 +44,6 @@ pub struct StudyOptions {
     pub resume: bool,
     /// Train every run again, each replacing its old folder once it is complete.
     pub force: bool,
-}
-
-/// A study's progress events: its datasets built, then its runs.
-#[derive(Debug, Clone, Copy)]
-pub enum StudyProgress<'a> {
-    /// The dataset of this name is being collected, converted or merged.
-    Building(&'a str),
-    /// The collector's or converter's progress while a dataset is built.
-    Collect(EpisodeProgress),
-    /// A built dataset left out `episodes` episodes whose physics diverged.
-    Diverged {
-        dataset: &'a str,
-        episodes: usize,
-    },
-    /// `todo` of `total` runs are left to train.
-    Planned {
-        total: usize,
-        todo: usize,
-    },
-    Started(&'a Unit),
-    /// A run's training progress.
-    Run(&'a Unit, TrainProgress),
-    Finished {
-        unit: &'a Unit,
-        seconds: f64,
-    },
-    Failed {
-        unit: &'a Unit,
-        error: &'a Error,
-    },
-}
-
-/// What hears a study's progress (the command's bars, or `Silent`).
-pub type StudyReporter = dyn for<'a> Reporter<StudyProgress<'a>>;
-
-/// Passes one layer's progress events on as the study's (a run's, a dataset build's).
-pub(crate) struct Forward<'r, F> {
-    pub to: &'r StudyReporter,
-    pub wrap: F,
-}
-
-impl<'r, E, F: Fn(E) -> StudyProgress<'r> + Sync> Reporter<E> for Forward<'r, F> {
-    fn report(&self, event: E) {
-        self.to.report((self.wrap)(event));
-    }
 }
 
 #[derive(Debug, Clone, Serialize)]

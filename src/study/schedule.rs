@@ -6,7 +6,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use super::plan::Unit;
-use super::{Forward, StudyProgress, StudyReporter};
+use super::progress::{Forward, StudyProgress, StudyReporter};
 use cassette_data::error::{Error, IoContext, Result};
 use cassette_learn::train::run::RunOptions;
 
