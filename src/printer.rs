@@ -54,7 +54,10 @@ impl Printer {
     /// on stdout (`kind` is the stable name scripts branch on).
     pub fn error(&self, err: &anyhow::Error, usage: bool) {
         // The causes a message does not already quote (cassette's errors quote their source).
-        let top = err.to_string();
+        let top = match err.chain().find_map(|c| c.downcast_ref::<cassette::Error>()).and_then(remedy) {
+            Some(r) => format!("{err}; {r}"),
+            None => err.to_string(),
+        };
         let causes: Vec<String> =
             err.chain().skip(1).map(|c| c.to_string()).filter(|c| !top.contains(c.as_str())).collect();
         if self.json {
@@ -70,6 +73,19 @@ impl Printer {
         for cause in &causes {
             eprintln!("  caused by: {cause}");
         }
+    }
+}
+
+/// What the command line can do about a library error, in its flags (the libraries name none).
+fn remedy(err: &cassette::Error) -> Option<&'static str> {
+    match err {
+        cassette::Error::OutputExists { .. } => {
+            Some("pass --force to replace it (or --resume, where the command has it, to continue it)")
+        }
+        cassette::Error::NotOurs { .. } => {
+            Some("--force replaces only cassette's own outputs: pick another output path, or move it away yourself")
+        }
+        _ => None,
     }
 }
 

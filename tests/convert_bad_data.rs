@@ -133,6 +133,6 @@ fn a_failed_file_leaves_no_dataset_and_resume_keeps_the_finished_files() {
     // An existing dataset is never overwritten without --force.
     let (logs, e) =
         (vec![dir.path().join("a.mcap")], run(&[dir.path().join("a.mcap")], &out, false, WriteMode::New).unwrap_err());
-    assert!(e.to_string().contains("--force"), "{e}");
+    assert!(matches!(e, cassette::Error::OutputExists { .. }), "{e}");
     assert!(run(&logs, &out, false, WriteMode::Force).is_ok());
 }

@@ -49,10 +49,9 @@ pub enum Error {
     #[error("episode {episode}: {field} has {got} values, expected {want} (steps × width)")]
     ColumnLength { field: &'static str, episode: u64, got: usize, want: usize },
 
-    /// An output that is there already (every writer refuses to replace one without `--force`).
-    #[error(
-        "{path} already exists; pass --force to replace it (or --resume, where the command has it, to continue it)"
-    )]
+    /// An output that is there already: every writer refuses to replace one unless told to (the
+    /// CLI names its flags).
+    #[error("{path} already exists")]
     OutputExists { path: PathBuf },
 
     /// Another process is writing this output (it holds the output's lock).
@@ -61,10 +60,8 @@ pub enum Error {
     )]
     Busy { path: PathBuf, holder: String },
 
-    /// `--force` onto something cassette did not make: never deleted.
-    #[error(
-        "{path} {why}; --force replaces only cassette's own outputs: pick another output path, or move it away yourself"
-    )]
+    /// A replacement asked for onto something cassette did not make: never deleted.
+    #[error("{path} {why}")]
     NotOurs { path: PathBuf, why: String },
 
     #[error("{path}: hdf5: {}", describe(.source))]

@@ -466,7 +466,7 @@ mod tests {
         fs::write(&out, [HDF5_MAGIC, b"old"].concat()).unwrap();
         let err = Staged::begin(&out, false, Kind::Hdf5File).unwrap_err();
         assert!(matches!(err, Error::OutputExists { .. }), "{err}");
-        assert!(err.to_string().contains("--force"));
+        assert_eq!(err.to_string(), format!("{} already exists", out.display()));
         let s = Staged::begin(&out, true, Kind::Hdf5File).unwrap();
         fs::write(s.tmp(), "new").unwrap();
         s.commit().unwrap();
