@@ -564,12 +564,12 @@ pub fn positive<T: std::str::FromStr + Into<f64> + Copy>(s: &str) -> Result<T, S
     }
 }
 
-/// A share of the whole, from 0 to 1.
 /// An environment id of `cassette envs`; an unknown one is a usage error listing the known.
 fn env_id(s: &str) -> Result<EnvId, String> {
     EnvId::parse(s).map_err(|e| e.to_string())
 }
 
+/// A share of the whole, from 0 to 1.
 fn share(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
