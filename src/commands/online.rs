@@ -1,10 +1,13 @@
 //! `cassette train --online ENV`: online TD3 in an environment, with checkpoints and resume.
 use crate::cli::{Cli, TrainArgs};
+use crate::commands::progress::TrainBar;
 use crate::printer::Printer;
 use cassette::error::Error;
 use cassette::output::{Claim, Kind};
+use cassette::progress::Reporter;
 use cassette::train::online::{OnlineConfig, OnlineRun, OnlineSummary};
 use cassette::train::online_files::{self, OnlineReport, RESUME_FILE, RunFolder};
+use cassette::train::run::{Algo, TrainProgress};
 use cassette::train::td3;
 use indicatif::ProgressStyle;
 
@@ -48,11 +51,12 @@ pub fn run(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i32
             .unwrap()
             .progress_chars("=> "),
     );
-    bar.set_position(run.steps_done());
+    let bar = TrainBar(bar);
+    // A resumed run's bar starts where the run stands.
+    bar.report(TrainProgress::Updates { algo: Algo::Td3, n: run.steps_done() });
     if let Some(e) = report.summary.evaluations.last() {
-        bar.set_message(format!("last return {:.0} at {}", e.mean_return, e.step));
+        bar.report(TrainProgress::Returned { step: e.step, mean_return: e.mean_return });
     }
-    let bar = crate::commands::progress::TrainBar(bar);
     let mut folder = RunFolder::new(out, &*env, report, &bar)?;
     run.run(&mut *env, &mut *eval_env, &mut folder)?;
     folder.finish(&run)?;

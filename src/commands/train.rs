@@ -42,13 +42,7 @@ impl Bars {
 
 impl Reporter<TrainProgress> for Bars {
     fn report(&self, event: TrainProgress) {
-        let algo = match event {
-            TrainProgress::Updates { algo, .. }
-            | TrainProgress::Evaluated { algo, .. }
-            | TrainProgress::Fitted { algo, .. } => algo,
-            TrainProgress::Returned { .. } => Algo::Td3,
-        };
-        if let Some(b) = self.bar(algo) {
+        if let Some(b) = self.bar(event.algo()) {
             show_training(b, event);
         }
     }

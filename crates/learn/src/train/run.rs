@@ -177,6 +177,18 @@ pub enum TrainProgress {
     Returned { step: u64, mean_return: f64 },
 }
 
+impl TrainProgress {
+    /// The learner the event is about.
+    pub fn algo(self) -> Algo {
+        match self {
+            TrainProgress::Updates { algo, .. }
+            | TrainProgress::Evaluated { algo, .. }
+            | TrainProgress::Fitted { algo, .. } => algo,
+            TrainProgress::Returned { .. } => Algo::Td3,
+        }
+    }
+}
+
 #[derive(Default)]
 struct Window {
     sums: [f64; 6],
