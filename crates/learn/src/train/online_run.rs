@@ -46,10 +46,7 @@ pub fn checkpoints(dir: &Path) -> Result<Vec<CheckpointEntry>> {
 /// Refuses a run that has not finished (still training, or stopped): its last checkpoint is not
 /// its final policy, and D4RL's medium is picked against the final evaluation.
 pub fn require_finished(dir: &Path) -> Result<()> {
-    let path = dir.join(REPORT_FILE);
-    let text = std::fs::read_to_string(&path).at(&path)?;
-    let report: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "finished", e.to_string()))?;
+    let (path, report) = report_value(dir, "finished")?;
     if report["finished"].as_bool() == Some(true) {
         return Ok(());
     }
@@ -70,13 +67,19 @@ pub fn require_finished(dir: &Path) -> Result<()> {
 /// The run's exploration noise (`config.expl_noise` of `online.json`; σ in the actions' [-1, 1]
 /// units, which are Gym-MuJoCo's own).
 pub fn exploration_noise(dir: &Path) -> Result<f64> {
-    let path = dir.join(REPORT_FILE);
-    let text = std::fs::read_to_string(&path).at(&path)?;
-    let report: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| Error::invalid(&path, "config", e.to_string()))?;
+    let (path, report) = report_value(dir, "config")?;
     report["config"]["expl_noise"]
         .as_f64()
         .ok_or_else(|| Error::invalid(&path, "config.expl_noise", "is missing or not a number"))
+}
+
+/// `online.json` as JSON, with its path; a file that does not parse is an error naming `field`,
+/// the part its reader wanted.
+fn report_value(dir: &Path, field: &str) -> Result<(std::path::PathBuf, serde_json::Value)> {
+    let path = dir.join(REPORT_FILE);
+    let text = std::fs::read_to_string(&path).at(&path)?;
+    let report = serde_json::from_str(&text).map_err(|e| Error::invalid(&path, field, e.to_string()))?;
+    Ok((path, report))
 }
 
 /// The resume file's metadata value `key` (checked to be a resume file first).
