@@ -115,13 +115,6 @@ impl fmt::Display for EnvId {
     }
 }
 
-impl std::str::FromStr for EnvId {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<EnvId> {
-        EnvId::parse(s)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
