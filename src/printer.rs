@@ -54,12 +54,25 @@ impl Printer {
     /// on stdout (`kind` is the stable name scripts branch on).
     pub fn error(&self, err: &anyhow::Error, usage: bool) {
         // The causes a message does not already quote (cassette's errors quote their source).
-        let top = match err.chain().find_map(|c| c.downcast_ref::<cassette::Error>()).and_then(remedy) {
-            Some(r) => format!("{err}; {r}"),
-            None => err.to_string(),
-        };
-        let causes: Vec<String> =
-            err.chain().skip(1).map(|c| c.to_string()).filter(|c| !top.contains(c.as_str())).collect();
+        let lib_error = err.chain().find_map(|c| c.downcast_ref::<cassette::Error>());
+        let mcap_error = err.chain().find_map(|c| c.downcast_ref::<cassette::mcap::Error>());
+        let mut top = err.to_string();
+        let mut said_in_flags = None;
+        if let Some(e) = lib_error
+            && let Some(words) = in_flags(e)
+        {
+            said_in_flags = Some(e.to_string());
+            top = top.replace(&e.to_string(), &words);
+        }
+        if let Some(r) = lib_error.and_then(remedy).or_else(|| mcap_error.and_then(mcap_remedy)) {
+            top = format!("{top}; {r}");
+        }
+        let causes: Vec<String> = err
+            .chain()
+            .skip(1)
+            .map(|c| c.to_string())
+            .filter(|c| !top.contains(c.as_str()) && Some(c) != said_in_flags.as_ref())
+            .collect();
         if self.json {
             let lib = err.chain().find_map(|c| {
                 let mcap = || c.downcast_ref::<cassette::mcap::Error>().map(|e| (e.kind(), Some(e.path())));
@@ -76,9 +89,45 @@ impl Printer {
     }
 }
 
+/// A library error about a call's argument, said with the flag that argument came from.
+fn in_flags(err: &cassette::Error) -> Option<String> {
+    use cassette::error::Arg;
+    let cassette::Error::Argument { path, arg, reason } = err else { return None };
+    let flag = match arg {
+        Arg::Env => "--env",
+        Arg::Format => "--format",
+        Arg::TrainShare => "--train",
+        Arg::Outputs => "--out",
+        Arg::Weights => "--weights",
+        Arg::Size => "--size",
+        Arg::EvalOn => "--eval-on",
+    };
+    Some(match path {
+        Some(p) => format!("{}: {flag}: {reason}", p.display()),
+        None => format!("{flag}: {reason}"),
+    })
+}
+
+const SKIP_BAD: &str = "`cassette convert --skip-bad` keeps the messages before the damage";
+
+fn mcap_remedy(err: &cassette::mcap::Error) -> Option<&'static str> {
+    matches!(err, cassette::mcap::Error::Damaged { .. }).then_some(SKIP_BAD)
+}
+
 /// What the command line can do about a library error, in its flags (the libraries name none).
 fn remedy(err: &cassette::Error) -> Option<&'static str> {
     match err {
+        cassette::Error::NoResume { .. } => Some("run it again with --force"),
+        cassette::Error::Stale { .. } => {
+            Some("resume with the recipe and inputs it was made with, pass --force to start over, or write elsewhere")
+        }
+        cassette::Error::MissingAsset { .. } => {
+            Some("pass --assets DIR, set CASSETTE_ASSETS, or run `cassette assets fetch`")
+        }
+        cassette::Error::Download { .. } => {
+            Some("copy the asset folder from a machine that has it and pass --assets DIR")
+        }
+        cassette::Error::Damaged { .. } => Some(SKIP_BAD),
         cassette::Error::OutputExists { .. } => {
             Some("pass --force to replace it (or --resume, where the command has it, to continue it)")
         }

@@ -48,8 +48,10 @@ fn a_truncated_file_fails_cleanly_or_converts_its_readable_part_with_skip_bad() 
     let bytes = std::fs::read(&log).unwrap();
     std::fs::write(&log, &bytes[..bytes.len() * 6 / 10]).unwrap();
     let out = dir.path().join("ds");
-    let err = run(std::slice::from_ref(&log), &out, false, WriteMode::New).unwrap_err().to_string();
-    assert!(err.contains("cut.mcap") && err.contains("truncated") && err.contains("--skip-bad"), "{err}");
+    let err = run(std::slice::from_ref(&log), &out, false, WriteMode::New).unwrap_err();
+    assert!(matches!(err, cassette::Error::Damaged { .. }), "skip_bad would step over it: {err:?}");
+    let err = err.to_string();
+    assert!(err.contains("cut.mcap") && err.contains("truncated"), "{err}");
     assert_nothing_written(&out);
 
     let s = run(&[log], &out, true, WriteMode::New).unwrap();

@@ -110,7 +110,7 @@ fn imported_files_of_a_known_task_are_scored_in_its_environment() {
     let (h5s, d4rl) = (h5.to_str().unwrap(), tmp.path().join("d4rl"));
     let o = cassette(&["import", h5s, "--format", "d4rl", "--env", "hopper", "--out", d4rl.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("data of hopper (--env)"), "{}", stdout(&o));
+    assert!(stdout(&o).contains("data of hopper, as given"), "{}", stdout(&o));
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(d4rl.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(
         (m["spec"]["observation_layout"].as_str(), m["spec"]["control_hz"].as_f64()),

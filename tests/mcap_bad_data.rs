@@ -143,11 +143,10 @@ fn a_corrupt_chunk_is_an_error_or_one_counted_skip() {
     std::fs::write(&path, &bytes).unwrap();
     let mut log = LogReader::open(&path).unwrap();
     let items: Vec<_> = log.messages().collect();
-    let err = items.last().unwrap().as_ref().unwrap_err().to_string();
-    assert!(
-        err.contains("log.mcap") && err.contains("chunk") && err.contains("CRC") && err.contains("--skip-bad"),
-        "{err}"
-    );
+    let err = items.last().unwrap().as_ref().unwrap_err();
+    assert!(matches!(err, Error::Damaged { .. }), "skip_bad would step over it: {err:?}");
+    let err = err.to_string();
+    assert!(err.contains("log.mcap") && err.contains("chunk") && err.contains("CRC"), "{err}");
     let mut log = ReadOptions::new().skip_bad(true).open(&path).unwrap();
     let read: Vec<u64> = log.messages().map(|m| m.unwrap().index).collect();
     let s = log.summary();

@@ -119,10 +119,10 @@ impl EnvRecipe {
         let b = &self.behaviour;
         match (b.kind, &b.policy) {
             (BehaviourKind::Policy | BehaviourKind::Replay, None) => {
-                return Err(Error::invalid(
+                return Err(Error::missing(
                     path,
                     "behaviour.policy",
-                    format!("is missing: the {} kind needs a `train --online` folder", b.kind.as_str()),
+                    format!("the {} kind needs a `train --online` folder", b.kind.as_str()),
                 ));
             }
             (BehaviourKind::Replay, Some(_)) if b.action_noise.is_some() => {

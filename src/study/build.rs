@@ -17,6 +17,7 @@ use cassette_data::error::{IoContext, Result};
 use cassette_data::output::WriteMode;
 use cassette_data::progress::{EpisodeProgress, Reporter};
 use cassette_learn::evaluate::EvalTargets;
+use cassette_learn::learnability;
 use cassette_sim::env::EnvId;
 use cassette_sim::hwlog::HardwareLogOptions;
 
@@ -201,7 +202,8 @@ pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
     let dataset = Dataset::open(&d.path)?;
     let (env, targets) = match cassette_learn::evaluate::in_env::env_of(&dataset.manifest.spec) {
         Some(id) => (id.to_string(), None),
-        None => match cassette_learn::learnability::targets_in(&dataset)? {
+        None => match EvalTargets::new(&dataset, learnability::target_scan(&dataset)?, learnability::MAX_EVAL_COMMANDS)
+        {
             Ok(targets) => (EnvId::Cassie.to_string(), Some(targets)),
             Err(why) => {
                 return Err(study.dataset_error(

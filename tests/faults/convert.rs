@@ -162,3 +162,30 @@ fn skip_bad_skips_unreadable_files_and_converts_the_good_ones() {
     assert_eq!(d.manifest.extra["bad_files"].as_array().unwrap().len(), 3);
     assert_eq!(d.episodes().count(), 2);
 }
+
+/// The libraries name no flag: the CLI adds the flag a library error is about, or the flag that
+/// gets past it, to the message (a truncated log, a merge's size).
+#[test]
+fn library_errors_are_said_with_the_cli_s_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("cut.mcap");
+    write_log(&log, 1.0, Compression::Zstd).unwrap();
+    let bytes = std::fs::read(&log).unwrap();
+    std::fs::write(&log, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let recipe = recipe(dir.path(), "r.toml", &[]);
+    let out = dir.path().join("ds");
+    cassette(&["convert", s(&log), "--recipe", s(&recipe), "--out", s(&out)])
+        .fails(1, &["cut.mcap", "truncated", "`cassette convert --skip-bad` keeps the messages"]);
+    assert!(!out.exists());
+
+    let good = dir.path().join("good.mcap");
+    write_log(&good, 1.0, Compression::Zstd).unwrap();
+    assert_eq!(cassette(&["convert", s(&good), "--recipe", s(&recipe), "--out", s(&out), "-q"]).code, Some(0));
+    let other = dir.path().join("ds2");
+    write_log(&good, 2.0, Compression::Lz4).unwrap();
+    assert_eq!(cassette(&["convert", s(&good), "--recipe", s(&recipe), "--out", s(&other), "-q"]).code, Some(0));
+    let mixed = dir.path().join("mixed");
+    let r = cassette(&["merge", s(&out), s(&other), "--weights", "0.5,0.5", "--size", "1000000", "--out", s(&mixed)]);
+    r.fails(1, &["error: --size: is 1000000, but the largest mixture"]);
+    assert!(!r.stderr.contains("the size") && !mixed.exists(), "{}", r.stderr);
+}

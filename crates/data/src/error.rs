@@ -12,6 +12,31 @@ pub enum Error {
     #[error("{path}: {field}: {reason}")]
     Invalid { path: PathBuf, field: String, reason: String },
 
+    /// A field, column, key or dataset the file does not have; `hint` says what it needs.
+    #[error("{path}: {field}: is missing{}", hint_suffix(.hint))]
+    Missing { path: PathBuf, field: String, hint: String },
+
+    /// A column or value of the wrong type, e.g. a list column where a number is stored.
+    #[error("{path}: {field}: has type {got}, expected {want}")]
+    WrongType { path: PathBuf, field: String, got: String, want: String },
+
+    /// A count that disagrees with the one `basis` (the file's spec, a sibling field) gives.
+    #[error("{path}: {field}: has {got} {unit}; {basis} has {want}")]
+    Count { path: PathBuf, field: String, got: u64, unit: &'static str, basis: &'static str, want: u64 },
+
+    /// A value passed to a library call that cannot be used; `path` is the input it is about.
+    /// The CLI names the flag the value came from.
+    #[error("{}{arg}: {reason}", path_prefix(.path.as_deref()))]
+    Argument { path: Option<PathBuf>, arg: Arg, reason: String },
+
+    /// A resume asked of an operation that runs in one step (the CLI says to start it over).
+    #[error("{path}: {what} runs in one step and has nothing to resume")]
+    NoResume { path: PathBuf, what: &'static str },
+
+    /// An unfinished output that another recipe, seed or input made: a resume would mix the two.
+    #[error("{path}: {field}: {reason}")]
+    Stale { path: PathBuf, field: String, reason: String },
+
     /// A recipe's field path that the log's schema for `topic` cannot serve.
     #[error("{path}: recipe topic {topic}: {source}")]
     FieldPath { path: PathBuf, topic: String, source: Box<cassette_mcap::FieldPathError> },
@@ -19,8 +44,9 @@ pub enum Error {
     #[error("{path}: episode {episode}, row {row}: {reason}")]
     BadRow { path: PathBuf, episode: u64, row: u64, reason: String },
 
-    #[error("asset {name} not found in {dir}: {hint}")]
-    MissingAsset { name: String, dir: PathBuf, hint: String },
+    /// An asset file that is not in the asset folder (the CLI says how to point at one).
+    #[error("asset {name} not found in {dir}")]
+    MissingAsset { name: String, dir: PathBuf },
 
     #[error("asset {name}: sha256 is {got}, expected {want} (file {path})")]
     AssetHash { name: String, path: PathBuf, got: String, want: String },
@@ -34,6 +60,10 @@ pub enum Error {
     /// An MCAP file that cannot be read further (truncated, bad CRC, not MCAP).
     #[error("{path}: {reason}")]
     Mcap { path: PathBuf, reason: String },
+
+    /// A damaged chunk or a truncated file; a reader told to skip damage keeps what came before.
+    #[error("{path}: {reason}")]
+    Damaged { path: PathBuf, reason: String },
 
     /// One message that could not be decoded.
     #[error("{path}: topic {topic}: message {index} (log time {log_time_ns} ns): {reason}")]
@@ -110,9 +140,83 @@ pub enum Error {
     Diverged { env: String, step: usize },
 }
 
+/// A library call's argument, named in the library's words; the CLI maps each to its flag.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Arg {
+    /// The environment an import's data is of.
+    Env,
+    /// The file format an import reads.
+    Format,
+    /// The share of episodes a split sends to its first output.
+    TrainShare,
+    /// The two output folders of a split.
+    Outputs,
+    /// The mixture weights of a merge.
+    Weights,
+    /// The size a merge is asked for.
+    Size,
+    /// The dataset whose commands a policy is scored on.
+    EvalOn,
+}
+
+impl std::fmt::Display for Arg {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Arg::Env => "the environment",
+            Arg::Format => "the format",
+            Arg::TrainShare => "the train share",
+            Arg::Outputs => "the output folders",
+            Arg::Weights => "the weights",
+            Arg::Size => "the size",
+            Arg::EvalOn => "the dataset to score on",
+        })
+    }
+}
+
+fn path_prefix(path: Option<&Path>) -> String {
+    path.map(|p| format!("{}: ", p.display())).unwrap_or_default()
+}
+
+fn hint_suffix(hint: &str) -> String {
+    if hint.is_empty() { String::new() } else { format!("; {hint}") }
+}
+
 impl Error {
     pub fn invalid(path: impl AsRef<Path>, field: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::Invalid { path: path.as_ref().to_path_buf(), field: field.into(), reason: reason.into() }
+    }
+    pub fn missing(path: impl AsRef<Path>, field: impl Into<String>, hint: impl Into<String>) -> Self {
+        Error::Missing { path: path.as_ref().to_path_buf(), field: field.into(), hint: hint.into() }
+    }
+    pub fn wrong_type(
+        path: impl AsRef<Path>,
+        field: impl Into<String>,
+        got: impl std::fmt::Display,
+        want: impl Into<String>,
+    ) -> Self {
+        Error::WrongType {
+            path: path.as_ref().to_path_buf(),
+            field: field.into(),
+            got: got.to_string(),
+            want: want.into(),
+        }
+    }
+    /// `field` has `got` `unit` where `basis` has `want`.
+    pub fn count(
+        path: impl AsRef<Path>,
+        field: impl Into<String>,
+        got: usize,
+        unit: &'static str,
+        (basis, want): (&'static str, usize),
+    ) -> Self {
+        let (got, want) = (got as u64, want as u64);
+        Error::Count { path: path.as_ref().to_path_buf(), field: field.into(), got, unit, basis, want }
+    }
+    pub fn argument(path: Option<&Path>, arg: Arg, reason: impl Into<String>) -> Self {
+        Error::Argument { path: path.map(Path::to_path_buf), arg, reason: reason.into() }
+    }
+    pub fn stale(path: impl AsRef<Path>, field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Stale { path: path.as_ref().to_path_buf(), field: field.into(), reason: reason.into() }
     }
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
         Error::Io { path: path.as_ref().to_path_buf(), source }
@@ -136,6 +240,12 @@ impl Error {
         match self {
             Error::Io { .. } => "io",
             Error::Invalid { .. }
+            | Error::Missing { .. }
+            | Error::WrongType { .. }
+            | Error::Count { .. }
+            | Error::Argument { .. }
+            | Error::NoResume { .. }
+            | Error::Stale { .. }
             | Error::FieldPath { .. }
             | Error::BadRow { .. }
             | Error::ColumnLength { .. }
@@ -146,7 +256,7 @@ impl Error {
             Error::NotOurs { .. } => "not_ours",
             Error::MissingAsset { .. } | Error::AssetHash { .. } | Error::Download { .. } => "asset",
             Error::Parquet { .. } | Error::Arrow { .. } => "parquet",
-            Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
+            Error::Mcap { .. } | Error::Damaged { .. } | Error::BadMessage { .. } => "mcap",
             Error::Unsupported { .. } | Error::UnknownLayout { .. } | Error::UnknownEnv { .. } => "unsupported",
             Error::Diverged { .. } => "diverged",
             Error::Hdf5 { .. } => "hdf5",
@@ -162,6 +272,12 @@ impl Error {
         match self {
             Error::Io { path, .. }
             | Error::Invalid { path, .. }
+            | Error::Missing { path, .. }
+            | Error::WrongType { path, .. }
+            | Error::Count { path, .. }
+            | Error::NoResume { path, .. }
+            | Error::Stale { path, .. }
+            | Error::Damaged { path, .. }
             | Error::FieldPath { path, .. }
             | Error::BadRow { path, .. }
             | Error::OutputExists { path }
@@ -179,6 +295,7 @@ impl Error {
             | Error::NoData { path, .. }
             | Error::SpecMismatch { path, .. } => Some(path),
             Error::MissingAsset { dir, .. } => Some(dir),
+            Error::Argument { path, .. } => path.as_deref(),
             Error::ColumnLength { .. }
             | Error::NonFinite { .. }
             | Error::UnknownLayout { .. }
@@ -211,6 +328,7 @@ impl From<cassette_mcap::Error> for Error {
             E::Io { path, source } => Error::Io { path, source },
             E::Invalid { path, field, reason } => Error::Invalid { path, field, reason },
             E::Mcap { path, reason } => Error::Mcap { path, reason },
+            E::Damaged { path, reason } => Error::Damaged { path, reason },
             E::BadMessage { path, topic, index, log_time_ns, reason } => {
                 Error::BadMessage { path, topic, index, log_time_ns, reason }
             }

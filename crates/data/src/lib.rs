@@ -25,7 +25,7 @@ pub mod record;
 pub mod rng;
 pub mod score;
 
-pub use error::{Error, Result};
+pub use error::{Arg, Error, Result};
 
 /// Tool version and git commit, recorded in every manifest.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

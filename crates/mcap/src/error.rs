@@ -16,6 +16,11 @@ pub enum Error {
     #[error("{path}: {reason}")]
     Mcap { path: PathBuf, reason: String },
 
+    /// A chunk that fails its CRC or does not decompress, or a file that ends early. A reader
+    /// opened with `ReadOptions::skip_bad` records it and keeps the messages before it instead.
+    #[error("{path}: {reason}")]
+    Damaged { path: PathBuf, reason: String },
+
     /// One message does not decode by its channel's schema.
     #[error("{path}: topic {topic}: message {index} (log time {log_time_ns} ns): {reason}")]
     BadMessage { path: PathBuf, topic: String, index: u64, log_time_ns: u64, reason: String },
@@ -38,7 +43,7 @@ impl Error {
         match self {
             Error::Io { .. } => "io",
             Error::Invalid { .. } => "invalid",
-            Error::Mcap { .. } | Error::BadMessage { .. } => "mcap",
+            Error::Mcap { .. } | Error::Damaged { .. } | Error::BadMessage { .. } => "mcap",
             Error::Unsupported { .. } => "unsupported",
         }
     }
@@ -49,6 +54,7 @@ impl Error {
             Error::Io { path, .. }
             | Error::Invalid { path, .. }
             | Error::Mcap { path, .. }
+            | Error::Damaged { path, .. }
             | Error::BadMessage { path, .. }
             | Error::Unsupported { path, .. } => path,
         }

@@ -236,6 +236,11 @@ fn mcap_err(path: &Path, reason: impl Into<String>) -> Error {
     Error::Mcap { path: path.to_path_buf(), reason: reason.into() }
 }
 
+/// Damage `ReadOptions::skip_bad` would step over.
+fn damaged(path: &Path, reason: String) -> Error {
+    Error::Damaged { path: path.to_path_buf(), reason }
+}
+
 /// Footer record (opcode, length, 20-byte body) and the closing magic.
 const FOOTER_AND_MAGIC: u64 = 9 + 20 + 8;
 
@@ -779,7 +784,7 @@ impl LogReader {
         // Lost messages keep their indexes, so later indexes still count positions in the file.
         let dropped: Vec<LogMessage> = self.pending.drain(keep..).collect();
         if !self.opts.skip_bad {
-            return Err(Ended::Err(mcap_err(&self.path, format!("{reason}; pass --skip-bad to skip the chunk"))));
+            return Err(Ended::Err(damaged(&self.path, reason)));
         }
         self.stats.bad_chunks += 1;
         let mut per_topic: BTreeMap<String, u64> = BTreeMap::new();
@@ -871,21 +876,20 @@ impl LogReader {
             self.stats.truncated = Some(reason);
             return Ended::Clean;
         }
-        Ended::Err(mcap_err(&self.path, reason))
+        Ended::Err(damaged(&self.path, reason))
     }
 
     fn truncated(&mut self, why: String) -> Ended {
         let reason = format!(
-            "{why} after byte {} ({} messages read); the file is truncated or corrupt{}",
+            "{why} after byte {} ({} messages read); the file is truncated or corrupt",
             self.read_bytes,
             self.stats.messages + self.pending.len() as u64,
-            if self.opts.skip_bad { "" } else { "; pass --skip-bad to keep the messages before this point" }
         );
         if self.opts.skip_bad {
             self.stats.truncated = Some(reason);
             return Ended::Clean;
         }
-        Ended::Err(mcap_err(&self.path, reason))
+        Ended::Err(damaged(&self.path, reason))
     }
 }
 

@@ -256,15 +256,7 @@ pub fn sha256_file(path: &Path) -> Result<String> {
 /// Returns the path of a file inside the asset directory, or a clear error saying how to get it.
 pub fn require(dir: &Path, rel: &str) -> Result<PathBuf> {
     let p = dir.join(rel);
-    if p.is_file() {
-        Ok(p)
-    } else {
-        Err(Error::MissingAsset {
-            name: rel.to_string(),
-            dir: dir.to_path_buf(),
-            hint: "pass --assets DIR, set CASSETTE_ASSETS, or run `cassette assets fetch`".into(),
-        })
-    }
+    if p.is_file() { Ok(p) } else { Err(Error::MissingAsset { name: rel.to_string(), dir: dir.to_path_buf() }) }
 }
 
 /// [`require`], and the file's sha256 must be the one pinned in [`FILES`] for `rel`.
@@ -348,9 +340,7 @@ pub fn fetch(dir: &Path) -> Result<Vec<String>> {
             if !status.success() {
                 return Err(Error::Download {
                     url: url.clone(),
-                    reason:
-                        "no network access? Copy the asset directory from a machine that has it and pass --assets DIR"
-                            .into(),
+                    reason: "curl failed; is there network access?".into(),
                 });
             }
             let got = sha256_file(tmp)?;
@@ -385,7 +375,7 @@ mod tests {
         std::fs::create_dir_all(p.parent().unwrap()).unwrap();
         std::fs::write(&p, b"not the file").unwrap();
         assert_eq!(check(dir.path())[0].status, "hash mismatch");
-        let err = require(dir.path(), APEX_POLICY).unwrap_err().to_string();
-        assert!(err.contains("cassette assets fetch"), "{err}");
+        let err = require(dir.path(), APEX_POLICY).unwrap_err();
+        assert!(matches!(&err, Error::MissingAsset { name, .. } if name == APEX_POLICY), "{err}");
     }
 }

@@ -39,11 +39,8 @@ pub(crate) fn check_shape(spec: &DatasetSpec, ep: &Episode, path: &Path) -> Resu
     check(col::COMMAND_TURN_RATE, ep.command_turn_rate.len(), 1)?;
     check(col::PERTURBED, ep.perturbed.len(), 1)?;
     if ep.reward_terms.len() != spec.reward_terms.len() {
-        return Err(Error::invalid(
-            path,
-            format!("episode {}: reward_terms", ep.episode_id),
-            format!("has {} columns, the spec names {}", ep.reward_terms.len(), spec.reward_terms.len()),
-        ));
+        let field = format!("episode {}: reward_terms", ep.episode_id);
+        return Err(Error::count(path, field, ep.reward_terms.len(), "columns", ("the spec", spec.reward_terms.len())));
     }
     for (name, c) in spec.reward_terms.iter().zip(&ep.reward_terms) {
         check(&format!("reward_terms.{name}"), c.len(), 1)?;
@@ -53,11 +50,7 @@ pub(crate) fn check_shape(spec: &DatasetSpec, ep: &Episode, path: &Path) -> Resu
             (Some(d), Some(b)) => check(field, b.len(), d)?,
             (None, None) => {}
             (Some(_), None) => {
-                return Err(Error::invalid(
-                    path,
-                    format!("episode {}: {field}", ep.episode_id),
-                    "is missing, but the spec has it",
-                ));
+                return Err(Error::missing(path, format!("episode {}: {field}", ep.episode_id), "the spec has it"));
             }
             (None, Some(_)) => {
                 return Err(Error::invalid(
@@ -69,11 +62,8 @@ pub(crate) fn check_shape(spec: &DatasetSpec, ep: &Episode, path: &Path) -> Resu
         }
     }
     if ep.infos.len() != spec.infos.len() {
-        return Err(Error::invalid(
-            path,
-            format!("episode {}: infos", ep.episode_id),
-            format!("has {} columns, the spec names {}", ep.infos.len(), spec.infos.len()),
-        ));
+        let field = format!("episode {}: infos", ep.episode_id);
+        return Err(Error::count(path, field, ep.infos.len(), "columns", ("the spec", spec.infos.len())));
     }
     for (info, c) in spec.infos.iter().zip(&ep.infos) {
         check(&format!("infos.{}", info.name), c.len(), info.width())?;
@@ -162,11 +152,11 @@ fn conform_array(a: &ArrayRef, want: &DataType, name: &str, path: &Path) -> Resu
             let s = a
                 .as_any()
                 .downcast_ref::<StructArray>()
-                .ok_or_else(|| Error::invalid(path, name, format!("has type {}, expected a struct", a.data_type())))?;
+                .ok_or_else(|| Error::wrong_type(path, name, a.data_type(), "a struct"))?;
             let mut children = Vec::with_capacity(fields.len());
             for f in fields {
                 let key = format!("{name}.{}", f.name());
-                let c = s.column_by_name(f.name()).ok_or_else(|| Error::invalid(path, &key, "field is missing"))?;
+                let c = s.column_by_name(f.name()).ok_or_else(|| Error::missing(path, &key, ""))?;
                 children.push(conform_array(c, f.data_type(), &key, path)?);
             }
             let s = StructArray::try_new(fields.clone(), children, None)
@@ -175,7 +165,7 @@ fn conform_array(a: &ArrayRef, want: &DataType, name: &str, path: &Path) -> Resu
         }
         _ if a.data_type() == want => Ok(a.clone()),
         DataType::Utf8 => Ok(Arc::new(utf8(a, name, path)?)),
-        _ => Err(Error::invalid(path, name, format!("has type {}, expected {want}", a.data_type()))),
+        _ => Err(Error::wrong_type(path, name, a.data_type(), want.to_string())),
     }
 }
 
@@ -206,7 +196,7 @@ fn utf8(a: &ArrayRef, name: &str, path: &Path) -> Result<StringArray> {
             })
             .collect();
     }
-    Err(Error::invalid(path, name, format!("has type {}, expected a string column", a.data_type())))
+    Err(Error::wrong_type(path, name, a.data_type(), "a string column"))
 }
 
 /// The values of a list column whose every row must hold `n` of them, flat.

@@ -21,7 +21,7 @@ use sha2::{Digest, Sha256};
 use super::manifest::{MANIFEST_FILE, Manifest, ManifestMeta, Parent};
 use super::reader::{check_listed, read_part};
 use super::writer::DatasetWriter;
-use crate::error::{Error, IoContext, Result};
+use crate::error::{Arg, Error, IoContext, Result};
 use crate::output::WriteMode;
 use crate::output::{Kind, Staged};
 use crate::record::{DatasetSpec, Dim, Episode, InfoColumn, QUALITY_INFOS};
@@ -110,7 +110,7 @@ pub struct MergeSummary {
 /// Units per input: `round(w_i * T)` with `T` the largest total no input runs out of (or `size`).
 /// `weights` need not sum to 1; they must be finite, non-negative, and not all zero.
 pub fn plan(available: &[u64], weights: &[f64], size: Option<u64>) -> Result<Vec<u64>> {
-    let bad = |reason: String| Error::invalid("--weights", "value", reason);
+    let bad = |reason: String| Error::argument(None, Arg::Weights, reason);
     if available.len() != weights.len() {
         return Err(bad(format!(
             "has {} values for {} inputs; give one weight per input",
@@ -134,9 +134,9 @@ pub fn plan(available: &[u64], weights: &[f64], size: Option<u64>) -> Result<Vec
         .unwrap_or(0);
     let total = match size {
         Some(s) if s > max => {
-            return Err(Error::invalid(
-                "--size",
-                "value",
+            return Err(Error::argument(
+                None,
+                Arg::Size,
                 format!(
                     "is {s}, but the largest mixture with these weights that repeats no data has {max}; ask for at most {max}"
                 ),
@@ -709,7 +709,7 @@ mod tests {
         assert_eq!(plan(&[1000, 1000], &[0.5, 0.5], Some(100)).unwrap(), vec![50, 50]);
         assert_eq!(plan(&[10, 5], &[1.0, 0.0], None).unwrap(), vec![10, 0]);
         let msg = plan(&[1000, 300], &[0.7, 0.3], Some(2000)).unwrap_err().to_string();
-        assert!(msg.contains("--size") && msg.contains("at most 1000"), "{msg}");
+        assert!(msg.contains("the size") && msg.contains("at most 1000"), "{msg}");
         assert!(plan(&[1, 1], &[0.5], None).unwrap_err().to_string().contains("2 inputs"));
         assert!(plan(&[1, 1], &[-1.0, 2.0], None).is_err());
         assert!(plan(&[0, 5], &[0.5, 0.5], None).unwrap_err().to_string().contains("empty"));

@@ -75,11 +75,7 @@ impl Dataset {
         let disk: BTreeSet<&PathBuf> = on_disk.iter().collect();
         if let Some(missing) = listed.keys().find(|p| !disk.contains(p)) {
             let (n, m) = (self.manifest.episodes.len(), listed.len());
-            return Err(Error::invalid(
-                missing,
-                "part",
-                format!("is missing; {MANIFEST_FILE} lists {n} episodes in {m} parts"),
-            ));
+            return Err(Error::missing(missing, "part", format!("{MANIFEST_FILE} lists {n} episodes in {m} parts")));
         }
         Ok(on_disk
             .into_iter()

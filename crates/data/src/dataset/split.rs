@@ -10,7 +10,7 @@ use sha2::{Digest, Sha256};
 use super::manifest::{MANIFEST_FILE, ManifestMeta, Parent};
 use super::reader::Dataset;
 use super::writer::DatasetWriter;
-use crate::error::{Error, IoContext, Result};
+use crate::error::{Arg, Error, IoContext, Result};
 use crate::output::WriteMode;
 use crate::output::{Kind, Staged};
 use crate::rng::Rng;
@@ -62,24 +62,20 @@ pub fn split(
 ) -> Result<SplitSummary> {
     let By::Episodes = by;
     if !(0.0..=1.0).contains(&train_share) {
-        return Err(Error::invalid(
-            dir,
-            "--train",
+        return Err(Error::argument(
+            Some(dir),
+            Arg::TrainShare,
             format!("is {train_share}; give a share between 0 and 1, e.g. 0.9"),
         ));
     }
     if out_a == out_b {
-        return Err(Error::invalid(
-            out_a,
-            "--out",
-            "names the same folder twice; give two folders, e.g. --out train,heldout",
-        ));
+        return Err(Error::argument(Some(out_a), Arg::Outputs, "name the same folder twice; give two folders"));
     }
     let force = match mode {
         WriteMode::New => false,
         WriteMode::Force => true,
         WriteMode::Resume => {
-            return Err(Error::invalid(out_a, "--resume", "split cannot resume; run it again with --force"));
+            return Err(Error::NoResume { path: out_a.to_path_buf(), what: "split" });
         }
     };
     let ds = Dataset::open(dir)?;

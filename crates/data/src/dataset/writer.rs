@@ -403,10 +403,10 @@ fn scan_for_resume(dir: &Path, spec: &DatasetSpec) -> Result<(BTreeSet<u64>, Vec
     if dir.join(MANIFEST_FILE).exists() {
         let old = Manifest::read(dir)?;
         if let Some(field) = spec_difference(&old.spec, spec) {
-            return Err(Error::invalid(
+            return Err(Error::stale(
                 Manifest::path(dir),
                 format!("spec.{field}"),
-                "differs from the spec of this run; resume with the same recipe, or use --force to start over",
+                "differs from the spec of this run",
             ));
         }
     }
@@ -438,10 +438,7 @@ fn scan_for_resume(dir: &Path, spec: &DatasetSpec) -> Result<(BTreeSet<u64>, Vec
 fn check_part(path: &Path, spec: &DatasetSpec) -> Result<u64> {
     let builder = open_part(path, spec)?;
     let want = part_number(path).ok_or_else(|| Error::invalid(path, "file name", "is not part-NNNNN.parquet"))?;
-    let id_col = builder
-        .schema()
-        .index_of(col::EPISODE_ID)
-        .map_err(|_| Error::invalid(path, col::EPISODE_ID, "column is missing"))?;
+    let id_col = builder.schema().index_of(col::EPISODE_ID).map_err(|_| Error::missing(path, col::EPISODE_ID, ""))?;
     let mask = ProjectionMask::roots(builder.parquet_schema(), [id_col]);
     let reader =
         builder.with_projection(mask).build().map_err(|source| Error::Parquet { path: path.to_path_buf(), source })?;

@@ -195,7 +195,7 @@ impl D4rlReader {
         ];
         for (key, rows) in [("actions", Some(na))].into_iter().chain(one_per_row) {
             if let Some(rows) = rows.filter(|&r| r != n) {
-                return Err(Error::invalid(file, key, format!("has {rows} rows, observations has {n}")));
+                return Err(Error::count(file, key, rows, "rows", ("observations", n)));
             }
         }
         if let Some(d) = &next

@@ -93,7 +93,7 @@ pub fn read_f64(group: &Group, name: &str) -> Option<f64> {
 /// The dataset `name` or an error naming it as a missing required key.
 pub fn require(group: &Group, name: &str, path: &Path, what_is_required: &str) -> Result<Dataset> {
     if !group.link_exists(name) {
-        return Err(Error::invalid(path, name, format!("is missing; {what_is_required}")));
+        return Err(Error::missing(path, name, what_is_required));
     }
     group
         .dataset(name)

@@ -263,9 +263,8 @@ impl InfoSet {
             .iter()
             .zip(&spec.infos)
             .map(|(d, c)| {
-                f64s(d, &c.name, c.width())?.ok_or_else(|| {
-                    Error::invalid(path, key(&c.name), "is missing, but the file's cassette spec names it")
-                })
+                f64s(d, &c.name, c.width())?
+                    .ok_or_else(|| Error::missing(path, key(&c.name), "the file's cassette spec names it"))
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Extras {

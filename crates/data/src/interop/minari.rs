@@ -163,9 +163,7 @@ fn read_metadata(path: &Path) -> Result<Value> {
             format!("is a JSON {}, not an object of Minari's keys", json_kind(&meta)),
         ));
     };
-    let wrong = |key: &str, want: &str, v: &Value| {
-        Error::invalid(path, key, format!("is a JSON {}, expected {want}", json_kind(v)))
-    };
+    let wrong = |key: &str, want: &str, v: &Value| Error::wrong_type(path, key, json_kind(v), want);
     for (key, v) in obj.iter().filter(|(_, v)| !v.is_null()) {
         match key.as_str() {
             "data_format" | "observation_space" | "action_space" | "dataset_id" | META_SPEC if !v.is_string() => {
@@ -234,10 +232,10 @@ fn import_hdf5(
     force: bool,
 ) -> Result<ImportSummary> {
     if !main.exists() {
-        return Err(Error::invalid(
+        return Err(Error::missing(
             main,
             MAIN_FILE,
-            "is missing; a Minari dataset folder holds data/main_data.hdf5 and data/metadata.json",
+            "a Minari dataset folder holds data/main_data.hdf5 and data/metadata.json",
         ));
     }
     let file = File::open(main).map_err(|e| Error::hdf5(main, e))?;
@@ -249,7 +247,7 @@ fn import_hdf5(
         .collect();
     groups.sort();
     if groups.is_empty() {
-        return Err(Error::invalid(main, "episode_0", "is missing; the file has no episode_{i} groups"));
+        return Err(Error::missing(main, "episode_0", "the file has no episode_{i} groups"));
     }
     let required = "a Minari episode needs observations, actions, rewards, terminations and truncations";
     let first = file.group(&groups[0].1).map_err(|e| Error::hdf5(main, e))?;
@@ -263,10 +261,7 @@ fn import_hdf5(
     let read = |(i, name): &(u64, String)| -> Result<RawEpisode> {
         let g = file.group(name).map_err(|e| Error::hdf5(main, e))?;
         let key = |k: &str| format!("{name}/{k}");
-        let get = |k: &str| {
-            hdf5_io::require(&g, k, main, required)
-                .map_err(|_| Error::invalid(main, key(k), format!("is missing; {required}")))
-        };
+        let get = |k: &str| hdf5_io::require(&g, k, main, required).map_err(|_| Error::missing(main, key(k), required));
         let (o_ds, a_ds, r_ds, te_ds, tr_ds) =
             (get("observations")?, get("actions")?, get("rewards")?, get("terminations")?, get("truncations")?);
         let t = hdf5_io::rows_1d(&r_ds, &key("rewards"), main)?;
@@ -281,7 +276,7 @@ fn import_hdf5(
         for (k, d) in [("terminations", &te_ds), ("truncations", &tr_ds)] {
             let rows = hdf5_io::rows_1d(d, &key(k), main)?;
             if rows != t {
-                return Err(Error::invalid(main, key(k), format!("has {rows} rows; rewards has {t}")));
+                return Err(Error::count(main, key(k), rows, "rows", ("rewards", t)));
             }
         }
         let (na, w_a) = hdf5_io::rows_width(&a_ds, &key("actions"), main)?;

@@ -50,10 +50,10 @@ pub(crate) fn open(data: &Path, format: &str) -> Result<Columnar> {
         match parts.as_slice() {
             [one] => files.push((id, one.clone())),
             [] => {
-                return Err(Error::invalid(
+                return Err(Error::missing(
                     entry.path(),
                     format!("part-0.{ext}"),
-                    format!("is missing; data_format {format:?} stores each episode in one .{ext} file"),
+                    format!("data_format {format:?} stores each episode in one .{ext} file"),
                 ));
             }
             _ => {
@@ -67,10 +67,10 @@ pub(crate) fn open(data: &Path, format: &str) -> Result<Columnar> {
     }
     files.sort();
     if files.is_empty() {
-        return Err(Error::invalid(
+        return Err(Error::missing(
             data,
             "data/0",
-            format!("is missing; a Minari {format} dataset has one folder per episode under data/"),
+            format!("a Minari {format} dataset has one folder per episode under data/"),
         ));
     }
     Ok(Columnar { first: Some(files[0].1.clone()), files: files.into_iter(), parquet })
@@ -101,7 +101,7 @@ impl Columnar {
             let a = a
                 .as_any()
                 .downcast_ref::<BooleanArray>()
-                .ok_or_else(|| Error::invalid(path, name, format!("is {}, expected bool", a.data_type())))?;
+                .ok_or_else(|| Error::wrong_type(path, name, a.data_type(), "bool"))?;
             Ok((0..t).map(|i| a.is_valid(i) && a.value(i)).collect())
         };
         let (terminations, truncations) = (flags("terminations")?, flags("truncations")?);
@@ -143,11 +143,7 @@ fn read_file(path: &Path, parquet: bool) -> Result<RecordBatch> {
 
 fn column<'a>(path: &Path, b: &'a RecordBatch, name: &str) -> Result<&'a ArrayRef> {
     b.column_by_name(name).ok_or_else(|| {
-        Error::invalid(
-            path,
-            name,
-            "column is missing; a Minari episode has observations, actions, rewards, terminations and truncations",
-        )
+        Error::missing(path, name, "a Minari episode has observations, actions, rewards, terminations and truncations")
     })
 }
 

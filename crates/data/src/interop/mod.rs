@@ -20,7 +20,7 @@ use std::sync::Mutex;
 use serde::Serialize;
 
 use crate::dataset::{Dataset, DatasetWriter, ManifestMeta, SCHEMA_VERSION, WriteMode};
-use crate::error::{Error, Result};
+use crate::error::{Arg, Error, Result};
 use crate::output::{Kind, Staged};
 use crate::record::{DatasetSpec, Dim, Episode, Source};
 
@@ -186,9 +186,9 @@ pub(crate) fn tag_env(
     };
     if let Some(env) = &opts.env {
         if (env.obs_dim, env.act_dim) != (od, ad) {
-            return Err(Error::invalid(
-                file,
-                "--env",
+            return Err(Error::argument(
+                Some(file),
+                Arg::Env,
                 format!(
                     "{} has {} observations and {} actions, the file's data {od} and {ad}",
                     env.id, env.obs_dim, env.act_dim
@@ -196,9 +196,9 @@ pub(crate) fn tag_env(
             ));
         }
         if !foreign && spec.observation_layout != env.id {
-            return Err(Error::invalid(
-                file,
-                "--env",
+            return Err(Error::argument(
+                Some(file),
+                Arg::Env,
                 format!(
                     "the file's cassette metadata says its data is of {:?}, not {}",
                     spec.observation_layout, env.id
@@ -206,7 +206,7 @@ pub(crate) fn tag_env(
             ));
         }
         set(spec, env);
-        return Ok(Some(format!("data of {} (--env): train and validate score in it", env.id)));
+        return Ok(Some(format!("data of {}, as given: train and validate score in it", env.id)));
     }
     let Some(gym) = gym_id.filter(|_| foreign) else { return Ok(None) };
     let base = gym.rsplit('/').next().unwrap_or(gym).split("-v").next().unwrap_or(gym).to_ascii_lowercase();
@@ -288,7 +288,7 @@ pub fn import(file: &Path, format: Format, out: &Path, opts: &ImportOptions) -> 
         Format::D4rl => d4rl::import(file, out, opts),
         Format::Minari => minari::import(file, out, opts),
         Format::Rllib | Format::Lerobot => {
-            Err(Error::invalid(file, "--format", format!("import reads d4rl or minari, not {format}")))
+            Err(Error::argument(Some(file), Arg::Format, format!("import reads d4rl or minari, not {format}")))
         }
     }
 }
@@ -343,7 +343,7 @@ pub(crate) fn import_force(mode: WriteMode, out: &Path) -> Result<bool> {
     match mode {
         WriteMode::New => Ok(false),
         WriteMode::Force => Ok(true),
-        WriteMode::Resume => Err(Error::invalid(out, "--resume", "import cannot resume; run it again with --force")),
+        WriteMode::Resume => Err(Error::NoResume { path: out.to_path_buf(), what: "import" }),
     }
 }
 

@@ -93,9 +93,7 @@ pub fn read_evaluations(path: &Path) -> Result<Vec<Evaluation>> {
     for batch in reader {
         let batch = batch.map_err(|source| Error::Arrow { path: path.to_path_buf(), source })?;
         let column = |name: &str| {
-            batch
-                .column_by_name(name)
-                .ok_or_else(|| Error::invalid(path, name, "column is missing; not a cassette metrics file"))
+            batch.column_by_name(name).ok_or_else(|| Error::missing(path, name, "not a cassette metrics file"))
         };
         let f64s = |name: &str| -> Result<Float64Array> {
             column(name)?

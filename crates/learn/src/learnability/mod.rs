@@ -14,7 +14,7 @@ use crate::evaluate::{CommandResult, EnvEvaluator, EvalTargets, Evaluator, SimSc
 use crate::train::ReplayBuffer;
 use crate::train::run::{self, Algo, Divergence, MetricsRow, RunOptions, RunResult, Score, Scorer, TrainProgress};
 use cassette_data::dataset::Dataset;
-use cassette_data::error::{Error, IoContext, Result};
+use cassette_data::error::{Arg, Error, IoContext, Result};
 use cassette_data::output::{Kind, Staged};
 use cassette_data::plot;
 use cassette_data::progress::Reporter;
@@ -126,18 +126,20 @@ pub struct Loaded {
 /// What a Cassie dataset scores policies on: its commands, episode lengths and expert returns
 /// (`train --eval-on`: e.g. a turn-only policy scored on the expert sweep's commands).
 pub fn targets_of(dir: &Path) -> Result<EvalTargets> {
-    targets_in(&Dataset::open(dir)?)?
-        .map_err(|why| Error::invalid(dir, "--eval-on", format!("cannot score policies on its commands: {why}")))
+    let dataset = Dataset::open(dir)?;
+    let scan = target_scan(&dataset)?;
+    EvalTargets::new(&dataset, scan, MAX_EVAL_COMMANDS)
+        .map_err(|why| Error::argument(Some(dir), Arg::EvalOn, format!("cannot score policies on its commands: {why}")))
 }
 
-/// A dataset's targets, or why it has none (e.g. an imported non-Cassie dataset); only a read
-/// error fails.
-pub fn targets_in(dataset: &Dataset) -> Result<std::result::Result<EvalTargets, String>> {
+/// The scan of every episode of `dataset` that [`EvalTargets::new`] makes its targets from (a
+/// dataset it finds no targets in, such as an imported non-Cassie one, fails there, not here).
+pub fn target_scan(dataset: &Dataset) -> Result<TargetScan> {
     let mut scan = TargetScan::for_spec(&dataset.manifest.spec);
     for ep in dataset.episodes() {
         scan.add(&ep?);
     }
-    Ok(EvalTargets::new(dataset, scan, MAX_EVAL_COMMANDS).map_err(|e| e.to_string()))
+    Ok(scan)
 }
 
 /// Why a policy trained on a dataset with targets `own` cannot be scored on `other`'s, if it cannot:
@@ -160,9 +162,9 @@ pub fn cannot_score_on(own: &EvalTargets, other: &EvalTargets) -> Option<String>
 fn targets_elsewhere(loaded: &Loaded, dataset_dir: &Path, eval_on: &Path) -> Result<EvalTargets> {
     let Some(own) = &loaded.targets else {
         let why = loaded.no_eval_reason.clone().unwrap_or_else(|| "it is not a Cassie dataset".into());
-        return Err(Error::invalid(
-            dataset_dir,
-            "--eval-on",
+        return Err(Error::argument(
+            Some(dataset_dir),
+            Arg::EvalOn,
             format!(
                 "scores Cassie policies on another dataset's commands, and this dataset has none of its own: {why}"
             ),
@@ -170,7 +172,7 @@ fn targets_elsewhere(loaded: &Loaded, dataset_dir: &Path, eval_on: &Path) -> Res
     };
     let other = targets_of(eval_on)?;
     match cannot_score_on(own, &other) {
-        Some(why) => Err(Error::invalid(eval_on, "--eval-on", why)),
+        Some(why) => Err(Error::argument(Some(eval_on), Arg::EvalOn, why)),
         None => Ok(other),
     }
 }

@@ -79,7 +79,7 @@ fn read_columns<R: ChunkReader + 'static>(
     let schema = builder.parquet_schema();
     let roots: Vec<usize> = COLUMNS
         .iter()
-        .map(|name| builder.schema().index_of(name).map_err(|_| Error::invalid(path, *name, "column is missing")))
+        .map(|name| builder.schema().index_of(name).map_err(|_| Error::missing(path, *name, "")))
         .collect::<Result<_>>()?;
     let mask = ProjectionMask::roots(schema, roots);
     let reader =

@@ -87,8 +87,7 @@ pub fn metadata(path: &Path, st_bytes: &[u8], key: &str) -> Result<String> {
     let (_, meta) =
         SafeTensors::read_metadata(st_bytes).map_err(|e| Error::invalid(path, "safetensors", e.to_string()))?;
     let info = meta.metadata().clone().unwrap_or_default();
-    let get =
-        |k: &str| info.get(k).cloned().ok_or_else(|| Error::invalid(path, format!("__metadata__.{k}"), "is missing"));
+    let get = |k: &str| info.get(k).cloned().ok_or_else(|| Error::missing(path, format!("__metadata__.{k}"), ""));
     let format = get("format")?;
     if format != RESUME_FORMAT {
         return Err(Error::invalid(

@@ -88,14 +88,14 @@ pub fn prepare_dir(
                 let old: LogState =
                     serde_json::from_str(&text).map_err(|e| Error::invalid(&state_path, "state", e.to_string()))?;
                 if old != state {
-                    let reason = "these logs were written with another recipe, seed or noise model; use another --hardware-log DIR or --force";
-                    return Err(Error::invalid(&state_path, "noise", reason));
+                    let reason = "these logs were written with another recipe, seed or noise model";
+                    return Err(Error::stale(&state_path, "noise", reason));
                 }
             } else if !logs.is_empty() {
-                return Err(Error::invalid(
+                return Err(Error::stale(
                     &state_path,
                     "state",
-                    format!("missing, yet {} logs are in the folder; use --force to replace them", logs.len()),
+                    format!("is missing, yet {} logs are in the folder", logs.len()),
                 ));
             }
         }
@@ -121,12 +121,11 @@ pub fn read_metadata(path: &Path) -> Result<LogMetadata> {
         .map_err(|e| mcap_err(format!("summary: {e}")))?
         .ok_or_else(|| mcap_err("no summary section".into()))?;
     let index = summary.metadata_indexes.iter().find(|m| m.name == "cassette").ok_or_else(|| {
-        mcap_err("no `cassette` metadata record; was it written by `cassette collect --hardware-log`?".into())
+        mcap_err("no `cassette` metadata record; was it written by cassette's hardware-log collector?".into())
     })?;
     let record = ::mcap::read::metadata(&bytes, index).map_err(|e| mcap_err(format!("metadata: {e}")))?;
     let m = &record.metadata;
-    let field =
-        |k: &str| m.get(k).cloned().ok_or_else(|| Error::invalid(path, format!("metadata.cassette.{k}"), "missing"));
+    let field = |k: &str| m.get(k).cloned().ok_or_else(|| Error::missing(path, format!("metadata.cassette.{k}"), ""));
     let num = |k: &str| -> Result<f64> {
         field(k)?.parse().map_err(|e| Error::invalid(path, format!("metadata.cassette.{k}"), format!("{e}")))
     };
@@ -167,8 +166,8 @@ mod tests {
         assert!(!opts.dir.join(".episode-000004.mcap.partial").exists(), "unfinished temporaries are removed");
         let other =
             HardwareLogOptions { noise: NoiseModel { gyro_noise: 1.0, ..NoiseModel::default() }, ..opts.clone() };
-        let e = prepare_dir(&other, WriteMode::Resume, "h", 1).unwrap_err().to_string();
-        assert!(e.contains("noise model") && e.contains("--force"), "{e}");
+        let e = prepare_dir(&other, WriteMode::Resume, "h", 1).unwrap_err();
+        assert!(matches!(e, Error::Stale { .. }) && e.to_string().contains("noise model"), "{e}");
         assert!(prepare_dir(&other, WriteMode::Force, "h", 1).unwrap().is_empty());
         assert!(!log_path(&opts.dir, 3).exists());
         assert_eq!(log_path(Path::new("d"), 12), Path::new("d/episode-000012.mcap"));

@@ -159,7 +159,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<(ActorWeights, Checkpoint
     let st = SafeTensors::deserialize(bytes).map_err(st_err)?;
     let empty = HashMap::new();
     let md = header.metadata().as_ref().unwrap_or(&empty);
-    let text = |k: &str| md.get(k).cloned().ok_or_else(|| Error::invalid(path, format!("__metadata__.{k}"), "missing"));
+    let text = |k: &str| md.get(k).cloned().ok_or_else(|| Error::missing(path, format!("__metadata__.{k}"), ""));
     let format = text("format")?;
     if format != FORMAT {
         return Err(Error::invalid(path, "__metadata__.format", format!("{format:?}, this reader knows {FORMAT:?}")));
@@ -194,7 +194,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<(ActorWeights, Checkpoint
         let data = t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         Ok(Some((t.shape().to_vec(), data)))
     };
-    let need = |name: &str| tensor(name)?.ok_or_else(|| Error::invalid(path, name, "tensor missing"));
+    let need = |name: &str| tensor(name)?.ok_or_else(|| Error::missing(path, name, ""));
     let mut layers = Vec::new();
     while let Some((wshape, weight)) = tensor(&format!("actor.{}.weight", layers.len()))? {
         let i = layers.len();
@@ -203,7 +203,7 @@ pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<(ActorWeights, Checkpoint
         layers.push(LayerWeights { weight, bias, out: l.out, inp: l.inp });
     }
     if layers.is_empty() {
-        return Err(Error::invalid(path, "actor.0.weight", "tensor missing: no actor layers"));
+        return Err(Error::missing(path, "actor.0.weight", "no actor layers"));
     }
     let vector = |name: &str, len: usize| -> Result<Vec<f32>> {
         let (shape, data) = need(name)?;

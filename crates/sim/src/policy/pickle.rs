@@ -111,11 +111,57 @@ impl Value {
 
 /// Where and why a pickle could not be read.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("pickle byte {offset}: {reason}")]
+#[error("pickle byte {offset}: {problem}")]
 pub struct PickleError {
     /// Byte offset (from the start of this pickle) of the opcode that failed.
     pub offset: usize,
-    pub reason: String,
+    pub problem: Problem,
+}
+
+/// What was wrong at that byte.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Problem {
+    #[error("truncated: needs {need} more bytes, {left} left")]
+    Truncated { need: usize, left: usize },
+    #[error("truncated: text argument has no newline")]
+    NoNewline,
+    #[error("length {0} does not fit in memory")]
+    TooLong(u64),
+    #[error("{0} is not valid UTF-8")]
+    NotUtf8(&'static str),
+    #[error("stack underflow")]
+    StackUnderflow,
+    #[error("no MARK on the stack")]
+    NoMark,
+    #[error("{0} must be a string")]
+    NotAString(&'static str),
+    #[error("odd number of items for a dict")]
+    OddDict,
+    #[error("unsupported pickle protocol {0}")]
+    Protocol(u8),
+    #[error("frame of {0} bytes runs past the end")]
+    FramePastEnd(usize),
+    /// A protocol-0 number (INT, LONG, FLOAT) that does not parse, or does not fit 64 bits.
+    #[error("bad {opcode} {text:?}: not a number that fits 64 bits")]
+    BadNumber { opcode: &'static str, text: String },
+    #[error("LONG4 with a negative length")]
+    NegativeLength,
+    #[error("ADDITEMS on something that is not a set")]
+    NotASet,
+    #[error("OBJ without a class")]
+    ObjWithoutClass,
+    #[error("bad {0} index")]
+    BadMemoIndex(&'static str),
+    #[error("memo key {0} was never stored")]
+    MemoMissing(u64),
+    #[error("objects nested deeper than {MAX_DEPTH} levels (or an object that contains itself)")]
+    TooDeep,
+    #[error("object graph expands too far (shared references fan out)")]
+    TooWide,
+    #[error("{0} are not supported")]
+    Unsupported(&'static str),
+    #[error("unknown opcode 0x{0:02x}")]
+    UnknownOpcode(u8),
 }
 
 /// Reads one pickle from the start of `data`; returns the object and the bytes consumed (through STOP),
@@ -125,7 +171,7 @@ pub fn load(data: &[u8]) -> Result<(Value, usize), PickleError> {
         Vm { data, pos: 0, op_at: 0, arena: Vec::new(), stack: Vec::new(), marks: Vec::new(), memo: HashMap::new() };
     let root = vm.run()?;
     let mut budget = BUDGET_BASE + 4 * data.len();
-    let value = vm.expand(root, 0, &mut budget).map_err(|reason| PickleError { offset: vm.op_at, reason })?;
+    let value = vm.expand(root, 0, &mut budget).map_err(|problem| PickleError { offset: vm.op_at, problem })?;
     Ok((value, vm.pos))
 }
 
@@ -162,7 +208,7 @@ struct Vm<'a> {
     memo: HashMap<u64, Id>,
 }
 
-type R<T> = Result<T, String>;
+type R<T> = Result<T, Problem>;
 
 /// The pickle opcodes `step` reads, by their names in CPython's `pickletools` (protocols 0-5).
 mod op {
@@ -241,7 +287,7 @@ impl<'a> Vm<'a> {
             match self.step() {
                 Ok(Some(root)) => return Ok(root),
                 Ok(None) => {}
-                Err(reason) => return Err(PickleError { offset: self.op_at, reason }),
+                Err(problem) => return Err(PickleError { offset: self.op_at, problem }),
             }
         }
     }
@@ -250,7 +296,7 @@ impl<'a> Vm<'a> {
         let data: &'a [u8] = self.data;
         let end = self.pos.checked_add(n).filter(|&e| e <= data.len());
         let Some(end) = end else {
-            return Err(format!("truncated: needs {n} more bytes, {} left", data.len() - self.pos));
+            return Err(Problem::Truncated { need: n, left: data.len() - self.pos });
         };
         let s = &data[self.pos..end];
         self.pos = end;
@@ -269,15 +315,15 @@ impl<'a> Vm<'a> {
     }
     fn len_u64(&mut self) -> R<usize> {
         let n = u64::from_le_bytes(self.le()?);
-        usize::try_from(n).map_err(|_| format!("length {n} does not fit in memory"))
+        usize::try_from(n).map_err(|_| Problem::TooLong(n))
     }
     /// A text argument of the protocol-0 opcodes, up to the newline.
     fn line(&mut self) -> R<&'a str> {
         let rest = &self.data[self.pos..];
         let Some(n) = rest.iter().position(|&b| b == b'\n') else {
-            return Err("truncated: text argument has no newline".into());
+            return Err(Problem::NoNewline);
         };
-        let s = std::str::from_utf8(&rest[..n]).map_err(|_| "text argument is not UTF-8".to_string())?;
+        let s = std::str::from_utf8(&rest[..n]).map_err(|_| Problem::NotUtf8("text argument"))?;
         self.pos += n + 1;
         Ok(s)
     }
@@ -294,22 +340,22 @@ impl<'a> Vm<'a> {
         self.push(Node::Leaf(v));
     }
     fn pop(&mut self) -> R<Id> {
-        self.stack.pop().ok_or_else(|| "stack underflow".to_string())
+        self.stack.pop().ok_or(Problem::StackUnderflow)
     }
     fn top(&self) -> R<Id> {
-        self.stack.last().copied().ok_or_else(|| "stack underflow".to_string())
+        self.stack.last().copied().ok_or(Problem::StackUnderflow)
     }
     fn pop_mark(&mut self) -> R<Vec<Id>> {
-        let saved = self.marks.pop().ok_or_else(|| "no MARK on the stack".to_string())?;
+        let saved = self.marks.pop().ok_or(Problem::NoMark)?;
         Ok(std::mem::replace(&mut self.stack, saved))
     }
     fn leaf(&self, id: Id) -> Option<&Value> {
         if let Node::Leaf(v) = &self.arena[id] { Some(v) } else { None }
     }
-    fn string_arg(&self, id: Id, what: &str) -> R<String> {
+    fn string_arg(&self, id: Id, what: &'static str) -> R<String> {
         match self.leaf(id) {
             Some(Value::Str(s)) => Ok(s.clone()),
-            _ => Err(format!("{what} must be a string")),
+            _ => Err(Problem::NotAString(what)),
         }
     }
     /// Moves the node at `id` into a fresh slot and puts `wrap(fresh)` in its place, so memo entries and
@@ -333,7 +379,7 @@ impl<'a> Vm<'a> {
     }
     fn pairs(items: Vec<Id>) -> R<Vec<(Id, Id)>> {
         if !items.len().is_multiple_of(2) {
-            return Err("odd number of items for a dict".into());
+            return Err(Problem::OddDict);
         }
         Ok(items.chunks_exact(2).map(|c| (c[0], c[1])).collect())
     }
@@ -356,7 +402,7 @@ impl<'a> Vm<'a> {
         if is_odict && empty_args { self.push(Node::Dict(Vec::new())) } else { self.push(Node::Reduce(func, args)) }
     }
     fn utf8(bytes: &[u8]) -> R<String> {
-        String::from_utf8(bytes.to_vec()).map_err(|_| "string is not valid UTF-8".to_string())
+        String::from_utf8(bytes.to_vec()).map_err(|_| Problem::NotUtf8("string"))
     }
 
     /// Executes one opcode; returns the root id at STOP.
@@ -384,14 +430,14 @@ impl<'a> Vm<'a> {
             op::PROTO => {
                 let p = self.u8()?;
                 if p > 5 {
-                    return Err(format!("unsupported pickle protocol {p}"));
+                    return Err(Problem::Protocol(p));
                 }
             }
             op::FRAME => {
                 // FRAME: only a read-ahead hint; check it is plausible and go on.
                 let n = self.len_u64()?;
                 if n > self.data.len() - self.pos {
-                    return Err(format!("frame of {n} bytes runs past the end"));
+                    return Err(Problem::FramePastEnd(n));
                 }
             }
             op::MARK => self.marks.push(std::mem::take(&mut self.stack)),
@@ -437,7 +483,7 @@ impl<'a> Vm<'a> {
             }
             op::LONG4 => {
                 let n = i32::from_le_bytes(self.le()?);
-                let n = usize::try_from(n).map_err(|_| "LONG4 with a negative length".to_string())?;
+                let n = usize::try_from(n).map_err(|_| Problem::NegativeLength)?;
                 let b = self.take(n)?;
                 self.int(b);
             }
@@ -445,18 +491,24 @@ impl<'a> Vm<'a> {
                 let v = match self.line()? {
                     "00" => Value::Bool(false),
                     "01" => Value::Bool(true),
-                    s => Value::Int(s.trim().parse().map_err(|_| format!("bad INT {s:?}"))?),
+                    s => {
+                        Value::Int(s.trim().parse().map_err(|_| Problem::BadNumber { opcode: "INT", text: s.into() })?)
+                    }
                 };
                 self.push_leaf(v);
             }
             op::LONG => {
                 let s = self.line()?;
                 let t = s.trim().trim_end_matches('L');
-                self.push_leaf(Value::Int(t.parse().map_err(|_| format!("LONG {s:?} is not a 64-bit integer"))?));
+                self.push_leaf(Value::Int(
+                    t.parse().map_err(|_| Problem::BadNumber { opcode: "LONG", text: s.into() })?,
+                ));
             }
             op::FLOAT => {
                 let s = self.line()?;
-                self.push_leaf(Value::Float(s.trim().parse().map_err(|_| format!("bad FLOAT {s:?}"))?));
+                self.push_leaf(Value::Float(
+                    s.trim().parse().map_err(|_| Problem::BadNumber { opcode: "FLOAT", text: s.into() })?,
+                ));
             }
             op::BINFLOAT => {
                 let b = self.le::<8>()?;
@@ -513,7 +565,7 @@ impl<'a> Vm<'a> {
             op::TUPLE1..=op::TUPLE3 => {
                 let n = (op - 0x84) as usize;
                 if self.stack.len() < n {
-                    return Err("stack underflow".into());
+                    return Err(Problem::StackUnderflow);
                 }
                 let items = self.stack.split_off(self.stack.len() - n);
                 self.push(Node::Tuple(items));
@@ -557,7 +609,7 @@ impl<'a> Vm<'a> {
                 let t = self.top()?;
                 match &mut self.arena[t] {
                     Node::Set(s) => s.extend(items),
-                    _ => return Err("ADDITEMS on something that is not a set".into()),
+                    _ => return Err(Problem::NotASet),
                 }
             }
             op::FROZENSET => {
@@ -600,7 +652,7 @@ impl<'a> Vm<'a> {
             op::OBJ => {
                 let mut items = self.pop_mark()?;
                 if items.is_empty() {
-                    return Err("OBJ without a class".into());
+                    return Err(Problem::ObjWithoutClass);
                 }
                 let func = items.remove(0);
                 let args = self.node(Node::Tuple(items));
@@ -642,7 +694,7 @@ impl<'a> Vm<'a> {
         match op {
             op::PUT | op::BINPUT | op::LONG_BINPUT | op::MEMOIZE => {
                 let key = match op {
-                    b'p' => self.line()?.trim().parse::<u64>().map_err(|_| "bad PUT index".to_string())?,
+                    b'p' => self.line()?.trim().parse::<u64>().map_err(|_| Problem::BadMemoIndex("PUT"))?,
                     b'q' => self.u8()? as u64,
                     b'r' => self.len_u32()? as u64,
                     _ => self.memo.len() as u64,
@@ -652,11 +704,11 @@ impl<'a> Vm<'a> {
             }
             op::GET | op::BINGET | op::LONG_BINGET => {
                 let key = match op {
-                    b'g' => self.line()?.trim().parse::<u64>().map_err(|_| "bad GET index".to_string())?,
+                    b'g' => self.line()?.trim().parse::<u64>().map_err(|_| Problem::BadMemoIndex("GET"))?,
                     b'h' => self.u8()? as u64,
                     _ => self.len_u32()? as u64,
                 };
-                let id = *self.memo.get(&key).ok_or_else(|| format!("memo key {key} was never stored"))?;
+                let id = *self.memo.get(&key).ok_or(Problem::MemoMissing(key))?;
                 self.stack.push(id);
             }
             _ => return Ok(false),
@@ -666,16 +718,14 @@ impl<'a> Vm<'a> {
 
     fn expand(&self, id: Id, depth: usize, budget: &mut usize) -> R<Value> {
         if depth > MAX_DEPTH {
-            return Err(format!("objects nested deeper than {MAX_DEPTH} levels (or an object that contains itself)"));
+            return Err(Problem::TooDeep);
         }
         let cost = match &self.arena[id] {
             Node::Leaf(Value::Str(s)) => 1 + s.len(),
             Node::Leaf(Value::Bytes(b) | Value::BigInt(b)) => 1 + b.len(),
             _ => 1,
         };
-        *budget = budget
-            .checked_sub(cost)
-            .ok_or_else(|| "object graph expands too far (shared references fan out)".to_string())?;
+        *budget = budget.checked_sub(cost).ok_or(Problem::TooWide)?;
         let d = depth + 1;
         let boxed = |i: Id, b: &mut usize| self.expand(i, d, b).map(Box::new);
         let seq = |v: &[Id], b: &mut usize| v.iter().map(|&i| self.expand(i, d, b)).collect::<R<Vec<_>>>();
@@ -701,12 +751,12 @@ impl<'a> Vm<'a> {
 }
 
 /// Why an opcode that no family handles is refused.
-fn unsupported(op: u8) -> String {
+fn unsupported(op: u8) -> Problem {
     match op {
-        op::STRING | op::UNICODE => "text STRING/UNICODE opcodes (protocol 0) are not supported".into(),
-        op::EXT1..=op::EXT4 => "extension registry codes (EXT1/2/4) are not supported".into(),
-        op::NEXT_BUFFER | op::READONLY_BUFFER => "out-of-band buffers (protocol 5) are not supported".into(),
-        _ => format!("unknown opcode 0x{op:02x}"),
+        op::STRING | op::UNICODE => Problem::Unsupported("text STRING/UNICODE opcodes (protocol 0)"),
+        op::EXT1..=op::EXT4 => Problem::Unsupported("extension registry codes (EXT1/2/4)"),
+        op::NEXT_BUFFER | op::READONLY_BUFFER => Problem::Unsupported("out-of-band buffers (protocol 5)"),
+        _ => Problem::UnknownOpcode(op),
     }
 }
 

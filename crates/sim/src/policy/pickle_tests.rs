@@ -102,7 +102,7 @@ fn back_to_back_pickles() {
 #[test]
 fn self_reference_is_an_error() {
     let e = load(SELFREF).unwrap_err();
-    assert!(e.reason.contains("contains itself"), "{e}");
+    assert_eq!(e.problem, Problem::TooDeep, "{e}");
 }
 
 #[test]
@@ -139,7 +139,7 @@ fn bad_input_gives_errors_not_panics() {
     assert!(load(b"\x80\x02(K\x01.").is_ok_and(|(v, _)| v == Value::Int(1)));
     assert!(load(b"\x80\x02.").is_err());
     assert!(load(b"\x80\x07N.").is_err());
-    assert!(load(b"\xffN.").unwrap_err().reason.contains("unknown opcode"));
+    assert_eq!(load(b"\xffN.").unwrap_err().problem, Problem::UnknownOpcode(0xff));
 }
 
 #[test]
@@ -151,5 +151,5 @@ fn memo_fan_out_is_bounded() {
     }
     p.push(b'.');
     let e = load(&p).unwrap_err();
-    assert!(e.reason.contains("expands too far"), "{e}");
+    assert_eq!(e.problem, Problem::TooWide, "{e}");
 }

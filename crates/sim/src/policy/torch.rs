@@ -76,7 +76,7 @@ impl TorchFile {
     pub fn require(&self, name: &str) -> Result<&Tensor> {
         self.get(name).ok_or_else(|| {
             let names: Vec<&str> = self.tensors.iter().map(|(n, _)| n.as_str()).collect();
-            Error::invalid(&self.path, name, format!("tensor missing; the file holds [{}]", names.join(", ")))
+            Error::missing(&self.path, name, format!("the file holds [{}]", names.join(", ")))
         })
     }
     /// The named tensor with its shape checked.
@@ -159,21 +159,52 @@ struct StorageRef {
     view_offset: usize,
 }
 
-fn storage_ref(pid: &Value) -> std::result::Result<StorageRef, String> {
-    let t = pid.as_seq().ok_or("persistent id is not a tuple")?;
+/// Why a pickled tensor could not be rebuilt.
+#[derive(Debug, thiserror::Error)]
+enum Unreadable {
+    /// A part of the object graph that is not the shape PyTorch or numpy writes.
+    #[error("{0}")]
+    Malformed(&'static str),
+    #[error("persistent id is not a storage: {0}")]
+    NotAStorage(String),
+    #[error("storage type {0} is not supported (want Float/Double/Half/BFloat16)")]
+    StorageType(String),
+    #[error("storage {0} is missing from the file")]
+    MissingStorage(String),
+    #[error("storage {0} is used with two element types")]
+    TwoElementTypes(String),
+    #[error("tensor shape {0:?} is too large")]
+    TooLarge(Vec<usize>),
+    #[error("tensor (offset {offset}, shape {shape:?}, stride {stride:?}) reaches past its storage of {len} elements")]
+    PastStorage { offset: usize, shape: Vec<usize>, stride: Vec<usize>, len: usize },
+    #[error("numpy dtype {0} is not supported (want f2/f4/f8)")]
+    NumpyDtype(String),
+}
+
+fn storage_ref(pid: &Value) -> std::result::Result<StorageRef, Unreadable> {
+    let t = pid.as_seq().ok_or(Unreadable::Malformed("persistent id is not a tuple"))?;
     if t.len() < 5 || t[0].as_str() != Some("storage") {
-        return Err(format!("persistent id is not a storage: {pid:?}"));
+        return Err(Unreadable::NotAStorage(format!("{pid:?}")));
     }
-    let (module, name) = t[1].global().ok_or("storage type is not a class name")?;
+    let (module, name) = t[1].global().ok_or(Unreadable::Malformed("storage type is not a class name"))?;
     let dtype = DType::from_storage(name)
         .filter(|_| module == "torch")
-        .ok_or_else(|| format!("storage type {module}.{name} is not supported (want Float/Double/Half/BFloat16)"))?;
-    let key = t[2].as_str().ok_or("storage key is not a string")?.to_string();
-    let numel = t[4].as_int().and_then(|n| usize::try_from(n).ok()).ok_or("storage size is not a count")?;
+        .ok_or_else(|| Unreadable::StorageType(format!("{module}.{name}")))?;
+    let key = t[2].as_str().ok_or(Unreadable::Malformed("storage key is not a string"))?.to_string();
+    let numel = t[4]
+        .as_int()
+        .and_then(|n| usize::try_from(n).ok())
+        .ok_or(Unreadable::Malformed("storage size is not a count"))?;
     let mut view_offset = 0;
     if let Some(view) = t.get(5).filter(|v| **v != Value::None) {
-        let v = view.as_seq().filter(|v| v.len() == 3).ok_or("storage view is not (key, offset, size)")?;
-        view_offset = v[1].as_int().and_then(|n| usize::try_from(n).ok()).ok_or("bad storage view offset")?;
+        let v = view
+            .as_seq()
+            .filter(|v| v.len() == 3)
+            .ok_or(Unreadable::Malformed("storage view is not (key, offset, size)"))?;
+        view_offset = v[1]
+            .as_int()
+            .and_then(|n| usize::try_from(n).ok())
+            .ok_or(Unreadable::Malformed("bad storage view offset"))?;
     }
     Ok(StorageRef { dtype, key, numel, view_offset })
 }
@@ -214,7 +245,7 @@ fn collect_storage_refs(v: &Value, out: &mut Vec<StorageRef>) {
 fn pickle_at(path: &Path, bytes: &[u8], start: usize, what: &str) -> Result<(Value, usize)> {
     pickle::load(&bytes[start..])
         .map(|(v, n)| (v, start + n))
-        .map_err(|e| Error::invalid(path, what, format!("byte {}: {}", start + e.offset, e.reason)))
+        .map_err(|e| Error::invalid(path, what, format!("byte {}: {}", start + e.offset, e.problem)))
 }
 
 fn read_legacy(path: &Path, bytes: &[u8]) -> Result<(Value, HashMap<String, Storage>)> {
@@ -368,7 +399,7 @@ impl Walker<'_> {
     /// A torch tensor, parameter or numpy array/scalar as a dense tensor; None for anything else.
     fn tensor(&self, v: &Value, name: &str) -> Result<Option<Tensor>> {
         let name = name.trim_end_matches('.');
-        let bad = |reason: String| Error::invalid(self.path, name, reason);
+        let bad = |why: Unreadable| Error::invalid(self.path, name, why.to_string());
         match v {
             Value::Reduce { func, args } => {
                 let args = args.as_seq().unwrap_or(&[]);
@@ -376,7 +407,7 @@ impl Walker<'_> {
                     Some(("torch._utils", "_rebuild_parameter" | "_rebuild_parameter_with_state")) => {
                         match args.first() {
                             Some(inner) => self.tensor(inner, name),
-                            None => Err(bad("parameter without data".into())),
+                            None => Err(bad(Unreadable::Malformed("parameter without data"))),
                         }
                     }
                     Some(("torch._utils", "_rebuild_tensor_v2" | "_rebuild_tensor")) => {
@@ -397,28 +428,32 @@ impl Walker<'_> {
     }
 
     /// `_rebuild_tensor_v2(storage, storage_offset, size, stride, ...)`.
-    fn torch_tensor(&self, args: &[Value]) -> std::result::Result<Tensor, String> {
+    fn torch_tensor(&self, args: &[Value]) -> std::result::Result<Tensor, Unreadable> {
         let [storage, offset, size, stride, ..] = args else {
-            return Err("tensor rebuild with too few arguments".into());
+            return Err(Unreadable::Malformed("tensor rebuild with too few arguments"));
         };
-        let Value::Persistent(pid) = storage else { return Err("tensor storage is not a persistent id".into()) };
+        let Value::Persistent(pid) = storage else {
+            return Err(Unreadable::Malformed("tensor storage is not a persistent id"));
+        };
         let r = storage_ref(pid)?;
-        let st = self.storages.get(&r.key).ok_or_else(|| format!("storage {} is missing from the file", r.key))?;
+        let st = self.storages.get(&r.key).ok_or_else(|| Unreadable::MissingStorage(r.key.clone()))?;
         if st.dtype != r.dtype {
-            return Err(format!("storage {} is used with two element types", r.key));
+            return Err(Unreadable::TwoElementTypes(r.key.clone()));
         }
-        let dims = |v: &Value, what: &str| -> std::result::Result<Vec<usize>, String> {
-            let s = v.as_seq().ok_or(format!("tensor {what} is not a tuple"))?;
+        let dims = |v: &Value, what: &'static str| -> std::result::Result<Vec<usize>, Unreadable> {
+            let s = v.as_seq().ok_or(Unreadable::Malformed(what))?;
             s.iter()
-                .map(|d| d.as_int().and_then(|d| usize::try_from(d).ok()).ok_or(format!("bad tensor {what}")))
+                .map(|d| d.as_int().and_then(|d| usize::try_from(d).ok()).ok_or(Unreadable::Malformed(what)))
                 .collect()
         };
-        let shape = dims(size, "size")?;
-        let stride = dims(stride, "stride")?;
+        let shape = dims(size, "tensor size is not a tuple of counts")?;
+        let stride = dims(stride, "tensor stride is not a tuple of counts")?;
         if shape.len() != stride.len() {
-            return Err("tensor size and stride differ in length".into());
+            return Err(Unreadable::Malformed("tensor size and stride differ in length"));
         }
-        let offset = offset.as_int().and_then(|o| usize::try_from(o).ok()).ok_or("bad storage offset")? + r.view_offset;
+        let offset =
+            offset.as_int().and_then(|o| usize::try_from(o).ok()).ok_or(Unreadable::Malformed("bad storage offset"))?
+                + r.view_offset;
         gather(&st.bytes, st.dtype, offset, &shape, &stride).map(|data| Tensor { shape, data })
     }
 }
@@ -430,19 +465,17 @@ fn gather(
     offset: usize,
     shape: &[usize],
     stride: &[usize],
-) -> std::result::Result<Vec<f32>, String> {
+) -> std::result::Result<Vec<f32>, Unreadable> {
     let len = bytes.len() / dtype.size();
     let numel = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).filter(|&n| n <= MAX_NUMEL);
-    let numel = numel.ok_or_else(|| format!("tensor shape {shape:?} is too large"))?;
+    let numel = numel.ok_or_else(|| Unreadable::TooLarge(shape.to_vec()))?;
     if numel == 0 {
         return Ok(Vec::new());
     }
     let last =
         shape.iter().zip(stride).try_fold(offset, |a, (&d, &s)| (d - 1).checked_mul(s).and_then(|x| a.checked_add(x)));
     if last.is_none_or(|l| l >= len) {
-        return Err(format!(
-            "tensor (offset {offset}, shape {shape:?}, stride {stride:?}) reaches past its storage of {len} elements"
-        ));
+        return Err(Unreadable::PastStorage { offset, shape: shape.to_vec(), stride: stride.to_vec(), len });
     }
     let mut out = Vec::with_capacity(numel);
     let mut idx = vec![0usize; shape.len()];
@@ -461,49 +494,56 @@ fn gather(
 }
 
 /// numpy dtype from `numpy.dtype('f4', ...)` with BUILD state (version, byteorder, ...).
-fn numpy_dtype(v: &Value) -> std::result::Result<DType, String> {
+fn numpy_dtype(v: &Value) -> std::result::Result<DType, Unreadable> {
     let (reduce, state) = match v {
         Value::Build { obj, state } => (&**obj, Some(&**state)),
         other => (other, None),
     };
-    let Value::Reduce { args, .. } = reduce else { return Err("numpy dtype is not dtype(...)".into()) };
-    let code = args.as_seq().and_then(|a| a.first()).and_then(Value::as_str).ok_or("numpy dtype has no type code")?;
+    let Value::Reduce { args, .. } = reduce else { return Err(Unreadable::Malformed("numpy dtype is not dtype(...)")) };
+    let code = args
+        .as_seq()
+        .and_then(|a| a.first())
+        .and_then(Value::as_str)
+        .ok_or(Unreadable::Malformed("numpy dtype has no type code"))?;
     let order = state.and_then(Value::as_seq).and_then(|s| s.get(1)).and_then(Value::as_str).unwrap_or("<");
     if order == ">" {
-        return Err("big-endian numpy arrays are not supported".into());
+        return Err(Unreadable::Malformed("big-endian numpy arrays are not supported"));
     }
     match code {
         "f4" => Ok(DType::F32),
         "f8" => Ok(DType::F64),
         "f2" => Ok(DType::F16),
-        c => Err(format!("numpy dtype {c} is not supported (want f2/f4/f8)")),
+        c => Err(Unreadable::NumpyDtype(c.to_string())),
     }
 }
 
 /// Raw bytes pickled as bytes (protocol 3+) or as `_codecs.encode(str, 'latin1')` (protocol 2).
-fn numpy_bytes(v: &Value) -> std::result::Result<Vec<u8>, String> {
+fn numpy_bytes(v: &Value) -> std::result::Result<Vec<u8>, Unreadable> {
     match v {
         Value::Bytes(b) => Ok(b.clone()),
         Value::Reduce { func, args } if func.is_global("_codecs", "encode") => {
             let a = args.as_seq().unwrap_or(&[]);
-            let s = a.first().and_then(Value::as_str).ok_or("encoded numpy data is not a string")?;
-            s.chars().map(|c| u8::try_from(c as u32).map_err(|_| "numpy data is not latin-1".to_string())).collect()
+            let s =
+                a.first().and_then(Value::as_str).ok_or(Unreadable::Malformed("encoded numpy data is not a string"))?;
+            s.chars()
+                .map(|c| u8::try_from(c as u32).map_err(|_| Unreadable::Malformed("numpy data is not latin-1")))
+                .collect()
         }
-        _ => Err("numpy data is neither bytes nor latin-1 text".into()),
+        _ => Err(Unreadable::Malformed("numpy data is neither bytes nor latin-1 text")),
     }
 }
 
 /// BUILD state of `numpy.core.multiarray._reconstruct`: (version, shape, dtype, is_fortran, data).
-fn numpy_array(state: &Value) -> std::result::Result<Tensor, String> {
+fn numpy_array(state: &Value) -> std::result::Result<Tensor, Unreadable> {
     let s = state
         .as_seq()
         .filter(|s| s.len() == 5)
-        .ok_or("numpy array state is not (version, shape, dtype, fortran, data)")?;
+        .ok_or(Unreadable::Malformed("numpy array state is not (version, shape, dtype, fortran, data)"))?;
     let shape: Vec<usize> = s[1]
         .as_seq()
-        .ok_or("numpy shape is not a tuple")?
+        .ok_or(Unreadable::Malformed("numpy shape is not a tuple"))?
         .iter()
-        .map(|d| d.as_int().and_then(|d| usize::try_from(d).ok()).ok_or("bad numpy shape".to_string()))
+        .map(|d| d.as_int().and_then(|d| usize::try_from(d).ok()).ok_or(Unreadable::Malformed("bad numpy shape")))
         .collect::<std::result::Result<_, _>>()?;
     let dtype = numpy_dtype(&s[2])?;
     let bytes = numpy_bytes(&s[4])?;
@@ -523,12 +563,12 @@ fn numpy_array(state: &Value) -> std::result::Result<Tensor, String> {
 }
 
 /// `numpy.core.multiarray.scalar(dtype, bytes)` as a 0-d tensor.
-fn numpy_scalar(args: &[Value]) -> std::result::Result<Tensor, String> {
-    let [dtype, data] = args else { return Err("numpy scalar is not (dtype, data)".into()) };
+fn numpy_scalar(args: &[Value]) -> std::result::Result<Tensor, Unreadable> {
+    let [dtype, data] = args else { return Err(Unreadable::Malformed("numpy scalar is not (dtype, data)")) };
     let dtype = numpy_dtype(dtype)?;
     let bytes = numpy_bytes(data)?;
     if bytes.len() != dtype.size() {
-        return Err("numpy scalar has the wrong number of bytes".into());
+        return Err(Unreadable::Malformed("numpy scalar has the wrong number of bytes"));
     }
     Ok(Tensor { shape: vec![], data: vec![dtype.read(&bytes, 0)] })
 }

@@ -94,11 +94,7 @@ impl CassieSim {
     pub fn load(model_dir: &Path) -> Result<Self> {
         let scene = model_dir.join("scene.xml");
         if !scene.exists() {
-            return Err(Error::MissingAsset {
-                name: "agility_cassie/scene.xml".into(),
-                dir: model_dir.to_path_buf(),
-                hint: "pass --assets DIR or run `cassette assets fetch`".into(),
-            });
+            return Err(Error::MissingAsset { name: "agility_cassie/scene.xml".into(), dir: model_dir.to_path_buf() });
         }
         let model = compiled::load(&scene)?;
         let body = |name: &str| {
