@@ -65,13 +65,13 @@ fi
 #    reference loop, gymnasium for the Gym-MuJoCo fidelity tests, ray for the two-node cluster test of
 #    python/cassette_ray). Bump the stamp when the list changes, so existing venvs get the new peers.
 VENV="$DEPS/venv"
-STAMP="$VENV/.cassette-peers-v5"
+STAMP="$VENV/.cassette-peers-v6"
 if [ ! -f "$STAMP" ]; then
   say "creating the Python venv for interop tests"
   [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
   "$VENV/bin/pip" install --quiet --upgrade pip
   "$VENV/bin/pip" install --quiet numpy pyarrow polars duckdb "mujoco==$MJ_VERSION" "gymnasium[mujoco]==1.4.0" \
-    h5py minari pillow mcap mcap-ros2-support mcap-ros1-support mcap-protobuf-support protobuf rosbags "ray[data]==2.60.0"
+    h5py minari pillow mcap mcap-ros2-support mcap-ros1-support mcap-protobuf-support "mcap-ros2idl-support==0.2.0" protobuf rosbags "ray[data]==2.60.0"
   touch "$STAMP"
 fi
 # 4. Node with the pinned @mcap/core that writes the MCAP conformance inputs

@@ -1,7 +1,7 @@
 //! Picks a decoder per channel from its message and schema encodings: ROS 2 CDR ("cdr" with a
-//! "ros2msg" schema), ROS 1 ("ros1" with "ros1msg"), protobuf ("protobuf" with a FileDescriptorSet)
-//! or JSON ("json", schema "jsonschema" or none). Anything else (flatbuffers, an IDL schema) is
-//! reported as unsupported with what to do instead.
+//! "ros2msg" or "ros2idl" schema), ROS 1 ("ros1" with "ros1msg"), protobuf ("protobuf" with a
+//! FileDescriptorSet) or JSON ("json", schema "jsonschema" or none). Anything else (flatbuffers,
+//! an OMG IDL schema of another profile) is reported as unsupported with what to do instead.
 use std::sync::Arc;
 
 use super::cdr::{self, DecodeError};
@@ -9,6 +9,7 @@ use super::extract::Extractor;
 use super::field_path::FieldPathError;
 use super::msgdef::MsgSchema;
 use super::protobuf::ProtoSchema;
+use super::protobuf_wire::{self, PathPlan, Raw, Src};
 use super::value::Value;
 
 /// Why a channel has no decoder.
@@ -40,6 +41,11 @@ impl MessageDecoder {
                     .map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
                 Ok(MessageDecoder::Cdr(Arc::new(s)))
             }
+            ("cdr", Some((name, "ros2idl", data))) => {
+                let s = super::idl::parse(name, schema_text(name, data)?)
+                    .map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
+                Ok(MessageDecoder::Cdr(Arc::new(s)))
+            }
             ("ros1", Some((name, "ros1msg", data))) => {
                 let s = super::ros1::parse_schema(name, schema_text(name, data)?)
                     .map_err(|e| ChannelError::Schema(format!("schema {name}: {e}")))?;
@@ -52,7 +58,7 @@ impl MessageDecoder {
             }
             ("cdr", Some((name, enc, _))) => unsupported(
                 format!("CDR with a schema of encoding \"{enc}\" ({name})"),
-                "only \"ros2msg\" schemas are understood; re-record with rosbag2's default .msg schemas",
+                "only \"ros2msg\" and \"ros2idl\" schemas are understood; re-record with rosbag2's default .msg schemas",
             ),
             ("cdr", None) => unsupported("CDR without a schema".into(), "the file does not say how to decode it"),
             ("json", _) => Ok(MessageDecoder::Json),
@@ -97,7 +103,8 @@ impl MessageDecoder {
             MessageDecoder::Cdr(s) => Ok(FieldReader::Cdr(Extractor::new(s, paths)?)),
             MessageDecoder::Protobuf(s) => {
                 paths.iter().try_for_each(|p| s.check_path(p))?;
-                Ok(FieldReader::Protobuf(s.clone(), paths.iter().map(|p| p.to_string()).collect()))
+                let plans = paths.iter().map(|p| s.plan(p)).collect();
+                Ok(FieldReader::Protobuf(s.clone(), paths.iter().map(|p| p.to_string()).collect(), plans))
             }
             MessageDecoder::Json => Ok(FieldReader::Json(paths.iter().map(|p| p.to_string()).collect())),
         }
@@ -120,11 +127,13 @@ impl MessageDecoder {
     }
 }
 
-/// Numeric fields by path into f64 columns: a compiled plan for CDR and ROS 1, a walk over the
-/// decoded tree for protobuf and JSON.
+/// Numeric fields by path into f64 columns: a compiled plan for CDR, ROS 1 and protobuf (a
+/// protobuf path through a map or a recursive type walks the decoded tree), a walk over the
+/// decoded tree for JSON.
 pub enum FieldReader {
     Cdr(Extractor),
-    Protobuf(Arc<ProtoSchema>, Vec<String>),
+    /// The schema, the paths and each path's wire plan.
+    Protobuf(Arc<ProtoSchema>, Vec<String>, Vec<Option<PathPlan>>),
     Json(Vec<String>),
 }
 
@@ -133,7 +142,7 @@ impl FieldReader {
     pub fn len(&self) -> usize {
         match self {
             FieldReader::Cdr(x) => x.paths().len(),
-            FieldReader::Protobuf(_, p) | FieldReader::Json(p) => p.len(),
+            FieldReader::Protobuf(_, p, _) | FieldReader::Json(p) => p.len(),
         }
     }
 
@@ -159,22 +168,67 @@ impl FieldReader {
                 out.iter_mut().zip(cols).for_each(|(o, c)| o.extend(c));
                 Ok(())
             }
-            FieldReader::Protobuf(s, paths) => {
-                let v = s.decode(data)?;
-                let mut cols = Vec::with_capacity(paths.len());
-                for p in paths {
-                    let mut col = Vec::new();
-                    // Checked paths exist (unset fields read as defaults) except an index past a
-                    // repeated field's end or a level below a recursive type's unset field.
-                    let reason = "not in this message (an index past the end of a repeated field, or below an unset recursive field)";
-                    v.get(p)
-                        .ok_or_else(|| DecodeError { field: p.clone(), offset: 0, reason: reason.into() })?
-                        .numbers(&mut col);
-                    cols.push(col);
+            FieldReader::Protobuf(s, paths, plans) => {
+                // The column lengths before, to take back a failed message (on the stack for
+                // the usual handful of paths).
+                let (mut few, mut many) = ([0usize; 16], Vec::new());
+                let lens: &mut [usize] = if out.len() <= few.len() {
+                    &mut few[..out.len()]
+                } else {
+                    many.resize(out.len(), 0);
+                    &mut many
+                };
+                lens.iter_mut().zip(out.iter()).for_each(|(n, o)| *n = o.len());
+                let r = read_protobuf(s, paths, plans, data, out);
+                if r.is_err() {
+                    out.iter_mut().zip(lens.iter()).for_each(|(o, &n)| o.truncate(n));
                 }
-                out.iter_mut().zip(cols).for_each(|(o, c)| o.extend(c));
-                Ok(())
+                r
             }
         }
     }
+}
+
+/// Each path by its wire plan, or (without one) from the tree, decoded once if any path needs it.
+fn read_protobuf(
+    s: &ProtoSchema,
+    paths: &[String],
+    plans: &[Option<PathPlan>],
+    data: &[u8],
+    out: &mut [Vec<f64>],
+) -> Result<(), DecodeError> {
+    let mut tree = None;
+    // The top level split into its records once, for every path (on the stack when it fits).
+    let mut stack = [(0, Raw::Group); 48];
+    let mut heap = Vec::new();
+    let records: &[_] = match plans.iter().any(Option::is_some) {
+        false => &[],
+        true => match protobuf_wire::split_into(data, &mut stack)? {
+            Some(n) => &stack[..n],
+            None => {
+                protobuf_wire::split(data, &mut heap)?;
+                &heap
+            }
+        },
+    };
+    for ((p, plan), col) in paths.iter().zip(plans).zip(out.iter_mut()) {
+        let named = |mut e: DecodeError| {
+            e.field = p.clone();
+            e
+        };
+        if let Some(plan) = plan {
+            plan.read_from(Src::Records(records), col).map_err(named)?;
+            continue;
+        }
+        if tree.is_none() {
+            tree = Some(s.decode(data)?);
+        }
+        // Checked paths exist (unset fields read as defaults) except an index past a repeated
+        // field's end or a level below a recursive type's unset field.
+        let reason =
+            "not in this message (an index past the end of a repeated field, or below an unset recursive field)";
+        let v = tree.as_ref().expect("decoded above").get(p);
+        v.ok_or_else(|| DecodeError { field: p.clone(), offset: 0, reason: reason.into() })?.numbers(col);
+    }
+    Ok(())
 }

@@ -1,4 +1,4 @@
-//! cassette-mcap: MCAP log I/O for robot recordings: schema parsing ("ros2msg", "ros1msg", protobuf
+//! cassette-mcap: MCAP log I/O for robot recordings: schema parsing ("ros2msg", "ros2idl", "ros1msg", protobuf
 //! FileDescriptorSets), dynamic decoding of ROS 2 CDR, ROS 1, protobuf and JSON messages,
 //! a fast field extractor for conversion, CDR encoding of the messages cassette records, and a
 //! log reader and writer.
@@ -33,9 +33,11 @@ pub mod encode;
 pub mod error;
 pub mod extract;
 pub mod field_path;
+pub mod idl;
 pub mod json;
 pub mod msgdef;
 pub mod protobuf;
+pub mod protobuf_wire;
 pub mod reader;
 pub mod ros1;
 pub mod schemas;

@@ -415,6 +415,12 @@ impl MsgSchema {
         Resolver::new(sources, Dialect::Ros1).run()
     }
 
+    /// Resolves `.msg` field lists given as (name, first line, lines), the root first: how
+    /// another schema language ("ros2idl") becomes a ROS 2 schema.
+    pub(crate) fn from_sources(sources: Vec<(String, usize, Vec<String>)>) -> Result<MsgSchema, SchemaError> {
+        Resolver::new(sources, Dialect::Ros2).run()
+    }
+
     pub fn root(&self) -> &MsgDef {
         &self.msgs[self.root]
     }

@@ -23,14 +23,19 @@ pub struct ProtoSchema {
     desc: MessageDescriptor,
     /// Field names per message (full name → names in field order), shared by every tree built.
     names: HashMap<String, Arc<[Arc<str>]>>,
+    /// The type's wire plan, when it has no map, group or recursion.
+    plan: Option<Arc<super::protobuf_wire::MessagePlan>>,
 }
 
 impl ProtoSchema {
     /// `name` is the message's full name (`pkg.Msg`), `data` a serialized FileDescriptorSet.
     pub fn parse(name: &str, data: &[u8]) -> Result<ProtoSchema, SchemaError> {
         let error = |reason: String| SchemaError { msg: name.to_string(), line: 0, reason };
-        let pool =
-            DescriptorPool::decode(data).map_err(|e| error(format!("the FileDescriptorSet does not parse: {e}")))?;
+        // prost-reflect 0.16 can panic while describing some malformed sets (an index out of
+        // bounds in its error path, found by fuzz/protobuf_decode): a bad schema is an error.
+        let pool = std::panic::catch_unwind(|| DescriptorPool::decode(data))
+            .map_err(|_| error("the FileDescriptorSet does not parse (the descriptor reader failed on it)".into()))?
+            .map_err(|e| error(format!("the FileDescriptorSet does not parse: {e}")))?;
         let desc = pool.get_message_by_name(name.trim_start_matches('.')).ok_or_else(|| {
             let mut have: Vec<String> = pool.all_messages().map(|m| m.full_name().to_string()).take(20).collect();
             have.sort();
@@ -40,14 +45,31 @@ impl ProtoSchema {
             .all_messages()
             .map(|m| (m.full_name().to_string(), m.fields().map(|f| Arc::from(f.name())).collect()))
             .collect();
-        Ok(ProtoSchema { desc, names })
+        let plan = super::protobuf_wire::tree_plan(&desc);
+        Ok(ProtoSchema { desc, names, plan })
     }
 
     pub fn full_name(&self) -> &str {
         self.desc.full_name()
     }
 
+    /// The message's value tree: by the type's wire plan, or through `DynamicMessage` for a type
+    /// with a map, a group or recursion.
     pub fn decode(&self, data: &[u8]) -> Result<Value, DecodeError> {
+        match &self.plan {
+            Some(plan) => super::protobuf_wire::decode_tree(plan, data),
+            None => self.decode_dynamic(data),
+        }
+    }
+
+    /// Whether [`decode`](Self::decode) reads by the type's wire plan (a type with no map, group
+    /// or recursion) rather than through `DynamicMessage`.
+    pub fn decodes_by_plan(&self) -> bool {
+        self.plan.is_some()
+    }
+
+    /// The value tree through prost-reflect's `DynamicMessage` (what the plans are checked against).
+    pub fn decode_dynamic(&self, data: &[u8]) -> Result<Value, DecodeError> {
         let msg = DynamicMessage::decode(self.desc.clone(), data).map_err(|e| DecodeError {
             field: String::new(),
             offset: 0,
@@ -85,6 +107,14 @@ impl ProtoSchema {
             Some(Kind::String) => Err(err(PathProblem::NotNumeric { kind: "string".into() })),
             _ => Ok(()),
         }
+    }
+
+    /// The wire plan of a checked path (None: read it from the decoded tree). Only a type that
+    /// decodes by plan has path plans, so the field reader and the tree always agree (prost-reflect
+    /// reads a map field's record of any wire type as length-delimited; the plans would not).
+    pub fn plan(&self, path: &str) -> Option<super::protobuf_wire::PathPlan> {
+        self.plan.as_ref()?;
+        super::protobuf_wire::compile(&self.desc, path)
     }
 
     /// Every leaf a field path can name, as `path: type` (`stamp: google.protobuf.Timestamp`,
@@ -425,6 +455,14 @@ pub(crate) mod tests {
         }
         let r = dec.fields(&["pts[3]"]).unwrap();
         assert!(r.extract(&sample(), &mut [Vec::new()]).is_err());
+    }
+
+    /// A fuzzed FileDescriptorSet on which prost-reflect panics while building its error.
+    #[test]
+    fn a_descriptor_set_the_library_panics_on_is_an_error() {
+        let set = include_bytes!("../tests/data/descriptor_panic.bin");
+        let e = ProtoSchema::parse("f.Node", set).unwrap_err();
+        assert!(e.reason.contains("does not parse"), "{e}");
     }
 
     #[test]

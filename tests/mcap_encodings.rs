@@ -1,7 +1,8 @@
-//! ROS 1 and protobuf MCAP logs written by the Python peers (mcap-ros1-support,
-//! mcap-protobuf-support): log-info lists their topics and fields, every decoded value equals
-//! what the peers decode, and the Cassie converter reads a ROS 1 re-encoding of a cassette
-//! hardware-style log into the same dataset parts as the ROS 2 original.
+//! ROS 1, protobuf and ROS 2 IDL MCAP logs written by the Python peers (mcap-ros1-support,
+//! mcap-protobuf-support, rosbags): log-info lists their topics and fields, every decoded value
+//! equals what the peers decode (mcap-ros2idl-support for the IDL logs), and the Cassie converter
+//! reads a ROS 1 or a ROS 2 IDL re-encoding of a cassette hardware-style log into the same dataset
+//! parts as the ROS 2 original.
 mod common;
 mod mcap_common;
 
@@ -19,6 +20,10 @@ fn s(p: &Path) -> &str {
 
 fn peer(args: &[&Path]) -> String {
     run_py("ros1_protobuf_peer.py", args)
+}
+
+fn idl_peer(args: &[&Path]) -> String {
+    run_py("ros2idl_peer.py", args)
 }
 
 /// `log-info --json` of one file: its topic lines.
@@ -51,8 +56,12 @@ fn decodable_topics(log: &Path, types: &[&str], encoding: &str) -> Vec<serde_jso
 
 /// Every message cassette decodes equals, in order, what the Python peers decode.
 fn same_values_as_the_peers(log: &Path) -> usize {
-    let theirs: Vec<serde_json::Value> =
-        peer(&[Path::new("dump"), log]).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    same_values_as(&peer(&[Path::new("dump"), log]), log)
+}
+
+/// Every message cassette decodes equals, in order, a peer's dump (JSON lines).
+fn same_values_as(dump: &str, log: &Path) -> usize {
+    let theirs: Vec<serde_json::Value> = dump.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let mut reader = LogReader::open(log).unwrap();
     let mut n = 0;
     for (i, item) in reader.decoded().enumerate() {
@@ -176,4 +185,61 @@ fn the_cassie_converter_reads_a_ros1_reencoding_into_the_same_parts() {
         .unwrap();
     convert(&other, &example, &dir.path().join("c"));
     assert!(a == parts(&dir.path().join("c")), "example-ros1.toml on the other stack's log gives other parts");
+}
+
+#[test]
+fn a_ros2idl_log_from_rosbags_lists_its_fields_and_decodes_as_mcap_ros2idl_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("idl.mcap");
+    idl_peer(&[Path::new("write"), &log]);
+    let t = topics(&log);
+    let types: Vec<&str> = t.iter().map(|l| l["message_type"].as_str().unwrap()).collect();
+    assert_eq!(types, ["sensor_msgs/msg/Imu", "sensor_msgs/msg/JointState", "cassette_test/msg/Kinds"]);
+    for line in &t {
+        assert!(line["schema_encoding"] == "ros2idl" && line["message_encoding"] == "cdr", "{line}");
+        assert!(line["unsupported"].is_null() && line["messages"] == 20, "{line}");
+    }
+    has_fields(&t[0], &["header.stamp: time", "header.frame_id: string", "orientation_covariance: float64[9]"]);
+    has_fields(&t[1], &["name: string[]", "position: float64[]"]);
+    has_fields(
+        &t[2],
+        &[
+            "ok: bool",
+            "raw: byte",
+            "i32: int32",
+            "u64: uint64",
+            "xyz: float32[3]",
+            "gains: float64[<=4]",
+            "label: string",
+            "points[<=3].y: float64",
+            "corner.x: float64",
+        ],
+    );
+
+    assert_eq!(same_values_as(&idl_peer(&[Path::new("dump"), &log]), &log), 60);
+
+    // The compiled field reader: a ROS 2 time gives seconds, a typedef'd array its values.
+    let out = first_message_fields(&log, &["header.stamp", "orientation", "orientation_covariance[8]"]).unwrap();
+    assert_eq!(out, [vec![1_700_000_000.0], vec![0.0, 0.0, 0.0, 1.0], vec![0.9]]);
+}
+
+#[test]
+fn the_cassie_converter_reads_a_ros2idl_reencoding_into_the_same_parts() {
+    let dir = tempfile::tempdir().unwrap();
+    let ros2 = dir.path().join("ros2.mcap");
+    synthetic::write_log(&ros2, 2.0, Compression::Zstd).unwrap();
+    let idl = dir.path().join("idl.mcap");
+    idl_peer(&[Path::new("reencode"), &ros2, &idl]);
+    let t = topics(&idl);
+    assert_eq!(t.len(), 5);
+    assert!(t.iter().all(|l| l["schema_encoding"] == "ros2idl" && l["unsupported"].is_null()), "{t:?}");
+    // The restated schemas are ones mcap-ros2idl-support reads, to the same values.
+    assert!(same_values_as(&idl_peer(&[Path::new("dump"), &idl]), &idl) > 100);
+
+    let recipe = synthetic_log_recipe(dir.path(), "");
+    convert(&ros2, &recipe, &dir.path().join("a"));
+    convert(&idl, &recipe, &dir.path().join("b"));
+    let (a, b) = (parts(&dir.path().join("a")), parts(&dir.path().join("b")));
+    assert!(!a.is_empty());
+    assert!(a == b, "the ROS 2 IDL log's parts differ from the ROS 2 .msg log's");
 }
