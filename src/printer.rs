@@ -56,23 +56,18 @@ impl Printer {
         // The causes a message does not already quote (cassette's errors quote their source).
         let lib_error = err.chain().find_map(|c| c.downcast_ref::<cassette::Error>());
         let mcap_error = err.chain().find_map(|c| c.downcast_ref::<cassette::mcap::Error>());
-        let mut top = err.to_string();
-        let mut said_in_flags = None;
-        if let Some(e) = lib_error
-            && let Some(words) = in_flags(e)
-        {
-            said_in_flags = Some(e.to_string());
-            top = top.replace(&e.to_string(), &words);
-        }
+        // A library error about an argument is said with its flag, wherever in the chain it is.
+        let flagged = lib_error.and_then(|e| Some((e.to_string(), in_flags(e)?)));
+        let said = |text: String| match &flagged {
+            Some((lib, words)) => text.replace(lib.as_str(), words),
+            None => text,
+        };
+        let mut top = said(err.to_string());
         if let Some(r) = lib_error.and_then(remedy).or_else(|| mcap_error.and_then(mcap_remedy)) {
             top = format!("{top}; {r}");
         }
-        let causes: Vec<String> = err
-            .chain()
-            .skip(1)
-            .map(|c| c.to_string())
-            .filter(|c| !top.contains(c.as_str()) && Some(c) != said_in_flags.as_ref())
-            .collect();
+        let causes: Vec<String> =
+            err.chain().skip(1).map(|c| said(c.to_string())).filter(|c| !top.contains(c.as_str())).collect();
         if self.json {
             let lib = err.chain().find_map(|c| {
                 let mcap = || c.downcast_ref::<cassette::mcap::Error>().map(|e| (e.kind(), Some(e.path())));
