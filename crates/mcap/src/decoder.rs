@@ -9,7 +9,7 @@ use super::extract::Extractor;
 use super::field_path::FieldPathError;
 use super::msgdef::MsgSchema;
 use super::protobuf::ProtoSchema;
-use super::protobuf_wire::{self, PathPlan, Raw, Src};
+use super::protobuf_wire::{self, PathPlan, Src};
 use super::value::Value;
 
 /// Why a channel has no decoder.
@@ -103,7 +103,8 @@ impl MessageDecoder {
             MessageDecoder::Cdr(s) => Ok(FieldReader::Cdr(Extractor::new(s, paths)?)),
             MessageDecoder::Protobuf(s) => {
                 paths.iter().try_for_each(|p| s.check_path(p))?;
-                let plans = paths.iter().map(|p| s.plan(p)).collect();
+                // A type that decodes by plan has a plan for every checked path; others have none.
+                let plans = s.decodes_by_plan().then(|| paths.iter().map(|p| s.plan(p)).collect()).flatten();
                 Ok(FieldReader::Protobuf(s.clone(), paths.iter().map(|p| p.to_string()).collect(), plans))
             }
             MessageDecoder::Json => Ok(FieldReader::Json(paths.iter().map(|p| p.to_string()).collect())),
@@ -128,12 +129,12 @@ impl MessageDecoder {
 }
 
 /// Numeric fields by path into f64 columns: a compiled plan for CDR, ROS 1 and protobuf (a
-/// protobuf path through a map or a recursive type walks the decoded tree), a walk over the
+/// protobuf type with a map, a group or recursion walks the decoded tree), a walk over the
 /// decoded tree for JSON.
 pub enum FieldReader {
     Cdr(Extractor),
-    /// The schema, the paths and each path's wire plan.
-    Protobuf(Arc<ProtoSchema>, Vec<String>, Vec<Option<PathPlan>>),
+    /// The schema, the paths and their wire plans (None: the type walks the tree).
+    Protobuf(Arc<ProtoSchema>, Vec<String>, Option<Vec<PathPlan>>),
     Json(Vec<String>),
 }
 
@@ -189,46 +190,31 @@ impl FieldReader {
     }
 }
 
-/// Each path by its wire plan, or (without one) from the tree, decoded once if any path needs it.
+/// Each path by its wire plan (the top level split once for all of them), or from the tree.
 fn read_protobuf(
     s: &ProtoSchema,
     paths: &[String],
-    plans: &[Option<PathPlan>],
+    plans: &Option<Vec<PathPlan>>,
     data: &[u8],
     out: &mut [Vec<f64>],
 ) -> Result<(), DecodeError> {
-    let mut tree = None;
-    // The top level split into its records once, for every path (on the stack when it fits).
-    let mut stack = [(0, Raw::Group); 48];
-    let mut heap = Vec::new();
-    let records: &[_] = match plans.iter().any(Option::is_some) {
-        false => &[],
-        true => match protobuf_wire::split_into(data, &mut stack)? {
-            Some(n) => &stack[..n],
-            None => {
-                protobuf_wire::split(data, &mut heap)?;
-                &heap
-            }
-        },
+    let at = |p: &String, mut e: DecodeError| {
+        e.field = p.clone();
+        e
     };
-    for ((p, plan), col) in paths.iter().zip(plans).zip(out.iter_mut()) {
-        let named = |mut e: DecodeError| {
-            e.field = p.clone();
-            e
-        };
-        if let Some(plan) = plan {
-            plan.read_from(Src::Records(records), col).map_err(named)?;
-            continue;
-        }
-        if tree.is_none() {
-            tree = Some(s.decode(data)?);
-        }
+    if let Some(plans) = plans {
+        return protobuf_wire::with_records(&[data], |records| {
+            for ((p, plan), col) in paths.iter().zip(plans).zip(out.iter_mut()) {
+                plan.read_from(Src::Records(records), col).map_err(|e| at(p, e))?;
+            }
+            Ok(())
+        });
+    }
+    let tree = s.decode(data)?;
+    for (p, col) in paths.iter().zip(out.iter_mut()) {
         // Checked paths exist (unset fields read as defaults) except an index past a repeated
         // field's end or a level below a recursive type's unset field.
-        let reason =
-            "not in this message (an index past the end of a repeated field, or below an unset recursive field)";
-        let v = tree.as_ref().expect("decoded above").get(p);
-        v.ok_or_else(|| DecodeError { field: p.clone(), offset: 0, reason: reason.into() })?.numbers(col);
+        tree.get(p).ok_or_else(|| at(p, protobuf_wire::not_here()))?.numbers(col);
     }
     Ok(())
 }

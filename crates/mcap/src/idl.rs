@@ -8,9 +8,9 @@
 //! (not on the wire), annotations (`@verbatim`, `@default`, …, skipped), `#include`/`#pragma`
 //! lines and comments. Refused with the line: unions, struct inheritance, `long double`, `any`,
 //! multi-dimensional arrays and sequences of sequences (no `.msg` spelling), unknown types.
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
-use super::msgdef::{MsgSchema, SchemaError};
+use super::msgdef::{MsgSchema, SchemaError, is_builtin, short_key};
 
 /// Deepest `sequence<…>` or module nesting accepted.
 const MAX_NESTING: usize = 32;
@@ -31,7 +31,7 @@ pub fn parse(name: &str, text: &str) -> Result<MsgSchema, SchemaError> {
             (ItemKind::Typedef(t), Some(old)) => t.ty == old.ty && t.dims == old.dims,
             _ => false,
         };
-        if table.named.insert(key.clone(), item.line).is_some() && !same_typedef {
+        if !table.named.insert(key.clone()) && !same_typedef {
             return Err(SchemaError { msg: name.into(), line: item.line, reason: format!("{key} is defined twice") });
         }
         match &item.kind {
@@ -50,11 +50,11 @@ pub fn parse(name: &str, text: &str) -> Result<MsgSchema, SchemaError> {
         let scope = &item.path[..item.path.len() - 1];
         let mut lines = Vec::with_capacity(members.len());
         for m in members {
-            lines.push(format!("{} {}", table.msg_type(name, scope, &m.ty, &m.dims, m.line)?, m.name));
+            lines.push(format!("{} {}", table.msg_type(name, scope, &m.ty, &m.dims, m.line, 0)?, m.name));
         }
         sources.push((item.path.join("/"), item.line, lines));
     }
-    let Some(root) = sources.iter().position(|(n, _, _)| *n == name || short(n) == short(name)) else {
+    let Some(root) = sources.iter().position(|(n, _, _)| *n == name || short_key(n) == short_key(name)) else {
         let have: Vec<&str> = sources.iter().map(|(n, _, _)| n.as_str()).collect();
         return Err(SchemaError {
             msg: name.into(),
@@ -64,11 +64,6 @@ pub fn parse(name: &str, text: &str) -> Result<MsgSchema, SchemaError> {
     };
     sources.swap(0, root);
     MsgSchema::from_sources(sources)
-}
-
-/// `pkg/msg/Type` → `pkg/Type`, as names are compared.
-fn short(name: &str) -> String {
-    super::msgdef::short_key(name)
 }
 
 /// The byte range of each definition's text, and its first line.
@@ -550,13 +545,10 @@ fn describe(t: &Tok) -> String {
 /// Every name the IDL defines (`pkg/msg/Type` keys), its typedefs and its enums.
 #[derive(Default)]
 struct Table {
-    named: HashMap<String, usize>,
+    named: HashSet<String>,
     typedefs: HashMap<String, Typedef>,
-    enums: std::collections::HashSet<String>,
+    enums: HashSet<String>,
 }
-
-/// Names every ROS 2 install defines, which rosbag2 may leave out of a schema.
-const BUILTIN: &[&str] = &["builtin_interfaces/msg/Time", "builtin_interfaces/msg/Duration", "std_msgs/msg/Header"];
 
 impl Table {
     /// The key a name used in `scope` stands for: the innermost enclosing module that defines
@@ -564,26 +556,16 @@ impl Table {
     fn lookup(&self, scope: &[String], parts: &[String]) -> String {
         for n in (0..=scope.len()).rev() {
             let key = scope[..n].iter().chain(parts).cloned().collect::<Vec<_>>().join("/");
-            if self.named.contains_key(&key) {
+            if self.named.contains(&key) {
                 return key;
             }
         }
         parts.join("/")
     }
 
-    /// The `.msg` type of a member (or typedef) of type `ty` with fixed dimensions `dims`.
+    /// The `.msg` type of a member (or typedef) of type `ty` with fixed dimensions `dims`;
+    /// `depth` counts the sequences and typedefs it is inside.
     fn msg_type(
-        &self,
-        schema: &str,
-        scope: &[String],
-        ty: &IdlType,
-        dims: &[u64],
-        line: usize,
-    ) -> Result<String, SchemaError> {
-        self.msg_type_at(schema, scope, ty, dims, line, 0)
-    }
-
-    fn msg_type_at(
         &self,
         schema: &str,
         scope: &[String],
@@ -608,7 +590,7 @@ impl Table {
         match ty {
             IdlType::Prim(p) => array(p.clone(), None),
             IdlType::Sequence(inner, bound) => {
-                let base = self.msg_type_at(schema, scope, inner, &[], line, depth + 1)?;
+                let base = self.msg_type(schema, scope, inner, &[], line, depth + 1)?;
                 if base.ends_with(']') {
                     return Err(err("sequences of sequences (or of arrays) are not supported".into()));
                 }
@@ -617,7 +599,7 @@ impl Table {
             IdlType::Named(parts) => {
                 let key = self.lookup(scope, parts);
                 if let Some(t) = self.typedefs.get(&key) {
-                    let inner = self.msg_type_at(schema, &t.scope, &t.ty, &t.dims, line, depth + 1)?;
+                    let inner = self.msg_type(schema, &t.scope, &t.ty, &t.dims, line, depth + 1)?;
                     return match (inner.ends_with(']'), dims) {
                         (_, []) => Ok(inner),
                         (false, [n]) => Ok(format!("{inner}[{n}]")),
@@ -627,7 +609,8 @@ impl Table {
                 if self.enums.contains(&key) {
                     return array("uint32".into(), None);
                 }
-                if !self.named.contains_key(&key) && !BUILTIN.contains(&key.as_str()) {
+                // Names every ROS 2 install defines, which rosbag2 may leave out of a schema.
+                if !self.named.contains(&key) && !is_builtin(&key) {
                     return Err(err(format!(
                         "type {} is used but the schema does not define it (no `IDL: {key}` section)",
                         parts.join("::")

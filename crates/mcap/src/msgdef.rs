@@ -187,6 +187,13 @@ const BUILTIN: &[(&str, &str)] = &[
     ),
 ];
 
+/// Whether `name` (`pkg/msg/Type` or `pkg/Type`) is a ROS 2 definition the resolver supplies
+/// when a schema leaves it out.
+pub(crate) fn is_builtin(name: &str) -> bool {
+    let key = short_key(name);
+    BUILTIN.iter().any(|(n, _)| *n == key)
+}
+
 /// ROS 1's built-ins, used whether or not a schema spells them out.
 const BUILTIN_ROS1: &[(&str, &str)] = &[
     (ROS1_TIME, "uint32 secs\nuint32 nsecs\n"),

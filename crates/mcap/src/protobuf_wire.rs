@@ -67,9 +67,9 @@ struct FieldPlan {
 
 #[derive(Debug, Clone)]
 enum ValuePlan {
-    Scalar(Scalar, f64),
-    /// One number per byte; the default's bytes when unset.
-    Bytes(Arc<[u8]>),
+    Scalar(Scalar),
+    /// One number per byte.
+    Bytes,
     /// No numbers.
     Text,
     Message(Arc<MessagePlan>),
@@ -111,19 +111,7 @@ impl FieldPlan {
         if f.is_map() || f.is_group() {
             return None;
         }
-        let scalar = |s: Scalar| {
-            let default = match f.default_value() {
-                PValue::Bool(b) => b as u8 as f64,
-                PValue::I32(x) | PValue::EnumNumber(x) => x as f64,
-                PValue::I64(x) => x as f64,
-                PValue::U32(x) => x as f64,
-                PValue::U64(x) => x as f64,
-                PValue::F32(x) => x as f64,
-                PValue::F64(x) => x,
-                _ => 0.0,
-            };
-            ValuePlan::Scalar(s, default)
-        };
+        let scalar = ValuePlan::Scalar;
         let value = match f.kind() {
             Kind::Double => scalar(Scalar::Double),
             Kind::Float => scalar(Scalar::Float),
@@ -140,10 +128,7 @@ impl FieldPlan {
             Kind::Bool => scalar(Scalar::Bool),
             Kind::Enum(_) => scalar(Scalar::Enum),
             Kind::String => ValuePlan::Text,
-            Kind::Bytes => match f.default_value() {
-                PValue::Bytes(b) => ValuePlan::Bytes(Arc::from(&b[..])),
-                _ => ValuePlan::Bytes(Arc::from(&[][..])),
-            },
+            Kind::Bytes => ValuePlan::Bytes,
             Kind::Message(m) => ValuePlan::Message(Arc::new(MessagePlan::of(&m, building)?)),
         };
         let default = match f.default_value() {
@@ -178,13 +163,13 @@ impl MessagePlan {
             .into_iter()
             .find_map(|(s, n)| Some((pos(s)?, pos(n)?)));
         if let Some((s, n)) = time {
-            let singular_number = |i: usize| !fields[i].repeated && matches!(fields[i].value, ValuePlan::Scalar(..));
+            let singular_number = |i: usize| !fields[i].repeated && matches!(fields[i].value, ValuePlan::Scalar(_));
             if !(singular_number(s) && singular_number(n)) {
                 return None; // a time-shaped name on something else: leave it to the tree walk
             }
         }
         let flat =
-            fields.len() <= MAX_FLAT && fields.iter().all(|f| !f.repeated && matches!(f.value, ValuePlan::Scalar(..)));
+            fields.len() <= MAX_FLAT && fields.iter().all(|f| !f.repeated && matches!(f.value, ValuePlan::Scalar(_)));
         Some(MessagePlan { fields, time, flat })
     }
 }
@@ -214,24 +199,38 @@ pub enum Src<'s, 'a> {
     Records(&'s [(u32, Raw<'a>)]),
 }
 
-/// A message's records, in wire order.
-pub fn split<'a>(msg: &'a [u8], out: &mut Vec<(u32, Raw<'a>)>) -> Result<(), DecodeError> {
-    let mut buf = msg;
-    while !buf.is_empty() {
-        out.push(next_record(&mut buf)?);
+/// Calls `f` with the records of the message in `pieces`, in wire order: split once, on the
+/// stack when one piece has at most 48 records (the usual message), so each field then picks its
+/// records by number without decoding the wire again.
+pub fn with_records<R>(
+    pieces: &[&[u8]],
+    f: impl FnOnce(&[(u32, Raw)]) -> Result<R, DecodeError>,
+) -> Result<R, DecodeError> {
+    if let [one] = pieces {
+        let mut stack = [(0, Raw::Group); 48];
+        let (mut rest, mut n) = (*one, 0);
+        while !rest.is_empty() && n < stack.len() {
+            stack[n] = next_record(&mut rest)?;
+            n += 1;
+        }
+        if rest.is_empty() {
+            return f(&stack[..n]);
+        }
+        // More records than the stack holds: go on from there on the heap.
+        let mut heap = stack.to_vec();
+        while !rest.is_empty() {
+            heap.push(next_record(&mut rest)?);
+        }
+        return f(&heap);
     }
-    Ok(())
-}
-
-/// [`split`] into `buf` when the message has at most `buf.len()` records (the count), else None.
-pub fn split_into<'a>(msg: &'a [u8], buf: &mut [(u32, Raw<'a>)]) -> Result<Option<usize>, DecodeError> {
-    let (mut rest, mut n) = (msg, 0);
-    while !rest.is_empty() {
-        let Some(slot) = buf.get_mut(n) else { return Ok(None) };
-        *slot = next_record(&mut rest)?;
-        n += 1;
+    let mut heap = Vec::new();
+    for piece in pieces {
+        let mut buf: &[u8] = piece;
+        while !buf.is_empty() {
+            heap.push(next_record(&mut buf)?);
+        }
     }
-    Ok(Some(n))
+    f(&heap)
 }
 
 /// Calls `f` with each record of field `number` in `src`, in wire order; other fields are
@@ -418,6 +417,11 @@ fn records<'a>(src: Src<'_, 'a>, number: u32) -> Result<Pieces<'a>, DecodeError>
 }
 
 impl FieldPlan {
+    /// The number of an unset singular scalar.
+    fn default_number(&self) -> f64 {
+        self.default.as_f64().unwrap_or(0.0)
+    }
+
     /// Every value of a repeated scalar field, packed or not.
     fn scalars(&self, s: Scalar, src: Src, out: &mut Vec<f64>) -> Result<(), DecodeError> {
         each(src, self.number, |raw| match (raw, s.read(raw)) {
@@ -438,21 +442,21 @@ impl FieldPlan {
     /// Appends the numbers of this field of the message in `pieces`.
     fn numbers(&self, src: Src, out: &mut Vec<f64>) -> Result<(), DecodeError> {
         match &self.value {
-            ValuePlan::Scalar(s, default) if !self.repeated => {
-                let mut last = *default;
+            ValuePlan::Scalar(s) if !self.repeated => {
+                let mut last = self.default_number();
                 each(src, self.number, |raw| {
                     last = s.read(raw).ok_or_else(|| wrong_wire(self.number))?;
                     Ok(())
                 })?;
                 out.push(last);
             }
-            ValuePlan::Scalar(s, _) => self.scalars(*s, src, out)?,
+            ValuePlan::Scalar(s) => self.scalars(*s, src, out)?,
             ValuePlan::Text => {}
-            ValuePlan::Bytes(default) => {
+            ValuePlan::Bytes => {
                 let recs = self.records(src)?;
                 let recs = recs.all();
                 match recs.last() {
-                    None if !self.repeated => out.extend(default.iter().map(|&b| b as f64)),
+                    None if !self.repeated => self.default.numbers(out),
                     Some(last) if !self.repeated => out.extend(last.iter().map(|&b| b as f64)),
                     _ => recs.iter().for_each(|r| out.extend(r.iter().map(|&b| b as f64))),
                 }
@@ -474,13 +478,13 @@ impl FieldPlan {
     /// The `i`-th value of this repeated field, if there is one.
     fn element(&self, src: Src, i: usize, out: &mut Vec<f64>) -> Result<bool, DecodeError> {
         match &self.value {
-            ValuePlan::Scalar(s, _) => {
+            ValuePlan::Scalar(s) => {
                 let mut all = Vec::new();
                 self.scalars(*s, src, &mut all)?;
                 Ok(all.get(i).map(|&v| out.push(v)).is_some())
             }
             ValuePlan::Text => Ok(i < self.records(src)?.all().len()),
-            ValuePlan::Bytes(_) | ValuePlan::Message(_) => {
+            ValuePlan::Bytes | ValuePlan::Message(_) => {
                 let recs = self.records(src)?;
                 let Some(r) = recs.all().get(i) else { return Ok(false) };
                 match &self.value {
@@ -505,14 +509,7 @@ impl MessagePlan {
             out.push(t[0] + t[1] * 1e-9);
             return Ok(());
         }
-        let mut records = Vec::with_capacity(2 * self.fields.len());
-        for piece in pieces {
-            split(piece, &mut records)?;
-        }
-        for f in &self.fields {
-            f.numbers(Src::Records(&records), out)?;
-        }
-        Ok(())
+        with_records(pieces, |records| self.fields.iter().try_for_each(|f| f.numbers(Src::Records(records), out)))
     }
 }
 
@@ -521,15 +518,14 @@ impl MessagePlan {
     fn flat_numbers(&self, pieces: &[&[u8]], out: &mut Vec<f64>) -> Result<(), DecodeError> {
         let mut vals = [0.0f64; MAX_FLAT];
         for (v, f) in vals.iter_mut().zip(&self.fields) {
-            let ValuePlan::Scalar(_, d) = f.value else { unreachable!("a flat message holds scalars") };
-            *v = d;
+            *v = f.default_number();
         }
         for piece in pieces {
             let mut buf: &[u8] = piece;
             while !buf.is_empty() {
                 let (tag, raw) = next_record(&mut buf)?;
                 if let Some(k) = self.fields.iter().position(|f| f.number == tag) {
-                    let ValuePlan::Scalar(s, _) = self.fields[k].value else { unreachable!() };
+                    let ValuePlan::Scalar(s) = self.fields[k].value else { unreachable!("flat: scalars only") };
                     vals[k] = s.read(raw).ok_or_else(|| wrong_wire(tag))?;
                 }
             }
@@ -543,7 +539,7 @@ impl MessagePlan {
 }
 
 /// A path's index past what this message holds, in the tree walk's words.
-fn not_here() -> DecodeError {
+pub(crate) fn not_here() -> DecodeError {
     let reason = "not in this message (an index past the end of a repeated field, or below an unset recursive field)";
     DecodeError { field: String::new(), offset: 0, reason: reason.into() }
 }
@@ -590,27 +586,13 @@ impl MessagePlan {
         if self.flat {
             return self.flat_tree(pieces);
         }
-        // Split once (on the stack when it fits); each field then picks its records by number.
-        let mut stack = [(0, Raw::Group); 48];
-        let mut heap = Vec::new();
-        let records: &[_] = match pieces {
-            [one] => match split_into(one, &mut stack)? {
-                Some(n) => &stack[..n],
-                None => {
-                    split(one, &mut heap)?;
-                    &heap
-                }
-            },
-            _ => {
-                pieces.iter().try_for_each(|p| split(p, &mut heap))?;
-                &heap
+        with_records(pieces, |records| {
+            let mut out = Vec::with_capacity(self.fields.len());
+            for f in &self.fields {
+                out.push((f.name.clone(), f.tree(Src::Records(records))?));
             }
-        };
-        let mut out = Vec::with_capacity(self.fields.len());
-        for f in &self.fields {
-            out.push((f.name.clone(), f.tree(Src::Records(records))?));
-        }
-        Ok(Value::Struct(out))
+            Ok(Value::Struct(out))
+        })
     }
 
     /// A message of singular scalars (a vector, a quaternion, a timestamp) in one pass.
@@ -622,7 +604,7 @@ impl MessagePlan {
             while !buf.is_empty() {
                 let (tag, raw) = next_record(&mut buf)?;
                 if let Some(k) = self.fields.iter().position(|f| f.number == tag) {
-                    let ValuePlan::Scalar(s, _) = self.fields[k].value else { unreachable!("flat: scalars only") };
+                    let ValuePlan::Scalar(s) = self.fields[k].value else { unreachable!("flat: scalars only") };
                     last[k] = Some(s.value(raw).ok_or_else(|| wrong_wire(tag))?);
                 }
             }
@@ -641,7 +623,7 @@ impl FieldPlan {
                 .map_err(|_| bad(format!("field {}: a string is not valid UTF-8", self.number)))
         };
         Ok(match (&self.value, self.repeated) {
-            (ValuePlan::Scalar(s, _), false) => {
+            (ValuePlan::Scalar(s), false) => {
                 let mut last = None;
                 each(src, self.number, |raw| {
                     last = Some(s.value(raw).ok_or_else(wrong)?);
@@ -649,7 +631,7 @@ impl FieldPlan {
                 })?;
                 last.unwrap_or_else(|| self.default.clone())
             }
-            (ValuePlan::Scalar(s, _), true) => {
+            (ValuePlan::Scalar(s), true) => {
                 let mut items = Vec::new();
                 each(src, self.number, |raw| match (raw, s.value(raw)) {
                     (_, Some(v)) => {
@@ -677,11 +659,11 @@ impl FieldPlan {
             (ValuePlan::Text, true) => {
                 Value::Array(self.records(src)?.all().iter().map(|b| text(b)).collect::<Result<_, _>>()?)
             }
-            (ValuePlan::Bytes(_), false) => match self.records(src)?.all().last() {
+            (ValuePlan::Bytes, false) => match self.records(src)?.all().last() {
                 Some(b) => Value::Bytes(b.to_vec()),
                 None => self.default.clone(),
             },
-            (ValuePlan::Bytes(_), true) => {
+            (ValuePlan::Bytes, true) => {
                 Value::Array(self.records(src)?.all().iter().map(|b| Value::Bytes(b.to_vec())).collect())
             }
             (ValuePlan::Message(m), false) => m.tree(self.records(src)?.all())?,
