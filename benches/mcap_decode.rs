@@ -353,7 +353,7 @@ fn formats() {
         all
     };
     let cdr_cols = cols("cdr");
-    for fmt in FORMATS {
+    for fmt in &FORMATS[1..] {
         assert!(cols(fmt) == cdr_cols, "{fmt}'s columns differ from CDR's");
     }
     let (mut tree, mut fields): (Vec<Vec<f64>>, Vec<Vec<f64>>) = (vec![Vec::new(); 3], vec![Vec::new(); 3]);

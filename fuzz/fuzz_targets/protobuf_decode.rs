@@ -52,7 +52,13 @@ fn descriptor_set() -> Vec<u8> {
     set(vec![file("f.proto", "f", &[], vec![node, flat, pt])])
 }
 
-fn exercise(s: &protobuf::ProtoSchema, payload: &[u8]) {
+/// Paths tried on `f.Node` (and on fuzzed descriptors, parsed as `f.Node`) and on `f.Flat`.
+const NODE_PATHS: &[&str] =
+    &["child.d", "kids[1].f", "gains", "name", "nope", "d", "f", "u64", "blob", "kids", "child.child.s32"];
+const FLAT_PATHS: &[&str] =
+    &["d", "f", "f[1]", "s64", "u32", "name", "tags[0]", "blob", "pt", "pt.i", "pts", "pts[1].x", "flag", "x64"];
+
+fn exercise(s: &protobuf::ProtoSchema, payload: &[u8], paths: &[&str]) {
     let tree = s.decode(payload);
     // The tree by wire plan is the tree through DynamicMessage: the same value, or both refused.
     match (&tree, s.decode_dynamic(payload)) {
@@ -61,7 +67,7 @@ fn exercise(s: &protobuf::ProtoSchema, payload: &[u8]) {
         (a, b) => panic!("plan {a:?}, dynamic {b:?}"),
     }
     let _ = s.field_paths();
-    for p in ["child.d", "kids[1].f", "gains", "name", "nope", "d", "f", "u64", "blob", "kids", "child.child.s32"] {
+    for &p in paths {
         if s.check_path(p).is_err() {
             continue;
         }
@@ -109,31 +115,8 @@ fuzz_target!(|data: &[u8]| {
         cell.get_or_init(|| protobuf::ProtoSchema::parse(name, &descriptor_set()).expect("known descriptor"))
     };
     match sel % 3 {
-        0 => return exercise(known(&NODE, "f.Node"), rest),
-        1 => {
-            let s = known(&FLAT, "f.Flat");
-            for p in [
-                "d", "f", "f[1]", "s64", "u32", "name", "tags[0]", "blob", "pt", "pt.i", "pts", "pts[1].x", "flag",
-                "x64",
-            ] {
-                let mut out = Vec::new();
-                let (Some(plan), Ok(tree)) = (s.plan(p), s.decode(rest)) else { continue };
-                let r = plan.read(rest, &mut out);
-                if let Some(v) = tree.get(p) {
-                    let mut want = Vec::new();
-                    v.numbers(&mut want);
-                    assert!(r.is_ok(), "{p}: {r:?}");
-                    assert!(
-                        same_tree(
-                            &Value::Array(out.iter().map(|&x| Value::F64(x)).collect()),
-                            &Value::Array(want.iter().map(|&x| Value::F64(x)).collect())
-                        ),
-                        "{p}"
-                    );
-                }
-            }
-            return exercise(s, rest);
-        }
+        0 => return exercise(known(&NODE, "f.Node"), rest, NODE_PATHS),
+        1 => return exercise(known(&FLAT, "f.Flat"), rest, FLAT_PATHS),
         _ => {}
     }
     let (len, rest) = match rest.split_first_chunk::<2>() {
@@ -142,6 +125,6 @@ fuzz_target!(|data: &[u8]| {
     };
     let (set, payload) = rest.split_at(len.min(rest.len()));
     if let Ok(s) = protobuf::ProtoSchema::parse("f.Node", set) {
-        exercise(&s, payload);
+        exercise(&s, payload, NODE_PATHS);
     }
 });
