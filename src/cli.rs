@@ -480,15 +480,19 @@ pub struct TrainArgs {
 pub struct ValidateArgs {
     /// Dataset folder.
     pub dataset: PathBuf,
-    /// Updates per algorithm (the default takes ~1.5 minutes on a quiet 2-core machine, ≤ 10 loaded).
+    /// Updates per learner (docs/training.md gives the minutes the default takes on 2 cores).
     #[arg(long, default_value_t = cassette::learnability::validate::DEFAULT_STEPS, value_parser = at_least_one::<u64>)]
     pub steps: u64,
     /// Evaluate every K updates (default: steps / 10).
     #[arg(long, value_parser = at_least_one::<u64>)]
     pub eval_every: Option<u64>,
-    /// Seeds the three trainings.
+    /// Seeds every training.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// TD3+BC's α values, one run each (comma-separated); offline RL is judged on the best whose
+    /// critic stays inside the return bound.
+    #[arg(long, value_delimiter = ',', default_values_t = cassette::learnability::validate::DEFAULT_ALPHAS, value_parser = positive::<f64>)]
+    pub alphas: Vec<f64>,
     /// Training runs side by side.
     #[arg(long, default_value_t = 2, value_parser = at_least_one::<usize>)]
     pub workers: usize,
@@ -524,6 +528,10 @@ pub struct StudyArgs {
     /// finished so far (while the study runs, or after it was stopped).
     #[arg(long, conflicts_with_all = ["resume", "force", "plan"])]
     pub report: bool,
+    /// Run validate on each dataset instead of training the runs, and hold its verdicts against
+    /// the datasets' long-run outcomes (`known`): calibration.json and calibration.md.
+    #[arg(long, conflicts_with_all = ["plan", "report"])]
+    pub calibrate: bool,
 }
 
 impl StudyArgs {

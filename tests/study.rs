@@ -411,3 +411,77 @@ fn a_study_with_alphas_trains_td3bc_once_per_alpha() {
     assert!(py.status.success(), "{}", stderr(&py));
     assert_eq!(stdout(&py).trim(), "['bc', 'td3bc', 'td3bc-a0.5', 'td3bc-a10']");
 }
+
+#[test]
+fn calibrate_holds_validate_s_verdicts_against_the_known_outcomes_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = quick_study_file(tmp.path(), &[0]);
+    let text = std::fs::read_to_string(&file).unwrap();
+    // maze2d-umaze's long run is not learnable by either; hopper-random's is said to be (an outcome
+    // the quick budget cannot reach, so its disagreement must be listed).
+    let text = text
+        .replace("name = \"maze2d-umaze\"\n", "name = \"maze2d-umaze\"\nknown = { bc = 0.4, td3bc = 29.4 }\n")
+        .replace(
+            "name = \"hopper-random\"\n",
+            "name = \"hopper-random\"\nknown = { bc = 90.0, td3bc = 95.0, source = \"a test\" }\n",
+        )
+        .replace("algos = [\"bc\", \"td3\", \"td3bc\"]", "algos = [\"bc\", \"td3\", \"td3bc\"]\nalphas = [0.25, 2.5]");
+    let file = tmp.path().join("calibration.toml");
+    std::fs::write(&file, &text).unwrap();
+    let out = tmp.path().join("cal");
+    let o = study(&file, &out, &["--calibrate", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["built"], serde_json::json!(["maze2d-umaze", "hopper-random"]));
+    assert_eq!((v["steps"].as_u64(), v["alphas"].clone()), (Some(200), serde_json::json!([0.25, 2.5])));
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let md = std::fs::read_to_string(out.join("calibration.md")).unwrap();
+    let mut agreeing = 0;
+    for r in rows {
+        let name = r["dataset"].as_str().unwrap();
+        // Each row is validate's own report, and agrees exactly when verdict and outcome meet.
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("validate").join(name).join("validate.json")).unwrap())
+                .unwrap();
+        assert_eq!(r["bc_verdict"], report["behaviour_cloning"]["verdict"], "{r}");
+        assert_eq!(r["offline_rl_verdict"], report["offline_rl"]["verdict"], "{r}");
+        assert_eq!(report["alphas"], serde_json::json!([0.25, 2.5]));
+        let learnable = r["bc_verdict"] == "learnable";
+        let known = r["known_bc"].as_f64().unwrap() >= 50.0;
+        assert_eq!(r["bc_agrees"].as_bool().unwrap(), learnable == known, "{r}");
+        agreeing += r["bc_agrees"].as_bool().unwrap() as usize;
+        let listed = md.contains(&format!("- {name}, behaviour cloning: validate says"));
+        assert_eq!(listed, !r["bc_agrees"].as_bool().unwrap(), "{md}");
+        assert!(md.contains(&format!("| {name} |")), "{md}");
+    }
+    assert_eq!(rows[1]["known_source"], "a test");
+    assert_eq!(rows[1]["bc_agrees"], false, "200 updates of BC on random hopper data do not reach 50: {}", rows[1]);
+    let bc = &v["behaviour_cloning"];
+    let counted = ["both_learnable", "only_verdict", "only_long_run", "neither"].map(|k| bc[k].as_u64().unwrap());
+    assert_eq!(counted.iter().sum::<u64>(), 2, "{bc}");
+    assert!((bc["agreement"].as_f64().unwrap() - agreeing as f64 / 2.0).abs() < 1e-12, "{bc}");
+    assert!(md.contains("| behaviour cloning |") && md.contains("| offline RL |"), "{md}");
+
+    // --resume keeps the finished reports (same budget): nothing is validated again.
+    let report = out.join("validate/maze2d-umaze/validate.json");
+    let before = std::fs::read(&report).unwrap();
+    let o = study(&file, &out, &["--calibrate", "--resume", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&report).unwrap(), before);
+    let again: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(again["rows"], v["rows"]);
+    // Without --resume or --force the folder is not reused.
+    let o = study(&file, &out, &["--calibrate"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
+
+    // A dataset without its long-run outcome is refused before anything is built or trained.
+    let f = tmp.path().join("unknown.toml");
+    std::fs::write(&f, text.replace("known = { bc = 0.4, td3bc = 29.4 }\n", "")).unwrap();
+    let o = study(&f, &tmp.path().join("cal2"), &["--calibrate"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("dataset \"maze2d-umaze\": known") && e.contains("long-run outcome"), "{e}");
+    assert!(!tmp.path().join("cal2/validate").exists());
+}

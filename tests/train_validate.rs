@@ -195,7 +195,7 @@ fn validate_calls_shuffled_next_observations_broken() {
 }
 
 #[test]
-fn validate_reports_three_learners_with_a_plot() {
+fn validate_answers_two_questions_with_td3bc_at_each_alpha() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("report");
     let o = cassette(&[
@@ -203,6 +203,8 @@ fn validate_reports_three_learners_with_a_plot() {
         speed_only().to_str().unwrap(),
         "--steps",
         "800",
+        "--alphas",
+        "0.25,2.5",
         "--out",
         out.to_str().unwrap(),
         "--json",
@@ -211,16 +213,46 @@ fn validate_reports_three_learners_with_a_plot() {
     let v = json(&o);
     let verdict = v["verdict"].as_str().unwrap();
     assert!(["learnable", "weak"].contains(&verdict), "{v}");
-    assert!(!v["reasons"].as_array().unwrap().is_empty());
-    // The deterministic expert's data: validate names the coverage that defeats the critics.
+    let (bc, rl) = (&v["behaviour_cloning"], &v["offline_rl"]);
+    for answer in [bc, rl] {
+        assert!(["learnable", "weak"].contains(&answer["verdict"].as_str().unwrap()), "{v}");
+        assert!(!answer["reasons"].as_array().unwrap().is_empty(), "{v}");
+    }
+    // The overall reasons open with each question's answer.
+    let reasons: Vec<&str> = v["reasons"].as_array().unwrap().iter().map(|r| r.as_str().unwrap()).collect();
+    assert!(reasons[0].starts_with("behaviour cloning: bc "), "{v}");
+    assert!(reasons[1].starts_with("offline RL: "), "{v}");
+    assert!(reasons[1].contains("return bound"), "the offline-RL answer weighs Q against the bound: {v}");
+    // Cassie's rewards are at most 1 per step: the bound is max|r| / (1 − 0.99) ≤ 100.
+    let bound = v["return_bound"].as_f64().unwrap();
+    assert!(bound > 50.0 && bound <= 100.0, "{v}");
+    // The deterministic expert's data: validate names the coverage that defeats the critics, and
+    // puts it beside the offline-RL answer when that is not learnable.
     assert_eq!(v["action_coverage"]["one_action_per_state"], true, "{v}");
     assert!(v["reasons"].to_string().contains("one action per state"), "{v}");
-    let algos: Vec<&str> = v["scores"].as_array().unwrap().iter().map(|s| s["algo"].as_str().unwrap()).collect();
-    assert_eq!(algos, ["bc", "td3", "td3bc"]);
-    for s in v["scores"].as_array().unwrap() {
-        assert!(s["final_score"].as_f64().is_some(), "{s}");
-        assert!(Path::new(s["policy"].as_str().unwrap()).exists());
+    if rl["verdict"] == "weak" {
+        assert!(rl["reasons"].to_string().contains("one action per state"), "{v}");
     }
+    assert!(v["reward_separation"]["episodes"].as_u64().unwrap() > 0, "{v}");
+    let learners: Vec<(&str, Option<f64>)> =
+        v["scores"].as_array().unwrap().iter().map(|s| (s["algo"].as_str().unwrap(), s["alpha"].as_f64())).collect();
+    assert_eq!(learners, [("bc", None), ("td3", None), ("td3bc", Some(0.25)), ("td3bc", Some(2.5))]);
+    let files: Vec<String> = v["scores"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| Path::new(s["policy"].as_str().unwrap()).file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(files, ["bc.safetensors", "td3.safetensors", "td3bc-a0.25.safetensors", "td3bc.safetensors"]);
+    for s in v["scores"].as_array().unwrap() {
+        assert!(Path::new(s["policy"].as_str().unwrap()).exists());
+        if s["algo"] != "bc" && s["divergence"].is_null() {
+            assert!(s["final_score"].as_f64().is_some(), "{s}");
+            assert!(s["q_max"].as_f64().is_some(), "the critic learners report their Q: {s}");
+        }
+    }
+    let alpha = v["offline_rl_alpha"].as_f64();
+    assert!(alpha.is_none() || [0.25, 2.5].contains(&alpha.unwrap()), "{v}");
     let png = std::fs::read(out.join("curves.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
     let file: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("validate.json")).unwrap()).unwrap();
@@ -302,6 +334,8 @@ fn validate_scores_a_dataset_no_simulator_replays_on_held_out_actions() {
             assert!(r2 < 0.2, "noise cannot be predicted: R² {r2}");
         }
         assert!(v["reasons"].to_string().contains("scored offline"), "{v}");
+        assert_eq!(v["offline_rl"]["verdict"], "unscored", "{v}");
+        assert_eq!(v["behaviour_cloning"]["verdict"], v["verdict"], "{v}");
         assert!(bc["final_score"].is_null(), "no simulator score: {bc}");
         let png = std::fs::read(ds.join("validation/curves.png")).unwrap();
         assert_eq!(&png[1..4], b"PNG");

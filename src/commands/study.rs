@@ -62,11 +62,36 @@ impl<'a> Reporter<StudyProgress<'a>> for Bars {
                 runs.remove(&unit.id);
                 self.total.suspend(|| eprintln!("run {} failed: {error}", unit.id));
             }
+            StudyProgress::Validating { dataset, index, total } => {
+                self.total.set_length(total as u64);
+                self.total.set_position(index as u64);
+                self.total.set_message(format!("validating {dataset}"));
+            }
+            StudyProgress::Validate(p) => {
+                let key = format!("learner {}", p.learner);
+                let bar = runs.entry(key.clone()).or_insert_with(|| self.learner_bar(&key));
+                show_training(bar, p.event);
+            }
+            StudyProgress::Validated { dataset, seconds } => {
+                for (_, bar) in runs.drain() {
+                    bar.finish_and_clear();
+                }
+                self.total.inc(1);
+                self.total.set_message(format!("last: {dataset} in {seconds:.0} s"));
+            }
         }
     }
 }
 
 impl Bars {
+    /// A bar for one of validate's learners (`--calibrate`); its length comes with its first event.
+    fn learner_bar(&self, name: &str) -> ProgressBar {
+        let bar = if self.hidden { ProgressBar::hidden() } else { self.multi.add(ProgressBar::new(0)) };
+        bar.set_style(ProgressStyle::with_template("  {prefix:<32} {pos} updates {msg}").unwrap());
+        bar.set_prefix(name.to_string());
+        bar
+    }
+
     fn note(&self, line: String) {
         if !self.hidden {
             self.total.suspend(|| eprintln!("{line}"));
@@ -88,6 +113,17 @@ pub fn run(printer: &Printer, cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32
     );
     let bars = Bars { hidden, multi, total, collect: Bar::new(hidden, "collect"), runs: Mutex::default() };
     let opts = args.options(cli);
+    if args.calibrate {
+        let cal = study::calibrate::calibrate(&opts, &bars);
+        bars.collect.finish();
+        bars.total.finish_and_clear();
+        let cal = cal?;
+        printer.summary(&cal, || {
+            print!("{}", study::calibrate::markdown(&cal));
+            println!("\nwrote {}, {}", cal.json.display(), cal.markdown.display());
+        })?;
+        return Ok(0);
+    }
     let outcome = if args.report { study::report(&opts) } else { study::run(&opts, &bars) };
     bars.collect.finish();
     bars.total.finish_and_clear();

@@ -4,46 +4,53 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use crate::cli::{Cli, TrainArgs, ValidateArgs};
 use crate::commands::progress::show_training;
 use crate::printer::Printer;
-use cassette::learnability::{self, ValidateOptions, Verdict};
+use cassette::learnability::{self, LearnerProgress, ValidateOptions, Verdict};
 use cassette::progress::Reporter;
 use cassette::train::run::{Algo, RunOptions, TrainProgress};
 
-/// One bar per algorithm under a shared MultiProgress.
+/// One bar per learner under a shared MultiProgress.
 struct Bars {
-    bars: Vec<(Algo, ProgressBar)>,
+    bars: Vec<ProgressBar>,
 }
 
 impl Bars {
-    fn new(hidden: bool, algos: &[Algo], steps: u64) -> Self {
+    fn new(hidden: bool, labels: &[String], steps: u64) -> Self {
         let multi = MultiProgress::new();
-        let style = ProgressStyle::with_template("{prefix:>6} [{elapsed_precise}] {bar:30} {pos}/{len} updates {msg}")
-            .unwrap()
-            .progress_chars("=> ");
-        let bars = algos
+        let width = labels.iter().map(|l| l.chars().count()).max().unwrap_or(6);
+        let template = format!("{{prefix:>{width}}} [{{elapsed_precise}}] {{bar:30}} {{pos}}/{{len}} updates {{msg}}");
+        let style = ProgressStyle::with_template(&template).unwrap().progress_chars("=> ");
+        let bars = labels
             .iter()
-            .map(|&a| {
+            .map(|label| {
                 let b = if hidden { ProgressBar::hidden() } else { multi.add(ProgressBar::new(steps)) };
                 b.set_style(style.clone());
-                b.set_prefix(a.name());
-                (a, b)
+                b.set_prefix(label.clone());
+                b
             })
             .collect();
         Bars { bars }
     }
-    fn bar(&self, algo: Algo) -> Option<&ProgressBar> {
-        self.bars.iter().find(|(a, _)| *a == algo).map(|(_, b)| b)
-    }
     fn finish(&self) {
-        for (_, b) in &self.bars {
+        for b in &self.bars {
             b.finish_and_clear();
         }
     }
 }
 
+/// `train`'s one run.
 impl Reporter<TrainProgress> for Bars {
     fn report(&self, event: TrainProgress) {
-        if let Some(b) = self.bar(event.algo()) {
+        if let Some(b) = self.bars.first() {
             show_training(b, event);
+        }
+    }
+}
+
+/// `validate`'s learners, one bar each.
+impl Reporter<LearnerProgress> for Bars {
+    fn report(&self, p: LearnerProgress) {
+        if let Some(b) = self.bars.get(p.learner) {
+            show_training(b, p.event);
         }
     }
 }
@@ -66,7 +73,7 @@ pub fn train(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i
         alpha: args.alpha,
     };
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
-    let bars = Bars::new(!printer.shows_progress(), &[algo], args.steps);
+    let bars = Bars::new(!printer.shows_progress(), &[algo.name().to_string()], args.steps);
     let s = learnability::train(dataset, args.eval_on.as_deref(), &assets, &args.out, &opts, args.force, &bars)?;
     bars.finish();
     printer.summary(&s, || {
@@ -101,33 +108,42 @@ pub fn validate(printer: &Printer, cli: &Cli, args: &ValidateArgs) -> anyhow::Re
         eval_every: args.eval_every.unwrap_or((args.steps / 10).max(1)),
         seed: args.seed,
         workers: args.workers,
+        alphas: args.alphas.clone(),
     };
     let out = args.out.clone().unwrap_or_else(|| args.dataset.join("validation"));
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
-    let bars = Bars::new(!printer.shows_progress(), &Algo::ALL, args.steps);
+    let labels: Vec<String> = learnability::validate::learners(&opts).iter().map(|l| l.label()).collect();
+    let bars = Bars::new(!printer.shows_progress(), &labels, args.steps);
     let r = learnability::validate(&args.dataset, &assets, &out, &opts, args.force, &bars)?;
     bars.finish();
     printer.summary(&r, || {
-        let verdict = match r.verdict {
-            Verdict::Learnable => "LEARNABLE",
-            Verdict::Weak => "WEAK",
-            Verdict::Broken => "BROKEN",
-        };
-        println!("verdict: {verdict}  ({})", r.dataset.display());
-        for reason in &r.reasons {
+        println!("verdict: {}  ({})", shout(r.verdict), r.dataset.display());
+        for (question, answer) in [("behaviour cloning", &r.behaviour_cloning), ("offline RL", &r.offline_rl)] {
+            println!("  {question}: {}", shout(answer.verdict));
+            for reason in &answer.reasons {
+                println!("    - {reason}");
+            }
+        }
+        // The rest: notes on the scoring and the data that neither answer already gives.
+        let told = |x: &String| r.behaviour_cloning.reasons.iter().chain(&r.offline_rl.reasons).any(|y| y == x);
+        for reason in r.reasons.iter().skip(2).filter(|x| !told(x)) {
             println!("  - {reason}");
         }
-        for s in &r.scores {
+        let width = labels.iter().map(|l| l.chars().count()).max().unwrap_or(6);
+        for (s, label) in r.scores.iter().zip(&labels) {
             let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
             println!(
-                "  {:>6}: final {:>6}  best {:>6}  speed error {:>5} m/s  falls {:>4}  ({:.0} updates/s)",
-                s.algo.name(),
+                "  {label:>width$}: final {:>6}  best {:>6}  speed error {:>5} m/s  falls {:>4}  Q ≤ {:>6}  ({:.0} updates/s)",
                 f(s.final_score),
                 f(s.best_score),
                 s.speed_error.map_or("-".into(), |v| format!("{v:.2}")),
                 s.fall_rate.map_or("-".into(), |v| format!("{:.0}%", 100.0 * v)),
+                s.q_max.map_or("-".into(), |q| format!("{q:.0}")),
                 s.updates_per_s
             );
+        }
+        if let Some(b) = r.return_bound {
+            println!("  return bound: mean Q ≤ {b:.0} (max|r| / (1 − γ))");
         }
         println!("  report: {}", r.report.display());
         if let Some(p) = &r.plot {
@@ -135,4 +151,13 @@ pub fn validate(printer: &Printer, cli: &Cli, args: &ValidateArgs) -> anyhow::Re
         }
     })?;
     Ok(if r.verdict == Verdict::Broken { 1 } else { 0 })
+}
+
+fn shout(v: Verdict) -> &'static str {
+    match v {
+        Verdict::Learnable => "LEARNABLE",
+        Verdict::Weak => "WEAK",
+        Verdict::Broken => "BROKEN",
+        Verdict::Unscored => "UNSCORED",
+    }
 }

@@ -9,19 +9,11 @@ use super::build::Ready;
 use super::results::RunRecord;
 use super::stats::{MeanPoint, mean_curve};
 use cassette_data::error::{Error, Result};
+use cassette_data::plot::PALETTE;
 
 const PANEL: (u32, u32) = (360, 260);
-const COLORS: [(&str, RGBColor); 3] =
-    [("bc", RGBColor(31, 119, 180)), ("td3", RGBColor(214, 39, 40)), ("td3bc", RGBColor(44, 160, 44))];
-/// Colours of the other learners (TD3+BC at other α), in the study's order.
-const MORE_COLORS: [RGBColor; 6] = [
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(23, 190, 207),
-];
+/// The paper's three learners keep their colours; the others (TD3+BC at other α) take the rest.
+const NAMED: [&str; 3] = ["bc", "td3", "td3bc"];
 
 /// Every learner label of the runs in their order, with its colour.
 fn learner_colors(runs: &[RunRecord]) -> Vec<(&str, RGBColor)> {
@@ -31,10 +23,10 @@ fn learner_colors(runs: &[RunRecord]) -> Vec<(&str, RGBColor)> {
             labels.push(&r.algo);
         }
     }
-    let mut more = MORE_COLORS.iter().cycle();
+    let mut more = PALETTE[NAMED.len()..].iter().cycle();
     labels
         .into_iter()
-        .map(|l| (l, COLORS.iter().find(|c| c.0 == l).map_or_else(|| *more.next().expect("cycled"), |c| c.1)))
+        .map(|l| (l, NAMED.iter().position(|n| *n == l).map_or_else(|| *more.next().expect("cycled"), |i| PALETTE[i])))
         .collect()
 }
 

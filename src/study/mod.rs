@@ -14,7 +14,9 @@
 //! OUT/results.parquet, OUT/summary.json, OUT/summary.md, OUT/figures/FIGURE.png
 //! ```
 //! A killed study resumes with `--resume`: finished runs are kept, an interrupted one is run again.
+//! `--calibrate` runs validate on each dataset instead of training units (`calibrate`).
 pub mod build;
+pub mod calibrate;
 pub mod figure;
 pub mod plan;
 pub mod progress;

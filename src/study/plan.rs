@@ -20,8 +20,7 @@ pub const MAX_STEPS: u64 = 10_000_000;
 pub const MAX_SEEDS: usize = 100;
 /// Largest TD3+BC α a study accepts (λ = α / mean|Q| then makes the BC term vanish).
 pub const MAX_ALPHA: f64 = 1000.0;
-/// TD3+BC's α in the paper (and `train`'s default): its runs keep the plain label `td3bc`.
-pub const PAPER_ALPHA: f64 = 2.5;
+pub use cassette_learn::train::run::{AlgoAlpha, PAPER_ALPHA};
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -54,6 +53,20 @@ struct DatasetToml {
     figure: Option<String>,
     row: Option<String>,
     column: Option<String>,
+    known: Option<Known>,
+}
+
+/// A dataset's long-run outcome, which `study --calibrate` holds validate's quick verdicts
+/// against: final normalised scores from a committed study's results.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Known {
+    /// BC's final score.
+    pub bc: f64,
+    /// TD3+BC's final score, the best over the α values the long run tried.
+    pub td3bc: f64,
+    /// Where the numbers are (a results folder or file).
+    pub source: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -104,6 +117,8 @@ pub struct StudyDataset {
     pub figure: Option<String>,
     pub row: Option<String>,
     pub column: Option<String>,
+    /// The long-run outcome (`study --calibrate`; a plain study ignores it).
+    pub known: Option<Known>,
     /// Line of `name` in the study file, for errors found later (a dataset that cannot be evaluated).
     pub line: usize,
 }
@@ -115,7 +130,7 @@ pub struct Unit {
     pub id: String,
     pub dataset: String,
     pub dataset_path: PathBuf,
-    /// The learner's label (`Learner::label`).
+    /// The learner's label (`AlgoAlpha::label`).
     pub algo: String,
     /// TD3+BC's α when the study sets one.
     #[serde(default)]
@@ -143,30 +158,12 @@ impl Unit {
     }
 }
 
-/// An algorithm of the study with its α (TD3+BC under the study's `alphas`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Learner {
-    pub algo: Algo,
-    pub alpha: Option<f64>,
-}
-
-impl Learner {
-    /// What results, tables and figures call it: the algorithm's name, or `td3bc-aα` for an α
-    /// other than the paper's 2.5 (so published numbers and findings still meet `td3bc`).
-    pub fn label(&self) -> String {
-        match self.alpha {
-            Some(a) if a != PAPER_ALPHA => format!("{}-a{a}", self.algo.name()),
-            _ => self.algo.name().to_string(),
-        }
-    }
-}
-
 #[derive(Debug, Clone, Serialize)]
 pub struct Study {
     pub name: String,
     pub file: PathBuf,
     /// One per algorithm, TD3+BC once per α.
-    pub algos: Vec<Learner>,
+    pub algos: Vec<AlgoAlpha>,
     /// Each with its seeds (the study's `seeds` unless it names its own).
     pub datasets: Vec<StudyDataset>,
 }
@@ -353,6 +350,7 @@ impl Study {
                 figure: d.figure,
                 row: d.row,
                 column: d.column,
+                known: d.known,
                 line,
             });
         }
@@ -425,8 +423,8 @@ fn learners(
     algos: &[Algo],
     alphas: Option<&Spanned<Vec<f64>>>,
     at: &dyn Fn(std::ops::Range<usize>, &str, String) -> Error,
-) -> Result<Vec<Learner>> {
-    let Some(alphas) = alphas else { return Ok(algos.iter().map(|&algo| Learner { algo, alpha: None }).collect()) };
+) -> Result<Vec<AlgoAlpha>> {
+    let Some(alphas) = alphas else { return Ok(algos.iter().map(|&algo| AlgoAlpha { algo, alpha: None }).collect()) };
     let values = alphas.get_ref();
     if !algos.contains(&Algo::Td3Bc) {
         return Err(at(alphas.span(), "alphas", "are TD3+BC's; add td3bc to algos".into()));
@@ -443,8 +441,8 @@ fn learners(
     let mut out = Vec::new();
     for &algo in algos {
         match algo {
-            Algo::Td3Bc => out.extend(values.iter().map(|&a| Learner { algo, alpha: Some(a) })),
-            _ => out.push(Learner { algo, alpha: None }),
+            Algo::Td3Bc => out.extend(values.iter().map(|&a| AlgoAlpha { algo, alpha: Some(a) })),
+            _ => out.push(AlgoAlpha { algo, alpha: None }),
         }
     }
     Ok(out)

@@ -2,6 +2,7 @@
 use super::plan::Unit;
 use cassette_data::error::Error;
 use cassette_data::progress::{EpisodeProgress, Reporter};
+use cassette_learn::learnability::LearnerProgress;
 use cassette_learn::train::run::TrainProgress;
 
 /// A study's progress events: its datasets built, then its runs.
@@ -31,6 +32,18 @@ pub enum StudyProgress<'a> {
     Failed {
         unit: &'a Unit,
         error: &'a Error,
+    },
+    /// `--calibrate`: validate starts on dataset `index` of `total`.
+    Validating {
+        dataset: &'a str,
+        index: usize,
+        total: usize,
+    },
+    /// A validate learner's progress.
+    Validate(LearnerProgress),
+    Validated {
+        dataset: &'a str,
+        seconds: f64,
     },
 }
 

@@ -16,8 +16,18 @@ pub struct Curve {
     pub loss: Vec<(f64, f64)>,
 }
 
-const COLORS: [RGBColor; 4] =
-    [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+/// The colours of curves in order (matplotlib's tab10 less olive), shared with the study's figures.
+pub const PALETTE: [RGBColor; 9] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(23, 190, 207),
+];
 
 /// Where the text font comes from: $CASSETTE_FONT, else Debian's DejaVu Sans (fonts-dejavu-core,
 /// which `make deps` installs).
@@ -132,7 +142,7 @@ fn draw(
         chart.draw_series(LineSeries::new([(0.0, t), (max_step, t)], BLACK.mix(0.4)))?;
     }
     for (i, c) in curves.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
+        let color = PALETTE[i % PALETTE.len()];
         chart
             .draw_series(LineSeries::new(c.score.iter().copied(), color.stroke_width(2)))?
             .label(c.name.as_str())
@@ -156,7 +166,7 @@ fn draw(
         .build_cartesian_2d(0.0..max_step, (llo..lhi).log_scale())?;
     chart.configure_mesh().x_desc("updates").y_desc("training loss").label_style(("sans-serif", 14)).draw()?;
     for (i, c) in curves.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
+        let color = PALETTE[i % PALETTE.len()];
         let pts = c.loss.iter().copied().filter(|p| p.1 > 0.0 && p.1.is_finite());
         chart
             .draw_series(LineSeries::new(pts, color.stroke_width(1)))?

@@ -19,7 +19,7 @@ use cassette_data::output::{Kind, Staged};
 use cassette_data::plot;
 use cassette_data::progress::Reporter;
 
-pub use validate::{ValidateOptions, ValidateReport, Verdict, validate};
+pub use validate::{LearnerProgress, ValidateOptions, ValidateReport, Verdict, validate};
 
 /// Evaluate at most this many commands of a dataset's grid (evenly thinned).
 pub const MAX_EVAL_COMMANDS: usize = 16;
@@ -29,6 +29,8 @@ pub const MAX_EVAL_COMMANDS: usize = 16;
 #[derive(Debug, Clone, Serialize)]
 pub struct AlgoReport {
     pub algo: Algo,
+    /// TD3+BC's α (validate runs several; `train` leaves it out of train.json).
+    pub alpha: Option<f64>,
     pub steps: u64,
     pub updates_per_s: f64,
     /// Final simulator evaluation (D4RL-style normalised return, 100 = the dataset's expert).
@@ -37,6 +39,8 @@ pub struct AlgoReport {
     pub speed_error: Option<f64>,
     pub fall_rate: Option<f64>,
     pub divergence: Option<Divergence>,
+    /// The largest window mean of the critic's Q over the run (the critic learners only).
+    pub q_max: Option<f64>,
     /// Offline scoring only: held-out action R² at the end and at its best.
     pub heldout_r2: Option<f64>,
     pub best_heldout_r2: Option<f64>,
@@ -54,6 +58,7 @@ impl AlgoReport {
         };
         AlgoReport {
             algo: r.algo,
+            alpha: None,
             steps: r.steps_done,
             updates_per_s: r.updates_per_s,
             final_score: sim.map(|s| s.0),
@@ -61,6 +66,7 @@ impl AlgoReport {
             speed_error: sim.and_then(|s| s.1),
             fall_rate: sim.map(|s| s.2),
             divergence: r.divergence.clone(),
+            q_max: r.rows.iter().filter_map(|m| m.q_mean).reduce(f64::max),
             heldout_r2: match r.final_score {
                 Some(Score::HeldOut { r2 }) => Some(r2),
                 _ => None,
@@ -206,10 +212,11 @@ pub(crate) fn stage_out(out: &Path, force: bool, kind: Kind) -> Result<Staged> {
     Ok(stage)
 }
 
-pub(crate) fn curve_of(r: &RunResult) -> plot::Curve {
+/// Run `r`'s learning curve and loss, under `name`.
+pub(crate) fn curve_of(r: &RunResult, name: &str) -> plot::Curve {
     let loss = |m: &MetricsRow| if r.algo == Algo::Bc { m.bc_loss } else { m.critic_loss };
     plot::Curve {
-        name: r.algo.name().to_string(),
+        name: name.to_string(),
         // The simulator score, or (offline) the held-out action R² in percent.
         score: r
             .rows
@@ -252,11 +259,16 @@ pub fn train(
     metrics::write_metrics(&dir.join("metrics.parquet"), &[(result.algo.name(), &result.rows)])?;
     cassette_data::output::write_file(&dir.join("policy.safetensors"), &result.checkpoint)?;
     let title = format!("{} on {}", result.algo.name(), loaded.dataset.manifest.name);
-    let (curve, curve_error) =
-        match plot::write_curves(&dir.join("curve.png"), &title, "normalised score", None, &[curve_of(&result)]) {
-            Ok(()) => (Some(out.join("curve.png")), None),
-            Err(e) => (None, Some(e.to_string())),
-        };
+    let (curve, curve_error) = match plot::write_curves(
+        &dir.join("curve.png"),
+        &title,
+        "normalised score",
+        None,
+        &[curve_of(&result, result.algo.name())],
+    ) {
+        Ok(()) => (Some(out.join("curve.png")), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
     // The evaluator keeps the per-command detail of its last evaluation; a diverged run has none.
     let last_eval = evaluator.as_mut().and_then(SimScorer::take_last).filter(|_| result.final_score.is_some());
     let no_eval_reason = if in_env.is_some() { None } else { loaded.no_eval_reason };
@@ -284,6 +296,7 @@ mod tests {
     fn train_json_keeps_its_keys_in_their_order() {
         let run = AlgoReport {
             algo: Algo::Bc,
+            alpha: None,
             steps: 5,
             updates_per_s: 2.0,
             final_score: Some(61.5),
@@ -291,6 +304,7 @@ mod tests {
             speed_error: Some(0.25),
             fall_rate: Some(0.0),
             divergence: None,
+            q_max: None,
             heldout_r2: None,
             best_heldout_r2: None,
             policy: "run/policy.safetensors".into(),
@@ -312,8 +326,9 @@ mod tests {
         );
         assert_eq!(serde_json::to_string(&summary).unwrap(), want);
         let want = concat!(
-            r#"{"algo":"bc","steps":5,"updates_per_s":2.0,"final_score":61.5,"best_score":70.0,"speed_error":0.25,"#,
-            r#""fall_rate":0.0,"divergence":null,"heldout_r2":null,"best_heldout_r2":null,"policy":"run/policy.safetensors"}"#
+            r#"{"algo":"bc","alpha":null,"steps":5,"updates_per_s":2.0,"final_score":61.5,"best_score":70.0,"#,
+            r#""speed_error":0.25,"fall_rate":0.0,"divergence":null,"q_max":null,"heldout_r2":null,"#,
+            r#""best_heldout_r2":null,"policy":"run/policy.safetensors"}"#
         );
         assert_eq!(serde_json::to_string(&run).unwrap(), want, "validate's scores entries");
     }

@@ -17,7 +17,7 @@ use cassette_data::error::Result;
 use cassette_data::progress::Reporter;
 use cassette_sim::policy::checkpoint::{ActorCheckpoint, read_bytes};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub enum Algo {
     #[serde(rename = "td3bc")]
     Td3Bc,
@@ -54,6 +54,28 @@ impl Algo {
             }
             Algo::Td3 => Box::new(td3::new(obs_dim, act_dim, Td3BcConfig { seed, threads, ..td3::config() })),
             Algo::Bc => Box::new(Bc::new(obs_dim, act_dim, BcConfig { seed, threads, ..Default::default() })),
+        }
+    }
+}
+
+/// TD3+BC's α in the paper (and `train`'s default): its runs keep the plain label `td3bc`.
+pub const PAPER_ALPHA: f64 = 2.5;
+
+/// An algorithm with its α (TD3+BC at one value of α; the others have none), as studies and
+/// `validate` run it side by side with others.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AlgoAlpha {
+    pub algo: Algo,
+    pub alpha: Option<f64>,
+}
+
+impl AlgoAlpha {
+    /// What results, tables and figures call it: the algorithm's name, or `td3bc-aα` for an α
+    /// other than the paper's 2.5 (so published numbers and findings still meet `td3bc`).
+    pub fn label(&self) -> String {
+        match self.alpha {
+            Some(a) if a != PAPER_ALPHA => format!("{}-a{a}", self.algo.name()),
+            _ => self.algo.name().to_string(),
         }
     }
 }
