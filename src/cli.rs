@@ -489,6 +489,10 @@ pub struct ValidateArgs {
     /// Seeds every training.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Score on this Cassie dataset's commands instead of the dataset's own (e.g. a turn-only
+    /// set on the expert sweep's commands)
+    #[arg(long, value_name = "DATASET")]
+    pub eval_on: Option<PathBuf>,
     /// TD3+BC's α values, one run each (comma-separated); offline RL is judged on the best whose
     /// critic stays inside the return bound.
     #[arg(long, value_delimiter = ',', default_values_t = cassette::learnability::validate::DEFAULT_ALPHAS, value_parser = positive::<f64>)]

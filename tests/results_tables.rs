@@ -133,3 +133,63 @@ fn every_results_table_is_its_results_parquet() {
         assert_eq!(summary["runs"].as_u64(), Some(runs_in_parquet as u64), "{}: summary.json's runs", dir.display());
     }
 }
+
+/// The mean final score of a cell's runs that did not diverge (`None`: all diverged).
+fn final_mean(runs: &BTreeMap<u64, Run>) -> Option<f64> {
+    let finals: Vec<f64> = runs
+        .values()
+        .filter(|r| !r.diverged)
+        .filter_map(|r| r.evaluations.iter().max_by_key(|(step, _)| *step).map(|(_, s)| *s))
+        .collect();
+    (!finals.is_empty()).then(|| finals.iter().sum::<f64>() / finals.len() as f64)
+}
+
+/// The seed grid's per-algorithm table in summary.md: (dataset, algo) → final mean (`None`: "—").
+fn seed_grid_finals() -> BTreeMap<(String, String), Option<f64>> {
+    let text = std::fs::read_to_string(Path::new(ROOT).join("docs/results/seed-grid/summary.md")).unwrap();
+    let mut out = BTreeMap::new();
+    for line in text.lines().filter(|l| l.starts_with("| ")) {
+        let cells: Vec<&str> = line.trim_matches('|').split(" | ").map(str::trim).collect();
+        if cells.len() < 5 || !["bc", "td3", "td3bc"].contains(&cells[2]) {
+            continue;
+        }
+        let final_score = cells[4].split(" ± ").next().unwrap().parse::<f64>().ok();
+        out.insert((cells[0].to_string(), cells[2].to_string()), final_score);
+    }
+    out
+}
+
+#[test]
+fn the_calibration_files_known_outcomes_are_the_committed_results() {
+    let seed = seed_grid_finals();
+    let (_, grid) = runs(&Path::new(ROOT).join("docs/results/cassie-offline-rl/results.parquet"));
+    let grid_final = |d: &str, a: &str| grid.get(&(d.to_string(), a.to_string())).and_then(final_mean);
+    let same = |got: f64, want: Option<f64>| match want {
+        Some(w) => (got - (w * 10.0).round() / 10.0).abs() < 1e-9,
+        None => got.is_nan(),
+    };
+    for file in ["studies/calibration.toml", "studies/calibration-cassie.toml"] {
+        let text = std::fs::read_to_string(Path::new(ROOT).join(file)).unwrap();
+        let study: toml::Value = toml::from_str(&text).unwrap();
+        let datasets = study["dataset"].as_array().unwrap();
+        assert!(!datasets.is_empty(), "{file}");
+        for d in datasets {
+            let name = d["name"].as_str().unwrap();
+            let known = &d["known"];
+            let (bc, td3bc) = (known["bc"].as_float().unwrap(), known["td3bc"].as_float().unwrap());
+            let (want_bc, want_td3bc) = match known["source"].as_str().unwrap() {
+                "docs/results/seed-grid" => {
+                    (seed[&(name.to_string(), "bc".to_string())], seed[&(name.to_string(), "td3bc".to_string())])
+                }
+                // The best over the α values validate tries.
+                "docs/results/cassie-offline-rl" => (
+                    grid_final(name, "bc"),
+                    ["td3bc-a0.25", "td3bc-a1", "td3bc"].iter().filter_map(|a| grid_final(name, a)).reduce(f64::max),
+                ),
+                other => panic!("{file}: {name}: unknown source {other}"),
+            };
+            assert!(same(bc, want_bc), "{file}: {name}: known.bc {bc}, the results say {want_bc:?}");
+            assert!(same(td3bc, want_td3bc), "{file}: {name}: known.td3bc {td3bc}, the results say {want_td3bc:?}");
+        }
+    }
+}

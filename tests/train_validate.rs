@@ -525,3 +525,32 @@ fn train_eval_on_scores_on_another_datasets_commands() {
     );
     assert!(!tmp.path().join("f").exists() && !tmp.path().join("g").exists(), "a refused run writes nothing");
 }
+
+#[test]
+fn validate_eval_on_scores_on_another_datasets_commands_and_refuses_a_foreign_dataset() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = speed_only().to_str().unwrap();
+    let out = tmp.path().join("report");
+    let o = cassette(&[
+        "validate",
+        ds,
+        "--eval-on",
+        ds,
+        "--steps",
+        "100",
+        "--alphas",
+        "2.5",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    assert_eq!(v["eval_on"], ds, "{v}");
+    assert_eq!(v["commands"].as_array().unwrap().len(), 7, "scored on speed-only's seven speeds: {v}");
+    let foreign = tmp.path().join("foreign");
+    foreign_dataset(&foreign, true);
+    let o = cassette(&["validate", foreign.to_str().unwrap(), "--eval-on", ds, "--steps", "10"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--eval-on: scores Cassie policies on another dataset's commands"), "{}", stderr(&o));
+}

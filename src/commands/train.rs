@@ -109,6 +109,7 @@ pub fn validate(printer: &Printer, cli: &Cli, args: &ValidateArgs) -> anyhow::Re
         seed: args.seed,
         workers: args.workers,
         alphas: args.alphas.clone(),
+        eval_on: args.eval_on.clone(),
     };
     let out = args.out.clone().unwrap_or_else(|| args.dataset.join("validation"));
     let assets = cassette::assets::resolve_dir(cli.assets.as_deref());
@@ -117,7 +118,8 @@ pub fn validate(printer: &Printer, cli: &Cli, args: &ValidateArgs) -> anyhow::Re
     let r = learnability::validate(&args.dataset, &assets, &out, &opts, args.force, &bars)?;
     bars.finish();
     printer.summary(&r, || {
-        println!("verdict: {}  ({})", shout(r.verdict), r.dataset.display());
+        let on = r.eval_on.as_ref().map_or(String::new(), |p| format!(", scored on the commands of {}", p.display()));
+        println!("verdict: {}  ({}{on})", shout(r.verdict), r.dataset.display());
         for (question, answer) in [("behaviour cloning", &r.behaviour_cloning), ("offline RL", &r.offline_rl)] {
             println!("  {question}: {}", shout(answer.verdict));
             for reason in &answer.reasons {

@@ -103,6 +103,7 @@ struct Brief {
     steps: u64,
     alphas: Vec<f64>,
     seed: u64,
+    eval_on: Option<PathBuf>,
     seconds: f64,
 }
 
@@ -144,6 +145,7 @@ pub fn calibrate(opts: &StudyOptions, reporter: &StudyReporter) -> Result<Calibr
             seed: d.seeds.first().copied().unwrap_or(0),
             workers: opts.jobs,
             alphas: alphas.clone(),
+            eval_on: d.evaluate_on.as_ref().and_then(|n| study.dataset(n)).map(|o| o.path.clone()),
         };
         let dir = out.join("validate").join(&d.name);
         let report = dir.join("validate.json");
@@ -178,7 +180,7 @@ fn read_brief(path: &Path) -> Result<Brief> {
 }
 
 fn same_budget(b: &Brief, o: &ValidateOptions) -> bool {
-    b.steps == o.steps && b.alphas == o.alphas && b.seed == o.seed
+    b.steps == o.steps && b.alphas == o.alphas && b.seed == o.seed && b.eval_on == o.eval_on
 }
 
 fn row_of(d: &StudyDataset, b: &Brief, report: PathBuf) -> Row {
@@ -267,6 +269,8 @@ fn verdict_word(v: Verdict) -> &'static str {
 /// calibration.md: the two confusion tables, every dataset, and the disagreements.
 pub fn markdown(c: &Calibration) -> String {
     let f = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.1}"));
+    // A long run without a final score (every seed diverged) is written `nan` in the file.
+    let long = |v: f64| if v.is_nan() { "diverged".to_string() } else { format!("{v:.1}") };
     let alphas: Vec<String> = c.alphas.iter().map(|a| a.to_string()).collect();
     let mut s = format!(
         "# Calibration `{}`: validate's verdicts against the long-run outcomes\n\n\
@@ -301,13 +305,13 @@ pub fn markdown(c: &Calibration) -> String {
         };
         let alpha = r.alpha.map_or(String::new(), |a| format!(" (α {a})"));
         s += &format!(
-            "| {} | {} | {:.1} | {} | {}{alpha} | {:.1} | {} | {agree} |\n",
+            "| {} | {} | {} | {} | {}{alpha} | {} | {} | {agree} |\n",
             r.dataset,
             f(r.bc_score),
-            r.known_bc,
+            long(r.known_bc),
             verdict_word(r.bc_verdict),
             f(r.td3bc_score),
-            r.known_td3bc,
+            long(r.known_td3bc),
             verdict_word(r.offline_rl_verdict)
         );
     }
@@ -315,21 +319,21 @@ pub fn markdown(c: &Calibration) -> String {
     for r in &c.rows {
         if !r.bc_agrees {
             off.push(format!(
-                "- {}, behaviour cloning: validate says {} (bc {}), the long run reached {:.1}",
+                "- {}, behaviour cloning: validate says {} (bc {}), the long run reached {}",
                 r.dataset,
                 verdict_word(r.bc_verdict),
                 f(r.bc_score),
-                r.known_bc
+                long(r.known_bc)
             ));
         }
         if r.offline_rl_agrees == Some(false) {
             off.push(format!(
-                "- {}, offline RL: validate says {} (td3bc {} at α {}), the long run reached {:.1}",
+                "- {}, offline RL: validate says {} (td3bc {} at α {}), the long run reached {}",
                 r.dataset,
                 verdict_word(r.offline_rl_verdict),
                 f(r.td3bc_score),
                 r.alpha.map_or("—".into(), |a| a.to_string()),
-                r.known_td3bc
+                long(r.known_td3bc)
             ));
         }
     }

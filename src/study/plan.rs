@@ -61,9 +61,10 @@ struct DatasetToml {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Known {
-    /// BC's final score.
+    /// BC's final score (`nan` when it diverged).
     pub bc: f64,
-    /// TD3+BC's final score, the best over the α values the long run tried.
+    /// TD3+BC's final score, the best over the α values the long run tried (`nan` when every
+    /// long run diverged and none has a final score).
     pub td3bc: f64,
     /// Where the numbers are (a results folder or file).
     pub source: Option<String>,
@@ -574,11 +575,23 @@ by = "episodes"
     #[test]
     fn the_shipped_study_files_parse() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
-        for name in ["quick.toml", "known-answer.toml", "seed.toml", "cassie-offline-rl.toml", "cassie-suboptimal.toml"]
-        {
+        for name in [
+            "quick.toml",
+            "known-answer.toml",
+            "seed.toml",
+            "cassie-offline-rl.toml",
+            "cassie-suboptimal.toml",
+            "calibration.toml",
+            "calibration-cassie.toml",
+        ] {
             let s = Study::load(&dir.join(name), Path::new("out")).unwrap();
             assert!(!s.units().is_empty(), "{name}");
+            if name.starts_with("calibration") {
+                assert!(s.datasets.iter().all(|d| d.known.is_some()), "{name}: every dataset has its outcome");
+            }
         }
+        let calibration = Study::load(&dir.join("calibration.toml"), Path::new("out")).unwrap();
+        assert_eq!(calibration.datasets.len(), 27 + 5, "the seed grid's datasets and the Cassie grid's other five");
         let seed = Study::load(&dir.join("seed.toml"), Path::new("out")).unwrap();
         assert_eq!(
             seed.datasets.len(),

@@ -51,6 +51,8 @@ pub struct ValidateOptions {
     pub workers: usize,
     /// TD3+BC's α values, one run each.
     pub alphas: Vec<f64>,
+    /// Score on this Cassie dataset's commands instead of the dataset's own (as `train --eval-on`).
+    pub eval_on: Option<PathBuf>,
 }
 
 impl Default for ValidateOptions {
@@ -61,6 +63,7 @@ impl Default for ValidateOptions {
             seed: 0,
             workers: 2,
             alphas: DEFAULT_ALPHAS.to_vec(),
+            eval_on: None,
         }
     }
 }
@@ -203,6 +206,8 @@ pub struct ValidateReport {
     /// max|r| / (1 − γ): no mean Q above it is a return the rewards allow.
     pub return_bound: Option<f64>,
     pub reward_separation: Option<RewardSeparation>,
+    /// The Cassie dataset whose commands the scores are on, when not the dataset's own.
+    pub eval_on: Option<PathBuf>,
     /// "simulator" (Cassie layouts: normalised score in MuJoCo on the dataset's commands),
     /// "environment" (a run recipe's dataset: D4RL's protocol in its environment, see
     /// `evaluate::in_env`) or "held-out actions" (any other dataset: R² of the policy on every
@@ -281,6 +286,21 @@ fn validate_into(
     }
 
     let (buffer, targets, heldout) = learner_inputs(&dataset, scanned, layout.is_some())?;
+    let targets = match (&opts.eval_on, targets) {
+        (None, t) => t,
+        (Some(on), Some(own)) => {
+            let other = super::targets_of(on)?;
+            if let Some(why) = super::cannot_score_on(&own, &other) {
+                return Err(Error::argument(Some(on), cassette_data::error::Arg::EvalOn, why));
+            }
+            Some(other)
+        }
+        (Some(_), None) => {
+            let why = "scores Cassie policies on another dataset's commands, and this dataset is not a Cassie one";
+            return Err(Error::argument(Some(dataset_dir), cassette_data::error::Arg::EvalOn, why));
+        }
+    };
+    report.eval_on = opts.eval_on.clone();
     let max_reward = buffer.reward.iter().fold(0.0f64, |m, &r| m.max((r as f64).abs()));
     report.return_bound = Some(max_reward / (1.0 - GAMMA));
     let scorers = Scorers { targets: targets.as_ref(), env, heldout: heldout.as_ref() };
@@ -362,6 +382,7 @@ fn untrained_report(dataset_dir: &Path, out: &Path, scoring: &'static str, check
         offline_rl_alpha: None,
         return_bound: None,
         reward_separation: None,
+        eval_on: None,
         scoring,
         checks: checks.clone(),
         action_coverage: None,
