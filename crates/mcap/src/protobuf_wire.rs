@@ -355,11 +355,6 @@ impl Scalar {
         Ok(())
     }
 
-    /// The records of a packed run.
-    fn packed_raw<'a>(self, bytes: &'a [u8], out: &mut Vec<Raw<'a>>) -> Result<(), DecodeError> {
-        self.packed_each(bytes, |r| out.push(r))
-    }
-
     /// The values of a packed run.
     fn packed(self, bytes: &[u8], out: &mut Vec<f64>) -> Result<(), DecodeError> {
         // The common case (covariances, joint positions) without a match per value.
@@ -639,10 +634,11 @@ impl FieldPlan {
                         Ok(())
                     }
                     (Raw::Len(b), None) => {
-                        let mut xs = Vec::new();
-                        s.packed_raw(b, &mut xs)?;
-                        items.extend(xs.into_iter().map(|r| s.value(r).expect("the raw kind is the scalar's")));
-                        Ok(())
+                        // A packed run of doubles (covariances, joint positions) is sized by its length.
+                        if let Scalar::Double = s {
+                            items.reserve(b.len() / 8);
+                        }
+                        s.packed_each(b, |r| items.push(s.value(r).expect("the raw kind is the scalar's")))
                     }
                     _ => Err(wrong()),
                 })?;
