@@ -471,6 +471,13 @@ fn calibrate_holds_validate_s_verdicts_against_the_known_outcomes_and_resumes() 
     assert_eq!(std::fs::read(&report).unwrap(), before);
     let again: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(again["rows"], v["rows"]);
+    // A changed budget is validated again, even with --resume.
+    let longer = tmp.path().join("longer.toml");
+    std::fs::write(&longer, text.replace("eval_every = 100", "eval_every = 50")).unwrap();
+    let o = study(&longer, &out, &["--calibrate", "--resume", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report_now: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(report_now["eval_every"], 50, "the report of the new budget replaced the old one");
     // Without --resume or --force the folder is not reused.
     let o = study(&file, &out, &["--calibrate"]);
     assert!(!o.status.success());

@@ -246,11 +246,14 @@ fn validate_answers_two_questions_with_td3bc_at_each_alpha() {
     assert_eq!(files, ["bc.safetensors", "td3.safetensors", "td3bc-a0.25.safetensors", "td3bc.safetensors"]);
     for s in v["scores"].as_array().unwrap() {
         assert!(Path::new(s["policy"].as_str().unwrap()).exists());
-        if s["algo"] != "bc" && s["divergence"].is_null() {
+        if s["divergence"].is_null() {
             assert!(s["final_score"].as_f64().is_some(), "{s}");
+        }
+        if s["algo"] != "bc" && s["divergence"].is_null() {
             assert!(s["q_max"].as_f64().is_some(), "the critic learners report their Q: {s}");
         }
     }
+    assert!(v["scores"][0]["final_score"].as_f64().is_some(), "BC's final score is what its answer rests on: {v}");
     let alpha = v["offline_rl_alpha"].as_f64();
     assert!(alpha.is_none() || [0.25, 2.5].contains(&alpha.unwrap()), "{v}");
     let png = std::fs::read(out.join("curves.png")).unwrap();
@@ -530,12 +533,14 @@ fn train_eval_on_scores_on_another_datasets_commands() {
 fn validate_eval_on_scores_on_another_datasets_commands_and_refuses_a_foreign_dataset() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = speed_only().to_str().unwrap();
+    let fast = tmp.path().join("fast");
+    rewrite(speed_only(), &fast, |ep| ep.command_speed[0] >= 1.5);
     let out = tmp.path().join("report");
     let o = cassette(&[
         "validate",
         ds,
         "--eval-on",
-        ds,
+        fast.to_str().unwrap(),
         "--steps",
         "100",
         "--alphas",
@@ -546,11 +551,15 @@ fn validate_eval_on_scores_on_another_datasets_commands_and_refuses_a_foreign_da
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
-    assert_eq!(v["eval_on"], ds, "{v}");
-    assert_eq!(v["commands"].as_array().unwrap().len(), 7, "scored on speed-only's seven speeds: {v}");
+    assert_eq!(v["eval_on"].as_str(), Some(fast.to_str().unwrap()), "{v}");
+    let speeds: Vec<f64> = v["commands"].as_array().unwrap().iter().map(|c| c["speed"].as_f64().unwrap()).collect();
+    assert!(!speeds.is_empty() && speeds.iter().all(|&s| s >= 1.5), "only the fast half's commands: {speeds:?}");
     let foreign = tmp.path().join("foreign");
     foreign_dataset(&foreign, true);
     let o = cassette(&["validate", foreign.to_str().unwrap(), "--eval-on", ds, "--steps", "10"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--eval-on: scores Cassie policies on another dataset's commands"), "{}", stderr(&o));
+    let o = cassette(&["validate", ds, "--alphas", "0.25,0.25", "--steps", "10"]);
+    assert_eq!(o.status.code(), Some(2), "a repeated α is a usage error: {}", stderr(&o));
+    assert!(stderr(&o).contains("--alphas") && stderr(&o).contains("0.25"), "{}", stderr(&o));
 }

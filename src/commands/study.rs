@@ -62,32 +62,36 @@ impl<'a> Reporter<StudyProgress<'a>> for Bars {
                 runs.remove(&unit.id);
                 self.total.suspend(|| eprintln!("run {} failed: {error}", unit.id));
             }
-            StudyProgress::Validating { dataset, index, total } => {
+            StudyProgress::Validating { dataset, index, total, learners } => {
                 self.total.set_length(total as u64);
                 self.total.set_position(index as u64);
                 self.total.set_message(format!("validating {dataset}"));
+                for (i, label) in learners.iter().enumerate() {
+                    runs.insert(i.to_string(), self.learner_bar(&format!("{dataset}/{label}")));
+                }
             }
             StudyProgress::Validate(p) => {
-                let key = format!("learner {}", p.learner);
-                let bar = runs.entry(key.clone()).or_insert_with(|| self.learner_bar(&key));
-                show_training(bar, p.event);
+                if let Some(bar) = runs.get(&p.learner.to_string()) {
+                    show_training(bar, p.event);
+                }
             }
-            StudyProgress::Validated { dataset, seconds } => {
+            StudyProgress::Validated { dataset, seconds, index, total } => {
                 for (_, bar) in runs.drain() {
                     bar.finish_and_clear();
                 }
-                self.total.inc(1);
-                self.total.set_message(format!("last: {dataset} in {seconds:.0} s"));
+                self.total.set_length(total as u64);
+                self.total.set_position(index as u64 + 1);
+                self.total.set_message(format!("last: {dataset} ({seconds:.0} s)"));
             }
         }
     }
 }
 
 impl Bars {
-    /// A bar for one of validate's learners (`--calibrate`); its length comes with its first event.
+    /// A bar for one of validate's learners (`--calibrate`): its count of updates, no length.
     fn learner_bar(&self, name: &str) -> ProgressBar {
         let bar = if self.hidden { ProgressBar::hidden() } else { self.multi.add(ProgressBar::new(0)) };
-        bar.set_style(ProgressStyle::with_template("  {prefix:<32} {pos} updates {msg}").unwrap());
+        bar.set_style(ProgressStyle::with_template("  {prefix:<40} {pos} updates {msg}").unwrap());
         bar.set_prefix(name.to_string());
         bar
     }
@@ -114,6 +118,11 @@ pub fn run(printer: &Printer, cli: &Cli, args: &StudyArgs) -> anyhow::Result<i32
     let bars = Bars { hidden, multi, total, collect: Bar::new(hidden, "collect"), runs: Mutex::default() };
     let opts = args.options(cli);
     if args.calibrate {
+        bars.total.set_style(
+            ProgressStyle::with_template("calibrate [{elapsed_precise}] {bar:30} {pos}/{len} datasets {msg}")
+                .unwrap()
+                .progress_chars("=> "),
+        );
         let cal = study::calibrate::calibrate(&opts, &bars);
         bars.collect.finish();
         bars.total.finish_and_clear();

@@ -103,6 +103,15 @@ pub fn train(printer: &Printer, cli: &Cli, args: &TrainArgs) -> anyhow::Result<i
 }
 
 pub fn validate(printer: &Printer, cli: &Cli, args: &ValidateArgs) -> anyhow::Result<i32> {
+    for (i, a) in args.alphas.iter().enumerate() {
+        if args.alphas[..i].contains(a) {
+            return Err(crate::commands::Usage(format!("--alphas: {a} is given twice")).into());
+        }
+        if *a > cassette::study::plan::MAX_ALPHA {
+            let max = cassette::study::plan::MAX_ALPHA;
+            return Err(crate::commands::Usage(format!("--alphas: {a} is above {max}")).into());
+        }
+    }
     let opts = ValidateOptions {
         steps: args.steps,
         eval_every: args.eval_every.unwrap_or((args.steps / 10).max(1)),

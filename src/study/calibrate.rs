@@ -96,6 +96,8 @@ pub struct Calibration {
 /// What validate.json holds that the calibration reads (from a new report and a resumed one alike).
 #[derive(Deserialize)]
 struct Brief {
+    dataset: PathBuf,
+    eval_every: u64,
     behaviour_cloning: BriefAnswer,
     offline_rl: BriefAnswer,
     offline_rl_alpha: Option<f64>,
@@ -136,6 +138,13 @@ pub fn calibrate(opts: &StudyOptions, reporter: &StudyReporter) -> Result<Calibr
     let out = &opts.out;
     cassette_data::output::write_file(&out.join("study.toml"), &std::fs::read(&opts.file).at(&opts.file)?)?;
     let built = build::build_missing(&study, &opts.assets, opts.jobs, reporter)?;
+    // Every dataset's environment and `evaluate_on` checked before the first validate runs.
+    let ready: Vec<build::Ready> = study.datasets.iter().map(|d| build::ready(&study, d)).collect::<Result<_>>()?;
+    build::check_evaluate_on(&study, &ready)?;
+    let labels: Vec<String> = validate::learners(&ValidateOptions { alphas: alphas.clone(), ..Default::default() })
+        .iter()
+        .map(|l| l.label())
+        .collect();
 
     let mut rows = vec![];
     for (i, d) in study.datasets.iter().enumerate() {
@@ -149,15 +158,20 @@ pub fn calibrate(opts: &StudyOptions, reporter: &StudyReporter) -> Result<Calibr
         };
         let dir = out.join("validate").join(&d.name);
         let report = dir.join("validate.json");
-        let kept = opts.resume && !opts.force && read_brief(&report).is_ok_and(|b| same_budget(&b, &vopts));
+        // A report is kept on --resume when it answers this run and its dataset was not just rebuilt.
+        let kept = opts.resume
+            && !opts.force
+            && !built.contains(&d.name)
+            && read_brief(&report).is_ok_and(|b| same_run(&b, &d.path, &vopts));
+        let total = study.datasets.len();
         if !kept {
-            reporter.report(StudyProgress::Validating { dataset: &d.name, index: i, total: study.datasets.len() });
+            reporter.report(StudyProgress::Validating { dataset: &d.name, index: i, total, learners: &labels });
             let forward = Forward { to: reporter, wrap: |e| StudyProgress::Validate(e) };
             // The folder is validate's own report (or missing): replacing it is safe.
             validate::validate(&d.path, &opts.assets, &dir, &vopts, true, &forward)?;
         }
         let brief = read_brief(&report)?;
-        reporter.report(StudyProgress::Validated { dataset: &d.name, seconds: brief.seconds });
+        reporter.report(StudyProgress::Validated { dataset: &d.name, seconds: brief.seconds, index: i, total });
         rows.push(row_of(d, &brief, report));
     }
     let cal = tables(&study, opts, alphas, rows, built, started);
@@ -179,8 +193,12 @@ fn read_brief(path: &Path) -> Result<Brief> {
     serde_json::from_slice(&bytes).map_err(|e| Error::json(path, e))
 }
 
-fn same_budget(b: &Brief, o: &ValidateOptions) -> bool {
-    b.steps == o.steps && b.alphas == o.alphas && b.seed == o.seed && b.eval_on == o.eval_on
+/// Whether a finished report answers this run: the same dataset folder and budget.
+fn same_run(b: &Brief, dataset: &Path, o: &ValidateOptions) -> bool {
+    b.dataset == dataset
+        && (b.steps, b.eval_every, b.seed) == (o.steps, o.eval_every, o.seed)
+        && b.alphas == o.alphas
+        && b.eval_on == o.eval_on
 }
 
 fn row_of(d: &StudyDataset, b: &Brief, report: PathBuf) -> Row {

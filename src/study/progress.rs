@@ -33,17 +33,21 @@ pub enum StudyProgress<'a> {
         unit: &'a Unit,
         error: &'a Error,
     },
-    /// `--calibrate`: validate starts on dataset `index` of `total`.
+    /// `--calibrate`: validate starts on dataset `index` of `total`, training `learners`.
     Validating {
         dataset: &'a str,
         index: usize,
         total: usize,
+        learners: &'a [String],
     },
-    /// A validate learner's progress.
+    /// A validate learner's progress (its index in `learners`).
     Validate(LearnerProgress),
+    /// Dataset `index` of `total` has its report (new or kept).
     Validated {
         dataset: &'a str,
         seconds: f64,
+        index: usize,
+        total: usize,
     },
 }
 

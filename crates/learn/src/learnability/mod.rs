@@ -39,8 +39,9 @@ pub struct AlgoReport {
     pub speed_error: Option<f64>,
     pub fall_rate: Option<f64>,
     pub divergence: Option<Divergence>,
-    /// The largest window mean of the critic's Q over the run (the critic learners only).
+    /// The largest and smallest window mean of the critic's Q over the run (the critic learners only).
     pub q_max: Option<f64>,
+    pub q_min: Option<f64>,
     /// Offline scoring only: held-out action R² at the end and at its best.
     pub heldout_r2: Option<f64>,
     pub best_heldout_r2: Option<f64>,
@@ -67,6 +68,7 @@ impl AlgoReport {
             fall_rate: sim.map(|s| s.2),
             divergence: r.divergence.clone(),
             q_max: r.rows.iter().filter_map(|m| m.q_mean).reduce(f64::max),
+            q_min: r.rows.iter().filter_map(|m| m.q_mean).reduce(f64::min),
             heldout_r2: match r.final_score {
                 Some(Score::HeldOut { r2 }) => Some(r2),
                 _ => None,
@@ -305,6 +307,7 @@ mod tests {
             fall_rate: Some(0.0),
             divergence: None,
             q_max: None,
+            q_min: None,
             heldout_r2: None,
             best_heldout_r2: None,
             policy: "run/policy.safetensors".into(),
@@ -327,7 +330,7 @@ mod tests {
         assert_eq!(serde_json::to_string(&summary).unwrap(), want);
         let want = concat!(
             r#"{"algo":"bc","alpha":null,"steps":5,"updates_per_s":2.0,"final_score":61.5,"best_score":70.0,"#,
-            r#""speed_error":0.25,"fall_rate":0.0,"divergence":null,"q_max":null,"heldout_r2":null,"#,
+            r#""speed_error":0.25,"fall_rate":0.0,"divergence":null,"q_max":null,"q_min":null,"heldout_r2":null,"#,
             r#""best_heldout_r2":null,"policy":"run/policy.safetensors"}"#
         );
         assert_eq!(serde_json::to_string(&run).unwrap(), want, "validate's scores entries");

@@ -225,6 +225,7 @@ pub struct ValidateReport {
     pub metrics: Option<PathBuf>,
     /// The budget: updates per learner, TD3+BC's α values and the seed.
     pub steps: u64,
+    pub eval_every: u64,
     pub alphas: Vec<f64>,
     pub seed: u64,
     pub seconds: f64,
@@ -273,7 +274,9 @@ fn validate_into(
     };
     let scanned = scan(&dataset, layout.is_some() || env.is_some(), action_envelope(layout, assets_dir)?)?;
     let mut report = untrained_report(dataset_dir, out, scoring, &scanned.checks);
-    (report.steps, report.alphas, report.seed) = (opts.steps, opts.alphas.clone(), opts.seed);
+    (report.steps, report.eval_every, report.alphas, report.seed) =
+        (opts.steps, opts.eval_every, opts.alphas.clone(), opts.seed);
+    report.eval_on = opts.eval_on.clone();
     report.action_coverage = scanned.coverage.clone();
     report.reward_separation = RewardSeparation::of(&scanned.reward_rates);
     let mut reasons = scanned.checks.problems();
@@ -300,9 +303,9 @@ fn validate_into(
             return Err(Error::argument(Some(dataset_dir), cassette_data::error::Arg::EvalOn, why));
         }
     };
-    report.eval_on = opts.eval_on.clone();
     let max_reward = buffer.reward.iter().fold(0.0f64, |m, &r| m.max((r as f64).abs()));
-    report.return_bound = Some(max_reward / (1.0 - GAMMA));
+    // All-zero rewards bound nothing: any Q is noise around zero.
+    report.return_bound = (max_reward > 0.0).then(|| max_reward / (1.0 - GAMMA));
     let scorers = Scorers { targets: targets.as_ref(), env, heldout: heldout.as_ref() };
     let (runs, random_returns) = train_all(&buffer, &spec, &scorers, assets_dir, opts, reporter)?;
     report.random_returns = random_returns;
@@ -393,6 +396,7 @@ fn untrained_report(dataset_dir: &Path, out: &Path, scoring: &'static str, check
         plot: None,
         metrics: None,
         steps: 0,
+        eval_every: 0,
         alphas: vec![],
         seed: 0,
         seconds: 0.0,
@@ -642,31 +646,37 @@ pub fn decide_bc(scores: &[AlgoReport]) -> Answer {
 /// Can offline RL learn from the data? Each TD3+BC α is judged by its final score and whether its
 /// critic stayed inside `bound` (a mean Q above the largest return the rewards allow is
 /// overestimation, which grows with training); the answer rests on the best α that stayed inside.
-/// A NaN/inf loss is broken. Returns the answer and that α.
+/// A NaN/inf loss fails its α; at every α it is broken. Returns the answer and that α.
 pub fn decide_offline_rl(scores: &[AlgoReport], bound: f64) -> (Answer, Option<f64>) {
     let runs: Vec<&AlgoReport> = scores.iter().filter(|s| s.algo == Algo::Td3Bc).collect();
     if runs.is_empty() {
         return (Answer { verdict: Verdict::Weak, reasons: vec!["TD3+BC did not run".into()] }, None);
     }
     let mut reasons = vec![];
-    if let Some((s, d)) = runs.iter().find_map(|s| s.divergence.as_ref().filter(|d| d.nonfinite).map(|d| (s, d))) {
-        let why = format!("{} diverged at update {}: {}", named(s), d.step, d.what);
+    // A NaN/inf loss at one α is that α failing; at every α it is the trainer or the data.
+    let nonfinite = |s: &AlgoReport| s.divergence.as_ref().is_some_and(|d| d.nonfinite);
+    if runs.iter().all(|s| nonfinite(s)) {
+        let (s, d) = (runs[0], runs[0].divergence.as_ref().expect("diverged"));
+        let why = format!("{} diverged at update {}: {} (and every other α)", named(s), d.step, d.what);
         return (Answer { verdict: Verdict::Broken, reasons: vec![why] }, None);
     }
-    let inside = |s: &AlgoReport| s.divergence.is_none() && s.q_max.is_none_or(|q| q <= bound);
-    let finals: Vec<f64> = runs.iter().filter_map(|s| final_of(s)).collect();
-    if finals.len() > 1 {
+    let inside = |s: &AlgoReport| {
+        s.divergence.is_none() && s.q_max.is_none_or(|q| q <= bound) && s.q_min.is_none_or(|q| q >= -bound)
+    };
+    if runs.len() > 1 {
+        let finals: Vec<f64> = runs.iter().filter_map(|s| final_of(s)).collect();
         let (lo, hi) = finals.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &f| (l.min(f), h.max(f)));
         let each: Vec<String> = runs
             .iter()
             .map(|s| {
                 let f = final_of(s).map_or("diverged".into(), |f| format!("{f:.1}"));
                 let q = s.q_max.map_or(String::new(), |q| format!(", Q ≤ {q:.0}"));
-                let out = if inside(s) { "" } else { ", critic past the bound" };
+                let out = if inside(s) || s.divergence.is_some() { "" } else { ", critic past the bound" };
                 format!("α={} {f}{q}{out}", s.alpha.unwrap_or(PAPER_ALPHA))
             })
             .collect();
-        reasons.push(format!("TD3+BC over α: {} (spread {:.1})", each.join("; "), hi - lo));
+        let spread = if finals.len() > 1 { format!(" (spread {:.1})", hi - lo) } else { String::new() };
+        reasons.push(format!("TD3+BC over α: {}{spread}", each.join("; ")));
     }
     let chosen = runs
         .iter()
@@ -675,16 +685,21 @@ pub fn decide_offline_rl(scores: &[AlgoReport], bound: f64) -> (Answer, Option<f
         .max_by(|a, b| a.1.total_cmp(&b.1));
     let bc = scores.iter().find(|s| s.algo == Algo::Bc).and_then(final_of);
     let Some((s, f)) = chosen else {
-        let worst = runs.iter().filter_map(|s| s.q_max).fold(f64::NEG_INFINITY, f64::max);
+        let worst = runs.iter().filter_map(|s| s.q_max).reduce(f64::max);
+        let seen = worst.map_or(String::new(), |q| format!(" (Q up to {q:.0})"));
         reasons.insert(
             0,
             format!(
-                "no α kept its critic inside the return bound (mean Q ≤ {bound:.0}, max|r|/(1−γ)): the critics overestimate (Q up to {worst:.0}), and longer training makes it worse"
+                "no α kept its critic inside the return bound (|mean Q| ≤ {bound:.0}, max|r|/(1−γ)) without diverging: the critics overestimate{seen}, and longer training makes it worse"
             ),
         );
         return (Answer { verdict: Verdict::Weak, reasons }, None);
     };
-    let q = s.q_max.map_or(String::new(), |q| format!(", mean Q ≤ {q:.0} inside the return bound {bound:.0}"));
+    let q = match s.q_max {
+        Some(q) if bound.is_finite() => format!(", mean Q ≤ {q:.0} inside the return bound {bound:.0}"),
+        Some(q) => format!(", mean Q ≤ {q:.0} (every reward is 0: no return bound)"),
+        None => String::new(),
+    };
     let falls = s.fall_rate.map(|x| format!(", falls {:.0}%", 100.0 * x)).unwrap_or_default();
     let against_bc = match bc {
         Some(b) if f > b + 5.0 => format!("; beats bc ({b:.1})"),
@@ -733,6 +748,7 @@ mod tests {
             fall_rate: None,
             divergence: diverged.then(|| Divergence { step: 7, what: "critic loss is NaN".into(), nonfinite: true }),
             q_max: None,
+            q_min: None,
             heldout_r2: None,
             best_heldout_r2: None,
             policy: PathBuf::new(),
@@ -781,15 +797,25 @@ mod tests {
         let (a, alpha) = decide_offline_rl(&[bc, td3bc(0.25, 14.0, 40.0), td3bc(2.5, -8.0, 190.0)], 100.0);
         assert_eq!((a.verdict, alpha), (Verdict::Weak, Some(0.25)));
         assert!(a.reasons[0].contains("0.25, reached only 14.0"), "{a:?}");
-        // A finite blow-up is judged as past the bound; a NaN is broken.
-        let mut blowup = td3bc(2.5, 0.0, 1e6);
+        // A stopped run does not count even when its last Q was inside the bound.
+        let mut blowup = td3bc(2.5, 99.0, 60.0);
         blowup.divergence = Some(Divergence { step: 7, what: "mean Q".into(), nonfinite: false });
-        let (a, _) = decide_offline_rl(&[td3bc(0.25, 80.0, 50.0), blowup], 100.0);
-        assert_eq!(a.verdict, Verdict::Learnable);
-        let nan = AlgoReport { alpha: Some(1.0), ..report(Algo::Td3Bc, None, true) };
-        let (a, _) = decide_offline_rl(&[td3bc(0.25, 80.0, 50.0), nan], 100.0);
+        let (a, alpha) = decide_offline_rl(&[td3bc(0.25, 80.0, 50.0), blowup], 100.0);
+        assert_eq!((a.verdict, alpha), (Verdict::Learnable, Some(0.25)), "{a:?}");
+        // A critic running away below −bound is past it too.
+        let low = AlgoReport { q_min: Some(-500.0), ..td3bc(0.25, 90.0, 10.0) };
+        let (a, alpha) = decide_offline_rl(&[low, td3bc(1.0, 70.0, 40.0)], 100.0);
+        assert_eq!(alpha, Some(1.0), "{a:?}");
+        // A NaN at one α fails that α; at every α the answer is broken.
+        let nan = |alpha| AlgoReport { alpha: Some(alpha), ..report(Algo::Td3Bc, None, true) };
+        let (a, alpha) = decide_offline_rl(&[td3bc(0.25, 80.0, 50.0), nan(1.0)], 100.0);
+        assert_eq!((a.verdict, alpha), (Verdict::Learnable, Some(0.25)), "{a:?}");
+        assert!(a.reasons[1].contains("α=1 diverged"), "{a:?}");
+        let (a, _) = decide_offline_rl(&[nan(0.25), nan(1.0)], 100.0);
         assert_eq!(a.verdict, Verdict::Broken);
-        assert!(a.reasons[0].contains("td3bc α=1 diverged at update 7"), "{a:?}");
+        assert!(a.reasons[0].contains("td3bc α=0.25 diverged at update 7"), "{a:?}");
+        let (a, _) = decide_offline_rl(&[nan(0.25), AlgoReport { q_max: None, ..nan(1.0) }], 100.0);
+        assert!(!a.reasons.iter().any(|r| r.contains("inf")), "{a:?}");
     }
 
     #[test]
