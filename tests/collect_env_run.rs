@@ -249,8 +249,9 @@ fn train_and_validate_score_a_run_dataset_in_its_environment() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["scoring"], "environment", "{v}");
     let scores = v["scores"].as_array().unwrap();
-    assert_eq!(scores.len(), 3);
-    // 400 updates on uniform-random hopper data: every algorithm is scored, none diverges.
+    assert_eq!(scores.len(), 5, "BC, TD3 and TD3+BC at α 0.25, 1 and 2.5: {v}");
+    assert!(["learnable", "weak"].contains(&v["offline_rl"]["verdict"].as_str().unwrap()), "scored there too: {v}");
+    // 400 updates on uniform-random hopper data: every learner is scored, none diverges.
     assert!(
         scores.iter().all(|s| s["final_score"].as_f64().is_some_and(f64::is_finite) && s["divergence"].is_null()),
         "{v}"
