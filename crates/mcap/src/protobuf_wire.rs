@@ -509,22 +509,36 @@ impl MessagePlan {
 }
 
 impl MessagePlan {
+    /// Calls `f` with each record of a flat message that is one of its fields, in wire order:
+    /// the field's position and scalar kind.
+    fn flat_each<'a>(
+        &self,
+        pieces: &[&'a [u8]],
+        mut f: impl FnMut(usize, Scalar, Raw<'a>) -> Result<(), DecodeError>,
+    ) -> Result<(), DecodeError> {
+        for piece in pieces {
+            let mut buf: &'a [u8] = piece;
+            while !buf.is_empty() {
+                let (tag, raw) = next_record(&mut buf)?;
+                if let Some(k) = self.fields.iter().position(|f| f.number == tag) {
+                    let ValuePlan::Scalar(s) = self.fields[k].value else { unreachable!("flat: scalars only") };
+                    f(k, s, raw)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// One pass over the records, each scalar's last value kept (or its default).
     fn flat_numbers(&self, pieces: &[&[u8]], out: &mut Vec<f64>) -> Result<(), DecodeError> {
         let mut vals = [0.0f64; MAX_FLAT];
         for (v, f) in vals.iter_mut().zip(&self.fields) {
             *v = f.default_number();
         }
-        for piece in pieces {
-            let mut buf: &[u8] = piece;
-            while !buf.is_empty() {
-                let (tag, raw) = next_record(&mut buf)?;
-                if let Some(k) = self.fields.iter().position(|f| f.number == tag) {
-                    let ValuePlan::Scalar(s) = self.fields[k].value else { unreachable!("flat: scalars only") };
-                    vals[k] = s.read(raw).ok_or_else(|| wrong_wire(tag))?;
-                }
-            }
-        }
+        self.flat_each(pieces, |k, s, raw| {
+            vals[k] = s.read(raw).ok_or_else(|| wrong_wire(self.fields[k].number))?;
+            Ok(())
+        })?;
         match self.time {
             Some((s, n)) => out.push(vals[s] + vals[n] * 1e-9),
             None => out.extend_from_slice(&vals[..self.fields.len()]),
@@ -594,16 +608,10 @@ impl MessagePlan {
     fn flat_tree(&self, pieces: &[&[u8]]) -> Result<Value, DecodeError> {
         // Every occurrence is checked (a wrong wire type anywhere fails), the last one kept.
         let mut last: [Option<Value>; MAX_FLAT] = std::array::from_fn(|_| None);
-        for piece in pieces {
-            let mut buf: &[u8] = piece;
-            while !buf.is_empty() {
-                let (tag, raw) = next_record(&mut buf)?;
-                if let Some(k) = self.fields.iter().position(|f| f.number == tag) {
-                    let ValuePlan::Scalar(s) = self.fields[k].value else { unreachable!("flat: scalars only") };
-                    last[k] = Some(s.value(raw).ok_or_else(|| wrong_wire(tag))?);
-                }
-            }
-        }
+        self.flat_each(pieces, |k, s, raw| {
+            last[k] = Some(s.value(raw).ok_or_else(|| wrong_wire(self.fields[k].number))?);
+            Ok(())
+        })?;
         let fields = self.fields.iter().zip(last);
         Ok(Value::Struct(fields.map(|(f, v)| (f.name.clone(), v.unwrap_or_else(|| f.default.clone()))).collect()))
     }

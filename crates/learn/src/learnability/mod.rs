@@ -166,10 +166,16 @@ pub fn cannot_score_on(own: &EvalTargets, other: &EvalTargets) -> Option<String>
     })
 }
 
-/// The targets of `eval_on` for a policy trained on `loaded` (at `dataset_dir`).
-fn targets_elsewhere(loaded: &Loaded, dataset_dir: &Path, eval_on: &Path) -> Result<EvalTargets> {
-    let Some(own) = &loaded.targets else {
-        let why = loaded.no_eval_reason.clone().unwrap_or_else(|| "it is not a Cassie dataset".into());
+/// The targets of `eval_on` for a policy trained on the dataset at `dataset_dir`, whose own
+/// targets are `own` (`None`, and why: not a Cassie dataset), as `train` and `validate` take them.
+pub(crate) fn targets_elsewhere(
+    own: Option<&EvalTargets>,
+    why_none: Option<&str>,
+    dataset_dir: &Path,
+    eval_on: &Path,
+) -> Result<EvalTargets> {
+    let Some(own) = own else {
+        let why = why_none.unwrap_or("it is not a Cassie dataset");
         return Err(Error::argument(
             Some(dataset_dir),
             Arg::EvalOn,
@@ -244,7 +250,7 @@ pub fn train(
     let started = std::time::Instant::now();
     let loaded = load(dataset_dir)?;
     let targets = match eval_on {
-        Some(p) => Some(targets_elsewhere(&loaded, dataset_dir, p)?),
+        Some(p) => Some(targets_elsewhere(loaded.targets.as_ref(), loaded.no_eval_reason.as_deref(), dataset_dir, p)?),
         None => loaded.targets.clone(),
     };
     let stage = stage_out(out, force, Kind::TrainRun)?;

@@ -75,9 +75,6 @@ pub const DEFAULT_STEPS: u64 = 20_000;
 /// data needs (docs/results/cassie-offline-rl.md: 0.25 learns where 2.5 falls).
 pub const DEFAULT_ALPHAS: [f64; 3] = [0.25, 1.0, PAPER_ALPHA];
 
-/// Discount of every learner's critic (the return bound's γ).
-const GAMMA: f64 = 0.99;
-
 /// The learners `validate` trains, in the order it reports them: BC, TD3, then TD3+BC per α.
 pub fn learners(opts: &ValidateOptions) -> Vec<AlgoAlpha> {
     let mut all = vec![AlgoAlpha { algo: Algo::Bc, alpha: None }, AlgoAlpha { algo: Algo::Td3, alpha: None }];
@@ -289,23 +286,13 @@ fn validate_into(
     }
 
     let (buffer, targets, heldout) = learner_inputs(&dataset, scanned, layout.is_some())?;
-    let targets = match (&opts.eval_on, targets) {
-        (None, t) => t,
-        (Some(on), Some(own)) => {
-            let other = super::targets_of(on)?;
-            if let Some(why) = super::cannot_score_on(&own, &other) {
-                return Err(Error::argument(Some(on), cassette_data::error::Arg::EvalOn, why));
-            }
-            Some(other)
-        }
-        (Some(_), None) => {
-            let why = "scores Cassie policies on another dataset's commands, and this dataset is not a Cassie one";
-            return Err(Error::argument(Some(dataset_dir), cassette_data::error::Arg::EvalOn, why));
-        }
+    let targets = match &opts.eval_on {
+        None => targets,
+        Some(on) => Some(super::targets_elsewhere(targets.as_ref(), None, dataset_dir, on)?),
     };
-    let max_reward = buffer.reward.iter().fold(0.0f64, |m, &r| m.max((r as f64).abs()));
+    let max_reward = buffer.max_abs_reward();
     // All-zero rewards bound nothing: any Q is noise around zero.
-    report.return_bound = (max_reward > 0.0).then(|| max_reward / (1.0 - GAMMA));
+    report.return_bound = (max_reward > 0.0).then(|| max_reward / (1.0 - crate::train::td3_bc::DISCOUNT));
     let scorers = Scorers { targets: targets.as_ref(), env, heldout: heldout.as_ref() };
     let (runs, random_returns) = train_all(&buffer, &spec, &scorers, assets_dir, opts, reporter)?;
     report.random_returns = random_returns;

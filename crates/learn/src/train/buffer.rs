@@ -143,6 +143,11 @@ impl ReplayBuffer {
         self.reward.len()
     }
 
+    /// The largest |reward| (what bounds the critics' Q: max|r| / (1 − γ)).
+    pub fn max_abs_reward(&self) -> f64 {
+        self.reward.iter().fold(0.0f64, |m, &r| m.max((r as f64).abs()))
+    }
+
     pub fn is_empty(&self) -> bool {
         self.reward.is_empty()
     }

@@ -263,8 +263,7 @@ pub fn run(
     reporter: &dyn Reporter<TrainProgress>,
 ) -> Result<RunResult> {
     let mut learner = opts.algo.learner(buffer.obs_dim, buffer.act_dim, opts.seed, opts.threads, opts.alpha);
-    let max_reward = buffer.reward.iter().fold(0.0f64, |m, &r| m.max((r as f64).abs()));
-    let q_limit = Q_BLOWUP_FACTOR * max_reward.max(1.0) / (1.0 - 0.99);
+    let q_limit = Q_BLOWUP_FACTOR * buffer.max_abs_reward().max(1.0) / (1.0 - crate::train::td3_bc::DISCOUNT);
     let started = Instant::now();
     let mut rows = Vec::new();
     let mut window = Window::default();

@@ -53,6 +53,9 @@ pub struct Td3BcConfig {
     pub threads: usize,
 }
 
+/// The critics' discount γ (the paper's), for TD3+BC and TD3 alike.
+pub const DISCOUNT: f64 = 0.99;
+
 impl Default for Td3BcConfig {
     fn default() -> Self {
         Td3BcConfig {
@@ -60,7 +63,7 @@ impl Default for Td3BcConfig {
             actor_lr: 3e-4,
             critic_lr: 3e-4,
             batch_size: 256,
-            discount: 0.99,
+            discount: DISCOUNT as f32,
             tau: 0.005,
             policy_noise: 0.2,
             noise_clip: 0.5,
