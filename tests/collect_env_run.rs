@@ -258,3 +258,66 @@ fn train_and_validate_score_a_run_dataset_in_its_environment() {
     );
     assert!(v["reasons"].to_string().contains("scored in hopper by D4RL's protocol"), "{v}");
 }
+
+/// The Gym-MuJoCo medium and expert recipes act with the behaviour policies committed under
+/// policies/d4rl/, so they collect on a fresh clone without an online run; each file is the one its
+/// recipe's sha256 names, another file at that path is refused, and medium-replay (the online
+/// run's buffer) says which run to train when it is missing.
+#[test]
+fn the_committed_behaviour_policies_collect_without_an_online_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut committed = 0;
+    for entry in std::fs::read_dir(Path::new(REPO).join("collectors/d4rl")).unwrap() {
+        let path = entry.unwrap().path();
+        let recipe: toml::Value = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let Some(b) = recipe.get("behaviour") else { continue }; // a concat of two recipes
+        let (Some(policy), Some(sha)) = (b.get("policy"), b.get("sha256")) else { continue };
+        let file = Path::new(REPO).join(policy.as_str().unwrap());
+        assert!(file.starts_with(Path::new(REPO).join("policies/d4rl")), "{}", path.display());
+        let bytes = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        assert!(bytes.len() < 1 << 20, "{}: {} bytes, over 1 MB", file.display(), bytes.len());
+        use sha2::Digest;
+        assert_eq!(format!("{:x}", sha2::Sha256::digest(&bytes)), sha.as_str().unwrap(), "{}", path.display());
+        committed += 1;
+    }
+    assert!(committed >= 4, "hopper's and walker2d's medium and expert policies are committed: {committed}");
+
+    let recipe = small(dir.path(), "hopper-medium.toml", 1500, 1000);
+    let out = dir.path().join("hopper-medium");
+    let o = collect(&recipe, &out, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    let want: toml::Value = toml::from_str(&std::fs::read_to_string(&recipe).unwrap()).unwrap();
+    assert_eq!(m["extra"]["behaviour"]["policy"]["sha256"].as_str(), want["behaviour"]["sha256"].as_str());
+    assert_eq!(episodes(&out).iter().map(|e| e.len()).sum::<usize>(), 1500);
+
+    // Another file under the recipe's name is refused before anything is written.
+    let tampered = dir.path().join("tampered.toml");
+    let text = std::fs::read_to_string(&recipe).unwrap();
+    let sha = want["behaviour"]["sha256"].as_str().unwrap();
+    std::fs::write(&tampered, text.replace(sha, &"0".repeat(64)).replace("hopper-medium\"", "tampered\"")).unwrap();
+    let o = collect(&tampered, &dir.path().join("tampered"), &[]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("tampered.toml: behaviour.sha256") && e.contains("hopper-medium.safetensors hashes to"), "{e}");
+    assert!(!dir.path().join("tampered").exists(), "nothing written");
+
+    // medium-replay reads the online run's buffer: without it, the error names the command.
+    let replay = std::fs::read_to_string(Path::new(REPO).join("collectors/d4rl/hopper-medium-replay.toml")).unwrap();
+    let replay_path = dir.path().join("hopper-medium-replay.toml");
+    let missing = dir.path().join("no-online-run");
+    std::fs::write(
+        &replay_path,
+        replay.replace("\"runs/hopper-online\"", &format!("{:?}", missing.display().to_string())),
+    )
+    .unwrap();
+    let o = collect(&replay_path, &dir.path().join("replay"), &[]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("online.json: is missing")
+            && e.contains("cassette train --online hopper")
+            && e.contains("no-online-run"),
+        "{e}"
+    );
+}

@@ -40,6 +40,10 @@ pub struct BehaviourSpec {
     /// the buffer stops, default "medium".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pick: Option<Pick>,
+    /// `policy` kind: the sha256 of the checkpoint that acts (the committed behaviour policies
+    /// under `policies/` carry it), so another file at that path is refused, not collected from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sha256: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -149,6 +153,22 @@ impl EnvRecipe {
             }
             _ => {}
         }
+        if let Some(h) = &b.sha256 {
+            if b.kind != BehaviourKind::Policy {
+                return Err(Error::invalid(
+                    path,
+                    "behaviour.sha256",
+                    format!("applies to the policy kind, not '{}'", b.kind.as_str()),
+                ));
+            }
+            if h.len() != 64 || !h.bytes().all(|c| c.is_ascii_hexdigit() && !c.is_ascii_uppercase()) {
+                return Err(Error::invalid(
+                    path,
+                    "behaviour.sha256",
+                    format!("is '{h}'; expected 64 lowercase hex digits"),
+                ));
+            }
+        }
         if let Some(s) = self.behaviour.action_noise
             && !(s.is_finite() && (0.0..=MAX_ACTION_NOISE).contains(&s))
         {
@@ -233,6 +253,12 @@ mod tests {
                 "kind = \"waypoint\"",
                 "kind = \"replay\"\npolicy = \"runs/x\"\naction_noise = 0.1",
                 "behaviour.action_noise",
+            ),
+            ("kind = \"waypoint\"", "kind = \"waypoint\"\nsha256 = \"ab\"", "behaviour.sha256"),
+            (
+                "kind = \"waypoint\"",
+                "kind = \"policy\"\npolicy = \"p.safetensors\"\nsha256 = \"ab\"",
+                "64 lowercase hex",
             ),
             (
                 "kind = \"waypoint\"",

@@ -73,7 +73,21 @@ impl EnvRunSource {
         let (mut policy, mut replay, mut spec) = (None, None, spec);
         match (b.kind, &b.policy) {
             (BehaviourKind::Policy, Some(p)) => {
-                policy = Some(load_policy(p, b.pick.unwrap_or(Pick::Final), env.as_mut())?)
+                let loaded = load_policy(p, b.pick.unwrap_or(Pick::Final), env.as_mut())?;
+                if let Some(want) = &b.sha256
+                    && *want != loaded.1.sha256
+                {
+                    return Err(Error::invalid(
+                        recipe_path,
+                        "behaviour.sha256",
+                        format!(
+                            "is {want}, but {} hashes to {}: not the policy this recipe was written for",
+                            loaded.1.file.display(),
+                            loaded.1.sha256
+                        ),
+                    ));
+                }
+                policy = Some(loaded)
             }
             (BehaviourKind::Replay, Some(p)) => {
                 let (entry, medium) = pick_checkpoint(p, b.pick.unwrap_or(Pick::Medium), env.as_mut())?;
@@ -105,6 +119,18 @@ fn pick_checkpoint(
     pick: Pick,
     env: &mut dyn Env,
 ) -> Result<(online_run::CheckpointEntry, Option<MediumPick>)> {
+    if !dir.join(online_run::REPORT_FILE).exists() {
+        return Err(Error::missing(
+            dir,
+            online_run::REPORT_FILE,
+            format!(
+                "this recipe needs a `train --online` run there; train it first (about an hour on 2 cores): \
+                 cassette train --online {} --steps 1000000 --eval-every 10000 --out {}",
+                env.spec().id,
+                dir.display()
+            ),
+        ));
+    }
     online_run::require_finished(dir)?;
     let checkpoints = online_run::checkpoints(dir)?;
     let none = || {
