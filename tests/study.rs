@@ -471,6 +471,18 @@ fn calibrate_holds_validate_s_verdicts_against_the_known_outcomes_and_resumes() 
     assert_eq!(std::fs::read(&report).unwrap(), before);
     let again: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(again["rows"], v["rows"]);
+    // The verdicts are judged again from the kept report's scores by validate's rules: the verdict
+    // written in it does not decide.
+    let mut doc: serde_json::Value = serde_json::from_slice(&before).unwrap();
+    for q in ["behaviour_cloning", "offline_rl"] {
+        doc[q]["verdict"] = "broken".into();
+    }
+    std::fs::write(&report, serde_json::to_vec_pretty(&doc).unwrap()).unwrap();
+    let o = study(&file, &out, &["--calibrate", "--resume", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rejudged: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(rejudged["rows"], v["rows"]);
+    std::fs::write(&report, &before).unwrap();
     // A changed budget is validated again, even with --resume.
     let longer = tmp.path().join("longer.toml");
     std::fs::write(&longer, text.replace("eval_every = 100", "eval_every = 50")).unwrap();

@@ -4,6 +4,8 @@
 //! its two questions gets a confusion table of verdict against outcome.
 //!
 //! A long run counts as learnable when its final score is ≥ 50, validate's own threshold. The
+//! verdicts are judged again from each report's scores with validate's rules as they are now, so
+//! a kept report answers by the current rules without training again. The
 //! study folder holds `validate/NAME/` (validate's report on each dataset), `calibration.json`
 //! and `calibration.md`.
 use std::path::{Path, PathBuf};
@@ -14,7 +16,8 @@ use super::plan::{PAPER_ALPHA, Study, StudyDataset};
 use super::progress::{Forward, StudyProgress, StudyReporter};
 use super::{StudyOptions, build, prepare_out};
 use cassette_data::error::{Error, IoContext, Result};
-use cassette_learn::learnability::validate::{self, LEARNABLE_SCORE, ValidateOptions, Verdict};
+use cassette_learn::learnability::AlgoReport;
+use cassette_learn::learnability::validate::{self, LEARNABLE_SCORE, SCORED_ON_HELD_OUT, ValidateOptions, Verdict};
 use cassette_learn::train::run::Algo;
 
 /// One dataset: validate's answers beside the long run's.
@@ -100,8 +103,9 @@ struct Brief {
     eval_every: u64,
     behaviour_cloning: BriefAnswer,
     offline_rl: BriefAnswer,
-    offline_rl_alpha: Option<f64>,
-    scores: Vec<BriefScore>,
+    scores: Vec<AlgoReport>,
+    return_bound: Option<f64>,
+    scoring: String,
     steps: u64,
     alphas: Vec<f64>,
     seed: u64,
@@ -112,13 +116,6 @@ struct Brief {
 #[derive(Deserialize)]
 struct BriefAnswer {
     verdict: Verdict,
-}
-
-#[derive(Deserialize)]
-struct BriefScore {
-    algo: Algo,
-    alpha: Option<f64>,
-    final_score: Option<f64>,
 }
 
 /// The calibration: datasets built where missing, validate on each (a finished report of the same
@@ -204,16 +201,22 @@ fn same_run(b: &Brief, dataset: &Path, o: &ValidateOptions) -> bool {
 fn row_of(d: &StudyDataset, b: &Brief, report: PathBuf) -> Row {
     let known = d.known.clone().expect("checked before validating");
     let learnable = |v: Verdict| v == Verdict::Learnable;
+    // Data that failed its checks was not trained: its stored answers stand.
+    let (bc_v, rl_v, offline_rl_alpha) = if b.scores.is_empty() {
+        (b.behaviour_cloning.verdict, b.offline_rl.verdict, None)
+    } else {
+        let (bc, rl, alpha) = validate::judge(&b.scores, b.return_bound, b.scoring == SCORED_ON_HELD_OUT);
+        (bc.verdict, rl.verdict, alpha)
+    };
     let bc_score = b.scores.iter().find(|s| s.algo == Algo::Bc).and_then(|s| s.final_score);
     let td3bc = b.scores.iter().filter(|s| s.algo == Algo::Td3Bc);
-    let (alpha, td3bc_score) = match b.offline_rl_alpha {
+    let (alpha, td3bc_score) = match offline_rl_alpha {
         Some(a) => (Some(a), td3bc.clone().find(|s| s.alpha == Some(a)).and_then(|s| s.final_score)),
         None => td3bc
             .filter_map(|s| s.final_score.map(|f| (s.alpha, f)))
             .max_by(|x, y| x.1.total_cmp(&y.1))
             .map_or((None, None), |(a, f)| (a, Some(f))),
     };
-    let (bc_v, rl_v) = (b.behaviour_cloning.verdict, b.offline_rl.verdict);
     Row {
         dataset: d.name.clone(),
         known_bc: known.bc,

@@ -26,7 +26,7 @@ pub const MAX_EVAL_COMMANDS: usize = 16;
 
 /// What one training run achieved and where its policy is: `validate` lists one per learner, and
 /// `train` reports its one run inside [`TrainSummary`].
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct AlgoReport {
     pub algo: Algo,
     /// TD3+BC's α (validate runs several; `train` leaves it out of train.json).

@@ -246,6 +246,9 @@ pub fn validate(
 
 const REPORT_FILE: &str = "validate.json";
 
+/// The report's `scoring` for a dataset no simulator replays (its offline-RL question is unscored).
+pub const SCORED_ON_HELD_OUT: &str = "held-out actions";
+
 /// `validate`, writing into `dir` what will be at `out`: check the data in one pass, train the
 /// three learners only if it passes, then decide.
 fn validate_into(
@@ -267,7 +270,7 @@ fn validate_into(
     let scoring = match (layout, env) {
         (Some(_), _) => "simulator",
         (None, Some(_)) => "environment",
-        (None, None) => "held-out actions",
+        (None, None) => SCORED_ON_HELD_OUT,
     };
     let scanned = scan(&dataset, layout.is_some() || env.is_some(), action_envelope(layout, assets_dir)?)?;
     let mut report = untrained_report(dataset_dir, out, scoring, &scanned.checks);
@@ -455,14 +458,7 @@ fn write_runs(
 /// per-command detail of the learner the best answer rests on. `offline_layout` names the layout
 /// of a dataset scored on held-out actions.
 fn conclude(report: &mut ValidateReport, runs: &[Run], offline_layout: Option<&str>) {
-    let bound = report.return_bound.unwrap_or(f64::INFINITY);
-    let bc = decide_bc(&report.scores);
-    let (rl, alpha) = if offline_layout.is_some() {
-        let why = "not scored: improving on the data cannot be measured against its own actions; a simulator scores it";
-        (Answer { verdict: Verdict::Unscored, reasons: vec![why.into()] }, None)
-    } else {
-        decide_offline_rl(&report.scores, bound)
-    };
+    let (bc, rl, alpha) = judge(&report.scores, report.return_bound, offline_layout.is_some());
     let mut why = vec![format!("behaviour cloning: {}", bc.reasons[0]), format!("offline RL: {}", rl.reasons[0])];
     if let Some(layout) = offline_layout {
         why.push(format!(
@@ -483,6 +479,20 @@ fn conclude(report: &mut ValidateReport, runs: &[Run], offline_layout: Option<&s
     report.behaviour_cloning = bc;
     report.offline_rl = rl;
     report.offline_rl_alpha = alpha;
+}
+
+/// Both questions' answers from the learners' scores, and the α offline RL's rests on: what a
+/// report concludes, and what a calibration recomputes from a stored report (so the rules can
+/// change without training again). `held_out`: scored on held-out actions, where offline RL's
+/// question is unscored.
+pub fn judge(scores: &[AlgoReport], return_bound: Option<f64>, held_out: bool) -> (Answer, Answer, Option<f64>) {
+    let bc = decide_bc(scores);
+    if held_out {
+        let why = "not scored: improving on the data cannot be measured against its own actions; a simulator scores it";
+        return (bc, Answer { verdict: Verdict::Unscored, reasons: vec![why.into()] }, None);
+    }
+    let (rl, alpha) = decide_offline_rl(scores, return_bound.unwrap_or(f64::INFINITY));
+    (bc, rl, alpha)
 }
 
 /// Broken if either question is, learnable if either is, else weak.

@@ -114,7 +114,7 @@ pub struct MetricsRow {
 }
 
 /// Why training stopped early, if it did.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct Divergence {
     pub step: u64,
     pub what: String,
