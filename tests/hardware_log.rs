@@ -365,3 +365,63 @@ fn a_killed_force_run_keeps_the_old_logs_and_foreign_folders_are_refused() {
     assert!(!o.status.success() && stderr(&o).contains("--force") && stderr(&o).contains("logs"), "{}", stderr(&o));
     assert!(logdir.join("notes.txt").exists() && logs(&logdir) == new, "a refused --force touched the folder");
 }
+
+/// `[hardware_log] state_estimate = "inekf"`: `/state_estimate` is the on-board invariant EKF's,
+/// run on the log's own noisy messages. The log's metadata and the manifest say which, the logs are
+/// the same bytes whatever the workers, the converter reads them with no estimator lag, and a
+/// misspelt value is refused naming the field.
+#[test]
+fn logs_estimated_on_board_say_so_and_convert_against_the_truth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = |n: &str| tmp.path().join(n);
+    let r = recipe(&d("r"), 9, "\n[hardware_log]\nstate_estimate = \"inekf\"\n");
+    collect(&r, &d("one"), &["--max-episodes", "2", "--hardware-log", d("logs1").to_str().unwrap()]);
+    collect(&r, &d("two"), &["--max-episodes", "2", "--workers", "2", "--hardware-log", d("logs2").to_str().unwrap()]);
+    let (a, b) = (logs(&d("logs1")), logs(&d("logs2")));
+    assert_eq!(a.len(), 2);
+    assert!(a == b, "the filter runs the same whatever the workers");
+    let manifest = std::fs::read_to_string(d("one").join("manifest.json")).unwrap();
+    assert!(manifest.contains("\"state_estimate\": \"inekf\""), "{manifest}");
+    let meta = cassette::hwlog::read_metadata(&d("logs1").join("episode-000000.mcap")).unwrap();
+    assert_eq!(meta.noise.state_estimate, cassette::hwlog::StateEstimator::Inekf);
+
+    let recipe = format!("{}/converters/cassie-ros2.toml", ROOT);
+    let logs_glob: Vec<String> = files_with_extension(&d("logs1"), "mcap")
+        .into_iter()
+        .map(|(n, _)| d("logs1").join(n).display().to_string())
+        .collect();
+    let mut args = vec!["convert"];
+    args.extend(logs_glob.iter().map(String::as_str));
+    let (out, truth) = (d("converted").display().to_string(), d("one").display().to_string());
+    args.extend(["--recipe", &recipe, "--out", &out, "--truth", &truth, "--json", "-q"]);
+    let o = cassette(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let total = v["fidelity"]["total"]["correlation"].as_f64().unwrap();
+    let forward = v["fidelity"]["terms"]["forward_velocity"]["correlation"].as_f64().unwrap();
+    assert!(
+        total > 0.93 && forward > 0.93,
+        "relabelled from the filter's estimate: total {total}, forward {forward}\n{v}"
+    );
+
+    let bad = recipe_text_with(&r, "state_estimate = \"inekf\"", "state_estimate = \"ekf\"");
+    let o = cassette(&[
+        "collect",
+        bad.to_str().unwrap(),
+        "--out",
+        d("bad").to_str().unwrap(),
+        "--hardware-log",
+        d("badlogs").to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("state_estimate") && stderr(&o).contains("ekf"), "{}", stderr(&o));
+}
+
+/// A copy of the recipe at `path` with `from` replaced by `to`.
+fn recipe_text_with(path: &Path, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(path).unwrap().replace(from, to);
+    let copy = path.with_file_name("changed.toml");
+    std::fs::write(&copy, text).unwrap();
+    copy
+}

@@ -317,10 +317,13 @@ fn loop_settings(path: &Path, recipe: &ConvertRecipe, meta: Option<&BTreeMap<Str
     let phase_add = recipe.phase_add.map_or_else(|| num("phase_add").map(|v| v.unwrap_or(control.phase_add)), Ok)?;
     let phase_period =
         recipe.phase_period.map_or_else(|| num("phase_period").map(|v| v.unwrap_or(control.phase_period)), Ok)?;
-    let meta_lag = get("noise")
-        .and_then(|n| serde_json::from_str::<serde_json::Value>(n).ok())
-        .and_then(|n| n.get("estimator_lag_ms").and_then(serde_json::Value::as_f64))
-        .map(|ms| ms / 1000.0);
+    // The noisy-truth estimate lags by the model's estimator_lag_ms; an on-board filter's does not.
+    let meta_lag = get("noise").and_then(|n| serde_json::from_str::<serde_json::Value>(n).ok()).and_then(|n| {
+        match n.get("state_estimate").and_then(serde_json::Value::as_str) {
+            Some("inekf") => Some(0.0),
+            _ => n.get("estimator_lag_ms").and_then(serde_json::Value::as_f64).map(|ms| ms / 1000.0),
+        }
+    });
     let state_lag = recipe.topics.state.as_ref().and_then(|s| s.lag_s).or(meta_lag).unwrap_or(0.0);
     // The log's own metadata passes the bounds the recipe keys have.
     if !(control_hz > 0.0 && control_hz <= recipe::MAX_CONTROL_HZ) {

@@ -157,7 +157,7 @@ pub struct StateTopic {
     pub twist_frame: TwistFrame,
     /// Estimator lag (s): the estimate stamped t describes the truth at t − lag_s, so stamps are
     /// moved back by it on read. Default: the log metadata's `noise.estimator_lag_ms` when
-    /// present (simulated logs), else 0.
+    /// present (simulated logs; 0 when its `state_estimate` is the on-board "inekf"), else 0.
     #[serde(default)]
     pub lag_s: Option<f64>,
 }

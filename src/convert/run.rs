@@ -18,6 +18,7 @@ use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::output::WriteMode;
 use cassette_data::progress::{EpisodeProgress, Reporter};
 use cassette_mcap::LogReader;
+use cassette_sim::estimate::onboard::OnboardInEkf;
 use cassette_sim::estimate::{Estimator, PelvisFilter};
 
 pub(super) fn run(
@@ -439,7 +440,7 @@ fn convert_file(
     seg: &Segmenting,
     skip_bad: bool,
 ) -> Result<Outcome> {
-    let (mut steps, meta_episode) = match open_log(path, r, lp, skip_bad) {
+    let (mut steps, meta_episode) = match open_log(path, r, lp, skip_bad, est.onboard()) {
         Ok(opened) => opened,
         Err(e) => return Ok(Outcome::Bad(e)),
     };
@@ -483,7 +484,13 @@ fn convert_file(
 
 /// Opens a log's control steps after checking its metadata agrees with the first log's; also
 /// the episode id that metadata names.
-fn open_log(path: &Path, r: &ConvertRecipe, lp: &Loop, skip_bad: bool) -> Result<(FileSteps, Option<u64>)> {
+fn open_log(
+    path: &Path,
+    r: &ConvertRecipe,
+    lp: &Loop,
+    skip_bad: bool,
+    onboard: Option<OnboardInEkf>,
+) -> Result<(FileSteps, Option<u64>)> {
     let meta = LogReader::open(path)?.metadata("cassette")?;
     let this = loop_settings(path, r, meta.as_ref())?;
     if (this.layout, this.control_hz, this.phase_add, this.phase_period)
@@ -496,7 +503,7 @@ fn open_log(path: &Path, r: &ConvertRecipe, lp: &Loop, skip_bad: bool) -> Result
         ));
     }
     let meta_episode = meta.as_ref().and_then(|m| m.get("episode")).and_then(|e| e.parse::<u64>().ok());
-    let steps = FileSteps::open(path, r, 1.0 / lp.control_hz, this.state_lag, skip_bad)?;
+    let steps = FileSteps::open(path, r, 1.0 / lp.control_hz, this.state_lag, skip_bad, onboard)?;
     Ok((steps, meta_episode))
 }
 

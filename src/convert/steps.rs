@@ -13,7 +13,8 @@ use super::recipe::{ConvertRecipe, PelvisSource};
 use super::resample::{Interp, Lookup, Stream};
 use cassette_data::error::{Error, Result};
 use cassette_mcap::{FieldReader, LogMessage, LogReader, ReadOptions};
-use cassette_sim::estimate::{AccelerationIntegral, world_acceleration};
+use cassette_sim::estimate::onboard::OnboardInEkf;
+use cassette_sim::estimate::{AccelerationIntegral, Encoders, world_acceleration};
 
 /// A stream that trails the newest stamp by more than this is closed for the waiting steps.
 pub const HORIZON_S: f64 = 0.25;
@@ -116,6 +117,12 @@ pub struct FileSteps {
     control_dt: f64,
     /// Seconds subtracted from state-estimate stamps (the estimator's lag).
     state_lag: f64,
+    /// A log without a state estimate under `pelvis = "inekf"`: the invariant EKF run over its
+    /// IMU and encoder messages in log order, as a robot runs it, feeds the state stream (its
+    /// position and body-frame velocity, with the last IMU orientation, w-first).
+    onboard: Option<OnboardInEkf>,
+    onboard_started: bool,
+    last_imu_orientation: Option<[f64; 4]>,
     last_action: Option<f64>,
     /// Stamp of the last action with finite values, and how many were not finite.
     last_finite_action: Option<f64>,
@@ -134,6 +141,7 @@ impl FileSteps {
         control_dt: f64,
         state_lag: f64,
         skip_bad: bool,
+        onboard: Option<OnboardInEkf>,
     ) -> Result<FileSteps> {
         let reader = ReadOptions::new().skip_bad(skip_bad).open(path)?;
         let r = &recipe.resample;
@@ -168,7 +176,13 @@ impl FileSteps {
                 return Err(missing_topic(&reader, "topics.action.topic", &t.action.topic, false));
             }
         }
+        // Without the robot's own estimate, the on-board filter's takes its place.
+        let onboard = onboard.filter(|_| !expected[STATE]);
+        expected[STATE] |= onboard.is_some();
         Ok(FileSteps {
+            onboard,
+            onboard_started: false,
+            last_imu_orientation: None,
             reader,
             recipe: recipe.clone(),
             roles: HashMap::new(),
@@ -217,7 +231,7 @@ impl FileSteps {
 
     /// Whether the file has the robot's own pelvis estimate.
     pub fn has_state(&self) -> bool {
-        self.expected[STATE]
+        self.expected[STATE] && self.onboard.is_none()
     }
 
     /// The next control step, or the error that stops this file.
@@ -406,6 +420,10 @@ impl FileSteps {
                 self.cols[1..].iter().for_each(|c| v.extend_from_slice(c));
                 let q = [v[3], v[0], v[1], v[2]];
                 let integral = self.acc.add(t, world_acceleration(q, [v[7], v[8], v[9]]));
+                if let Some(o) = &mut self.onboard {
+                    o.imu(t, [v[4], v[5], v[6]], [v[7], v[8], v[9]]);
+                    self.last_imu_orientation = Some(q);
+                }
                 v.extend_from_slice(&integral);
                 self.streams[IMU].push(t, v);
             }
@@ -422,6 +440,21 @@ impl FileSteps {
                         .into());
                 }
                 let v: Vec<f64> = order.iter().map(|&i| pos[i]).chain(order.iter().map(|&i| vel[i])).collect();
+                if let (Some(o), Some(q)) = (&mut self.onboard, self.last_imu_orientation) {
+                    let enc = Encoders::from_joint_states(&v[..14], &v[14..]);
+                    if !std::mem::replace(&mut self.onboard_started, true) {
+                        o.initialise_standing(q, &enc);
+                    }
+                    o.encoders(&enc);
+                    // The filter's yaw is unobservable and drifts its own way; the log's IMU
+                    // attitude stays the pose's orientation, the velocity is in the body frame,
+                    // and the height is the stance feet's (the filter's z drifts slowly).
+                    let s = o.state();
+                    let mut state = vec![s.position[0], s.position[1], s.stance_height];
+                    state.extend_from_slice(&[q[1], q[2], q[3], q[0]]);
+                    state.extend_from_slice(&s.velocity_body);
+                    self.streams[STATE].push(t, state);
+                }
                 self.streams[JOINTS].push(t, v);
             }
             Kind::State => {

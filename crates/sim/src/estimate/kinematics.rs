@@ -44,6 +44,8 @@ pub struct Kinematics {
     /// Joint stiffness (N·m/rad) of the shin and heel springs, from the model.
     pub k_shin: f64,
     pub k_heel: f64,
+    /// Where the IMU sits in the pelvis frame (m): the `imu` site, on the pelvis body.
+    pub imu_offset: [f64; 3],
 }
 
 /// Measured inputs for one instant (the log's encoders and a pelvis estimate).
@@ -74,7 +76,12 @@ impl Kinematics {
     /// Loads `scene.xml` from an agility_cassie folder.
     pub fn load(model_dir: &Path) -> Result<Kinematics> {
         let scene = model_dir.join("scene.xml");
-        let model = crate::sim::compiled::load(&scene)?;
+        Kinematics::from_model(crate::sim::compiled::load(&scene)?, &scene)
+    }
+
+    /// The kinematics of a compiled Cassie model (`scene` names it in errors).
+    pub fn from_model(model: MjModel, scene: &Path) -> Result<Kinematics> {
+        let scene = scene.to_path_buf();
         let id = |kind, name: &str| {
             model
                 .name_to_id(kind, name)
@@ -110,10 +117,20 @@ impl Kinematics {
             });
         }
         let loops: [HeelLoop; 2] = loops.try_into().expect("two legs");
-        let mut k = Kinematics { data: MjData::new(Box::new(model)), foot_bodies, loops, k_shin, k_heel };
+        let imu = id(MjtObjBase::mjOBJ_SITE, "imu")?;
+        if model.site_bodyid()[imu] as usize != id(MjtObjBase::mjOBJ_BODY, "cassie-pelvis")? {
+            return Err(Error::invalid(&scene, "site imu", "is not on the pelvis body"));
+        }
+        let imu_offset = model.site_pos()[imu];
+        let mut k = Kinematics { data: MjData::new(Box::new(model)), foot_bodies, loops, k_shin, k_heel, imu_offset };
         k.data.qpos_mut().copy_from_slice(&STANDING_QPOS);
         k.data.kinematics();
         Ok(k)
+    }
+
+    /// Another kinematics of the same model (its own data).
+    pub fn duplicate(&self) -> Kinematics {
+        Kinematics::from_model(self.data.model().clone(), Path::new("the Cassie model")).expect("the model loaded once")
     }
 
     /// A full configuration from a pelvis pose (world position, w-first quaternion) and the

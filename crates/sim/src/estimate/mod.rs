@@ -14,10 +14,12 @@
 //! | stance | F above 120 N starts stance, below 80 N ends it (hysteresis) | `grf.rs` |
 //! | pelvis velocity (no `/state_estimate`) | IMU-predicted, stance-kinematics-corrected complementary filter | `pelvis.rs` |
 //! | pelvis velocity (no `/state_estimate`, `pelvis = "inekf"`) | contact-aided invariant EKF (Hartley et al. 2020) | `inekf.rs`, `pelvis_inekf.rs` |
+//! | a hardware-style log's `/state_estimate` (`state_estimate = "inekf"`) | the invariant EKF on board: every IMU and encoder sample | `onboard.rs` |
 //! | pelvis height (no `/state_estimate`) | stance feet's origins at their standing height above the ground | `pelvis.rs` |
 pub mod grf;
 pub mod inekf;
 pub mod kinematics;
+pub mod onboard;
 pub mod pelvis;
 pub mod pelvis_inekf;
 
@@ -161,6 +163,11 @@ impl Estimator {
     pub fn with_pelvis_filter(mut self, kind: PelvisFilter) -> Estimator {
         self.inekf = (kind == PelvisFilter::InEkf).then(InEkfPelvis::default);
         self
+    }
+
+    /// A fresh on-board invariant EKF on this estimator's robot, when it runs the invariant EKF.
+    pub fn onboard(&self) -> Option<onboard::OnboardInEkf> {
+        self.inekf.as_ref().map(|_| onboard::OnboardInEkf::new(self.kin.duplicate()))
     }
 
     /// The invariant EKF's counts (non-finite samples, gaps, covariance resets) since `reset`.

@@ -80,7 +80,10 @@ impl InEkfPelvis {
         });
         let spec = r_log.transpose() * (Vector3::from(m.mean_acc_world) - GRAVITY);
         f.propagate(m.angular_velocity, spec.into(), m.dt);
-        let pelvis = Vector3::new(q[0], q[1], q[2]);
+        // The filter's body is the IMU, r from the pelvis origin: feet are measured from it.
+        let r = Vector3::from(kin.imu_offset);
+        let omega = Vector3::from(m.angular_velocity) - f.biases().0;
+        let pelvis = Vector3::new(q[0], q[1], q[2]) + r_log * r;
         let sigma = f.noise.encoder.powi(2);
         let floor = Matrix3::identity() * f.noise.kinematic_floor.powi(2);
         let feet: Vec<_> = (0..2)
@@ -99,11 +102,11 @@ impl InEkfPelvis {
         if let Some(kv) = kin_v {
             let w = load_weight(force[0].max(force[1]));
             f.correct_velocity(
-                &(r_log.transpose() * Vector3::from(kv)),
+                &(r_log.transpose() * Vector3::from(kv) + omega.cross(&r)),
                 &(Matrix3::identity() * LEG_VELOCITY_SIGMA.powi(2) * w),
             );
         }
-        let v = r_log * f.rotation().transpose() * f.velocity();
+        let v = r_log * (f.rotation().transpose() * f.velocity() - omega.cross(&r));
         [v.x, v.y, v.z]
     }
 }

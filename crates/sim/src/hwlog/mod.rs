@@ -13,7 +13,7 @@ pub mod recorder;
 mod recorder_tests;
 pub mod sensors;
 
-pub use noise::{DropProbability, JitterMs, NoiseModel};
+pub use noise::{DropProbability, JitterMs, NoiseModel, StateEstimator};
 pub use recorder::{LogContext, Recorder};
 pub use sensors::{Delivered, EPOCH_NS, JOINT_NAMES, Sensors};
 

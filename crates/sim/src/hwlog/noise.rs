@@ -57,6 +57,18 @@ per_topic!(
     DropProbability, 1e-3, 1e-3, 2e-3, 0.0, 0.0
 );
 
+/// What publishes a hardware-style log's `/state_estimate`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum StateEstimator {
+    /// The simulator's truth with white noise, a lag and a random walk (`estimator_*`).
+    #[default]
+    NoisyTruth,
+    /// The contact-aided invariant EKF run on board on the log's own noisy IMU and encoder
+    /// messages as they arrive (`estimate::onboard`); the `estimator_*` fields do not apply.
+    Inekf,
+}
+
 /// Sensor, encoder, estimator and transport noise of a hardware-style log. All noise is Gaussian
 /// white noise with the given standard deviation unless said otherwise; biases are drawn once per
 /// episode, per axis, from N(0, bias²).
@@ -95,6 +107,8 @@ pub struct NoiseModel {
     /// Shin/tarsus velocity white noise (rad/s).
     pub joint_velocity_noise: f64,
 
+    /// What publishes `/state_estimate`: "noisy-truth" or "inekf".
+    pub state_estimate: StateEstimator,
     /// Estimated pelvis linear velocity: white noise per axis (m/s).
     pub estimator_velocity_noise: f64,
     /// Estimated pelvis position: horizontal (x, y) random walk (m/√s).
@@ -125,6 +139,7 @@ impl Default for NoiseModel {
             joint_position_noise: 2e-4,
             motor_velocity_noise: 1e-2,
             joint_velocity_noise: 5e-2,
+            state_estimate: StateEstimator::default(),
             estimator_velocity_noise: 5e-2,
             estimator_position_drift: 1e-2,
             estimator_lag_ms: 5.0,

@@ -189,3 +189,82 @@ fn noise_statistics_follow_the_model_and_an_unfinished_log_is_removed() {
         "an unfinished log leaves nothing: {left:?}"
     );
 }
+
+/// Compares each `/state_estimate` the sensors deliver with the truth of its physics step.
+struct AgainstTruth {
+    sensors: Sensors,
+    /// Body-frame velocity error (m/s) and tilt error (rad) of each estimate after the first second.
+    velocity: Vec<[f64; 3]>,
+    tilt: Vec<f64>,
+    /// Heading error (rad): the yaw of the estimated orientation against the truth's.
+    yaw: Vec<f64>,
+}
+
+impl EpisodeObserver for AgainstTruth {
+    fn control_step(&mut self, _: usize, _: f64, _: f64, _: f64, _: &[f32]) {}
+
+    fn sim_step(&mut self, s: &crate::sim::StepSample<'_>) {
+        let d = self.sensors.sim_step(s);
+        if d.state_estimate.is_none() || s.time < 1.0 {
+            return;
+        }
+        let (q, v) = (s.qpos, s.qvel);
+        let conj = |q: [f64; 4]| [q[0], -q[1], -q[2], -q[3]];
+        let truth_q = [q[3], q[4], q[5], q[6]];
+        let truth_vb = rotate_by(conj(truth_q), [v[0], v[1], v[2]]);
+        let o = &self.sensors.odom;
+        let est_q = [o.orientation[3], o.orientation[0], o.orientation[1], o.orientation[2]];
+        self.velocity.push([0, 1, 2].map(|i| o.linear[i] - truth_vb[i]));
+        // Tilt: the angle between the world's up as each orientation sees it in the body.
+        let (up_t, up_e) = (rotate_by(conj(truth_q), [0.0, 0.0, 1.0]), rotate_by(conj(est_q), [0.0, 0.0, 1.0]));
+        let dot: f64 = (0..3).map(|i| up_t[i] * up_e[i]).sum();
+        self.tilt.push(dot.clamp(-1.0, 1.0).acos());
+        let (fwd_t, fwd_e) = (rotate_by(truth_q, [1.0, 0.0, 0.0]), rotate_by(est_q, [1.0, 0.0, 0.0]));
+        let yaw = fwd_e[1].atan2(fwd_e[0]) - fwd_t[1].atan2(fwd_t[0]);
+        self.yaw.push((yaw + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI);
+    }
+}
+
+fn rms(xs: impl Iterator<Item = f64>) -> f64 {
+    let (mut s, mut n) = (0.0, 0.0);
+    for x in xs {
+        s += x * x;
+        n += 1.0;
+    }
+    (s / n).sqrt()
+}
+
+/// `state_estimate = "inekf"`: the on-board invariant EKF, fed the noisy, quantised, delayed
+/// messages of the default sensor model, tracks a 1 m/s apex walk's body-frame velocity and tilt.
+#[test]
+fn the_onboard_invariant_ekf_tracks_the_walk_from_the_noisy_messages() {
+    let (mut env, mut behaviour) = apex();
+    let noise = NoiseModel { state_estimate: super::StateEstimator::Inekf, ..NoiseModel::default() };
+    let (sensors, _) = Sensors::new(&noise, 3, 7, env.sim(), Path::new("t.toml")).unwrap();
+    let mut watch = AgainstTruth { sensors, velocity: vec![], tilt: vec![], yaw: vec![] };
+    let plan = EpisodePlan { policy_steps: 200, command_turn_rate: 0.0, ..PLAN };
+    let started = std::time::Instant::now();
+    let Outcome::Done(_) =
+        run_plan(&mut env, &mut behaviour, &plan, Some(&mut watch as &mut dyn EpisodeObserver)).unwrap()
+    else {
+        panic!("diverged")
+    };
+    let secs = started.elapsed().as_secs_f64();
+    let axis = |k: usize| rms(watch.velocity.iter().map(|e| e[k]));
+    let max = watch.velocity.iter().map(|e| e.iter().map(|x| x * x).sum::<f64>().sqrt()).fold(0.0, f64::max);
+    let tilt = rms(watch.tilt.iter().copied());
+    let yaw = watch.yaw.iter().fold(0.0f64, |m, y| m.max(y.abs()));
+    eprintln!(
+        "onboard inekf: {} estimates, velocity RMSE x {:.3} y {:.3} z {:.3} m/s (max |e| {max:.3}), tilt RMSE {:.4} rad, largest heading error {yaw:.4} rad, {secs:.2} s for the episode",
+        watch.velocity.len(),
+        axis(0),
+        axis(1),
+        axis(2),
+        tilt
+    );
+    // Measured: 0.021, 0.014, 0.013 m/s; the noisy-truth model's white noise alone is 0.05.
+    assert!(axis(0) < 0.035 && axis(1) < 0.03 && axis(2) < 0.03, "velocity RMSE");
+    assert!(max < 0.1, "largest velocity error {max}");
+    assert!(tilt < 0.006, "tilt RMSE {tilt}");
+    assert!(yaw < 0.01, "the IMU's attitude gives the heading: {yaw}");
+}

@@ -2,7 +2,9 @@
 //! the state estimate (each at its own rate, noisy, and lost now and then by the transport), as
 //! the ROS 2 messages the robot's stack would publish. The log recorder writes them to MCAP; the
 //! estimated-state evaluation feeds them to the estimator while the policy acts.
-use super::noise::{NoiseModel, encoder_step, quantise};
+use super::noise::{NoiseModel, StateEstimator, encoder_step, quantise};
+use crate::estimate::onboard::OnboardInEkf;
+use crate::estimate::{Encoders, Kinematics};
 use crate::sim::cassie::{MOTOR_QPOS, MOTOR_QVEL, NU, SPRING_QPOS, SPRING_QVEL};
 use crate::sim::math::{quat_mul, quat_yaw, rotate_by};
 use crate::sim::{CassieSim, StepSample};
@@ -86,6 +88,54 @@ fn normalise(q: [f64; 4]) -> [f64; 4] {
     q.map(|x| x / n)
 }
 
+/// A reading on its way to the on-board filter.
+enum Reading {
+    /// Stamp (s), gyro (rad/s), specific force (m/s²), the IMU's attitude (x, y, z, w).
+    Imu(f64, [f64; 3], [f64; 3], [f64; 4]),
+    Joints(Encoders),
+}
+
+/// The on-board invariant EKF and the IMU and encoder messages in flight to it: each reaches the
+/// filter at its log time (the transport's delay), in the order they arrive; a lost one never does.
+struct Onboard {
+    filter: OnboardInEkf,
+    in_flight: Vec<(u64, Reading)>,
+    gyro: [f64; 3],
+    /// The last IMU attitude received (x, y, z, w); `None` before the first.
+    attitude: Option<[f64; 4]>,
+}
+
+impl Onboard {
+    fn send(&mut self, log_time: Option<u64>, reading: Reading) {
+        if let Some(t) = log_time {
+            self.in_flight.push((t, reading));
+        }
+    }
+
+    /// Feeds the filter every reading that has arrived by `now` (ns), oldest first.
+    fn receive(&mut self, now: u64) {
+        let mut arrived: Vec<(u64, Reading)> = vec![];
+        let mut i = 0;
+        while i < self.in_flight.len() {
+            if self.in_flight[i].0 <= now {
+                arrived.push(self.in_flight.swap_remove(i));
+            } else {
+                i += 1;
+            }
+        }
+        arrived.sort_by_key(|(t, _)| *t);
+        for (_, r) in arrived {
+            match r {
+                Reading::Imu(t, gyro, accel, attitude) => {
+                    self.filter.imu(t, gyro, accel);
+                    (self.gyro, self.attitude) = (gyro, Some(attitude));
+                }
+                Reading::Joints(enc) => self.filter.encoders(&enc),
+            }
+        }
+    }
+}
+
 /// Which messages one physics step delivered: their log times (None when not due or lost).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Delivered {
@@ -118,6 +168,8 @@ pub struct Sensors {
     position_step: [f64; 14],
     gyro_cutoff: f64,
     accel_cutoff: f64,
+    /// `state_estimate = "inekf"`: the filter on board and what it has been sent.
+    onboard: Option<Onboard>,
     pub imu: Imu,
     pub joints: JointState,
     pub odom: Odometry,
@@ -150,6 +202,15 @@ impl Sensors {
             position_step[i] = encoder_step(noise.motor_encoder_bits, gear[i]);
         }
         let imu_limits = sim.imu_sensors();
+        let onboard = match noise.state_estimate {
+            StateEstimator::NoisyTruth => None,
+            StateEstimator::Inekf => Some(Onboard {
+                filter: OnboardInEkf::new(Kinematics::from_model(sim.model().clone(), Path::new("the Cassie model"))?),
+                in_flight: vec![],
+                gyro: [0.0; 3],
+                attitude: None,
+            }),
+        };
         let lag_steps = (noise.estimator_lag_ms * 1e-3 / sim_dt).round() as usize;
         let mut odom =
             Odometry { header: Header::new(0, "world"), child_frame_id: "pelvis".into(), ..Odometry::default() };
@@ -179,6 +240,7 @@ impl Sensors {
             position_step,
             gyro_cutoff: imu_limits.gyro_cutoff,
             accel_cutoff: imu_limits.accel_cutoff,
+            onboard,
             imu: Imu {
                 header: Header::new(0, "pelvis"),
                 angular_velocity_covariance: diag3(noise.gyro_noise.powi(2)),
@@ -223,17 +285,35 @@ impl Sensors {
             ang_body: [v[3], v[4], v[5]],
         });
         let stamp = stamp_ns(s.time);
+        if k == 0
+            && let Some(o) = &mut self.onboard
+        {
+            // Initialised standing, before the policy runs, as a robot's estimator is.
+            o.filter.initialise([q[0], q[1], q[2]], [q[3], q[4], q[5], q[6]], [v[0], v[1], v[2]]);
+        }
         let mut out = Delivered::default();
         if k.is_multiple_of(self.every[0] as u64) {
             self.sample_imu(s, stamp);
             out.imu = self.transport[0].deliver(stamp);
+            if let Some(o) = &mut self.onboard {
+                let m = &self.imu;
+                o.send(out.imu, Reading::Imu(s.time, m.angular_velocity, m.linear_acceleration, m.orientation));
+            }
         }
         if k.is_multiple_of(self.every[1] as u64) {
             self.sample_joints(s, stamp);
             out.joint_states = self.transport[1].deliver(stamp);
+            if let Some(o) = &mut self.onboard {
+                let j = &self.joints;
+                o.send(out.joint_states, Reading::Joints(Encoders::from_joint_states(&j.position, &j.velocity)));
+            }
         }
         if k.is_multiple_of(self.every[2] as u64) {
-            self.sample_estimate(s, stamp);
+            if self.onboard.is_some() {
+                self.sample_onboard_estimate(stamp);
+            } else {
+                self.sample_estimate(s, stamp);
+            }
             out.state_estimate = self.transport[2].deliver(stamp);
         }
         out
@@ -278,6 +358,27 @@ impl Sensors {
             self.joints.effort[i] = 0.0;
         }
         self.joints.header.stamp = Time::from_ns(stamp);
+    }
+
+    /// The on-board filter's estimate from what has reached it by `stamp`: its position and
+    /// body-frame velocity, the IMU's attitude.
+    fn sample_onboard_estimate(&mut self, stamp: u64) {
+        let o = self.onboard.as_mut().expect("the on-board filter runs");
+        o.receive(stamp);
+        let st = o.filter.state();
+        self.odom.position = st.position;
+        // The filter's yaw is unobservable and wanders with the gyro bias: the pose's orientation
+        // is the IMU's own attitude (its heading drifts slowly), the filter's before the first.
+        self.odom.orientation = o.attitude.unwrap_or(xyzw(st.orientation));
+        self.odom.linear = st.velocity_body;
+        self.odom.angular = [0, 1, 2].map(|i| o.gyro[i] - st.gyro_bias[i]);
+        let c = o.filter.velocity_covariance_body();
+        for i in 0..3 {
+            for j in 0..3 {
+                self.odom.twist_covariance[i * 6 + j] = c[(i, j)];
+            }
+        }
+        self.odom.header.stamp = Time::from_ns(stamp);
     }
 
     fn sample_estimate(&mut self, s: &StepSample<'_>, stamp: u64) {

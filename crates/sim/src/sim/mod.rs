@@ -168,6 +168,11 @@ impl CassieSim {
         Ok(sim)
     }
 
+    /// The compiled model (e.g. for a separate kinematics of the same robot).
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+
     /// Physics timestep (s).
     pub fn timestep(&self) -> f64 {
         self.data.model().ffi().opt.timestep
