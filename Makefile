@@ -54,6 +54,7 @@ bench: build jax-venv
 	$(CARGO) bench --bench hdf5
 	$(CARGO) bench --bench mcap_decode
 	$(CARGO) bench --bench envs
+	$(CARGO) bench --bench estimator
 	.deps/venv/bin/python benches/ray_sweep.py
 	CASSETTE_BENCH_1GB=1 $(CARGO) bench --bench convert
 

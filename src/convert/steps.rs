@@ -445,7 +445,7 @@ impl FileSteps {
                     if !std::mem::replace(&mut self.onboard_started, true) {
                         o.initialise_standing(q, &enc);
                     }
-                    o.encoders(&enc);
+                    o.encoders(t, &enc);
                     // The filter's yaw is unobservable and drifts its own way; the log's IMU
                     // attitude stays the pose's orientation, the velocity is in the body frame,
                     // and the height is the stance feet's (the filter's z drifts slowly).

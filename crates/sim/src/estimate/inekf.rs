@@ -105,6 +105,9 @@ pub struct InEkf {
     cov: DMatrix<f64>,
     /// Time not yet integrated (after non-finite samples).
     pending_dt: f64,
+    /// [`InEkf::propagate_mean`]: the state the covariance was last brought to, and the time
+    /// since, not yet propagated into it.
+    cov_behind: Option<(Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64)>,
     pub counts: InEkfCounts,
 }
 
@@ -149,6 +152,19 @@ pub fn gamma(m: usize, w: &Vector3<f64>) -> Matrix3<f64> {
     }
 }
 
+/// Γ₀, Γ₁ and Γ₂ of one w, sharing its norm, sine, cosine and (w×)² (the IMU-rate hot path).
+pub fn gammas(w: &Vector3<f64>) -> [Matrix3<f64>; 3] {
+    let t = w.norm();
+    if t < 1e-5 {
+        return [0, 1, 2].map(|m| gamma(m, w));
+    }
+    let (k, i) = (skew(w), Matrix3::identity());
+    let kk = k * k;
+    let (s, c, t2) = (t.sin(), t.cos(), t * t);
+    let (a, b) = ((1.0 - c) / t2, (t - s) / (t2 * t));
+    [i + (s / t) * k + a * kk, i + a * k + b * kk, 0.5 * i + b * k + ((t2 + 2.0 * c - 2.0) / (2.0 * t2 * t2)) * kk]
+}
+
 /// (24) integrated exactly for a constant unbiased rate ω and specific force a over dt:
 /// R⁺ = R Γ₀(ω dt), v⁺ = v + R Γ₁(ω dt) a dt + g dt, p⁺ = p + v dt + R Γ₂(ω dt) a dt² + ½ g dt².
 pub fn integrate(
@@ -159,10 +175,10 @@ pub fn integrate(
     a: &Vector3<f64>,
     dt: f64,
 ) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>) {
-    let phi = w * dt;
-    let r1 = r * gamma(0, &phi);
-    let v1 = v + r * gamma(1, &phi) * a * dt + GRAVITY * dt;
-    let p1 = p + v * dt + r * gamma(2, &phi) * a * dt * dt + 0.5 * GRAVITY * dt * dt;
+    let [g0, g1, g2] = gammas(&(w * dt));
+    let r1 = r * g0;
+    let v1 = v + r * g1 * a * dt + GRAVITY * dt;
+    let p1 = p + v * dt + r * g2 * a * dt * dt + 0.5 * GRAVITY * dt * dt;
     (r1, v1, p1)
 }
 
@@ -184,6 +200,7 @@ impl InEkf {
             ba: Vector3::zeros(),
             cov: DMatrix::zeros(15, 15),
             pending_dt: 0.0,
+            cov_behind: None,
             counts: InEkfCounts::default(),
         };
         f.cov = f.initial_covariance();
@@ -193,6 +210,7 @@ impl InEkf {
     /// Sets the pose and velocity (contacts are dropped; the covariance is the initial one).
     pub fn set_state(&mut self, r: Matrix3<f64>, v: Vector3<f64>, p: Vector3<f64>) {
         (self.r, self.v, self.p) = (r, v, p);
+        self.cov_behind = None;
         self.contacts.clear();
         self.cov = self.initial_covariance();
     }
@@ -209,6 +227,7 @@ impl InEkf {
     pub fn biases(&self) -> (Vector3<f64>, Vector3<f64>) {
         (self.bg, self.ba)
     }
+    /// The covariance as of the last correction or flush.
     pub fn covariance(&self) -> &DMatrix<f64> {
         &self.cov
     }
@@ -242,6 +261,15 @@ impl InEkf {
     /// Propagates over `dt` seconds with the gyro ω̃ (rad/s) and accelerometer specific force ã
     /// (m/s²), both in the IMU frame, held over the interval.
     pub fn propagate(&mut self, gyro: [f64; 3], accel: [f64; 3], dt: f64) {
+        self.propagate_mean(gyro, accel, dt);
+        self.flush_covariance();
+    }
+
+    /// [`InEkf::propagate`] of the state only: the covariance follows over the whole interval
+    /// at the next correction (or [`InEkf::flush_covariance`]), with Φ of the state the interval
+    /// began at. At the IMU rate between corrections a few ms apart this saves one n×n
+    /// propagation per sample.
+    pub fn propagate_mean(&mut self, gyro: [f64; 3], accel: [f64; 3], dt: f64) {
         if !(dt.is_finite() && dt > 0.0) {
             return;
         }
@@ -258,8 +286,18 @@ impl InEkf {
         let a = Vector3::from(accel) - self.ba;
         let (r0, v0, p0) = (self.r, self.v, self.p);
         (self.r, self.v, self.p) = integrate(&r0, &v0, &p0, &w, &a, dt);
-        self.propagate_covariance(&r0, &v0, &p0, dt);
-        self.check_covariance();
+        match &mut self.cov_behind {
+            Some(behind) => behind.3 += dt,
+            None => self.cov_behind = Some((r0, v0, p0, dt)),
+        }
+    }
+
+    /// Brings the covariance up to the state (after [`InEkf::propagate_mean`]).
+    pub fn flush_covariance(&mut self) {
+        if let Some((r, v, p, dt)) = self.cov_behind.take() {
+            self.propagate_covariance(&r, &v, &p, dt);
+            self.check_covariance();
+        }
     }
 
     /// Φ P Φᵀ + Φ Ad Q Adᵀ Φᵀ dt with A of (29) at the state before the step (36).
@@ -311,6 +349,7 @@ impl InEkf {
     /// IMU → foot position s in the IMU frame (m), its covariance (m²)). A foot that lands is
     /// added from the current pose; a foot not listed or not in stance is removed.
     pub fn correct(&mut self, feet: &[(usize, bool, Vector3<f64>, Matrix3<f64>)]) {
+        self.flush_covariance();
         let ok = |s: &Vector3<f64>, c: &Matrix3<f64>| s.iter().chain(c.iter()).all(|x| x.is_finite());
         let keep: Vec<usize> = feet.iter().filter(|f| f.1 && ok(&f.2, &f.3)).map(|f| f.0).collect();
         self.counts.non_finite_kinematics += feet.iter().filter(|f| f.1 && !ok(&f.2, &f.3)).count() as u64;
@@ -339,6 +378,7 @@ impl InEkf {
     /// e.g. from a stance leg's encoder rates: v_b = −(ω × s + J_b q̇). It has the right-invariant
     /// form (40) with b = [0, 1, 0, …]: z = R̄ v_b − v̄, H = [0 I 0 …].
     pub fn correct_velocity(&mut self, v_body: &Vector3<f64>, c: &Matrix3<f64>) {
+        self.flush_covariance();
         if !v_body.iter().chain(c.iter()).all(|x| x.is_finite()) {
             self.counts.non_finite_kinematics += 1;
             return;

@@ -4,7 +4,7 @@
 //! - Every IMU sample propagates the filter (`inekf.rs`, (24)-(36)) with the previous sample's
 //!   gyro and specific force held over the interval between their stamps, at the noise the
 //!   sensor model quotes per 2 kHz sample (`InEkfNoise::default`).
-//! - Every encoder sample corrects it ((40)-(42)) with each stance foot's position in the pelvis
+//! - Encoder samples correct it, at most `CORRECTION_HZ` times a second, ((40)-(42)) with each stance foot's position in the pelvis
 //!   (IMU) frame from the encoders through the model, s = FK(q_enc), noise J_b Σ_enc J_bᵀ plus the
 //!   model's floor, then with the stance legs' velocity, v_b = −(ω × s + ṡ) (a planted foot is
 //!   still; ṡ from the encoder rates). Stance comes from the spring-deflection force estimate with its hysteresis
@@ -16,12 +16,17 @@
 //!   before the policy runs).
 //!
 //! Samples with NaN are carried over, never integrated (the filter counts them).
-use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 
 use super::inekf::{InEkf, InEkfCounts, InEkfNoise};
 use super::kinematics::{Encoders, Kinematics};
 use super::{ContactDetector, foot_forces};
 use crate::sim::cassie::{MOTOR_QVEL, SPRING_QVEL};
+
+/// Corrections per second at most. The 2 kHz encoder stream carries little more than this: the
+/// kinematics, the force estimate and two corrections cost about 65 µs a sample, and at 200 Hz the
+/// filter keeps the accuracy of every sample (docs/state-estimation.md) at a tenth of the cost.
+pub const CORRECTION_HZ: f64 = 100.0;
 
 /// Noise of the stance legs' velocity measurement per encoder sample and axis (m/s): the encoder
 /// rates' noise through the leg (about 5e-3 from the motors, 2.5e-2 from the springs) and the
@@ -51,6 +56,7 @@ pub struct OnboardInEkf {
     /// The IMU in the pelvis frame (m).
     offset: Vector3<f64>,
     stance_height: f64,
+    last_correction: Option<f64>,
 }
 
 fn rotation(q: [f64; 4]) -> Matrix3<f64> {
@@ -66,7 +72,15 @@ impl OnboardInEkf {
     pub fn with_noise(kin: Kinematics, noise: InEkfNoise) -> OnboardInEkf {
         let offset = Vector3::from(kin.imu_offset);
         let filter = InEkf::new(noise);
-        OnboardInEkf { kin, contact: ContactDetector::default(), filter, last_imu: None, offset, stance_height: 1.0 }
+        OnboardInEkf {
+            kin,
+            contact: ContactDetector::default(),
+            filter,
+            last_imu: None,
+            offset,
+            stance_height: 1.0,
+            last_correction: None,
+        }
     }
 
     /// Starts (or restarts) from the pelvis at rest: world position, w-first orientation, world
@@ -77,6 +91,7 @@ impl OnboardInEkf {
         self.stance_height = position[2];
         self.contact = ContactDetector::default();
         self.last_imu = None;
+        self.last_correction = None;
     }
 
     /// Starts from a robot standing still: orientation (w-first) from its IMU, the pelvis above
@@ -93,15 +108,21 @@ impl OnboardInEkf {
         if let Some((t0, g0, a0)) = self.last_imu
             && t > t0
         {
-            self.filter.propagate(g0, a0, t - t0);
+            self.filter.propagate_mean(g0, a0, t - t0);
         }
         if self.last_imu.is_none_or(|(t0, ..)| t > t0) {
             self.last_imu = Some((t, gyro, accel));
         }
     }
 
-    /// An encoder sample: the stance feet's kinematics correct the filter.
-    pub fn encoders(&mut self, enc: &Encoders) {
+    /// An encoder sample stamped `t` (s): the stance feet's kinematics correct the filter, at
+    /// most [`CORRECTION_HZ`] times a second (samples sooner after the last correction are
+    /// skipped).
+    pub fn encoders(&mut self, t: f64, enc: &Encoders) {
+        if self.last_correction.is_some_and(|t0| t - t0 < 1.0 / CORRECTION_HZ - 1e-9) {
+            return;
+        }
+        self.last_correction = Some(t);
         // The pelvis at the origin, level: the feet come out in the pelvis (IMU) frame.
         let q = self.kin.configure([0.0; 3], [1.0, 0.0, 0.0, 0.0], enc);
         let stance = self.contact.update(&foot_forces(&mut self.kin, &q));
@@ -153,7 +174,7 @@ impl OnboardInEkf {
         let vb = r.transpose() * f.velocity() - w.cross(&self.offset);
         let v = r * vb;
         let p = f.position() - r * self.offset;
-        let q = UnitQuaternion::from_matrix(&r);
+        let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
         OnboardState {
             position: [p.x, p.y, p.z],
             orientation: [q.w, q.i, q.j, q.k],
@@ -164,7 +185,9 @@ impl OnboardInEkf {
         }
     }
 
-    /// The world-frame velocity block of the covariance, rotated into the pelvis frame: Rᵀ Σ_v R.
+    /// The world-frame velocity block of the covariance as of the last correction, rotated into
+    /// the pelvis frame: Rᵀ Σ_v R (bringing it up to date at every estimate would undo the
+    /// deferred propagation).
     pub fn velocity_covariance_body(&self) -> Matrix3<f64> {
         let r = self.filter.rotation();
         let v = self.filter.covariance().fixed_view::<3, 3>(3, 3).into_owned();

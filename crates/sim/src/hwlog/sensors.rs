@@ -92,7 +92,8 @@ fn normalise(q: [f64; 4]) -> [f64; 4] {
 enum Reading {
     /// Stamp (s), gyro (rad/s), specific force (m/s²), the IMU's attitude (x, y, z, w).
     Imu(f64, [f64; 3], [f64; 3], [f64; 4]),
-    Joints(Encoders),
+    /// Stamp (s), the encoders.
+    Joints(f64, Encoders),
 }
 
 /// The on-board invariant EKF and the IMU and encoder messages in flight to it: each reaches the
@@ -130,7 +131,7 @@ impl Onboard {
                     self.filter.imu(t, gyro, accel);
                     (self.gyro, self.attitude) = (gyro, Some(attitude));
                 }
-                Reading::Joints(enc) => self.filter.encoders(&enc),
+                Reading::Joints(t, enc) => self.filter.encoders(t, &enc),
             }
         }
     }
@@ -305,7 +306,10 @@ impl Sensors {
             out.joint_states = self.transport[1].deliver(stamp);
             if let Some(o) = &mut self.onboard {
                 let j = &self.joints;
-                o.send(out.joint_states, Reading::Joints(Encoders::from_joint_states(&j.position, &j.velocity)));
+                o.send(
+                    out.joint_states,
+                    Reading::Joints(s.time, Encoders::from_joint_states(&j.position, &j.velocity)),
+                );
             }
         }
         if k.is_multiple_of(self.every[2] as u64) {
