@@ -86,6 +86,16 @@ flag_values! {
     }
 }
 
+flag_values! {
+    /// What publishes the estimated-state condition's `/state_estimate`.
+    StateEstimateFlag => cassette::hwlog::StateEstimator {
+        /// The contact-aided invariant EKF on board, on the noisy sensor messages.
+        Inekf => cassette::hwlog::StateEstimator::Inekf,
+        /// The truth with white noise, a lag and a drift (the hardware-log default).
+        NoisyTruth => cassette::hwlog::StateEstimator::NoisyTruth,
+    }
+}
+
 /// `--shard I/N`: slice I (0-based) of N.
 fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     cassette::collect::plan::parse_shard(s).ok_or_else(|| format!("expected I/N with 0 <= I < N, e.g. 0/4; got {s:?}"))
@@ -225,6 +235,9 @@ pub struct EvaluateArgs {
     /// Seeds the random baseline and the sensor noise of the estimated state.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// What gives the estimated-state condition's pelvis estimate.
+    #[arg(long, value_enum, default_value_t = StateEstimateFlag::NoisyTruth)]
+    pub state_estimate: StateEstimateFlag,
 }
 
 #[derive(Debug, Args)]

@@ -50,13 +50,14 @@ pub fn run(printer: &Printer, cli: &Cli, a: &EvaluateArgs) -> anyhow::Result<i32
             },
             _ => targets.clone(),
         };
-        let mut evaluator = Evaluator::under(&assets, t, a.seed, condition)?;
+        let mut evaluator = Evaluator::under(&assets, t, a.seed, condition, a.state_estimate.into())?;
         // A fresh policy per condition: a recurrent one starts each from its initial state.
         let result = evaluator.evaluate(cassette::policy::load_policy(&a.policy)?)?;
         rows.push(Row { condition, result });
     }
     printer.summary(
-        &serde_json::json!({ "policy": a.policy, "dataset": a.dataset, "results": rows, "skipped": skipped }),
+        &serde_json::json!({ "policy": a.policy, "dataset": a.dataset, "results": rows, "skipped": skipped,
+                             "state_estimate": cassette::hwlog::StateEstimator::from(a.state_estimate) }),
         || {
             println!("{} on the commands of {}", a.policy.display(), a.dataset.display());
             println!("{:<18} {:>9} {:>6} {:>12} {:>9}", "condition", "score", "falls", "speed error", "commands");

@@ -1,6 +1,7 @@
 //! The estimated-state condition: the policy acts on what a robot's own stack would tell it. Every
 //! physics step goes through the hardware-log sensors (`hwlog::Sensors`: noise, biases, drift,
-//! quantisation, estimator lag, lost messages); at every control step the latest delivered
+//! quantisation, lost messages, and the state estimate: the invariant EKF on board, or the
+//! noisy-truth model with its lag); at every control step the latest delivered
 //! messages become a [`Measurement`], cassette's estimator rebuilds qpos/qvel from it (the pelvis
 //! from the logged state estimate, as the shipped converter recipe does) and the observation is
 //! built from that estimate. The reward, falls and tracking are still scored on the truth.
@@ -13,7 +14,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use cassette_sim::env::Env;
 use cassette_sim::env::cassie::EpisodePlan;
 use cassette_sim::estimate::{AccelerationIntegral, Encoders, Estimator, Measurement, PelvisState, world_acceleration};
-use cassette_sim::hwlog::{NoiseModel, Sensors};
+use cassette_sim::hwlog::{NoiseModel, Sensors, StateEstimator};
 use cassette_sim::policy::Policy;
 use cassette_sim::rollout::{Behaviour, EpisodeObserver, PolicyBehaviour};
 use cassette_sim::sim::math::rotate_by;
@@ -106,10 +107,15 @@ pub struct EstimatedSetup {
 }
 
 impl EstimatedSetup {
-    /// The default hardware-log noise model and the estimator of the Cassie model in `assets`.
-    pub fn standard(assets: &Path, seed: u64) -> cassette_data::error::Result<EstimatedSetup> {
+    /// The default hardware-log noise model with `/state_estimate` from `state_estimate`, and the
+    /// estimator of the Cassie model in `assets`.
+    pub fn standard(
+        assets: &Path,
+        seed: u64,
+        state_estimate: StateEstimator,
+    ) -> cassette_data::error::Result<EstimatedSetup> {
         let estimator = Estimator::load(&assets.join(cassette_sim::assets::MODEL_DIR))?;
-        Ok(EstimatedSetup { estimator, noise: NoiseModel::default(), seed })
+        Ok(EstimatedSetup { estimator, noise: NoiseModel { state_estimate, ..NoiseModel::default() }, seed })
     }
 }
 
@@ -222,7 +228,7 @@ mod tests {
             inner: cassette_sim::policy::load_policy(assets.join(cassette_sim::assets::APEX_POLICY)).unwrap(),
             seen: seen.clone(),
         });
-        let mut setup = EstimatedSetup::standard(&assets, 3).unwrap();
+        let mut setup = EstimatedSetup::standard(&assets, 3, StateEstimator::NoisyTruth).unwrap();
         setup.noise = noise;
         let plan = EpisodePlan {
             episode_id: 0,

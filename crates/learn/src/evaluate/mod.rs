@@ -26,6 +26,7 @@ use cassette_data::error::Result;
 use cassette_data::rng::Rng;
 use cassette_sim::env::Env;
 use cassette_sim::env::cassie::{Cassie, EpisodePlan};
+pub use cassette_sim::hwlog::StateEstimator;
 use cassette_sim::policy::Policy;
 use cassette_sim::rollout::{Outcome, PolicyBehaviour, run_plan};
 use cassette_sim::sim::cassie::{NQ, NV};
@@ -118,17 +119,24 @@ struct Run {
 impl Evaluator {
     /// Loads the simulator and measures R_random for every command (seeded).
     pub fn new(assets_dir: &Path, targets: EvalTargets, seed: u64) -> Result<Evaluator> {
-        Evaluator::under(assets_dir, targets, seed, Condition::Clean)
+        Evaluator::under(assets_dir, targets, seed, Condition::Clean, StateEstimator::default())
     }
 
     /// `new` under `condition`: one push in every episode (the random baseline's too), or the
     /// policy acting on the estimated state. Held-out commands are the caller's targets
     /// (`conditions::held_out`); here they run as clean.
-    pub fn under(assets_dir: &Path, targets: EvalTargets, seed: u64, condition: Condition) -> Result<Evaluator> {
+    /// `state_estimate` publishes the estimated condition's `/state_estimate`.
+    pub fn under(
+        assets_dir: &Path,
+        targets: EvalTargets,
+        seed: u64,
+        condition: Condition,
+        state_estimate: StateEstimator,
+    ) -> Result<Evaluator> {
         let mut ev = Evaluator::with_random_returns(assets_dir, targets, vec![])?;
         ev.pushes = condition == Condition::Pushes;
         if condition == Condition::EstimatedState {
-            ev.estimated = Some(estimated::EstimatedSetup::standard(assets_dir, seed)?);
+            ev.estimated = Some(estimated::EstimatedSetup::standard(assets_dir, seed, state_estimate)?);
         }
         let (od, low, high) = (ev.targets.layout.dim(), ev.targets.action_low.clone(), ev.targets.action_high.clone());
         let mut random: Box<dyn Policy> = Box::new(UniformRandom::new(od, low, high, seed ^ 0x5eed_0f_7a4d));
