@@ -46,6 +46,16 @@ pub struct Kinematics {
     pub k_heel: f64,
     /// Where the IMU sits in the pelvis frame (m): the `imu` site, on the pelvis body.
     pub imu_offset: [f64; 3],
+    /// Each foot's collision capsule, where it touches the ground.
+    pub soles: [Sole; 2],
+}
+
+/// A foot's collision capsule in the foot frame: the centres of its two end spheres (m) and
+/// their radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sole {
+    pub ends: [Vector3<f64>; 2],
+    pub radius: f64,
 }
 
 /// Measured inputs for one instant (the log's encoders and a pelvis estimate).
@@ -122,7 +132,22 @@ impl Kinematics {
             return Err(Error::invalid(&scene, "site imu", "is not on the pelvis body"));
         }
         let imu_offset = model.site_pos()[imu];
-        let mut k = Kinematics { data: MjData::new(Box::new(model)), foot_bodies, loops, k_shin, k_heel, imu_offset };
+        let sole = |side: usize| {
+            let body = foot_bodies[side];
+            let g = (0..model.ffi().ngeom as usize)
+                .find(|&g| {
+                    model.geom_bodyid()[g] as usize == body && model.geom_type()[g] == MjtGeomBase::mjGEOM_CAPSULE
+                })
+                .ok_or_else(|| Error::invalid(&scene, "foot", "a foot body has no collision capsule"))?;
+            let [w, x, y, z] = model.geom_quat()[g];
+            let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+            let (centre, size) = (Vector3::from(model.geom_pos()[g]), model.geom_size()[g]);
+            let half = q * Vector3::new(0.0, 0.0, size[1]);
+            Ok::<Sole, Error>(Sole { ends: [centre - half, centre + half], radius: size[0] })
+        };
+        let soles = [sole(0)?, sole(1)?];
+        let mut k =
+            Kinematics { data: MjData::new(Box::new(model)), foot_bodies, loops, k_shin, k_heel, imu_offset, soles };
         k.data.qpos_mut().copy_from_slice(&STANDING_QPOS);
         k.data.kinematics();
         Ok(k)
@@ -217,6 +242,29 @@ impl Kinematics {
     /// World position of a foot body origin (after `update` / `configure`).
     pub fn foot_position(&self, side: usize) -> [f64; 3] {
         self.data.xpos()[self.foot_bodies[side]]
+    }
+
+    /// World position of a point given in a foot's frame (after `update` / `configure`).
+    pub fn foot_point(&self, side: usize, local: &Vector3<f64>) -> Vector3<f64> {
+        let body = self.foot_bodies[side];
+        let r = Matrix3::from_row_slice(&self.data.xmat()[body]);
+        Vector3::from(self.data.xpos()[body]) + r * local
+    }
+
+    /// World velocity of a point given in a foot's frame, J(q) · q̇ at that point.
+    pub fn foot_point_velocity(&self, side: usize, local: &Vector3<f64>, qvel: &[f64; NV]) -> Vector3<f64> {
+        let body = self.foot_bodies[side];
+        let p = self.foot_point(side, local);
+        let (jacp, _) = self.data.jac(true, false, &[p.x, p.y, p.z], body);
+        let v = FootJacobian::from_row_slice(&jacp) * SMatrix::<f64, NV, 1>::from_column_slice(qvel);
+        Vector3::new(v[0], v[1], v[2])
+    }
+
+    /// Translational Jacobian of a point given in a foot's frame.
+    pub fn foot_point_jacobian(&self, side: usize, local: &Vector3<f64>) -> FootJacobian {
+        let p = self.foot_point(side, local);
+        let (jacp, _) = self.data.jac(true, false, &[p.x, p.y, p.z], self.foot_bodies[side]);
+        FootJacobian::from_row_slice(&jacp)
     }
 
     /// Translational Jacobian of a foot body origin (after `update` / `configure`).

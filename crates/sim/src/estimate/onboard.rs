@@ -4,11 +4,14 @@
 //! - Every IMU sample propagates the filter (`inekf.rs`, (24)-(36)) with the previous sample's
 //!   gyro and specific force held over the interval between their stamps, at the noise the
 //!   sensor model quotes per 2 kHz sample (`InEkfNoise::default`).
-//! - Encoder samples correct it, at most `CORRECTION_HZ` times a second, ((40)-(42)) with each stance foot's position in the pelvis
-//!   (IMU) frame from the encoders through the model, s = FK(q_enc), noise J_b Σ_enc J_bᵀ plus the
-//!   model's floor, then with the stance legs' velocity, v_b = −(ω × s + ṡ) (a planted foot is
-//!   still; ṡ from the encoder rates). Stance comes from the spring-deflection force estimate with its hysteresis
-//!   (`grf.rs`); feet are added to and removed from the state as they land and lift.
+//! - Encoder samples correct it ((40)-(42)), at most `CORRECTION_HZ` times a second, with the
+//!   point of each stance foot's sole that bears on the ground, s = FK(q_enc) in the pelvis (IMU)
+//!   frame: the lower end of the foot's collision capsule when it is tilted (heel strike, toe-off),
+//!   its middle when flat (the foot origin itself moves as the foot pivots). Noise J Σ_enc Jᵀ plus
+//!   the model's floor. Then with the stance legs' velocity v_b = −(ω × s + ṡ) (a planted point
+//!   is still; ṡ from the encoder rates). Stance comes from the spring-deflection force estimate
+//!   with its hysteresis (`grf.rs`, at `STANCE_ON` and `STANCE_OFF`); contact points are added
+//!   and removed as feet land, lift or change the point they bear on.
 //! - The filter's body is the IMU, which sits `Kinematics::imu_offset` (r) from the pelvis
 //!   origin: the feet are measured from it (s − r), and the pelvis state is reported from it,
 //!   p = p_imu − R r, v_b = v_b,imu − ω × r.
@@ -32,6 +35,17 @@ pub const CORRECTION_HZ: f64 = 100.0;
 /// rates' noise through the leg (about 5e-3 from the motors, 2.5e-2 from the springs) and the
 /// rolling foot's model error. Chosen on the speed sweep's logs (docs/state-estimation.md).
 pub const STANCE_VELOCITY_SIGMA: f64 = 0.05;
+
+/// Stance starts above this foot force (N) and ends below `STANCE_OFF`: a swinging leg's spring
+/// deflection reads 80-120 N at 2-3 m/s (its inertia) while the stance foot carries 300-600 N,
+/// so the reward's thresholds (`ContactDetector::default`, 120 and 80 N) would plant a swinging
+/// foot. A robot standing still in double support (about 150 N a foot) is then in swing for the
+/// filter, which runs on the IMU alone until a foot carries more (docs/state-estimation.md).
+pub const STANCE_ON: f64 = 250.0;
+pub const STANCE_OFF: f64 = 200.0;
+
+/// Height difference (m) between a sole's two ends under which the foot counts as flat.
+pub const LEVEL: f64 = 0.01;
 
 /// The filter's pelvis state: world position, w-first orientation (pelvis → world), velocity
 /// in the world and the pelvis frames, and the gyro bias estimate.
@@ -74,7 +88,7 @@ impl OnboardInEkf {
         let filter = InEkf::new(noise);
         OnboardInEkf {
             kin,
-            contact: ContactDetector::default(),
+            contact: ContactDetector::new(STANCE_ON, STANCE_OFF),
             filter,
             last_imu: None,
             offset,
@@ -89,18 +103,20 @@ impl OnboardInEkf {
         let r = rotation(orientation);
         self.filter.set_state(r, Vector3::from(velocity), Vector3::from(position) + r * self.offset);
         self.stance_height = position[2];
-        self.contact = ContactDetector::default();
+        self.contact = ContactDetector::new(STANCE_ON, STANCE_OFF);
         self.last_imu = None;
         self.last_correction = None;
     }
 
     /// Starts from a robot standing still: orientation (w-first) from its IMU, the pelvis above
-    /// the lower foot at its standing height, at the horizontal origin.
+    /// the lowest point of the soles resting on the ground, at the horizontal origin.
     pub fn initialise_standing(&mut self, orientation: [f64; 4], enc: &Encoders) {
         self.kin.configure([0.0; 3], [1.0, 0.0, 0.0, 0.0], enc);
         let r = rotation(orientation);
-        let lowest = (0..2).map(|s| (r * Vector3::from(self.kin.foot_position(s))).z).fold(f64::INFINITY, f64::min);
-        self.initialise([0.0, 0.0, super::FOOT_ORIGIN_HEIGHT - lowest], orientation, [0.0; 3]);
+        let height = (0..2)
+            .flat_map(|s| self.kin.soles[s].ends.map(|e| self.kin.soles[s].radius - (r * self.kin.foot_point(s, &e)).z))
+            .fold(f64::NEG_INFINITY, f64::max);
+        self.initialise([0.0, 0.0, height], orientation, [0.0; 3]);
     }
 
     /// An IMU sample stamped `t` (s): propagates over the interval since the previous one.
@@ -126,22 +142,26 @@ impl OnboardInEkf {
         // The pelvis at the origin, level: the feet come out in the pelvis (IMU) frame.
         let q = self.kin.configure([0.0; 3], [1.0, 0.0, 0.0, 0.0], enc);
         let stance = self.contact.update(&foot_forces(&mut self.kin, &q));
+        let r = self.filter.rotation();
+        let points = [0, 1].map(|side| self.contact_point(side, &r));
         let noise = &self.filter.noise;
         let (sigma, floor) = (noise.encoder.powi(2), Matrix3::identity() * noise.kinematic_floor.powi(2));
         let feet: Vec<_> = (0..2)
             .map(|side| {
-                let s = Vector3::from(self.kin.foot_position(side)) - self.offset;
-                let jac = self.kin.foot_jacobian(side);
+                let (which, local) = points[side];
+                let s = self.kin.foot_point(side, &local) - self.offset;
+                let jac = self.kin.foot_point_jacobian(side, &local);
                 let mut cov = floor;
                 for &col in MOTOR_QVEL.iter().chain(&SPRING_QVEL) {
                     let jb = jac.column(col);
                     cov += sigma * jb * jb.transpose();
                 }
-                (side, stance[side], s, cov)
+                // A new point of the sole is a new contact: the old one is dropped, this one added.
+                (3 * side + which, stance[side], s, cov)
             })
             .collect();
         self.filter.correct(&feet);
-        // The stance legs' velocity: a planted foot is still, so v_b = −(ω × s + ṡ), ṡ the foot's
+        // The stance legs' velocity: a planted point is still, so v_b = −(ω × s + ṡ), ṡ its
         // velocity in the pelvis frame from the encoder rates; the mean over the stance feet.
         if stance[0] || stance[1] {
             let w = self.last_imu.map_or(Vector3::zeros(), |(_, g, _)| Vector3::from(g) - self.filter.biases().0);
@@ -149,8 +169,9 @@ impl OnboardInEkf {
             let legs: Vec<Vector3<f64>> = (0..2)
                 .filter(|&s| stance[s])
                 .map(|s| {
-                    let foot = Vector3::from(self.kin.foot_position(s)) - self.offset;
-                    -(w.cross(&foot) + Vector3::from(self.kin.foot_velocity(s, &qvel)))
+                    let local = points[s].1;
+                    let point = self.kin.foot_point(s, &local) - self.offset;
+                    -(w.cross(&point) + self.kin.foot_point_velocity(s, &local, &qvel))
                 })
                 .collect();
             let v = legs.iter().sum::<Vector3<f64>>() / legs.len() as f64;
@@ -159,10 +180,25 @@ impl OnboardInEkf {
         let r = self.filter.rotation();
         let heights: Vec<f64> = (0..2)
             .filter(|&s| stance[s])
-            .map(|s| super::FOOT_ORIGIN_HEIGHT - (r * Vector3::from(self.kin.foot_position(s))).z)
+            .map(|s| self.kin.soles[s].radius - (r * self.kin.foot_point(s, &points[s].1)).z)
             .collect();
         if !heights.is_empty() {
             self.stance_height = heights.iter().sum::<f64>() / heights.len() as f64;
+        }
+    }
+
+    /// The point of a foot's sole that bears on the ground, in the foot frame, and which it is
+    /// (0, 1: an end of the capsule, 2: its middle): the lower end when the sole is tilted more
+    /// than `LEVEL` in the world (`r`, the filter's orientation), else the middle.
+    fn contact_point(&self, side: usize, r: &Matrix3<f64>) -> (usize, Vector3<f64>) {
+        let ends = self.kin.soles[side].ends;
+        let z = ends.map(|e| (r * self.kin.foot_point(side, &e)).z);
+        if (z[0] - z[1]).abs() < LEVEL {
+            (2, (ends[0] + ends[1]) / 2.0)
+        } else if z[0] < z[1] {
+            (0, ends[0])
+        } else {
+            (1, ends[1])
         }
     }
 

@@ -235,36 +235,36 @@ fn rms(xs: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// `state_estimate = "inekf"`: the on-board invariant EKF, fed the noisy, quantised, delayed
-/// messages of the default sensor model, tracks a 1 m/s apex walk's body-frame velocity and tilt.
+/// messages of the default sensor model, tracks apex walks over the speed sweep (0-3 m/s, 10 s
+/// each): body-frame velocity, tilt and heading.
 #[test]
 fn the_onboard_invariant_ekf_tracks_the_walk_from_the_noisy_messages() {
-    let (mut env, mut behaviour) = apex();
     let noise = NoiseModel { state_estimate: super::StateEstimator::Inekf, ..NoiseModel::default() };
-    let (sensors, _) = Sensors::new(&noise, 3, 7, env.sim(), Path::new("t.toml")).unwrap();
-    let mut watch = AgainstTruth { sensors, velocity: vec![], tilt: vec![], yaw: vec![] };
-    let plan = EpisodePlan { policy_steps: 200, command_turn_rate: 0.0, ..PLAN };
-    let started = std::time::Instant::now();
-    let Outcome::Done(_) =
-        run_plan(&mut env, &mut behaviour, &plan, Some(&mut watch as &mut dyn EpisodeObserver)).unwrap()
-    else {
-        panic!("diverged")
-    };
-    let secs = started.elapsed().as_secs_f64();
-    let axis = |k: usize| rms(watch.velocity.iter().map(|e| e[k]));
-    let max = watch.velocity.iter().map(|e| e.iter().map(|x| x * x).sum::<f64>().sqrt()).fold(0.0, f64::max);
-    let tilt = rms(watch.tilt.iter().copied());
-    let yaw = watch.yaw.iter().fold(0.0f64, |m, y| m.max(y.abs()));
-    eprintln!(
-        "onboard inekf: {} estimates, velocity RMSE x {:.3} y {:.3} z {:.3} m/s (max |e| {max:.3}), tilt RMSE {:.4} rad, largest heading error {yaw:.4} rad, {secs:.2} s for the episode",
-        watch.velocity.len(),
-        axis(0),
-        axis(1),
-        axis(2),
-        tilt
-    );
-    // Measured: 0.021, 0.014, 0.013 m/s; the noisy-truth model's white noise alone is 0.05.
-    assert!(axis(0) < 0.035 && axis(1) < 0.03 && axis(2) < 0.03, "velocity RMSE");
-    assert!(max < 0.1, "largest velocity error {max}");
-    assert!(tilt < 0.006, "tilt RMSE {tilt}");
-    assert!(yaw < 0.01, "the IMU's attitude gives the heading: {yaw}");
+    for speed in [0.0, 1.0, 2.0, 3.0] {
+        let (mut env, mut behaviour) = apex();
+        let (sensors, _) = Sensors::new(&noise, 3, 7, env.sim(), Path::new("t.toml")).unwrap();
+        let mut watch = AgainstTruth { sensors, velocity: vec![], tilt: vec![], yaw: vec![] };
+        let plan = EpisodePlan { policy_steps: 330, command_turn_rate: 0.0, command_speed: speed, ..PLAN };
+        let observer = Some(&mut watch as &mut dyn EpisodeObserver);
+        let Outcome::Done(_) = run_plan(&mut env, &mut behaviour, &plan, observer).unwrap() else {
+            panic!("diverged at {speed} m/s")
+        };
+        let axis = |k: usize| rms(watch.velocity.iter().map(|e| e[k]));
+        let max = watch.velocity.iter().map(|e| e.iter().map(|x| x * x).sum::<f64>().sqrt()).fold(0.0, f64::max);
+        let tilt = rms(watch.tilt.iter().copied());
+        let yaw = watch.yaw.iter().fold(0.0f64, |m, y| m.max(y.abs()));
+        eprintln!(
+            "onboard inekf at {speed} m/s: {} estimates, velocity RMSE x {:.3} y {:.3} z {:.3} m/s (max |e| {max:.3}), tilt RMSE {tilt:.4} rad, largest heading error {yaw:.4} rad",
+            watch.velocity.len(),
+            axis(0),
+            axis(1),
+            axis(2),
+        );
+        // Measured: at most 0.007, 0.017 and 0.034 m/s over the sweep; the noisy-truth model's
+        // white noise alone is 0.05.
+        assert!(axis(0) < 0.02 && axis(1) < 0.03 && axis(2) < 0.05, "velocity RMSE at {speed} m/s");
+        assert!(max < 0.1, "largest velocity error {max} at {speed} m/s");
+        assert!(tilt < 0.006, "tilt RMSE {tilt}");
+        assert!(yaw < 0.01, "the IMU's attitude gives the heading: {yaw}");
+    }
 }
