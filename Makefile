@@ -38,10 +38,11 @@ demo: build
 	$(BIN) inspect $(DEMO)/turn-only
 	$(BIN) log-info $(DEMO)/speed-only-logs/episode-000000.mcap
 	$(BIN) convert $(DEMO)/speed-only-logs/*.mcap --recipe converters/cassie-ros2.toml --out $(DEMO)/speed-only-hw --truth $(DEMO)/speed-only --force
+	$(BIN) convert $(DEMO)/speed-only-logs/*.mcap --recipe converters/cassie-imu.toml --out $(DEMO)/speed-only-imu --truth $(DEMO)/speed-only --force
 	$(BIN) merge $(DEMO)/speed-only $(DEMO)/speed-only-hw --weights 0.7,0.3 --out $(DEMO)/mix --seed 1 --force
 	$(BIN) validate $(DEMO)/speed-only --force
 	$(BIN) evaluate $(DEMO)/speed-only/validation/bc.safetensors --dataset $(DEMO)/speed-only
-	@echo "demo datasets: $(DEMO)/{speed-only,turn-only,speed-only-hw,mix}; logs: $(DEMO)/speed-only-logs"
+	@echo "demo datasets: $(DEMO)/{speed-only,turn-only,speed-only-hw,speed-only-imu,mix}; logs: $(DEMO)/speed-only-logs"
 
 # Hot-path benchmarks, each printing a ratio against its peer measured in the same run.
 # The trainer bench's JAX peer (jax[cpu] + optax, ~300 MB) runs in .deps/jax-venv, made when

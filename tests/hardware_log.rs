@@ -403,6 +403,18 @@ fn logs_estimated_on_board_say_so_and_convert_against_the_truth() {
         total > 0.93 && forward > 0.93,
         "relabelled from the filter's estimate: total {total}, forward {forward}\n{v}"
     );
+    // converters/cassie-imu.toml ignores the state topic and runs the filter over /imu and /joint_states.
+    let imu_recipe = format!("{}/converters/cassie-imu.toml", ROOT);
+    let out2 = d("imu-only").display().to_string();
+    let mut args2 = vec!["convert"];
+    args2.extend(logs_glob.iter().map(String::as_str));
+    args2.extend(["--recipe", &imu_recipe, "--out", &out2, "--truth", &truth, "--json", "-q"]);
+    let o = cassette(&args2);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["inputs"][0]["pelvis"], "inekf", "{v}");
+    let total = v["fidelity"]["total"]["correlation"].as_f64().unwrap();
+    assert!(total > 0.93, "relabelled without the state topic: total {total}\n{v}");
 
     let bad = recipe_text_with(&r, "state_estimate = \"inekf\"", "state_estimate = \"ekf\"");
     let o = cassette(&[

@@ -341,6 +341,11 @@ mod tests {
         let r = ConvertRecipe::parse(Path::new("cassie-ros2.toml"), SHIPPED).unwrap();
         assert_eq!(r.topics.imu.topic, "/imu");
         assert_eq!(r.topics.joints.names.len(), 14);
+        // The IMU-only twin: the same streams without the state topic, the invariant EKF.
+        let imu = include_str!("../../converters/cassie-imu.toml");
+        let i = ConvertRecipe::parse(Path::new("cassie-imu.toml"), imu).unwrap();
+        assert!(i.topics.state.is_none() && i.estimate.pelvis == PelvisSource::Inekf);
+        assert_eq!((i.topics.imu, i.topics.joints, i.topics.action), (r.topics.imu, r.topics.joints, r.topics.action));
     }
 
     #[test]
