@@ -111,6 +111,13 @@ pub struct InEkf {
     pub counts: InEkfCounts,
 }
 
+/// The rotation matrix of a w-first quaternion (normalised first).
+pub fn rotation(q: [f64; 4]) -> Matrix3<f64> {
+    nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+        .to_rotation_matrix()
+        .into_inner()
+}
+
 /// u× (the cross-product matrix).
 pub fn skew(u: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -u.z, u.y, u.z, 0.0, -u.x, -u.y, u.x, 0.0)
@@ -134,35 +141,27 @@ pub fn log_so3(r: &Matrix3<f64>) -> Vector3<f64> {
     if t < 1e-8 { 0.5 * w } else { w * (t / (2.0 * t.sin())) }
 }
 
-/// Γ_m(w) = Σ_n (w×)ⁿ / (n + m)!: Γ₀ = exp, Γ₁ the left Jacobian, Γ₂ its integral (paper (25)).
+/// Γ_m(w) = Σ_n (w×)ⁿ / (n + m)! for m = 0, 1, 2: Γ₀ = exp, Γ₁ the left Jacobian, Γ₂ its
+/// integral (paper (25)).
 pub fn gamma(m: usize, w: &Vector3<f64>) -> Matrix3<f64> {
-    let t = w.norm();
-    let k = skew(w);
-    let i = Matrix3::identity();
-    if t < 1e-5 {
-        // Series to second order; the closed forms lose precision near zero.
-        let f = |n: usize| (1..=n).map(|x| x as f64).product::<f64>();
-        return i / f(m) + k / f(m + 1) + k * k / f(m + 2);
-    }
-    let (s, c) = (t.sin(), t.cos());
-    match m {
-        0 => exp_so3(w),
-        1 => i + ((1.0 - c) / (t * t)) * k + ((t - s) / (t * t * t)) * k * k,
-        _ => 0.5 * i + ((t - s) / (t * t * t)) * k + ((t * t + 2.0 * c - 2.0) / (2.0 * t.powi(4))) * k * k,
-    }
+    gammas(w)[m]
 }
 
 /// Γ₀, Γ₁ and Γ₂ of one w, sharing its norm, sine, cosine and (w×)² (the IMU-rate hot path).
 pub fn gammas(w: &Vector3<f64>) -> [Matrix3<f64>; 3] {
     let t = w.norm();
-    if t < 1e-5 {
-        return [0, 1, 2].map(|m| gamma(m, w));
-    }
     let (k, i) = (skew(w), Matrix3::identity());
     let kk = k * k;
-    let (s, c, t2) = (t.sin(), t.cos(), t * t);
-    let (a, b) = ((1.0 - c) / t2, (t - s) / (t2 * t));
-    [i + (s / t) * k + a * kk, i + a * k + b * kk, 0.5 * i + b * k + ((t2 + 2.0 * c - 2.0) / (2.0 * t2 * t2)) * kk]
+    if t < 1e-5 {
+        // Series to second order; the closed forms lose precision near zero.
+        let f = |n: usize| (1..=n).map(|x| x as f64).product::<f64>();
+        return [0, 1, 2].map(|m| i / f(m) + k / f(m + 1) + kk / f(m + 2));
+    }
+    // 1 − cos t = 2 sin²(t/2) and t² + 2 cos t − 2 = (t − 2 sin(t/2))(t + 2 sin(t/2)): at the IMU's
+    // angles (~1e-3 rad) the plain forms cancel to a few digits (Γ₂'s last term by several %).
+    let (s, h, t2) = (t.sin(), 2.0 * (0.5 * t).sin(), t * t);
+    let (a, b) = (0.5 * h * h / t2, (t - s) / (t2 * t));
+    [i + (s / t) * k + a * kk, i + a * k + b * kk, 0.5 * i + b * k + ((t - h) * (t + h) / (2.0 * t2 * t2)) * kk]
 }
 
 /// (24) integrated exactly for a constant unbiased rate ω and specific force a over dt:

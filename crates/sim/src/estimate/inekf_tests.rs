@@ -302,9 +302,17 @@ fn the_lie_group_helpers_agree_with_their_definitions() {
     assert!((gamma(1, &w) - series[0]).norm() < 1e-12);
     assert!((gamma(2, &w) - series[1]).norm() < 1e-12);
     assert!((gamma(1, &(w * 1e-7)) - Matrix3::identity()).norm() < 1e-6);
-    // The shared form the IMU rate uses gives the same three, at the IMU's small angles too.
+    // All three against their series, at the IMU's small angles too (where the closed forms
+    // give way to the series).
     for x in [w, w * 1e-3, w * 1e-6] {
-        let g = gammas(&x);
-        (0..3).for_each(|m| assert!((g[m] - gamma(m, &x)).norm() < 1e-12, "Γ{m} at |w| = {}", x.norm()));
+        let (g, k) = (gammas(&x), skew(&x));
+        for m in 0..3 {
+            let (mut series, mut term) = (Matrix3::zeros(), Matrix3::identity());
+            for n in 0..30 {
+                series += term / (1..=n + m).map(|x| x as f64).product::<f64>();
+                term *= k;
+            }
+            assert!((g[m] - series).norm() < 1e-12, "Γ{m} at |w| = {}", x.norm());
+        }
     }
 }

@@ -253,10 +253,7 @@ impl Kinematics {
 
     /// World velocity of a point given in a foot's frame, J(q) · q̇ at that point.
     pub fn foot_point_velocity(&self, side: usize, local: &Vector3<f64>, qvel: &[f64; NV]) -> Vector3<f64> {
-        let body = self.foot_bodies[side];
-        let p = self.foot_point(side, local);
-        let (jacp, _) = self.data.jac(true, false, &[p.x, p.y, p.z], body);
-        let v = FootJacobian::from_row_slice(&jacp) * SMatrix::<f64, NV, 1>::from_column_slice(qvel);
+        let v = self.foot_point_jacobian(side, local) * SMatrix::<f64, NV, 1>::from_column_slice(qvel);
         Vector3::new(v[0], v[1], v[2])
     }
 

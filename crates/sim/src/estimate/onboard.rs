@@ -19,16 +19,17 @@
 //!   before the policy runs).
 //!
 //! Samples with NaN are carried over, never integrated (the filter counts them).
-use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
-use super::inekf::{InEkf, InEkfCounts, InEkfNoise};
+use super::inekf::{InEkf, InEkfNoise, rotation};
 use super::kinematics::{Encoders, Kinematics};
 use super::{ContactDetector, foot_forces};
 use crate::sim::cassie::{MOTOR_QVEL, SPRING_QVEL};
 
 /// Corrections per second at most. The 2 kHz encoder stream carries little more than this: the
-/// kinematics, the force estimate and two corrections cost about 65 µs a sample, and at 200 Hz the
-/// filter keeps the accuracy of every sample (docs/state-estimation.md) at a tenth of the cost.
+/// kinematics, the force estimate and two corrections cost about 65 µs a sample, and at 100 Hz the
+/// filter keeps the accuracy of every sample (50 Hz loses some; docs/state-estimation.md) at a
+/// twentieth of the cost.
 pub const CORRECTION_HZ: f64 = 100.0;
 
 /// Noise of the stance legs' velocity measurement per encoder sample and axis (m/s): the encoder
@@ -48,14 +49,13 @@ pub const STANCE_OFF: f64 = 200.0;
 pub const LEVEL: f64 = 0.01;
 
 /// The filter's pelvis state: world position, w-first orientation (pelvis → world), velocity
-/// in the world and the pelvis frames, and the gyro bias estimate.
+/// in the pelvis frame, and the angular velocity (the last gyro sample less the bias estimate).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OnboardState {
     pub position: [f64; 3],
     pub orientation: [f64; 4],
-    pub velocity_world: [f64; 3],
     pub velocity_body: [f64; 3],
-    pub gyro_bias: [f64; 3],
+    pub angular_velocity: [f64; 3],
     /// The pelvis height above the ground from the stance feet at their standing height (the
     /// last one while no foot is down); unlike the filter's z it does not drift.
     pub stance_height: f64,
@@ -73,19 +73,11 @@ pub struct OnboardInEkf {
     last_correction: Option<f64>,
 }
 
-fn rotation(q: [f64; 4]) -> Matrix3<f64> {
-    UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])).to_rotation_matrix().into_inner()
-}
-
 impl OnboardInEkf {
     /// A filter on `kin`'s robot at the noise of the hardware-log sensor model.
     pub fn new(kin: Kinematics) -> OnboardInEkf {
-        OnboardInEkf::with_noise(kin, InEkfNoise::default())
-    }
-
-    pub fn with_noise(kin: Kinematics, noise: InEkfNoise) -> OnboardInEkf {
         let offset = Vector3::from(kin.imu_offset);
-        let filter = InEkf::new(noise);
+        let filter = InEkf::new(InEkfNoise::default());
         OnboardInEkf {
             kin,
             contact: ContactDetector::new(STANCE_ON, STANCE_OFF),
@@ -144,12 +136,14 @@ impl OnboardInEkf {
         let stance = self.contact.update(&foot_forces(&mut self.kin, &q));
         let r = self.filter.rotation();
         let points = [0, 1].map(|side| self.contact_point(side, &r));
+        // Each bearing point in the pelvis frame (the pelvis is at the origin here).
+        let at = [0, 1].map(|side| self.kin.foot_point(side, &points[side].1));
         let noise = &self.filter.noise;
         let (sigma, floor) = (noise.encoder.powi(2), Matrix3::identity() * noise.kinematic_floor.powi(2));
         let feet: Vec<_> = (0..2)
             .map(|side| {
                 let (which, local) = points[side];
-                let s = self.kin.foot_point(side, &local) - self.offset;
+                let s = at[side] - self.offset;
                 let jac = self.kin.foot_point_jacobian(side, &local);
                 let mut cov = floor;
                 for &col in MOTOR_QVEL.iter().chain(&SPRING_QVEL) {
@@ -164,24 +158,18 @@ impl OnboardInEkf {
         // The stance legs' velocity: a planted point is still, so v_b = −(ω × s + ṡ), ṡ its
         // velocity in the pelvis frame from the encoder rates; the mean over the stance feet.
         if stance[0] || stance[1] {
-            let w = self.last_imu.map_or(Vector3::zeros(), |(_, g, _)| Vector3::from(g) - self.filter.biases().0);
+            let w = self.rate();
             let qvel = Kinematics::velocity([0.0; 3], [0.0; 3], enc);
             let legs: Vec<Vector3<f64>> = (0..2)
                 .filter(|&s| stance[s])
-                .map(|s| {
-                    let local = points[s].1;
-                    let point = self.kin.foot_point(s, &local) - self.offset;
-                    -(w.cross(&point) + self.kin.foot_point_velocity(s, &local, &qvel))
-                })
+                .map(|s| -(w.cross(&(at[s] - self.offset)) + self.kin.foot_point_velocity(s, &points[s].1, &qvel)))
                 .collect();
             let v = legs.iter().sum::<Vector3<f64>>() / legs.len() as f64;
             self.filter.correct_velocity(&v, &(Matrix3::identity() * STANCE_VELOCITY_SIGMA.powi(2)));
         }
         let r = self.filter.rotation();
-        let heights: Vec<f64> = (0..2)
-            .filter(|&s| stance[s])
-            .map(|s| self.kin.soles[s].radius - (r * self.kin.foot_point(s, &points[s].1)).z)
-            .collect();
+        let heights: Vec<f64> =
+            (0..2).filter(|&s| stance[s]).map(|s| self.kin.soles[s].radius - (r * at[s]).z).collect();
         if !heights.is_empty() {
             self.stance_height = heights.iter().sum::<f64>() / heights.len() as f64;
         }
@@ -202,21 +190,23 @@ impl OnboardInEkf {
         }
     }
 
-    /// The pelvis state, from the filter's IMU state and the last gyro sample (the lever arm).
+    /// The angular velocity: the last gyro sample less the filter's bias (zero before one).
+    fn rate(&self) -> Vector3<f64> {
+        self.last_imu.map_or(Vector3::zeros(), |(_, g, _)| Vector3::from(g) - self.filter.biases().0)
+    }
+
+    /// The pelvis state, from the filter's IMU state and the angular rate (the lever arm).
     pub fn state(&self) -> OnboardState {
         let f = &self.filter;
-        let (r, bg) = (f.rotation(), f.biases().0);
-        let w = self.last_imu.map_or(Vector3::zeros(), |(_, g, _)| Vector3::from(g) - bg);
+        let (r, w) = (f.rotation(), self.rate());
         let vb = r.transpose() * f.velocity() - w.cross(&self.offset);
-        let v = r * vb;
         let p = f.position() - r * self.offset;
         let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
         OnboardState {
             position: [p.x, p.y, p.z],
             orientation: [q.w, q.i, q.j, q.k],
-            velocity_world: [v.x, v.y, v.z],
             velocity_body: [vb.x, vb.y, vb.z],
-            gyro_bias: bg.into(),
+            angular_velocity: w.into(),
             stance_height: self.stance_height,
         }
     }
@@ -228,9 +218,5 @@ impl OnboardInEkf {
         let r = self.filter.rotation();
         let v = self.filter.covariance().fixed_view::<3, 3>(3, 3).into_owned();
         r.transpose() * v * r
-    }
-
-    pub fn counts(&self) -> InEkfCounts {
-        self.filter.counts
     }
 }

@@ -13,10 +13,10 @@
 //!    alone leave the velocity too loosely tied (measured on the speed sweep's logs);
 //! 4. report the velocity in the log's frame: R_log R̄ᵀ v̄ (the filter's own yaw is unobservable
 //!    and drifts apart from the log's; the body-frame velocity does not depend on it).
-use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Vector3};
 
 use super::Measurement;
-use super::inekf::{GRAVITY, InEkf, InEkfCounts, InEkfNoise};
+use super::inekf::{GRAVITY, InEkf, InEkfCounts, InEkfNoise, rotation};
 use super::kinematics::Kinematics;
 use crate::sim::cassie::{MOTOR_QVEL, NQ, SPRING_QVEL};
 
@@ -48,10 +48,6 @@ fn load_weight(force: f64) -> f64 {
 #[derive(Debug, Clone, Default)]
 pub struct InEkfPelvis {
     filter: Option<InEkf>,
-}
-
-fn rotation(q: [f64; 4]) -> Matrix3<f64> {
-    UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])).to_rotation_matrix().into_inner()
 }
 
 impl InEkfPelvis {

@@ -101,7 +101,6 @@ enum Reading {
 struct Onboard {
     filter: OnboardInEkf,
     in_flight: Vec<(u64, Reading)>,
-    gyro: [f64; 3],
     /// The last IMU attitude received (x, y, z, w); `None` before the first.
     attitude: Option<[f64; 4]>,
 }
@@ -129,7 +128,7 @@ impl Onboard {
             match r {
                 Reading::Imu(t, gyro, accel, attitude) => {
                     self.filter.imu(t, gyro, accel);
-                    (self.gyro, self.attitude) = (gyro, Some(attitude));
+                    self.attitude = Some(attitude);
                 }
                 Reading::Joints(t, enc) => self.filter.encoders(t, &enc),
             }
@@ -208,7 +207,6 @@ impl Sensors {
             StateEstimator::Inekf => Some(Onboard {
                 filter: OnboardInEkf::new(Kinematics::from_model(sim.model().clone(), Path::new("the Cassie model"))?),
                 in_flight: vec![],
-                gyro: [0.0; 3],
                 attitude: None,
             }),
         };
@@ -375,7 +373,7 @@ impl Sensors {
         // is the IMU's own attitude (its heading drifts slowly), the filter's before the first.
         self.odom.orientation = o.attitude.unwrap_or(xyzw(st.orientation));
         self.odom.linear = st.velocity_body;
-        self.odom.angular = [0, 1, 2].map(|i| o.gyro[i] - st.gyro_bias[i]);
+        self.odom.angular = st.angular_velocity;
         let c = o.filter.velocity_covariance_body();
         for i in 0..3 {
             for j in 0..3 {
