@@ -114,17 +114,11 @@ impl Onboard {
 
     /// Feeds the filter every reading that has arrived by `now` (ns), oldest first.
     fn receive(&mut self, now: u64) {
-        let mut arrived: Vec<(u64, Reading)> = vec![];
-        let mut i = 0;
-        while i < self.in_flight.len() {
-            if self.in_flight[i].0 <= now {
-                arrived.push(self.in_flight.swap_remove(i));
-            } else {
-                i += 1;
-            }
-        }
-        arrived.sort_by_key(|(t, _)| *t);
-        for (_, r) in arrived {
+        // Sent in stamp order and delayed a little each, so the sort has almost nothing to do;
+        // it is stable, so readings that arrive together go in the order they were sent.
+        self.in_flight.sort_by_key(|(t, _)| *t);
+        let arrived = self.in_flight.partition_point(|(t, _)| *t <= now);
+        for (_, r) in self.in_flight.drain(..arrived) {
             match r {
                 Reading::Imu(t, gyro, accel, attitude) => {
                     self.filter.imu(t, gyro, accel);
