@@ -13,6 +13,7 @@ use std::sync::Arc;
 
 use prost_reflect::prost::encoding::{DecodeContext, WireType, decode_key, decode_varint, skip_field};
 use prost_reflect::{FieldDescriptor, Kind, MessageDescriptor, Value as PValue};
+use smallvec::SmallVec;
 
 use super::cdr::DecodeError;
 use super::value::Value;
@@ -200,37 +201,20 @@ pub enum Src<'s, 'a> {
 }
 
 /// Calls `f` with the records of the message in `pieces`, in wire order: split once, on the
-/// stack when one piece has at most 48 records (the usual message), so each field then picks its
+/// stack up to 48 records (the usual message), so each field then picks its
 /// records by number without decoding the wire again.
 pub fn with_records<R>(
     pieces: &[&[u8]],
     f: impl FnOnce(&[(u32, Raw)]) -> Result<R, DecodeError>,
 ) -> Result<R, DecodeError> {
-    if let [one] = pieces {
-        let mut stack = [(0, Raw::Group); 48];
-        let (mut rest, mut n) = (*one, 0);
-        while !rest.is_empty() && n < stack.len() {
-            stack[n] = next_record(&mut rest)?;
-            n += 1;
-        }
-        if rest.is_empty() {
-            return f(&stack[..n]);
-        }
-        // More records than the stack holds: go on from there on the heap.
-        let mut heap = stack.to_vec();
-        while !rest.is_empty() {
-            heap.push(next_record(&mut rest)?);
-        }
-        return f(&heap);
-    }
-    let mut heap = Vec::new();
+    let mut records: SmallVec<[(u32, Raw); 48]> = SmallVec::new();
     for piece in pieces {
         let mut buf: &[u8] = piece;
         while !buf.is_empty() {
-            heap.push(next_record(&mut buf)?);
+            records.push(next_record(&mut buf)?);
         }
     }
-    f(&heap)
+    f(&records)
 }
 
 /// Calls `f` with each record of field `number` in `src`, in wire order; other fields are
@@ -595,6 +579,11 @@ impl MessagePlan {
         if self.flat {
             return self.flat_tree(pieces);
         }
+        if let [one] = pieces
+            && let Some(tree) = self.one_pass_tree(one)?
+        {
+            return Ok(tree);
+        }
         with_records(pieces, |records| {
             let mut out = Vec::with_capacity(self.fields.len());
             for f in &self.fields {
@@ -602,6 +591,83 @@ impl MessagePlan {
             }
             Ok(Value::Struct(out))
         })
+    }
+
+    /// The tree of a message sent in one piece, its records read once in wire order into their
+    /// fields' slots. None when a singular message field comes twice (their merge is read by
+    /// the general path) or the message has more fields than the mask of seen ones holds.
+    fn one_pass_tree(&self, data: &[u8]) -> Result<Option<Value>, DecodeError> {
+        if self.fields.len() > 64 {
+            return Ok(None);
+        }
+        let mut out: Vec<(Arc<str>, Value)> = self
+            .fields
+            .iter()
+            .map(|f| (f.name.clone(), if f.repeated { Value::Array(Vec::new()) } else { f.default.clone() }))
+            .collect();
+        let mut seen = 0u64;
+        let mut buf = data;
+        while !buf.is_empty() {
+            let (tag, raw) = next_record(&mut buf)?;
+            let Some(k) = self.fields.iter().position(|f| f.number == tag) else { continue };
+            let f = &self.fields[k];
+            let slot = &mut out[k].1;
+            match (&f.value, f.repeated, raw) {
+                (ValuePlan::Scalar(s), false, _) => *slot = s.value(raw).ok_or_else(|| wrong_wire(tag))?,
+                (ValuePlan::Scalar(s), true, _) => {
+                    let Value::Array(items) = slot else { unreachable!("a repeated field's slot is an array") };
+                    match (s, raw, s.value(raw)) {
+                        (_, _, Some(v)) => items.push(v),
+                        (Scalar::Double, Raw::Len(b), None) => {
+                            let values = b.chunks_exact(8);
+                            if !values.remainder().is_empty() {
+                                return Err(bad("a packed field ends inside a value".into()));
+                            }
+                            items
+                                .extend(values.map(|b| Value::F64(f64::from_le_bytes(b.try_into().expect("8 bytes")))));
+                        }
+                        (_, Raw::Len(b), None) => {
+                            s.packed_each(b, |r| items.push(s.value(r).expect("the raw kind is the scalar's")))?
+                        }
+                        _ => return Err(wrong_wire(tag)),
+                    }
+                }
+                (ValuePlan::Text, repeated, Raw::Len(b)) => {
+                    let text = std::str::from_utf8(b)
+                        .map_err(|_| bad(format!("field {tag}: a string is not valid UTF-8")))?
+                        .to_owned();
+                    match slot {
+                        Value::Array(items) if repeated => items.push(Value::String(text)),
+                        _ => *slot = Value::String(text),
+                    }
+                }
+                (ValuePlan::Bytes, repeated, Raw::Len(b)) => match slot {
+                    Value::Array(items) if repeated => items.push(Value::Bytes(b.to_vec())),
+                    _ => *slot = Value::Bytes(b.to_vec()),
+                },
+                (ValuePlan::Message(m), true, Raw::Len(b)) => {
+                    let Value::Array(items) = slot else { unreachable!("a repeated field's slot is an array") };
+                    items.push(m.tree(&[b])?);
+                }
+                (ValuePlan::Message(m), false, Raw::Len(b)) => {
+                    if seen & (1 << k) != 0 {
+                        return Ok(None);
+                    }
+                    seen |= 1 << k;
+                    *slot = m.tree(&[b])?;
+                }
+                _ => return Err(wrong_wire(tag)),
+            }
+        }
+        // An unset singular message reads as its fields' defaults.
+        for (k, f) in self.fields.iter().enumerate() {
+            if let (ValuePlan::Message(m), false) = (&f.value, f.repeated)
+                && seen & (1 << k) == 0
+            {
+                out[k].1 = m.tree(&[])?;
+            }
+        }
+        Ok(Some(Value::Struct(out)))
     }
 
     /// A message of singular scalars (a vector, a quaternion, a timestamp) in one pass.
@@ -881,6 +947,17 @@ mod tests {
         // and one with a bad UTF-8 string or a wrong wire type (both refused).
         assert_eq!(s.decode(&m).unwrap(), s.decode_dynamic(&m).unwrap());
         assert_eq!(s.decode(&[]).unwrap(), s.decode_dynamic(&[]).unwrap());
+        // Each singular message in one piece (the tree's one pass over the records).
+        let mut one_piece = Vec::new();
+        len(40, &b, &mut one_piece);
+        len(20, &packed, &mut one_piece);
+        len(33, &[9], &mut one_piece);
+        len(15, b"ok", &mut one_piece);
+        len(34, b"a", &mut one_piece);
+        key(3, 0, &mut one_piece);
+        varint(11, &mut one_piece);
+        assert!(s.decode(&one_piece).unwrap().get("pt.y").is_some());
+        assert_eq!(s.decode(&one_piece).unwrap(), s.decode_dynamic(&one_piece).unwrap());
         let mut with_text = m.clone();
         len(41, b"abc", &mut with_text); // an unknown field: skipped by both
         len(15, "zwölf".as_bytes(), &mut with_text);
