@@ -41,10 +41,9 @@ pub struct FootForce {
     pub heel_torque: f64,
 }
 
-/// Estimates both feet's forces at the configuration `q` (heel springs already solved, e.g. by
-/// [`Kinematics::configure`]). Leaves the kinematics computed at `q`.
-pub fn foot_forces(kin: &mut Kinematics, q: &[f64; NQ]) -> [FootForce; 2] {
-    kin.update(q);
+/// Estimates both feet's forces at the configuration `q`, which `kin` holds computed (as
+/// [`Kinematics::configure`] leaves it: heel springs solved, kinematics run).
+pub fn foot_forces(kin: &Kinematics, q: &[f64; NQ]) -> [FootForce; 2] {
     // ∂h/∂q_s and ∂h/∂q_t of each leg's loop.
     let dh = [0, 1].map(|side| kin.heel_derivatives(side, SHIN_DOF[side], TARSUS_DOF[side]));
     let mut out = [FootForce::default(); 2];

@@ -183,10 +183,16 @@ pub fn gammas(w: &Vector3<f64>) -> [Matrix3<f64>; 3] {
     let t = w.norm();
     let (k, i) = (skew(w), Matrix3::identity());
     let kk = k * k;
-    if t < 1e-5 {
-        // Series to second order; the closed forms lose precision near zero.
-        let f = |n: usize| (1..=n).map(|x| x as f64).product::<f64>();
-        return [0, 1, 2].map(|m| i / f(m) + k / f(m + 1) + kk / f(m + 2));
+    if t < 1e-2 {
+        // The IMU's angles (~1e-3 rad a sample): the coefficients' series to t⁶, whose next
+        // terms are below 1e-21, with no sine or cosine; the closed forms lose digits here.
+        let t2 = t * t;
+        let series = |c: [f64; 4]| c[0] + t2 * (c[1] + t2 * (c[2] + t2 * c[3]));
+        let a0 = series([1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0]);
+        let b0 = series([0.5, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0]);
+        let b1 = series([1.0 / 6.0, -1.0 / 120.0, 1.0 / 5040.0, -1.0 / 362880.0]);
+        let b2 = series([1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0]);
+        return [i + a0 * k + b0 * kk, i + b0 * k + b1 * kk, 0.5 * i + b1 * k + b2 * kk];
     }
     // 1 − cos t = 2 sin²(t/2) and t² + 2 cos t − 2 = (t − 2 sin(t/2))(t + 2 sin(t/2)): at the IMU's
     // angles (~1e-3 rad) the plain forms cancel to a few digits (Γ₂'s last term by several %).
@@ -324,62 +330,95 @@ impl InEkf {
 
     /// Brings the covariance up to the state (after [`InEkf::propagate_mean`]).
     pub fn flush_covariance(&mut self) {
-        if let Some((r, v, p, dt)) = self.cov_behind.take() {
-            self.propagate_covariance(&r, &v, &p, dt);
+        if self.catch_up() {
             self.check_covariance();
         }
     }
 
-    /// Φ P Φᵀ + Φ Ad Q Adᵀ Φᵀ dt with A of (29) at the state before the step (36).
-    fn propagate_covariance(&mut self, r: &Matrix3<f64>, v: &Vector3<f64>, p: &Vector3<f64>, dt: f64) {
-        let n = self.dim();
-        let b = self.bias_index();
-        let mut a = DMatrix::<f64>::zeros(n, n);
-        let set =
-            |m: &mut DMatrix<f64>, i: usize, j: usize, x: &Matrix3<f64>| m.fixed_view_mut::<3, 3>(i, j).copy_from(x);
-        set(&mut a, 3, 0, &skew(&GRAVITY));
-        set(&mut a, 6, 3, &Matrix3::identity());
-        // Bias columns: −Ad_X̄ applied to the bias error (the "imperfect" part).
-        set(&mut a, 0, b, &-r);
-        set(&mut a, 3, b, &(-skew(v) * r));
-        set(&mut a, 6, b, &(-skew(p) * r));
-        for (k, (_, d)) in self.contacts.iter().enumerate() {
-            set(&mut a, 9 + 3 * k, b, &(-skew(d) * r));
-        }
-        set(&mut a, 3, b + 3, &-r);
-        // Φ = exp(A dt) = I + A dt + (A dt)²/2 + (A dt)³/6 exactly (A⁴ = 0).
-        let ad = &a * dt;
-        let ad2 = &ad * &ad;
-        let phi = DMatrix::identity(n, n) + &ad + &ad2 * 0.5 + &ad2 * &ad / 6.0;
-        // Ad_X̄ (31): blocks R on the diagonal, (x×) R in the first column for x = v, p, d_k.
-        let mut adj = DMatrix::<f64>::identity(n, n);
-        set(&mut adj, 0, 0, r);
-        set(&mut adj, 3, 3, r);
-        set(&mut adj, 3, 0, &(skew(v) * r));
-        set(&mut adj, 6, 6, r);
-        set(&mut adj, 6, 0, &(skew(p) * r));
-        for (k, (_, d)) in self.contacts.iter().enumerate() {
-            let i = 9 + 3 * k;
-            set(&mut adj, i, i, r);
-            set(&mut adj, i, 0, &(skew(d) * r));
-        }
-        let nz = &self.noise;
-        let mut q = vec![nz.gyro.powi(2) * nz.sample_dt; 3];
-        q.extend([nz.accel.powi(2) * nz.sample_dt; 3]);
-        q.extend([0.0; 3]);
-        q.extend(std::iter::repeat_n(nz.slip.powi(2), 3 * self.contacts.len()));
-        q.extend([nz.gyro_bias_walk.powi(2); 3]);
-        q.extend([nz.accel_bias_walk.powi(2); 3]);
-        let q = DMatrix::from_diagonal(&DVector::from_vec(q));
-        let g = &phi * &adj;
-        self.cov = &phi * &self.cov * phi.transpose() + &g * q * g.transpose() * dt;
+    /// The deferred propagation, unchecked (a correction checks once, after its update);
+    /// whether there was one.
+    fn catch_up(&mut self) -> bool {
+        let Some((r, v, p, dt)) = self.cov_behind.take() else { return false };
+        self.propagate_covariance(&r, &v, &p, dt);
+        true
     }
 
-    /// Stance bookkeeping, then the kinematic correction. `feet[i]` = (foot id, in stance,
-    /// IMU → foot position s in the IMU frame (m), its covariance (m²)). A foot that lands is
-    /// added from the current pose; a foot not listed or not in stance is removed.
-    pub fn correct(&mut self, feet: &[(usize, bool, Vector3<f64>, Matrix3<f64>)]) {
-        self.flush_covariance();
+    /// Φ P Φᵀ + Φ Ad Q Adᵀ Φᵀ dt with A of (29) at the state before the step (36), as
+    /// Φ (P + Ad Q Adᵀ dt) Φᵀ with both Φ and Ad Q Adᵀ in closed form (their blocks are few).
+    fn propagate_covariance(&mut self, r: &Matrix3<f64>, v: &Vector3<f64>, p: &Vector3<f64>, dt: f64) {
+        let phi = self.transition(r, v, p, dt);
+        let mut m = self.cov.clone();
+        self.add_process_noise(&mut m, v, p, dt);
+        self.cov = &phi * m * phi.transpose();
+    }
+
+    /// Φ = exp(A dt) = I + A dt + (A dt)²/2 + (A dt)³/6 exactly (A⁴ = 0), where A (29) has
+    /// G = g× at (v, φ), I at (p, v), and in the bias columns −Ad_X̄ (the "imperfect" part):
+    /// −R at (φ, b_g) and (v, b_a), −(x×) R at (x, b_g) for x = v, p, d_k. Its powers leave
+    /// these blocks.
+    pub(crate) fn transition(&self, r: &Matrix3<f64>, v: &Vector3<f64>, p: &Vector3<f64>, dt: f64) -> DMatrix<f64> {
+        let (n, b) = (self.dim(), self.bias_index());
+        let (g, i3) = (skew(&GRAVITY), Matrix3::identity());
+        let (h2, h3) = (dt * dt / 2.0, dt * dt * dt / 6.0);
+        let (gr, vr) = (g * r, skew(v) * r);
+        let mut phi = DMatrix::<f64>::identity(n, n);
+        let mut set = |i: usize, j: usize, x: Matrix3<f64>| phi.fixed_view_mut::<3, 3>(i, j).copy_from(&x);
+        set(3, 0, g * dt);
+        set(6, 0, g * h2);
+        set(6, 3, i3 * dt);
+        set(0, b, -r * dt);
+        set(3, b, -vr * dt - gr * h2);
+        set(6, b, -skew(p) * r * dt - vr * h2 - gr * h3);
+        for (k, (_, d)) in self.contacts.iter().enumerate() {
+            set(9 + 3 * k, b, -skew(d) * r * dt);
+        }
+        set(3, b + 3, -r * dt);
+        set(6, b + 3, -r * h2);
+        phi
+    }
+
+    /// m += Ad_X̄ Q Ad_X̄ᵀ dt. Ad_X̄ (31) has R on the diagonal (I for the biases) and (x×) R in
+    /// the first column for x = v, p, d_k; Q is isotropic per block, so the blocks are
+    /// q_φ I at (φ, φ), q_φ x× at (x, φ), and q_φ (x×)(y×)ᵀ + [x = y] q_x I at (x, y).
+    fn add_process_noise(&self, m: &mut DMatrix<f64>, v: &Vector3<f64>, p: &Vector3<f64>, dt: f64) {
+        let nz = &self.noise;
+        let b = self.bias_index();
+        let q_phi = nz.gyro.powi(2) * nz.sample_dt * dt;
+        // (index, x, q_x) of the blocks with a lever in Ad's first column.
+        let mut levers = vec![(3, *v, nz.accel.powi(2) * nz.sample_dt * dt), (6, *p, 0.0)];
+        levers.extend(self.contacts.iter().enumerate().map(|(k, (_, d))| (9 + 3 * k, *d, nz.slip.powi(2) * dt)));
+        let i3 = Matrix3::identity();
+        let mut add = |i: usize, j: usize, x: Matrix3<f64>| {
+            let mut blk = m.fixed_view_mut::<3, 3>(i, j);
+            blk += x;
+        };
+        add(0, 0, i3 * q_phi);
+        for &(i, x, q_x) in &levers {
+            let sx = skew(&x);
+            add(i, 0, sx * q_phi);
+            add(0, i, sx.transpose() * q_phi);
+            for &(j, y, _) in &levers {
+                add(i, j, sx * skew(&y).transpose() * q_phi);
+            }
+            add(i, i, i3 * q_x);
+        }
+        add(b, b, i3 * nz.gyro_bias_walk.powi(2) * dt);
+        add(b + 3, b + 3, i3 * nz.accel_bias_walk.powi(2) * dt);
+    }
+
+    /// Stance bookkeeping, then one correction with the stance feet's kinematics and, when
+    /// given, a velocity measured in the IMU frame. `feet[i]` = (foot id, in stance, IMU → foot
+    /// position s in the IMU frame (m), its covariance (m²)). A foot that lands is added from the
+    /// current pose; a foot not listed or not in stance is removed. `velocity` = (v_b (m/s), its
+    /// covariance (m²/s²)), e.g. from a stance leg's encoder rates, v_b = −(ω × s + J_b q̇): the
+    /// right-invariant form (40) with b = [0, 1, 0, …], z = R̄ v_b − v̄, H = [0 I 0 …], stacked
+    /// under the feet's rows (one update, one check of P).
+    pub fn correct(
+        &mut self,
+        feet: &[(usize, bool, Vector3<f64>, Matrix3<f64>)],
+        velocity: Option<(&Vector3<f64>, &Matrix3<f64>)>,
+    ) {
+        self.catch_up();
         let ok = |s: &Vector3<f64>, c: &Matrix3<f64>| s.iter().chain(c.iter()).all(|x| x.is_finite());
         let keep: Vec<usize> = feet.iter().filter(|f| f.1 && ok(&f.2, &f.3)).map(|f| f.0).collect();
         self.counts.non_finite_kinematics += feet.iter().filter(|f| f.1 && !ok(&f.2, &f.3)).count() as u64;
@@ -398,26 +437,16 @@ impl InEkf {
                 None => self.add_contact(id, &s, &c),
             }
         }
-        if !measured.is_empty() {
-            self.update(&measured);
+        let velocity = match velocity {
+            Some((v, c)) if !ok(v, c) => {
+                self.counts.non_finite_kinematics += 1;
+                None
+            }
+            v => v,
+        };
+        if !measured.is_empty() || velocity.is_some() {
+            self.update(&measured, velocity);
         }
-        self.check_covariance();
-    }
-
-    /// Correction with a velocity measured in the IMU frame, v_b (m/s, covariance `c` in m²/s²),
-    /// e.g. from a stance leg's encoder rates: v_b = −(ω × s + J_b q̇). It has the right-invariant
-    /// form (40) with b = [0, 1, 0, …]: z = R̄ v_b − v̄, H = [0 I 0 …].
-    pub fn correct_velocity(&mut self, v_body: &Vector3<f64>, c: &Matrix3<f64>) {
-        self.flush_covariance();
-        if !v_body.iter().chain(c.iter()).all(|x| x.is_finite()) {
-            self.counts.non_finite_kinematics += 1;
-            return;
-        }
-        let mut h = DMatrix::<f64>::zeros(3, self.dim());
-        h.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
-        let nn = DMatrix::from_column_slice(3, 3, (self.r * c * self.r.transpose()).as_slice());
-        let z = self.r * v_body - self.v;
-        self.kalman(&h, &nn, &DVector::from_column_slice(z.as_slice()));
         self.check_covariance();
     }
 
@@ -450,10 +479,16 @@ impl InEkf {
         self.contacts.push((id, self.p + self.r * s));
     }
 
-    /// The stacked kinematic correction (41)-(42) for contacts already in the state.
-    fn update(&mut self, measured: &[(usize, Vector3<f64>, Matrix3<f64>)]) {
+    /// The stacked kinematic correction (41)-(42) for contacts already in the state, and the
+    /// velocity's rows under them.
+    fn update(
+        &mut self,
+        measured: &[(usize, Vector3<f64>, Matrix3<f64>)],
+        velocity: Option<(&Vector3<f64>, &Matrix3<f64>)>,
+    ) {
         let n = self.dim();
-        let m = 3 * measured.len();
+        let feet = 3 * measured.len();
+        let m = feet + if velocity.is_some() { 3 } else { 0 };
         let mut h = DMatrix::<f64>::zeros(m, n);
         let mut nn = DMatrix::<f64>::zeros(m, m);
         let mut z = DVector::<f64>::zeros(m);
@@ -465,23 +500,29 @@ impl InEkf {
             nn.fixed_view_mut::<3, 3>(r, r).copy_from(&(self.r * c * self.r.transpose()));
             z.fixed_rows_mut::<3>(r).copy_from(&(self.r * s - (d - self.p)));
         }
+        if let Some((v_body, c)) = velocity {
+            h.fixed_view_mut::<3, 3>(feet, 3).copy_from(&Matrix3::identity());
+            nn.fixed_view_mut::<3, 3>(feet, feet).copy_from(&(self.r * c * self.r.transpose()));
+            z.fixed_rows_mut::<3>(feet).copy_from(&(self.r * v_body - self.v));
+        }
         self.kalman(&h, &nn, &z);
     }
 
     /// K = P Hᵀ (H P Hᵀ + N)⁻¹, X ← exp(K z) X̄, Joseph-form P.
     fn kalman(&mut self, h: &DMatrix<f64>, nn: &DMatrix<f64>, z: &DVector<f64>) {
-        let n = self.dim();
         let pht = &self.cov * h.transpose();
         let s = h * &pht + nn;
-        let Some(s_inv) = s.try_inverse() else {
+        let Some(s_inv) = s.clone().try_inverse() else {
             return;
         };
-        let k = pht * s_inv;
+        let k = &pht * s_inv;
         let delta = &k * z;
         self.retract(&delta);
-        // Joseph form keeps P symmetric and positive semidefinite.
-        let ikh = DMatrix::identity(n, n) - &k * h;
-        self.cov = &ikh * &self.cov * ikh.transpose() + &k * nn * k.transpose();
+        // Joseph form, (I − KH) P (I − KH)ᵀ + K N Kᵀ, expanded to P − K HP − (K HP)ᵀ + K S Kᵀ
+        // (HP = (PHᵀ)ᵀ, P symmetric): the same for any K, in O(n²m) instead of O(n³).
+        let khp = &k * pht.transpose();
+        let ksk = &k * (s * k.transpose());
+        self.cov = &self.cov - &khp - khp.transpose() + ksk;
     }
 
     /// X ← exp(δ) X̄ (group part, (20)), θ ← θ̄ + δ_θ.
@@ -502,13 +543,18 @@ impl InEkf {
 
     /// Resets P (and a non-finite state) when P is no longer finite, symmetric, positive definite.
     fn check_covariance(&mut self) {
-        let c = &self.cov;
+        let c = &mut self.cov;
+        let n = c.nrows();
         let scale = c.diagonal().amax().max(1e-300);
-        let symmetric = (c - c.transpose()).amax() <= 1e-9 * scale;
+        let pairs = || (0..n).flat_map(|i| (0..i).map(move |j| (i, j)));
+        let symmetric = pairs().all(|(i, j)| (c[(i, j)] - c[(j, i)]).abs() <= 1e-9 * scale);
         let finite = c.iter().all(|x| x.is_finite());
         if finite && symmetric && c.clone().cholesky().is_some() {
             // Remove rounding asymmetry so it never accumulates.
-            self.cov = (c + c.transpose()) * 0.5;
+            for (i, j) in pairs() {
+                let mean = 0.5 * (c[(i, j)] + c[(j, i)]);
+                (c[(i, j)], c[(j, i)]) = (mean, mean);
+            }
             return;
         }
         self.counts.covariance_resets += 1;

@@ -89,7 +89,7 @@ impl Run {
                     None => (k, false, Vector3::zeros(), cov),
                 })
                 .collect();
-            self.f.correct(&meas);
+            self.f.correct(&meas, None);
         }
     }
 
@@ -182,7 +182,7 @@ fn non_finite_samples_and_gaps_are_carried_over_and_counted() {
     assert!(run.f.covariance().iter().all(|x| x.is_finite()));
     // A NaN foot position is skipped and counted, never used.
     let cov = Matrix3::identity() * 1e-6;
-    run.f.correct(&[(0, true, Vector3::new(f64::NAN, 0.0, -0.8), cov), (1, false, Vector3::zeros(), cov)]);
+    run.f.correct(&[(0, true, Vector3::new(f64::NAN, 0.0, -0.8), cov), (1, false, Vector3::zeros(), cov)], None);
     assert_eq!(run.f.counts.non_finite_kinematics, 1);
     assert!(run.f.velocity().iter().all(|x| x.is_finite()));
 }
@@ -230,7 +230,7 @@ fn a_foot_that_never_lifts_drifts_only_as_its_slip_noise_allows() {
         f.propagate([0.0; 3], (-GRAVITY).into(), dt);
         if step % KIN_EVERY == 0 {
             let meas: Vec<_> = (0..2).map(|k| (k, true, feet[k] + n3(&mut rng, FOOT_SIGMA), cov)).collect();
-            f.correct(&meas);
+            f.correct(&meas, None);
         }
         if d0.is_none() {
             d0 = f.contact(0);
@@ -270,9 +270,9 @@ fn the_lie_group_helpers_agree_with_their_definitions() {
     assert!((gamma(1, &w) - series[0]).norm() < 1e-12);
     assert!((gamma(2, &w) - series[1]).norm() < 1e-12);
     assert!((gamma(1, &(w * 1e-7)) - Matrix3::identity()).norm() < 1e-6);
-    // All three against their series, at the IMU's small angles too (where the closed forms
-    // give way to the series).
-    for x in [w, w * 1e-3, w * 1e-6] {
+    // All three against their series, at the IMU's small angles too, either side of where the
+    // closed forms give way to the series (|x| = 0.01).
+    for x in [w, w * 0.0165, w * 0.016, w * 1e-3, w * 1e-6] {
         let (g, k) = (gammas(&x), skew(&x));
         for m in 0..3 {
             let (mut series, mut term) = (Matrix3::zeros(), Matrix3::identity());
@@ -280,7 +280,58 @@ fn the_lie_group_helpers_agree_with_their_definitions() {
                 series += term / (1..=n + m).map(|x| x as f64).product::<f64>();
                 term *= k;
             }
-            assert!((g[m] - series).norm() < 1e-12, "Γ{m} at |w| = {}", x.norm());
+            assert!((g[m] - series).norm() < 1e-14, "Γ{m} at |w| = {}", x.norm());
         }
     }
+}
+
+#[test]
+fn the_closed_form_propagation_is_the_dense_series() {
+    // A filter in double support (two contact points: the largest state), mid-walk.
+    let mut run = Run::new(5);
+    while run.f.contacts.len() < 2 {
+        run.exact();
+    }
+    let f = &run.f;
+    let (r, v, p, dt) = (f.rotation(), f.velocity() + Vector3::new(0.1, -0.2, 0.05), f.position(), 0.01);
+    let (n, b) = (f.dim(), f.bias_index());
+    // A of (29), Φ by its series, Ad_X̄ (31) and Q, all dense.
+    let mut a = DMatrix::<f64>::zeros(n, n);
+    let set = |m: &mut DMatrix<f64>, i: usize, j: usize, x: &Matrix3<f64>| m.fixed_view_mut::<3, 3>(i, j).copy_from(x);
+    set(&mut a, 3, 0, &skew(&GRAVITY));
+    set(&mut a, 6, 3, &Matrix3::identity());
+    set(&mut a, 0, b, &-r);
+    set(&mut a, 3, b, &(-skew(&v) * r));
+    set(&mut a, 6, b, &(-skew(&p) * r));
+    set(&mut a, 3, b + 3, &-r);
+    let mut adj = DMatrix::<f64>::identity(n, n);
+    for (i, x) in [(0, None), (3, Some(v)), (6, Some(p))] {
+        set(&mut adj, i, i, &r);
+        if let Some(x) = x {
+            set(&mut adj, i, 0, &(skew(&x) * r));
+        }
+    }
+    for (k, (_, d)) in f.contacts.iter().enumerate() {
+        let i = 9 + 3 * k;
+        set(&mut a, i, b, &(-skew(d) * r));
+        set(&mut adj, i, i, &r);
+        set(&mut adj, i, 0, &(skew(d) * r));
+    }
+    let ad = &a * dt;
+    assert!((&ad * &ad * &ad * &ad).amax() < 1e-300, "A is nilpotent");
+    let phi = DMatrix::identity(n, n) + &ad + &ad * &ad * 0.5 + &ad * &ad * &ad / 6.0;
+    assert!((f.transition(&r, &v, &p, dt) - &phi).amax() < 1e-15);
+    let nz = &f.noise;
+    let mut q = vec![nz.gyro.powi(2) * nz.sample_dt; 3];
+    q.extend([nz.accel.powi(2) * nz.sample_dt; 3]);
+    q.extend([0.0; 3]);
+    q.extend([nz.slip.powi(2); 6]);
+    q.extend([nz.gyro_bias_walk.powi(2); 3]);
+    q.extend([nz.accel_bias_walk.powi(2); 3]);
+    let q = DMatrix::from_diagonal(&DVector::from_vec(q));
+    let want = &phi * f.covariance() * phi.transpose() + &phi * &adj * q * adj.transpose() * phi.transpose() * dt;
+    let mut g = run.f.clone();
+    g.propagate_covariance(&r, &v, &p, dt);
+    let err = (g.covariance() - &want).amax() / want.amax();
+    assert!(err < 1e-13, "closed form against the dense series: relative error {err:e}");
 }

@@ -10,6 +10,7 @@
 //! only, and q_heel solves d(q_heel) = L (1-D Newton with a numeric slope, from 0). The
 //! simulator closes the loop with a soft constraint, so its own heel angle differs slightly.
 use std::path::Path;
+use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
 use nalgebra::{Matrix3, Rotation3, SMatrix, Unit, Vector3};
@@ -38,7 +39,9 @@ struct HeelLoop {
 }
 
 pub struct Kinematics {
-    data: MjData<Box<MjModel>>,
+    /// Shared by every duplicate: a model copy costs more than converting a short log.
+    model: Arc<MjModel>,
+    data: MjData<Arc<MjModel>>,
     foot_bodies: [usize; 2],
     loops: [HeelLoop; 2],
     /// Joint stiffness (N·m/rad) of the shin and heel springs, from the model.
@@ -146,8 +149,9 @@ impl Kinematics {
             Ok::<Sole, Error>(Sole { ends: [centre - half, centre + half], radius: size[0] })
         };
         let soles = [sole(0)?, sole(1)?];
-        let mut k =
-            Kinematics { data: MjData::new(Box::new(model)), foot_bodies, loops, k_shin, k_heel, imu_offset, soles };
+        let model = Arc::new(model);
+        let data = MjData::new(model.clone());
+        let mut k = Kinematics { model, data, foot_bodies, loops, k_shin, k_heel, imu_offset, soles };
         k.data.qpos_mut().copy_from_slice(&STANDING_QPOS);
         k.data.kinematics();
         // Heel first: the end behind in the standing pose (the pelvis faces +x).
@@ -160,9 +164,12 @@ impl Kinematics {
         Ok(k)
     }
 
-    /// Another kinematics of the same model (its own data).
+    /// Another kinematics of the same model (its own data, the model shared).
     pub fn duplicate(&self) -> Kinematics {
-        Kinematics::from_model(self.data.model().clone(), Path::new("the Cassie model")).expect("the model loaded once")
+        let mut data = MjData::new(self.model.clone());
+        data.qpos_mut().copy_from_slice(&STANDING_QPOS);
+        data.kinematics();
+        Kinematics { model: self.model.clone(), data, loops: self.loops.clone(), ..*self }
     }
 
     /// A full configuration from a pelvis pose (world position, w-first quaternion) and the
@@ -224,20 +231,19 @@ impl Kinematics {
         let origin = Vector3::from(xpos[l.heel_body]);
         // xmat is row-major.
         let r = Matrix3::from_row_slice(&xmat[l.heel_body]);
-        let residual = |qh: f64| {
-            let rot = Rotation3::from_axis_angle(&l.joint_axis, qh);
-            let local = l.joint_pos + rot * (l.anchor - l.joint_pos);
-            (origin + r * local - ball).norm() - l.length
-        };
+        // Newton on f(h) = |A(h) − B| − L, A(h) = o + R (j + Rot(h) u): f' = n · R (a × Rot(h) u),
+        // n the rod's direction, one rotation per step.
+        let u = l.anchor - l.joint_pos;
         let mut qh = 0.0;
         for _ in 0..8 {
-            let f = residual(qh);
-            let h = 1e-6;
-            let slope = (residual(qh + h) - residual(qh - h)) / (2.0 * h);
+            let turned = Rotation3::from_axis_angle(&l.joint_axis, qh) * u;
+            let rod = origin + r * (l.joint_pos + turned) - ball;
+            let length = rod.norm();
+            let slope = (rod / length).dot(&(r * l.joint_axis.cross(&turned)));
             if slope.abs() < 1e-9 {
                 break;
             }
-            let step = (f / slope).clamp(-0.2, 0.2);
+            let step = ((length - l.length) / slope).clamp(-0.2, 0.2);
             qh -= step;
             if step.abs() < 1e-10 {
                 break;

@@ -186,7 +186,7 @@ impl Estimator {
     pub fn estimate(&mut self, m: &Measurement) -> Estimate {
         let position = m.pelvis.map_or([0.0, 0.0, self.height], |p| p.position);
         let mut q = self.kin.configure(position, m.orientation, &m.encoders);
-        let forces = foot_forces(&mut self.kin, &q);
+        let forces = foot_forces(&self.kin, &q);
         let stance = self.contact.update(&forces);
         let velocity_world = match m.pelvis {
             Some(p) => p.velocity_world,

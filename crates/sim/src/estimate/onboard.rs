@@ -9,8 +9,8 @@
 //!   horizontal, the point along the sole the foot yaws about (`SOLE_PIVOT`, near the toe); for
 //!   the vertical, the sole's lower end (the foot pivots about it as it rolls, and its height is
 //!   continuous from heel to toe, so one stance is one contact). The foot origin itself moves as
-//!   the foot pivots. Noise J Σ_enc Jᵀ plus the model's floor. Then with the stance legs'
-//!   velocity v_b = −(ω × s + ṡ), taken the same way (a planted point is still; ṡ from the
+//!   the foot pivots. Noise J Σ_enc Jᵀ plus the model's floor. In the same update, the stance
+//!   legs' velocity v_b = −(ω × s + ṡ), taken the same way (a planted point is still; ṡ from the
 //!   encoder rates), with the rates' noise through the leg plus `STANCE_VELOCITY_FLOOR`. Stance
 //!   comes from the spring-deflection force estimate with its hysteresis (`grf.rs`, at
 //!   `STANCE_ON` and `STANCE_OFF`, or `SUPPORT_ON`/`SUPPORT_OFF` while no foot reaches those);
@@ -30,7 +30,7 @@ use super::{ContactDetector, foot_forces};
 use crate::sim::cassie::{MOTOR_QVEL, NV, SPRING_QVEL};
 
 /// Corrections per second at most. The 2 kHz encoder stream carries little more than this: the
-/// kinematics, the force estimate and two corrections cost about 65 µs a sample, and at 100 Hz the
+/// kinematics, the force estimate and the update cost about 15 µs a sample, and at 100 Hz the
 /// filter keeps the accuracy of every sample (50 Hz loses some; docs/state-estimation.md) at a
 /// twentieth of the cost.
 pub const CORRECTION_HZ: f64 = 100.0;
@@ -164,7 +164,7 @@ impl OnboardInEkf {
         self.last_correction = Some(t);
         // The pelvis at the origin, level: the feet come out in the pelvis (IMU) frame.
         let q = self.kin.configure([0.0; 3], [1.0, 0.0, 0.0, 0.0], enc);
-        let forces = foot_forces(&mut self.kin, &q);
+        let forces = foot_forces(&self.kin, &q);
         let (primary, support) = (self.contact.update(&forces), self.support.update(&forces));
         if primary.contains(&true) {
             self.unsupported = None;
@@ -207,10 +207,9 @@ impl OnboardInEkf {
             let cov = floor + spread(jac, &MOTOR_QVEL, noise.encoder) + spread(jac, &SPRING_QVEL, noise.encoder);
             feet[*side] = (*side, true, *point, cov);
         }
-        self.filter.correct(&feet);
         // The stance legs' velocity: a planted point is still, so v_b = −(ω × s + ṡ), ṡ its
         // velocity in the pelvis frame from the encoder rates; the mean over the stance feet.
-        if !legs.is_empty() {
+        let velocity = (!legs.is_empty()).then(|| {
             let qvel = SMatrix::<f64, NV, 1>::from_column_slice(&Kinematics::velocity([0.0; 3], [0.0; 3], enc));
             let n = legs.len() as f64;
             let (mut v, mut cov) = (Vector3::zeros(), Matrix3::zeros());
@@ -221,8 +220,9 @@ impl OnboardInEkf {
                     + spread(jac, &SPRING_QVEL, JOINT_RATE_NOISE);
                 cov += c / (n * n);
             }
-            self.filter.correct_velocity(&v, &cov);
-        }
+            (v, cov)
+        });
+        self.filter.correct(&feet, velocity.as_ref().map(|(v, c)| (v, c)));
         let r = self.filter.rotation();
         let heights: Vec<f64> =
             legs.iter().map(|(side, point, ..)| self.kin.soles[*side].radius - (r * (point + self.offset)).z).collect();

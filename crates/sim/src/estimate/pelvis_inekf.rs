@@ -94,14 +94,14 @@ impl InEkfPelvis {
                 (side, stance[side], s, cov * load_weight(force[side]))
             })
             .collect();
-        f.correct(&feet);
-        if let Some(kv) = kin_v {
+        let leg_velocity = kin_v.map(|kv| {
             let w = load_weight(force[0].max(force[1]));
-            f.correct_velocity(
-                &(r_log.transpose() * Vector3::from(kv) + omega.cross(&r)),
-                &(Matrix3::identity() * LEG_VELOCITY_SIGMA.powi(2) * w),
-            );
-        }
+            (
+                r_log.transpose() * Vector3::from(kv) + omega.cross(&r),
+                Matrix3::identity() * LEG_VELOCITY_SIGMA.powi(2) * w,
+            )
+        });
+        f.correct(&feet, leg_velocity.as_ref().map(|(v, c)| (v, c)));
         let v = r_log * (f.rotation().transpose() * f.velocity() - omega.cross(&r));
         [v.x, v.y, v.z]
     }
