@@ -29,7 +29,8 @@ pub const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.81);
 ///
 /// Defaults follow the hardware-log sensor model (`crates/sim/src/hwlog/noise.rs`): gyro white noise
 /// 5e-4 rad/s and accelerometer 1e-2 m/s² per 2 kHz sample, per-episode biases of 2e-3 rad/s and
-/// 2e-2 m/s² (the initial bias uncertainty), shin/tarsus encoders 2e-4 rad.
+/// 2e-2 m/s² (the initial bias uncertainty), shin/tarsus encoders 2e-4 rad, encoder rates 1e-2
+/// (motors) and 5e-2 rad/s (shin/tarsus).
 #[derive(Debug, Clone, PartialEq)]
 pub struct InEkfNoise {
     /// Gyro white noise per sample (rad/s).
@@ -45,6 +46,10 @@ pub struct InEkfNoise {
     pub slip: f64,
     /// Joint encoder noise (rad), mapped to the foot through the leg Jacobian.
     pub encoder: f64,
+    /// Encoder-rate white noise per sample (rad/s), the motors' and the shin/tarsus joints',
+    /// mapped to a stance leg's velocity through its Jacobian.
+    pub motor_rate: f64,
+    pub joint_rate: f64,
     /// Floor on the kinematic measurement noise per axis (m): the model's own error.
     pub kinematic_floor: f64,
     /// Initial standard deviations: orientation (rad), velocity (m/s), position (m), gyro bias
@@ -66,6 +71,8 @@ impl Default for InEkfNoise {
             accel_bias_walk: 1e-4,
             slip: 0.01,
             encoder: 2e-4,
+            motor_rate: 1e-2,
+            joint_rate: 5e-2,
             kinematic_floor: 1e-3,
             init_orientation: 0.05,
             init_velocity: 0.5,
@@ -85,7 +92,8 @@ pub struct InEkfCounts {
     pub gaps: u64,
     /// Covariance resets after it lost positive definiteness.
     pub covariance_resets: u64,
-    /// Kinematic measurements with NaN (skipped).
+    /// Corrections with NaN in a foot's or the legs' velocity measurement (that part skipped),
+    /// one per correction however many of its parts had NaN.
     pub non_finite_kinematics: u64,
 }
 
@@ -110,7 +118,7 @@ impl std::fmt::Display for InEkfCounts {
             (self.non_finite_samples, "IMU samples with NaN carried over"),
             (self.gaps, "gaps in the IMU stream"),
             (self.covariance_resets, "covariance resets"),
-            (self.non_finite_kinematics, "kinematic measurements with NaN skipped"),
+            (self.non_finite_kinematics, "kinematic corrections with NaN skipped"),
         ]
         .iter()
         .filter(|(n, _)| *n > 0)
@@ -421,7 +429,7 @@ impl InEkf {
         self.catch_up();
         let ok = |s: &Vector3<f64>, c: &Matrix3<f64>| s.iter().chain(c.iter()).all(|x| x.is_finite());
         let keep: Vec<usize> = feet.iter().filter(|f| f.1 && ok(&f.2, &f.3)).map(|f| f.0).collect();
-        self.counts.non_finite_kinematics += feet.iter().filter(|f| f.1 && !ok(&f.2, &f.3)).count() as u64;
+        let mut non_finite = feet.iter().any(|f| f.1 && !ok(&f.2, &f.3));
         for k in (0..self.contacts.len()).rev() {
             if !keep.contains(&self.contacts[k].0) {
                 self.remove_contact(k);
@@ -439,11 +447,12 @@ impl InEkf {
         }
         let velocity = match velocity {
             Some((v, c)) if !ok(v, c) => {
-                self.counts.non_finite_kinematics += 1;
+                non_finite = true;
                 None
             }
             v => v,
         };
+        self.counts.non_finite_kinematics += non_finite as u64;
         if !measured.is_empty() || velocity.is_some() {
             self.update(&measured, velocity);
         }

@@ -184,6 +184,10 @@ fn non_finite_samples_and_gaps_are_carried_over_and_counted() {
     let cov = Matrix3::identity() * 1e-6;
     run.f.correct(&[(0, true, Vector3::new(f64::NAN, 0.0, -0.8), cov), (1, false, Vector3::zeros(), cov)], None);
     assert_eq!(run.f.counts.non_finite_kinematics, 1);
+    // A correction whose foot and velocity both hold NaN counts once.
+    let nan = Vector3::new(f64::NAN, 0.0, 0.0);
+    run.f.correct(&[(0, true, nan, cov)], Some((&nan, &cov)));
+    assert_eq!(run.f.counts.non_finite_kinematics, 2);
     assert!(run.f.velocity().iter().all(|x| x.is_finite()));
 }
 

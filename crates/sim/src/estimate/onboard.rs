@@ -35,14 +35,12 @@ use crate::sim::cassie::{MOTOR_QVEL, NV, SPRING_QVEL};
 /// twentieth of the cost.
 pub const CORRECTION_HZ: f64 = 100.0;
 
-/// The stance legs' velocity measurement: the encoder rates' noise through the leg Jacobian (the
-/// sensor model's motor and shin/tarsus velocity noise, rad/s), plus this floor per axis (m/s)
+/// The stance legs' velocity measurement: the encoder rates' noise through the leg Jacobian
+/// (`InEkfNoise::motor_rate` and `joint_rate`), plus this floor per axis (m/s)
 /// for what the contact model leaves out (the sole rolls and twists under load). Chosen so the
 /// filter's velocity covariance matches its errors over Monte-Carlo walks (NEES test in
 /// `hwlog::recorder_tests`); 0.02 made it four times too confident, at the same accuracy.
 pub const STANCE_VELOCITY_FLOOR: f64 = 0.08;
-pub const MOTOR_RATE_NOISE: f64 = 1e-2;
-pub const JOINT_RATE_NOISE: f64 = 5e-2;
 
 /// Where along the sole, from heel (0) to toe (1), a foot in stance turns: on apex walks at
 /// 1.5 m/s the sole's lateral velocity through stance averaged zero 70-85% of the way to the toe,
@@ -216,8 +214,8 @@ impl OnboardInEkf {
             for (_, _, jac, turn) in &legs {
                 v -= (turn + jac * qvel) / n;
                 let c = Matrix3::identity() * STANCE_VELOCITY_FLOOR.powi(2)
-                    + spread(jac, &MOTOR_QVEL, MOTOR_RATE_NOISE)
-                    + spread(jac, &SPRING_QVEL, JOINT_RATE_NOISE);
+                    + spread(jac, &MOTOR_QVEL, noise.motor_rate)
+                    + spread(jac, &SPRING_QVEL, noise.joint_rate);
                 cov += c / (n * n);
             }
             (v, cov)

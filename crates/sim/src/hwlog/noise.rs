@@ -293,6 +293,18 @@ pub fn quantise(x: f64, step: f64) -> f64 {
 mod tests {
     use super::*;
 
+    /// The on-board filter is told the noise the default sensor model makes, sensor by sensor.
+    #[test]
+    fn the_filter_s_noise_defaults_are_the_sensor_model_s() {
+        let (f, m) = (crate::estimate::inekf::InEkfNoise::default(), NoiseModel::default());
+        assert_eq!(1.0 / f.sample_dt, m.imu_hz);
+        assert_eq!((f.gyro, f.accel), (m.gyro_noise, m.accel_noise));
+        assert_eq!((f.init_gyro_bias, f.init_accel_bias), (m.gyro_bias, m.accel_bias));
+        assert_eq!(f.encoder, m.joint_position_noise);
+        assert_eq!((f.motor_rate, f.joint_rate), (m.motor_velocity_noise, m.joint_velocity_noise));
+        assert_eq!(m.joint_states_hz, m.imu_hz);
+    }
+
     /// A noise model stored before `state_estimate` existed was noisy-truth; one that names it
     /// keeps it; a recipe without the key gets today's default, the on-board filter.
     #[test]
