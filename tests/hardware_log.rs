@@ -471,6 +471,14 @@ fn the_on_board_filter_s_gaps_are_counted_and_reported() {
     let o = collect(&lossy, &d("ds2"), &["--max-episodes", "1", "--hardware-log", d("logs2").to_str().unwrap()]);
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains(&format!("on-board filter: {gaps} gaps in the IMU stream\n")), "{text}");
+    // A log lost and the run resumed: the count is the log written again, and the line says so.
+    let logs4 = d("logs4");
+    collect(&lossy, &d("ds4"), &["--hardware-log", logs4.to_str().unwrap()]);
+    std::fs::remove_file(logs4.join("episode-000001.mcap")).unwrap();
+    let o = collect(&lossy, &d("ds4"), &["--resume", "--hardware-log", logs4.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("wrote 1 hardware logs") && text.contains("already there"), "{text}");
+    assert!(text.contains("on-board filter (in the logs written now): "), "{text}");
     let clean = recipe(&d("c"), 4, "");
     let o = collect(&clean, &d("ds3"), &["--max-episodes", "1", "--hardware-log", d("logs3").to_str().unwrap()]);
     assert!(!String::from_utf8_lossy(&o.stdout).contains("on-board filter"));

@@ -53,7 +53,9 @@ pub fn run(printer: &Printer, cli: &Cli, args: &CollectArgs) -> anyhow::Result<i
                 if h.kept > 0 { format!("; kept {} already there", h.kept) } else { String::new() }
             );
             if !h.filter.is_clean() {
-                println!("on-board filter: {}", h.filter);
+                // Logs kept from an earlier run are not read again.
+                let scope = if h.kept > 0 { " (in the logs written now)" } else { "" };
+                println!("on-board filter{scope}: {}", h.filter);
             }
         }
         for d in &summary.damaged_parts {
