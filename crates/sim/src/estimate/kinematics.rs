@@ -41,7 +41,11 @@ struct HeelLoop {
 pub struct Kinematics {
     /// Shared by every duplicate: a model copy costs more than converting a short log.
     model: Arc<MjModel>,
+    /// The configuration with both heel springs at zero: a heel spring is a leaf body (checked
+    /// at load), so its angle moves nothing else, and its rod anchor is rotated by hand.
     data: MjData<Arc<MjModel>>,
+    /// The heel-spring angles of the configuration `data` holds (rad).
+    heel: [f64; 2],
     foot_bodies: [usize; 2],
     loops: [HeelLoop; 2],
     /// Joint stiffness (N·m/rad) of the shin and heel springs, from the model.
@@ -130,6 +134,10 @@ impl Kinematics {
             });
         }
         let loops: [HeelLoop; 2] = loops.try_into().expect("two legs");
+        if let Some(l) = loops.iter().find(|l| model.body_parentid().iter().any(|&p| p as usize == l.heel_body)) {
+            let why = "has child bodies (the kinematics take a heel spring to move nothing else)";
+            return Err(Error::invalid(&scene, format!("body {}", l.heel_body), why));
+        }
         let imu = id(MjtObjBase::mjOBJ_SITE, "imu")?;
         if model.site_bodyid()[imu] as usize != id(MjtObjBase::mjOBJ_BODY, "cassie-pelvis")? {
             return Err(Error::invalid(&scene, "site imu", "is not on the pelvis body"));
@@ -151,9 +159,8 @@ impl Kinematics {
         let soles = [sole(0)?, sole(1)?];
         let model = Arc::new(model);
         let data = MjData::new(model.clone());
-        let mut k = Kinematics { model, data, foot_bodies, loops, k_shin, k_heel, imu_offset, soles };
-        k.data.qpos_mut().copy_from_slice(&STANDING_QPOS);
-        k.data.kinematics();
+        let mut k = Kinematics { model, data, heel: [0.0; 2], foot_bodies, loops, k_shin, k_heel, imu_offset, soles };
+        k.update(&STANDING_QPOS);
         // Heel first: the end behind in the standing pose (the pelvis faces +x).
         for side in 0..2 {
             let [a, b] = k.soles[side].ends;
@@ -166,10 +173,14 @@ impl Kinematics {
 
     /// Another kinematics of the same model (its own data, the model shared).
     pub fn duplicate(&self) -> Kinematics {
-        let mut data = MjData::new(self.model.clone());
-        data.qpos_mut().copy_from_slice(&STANDING_QPOS);
-        data.kinematics();
-        Kinematics { model: self.model.clone(), data, loops: self.loops.clone(), ..*self }
+        let mut k = Kinematics {
+            model: self.model.clone(),
+            data: MjData::new(self.model.clone()),
+            loops: self.loops.clone(),
+            ..*self
+        };
+        k.update(&STANDING_QPOS);
+        k
     }
 
     /// A full configuration from a pelvis pose (world position, w-first quaternion) and the
@@ -186,7 +197,7 @@ impl Kinematics {
             q[SPRING_QPOS[i]] = enc.spring_pos[i];
         }
         self.solve_heels(&mut q);
-        self.update(&q);
+        self.data.com_pos();
         q
     }
 
@@ -207,37 +218,52 @@ impl Kinematics {
 
     /// Runs forward kinematics (and the com-based quantities `mj_jac` needs) at `q`.
     pub fn update(&mut self, q: &[f64; NQ]) {
-        self.data.qpos_mut().copy_from_slice(q);
+        let mut q = *q;
+        for side in 0..2 {
+            self.heel[side] = std::mem::take(&mut q[HEEL_QPOS[side]]);
+        }
+        self.data.qpos_mut().copy_from_slice(&q);
         self.data.kinematics();
         self.data.com_pos();
     }
 
     /// Sets both heel-spring angles in `q` so both achilles rods have their length.
     pub fn solve_heels(&mut self, q: &mut [f64; NQ]) {
-        // The heel angle moves neither the rod's ball nor the heel-spring body frame, so one
-        // kinematics pass with the heels at zero serves every Newton step.
+        // The heel angle moves neither the rod's ball nor the heel-spring body frame at zero, so
+        // one kinematics pass with the heels at zero serves every Newton step, and (the heel
+        // spring a leaf) every reading after it.
         HEEL_QPOS.iter().for_each(|&i| q[i] = 0.0);
         self.data.qpos_mut().copy_from_slice(q);
         self.data.kinematics();
         for side in 0..2 {
-            q[HEEL_QPOS[side]] = self.solve_heel(side);
+            self.heel[side] = self.solve_heel(side);
+            q[HEEL_QPOS[side]] = self.heel[side];
         }
+    }
+
+    /// Where the rod's anchor on a heel spring is at heel angle `h`, in the world (the data's
+    /// heel springs are at zero: turn the anchor about the hinge by hand).
+    fn heel_anchor(&self, side: usize, h: f64) -> Vector3<f64> {
+        let l = &self.loops[side];
+        let (xpos, xmat) = (self.data.xpos(), self.data.xmat());
+        // xmat is row-major.
+        let r = Matrix3::from_row_slice(&xmat[l.heel_body]);
+        Vector3::from(xpos[l.heel_body])
+            + r * (l.joint_pos + Rotation3::from_axis_angle(&l.joint_axis, h) * (l.anchor - l.joint_pos))
     }
 
     fn solve_heel(&self, side: usize) -> f64 {
         let l = &self.loops[side];
-        let (xpos, xmat) = (self.data.xpos(), self.data.xmat());
-        let ball = Vector3::from(xpos[l.rod_body]);
-        let origin = Vector3::from(xpos[l.heel_body]);
+        let ball = Vector3::from(self.data.xpos()[l.rod_body]);
         // xmat is row-major.
-        let r = Matrix3::from_row_slice(&xmat[l.heel_body]);
-        // Newton on f(h) = |A(h) − B| − L, A(h) = o + R (j + Rot(h) u): f' = n · R (a × Rot(h) u),
-        // n the rod's direction, one rotation per step.
-        let u = l.anchor - l.joint_pos;
+        let r = Matrix3::from_row_slice(&self.data.xmat()[l.heel_body]);
+        // Newton on f(h) = |A(h) − B| − L: f' = n · R (a × Rot(h) (anchor − hinge)), n the rod's
+        // direction and a the hinge axis.
         let mut qh = 0.0;
         for _ in 0..8 {
-            let turned = Rotation3::from_axis_angle(&l.joint_axis, qh) * u;
-            let rod = origin + r * (l.joint_pos + turned) - ball;
+            let a = self.heel_anchor(side, qh);
+            let turned = Rotation3::from_axis_angle(&l.joint_axis, qh) * (l.anchor - l.joint_pos);
+            let rod = a - ball;
             let length = rod.norm();
             let slope = (rod / length).dot(&(r * l.joint_axis.cross(&turned)));
             if slope.abs() < 1e-9 {
@@ -259,9 +285,9 @@ impl Kinematics {
     /// rod's direction: two Jacobians instead of two more loop solves.
     pub fn heel_derivatives(&self, side: usize, shin_dof: usize, tarsus_dof: usize) -> [f64; 2] {
         let l = &self.loops[side];
-        let (xpos, xmat) = (self.data.xpos(), self.data.xmat());
-        let a = Vector3::from(xpos[l.heel_body]) + Matrix3::from_row_slice(&xmat[l.heel_body]) * l.anchor;
-        let b = Vector3::from(xpos[l.rod_body]);
+        // The hinge's axis and anchor, and so J_A's columns, are the same at every heel angle.
+        let a = self.heel_anchor(side, self.heel[side]);
+        let b = Vector3::from(self.data.xpos()[l.rod_body]);
         let n = (a - b).normalize();
         let (ja, jb) = (self.point_jacobian(&a.into(), l.heel_body), self.point_jacobian(&b.into(), l.rod_body));
         let df = |dof: usize| n.dot(&(ja.column(dof) - jb.column(dof)));
