@@ -352,37 +352,63 @@ impl InEkf {
     }
 
     /// Φ P Φᵀ + Φ Ad Q Adᵀ Φᵀ dt with A of (29) at the state before the step (36), as
-    /// Φ (P + Ad Q Adᵀ dt) Φᵀ with both Φ and Ad Q Adᵀ in closed form (their blocks are few).
+    /// Φ M Φᵀ with M = P + Ad Q Adᵀ dt, both in closed form. Φ = I + N with N a handful of 3×3
+    /// blocks, so Φ M = M + N M and then (Φ M) Φᵀ = Φ M + (Φ M) Nᵀ, block by block: O(n²)
+    /// instead of two dense n³ products.
     fn propagate_covariance(&mut self, r: &Matrix3<f64>, v: &Vector3<f64>, p: &Vector3<f64>, dt: f64) {
-        let phi = self.transition(r, v, p, dt);
+        let blocks = self.transition_blocks(r, v, p, dt);
         let mut m = self.cov.clone();
         self.add_process_noise(&mut m, v, p, dt);
-        self.cov = &phi * m * phi.transpose();
+        let mut phi_m = m.clone();
+        for &(i, c, b) in &blocks {
+            let mut rows = phi_m.fixed_rows_mut::<3>(i);
+            rows += b * m.fixed_rows::<3>(c);
+        }
+        let mut out = phi_m.clone();
+        for &(i, c, b) in &blocks {
+            let mut cols = out.fixed_columns_mut::<3>(i);
+            cols += phi_m.fixed_columns::<3>(c) * b.transpose();
+        }
+        self.cov = out;
     }
 
-    /// Φ = exp(A dt) = I + A dt + (A dt)²/2 + (A dt)³/6 exactly (A⁴ = 0), where A (29) has
-    /// G = g× at (v, φ), I at (p, v), and in the bias columns −Ad_X̄ (the "imperfect" part):
-    /// −R at (φ, b_g) and (v, b_a), −(x×) R at (x, b_g) for x = v, p, d_k. Its powers leave
-    /// these blocks.
+    /// Φ = exp(A dt) = I + A dt + (A dt)²/2 + (A dt)³/6 exactly (A⁴ = 0), dense.
+    #[cfg(test)]
     pub(crate) fn transition(&self, r: &Matrix3<f64>, v: &Vector3<f64>, p: &Vector3<f64>, dt: f64) -> DMatrix<f64> {
-        let (n, b) = (self.dim(), self.bias_index());
+        let mut phi = DMatrix::<f64>::identity(self.dim(), self.dim());
+        for (i, c, b) in self.transition_blocks(r, v, p, dt) {
+            phi.fixed_view_mut::<3, 3>(i, c).copy_from(&b);
+        }
+        phi
+    }
+
+    /// The blocks (row, column, value) of Φ − I, where Φ = exp(A dt) = I + A dt + (A dt)²/2 +
+    /// (A dt)³/6 exactly (A⁴ = 0) and A (29) has G = g× at (v, φ), I at (p, v), and in the bias
+    /// columns −Ad_X̄ (the "imperfect" part): −R at (φ, b_g) and (v, b_a), −(x×) R at (x, b_g)
+    /// for x = v, p, d_k. Its powers leave these blocks.
+    fn transition_blocks(
+        &self,
+        r: &Matrix3<f64>,
+        v: &Vector3<f64>,
+        p: &Vector3<f64>,
+        dt: f64,
+    ) -> Vec<(usize, usize, Matrix3<f64>)> {
+        let b = self.bias_index();
         let (g, i3) = (skew(&GRAVITY), Matrix3::identity());
         let (h2, h3) = (dt * dt / 2.0, dt * dt * dt / 6.0);
         let (gr, vr) = (g * r, skew(v) * r);
-        let mut phi = DMatrix::<f64>::identity(n, n);
-        let mut set = |i: usize, j: usize, x: Matrix3<f64>| phi.fixed_view_mut::<3, 3>(i, j).copy_from(&x);
-        set(3, 0, g * dt);
-        set(6, 0, g * h2);
-        set(6, 3, i3 * dt);
-        set(0, b, -r * dt);
-        set(3, b, -vr * dt - gr * h2);
-        set(6, b, -skew(p) * r * dt - vr * h2 - gr * h3);
-        for (k, (_, d)) in self.contacts.iter().enumerate() {
-            set(9 + 3 * k, b, -skew(d) * r * dt);
-        }
-        set(3, b + 3, -r * dt);
-        set(6, b + 3, -r * h2);
-        phi
+        let mut blocks = vec![
+            (3, 0, g * dt),
+            (6, 0, g * h2),
+            (6, 3, i3 * dt),
+            (0, b, -r * dt),
+            (3, b, -vr * dt - gr * h2),
+            (6, b, -skew(p) * r * dt - vr * h2 - gr * h3),
+            (3, b + 3, -r * dt),
+            (6, b + 3, -r * h2),
+        ];
+        blocks.extend(self.contacts.iter().enumerate().map(|(k, (_, d))| (9 + 3 * k, b, -skew(d) * r * dt)));
+        blocks
     }
 
     /// m += Ad_X̄ Q Ad_X̄ᵀ dt. Ad_X̄ (31) has R on the diagonal (I for the biases) and (x×) R in
