@@ -616,31 +616,12 @@ impl MessagePlan {
                 (ValuePlan::Scalar(s), false, _) => *slot = s.value(raw).ok_or_else(|| wrong_wire(tag))?,
                 (ValuePlan::Scalar(s), true, _) => {
                     let Value::Array(items) = slot else { unreachable!("a repeated field's slot is an array") };
-                    match (s, raw, s.value(raw)) {
-                        (_, _, Some(v)) => items.push(v),
-                        (Scalar::Double, Raw::Len(b), None) => {
-                            let values = b.chunks_exact(8);
-                            if !values.remainder().is_empty() {
-                                return Err(bad("a packed field ends inside a value".into()));
-                            }
-                            items
-                                .extend(values.map(|b| Value::F64(f64::from_le_bytes(b.try_into().expect("8 bytes")))));
-                        }
-                        (_, Raw::Len(b), None) => {
-                            s.packed_each(b, |r| items.push(s.value(r).expect("the raw kind is the scalar's")))?
-                        }
-                        _ => return Err(wrong_wire(tag)),
-                    }
+                    f.push_scalars(*s, raw, items)?;
                 }
-                (ValuePlan::Text, repeated, Raw::Len(b)) => {
-                    let text = std::str::from_utf8(b)
-                        .map_err(|_| bad(format!("field {tag}: a string is not valid UTF-8")))?
-                        .to_owned();
-                    match slot {
-                        Value::Array(items) if repeated => items.push(Value::String(text)),
-                        _ => *slot = Value::String(text),
-                    }
-                }
+                (ValuePlan::Text, repeated, Raw::Len(b)) => match slot {
+                    Value::Array(items) if repeated => items.push(f.text(b)?),
+                    _ => *slot = f.text(b)?,
+                },
                 (ValuePlan::Bytes, repeated, Raw::Len(b)) => match slot {
                     Value::Array(items) if repeated => items.push(Value::Bytes(b.to_vec())),
                     _ => *slot = Value::Bytes(b.to_vec()),
@@ -684,13 +665,36 @@ impl MessagePlan {
 }
 
 impl FieldPlan {
+    /// A string record as the tree holds it; every occurrence must be UTF-8 (`DynamicMessage`
+    /// checks each).
+    fn text(&self, b: &[u8]) -> Result<Value, DecodeError> {
+        String::from_utf8(b.to_vec())
+            .map(Value::String)
+            .map_err(|_| bad(format!("field {}: a string is not valid UTF-8", self.number)))
+    }
+
+    /// Appends the values of one record of this repeated scalar field, packed or not.
+    fn push_scalars(&self, s: Scalar, raw: Raw, items: &mut Vec<Value>) -> Result<(), DecodeError> {
+        match (s, raw, s.value(raw)) {
+            (_, _, Some(v)) => items.push(v),
+            // The common packed run (covariances, joint positions) without a match per value.
+            (Scalar::Double, Raw::Len(b), None) => {
+                let values = b.chunks_exact(8);
+                if !values.remainder().is_empty() {
+                    return Err(bad("a packed field ends inside a value".into()));
+                }
+                items.extend(values.map(|b| Value::F64(f64::from_le_bytes(b.try_into().expect("8 bytes")))));
+            }
+            (_, Raw::Len(b), None) => {
+                s.packed_each(b, |r| items.push(s.value(r).expect("the raw kind is the scalar's")))?
+            }
+            _ => return Err(wrong_wire(self.number)),
+        }
+        Ok(())
+    }
+
     fn tree(&self, src: Src) -> Result<Value, DecodeError> {
         let wrong = || wrong_wire(self.number);
-        let text = |b: &[u8]| {
-            String::from_utf8(b.to_vec())
-                .map(Value::String)
-                .map_err(|_| bad(format!("field {}: a string is not valid UTF-8", self.number)))
-        };
         Ok(match (&self.value, self.repeated) {
             (ValuePlan::Scalar(s), false) => {
                 let mut last = None;
@@ -702,32 +706,19 @@ impl FieldPlan {
             }
             (ValuePlan::Scalar(s), true) => {
                 let mut items = Vec::new();
-                each(src, self.number, |raw| match (raw, s.value(raw)) {
-                    (_, Some(v)) => {
-                        items.push(v);
-                        Ok(())
-                    }
-                    (Raw::Len(b), None) => {
-                        // A packed run of doubles (covariances, joint positions) is sized by its length.
-                        if let Scalar::Double = s {
-                            items.reserve(b.len() / 8);
-                        }
-                        s.packed_each(b, |r| items.push(s.value(r).expect("the raw kind is the scalar's")))
-                    }
-                    _ => Err(wrong()),
-                })?;
+                each(src, self.number, |raw| self.push_scalars(*s, raw, &mut items))?;
                 Value::Array(items)
             }
             (ValuePlan::Text, false) => {
                 // Every occurrence must be UTF-8 (DynamicMessage checks each); the last is kept.
                 let mut last = None;
                 for b in self.records(src)?.all() {
-                    last = Some(text(b)?);
+                    last = Some(self.text(b)?);
                 }
                 last.unwrap_or_else(|| self.default.clone())
             }
             (ValuePlan::Text, true) => {
-                Value::Array(self.records(src)?.all().iter().map(|b| text(b)).collect::<Result<_, _>>()?)
+                Value::Array(self.records(src)?.all().iter().map(|b| self.text(b)).collect::<Result<_, _>>()?)
             }
             (ValuePlan::Bytes, false) => match self.records(src)?.all().last() {
                 Some(b) => Value::Bytes(b.to_vec()),
