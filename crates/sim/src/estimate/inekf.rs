@@ -450,7 +450,7 @@ impl InEkf {
     pub fn correct(
         &mut self,
         feet: &[(usize, bool, Vector3<f64>, Matrix3<f64>)],
-        velocity: Option<(&Vector3<f64>, &Matrix3<f64>)>,
+        velocity: Option<(Vector3<f64>, Matrix3<f64>)>,
     ) {
         self.catch_up();
         let ok = |s: &Vector3<f64>, c: &Matrix3<f64>| s.iter().chain(c.iter()).all(|x| x.is_finite());
@@ -472,7 +472,7 @@ impl InEkf {
             }
         }
         let velocity = match velocity {
-            Some((v, c)) if !ok(v, c) => {
+            Some((v, c)) if !ok(&v, &c) => {
                 non_finite = true;
                 None
             }
@@ -519,7 +519,7 @@ impl InEkf {
     fn update(
         &mut self,
         measured: &[(usize, Vector3<f64>, Matrix3<f64>)],
-        velocity: Option<(&Vector3<f64>, &Matrix3<f64>)>,
+        velocity: Option<(Vector3<f64>, Matrix3<f64>)>,
     ) {
         let n = self.dim();
         let feet = 3 * measured.len();

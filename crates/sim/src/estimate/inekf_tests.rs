@@ -186,7 +186,7 @@ fn non_finite_samples_and_gaps_are_carried_over_and_counted() {
     assert_eq!(run.f.counts.non_finite_kinematics, 1);
     // A correction whose foot and velocity both hold NaN counts once.
     let nan = Vector3::new(f64::NAN, 0.0, 0.0);
-    run.f.correct(&[(0, true, nan, cov)], Some((&nan, &cov)));
+    run.f.correct(&[(0, true, nan, cov)], Some((nan, cov)));
     assert_eq!(run.f.counts.non_finite_kinematics, 2);
     assert!(run.f.velocity().iter().all(|x| x.is_finite()));
 }

@@ -220,7 +220,7 @@ impl OnboardInEkf {
             }
             (v, cov)
         });
-        self.filter.correct(&feet, velocity.as_ref().map(|(v, c)| (v, c)));
+        self.filter.correct(&feet, velocity);
         let r = self.filter.rotation();
         let heights: Vec<f64> =
             legs.iter().map(|(side, point, ..)| self.kin.soles[*side].radius - (r * (point + self.offset)).z).collect();

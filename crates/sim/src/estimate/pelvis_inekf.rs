@@ -101,7 +101,7 @@ impl InEkfPelvis {
                 Matrix3::identity() * LEG_VELOCITY_SIGMA.powi(2) * w,
             )
         });
-        f.correct(&feet, leg_velocity.as_ref().map(|(v, c)| (v, c)));
+        f.correct(&feet, leg_velocity);
         let v = r_log * (f.rotation().transpose() * f.velocity() - omega.cross(&r));
         [v.x, v.y, v.z]
     }
