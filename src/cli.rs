@@ -534,6 +534,10 @@ pub struct StudyArgs {
     /// Train every run again (each old run is replaced once its new one is complete).
     #[arg(long)]
     pub force: bool,
+    /// Train only these datasets' runs now: names, comma-separated, `*` for any characters
+    /// (`maze2d-*,hopper-random`). The other runs stay as they are (finished, or pending).
+    #[arg(long, value_delimiter = ',', conflicts_with = "calibrate")]
+    pub datasets: Vec<String>,
     /// Runs trained at the same time (the cores are divided among them).
     #[arg(long, default_value_t = 2, value_parser = at_least_one::<usize>)]
     pub jobs: usize,
@@ -561,6 +565,7 @@ impl StudyArgs {
             jobs: self.jobs,
             resume: self.resume,
             force: self.force,
+            datasets: self.datasets.clone(),
         }
     }
 }

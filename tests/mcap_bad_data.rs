@@ -282,7 +282,9 @@ fn ros1_messages_that_do_not_match_their_schema_name_message_and_field() {
 fn ros1_and_protobuf_schemas_that_do_not_parse_are_named() {
     let dir = tempfile::tempdir().unwrap();
     let chain: String = (0..80).map(|i| format!("p/M{} m\n===\nMSG: p/M{}\n", i + 1, i + 1)).collect();
-    let cases: [(&str, (&str, &str, &[u8]), &str, &str); 5] = [
+    // Each type holding the next twice, 30 levels down to an empty one: 2^30 messages in one.
+    let fanned: String = (0..30).map(|i| format!("p/M{0} a\np/M{0} b\n===\nMSG: p/M{0}\n", i + 1)).collect();
+    let cases: [(&str, (&str, &str, &[u8]), &str, &str); 6] = [
         (
             "syntax",
             ("p/Bad", "ros1msg", b"int32 ok\nfloat64[x] bad\n"),
@@ -291,6 +293,7 @@ fn ros1_and_protobuf_schemas_that_do_not_parse_are_named() {
         ),
         ("recursive", ("p/A", "ros1msg", b"B b\n===\nMSG: p/B\nA a\n"), "ros1", "p/A contains itself"),
         ("deep", ("p/M0", "ros1msg", chain.as_bytes()), "ros1", "nest deeper than 64 levels"),
+        ("fanned", ("p/M0", "ros1msg", fanned.as_bytes()), "ros1", "more than 65536 fields once its nested types"),
         (
             "missing",
             ("t.Other", "protobuf", &node_descriptor_set()),

@@ -202,6 +202,67 @@ print(json.dumps({"columns": list(t[0].keys()), "rows": t}))
 }
 
 #[test]
+fn a_study_trains_the_datasets_named_and_resumes_where_its_finished_runs_datasets_are_gone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = quick_study_file(tmp.path(), &[0]);
+    let out = tmp.path().join("study");
+
+    // --datasets: only the maze's runs are trained, and only its dataset is built.
+    let o = study(&file, &out, &["--datasets", "maze2d-*", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["built"], serde_json::json!(["maze2d-umaze"]));
+    let s = &v["summary"];
+    assert_eq!((s["runs"].as_u64(), s["trained"].as_u64(), s["pending"].as_u64()), (Some(6), Some(3), Some(3)), "{s}");
+    assert!(!out.join("datasets/hopper-random").exists(), "a dataset left out is not built");
+    let remembered: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("datasets.json")).unwrap()).unwrap();
+    assert_eq!(remembered["maze2d-umaze"]["env"], "maze2d-umaze", "{remembered}");
+
+    // The maze's dataset goes (the folder carried to another machine): its finished runs are still
+    // reported, and resuming the rest neither needs it nor builds it.
+    std::fs::remove_dir_all(tmp.path().join("data/maze2d-umaze")).unwrap();
+    let o = study(&file, &out, &["--report", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let cells = v["summary"]["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 3, "{cells:?}");
+    assert!(cells.iter().all(|c| c["dataset"] == "maze2d-umaze" && c["env"] == "maze2d-umaze"), "{cells:?}");
+    let table_before = std::fs::read(out.join("results.parquet")).unwrap();
+    let o = study(&file, &out, &["--resume", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["built"], serde_json::json!(["hopper-random"]), "the maze is not built again");
+    let s = &v["summary"];
+    assert_eq!((s["runs"].as_u64(), s["trained"].as_u64(), s["reused"].as_u64()), (Some(6), Some(3), Some(3)), "{s}");
+    assert_eq!(s["pending"], 0);
+    assert_eq!(s["cells"].as_array().unwrap().len(), 6);
+    assert!(!tmp.path().join("data/maze2d-umaze").exists());
+    let table_after = std::fs::read(out.join("results.parquet")).unwrap();
+    assert!(table_after.len() > table_before.len(), "the hopper's rows are added");
+
+    // A finished run whose dataset is neither there nor remembered is named, with the way out.
+    std::fs::remove_file(out.join("datasets.json")).unwrap();
+    let o = study(&file, &out, &["--report"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("maze2d-umaze/bc-seed0") && e.contains("datasets.json") && e.contains("--datasets maze2d-umaze"),
+        "{e}"
+    );
+
+    // A pattern that matches nothing is refused before anything runs, naming the flag.
+    let o = study(&file, &tmp.path().join("other"), &["--datasets", "walker*"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("--datasets") && e.contains("\"walker*\" matches no dataset") && e.contains("hopper-random"),
+        "{e}"
+    );
+    assert!(!tmp.path().join("other").exists());
+}
+
+#[test]
 fn bad_study_files_fail_before_any_training_naming_the_line() {
     let tmp = tempfile::tempdir().unwrap();
     let file = quick_study_file(tmp.path(), &[0, 1]);

@@ -2,6 +2,7 @@
 //! (recipes), collected as hardware-style logs and converted back (hardware), or merged (mixes,
 //! last, since they are made of the others), then each one opened to find the environment it is scored in and
 //! its place in the figures.
+use std::collections::BTreeSet;
 use std::path::Path;
 
 use serde::Serialize;
@@ -38,9 +39,9 @@ pub struct Ready {
     pub targets: Option<EvalTargets>,
 }
 
-/// Fails on the first dataset that is neither there nor buildable, before building any.
-pub fn check_sources(study: &Study) -> Result<()> {
-    for d in &study.datasets {
+/// Fails on the first needed dataset that is neither there nor buildable, before building any.
+pub fn check_sources(study: &Study, needed: &BTreeSet<String>) -> Result<()> {
+    for d in study.datasets.iter().filter(|d| needed.contains(&d.name)) {
         match &d.source {
             Source::Path if !is_dataset_dir(&d.path) => {
                 return Err(study.dataset_error(
@@ -75,12 +76,20 @@ pub fn check_sources(study: &Study) -> Result<()> {
 }
 
 /// Collects, converts, then merges every dataset whose folder has none yet; returns the names built.
-pub fn build_missing(study: &Study, assets: &Path, workers: usize, progress: &StudyReporter) -> Result<Vec<String>> {
+/// Builds the `needed` datasets that are not there yet.
+pub fn build_missing(
+    study: &Study,
+    needed: &BTreeSet<String>,
+    assets: &Path,
+    workers: usize,
+    progress: &StudyReporter,
+) -> Result<Vec<String>> {
     // The collector's and converter's events, as the study's.
     let reporter = &Forward { to: progress, wrap: StudyProgress::Collect };
     let mut built = Vec::new();
+    let needed = || study.datasets.iter().filter(|d| needed.contains(&d.name));
     // Recipes first: a mix may be made of them.
-    for d in &study.datasets {
+    for d in needed() {
         if let Source::Recipe(recipe) = &d.source
             && !is_dataset_dir(&d.path)
         {
@@ -94,7 +103,7 @@ pub fn build_missing(study: &Study, assets: &Path, workers: usize, progress: &St
             built.push(d.name.clone());
         }
     }
-    for d in &study.datasets {
+    for d in needed() {
         if let Source::Hardware { recipe, converter, state_estimate } = &d.source
             && !is_dataset_dir(&d.path)
         {
@@ -103,7 +112,7 @@ pub fn build_missing(study: &Study, assets: &Path, workers: usize, progress: &St
             built.push(d.name.clone());
         }
     }
-    for d in &study.datasets {
+    for d in needed() {
         if let Source::Mix { parts, by, seed } = &d.source
             && !is_dataset_dir(&d.path)
         {
@@ -227,23 +236,30 @@ pub fn ready(study: &Study, d: &StudyDataset) -> Result<Ready> {
             format!("is {want:?}, but {} is evaluated in {env:?} (its spec)", d.path.display()),
         ));
     }
+    Ok(Ready { targets, ..placed(d, env) })
+}
+
+/// A dataset known by the environment its runs are scored in (recorded by an earlier check), placed
+/// in the figures by the study file.
+pub fn placed(d: &StudyDataset, env: String) -> Ready {
     let (figure, row, column) = default_layout(&d.name, &env);
-    Ok(Ready {
+    Ready {
         name: d.name.clone(),
         env,
         figure: d.figure.clone().unwrap_or(figure),
         row: d.row.clone().unwrap_or(row),
         column: d.column.clone().unwrap_or(column),
-        targets,
-    })
+        targets: None,
+    }
 }
 
-/// Every `evaluate_on` pairs two Cassie datasets whose policies one evaluator can score.
-pub fn check_evaluate_on(study: &Study, ready: &[Ready]) -> Result<()> {
+/// Every `evaluate_on` of a dataset with runs to train pairs two Cassie datasets whose policies one
+/// evaluator can score.
+pub fn check_evaluate_on(study: &Study, ready: &[Ready], training: &BTreeSet<String>) -> Result<()> {
     let find = |name: &str| ready.iter().find(|r| r.name == name);
     let env = |name: &str| find(name).map_or("none", |r| r.env.as_str());
     let targets = |name: &str| find(name).and_then(|r| r.targets.as_ref());
-    for d in &study.datasets {
+    for d in study.datasets.iter().filter(|d| training.contains(&d.name)) {
         let Some(on) = &d.evaluate_on else { continue };
         let (Some(own), Some(theirs)) = (targets(&d.name), targets(on)) else {
             let why = format!(

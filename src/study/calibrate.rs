@@ -130,14 +130,15 @@ pub fn calibrate(opts: &StudyOptions, reporter: &StudyReporter) -> Result<Calibr
         }
     }
     let alphas = study_alphas(&study);
-    build::check_sources(&study)?;
+    let all = study.names();
+    build::check_sources(&study, &all)?;
     let _claim = prepare_out(opts)?;
     let out = &opts.out;
     cassette_data::output::write_file(&out.join("study.toml"), &std::fs::read(&opts.file).at(&opts.file)?)?;
-    let built = build::build_missing(&study, &opts.assets, opts.jobs, reporter)?;
+    let built = build::build_missing(&study, &all, &opts.assets, opts.jobs, reporter)?;
     // Every dataset's environment and `evaluate_on` checked before the first validate runs.
     let ready: Vec<build::Ready> = study.datasets.iter().map(|d| build::ready(&study, d)).collect::<Result<_>>()?;
-    build::check_evaluate_on(&study, &ready)?;
+    build::check_evaluate_on(&study, &ready, &all)?;
     let labels: Vec<String> = validate::learners(&ValidateOptions { alphas: alphas.clone(), ..Default::default() })
         .iter()
         .map(|l| l.label())

@@ -9,6 +9,7 @@
 //! ```text
 //! OUT/study.toml           the study file as run
 //! OUT/units.json           every unit (run) and its budget
+//! OUT/datasets.json        each dataset's path and environment (a finished run is reported without its dataset)
 //! OUT/runs/DATASET/ALGO-seedS/   train's outputs: train.json, metrics.parquet, policy, curve.png
 //! OUT/datasets/NAME        datasets the study built (those without a `path`)
 //! OUT/results.parquet, OUT/summary.json, OUT/summary.md, OUT/figures/FIGURE.png
@@ -25,6 +26,7 @@ pub mod schedule;
 pub mod stats;
 pub mod summary;
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
@@ -33,6 +35,7 @@ use cassette_data::error::{Error, IoContext, Result};
 use cassette_data::output::{Claim, Kind};
 pub use plan::{Study, Unit};
 pub use progress::{StudyProgress, StudyReporter};
+use schedule::run_dir;
 pub use summary::Summary;
 
 #[derive(Debug, Clone)]
@@ -46,6 +49,9 @@ pub struct StudyOptions {
     pub resume: bool,
     /// Train every run again, each replacing its old folder once it is complete.
     pub force: bool,
+    /// Train only these datasets' runs now (names, `*` for any characters); empty: all of them.
+    /// The others stay as they are: finished ones are reported, the rest are pending.
+    pub datasets: Vec<String>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -89,9 +95,10 @@ fn prepare_out(opts: &StudyOptions) -> Result<Claim> {
 /// A study ready to train: its datasets there and checked, its units recorded in `units.json`.
 pub struct Prepared {
     pub study: Study,
+    /// The datasets known: those there, and those the study folder remembers (`datasets.json`).
     pub ready: Vec<build::Ready>,
     pub units: Vec<Unit>,
-    /// The units still to train (all of them with `force`).
+    /// The units to train now (every selected unit with `force`).
     pub todo: Vec<Unit>,
     /// Datasets built for this study now.
     pub built: Vec<String>,
@@ -101,13 +108,25 @@ pub struct Prepared {
 }
 
 /// Everything before training: the study file read and checked, the output folder prepared, the
-/// missing datasets built, every dataset's environment checked, the units recorded.
+/// datasets the runs to train need built, every dataset there checked, the units recorded. A
+/// dataset none of whose runs is left to train is neither needed nor built: its finished runs are
+/// reported from the environment the study folder recorded for it.
 pub fn prepare(opts: &StudyOptions, reporter: &StudyReporter) -> Result<Prepared> {
     let study = Study::load(&opts.file, &opts.out.join("datasets"))?;
-    build::check_sources(&study)?;
+    let selected = study.select(&opts.datasets)?;
+    let units = study.units();
+    let todo: Vec<Unit> = units
+        .iter()
+        .filter(|u| selected.contains(&u.dataset) && (opts.force || !schedule::is_finished(&opts.out, u)))
+        .cloned()
+        .collect();
+    let training: BTreeSet<String> = todo.iter().map(|u| u.dataset.clone()).collect();
+    let needed = study.needed_for(&training);
+    build::check_sources(&study, &needed)?;
     let claim = prepare_out(opts)?;
     let out = &opts.out;
     cassette_data::output::write_file(&out.join("study.toml"), &std::fs::read(&opts.file).at(&opts.file)?)?;
+    schedule::record_units(out, &units, opts.force)?;
 
     // Datasets already there are checked before anything is built, the rest once built.
     let mut ready: Vec<Option<build::Ready>> = Vec::new();
@@ -118,20 +137,63 @@ pub fn prepare(opts: &StudyOptions, reporter: &StudyReporter) -> Result<Prepared
             None
         });
     }
-    let built = build::build_missing(&study, &opts.assets, opts.jobs, reporter)?;
-    let ready: Vec<build::Ready> = study
-        .datasets
-        .iter()
-        .zip(ready)
-        .map(|(d, r)| r.map_or_else(|| build::ready(&study, d), Ok))
-        .collect::<Result<_>>()?;
-    build::check_evaluate_on(&study, &ready)?;
+    let built = build::build_missing(&study, &needed, &opts.assets, opts.jobs, reporter)?;
+    let recorded = recorded_datasets(out)?;
+    let mut known = Vec::new();
+    for (d, r) in study.datasets.iter().zip(ready) {
+        if let Some(r) = r {
+            known.push(r);
+        } else if needed.contains(&d.name) {
+            known.push(build::ready(&study, d)?);
+        } else if let Some(r) = remembered(&recorded, d) {
+            known.push(r);
+        }
+    }
+    build::check_evaluate_on(&study, &known, &training)?;
+    record_datasets(out, &study, &known, recorded)?;
+    let todo = study.seed_by_seed(todo);
+    Ok(Prepared { study, ready: known, units, todo, built, _claim: Some(claim) })
+}
 
-    let units = study.units();
-    schedule::record_units(out, &units, opts.force)?;
-    let todo =
-        study.seed_by_seed(units.iter().filter(|u| opts.force || !schedule::is_finished(out, u)).cloned().collect());
-    Ok(Prepared { study, ready, units, todo, built, _claim: Some(claim) })
+/// What a study folder remembers of each dataset it checked (`datasets.json`): its path and the
+/// environment its runs are scored in. That is all a finished run's report needs of its dataset,
+/// so a study folder carried to another machine resumes and reports without rebuilding them.
+pub const DATASETS_FILE: &str = "datasets.json";
+
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+struct Remembered {
+    path: PathBuf,
+    env: String,
+}
+
+fn recorded_datasets(out: &Path) -> Result<BTreeMap<String, Remembered>> {
+    let path = out.join(DATASETS_FILE);
+    match std::fs::read(&path) {
+        Ok(bytes) => serde_json::from_slice(&bytes).map_err(|e| Error::json(&path, e)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(BTreeMap::new()),
+        Err(e) => Err(Error::io(&path, e)),
+    }
+}
+
+/// The dataset as the folder remembers it, if it remembers that name at that path.
+fn remembered(recorded: &BTreeMap<String, Remembered>, d: &plan::StudyDataset) -> Option<build::Ready> {
+    recorded.get(&d.name).filter(|r| r.path == d.path).map(|r| build::placed(d, r.env.clone()))
+}
+
+/// Records the datasets known now, keeping what was remembered of the others.
+fn record_datasets(
+    out: &Path,
+    study: &Study,
+    known: &[build::Ready],
+    mut recorded: BTreeMap<String, Remembered>,
+) -> Result<()> {
+    for r in known {
+        let path = study.dataset(&r.name).expect("known datasets are the study's").path.clone();
+        recorded.insert(r.name.clone(), Remembered { path, env: r.env.clone() });
+    }
+    let file = out.join(DATASETS_FILE);
+    let json = serde_json::to_vec_pretty(&recorded).map_err(|e| Error::json(&file, e))?;
+    cassette_data::output::write_file(&file, &json)
 }
 
 /// `--report`: the table so far. Reads the study folder's finished runs (checked against the
@@ -146,43 +208,64 @@ pub fn report(opts: &StudyOptions) -> Result<StudyOutcome> {
             "is not a study folder (no units.json): run the study first",
         ));
     }
+    let recorded = recorded_datasets(&opts.out)?;
     let mut ready = Vec::new();
-    for d in study.datasets.iter().filter(|d| cassette_data::dataset::reader::is_dataset_dir(&d.path)) {
-        ready.push(build::ready(&study, d)?);
+    for d in &study.datasets {
+        if cassette_data::dataset::reader::is_dataset_dir(&d.path) {
+            ready.push(build::ready(&study, d)?);
+        } else if let Some(r) = remembered(&recorded, d) {
+            ready.push(r);
+        }
     }
     let units = study.units();
     schedule::check_finished(&opts.out, &units)?;
-    let finished: Vec<Unit> = units.iter().filter(|u| schedule::is_finished(&opts.out, u)).cloned().collect();
-    let pending = units.len() - finished.len();
-    let prepared = Prepared { study, ready, units: finished, todo: Vec::new(), built: Vec::new(), _claim: None };
-    finish(&opts.out, prepared, pending, (0, 0), started)
+    let prepared = Prepared { study, ready, units, todo: Vec::new(), built: Vec::new(), _claim: None };
+    finish(&opts.out, prepared, (0, 0), started)
 }
 
 /// `prepare`, train what is left over `opts.jobs`, then `finish`.
 pub fn run(opts: &StudyOptions, reporter: &StudyReporter) -> Result<StudyOutcome> {
     let started = std::time::Instant::now();
     let prepared = prepare(opts, reporter)?;
-    reporter.report(StudyProgress::Planned { total: prepared.units.len(), todo: prepared.todo.len() });
+    // The runs kept (finished, not trained again) and the runs to train now; runs of datasets left
+    // out by --datasets are neither.
+    let kept = prepared.units.iter().filter(|u| schedule::is_finished(&opts.out, u)).count()
+        - prepared.todo.iter().filter(|u| schedule::is_finished(&opts.out, u)).count();
+    reporter.report(StudyProgress::Planned { total: kept + prepared.todo.len(), todo: prepared.todo.len() });
     let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
     let jobs = opts.jobs.clamp(1, prepared.todo.len().max(1));
     let threads = (cores / jobs).max(1);
     let sched = schedule::Schedule { out: &opts.out, assets: &opts.assets, jobs, threads, force: opts.force };
     schedule::run(&prepared.todo, &sched, reporter)?;
-    finish(&opts.out, prepared, 0, (jobs, threads), started)
+    finish(&opts.out, prepared, (jobs, threads), started)
 }
 
-/// Reads the runs of `p.units` (all finished) and writes results.parquet, the summaries and the
-/// figures; `pending` more runs of the study are not finished yet.
+/// Reads the finished runs of `p.units` and writes results.parquet, the summaries and the
+/// figures; the other units are counted as pending.
 fn finish(
     out: &Path,
     p: Prepared,
-    pending: usize,
     (jobs, threads): (usize, usize),
     started: std::time::Instant,
 ) -> Result<StudyOutcome> {
-    let env_of = |u: &Unit| p.ready.iter().find(|r| r.name == u.dataset).map(|r| r.env.clone()).unwrap_or_default();
-    let runs: Vec<results::RunRecord> =
-        p.units.iter().map(|u| results::read_run(out, u, &env_of(u))).collect::<Result<_>>()?;
+    let finished: Vec<&Unit> = p.units.iter().filter(|u| schedule::is_finished(out, u)).collect();
+    let pending = p.units.len() - finished.len();
+    let mut runs: Vec<results::RunRecord> = Vec::new();
+    for u in finished.iter().copied() {
+        let Some(ready) = p.ready.iter().find(|r| r.name == u.dataset) else {
+            return Err(Error::invalid(
+                run_dir(out, u),
+                "dataset",
+                format!(
+                    "the run is finished, but {} is not there and {} does not remember it: build it again (study --resume --datasets {})",
+                    u.dataset_path.display(),
+                    out.join(DATASETS_FILE).display(),
+                    u.dataset
+                ),
+            ));
+        };
+        runs.push(results::read_run(out, u, &ready.env)?);
+    }
     let results_path = out.join("results.parquet");
     results::write_results(&results_path, &runs)?;
 
@@ -191,9 +274,9 @@ fn finish(
     let (cells, findings) = summary::summarise(&p.ready, &algos, &runs);
     let summary = Summary {
         study: p.study.name.clone(),
-        runs: p.units.len() + pending,
+        runs: p.units.len(),
         trained: p.todo.len(),
-        reused: p.units.len() - p.todo.len(),
+        reused: finished.len().saturating_sub(p.todo.len()),
         pending,
         jobs,
         threads_per_run: threads,

@@ -413,6 +413,51 @@ impl Study {
         units
     }
 
+    /// Every dataset's name.
+    pub fn names(&self) -> BTreeSet<String> {
+        self.datasets.iter().map(|d| d.name.clone()).collect()
+    }
+
+    /// The datasets `--datasets` names: each pattern a name, or a name with `*` standing for any
+    /// run of characters (`maze2d-*`). A pattern that matches no dataset is an error.
+    pub fn select(&self, patterns: &[String]) -> Result<BTreeSet<String>> {
+        if patterns.is_empty() {
+            return Ok(self.names());
+        }
+        let mut chosen = BTreeSet::new();
+        for p in patterns {
+            let before = chosen.len();
+            chosen.extend(self.datasets.iter().filter(|d| wildcard(p, &d.name)).map(|d| d.name.clone()));
+            if chosen.len() == before && !self.datasets.iter().any(|d| wildcard(p, &d.name)) {
+                let names: Vec<&str> = self.datasets.iter().map(|d| d.name.as_str()).collect();
+                return Err(Error::invalid(
+                    &self.file,
+                    "--datasets",
+                    format!("{p:?} matches no dataset of this study (it has {})", names.join(", ")),
+                ));
+            }
+        }
+        Ok(chosen)
+    }
+
+    /// The datasets that training `training`'s runs reads: those, the datasets their runs are scored
+    /// on, and what each mix is merged from (and so on down).
+    pub fn needed_for(&self, training: &BTreeSet<String>) -> BTreeSet<String> {
+        let mut needed = BTreeSet::new();
+        let mut stack: Vec<String> = training.iter().cloned().collect();
+        while let Some(name) = stack.pop() {
+            let Some(d) = self.dataset(&name) else { continue };
+            if !needed.insert(name) {
+                continue;
+            }
+            stack.extend(d.evaluate_on.iter().cloned());
+            if let Source::Mix { parts, .. } = &d.source {
+                stack.extend(parts.iter().map(|(part, _)| part.clone()));
+            }
+        }
+        needed
+    }
+
     /// The dataset called `name`.
     pub fn dataset(&self, name: &str) -> Option<&StudyDataset> {
         self.datasets.iter().find(|d| d.name == name)
@@ -460,6 +505,26 @@ fn line_of(text: &str, offset: usize) -> usize {
     text.as_bytes()[..offset.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1
 }
 
+/// `pattern` with each `*` standing for any run of characters, matched against the whole of `name`.
+fn wildcard(pattern: &str, name: &str) -> bool {
+    let parts: Vec<&str> = pattern.split('*').collect();
+    if parts.len() == 1 {
+        return pattern == name;
+    }
+    let (first, last) = (parts[0], parts[parts.len() - 1]);
+    if name.len() < first.len() + last.len() || !name.starts_with(first) || !name.ends_with(last) {
+        return false;
+    }
+    let mut rest = &name[first.len()..name.len() - last.len()];
+    for mid in &parts[1..parts.len() - 1] {
+        match rest.find(mid) {
+            Some(at) => rest = &rest[at + mid.len()..],
+            None => return false,
+        }
+    }
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -488,6 +553,30 @@ by = "episodes"
 
     fn parse(text: &str) -> Result<Study> {
         Study::parse(text, Path::new("s.toml"), Path::new("out/datasets"))
+    }
+
+    #[test]
+    fn datasets_are_chosen_by_name_or_wildcard_and_a_mix_needs_its_parts() {
+        for (pattern, name, matches) in [
+            ("maze2d-*", "maze2d-umaze", true),
+            ("maze2d-*", "hopper-random", false),
+            ("*-random", "hopper-random", true),
+            ("*", "anything", true),
+            ("h*m*y", "hopper-medium-replay", true),
+            ("h*m*y", "hopper-medium", false),
+            ("a*a", "a", false),
+            ("a", "ab", false),
+        ] {
+            assert_eq!(wildcard(pattern, name), matches, "{pattern} against {name}");
+        }
+        let s = parse(GOOD).unwrap();
+        let set = |names: &[&str]| names.iter().map(|n| n.to_string()).collect::<BTreeSet<_>>();
+        assert_eq!(s.select(&[]).unwrap(), set(&["a", "ab", "b"]));
+        assert_eq!(s.select(&["a*".into()]).unwrap(), set(&["a", "ab"]));
+        assert_eq!(s.needed_for(&set(&["ab"])), set(&["a", "ab", "b"]));
+        assert_eq!(s.needed_for(&set(&["b"])), set(&["b"]));
+        let e = s.select(&["c*".into()]).unwrap_err().to_string();
+        assert!(e.contains("--datasets") && e.contains("\"c*\" matches no dataset") && e.contains("a, b, ab"), "{e}");
     }
 
     #[test]

@@ -103,6 +103,48 @@ pub(crate) struct Cursor<'a> {
     little: bool,
     max_align: usize,
     ros1: bool,
+    visits: Visits,
+}
+
+/// Messages and elements a payload may still expand into: a few per byte, beyond what a
+/// schema's fixed part may hold (`msgdef::MAX_FIELDS`). A type of empty messages nested in each
+/// other many times over would otherwise make a short payload (ROS 1 encodes an empty message
+/// as no bytes, protobuf an unset field as none) expand into billions of values.
+pub(crate) struct Visits {
+    left: usize,
+    len: usize,
+}
+
+const VISITS_PER_BYTE: usize = 64;
+
+impl Visits {
+    pub(crate) fn for_payload(len: usize) -> Visits {
+        Visits { left: Self::budget(len), len }
+    }
+
+    fn budget(len: usize) -> usize {
+        crate::msgdef::MAX_FIELDS.saturating_add(len.saturating_mul(VISITS_PER_BYTE))
+    }
+
+    /// Counts `n` messages or elements; a payload that asks for more than its budget is refused
+    /// rather than expanded.
+    #[inline]
+    pub(crate) fn spend(&mut self, n: usize, at: usize) -> Result<(), DecodeError> {
+        match self.left.checked_sub(n) {
+            Some(left) => {
+                self.left = left;
+                Ok(())
+            }
+            None => Err(DecodeError::new(
+                at,
+                format!(
+                    "a {}-byte message expands into more than {} values (its types nest empty messages many times over)",
+                    self.len,
+                    Self::budget(self.len)
+                ),
+            )),
+        }
+    }
 }
 
 macro_rules! read_num {
@@ -120,14 +162,22 @@ macro_rules! read_num {
 impl<'a> Cursor<'a> {
     pub(crate) fn new(buf: &'a [u8]) -> Result<Self, DecodeError> {
         let e = encapsulation(buf)?;
-        Ok(Cursor { buf, pos: HEADER_LEN, little: e.little_endian, max_align: e.max_align, ros1: false })
+        let visits = Visits::for_payload(buf.len());
+        Ok(Cursor { buf, pos: HEADER_LEN, little: e.little_endian, max_align: e.max_align, ros1: false, visits })
     }
 
     /// The cursor for a payload of `schema`'s dialect.
     pub(crate) fn for_schema(schema: &MsgSchema, buf: &'a [u8]) -> Result<Self, DecodeError> {
         match schema.dialect {
             Dialect::Ros2 => Cursor::new(buf),
-            Dialect::Ros1 => Ok(Cursor { buf, pos: 0, little: true, max_align: 1, ros1: true }),
+            Dialect::Ros1 => Ok(Cursor {
+                buf,
+                pos: 0,
+                little: true,
+                max_align: 1,
+                ros1: true,
+                visits: Visits::for_payload(buf.len()),
+            }),
         }
     }
 
@@ -140,6 +190,11 @@ impl<'a> Cursor<'a> {
             ));
         }
         Ok(())
+    }
+
+    #[inline]
+    pub(crate) fn visit(&mut self, n: usize) -> Result<(), DecodeError> {
+        self.visits.spend(n, self.pos)
     }
 
     /// ROS 2 gives an empty message one placeholder byte, ROS 1 none.
@@ -325,6 +380,7 @@ pub fn decode(schema: &MsgSchema, data: &[u8]) -> Result<Value, DecodeError> {
 
 fn read_msg(cur: &mut Cursor<'_>, schema: &MsgSchema, idx: usize) -> Result<Value, DecodeError> {
     let def = &schema.msgs[idx];
+    cur.visit(1 + def.fields.len())?;
     if def.fields.is_empty() {
         cur.empty_msg()?;
         return Ok(Value::Struct(Vec::new()));
@@ -354,6 +410,7 @@ fn read_field(cur: &mut Cursor<'_>, schema: &MsgSchema, f: &Field) -> Result<Val
             Ok(Value::Array(items))
         }
         FieldType::Msg(m) => {
+            cur.visit(n)?;
             let mut items = Vec::with_capacity(n.min(cur.remaining()));
             for i in 0..n {
                 items.push(read_msg(cur, schema, m).map_err(|e| e.within("", Some(i)))?);
@@ -374,6 +431,7 @@ pub(crate) fn skip_field(cur: &mut Cursor<'_>, schema: &MsgSchema, f: &Field) ->
 
 pub(crate) fn skip_msg(cur: &mut Cursor<'_>, schema: &MsgSchema, idx: usize) -> Result<(), DecodeError> {
     let def = &schema.msgs[idx];
+    cur.visit(1 + def.fields.len())?;
     if def.fields.is_empty() {
         return cur.empty_msg();
     }
@@ -386,6 +444,40 @@ mod tests {
 
     fn schema(text: &str) -> MsgSchema {
         MsgSchema::parse("t/msg/T", text).unwrap()
+    }
+
+    /// A ROS 1 schema whose root holds `fan` of T1, each T1 `fan` of T2 and so on `depth` levels
+    /// down to an empty message: `fan^depth` values from no bytes at all.
+    pub(crate) fn nested_empties(root_field: &str, fan: usize, depth: usize) -> String {
+        let uses = |t: usize| (0..fan).map(|i| format!("p/T{t} f{i}\n")).collect::<String>();
+        let mut text = root_field.to_string();
+        for t in 1..depth {
+            text.push_str(&format!("{}\nMSG: p/T{t}\n{}", "=".repeat(80), uses(t + 1)));
+        }
+        text.push_str(&format!("{}\nMSG: p/T{depth}\n", "=".repeat(80)));
+        text
+    }
+
+    #[test]
+    fn a_short_payload_cannot_expand_into_billions_of_values() {
+        // 2^30 empty messages in one: refused when the schema is read.
+        let e = MsgSchema::parse_ros1("p/Root", &nested_empties("p/T1 a\np/T1 b\n", 2, 30)).unwrap_err();
+        assert!(e.reason.contains("more than 65536 fields"), "{e}");
+        // 2^14 in one element is a schema like any other, but 2,000 such elements in a
+        // 2,004-byte payload are 32 million values: refused, decoding and skipping alike.
+        let s = MsgSchema::parse_ros1("p/Root", &nested_empties("p/T1[] xs\n", 2, 15)).unwrap();
+        let mut data = 2000u32.to_le_bytes().to_vec();
+        data.extend([0u8; 2000]);
+        let t = std::time::Instant::now();
+        let e = decode(&s, &data).unwrap_err();
+        assert!(e.reason.contains("expands into more than"), "{e}");
+        let mut cur = Cursor::for_schema(&s, &data).unwrap();
+        let e = skip_msg(&mut cur, &s, s.root).unwrap_err();
+        assert!(e.reason.contains("expands into more than"), "{e}");
+        assert!(t.elapsed().as_secs_f64() < 1.0, "refused early: {:?}", t.elapsed());
+        // The same schema with no elements decodes.
+        let v = decode(&s, &0u32.to_le_bytes()).unwrap();
+        assert!(matches!(v.get("xs"), Some(Value::Array(items)) if items.is_empty()), "{v:?}");
     }
 
     #[test]

@@ -204,6 +204,11 @@ const BUILTIN_ROS1: &[(&str, &str)] = &[
 /// Deepest message nesting accepted, so a hostile schema cannot exhaust the decoder's stack.
 pub const MAX_DEPTH: usize = 64;
 
+/// Most fields one message of a type may hold with its nested messages (and fixed-length arrays
+/// of them) expanded, arrays of other lengths counted once: a type that uses another many times
+/// over at many levels grows as the power of its depth.
+pub const MAX_FIELDS: usize = 1 << 16;
+
 /// `pkg/msg/Type` or `pkg/Type` → `pkg/Type` (the key names are compared by).
 pub fn short_key(name: &str) -> String {
     let parts: Vec<&str> = name.split('/').collect();
@@ -486,6 +491,28 @@ impl MsgSchema {
         }
     }
 
+    /// The fields of one message of type `msg` with its nested messages expanded (saturating; each
+    /// type counted once, the types form no cycle).
+    fn expanded(&self, msg: usize, memo: &mut Vec<Option<usize>>) -> usize {
+        if let Some(n) = memo[msg] {
+            return n;
+        }
+        let mut n = 1usize;
+        for f in &self.msgs[msg].fields {
+            let one = match f.ty {
+                FieldType::Prim(_) => 1,
+                FieldType::Msg(m) => self.expanded(m, memo),
+            };
+            n = n.saturating_add(match (f.array, f.ty) {
+                (Array::Fixed(len), FieldType::Msg(_)) => one.saturating_mul(len).saturating_add(1),
+                (Array::None, _) => one,
+                _ => one.saturating_add(1),
+            });
+        }
+        memo[msg] = Some(n);
+        n
+    }
+
     /// Names of every message in the schema (root first), as `pkg/msg/Type` or as written.
     pub fn names(&self) -> impl Iterator<Item = &str> {
         self.msgs.iter().map(|m| m.name.as_str())
@@ -510,7 +537,18 @@ impl Resolver {
 
     fn run(mut self) -> Result<MsgSchema, SchemaError> {
         self.load(0, 0)?;
-        Ok(MsgSchema { msgs: self.msgs, root: 0, dialect: self.dialect })
+        let schema = MsgSchema { msgs: self.msgs, root: 0, dialect: self.dialect };
+        let fields = schema.expanded(schema.root, &mut vec![None; schema.msgs.len()]);
+        if fields > MAX_FIELDS {
+            return Err(SchemaError {
+                msg: schema.root().name.clone(),
+                line: 0,
+                reason: format!(
+                    "one message holds more than {MAX_FIELDS} fields once its nested types are expanded (a type used many times over at many levels)"
+                ),
+            });
+        }
+        Ok(schema)
     }
 
     /// Loads source `src` into `msgs`, returning its index.

@@ -12,7 +12,7 @@ use prost_reflect::{
     DescriptorPool, DynamicMessage, FieldDescriptor, Kind, MessageDescriptor, ReflectMessage, Value as PValue,
 };
 
-use super::cdr::DecodeError;
+use super::cdr::{DecodeError, Visits};
 use super::field_path::{FieldPathError, PathProblem};
 use super::msgdef::{MAX_DEPTH, SchemaError};
 use super::value::Value;
@@ -41,6 +41,25 @@ impl ProtoSchema {
             have.sort();
             error(format!("the FileDescriptorSet has no message {name} (it has: {})", have.join(", ")))
         })?;
+        // Every type the root uses: an unset field's default is expanded from its own type down.
+        let mut used = vec![desc.clone()];
+        let mut i = 0;
+        while let Some(m) = used.get(i).cloned() {
+            for f in m.fields() {
+                if let Kind::Message(t) = f.kind()
+                    && !used.contains(&t)
+                {
+                    used.push(t);
+                }
+            }
+            i += 1;
+        }
+        if used.iter().any(|m| expanded(m, &mut Vec::new(), &mut super::msgdef::MAX_FIELDS.clone()).is_none()) {
+            return Err(error(format!(
+                "one message holds more than {} fields once its nested types are expanded (a type used many times over at many levels)",
+                super::msgdef::MAX_FIELDS
+            )));
+        }
         let names = pool
             .all_messages()
             .map(|m| (m.full_name().to_string(), m.fields().map(|f| Arc::from(f.name())).collect()))
@@ -75,7 +94,7 @@ impl ProtoSchema {
             offset: 0,
             reason: format!("invalid protobuf: {e}"),
         })?;
-        self.message(&msg, 0)
+        self.message(&msg, 0, &mut Visits::for_payload(data.len()))
     }
 
     /// Checks a field path against the message type, so a recipe's typo is caught before any
@@ -132,19 +151,22 @@ impl ProtoSchema {
         }
     }
 
-    fn message(&self, msg: &DynamicMessage, depth: usize) -> Result<Value, DecodeError> {
+    /// `visits`: what the payload may still expand into (an unset message field is a whole tree
+    /// of defaults).
+    fn message(&self, msg: &DynamicMessage, depth: usize, visits: &mut Visits) -> Result<Value, DecodeError> {
         let desc = msg.descriptor();
         if depth > MAX_DEPTH {
             return Err(too_deep(&desc));
         }
+        visits.spend(1 + desc.fields().len(), 0)?;
         let names = self.field_names(&desc);
         let mut out = Vec::with_capacity(names.len());
         for (f, name) in desc.fields().zip(names.iter()) {
             let v = match (f.kind(), f.is_list() || f.is_map(), msg.has_field(&f)) {
                 // An unset message field reads as its default, built from the type (not from
                 // `get_field`, whose defaults would recurse forever in a recursive type).
-                (Kind::Message(m), false, false) => self.default_message(&m, depth + 1, &mut Vec::new()),
-                _ => self.value(&f, &msg.get_field(&f), depth),
+                (Kind::Message(m), false, false) => self.default_message(&m, depth + 1, &mut Vec::new(), visits),
+                _ => self.value(&f, &msg.get_field(&f), depth, visits),
             }
             .map_err(|e| e.within(name, None))?;
             out.push((name.clone(), v));
@@ -159,10 +181,12 @@ impl ProtoSchema {
         desc: &MessageDescriptor,
         depth: usize,
         building: &mut Vec<String>,
+        visits: &mut Visits,
     ) -> Result<Value, DecodeError> {
         if depth > MAX_DEPTH {
             return Err(too_deep(desc));
         }
+        visits.spend(1 + desc.fields().len(), 0)?;
         if building.iter().any(|n| n == desc.full_name()) {
             return Ok(Value::Struct(Vec::new()));
         }
@@ -171,8 +195,10 @@ impl ProtoSchema {
         let mut out = Vec::with_capacity(names.len());
         for (f, name) in desc.fields().zip(names.iter()) {
             let v = match f.kind() {
-                Kind::Message(m) if !f.is_list() && !f.is_map() => self.default_message(&m, depth + 1, building)?,
-                _ => self.value(&f, &f.default_value(), depth)?,
+                Kind::Message(m) if !f.is_list() && !f.is_map() => {
+                    self.default_message(&m, depth + 1, building, visits)?
+                }
+                _ => self.value(&f, &f.default_value(), depth, visits)?,
             };
             out.push((name.clone(), v));
         }
@@ -180,7 +206,7 @@ impl ProtoSchema {
         Ok(Value::Struct(out))
     }
 
-    fn value(&self, f: &FieldDescriptor, v: &PValue, depth: usize) -> Result<Value, DecodeError> {
+    fn value(&self, f: &FieldDescriptor, v: &PValue, depth: usize, visits: &mut Visits) -> Result<Value, DecodeError> {
         Ok(match v {
             PValue::Bool(b) => Value::Bool(*b),
             PValue::I32(x) => Value::I64(*x as i64),
@@ -192,12 +218,12 @@ impl ProtoSchema {
             PValue::String(s) => Value::String(s.clone()),
             PValue::Bytes(b) => Value::Bytes(b.to_vec()),
             PValue::EnumNumber(n) => Value::I64(*n as i64),
-            PValue::Message(m) => self.message(m, depth + 1)?,
+            PValue::Message(m) => self.message(m, depth + 1, visits)?,
             PValue::List(items) => Value::Array(
                 items
                     .iter()
                     .enumerate()
-                    .map(|(i, x)| self.value(f, x, depth).map_err(|e| e.within("", Some(i))))
+                    .map(|(i, x)| self.value(f, x, depth, visits).map_err(|e| e.within("", Some(i))))
                     .collect::<Result<_, _>>()?,
             ),
             PValue::Map(map) => {
@@ -208,16 +234,33 @@ impl ProtoSchema {
                 pairs.sort_by(|a, b| a.0.cmp(b.0));
                 let mut items = Vec::with_capacity(pairs.len());
                 for (k, x) in pairs {
-                    let key = self.value(&kf, &PValue::from(k.clone()), depth)?;
+                    let key = self.value(&kf, &PValue::from(k.clone()), depth, visits)?;
                     items.push(Value::Struct(vec![
                         (names[0].clone(), key),
-                        (names[1].clone(), self.value(&vf, x, depth + 1)?),
+                        (names[1].clone(), self.value(&vf, x, depth + 1, visits)?),
                     ]));
                 }
                 Value::Array(items)
             }
         })
     }
+}
+
+/// Counts the fields of `desc` with every message field's type expanded (repeated ones once), a
+/// type already being expanded above counted as one field, as the default tree and the wire plan
+/// are built; None once more than `left` were counted.
+fn expanded(desc: &MessageDescriptor, building: &mut Vec<String>, left: &mut usize) -> Option<()> {
+    building.push(desc.full_name().to_string());
+    for f in desc.fields() {
+        *left = left.checked_sub(1)?;
+        if let Kind::Message(m) = f.kind()
+            && !building.iter().any(|n| n == m.full_name())
+        {
+            expanded(&m, building, left)?;
+        }
+    }
+    building.pop();
+    Some(())
 }
 
 fn list(desc: &MessageDescriptor, prefix: &str, building: &mut Vec<String>, out: &mut Vec<String>) {
@@ -498,5 +541,52 @@ pub(crate) mod tests {
         let node = ProtoSchema::parse("t.Node", &descriptor_set()).unwrap();
         let e = node.decode(&deep).unwrap_err();
         assert!(e.reason.contains("deeper than") || e.reason.contains("recursion"), "{e}");
+    }
+
+    /// `fan` fields of T1 in the root, of T2 in each T1, ... `depth` levels down (`cycle`: the last
+    /// type holds the root again, a recursive type).
+    fn nested(fan: usize, depth: usize, cycle: bool) -> Vec<u8> {
+        let uses = |t: usize| {
+            (0..fan)
+                .map(|i| field(&format!("f{i}"), i as i32 + 1, Type::Message, Some(&format!(".p.T{t}")), false))
+                .collect()
+        };
+        let mut msgs =
+            vec![message("T0", uses(1)), message("Many", vec![field("xs", 1, Type::Message, Some(".p.T1"), true)])];
+        for t in 1..depth {
+            msgs.push(message(&format!("T{t}"), uses(t + 1)));
+        }
+        let last = if cycle { uses(0) } else { vec![field("x", 1, Type::Double, None, false)] };
+        msgs.push(message(&format!("T{depth}"), last));
+        set(vec![file("p.proto", "p", &[], msgs)])
+    }
+
+    #[test]
+    fn a_type_that_expands_past_the_limit_is_refused_when_read() {
+        let t = std::time::Instant::now();
+        for cycle in [false, true] {
+            let e = ProtoSchema::parse("p.T0", &nested(2, 40, cycle)).unwrap_err();
+            assert!(e.reason.contains("more than 65536 fields"), "{e}");
+        }
+        // Three types each holding the other two twice: a recursive type, refused too.
+        let e = ProtoSchema::parse("p.T0", &nested(3, 12, true)).unwrap_err();
+        assert!(e.reason.contains("more than 65536 fields"), "{e}");
+        assert!(t.elapsed().as_secs_f64() < 1.0, "refused early: {:?}", t.elapsed());
+        // 2^10 leaves decode, by plan and through DynamicMessage alike.
+        let s = ProtoSchema::parse("p.T0", &nested(2, 10, false)).unwrap();
+        let (a, b) = (s.decode(&[]).unwrap(), s.decode_dynamic(&[]).unwrap());
+        assert_eq!(a, b);
+        let mut leaves = Vec::new();
+        a.numbers(&mut leaves);
+        assert_eq!(leaves.len(), 1 << 10);
+        // 2,000 empty elements of a 2^13-leaf type in 4,000 bytes: 30 million values, refused.
+        let s = ProtoSchema::parse("p.Many", &nested(2, 14, false)).unwrap();
+        let data: Vec<u8> = [0x0a, 0x00].repeat(2000);
+        let t = std::time::Instant::now();
+        for e in [s.decode(&data).unwrap_err(), s.decode_dynamic(&data).unwrap_err()] {
+            assert!(e.reason.contains("4000-byte message expands into more than"), "{e}");
+        }
+        assert!(t.elapsed().as_secs_f64() < 1.0, "refused early: {:?}", t.elapsed());
+        assert_eq!(s.decode(&[0x0a, 0x00]).unwrap(), s.decode_dynamic(&[0x0a, 0x00]).unwrap());
     }
 }

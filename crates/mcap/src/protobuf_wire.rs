@@ -15,7 +15,7 @@ use prost_reflect::prost::encoding::{DecodeContext, WireType, decode_key, decode
 use prost_reflect::{FieldDescriptor, Kind, MessageDescriptor, Value as PValue};
 use smallvec::SmallVec;
 
-use super::cdr::DecodeError;
+use super::cdr::{DecodeError, Visits};
 use super::value::Value;
 
 /// The plan of one (checked) path, or None when it needs the tree walk.
@@ -571,23 +571,26 @@ pub fn tree_plan(desc: &MessageDescriptor) -> Option<Arc<MessagePlan>> {
 
 /// The tree of one message by its plan.
 pub fn decode_tree(plan: &MessagePlan, data: &[u8]) -> Result<Value, DecodeError> {
-    plan.tree(&[data])
+    plan.tree(&[data], &mut Visits::for_payload(data.len()))
 }
 
 impl MessagePlan {
-    fn tree(&self, pieces: &[&[u8]]) -> Result<Value, DecodeError> {
+    /// `visits`: what the payload may still expand into (an unset message field is a whole
+    /// tree of defaults).
+    fn tree(&self, pieces: &[&[u8]], visits: &mut Visits) -> Result<Value, DecodeError> {
+        visits.spend(1 + self.fields.len(), 0)?;
         if self.flat {
             return self.flat_tree(pieces);
         }
         if let [one] = pieces
-            && let Some(tree) = self.one_pass_tree(one)?
+            && let Some(tree) = self.one_pass_tree(one, visits)?
         {
             return Ok(tree);
         }
         with_records(pieces, |records| {
             let mut out = Vec::with_capacity(self.fields.len());
             for f in &self.fields {
-                out.push((f.name.clone(), f.tree(Src::Records(records))?));
+                out.push((f.name.clone(), f.tree(Src::Records(records), visits)?));
             }
             Ok(Value::Struct(out))
         })
@@ -596,7 +599,7 @@ impl MessagePlan {
     /// The tree of a message sent in one piece, its records read once in wire order into their
     /// fields' slots. None when a singular message field comes twice (their merge is read by
     /// the general path) or the message has more fields than the mask of seen ones holds.
-    fn one_pass_tree(&self, data: &[u8]) -> Result<Option<Value>, DecodeError> {
+    fn one_pass_tree(&self, data: &[u8], visits: &mut Visits) -> Result<Option<Value>, DecodeError> {
         if self.fields.len() > 64 {
             return Ok(None);
         }
@@ -628,14 +631,14 @@ impl MessagePlan {
                 },
                 (ValuePlan::Message(m), true, Raw::Len(b)) => {
                     let Value::Array(items) = slot else { unreachable!("a repeated field's slot is an array") };
-                    items.push(m.tree(&[b])?);
+                    items.push(m.tree(&[b], visits)?);
                 }
                 (ValuePlan::Message(m), false, Raw::Len(b)) => {
                     if seen & (1 << k) != 0 {
                         return Ok(None);
                     }
                     seen |= 1 << k;
-                    *slot = m.tree(&[b])?;
+                    *slot = m.tree(&[b], visits)?;
                 }
                 _ => return Err(wrong_wire(tag)),
             }
@@ -645,7 +648,7 @@ impl MessagePlan {
             if let (ValuePlan::Message(m), false) = (&f.value, f.repeated)
                 && seen & (1 << k) == 0
             {
-                out[k].1 = m.tree(&[])?;
+                out[k].1 = m.tree(&[], visits)?;
             }
         }
         Ok(Some(Value::Struct(out)))
@@ -693,7 +696,7 @@ impl FieldPlan {
         Ok(())
     }
 
-    fn tree(&self, src: Src) -> Result<Value, DecodeError> {
+    fn tree(&self, src: Src, visits: &mut Visits) -> Result<Value, DecodeError> {
         let wrong = || wrong_wire(self.number);
         Ok(match (&self.value, self.repeated) {
             (ValuePlan::Scalar(s), false) => {
@@ -727,9 +730,13 @@ impl FieldPlan {
             (ValuePlan::Bytes, true) => {
                 Value::Array(self.records(src)?.all().iter().map(|b| Value::Bytes(b.to_vec())).collect())
             }
-            (ValuePlan::Message(m), false) => m.tree(self.records(src)?.all())?,
+            (ValuePlan::Message(m), false) => m.tree(self.records(src)?.all(), visits)?,
             (ValuePlan::Message(m), true) => Value::Array(
-                self.records(src)?.all().iter().map(|b| m.tree(std::slice::from_ref(b))).collect::<Result<_, _>>()?,
+                self.records(src)?
+                    .all()
+                    .iter()
+                    .map(|b| m.tree(std::slice::from_ref(b), visits))
+                    .collect::<Result<_, _>>()?,
             ),
         })
     }
