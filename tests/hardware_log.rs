@@ -483,3 +483,45 @@ fn the_on_board_filter_s_gaps_are_counted_and_reported() {
     let o = collect(&clean, &d("ds3"), &["--max-episodes", "1", "--hardware-log", d("logs3").to_str().unwrap()]);
     assert!(!String::from_utf8_lossy(&o.stdout).contains("on-board filter"));
 }
+
+/// `convert` runs the on-board filter of a log without a state estimate on a thread of its own;
+/// every step it reads is the one the filter gives on the converter's own thread, bit for bit
+/// (a lossy joint link included, so the state stream has gaps to wait on).
+#[test]
+fn the_filter_thread_gives_the_steps_of_the_filter_run_inline() {
+    use cassette::convert::recipe::ConvertRecipe;
+    use cassette::convert::steps::FileSteps;
+    use cassette_sim::estimate::{Estimator, PelvisFilter};
+
+    let tmp = tempfile::tempdir().unwrap();
+    let d = |n: &str| tmp.path().join(n);
+    let r = recipe(&d("r"), 5, "");
+    collect(&r, &d("ds"), &["--max-episodes", "1", "--hardware-log", d("logs").to_str().unwrap()]);
+    let log = d("logs").join("episode-000000.mcap");
+    // The shipped recipe without its state topic: the filter's states stand in for it.
+    let text = std::fs::read_to_string(format!("{ROOT}/converters/cassie-ros2.toml")).unwrap();
+    let (i, j) = (text.find("[topics.state]").unwrap(), text.find("[topics.command]").unwrap());
+    let recipe = ConvertRecipe::parse(Path::new("nostate.toml"), &format!("{}{}", &text[..i], &text[j..])).unwrap();
+    let est = Estimator::load(&assets().join(cassette_sim::assets::MODEL_DIR))
+        .unwrap()
+        .with_pelvis_filter(PelvisFilter::InEkf);
+    let run = |thread: bool| {
+        let mut steps = FileSteps::open(&log, &recipe, 0.03, 0.0, false, est.onboard(), thread).unwrap();
+        let mut all = Vec::new();
+        while let Some(s) = steps.next_step() {
+            all.push(s.unwrap());
+        }
+        (all, steps.counts())
+    };
+    let ((threaded, a), (inline, b)) = (run(true), run(false));
+    assert!(threaded.len() > 40 && threaded.iter().all(|s| s.state.is_some()), "{} steps", threaded.len());
+    let bits = |steps: &[cassette::convert::steps::Step]| -> Vec<u64> {
+        steps
+            .iter()
+            .flat_map(|s| s.imu.iter().chain(&s.joints).chain(s.state.iter().flatten()).map(|x| x.to_bits()))
+            .collect()
+    };
+    assert!(bits(&threaded) == bits(&inline), "the threaded filter's steps differ");
+    assert_eq!(threaded, inline);
+    assert_eq!(a, b, "the same counts");
+}

@@ -284,7 +284,10 @@ fn ros1_and_protobuf_schemas_that_do_not_parse_are_named() {
     let chain: String = (0..80).map(|i| format!("p/M{} m\n===\nMSG: p/M{}\n", i + 1, i + 1)).collect();
     // Each type holding the next twice, 30 levels down to an empty one: 2^30 messages in one.
     let fanned: String = (0..30).map(|i| format!("p/M{0} a\np/M{0} b\n===\nMSG: p/M{0}\n", i + 1)).collect();
-    let cases: [(&str, (&str, &str, &[u8]), &str, &str); 6] = [
+    // A nameless file that imports "" (itself) publicly: the descriptor library recursed until the
+    // stack ran out.
+    let self_import: &[u8] = &[0x0a, 0x04, 0x50, 0x00, 0x1a, 0x00];
+    let cases: [(&str, (&str, &str, &[u8]), &str, &str); 7] = [
         (
             "syntax",
             ("p/Bad", "ros1msg", b"int32 ok\nfloat64[x] bad\n"),
@@ -301,6 +304,7 @@ fn ros1_and_protobuf_schemas_that_do_not_parse_are_named() {
             "the FileDescriptorSet has no message t.Other (it has: t.Node)",
         ),
         ("garbage", ("t.Node", "protobuf", b"\x0a\xff"), "protobuf", "the FileDescriptorSet does not parse"),
+        ("cycle", ("t.Node", "protobuf", self_import), "protobuf", "its files import each other in a cycle"),
     ];
     for (name, schema, enc, want) in cases {
         let path = dir.path().join(format!("{name}.mcap"));

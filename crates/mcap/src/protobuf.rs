@@ -31,6 +31,7 @@ impl ProtoSchema {
     /// `name` is the message's full name (`pkg.Msg`), `data` a serialized FileDescriptorSet.
     pub fn parse(name: &str, data: &[u8]) -> Result<ProtoSchema, SchemaError> {
         let error = |reason: String| SchemaError { msg: name.to_string(), line: 0, reason };
+        check_imports(data).map_err(error)?;
         // prost-reflect 0.16 can panic while describing some malformed sets (an index out of
         // bounds in its error path, found by fuzz/protobuf_decode): a bad schema is an error.
         let pool = std::panic::catch_unwind(|| DescriptorPool::decode(data))
@@ -244,6 +245,71 @@ impl ProtoSchema {
             }
         })
     }
+}
+
+/// Refuses a set whose files import each other in a cycle, or name a public import that is not
+/// one of their imports, before prost-reflect reads it: prost-reflect 0.16 follows public imports
+/// without checking for a cycle, and overflows the stack on one (found by fuzz/protobuf_decode).
+/// protoc refuses both.
+fn check_imports(data: &[u8]) -> Result<(), String> {
+    use prost_reflect::prost::Message;
+    let set = prost_reflect::prost_types::FileDescriptorSet::decode(data)
+        .map_err(|e| format!("the FileDescriptorSet does not parse: {e}"))?;
+    let name = |i: usize| set.file[i].name().to_string();
+    let index: HashMap<&str, usize> = set.file.iter().enumerate().rev().map(|(i, f)| (f.name(), i)).collect();
+    for (i, f) in set.file.iter().enumerate() {
+        if let Some(&p) =
+            f.public_dependency.iter().find(|&&p| usize::try_from(p).map_or(true, |p| p >= f.dependency.len()))
+        {
+            return Err(format!(
+                "file {:?} names public import {p}, but it has {} imports",
+                name(i),
+                f.dependency.len()
+            ));
+        }
+    }
+    // Depth-first over the imports: a file met again while its own imports are being walked
+    // closes a cycle.
+    #[derive(Clone, Copy, PartialEq)]
+    enum Mark {
+        New,
+        Open,
+        Done,
+    }
+    let mut mark = vec![Mark::New; set.file.len()];
+    for root in 0..set.file.len() {
+        if mark[root] != Mark::New {
+            continue;
+        }
+        let mut stack = vec![(root, 0usize)];
+        mark[root] = Mark::Open;
+        while let Some((f, next)) = stack.last_mut() {
+            let (f, k) = (*f, *next);
+            *next += 1;
+            match set.file[f].dependency.get(k) {
+                None => {
+                    mark[f] = Mark::Done;
+                    stack.pop();
+                }
+                Some(dep) => match index.get(dep.as_str()).map(|&d| (d, mark[d])) {
+                    Some((d, Mark::Open)) => {
+                        let mut path: Vec<String> = stack.iter().map(|&(x, _)| format!("{:?}", name(x))).collect();
+                        let start = stack.iter().position(|&(x, _)| x == d).unwrap_or(0);
+                        path.drain(..start);
+                        path.push(format!("{:?}", name(d)));
+                        return Err(format!("its files import each other in a cycle: {}", path.join(" imports ")));
+                    }
+                    Some((d, Mark::New)) => {
+                        mark[d] = Mark::Open;
+                        stack.push((d, 0));
+                    }
+                    // Done, or not in the set (prost-reflect names a missing import).
+                    _ => {}
+                },
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Counts the fields of `desc` with every message field's type expanded (repeated ones once), a
@@ -501,6 +567,54 @@ pub(crate) mod tests {
     }
 
     /// A fuzzed FileDescriptorSet on which prost-reflect panics while building its error.
+    #[test]
+    fn import_cycles_are_refused_before_the_library_follows_them() {
+        // Found by fuzz/protobuf_decode: a nameless file importing "" (itself) publicly, with
+        // public imports past its one import; prost-reflect recursed until the stack ran out.
+        let found = [0x0a, 0x09, 0x50, 0xe0, 0x00, 0x50, 0x50, 0x50, 0x00, 0x1a, 0x00];
+        let e = ProtoSchema::parse("f.Node", &found).unwrap_err();
+        assert!(e.reason.contains("public import 96, but it has 1 imports"), "{e}");
+        let in_range = [0x0a, 0x04, 0x50, 0x00, 0x1a, 0x00];
+        let e = ProtoSchema::parse("f.Node", &in_range).unwrap_err();
+        assert!(e.reason.contains(r#"import each other in a cycle: "" imports """#), "{e}");
+        // a.proto → b.proto → c.proto → a.proto, publicly.
+        let mut files = Vec::new();
+        for (name, dep) in [("a.proto", "b.proto"), ("b.proto", "c.proto"), ("c.proto", "a.proto")] {
+            let mut f = file(name, "p", &[dep], vec![message(&name[..1].to_uppercase(), vec![])]);
+            f.public_dependency = vec![0];
+            files.push(f);
+        }
+        let e = ProtoSchema::parse("p.A", &set(files)).unwrap_err();
+        assert!(e.reason.contains(r#"cycle: "a.proto" imports "b.proto" imports "c.proto" imports "a.proto""#), "{e}");
+        // Imports that form no cycle (a diamond) are fine.
+        let leaf = file("d.proto", "p", &[], vec![message("D", vec![field("x", 1, Type::Double, None, false)])]);
+        let b = file(
+            "b.proto",
+            "p",
+            &["d.proto"],
+            vec![message("B", vec![field("d", 1, Type::Message, Some(".p.D"), false)])],
+        );
+        let c = file(
+            "c.proto",
+            "p",
+            &["d.proto"],
+            vec![message("C", vec![field("d", 1, Type::Message, Some(".p.D"), false)])],
+        );
+        let a = file(
+            "a.proto",
+            "p",
+            &["b.proto", "c.proto"],
+            vec![message(
+                "A",
+                vec![
+                    field("b", 1, Type::Message, Some(".p.B"), false),
+                    field("c", 2, Type::Message, Some(".p.C"), false),
+                ],
+            )],
+        );
+        assert!(ProtoSchema::parse("p.A", &set(vec![leaf, b, c, a])).is_ok());
+    }
+
     #[test]
     fn a_descriptor_set_the_library_panics_on_is_an_error() {
         let set = include_bytes!("../tests/data/descriptor_panic.bin");
