@@ -18,7 +18,6 @@
 //! a single run, so the dataset equals one `convert` of all the logs.
 pub mod episode;
 pub mod fidelity;
-pub mod filter_thread;
 pub mod recipe;
 pub mod resample;
 mod run;

@@ -503,7 +503,7 @@ fn open_log(
         ));
     }
     let meta_episode = meta.as_ref().and_then(|m| m.get("episode")).and_then(|e| e.parse::<u64>().ok());
-    let steps = FileSteps::open(path, r, 1.0 / lp.control_hz, this.state_lag, skip_bad, onboard, true)?;
+    let steps = FileSteps::open(path, r, 1.0 / lp.control_hz, this.state_lag, skip_bad, onboard)?;
     Ok((steps, meta_episode))
 }
 

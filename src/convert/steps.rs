@@ -9,7 +9,6 @@
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::Path;
 
-pub use super::filter_thread::FilterThread;
 use super::recipe::{ConvertRecipe, PelvisSource};
 use super::resample::{Interp, Lookup, Stream};
 use cassette_data::error::{Error, Result};
@@ -124,9 +123,9 @@ pub struct FileSteps {
     state_lag: f64,
     /// A log without a state estimate under `pelvis = "inekf"`: the invariant EKF run over its
     /// IMU and encoder messages in log order, as a robot runs it, feeds the state stream (its
-    /// position and body-frame velocity, with the last IMU orientation, w-first), from a thread
-    /// of its own.
-    onboard: Option<FilterThread>,
+    /// position and body-frame velocity, with the last IMU orientation, w-first).
+    onboard: Option<OnboardInEkf>,
+    onboard_started: bool,
     last_imu_orientation: Option<[f64; 4]>,
     last_action: Option<f64>,
     /// Stamp of the last action with finite values, and how many were not finite.
@@ -147,7 +146,6 @@ impl FileSteps {
         state_lag: f64,
         skip_bad: bool,
         onboard: Option<OnboardInEkf>,
-        filter_thread: bool,
     ) -> Result<FileSteps> {
         let reader = ReadOptions::new().skip_bad(skip_bad).open(path)?;
         let r = &recipe.resample;
@@ -183,13 +181,11 @@ impl FileSteps {
             }
         }
         // Without the robot's own estimate, the on-board filter's takes its place.
-        // `filter_thread`: on a thread of its own (the same states, sooner); else on this one.
-        let onboard = onboard
-            .filter(|_| !expected[STATE])
-            .map(|f| if filter_thread { FilterThread::start(f) } else { FilterThread::inline(f) });
+        let onboard = onboard.filter(|_| !expected[STATE]);
         expected[STATE] |= onboard.is_some();
         Ok(FileSteps {
             onboard,
+            onboard_started: false,
             last_imu_orientation: None,
             reader,
             recipe: recipe.clone(),
@@ -452,7 +448,19 @@ impl FileSteps {
                 }
                 let v: Vec<f64> = order.iter().map(|&i| pos[i]).chain(order.iter().map(|&i| vel[i])).collect();
                 if let (Some(o), Some(q)) = (&mut self.onboard, self.last_imu_orientation) {
-                    o.joints(t, Encoders::from_joint_states(&v[..14], &v[14..]), q);
+                    let enc = Encoders::from_joint_states(&v[..14], &v[14..]);
+                    if !std::mem::replace(&mut self.onboard_started, true) {
+                        o.initialise_standing(q, &enc);
+                    }
+                    o.encoders(t, &enc);
+                    // The filter's yaw is unobservable and drifts its own way; the log's IMU
+                    // attitude stays the pose's orientation, the velocity is in the body frame,
+                    // and the height is the stance feet's (the filter's z drifts slowly).
+                    let s = o.state();
+                    let mut state = vec![s.position[0], s.position[1], s.stance_height];
+                    state.extend_from_slice(&[q[1], q[2], q[3], q[0]]);
+                    state.extend_from_slice(&s.velocity_body);
+                    self.streams[STATE].push(t, state);
                 }
                 self.streams[JOINTS].push(t, v);
             }
@@ -500,46 +508,13 @@ impl FileSteps {
         names.get(i).map_or_else(|| format!("#{i}"), |s| s.to_string())
     }
 
-    /// The on-board filter's states back so far (`all`: every one of the samples sent).
-    fn receive_states(&mut self, all: bool) {
-        if let Some(o) = &mut self.onboard {
-            for (t, state) in o.states(all) {
-                self.streams[STATE].push(t, state);
-            }
-        }
-    }
-
-    /// Whether the on-board filter owes states up to `t` (its state stream ends before `t`, and
-    /// samples sent have not come back).
-    fn state_behind(&self, t: f64) -> bool {
-        self.onboard.as_ref().is_some_and(FilterThread::owes)
-            && self.streams[STATE].latest().is_none_or(|last| last < t)
-    }
-
     /// Emits waiting steps that every stream can answer (all of them when `closing`).
     fn resolve(&mut self, closing: bool) {
-        self.receive_states(closing);
-        // The filter's states come at the joint samples' stamps, so they never hold the newest.
         let newest = self.streams.iter().filter_map(Stream::latest).fold(f64::NEG_INFINITY, f64::max);
         while let Some((t, _)) = self.pending.front() {
             let t = *t;
             let forced = closing || newest - t > HORIZON_S;
-            if forced {
-                // A step forced out reads every state the sequential filter would have given by now.
-                self.receive_states(true);
-            }
-            let Some(found) = self.look_up(t, forced) else {
-                // Where the filter has not yet reached t, the sequential filter would have: wait
-                // for its states up to t, then look again.
-                if self.state_behind(t) {
-                    while self.state_behind(t) {
-                        let Some((ts, state)) = self.onboard.as_mut().and_then(FilterThread::next_state) else { break };
-                        self.streams[STATE].push(ts, state);
-                    }
-                    continue;
-                }
-                return;
-            };
+            let Some(found) = self.look_up(t, forced) else { return };
             let (t, action) = self.pending.pop_front().expect("front exists");
             self.emit(t, Some(action), found);
             for s in &mut self.streams {
@@ -633,9 +608,6 @@ impl FileSteps {
             ));
         }
         self.resolve(true);
-        if let Some(o) = &mut self.onboard {
-            o.finish();
-        }
         let t = self.last_action.expect("checked") + self.control_dt;
         // The final state only if the sensors really reach it (within the gap limit).
         let reach = self.recipe.resample.max_gap_s;
