@@ -130,7 +130,9 @@ fn every_results_table_is_its_results_parquet() {
         let summary: serde_json::Value =
             serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).expect("summary.json parses");
         let runs_in_parquet: usize = cells.values().map(BTreeMap::len).sum();
-        assert_eq!(summary["runs"].as_u64(), Some(runs_in_parquet as u64), "{}: summary.json's runs", dir.display());
+        // A study still being trained (part by part) counts its pending runs apart.
+        let finished = summary["runs"].as_u64().unwrap() - summary["pending"].as_u64().unwrap_or(0);
+        assert_eq!(finished, runs_in_parquet as u64, "{}: summary.json's finished runs", dir.display());
     }
 }
 
@@ -146,7 +148,7 @@ fn final_mean(runs: &BTreeMap<u64, Run>) -> Option<f64> {
 
 /// The seed grid's per-algorithm table in summary.md: (dataset, algo) → final mean (`None`: "—").
 fn seed_grid_finals() -> BTreeMap<(String, String), Option<f64>> {
-    let text = std::fs::read_to_string(Path::new(ROOT).join("docs/results/seed-grid/summary.md")).unwrap();
+    let text = std::fs::read_to_string(Path::new(ROOT).join("docs/results/seed-grid-2026-12-18/summary.md")).unwrap();
     let mut out = BTreeMap::new();
     for line in text.lines().filter(|l| l.starts_with("| ")) {
         let cells: Vec<&str> = line.trim_matches('|').split(" | ").map(str::trim).collect();
@@ -178,7 +180,7 @@ fn the_calibration_files_known_outcomes_are_the_committed_results() {
             let known = &d["known"];
             let (bc, td3bc) = (known["bc"].as_float().unwrap(), known["td3bc"].as_float().unwrap());
             let (want_bc, want_td3bc) = match known["source"].as_str().unwrap() {
-                "docs/results/seed-grid" => {
+                "docs/results/seed-grid-2026-12-18" => {
                     (seed[&(name.to_string(), "bc".to_string())], seed[&(name.to_string(), "td3bc".to_string())])
                 }
                 // The best over the α values validate tries.
