@@ -38,8 +38,14 @@ pub fn mcap_files(dir: &Path) -> Vec<PathBuf> {
 /// (found through `cargo metadata`, so a new version or another CARGO_HOME is still found).
 pub fn mcap_crate_data() -> PathBuf {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    // This machine's platform only: offline, cargo cannot resolve the others' dependencies
+    // (an Android-only crate is never downloaded on Linux).
+    let rustc = std::env::var_os("RUSTC").unwrap_or_else(|| "rustc".into());
+    let version = Command::new(rustc).arg("-vV").output().expect("rustc -vV runs");
+    let version = String::from_utf8_lossy(&version.stdout).into_owned();
+    let host = version.lines().find_map(|l| l.strip_prefix("host: ")).expect("rustc -vV names the host").trim();
     let out = Command::new(cargo)
-        .args(["metadata", "--format-version", "1", "--offline", "--manifest-path"])
+        .args(["metadata", "--format-version", "1", "--offline", "--filter-platform", host, "--manifest-path"])
         .arg(repo().join("Cargo.toml"))
         .output()
         .expect("cargo metadata runs");
