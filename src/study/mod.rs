@@ -141,13 +141,11 @@ pub fn prepare(opts: &StudyOptions, reporter: &StudyReporter) -> Result<Prepared
     let recorded = recorded_datasets(out)?;
     let mut known = Vec::new();
     for (d, r) in study.datasets.iter().zip(ready) {
-        if let Some(r) = r {
-            known.push(r);
-        } else if needed.contains(&d.name) {
-            known.push(build::ready(&study, d)?);
-        } else if let Some(r) = remembered(&recorded, d) {
-            known.push(r);
-        }
+        // The needed datasets are there now; the others are there, remembered or not known.
+        known.extend(match r {
+            Some(r) => Some(r),
+            None => known_dataset(&study, d, &recorded)?,
+        });
     }
     build::check_evaluate_on(&study, &known, &training)?;
     record_datasets(out, &study, &known, recorded)?;
@@ -175,9 +173,17 @@ fn recorded_datasets(out: &Path) -> Result<BTreeMap<String, Remembered>> {
     }
 }
 
-/// The dataset as the folder remembers it, if it remembers that name at that path.
-fn remembered(recorded: &BTreeMap<String, Remembered>, d: &plan::StudyDataset) -> Option<build::Ready> {
-    recorded.get(&d.name).filter(|r| r.path == d.path).map(|r| build::placed(d, r.env.clone()))
+/// The dataset checked where it is there, else as the folder remembers it (that name at that
+/// path), else unknown.
+fn known_dataset(
+    study: &Study,
+    d: &plan::StudyDataset,
+    recorded: &BTreeMap<String, Remembered>,
+) -> Result<Option<build::Ready>> {
+    if cassette_data::dataset::reader::is_dataset_dir(&d.path) {
+        return build::ready(study, d).map(Some);
+    }
+    Ok(recorded.get(&d.name).filter(|r| r.path == d.path).map(|r| build::placed(d, r.env.clone())))
 }
 
 /// Records the datasets known now, keeping what was remembered of the others.
@@ -211,11 +217,7 @@ pub fn report(opts: &StudyOptions) -> Result<StudyOutcome> {
     let recorded = recorded_datasets(&opts.out)?;
     let mut ready = Vec::new();
     for d in &study.datasets {
-        if cassette_data::dataset::reader::is_dataset_dir(&d.path) {
-            ready.push(build::ready(&study, d)?);
-        } else if let Some(r) = remembered(&recorded, d) {
-            ready.push(r);
-        }
+        ready.extend(known_dataset(&study, d, &recorded)?);
     }
     let units = study.units();
     schedule::check_finished(&opts.out, &units)?;

@@ -426,9 +426,9 @@ impl Study {
         }
         let mut chosen = BTreeSet::new();
         for p in patterns {
-            let before = chosen.len();
-            chosen.extend(self.datasets.iter().filter(|d| wildcard(p, &d.name)).map(|d| d.name.clone()));
-            if chosen.len() == before && !self.datasets.iter().any(|d| wildcard(p, &d.name)) {
+            let matched: Vec<String> =
+                self.datasets.iter().filter(|d| wildcard(p, &d.name)).map(|d| d.name.clone()).collect();
+            if matched.is_empty() {
                 let names: Vec<&str> = self.datasets.iter().map(|d| d.name.as_str()).collect();
                 return Err(Error::invalid(
                     &self.file,
@@ -436,6 +436,7 @@ impl Study {
                     format!("{p:?} matches no dataset of this study (it has {})", names.join(", ")),
                 ));
             }
+            chosen.extend(matched);
         }
         Ok(chosen)
     }

@@ -55,7 +55,7 @@ impl ProtoSchema {
             }
             i += 1;
         }
-        if used.iter().any(|m| expanded(m, &mut Vec::new(), &mut super::msgdef::MAX_FIELDS.clone()).is_none()) {
+        if used.iter().any(|m| expanded(m, &mut Vec::new(), &mut { super::msgdef::MAX_FIELDS }).is_none()) {
             return Err(error(format!(
                 "one message holds more than {} fields once its nested types are expanded (a type used many times over at many levels)",
                 super::msgdef::MAX_FIELDS
@@ -566,7 +566,6 @@ pub(crate) mod tests {
         assert!(r.extract(&sample(), &mut [Vec::new()]).is_err());
     }
 
-    /// A fuzzed FileDescriptorSet on which prost-reflect panics while building its error.
     #[test]
     fn import_cycles_are_refused_before_the_library_follows_them() {
         // Found by fuzz/protobuf_decode: a nameless file importing "" (itself) publicly, with
@@ -615,6 +614,7 @@ pub(crate) mod tests {
         assert!(ProtoSchema::parse("p.A", &set(vec![leaf, b, c, a])).is_ok());
     }
 
+    /// A fuzzed FileDescriptorSet on which prost-reflect panics while building its error.
     #[test]
     fn a_descriptor_set_the_library_panics_on_is_an_error() {
         let set = include_bytes!("../tests/data/descriptor_panic.bin");
